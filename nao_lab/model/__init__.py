@@ -1,0 +1,1 @@
+"""The NAO robot model: parameter table, URDF generation and the pinocchio wrapper."""

@@ -1,0 +1,1 @@
+"""Robot backends behind one interface: the kinematic mock, MuJoCo physics and NAOqi."""

@@ -1,0 +1,117 @@
+"""The Robot interface that every backend implements (kinematic mock, MuJoCo, NAOqi).
+
+A backend is a small hardware seam: it reads joint angles, takes joint targets, manages
+stiffness, and can bring the robot to a stable stand. It knows nothing of vision or control.
+Joint names are NAOqi names; angles are radians.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class JointState:
+    """Measured joint angles at one instant.
+
+    Attributes:
+        stamp_ns: Time the angles were measured [ns], on the run's clock.
+        names: NAOqi joint names.
+        positions_rad: Measured angles [rad], in the order of ``names``.
+    """
+
+    stamp_ns: int
+    names: tuple[str, ...]
+    positions_rad: np.ndarray
+
+
+@dataclass(frozen=True)
+class RobotEvent:
+    """Something the robot reported on its own, such as a fall.
+
+    Attributes:
+        stamp_ns: When it happened [ns].
+        kind: "falling", "fallen", "link_lost" or "hot_joint".
+        message: Human-readable detail.
+    """
+
+    stamp_ns: int
+    kind: str
+    message: str
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """What a trial log records about the robot.
+
+    Attributes:
+        backend: Backend name ("kinematic", "mujoco", "naoqi").
+        body_id: Robot body identifier (a serial number on a real NAO).
+        version: Robot or simulator software version.
+        battery_percent: Battery charge [%], or None when not applicable.
+        temperatures_c: Joint temperatures [deg C] by NAOqi name.
+        temperature_states: Joint temperature states (0 regular, 1 hot, 2 very hot,
+            3 critically hot) by NAOqi name.
+    """
+
+    backend: str
+    body_id: str
+    version: str
+    battery_percent: float | None = None
+    temperatures_c: dict[str, float] = field(default_factory=dict)
+    temperature_states: dict[str, int] = field(default_factory=dict)
+
+
+class Robot(abc.ABC):
+    """A NAO, real or simulated.
+
+    Use it as a context manager: ``with robot: ...`` connects and always closes. ``close``
+    is idempotent and never drops stiffness while the robot stands.
+    """
+
+    @property
+    @abc.abstractmethod
+    def joint_names(self) -> tuple[str, ...]:
+        """NAOqi names of the joints this backend reads and commands."""
+
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the link to the robot. Raises RobotConnectionError when it cannot."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the link. Idempotent; never drops stiffness while standing."""
+
+    @abc.abstractmethod
+    def read_joint_state(self) -> JointState:
+        """The measured joint angles, stamped with their measurement time."""
+
+    @abc.abstractmethod
+    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
+        """Command joint targets [rad] for the named joints. Non-blocking."""
+
+    @abc.abstractmethod
+    def set_stiffness(self, stiffness: float, duration_s: float) -> None:
+        """Ramp every joint's stiffness (torque limit, 0..1) to ``stiffness`` over ``duration_s``."""
+
+    @abc.abstractmethod
+    def stand(self) -> None:
+        """Bring the robot to a stable stand with stiffness on (the safe stop)."""
+
+    @abc.abstractmethod
+    def info(self) -> RobotInfo:
+        """Robot information for the trial metadata."""
+
+    def poll_events(self) -> list[RobotEvent]:
+        """Events (falls, lost link) since the last call. Backends without events return []."""
+        return []
+
+    def __enter__(self) -> "Robot":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()

@@ -1,0 +1,1 @@
+"""The paper's full-order hybrid model (Section II) and its integrator."""

@@ -1,0 +1,1 @@
+"""Vision: camera sources, synthetic camera, tag detection, floor calibration, foot tracking."""
