@@ -1,0 +1,1 @@
+"""Small rotation and transform helpers shared by every layer."""
