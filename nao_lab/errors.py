@@ -123,3 +123,87 @@ class MissingDependencyError(NaoLabError):
         self.package = package
         self.install = install
         super().__init__(f"the optional package '{package}' is not installed; install it with: {install}")
+
+
+class RecorderError(NaoLabError):
+    """The trial recorder refused a message, or its writer process failed.
+
+    Attributes:
+        path: The log file, if known.
+        topic: The topic at fault, if any.
+    """
+
+    def __init__(self, message: str, path: str | Path | None = None, topic: str | None = None):
+        self.path = None if path is None else Path(path)
+        self.topic = topic
+        where = "" if topic is None else f"topic '{topic}': "
+        suffix = "" if self.path is None else f" (log {self.path})"
+        super().__init__(where + message + suffix)
+
+
+class UnknownTopicError(RecorderError):
+    """A message was recorded on a topic the trial log does not declare.
+
+    Attributes:
+        valid: The declared topics.
+    """
+
+    def __init__(self, topic: str, valid: list[str] | tuple[str, ...]):
+        self.valid = tuple(valid)
+        super().__init__(f"unknown topic; declared topics are: {', '.join(self.valid)}", topic=topic)
+
+
+class MessageSchemaError(RecorderError):
+    """A message does not match the JSON Schema of its topic.
+
+    Attributes:
+        schema_name: The schema the message was checked against.
+        field: JSON path of the offending field ("$" for the whole message).
+    """
+
+    def __init__(self, topic: str, schema_name: str, field: str, detail: str):
+        self.schema_name = schema_name
+        self.field = field
+        super().__init__(f"message does not match schema {schema_name} at {field}: {detail}", topic=topic)
+
+
+class LogReadError(NaoLabError):
+    """A trial log cannot be read (not an MCAP file, or cut before its first record).
+
+    Attributes:
+        path: The log file.
+    """
+
+    def __init__(self, message: str, path: str | Path):
+        self.path = Path(path)
+        super().__init__(f"{self.path}: {message}")
+
+
+class HotJointError(NaoLabError):
+    """A joint motor is too hot to start a trial.
+
+    Attributes:
+        joint: NAOqi name of the hottest joint.
+        state: Its temperature state (1 hot, 2 very hot, 3 critically hot).
+        temperature_c: Its temperature [deg C], if known.
+    """
+
+    def __init__(self, message: str, joint: str, state: int, temperature_c: float | None = None):
+        self.joint = joint
+        self.state = state
+        self.temperature_c = temperature_c
+        super().__init__(message)
+
+
+class ImageFormatError(NaoLabError, ValueError):
+    """An image has the wrong type, dtype or shape for the operation.
+
+    Attributes:
+        shape: Shape of the image given, if it is an array.
+        dtype: Its dtype, if it is an array.
+    """
+
+    def __init__(self, message: str, shape: tuple[int, ...] | None = None, dtype: str | None = None):
+        self.shape = shape
+        self.dtype = dtype
+        super().__init__(message)

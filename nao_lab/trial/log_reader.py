@@ -1,0 +1,442 @@
+"""Reading and validating trial logs, complete or cut short by a crash.
+
+A complete log (written to the end by :class:`nao_lab.trial.recorder.Recorder`) has a summary
+section: it is read with mcap's seeking reader, messages in log-time order, with its
+statistics. A log cut short (SIGKILL, power loss) has no summary and its last chunk may be
+partial: mcap's ``make_reader`` cannot open it, and a ``NonSeekingReader`` in log-time order
+yields nothing, so it is streamed with ``NonSeekingReader(log_time_order=False)`` up to the last
+intact record, in file order, and the result says that the file was truncated.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO, NamedTuple
+
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, SeekingReader
+
+from nao_lab.errors import LogReadError
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class LogMessage(NamedTuple):
+    """One decoded message of a trial log.
+
+    Attributes:
+        topic: Its topic.
+        stamp_ns: Its log time [ns since the UTC epoch].
+        message: The decoded JSON message.
+        schema_name: Name of its channel's schema ("" when the channel has none).
+    """
+
+    topic: str
+    stamp_ns: int
+    message: dict[str, Any]
+    schema_name: str
+
+
+@dataclass(frozen=True)
+class LogAttachment:
+    """A file embedded in a trial log.
+
+    Attributes:
+        name: Its name, e.g. "config.yaml".
+        media_type: Its media type, e.g. "application/yaml".
+        data: Its bytes.
+        log_time_ns: When it was added [ns].
+    """
+
+    name: str
+    media_type: str
+    data: bytes
+    log_time_ns: int
+
+
+@dataclass(frozen=True)
+class LogChannel:
+    """A channel of a trial log.
+
+    Attributes:
+        topic: Its topic.
+        message_encoding: Its message encoding ("json" in our logs).
+        schema_name: Its schema's name ("" if it has none).
+        schema_encoding: Its schema's encoding ("jsonschema" in our logs; "" if none).
+        schema_data: The schema document's bytes (empty if none).
+    """
+
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+
+
+@dataclass(frozen=True)
+class LogStatistics:
+    """The statistics record of a complete log.
+
+    Attributes:
+        message_count: Messages in the file.
+        channel_count: Channels.
+        schema_count: Schemas.
+        attachment_count: Attachments.
+        metadata_count: Metadata records.
+        chunk_count: Chunks.
+        message_start_ns: Earliest log time [ns].
+        message_end_ns: Latest log time [ns].
+        messages_per_topic: Message count by topic.
+    """
+
+    message_count: int
+    channel_count: int
+    schema_count: int
+    attachment_count: int
+    metadata_count: int
+    chunk_count: int
+    message_start_ns: int
+    message_end_ns: int
+    messages_per_topic: dict[str, int]
+
+
+@dataclass
+class TrialLog:
+    """A trial log read into memory.
+
+    Attributes:
+        path: The file.
+        truncated: True when the file was cut short (no summary): only its intact prefix was read.
+        messages: Messages, in log-time order for complete files, file order for truncated ones.
+        channels: Channels by topic.
+        metadata: Metadata records, name -> {key: value}.
+        attachments: Embedded files.
+        statistics: The file's statistics record (complete files only).
+    """
+
+    path: Path
+    truncated: bool
+    messages: list[LogMessage]
+    channels: dict[str, LogChannel]
+    metadata: dict[str, dict[str, str]]
+    attachments: list[LogAttachment]
+    statistics: LogStatistics | None
+
+    def topic(self, topic: str) -> list[LogMessage]:
+        """The messages of one topic, in the order of :attr:`messages`."""
+        return [m for m in self.messages if m.topic == topic]
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        """The latest log time of any message [ns], or None for an empty log."""
+        return max((m.stamp_ns for m in self.messages), default=None)
+
+
+# Errors that mark the end of the intact prefix of a cut file.
+_TRUNCATION_ERRORS: tuple[type[BaseException], ...] = (McapError, EOFError, ValueError, IndexError, KeyError, OSError)
+
+
+def _is_truncation_error(error: BaseException) -> bool:
+    if isinstance(error, _TRUNCATION_ERRORS):
+        return True
+    # struct.error (short read of a record header) and zstd errors of a cut chunk.
+    return type(error).__name__ in ("error", "ZstdError")
+
+
+def _open(path: Path) -> BinaryIO:
+    try:
+        stream = open(path, "rb")  # noqa: SIM115 - callers close it
+    except OSError as error:
+        raise LogReadError(f"cannot open the log: {error.strerror or error}", path) from None
+    if stream.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+        stream.close()
+        raise LogReadError("not an MCAP file (or cut before its first bytes)", path)
+    stream.seek(0)
+    return stream
+
+
+def _summary_or_none(stream: BinaryIO) -> Any:
+    """The summary of a complete file, or None when the file has no intact footer and summary."""
+    try:
+        return SeekingReader(stream).get_summary()
+    except Exception as error:  # noqa: BLE001 - filtered just below
+        if _is_truncation_error(error):
+            return None
+        raise
+
+
+def is_truncated(path: str | Path) -> bool:
+    """Whether the log at ``path`` lacks its summary (it was cut short)."""
+    path = Path(path)
+    with _open(path) as stream:
+        return _summary_or_none(stream) is None
+
+
+def _decode(channel: Any, schema: Any, message: Any) -> LogMessage:
+    return LogMessage(
+        topic=channel.topic,
+        stamp_ns=int(message.log_time),
+        message=json.loads(message.data),
+        schema_name="" if schema is None else schema.name,
+    )
+
+
+def iter_log(path: str | Path) -> Iterator[LogMessage]:
+    """Stream the messages of a trial log, decoded.
+
+    Complete files yield in log-time order; truncated files yield their intact prefix in file
+    order, then stop without error (use :func:`is_truncated` to know which it was).
+
+    Raises:
+        LogReadError: When the file is missing or not an MCAP file.
+    """
+    path = Path(path)
+    with _open(path) as stream:
+        summary = _summary_or_none(stream)
+        stream.seek(0)
+        if summary is not None:
+            for schema, channel, message in SeekingReader(stream).iter_messages(log_time_order=True):
+                yield _decode(channel, schema, message)
+            return
+        iterator = NonSeekingReader(stream).iter_messages(log_time_order=False)
+        while True:
+            try:
+                schema, channel, message = next(iterator)
+            except StopIteration:
+                return
+            except Exception as error:  # noqa: BLE001 - filtered just below
+                if _is_truncation_error(error):
+                    return
+                raise
+            yield _decode(channel, schema, message)
+
+
+def _stream_records_until_cut(stream: BinaryIO, what: str) -> list[Any]:
+    reader = NonSeekingReader(stream)
+    iterator = reader.iter_metadata() if what == "metadata" else reader.iter_attachments()
+    records = []
+    while True:
+        try:
+            records.append(next(iterator))
+        except StopIteration:
+            return records
+        except Exception as error:  # noqa: BLE001
+            if _is_truncation_error(error):
+                return records
+            raise
+
+
+def _channels_of_truncated(stream: BinaryIO) -> dict[str, LogChannel]:
+    from mcap.records import Channel, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas: dict[int, Any] = {}
+    channels: dict[str, LogChannel] = {}
+    records = StreamReader(stream).records
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return channels
+        except Exception as error:  # noqa: BLE001
+            if _is_truncation_error(error):
+                return channels
+            raise
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.topic] = _log_channel(record, schemas.get(record.schema_id))
+
+
+def _log_channel(channel: Any, schema: Any) -> LogChannel:
+    return LogChannel(
+        topic=channel.topic,
+        message_encoding=channel.message_encoding,
+        schema_name="" if schema is None else schema.name,
+        schema_encoding="" if schema is None else schema.encoding,
+        schema_data=b"" if schema is None else bytes(schema.data),
+    )
+
+
+def read_log(path: str | Path) -> TrialLog:
+    """Read a whole trial log: messages, channels, metadata, attachments, statistics.
+
+    Raises:
+        LogReadError: When the file is missing or not an MCAP file.
+    """
+    path = Path(path)
+    with _open(path) as stream:
+        summary = _summary_or_none(stream)
+        stream.seek(0)
+        if summary is not None:
+            reader = SeekingReader(stream)
+            channels = {
+                channel.topic: _log_channel(channel, summary.schemas.get(channel.schema_id))
+                for channel in summary.channels.values()
+            }
+            metadata_records = list(reader.iter_metadata())
+            attachment_records = list(reader.iter_attachments())
+            statistics = None
+            if summary.statistics is not None:
+                stats = summary.statistics
+                statistics = LogStatistics(
+                    message_count=stats.message_count,
+                    channel_count=stats.channel_count,
+                    schema_count=stats.schema_count,
+                    attachment_count=stats.attachment_count,
+                    metadata_count=stats.metadata_count,
+                    chunk_count=stats.chunk_count,
+                    message_start_ns=stats.message_start_time,
+                    message_end_ns=stats.message_end_time,
+                    messages_per_topic={
+                        summary.channels[channel_id].topic: count
+                        for channel_id, count in stats.channel_message_counts.items()
+                    },
+                )
+        else:
+            channels = _channels_of_truncated(stream)
+            stream.seek(0)
+            metadata_records = _stream_records_until_cut(stream, "metadata")
+            stream.seek(0)
+            attachment_records = _stream_records_until_cut(stream, "attachments")
+            statistics = None
+    messages = list(iter_log(path))
+    return TrialLog(
+        path=path,
+        truncated=summary is None,
+        messages=messages,
+        channels=channels,
+        metadata={record.name: dict(record.metadata) for record in metadata_records},
+        attachments=[
+            LogAttachment(name=a.name, media_type=a.media_type, data=bytes(a.data), log_time_ns=int(a.log_time))
+            for a in attachment_records
+        ],
+        statistics=statistics,
+    )
+
+
+def decode_image(message: dict[str, Any]) -> bytes:
+    """The image bytes of a foxglove.CompressedImage message (base64 in JSON)."""
+    return base64.b64decode(message["data"], validate=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation.
+
+
+@dataclass(frozen=True)
+class MessageProblem:
+    """A message that does not match its schema.
+
+    Attributes:
+        topic: Its topic.
+        stamp_ns: Its log time [ns].
+        field: JSON path of the offending field.
+        detail: What is wrong.
+    """
+
+    topic: str
+    stamp_ns: int
+    field: str
+    detail: str
+
+
+@dataclass
+class LogValidationReport:
+    """Result of :func:`validate_log`.
+
+    Attributes:
+        path: The file.
+        truncated: Whether the file was cut short (only its intact prefix was checked).
+        messages_checked: Messages checked, by topic.
+        channel_problems: Channels without a schema, with a non-JSON encoding, or whose schema is
+            not a valid JSON Schema: topic -> reason.
+        message_problems: The first ``max_problems`` messages that do not validate.
+        message_problem_count: All messages that do not validate.
+    """
+
+    path: Path
+    truncated: bool
+    messages_checked: Counter[str] = field(default_factory=Counter)
+    channel_problems: dict[str, str] = field(default_factory=dict)
+    message_problems: list[MessageProblem] = field(default_factory=list)
+    message_problem_count: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """True when every channel has a valid JSON Schema and every message matches it."""
+        return not self.channel_problems and self.message_problem_count == 0
+
+    def summary(self) -> str:
+        """A few human-readable lines."""
+        lines = [
+            f"{self.path}: {'OK' if self.ok else 'INVALID'}"
+            f"{' (truncated: intact prefix checked)' if self.truncated else ''}, "
+            f"{sum(self.messages_checked.values())} messages on {len(self.messages_checked)} topics"
+        ]
+        lines += [f"  channel {topic}: {reason}" for topic, reason in self.channel_problems.items()]
+        lines += [f"  {p.topic} @ {p.stamp_ns}: {p.field}: {p.detail}" for p in self.message_problems]
+        if self.message_problem_count > len(self.message_problems):
+            lines.append(f"  ... {self.message_problem_count - len(self.message_problems)} more invalid messages")
+        return "\n".join(lines)
+
+
+def validate_log(path: str | Path, max_problems: int = 50) -> LogValidationReport:
+    """Check that every channel has a JSON Schema and every message validates against it.
+
+    Foxglove's schemas are checked like ours; foxglove.CompressedImage data must also be valid
+    base64 (the schema's ``contentEncoding`` is an annotation that jsonschema does not enforce).
+
+    Args:
+        path: The log.
+        max_problems: How many invalid messages to describe in detail.
+
+    Raises:
+        LogReadError: When the file is missing or not an MCAP file.
+    """
+    from jsonschema import Draft202012Validator
+    from jsonschema.exceptions import SchemaError, best_match
+
+    log = read_log(path)
+    report = LogValidationReport(path=log.path, truncated=log.truncated)
+    validators: dict[str, Any] = {}
+    for topic, channel in log.channels.items():
+        if channel.message_encoding != "json":
+            report.channel_problems[topic] = f"message encoding is {channel.message_encoding!r}, not 'json'"
+        elif not channel.schema_name:
+            report.channel_problems[topic] = "channel has no schema"
+        elif channel.schema_encoding != "jsonschema":
+            report.channel_problems[topic] = f"schema encoding is {channel.schema_encoding!r}, not 'jsonschema'"
+        else:
+            try:
+                schema = json.loads(channel.schema_data)
+                Draft202012Validator.check_schema(schema)
+            except (ValueError, SchemaError) as error:
+                report.channel_problems[topic] = f"schema {channel.schema_name} is not a valid JSON Schema: {error}"
+                continue
+            validators[topic] = Draft202012Validator(schema)
+
+    def problem(message: LogMessage, field_path: str, detail: str) -> None:
+        report.message_problem_count += 1
+        if len(report.message_problems) < max_problems:
+            report.message_problems.append(MessageProblem(message.topic, message.stamp_ns, field_path, detail))
+
+    for message in log.messages:
+        report.messages_checked[message.topic] += 1
+        validator = validators.get(message.topic)
+        if validator is None:
+            continue
+        error = best_match(validator.iter_errors(message.message))
+        if error is not None:
+            problem(message, error.json_path, error.message)
+        elif message.schema_name == "foxglove.CompressedImage":
+            try:
+                decode_image(message.message)
+            except ValueError as decode_error:
+                problem(message, "$.data", f"not valid base64: {decode_error}")
+    return report

@@ -1,0 +1,862 @@
+"""Topics of a trial log, their JSON Schemas, and builders of their messages.
+
+Every channel of a trial log is JSON-encoded (MCAP message encoding ``json``) and carries a
+JSON Schema (schema encoding ``jsonschema``). Where Foxglove has a well-known schema for the
+data, the log uses it under its exact name and field layout, so Foxglove and Lichtblick show
+images, transforms, footprints and events without configuration:
+
+========================  ==========================  =========================================
+topic                     schema                      content
+========================  ==========================  =========================================
+/camera/image             foxglove.CompressedImage    JPEG frames as captured (base64 in JSON)
+/tf                       foxglove.FrameTransforms    world -> torso, world -> soles
+/footprints               foxglove.PosesInFrame       sole poses on the floor
+/trial/events             foxglove.Log                starts, aborts, faults, safe stops
+/vision/detections        nao_lab.TagDetections       tags in the image, feet on the floor
+/estimate/base            nao_lab.BaseEstimate        p_b from vision and kinematics
+/control/desired          nao_lab.ControlOutputs      h_d (and its rate)
+/control/actual           nao_lab.ControlOutputs      h_c at the measured joint angles
+/control/error            nao_lab.ControlError        h_d - h_c, and x_b - x_d
+/control/phase            nao_lab.Phase               theta, s, stance, step index
+/robot/joint_targets      nao_lab.JointTargets        q_d sent to the robot [rad]
+/robot/joint_states       nao_lab.JointStates         measured joint angles [rad]
+/control/status           nao_lab.ControlStatus       IK iterations and residual, tick timing
+/sim/ground_truth         nao_lab.GroundTruth         true poses (simulated robots only)
+========================  ==========================  =========================================
+
+:data:`TOPICS` is the one place where topics are declared. Times inside messages follow
+Foxglove's ``{sec, nsec}`` layout; joint names are NAOqi names and angles are radians.
+
+The builders turn arrays and dataclasses into message dicts, so the trial runner never writes
+a dict layout by hand. They do no I/O; numpy values become plain floats and ints so that the
+dicts serialise as JSON.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+#: Message encoding of every channel.
+MESSAGE_ENCODING = "json"
+#: Schema encoding of every schema.
+SCHEMA_ENCODING = "jsonschema"
+
+#: NAOqi body joint names (``ALMotion.getBodyNames("Body")``): the only names a joint message
+#: may carry. The schema lists them so that a log cannot hold a misspelt joint.
+NAOQI_JOINT_NAMES: tuple[str, ...] = (
+    "HeadYaw", "HeadPitch",
+    "LShoulderPitch", "LShoulderRoll", "LElbowYaw", "LElbowRoll", "LWristYaw", "LHand",
+    "LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll",
+    "RHipYawPitch", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll",
+    "RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw", "RHand",
+)  # fmt: skip
+
+#: foxglove.Log levels.
+LOG_LEVELS: Mapping[str, int] = MappingProxyType(
+    {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+)
+
+SIDES = ("left", "right")
+
+
+# ---------------------------------------------------------------------------------------------
+# Schema pieces. Foxglove's JSON schemas leave every field optional; ours mark them required and
+# forbid unknown fields, which keeps Foxglove's layout and lets validation catch a typo.
+
+
+def _time_schema(description: str) -> dict[str, Any]:
+    return {
+        "type": "object",
+        "title": "time",
+        "description": description,
+        "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+        },
+        "required": ["sec", "nsec"],
+        "additionalProperties": False,
+    }
+
+
+def _xyz_schema(title: str, description: str, names: str = "xyz") -> dict[str, Any]:
+    return {
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {name: {"type": "number"} for name in names},
+        "required": list(names),
+        "additionalProperties": False,
+    }
+
+
+def _vector3_schema(description: str) -> dict[str, Any]:
+    return _xyz_schema("foxglove.Vector3", description)
+
+
+def _quaternion_schema(description: str) -> dict[str, Any]:
+    return _xyz_schema("foxglove.Quaternion", description, names="xyzw")
+
+
+def _pose_schema(description: str) -> dict[str, Any]:
+    return {
+        "title": "foxglove.Pose",
+        "description": description,
+        "type": "object",
+        "properties": {
+            "position": _vector3_schema("Point denoting position in 3D space [m]"),
+            "orientation": _quaternion_schema("Quaternion denoting orientation in 3D space"),
+        },
+        "required": ["position", "orientation"],
+        "additionalProperties": False,
+    }
+
+
+def _object(title: str, description: str, properties: dict[str, Any], optional: Iterable[str] = ()) -> dict[str, Any]:
+    optional = set(optional)
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": properties,
+        "required": [name for name in properties if name not in optional],
+        "additionalProperties": False,
+    }
+
+
+def _numbers(description: str) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": "number"}, "description": description}
+
+
+def _strings(description: str) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": "string"}, "description": description}
+
+
+_JOINT_NAMES_SCHEMA = {
+    "type": "array",
+    "items": {"enum": list(NAOQI_JOINT_NAMES)},
+    "uniqueItems": True,
+    "description": "NAOqi joint names",
+}
+_SIDE_SCHEMA = {"enum": list(SIDES), "description": "left or right"}
+_POINT2_SCHEMA = {
+    "type": "object",
+    "properties": {"x": {"type": "number"}, "y": {"type": "number"}},
+    "required": ["x", "y"],
+    "additionalProperties": False,
+}
+
+
+def _frame_transform_schema() -> dict[str, Any]:
+    return {
+        "title": "foxglove.FrameTransform",
+        "description": "A transform between two reference frames in 3D space",
+        "type": "object",
+        "properties": {
+            "timestamp": _time_schema("Timestamp of transform"),
+            "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
+            "child_frame_id": {"type": "string", "description": "Name of the child frame"},
+            "translation": _vector3_schema("Translation component of the transform [m]"),
+            "rotation": _quaternion_schema("Rotation component of the transform"),
+        },
+        "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"],
+        "additionalProperties": False,
+    }
+
+
+def _build_schemas() -> dict[str, dict[str, Any]]:
+    compressed_image = _object(
+        "foxglove.CompressedImage",
+        "A compressed image",
+        {
+            "timestamp": _time_schema("Timestamp of image (its capture time)"),
+            "frame_id": {"type": "string", "description": "Frame of reference for the image"},
+            "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
+            "format": {"type": "string", "description": "Image format (jpeg, png, webp)"},
+        },
+    )
+    frame_transforms = _object(
+        "foxglove.FrameTransforms",
+        "An array of FrameTransform messages",
+        {"transforms": {"type": "array", "items": _frame_transform_schema(), "description": "Array of transforms"}},
+    )
+    poses_in_frame = _object(
+        "foxglove.PosesInFrame",
+        "An array of timestamped poses for an object or reference frame in 3D space",
+        {
+            "timestamp": _time_schema("Timestamp of pose"),
+            "frame_id": {"type": "string", "description": "Frame of reference for pose position and orientation"},
+            "poses": {"type": "array", "items": _pose_schema("A pose"), "description": "Poses in 3D space"},
+        },
+    )
+    log = _object(
+        "foxglove.Log",
+        "A log message",
+        {
+            "timestamp": _time_schema("Timestamp of log message"),
+            "level": {
+                "title": "foxglove.LogLevel",
+                "description": "Log level",
+                "oneOf": [{"title": name, "const": value} for name, value in LOG_LEVELS.items()],
+            },
+            "message": {"type": "string", "description": "Log message"},
+            "name": {"type": "string", "description": "Process or node name"},
+            "file": {"type": "string", "description": "Filename"},
+            "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+        },
+    )
+    detection = {
+        "type": "object",
+        "properties": {
+            "tag_id": {"type": "integer", "minimum": 0},
+            "family": {"type": "string"},
+            "center_px": _POINT2_SCHEMA,
+            "corners_px": {"type": "array", "items": _POINT2_SCHEMA, "minItems": 4, "maxItems": 4},
+            "decision_margin": {"type": "number"},
+            "hamming": {"type": "integer", "minimum": 0},
+        },
+        "required": ["tag_id", "family", "center_px", "corners_px", "decision_margin", "hamming"],
+        "additionalProperties": False,
+    }
+    foot = {
+        "type": "object",
+        "description": "A sole's planar pose on the floor, from its tag through the calibration",
+        "properties": {
+            "side": _SIDE_SCHEMA,
+            "tag_id": {"type": "integer", "minimum": 0},
+            "x_m": {"type": "number"},
+            "y_m": {"type": "number"},
+            "yaw_rad": {"type": "number"},
+        },
+        "required": ["side", "tag_id", "x_m", "y_m", "yaw_rad"],
+        "additionalProperties": False,
+    }
+    tag_detections = _object(
+        "nao_lab.TagDetections",
+        "AprilTag detections in one camera frame and the sole poses derived from them",
+        {
+            "timestamp": _time_schema("Capture time of the frame"),
+            "frame_id": {"type": "string", "description": "Camera frame"},
+            "mode": {"enum": ["full_frame", "tracked"], "description": "Full-frame search or ROI tracking"},
+            "processing_ms": {"type": "number", "minimum": 0, "description": "Detection time [ms]"},
+            "detections": {"type": "array", "items": detection},
+            "feet": {"type": "array", "items": foot},
+        },
+    )
+    base_estimate = _object(
+        "nao_lab.BaseEstimate",
+        "Base (torso) position p_b: stance sole pose from vision composed with FK(stance sole -> torso)",
+        {
+            "timestamp": _time_schema("Capture time of the frame the estimate derives from"),
+            "frame_id": {"type": "string", "description": "World frame"},
+            "position_m": _vector3_schema("Torso position in the world [m]"),
+            "yaw_rad": {"type": "number", "description": "Torso yaw in the world [rad]"},
+            "stance": _SIDE_SCHEMA,
+            "mode": {
+                "enum": ["vision", "extrapolated", "lost"],
+                "description": "Fresh vision, held/extrapolated after a lost tag, or lost (time-phase fallback)",
+            },
+            "vision_age_ms": {"type": "number", "minimum": 0, "description": "Age of the last tag sighting [ms]"},
+        },
+    )
+    control_outputs = _object(
+        "nao_lab.ControlOutputs",
+        "A vector of controlled outputs: h_d (desired) or h_c (actual), named component by component",
+        {
+            "timestamp": _time_schema("Time of the outputs"),
+            "names": _strings("Output names (x_b, y_b, z_b, roll_b, ...)"),
+            "values": _numbers("Output values [m] or [rad], in the order of names"),
+            "rates": _numbers("Output rates [m/s] or [rad/s], in the order of names; may be empty"),
+        },
+    )
+    control_error = _object(
+        "nao_lab.ControlError",
+        "Output error h_d - h_c and the global position error along the path",
+        {
+            "timestamp": _time_schema("Time of the error"),
+            "names": _strings("Output names"),
+            "values": _numbers("h_d - h_c [m] or [rad], in the order of names"),
+            "norm": {"type": "number", "minimum": 0, "description": "Euclidean norm of values"},
+            "x_b_m": {"type": "number", "description": "Base x along the path X_W [m]"},
+            "x_d_m": {"type": "number", "description": "Desired x_d(t) [m]"},
+            "x_error_m": {"type": "number", "description": "x_b - x_d [m]"},
+        },
+    )
+    phase = _object(
+        "nao_lab.Phase",
+        "Gait phase: theta = x_b - x_st, its normalised s, the stance foot and the step index",
+        {
+            "timestamp": _time_schema("Time of the phase"),
+            "theta_m": {"type": "number", "description": "theta = x_b - x_st [m]"},
+            "s": {"type": "number", "description": "Normalised phase, 0 at step start, 1 at impact"},
+            "stance": _SIDE_SCHEMA,
+            "step_index": {"type": "integer", "minimum": 0},
+            "source": {
+                "enum": ["state", "time"],
+                "description": "state: theta from the base estimate; time: theta_d fallback",
+            },
+        },
+    )
+    joint_targets = _object(
+        "nao_lab.JointTargets",
+        "Joint targets q_d sent to the robot",
+        {
+            "timestamp": _time_schema("Time the targets were computed"),
+            "names": _JOINT_NAMES_SCHEMA,
+            "positions_rad": _numbers("Target angles [rad], in the order of names"),
+            "clamped": {"type": "array", "items": {"type": "boolean"}, "description": "Clamped to a limit"},
+        },
+    )
+    joint_states = _object(
+        "nao_lab.JointStates",
+        "Measured joint angles",
+        {
+            "timestamp": _time_schema("Time the angles were measured"),
+            "names": _JOINT_NAMES_SCHEMA,
+            "positions_rad": _numbers("Measured angles [rad], in the order of names"),
+        },
+    )
+    control_status = _object(
+        "nao_lab.ControlStatus",
+        "Status of one control tick: IK effort and tick timing",
+        {
+            "timestamp": _time_schema("Deadline of the tick"),
+            "tick_index": {"type": "integer", "minimum": 0},
+            "ik_iterations": {"type": "integer", "minimum": 0},
+            "ik_residual": {"type": "number", "minimum": 0, "description": "Output residual norm at the IK solution"},
+            "ik_converged": {"type": "boolean"},
+            "lateness_ms": {"type": "number", "description": "Wake-up lateness after the tick's deadline [ms]"},
+            "tick_duration_ms": {"type": "number", "minimum": 0, "description": "Compute time of the tick [ms]"},
+            "overruns": {"type": "integer", "minimum": 0, "description": "Overrun ticks so far"},
+        },
+    )
+    ground_truth = _object(
+        "nao_lab.GroundTruth",
+        "True poses of a simulated robot in the world (never seen by the controller)",
+        {
+            "timestamp": _time_schema("Time of the state"),
+            "frame_id": {"type": "string", "description": "World frame"},
+            "stance": _SIDE_SCHEMA,
+            "torso": _pose_schema("Torso (floating base) pose in the world"),
+            "left_sole": _pose_schema("Left sole pose in the world"),
+            "right_sole": _pose_schema("Right sole pose in the world"),
+        },
+    )
+    schemas = [
+        compressed_image, frame_transforms, poses_in_frame, log, tag_detections, base_estimate,
+        control_outputs, control_error, phase, joint_targets, joint_states, control_status, ground_truth,
+    ]  # fmt: skip
+    return {schema["title"]: schema for schema in schemas}
+
+
+def _canonical_json(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+#: Schema name -> JSON Schema text (canonical JSON). Text keeps the table immutable; parse it
+#: with :func:`schema_dict`.
+SCHEMA_TEXTS: Mapping[str, str] = MappingProxyType(
+    {name: _canonical_json(schema) for name, schema in _build_schemas().items()}
+)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One channel of a trial log.
+
+    Attributes:
+        topic: MCAP topic.
+        schema_name: Name of its schema (a key of :data:`SCHEMA_TEXTS`).
+        description: What the topic holds.
+    """
+
+    topic: str
+    schema_name: str
+    description: str
+
+    @property
+    def schema_text(self) -> str:
+        """The JSON Schema of the topic, as canonical JSON text."""
+        return SCHEMA_TEXTS[self.schema_name]
+
+
+IMAGE_TOPIC = "/camera/image"
+TF_TOPIC = "/tf"
+FOOTPRINTS_TOPIC = "/footprints"
+EVENTS_TOPIC = "/trial/events"
+
+#: Every topic a trial log may hold, declared once.
+TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
+    {
+        spec.topic: spec
+        for spec in (
+            TopicSpec(IMAGE_TOPIC, "foxglove.CompressedImage", "camera frames, JPEG as captured"),
+            TopicSpec(TF_TOPIC, "foxglove.FrameTransforms", "world -> torso and world -> soles"),
+            TopicSpec(FOOTPRINTS_TOPIC, "foxglove.PosesInFrame", "sole poses on the floor"),
+            TopicSpec(EVENTS_TOPIC, "foxglove.Log", "trial events: start, aborts, faults, safe stop"),
+            TopicSpec("/vision/detections", "nao_lab.TagDetections", "tag detections and sole poses"),
+            TopicSpec("/estimate/base", "nao_lab.BaseEstimate", "base position estimate p_b"),
+            TopicSpec("/control/desired", "nao_lab.ControlOutputs", "desired outputs h_d"),
+            TopicSpec("/control/actual", "nao_lab.ControlOutputs", "actual outputs h_c"),
+            TopicSpec("/control/error", "nao_lab.ControlError", "output error and x_b - x_d"),
+            TopicSpec("/control/phase", "nao_lab.Phase", "theta, s, stance, step index"),
+            TopicSpec("/robot/joint_targets", "nao_lab.JointTargets", "joint targets q_d [rad]"),
+            TopicSpec("/robot/joint_states", "nao_lab.JointStates", "measured joint angles [rad]"),
+            TopicSpec("/control/status", "nao_lab.ControlStatus", "IK effort and tick timing"),
+            TopicSpec("/sim/ground_truth", "nao_lab.GroundTruth", "true poses, simulation only"),
+        )
+    }
+)
+
+
+def schema_dict(schema_name: str) -> dict[str, Any]:
+    """A fresh parsed copy of the JSON Schema ``schema_name``.
+
+    Raises:
+        KeyError: When no such schema exists.
+    """
+    return json.loads(SCHEMA_TEXTS[schema_name])
+
+
+# ---------------------------------------------------------------------------------------------
+# Builders (pure).
+
+
+def timestamp(stamp_ns: int) -> dict[str, int]:
+    """Foxglove time ``{sec, nsec}`` of ``stamp_ns`` [ns since the UTC epoch]."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def stamp_ns_from_timestamp(time: Mapping[str, int]) -> int:
+    """Inverse of :func:`timestamp`: nanoseconds from ``{sec, nsec}``."""
+    return int(time["sec"]) * 1_000_000_000 + int(time["nsec"])
+
+
+def vector3(values: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """foxglove.Vector3 of a 3-vector."""
+    x, y, z = (float(v) for v in np.asarray(values, dtype=float).reshape(3))
+    return {"x": x, "y": y, "z": z}
+
+
+def quaternion_from_rotation(rotation: np.ndarray) -> dict[str, float]:
+    """foxglove.Quaternion ``{x, y, z, w}`` (unit, w >= 0) of a 3x3 rotation matrix.
+
+    Shepperd's method: it picks the largest of the four squared components first, so the result
+    stays accurate near 180 degree rotations where the trace-only formula loses precision.
+    """
+    r = np.asarray(rotation, dtype=float).reshape(3, 3)
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    candidates = (trace, r[0, 0], r[1, 1], r[2, 2])
+    largest = int(np.argmax(candidates))
+    if largest == 0:
+        w = 0.5 * math.sqrt(max(0.0, 1.0 + trace))
+        f = 0.25 / w
+        x, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 2] - r[2, 0]) * f, (r[1, 0] - r[0, 1]) * f
+    elif largest == 1:
+        x = 0.5 * math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2]))
+        f = 0.25 / x
+        w, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 1] + r[1, 0]) * f, (r[0, 2] + r[2, 0]) * f
+    elif largest == 2:
+        y = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2]))
+        f = 0.25 / y
+        w, x, z = (r[0, 2] - r[2, 0]) * f, (r[0, 1] + r[1, 0]) * f, (r[1, 2] + r[2, 1]) * f
+    else:
+        z = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2]))
+        f = 0.25 / z
+        w, x, y = (r[1, 0] - r[0, 1]) * f, (r[0, 2] + r[2, 0]) * f, (r[1, 2] + r[2, 1]) * f
+    q = np.array([x, y, z, w])
+    q /= np.linalg.norm(q)
+    if q[3] < 0.0:
+        q = -q  # q and -q are the same rotation; w >= 0 makes the output unique
+    return {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])}
+
+
+def rotation_from_quaternion(quaternion: Mapping[str, float]) -> np.ndarray:
+    """3x3 rotation matrix of a foxglove.Quaternion (normalised first)."""
+    q = np.array([quaternion["x"], quaternion["y"], quaternion["z"], quaternion["w"]], dtype=float)
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _checked_transform(transform_4x4: np.ndarray) -> np.ndarray:
+    transform = np.asarray(transform_4x4, dtype=float)
+    if transform.shape != (4, 4):
+        raise ValueError(f"expected a 4x4 homogeneous transform, got shape {transform.shape}")
+    return transform
+
+
+def pose(transform_4x4: np.ndarray) -> dict[str, dict[str, float]]:
+    """foxglove.Pose of a 4x4 homogeneous transform (translation [m], rotation)."""
+    transform = _checked_transform(transform_4x4)
+    return {"position": vector3(transform[:3, 3]), "orientation": quaternion_from_rotation(transform[:3, :3])}
+
+
+def transform_from_pose(pose_dict: Mapping[str, Mapping[str, float]]) -> np.ndarray:
+    """4x4 homogeneous transform of a foxglove.Pose."""
+    transform = np.eye(4)
+    transform[:3, :3] = rotation_from_quaternion(pose_dict["orientation"])
+    position = pose_dict["position"]
+    transform[:3, 3] = [position["x"], position["y"], position["z"]]
+    return transform
+
+
+def frame_transform(parent: str, child: str, stamp_ns: int, transform_4x4: np.ndarray) -> dict[str, Any]:
+    """foxglove.FrameTransform: the pose of frame ``child`` in frame ``parent``.
+
+    Args:
+        parent: Parent frame name, e.g. "world".
+        child: Child frame name, e.g. "torso".
+        stamp_ns: Time of the transform [ns].
+        transform_4x4: Homogeneous transform child -> parent (``transform_child_to_parent``).
+    """
+    transform = _checked_transform(transform_4x4)
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "parent_frame_id": parent,
+        "child_frame_id": child,
+        "translation": vector3(transform[:3, 3]),
+        "rotation": quaternion_from_rotation(transform[:3, :3]),
+    }
+
+
+def frame_transforms(transforms: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """foxglove.FrameTransforms of several :func:`frame_transform` dicts."""
+    return {"transforms": [dict(t) for t in transforms]}
+
+
+def poses_in_frame(frame_id: str, stamp_ns: int, transforms_4x4: Iterable[np.ndarray]) -> dict[str, Any]:
+    """foxglove.PosesInFrame: several poses (e.g. both soles) in frame ``frame_id``."""
+    return {"timestamp": timestamp(stamp_ns), "frame_id": frame_id, "poses": [pose(t) for t in transforms_4x4]}
+
+
+def log_event(stamp_ns: int, level: str, message: str, name: str = "nao_lab.trial", file: str = "", line: int = 0) -> dict[str, Any]:
+    """foxglove.Log of a trial event.
+
+    Args:
+        stamp_ns: Time of the event [ns].
+        level: One of :data:`LOG_LEVELS` ("INFO", "WARNING", "ERROR", ...).
+        message: Human-readable event, e.g. "abort: tag lost for 1.2 s".
+        name: Emitting component.
+        file: Source file, if known.
+        line: Source line, if known.
+
+    Raises:
+        ValueError: For an unknown level.
+    """
+    if level not in LOG_LEVELS:
+        raise ValueError(f"unknown log level {level!r}; valid: {', '.join(LOG_LEVELS)}")
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "level": LOG_LEVELS[level],
+        "message": str(message),
+        "name": str(name),
+        "file": str(file),
+        "line": int(line),
+    }
+
+
+def compressed_image(stamp_ns: int, image_bytes: bytes, frame_id: str, image_format: str = "jpeg") -> dict[str, Any]:
+    """foxglove.CompressedImage with ``image_bytes`` as they are, base64-encoded for JSON."""
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "frame_id": frame_id,
+        "data": base64.b64encode(image_bytes).decode("ascii"),
+        "format": image_format,
+    }
+
+
+def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(values, dtype=float).ravel()]
+
+
+def _names_and_values(names: Sequence[str], values: Sequence[float] | np.ndarray, what: str) -> tuple[list[str], list[float]]:
+    names_list = [str(n) for n in names]
+    values_list = _floats(values)
+    if len(names_list) != len(values_list):
+        raise ValueError(f"{what}: {len(names_list)} names but {len(values_list)} values")
+    return names_list, values_list
+
+
+def point2(xy: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """``{x, y}`` of a 2-vector (pixel coordinates)."""
+    x, y = (float(v) for v in np.asarray(xy, dtype=float).reshape(2))
+    return {"x": x, "y": y}
+
+
+def tag_detection(tag_id: int, family: str, center_px: np.ndarray, corners_px: np.ndarray, decision_margin: float, hamming: int) -> dict[str, Any]:
+    """One detection entry of nao_lab.TagDetections.
+
+    Args:
+        tag_id: Tag id.
+        family: Tag family, e.g. "tag36h11".
+        center_px: Tag centre (u, v) [px].
+        corners_px: 4x2 corners (u, v) [px].
+        decision_margin: Detector's decision margin.
+        hamming: Corrected bit errors.
+    """
+    corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
+    return {
+        "tag_id": int(tag_id),
+        "family": str(family),
+        "center_px": point2(center_px),
+        "corners_px": [point2(c) for c in corners],
+        "decision_margin": float(decision_margin),
+        "hamming": int(hamming),
+    }
+
+
+def foot_on_floor(side: str, tag_id: int, x_m: float, y_m: float, yaw_rad: float) -> dict[str, Any]:
+    """One foot entry of nao_lab.TagDetections: a sole's planar pose in the world [m, rad]."""
+    return {"side": side, "tag_id": int(tag_id), "x_m": float(x_m), "y_m": float(y_m), "yaw_rad": float(yaw_rad)}
+
+
+def tag_detections(
+    stamp_ns: int,
+    detections: Iterable[Mapping[str, Any]],
+    feet: Iterable[Mapping[str, Any]],
+    mode: str,
+    processing_ms: float,
+    frame_id: str = "camera",
+) -> dict[str, Any]:
+    """nao_lab.TagDetections of one frame (entries from :func:`tag_detection`, :func:`foot_on_floor`).
+
+    Args:
+        stamp_ns: Capture time of the frame [ns].
+        detections: Detection entries.
+        feet: Foot entries.
+        mode: "full_frame" or "tracked".
+        processing_ms: Detection time [ms].
+        frame_id: Camera frame name.
+    """
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "frame_id": frame_id,
+        "mode": mode,
+        "processing_ms": float(processing_ms),
+        "detections": [dict(d) for d in detections],
+        "feet": [dict(f) for f in feet],
+    }
+
+
+def base_estimate(
+    stamp_ns: int,
+    position_base_in_world_m: np.ndarray,
+    yaw_rad: float,
+    stance: str,
+    mode: str,
+    vision_age_ms: float,
+    frame_id: str = "world",
+) -> dict[str, Any]:
+    """nao_lab.BaseEstimate.
+
+    Args:
+        stamp_ns: Capture time of the frame the estimate derives from [ns].
+        position_base_in_world_m: p_b (x, y, z) [m].
+        yaw_rad: Torso yaw in the world [rad].
+        stance: "left" or "right".
+        mode: "vision", "extrapolated" or "lost".
+        vision_age_ms: Age of the last tag sighting [ms].
+        frame_id: World frame name.
+    """
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "frame_id": frame_id,
+        "position_m": vector3(position_base_in_world_m),
+        "yaw_rad": float(yaw_rad),
+        "stance": stance,
+        "mode": mode,
+        "vision_age_ms": float(vision_age_ms),
+    }
+
+
+def control_outputs(stamp_ns: int, names: Sequence[str], values: np.ndarray, rates: np.ndarray | None = None) -> dict[str, Any]:
+    """nao_lab.ControlOutputs for /control/desired (h_d) or /control/actual (h_c).
+
+    Args:
+        stamp_ns: Time of the outputs [ns].
+        names: Output names, e.g. ``nao_lab.control.outputs.OUTPUT_NAMES``.
+        values: Output values [m] or [rad].
+        rates: Output rates [m/s] or [rad/s], or None.
+    """
+    names_list, values_list = _names_and_values(names, values, "control outputs")
+    rates_list = [] if rates is None else _names_and_values(names, rates, "control output rates")[1]
+    return {"timestamp": timestamp(stamp_ns), "names": names_list, "values": values_list, "rates": rates_list}
+
+
+def control_error(stamp_ns: int, names: Sequence[str], error: np.ndarray, x_b_m: float, x_d_m: float) -> dict[str, Any]:
+    """nao_lab.ControlError: h_d - h_c and the global position error x_b - x_d [m]."""
+    names_list, values_list = _names_and_values(names, error, "control error")
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "names": names_list,
+        "values": values_list,
+        "norm": float(np.linalg.norm(values_list)) if values_list else 0.0,
+        "x_b_m": float(x_b_m),
+        "x_d_m": float(x_d_m),
+        "x_error_m": float(x_b_m) - float(x_d_m),
+    }
+
+
+def phase(stamp_ns: int, theta_m: float, s: float, stance: str, step_index: int, source: str = "state") -> dict[str, Any]:
+    """nao_lab.Phase.
+
+    Args:
+        stamp_ns: Time of the phase [ns].
+        theta_m: theta = x_b - x_st [m].
+        s: Normalised phase (0 at step start, 1 at impact).
+        stance: "left" or "right".
+        step_index: Steps completed since the trial started.
+        source: "state" (theta from the estimate) or "time" (theta_d fallback).
+    """
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "theta_m": float(theta_m),
+        "s": float(s),
+        "stance": stance,
+        "step_index": int(step_index),
+        "source": source,
+    }
+
+
+def joint_targets(stamp_ns: int, names: Sequence[str], positions_rad: np.ndarray, clamped: Sequence[bool] | np.ndarray | None = None) -> dict[str, Any]:
+    """nao_lab.JointTargets: q_d [rad] by NAOqi name; ``clamped`` flags targets cut at a limit."""
+    names_list, values_list = _names_and_values(names, positions_rad, "joint targets")
+    clamped_list = [False] * len(names_list) if clamped is None else [bool(c) for c in np.asarray(clamped).ravel()]
+    if len(clamped_list) != len(names_list):
+        raise ValueError(f"joint targets: {len(names_list)} names but {len(clamped_list)} clamp flags")
+    return {"timestamp": timestamp(stamp_ns), "names": names_list, "positions_rad": values_list, "clamped": clamped_list}
+
+
+def joint_states(joint_state: Any) -> dict[str, Any]:
+    """nao_lab.JointStates of a :class:`nao_lab.robot.robot.JointState` (stamp_ns, names, positions_rad)."""
+    names_list, values_list = _names_and_values(joint_state.names, joint_state.positions_rad, "joint states")
+    return {"timestamp": timestamp(joint_state.stamp_ns), "names": names_list, "positions_rad": values_list}
+
+
+def control_status(
+    stamp_ns: int,
+    tick_index: int,
+    ik_iterations: int,
+    ik_residual: float,
+    ik_converged: bool,
+    lateness_ms: float,
+    tick_duration_ms: float,
+    overruns: int,
+) -> dict[str, Any]:
+    """nao_lab.ControlStatus of one tick.
+
+    Args:
+        stamp_ns: Deadline of the tick [ns].
+        tick_index: Tick number since the trial started.
+        ik_iterations: IK iterations spent.
+        ik_residual: Output residual norm at the IK solution.
+        ik_converged: Whether the IK met its tolerance.
+        lateness_ms: Wake-up lateness after the deadline [ms].
+        tick_duration_ms: Compute time of the tick [ms].
+        overruns: Overrun ticks so far.
+    """
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "tick_index": int(tick_index),
+        "ik_iterations": int(ik_iterations),
+        "ik_residual": float(ik_residual),
+        "ik_converged": bool(ik_converged),
+        "lateness_ms": float(lateness_ms),
+        "tick_duration_ms": float(tick_duration_ms),
+        "overruns": int(overruns),
+    }
+
+
+def ground_truth(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
+    """nao_lab.GroundTruth of a :class:`nao_lab.robot.world_state.WorldState`."""
+    return {
+        "timestamp": timestamp(world_state.stamp_ns),
+        "frame_id": frame_id,
+        "stance": world_state.stance,
+        "torso": pose(world_state.transform_torso_to_world),
+        "left_sole": pose(world_state.transform_left_sole_to_world),
+        "right_sole": pose(world_state.transform_right_sole_to_world),
+    }
+
+
+def world_transforms(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
+    """foxglove.FrameTransforms world -> torso, world -> left_sole, world -> right_sole of a WorldState."""
+    stamp_ns = world_state.stamp_ns
+    return frame_transforms(
+        [
+            frame_transform(frame_id, "torso", stamp_ns, world_state.transform_torso_to_world),
+            frame_transform(frame_id, "left_sole", stamp_ns, world_state.transform_left_sole_to_world),
+            frame_transform(frame_id, "right_sole", stamp_ns, world_state.transform_right_sole_to_world),
+        ]
+    )
+
+
+def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
+    """One plausible, schema-valid message for every topic of :data:`TOPICS` except the image.
+
+    The shapes are those of a real tick (24 joints, 23 outputs, 3 transforms, 2 tags), so the
+    messages serve as a realistic load for recorder benchmarks and as fixtures for log tools.
+
+    Args:
+        stamp_ns: Stamp of every message [ns since the UTC epoch].
+    """
+    joints = tuple(name for name in NAOQI_JOINT_NAMES if not name.endswith("Hand"))
+    output_names = [f"h_{index}" for index in range(23)]
+    angles = np.linspace(-0.5, 0.5, len(joints))
+    outputs = np.linspace(-0.1, 0.3, len(output_names))
+    torso = np.eye(4)
+    torso[:3, 3] = [0.01, 0.0, 0.31]
+    left = np.eye(4)
+    left[:3, 3] = [0.0, 0.05, 0.0]
+    right = np.eye(4)
+    right[:3, 3] = [0.03, -0.05, 0.0]
+    corners = np.array([[900.0, 500.0], [960.0, 500.0], [960.0, 560.0], [900.0, 560.0]])
+    return {
+        TF_TOPIC: frame_transforms(
+            [
+                frame_transform("world", "torso", stamp_ns, torso),
+                frame_transform("world", "left_sole", stamp_ns, left),
+                frame_transform("world", "right_sole", stamp_ns, right),
+            ]
+        ),
+        FOOTPRINTS_TOPIC: poses_in_frame("world", stamp_ns, [left, right]),
+        EVENTS_TOPIC: log_event(stamp_ns, "INFO", "tick"),
+        "/vision/detections": tag_detections(
+            stamp_ns,
+            [tag_detection(tag_id, "tag36h11", corners.mean(axis=0), corners + 200 * tag_id, 80.0, 0) for tag_id in (0, 1)],
+            [foot_on_floor("left", 0, 0.0, 0.05, 0.0), foot_on_floor("right", 1, 0.03, -0.05, 0.0)],
+            mode="tracked",
+            processing_ms=1.0,
+        ),
+        "/estimate/base": base_estimate(stamp_ns, torso[:3, 3], 0.0, "left", "vision", 12.0),
+        "/control/desired": control_outputs(stamp_ns, output_names, outputs, rates=outputs * 0.1),
+        "/control/actual": control_outputs(stamp_ns, output_names, outputs + 1e-3),
+        "/control/error": control_error(stamp_ns, output_names, np.full(len(output_names), -1e-3), 0.010, 0.012),
+        "/control/phase": phase(stamp_ns, 0.01, 0.4, "left", 3),
+        "/robot/joint_targets": joint_targets(stamp_ns, joints, angles),
+        "/robot/joint_states": {"timestamp": timestamp(stamp_ns), "names": list(joints), "positions_rad": _floats(angles)},
+        "/control/status": control_status(stamp_ns, 7, 4, 3e-5, True, 0.1, 0.9, 0),
+        "/sim/ground_truth": {
+            "timestamp": timestamp(stamp_ns),
+            "frame_id": "world",
+            "stance": "left",
+            "torso": pose(torso),
+            "left_sole": pose(left),
+            "right_sole": pose(right),
+        },
+    }
