@@ -1,0 +1,32 @@
+# The embedded default experiment: the paper's Section IV-V set-up on the kinematic mock.
+# Every field is optional; the values here are the defaults. Paths are relative to this file.
+name: default
+robot:
+  version: V6                  # V6 or V5
+gait: gaits/default.yaml
+trajectory:                    # x_d(t) along X_W; must be C1
+  kind: linear                 # linear | piecewise_linear | varying_speed
+  speed_m_s: 0.04              # the paper: x_d(t) = 0.04 t - 0.01 m
+  offset_m: -0.01
+initial_error_m: 0.01          # x_b(0) - x_d(0), the paper's 1 cm
+controller:
+  rate_hz: 50                  # ALMotion's 20 ms cycle
+  startup_band_m: 0.005        # use θ = x_b - x_st once |x_b - x_d| is inside this band
+  switch_min_phase: 0.9        # a landing ends the step only when s >= this
+  contact_height_m: 0.002      # swing sole height that counts as landed
+  swing_blend_phase: 0.4       # lift-off offset of the swing foot fades out by this s
+  ik_tolerance: 1.0e-6
+  ik_max_iterations: 30
+  ik_failure_residual: 1.0e-3
+  servo_lead_s: 0.03           # aim one joint-servo lag ahead (0: the paper's h_d(t, θ))
+mock:                          # the kinematic mock robot
+  servo_time_constant_s: 0.03  # first-order joint servo
+  step_shortfall: 0.15         # each step falls 15 % short (compliance and slip)
+  landing_slip_sigma_m: 0.002
+  landing_slip_yaw_sigma_deg: 0.5
+  encoder_noise_sigma_deg: 0.1
+simulate:                      # nao-lab simulate: foot poses are the truth plus this noise
+  duration_s: 30
+  seed: 0
+  foot_estimate_sigma_m: 0.001
+  foot_estimate_yaw_sigma_deg: 0.3

@@ -1,0 +1,197 @@
+"""Typed configuration: the YAML files under configs/ and the one place for precedence.
+
+Precedence: command-line flags > the config file > the defaults here. Relative paths in a
+config file (the gait) are relative to that file. Every error names the file and the field.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from nao_lab.control.position_controller import ControllerConfig
+from nao_lab.errors import ConfigError
+from nao_lab.gait.gait import Gait, load_gait
+from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd, XdProfile, check_c1
+from nao_lab.robot.kinematic_mock import MockDisturbances
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RobotSection(_Strict):
+    """Which NAO."""
+
+    version: Literal["V6", "V5"] = "V6"
+
+
+class LinearTrajectory(_Strict):
+    """x_d(t) = offset + speed t (the paper: 0.04 t - 0.01)."""
+
+    kind: Literal["linear"] = "linear"
+    speed_m_s: float = Field(0.04, gt=0.0, le=0.1)
+    offset_m: float = -0.01
+
+
+class PiecewiseLinearTrajectory(_Strict):
+    """Straight segments through waypoints [[t_s, x_m], ...], blended to be C1."""
+
+    kind: Literal["piecewise_linear"]
+    waypoints: list[tuple[float, float]]
+    blend_s: float = 0.5
+
+
+class VaryingSpeedTrajectory(_Strict):
+    """x_d(t) = offset + speed t + amplitude sin(2 pi t / period)."""
+
+    kind: Literal["varying_speed"]
+    speed_m_s: float = Field(0.04, gt=0.0, le=0.1)
+    offset_m: float = -0.01
+    amplitude_m: float = 0.02
+    period_s: float = Field(10.0, gt=0.0)
+
+
+Trajectory = Annotated[Union[LinearTrajectory, PiecewiseLinearTrajectory, VaryingSpeedTrajectory], Field(discriminator="kind")]
+
+
+class ControllerSection(_Strict):
+    """The IK-adapted controller (see ControllerConfig for meanings)."""
+
+    rate_hz: float = Field(50.0, gt=0.0, le=1000.0)
+    startup_band_m: float = Field(0.005, ge=0.0)
+    switch_min_phase: float = Field(0.9, gt=0.0, le=1.0)
+    contact_height_m: float = Field(0.002, gt=0.0)
+    swing_blend_phase: float = Field(0.4, ge=0.0, le=1.0)
+    ik_tolerance: float = Field(1e-6, gt=0.0)
+    ik_max_iterations: int = Field(30, ge=1)
+    ik_failure_residual: float = Field(1e-3, gt=0.0)
+    servo_lead_s: float = Field(0.03, ge=0.0, le=0.2)
+
+
+class MockSection(_Strict):
+    """The kinematic mock robot and its seeded disturbances."""
+
+    servo_time_constant_s: float = Field(0.03, gt=0.0)
+    step_shortfall: float = Field(0.15, ge=0.0, lt=1.0)
+    landing_slip_sigma_m: float = Field(0.002, ge=0.0)
+    landing_slip_yaw_sigma_deg: float = Field(0.5, ge=0.0)
+    encoder_noise_sigma_deg: float = Field(0.1, ge=0.0)
+
+
+class SimulateSection(_Strict):
+    """`nao-lab simulate`: the base estimate is the truth plus this noise, until vision."""
+
+    duration_s: float = Field(30.0, gt=0.0)
+    seed: int = 0
+    foot_estimate_sigma_m: float = Field(0.001, ge=0.0)
+    foot_estimate_yaw_sigma_deg: float = Field(0.3, ge=0.0)
+
+
+class NaoLabConfig(_Strict):
+    """A whole experiment configuration (configs/default.yaml)."""
+
+    name: str = "default"
+    robot: RobotSection = RobotSection()
+    gait: str = "gaits/default.yaml"
+    trajectory: Trajectory = LinearTrajectory()
+    initial_error_m: float = 0.01
+    controller: ControllerSection = ControllerSection()
+    mock: MockSection = MockSection()
+    simulate: SimulateSection = SimulateSection()
+
+
+class LoadedConfig:
+    """A validated config with its gait and x_d(t) built.
+
+    Attributes:
+        path: The config file.
+        config: The typed config.
+        gait: The gait it names.
+        xd: The x_d(t) profile.
+    """
+
+    def __init__(self, path: Path, config: NaoLabConfig, gait: Gait, xd: XdProfile):
+        self.path = path
+        self.config = config
+        self.gait = gait
+        self.xd = xd
+
+    def controller_config(self, open_loop: bool = False) -> ControllerConfig:
+        """The controller settings, with the open-loop switch."""
+        return ControllerConfig(open_loop=open_loop, **self.config.controller.model_dump())
+
+    def mock_disturbances(self, seed: int) -> MockDisturbances:
+        """The mock's disturbances, seeded."""
+        m = self.config.mock
+        return MockDisturbances(
+            step_shortfall=m.step_shortfall,
+            landing_slip_sigma_m=m.landing_slip_sigma_m,
+            landing_slip_yaw_sigma_rad=math.radians(m.landing_slip_yaw_sigma_deg),
+            encoder_noise_sigma_rad=math.radians(m.encoder_noise_sigma_deg),
+            seed=seed,
+        )
+
+
+def default_config_path() -> Path:
+    """configs/default.yaml, as installed with the package."""
+    return Path(str(resources.files("nao_lab.configs").joinpath("default.yaml")))
+
+
+def _field_path(location: tuple) -> str:
+    parts = [str(p) for p in location if p not in ("linear", "piecewise_linear", "varying_speed")]
+    return ".".join(parts)
+
+
+def build_xd(trajectory: LinearTrajectory | PiecewiseLinearTrajectory | VaryingSpeedTrajectory) -> XdProfile:
+    """The x_d(t) profile a trajectory section describes."""
+    if isinstance(trajectory, LinearTrajectory):
+        return LinearXd(trajectory.speed_m_s, trajectory.offset_m)
+    if isinstance(trajectory, PiecewiseLinearTrajectory):
+        times = tuple(t for t, _ in trajectory.waypoints)
+        positions = tuple(x for _, x in trajectory.waypoints)
+        return PiecewiseLinearXd(times, positions, trajectory.blend_s)
+    return VaryingSpeedXd(trajectory.speed_m_s, trajectory.offset_m, trajectory.amplitude_m, trajectory.period_s)
+
+
+def load_config(path: str | Path | None = None, check_duration_s: float = 120.0) -> LoadedConfig:
+    """Read, validate and build a config file (the embedded default when ``path`` is None).
+
+    Args:
+        path: The YAML file.
+        check_duration_s: x_d(t) is checked to be C1 over [0, this] [s].
+
+    Raises:
+        ConfigError: Naming the file and the field at fault.
+    """
+    path = default_config_path() if path is None else Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError("config file not found", path=path) from None
+    except (OSError, yaml.YAMLError) as error:
+        raise ConfigError(f"cannot read the config file: {error}", path=path) from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError("a config file must be a mapping", path=path)
+    try:
+        config = NaoLabConfig.model_validate(raw)
+    except ValidationError as error:
+        first = error.errors()[0]
+        raise ConfigError(first["msg"], path=path, field=_field_path(first["loc"])) from None
+    gait_path = Path(config.gait)
+    if not gait_path.is_absolute():
+        gait_path = path.parent / gait_path
+    gait = load_gait(gait_path)
+    try:
+        xd = build_xd(config.trajectory)
+        check_c1(xd, check_duration_s)
+    except ConfigError as error:
+        raise ConfigError(str(error), path=path) from None
+    return LoadedConfig(path, config, gait, xd)

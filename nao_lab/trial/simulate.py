@@ -1,0 +1,159 @@
+"""`nao-lab simulate`: the IK-adapted controller closed on the kinematic mock robot.
+
+The camera is not in this loop yet: each foot's pose is observed as the truth plus seeded
+noise, which stands for vision; everything downstream (the base estimator, the controller,
+the robot interface) is the trial's own code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from nao_lab.clock import SimClock
+from nao_lab.config import LoadedConfig
+from nao_lab.control.position_controller import ControlOutput, PositionController, start_posture
+from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
+from nao_lab.math.rotations import planar_pose
+from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.params import robot_params
+from nao_lab.robot.kinematic_mock import KinematicMockRobot
+from nao_lab.robot.world_state import WorldState
+from nao_lab.trial.metrics import Foothold, walk_metrics
+
+
+class NoisyTruthFootObserver:
+    """Foot poses as the truth plus Gaussian noise: a stand-in for the camera.
+
+    Args:
+        sigma_m: Position noise per axis [m].
+        yaw_sigma_rad: Yaw noise [rad].
+        seed: Seed.
+    """
+
+    def __init__(self, sigma_m: float, yaw_sigma_rad: float, seed: int):
+        self.sigma_m = sigma_m
+        self.yaw_sigma_rad = yaw_sigma_rad
+        self._rng = np.random.default_rng(seed)
+
+    def observe(self, world: WorldState, side: str) -> PlanarPose:
+        """The ``side`` sole's pose as observed."""
+        x, y, yaw = planar_pose(world.transform_sole_to_world(side))
+        n = self._rng.normal(0.0, 1.0, 3)
+        return PlanarPose(x + self.sigma_m * n[0], y + self.sigma_m * n[1], yaw + self.yaw_sigma_rad * n[2])
+
+
+@dataclass
+class SimulationResult:
+    """A simulated walk: time series, footholds, metrics.
+
+    Attributes:
+        times_s: Tick times since the start [s].
+        x_base_m, y_base_m: True base position [m].
+        x_base_estimate_m, y_base_estimate_m: Estimated base position [m].
+        x_desired_m, y_desired_m: x_d(t) and the desired y_b [m].
+        footholds: True landings.
+        outputs: The controller's output of each tick.
+        metrics: The metric dictionary (trial.metrics.walk_metrics).
+        open_loop: Whether the run was the open-loop baseline.
+    """
+
+    times_s: np.ndarray
+    x_base_m: np.ndarray
+    y_base_m: np.ndarray
+    x_base_estimate_m: np.ndarray
+    y_base_estimate_m: np.ndarray
+    x_desired_m: np.ndarray
+    y_desired_m: np.ndarray
+    footholds: list[Foothold]
+    outputs: list[ControlOutput] = field(repr=False)
+    metrics: dict
+    open_loop: bool
+
+
+def run_simulation(
+    loaded: LoadedConfig,
+    duration_s: float | None = None,
+    open_loop: bool = False,
+    seed: int | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> SimulationResult:
+    """Walk the kinematic mock under the IK-adapted controller.
+
+    Args:
+        loaded: The experiment config.
+        duration_s: Run length [s]; the config's when None.
+        open_loop: Run the open-loop baseline.
+        seed: Seed of every disturbance and noise; the config's when None.
+        progress: Called with the fraction done, now and then.
+    """
+    cfg = loaded.config
+    duration_s = cfg.simulate.duration_s if duration_s is None else duration_s
+    seed = cfg.simulate.seed if seed is None else seed
+    params = robot_params(cfg.robot.version)
+    gait, xd = loaded.gait, loaded.xd
+    controller_config = loaded.controller_config(open_loop)
+
+    # the controller, the estimator and the robot each own a model: pinocchio data is per user
+    planner_model = NaoModel(params)
+    joints0, stance_pose0 = start_posture(planner_model, gait, xd, cfg.initial_error_m, gait.stance)
+    clock = SimClock()
+    robot = KinematicMockRobot(
+        NaoModel(params), clock, joints0, gait.stance, stance_pose0,
+        servo_time_constant_s=cfg.mock.servo_time_constant_s,
+        disturbances=loaded.mock_disturbances(seed),
+    )  # fmt: skip
+    controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
+    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)))
+    observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)
+
+    period_ns = int(round(1e9 / controller_config.rate_hz))
+    ticks = int(math.floor(duration_s * controller_config.rate_hz)) + 1
+    series = {k: np.empty(ticks) for k in ("t", "xb", "yb", "xe", "ye", "xd", "yd")}
+    outputs: list[ControlOutput] = []
+    with robot:
+        for k in range(ticks):
+            t_s = k * period_ns * 1e-9
+            joint_state = robot.read_joint_state()
+            truth = robot.world_state()
+            observation = observer.observe(truth, estimator.stance) if truth.stance == estimator.stance else None
+            estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, observation)
+            output = controller.step(
+                t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world, float(estimate.position_base_in_world[0])
+            )
+            if output.switched:
+                estimator.switch_stance(output.stance)
+            robot.send_joint_targets(robot.joint_names, output.joint_targets_rad)
+            outputs.append(output)
+            series["t"][k] = t_s
+            series["xb"][k], series["yb"][k] = truth.transform_torso_to_world[:2, 3]
+            series["xe"][k], series["ye"][k] = estimate.position_base_in_world[:2]
+            series["xd"][k], series["yd"][k] = output.h_desired[0], output.h_desired[1]
+            clock.advance_ns(period_ns)
+            if progress is not None and k % 25 == 0:
+                progress(k / ticks)
+    if progress is not None:
+        progress(1.0)
+
+    start_ns = clock.start_ns
+    footholds = [
+        Foothold((landing.stamp_ns - start_ns) * 1e-9, landing.side, landing.x_m, landing.y_m, landing.yaw_rad, gait.nominal_foot_y_m(landing.side))
+        for landing in robot.landings
+    ]
+    metrics = walk_metrics(series["t"], series["xb"], series["xd"], series["yb"], series["yd"], footholds)
+    return SimulationResult(
+        times_s=series["t"],
+        x_base_m=series["xb"],
+        y_base_m=series["yb"],
+        x_base_estimate_m=series["xe"],
+        y_base_estimate_m=series["ye"],
+        x_desired_m=series["xd"],
+        y_desired_m=series["yd"],
+        footholds=footholds,
+        outputs=outputs,
+        metrics=metrics,
+        open_loop=open_loop,
+    )
