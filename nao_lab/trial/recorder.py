@@ -128,6 +128,16 @@ def _check_stamp(stamp_ns: Any, topic: str | None = None) -> int:
     return stamp
 
 
+def _enlarge_pipe(fd: int) -> None:
+    """Give the pipe room for several 1080p frames (Linux), so one write() sends a whole frame."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), 1 << 20)
+    except (ImportError, OSError):
+        pass  # other systems, or a lower pipe-max-size: smaller writes, same correctness
+
+
 def _check_metadata(metadata: Mapping[str, Mapping[str, str]] | None) -> dict[str, dict[str, str]]:
     checked: dict[str, dict[str, str]] = {}
     for name, record in (metadata or {}).items():
@@ -239,6 +249,7 @@ class Recorder:
         self._max_pending = int(queue_max_messages)
         self._pending: queue_module.SimpleQueue[Any] = queue_module.SimpleQueue()
         message_receiver, self._message_conn = context.Pipe(duplex=False)
+        _enlarge_pipe(self._message_conn.fileno())
         result_receiver, result_sender = context.Pipe(duplex=False)
         self._result_conn = result_receiver
         self._feeder_error: BaseException | None = None
@@ -572,11 +583,7 @@ def _writer_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     terminate_requested = []
     signal.signal(signal.SIGTERM, lambda signum, frame: terminate_requested.append(signum))
-    try:
-        # Yield the CPU to the control loop when both want it (2-core lab laptops).
-        os.nice(5)
-    except OSError:
-        pass
+    _lower_priority()
     try:
         writer = _LogWriter(path, channels, metadata, attachments, options)
     except Exception as error:  # noqa: BLE001 - every failure must reach the caller as a message
@@ -629,6 +636,26 @@ def _writer_main(
         pass
     if failed:
         raise SystemExit(1)
+
+
+def _lower_priority() -> None:
+    """Make the writer yield the CPU to the control loop whenever both want it.
+
+    On Linux SCHED_IDLE: the scheduler preempts the writer as soon as the loop wakes up, which
+    a high nice value alone does not guarantee on a 2-core laptop. The writer needs ~10% of a
+    core for a 1080p image per tick, so it keeps up on any machine that is not saturated; if it
+    falls behind, messages are dropped and counted, never the loop delayed.
+    """
+    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return
+        except OSError:
+            pass
+    try:
+        os.nice(10)
+    except OSError:
+        pass
 
 
 class _LogWriter:
@@ -748,3 +775,182 @@ class _LogWriter:
             "bytes_written": bytes_written,
             "end_reason": end_reason,
         }
+
+
+# ---------------------------------------------------------------------------------------------
+# Cost of recording on a control loop (for `nao-lab bench` and tools/bench_recorder.py).
+
+
+@dataclass(frozen=True)
+class RecorderCostReport:
+    """Recorder cost on a loop sleeping to absolute deadlines, recording on and off.
+
+    Both modes run in one process, interleaved segment by segment, so the machine's noise hits
+    both alike. Lateness is wake-up time minus deadline; costs are caller-side wall time.
+
+    Attributes:
+        rate_hz: Loop rate [Hz].
+        ticks_on: Ticks measured with recording on.
+        ticks_off: Ticks measured with recording off.
+        messages_per_tick: record() calls per tick, the image included.
+        image_bytes: Size of the JPEG recorded every tick [bytes] (0: no image).
+        record_p50_ms: Median cost of one record() call of a JSON message [ms].
+        record_p99_ms: 99th percentile of the same [ms].
+        image_record_p50_ms: Median cost of record_image_jpeg() [ms].
+        image_record_p99_ms: 99th percentile of the same [ms].
+        tick_record_p50_ms: Median cost of all record calls of one tick [ms].
+        tick_record_p99_ms: 99th percentile of the same [ms].
+        lateness_on_p50_ms: Median wake-up lateness, recording on [ms].
+        lateness_on_p99_ms: 99th percentile, recording on [ms].
+        lateness_on_max_ms: Worst lateness, recording on [ms].
+        lateness_off_p50_ms: Median wake-up lateness, recording off [ms].
+        lateness_off_p99_ms: 99th percentile, recording off [ms].
+        lateness_off_max_ms: Worst lateness, recording off [ms].
+        overruns: Ticks that woke more than a period late (both modes).
+        messages_written: Messages in the log.
+        messages_dropped: Messages dropped because the writer fell behind.
+        bytes_written: Log size [bytes].
+        write_rate_mb_s: Log bytes per second of recording-on time [MB/s].
+    """
+
+    rate_hz: float
+    ticks_on: int
+    ticks_off: int
+    messages_per_tick: int
+    image_bytes: int
+    record_p50_ms: float
+    record_p99_ms: float
+    image_record_p50_ms: float
+    image_record_p99_ms: float
+    tick_record_p50_ms: float
+    tick_record_p99_ms: float
+    lateness_on_p50_ms: float
+    lateness_on_p99_ms: float
+    lateness_on_max_ms: float
+    lateness_off_p50_ms: float
+    lateness_off_p99_ms: float
+    lateness_off_max_ms: float
+    overruns: int
+    messages_written: int
+    messages_dropped: int
+    bytes_written: int
+    write_rate_mb_s: float
+
+
+def synthetic_jpeg_1080p(quality: int = 75, seed: int = 0) -> bytes:
+    """A 1920x1080 JPEG of smooth random texture, about 200 KB at quality 75 (like a lab frame)."""
+    import cv2
+    import numpy as np
+
+    coarse = np.random.default_rng(seed).integers(0, 255, (54, 96), dtype=np.uint8)
+    image = cv2.cvtColor(cv2.resize(coarse, (1920, 1080), interpolation=cv2.INTER_CUBIC), cv2.COLOR_GRAY2BGR)
+    ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:  # pragma: no cover - OpenCV always encodes a valid array
+        raise RecorderError("OpenCV could not encode the benchmark image")
+    return encoded.tobytes()
+
+
+def measure_recorder_cost(
+    directory: str | Path,
+    duration_s: float = 10.0,
+    rate_hz: float = 50.0,
+    image_jpeg: bytes | None = b"",
+    segment_s: float = 1.0,
+) -> RecorderCostReport:
+    """Measure what recording costs a control loop: record() time and wake-up lateness.
+
+    The loop sleeps to absolute deadlines on a fixed grid (it skips missed ticks rather than
+    bursting). Each tick builds one message of every topic (:func:`schemas.example_messages`)
+    and, while recording is on, records them and one JPEG frame. Recording alternates on and
+    off every ``segment_s``.
+
+    Args:
+        directory: Where to write the (deleted afterwards) benchmark log.
+        duration_s: Total loop time, both modes together [s].
+        rate_hz: Loop rate [Hz].
+        image_jpeg: JPEG recorded every tick; ``b""`` (default) uses a synthetic 1080p frame of
+            about 200 KB, None records no image.
+        segment_s: Length of each on/off segment [s].
+
+    Returns:
+        The measured costs.
+    """
+    import numpy as np
+
+    from nao_lab.trial.schemas import example_messages
+
+    if image_jpeg == b"":
+        image_jpeg = synthetic_jpeg_1080p()
+    path = Path(directory) / f"recorder_bench_{os.getpid()}_{time.time_ns()}.mcap"
+    period_ns = int(round(1e9 / rate_hz))
+    segment_ticks = max(1, int(round(segment_s * rate_hz)))
+    total_ticks = max(2 * segment_ticks, int(round(duration_s * rate_hz)))
+    lateness_ns: dict[bool, list[int]] = {True: [], False: []}
+    record_ns: list[int] = []
+    image_ns: list[int] = []
+    tick_ns: list[int] = []
+    overruns = 0
+    clock = time.monotonic_ns
+    timer = time.perf_counter_ns
+    try:
+        with Recorder(path) as recorder:
+            deadline = clock() + period_ns
+            for tick in range(total_ticks):
+                recording = (tick // segment_ticks) % 2 == 1
+                remaining = deadline - clock()
+                if remaining > 0:
+                    time.sleep(remaining / 1e9)
+                woke = clock()
+                late = woke - deadline
+                lateness_ns[recording].append(late)
+                if late > period_ns:
+                    overruns += 1
+                    deadline += (late // period_ns) * period_ns  # skip missed ticks, never burst
+                deadline += period_ns
+                stamp_ns = time.time_ns()
+                messages = example_messages(stamp_ns)
+                if not recording:
+                    continue
+                tick_start = timer()
+                for topic, message in messages.items():
+                    start = timer()
+                    recorder.record(topic, stamp_ns, message)
+                    record_ns.append(timer() - start)
+                if image_jpeg is not None:
+                    start = timer()
+                    recorder.record_image_jpeg(stamp_ns, image_jpeg, "camera")
+                    image_ns.append(timer() - start)
+                tick_ns.append(timer() - tick_start)
+            dropped = recorder.messages_dropped
+        stats = recorder.close()
+    finally:
+        path.unlink(missing_ok=True)
+
+    def pct(values: list[int], q: float) -> float:
+        return float(np.percentile(np.asarray(values, dtype=float), q) / 1e6) if values else 0.0
+
+    on_s = len(lateness_ns[True]) / rate_hz
+    return RecorderCostReport(
+        rate_hz=float(rate_hz),
+        ticks_on=len(lateness_ns[True]),
+        ticks_off=len(lateness_ns[False]),
+        messages_per_tick=len(example_messages(time.time_ns())) + (image_jpeg is not None),
+        image_bytes=0 if image_jpeg is None else len(image_jpeg),
+        record_p50_ms=pct(record_ns, 50),
+        record_p99_ms=pct(record_ns, 99),
+        image_record_p50_ms=pct(image_ns, 50),
+        image_record_p99_ms=pct(image_ns, 99),
+        tick_record_p50_ms=pct(tick_ns, 50),
+        tick_record_p99_ms=pct(tick_ns, 99),
+        lateness_on_p50_ms=pct(lateness_ns[True], 50),
+        lateness_on_p99_ms=pct(lateness_ns[True], 99),
+        lateness_on_max_ms=pct(lateness_ns[True], 100),
+        lateness_off_p50_ms=pct(lateness_ns[False], 50),
+        lateness_off_p99_ms=pct(lateness_ns[False], 99),
+        lateness_off_max_ms=pct(lateness_ns[False], 100),
+        overruns=overruns,
+        messages_written=stats.messages_written,
+        messages_dropped=dropped,
+        bytes_written=stats.bytes_written,
+        write_rate_mb_s=stats.bytes_written / 1e6 / on_s if on_s else 0.0,
+    )
