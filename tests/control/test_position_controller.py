@@ -1,0 +1,93 @@
+"""The IK-adapted controller: phase, start-up substitution, step switching, failure handling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nao_lab.control.position_controller import ControllerConfig, PositionController, start_posture
+from nao_lab.gait.gait import load_gait
+from nao_lab.gait.trajectory import LinearXd
+from nao_lab.math.rotations import planar_transform
+from nao_lab.model.nao_model import NaoModel
+
+GAIT = load_gait("configs/gaits/default.yaml")
+XD = LinearXd(0.04, -0.01)
+
+
+def _controller(open_loop=False, **overrides):
+    model = NaoModel()
+    joints, stance_pose = start_posture(model, GAIT, XD, 0.01, "left")
+    config = ControllerConfig(open_loop=open_loop, **overrides)
+    return PositionController(model, GAIT, XD, config, "left", stance_pose, joints), joints, stance_pose
+
+
+def test_start_posture_puts_the_base_one_centimetre_ahead(model):
+    joints, stance_pose = start_posture(model, GAIT, XD, 0.01, "left")
+    torso = model.transform_torso_to_world_from_stance("left", stance_pose, joints)
+    assert torso[0, 3] - XD.position(0.0) == pytest.approx(0.01, abs=1e-8)
+    assert stance_pose[0, 3] - torso[0, 3] == pytest.approx(-GAIT.theta_start_m, abs=1e-8)
+
+
+def test_startup_substitution_until_the_error_is_inside_the_band():
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0)
+    x_d0 = XD.position(0.0)
+    out = controller.step(0.0, joints, stance_pose, x_d0 + 0.01)
+    assert out.theta_source == "startup"
+    assert out.theta_m == pytest.approx(x_d0 - stance_pose[0, 3])
+    out = controller.step(0.02, joints, stance_pose, XD.position(0.02) + 0.001)
+    assert out.theta_source == "feedback"
+    assert out.theta_m == pytest.approx(XD.position(0.02) + 0.001 - stance_pose[0, 3])
+    # once in, the feedback stays even if the error grows again
+    out = controller.step(0.04, joints, stance_pose, XD.position(0.04) + 0.02)
+    assert out.theta_source == "feedback"
+
+
+def test_open_loop_uses_theta_d_and_the_planned_stance():
+    controller, joints, stance_pose = _controller(open_loop=True)
+    moved = stance_pose.copy()
+    moved[0, 3] += 0.05  # what vision would say: ignored in open loop
+    out = controller.step(0.0, joints, moved, 0.5)
+    assert out.theta_source == "open_loop"
+    np.testing.assert_allclose(out.transform_stance_sole_to_world, stance_pose)
+
+
+def test_missing_estimate_falls_back_to_theta_d():
+    controller, joints, stance_pose = _controller()
+    out = controller.step(0.0, joints, stance_pose, None)
+    assert out.theta_source == "fallback"
+
+
+def test_step_switches_only_when_the_swing_sole_is_down_near_s_1(model):
+    # a wide start-up band: feedback θ from the first tick
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0)
+    # the measured joints are the start posture, swing sole on the floor; θ says s ~ 1
+    late = GAIT.theta_end_m - 0.0005
+    out = controller.step(0.0, joints, stance_pose, stance_pose[0, 3] + late)
+    assert out.switched and out.stance == "right" and out.step_index == 1
+    # x_st and the held stance pose are now the landed foot's (one step behind, here)
+    assert out.transform_stance_sole_to_world[0, 3] == pytest.approx(stance_pose[0, 3] - GAIT.step_length_m, abs=1e-6)
+    assert out.transform_stance_sole_to_world[1, 3] == pytest.approx(-0.05, abs=1e-6)
+    # early in a step with the swing sole down: no switch
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0)
+    out = controller.step(0.0, joints, stance_pose, stance_pose[0, 3] + GAIT.theta_start_m + 0.003)
+    assert not out.switched and out.stance == "left"
+
+
+def test_failed_ik_holds_the_last_good_target_and_flags_it():
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0)
+    good = controller.step(0.0, joints, stance_pose, XD.position(0.0))
+    assert not good.ik_failed
+    far = planar_transform(stance_pose[0, 3] - 0.5, 0.05, 0.0)  # the torso cannot reach x_d from here
+    bad = controller.step(0.02, joints, far, XD.position(0.02))
+    assert bad.ik_failed and not bad.ik_converged
+    np.testing.assert_allclose(bad.joint_targets_rad, good.joint_targets_rad)
+
+
+def test_targets_respect_speed_limits_per_tick():
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0)
+    first = controller.step(0.0, joints, stance_pose, None)
+    # a big jump in the desired base: the targets move at most v_max * dt
+    second = controller.step(0.02, joints, planar_transform(stance_pose[0, 3] + 0.04, 0.05, 0.0), None)
+    step = np.abs(second.joint_targets_rad - first.joint_targets_rad)
+    assert np.all(step <= controller.model.velocity_limit_rad_s * 0.02 + 1e-12)
