@@ -1,0 +1,474 @@
+"""Floor calibration: the image-to-floor mapping from tag36h11 reference markers.
+
+Two results, depending on what is known about the camera:
+
+* **Homography only** (no intrinsics): a plane-to-image homography fitted to the markers'
+  corners. It maps pixels to the floor (Z_W = 0) exactly, but a foot tag 45 mm above the floor
+  lands where its ray meets the floor: the parallax error is ``h / (H - h)`` times the tag's
+  horizontal distance from the camera (~30 mm in the default set-up). Lens distortion is not
+  modelled either.
+* **Full camera pose** (with intrinsics from ``nao-lab calibrate-intrinsics``): the pixels are
+  undistorted and the camera pose is solved (planar PnP, IPPE then Levenberg-Marquardt), so a
+  point can be intersected with any horizontal plane, e.g. a foot tag's own plane.
+
+The homography is stored in the same form for both: it maps floor points (x, y, 1) [m] to
+*undistorted* pixels (pixels of an ideal camera with the same camera matrix); without
+intrinsics the camera matrix is the identity and undistorted pixels are the raw ones.
+
+All pixel coordinates follow OpenCV's convention (see :mod:`nao_lab.vision.detector`).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from nao_lab.errors import CalibrationError
+from nao_lab.vision.camera_model import invert_transform, rays_to_plane
+from nao_lab.vision.detector import TagDetection
+from nao_lab.vision.intrinsics import UNDISTORT_CRITERIA, CameraIntrinsics
+from nao_lab.vision.layout import MIN_FIT_MARKERS, MIN_SPREAD_RATIO, MarkerLayout, spread_ratio
+from nao_lab.vision.resources import read_config_text
+
+#: Version of the calibration file format written by this nao-lab.
+CALIBRATION_FORMAT_VERSION = 1
+#: Default refusal threshold on the RMS residual at the fit markers [mm].
+DEFAULT_MAX_RMS_MM = 2.0
+#: Shipped calibration of the default synthetic camera.
+DEFAULT_CALIBRATION_RESOURCE = "calibration/default_synthetic.yaml"
+
+
+@dataclass(frozen=True)
+class FloorCalibration:
+    """The mapping between image and world of one fixed camera.
+
+    Attributes:
+        image_size: (width, height) of the calibrated images [px].
+        homography_floor_to_image: 3x3 map of floor (x, y, 1) [m] to undistorted pixels.
+        camera_matrix: 3x3 intrinsics, or None for a homography-only calibration.
+        dist_coeffs: Distortion coefficients, or None.
+        transform_world_to_camera: 4x4 camera pose (world to OpenCV camera frame), or None.
+        layout_sha256: Hash of the marker layout it was fitted to.
+        markers_used: IDs of the fit markers seen.
+        rms_mm: RMS residual at the fit markers' corners, on the floor [mm].
+        max_mm: Largest residual at the fit markers' corners [mm].
+        check_rms_mm: RMS error at the check markers' corners [mm], None without check markers.
+        check_max_mm: Largest error at the check markers' corners [mm].
+        created: ISO-8601 UTC time of the calibration.
+        source: Description of the image(s) used.
+    """
+
+    image_size: tuple[int, int]
+    homography_floor_to_image: np.ndarray
+    camera_matrix: np.ndarray | None = None
+    dist_coeffs: np.ndarray | None = None
+    transform_world_to_camera: np.ndarray | None = None
+    layout_sha256: str = ""
+    markers_used: tuple[int, ...] = ()
+    rms_mm: float = float("nan")
+    max_mm: float = float("nan")
+    check_rms_mm: float | None = None
+    check_max_mm: float | None = None
+    created: str = ""
+    source: str = ""
+    _homography_image_to_floor: np.ndarray = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        homography = np.asarray(self.homography_floor_to_image, dtype=np.float64)
+        object.__setattr__(self, "homography_floor_to_image", homography)
+        object.__setattr__(self, "_homography_image_to_floor", np.linalg.inv(homography))
+
+    @property
+    def has_pose(self) -> bool:
+        """Whether the camera pose (and intrinsics) are known: tags can be put on their own plane."""
+        return self.transform_world_to_camera is not None and self.camera_matrix is not None
+
+    @property
+    def transform_camera_to_world(self) -> np.ndarray | None:
+        """4x4 camera pose in the world, or None."""
+        return None if self.transform_world_to_camera is None else invert_transform(self.transform_world_to_camera)
+
+    @property
+    def camera_position_in_world_m(self) -> np.ndarray | None:
+        """Camera centre in the world [m], or None."""
+        transform = self.transform_camera_to_world
+        return None if transform is None else transform[:3, 3]
+
+    def check_image_size(self, image_size: tuple[int, int]) -> None:
+        """Refuse images whose size differs from the calibrated one.
+
+        Raises:
+            CalibrationError: The sizes differ.
+        """
+        if tuple(image_size) != tuple(self.image_size):
+            raise CalibrationError(
+                f"image size {image_size[0]}x{image_size[1]} differs from the calibrated "
+                f"{self.image_size[0]}x{self.image_size[1]}: use the camera mode that was calibrated, or re-run nao-lab calibrate"
+            )
+
+    def undistort_px(self, points_px: np.ndarray) -> np.ndarray:
+        """(N, 2) undistorted pixels of (N, 2) pixels (identity without intrinsics)."""
+        points = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+        if self.camera_matrix is None or self.dist_coeffs is None or len(points) == 0:
+            return points.copy()
+        import cv2
+
+        undistorted = cv2.undistortPoints(
+            np.ascontiguousarray(points.reshape(-1, 1, 2)), self.camera_matrix, self.dist_coeffs, None, None, self.camera_matrix, UNDISTORT_CRITERIA
+        )
+        return undistorted.reshape(-1, 2)
+
+    def image_to_floor(self, points_px: np.ndarray) -> np.ndarray:
+        """Floor points (x, y) [m] where the rays of (N, 2) pixels meet Z_W = 0."""
+        undistorted = self.undistort_px(points_px)
+        homogeneous = np.column_stack([undistorted, np.ones(len(undistorted))]) @ self._homography_image_to_floor.T
+        return homogeneous[:, :2] / homogeneous[:, 2:3]
+
+    def image_to_plane(self, points_px: np.ndarray, height_m: float) -> np.ndarray:
+        """Points (x, y) [m] where the rays of (N, 2) pixels meet the plane Z_W = ``height_m``.
+
+        Raises:
+            CalibrationError: ``height_m`` is not 0 and the calibration has no camera pose.
+        """
+        if height_m == 0.0 and not self.has_pose:
+            return self.image_to_floor(points_px)
+        if not self.has_pose:
+            raise CalibrationError("this calibration has no camera pose (it was made without --intrinsics); it maps pixels to the floor only")
+        assert self.camera_matrix is not None  # for type checkers; has_pose checked it
+        undistorted = self.undistort_px(points_px)
+        normalized = (undistorted - self.camera_matrix[:2, 2]) / np.diag(self.camera_matrix)[:2]
+        return rays_to_plane(normalized, self.transform_camera_to_world, height_m)[:, :2]  # type: ignore[arg-type]
+
+    def world_to_image(self, points_world: np.ndarray) -> np.ndarray:
+        """Pixels of (N, 3) world points [m] (with distortion when intrinsics are known).
+
+        Without a pose only floor points (z = 0) can be mapped; z is ignored then.
+        """
+        points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+        if self.has_pose:
+            import cv2
+
+            assert self.transform_world_to_camera is not None and self.camera_matrix is not None
+            rotation, translation = self.transform_world_to_camera[:3, :3], self.transform_world_to_camera[:3, 3]
+            rvec, _ = cv2.Rodrigues(rotation)
+            pixels, _ = cv2.projectPoints(np.ascontiguousarray(points), rvec, translation, self.camera_matrix, self.dist_coeffs)
+            return pixels.reshape(-1, 2)
+        homogeneous = np.column_stack([points[:, :2], np.ones(len(points))]) @ self.homography_floor_to_image.T
+        return homogeneous[:, :2] / homogeneous[:, 2:3]
+
+    def check_layout(self, layout: MarkerLayout) -> None:
+        """Refuse a calibration made with another marker layout.
+
+        Raises:
+            CalibrationError: The layout hashes differ.
+        """
+        if self.layout_sha256 and self.layout_sha256 != layout.sha256():
+            raise CalibrationError(
+                f"the calibration was made with another marker layout than {layout.source} (layout hash differs): "
+                "it is stale; re-run nao-lab calibrate with this layout"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The YAML mapping of the calibration."""
+
+        def matrix(value: np.ndarray | None) -> Any:
+            return None if value is None else np.asarray(value).tolist()
+
+        return {
+            "format_version": CALIBRATION_FORMAT_VERSION,
+            "created": self.created,
+            "source": self.source,
+            "image_size": list(self.image_size),
+            "camera_matrix": matrix(self.camera_matrix),
+            "dist_coeffs": matrix(self.dist_coeffs),
+            "homography_floor_to_image": matrix(self.homography_floor_to_image),
+            "transform_world_to_camera": matrix(self.transform_world_to_camera),
+            "layout_sha256": self.layout_sha256,
+            "markers_used": list(self.markers_used),
+            "residual_rms_mm": _round(self.rms_mm),
+            "residual_max_mm": _round(self.max_mm),
+            "check_rms_mm": None if self.check_rms_mm is None else _round(self.check_rms_mm),
+            "check_max_mm": None if self.check_max_mm is None else _round(self.check_max_mm),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        """Numbers worth printing: method, residuals, markers, camera position."""
+        position = self.camera_position_in_world_m
+        return {
+            "method": "pose" if self.has_pose else "homography",
+            "image_size": list(self.image_size),
+            "markers_used": list(self.markers_used),
+            "residual_rms_mm": _round(self.rms_mm),
+            "residual_max_mm": _round(self.max_mm),
+            "check_rms_mm": None if self.check_rms_mm is None else _round(self.check_rms_mm),
+            "check_max_mm": None if self.check_max_mm is None else _round(self.check_max_mm),
+            "camera_position_m": None if position is None else [round(float(v), 4) for v in position],
+        }
+
+
+def _round(value: float) -> float:
+    return float(round(value, 4)) if math.isfinite(value) else float("nan")
+
+
+def _matrix(data: dict[str, Any], key: str, shape: tuple[int, ...] | None, optional: bool, path: str) -> np.ndarray | None:
+    if key not in data:
+        raise CalibrationError(f"corrupt calibration file {path}: missing key '{key}'; re-run nao-lab calibrate")
+    value = data[key]
+    if value is None:
+        if optional:
+            return None
+        raise CalibrationError(f"corrupt calibration file {path}: '{key}' is empty; re-run nao-lab calibrate")
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise CalibrationError(f"corrupt calibration file {path}: '{key}' is not numeric ({error})") from error
+    if shape is not None and array.shape != shape:
+        raise CalibrationError(f"corrupt calibration file {path}: '{key}' has shape {array.shape}, expected {shape}")
+    if not np.all(np.isfinite(array)):
+        raise CalibrationError(f"corrupt calibration file {path}: '{key}' has non-finite values")
+    return array
+
+
+def calibration_from_dict(data: Any, path: str = "<memory>") -> FloorCalibration:
+    """Validate and build a calibration from its YAML mapping.
+
+    Raises:
+        CalibrationError: The content is corrupt, inconsistent or of another format version (stale).
+    """
+    if not isinstance(data, dict):
+        raise CalibrationError(f"corrupt calibration file {path}: expected a mapping; re-run nao-lab calibrate")
+    version = data.get("format_version")
+    if version != CALIBRATION_FORMAT_VERSION:
+        raise CalibrationError(
+            f"stale calibration file {path}: format version {version!r}, this nao-lab reads version "
+            f"{CALIBRATION_FORMAT_VERSION}; re-run nao-lab calibrate"
+        )
+    size = data.get("image_size")
+    if not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):
+        raise CalibrationError(f"corrupt calibration file {path}: image_size must be [width, height] in pixels, got {size!r}")
+    homography = _matrix(data, "homography_floor_to_image", (3, 3), False, path)
+    camera_matrix = _matrix(data, "camera_matrix", (3, 3), True, path)
+    dist = _matrix(data, "dist_coeffs", None, True, path)
+    pose = _matrix(data, "transform_world_to_camera", (4, 4), True, path)
+    assert homography is not None
+    if abs(np.linalg.det(homography)) < 1e-12:
+        raise CalibrationError(f"corrupt calibration file {path}: the homography is singular")
+    if (camera_matrix is None) != (dist is None) or (pose is not None and camera_matrix is None):
+        raise CalibrationError(f"corrupt calibration file {path}: camera_matrix, dist_coeffs and the pose must be given together")
+    if pose is not None:
+        assert camera_matrix is not None
+        rotation = pose[:3, :3]
+        if np.abs(rotation @ rotation.T - np.eye(3)).max() > 1e-6 or np.abs(pose[3] - [0, 0, 0, 1]).max() > 1e-9:
+            raise CalibrationError(f"corrupt calibration file {path}: transform_world_to_camera is not a rigid transform")
+        expected = camera_matrix @ pose[:3, [0, 1, 3]]
+        if np.abs(expected / expected[2, 2] - homography / homography[2, 2]).max() > 1e-6 * np.abs(expected / expected[2, 2]).max():
+            raise CalibrationError(f"corrupt calibration file {path}: the homography does not match the camera pose (edited by hand?)")
+    try:
+        return FloorCalibration(
+            image_size=(int(size[0]), int(size[1])),
+            homography_floor_to_image=homography,
+            camera_matrix=camera_matrix,
+            dist_coeffs=None if dist is None else dist.reshape(-1),
+            transform_world_to_camera=pose,
+            layout_sha256=str(data.get("layout_sha256", "")),
+            markers_used=tuple(int(v) for v in data.get("markers_used", []) or []),
+            rms_mm=float(data.get("residual_rms_mm", float("nan"))),
+            max_mm=float(data.get("residual_max_mm", float("nan"))),
+            check_rms_mm=None if data.get("check_rms_mm") is None else float(data["check_rms_mm"]),
+            check_max_mm=None if data.get("check_max_mm") is None else float(data["check_max_mm"]),
+            created=str(data.get("created", "")),
+            source=str(data.get("source", "")),
+        )
+    except (TypeError, ValueError) as error:
+        raise CalibrationError(f"corrupt calibration file {path}: {error}") from error
+
+
+def load_calibration(path: str | Path) -> FloorCalibration:
+    """Read a calibration YAML file.
+
+    Raises:
+        CalibrationError: Missing, unreadable, corrupt or stale file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationError(f"calibration file {path} not found; create it with nao-lab calibrate")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise CalibrationError(f"corrupt calibration file {path}: not readable YAML ({error})") from error
+    return calibration_from_dict(data, str(path))
+
+
+def save_calibration(calibration: FloorCalibration, path: str | Path) -> None:
+    """Write a calibration YAML file."""
+    header = "# nao-lab floor calibration (written by nao-lab calibrate)\n"
+    Path(path).write_text(header + yaml.safe_dump(calibration.to_dict(), sort_keys=False, default_flow_style=None))
+
+
+def default_calibration() -> FloorCalibration:
+    """The shipped calibration of the default synthetic camera (with the default layout)."""
+    return calibration_from_dict(yaml.safe_load(read_config_text(DEFAULT_CALIBRATION_RESOURCE)), DEFAULT_CALIBRATION_RESOURCE)
+
+
+@dataclass(frozen=True)
+class Correspondences:
+    """Marker corners seen in an image, paired with their world positions.
+
+    Attributes:
+        tag_ids: (N,) ID of the marker of each corner.
+        world_xy_m: (N, 2) floor positions [m].
+        image_px: (N, 2) detected pixels.
+    """
+
+    tag_ids: np.ndarray
+    world_xy_m: np.ndarray
+    image_px: np.ndarray
+
+
+def match_markers(detections: Iterable[TagDetection], layout: MarkerLayout) -> tuple[Correspondences, Correspondences]:
+    """Pair detected corners with the layout's fit and check markers (other IDs are ignored)."""
+    fit: list[tuple[int, np.ndarray, np.ndarray]] = []
+    check: list[tuple[int, np.ndarray, np.ndarray]] = []
+    fit_ids = {m.tag_id for m in layout.markers}
+    check_ids = {m.tag_id for m in layout.check_markers}
+    for detection in detections:
+        if detection.tag_id in fit_ids or detection.tag_id in check_ids:
+            marker = layout.marker(detection.tag_id)
+            target = fit if detection.tag_id in fit_ids else check
+            target.append((detection.tag_id, marker.corners_in_world()[:, :2], detection.corners_px))
+
+    def pack(items: list[tuple[int, np.ndarray, np.ndarray]]) -> Correspondences:
+        if not items:
+            return Correspondences(np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, 2)))
+        return Correspondences(
+            np.repeat([i for i, _, _ in items], 4),
+            np.vstack([w for _, w, _ in items]),
+            np.vstack([p for _, _, p in items]),
+        )
+
+    return pack(fit), pack(check)
+
+
+def _errors_mm(calibration: FloorCalibration, data: Correspondences) -> np.ndarray:
+    if len(data.image_px) == 0:
+        return np.zeros(0)
+    floor = calibration.image_to_floor(data.image_px)
+    return 1000.0 * np.linalg.norm(floor - data.world_xy_m, axis=1)
+
+
+def calibrate_floor(
+    detections: Iterable[TagDetection],
+    layout: MarkerLayout,
+    image_size: tuple[int, int],
+    intrinsics: CameraIntrinsics | None = None,
+    max_rms_mm: float = DEFAULT_MAX_RMS_MM,
+    source: str = "",
+) -> FloorCalibration:
+    """Fit the image-to-floor mapping to the detected floor markers.
+
+    Args:
+        detections: Tags detected in the calibration image (any IDs; non-markers are ignored).
+        layout: The floor markers and their world positions.
+        image_size: (width, height) of the image [px].
+        intrinsics: Camera intrinsics; with them the full camera pose is solved.
+        max_rms_mm: Refuse the result if the RMS residual at the fit markers exceeds this [mm].
+        source: Description of the image, stored in the result.
+
+    Returns:
+        The calibration, with its residuals.
+
+    Raises:
+        CalibrationError: Too few markers seen, markers (nearly) collinear, intrinsics for
+            another image size, or a residual above ``max_rms_mm``.
+    """
+    import cv2
+
+    detections = list(detections)
+    fit, check = match_markers(detections, layout)
+    seen = sorted(set(int(i) for i in fit.tag_ids))
+    missing = sorted(m.tag_id for m in layout.markers if m.tag_id not in seen)
+    if len(seen) < MIN_FIT_MARKERS:
+        raise CalibrationError(
+            f"only {len(seen)} of the layout's {len(layout.markers)} fit markers are visible (missing IDs {missing}); "
+            f"at least {MIN_FIT_MARKERS} are needed: check the lighting, the camera view and the layout file"
+        )
+    centers = np.array([layout.marker(i).center_m for i in seen])
+    ratio = spread_ratio(centers)
+    if ratio < MIN_SPREAD_RATIO:
+        raise CalibrationError(
+            f"the visible fit markers {seen} are (nearly) collinear (spread ratio {ratio:.3f} < {MIN_SPREAD_RATIO}): "
+            "the floor plane is not determined; make markers off their line visible"
+        )
+    if intrinsics is not None and tuple(intrinsics.image_size) != tuple(image_size):
+        raise CalibrationError(
+            f"the intrinsics are for {intrinsics.image_size[0]}x{intrinsics.image_size[1]} images, "
+            f"the calibration image is {image_size[0]}x{image_size[1]}: calibrate the intrinsics in this camera mode"
+        )
+    world_xyz = np.column_stack([fit.world_xy_m, np.zeros(len(fit.world_xy_m))])
+    camera_matrix = dist = pose = None
+    if intrinsics is not None:
+        camera_matrix, dist = intrinsics.camera_matrix, intrinsics.dist_coeffs
+        image_points = np.ascontiguousarray(fit.image_px.reshape(-1, 1, 2))
+        ok, rvec, tvec = cv2.solvePnP(np.ascontiguousarray(world_xyz), image_points, camera_matrix, dist, flags=cv2.SOLVEPNP_IPPE)
+        if not ok:
+            raise CalibrationError("solvePnP found no camera pose for the markers: check the intrinsics and the layout")
+        rvec, tvec = cv2.solvePnPRefineLM(np.ascontiguousarray(world_xyz), image_points, camera_matrix, dist, rvec, tvec)
+        rotation, _ = cv2.Rodrigues(rvec)
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = rotation, tvec.reshape(3)
+        if pose[2, 3] <= 0 or (invert_transform(pose)[2, 3] <= 0):
+            raise CalibrationError("the solved camera pose is below the floor or behind the markers: check the layout's marker positions")
+        homography = camera_matrix @ pose[:3, [0, 1, 3]]
+    else:
+        homography, _ = cv2.findHomography(fit.world_xy_m, fit.image_px, 0)
+        if homography is None:
+            raise CalibrationError("no homography fits the markers: check the layout's marker positions")
+    homography = homography / homography[2, 2]
+    calibration = FloorCalibration(
+        image_size=(int(image_size[0]), int(image_size[1])),
+        homography_floor_to_image=homography,
+        camera_matrix=camera_matrix,
+        dist_coeffs=dist,
+        transform_world_to_camera=pose,
+        layout_sha256=layout.sha256(),
+        markers_used=tuple(seen),
+        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        source=source,
+    )
+    errors = _errors_mm(calibration, fit)
+    check_errors = _errors_mm(calibration, check)
+    calibration = replace(
+        calibration,
+        rms_mm=float(np.sqrt(np.mean(errors**2))),
+        max_mm=float(errors.max()),
+        check_rms_mm=float(np.sqrt(np.mean(check_errors**2))) if len(check_errors) else None,
+        check_max_mm=float(check_errors.max()) if len(check_errors) else None,
+    )
+    if calibration.rms_mm > max_rms_mm:
+        hint = "" if intrinsics is not None else "; without --intrinsics lens distortion is not modelled"
+        raise CalibrationError(
+            f"calibration residual {calibration.rms_mm:.2f} mm RMS at the markers exceeds the threshold {max_rms_mm:.2f} mm: "
+            f"check the marker positions in the layout and that the markers lie flat{hint}",
+            residual_mm=calibration.rms_mm,
+            threshold_mm=max_rms_mm,
+        )
+    return calibration
+
+
+def residual_vectors_mm(calibration: FloorCalibration, detections: Iterable[TagDetection], layout: MarkerLayout) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """Per marker: (ID, detected corner pixels (4, 2), floor error vectors (4, 2) [mm])."""
+    result = []
+    for detection in detections:
+        if detection.tag_id not in layout.tag_ids:
+            continue
+        truth = layout.marker(detection.tag_id).corners_in_world()[:, :2]
+        floor = calibration.image_to_floor(detection.corners_px)
+        result.append((detection.tag_id, detection.corners_px, 1000.0 * (floor - truth)))
+    return result

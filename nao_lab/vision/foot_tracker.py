@@ -1,0 +1,265 @@
+"""Foot tracking: each frame gives each foot's sole pose (x, y, yaw) in the world.
+
+Detection is ROI-tracked so that the camera rate, not the detector, bounds the pipeline: a
+full 1080p search costs ~20 ms, a crop around a tag ~1 ms. Each frame the tracker
+
+1. searches a crop around each foot's predicted position (last position plus its image
+   velocity; overlapping crops are merged);
+2. searches the full frame instead when a foot has no track yet, every
+   ``full_frame_interval`` frames (to catch a wrong lock), and right away in the frame where a
+   foot is lost; while it stays lost, a full search runs every ``lost_retry_interval`` frames;
+3. maps the corners to the world (:mod:`nao_lab.vision.foot_pose`).
+
+A lost tag is explicit: ``detected`` is False, the pose is NaN, and ``frames_since_seen``
+counts the frames since it was last found.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nao_lab.errors import CalibrationError
+from nao_lab.vision.calibration import FloorCalibration
+from nao_lab.vision.camera import Frame
+from nao_lab.vision.detector import TagDetection, TagDetector
+from nao_lab.vision.feet import SIDES, FeetConfig
+from nao_lab.vision.foot_pose import METHODS, foot_pose_from_corners
+
+
+@dataclass(frozen=True)
+class FootObservation:
+    """One foot in one frame.
+
+    Attributes:
+        side: "left" or "right".
+        stamp_ns: Capture time of the frame [ns].
+        detected: Whether the foot's tag was found in this frame.
+        x_m: Sole x in the world [m] (NaN when not detected).
+        y_m: Sole y in the world [m] (NaN when not detected).
+        yaw_rad: Sole heading from X_W [rad] (NaN when not detected).
+        tag_id: ID of the foot's tag.
+        decision_margin: Detector decoding margin (NaN when not detected).
+        reprojection_error_px: RMS corner reprojection error of the fitted tag [px].
+        fit_error_mm: RMS misfit of the mapped corners to a flat square of the tag's size [mm].
+        frames_since_seen: 0 when detected; else frames since the last detection (-1: never).
+        search: "roi", "full" or "none": where the tag was found.
+    """
+
+    side: str
+    stamp_ns: int
+    detected: bool
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    tag_id: int
+    decision_margin: float = float("nan")
+    reprojection_error_px: float = float("nan")
+    fit_error_mm: float = float("nan")
+    frames_since_seen: int = -1
+    search: str = "none"
+
+
+@dataclass(frozen=True)
+class RoiTracking:
+    """Settings of the ROI tracking.
+
+    Attributes:
+        enabled: Search crops around the predicted feet; if False, every frame is searched whole.
+        roi_scale: Crop edge over the tag's edge in the image.
+        min_roi_px: Smallest crop edge [px].
+        full_frame_interval: Frames between periodic full-frame searches (0: never).
+        lost_retry_interval: Frames between full-frame searches while a foot is lost.
+    """
+
+    enabled: bool = True
+    roi_scale: float = 3.0
+    min_roi_px: int = 96
+    full_frame_interval: int = 30
+    lost_retry_interval: int = 5
+
+    def __post_init__(self) -> None:
+        if self.roi_scale < 1.5:
+            raise ValueError(f"roi_scale must be >= 1.5, got {self.roi_scale}")
+        if self.min_roi_px < 16:
+            raise ValueError(f"min_roi_px must be >= 16, got {self.min_roi_px}")
+        if self.full_frame_interval < 0 or self.lost_retry_interval < 1:
+            raise ValueError("full_frame_interval must be >= 0 and lost_retry_interval >= 1")
+
+
+@dataclass
+class _Track:
+    center_px: np.ndarray
+    velocity_px: np.ndarray
+    edge_px: float
+    last_frame: int
+
+
+class FootTracker:
+    """Tracks both feet's tags and reports their sole poses in the world.
+
+    Args:
+        calibration: Floor calibration of the camera.
+        feet: The feet's tags and mountings.
+        method: "plane" (tag corners on the tag's own plane; needs a calibration with pose)
+            or "floor" (floor homography, no height correction).
+        roi: ROI tracking settings.
+        full_detector: Detector for full frames (default: quad_decimate 2, 2 threads).
+        roi_detector: Detector for crops (default: quad_decimate 1, 1 thread; crops are
+            small, and full resolution keeps small tags detectable).
+
+    Raises:
+        CalibrationError: "plane" with a calibration that has no camera pose.
+    """
+
+    def __init__(
+        self,
+        calibration: FloorCalibration,
+        feet: FeetConfig,
+        method: str = "plane",
+        roi: RoiTracking | None = None,
+        full_detector: TagDetector | None = None,
+        roi_detector: TagDetector | None = None,
+    ):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if method == "plane" and not calibration.has_pose:
+            raise CalibrationError(
+                "the calibration has no camera pose, so foot tags cannot be put on their own plane: "
+                "calibrate with --intrinsics, or track with --method floor (parallax error of tens of mm)"
+            )
+        self.calibration = calibration
+        self.feet = feet
+        self.method = method
+        self.roi = roi if roi is not None else RoiTracking()
+        self._owned: list[TagDetector] = []
+        if full_detector is None:
+            full_detector = TagDetector(quad_decimate=2.0, nthreads=2)
+            self._owned.append(full_detector)
+        if roi_detector is None:
+            roi_detector = TagDetector(quad_decimate=1.0, nthreads=1)
+            self._owned.append(roi_detector)
+        self.full_detector = full_detector
+        self.roi_detector = roi_detector
+        self._ids = {foot.tag_id: foot.side for foot in feet.feet}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all tracks (e.g. after a jump in the video)."""
+        self._tracks: dict[str, _Track] = {}
+        self._last_seen: dict[str, int] = {}
+        self._lost_since: dict[str, int] = {}
+        self._frame = -1
+        self._size_checked = False
+
+    def close(self) -> None:
+        """Free the detectors this tracker created."""
+        for detector in self._owned:
+            detector.close()
+
+    def __enter__(self) -> FootTracker:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _predicted_roi(self, track: _Track) -> tuple[int, int, int, int]:
+        gap = self._frame - track.last_frame
+        center = track.center_px + track.velocity_px * gap
+        half = 0.5 * max(self.roi.min_roi_px, self.roi.roi_scale * track.edge_px) + float(np.linalg.norm(track.velocity_px)) * gap
+        return (int(math.floor(center[0] - half)), int(math.floor(center[1] - half)), int(math.ceil(center[0] + half)), int(math.ceil(center[1] + half)))
+
+    def _search_rois(self, image: np.ndarray, sides: list[str]) -> dict[int, TagDetection]:
+        boxes = [list(self._predicted_roi(self._tracks[side])) for side in sides]
+        merged: list[list[int]] = []
+        for box in boxes:
+            for other in merged:
+                if box[0] < other[2] and other[0] < box[2] and box[1] < other[3] and other[1] < box[3]:
+                    other[:] = [min(box[0], other[0]), min(box[1], other[1]), max(box[2], other[2]), max(box[3], other[3])]
+                    break
+            else:
+                merged.append(box)
+        found: dict[int, TagDetection] = {}
+        height, width = image.shape[:2]
+        for box in merged:
+            x0, y0, x1, y1 = max(box[0], 0), max(box[1], 0), min(box[2], width), min(box[3], height)
+            if x1 - x0 < 16 or y1 - y0 < 16:
+                continue
+            for detection in self.roi_detector.detect(image, roi=(x0, y0, x1, y1), tag_ids=self._ids):
+                found.setdefault(detection.tag_id, detection)
+        return found
+
+    def update(self, frame: Frame) -> dict[str, FootObservation]:
+        """Detect the feet in ``frame``.
+
+        Args:
+            frame: The camera frame (its size must be the calibrated one).
+
+        Returns:
+            {"left": FootObservation, "right": FootObservation}, stamped with the frame's
+            capture time.
+
+        Raises:
+            CalibrationError: The frame's size differs from the calibrated one.
+            ImageFormatError: The image is not a uint8 gray or BGR image.
+        """
+        if not self._size_checked:
+            self.calibration.check_image_size(frame.image_size)
+            self._size_checked = True
+        elif frame.image_size != tuple(self.calibration.image_size):
+            self.calibration.check_image_size(frame.image_size)
+        self._frame += 1
+        image = frame.image
+        searched: dict[str, str] = {}
+        found: dict[int, TagDetection] = {}
+        periodic = self.roi.full_frame_interval > 0 and self._frame % self.roi.full_frame_interval == 0
+        untracked = [side for side in SIDES if side not in self._tracks]
+        retry_due = any((self._frame - self._lost_since.get(side, self._frame)) % self.roi.lost_retry_interval == 0 for side in untracked)
+        full = not self.roi.enabled or periodic or (untracked and retry_due)
+        if full:
+            found = {d.tag_id: d for d in self.full_detector.detect(image, tag_ids=self._ids)}
+            searched = {side: "full" for side in SIDES}
+        else:
+            tracked = [side for side in SIDES if side in self._tracks]
+            found = self._search_rois(image, tracked)
+            searched = {side: "roi" for side in tracked}
+            missing = [side for side in tracked if self.feet.foot(side).tag_id not in found]
+            if missing:
+                # Lost in its crop: look at the whole frame now rather than a frame late.
+                for detection in self.full_detector.detect(image, tag_ids=self._ids):
+                    found.setdefault(detection.tag_id, detection)
+                searched = {side: ("roi" if side in tracked and side not in missing else "full") for side in SIDES}
+        return {side: self._observe(side, found.get(self.feet.foot(side).tag_id), frame.stamp_ns, searched.get(side, "none")) for side in SIDES}
+
+    def _observe(self, side: str, detection: TagDetection | None, stamp_ns: int, search: str) -> FootObservation:
+        foot = self.feet.foot(side)
+        nan = float("nan")
+        if detection is None:
+            self._tracks.pop(side, None)
+            self._lost_since.setdefault(side, self._frame)
+            last = self._last_seen.get(side)
+            return FootObservation(side, int(stamp_ns), False, nan, nan, nan, foot.tag_id, frames_since_seen=-1 if last is None else self._frame - last, search="none")
+        previous = self._tracks.get(side)
+        velocity = np.zeros(2)
+        if previous is not None and self._frame > previous.last_frame:
+            velocity = (detection.center_px - previous.center_px) / (self._frame - previous.last_frame)
+        self._tracks[side] = _Track(detection.center_px.copy(), velocity, detection.edge_px, self._frame)
+        self._last_seen[side] = self._frame
+        self._lost_since.pop(side, None)
+        pose = foot_pose_from_corners(detection.corners_px, foot, self.calibration, self.method)
+        return FootObservation(
+            side=side,
+            stamp_ns=int(stamp_ns),
+            detected=bool(np.isfinite(pose.x_m)),
+            x_m=pose.x_m,
+            y_m=pose.y_m,
+            yaw_rad=pose.yaw_rad,
+            tag_id=foot.tag_id,
+            decision_margin=detection.decision_margin,
+            reprojection_error_px=pose.reprojection_error_px,
+            fit_error_mm=pose.fit_error_mm,
+            frames_since_seen=0,
+            search=search,
+        )

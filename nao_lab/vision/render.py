@@ -1,0 +1,271 @@
+"""Rendering of flat textured patches (tags, foot plates, targets) and a textured floor.
+
+Pure computation: arrays in, arrays out. Every output pixel is traced back through the lens
+(undistortion) to a ray, the ray is intersected with the patch's plane, and the patch texture is
+looked up there with nearest-cell sampling, so the printed edges are exact. Each pixel averages
+``supersampling**2`` such samples, which anti-aliases the edges as a real sensor would; this
+keeps the corners the detector finds within a few hundredths of a pixel of the truth.
+
+Pixel convention: OpenCV's (the centre of the top-left pixel is (0, 0)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nao_lab.vision.camera_model import PinholeCamera
+from nao_lab.vision.tag36h11 import PRINTED_OVER_SIZE, tag_cells
+
+#: Grid step of the pixel-to-ray table [px]; bilinear interpolation on it errs < 0.001 px.
+RAY_TABLE_STEP_PX = 4
+
+
+@dataclass(frozen=True)
+class PlanarPatch:
+    """A flat rectangle with a cell texture, lying in the x-y plane of its own frame.
+
+    Attributes:
+        transform_patch_to_world: 4x4 pose; the patch is centred on its frame's origin.
+        width_m: Extent along the patch's x axis [m].
+        height_m: Extent along the patch's y axis [m].
+        cells: (rows, cols) intensities in [0, 1]; row 0 is the +y edge (the top of the print),
+            column 0 the -x edge.
+        supersampling: Samples per pixel along each axis.
+    """
+
+    transform_patch_to_world: np.ndarray
+    width_m: float
+    height_m: float
+    cells: np.ndarray
+    supersampling: int = 4
+
+    def outline_in_world(self) -> np.ndarray:
+        """(4, 3) world corners of the rectangle [m]."""
+        half_w, half_h = 0.5 * self.width_m, 0.5 * self.height_m
+        local = np.array([[-half_w, -half_h, 0, 1], [half_w, -half_h, 0, 1], [half_w, half_h, 0, 1], [-half_w, half_h, 0, 1]])
+        return (local @ self.transform_patch_to_world.T)[:, :3]
+
+
+def tag_patch(
+    tag_id: int,
+    size_m: float,
+    transform_tag_to_world: np.ndarray,
+    black: float = 0.06,
+    white: float = 0.92,
+    supersampling: int = 4,
+) -> PlanarPatch:
+    """The printed tag (black square of edge ``size_m`` plus its white quiet zone) as a patch.
+
+    Args:
+        tag_id: tag36h11 ID.
+        size_m: Edge of the black square [m].
+        transform_tag_to_world: 4x4 pose of the tag frame (detector convention).
+        black: Intensity of the ink.
+        white: Intensity of the paper.
+        supersampling: Samples per pixel along each axis.
+    """
+    cells = np.where(tag_cells(tag_id) > 0, white, black).astype(np.float32)
+    printed_m = size_m * PRINTED_OVER_SIZE
+    return PlanarPatch(np.asarray(transform_tag_to_world, float), printed_m, printed_m, cells, supersampling)
+
+
+class RayTable:
+    """Normalized undistorted image coordinates of every point of the image, by interpolation.
+
+    Undistortion is iterative; tabulating it on a coarse grid once per camera and interpolating
+    bilinearly is ~100x faster and errs < 0.001 px for ordinary lenses.
+    """
+
+    def __init__(self, camera: PinholeCamera, step_px: int = RAY_TABLE_STEP_PX):
+        width, height = camera.image_size
+        self.step_px = step_px
+        xs = np.arange(-2 * step_px, width + 3 * step_px, step_px, dtype=np.float64)
+        ys = np.arange(-2 * step_px, height + 3 * step_px, step_px, dtype=np.float64)
+        self._origin = (xs[0], ys[0])
+        grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+        self._table = camera.intrinsics.undistort_to_normalized(grid).reshape(len(ys), len(xs), 2)
+
+    def lookup(self, points_px: np.ndarray) -> np.ndarray:
+        """(N, 2) normalized coordinates of (N, 2) pixels inside the image (+/- 2 steps)."""
+        from scipy.ndimage import map_coordinates
+
+        points = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+        normalized_x, normalized_y = self.lookup_xy(points[:, 0], points[:, 1])
+        return np.column_stack([normalized_x, normalized_y])
+
+    def lookup_xy(self, x_px: np.ndarray, y_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalized (x, y) of pixels given as two flat coordinate arrays."""
+        from scipy.ndimage import map_coordinates
+
+        coordinates = np.stack([(y_px - self._origin[1]) / self.step_px, (x_px - self._origin[0]) / self.step_px])
+        return (
+            map_coordinates(self._table[..., 0], coordinates, order=1, mode="nearest"),
+            map_coordinates(self._table[..., 1], coordinates, order=1, mode="nearest"),
+        )
+
+    def full_grid(self, width: int, height: int) -> np.ndarray:
+        """(height, width, 2) float32 normalized coordinates of every pixel centre.
+
+        Uses OpenCV's fixed-point remap (errors ~0.05 px): good for textures, not for edges.
+        """
+        import cv2
+
+        xs = ((np.arange(width, dtype=np.float32) - self._origin[0]) / self.step_px).astype(np.float32)
+        ys = ((np.arange(height, dtype=np.float32) - self._origin[1]) / self.step_px).astype(np.float32)
+        map_x, map_y = np.meshgrid(xs, ys)
+        return cv2.remap(self._table.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
+
+
+class PatchRenderer:
+    """Composites :class:`PlanarPatch` objects into images of one camera.
+
+    Args:
+        camera: The posed camera.
+        ray_table: Precomputed rays of ``camera`` (built if not given).
+    """
+
+    def __init__(self, camera: PinholeCamera, ray_table: RayTable | None = None):
+        self.camera = camera
+        self.rays = ray_table if ray_table is not None else RayTable(camera)
+        self._transform_world_to_camera = camera.transform_world_to_camera
+
+    def patch_bbox(self, patch: PlanarPatch, margin_px: int = 3) -> tuple[int, int, int, int] | None:
+        """Pixel box (x0, y0, x1, y1), exclusive ends, that holds the patch; None if unseen."""
+        outline_camera = patch.outline_in_world() @ self._transform_world_to_camera[:3, :3].T + self._transform_world_to_camera[:3, 3]
+        if np.any(outline_camera[:, 2] <= 1e-3):
+            return None
+        # Project a densified outline: with distortion the edges bow between the corners.
+        t = np.linspace(0.0, 1.0, 9)[:, None]
+        edges = [outline_camera[i] + t * (outline_camera[(i + 1) % 4] - outline_camera[i]) for i in range(4)]
+        pixels = self.camera.intrinsics.project_camera_points(np.vstack(edges))
+        width, height = self.camera.image_size
+        x0 = max(int(np.floor(pixels[:, 0].min())) - margin_px, 0)
+        y0 = max(int(np.floor(pixels[:, 1].min())) - margin_px, 0)
+        x1 = min(int(np.ceil(pixels[:, 0].max())) + margin_px + 1, width)
+        y1 = min(int(np.ceil(pixels[:, 1].max())) + margin_px + 1, height)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return x0, y0, x1, y1
+
+    def coverage(self, patch: PlanarPatch, bbox: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel coverage and coverage-weighted intensity of ``patch`` in ``bbox``.
+
+        Returns:
+            (coverage, weighted): two (y1 - y0, x1 - x0) float32 arrays; the composited pixel is
+            ``background * (1 - coverage) + weighted``.
+        """
+        x0, y0, x1, y1 = bbox
+        samples = patch.supersampling
+        offsets = (np.arange(samples) + 0.5) / samples - 0.5
+        xs = (np.arange(x0, x1)[:, None] + offsets[None, :]).ravel()
+        ys = (np.arange(y0, y1)[:, None] + offsets[None, :]).ravel()
+        grid_x, grid_y = np.meshgrid(xs, ys)
+        normalized_x, normalized_y = self.rays.lookup_xy(grid_x.ravel(), grid_y.ravel())
+        transform_patch_to_camera = self._transform_world_to_camera @ patch.transform_patch_to_world
+        plane_to_normalized = transform_patch_to_camera[:3, [0, 1, 3]]
+        h = np.linalg.inv(plane_to_normalized)
+        # (a, b, w) = h @ (x_n, y_n, 1): plane coordinates a/w, b/w; w > 0 in front of the camera.
+        w = h[2, 0] * normalized_x + h[2, 1] * normalized_y + h[2, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            plane_x = (h[0, 0] * normalized_x + h[0, 1] * normalized_y + h[0, 2]) / w
+            plane_y = (h[1, 0] * normalized_x + h[1, 1] * normalized_y + h[1, 2]) / w
+        rows, cols = patch.cells.shape
+        col = np.floor((plane_x / patch.width_m + 0.5) * cols)
+        row = np.floor((0.5 - plane_y / patch.height_m) * rows)
+        inside = (w > 0) & (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
+        values = np.zeros(len(normalized_x), dtype=np.float32)
+        values[inside] = patch.cells[row[inside].astype(np.intp), col[inside].astype(np.intp)]
+        shape = (y1 - y0, samples, x1 - x0, samples)
+        coverage = inside.reshape(shape).mean(axis=(1, 3), dtype=np.float32)
+        weighted = values.reshape(shape).mean(axis=(1, 3), dtype=np.float32)
+        return coverage, weighted
+
+    def composite(self, image: np.ndarray, patch: PlanarPatch, scale: float = 255.0) -> tuple[int, int, int, int] | None:
+        """Draw ``patch`` into ``image`` (uint8 gray or BGR, in place); return its box or None."""
+        bbox = self.patch_bbox(patch)
+        if bbox is None:
+            return None
+        coverage, weighted = self.coverage(patch, bbox)
+        x0, y0, x1, y1 = bbox
+        region = image[y0:y1, x0:x1].astype(np.float32)
+        if region.ndim == 3:
+            coverage, weighted = coverage[..., None], weighted[..., None]
+        region = region * (1.0 - coverage) + weighted * scale
+        image[y0:y1, x0:x1] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
+        return bbox
+
+
+def floor_texture(seed: int, texels: int = 512) -> np.ndarray:
+    """A tileable procedural floor texture (soft blotches plus grain) in [0, 1].
+
+    Synthesized in the frequency domain, so it repeats without seams.
+
+    Args:
+        seed: Texture seed (the floor does not change from frame to frame).
+        texels: Edge of the square texture [texels].
+
+    Returns:
+        (texels, texels) float32 texture.
+    """
+    rng = np.random.default_rng(seed)
+    frequency = np.fft.fftfreq(texels)
+    radius = np.hypot(frequency[:, None], frequency[None, :])
+    radius[0, 0] = 1.0
+    # A 1/f^1.5 amplitude spectrum: mostly gentle blotches with some fine grain.
+    spectrum = (rng.standard_normal((texels, texels)) + 1j * rng.standard_normal((texels, texels))) * radius**-1.5
+    spectrum[0, 0] = 0.0
+    texture = np.real(np.fft.ifft2(spectrum))
+    texture /= max(float(texture.std()), 1e-12)
+    grain = rng.standard_normal((texels, texels))
+    return np.clip(0.47 + 0.06 * texture + 0.02 * grain, 0.2, 0.7).astype(np.float32)
+
+
+def render_floor(
+    camera: PinholeCamera,
+    rays: RayTable,
+    texture: np.ndarray,
+    texel_m: float = 0.004,
+    tint_bgr: tuple[float, float, float] = (0.80, 0.95, 1.10),
+    background: float = 0.55,
+) -> np.ndarray:
+    """The floor (plane Z_W = 0) as the camera sees it, tiled with ``texture``.
+
+    Args:
+        camera: The posed camera.
+        rays: Its ray table.
+        texture: (rows, cols) texture in [0, 1], tiled over the floor.
+        texel_m: Size of one texel on the floor [m].
+        tint_bgr: Colour of the floor (multiplies the texture), per BGR channel.
+        background: Intensity where the rays miss the floor (above the horizon).
+
+    Returns:
+        (H, W, 3) uint8 BGR image.
+    """
+    import cv2
+
+    width, height = camera.image_size
+    normalized = rays.full_grid(width, height)
+    rotation = camera.transform_camera_to_world[:3, :3].astype(np.float32)
+    origin = camera.transform_camera_to_world[:3, 3]
+    normalized_x, normalized_y = normalized[..., 0], normalized[..., 1]
+    # Ray direction in the world, then its intersection with Z_W = 0 (float32 is ample here).
+    ray_x = rotation[0, 0] * normalized_x + rotation[0, 1] * normalized_y + rotation[0, 2]
+    ray_y = rotation[1, 0] * normalized_x + rotation[1, 1] * normalized_y + rotation[1, 2]
+    ray_z = rotation[2, 0] * normalized_x + rotation[2, 1] * normalized_y + rotation[2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.float32(-origin[2]) / ray_z
+    valid = scale > 0
+    rows, cols = texture.shape
+    map_x = np.mod((np.float32(origin[0]) + scale * ray_x) / np.float32(texel_m), cols)
+    map_y = np.mod(-(np.float32(origin[1]) + scale * ray_y) / np.float32(texel_m), rows)
+    valid &= np.isfinite(map_x) & np.isfinite(map_y)
+    map_x[~valid] = 0
+    map_y[~valid] = 0
+    gray = cv2.remap(texture, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    gray[~valid] = background
+    image = np.empty((height, width, 3), dtype=np.uint8)
+    for channel, tint in enumerate(tint_bgr):
+        image[..., channel] = np.clip(gray * tint * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return image
