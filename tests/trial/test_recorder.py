@@ -424,3 +424,20 @@ def test_writer_finishes_the_file_when_only_the_trial_process_dies(tmp_path: Pat
     assert log.metadata[RECORDER_STATS_METADATA_NAME]["end_reason"] == "parent_died"
     assert 0.0 <= (kill_ns - log.last_stamp_ns) / 1e9 <= 1.0
     assert validate_log(path).ok
+
+
+# ------------------------------------------------------------------------------ bench entry point
+
+
+def test_measure_recorder_cost_accounts_for_every_tick_and_message(tmp_path: Path) -> None:
+    from nao_lab.trial.recorder import measure_recorder_cost
+
+    report = measure_recorder_cost(tmp_path, duration_s=1.0, rate_hz=50.0, segment_s=0.2)
+    assert report.ticks_on + report.ticks_off == 50
+    assert report.ticks_on == 20 and report.ticks_off == 30  # segments alternate off, on, off, ...
+    assert report.messages_per_tick == len(schemas.TOPICS)
+    assert report.messages_written + report.messages_dropped == report.ticks_on * report.messages_per_tick
+    assert 150_000 < report.image_bytes < 300_000  # the synthetic 1080p frame is lab-sized
+    assert 0 <= report.record_p50_ms <= report.record_p99_ms
+    assert report.lateness_on_p50_ms <= report.lateness_on_p99_ms <= report.lateness_on_max_ms
+    assert list(tmp_path.iterdir()) == []  # the benchmark log is removed
