@@ -128,6 +128,19 @@ def _check_stamp(stamp_ns: Any, topic: str | None = None) -> int:
     return stamp
 
 
+def _software_versions() -> dict[str, str]:
+    import platform
+    from importlib import metadata
+
+    versions = {"python": platform.python_version()}
+    for package in ("nao-lab", "mcap"):
+        try:
+            versions[f"{package}_version"] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[f"{package}_version"] = "not installed (source tree)"
+    return versions
+
+
 def _enlarge_pipe(fd: int) -> None:
     """Give the pipe room for several 1080p frames (Linux), so one write() sends a whole frame."""
     try:
@@ -173,6 +186,9 @@ def _check_attachments(attachments: Sequence[tuple[str, str, bytes]] | None) -> 
 
 class Recorder:
     """Records a trial's messages into an MCAP file, from a writer process.
+
+    The writer is started with multiprocessing's ``spawn`` method, so a script that creates a
+    Recorder must guard its entry point with ``if __name__ == "__main__":``.
 
     Use it as a context manager::
 
@@ -266,6 +282,7 @@ class Recorder:
                 "flush_message_count": str(flush_message_count),
                 "compression": compression,
                 "created_utc_ns": str(time.time_ns()),
+                **_software_versions(),
             },
         )
         # daemon: if the trial exits without close(), multiprocessing terminates the writer at
