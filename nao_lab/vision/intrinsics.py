@@ -3,7 +3,7 @@
 Pixel coordinates in nao-lab follow OpenCV: the centre of the top-left pixel is (0, 0), x to
 the right, y down. The file format is OpenCV-style YAML with the keys OpenCV's calibration
 samples use (``camera_matrix``, ``dist_coeffs``, ``image_size``), written as plain YAML lists so
-that any YAML reader loads it; files written by ``cv2.FileStorage`` (``%YAML:1.0``) are read too.
+that any YAML reader loads it; files written by ``cv2.FileStorage`` (``%YAML`` header, ``!!opencv-matrix``) are read too.
 """
 
 from __future__ import annotations
@@ -184,7 +184,7 @@ def load_intrinsics(path: str | Path) -> CameraIntrinsics:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as error:
         raise ConfigError(f"cannot read the file: {error}", path) from error
-    if text.lstrip().startswith("%YAML:1.0"):
+    if text.lstrip().startswith("%YAML") or "!!opencv-matrix" in text:
         return CameraIntrinsics.from_dict(_read_opencv_filestorage(path), path)
     try:
         data = yaml.safe_load(text)
@@ -198,4 +198,4 @@ def save_intrinsics(intrinsics: CameraIntrinsics, path: str | Path, extra: dict[
     data = intrinsics.to_dict()
     if extra:
         data.update(extra)
-    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
+    Path(path).write_text(yaml.safe_dump(data, sort_keys=False, default_flow_style=None))

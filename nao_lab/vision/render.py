@@ -269,3 +269,20 @@ def render_floor(
     for channel, tint in enumerate(tint_bgr):
         image[..., channel] = np.clip(gray * tint * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return image
+
+
+def chessboard_patch(inner_corners: tuple[int, int], square_m: float, transform_board_to_world: np.ndarray, supersampling: int = 3) -> PlanarPatch:
+    """A printed chessboard (for intrinsics calibration) with a one-square white margin.
+
+    Args:
+        inner_corners: (cols, rows) of inner corners, as OpenCV's findChessboardCorners counts.
+        square_m: Edge of one square [m].
+        transform_board_to_world: 4x4 pose of the board's centre.
+        supersampling: Samples per pixel along each axis.
+    """
+    cols, rows = inner_corners
+    squares_x, squares_y = cols + 1, rows + 1
+    cells = np.full((squares_y + 2, squares_x + 2), 0.92, dtype=np.float32)
+    parity = (np.add.outer(np.arange(squares_y), np.arange(squares_x)) % 2).astype(bool)
+    cells[1:-1, 1:-1] = np.where(parity, 0.92, 0.06)
+    return PlanarPatch(np.asarray(transform_board_to_world, float), (squares_x + 2) * square_m, (squares_y + 2) * square_m, cells, supersampling)

@@ -1,0 +1,140 @@
+"""`nao-lab calibrate`: fit the image-to-floor mapping to floor reference markers.
+
+Reads one image (``--image``) or a few frames of a camera (``--camera``), detects the layout's
+tag36h11 markers, fits the mapping (the full camera pose with ``--intrinsics``, else a floor
+homography), and writes the calibration YAML and an annotated PNG beside it. It refuses (exit
+code 2) when too few markers are visible, when they are collinear, when the residual is above
+``--max-rms-mm`` or when the intrinsics are for another image size.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from nao_lab.errors import CameraError, ConfigError
+
+DEFAULT_FRAMES = 5
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register the subcommand."""
+    parser = subparsers.add_parser("calibrate", help="calibrate the camera to the floor from reference markers", description=__doc__)
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--camera", metavar="SOURCE", help="'synthetic', a device index or /dev/videoN, a video file or an image folder")
+    source.add_argument("--image", metavar="FILE", help="one image of the floor markers")
+    parser.add_argument("--layout", metavar="FILE", help="marker layout YAML (default: the shipped configs/markers/default.yaml)")
+    parser.add_argument("--intrinsics", metavar="FILE", help="camera intrinsics YAML (from nao-lab calibrate-intrinsics): solves the full camera pose")
+    parser.add_argument("--output", metavar="FILE", help="calibration YAML to write (default: calibration/<UTC time>_floor.yaml)")
+    parser.add_argument("--annotated", metavar="FILE", help="annotated PNG to write (default: the output with .png)")
+    parser.add_argument("--max-rms-mm", type=float, default=None, help="refuse a residual above this RMS [mm] (default 2.0)")
+    parser.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help=f"camera frames to average (default {DEFAULT_FRAMES})")
+    parser.add_argument("--width", type=int, default=1920, help="device frame width [px]")
+    parser.add_argument("--height", type=int, default=1080, help="device frame height [px]")
+    parser.add_argument("--fps", type=float, default=30.0, help="device frame rate [Hz]")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.set_defaults(run=run)
+
+
+def _read_image(path: str) -> np.ndarray:
+    import cv2
+
+    file = Path(path)
+    if not file.is_file():
+        raise CameraError(f"image {file} not found")
+    image = cv2.imread(str(file), cv2.IMREAD_COLOR)
+    if image is None:
+        raise CameraError(f"cannot read image {file} (corrupt or not an image)")
+    return image
+
+
+def average_detections(per_frame: list[list], marker_ids: set[int]) -> list:
+    """Per marker ID, the mean corners over the frames it was seen in (less noise)."""
+    from nao_lab.vision.detector import TagDetection
+
+    collected: dict[int, list] = {}
+    for detections in per_frame:
+        for detection in detections:
+            if detection.tag_id in marker_ids:
+                collected.setdefault(detection.tag_id, []).append(detection)
+    averaged = []
+    for tag_id, items in sorted(collected.items()):
+        averaged.append(
+            TagDetection(
+                tag_id=tag_id,
+                corners_px=np.mean([d.corners_px for d in items], axis=0),
+                center_px=np.mean([d.center_px for d in items], axis=0),
+                decision_margin=float(np.min([d.decision_margin for d in items])),
+                hamming=int(max(d.hamming for d in items)),
+            )
+        )
+    return averaged
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the calibration; 0 on success."""
+    import cv2
+
+    from nao_lab.commands.common import default_output_path, print_json, print_table
+    from nao_lab.vision.annotate import annotate_calibration
+    from nao_lab.vision.calibration import DEFAULT_MAX_RMS_MM, calibrate_floor, save_calibration
+    from nao_lab.vision.camera import EndOfStream
+    from nao_lab.vision.detector import TagDetector
+    from nao_lab.vision.intrinsics import load_intrinsics
+    from nao_lab.vision.layout import default_layout, load_layout
+    from nao_lab.vision.sources import open_camera
+
+    if args.frames < 1:
+        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    max_rms_mm = DEFAULT_MAX_RMS_MM if args.max_rms_mm is None else args.max_rms_mm
+    if not max_rms_mm > 0:
+        raise ConfigError(f"--max-rms-mm must be positive, got {args.max_rms_mm}")
+    layout = load_layout(args.layout) if args.layout else default_layout()
+    intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
+    with TagDetector(quad_decimate=2.0, nthreads=2) as detector:
+        if args.image:
+            image = _read_image(args.image)
+            per_frame = [detector.detect(image)]
+            source = str(args.image)
+        else:
+            per_frame = []
+            with open_camera(args.camera, width=args.width, height=args.height, fps=args.fps) as camera:
+                image = None
+                for _ in range(args.frames):
+                    try:
+                        frame = camera.read()
+                    except EndOfStream:
+                        break
+                    image = frame.image
+                    per_frame.append(detector.detect(image))
+                if image is None:
+                    raise CameraError(f"camera {args.camera} delivered no frame")
+            source = f"camera {args.camera}, {len(per_frame)} frame(s)"
+    detections = average_detections(per_frame, layout.tag_ids)
+    image_size = (int(image.shape[1]), int(image.shape[0]))
+    calibration = calibrate_floor(detections, layout, image_size, intrinsics, max_rms_mm=max_rms_mm, source=source)
+    output = Path(args.output) if args.output else default_output_path("calibration", "floor", ".yaml")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    save_calibration(calibration, output)
+    annotated = Path(args.annotated) if args.annotated else output.with_suffix(".png")
+    annotated.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(annotated), annotate_calibration(image, calibration, detections, layout)):
+        raise ConfigError("cannot write the annotated image", annotated)
+    summary = {**calibration.summary(), "output": str(output), "annotated": str(annotated)}
+    if args.json:
+        print_json(summary)
+    else:
+        rows = [
+            ("method", summary["method"]),
+            ("markers used", ", ".join(str(i) for i in summary["markers_used"])),
+            ("residual", f"{calibration.rms_mm:.3f} mm RMS, {calibration.max_mm:.3f} mm max"),
+        ]
+        if calibration.check_rms_mm is not None:
+            rows.append(("check markers", f"{calibration.check_rms_mm:.3f} mm RMS, {calibration.check_max_mm:.3f} mm max"))
+        if summary["camera_position_m"] is not None:
+            rows.append(("camera at", f"{summary['camera_position_m']} m"))
+        rows += [("calibration", str(output)), ("annotated", str(annotated))]
+        print_table(rows, title="floor calibration")
+    return 0
