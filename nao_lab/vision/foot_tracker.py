@@ -5,9 +5,10 @@ full 1080p search costs ~20 ms, a crop around a tag ~1 ms. Each frame the tracke
 
 1. searches a crop around each foot's predicted position (last position plus its image
    velocity; overlapping crops are merged);
-2. searches the full frame instead when a foot has no track yet, every
+2. searches the full frame instead when no foot has been seen yet, every
    ``full_frame_interval`` frames (to catch a wrong lock), and right away in the frame where a
-   foot is lost; while it stays lost, a full search runs every ``lost_retry_interval`` frames;
+   foot is lost; while it stays lost, a full search runs every ``lost_retry_interval`` frames
+   and, in between, a crop around its last position that grows with each frame lost;
 3. maps the corners to the world (:mod:`nao_lab.vision.foot_pose`).
 
 A lost tag is explicit: ``detected`` is False, the pose is NaN, and ``frames_since_seen``
@@ -97,6 +98,12 @@ class _Track:
     last_frame: int
 
 
+#: Frames after which a lost foot's last position is forgotten (then only full searches find it).
+FORGET_AFTER_FRAMES = 30
+#: Growth of a lost foot's crop per frame lost, relative to its normal size (capped at 4x).
+LOST_ROI_GROWTH = 0.5
+
+
 class FootTracker:
     """Tracks both feet's tags and reports their sole poses in the world.
 
@@ -150,9 +157,9 @@ class FootTracker:
         """Forget all tracks (e.g. after a jump in the video)."""
         self._tracks: dict[str, _Track] = {}
         self._last_seen: dict[str, int] = {}
-        self._lost_since: dict[str, int] = {}
+        # Frame of the first miss of each foot not seen in its last frame (0 for never seen).
+        self._lost_since: dict[str, int] = {side: 0 for side in SIDES}
         self._frame = -1
-        self._size_checked = False
 
     def close(self) -> None:
         """Free the detectors this tracker created."""
@@ -165,14 +172,17 @@ class FootTracker:
     def __exit__(self, *exc_info: object) -> None:
         self.close()
 
-    def _predicted_roi(self, track: _Track) -> tuple[int, int, int, int]:
+    def _predicted_roi(self, side: str) -> tuple[int, int, int, int]:
+        track = self._tracks[side]
         gap = self._frame - track.last_frame
-        center = track.center_px + track.velocity_px * gap
-        half = 0.5 * max(self.roi.min_roi_px, self.roi.roi_scale * track.edge_px) + float(np.linalg.norm(track.velocity_px)) * gap
+        center = track.center_px + track.velocity_px * min(gap, 3)
+        half = 0.5 * max(self.roi.min_roi_px, self.roi.roi_scale * track.edge_px)
+        half *= min(1.0 + LOST_ROI_GROWTH * (gap - 1), 4.0)
+        half += float(np.linalg.norm(track.velocity_px)) * min(gap, 3)
         return (int(math.floor(center[0] - half)), int(math.floor(center[1] - half)), int(math.ceil(center[0] + half)), int(math.ceil(center[1] + half)))
 
     def _search_rois(self, image: np.ndarray, sides: list[str]) -> dict[int, TagDetection]:
-        boxes = [list(self._predicted_roi(self._tracks[side])) for side in sides]
+        boxes = [list(self._predicted_roi(side)) for side in sides]
         merged: list[list[int]] = []
         for box in boxes:
             for other in merged:
@@ -205,46 +215,42 @@ class FootTracker:
             CalibrationError: The frame's size differs from the calibrated one.
             ImageFormatError: The image is not a uint8 gray or BGR image.
         """
-        if not self._size_checked:
-            self.calibration.check_image_size(frame.image_size)
-            self._size_checked = True
-        elif frame.image_size != tuple(self.calibration.image_size):
+        if frame.image_size != tuple(self.calibration.image_size):
             self.calibration.check_image_size(frame.image_size)
         self._frame += 1
         image = frame.image
-        searched: dict[str, str] = {}
-        found: dict[int, TagDetection] = {}
         periodic = self.roi.full_frame_interval > 0 and self._frame % self.roi.full_frame_interval == 0
-        untracked = [side for side in SIDES if side not in self._tracks]
-        retry_due = any((self._frame - self._lost_since.get(side, self._frame)) % self.roi.lost_retry_interval == 0 for side in untracked)
-        full = not self.roi.enabled or periodic or (untracked and retry_due)
-        if full:
+        retry_due = any((self._frame - since) % self.roi.lost_retry_interval == 0 for since in self._lost_since.values())
+        searched: dict[str, str]
+        if not self.roi.enabled or periodic or retry_due or not self._tracks:
             found = {d.tag_id: d for d in self.full_detector.detect(image, tag_ids=self._ids)}
             searched = {side: "full" for side in SIDES}
         else:
             tracked = [side for side in SIDES if side in self._tracks]
             found = self._search_rois(image, tracked)
             searched = {side: "roi" for side in tracked}
-            missing = [side for side in tracked if self.feet.foot(side).tag_id not in found]
-            if missing:
-                # Lost in its crop: look at the whole frame now rather than a frame late.
+            just_lost = [side for side in tracked if side not in self._lost_since and self.feet.foot(side).tag_id not in found]
+            if just_lost:
+                # Lost in its crop: search the whole frame now rather than a frame late.
                 for detection in self.full_detector.detect(image, tag_ids=self._ids):
                     found.setdefault(detection.tag_id, detection)
-                searched = {side: ("roi" if side in tracked and side not in missing else "full") for side in SIDES}
+                searched.update({side: "full" for side in just_lost})
         return {side: self._observe(side, found.get(self.feet.foot(side).tag_id), frame.stamp_ns, searched.get(side, "none")) for side in SIDES}
 
     def _observe(self, side: str, detection: TagDetection | None, stamp_ns: int, search: str) -> FootObservation:
         foot = self.feet.foot(side)
         nan = float("nan")
         if detection is None:
-            self._tracks.pop(side, None)
             self._lost_since.setdefault(side, self._frame)
+            track = self._tracks.get(side)
+            if track is not None and self._frame - track.last_frame > FORGET_AFTER_FRAMES:
+                del self._tracks[side]
             last = self._last_seen.get(side)
             return FootObservation(side, int(stamp_ns), False, nan, nan, nan, foot.tag_id, frames_since_seen=-1 if last is None else self._frame - last, search="none")
         previous = self._tracks.get(side)
         velocity = np.zeros(2)
-        if previous is not None and self._frame > previous.last_frame:
-            velocity = (detection.center_px - previous.center_px) / (self._frame - previous.last_frame)
+        if previous is not None and self._frame - previous.last_frame == 1:
+            velocity = detection.center_px - previous.center_px
         self._tracks[side] = _Track(detection.center_px.copy(), velocity, detection.edge_px, self._frame)
         self._last_seen[side] = self._frame
         self._lost_since.pop(side, None)
