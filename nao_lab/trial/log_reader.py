@@ -177,11 +177,19 @@ def is_truncated(path: str | Path) -> bool:
         return _summary_or_none(stream) is None
 
 
-def _decode(channel: Any, schema: Any, message: Any) -> LogMessage:
+def _decode(channel: Any, schema: Any, message: Any, path: Path) -> LogMessage:
+    try:
+        decoded = json.loads(message.data)
+    except ValueError as error:
+        raise LogReadError(
+            f"message on {channel.topic} at {message.log_time} ns is not JSON ({error}); "
+            f"channel encoding is {channel.message_encoding!r}",
+            path,
+        ) from None
     return LogMessage(
         topic=channel.topic,
         stamp_ns=int(message.log_time),
-        message=json.loads(message.data),
+        message=decoded,
         schema_name="" if schema is None else schema.name,
     )
 
@@ -193,7 +201,7 @@ def iter_log(path: str | Path) -> Iterator[LogMessage]:
     order, then stop without error (use :func:`is_truncated` to know which it was).
 
     Raises:
-        LogReadError: When the file is missing or not an MCAP file.
+        LogReadError: When the file is missing or not an MCAP file, or a message is not JSON.
     """
     path = Path(path)
     with _open(path) as stream:
@@ -201,7 +209,7 @@ def iter_log(path: str | Path) -> Iterator[LogMessage]:
         stream.seek(0)
         if summary is not None:
             for schema, channel, message in SeekingReader(stream).iter_messages(log_time_order=True):
-                yield _decode(channel, schema, message)
+                yield _decode(channel, schema, message, path)
             return
         iterator = NonSeekingReader(stream).iter_messages(log_time_order=False)
         while True:
@@ -213,7 +221,7 @@ def iter_log(path: str | Path) -> Iterator[LogMessage]:
                 if _is_truncation_error(error):
                     return
                 raise
-            yield _decode(channel, schema, message)
+            yield _decode(channel, schema, message, path)
 
 
 def _stream_records_until_cut(stream: BinaryIO, what: str) -> list[Any]:

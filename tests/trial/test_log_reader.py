@@ -174,3 +174,11 @@ def test_validate_log_limits_detailed_problems(tmp_path: Path) -> None:
     report = validate_log(path, max_problems=5)
     assert report.message_problem_count == 30 and len(report.message_problems) == 5
     assert "25 more invalid messages" in report.summary()
+
+
+def test_a_message_that_is_not_json_raises_log_read_error(tmp_path: Path) -> None:
+    path = tmp_path / "cbor.mcap"
+    phase_schema = schemas.SCHEMA_TEXTS["nao_lab.Phase"].encode()
+    _write_raw_log(path, [("/control/phase", "cbor", "nao_lab.Phase", "jsonschema", phase_schema)], [(0, b"\xa1\x61s\x01")])
+    with pytest.raises(LogReadError, match="message on /control/phase at .* is not JSON.*'cbor'"):
+        read_log(path)
