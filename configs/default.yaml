@@ -30,3 +30,22 @@ simulate:                      # nao-lab simulate: foot poses are the truth plus
   seed: 0
   foot_estimate_sigma_m: 0.001
   foot_estimate_yaw_sigma_deg: 0.3
+trial:                         # nao-lab run-trial
+  duration_s: 30
+  seed: 0
+  realtime: true               # pace the loop by the wall clock (false: simulated time, as fast as it goes)
+  camera_fps: 30               # synthetic camera frame rate
+  image_log_rate_hz: 5         # camera frames logged per second (0: none); JPEGs are stored as encoded
+  jpeg_quality: 80
+  tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over
+  tag_lost_timeout_s: 2.0      # ... and after this long the trial makes a safe stop
+  max_abs_x_error_m: 0.10      # safety envelope: abort when |x_b - x_d| exceeds this
+  max_consecutive_ik_failures: 5
+  min_base_height_m: 0.20      # below this the robot has fallen
+  max_base_tilt_deg: 30
+  joint_limit_margin_deg: 0.5  # a measured joint this close to its limit aborts
+  settle_s: 1.0                # time given to the safe stop
+vision:                        # null: the shipped default (synthetic webcam)
+  calibration: null
+  feet: null
+  method: plane                # plane: tags on their own plane (needs the camera pose); floor: homography only

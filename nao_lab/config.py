@@ -93,6 +93,33 @@ class SimulateSection(_Strict):
     foot_estimate_yaw_sigma_deg: float = Field(0.3, ge=0.0)
 
 
+class TrialSection(_Strict):
+    """`nao-lab run-trial`: timing, logging and the safety envelope."""
+
+    duration_s: float = Field(30.0, gt=0.0)
+    seed: int = 0
+    realtime: bool = True
+    camera_fps: float = Field(30.0, gt=0.0, le=240.0)
+    image_log_rate_hz: float = Field(5.0, ge=0.0)
+    jpeg_quality: int = Field(80, ge=10, le=100)
+    tag_hold_s: float = Field(0.2, ge=0.0)
+    tag_lost_timeout_s: float = Field(2.0, gt=0.0)
+    max_abs_x_error_m: float = Field(0.10, gt=0.0)
+    max_consecutive_ik_failures: int = Field(5, ge=1)
+    min_base_height_m: float = Field(0.20, ge=0.0)
+    max_base_tilt_deg: float = Field(30.0, gt=0.0)
+    joint_limit_margin_deg: float = Field(0.5, ge=0.0)
+    settle_s: float = Field(1.0, ge=0.0)
+
+
+class VisionSection(_Strict):
+    """Camera, calibration and foot tags; null means the shipped default."""
+
+    calibration: str | None = None
+    feet: str | None = None
+    method: Literal["plane", "floor"] = "plane"
+
+
 class NaoLabConfig(_Strict):
     """A whole experiment configuration (configs/default.yaml)."""
 
@@ -104,6 +131,8 @@ class NaoLabConfig(_Strict):
     controller: ControllerSection = ControllerSection()
     mock: MockSection = MockSection()
     simulate: SimulateSection = SimulateSection()
+    trial: TrialSection = TrialSection()
+    vision: VisionSection = VisionSection()
 
 
 class LoadedConfig:
@@ -125,6 +154,13 @@ class LoadedConfig:
     def controller_config(self, open_loop: bool = False) -> ControllerConfig:
         """The controller settings, with the open-loop switch."""
         return ControllerConfig(open_loop=open_loop, **self.config.controller.model_dump())
+
+    def resolve(self, relative: str | None) -> Path | None:
+        """A path from the config, relative to the config file."""
+        if relative is None:
+            return None
+        path = Path(relative)
+        return path if path.is_absolute() else self.path.parent / path
 
     def mock_disturbances(self, seed: int) -> MockDisturbances:
         """The mock's disturbances, seeded."""

@@ -7,6 +7,15 @@ The stance sole does not move during a step, so its pose is the running mean of 
 observation since it landed: noise falls with each frame, with no lag. Right after a
 switch, before the camera has seen the new stance foot, the pose predicted by the
 kinematics (old stance pose plus the legs' FK) stands in.
+
+Time alignment: an observation counts for the stance foot only if its frame was captured
+after that foot landed (a frame from before the landing shows the foot in the air). Joint
+readings are the newest; since the stance sole is still, composing its pose with them
+extrapolates p_b to the joints' stamp.
+
+A lost tag: the last pose is held and p_b extrapolated by the kinematics ("extrapolated")
+for up to ``hold_s``; after that the estimate is "lost" and the controller falls back to
+the time phase θ_d.
 """
 
 from __future__ import annotations
@@ -49,6 +58,9 @@ class BaseEstimate:
         transform_stance_sole_to_world: Estimated stance sole pose (4x4).
         transform_torso_to_world: Estimated torso pose (4x4); p_b is its translation.
         stance_samples: Observations averaged into the stance pose (0: kinematic prediction).
+        vision_age_ns: Time since the stance foot was last seen (or landed) [ns].
+        mode: "vision" (seen in this update), "extrapolated" (held, within the hold time)
+            or "lost".
     """
 
     stamp_ns: int
@@ -56,6 +68,13 @@ class BaseEstimate:
     transform_stance_sole_to_world: np.ndarray
     transform_torso_to_world: np.ndarray
     stance_samples: int
+    vision_age_ns: int = 0
+    mode: str = "vision"
+
+    @property
+    def usable(self) -> bool:
+        """Whether the controller may close the loop on this estimate."""
+        return self.mode != "lost"
 
     @property
     def position_base_in_world(self) -> np.ndarray:
@@ -70,15 +89,21 @@ class BaseEstimator:
         model: Robot model (uses its own pinocchio data: give it its own model).
         stance: Initial stance side.
         initial_stance_pose: Where the stance sole starts (the start mark on the floor).
+        hold_s: How long a lost stance tag is held before the estimate is "lost" [s].
+        start_ns: Time the initial pose is valid from [ns].
     """
 
-    def __init__(self, model: NaoModel, stance: str, initial_stance_pose: PlanarPose):
+    def __init__(self, model: NaoModel, stance: str, initial_stance_pose: PlanarPose, hold_s: float = 0.2, start_ns: int = 0):
         self.model = model
+        self.hold_ns = int(hold_s * 1e9)
         self._stance = stance
         self._seed = initial_stance_pose
         self._sum = np.zeros(4)  # x, y, cos(yaw), sin(yaw)
         self._count = 0
         self._last_joints: np.ndarray | None = None
+        self._landed_ns = int(start_ns)
+        self._last_seen_ns = int(start_ns)
+        self._last_stamp_ns = int(start_ns)
 
     @property
     def stance(self) -> str:
@@ -92,10 +117,13 @@ class BaseEstimator:
         x, y, c, s = self._sum / self._count
         return PlanarPose(float(x), float(y), math.atan2(s, c))
 
-    def switch_stance(self, new_stance: str) -> None:
-        """The other foot landed: seed its pose from the kinematics and restart the mean."""
+    def switch_stance(self, new_stance: str, stamp_ns: int | None = None) -> None:
+        """The other foot landed (at ``stamp_ns``, default the last update): seed its pose
+        from the kinematics and restart the mean."""
         if new_stance == self._stance:
             return
+        # the kinematic seed is no sighting: the vision age runs on from the last real one
+        self._landed_ns = self._last_stamp_ns if stamp_ns is None else int(stamp_ns)
         if self._last_joints is not None:
             old = self.stance_pose().transform()
             landing = old @ np.linalg.inv(self.model.transform_sole_to_torso(self._stance, self._last_joints)) @ self.model.transform_sole_to_torso(new_stance, self._last_joints)
@@ -104,19 +132,35 @@ class BaseEstimator:
         self._sum[:] = 0.0
         self._count = 0
 
-    def update(self, stamp_ns: int, joint_positions_rad: np.ndarray, stance_observation: PlanarPose | None) -> BaseEstimate:
+    def update(
+        self,
+        stamp_ns: int,
+        joint_positions_rad: np.ndarray,
+        stance_observation: PlanarPose | None,
+        observation_stamp_ns: int | None = None,
+    ) -> BaseEstimate:
         """Fold in a stance-sole observation (None when the tag is not seen) and estimate p_b.
 
         Args:
-            stamp_ns: Stamp of the joint reading and observation [ns] (aligned by the caller).
+            stamp_ns: Stamp of the joint reading [ns].
             joint_positions_rad: Measured joint angles, JOINT_NAMES order.
             stance_observation: The stance sole's observed pose, if any.
+            observation_stamp_ns: Capture time of the observation's frame [ns]; the joint
+                stamp when omitted.
         """
+        self._last_stamp_ns = int(stamp_ns)
         self._last_joints = np.array(joint_positions_rad, dtype=float)
+        seen = False
         if stance_observation is not None:
-            o = stance_observation
-            self._sum += [o.x_m, o.y_m, math.cos(o.yaw_rad), math.sin(o.yaw_rad)]
-            self._count += 1
+            captured_ns = int(stamp_ns if observation_stamp_ns is None else observation_stamp_ns)
+            if captured_ns >= self._landed_ns:
+                o = stance_observation
+                self._sum += [o.x_m, o.y_m, math.cos(o.yaw_rad), math.sin(o.yaw_rad)]
+                self._count += 1
+                self._last_seen_ns = max(self._last_seen_ns, captured_ns)
+                seen = True
+        age_ns = max(0, int(stamp_ns) - self._last_seen_ns)
+        mode = "vision" if seen else ("extrapolated" if age_ns <= self.hold_ns else "lost")
         stance_transform = self.stance_pose().transform()
         torso = self.model.transform_torso_to_world_from_stance(self._stance, stance_transform, self._last_joints)
-        return BaseEstimate(stamp_ns, self._stance, stance_transform, torso, self._count)
+        return BaseEstimate(stamp_ns, self._stance, stance_transform, torso, self._count, age_ns, mode)

@@ -107,7 +107,7 @@ def run_simulation(
         disturbances=loaded.mock_disturbances(seed),
     )  # fmt: skip
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
-    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)))
+    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns())
     observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)
 
     period_ns = int(round(1e9 / controller_config.rate_hz))

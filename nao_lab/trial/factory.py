@@ -1,0 +1,176 @@
+"""Build a trial's parts from a config and the command-line choices.
+
+The one place that maps names ("kinematic", "naoqi", "synthetic", a device) to classes;
+nothing else branches on them (STYLE: a small hardware seam, injected).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from nao_lab import __version__
+from nao_lab.clock import MonotonicClock, SimClock
+from nao_lab.config import LoadedConfig
+from nao_lab.control.position_controller import PositionController, start_posture
+from nao_lab.errors import ConfigError
+from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
+from nao_lab.math.rotations import planar_pose
+from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.params import robot_params
+from nao_lab.robot.kinematic_mock import KinematicMockRobot
+from nao_lab.robot.robot import Robot
+from nao_lab.trial.runner import RunnerSettings, TrialRunner
+from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
+from nao_lab.vision.calibration import default_calibration, load_calibration
+from nao_lab.vision.feet import default_feet, load_feet
+from nao_lab.vision.foot_tracker import FootTracker
+
+ROBOTS = ("kinematic", "naoqi")
+
+
+@dataclass
+class TrialParts:
+    """Everything a trial needs, built but not yet started."""
+
+    runner: TrialRunner
+    robot: Robot
+    camera: object
+    tracker: FootTracker
+    metadata: dict[str, dict[str, str]]
+    attachments: list[tuple[str, str, bytes]]
+
+
+def git_commit() -> str:
+    """The commit of the installed source tree, or "unknown" outside a git checkout."""
+    try:
+        result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return result.stdout.strip() if result.returncode == 0 else "unknown"
+
+
+def software_versions() -> dict[str, str]:
+    """Versions of nao-lab and the components that shape its numbers."""
+    from importlib import metadata
+
+    versions = {"nao-lab": __version__, "python": platform.python_version()}
+    for package in ("pin", "numpy", "opencv-python-headless", "pupil-apriltags", "mcap", "scipy"):
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[package] = "not installed"
+    return versions
+
+
+def build_trial(
+    loaded: LoadedConfig,
+    robot_name: str = "kinematic",
+    camera_source: str = "synthetic",
+    calibration_path: str | None = None,
+    duration_s: float | None = None,
+    open_loop: bool = False,
+    seed: int | None = None,
+    realtime: bool | None = None,
+    naoqi_url: str | None = None,
+    rate_hz: float | None = None,
+    stop_event=None,
+    on_tick=None,
+) -> TrialParts:
+    """Build the parts of a trial (without the recorder, which the caller owns)."""
+    cfg = loaded.config
+    trial = cfg.trial
+    if robot_name not in ROBOTS:
+        raise ConfigError(f"unknown robot '{robot_name}'; choose one of {', '.join(ROBOTS)}", field="--robot")
+    seed = trial.seed if seed is None else seed
+    duration_s = trial.duration_s if duration_s is None else duration_s
+    realtime = trial.realtime if realtime is None else realtime
+    rate_hz = cfg.controller.rate_hz if rate_hz is None else rate_hz
+    params = robot_params(cfg.robot.version)
+    gait, xd = loaded.gait, loaded.xd
+    controller_config = loaded.controller_config(open_loop)
+    if rate_hz != controller_config.rate_hz:
+        from dataclasses import replace
+
+        controller_config = replace(controller_config, rate_hz=rate_hz)
+    clock = MonotonicClock() if realtime else SimClock()
+
+    planner_model = NaoModel(params)
+    joints0, stance_pose0 = start_posture(planner_model, gait, xd, cfg.initial_error_m, gait.stance)
+    world = None
+    if robot_name == "kinematic":
+        robot: Robot = KinematicMockRobot(
+            NaoModel(params), clock, joints0, gait.stance, stance_pose0,
+            servo_time_constant_s=cfg.mock.servo_time_constant_s, disturbances=loaded.mock_disturbances(seed),
+        )  # fmt: skip
+        world = robot
+    else:
+        from nao_lab.robot.naoqi import make_naoqi_robot
+
+        robot = make_naoqi_robot(naoqi_url) if naoqi_url else make_naoqi_robot()
+        world = getattr(robot, "world", None)
+
+    calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
+    calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
+    feet_file = loaded.resolve(cfg.vision.feet)
+    feet = load_feet(feet_file) if feet_file else default_feet()
+    if camera_source == "synthetic":
+        if world is None:
+            raise ConfigError("--camera synthetic needs a simulated robot (or an emulator) that publishes its world state", field="--camera")
+        from nao_lab.vision.synthetic_camera import SyntheticCamera
+
+        camera = SyntheticCamera(world, feet=feet, seed=seed)
+    else:
+        from nao_lab.vision.sources import open_camera
+
+        camera = open_camera(camera_source, fps=trial.camera_fps)
+    tracker = FootTracker(calibration, feet, method=cfg.vision.method)
+
+    controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
+    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=trial.tag_hold_s, start_ns=clock.now_ns())
+    limits = SafetyLimits(
+        max_abs_x_error_m=trial.max_abs_x_error_m,
+        tag_lost_timeout_s=trial.tag_lost_timeout_s,
+        max_consecutive_ik_failures=trial.max_consecutive_ik_failures,
+        min_base_height_m=trial.min_base_height_m,
+        max_base_tilt_rad=math.radians(trial.max_base_tilt_deg),
+        joint_limit_margin_rad=math.radians(trial.joint_limit_margin_deg),
+    )
+    safety = SafetyEnvelope(limits, planner_model.joint_names, planner_model.lower_rad, planner_model.upper_rad)
+    settings = RunnerSettings(
+        duration_s=duration_s, rate_hz=rate_hz, camera_fps=trial.camera_fps, image_log_rate_hz=trial.image_log_rate_hz,
+        jpeg_quality=trial.jpeg_quality, settle_s=trial.settle_s,
+        nominal_foot_y_m={side: gait.nominal_foot_y_m(side) for side in ("left", "right")},
+    )  # fmt: skip
+    runner = TrialRunner(clock, camera, tracker, robot, estimator, controller, safety, settings,
+                         world=world, stop_event=stop_event, on_tick=on_tick)  # fmt: skip
+
+    resolved = cfg.model_dump(mode="json")
+    resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,
+                        "seed": seed, "realtime": realtime, "rate_hz": rate_hz, "naoqi_url": naoqi_url}  # fmt: skip
+    metadata = {
+        "config": {"resolved_json": json.dumps(resolved, sort_keys=True), "path": str(loaded.path), "name": cfg.name},
+        "gait": {"name": gait.name, "sha256": gait.digest(), "path": str(gait.source), "order": str(gait.order),
+                 "step_length_m": repr(gait.step_length_m)},  # fmt: skip
+        "gains": {"controller": json.dumps(cfg.controller.model_dump(), sort_keys=True), "open_loop": str(open_loop),
+                  "safety": json.dumps(limits.__dict__, sort_keys=True)},  # fmt: skip
+        "calibration": {"source": calibration_file or "shipped default", "summary": json.dumps(_calibration_summary(calibration), default=str)},
+        "software": dict(software_versions(), git_commit=git_commit()),
+    }
+    attachments = [("config.yaml", "application/yaml", Path(loaded.path).read_bytes())]
+    if gait.source is not None:
+        attachments.append(("gait.yaml", "application/yaml", Path(gait.source).read_bytes()))
+    if calibration_file:
+        attachments.append(("calibration.yaml", "application/yaml", Path(calibration_file).read_bytes()))
+    return TrialParts(runner, robot, camera, tracker, metadata, attachments)
+
+
+def _calibration_summary(calibration) -> dict:
+    summary = {}
+    for key in ("image_size", "rms_mm", "max_mm", "check_rms_mm", "layout_sha256", "created", "has_pose"):
+        summary[key] = getattr(calibration, key)
+    return summary

@@ -1,0 +1,385 @@
+"""The trial runner: the only place that wires camera, vision, estimation, control and robot.
+
+One tick, on a fixed time grid (50 Hz by default, ALMotion's cycle):
+
+1. wait for the tick's deadline (late wake-ups are measured; a tick that overran its period
+   is counted and the grid skips ahead: it never bursts to catch up);
+2. a new camera frame when one is due: tag detection, both feet's sole poses;
+3. the joint readings; the base estimate p_b (stance sole from vision, FK from the joints);
+4. the IK-adapted controller; q_d to the robot;
+5. the safety envelope; every message of the tick to the recorder; a status snapshot.
+
+Whatever happens (an abort, Ctrl-C, a dead robot link, a lost tag, a crash) the runner
+makes a safe stop, writes the reason as an event, and the recorder closes a valid log.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from nao_lab.control.position_controller import ControlOutput, PositionController
+from nao_lab.errors import CameraError, NaoLabError, RobotConnectionError
+from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
+from nao_lab.math.rotations import planar_pose, rpy_from_matrix
+from nao_lab.model.output_names import OUTPUT_NAMES
+from nao_lab.robot.robot import Robot
+from nao_lab.robot.world_state import WorldState, WorldStateProvider
+from nao_lab.trial import schemas
+from nao_lab.trial.metrics import Foothold, walk_metrics
+from nao_lab.trial.safety import Abort, SafetyEnvelope
+from nao_lab.vision.camera import Camera, EndOfStream, Frame
+from nao_lab.vision.foot_tracker import FootObservation, FootTracker
+
+LOGGER = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RunnerSettings:
+    """Timing and logging of a trial.
+
+    Attributes:
+        duration_s: Trial length [s].
+        rate_hz: Control rate [Hz].
+        camera_fps: Frames read per second [Hz].
+        image_log_rate_hz: Frames logged per second [Hz] (0: none).
+        jpeg_quality: JPEG quality of logged frames.
+        settle_s: Time given to the safe stop [s].
+        nominal_foot_y_m: Nominal lateral foothold per side [m], for the metrics.
+    """
+
+    duration_s: float = 30.0
+    rate_hz: float = 50.0
+    camera_fps: float = 30.0
+    image_log_rate_hz: float = 5.0
+    jpeg_quality: int = 80
+    settle_s: float = 1.0
+    nominal_foot_y_m: dict[str, float] = field(default_factory=lambda: {"left": 0.05, "right": -0.05})
+
+
+@dataclass(frozen=True)
+class TickStatus:
+    """What the dashboard and the progress line show of one tick."""
+
+    t_s: float
+    duration_s: float
+    x_base_m: float
+    x_desired_m: float
+    y_base_m: float
+    stance: str
+    step_index: int
+    s: float
+    theta_source: str
+    estimate_mode: str
+    overruns: int
+    lateness_ms: float
+
+
+@dataclass
+class TrialResult:
+    """The outcome of a trial.
+
+    Attributes:
+        metrics: The metric dictionary (trial.metrics.walk_metrics plus the trial's own keys).
+        abort: Why it stopped early, or None.
+        ticks: Ticks run.
+        overruns: Ticks that overran their period.
+        lateness_ms: Wake-up lateness of every tick [ms].
+        frame_to_command_ms: Capture-to-command latency of every frame used [ms].
+    """
+
+    metrics: dict
+    abort: Abort | None
+    ticks: int
+    overruns: int
+    lateness_ms: np.ndarray
+    frame_to_command_ms: np.ndarray
+
+
+class _Series:
+    """Per-tick values for the metrics, grown in place."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.x_base: list[float] = []
+        self.y_base: list[float] = []
+        self.x_desired: list[float] = []
+        self.y_desired: list[float] = []
+        self.estimate_error: list[float] = []
+
+
+class TrialRunner:
+    """Runs one trial with ready-made parts (STYLE: the runner receives them injected).
+
+    Args:
+        clock: The run's clock (MonotonicClock live, SimClock for simulated time).
+        camera: Frame source.
+        tracker: Foot tracker for the camera.
+        robot: The robot backend (connected by the caller, or by the runner's ``with``).
+        estimator: Base estimator.
+        controller: The IK-adapted controller.
+        safety: The safety envelope.
+        settings: Timing and logging.
+        recorder: Where every message goes (None: no log).
+        world: Ground truth, when the robot is simulated (scoring and /sim/ground_truth).
+        stop_event: Set from elsewhere (the dashboard's e-stop) to stop the trial.
+        on_tick: Called with a :class:`TickStatus` every tick (must be quick).
+    """
+
+    def __init__(
+        self,
+        clock,
+        camera: Camera,
+        tracker: FootTracker,
+        robot: Robot,
+        estimator: BaseEstimator,
+        controller: PositionController,
+        safety: SafetyEnvelope,
+        settings: RunnerSettings,
+        recorder=None,
+        world: WorldStateProvider | None = None,
+        stop_event: threading.Event | None = None,
+        on_tick: Callable[[TickStatus], None] | None = None,
+    ):
+        self.clock = clock
+        self.camera = camera
+        self.tracker = tracker
+        self.robot = robot
+        self.estimator = estimator
+        self.controller = controller
+        self.safety = safety
+        self.settings = settings
+        self.recorder = recorder
+        self.world = world
+        self.stop_event = stop_event or threading.Event()
+        self.on_tick = on_tick
+        self._joint_names = robot.joint_names
+        self._last_frame_index = -1
+        self._last_frame_ns: int | None = None
+        self._next_image_log_ns = 0
+        self._stance_observation: tuple[PlanarPose, int] | None = None
+        self._series = _Series()
+        self._true_footholds: list[Foothold] = []
+        self._truth_stance: str | None = None
+        self._frame_latency_ms: list[float] = []
+        self._lateness_ms: list[float] = []
+
+    # ------------------------------------------------------------------ public
+    def run(self) -> TrialResult:
+        """Run the trial to its end or to an abort; always ends with a safe stop and a log."""
+        settings = self.settings
+        period_ns = int(round(1e9 / settings.rate_hz))
+        frame_period_ns = int(round(1e9 / settings.camera_fps))
+        ticks_total = int(math.floor(settings.duration_s * settings.rate_hz)) + 1
+        start_ns = self.clock.now_ns()
+        self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
+        abort: Abort | None = None
+        overruns = 0
+        tick = 0
+        next_frame_ns = start_ns
+        try:
+            while tick < ticks_total:
+                deadline_ns = start_ns + tick * period_ns
+                self.clock.sleep_until_ns(deadline_ns)
+                woke_ns = self.clock.now_ns()
+                lateness_ns = woke_ns - deadline_ns
+                if lateness_ns >= period_ns:
+                    # overran: count it and rejoin the grid at the next free slot, never burst
+                    overruns += 1
+                    tick = int(math.ceil((woke_ns - start_ns) / period_ns))
+                    continue
+                self._lateness_ms.append(lateness_ns / 1e6)
+                if self.stop_event.is_set():
+                    abort = Abort("e_stop", "e-stop pressed", woke_ns)
+                    break
+                frame = None
+                if woke_ns >= next_frame_ns:
+                    next_frame_ns += frame_period_ns * max(1, int((woke_ns - next_frame_ns) // frame_period_ns) + 1)
+                    frame = self._read_frame(woke_ns)
+                abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, frame, overruns)
+                if abort is not None:
+                    break
+                tick += 1
+        except KeyboardInterrupt:
+            abort = Abort("interrupted", "interrupted by the user (Ctrl-C)", self.clock.now_ns())
+        except RobotConnectionError as error:
+            abort = Abort("robot_link_lost", f"robot link lost: {error}", self.clock.now_ns())
+        except CameraError as error:
+            abort = Abort("camera_failed", f"camera failed: {error}", self.clock.now_ns())
+        except NaoLabError as error:
+            abort = Abort("internal_error", str(error), self.clock.now_ns())
+        except Exception as error:  # a crash still ends with a safe stop and a valid log
+            LOGGER.exception("trial crashed")
+            abort = Abort("internal_error", f"{type(error).__name__}: {error}", self.clock.now_ns())
+        if abort is not None:
+            self._event(abort.stamp_ns, "ERROR", f"abort ({abort.reason}): {abort.message}")
+        self._safe_stop(abort)
+        end_ns = self.clock.now_ns()
+        self._event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else ""))
+        return self._result(abort, tick, overruns)
+
+    # ------------------------------------------------------------------ one tick
+    def _read_frame(self, now_ns: int) -> Frame | None:
+        try:
+            frame = self.camera.read()
+        except EndOfStream:
+            return None
+        if frame.index == self._last_frame_index:
+            return None
+        self._last_frame_index = frame.index
+        self._last_frame_ns = frame.stamp_ns
+        return frame
+
+    def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, frame: Frame | None, overruns: int) -> Abort | None:
+        recorder = self.recorder
+        began = time.perf_counter()
+        for event in self.robot.poll_events():
+            if event.kind in ("falling", "fallen"):
+                return Abort("fallen", f"the robot reports: {event.message}", event.stamp_ns)
+            if event.kind == "link_lost":
+                return Abort("robot_link_lost", event.message, event.stamp_ns)
+        observations: dict[str, FootObservation] = {}
+        if frame is not None:
+            observations = self.tracker.update(frame)
+            self._log_frame(frame, observations)
+            stance_obs = observations.get(self.estimator.stance)
+            if stance_obs is not None and stance_obs.detected:
+                self._stance_observation = (PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), frame.stamp_ns)
+        joint_state = self.robot.read_joint_state()
+        observation = self._stance_observation
+        self._stance_observation = None
+        estimate = self.estimator.update(
+            joint_state.stamp_ns, joint_state.positions_rad,
+            observation[0] if observation else None, observation[1] if observation else None,
+        )  # fmt: skip
+        if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
+            return Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?", joint_state.stamp_ns)
+        x_base = float(estimate.position_base_in_world[0])
+        output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world, x_base if estimate.usable else None)
+        if output.switched:
+            self.estimator.switch_stance(output.stance, joint_state.stamp_ns)
+            self._event(joint_state.stamp_ns, "INFO", f"step {output.step_index}: {output.stance} foot down")
+        self.robot.send_joint_targets(self._joint_names, output.joint_targets_rad)
+        sent_ns = self.clock.now_ns()
+        if frame is not None:
+            self._frame_latency_ms.append((sent_ns - frame.stamp_ns) / 1e6)
+        truth = self.world.world_state() if self.world is not None else None
+        self._collect(t_s, estimate, output, truth)
+        abort = self.safety.check(
+            joint_state.stamp_ns, x_base - output.h_desired[0], estimate.vision_age_ns * 1e-9,
+            output.ik_failed, joint_state.positions_rad, estimate.transform_torso_to_world,
+        )  # fmt: skip
+        if recorder is not None:
+            self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3)
+        if self.on_tick is not None:
+            self.on_tick(TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
+                                    output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6))  # fmt: skip
+        return abort
+
+    def _collect(self, t_s: float, estimate: BaseEstimate, output: ControlOutput, truth: WorldState | None) -> None:
+        series = self._series
+        series.t.append(t_s)
+        series.x_desired.append(float(output.h_desired[0]))
+        series.y_desired.append(float(output.h_desired[1]))
+        estimated = estimate.position_base_in_world
+        if truth is not None:
+            true_xy = truth.transform_torso_to_world[:2, 3]
+            series.x_base.append(float(true_xy[0]))
+            series.y_base.append(float(true_xy[1]))
+            series.estimate_error.append(float(np.hypot(*(estimated[:2] - true_xy))))
+            if truth.stance != self._truth_stance:
+                if self._truth_stance is not None:
+                    x, y, yaw = planar_pose(truth.transform_sole_to_world(truth.stance))
+                    self._true_footholds.append(Foothold(t_s, truth.stance, x, y, yaw, self.settings.nominal_foot_y_m[truth.stance]))
+                self._truth_stance = truth.stance
+        else:
+            series.x_base.append(float(estimated[0]))
+            series.y_base.append(float(estimated[1]))
+            if output.switched:
+                x, y, yaw = planar_pose(output.transform_stance_sole_to_world)
+                self._true_footholds.append(Foothold(t_s, output.stance, x, y, yaw, self.settings.nominal_foot_y_m[output.stance]))
+
+    # ------------------------------------------------------------------ logging
+    def _event(self, stamp_ns: int, level: str, message: str) -> None:
+        LOGGER.info(message)
+        if self.recorder is not None:
+            self.recorder.record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message))
+
+    def _log_frame(self, frame: Frame, observations: dict[str, FootObservation]) -> None:
+        recorder = self.recorder
+        if recorder is None:
+            return
+        feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations.values() if o.detected]
+        mode = "tracked" if any(o.search == "roi" for o in observations.values()) else "full_frame"
+        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, [], feet, mode, 0.0))
+        if self.settings.image_log_rate_hz > 0 and frame.stamp_ns >= self._next_image_log_ns:
+            self._next_image_log_ns = frame.stamp_ns + int(1e9 / self.settings.image_log_rate_hz)
+            ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.settings.jpeg_quality])
+            if ok:
+                recorder.record_image_jpeg(frame.stamp_ns, jpeg.tobytes(), "camera")
+
+    def _log_tick(self, tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, tick_ms) -> None:
+        r = self.recorder
+        stamp = joint_state.stamp_ns
+        yaw = float(rpy_from_matrix(estimate.transform_torso_to_world[:3, :3])[2])
+        r.record("/estimate/base", stamp, schemas.base_estimate(stamp, estimate.position_base_in_world, yaw, estimate.stance,
+                                                                 estimate.mode, estimate.vision_age_ns / 1e6))  # fmt: skip
+        r.record("/control/desired", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_desired))
+        r.record("/control/actual", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_actual))
+        r.record("/control/error", stamp, schemas.control_error(stamp, OUTPUT_NAMES, output.h_desired - output.h_actual,
+                                                                  float(estimate.position_base_in_world[0]), float(output.h_desired[0])))  # fmt: skip
+        r.record("/control/phase", stamp, schemas.phase(stamp, output.theta_m, output.s, output.stance, output.step_index,
+                                                          "state" if output.theta_source == "feedback" else "time"))  # fmt: skip
+        clamped = [name in output.clamped for name in self._joint_names]
+        r.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, output.joint_targets_rad, clamped))
+        r.record("/robot/joint_states", stamp, schemas.joint_states(joint_state))
+        r.record("/control/status", deadline_ns, schemas.control_status(deadline_ns, tick, output.ik_iterations, output.ik_residual,
+                                                                          output.ik_converged, lateness_ns / 1e6, tick_ms, overruns))  # fmt: skip
+        if truth is not None:
+            r.record("/tf", truth.stamp_ns, schemas.world_transforms(truth))
+            r.record("/sim/ground_truth", truth.stamp_ns, schemas.ground_truth(truth))
+            r.record(schemas.FOOTPRINTS_TOPIC, truth.stamp_ns, schemas.poses_in_frame(
+                "world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]))  # fmt: skip
+        else:
+            torso = estimate.transform_torso_to_world
+            r.record("/tf", stamp, schemas.frame_transforms([schemas.frame_transform("world", "torso", stamp, torso),
+                                                              schemas.frame_transform("world", f"{estimate.stance}_sole", stamp, estimate.transform_stance_sole_to_world)]))  # fmt: skip
+            r.record(schemas.FOOTPRINTS_TOPIC, stamp, schemas.poses_in_frame("world", stamp, [estimate.transform_stance_sole_to_world]))
+
+    # ------------------------------------------------------------------ end
+    def _safe_stop(self, abort: Abort | None) -> None:
+        """Bring the robot to a stable stand; stiffness stays on. Never raises."""
+        try:
+            self.robot.stand()
+            settle_until = self.clock.now_ns() + int(self.settings.settle_s * 1e9)
+            period_ns = int(round(1e9 / self.settings.rate_hz))
+            while self.clock.now_ns() < settle_until:
+                self.clock.sleep_until_ns(self.clock.now_ns() + period_ns)
+                joint_state = self.robot.read_joint_state()
+                if self.recorder is not None:
+                    self.recorder.record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
+            self._event(self.clock.now_ns(), "INFO", "safe stop: the robot stands, stiffness on")
+        except Exception as error:  # the link may be gone: the log must still close
+            self._event(self.clock.now_ns(), "ERROR", f"safe stop failed: {error}")
+
+    def _result(self, abort: Abort | None, ticks: int, overruns: int) -> TrialResult:
+        series = self._series
+        if series.t:
+            metrics = walk_metrics(np.array(series.t), np.array(series.x_base), np.array(series.x_desired),
+                                   np.array(series.y_base), np.array(series.y_desired), self._true_footholds,
+                                   fell=abort is not None and abort.reason == "fallen", aborted=abort is not None)  # fmt: skip
+        else:
+            metrics = walk_metrics(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), [], aborted=True)
+        errors = np.array(series.estimate_error)
+        metrics["rms_estimate_error_m"] = float(np.sqrt(np.mean(errors**2))) if errors.size else None
+        metrics["overruns"] = overruns
+        metrics["abort_reason"] = abort.reason if abort else None
+        metrics["abort_message"] = abort.message if abort else None
+        return TrialResult(metrics, abort, ticks, overruns, np.array(self._lateness_ms), np.array(self._frame_latency_ms))

@@ -1,0 +1,120 @@
+"""The safety envelope of a trial: every reason to stop, checked each tick.
+
+Each check returns an :class:`Abort` with a machine-readable reason and a message a person
+can act on; the runner then makes a safe stop (the robot stands, stiffness stays on) and
+logs the event.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nao_lab.math.rotations import rpy_from_matrix
+
+#: Every abort reason a trial can end with.
+ABORT_REASONS = (
+    "tracking_error",
+    "tags_lost",
+    "ik_failures",
+    "joint_limit",
+    "fallen",
+    "robot_link_lost",
+    "camera_failed",
+    "interrupted",
+    "e_stop",
+    "internal_error",
+)
+
+
+@dataclass(frozen=True)
+class Abort:
+    """Why a trial stops early.
+
+    Attributes:
+        reason: One of :data:`ABORT_REASONS`.
+        message: What happened and what to do.
+        stamp_ns: When it was decided [ns].
+    """
+
+    reason: str
+    message: str
+    stamp_ns: int
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Bounds of the safety envelope.
+
+    Attributes:
+        max_abs_x_error_m: Largest |x_b - x_d| [m].
+        tag_lost_timeout_s: Longest time without a stance-foot sighting [s].
+        max_consecutive_ik_failures: IK failures in a row before aborting.
+        min_base_height_m: Lowest torso height before the robot counts as fallen [m].
+        max_base_tilt_rad: Largest torso roll or pitch [rad].
+        joint_limit_margin_rad: A measured joint closer than this to a limit aborts [rad].
+    """
+
+    max_abs_x_error_m: float = 0.10
+    tag_lost_timeout_s: float = 2.0
+    max_consecutive_ik_failures: int = 5
+    min_base_height_m: float = 0.20
+    max_base_tilt_rad: float = math.radians(30.0)
+    joint_limit_margin_rad: float = math.radians(0.5)
+
+
+class SafetyEnvelope:
+    """Checks one tick's state against :class:`SafetyLimits`.
+
+    Args:
+        limits: The bounds.
+        joint_names: Names of the measured joints, for messages.
+        lower_rad: Lower joint limits [rad].
+        upper_rad: Upper joint limits [rad].
+    """
+
+    def __init__(self, limits: SafetyLimits, joint_names: tuple[str, ...], lower_rad: np.ndarray, upper_rad: np.ndarray):
+        self.limits = limits
+        self.joint_names = joint_names
+        self.lower_rad = np.asarray(lower_rad)
+        self.upper_rad = np.asarray(upper_rad)
+        self._ik_failures = 0
+
+    def check(
+        self,
+        stamp_ns: int,
+        x_error_m: float,
+        vision_age_s: float,
+        ik_failed: bool,
+        joint_positions_rad: np.ndarray,
+        transform_torso_to_world: np.ndarray,
+    ) -> Abort | None:
+        """The first limit broken this tick, or None."""
+        limits = self.limits
+        self._ik_failures = self._ik_failures + 1 if ik_failed else 0
+        if self._ik_failures >= limits.max_consecutive_ik_failures:
+            return Abort("ik_failures", f"the IK failed {self._ik_failures} ticks in a row: the desired outputs are out of reach", stamp_ns)
+        if vision_age_s > limits.tag_lost_timeout_s:
+            return Abort(
+                "tags_lost",
+                f"the stance foot's tag has not been seen for {vision_age_s:.2f} s (timeout {limits.tag_lost_timeout_s} s): "
+                "check the camera's view of the feet and the lighting",
+                stamp_ns,
+            )
+        if not math.isfinite(x_error_m) or abs(x_error_m) > limits.max_abs_x_error_m:
+            return Abort("tracking_error", f"|x_b - x_d| = {abs(x_error_m) * 1000:.0f} mm exceeds {limits.max_abs_x_error_m * 1000:.0f} mm", stamp_ns)
+        height = float(transform_torso_to_world[2, 3])
+        roll, pitch, _ = rpy_from_matrix(transform_torso_to_world[:3, :3])
+        if height < limits.min_base_height_m or max(abs(roll), abs(pitch)) > limits.max_base_tilt_rad:
+            return Abort(
+                "fallen",
+                f"the torso is at {height * 100:.1f} cm, roll {math.degrees(roll):.0f} deg, pitch {math.degrees(pitch):.0f} deg: the robot is falling",
+                stamp_ns,
+            )
+        gap = np.minimum(joint_positions_rad - self.lower_rad, self.upper_rad - joint_positions_rad)
+        worst = int(np.argmin(gap))
+        if gap[worst] < limits.joint_limit_margin_rad:
+            return Abort("joint_limit", f"{self.joint_names[worst]} is at its limit ({math.degrees(joint_positions_rad[worst]):.1f} deg)", stamp_ns)
+        return None

@@ -1,0 +1,240 @@
+"""`nao-lab run-trial`: the closed loop from the synthetic camera to the kinematic mock, and its log.
+
+Trials here run in simulated time (--fast): the same code as a live trial, paced by a
+simulated clock, so the suite stays quick and the numbers repeatable.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from nao_lab.cli import main
+from nao_lab.config import load_config
+from nao_lab.errors import CameraError, RobotConnectionError
+from nao_lab.trial.factory import build_trial
+from nao_lab.trial.log_reader import read_log, validate_log
+from nao_lab.trial.recorder import Recorder
+from nao_lab.vision.camera import Camera, Frame
+
+
+def _run(parts, tmp_path, name="trial.mcap"):
+    path = tmp_path / name
+    with parts.robot, parts.camera, parts.tracker:
+        with Recorder(path, metadata=parts.metadata, attachments=parts.attachments) as recorder:
+            parts.runner.recorder = recorder
+            result = parts.runner.run()
+    return result, path
+
+
+@pytest.fixture(scope="module")
+def default_trial(tmp_path_factory):
+    parts = build_trial(load_config(), duration_s=8.0, realtime=False)
+    return _run(parts, tmp_path_factory.mktemp("trial"))
+
+
+def test_closed_loop_on_vision_tracks_x_d(default_trial):
+    result, _ = default_trial
+    m = result.metrics
+    assert m["abort_reason"] is None and not m["aborted"]
+    assert m["rms_x_error_m"] <= 0.003
+    assert m["rms_estimate_error_m"] <= 0.003
+    assert m["overruns"] == 0
+
+
+def test_log_has_every_topic_with_a_schema_and_valid_messages(default_trial):
+    _, path = default_trial
+    report = validate_log(path)
+    assert report.ok, report.summary()
+    log = read_log(path)
+    assert not log.truncated
+    topics = {m.topic for m in log.messages}
+    for topic in ("/camera/image", "/tf", "/footprints", "/trial/events", "/vision/detections", "/estimate/base",
+                  "/control/desired", "/control/actual", "/control/error", "/control/phase", "/robot/joint_targets",
+                  "/robot/joint_states", "/control/status", "/sim/ground_truth"):  # fmt: skip
+        assert topic in topics, topic
+        assert log.channels[topic].schema_name
+    assert log.channels["/camera/image"].schema_name == "foxglove.CompressedImage"
+    assert log.channels["/tf"].schema_name == "foxglove.FrameTransforms"
+
+
+def test_log_metadata_and_attachments(default_trial):
+    _, path = default_trial
+    log = read_log(path)
+    assert {"config", "gait", "gains", "calibration", "software"} <= set(log.metadata)
+    assert len(log.metadata["gait"]["sha256"]) == 64
+    assert {a.name for a in log.attachments} >= {"config.yaml", "gait.yaml"}
+    resolved = json.loads(log.metadata["config"]["resolved_json"])
+    assert resolved["controller"]["rate_hz"] == 50.0
+
+
+def test_stamps_are_real_utc_and_joint_names_are_naoqi(default_trial):
+    _, path = default_trial
+    log = read_log(path)
+    stamps = np.array([m.stamp_ns for m in log.messages])
+    assert stamps.min() > 1_600_000_000 * 10**9  # after 2020: never epoch 0
+    targets = [m.message for m in log.messages if m.topic == "/robot/joint_targets"]
+    assert len(targets) >= 8 * 50
+    names = targets[0]["names"]
+    index = {n: i for i, n in enumerate(names)}
+    for message in targets:
+        values = np.array(message["positions_rad"])
+        assert np.all(np.isfinite(values))
+        assert values[index["LHipYawPitch"]] == values[index["RHipYawPitch"]]
+
+
+def test_open_loop_drifts(tmp_path):
+    parts = build_trial(load_config(), duration_s=8.0, realtime=False, open_loop=True)
+    result, _ = _run(parts, tmp_path)
+    assert result.abort is None
+    assert abs(result.metrics["final_x_error_m"]) >= 0.030
+
+
+# ---------------------------------------------------------------------- faults
+class _BlindfoldCamera(Camera):
+    """Wraps a camera and covers its view between two frame indices (someone walks past)."""
+
+    def __init__(self, camera: Camera, start_frame: int, stop_frame: int, freeze: bool = False):
+        self.camera = camera
+        self.start_frame, self.stop_frame, self.freeze = start_frame, stop_frame, freeze
+        self._last: Frame | None = None
+
+    @property
+    def image_size(self):
+        return self.camera.image_size
+
+    def read(self) -> Frame:
+        frame = self.camera.read()
+        if self.start_frame <= frame.index < self.stop_frame:
+            if self.freeze and self._last is not None:
+                return self._last  # a camera that stops delivering: the same old frame
+            return Frame(np.full_like(frame.image, 128), frame.stamp_ns, frame.index, frame.ground_truth)
+        self._last = frame
+        return frame
+
+    def _close(self) -> None:
+        self.camera.close()
+
+
+def _with_camera(parts, camera):
+    parts.runner.camera = camera
+    parts.camera = camera
+    return parts
+
+
+def test_tag_occluded_half_a_second_falls_back_then_recovers(tmp_path):
+    parts = build_trial(load_config(), duration_s=6.0, realtime=False)
+    _with_camera(parts, _BlindfoldCamera(parts.camera, 60, 75))  # 0.5 s at 30 fps
+    result, path = _run(parts, tmp_path)
+    assert result.abort is None
+    modes = [m.message["mode"] for m in read_log(path).messages if m.topic == "/estimate/base"]
+    assert "lost" in modes and modes[-1] != "lost"
+    sources = [m.message["source"] for m in read_log(path).messages if m.topic == "/control/phase"]
+    assert "time" in sources[100:] and sources[-1] == "state"
+    assert result.metrics["rms_estimate_error_m"] <= 0.005
+
+
+def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
+    parts = build_trial(load_config(), duration_s=9.0, realtime=False)
+    _with_camera(parts, _BlindfoldCamera(parts.camera, 60, 210))
+    result, path = _run(parts, tmp_path)
+    assert result.abort is not None and result.abort.reason == "tags_lost"
+    assert "not been seen" in result.abort.message
+    assert validate_log(path).ok
+    events = [m.message["message"] for m in read_log(path).messages if m.topic == "/trial/events"]
+    assert any("abort (tags_lost)" in e for e in events)
+    assert any("safe stop" in e for e in events)
+
+
+def test_camera_that_stops_delivering_aborts(tmp_path):
+    parts = build_trial(load_config(), duration_s=8.0, realtime=False)
+    _with_camera(parts, _BlindfoldCamera(parts.camera, 60, 10**9, freeze=True))
+    result, path = _run(parts, tmp_path)
+    assert result.abort is not None and result.abort.reason == "camera_failed"
+    assert validate_log(path).ok
+
+
+class _FailingCamera(_BlindfoldCamera):
+    def read(self) -> Frame:
+        frame = self.camera.read()
+        if frame.index >= 40:
+            raise CameraError("USB camera unplugged")
+        return frame
+
+
+def test_camera_that_raises_aborts_with_its_message(tmp_path):
+    parts = build_trial(load_config(), duration_s=5.0, realtime=False)
+    _with_camera(parts, _FailingCamera(parts.camera, 0, 0))
+    result, path = _run(parts, tmp_path)
+    assert result.abort.reason == "camera_failed" and "unplugged" in result.abort.message
+    assert validate_log(path).ok
+
+
+def test_robot_backend_that_raises_aborts_and_the_log_stays_valid(tmp_path):
+    parts = build_trial(load_config(), duration_s=5.0, realtime=False)
+    robot = parts.robot
+    original = robot.send_joint_targets
+    calls = {"n": 0}
+
+    def flaky_send(names, positions):
+        calls["n"] += 1
+        if calls["n"] > 100:
+            raise RobotConnectionError("connection reset by peer", url="tcp://nao.local:9559")
+        original(names, positions)
+
+    robot.send_joint_targets = flaky_send
+    result, path = _run(parts, tmp_path)
+    assert result.abort.reason == "robot_link_lost" and "nao.local" in result.abort.message
+    assert validate_log(path).ok
+
+
+def test_ctrl_c_ends_with_a_safe_stop_and_a_valid_log(tmp_path):
+    def interrupt(status):
+        if status.t_s >= 1.0:
+            raise KeyboardInterrupt
+
+    parts = build_trial(load_config(), duration_s=5.0, realtime=False, on_tick=interrupt)
+    result, path = _run(parts, tmp_path)
+    assert result.abort.reason == "interrupted"
+    events = [m.message["message"] for m in read_log(path).messages if m.topic == "/trial/events"]
+    assert any("safe stop" in e for e in events)
+
+
+def test_e_stop_event_stops_the_trial(tmp_path):
+    import threading
+
+    stop = threading.Event()
+
+    def press(status):
+        if status.t_s >= 0.5:
+            stop.set()
+
+    parts = build_trial(load_config(), duration_s=5.0, realtime=False, stop_event=stop, on_tick=press)
+    result, _ = _run(parts, tmp_path)
+    assert result.abort.reason == "e_stop"
+
+
+def test_cli_json_keys_and_log_path(tmp_path, capsys):
+    code = main(["run-trial", "--fast", "--duration", "2", "--json", "--output", str(tmp_path)])
+    payload = json.loads(capsys.readouterr().out)
+    assert code == 0
+    for key in ("duration_s", "steps", "rms_x_error_m", "max_abs_x_error_m", "final_x_error_m", "rms_y_error_m",
+                "max_abs_foot_y_error_m", "fell", "aborted", "log_path", "rms_estimate_error_m", "overruns", "abort_reason"):  # fmt: skip
+        assert key in payload
+    assert payload["abort_reason"] is None
+    assert payload["log_path"].startswith(str(tmp_path)) and payload["log_path"].endswith("_default.mcap")
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["run-trial", "--camera", "/nonexistent/video.mp4", "--duration", "1"], "not found"),
+    (["run-trial", "--calibration", "/nonexistent/cal.yaml", "--duration", "1"], "cal.yaml"),
+    (["run-trial", "--duration", "-1"], "--duration"),
+    (["run-trial", "--robot", "naoqi", "--naoqi-url", "http://x", "--duration", "1"], "tcp://"),
+])  # fmt: skip
+def test_cli_bad_inputs_exit_2(tmp_path, capsys, argv, expected):
+    code = main(argv + ["--output", str(tmp_path), "--fast"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert expected in err and "Traceback" not in err
