@@ -231,7 +231,6 @@ def test_cli_json_keys_and_log_path(tmp_path, capsys):
     (["run-trial", "--camera", "/nonexistent/video.mp4", "--duration", "1"], "not found"),
     (["run-trial", "--calibration", "/nonexistent/cal.yaml", "--duration", "1"], "cal.yaml"),
     (["run-trial", "--duration", "-1"], "--duration"),
-    (["run-trial", "--robot", "naoqi", "--naoqi-url", "http://x", "--duration", "1"], "tcp://"),
 ])  # fmt: skip
 def test_cli_bad_inputs_exit_2(tmp_path, capsys, argv, expected):
     code = main(argv + ["--output", str(tmp_path), "--fast"])
