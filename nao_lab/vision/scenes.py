@@ -10,10 +10,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nao_lab.robot.world_state import WorldState
+
+if TYPE_CHECKING:
+    from nao_lab.vision.camera_model import PinholeCamera
+    from nao_lab.vision.feet import FeetConfig
+    from nao_lab.vision.layout import MarkerLayout
 
 #: Height of NAO's torso frame above a flat sole in the zero pose [m] (85 + 100 + 102.9 + 45.19 mm).
 TORSO_HEIGHT_ABOVE_SOLE_M = 0.33309
@@ -107,3 +113,64 @@ class ScriptedWalk:
         left = (left[0], self.half_width_m, left[2], left[3])
         right = (right[0], -self.half_width_m, right[2], right[3])
         return world_state_from_soles(left, right, stamp_ns, "left" if swing_side == "right" else "right")
+
+
+#: The set-ups the vision stack is validated on (tests/vision and tools/sweep_vision_scenes.py):
+#: camera height, distance beside the path, field of view, lens distortion, marker and foot tag
+#: sizes, tag height. Outside them, re-check with the sweep.
+SETUP_RANGES: dict[str, tuple[float, float]] = {
+    "camera_height_m": (1.2, 1.8),
+    "camera_offset_from_path_m": (0.4, 0.9),
+    "hfov_deg": (65.0, 90.0),
+    "k1": (-0.15, 0.15),
+    "k2": (-0.2, 0.2),
+    "marker_size_m": (0.08, 0.15),
+    "foot_tag_size_m": (0.05, 0.08),
+    "foot_tag_height_m": (0.02, 0.06),
+}
+
+
+def random_setup(rng: np.random.Generator) -> tuple[PinholeCamera, MarkerLayout, FeetConfig, WorldState]:
+    """A random lab set-up within :data:`SETUP_RANGES`, with both feet flat on the path.
+
+    The camera stands beside the path (either side) and looks at it obliquely; up to ten floor
+    markers are scattered 0.3-0.5 m either side of the path at random yaw, and those fully in
+    view are kept.
+
+    Returns:
+        (camera, layout, feet, world state).
+    """
+    from nao_lab.vision.camera_model import PinholeCamera, look_at
+    from nao_lab.vision.feet import FeetConfig, FootTag
+    from nao_lab.vision.intrinsics import CameraIntrinsics
+    from nao_lab.vision.layout import FloorMarker, MarkerLayout
+
+    def draw(name: str) -> float:
+        low, high = SETUP_RANGES[name]
+        return float(rng.uniform(low, high))
+
+    intrinsics = CameraIntrinsics.from_hfov((1920, 1080), draw("hfov_deg"), [draw("k1"), draw("k2"), 0.0, 0.0, 0.0])
+    side = float(rng.choice([-1.0, 1.0]))
+    position = np.array([rng.uniform(0.3, 0.9), side * draw("camera_offset_from_path_m"), draw("camera_height_m")])
+    target = np.array([rng.uniform(0.4, 0.8), -side * rng.uniform(0.0, 0.3), 0.0])
+    camera = PinholeCamera(intrinsics, look_at(position, target), name="random set-up")
+    width, height = intrinsics.image_size
+    markers: list[FloorMarker] = []
+    for x in np.linspace(-0.3, 1.5, 5):
+        for marker_side in (-1.0, 1.0):
+            center = (float(x + rng.uniform(-0.1, 0.1)), float(marker_side * rng.uniform(0.3, 0.5)))
+            marker = FloorMarker(len(markers), draw("marker_size_m"), center, float(rng.uniform(-math.pi, math.pi)))
+            pixels = camera.project(marker.corners_in_world())
+            if np.all((pixels > 5) & (pixels < [width - 6, height - 6])):
+                markers.append(marker)
+    tag_size, tag_height = draw("foot_tag_size_m"), draw("foot_tag_height_m")
+    feet = FeetConfig(
+        FootTag("left", 40, tag_size, (float(rng.uniform(0.0, 0.04)), 0.0), tag_height, float(rng.uniform(-0.3, 0.3))),
+        FootTag("right", 41, tag_size, (float(rng.uniform(0.0, 0.04)), 0.0), tag_height, float(rng.uniform(-0.3, 0.3))),
+    )
+    # Soles 0.11 m apart with headings within 0.1 rad: the 0.155 x 0.09 m feet never overlap.
+    x = float(rng.uniform(-0.1, 1.3))
+    state = world_state_from_soles(
+        (x, 0.055, float(rng.uniform(-0.1, 0.1))), (x + float(rng.uniform(-0.1, 0.1)), -0.055, float(rng.uniform(-0.1, 0.1)))
+    )
+    return camera, MarkerLayout("tag36h11", tuple(markers), source="random set-up"), feet, state

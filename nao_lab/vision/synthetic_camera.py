@@ -29,6 +29,9 @@ from nao_lab.vision.tag36h11 import corners_in_tag_frame
 #: (bounding box of the V6 sole outline: x -0.0547..0.1001, y -0.0388..0.0517; right = mirror).
 FOOT_PLATE_CENTER_LEFT_M = (0.0227, 0.0065)
 FOOT_PLATE_SIZE_M = (0.155, 0.090)
+#: Pre-drawn sensor-noise fields and the margin by which their windows shift from frame to frame.
+NOISE_FIELDS = 2
+NOISE_MARGIN_PX = 64
 #: Gray level of the foot plastic.
 FOOT_PLATE_INTENSITY = 0.72
 
@@ -174,6 +177,15 @@ class SyntheticCamera(Camera):
         for patch in extra_patches:
             self.renderer.composite(base, patch)
         self._base = base
+        self._noise_bank = self._make_noise_bank()
+
+    def _make_noise_bank(self) -> list[np.ndarray]:
+        if self.effects.noise_sigma <= 0:
+            return []
+        width, height = self.camera.image_size
+        rng = np.random.default_rng([self.seed, 0x6E6F697365])
+        shape = (height + NOISE_MARGIN_PX, width + NOISE_MARGIN_PX, 3)
+        return [np.round(rng.standard_normal(shape, dtype=np.float32) * self.effects.noise_sigma).astype(np.int16) for _ in range(NOISE_FIELDS)]
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -286,9 +298,11 @@ class SyntheticCamera(Camera):
             kernel = np.full((1, length), 1.0 / length, dtype=np.float32)
             cv2.filter2D(image, -1, kernel, dst=image)
         if effects.noise_sigma > 0:
+            # A window of a pre-drawn noise field at a random offset: drawing 6 M fresh normals
+            # per frame would cost more than the rest of the rendering.
             height, width = image.shape[:2]
-            noise = rng.standard_normal((height, width), dtype=np.float32)
-            noise *= effects.noise_sigma
-            noise_image = cv2.merge([noise, noise, noise]) if image.ndim == 3 else noise
-            np.copyto(image, cv2.add(image, noise_image, dtype=cv2.CV_8U))
+            field = self._noise_bank[int(rng.integers(len(self._noise_bank)))]
+            dy, dx = (int(v) for v in rng.integers(0, NOISE_MARGIN_PX, size=2))
+            window = field[dy : dy + height, dx : dx + width]
+            cv2.add(image, window, dst=image, dtype=cv2.CV_8U)
         return float(gain)

@@ -10,14 +10,11 @@ import pytest
 from nao_lab.errors import CalibrationError
 from nao_lab.vision.calibration import FloorCalibration, calibrate_floor, default_calibration
 from nao_lab.vision.camera import Frame
-from nao_lab.vision.camera_model import PinholeCamera, look_at
 from nao_lab.vision.detector import TagDetector
-from nao_lab.vision.feet import FeetConfig, FootTag, default_feet
+from nao_lab.vision.feet import default_feet
 from nao_lab.vision.foot_pose import fit_square
 from nao_lab.vision.foot_tracker import FootTracker, RoiTracking
-from nao_lab.vision.intrinsics import CameraIntrinsics
-from nao_lab.vision.layout import FloorMarker, MarkerLayout
-from nao_lab.vision.scenes import ScriptedWalk, StaticWorld, world_state_from_soles
+from nao_lab.vision.scenes import ScriptedWalk, StaticWorld, random_setup, world_state_from_soles
 from nao_lab.vision.synthetic_camera import SyntheticCamera, SyntheticEffects
 
 from .conftest import rms
@@ -128,42 +125,11 @@ def test_fit_square_recovers_pose() -> None:
     assert fitted_yaw == pytest.approx(yaw) and residual == pytest.approx(0.0, abs=1e-12)
 
 
-def _random_scene(rng: np.random.Generator) -> tuple[PinholeCamera, MarkerLayout, FeetConfig, list[tuple[float, float, float]]]:
-    """A set-up within the documented ranges (see nao_lab.vision.__init__)."""
-    hfov = rng.uniform(65.0, 90.0)
-    dist = [rng.uniform(-0.15, 0.15), rng.uniform(-0.2, 0.2), 0.0, 0.0, 0.0]
-    intrinsics = CameraIntrinsics.from_hfov((1920, 1080), hfov, dist)
-    height = rng.uniform(1.2, 1.8)
-    offset = rng.uniform(0.4, 0.9) * rng.choice([-1.0, 1.0])
-    position = np.array([rng.uniform(0.3, 0.9), offset, height])
-    target = np.array([rng.uniform(0.4, 0.8), -np.sign(offset) * rng.uniform(0.0, 0.3), 0.0])
-    camera = PinholeCamera(intrinsics, look_at(position, target))
-    markers, tag_id = [], 0
-    for x in np.linspace(-0.3, 1.5, 5):
-        for side in (-1.0, 1.0):
-            center = (float(x + rng.uniform(-0.1, 0.1)), float(side * rng.uniform(0.3, 0.5)))
-            marker = FloorMarker(tag_id, float(rng.uniform(0.08, 0.15)), center, float(rng.uniform(-math.pi, math.pi)))
-            pixels = camera.project(marker.corners_in_world())
-            if np.all((pixels > 5) & (pixels < [1914, 1074])):
-                markers.append(marker)
-                tag_id += 1
-    tag_size = float(rng.uniform(0.05, 0.08))
-    tag_height = float(rng.uniform(0.02, 0.06))
-    feet = FeetConfig(
-        FootTag("left", 40, tag_size, (float(rng.uniform(0.0, 0.04)), 0.0), tag_height, float(rng.uniform(-0.3, 0.3))),
-        FootTag("right", 41, tag_size, (float(rng.uniform(0.0, 0.04)), 0.0), tag_height, float(rng.uniform(-0.3, 0.3))),
-    )
-    x = float(rng.uniform(-0.1, 1.3))
-    soles = [(x, 0.05, float(rng.uniform(-0.3, 0.3))), (x + float(rng.uniform(-0.1, 0.1)), -0.05, float(rng.uniform(-0.3, 0.3)))]
-    return camera, MarkerLayout("tag36h11", tuple(markers)), feet, soles
-
-
 @pytest.mark.parametrize("seed", [101, 202, 303])
 def test_untuned_scenes_meet_the_targets(seed: int, detector: TagDetector) -> None:
-    rng = np.random.default_rng(seed)
-    camera, layout, feet, soles = _random_scene(rng)
+    camera, layout, feet, state = random_setup(np.random.default_rng(seed))
     assert len(layout.markers) >= 4
-    world = StaticWorld(world_state_from_soles(soles[0], soles[1]))
+    world = StaticWorld(state)
     synthetic = SyntheticCamera(world, camera=camera, layout=layout, feet=feet, seed=seed)
     frames = [synthetic.render_frame(i) for i in range(3)]
     calibration = calibrate_floor(detector.detect(frames[0].image), layout, camera.image_size, camera.intrinsics)
