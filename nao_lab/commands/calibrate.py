@@ -27,6 +27,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     source.add_argument("--image", metavar="FILE", help="one image of the floor markers")
     parser.add_argument("--layout", metavar="FILE", help="marker layout YAML (default: the shipped configs/markers/default.yaml)")
     parser.add_argument("--intrinsics", metavar="FILE", help="camera intrinsics YAML (from nao-lab calibrate-intrinsics): solves the full camera pose")
+    parser.add_argument(
+        "--estimate-focal",
+        action="store_true",
+        help="without --intrinsics: estimate a distortion-free camera matrix from the markers and solve the pose "
+        "(approximate tag-height correction; only for lenses with little distortion)",
+    )
     parser.add_argument("--output", metavar="FILE", help="calibration YAML to write (default: calibration/<UTC time>_floor.yaml)")
     parser.add_argument("--annotated", metavar="FILE", help="annotated PNG to write (default: the output with .png)")
     parser.add_argument("--max-rms-mm", type=float, default=None, help="refuse a residual above this RMS [mm] (default 2.0)")
@@ -114,7 +120,9 @@ def run(args: argparse.Namespace) -> int:
             source = f"camera {args.camera}, {len(per_frame)} frame(s)"
     detections = average_detections(per_frame, layout.tag_ids)
     image_size = (int(image.shape[1]), int(image.shape[0]))
-    calibration = calibrate_floor(detections, layout, image_size, intrinsics, max_rms_mm=max_rms_mm, source=source)
+    if args.estimate_focal and intrinsics is not None:
+        raise ConfigError("--estimate-focal and --intrinsics exclude each other: the intrinsics give the focal length")
+    calibration = calibrate_floor(detections, layout, image_size, intrinsics, max_rms_mm=max_rms_mm, source=source, estimate_focal=args.estimate_focal)
     output = Path(args.output) if args.output else default_output_path("calibration", "floor", ".yaml")
     output.parent.mkdir(parents=True, exist_ok=True)
     save_calibration(calibration, output)

@@ -63,6 +63,8 @@ class FloorCalibration:
         check_max_mm: Largest error at the check markers' corners [mm].
         created: ISO-8601 UTC time of the calibration.
         source: Description of the image(s) used.
+        intrinsics_estimated: The camera matrix was estimated from the markers' homography
+            (square pixels, centred principal point, no distortion), not given.
     """
 
     image_size: tuple[int, int]
@@ -78,6 +80,7 @@ class FloorCalibration:
     check_max_mm: float | None = None
     created: str = ""
     source: str = ""
+    intrinsics_estimated: bool = False
     _homography_image_to_floor: np.ndarray = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
@@ -190,6 +193,7 @@ class FloorCalibration:
             "dist_coeffs": matrix(self.dist_coeffs),
             "homography_floor_to_image": matrix(self.homography_floor_to_image),
             "transform_world_to_camera": matrix(self.transform_world_to_camera),
+            "intrinsics_estimated": self.intrinsics_estimated,
             "layout_sha256": self.layout_sha256,
             "markers_used": list(self.markers_used),
             "residual_rms_mm": _round(self.rms_mm),
@@ -202,7 +206,7 @@ class FloorCalibration:
         """Numbers worth printing: method, residuals, markers, camera position."""
         position = self.camera_position_in_world_m
         return {
-            "method": "pose" if self.has_pose else "homography",
+            "method": ("pose (estimated focal length)" if self.intrinsics_estimated else "pose") if self.has_pose else "homography",
             "image_size": list(self.image_size),
             "markers_used": list(self.markers_used),
             "residual_rms_mm": _round(self.rms_mm),
@@ -285,6 +289,7 @@ def calibration_from_dict(data: Any, path: str = "<memory>") -> FloorCalibration
             check_max_mm=None if data.get("check_max_mm") is None else float(data["check_max_mm"]),
             created=str(data.get("created", "")),
             source=str(data.get("source", "")),
+            intrinsics_estimated=bool(data.get("intrinsics_estimated", False)),
         )
     except (TypeError, ValueError) as error:
         raise CalibrationError(f"corrupt calibration file {path}: {error}") from error
@@ -363,6 +368,39 @@ def _errors_mm(calibration: FloorCalibration, data: Correspondences) -> np.ndarr
     return 1000.0 * np.linalg.norm(floor - data.world_xy_m, axis=1)
 
 
+def estimate_intrinsics_from_homography(homography_floor_to_image: np.ndarray, image_size: tuple[int, int]) -> CameraIntrinsics:
+    """A pinhole camera matrix consistent with a floor homography (Zhang's constraints).
+
+    Assumes square pixels, the principal point at the image centre and no distortion; the
+    focal length then follows from the rotation's two columns being orthogonal and of equal
+    length.
+
+    Raises:
+        CalibrationError: The focal length is unobservable (camera looking straight down at the
+            floor) or the homography is inconsistent with a pinhole.
+    """
+    width, height = image_size
+    shift = np.array([[1.0, 0.0, (width - 1) / 2], [0.0, 1.0, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    centred = np.linalg.inv(shift) @ homography_floor_to_image
+    h1, h2 = centred[:, 0], centred[:, 1]
+    scale = max(np.linalg.norm(h1[:2]), np.linalg.norm(h2[:2]))
+    h1, h2 = h1 / scale, h2 / scale
+    coefficients = np.array([h1[0] * h2[0] + h1[1] * h2[1], h1[0] ** 2 + h1[1] ** 2 - h2[0] ** 2 - h2[1] ** 2])
+    targets = np.array([-h1[2] * h2[2], h2[2] ** 2 - h1[2] ** 2])
+    if float(coefficients @ coefficients) < 1e-10:
+        raise CalibrationError("the focal length cannot be estimated from this view of the markers; give --intrinsics")
+    inverse_focal_sq = float(coefficients @ targets / (coefficients @ coefficients))
+    # For a camera square to the floor the constraints carry no focal length (w -> 0).
+    hfov_deg = math.degrees(2 * math.atan(0.5 * width * math.sqrt(inverse_focal_sq))) if inverse_focal_sq > 0 else float("nan")
+    if not 20.0 <= hfov_deg <= 150.0:
+        raise CalibrationError(
+            "the focal length cannot be estimated from the markers (the camera looks nearly straight down, "
+            f"or the layout does not fit the image: field of view {hfov_deg:.0f} deg); give --intrinsics"
+        )
+    focal_px = 1.0 / math.sqrt(inverse_focal_sq)
+    return CameraIntrinsics.from_hfov(image_size, math.degrees(2 * math.atan(0.5 * width / focal_px)))
+
+
 def calibrate_floor(
     detections: Iterable[TagDetection],
     layout: MarkerLayout,
@@ -370,6 +408,7 @@ def calibrate_floor(
     intrinsics: CameraIntrinsics | None = None,
     max_rms_mm: float = DEFAULT_MAX_RMS_MM,
     source: str = "",
+    estimate_focal: bool = False,
 ) -> FloorCalibration:
     """Fit the image-to-floor mapping to the detected floor markers.
 
@@ -380,6 +419,10 @@ def calibrate_floor(
         intrinsics: Camera intrinsics; with them the full camera pose is solved.
         max_rms_mm: Refuse the result if the RMS residual at the fit markers exceeds this [mm].
         source: Description of the image, stored in the result.
+        estimate_focal: Without ``intrinsics``, estimate a distortion-free camera matrix from
+            the markers (:func:`estimate_intrinsics_from_homography`) and solve the pose with
+            it, so that tags can still be put on their own plane (less accurate than
+            calibrated intrinsics: lens distortion is ignored).
 
     Returns:
         The calibration, with its residuals.
@@ -413,6 +456,13 @@ def calibrate_floor(
         )
     world_xyz = np.column_stack([fit.world_xy_m, np.zeros(len(fit.world_xy_m))])
     camera_matrix = dist = pose = None
+    estimated = False
+    if intrinsics is None and estimate_focal:
+        homography, _ = cv2.findHomography(fit.world_xy_m, fit.image_px, 0)
+        if homography is None:
+            raise CalibrationError("no homography fits the markers: check the layout's marker positions")
+        intrinsics = estimate_intrinsics_from_homography(homography / homography[2, 2], image_size)
+        estimated = True
     if intrinsics is not None:
         camera_matrix, dist = intrinsics.camera_matrix, intrinsics.dist_coeffs
         image_points = np.ascontiguousarray(fit.image_px.reshape(-1, 1, 2))
@@ -441,6 +491,7 @@ def calibrate_floor(
         markers_used=tuple(seen),
         created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         source=source,
+        intrinsics_estimated=estimated,
     )
     errors = _errors_mm(calibration, fit)
     check_errors = _errors_mm(calibration, check)
@@ -452,7 +503,7 @@ def calibrate_floor(
         check_max_mm=float(check_errors.max()) if len(check_errors) else None,
     )
     if calibration.rms_mm > max_rms_mm:
-        hint = "" if intrinsics is not None else "; without --intrinsics lens distortion is not modelled"
+        hint = "" if intrinsics is not None and not estimated else "; without --intrinsics lens distortion is not modelled"
         raise CalibrationError(
             f"calibration residual {calibration.rms_mm:.2f} mm RMS at the markers exceeds the threshold {max_rms_mm:.2f} mm: "
             f"check the marker positions in the layout and that the markers lie flat{hint}",

@@ -269,7 +269,7 @@ class SyntheticCamera(Camera):
         # Just below the tag so that the tag is drawn on top of it.
         plate[:3, 3] = (center_x, center_y, max(foot.height_m - 1e-4, 0.0))
         cells = np.full((1, 1), FOOT_PLATE_INTENSITY, dtype=np.float32)
-        return PlanarPatch(transform_sole @ plate, FOOT_PLATE_SIZE_M[0], FOOT_PLATE_SIZE_M[1], cells, supersampling=2)
+        return PlanarPatch(transform_sole @ plate, FOOT_PLATE_SIZE_M[0], FOOT_PLATE_SIZE_M[1], cells, supersampling=1)
 
     def _draw_occluder(self, image: np.ndarray, corners_px: np.ndarray, rng: np.random.Generator) -> None:
         import cv2

@@ -161,3 +161,27 @@ def test_shipped_default_calibration_matches_default_camera(still_camera: Synthe
     assert calibration.image_size == still_camera.camera.image_size
     calibration.check_layout(still_camera.layout)
     np.testing.assert_allclose(calibration.camera_position_in_world_m, still_camera.camera.position_in_world_m, atol=0.003)
+
+
+def test_estimated_focal_length_gives_an_approximate_pose(still_frame: Frame, still_camera: SyntheticCamera, detector: TagDetector) -> None:
+    detections = detector.detect(still_frame.image)
+    calibration = calibrate_floor(detections, still_camera.layout, still_frame.image_size, None, estimate_focal=True)
+    assert calibration.has_pose and calibration.intrinsics_estimated
+    true_focal = still_camera.camera.intrinsics.camera_matrix[0, 0]
+    assert calibration.camera_matrix[0, 0] == pytest.approx(true_focal, rel=0.05)
+    np.testing.assert_allclose(calibration.camera_position_in_world_m, still_camera.camera.position_in_world_m, atol=0.05)
+    assert calibration_from_dict(calibration.to_dict()).intrinsics_estimated
+
+
+def test_estimated_focal_length_refused_for_a_camera_looking_straight_down(detector: TagDetector) -> None:
+    from nao_lab.vision.camera_model import PinholeCamera
+    from nao_lab.vision.layout import default_layout
+    from nao_lab.vision.scenes import StaticWorld, world_state_from_soles
+
+    down = np.eye(4)
+    down[:3, :3] = np.diag([1.0, -1.0, -1.0])  # optical axis along -Z_W
+    down[:3, 3] = (0.6, 0.0, 2.2)
+    camera = PinholeCamera(CameraIntrinsics.from_hfov((1920, 1080), 78.0), down)
+    frame = SyntheticCamera(StaticWorld(world_state_from_soles((0.3, 0.05, 0.0), (0.3, -0.05, 0.0))), camera=camera).render_frame(0)
+    with pytest.raises(CalibrationError, match="focal length cannot be estimated"):
+        calibrate_floor(detector.detect(frame.image), default_layout(), frame.image_size, None, estimate_focal=True)

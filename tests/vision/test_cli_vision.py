@@ -89,6 +89,7 @@ def test_calibrate_refusals(scene: dict[str, Path], tmp_path: Path, capsys: pyte
     (tmp_path / "bad.png").write_bytes(b"garbage")
     _refused(["calibrate", "--image", str(tmp_path / "bad.png"), *out], capsys, "cannot read image")
     _refused(["calibrate", "--camera", str(tmp_path / "nope"), *out], capsys, "not found")
+    _refused(["calibrate", "--camera", "57", *out], capsys, "cannot open camera '57'")  # no such device here
     _refused(["calibrate", "--image", image, "--layout", _layout_file(tmp_path, {"markers": markers[:3]}), *out], capsys, "at least 4 markers")
     _refused(["calibrate", "--image", image, "--layout", _layout_file(tmp_path, {"markers": markers + [markers[0]]}), *out], capsys, "duplicate marker ID 0")
     far = [dict(m, id=100 + i) for i, m in enumerate(markers)]

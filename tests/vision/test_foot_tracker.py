@@ -140,3 +140,17 @@ def test_untuned_scenes_meet_the_targets(seed: int, detector: TagDetector) -> No
     assert lost == 0, f"tags of {edge_px:.0f} px lost"
     assert rms(position_errors) <= 0.002
     assert math.degrees(rms(yaw_errors)) <= 0.5
+
+
+def test_estimated_focal_length_corrects_most_of_the_parallax(walk_frames: list[Frame], detector: TagDetector) -> None:
+    from nao_lab.vision.layout import default_layout
+
+    image = walk_frames[0].image
+    estimated = calibrate_floor(detector.detect(image), default_layout(), walk_frames[0].image_size, None, estimate_focal=True)
+    homography = calibrate_floor(detector.detect(image), default_layout(), walk_frames[0].image_size, None)
+    with FootTracker(estimated, default_feet(), method="plane") as tracker:
+        estimated_errors, _, _ = _errors(tracker, walk_frames[:8])
+    with FootTracker(homography, default_feet(), method="floor") as tracker:
+        floor_errors, _, _ = _errors(tracker, walk_frames[:8])
+    # Lens distortion is ignored, so a few mm remain, against tens of mm of parallax.
+    assert rms(estimated_errors) < 0.004 and rms(floor_errors) > 0.010
