@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     save_calibration(calibration, output)
     annotated = Path(args.annotated) if args.annotated else output.with_suffix(".png")
     annotated.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(annotated), annotate_calibration(image, calibration, detections, layout)):
+    if not cv2.imwrite(str(annotated), annotate_calibration(image, calibration, detections, layout), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise ConfigError("cannot write the annotated image", annotated)
     summary = {**calibration.summary(), "output": str(output), "annotated": str(annotated)}
     if args.json:

@@ -100,6 +100,8 @@ def test_calibrate_refusals(scene: dict[str, Path], tmp_path: Path, capsys: pyte
     _refused(["calibrate", "--image", image, "--intrinsics", str(other), *out], capsys, "intrinsics are for 1280x720")
     _refused(["calibrate", "--image", image, "--intrinsics", str(tmp_path / "none.yaml"), *out], capsys, "intrinsics file not found")
     _refused(["calibrate", "--image", image, "--frames", "0", *out], capsys, "--frames must be >= 1")
+    _refused(["calibrate", "--image", image, "--max-rms-mm", "-1", *out], capsys, "--max-rms-mm must be positive")
+    _refused(["calibrate", "--image", image, "--intrinsics", str(INTRINSICS), "--estimate-focal", *out], capsys, "exclude each other")
 
 
 def test_track_writes_one_row_per_frame_and_foot(scene: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
@@ -126,6 +128,10 @@ def test_track_refusals(scene: dict[str, Path], tmp_path: Path, capsys: pytest.C
     out = ["--output", str(tmp_path / "t.csv")]
     _refused(["track", str(scene["small"]), "--calibration", calibration, *out], capsys, "1280x720 differs from the calibrated 1920x1080")
     _refused(["track", str(tmp_path / "missing"), "--calibration", calibration, *out], capsys, "neither a video file nor an image folder")
+    _refused(["track", frames, "--calibration", calibration, "--max-frames", "0", *out], capsys, "--max-frames must be >= 1")
+    _refused(["track", frames, "--calibration", calibration, "--fps", "0", *out], capsys, "--fps must be positive")
+    (tmp_path / "clip.avi").write_bytes(b"no video here" * 50)
+    _refused(["track", str(tmp_path / "clip.avi"), "--calibration", calibration, *out], capsys, "clip.avi")
     _refused(["track", frames, "--calibration", str(tmp_path / "none.yaml"), *out], capsys, "not found")
     corrupt = tmp_path / "corrupt.yaml"
     corrupt.write_text("format_version: 1\nimage_size: [1920, 1080]\n")
