@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nao_lab.commands.simulate",
     "nao_lab.commands.check_gait",
     "nao_lab.commands.run_trial",
+    "nao_lab.commands.bench",
     "nao_lab.commands.calibrate",
     "nao_lab.commands.calibrate_intrinsics",
     "nao_lab.commands.track",

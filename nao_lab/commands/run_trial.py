@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     # SIGTERM ends a trial like Ctrl-C: safe stop, valid log
     previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     try:
-        with parts.robot, parts.camera, parts.tracker:
+        with parts.robot, parts.vision:
             parts.robot.info()
             with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
                 parts.runner.recorder = recorder

@@ -29,6 +29,7 @@ from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
 from nao_lab.vision.calibration import default_calibration, load_calibration
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.foot_tracker import FootTracker
+from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec
 
 ROBOTS = ("kinematic", "naoqi")
 
@@ -39,8 +40,7 @@ class TrialParts:
 
     runner: TrialRunner
     robot: Robot
-    camera: object
-    tracker: FootTracker
+    vision: VisionPipeline
     metadata: dict[str, dict[str, str]]
     attachments: list[tuple[str, str, bytes]]
 
@@ -118,17 +118,10 @@ def build_trial(
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
     feet_file = loaded.resolve(cfg.vision.feet)
     feet = load_feet(feet_file) if feet_file else default_feet()
-    if camera_source == "synthetic":
-        if world is None:
-            raise ConfigError("--camera synthetic needs a simulated robot (or an emulator) that publishes its world state", field="--camera")
-        from nao_lab.vision.synthetic_camera import SyntheticCamera
+    if camera_source == "synthetic" and world is None:
+        raise ConfigError("--camera synthetic needs a simulated robot (or an emulator) that publishes its world state", field="--camera")
+    vision = _build_vision(camera_source, calibration, feet, cfg.vision.method, seed, trial, world, realtime)
 
-        camera = SyntheticCamera(world, feet=feet, seed=seed)
-    else:
-        from nao_lab.vision.sources import open_camera
-
-        camera = open_camera(camera_source, fps=trial.camera_fps)
-    tracker = FootTracker(calibration, feet, method=cfg.vision.method)
 
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
     estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=trial.tag_hold_s, start_ns=clock.now_ns())
@@ -146,7 +139,7 @@ def build_trial(
         jpeg_quality=trial.jpeg_quality, settle_s=trial.settle_s,
         nominal_foot_y_m={side: gait.nominal_foot_y_m(side) for side in ("left", "right")},
     )  # fmt: skip
-    runner = TrialRunner(clock, camera, tracker, robot, estimator, controller, safety, settings,
+    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings,
                          world=world, stop_event=stop_event, on_tick=on_tick)  # fmt: skip
 
     resolved = cfg.model_dump(mode="json")
@@ -166,7 +159,23 @@ def build_trial(
         attachments.append(("gait.yaml", "application/yaml", Path(gait.source).read_bytes()))
     if calibration_file:
         attachments.append(("calibration.yaml", "application/yaml", Path(calibration_file).read_bytes()))
-    return TrialParts(runner, robot, camera, tracker, metadata, attachments)
+    return TrialParts(runner, robot, vision, metadata, attachments)
+
+
+def _build_vision(source, calibration, feet, method, seed, trial, world, realtime) -> VisionPipeline:
+    """Live trials see through a worker process; simulated time sees inline, deterministically."""
+    if realtime:
+        spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality)
+        return ProcessVision(spec, world if source == "synthetic" else None)
+    if source == "synthetic":
+        from nao_lab.vision.synthetic_camera import SyntheticCamera
+
+        camera = SyntheticCamera(world, feet=feet, seed=seed)
+    else:
+        from nao_lab.vision.sources import open_camera
+
+        camera = open_camera(source, fps=trial.camera_fps)
+    return InlineVision(camera, FootTracker(calibration, feet, method=method), trial.jpeg_quality)
 
 
 def _calibration_summary(calibration) -> dict:

@@ -4,7 +4,8 @@ One tick, on a fixed time grid (50 Hz by default, ALMotion's cycle):
 
 1. wait for the tick's deadline (late wake-ups are measured; a tick that overran its period
    is counted and the grid skips ahead: it never bursts to catch up);
-2. a new camera frame when one is due: tag detection, both feet's sole poses;
+2. a new vision result when a frame is due: both feet's sole poses (the pipeline may run in
+   its own process, see :mod:`nao_lab.vision.pipeline`);
 3. the joint readings; the base estimate p_b (stance sole from vision, FK from the joints);
 4. the IK-adapted controller; q_d to the robot;
 5. the safety envelope; every message of the tick to the recorder; a status snapshot.
@@ -15,14 +16,15 @@ makes a safe stop, writes the reason as an event, and the recorder closes a vali
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from nao_lab.control.position_controller import ControlOutput, PositionController
@@ -35,10 +37,14 @@ from nao_lab.robot.world_state import WorldState, WorldStateProvider
 from nao_lab.trial import schemas
 from nao_lab.trial.metrics import Foothold, walk_metrics
 from nao_lab.trial.safety import Abort, SafetyEnvelope
-from nao_lab.vision.camera import Camera, EndOfStream, Frame
-from nao_lab.vision.foot_tracker import FootObservation, FootTracker
+from nao_lab.vision.camera import EndOfStream
+from nao_lab.vision.foot_tracker import FootObservation
+from nao_lab.vision.pipeline import VisionPipeline, VisionResult
 
 LOGGER = logging.getLogger(__name__)
+
+#: GIL switch interval during a trial [s].
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -120,8 +126,7 @@ class TrialRunner:
 
     Args:
         clock: The run's clock (MonotonicClock live, SimClock for simulated time).
-        camera: Frame source.
-        tracker: Foot tracker for the camera.
+        vision: The vision pipeline (camera and foot tracking).
         robot: The robot backend (connected by the caller, or by the runner's ``with``).
         estimator: Base estimator.
         controller: The IK-adapted controller.
@@ -136,8 +141,7 @@ class TrialRunner:
     def __init__(
         self,
         clock,
-        camera: Camera,
-        tracker: FootTracker,
+        vision: VisionPipeline,
         robot: Robot,
         estimator: BaseEstimator,
         controller: PositionController,
@@ -149,8 +153,7 @@ class TrialRunner:
         on_tick: Callable[[TickStatus], None] | None = None,
     ):
         self.clock = clock
-        self.camera = camera
-        self.tracker = tracker
+        self.vision = vision
         self.robot = robot
         self.estimator = estimator
         self.controller = controller
@@ -161,7 +164,6 @@ class TrialRunner:
         self.stop_event = stop_event or threading.Event()
         self.on_tick = on_tick
         self._joint_names = robot.joint_names
-        self._last_frame_index = -1
         self._last_frame_ns: int | None = None
         self._next_image_log_ns = 0
         self._stance_observation: tuple[PlanarPose, int] | None = None
@@ -178,6 +180,15 @@ class TrialRunner:
         period_ns = int(round(1e9 / settings.rate_hz))
         frame_period_ns = int(round(1e9 / settings.camera_fps))
         ticks_total = int(math.floor(settings.duration_s * settings.rate_hz)) + 1
+        # a full garbage collection mid-trial would stall a tick: freeze what exists, and
+        # collect only after the trial (reference counting frees the per-tick garbage)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        # the loop must get the GIL back quickly when it wakes: the recorder's feeder thread
+        # holds it at most this long (CPython's default, 5 ms, is a whole quarter tick)
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         start_ns = self.clock.now_ns()
         self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
         abort: Abort | None = None
@@ -218,6 +229,10 @@ class TrialRunner:
         except Exception as error:  # a crash still ends with a safe stop and a valid log
             LOGGER.exception("trial crashed")
             abort = Abort("internal_error", f"{type(error).__name__}: {error}", self.clock.now_ns())
+        finally:
+            sys.setswitchinterval(switch_interval)
+            gc.enable()
+            gc.unfreeze()
         if abort is not None:
             self._event(abort.stamp_ns, "ERROR", f"abort ({abort.reason}): {abort.message}")
         self._safe_stop(abort)
@@ -226,18 +241,20 @@ class TrialRunner:
         return self._result(abort, tick, overruns)
 
     # ------------------------------------------------------------------ one tick
-    def _read_frame(self, now_ns: int) -> Frame | None:
+    def _read_frame(self, now_ns: int) -> VisionResult | None:
+        want_jpeg = self.recorder is not None and self.settings.image_log_rate_hz > 0 and now_ns >= self._next_image_log_ns
         try:
-            frame = self.camera.read()
+            result = self.vision.poll(want_jpeg)
         except EndOfStream:
             return None
-        if frame.index == self._last_frame_index:
+        if result is None:
             return None
-        self._last_frame_index = frame.index
-        self._last_frame_ns = frame.stamp_ns
-        return frame
+        if result.jpeg is not None:
+            self._next_image_log_ns = now_ns + int(1e9 / self.settings.image_log_rate_hz)
+        self._last_frame_ns = result.stamp_ns
+        return result
 
-    def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, frame: Frame | None, overruns: int) -> Abort | None:
+    def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, frame: VisionResult | None, overruns: int) -> Abort | None:
         recorder = self.recorder
         began = time.perf_counter()
         for event in self.robot.poll_events():
@@ -247,8 +264,8 @@ class TrialRunner:
                 return Abort("robot_link_lost", event.message, event.stamp_ns)
         observations: dict[str, FootObservation] = {}
         if frame is not None:
-            observations = self.tracker.update(frame)
-            self._log_frame(frame, observations)
+            observations = frame.observations
+            self._log_frame(frame)
             stance_obs = observations.get(self.estimator.stance)
             if stance_obs is not None and stance_obs.detected:
                 self._stance_observation = (PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), frame.stamp_ns)
@@ -312,18 +329,16 @@ class TrialRunner:
         if self.recorder is not None:
             self.recorder.record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message))
 
-    def _log_frame(self, frame: Frame, observations: dict[str, FootObservation]) -> None:
+    def _log_frame(self, frame: VisionResult) -> None:
         recorder = self.recorder
         if recorder is None:
             return
-        feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations.values() if o.detected]
-        mode = "tracked" if any(o.search == "roi" for o in observations.values()) else "full_frame"
-        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, [], feet, mode, 0.0))
-        if self.settings.image_log_rate_hz > 0 and frame.stamp_ns >= self._next_image_log_ns:
-            self._next_image_log_ns = frame.stamp_ns + int(1e9 / self.settings.image_log_rate_hz)
-            ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.settings.jpeg_quality])
-            if ok:
-                recorder.record_image_jpeg(frame.stamp_ns, jpeg.tobytes(), "camera")
+        observations = frame.observations.values()
+        feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations if o.detected]
+        mode = "tracked" if any(o.search == "roi" for o in observations) else "full_frame"
+        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, [], feet, mode, frame.processing_ms))
+        if frame.jpeg is not None:
+            recorder.record_image_jpeg(frame.stamp_ns, frame.jpeg, "camera")
 
     def _log_tick(self, tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, tick_ms) -> None:
         r = self.recorder

@@ -20,6 +20,7 @@ from __future__ import annotations
 import abc
 import multiprocessing
 import multiprocessing.connection
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,6 +32,8 @@ from nao_lab.robot.world_state import WorldStateProvider
 from nao_lab.vision.camera import Camera, EndOfStream
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker
 
+#: Niceness of the worker process, relative to the trial's.
+WORKER_NICENESS = 10
 #: How long the first frame may take (worker start, scene set-up) [s].
 FIRST_RESULT_TIMEOUT_S = 60.0
 
@@ -142,6 +145,14 @@ def _worker(connection: multiprocessing.connection.Connection, spec: VisionSpec)
     """Serve frame requests until told to stop (runs in the worker process)."""
     from nao_lab.vision.camera import Frame
 
+    # below the control loop: when both want the CPU, the loop's wake-up comes first
+    try:
+        os.nice(WORKER_NICENESS)
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) >= 2:  # keep the first core free for the control loop
+            os.sched_setaffinity(0, {cpus[-1]})
+    except (OSError, AttributeError):
+        pass
     camera = None
     tracker = None
     try:

@@ -22,7 +22,7 @@ from nao_lab.vision.camera import Camera, Frame
 
 def _run(parts, tmp_path, name="trial.mcap"):
     path = tmp_path / name
-    with parts.robot, parts.camera, parts.tracker:
+    with parts.robot, parts.vision:
         with Recorder(path, metadata=parts.metadata, attachments=parts.attachments) as recorder:
             parts.runner.recorder = recorder
             result = parts.runner.run()
@@ -118,15 +118,14 @@ class _BlindfoldCamera(Camera):
         self.camera.close()
 
 
-def _with_camera(parts, camera):
-    parts.runner.camera = camera
-    parts.camera = camera
+def _with_camera(parts, wrap):
+    parts.vision.camera = wrap(parts.vision.camera)
     return parts
 
 
 def test_tag_occluded_half_a_second_falls_back_then_recovers(tmp_path):
     parts = build_trial(load_config(), duration_s=6.0, realtime=False)
-    _with_camera(parts, _BlindfoldCamera(parts.camera, 60, 75))  # 0.5 s at 30 fps
+    _with_camera(parts, lambda camera: _BlindfoldCamera(camera, 60, 75))  # 0.5 s at 30 fps
     result, path = _run(parts, tmp_path)
     assert result.abort is None
     modes = [m.message["mode"] for m in read_log(path).messages if m.topic == "/estimate/base"]
@@ -138,7 +137,7 @@ def test_tag_occluded_half_a_second_falls_back_then_recovers(tmp_path):
 
 def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
     parts = build_trial(load_config(), duration_s=9.0, realtime=False)
-    _with_camera(parts, _BlindfoldCamera(parts.camera, 60, 210))
+    _with_camera(parts, lambda camera: _BlindfoldCamera(camera, 60, 210))
     result, path = _run(parts, tmp_path)
     assert result.abort is not None and result.abort.reason == "tags_lost"
     assert "not been seen" in result.abort.message
@@ -150,7 +149,7 @@ def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
 
 def test_camera_that_stops_delivering_aborts(tmp_path):
     parts = build_trial(load_config(), duration_s=8.0, realtime=False)
-    _with_camera(parts, _BlindfoldCamera(parts.camera, 60, 10**9, freeze=True))
+    _with_camera(parts, lambda camera: _BlindfoldCamera(camera, 60, 10**9, freeze=True))
     result, path = _run(parts, tmp_path)
     assert result.abort is not None and result.abort.reason == "camera_failed"
     assert validate_log(path).ok
@@ -166,7 +165,7 @@ class _FailingCamera(_BlindfoldCamera):
 
 def test_camera_that_raises_aborts_with_its_message(tmp_path):
     parts = build_trial(load_config(), duration_s=5.0, realtime=False)
-    _with_camera(parts, _FailingCamera(parts.camera, 0, 0))
+    _with_camera(parts, lambda camera: _FailingCamera(camera, 0, 0))
     result, path = _run(parts, tmp_path)
     assert result.abort.reason == "camera_failed" and "unplugged" in result.abort.message
     assert validate_log(path).ok
