@@ -24,6 +24,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nao_lab.commands.calibrate",
     "nao_lab.commands.calibrate_intrinsics",
     "nao_lab.commands.track",
+    "nao_lab.commands.fake_naoqi",
 )
 
 
