@@ -11,7 +11,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from nao_lab.control.position_controller import ControllerConfig
@@ -19,6 +18,7 @@ from nao_lab.errors import ConfigError
 from nao_lab.gait.gait import Gait, load_gait
 from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd, XdProfile, check_c1
 from nao_lab.robot.kinematic_mock import MockDisturbances
+from nao_lab.yaml_io import read_yaml
 
 
 class _Strict(BaseModel):
@@ -206,12 +206,7 @@ def load_config(path: str | Path | None = None, check_duration_s: float = 120.0)
         ConfigError: Naming the file and the field at fault.
     """
     path = default_config_path() if path is None else Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError("config file not found", path=path) from None
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f"cannot read the config file: {error}", path=path) from None
+    raw = read_yaml(path, "config file")
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):

@@ -20,6 +20,7 @@ from nao_lab.errors import ConfigError, UnknownJointError
 from nao_lab.gait.bezier import bezier, bezier_derivatives
 from nao_lab.model.joints import joint_index, mirror_joint_name, mirror_joint_sign
 from nao_lab.model.output_names import F_NAMES
+from nao_lab.yaml_io import read_yaml
 
 def _mirror_permutation_and_signs() -> tuple[np.ndarray, np.ndarray]:
     """Row permutation and signs that mirror f: mirrored[i] = sign[i] * f[perm[i]]."""
@@ -134,13 +135,7 @@ def load_gait(path: str | Path) -> Gait:
             file and the field.
     """
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError("gait file not found", path=path) from None
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f"cannot read the gait file: {error}", path=path) from None
-    return gait_from_dict(raw, path)
+    return gait_from_dict(read_yaml(path, "gait file"), path)
 
 
 def gait_from_dict(raw: object, path: Path | None = None) -> Gait:

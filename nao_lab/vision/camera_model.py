@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nao_lab.yaml_io import read_yaml
 from nao_lab.errors import ConfigError
 from nao_lab.vision.intrinsics import CameraIntrinsics
 from nao_lab.vision.resources import read_config_text
@@ -180,13 +181,7 @@ def load_camera(path: str | Path) -> PinholeCamera:
         ConfigError: The file is missing or malformed.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("camera description not found", path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
-        raise ConfigError(f"cannot read the camera description: {error}", path) from error
-    return camera_from_dict(data, path)
+    return camera_from_dict(read_yaml(path, "camera description"), path)
 
 
 def default_camera() -> PinholeCamera:

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nao_lab.yaml_io import read_yaml
 from nao_lab.errors import ConfigError
 from nao_lab.vision.layout import _finite
 from nao_lab.vision.resources import read_config_text
@@ -165,13 +166,7 @@ def load_feet(path: str | Path) -> FeetConfig:
         ConfigError: Missing file, invalid YAML or invalid content.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("feet file not found", path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
-        raise ConfigError(f"cannot read the feet file: {error}", path) from error
-    return feet_from_dict(data, path)
+    return feet_from_dict(read_yaml(path, "feet file"), path)
 
 
 def default_feet() -> FeetConfig:

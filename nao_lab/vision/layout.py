@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nao_lab.yaml_io import read_yaml
 from nao_lab.errors import ConfigError
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.tag36h11 import TAG36H11_CODE_COUNT, corners_in_tag_frame
@@ -204,13 +205,7 @@ def load_layout(path: str | Path) -> MarkerLayout:
         ConfigError: Missing file, invalid YAML or an invalid layout.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("marker layout file not found", path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
-        raise ConfigError(f"cannot read the marker layout: {error}", path) from error
-    return layout_from_dict(data, path)
+    return layout_from_dict(read_yaml(path, "marker layout file"), path)
 
 
 def default_layout() -> MarkerLayout:
