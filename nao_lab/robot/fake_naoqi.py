@@ -134,7 +134,10 @@ class _EmulatedBody:
         self.stiffness_ramps: list[_Ramp | None] = [None] * len(self.joint_names)
         self.hands = {name: 0.0 for name in _HANDS}
         self.fallen = False
+        self.standing_up = False
         self.awake = False
+        # The boot posture (a trial's start posture) is the emulator's StandInit.
+        self.stand_rad = self.measured_rad.copy()
         self.posture = "Unknown"
 
     def _to_own_order(self, names: tuple[str, ...], values: np.ndarray) -> np.ndarray:
@@ -445,14 +448,14 @@ class FakeNaoqi:
             backing_events = self._robot.poll_events()
             world_state = self._world.world_state() if self._world is not None else None
         for event in backing_events:
-            if event.kind in ("falling", "fallen") and not self._suppress_backing_falls:
+            if event.kind in ("falling", "fallen") and not (self._suppress_backing_falls or body.standing_up):
                 self._fall(f"the backing robot reported: {event.message}")
         measured = body._to_own_order(state.names, state.positions_rad)
         with body.lock:
             body.measured_rad = measured
             stiffness = body.stiffness.copy()
         memory._publish_joints(body.joint_names, measured, commanded, stiffness)
-        if world_state is not None and not body.fallen:
+        if world_state is not None and not body.fallen and not body.standing_up:
             z_axis = np.asarray(world_state.transform_torso_to_world, dtype=float)[:3, 2]
             tilt_rad = math.acos(max(-1.0, min(1.0, float(z_axis[2]) / max(1e-12, float(np.linalg.norm(z_axis))))))
             if tilt_rad > self.fall_tilt_rad:
@@ -500,13 +503,30 @@ class FakeNaoqi:
                 # Setting a target is also how ALMotion leaves a named posture.
             body.posture = "Unknown"
 
-    def _stand(self) -> bool:
+    def _stand(self, speed_fraction: float = 0.5) -> bool:
+        """Go back to the boot posture (the emulator's StandInit) and hold it, stiff. Blocking."""
         body = self._require_body()
-        if body.fallen:
-            # A fallen emulated robot stands up again (NAO's goToPosture can get up, too).
+        with body.lock:
+            # Getting up passes through tilted poses that are no fall (NAO's goToPosture can
+            # get up from the floor, too).
+            body.fallen = False
+            body.standing_up = True
+        try:
+            self._ramp_stiffness_blocking(names_.BODY_NAMES, 1.0, self.wake_up_s)
             with body.lock:
-                body.fallen = False
-        self._ramp_stiffness_blocking(names_.BODY_NAMES, 1.0, self.wake_up_s)
+                body.target_rad = body.stand_rad.copy()
+                body.fraction[:] = min(1.0, max(0.05, float(speed_fraction)))
+                body.dcm_segments = [None] * len(body.joint_names)
+            deadline_s = time.monotonic() + 10.0
+            while time.monotonic() < deadline_s:
+                with body.lock:
+                    error_rad = float(np.abs(body.measured_rad - body.stand_rad).max())
+                if error_rad < 0.01:
+                    break
+                time.sleep(self._cycle_s)
+        finally:
+            with body.lock:
+                body.standing_up = False
         with self._robot_lock:
             self._robot.stand()
             state = self._robot.read_joint_state()
@@ -823,7 +843,7 @@ class _Posture:
         if postureName not in (names_.STAND_POSTURE, "Stand"):
             _LOG.warning("the emulator knows only the StandInit posture, not %s", postureName)
             return False
-        return self._emulator._stand()
+        return self._emulator._stand(float(maxSpeedFraction))
 
     def getPosture(self) -> str:  # noqa: N802
         body = self._emulator._require_body()

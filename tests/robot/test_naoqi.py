@@ -355,6 +355,25 @@ def test_fall_manager_events_become_robot_events(robot, control):
     assert robot.poll_events() == []  # standing up is no new fall
 
 
+def test_tilting_the_emulated_robot_over_raises_the_fall_events(robot, control):
+    robot.set_stiffness(1.0, 0.05)
+    robot.stand()
+    robot.poll_events()
+    stance = robot.world_state_provider().world_state().stance
+    knee = "LKneePitch" if stance == "left" else "RKneePitch"
+    robot.send_joint_targets((knee,), np.array([UPPER[knee]]))
+    kinds: list[str] = []
+    assert_until = time.monotonic() + 2.0
+    while time.monotonic() < assert_until and "fallen" not in kinds:
+        kinds += [e.kind for e in robot.poll_events()]
+        time.sleep(0.02)
+    assert sorted(set(kinds)) == ["fallen", "falling"]
+    # the fall stopped the knee before the limit, and the joints are free
+    assert robot.read_joint_state().positions_rad[JOINT_NAMES.index(knee)] < UPPER[knee] - 0.1
+    assert max(control.stiffnesses()) == 0.0
+    robot.stand()
+
+
 def test_close_keeps_a_standing_robot_stiff(emulator, control):
     with NaoqiRobot(emulator.url) as robot:
         robot.set_stiffness(1.0, 0.05)
