@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     try:
         with parts.robot, parts.vision:
-            parts.robot.info()
+            parts.runner.prepare()  # stiffness on, into the start posture; a hot joint refuses here
             with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
                 parts.runner.recorder = recorder
                 result = parts.runner.run()

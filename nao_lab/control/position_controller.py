@@ -156,7 +156,9 @@ class PositionController:
         self.ik = StanceIK(model, tolerance=config.ik_tolerance, max_iterations=config.ik_max_iterations)
         self.state = StepState(stance, 0, np.array(initial_stance_pose, dtype=float))
         self._startup = not config.open_loop
-        self._last_targets = np.array(initial_joints_rad, dtype=float)
+        #: The posture the controller starts from (the robot must stand in it at the start).
+        self.initial_joints_rad = np.array(initial_joints_rad, dtype=float)
+        self._last_targets = self.initial_joints_rad.copy()
         self._guard = TargetGuard(model.joint_names, model.lower_rad, model.upper_rad, model.velocity_limit_rad_s)
         self._guard.reset(self._last_targets)
         self._dt_s = 1.0 / config.rate_hz

@@ -110,6 +110,10 @@ class BaseEstimator:
         """Stance side of the current estimate."""
         return self._stance
 
+    def restart(self, stamp_ns: int) -> None:
+        """Start counting the vision age from ``stamp_ns`` (the trial's start)."""
+        self._landed_ns = self._last_seen_ns = self._last_stamp_ns = int(stamp_ns)
+
     def stance_pose(self) -> PlanarPose:
         """The current estimate of the stance sole pose."""
         if self._count == 0:

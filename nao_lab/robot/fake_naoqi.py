@@ -35,7 +35,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -48,10 +48,6 @@ from nao_lab.robot.naoqi import WORLD_SERVICE, world_state_to_wire
 from nao_lab.robot.qi_sdk import load_qi
 from nao_lab.robot.robot import Robot
 from nao_lab.robot.world_state import WorldStateProvider
-
-if TYPE_CHECKING:
-    from nao_lab.config import LoadedConfig
-    from nao_lab.robot.kinematic_mock import KinematicMockRobot
 
 _LOG = logging.getLogger(__name__)
 
@@ -574,34 +570,6 @@ def _probe_listen(host: str, port: int) -> None:
         except OSError as error:
             reason = "address already in use" if error.errno == errno.EADDRINUSE else (error.strerror or str(error))
             raise RobotConnectionError(f"the NAOqi emulator cannot listen: {reason}", url) from None
-
-
-def kinematic_mock_at_start(loaded: "LoadedConfig", clock: Clock, seed: int | None = None) -> "KinematicMockRobot":
-    """The kinematic mock robot in the start posture of the config's trial, on ``clock``.
-
-    Args:
-        loaded: The experiment config (robot version, gait, x_d, initial error, mock settings).
-        clock: The emulator's clock (the mock integrates up to its ``now_ns()``).
-        seed: Seed of the mock's disturbances; the config's when None.
-    """
-    from nao_lab.control.position_controller import start_posture
-    from nao_lab.model.nao_model import NaoModel
-    from nao_lab.robot.kinematic_mock import KinematicMockRobot
-
-    cfg = loaded.config
-    params = robot_params(cfg.robot.version)
-    joints_rad, transform_stance_sole_to_world = start_posture(
-        NaoModel(params), loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance
-    )
-    return KinematicMockRobot(
-        NaoModel(params),
-        clock,
-        joints_rad,
-        loaded.gait.stance,
-        transform_stance_sole_to_world,
-        servo_time_constant_s=cfg.mock.servo_time_constant_s,
-        disturbances=loaded.mock_disturbances(cfg.simulate.seed if seed is None else seed),
-    )
 
 
 def _broadcast(values: Any, count: int, what: str) -> list[float]:

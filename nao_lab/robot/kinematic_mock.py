@@ -176,6 +176,9 @@ class KinematicMockRobot(Robot):
         events, self._events = self._events, []
         return events
 
+    def world_state_provider(self) -> "KinematicMockRobot":  # noqa: D102
+        return self
+
     # ------------------------------------------------------------------ world
     @property
     def stance(self) -> str:
@@ -234,3 +237,28 @@ class KinematicMockRobot(Robot):
         self._stance_pose = planar_transform(x, y, yaw)
         self._lifted = False
         self.landings.append(Landing(self._time_ns, side, x, y, yaw))
+
+
+def kinematic_mock_at_start(loaded, clock: Clock, seed: int | None = None) -> KinematicMockRobot:
+    """The kinematic mock in the start posture of a config's trial, on ``clock``.
+
+    The stance sole stands where x_b(0) = x_d(0) + the initial error puts it (see
+    :func:`nao_lab.control.position_controller.start_posture`); the mock's settings and
+    seeded disturbances come from the config.
+
+    Args:
+        loaded: The experiment config (a :class:`nao_lab.config.LoadedConfig`).
+        clock: The run's clock.
+        seed: Seed of the disturbances; the config's trial seed when None.
+    """
+    from nao_lab.control.position_controller import start_posture
+    from nao_lab.model.params import robot_params
+
+    cfg = loaded.config
+    params = robot_params(cfg.robot.version)
+    joints_rad, transform_stance_sole_to_world = start_posture(NaoModel(params), loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance)
+    return KinematicMockRobot(
+        NaoModel(params), clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
+        servo_time_constant_s=cfg.mock.servo_time_constant_s,
+        disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
+    )  # fmt: skip

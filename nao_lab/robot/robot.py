@@ -109,6 +109,17 @@ class Robot(abc.ABC):
         """Events (falls, lost link) since the last call. Backends without events return []."""
         return []
 
+    def drain_call_records(self) -> list:
+        """SDK calls made since the last call, with their latency (NAOqi); [] for simulators.
+
+        Each record has ``stamp_ns``, ``method``, ``latency_s`` and ``ok``.
+        """
+        return []
+
+    def world_state_provider(self):
+        """The true world state, when the backend is simulated or emulated; else None."""
+        return None
+
     def __enter__(self) -> "Robot":
         self.connect()
         return self

@@ -22,7 +22,9 @@ from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
-from nao_lab.robot.kinematic_mock import KinematicMockRobot
+from nao_lab.errors import CameraError
+from nao_lab.robot.kinematic_mock import kinematic_mock_at_start
+from nao_lab.robot.world_state import WorldState
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
@@ -43,6 +45,26 @@ class TrialParts:
     vision: VisionPipeline
     metadata: dict[str, dict[str, str]]
     attachments: list[tuple[str, str, bytes]]
+
+
+class _RobotWorld:
+    """The robot's ground truth, looked up once the robot is connected.
+
+    A simulated robot or the NAOqi emulator publishes its world state; a real NAO does not,
+    and then the synthetic camera has nothing to show.
+    """
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self._provider = None
+
+    def world_state(self) -> WorldState:
+        """The robot's true world state."""
+        if self._provider is None:
+            self._provider = self.robot.world_state_provider()
+            if self._provider is None:
+                raise CameraError("this robot publishes no world state: --camera synthetic needs the kinematic mock or the NAOqi emulator")
+        return self._provider.world_state()
 
 
 def git_commit() -> str:
@@ -101,25 +123,18 @@ def build_trial(
 
     planner_model = NaoModel(params)
     joints0, stance_pose0 = start_posture(planner_model, gait, xd, cfg.initial_error_m, gait.stance)
-    world = None
     if robot_name == "kinematic":
-        robot: Robot = KinematicMockRobot(
-            NaoModel(params), clock, joints0, gait.stance, stance_pose0,
-            servo_time_constant_s=cfg.mock.servo_time_constant_s, disturbances=loaded.mock_disturbances(seed),
-        )  # fmt: skip
-        world = robot
+        robot: Robot = kinematic_mock_at_start(loaded, clock, seed)
     else:
         from nao_lab.robot.naoqi import make_naoqi_robot
 
-        robot = make_naoqi_robot(naoqi_url) if naoqi_url else make_naoqi_robot()
-        world = getattr(robot, "world", None)
+        robot = make_naoqi_robot(naoqi_url, clock=clock) if naoqi_url else make_naoqi_robot(clock=clock)
+    world = _RobotWorld(robot)
 
     calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
     feet_file = loaded.resolve(cfg.vision.feet)
     feet = load_feet(feet_file) if feet_file else default_feet()
-    if camera_source == "synthetic" and world is None:
-        raise ConfigError("--camera synthetic needs a simulated robot (or an emulator) that publishes its world state", field="--camera")
     vision = _build_vision(camera_source, calibration, feet, cfg.vision.method, seed, trial, world, realtime)
 
 
@@ -139,8 +154,7 @@ def build_trial(
         jpeg_quality=trial.jpeg_quality, settle_s=trial.settle_s,
         nominal_foot_y_m={side: gait.nominal_foot_y_m(side) for side in ("left", "right")},
     )  # fmt: skip
-    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings,
-                         world=world, stop_event=stop_event, on_tick=on_tick)  # fmt: skip
+    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, stop_event=stop_event, on_tick=on_tick)
 
     resolved = cfg.model_dump(mode="json")
     resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,

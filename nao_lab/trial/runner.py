@@ -133,7 +133,6 @@ class TrialRunner:
         safety: The safety envelope.
         settings: Timing and logging.
         recorder: Where every message goes (None: no log).
-        world: Ground truth, when the robot is simulated (scoring and /sim/ground_truth).
         stop_event: Set from elsewhere (the dashboard's e-stop) to stop the trial.
         on_tick: Called with a :class:`TickStatus` every tick (must be quick).
     """
@@ -148,7 +147,6 @@ class TrialRunner:
         safety: SafetyEnvelope,
         settings: RunnerSettings,
         recorder=None,
-        world: WorldStateProvider | None = None,
         stop_event: threading.Event | None = None,
         on_tick: Callable[[TickStatus], None] | None = None,
     ):
@@ -160,7 +158,9 @@ class TrialRunner:
         self.safety = safety
         self.settings = settings
         self.recorder = recorder
-        self.world = world
+        # ground truth for scoring and /sim/ground_truth, when the robot is simulated; looked
+        # up when the trial starts (a NAOqi emulator offers it once connected)
+        self.world: WorldStateProvider | None = None
         self.stop_event = stop_event or threading.Event()
         self.on_tick = on_tick
         self._joint_names = robot.joint_names
@@ -174,6 +174,25 @@ class TrialRunner:
         self._lateness_ms: list[float] = []
 
     # ------------------------------------------------------------------ public
+    def prepare(self, ramp_s: float = 1.0, move_s: float = 2.0) -> None:
+        """Stiffness on, then a slow move into the controller's start posture.
+
+        Call it before the trial (and before the log starts): a hot joint refuses the
+        stiffness ramp here, with a message that names it.
+        """
+        self.robot.set_stiffness(1.0, ramp_s)
+        target = self.controller.initial_joints_rad
+        start = self.robot.read_joint_state().positions_rad
+        if np.max(np.abs(target - start)) < math.radians(1.0):
+            return
+        period_ns = int(round(1e9 / self.settings.rate_hz))
+        steps = max(1, int(move_s * self.settings.rate_hz))
+        t0 = self.clock.now_ns()
+        for k in range(1, steps + 1):
+            self.clock.sleep_until_ns(t0 + k * period_ns)
+            blend = 0.5 - 0.5 * math.cos(math.pi * k / steps)  # zero speed at both ends
+            self.robot.send_joint_targets(self._joint_names, start + blend * (target - start))
+
     def run(self) -> TrialResult:
         """Run the trial to its end or to an abort; always ends with a safe stop and a log."""
         settings = self.settings
@@ -189,7 +208,9 @@ class TrialRunner:
         # holds it at most this long (CPython's default, 5 ms, is a whole quarter tick)
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        self.world = self.robot.world_state_provider()
         start_ns = self.clock.now_ns()
+        self.estimator.restart(start_ns)
         self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
         abort: Abort | None = None
         overruns = 0
@@ -262,6 +283,8 @@ class TrialRunner:
                 return Abort("fallen", f"the robot reports: {event.message}", event.stamp_ns)
             if event.kind == "link_lost":
                 return Abort("robot_link_lost", event.message, event.stamp_ns)
+            # NAO lowers a hot joint's stiffness itself; the log says so, the trial goes on
+            self._event(event.stamp_ns, "WARNING", f"robot: {event.kind}: {event.message}")
         observations: dict[str, FootObservation] = {}
         if frame is not None:
             observations = frame.observations
@@ -295,6 +318,9 @@ class TrialRunner:
         )  # fmt: skip
         if recorder is not None:
             self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3)
+            calls = self.robot.drain_call_records()
+            if calls:
+                recorder.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
         if self.on_tick is not None:
             self.on_tick(TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
                                     output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6))  # fmt: skip
@@ -371,6 +397,10 @@ class TrialRunner:
     # ------------------------------------------------------------------ end
     def _safe_stop(self, abort: Abort | None) -> None:
         """Bring the robot to a stable stand; stiffness stays on. Never raises."""
+        if abort is not None and abort.reason == "fallen":
+            # on the floor, a stand would be a get-up motion: leave it to the operator
+            self._event(self.clock.now_ns(), "WARNING", "the robot fell: no stand attempted; the fall manager has it")
+            return
         try:
             self.robot.stand()
             settle_until = self.clock.now_ns() + int(self.settings.settle_s * 1e9)

@@ -350,9 +350,31 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "right_sole": _pose_schema("Right sole pose in the world"),
         },
     )
+    robot_calls = _object(
+        "nao_lab.RobotCalls",
+        "Calls made to the robot's SDK during one tick (NAOqi), with their measured latency",
+        {
+            "timestamp": _time_schema("Time of the tick"),
+            "calls": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "additionalProperties": False,
+                    "required": ["method", "issued", "latency_ms", "ok"],
+                    "properties": {
+                        "method": {"type": "string", "description": "Service.method, e.g. ALMotion.setAngles"},
+                        "issued": _time_schema("When the call was issued"),
+                        "latency_ms": {"type": "number", "minimum": 0, "description": "Time until the reply [ms]"},
+                        "ok": {"type": "boolean", "description": "False when the call failed or missed its deadline"},
+                    },
+                },
+            },
+        },
+    )
     schemas = [
         compressed_image, frame_transforms, poses_in_frame, log, tag_detections, base_estimate,
         control_outputs, control_error, phase, joint_targets, joint_states, control_status, ground_truth,
+        robot_calls,
     ]  # fmt: skip
     return {schema["title"]: schema for schema in schemas}
 
@@ -412,6 +434,7 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
             TopicSpec("/robot/joint_states", "nao_lab.JointStates", "measured joint angles [rad]"),
             TopicSpec("/control/status", "nao_lab.ControlStatus", "IK effort and tick timing"),
             TopicSpec("/sim/ground_truth", "nao_lab.GroundTruth", "true poses, simulation only"),
+            TopicSpec("/robot/calls", "nao_lab.RobotCalls", "robot SDK calls and their latency (NAOqi)"),
         )
     }
 )
@@ -782,6 +805,17 @@ def control_status(
     }
 
 
+def robot_calls(stamp_ns: int, records: Iterable[Any]) -> dict[str, Any]:
+    """nao_lab.RobotCalls from call records (stamp_ns, method, latency_s, ok)."""
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "calls": [
+            {"method": str(r.method), "issued": timestamp(r.stamp_ns), "latency_ms": float(r.latency_s) * 1e3, "ok": bool(r.ok)}
+            for r in records
+        ],
+    }
+
+
 def ground_truth(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
     """nao_lab.GroundTruth of a :class:`nao_lab.robot.world_state.WorldState`."""
     return {
@@ -858,5 +892,9 @@ def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
             "torso": pose(torso),
             "left_sole": pose(left),
             "right_sole": pose(right),
+        },
+        "/robot/calls": {
+            "timestamp": timestamp(stamp_ns),
+            "calls": [{"method": "ALMotion.setAngles", "issued": timestamp(stamp_ns), "latency_ms": 0.4, "ok": True}],
         },
     }

@@ -1,0 +1,96 @@
+"""`nao-lab run-trial --robot naoqi` end to end against the NAOqi emulator (the real qi protocol)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("qi")
+
+from nao_lab.cli import main  # noqa: E402
+from nao_lab.robot.fake_naoqi import FakeNaoqiControl, FakeNaoqiProcess  # noqa: E402
+from nao_lab.trial.log_reader import read_log, validate_log  # noqa: E402
+
+
+def _run_trial(url: str, tmp_path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", url, "--output", str(tmp_path), "--json", *extra],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def test_trial_over_qi_tracks_and_logs_every_call(tmp_path):
+    with FakeNaoqiProcess() as emulator:
+        result = _run_trial(emulator.url, tmp_path, "--duration", "6")
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(result.stdout)
+    assert metrics["abort_reason"] is None
+    assert metrics["rms_x_error_m"] <= 0.004
+    assert metrics["rms_estimate_error_m"] <= 0.004  # the synthetic camera renders the emulated feet
+    log = read_log(metrics["log_path"])
+    assert validate_log(metrics["log_path"]).ok
+    calls = [c for m in log.messages if m.topic == "/robot/calls" for c in m.message["calls"]]
+    sets = [c for c in calls if c["method"] == "ALMotion.setAngles"]
+    assert len(sets) >= 6 * 50 * 0.9 and all(c["ok"] for c in sets)
+    assert np.median([c["latency_ms"] for c in sets]) < 20.0
+    assert log.metadata["robot"]["backend"] == "naoqi"
+    assert log.metadata["robot"]["body_id"]
+
+
+def test_killing_the_emulator_mid_trial_aborts_fast_with_a_valid_log(tmp_path):
+    emulator = FakeNaoqiProcess()
+    emulator.start()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url,
+         "--output", str(tmp_path), "--duration", "30", "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)
+        killed_ns = time.time_ns()
+        emulator.kill()
+        stdout, stderr = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        emulator.stop()
+    assert process.returncode == 1
+    metrics = json.loads(stdout)
+    assert metrics["abort_reason"] == "robot_link_lost"
+    assert "Traceback" not in stderr
+    log = read_log(metrics["log_path"])
+    assert not log.truncated and validate_log(metrics["log_path"]).ok
+    abort = [m for m in log.messages if m.topic == "/trial/events" and "abort" in m.message["message"]][0]
+    assert abort.stamp_ns - killed_ns <= 500_000_000
+
+
+def test_a_hot_joint_refuses_the_start(tmp_path, capsys):
+    with FakeNaoqiProcess() as emulator:
+        with FakeNaoqiControl(emulator.url) as control:
+            control.set_joint_temperature("LKneePitch", 68.0, 1)
+        code = main(["run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--output", str(tmp_path), "--duration", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "LKneePitch" in err and "hot" in err and "Traceback" not in err
+    assert not list(tmp_path.glob("*.mcap"))  # refused before the trial started
+
+
+def test_unreachable_robot_fails_within_the_connect_timeout(tmp_path, capsys):
+    began = time.monotonic()
+    code = main(["run-trial", "--robot", "naoqi", "--naoqi-url", "tcp://127.0.0.1:9", "--output", str(tmp_path), "--duration", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "tcp://127.0.0.1:9" in err
+    assert time.monotonic() - began < 15.0
+
+
+def test_a_bad_naoqi_url_is_refused(tmp_path, capsys):
+    code = main(["run-trial", "--robot", "naoqi", "--naoqi-url", "http://nao.local", "--output", str(tmp_path), "--duration", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "tcp://" in err and "Traceback" not in err
