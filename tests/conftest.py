@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
-import pytest
+# qi must load before pinocchio in a process that uses both (see nao_lab.robot.qi_sdk.preload_qi)
+from nao_lab.robot.qi_sdk import preload_qi
 
-from nao_lab.config import load_config
-from nao_lab.model.nao_model import NaoModel
+preload_qi()
+
+import pytest  # noqa: E402
+
+from nao_lab.config import load_config  # noqa: E402
+from nao_lab.model.nao_model import NaoModel  # noqa: E402
 
 
 @pytest.fixture(scope="module")

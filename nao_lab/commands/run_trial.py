@@ -11,6 +11,7 @@ from pathlib import Path
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.config import load_config
 from nao_lab.trial.factory import ROBOTS, build_trial
+from nao_lab.trial.plots import plot_tracking
 from nao_lab.trial.recorder import Recorder
 from nao_lab.trial.runner import TickStatus
 
@@ -55,7 +56,7 @@ class _ProgressLine:
         self._next = now + (0.25 if self.tty else 5.0)
         line = (f"t {status.t_s:5.1f}/{status.duration_s:.0f} s  x_b - x_d {1000 * (status.x_base_m - status.x_desired_m):+6.1f} mm  "
                 f"step {status.step_index:3d} ({status.stance:5s} s={status.s:.2f})  θ {status.theta_source:9s} "
-                f"vision {status.estimate_mode:12s} overruns {status.overruns}")  # fmt: skip
+                f"estimate {status.estimate_mode:12s} overruns {status.overruns}")  # fmt: skip
         sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
         sys.stderr.flush()
 
@@ -89,6 +90,12 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
         progress.finish()
     metrics = dict(result.metrics, log_path=str(log_path))
+    if result.times_s.size > 1:
+        label = "open loop" if args.open_loop else "closed loop"
+        figure = plot_tracking(log_path.with_suffix(".png"), result.times_s, result.x_desired_m,
+                               [(label, result.x_base_m, result.y_base_m, result.footholds)],
+                               f"{loaded.config.name}: trial on {args.robot} / {args.camera}")  # fmt: skip
+        metrics["plot_path"] = str(figure)
     if args.json:
         print_json(metrics)
     else:
@@ -106,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
             ("overruns", str(m["overruns"])),
             ("abort", "none" if m["abort_reason"] is None else f"{m['abort_reason']}: {m['abort_message']}"),
             ("log", m["log_path"]),
+            ("figure", m.get("plot_path", "none")),
         ]
         print_table(rows, "nao-lab run-trial: summary")
     if result.abort is not None:

@@ -99,6 +99,10 @@ class TrialResult:
         overruns: Ticks that overran their period.
         lateness_ms: Wake-up lateness of every tick [ms].
         frame_to_command_ms: Capture-to-command latency of every frame used [ms].
+        times_s: Tick times [s].
+        x_base_m, y_base_m: Base position per tick (true when simulated, else estimated) [m].
+        x_desired_m: x_d(t) per tick [m].
+        footholds: Where the feet landed.
     """
 
     metrics: dict
@@ -107,6 +111,11 @@ class TrialResult:
     overruns: int
     lateness_ms: np.ndarray
     frame_to_command_ms: np.ndarray
+    times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x_base_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    y_base_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x_desired_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    footholds: list[Foothold] = field(default_factory=list)
 
 
 class _Series:
@@ -427,4 +436,6 @@ class TrialRunner:
         metrics["overruns"] = overruns
         metrics["abort_reason"] = abort.reason if abort else None
         metrics["abort_message"] = abort.message if abort else None
-        return TrialResult(metrics, abort, ticks, overruns, np.array(self._lateness_ms), np.array(self._frame_latency_ms))
+        return TrialResult(metrics, abort, ticks, overruns, np.array(self._lateness_ms), np.array(self._frame_latency_ms),
+                           np.array(series.t), np.array(series.x_base), np.array(series.y_base), np.array(series.x_desired),
+                           list(self._true_footholds))  # fmt: skip
