@@ -39,7 +39,7 @@ trial:                         # nao-lab run-trial
   jpeg_quality: 80
   tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over
   tag_lost_timeout_s: 2.0      # ... and after this long the trial makes a safe stop
-  max_abs_x_error_m: 0.10      # safety envelope: abort when |x_b - x_d| exceeds this
+  max_abs_x_error_m: 0.10      # safety envelope: abort when |x_b - x_d| exceeds this (closed loop only)
   max_consecutive_ik_failures: 5
   min_base_height_m: 0.20      # below this the robot has fallen
   max_base_tilt_deg: 30

@@ -141,7 +141,8 @@ def build_trial(
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
     estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=trial.tag_hold_s, start_ns=clock.now_ns())
     limits = SafetyLimits(
-        max_abs_x_error_m=trial.max_abs_x_error_m,
+        # the open-loop baseline is meant to fall behind x_d: its drift is the measurement
+        max_abs_x_error_m=math.inf if open_loop else trial.max_abs_x_error_m,
         tag_lost_timeout_s=trial.tag_lost_timeout_s,
         max_consecutive_ik_failures=trial.max_consecutive_ik_failures,
         min_base_height_m=trial.min_base_height_m,
@@ -164,7 +165,7 @@ def build_trial(
         "gait": {"name": gait.name, "sha256": gait.digest(), "path": str(gait.source), "order": str(gait.order),
                  "step_length_m": repr(gait.step_length_m)},  # fmt: skip
         "gains": {"controller": json.dumps(cfg.controller.model_dump(), sort_keys=True), "open_loop": str(open_loop),
-                  "safety": json.dumps(limits.__dict__, sort_keys=True)},  # fmt: skip
+                  "safety": json.dumps({k: v if math.isfinite(v) else None for k, v in limits.__dict__.items()}, sort_keys=True)},  # fmt: skip
         "calibration": {"source": calibration_file or "shipped default", "summary": json.dumps(_calibration_summary(calibration), default=str)},
         "software": dict(software_versions(), git_commit=git_commit()),
     }

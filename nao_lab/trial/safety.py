@@ -103,7 +103,7 @@ class SafetyEnvelope:
                 "check the camera's view of the feet and the lighting",
                 stamp_ns,
             )
-        if not math.isfinite(x_error_m) or abs(x_error_m) > limits.max_abs_x_error_m:
+        if math.isnan(x_error_m) or abs(x_error_m) > limits.max_abs_x_error_m:
             return Abort("tracking_error", f"|x_b - x_d| = {abs(x_error_m) * 1000:.0f} mm exceeds {limits.max_abs_x_error_m * 1000:.0f} mm", stamp_ns)
         height = float(transform_torso_to_world[2, 3])
         roll, pitch, _ = rpy_from_matrix(transform_torso_to_world[:3, :3])
