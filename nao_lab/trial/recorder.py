@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from nao_lab.errors import MessageSchemaError, RecorderError, UnknownTopicError
+from nao_lab.ipc import enlarge_pipe
 from nao_lab.trial.schemas import (
     IMAGE_TOPIC,
     MESSAGE_ENCODING,
@@ -139,16 +140,6 @@ def _software_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             versions[f"{package}_version"] = "not installed (source tree)"
     return versions
-
-
-def _enlarge_pipe(fd: int) -> None:
-    """Give the pipe room for several 1080p frames (Linux), so one write() sends a whole frame."""
-    try:
-        import fcntl
-
-        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), 1 << 20)
-    except (ImportError, OSError):
-        pass  # other systems, or a lower pipe-max-size: smaller writes, same correctness
 
 
 def _check_metadata(metadata: Mapping[str, Mapping[str, str]] | None) -> dict[str, dict[str, str]]:
@@ -265,7 +256,7 @@ class Recorder:
         self._max_pending = int(queue_max_messages)
         self._pending: queue_module.SimpleQueue[Any] = queue_module.SimpleQueue()
         message_receiver, self._message_conn = context.Pipe(duplex=False)
-        _enlarge_pipe(self._message_conn.fileno())
+        enlarge_pipe(self._message_conn.fileno())
         result_receiver, result_sender = context.Pipe(duplex=False)
         self._result_conn = result_receiver
         self._feeder_error: BaseException | None = None

@@ -208,6 +208,14 @@ class TrialRunner:
         period_ns = int(round(1e9 / settings.rate_hz))
         frame_period_ns = int(round(1e9 / settings.camera_fps))
         ticks_total = int(math.floor(settings.duration_s * settings.rate_hz)) + 1
+        # the first frame takes long (a worker starting up, a camera opening): get it before
+        # the clock starts, so the first tick does not overrun
+        try:
+            for _ in range(2):  # a worker pipeline answers the first request on the second poll
+                if self.vision.poll(want_jpeg=False) is not None:
+                    break
+        except (CameraError, EndOfStream):
+            pass  # the loop meets the fault again and handles it
         # a full garbage collection mid-trial would stall a tick: freeze what exists, and
         # collect only after the trial (reference counting frees the per-tick garbage)
         gc.collect()

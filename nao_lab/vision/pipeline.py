@@ -28,6 +28,7 @@ from typing import Any
 import cv2
 
 from nao_lab.errors import CameraError
+from nao_lab.ipc import enlarge_pipe
 from nao_lab.robot.world_state import WorldStateProvider
 from nao_lab.vision.camera import Camera, EndOfStream
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker
@@ -141,7 +142,7 @@ class VisionSpec:
     jpeg_quality: int = 80
 
 
-def _worker(connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:
+def _worker(requests: multiprocessing.connection.Connection, connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:
     """Serve frame requests until told to stop (runs in the worker process)."""
     from nao_lab.vision.camera import Frame
 
@@ -168,7 +169,7 @@ def _worker(connection: multiprocessing.connection.Connection, spec: VisionSpec)
         connection.send(("ready",))
         last_index = -1
         while True:
-            request = connection.recv()
+            request = requests.recv()
             if request is None:
                 break
             index, state, want_jpeg = request
@@ -219,10 +220,15 @@ class ProcessVision(VisionPipeline):
         self.spec = spec
         self.world = world
         context = multiprocessing.get_context("spawn")
-        self._connection, child = context.Pipe()
-        self._process = context.Process(target=_worker, args=(child, spec), name="nao-lab-vision", daemon=True)
+        # two one-way pipes (a duplex Pipe is a socket): the results pipe is enlarged so a
+        # result with its JPEG arrives in one write, never half-sent while a tick waits
+        request_receiver, self._requests = context.Pipe(duplex=False)
+        self._connection, result_sender = context.Pipe(duplex=False)
+        enlarge_pipe(result_sender.fileno())
+        self._process = context.Process(target=_worker, args=(request_receiver, result_sender, spec), name="nao-lab-vision", daemon=True)
         self._process.start()
-        child.close()
+        request_receiver.close()
+        result_sender.close()
         self._closed = False
         self._in_flight = False
         self._next_index = 0
@@ -246,7 +252,7 @@ class ProcessVision(VisionPipeline):
                 self._raise(reply)
         if not self._in_flight:
             state = self.world.world_state() if self.world is not None else None
-            self._connection.send((self._next_index, state, want_jpeg))
+            self._requests.send((self._next_index, state, want_jpeg))
             self._next_index += 1
             self._in_flight = True
         return result
@@ -255,11 +261,12 @@ class ProcessVision(VisionPipeline):
         if self._closed:
             return
         self._closed = True
-        _send(self._connection, None)
+        _send(self._requests, None)
         self._process.join(timeout=5.0)
         if self._process.is_alive():
             self._process.terminate()
             self._process.join(timeout=2.0)
+        self._requests.close()
         self._connection.close()
 
     def _receive(self, timeout_s: float) -> tuple:
