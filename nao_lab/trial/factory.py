@@ -28,7 +28,8 @@ from nao_lab.robot.world_state import WorldState
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
-from nao_lab.vision.calibration import default_calibration, load_calibration
+from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, default_calibration, load_calibration
+from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.foot_tracker import FootTracker
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec
@@ -172,8 +173,8 @@ def build_trial(
     attachments = [("config.yaml", "application/yaml", Path(loaded.path).read_bytes())]
     if gait.source is not None:
         attachments.append(("gait.yaml", "application/yaml", Path(gait.source).read_bytes()))
-    if calibration_file:
-        attachments.append(("calibration.yaml", "application/yaml", Path(calibration_file).read_bytes()))
+    calibration_bytes = Path(calibration_file).read_bytes() if calibration_file else read_config_text(DEFAULT_CALIBRATION_RESOURCE).encode()
+    attachments.append(("calibration.yaml", "application/yaml", calibration_bytes))
     return TrialParts(runner, robot, vision, metadata, attachments)
 
 

@@ -65,7 +65,8 @@ def test_log_metadata_and_attachments(default_trial):
     log = read_log(path)
     assert {"config", "gait", "gains", "calibration", "software"} <= set(log.metadata)
     assert len(log.metadata["gait"]["sha256"]) == 64
-    assert {a.name for a in log.attachments} >= {"config.yaml", "gait.yaml"}
+    assert {a.name for a in log.attachments} >= {"config.yaml", "gait.yaml", "calibration.yaml"}
+    assert b"camera_matrix" in next(a.data for a in log.attachments if a.name == "calibration.yaml")
     resolved = json.loads(log.metadata["config"]["resolved_json"])
     assert resolved["controller"]["rate_hz"] == 50.0
 
