@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from nao_lab.robot.naoqi_names import BODY_NAMES
+
 #: Message encoding of every channel.
 MESSAGE_ENCODING = "json"
 #: Schema encoding of every schema.
@@ -51,13 +53,7 @@ SCHEMA_ENCODING = "jsonschema"
 
 #: NAOqi body joint names (``ALMotion.getBodyNames("Body")``): the only names a joint message
 #: may carry. The schema lists them so that a log cannot hold a misspelt joint.
-NAOQI_JOINT_NAMES: tuple[str, ...] = (
-    "HeadYaw", "HeadPitch",
-    "LShoulderPitch", "LShoulderRoll", "LElbowYaw", "LElbowRoll", "LWristYaw", "LHand",
-    "LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll",
-    "RHipYawPitch", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll",
-    "RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw", "RHand",
-)  # fmt: skip
+NAOQI_JOINT_NAMES: tuple[str, ...] = BODY_NAMES
 
 #: foxglove.Log levels.
 LOG_LEVELS: Mapping[str, int] = MappingProxyType(

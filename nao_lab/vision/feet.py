@@ -23,9 +23,8 @@ import yaml
 
 from nao_lab.yaml_io import read_yaml
 from nao_lab.errors import ConfigError
-from nao_lab.vision.layout import _finite
+from nao_lab.vision.layout import _finite, parse_tag_id_and_size
 from nao_lab.vision.resources import read_config_text
-from nao_lab.vision.tag36h11 import TAG36H11_CODE_COUNT
 
 #: Shipped default foot-tag mounting.
 DEFAULT_FEET_RESOURCE = "feet.yaml"
@@ -121,12 +120,7 @@ def _parse_foot(side: str, entry: Any, path: str | Path | None) -> FootTag:
     for key in ("id", "size_m", "offset_m", "height_m"):
         if key not in entry:
             raise ConfigError("missing key", path, f"{field}.{key}")
-    tag_id = entry["id"]
-    if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id < TAG36H11_CODE_COUNT:
-        raise ConfigError(f"must be an integer tag36h11 ID in 0..{TAG36H11_CODE_COUNT - 1}, got {tag_id!r}", path, f"{field}.id")
-    size_m = _finite(entry["size_m"], path, f"{field}.size_m")
-    if size_m <= 0:
-        raise ConfigError(f"must be positive, got {size_m}", path, f"{field}.size_m")
+    tag_id, size_m = parse_tag_id_and_size(entry, path, field)
     offset = entry["offset_m"]
     if not isinstance(offset, (list, tuple)) or len(offset) != 2:
         raise ConfigError(f"must be [x, y] in metres, got {offset!r}", path, f"{field}.offset_m")

@@ -128,18 +128,24 @@ def _parse_marker(entry: Any, path: str | Path | None, field: str) -> FloorMarke
     for key in ("id", "size_m", "center_m"):
         if key not in entry:
             raise ConfigError("missing key", path, f"{field}.{key}")
-    tag_id = entry["id"]
-    if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id < TAG36H11_CODE_COUNT:
-        raise ConfigError(f"must be an integer tag36h11 ID in 0..{TAG36H11_CODE_COUNT - 1}, got {tag_id!r}", path, f"{field}.id")
-    size_m = _finite(entry["size_m"], path, f"{field}.size_m")
-    if size_m <= 0:
-        raise ConfigError(f"must be positive, got {size_m}", path, f"{field}.size_m")
+    tag_id, size_m = parse_tag_id_and_size(entry, path, field)
     center = entry["center_m"]
     if not isinstance(center, (list, tuple)) or len(center) != 2:
         raise ConfigError(f"must be [x, y] in metres, got {center!r}", path, f"{field}.center_m")
     center_m = (_finite(center[0], path, f"{field}.center_m"), _finite(center[1], path, f"{field}.center_m"))
     yaw_rad = _finite(entry.get("yaw_rad", 0.0), path, f"{field}.yaw_rad")
     return FloorMarker(tag_id, size_m, center_m, yaw_rad)
+
+
+def parse_tag_id_and_size(entry: dict, path: str | Path | None, field: str) -> tuple[int, float]:
+    """The ``id`` (a tag36h11 code) and ``size_m`` (> 0) of a tag entry, validated."""
+    tag_id = entry["id"]
+    if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id < TAG36H11_CODE_COUNT:
+        raise ConfigError(f"must be an integer tag36h11 ID in 0..{TAG36H11_CODE_COUNT - 1}, got {tag_id!r}", path, f"{field}.id")
+    size_m = _finite(entry["size_m"], path, f"{field}.size_m")
+    if size_m <= 0:
+        raise ConfigError(f"must be positive, got {size_m}", path, f"{field}.size_m")
+    return tag_id, size_m
 
 
 def _finite(value: Any, path: str | Path | None, field: str) -> float:
