@@ -89,8 +89,6 @@ class RayTable:
 
     def lookup(self, points_px: np.ndarray) -> np.ndarray:
         """(N, 2) normalized coordinates of (N, 2) pixels inside the image (+/- 2 steps)."""
-        from scipy.ndimage import map_coordinates
-
         points = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
         normalized_x, normalized_y = self.lookup_xy(points[:, 0], points[:, 1])
         return np.column_stack([normalized_x, normalized_y])
