@@ -18,6 +18,10 @@ class Clock(Protocol):
         """Current time [ns], UTC-based."""
         ...
 
+    def sleep_until_ns(self, deadline_ns: int) -> None:
+        """Return at ``deadline_ns`` (at once if it has passed)."""
+        ...
+
 
 class MonotonicClock:
     """UTC time at construction plus the monotonic time elapsed since."""

@@ -27,15 +27,17 @@ from typing import Callable
 
 import numpy as np
 
+from nao_lab.clock import Clock
 from nao_lab.control.position_controller import ControlOutput, PositionController
 from nao_lab.errors import CameraError, NaoLabError, RobotConnectionError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
 from nao_lab.model.output_names import OUTPUT_NAMES
-from nao_lab.robot.robot import Robot
+from nao_lab.robot.robot import JointState, Robot
 from nao_lab.robot.world_state import WorldState, WorldStateProvider
 from nao_lab.trial import schemas
 from nao_lab.trial.metrics import Foothold, walk_metrics
+from nao_lab.trial.recorder import Recorder
 from nao_lab.trial.safety import Abort, SafetyEnvelope
 from nao_lab.vision.camera import EndOfStream
 from nao_lab.vision.foot_tracker import FootObservation
@@ -148,14 +150,14 @@ class TrialRunner:
 
     def __init__(
         self,
-        clock,
+        clock: Clock,
         vision: VisionPipeline,
         robot: Robot,
         estimator: BaseEstimator,
         controller: PositionController,
         safety: SafetyEnvelope,
         settings: RunnerSettings,
-        recorder=None,
+        recorder: Recorder | None = None,
         stop_event: threading.Event | None = None,
         on_tick: Callable[[TickStatus], None] | None = None,
     ):
@@ -383,7 +385,19 @@ class TrialRunner:
         if frame.jpeg is not None:
             recorder.record_image_jpeg(frame.stamp_ns, frame.jpeg, "camera")
 
-    def _log_tick(self, tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, tick_ms) -> None:
+    def _log_tick(
+        self,
+        tick: int,
+        deadline_ns: int,
+        lateness_ns: int,
+        joint_state: JointState,
+        estimate: BaseEstimate,
+        output: ControlOutput,
+        truth: WorldState | None,
+        overruns: int,
+        tick_ms: float,
+    ) -> None:
+        """Every message of one tick."""
         r = self.recorder
         stamp = joint_state.stamp_ns
         yaw = float(rpy_from_matrix(estimate.transform_torso_to_world[:3, :3])[2])
