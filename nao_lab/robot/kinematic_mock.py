@@ -19,11 +19,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from nao_lab.clock import Clock
+from nao_lab.control.ik import StanceIK
 from nao_lab.control.safety import TargetGuard
 from nao_lab.errors import NaoLabError, UnknownJointError
 from nao_lab.math.rotations import planar_pose, planar_transform
 from nao_lab.model.joints import HIP_COUPLING, OTHER_SIDE, joint_index
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
+from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 from nao_lab.robot.world_state import WorldState
 
@@ -123,6 +125,7 @@ class KinematicMockRobot(Robot):
         self._guard = TargetGuard(model.joint_names, model.lower_rad, model.upper_rad)
         self._guard.reset(self._joints)
         self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
+        self._stand_ik: StanceIK | None = None
 
     # ------------------------------------------------------------------ Robot
     @property
@@ -160,14 +163,26 @@ class KinematicMockRobot(Robot):
             self._events.append(RobotEvent(self._time_ns, "fallen", "stiffness dropped to 0 while standing"))
 
     def stand(self) -> None:
-        """Hold the current posture with both feet down: the swing foot is set on the floor.
+        """A stable stand in double support, like a safe stop on a real NAO.
 
-        The kinematic mock keeps the current joint targets for the stance leg and lowers
-        the swing sole straight down by commanding the current measured posture; a
-        kinematic robot cannot fall, so holding still is a stable stand.
+        The swing sole comes straight down onto the floor, flat, where it is; the torso,
+        upright and at its height, moves over the middle of the two feet. The servos then
+        take the robot there. If that posture is out of reach, the robot holds still.
         """
         self._advance()
-        self._targets = self._joints.copy()
+        if self._stand_ik is None:
+            self._stand_ik = StanceIK(self.model, tolerance=1e-6, max_iterations=50)
+        ik = self._stand_ik
+        q = self.model.configuration_from_stance(self._stance, self._stance_pose, self._joints)
+        h = ik.outputs.values(q, self._stance)
+        names = {name: i for i, name in enumerate(OUTPUT_NAMES)}
+        stance_x, stance_y = self._stance_pose[0, 3], self._stance_pose[1, 3]
+        swing_x, swing_y = stance_x + h[names["x_sw"]], h[names["y_sw"]]
+        h[names["z_sw"]] = h[names["roll_sw"]] = h[names["pitch_sw"]] = 0.0
+        h[names["x_b"]], h[names["y_b"]] = 0.5 * (stance_x + swing_x), 0.5 * (stance_y + swing_y)
+        h[names["roll_b"]] = h[names["pitch_b"]] = 0.0
+        result = ik.solve(h, self._stance, self._stance_pose, self._joints)
+        self._targets = self._guard(result.joint_positions_rad if result.converged else self._joints.copy()).positions_rad
 
     def info(self) -> RobotInfo:  # noqa: D102
         return RobotInfo(backend="kinematic", body_id="kinematic-mock", version=f"nao-lab kinematic mock ({self.model.params.version})")

@@ -89,3 +89,31 @@ def test_world_state_stamps_follow_the_clock():
     clock.advance_ns(123_000_000)
     assert robot.world_state().stamp_ns == clock.now_ns()
     assert robot.read_joint_state().stamp_ns == clock.now_ns()
+
+
+def test_stand_from_mid_swing_sets_the_foot_down_and_centres_the_torso():
+    from nao_lab.control.desired import desired_outputs
+    from nao_lab.control.ik import StanceIK
+    from nao_lab.gait.gait import load_gait
+    from nao_lab.gait.trajectory import LinearXd
+
+    gait = load_gait("configs/gaits/default.yaml")
+    model = NaoModel()
+    sole = planar_transform(0.3, 0.05, 0.0)
+    theta = gait.theta_start_m + 0.5 * gait.step_length_m
+    h, _ = desired_outputs(gait, LinearXd(), "left", 0.0, theta)
+    h[0] = 0.3 + theta
+    mid_swing = StanceIK(model).solve(h, "left", sole, bent_knee_joints(model))
+    assert mid_swing.converged
+    clock = SimClock(start_ns=1_700_000_000_000_000_000)
+    robot = KinematicMockRobot(NaoModel(), clock, mid_swing.joint_positions_rad, "left", sole, disturbances=MockDisturbances.none())
+    before = robot.world_state()
+    assert before.transform_right_sole_to_world[2, 3] > 0.015  # the swing foot is up
+    robot.stand()
+    clock.advance_ns(1_500_000_000)
+    after = robot.world_state()
+    right, left = after.transform_right_sole_to_world, after.transform_left_sole_to_world
+    assert right[2, 3] < 1e-3 and abs(right[2, 0]) < 1e-3  # down and flat
+    middle = 0.5 * (left[:2, 3] + right[:2, 3])
+    np.testing.assert_allclose(after.transform_torso_to_world[:2, 3], middle, atol=2e-3)
+    np.testing.assert_allclose(after.transform_torso_to_world[2, :3], [0, 0, 1], atol=1e-3)  # upright
