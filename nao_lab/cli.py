@@ -48,12 +48,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `nao-lab` console script. Returns the process exit code."""
-    words = sys.argv[1:] if argv is None else argv
-    if any("naoqi" in word for word in words):
-        # qi must load before pinocchio in a process that uses it (see qi_sdk.preload_qi)
-        from nao_lab.robot.qi_sdk import preload_qi
-
-        preload_qi()
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(

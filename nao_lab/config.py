@@ -60,28 +60,34 @@ class VaryingSpeedTrajectory(_Strict):
 Trajectory = Annotated[Union[LinearTrajectory, PiecewiseLinearTrajectory, VaryingSpeedTrajectory], Field(discriminator="kind")]
 
 
+# The defaults live with the classes that use them (ControllerConfig, MockDisturbances); the
+# sections below add only the bounds a file's values must respect.
+_C = ControllerConfig
+_D = MockDisturbances
+
+
 class ControllerSection(_Strict):
     """The IK-adapted controller (see ControllerConfig for meanings)."""
 
-    rate_hz: float = Field(50.0, gt=0.0, le=1000.0)
-    startup_band_m: float = Field(0.005, ge=0.0)
-    switch_min_phase: float = Field(0.9, gt=0.0, le=1.0)
-    contact_height_m: float = Field(0.002, gt=0.0)
-    swing_blend_phase: float = Field(0.4, ge=0.0, le=1.0)
-    ik_tolerance: float = Field(1e-6, gt=0.0)
-    ik_max_iterations: int = Field(30, ge=1)
-    ik_failure_residual: float = Field(1e-3, gt=0.0)
-    servo_lead_s: float = Field(0.03, ge=0.0, le=0.2)
+    rate_hz: float = Field(_C.rate_hz, gt=0.0, le=1000.0)
+    startup_band_m: float = Field(_C.startup_band_m, ge=0.0)
+    switch_min_phase: float = Field(_C.switch_min_phase, gt=0.0, le=1.0)
+    contact_height_m: float = Field(_C.contact_height_m, gt=0.0)
+    swing_blend_phase: float = Field(_C.swing_blend_phase, ge=0.0, le=1.0)
+    ik_tolerance: float = Field(_C.ik_tolerance, gt=0.0)
+    ik_max_iterations: int = Field(_C.ik_max_iterations, ge=1)
+    ik_failure_residual: float = Field(_C.ik_failure_residual, gt=0.0)
+    servo_lead_s: float = Field(_C.servo_lead_s, ge=0.0, le=0.2)
 
 
 class MockSection(_Strict):
-    """The kinematic mock robot and its seeded disturbances."""
+    """The kinematic mock robot and its seeded disturbances (see MockDisturbances)."""
 
     servo_time_constant_s: float = Field(0.03, gt=0.0)
-    step_shortfall: float = Field(0.15, ge=0.0, lt=1.0)
-    landing_slip_sigma_m: float = Field(0.002, ge=0.0)
-    landing_slip_yaw_sigma_deg: float = Field(0.5, ge=0.0)
-    encoder_noise_sigma_deg: float = Field(0.1, ge=0.0)
+    step_shortfall: float = Field(_D.step_shortfall, ge=0.0, lt=1.0)
+    landing_slip_sigma_m: float = Field(_D.landing_slip_sigma_m, ge=0.0)
+    landing_slip_yaw_sigma_deg: float = Field(math.degrees(_D.landing_slip_yaw_sigma_rad), ge=0.0)
+    encoder_noise_sigma_deg: float = Field(math.degrees(_D.encoder_noise_sigma_rad), ge=0.0)
 
 
 class SimulateSection(_Strict):

@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-# qi must load before pinocchio in a process that uses both (see nao_lab.robot.qi_sdk.preload_qi)
-from nao_lab.robot.qi_sdk import preload_qi
+import pytest
 
-preload_qi()
-
-import pytest  # noqa: E402
-
-from nao_lab.config import load_config  # noqa: E402
-from nao_lab.model.nao_model import NaoModel  # noqa: E402
+from nao_lab.config import load_config
+from nao_lab.model.nao_model import NaoModel
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.config import load_config
+from nao_lab.errors import ConfigError
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.trial.plots import plot_tracking
 from nao_lab.trial.recorder import Recorder
@@ -82,6 +83,12 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     try:
         with parts.robot, parts.vision:
+            if args.camera == "synthetic" and parts.robot.world_state_provider() is None:
+                raise ConfigError(
+                    "--camera synthetic renders a simulated world, and this robot publishes none: "
+                    "give a real camera (--camera 0) or rehearse with nao-lab fake-naoqi",
+                    field="--camera",
+                )
             parts.runner.prepare()  # stiffness on, into the start posture; a hot joint refuses here
             with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
                 parts.runner.recorder = recorder

@@ -16,21 +16,6 @@ from nao_lab.errors import MissingDependencyError
 QI_INSTALL_HINT = "pip install 'nao-lab[naoqi]'"
 
 
-def preload_qi() -> None:
-    """Import qi now, if it is installed, before anything loads pinocchio.
-
-    qi 3.1.5 and pinocchio's collision library (coal) ship conflicting native libraries:
-    when coal is loaded first, qi's error paths break (a refused connection never
-    completes, a failed listen reports std::bad_alloc) and a call in flight when the peer
-    dies can crash the process. Loaded first, qi is sound. A process that will use qi calls
-    this before it imports pinocchio; without qi it does nothing.
-    """
-    try:
-        importlib.import_module("qi")
-    except ImportError:
-        pass
-
-
 def load_qi() -> ModuleType:
     """Import and return the ``qi`` module.
 

@@ -210,14 +210,6 @@ class TrialRunner:
         period_ns = int(round(1e9 / settings.rate_hz))
         frame_period_ns = int(round(1e9 / settings.camera_fps))
         ticks_total = int(math.floor(settings.duration_s * settings.rate_hz)) + 1
-        # the first frame takes long (a worker starting up, a camera opening): get it before
-        # the clock starts, so the first tick does not overrun
-        try:
-            for _ in range(2):  # a worker pipeline answers the first request on the second poll
-                if self.vision.poll(want_jpeg=False) is not None:
-                    break
-        except (CameraError, EndOfStream):
-            pass  # the loop meets the fault again and handles it
         # a full garbage collection mid-trial would stall a tick: freeze what exists, and
         # collect only after the trial (reference counting frees the per-tick garbage)
         gc.collect()
@@ -227,15 +219,17 @@ class TrialRunner:
         # holds it at most this long (CPython's default, 5 ms, is a whole quarter tick)
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-        self.world = self.robot.world_state_provider()
-        start_ns = self.clock.now_ns()
-        self.estimator.restart(start_ns)
-        self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
         abort: Abort | None = None
         overruns = 0
         tick = 0
-        next_frame_ns = start_ns
         try:
+            # every fault from here on, even before the first tick, ends as an abort
+            self._prime_vision()
+            self.world = self.robot.world_state_provider()
+            start_ns = self.clock.now_ns()
+            self.estimator.restart(start_ns)
+            self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
+            next_frame_ns = start_ns
             while tick < ticks_total:
                 deadline_ns = start_ns + tick * period_ns
                 self.clock.sleep_until_ns(deadline_ns)
@@ -281,6 +275,16 @@ class TrialRunner:
         return self._result(abort, tick, overruns)
 
     # ------------------------------------------------------------------ one tick
+    def _prime_vision(self) -> None:
+        """Get the first frame before the clock starts: it takes long (a worker starting up,
+        a camera opening), and the first tick would overrun."""
+        try:
+            for _ in range(2):  # a worker pipeline answers the first request on the second poll
+                if self.vision.poll(want_jpeg=False) is not None:
+                    return
+        except (CameraError, EndOfStream):
+            pass  # the loop meets the fault again and handles it
+
     def _read_frame(self, now_ns: int) -> VisionResult | None:
         want_jpeg = self.recorder is not None and self.settings.image_log_rate_hz > 0 and now_ns >= self._next_image_log_ns
         try:

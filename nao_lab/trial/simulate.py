@@ -20,7 +20,7 @@ from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
-from nao_lab.robot.kinematic_mock import KinematicMockRobot
+from nao_lab.robot.kinematic_mock import kinematic_mock_at_start
 from nao_lab.robot.world_state import WorldState
 from nao_lab.trial.metrics import Foothold, walk_metrics
 
@@ -101,11 +101,7 @@ def run_simulation(
     planner_model = NaoModel(params)
     joints0, stance_pose0 = start_posture(planner_model, gait, xd, cfg.initial_error_m, gait.stance)
     clock = SimClock()
-    robot = KinematicMockRobot(
-        NaoModel(params), clock, joints0, gait.stance, stance_pose0,
-        servo_time_constant_s=cfg.mock.servo_time_constant_s,
-        disturbances=loaded.mock_disturbances(seed),
-    )  # fmt: skip
+    robot = kinematic_mock_at_start(loaded, clock, seed)
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
     estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns())
     observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)

@@ -237,3 +237,17 @@ def test_cli_bad_inputs_exit_2(tmp_path, capsys, argv, expected):
     err = capsys.readouterr().err
     assert code == 2, err
     assert expected in err and "Traceback" not in err
+
+
+def test_a_link_lost_before_the_first_tick_is_an_abort_too(tmp_path):
+    parts = build_trial(load_config(), duration_s=3.0, realtime=False)
+
+    def dead_world():
+        raise RobotConnectionError("peer vanished", url="tcp://nao.local:9559")
+
+    parts.robot.world_state = dead_world  # the first frame already needs the world
+    result, path = _run(parts, tmp_path)
+    assert result.abort.reason == "robot_link_lost" and "peer vanished" in result.abort.message
+    assert validate_log(path).ok
+    events = [m.message["message"] for m in read_log(path).messages if m.topic == "/trial/events"]
+    assert any("abort (robot_link_lost)" in e for e in events)
