@@ -47,7 +47,7 @@ from nao_lab.robot import naoqi_names as names_
 from nao_lab.robot.naoqi import WORLD_SERVICE, world_state_to_wire
 from nao_lab.robot.qi_sdk import load_qi
 from nao_lab.robot.robot import Robot
-from nao_lab.robot.world_state import WorldStateProvider
+from nao_lab.world import WorldStateProvider
 
 _LOG = logging.getLogger(__name__)
 

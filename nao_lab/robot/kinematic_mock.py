@@ -27,7 +27,7 @@ from nao_lab.model.joints import HIP_COUPLING, OTHER_SIDE, joint_index
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
-from nao_lab.robot.world_state import WorldState
+from nao_lab.world import WorldState
 
 
 @dataclass(frozen=True)

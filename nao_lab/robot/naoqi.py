@@ -42,7 +42,7 @@ from nao_lab.model.params import robot_params
 from nao_lab.robot import naoqi_names as names_
 from nao_lab.robot.qi_sdk import load_qi
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
-from nao_lab.robot.world_state import WorldState
+from nao_lab.world import WorldState
 
 _LOG = logging.getLogger(__name__)
 

@@ -34,7 +34,7 @@ from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, Plana
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot
-from nao_lab.robot.world_state import WorldState, WorldStateProvider
+from nao_lab.world import WorldState, WorldStateProvider
 from nao_lab.trial import schemas
 from nao_lab.trial.metrics import Foothold, walk_metrics
 from nao_lab.trial.recorder import Recorder

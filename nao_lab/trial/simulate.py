@@ -21,7 +21,7 @@ from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.robot.kinematic_mock import kinematic_mock_at_start
-from nao_lab.robot.world_state import WorldState
+from nao_lab.world import WorldState
 from nao_lab.trial.metrics import Foothold, walk_metrics
 
 

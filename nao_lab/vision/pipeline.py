@@ -29,7 +29,7 @@ import cv2
 
 from nao_lab.errors import CameraError
 from nao_lab.ipc import enlarge_pipe
-from nao_lab.robot.world_state import WorldStateProvider
+from nao_lab.world import WorldStateProvider
 from nao_lab.vision.camera import Camera, EndOfStream
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker
 

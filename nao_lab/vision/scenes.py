@@ -2,7 +2,7 @@
 
 They are scenes, not robots: they place the soles where you say, so that the vision stack can
 be run, demonstrated and tested without a robot model. A simulated robot (the kinematic mock)
-provides the same :class:`~nao_lab.robot.world_state.WorldStateProvider` interface.
+provides the same :class:`~nao_lab.world.WorldStateProvider` interface.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nao_lab.robot.world_state import WorldState
+from nao_lab.world import WorldState
 
 if TYPE_CHECKING:
     from nao_lab.vision.camera_model import PinholeCamera

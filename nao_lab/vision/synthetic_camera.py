@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nao_lab.robot.world_state import WorldState, WorldStateProvider
+from nao_lab.world import WorldState, WorldStateProvider
 from nao_lab.vision.camera import Camera, Frame
 from nao_lab.vision.camera_model import PinholeCamera, default_camera
 from nao_lab.vision.feet import SIDES, FeetConfig, FootTag, default_feet

@@ -1,7 +1,8 @@
 """Ground truth of a simulated world, for the synthetic camera and for scoring.
 
 The controller never reads it: it is what a motion-capture system would tell, and only
-simulated backends can publish it.
+simulated backends can publish it. It sits below both the robot backends (which publish
+it) and the vision stack (whose synthetic camera renders it), so neither imports the other.
 """
 
 from __future__ import annotations
