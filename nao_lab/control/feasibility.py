@@ -255,7 +255,7 @@ def impact_residuals(model: NaoModel, gait: Gait, speed_m_s: float, motion: Step
     new_stance = OTHER_SIDE[stance]
     q_minus, v_minus = motion.q[-1], motion.v[-1]
     outputs = OutputMap(model)
-    v_plus, impulse = reset_map(outputs, q_minus, v_minus, new_stance)
+    v_plus, impulse = reset_map(model, q_minus, v_minus, new_stance)
     h_plus, jacobian = outputs.values_and_jacobian(q_minus, new_stance)
     t_plus = float(motion.times_s[-1])
     xd = LinearXd(speed_m_s=speed_m_s, offset_m=gait.theta_start_m)

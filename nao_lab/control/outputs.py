@@ -111,22 +111,10 @@ class OutputMap:
         jac[np.arange(11, N_OUTPUTS), self._upper_v] = 1.0
         return h, jac
 
-    def constraint_jacobian(self, q: np.ndarray, stance: str) -> np.ndarray:
-        """7 x 30 Jacobian of the holonomic constraints: stance sole fixed (6, LOCAL) + hip coupling (1).
-
-        This is the paper's J of Eq. (2)-(3) with F in R^7. Requires the model's
-        kinematics at ``q`` (as after :meth:`values_and_jacobian`).
-        """
-        model, data = self.model.model, self.model.data
-        jac = np.zeros((7, model.nv))
-        jac[:6] = pin.getFrameJacobian(model, data, self._sole_ids[stance], pin.LOCAL)
-        left, right = self.model.hip_coupling_index
-        jac[6, self.model.v_index[left]] = 1.0
-        jac[6, self.model.v_index[right]] = -1.0
-        return jac
-
     def constrained_basis(self, q: np.ndarray, stance: str) -> np.ndarray:
         """30 x 23 matrix N with v = N @ u spanning the velocities that keep the constraints.
+
+        N spans the null space of :func:`nao_lab.model.constraints.constraint_jacobian`.
 
         The base twist follows from the stance sole staying still; the joint velocities
         from the reduced coordinates u. Requires the model's kinematics at ``q``.

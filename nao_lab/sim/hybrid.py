@@ -1,14 +1,20 @@
-"""Pieces of the paper's hybrid full-order model (Section II): constraints and the reset map."""
+"""Pieces of the paper's hybrid full-order model (Section II): the reset map.
+
+The model's holonomic constraints are :mod:`nao_lab.model.constraints`; this package builds
+the impact on them and depends on the model alone (the controller may use it, never the
+other way round).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
-from nao_lab.control.outputs import OutputMap
+from nao_lab.model.constraints import constraint_jacobian
+from nao_lab.model.nao_model import NaoModel
 
 
-def reset_map(outputs: OutputMap, q: np.ndarray, v_minus: np.ndarray, new_stance: str) -> tuple[np.ndarray, np.ndarray]:
+def reset_map(model: NaoModel, q: np.ndarray, v_minus: np.ndarray, new_stance: str) -> tuple[np.ndarray, np.ndarray]:
     """Post-impact velocity of Eq. (9) when the ``new_stance`` sole strikes the floor.
 
     Solves [[M, J^T], [J, 0]] [v+; dF] = [M v-; 0], with J the 7 x 30 Jacobian of the new
@@ -19,12 +25,11 @@ def reset_map(outputs: OutputMap, q: np.ndarray, v_minus: np.ndarray, new_stance
         (v_plus, impulse): the post-impact velocity (pinocchio convention) and the
         impulsive constraint force dF in R^7.
     """
-    model, data = outputs.model.model, outputs.model.data
-    inertia = pin.crba(model, data, q)
+    inertia = pin.crba(model.model, model.data, q)
     inertia = np.triu(inertia) + np.triu(inertia, 1).T  # crba fills the upper triangle only
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
-    constraint = outputs.constraint_jacobian(q, new_stance)
+    pin.computeJointJacobians(model.model, model.data, q)
+    pin.updateFramePlacements(model.model, model.data)
+    constraint = constraint_jacobian(model, new_stance)
     n, k = model.nv, constraint.shape[0]
     kkt = np.zeros((n + k, n + k))
     kkt[:n, :n] = inertia

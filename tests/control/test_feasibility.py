@@ -10,6 +10,7 @@ from nao_lab.control.feasibility import check_gait, contact_wrench, sample_step,
 from nao_lab.control.gait_design import GaitDesign, gait_from_design
 from nao_lab.control.outputs import OutputMap
 from nao_lab.gait.gait import load_gait
+from nao_lab.model.constraints import constraint_jacobian
 from nao_lab.sim.hybrid import reset_map
 
 
@@ -50,12 +51,12 @@ def test_reset_map_stops_the_landing_sole_and_conserves_momentum_about_it(model)
     q = motion.q[10]
     rng = np.random.default_rng(0)
     v_minus = motion.v[10] + rng.normal(0, 0.05, 30)
-    v_plus, impulse = reset_map(outputs, q, v_minus, "right")
+    v_plus, impulse = reset_map(model, q, v_minus, "right")
     outputs.values_and_jacobian(q, "right")
-    np.testing.assert_allclose(outputs.constraint_jacobian(q, "right") @ v_plus, 0.0, atol=1e-10)
+    np.testing.assert_allclose(constraint_jacobian(model, "right") @ v_plus, 0.0, atol=1e-10)
     # an impact with a sole already at rest changes nothing
     resting = outputs.constrained_basis(q, "right") @ rng.normal(0, 0.1, 23)
-    v_same, no_impulse = reset_map(outputs, q, resting, "right")
+    v_same, no_impulse = reset_map(model, q, resting, "right")
     np.testing.assert_allclose(v_same, resting, atol=1e-10)
     assert np.abs(no_impulse).max() < 1e-9
     # kinetic energy never grows in a plastic impact

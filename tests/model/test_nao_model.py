@@ -8,6 +8,7 @@ import pytest
 
 from nao_lab.control.outputs import OutputMap
 from nao_lab.errors import ConfigError, FrameNotFoundError, UnknownJointError
+from nao_lab.model.constraints import constraint_jacobian
 from nao_lab.model.joints import JOINT_NAMES, LEG_JOINTS, UPPER_JOINTS, mirror_joint_vector
 from nao_lab.model.nao_model import FootTagMounting, NaoModel
 from nao_lab.model.params import robot_params
@@ -159,7 +160,7 @@ def test_constrained_basis_keeps_the_stance_sole_still_and_the_hips_coupled(mode
     outputs.values_and_jacobian(q, stance)
     basis = outputs.constrained_basis(q, stance)
     assert basis.shape == (30, 23)
-    np.testing.assert_allclose(outputs.constraint_jacobian(q, stance) @ basis, 0.0, atol=1e-12)
+    np.testing.assert_allclose(constraint_jacobian(model, stance) @ basis, 0.0, atol=1e-12)
     assert np.linalg.matrix_rank(basis) == 23
     # moving along the basis leaves the stance sole where it was (to second order)
     sole = "l_sole" if stance == "left" else "r_sole"
