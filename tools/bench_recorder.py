@@ -6,7 +6,7 @@ Two parts, in one run:
    process: a ``multiprocessing.Queue`` carrying plain dicts, a ``Pipe`` carrying JSON bytes
    packed by the caller, and the recorder's own path (pickle + ``queue.SimpleQueue`` + feeder
    thread + 1 MiB pipe), for a joint-state message and a 1080p JPEG (~200 KB).
-2. :func:`nao_lab.trial.recorder.measure_recorder_cost`: a loop sleeping to absolute deadlines
+2. :func:`nao_lab.log.bench.measure_recorder_cost`: a loop sleeping to absolute deadlines
    records one message of every topic plus a 1080p JPEG every tick, with recording switched on
    and off every second, and reports wake-up lateness p50/p99 of both side by side, plus the
    cost of record() calls. Target: lateness p99 <= 1 ms with logging on.
@@ -32,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from nao_lab.trial import schemas
-from nao_lab.trial.recorder import Recorder, measure_recorder_cost, synthetic_jpeg_1080p
+from nao_lab.log import schemas
+from nao_lab.log.bench import measure_recorder_cost, synthetic_jpeg_1080p
+from nao_lab.log.recorder import Recorder
 
 
 def _drain_queue(message_queue: Any) -> None:

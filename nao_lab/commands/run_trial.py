@@ -13,7 +13,7 @@ from nao_lab.config import load_config
 from nao_lab.errors import ConfigError
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.trial.plots import plot_tracking
-from nao_lab.trial.recorder import Recorder
+from nao_lab.log.recorder import Recorder
 from nao_lab.trial.runner import TickStatus
 
 

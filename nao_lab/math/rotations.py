@@ -1,4 +1,4 @@
-"""Roll-pitch-yaw angles (Z-Y-X: R = Rz(yaw) Ry(pitch) Rx(roll)) and planar poses."""
+"""Roll-pitch-yaw angles (Z-Y-X: R = Rz(yaw) Ry(pitch) Rx(roll)), planar poses and quaternions."""
 
 from __future__ import annotations
 
@@ -62,3 +62,49 @@ def planar_transform(x_m: float, y_m: float, yaw_rad: float, z_m: float = 0.0) -
 def planar_pose(transform: np.ndarray) -> tuple[float, float, float]:
     """(x, y, yaw) of a 4x4 transform projected on the floor [m, m, rad]."""
     return float(transform[0, 3]), float(transform[1, 3]), float(math.atan2(transform[1, 0], transform[0, 0]))
+
+
+def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) with w >= 0 of a 3x3 rotation matrix.
+
+    Shepperd's method: it picks the largest of the four squared components first, so the result
+    stays accurate near 180 degree rotations where the trace-only formula loses precision.
+    """
+    r = np.asarray(rotation, dtype=float).reshape(3, 3)
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    candidates = (trace, r[0, 0], r[1, 1], r[2, 2])
+    largest = int(np.argmax(candidates))
+    if largest == 0:
+        w = 0.5 * math.sqrt(max(0.0, 1.0 + trace))
+        f = 0.25 / w
+        x, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 2] - r[2, 0]) * f, (r[1, 0] - r[0, 1]) * f
+    elif largest == 1:
+        x = 0.5 * math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2]))
+        f = 0.25 / x
+        w, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 1] + r[1, 0]) * f, (r[0, 2] + r[2, 0]) * f
+    elif largest == 2:
+        y = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2]))
+        f = 0.25 / y
+        w, x, z = (r[0, 2] - r[2, 0]) * f, (r[0, 1] + r[1, 0]) * f, (r[1, 2] + r[2, 1]) * f
+    else:
+        z = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2]))
+        f = 0.25 / z
+        w, x, y = (r[1, 0] - r[0, 1]) * f, (r[0, 2] + r[2, 0]) * f, (r[1, 2] + r[2, 1]) * f
+    q = np.array([x, y, z, w])
+    q /= np.linalg.norm(q)
+    if q[3] < 0.0:
+        q = -q  # q and -q are the same rotation; w >= 0 makes the output unique
+    return q
+
+
+def rotation_from_quaternion(quaternion: np.ndarray) -> np.ndarray:
+    """3x3 rotation matrix of a quaternion (x, y, z, w), normalised first."""
+    q = np.asarray(quaternion, dtype=float).reshape(4)
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )

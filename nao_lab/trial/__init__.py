@@ -1,1 +1,4 @@
-"""Trials: the runner, the safety envelope, the MCAP recorder and reader, metrics, reports."""
+"""Trials: the runner, the safety envelope, metrics, reports, the simulation runner, benchmarks.
+
+The MCAP recorder, the log schemas and the reader are :mod:`nao_lab.log`.
+"""

@@ -90,7 +90,7 @@ def measure_ik(duration_s: float = 20.0) -> dict:
 def measure_trial_loop(duration_s: float = 10.0) -> dict:
     """A live (real-time) default trial with logging on: wake-up lateness, overruns, latency [ms]."""
     from nao_lab.trial.factory import build_trial
-    from nao_lab.trial.recorder import Recorder
+    from nao_lab.log.recorder import Recorder
 
     parts = build_trial(load_config(), duration_s=duration_s, realtime=True)
     with tempfile.TemporaryDirectory() as directory:
@@ -111,7 +111,7 @@ def measure_trial_loop(duration_s: float = 10.0) -> dict:
 
 def measure_recorder(duration_s: float = 6.0) -> dict:
     """Cost of all record calls of one tick on the loop, and lateness with recording on vs off [ms]."""
-    from nao_lab.trial.recorder import measure_recorder_cost
+    from nao_lab.log.bench import measure_recorder_cost
 
     with tempfile.TemporaryDirectory() as directory:
         report = measure_recorder_cost(directory, duration_s=duration_s)

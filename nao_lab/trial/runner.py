@@ -35,9 +35,9 @@ from nao_lab.math.rotations import planar_pose, rpy_from_matrix
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot
 from nao_lab.world import WorldState, WorldStateProvider
-from nao_lab.trial import schemas
+from nao_lab.log import schemas
 from nao_lab.trial.metrics import Foothold, walk_metrics
-from nao_lab.trial.recorder import Recorder
+from nao_lab.log.recorder import Recorder
 from nao_lab.trial.safety import Abort, SafetyEnvelope
 from nao_lab.vision.camera import EndOfStream
 from nao_lab.vision.foot_tracker import FootObservation

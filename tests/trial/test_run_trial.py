@@ -15,8 +15,8 @@ from nao_lab.cli import main
 from nao_lab.config import load_config
 from nao_lab.errors import CameraError, RobotConnectionError
 from nao_lab.trial.factory import build_trial
-from nao_lab.trial.log_reader import read_log, validate_log
-from nao_lab.trial.recorder import Recorder
+from nao_lab.log.reader import read_log, validate_log
+from nao_lab.log.recorder import Recorder
 from nao_lab.vision.camera import Camera, Frame
 
 

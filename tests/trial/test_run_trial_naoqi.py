@@ -14,7 +14,7 @@ pytest.importorskip("qi")
 
 from nao_lab.cli import main  # noqa: E402
 from nao_lab.robot.fake_naoqi import FakeNaoqiControl, FakeNaoqiProcess  # noqa: E402
-from nao_lab.trial.log_reader import read_log, validate_log  # noqa: E402
+from nao_lab.log.reader import read_log, validate_log  # noqa: E402
 
 
 def _run_trial(url: str, tmp_path, *extra: str) -> subprocess.CompletedProcess:

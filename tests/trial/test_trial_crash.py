@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from nao_lab.trial.log_reader import read_log
+from nao_lab.log.reader import read_log
 
 
 def _start_trial(tmp_path: Path, *extra: str) -> subprocess.Popen:

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -44,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion
 from nao_lab.robot.naoqi_names import BODY_NAMES
 
 #: Message encoding of every channel.
@@ -466,50 +466,15 @@ def vector3(values: Sequence[float] | np.ndarray) -> dict[str, float]:
     return {"x": x, "y": y, "z": z}
 
 
-def quaternion_from_rotation(rotation: np.ndarray) -> dict[str, float]:
-    """foxglove.Quaternion ``{x, y, z, w}`` (unit, w >= 0) of a 3x3 rotation matrix.
-
-    Shepperd's method: it picks the largest of the four squared components first, so the result
-    stays accurate near 180 degree rotations where the trace-only formula loses precision.
-    """
-    r = np.asarray(rotation, dtype=float).reshape(3, 3)
-    trace = r[0, 0] + r[1, 1] + r[2, 2]
-    candidates = (trace, r[0, 0], r[1, 1], r[2, 2])
-    largest = int(np.argmax(candidates))
-    if largest == 0:
-        w = 0.5 * math.sqrt(max(0.0, 1.0 + trace))
-        f = 0.25 / w
-        x, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 2] - r[2, 0]) * f, (r[1, 0] - r[0, 1]) * f
-    elif largest == 1:
-        x = 0.5 * math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2]))
-        f = 0.25 / x
-        w, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 1] + r[1, 0]) * f, (r[0, 2] + r[2, 0]) * f
-    elif largest == 2:
-        y = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2]))
-        f = 0.25 / y
-        w, x, z = (r[0, 2] - r[2, 0]) * f, (r[0, 1] + r[1, 0]) * f, (r[1, 2] + r[2, 1]) * f
-    else:
-        z = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2]))
-        f = 0.25 / z
-        w, x, y = (r[1, 0] - r[0, 1]) * f, (r[0, 2] + r[2, 0]) * f, (r[1, 2] + r[2, 1]) * f
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
-    if q[3] < 0.0:
-        q = -q  # q and -q are the same rotation; w >= 0 makes the output unique
-    return {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])}
+def quaternion(rotation: np.ndarray) -> dict[str, float]:
+    """foxglove.Quaternion ``{x, y, z, w}`` (unit, w >= 0) of a 3x3 rotation matrix."""
+    x, y, z, w = quaternion_from_rotation(rotation)
+    return {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}
 
 
-def rotation_from_quaternion(quaternion: Mapping[str, float]) -> np.ndarray:
+def _rotation_of_quaternion(quaternion_dict: Mapping[str, float]) -> np.ndarray:
     """3x3 rotation matrix of a foxglove.Quaternion (normalised first)."""
-    q = np.array([quaternion["x"], quaternion["y"], quaternion["z"], quaternion["w"]], dtype=float)
-    x, y, z, w = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return rotation_from_quaternion([quaternion_dict[k] for k in ("x", "y", "z", "w")])
 
 
 def _checked_transform(transform_4x4: np.ndarray) -> np.ndarray:
@@ -522,13 +487,13 @@ def _checked_transform(transform_4x4: np.ndarray) -> np.ndarray:
 def pose(transform_4x4: np.ndarray) -> dict[str, dict[str, float]]:
     """foxglove.Pose of a 4x4 homogeneous transform (translation [m], rotation)."""
     transform = _checked_transform(transform_4x4)
-    return {"position": vector3(transform[:3, 3]), "orientation": quaternion_from_rotation(transform[:3, :3])}
+    return {"position": vector3(transform[:3, 3]), "orientation": quaternion(transform[:3, :3])}
 
 
 def transform_from_pose(pose_dict: Mapping[str, Mapping[str, float]]) -> np.ndarray:
     """4x4 homogeneous transform of a foxglove.Pose."""
     transform = np.eye(4)
-    transform[:3, :3] = rotation_from_quaternion(pose_dict["orientation"])
+    transform[:3, :3] = _rotation_of_quaternion(pose_dict["orientation"])
     position = pose_dict["position"]
     transform[:3, 3] = [position["x"], position["y"], position["z"]]
     return transform
@@ -549,7 +514,7 @@ def frame_transform(parent: str, child: str, stamp_ns: int, transform_4x4: np.nd
         "parent_frame_id": parent,
         "child_frame_id": child,
         "translation": vector3(transform[:3, 3]),
-        "rotation": quaternion_from_rotation(transform[:3, :3]),
+        "rotation": quaternion(transform[:3, :3]),
     }
 
 
@@ -813,7 +778,7 @@ def robot_calls(stamp_ns: int, records: Iterable[Any]) -> dict[str, Any]:
 
 
 def ground_truth(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
-    """nao_lab.GroundTruth of a :class:`nao_lab.robot.world_state.WorldState`."""
+    """nao_lab.GroundTruth of a :class:`nao_lab.world.WorldState`."""
     return {
         "timestamp": timestamp(world_state.stamp_ns),
         "frame_id": frame_id,

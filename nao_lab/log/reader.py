@@ -1,6 +1,6 @@
 """Reading and validating trial logs, complete or cut short by a crash.
 
-A complete log (written to the end by :class:`nao_lab.trial.recorder.Recorder`) has a summary
+A complete log (written to the end by :class:`nao_lab.log.recorder.Recorder`) has a summary
 section: it is read with mcap's seeking reader, messages in log-time order, with its
 statistics. A log cut short (SIGKILL, power loss) has no summary and its last chunk may be
 partial: mcap's ``make_reader`` cannot open it, and a ``NonSeekingReader`` in log-time order

@@ -13,9 +13,9 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from nao_lab.errors import LogReadError
-from nao_lab.trial import schemas
-from nao_lab.trial.log_reader import decode_image, is_truncated, iter_log, read_log, validate_log
-from nao_lab.trial.recorder import Recorder
+from nao_lab.log import schemas
+from nao_lab.log.reader import decode_image, is_truncated, iter_log, read_log, validate_log
+from nao_lab.log.recorder import Recorder
 
 JPEG = b"\xff\xd8\xff\xe0" + bytes(range(256)) * 40 + b"\xff\xd9"
 TICKS = 60

@@ -20,9 +20,10 @@ from scipy.spatial.transform import Rotation
 
 import nao_lab
 from nao_lab.errors import MessageSchemaError, NaoLabError, RecorderError, UnknownTopicError
-from nao_lab.trial import schemas
-from nao_lab.trial.log_reader import decode_image, is_truncated, read_log, validate_log
-from nao_lab.trial.recorder import RECORDER_STATS_METADATA_NAME, Recorder
+from nao_lab.log import schemas
+from nao_lab.log.reader import decode_image, is_truncated, read_log, validate_log
+from nao_lab.log.recorder import RECORDER_STATS_METADATA_NAME, Recorder
+from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion
 
 REPO_ROOT = Path(nao_lab.__file__).resolve().parent.parent
 
@@ -184,7 +185,8 @@ def test_frame_transform_matches_scipy_on_random_rotations() -> None:
         got = np.array([q["x"], q["y"], q["z"], q["w"]])
         assert got[3] >= 0.0
         assert np.allclose(got, expected, atol=1e-12) or np.allclose(got, -expected, atol=1e-12)
-        assert np.allclose(schemas.rotation_from_quaternion(q), rotation.as_matrix(), atol=1e-12)
+        assert np.allclose(rotation_from_quaternion(got), rotation.as_matrix(), atol=1e-12)
+        assert np.allclose(quaternion_from_rotation(rotation.as_matrix()), got, atol=0)
         assert np.allclose(schemas.transform_from_pose(schemas.pose(transform)), transform, atol=1e-12)
         t = message["translation"]
         assert [t["x"], t["y"], t["z"]] == list(transform[:3, 3])
@@ -355,8 +357,8 @@ _TRIAL_SCRIPT = textwrap.dedent(
     """
     import sys, time
     import cv2, numpy as np
-    from nao_lab.trial import schemas
-    from nao_lab.trial.recorder import Recorder
+    from nao_lab.log import schemas
+    from nao_lab.log.recorder import Recorder
 
     if __name__ == "__main__":
         image = np.random.default_rng(0).integers(0, 255, (360, 640), dtype=np.uint8)
@@ -430,7 +432,7 @@ def test_writer_finishes_the_file_when_only_the_trial_process_dies(tmp_path: Pat
 
 
 def test_measure_recorder_cost_accounts_for_every_tick_and_message(tmp_path: Path) -> None:
-    from nao_lab.trial.recorder import measure_recorder_cost
+    from nao_lab.log.bench import measure_recorder_cost
 
     report = measure_recorder_cost(tmp_path, duration_s=1.0, rate_hz=50.0, segment_s=0.2)
     assert report.ticks_on + report.ticks_off == 50

@@ -14,14 +14,10 @@ tick is worse than a missing log line.
 Only the trial process holds the sending end of the pipe, so when it dies the writer reads
 end-of-file (even in the middle of a half-sent image) instead of waiting forever.
 
-Crash safety: the writer closes the current chunk and flushes it to the OS every
-``flush_interval_s`` (0.5 s) and every ``flush_message_count`` messages, so after a SIGKILL of
-the trial (and the writer with it) the file keeps everything but the last half second or so;
-:mod:`nao_lab.trial.log_reader` reads such truncated files. If only the trial process dies,
-the writer notices (its parent's sentinel closes), writes what is still queued and finishes
-the file with its summary (parent-death detection: end-of-file on the pipe, and the parent's
-sentinel of :func:`multiprocessing.parent_process` as a backstop). It ignores SIGINT, so Ctrl-C in a terminal reaches the trial, which
-then closes the recorder; SIGTERM makes it finish the file and exit.
+The writer process is :mod:`nao_lab.log.writer` (crash safety: a chunk is flushed every
+``flush_interval_s``, 0.5 s by default, so a killed trial keeps all but its last half second;
+:mod:`nao_lab.log.reader` reads such truncated files). What recording costs a control loop
+is measured by :mod:`nao_lab.log.bench`.
 
 Images: ``record_image_jpeg`` stores the camera's JPEG bytes as they are (base64 inside the
 foxglove.CompressedImage JSON); nothing is decoded or re-encoded. By default chunks are not
@@ -33,27 +29,26 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import multiprocessing.connection
-import os
 import pickle
 import queue as queue_module
-import signal
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from nao_lab.errors import MessageSchemaError, RecorderError, UnknownTopicError
 from nao_lab.ipc import enlarge_pipe
-from nao_lab.trial.schemas import (
-    IMAGE_TOPIC,
-    MESSAGE_ENCODING,
-    SCHEMA_ENCODING,
-    TOPICS,
-    TopicSpec,
-    compressed_image,
-    schema_dict,
+from nao_lab.log.schemas import IMAGE_TOPIC, TOPICS, TopicSpec, schema_dict
+from nao_lab.log.writer import (
+    CLOSE,
+    KIND_IMAGE,
+    KIND_MESSAGE,
+    RECORDER_METADATA_NAME,
+    RECORDER_STATS_METADATA_NAME,
+    WriterOptions,
+    writer_main,
 )
 
 logger = logging.getLogger(__name__)
@@ -64,21 +59,10 @@ MIN_STAMP_NS = 946_684_800 * 1_000_000_000
 #: Latest accepted stamp: 2100-01-01T00:00:00Z [ns].
 MAX_STAMP_NS = 4_102_444_800 * 1_000_000_000
 
-#: Metadata record the recorder writes itself at the start of every log.
-RECORDER_METADATA_NAME = "nao_lab.recorder"
-#: Metadata record the recorder writes when it finishes a log (counts, end reason).
-RECORDER_STATS_METADATA_NAME = "nao_lab.recorder_stats"
-
 _COMPRESSIONS = ("none", "zstd")
 _JPEG_MAGIC = b"\xff\xd8"
-# Queue items: (kind, channel index, stamp_ns, payload).
-_KIND_MESSAGE = 0
-_KIND_IMAGE = 1
-_CLOSE = None
 # How often the caller side looks for a writer failure [ns]; a poll() costs about a microsecond.
 _HEALTH_CHECK_PERIOD_NS = 100_000_000
-# How long the writer waits on an empty queue before checking its clocks and its parent [s].
-_WRITER_POLL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -104,15 +88,6 @@ class RecorderStats:
     chunks_flushed: int
     bytes_written: int
     end_reason: str
-
-
-@dataclass(frozen=True)
-class _WriterOptions:
-    flush_interval_s: float
-    flush_message_count: int
-    chunk_size_bytes: int
-    compression: str
-    recorder_metadata: dict[str, str] = field(default_factory=dict)
 
 
 def _check_stamp(stamp_ns: Any, topic: str | None = None) -> int:
@@ -263,7 +238,7 @@ class Recorder:
         self._writer_stats: dict[str, Any] | None = None
         self._result_eof = False
         channels = [(spec.topic, spec.schema_name, spec.schema_text) for spec in self._topics.values()]
-        options = _WriterOptions(
+        options = WriterOptions(
             flush_interval_s=float(flush_interval_s),
             flush_message_count=int(flush_message_count),
             chunk_size_bytes=int(chunk_size_bytes),
@@ -279,7 +254,7 @@ class Recorder:
         # daemon: if the trial exits without close(), multiprocessing terminates the writer at
         # interpreter exit, and SIGTERM makes the writer finish the file rather than leave it cut.
         self._process = context.Process(
-            target=_writer_main,
+            target=writer_main,
             name="nao-lab-recorder",
             args=(str(self.path), channels, checked_metadata, checked_attachments, message_receiver, result_sender, options),
             daemon=True,
@@ -318,7 +293,7 @@ class Recorder:
             topic: A declared topic (see :data:`schemas.TOPICS`).
             stamp_ns: Log time [ns since the UTC epoch]: the stamp of the data the message
                 derives from (a frame's capture time, a tick's deadline).
-            message: The message dict, as the builders of :mod:`nao_lab.trial.schemas` make
+            message: The message dict, as the builders of :mod:`nao_lab.log.schemas` make
                 it. It is copied (pickled) here, so the caller may reuse it.
 
         Raises:
@@ -333,7 +308,7 @@ class Recorder:
         stamp = _check_stamp(stamp_ns, topic)
         if self._validators is not None:
             self._validate(topic, message)
-        self._enqueue((_KIND_MESSAGE, index, stamp, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)))
+        self._enqueue((KIND_MESSAGE, index, stamp, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)))
 
     def record_image_jpeg(self, stamp_ns: int, jpeg_bytes: bytes, frame_id: str = "camera") -> None:
         """Queue one camera frame for /camera/image, JPEG bytes stored as they are.
@@ -356,7 +331,7 @@ class Recorder:
             raise RecorderError("image data is not JPEG (no FF D8 start-of-image marker)", topic=IMAGE_TOPIC)
         if self._validators is not None and not isinstance(frame_id, str):
             raise MessageSchemaError(IMAGE_TOPIC, "foxglove.CompressedImage", "$.frame_id", "frame_id must be a string")
-        self._enqueue((_KIND_IMAGE, self._image_index, stamp, (data, str(frame_id))))
+        self._enqueue((KIND_IMAGE, self._image_index, stamp, (data, str(frame_id))))
 
     def close(self) -> RecorderStats:
         """Finish the file (remaining messages, summary, footer) and stop the writer.
@@ -374,7 +349,7 @@ class Recorder:
             return self._stats if self._stats is not None else self._empty_stats("closed")
         self._closed = True
         writer_stats: dict[str, Any] | None = None
-        self._pending.put(_CLOSE)  # the feeder sends it after everything queued before it
+        self._pending.put(CLOSE)  # the feeder sends it after everything queued before it
         self._feeder.join(timeout=self._close_timeout_s)
         self._check_writer()
         if self._failure is None or self._writer_stats is not None:
@@ -450,7 +425,7 @@ class Recorder:
         self._pending.put(item)
 
     def _feed(self) -> None:
-        """Feeder thread: sends queued items to the writer process, in order, until _CLOSE."""
+        """Feeder thread: sends queued items to the writer process, in order, until CLOSE."""
         dumps = pickle.dumps
         protocol = pickle.HIGHEST_PROTOCOL
         send_bytes = self._message_conn.send_bytes
@@ -458,7 +433,7 @@ class Recorder:
             while True:
                 item = self._pending.get()
                 send_bytes(dumps(item, protocol=protocol))
-                if item is _CLOSE:
+                if item is CLOSE:
                     return
         except (OSError, ValueError) as error:
             # The writer is gone (broken pipe); the caller side reports it on its next check.
@@ -571,394 +546,3 @@ class Recorder:
 def json_schema_for(spec: TopicSpec) -> dict[str, Any]:
     """The parsed JSON Schema of a topic."""
     return schema_dict(spec.schema_name)
-
-
-# ---------------------------------------------------------------------------------------------
-# The writer process.
-
-
-def _writer_main(
-    path: str,
-    channels: list[tuple[str, str, str]],
-    metadata: dict[str, dict[str, str]],
-    attachments: list[tuple[str, str, bytes]],
-    message_conn: Any,
-    result_conn: Any,
-    options: _WriterOptions,
-) -> None:
-    """Entry point of the writer process. Reports ("ready"|"error"|"closed", payload) on result_conn."""
-    # Ctrl-C in a terminal goes to the whole process group; the trial handles it and closes us.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    terminate_requested = []
-    signal.signal(signal.SIGTERM, lambda signum, frame: terminate_requested.append(signum))
-    _lower_priority()
-    try:
-        writer = _LogWriter(path, channels, metadata, attachments, options)
-    except Exception as error:  # noqa: BLE001 - every failure must reach the caller as a message
-        result_conn.send(("error", f"cannot create the log file: {type(error).__name__}: {error}"))
-        result_conn.close()
-        raise SystemExit(1) from None
-    result_conn.send(("ready", None))
-    parent = multiprocessing.parent_process()
-    end_reason = "closed"
-    failed = False
-    try:
-        while True:
-            if terminate_requested:
-                end_reason = "terminated"
-                writer.drain(message_conn)
-                break
-            try:
-                item = pickle.loads(message_conn.recv_bytes()) if message_conn.poll(_WRITER_POLL_S) else ()
-            except (EOFError, OSError):
-                # Only the trial process holds the sending end: it is gone, maybe mid-message.
-                end_reason = "parent_died"
-                break
-            if item is _CLOSE:
-                break
-            if item:
-                writer.write_item(item)
-            elif parent is not None and not parent.is_alive():
-                end_reason = "parent_died"
-                writer.drain(message_conn)
-                break
-            writer.maybe_flush()
-    except Exception as error:  # noqa: BLE001
-        failed = True
-        try:
-            result_conn.send(("error", f"{type(error).__name__}: {error}"))
-        except OSError:
-            pass
-    try:
-        stats = writer.finish(end_reason)
-        result_conn.send(("closed", stats))
-    except Exception as error:  # noqa: BLE001
-        failed = True
-        try:
-            result_conn.send(("error", f"cannot finish the log file: {type(error).__name__}: {error}"))
-        except OSError:
-            pass
-    try:
-        result_conn.close()
-    except OSError:
-        pass
-    if failed:
-        raise SystemExit(1)
-
-
-def _lower_priority() -> None:
-    """Make the writer yield the CPU to the control loop whenever both want it.
-
-    On Linux SCHED_IDLE: the scheduler preempts the writer as soon as the loop wakes up, which
-    a high nice value alone does not guarantee on a 2-core laptop. The writer needs ~10% of a
-    core for a 1080p image per tick, so it keeps up on any machine that is not saturated; if it
-    falls behind, messages are dropped and counted, never the loop delayed.
-    """
-    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_IDLE"):
-        try:
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-            return
-        except OSError:
-            pass
-    try:
-        os.nice(10)
-    except OSError:
-        pass
-
-
-class _LogWriter:
-    """The MCAP side of the writer process: channels, serialisation, flush policy."""
-
-    def __init__(
-        self,
-        path: str,
-        channels: list[tuple[str, str, str]],
-        metadata: dict[str, dict[str, str]],
-        attachments: list[tuple[str, str, bytes]],
-        options: _WriterOptions,
-    ):
-        import json
-
-        from mcap.writer import CompressionType, Writer
-
-        self._json = json
-        self._options = options
-        # "x": never overwrite an existing log, even if one appeared since the caller checked.
-        self._stream = open(path, "xb")  # noqa: SIM115 - closed in finish()
-        self._writer = Writer(
-            self._stream,
-            chunk_size=options.chunk_size_bytes,
-            compression=CompressionType.ZSTD if options.compression == "zstd" else CompressionType.NONE,
-        )
-        self._writer.start(profile="", library="nao_lab")
-        schema_ids: dict[str, int] = {}
-        self._channel_ids: list[int] = []
-        self._topics = [topic for topic, _, _ in channels]
-        for topic, schema_name, schema_text in channels:
-            if schema_name not in schema_ids:
-                schema_ids[schema_name] = self._writer.register_schema(
-                    name=schema_name, encoding=SCHEMA_ENCODING, data=schema_text.encode("utf-8")
-                )
-            self._channel_ids.append(
-                self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_ids[schema_name])
-            )
-        now_ns = time.time_ns()
-        self._writer.add_metadata(RECORDER_METADATA_NAME, dict(options.recorder_metadata))
-        for name, record in metadata.items():
-            self._writer.add_metadata(name, record)
-        for name, media_type, data in attachments:
-            self._writer.add_attachment(create_time=now_ns, log_time=now_ns, name=name, media_type=media_type, data=data)
-        self._writer.flush()
-        self._messages_written = 0
-        self._messages_rejected = 0
-        self._first_rejection: str | None = None
-        self._chunks_flushed = 0
-        self._unflushed = 0
-        self._last_flush = time.monotonic()
-        self._finished = False
-
-    def write_item(self, item: tuple[int, int, int, Any]) -> None:
-        kind, index, stamp_ns, payload = item
-        try:
-            if kind == _KIND_IMAGE:
-                data, frame_id = payload
-                message = compressed_image(stamp_ns, data, frame_id)
-            else:
-                message = pickle.loads(payload)
-            # allow_nan=False: NaN and Infinity are not JSON; Foxglove and jsonschema refuse them.
-            encoded = self._json.dumps(message, allow_nan=False, separators=(",", ":")).encode("utf-8")
-        except (TypeError, ValueError, pickle.UnpicklingError) as error:
-            self._messages_rejected += 1
-            if self._first_rejection is None:
-                self._first_rejection = f"{self._topics[index]}: {type(error).__name__}: {error}"
-            return
-        self._writer.add_message(
-            channel_id=self._channel_ids[index], log_time=stamp_ns, publish_time=stamp_ns, data=encoded, sequence=self._messages_written
-        )
-        self._messages_written += 1
-        self._unflushed += 1
-
-    def maybe_flush(self) -> None:
-        if self._unflushed == 0:
-            return
-        if self._unflushed >= self._options.flush_message_count or time.monotonic() - self._last_flush >= self._options.flush_interval_s:
-            self._writer.flush()
-            self._chunks_flushed += 1
-            self._unflushed = 0
-            self._last_flush = time.monotonic()
-
-    def drain(self, message_conn: Any) -> None:
-        """Write whatever is still in the pipe (after a parent's death or SIGTERM)."""
-        while True:
-            try:
-                if not message_conn.poll(_WRITER_POLL_S):
-                    return
-                item = pickle.loads(message_conn.recv_bytes())
-            except (EOFError, OSError):
-                return
-            if item is _CLOSE:
-                return
-            self.write_item(item)
-            self.maybe_flush()
-
-    def finish(self, end_reason: str) -> dict[str, Any]:
-        self._writer.add_metadata(
-            RECORDER_STATS_METADATA_NAME,
-            {
-                "messages_written": str(self._messages_written),
-                "messages_rejected": str(self._messages_rejected),
-                "first_rejection": self._first_rejection or "",
-                "end_reason": end_reason,
-            },
-        )
-        self._writer.finish()
-        self._stream.flush()
-        bytes_written = self._stream.tell()
-        self._stream.close()
-        return {
-            "messages_written": self._messages_written,
-            "messages_rejected": self._messages_rejected,
-            "first_rejection": self._first_rejection,
-            "chunks_flushed": self._chunks_flushed + 1,
-            "bytes_written": bytes_written,
-            "end_reason": end_reason,
-        }
-
-
-# ---------------------------------------------------------------------------------------------
-# Cost of recording on a control loop (for `nao-lab bench` and tools/bench_recorder.py).
-
-
-@dataclass(frozen=True)
-class RecorderCostReport:
-    """Recorder cost on a loop sleeping to absolute deadlines, recording on and off.
-
-    Both modes run in one process, interleaved segment by segment, so the machine's noise hits
-    both alike. Lateness is wake-up time minus deadline; costs are caller-side wall time.
-
-    Attributes:
-        rate_hz: Loop rate [Hz].
-        ticks_on: Ticks measured with recording on.
-        ticks_off: Ticks measured with recording off.
-        messages_per_tick: record() calls per tick, the image included.
-        image_bytes: Size of the JPEG recorded every tick [bytes] (0: no image).
-        record_p50_ms: Median cost of one record() call of a JSON message [ms].
-        record_p99_ms: 99th percentile of the same [ms].
-        image_record_p50_ms: Median cost of record_image_jpeg() [ms].
-        image_record_p99_ms: 99th percentile of the same [ms].
-        tick_record_p50_ms: Median cost of all record calls of one tick [ms].
-        tick_record_p99_ms: 99th percentile of the same [ms].
-        lateness_on_p50_ms: Median wake-up lateness, recording on [ms].
-        lateness_on_p99_ms: 99th percentile, recording on [ms].
-        lateness_on_max_ms: Worst lateness, recording on [ms].
-        lateness_off_p50_ms: Median wake-up lateness, recording off [ms].
-        lateness_off_p99_ms: 99th percentile, recording off [ms].
-        lateness_off_max_ms: Worst lateness, recording off [ms].
-        overruns: Ticks that woke more than a period late (both modes).
-        messages_written: Messages in the log.
-        messages_dropped: Messages dropped because the writer fell behind.
-        bytes_written: Log size [bytes].
-        write_rate_mb_s: Log bytes per second of recording-on time [MB/s].
-    """
-
-    rate_hz: float
-    ticks_on: int
-    ticks_off: int
-    messages_per_tick: int
-    image_bytes: int
-    record_p50_ms: float
-    record_p99_ms: float
-    image_record_p50_ms: float
-    image_record_p99_ms: float
-    tick_record_p50_ms: float
-    tick_record_p99_ms: float
-    lateness_on_p50_ms: float
-    lateness_on_p99_ms: float
-    lateness_on_max_ms: float
-    lateness_off_p50_ms: float
-    lateness_off_p99_ms: float
-    lateness_off_max_ms: float
-    overruns: int
-    messages_written: int
-    messages_dropped: int
-    bytes_written: int
-    write_rate_mb_s: float
-
-
-def synthetic_jpeg_1080p(quality: int = 75, seed: int = 0) -> bytes:
-    """A 1920x1080 JPEG of smooth random texture, about 200 KB at quality 75 (like a lab frame)."""
-    import cv2
-    import numpy as np
-
-    coarse = np.random.default_rng(seed).integers(0, 255, (54, 96), dtype=np.uint8)
-    image = cv2.cvtColor(cv2.resize(coarse, (1920, 1080), interpolation=cv2.INTER_CUBIC), cv2.COLOR_GRAY2BGR)
-    ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:  # pragma: no cover - OpenCV always encodes a valid array
-        raise RecorderError("OpenCV could not encode the benchmark image")
-    return encoded.tobytes()
-
-
-def measure_recorder_cost(
-    directory: str | Path,
-    duration_s: float = 10.0,
-    rate_hz: float = 50.0,
-    image_jpeg: bytes | None = b"",
-    segment_s: float = 1.0,
-) -> RecorderCostReport:
-    """Measure what recording costs a control loop: record() time and wake-up lateness.
-
-    The loop sleeps to absolute deadlines on a fixed grid (it skips missed ticks rather than
-    bursting). Each tick builds one message of every topic (:func:`schemas.example_messages`)
-    and, while recording is on, records them and one JPEG frame. Recording alternates on and
-    off every ``segment_s``.
-
-    Args:
-        directory: Where to write the (deleted afterwards) benchmark log.
-        duration_s: Total loop time, both modes together [s].
-        rate_hz: Loop rate [Hz].
-        image_jpeg: JPEG recorded every tick; ``b""`` (default) uses a synthetic 1080p frame of
-            about 200 KB, None records no image.
-        segment_s: Length of each on/off segment [s].
-
-    Returns:
-        The measured costs.
-    """
-    import numpy as np
-
-    from nao_lab.trial.schemas import example_messages
-
-    if image_jpeg == b"":
-        image_jpeg = synthetic_jpeg_1080p()
-    path = Path(directory) / f"recorder_bench_{os.getpid()}_{time.time_ns()}.mcap"
-    period_ns = int(round(1e9 / rate_hz))
-    segment_ticks = max(1, int(round(segment_s * rate_hz)))
-    total_ticks = max(2 * segment_ticks, int(round(duration_s * rate_hz)))
-    lateness_ns: dict[bool, list[int]] = {True: [], False: []}
-    record_ns: list[int] = []
-    image_ns: list[int] = []
-    tick_ns: list[int] = []
-    overruns = 0
-    clock = time.monotonic_ns
-    timer = time.perf_counter_ns
-    try:
-        with Recorder(path) as recorder:
-            deadline = clock() + period_ns
-            for tick in range(total_ticks):
-                recording = (tick // segment_ticks) % 2 == 1
-                remaining = deadline - clock()
-                if remaining > 0:
-                    time.sleep(remaining / 1e9)
-                woke = clock()
-                late = woke - deadline
-                lateness_ns[recording].append(late)
-                if late > period_ns:
-                    overruns += 1
-                    deadline += (late // period_ns) * period_ns  # skip missed ticks, never burst
-                deadline += period_ns
-                stamp_ns = time.time_ns()
-                messages = example_messages(stamp_ns)
-                if not recording:
-                    continue
-                tick_start = timer()
-                for topic, message in messages.items():
-                    start = timer()
-                    recorder.record(topic, stamp_ns, message)
-                    record_ns.append(timer() - start)
-                if image_jpeg is not None:
-                    start = timer()
-                    recorder.record_image_jpeg(stamp_ns, image_jpeg, "camera")
-                    image_ns.append(timer() - start)
-                tick_ns.append(timer() - tick_start)
-            dropped = recorder.messages_dropped
-        stats = recorder.close()
-    finally:
-        path.unlink(missing_ok=True)
-
-    def pct(values: list[int], q: float) -> float:
-        return float(np.percentile(np.asarray(values, dtype=float), q) / 1e6) if values else 0.0
-
-    on_s = len(lateness_ns[True]) / rate_hz
-    return RecorderCostReport(
-        rate_hz=float(rate_hz),
-        ticks_on=len(lateness_ns[True]),
-        ticks_off=len(lateness_ns[False]),
-        messages_per_tick=len(example_messages(time.time_ns())) + (image_jpeg is not None),
-        image_bytes=0 if image_jpeg is None else len(image_jpeg),
-        record_p50_ms=pct(record_ns, 50),
-        record_p99_ms=pct(record_ns, 99),
-        image_record_p50_ms=pct(image_ns, 50),
-        image_record_p99_ms=pct(image_ns, 99),
-        tick_record_p50_ms=pct(tick_ns, 50),
-        tick_record_p99_ms=pct(tick_ns, 99),
-        lateness_on_p50_ms=pct(lateness_ns[True], 50),
-        lateness_on_p99_ms=pct(lateness_ns[True], 99),
-        lateness_on_max_ms=pct(lateness_ns[True], 100),
-        lateness_off_p50_ms=pct(lateness_ns[False], 50),
-        lateness_off_p99_ms=pct(lateness_ns[False], 99),
-        lateness_off_max_ms=pct(lateness_ns[False], 100),
-        overruns=overruns,
-        messages_written=stats.messages_written,
-        messages_dropped=dropped,
-        bytes_written=stats.bytes_written,
-        write_rate_mb_s=stats.bytes_written / 1e6 / on_s if on_s else 0.0,
-    )

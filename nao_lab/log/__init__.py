@@ -1,0 +1,1 @@
+"""MCAP trial logs: the topics and their schemas, the recorder and its writer process, the reader."""
