@@ -20,18 +20,39 @@ from nao_lab.model.joints import mirror_joint_vector
 DEFAULT_GAIT = Path("configs/gaits/default.yaml")
 
 
-def test_bezier_end_points_and_derivatives():
+def test_bezier_end_points_and_end_slopes():
     a = np.array([[0.0, 1.0, 3.0, -2.0, 0.5, 2.0, 4.0]])
     assert bezier(a, 0.0)[0] == pytest.approx(0.0)
     assert bezier(a, 1.0)[0] == pytest.approx(4.0)
-    f, df, d2f = bezier_derivatives(a, 0.37)
-    eps = 1e-6
-    assert df[0] == pytest.approx((bezier(a, 0.37 + eps)[0] - bezier(a, 0.37 - eps)[0]) / (2 * eps), rel=1e-6)
-    assert d2f[0] == pytest.approx((bezier(a, 0.37 + eps)[0] - 2 * f[0] + bezier(a, 0.37 - eps)[0]) / eps**2, rel=1e-3)
-    assert df[0] == pytest.approx(0.0 + bezier_derivatives(a, 0.37)[1][0])
     # the end slopes are M (a_1 - a_0) and M (a_M - a_{M-1})
     assert bezier_derivatives(a, 0.0)[1][0] == pytest.approx(6.0)
     assert bezier_derivatives(a, 1.0)[1][0] == pytest.approx(12.0)
+
+
+def _de_casteljau(coefficients: np.ndarray, s: float) -> np.ndarray:
+    """The Bezier polynomial by repeated linear interpolation of its control points."""
+    points = np.array(coefficients, dtype=float)
+    while points.shape[1] > 1:
+        points = (1.0 - s) * points[:, :-1] + s * points[:, 1:]
+    return points[:, 0]
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 6, 9])
+def test_bezier_derivatives_match_central_finite_differences(order):
+    rng = np.random.default_rng(order)
+    for s in np.concatenate([[0.0, 1.0], rng.uniform(0.0, 1.0, 30)]):
+        a = rng.uniform(-1.0, 1.0, size=(5, order + 1))
+        f, df, d2f = bezier_derivatives(a, s)
+        np.testing.assert_allclose(f, _de_casteljau(a, s), rtol=0, atol=1e-12)
+        # central differences of f itself: O(h^2) truncation, well above rounding at these h
+        h = 1e-4
+        fd1 = (bezier(a, s + h) - bezier(a, s - h)) / (2 * h)
+        fd2 = (bezier(a, s + h) - 2 * bezier(a, s) + bezier(a, s - h)) / h**2
+        scale = 2.0**order  # bounds |a| times the Bernstein derivative growth M (M - 1) ... / M!
+        np.testing.assert_allclose(df, fd1, rtol=0, atol=1e-6 * scale)
+        np.testing.assert_allclose(d2f, fd2, rtol=0, atol=1e-5 * scale)
+        if order == 1:
+            np.testing.assert_array_equal(d2f, 0.0)  # a straight line
 
 
 def test_default_gait_loads_with_the_papers_order():
