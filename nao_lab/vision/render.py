@@ -11,6 +11,7 @@ Pixel convention: OpenCV's (the centre of the top-left pixel is (0, 0)).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,6 +104,52 @@ class RayTable:
             map_coordinates(self._table[..., 1], coordinates, order=1, mode="nearest"),
         )
 
+    def map_grid(self, x_px: np.ndarray, y_px: np.ndarray, homography: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``homography @ (x_n, y_n, 1)``, dehomogenized, at every pixel of the grid ``x_px`` x ``y_px``.
+
+        (x_n, y_n) are the normalized coordinates of :meth:`lookup_xy`. The homography is
+        affine in them before the division, so it is applied to the table nodes first, and
+        the grid is then interpolated from them with one ``cv2.remap`` instead of N * M
+        scattered look-ups (the same bilinear interpolation, in float32).
+
+        Args:
+            x_px: (M,) column coordinates [px].
+            y_px: (N,) row coordinates [px].
+            homography: 3x3 matrix, e.g. from normalized coordinates to a plane's coordinates.
+
+        Returns:
+            (u, v): two (N, M) float32 arrays; -1 where the third coordinate is <= 0 (for a
+            plane: rays that meet it behind the camera).
+        """
+        import cv2
+
+        homography = np.asarray(homography, dtype=np.float64)
+        node_rows, node_cols = self._table.shape[:2]
+        # Table coordinates of the grid, clamped as lookup_xy's map_coordinates(mode="nearest").
+        cols = np.clip((np.asarray(x_px, dtype=np.float64) - self._origin[0]) / self.step_px, 0.0, node_cols - 1.0)
+        rows = np.clip((np.asarray(y_px, dtype=np.float64) - self._origin[1]) / self.step_px, 0.0, node_rows - 1.0)
+        if _remap_interpolates_exactly() or _on_fixed_point_grid(cols) and _on_fixed_point_grid(rows):
+            col0, row0 = int(cols.min()), int(rows.min())
+            block = self._table[row0 : int(rows.max()) + 2, col0 : int(cols.max()) + 2]
+            map_x, map_y = np.meshgrid((cols - col0).astype(np.float32), (rows - row0).astype(np.float32))
+            # One single-channel remap per coordinate: cheaper than a 3-channel remap plus a split.
+            u, v, w = (
+                cv2.remap(np.ascontiguousarray(block @ row[:2] + row[2], dtype=np.float32), map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                for row in homography
+            )
+        else:
+            grid_x, grid_y = np.meshgrid(np.asarray(x_px, dtype=np.float64), np.asarray(y_px, dtype=np.float64))
+            normalized_x, normalized_y = self.lookup_xy(grid_x.ravel(), grid_y.ravel())
+            u, v, w = ((row[0] * normalized_x + row[1] * normalized_y + row[2]).reshape(grid_x.shape).astype(np.float32) for row in homography)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.divide(u, w, out=u)
+            np.divide(v, w, out=v)
+        behind = w <= 0
+        if behind.any():
+            u[behind] = -1.0
+            v[behind] = -1.0
+        return u, v
+
     def full_grid(self, width: int, height: int) -> np.ndarray:
         """(height, width, 2) float32 normalized coordinates of every pixel centre.
 
@@ -114,6 +161,25 @@ class RayTable:
         ys = ((np.arange(height, dtype=np.float32) - self._origin[1]) / self.step_px).astype(np.float32)
         map_x, map_y = np.meshgrid(xs, ys)
         return cv2.remap(self._table.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
+
+
+@functools.cache
+def _remap_interpolates_exactly() -> bool:
+    """Whether this OpenCV's ``remap`` interpolates float32 images bilinearly at exact positions.
+
+    OpenCV 4.11 and later do; older versions round the positions to 1/32 of a source pixel.
+    """
+    import cv2
+
+    ramp = np.array([[0.0, 3.0], [0.0, 3.0]], dtype=np.float32)
+    at_third = cv2.remap(ramp, np.full((1, 1), 1 / 3, np.float32), np.zeros((1, 1), np.float32), cv2.INTER_LINEAR)
+    return bool(abs(float(at_third[0, 0]) - 1.0) < 1e-5)
+
+
+def _on_fixed_point_grid(positions: np.ndarray) -> bool:
+    """Whether ``positions`` are multiples of 1/32 (where even a fixed-point remap is exact)."""
+    scaled = np.asarray(positions) * 32.0
+    return bool(np.all(scaled == np.round(scaled)))
 
 
 class PatchRenderer:
@@ -150,48 +216,76 @@ class PatchRenderer:
     def coverage(self, patch: PlanarPatch, bbox: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
         """Per-pixel coverage and coverage-weighted intensity of ``patch`` in ``bbox``.
 
+        Every sample's ray is mapped onto the patch's plane and into its cells by one homography;
+        the cells are then sampled nearest-neighbour and the samples of each pixel averaged, with
+        OpenCV (which releases the GIL).
+
         Returns:
             (coverage, weighted): two (y1 - y0, x1 - x0) float32 arrays; the composited pixel is
             ``background * (1 - coverage) + weighted``.
         """
+        import cv2
+
         x0, y0, x1, y1 = bbox
         samples = patch.supersampling
         offsets = (np.arange(samples) + 0.5) / samples - 0.5
         xs = (np.arange(x0, x1)[:, None] + offsets[None, :]).ravel()
         ys = (np.arange(y0, y1)[:, None] + offsets[None, :]).ravel()
-        grid_x, grid_y = np.meshgrid(xs, ys)
-        normalized_x, normalized_y = self.rays.lookup_xy(grid_x.ravel(), grid_y.ravel())
         transform_patch_to_camera = self._transform_world_to_camera @ patch.transform_patch_to_world
-        plane_to_normalized = transform_patch_to_camera[:3, [0, 1, 3]]
-        h = np.linalg.inv(plane_to_normalized)
-        # (a, b, w) = h @ (x_n, y_n, 1): plane coordinates a/w, b/w; w > 0 in front of the camera.
-        w = h[2, 0] * normalized_x + h[2, 1] * normalized_y + h[2, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            plane_x = (h[0, 0] * normalized_x + h[0, 1] * normalized_y + h[0, 2]) / w
-            plane_y = (h[1, 0] * normalized_x + h[1, 1] * normalized_y + h[1, 2]) / w
+        # Normalized image point (x_n, y_n, 1) -> patch plane (a, b, 1) -> cell (column, row).
+        plane_from_normalized = np.linalg.inv(transform_patch_to_camera[:3, [0, 1, 3]])
         rows, cols = patch.cells.shape
-        col = np.floor((plane_x / patch.width_m + 0.5) * cols)
-        row = np.floor((0.5 - plane_y / patch.height_m) * rows)
-        inside = (w > 0) & (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
-        values = np.zeros(len(normalized_x), dtype=np.float32)
-        values[inside] = patch.cells[row[inside].astype(np.intp), col[inside].astype(np.intp)]
-        shape = (y1 - y0, samples, x1 - x0, samples)
-        coverage = inside.reshape(shape).mean(axis=(1, 3), dtype=np.float32)
-        weighted = values.reshape(shape).mean(axis=(1, 3), dtype=np.float32)
-        return coverage, weighted
+        # Minus half a cell: remap's nearest-neighbour sampling rounds, and cell floor(c) is wanted.
+        cell_from_plane = np.array([[cols / patch.width_m, 0.0, 0.5 * cols - 0.5], [0.0, -rows / patch.height_m, 0.5 * rows - 0.5], [0.0, 0.0, 1.0]])
+        cell_x, cell_y = self.rays.map_grid(xs, ys, cell_from_plane @ plane_from_normalized)
+        # Channel 0 the intensity, channel 1 ones: sampled together they give weighted and coverage.
+        texture = np.dstack([patch.cells, np.ones_like(patch.cells)]).astype(np.float32)
+        sampled = cv2.remap(texture, cell_x, cell_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        if samples > 1:
+            # An integer-factor INTER_AREA resize is the mean over each pixel's samples.
+            sampled = cv2.resize(sampled, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+        return sampled[..., 1], sampled[..., 0]
 
-    def composite(self, image: np.ndarray, patch: PlanarPatch, scale: float = 255.0) -> tuple[int, int, int, int] | None:
-        """Draw ``patch`` into ``image`` (uint8 gray or BGR, in place); return its box or None."""
-        bbox = self.patch_bbox(patch)
+    def composite(
+        self,
+        image: np.ndarray,
+        patch: PlanarPatch,
+        scale: float = 255.0,
+        origin_px: tuple[int, int] = (0, 0),
+        bbox: tuple[int, int, int, int] | None = None,
+    ) -> tuple[int, int, int, int] | None:
+        """Draw ``patch`` into ``image`` (uint8 gray or BGR, in place); return its box or None.
+
+        Args:
+            image: The camera image, or a crop of it whose top-left pixel is the image's pixel
+                ``origin_px`` (x, y) [px]; only the part of the patch inside the crop is drawn.
+            patch: The patch.
+            scale: Image value of intensity 1.
+            origin_px: Position of ``image`` in the camera image [px].
+            bbox: The patch's :meth:`patch_bbox` when already known.
+
+        Returns:
+            The patch's box in camera-image pixels, or None if it is unseen or misses the crop.
+        """
+        if bbox is None:
+            bbox = self.patch_bbox(patch)
         if bbox is None:
             return None
-        coverage, weighted = self.coverage(patch, bbox)
-        x0, y0, x1, y1 = bbox
-        region = image[y0:y1, x0:x1].astype(np.float32)
+        origin_x, origin_y = origin_px
+        x0, y0 = max(bbox[0], origin_x), max(bbox[1], origin_y)
+        x1, y1 = min(bbox[2], origin_x + image.shape[1]), min(bbox[3], origin_y + image.shape[0])
+        if x1 <= x0 or y1 <= y0:
+            return None
+        coverage, weighted = self.coverage(patch, (x0, y0, x1, y1))
+        target = image[y0 - origin_y : y1 - origin_y, x0 - origin_x : x1 - origin_x]
+        region = target.astype(np.float32)
+        keep, add = 1.0 - coverage, weighted * np.float32(scale) + np.float32(0.5)
         if region.ndim == 3:
-            coverage, weighted = coverage[..., None], weighted[..., None]
-        region = region * (1.0 - coverage) + weighted * scale
-        image[y0:y1, x0:x1] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
+            keep, add = keep[..., None], add[..., None]
+        # In place, and rounded by the +0.5 and the truncating cast.
+        region *= keep
+        region += add
+        target[...] = np.clip(region, 0, 255, out=region)
         return bbox
 
 

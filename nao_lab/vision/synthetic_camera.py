@@ -7,6 +7,11 @@ The camera is a posed pinhole with lens distortion; by default the Logitech 4K P
 ``configs/camera/logitech_4k_pro_1080p.yaml``. Sensor effects (noise, blur, exposure changes,
 occlusions, tag dropouts) are deterministic for a seed: frame ``n`` of a seed is always the same.
 Each frame carries its :class:`SyntheticGroundTruth`.
+
+Only the feet move, so the floor and its markers are rendered (and blurred) once; a frame is the
+cached background with each foot's plate and tag drawn into a small crop around the foot, the
+crop blurred, and exposure gain plus sensor noise applied in one OpenCV pass. That is the same
+image, pixel for pixel, as drawing and blurring the whole frame (``render(..., full_frame=True)``).
 """
 
 from __future__ import annotations
@@ -32,6 +37,9 @@ FOOT_PLATE_SIZE_M = (0.155, 0.090)
 #: Pre-drawn sensor-noise fields and the margin by which their windows shift from frame to frame.
 NOISE_FIELDS = 2
 NOISE_MARGIN_PX = 64
+#: Zero of the stored noise fields [DN]: they are uint8 so that gain and noise take one
+#: ``cv2.addWeighted`` pass; noise beyond +/-127 DN (sigma above ~40 DN) is clipped.
+NOISE_ZERO_DN = 128
 #: Gray level of the foot plastic.
 FOOT_PLATE_INTENSITY = 0.72
 
@@ -126,6 +134,57 @@ def _yaw_of(transform: np.ndarray) -> float:
     return math.atan2(transform[1, 0], transform[0, 0])
 
 
+Box = tuple[int, int, int, int]
+
+
+@dataclass(frozen=True)
+class _FootDrawing:
+    """What one frame draws of one foot, in drawing order.
+
+    Attributes:
+        patches: (patch, box) of the foot plate and the tag; box (x0, y0, x1, y1) [px, exclusive ends].
+        occluder: (centre_px, axes_px, angle_deg) of the occluding ellipse, or None.
+        box_px: Box around everything drawn, clipped to the image [px, exclusive ends].
+    """
+
+    patches: tuple[tuple[PlanarPatch, Box], ...]
+    occluder: tuple[tuple[int, int], tuple[int, int], float] | None
+    box_px: Box
+
+    def draw(self, renderer: PatchRenderer, image: np.ndarray, origin_px: tuple[int, int]) -> None:
+        """Draw into ``image``, a crop of the camera image with its top-left pixel at ``origin_px``."""
+        import cv2
+
+        for patch, box in self.patches:
+            renderer.composite(image, patch, origin_px=origin_px, bbox=box)
+        if self.occluder is not None:
+            (center_x, center_y), axes, angle_deg = self.occluder
+            # A blob over a part of the tag, like a cable or the other foot's edge.
+            cv2.ellipse(image, (center_x - origin_px[0], center_y - origin_px[1]), axes, angle_deg, 0, 360, (40, 45, 50), -1, cv2.LINE_AA)
+
+
+def _merge_boxes(boxes: list[Box], margin_px: int) -> list[Box]:
+    """``boxes`` with every two that come within ``2 * margin_px`` of each other replaced by their union."""
+    merged: list[Box] = []
+    for box in boxes:
+        while True:
+            near = [other for other in merged if box[0] - margin_px < other[2] + margin_px and other[0] - margin_px < box[2] + margin_px
+                    and box[1] - margin_px < other[3] + margin_px and other[1] - margin_px < box[3] + margin_px]  # fmt: skip
+            if not near:
+                break
+            for other in near:
+                merged.remove(other)
+                box = (min(box[0], other[0]), min(box[1], other[1]), max(box[2], other[2]), max(box[3], other[3]))
+        merged.append(box)
+    return merged
+
+
+def _grow(box: Box, margin_px: int, image_size: tuple[int, int]) -> Box:
+    """``box`` grown by ``margin_px`` on every side, clipped to an image of (width, height)."""
+    width, height = image_size
+    return max(box[0] - margin_px, 0), max(box[1] - margin_px, 0), min(box[2] + margin_px, width), min(box[3] + margin_px, height)
+
+
 class SyntheticCamera(Camera):
     """Renders the lab's webcam view of a simulated world.
 
@@ -177,6 +236,11 @@ class SyntheticCamera(Camera):
         for patch in extra_patches:
             self.renderer.composite(base, patch)
         self._base = base
+        self._blur_reach_px = self._blur_reach()
+        self._blurred_base = base
+        if self._blur_reach_px > 0:
+            self._blurred_base = base.copy()
+            self._blur(self._blurred_base)
         self._noise_bank = self._make_noise_bank()
 
     def _make_noise_bank(self) -> list[np.ndarray]:
@@ -185,7 +249,21 @@ class SyntheticCamera(Camera):
         width, height = self.camera.image_size
         rng = np.random.default_rng([self.seed, 0x6E6F697365])
         shape = (height + NOISE_MARGIN_PX, width + NOISE_MARGIN_PX, 3)
-        return [np.round(rng.standard_normal(shape, dtype=np.float32) * self.effects.noise_sigma).astype(np.int16) for _ in range(NOISE_FIELDS)]
+        return [
+            np.clip(np.round(rng.standard_normal(shape, dtype=np.float32) * self.effects.noise_sigma) + NOISE_ZERO_DN, 0, 255).astype(np.uint8)
+            for _ in range(NOISE_FIELDS)
+        ]
+
+    def _blur_reach(self) -> int:
+        """How far the blur effects carry a pixel's value [px] (0: no blur)."""
+        effects = self.effects
+        reach = 0
+        if effects.blur_sigma_px > 0:
+            # OpenCV's 8-bit Gaussian kernel spans +/- 3 sigma; 4 sigma + 1 is a safe bound.
+            reach += int(math.ceil(4.0 * effects.blur_sigma_px)) + 1
+        if effects.motion_blur_px >= 1:
+            reach += int(round(effects.motion_blur_px)) // 2 + 1
+        return reach
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -197,11 +275,18 @@ class SyntheticCamera(Camera):
         """Index of the next frame."""
         return self._index
 
-    def render(self, state: WorldState, index: int) -> tuple[np.ndarray, SyntheticGroundTruth]:
-        """Image and ground truth of ``state`` as frame ``index`` (pure; no clock, no counter)."""
+    def render(self, state: WorldState, index: int, full_frame: bool = False) -> tuple[np.ndarray, SyntheticGroundTruth]:
+        """Image and ground truth of ``state`` as frame ``index`` (pure; no clock, no counter).
+
+        Args:
+            state: The world state to draw.
+            index: Frame index: with the seed, it fixes every random effect of the frame.
+            full_frame: Draw and blur the whole frame instead of the feet's crops over the cached
+                background (slower, same pixels; the reference the fast path is tested against).
+        """
         rng = np.random.default_rng([self.seed, index])
         effects = self.effects
-        image = self._base.copy()
+        drawings: list[_FootDrawing] = []
         feet_truth: dict[str, FootTruth] = {}
         width, height = self.camera.image_size
         camera_position = self.camera.position_in_world_m
@@ -216,10 +301,9 @@ class SyntheticCamera(Camera):
             dropped = bool(rng.random() < effects.dropout_probability)
             occluded = bool(rng.random() < effects.occlusion_probability)
             if not dropped and faces_camera:
-                self.renderer.composite(image, self._foot_plate(foot, transform_sole))
-                self.renderer.composite(image, tag_patch(foot.tag_id, foot.size_m, transform_tag))
-                if occluded:
-                    self._draw_occluder(image, corners_px, rng)
+                drawing = self._foot_drawing(foot, transform_sole, transform_tag, corners_px if occluded else None, rng)
+                if drawing is not None:
+                    drawings.append(drawing)
             feet_truth[side] = FootTruth(
                 side=side,
                 tag_id=foot.tag_id,
@@ -233,7 +317,9 @@ class SyntheticCamera(Camera):
                 dropped=dropped,
                 occluded=occluded and not dropped and faces_camera,
             )
-        gain = self._apply_sensor(image, index, rng)
+        gain = self._exposure_gain(index, rng)
+        noise = self._noise_window(rng)
+        image = self._draw_whole_frame(drawings, gain, noise) if full_frame else self._draw_over_background(drawings, gain, noise)
         if self.grayscale:
             import cv2
 
@@ -259,7 +345,7 @@ class SyntheticCamera(Camera):
         return self.render_frame(index)
 
     def _close(self) -> None:
-        self._base = np.zeros((0, 0, 3), dtype=np.uint8)
+        self._base = self._blurred_base = np.zeros((0, 0, 3), dtype=np.uint8)
 
     def _foot_plate(self, foot: FootTag, transform_sole: np.ndarray) -> PlanarPatch:
         center_x, center_y = FOOT_PLATE_CENTER_LEFT_M
@@ -271,38 +357,108 @@ class SyntheticCamera(Camera):
         cells = np.full((1, 1), FOOT_PLATE_INTENSITY, dtype=np.float32)
         return PlanarPatch(transform_sole @ plate, FOOT_PLATE_SIZE_M[0], FOOT_PLATE_SIZE_M[1], cells, supersampling=1)
 
-    def _draw_occluder(self, image: np.ndarray, corners_px: np.ndarray, rng: np.random.Generator) -> None:
-        import cv2
+    def _foot_drawing(
+        self,
+        foot: FootTag,
+        transform_sole: np.ndarray,
+        transform_tag: np.ndarray,
+        occluded_corners_px: np.ndarray | None,
+        rng: np.random.Generator,
+    ) -> _FootDrawing | None:
+        """The foot's plate, tag and (given the tag's corners) occluder; None if nothing is in view."""
+        patches = []
+        for patch in (self._foot_plate(foot, transform_sole), tag_patch(foot.tag_id, foot.size_m, transform_tag)):
+            box = self.renderer.patch_bbox(patch)
+            if box is not None:
+                patches.append((patch, box))
+        boxes = [box for _, box in patches]
+        occluder = None
+        if occluded_corners_px is not None:
+            center = occluded_corners_px.mean(axis=0)
+            edge_px = float(np.linalg.norm(occluded_corners_px[1] - occluded_corners_px[0]))
+            offset = rng.uniform(-0.5, 0.5, size=2) * edge_px
+            axes = (max(int(edge_px * rng.uniform(0.25, 0.5)), 2), max(int(edge_px * rng.uniform(0.15, 0.35)), 2))
+            center_px = (int(center[0] + offset[0]), int(center[1] + offset[1]))
+            occluder = (center_px, axes, float(rng.uniform(0, 180)))
+            # The ellipse lies within its long semi-axis of its centre; anti-aliasing adds a pixel.
+            reach = max(axes) + 2
+            boxes.append((center_px[0] - reach, center_px[1] - reach, center_px[0] + reach + 1, center_px[1] + reach + 1))
+        if not boxes:
+            return None
+        box = _grow((min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes)), 0, self.camera.image_size)
+        if box[2] <= box[0] or box[3] <= box[1]:
+            return None
+        return _FootDrawing(tuple(patches), occluder, box)
 
-        center = corners_px.mean(axis=0)
-        edge_px = float(np.linalg.norm(corners_px[1] - corners_px[0]))
-        # A blob over a part of the tag, like a cable or the other foot's edge.
-        offset = rng.uniform(-0.5, 0.5, size=2) * edge_px
-        axes = (max(int(edge_px * rng.uniform(0.25, 0.5)), 2), max(int(edge_px * rng.uniform(0.15, 0.35)), 2))
-        cv2.ellipse(image, (int(center[0] + offset[0]), int(center[1] + offset[1])), axes, float(rng.uniform(0, 180)), 0, 360, (40, 45, 50), -1, cv2.LINE_AA)
-
-    def _apply_sensor(self, image: np.ndarray, index: int, rng: np.random.Generator) -> float:
+    def _blur(self, image: np.ndarray) -> None:
+        """Optics and motion blur, in place."""
         import cv2
 
         effects = self.effects
-        # Slow auto-exposure drift plus a small frame-to-frame flicker.
-        gain = 1.0
-        if effects.exposure_jitter > 0:
-            phase = 2 * math.pi * index / 90.0 + (self.seed % 97)
-            gain = 1.0 + effects.exposure_jitter * (0.8 * math.sin(phase) + 0.2 * rng.uniform(-1, 1))
-            cv2.convertScaleAbs(image, dst=image, alpha=gain)
         if effects.blur_sigma_px > 0:
             cv2.GaussianBlur(image, (0, 0), effects.blur_sigma_px, dst=image)
         if effects.motion_blur_px >= 1:
             length = int(round(effects.motion_blur_px))
             kernel = np.full((1, length), 1.0 / length, dtype=np.float32)
             cv2.filter2D(image, -1, kernel, dst=image)
-        if effects.noise_sigma > 0:
-            # A window of a pre-drawn noise field at a random offset: drawing 6 M fresh normals
-            # per frame would cost more than the rest of the rendering.
-            height, width = image.shape[:2]
-            field = self._noise_bank[int(rng.integers(len(self._noise_bank)))]
-            dy, dx = (int(v) for v in rng.integers(0, NOISE_MARGIN_PX, size=2))
-            window = field[dy : dy + height, dx : dx + width]
-            cv2.add(image, window, dst=image, dtype=cv2.CV_8U)
-        return float(gain)
+
+    def _exposure_gain(self, index: int, rng: np.random.Generator) -> float:
+        """Gain of frame ``index``: a slow auto-exposure drift plus a small frame-to-frame flicker."""
+        effects = self.effects
+        if effects.exposure_jitter <= 0:
+            return 1.0
+        phase = 2 * math.pi * index / 90.0 + (self.seed % 97)
+        return float(1.0 + effects.exposure_jitter * (0.8 * math.sin(phase) + 0.2 * rng.uniform(-1, 1)))
+
+    def _noise_window(self, rng: np.random.Generator) -> np.ndarray | None:
+        """This frame's (H, W, 3) uint8 noise, zero at NOISE_ZERO_DN: a window of a pre-drawn field
+        at a random offset (drawing 6 M fresh normals per frame would cost more than the rendering)."""
+        if self.effects.noise_sigma <= 0:
+            return None
+        width, height = self.camera.image_size
+        field = self._noise_bank[int(rng.integers(len(self._noise_bank)))]
+        dy, dx = (int(v) for v in rng.integers(0, NOISE_MARGIN_PX, size=2))
+        return field[dy : dy + height, dx : dx + width]
+
+    @staticmethod
+    def _expose(image: np.ndarray, gain: float, noise: np.ndarray | None) -> np.ndarray:
+        """A new image: ``image`` times ``gain`` plus ``noise`` (same shape), rounded and saturated."""
+        import cv2
+
+        if noise is not None:
+            return cv2.addWeighted(image, gain, noise, 1.0, -float(NOISE_ZERO_DN))
+        if gain != 1.0:
+            return cv2.convertScaleAbs(image, alpha=gain)
+        return image.copy()
+
+    def _draw_whole_frame(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None) -> np.ndarray:
+        """The frame made the direct way: draw on the sharp background, blur all of it, expose."""
+        image = self._base.copy()
+        for drawing in drawings:
+            drawing.draw(self.renderer, image, (0, 0))
+        self._blur(image)
+        return self._expose(image, gain, noise)
+
+    def _draw_over_background(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None) -> np.ndarray:
+        """The same frame from the cached blurred background, redrawing only around the feet.
+
+        A pixel within ``reach`` of a foot's drawing differs from the blurred background; it is
+        redrawn from a sharp crop reaching ``reach`` further, so that the blur sees every pixel it
+        would see in the whole frame (at the image border the crop's border is the image's, with
+        the same reflection). Feet whose crops would overlap share one crop, and every drawing
+        meeting a crop is drawn into it in frame order, so each pixel is what the whole frame has.
+        """
+        image = self._expose(self._blurred_base, gain, noise)
+        size = self.camera.image_size
+        reach = self._blur_reach_px
+        for box in _merge_boxes([drawing.box_px for drawing in drawings], 2 * reach):
+            x0, y0, x1, y1 = _grow(box, reach, size)
+            crop_x0, crop_y0, crop_x1, crop_y1 = _grow(box, 2 * reach, size)
+            # A copy, not a view: OpenCV's filters would read the parent's pixels past a view's edge.
+            crop = self._base[crop_y0:crop_y1, crop_x0:crop_x1].copy()
+            for other in drawings:
+                other.draw(self.renderer, crop, (crop_x0, crop_y0))
+            self._blur(crop)
+            redrawn = crop[y0 - crop_y0 : y1 - crop_y0, x0 - crop_x0 : x1 - crop_x0]
+            image[y0:y1, x0:x1] = self._expose(redrawn, gain, None if noise is None else noise[y0:y1, x0:x1])
+        return image

@@ -9,7 +9,7 @@ from nao_lab.errors import CameraError
 from nao_lab.vision.camera import Frame
 from nao_lab.vision.detector import TagDetector
 from nao_lab.vision.scenes import ScriptedWalk, StaticWorld, world_state_from_soles
-from nao_lab.vision.synthetic_camera import SyntheticCamera, SyntheticEffects
+from nao_lab.vision.synthetic_camera import IDEAL_EFFECTS, SyntheticCamera, SyntheticEffects
 
 from .conftest import LEFT_SOLE, RIGHT_SOLE
 
@@ -77,3 +77,72 @@ def test_effects_are_validated(field: str) -> None:
         SyntheticEffects(**{field: -1.0})
     with pytest.raises(ValueError, match="dropout_probability"):
         SyntheticEffects(dropout_probability=1.5)
+
+
+# ------------------------------------------------------------------ cached background, fast path
+
+
+def _walk_states(count: int) -> list:
+    now = [0]
+    walk = ScriptedWalk(lambda: now[0], start_x_m=-0.1, step_length_m=0.06, step_duration_s=0.3)
+    states = []
+    for index in range(count):
+        now[0] = index * 70_000_000
+        states.append(walk.world_state())
+    return states
+
+
+@pytest.mark.parametrize(
+    "effects",
+    [SyntheticEffects(), SyntheticEffects(occlusion_probability=0.6, motion_blur_px=4.0, blur_sigma_px=1.2), IDEAL_EFFECTS],
+    ids=["default", "occluded-motion-blur", "ideal"],
+)
+def test_render_over_cached_background_is_the_whole_frame_render(effects: SyntheticEffects) -> None:
+    """Feet drawn in crops over the cached, blurred background give exactly the frame drawn whole."""
+    states = _walk_states(12)
+    # Feet at and across the image border too, where crops are clipped.
+    states += [world_state_from_soles((x, y + 0.05, 0.4), (x + 0.04, y - 0.06, -0.3)) for x, y in ((-1.35, 0.0), (1.75, 0.6), (0.3, -0.95), (0.3, 0.95))]
+    camera = SyntheticCamera(StaticWorld(states[0]), effects=effects, seed=5)
+    occluded = 0
+    for index, state in enumerate(states):
+        fast, truth = camera.render(state, index)
+        whole, whole_truth = camera.render(state, index, full_frame=True)
+        np.testing.assert_array_equal(fast, whole)
+        assert whole_truth.exposure_gain == truth.exposure_gain
+        occluded += sum(foot.occluded for foot in truth.feet.values())
+    assert effects.occlusion_probability == 0 or occluded > 0
+
+
+def test_only_the_feet_change_between_frames() -> None:
+    """With an ideal sensor, frames differ from the bare floor only around the feet, and a frame
+    does not depend on the frames rendered before it (no stale feet in the cache)."""
+    first = world_state_from_soles((0.10, 0.05, 0.0), (0.12, -0.05, 0.0))
+    second = world_state_from_soles((0.45, 0.06, 0.3), (0.30, -0.04, -0.2))
+    camera = SyntheticCamera(StaticWorld(first), effects=IDEAL_EFFECTS, seed=2)
+    bare, _ = SyntheticCamera(StaticWorld(first), effects=SyntheticEffects(noise_sigma=0.0, blur_sigma_px=0.0, exposure_jitter=0.0, dropout_probability=1.0), seed=2).render(first, 0)
+    image_first, truth_first = camera.render(first, 0)
+    image_second, truth_second = camera.render(second, 1)
+    np.testing.assert_array_equal(image_second, SyntheticCamera(StaticWorld(second), effects=IDEAL_EFFECTS, seed=2).render(second, 1)[0])
+    height, width = bare.shape[:2]
+    rows, cols = np.mgrid[0:height, 0:width]
+    for image, truth in ((image_first, truth_first), (image_second, truth_second)):
+        near_feet = np.zeros((height, width), dtype=bool)
+        for foot in truth.feet.values():
+            center = foot.tag_corners_px.mean(axis=0)
+            edge_px = float(np.linalg.norm(foot.tag_corners_px[1] - foot.tag_corners_px[0]))
+            # The foot plate (155 x 90 mm around a 60 mm tag) lies within 2 tag edges of its centre.
+            near_feet |= np.hypot(cols - center[0], rows - center[1]) < 2.0 * edge_px
+        changed = np.any(image != bare, axis=2)
+        assert changed.sum() > 5000  # two plates and tags are drawn
+        assert not np.any(changed & ~near_feet)
+
+
+def test_sensor_noise_has_the_configured_spread() -> None:
+    state = world_state_from_soles(LEFT_SOLE, RIGHT_SOLE)
+    noisy = SyntheticCamera(StaticWorld(state), effects=SyntheticEffects(noise_sigma=3.0, exposure_jitter=0.0), seed=9)
+    clean = SyntheticCamera(StaticWorld(state), effects=SyntheticEffects(noise_sigma=0.0, exposure_jitter=0.0), seed=9)
+    noise = noisy.render(state, 4)[0].astype(float) - clean.render(state, 4)[0]
+    assert abs(noise.mean()) < 0.05
+    assert noise.std() == pytest.approx(3.0, rel=0.05)
+    again = noisy.render(state, 5)[0].astype(float) - clean.render(state, 5)[0]
+    assert abs(np.corrcoef(noise.ravel(), again.ravel())[0, 1]) < 0.05  # a fresh window per frame
