@@ -35,8 +35,9 @@ def run(args: argparse.Namespace) -> int:
         ("IK per tick", f"p50 {s['ik_p50_ms']:.3f} ms, p99 {s['ik_p99_ms']:.3f} ms"),
         ("loop lateness, logging on", f"p50 {s['loop_lateness_p50_ms']:.3f} ms, p99 {s['loop_lateness_p99_ms']:.3f} ms, "
                                       f"overruns {s['loop_overruns']}"),  # fmt: skip
+        ("loop lateness, logging off", f"p50 {s['loop_lateness_p50_ms_logging_off']:.3f} ms, p99 {s['loop_lateness_p99_ms_logging_off']:.3f} ms"),
         ("recorder cost on the loop", f"{s['recorder_cost_ms']:.3f} ms/tick (p99 {s['recorder_cost_p99_ms']:.3f})"),
-        ("frame to command", f"{s['frame_to_command_ms']:.1f} ms"),
+        ("frame to command", f"p50 {s['frame_to_command_p50_ms']:.1f} ms, p99 {s['frame_to_command_p99_ms']:.1f} ms"),
     ]
     print_table(rows, "nao-lab bench")
     return 0

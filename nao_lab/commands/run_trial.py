@@ -28,7 +28,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", help="experiment config (default: the embedded configs/default.yaml)")
     parser.add_argument("--robot", default="kinematic", choices=ROBOTS, help="robot backend (default: kinematic)")
     parser.add_argument("--naoqi-url", help="NAOqi address tcp://HOST:PORT for --robot naoqi")
-    parser.add_argument("--camera", default="synthetic", help="synthetic, a device index or /dev/videoN, or a video file")
+    parser.add_argument("--camera", default="synthetic", help="synthetic, a device index or /dev/videoN, a video file or an image folder")
     parser.add_argument("--calibration", help="floor calibration YAML (default: the config's, else the shipped one)")
     parser.add_argument("--duration", type=float, help="seconds (default: the config's, 30)")
     parser.add_argument("--rate", type=float, choices=(50.0, 100.0), help="control rate [Hz] (default: the config's, 50)")
@@ -38,6 +38,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--fast", action="store_true", help="simulated time, as fast as the machine goes (simulated robots)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
     parser.set_defaults(run=run)
+
+
+#: Exit codes: the trial completed (a recording that ended early included), it was aborted by
+#: the safety envelope or a fault, bad input (from the CLI), interrupted by Ctrl-C or SIGTERM.
+EXIT_COMPLETED, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 130
+#: The progress line flags a share of processed camera frames below this.
+LOW_FRAME_SHARE = 0.8
 
 
 class _ProgressLine:
@@ -55,9 +62,12 @@ class _ProgressLine:
         if now < self._next:
             return
         self._next = now + (0.25 if self.tty else 5.0)
+        frames = "frames  --" if status.frame_share is None else f"frames {100 * status.frame_share:3.0f}%"
+        if status.frame_share is not None and status.frame_share < LOW_FRAME_SHARE:
+            frames += " LOW"
         line = (f"t {status.t_s:5.1f}/{status.duration_s:.0f} s  x_b - x_d {1000 * (status.x_base_m - status.x_desired_m):+6.1f} mm  "
-                f"step {status.step_index:3d} ({status.stance:5s} s={status.s:.2f})  θ {status.theta_source:9s} "
-                f"estimate {status.estimate_mode:12s} overruns {status.overruns}")  # fmt: skip
+                f"step {status.step_index:3d} ({status.stance:5s} s={status.s:.2f})  θ {status.theta_source:8s} "
+                f"estimate {status.estimate_mode:12s} lost {status.lost_ticks}  {frames}  overruns {status.overruns}")  # fmt: skip
         sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
         sys.stderr.flush()
 
@@ -67,7 +77,7 @@ class _ProgressLine:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the trial; exit 0 when it completed, 1 when it aborted."""
+    """Run the trial; exit 0 when it completed, 1 when it aborted, 130 when interrupted."""
     duration = positive_duration(args.duration)
     loaded = load_config(args.config)
     progress = _ProgressLine(enabled=True)
@@ -99,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
     metrics = dict(result.metrics, log_path=str(log_path))
     if result.times_s.size > 1:
         label = "open loop" if args.open_loop else "closed loop"
+        if not result.ground_truth:
+            label += " (estimate p_b)"
         figure = plot_tracking(log_path.with_suffix(".png"), result.times_s, result.x_desired_m,
                                [(label, result.x_base_m, result.y_base_m, result.footholds)],
                                f"{loaded.config.name}: trial on {args.robot} / {args.camera}")  # fmt: skip
@@ -106,27 +118,50 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(metrics)
     else:
-        m = metrics
-        estimate = m["rms_estimate_error_m"]
-        rows = [
-            ("mode", "open loop" if args.open_loop else "closed loop"),
-            ("robot / camera", f"{args.robot} / {args.camera}"),
-            ("duration", f"{m['duration_s']:.1f} s, {m['steps']} steps"),
-            ("rms x error (2nd half)", f"{m['rms_x_error_m'] * 1000:.2f} mm"),
-            ("final x error", f"{m['final_x_error_m'] * 1000:+.2f} mm"),
-            ("rms y error (2nd half)", f"{m['rms_y_error_m'] * 1000:.2f} mm"),
-            ("max |foothold y error|", f"{m['max_abs_foot_y_error_m'] * 1000:.2f} mm"),
-            ("rms estimate error", "n/a (no ground truth)" if estimate is None else f"{estimate * 1000:.2f} mm"),
-            ("overruns", str(m["overruns"])),
-            ("abort", "none" if m["abort_reason"] is None else f"{m['abort_reason']}: {m['abort_message']}"),
-            ("log", m["log_path"]),
-            ("figure", m.get("plot_path", "none")),
-        ]
-        print_table(rows, "nao-lab run-trial: summary")
-    if result.abort is not None:
-        print(f"nao-lab run-trial: aborted ({result.abort.reason}): {result.abort.message}; the log is complete: {log_path}", file=sys.stderr)
-        return 1
-    return 0
+        print_table(_summary_rows(metrics, args), "nao-lab run-trial: summary")
+    if result.camera_ended:
+        print(f"nao-lab run-trial: the camera's recording ended at t = {metrics['duration_s']:.1f} s; the trial stopped there. The log is complete: {log_path}", file=sys.stderr)
+    if result.abort is None:
+        return EXIT_COMPLETED
+    print(f"nao-lab run-trial: {'interrupted' if result.abort.reason == 'interrupted' else 'aborted'} ({result.abort.reason}): "
+          f"{result.abort.message}; the robot stopped safely and the log is complete: {log_path}", file=sys.stderr)  # fmt: skip
+    return EXIT_INTERRUPTED if result.abort.reason == "interrupted" else EXIT_ABORTED
+
+
+def _summary_rows(m: dict, args: argparse.Namespace) -> list[tuple[str, str]]:
+    """The summary table; figures computed from p_b are marked when there is no ground truth."""
+    p_b = "" if m["ground_truth"] else " (estimate)"
+
+    def mm(value: float | None, sign: str = "") -> str:
+        return "n/a" if value is None or value != value else f"{value * 1000:{sign}.2f} mm"
+
+    def ms(value: float | None) -> str:
+        return "n/a" if value is None else f"{value:.1f} ms"
+
+    share = f"{m['frames_processed']} of {m['frames_captured']}"
+    if m["frames_captured"]:
+        share += f" ({100 * m['frames_processed'] / m['frames_captured']:.0f} %)"
+    return [
+        ("mode", "open loop" if args.open_loop else "closed loop"),
+        ("robot / camera", f"{args.robot} / {args.camera}"),
+        ("duration", f"{m['duration_s']:.1f} s, {m['steps']} steps" + (" (camera ended)" if m["camera_ended"] else "")),
+        ("metrics window", m["metrics_window"]),
+        ("rms x error" + p_b, mm(m["rms_x_error_m"])),
+        ("max |x error|" + p_b, mm(m["max_abs_x_error_m"])),
+        ("final x error" + p_b, mm(m["final_x_error_m"], "+")),
+        ("rms y error" + p_b, mm(m["rms_y_error_m"])),
+        ("max |foothold y error|" + p_b, mm(m["max_abs_foot_y_error_m"])),
+        ("rms estimate error", "n/a (no ground truth)" if m["rms_estimate_error_m"] is None else mm(m["rms_estimate_error_m"])),
+        ("camera frames processed", share),
+        ("lost ticks", str(m["lost_ticks"])),
+        ("frame to command p50 / p99", f"{ms(m['frame_to_command_p50_ms'])} / {ms(m['frame_to_command_p99_ms'])}"),
+        ("loop lateness p99 / max", f"{ms(m['loop_lateness_p99_ms'])} / {ms(m['loop_lateness_max_ms'])}"),
+        ("overruns", str(m["overruns"])),
+        ("real-time factor", "n/a" if m["realtime_factor"] is None else f"{m['realtime_factor']:.2f}x"),
+        ("abort", "none" if m["abort_reason"] is None else f"{m['abort_reason']}: {m['abort_message']}"),
+        ("log", m["log_path"]),
+        ("figure", m.get("plot_path", "none")),
+    ]
 
 
 def _raise_keyboard_interrupt(signum, frame) -> None:

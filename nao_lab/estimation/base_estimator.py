@@ -3,10 +3,13 @@
 p_b = (stance sole pose in the world, from vision) composed with the forward kinematics
 from the stance sole to the torso at the measured joint angles.
 
-The stance sole does not move during a step, so its pose is the running mean of every
-observation since it landed: noise falls with each frame, with no lag. Right after a
-switch, before the camera has seen the new stance foot, the pose predicted by the
-kinematics (old stance pose plus the legs' FK) stands in.
+The stance sole's pose is the mean of its recent sightings since it landed: those of the
+last ``averaging_s`` before the newest one. A real stance foot is not still: NAO's feet slide
+back while they bear the robot (most of a step's shortfall accrues so), and a mean over the
+whole stance would lag that slide by half a step. A short window trades a lag of
+``averaging_s / 2`` against the frame-to-frame noise. Right after a switch, before the camera
+has seen the new stance foot, the pose predicted by the kinematics (old stance pose plus the
+legs' FK) stands in.
 
 Time alignment: an observation counts for the stance foot only if its frame was captured
 after that foot landed (a frame from before the landing shows the foot in the air). Joint
@@ -20,6 +23,7 @@ the time phase θ_d.
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass
 
@@ -91,19 +95,25 @@ class BaseEstimator:
         initial_stance_pose: Where the stance sole starts (the start mark on the floor).
         hold_s: How long a lost stance tag is held before the estimate is "lost" [s].
         start_ns: Time the initial pose is valid from [ns].
+        averaging_s: Sightings this much older than the newest are left out of the mean [s]
+            (None: every sighting since the landing, for a foot known not to slide).
     """
 
-    def __init__(self, model: NaoModel, stance: str, initial_stance_pose: PlanarPose, hold_s: float = 0.2, start_ns: int = 0):
+    def __init__(
+        self, model: NaoModel, stance: str, initial_stance_pose: PlanarPose, hold_s: float = 0.2, start_ns: int = 0, averaging_s: float | None = 0.1,
+    ):  # fmt: skip
         self.model = model
         self.hold_ns = int(hold_s * 1e9)
+        self.averaging_ns = None if averaging_s is None else int(averaging_s * 1e9)
         self._stance = stance
         self._seed = initial_stance_pose
-        self._sum = np.zeros(4)  # x, y, cos(yaw), sin(yaw)
+        self._sightings: collections.deque[tuple[int, float, float, float, float]] = collections.deque()  # stamp, x, y, cos, sin
         self._count = 0
         self._last_joints: np.ndarray | None = None
         self._landed_ns = int(start_ns)
         self._last_seen_ns = int(start_ns)
         self._last_stamp_ns = int(start_ns)
+        self._seen_since_update = False
 
     @property
     def stance(self) -> str:
@@ -116,9 +126,9 @@ class BaseEstimator:
 
     def stance_pose(self) -> PlanarPose:
         """The current estimate of the stance sole pose."""
-        if self._count == 0:
+        if not self._sightings:
             return self._seed
-        x, y, c, s = self._sum / self._count
+        x, y, c, s = np.mean(np.array(self._sightings)[:, 1:], axis=0)
         return PlanarPose(float(x), float(y), math.atan2(s, c))
 
     def switch_stance(self, new_stance: str, stamp_ns: int | None = None) -> None:
@@ -133,17 +143,42 @@ class BaseEstimator:
             landing = old @ np.linalg.inv(self.model.transform_sole_to_torso(self._stance, self._last_joints)) @ self.model.transform_sole_to_torso(new_stance, self._last_joints)
             self._seed = PlanarPose(*planar_pose(landing))
         self._stance = new_stance
-        self._sum[:] = 0.0
+        self._sightings.clear()
         self._count = 0
+
+    def observe(self, stance_observation: PlanarPose, observation_stamp_ns: int) -> bool:
+        """Fold in one sighting of the stance sole (a frame's), unless it predates the landing.
+
+        Args:
+            stance_observation: The stance sole's observed pose.
+            observation_stamp_ns: Capture time of the observation's frame [ns].
+
+        Returns:
+            Whether it was used (a frame captured before the stance foot landed shows the
+            foot in the air, or the other one: it is not the stance sole's pose).
+        """
+        captured_ns = int(observation_stamp_ns)
+        if captured_ns < self._landed_ns:
+            return False
+        o = stance_observation
+        self._sightings.append((captured_ns, o.x_m, o.y_m, math.cos(o.yaw_rad), math.sin(o.yaw_rad)))
+        newest_ns = max(stamp for stamp, *_ in self._sightings)
+        while self.averaging_ns is not None and self._sightings and self._sightings[0][0] < newest_ns - self.averaging_ns:
+            self._sightings.popleft()
+        self._count += 1
+        self._last_seen_ns = max(self._last_seen_ns, captured_ns)
+        self._seen_since_update = True
+        return True
 
     def update(
         self,
         stamp_ns: int,
         joint_positions_rad: np.ndarray,
-        stance_observation: PlanarPose | None,
+        stance_observation: PlanarPose | None = None,
         observation_stamp_ns: int | None = None,
     ) -> BaseEstimate:
-        """Fold in a stance-sole observation (None when the tag is not seen) and estimate p_b.
+        """Estimate p_b from the joints and the sightings so far (``stance_observation``, if
+        given, is folded in first, see :meth:`observe`).
 
         Args:
             stamp_ns: Stamp of the joint reading [ns].
@@ -154,15 +189,9 @@ class BaseEstimator:
         """
         self._last_stamp_ns = int(stamp_ns)
         self._last_joints = np.array(joint_positions_rad, dtype=float)
-        seen = False
         if stance_observation is not None:
-            captured_ns = int(stamp_ns if observation_stamp_ns is None else observation_stamp_ns)
-            if captured_ns >= self._landed_ns:
-                o = stance_observation
-                self._sum += [o.x_m, o.y_m, math.cos(o.yaw_rad), math.sin(o.yaw_rad)]
-                self._count += 1
-                self._last_seen_ns = max(self._last_seen_ns, captured_ns)
-                seen = True
+            self.observe(stance_observation, stamp_ns if observation_stamp_ns is None else observation_stamp_ns)
+        seen, self._seen_since_update = self._seen_since_update, False
         age_ns = max(0, int(stamp_ns) - self._last_seen_ns)
         mode = "vision" if seen else ("extrapolated" if age_ns <= self.hold_ns else "lost")
         stance_transform = self.stance_pose().transform()

@@ -1,7 +1,9 @@
-"""Scores of a walk, the same names for simulations and trials.
+"""Scores of a walk: one definition of each, used by simulations, trials, the bench and replay.
 
-All errors are of the true (or, on hardware, the best available) base position against the
-desired one. "Second half" metrics skip the convergence from the initial error.
+All errors are of the true base position (or, on a robot without ground truth, of the
+estimate p_b) against the desired one. Every RMS and max figure is taken over one window:
+the second half of the planned duration, which skips the convergence from the initial error.
+A run that stopped early is scored over the second half of what ran, and says so.
 """
 
 from __future__ import annotations
@@ -30,6 +32,61 @@ class Foothold:
     nominal_y_m: float
 
 
+@dataclass(frozen=True)
+class MetricsWindow:
+    """The time window of the RMS and max figures.
+
+    Attributes:
+        start_s, end_s: Its bounds since the start [s].
+        description: What it is, for the summary ("second half of the planned 30.0 s").
+    """
+
+    start_s: float
+    end_s: float
+    description: str
+
+    def mask(self, times_s: np.ndarray) -> np.ndarray:
+        """Which samples lie in the window."""
+        times_s = np.asarray(times_s, dtype=float)
+        return (times_s >= self.start_s - 1e-9) & (times_s <= self.end_s + 1e-9)
+
+
+def metrics_window(times_s: np.ndarray, planned_duration_s: float | None = None) -> MetricsWindow:
+    """The second half of the planned duration, or of what ran when the run stopped early.
+
+    Args:
+        times_s: Sample times since the start [s].
+        planned_duration_s: The planned duration [s]; None: what ran is the plan.
+    """
+    times_s = np.asarray(times_s, dtype=float)
+    ran_s = float(times_s[-1] - times_s[0]) if times_s.size else 0.0
+    start = float(times_s[0]) if times_s.size else 0.0
+    if planned_duration_s is None or ran_s >= planned_duration_s - 1e-6:
+        planned = ran_s if planned_duration_s is None else float(planned_duration_s)
+        return MetricsWindow(start + 0.5 * planned, start + planned, f"second half of the planned {planned:.1f} s")
+    return MetricsWindow(start + 0.5 * ran_s, start + ran_s, f"second half of the {ran_s:.1f} s that ran (stopped early; {planned_duration_s:.1f} s planned)")
+
+
+def rms(values: np.ndarray) -> float:
+    """Root mean square (NaN when empty)."""
+    values = np.asarray(values, dtype=float)
+    return float(np.sqrt(np.mean(values**2))) if values.size else float("nan")
+
+
+def max_abs(values: np.ndarray) -> float:
+    """Largest magnitude (NaN when empty)."""
+    values = np.asarray(values, dtype=float)
+    return float(np.max(np.abs(values))) if values.size else float("nan")
+
+
+def percentiles_ms(values_ms: np.ndarray | list[float]) -> dict[str, float | None]:
+    """p50, p99 and max of latencies [ms] (None when there are none)."""
+    values = np.asarray(values_ms, dtype=float)
+    if not values.size:
+        return {"p50": None, "p99": None, "max": None}
+    return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99)), "max": float(np.max(values))}
+
+
 def walk_metrics(
     times_s: np.ndarray,
     x_base_m: np.ndarray,
@@ -39,26 +96,46 @@ def walk_metrics(
     footholds: list[Foothold],
     fell: bool = False,
     aborted: bool = False,
+    planned_duration_s: float | None = None,
+    estimate_error_m: np.ndarray | None = None,
 ) -> dict:
-    """The metric dictionary of `nao-lab simulate` and `nao-lab run-trial`.
+    """The metric dictionary of `nao-lab simulate`, `nao-lab run-trial` and replay.
 
-    Keys: duration_s, steps, rms_x_error_m and max_abs_x_error_m (second half),
-    final_x_error_m, rms_y_error_m (second half), max_abs_foot_y_error_m, fell, aborted.
+    Args:
+        times_s: Sample times since the start [s].
+        x_base_m, y_base_m: Base position per sample [m].
+        x_desired_m, y_desired_m: Its desired value per sample [m].
+        footholds: Where the feet landed.
+        fell: Whether the robot fell.
+        aborted: Whether the run was aborted.
+        planned_duration_s: The planned duration [s] (None: what ran).
+        estimate_error_m: |p_b - truth| in the plane per sample [m], when there is a truth.
+
+    Keys: duration_s, steps, rms_x_error_m and max_abs_x_error_m, final_x_error_m,
+    rms_y_error_m, max_abs_foot_y_error_m, rms_estimate_error_m (None without a truth), fell,
+    aborted, metrics_window_s and metrics_window (the window of every RMS and max figure).
     """
     times_s = np.asarray(times_s, dtype=float)
-    ex = np.asarray(x_base_m) - np.asarray(x_desired_m)
-    ey = np.asarray(y_base_m) - np.asarray(y_desired_m)
-    duration = float(times_s[-1] - times_s[0]) if len(times_s) else 0.0
-    half = times_s >= times_s[0] + 0.5 * duration if len(times_s) else np.zeros(0, bool)
+    ex = np.asarray(x_base_m, dtype=float) - np.asarray(x_desired_m, dtype=float)
+    ey = np.asarray(y_base_m, dtype=float) - np.asarray(y_desired_m, dtype=float)
+    duration = float(times_s[-1] - times_s[0]) if times_s.size else 0.0
+    window = metrics_window(times_s, planned_duration_s)
+    inside = window.mask(times_s)
     foot_errors = [abs(f.y_m - f.nominal_y_m) for f in footholds]
+    estimate = None
+    if estimate_error_m is not None and len(estimate_error_m):
+        estimate = rms(np.asarray(estimate_error_m, dtype=float)[inside])
     return {
         "duration_s": duration,
         "steps": len(footholds),
-        "rms_x_error_m": float(np.sqrt(np.mean(ex[half] ** 2))) if half.any() else float("nan"),
-        "max_abs_x_error_m": float(np.max(np.abs(ex[half]))) if half.any() else float("nan"),
-        "final_x_error_m": float(ex[-1]) if len(ex) else float("nan"),
-        "rms_y_error_m": float(np.sqrt(np.mean(ey[half] ** 2))) if half.any() else float("nan"),
+        "rms_x_error_m": rms(ex[inside]),
+        "max_abs_x_error_m": max_abs(ex[inside]),
+        "final_x_error_m": float(ex[-1]) if ex.size else float("nan"),
+        "rms_y_error_m": rms(ey[inside]),
         "max_abs_foot_y_error_m": float(max(foot_errors)) if foot_errors else 0.0,
+        "rms_estimate_error_m": estimate,
         "fell": bool(fell),
         "aborted": bool(aborted),
+        "metrics_window_s": [window.start_s, window.end_s],
+        "metrics_window": window.description,
     }

@@ -2,10 +2,12 @@
 
 One tick, on a fixed time grid (50 Hz by default, ALMotion's cycle):
 
-1. wait for the tick's deadline (late wake-ups are measured; a tick that overran its period
-   is counted and the grid skips ahead: it never bursts to catch up);
-2. a new vision result when a frame is due: both feet's sole poses (the pipeline may run in
-   its own process, see :mod:`nao_lab.vision.pipeline`);
+1. wait for the tick's deadline (the lateness of every tick is measured; a tick that overran
+   its period runs late, is counted, and the grid skips ahead: it never bursts to catch up);
+2. the vision results finished since the last tick: both feet's sole poses (the pipeline
+   runs in its own process in live trials, see :mod:`nao_lab.vision.pipeline`). A driven
+   camera (the synthetic one) captures between ticks, ``capture_lead_s`` before the tick that
+   uses the frame, so that its feedback is fresh when the command leaves;
 3. the joint readings; the base estimate p_b (stance sole from vision, FK from the joints);
 4. the IK-adapted controller; q_d to the robot;
 5. the safety envelope; every message of the tick to the recorder; a status snapshot.
@@ -36,12 +38,10 @@ from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot
 from nao_lab.world import WorldState, WorldStateProvider
 from nao_lab.log import schemas
-from nao_lab.trial.metrics import Foothold, walk_metrics
+from nao_lab.trial.metrics import Foothold, percentiles_ms, walk_metrics
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.safety import Abort, SafetyEnvelope
-from nao_lab.vision.camera import EndOfStream
-from nao_lab.vision.foot_tracker import FootObservation
-from nao_lab.vision.pipeline import VisionPipeline, VisionResult
+from nao_lab.vision.pipeline import VisionBatch, VisionPipeline, VisionResult
 
 LOGGER = logging.getLogger(__name__)
 
@@ -51,25 +51,28 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 
 @dataclass(frozen=True)
 class RunnerSettings:
-    """Timing and logging of a trial.
+    """Timing of a trial.
 
     Attributes:
         duration_s: Trial length [s].
         rate_hz: Control rate [Hz].
-        camera_fps: Frames read per second [Hz].
-        image_log_rate_hz: Frames logged per second [Hz] (0: none).
-        jpeg_quality: JPEG quality of logged frames.
+        capture_lead_s: A driven camera (the synthetic one) captures this long before the
+            control tick that uses the frame [s]: time to render and detect, so that the
+            frame's feedback is this old when the command leaves, not a whole period more.
         settle_s: Time given to the safe stop [s].
         nominal_foot_y_m: Nominal lateral foothold per side [m], for the metrics.
+        frame_check_s: Window of the share of camera frames processed [s].
+        min_frame_share: A live trial warns when it processes less than this share of the
+            camera's frames over a window.
     """
 
     duration_s: float = 30.0
     rate_hz: float = 50.0
-    camera_fps: float = 30.0
-    image_log_rate_hz: float = 5.0
-    jpeg_quality: int = 80
+    capture_lead_s: float = 0.012
     settle_s: float = 1.0
     nominal_foot_y_m: dict[str, float] = field(default_factory=lambda: {"left": 0.05, "right": -0.05})
+    frame_check_s: float = 5.0
+    min_frame_share: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,8 @@ class TickStatus:
     estimate_mode: str
     overruns: int
     lateness_ms: float
+    frame_share: float | None = None
+    lost_ticks: int = 0
 
 
 @dataclass
@@ -96,15 +101,17 @@ class TrialResult:
 
     Attributes:
         metrics: The metric dictionary (trial.metrics.walk_metrics plus the trial's own keys).
-        abort: Why it stopped early, or None.
+        abort: Why it stopped early, or None (also None when a recording simply ended).
         ticks: Ticks run.
         overruns: Ticks that overran their period.
-        lateness_ms: Wake-up lateness of every tick [ms].
+        lateness_ms: Wake-up lateness of every tick that ran, overruns included [ms].
         frame_to_command_ms: Capture-to-command latency of every frame used [ms].
         times_s: Tick times [s].
         x_base_m, y_base_m: Base position per tick (true when simulated, else estimated) [m].
         x_desired_m: x_d(t) per tick [m].
         footholds: Where the feet landed.
+        ground_truth: Whether the positions are the truth (else the estimate p_b).
+        camera_ended: The recording played its last frame before the trial's end.
     """
 
     metrics: dict
@@ -118,6 +125,8 @@ class TrialResult:
     y_base_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     x_desired_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     footholds: list[Foothold] = field(default_factory=list)
+    ground_truth: bool = True
+    camera_ended: bool = False
 
 
 class _Series:
@@ -132,6 +141,32 @@ class _Series:
         self.estimate_error: list[float] = []
 
 
+class _CaptureSchedule:
+    """When a driven camera captures: frame n is due at n / fps, and is captured ``lead``
+    before the first control tick at or after that instant plus the lead, so that it is
+    processed in time for that tick. At most one frame per tick."""
+
+    def __init__(self, start_ns: int, period_ns: int, fps: float, lead_ns: int):
+        self.start_ns = start_ns
+        self.period_ns = period_ns
+        self.frame_period_ns = 1e9 / fps
+        self.lead_ns = min(lead_ns, period_ns - 1)
+        self._frame = 0
+        self._last_tick = -1
+
+    def next_capture_ns(self) -> int:
+        """The next capture instant (the frame counter moves on in :meth:`taken`)."""
+        due_ns = self._frame * self.frame_period_ns
+        tick = max(self._last_tick + 1, math.ceil((due_ns + self.lead_ns) / self.period_ns))
+        return self.start_ns + tick * self.period_ns - self.lead_ns
+
+    def taken(self, capture_ns: int) -> None:
+        """The frame of ``capture_ns`` was captured; skip frames whose turn passed with it."""
+        self._last_tick = (capture_ns + self.lead_ns - self.start_ns) // self.period_ns
+        elapsed_ns = capture_ns + self.lead_ns - self.start_ns
+        self._frame = max(self._frame + 1, int(elapsed_ns // self.frame_period_ns) + 1 if elapsed_ns > 0 else 1)
+
+
 class TrialRunner:
     """Runs one trial with ready-made parts (STYLE: the runner receives them injected).
 
@@ -142,7 +177,7 @@ class TrialRunner:
         estimator: Base estimator.
         controller: The IK-adapted controller.
         safety: The safety envelope.
-        settings: Timing and logging.
+        settings: Timing.
         recorder: Where every message goes (None: no log).
         stop_event: Set from elsewhere (the dashboard's e-stop) to stop the trial.
         on_tick: Called with a :class:`TickStatus` every tick (must be quick).
@@ -176,13 +211,14 @@ class TrialRunner:
         self.on_tick = on_tick
         self._joint_names = robot.joint_names
         self._last_frame_ns: int | None = None
-        self._next_image_log_ns = 0
-        self._stance_observation: tuple[PlanarPose, int] | None = None
         self._series = _Series()
         self._true_footholds: list[Foothold] = []
         self._truth_stance: str | None = None
         self._frame_latency_ms: list[float] = []
         self._lateness_ms: list[float] = []
+        self._lost_ticks = 0
+        self._frame_window: tuple[int, int, int] = (0, 0, 0)  # start [ns], captured, processed
+        self._frame_share: float | None = None
 
     # ------------------------------------------------------------------ public
     def prepare(self, ramp_s: float = 1.0, move_s: float = 2.0) -> None:
@@ -208,7 +244,6 @@ class TrialRunner:
         """Run the trial to its end or to an abort; always ends with a safe stop and a log."""
         settings = self.settings
         period_ns = int(round(1e9 / settings.rate_hz))
-        frame_period_ns = int(round(1e9 / settings.camera_fps))
         ticks_total = int(math.floor(settings.duration_s * settings.rate_hz)) + 1
         # a full garbage collection mid-trial would stall a tick: freeze what exists, and
         # collect only after the trial (reference counting frees the per-tick garbage)
@@ -220,40 +255,57 @@ class TrialRunner:
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         abort: Abort | None = None
+        camera_ended = False
         overruns = 0
         tick = 0
+        ticks_run = 0
+        wall_began = time.perf_counter()
+        start_ns = self.clock.now_ns()
         try:
             # every fault from here on, even before the first tick, ends as an abort
-            self._prime_vision()
             self.world = self.robot.world_state_provider()
+            self._prime_vision()
+            self.vision.start()
             start_ns = self.clock.now_ns()
+            wall_began = time.perf_counter()
+            self._frame_window = (start_ns, self.vision.frames_captured, self.vision.frames_processed)
             self.estimator.restart(start_ns)
             self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
-            next_frame_ns = start_ns
+            schedule = None
+            if self.vision.driven:
+                schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, int(settings.capture_lead_s * 1e9))
             while tick < ticks_total:
                 deadline_ns = start_ns + tick * period_ns
+                if schedule is not None:
+                    capture_ns = schedule.next_capture_ns()
+                    if capture_ns < deadline_ns:
+                        self.clock.sleep_until_ns(capture_ns)
+                        self._capture(self.clock.now_ns())
+                        schedule.taken(capture_ns)
+                        continue
                 self.clock.sleep_until_ns(deadline_ns)
                 woke_ns = self.clock.now_ns()
                 lateness_ns = woke_ns - deadline_ns
-                if lateness_ns >= period_ns:
-                    # overran: count it and rejoin the grid at the next free slot, never burst
-                    overruns += 1
-                    tick = int(math.ceil((woke_ns - start_ns) / period_ns))
-                    continue
                 self._lateness_ms.append(lateness_ns / 1e6)
+                if lateness_ns >= period_ns:
+                    # overran: this tick runs now, late (and counts), and the grid rejoins at
+                    # the next free slot: it never bursts to catch up
+                    overruns += 1
                 if self.stop_event.is_set():
                     abort = Abort("e_stop", "e-stop pressed", woke_ns)
                     break
-                frame = None
-                if woke_ns >= next_frame_ns:
-                    next_frame_ns += frame_period_ns * max(1, int((woke_ns - next_frame_ns) // frame_period_ns) + 1)
-                    frame = self._read_frame(woke_ns)
-                abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, frame, overruns)
+                batch = self.vision.poll()
+                abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, batch, overruns)
+                ticks_run += 1
                 if abort is not None:
                     break
-                tick += 1
+                if batch.ended:
+                    camera_ended = True
+                    self._event(self.clock.now_ns(), "WARNING", "camera ended: the recording has no more frames; the trial stops here")
+                    break
+                tick = max(tick + 1, int((self.clock.now_ns() - start_ns) // period_ns) + 1) if lateness_ns >= period_ns else tick + 1
         except KeyboardInterrupt:
-            abort = Abort("interrupted", "interrupted by the user (Ctrl-C)", self.clock.now_ns())
+            abort = Abort("interrupted", "interrupted by the user (Ctrl-C or SIGTERM)", self.clock.now_ns())
         except RobotConnectionError as error:
             abort = Abort("robot_link_lost", f"robot link lost: {error}", self.clock.now_ns())
         except CameraError as error:
@@ -267,38 +319,43 @@ class TrialRunner:
             sys.setswitchinterval(switch_interval)
             gc.enable()
             gc.unfreeze()
+        run_ns = self.clock.now_ns() - start_ns
+        wall_s = time.perf_counter() - wall_began
         if abort is not None:
             self._event(abort.stamp_ns, "ERROR", f"abort ({abort.reason}): {abort.message}")
         self._safe_stop(abort)
         end_ns = self.clock.now_ns()
-        self._event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else ""))
-        return self._result(abort, tick, overruns)
+        self._event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else (" early: camera ended" if camera_ended else "")))
+        return self._result(abort, ticks_run, overruns, camera_ended, run_ns * 1e-9 / wall_s if wall_s > 0 else None)
 
     # ------------------------------------------------------------------ one tick
     def _prime_vision(self) -> None:
-        """Get the first frame before the clock starts: it takes long (a worker starting up,
-        a camera opening), and the first tick would overrun."""
-        try:
-            for _ in range(2):  # a worker pipeline answers the first request on the second poll
-                if self.vision.poll(want_jpeg=False) is not None:
-                    return
-        except (CameraError, EndOfStream):
-            pass  # the loop meets the fault again and handles it
+        """A first frame before the clock starts: it takes long (a worker starting up, a
+        scene being set up), and the first tick would overrun. It is not used."""
+        if not self.vision.renders_world:
+            return  # a recording's first frame is part of the trial
+        self._capture(self.clock.now_ns())
+        wait_idle = getattr(self.vision, "wait_idle", None)
+        if wait_idle is not None:
+            wait_idle()
+        else:
+            self.vision.poll()
+        self.vision.frames_captured = self.vision.frames_processed = 0
 
-    def _read_frame(self, now_ns: int) -> VisionResult | None:
-        want_jpeg = self.recorder is not None and self.settings.image_log_rate_hz > 0 and now_ns >= self._next_image_log_ns
-        try:
-            result = self.vision.poll(want_jpeg)
-        except EndOfStream:
-            return None
-        if result is None:
-            return None
-        if result.jpeg is not None:
-            self._next_image_log_ns = now_ns + int(1e9 / self.settings.image_log_rate_hz)
-        self._last_frame_ns = result.stamp_ns
-        return result
+    def _capture(self, now_ns: int) -> None:
+        """A driven camera captures now: the synthetic camera shows the world as it is.
 
-    def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, frame: VisionResult | None, overruns: int) -> Abort | None:
+        The frame is stamped on the run's clock when the state was asked for (a remote
+        world's own stamp is on another process's clock), never later than the instant shown.
+        """
+        state = None
+        if self.vision.renders_world:
+            if self.world is None:
+                raise CameraError("the synthetic camera needs a world to show, and this robot publishes none")
+            state = self.world.world_state()
+        self.vision.capture(now_ns, state)
+
+    def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, batch: VisionBatch, overruns: int) -> Abort | None:
         recorder = self.recorder
         began = time.perf_counter()
         for event in self.robot.poll_events():
@@ -308,20 +365,19 @@ class TrialRunner:
                 return Abort("robot_link_lost", event.message, event.stamp_ns)
             # NAO lowers a hot joint's stiffness itself; the log says so, the trial goes on
             self._event(event.stamp_ns, "WARNING", f"robot: {event.kind}: {event.message}")
-        observations: dict[str, FootObservation] = {}
-        if frame is not None:
-            observations = frame.observations
-            self._log_frame(frame)
-            stance_obs = observations.get(self.estimator.stance)
+        for result in batch.results:
+            self._log_frame(result)
+            stance_obs = result.observations.get(self.estimator.stance)
             if stance_obs is not None and stance_obs.detected:
-                self._stance_observation = (PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), frame.stamp_ns)
+                self.estimator.observe(PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), result.stamp_ns)
+            self._last_frame_ns = result.stamp_ns
+        if recorder is not None:
+            for stamp_ns, jpeg in batch.images:
+                recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
         joint_state = self.robot.read_joint_state()
-        observation = self._stance_observation
-        self._stance_observation = None
-        estimate = self.estimator.update(
-            joint_state.stamp_ns, joint_state.positions_rad,
-            observation[0] if observation else None, observation[1] if observation else None,
-        )  # fmt: skip
+        estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad)
+        if estimate.mode == "lost":
+            self._lost_ticks += 1
         if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
             return Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?", joint_state.stamp_ns)
         x_base = float(estimate.position_base_in_world[0])
@@ -331,14 +387,15 @@ class TrialRunner:
             self._event(joint_state.stamp_ns, "INFO", f"step {output.step_index}: {output.stance} foot down")
         self.robot.send_joint_targets(self._joint_names, output.joint_targets_rad)
         sent_ns = self.clock.now_ns()
-        if frame is not None:
-            self._frame_latency_ms.append((sent_ns - frame.stamp_ns) / 1e6)
+        for result in batch.results:
+            self._frame_latency_ms.append((sent_ns - result.stamp_ns) / 1e6)
         truth = self.world.world_state() if self.world is not None else None
         self._collect(t_s, estimate, output, truth)
         abort = self.safety.check(
             joint_state.stamp_ns, x_base - output.h_desired[0], estimate.vision_age_ns * 1e-9,
             output.ik_failed, joint_state.positions_rad, estimate.transform_torso_to_world,
         )  # fmt: skip
+        self._check_frame_share(sent_ns)
         if recorder is not None:
             self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3)
             calls = self.robot.drain_call_records()
@@ -346,8 +403,25 @@ class TrialRunner:
                 recorder.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
         if self.on_tick is not None:
             self.on_tick(TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
-                                    output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6))  # fmt: skip
+                                    output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6,
+                                    self._frame_share, self._lost_ticks))  # fmt: skip
         return abort
+
+    def _check_frame_share(self, now_ns: int) -> None:
+        """Every few seconds: the share of the camera's frames processed; warn when it is low."""
+        window_start_ns, captured0, processed0 = self._frame_window
+        if now_ns - window_start_ns < self.settings.frame_check_s * 1e9:
+            return
+        captured = self.vision.frames_captured - captured0
+        processed = self.vision.frames_processed - processed0
+        self._frame_window = (now_ns, self.vision.frames_captured, self.vision.frames_processed)
+        if captured <= 0:
+            return
+        self._frame_share = processed / captured
+        if self._frame_share < self.settings.min_frame_share:
+            self._event(now_ns, "WARNING", f"vision processed only {processed} of {captured} camera frames "
+                                           f"({100 * self._frame_share:.0f} %) in the last {self.settings.frame_check_s:.0f} s: "
+                                           "the feedback is old; close other programs or lower trial.camera_fps")  # fmt: skip
 
     def _collect(self, t_s: float, estimate: BaseEstimate, output: ControlOutput, truth: WorldState | None) -> None:
         series = self._series
@@ -383,11 +457,11 @@ class TrialRunner:
         if recorder is None:
             return
         observations = frame.observations.values()
+        detections = [schemas.tag_detection(o.tag_id, "tag36h11", o.corners_px.mean(axis=0), o.corners_px, o.decision_margin, o.hamming)
+                      for o in observations if o.corners_px is not None]  # fmt: skip
         feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations if o.detected]
         mode = "tracked" if any(o.search == "roi" for o in observations) else "full_frame"
-        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, [], feet, mode, frame.processing_ms))
-        if frame.jpeg is not None:
-            recorder.record_image_jpeg(frame.stamp_ns, frame.jpeg, "camera")
+        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms))
 
     def _log_tick(
         self,
@@ -449,19 +523,37 @@ class TrialRunner:
         except Exception as error:  # the link may be gone: the log must still close
             self._event(self.clock.now_ns(), "ERROR", f"safe stop failed: {error}")
 
-    def _result(self, abort: Abort | None, ticks: int, overruns: int) -> TrialResult:
+    def _result(self, abort: Abort | None, ticks: int, overruns: int, camera_ended: bool, realtime_factor: float | None) -> TrialResult:
         series = self._series
+        ground_truth = bool(series.estimate_error) or (not series.t and self.world is not None)
         if series.t:
             metrics = walk_metrics(np.array(series.t), np.array(series.x_base), np.array(series.x_desired),
                                    np.array(series.y_base), np.array(series.y_desired), self._true_footholds,
-                                   fell=abort is not None and abort.reason == "fallen", aborted=abort is not None)  # fmt: skip
+                                   fell=abort is not None and abort.reason == "fallen", aborted=abort is not None,
+                                   planned_duration_s=self.settings.duration_s,
+                                   estimate_error_m=np.array(series.estimate_error) if series.estimate_error else None)  # fmt: skip
         else:
-            metrics = walk_metrics(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), [], aborted=True)
-        errors = np.array(series.estimate_error)
-        metrics["rms_estimate_error_m"] = float(np.sqrt(np.mean(errors**2))) if errors.size else None
-        metrics["overruns"] = overruns
-        metrics["abort_reason"] = abort.reason if abort else None
-        metrics["abort_message"] = abort.message if abort else None
+            metrics = walk_metrics(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), [], aborted=True,
+                                   planned_duration_s=self.settings.duration_s)  # fmt: skip
+        lateness = percentiles_ms(self._lateness_ms)
+        frame_to_command = percentiles_ms(self._frame_latency_ms)
+        metrics.update({
+            "ground_truth": ground_truth,
+            "ticks": ticks,
+            "overruns": overruns,
+            "loop_lateness_p50_ms": lateness["p50"],
+            "loop_lateness_p99_ms": lateness["p99"],
+            "loop_lateness_max_ms": lateness["max"],
+            "frames_captured": int(self.vision.frames_captured),
+            "frames_processed": int(self.vision.frames_processed),
+            "lost_ticks": self._lost_ticks,
+            "realtime_factor": realtime_factor,
+            "frame_to_command_p50_ms": frame_to_command["p50"],
+            "frame_to_command_p99_ms": frame_to_command["p99"],
+            "camera_ended": camera_ended,
+            "abort_reason": abort.reason if abort else None,
+            "abort_message": abort.message if abort else None,
+        })  # fmt: skip
         return TrialResult(metrics, abort, ticks, overruns, np.array(self._lateness_ms), np.array(self._frame_latency_ms),
                            np.array(series.t), np.array(series.x_base), np.array(series.y_base), np.array(series.x_desired),
-                           list(self._true_footholds))  # fmt: skip
+                           list(self._true_footholds), ground_truth, camera_ended)  # fmt: skip

@@ -47,6 +47,9 @@ class FootObservation:
         fit_error_mm: RMS misfit of the mapped corners to a flat square of the tag's size [mm].
         frames_since_seen: 0 when detected; else frames since the last detection (-1: never).
         search: "roi", "full" or "none": where the tag was found.
+        corners_px: (4, 2) detected tag corners in OpenCV pixels, detector order (None when
+            not detected): the raw measurement, logged for re-processing.
+        hamming: Bit errors the detector corrected (-1 when not detected).
     """
 
     side: str
@@ -61,6 +64,8 @@ class FootObservation:
     fit_error_mm: float = float("nan")
     frames_since_seen: int = -1
     search: str = "none"
+    corners_px: np.ndarray | None = None
+    hamming: int = -1
 
 
 @dataclass(frozen=True)
@@ -268,4 +273,6 @@ class FootTracker:
             fit_error_mm=pose.fit_error_mm,
             frames_since_seen=0,
             search=search,
+            corners_px=np.array(detection.corners_px, dtype=float),
+            hamming=int(detection.hamming),
         )

@@ -1,23 +1,33 @@
 """The vision pipeline of a trial: frames in, both feet's sole poses out (and logged JPEGs).
 
-Two implementations behind one small interface:
+Two ways a frame is captured:
 
-- :class:`InlineVision` reads, detects and encodes in the caller's thread. Deterministic,
-  for simulated time (`run-trial --fast`, tests) and offline use.
+- **Driven** (the synthetic camera, and recorded sources in simulated time): the trial loop
+  calls :meth:`VisionPipeline.capture` at the frame's capture instant, with the world state
+  to show. The loop schedules those instants so that a frame is processed by the next
+  control tick (see :mod:`nao_lab.trial.runner`).
+- **Free-running** (a device, and a video file or image folder played in real time): the
+  source captures on its own clock, the run's; every frame is processed as it comes.
+
+Two implementations behind one interface:
+
+- :class:`InlineVision` processes in the caller's thread, at once. Deterministic, for
+  simulated time (`run-trial --fast`, tests) and offline use.
 - :class:`ProcessVision` does it all in a worker process, for live trials. A 1080p frame
-  costs tens of milliseconds (rendering, for the synthetic camera; a full-frame tag search
-  now and then; JPEG encoding): in the control loop's process that would make 50 Hz ticks
-  overrun, and a thread would fight the loop for the GIL. The loop only sends a request and
-  picks up small results; only JPEGs that are logged cross the process boundary.
+  costs milliseconds to tens of milliseconds (rendering, detection, a full-frame search now
+  and then, JPEG encoding): in the control loop's process that would make 50 Hz ticks
+  overrun, and a thread would fight the loop for the GIL. The loop sends small requests and
+  picks up small results without waiting; the observations of a frame are sent before its
+  JPEG is encoded, so logging an image never delays the feedback.
 
-For the synthetic camera the request carries the world state to show, and the frame is
-stamped with that state's time: its latency is as real as a webcam's exposure-to-host
-delay and shows in the frame-to-command numbers.
+Every frame is stamped on the run's clock at the instant it shows (its capture), never when
+it was processed: the frame-to-command latency runs from there.
 """
 
 from __future__ import annotations
 
 import abc
+import dataclasses
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -27,16 +37,18 @@ from typing import Any
 
 import cv2
 
+from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
 from nao_lab.ipc import enlarge_pipe
-from nao_lab.world import WorldStateProvider
-from nao_lab.vision.camera import Camera, EndOfStream
+from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker
 
 #: Niceness of the worker process, relative to the trial's.
 WORKER_NICENESS = 10
-#: How long the first frame may take (worker start, scene set-up) [s].
+#: How long the worker may take to start and open its camera [s].
 FIRST_RESULT_TIMEOUT_S = 60.0
+#: Seconds between checks of the worker's health while no result comes.
+_HEALTH_CHECK_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -45,9 +57,8 @@ class VisionResult:
 
     Attributes:
         frame_index: Frame number in its source.
-        stamp_ns: Capture (exposure) time [ns].
+        stamp_ns: Capture (exposure) time on the run's clock [ns].
         observations: Each foot's observation, by side.
-        jpeg: The frame as JPEG when it was asked for (for the log), else None.
         processing_ms: Detection and pose time [ms].
         ground_truth: Synthetic frames' ground truth, else None.
     """
@@ -55,21 +66,80 @@ class VisionResult:
     frame_index: int
     stamp_ns: int
     observations: dict[str, FootObservation]
-    jpeg: bytes | None = None
     processing_ms: float = 0.0
     ground_truth: Any = field(default=None, repr=False)
 
 
+@dataclass
+class VisionBatch:
+    """Everything the pipeline finished since the last :meth:`VisionPipeline.poll`.
+
+    Attributes:
+        results: Processed frames, oldest first.
+        images: Logged frames as (capture stamp [ns], JPEG bytes).
+        ended: A recorded source played its last frame.
+    """
+
+    results: list[VisionResult] = field(default_factory=list)
+    images: list[tuple[int, bytes]] = field(default_factory=list)
+    ended: bool = False
+
+
+class _ImageLogSchedule:
+    """Which frames are encoded for the log: the first at or after each 1/rate instant."""
+
+    def __init__(self, rate_hz: float):
+        self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
+        self._next_ns: int | None = None
+
+    def due(self, stamp_ns: int) -> bool:
+        if self.period_ns <= 0:
+            return False
+        if self._next_ns is None or stamp_ns >= self._next_ns:
+            self._next_ns = stamp_ns + self.period_ns
+            return True
+        return False
+
+
+def _encode(image, quality: int) -> bytes | None:
+    ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return buffer.tobytes() if ok else None
+
+
 class VisionPipeline(abc.ABC):
-    """Frames to foot observations. A context manager; ``close()`` is idempotent."""
+    """Frames to foot observations. A context manager; ``close()`` is idempotent.
+
+    Attributes:
+        driven: Whether frames are captured by :meth:`capture` (else the source runs on its own).
+        renders_world: Whether :meth:`capture` needs the world state to show (the synthetic camera).
+        fps: Frame rate of the source [Hz] (the capture schedule of a driven pipeline).
+        frames_captured: Frames the camera captured so far (processed or not).
+        frames_processed: Frames processed and handed out so far.
+    """
+
+    driven: bool = True
+    renders_world: bool = False
+    fps: float = 30.0
+    frames_captured: int = 0
+    frames_processed: int = 0
+
+    def start(self) -> None:
+        """The trial starts: a free-running source starts capturing (playback starts now)."""
+
+    def capture(self, stamp_ns: int, state: Any = None) -> bool:
+        """Capture a frame now (driven pipelines), showing ``state`` for the synthetic camera.
+
+        Returns:
+            False when the previous frame is still being processed and this one is dropped.
+        """
+        raise NotImplementedError("this pipeline's source captures on its own")
 
     @abc.abstractmethod
-    def poll(self, want_jpeg: bool) -> VisionResult | None:
-        """The newest result not handed out yet (None if there is none); asks for the next frame.
+    def poll(self) -> VisionBatch:
+        """What finished since the last call; never waits.
 
         Raises:
-            CameraError: The camera failed.
-            EndOfStream: A finite source ended.
+            CameraError: The camera or the vision process failed (the message says why).
         """
 
     @abc.abstractmethod
@@ -83,40 +153,67 @@ class VisionPipeline(abc.ABC):
         self.close()
 
 
-def _encode(image, quality: int) -> bytes | None:
-    ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    return buffer.tobytes() if ok else None
-
-
 class InlineVision(VisionPipeline):
-    """Camera and tracker in the caller's thread.
+    """Camera and tracker in the caller's thread; always driven.
+
+    A synthetic camera renders the state it is given; a recorded source hands out its next
+    frame, restamped with the capture instant (in simulated time a recording plays as fast as
+    the loop consumes it).
 
     Args:
-        camera: Frame source.
+        camera: Frame source (a :class:`~nao_lab.vision.synthetic_camera.SyntheticCamera` or a
+            recorded source).
         tracker: Foot tracker calibrated for the camera.
         jpeg_quality: Quality of logged JPEGs.
+        image_log_rate_hz: Frames logged per second [Hz] (0: none).
+        fps: Frame rate of the capture schedule [Hz].
     """
 
-    def __init__(self, camera: Camera, tracker: FootTracker, jpeg_quality: int = 80):
+    def __init__(self, camera: Camera, tracker: FootTracker, jpeg_quality: int = 80, image_log_rate_hz: float = 0.0, fps: float = 30.0):
         self.camera = camera
         self.tracker = tracker
         self.jpeg_quality = jpeg_quality
-        self._last_index = -1
+        self.fps = float(fps)
+        self.renders_world = callable(getattr(camera, "render", None))
+        self._images = _ImageLogSchedule(image_log_rate_hz)
+        self._batch = VisionBatch()
+        self._index = 0
 
-    def poll(self, want_jpeg: bool) -> VisionResult | None:  # noqa: D102
-        frame = self.camera.read()
-        if frame.index == self._last_index:
-            return None
-        self._last_index = frame.index
-        began = time.perf_counter()
-        observations = self.tracker.update(frame)
-        processing_ms = (time.perf_counter() - began) * 1e3
-        jpeg = _encode(frame.image, self.jpeg_quality) if want_jpeg else None
-        return VisionResult(frame.index, frame.stamp_ns, observations, jpeg, processing_ms, frame.ground_truth)
+    def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
+        self.frames_captured += 1
+        try:
+            if self.renders_world:
+                image, truth = self.camera.render(state, self._index)
+                frame = Frame(image=image, stamp_ns=int(stamp_ns), index=self._index, ground_truth=truth)
+            else:
+                frame = dataclasses.replace(self.camera.read(), stamp_ns=int(stamp_ns))
+        except EndOfStream:
+            self.frames_captured -= 1
+            self._batch.ended = True
+            return True
+        self._index += 1
+        self._batch.results.append(_process(self.tracker, frame))
+        self.frames_processed += 1
+        if self._images.due(frame.stamp_ns):
+            jpeg = _encode(frame.image, self.jpeg_quality)
+            if jpeg is not None:
+                self._batch.images.append((frame.stamp_ns, jpeg))
+        return True
+
+    def poll(self) -> VisionBatch:  # noqa: D102
+        batch, self._batch = self._batch, VisionBatch()
+        return batch
 
     def close(self) -> None:  # noqa: D102
         self.camera.close()
         self.tracker.close()
+
+
+def _process(tracker: FootTracker, frame: Frame) -> VisionResult:
+    began = time.perf_counter()
+    observations = tracker.update(frame)
+    processing_ms = (time.perf_counter() - began) * 1e3
+    return VisionResult(frame.index, frame.stamp_ns, observations, processing_ms, frame.ground_truth)
 
 
 @dataclass(frozen=True)
@@ -129,8 +226,11 @@ class VisionSpec:
         feet: The feet's tags.
         method: Foot-pose method ("plane" or "floor").
         seed: Seed of the synthetic camera.
-        fps: Frame rate of a live device [Hz].
+        fps: Frame rate of a device, or of an image folder [Hz].
         jpeg_quality: Quality of logged JPEGs.
+        image_log_rate_hz: Frames logged per second [Hz] (0: none).
+        layout: Floor markers the synthetic camera shows (None: the shipped layout).
+        clock: The run's clock (it pickles: a UTC origin on the system's monotonic clock).
     """
 
     source: str
@@ -140,12 +240,12 @@ class VisionSpec:
     seed: int = 0
     fps: float = 30.0
     jpeg_quality: int = 80
+    image_log_rate_hz: float = 0.0
+    layout: Any = None
+    clock: Clock | None = None
 
 
-def _worker(requests: multiprocessing.connection.Connection, connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:
-    """Serve frame requests until told to stop (runs in the worker process)."""
-    from nao_lab.vision.camera import Frame
-
+def _lower_priority() -> None:
     # below the control loop: when both want the CPU, the loop's wake-up comes first
     try:
         os.nice(WORKER_NICENESS)
@@ -154,45 +254,58 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
             os.sched_setaffinity(0, {cpus[-1]})
     except (OSError, AttributeError):
         pass
+
+
+def _open_worker_camera(spec: VisionSpec) -> Camera:
+    if spec.source == "synthetic":
+        from nao_lab.vision.synthetic_camera import SyntheticCamera
+
+        return SyntheticCamera(world=None, feet=spec.feet, layout=spec.layout, seed=spec.seed)  # states come with requests
+    from nao_lab.vision.sources import open_camera
+
+    return open_camera(spec.source, fps=spec.fps, clock=spec.clock)
+
+
+def _worker(requests: multiprocessing.connection.Connection, connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:
+    """Serve the trial's frames until told to stop (runs in the worker process)."""
+    from nao_lab.vision.sources import quiet_opencv
+
+    quiet_opencv()
+    _lower_priority()
     camera = None
     tracker = None
+    images = _ImageLogSchedule(spec.image_log_rate_hz)
+
+    def finish(frame: Frame) -> None:
+        connection.send(("result", _process(tracker, frame), frame.index + 1))
+        if images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
+            jpeg = _encode(frame.image, spec.jpeg_quality)
+            if jpeg is not None:
+                connection.send(("image", frame.stamp_ns, jpeg))
+
     try:
-        if spec.source == "synthetic":
-            from nao_lab.vision.synthetic_camera import SyntheticCamera
-
-            camera = SyntheticCamera(world=None, feet=spec.feet, seed=spec.seed)  # states come with requests
-        else:
-            from nao_lab.vision.sources import open_camera
-
-            camera = open_camera(spec.source, fps=spec.fps)
+        camera = _open_worker_camera(spec)
         tracker = FootTracker(spec.calibration, spec.feet, method=spec.method)
-        connection.send(("ready",))
-        last_index = -1
-        while True:
-            request = requests.recv()
-            if request is None:
-                break
-            index, state, want_jpeg = request
-            if state is not None:
+        connection.send(("ready", float(getattr(camera, "fps", spec.fps) or spec.fps)))
+        if spec.source == "synthetic":
+            while True:
+                request = requests.recv()
+                if request is None:
+                    break
+                index, stamp_ns, state = request
                 image, truth = camera.render(state, index)
-                frame = Frame(image=image, stamp_ns=int(state.stamp_ns), index=index, ground_truth=truth)
-            else:
-                frame = camera.read()
-                if frame.index == last_index:
-                    connection.send(("none",))
-                    continue
-            last_index = frame.index
-            began = time.perf_counter()
-            observations = tracker.update(frame)
-            processing_ms = (time.perf_counter() - began) * 1e3
-            jpeg = _encode(frame.image, spec.jpeg_quality) if want_jpeg else None
-            connection.send(("result", VisionResult(frame.index, frame.stamp_ns, observations, jpeg, processing_ms, frame.ground_truth)))
+                finish(Frame(image=image, stamp_ns=int(stamp_ns), index=index, ground_truth=truth))
+        else:
+            if requests.recv() is None:  # "start"
+                return
+            while not requests.poll():
+                finish(camera.read())
     except EndOfStream:
         _send(connection, ("end",))
-    except (EOFError, KeyboardInterrupt):
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):
         pass
     except Exception as error:  # reported to the loop, which turns it into a camera fault
-        _send(connection, ("error", f"{type(error).__name__}: {error}"))
+        _send(connection, ("error", str(error) if isinstance(error, CameraError) else f"{type(error).__name__}: {error}"))
     finally:
         for part in (tracker, camera):
             if part is not None:
@@ -209,19 +322,23 @@ def _send(connection: multiprocessing.connection.Connection, message: tuple) -> 
 class ProcessVision(VisionPipeline):
     """Camera, detection and JPEG encoding in a worker process.
 
+    The synthetic camera is driven (one frame in flight at a time: a capture while the
+    previous frame is still being processed is dropped, and counted). Any other source runs
+    free in the worker from :meth:`start` on.
+
     Args:
         spec: How to build the camera and tracker.
-        world: The world to show, for the synthetic camera (None for real cameras).
+
+    Raises:
+        CameraError: The worker could not open the camera (the message says why).
     """
 
-    def __init__(self, spec: VisionSpec, world: WorldStateProvider | None = None):
-        if spec.source == "synthetic" and world is None:
-            raise CameraError("the synthetic camera needs a world to show (a simulated robot)")
+    def __init__(self, spec: VisionSpec):
         self.spec = spec
-        self.world = world
+        self.driven = self.renders_world = spec.source == "synthetic"
         context = multiprocessing.get_context("spawn")
         # two one-way pipes (a duplex Pipe is a socket): the results pipe is enlarged so a
-        # result with its JPEG arrives in one write, never half-sent while a tick waits
+        # JPEG arrives in one write, never half-sent while a tick reads
         request_receiver, self._requests = context.Pipe(duplex=False)
         self._connection, result_sender = context.Pipe(duplex=False)
         enlarge_pipe(result_sender.fileno())
@@ -232,30 +349,88 @@ class ProcessVision(VisionPipeline):
         self._closed = False
         self._in_flight = False
         self._next_index = 0
-        self._started = False
+        self._ended = False
         reply = self._receive(FIRST_RESULT_TIMEOUT_S)
         if reply[0] != "ready":
             self.close()
             self._raise(reply)
+        self.fps = float(reply[1])
 
-    def poll(self, want_jpeg: bool) -> VisionResult | None:  # noqa: D102
+    @property
+    def pid(self) -> int | None:
+        """The worker process's id."""
+        return self._process.pid
+
+    def start(self) -> None:  # noqa: D102
+        if not self.driven:
+            self._requests.send("start")
+
+    def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
+        if not self.driven:
+            raise NotImplementedError("this pipeline's source captures on its own")
+        self._check_open()
+        self.frames_captured += 1
+        if self._in_flight:
+            return False
+        self._requests.send((self._next_index, int(stamp_ns), state))
+        self._next_index += 1
+        self._in_flight = True
+        return True
+
+    def wait_idle(self, timeout_s: float = FIRST_RESULT_TIMEOUT_S) -> VisionBatch:
+        """Wait for the frame in flight (before a trial starts: the first frame is slow)."""
+        batch = VisionBatch()
+        deadline = time.monotonic() + timeout_s
+        while self._in_flight and time.monotonic() < deadline:
+            self._connection.poll(0.05)
+            self._drain(batch)
+            if not self._process.is_alive() and not self._connection.poll():
+                raise CameraError(self._death_message())
+        return batch
+
+    def poll(self) -> VisionBatch:  # noqa: D102
+        self._check_open()
+        batch = VisionBatch(ended=self._ended)
+        self._drain(batch)
+        if not batch.results and not self._process.is_alive() and not self._connection.poll():
+            raise CameraError(self._death_message())
+        return batch
+
+    def _drain(self, batch: VisionBatch) -> None:
+        try:
+            while self._connection.poll():
+                reply = self._connection.recv()
+                kind = reply[0]
+                if kind == "result":
+                    batch.results.append(reply[1])
+                    self.frames_processed += 1
+                    if not self.driven:
+                        self.frames_captured = max(self.frames_captured, int(reply[2]))
+                    self._in_flight = False
+                elif kind == "image":
+                    batch.images.append((reply[1], reply[2]))
+                elif kind == "end":
+                    self._ended = batch.ended = True
+                    self._in_flight = False
+                else:
+                    self._raise(reply)
+        except (EOFError, OSError):
+            raise CameraError(self._death_message()) from None
+
+    def _death_message(self) -> str:
+        self._process.join(timeout=0.5)
+        code = self._process.exitcode
+        if code is None:
+            return "the vision process stopped answering"
+        if code < 0:
+            import signal
+
+            return f"the vision process died (killed by signal {signal.Signals(-code).name})"
+        return f"the vision process died (exit code {code})"
+
+    def _check_open(self) -> None:
         if self._closed:
             raise CameraError("the vision pipeline is closed")
-        result = None
-        if self._in_flight and (not self._started or self._connection.poll()):
-            reply = self._receive(FIRST_RESULT_TIMEOUT_S if not self._started else 5.0)
-            self._in_flight = False
-            self._started = True
-            if reply[0] == "result":
-                result = reply[1]
-            elif reply[0] != "none":
-                self._raise(reply)
-        if not self._in_flight:
-            state = self.world.world_state() if self.world is not None else None
-            self._requests.send((self._next_index, state, want_jpeg))
-            self._next_index += 1
-            self._in_flight = True
-        return result
 
     def close(self) -> None:  # noqa: D102
         if self._closed:
@@ -270,15 +445,19 @@ class ProcessVision(VisionPipeline):
         self._connection.close()
 
     def _receive(self, timeout_s: float) -> tuple:
+        deadline = time.monotonic() + timeout_s
         try:
-            if not self._connection.poll(timeout_s):
-                raise CameraError(f"the camera delivered nothing for {timeout_s:.0f} s")
+            while not self._connection.poll(_HEALTH_CHECK_S):
+                if not self._process.is_alive() and not self._connection.poll():
+                    raise CameraError(self._death_message())
+                if time.monotonic() > deadline:
+                    raise CameraError(f"the camera delivered nothing for {timeout_s:.0f} s")
             return self._connection.recv()
         except (EOFError, OSError):
-            raise CameraError("the vision process died") from None
+            raise CameraError(self._death_message()) from None
 
     @staticmethod
     def _raise(reply: tuple) -> None:
         if reply[0] == "end":
             raise EndOfStream()
-        raise CameraError(f"camera failed: {reply[1] if len(reply) > 1 else reply}")
+        raise CameraError(str(reply[1]) if len(reply) > 1 else f"unexpected reply from the vision process: {reply!r}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
 from nao_lab.vision.camera import Camera
 
@@ -16,7 +17,24 @@ from nao_lab.vision.camera import Camera
 SYNTHETIC = "synthetic"
 
 
-def open_camera(source: str, width: int = 1920, height: int = 1080, fps: float = 30.0, exposure: float | None = None, seed: int = 0) -> Camera:
+def quiet_opencv() -> None:
+    """Silence OpenCV's own log lines (a missing device prints two warnings to stderr).
+
+    Our errors say what failed and what to do; OpenCV's lines would only come on top of them.
+    """
+    import cv2
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+
+
+def is_device(source: str) -> bool:
+    """Whether ``source`` names a live device (an index or /dev/videoN)."""
+    return source.isdigit() or source.startswith("/dev/video")
+
+
+def open_camera(
+    source: str, width: int = 1920, height: int = 1080, fps: float = 30.0, exposure: float | None = None, seed: int = 0, clock: Clock | None = None,
+) -> Camera:  # fmt: skip
     """Open ``source``.
 
     Args:
@@ -26,27 +44,51 @@ def open_camera(source: str, width: int = 1920, height: int = 1080, fps: float =
         fps: Device frame rate, or folder stamp rate [Hz].
         exposure: Device fixed exposure (driver units), None for auto.
         seed: Seed of the synthetic camera.
+        clock: The run's clock: a device stamps its frames on it, a recording plays in real
+            time on it. None: a device stamps on the monotonic clock, a recording by position.
 
     Raises:
         CameraError: The source does not exist or cannot be opened.
     """
+    quiet_opencv()
     if source == SYNTHETIC:
         from nao_lab.vision.scenes import StaticWorld, world_state_from_soles
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 
         world = StaticWorld(world_state_from_soles((-0.05, 0.05, 0.0), (-0.05, -0.05, 0.0)))
         return SyntheticCamera(world, seed=seed)
-    if source.isdigit() or source.startswith("/dev/video"):
+    if is_device(source):
         from nao_lab.vision.device_camera import DeviceCamera
 
-        return DeviceCamera(source, width=width, height=height, fps=fps, exposure=exposure)
+        if clock is None:
+            return DeviceCamera(source, width=width, height=height, fps=fps, exposure=exposure)
+        return DeviceCamera(source, width=width, height=height, fps=fps, exposure=exposure, clock_ns=clock.now_ns)
     path = Path(source)
     if path.is_dir():
         from nao_lab.vision.file_camera import ImageFolderCamera
 
-        return ImageFolderCamera(path, fps=fps)
+        return ImageFolderCamera(path, fps=fps, clock=clock)
     if path.is_file():
         from nao_lab.vision.file_camera import VideoFileCamera
 
-        return VideoFileCamera(path)
+        return VideoFileCamera(path, clock=clock)
     raise CameraError(f"camera source {source!r} not found: give 'synthetic', a device index, /dev/videoN, a video file or an image folder")
+
+
+def check_camera_source(source: str, fps: float = 30.0) -> tuple[int, int]:
+    """Open ``source`` once and close it: a bad camera is refused before anything moves.
+
+    Returns:
+        The (width, height) of its frames [px].
+
+    Raises:
+        CameraError: Naming the source and what is wrong with it.
+    """
+    if source == SYNTHETIC:
+        from nao_lab.vision.camera_model import default_camera
+
+        return default_camera().image_size
+    with open_camera(source, fps=fps) as camera:
+        if not is_device(source):
+            camera.read()  # a folder of broken images opens but has nothing to show
+        return camera.image_size

@@ -57,7 +57,7 @@ def test_sigterm_makes_a_safe_stop_and_a_complete_log(tmp_path):
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
-    assert process.returncode == 1
+    assert process.returncode == 130  # interrupted: still a safe stop and a complete log
     assert b"interrupted" in stderr and b"Traceback" not in stderr
     log = read_log(path)
     assert not log.truncated

@@ -1,0 +1,142 @@
+"""Live trials on a lab's own recordings: a video file and an image folder of its own set-up.
+
+The lab here is not the embedded default: a 1280x720 camera on another pose with lens
+distortion, its own floor markers (other ids, sizes and places), its own foot tags, its own
+calibration made with `nao-lab calibrate`, and a config that names only what differs. The
+recording shows a real walk: the ground truth of a simulated trial, rendered through that
+camera. The trials run in real time, as a lab would replay a recording.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from nao_lab.cli import main
+from nao_lab.config import load_config
+from nao_lab.log import schemas
+from nao_lab.log.reader import read_log, validate_log
+from nao_lab.log.recorder import Recorder
+from nao_lab.trial.factory import build_trial
+from nao_lab.vision.camera_model import PinholeCamera, look_at
+from nao_lab.vision.feet import FeetConfig, FootTag
+from nao_lab.vision.intrinsics import CameraIntrinsics, save_intrinsics
+from nao_lab.vision.layout import FloorMarker, MarkerLayout
+from nao_lab.vision.synthetic_camera import SyntheticCamera
+from nao_lab.world import WorldState
+
+FPS = 30.0
+RECORDING_S = 4.0
+
+
+def _world_states(path: Path) -> list[WorldState]:
+    states = []
+    for message in read_log(path).messages:
+        if message.topic == "/sim/ground_truth":
+            m = message.message
+            states.append(WorldState(schemas.stamp_ns_from_timestamp(m["timestamp"]), schemas.transform_from_pose(m["torso"]),
+                                     schemas.transform_from_pose(m["left_sole"]), schemas.transform_from_pose(m["right_sole"]), m["stance"]))  # fmt: skip
+    return states
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory) -> dict[str, Path]:
+    """A lab's recording of a walk (video and image folder), its files and a partial config."""
+    folder = tmp_path_factory.mktemp("lab")
+    # the walk: a simulated trial's ground truth, so that the plant and the recording agree
+    parts = build_trial(load_config(), duration_s=RECORDING_S + 0.5, realtime=False)
+    source = folder / "source.mcap"
+    with parts.robot, parts.vision, Recorder(source, metadata=parts.metadata) as recorder:
+        parts.runner.recorder = recorder
+        parts.runner.run()
+    states = _world_states(source)
+    start_ns = states[0].stamp_ns
+    # the lab's own set-up
+    intrinsics = CameraIntrinsics.from_hfov((1280, 720), 80.0, [0.06, -0.03, 0.0, 0.0, 0.0])
+    camera = PinholeCamera(intrinsics, look_at(np.array([0.15, 0.7, 1.45]), np.array([0.15, 0.0, 0.0])), name="lab camera")
+    markers = [FloorMarker(20 + i, 0.12, (x, y), yaw) for i, (x, y, yaw) in enumerate(
+        [(-0.35, -0.35, 0.3), (0.15, -0.42, -0.2), (0.6, -0.33, 0.1), (-0.3, 0.38, 0.0), (0.2, 0.45, 0.5), (0.62, 0.36, -0.4)])]  # fmt: skip
+    layout = MarkerLayout("tag36h11", tuple(markers), source="lab layout")
+    feet = FeetConfig(FootTag("left", 31, 0.055, (0.025, 0.005), 0.04, 0.1), FootTag("right", 32, 0.055, (0.025, -0.005), 0.04, -0.1))
+    (folder / "layout.yaml").write_text(yaml.safe_dump(layout.to_dict()))
+    (folder / "feet.yaml").write_text(yaml.safe_dump({"feet": {foot.side: {"id": foot.tag_id, "size_m": foot.size_m, "offset_m": list(foot.offset_m),
+                                                                           "height_m": foot.height_m, "yaw_rad": foot.yaw_rad} for foot in (feet.left, feet.right)}}))  # fmt: skip
+    save_intrinsics(intrinsics, folder / "intrinsics.yaml")
+    renderer = SyntheticCamera(world=None, camera=camera, layout=layout, feet=feet, seed=11)
+    images = folder / "frames"
+    images.mkdir()
+    video = cv2.VideoWriter(str(folder / "walk.avi"), cv2.VideoWriter_fourcc(*"MJPG"), FPS, intrinsics.image_size)
+    stamps = np.array([s.stamp_ns for s in states])
+    for n in range(int(RECORDING_S * FPS)):
+        state = states[int(np.argmin(np.abs(stamps - (start_ns + n * 1e9 / FPS))))]
+        image, _ = renderer.render(state, n)
+        video.write(image)
+        cv2.imwrite(str(images / f"frame_{n:04d}.png"), image)
+    video.release()
+    still = folder / "still.png"
+    cv2.imwrite(str(still), renderer.render(states[0], 0)[0])
+    code = main(["calibrate", "--image", str(still), "--layout", str(folder / "layout.yaml"), "--intrinsics", str(folder / "intrinsics.yaml"),
+                 "--output", str(folder / "cal.yaml")])  # fmt: skip
+    assert code == 0
+    # the lab's config names only what differs; its paths are relative to it
+    (folder / "lab.yaml").write_text("name: lab\nvision:\n  feet: feet.yaml\n  calibration: cal.yaml\n  layout: layout.yaml\n")
+    return {"folder": folder, "video": folder / "walk.avi", "images": images, "config": folder / "lab.yaml"}
+
+
+def _live_trial(lab, camera: Path, duration_s: float, capsys) -> tuple[int, dict, str]:
+    output = lab["folder"] / f"trials_{camera.name}_{duration_s}"
+    code = main(["run-trial", "--camera", str(camera), "--config", str(lab["config"]), "--duration", str(duration_s), "--json", "--output", str(output)])
+    captured = capsys.readouterr()
+    return code, json.loads(captured.out), captured.err
+
+
+@pytest.mark.parametrize("source", ["video", "images"])
+def test_a_live_trial_runs_on_a_recording_of_the_labs_own_set_up(lab, source, capsys):
+    before_ns = time.time_ns()
+    code, metrics, err = _live_trial(lab, lab[source], 3.0, capsys)
+    after_ns = time.time_ns()
+    assert code == 0, err
+    assert metrics["abort_reason"] is None and not metrics["camera_ended"]
+    # the feedback is the recording's: the plant walked the same walk, so p_b stays close to it
+    assert metrics["rms_estimate_error_m"] < 0.01
+    # every frame whose instant came during the trial counts as captured (a busy machine
+    # misses some, as a live camera's would be missed); the bench measures the share itself
+    assert metrics["frames_captured"] >= 0.95 * 3.0 * FPS
+    assert metrics["frames_processed"] >= 0.7 * metrics["frames_captured"]
+    log = read_log(metrics["log_path"])
+    assert validate_log(metrics["log_path"]).ok
+    detections = [m for m in log.messages if m.topic == "/vision/detections"]
+    stamps = np.array([schemas.stamp_ns_from_timestamp(m.message["timestamp"]) for m in detections])
+    # real UTC stamps on the run's clock, at the recording's frame rate
+    assert before_ns < stamps.min() and stamps.max() < after_ns
+    assert np.median(np.diff(stamps)) == pytest.approx(1e9 / FPS, rel=0.02)
+    tags = {d["tag_id"] for m in detections for d in m.message["detections"]}
+    assert tags == {31, 32}
+    corners = detections[-1].message["detections"][0]["corners_px"]
+    assert len(corners) == 4 and all(0 <= c["x"] < 1280 and 0 <= c["y"] < 720 for c in corners)
+
+
+def test_a_recording_that_ends_before_the_trial_stops_it_safely(lab, capsys):
+    code, metrics, err = _live_trial(lab, lab["video"], 10.0, capsys)
+    assert code == 0, err
+    assert metrics["camera_ended"] and metrics["abort_reason"] is None
+    assert metrics["duration_s"] == pytest.approx(RECORDING_S, abs=0.3)
+    assert "stopped early" in metrics["metrics_window"]
+    events = [m.message["message"] for m in read_log(metrics["log_path"]).messages if m.topic == "/trial/events"]
+    assert any("camera ended" in e for e in events) and any("safe stop" in e for e in events)
+    assert "recording ended" in err
+
+
+def test_a_recording_plays_as_fast_as_the_loop_consumes_it_in_simulated_time(lab, capsys):
+    output = lab["folder"] / "fast"
+    code = main(["run-trial", "--fast", "--camera", str(lab["video"]), "--config", str(lab["config"]), "--duration", "3", "--json", "--output", str(output)])
+    metrics = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert metrics["frames_processed"] == metrics["frames_captured"] == int(3.0 * FPS)  # one per 1/30 s, none dropped
+    assert metrics["rms_estimate_error_m"] < 0.01
