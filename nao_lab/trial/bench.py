@@ -6,6 +6,7 @@ otherwise; the vision comparison runs both pipelines on the same frames in the s
 
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -19,44 +20,178 @@ from nao_lab.model.nao_model import NaoModel
 from nao_lab.trial.simulate import run_simulation
 
 
-def measure_vision(frames: int = 40) -> dict:
-    """Foot tracking per 1080p frame with two foot tags: full frame vs ROI-tracked [ms].
+#: The walk the vision measurements film: brisk (0.2 m/s), so that the frames cover the path
+#: from x = -0.1 m to ~1 m (ScriptedWalk arguments).
+VISION_WALK = {"start_x_m": -0.1, "step_length_m": 0.06, "step_duration_s": 0.3}
+#: Camera rate of the filmed walk [Hz].
+VISION_FPS_HZ = 30.0
 
-    Both trackers see the same synthetic frames of a scripted walk (quad_decimate 2 for the
-    full frame, as measurements recommend) and are scored against the ground truth.
-    """
-    from nao_lab.vision.calibration import default_calibration
-    from nao_lab.vision.feet import default_feet
-    from nao_lab.vision.foot_tracker import FootTracker, RoiTracking
+
+def _filmed_walk(seed: int):
+    """A simulated clock and the default synthetic camera over :data:`VISION_WALK` driven by it."""
     from nao_lab.vision.scenes import ScriptedWalk
     from nao_lab.vision.synthetic_camera import SyntheticCamera
 
     clock = SimClock(start_ns=0)
-    camera = SyntheticCamera(ScriptedWalk(clock.now_ns), seed=1)
-    rendered = []
-    for _ in range(frames):
-        rendered.append(camera.read())
-        clock.advance_ns(33_333_333)
-    camera.close()
-    results = {}
-    for name, roi in (("full_frame", RoiTracking(enabled=False)), ("tracked", RoiTracking())):
-        with FootTracker(default_calibration(), default_feet(), roi=roi) as tracker:
-            times, errors = [], []
-            for frame in rendered:
+    return clock, SyntheticCamera(ScriptedWalk(clock.now_ns, **VISION_WALK), clock.now_ns, seed=seed)
+
+
+def _advance_to_frame(clock: SimClock, index: int, fps_hz: float) -> None:
+    clock.advance_ns(int(round(index * 1e9 / fps_hz)) - clock.now_ns())
+
+
+def _stats_ms(samples_ms: list[float]) -> dict:
+    samples = np.asarray(samples_ms, dtype=float)
+    return {"median_ms": float(np.median(samples)), "p95_ms": float(np.percentile(samples, 95)), "mean_ms": float(samples.mean())}
+
+
+def measure_render_ms(frames: int = 120, seed: int = 1, fps_hz: float = VISION_FPS_HZ) -> dict:
+    """Time to render one synthetic 1080p frame of the default camera over a walk [ms].
+
+    Each frame is :meth:`SyntheticCamera.read` of a new world state (both feet move: the stance
+    foot's heading wobbles), with the default sensor effects. One frame is rendered before the
+    timed ones so that one-off start-up costs are not counted.
+
+    Returns:
+        {"median_ms", "p95_ms", "mean_ms", "frames"}.
+    """
+    clock, camera = _filmed_walk(seed)
+    times_ms = []
+    with camera:
+        camera.read()
+        for index in range(1, frames + 1):
+            _advance_to_frame(clock, index, fps_hz)
+            began = time.perf_counter()
+            camera.read()
+            times_ms.append((time.perf_counter() - began) * 1e3)
+    return {**_stats_ms(times_ms), "frames": frames}
+
+
+class _TrackingScore:
+    """Time per frame and errors against the ground truth of one tracker on stance feet."""
+
+    def __init__(self) -> None:
+        self.times_ms: list[float] = []
+        self.position_errors_m: list[float] = []
+        self.yaw_errors_rad: list[float] = []
+        self.scored = 0
+        self.missed = 0
+
+    def score(self, observations: dict, truth) -> None:
+        for side, observation in observations.items():
+            foot = truth.feet[side]
+            if foot.z_m > 1e-9 or not foot.visible:
+                continue  # a swinging foot is off its tag plane; a hidden tag cannot be found
+            self.scored += 1
+            if not observation.detected:
+                self.missed += 1
+                continue
+            self.position_errors_m.append(math.hypot(observation.x_m - foot.x_m, observation.y_m - foot.y_m))
+            self.yaw_errors_rad.append(math.remainder(observation.yaw_rad - foot.yaw_rad, math.tau))
+
+    def summary(self) -> dict:
+        def rms(values: list[float]) -> float:
+            return float(np.sqrt(np.mean(np.square(values)))) if values else float("nan")
+
+        result = {
+            "position_rms_mm": 1e3 * rms(self.position_errors_m),
+            "position_max_mm": 1e3 * max(self.position_errors_m, default=float("nan")),
+            "yaw_rms_deg": math.degrees(rms(self.yaw_errors_rad)),
+            "stance_feet_scored": self.scored,
+            "stance_feet_missed": self.missed,
+        }
+        if self.times_ms:
+            result.update(_stats_ms(self.times_ms))
+        return result
+
+
+def compare_foot_tracking(frames: int = 40, seed: int = 1, calibration=None, fps_hz: float = VISION_FPS_HZ) -> dict:
+    """Full-frame vs ROI-tracked foot tracking on the same synthetic 1080p frames, side by side.
+
+    The default synthetic camera films :data:`VISION_WALK`. Each frame goes to both trackers, in
+    alternating order (so that cache and clock-frequency effects hit both alike); they share the
+    same two detectors (quad_decimate 2 with 2 threads for full frames, 1 with 1 thread for
+    crops, the trial's settings), so they differ only in ROI tracking. Each is timed per frame
+    (detect + pose, BGR frame in; rendering is not timed) and scored against the ground truth on
+    flat, visible (stance) feet. A third, untimed tracker with the floor homography only (no
+    tag-height correction) is scored on the same frames for comparison.
+
+    Args:
+        frames: Frames to render and track.
+        seed: Synthetic camera seed.
+        calibration: Floor calibration of the trackers; None: calibrate from the first frame
+            (with the camera's true intrinsics).
+        fps_hz: Camera rate of the walk [Hz].
+
+    Returns:
+        {"frames", "image_size", "calibration_rms_mm", "check_markers_rms_mm", "full", "roi",
+        "floor_homography", "roi_searches", "speedup_full_over_roi_median"}; "full", "roi" and
+        "floor_homography" hold accuracy (position_rms_mm, position_max_mm, yaw_rms_deg,
+        stance_feet_scored, stance_feet_missed) and, but for the floor homography, times
+        (median_ms, p95_ms, mean_ms).
+    """
+    from nao_lab.vision.calibration import calibrate_floor
+    from nao_lab.vision.detector import TagDetector
+    from nao_lab.vision.foot_tracker import FootTracker, RoiTracking
+
+    clock, camera = _filmed_walk(seed)
+    scores = {"full": _TrackingScore(), "roi": _TrackingScore(), "floor": _TrackingScore()}
+    searches = {"roi": 0, "full": 0, "none": 0}
+    with camera, TagDetector(quad_decimate=2.0, nthreads=2) as full_detector, TagDetector(quad_decimate=1.0, nthreads=1) as roi_detector:
+        frame = camera.read()
+        if calibration is None:
+            calibration = calibrate_floor(full_detector.detect(frame.image), camera.layout, frame.image_size, camera.camera.intrinsics)
+        detectors = {"full_detector": full_detector, "roi_detector": roi_detector}
+        trackers = {
+            "full": FootTracker(calibration, camera.feet, roi=RoiTracking(enabled=False), **detectors),
+            "roi": FootTracker(calibration, camera.feet, **detectors),
+            "floor": FootTracker(calibration, camera.feet, method="floor", **detectors),
+        }
+        for index in range(frames):
+            if index:
+                _advance_to_frame(clock, index, fps_hz)
+                frame = camera.read()
+            for name in ("full", "roi") if index % 2 == 0 else ("roi", "full"):
                 began = time.perf_counter()
-                observations = tracker.update(frame)
-                times.append((time.perf_counter() - began) * 1e3)
-                for side, observation in observations.items():
-                    truth = frame.ground_truth.feet[side]
-                    if observation.detected and truth.z_m < 1e-3:
-                        errors.append(np.hypot(observation.x_m - truth.x_m, observation.y_m - truth.y_m))
-            results[name] = (float(np.median(times[1:])), float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan"))
+                observations = trackers[name].update(frame)
+                scores[name].times_ms.append((time.perf_counter() - began) * 1e3)
+                scores[name].score(observations, frame.ground_truth)
+                if name == "roi":
+                    for observation in observations.values():
+                        searches[observation.search] += 1
+            scores["floor"].score(trackers["floor"].update(frame), frame.ground_truth)
+    results = {
+        "frames": frames,
+        "image_size": list(frame.image_size),
+        "calibration_rms_mm": calibration.rms_mm,
+        "check_markers_rms_mm": calibration.check_rms_mm,
+        "full": scores["full"].summary(),
+        "roi": scores["roi"].summary(),
+        "floor_homography": scores["floor"].summary(),
+        "roi_searches": searches,
+    }
+    results["speedup_full_over_roi_median"] = results["full"]["median_ms"] / results["roi"]["median_ms"]
+    return results
+
+
+def measure_vision(frames: int = 40) -> dict:
+    """Foot tracking per 1080p frame with two foot tags: full frame vs ROI-tracked [ms], [mm], [deg].
+
+    :func:`compare_foot_tracking` with the shipped calibration (the one trials on the synthetic
+    camera use): both trackers on the same frames, alternating, with the same detectors.
+    """
+    from nao_lab.vision.calibration import default_calibration
+
+    comparison = compare_foot_tracking(frames, seed=1, calibration=default_calibration())
+    full, tracked = comparison["full"], comparison["roi"]
     return {
-        "vision_full_frame_ms": results["full_frame"][0],
-        "vision_tracked_ms": results["tracked"][0],
-        "vision_speedup": results["full_frame"][0] / results["tracked"][0],
-        "vision_full_frame_rms_mm": 1e3 * results["full_frame"][1],
-        "vision_tracked_rms_mm": 1e3 * results["tracked"][1],
+        "vision_full_frame_ms": full["median_ms"],
+        "vision_tracked_ms": tracked["median_ms"],
+        "vision_speedup": comparison["speedup_full_over_roi_median"],
+        "vision_full_frame_rms_mm": full["position_rms_mm"],
+        "vision_tracked_rms_mm": tracked["position_rms_mm"],
+        "vision_full_frame_yaw_rms_deg": full["yaw_rms_deg"],
+        "vision_tracked_yaw_rms_deg": tracked["yaw_rms_deg"],
     }
 
 
@@ -126,7 +261,8 @@ def measure_recorder(duration_s: float = 6.0) -> dict:
 def run_bench(trial_s: float = 10.0, progress=None) -> dict:
     """Every measurement of `nao-lab bench`, one after the other (never two at once)."""
     stats: dict = {}
-    steps = (("vision", lambda: measure_vision()), ("ik", lambda: measure_ik()),
+    steps = (("vision", lambda: measure_vision()), ("synthetic render", lambda: {"synthetic_render_ms": measure_render_ms()["median_ms"]}),
+             ("ik", lambda: measure_ik()),
              ("recorder", lambda: measure_recorder()), ("trial loop", lambda: measure_trial_loop(trial_s)))  # fmt: skip
     for i, (name, measure) in enumerate(steps):
         if progress is not None:
