@@ -19,12 +19,19 @@ controller:
   ik_max_iterations: 30
   ik_failure_residual: 1.0e-3
   servo_lead_s: 0.03           # aim one joint-servo lag ahead (0: the paper's h_d(t, θ))
-mock:                          # the kinematic mock robot
-  servo_time_constant_s: 0.03  # first-order joint servo
-  step_shortfall: 0.15         # each step falls 15 % short (compliance and slip)
-  landing_slip_sigma_m: 0.002
-  landing_slip_yaw_sigma_deg: 0.5
-  encoder_noise_sigma_deg: 0.1
+mock:                          # the kinematic mock robot: a NAO as built, not as drawn (all draws from the run's seed)
+  ideal: false                 # true: the controller's own model (nominal links, one servo lag, exact encoders, shortfall as a jump at landing)
+  link_scale_range: 0.02       # each link length within +-2 % of the table's
+  encoder_offset_sigma_deg: 0.1  # fixed offset of each joint's encoder (reading minus truth)
+  servo_time_constant_s: 0.03  # first-order joint servo of the ideal robot
+  servo_time_constant_min_s: 0.02  # otherwise each joint's servo time constant is drawn from [min, max]
+  servo_time_constant_max_s: 0.05  # ... upper end of that range
+  step_shortfall: 0.15         # each step falls 15 % short on average (compliance and slip): the stance foot slides back during the stance
+  step_shortfall_sigma: 0.05   # spread of the shortfall from step to step
+  landing_slip_sigma_m: 0.002  # random slip of a landing foot, along x and y
+  landing_slip_yaw_sigma_deg: 0.5  # ... and in yaw
+  touchdown_s: 0.1             # a landing foot settles flat and slips over this long (the ideal robot's: at once)
+  encoder_noise_sigma_deg: 0.1 # white noise on every joint reading
 simulate:                      # nao-lab simulate: foot poses are the truth plus this noise
   duration_s: 30
   seed: 0

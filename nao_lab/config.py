@@ -11,7 +11,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from nao_lab.control.position_controller import ControllerConfig
 from nao_lab.errors import ConfigError
@@ -81,13 +81,29 @@ class ControllerSection(_Strict):
 
 
 class MockSection(_Strict):
-    """The kinematic mock robot and its seeded disturbances (see MockDisturbances)."""
+    """The kinematic mock robot: how it departs from the nominal NAO, and its seeded
+    disturbances (see MockDisturbances for meanings)."""
 
-    servo_time_constant_s: float = Field(0.03, gt=0.0)
+    ideal: bool = _D.ideal
+    link_scale_range: float = Field(_D.link_scale_range, ge=0.0, le=0.2)
+    encoder_offset_sigma_deg: float = Field(math.degrees(_D.encoder_offset_sigma_rad), ge=0.0, le=5.0)
+    servo_time_constant_s: float = Field(_D.servo_time_constant_s, gt=0.0, le=1.0)
+    servo_time_constant_min_s: float = Field(_D.servo_time_constant_range_s[0], gt=0.0, le=1.0)
+    servo_time_constant_max_s: float = Field(_D.servo_time_constant_range_s[1], gt=0.0, le=1.0)
     step_shortfall: float = Field(_D.step_shortfall, ge=0.0, lt=1.0)
+    step_shortfall_sigma: float = Field(_D.step_shortfall_sigma, ge=0.0, le=0.5)
     landing_slip_sigma_m: float = Field(_D.landing_slip_sigma_m, ge=0.0)
     landing_slip_yaw_sigma_deg: float = Field(math.degrees(_D.landing_slip_yaw_sigma_rad), ge=0.0)
+    touchdown_s: float = Field(_D.touchdown_s, ge=0.0, le=1.0)
     encoder_noise_sigma_deg: float = Field(math.degrees(_D.encoder_noise_sigma_rad), ge=0.0)
+
+    @model_validator(mode="after")
+    def _servo_range_is_ordered(self) -> "MockSection":
+        if self.servo_time_constant_min_s > self.servo_time_constant_max_s:
+            raise ValueError(
+                f"servo_time_constant_min_s ({self.servo_time_constant_min_s}) exceeds servo_time_constant_max_s ({self.servo_time_constant_max_s})"
+            )
+        return self
 
 
 class SimulateSection(_Strict):
@@ -169,12 +185,19 @@ class LoadedConfig:
         return path if path.is_absolute() else self.path.parent / path
 
     def mock_disturbances(self, seed: int) -> MockDisturbances:
-        """The mock's disturbances, seeded."""
+        """The mock's departures from the nominal NAO and its disturbances, seeded."""
         m = self.config.mock
         return MockDisturbances(
+            ideal=m.ideal,
+            link_scale_range=m.link_scale_range,
+            encoder_offset_sigma_rad=math.radians(m.encoder_offset_sigma_deg),
+            servo_time_constant_s=m.servo_time_constant_s,
+            servo_time_constant_range_s=(m.servo_time_constant_min_s, m.servo_time_constant_max_s),
             step_shortfall=m.step_shortfall,
+            step_shortfall_sigma=m.step_shortfall_sigma,
             landing_slip_sigma_m=m.landing_slip_sigma_m,
             landing_slip_yaw_sigma_rad=math.radians(m.landing_slip_yaw_sigma_deg),
+            touchdown_s=m.touchdown_s,
             encoder_noise_sigma_rad=math.radians(m.encoder_noise_sigma_deg),
             seed=seed,
         )

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from nao_lab.clock import MonotonicClock
     from nao_lab.config import load_config
     from nao_lab.robot.fake_naoqi import FakeNaoqi
-    from nao_lab.robot.kinematic_mock import kinematic_mock_at_start
+    from nao_lab.trial.mock_robot import kinematic_mock_at_start
 
     loaded = load_config(args.config)
     clock = MonotonicClock()

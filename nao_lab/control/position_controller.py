@@ -30,7 +30,7 @@ import numpy as np
 
 from nao_lab.control.desired import desired_outputs
 from nao_lab.control.ik import StanceIK, bent_knee_joints
-from nao_lab.control.safety import TargetGuard
+from nao_lab.model.limits import TargetGuard
 from nao_lab.gait.gait import Gait
 from nao_lab.gait.trajectory import XdProfile
 from nao_lab.math.rotations import planar_pose, planar_transform, wrap_angle

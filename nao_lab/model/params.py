@@ -15,7 +15,9 @@ URDFs): the numbers are the documented ones, the table layout is ours. Conventio
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+import numpy as np
 
 from nao_lab.errors import ConfigError
 
@@ -230,3 +232,30 @@ def robot_params(version: str = "V6") -> RobotParams:
         left_sole_outline_m=_LEFT_SOLE_OUTLINE,
     )
 
+
+
+def perturbed_params(params: RobotParams, rng: np.random.Generator, link_scale_range: float = 0.02) -> RobotParams:
+    """A robot as built, not as drawn: every kinematic offset of ``params`` scaled by its own
+    factor drawn uniformly from [1 - link_scale_range, 1 + link_scale_range].
+
+    Each joint origin (the link length from the parent joint) and the sole height below the
+    ankle get one factor each, so a link keeps its direction and only its length changes, as
+    manufacturing tolerances and wear change a real NAO's. Axes, limits and masses stay as
+    documented.
+
+    Args:
+        params: The nominal table.
+        rng: Source of the draws (one factor per joint, then one for the sole height).
+        link_scale_range: Largest relative change of a length [-], in [0, 1).
+
+    Raises:
+        ConfigError: ``link_scale_range`` is outside [0, 1).
+    """
+    if not 0.0 <= link_scale_range < 1.0:
+        raise ConfigError(f"link_scale_range must be in [0, 1), got {link_scale_range}", field="mock.link_scale_range")
+    scales = 1.0 + rng.uniform(-link_scale_range, link_scale_range, len(params.joints) + 1)
+    joints = tuple(
+        replace(joint, origin_xyz_m=tuple(float(scale * v) for v in joint.origin_xyz_m))
+        for joint, scale in zip(params.joints, scales)
+    )
+    return replace(params, joints=joints, sole_below_ankle_m=float(scales[-1] * params.sole_below_ankle_m))

@@ -1,10 +1,27 @@
-"""A kinematic NAO: joints follow their targets through a first-order servo, the stance sole
-is pinned to the world, and the support switches when the swing sole reaches the floor.
+"""A kinematic NAO: joints follow their targets through first-order servos, the stance sole
+rests on the floor, and the support switches when the swing sole reaches the floor.
 
-It is a product feature (rehearse a trial without a robot) and the robot of the tests. To
-make the open-loop baseline drift the way a real NAO does, it carries seeded disturbances:
-a systematic shortfall of every step (compliance and slip), random slip at each landing,
-and encoder noise. It publishes the true world state, which the controller never reads.
+It is a product feature (rehearse a trial without a robot) and the robot of the tests. A
+simulated plant must not be the controller's own model, so by default the mock departs from
+the nominal NAO the way a real one departs from its datasheet, every draw seeded:
+
+- its link lengths are the table's within +-2 % (:func:`nao_lab.model.params.perturbed_params`):
+  the mock walks on its own :class:`NaoModel`, the controller keeps the nominal one;
+- each encoder reads its joint with a fixed offset plus white noise; the servos close on the
+  encoders, so a joint settles at its target minus its offset;
+- each joint's servo has its own first-order time constant (20-50 ms);
+- each step falls short by a fraction drawn per step (15 % +- 5 %): the stance foot slides
+  back, during the stance, by that fraction of the torso's forward motion over it;
+- a foot lands as it comes down, a little tilted (the servos lag unequally): over its first
+  moments on the floor it settles flat, the body turning with it, and slips a little (x, y,
+  yaw). Nothing jumps at a landing.
+
+``ideal=True`` gives the idealised robot: the nominal model, one servo time constant, exact
+encoders apart from noise, and the whole shortfall as one jump of the landing foot.
+
+The mock publishes its true world state, which the controller never reads. It imports
+nothing from the controller: the posture its ``stand()`` goes to comes from a stand planner
+injected by whoever builds it (see :mod:`nao_lab.trial.mock_robot`).
 
 Time: the mock integrates lazily up to its clock's ``now_ns()`` whenever it is read or
 commanded, in substeps, so it works with a simulated clock (simulations, tests) and a
@@ -14,45 +31,84 @@ monotonic one (live rehearsal, the NAOqi emulator) alike.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
+import pinocchio as pin
 
 from nao_lab.clock import Clock
-from nao_lab.control.ik import StanceIK
-from nao_lab.control.safety import TargetGuard
 from nao_lab.errors import NaoLabError, UnknownJointError
 from nao_lab.math.rotations import planar_pose, planar_transform
 from nao_lab.model.joints import HIP_COUPLING, OTHER_SIDE, joint_index
-from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
-from nao_lab.model.output_names import OUTPUT_NAMES
+from nao_lab.model.limits import TargetGuard
+from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel, se3_from_matrix
+from nao_lab.model.params import RobotParams, perturbed_params
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 from nao_lab.world import WorldState
+
+#: A stand posture of a given body: (stance side, 4x4 stance sole pose in the world, true
+#: joint angles in JOINT_NAMES order [rad]) -> true joint angles of a double-support stand
+#: [rad], or None when that stand is out of reach.
+StandPosture = Callable[[str, np.ndarray, np.ndarray], np.ndarray | None]
+#: Makes the stand posture function of a body from that body's model.
+StandPlanner = Callable[[NaoModel], StandPosture]
 
 
 @dataclass(frozen=True)
 class MockDisturbances:
-    """Seeded disturbances of the kinematic mock.
+    """How the mock departs from the nominal NAO, and its seeded disturbances.
 
     Attributes:
-        step_shortfall: Fraction of each step's forward length lost at landing (the whole
-            robot slides back with the landing foot) [-].
+        ideal: The idealised robot: nominal model, ``servo_time_constant_s`` on every joint,
+            no encoder offset, the shortfall as one deterministic jump at each landing.
+        link_scale_range: Largest relative error of each link length [-] (not ideal).
+        encoder_offset_sigma_rad: Sigma of each joint's fixed encoder offset [rad] (not ideal).
+        servo_time_constant_s: The ideal robot's servo time constant, every joint [s].
+        servo_time_constant_range_s: (min, max) of the uniform draw of each joint's servo
+            time constant [s] (not ideal).
+        step_shortfall: Mean fraction of each step's forward length lost (compliance and
+            slip) [-]. Not ideal: the stance foot slides back by this fraction of the torso's
+            forward motion over it; ideal: the landing foot lands short by it.
+        step_shortfall_sigma: Sigma of the per-step draw of the shortfall [-] (not ideal).
         landing_slip_sigma_m: Random slip of the landing foot, per axis x and y [m].
         landing_slip_yaw_sigma_rad: Random yaw slip of the landing foot [rad].
-        encoder_noise_sigma_rad: Noise on every joint reading [rad].
-        seed: Seed of the random generator.
+        touchdown_s: A landing foot settles flat and slips over this long after touchdown
+            [s] (not ideal; the ideal robot's foot is flattened and slipped at once).
+        encoder_noise_sigma_rad: White noise on every joint reading [rad].
+        seed: Seed of the random generator: every draw above comes from it.
     """
 
+    ideal: bool = False
+    link_scale_range: float = 0.02
+    encoder_offset_sigma_rad: float = math.radians(0.1)
+    servo_time_constant_s: float = 0.03
+    servo_time_constant_range_s: tuple[float, float] = (0.02, 0.05)
     step_shortfall: float = 0.15
+    step_shortfall_sigma: float = 0.05
     landing_slip_sigma_m: float = 0.002
     landing_slip_yaw_sigma_rad: float = math.radians(0.5)
+    touchdown_s: float = 0.1
     encoder_noise_sigma_rad: float = math.radians(0.1)
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        low, high = self.servo_time_constant_range_s
+        if self.servo_time_constant_s <= 0 or not 0 < low <= high:
+            raise NaoLabError(
+                f"servo time constants must be > 0 and ordered, got {self.servo_time_constant_s} and ({low}, {high})"
+            )
+        if not 0.0 <= self.step_shortfall < 1.0:
+            raise NaoLabError(f"step_shortfall must be in [0, 1), got {self.step_shortfall}")
+
     @classmethod
-    def none(cls) -> "MockDisturbances":
-        """No disturbance at all: the ideal robot."""
-        return cls(0.0, 0.0, 0.0, 0.0)
+    def none(cls, servo_time_constant_s: float = 0.03) -> "MockDisturbances":
+        """No disturbance at all: the ideal robot, exact and without slip."""
+        return cls(
+            ideal=True, link_scale_range=0.0, encoder_offset_sigma_rad=0.0, servo_time_constant_s=servo_time_constant_s,
+            step_shortfall=0.0, step_shortfall_sigma=0.0, landing_slip_sigma_m=0.0, landing_slip_yaw_sigma_rad=0.0,
+            encoder_noise_sigma_rad=0.0,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -62,7 +118,11 @@ class Landing:
     Attributes:
         stamp_ns: When it landed [ns].
         side: The foot that landed.
-        x_m, y_m, yaw_rad: Its true pose on the floor after slip.
+        x_m, y_m, yaw_rad: Its true pose on the floor at touchdown (the ideal robot's:
+            after its shortfall and slip; otherwise those come during the stance).
+        shortfall: Fraction of the torso's forward motion over this foot that the foot
+            slides back during this stance [-] (0 for the ideal robot, whose shortfall is
+            in the landing pose).
     """
 
     stamp_ns: int
@@ -70,62 +130,94 @@ class Landing:
     x_m: float
     y_m: float
     yaw_rad: float
+    shortfall: float = 0.0
 
 
 class KinematicMockRobot(Robot):
     """The kinematic mock NAO (also a WorldStateProvider).
 
     Args:
-        model: Robot model (the mock uses its own pinocchio data: give it its own model).
+        params: The nominal parameter table. The mock builds its own model from it: the
+            table itself when ``disturbances.ideal``, else a perturbed copy.
         clock: The run's clock.
-        initial_joints_rad: Initial joint angles, JOINT_NAMES order.
+        initial_joints_rad: The posture the robot was last commanded to, JOINT_NAMES order
+            [rad]: its encoders read it; the true angles are off by the encoder offsets.
         stance: Initial stance side.
         transform_stance_sole_to_world: Initial pose of the stance sole (on the floor).
-        servo_time_constant_s: Time constant of each joint's first-order servo [s].
-        disturbances: Seeded disturbances.
+        disturbances: The departures from the nominal NAO and the seeded disturbances.
+        stand_planner: Makes the stand posture of the mock's own body (see
+            :data:`StandPlanner`); without one, ``stand()`` holds the robot still.
         substep_s: Integration substep [s].
         contact_height_m: A descending swing sole this close to the floor lands [m].
         lift_height_m: A swing sole must rise this high before it can land again [m].
+
+    Attributes:
+        model: The mock's own (true) model.
+        encoder_offsets_rad: Fixed offset of each encoder, reading minus truth [rad].
+        servo_time_constants_s: Each joint's servo time constant [s].
+        landings: Every landing so far.
     """
 
     def __init__(
         self,
-        model: NaoModel,
+        params: RobotParams,
         clock: Clock,
         initial_joints_rad: np.ndarray,
         stance: str,
         transform_stance_sole_to_world: np.ndarray,
-        servo_time_constant_s: float = 0.03,
         disturbances: MockDisturbances | None = None,
+        stand_planner: StandPlanner | None = None,
         substep_s: float = 0.002,
         contact_height_m: float = 0.001,
         lift_height_m: float = 0.005,
     ):
-        if servo_time_constant_s <= 0:
-            raise NaoLabError(f"servo_time_constant_s must be > 0, got {servo_time_constant_s}")
-        self.model = model
         self.clock = clock
-        self.servo_time_constant_s = servo_time_constant_s
-        self.disturbances = disturbances or MockDisturbances()
+        self.disturbances = d = disturbances or MockDisturbances()
         self.substep_s = substep_s
         self.contact_height_m = contact_height_m
         self.lift_height_m = lift_height_m
-        self._rng = np.random.default_rng(self.disturbances.seed)
-        self._joints = np.array(initial_joints_rad, dtype=float)
-        self._targets = self._joints.copy()
+        self._rng = np.random.default_rng(d.seed)
+        left, right = self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
+        n_joints = len(initial_joints_rad)
+        if d.ideal:
+            self.model = NaoModel(params)
+            self.encoder_offsets_rad = np.zeros(n_joints)
+            self.servo_time_constants_s = np.full(n_joints, d.servo_time_constant_s)
+        else:
+            # the body is drawn first, so one seed is one robot whatever it is asked later
+            self.model = NaoModel(perturbed_params(params, self._rng, d.link_scale_range))
+            self.encoder_offsets_rad = self._rng.normal(0.0, d.encoder_offset_sigma_rad, n_joints)
+            self.servo_time_constants_s = self._rng.uniform(*d.servo_time_constant_range_s, n_joints)
+        # the two hip yaw-pitch joints are one motor with one encoder
+        self.encoder_offsets_rad[right] = self.encoder_offsets_rad[left]
+        self.servo_time_constants_s[right] = self.servo_time_constants_s[left]
+        self._guard = TargetGuard(self.model.joint_names, self.model.lower_rad, self.model.upper_rad)
+        self._targets = self._guard(np.array(initial_joints_rad, dtype=float)).positions_rad
+        self._joints = self._targets - self.encoder_offsets_rad  # the servos had settled
         self._stance = stance
-        x, y, yaw = planar_pose(transform_stance_sole_to_world)
-        self._stance_pose = planar_transform(x, y, yaw)
+        # the stance sole's pose is where it rests flat on the floor composed with what is
+        # left of its tilt at touchdown (identity once settled)
+        self._stance_floor_pose = planar_transform(*planar_pose(transform_stance_sole_to_world))
+        self._stance_tilt = np.eye(4)
+        self._touchdown_tilt = pin.Motion.Zero()  # the tilt at touchdown, as a twist
+        self._touchdown_slip = np.zeros(3)  # x, y, yaw still to slip [m, m, rad]
+        self._touchdown_left_s = 0.0
+        self._touchdown_s = max(d.touchdown_s, substep_s)  # 0: all in the first substep
+        self._stance_shortfall = self._draw_shortfall()
+        _, transform_swing_sole_to_world = self._sole_transforms()
+        if transform_swing_sole_to_world[2, 3] < 0.0 and not d.ideal:
+            # legs not quite as long as the table says: the robot stands on the longer one
+            self._stance = OTHER_SIDE[stance]
+            self._stance_floor_pose = planar_transform(*planar_pose(transform_swing_sole_to_world))
+        self._torso_x_over_stance_m = self._torso_x_over_stance()
         self._lifted = False
         self._time_ns = clock.now_ns()
         self._stiffness = 1.0
         self._connected = False
         self._events: list[RobotEvent] = []
         self.landings: list[Landing] = []
-        self._guard = TargetGuard(model.joint_names, model.lower_rad, model.upper_rad)
-        self._guard.reset(self._joints)
-        self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
-        self._stand_ik: StanceIK | None = None
+        self._stand_planner = stand_planner
+        self._stand_posture: StandPosture | None = None
 
     # ------------------------------------------------------------------ Robot
     @property
@@ -142,7 +234,7 @@ class KinematicMockRobot(Robot):
     def read_joint_state(self) -> JointState:  # noqa: D102
         self._advance()
         noise = self._rng.normal(0.0, self.disturbances.encoder_noise_sigma_rad, self._joints.shape)
-        return JointState(self._time_ns, self.joint_names, self._joints + noise)
+        return JointState(self._time_ns, self.joint_names, self._joints + self.encoder_offsets_rad + noise)
 
     def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:  # noqa: D102
         self._advance()
@@ -165,24 +257,17 @@ class KinematicMockRobot(Robot):
     def stand(self) -> None:
         """A stable stand in double support, like a safe stop on a real NAO.
 
-        The swing sole comes straight down onto the floor, flat, where it is; the torso,
-        upright and at its height, moves over the middle of the two feet. The servos then
-        take the robot there. If that posture is out of reach, the robot holds still.
+        The posture comes from the stand planner, on the mock's own body (NAO's own posture
+        controller puts it down stably, whatever the experiment's model believes); the
+        servos then take the robot there. Without a planner, or if that posture is out of
+        reach, the robot holds still.
         """
         self._advance()
-        if self._stand_ik is None:
-            self._stand_ik = StanceIK(self.model, tolerance=1e-6, max_iterations=50)
-        ik = self._stand_ik
-        q = self.model.configuration_from_stance(self._stance, self._stance_pose, self._joints)
-        h = ik.outputs.values(q, self._stance)
-        names = {name: i for i, name in enumerate(OUTPUT_NAMES)}
-        stance_x, stance_y = self._stance_pose[0, 3], self._stance_pose[1, 3]
-        swing_x, swing_y = stance_x + h[names["x_sw"]], h[names["y_sw"]]
-        h[names["z_sw"]] = h[names["roll_sw"]] = h[names["pitch_sw"]] = 0.0
-        h[names["x_b"]], h[names["y_b"]] = 0.5 * (stance_x + swing_x), 0.5 * (stance_y + swing_y)
-        h[names["roll_b"]] = h[names["pitch_b"]] = 0.0
-        result = ik.solve(h, self._stance, self._stance_pose, self._joints)
-        self._targets = self._guard(result.joint_positions_rad if result.converged else self._joints.copy()).positions_rad
+        if self._stand_posture is None and self._stand_planner is not None:
+            self._stand_posture = self._stand_planner(self.model)
+        stand = self._stand_posture(self._stance, self._stance_pose, self._joints) if self._stand_posture else None
+        # the servos close on the encoders: a true angle is reached by aiming at its reading
+        self._targets = self._guard((self._joints if stand is None else stand) + self.encoder_offsets_rad).positions_rad
 
     def info(self) -> RobotInfo:  # noqa: D102
         return RobotInfo(backend="kinematic", body_id="kinematic-mock", version=f"nao-lab kinematic mock ({self.model.params.version})")
@@ -196,9 +281,20 @@ class KinematicMockRobot(Robot):
 
     # ------------------------------------------------------------------ world
     @property
+    def _stance_pose(self) -> np.ndarray:
+        """4x4 true pose of the stance sole in the world."""
+        return self._stance_floor_pose @ self._stance_tilt
+
+    @property
     def stance(self) -> str:
-        """The foot pinned to the floor."""
+        """The foot bearing the robot."""
         return self._stance
+
+    @property
+    def stance_shortfall(self) -> float:
+        """Fraction of the torso's forward motion over the stance foot that it slides back
+        during this stance [-] (0 for the ideal robot)."""
+        return self._stance_shortfall
 
     def world_state(self) -> WorldState:
         """The true world state now."""
@@ -214,7 +310,7 @@ class KinematicMockRobot(Robot):
         )
 
     def true_joint_positions(self) -> np.ndarray:
-        """Joint angles without encoder noise [rad] (ground truth, for scoring)."""
+        """Joint angles without encoder offset or noise [rad] (ground truth, for scoring)."""
         self._advance()
         return self._joints.copy()
 
@@ -228,52 +324,88 @@ class KinematicMockRobot(Robot):
 
     def _step(self, dt_s: float) -> None:
         if self._stiffness > 0.0:
-            gain = 1.0 - math.exp(-dt_s / self.servo_time_constant_s)
+            gain = 1.0 - np.exp(-dt_s / self.servo_time_constants_s)
             max_step = self.model.velocity_limit_rad_s * dt_s
-            self._joints += np.clip(gain * (self._targets - self._joints), -max_step, max_step)
-        swing = OTHER_SIDE[self._stance]
-        swing_sole = self.model.transform_sole_to_torso(swing, self._joints)
-        stance_sole = self.model.frame_transform(SOLE_FRAMES[self._stance])
-        height = (self._stance_pose @ np.linalg.inv(stance_sole) @ swing_sole)[2, 3]
+            # each servo drives its encoder's reading, not the true angle, to the target
+            error = self._targets - self.encoder_offsets_rad - self._joints
+            self._joints += np.clip(gain * error, -max_step, max_step)
+        transform_stance_sole_to_torso, transform_swing_sole_to_world = self._sole_transforms()
+        height = transform_swing_sole_to_world[2, 3]
         if height > self.lift_height_m:
             self._lifted = True
-        elif self._lifted and height <= self.contact_height_m:
-            self._land(swing, self._stance_pose @ np.linalg.inv(stance_sole) @ swing_sole)
+        elif (self._lifted and height <= self.contact_height_m) or (height < -self.contact_height_m and not self.disturbances.ideal):
+            # a swing foot lands when it reaches the floor; legs not as long as the model says
+            # can push one through it unlifted, and then it bears the robot at once
+            self._land(OTHER_SIDE[self._stance], transform_swing_sole_to_world)
+            return
+        if not self.disturbances.ideal:
+            self._slip(dt_s, transform_stance_sole_to_torso)
+
+    def _sole_transforms(self) -> tuple[np.ndarray, np.ndarray]:
+        """(4x4 stance sole pose in the torso frame, 4x4 swing sole pose in the world) at the
+        true joints."""
+        swing_sole = self.model.transform_sole_to_torso(OTHER_SIDE[self._stance], self._joints)
+        stance_sole = self.model.frame_transform(SOLE_FRAMES[self._stance])  # same FK pass
+        return stance_sole, self._stance_pose @ np.linalg.inv(stance_sole) @ swing_sole
+
+    def _slip(self, dt_s: float, transform_stance_sole_to_torso: np.ndarray) -> None:
+        """Move the stance sole: back by its shortfall of the torso's forward motion over it,
+        and, just after touchdown, by its share of the landing slip and of settling flat."""
+        torso_x_m = _torso_x_in_sole(transform_stance_sole_to_torso)
+        # friction gives way as the torso pushes forward over the foot; moving back does not pull it
+        forward_m = max(torso_x_m - self._torso_x_over_stance_m, 0.0)
+        self._torso_x_over_stance_m = torso_x_m
+        self._stance_floor_pose = self._stance_floor_pose @ planar_transform(-self._stance_shortfall * forward_m, 0.0, 0.0)
+        if self._touchdown_left_s > 0.0:
+            share = min(dt_s / self._touchdown_left_s, 1.0)
+            dx, dy, dyaw = share * self._touchdown_slip
+            self._touchdown_slip -= (dx, dy, dyaw)
+            self._touchdown_left_s = max(self._touchdown_left_s - dt_s, 0.0)
+            x, y, yaw = planar_pose(self._stance_floor_pose)
+            self._stance_floor_pose = planar_transform(x + dx, y + dy, yaw + dyaw)
+            # the foot rolls flat at a steady rate, turning the body with it about the sole
+            self._stance_tilt = pin.exp6(self._touchdown_tilt * (self._touchdown_left_s / self._touchdown_s)).homogeneous
+
+    def _torso_x_over_stance(self) -> float:
+        """Forward position of the torso in the stance sole frame [m], at the true joints."""
+        return _torso_x_in_sole(self.model.transform_sole_to_torso(self._stance, self._joints))
+
+    def _draw_shortfall(self) -> float:
+        d = self.disturbances
+        if d.ideal:
+            return 0.0
+        return float(np.clip(self._rng.normal(d.step_shortfall, d.step_shortfall_sigma), 0.0, 0.95))
 
     def _land(self, side: str, transform_swing_sole_to_world: np.ndarray) -> None:
         x, y, yaw = planar_pose(transform_swing_sole_to_world)
-        old_x = self._stance_pose[0, 3]
         d = self.disturbances
-        x -= d.step_shortfall * (x - old_x)
-        x += self._rng.normal(0.0, d.landing_slip_sigma_m)
-        y += self._rng.normal(0.0, d.landing_slip_sigma_m)
-        yaw += self._rng.normal(0.0, d.landing_slip_yaw_sigma_rad)
         self._stance = side
-        self._stance_pose = planar_transform(x, y, yaw)
         self._lifted = False
-        self.landings.append(Landing(self._time_ns, side, x, y, yaw))
+        if d.ideal:
+            # the whole shortfall and slip at once: the robot jumps back with the landing foot
+            x -= d.step_shortfall * (x - self._stance_pose[0, 3])
+            x += self._rng.normal(0.0, d.landing_slip_sigma_m)
+            y += self._rng.normal(0.0, d.landing_slip_sigma_m)
+            yaw += self._rng.normal(0.0, d.landing_slip_yaw_sigma_rad)
+            self._stance_floor_pose = planar_transform(x, y, yaw)
+            self.landings.append(Landing(self._time_ns, side, x, y, yaw))
+            return
+        # the foot touches down as it is, tilted and just above the floor; it settles and
+        # slips during the touchdown, and its shortfall accrues during the stance
+        self._stance_floor_pose = planar_transform(x, y, yaw)
+        tilt = np.linalg.inv(self._stance_floor_pose) @ transform_swing_sole_to_world
+        self._touchdown_tilt = pin.log6(se3_from_matrix(tilt))
+        self._stance_tilt = tilt
+        self._stance_shortfall = self._draw_shortfall()
+        sigma = (d.landing_slip_sigma_m, d.landing_slip_sigma_m, d.landing_slip_yaw_sigma_rad)
+        self._touchdown_slip = self._rng.normal(0.0, sigma)
+        self._touchdown_left_s = self._touchdown_s
+        self._torso_x_over_stance_m = self._torso_x_over_stance()
+        self.landings.append(Landing(self._time_ns, side, x, y, yaw, self._stance_shortfall))
 
 
-def kinematic_mock_at_start(loaded, clock: Clock, seed: int | None = None) -> KinematicMockRobot:
-    """The kinematic mock in the start posture of a config's trial, on ``clock``.
-
-    The stance sole stands where x_b(0) = x_d(0) + the initial error puts it (see
-    :func:`nao_lab.control.position_controller.start_posture`); the mock's settings and
-    seeded disturbances come from the config.
-
-    Args:
-        loaded: The experiment config (a :class:`nao_lab.config.LoadedConfig`).
-        clock: The run's clock.
-        seed: Seed of the disturbances; the config's trial seed when None.
-    """
-    from nao_lab.control.position_controller import start_posture
-    from nao_lab.model.params import robot_params
-
-    cfg = loaded.config
-    params = robot_params(cfg.robot.version)
-    joints_rad, transform_stance_sole_to_world = start_posture(NaoModel(params), loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance)
-    return KinematicMockRobot(
-        NaoModel(params), clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
-        servo_time_constant_s=cfg.mock.servo_time_constant_s,
-        disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
-    )  # fmt: skip
+def _torso_x_in_sole(transform_sole_to_torso: np.ndarray) -> float:
+    """Forward (x) position of the torso origin in a sole frame [m], from that sole's pose
+    in the torso frame."""
+    rotation, translation = transform_sole_to_torso[:3, :3], transform_sole_to_torso[:3, 3]
+    return float(-(rotation.T @ translation)[0])

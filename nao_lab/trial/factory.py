@@ -23,7 +23,7 @@ from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.errors import CameraError
-from nao_lab.robot.kinematic_mock import kinematic_mock_at_start
+from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.world import WorldState
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner

@@ -1,8 +1,12 @@
 """`nao-lab simulate`: the IK-adapted controller closed on the kinematic mock robot.
 
-The camera is not in this loop yet: each foot's pose is observed as the truth plus seeded
-noise, which stands for vision; everything downstream (the base estimator, the controller,
-the robot interface) is the trial's own code.
+The camera is not in this loop: a stand-in for it captures frames at the trial's camera rate
+(``trial.camera_fps``), each showing both soles' true poses plus seeded noise, and hands each
+to the estimator ``camera_delay_s`` after its capture, stamped with its capture time. As in
+`nao-lab run-trial`, the estimator takes the sole of the stance foot the controller believes
+in, whatever the truth is (a frame from before that foot landed is refused by the estimator).
+Everything downstream (the base estimator, the controller, the robot interface) is the
+trial's own code.
 """
 
 from __future__ import annotations
@@ -20,9 +24,13 @@ from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
-from nao_lab.robot.kinematic_mock import kinematic_mock_at_start
-from nao_lab.world import WorldState
+from nao_lab.trial.mock_robot import kinematic_mock_at_start
+from nao_lab.robot.kinematic_mock import KinematicMockRobot
 from nao_lab.trial.metrics import Foothold, walk_metrics
+from nao_lab.world import WorldState
+
+#: Capture to estimator: exposure, transfer and tag detection of a webcam frame [s].
+CAMERA_DELAY_S = 0.05
 
 
 class NoisyTruthFootObserver:
@@ -44,6 +52,58 @@ class NoisyTruthFootObserver:
         x, y, yaw = planar_pose(world.transform_sole_to_world(side))
         n = self._rng.normal(0.0, 1.0, 3)
         return PlanarPose(x + self.sigma_m * n[0], y + self.sigma_m * n[1], yaw + self.yaw_sigma_rad * n[2])
+
+
+@dataclass(frozen=True)
+class FootFrame:
+    """One frame of the camera stand-in.
+
+    Attributes:
+        stamp_ns: Capture time [ns].
+        feet: Each sole's observed pose.
+    """
+
+    stamp_ns: int
+    feet: dict[str, PlanarPose]
+
+
+class DelayedFootCamera:
+    """Frames of both feet at a fixed rate, each usable a fixed delay after its capture.
+
+    Args:
+        robot: The simulated robot, whose true world state the frames show.
+        observer: Turns a true sole pose into an observed one.
+        frame_period_ns: Time between captures [ns].
+        delay_ns: Capture to use [ns].
+        start_ns: The first capture [ns].
+    """
+
+    def __init__(self, robot: KinematicMockRobot, observer: NoisyTruthFootObserver, frame_period_ns: int, delay_ns: int, start_ns: int):
+        self.robot = robot
+        self.observer = observer
+        self.frame_period_ns = frame_period_ns
+        self.delay_ns = delay_ns
+        self._next_capture_ns = start_ns
+        self._in_flight: list[FootFrame] = []
+
+    def run_until(self, clock: SimClock, end_ns: int) -> None:
+        """Advance ``clock`` to ``end_ns``, capturing every frame due on the way, at its instant."""
+        while self._next_capture_ns <= end_ns:
+            clock.advance_ns(self._next_capture_ns - clock.now_ns())
+            truth = self.robot.world_state()
+            feet = {side: self.observer.observe(truth, side) for side in ("left", "right")}
+            self._in_flight.append(FootFrame(truth.stamp_ns, feet))
+            self._next_capture_ns += self.frame_period_ns
+        clock.advance_ns(end_ns - clock.now_ns())
+
+    def newest_ready(self, now_ns: int) -> FootFrame | None:
+        """The newest frame usable at ``now_ns`` (older ready ones are dropped, as a trial
+        reads only its camera's latest frame), or None."""
+        ready = [frame for frame in self._in_flight if frame.stamp_ns + self.delay_ns <= now_ns]
+        if not ready:
+            return None
+        self._in_flight = [frame for frame in self._in_flight if frame.stamp_ns + self.delay_ns > now_ns]
+        return ready[-1]
 
 
 @dataclass
@@ -80,6 +140,7 @@ def run_simulation(
     open_loop: bool = False,
     seed: int | None = None,
     progress: Callable[[float], None] | None = None,
+    camera_delay_s: float = CAMERA_DELAY_S,
 ) -> SimulationResult:
     """Walk the kinematic mock under the IK-adapted controller.
 
@@ -87,8 +148,9 @@ def run_simulation(
         loaded: The experiment config.
         duration_s: Run length [s]; the config's when None.
         open_loop: Run the open-loop baseline.
-        seed: Seed of every disturbance and noise; the config's when None.
+        seed: Seed of the mock's body, every disturbance and noise; the config's when None.
         progress: Called with the fraction done, now and then.
+        camera_delay_s: From a frame's capture to its use by the estimator [s].
     """
     cfg = loaded.config
     duration_s = cfg.simulate.duration_s if duration_s is None else duration_s
@@ -105,6 +167,7 @@ def run_simulation(
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
     estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns())
     observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)
+    camera = DelayedFootCamera(robot, observer, int(round(1e9 / cfg.trial.camera_fps)), int(round(camera_delay_s * 1e9)), clock.now_ns())
 
     period_ns = int(round(1e9 / controller_config.rate_hz))
     ticks = int(math.floor(duration_s * controller_config.rate_hz)) + 1
@@ -113,10 +176,13 @@ def run_simulation(
     with robot:
         for k in range(ticks):
             t_s = k * period_ns * 1e-9
+            frame = camera.newest_ready(clock.now_ns())
             joint_state = robot.read_joint_state()
             truth = robot.world_state()
-            observation = observer.observe(truth, estimator.stance) if truth.stance == estimator.stance else None
-            estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, observation)
+            if frame is None:
+                estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, None)
+            else:
+                estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, frame.feet[estimator.stance], frame.stamp_ns)
             output = controller.step(
                 t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world, float(estimate.position_base_in_world[0])
             )
@@ -128,7 +194,7 @@ def run_simulation(
             series["xb"][k], series["yb"][k] = truth.transform_torso_to_world[:2, 3]
             series["xe"][k], series["ye"][k] = estimate.position_base_in_world[:2]
             series["xd"][k], series["yd"][k] = output.h_desired[0], output.h_desired[1]
-            clock.advance_ns(period_ns)
+            camera.run_until(clock, clock.start_ns + (k + 1) * period_ns)
             if progress is not None and k % 25 == 0:
                 progress(k / ticks)
     if progress is not None:

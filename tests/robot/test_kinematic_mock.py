@@ -1,29 +1,54 @@
-"""The kinematic mock: first-order servos, speed limits, pinned stance, landings, seeded disturbances."""
+"""The kinematic mock: servos, speed limits, stance, landings, and how its body departs from
+the nominal NAO (links, encoders, servo lags, slip during the stance), all seeded."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from nao_lab.clock import SimClock
+from nao_lab.config import load_config
 from nao_lab.control.ik import bent_knee_joints
-from nao_lab.errors import UnknownJointError
-from nao_lab.math.rotations import planar_transform
-from nao_lab.model.joints import joint_index
+from nao_lab.control.position_controller import PositionController, start_posture
+from nao_lab.errors import ConfigError, UnknownJointError
+from nao_lab.math.rotations import planar_pose, planar_transform
+from nao_lab.model.joints import HIP_COUPLING, LEG_JOINTS, joint_index
 from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.params import robot_params
 from nao_lab.robot.kinematic_mock import KinematicMockRobot, MockDisturbances
+from nao_lab.trial.mock_robot import double_support_stand
+
+PARAMS = robot_params("V6")
+START_NS = 1_700_000_000_000_000_000
 
 
-def _robot(disturbances=None, tau=0.03):
-    clock = SimClock(start_ns=1_700_000_000_000_000_000)
-    model = NaoModel()
-    robot = KinematicMockRobot(model, clock, bent_knee_joints(model), "left", planar_transform(0.0, 0.05, 0.0),
-                               servo_time_constant_s=tau, disturbances=disturbances or MockDisturbances.none())  # fmt: skip
+def _robot(disturbances=None, tau=0.03, stand_planner=None):
+    clock = SimClock(start_ns=START_NS)
+    joints = bent_knee_joints(NaoModel(PARAMS))
+    robot = KinematicMockRobot(PARAMS, clock, joints, "left", planar_transform(0.0, 0.05, 0.0),
+                               disturbances=disturbances or MockDisturbances.none(tau), stand_planner=stand_planner)  # fmt: skip
     return robot, clock
 
 
+def _measured_time_constants(robot, clock, step_rad=0.01, resolution_ns=500_000, horizon_s=0.2):
+    """Each joint's time to 63.2 % of a small step of its target [s] (speeds stay far below the limits)."""
+    start = robot.true_joint_positions()
+    command = start + robot.encoder_offsets_rad + step_rad  # the servos close on the encoders
+    robot.send_joint_targets(robot.joint_names, command)
+    t0 = clock.now_ns()
+    reached = np.full(len(start), np.nan)
+    while clock.now_ns() - t0 < horizon_s * 1e9 and np.isnan(reached).any():
+        clock.advance_ns(resolution_ns)
+        moved = robot.true_joint_positions() - start
+        newly = np.isnan(reached) & (moved >= step_rad * (1 - math.exp(-1)))
+        reached[newly] = (clock.now_ns() - t0) * 1e-9
+    return reached
+
+
+# ---------------------------------------------------------------------- the ideal robot
 def test_joint_follows_a_first_order_servo():
     robot, clock = _robot()
     start = robot.true_joint_positions()
@@ -77,8 +102,8 @@ def test_stance_sole_stays_pinned_while_the_body_moves():
 
 
 def test_encoder_noise_is_seeded():
-    a, _ = _robot(MockDisturbances(encoder_noise_sigma_rad=0.01, seed=3))
-    b, _ = _robot(MockDisturbances(encoder_noise_sigma_rad=0.01, seed=3))
+    a, _ = _robot(replace(MockDisturbances.none(), encoder_noise_sigma_rad=0.01, seed=3))
+    b, _ = _robot(replace(MockDisturbances.none(), encoder_noise_sigma_rad=0.01, seed=3))
     np.testing.assert_array_equal(a.read_joint_state().positions_rad, b.read_joint_state().positions_rad)
     noise = a.read_joint_state().positions_rad - a.true_joint_positions()
     assert 0.003 < np.std(noise) < 0.03
@@ -89,6 +114,13 @@ def test_world_state_stamps_follow_the_clock():
     clock.advance_ns(123_000_000)
     assert robot.world_state().stamp_ns == clock.now_ns()
     assert robot.read_joint_state().stamp_ns == clock.now_ns()
+
+
+def test_the_ideal_robot_is_the_nominal_model():
+    robot, _ = _robot(MockDisturbances(ideal=True, servo_time_constant_s=0.04))
+    assert robot.model.params == PARAMS
+    np.testing.assert_array_equal(robot.encoder_offsets_rad, 0.0)
+    np.testing.assert_array_equal(robot.servo_time_constants_s, 0.04)
 
 
 def test_stand_from_mid_swing_sets_the_foot_down_and_centres_the_torso():
@@ -105,8 +137,9 @@ def test_stand_from_mid_swing_sets_the_foot_down_and_centres_the_torso():
     h[0] = 0.3 + theta
     mid_swing = StanceIK(model).solve(h, "left", sole, bent_knee_joints(model))
     assert mid_swing.converged
-    clock = SimClock(start_ns=1_700_000_000_000_000_000)
-    robot = KinematicMockRobot(NaoModel(), clock, mid_swing.joint_positions_rad, "left", sole, disturbances=MockDisturbances.none())
+    clock = SimClock(start_ns=START_NS)
+    robot = KinematicMockRobot(PARAMS, clock, mid_swing.joint_positions_rad, "left", sole, disturbances=MockDisturbances.none(),
+                               stand_planner=double_support_stand)  # fmt: skip
     before = robot.world_state()
     assert before.transform_right_sole_to_world[2, 3] > 0.015  # the swing foot is up
     robot.stand()
@@ -117,3 +150,191 @@ def test_stand_from_mid_swing_sets_the_foot_down_and_centres_the_torso():
     middle = 0.5 * (left[:2, 3] + right[:2, 3])
     np.testing.assert_allclose(after.transform_torso_to_world[:2, 3], middle, atol=2e-3)
     np.testing.assert_allclose(after.transform_torso_to_world[2, :3], [0, 0, 1], atol=1e-3)  # upright
+
+
+def test_without_a_stand_planner_stand_holds_still():
+    robot, clock = _robot(MockDisturbances(seed=4))
+    before = robot.true_joint_positions()
+    robot.stand()
+    clock.advance_ns(500_000_000)
+    np.testing.assert_allclose(robot.true_joint_positions(), before, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- a NAO as built
+def test_the_body_differs_from_the_nominal_by_link_scaling_within_2_percent():
+    robot, _ = _robot(MockDisturbances(seed=1))
+    nominal = NaoModel(PARAMS)
+    joints = bent_knee_joints(nominal)
+    for side in ("left", "right"):
+        true_sole = robot.model.transform_sole_to_torso(side, joints)
+        nominal_sole = nominal.transform_sole_to_torso(side, joints)
+        # orientation depends on the angles only; the position moves by at most 2 % of each
+        # length of the chain from the torso to the sole
+        np.testing.assert_allclose(true_sole[:3, :3], nominal_sole[:3, :3], atol=1e-12)
+        chain_m = sum(np.linalg.norm(PARAMS.joint(n).origin_xyz_m) for n in LEG_JOINTS[side]) + PARAMS.sole_below_ankle_m
+        error_m = np.linalg.norm(true_sole[:3, 3] - nominal_sole[:3, 3])
+        assert 1e-4 < error_m <= 0.02 * chain_m
+
+
+def test_encoder_offsets_are_fixed_and_the_servos_close_on_the_encoders():
+    robot, clock = _robot(MockDisturbances(seed=2))
+    offsets = robot.encoder_offsets_rad
+    assert 0.02 < math.degrees(np.std(offsets)) < 0.3  # sigma 0.1 deg
+    truth = robot.true_joint_positions()
+    reads = np.array([robot.read_joint_state().positions_rad for _ in range(400)])
+    noise_sigma = robot.disturbances.encoder_noise_sigma_rad
+    np.testing.assert_allclose(reads.mean(axis=0) - truth, offsets, atol=5 * noise_sigma / math.sqrt(400))
+    assert np.std(reads[:, 0]) > 0.5 * noise_sigma  # and white noise on top
+    # a joint settles where its encoder reads the target, off by the offset from the truth
+    target = truth + 0.02
+    target[joint_index(HIP_COUPLING[1])] = target[joint_index(HIP_COUPLING[0])]
+    robot.send_joint_targets(robot.joint_names, target)
+    clock.advance_ns(1_000_000_000)
+    np.testing.assert_allclose(robot.true_joint_positions(), target - offsets, atol=1e-9)
+
+
+def test_servo_time_constants_differ_per_joint_within_20_to_50_ms():
+    robot, clock = _robot(MockDisturbances(seed=3, encoder_noise_sigma_rad=0.0))
+    measured = _measured_time_constants(robot, clock)
+    resolution_s = 0.0005
+    assert np.all(measured >= 0.02 - resolution_s) and np.all(measured <= 0.05 + resolution_s)
+    assert measured.max() - measured.min() > 0.015  # not one lag for all
+    left, right = (joint_index(n) for n in HIP_COUPLING)
+    assert measured[left] == measured[right]  # one motor
+    np.testing.assert_allclose(measured, robot.servo_time_constants_s, atol=resolution_s + 1e-6)
+
+
+def test_the_ideal_robot_has_one_time_constant():
+    robot, clock = _robot(MockDisturbances.none(0.03))
+    measured = _measured_time_constants(robot, clock)
+    np.testing.assert_allclose(measured, 0.03, atol=0.0006)
+
+
+def test_same_seed_same_robot_other_seed_other_robot():
+    a, _ = _robot(MockDisturbances(seed=7))
+    b, _ = _robot(MockDisturbances(seed=7))
+    c, _ = _robot(MockDisturbances(seed=8))
+    assert a.model.params == b.model.params and a.model.params != c.model.params
+    np.testing.assert_array_equal(a.encoder_offsets_rad, b.encoder_offsets_rad)
+    np.testing.assert_array_equal(a.servo_time_constants_s, b.servo_time_constants_s)
+    assert not np.array_equal(a.encoder_offsets_rad, c.encoder_offsets_rad)
+    assert not np.array_equal(a.servo_time_constants_s, c.servo_time_constants_s)
+    np.testing.assert_array_equal(a.read_joint_state().positions_rad, b.read_joint_state().positions_rad)
+
+
+# ---------------------------------------------------------------------- walking: slip and landings
+@pytest.fixture(scope="module")
+def default_loaded():
+    return load_config()
+
+
+def _walk(loaded, disturbances: MockDisturbances, duration_s: float = 8.0):
+    """Walk the mock under the controller, fed the true stance sole and base: the plant's own
+    behaviour, without the estimator in between. Returns (robot, world states per tick)."""
+    gait, xd = loaded.gait, loaded.xd
+    nominal = NaoModel(PARAMS)
+    joints0, stance_pose0 = start_posture(nominal, gait, xd, loaded.config.initial_error_m, gait.stance)
+    clock = SimClock(start_ns=START_NS)
+    robot = KinematicMockRobot(PARAMS, clock, joints0, gait.stance, stance_pose0, disturbances=disturbances)
+    controller = PositionController(nominal, gait, xd, loaded.controller_config(), gait.stance, stance_pose0, joints0)
+    period_ns = 20_000_000
+    worlds = []
+    for k in range(int(duration_s / 0.02)):
+        joint_state = robot.read_joint_state()
+        world = robot.world_state()
+        worlds.append(world)
+        sole = planar_transform(*planar_pose(world.transform_sole_to_world(controller.stance)))
+        output = controller.step(k * 0.02, joint_state.positions_rad, sole, float(world.transform_torso_to_world[0, 3]))
+        robot.send_joint_targets(robot.joint_names, output.joint_targets_rad)
+        clock.advance_ns(period_ns)
+    return robot, worlds
+
+
+def _stances(robot, worlds):
+    """(landing, ticks of that stance) for every stance that ended within the walk."""
+    ticks = np.array([w.stamp_ns for w in worlds])
+    spans = []
+    for landing, following in zip(robot.landings, robot.landings[1:]):
+        inside = np.flatnonzero((ticks > landing.stamp_ns) & (ticks <= following.stamp_ns))
+        spans.append((landing, inside))
+    return spans
+
+
+def test_the_stance_foot_slides_back_during_the_stance_by_its_drawn_shortfall(default_loaded):
+    disturbances = MockDisturbances(seed=0, landing_slip_sigma_m=0.0, landing_slip_yaw_sigma_rad=0.0)
+    robot, worlds = _walk(default_loaded, disturbances)
+    spans = _stances(robot, worlds)
+    assert len(spans) >= 8
+    slips, shortfalls = [], []
+    for landing, ticks in spans:
+        x = np.array([worlds[i].transform_sole_to_world(landing.side)[0, 3] for i in ticks])
+        assert np.all(np.diff(x) <= 1e-12)  # backward only, never forward
+        torso_in_sole = [np.linalg.inv(worlds[i].transform_sole_to_world(landing.side)) @ worlds[i].transform_torso_to_world for i in ticks]
+        advance_m = torso_in_sole[-1][0, 3] - torso_in_sole[0][0, 3]
+        slip_m = x[0] - x[-1]
+        assert slip_m > 0.0
+        assert slip_m == pytest.approx(landing.shortfall * advance_m, rel=0.15)
+        slips.append(slip_m)
+        shortfalls.append(landing.shortfall)
+    slips, shortfalls = np.array(slips), np.array(shortfalls)
+    step_m = default_loaded.gait.step_length_m
+    assert np.mean(slips) == pytest.approx(np.mean(shortfalls) * step_m, rel=0.3)
+    assert 0.01 < np.std(shortfalls) < 0.1  # drawn per step around 15 % +- 5 %
+    assert 0.08 < np.mean(shortfalls) < 0.22
+    assert np.corrcoef(slips, shortfalls)[0, 1] > 0.8  # the spread is the draws'
+
+
+def test_nothing_jumps_at_a_landing(default_loaded):
+    robot, worlds = _walk(default_loaded, MockDisturbances(seed=0))
+    stamps = np.array([w.stamp_ns for w in worlds])
+    torso_x = np.array([w.transform_torso_to_world[0, 3] for w in worlds])
+    steps = np.abs(np.diff(torso_x))
+    landing_ticks = [int(np.searchsorted(stamps, landing.stamp_ns)) for landing in robot.landings]
+    landing_ticks = [k for k in landing_ticks if 0 < k < len(worlds)]
+    assert len(landing_ticks) >= 8
+    ordinary = np.delete(steps, [k - 1 for k in landing_ticks])
+    for k in landing_ticks:
+        side = robot.landings[landing_ticks.index(k)].side
+        before, after = worlds[k - 1].transform_sole_to_world(side), worlds[k].transform_sole_to_world(side)
+        assert abs(after[0, 3] - before[0, 3]) < 1.5e-3  # the foot comes down where it is
+        assert steps[k - 1] <= 1.5 * ordinary.max()  # the body moves on as in any tick
+
+
+def test_the_ideal_robot_lands_short_at_once_and_keeps_its_stance_foot_still(default_loaded):
+    ideal = MockDisturbances(ideal=True, step_shortfall=0.15, landing_slip_sigma_m=0.0, landing_slip_yaw_sigma_rad=0.0, seed=0)
+    robot, worlds = _walk(default_loaded, ideal)
+    stamps = np.array([w.stamp_ns for w in worlds])
+    for landing, ticks in _stances(robot, worlds):
+        x = np.array([worlds[i].transform_sole_to_world(landing.side)[0, 3] for i in ticks])
+        np.testing.assert_allclose(x, x[0], atol=1e-12)  # pinned
+        assert landing.shortfall == 0.0
+    jumps = []
+    for landing in robot.landings[1:]:
+        k = int(np.searchsorted(stamps, landing.stamp_ns))
+        if 0 < k < len(worlds):
+            before = worlds[k - 1].transform_sole_to_world(landing.side)[0, 3]
+            other = worlds[k - 1].transform_sole_to_world("left" if landing.side == "right" else "right")[0, 3]
+            jumps.append((before - landing.x_m) / (before - other))
+    # the landing foot is set back by 15 % of its advance over the old stance foot
+    assert np.median(jumps) == pytest.approx(0.15, abs=0.03)
+
+
+# ---------------------------------------------------------------------- config
+def test_the_config_gives_the_non_ideal_robot_by_default_and_the_ideal_on_request(tmp_path, default_loaded):
+    from nao_lab.trial.mock_robot import kinematic_mock_at_start
+
+    robot = kinematic_mock_at_start(default_loaded, SimClock(start_ns=START_NS), seed=0)
+    assert not robot.disturbances.ideal and robot.model.params != PARAMS
+    assert robot.disturbances.servo_time_constant_range_s == (0.02, 0.05)
+    config = tmp_path / "ideal.yaml"
+    config.write_text(f"gait: {default_loaded.gait.source}\nmock:\n  ideal: true\n")
+    ideal = kinematic_mock_at_start(load_config(config), SimClock(start_ns=START_NS), seed=0)
+    assert ideal.disturbances.ideal and ideal.model.params == PARAMS
+    np.testing.assert_array_equal(ideal.servo_time_constants_s, 0.03)
+
+
+def test_the_config_refuses_an_unordered_servo_range(tmp_path, default_loaded):
+    config = tmp_path / "bad.yaml"
+    config.write_text(f"gait: {default_loaded.gait.source}\nmock:\n  servo_time_constant_min_s: 0.06\n")
+    with pytest.raises(ConfigError):
+        load_config(config)

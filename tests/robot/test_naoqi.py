@@ -360,7 +360,7 @@ def test_tilting_the_emulated_robot_over_raises_the_fall_events(robot, control):
     robot.stand()
     robot.poll_events()
     stance = robot.world_state_provider().world_state().stance
-    knee = "LKneePitch" if stance == "left" else "RKneePitch"
+    knee = "LAnklePitch" if stance == "left" else "RAnklePitch"  # a bent knee would put the robot on its other foot
     robot.send_joint_targets((knee,), np.array([UPPER[knee]]))
     kinds: list[str] = []
     assert_until = time.monotonic() + 2.0

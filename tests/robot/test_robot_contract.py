@@ -17,7 +17,7 @@ from nao_lab.config import load_config
 from nao_lab.errors import UnknownJointError
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.params import robot_params
-from nao_lab.robot.kinematic_mock import kinematic_mock_at_start
+from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.robot.naoqi_names import BODY_NAMES
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 

@@ -1,7 +1,9 @@
 """The hardware boundary: joint targets are clamped and NaN-checked before any robot gets them.
 
 Raising in the middle of a step is worse than a clamped command (STYLE: validation policy),
-so this clamps and warns, rate-limited, and reports what it did.
+so this clamps and warns, rate-limited, and reports what it did. It lives with the model
+(the limits are the parameter table's) so that both the controller and the robots that
+enforce their own limits use the one guard.
 """
 
 from __future__ import annotations

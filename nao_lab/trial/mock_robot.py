@@ -1,0 +1,68 @@
+"""The kinematic mock, wired to an experiment: its start posture and its stand.
+
+The mock (:mod:`nao_lab.robot.kinematic_mock`) imports nothing from the controller; this
+module, on the wiring side, gives it what comes from the controller's kinematics: the start
+posture of a trial and the stand planner of its ``stand()``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nao_lab.clock import Clock
+from nao_lab.config import LoadedConfig
+from nao_lab.control.ik import StanceIK
+from nao_lab.control.position_controller import start_posture
+from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.output_names import OUTPUT_NAMES
+from nao_lab.model.params import robot_params
+from nao_lab.robot.kinematic_mock import KinematicMockRobot, StandPosture
+
+_OUTPUT = {name: i for i, name in enumerate(OUTPUT_NAMES)}
+
+
+def double_support_stand(model: NaoModel) -> StandPosture:
+    """The stand posture of the body ``model`` describes (a :data:`StandPlanner`).
+
+    The returned function puts the swing sole straight down onto the floor, flat, where it
+    is, and the torso, upright and at its height, over the middle of the two feet, by the
+    stance IK on ``model``. It returns None when that posture is out of reach.
+    """
+    ik = StanceIK(model, tolerance=1e-6, max_iterations=50)
+
+    def stand(stance: str, transform_stance_sole_to_world: np.ndarray, joints_rad: np.ndarray) -> np.ndarray | None:
+        q = model.configuration_from_stance(stance, transform_stance_sole_to_world, joints_rad)
+        h = ik.outputs.values(q, stance)
+        stance_x, stance_y = transform_stance_sole_to_world[0, 3], transform_stance_sole_to_world[1, 3]
+        swing_x, swing_y = stance_x + h[_OUTPUT["x_sw"]], h[_OUTPUT["y_sw"]]
+        h[_OUTPUT["z_sw"]] = h[_OUTPUT["roll_sw"]] = h[_OUTPUT["pitch_sw"]] = 0.0
+        h[_OUTPUT["x_b"]], h[_OUTPUT["y_b"]] = 0.5 * (stance_x + swing_x), 0.5 * (stance_y + swing_y)
+        h[_OUTPUT["roll_b"]] = h[_OUTPUT["pitch_b"]] = 0.0
+        result = ik.solve(h, stance, transform_stance_sole_to_world, joints_rad)
+        return result.joint_positions_rad if result.converged else None
+
+    return stand
+
+
+def kinematic_mock_at_start(loaded: LoadedConfig, clock: Clock, seed: int | None = None) -> KinematicMockRobot:
+    """The kinematic mock in the start posture of a config's trial, on ``clock``.
+
+    The stance sole stands where x_b(0) = x_d(0) + the initial error puts it and the joints
+    are commanded to the start posture, both by the nominal model (see
+    :func:`nao_lab.control.position_controller.start_posture`), as a trial would set a real
+    NAO up; the mock's body, servos and seeded disturbances come from the config's ``mock``
+    section.
+
+    Args:
+        loaded: The experiment config.
+        clock: The run's clock.
+        seed: Seed of the mock's body and disturbances; the config's trial seed when None.
+    """
+    cfg = loaded.config
+    params = robot_params(cfg.robot.version)
+    joints_rad, transform_stance_sole_to_world = start_posture(NaoModel(params), loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance)
+    return KinematicMockRobot(
+        params, clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
+        disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
+        stand_planner=double_support_stand,
+    )  # fmt: skip
