@@ -140,3 +140,26 @@ def test_a_recording_plays_as_fast_as_the_loop_consumes_it_in_simulated_time(lab
     assert code == 0
     assert metrics["frames_processed"] == metrics["frames_captured"] == int(3.0 * FPS)  # one per 1/30 s, none dropped
     assert metrics["rms_estimate_error_m"] < 0.01
+
+
+def test_on_a_robot_without_ground_truth_the_summary_marks_the_estimate(lab):
+    """A NAOqi peer that is not our emulator publishes no world: every figure is of p_b."""
+    pytest.importorskip("qi")
+    import re
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "robot" / "minimal_almotion_peer.py"
+    peer = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        url = re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)
+        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--camera", str(lab["video"]), "--config", str(lab["config"]),
+                "--duration", "2", "--output", str(lab["folder"] / "peer")]  # fmt: skip
+        table = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120)
+    finally:
+        peer.terminate()
+        peer.wait(10)
+    assert table.returncode == 0, table.stderr
+    marked = [line for line in table.stdout.splitlines() if "(estimate)" in line]
+    assert {line.split("(estimate)")[0].strip() for line in marked} >= {"rms x error", "max |x error|", "final x error", "rms y error"}
+    assert "n/a (no ground truth)" in table.stdout
