@@ -41,7 +41,8 @@ trial:                         # nao-lab run-trial
   duration_s: 30
   seed: 0
   realtime: true               # pace the loop by the wall clock (false: simulated time, as fast as it goes)
-  camera_fps: 30               # synthetic camera frame rate
+  camera_fps: 30               # synthetic camera frame rate (a recording plays at its own, a device at this)
+  capture_lead_s: 0.012        # the synthetic camera captures this long before the tick that uses the frame
   image_log_rate_hz: 5         # camera frames logged per second (0: none); JPEGs are stored as encoded
   jpeg_quality: 80
   tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over
@@ -52,7 +53,8 @@ trial:                         # nao-lab run-trial
   max_base_tilt_deg: 30
   joint_limit_margin_deg: 0.5  # a measured joint this close to its limit aborts
   settle_s: 1.0                # time given to the safe stop
-vision:                        # null: the shipped default (synthetic webcam)
-  calibration: null
-  feet: null
+vision:                        # null or left out: the shipped default (synthetic webcam); paths relative to this file
+  calibration: null            # floor calibration (nao-lab calibrate)
+  feet: null                   # the feet's tags: ids, sizes, poses on the soles
+  layout: null                 # floor reference markers the synthetic camera shows
   method: plane                # plane: tags on their own plane (needs the camera pose); floor: homography only

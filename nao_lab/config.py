@@ -1,11 +1,15 @@
 """Typed configuration: the YAML files under configs/ and the one place for precedence.
 
-Precedence: command-line flags > the config file > the defaults here. Relative paths in a
-config file (the gait) are relative to that file. Every error names the file and the field.
+Precedence: command-line flags > the config file > the shipped defaults. A config names only
+what differs: every field it leaves out takes the shipped default (the gait, the feet, the
+calibration, the marker layout among them). A relative path the user writes is relative to
+the user's file; the shipped defaults resolve inside the installed package. Every error names
+the file and the field, and an unknown field names the closest valid one.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 from importlib import resources
 from pathlib import Path
@@ -122,6 +126,7 @@ class TrialSection(_Strict):
     seed: int = 0
     realtime: bool = True
     camera_fps: float = Field(30.0, gt=0.0, le=240.0)
+    capture_lead_s: float = Field(0.012, gt=0.0, le=0.1)
     image_log_rate_hz: float = Field(5.0, ge=0.0)
     jpeg_quality: int = Field(80, ge=10, le=100)
     tag_hold_s: float = Field(0.2, ge=0.0)
@@ -135,10 +140,11 @@ class TrialSection(_Strict):
 
 
 class VisionSection(_Strict):
-    """Camera, calibration and foot tags; null means the shipped default."""
+    """Camera, calibration, floor markers and foot tags; null (or left out) means the shipped default."""
 
     calibration: str | None = None
     feet: str | None = None
+    layout: str | None = None
     method: Literal["plane", "floor"] = "plane"
 
 
@@ -178,10 +184,10 @@ class LoadedConfig:
         return ControllerConfig(open_loop=open_loop, **self.config.controller.model_dump())
 
     def resolve(self, relative: str | None) -> Path | None:
-        """A path from the config, relative to the config file."""
+        """A path the config file gives, relative to that file (None stays None: the shipped default)."""
         if relative is None:
             return None
-        path = Path(relative)
+        path = Path(relative).expanduser()
         return path if path.is_absolute() else self.path.parent / path
 
     def mock_disturbances(self, seed: int) -> MockDisturbances:
@@ -208,9 +214,36 @@ def default_config_path() -> Path:
     return Path(str(resources.files("nao_lab.configs").joinpath("default.yaml")))
 
 
+_TRAJECTORY_KINDS = ("linear", "piecewise_linear", "varying_speed")
+
+
 def _field_path(location: tuple) -> str:
-    parts = [str(p) for p in location if p not in ("linear", "piecewise_linear", "varying_speed")]
-    return ".".join(parts)
+    return ".".join(str(p) for p in location if p not in _TRAJECTORY_KINDS)
+
+
+def _section_model(location: tuple) -> type[BaseModel] | None:
+    """The model that holds the field at ``location`` (for 'did you mean')."""
+    model: type[BaseModel] | None = NaoLabConfig
+    for part in location[:-1]:
+        if part in _TRAJECTORY_KINDS:
+            model = {"linear": LinearTrajectory, "piecewise_linear": PiecewiseLinearTrajectory, "varying_speed": VaryingSpeedTrajectory}[part]
+            continue
+        field = model.model_fields.get(str(part)) if model is not None else None
+        annotation = field.annotation if field is not None else None
+        model = annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else None
+    return model
+
+
+def _validation_message(error: dict) -> str:
+    message = error["msg"]
+    if error["type"] == "extra_forbidden":
+        name = str(error["loc"][-1])
+        model = _section_model(tuple(error["loc"]))
+        valid = sorted(model.model_fields) if model is not None else []
+        close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
+        message = f"unknown field '{name}'"
+        message += f"; did you mean '{close[0]}'?" if close else (f"; valid fields: {', '.join(valid)}" if valid else "")
+    return message
 
 
 def build_xd(trajectory: LinearTrajectory | PiecewiseLinearTrajectory | VaryingSpeedTrajectory) -> XdProfile:
@@ -240,14 +273,19 @@ def load_config(path: str | Path | None = None, check_duration_s: float = 120.0)
         raw = {}
     if not isinstance(raw, dict):
         raise ConfigError("a config file must be a mapping", path=path)
+    trajectory = raw.get("trajectory")
+    if isinstance(trajectory, dict) and "kind" not in trajectory:
+        raw = dict(raw, trajectory=dict(trajectory, kind="linear"))  # the paper's straight x_d(t)
     try:
         config = NaoLabConfig.model_validate(raw)
     except ValidationError as error:
         first = error.errors()[0]
-        raise ConfigError(first["msg"], path=path, field=_field_path(first["loc"])) from None
-    gait_path = Path(config.gait)
+        raise ConfigError(_validation_message(first), path=path, field=_field_path(first["loc"])) from None
+    # the gait the user wrote is relative to the user's file; the one left out is the shipped one
+    gait_base = path.parent if "gait" in raw else default_config_path().parent
+    gait_path = Path(config.gait).expanduser()
     if not gait_path.is_absolute():
-        gait_path = path.parent / gait_path
+        gait_path = gait_base / gait_path
     gait = load_gait(gait_path)
     try:
         xd = build_xd(config.trajectory)

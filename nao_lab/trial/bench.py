@@ -17,6 +17,7 @@ from nao_lab.clock import SimClock
 from nao_lab.config import load_config
 from nao_lab.control.ik import StanceIK, bent_knee_joints
 from nao_lab.model.nao_model import NaoModel
+from nao_lab.trial.metrics import percentiles_ms
 from nao_lab.trial.simulate import run_simulation
 
 
@@ -222,25 +223,53 @@ def measure_ik(duration_s: float = 20.0) -> dict:
     }
 
 
-def measure_trial_loop(duration_s: float = 10.0) -> dict:
-    """A live (real-time) default trial with logging on: wake-up lateness, overruns, latency [ms]."""
-    from nao_lab.trial.factory import build_trial
-    from nao_lab.log.recorder import Recorder
+def measure_trial_loop(duration_s: float = 10.0, segments: int = 4) -> dict:
+    """Live (real-time) default trials, logging off and on in turn: wake-up lateness, overruns,
+    frame-to-command latency [ms].
 
-    parts = build_trial(load_config(), duration_s=duration_s, realtime=True)
+    The time is split into ``segments`` trials that alternate between no log and a full log,
+    so that both figures see the same machine in the same run.
+    """
+    from nao_lab.log.recorder import Recorder
+    from nao_lab.trial.factory import build_trial
+
+    lateness: dict[bool, list[np.ndarray]] = {False: [], True: []}
+    frame_to_command: list[np.ndarray] = []
+    overruns = 0
+    rms_x: list[float] = []
+    share: list[tuple[int, int]] = []
+    segment_s = max(2.0, duration_s / max(1, segments))
     with tempfile.TemporaryDirectory() as directory:
-        with parts.robot, parts.vision:
-            with Recorder(Path(directory) / "bench.mcap", metadata=parts.metadata, attachments=parts.attachments) as recorder:
-                parts.runner.recorder = recorder
-                result = parts.runner.run()
-    lateness = result.lateness_ms
+        for k in range(max(2, segments)):
+            logging_on = k % 2 == 1
+            parts = build_trial(load_config(), duration_s=segment_s, realtime=True, seed=k)
+            with parts.robot, parts.vision:
+                if logging_on:
+                    with Recorder(Path(directory) / f"bench_{k}.mcap", metadata=parts.metadata, attachments=parts.attachments) as recorder:
+                        parts.runner.recorder = recorder
+                        result = parts.runner.run()
+                else:
+                    result = parts.runner.run()
+            lateness[logging_on].append(result.lateness_ms)
+            frame_to_command.append(result.frame_to_command_ms)
+            overruns += result.overruns
+            rms_x.append(result.metrics["rms_x_error_m"])
+            share.append((result.metrics["frames_processed"], result.metrics["frames_captured"]))
+    on, off = percentiles_ms(np.concatenate(lateness[True])), percentiles_ms(np.concatenate(lateness[False]))
+    f2c = percentiles_ms(np.concatenate(frame_to_command))
+    processed, captured = (sum(v) for v in zip(*share))
     return {
-        "loop_lateness_p50_ms": float(np.percentile(lateness, 50)),
-        "loop_lateness_p99_ms": float(np.percentile(lateness, 99)),
-        "loop_lateness_max_ms": float(np.max(lateness)),
-        "loop_overruns": int(result.overruns),
-        "frame_to_command_ms": float(np.median(result.frame_to_command_ms)) if result.frame_to_command_ms.size else float("nan"),
-        "trial_rms_x_error_m": result.metrics["rms_x_error_m"],
+        "loop_lateness_p50_ms": on["p50"],
+        "loop_lateness_p99_ms": on["p99"],
+        "loop_lateness_max_ms": on["max"],
+        "loop_lateness_p50_ms_logging_off": off["p50"],
+        "loop_lateness_p99_ms_logging_off": off["p99"],
+        "loop_lateness_max_ms_logging_off": off["max"],
+        "loop_overruns": int(overruns),
+        "frame_to_command_p50_ms": f2c["p50"],
+        "frame_to_command_p99_ms": f2c["p99"],
+        "trial_frames_processed_share": processed / captured if captured else None,
+        "trial_rms_x_error_m": float(np.mean(rms_x)),
     }
 
 

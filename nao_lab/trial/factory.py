@@ -22,7 +22,7 @@ from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
-from nao_lab.errors import CameraError
+from nao_lab.errors import CalibrationError, CameraError
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.world import WorldState
 from nao_lab.robot.robot import Robot
@@ -32,7 +32,9 @@ from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, default_cal
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.foot_tracker import FootTracker
+from nao_lab.vision.layout import load_layout
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec
+from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
 
 ROBOTS = ("kinematic", "naoqi")
 
@@ -69,12 +71,29 @@ class _RobotWorld:
 
 
 def git_commit() -> str:
-    """The commit of the installed source tree, or "unknown" outside a git checkout."""
+    """The commit of the source tree nao-lab runs from.
+
+    From git when it runs from a checkout (an editable install); else the commit recorded when
+    the package was built (``pip install .`` from a checkout writes ``nao_lab/_build_info.json``);
+    "unknown" when neither exists (e.g. built from a source archive without git).
+    """
     try:
         result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5)
+        if result.returncode == 0 and result.stdout.strip():
+            return result.stdout.strip()
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return result.stdout.strip() if result.returncode == 0 else "unknown"
+        pass
+    return build_info().get("git_commit", "unknown")
+
+
+def build_info() -> dict[str, str]:
+    """What was recorded when the package was built (empty when nothing was)."""
+    from importlib import resources
+
+    try:
+        return json.loads(resources.files("nao_lab").joinpath("_build_info.json").read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def software_versions() -> dict[str, str]:
@@ -121,6 +140,9 @@ def build_trial(
 
         controller_config = replace(controller_config, rate_hz=rate_hz)
     clock = MonotonicClock() if realtime else SimClock()
+    calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
+    calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
+    _check_camera(camera_source, realtime, trial.camera_fps, calibration)  # before anything moves
 
     planner_model = NaoModel(params)
     joints0, stance_pose0 = start_posture(planner_model, gait, xd, cfg.initial_error_m, gait.stance)
@@ -132,11 +154,11 @@ def build_trial(
         robot = make_naoqi_robot(naoqi_url, clock=clock) if naoqi_url else make_naoqi_robot(clock=clock)
     world = _RobotWorld(robot)
 
-    calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
-    calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
     feet_file = loaded.resolve(cfg.vision.feet)
     feet = load_feet(feet_file) if feet_file else default_feet()
-    vision = _build_vision(camera_source, calibration, feet, cfg.vision.method, seed, trial, world, realtime)
+    layout_file = loaded.resolve(cfg.vision.layout)
+    layout = load_layout(layout_file) if layout_file else None
+    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock)
 
 
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
@@ -152,8 +174,7 @@ def build_trial(
     )
     safety = SafetyEnvelope(limits, planner_model.joint_names, planner_model.lower_rad, planner_model.upper_rad)
     settings = RunnerSettings(
-        duration_s=duration_s, rate_hz=rate_hz, camera_fps=trial.camera_fps, image_log_rate_hz=trial.image_log_rate_hz,
-        jpeg_quality=trial.jpeg_quality, settle_s=trial.settle_s,
+        duration_s=duration_s, rate_hz=rate_hz, capture_lead_s=trial.capture_lead_s, settle_s=trial.settle_s,
         nominal_foot_y_m={side: gait.nominal_foot_y_m(side) for side in ("left", "right")},
     )  # fmt: skip
     runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, stop_event=stop_event, on_tick=on_tick)
@@ -178,20 +199,35 @@ def build_trial(
     return TrialParts(runner, robot, vision, metadata, attachments)
 
 
-def _build_vision(source, calibration, feet, method, seed, trial, world, realtime) -> VisionPipeline:
+def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:
+    """Refuse a bad ``--camera`` up front, with one line that names it."""
+    if source == SYNTHETIC:
+        return
+    if not realtime and is_device(source):
+        raise ConfigError("a live camera cannot run in simulated time: drop --fast, or give a recording (a video file or an image folder)", field="--camera")
+    try:
+        size = check_camera_source(source, fps=fps)
+        calibration.check_image_size(size)
+    except (CameraError, CalibrationError) as error:
+        raise CameraError(f"--camera {source}: {error}") from None
+
+
+def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
-    if realtime:
-        spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality)
-        return ProcessVision(spec, world if source == "synthetic" else None)
-    if source == "synthetic":
+    if isinstance(clock, MonotonicClock):
+        spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock)
+        return ProcessVision(spec)
+    if source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 
-        camera = SyntheticCamera(world, feet=feet, seed=seed)
+        camera = SyntheticCamera(world, feet=feet, layout=layout, seed=seed)
+        fps = trial.camera_fps
     else:
         from nao_lab.vision.sources import open_camera
 
-        camera = open_camera(source, fps=trial.camera_fps)
-    return InlineVision(camera, FootTracker(calibration, feet, method=method), trial.jpeg_quality)
+        camera = open_camera(source, fps=trial.camera_fps)  # stamped by the loop's capture instants
+        fps = float(getattr(camera, "fps", trial.camera_fps))
+    return InlineVision(camera, FootTracker(calibration, feet, method=method), trial.jpeg_quality, trial.image_log_rate_hz, fps)
 
 
 def _calibration_summary(calibration) -> dict:

@@ -40,8 +40,11 @@ def test_closed_loop_on_vision_tracks_x_d(default_trial):
     m = result.metrics
     assert m["abort_reason"] is None and not m["aborted"]
     assert m["rms_x_error_m"] <= 0.003
-    assert m["rms_estimate_error_m"] <= 0.003
+    # the plant's links are off by up to 2 % from the model the estimator composes with (as a
+    # real NAO's are): about 2 mm along x and 3 mm across stay in p_b, the rest is vision's
+    assert m["rms_estimate_error_m"] <= 0.005
     assert m["overruns"] == 0
+    assert m["lost_ticks"] == 0 and m["frames_processed"] == m["frames_captured"]
 
 
 def test_log_has_every_topic_with_a_schema_and_valid_messages(default_trial):
@@ -95,25 +98,26 @@ def test_open_loop_drifts(tmp_path):
 
 # ---------------------------------------------------------------------- faults
 class _BlindfoldCamera(Camera):
-    """Wraps a camera and covers its view between two frame indices (someone walks past)."""
+    """Wraps the synthetic camera and covers its view between two frame indices (someone
+    walks past)."""
 
-    def __init__(self, camera: Camera, start_frame: int, stop_frame: int, freeze: bool = False):
+    def __init__(self, camera: Camera, start_frame: int, stop_frame: int):
         self.camera = camera
-        self.start_frame, self.stop_frame, self.freeze = start_frame, stop_frame, freeze
-        self._last: Frame | None = None
+        self.start_frame, self.stop_frame = start_frame, stop_frame
+
 
     @property
     def image_size(self):
         return self.camera.image_size
 
+    def render(self, state, index):
+        image, truth = self.camera.render(state, index)
+        if self.start_frame <= index < self.stop_frame:
+            return np.full_like(image, 128), truth
+        return image, truth
+
     def read(self) -> Frame:
-        frame = self.camera.read()
-        if self.start_frame <= frame.index < self.stop_frame:
-            if self.freeze and self._last is not None:
-                return self._last  # a camera that stops delivering: the same old frame
-            return Frame(np.full_like(frame.image, 128), frame.stamp_ns, frame.index, frame.ground_truth)
-        self._last = frame
-        return frame
+        raise NotImplementedError
 
     def _close(self) -> None:
         self.camera.close()
@@ -150,18 +154,36 @@ def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
 
 def test_camera_that_stops_delivering_aborts(tmp_path):
     parts = build_trial(load_config(), duration_s=8.0, realtime=False)
-    _with_camera(parts, lambda camera: _BlindfoldCamera(camera, 60, 10**9, freeze=True))
+    parts.runner.vision = _StalledVision(parts.vision, after_frames=60)
     result, path = _run(parts, tmp_path)
     assert result.abort is not None and result.abort.reason == "camera_failed"
+    assert "no camera frame" in result.abort.message
+    assert result.metrics["duration_s"] == pytest.approx(2.0 + 2.0, abs=0.3)  # 60 frames at 30 fps, then the 2 s timeout
     assert validate_log(path).ok
 
 
+class _StalledVision:
+    """A vision pipeline whose camera stops delivering after some frames (a hung driver)."""
+
+    def __init__(self, vision, after_frames: int):
+        self.vision, self.after_frames = vision, after_frames
+
+    def __getattr__(self, name):
+        return getattr(self.vision, name)
+
+    def poll(self):
+        batch = self.vision.poll()
+        if self.vision.frames_processed > self.after_frames:
+            batch.results = [r for r in batch.results if r.frame_index < self.after_frames]
+            batch.images = []
+        return batch
+
+
 class _FailingCamera(_BlindfoldCamera):
-    def read(self) -> Frame:
-        frame = self.camera.read()
-        if frame.index >= 40:
+    def render(self, state, index):
+        if index >= 40:
             raise CameraError("USB camera unplugged")
-        return frame
+        return self.camera.render(state, index)
 
 
 def test_camera_that_raises_aborts_with_its_message(tmp_path):

@@ -1,0 +1,56 @@
+"""Config files a user writes: only what differs, paths relative to them, typos named."""
+
+from __future__ import annotations
+
+import pytest
+
+from nao_lab.cli import main
+from nao_lab.config import default_config_path, load_config
+from nao_lab.errors import ConfigError
+
+
+def test_a_config_that_names_only_what_differs_takes_the_shipped_defaults(tmp_path, monkeypatch):
+    (tmp_path / "feet.yaml").write_text("feet:\n  left: {id: 3, size_m: 0.05, offset_m: [0.0, 0.0], height_m: 0.03}\n"
+                                        "  right: {id: 4, size_m: 0.05, offset_m: [0.0, 0.0], height_m: 0.03}\n")  # fmt: skip
+    (tmp_path / "mine.yaml").write_text("name: lab\nvision: {feet: feet.yaml}\n")
+    monkeypatch.chdir(tmp_path.parent)  # relative to the file, not to where the user stands
+    loaded = load_config(tmp_path / "mine.yaml")
+    shipped = load_config()
+    assert loaded.config.name == "lab"
+    assert loaded.gait.source == shipped.gait.source and loaded.gait.source.parent.parent == default_config_path().parent
+    assert loaded.gait.digest() == shipped.gait.digest()
+    assert loaded.resolve(loaded.config.vision.feet) == tmp_path / "feet.yaml"
+    assert loaded.config.vision.calibration is None and loaded.config.vision.layout is None  # the shipped ones
+    assert loaded.config.controller == shipped.config.controller and loaded.config.trial == shipped.config.trial
+
+
+def test_a_gait_the_user_writes_is_relative_to_the_users_file(tmp_path):
+    (tmp_path / "gaits").mkdir()
+    (tmp_path / "gaits" / "mine.yaml").write_text(default_config_path().parent.joinpath("gaits", "default.yaml").read_text())
+    (tmp_path / "mine.yaml").write_text("gait: gaits/mine.yaml\n")
+    assert load_config(tmp_path / "mine.yaml").gait.source == tmp_path / "gaits" / "mine.yaml"
+    (tmp_path / "other.yaml").write_text("gait: gaits/none.yaml\n")
+    with pytest.raises(ConfigError, match="none.yaml"):
+        load_config(tmp_path / "other.yaml")
+
+
+def test_a_trajectory_without_a_kind_is_the_straight_one(tmp_path):
+    (tmp_path / "slow.yaml").write_text("trajectory: {speed_m_s: 0.03}\n")
+    xd = load_config(tmp_path / "slow.yaml").xd
+    assert xd.position(10.0) == pytest.approx(0.03 * 10.0 - 0.01)
+
+
+@pytest.mark.parametrize("text, field, suggestion", [
+    ("trail: {duration_s: 3}\n", "trail", "trial"),
+    ("trajectory: {speed_ms: 0.03}\n", "trajectory.speed_ms", "speed_m_s"),
+    ("trial: {durration_s: 3}\n", "trial.durration_s", "duration_s"),
+    ("vision: {feets: a.yaml}\n", "vision.feets", "feet"),
+    ("controller: {servo_lead: 0.02}\n", "controller.servo_lead", "servo_lead_s"),
+])  # fmt: skip
+def test_an_unknown_field_names_the_closest_valid_one(tmp_path, capsys, text, field, suggestion):
+    path = tmp_path / "typo.yaml"
+    path.write_text(text)
+    assert main(["run-trial", "--config", str(path), "--fast", "--duration", "1", "--output", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"field '{field}'" in err and f"did you mean '{suggestion}'?" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
