@@ -7,6 +7,7 @@ it) and the vision stack (whose synthetic camera renders it), so neither imports
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -43,3 +44,46 @@ class WorldStateProvider(Protocol):
     def world_state(self) -> WorldState:
         """The current true world state."""
         ...
+
+
+class GroundTruth:
+    """The optional ground-truth provider of a trial, beside (not part of) the robot.
+
+    A simulated robot publishes its world at once; a NAOqi emulator only once the robot is
+    connected (its world is a service of the session); a real NAO never. The trial asks
+    :meth:`provider` when it starts and scores against the truth only if there is one.
+
+    Args:
+        lookup: Returns the provider, or None when the robot publishes no world; called once,
+            on first use.
+    """
+
+    def __init__(self, lookup: Callable[[], WorldStateProvider | None]):
+        self._lookup = lookup
+        self._provider: WorldStateProvider | None = None
+        self._looked_up = False
+
+    def provider(self) -> WorldStateProvider | None:
+        """The world state provider, or None when there is no ground truth."""
+        if not self._looked_up:
+            self._provider = self._lookup()
+            self._looked_up = True
+        return self._provider
+
+    def world_state(self) -> WorldState:
+        """The true world state now.
+
+        Raises:
+            NaoLabError: There is no ground truth (a real robot).
+        """
+        provider = self.provider()
+        if provider is None:
+            from nao_lab.errors import NaoLabError
+
+            raise NaoLabError("this robot publishes no world state: only a simulated robot or the NAOqi emulator has a ground truth")
+        return provider.world_state()
+
+    @classmethod
+    def none(cls) -> "GroundTruth":
+        """No ground truth at all."""
+        return cls(lambda: None)

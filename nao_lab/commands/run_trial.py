@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     try:
         with parts.robot, parts.vision:
-            if args.camera == "synthetic" and parts.robot.world_state_provider() is None:
+            if args.camera == "synthetic" and parts.ground_truth.provider() is None:
                 raise ConfigError(
                     "--camera synthetic renders a simulated world, and this robot publishes none: "
                     "give a real camera (--camera 0) or rehearse with nao-lab fake-naoqi",

@@ -276,9 +276,6 @@ class KinematicMockRobot(Robot):
         events, self._events = self._events, []
         return events
 
-    def world_state_provider(self) -> "KinematicMockRobot":  # noqa: D102
-        return self
-
     # ------------------------------------------------------------------ world
     @property
     def _stance_pose(self) -> np.ndarray:

@@ -781,8 +781,12 @@ class NaoqiRobot(Robot):
             self._events.clear()
         return events
 
-    def world_state_provider(self) -> RemoteWorldState | None:
-        """The emulator's ground truth (``NaoLabWorld``), or None on a real robot."""
+    def emulator_world(self) -> RemoteWorldState | None:
+        """The emulator's ground truth (its ``NaoLabWorld`` service), or None on a real robot.
+
+        Not part of the Robot interface: the trial's wiring offers it as the optional
+        ground-truth provider (:class:`nao_lab.world.GroundTruth`).
+        """
         if WORLD_SERVICE not in self._services:
             return None
         return RemoteWorldState(lambda: self._call(WORLD_SERVICE, "worldState", deadline_s=max(self.call_deadline_s, 1.0)))

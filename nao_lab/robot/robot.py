@@ -116,10 +116,6 @@ class Robot(abc.ABC):
         """
         return []
 
-    def world_state_provider(self):
-        """The true world state, when the backend is simulated or emulated; else None."""
-        return None
-
     def __enter__(self) -> "Robot":
         self.connect()
         return self

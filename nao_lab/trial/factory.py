@@ -24,7 +24,7 @@ from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.errors import CalibrationError, CameraError
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
-from nao_lab.world import WorldState
+from nao_lab.world import GroundTruth
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
@@ -46,28 +46,9 @@ class TrialParts:
     runner: TrialRunner
     robot: Robot
     vision: VisionPipeline
+    ground_truth: GroundTruth
     metadata: dict[str, dict[str, str]]
     attachments: list[tuple[str, str, bytes]]
-
-
-class _RobotWorld:
-    """The robot's ground truth, looked up once the robot is connected.
-
-    A simulated robot or the NAOqi emulator publishes its world state; a real NAO does not,
-    and then the synthetic camera has nothing to show.
-    """
-
-    def __init__(self, robot: Robot):
-        self.robot = robot
-        self._provider = None
-
-    def world_state(self) -> WorldState:
-        """The robot's true world state."""
-        if self._provider is None:
-            self._provider = self.robot.world_state_provider()
-            if self._provider is None:
-                raise CameraError("this robot publishes no world state: --camera synthetic needs the kinematic mock or the NAOqi emulator")
-        return self._provider.world_state()
 
 
 def git_commit() -> str:
@@ -152,7 +133,9 @@ def build_trial(
         from nao_lab.robot.naoqi import make_naoqi_robot
 
         robot = make_naoqi_robot(naoqi_url, clock=clock) if naoqi_url else make_naoqi_robot(clock=clock)
-    world = _RobotWorld(robot)
+    # the optional ground truth: the mock is its own world; the emulator's is a service of the
+    # connected session; a real NAO has none
+    world = GroundTruth(lambda: robot) if robot_name == "kinematic" else GroundTruth(lambda: robot.emulator_world())
 
     feet_file = loaded.resolve(cfg.vision.feet)
     feet = load_feet(feet_file) if feet_file else default_feet()
@@ -177,7 +160,7 @@ def build_trial(
         duration_s=duration_s, rate_hz=rate_hz, capture_lead_s=trial.capture_lead_s, settle_s=trial.settle_s,
         nominal_foot_y_m={side: gait.nominal_foot_y_m(side) for side in ("left", "right")},
     )  # fmt: skip
-    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, stop_event=stop_event, on_tick=on_tick)
+    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, ground_truth=world, stop_event=stop_event, on_tick=on_tick)
 
     resolved = cfg.model_dump(mode="json")
     resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,
@@ -196,7 +179,7 @@ def build_trial(
         attachments.append(("gait.yaml", "application/yaml", Path(gait.source).read_bytes()))
     calibration_bytes = Path(calibration_file).read_bytes() if calibration_file else read_config_text(DEFAULT_CALIBRATION_RESOURCE).encode()
     attachments.append(("calibration.yaml", "application/yaml", calibration_bytes))
-    return TrialParts(runner, robot, vision, metadata, attachments)
+    return TrialParts(runner, robot, vision, world, metadata, attachments)
 
 
 def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:

@@ -36,7 +36,7 @@ from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, Plana
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot
-from nao_lab.world import WorldState, WorldStateProvider
+from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 from nao_lab.log import schemas
 from nao_lab.trial.metrics import Foothold, percentiles_ms, walk_metrics
 from nao_lab.log.recorder import Recorder
@@ -179,6 +179,8 @@ class TrialRunner:
         safety: The safety envelope.
         settings: Timing.
         recorder: Where every message goes (None: no log).
+        ground_truth: The optional ground-truth provider (simulated robots and the emulator),
+            for the synthetic camera and for scoring; the controller never sees it.
         stop_event: Set from elsewhere (the dashboard's e-stop) to stop the trial.
         on_tick: Called with a :class:`TickStatus` every tick (must be quick).
     """
@@ -193,6 +195,7 @@ class TrialRunner:
         safety: SafetyEnvelope,
         settings: RunnerSettings,
         recorder: Recorder | None = None,
+        ground_truth: GroundTruth | None = None,
         stop_event: threading.Event | None = None,
         on_tick: Callable[[TickStatus], None] | None = None,
     ):
@@ -204,8 +207,8 @@ class TrialRunner:
         self.safety = safety
         self.settings = settings
         self.recorder = recorder
-        # ground truth for scoring and /sim/ground_truth, when the robot is simulated; looked
-        # up when the trial starts (a NAOqi emulator offers it once connected)
+        self.ground_truth = ground_truth or GroundTruth.none()
+        # the truth's provider, looked up when the trial starts (an emulator's needs the link)
         self.world: WorldStateProvider | None = None
         self.stop_event = stop_event or threading.Event()
         self.on_tick = on_tick
@@ -263,7 +266,7 @@ class TrialRunner:
         start_ns = self.clock.now_ns()
         try:
             # every fault from here on, even before the first tick, ends as an abort
-            self.world = self.robot.world_state_provider()
+            self.world = self.ground_truth.provider()
             self._prime_vision()
             self.vision.start()
             start_ns = self.clock.now_ns()

@@ -359,7 +359,7 @@ def test_tilting_the_emulated_robot_over_raises_the_fall_events(robot, control):
     robot.set_stiffness(1.0, 0.05)
     robot.stand()
     robot.poll_events()
-    stance = robot.world_state_provider().world_state().stance
+    stance = robot.emulator_world().world_state().stance
     knee = "LAnklePitch" if stance == "left" else "RAnklePitch"  # a bent knee would put the robot on its other foot
     robot.send_joint_targets((knee,), np.array([UPPER[knee]]))
     kinds: list[str] = []
@@ -397,7 +397,7 @@ def test_info_for_the_trial_metadata(robot):
 
 
 def test_world_state_of_the_emulated_robot(robot):
-    world = robot.world_state_provider().world_state()
+    world = robot.emulator_world().world_state()
     stance_sole = world.transform_sole_to_world(world.stance)
     assert stance_sole[2, 3] == pytest.approx(0.0, abs=1e-9)
     for pose in (world.transform_torso_to_world, world.transform_left_sole_to_world, world.transform_right_sole_to_world):
