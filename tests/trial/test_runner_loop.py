@@ -61,3 +61,31 @@ def test_the_loop_runs_on_vision_a_vision_bias_moves_the_robot_by_as_much():
     shift_m = _mean_true_lag_m(0.020) - _mean_true_lag_m(0.0)
     # vision says +20 mm: the controller holds the estimate on x_d, so the true base sits 20 mm behind
     assert abs(shift_m + 0.020) <= 0.002, shift_m
+
+
+def test_prepare_moves_the_robot_from_another_posture_into_the_start_posture_slowly():
+    parts = build_trial(load_config(), duration_s=1.0, realtime=False)
+    robot, runner, clock = parts.robot, parts.runner, parts.runner.clock
+    target = runner.controller.initial_joints_rad
+    with robot:
+        crouch = target.copy()  # a deeper crouch, feet flat: another posture than the gait's start
+        for side in "LR":
+            for joint, delta in (("HipPitch", -0.12), ("KneePitch", 0.24), ("AnklePitch", -0.12)):
+                crouch[robot.joint_names.index(side + joint)] += delta
+        robot.send_joint_targets(robot.joint_names, crouch)
+        clock.sleep_until_ns(clock.now_ns() + 2_000_000_000)
+        before = robot.true_joint_positions()
+        assert np.max(np.abs(before - target)) > np.radians(3.0)
+        sent = []
+        send = robot.send_joint_targets
+        robot.send_joint_targets = lambda names, q: (sent.append(np.array(q)), send(names, q))
+        runner.prepare(move_s=2.0)
+        clock.sleep_until_ns(clock.now_ns() + 500_000_000)
+        after = robot.true_joint_positions()
+    assert len(sent) == 2.0 * 50
+    np.testing.assert_allclose(sent[-1], target, atol=1e-9)  # it ends exactly on the start posture
+    assert np.max(np.abs(after - target)) < np.radians(1.0)  # and the robot gets there
+    np.testing.assert_allclose(sent[0], before, atol=np.radians(1.0))  # from where the robot was
+    speeds = np.abs(np.diff(np.array(sent), axis=0)) * 50.0  # commanded joint speeds [rad/s]
+    assert speeds.max() < 0.5 * runner.controller.model.velocity_limit_rad_s.min()
+    assert speeds[0].max() < 0.1 * speeds.max() and speeds[-1].max() < 0.1 * speeds.max()  # from rest, to rest
