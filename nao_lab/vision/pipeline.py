@@ -153,6 +153,12 @@ class VisionPipeline(abc.ABC):
         self.close()
 
 
+def _after_result(tracker: FootTracker, frame: Frame) -> None:
+    """Work on a frame that its feedback need not wait for: the tracker's periodic full search."""
+    if tracker.periodic_search_due():
+        tracker.periodic_search(frame)
+
+
 class InlineVision(VisionPipeline):
     """Camera and tracker in the caller's thread; always driven.
 
@@ -194,6 +200,7 @@ class InlineVision(VisionPipeline):
         self._index += 1
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
+        _after_result(self.tracker, frame)
         if self._images.due(frame.stamp_ns):
             jpeg = _encode(frame.image, self.jpeg_quality)
             if jpeg is not None:
@@ -211,7 +218,7 @@ class InlineVision(VisionPipeline):
 
 def _process(tracker: FootTracker, frame: Frame) -> VisionResult:
     began = time.perf_counter()
-    observations = tracker.update(frame)
+    observations = tracker.update(frame, periodic_full_search=False)
     processing_ms = (time.perf_counter() - began) * 1e3
     return VisionResult(frame.index, frame.stamp_ns, observations, processing_ms, frame.ground_truth)
 
@@ -278,7 +285,8 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
 
     def finish(frame: Frame) -> None:
         connection.send(("result", _process(tracker, frame), frame.index + 1))
-        if images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
+        _after_result(tracker, frame)  # after the result: it never delays the feedback
+        if images.due(frame.stamp_ns):
             jpeg = _encode(frame.image, spec.jpeg_quality)
             if jpeg is not None:
                 connection.send(("image", frame.stamp_ns, jpeg))
