@@ -222,6 +222,7 @@ class TrialRunner:
         self._lost_ticks = 0
         self._frame_window: tuple[int, int, int] = (0, 0, 0)  # start [ns], captured, processed
         self._frame_share: float | None = None
+        self._frames_base: tuple[int, int] = (0, 0)  # captured, processed before the start
 
     # ------------------------------------------------------------------ public
     def prepare(self, ramp_s: float = 1.0, move_s: float = 2.0) -> None:
@@ -271,7 +272,9 @@ class TrialRunner:
             self.vision.start()
             start_ns = self.clock.now_ns()
             wall_began = time.perf_counter()
-            self._frame_window = (start_ns, self.vision.frames_captured, self.vision.frames_processed)
+            # the primed frame is not the trial's: count from here
+            self._frames_base = (self.vision.frames_captured, self.vision.frames_processed)
+            self._frame_window = (start_ns, *self._frames_base)
             self.estimator.restart(start_ns)
             self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
             schedule = None
@@ -343,7 +346,6 @@ class TrialRunner:
             wait_idle()
         else:
             self.vision.poll()
-        self.vision.frames_captured = self.vision.frames_processed = 0
 
     def _capture(self, now_ns: int) -> None:
         """A driven camera captures now: the synthetic camera shows the world as it is.
@@ -547,8 +549,8 @@ class TrialRunner:
             "loop_lateness_p50_ms": lateness["p50"],
             "loop_lateness_p99_ms": lateness["p99"],
             "loop_lateness_max_ms": lateness["max"],
-            "frames_captured": int(self.vision.frames_captured),
-            "frames_processed": int(self.vision.frames_processed),
+            "frames_captured": int(self.vision.frames_captured - self._frames_base[0]),
+            "frames_processed": int(self.vision.frames_processed - self._frames_base[1]),
             "lost_ticks": self._lost_ticks,
             "realtime_factor": realtime_factor,
             "frame_to_command_p50_ms": frame_to_command["p50"],

@@ -6,6 +6,7 @@ import dataclasses
 import time
 
 import numpy as np
+import pytest
 
 from nao_lab.config import load_config
 from nao_lab.trial.factory import build_trial
@@ -89,3 +90,40 @@ def test_prepare_moves_the_robot_from_another_posture_into_the_start_posture_slo
     speeds = np.abs(np.diff(np.array(sent), axis=0)) * 50.0  # commanded joint speeds [rad/s]
     assert speeds.max() < 0.5 * runner.controller.model.velocity_limit_rad_s.min()
     assert speeds[0].max() < 0.1 * speeds.max() and speeds[-1].max() < 0.1 * speeds.max()  # from rest, to rest
+
+
+class _SlowVision:
+    """The real pipeline on a machine too busy for it: two frames of three are dropped."""
+
+    def __init__(self, vision):
+        self.vision = vision
+        self.frames_captured = 0
+
+    def __getattr__(self, name):
+        return getattr(self.vision, name)
+
+    @property
+    def frames_processed(self):
+        return self.vision.frames_processed
+
+    def capture(self, stamp_ns, state=None):
+        self.frames_captured += 1
+        return self.vision.capture(stamp_ns, state) if self.frames_captured % 3 == 1 else False
+
+
+def test_a_trial_that_processes_too_few_frames_warns(tmp_path):
+    from nao_lab.log.reader import read_log
+    from nao_lab.log.recorder import Recorder
+
+    statuses = []
+    parts = build_trial(load_config(), duration_s=11.0, realtime=False, on_tick=statuses.append)
+    parts.runner.vision = _SlowVision(parts.vision)
+    with parts.robot, parts.vision, Recorder(tmp_path / "slow.mcap") as recorder:
+        parts.runner.recorder = recorder
+        result = parts.runner.run()
+    m = result.metrics
+    assert m["frames_processed"] == pytest.approx(m["frames_captured"] / 3, abs=1)
+    warnings = [e.message["message"] for e in read_log(tmp_path / "slow.mcap").messages
+                if e.topic == "/trial/events" and e.message["level"] == 3]  # fmt: skip
+    assert len(warnings) == 2 and all("processed only" in w and "(33 %)" in w for w in warnings)  # one per 5 s window
+    assert statuses[-1].frame_share == pytest.approx(1 / 3, abs=0.02)
