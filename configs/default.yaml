@@ -42,7 +42,7 @@ trial:                         # nao-lab run-trial
   seed: 0
   realtime: true               # pace the loop by the wall clock (false: simulated time, as fast as it goes)
   camera_fps: 30               # synthetic camera frame rate (a recording plays at its own, a device at this)
-  capture_lead_s: 0.012        # the synthetic camera captures this long before the tick that uses the frame
+  capture_lead_s: 0.011        # the synthetic camera captures this long before the tick that uses the frame
   image_log_rate_hz: 5         # camera frames logged per second (0: none); JPEGs are stored as encoded
   jpeg_quality: 80
   tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over

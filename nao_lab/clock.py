@@ -12,7 +12,13 @@ from typing import Protocol
 
 
 class Clock(Protocol):
-    """Anything that tells the run's time."""
+    """Anything that tells the run's time.
+
+    Attributes:
+        realtime: Whether it follows real time (else waiting on it costs nothing).
+    """
+
+    realtime: bool
 
     def now_ns(self) -> int:
         """Current time [ns], UTC-based."""
@@ -25,6 +31,8 @@ class Clock(Protocol):
 
 class MonotonicClock:
     """UTC time at construction plus the monotonic time elapsed since."""
+
+    realtime = True
 
     def __init__(self) -> None:
         self._utc0_ns = time.time_ns()
@@ -47,6 +55,8 @@ class SimClock:
         start_ns: Start time [ns]; the current UTC time when omitted, so that logs of
             simulations carry real dates.
     """
+
+    realtime = False
 
     def __init__(self, start_ns: int | None = None):
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)

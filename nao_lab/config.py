@@ -126,7 +126,7 @@ class TrialSection(_Strict):
     seed: int = 0
     realtime: bool = True
     camera_fps: float = Field(30.0, gt=0.0, le=240.0)
-    capture_lead_s: float = Field(0.012, gt=0.0, le=0.1)
+    capture_lead_s: float = Field(0.011, gt=0.0, le=0.1)
     image_log_rate_hz: float = Field(5.0, ge=0.0)
     jpeg_quality: int = Field(80, ge=10, le=100)
     tag_hold_s: float = Field(0.2, ge=0.0)

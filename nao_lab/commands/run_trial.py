@@ -103,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
             with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
                 parts.runner.recorder = recorder
                 result = parts.runner.run()
+            result.metrics["log_messages_dropped"] = recorder.messages_dropped
     finally:
         signal.signal(signal.SIGTERM, previous)
         progress.finish()

@@ -210,6 +210,9 @@ class Recorder:
         self._failure: RecorderError | None = None
         self._failure_raised = False
         self._dropped = 0
+        #: Wait for the writer when the queue is full instead of dropping (for simulated time,
+        #: where waiting costs nothing; a live loop must never wait, and drops and counts).
+        self.wait_when_full = False
         self._close_timeout_s = float(close_timeout_s)
         if compression not in _COMPRESSIONS:
             raise RecorderError(f"compression must be one of {', '.join(_COMPRESSIONS)}, got {compression!r}")
@@ -417,7 +420,15 @@ class Recorder:
         if self._failure is not None:
             self._failure_raised = True
             raise self._failure
-        if self._pending.qsize() >= self._max_pending:
+        if self.wait_when_full:
+            # simulated time: the loop may wait for the writer, and nothing is dropped
+            while self._pending.qsize() >= self._max_pending and self._failure is None:
+                time.sleep(0.001)
+                self._check_writer()
+            if self._failure is not None:
+                self._failure_raised = True
+                raise self._failure
+        elif self._pending.qsize() >= self._max_pending:
             if self._dropped == 0:
                 logger.warning("trial log %s: the writer is behind; dropping messages", self.path)
             self._dropped += 1

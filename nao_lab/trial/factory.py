@@ -31,9 +31,8 @@ from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
 from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, default_calibration, load_calibration
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.feet import default_feet, load_feet
-from nao_lab.vision.foot_tracker import FootTracker
 from nao_lab.vision.layout import load_layout
-from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec
+from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_tracker
 from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
 
 ROBOTS = ("kinematic", "naoqi")
@@ -210,7 +209,7 @@ def _build_vision(source, calibration, feet, layout, method, seed, trial, world,
 
         camera = open_camera(source, fps=trial.camera_fps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
-    return InlineVision(camera, FootTracker(calibration, feet, method=method), trial.jpeg_quality, trial.image_log_rate_hz, fps)
+    return InlineVision(camera, trial_tracker(calibration, feet, method), trial.jpeg_quality, trial.image_log_rate_hz, fps)
 
 
 def _calibration_summary(calibration) -> dict:

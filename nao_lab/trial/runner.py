@@ -21,6 +21,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import os
 import sys
 import threading
 import time
@@ -58,7 +59,9 @@ class RunnerSettings:
         rate_hz: Control rate [Hz].
         capture_lead_s: A driven camera (the synthetic one) captures this long before the
             control tick that uses the frame [s]: time to render and detect, so that the
-            frame's feedback is this old when the command leaves, not a whole period more.
+            frame's feedback is this old when the command leaves, not a whole period more. The
+            capture then falls mid-period, when the loop is idle and the vision worker has a
+            core to itself.
         settle_s: Time given to the safe stop [s].
         nominal_foot_y_m: Nominal lateral foothold per side [m], for the metrics.
         frame_check_s: Window of the share of camera frames processed [s].
@@ -68,7 +71,7 @@ class RunnerSettings:
 
     duration_s: float = 30.0
     rate_hz: float = 50.0
-    capture_lead_s: float = 0.012
+    capture_lead_s: float = 0.011
     settle_s: float = 1.0
     nominal_foot_y_m: dict[str, float] = field(default_factory=lambda: {"left": 0.05, "right": -0.05})
     frame_check_s: float = 5.0
@@ -129,6 +132,21 @@ class TrialResult:
     camera_ended: bool = False
 
 
+def _pin_to_first_core() -> set[int] | None:
+    """Keep the control loop on the first core while the vision worker keeps to the last one,
+    so that neither preempts the other; the previous affinity, to restore, or None. (Only
+    then: in simulated time the loop never sleeps, and the recorder's feeder thread needs the
+    core it would share with it.)"""
+    try:
+        cpus = os.sched_getaffinity(0)
+        if len(cpus) >= 2:
+            os.sched_setaffinity(0, {min(cpus)})
+            return cpus
+    except (AttributeError, OSError):
+        pass
+    return None
+
+
 class _Series:
     """Per-tick values for the metrics, grown in place."""
 
@@ -163,8 +181,8 @@ class _CaptureSchedule:
     def taken(self, capture_ns: int) -> None:
         """The frame of ``capture_ns`` was captured; skip frames whose turn passed with it."""
         self._last_tick = (capture_ns + self.lead_ns - self.start_ns) // self.period_ns
-        elapsed_ns = capture_ns + self.lead_ns - self.start_ns
-        self._frame = max(self._frame + 1, int(elapsed_ns // self.frame_period_ns) + 1 if elapsed_ns > 0 else 1)
+        elapsed_ns = capture_ns - self.start_ns
+        self._frame = max(self._frame + 1, int(elapsed_ns // self.frame_period_ns) + 1 if elapsed_ns >= 0 else 1)
 
 
 class TrialRunner:
@@ -258,6 +276,9 @@ class TrialRunner:
         # holds it at most this long (CPython's default, 5 ms, is a whole quarter tick)
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        affinity = _pin_to_first_core() if self.vision.worker_core else None
+        if self.recorder is not None and not self.clock.realtime:
+            self.recorder.wait_when_full = True  # simulated time waits for the log, never drops
         abort: Abort | None = None
         camera_ended = False
         overruns = 0
@@ -323,6 +344,8 @@ class TrialRunner:
             abort = Abort("internal_error", f"{type(error).__name__}: {error}", self.clock.now_ns())
         finally:
             sys.setswitchinterval(switch_interval)
+            if affinity is not None:
+                os.sched_setaffinity(0, affinity)
             gc.enable()
             gc.unfreeze()
         run_ns = self.clock.now_ns() - start_ns
@@ -371,14 +394,10 @@ class TrialRunner:
             # NAO lowers a hot joint's stiffness itself; the log says so, the trial goes on
             self._event(event.stamp_ns, "WARNING", f"robot: {event.kind}: {event.message}")
         for result in batch.results:
-            self._log_frame(result)
             stance_obs = result.observations.get(self.estimator.stance)
             if stance_obs is not None and stance_obs.detected:
                 self.estimator.observe(PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), result.stamp_ns)
             self._last_frame_ns = result.stamp_ns
-        if recorder is not None:
-            for stamp_ns, jpeg in batch.images:
-                recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
         joint_state = self.robot.read_joint_state()
         estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad)
         if estimate.mode == "lost":
@@ -394,6 +413,10 @@ class TrialRunner:
         sent_ns = self.clock.now_ns()
         for result in batch.results:
             self._frame_latency_ms.append((sent_ns - result.stamp_ns) / 1e6)
+            self._log_frame(result)  # after the command: logging never delays the feedback
+        if recorder is not None:
+            for stamp_ns, jpeg in batch.images:
+                recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
         truth = self.world.world_state() if self.world is not None else None
         self._collect(t_s, estimate, output, truth)
         abort = self.safety.check(

@@ -206,14 +206,11 @@ class FootTracker:
                 found.setdefault(detection.tag_id, detection)
         return found
 
-    def update(self, frame: Frame, periodic_full_search: bool = True) -> dict[str, FootObservation]:
+    def update(self, frame: Frame) -> dict[str, FootObservation]:
         """Detect the feet in ``frame``.
 
         Args:
             frame: The camera frame (its size must be the calibrated one).
-            periodic_full_search: Run the periodic full-frame search in this call when it is
-                due. A live pipeline passes False and calls :meth:`periodic_search` after the
-                frame's result is out: the check for a wrong lock then never delays feedback.
 
         Returns:
             {"left": FootObservation, "right": FootObservation}, stamped with the frame's
@@ -227,7 +224,7 @@ class FootTracker:
             self.calibration.check_image_size(frame.image_size)
         self._frame += 1
         image = frame.image
-        periodic = periodic_full_search and self._periodic_due()
+        periodic = self.roi.full_frame_interval > 0 and self._frame % self.roi.full_frame_interval == 0
         retry_due = any((self._frame - since) % self.roi.lost_retry_interval == 0 for since in self._lost_since.values())
         searched: dict[str, str]
         if not self.roi.enabled or periodic or retry_due or not self._tracks:
@@ -244,23 +241,6 @@ class FootTracker:
                     found.setdefault(detection.tag_id, detection)
                 searched.update({side: "full" for side in just_lost})
         return {side: self._observe(side, found.get(self.feet.foot(side).tag_id), frame.stamp_ns, searched.get(side, "none")) for side in SIDES}
-
-    def _periodic_due(self) -> bool:
-        return self.roi.full_frame_interval > 0 and self._frame % self.roi.full_frame_interval == 0
-
-    def periodic_search_due(self) -> bool:
-        """Whether the last frame was due a periodic full-frame search (see :meth:`update`)."""
-        return self.roi.enabled and bool(self._tracks) and self._periodic_due()
-
-    def periodic_search(self, frame: Frame) -> None:
-        """The periodic full-frame search of the last frame, run after its result was used:
-        each track found off its tag (a wrong lock) is moved onto it, a foot not tracked is
-        picked up. The next frames' crops follow."""
-        for detection in self.full_detector.detect(frame.image, tag_ids=self._ids):
-            side = self._ids[detection.tag_id]
-            track = self._tracks.get(side)
-            if track is None or np.linalg.norm(track.center_px - detection.center_px) > 0.5 * detection.edge_px:
-                self._tracks[side] = _Track(detection.center_px.copy(), np.zeros(2), detection.edge_px, self._frame)
 
     def _observe(self, side: str, detection: TagDetection | None, stamp_ns: int, search: str) -> FootObservation:
         foot = self.feet.foot(side)

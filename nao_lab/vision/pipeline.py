@@ -41,7 +41,7 @@ from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
 from nao_lab.ipc import enlarge_pipe
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
-from nao_lab.vision.foot_tracker import FootObservation, FootTracker
+from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 
 #: Niceness of the worker process, relative to the trial's.
 WORKER_NICENESS = 10
@@ -61,6 +61,8 @@ class VisionResult:
         observations: Each foot's observation, by side.
         processing_ms: Detection and pose time [ms].
         ground_truth: Synthetic frames' ground truth, else None.
+        ready_ns: When the result was ready, on the run's clock [ns] (a live pipeline's; None
+            in simulated time).
     """
 
     frame_index: int
@@ -68,6 +70,7 @@ class VisionResult:
     observations: dict[str, FootObservation]
     processing_ms: float = 0.0
     ground_truth: Any = field(default=None, repr=False)
+    ready_ns: int | None = None
 
 
 @dataclass
@@ -115,9 +118,11 @@ class VisionPipeline(abc.ABC):
         fps: Frame rate of the source [Hz] (the capture schedule of a driven pipeline).
         frames_captured: Frames the camera captured so far (processed or not).
         frames_processed: Frames processed and handed out so far.
+        worker_core: Whether the work runs in a worker process on a core of its own.
     """
 
     driven: bool = True
+    worker_core: bool = False
     renders_world: bool = False
     fps: float = 30.0
     frames_captured: int = 0
@@ -153,10 +158,16 @@ class VisionPipeline(abc.ABC):
         self.close()
 
 
-def _after_result(tracker: FootTracker, frame: Frame) -> None:
-    """Work on a frame that its feedback need not wait for: the tracker's periodic full search."""
-    if tracker.periodic_search_due():
-        tracker.periodic_search(frame)
+#: ROI tracking in a trial. The crops are searched for the feet's tag ids only, so a crop that
+#: finds its id has found its foot: the periodic full search that guards offline tracking
+#: against a wrong lock would only hold up the next frames (~25 ms on the worker's one core).
+#: A foot lost from its crop is still searched for in the whole frame at once.
+TRIAL_ROI_TRACKING = RoiTracking(full_frame_interval=0)
+
+
+def trial_tracker(calibration: Any, feet: Any, method: str = "plane") -> FootTracker:
+    """The foot tracker of a trial's pipeline (inline or in the worker)."""
+    return FootTracker(calibration, feet, method=method, roi=TRIAL_ROI_TRACKING)
 
 
 class InlineVision(VisionPipeline):
@@ -200,7 +211,6 @@ class InlineVision(VisionPipeline):
         self._index += 1
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
-        _after_result(self.tracker, frame)
         if self._images.due(frame.stamp_ns):
             jpeg = _encode(frame.image, self.jpeg_quality)
             if jpeg is not None:
@@ -218,7 +228,7 @@ class InlineVision(VisionPipeline):
 
 def _process(tracker: FootTracker, frame: Frame) -> VisionResult:
     began = time.perf_counter()
-    observations = tracker.update(frame, periodic_full_search=False)
+    observations = tracker.update(frame)
     processing_ms = (time.perf_counter() - began) * 1e3
     return VisionResult(frame.index, frame.stamp_ns, observations, processing_ms, frame.ground_truth)
 
@@ -255,6 +265,7 @@ class VisionSpec:
 def _lower_priority() -> None:
     # below the control loop: when both want the CPU, the loop's wake-up comes first
     try:
+        cv2.setNumThreads(1)  # one core: more threads would only take turns on it
         os.nice(WORKER_NICENESS)
         cpus = sorted(os.sched_getaffinity(0))
         if len(cpus) >= 2:  # keep the first core free for the control loop
@@ -284,16 +295,18 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
     images = _ImageLogSchedule(spec.image_log_rate_hz)
 
     def finish(frame: Frame) -> None:
-        connection.send(("result", _process(tracker, frame), frame.index + 1))
-        _after_result(tracker, frame)  # after the result: it never delays the feedback
-        if images.due(frame.stamp_ns):
+        result = _process(tracker, frame)
+        if spec.clock is not None:
+            result = dataclasses.replace(result, ready_ns=spec.clock.now_ns())
+        connection.send(("result", result, frame.index + 1))
+        if images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
             jpeg = _encode(frame.image, spec.jpeg_quality)
             if jpeg is not None:
                 connection.send(("image", frame.stamp_ns, jpeg))
 
     try:
         camera = _open_worker_camera(spec)
-        tracker = FootTracker(spec.calibration, spec.feet, method=spec.method)
+        tracker = trial_tracker(spec.calibration, spec.feet, spec.method)
         connection.send(("ready", float(getattr(camera, "fps", spec.fps) or spec.fps)))
         if spec.source == "synthetic":
             while True:
@@ -303,6 +316,7 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
                 index, stamp_ns, state = request
                 image, truth = camera.render(state, index)
                 finish(Frame(image=image, stamp_ns=int(stamp_ns), index=index, ground_truth=truth))
+                camera.prepare(index + 1)  # while the next capture is awaited
         else:
             if requests.recv() is None:  # "start"
                 return
@@ -344,6 +358,7 @@ class ProcessVision(VisionPipeline):
     def __init__(self, spec: VisionSpec):
         self.spec = spec
         self.driven = self.renders_world = spec.source == "synthetic"
+        self.worker_core = True
         context = multiprocessing.get_context("spawn")
         # two one-way pipes (a duplex Pipe is a socket): the results pipe is enlarged so a
         # JPEG arrives in one write, never half-sent while a tick reads
@@ -358,6 +373,7 @@ class ProcessVision(VisionPipeline):
         self._in_flight = False
         self._next_index = 0
         self._ended = False
+        self._pending = VisionBatch()
         reply = self._receive(FIRST_RESULT_TIMEOUT_S)
         if reply[0] != "ready":
             self.close()
@@ -378,6 +394,7 @@ class ProcessVision(VisionPipeline):
             raise NotImplementedError("this pipeline's source captures on its own")
         self._check_open()
         self.frames_captured += 1
+        self._drain(self._pending)  # a result waiting in the pipe frees the worker: keep it for poll()
         if self._in_flight:
             return False
         self._requests.send((self._next_index, int(stamp_ns), state))
@@ -398,7 +415,8 @@ class ProcessVision(VisionPipeline):
 
     def poll(self) -> VisionBatch:  # noqa: D102
         self._check_open()
-        batch = VisionBatch(ended=self._ended)
+        batch, self._pending = self._pending, VisionBatch()
+        batch.ended = batch.ended or self._ended
         self._drain(batch)
         if not batch.results and not self._process.is_alive() and not self._connection.poll():
             raise CameraError(self._death_message())

@@ -40,6 +40,8 @@ NOISE_MARGIN_PX = 64
 #: Zero of the stored noise fields [DN]: they are uint8 so that gain and noise take one
 #: ``cv2.addWeighted`` pass; noise beyond +/-127 DN (sigma above ~40 DN) is clipped.
 NOISE_ZERO_DN = 128
+#: Random stream of the exposure (gain and noise), apart from the scene's effects.
+EXPOSURE_STREAM = 1
 #: Gray level of the foot plastic.
 FOOT_PLATE_INTENSITY = 0.72
 
@@ -221,6 +223,7 @@ class SyntheticCamera(Camera):
         self.seed = int(seed)
         self.grayscale = grayscale
         self._index = 0
+        self._prepared: tuple[int, np.ndarray] | None = None  # (frame index, exposed background)
         rays = RayTable(self.camera)
         self.renderer = PatchRenderer(self.camera, rays)
         base = render_floor(self.camera, rays, floor_texture(self.seed))
@@ -317,9 +320,8 @@ class SyntheticCamera(Camera):
                 dropped=dropped,
                 occluded=occluded and not dropped and faces_camera,
             )
-        gain = self._exposure_gain(index, rng)
-        noise = self._noise_window(rng)
-        image = self._draw_whole_frame(drawings, gain, noise) if full_frame else self._draw_over_background(drawings, gain, noise)
+        gain, noise = self._exposure(index)
+        image = self._draw_whole_frame(drawings, gain, noise) if full_frame else self._draw_over_background(drawings, gain, noise, index)
         if self.grayscale:
             import cv2
 
@@ -402,6 +404,19 @@ class SyntheticCamera(Camera):
             kernel = np.full((1, length), 1.0 / length, dtype=np.float32)
             cv2.filter2D(image, -1, kernel, dst=image)
 
+    def _exposure(self, index: int) -> tuple[float, np.ndarray | None]:
+        """Gain and noise of frame ``index``, from a random stream of their own: they do not
+        depend on the scene, so the exposed background of a frame can be made ahead of it."""
+        rng = np.random.default_rng([self.seed, index, EXPOSURE_STREAM])
+        return self._exposure_gain(index, rng), self._noise_window(rng)
+
+    def prepare(self, index: int) -> None:
+        """Expose the background of frame ``index`` now, ahead of :meth:`render` (a live
+        pipeline does it while it waits for the frame's capture: the capture then costs only
+        the feet). The frame's pixels are the same either way."""
+        gain, noise = self._exposure(index)
+        self._prepared = (index, self._expose(self._blurred_base, gain, noise))
+
     def _exposure_gain(self, index: int, rng: np.random.Generator) -> float:
         """Gain of frame ``index``: a slow auto-exposure drift plus a small frame-to-frame flicker."""
         effects = self.effects
@@ -439,7 +454,7 @@ class SyntheticCamera(Camera):
         self._blur(image)
         return self._expose(image, gain, noise)
 
-    def _draw_over_background(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None) -> np.ndarray:
+    def _draw_over_background(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None, index: int = -1) -> np.ndarray:
         """The same frame from the cached blurred background, redrawing only around the feet.
 
         A pixel within ``reach`` of a foot's drawing differs from the blurred background; it is
@@ -448,7 +463,8 @@ class SyntheticCamera(Camera):
         the same reflection). Feet whose crops would overlap share one crop, and every drawing
         meeting a crop is drawn into it in frame order, so each pixel is what the whole frame has.
         """
-        image = self._expose(self._blurred_base, gain, noise)
+        prepared, self._prepared = self._prepared, None
+        image = prepared[1] if prepared is not None and prepared[0] == index else self._expose(self._blurred_base, gain, noise)
         size = self.camera.image_size
         reach = self._blur_reach_px
         for box in _merge_boxes([drawing.box_px for drawing in drawings], 2 * reach):

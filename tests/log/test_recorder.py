@@ -443,3 +443,21 @@ def test_measure_recorder_cost_accounts_for_every_tick_and_message(tmp_path: Pat
     assert 0 <= report.record_p50_ms <= report.record_p99_ms
     assert report.lateness_on_p50_ms <= report.lateness_on_p99_ms <= report.lateness_on_max_ms
     assert list(tmp_path.iterdir()) == []  # the benchmark log is removed
+
+
+@pytest.mark.parametrize("wait", [True, False])
+def test_a_full_queue_waits_in_simulated_time_and_drops_in_a_live_loop(tmp_path: Path, wait: bool) -> None:
+    stamp_ns = time.time_ns()
+    message = schemas.example_messages(stamp_ns)["/robot/joint_states"]
+    path = tmp_path / "burst.mcap"
+    with Recorder(path, queue_max_messages=2) as recorder:
+        recorder.wait_when_full = wait
+        for k in range(3000):  # a burst far faster than one message per writer turn
+            recorder.record("/robot/joint_states", stamp_ns + k, message)
+        dropped = recorder.messages_dropped
+    written = sum(1 for m in read_log(path).messages if m.topic == "/robot/joint_states")
+    assert written + dropped == 3000
+    if wait:
+        assert dropped == 0
+    else:
+        assert dropped > 0  # the loop never waited: what the writer could not take is counted

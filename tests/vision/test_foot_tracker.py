@@ -80,25 +80,6 @@ def test_roi_tracking_after_the_first_frame(walk_frames: list[Frame]) -> None:
     assert searches[1:10].count("roi") >= 8
 
 
-def test_a_deferred_periodic_search_keeps_every_frame_on_its_crop_and_relocks(walk_frames: list[Frame]) -> None:
-    """A live pipeline runs the periodic full search after the frame's result is out."""
-    with FootTracker(default_calibration(), default_feet(), roi=RoiTracking(full_frame_interval=10)) as tracker:
-        searches, due = [], []
-        for frame in walk_frames[:12]:
-            searches.append(tracker.update(frame, periodic_full_search=False)["left"].search)
-            due.append(tracker.periodic_search_due())
-            if due[-1]:
-                tracker.periodic_search(frame)
-    assert searches[0] == "full" and searches[1:].count("roi") == 11  # frame 10 too: its search came after
-    assert due[0] and due[10] and due.count(True) == 2
-    # a track that lost its tag is put back on it by the full search, not left to drift
-    with FootTracker(default_calibration(), default_feet(), roi=RoiTracking(full_frame_interval=1)) as tracker:
-        tracker.update(walk_frames[0])
-        tracker.periodic_search(walk_frames[12])  # the feet far ahead of where they were tracked
-        after = tracker.update(walk_frames[12], periodic_full_search=False)
-    assert after["left"].detected and after["left"].search == "roi"
-
-
 def test_lost_tag_is_explicit_and_recovered() -> None:
     world = StaticWorld(world_state_from_soles((0.3, 0.05, 0.0), (0.3, -0.05, 0.0)))
     hidden = SyntheticCamera(world, effects=SyntheticEffects(dropout_probability=1.0), seed=2)

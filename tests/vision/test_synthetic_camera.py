@@ -146,3 +146,19 @@ def test_sensor_noise_has_the_configured_spread() -> None:
     assert noise.std() == pytest.approx(3.0, rel=0.05)
     again = noisy.render(state, 5)[0].astype(float) - clean.render(state, 5)[0]
     assert abs(np.corrcoef(noise.ravel(), again.ravel())[0, 1]) < 0.05  # a fresh window per frame
+
+
+def test_a_prepared_background_gives_the_same_frame() -> None:
+    """A live pipeline exposes the next frame's background ahead of its capture."""
+    from nao_lab.vision.scenes import world_state_from_soles
+
+    state = world_state_from_soles((0.2, 0.05, 0.05), (0.25, -0.05, -0.02))
+    camera = SyntheticCamera(world=None, seed=5)
+    direct, _ = camera.render(state, 7)
+    camera.prepare(7)
+    prepared, _ = camera.render(state, 7)
+    camera.prepare(8)  # prepared for another frame: not used for frame 7
+    again, _ = camera.render(state, 7)
+    np.testing.assert_array_equal(prepared, direct)
+    np.testing.assert_array_equal(again, direct)
+    assert not np.array_equal(camera.render(state, 8)[0], direct)  # each frame its own exposure
