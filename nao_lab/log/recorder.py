@@ -65,6 +65,10 @@ _JPEG_MAGIC = b"\xff\xd8"
 _HEALTH_CHECK_PERIOD_NS = 100_000_000
 
 
+#: Most queue items sent to the writer in one write.
+_FEED_BATCH_MAX = 64
+
+
 @dataclass(frozen=True)
 class RecorderStats:
     """What a recorder wrote.
@@ -442,9 +446,16 @@ class Recorder:
         send_bytes = self._message_conn.send_bytes
         try:
             while True:
-                item = self._pending.get()
-                send_bytes(dumps(item, protocol=protocol))
-                if item is CLOSE:
+                # everything queued so far goes in one write: one wake-up of the writer, and
+                # one pickle and one system call here, instead of one per message
+                batch = [self._pending.get()]
+                while batch[-1] is not CLOSE and len(batch) < _FEED_BATCH_MAX:
+                    try:
+                        batch.append(self._pending.get_nowait())
+                    except queue_module.Empty:
+                        break
+                send_bytes(dumps(batch, protocol=protocol))
+                if batch[-1] is CLOSE:
                     return
         except (OSError, ValueError) as error:
             # The writer is gone (broken pipe); the caller side reports it on its next check.

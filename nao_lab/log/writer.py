@@ -15,7 +15,7 @@ CPU to the control loop.
 
 Queue items are ``(kind, channel index, stamp_ns, payload)``: :data:`KIND_MESSAGE` with a
 pickled message dict, :data:`KIND_IMAGE` with ``(jpeg bytes, frame_id)``; :data:`CLOSE`
-ends the stream.
+ends the stream. They cross the pipe in batches: each write is a pickled list of items.
 """
 
 from __future__ import annotations
@@ -88,16 +88,14 @@ def writer_main(
                 writer.drain(message_conn)
                 break
             try:
-                item = pickle.loads(message_conn.recv_bytes()) if message_conn.poll(_WRITER_POLL_S) else ()
+                batch = pickle.loads(message_conn.recv_bytes()) if message_conn.poll(_WRITER_POLL_S) else []
             except (EOFError, OSError):
                 # Only the trial process holds the sending end: it is gone, maybe mid-message.
                 end_reason = "parent_died"
                 break
-            if item is CLOSE:
+            if writer.write_batch(batch):
                 break
-            if item:
-                writer.write_item(item)
-            elif parent is not None and not parent.is_alive():
+            if not batch and parent is not None and not parent.is_alive():
                 end_reason = "parent_died"
                 writer.drain(message_conn)
                 break
@@ -196,6 +194,15 @@ class _LogWriter:
         self._last_flush = time.monotonic()
         self._finished = False
 
+    def write_batch(self, batch: list) -> bool:
+        """Write one write's worth of queue items; True when it ends with :data:`CLOSE`."""
+        for item in batch:
+            if item is CLOSE:
+                return True
+            self.write_item(item)
+            self.maybe_flush()  # the flush policy counts messages, however they arrived
+        return False
+
     def write_item(self, item: tuple[int, int, int, Any]) -> None:
         kind, index, stamp_ns, payload = item
         try:
@@ -232,12 +239,11 @@ class _LogWriter:
             try:
                 if not message_conn.poll(_WRITER_POLL_S):
                     return
-                item = pickle.loads(message_conn.recv_bytes())
+                batch = pickle.loads(message_conn.recv_bytes())
             except (EOFError, OSError):
                 return
-            if item is CLOSE:
+            if self.write_batch(batch):
                 return
-            self.write_item(item)
             self.maybe_flush()
 
     def finish(self, end_reason: str) -> dict[str, Any]:

@@ -275,7 +275,8 @@ class TrialRunner:
         # the loop must get the GIL back quickly when it wakes: the recorder's feeder thread
         # holds it at most this long (CPython's default, 5 ms, is a whole quarter tick)
         switch_interval = sys.getswitchinterval()
-        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        if self.clock.realtime:  # (simulated time has no wake-ups to hurry)
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         affinity = _pin_to_first_core() if self.vision.worker_core else None
         if self.recorder is not None and not self.clock.realtime:
             self.recorder.wait_when_full = True  # simulated time waits for the log, never drops

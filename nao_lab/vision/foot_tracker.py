@@ -105,6 +105,10 @@ class _Track:
 
 #: Frames after which a lost foot's last position is forgotten (then only full searches find it).
 FORGET_AFTER_FRAMES = 30
+#: Tags at least this big in the image [px] are searched in their crops at quad_decimate 2
+#: first (above the ~30 px that decimation detects reliably; same corner accuracy with refined
+#: edges, in about 60 % of the time); a crop where that misses is searched at full resolution.
+COARSE_ROI_MIN_EDGE_PX = 40.0
 #: Growth of a lost foot's crop per frame lost, relative to its normal size (capped at 4x).
 LOST_ROI_GROWTH = 0.5
 
@@ -120,7 +124,8 @@ class FootTracker:
         roi: ROI tracking settings.
         full_detector: Detector for full frames (default: quad_decimate 2, 2 threads).
         roi_detector: Detector for crops (default: quad_decimate 1, 1 thread; crops are
-            small, and full resolution keeps small tags detectable).
+            small, and full resolution keeps small tags detectable; with the default, tags of
+            at least COARSE_ROI_MIN_EDGE_PX are searched at quad_decimate 2).
 
     Raises:
         CalibrationError: "plane" with a calibration that has no camera pose.
@@ -150,9 +155,11 @@ class FootTracker:
         if full_detector is None:
             full_detector = TagDetector(quad_decimate=2.0, nthreads=2)
             self._owned.append(full_detector)
+        self.coarse_roi_detector: TagDetector | None = None
         if roi_detector is None:
             roi_detector = TagDetector(quad_decimate=1.0, nthreads=1)
-            self._owned.append(roi_detector)
+            self.coarse_roi_detector = TagDetector(quad_decimate=2.0, nthreads=1)
+            self._owned += [roi_detector, self.coarse_roi_detector]
         self.full_detector = full_detector
         self.roi_detector = roi_detector
         self._ids = {foot.tag_id: foot.side for foot in feet.feet}
@@ -198,13 +205,21 @@ class FootTracker:
                 merged.append(box)
         found: dict[int, TagDetection] = {}
         height, width = image.shape[:2]
+        coarse = self.coarse_roi_detector is not None and min(self._tracks[side].edge_px for side in sides) >= COARSE_ROI_MIN_EDGE_PX
         for box in merged:
             x0, y0, x1, y1 = max(box[0], 0), max(box[1], 0), min(box[2], width), min(box[3], height)
             if x1 - x0 < 16 or y1 - y0 < 16:
                 continue
-            for detection in self.roi_detector.detect(image, roi=(x0, y0, x1, y1), tag_ids=self._ids):
+            detections = self.coarse_roi_detector.detect(image, roi=(x0, y0, x1, y1), tag_ids=self._ids) if coarse else []
+            if not coarse or len(detections) < sum(1 for side in sides if self._in_box(side, (x0, y0, x1, y1))):
+                detections = self.roi_detector.detect(image, roi=(x0, y0, x1, y1), tag_ids=self._ids)
+            for detection in detections:
                 found.setdefault(detection.tag_id, detection)
         return found
+
+    def _in_box(self, side: str, box: tuple[int, int, int, int]) -> bool:
+        x, y = self._tracks[side].center_px
+        return box[0] <= x < box[2] and box[1] <= y < box[3]
 
     def update(self, frame: Frame) -> dict[str, FootObservation]:
         """Detect the feet in ``frame``.

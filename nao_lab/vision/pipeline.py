@@ -27,6 +27,7 @@ it was processed: the frame-to-command latency runs from there.
 from __future__ import annotations
 
 import abc
+import concurrent.futures
 import dataclasses
 import multiprocessing
 import multiprocessing.connection
@@ -195,12 +196,20 @@ class InlineVision(VisionPipeline):
         self._images = _ImageLogSchedule(image_log_rate_hz)
         self._batch = VisionBatch()
         self._index = 0
+        self._helper = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="nao-lab-vision")
+        self._prepared: concurrent.futures.Future | None = None
 
     def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
         self.frames_captured += 1
         try:
             if self.renders_world:
+                if self._prepared is not None:
+                    self._prepared.result()  # the background this frame is drawn on
+                    self._prepared = None
                 image, truth = self.camera.render(state, self._index)
+                prepare = getattr(self.camera, "prepare", None)
+                if prepare is not None:  # the next background, on the other core meanwhile
+                    self._prepared = self._helper.submit(prepare, self._index + 1)
                 frame = Frame(image=image, stamp_ns=int(stamp_ns), index=self._index, ground_truth=truth)
             else:
                 frame = dataclasses.replace(self.camera.read(), stamp_ns=int(stamp_ns))
@@ -222,6 +231,7 @@ class InlineVision(VisionPipeline):
         return batch
 
     def close(self) -> None:  # noqa: D102
+        self._helper.shutdown(wait=True)
         self.camera.close()
         self.tracker.close()
 
