@@ -30,6 +30,7 @@ def run(args: argparse.Namespace) -> int:
         print_json(s)
         return 0
     rows = [
+        ("synthetic camera render", f"{s['synthetic_render_ms']:.2f} ms/frame (1080p)"),
         ("vision, full frame (quad_decimate 2)", f"{s['vision_full_frame_ms']:.2f} ms/frame, rms {s['vision_full_frame_rms_mm']:.2f} mm"),
         ("vision, ROI-tracked", f"{s['vision_tracked_ms']:.2f} ms/frame, rms {s['vision_tracked_rms_mm']:.2f} mm ({s['vision_speedup']:.1f}x faster)"),
         ("IK per tick", f"p50 {s['ik_p50_ms']:.3f} ms, p99 {s['ik_p99_ms']:.3f} ms"),

@@ -47,7 +47,14 @@ def media(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     stamped.mkdir()
     for stamp in (1_000, 34_000_000, 67_000_000):
         cv2.imwrite(str(stamped / f"{stamp}.png"), _pattern(0))
-    return {"video": video, "folder": folder, "stamped": stamped}
+    # a device is read while it delivers: a clip long enough that its grab thread is still
+    # decoding when the reads come (a 12-frame clip can end before the second read)
+    long_video = root / "long.avi"
+    writer = cv2.VideoWriter(str(long_video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, SIZE)
+    for index in range(2000):
+        writer.write(_pattern(index % FRAMES))
+    writer.release()
+    return {"video": video, "folder": folder, "stamped": stamped, "long_video": long_video}
 
 
 def _open(kind: str, media: dict[str, Path]) -> Camera:
@@ -57,7 +64,7 @@ def _open(kind: str, media: dict[str, Path]) -> Camera:
         return ImageFolderCamera(media["folder"], fps=20.0)
     if kind == "device":
         # A capture source is any path OpenCV opens: a file exercises the grab thread for real.
-        return DeviceCamera(str(media["video"]), width=SIZE[0], height=SIZE[1], fourcc=None)
+        return DeviceCamera(str(media["long_video"]), width=SIZE[0], height=SIZE[1], fourcc=None)
     return SyntheticCamera(StaticWorld(world_state_from_soles((0.3, 0.05, 0.0), (0.3, -0.05, 0.0))))
 
 
