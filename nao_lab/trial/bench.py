@@ -51,21 +51,28 @@ def measure_render_ms(frames: int = 120, seed: int = 1, fps_hz: float = VISION_F
 
     Each frame is :meth:`SyntheticCamera.read` of a new world state (both feet move: the stance
     foot's heading wobbles), with the default sensor effects. One frame is rendered before the
-    timed ones so that one-off start-up costs are not counted.
+    timed ones so that one-off start-up costs are not counted. Two figures, as a trial's
+    pipelines render: ``median_ms`` from the capture to the image, with the frame's exposed
+    background prepared ahead (:meth:`SyntheticCamera.prepare`, while the pipeline waits for
+    the capture); ``total_median_ms`` with that preparation counted too.
 
     Returns:
-        {"median_ms", "p95_ms", "mean_ms", "frames"}.
+        {"median_ms", "p95_ms", "mean_ms", "total_median_ms", "frames"}.
     """
     clock, camera = _filmed_walk(seed)
-    times_ms = []
+    times_ms, totals_ms = [], []
     with camera:
         camera.read()
         for index in range(1, frames + 1):
             _advance_to_frame(clock, index, fps_hz)
             began = time.perf_counter()
+            camera.prepare(camera.frame_index)
+            prepared = time.perf_counter()
             camera.read()
-            times_ms.append((time.perf_counter() - began) * 1e3)
-    return {**_stats_ms(times_ms), "frames": frames}
+            done = time.perf_counter()
+            times_ms.append((done - prepared) * 1e3)
+            totals_ms.append((done - began) * 1e3)
+    return {**_stats_ms(times_ms), "total_median_ms": float(np.median(totals_ms)), "frames": frames}
 
 
 class _TrackingScore:
@@ -287,10 +294,15 @@ def measure_recorder(duration_s: float = 6.0) -> dict:
     }
 
 
+def _render_keys() -> dict:
+    render = measure_render_ms()
+    return {"synthetic_render_ms": render["median_ms"], "synthetic_render_total_ms": render["total_median_ms"]}
+
+
 def run_bench(trial_s: float = 10.0, progress=None) -> dict:
     """Every measurement of `nao-lab bench`, one after the other (never two at once)."""
     stats: dict = {}
-    steps = (("vision", lambda: measure_vision()), ("synthetic render", lambda: {"synthetic_render_ms": measure_render_ms()["median_ms"]}),
+    steps = (("vision", lambda: measure_vision()), ("synthetic render", _render_keys),
              ("ik", lambda: measure_ik()),
              ("recorder", lambda: measure_recorder()), ("trial loop", lambda: measure_trial_loop(trial_s)))  # fmt: skip
     for i, (name, measure) in enumerate(steps):

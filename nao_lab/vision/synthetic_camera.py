@@ -42,6 +42,9 @@ NOISE_MARGIN_PX = 64
 NOISE_ZERO_DN = 128
 #: Random stream of the exposure (gain and noise), apart from the scene's effects.
 EXPOSURE_STREAM = 1
+#: Samples per pixel along each axis of a foot tag, drawn every frame (the still floor
+#: markers keep the default 4): 3 anti-aliases the edges as well for the detector's corner fit.
+FOOT_TAG_SUPERSAMPLING = 3
 #: Gray level of the foot plastic.
 FOOT_PLATE_INTENSITY = 0.72
 
@@ -369,7 +372,7 @@ class SyntheticCamera(Camera):
     ) -> _FootDrawing | None:
         """The foot's plate, tag and (given the tag's corners) occluder; None if nothing is in view."""
         patches = []
-        for patch in (self._foot_plate(foot, transform_sole), tag_patch(foot.tag_id, foot.size_m, transform_tag)):
+        for patch in (self._foot_plate(foot, transform_sole), tag_patch(foot.tag_id, foot.size_m, transform_tag, supersampling=FOOT_TAG_SUPERSAMPLING)):
             box = self.renderer.patch_bbox(patch)
             if box is not None:
                 patches.append((patch, box))
