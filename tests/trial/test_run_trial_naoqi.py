@@ -31,7 +31,9 @@ def test_trial_over_qi_tracks_and_logs_every_call(tmp_path):
     metrics = json.loads(result.stdout)
     assert metrics["abort_reason"] is None
     assert metrics["rms_x_error_m"] <= 0.004
-    assert metrics["rms_estimate_error_m"] <= 0.004  # the synthetic camera renders the emulated feet
+    # the synthetic camera renders the emulated feet; the emulated robot's links are off by up
+    # to 2 % from the estimator's model, as a real NAO's are: about 3.5 mm stay in p_b
+    assert metrics["rms_estimate_error_m"] <= 0.005
     log = read_log(metrics["log_path"])
     assert validate_log(metrics["log_path"]).ok
     calls = [c for m in log.messages if m.topic == "/robot/calls" for c in m.message["calls"]]
