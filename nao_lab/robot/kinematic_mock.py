@@ -31,7 +31,7 @@ monotonic one (live rehearsal, the NAOqi emulator) alike.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
