@@ -2,7 +2,7 @@
 
 The scene is the paper's set-up (Fig. 3): a textured floor with tag36h11 reference markers, and
 a tag on each foot at its true 3-D pose, taken from a
-:class:`~nao_lab.robot.world_state.WorldStateProvider` (a simulated robot's ground truth).
+:class:`~nao_lab.world.WorldStateProvider` (a simulated robot's ground truth).
 The camera is a posed pinhole with lens distortion; by default the Logitech 4K PRO of
 ``configs/camera/logitech_4k_pro_1080p.yaml``. Sensor effects (noise, blur, exposure changes,
 occlusions, tag dropouts) are deterministic for a seed: frame ``n`` of a seed is always the same.
