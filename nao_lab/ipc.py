@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 
 def enlarge_pipe(fd: int, size_bytes: int = 1 << 20) -> None:
     """Give a pipe room for a whole 1080p JPEG (Linux), so one write() sends a whole message.
@@ -15,3 +17,20 @@ def enlarge_pipe(fd: int, size_bytes: int = 1 << 20) -> None:
         fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), size_bytes)
     except (ImportError, OSError):
         pass  # other systems, or a lower pipe-max-size: smaller writes, same correctness
+
+
+def send_quietly(connection: Any, message: Any) -> None:
+    """Send ``message`` on a pipe whose other end may be gone (reporting a failure, or telling
+    a worker to stop): a broken pipe then is no news."""
+    try:
+        connection.send(message)
+    except OSError:
+        pass
+
+
+def stop_process(process: Any, wait_s: float = 5.0) -> None:
+    """Give a worker process ``wait_s`` to finish, then kill it, so that closing never hangs."""
+    process.join(timeout=wait_s)
+    if process.is_alive():
+        process.kill()
+        process.join(timeout=2.0)

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from nao_lab.errors import MessageSchemaError, RecorderError, UnknownTopicError
-from nao_lab.ipc import enlarge_pipe
+from nao_lab.ipc import enlarge_pipe, stop_process
 from nao_lab.log.schemas import IMAGE_TOPIC, TOPICS, TopicSpec, schema_dict
 from nao_lab.log.writer import (
     CLOSE,
@@ -538,10 +538,7 @@ class Recorder:
         return self._writer_stats
 
     def _shutdown_process(self) -> None:
-        self._process.join(timeout=5.0)
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join(timeout=5.0)
+        stop_process(self._process)
         # Closing our end also unblocks a feeder stuck on a full pipe to a dead writer.
         self._message_conn.close()
         self._result_conn.close()

@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from nao_lab.ipc import send_quietly
 from nao_lab.log.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, compressed_image
 
 #: Metadata record the writer writes itself at the start of every log.
@@ -102,19 +103,13 @@ def writer_main(
             writer.maybe_flush()
     except Exception as error:  # noqa: BLE001
         failed = True
-        try:
-            result_conn.send(("error", f"{type(error).__name__}: {error}"))
-        except OSError:
-            pass
+        send_quietly(result_conn, ("error", f"{type(error).__name__}: {error}"))
     try:
         stats = writer.finish(end_reason)
         result_conn.send(("closed", stats))
     except Exception as error:  # noqa: BLE001
         failed = True
-        try:
-            result_conn.send(("error", f"cannot finish the log file: {type(error).__name__}: {error}"))
-        except OSError:
-            pass
+        send_quietly(result_conn, ("error", f"cannot finish the log file: {type(error).__name__}: {error}"))
     try:
         result_conn.close()
     except OSError:

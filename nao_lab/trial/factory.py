@@ -53,14 +53,18 @@ class TrialParts:
 def git_commit() -> str:
     """The commit of the source tree nao-lab runs from.
 
-    From git when it runs from a checkout (an editable install); else the commit recorded when
-    the package was built (``pip install .`` from a checkout writes ``nao_lab/_build_info.json``);
-    "unknown" when neither exists (e.g. built from a source archive without git).
+    From git when the package runs from its own checkout (an editable install: the checkout's
+    top level holds this package); else the commit recorded when the package was built
+    (``pip install .`` from a checkout writes ``nao_lab/_build_info.json``); "unknown" when
+    neither exists (e.g. built from an archive without git). An installed package never asks
+    git: site-packages may lie inside some other repository.
     """
+    source_root = Path(__file__).resolve().parents[2]
     try:
-        result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5)
-        if result.returncode == 0 and result.stdout.strip():
-            return result.stdout.strip()
+        result = subprocess.run(["git", "rev-parse", "--show-toplevel", "HEAD"], cwd=source_root, capture_output=True, text=True, timeout=5)
+        lines = result.stdout.split()
+        if result.returncode == 0 and len(lines) == 2 and Path(lines[0]).resolve() == source_root:
+            return lines[1]
     except (OSError, subprocess.SubprocessError):
         pass
     return build_info().get("git_commit", "unknown")
@@ -196,7 +200,7 @@ def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:
 
 def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
-    if isinstance(clock, MonotonicClock):
+    if clock.realtime:
         spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock)
         return ProcessVision(spec)
     if source == SYNTHETIC:

@@ -365,11 +365,7 @@ class TrialRunner:
         if not self.vision.renders_world:
             return  # a recording's first frame is part of the trial
         self._capture(self.clock.now_ns())
-        wait_idle = getattr(self.vision, "wait_idle", None)
-        if wait_idle is not None:
-            wait_idle()
-        else:
-            self.vision.poll()
+        self.vision.wait_idle()
 
     def _capture(self, now_ns: int) -> None:
         """A driven camera captures now: the synthetic camera shows the world as it is.

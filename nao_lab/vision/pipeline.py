@@ -11,7 +11,7 @@ Two ways a frame is captured:
 
 Two implementations behind one interface:
 
-- :class:`InlineVision` processes in the caller's thread, at once. Deterministic, for
+- :class:`InlineVision` processes in the caller's thread, at capture. Deterministic, for
   simulated time (`run-trial --fast`, tests) and offline use.
 - :class:`ProcessVision` does it all in a worker process, for live trials. A 1080p frame
   costs milliseconds to tens of milliseconds (rendering, detection, a full-frame search now
@@ -40,7 +40,7 @@ import cv2
 
 from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
-from nao_lab.ipc import enlarge_pipe
+from nao_lab.ipc import enlarge_pipe, send_quietly, stop_process
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 
@@ -62,8 +62,6 @@ class VisionResult:
         observations: Each foot's observation, by side.
         processing_ms: Detection and pose time [ms].
         ground_truth: Synthetic frames' ground truth, else None.
-        ready_ns: When the result was ready, on the run's clock [ns] (a live pipeline's; None
-            in simulated time).
     """
 
     frame_index: int
@@ -71,7 +69,6 @@ class VisionResult:
     observations: dict[str, FootObservation]
     processing_ms: float = 0.0
     ground_truth: Any = field(default=None, repr=False)
-    ready_ns: int | None = None
 
 
 @dataclass
@@ -132,6 +129,11 @@ class VisionPipeline(abc.ABC):
     def start(self) -> None:
         """The trial starts: a free-running source starts capturing (playback starts now)."""
 
+    def wait_idle(self) -> VisionBatch:
+        """Wait until no frame is being processed; what finished meanwhile (an inline
+        pipeline processes at capture, so it has nothing in flight)."""
+        return self.poll()
+
     def capture(self, stamp_ns: int, state: Any = None) -> bool:
         """Capture a frame now (driven pipelines), showing ``state`` for the synthetic camera.
 
@@ -176,7 +178,8 @@ class InlineVision(VisionPipeline):
 
     A synthetic camera renders the state it is given; a recorded source hands out its next
     frame, restamped with the capture instant (in simulated time a recording plays as fast as
-    the loop consumes it).
+    the loop consumes it). The synthetic camera's next background is exposed meanwhile in a
+    helper thread (OpenCV releases the GIL): the pixels are the same, the loop is faster.
 
     Args:
         camera: Frame source (a :class:`~nao_lab.vision.synthetic_camera.SyntheticCamera` or a
@@ -196,7 +199,7 @@ class InlineVision(VisionPipeline):
         self._images = _ImageLogSchedule(image_log_rate_hz)
         self._batch = VisionBatch()
         self._index = 0
-        self._helper = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="nao-lab-vision")
+        self._helper = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="nao-lab-vision") if self.renders_world else None
         self._prepared: concurrent.futures.Future | None = None
 
     def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
@@ -208,7 +211,7 @@ class InlineVision(VisionPipeline):
                     self._prepared = None
                 image, truth = self.camera.render(state, self._index)
                 prepare = getattr(self.camera, "prepare", None)
-                if prepare is not None:  # the next background, on the other core meanwhile
+                if prepare is not None and self._helper is not None:  # the next background, on the other core meanwhile
                     self._prepared = self._helper.submit(prepare, self._index + 1)
                 frame = Frame(image=image, stamp_ns=int(stamp_ns), index=self._index, ground_truth=truth)
             else:
@@ -231,7 +234,8 @@ class InlineVision(VisionPipeline):
         return batch
 
     def close(self) -> None:  # noqa: D102
-        self._helper.shutdown(wait=True)
+        if self._helper is not None:
+            self._helper.shutdown(wait=True)
         self.camera.close()
         self.tracker.close()
 
@@ -305,10 +309,7 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
     images = _ImageLogSchedule(spec.image_log_rate_hz)
 
     def finish(frame: Frame) -> None:
-        result = _process(tracker, frame)
-        if spec.clock is not None:
-            result = dataclasses.replace(result, ready_ns=spec.clock.now_ns())
-        connection.send(("result", result, frame.index + 1))
+        connection.send(("result", _process(tracker, frame), frame.index + 1))
         if images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
             jpeg = _encode(frame.image, spec.jpeg_quality)
             if jpeg is not None:
@@ -333,22 +334,15 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
             while not requests.poll():
                 finish(camera.read())
     except EndOfStream:
-        _send(connection, ("end",))
+        send_quietly(connection, ("end",))
     except (EOFError, BrokenPipeError, KeyboardInterrupt):
         pass
     except Exception as error:  # reported to the loop, which turns it into a camera fault
-        _send(connection, ("error", str(error) if isinstance(error, CameraError) else f"{type(error).__name__}: {error}"))
+        send_quietly(connection, ("error", str(error) if isinstance(error, CameraError) else f"{type(error).__name__}: {error}"))
     finally:
         for part in (tracker, camera):
             if part is not None:
                 part.close()
-
-
-def _send(connection: multiprocessing.connection.Connection, message: tuple) -> None:
-    try:
-        connection.send(message)
-    except OSError:
-        pass
 
 
 class ProcessVision(VisionPipeline):
@@ -472,11 +466,8 @@ class ProcessVision(VisionPipeline):
         if self._closed:
             return
         self._closed = True
-        _send(self._requests, None)
-        self._process.join(timeout=5.0)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join(timeout=2.0)
+        send_quietly(self._requests, None)
+        stop_process(self._process)
         self._requests.close()
         self._connection.close()
 

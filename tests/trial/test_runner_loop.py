@@ -127,3 +127,23 @@ def test_a_trial_that_processes_too_few_frames_warns(tmp_path):
                 if e.topic == "/trial/events" and e.message["level"] == 3]  # fmt: skip
     assert len(warnings) == 2 and all("processed only" in w and "(33 %)" in w for w in warnings)  # one per 5 s window
     assert statuses[-1].frame_share == pytest.approx(1 / 3, abs=0.02)
+
+
+def test_the_synthetic_camera_captures_at_its_rate_a_lead_before_the_tick_that_uses_it(tmp_path):
+    from nao_lab.log import schemas
+    from nao_lab.log.reader import read_log
+    from nao_lab.log.recorder import Recorder
+
+    parts = build_trial(load_config(), duration_s=4.0, realtime=False)
+    lead_ns = int(parts.runner.settings.capture_lead_s * 1e9)
+    with parts.robot, parts.vision, Recorder(tmp_path / "schedule.mcap") as recorder:
+        parts.runner.recorder = recorder
+        result = parts.runner.run()
+    log = read_log(tmp_path / "schedule.mcap")
+    captures = np.array([schemas.stamp_ns_from_timestamp(m.message["timestamp"]) for m in log.messages if m.topic == "/vision/detections"])
+    ticks = np.array([m.stamp_ns for m in log.messages if m.topic == "/control/status"])
+    assert len(captures) == result.metrics["frames_captured"] == 4 * 30  # 30 fps, none dropped
+    assert np.all(np.isin(captures + lead_ns, ticks))  # each captured lead_ns before a tick...
+    assert len(np.unique(captures)) == len(captures)  # ...at most one per tick
+    assert np.diff(captures).min() >= 20_000_000 and np.diff(captures).max() <= 40_000_000  # 33 ms on a 20 ms grid
+    assert np.allclose(result.frame_to_command_ms, lead_ns / 1e6)  # simulated time: the lead is the latency
