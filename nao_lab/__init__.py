@@ -13,7 +13,7 @@ __version__ = "0.1.0"
 # listen reports std::bad_alloc) and a qi call in flight when the peer dies can crash the
 # process. Loaded first, qi is sound, so when it is installed it loads here, before any of
 # our modules imports pinocchio. The NAOqi adapter still imports it through
-# nao_lab.robot.qi_sdk.load_qi, which gives the install hint when it is missing.
+# nao_lab.naoqi.qi_sdk.load_qi, which gives the install hint when it is missing.
 try:
     import qi  # noqa: F401
 except ImportError:

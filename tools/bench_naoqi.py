@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from nao_lab.robot.fake_naoqi import FakeNaoqiProcess
-from nao_lab.robot.naoqi import NaoqiRobot
+from nao_lab.naoqi.emulator import FakeNaoqiProcess
+from nao_lab.naoqi.backend import NaoqiRobot
 
 
 def bench(url: str, seconds: float, rate_hz: float, mode: str) -> None:

@@ -10,7 +10,7 @@ import threading
 import types
 
 from nao_lab.errors import ConfigError
-from nao_lab.robot.naoqi_names import DEFAULT_PORT
+from nao_lab.naoqi.names import DEFAULT_PORT
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     # Imported here: `nao-lab --help` must not need qi, pinocchio or the config machinery.
     from nao_lab.clock import MonotonicClock
     from nao_lab.config import load_config
-    from nao_lab.robot.fake_naoqi import FakeNaoqi
+    from nao_lab.naoqi.emulator import FakeNaoqi
     from nao_lab.trial.mock_robot import kinematic_mock_at_start
 
     loaded = load_config(args.config)

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion
-from nao_lab.robot.naoqi_names import BODY_NAMES
+from nao_lab.naoqi.names import BODY_NAMES
 
 #: Message encoding of every channel.
 MESSAGE_ENCODING = "json"

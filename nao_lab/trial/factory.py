@@ -133,7 +133,7 @@ def build_trial(
     if robot_name == "kinematic":
         robot: Robot = kinematic_mock_at_start(loaded, clock, seed)
     else:
-        from nao_lab.robot.naoqi import make_naoqi_robot
+        from nao_lab.naoqi.backend import make_naoqi_robot
 
         robot = make_naoqi_robot(naoqi_url, clock=clock) if naoqi_url else make_naoqi_robot(clock=clock)
     # the optional ground truth: the mock is its own world; the emulator's is a service of the

@@ -201,6 +201,7 @@ class InlineVision(VisionPipeline):
         self._index = 0
         self._helper = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="nao-lab-vision") if self.renders_world else None
         self._prepared: concurrent.futures.Future | None = None
+        self._encoding: list[tuple[int, concurrent.futures.Future]] = []
 
     def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
         self.frames_captured += 1
@@ -224,14 +225,29 @@ class InlineVision(VisionPipeline):
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
         if self._images.due(frame.stamp_ns):
-            jpeg = _encode(frame.image, self.jpeg_quality)
-            if jpeg is not None:
-                self._batch.images.append((frame.stamp_ns, jpeg))
+            if self._helper is not None:  # the frame is never drawn on again: encode it on the other core
+                self._encoding.append((frame.stamp_ns, self._helper.submit(_encode, frame.image, self.jpeg_quality)))
+            else:
+                self._add_image(frame.stamp_ns, _encode(frame.image, self.jpeg_quality))
         return True
 
+    def _add_image(self, stamp_ns: int, jpeg: bytes | None) -> None:
+        if jpeg is not None:
+            self._batch.images.append((stamp_ns, jpeg))
+
+    def _collect_images(self, wait: bool) -> None:
+        while self._encoding and (wait or self._encoding[0][1].done()):
+            stamp_ns, encoded = self._encoding.pop(0)
+            self._add_image(stamp_ns, encoded.result())
+
     def poll(self) -> VisionBatch:  # noqa: D102
+        self._collect_images(wait=False)
         batch, self._batch = self._batch, VisionBatch()
         return batch
+
+    def wait_idle(self) -> VisionBatch:  # noqa: D102
+        self._collect_images(wait=True)
+        return self.poll()
 
     def close(self) -> None:  # noqa: D102
         if self._helper is not None:

@@ -18,7 +18,7 @@ from nao_lab.errors import UnknownJointError
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.params import robot_params
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
-from nao_lab.robot.naoqi_names import BODY_NAMES
+from nao_lab.naoqi.names import BODY_NAMES
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 
 BACKENDS = ("kinematic", "naoqi")
@@ -31,7 +31,7 @@ READ_TOL_RAD = 0.01
 @pytest.fixture(scope="module")
 def naoqi_url():
     pytest.importorskip("qi")
-    from nao_lab.robot.fake_naoqi import FakeNaoqiProcess
+    from nao_lab.naoqi.emulator import FakeNaoqiProcess
 
     with FakeNaoqiProcess() as process:
         yield process.url
@@ -44,7 +44,7 @@ def make_robot(request):
         loaded = load_config()
         yield lambda: kinematic_mock_at_start(loaded, MonotonicClock())
     else:
-        from nao_lab.robot.naoqi import NaoqiRobot
+        from nao_lab.naoqi.backend import NaoqiRobot
 
         url = request.getfixturevalue("naoqi_url")
         # a generous deadline: the suites share two cores; the deadline has its own tests

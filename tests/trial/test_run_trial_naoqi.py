@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("qi")
 
 from nao_lab.cli import main  # noqa: E402
-from nao_lab.robot.fake_naoqi import FakeNaoqiControl, FakeNaoqiProcess  # noqa: E402
+from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess  # noqa: E402
 from nao_lab.log.reader import read_log, validate_log  # noqa: E402
 
 
@@ -103,7 +103,7 @@ def test_synthetic_camera_on_a_robot_without_a_world_is_refused(tmp_path, capsys
     import re
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "robot" / "minimal_almotion_peer.py"
+    script = Path(__file__).resolve().parents[1] / "naoqi" / "minimal_almotion_peer.py"
     peer = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         url = re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)

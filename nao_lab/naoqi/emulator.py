@@ -43,9 +43,9 @@ from nao_lab.clock import Clock, MonotonicClock
 from nao_lab.errors import ConfigError, RobotConnectionError
 from nao_lab.model.joints import HIP_COUPLING
 from nao_lab.model.params import robot_params
-from nao_lab.robot import naoqi_names as names_
-from nao_lab.robot.naoqi import WORLD_SERVICE, world_state_to_wire
-from nao_lab.robot.qi_sdk import load_qi
+from nao_lab.naoqi import names as names_
+from nao_lab.naoqi.backend import WORLD_SERVICE, world_state_to_wire
+from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.robot.robot import Robot
 from nao_lab.world import WorldStateProvider
 

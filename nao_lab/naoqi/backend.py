@@ -39,8 +39,8 @@ from nao_lab.clock import Clock, MonotonicClock
 from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, UnknownJointError
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.params import robot_params
-from nao_lab.robot import naoqi_names as names_
-from nao_lab.robot.qi_sdk import load_qi
+from nao_lab.naoqi import names as names_
+from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 from nao_lab.world import WorldState
 
@@ -55,7 +55,7 @@ _URL_PATTERN = re.compile(r"^(tcp|tcps)://([^:/\s]+):(\d+)$")
 # NAOqi peer that registers ALMotion with its documented methods can run a trial.
 _OPTIONAL_SERVICES = ("ALMemory", "ALBattery", "ALSystem", "ALRobotPosture", "ALAutonomousLife", "DCM")
 
-#: Name of the emulator's ground-truth service (see nao_lab.robot.fake_naoqi).
+#: Name of the emulator's ground-truth service (see nao_lab.naoqi.emulator).
 WORLD_SERVICE = "NaoLabWorld"
 
 

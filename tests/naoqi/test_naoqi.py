@@ -20,8 +20,8 @@ from nao_lab.cli import main  # noqa: E402
 from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, UnknownJointError  # noqa: E402
 from nao_lab.model.joints import JOINT_NAMES  # noqa: E402
 from nao_lab.model.params import robot_params  # noqa: E402
-from nao_lab.robot.fake_naoqi import FakeNaoqiControl, FakeNaoqiProcess, ReceivedCommand  # noqa: E402
-from nao_lab.robot.naoqi import NaoqiRobot, make_naoqi_robot  # noqa: E402
+from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess, ReceivedCommand  # noqa: E402
+from nao_lab.naoqi.backend import NaoqiRobot, make_naoqi_robot  # noqa: E402
 
 RATE_HZ = 50.0
 PERIOD_S = 1.0 / RATE_HZ
@@ -478,11 +478,11 @@ def test_without_qi_everything_else_works_and_naoqi_names_the_install():
         """
         import sys
         sys.modules["qi"] = None  # as if qi were not installed
-        import nao_lab, nao_lab.robot.naoqi, nao_lab.robot.fake_naoqi
+        import nao_lab, nao_lab.naoqi.backend, nao_lab.naoqi.emulator
         from nao_lab.cli import main
         from nao_lab.errors import MissingDependencyError
         try:
-            nao_lab.robot.naoqi.make_naoqi_robot("tcp://127.0.0.1:9559")
+            nao_lab.naoqi.backend.make_naoqi_robot("tcp://127.0.0.1:9559")
         except MissingDependencyError as error:
             print("factory:", error)
         print("cli:", main(["fake-naoqi", "--port", "0"]))
