@@ -15,17 +15,23 @@ import numpy as np
 
 @dataclass(frozen=True)
 class JointState:
-    """Measured joint angles at one instant.
+    """Measured joint angles at one instant, with the body sensors read together with them.
 
     Attributes:
         stamp_ns: Time the angles were measured [ns], on the run's clock.
         names: NAOqi joint names.
         positions_rad: Measured angles [rad], in the order of ``names``.
+        torso_angles_rad: The inertial unit's (AngleX, AngleY) [rad]: the torso's roll and
+            pitch from vertical (NAOqi's InertialSensor keys); None when not read.
+        foot_weight_kg: The foot pressure sensors' (left, right) total weight [kg]
+            (NAOqi's FSR TotalWeight keys); None when not read.
     """
 
     stamp_ns: int
     names: tuple[str, ...]
     positions_rad: np.ndarray
+    torso_angles_rad: tuple[float, float] | None = None
+    foot_weight_kg: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
