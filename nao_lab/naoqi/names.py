@@ -82,3 +82,16 @@ def temperature_state_name(state: int) -> str:
     if 0 <= state < len(TEMPERATURE_STATE_NAMES):
         return TEMPERATURE_STATE_NAMES[state]
     return f"unknown state {state}"
+
+
+#: ALMemory keys of the inertial unit's torso angles [rad]: AngleX (roll) and AngleY (pitch).
+TORSO_ANGLE_KEYS: tuple[str, str] = (
+    "Device/SubDeviceList/InertialSensor/AngleX/Sensor/Value",
+    "Device/SubDeviceList/InertialSensor/AngleY/Sensor/Value",
+)
+
+#: ALMemory keys of the left and right foot pressure totals [kg].
+FOOT_WEIGHT_KEYS: tuple[str, str] = (
+    "Device/SubDeviceList/LFoot/FSR/TotalWeight/Sensor/Value",
+    "Device/SubDeviceList/RFoot/FSR/TotalWeight/Sensor/Value",
+)
