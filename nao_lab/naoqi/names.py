@@ -45,6 +45,21 @@ BODY_ID_KEY = "Device/DeviceList/ChestBoard/BodyId"
 #: ALMemory key of the battery charge, in [0, 1].
 BATTERY_CHARGE_KEY = "Device/SubDeviceList/Battery/Charge/Sensor/Value"
 
+#: ALMemory keys of the inertial unit's torso angles (AngleX: roll, AngleY: pitch) [rad].
+TORSO_ANGLE_KEYS: tuple[str, str] = (
+    "Device/SubDeviceList/InertialSensor/AngleX/Sensor/Value",
+    "Device/SubDeviceList/InertialSensor/AngleY/Sensor/Value",
+)
+
+#: ALMemory keys of the foot pressure sensors' total weight (left, right) [kg].
+FOOT_WEIGHT_KEYS: tuple[str, str] = (
+    "Device/SubDeviceList/LFoot/FSR/TotalWeight/Sensor/Value",
+    "Device/SubDeviceList/RFoot/FSR/TotalWeight/Sensor/Value",
+)
+
+#: Posture family ALRobotPosture reports for a standing robot (StandInit, Stand, ...).
+STANDING_FAMILY = "Standing"
+
 #: Posture that ALRobotPosture reaches for a stand ready to walk.
 STAND_POSTURE = "StandInit"
 
@@ -95,3 +110,10 @@ FOOT_WEIGHT_KEYS: tuple[str, str] = (
     "Device/SubDeviceList/LFoot/FSR/TotalWeight/Sensor/Value",
     "Device/SubDeviceList/RFoot/FSR/TotalWeight/Sensor/Value",
 )
+
+
+def foot_weight_key(side: str) -> str:
+    """ALMemory key of the ``side`` ("left" or "right") foot's FSR total weight [kg]."""
+    if side not in ("left", "right"):
+        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+    return FOOT_WEIGHT_KEYS[0 if side == "left" else 1]
