@@ -45,18 +45,6 @@ BODY_ID_KEY = "Device/DeviceList/ChestBoard/BodyId"
 #: ALMemory key of the battery charge, in [0, 1].
 BATTERY_CHARGE_KEY = "Device/SubDeviceList/Battery/Charge/Sensor/Value"
 
-#: ALMemory keys of the inertial unit's torso angles (AngleX: roll, AngleY: pitch) [rad].
-TORSO_ANGLE_KEYS: tuple[str, str] = (
-    "Device/SubDeviceList/InertialSensor/AngleX/Sensor/Value",
-    "Device/SubDeviceList/InertialSensor/AngleY/Sensor/Value",
-)
-
-#: ALMemory keys of the foot pressure sensors' total weight (left, right) [kg].
-FOOT_WEIGHT_KEYS: tuple[str, str] = (
-    "Device/SubDeviceList/LFoot/FSR/TotalWeight/Sensor/Value",
-    "Device/SubDeviceList/RFoot/FSR/TotalWeight/Sensor/Value",
-)
-
 #: Posture family ALRobotPosture reports for a standing robot (StandInit, Stand, ...).
 STANDING_FAMILY = "Standing"
 
