@@ -53,6 +53,18 @@ trial:                         # nao-lab run-trial
   max_base_tilt_deg: 30
   joint_limit_margin_deg: 0.5  # a measured joint this close to its limit aborts
   settle_s: 1.0                # time given to the safe stop
+naoqi:                         # --robot naoqi: a NAO (or nao-lab fake-naoqi) over NAOqi
+  url: tcp://127.0.0.1:9559    # a NAO listens on port 9559 (e.g. tcp://nao.local:9559); --naoqi-url overrides it
+  mode: almotion               # almotion: ALMotion.setAngles each tick | dcm: DCM timed commands
+  fraction_max_speed: 1.0      # setAngles speed bound, a fraction of each joint's limit (1: the gait's own speeds)
+  call_deadline_s: 0.02        # a reply later than this (one control period) misses its deadline
+  max_missed_deadlines: 25     # ... and this many missed ticks in a row abort with robot_link_lost
+  read_lead_s: 0.004           # joints, inertial unit and foot pressure are requested this long before each tick
+  transition_speed_fraction: 0.25  # joint speeds of the move from StandInit into the start posture, of NAO's limits
+  posture_speed: 0.5           # speed of goToPosture (StandInit before the start, and the safe stop)
+  min_battery_percent: 20      # refuse to start below this charge
+  fsr_contact_kg: 0.8          # a swing foot whose FSR total rises past this has landed ...
+  fsr_release_kg: 0.4          # ... and is lifted again once it falls below this
 vision:                        # null or left out: the shipped default (synthetic webcam); paths relative to this file
   calibration: null            # floor calibration (nao-lab calibrate)
   feet: null                   # the feet's tags: ids, sizes, poses on the soles

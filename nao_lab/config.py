@@ -139,6 +139,30 @@ class TrialSection(_Strict):
     settle_s: float = Field(1.0, ge=0.0)
 
 
+class NaoqiSection(_Strict):
+    """`--robot naoqi`: the link to NAO and how targets reach its joints."""
+
+    url: str = "tcp://127.0.0.1:9559"
+    mode: Literal["almotion", "dcm"] = "almotion"
+    # 1.0: ALMotion may move each joint at its full speed, so NAO follows the gait's own joint
+    # speeds (its hip and ankle-roll targets reach 100 % of the limit at step switches)
+    fraction_max_speed: float = Field(1.0, gt=0.0, le=1.0)
+    call_deadline_s: float = Field(0.02, gt=0.0, le=1.0)
+    max_missed_deadlines: int = Field(25, ge=1)
+    read_lead_s: float = Field(0.004, ge=0.0, le=0.019)
+    transition_speed_fraction: float = Field(0.25, gt=0.0, le=1.0)
+    posture_speed: float = Field(0.5, gt=0.0, le=1.0)
+    min_battery_percent: float = Field(20.0, ge=0.0, le=100.0)
+    fsr_contact_kg: float = Field(0.8, gt=0.0)
+    fsr_release_kg: float = Field(0.4, ge=0.0)
+
+    @model_validator(mode="after")
+    def _hysteresis_is_ordered(self) -> "NaoqiSection":
+        if self.fsr_release_kg >= self.fsr_contact_kg:
+            raise ValueError(f"fsr_release_kg ({self.fsr_release_kg}) must be below fsr_contact_kg ({self.fsr_contact_kg})")
+        return self
+
+
 class VisionSection(_Strict):
     """Camera, calibration, floor markers and foot tags; null (or left out) means the shipped default."""
 
@@ -160,6 +184,7 @@ class NaoLabConfig(_Strict):
     mock: MockSection = MockSection()
     simulate: SimulateSection = SimulateSection()
     trial: TrialSection = TrialSection()
+    naoqi: NaoqiSection = NaoqiSection()
     vision: VisionSection = VisionSection()
 
 

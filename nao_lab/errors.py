@@ -195,6 +195,11 @@ class HotJointError(NaoLabError):
         super().__init__(message)
 
 
+class RobotNotReadyError(NaoLabError):
+    """The robot may not start a trial as it is (a low battery, the fall manager off); the
+    message says what to do."""
+
+
 class ImageFormatError(NaoLabError, ValueError):
     """An image has the wrong type, dtype or shape for the operation.
 

@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--url", help="NAOqi address; default: start `nao-lab fake-naoqi` on a free port")
     parser.add_argument("--seconds", type=float, default=10.0, help="loop length [s] (default 10)")
     parser.add_argument("--rate", type=float, default=50.0, help="loop rate [Hz] (default 50)")
-    parser.add_argument("--mode", choices=("set_angles", "dcm"), default="set_angles", help="command mode")
+    parser.add_argument("--mode", choices=("almotion", "dcm"), default="almotion", help="command mode")
     args = parser.parse_args()
     if args.url:
         bench(args.url, args.seconds, args.rate, args.mode)

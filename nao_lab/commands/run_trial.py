@@ -99,9 +99,10 @@ def run(args: argparse.Namespace) -> int:
                     "give a real camera (--camera 0) or rehearse with nao-lab fake-naoqi",
                     field="--camera",
                 )
-            parts.runner.prepare()  # stiffness on, into the start posture; a hot joint refuses here
+            # the log opens first: it records the start (checks, wake-up, the move into the start posture)
             with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
                 parts.runner.recorder = recorder
+                parts.runner.start_up()  # a hot joint, a low battery or the fall manager off refuse here
                 result = parts.runner.run()
             result.metrics["log_messages_dropped"] = recorder.messages_dropped
     finally:

@@ -51,6 +51,9 @@ class ControllerConfig:
         startup_band_m: |x_b - x_d| under which feedback θ replaces θ_d [m].
         switch_min_phase: Smallest s at which a landing ends the step.
         contact_height_m: Swing sole height (by kinematics) that counts as landed [m].
+        loaded_contact_height_m: With foot pressure sensors, a swing foot they report loaded
+            lands when its kinematic height is below this [m]: a bound against a false
+            reading while the foot is plainly in the air.
         swing_blend_phase: Phase by which the lift-off offset of the swing foot is gone.
         ik_tolerance: IK output tolerance [m or rad].
         ik_max_iterations: IK iterations per tick.
@@ -66,6 +69,7 @@ class ControllerConfig:
     startup_band_m: float = 0.005
     switch_min_phase: float = 0.9
     contact_height_m: float = 0.002
+    loaded_contact_height_m: float = 0.010
     swing_blend_phase: float = 0.4
     ik_tolerance: float = 1e-6
     ik_max_iterations: int = 30
@@ -174,6 +178,7 @@ class PositionController:
         joint_positions_rad: np.ndarray,
         transform_stance_sole_to_world: np.ndarray,
         base_x_m: float | None,
+        swing_loaded: bool | None = None,
     ) -> ControlOutput:
         """One control tick.
 
@@ -183,6 +188,8 @@ class PositionController:
             transform_stance_sole_to_world: Estimated stance sole pose (ignored in open loop,
                 which uses the planned footholds).
             base_x_m: Estimated x_b [m]; None when no estimate is available (θ_d is used).
+            swing_loaded: Whether the swing foot's pressure sensors report it bearing weight;
+                None without them: the kinematic height alone then decides the landing.
         """
         config, gait, state = self.config, self.gait, self.state
         stance_pose = state.planned_stance_pose if config.open_loop else np.asarray(transform_stance_sole_to_world)
@@ -193,12 +200,17 @@ class PositionController:
         s = gait.phase(theta)
 
         # landing: s near 1 and the swing sole at the floor, by kinematics from the stance sole
+        # (or, with foot pressure sensors, loaded and near the floor by kinematics)
         switched = False
         swing = OTHER_SIDE[state.stance]
         sole_in_torso = self.model.transform_sole_to_torso(state.stance, joint_positions_rad)
         swing_in_torso = self.model.transform_sole_to_torso(swing, joint_positions_rad)
         swing_pose = stance_pose @ np.linalg.inv(sole_in_torso) @ swing_in_torso
-        if s >= config.switch_min_phase and swing_pose[2, 3] <= config.contact_height_m:
+        if swing_loaded is None:
+            landed = swing_pose[2, 3] <= config.contact_height_m
+        else:
+            landed = swing_loaded and swing_pose[2, 3] <= config.loaded_contact_height_m
+        if s >= config.switch_min_phase and landed:
             switched = True
             old_stance_pose = stance_pose
             self._switch(swing, swing_pose)

@@ -20,6 +20,7 @@ topic                     schema                      content
 /control/phase            nao_lab.Phase               theta, s, stance, step index
 /robot/joint_targets      nao_lab.JointTargets        q_d sent to the robot [rad]
 /robot/joint_states       nao_lab.JointStates         measured joint angles [rad]
+/robot/body_sensors       nao_lab.BodySensors         inertial unit angles, foot pressure [kg]
 /control/status           nao_lab.ControlStatus       IK iterations and residual, tick timing
 /sim/ground_truth         nao_lab.GroundTruth         true poses (simulated robots only)
 ========================  ==========================  =========================================
@@ -43,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion
+from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion, tilt_from_roll_pitch
 from nao_lab.naoqi.names import BODY_NAMES
 
 #: Message encoding of every channel.
@@ -367,10 +368,23 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             },
         },
     )
+    body_sensors = _object(
+        "nao_lab.BodySensors",
+        "The robot's inertial unit and foot pressure sensors, read with the joints",
+        {
+            "timestamp": _time_schema("Time of the reading"),
+            "torso_roll_rad": {"type": "number", "description": "Inertial unit AngleX: torso roll from vertical [rad]"},
+            "torso_pitch_rad": {"type": "number", "description": "Inertial unit AngleY: torso pitch from vertical [rad]"},
+            "tilt_rad": {"type": "number", "minimum": 0, "description": "Torso tilt from vertical of those two angles [rad]"},
+            "left_foot_kg": {"type": "number", "description": "Left foot FSR total weight [kg]"},
+            "right_foot_kg": {"type": "number", "description": "Right foot FSR total weight [kg]"},
+        },
+        optional=("torso_roll_rad", "torso_pitch_rad", "tilt_rad", "left_foot_kg", "right_foot_kg"),
+    )
     schemas = [
         compressed_image, frame_transforms, poses_in_frame, log, tag_detections, base_estimate,
         control_outputs, control_error, phase, joint_targets, joint_states, control_status, ground_truth,
-        robot_calls,
+        robot_calls, body_sensors,
     ]  # fmt: skip
     return {schema["title"]: schema for schema in schemas}
 
@@ -410,6 +424,7 @@ IMAGE_TOPIC = "/camera/image"
 TF_TOPIC = "/tf"
 FOOTPRINTS_TOPIC = "/footprints"
 EVENTS_TOPIC = "/trial/events"
+BODY_SENSORS_TOPIC = "/robot/body_sensors"
 
 #: Every topic a trial log may hold, declared once.
 TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
@@ -431,6 +446,7 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
             TopicSpec("/control/status", "nao_lab.ControlStatus", "IK effort and tick timing"),
             TopicSpec("/sim/ground_truth", "nao_lab.GroundTruth", "true poses, simulation only"),
             TopicSpec("/robot/calls", "nao_lab.RobotCalls", "robot SDK calls and their latency (NAOqi)"),
+            TopicSpec(BODY_SENSORS_TOPIC, "nao_lab.BodySensors", "inertial unit angles and foot pressure totals"),
         )
     }
 )
@@ -732,6 +748,19 @@ def joint_states(joint_state: Any) -> dict[str, Any]:
     return {"timestamp": timestamp(joint_state.stamp_ns), "names": names_list, "positions_rad": values_list}
 
 
+def body_sensors(joint_state: Any) -> dict[str, Any] | None:
+    """nao_lab.BodySensors of a JointState's inertial unit and foot pressure readings; None
+    when it carries neither."""
+    message: dict[str, Any] = {"timestamp": timestamp(joint_state.stamp_ns)}
+    if joint_state.torso_angles_rad is not None:
+        roll, pitch = (float(v) for v in joint_state.torso_angles_rad)
+        message.update(torso_roll_rad=roll, torso_pitch_rad=pitch, tilt_rad=tilt_from_roll_pitch(roll, pitch))
+    if joint_state.foot_weight_kg is not None:
+        left, right = (float(v) for v in joint_state.foot_weight_kg)
+        message.update(left_foot_kg=left, right_foot_kg=right)
+    return message if len(message) > 1 else None
+
+
 def control_status(
     stamp_ns: int,
     tick_index: int,
@@ -858,4 +887,8 @@ def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
             "timestamp": timestamp(stamp_ns),
             "calls": [{"method": "ALMotion.setAngles", "issued": timestamp(stamp_ns), "latency_ms": 0.4, "ok": True}],
         },
+        BODY_SENSORS_TOPIC: {
+            "timestamp": timestamp(stamp_ns), "torso_roll_rad": 0.01, "torso_pitch_rad": -0.02, "tilt_rad": tilt_from_roll_pitch(0.01, -0.02),
+            "left_foot_kg": 5.1, "right_foot_kg": 0.3,
+        },  # fmt: skip
     }

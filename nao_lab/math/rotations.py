@@ -46,6 +46,13 @@ def rpy_rate_from_angular_velocity(rpy: np.ndarray) -> np.ndarray:
     ])
 
 
+def tilt_from_roll_pitch(roll_rad: float, pitch_rad: float) -> float:
+    """Tilt from vertical [rad] of a body with these roll and pitch angles (R = Rz Ry Rx): the
+    angle between its z axis and the world's, whatever its yaw. An inertial unit's AngleX and
+    AngleY are such angles."""
+    return math.acos(max(-1.0, min(1.0, math.cos(roll_rad) * math.cos(pitch_rad))))
+
+
 def wrap_angle(angle_rad: float | np.ndarray) -> float | np.ndarray:
     """Angle wrapped into [-pi, pi)."""
     return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi

@@ -36,10 +36,11 @@ from typing import Any
 import numpy as np
 
 from nao_lab.clock import Clock, MonotonicClock
-from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, UnknownJointError
+from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, RobotNotReadyError, UnknownJointError
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.params import robot_params
 from nao_lab.naoqi import names as names_
+from nao_lab.naoqi.calls import CallInFlight, CallLog, LatencySummary, NaoqiCallRecord
 from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 from nao_lab.world import WorldState
@@ -47,7 +48,22 @@ from nao_lab.world import WorldState
 _LOG = logging.getLogger(__name__)
 
 #: Command modes: ALMotion.setAngles every tick, or DCM timed commands.
-COMMAND_MODES = ("set_angles", "dcm")
+COMMAND_MODES = ("almotion", "dcm")
+
+#: Reads a tick may leave in flight before it stops starting new ones.
+MAX_READS_IN_FLIGHT = 3
+
+#: Longest a tick waits for a sensor reply that has not arrived yet [s]: a reply requested
+#: ahead of the tick is normally there; one that is not is used by a later tick.
+READ_WAIT_S = 0.005
+
+#: Deadline of the calls made outside the control loop (start-up checks, the monitor) [s].
+SLOW_CALL_DEADLINE_S = 1.0
+
+__all__ = [
+    "COMMAND_MODES", "WORLD_SERVICE", "LatencySummary", "NaoqiCallRecord", "NaoqiRobot", "RemoteWorldState",
+    "make_naoqi_robot", "validate_naoqi_url", "world_state_from_wire", "world_state_to_wire",
+]  # fmt: skip
 
 _URL_PATTERN = re.compile(r"^(tcp|tcps)://([^:/\s]+):(\d+)$")
 
@@ -57,42 +73,6 @@ _OPTIONAL_SERVICES = ("ALMemory", "ALBattery", "ALSystem", "ALRobotPosture", "AL
 
 #: Name of the emulator's ground-truth service (see nao_lab.naoqi.emulator).
 WORLD_SERVICE = "NaoLabWorld"
-
-
-@dataclass(frozen=True)
-class NaoqiCallRecord:
-    """One qi call the backend made.
-
-    Attributes:
-        stamp_ns: When the call was issued [ns], on the backend's clock.
-        method: "Service.method", for instance "ALMotion.setAngles".
-        latency_s: Time until the reply arrived, or until the call was given up [s].
-        ok: False when the call failed or missed its deadline.
-    """
-
-    stamp_ns: int
-    method: str
-    latency_s: float
-    ok: bool
-
-
-@dataclass(frozen=True)
-class LatencySummary:
-    """Latency statistics of one qi method.
-
-    Attributes:
-        count: Calls made.
-        median_s: Median latency [s].
-        p95_s: 95th percentile latency [s].
-        max_s: Largest latency [s].
-        failures: Calls that failed or missed their deadline.
-    """
-
-    count: int
-    median_s: float
-    p95_s: float
-    max_s: float
-    failures: int
 
 
 class _RateLimitedWarning:
@@ -172,21 +152,26 @@ class NaoqiRobot(Robot):
     Args:
         url: NAOqi address, ``tcp://HOST:PORT`` (a robot listens on port 9559).
         fraction_max_speed: ALMotion.setAngles speed, a fraction (0, 1] of each joint's
-            maximum speed, that bounds how fast a joint moves toward a streamed target.
-        command_mode: "set_angles" (ALMotion.setAngles each tick) or "dcm" (DCM timed
+            maximum speed, that bounds how fast a joint moves toward a streamed target. 1
+            lets NAO follow the gait's own joint speeds.
+        command_mode: "almotion" (ALMotion.setAngles each tick) or "dcm" (DCM timed
             commands, linearly interpolated by the DCM every 10 ms).
-        call_deadline_s: Deadline of each control-loop call (getAngles, setAngles, DCM) [s].
+        call_deadline_s: A control-loop reply (the sensors, a command) later than this
+            misses its deadline [s]; about one control period.
+        max_missed_deadlines: Control ticks in a row with a missed deadline before the link
+            counts as lost (:class:`RobotConnectionError`).
         connect_timeout_s: Time allowed to connect and to find ALMotion [s].
         posture_timeout_s: Deadline of the blocking posture calls (wakeUp, goToPosture, rest) [s].
-        posture_speed: Speed fraction (0, 1] of goToPosture in :meth:`stand`.
+        posture_speed: Speed fraction (0, 1] of goToPosture.
         dcm_delay_s: How far in the future DCM commands are timed [s]; more than a DCM cycle.
         robot_version: Parameter table ("V6" or "V5") whose joint limits clamp the targets.
         clock: The run's clock; stamps joint states, events and call records. A
             MonotonicClock when None.
-        temperature_check_period_s: How often :meth:`poll_events` re-reads the joint
-            temperatures during a trial [s]; 0 disables it.
+        monitor_period_s: How often a background thread re-reads the joint temperatures and
+            the battery [s]; 0 disables it.
         disable_autonomous_life: Whether :meth:`wake_up` turns Autonomous Life off, which
             would otherwise move joints on its own.
+        min_battery_percent: :meth:`start_up` refuses to start below this charge [%].
 
     Raises:
         ConfigError: An argument is out of range.
@@ -196,23 +181,25 @@ class NaoqiRobot(Robot):
         self,
         url: str = names_.DEFAULT_URL,
         *,
-        fraction_max_speed: float = 0.4,
-        command_mode: str = "set_angles",
-        call_deadline_s: float = 0.100,
+        fraction_max_speed: float = 1.0,
+        command_mode: str = "almotion",
+        call_deadline_s: float = 0.020,
+        max_missed_deadlines: int = 25,
         connect_timeout_s: float = 3.0,
         posture_timeout_s: float = 20.0,
         posture_speed: float = 0.5,
         dcm_delay_s: float = 0.020,
         robot_version: str = "V6",
         clock: Clock | None = None,
-        temperature_check_period_s: float = 1.0,
+        monitor_period_s: float = 1.0,
         disable_autonomous_life: bool = True,
+        min_battery_percent: float = 20.0,
     ):
         validate_naoqi_url(url)
         if not 0.0 < fraction_max_speed <= 1.0:
             raise ConfigError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}", field="naoqi.fraction_max_speed")
         if command_mode not in COMMAND_MODES:
-            raise ConfigError(f"unknown command mode '{command_mode}'; choose one of {', '.join(COMMAND_MODES)}", field="naoqi.command_mode")
+            raise ConfigError(f"unknown command mode '{command_mode}'; choose one of {', '.join(COMMAND_MODES)}", field="naoqi.mode")
         for field_name, value in (
             ("call_deadline_s", call_deadline_s),
             ("connect_timeout_s", connect_timeout_s),
@@ -221,21 +208,25 @@ class NaoqiRobot(Robot):
         ):
             if not value > 0.0:
                 raise ConfigError(f"{field_name} must be positive, got {value}", field=f"naoqi.{field_name}")
+        if int(max_missed_deadlines) < 1:
+            raise ConfigError(f"max_missed_deadlines must be >= 1, got {max_missed_deadlines}", field="naoqi.max_missed_deadlines")
         if not 0.0 < posture_speed <= 1.0:
             raise ConfigError(f"posture_speed must be in (0, 1], got {posture_speed}", field="naoqi.posture_speed")
-        if temperature_check_period_s < 0.0:
-            raise ConfigError(f"temperature_check_period_s must be >= 0, got {temperature_check_period_s}", field="naoqi.temperature_check_period_s")
+        if monitor_period_s < 0.0:
+            raise ConfigError(f"monitor_period_s must be >= 0, got {monitor_period_s}", field="naoqi.monitor_period_s")
         params = robot_params(robot_version)
         self.url = url
         self.fraction_max_speed = float(fraction_max_speed)
         self.command_mode = command_mode
         self.call_deadline_s = float(call_deadline_s)
+        self.max_missed_deadlines = int(max_missed_deadlines)
         self.connect_timeout_s = float(connect_timeout_s)
         self.posture_timeout_s = float(posture_timeout_s)
         self.posture_speed = float(posture_speed)
         self.dcm_delay_s = float(dcm_delay_s)
-        self.temperature_check_period_s = float(temperature_check_period_s)
+        self.monitor_period_s = float(monitor_period_s)
         self.disable_autonomous_life = disable_autonomous_life
+        self.min_battery_percent = float(min_battery_percent)
         self._clock_ns = (clock if clock is not None else MonotonicClock()).now_ns
         self._joint_names: tuple[str, ...] = JOINT_NAMES
         self._index = {name: i for i, name in enumerate(self._joint_names)}
@@ -248,13 +239,20 @@ class NaoqiRobot(Robot):
         self._events_lock = threading.Lock()
         self._lost_reason: str | None = None
         self._closing = False
-        self._records: list[NaoqiCallRecord] = []
-        self._latencies_s: dict[str, collections.deque[float]] = {}
-        self._failures: dict[str, int] = collections.Counter()
+        self._calls = CallLog()
+        # the control loop's reads and commands in flight (see read_joint_state)
+        self._sensor_keys: list[str] = []
+        self._joints_from_memory = False
+        self._reads: collections.deque[tuple[CallInFlight, CallInFlight | None]] = collections.deque()
+        self._sends: collections.deque[CallInFlight] = collections.deque()
+        self._latest: JointState | None = None
+        self._missed_in_a_row = 0
         self._last_sent_rad: np.ndarray | None = None
         self._dcm_offset_ms = 0
-        self._last_temperature_check_s = -math.inf
+        self._monitor: threading.Thread | None = None
+        self._monitor_stop = threading.Event()
         self._reported_hot: set[str] = set()
+        self.battery_percent: float | None = None
         self._clamp_warning = _RateLimitedWarning()
         self._nan_warning = _RateLimitedWarning()
         self.clamped_count = 0
@@ -309,6 +307,8 @@ class NaoqiRobot(Robot):
             self._subscribe()
             if self.command_mode == "dcm":
                 self._prepare_dcm()
+            self._choose_sensor_reads()
+            self._start_monitor()
         except BaseException:
             self.close()
             raise
@@ -409,6 +409,15 @@ class NaoqiRobot(Robot):
         if self._session is None:
             return
         self._closing = True
+        self._monitor_stop.set()
+        if self._monitor is not None:
+            self._monitor.join(timeout=SLOW_CALL_DEADLINE_S + 1.0)
+            self._monitor = None
+        self._collect_sends()
+        for call in [*self._sends, *(c for pair in self._reads for c in pair if c is not None)]:
+            self._record_in_flight(call, ok=False)
+        self._sends.clear()
+        self._reads.clear()
         for _owner, signal, link in self._signal_links:
             try:
                 signal.disconnect(link)
@@ -427,10 +436,7 @@ class NaoqiRobot(Robot):
     def _call(self, service: str, method: str, *args: Any, deadline_s: float | None = None) -> Any:
         """Call ``service.method(*args)`` under a deadline and record its latency."""
         label = f"{service}.{method}"
-        if self._session is None:
-            raise RobotConnectionError(f"{label} called while not connected; call connect() first", self.url)
-        if self._lost_reason is not None:
-            raise RobotConnectionError(f"{label} not sent: the link to NAOqi is lost ({self._lost_reason})", self.url)
+        self._check_link(label)
         proxy = self._services.get(service)
         if proxy is None:
             raise RobotConnectionError(f"the NAOqi peer has no {service} service, needed for {label}", self.url)
@@ -464,55 +470,168 @@ class NaoqiRobot(Robot):
         return RobotConnectionError(f"{label} failed: {reason}{lost}", self.url)
 
     def _record(self, label: str, stamp_ns: int, start_ns: int, ok: bool) -> None:
-        latency_s = (time.perf_counter_ns() - start_ns) * 1e-9
-        self._records.append(NaoqiCallRecord(stamp_ns=stamp_ns, method=label, latency_s=latency_s, ok=ok))
-        if len(self._records) > 100_000:
-            # Nobody drains the records: keep the newest half rather than grow without bound.
-            del self._records[:50_000]
-        self._latencies_s.setdefault(label, collections.deque(maxlen=100_000)).append(latency_s)
-        if not ok:
-            self._failures[label] += 1
+        self._calls.add(label, stamp_ns, (time.perf_counter_ns() - start_ns) * 1e-9, ok)
+
+    def _record_in_flight(self, call: CallInFlight, ok: bool) -> None:
+        latency_s = call.latency_s if call.latency_s is not None else call.age_s()
+        self._calls.add(call.method, call.stamp_ns, latency_s, ok)
+
+    def _start_call(self, service: str, method: str, *args: Any) -> CallInFlight:
+        """Issue ``service.method(*args)`` without waiting (a control-loop call)."""
+        label = f"{service}.{method}"
+        self._check_link(label)
+        proxy = self._services.get(service)
+        if proxy is None:
+            raise RobotConnectionError(f"the NAOqi peer has no {service} service, needed for {label}", self.url)
+        stamp_ns = self._clock_ns()
+        try:
+            future = getattr(proxy, method)(*args, _async=True)
+        except AttributeError:
+            raise RobotConnectionError(f"the NAOqi peer's {service} has no method {method}", self.url) from None
+        except RuntimeError as error:
+            raise self._call_error(label, _first_line(error)) from None
+        return CallInFlight(label, future, stamp_ns, self.call_deadline_s, self._clock_ns)
+
+    def _check_link(self, label: str) -> None:
+        if self._session is None:
+            raise RobotConnectionError(f"{label} called while not connected; call connect() first", self.url)
+        if self._lost_reason is not None:
+            raise RobotConnectionError(f"{label} not sent: the link to NAOqi is lost ({self._lost_reason})", self.url)
 
     def drain_call_records(self) -> list[NaoqiCallRecord]:
         """The qi calls made since the last drain, oldest first (for the trial log)."""
-        records, self._records = self._records, []
-        return records
+        return self._calls.drain()
 
     def call_latencies_s(self, method: str) -> np.ndarray:
         """Latencies [s] of the recent calls of ``method`` ("ALMotion.setAngles", ...)."""
-        return np.array(self._latencies_s.get(method, ()), dtype=float)
+        return self._calls.latencies_s(method)
 
     def latency_summary(self) -> dict[str, LatencySummary]:
         """Latency statistics per qi method, over the recent calls."""
-        summary = {}
-        for method, latencies in self._latencies_s.items():
-            values = np.array(latencies, dtype=float)
-            summary[method] = LatencySummary(
-                count=len(values),
-                median_s=float(np.median(values)),
-                p95_s=float(np.percentile(values, 95)),
-                max_s=float(values.max()),
-                failures=int(self._failures[method]),
-            )
-        return summary
+        return self._calls.summary()
 
     # ----------------------------------------------------------------- joints
 
-    def read_joint_state(self) -> JointState:
-        """Measured angles from ``ALMotion.getAngles(names, True)``.
+    def _choose_sensor_reads(self) -> None:
+        """Find how this peer's sensors are read in one call, by one blocking read now.
 
-        The stamp is the midpoint between request and reply: the best estimate of when the
-        robot read its encoders without a shared clock.
+        A NAO publishes every joint's angle, the inertial unit and the foot pressure totals
+        in ALMemory: one ``getListData`` reads them all. A peer whose ALMemory lacks the joint
+        keys has its joints read with ``ALMotion.getAngles`` beside it; one without ALMemory
+        has no inertial unit or FSR for the trial to read.
         """
-        start_ns = self._clock_ns()
-        values = self._call("ALMotion", "getAngles", list(self._joint_names), True)
-        end_ns = self._clock_ns()
-        positions_rad = np.array(values, dtype=float)
-        if positions_rad.shape != (len(self._joint_names),):
+        joint_keys = [names_.joint_position_sensor_key(n) for n in self._joint_names]
+        body_keys = [*names_.TORSO_ANGLE_KEYS, *names_.FOOT_WEIGHT_KEYS]
+        self._sensor_keys, self._joints_from_memory = [], False
+        if "ALMemory" in self._services:
+            try:
+                values = self._call("ALMemory", "getListData", joint_keys + body_keys, deadline_s=SLOW_CALL_DEADLINE_S)
+            except RobotConnectionError as error:
+                if self._lost_reason is not None:
+                    raise
+                _LOG.info("ALMemory cannot read the sensor keys (%s); reading them one group at a time", error)
+                values = None
+            if values is not None and len(values) == len(joint_keys) + len(body_keys):
+                self._joints_from_memory = all(_is_number(v) for v in values[: len(joint_keys)])
+                body_found = all(_is_number(v) for v in values[len(joint_keys) :])
+                self._sensor_keys = (joint_keys if self._joints_from_memory else []) + (body_keys if body_found else [])
+        if not any(key in self._sensor_keys for key in body_keys):
+            _LOG.warning("the NAOqi peer publishes no inertial unit or foot pressure in ALMemory: falls are seen only by its fall manager")
+        self._latest = None
+        self._latest = self.read_joint_state()
+
+    @property
+    def reads_body_sensors(self) -> bool:
+        """Whether joint states carry the inertial unit's angles and the FSR totals."""
+        return names_.TORSO_ANGLE_KEYS[0] in self._sensor_keys
+
+    def request_state(self) -> None:
+        """Start reading the sensors now, for the next :meth:`read_joint_state`.
+
+        The trial calls it a few milliseconds before each tick, so that the tick collects a
+        reply that has already arrived. Never waits.
+        """
+        if sum(1 for calls in self._reads if not all(c is None or c.finished for c in calls)) >= MAX_READS_IN_FLIGHT:
+            return  # the peer is behind: do not pile up more
+        memory_read = self._start_call("ALMemory", "getListData", self._sensor_keys) if self._sensor_keys else None
+        motion_read = None
+        if not self._joints_from_memory:
+            motion_read = self._start_call("ALMotion", "getAngles", list(self._joint_names), True)
+        first = motion_read if motion_read is not None else memory_read
+        self._reads.append((first, memory_read if motion_read is not None else None))
+
+    def read_joint_state(self) -> JointState:
+        """The newest sensor reading: joints, and the inertial unit and FSR when the peer has them.
+
+        It collects the read started by :meth:`request_state` (or starts one), waiting at
+        most ``READ_WAIT_S`` for it. A read that misses it leaves the previous reading
+        in place, counts a missed deadline, and stays in flight; so does a command whose
+        reply is overdue. ``max_missed_deadlines`` ticks in a row with a miss lose the link.
+        The stamp is the midpoint between request and reply: the best estimate of when the
+        robot read its sensors without a shared clock.
+
+        Raises:
+            RobotConnectionError: The link is lost, a reply is an error, or too many
+                deadlines were missed in a row.
+        """
+        self._check_link("read_joint_state")
+        if not self._reads or self._reads[-1][0].age_s() > self.call_deadline_s:
+            self.request_state()  # nothing requested for this tick (or only long ago)
+        newest = self._reads[-1]
+        for call in newest:
+            if call is not None:
+                call.wait(min(READ_WAIT_S, call.deadline_s - call.age_s()))
+        fresh = False
+        while self._reads and all(c is None or c.finished for c in self._reads[0]):
+            calls = self._reads.popleft()
+            self._latest = self._decode_read(*calls)
+            fresh = calls is newest and all(c is None or c.on_time() for c in calls)
+        self._collect_sends()
+        late = not fresh or any(call.overdue() for call in self._sends)
+        self._missed_in_a_row = self._missed_in_a_row + 1 if late else 0
+        if self._missed_in_a_row >= self.max_missed_deadlines or self._latest is None:
+            waited_s = max([c.age_s() for pair in self._reads for c in pair if c is not None] + [c.age_s() for c in self._sends] + [0.0])
+            # not marked lost: a robot that stalls may answer again, and the safe stop must try it
             raise RobotConnectionError(
-                f"ALMotion.getAngles returned {positions_rad.size} angles for {len(self._joint_names)} joints", self.url
+                f"no reply from NAOqi within the {self.call_deadline_s * 1000:.0f} ms deadline for {self._missed_in_a_row} "
+                f"control ticks in a row (the oldest call has waited {waited_s:.2f} s): the robot does not answer",
+                self.url,
             )
-        return JointState(stamp_ns=(start_ns + end_ns) // 2, names=self._joint_names, positions_rad=positions_rad)
+        return self._latest
+
+    def _decode_read(self, first: CallInFlight, second: CallInFlight | None) -> JointState:
+        """A JointState from a finished read (getListData alone, or getAngles and getListData)."""
+        values = {}
+        for call in (first, second):
+            if call is None:
+                continue
+            ok = call.on_time()
+            self._record_in_flight(call, ok=ok)
+            if call.future.hasError():
+                raise self._call_error(call.method, _first_line(RuntimeError(call.future.error())))
+            values[call.method] = call.future.value()
+        count = len(self._joint_names)
+        memory = list(values.get("ALMemory.getListData", []))
+        joints = memory[:count] if self._joints_from_memory else values.get("ALMotion.getAngles", [])
+        positions_rad = np.array(joints, dtype=float)
+        if positions_rad.shape != (count,) or not np.all(np.isfinite(positions_rad)):
+            raise RobotConnectionError(f"the NAOqi peer returned {positions_rad.size} joint angles for {count} joints, or non-finite ones", self.url)
+        body = memory[count:] if self._joints_from_memory else memory
+        torso_angles_rad = foot_weight_kg = None
+        if len(body) == 4 and all(_is_number(v) for v in body):
+            torso_angles_rad = (float(body[0]), float(body[1]))
+            foot_weight_kg = (float(body[2]), float(body[3]))
+        replies = [c.replied_ns for c in (first, second) if c is not None and c.replied_ns is not None]
+        stamp_ns = (first.stamp_ns + max(replies)) // 2 if replies else first.stamp_ns
+        return JointState(stamp_ns, self._joint_names, positions_rad, torso_angles_rad, foot_weight_kg)
+
+    def _collect_sends(self) -> None:
+        """Record the commands whose replies arrived; a command the peer rejected is a fault."""
+        while self._sends and self._sends[0].finished:
+            call = self._sends.popleft()
+            self._record_in_flight(call, ok=call.on_time())
+            if call.future.hasError() and not self._closing:
+                raise self._call_error(call.method, _first_line(RuntimeError(call.future.error())))
 
     def sanitize_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """The command that would be sent for these targets: NaN-free, clamped, hips equal.
@@ -566,18 +685,22 @@ class NaoqiRobot(Robot):
     def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
         """Send joint targets [rad]: clamped, NaN-free, hips equal (see :meth:`sanitize_targets`).
 
+        The command is sent without waiting for its reply; the reply is collected on a later
+        tick (see :meth:`read_joint_state`).
+
         Raises:
-            RobotConnectionError: The call failed or missed its deadline.
+            RobotConnectionError: The link is lost, or an earlier command was rejected.
             UnknownJointError: A name is not a NAOqi joint name this backend commands.
         """
         out_names, values = self.sanitize_targets(tuple(names), positions_rad)
         if not out_names:
             return
+        self._collect_sends()
         if self.command_mode == "dcm":
             self._send_dcm(out_names, values)
         else:
-            # qi transports plain Python floats, not numpy scalars.
-            self._call("ALMotion", "setAngles", list(out_names), [float(v) for v in values], self.fraction_max_speed)
+            # qi transports plain Python floats, not numpy scalars; the reply is collected later
+            self._sends.append(self._start_call("ALMotion", "setAngles", list(out_names), [float(v) for v in values], self.fraction_max_speed))
         if self._last_sent_rad is None:
             self._last_sent_rad = np.full(len(self._joint_names), np.nan)
         self._last_sent_rad[[self._index[n] for n in out_names]] = values
@@ -588,11 +711,11 @@ class NaoqiRobot(Robot):
 
     def _prepare_dcm(self) -> None:
         keys = [names_.joint_position_actuator_key(n) for n in self._joint_names]
-        self._call("DCM", "createAlias", [names_.DCM_ALIAS, keys], deadline_s=max(self.call_deadline_s, 1.0))
+        self._call("DCM", "createAlias", [names_.DCM_ALIAS, keys], deadline_s=SLOW_CALL_DEADLINE_S)
         # DCM time is in integer ms on the robot's clock: measure its offset once so that each
         # tick costs one call, not two.
         start_ms = time.monotonic_ns() // 1_000_000
-        dcm_ms = int(self._call("DCM", "getTime", 0, deadline_s=max(self.call_deadline_s, 1.0)))
+        dcm_ms = int(self._call("DCM", "getTime", 0, deadline_s=SLOW_CALL_DEADLINE_S))
         end_ms = time.monotonic_ns() // 1_000_000
         self._dcm_offset_ms = dcm_ms - (start_ms + end_ms) // 2
 
@@ -601,15 +724,14 @@ class NaoqiRobot(Robot):
         # or their measured angle before the first command.
         full = self._last_sent_rad.copy() if self._last_sent_rad is not None else np.full(len(self._joint_names), np.nan)
         full[[self._index[n] for n in out_names]] = values
-        if np.isnan(full).any():
-            measured = self.read_joint_state().positions_rad
-            full = np.where(np.isnan(full), measured, full)
+        if np.isnan(full).any() and self._latest is not None:
+            full = np.where(np.isnan(full), self._latest.positions_rad, full)
         command_ms = time.monotonic_ns() // 1_000_000 + self._dcm_offset_ms + int(round(self.dcm_delay_s * 1000))
-        self._call(
+        self._sends.append(self._start_call(
             "DCM",
             "setAlias",
             [names_.DCM_ALIAS, "ClearAll", "time-separate", 0, [int(command_ms)], [[float(v)] for v in full]],
-        )
+        ))  # fmt: skip
 
     # ----------------------------------------------------------------- stiffness and posture
 
@@ -653,6 +775,36 @@ class NaoqiRobot(Robot):
                 self._call("ALAutonomousLife", "setState", "disabled", deadline_s=self.posture_timeout_s)
         self._call("ALMotion", "wakeUp", deadline_s=self.posture_timeout_s)
 
+    def start_up(self) -> list[str]:
+        """A real NAO's start: the checks, Autonomous Life off, wake up, StandInit if not standing.
+
+        Nothing moves before the checks pass (:meth:`check_ready`).
+
+        Raises:
+            HotJointError, RobotNotReadyError: A check failed; the message says what to do.
+            RobotConnectionError: A call failed or missed its deadline.
+        """
+        report = self.check_ready(self.min_battery_percent)
+        self.wake_up()
+        report.append("Autonomous Life off, woken up (stiffness on)" if self.disable_autonomous_life else "woken up (stiffness on)")
+        family = self.posture_family()
+        if family != "Standing":
+            self.go_to_stand_init()
+            report.append(f"posture family was {family}: went to {names_.STAND_POSTURE}")
+        else:
+            report.append("standing already")
+        return report
+
+    def go_to_stand_init(self) -> None:
+        """``ALRobotPosture.goToPosture("StandInit", posture_speed)`` (blocking).
+
+        Raises:
+            RobotConnectionError: The call failed, or the posture was not reached.
+        """
+        reached = self._call("ALRobotPosture", "goToPosture", names_.STAND_POSTURE, self.posture_speed, deadline_s=self.posture_timeout_s)
+        if reached is False:
+            raise RobotConnectionError(f"ALRobotPosture could not reach {names_.STAND_POSTURE}", self.url)
+
     def stand(self) -> None:
         """Go to the StandInit posture with stiffness on (the safe stop).
 
@@ -662,11 +814,7 @@ class NaoqiRobot(Robot):
             RobotConnectionError: The call failed, missed its deadline, or the posture was not reached.
         """
         if "ALRobotPosture" in self._services:
-            reached = self._call(
-                "ALRobotPosture", "goToPosture", names_.STAND_POSTURE, self.posture_speed, deadline_s=self.posture_timeout_s
-            )
-            if reached is False:
-                raise RobotConnectionError(f"ALRobotPosture could not reach {names_.STAND_POSTURE}", self.url)
+            self.go_to_stand_init()
         else:
             self._call("ALMotion", "wakeUp", deadline_s=self.posture_timeout_s)
 
@@ -685,7 +833,7 @@ class NaoqiRobot(Robot):
             return {}, {}
         keys = [names_.joint_temperature_key(n) for n in self._joint_names]
         keys += [names_.joint_temperature_state_key(n) for n in self._joint_names]
-        values = self._call("ALMemory", "getListData", keys, deadline_s=max(self.call_deadline_s, 1.0))
+        values = self._call("ALMemory", "getListData", keys, deadline_s=SLOW_CALL_DEADLINE_S)
         count = len(self._joint_names)
         temperatures_c = {n: float(v) for n, v in zip(self._joint_names, values[:count]) if v is not None}
         states = {n: int(v) for n, v in zip(self._joint_names, values[count:]) if v is not None}
@@ -722,7 +870,7 @@ class NaoqiRobot(Robot):
 
         Items the peer cannot tell are "unknown" (or None / empty).
         """
-        deadline_s = max(self.call_deadline_s, 1.0)
+        deadline_s = SLOW_CALL_DEADLINE_S
         body_id = "unknown"
         version = "unknown"
         battery_percent: float | None = None
@@ -735,15 +883,7 @@ class NaoqiRobot(Robot):
                 _LOG.info("body ID unavailable: %s", error)
         if "ALSystem" in self._services:
             version = str(self._call("ALSystem", "systemVersion", deadline_s=deadline_s))
-        if "ALBattery" in self._services:
-            battery_percent = float(self._call("ALBattery", "getBatteryCharge", deadline_s=deadline_s))
-        elif "ALMemory" in self._services:
-            try:
-                battery_percent = 100.0 * float(self._call("ALMemory", "getData", names_.BATTERY_CHARGE_KEY, deadline_s=deadline_s))
-            except RobotConnectionError as error:
-                if self._lost_reason is not None:
-                    raise
-                _LOG.info("battery charge unavailable: %s", error)
+        battery_percent = self._read_battery_percent()
         temperatures_c, states = self.read_temperatures()
         return RobotInfo(
             backend="naoqi",
@@ -754,19 +894,101 @@ class NaoqiRobot(Robot):
             temperature_states=states,
         )
 
+    def _read_battery_percent(self) -> float | None:
+        """The battery charge [%] from ALBattery, else from ALMemory; None when neither tells."""
+        if "ALBattery" in self._services:
+            return float(self._call("ALBattery", "getBatteryCharge", deadline_s=SLOW_CALL_DEADLINE_S))
+        if "ALMemory" in self._services:
+            try:
+                return 100.0 * float(self._call("ALMemory", "getData", names_.BATTERY_CHARGE_KEY, deadline_s=SLOW_CALL_DEADLINE_S))
+            except RobotConnectionError as error:
+                if self._lost_reason is not None:
+                    raise
+                _LOG.info("battery charge unavailable: %s", error)
+        return None
+
+    def fall_manager_enabled(self) -> bool | None:
+        """Whether NAO's fall manager is on (``ALMotion.getFallManagerEnabled``); None when the
+        peer cannot tell."""
+        try:
+            return bool(self._call("ALMotion", "getFallManagerEnabled", deadline_s=SLOW_CALL_DEADLINE_S))
+        except RobotConnectionError as error:
+            if self._lost_reason is not None:
+                raise
+            _LOG.warning("cannot ask NAOqi whether the fall manager is on: %s", error)
+            return None
+
+    def check_ready(self, min_battery_percent: float = 20.0) -> list[str]:
+        """The start-up checks, before anything moves: joint temperatures, battery, fall manager.
+
+        Returns:
+            What was checked, one line each (for the trial's log).
+
+        Raises:
+            HotJointError: A joint is 'hot' or worse.
+            RobotNotReadyError: The battery is below ``min_battery_percent`` or the fall
+                manager is off; the message says what to do.
+        """
+        self.check_temperatures()
+        report = ["joint temperatures: all regular" if "ALMemory" in self._services else "joint temperatures: not published by this peer"]
+        battery_percent = self._read_battery_percent()
+        if battery_percent is not None and battery_percent < min_battery_percent:
+            raise RobotNotReadyError(
+                f"the battery is at {battery_percent:.0f} % (a trial needs {min_battery_percent:.0f} %): charge the robot first"
+            )
+        report.append("battery: not published by this peer" if battery_percent is None else f"battery: {battery_percent:.0f} %")
+        enabled = self.fall_manager_enabled()
+        if enabled is False:
+            raise RobotNotReadyError(
+                "NAO's fall manager is off: a falling robot would not protect itself. Enable it with "
+                "ALMotion.setFallManagerEnabled(True) (on NAOqi 2.x first allow it on the robot's web page, "
+                "Settings > Advanced) and start again"
+            )
+        report.append("fall manager: on" if enabled else "fall manager: unknown (the peer cannot tell)")
+        return report
+
+    def posture_family(self) -> str:
+        """``ALRobotPosture.getPostureFamily()`` ("Standing", "Sitting", ...), "Unknown" without it."""
+        if "ALRobotPosture" not in self._services:
+            return "Unknown"
+        try:
+            return str(self._call("ALRobotPosture", "getPostureFamily", deadline_s=SLOW_CALL_DEADLINE_S))
+        except RobotConnectionError:
+            if self._lost_reason is not None:
+                raise
+        # an older peer: the posture's name tells the family of the standing ones
+        posture = str(self._call("ALRobotPosture", "getPosture", deadline_s=SLOW_CALL_DEADLINE_S))
+        return "Standing" if posture.startswith("Stand") else "Unknown"
+
     def poll_events(self) -> list[RobotEvent]:
         """Fall-manager events, a lost link, and joints turning hot, since the last call.
 
-        Temperatures are re-read at most every ``temperature_check_period_s``.
+        Never calls the robot: the temperatures are read by a background monitor.
         """
-        if (
-            self.temperature_check_period_s > 0.0
-            and self.connected
-            and "ALMemory" in self._services
-            and time.monotonic() - self._last_temperature_check_s >= self.temperature_check_period_s
-        ):
-            self._last_temperature_check_s = time.monotonic()
-            temperatures_c, states = self.read_temperatures()
+        with self._events_lock:
+            events = list(self._events)
+            self._events.clear()
+        return events
+
+    def _start_monitor(self) -> None:
+        if self.monitor_period_s <= 0.0 or "ALMemory" not in self._services:
+            return
+        self._monitor_stop.clear()
+        self._monitor = threading.Thread(target=self._monitor_loop, name="nao-lab-naoqi-monitor", daemon=True)
+        self._monitor.start()
+
+    def _monitor_loop(self) -> None:
+        """Joint temperatures and the battery, about once per ``monitor_period_s``, off the
+        control loop (48 ALMemory keys take longer than a tick can wait)."""
+        while not self._monitor_stop.wait(self.monitor_period_s):
+            if not self.connected:
+                return
+            try:
+                temperatures_c, states = self.read_temperatures()
+                self.battery_percent = self._read_battery_percent()
+            except RobotConnectionError as error:
+                _LOG.debug("monitor read failed: %s", error)
+                continue
             for name, state in states.items():
                 if state >= names_.HOT_TEMPERATURE_STATE and name not in self._reported_hot:
                     self._reported_hot.add(name)
@@ -776,10 +998,6 @@ class NaoqiRobot(Robot):
                     )
                 elif state < names_.HOT_TEMPERATURE_STATE:
                     self._reported_hot.discard(name)
-        with self._events_lock:
-            events = list(self._events)
-            self._events.clear()
-        return events
 
     def emulator_world(self) -> RemoteWorldState | None:
         """The emulator's ground truth (its ``NaoLabWorld`` service), or None on a real robot.
@@ -789,7 +1007,7 @@ class NaoqiRobot(Robot):
         """
         if WORLD_SERVICE not in self._services:
             return None
-        return RemoteWorldState(lambda: self._call(WORLD_SERVICE, "worldState", deadline_s=max(self.call_deadline_s, 1.0)))
+        return RemoteWorldState(lambda: self._call(WORLD_SERVICE, "worldState", deadline_s=SLOW_CALL_DEADLINE_S))
 
 
 def make_naoqi_robot(url: str = names_.DEFAULT_URL, **options: Any) -> NaoqiRobot:
@@ -807,6 +1025,10 @@ def make_naoqi_robot(url: str = names_.DEFAULT_URL, **options: Any) -> NaoqiRobo
     """
     load_qi()
     return NaoqiRobot(url, **options)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _first_line(error: BaseException) -> str:

@@ -115,6 +115,25 @@ class Robot(abc.ABC):
         """Events (falls, lost link) since the last call. Backends without events return []."""
         return []
 
+    def request_state(self) -> None:
+        """Start reading the sensors now, for the next :meth:`read_joint_state`.
+
+        A backend behind a link (NAOqi) starts its read here, a few milliseconds before the
+        tick, so that the tick collects a reply that has arrived; the others read at once.
+        """
+
+    def start_up(self) -> list[str]:
+        """Make the robot ready to move before a trial: the checks the backend can make,
+        stiffness on, standing. Returns what was done, one line each, for the trial's log.
+
+        The default ramps stiffness on over a second.
+
+        Raises:
+            NaoLabError: The robot may not start as it is (the message says why and what to do).
+        """
+        self.set_stiffness(1.0, 1.0)
+        return ["stiffness on"]
+
     def drain_call_records(self) -> list:
         """SDK calls made since the last call, with their latency (NAOqi); [] for simulators.
 

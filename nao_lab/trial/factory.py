@@ -135,7 +135,12 @@ def build_trial(
     else:
         from nao_lab.naoqi.backend import make_naoqi_robot
 
-        robot = make_naoqi_robot(naoqi_url, clock=clock) if naoqi_url else make_naoqi_robot(clock=clock)
+        robot = make_naoqi_robot(
+            naoqi_url or cfg.naoqi.url, clock=clock, robot_version=cfg.robot.version, command_mode=cfg.naoqi.mode,
+            fraction_max_speed=cfg.naoqi.fraction_max_speed, call_deadline_s=cfg.naoqi.call_deadline_s,
+            max_missed_deadlines=cfg.naoqi.max_missed_deadlines, posture_speed=cfg.naoqi.posture_speed,
+            min_battery_percent=cfg.naoqi.min_battery_percent,
+        )  # fmt: skip
     # the optional ground truth: the mock is its own world; the emulator's is a service of the
     # connected session; a real NAO has none
     world = GroundTruth(lambda: robot) if robot_name == "kinematic" else GroundTruth(lambda: robot.emulator_world())
@@ -162,12 +167,17 @@ def build_trial(
     settings = RunnerSettings(
         duration_s=duration_s, rate_hz=rate_hz, capture_lead_s=trial.capture_lead_s, settle_s=trial.settle_s,
         nominal_foot_y_m={side: gait.nominal_foot_y_m(side) for side in ("left", "right")},
+        transition_speed_fraction=cfg.naoqi.transition_speed_fraction,
+        # over NAOqi: the sensors are requested ahead of each tick, and a step ends on the feet's FSR
+        robot_read_lead_s=cfg.naoqi.read_lead_s if robot_name == "naoqi" else 0.0,
+        fsr_landing=robot_name == "naoqi", fsr_contact_kg=cfg.naoqi.fsr_contact_kg, fsr_release_kg=cfg.naoqi.fsr_release_kg,
     )  # fmt: skip
     runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, ground_truth=world, stop_event=stop_event, on_tick=on_tick)
 
     resolved = cfg.model_dump(mode="json")
     resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,
-                        "seed": seed, "realtime": realtime, "rate_hz": rate_hz, "naoqi_url": naoqi_url}  # fmt: skip
+                        "seed": seed, "realtime": realtime, "rate_hz": rate_hz,
+                        "naoqi_url": (naoqi_url or cfg.naoqi.url) if robot_name == "naoqi" else None}  # fmt: skip
     metadata = {
         "config": {"resolved_json": json.dumps(resolved, sort_keys=True), "path": str(loaded.path), "name": cfg.name},
         "gait": {"name": gait.name, "sha256": gait.digest(), "path": str(gait.source), "order": str(gait.order),

@@ -32,9 +32,12 @@ import numpy as np
 
 from nao_lab.clock import Clock
 from nao_lab.control.position_controller import ControlOutput, PositionController
+from nao_lab.control.start_transition import plan_start_transition
+from nao_lab.estimation.foot_contact import FootContact
 from nao_lab.errors import CameraError, NaoLabError, RobotConnectionError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
+from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
@@ -48,6 +51,17 @@ LOGGER = logging.getLogger(__name__)
 
 #: GIL switch interval during a trial [s].
 GIL_SWITCH_INTERVAL_S = 0.0005
+
+#: Name of the start phase's events on /trial/events (the trial's own are "nao_lab.trial").
+START_EVENT_NAME = "nao_lab.trial.start"
+
+
+class _StartAborted(Exception):
+    """The move into the start posture stopped (a fall, the e-stop): the trial never starts."""
+
+    def __init__(self, abort: Abort):
+        super().__init__(abort.message)
+        self.abort = abort
 
 
 @dataclass(frozen=True)
@@ -67,6 +81,13 @@ class RunnerSettings:
         frame_check_s: Window of the share of camera frames processed [s].
         min_frame_share: A live trial warns when it processes less than this share of the
             camera's frames over a window.
+        robot_read_lead_s: The robot's sensors are requested this long before each tick
+            (a backend behind a link collects the reply at the tick) [s].
+        transition_speed_fraction: Joint speeds of the move into the start posture, as a
+            fraction of the joints' limits.
+        fsr_landing: A step ends on the swing foot's pressure sensors (with its kinematic
+            height) when the robot reads them; else on the kinematic height alone.
+        fsr_contact_kg, fsr_release_kg: The FSR contact thresholds (with hysteresis) [kg].
     """
 
     duration_s: float = 30.0
@@ -76,6 +97,11 @@ class RunnerSettings:
     nominal_foot_y_m: dict[str, float] = field(default_factory=lambda: {"left": 0.05, "right": -0.05})
     frame_check_s: float = 5.0
     min_frame_share: float = 0.8
+    robot_read_lead_s: float = 0.0
+    transition_speed_fraction: float = 0.25
+    fsr_landing: bool = False
+    fsr_contact_kg: float = 0.8
+    fsr_release_kg: float = 0.4
 
 
 @dataclass(frozen=True)
@@ -241,26 +267,60 @@ class TrialRunner:
         self._frame_window: tuple[int, int, int] = (0, 0, 0)  # start [ns], captured, processed
         self._frame_share: float | None = None
         self._frames_base: tuple[int, int] = (0, 0)  # captured, processed before the start
+        self._foot_contact = FootContact(settings.fsr_contact_kg, settings.fsr_release_kg)
 
     # ------------------------------------------------------------------ public
-    def prepare(self, ramp_s: float = 1.0, move_s: float = 2.0) -> None:
-        """Stiffness on, then a slow move into the controller's start posture.
+    def start_up(self) -> None:
+        """The robot's own start: its checks, stiffness on, standing (logged as the start).
 
-        Call it before the trial (and before the log starts): a hot joint refuses the
-        stiffness ramp here, with a message that names it.
+        Call it with the log open and before :meth:`run`. Nothing has moved when a check
+        refuses (a hot joint, a low battery, the fall manager off): the error says what to do.
         """
-        self.robot.set_stiffness(1.0, ramp_s)
+        self._start_event("INFO", "start: checks and wake-up")
+        for line in self.robot.start_up():
+            self._start_event("INFO", f"start: {line}")
+
+    def _move_to_start(self) -> Abort | None:
+        """From the posture the robot stands in to the controller's start posture, at the
+        control rate, with every message logged; the soles never slide (see
+        :func:`nao_lab.control.start_transition.plan_start_transition`). An Abort when the
+        robot falls or the user stops it on the way."""
+        measured = self.robot.read_joint_state()
         target = self.controller.initial_joints_rad
-        start = self.robot.read_joint_state().positions_rad
-        if np.max(np.abs(target - start)) < math.radians(1.0):
-            return
+        if np.max(np.abs(target - measured.positions_rad)) < math.radians(1.0):
+            self._start_event("INFO", "start: the robot stands in the start posture already")
+            return None
+        transition = plan_start_transition(self.controller.model, measured.positions_rad, target, self.controller.stance,
+                                           self.settings.transition_speed_fraction, self.settings.rate_hz)  # fmt: skip
+        phases = ", ".join(f"{name} {end - begin:.1f} s" for name, begin, end in transition.phases)
+        self._start_event("INFO", f"start: into the start posture in {transition.duration_s:.1f} s ({phases}), joints at most "
+                                  f"{100 * self.settings.transition_speed_fraction:.0f} % of their speed limits")  # fmt: skip
         period_ns = int(round(1e9 / self.settings.rate_hz))
-        steps = max(1, int(move_s * self.settings.rate_hz))
-        t0 = self.clock.now_ns()
-        for k in range(1, steps + 1):
-            self.clock.sleep_until_ns(t0 + k * period_ns)
-            blend = 0.5 - 0.5 * math.cos(math.pi * k / steps)  # zero speed at both ends
-            self.robot.send_joint_targets(self._joint_names, start + blend * (target - start))
+        lead_ns = int(self.settings.robot_read_lead_s * 1e9)
+        phase = None
+        t0_ns = self.clock.now_ns() + period_ns
+        for k, (t_s, joints_rad) in enumerate(zip(transition.times_s, transition.joints_rad)):
+            deadline_ns = t0_ns + k * period_ns
+            if lead_ns:
+                self.clock.sleep_until_ns(deadline_ns - lead_ns)
+                self.robot.request_state()
+            self.clock.sleep_until_ns(deadline_ns)
+            if transition.phase_at(t_s) != phase:
+                phase = transition.phase_at(t_s)
+                self._start_event("INFO", f"start: {phase}")
+            if self.stop_event.is_set():
+                return Abort("e_stop", "e-stop pressed during the start", self.clock.now_ns())
+            joint_state = self.robot.read_joint_state()
+            abort = self._robot_abort() or self.safety.check_tilt(joint_state.stamp_ns, joint_state.torso_angles_rad)
+            if abort is not None:
+                return abort
+            self.robot.send_joint_targets(self._joint_names, joints_rad)
+            if self.recorder is not None:
+                stamp = joint_state.stamp_ns
+                self.recorder.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, joints_rad))
+                self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
+        self._start_event("INFO", "start: in the start posture")
+        return None
 
     def run(self) -> TrialResult:
         """Run the trial to its end or to an abort; always ends with a safe stop and a log."""
@@ -290,6 +350,9 @@ class TrialRunner:
         try:
             # every fault from here on, even before the first tick, ends as an abort
             self.world = self.ground_truth.provider()
+            abort = self._move_to_start()
+            if abort is not None:
+                raise _StartAborted(abort)
             self._prime_vision()
             self.vision.start()
             start_ns = self.clock.now_ns()
@@ -302,6 +365,8 @@ class TrialRunner:
             schedule = None
             if self.vision.driven:
                 schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, int(settings.capture_lead_s * 1e9))
+            read_lead_ns = int(settings.robot_read_lead_s * 1e9)
+            requested_tick = -1
             while tick < ticks_total:
                 deadline_ns = start_ns + tick * period_ns
                 if schedule is not None:
@@ -311,6 +376,12 @@ class TrialRunner:
                         self._capture(self.clock.now_ns())
                         schedule.taken(capture_ns)
                         continue
+                if read_lead_ns and requested_tick != tick:
+                    # the sensors' reply arrives while the loop waits for the tick
+                    self.clock.sleep_until_ns(deadline_ns - read_lead_ns)
+                    self.robot.request_state()
+                    requested_tick = tick
+                    continue  # a frame may be due before the tick
                 self.clock.sleep_until_ns(deadline_ns)
                 woke_ns = self.clock.now_ns()
                 lateness_ns = woke_ns - deadline_ns
@@ -332,6 +403,8 @@ class TrialRunner:
                     self._event(self.clock.now_ns(), "WARNING", "camera ended: the recording has no more frames; the trial stops here")
                     break
                 tick = max(tick + 1, int((self.clock.now_ns() - start_ns) // period_ns) + 1) if lateness_ns >= period_ns else tick + 1
+        except _StartAborted as stopped:
+            abort = stopped.abort
         except KeyboardInterrupt:
             abort = Abort("interrupted", "interrupted by the user (Ctrl-C or SIGTERM)", self.clock.now_ns())
         except RobotConnectionError as error:
@@ -383,13 +456,9 @@ class TrialRunner:
     def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, batch: VisionBatch, overruns: int) -> Abort | None:
         recorder = self.recorder
         began = time.perf_counter()
-        for event in self.robot.poll_events():
-            if event.kind in ("falling", "fallen"):
-                return Abort("fallen", f"the robot reports: {event.message}", event.stamp_ns)
-            if event.kind == "link_lost":
-                return Abort("robot_link_lost", event.message, event.stamp_ns)
-            # NAO lowers a hot joint's stiffness itself; the log says so, the trial goes on
-            self._event(event.stamp_ns, "WARNING", f"robot: {event.kind}: {event.message}")
+        abort = self._robot_abort()
+        if abort is not None:
+            return abort
         for result in batch.results:
             stance_obs = result.observations.get(self.estimator.stance)
             if stance_obs is not None and stance_obs.detected:
@@ -402,7 +471,11 @@ class TrialRunner:
         if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
             return Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?", joint_state.stamp_ns)
         x_base = float(estimate.position_base_in_world[0])
-        output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world, x_base if estimate.usable else None)
+        swing_loaded = None
+        if self.settings.fsr_landing and joint_state.foot_weight_kg is not None:
+            swing_loaded = self._foot_contact.update(joint_state.foot_weight_kg)[OTHER_SIDE[self.controller.stance]]
+        output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world,
+                                      x_base if estimate.usable else None, swing_loaded)  # fmt: skip
         if output.switched:
             self.estimator.switch_stance(output.stance, joint_state.stamp_ns)
             self._event(joint_state.stamp_ns, "INFO", f"step {output.step_index}: {output.stance} foot down")
@@ -418,7 +491,7 @@ class TrialRunner:
         self._collect(t_s, estimate, output, truth)
         abort = self.safety.check(
             joint_state.stamp_ns, x_base - output.h_desired[0], estimate.vision_age_ns * 1e-9,
-            output.ik_failed, joint_state.positions_rad, estimate.transform_torso_to_world,
+            output.ik_failed, joint_state.positions_rad, estimate.transform_torso_to_world, joint_state.torso_angles_rad,
         )  # fmt: skip
         self._check_frame_share(sent_ns)
         if recorder is not None:
@@ -471,11 +544,39 @@ class TrialRunner:
                 x, y, yaw = planar_pose(output.transform_stance_sole_to_world)
                 self._true_footholds.append(Foothold(t_s, output.stance, x, y, yaw, self.settings.nominal_foot_y_m[output.stance]))
 
+    def _robot_abort(self) -> Abort | None:
+        """The robot's own events: a fall or a lost link abort; the others are logged."""
+        for event in self.robot.poll_events():
+            if event.kind in ("falling", "fallen"):
+                return Abort("fell", f"the robot reports: {event.message}", event.stamp_ns)
+            if event.kind == "link_lost":
+                return Abort("robot_link_lost", event.message, event.stamp_ns)
+            # NAO lowers a hot joint's stiffness itself; the log says so, the trial goes on
+            self._event(event.stamp_ns, "WARNING", f"robot: {event.kind}: {event.message}")
+        return None
+
     # ------------------------------------------------------------------ logging
-    def _event(self, stamp_ns: int, level: str, message: str) -> None:
+    def _event(self, stamp_ns: int, level: str, message: str, name: str = "nao_lab.trial") -> None:
         LOGGER.info(message)
         if self.recorder is not None:
-            self.recorder.record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message))
+            self.recorder.record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message, name=name))
+
+    def _start_event(self, level: str, message: str) -> None:
+        """An event of the start phase (its own name on /trial/events)."""
+        self._event(self.clock.now_ns(), level, message, name=START_EVENT_NAME)
+
+    def _log_robot(self, joint_state: JointState, truth: WorldState | None) -> None:
+        """The robot's readings and the ground truth, when there is one."""
+        r = self.recorder
+        r.record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
+        sensors = schemas.body_sensors(joint_state)
+        if sensors is not None:
+            r.record(schemas.BODY_SENSORS_TOPIC, joint_state.stamp_ns, sensors)
+        if truth is not None:
+            r.record("/tf", truth.stamp_ns, schemas.world_transforms(truth))
+            r.record("/sim/ground_truth", truth.stamp_ns, schemas.ground_truth(truth))
+            r.record(schemas.FOOTPRINTS_TOPIC, truth.stamp_ns, schemas.poses_in_frame(
+                "world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]))  # fmt: skip
 
     def _log_frame(self, frame: VisionResult) -> None:
         recorder = self.recorder
@@ -514,15 +615,10 @@ class TrialRunner:
                                                           "state" if output.theta_source == "feedback" else "time"))  # fmt: skip
         clamped = [name in output.clamped for name in self._joint_names]
         r.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, output.joint_targets_rad, clamped))
-        r.record("/robot/joint_states", stamp, schemas.joint_states(joint_state))
         r.record("/control/status", deadline_ns, schemas.control_status(deadline_ns, tick, output.ik_iterations, output.ik_residual,
                                                                           output.ik_converged, lateness_ns / 1e6, tick_ms, overruns))  # fmt: skip
-        if truth is not None:
-            r.record("/tf", truth.stamp_ns, schemas.world_transforms(truth))
-            r.record("/sim/ground_truth", truth.stamp_ns, schemas.ground_truth(truth))
-            r.record(schemas.FOOTPRINTS_TOPIC, truth.stamp_ns, schemas.poses_in_frame(
-                "world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]))  # fmt: skip
-        else:
+        self._log_robot(joint_state, truth)
+        if truth is None:
             torso = estimate.transform_torso_to_world
             r.record("/tf", stamp, schemas.frame_transforms([schemas.frame_transform("world", "torso", stamp, torso),
                                                               schemas.frame_transform("world", f"{estimate.stance}_sole", stamp, estimate.transform_stance_sole_to_world)]))  # fmt: skip
@@ -531,7 +627,7 @@ class TrialRunner:
     # ------------------------------------------------------------------ end
     def _safe_stop(self, abort: Abort | None) -> None:
         """Bring the robot to a stable stand; stiffness stays on. Never raises."""
-        if abort is not None and abort.reason == "fallen":
+        if abort is not None and abort.reason == "fell":
             # on the floor, a stand would be a get-up motion: leave it to the operator
             self._event(self.clock.now_ns(), "WARNING", "the robot fell: no stand attempted; the fall manager has it")
             return
@@ -554,7 +650,7 @@ class TrialRunner:
         if series.t:
             metrics = walk_metrics(np.array(series.t), np.array(series.x_base), np.array(series.x_desired),
                                    np.array(series.y_base), np.array(series.y_desired), self._true_footholds,
-                                   fell=abort is not None and abort.reason == "fallen", aborted=abort is not None,
+                                   fell=abort is not None and abort.reason == "fell", aborted=abort is not None,
                                    planned_duration_s=self.settings.duration_s,
                                    estimate_error_m=np.array(series.estimate_error) if series.estimate_error else None)  # fmt: skip
         else:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nao_lab.math.rotations import rpy_from_matrix
+from nao_lab.math.rotations import rpy_from_matrix, tilt_from_roll_pitch
 
 #: Every abort reason a trial can end with.
 ABORT_REASONS = (
@@ -20,7 +20,7 @@ ABORT_REASONS = (
     "tags_lost",
     "ik_failures",
     "joint_limit",
-    "fallen",
+    "fell",
     "robot_link_lost",
     "camera_failed",
     "interrupted",
@@ -82,6 +82,22 @@ class SafetyEnvelope:
         self.upper_rad = np.asarray(upper_rad)
         self._ik_failures = 0
 
+    def check_tilt(self, stamp_ns: int, torso_angles_rad: tuple[float, float] | None) -> Abort | None:
+        """A fall, seen by the robot's inertial unit (AngleX, AngleY) [rad]; None when it is
+        upright within the limit or has no inertial unit."""
+        if torso_angles_rad is None:
+            return None
+        roll, pitch = torso_angles_rad
+        tilt = tilt_from_roll_pitch(roll, pitch)
+        if tilt <= self.limits.max_base_tilt_rad:
+            return None
+        return Abort(
+            "fell",
+            f"the inertial unit reads a torso tilt of {math.degrees(tilt):.0f} deg (roll {math.degrees(roll):.0f}, "
+            f"pitch {math.degrees(pitch):.0f} deg; limit {math.degrees(self.limits.max_base_tilt_rad):.0f} deg): the robot is falling",
+            stamp_ns,
+        )
+
     def check(
         self,
         stamp_ns: int,
@@ -90,9 +106,18 @@ class SafetyEnvelope:
         ik_failed: bool,
         joint_positions_rad: np.ndarray,
         transform_torso_to_world: np.ndarray,
+        torso_angles_rad: tuple[float, float] | None = None,
     ) -> Abort | None:
-        """The first limit broken this tick, or None."""
+        """The first limit broken this tick, or None.
+
+        ``torso_angles_rad`` is the robot's own inertial unit (AngleX, AngleY), when it has
+        one: unlike the estimated torso, which stands on a stance sole assumed flat, it sees
+        the robot tip over its sole's edge.
+        """
         limits = self.limits
+        tipped = self.check_tilt(stamp_ns, torso_angles_rad)
+        if tipped is not None:
+            return tipped
         self._ik_failures = self._ik_failures + 1 if ik_failed else 0
         if self._ik_failures >= limits.max_consecutive_ik_failures:
             return Abort("ik_failures", f"the IK failed {self._ik_failures} ticks in a row: the desired outputs are out of reach", stamp_ns)
@@ -109,7 +134,7 @@ class SafetyEnvelope:
         roll, pitch, _ = rpy_from_matrix(transform_torso_to_world[:3, :3])
         if height < limits.min_base_height_m or max(abs(roll), abs(pitch)) > limits.max_base_tilt_rad:
             return Abort(
-                "fallen",
+                "fell",
                 f"the torso is at {height * 100:.1f} cm, roll {math.degrees(roll):.0f} deg, pitch {math.degrees(pitch):.0f} deg: the robot is falling",
                 stamp_ns,
             )

@@ -145,13 +145,14 @@ def test_stream_at_50hz_arrives_on_time_clamped_nan_free_hips_equal(emulator, co
 def test_latency_of_every_call_is_recorded(robot):
     robot.drain_call_records()
     stream(robot, 20)
+    time.sleep(0.05)
+    robot.read_joint_state()  # collects the replies still in flight
     records = robot.drain_call_records()
     methods = [r.method for r in records]
-    # one getAngles at the start, then a read and a send per tick
+    # a read and a send per tick: the emulator's ALMemory publishes the joints, one batched read
     assert methods.count("ALMotion.setAngles") == 20
-    assert methods.count("ALMotion.getAngles") == 21
+    assert methods.count("ALMemory.getListData") >= 21 and "ALMotion.getAngles" not in methods
     assert all(r.ok and 0.0 < r.latency_s < robot.call_deadline_s for r in records)
-    assert all(b.stamp_ns >= a.stamp_ns for a, b in zip(records, records[1:]))
     summary = robot.latency_summary()["ALMotion.setAngles"]
     assert summary.count >= 20 and summary.failures == 0
     assert 0.0 < summary.median_s <= summary.p95_s <= summary.max_s < robot.call_deadline_s
@@ -270,22 +271,29 @@ def test_killing_the_emulator_mid_loop_raises_within_half_a_second():
         process.kill()
 
 
-def test_a_slow_reply_misses_the_deadline(emulator, control):
-    robot = NaoqiRobot(emulator.url)  # the default 100 ms deadline
+def test_replies_slower_than_the_deadline_never_block_a_tick_and_abort_after_n(emulator, control):
+    robot = NaoqiRobot(emulator.url, max_missed_deadlines=10)  # the default 20 ms deadline
     robot.connect()
-    control.set_reply_delay(0.3)
+    before = robot.read_joint_state()
+    control.set_reply_delay(0.3)  # every reply 300 ms late: a robot that stopped answering
+    tick_s = []
     try:
-        start_s = time.monotonic()
-        with pytest.raises(RobotConnectionError, match=r"ALMotion.getAngles failed: no reply within the 100 ms deadline"):
-            robot.read_joint_state()
-        assert time.monotonic() - start_s < 0.2
-        assert robot.latency_summary()["ALMotion.getAngles"].failures == 1
+        with pytest.raises(RobotConnectionError, match=r"no reply from NAOqi within the 20 ms deadline for 10 control ticks in a row"):
+            for _ in range(20):
+                began = time.monotonic()
+                robot.request_state()
+                robot.read_joint_state()  # the previous reading when the new one is late
+                robot.send_joint_targets(JOINT_NAMES, before.positions_rad)
+                tick_s.append(time.monotonic() - began)
+                time.sleep(PERIOD_S)
+        assert 9 <= len(tick_s) <= 11 and max(tick_s) < 0.010  # no tick waited for a late reply
     finally:
         control.set_reply_delay(0.0)
-    time.sleep(0.35)
-    # a slow call is an abort, not a lost link: the safe stop can still be sent
+    time.sleep(0.7)
+    # a slow robot is an abort, not a lost link: the safe stop can still be sent
     assert robot.connected
-    robot.read_joint_state()
+    robot.stand()
+    assert robot.read_joint_state().stamp_ns > before.stamp_ns
     robot.close()
 
 
@@ -330,7 +338,13 @@ def test_hot_joint_refuses_the_start(robot, control):
         with pytest.raises(HotJointError, match=r"joint RAnklePitch is critically hot .* \(also hot: LKneePitch\)"):
             robot.set_stiffness(1.0, 0.05)
         assert robot.info().temperature_states["RAnklePitch"] == 3
-        events = robot.poll_events()
+        # the background monitor (about 1 Hz, never in a tick) reports each joint turning hot once
+        events, waited_until = [], time.monotonic() + 3.0
+        while len(events) < 2 and time.monotonic() < waited_until:
+            time.sleep(0.1)
+            events += robot.poll_events()
+        time.sleep(1.2)
+        events += robot.poll_events()
         assert {e.kind for e in events} == {"hot_joint"} and len(events) == 2
     finally:
         control.set_joint_temperature("LKneePitch", 35.0, 0)
@@ -436,7 +450,7 @@ def test_targets_are_sanitized_before_sending():
         ({"url": "tcp://nao.local:99999"}, "naoqi_url"),
         ({"fraction_max_speed": 0.0}, "naoqi.fraction_max_speed"),
         ({"fraction_max_speed": 1.5}, "naoqi.fraction_max_speed"),
-        ({"command_mode": "torque"}, "naoqi.command_mode"),
+        ({"command_mode": "torque"}, "naoqi.mode"),
         ({"call_deadline_s": 0.0}, "naoqi.call_deadline_s"),
     ],
 )

@@ -64,32 +64,33 @@ def test_the_loop_runs_on_vision_a_vision_bias_moves_the_robot_by_as_much():
     assert abs(shift_m + 0.020) <= 0.002, shift_m
 
 
-def test_prepare_moves_the_robot_from_another_posture_into_the_start_posture_slowly():
-    parts = build_trial(load_config(), duration_s=1.0, realtime=False)
+def test_the_run_moves_the_robot_from_another_posture_into_the_start_posture_slowly():
+    parts = build_trial(load_config(), duration_s=0.5, realtime=False)
     robot, runner, clock = parts.robot, parts.runner, parts.runner.clock
     target = runner.controller.initial_joints_rad
-    with robot:
+    limits = runner.controller.model.velocity_limit_rad_s
+    with robot, parts.vision:
         crouch = target.copy()  # a deeper crouch, feet flat: another posture than the gait's start
         for side in "LR":
             for joint, delta in (("HipPitch", -0.12), ("KneePitch", 0.24), ("AnklePitch", -0.12)):
                 crouch[robot.joint_names.index(side + joint)] += delta
         robot.send_joint_targets(robot.joint_names, crouch)
         clock.sleep_until_ns(clock.now_ns() + 2_000_000_000)
-        before = robot.true_joint_positions()
+        before = robot.read_joint_state().positions_rad
         assert np.max(np.abs(before - target)) > np.radians(3.0)
         sent = []
         send = robot.send_joint_targets
         robot.send_joint_targets = lambda names, q: (sent.append(np.array(q)), send(names, q))
-        runner.prepare(move_s=2.0)
-        clock.sleep_until_ns(clock.now_ns() + 500_000_000)
-        after = robot.true_joint_positions()
-    assert len(sent) == 2.0 * 50
-    np.testing.assert_allclose(sent[-1], target, atol=1e-9)  # it ends exactly on the start posture
-    assert np.max(np.abs(after - target)) < np.radians(1.0)  # and the robot gets there
-    np.testing.assert_allclose(sent[0], before, atol=np.radians(1.0))  # from where the robot was
-    speeds = np.abs(np.diff(np.array(sent), axis=0)) * 50.0  # commanded joint speeds [rad/s]
-    assert speeds.max() < 0.5 * runner.controller.model.velocity_limit_rad_s.min()
+        runner.start_up()
+        result = runner.run()
+    assert result.abort is None, result.abort
+    reached = next(k for k, q in enumerate(sent) if np.allclose(q, target, atol=1e-9))  # the move ends exactly on the start posture
+    move = np.array(sent[: reached + 1])
+    np.testing.assert_allclose(move[0], before, atol=np.radians(0.5))  # from where the robot was (a later, noisy reading)
+    speeds = np.abs(np.diff(move, axis=0)) * 50.0  # commanded joint speeds [rad/s]
+    assert np.all(speeds <= runner.settings.transition_speed_fraction * limits + 1e-9)
     assert speeds[0].max() < 0.1 * speeds.max() and speeds[-1].max() < 0.1 * speeds.max()  # from rest, to rest
+    assert len(sent) > reached + 20  # and then the trial ran
 
 
 class _SlowVision:

@@ -105,7 +105,7 @@ def test_a_torso_leaning_past_the_tilt_limit_is_a_fall(model, stance, axis):
     tilted = pitch if axis == "pitch" else roll
     assert abs(tilted) > limit_deg and abs(roll if axis == "pitch" else pitch) < 2.0
     abort = safety.check(3, 0.0, 0.0, False, falling, torso)
-    assert abort is not None and abort.reason == "fallen" and abort.stamp_ns == 3
+    assert abort is not None and abort.reason == "fell" and abort.stamp_ns == 3
     assert f"{axis} {tilted:.0f} deg" in abort.message
 
 
@@ -119,7 +119,7 @@ def test_a_deep_crouch_is_no_fall_unless_the_height_bound_says_so(model):
     assert max(map(abs, _tilt_deg(torso))) < 1.0 and 0.20 < height < 0.26  # upright, 5+ cm lower
     assert _envelope(model).check(1, 0.0, 0.0, False, joints, torso) is None
     abort = _envelope(model, min_base_height_m=height + 0.01).check(1, 0.0, 0.0, False, joints, torso)
-    assert abort is not None and abort.reason == "fallen" and f"{height * 100:.1f} cm" in abort.message
+    assert abort is not None and abort.reason == "fell" and f"{height * 100:.1f} cm" in abort.message
 
 
 @pytest.mark.parametrize("x_error_m, vision_age_s, reason", [
