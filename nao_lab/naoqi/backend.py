@@ -521,24 +521,29 @@ class NaoqiRobot(Robot):
         has no inertial unit or FSR for the trial to read.
         """
         joint_keys = [names_.joint_position_sensor_key(n) for n in self._joint_names]
-        body_keys = [*names_.TORSO_ANGLE_KEYS, *names_.FOOT_WEIGHT_KEYS]
-        self._sensor_keys, self._joints_from_memory = [], False
-        if "ALMemory" in self._services:
-            try:
-                values = self._call("ALMemory", "getListData", joint_keys + body_keys, deadline_s=SLOW_CALL_DEADLINE_S)
-            except RobotConnectionError as error:
-                if self._lost_reason is not None:
-                    raise
-                _LOG.info("ALMemory cannot read the sensor keys (%s); reading them one group at a time", error)
-                values = None
-            if values is not None and len(values) == len(joint_keys) + len(body_keys):
-                self._joints_from_memory = all(_is_number(v) for v in values[: len(joint_keys)])
-                body_found = all(_is_number(v) for v in values[len(joint_keys) :])
-                self._sensor_keys = (joint_keys if self._joints_from_memory else []) + (body_keys if body_found else [])
-        if not any(key in self._sensor_keys for key in body_keys):
-            _LOG.warning("the NAOqi peer publishes no inertial unit or foot pressure in ALMemory: falls are seen only by its fall manager")
+        self._joints_from_memory = self._memory_has(joint_keys)
+        self._sensor_keys = joint_keys if self._joints_from_memory else []
+        for group in (list(names_.TORSO_ANGLE_KEYS), list(names_.FOOT_WEIGHT_KEYS)):
+            if self._memory_has(group):
+                self._sensor_keys += group
+        if names_.TORSO_ANGLE_KEYS[0] not in self._sensor_keys:
+            _LOG.warning("the NAOqi peer publishes no inertial unit in ALMemory: falls are seen only by its fall manager")
         self._latest = None
         self._latest = self.read_joint_state()
+
+    def _memory_has(self, keys: list[str]) -> bool:
+        """Whether ALMemory answers ``getListData(keys)`` with a number for every key (NAOqi
+        raises for a key it does not know; some peers answer None)."""
+        if "ALMemory" not in self._services:
+            return False
+        try:
+            values = self._call("ALMemory", "getListData", keys, deadline_s=SLOW_CALL_DEADLINE_S)
+        except RobotConnectionError as error:
+            if self._lost_reason is not None:
+                raise
+            _LOG.info("ALMemory does not read %s...: %s", keys[0], error)
+            return False
+        return values is not None and len(values) == len(keys) and all(_is_number(v) for v in values)
 
     @property
     def reads_body_sensors(self) -> bool:
@@ -611,19 +616,18 @@ class NaoqiRobot(Robot):
                 raise self._call_error(call.method, _first_line(RuntimeError(call.future.error())))
             values[call.method] = call.future.value()
         count = len(self._joint_names)
-        memory = list(values.get("ALMemory.getListData", []))
-        joints = memory[:count] if self._joints_from_memory else values.get("ALMotion.getAngles", [])
+        memory = dict(zip(self._sensor_keys, values.get("ALMemory.getListData", [])))
+        joints = memory_values(memory, self._sensor_keys[:count]) if self._joints_from_memory else values.get("ALMotion.getAngles", [])
         positions_rad = np.array(joints, dtype=float)
         if positions_rad.shape != (count,) or not np.all(np.isfinite(positions_rad)):
             raise RobotConnectionError(f"the NAOqi peer returned {positions_rad.size} joint angles for {count} joints, or non-finite ones", self.url)
-        body = memory[count:] if self._joints_from_memory else memory
-        torso_angles_rad = foot_weight_kg = None
-        if len(body) == 4 and all(_is_number(v) for v in body):
-            torso_angles_rad = (float(body[0]), float(body[1]))
-            foot_weight_kg = (float(body[2]), float(body[3]))
+        torso_angles_rad = memory_values(memory, names_.TORSO_ANGLE_KEYS)
+        foot_weight_kg = memory_values(memory, names_.FOOT_WEIGHT_KEYS)
         replies = [c.replied_ns for c in (first, second) if c is not None and c.replied_ns is not None]
         stamp_ns = (first.stamp_ns + max(replies)) // 2 if replies else first.stamp_ns
-        return JointState(stamp_ns, self._joint_names, positions_rad, torso_angles_rad, foot_weight_kg)
+        return JointState(stamp_ns, self._joint_names, positions_rad,
+                          None if torso_angles_rad is None else tuple(torso_angles_rad),
+                          None if foot_weight_kg is None else tuple(foot_weight_kg))  # fmt: skip
 
     def _collect_sends(self) -> None:
         """Record the commands whose replies arrived; a command the peer rejected is a fault."""
@@ -1025,6 +1029,12 @@ def make_naoqi_robot(url: str = names_.DEFAULT_URL, **options: Any) -> NaoqiRobo
     """
     load_qi()
     return NaoqiRobot(url, **options)
+
+
+def memory_values(memory: dict[str, Any], keys) -> list[float] | None:
+    """The values of ``keys`` in a decoded ALMemory reply, as floats; None if one is missing."""
+    values = [memory.get(key) for key in keys]
+    return [float(v) for v in values] if all(_is_number(v) for v in values) else None
 
 
 def _is_number(value: Any) -> bool:

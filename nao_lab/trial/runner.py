@@ -88,6 +88,8 @@ class RunnerSettings:
         fsr_landing: A step ends on the swing foot's pressure sensors (with its kinematic
             height) when the robot reads them; else on the kinematic height alone.
         fsr_contact_kg, fsr_release_kg: The FSR contact thresholds (with hysteresis) [kg].
+        fsr_min_total_kg: FSR totals of both feet below this are implausible for a robot on
+            its feet (a peer that does not simulate them): the landing then uses kinematics [kg].
     """
 
     duration_s: float = 30.0
@@ -102,6 +104,7 @@ class RunnerSettings:
     fsr_landing: bool = False
     fsr_contact_kg: float = 0.8
     fsr_release_kg: float = 0.4
+    fsr_min_total_kg: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -277,7 +280,12 @@ class TrialRunner:
         refuses (a hot joint, a low battery, the fall manager off): the error says what to do.
         """
         self._start_event("INFO", "start: checks and wake-up")
-        for line in self.robot.start_up():
+        try:
+            report = self.robot.start_up()
+        except NaoLabError as error:
+            self._start_event("ERROR", f"start refused: {error}")
+            raise
+        for line in report:
             self._start_event("INFO", f"start: {line}")
 
     def _move_to_start(self) -> Abort | None:
@@ -472,8 +480,10 @@ class TrialRunner:
             return Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?", joint_state.stamp_ns)
         x_base = float(estimate.position_base_in_world[0])
         swing_loaded = None
-        if self.settings.fsr_landing and joint_state.foot_weight_kg is not None:
-            swing_loaded = self._foot_contact.update(joint_state.foot_weight_kg)[OTHER_SIDE[self.controller.stance]]
+        weights = joint_state.foot_weight_kg
+        # FSR totals that do not add up to a standing robot are no reading to land on
+        if self.settings.fsr_landing and weights is not None and sum(weights) >= self.settings.fsr_min_total_kg:
+            swing_loaded = self._foot_contact.update(weights)[OTHER_SIDE[self.controller.stance]]
         output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world,
                                       x_base if estimate.usable else None, swing_loaded)  # fmt: skip
         if output.switched:

@@ -81,7 +81,13 @@ def test_a_hot_joint_refuses_the_start(tmp_path, capsys):
         code = main(["run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--output", str(tmp_path), "--duration", "2"])
     err = capsys.readouterr().err
     assert code == 2 and "LKneePitch" in err and "hot" in err and "Traceback" not in err
-    assert not list(tmp_path.glob("*.mcap"))  # refused before the trial started
+    # refused before anything moved; the log, opened before the start, says why
+    (path,) = tmp_path.glob("*.mcap")
+    log = read_log(path)
+    assert validate_log(path).ok
+    events = [m.message for m in log.messages if m.topic == "/trial/events"]
+    assert any(e["name"] == "nao_lab.trial.start" and e["message"].startswith("start refused") and "LKneePitch" in e["message"] for e in events)
+    assert not [m for m in log.messages if m.topic == "/robot/joint_targets"]
 
 
 def test_unreachable_robot_fails_within_the_connect_timeout(tmp_path, capsys):
