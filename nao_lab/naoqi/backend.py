@@ -792,11 +792,13 @@ class NaoqiRobot(Robot):
         self.wake_up()
         report.append("Autonomous Life off, woken up (stiffness on)" if self.disable_autonomous_life else "woken up (stiffness on)")
         family = self.posture_family()
-        if family != "Standing":
+        if family == "Standing":
+            report.append("standing already")
+        elif "ALRobotPosture" in self._services:
             self.go_to_stand_init()
             report.append(f"posture family was {family}: went to {names_.STAND_POSTURE}")
         else:
-            report.append("standing already")
+            report.append("no ALRobotPosture: the robot stays in the posture wakeUp left it in")
         return report
 
     def go_to_stand_init(self) -> None:

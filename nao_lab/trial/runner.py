@@ -32,9 +32,9 @@ import numpy as np
 
 from nao_lab.clock import Clock
 from nao_lab.control.position_controller import ControlOutput, PositionController
-from nao_lab.control.start_transition import plan_start_transition
+from nao_lab.control.start_transition import StartTransition, plan_start_transition
 from nao_lab.estimation.foot_contact import FootContact
-from nao_lab.errors import CameraError, NaoLabError, RobotConnectionError
+from nao_lab.errors import CameraError, NaoLabError, RobotConnectionError, RobotNotReadyError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
 from nao_lab.model.joints import OTHER_SIDE
@@ -54,6 +54,9 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 
 #: Name of the start phase's events on /trial/events (the trial's own are "nao_lab.trial").
 START_EVENT_NAME = "nao_lab.trial.start"
+
+
+_NOT_PLANNED = object()  # start_up() was not called: run() plans the move itself
 
 
 class _StartAborted(Exception):
@@ -271,38 +274,58 @@ class TrialRunner:
         self._frame_share: float | None = None
         self._frames_base: tuple[int, int] = (0, 0)  # captured, processed before the start
         self._foot_contact = FootContact(settings.fsr_contact_kg, settings.fsr_release_kg)
+        self._transition: StartTransition | None | object = _NOT_PLANNED
 
     # ------------------------------------------------------------------ public
     def start_up(self) -> None:
-        """The robot's own start: its checks, stiffness on, standing (logged as the start).
+        """The robot's own start (its checks, stiffness on, standing), then the plan of the
+        move into the controller's start posture, all logged as the start.
 
-        Call it with the log open and before :meth:`run`. Nothing has moved when a check
-        refuses (a hot joint, a low battery, the fall manager off): the error says what to do.
+        Call it with the log open and before :meth:`run`. Nothing has moved when it refuses
+        (a hot joint, a low battery, the fall manager off, a posture the move cannot start
+        from): the error says what to do.
         """
         self._start_event("INFO", "start: checks and wake-up")
         try:
             report = self.robot.start_up()
+            for line in report:
+                self._start_event("INFO", f"start: {line}")
+            self._transition = self._plan_start()
         except NaoLabError as error:
             self._start_event("ERROR", f"start refused: {error}")
             raise
-        for line in report:
-            self._start_event("INFO", f"start: {line}")
 
-    def _move_to_start(self) -> Abort | None:
-        """From the posture the robot stands in to the controller's start posture, at the
-        control rate, with every message logged; the soles never slide (see
-        :func:`nao_lab.control.start_transition.plan_start_transition`). An Abort when the
-        robot falls or the user stops it on the way."""
+    def _plan_start(self) -> StartTransition | None:
+        """The move from the posture the robot stands in to the controller's start posture
+        (None: it stands there already)."""
         measured = self.robot.read_joint_state()
         target = self.controller.initial_joints_rad
         if np.max(np.abs(target - measured.positions_rad)) < math.radians(1.0):
             self._start_event("INFO", "start: the robot stands in the start posture already")
             return None
-        transition = plan_start_transition(self.controller.model, measured.positions_rad, target, self.controller.stance,
-                                           self.settings.transition_speed_fraction, self.settings.rate_hz)  # fmt: skip
+        try:
+            transition = plan_start_transition(self.controller.model, measured.positions_rad, target, self.controller.stance,
+                                               self.settings.transition_speed_fraction, self.settings.rate_hz)  # fmt: skip
+        except NaoLabError as error:
+            raise RobotNotReadyError(
+                f"cannot plan the move from the robot's posture into the start posture ({error}); bring the robot to "
+                "StandInit (ALRobotPosture.goToPosture('StandInit', 0.5)) and start again"
+            ) from None
         phases = ", ".join(f"{name} {end - begin:.1f} s" for name, begin, end in transition.phases)
-        self._start_event("INFO", f"start: into the start posture in {transition.duration_s:.1f} s ({phases}), joints at most "
-                                  f"{100 * self.settings.transition_speed_fraction:.0f} % of their speed limits")  # fmt: skip
+        self._start_event("INFO", f"start: planned the move into the start posture, {transition.duration_s:.1f} s ({phases}), joints "
+                                  f"at most {100 * self.settings.transition_speed_fraction:.0f} % of their speed limits")  # fmt: skip
+        return transition
+
+    def _move_to_start(self) -> Abort | None:
+        """The planned move into the start posture, at the control rate, every message
+        logged; the soles never slide (see
+        :func:`nao_lab.control.start_transition.plan_start_transition`). An Abort when the
+        robot falls or the user stops it on the way."""
+        if self._transition is _NOT_PLANNED:
+            self._transition = self._plan_start()
+        transition, self._transition = self._transition, None
+        if transition is None:
+            return None
         period_ns = int(round(1e9 / self.settings.rate_hz))
         lead_ns = int(self.settings.robot_read_lead_s * 1e9)
         phase = None

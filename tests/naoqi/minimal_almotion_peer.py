@@ -1,4 +1,4 @@
-"""A NAOqi peer that is not nao-lab's emulator: only ALMotion, with NAOqi's documented signatures.
+"""A NAOqi peer that is not nao-lab's emulator: only ALMotion, with NAOqi's documented signatures, standing in StandInit.
 
 ALMotion's joint arguments are ALValues (a name, a chain or a list), typed dynamic ("m") on the
 wire: setAngles::(mmf)->v, getAngles::(mb)->[f], stiffnessInterpolation::(mmm)->v,
@@ -27,14 +27,22 @@ BODY = (
 )  # fmt: skip
 
 
+STAND_INIT = {
+    "LShoulderPitch": 1.40, "LShoulderRoll": 0.30, "LElbowYaw": -1.39, "LElbowRoll": -1.00,
+    "RShoulderPitch": 1.40, "RShoulderRoll": -0.30, "RElbowYaw": 1.39, "RElbowRoll": 1.00,
+    "LHipPitch": -0.45, "LKneePitch": 0.70, "LAnklePitch": -0.35,
+    "RHipPitch": -0.45, "RKneePitch": 0.70, "RAnklePitch": -0.35,
+}  # fmt: skip
+
+
 class ALMotion:
     """The ALMotion subset a position-streaming client needs."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.angles = {name: 0.0 for name in BODY}
-        # Elbow rolls cannot be 0 on NAO.
-        self.angles["LElbowRoll"], self.angles["RElbowRoll"] = -0.5, 0.5
+        # It stands in StandInit, as a NAO does after wakeUp (NAOqi's posture library, to a degree).
+        self.angles.update(STAND_INIT)
         self.commands: list[list] = []
 
     def _names(self, names) -> list[str]:

@@ -149,7 +149,7 @@ def test_on_a_robot_without_ground_truth_the_summary_marks_the_estimate(lab):
     import subprocess
     import sys
 
-    script = Path(__file__).resolve().parents[1] / "robot" / "minimal_almotion_peer.py"
+    script = Path(__file__).resolve().parents[1] / "naoqi" / "minimal_almotion_peer.py"
     peer = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         url = re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)
