@@ -163,3 +163,94 @@ def test_on_a_robot_without_ground_truth_the_summary_marks_the_estimate(lab):
     marked = [line for line in table.stdout.splitlines() if "(estimate)" in line]
     assert {line.split("(estimate)")[0].strip() for line in marked} >= {"rms x error", "max |x error|", "final x error", "rms y error"}
     assert "n/a (no ground truth)" in table.stdout
+
+
+def _documented_peer(*args: str):
+    """Start tests/naoqi/documented_peer.py; (process, url)."""
+    import re
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "naoqi" / "documented_peer.py"
+    peer = subprocess.Popen([sys.executable, str(script), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return peer, re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)
+
+
+def test_a_peer_written_from_naoqis_documentation_that_tips_over_aborts_with_fell_and_a_complete_log(lab):
+    """Not our emulator: StandInit, the fall manager on, the inertial unit in ALMemory, no FSR, no
+    world. The trial starts from StandInit, streams, and aborts when the peer tips over."""
+    qi = pytest.importorskip("qi")
+    import subprocess
+    import sys
+
+    from nao_lab.model.joints import JOINT_NAMES
+    from nao_lab.model.params import robot_params
+
+    peer, url = _documented_peer("--tip-after", "250")
+    output = lab["folder"] / "documented_peer"
+    try:
+        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--camera", str(lab["video"]), "--config", str(lab["config"]),
+                "--duration", "3.5", "--json", "--output", str(output)]  # fmt: skip
+        result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120)
+        session = qi.Session()
+        session.connect(url)
+        peer_log = session.service("PeerLog")
+        commands, stiffness_calls, tipped_ns = peer_log.commands(), peer_log.stiffnessCalls(), peer_log.tipNotedNs()
+        session.close()
+    finally:
+        peer.terminate()
+        peer.wait(10)
+    assert result.returncode == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    metrics = json.loads(result.stdout)
+    assert metrics["abort_reason"] == "fell" and "inertial unit" in metrics["abort_message"]
+    log = read_log(metrics["log_path"])
+    assert not log.truncated and validate_log(metrics["log_path"]).ok
+    events = [m for m in log.messages if m.topic == "/trial/events"]
+    abort = next(m for m in events if m.message["message"].startswith("abort (fell)"))
+    assert 0 < abort.stamp_ns - tipped_ns <= 200_000_000  # within 0.2 s of the tilt crossing 30 deg
+    assert any(m.message["name"] == "nao_lab.trial.start" and "lift_step" in m.message["message"] for m in events)
+    assert [m for m in log.messages if m.topic == schemas.BODY_SENSORS_TOPIC]
+    # what the peer received: 50 Hz, NAOqi joint names within the limits, no NaN, one hip motor
+    params = robot_params("V6")
+    stamps_s = np.array([c[0] for c in commands]) * 1e-9
+    assert len(commands) >= 250 and abs(np.median(np.diff(stamps_s)) - 0.02) < 0.003
+    for _stamp, names, values, fraction in commands:
+        assert set(names) <= set(JOINT_NAMES) and 0.0 < fraction <= 1.0
+        targets = dict(zip(names, values))
+        assert all(np.isfinite(v) and params.joint(n).lower_rad <= v <= params.joint(n).upper_rad for n, v in targets.items())
+        assert targets["LHipYawPitch"] == targets["RHipYawPitch"]
+    # stiffness only ever rises: the legs are never dropped, not even by the abort
+    assert stiffness_calls and all(value >= 1.0 for _stamp, _method, _names, value in stiffness_calls)
+
+
+def test_the_death_of_a_peer_written_from_naoqis_documentation_aborts_with_a_complete_log(lab):
+    pytest.importorskip("qi")
+    import subprocess
+    import sys
+
+    peer, url = _documented_peer()
+    output = lab["folder"] / "documented_peer_dies"
+    argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--camera", str(lab["video"]), "--config", str(lab["config"]),
+            "--duration", "3.5", "--json", "--output", str(output)]  # fmt: skip
+    trial = subprocess.Popen([sys.executable, "-m", "nao_lab.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(output.glob("*.mcap")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(3.0)  # into the trial, past the start
+        peer.kill()
+        killed_ns = time.time_ns()
+        stdout, stderr = trial.communicate(timeout=60)
+    finally:
+        peer.kill()
+        peer.wait(10)
+        if trial.poll() is None:
+            trial.kill()
+    assert trial.returncode == 1 and "Traceback" not in stderr
+    metrics = json.loads(stdout)
+    assert metrics["abort_reason"] == "robot_link_lost"
+    log = read_log(metrics["log_path"])
+    assert not log.truncated and validate_log(metrics["log_path"]).ok
+    abort = next(m for m in log.messages if m.topic == "/trial/events" and m.message["message"].startswith("abort (robot_link_lost)"))
+    assert abort.stamp_ns - killed_ns <= 500_000_000
