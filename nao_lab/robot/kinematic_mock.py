@@ -19,6 +19,15 @@ the nominal NAO the way a real one departs from its datasheet, every draw seeded
 ``ideal=True`` gives the idealised robot: the nominal model, one servo time constant, exact
 encoders apart from noise, and the whole shortfall as one jump of the landing foot.
 
+One sole is pinned to the floor at a time (the stance). While the other sole rests on the floor
+too (double support), the pinned one is the sole bearing clearly more of the weight, by where
+the centre of mass lies between the soles, so that a robot that shifts its weight over one
+foot and lifts the other keeps the loaded foot still; a landing foot takes the load at once (a
+walking gait's double support is an instant). The mock reads its body sensors with its joints:
+the torso's roll and pitch in the world (an inertial unit's AngleX, AngleY) and the weight on
+each foot (the FSR totals). :meth:`KinematicMockRobot.tip_over` makes it topple, for tests of
+what watches for falls.
+
 The mock publishes its true world state, which the controller never reads. It imports
 nothing from the controller: the posture its ``stand()`` goes to comes from a stand planner
 injected by whoever builds it (see :mod:`nao_lab.trial.mock_robot`).
@@ -39,7 +48,7 @@ import pinocchio as pin
 
 from nao_lab.clock import Clock
 from nao_lab.errors import NaoLabError, UnknownJointError
-from nao_lab.math.rotations import planar_pose, planar_transform
+from nao_lab.math.rotations import planar_pose, planar_transform, rpy_from_matrix
 from nao_lab.model.joints import HIP_COUPLING, OTHER_SIDE, joint_index
 from nao_lab.model.limits import TargetGuard
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel, se3_from_matrix
@@ -148,14 +157,23 @@ class KinematicMockRobot(Robot):
         stand_planner: Makes the stand posture of the mock's own body (see
             :data:`StandPlanner`); without one, ``stand()`` holds the robot still.
         substep_s: Integration substep [s].
-        contact_height_m: A descending swing sole this close to the floor lands [m].
+        contact_height_m: A descending swing sole this close to the floor lands; a sole this
+            close to it rests on it (double support) [m].
         lift_height_m: A swing sole must rise this high before it can land again [m].
+        double_support: Both soles start on the floor: the robot leans on the other sole (a
+            roll about the stance sole's x axis) until it touches, as a robot as built, whose
+            legs differ in length, stands in StandInit. Otherwise the robot stands on the
+            stance sole only (on the other if the stance leg is the shorter one).
+        support_switch_share: In double support, the other sole becomes the pinned one once
+            it bears more than this share of the weight [-] (a hysteresis above one half,
+            so that the support does not chatter while the weight is about even).
 
     Attributes:
         model: The mock's own (true) model.
         encoder_offsets_rad: Fixed offset of each encoder, reading minus truth [rad].
         servo_time_constants_s: Each joint's servo time constant [s].
         landings: Every landing so far.
+        mass_kg: The robot's mass [kg] (the sum of its links'), what the soles bear.
     """
 
     def __init__(
@@ -170,12 +188,17 @@ class KinematicMockRobot(Robot):
         substep_s: float = 0.002,
         contact_height_m: float = 0.001,
         lift_height_m: float = 0.005,
+        double_support: bool = False,
+        support_switch_share: float = 0.6,
     ):
+        if not 0.5 <= support_switch_share < 1.0:
+            raise NaoLabError(f"support_switch_share must be in [0.5, 1), got {support_switch_share}")
         self.clock = clock
         self.disturbances = d = disturbances or MockDisturbances()
         self.substep_s = substep_s
         self.contact_height_m = contact_height_m
         self.lift_height_m = lift_height_m
+        self.support_switch_share = support_switch_share
         self._rng = np.random.default_rng(d.seed)
         left, right = self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
         n_joints = len(initial_joints_rad)
@@ -203,13 +226,21 @@ class KinematicMockRobot(Robot):
         self._touchdown_slip = np.zeros(3)  # x, y, yaw still to slip [m, m, rad]
         self._touchdown_left_s = 0.0
         self._touchdown_s = max(d.touchdown_s, substep_s)  # 0: all in the first substep
+        # toppling (tip_over): a rotation of the whole robot about an edge of the stance sole
+        self._tip_rate_rad_s = 0.0
+        self._tip_angle_rad = 0.0
+        self._tip_pivot = np.eye(4)  # the edge's frame in the stance sole frame; it turns about its y axis
         self._stance_shortfall = self._draw_shortfall()
         _, transform_swing_sole_to_world = self._sole_transforms()
-        if transform_swing_sole_to_world[2, 3] < 0.0 and not d.ideal:
+        if double_support:
+            self._stance_tilt = self._lean_onto_other_sole(transform_swing_sole_to_world)
+        elif transform_swing_sole_to_world[2, 3] < 0.0 and not d.ideal:
             # legs not quite as long as the table says: the robot stands on the longer one
             self._stance = OTHER_SIDE[stance]
             self._stance_floor_pose = planar_transform(*planar_pose(transform_swing_sole_to_world))
         self._torso_x_over_stance_m = self._torso_x_over_stance()
+        self.mass_kg = float(self.model.mass_kg)
+        self._landed_ns: int | None = None
         self._lifted = False
         self._time_ns = clock.now_ns()
         self._stiffness = 1.0
@@ -231,10 +262,15 @@ class KinematicMockRobot(Robot):
         # a kinematic robot cannot fall; closing keeps its stiffness and posture as they are
         self._connected = False
 
-    def read_joint_state(self) -> JointState:  # noqa: D102
+    def read_joint_state(self) -> JointState:
+        """The encoders' readings, with the inertial unit's torso angles and the FSR totals."""
         self._advance()
         noise = self._rng.normal(0.0, self.disturbances.encoder_noise_sigma_rad, self._joints.shape)
-        return JointState(self._time_ns, self.joint_names, self._joints + self.encoder_offsets_rad + noise)
+        torso_angles, foot_weights = self._body_sensors()
+        return JointState(
+            self._time_ns, self.joint_names, self._joints + self.encoder_offsets_rad + noise,
+            torso_angles_rad=torso_angles, foot_weight_kg=foot_weights,
+        )  # fmt: skip
 
     def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:  # noqa: D102
         self._advance()
@@ -263,6 +299,10 @@ class KinematicMockRobot(Robot):
         reach, the robot holds still.
         """
         self._advance()
+        if self.tipping:
+            # a toppled robot gets up first, onto its stance sole where it was
+            self._tip_rate_rad_s = self._tip_angle_rad = 0.0
+            self._tip_pivot = np.eye(4)
         if self._stand_posture is None and self._stand_planner is not None:
             self._stand_posture = self._stand_planner(self.model)
         stand = self._stand_posture(self._stance, self._stance_pose, self._joints) if self._stand_posture else None
@@ -276,15 +316,68 @@ class KinematicMockRobot(Robot):
         events, self._events = self._events, []
         return events
 
+    # ------------------------------------------------------------------ faults
+    def tip_over(self, rate_rad_s: float, axis: str = "pitch") -> None:
+        """From now on the robot topples: it turns about an edge of its stance sole at
+        ``rate_rad_s`` until it lies on the floor (90 deg), the joints still following their
+        targets. ``axis`` "pitch" turns it forward about the sole's front edge (backward
+        about the heel for a negative rate); "roll" sideways about the sole's outer edge
+        (inward, about the inner edge, for a negative rate). :meth:`stand` gets it up again.
+
+        Raises:
+            NaoLabError: ``axis`` is neither "pitch" nor "roll".
+        """
+        if axis not in ("pitch", "roll"):
+            raise NaoLabError(f"tip_over axis must be 'pitch' or 'roll', got {axis!r}")
+        self._advance()
+        # the toppling so far becomes part of the stance sole's pose; the new edge is its own
+        self._stance_tilt = self._stance_tilt @ self._tip_transform()
+        self._tip_angle_rad = 0.0
+        outline = np.array(self.model.params.left_sole_outline_m)
+        if self._stance == "right":
+            outline = outline * (1.0, -1.0)  # the right sole is the left one's mirror
+        pivot = np.eye(4)
+        if axis == "pitch":
+            # forward is a positive turn about the sole's y axis, through the toe (the heel
+            # backward)
+            pivot[0, 3] = outline[:, 0].max() if rate_rad_s >= 0.0 else outline[:, 0].min()
+            self._tip_rate_rad_s = float(rate_rad_s)
+        else:
+            # the left foot's outer edge is its +y side, and a fall to the left a negative
+            # turn about its x axis; the right foot mirrors both
+            outward = 1.0 if self._stance == "left" else -1.0
+            edge = outward if rate_rad_s >= 0.0 else -outward
+            pivot[1, 3] = outline[:, 1].max() if edge > 0 else outline[:, 1].min()
+            # the pivot's y axis is the sole's x axis (z stays up)
+            pivot[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+            # a turn about the pivot's y axis is one about the sole's -x: it lowers the +y side
+            self._tip_rate_rad_s = abs(float(rate_rad_s)) * edge
+        self._tip_pivot = pivot
+
+    @property
+    def tipping(self) -> bool:
+        """Whether the robot is toppling or lies toppled (see :meth:`tip_over`)."""
+        return self._tip_rate_rad_s != 0.0 or self._tip_angle_rad != 0.0
+
+    def _tip_transform(self) -> np.ndarray:
+        """The toppling so far, in the stance sole frame: a turn about the pivot's y axis."""
+        if self._tip_angle_rad == 0.0:
+            return np.eye(4)
+        turn = np.eye(4)
+        turn[:3, :3] = pin.utils.rotate("y", self._tip_angle_rad)
+        return self._tip_pivot @ turn @ np.linalg.inv(self._tip_pivot)
+
     # ------------------------------------------------------------------ world
     @property
     def _stance_pose(self) -> np.ndarray:
         """4x4 true pose of the stance sole in the world."""
-        return self._stance_floor_pose @ self._stance_tilt
+        pose = self._stance_floor_pose @ self._stance_tilt
+        return pose if self._tip_angle_rad == 0.0 else pose @ self._tip_transform()
 
     @property
     def stance(self) -> str:
-        """The foot bearing the robot."""
+        """The foot bearing the robot (the pinned one) now."""
+        self._advance()
         return self._stance
 
     @property
@@ -306,6 +399,17 @@ class KinematicMockRobot(Robot):
             stance=self._stance,
         )
 
+    def torso_angles_rad(self) -> tuple[float, float]:
+        """The true torso's (roll, pitch) in the world [rad]: what an inertial unit reports
+        as AngleX and AngleY (Z-Y-X angles, whatever the yaw)."""
+        self._advance()
+        return self._body_sensors()[0]
+
+    def foot_weights_kg(self) -> tuple[float, float]:
+        """The weight each sole bears (left, right) [kg]: what the FSRs total."""
+        self._advance()
+        return self._body_sensors()[1]
+
     def true_joint_positions(self) -> np.ndarray:
         """Joint angles without encoder offset or noise [rad] (ground truth, for scoring)."""
         self._advance()
@@ -326,6 +430,11 @@ class KinematicMockRobot(Robot):
             # each servo drives its encoder's reading, not the true angle, to the target
             error = self._targets - self.encoder_offsets_rad - self._joints
             self._joints += np.clip(gain * error, -max_step, max_step)
+        if self.tipping:
+            # toppling about the stance sole's edge, or lying: nothing lands, switches or slips
+            limit = 0.5 * math.pi
+            self._tip_angle_rad = float(np.clip(self._tip_angle_rad + self._tip_rate_rad_s * dt_s, -limit, limit))
+            return
         transform_stance_sole_to_torso, transform_swing_sole_to_world = self._sole_transforms()
         height = transform_swing_sole_to_world[2, 3]
         if height > self.lift_height_m:
@@ -335,8 +444,87 @@ class KinematicMockRobot(Robot):
             # can push one through it unlifted, and then it bears the robot at once
             self._land(OTHER_SIDE[self._stance], transform_swing_sole_to_world)
             return
+        if abs(height) <= self.contact_height_m:
+            if self._other_sole_takes_the_load(transform_stance_sole_to_torso, transform_swing_sole_to_world):
+                self._switch_support(transform_swing_sole_to_world)
+                return
+        elif self._touchdown_left_s == 0.0 and not _is_identity(self._stance_tilt):
+            # the other foot is off the floor: the stance sole the robot leaned on rolls flat
+            self._settle_stance_tilt()
         if not self.disturbances.ideal:
             self._slip(dt_s, transform_stance_sole_to_torso)
+
+    def _other_sole_takes_the_load(self, transform_stance_sole_to_torso: np.ndarray, transform_other_sole_to_world: np.ndarray) -> bool:
+        """Whether, in double support, the other sole bears enough to become the pinned one
+        (right after :meth:`_sole_transforms`).
+
+        A landing foot keeps the load while it settles (the gait's double support is an
+        instant: the old stance foot lifts at once).
+        """
+        if self._landed_ns is not None and self._time_ns - self._landed_ns < self._touchdown_s * 1e9:
+            return False
+        return self._other_share(transform_stance_sole_to_torso, transform_other_sole_to_world) > self.support_switch_share
+
+    def _other_share(self, transform_stance_sole_to_torso: np.ndarray, transform_other_sole_to_world: np.ndarray) -> float:
+        """The share of the weight the other sole bears in double support [-]: where the
+        centre of mass projects on the floor between the two soles, 0 over the stance sole,
+        1 over the other. Call it right after :meth:`_sole_transforms`, whose kinematics
+        (the torso at the origin) it reuses."""
+        com_in_torso = pin.centerOfMass(self.model.model, self.model.data, pin.KinematicLevel.POSITION, False)
+        stance_pose = self._stance_pose
+        transform_torso_to_world = stance_pose @ _rigid_inverse(transform_stance_sole_to_torso)
+        com = transform_torso_to_world[:3, :3] @ com_in_torso + transform_torso_to_world[:3, 3]
+        stance_xy, other_xy = stance_pose[:2, 3], transform_other_sole_to_world[:2, 3]
+        between = other_xy - stance_xy
+        length2 = float(between @ between)
+        if length2 < 1e-12:
+            return 0.5
+        return float(np.clip((com[:2] - stance_xy) @ between / length2, 0.0, 1.0))
+
+    def _switch_support(self, transform_other_sole_to_world: np.ndarray) -> None:
+        """In double support, pin the other sole where it rests (no landing: nothing slips)."""
+        self._stance = OTHER_SIDE[self._stance]
+        self._stance_floor_pose = planar_transform(*planar_pose(transform_other_sole_to_world))
+        self._stance_tilt = np.linalg.inv(self._stance_floor_pose) @ transform_other_sole_to_world
+        self._touchdown_slip = np.zeros(3)
+        self._touchdown_left_s = 0.0
+        self._lifted = False
+        self._torso_x_over_stance_m = self._torso_x_over_stance()
+
+    def _settle_stance_tilt(self) -> None:
+        """Roll the stance sole flat over the touchdown time, as a landing foot settles."""
+        if self.disturbances.ideal:
+            self._stance_tilt = np.eye(4)
+            return
+        self._touchdown_tilt = pin.log6(se3_from_matrix(self._stance_tilt))
+        self._touchdown_slip = np.zeros(3)
+        self._touchdown_left_s = self._touchdown_s
+
+    def _lean_onto_other_sole(self, transform_other_sole_to_world: np.ndarray) -> np.ndarray:
+        """The stance sole's tilt that brings the other sole's origin onto the floor: a roll
+        about the stance sole's x axis, the body leaning toward its shorter leg."""
+        other = np.linalg.inv(self._stance_floor_pose) @ transform_other_sole_to_world
+        lateral_m, height_m = other[1, 3], other[2, 3]
+        tilt = np.eye(4)
+        if abs(lateral_m) > 1e-6:
+            tilt[:3, :3] = pin.utils.rotate("x", math.atan(-height_m / lateral_m))
+        return tilt
+
+    def _body_sensors(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((roll, pitch) of the torso [rad], (left, right) weight on the soles [kg]) now."""
+        transform_stance_sole_to_torso, other_pose = self._sole_transforms()
+        torso_rotation = self._stance_pose[:3, :3] @ transform_stance_sole_to_torso[:3, :3].T
+        roll, pitch, _ = rpy_from_matrix(torso_rotation)
+        if self.tipping:
+            # toppling on the stance sole's edge; lying on the floor, the feet bear nothing
+            stance_kg = 0.0 if abs(self._tip_angle_rad) >= 0.5 * math.pi else self.mass_kg
+            other_kg = 0.0
+        else:
+            on_floor = abs(other_pose[2, 3]) <= self.contact_height_m
+            share = self._other_share(transform_stance_sole_to_torso, other_pose) if on_floor else 0.0
+            stance_kg, other_kg = (1.0 - share) * self.mass_kg, share * self.mass_kg
+        left_kg, right_kg = (stance_kg, other_kg) if self._stance == "left" else (other_kg, stance_kg)
+        return (float(roll), float(pitch)), (float(left_kg), float(right_kg))
 
     def _sole_transforms(self) -> tuple[np.ndarray, np.ndarray]:
         """(4x4 stance sole pose in the torso frame, 4x4 swing sole pose in the world) at the
@@ -378,6 +566,7 @@ class KinematicMockRobot(Robot):
         d = self.disturbances
         self._stance = side
         self._lifted = False
+        self._landed_ns = self._time_ns
         if d.ideal:
             # the whole shortfall and slip at once: the robot jumps back with the landing foot
             x -= d.step_shortfall * (x - self._stance_pose[0, 3])
@@ -399,6 +588,19 @@ class KinematicMockRobot(Robot):
         self._touchdown_left_s = self._touchdown_s
         self._torso_x_over_stance_m = self._torso_x_over_stance()
         self.landings.append(Landing(self._time_ns, side, x, y, yaw, self._stance_shortfall))
+
+
+def _rigid_inverse(transform: np.ndarray) -> np.ndarray:
+    """The inverse of a 4x4 rigid transform."""
+    inverse = np.eye(4)
+    inverse[:3, :3] = transform[:3, :3].T
+    inverse[:3, 3] = -transform[:3, :3].T @ transform[:3, 3]
+    return inverse
+
+
+def _is_identity(transform: np.ndarray) -> bool:
+    """Whether a 4x4 transform is the identity (to rounding)."""
+    return bool(np.abs(transform - np.eye(4)).max() < 1e-12)
 
 
 def _torso_x_in_sole(transform_sole_to_torso: np.ndarray) -> float:

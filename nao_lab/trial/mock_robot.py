@@ -2,7 +2,8 @@
 
 The mock (:mod:`nao_lab.robot.kinematic_mock`) imports nothing from the controller; this
 module, on the wiring side, gives it what comes from the controller's kinematics: the start
-posture of a trial and the stand planner of its ``stand()``.
+posture of a trial (or the StandInit a NAO wakes up in, where a trial would put it) and the
+stand planner of its ``stand()``.
 """
 
 from __future__ import annotations
@@ -13,9 +14,11 @@ from nao_lab.clock import Clock
 from nao_lab.config import LoadedConfig
 from nao_lab.control.ik import StanceIK
 from nao_lab.control.position_controller import start_posture
+from nao_lab.math.rotations import planar_transform
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.model.params import robot_params
+from nao_lab.model.postures import stand_init_joints
 from nao_lab.robot.kinematic_mock import KinematicMockRobot, StandPosture
 
 _OUTPUT = {name: i for i, name in enumerate(OUTPUT_NAMES)}
@@ -65,4 +68,36 @@ def kinematic_mock_at_start(loaded: LoadedConfig, clock: Clock, seed: int | None
         params, clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
         disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
         stand_planner=double_support_stand,
+    )  # fmt: skip
+
+
+def kinematic_mock_in_stand_init(loaded: LoadedConfig, clock: Clock, seed: int | None = None) -> KinematicMockRobot:
+    """The kinematic mock standing in StandInit where a config's trial would start, on ``clock``.
+
+    This is how a NAO waits for a trial: awake or not, in StandInit, both soles flat on the
+    floor, feet together under the hips. The trial's stance sole (``loaded.gait.stance``)
+    stands where the trial puts it in x (that of
+    :func:`nao_lab.control.position_controller.start_posture`) and at StandInit's hip width
+    in y; the other foot stands beside it. The mock's legs differ from each other by its
+    link scaling: it leans on the other sole until that one touches the floor too (see
+    ``double_support`` of :class:`KinematicMockRobot`). Body, servos and seeded disturbances
+    come from the config's ``mock`` section, as in :func:`kinematic_mock_at_start`.
+
+    Args:
+        loaded: The experiment config.
+        clock: The run's clock.
+        seed: Seed of the mock's body and disturbances; the config's trial seed when None.
+    """
+    cfg = loaded.config
+    params = robot_params(cfg.robot.version)
+    model = NaoModel(params)
+    stance = loaded.gait.stance
+    _, transform_start_sole_to_world = start_posture(model, loaded.gait, loaded.xd, cfg.initial_error_m, stance)
+    joints_rad = stand_init_joints()
+    hip_y_m = float(model.transform_sole_to_torso(stance, joints_rad)[1, 3])
+    transform_stance_sole_to_world = planar_transform(float(transform_start_sole_to_world[0, 3]), hip_y_m, 0.0)
+    return KinematicMockRobot(
+        params, clock, joints_rad, stance, transform_stance_sole_to_world,
+        disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
+        stand_planner=double_support_stand, double_support=True,
     )  # fmt: skip

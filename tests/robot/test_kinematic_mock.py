@@ -13,7 +13,7 @@ from nao_lab.clock import SimClock
 from nao_lab.config import load_config
 from nao_lab.control.ik import bent_knee_joints
 from nao_lab.control.position_controller import PositionController, start_posture
-from nao_lab.errors import ConfigError, UnknownJointError
+from nao_lab.errors import ConfigError, NaoLabError, UnknownJointError
 from nao_lab.math.rotations import planar_pose, planar_transform
 from nao_lab.model.joints import HIP_COUPLING, LEG_JOINTS, joint_index
 from nao_lab.model.nao_model import NaoModel
@@ -338,3 +338,170 @@ def test_the_config_refuses_an_unordered_servo_range(tmp_path, default_loaded):
     config.write_text(f"gait: {default_loaded.gait.source}\nmock:\n  servo_time_constant_min_s: 0.06\n")
     with pytest.raises(ConfigError):
         load_config(config)
+
+
+# ---------------------------------------------------------------------- body sensors, double support, toppling
+def _stand_init_robot(disturbances=None):
+    """The mock in StandInit, both soles on the floor, the left one pinned."""
+    from nao_lab.model.postures import stand_init_joints
+
+    clock = SimClock(start_ns=START_NS)
+    robot = KinematicMockRobot(PARAMS, clock, stand_init_joints(), "left", planar_transform(0.1, 0.05, 0.0),
+                               disturbances=disturbances or MockDisturbances.none(), double_support=True)  # fmt: skip
+    return robot, clock
+
+
+def _shift_targets(robot, lateral_rad: float = 0.0, lift_left_rad: float = 0.0) -> np.ndarray:
+    """Targets that sway the body sideways with both soles kept parallel to the floor (hip and
+    ankle rolls, a parallelogram: positive sways it to the right, over the right foot), and
+    lift the left foot by bending its knee."""
+    target = robot.read_joint_state().positions_rad.copy()
+    for side in ("L", "R"):
+        target[joint_index(f"{side}HipRoll")] += lateral_rad
+        target[joint_index(f"{side}AnkleRoll")] -= lateral_rad
+    target[joint_index("LKneePitch")] += lift_left_rad
+    target[joint_index("LHipPitch")] -= 0.5 * lift_left_rad
+    target[joint_index("LAnklePitch")] -= 0.5 * lift_left_rad
+    return target
+
+
+def test_the_feet_bear_the_whole_mass_split_between_them_in_double_support():
+    robot, clock = _stand_init_robot()
+    assert robot.mass_kg == pytest.approx(PARAMS.total_mass_kg) and 5.0 < robot.mass_kg < 5.6
+    left, right = robot.read_joint_state().foot_weight_kg
+    assert left + right == pytest.approx(robot.mass_kg, rel=1e-12)
+    assert left == pytest.approx(right, rel=0.1)  # StandInit: the CoM is about midway
+    # sway toward the left foot: it bears more, the sum stays
+    robot.send_joint_targets(robot.joint_names, _shift_targets(robot, lateral_rad=-0.06))
+    clock.advance_ns(500_000_000)
+    left, right = robot.foot_weights_kg()
+    assert left > right + 0.5 and right > 1.0
+    assert left + right == pytest.approx(robot.mass_kg, rel=1e-12)
+
+
+def test_in_single_support_the_stance_foot_bears_everything():
+    robot, clock = _robot()  # bent knees, both soles on the floor, the left pinned
+    robot.send_joint_targets(robot.joint_names, _shift_targets(robot, lateral_rad=-0.08))
+    clock.advance_ns(500_000_000)
+    target = robot.read_joint_state().positions_rad
+    target[joint_index("RKneePitch")] += 0.3  # lift the right foot
+    target[joint_index("RHipPitch")] -= 0.15
+    target[joint_index("RAnklePitch")] -= 0.15
+    robot.send_joint_targets(robot.joint_names, target)
+    clock.advance_ns(500_000_000)
+    assert robot.world_state().transform_right_sole_to_world[2, 3] > 0.005
+    assert robot.read_joint_state().foot_weight_kg == (pytest.approx(robot.mass_kg), 0.0)
+
+
+def test_torso_angles_are_the_true_torso_roll_and_pitch():
+    from nao_lab.math.rotations import rpy_from_matrix
+
+    for disturbances in (MockDisturbances.none(), MockDisturbances(seed=2, encoder_noise_sigma_rad=0.0)):
+        robot, clock = _stand_init_robot(disturbances)
+        robot.send_joint_targets(robot.joint_names, _shift_targets(robot, lateral_rad=0.05))
+        for _ in range(5):
+            clock.advance_ns(100_000_000)
+            angles = robot.read_joint_state().torso_angles_rad
+            truth = rpy_from_matrix(robot.world_state().transform_torso_to_world[:3, :3])
+            np.testing.assert_allclose(angles, truth[:2], atol=1e-12)
+    # StandInit leans the torso forward by the sum of the leg pitch joints (0.1 rad)
+    robot, _ = _stand_init_robot()
+    roll, pitch = robot.torso_angles_rad()
+    assert abs(roll) < 1e-9 and pitch == pytest.approx(0.1, abs=1e-6)
+
+
+def test_stand_init_as_built_leans_on_its_shorter_leg_until_both_soles_touch():
+    # seed 2: the legs differ by about 6 mm
+    robot, _ = _stand_init_robot(MockDisturbances(seed=2, encoder_noise_sigma_rad=0.0))
+    world = robot.world_state()
+    for side in ("left", "right"):
+        assert abs(world.transform_sole_to_world(side)[2, 3]) < 1e-9
+        assert abs(world.transform_sole_to_world(side)[2, 2]) > math.cos(math.radians(5.0))  # about flat
+    np.testing.assert_allclose(world.transform_left_sole_to_world[:2, 3], [0.1, 0.05], atol=1e-12)
+    assert min(robot.foot_weights_kg()) > 1.0
+
+
+def _move_slowly(robot, clock, target: np.ndarray, duration_s: float = 1.5) -> None:
+    """Ramp the targets to ``target`` at 50 Hz, as a posture move would (not a step: the
+    servos' unequal lags would break a sway that keeps both soles down)."""
+    start = robot.read_joint_state().positions_rad
+    ticks = int(duration_s / 0.02)
+    for k in range(1, ticks + 1):
+        robot.send_joint_targets(robot.joint_names, start + (target - start) * k / ticks)
+        clock.advance_ns(20_000_000)
+    clock.advance_ns(300_000_000)
+
+
+def test_in_double_support_the_loaded_foot_is_the_pinned_one():
+    for disturbances in (MockDisturbances.none(), MockDisturbances(seed=2)):
+        robot, clock = _stand_init_robot(disturbances)
+        right_before = robot.world_state().transform_right_sole_to_world
+        # sway over the right foot: once it bears most of the weight it is the pinned foot
+        _move_slowly(robot, clock, _shift_targets(robot, lateral_rad=0.3))
+        assert robot.stance == "right"
+        assert robot.foot_weights_kg()[1] > 0.7 * robot.mass_kg
+        loaded = robot.world_state().transform_right_sole_to_world
+        # (the sway is not quite a parallelogram: the lightly loaded right foot slid a little)
+        np.testing.assert_allclose(loaded[:3, 3], right_before[:3, 3], atol=2e-3)
+        # lift the left foot: the loaded right foot stays where it stands
+        _move_slowly(robot, clock, _shift_targets(robot, lift_left_rad=0.4))
+        world = robot.world_state()
+        assert world.stance == "right" and world.transform_left_sole_to_world[2, 3] > 0.01
+        right = world.transform_right_sole_to_world
+        # (as built, the sole the robot leaned on rolls flat once it stands alone: a screw
+        # motion about its origin that shifts it by some 0.05 mm)
+        np.testing.assert_allclose(right[:2, 3], loaded[:2, 3], atol=1e-9 if disturbances.ideal else 1e-4)
+        assert abs(right[2, 3]) < 1e-4 and right[2, 2] > math.cos(math.radians(5.0))  # on the floor, settled flat
+        assert robot.foot_weights_kg() == (0.0, pytest.approx(robot.mass_kg))
+    # without the choice by weight the left foot would have stayed pinned, and lifting it
+    # would have dragged the loaded right foot along the floor
+    assert not robot.landings  # no step was taken
+
+
+def test_tip_over_topples_the_robot_about_the_front_edge_of_its_stance_sole():
+    robot, clock = _stand_init_robot()
+    front_m = max(x for x, _ in PARAMS.left_sole_outline_m)
+    edge_before = robot.world_state().transform_left_sole_to_world @ np.array([front_m, 0.0, 0.0, 1.0])
+    robot.tip_over(1.0)
+    pitches = []
+    for _ in range(10):
+        clock.advance_ns(100_000_000)
+        pitches.append(robot.read_joint_state().torso_angles_rad[1])
+    assert np.all(np.diff(pitches) > 0.09) and pitches[-1] > math.radians(40.0)
+    world = robot.world_state()
+    tilt = math.degrees(math.acos(world.transform_torso_to_world[2, 2]))
+    assert tilt == pytest.approx(math.degrees(pitches[-1]), abs=1.0)  # the ground truth shows it
+    edge = world.transform_left_sole_to_world @ np.array([front_m, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(edge, edge_before, atol=1e-9)  # it turns about the toe
+    # the joints keep following their targets
+    head = joint_index("HeadYaw")
+    target = robot.read_joint_state().positions_rad
+    target[head] += 0.3
+    robot.send_joint_targets(robot.joint_names, target)
+    clock.advance_ns(300_000_000)
+    assert robot.true_joint_positions()[head] == pytest.approx(target[head], abs=1e-3)
+    # it ends lying on the floor, the feet bearing nothing; stand() gets it up where it was
+    clock.advance_ns(1_500_000_000)
+    assert robot.foot_weights_kg() == (0.0, 0.0)
+    robot.stand()
+    assert not robot.tipping and robot.torso_angles_rad()[1] == pytest.approx(0.1, abs=1e-6)
+    with pytest.raises(NaoLabError):
+        robot.tip_over(1.0, axis="yaw")
+
+
+def test_tip_over_sideways_rolls_about_the_outer_edge():
+    robot, clock = _stand_init_robot()
+    robot.tip_over(1.0, axis="roll")
+    clock.advance_ns(1_000_000_000)
+    roll, _ = robot.torso_angles_rad()
+    assert roll < -math.radians(40.0)  # the left stance foot: it falls to the left
+
+
+def test_walking_switches_support_only_at_landings(default_loaded):
+    # the start posture has the swing sole on the floor behind, and a landing foot has the old
+    # stance foot beside it for a moment: neither double support moves the load by weight
+    robot, worlds = _walk(default_loaded, MockDisturbances(seed=0), duration_s=3.0)
+    assert len(robot.landings) >= 3
+    for world in worlds:
+        before = [landing.side for landing in robot.landings if landing.stamp_ns <= world.stamp_ns]
+        assert world.stance == (before[-1] if before else worlds[0].stance)
