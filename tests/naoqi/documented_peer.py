@@ -228,16 +228,12 @@ class PeerLog:
             return self.body.tip_noted_ns
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--tip-after", type=int, help="tip over after this many setAngles commands")
-    args = parser.parse_args()
+def serve(services: dict[str, object]) -> None:
+    """Serve ``services`` on a free loopback port; print the address; run until SIGTERM."""
     qi.logging.setLevel(qi.logging.ERROR)
     session = qi.Session()
     session.listenStandalone("tcp://127.0.0.1:0")
-    body = Body(args.tip_after)
-    for name, service in (("ALMotion", ALMotion(body)), ("ALMemory", ALMemory(body)), ("ALRobotPosture", ALRobotPosture(body)),
-                          ("ALBattery", ALBattery()), ("ALSystem", ALSystem()), ("PeerLog", PeerLog(body))):  # fmt: skip
+    for name, service in services.items():
         session.registerService(name, service)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -247,6 +243,15 @@ def main() -> None:
     sys.stdout.flush()
     # libqi can abort during interpreter teardown after serving clients; all is closed here.
     os._exit(0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--tip-after", type=int, help="tip over after this many setAngles commands")
+    args = parser.parse_args()
+    body = Body(args.tip_after)
+    serve({"ALMotion": ALMotion(body), "ALMemory": ALMemory(body), "ALRobotPosture": ALRobotPosture(body),
+           "ALBattery": ALBattery(), "ALSystem": ALSystem(), "PeerLog": PeerLog(body)})  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -11,28 +11,11 @@ SIGTERM.
 
 from __future__ import annotations
 
-import os
-import signal
-import sys
 import threading
 import time
 
 import qi
-
-BODY = (
-    "HeadYaw", "HeadPitch", "LShoulderPitch", "LShoulderRoll", "LElbowYaw", "LElbowRoll", "LWristYaw", "LHand",
-    "LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll",
-    "RHipYawPitch", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll",
-    "RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw", "RHand",
-)  # fmt: skip
-
-
-STAND_INIT = {
-    "LShoulderPitch": 1.40, "LShoulderRoll": 0.30, "LElbowYaw": -1.39, "LElbowRoll": -1.00,
-    "RShoulderPitch": 1.40, "RShoulderRoll": -0.30, "RElbowYaw": 1.39, "RElbowRoll": 1.00,
-    "LHipPitch": -0.45, "LKneePitch": 0.70, "LAnklePitch": -0.35,
-    "RHipPitch": -0.45, "RKneePitch": 0.70, "RAnklePitch": -0.35,
-}  # fmt: skip
+from documented_peer import BODY, STAND_INIT, serve  # the script's own folder is on sys.path
 
 
 class ALMotion:
@@ -89,20 +72,8 @@ class PeerLog:
 
 
 def main() -> None:
-    qi.logging.setLevel(qi.logging.ERROR)
-    session = qi.Session()
-    session.listenStandalone("tcp://127.0.0.1:0")
     motion = ALMotion()
-    session.registerService("ALMotion", motion)
-    session.registerService("PeerLog", PeerLog(motion))
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    print(f"listening on {session.endpoints()[0]}", flush=True)
-    stop.wait()
-    session.close()
-    sys.stdout.flush()
-    # libqi can abort during interpreter teardown after serving clients; all is closed here.
-    os._exit(0)
+    serve({"ALMotion": motion, "PeerLog": PeerLog(motion)})
 
 
 if __name__ == "__main__":
