@@ -340,7 +340,7 @@ class TrialRunner:
                 phase = transition.phase_at(t_s)
                 self._start_event("INFO", f"start: {phase}")
             if self.stop_event.is_set():
-                return Abort("e_stop", "e-stop pressed during the start", self.clock.now_ns())
+                return Abort("e-stop", "e-stop pressed during the start", self.clock.now_ns())
             joint_state = self.robot.read_joint_state()
             abort = self._robot_abort() or self.safety.check_tilt(joint_state.stamp_ns, joint_state.torso_angles_rad)
             if abort is not None:
@@ -422,7 +422,7 @@ class TrialRunner:
                     # the next free slot: it never bursts to catch up
                     overruns += 1
                 if self.stop_event.is_set():
-                    abort = Abort("e_stop", "e-stop pressed", woke_ns)
+                    abort = Abort("e-stop", "e-stop pressed", woke_ns)
                     break
                 batch = self.vision.poll()
                 abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, batch, overruns)

@@ -24,7 +24,7 @@ ABORT_REASONS = (
     "robot_link_lost",
     "camera_failed",
     "interrupted",
-    "e_stop",
+    "e-stop",
     "internal_error",
 )
 

@@ -235,7 +235,7 @@ def test_e_stop_event_stops_the_trial(tmp_path):
 
     parts = build_trial(load_config(), duration_s=5.0, realtime=False, stop_event=stop, on_tick=press)
     result, _ = _run(parts, tmp_path)
-    assert result.abort.reason == "e_stop"
+    assert result.abort.reason == "e-stop"
 
 
 def test_cli_json_keys_and_log_path(tmp_path, capsys):
