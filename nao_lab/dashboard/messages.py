@@ -1,0 +1,111 @@
+"""What a trial tells the dashboard: the message types and their fields, declared once.
+
+The trial (in its own process) publishes plain JSON-able dicts through a
+:class:`nao_lab.dashboard.feed.DashboardFeed`; the dashboard server keeps the latest state
+and the history of a trial from them and forwards them to the browsers over WebSocket. Every
+message has a ``type``; the builders below are the only place their layout is written.
+Lengths are metres, angles radians, times seconds unless a name says otherwise.
+
+=============  =====================================================================================
+type           fields
+=============  =====================================================================================
+trial          robot {backend, kind: mock|simulation|real, body_id}, camera {source, width, height},
+               duration_s, rate_hz, path_px [[u, v], ...] (x_d's line on the floor, in the image),
+               config (name)
+checklist      items [{name, ok, detail}] (calibration, markers, foot tags, temperatures, battery,
+               fall manager)
+state          state: idle|preparing|running|stopped|aborted|done, reason (abort reason or null),
+               message (or null)
+tick           t_s, duration_s, x_b_m, x_d_m, y_b_m, y_d_m, error_m (x_b - x_d), s, stance, step,
+               theta_source, estimate_mode, lost_ticks, overruns, lateness_ms, frame_share (0..1
+               or null), link {state: ok|lost|n/a, latency_ms or null}, safety {state, estop}
+foothold       side, x_m, y_m, planned_y_m, t_s
+detections     stamp_ns, markers [{id, corners_px}], feet [{side, id, corners_px}], base_px [u, v]
+               or null (the estimated base projected into the image)
+=============  =====================================================================================
+
+Camera images travel beside these as JPEG bytes (``DashboardFeed.publish_image``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+#: The trial states, in the order a trial goes through them.
+TRIAL_STATES = ("idle", "preparing", "running", "stopped", "aborted", "done")
+
+#: What kind of robot a backend is: the page makes it unmistakable.
+ROBOT_KINDS = {"kinematic": "mock", "mujoco": "simulation", "naoqi": "real"}
+
+
+def trial(robot_backend: str, body_id: str, camera_source: str, image_size: tuple[int, int], duration_s: float, rate_hz: float,
+          path_px: Sequence[Sequence[float]], config_name: str, emulated: bool = False) -> dict[str, Any]:  # fmt: skip
+    """The trial's description, sent once at its start. ``emulated``: a NAOqi emulator, not a NAO."""
+    kind = "simulation" if emulated else ROBOT_KINDS.get(robot_backend, "real")
+    return {
+        "type": "trial",
+        "robot": {"backend": robot_backend, "kind": kind, "body_id": body_id},
+        "camera": {"source": camera_source, "width": int(image_size[0]), "height": int(image_size[1])},
+        "duration_s": float(duration_s),
+        "rate_hz": float(rate_hz),
+        "path_px": [[float(u), float(v)] for u, v in path_px],
+        "config": config_name,
+    }
+
+
+def checklist(items: Sequence[tuple[str, bool, str]]) -> dict[str, Any]:
+    """The pre-trial checklist: (name, ok, detail) per item."""
+    return {"type": "checklist", "items": [{"name": name, "ok": bool(ok), "detail": detail} for name, ok, detail in items]}
+
+
+def state(name: str, reason: str | None = None, message: str | None = None) -> dict[str, Any]:
+    """The trial's state changed."""
+    if name not in TRIAL_STATES:
+        raise ValueError(f"unknown trial state '{name}'; one of {', '.join(TRIAL_STATES)}")
+    return {"type": "state", "state": name, "reason": reason, "message": message}
+
+
+def tick(status: Any, y_desired_m: float, link_state: str, link_latency_ms: float | None, safety_state: str, estop: bool) -> dict[str, Any]:
+    """One control tick, from the runner's :class:`nao_lab.trial.runner.TickStatus`."""
+    return {
+        "type": "tick",
+        "t_s": float(status.t_s),
+        "duration_s": float(status.duration_s),
+        "x_b_m": float(status.x_base_m),
+        "x_d_m": float(status.x_desired_m),
+        "y_b_m": float(status.y_base_m),
+        "y_d_m": float(y_desired_m),
+        "error_m": float(status.x_base_m - status.x_desired_m),
+        "s": float(status.s),
+        "stance": status.stance,
+        "step": int(status.step_index),
+        "theta_source": status.theta_source,
+        "estimate_mode": status.estimate_mode,
+        "lost_ticks": int(status.lost_ticks),
+        "overruns": int(status.overruns),
+        "lateness_ms": float(status.lateness_ms),
+        "frame_share": None if status.frame_share is None else float(status.frame_share),
+        "link": {"state": link_state, "latency_ms": link_latency_ms},
+        "safety": {"state": safety_state, "estop": bool(estop)},
+    }
+
+
+def foothold(side: str, x_m: float, y_m: float, planned_y_m: float, t_s: float) -> dict[str, Any]:
+    """A foot landed."""
+    return {"type": "foothold", "side": side, "x_m": float(x_m), "y_m": float(y_m), "planned_y_m": float(planned_y_m), "t_s": float(t_s)}
+
+
+def detections(stamp_ns: int, markers: Sequence[tuple[int, Any]], feet: Sequence[tuple[str, int, Any]], base_px: Sequence[float] | None) -> dict[str, Any]:
+    """What vision saw in one frame: (id, 4x2 corners) per marker, (side, id, corners) per foot tag."""
+
+    def corners(values: Any) -> list[list[float]]:
+        return [[float(u), float(v)] for u, v in values]
+
+    return {
+        "type": "detections",
+        "stamp_ns": int(stamp_ns),
+        "markers": [{"id": int(tag_id), "corners_px": corners(c)} for tag_id, c in markers],
+        "feet": [{"side": side, "id": int(tag_id), "corners_px": corners(c)} for side, tag_id, c in feet],
+        "base_px": None if base_px is None else [float(base_px[0]), float(base_px[1])],
+    }
