@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import time
@@ -117,6 +118,9 @@ def run(args: argparse.Namespace) -> int:
                                [(label, result.x_base_m, result.y_base_m, result.footholds)],
                                f"{loaded.config.name}: trial on {args.robot} / {args.camera}")  # fmt: skip
         metrics["plot_path"] = str(figure)
+    # the trial's summary beside its log, for the dashboard's list of trials and for reports
+    summary_path = log_path.with_suffix(".json")
+    summary_path.write_text(json.dumps(dict(metrics, open_loop=bool(args.open_loop), robot=args.robot, camera=args.camera), indent=2, default=float) + "\n")
     if args.json:
         print_json(metrics)
     else:
