@@ -1,0 +1,477 @@
+/* nao-lab dashboard: the live page. A snapshot then deltas over WebSocket (/ws); the e-stop
+ * is a plain POST /api/estop, never the WebSocket. */
+"use strict";
+
+(() => {
+  const { fmt, isNum, text } = NaoLab;
+
+  // ------------------------------------------------------------------ state
+  const live = {
+    trial: null,
+    checklist: null,
+    state: { state: "idle", reason: null, message: null },
+    tick: null,
+    detections: null,
+    frame: null,
+    estopLatched: false, // GET /api/estop, or the server's answer to our POST
+    series: { t: [], xb: [], xd: [], err: [], yb: [], yd: [] },
+    footholds: [],
+    rateSamples: [], // [wall ms, t_s] for the measured loop rate
+  };
+
+  function resetHistory() {
+    for (const key of Object.keys(live.series)) live.series[key] = [];
+    live.footholds = [];
+    live.rateSamples = [];
+    live.tick = null;
+  }
+
+  function addTicks(ticks) {
+    const s = live.series;
+    for (const tk of ticks) {
+      if (!tk || !isNum(tk.t_s)) continue;
+      const n = s.t.length;
+      if (n && tk.t_s < s.t[n - 1] - 1e-9) {
+        // time went back: a new trial's ticks
+        resetHistory();
+      } else if (n && Math.abs(tk.t_s - s.t[n - 1]) < 1e-9) {
+        continue; // already have it
+      }
+      s.t.push(tk.t_s);
+      s.xb.push(tk.x_b_m);
+      s.xd.push(tk.x_d_m);
+      s.err.push(isNum(tk.error_m) ? tk.error_m * 1000 : null);
+      s.yb.push(tk.y_b_m);
+      s.yd.push(tk.y_d_m);
+      live.tick = tk;
+    }
+    if (live.tick) {
+      const now = performance.now();
+      live.rateSamples.push([now, live.tick.t_s]);
+      while (live.rateSamples.length > 2 && now - live.rateSamples[0][0] > 3000) live.rateSamples.shift();
+    }
+  }
+
+  // ------------------------------------------------------------------ messages
+  function applySnapshot(msg) {
+    resetHistory();
+    live.trial = msg.trial || null;
+    live.checklist = msg.checklist || null;
+    if (msg.state) live.state = msg.state;
+    live.detections = msg.detections || null;
+    addTicks(msg.ticks || []);
+    if (!live.tick && msg.tick) addTicks([msg.tick]);
+    live.footholds = (msg.footholds || []).slice();
+    if (msg.frame) newFrame(msg.frame);
+    if (isNum(msg.frame_index)) newFrame({ index: msg.frame_index });
+    if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
+    renderAll();
+  }
+
+  function applyDelta(msg) {
+    if (msg.trial) {
+      const previous = live.trial;
+      live.trial = msg.trial;
+      if (previous && JSON.stringify(previous) !== JSON.stringify(msg.trial)) resetHistory();
+    }
+    if (msg.checklist) live.checklist = msg.checklist;
+    if (msg.state) live.state = msg.state;
+    if (msg.ticks) addTicks(msg.ticks);
+    if (msg.tick) addTicks([msg.tick]);
+    if (msg.footholds) live.footholds.push(...msg.footholds);
+    if (msg.detections) {
+      live.detections = msg.detections;
+      overlayDirty();
+    }
+    if (msg.frame) newFrame(msg.frame);
+    if (isNum(msg.frame_index)) newFrame({ index: msg.frame_index });
+    if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
+    renderNumbers();
+    renderEstop();
+    plotsDirty();
+  }
+
+  /** A message of messages.py as it is (a server that forwards them one by one). */
+  function applyMessage(msg) {
+    switch (msg.type) {
+      case "snapshot": return applySnapshot(msg);
+      case "delta": return applyDelta(msg);
+      case "trial": return applyDelta({ trial: msg });
+      case "checklist": return applyDelta({ checklist: msg });
+      case "state": return applyDelta({ state: msg });
+      case "tick": return applyDelta({ ticks: [msg] });
+      case "foothold": return applyDelta({ footholds: [msg] });
+      case "detections": return applyDelta({ detections: msg });
+      case "frame": return applyDelta({ frame: msg });
+      default: return undefined;
+    }
+  }
+
+  // ------------------------------------------------------------------ WebSocket, reconnecting
+  let socket = null;
+  let retryMs = 250;
+  let lastMessageAt = 0;
+  let wsConnectedAt = 0;
+
+  function wsUrl() {
+    const scheme = location.protocol === "https:" ? "wss:" : "ws:";
+    return `${scheme}//${location.host}/ws` + (NaoLab.token ? `?token=${encodeURIComponent(NaoLab.token)}` : "");
+  }
+
+  function connect() {
+    setWs("connecting", "no", "");
+    let ws;
+    try {
+      ws = new WebSocket(wsUrl());
+    } catch (error) {
+      scheduleReconnect();
+      return;
+    }
+    socket = ws;
+    ws.onopen = () => {
+      retryMs = 250;
+      wsConnectedAt = performance.now();
+      lastMessageAt = performance.now();
+      setWs("live", "yes", "");
+    };
+    ws.onmessage = (event) => {
+      lastMessageAt = performance.now();
+      let msg;
+      try {
+        msg = JSON.parse(event.data);
+      } catch (error) {
+        return;
+      }
+      if (Array.isArray(msg)) msg.forEach(applyMessage);
+      else applyMessage(msg);
+    };
+    ws.onclose = () => {
+      if (socket === ws) {
+        socket = null;
+        scheduleReconnect();
+      }
+    };
+    ws.onerror = () => { /* onclose follows */ };
+  }
+
+  function scheduleReconnect() {
+    setWs("reconnecting", "no", `retry in ${(retryMs / 1000).toFixed(1)} s`);
+    setTimeout(connect, retryMs);
+    retryMs = Math.min(4000, retryMs * 2);
+  }
+
+  // a socket that went silent (deltas are >= 10 Hz) is dead even if it has not closed yet
+  setInterval(() => {
+    if (socket && socket.readyState === WebSocket.OPEN && performance.now() - lastMessageAt > 5000) {
+      const ws = socket;
+      socket = null;
+      try { ws.close(); } catch (error) { /* already closing */ }
+      scheduleReconnect();
+    }
+    if (socket && socket.readyState === WebSocket.OPEN) {
+      const age = (performance.now() - lastMessageAt) / 1000;
+      setWs("live", age > 1.5 ? "warn" : "yes", age > 1.5 ? `silent ${age.toFixed(1)} s` : "");
+    }
+  }, 500);
+
+  function setWs(label, ok, detail) {
+    const el = text("ws-state", label);
+    el.dataset.ok = ok;
+    text("ws-detail", detail);
+  }
+
+  // ------------------------------------------------------------------ camera
+  // Each new frame index is fetched once and drawn on a canvas when decoded: the shown frame
+  // never blanks while the next one loads, and a slow link skips frames instead of queueing.
+  const picture = document.getElementById("camera-picture");
+  const overlay = document.getElementById("camera-overlay");
+  const cameraBox = document.getElementById("camera");
+  const camera = { shown: null, loading: null, wanted: null, loads: [], width: 0, height: 0 };
+
+  function newFrame(frame) {
+    if (!frame || !isNum(frame.index)) return;
+    live.frame = frame;
+    camera.wanted = frame.index;
+    loadFrame();
+  }
+
+  async function decode(blob) {
+    if (window.createImageBitmap) return createImageBitmap(blob);
+    const url = URL.createObjectURL(blob);
+    try {
+      const image = new Image();
+      image.src = url;
+      await image.decode();
+      return image;
+    } finally {
+      setTimeout(() => URL.revokeObjectURL(url), 1000);
+    }
+  }
+
+  async function loadFrame() {
+    if (camera.loading !== null || camera.wanted === null || camera.wanted === camera.shown) return;
+    const index = camera.wanted;
+    camera.loading = index;
+    try {
+      const response = await fetch(`/api/camera.jpg?i=${encodeURIComponent(index)}`, { headers: NaoLab.headers(), cache: "no-store" });
+      if (!response.ok) throw new Error(`HTTP ${response.status}`);
+      const bitmap = await decode(await response.blob());
+      const w = bitmap.width;
+      const h = bitmap.height;
+      if (picture.width !== w || picture.height !== h) {
+        picture.width = w;
+        picture.height = h;
+        cameraBox.style.aspectRatio = `${w} / ${h}`;
+      }
+      picture.getContext("2d").drawImage(bitmap, 0, 0);
+      if (bitmap.close) bitmap.close();
+      camera.width = w;
+      camera.height = h;
+      camera.shown = index;
+      const now = performance.now();
+      camera.loads.push(now);
+      while (camera.loads.length > 2 && now - camera.loads[0] > 2000) camera.loads.shift();
+      picture.dataset.frameIndex = String(index);
+      cameraBox.dataset.frameIndex = String(index);
+      cameraBox.classList.add("has-frame");
+      overlayDirty();
+      camera.loading = null;
+      loadFrame();
+    } catch (error) {
+      camera.loading = null;
+      setTimeout(loadFrame, 250);
+    }
+  }
+
+  const overlayDirty = NaoLab.throttled(() => {
+    const cam = live.trial && live.trial.camera;
+    const w = (cam && cam.width) || camera.width;
+    const h = (cam && cam.height) || camera.height;
+    NaoLab.drawOverlay(overlay, w, h, live.detections, live.trial && live.trial.path_px);
+    const fps = camera.loads.length > 1
+      ? (camera.loads.length - 1) / ((camera.loads[camera.loads.length - 1] - camera.loads[0]) / 1000) : null;
+    text("camera-info", camera.shown === null ? "no frame yet"
+      : `frame ${camera.shown} · ${fmt(fps, 1)} fps` + (cam && cam.source ? ` · ${cam.source}` : ""));
+  }, 0);
+  window.addEventListener("resize", overlayDirty);
+
+  // ------------------------------------------------------------------ plots
+  const plotX = NaoLab.makePlot(document.getElementById("plot-x"), {
+    xLabel: "t [s]", yLabel: "x [m]",
+    series: [{ label: "x_b", stroke: "#22c55e" }, { label: "x_d(t)", stroke: "#f8fafc", dash: [10, 6], width: 2 }],
+  });
+  const plotErr = NaoLab.makePlot(document.getElementById("plot-err"), {
+    xLabel: "t [s]", yLabel: "error [mm]",
+    series: [{ label: "x_b − x_d [mm]", stroke: "#facc15" }],
+  });
+  const plotY = NaoLab.makePlot(document.getElementById("plot-y"), {
+    xLabel: "t [s]", yLabel: "y [m]",
+    series: [{ label: "y_b", stroke: "#38bdf8" }, { label: "y_d", stroke: "#f8fafc", dash: [10, 6], width: 2 }],
+  });
+  const plotFeet = NaoLab.makePlot(document.getElementById("plot-feet"), {
+    xLabel: "x [m]", yLabel: "y [m]", series: NaoLab.footholdSeries(),
+  });
+
+  const plotsDirty = NaoLab.throttled(() => {
+    const s = live.series;
+    plotX.setData([s.t, s.xb, s.xd]);
+    plotErr.setData([s.t, s.err]);
+    plotY.setData([s.t, s.yb, s.yd]);
+    plotFeet.setData(NaoLab.footholdData(s.xd, s.yd, live.footholds));
+  }, 100);
+
+  // ------------------------------------------------------------------ numbers
+  function renderBanner() {
+    const banner = document.getElementById("banner");
+    const robot = live.trial && live.trial.robot;
+    const kind = robot ? robot.kind || "real" : "none";
+    banner.dataset.kind = kind;
+    text("robot-kind", robot ? NaoLab.KIND_LABEL[kind] || kind.toUpperCase() : "NO TRIAL");
+    if (!robot) {
+      text("robot-detail", "waiting for a trial");
+    } else {
+      const parts = [`backend ${robot.backend}`];
+      if (robot.body_id) parts.push(`body ${robot.body_id}`);
+      if (live.trial.config) parts.push(`config ${live.trial.config}`);
+      if (kind === "real") parts.unshift("A REAL NAO MOVES");
+      text("robot-detail", parts.join(" · "));
+    }
+    document.title = `nao-lab · ${robot ? NaoLab.KIND_LABEL[kind] || kind : "live"} · ${live.state.state}`;
+  }
+
+  function renderChecklist() {
+    const list = document.getElementById("checklist");
+    const items = live.checklist && live.checklist.items;
+    const html = !items || !items.length
+      ? '<li class="pending">no checklist yet</li>'
+      : items.map((item) => {
+        const cls = item.ok ? "ok" : "fail";
+        const mark = item.ok ? "✔" : "✘";
+        return `<li class="${cls}"><span class="mark">${mark}</span>${escapeHtml(item.name)}`
+          + (item.detail ? `<span class="why">${escapeHtml(item.detail)}</span>` : "") + "</li>";
+      }).join("");
+    if (list.dataset.html !== html) {
+      list.innerHTML = html;
+      list.dataset.html = html;
+    }
+  }
+
+  function escapeHtml(value) {
+    return String(value).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+  }
+
+  function measuredRate() {
+    const samples = live.rateSamples;
+    const rate = live.trial && live.trial.rate_hz;
+    if (!isNum(rate) || samples.length < 2) return null;
+    const [w0, t0] = samples[0];
+    const [w1, t1] = samples[samples.length - 1];
+    if (w1 - w0 < 500) return null;
+    return (rate * (t1 - t0)) / ((w1 - w0) / 1000);
+  }
+
+  function renderNumbers() {
+    const tk = live.tick;
+    const st = live.state || { state: "idle" };
+    const stateEl = text("trial-state", st.state || "idle");
+    stateEl.dataset.state = st.state || "idle";
+    text("trial-reason", st.reason ? `reason: ${st.reason}` : (st.message || ""));
+    text("trial-message", st.message || "");
+
+    const duration = (tk && tk.duration_s) || (live.trial && live.trial.duration_s);
+    const elapsed = tk ? tk.t_s : 0;
+    text("elapsed", fmt(elapsed, 1));
+    text("duration", fmt(duration, 0));
+    const pct = isNum(duration) && duration > 0 ? Math.max(0, Math.min(100, (100 * elapsed) / duration)) : 0;
+    const progress = document.getElementById("progress");
+    progress.setAttribute("aria-valuenow", pct.toFixed(0));
+    progress.dataset.state = st.state || "idle";
+    document.getElementById("progress-fill").style.width = `${pct.toFixed(1)}%`;
+
+    const link = tk && tk.link;
+    const linkEl = text("link-state", link ? (link.state === "n/a" ? "n/a" : link.state.toUpperCase()) : "--");
+    linkEl.dataset.ok = !link || link.state === "n/a" ? "na" : link.state === "ok" ? "yes" : "no";
+    text("link-latency", link && isNum(link.latency_ms) ? `latency ${fmt(link.latency_ms, 1)} ms` : "latency --");
+
+    const safety = tk && tk.safety;
+    const safetyEl = text("safety-state", safety ? String(safety.state).toUpperCase() : "--");
+    safetyEl.dataset.ok = !safety ? "na" : safety.estop ? "no" : safety.state === "ok" ? "yes" : "warn";
+    text("estop-state", safety ? (safety.estop ? "E-STOP ENGAGED" : "e-stop released") : "e-stop --");
+
+    text("x-b", fmt(tk && tk.x_b_m, 3, true));
+    text("x-d", fmt(tk && tk.x_d_m, 3, true));
+    text("x-err", fmt(tk && isNum(tk.error_m) ? tk.error_m * 1000 : null, 1, true));
+    text("y-b", fmt(tk && tk.y_b_m, 3, true));
+    text("phase-s", fmt(tk && tk.s, 2));
+    const stance = text("stance", tk && tk.stance ? tk.stance.toUpperCase() : "--");
+    stance.dataset.side = tk && tk.stance ? tk.stance : "";
+    text("steps", tk && isNum(tk.step) ? String(tk.step) : "--");
+    text("theta-source", tk && tk.theta_source ? tk.theta_source : "--");
+    text("estimate-mode", tk && tk.estimate_mode ? `estimate ${tk.estimate_mode}` : "");
+    const rate = measuredRate();
+    text("loop-rate", fmt(rate !== null ? rate : live.trial && live.trial.rate_hz, 0));
+    text("lateness", fmt(tk && tk.lateness_ms, 1));
+    text("overruns", tk && isNum(tk.overruns) ? String(tk.overruns) : "--");
+    text("lost-ticks", tk && isNum(tk.lost_ticks) ? `lost ticks ${tk.lost_ticks}` : "lost --");
+    const share = tk && isNum(tk.frame_share) ? 100 * tk.frame_share : null;
+    const shareEl = text("frame-share", fmt(share, 0));
+    shareEl.dataset.ok = share === null ? "na" : share >= 80 ? "yes" : "no";
+    renderBanner();
+    renderChecklist();
+  }
+
+  // ------------------------------------------------------------------ e-stop
+  const estopButton = document.getElementById("estop");
+  const estop = { phase: "ready", sentAt: null, error: null };
+
+  /** The robot's real stop state, from the trial's own messages (not from our click). */
+  function robotStop() {
+    const st = live.state || {};
+    const safety = live.tick && live.tick.safety;
+    if (st.state === "aborted" && st.reason === "e-stop") return "ROBOT STOPPED · e-stop";
+    if (safety && safety.estop && ["stopped", "aborted", "done"].includes(st.state)) return "ROBOT STOPPED · e-stop";
+    if (safety && safety.estop) return "E-STOP ENGAGED · stopping";
+    if (st.state === "aborted") return `ROBOT STOPPED · ${st.reason || "aborted"}`;
+    if (st.state === "stopped" || st.state === "done") return `ROBOT STOPPED · ${st.state}`;
+    return null;
+  }
+
+  function renderEstop() {
+    const stopped = robotStop();
+    let state = "ready";
+    let sub = "press to stop the robot (Esc)";
+    if (estop.phase === "sending") {
+      state = "sending";
+      sub = "sending…";
+    } else if (estop.phase === "error") {
+      state = "error";
+      sub = `NOT SENT (${estop.error}) · press again`;
+    } else if (estop.phase === "requested" || live.estopLatched) {
+      state = "requested";
+      sub = "stop requested · waiting for the robot";
+    }
+    if (stopped) {
+      state = stopped.startsWith("ROBOT STOPPED") ? "stopped" : "requested";
+      sub = stopped;
+    }
+    estopButton.dataset.state = state;
+    estopButton.dataset.robotStopped = stopped && stopped.startsWith("ROBOT STOPPED") ? "true" : "false";
+    text("estop-status", sub);
+  }
+
+  async function pressEstop() {
+    estop.phase = "sending";
+    estop.sentAt = performance.now();
+    renderEstop();
+    try {
+      const response = await fetch("/api/estop", {
+        method: "POST",
+        headers: NaoLab.headers({ "Content-Type": "application/json" }),
+        body: "{}",
+        cache: "no-store",
+      });
+      if (!response.ok) throw new Error(`HTTP ${response.status}`);
+      let body = null;
+      try { body = await response.json(); } catch (error) { /* an empty answer is fine */ }
+      live.estopLatched = !body || body.estop !== false;
+      estop.phase = "requested";
+    } catch (error) {
+      estop.phase = "error";
+      estop.error = error.message || String(error);
+    }
+    renderEstop();
+  }
+
+  estopButton.addEventListener("click", (event) => {
+    event.preventDefault();
+    pressEstop();
+  });
+  document.addEventListener("keydown", (event) => {
+    if (event.key === "Escape" && !event.repeat) {
+      event.preventDefault();
+      pressEstop();
+    }
+  });
+
+  // the server's e-stop latch when the page opens (a page opened after a stop shows it)
+  NaoLab.getJSON("/api/estop").then((body) => {
+    if (body && typeof body.estop === "boolean") {
+      live.estopLatched = body.estop;
+      renderEstop();
+    }
+  }).catch(() => {});
+
+  document.getElementById("trials-link").href = NaoLab.withToken("/trials");
+
+  function renderAll() {
+    renderNumbers();
+    renderEstop();
+    plotsDirty();
+    overlayDirty();
+  }
+
+  // for tests and for debugging from the console
+  window.naoLabLive = live;
+  renderAll();
+  connect();
+})();
