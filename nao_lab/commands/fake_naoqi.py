@@ -1,4 +1,10 @@
-"""`nao-lab fake-naoqi`: a NAOqi emulator on loopback, backed by the kinematic mock robot."""
+"""`nao-lab fake-naoqi`: a NAOqi emulator on loopback, backed by the kinematic mock robot.
+
+The robot waits as a NAO that has just booted: in StandInit, joints free, where the config's
+trial would start. Each client's connection and disconnection is printed; when the last
+client leaves after it moved the robot, the robot is put back in StandInit (a fresh mock), so
+that every trial starts alike, unless ``--keep-world``.
+"""
 
 from __future__ import annotations
 
@@ -20,7 +26,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="run a NAOqi emulator (ALMotion, ALMemory, ...) backed by the kinematic mock",
         description=(
             "Run a NAOqi emulator speaking the real qi protocol, backed by the kinematic mock robot, "
-            "so that `--robot naoqi` can be rehearsed without a robot. It prints the URL it listens on "
+            "so that `--robot naoqi` can be rehearsed without a robot. The robot starts as a NAO that has "
+            "just booted (StandInit, stiffness 0, fall manager on, Autonomous Life on), standing where the "
+            "config's trial starts. It prints the URL it listens on and every client that connects or "
+            "disconnects, puts the robot back in StandInit when the last client leaves (unless --keep-world), "
             "and runs until Ctrl-C or SIGTERM."
         ),
     )
@@ -28,6 +37,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: the emulator has no authentication)")
     parser.add_argument("--config", help="experiment config whose start posture and mock settings the robot takes (default: the embedded one)")
     parser.add_argument("--seed", type=int, help="seed of the mock's disturbances (default: the config's)")
+    parser.add_argument(
+        "--keep-world", action="store_true",
+        help="keep the robot as the last client left it (default: back to StandInit when the last client disconnects)",
+    )  # fmt: skip
     parser.set_defaults(run=run)
 
 
@@ -39,12 +52,19 @@ def run(args: argparse.Namespace) -> int:
     from nao_lab.clock import MonotonicClock
     from nao_lab.config import load_config
     from nao_lab.naoqi.emulator import FakeNaoqi
-    from nao_lab.trial.mock_robot import kinematic_mock_at_start
+    from nao_lab.trial.mock_robot import kinematic_mock_in_stand_init
 
     loaded = load_config(args.config)
     clock = MonotonicClock()
-    robot = kinematic_mock_at_start(loaded, clock, seed=args.seed)
-    emulator = FakeNaoqi(robot, robot, host=args.host, port=args.port, robot_version=loaded.config.robot.version, clock=clock)
+
+    def make_robot():
+        return kinematic_mock_in_stand_init(loaded, clock, seed=args.seed)
+
+    robot = make_robot()
+    emulator = FakeNaoqi(
+        robot, robot, robot_factory=make_robot, keep_world=args.keep_world, on_connection=_print_connection,
+        host=args.host, port=args.port, robot_version=loaded.config.robot.version, clock=clock,
+    )  # fmt: skip
     # The emulator's cycle is a pure-Python thread beside qi's handler threads: a shorter GIL
     # switch interval keeps replies from waiting the default 5 ms behind a cycle.
     sys.setswitchinterval(0.0005)
@@ -56,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         url = emulator.start()
-        print(f"fake NAOqi listening on {url} (kinematic mock robot; Ctrl-C stops)", flush=True)
+        world = "; the world is kept between clients" if args.keep_world else ""
+        print(f"fake NAOqi listening on {url} (kinematic mock robot in StandInit{world}; Ctrl-C stops)", flush=True)
         stop.wait()
     finally:
         for signum, handler in previous.items():
@@ -68,3 +89,17 @@ def run(args: argparse.Namespace) -> int:
     # clients ("terminate called without an active exception"). Everything is closed by now,
     # so leave without the teardown.
     os._exit(0)
+
+
+def _print_connection(event) -> None:
+    """One line per client that connects or disconnects (the emulator's monitor thread)."""
+    if event.kind == "connected":
+        print(f"client connected from {event.address}", flush=True)
+        return
+    if event.world_reset:
+        after = "; world reset to StandInit"
+    elif event.world_kept:
+        after = "; world kept (--keep-world)"
+    else:
+        after = ""
+    print(f"client disconnected from {event.address}{after}", flush=True)

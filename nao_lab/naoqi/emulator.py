@@ -3,34 +3,44 @@
 The emulator lets the NAOqi backend be tested over the real qi protocol and lets a lab rehearse
 a trial without a robot (``nao-lab fake-naoqi``). It is backed by any :class:`Robot` (the
 kinematic mock, later the physics simulator), which it runs forward in real time in its own
-thread, and keeps the semantics the backend relies on:
+thread, and it starts and behaves like a NAO that has just booted:
 
+- the robot stands in StandInit with its joints free (stiffness 0), the fall manager on,
+  Autonomous Life "solitary"; ``ALRobotPosture`` tells the posture it stands in;
 - ``ALMotion.setAngles`` is non-blocking; every ALMotion cycle (20 ms) each joint moves toward
   its target by at most ``fraction * max speed * cycle``;
 - ``ALMotion.getAngles(names, True)`` returns the backing robot's measured angles, ``False``
   the last command;
+- ALMemory publishes, every cycle, each joint's sensor, command and stiffness, the inertial
+  unit's AngleX/AngleY, the feet's FSR totals and the battery charge;
 - stiffness gates motion: a joint at stiffness 0 does not move;
 - LHipYawPitch and RHipYawPitch are one motor; LHipYawPitch wins a conflict;
-- a fall (torso tilt beyond a threshold, or ``NaoLabEmulator.simulateFall``) raises
-  ``ALMotion/RobotIsFalling`` and ``robotHasFallen`` and, like the fall manager, stops motion
-  and turns stiffness off;
+- a fall (the inertial unit's tilt beyond a threshold, the backing robot's report, or
+  ``NaoLabEmulator.simulateFall``) raises ``ALMotion/RobotIsFalling`` and ``robotHasFallen``
+  and, like the fall manager, stops motion and turns stiffness off, unless a client turned the
+  fall manager off;
 - ``NaoLabWorld.worldState()`` publishes the backing robot's ground truth, for the synthetic
   camera on the client side;
-- ``NaoLabEmulator`` is the rehearsal and test hook: received commands, fault injection
-  (hot joints, falls, slow replies).
+- ``NaoLabEmulator`` is the rehearsal and test hook: received commands, fault injection (hot
+  joints, falls, toppling, slow replies, a stalled link), the world's reset;
+- one world per trial: when the last client disconnects after it moved the robot, the
+  emulator puts a fresh robot in StandInit (from its robot factory), unless told to keep the
+  world. Clients are seen by polling the established TCP connections to the emulator's port
+  (``/proc/net/tcp`` and ``/proc/net/tcp6``: Linux; elsewhere the world is never reset).
 
-qi is imported when the emulator starts, never at import.
+The services are :mod:`nao_lab.naoqi.services`; the emulator in a child process and the
+client of its control service are :mod:`nao_lab.naoqi.emulator_process` (both re-exported
+here). qi is imported when the emulator starts, never at import.
 """
 
 from __future__ import annotations
 
 import errno
+import ipaddress
 import logging
 import math
-import re
+import os
 import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -41,55 +51,75 @@ import numpy as np
 
 from nao_lab.clock import Clock, MonotonicClock
 from nao_lab.errors import ConfigError, RobotConnectionError
-from nao_lab.model.joints import HIP_COUPLING
+from nao_lab.math.rotations import rpy_from_matrix
+from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.params import robot_params
+from nao_lab.model.postures import stand_init_joints
 from nao_lab.naoqi import names as names_
-from nao_lab.naoqi.backend import WORLD_SERVICE, world_state_to_wire
+from nao_lab.naoqi.backend import WORLD_SERVICE
+from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
 from nao_lab.naoqi.qi_sdk import load_qi
+from nao_lab.naoqi.services import (
+    CHAINS,
+    CONTROL_SERVICE,
+    EMULATOR_VERSION,
+    HANDS,
+    LIFE_AT_BOOT,
+    AutonomousLifeService,
+    BatteryService,
+    ControlService,
+    DcmService,
+    MemoryService,
+    MotionService,
+    PostureService,
+    ReceivedCommand,
+    SystemService,
+    WorldService,
+    broadcast,
+)
 from nao_lab.robot.robot import Robot
-from nao_lab.world import WorldStateProvider
+from nao_lab.world import WorldState, WorldStateProvider
+
+__all__ = [
+    "CONTROL_SERVICE", "EMULATOR_VERSION", "ConnectionEvent", "FakeNaoqi", "FakeNaoqiControl", "FakeNaoqiProcess",
+    "ReceivedCommand", "established_clients",
+]  # fmt: skip
 
 _LOG = logging.getLogger(__name__)
 
-#: Name of the emulator's control service (rehearsal and test hooks).
-CONTROL_SERVICE = "NaoLabEmulator"
+#: A robot tilted more than this from vertical does not stand (ALRobotPosture) [rad].
+STANDING_TILT_RAD = math.radians(25.0)
 
-#: Version string the emulator reports as ALSystem.systemVersion.
-EMULATOR_VERSION = "nao-lab fake-naoqi (NAOqi 2.8 API subset)"
+#: ALRobotPosture recognises StandInit while every joint is this close to it [rad].
+POSTURE_TOLERANCE_RAD = math.radians(8.0)
 
-#: Chain names ALMotion accepts, expanded to body names.
-_CHAINS: dict[str, tuple[str, ...]] = {
-    "Body": names_.BODY_NAMES,
-    "JointActuators": names_.BODY_NAMES,
-    "Joints": names_.BODY_NAMES,
-    "Head": names_.BODY_NAMES[0:2],
-    "LArm": names_.BODY_NAMES[2:8],
-    "LLeg": names_.BODY_NAMES[8:14],
-    "RLeg": names_.BODY_NAMES[14:20],
-    "RArm": names_.BODY_NAMES[20:26],
-}
+#: How often the emulator looks at its clients' connections [s] (20 Hz).
+CLIENT_POLL_S = 0.05
 
-_HANDS = ("LHand", "RHand")
+#: The connection table is read at least this often, even when no socket of the emulator
+#: opened or closed [s].
+CONNECTION_TABLE_PERIOD_S = 1.0
 
 
 @dataclass(frozen=True)
-class ReceivedCommand:
-    """A joint command as the emulator received it.
+class ConnectionEvent:
+    """A client connected to or disconnected from the emulator.
 
     Attributes:
-        stamp_ns: Arrival time [ns] on the emulator's clock (monotonic, shared by processes
-            on one machine).
-        method: "ALMotion.setAngles" or "DCM.setAlias".
-        names: Joint names as sent.
-        values: Angles as sent [rad], before the hip coupling is applied.
-        fraction: The speed fraction (setAngles) or NaN (DCM).
+        kind: "connected" or "disconnected".
+        address: The client's address, ``HOST:PORT`` (``[HOST]:PORT`` for IPv6).
+        clients: Clients connected after the event.
+        world_reset: The last client left after the world was used, and the world was reset
+            to its start.
+        world_kept: The last client left after the world was used, and the world was kept
+            (``keep_world``).
     """
 
-    stamp_ns: int
-    method: str
-    names: tuple[str, ...]
-    values: tuple[float, ...]
-    fraction: float
+    kind: str
+    address: str
+    clients: int
+    world_reset: bool = False
+    world_kept: bool = False
 
 
 class _Ramp:
@@ -106,12 +136,12 @@ class _Ramp:
 
 
 class _EmulatedBody:
-    """The state ALMotion, DCM and ALMemory share; every access holds ``lock``."""
+    """The state ALMotion, DCM and ALMemory share for one backing robot; every access holds
+    ``lock``. A world reset makes a new one."""
 
     def __init__(self, robot: Robot, robot_version: str, clock_ns: Callable[[], int]):
         params = robot_params(robot_version)
         self.lock = threading.RLock()
-        self.robot = robot
         self.clock_ns = clock_ns
         self.joint_names = tuple(robot.joint_names)
         self.index = {n: i for i, n in enumerate(self.joint_names)}
@@ -128,13 +158,26 @@ class _EmulatedBody:
         # NAO boots with stiffness 0 (the joints are free).
         self.stiffness = np.zeros(len(self.joint_names))
         self.stiffness_ramps: list[_Ramp | None] = [None] * len(self.joint_names)
-        self.hands = {name: 0.0 for name in _HANDS}
+        # the hands are not emulated: their opening and stiffness are what was last set
+        self.hands = {name: 0.0 for name in HANDS}
+        self.hand_stiffness = {name: 0.0 for name in HANDS}
         self.fallen = False
         self.standing_up = False
         self.awake = False
-        # The boot posture (a trial's start posture) is the emulator's StandInit.
-        self.stand_rad = self.measured_rad.copy()
-        self.posture = "Unknown"
+        # The body sensors as last read: (AngleX, AngleY) [rad], its tilt from vertical [rad],
+        # the FSR totals (left, right) [kg]; None when the backing robot cannot tell.
+        self.torso_angles_rad: tuple[float, float] | None = state.torso_angles_rad
+        self.tilt_rad: float | None = None
+        self.foot_weight_kg: tuple[float, float] | None = state.foot_weight_kg
+        # ALMemory's keys of the joints (sensor, command, stiffness) and of the hands
+        self.joint_keys = [
+            (names_.joint_position_sensor_key(n), names_.joint_position_actuator_key(n), names_.joint_stiffness_actuator_key(n))
+            for n in self.joint_names
+        ]
+        self.hand_keys = {n: (names_.joint_position_sensor_key(n), names_.joint_position_actuator_key(n)) for n in HANDS}
+        # ALRobotPosture's StandInit, in the backing robot's joint order.
+        stand_init = dict(zip(JOINT_NAMES, stand_init_joints()))
+        self.stand_rad = np.array([stand_init.get(n, q) for n, q in zip(self.joint_names, self.measured_rad)])
 
     def _to_own_order(self, names: tuple[str, ...], values: np.ndarray) -> np.ndarray:
         lookup = dict(zip(names, np.asarray(values, dtype=float)))
@@ -146,6 +189,8 @@ class _EmulatedBody:
             i = self.index.get(name)
             if i is not None:
                 self.stiffness_ramps[i] = _Ramp(float(self.stiffness[i]), stiffness, now_s, now_s + duration_s)
+            elif name in self.hand_stiffness:
+                self.hand_stiffness[name] = stiffness
 
     def hold_measured(self) -> None:
         """Make the measured pose the command and the target (after postures and falls)."""
@@ -158,20 +203,30 @@ class FakeNaoqi:
     """The NAOqi emulator: a standalone qi server with NAOqi's services, backed by a Robot.
 
     Args:
-        robot: The backing robot (connected by the emulator). Its joints are the ones
-            ALMotion commands; other body names (the hands) are accepted and ignored.
+        robot: The backing robot (connected by the emulator), standing where a NAO waits for
+            a trial (see :func:`nao_lab.trial.mock_robot.kinematic_mock_in_stand_init`). Its
+            joints are the ones ALMotion commands; other body names (the hands) are accepted
+            and ignored.
         world: Ground truth of the backing robot's world, published as ``NaoLabWorld``;
             None on backends without one.
+        robot_factory: Makes a fresh backing robot, as ``robot`` was, for a world reset;
+            without one the world is never reset. When ``world`` is ``robot`` itself, the
+            fresh robot is the fresh world too.
+        keep_world: Never reset the world when the last client leaves.
+        on_connection: Called with a :class:`ConnectionEvent` for every client that connects
+            or disconnects (on the emulator's monitor thread; it must not block).
         host: Address to listen on (loopback by default: the emulator has no authentication).
         port: TCP port; 0 picks a free one (see :attr:`url`).
         cycle_s: The emulated ALMotion cycle [s] (NAO: 20 ms).
         robot_version: Parameter table whose joint limits and speeds the emulator applies.
         body_id: What ALMemory reports as the body ID.
-        battery_percent: What ALBattery reports [%].
-        fall_tilt_rad: Torso tilt from vertical beyond which the fall manager triggers [rad].
+        battery_percent: What ALBattery and ALMemory report [%].
+        fall_tilt_rad: Torso tilt from vertical (by the inertial unit) beyond which the fall
+            manager triggers [rad].
         wake_up_s: Stiffness ramp of ALMotion.wakeUp [s].
         clock: The emulator's clock; give the backing robot the same one. A MonotonicClock
             by default (UTC-based), so stamps compare across processes on one machine.
+        client_poll_s: How often the connections of clients are looked at [s].
 
     Raises:
         ConfigError: An argument is out of range.
@@ -182,6 +237,9 @@ class FakeNaoqi:
         robot: Robot,
         world: WorldStateProvider | None = None,
         *,
+        robot_factory: Callable[[], Robot] | None = None,
+        keep_world: bool = False,
+        on_connection: Callable[[ConnectionEvent], None] | None = None,
         host: str = "127.0.0.1",
         port: int = names_.DEFAULT_PORT,
         cycle_s: float = names_.ALMOTION_CYCLE_S,
@@ -191,16 +249,24 @@ class FakeNaoqi:
         fall_tilt_rad: float = math.radians(50.0),
         wake_up_s: float = 0.5,
         clock: Clock | None = None,
+        client_poll_s: float = CLIENT_POLL_S,
     ):
         if not 0 <= port <= 65535:
             raise ConfigError(f"port {port} is out of range 0..65535", field="port")
         if not cycle_s > 0.0:
             raise ConfigError(f"cycle must be positive, got {cycle_s} s", field="cycle_s")
+        if not client_poll_s > 0.0:
+            raise ConfigError(f"client poll period must be positive, got {client_poll_s} s", field="client_poll_s")
         self._robot = robot
         self._world = world
+        self._world_is_robot = world is robot
+        self._robot_factory = robot_factory
+        self.keep_world = bool(keep_world)
+        self._on_connection = on_connection
         self._host = host
         self._port = port
         self._cycle_s = float(cycle_s)
+        self._client_poll_s = float(client_poll_s)
         self._robot_version = robot_version
         self.body_id = body_id
         self.battery_percent = float(battery_percent)
@@ -208,18 +274,33 @@ class FakeNaoqi:
         self.wake_up_s = float(wake_up_s)
         self._clock = clock if clock is not None else MonotonicClock()
         self._clock_ns = self._clock.now_ns
+        #: Whether the emulated fall manager is on (ALMotion.setFallManagerEnabled).
+        self.fall_manager_enabled = True
+        #: ALAutonomousLife's state.
+        self.life_state = LIFE_AT_BOOT
         # The backing robot is not thread-safe: the cycle thread and the qi threads take turns.
-        self._robot_lock = threading.Lock()
+        # A world reset swaps robot, world and body under _world_lock, which each cycle holds.
+        self._robot_lock = threading.RLock()
+        self._world_lock = threading.RLock()
         self._suppress_backing_falls = False
+        self._qi: Any = None
         self._session: Any = None
         self._url: str | None = None
         self._body: _EmulatedBody | None = None
-        self._memory: _Memory | None = None
+        self._memory: MemoryService | None = None
         self._thread: threading.Thread | None = None
+        self._monitor: threading.Thread | None = None
         self._stop = threading.Event()
+        self._commands_lock = threading.Lock()
         self._commands: list[ReceivedCommand] = []
+        self._world_used = False
+        # injected link faults (ALMotion, ALMemory and DCM replies)
+        self._delay_lock = threading.Lock()
         self._reply_delay_s = 0.0
+        self._next_reply_delays: list[float] = []
+        self._stall_until_s = -math.inf
         self.cycle_overruns = 0
+        self.world_resets = 0
 
     # ----------------------------------------------------------------- lifecycle
 
@@ -231,7 +312,8 @@ class FakeNaoqi:
         return self._url
 
     def start(self) -> str:
-        """Connect the backing robot, listen, register the services and start the cycle thread.
+        """Boot the backing robot, listen, register the services, start the cycle and the
+        client monitor.
 
         Returns:
             The URL the emulator listens on.
@@ -241,12 +323,8 @@ class FakeNaoqi:
             RobotConnectionError: The address cannot be listened on (for instance, in use).
         """
         qi = load_qi()
-        self._robot.connect()
-        # NAO boots with its joints free. The backing robot follows; the event a backend may
-        # raise for stiffness dropping to zero is the boot, not a fall.
-        self._robot.set_stiffness(0.0, 0.0)
-        self._robot.poll_events()
-        self._body = _EmulatedBody(self._robot, self._robot_version, self._clock_ns)
+        self._qi = qi
+        self._body = self._boot(self._robot)
         listen_url = f"tcp://{self._host}:{self._port}"
         try:
             _probe_listen(self._host, self._port)
@@ -266,32 +344,37 @@ class FakeNaoqi:
         self._session = session
         endpoint = next((e for e in session.endpoints() if e.startswith("tcp://")), listen_url)
         self._url = endpoint
-        self._memory = _Memory(qi, self)
+        self._memory = MemoryService(qi, self)
+        # ALMemory has the sensors before the first client can ask
+        self._cycle(self._body, self._memory, self._clock_ns(), 0.0)
         services: dict[str, object] = {
             "ALMemory": self._memory,
-            "ALMotion": _Motion(self),
-            "ALBattery": _Battery(self),
-            "ALSystem": _System(),
-            "ALRobotPosture": _Posture(self),
-            "ALAutonomousLife": _AutonomousLife(),
-            "DCM": _Dcm(self),
-            CONTROL_SERVICE: _Control(self),
+            "ALMotion": MotionService(self),
+            "ALBattery": BatteryService(self),
+            "ALSystem": SystemService(),
+            "ALRobotPosture": PostureService(self),
+            "ALAutonomousLife": AutonomousLifeService(self),
+            "DCM": DcmService(self),
+            CONTROL_SERVICE: ControlService(self),
         }
         if self._world is not None:
-            services[WORLD_SERVICE] = _World(self)
+            services[WORLD_SERVICE] = WorldService(self)
         for name, service in services.items():
             session.registerService(name, service)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="fake-naoqi-cycle", daemon=True)
         self._thread.start()
+        self._monitor = threading.Thread(target=self._watch_clients, name="fake-naoqi-clients", daemon=True)
+        self._monitor.start()
         return self._url
 
     def stop(self) -> None:
-        """Stop the cycle thread, close the server and the backing robot. Idempotent."""
+        """Stop the cycle and the monitor, close the server and the backing robot. Idempotent."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        for thread in (self._thread, self._monitor):
+            if thread is not None:
+                thread.join(timeout=2.0)
+        self._thread = self._monitor = None
         if self._session is not None:
             try:
                 self._session.close()
@@ -300,7 +383,7 @@ class FakeNaoqi:
             self._session = None
         if self._memory is not None:
             # qi signals must die while libqi still runs, not at interpreter teardown.
-            self._memory._subscribers.clear()
+            self._memory.close()
             self._memory = None
         if self._body is not None:
             self._robot.close()
@@ -313,11 +396,102 @@ class FakeNaoqi:
     def __exit__(self, *exc_info: object) -> None:
         self.stop()
 
+    def _boot(self, robot: Robot) -> _EmulatedBody:
+        """Connect a backing robot and free its joints, as NAO boots; its body state."""
+        robot.connect()
+        # The backing robot follows the boot's stiffness 0; the event a backend may raise for
+        # stiffness dropping to zero is the boot, not a fall.
+        robot.set_stiffness(0.0, 0.0)
+        robot.poll_events()
+        return _EmulatedBody(robot, self._robot_version, self._clock_ns)
+
+    # ----------------------------------------------------------------- world
+
+    def reset_world(self) -> None:
+        """Put a fresh backing robot in place, as the emulator started: in StandInit, joints
+        free, fall manager on, Autonomous Life "solitary". The received commands, the joint
+        temperatures and the injected link faults stay.
+
+        Raises:
+            RuntimeError: The emulator is not started, or has no robot factory.
+        """
+        if self._robot_factory is None:
+            raise RuntimeError("the emulator has no robot factory: its world cannot be reset")
+        memory = self._require_memory()
+        robot = self._robot_factory()
+        body = self._boot(robot)
+        with self._world_lock, self._robot_lock:
+            old = self._robot
+            self._robot, self._body = robot, body
+            if self._world_is_robot:
+                self._world = robot  # type: ignore[assignment] # the robot is its own world
+            self.fall_manager_enabled = True
+            self.life_state = LIFE_AT_BOOT
+            self._world_used = False
+            self.world_resets += 1
+            old.close()
+            self._cycle(body, memory, self._clock_ns(), 0.0)
+        memory.set_value("ALMotion/RobotIsFalling", False)
+        memory.set_value("robotHasFallen", 0.0)
+
+    @property
+    def world_used(self) -> bool:
+        """Whether the robot was commanded since the start or the last world reset."""
+        return self._world_used
+
+    def _watch_clients(self) -> None:
+        """The monitor thread: clients' connections, and a world reset when the last leaves.
+
+        Reading the kernel's connection table costs milliseconds of kernel time (it walks
+        every hash bucket), which delays loopback replies on a small machine; so it is read
+        when a socket of this process opened or closed (cheap to see in ``/proc/self/fd``),
+        and at least every ``CONNECTION_TABLE_PERIOD_S``.
+        """
+        port = int(self.url.rsplit(":", 1)[1])
+        ipv6 = not _is_ipv4(self._host)
+        known: set[str] = set()
+        sockets: frozenset[str] | None = None
+        read_s = -math.inf
+        while not self._stop.wait(self._client_poll_s):
+            now_sockets = _own_sockets()
+            if now_sockets is not None and now_sockets == sockets and time.monotonic() - read_s < CONNECTION_TABLE_PERIOD_S:
+                continue
+            sockets, read_s = now_sockets, time.monotonic()
+            clients = established_clients(port, ipv6=ipv6)
+            if clients is None:
+                _LOG.warning("cannot see the clients' connections (no /proc/net/tcp): the world is never reset")
+                return
+            for address in sorted(clients - known):
+                self._report(ConnectionEvent("connected", address, len(clients)))
+            gone = sorted(known - clients)
+            known = clients
+            for k, address in enumerate(gone):
+                last = not clients and k == len(gone) - 1
+                reset = kept = False
+                if last and self._world_used:
+                    if self.keep_world or self._robot_factory is None:
+                        kept = True
+                    else:
+                        try:
+                            self.reset_world()
+                            reset = True
+                        except Exception:  # noqa: BLE001 - the emulator must keep serving; the cause is logged
+                            _LOG.exception("world reset failed")
+                self._report(ConnectionEvent("disconnected", address, len(clients), world_reset=reset, world_kept=kept))
+
+    def _report(self, event: ConnectionEvent) -> None:
+        _LOG.info("client %s %s", event.kind, event.address)
+        if self._on_connection is not None:
+            try:
+                self._on_connection(event)
+            except Exception:  # noqa: BLE001 - a failing listener must not stop the monitor
+                _LOG.exception("connection listener failed")
+
     # ----------------------------------------------------------------- hooks
 
     def received_commands(self, clear: bool = False) -> list[ReceivedCommand]:
         """Joint commands received so far, oldest first; ``clear`` empties the record."""
-        with self._lock:
+        with self._commands_lock:
             commands = list(self._commands)
             if clear:
                 self._commands.clear()
@@ -327,44 +501,106 @@ class FakeNaoqi:
         """Set what ALMemory reports for a joint motor's temperature [deg C] and state (0..3)."""
         if joint not in names_.BODY_NAMES:
             raise ConfigError(f"unknown joint '{joint}'", field="joint")
-        self._require_memory()._set(names_.joint_temperature_key(joint), float(temperature_c))
-        self._require_memory()._set(names_.joint_temperature_state_key(joint), int(state))
+        self._require_memory().set_value(names_.joint_temperature_key(joint), float(temperature_c))
+        self._require_memory().set_value(names_.joint_temperature_state_key(joint), int(state))
 
     def simulate_fall(self) -> None:
-        """Trigger the fall manager as if the robot fell."""
+        """Trigger the fall manager as if the robot fell (nothing happens while it is off)."""
+        self._used()
         self._fall("simulated fall")
 
+    def tip_over(self, rate_rad_s: float, axis: str = "pitch") -> None:
+        """Make the backing robot topple about its stance sole's edge at ``rate_rad_s``
+        (see :meth:`nao_lab.robot.kinematic_mock.KinematicMockRobot.tip_over`).
+
+        Raises:
+            RuntimeError: The backing robot cannot topple.
+        """
+        with self._robot_lock:
+            tip = getattr(self._robot, "tip_over", None)
+            if tip is None:
+                raise RuntimeError(f"the backing robot ({type(self._robot).__name__}) cannot tip over")
+            tip(float(rate_rad_s), axis)
+        self._used()
+
     def set_reply_delay(self, delay_s: float) -> None:
-        """Delay every ALMotion and DCM reply by ``delay_s`` [s] (a slow link, for tests)."""
-        self._reply_delay_s = max(0.0, float(delay_s))
+        """Delay every ALMotion, ALMemory and DCM reply by ``delay_s`` [s] (a slow link; 0 ends it)."""
+        with self._delay_lock:
+            self._reply_delay_s = max(0.0, float(delay_s))
 
-    # ----------------------------------------------------------------- internals
+    def delay_next_replies(self, delay_s: float, count: int = 1) -> None:
+        """Delay only the next ``count`` ALMotion, ALMemory and DCM replies by ``delay_s`` [s]."""
+        with self._delay_lock:
+            self._next_reply_delays.extend([max(0.0, float(delay_s))] * max(0, int(count)))
 
-    @property
-    def _lock(self) -> threading.RLock:
-        return self._require_body().lock
+    def stall(self, duration_s: float) -> None:
+        """The link stops answering for ``duration_s`` [s]: every ALMotion, ALMemory and DCM
+        reply until then waits until then (the calls themselves take effect on arrival)."""
+        with self._delay_lock:
+            self._stall_until_s = max(self._stall_until_s, time.monotonic() + max(0.0, float(duration_s)))
+
+    # ----------------------------------------------------------------- internals (services)
 
     def _require_body(self) -> _EmulatedBody:
-        if self._body is None:
+        body = self._body
+        if body is None:
             raise RuntimeError("the emulator is not started")
-        return self._body
+        return body
 
-    def _require_memory(self) -> "_Memory":
+    def _require_memory(self) -> MemoryService:
         if self._memory is None:
             raise RuntimeError("the emulator is not started")
         return self._memory
 
-    def _delay_reply(self) -> None:
-        if self._reply_delay_s > 0.0:
-            time.sleep(self._reply_delay_s)
+    def _used(self) -> None:
+        self._world_used = True
+
+    def _take_reply_delay(self) -> float:
+        """The delay of the reply now being made [s]; takes one of the next-reply delays."""
+        with self._delay_lock:
+            delay_s = self._reply_delay_s
+            if self._next_reply_delays:
+                delay_s = max(delay_s, self._next_reply_delays.pop(0))
+            return max(delay_s, self._stall_until_s - time.monotonic())
+
+    def _late_reply(self, value: Any, error: BaseException | None, delay_s: float) -> Any:
+        """A qi future that completes with ``value`` (or fails with ``error``) in ``delay_s``."""
+
+        def reply() -> Any:
+            if error is not None:
+                raise error
+            return value
+
+        return self._qi.runAsync(reply, delay=max(1, int(delay_s * 1e6)))
 
     def _record(self, method: str, names: tuple[str, ...], values: tuple[float, ...], fraction: float) -> None:
-        with self._lock:
+        self._used()
+        with self._commands_lock:
             self._commands.append(ReceivedCommand(self._clock_ns(), method, names, values, fraction))
             if len(self._commands) > 200_000:
                 del self._commands[:100_000]
 
+    def _world_state(self) -> WorldState | None:
+        with self._robot_lock:
+            return self._world.world_state() if self._world is not None else None
+
+    def _posture(self) -> tuple[str, str]:
+        """What ALRobotPosture reports: (posture, family)."""
+        body = self._require_body()
+        with body.lock:
+            upright = not body.fallen and (body.tilt_rad is None or body.tilt_rad <= STANDING_TILT_RAD)
+            if body.foot_weight_kg is not None and sum(body.foot_weight_kg) <= 0.0:
+                upright = False  # nothing on the feet: the robot lies, or is held up
+            if not upright:
+                return "Unknown", "Unknown"
+            error_rad = float(np.abs(body.measured_rad - body.stand_rad).max())
+        posture = names_.STAND_POSTURE if error_rad <= POSTURE_TOLERANCE_RAD else "Unknown"
+        return posture, names_.STANDING_FAMILY
+
     def _fall(self, reason: str) -> None:
+        if not self.fall_manager_enabled:
+            _LOG.info("no fall manager reaction (it is off): %s", reason)
+            return
         body = self._require_body()
         with body.lock:
             if body.fallen:
@@ -374,19 +610,17 @@ class FakeNaoqi:
             body.hold_measured()
             body.stiffness[:] = 0.0
             body.stiffness_ramps = [None] * len(body.joint_names)
+            body.hand_stiffness = {name: 0.0 for name in HANDS}
             body.awake = False
-            body.posture = "Unknown"
         with self._robot_lock:
             self._robot.set_stiffness(0.0, 0.0)
         _LOG.warning("emulated fall manager triggered: %s", reason)
         memory = self._require_memory()
-        memory._raise_event("ALMotion/RobotIsFalling", True)
-        memory._raise_event("robotHasFallen", 1.0)
+        memory.raise_event("ALMotion/RobotIsFalling", True)
+        memory.raise_event("robotHasFallen", 1.0)
 
     def _run(self) -> None:
         """The ALMotion cycle: interpolate, send to the backing robot, read back, publish."""
-        body = self._require_body()
-        memory = self._require_memory()
         period_ns = int(self._cycle_s * 1e9)
         next_ns = self._clock_ns()
         last_ns = next_ns
@@ -395,7 +629,8 @@ class FakeNaoqi:
             dt_s = (now_ns - last_ns) * 1e-9
             last_ns = now_ns
             try:
-                self._cycle(body, memory, now_ns, dt_s)
+                with self._world_lock:
+                    self._cycle(self._require_body(), self._require_memory(), now_ns, dt_s)
             except Exception:  # noqa: BLE001 - the emulator must keep serving; the cause is logged
                 _LOG.exception("emulator cycle failed")
             next_ns += period_ns
@@ -407,7 +642,7 @@ class FakeNaoqi:
                 continue
             self._stop.wait(sleep_ns * 1e-9)
 
-    def _cycle(self, body: _EmulatedBody, memory: "_Memory", now_ns: int, dt_s: float) -> None:
+    def _cycle(self, body: _EmulatedBody, memory: MemoryService, now_ns: int, dt_s: float) -> None:
         now_s = now_ns * 1e-9
         now_ms = now_ns / 1e6
         with body.lock:
@@ -436,34 +671,49 @@ class FakeNaoqi:
             body.commanded_rad[right] = body.commanded_rad[left]
             commanded = body.commanded_rad.copy()
             moving = bool(active.any())
-        if moving:
-            with self._robot_lock:
-                self._robot.send_joint_targets(body.joint_names, commanded)
         with self._robot_lock:
-            state = self._robot.read_joint_state()
-            backing_events = self._robot.poll_events()
-            world_state = self._world.world_state() if self._world is not None else None
+            robot, world = self._robot, self._world
+            if moving:
+                robot.send_joint_targets(body.joint_names, commanded)
+            state = robot.read_joint_state()
+            backing_events = robot.poll_events()
+            # without an inertial unit, the torso's tilt comes from the ground truth
+            world_state = world.world_state() if state.torso_angles_rad is None and world is not None else None
         for event in backing_events:
             if event.kind in ("falling", "fallen") and not (self._suppress_backing_falls or body.standing_up):
                 self._fall(f"the backing robot reported: {event.message}")
+        torso_angles = state.torso_angles_rad
+        if torso_angles is None and world_state is not None:
+            roll, pitch, _ = rpy_from_matrix(np.asarray(world_state.transform_torso_to_world, dtype=float)[:3, :3])
+            torso_angles = (float(roll), float(pitch))
+        tilt_rad = None if torso_angles is None else math.acos(max(-1.0, min(1.0, math.cos(torso_angles[0]) * math.cos(torso_angles[1]))))
         measured = body._to_own_order(state.names, state.positions_rad)
         with body.lock:
             body.measured_rad = measured
+            body.torso_angles_rad, body.tilt_rad, body.foot_weight_kg = torso_angles, tilt_rad, state.foot_weight_kg
             stiffness = body.stiffness.copy()
-        memory._publish_joints(body.joint_names, measured, commanded, stiffness)
-        if world_state is not None and not body.fallen and not body.standing_up:
-            z_axis = np.asarray(world_state.transform_torso_to_world, dtype=float)[:3, 2]
-            tilt_rad = math.acos(max(-1.0, min(1.0, float(z_axis[2]) / max(1e-12, float(np.linalg.norm(z_axis))))))
-            if tilt_rad > self.fall_tilt_rad:
-                self._fall(f"torso tilted {math.degrees(tilt_rad):.0f} deg")
+            hands = dict(body.hands)
+        values: dict[str, Any] = {names_.BATTERY_CHARGE_KEY: self.battery_percent / 100.0}
+        for (sensor, actuator, hardness), q, c, s in zip(body.joint_keys, measured.tolist(), commanded.tolist(), stiffness.tolist()):
+            values[sensor], values[actuator], values[hardness] = q, c, s
+        for name, opening in hands.items():
+            sensor, actuator = body.hand_keys[name]
+            values[sensor] = values[actuator] = float(opening)
+        if torso_angles is not None:
+            values.update(zip(names_.TORSO_ANGLE_KEYS, (float(a) for a in torso_angles)))
+        if state.foot_weight_kg is not None:
+            values.update(zip(names_.FOOT_WEIGHT_KEYS, (float(w) for w in state.foot_weight_kg)))
+        memory.publish(values)
+        if tilt_rad is not None and tilt_rad > self.fall_tilt_rad and not body.fallen and not body.standing_up:
+            self._fall(f"torso tilted {math.degrees(tilt_rad):.0f} deg")
 
     def _resolve(self, names: Any) -> tuple[str, ...]:
         """ALMotion's name argument (a joint, a chain, or a list of them) as body names."""
         items = [names] if isinstance(names, str) else list(names)
         resolved: list[str] = []
         for item in items:
-            if item in _CHAINS:
-                resolved.extend(_CHAINS[item])
+            if item in CHAINS:
+                resolved.extend(CHAINS[item])
             elif item in names_.BODY_NAMES:
                 resolved.append(item)
             else:
@@ -472,7 +722,7 @@ class FakeNaoqi:
 
     def _set_targets(self, names: Any, angles: Any, fraction: float) -> None:
         body_names = self._resolve(names)
-        values = _broadcast(angles, len(body_names), "angles")
+        values = broadcast(angles, len(body_names), "angles")
         if not 0.0 < fraction <= 1.0:
             raise RuntimeError(f"ALMotion.setAngles: fractionMaxSpeed must be in (0, 1], got {fraction}")
         self._record("ALMotion.setAngles", body_names, tuple(values), float(fraction))
@@ -485,7 +735,7 @@ class FakeNaoqi:
             if left in targets:
                 targets[right] = targets[left]
             for name, value in targets.items():
-                if name in _HANDS:
+                if name in HANDS:
                     body.hands[name] = min(1.0, max(0.0, value))
                     continue
                 i = body.index.get(name)
@@ -496,19 +746,22 @@ class FakeNaoqi:
                 body.target_rad[i] = min(body.upper_rad[i], max(body.lower_rad[i], value))
                 body.fraction[i] = fraction
                 body.dcm_segments[i] = None
-                # Setting a target is also how ALMotion leaves a named posture.
-            body.posture = "Unknown"
 
     def _stand(self, speed_fraction: float = 0.5) -> bool:
-        """Go back to the boot posture (the emulator's StandInit) and hold it, stiff. Blocking."""
+        """Go to StandInit and hold it, stiff (wakeUp, goToPosture). Blocking."""
         body = self._require_body()
         with body.lock:
+            down = body.fallen or (body.tilt_rad is not None and body.tilt_rad > STANDING_TILT_RAD)
             # Getting up passes through tilted poses that are no fall (NAO's goToPosture can
             # get up from the floor, too).
             body.fallen = False
             body.standing_up = True
         try:
             self._ramp_stiffness_blocking(names_.BODY_NAMES, 1.0, self.wake_up_s)
+            if down:
+                # the backing robot gets up by its own stand; StandInit follows from there
+                with self._robot_lock:
+                    self._robot.stand()
             with body.lock:
                 body.target_rad = body.stand_rad.copy()
                 body.fraction[:] = min(1.0, max(0.05, float(speed_fraction)))
@@ -520,21 +773,30 @@ class FakeNaoqi:
                 if error_rad < 0.01:
                     break
                 time.sleep(self._cycle_s)
+            with body.lock:
+                body.awake = True
         finally:
             with body.lock:
                 body.standing_up = False
-        with self._robot_lock:
-            self._robot.stand()
-            state = self._robot.read_joint_state()
-        with body.lock:
-            body.measured_rad = body._to_own_order(state.names, state.positions_rad)
-            body.hold_measured()
-            body.awake = True
-            body.posture = names_.STAND_POSTURE
         memory = self._require_memory()
-        memory._raise_event("ALMotion/RobotIsFalling", False)
-        memory._raise_event("robotHasFallen", 0.0)
+        memory.raise_event("ALMotion/RobotIsFalling", False)
+        memory.raise_event("robotHasFallen", 0.0)
         return True
+
+    def _rest(self) -> None:
+        """ALMotion.rest: free the joints. Blocking."""
+        # NAO crouches before it frees its joints, so it does not fall; the emulator has no
+        # crouch posture, and ignores the fall the backing robot may report for stiffness 0.
+        self._suppress_backing_falls = True
+        try:
+            self._ramp_stiffness_blocking(names_.BODY_NAMES, 0.0, self.wake_up_s)
+            with self._robot_lock:
+                self._robot.poll_events()
+        finally:
+            self._suppress_backing_falls = False
+        body = self._require_body()
+        with body.lock:
+            body.awake = False
 
     def _ramp_stiffness_blocking(self, body_names: tuple[str, ...], stiffness: float, duration_s: float) -> None:
         body = self._require_body()
@@ -544,6 +806,71 @@ class FakeNaoqi:
             self._robot.set_stiffness(stiffness, duration_s)
         # The real call blocks for the ramp's duration; the cycle thread applies the ramp.
         time.sleep(duration_s + self._cycle_s)
+
+
+def established_clients(port: int, ipv6: bool = True) -> set[str] | None:
+    """The remote addresses (``HOST:PORT``) of the established TCP connections to local
+    ``port``, from ``/proc/net/tcp`` (and ``/proc/net/tcp6`` with ``ipv6``); None where those
+    cannot be read (not Linux)."""
+    found: set[str] = set()
+    readable = False
+    for path in ("/proc/net/tcp", "/proc/net/tcp6") if ipv6 else ("/proc/net/tcp",):
+        try:
+            with open(path, encoding="ascii") as table:
+                rows = table.read().splitlines()[1:]
+        except OSError:
+            continue
+        readable = True
+        for row in rows:
+            fields = row.split()
+            # sl, local address, remote address, state (01: ESTABLISHED), ...
+            if len(fields) < 4 or fields[3] != "01":
+                continue
+            try:
+                local_port = int(fields[1].rsplit(":", 1)[1], 16)
+                if local_port != port:
+                    continue
+                remote_host, remote_port = fields[2].rsplit(":", 1)
+                found.add(_address(remote_host, int(remote_port, 16)))
+            except ValueError:
+                continue
+    return found if readable else None
+
+
+def _own_sockets() -> frozenset[str] | None:
+    """This process's open sockets (``socket:[inode]``), or None where /proc cannot tell."""
+    try:
+        entries = os.listdir("/proc/self/fd")
+    except OSError:
+        return None
+    found = set()
+    for entry in entries:
+        try:
+            target = os.readlink(f"/proc/self/fd/{entry}")
+        except OSError:
+            continue  # closed meanwhile
+        if target.startswith("socket:"):
+            found.add(target)
+    return frozenset(found)
+
+
+def _is_ipv4(host: str) -> bool:
+    """Whether ``host`` is an IPv4 address (a server there has no IPv6 connections)."""
+    try:
+        return isinstance(ipaddress.ip_address(host), ipaddress.IPv4Address)
+    except ValueError:
+        return False
+
+
+def _address(host_hex: str, port: int) -> str:
+    """``HOST:PORT`` of a /proc/net/tcp address: IPv4 as one little-endian word, IPv6 as four."""
+    raw = bytes.fromhex(host_hex)
+    if len(raw) == 4:
+        return f"{ipaddress.IPv4Address(raw[::-1])}:{port}"
+    address = ipaddress.IPv6Address(b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4)))
+    if address.ipv4_mapped is not None:
+        return f"{address.ipv4_mapped}:{port}"
+    return f"[{address}]:{port}"
 
 
 def _probe_listen(host: str, port: int) -> None:
@@ -570,461 +897,3 @@ def _probe_listen(host: str, port: int) -> None:
         except OSError as error:
             reason = "address already in use" if error.errno == errno.EADDRINUSE else (error.strerror or str(error))
             raise RobotConnectionError(f"the NAOqi emulator cannot listen: {reason}", url) from None
-
-
-def _broadcast(values: Any, count: int, what: str) -> list[float]:
-    """ALMotion's value argument: one number for all names, or one per name."""
-    if isinstance(values, (int, float)):
-        return [float(values)] * count
-    values = [float(v) for v in values]
-    if len(values) == 1 and count > 1:
-        return values * count
-    if len(values) != count:
-        raise RuntimeError(f"ALMotion: {len(values)} {what} for {count} joint names")
-    return values
-
-
-# --------------------------------------------------------------------- services
-# Method names and argument orders follow the NAOqi API documentation; arguments NAOqi types
-# as ALValue (a joint, a chain or a list) arrive here as Python values of any of those forms.
-# Services set `__qi_threading__ = "multi"` (what qi.multiThreaded() sets, spelled out so the
-# module imports without qi): qi then runs their methods concurrently, so that a blocking
-# wakeUp or stiffnessInterpolation does not stall setAngles, as on NAO. Shared state is locked.
-
-
-class _Subscriber:
-    """What ``ALMemory.subscriber(key)`` returns: an object with a ``signal``."""
-
-    def __init__(self, qi: Any):
-        self.signal = qi.Signal()
-
-
-class _Memory:
-    __qi_threading__ = "multi"
-
-    def __init__(self, qi: Any, emulator: FakeNaoqi):
-        self._qi = qi
-        self._emulator = emulator
-        self._lock = threading.Lock()
-        self._data: dict[str, Any] = {
-            names_.BODY_ID_KEY: emulator.body_id,
-            names_.BATTERY_CHARGE_KEY: emulator.battery_percent / 100.0,
-        }
-        for joint in names_.BODY_NAMES:
-            self._data[names_.joint_temperature_key(joint)] = 35.0
-            self._data[names_.joint_temperature_state_key(joint)] = 0
-        self._subscribers: dict[str, _Subscriber] = {}
-
-    def _set(self, key: str, value: Any) -> None:
-        with self._lock:
-            self._data[key] = value
-
-    def _publish_joints(self, joint_names: tuple[str, ...], measured: np.ndarray, commanded: np.ndarray, stiffness: np.ndarray) -> None:
-        with self._lock:
-            for name, q, c, s in zip(joint_names, measured, commanded, stiffness):
-                self._data[names_.joint_position_sensor_key(name)] = float(q)
-                self._data[names_.joint_position_actuator_key(name)] = float(c)
-                self._data[names_.joint_stiffness_actuator_key(name)] = float(s)
-
-    def _raise_event(self, key: str, value: Any) -> None:
-        with self._lock:
-            self._data[key] = value
-            subscriber = self._subscribers.get(key)
-        if subscriber is not None:
-            subscriber.signal(value)
-
-    # qi methods
-
-    def getData(self, key: str) -> Any:  # noqa: N802 - NAOqi API name
-        with self._lock:
-            if key not in self._data:
-                raise RuntimeError(f"ALMemory.getData: no data for key '{key}'")
-            return self._data[key]
-
-    def getListData(self, keys: list[str]) -> list[Any]:  # noqa: N802
-        with self._lock:
-            return [self._data.get(key) for key in keys]
-
-    def insertData(self, key: str, value: Any) -> None:  # noqa: N802
-        self._set(key, value)
-
-    def raiseEvent(self, key: str, value: Any) -> None:  # noqa: N802
-        self._raise_event(key, value)
-
-    def subscriber(self, key: str) -> _Subscriber:
-        with self._lock:
-            if key not in self._subscribers:
-                self._subscribers[key] = _Subscriber(self._qi)
-            return self._subscribers[key]
-
-
-class _Motion:
-    __qi_threading__ = "multi"
-
-    def __init__(self, emulator: FakeNaoqi):
-        self._emulator = emulator
-
-    def setAngles(self, names: Any, angles: Any, fractionMaxSpeed: float) -> None:  # noqa: N802,N803
-        self._emulator._delay_reply()
-        self._emulator._set_targets(names, angles, float(fractionMaxSpeed))
-
-    def getAngles(self, names: Any, useSensors: bool) -> list[float]:  # noqa: N802,N803
-        self._emulator._delay_reply()
-        body_names = self._emulator._resolve(names)
-        body = self._emulator._require_body()
-        with body.lock:
-            source = body.measured_rad if useSensors else body.commanded_rad
-            return [float(body.hands[n]) if n in _HANDS else float(source[body.index[n]]) for n in body_names if n in body.index or n in _HANDS]
-
-    def setStiffnesses(self, names: Any, stiffnesses: Any) -> None:  # noqa: N802
-        body_names = self._emulator._resolve(names)
-        values = _broadcast(stiffnesses, len(body_names), "stiffnesses")
-        body = self._emulator._require_body()
-        with body.lock:
-            for name, value in zip(body_names, values):
-                i = body.index.get(name)
-                if i is not None:
-                    body.stiffness[i] = min(1.0, max(0.0, value))
-                    body.stiffness_ramps[i] = None
-
-    def getStiffnesses(self, names: Any) -> list[float]:  # noqa: N802
-        body_names = self._emulator._resolve(names)
-        body = self._emulator._require_body()
-        with body.lock:
-            return [float(body.stiffness[body.index[n]]) if n in body.index else 0.0 for n in body_names]
-
-    def stiffnessInterpolation(self, names: Any, stiffnessLists: Any, timeLists: Any) -> None:  # noqa: N802,N803
-        body_names = self._emulator._resolve(names)
-        stiffness = float(stiffnessLists if isinstance(stiffnessLists, (int, float)) else np.ravel(stiffnessLists)[-1])
-        duration_s = float(timeLists if isinstance(timeLists, (int, float)) else np.ravel(timeLists)[-1])
-        self._emulator._ramp_stiffness_blocking(body_names, min(1.0, max(0.0, stiffness)), max(0.0, duration_s))
-
-    def wakeUp(self) -> None:  # noqa: N802
-        self._emulator._stand()
-
-    def rest(self) -> None:
-        # NAO crouches before it frees its joints, so it does not fall; the emulator has no
-        # crouch posture, and ignores the fall the backing robot may report for stiffness 0.
-        self._emulator._suppress_backing_falls = True
-        self._emulator._ramp_stiffness_blocking(names_.BODY_NAMES, 0.0, self._emulator.wake_up_s)
-        with self._emulator._robot_lock:
-            self._emulator._robot.poll_events()
-        self._emulator._suppress_backing_falls = False
-        body = self._emulator._require_body()
-        with body.lock:
-            body.awake = False
-            body.posture = "Crouch"
-
-    def robotIsWakeUp(self) -> bool:  # noqa: N802
-        body = self._emulator._require_body()
-        with body.lock:
-            return bool(body.awake)
-
-    def getBodyNames(self, name: str) -> list[str]:  # noqa: N802
-        return list(self._emulator._resolve(name))
-
-    def setFallManagerEnabled(self, enabled: bool) -> None:  # noqa: N802
-        _LOG.warning("the emulated fall manager is always on (request to set it to %s ignored)", enabled)
-
-    def getFallManagerEnabled(self) -> bool:  # noqa: N802
-        return True
-
-
-class _Dcm:
-    __qi_threading__ = "multi"
-
-    def __init__(self, emulator: FakeNaoqi):
-        self._emulator = emulator
-        self._aliases: dict[str, tuple[str, ...]] = {}
-
-    def getTime(self, delay: int) -> int:  # noqa: N802
-        # DCM time is integer milliseconds; ours is the emulator's clock.
-        return int(self._emulator._clock_ns() // 1_000_000 + int(delay))
-
-    def createAlias(self, alias: list[Any]) -> list[Any]:  # noqa: N802
-        name, keys = str(alias[0]), [str(k) for k in alias[1]]
-        joints = []
-        for key in keys:
-            parts = key.split("/")
-            if len(parts) != 6 or parts[3] != "Position" or parts[4] != "Actuator" or parts[2] not in names_.BODY_NAMES:
-                raise RuntimeError(f"DCM.createAlias: the emulator supports joint position actuators only, not '{key}'")
-            joints.append(parts[2])
-        self._aliases[name] = tuple(joints)
-        return [name, keys]
-
-    def setAlias(self, command: list[Any]) -> None:  # noqa: N802
-        self._emulator._delay_reply()
-        name, update, kind = str(command[0]), str(command[1]), str(command[2])
-        if name not in self._aliases:
-            raise RuntimeError(f"DCM.setAlias: unknown alias '{name}'")
-        if update != "ClearAll" or kind != "time-separate":
-            raise RuntimeError("DCM.setAlias: the emulator supports 'ClearAll' with 'time-separate' only")
-        times_ms = [float(t) for t in command[4]]
-        values = [[float(v) for v in row] for row in command[5]]
-        joints = self._aliases[name]
-        if len(values) != len(joints) or any(len(row) != len(times_ms) for row in values):
-            raise RuntimeError("DCM.setAlias: the value table does not match the alias and the times")
-        self._emulator._record("DCM.setAlias", joints, tuple(row[-1] for row in values), math.nan)
-        body = self._emulator._require_body()
-        now_ms = self._emulator._clock_ns() / 1e6
-        with body.lock:
-            if body.fallen:
-                return
-            last = {j: row[-1] for j, row in zip(joints, values)}
-            left, right = HIP_COUPLING
-            if left in last:
-                last[right] = last[left]
-            for joint, value in last.items():
-                i = body.index.get(joint)
-                if i is None:
-                    continue
-                value = min(body.upper_rad[i], max(body.lower_rad[i], value))
-                body.dcm_segments[i] = (now_ms, float(body.commanded_rad[i]), times_ms[-1], value)
-            body.posture = "Unknown"
-
-
-class _Battery:
-    __qi_threading__ = "multi"
-
-    def __init__(self, emulator: FakeNaoqi):
-        self._emulator = emulator
-
-    def getBatteryCharge(self) -> int:  # noqa: N802
-        return int(round(self._emulator.battery_percent))
-
-
-class _System:
-    def systemVersion(self) -> str:  # noqa: N802
-        return EMULATOR_VERSION
-
-    def robotName(self) -> str:  # noqa: N802
-        return "nao-lab-emulator"
-
-
-class _Posture:
-    __qi_threading__ = "multi"
-
-    def __init__(self, emulator: FakeNaoqi):
-        self._emulator = emulator
-
-    def goToPosture(self, postureName: str, maxSpeedFraction: float) -> bool:  # noqa: N802,N803
-        if postureName not in (names_.STAND_POSTURE, "Stand"):
-            _LOG.warning("the emulator knows only the StandInit posture, not %s", postureName)
-            return False
-        return self._emulator._stand(float(maxSpeedFraction))
-
-    def getPosture(self) -> str:  # noqa: N802
-        body = self._emulator._require_body()
-        with body.lock:
-            return body.posture
-
-
-class _AutonomousLife:
-    def __init__(self) -> None:
-        self._state = "disabled"
-
-    def getState(self) -> str:  # noqa: N802
-        return self._state
-
-    def setState(self, state: str) -> None:  # noqa: N802
-        self._state = str(state)
-
-
-class _World:
-    __qi_threading__ = "multi"
-
-    def __init__(self, emulator: FakeNaoqi):
-        self._emulator = emulator
-
-    def worldState(self) -> dict[str, Any]:  # noqa: N802
-        world = self._emulator._world
-        if world is None:
-            raise RuntimeError("NaoLabWorld: the backing robot publishes no world state")
-        with self._emulator._robot_lock:
-            state = world.world_state()
-        return world_state_to_wire(state)
-
-
-class _Control:
-    __qi_threading__ = "multi"
-
-    def __init__(self, emulator: FakeNaoqi):
-        self._emulator = emulator
-
-    def commandLog(self, clear: bool) -> list[list[Any]]:  # noqa: N802
-        """Received joint commands as [stamp_ns, method, names, values, fraction] rows."""
-        return [
-            [c.stamp_ns, c.method, list(c.names), list(c.values), c.fraction]
-            for c in self._emulator.received_commands(clear=bool(clear))
-        ]
-
-    def setJointTemperature(self, joint: str, temperatureC: float, state: int) -> None:  # noqa: N802,N803
-        self._emulator.set_joint_temperature(str(joint), float(temperatureC), int(state))
-
-    def simulateFall(self) -> None:  # noqa: N802
-        self._emulator.simulate_fall()
-
-    def setReplyDelay(self, delayS: float) -> None:  # noqa: N802,N803
-        self._emulator.set_reply_delay(float(delayS))
-
-    def stiffnesses(self) -> list[float]:
-        body = self._emulator._require_body()
-        with body.lock:
-            return [float(s) for s in body.stiffness]
-
-    def cycleOverruns(self) -> int:  # noqa: N802
-        return int(self._emulator.cycle_overruns)
-
-
-# --------------------------------------------------------------------- out of process
-
-
-class FakeNaoqiProcess:
-    """``nao-lab fake-naoqi`` in a child process: start it, learn its URL, stop or kill it.
-
-    A separate process is how the emulator is meant to run (a robot is another machine) and
-    what a test of a dying link needs.
-
-    Args:
-        port: TCP port; 0 picks a free one.
-        host: Address to listen on.
-        extra_args: More ``fake-naoqi`` arguments (``--config``, ``--seed``).
-        startup_timeout_s: Time allowed until the emulator prints its URL [s].
-    """
-
-    def __init__(self, port: int = 0, host: str = "127.0.0.1", extra_args: tuple[str, ...] = (), startup_timeout_s: float = 30.0):
-        self._command = [sys.executable, "-m", "nao_lab.cli", "fake-naoqi", "--port", str(port), "--host", host, *extra_args]
-        self._startup_timeout_s = startup_timeout_s
-        self._process: subprocess.Popen[str] | None = None
-        self._url: str | None = None
-        self._output: list[str] = []
-
-    @property
-    def url(self) -> str:
-        """The emulator's address, ``tcp://HOST:PORT``."""
-        if self._url is None:
-            raise RuntimeError("the emulator process is not started")
-        return self._url
-
-    @property
-    def pid(self) -> int:
-        """Process id of the emulator."""
-        if self._process is None:
-            raise RuntimeError("the emulator process is not started")
-        return self._process.pid
-
-    @property
-    def output(self) -> str:
-        """What the emulator printed so far (stdout and stderr)."""
-        return "".join(self._output)
-
-    def start(self) -> str:
-        """Start the process and wait for its URL.
-
-        Raises:
-            RobotConnectionError: The emulator exited or printed no URL in time.
-        """
-        self._process = subprocess.Popen(
-            self._command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
-        )
-        found = threading.Event()
-        stream = self._process.stdout
-        assert stream is not None  # stdout=PIPE
-
-        def _drain() -> None:
-            # Keep reading after the URL, or a chatty emulator blocks on a full pipe.
-            for line in stream:
-                self._output.append(line)
-                match = re.search(r"listening on (tcp://\S+)", line)
-                if match and self._url is None:
-                    self._url = match.group(1)
-                    found.set()
-            found.set()
-
-        threading.Thread(target=_drain, name="fake-naoqi-output", daemon=True).start()
-        if not found.wait(self._startup_timeout_s) or self._url is None:
-            self.kill()
-            raise RobotConnectionError(f"the NAOqi emulator did not start; it printed: {self.output.strip() or 'nothing'}")
-        return self._url
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Ask the emulator to stop (SIGTERM); kill it if it does not within ``timeout_s``."""
-        if self._process is None or self._process.poll() is not None:
-            return
-        self._process.terminate()
-        try:
-            self._process.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.kill()
-
-    def kill(self) -> None:
-        """Kill the emulator at once (SIGKILL), as a crash or a pulled cable would end it."""
-        if self._process is None or self._process.poll() is not None:
-            return
-        self._process.kill()
-        self._process.wait()
-
-    def __enter__(self) -> "FakeNaoqiProcess":
-        self.start()
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.stop()
-
-
-class FakeNaoqiControl:
-    """Client of the emulator's ``NaoLabEmulator`` service: received commands, fault injection.
-
-    Args:
-        url: The emulator's address.
-        timeout_s: Connect and call timeout [s].
-    """
-
-    def __init__(self, url: str, timeout_s: float = 5.0):
-        qi = load_qi()
-        self._timeout_ms = int(timeout_s * 1000)
-        self._session = qi.Session()
-        try:
-            self._session.connect(url, _async=True).value(self._timeout_ms)
-            self._service = self._session.service(CONTROL_SERVICE, _async=True).value(self._timeout_ms)
-        except RuntimeError as error:
-            self._session.close()
-            raise RobotConnectionError(f"cannot reach the emulator's {CONTROL_SERVICE} service: {error}", url) from None
-
-    def _call(self, method: str, *args: Any) -> Any:
-        return getattr(self._service, method)(*args, _async=True).value(self._timeout_ms)
-
-    def received_commands(self, clear: bool = False) -> list[ReceivedCommand]:
-        """Joint commands the emulator received, oldest first."""
-        return [
-            ReceivedCommand(int(row[0]), str(row[1]), tuple(row[2]), tuple(float(v) for v in row[3]), float(row[4]))
-            for row in self._call("commandLog", bool(clear))
-        ]
-
-    def set_joint_temperature(self, joint: str, temperature_c: float, state: int) -> None:
-        """What ALMemory reports for ``joint``'s temperature [deg C] and state (0..3)."""
-        self._call("setJointTemperature", joint, float(temperature_c), int(state))
-
-    def simulate_fall(self) -> None:
-        """Trigger the emulated fall manager."""
-        self._call("simulateFall")
-
-    def set_reply_delay(self, delay_s: float) -> None:
-        """Delay ALMotion and DCM replies by ``delay_s`` [s]."""
-        self._call("setReplyDelay", float(delay_s))
-
-    def stiffnesses(self) -> list[float]:
-        """The emulated joints' stiffness, in the backing robot's joint order."""
-        return [float(v) for v in self._call("stiffnesses")]
-
-    def close(self) -> None:
-        """Close the session. Idempotent."""
-        if self._session is not None:
-            self._session.close()
-            self._session = None
-
-    def __enter__(self) -> "FakeNaoqiControl":
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()

@@ -19,14 +19,21 @@ the nominal NAO the way a real one departs from its datasheet, every draw seeded
 ``ideal=True`` gives the idealised robot: the nominal model, one servo time constant, exact
 encoders apart from noise, and the whole shortfall as one jump of the landing foot.
 
-One sole is pinned to the floor at a time (the stance). While the other sole rests on the floor
-too (double support), the pinned one is the sole bearing clearly more of the weight, by where
-the centre of mass lies between the soles, so that a robot that shifts its weight over one
-foot and lifts the other keeps the loaded foot still; a landing foot takes the load at once (a
-walking gait's double support is an instant). The mock reads its body sensors with its joints:
-the torso's roll and pitch in the world (an inertial unit's AngleX, AngleY) and the weight on
-each foot (the FSR totals). :meth:`KinematicMockRobot.tip_over` makes it topple, for tests of
-what watches for falls.
+Walking, one sole is pinned to the floor at a time (the stance), and a landing foot takes the
+load at once (a walking gait's double support is an instant: the old stance foot lifts
+straight away). Standing on both feet is another matter: once both soles rest on the floor
+longer than a landing's touchdown (or from the start, in StandInit), or when a foot is set
+down while the centre of mass stays over the other, the floor holds both where they are.
+Neither slides, whatever the joints do within the leg's compliance (a sole held until, by the
+joints, it would be off the floor by more than the lift height); the torso stands between
+the poses each sole implies, weighted by the weight each bears (where the centre of mass lies
+between the soles); the stance is the sole bearing clearly more. A foot that then lifts swings
+off; the other bears the robot where it stood. So a robot that shifts its weight over one foot
+and lifts the other never drags a loaded foot along the floor.
+
+The mock reads its body sensors with its joints: the torso's roll and pitch in the world (an
+inertial unit's AngleX, AngleY) and the weight on each foot (the FSR totals).
+:meth:`KinematicMockRobot.tip_over` makes it topple, for tests of what watches for falls.
 
 The mock publishes its true world state, which the controller never reads. It imports
 nothing from the controller: the posture its ``stand()`` goes to comes from a stand planner
@@ -159,20 +166,25 @@ class KinematicMockRobot(Robot):
         substep_s: Integration substep [s].
         contact_height_m: A descending swing sole this close to the floor lands; a sole this
             close to it rests on it (double support) [m].
-        lift_height_m: A swing sole must rise this high before it can land again [m].
-        double_support: Both soles start on the floor: the robot leans on the other sole (a
-            roll about the stance sole's x axis) until it touches, as a robot as built, whose
-            legs differ in length, stands in StandInit. Otherwise the robot stands on the
-            stance sole only (on the other if the stance leg is the shorter one).
-        support_switch_share: In double support, the other sole becomes the pinned one once
-            it bears more than this share of the weight [-] (a hysteresis above one half,
-            so that the support does not chatter while the weight is about even).
+        lift_height_m: A swing sole must rise this high before it can land again; a sole held
+            on the floor is released when, by the joints, it would be this far off it [m].
+        double_support: Both soles start on the floor, held there: the robot leans on the
+            other sole (a roll about the stance sole's x axis) until it touches, as a robot
+            as built, whose legs differ in length, stands in StandInit. Otherwise the robot
+            stands on the stance sole only (on the other if the stance leg is the shorter one)
+            until its first landing.
+        support_switch_share: Standing on both feet, the other sole becomes the stance once
+            it bears more than this share of the weight [-] (a hysteresis above one half).
+        set_down_share: A foot that comes down bearing less than this share of the weight
+            (the centre of mass stays over the other foot) is set down and held, not a
+            landing that takes the load [-].
 
     Attributes:
         model: The mock's own (true) model.
         encoder_offsets_rad: Fixed offset of each encoder, reading minus truth [rad].
         servo_time_constants_s: Each joint's servo time constant [s].
-        landings: Every landing so far.
+        landings: Every landing so far (a support switch by a landing foot; a foot set down
+            is none).
         mass_kg: The robot's mass [kg] (the sum of its links'), what the soles bear.
     """
 
@@ -190,15 +202,19 @@ class KinematicMockRobot(Robot):
         lift_height_m: float = 0.005,
         double_support: bool = False,
         support_switch_share: float = 0.6,
+        set_down_share: float = 0.25,
     ):
         if not 0.5 <= support_switch_share < 1.0:
             raise NaoLabError(f"support_switch_share must be in [0.5, 1), got {support_switch_share}")
+        if not 0.0 <= set_down_share < 0.5:
+            raise NaoLabError(f"set_down_share must be in [0, 0.5), got {set_down_share}")
         self.clock = clock
         self.disturbances = d = disturbances or MockDisturbances()
         self.substep_s = substep_s
         self.contact_height_m = contact_height_m
         self.lift_height_m = lift_height_m
         self.support_switch_share = support_switch_share
+        self.set_down_share = set_down_share
         self._rng = np.random.default_rng(d.seed)
         left, right = self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
         n_joints = len(initial_joints_rad)
@@ -230,10 +246,14 @@ class KinematicMockRobot(Robot):
         self._tip_rate_rad_s = 0.0
         self._tip_angle_rad = 0.0
         self._tip_pivot = np.eye(4)  # the edge's frame in the stance sole frame; it turns about its y axis
+        # standing on both feet: the other sole's pose, held on the floor (None: it swings, or
+        # merely touches the floor while walking)
+        self._held_pose: np.ndarray | None = None
         self._stance_shortfall = self._draw_shortfall()
         _, transform_swing_sole_to_world = self._sole_transforms()
         if double_support:
             self._stance_tilt = self._lean_onto_other_sole(transform_swing_sole_to_world)
+            self._held_pose = self._sole_transforms()[1]
         elif transform_swing_sole_to_world[2, 3] < 0.0 and not d.ideal:
             # legs not quite as long as the table says: the robot stands on the longer one
             self._stance = OTHER_SIDE[stance]
@@ -330,6 +350,7 @@ class KinematicMockRobot(Robot):
         if axis not in ("pitch", "roll"):
             raise NaoLabError(f"tip_over axis must be 'pitch' or 'roll', got {axis!r}")
         self._advance()
+        self._held_pose = None  # the other foot goes with the body
         # the toppling so far becomes part of the stance sole's pose; the new edge is its own
         self._stance_tilt = self._stance_tilt @ self._tip_transform()
         self._tip_angle_rad = 0.0
@@ -389,6 +410,10 @@ class KinematicMockRobot(Robot):
     def world_state(self) -> WorldState:
         """The true world state now."""
         self._advance()
+        if self._held_pose is not None:
+            torso, stance_sole, other_sole, _ = self._bodies()
+            left, right = (stance_sole, other_sole) if self._stance == "left" else (other_sole, stance_sole)
+            return WorldState(self._time_ns, torso, left, right, self._stance)
         q = self.model.configuration_from_stance(self._stance, self._stance_pose, self._joints)
         self.model.forward_kinematics(q)
         return WorldState(
@@ -418,10 +443,17 @@ class KinematicMockRobot(Robot):
     # ------------------------------------------------------------------ integration
     def _advance(self) -> None:
         now = self.clock.now_ns()
+        advanced = self._time_ns < now
         while self._time_ns < now:
             dt_ns = min(int(self.substep_s * 1e9), now - self._time_ns)
             self._step(dt_ns * 1e-9)
             self._time_ns += dt_ns
+        if advanced and self._held_pose is not None and not self.tipping:
+            # standing on both feet, the stance is the foot bearing clearly more (which one
+            # it is moves nothing, so it is looked at once per advance, not every substep)
+            transform_stance_sole_to_torso, _ = self._sole_transforms()
+            if self._other_share(transform_stance_sole_to_torso, self._held_pose) > self.support_switch_share:
+                self._switch_stance(self._stance_pose)
 
     def _step(self, dt_s: float) -> None:
         if self._stiffness > 0.0:
@@ -436,17 +468,28 @@ class KinematicMockRobot(Robot):
             self._tip_angle_rad = float(np.clip(self._tip_angle_rad + self._tip_rate_rad_s * dt_s, -limit, limit))
             return
         transform_stance_sole_to_torso, transform_swing_sole_to_world = self._sole_transforms()
+        if self._held_pose is not None:
+            self._stand_on_both(transform_swing_sole_to_world)
+            return
         height = transform_swing_sole_to_world[2, 3]
         if height > self.lift_height_m:
             self._lifted = True
         elif (self._lifted and height <= self.contact_height_m) or (height < -self.contact_height_m and not self.disturbances.ideal):
             # a swing foot lands when it reaches the floor; legs not as long as the model says
-            # can push one through it unlifted, and then it bears the robot at once
-            self._land(OTHER_SIDE[self._stance], transform_swing_sole_to_world)
+            # can push one through it unlifted, and then it bears the robot at once; a foot
+            # put down with the weight kept over the other is only set down
+            if self._lifted and self._other_share(transform_stance_sole_to_torso, transform_swing_sole_to_world) < self.set_down_share:
+                self._finish_touchdown()
+                self._held_pose = planar_transform(*planar_pose(transform_swing_sole_to_world))
+                self._lifted = False
+            else:
+                self._land(OTHER_SIDE[self._stance], transform_swing_sole_to_world)
             return
         if abs(height) <= self.contact_height_m:
-            if self._other_sole_takes_the_load(transform_stance_sole_to_torso, transform_swing_sole_to_world):
-                self._switch_support(transform_swing_sole_to_world)
+            if self._landed_ns is not None and self._touchdown_left_s == 0.0 and self._time_ns - self._landed_ns >= self._touchdown_s * 1e9:
+                # both feet on the floor past a landing's touchdown: the robot stands on both,
+                # the other sole flat on the floor where it rests
+                self._held_pose = planar_transform(*planar_pose(transform_swing_sole_to_world))
                 return
         elif self._touchdown_left_s == 0.0 and not _is_identity(self._stance_tilt):
             # the other foot is off the floor: the stance sole the robot leaned on rolls flat
@@ -454,16 +497,45 @@ class KinematicMockRobot(Robot):
         if not self.disturbances.ideal:
             self._slip(dt_s, transform_stance_sole_to_torso)
 
-    def _other_sole_takes_the_load(self, transform_stance_sole_to_torso: np.ndarray, transform_other_sole_to_world: np.ndarray) -> bool:
-        """Whether, in double support, the other sole bears enough to become the pinned one
-        (right after :meth:`_sole_transforms`).
+    def _stand_on_both(self, transform_other_sole_to_world: np.ndarray) -> None:
+        """A substep standing on both feet: both soles held (nothing slips), until one lifts.
 
-        A landing foot keeps the load while it settles (the gait's double support is an
-        instant: the old stance foot lifts at once).
+        ``transform_other_sole_to_world`` is where the joints put the other sole, seen from
+        the stance sole; its height tells which foot lifts.
         """
-        if self._landed_ns is not None and self._time_ns - self._landed_ns < self._touchdown_s * 1e9:
-            return False
-        return self._other_share(transform_stance_sole_to_torso, transform_other_sole_to_world) > self.support_switch_share
+        height = transform_other_sole_to_world[2, 3] - self._held_pose[2, 3]
+        if height > self.lift_height_m:
+            # the other foot lifts off and swings; the stance foot bears the robot
+            self._held_pose = None
+            self._lifted = True
+        elif height < -self.lift_height_m:
+            # seen from the stance foot the other sinks: the stance foot lifts off
+            self._switch_stance(None)
+            self._lifted = True
+
+    def _finish_touchdown(self) -> None:
+        """Settle what is left of the stance sole's touchdown (or lean) at once: standing on
+        both feet, the soles stay as they are."""
+        if self._touchdown_left_s == 0.0:
+            return
+        x, y, yaw = planar_pose(self._stance_floor_pose)
+        dx, dy, dyaw = self._touchdown_slip
+        self._stance_floor_pose = planar_transform(x + dx, y + dy, yaw + dyaw)
+        self._stance_tilt = np.eye(4)
+        self._touchdown_slip = np.zeros(3)
+        self._touchdown_left_s = 0.0
+
+    def _switch_stance(self, hold: np.ndarray | None) -> None:
+        """The held sole becomes the stance where it is held; the old stance sole is held at
+        ``hold``, or swings (None)."""
+        held = self._held_pose
+        self._stance = OTHER_SIDE[self._stance]
+        self._stance_floor_pose = planar_transform(*planar_pose(held))
+        self._stance_tilt = _rigid_inverse(self._stance_floor_pose) @ held
+        self._touchdown_slip = np.zeros(3)
+        self._touchdown_left_s = 0.0
+        self._held_pose = None if hold is None else hold.copy()
+        self._torso_x_over_stance_m = self._torso_x_over_stance()
 
     def _other_share(self, transform_stance_sole_to_torso: np.ndarray, transform_other_sole_to_world: np.ndarray) -> float:
         """The share of the weight the other sole bears in double support [-]: where the
@@ -480,16 +552,6 @@ class KinematicMockRobot(Robot):
         if length2 < 1e-12:
             return 0.5
         return float(np.clip((com[:2] - stance_xy) @ between / length2, 0.0, 1.0))
-
-    def _switch_support(self, transform_other_sole_to_world: np.ndarray) -> None:
-        """In double support, pin the other sole where it rests (no landing: nothing slips)."""
-        self._stance = OTHER_SIDE[self._stance]
-        self._stance_floor_pose = planar_transform(*planar_pose(transform_other_sole_to_world))
-        self._stance_tilt = np.linalg.inv(self._stance_floor_pose) @ transform_other_sole_to_world
-        self._touchdown_slip = np.zeros(3)
-        self._touchdown_left_s = 0.0
-        self._lifted = False
-        self._torso_x_over_stance_m = self._torso_x_over_stance()
 
     def _settle_stance_tilt(self) -> None:
         """Roll the stance sole flat over the touchdown time, as a landing foot settles."""
@@ -510,18 +572,38 @@ class KinematicMockRobot(Robot):
             tilt[:3, :3] = pin.utils.rotate("x", math.atan(-height_m / lateral_m))
         return tilt
 
+    def _bodies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(torso, stance sole, other sole) world poses at the true joints, and the share of
+        the weight the other sole bears [-].
+
+        Standing on both feet, the torso stands between the poses each held sole implies,
+        weighted by the weight each bears.
+        """
+        transform_stance_sole_to_torso, other_pose = self._sole_transforms()
+        stance_pose = self._stance_pose
+        torso = stance_pose @ _rigid_inverse(transform_stance_sole_to_torso)
+        if self.tipping:
+            return torso, stance_pose, other_pose, 0.0
+        if self._held_pose is None:
+            on_floor = abs(other_pose[2, 3]) <= self.contact_height_m
+            share = self._other_share(transform_stance_sole_to_torso, other_pose) if on_floor else 0.0
+            return torso, stance_pose, other_pose, share
+        held = self._held_pose
+        share = self._other_share(transform_stance_sole_to_torso, held)
+        transform_other_sole_to_torso = _rigid_inverse(torso) @ other_pose
+        torso_from_other = held @ _rigid_inverse(transform_other_sole_to_torso)
+        between = pin.log6(se3_from_matrix(_rigid_inverse(torso) @ torso_from_other))
+        return torso @ pin.exp6(between * share).homogeneous, stance_pose, held.copy(), share
+
     def _body_sensors(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """((roll, pitch) of the torso [rad], (left, right) weight on the soles [kg]) now."""
-        transform_stance_sole_to_torso, other_pose = self._sole_transforms()
-        torso_rotation = self._stance_pose[:3, :3] @ transform_stance_sole_to_torso[:3, :3].T
-        roll, pitch, _ = rpy_from_matrix(torso_rotation)
+        torso, _, _, share = self._bodies()
+        roll, pitch, _ = rpy_from_matrix(torso[:3, :3])
         if self.tipping:
             # toppling on the stance sole's edge; lying on the floor, the feet bear nothing
             stance_kg = 0.0 if abs(self._tip_angle_rad) >= 0.5 * math.pi else self.mass_kg
             other_kg = 0.0
         else:
-            on_floor = abs(other_pose[2, 3]) <= self.contact_height_m
-            share = self._other_share(transform_stance_sole_to_torso, other_pose) if on_floor else 0.0
             stance_kg, other_kg = (1.0 - share) * self.mass_kg, share * self.mass_kg
         left_kg, right_kg = (stance_kg, other_kg) if self._stance == "left" else (other_kg, stance_kg)
         return (float(roll), float(pitch)), (float(left_kg), float(right_kg))
@@ -531,7 +613,7 @@ class KinematicMockRobot(Robot):
         true joints."""
         swing_sole = self.model.transform_sole_to_torso(OTHER_SIDE[self._stance], self._joints)
         stance_sole = self.model.frame_transform(SOLE_FRAMES[self._stance])  # same FK pass
-        return stance_sole, self._stance_pose @ np.linalg.inv(stance_sole) @ swing_sole
+        return stance_sole, self._stance_pose @ _rigid_inverse(stance_sole) @ swing_sole
 
     def _slip(self, dt_s: float, transform_stance_sole_to_torso: np.ndarray) -> None:
         """Move the stance sole: back by its shortfall of the torso's forward motion over it,

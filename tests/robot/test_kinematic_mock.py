@@ -432,18 +432,27 @@ def _move_slowly(robot, clock, target: np.ndarray, duration_s: float = 1.5) -> N
     clock.advance_ns(300_000_000)
 
 
-def test_in_double_support_the_loaded_foot_is_the_pinned_one():
+def test_standing_on_both_feet_neither_slides_and_the_loaded_one_is_the_stance():
     for disturbances in (MockDisturbances.none(), MockDisturbances(seed=2)):
         robot, clock = _stand_init_robot(disturbances)
-        right_before = robot.world_state().transform_right_sole_to_world
-        # sway over the right foot: once it bears most of the weight it is the pinned foot
-        _move_slowly(robot, clock, _shift_targets(robot, lateral_rad=0.3))
-        assert robot.stance == "right"
-        assert robot.foot_weights_kg()[1] > 0.7 * robot.mass_kg
-        loaded = robot.world_state().transform_right_sole_to_world
-        # (the sway is not quite a parallelogram: the lightly loaded right foot slid a little)
-        np.testing.assert_allclose(loaded[:3, 3], right_before[:3, 3], atol=2e-3)
+        before = robot.world_state()
+        # sway over the right foot (as built, the sway is not quite a parallelogram for its
+        # legs, yet the floor holds both soles); once the right bears clearly more, it is the
+        # stance, and the torso moves on smoothly
+        start = robot.read_joint_state().positions_rad
+        target = _shift_targets(robot, lateral_rad=0.3)
+        torso = before.transform_torso_to_world
+        for k in range(1, 76):
+            robot.send_joint_targets(robot.joint_names, start + (target - start) * k / 75)
+            clock.advance_ns(20_000_000)
+            world = robot.world_state()
+            assert np.abs(world.transform_torso_to_world[:3, 3] - torso[:3, 3]).max() < 1e-3  # no jump
+            torso = world.transform_torso_to_world
+            for side in ("left", "right"):
+                np.testing.assert_allclose(world.transform_sole_to_world(side), before.transform_sole_to_world(side), atol=1e-12)
+        assert world.stance == "right" and robot.foot_weights_kg()[1] > 0.7 * robot.mass_kg
         # lift the left foot: the loaded right foot stays where it stands
+        loaded = world.transform_right_sole_to_world
         _move_slowly(robot, clock, _shift_targets(robot, lift_left_rad=0.4))
         world = robot.world_state()
         assert world.stance == "right" and world.transform_left_sole_to_world[2, 3] > 0.01
@@ -453,9 +462,23 @@ def test_in_double_support_the_loaded_foot_is_the_pinned_one():
         np.testing.assert_allclose(right[:2, 3], loaded[:2, 3], atol=1e-9 if disturbances.ideal else 1e-4)
         assert abs(right[2, 3]) < 1e-4 and right[2, 2] > math.cos(math.radians(5.0))  # on the floor, settled flat
         assert robot.foot_weights_kg() == (0.0, pytest.approx(robot.mass_kg))
-    # without the choice by weight the left foot would have stayed pinned, and lifting it
-    # would have dragged the loaded right foot along the floor
-    assert not robot.landings  # no step was taken
+        if not disturbances.ideal:
+            # (standing flat on its longer leg, the shorter one does not reach the floor again
+            # from where it was lifted)
+            assert not robot.landings
+            continue
+        # put it down again, the weight still over the right foot: set down, held, no landing
+        _move_slowly(robot, clock, _shift_targets(robot, lift_left_rad=-0.4))
+        world = robot.world_state()
+        assert world.stance == "right" and abs(world.transform_left_sole_to_world[2, 3]) < 1e-9
+        set_down = world.transform_left_sole_to_world
+        assert robot.foot_weights_kg()[0] > 0.0
+        # and sway back over both: nothing slides
+        _move_slowly(robot, clock, _shift_targets(robot, lateral_rad=-0.3))
+        world = robot.world_state()
+        np.testing.assert_allclose(world.transform_left_sole_to_world, set_down, atol=1e-12)
+        np.testing.assert_allclose(world.transform_right_sole_to_world, right, atol=1e-12)
+        assert not robot.landings  # no step was taken
 
 
 def test_tip_over_topples_the_robot_about_the_front_edge_of_its_stance_sole():
