@@ -10,7 +10,6 @@ import re
 import subprocess
 import sys
 import threading
-import time
 from typing import Any
 
 from nao_lab.errors import RobotConnectionError
@@ -68,22 +67,6 @@ class FakeNaoqiProcess:
         """What the emulator printed so far (stdout and stderr)."""
         with self._output_changed:
             return "".join(self._output)
-
-    def wait_for_output(self, pattern: str, timeout_s: float = 5.0) -> re.Match[str] | None:
-        """Wait until the emulator has printed a line matching the regular expression
-        ``pattern``; the match, or None after ``timeout_s``."""
-        regex = re.compile(pattern)
-        deadline_s = time.monotonic() + timeout_s
-        with self._output_changed:
-            while True:
-                for line in self._output:
-                    match = regex.search(line)
-                    if match:
-                        return match
-                remaining_s = deadline_s - time.monotonic()
-                if remaining_s <= 0.0:
-                    return None
-                self._output_changed.wait(remaining_s)
 
     def start(self) -> str:
         """Start the process and wait for its URL.
