@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
@@ -11,6 +12,7 @@ from pathlib import Path
 
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.config import load_config
+from nao_lab.dashboard import messages
 from nao_lab.errors import ConfigError
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.trial.plots import plot_tracking
@@ -38,8 +40,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, help="seed of the simulated disturbances and camera")
     parser.add_argument("--fast", action="store_true", help="simulated time, as fast as the machine goes (simulated robots)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
+    parser.add_argument("--dashboard", action=argparse.BooleanOptionalAction, default=True,
+                        help="serve the live status dashboard while the trial runs (default: on, on 127.0.0.1)")
+    parser.add_argument("--dashboard-port", type=int, metavar="PORT",
+                        help=f"port of the dashboard (default {DEFAULT_DASHBOARD_PORT}, or a free one when that is taken)")
     parser.set_defaults(run=run)
 
+
+#: The dashboard's port when none is given.
+DEFAULT_DASHBOARD_PORT = 8765
 
 #: Exit codes: the trial completed (a recording that ended early included), it was aborted by
 #: the safety envelope or a fault, bad input (from the CLI), interrupted by Ctrl-C or SIGTERM.
@@ -81,13 +90,51 @@ def run(args: argparse.Namespace) -> int:
     """Run the trial; exit 0 when it completed, 1 when it aborted, 130 when interrupted."""
     duration = positive_duration(args.duration)
     loaded = load_config(args.config)
+    output_dir = Path(args.output)
+    with contextlib.ExitStack() as stack:
+        dashboard = stack.enter_context(_dashboard(args, output_dir)) if args.dashboard else None
+        return _run(args, duration, loaded, output_dir, dashboard)
+
+
+def _dashboard(args: argparse.Namespace, output_dir: Path):
+    """The dashboard server for this trial (its own process), started and its URL printed.
+
+    The default port, when taken (another trial, `nao-lab dashboard`), gives way to a free
+    one; a port the user asked for must be free.
+    """
+    from nao_lab.dashboard.server import DashboardServer
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    if args.dashboard_port is not None and not 0 <= args.dashboard_port <= 65535:
+        raise ConfigError(f"--dashboard-port {args.dashboard_port} is out of range 0..65535", field="--dashboard-port")
+    port = DEFAULT_DASHBOARD_PORT if args.dashboard_port is None else args.dashboard_port
+    if args.dashboard_port is None and not _port_free(port):
+        port = 0
+    server = DashboardServer(port=port, trials_dir=output_dir)
+    server.start()
+    print(f"nao-lab run-trial: dashboard on {server.url}", file=sys.stderr, flush=True)
+    return server
+
+
+def _port_free(port: int) -> bool:
+    import socket
+
+    with socket.socket() as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _run(args: argparse.Namespace, duration: float, loaded, output_dir: Path, dashboard) -> int:
     progress = _ProgressLine(enabled=True)
     parts = build_trial(
         loaded, robot_name=args.robot, camera_source=args.camera, calibration_path=args.calibration,
         duration_s=duration, open_loop=args.open_loop, seed=args.seed, realtime=False if args.fast else None,
         naoqi_url=args.naoqi_url, rate_hz=args.rate, on_tick=progress,
+        dashboard=None if dashboard is None else dashboard.feed, stop_event=None if dashboard is None else dashboard.feed.estop,
     )  # fmt: skip
-    output_dir = Path(args.output)
     output_dir.mkdir(parents=True, exist_ok=True)
     log_path = default_output_path(output_dir, loaded.config.name, ".mcap")
     # SIGTERM ends a trial like Ctrl-C: safe stop, valid log
@@ -103,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
             # the log opens first: it records the start (checks, wake-up, the move into the start posture)
             with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
                 parts.runner.recorder = recorder
+                if dashboard is not None:
+                    dashboard.feed.publish(_trial_message(args, loaded, parts, duration))
                 parts.runner.start_up()  # a hot joint, a low battery or the fall manager off refuse here
                 result = parts.runner.run()
             result.metrics["log_messages_dropped"] = recorder.messages_dropped
@@ -168,6 +217,20 @@ def _summary_rows(m: dict, args: argparse.Namespace) -> list[tuple[str, str]]:
         ("log", m["log_path"]),
         ("figure", m.get("plot_path", "none")),
     ]
+
+
+def _trial_message(args: argparse.Namespace, loaded, parts, duration_s: float) -> dict:
+    """The dashboard's description of this trial: robot, camera, the path in the image."""
+    import numpy as np
+
+    info = parts.robot.info()
+    emulated = args.robot == "naoqi" and parts.ground_truth.provider() is not None
+    runner = parts.runner
+    times_s = np.linspace(0.0, duration_s, 31)
+    path_world = np.column_stack([[loaded.xd.position(t) for t in times_s], np.zeros_like(times_s), np.zeros_like(times_s)])
+    calibration = parts.calibration
+    return messages.trial(info.backend, info.body_id, args.camera, tuple(calibration.image_size), duration_s, runner.settings.rate_hz,
+                          calibration.world_to_image(path_world), loaded.config.name, emulated)  # fmt: skip
 
 
 def _raise_keyboard_interrupt(signum, frame) -> None:

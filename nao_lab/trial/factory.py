@@ -28,10 +28,10 @@ from nao_lab.world import GroundTruth
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
-from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, default_calibration, load_calibration
+from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, FloorCalibration, default_calibration, load_calibration
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.feet import default_feet, load_feet
-from nao_lab.vision.layout import load_layout
+from nao_lab.vision.layout import default_layout, load_layout
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_tracker
 from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
 
@@ -48,6 +48,7 @@ class TrialParts:
     ground_truth: GroundTruth
     metadata: dict[str, dict[str, str]]
     attachments: list[tuple[str, str, bytes]]
+    calibration: FloorCalibration | None = None
 
 
 def git_commit() -> str:
@@ -106,6 +107,7 @@ def build_trial(
     rate_hz: float | None = None,
     stop_event=None,
     on_tick=None,
+    dashboard=None,
 ) -> TrialParts:
     """Build the parts of a trial (without the recorder, which the caller owns)."""
     cfg = loaded.config
@@ -172,7 +174,10 @@ def build_trial(
         robot_read_lead_s=cfg.naoqi.read_lead_s if robot_name == "naoqi" else 0.0,
         fsr_landing=robot_name == "naoqi", fsr_contact_kg=cfg.naoqi.fsr_contact_kg, fsr_release_kg=cfg.naoqi.fsr_release_kg,
     )  # fmt: skip
-    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, ground_truth=world, stop_event=stop_event, on_tick=on_tick)
+    overlay_layout = layout if layout is not None else default_layout()
+    markers_px = [(m.tag_id, calibration.world_to_image(m.corners_in_world())) for m in overlay_layout.all_markers]
+    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, ground_truth=world, stop_event=stop_event,
+                         on_tick=on_tick, dashboard=dashboard, project_px=calibration.world_to_image, marker_corners_px=markers_px)  # fmt: skip
 
     resolved = cfg.model_dump(mode="json")
     resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,
@@ -192,7 +197,7 @@ def build_trial(
         attachments.append(("gait.yaml", "application/yaml", Path(gait.source).read_bytes()))
     calibration_bytes = Path(calibration_file).read_bytes() if calibration_file else read_config_text(DEFAULT_CALIBRATION_RESOURCE).encode()
     attachments.append(("calibration.yaml", "application/yaml", calibration_bytes))
-    return TrialParts(runner, robot, vision, world, metadata, attachments)
+    return TrialParts(runner, robot, vision, world, metadata, attachments, calibration)
 
 
 def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:

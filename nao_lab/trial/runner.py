@@ -26,12 +26,14 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Sequence
+from typing import Any, Callable
 
 import numpy as np
 
 from nao_lab.clock import Clock
 from nao_lab.control.position_controller import ControlOutput, PositionController
+from nao_lab.dashboard import messages
 from nao_lab.control.start_transition import StartTransition, plan_start_transition
 from nao_lab.estimation.foot_contact import FootContact
 from nao_lab.errors import CameraError, NaoLabError, RobotConnectionError, RobotNotReadyError
@@ -128,6 +130,7 @@ class TickStatus:
     lateness_ms: float
     frame_share: float | None = None
     lost_ticks: int = 0
+    y_desired_m: float = 0.0
 
 
 @dataclass
@@ -233,6 +236,10 @@ class TrialRunner:
             for the synthetic camera and for scoring; the controller never sees it.
         stop_event: Set from elsewhere (the dashboard's e-stop) to stop the trial.
         on_tick: Called with a :class:`TickStatus` every tick (must be quick).
+        dashboard: Where the ticks, frames and states go for the browser (a
+            :class:`nao_lab.dashboard.feed.DashboardFeed`: it never blocks), or None.
+        project_px: World points (N, 3) [m] to image pixels (N, 2), for the overlays.
+        marker_corners_px: (id, 4x2 corners [px]) of the floor markers, for the overlays.
     """
 
     def __init__(
@@ -248,6 +255,9 @@ class TrialRunner:
         ground_truth: GroundTruth | None = None,
         stop_event: threading.Event | None = None,
         on_tick: Callable[[TickStatus], None] | None = None,
+        dashboard: Any = None,
+        project_px: Callable[[np.ndarray], np.ndarray] | None = None,
+        marker_corners_px: Sequence[tuple[int, np.ndarray]] = (),
     ):
         self.clock = clock
         self.vision = vision
@@ -262,6 +272,9 @@ class TrialRunner:
         self.world: WorldStateProvider | None = None
         self.stop_event = stop_event or threading.Event()
         self.on_tick = on_tick
+        self.dashboard = dashboard
+        self.project_px = project_px
+        self._marker_corners_px = list(marker_corners_px)
         self._joint_names = robot.joint_names
         self._last_frame_ns: int | None = None
         self._series = _Series()
@@ -285,6 +298,7 @@ class TrialRunner:
         (a hot joint, a low battery, the fall manager off, a posture the move cannot start
         from): the error says what to do.
         """
+        self.publish_state("preparing")
         self._start_event("INFO", "start: checks and wake-up")
         try:
             report = self.robot.start_up()
@@ -393,6 +407,7 @@ class TrialRunner:
             self._frame_window = (start_ns, *self._frames_base)
             self.estimator.restart(start_ns)
             self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
+            self.publish_state("running")
             schedule = None
             if self.vision.driven:
                 schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, int(settings.capture_lead_s * 1e9))
@@ -458,6 +473,10 @@ class TrialRunner:
         if abort is not None:
             self._event(abort.stamp_ns, "ERROR", f"abort ({abort.reason}): {abort.message}")
         self._safe_stop(abort)
+        if abort is None:
+            self.publish_state("done")
+        else:
+            self.publish_state("stopped" if abort.reason in ("e-stop", "interrupted") else "aborted", abort.reason, abort.message)
         end_ns = self.clock.now_ns()
         self._event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else (" early: camera ended" if camera_ended else "")))
         return self._result(abort, ticks_run, overruns, camera_ended, run_ns * 1e-9 / wall_s if wall_s > 0 else None)
@@ -532,11 +551,38 @@ class TrialRunner:
             calls = self.robot.drain_call_records()
             if calls:
                 recorder.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
-        if self.on_tick is not None:
-            self.on_tick(TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
-                                    output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6,
-                                    self._frame_share, self._lost_ticks))  # fmt: skip
+        if self.on_tick is not None or self.dashboard is not None:
+            status = TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
+                                output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6,
+                                self._frame_share, self._lost_ticks, float(output.h_desired[1]))  # fmt: skip
+            if self.on_tick is not None:
+                self.on_tick(status)
+            if self.dashboard is not None:
+                self._publish_tick(status, batch, estimate, output, abort)
         return abort
+
+    def _publish_tick(self, status: TickStatus, batch: VisionBatch, estimate: BaseEstimate, output: ControlOutput, abort: Abort | None) -> None:
+        """The tick, the frames and the footholds to the dashboard (never blocks: it drops)."""
+        dashboard = self.dashboard
+        link = "ok" if abort is None or abort.reason != "robot_link_lost" else "lost"
+        dashboard.publish(messages.tick(status, status.y_desired_m, link, None, "ok" if abort is None else abort.reason, self.stop_event.is_set()))
+        if output.switched:
+            x, y, _ = planar_pose(output.transform_stance_sole_to_world)
+            dashboard.publish(messages.foothold(output.stance, x, y, self.settings.nominal_foot_y_m[output.stance], status.t_s))
+        for stamp_ns, jpeg in batch.images:
+            dashboard.publish_image(stamp_ns, jpeg)
+        if batch.results:
+            result = batch.results[-1]
+            feet = [(o.side, o.tag_id, o.corners_px) for o in result.observations.values() if o.corners_px is not None]
+            base_px = None
+            if self.project_px is not None:
+                base_px = self.project_px(np.asarray(estimate.position_base_in_world, dtype=float).reshape(1, 3) * [1.0, 1.0, 0.0])[0]
+            dashboard.publish(messages.detections(result.stamp_ns, self._marker_corners_px, feet, base_px))
+
+    def publish_state(self, state: str, reason: str | None = None, message: str | None = None) -> None:
+        """The trial's state to the dashboard, if there is one."""
+        if self.dashboard is not None:
+            self.dashboard.publish(messages.state(state, reason, message))
 
     def _check_frame_share(self, now_ns: int) -> None:
         """Every few seconds: the share of the camera's frames processed; warn when it is low."""
