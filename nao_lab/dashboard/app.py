@@ -1,0 +1,315 @@
+"""The dashboard's web application: pages, the live API, the WebSocket and the recorded trials.
+
+:func:`create_app` builds a FastAPI application from its settings and the objects it serves;
+it keeps no global state, so tests build as many as they like. Routes:
+
+==============================================  ================================================
+route                                           answer
+==============================================  ================================================
+GET  /                                          the live page (static/index.html)
+GET  /trials, /trials/{name}                    the trials list and one trial's page
+GET  /static/...                                the pages' scripts, styles and vendored libraries
+GET  /api/health                                {"ok": true, "live": bool}
+GET  /api/state                                 the live snapshot (:mod:`.live_state`), with estop
+GET  /api/camera.jpg                            the newest camera frame (image/jpeg, no-store);
+                                                404 before the first; X-Frame-Index, X-Stamp-Ns
+WS   /ws                                        {"type": "snapshot", ...} at once, then a delta
+                                                every 50 ms when something changed (at least
+                                                every second), each with "estop"
+POST /api/estop                                 sets the e-stop: {"estop": true}
+GET  /api/estop                                 {"estop", "requested", "robot_estop",
+                                                "safety_state", "trial_state", "reason"}
+GET  /api/trials                                [row, ...] of the recorded trials (:mod:`.trials`)
+GET  /api/trials/{name}?max_points=N            one trial: metrics, series, footholds, events
+GET  /api/trials/{name}/frames                  [{index, stamp_ns, t_s}]
+GET  /api/trials/{name}/frames/{index}.jpg      one camera frame
+GET  /api/trials/{name}/frames/{index}/detections  the detections nearest to that frame
+==============================================  ================================================
+
+Every request passes :class:`nao_lab.dashboard.security.RequestGuard` first (Host, Origin,
+token). The e-stop route is a plain POST on purpose: it works when the WebSocket does not,
+and it runs on the event loop itself, never waiting for a worker thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, HTTPException, Query, WebSocket
+from fastapi import Path as PathParameter
+from fastapi.responses import FileResponse, Response
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+from starlette.websockets import WebSocketDisconnect, WebSocketState
+
+from nao_lab.dashboard.live_state import LiveState
+from nao_lab.dashboard.security import RequestGuard, TrialNotFound, check_bind, trial_file
+from nao_lab.dashboard.trials import DEFAULT_MAX_POINTS, TrialLibrary, TrialUnreadable
+from nao_lab.errors import ConfigError
+
+#: The pages, scripts and styles (written for this API, shipped as package data).
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+#: How often a WebSocket is offered a delta [s] (the pages want >= 10 Hz).
+PUSH_PERIOD_S = 0.05
+#: Longest silence on a WebSocket: an empty delta goes out at least this often [s].
+HEARTBEAT_S = 1.0
+#: A browser that takes longer than this to take one message is disconnected [s].
+SEND_TIMEOUT_S = 5.0
+#: Largest ``max_points`` a trial's series may be asked for.
+MAX_POINTS_LIMIT = 1_000_000
+# The keys of a delta that carries no news.
+_DELTA_HEAD = frozenset({"type", "cursor", "since", "generation"})
+
+
+@dataclass
+class DashboardSettings:
+    """How the dashboard is served.
+
+    Attributes:
+        host: Address to listen on; anything but loopback needs ``token``.
+        port: TCP port (0: a free one, chosen at bind).
+        token: Token that state-changing requests carry, or None (loopback only).
+        trials_dir: The directory of the recorded trials.
+        live: Whether a trial feeds this dashboard (False: browsing recorded trials only).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+    token: str | None = None
+    trials_dir: Path = field(default_factory=lambda: Path("trials"))
+    live: bool = True
+
+    def __post_init__(self) -> None:
+        self.trials_dir = Path(self.trials_dir)
+        if isinstance(self.port, bool) or not isinstance(self.port, int) or not 0 <= self.port <= 65535:
+            raise ConfigError(f"the dashboard port must be an integer in 0..65535, got {self.port!r}", field="--dashboard-port")
+        check_bind(self.host, self.token)
+
+
+def encode_json(payload: Any) -> bytes:
+    """``payload`` as JSON for browsers: non-finite numbers become null, other objects strings."""
+    try:
+        return json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
+    except (ValueError, TypeError):
+        return json.dumps(_plain(payload), allow_nan=False, separators=(",", ":")).encode()
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, bool) or value is None or isinstance(value, str | int):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    try:
+        number = float(value)  # numpy scalars
+    except (TypeError, ValueError):
+        return str(value)
+    return number if math.isfinite(number) else None
+
+
+class _JSON(Response):
+    media_type = "application/json"
+
+    def render(self, content: Any) -> bytes:
+        return encode_json(content)
+
+
+def create_app(settings: DashboardSettings, live: LiveState | None = None, estop_event: Any = None) -> FastAPI:
+    """The dashboard application.
+
+    Args:
+        settings: How it is served (its host and token decide the security rules).
+        live: The live state a trial feeds, or None: an idle one (browsing only).
+        estop_event: The event the e-stop sets (a :class:`multiprocessing.Event` the trial
+            polls), or None: one of its own.
+
+    Raises:
+        ConfigError: A non-loopback host without a token.
+    """
+    check_bind(settings.host, settings.token)
+    live = live if live is not None else LiveState()
+    estop = estop_event if estop_event is not None else threading.Event()
+    # The shared event is touched once, when pressed, and read here from a local latch: a
+    # multiprocessing.Event takes a lock shared with the trial, and a server killed while
+    # holding it would leave the trial's next is_set() waiting forever.
+    pressed = threading.Event()
+    if estop.is_set():
+        pressed.set()
+    library = TrialLibrary(settings.trials_dir)
+    app = FastAPI(title="nao-lab dashboard", default_response_class=_JSON, docs_url="/docs", redoc_url=None)
+    app.add_middleware(RequestGuard, bind_host=settings.host, token=settings.token)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR, check_dir=False), name="static")
+
+    def page(file_name: str) -> FileResponse:
+        path = STATIC_DIR / file_name
+        if not path.is_file():
+            raise HTTPException(404, f"the page {file_name} is not installed")
+        return FileResponse(path, media_type="text/html", headers={"Cache-Control": "no-cache"})
+
+    def estop_state() -> dict[str, Any]:
+        tick = live.last_tick or {}
+        safety = tick.get("safety") if isinstance(tick.get("safety"), dict) else {}
+        state = live.state
+        requested = pressed.is_set()
+        robot_estop = bool(safety.get("estop")) or (state.get("state") == "aborted" and state.get("reason") == "e-stop")
+        return {
+            "estop": requested or robot_estop,
+            "requested": requested,
+            "robot_estop": robot_estop,
+            "safety_state": safety.get("state"),
+            "trial_state": state.get("state"),
+            "reason": state.get("reason"),
+        }
+
+    # ------------------------------------------------------------------ pages
+    @app.get("/", include_in_schema=False)
+    def live_page() -> FileResponse:
+        return page("index.html")
+
+    @app.get("/trials", include_in_schema=False)
+    def trials_page() -> FileResponse:
+        return page("trials.html")
+
+    @app.get("/trials/{name}", include_in_schema=False)
+    def trial_page(name: str) -> FileResponse:
+        try:
+            trial_file(settings.trials_dir, name)
+        except TrialNotFound as error:
+            raise HTTPException(404, str(error)) from None
+        return page("trial.html")
+
+    # ------------------------------------------------------------------ live
+    @app.get("/api/health")
+    async def health() -> dict[str, Any]:
+        """The server answers."""
+        return {"ok": True, "live": settings.live}
+
+    @app.get("/api/state")
+    def state() -> dict[str, Any]:
+        """Everything a page needs now: the live snapshot and the e-stop."""
+        return dict(live.snapshot(), estop=estop_state()["estop"], live=settings.live)
+
+    @app.get("/api/camera.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {}})
+    async def camera(i: str | None = Query(None, max_length=40, description="ignored: lets a page ask for each frame anew")) -> Response:
+        """The newest camera frame."""
+        image = live.latest_image()
+        if image is None:
+            raise HTTPException(404, "no camera frame yet")
+        jpeg, stamp_ns, index = image
+        headers = {"Cache-Control": "no-store", "X-Frame-Index": str(index), "X-Stamp-Ns": str(stamp_ns)}
+        return Response(jpeg, media_type="image/jpeg", headers=headers)
+
+    @app.post("/api/estop")
+    async def press_estop() -> dict[str, bool]:
+        """Stop the trial: the runner sees the event at its next tick and stops the robot safely."""
+        if not pressed.is_set():
+            estop.set()
+            pressed.set()
+        return {"estop": True}
+
+    @app.get("/api/estop")
+    async def read_estop() -> dict[str, Any]:
+        """Whether the e-stop was pressed here, and what the trial's last messages say of it."""
+        return estop_state()
+
+    @app.websocket("/ws")
+    async def stream(websocket: WebSocket) -> None:
+        await websocket.accept()
+        # each connection is its own task: a slow browser delays only itself
+        closed = asyncio.Event()
+        watcher = asyncio.create_task(_watch_close(websocket, closed))
+        try:
+            def first() -> tuple[int, str]:
+                snapshot = dict(live.snapshot(), estop=estop_state()["estop"], live=settings.live)
+                return snapshot["cursor"], encode_json(snapshot).decode()
+
+            cursor, text = await run_in_threadpool(first)  # a long trial's snapshot is megabytes
+            await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+            sent_estop = estop_state()["estop"]
+            silent_s = 0.0
+            while not closed.is_set():
+                try:
+                    await asyncio.wait_for(closed.wait(), PUSH_PERIOD_S)
+                    break
+                except asyncio.TimeoutError:
+                    pass
+                silent_s += PUSH_PERIOD_S
+                delta = live.delta(cursor)  # a snapshot when a new trial began: short then
+                now_estop = estop_state()["estop"]
+                changed = delta["type"] == "snapshot" or not _DELTA_HEAD.issuperset(delta) or now_estop != sent_estop
+                if not changed and silent_s < HEARTBEAT_S:
+                    continue
+                delta["estop"] = sent_estop = now_estop
+                delta["live"] = settings.live
+                text = encode_json(delta).decode()
+                await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+                cursor = delta["cursor"]
+                silent_s = 0.0
+        except (WebSocketDisconnect, asyncio.TimeoutError, RuntimeError, OSError):
+            pass  # gone, or too slow to keep up: the page reconnects and starts from a snapshot
+        finally:
+            watcher.cancel()
+            if websocket.client_state == WebSocketState.CONNECTED:
+                try:
+                    await websocket.close()
+                except (RuntimeError, OSError):
+                    pass
+
+    # ------------------------------------------------------------------ recorded trials
+    def trial_call(function, *args):
+        try:
+            return function(*args)
+        except TrialNotFound as error:
+            raise HTTPException(404, str(error)) from None
+        except TrialUnreadable as error:
+            raise HTTPException(422, str(error)) from None
+
+    @app.get("/api/trials")
+    def trials() -> list[dict[str, Any]]:
+        """The recorded trials, newest first."""
+        return library.rows()
+
+    @app.get("/api/trials/{name}")
+    def trial(name: str = PathParameter(max_length=200), max_points: int = Query(DEFAULT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT)) -> dict[str, Any]:
+        """One trial: its row, metrics, series for the plots, footholds and events."""
+        return trial_call(library.detail, name, max_points)
+
+    @app.get("/api/trials/{name}/frames")
+    def trial_frames(name: str = PathParameter(max_length=200)) -> list[dict[str, Any]]:
+        """The camera frames of a trial."""
+        return trial_call(library.frames, name)
+
+    @app.get("/api/trials/{name}/frames/{index}.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {}})
+    def trial_frame(name: str = PathParameter(max_length=200), index: int = PathParameter(ge=0, le=2**31)) -> Response:
+        """One camera frame of a trial."""
+        jpeg = trial_call(library.frame_jpeg, name, index)
+        return Response(jpeg, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=3600"})
+
+    @app.get("/api/trials/{name}/frames/{index}/detections")
+    def trial_frame_detections(name: str = PathParameter(max_length=200), index: int = PathParameter(ge=0, le=2**31)) -> dict[str, Any]:
+        """The detections logged nearest to one camera frame of a trial."""
+        return trial_call(library.frame_detections, name, index)
+
+    return app
+
+
+async def _watch_close(websocket: WebSocket, closed: asyncio.Event) -> None:
+    """Read (and ignore) what the browser sends, to notice when it leaves."""
+    try:
+        while True:
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+    except (WebSocketDisconnect, RuntimeError, OSError):
+        return
+    finally:
+        closed.set()

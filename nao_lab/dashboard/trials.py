@@ -1,0 +1,635 @@
+"""The recorded trials of a directory, as the dashboard's trial pages show them.
+
+Each trial is one MCAP log, ``<UTC>_<name>.mcap``, and its summary ``<UTC>_<name>.json``
+beside it (``<log>.mcap.json`` is accepted too): the metrics dict of
+``nao-lab run-trial --json`` (``rms_x_error_m``, ``final_x_error_m``, ``steps``,
+``abort_reason``, ...). A log without a summary (a crashed trial, an older log) is still
+listed, from its metadata, and says "no summary".
+
+Listing reads only the metadata at the head of each log (the recorder writes it first), so a
+directory of 100 MB logs lists quickly. A trial's plots need one pass over its log; the
+result is cached (a small LRU, keyed by the file's size and modification time, so a log
+still being written is read again when it grew). Camera frames and their detections are read
+on demand, by their stamp, with the log's chunk index; they are never all held in memory.
+
+Answers (plain JSON-able dicts; non-finite numbers are None):
+
+* :meth:`TrialLibrary.rows`: one row per log, newest first: ``name`` (the log's file name
+  without ``.mcap``), ``file``, ``date`` (UTC, ISO 8601), ``config``, ``robot`` (backend),
+  ``robot_kind`` (mock, simulation, real), ``body_id``, ``mode`` ("closed loop" or
+  "open loop"), ``open_loop``, ``duration_s``, ``rms_x_error_m``, ``final_x_error_m``,
+  ``steps``, ``abort_reason``, ``summary`` ("ok", "no summary" or "unreadable summary: ..."),
+  ``size_bytes``, ``error`` (why the log cannot be read, or None).
+* :meth:`TrialLibrary.detail`: the row, plus ``metrics`` (the summary dict, or None),
+  ``start_ns`` (t = 0 of every ``t_s``), ``truncated``, ``series`` (columns ``t_s``,
+  ``x_b_m``, ``x_d_m``, ``error_m`` = x_b - x_d, ``y_b_m``, ``y_d_m``, ``x_estimate_m``,
+  ``y_estimate_m``; ``source``: whether x_b is the simulator's ground truth or the estimate
+  p_b; ``stride``: 1, or the decimation of a long trial), ``footholds`` ({step, side, x_m,
+  y_m, planned_y_m, t_s}), ``events`` ({t_s, level, name, message}), ``frames`` (how many).
+* :meth:`TrialLibrary.frames`, :meth:`TrialLibrary.frame_jpeg`,
+  :meth:`TrialLibrary.frame_detections`: the camera frames ({index, stamp_ns, t_s}), one
+  frame's JPEG, and the detections nearest to it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nao_lab.dashboard.messages import ROBOT_KINDS
+from nao_lab.dashboard.security import TRIAL_NAME_PATTERN, TrialNotFound, trial_file
+from nao_lab.errors import LogReadError
+from nao_lab.log.reader import decode_image, iter_log
+from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, IMAGE_TOPIC
+
+DETECTIONS_TOPIC = "/vision/detections"
+#: Points of a trial's series answered by default; longer trials are decimated.
+DEFAULT_MAX_POINTS = 20_000
+#: Parsed logs kept.
+DEFAULT_CACHE_SIZE = 4
+#: Camera frames kept (their JPEG bytes), across logs.
+FRAME_CACHE_SIZE = 64
+
+_STEP_EVENT = re.compile(r"step (\d+): (left|right) foot down")
+_NAME_STAMP = re.compile(r"(\d{8}T\d{6}Z)_")
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class TrialUnreadable(Exception):
+    """A trial's log exists but cannot be read (not MCAP, damaged).
+
+    Attributes:
+        name: The trial.
+        reason: What is wrong with it.
+    """
+
+    def __init__(self, name: str, reason: str):
+        self.name = name
+        self.reason = reason
+        super().__init__(f"trial '{name}' cannot be read: {reason}")
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _column(values: np.ndarray) -> list[float | None]:
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, dtype=float)]
+
+
+def _file_key(path: Path) -> tuple[int, int]:
+    stat = path.stat()
+    return stat.st_mtime_ns, stat.st_size
+
+
+# ---------------------------------------------------------------------------------------------
+# The head of a log: its metadata.
+
+
+def read_head_metadata(path: Path) -> dict[str, dict[str, str]]:
+    """The metadata records at the start of a log, without reading its messages.
+
+    The recorder writes them right after the header, so the records are streamed up to the
+    first one that is neither; a log written otherwise falls back to the summary's index.
+
+    Raises:
+        LogReadError: When the file is not an MCAP file.
+    """
+    from mcap.records import Header, Metadata
+    from mcap.stream_reader import StreamReader
+
+    metadata: dict[str, dict[str, str]] = {}
+    with open(path, "rb") as stream:
+        if stream.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+            raise LogReadError("not an MCAP file (or cut before its first bytes)", path)
+        stream.seek(0)
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif not isinstance(record, Header):
+                    break
+        except Exception:  # noqa: BLE001 - a log cut inside its head: what was read is what there is
+            pass
+        if metadata:
+            return metadata
+        try:
+            from mcap.reader import SeekingReader
+
+            stream.seek(0)
+            return {record.name: dict(record.metadata) for record in SeekingReader(stream).iter_metadata()}
+        except Exception:  # noqa: BLE001 - no summary (a truncated log): no metadata known
+            return {}
+
+
+def _run_settings(metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
+    try:
+        resolved = json.loads(metadata.get("config", {}).get("resolved_json", "{}"))
+        run = resolved.get("_run", {}) if isinstance(resolved, dict) else {}
+        return run if isinstance(run, dict) else {}
+    except ValueError:
+        return {}
+
+
+def _date(stem: str, metadata: dict[str, dict[str, str]], mtime_ns: int) -> str:
+    """The trial's UTC start: from its file name, else the recorder's metadata, else the file."""
+    match = _NAME_STAMP.match(stem)
+    if match:
+        try:
+            return datetime.strptime(match.group(1), "%Y%m%dT%H%M%SZ").replace(tzinfo=timezone.utc).isoformat().replace("+00:00", "Z")
+        except ValueError:
+            pass
+    created = metadata.get("nao_lab.recorder", {}).get("created_utc_ns", "")
+    stamp_ns = int(created) if created.isdigit() else mtime_ns
+    return datetime.fromtimestamp(stamp_ns / 1e9, timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+
+
+# ---------------------------------------------------------------------------------------------
+# One pass over a log: what the trial page plots.
+
+
+@dataclass
+class _ParsedLog:
+    """The parts of a log the trial page needs, from one pass; frames are found by stamp."""
+
+    truncated: bool
+    start_ns: int | None
+    series: dict[str, np.ndarray]
+    source: str
+    footholds: list[dict[str, Any]]
+    events: list[dict[str, Any]]
+    frame_stamps: list[int]
+    detection_stamps: np.ndarray
+    frame_occurrence: list[int] = field(default_factory=list)
+
+
+def _nearest(source_ns: np.ndarray, target_ns: np.ndarray) -> np.ndarray:
+    """Index into sorted, non-empty ``source_ns`` of the stamp nearest to each of ``target_ns``."""
+    if len(source_ns) == 1:
+        return np.zeros(len(target_ns), dtype=int)
+    right = np.clip(np.searchsorted(source_ns, target_ns), 1, len(source_ns) - 1)
+    left = right - 1
+    return np.where(np.abs(source_ns[left] - target_ns) <= np.abs(source_ns[right] - target_ns), left, right)
+
+
+def _sorted(stamps: list[int], *columns: list[float]) -> tuple[np.ndarray, ...]:
+    order = np.argsort(np.asarray(stamps, dtype=np.int64), kind="stable")
+    return (np.asarray(stamps, dtype=np.int64)[order], *(np.asarray(c, dtype=float)[order] for c in columns))
+
+
+def _parse_log(path: Path) -> _ParsedLog:
+    """Read the plotted topics of a log in one pass (the images are skipped, not kept)."""
+    from nao_lab.log.reader import is_truncated
+
+    error_ns, x_estimate_ctl, x_desired = [], [], []
+    desired_ns, y_desired = [], []
+    estimate_ns, estimate_x, estimate_y = [], [], []
+    truth_ns, truth_x, truth_y, truth_soles = [], [], [], []
+    prints_ns, prints = [], []
+    events: list[tuple[int, dict[str, Any]]] = []
+    frame_stamps: list[int] = []
+    detection_stamps: list[int] = []
+    y_index: int | None = None
+    first_ns: int | None = None
+    for entry in iter_log(path):
+        topic, stamp, message = entry.topic, entry.stamp_ns, entry.message
+        first_ns = stamp if first_ns is None else min(first_ns, stamp)
+        try:
+            if topic == IMAGE_TOPIC:
+                frame_stamps.append(stamp)
+            elif topic == "/control/error":
+                error_ns.append(stamp)
+                x_estimate_ctl.append(float(message["x_b_m"]))
+                x_desired.append(float(message["x_d_m"]))
+            elif topic == "/control/desired":
+                if y_index is None:
+                    y_index = list(message["names"]).index("y_b")
+                desired_ns.append(stamp)
+                y_desired.append(float(message["values"][y_index]))
+            elif topic == "/estimate/base":
+                estimate_ns.append(stamp)
+                estimate_x.append(float(message["position_m"]["x"]))
+                estimate_y.append(float(message["position_m"]["y"]))
+            elif topic == "/sim/ground_truth":
+                truth_ns.append(stamp)
+                truth_x.append(float(message["torso"]["position"]["x"]))
+                truth_y.append(float(message["torso"]["position"]["y"]))
+                truth_soles.append({side: (float(message[f"{side}_sole"]["position"]["x"]), float(message[f"{side}_sole"]["position"]["y"]))
+                                    for side in ("left", "right")})  # fmt: skip
+            elif topic == FOOTPRINTS_TOPIC:
+                prints_ns.append(stamp)
+                prints.append([(float(p["position"]["x"]), float(p["position"]["y"])) for p in message["poses"]])
+            elif topic == EVENTS_TOPIC:
+                events.append((stamp, message))
+            elif topic == DETECTIONS_TOPIC:
+                detection_stamps.append(stamp)
+        except (KeyError, TypeError, ValueError, IndexError):
+            continue  # a message of another layout: the plots go without it
+    start_ns = error_ns[0] if error_ns else first_ns
+    truncated = is_truncated(path)
+
+    series: dict[str, np.ndarray] = {}
+    source = "estimate"
+    if error_ns:
+        stamps, x_ctl, x_d = _sorted(error_ns, x_estimate_ctl, x_desired)
+        series["t_s"] = (stamps - start_ns) / 1e9
+        series["x_d_m"] = x_d
+        series["y_d_m"] = _aligned(desired_ns, y_desired, stamps)
+        series["x_estimate_m"] = _aligned(estimate_ns, estimate_x, stamps) if estimate_ns else x_ctl
+        series["y_estimate_m"] = _aligned(estimate_ns, estimate_y, stamps)
+        if truth_ns:
+            source = "ground_truth"
+            series["x_b_m"] = _aligned(truth_ns, truth_x, stamps)
+            series["y_b_m"] = _aligned(truth_ns, truth_y, stamps)
+        else:
+            series["x_b_m"] = series["x_estimate_m"]
+            series["y_b_m"] = series["y_estimate_m"]
+        series["error_m"] = series["x_b_m"] - series["x_d_m"]
+
+    footholds = _footholds(events, start_ns, truth_ns, truth_soles, prints_ns, prints)
+    occurrence, previous, count = [], None, 0
+    for stamp in frame_stamps:
+        count = count + 1 if stamp == previous else 0
+        occurrence.append(count)
+        previous = stamp
+    return _ParsedLog(
+        truncated=truncated,
+        start_ns=start_ns,
+        series=series,
+        source=source,
+        footholds=footholds,
+        events=[{"t_s": None if start_ns is None else (stamp - start_ns) / 1e9, "stamp_ns": stamp, "level": m.get("level"),
+                 "name": m.get("name"), "message": m.get("message")} for stamp, m in events],  # fmt: skip
+        frame_stamps=frame_stamps,
+        detection_stamps=np.sort(np.asarray(detection_stamps, dtype=np.int64)),
+        frame_occurrence=occurrence,
+    )
+
+
+def _aligned(stamps: list[int], values: list[float], at_ns: np.ndarray) -> np.ndarray:
+    """``values`` (stamped ``stamps``) at the stamps ``at_ns``, nearest neighbour; NaN if none."""
+    if not stamps:
+        return np.full(len(at_ns), np.nan)
+    sorted_ns, sorted_values = _sorted(stamps, values)
+    return sorted_values[_nearest(sorted_ns, at_ns)]
+
+
+def _footholds(events, start_ns, truth_ns, truth_soles, prints_ns, prints) -> list[dict[str, Any]]:
+    """Where each foot landed: the runner's "step N: side foot down" events, placed with the
+    ground truth's sole (simulated robots) or the footprint logged at that tick."""
+    found = []
+    truth_sorted = np.asarray(truth_ns, dtype=np.int64)
+    prints_sorted = np.asarray(prints_ns, dtype=np.int64)
+    for stamp, message in events:
+        match = _STEP_EVENT.fullmatch(str(message.get("message", "")))
+        if match is None:
+            continue
+        step, side = int(match.group(1)), match.group(2)
+        position = None
+        if len(truth_sorted):
+            position = truth_soles[int(_nearest(truth_sorted, np.array([stamp]))[0])][side]
+        elif len(prints_sorted):
+            poses = prints[int(_nearest(prints_sorted, np.array([stamp]))[0])]
+            if len(poses) == 2:
+                position = poses[0 if side == "left" else 1]  # both soles: left, right
+            elif len(poses) == 1:
+                position = poses[0]  # the stance sole, the foot that just landed
+        if position is None:
+            continue
+        found.append({"step": step, "side": side, "x_m": position[0], "y_m": position[1], "planned_y_m": None,
+                      "t_s": None if start_ns is None else (stamp - start_ns) / 1e9})  # fmt: skip
+    return found
+
+
+def _read_at(path: Path, truncated: bool, topic: str, stamp_ns: int, occurrence: int = 0) -> dict[str, Any] | None:
+    """The ``occurrence``-th message of ``topic`` stamped ``stamp_ns``: a complete log seeks to
+    it with its chunk index, a truncated one is streamed."""
+    seen = 0
+    if not truncated:
+        from mcap.reader import SeekingReader
+
+        with open(path, "rb") as stream:
+            for _, _, message in SeekingReader(stream).iter_messages(topics=[topic], start_time=stamp_ns, end_time=stamp_ns + 1):
+                if seen == occurrence:
+                    return json.loads(message.data)
+                seen += 1
+        return None
+    for entry in iter_log(path):
+        if entry.topic == topic and entry.stamp_ns == stamp_ns:
+            if seen == occurrence:
+                return entry.message
+            seen += 1
+    return None
+
+
+def overlay_of(detections: dict[str, Any]) -> dict[str, Any]:
+    """A logged nao_lab.TagDetections in the layout of the live ``detections`` message, so a
+    page draws recorded and live overlays alike: foot tags apart from the floor's markers."""
+    foot_sides = {int(f["tag_id"]): f["side"] for f in detections.get("feet", []) if "tag_id" in f}
+
+    def corners(entry: dict[str, Any]) -> list[list[float]]:
+        return [[float(c["x"]), float(c["y"])] for c in entry.get("corners_px", [])]
+
+    markers, feet = [], []
+    for entry in detections.get("detections", []):
+        tag_id = int(entry["tag_id"])
+        if tag_id in foot_sides:
+            feet.append({"side": foot_sides[tag_id], "id": tag_id, "corners_px": corners(entry)})
+        else:
+            markers.append({"id": tag_id, "corners_px": corners(entry)})
+    stamp = detections.get("timestamp", {})
+    return {
+        "type": "detections",
+        "stamp_ns": int(stamp.get("sec", 0)) * 1_000_000_000 + int(stamp.get("nsec", 0)),
+        "markers": markers,
+        "feet": feet,
+        "base_px": None,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+class TrialLibrary:
+    """The trials of one directory: list them, plot one, step through its camera frames.
+
+    Thread-safe: the server answers from a thread pool.
+
+    Args:
+        trials_dir: The directory of the logs (``nao-lab run-trial --output``).
+        cache_size: Parsed logs kept in memory.
+    """
+
+    def __init__(self, trials_dir: str | Path, cache_size: int = DEFAULT_CACHE_SIZE):
+        self.trials_dir = Path(trials_dir)
+        self.cache_size = max(1, int(cache_size))
+        self._lock = threading.Lock()
+        self._parse_lock = threading.Lock()  # one log parsed at a time: memory stays bounded
+        self._parsed: OrderedDict[Path, tuple[tuple[int, int], _ParsedLog]] = OrderedDict()
+        self._rows: dict[Path, tuple[tuple, dict[str, Any]]] = {}
+        self._frames: OrderedDict[tuple, bytes] = OrderedDict()
+
+    # ------------------------------------------------------------------ listing
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per log of the directory, newest first (see the module's docstring)."""
+        if not self.trials_dir.is_dir():
+            return []
+        rows = []
+        seen = set()
+        for entry in self.trials_dir.iterdir():
+            if entry.suffix != ".mcap" or not TRIAL_NAME_PATTERN.fullmatch(entry.name):
+                continue
+            try:
+                path = trial_file(self.trials_dir, entry.name)
+            except TrialNotFound:
+                continue  # a directory, or a link out of the trials directory
+            rows.append(self._row(entry.stem, path))
+            seen.add(path)
+        with self._lock:
+            for stale in set(self._rows) - seen:
+                del self._rows[stale]
+        rows.sort(key=lambda row: (row["date"], row["name"]), reverse=True)
+        return rows
+
+    def _summary_path(self, stem: str) -> Path | None:
+        for suffix in (".json", ".mcap.json"):
+            try:
+                return trial_file(self.trials_dir, stem, suffix)
+            except TrialNotFound:
+                continue
+        return None
+
+    def _row(self, stem: str, path: Path) -> dict[str, Any]:
+        summary_path = self._summary_path(stem)
+        try:
+            key = (_file_key(path), None if summary_path is None else _file_key(summary_path))
+        except OSError:
+            key = None
+        with self._lock:
+            cached = self._rows.get(path)
+        if cached is not None and key is not None and cached[0] == key:
+            return cached[1]
+        row = self._build_row(stem, path, summary_path)
+        if key is not None:
+            with self._lock:
+                self._rows[path] = (key, row)
+        return row
+
+    def _build_row(self, stem: str, path: Path, summary_path: Path | None) -> dict[str, Any]:
+        error = None
+        try:
+            metadata = read_head_metadata(path)
+        except (LogReadError, OSError) as failure:
+            metadata, error = {}, str(failure)
+        metrics, summary = _read_summary(summary_path)
+        metrics = metrics or {}
+        run = _run_settings(metadata)
+        robot_meta = metadata.get("robot", {})
+        backend = robot_meta.get("backend") or run.get("robot") or metrics.get("robot")
+        backend = backend if isinstance(backend, str) else None
+        open_loop = run.get("open_loop", metrics.get("open_loop"))
+        if open_loop is None and "open_loop" in metadata.get("gains", {}):
+            open_loop = metadata["gains"]["open_loop"] == "True"
+        open_loop = open_loop if isinstance(open_loop, bool) else None
+        try:
+            stat = path.stat()
+            size, mtime_ns = stat.st_size, stat.st_mtime_ns
+        except OSError:
+            size, mtime_ns = None, 0
+        return _finite({
+            "name": stem,
+            "file": f"{stem}.mcap",
+            "date": _date(stem, metadata, mtime_ns),
+            "config": metadata.get("config", {}).get("name"),
+            "robot": backend,
+            "robot_kind": ROBOT_KINDS.get(backend) if backend else None,
+            "body_id": robot_meta.get("body_id"),
+            "mode": None if open_loop is None else ("open loop" if open_loop else "closed loop"),
+            "open_loop": open_loop,
+            "duration_s": metrics.get("duration_s", run.get("duration_s")),
+            "rms_x_error_m": metrics.get("rms_x_error_m"),
+            "final_x_error_m": metrics.get("final_x_error_m"),
+            "steps": metrics.get("steps"),
+            "abort_reason": metrics.get("abort_reason"),
+            "summary": summary,
+            "size_bytes": size,
+            "error": error,
+        })  # fmt: skip
+
+    # ------------------------------------------------------------------ one trial
+    def row(self, name: str) -> dict[str, Any]:
+        """The listing row of trial ``name``.
+
+        Raises:
+            TrialNotFound: No such log in the directory (or not a plain name).
+        """
+        path = trial_file(self.trials_dir, name)
+        return self._row(name.removesuffix(".mcap"), path)
+
+    def detail(self, name: str, max_points: int = DEFAULT_MAX_POINTS) -> dict[str, Any]:
+        """Trial ``name``'s row, metrics, series, footholds and events (see the module's docstring).
+
+        Args:
+            name: The trial.
+            max_points: Longest series answered; a longer one is decimated by a stride.
+
+        Raises:
+            TrialNotFound: No such log in the directory (or not a plain name).
+            TrialUnreadable: The log cannot be read.
+        """
+        row = self.row(name)
+        path = trial_file(self.trials_dir, name)
+        parsed = self._parse(name, path)
+        metrics, _ = _read_summary(self._summary_path(name.removesuffix(".mcap")))
+        n = len(parsed.series.get("t_s", ()))
+        stride = max(1, math.ceil(n / max(1, int(max_points))))
+        series: dict[str, Any] = {key: _column(values[::stride]) for key, values in parsed.series.items()}
+        for key in ("t_s", "x_b_m", "x_d_m", "error_m", "y_b_m", "y_d_m", "x_estimate_m", "y_estimate_m"):
+            series.setdefault(key, [])
+        series.update(source=parsed.source, stride=stride, points=n)
+        return dict(
+            row,
+            metrics=None if metrics is None else _finite(metrics),
+            start_ns=parsed.start_ns,
+            truncated=parsed.truncated,
+            series=series,
+            footholds=_finite(parsed.footholds),
+            events=_finite(parsed.events),
+            frames=len(parsed.frame_stamps),
+            path_px=None,
+        )
+
+    def frames(self, name: str) -> list[dict[str, Any]]:
+        """The camera frames of trial ``name``: [{index, stamp_ns, t_s}], in log order.
+
+        Raises:
+            TrialNotFound: No such log. TrialUnreadable: The log cannot be read.
+        """
+        parsed = self._parse(name, trial_file(self.trials_dir, name))
+        start = parsed.start_ns
+        return [{"index": i, "stamp_ns": s, "t_s": None if start is None else (s - start) / 1e9} for i, s in enumerate(parsed.frame_stamps)]
+
+    def frame_jpeg(self, name: str, index: int) -> bytes:
+        """The JPEG bytes of camera frame ``index`` of trial ``name``.
+
+        Raises:
+            TrialNotFound: No such log, or no such frame. TrialUnreadable: The log cannot be read.
+        """
+        path = trial_file(self.trials_dir, name)
+        parsed = self._parse(name, path)
+        stamp, occurrence = self._frame_stamp(name, parsed, index)
+        key = (path, _file_key(path), index)
+        with self._lock:
+            if key in self._frames:
+                self._frames.move_to_end(key)
+                return self._frames[key]
+        message = self._read(name, path, parsed, IMAGE_TOPIC, stamp, occurrence)
+        try:
+            jpeg = decode_image(message)
+        except (KeyError, TypeError, ValueError) as error:
+            raise TrialUnreadable(name, f"camera frame {index} is damaged ({error})") from None
+        with self._lock:
+            self._frames[key] = jpeg
+            while len(self._frames) > FRAME_CACHE_SIZE:
+                self._frames.popitem(last=False)
+        return jpeg
+
+    def frame_detections(self, name: str, index: int) -> dict[str, Any]:
+        """The detections logged nearest to camera frame ``index`` of trial ``name``:
+        {index, stamp_ns, offset_ms (detections minus frame), detections (the live layout,
+        see :func:`overlay_of`, or None when the log has none), raw (the logged message)}.
+
+        Raises:
+            TrialNotFound: No such log, or no such frame. TrialUnreadable: The log cannot be read.
+        """
+        path = trial_file(self.trials_dir, name)
+        parsed = self._parse(name, path)
+        stamp, _ = self._frame_stamp(name, parsed, index)
+        answer: dict[str, Any] = {"index": index, "stamp_ns": stamp, "offset_ms": None, "detections": None, "raw": None}
+        stamps = parsed.detection_stamps
+        if not len(stamps):
+            return answer
+        nearest = int(stamps[_nearest(stamps, np.array([stamp], dtype=np.int64))[0]])
+        raw = self._read(name, path, parsed, DETECTIONS_TOPIC, nearest, 0)  # the first one at that stamp
+        if raw is None:
+            return answer
+        try:
+            overlay = overlay_of(raw)
+        except (KeyError, TypeError, ValueError):
+            overlay = None
+        answer.update(offset_ms=(nearest - stamp) / 1e6, detections=overlay, raw=_finite(raw))
+        return answer
+
+    @staticmethod
+    def _frame_stamp(name: str, parsed: _ParsedLog, index: int) -> tuple[int, int]:
+        if not isinstance(index, int) or not 0 <= index < len(parsed.frame_stamps):
+            raise TrialNotFound(name, f"no camera frame {index} (the log has {len(parsed.frame_stamps)})")
+        return parsed.frame_stamps[index], parsed.frame_occurrence[index]
+
+    def _read(self, name: str, path: Path, parsed: _ParsedLog, topic: str, stamp: int, occurrence: int) -> dict[str, Any]:
+        try:
+            message = _read_at(path, parsed.truncated, topic, stamp, occurrence)
+        except (LogReadError, OSError, ValueError) as error:
+            raise TrialUnreadable(name, str(error)) from None
+        except Exception as error:  # noqa: BLE001 - mcap's errors of a damaged chunk
+            raise TrialUnreadable(name, f"{type(error).__name__}: {error}") from None
+        if message is None:
+            raise TrialNotFound(name, f"no {topic} message at {stamp} ns (was the log rewritten?)")
+        return message
+
+    def _parse(self, name: str, path: Path) -> _ParsedLog:
+        try:
+            key = _file_key(path)
+        except OSError as error:
+            raise TrialNotFound(name, str(error)) from None
+        with self._lock:
+            cached = self._parsed.get(path)
+            if cached is not None and cached[0] == key:
+                self._parsed.move_to_end(path)
+                return cached[1]
+        with self._parse_lock:
+            with self._lock:  # parsed by another request while this one waited
+                cached = self._parsed.get(path)
+                if cached is not None and cached[0] == key:
+                    return cached[1]
+            try:
+                parsed = _parse_log(path)
+            except (LogReadError, OSError) as error:
+                raise TrialUnreadable(name, str(error)) from None
+            except Exception as error:  # noqa: BLE001 - mcap's errors of a damaged log
+                raise TrialUnreadable(name, f"{type(error).__name__}: {error}") from None
+        with self._lock:
+            self._parsed[path] = (key, parsed)
+            self._parsed.move_to_end(path)
+            while len(self._parsed) > self.cache_size:
+                self._parsed.popitem(last=False)
+        return parsed
+
+
+def _read_summary(path: Path | None) -> tuple[dict[str, Any] | None, str]:
+    """The summary dict beside a log, and "ok", "no summary" or why it cannot be read."""
+    if path is None:
+        return None, "no summary"
+    try:
+        metrics = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
+        return None, f"unreadable summary: {error}"
+    if not isinstance(metrics, dict):
+        return None, "unreadable summary: not a JSON object"
+    return metrics, "ok"

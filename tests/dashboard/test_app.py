@@ -1,0 +1,315 @@
+"""The dashboard application in-process (FastAPI's TestClient): the live state it folds, its
+routes, the WebSocket, the e-stop, and who may press it."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from nao_lab.dashboard import messages
+from nao_lab.dashboard.app import STATIC_DIR, DashboardSettings, create_app, encode_json
+from nao_lab.dashboard.live_state import LiveState
+from nao_lab.dashboard.security import check_bind, is_loopback_host
+from nao_lab.errors import ConfigError
+
+LOOPBACK = "http://127.0.0.1:8765"
+# the test client joins WebSocket paths to ws://testserver: give the whole URL
+WS_URL = "ws://127.0.0.1:8765/ws"
+TOKEN = "a-long-enough-token"
+JPEG = b"\xff\xd8\xff\xe0 not really a picture \xff\xd9"
+
+
+def _tick(t_s: float, x_b_m: float = 0.0, x_d_m: float = 0.0, estop: bool = False) -> dict:
+    return {
+        "type": "tick", "t_s": t_s, "duration_s": 10.0, "x_b_m": x_b_m, "x_d_m": x_d_m, "y_b_m": 0.001, "y_d_m": 0.0,
+        "error_m": x_b_m - x_d_m, "s": 0.5, "stance": "left", "step": 1, "theta_source": "feedback",
+        "estimate_mode": "vision", "lost_ticks": 0, "overruns": 0, "lateness_ms": 0.1, "frame_share": 1.0,
+        "link": {"state": "n/a", "latency_ms": None}, "safety": {"state": "ok", "estop": estop},
+    }  # fmt: skip
+
+
+def _trial() -> dict:
+    return messages.trial("kinematic", "kinematic-mock", "synthetic", (640, 480), 10.0, 50.0, [[0, 0], [10, 10]], "default")
+
+
+@pytest.fixture
+def live() -> LiveState:
+    return LiveState()
+
+
+@pytest.fixture
+def estop() -> threading.Event:
+    return threading.Event()
+
+
+@pytest.fixture
+def client(tmp_path, live, estop) -> TestClient:
+    app = create_app(DashboardSettings(trials_dir=tmp_path), live, estop)
+    with TestClient(app, base_url=LOOPBACK) as test_client:
+        yield test_client
+
+
+# ---------------------------------------------------------------------------------------------
+# The live state: folding, snapshot, delta.
+
+
+def test_snapshot_before_any_trial_is_idle(live):
+    snapshot = live.snapshot()
+    assert snapshot["type"] == "snapshot" and snapshot["state"]["state"] == "idle"
+    assert snapshot["trial"] is None and snapshot["tick"] is None and snapshot["ticks"] == [] and snapshot["frame"] is None
+
+
+def test_folding_keeps_last_messages_history_and_final_state(live):
+    live.fold(_trial())
+    live.fold(messages.checklist([("calibration", True, "0.15 mm"), ("battery", False, "12 %")]))
+    live.fold(messages.state("running"))
+    for k in range(5):
+        live.fold(_tick(0.02 * k, x_b_m=0.001 * k))
+    live.fold(messages.foothold("left", 0.03, 0.05, 0.05, 0.08))
+    live.fold(messages.detections(123, [(3, [[0, 0], [1, 0], [1, 1], [0, 1]])], [], None))
+    live.fold(messages.state("aborted", reason="e-stop", message="stopped from the dashboard"))
+    live.set_image(456, JPEG)
+    snapshot = live.snapshot()
+    assert snapshot["trial"]["robot"]["kind"] == "mock"
+    assert [item["ok"] for item in snapshot["checklist"]["items"]] == [True, False]
+    assert snapshot["state"] == {"type": "state", "state": "aborted", "reason": "e-stop", "message": "stopped from the dashboard"}
+    assert [tick["t_s"] for tick in snapshot["ticks"]] == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])
+    assert snapshot["ticks"][-1] == snapshot["tick"] == _tick(0.08, x_b_m=0.004)  # the last one is complete
+    assert set(snapshot["ticks"][0]) == {"t_s", "x_b_m", "x_d_m", "y_b_m", "y_d_m", "error_m"}
+    assert snapshot["footholds"][0]["side"] == "left"
+    assert snapshot["detections"]["markers"][0]["id"] == 3
+    assert snapshot["frame"] == {"index": 0, "stamp_ns": 456, "bytes": len(JPEG)}
+    assert live.latest_image() == (JPEG, 456, 0)
+    assert snapshot["received"] == {"messages": 11, "images": 1, "ignored": 0, "rejected": 0}
+
+
+def test_delta_carries_only_what_changed_since_the_cursor(live):
+    live.fold(_trial())
+    live.fold(messages.state("running"))
+    live.fold(_tick(0.0))
+    cursor = live.snapshot()["cursor"]
+    assert set(live.delta(cursor)) == {"type", "cursor", "since", "generation"}  # nothing new
+    live.fold(_tick(0.02))
+    live.fold(_tick(0.04))
+    live.fold(messages.foothold("right", 0.06, -0.05, -0.05, 0.04))
+    delta = live.delta(cursor)
+    assert delta["type"] == "delta" and delta["since"] == cursor and delta["cursor"] > cursor
+    assert [tick["t_s"] for tick in delta["ticks"]] == pytest.approx([0.02, 0.04])
+    assert delta["tick"]["t_s"] == 0.04 and len(delta["footholds"]) == 1
+    assert "trial" not in delta and "state" not in delta and "frame" not in delta
+    live.fold(messages.state("done"))
+    live.set_image(1, JPEG)
+    later = live.delta(delta["cursor"])
+    assert later["state"]["state"] == "done" and later["frame"]["index"] == 0 and "ticks" not in later
+
+
+def test_a_new_trial_clears_the_history_and_old_cursors_get_a_snapshot(live):
+    live.fold(_trial())
+    live.fold(_tick(0.0))
+    live.set_image(1, JPEG)
+    old = live.snapshot()
+    live.fold(_trial())
+    answer = live.delta(old["cursor"])
+    assert answer["type"] == "snapshot" and answer["generation"] == old["generation"] + 1
+    assert answer["ticks"] == [] and answer["state"]["state"] == "idle"
+    assert answer["frame"]["index"] == 0  # the camera's newest frame stays
+    assert live.delta(10**9)["type"] == "snapshot"  # not a cursor of this state
+
+
+def test_bad_and_unknown_messages_are_counted_not_raised(live):
+    live.fold({"type": "tick", "t_s": 1.0})  # missing fields
+    live.fold({"type": "warp"})
+    live.fold("not a dict")  # type: ignore[arg-type]
+    live.fold({"type": "state"})
+    received = live.snapshot()["received"]
+    assert received == {"messages": 0, "images": 0, "ignored": 2, "rejected": 2}
+    assert live.snapshot()["ticks"] == []
+
+
+def test_long_trials_thin_old_ticks_and_keep_recent_ones():
+    live = LiveState(max_ticks=100)
+    for k in range(1000):
+        live.fold(_tick(0.02 * k))
+    times = [tick["t_s"] for tick in live.snapshot()["ticks"]]
+    assert len(times) <= 100 and times == sorted(times)
+    assert times[-1] == pytest.approx(0.02 * 999)
+    assert times[-40:] == pytest.approx([0.02 * k for k in range(960, 1000)])  # recent ticks at full rate
+    assert times[0] == pytest.approx(0.0)  # the start is still there, coarser
+
+
+def test_non_finite_numbers_become_null_in_json(live):
+    live.fold(_tick(0.0, x_b_m=float("nan")))
+    live.fold(_tick(0.02, x_b_m=float("inf")))
+    text = encode_json(live.snapshot()).decode()
+    assert "NaN" not in text and "Infinity" not in text and '"x_b_m":null' in text
+
+
+# ---------------------------------------------------------------------------------------------
+# Routes.
+
+
+def test_pages_and_static_files(client):
+    for path in ("/", "/trials"):
+        response = client.get(path)
+        assert response.status_code == 200 and response.headers["content-type"].startswith("text/html")
+    assert client.get("/trials/no-such-trial").status_code == 404
+    some_file = next(p for p in sorted(STATIC_DIR.iterdir()) if p.is_file())
+    assert client.get(f"/static/{some_file.name}").status_code == 200
+    assert client.get("/static/").status_code == 404  # no directory listing
+    assert client.get("/static/..%2Fapp.py").status_code == 404
+    assert client.get("/static/%2e%2e/app.py").status_code == 404
+
+
+def test_state_and_camera(client, live):
+    assert client.get("/api/camera.jpg").status_code == 404  # no frame yet
+    live.fold(_trial())
+    live.fold(_tick(0.0))
+    live.set_image(123, JPEG)
+    state = client.get("/api/state").json()
+    assert state["type"] == "snapshot" and state["trial"]["config"] == "default" and state["estop"] is False
+    response = client.get("/api/camera.jpg", params={"i": 0})
+    assert response.status_code == 200 and response.content == JPEG
+    assert response.headers["content-type"] == "image/jpeg" and response.headers["cache-control"] == "no-store"
+    assert response.headers["x-frame-index"] == "0" and response.headers["x-stamp-ns"] == "123"
+
+
+def test_estop_sets_the_event_and_reads_back(client, live, estop):
+    assert client.get("/api/estop").json()["estop"] is False
+    response = client.post("/api/estop")
+    assert response.status_code == 200 and response.json() == {"estop": True}
+    assert estop.is_set()
+    assert client.get("/api/estop").json()["requested"] is True
+    assert client.post("/api/estop").json() == {"estop": True}  # pressing again is fine
+
+
+def test_estop_reads_the_robots_stop_from_the_last_tick(client, live):
+    live.fold(_tick(0.0, estop=True))
+    answer = client.get("/api/estop").json()
+    assert answer["estop"] is True and answer["robot_estop"] is True and answer["requested"] is False
+    assert answer["safety_state"] == "ok"
+
+
+def test_websocket_snapshot_then_deltas_to_two_clients(client, live):
+    live.fold(_trial())
+    with client.websocket_connect(WS_URL) as first, client.websocket_connect(WS_URL) as second:
+        snapshots = [first.receive_json(), second.receive_json()]
+        assert all(s["type"] == "snapshot" and s["trial"]["robot"]["backend"] == "kinematic" for s in snapshots)
+        began = time.monotonic()
+        live.fold(messages.state("running"))
+        live.fold(_tick(0.02, x_b_m=0.001))
+        for ws in (first, second):
+            delta = ws.receive_json()
+            while "tick" not in delta:  # a heartbeat may come first
+                delta = ws.receive_json()
+            assert delta["type"] == "delta" and delta["state"]["state"] == "running"
+            assert delta["ticks"][-1]["x_b_m"] == 0.001 and delta["estop"] is False
+        assert time.monotonic() - began < 1.0  # pushed within a few 50 ms periods
+        live.fold(_tick(0.04))
+        assert first.receive_json()["ticks"][-1]["t_s"] == 0.04
+
+
+def test_websocket_tells_about_the_estop(client, live):
+    with client.websocket_connect(WS_URL) as ws:
+        assert ws.receive_json()["estop"] is False
+        assert client.post("/api/estop").status_code == 200
+        assert ws.receive_json()["estop"] is True
+
+
+def test_openapi_lists_the_api_routes(client):
+    paths = set(client.get("/openapi.json").json()["paths"])
+    assert {"/api/state", "/api/camera.jpg", "/api/estop", "/api/trials", "/api/trials/{name}", "/api/trials/{name}/frames",
+            "/api/trials/{name}/frames/{index}.jpg", "/api/trials/{name}/frames/{index}/detections"} <= paths  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# Security.
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.168.1.20", "nao-lab.local", "::"])
+def test_a_network_bind_needs_a_token(tmp_path, host):
+    assert not is_loopback_host(host)
+    with pytest.raises(ConfigError, match="token"):
+        DashboardSettings(host=host, trials_dir=tmp_path)
+    settings = DashboardSettings(host="127.0.0.1", trials_dir=tmp_path)
+    settings.host = host  # the factory checks again
+    with pytest.raises(ConfigError, match="token"):
+        create_app(settings)
+    with pytest.raises(ConfigError, match="at least"):
+        check_bind(host, "short")
+    check_bind(host, TOKEN)
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "localhost", "::1", "127.0.1.1"])
+def test_loopback_needs_no_token(host):
+    assert is_loopback_host(host)
+    check_bind(host, None)
+
+
+@pytest.fixture
+def network_client(tmp_path, estop):
+    app = create_app(DashboardSettings(host="0.0.0.0", token=TOKEN, trials_dir=tmp_path), LiveState(), estop)
+    with TestClient(app, base_url="http://192.168.1.20:8765") as test_client:
+        yield test_client
+
+
+def test_with_a_token_posts_need_it(network_client, estop):
+    assert network_client.get("/api/state").status_code == 200  # reading needs none
+    missing = network_client.post("/api/estop")
+    assert missing.status_code == 401 and "Bearer" in missing.headers["www-authenticate"]
+    assert network_client.post("/api/estop", headers={"Authorization": "Bearer wrong-token-here"}).status_code == 403
+    assert network_client.post("/api/estop", headers={"X-Nao-Lab-Token": "é-not-ascii".encode()}).status_code == 403
+    assert not estop.is_set()
+    assert network_client.post("/api/estop", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
+    assert estop.is_set()
+    assert network_client.post("/api/estop", headers={"X-Nao-Lab-Token": TOKEN}).status_code == 200
+
+
+def test_every_state_changing_method_is_guarded(network_client):
+    for method in ("POST", "PUT", "PATCH", "DELETE"):
+        assert network_client.request(method, "/api/state").status_code == 401
+        assert network_client.request(method, "/api/state", headers={"X-Nao-Lab-Token": TOKEN}).status_code == 405
+
+
+@pytest.mark.parametrize("origin", ["http://evil.example", "http://127.0.0.1:9999", "http://127.0.0.1", "http://localhost:8765", "null", "garbage"])
+def test_cross_site_posts_are_refused_on_loopback(client, estop, origin):
+    assert client.post("/api/estop", headers={"Origin": origin}).status_code == 403
+    assert not estop.is_set()
+
+
+def test_same_origin_posts_pass(client, estop):
+    assert client.post("/api/estop", headers={"Origin": LOOPBACK, "Sec-Fetch-Site": "same-origin"}).status_code == 200
+    assert estop.is_set()
+
+
+def test_a_cross_site_fetch_is_refused_even_without_origin(client):
+    assert client.post("/api/estop", headers={"Sec-Fetch-Site": "cross-site"}).status_code == 403
+
+
+def test_cross_site_websocket_is_refused(client):
+    with pytest.raises(WebSocketDisconnect):
+        with client.websocket_connect(WS_URL, headers={"Origin": "http://evil.example"}) as ws:
+            ws.receive_json()
+    with client.websocket_connect(WS_URL, headers={"Origin": LOOPBACK}) as ws:
+        assert ws.receive_json()["type"] == "snapshot"
+
+
+def test_a_foreign_host_name_on_loopback_is_refused(tmp_path):
+    # DNS rebinding: evil.example resolved to 127.0.0.1 would make the page same-origin
+    app = create_app(DashboardSettings(trials_dir=tmp_path))
+    with TestClient(app, base_url="http://evil.example:8765") as foreign:
+        assert foreign.get("/api/state").status_code == 400
+        assert foreign.post("/api/estop", headers={"Origin": "http://evil.example:8765"}).status_code == 400
+    with TestClient(app, base_url="http://localhost:8765") as local:
+        assert local.get("/api/state").status_code == 200
+
+
+def test_settings_validate_the_port(tmp_path):
+    for port in (-1, 65536, "8765", True):
+        with pytest.raises(ConfigError, match="port"):
+            DashboardSettings(port=port, trials_dir=tmp_path)  # type: ignore[arg-type]
+    assert DashboardSettings(port=0, trials_dir=str(tmp_path)).trials_dir == Path(tmp_path)
