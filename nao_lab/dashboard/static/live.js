@@ -65,6 +65,7 @@
     if (msg.frame) newFrame(msg.frame);
     if (isNum(msg.frame_index)) newFrame({ index: msg.frame_index });
     if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
+    if (typeof msg.live === "boolean") live.serving = msg.live;
     renderAll();
   }
 
@@ -288,7 +289,8 @@
     banner.dataset.kind = kind;
     text("robot-kind", robot ? NaoLab.KIND_LABEL[kind] || kind.toUpperCase() : "NO TRIAL");
     if (!robot) {
-      text("robot-detail", "waiting for a trial");
+      text("robot-detail", live.serving === false
+        ? "no live trial here: this dashboard shows recorded trials" : "waiting for a trial");
     } else {
       const parts = [`backend ${robot.backend}`];
       if (robot.body_id) parts.push(`body ${robot.body_id}`);

@@ -59,7 +59,7 @@
       box.appendChild(div);
     }
     const robot = info.robot || metrics.robot;
-    const kind = (robot && robot.kind) || metrics.robot_kind
+    const kind = (robot && robot.kind) || info.robot_kind || metrics.robot_kind
       || { kinematic: "mock", mujoco: "simulation", naoqi: "real" }[typeof robot === "string" ? robot : robot && robot.backend];
     const banner = document.getElementById("banner");
     banner.dataset.kind = kind || "none";
@@ -133,6 +133,7 @@
       ]);
       img.src = image.src;
       img.dataset.frameIndex = String(frame.index);
+      cameraBox.dataset.frameIndex = String(frame.index);
       cameraBox.classList.add("has-frame");
       if (image.naturalWidth && image.naturalHeight) {
         cameraBox.style.aspectRatio = `${image.naturalWidth} / ${image.naturalHeight}`;
@@ -182,7 +183,8 @@
       text("trial-name", `${name}: ${error.message}`);
       return;
     }
-    const metrics = info.metrics || {};
+    // the listing row's fields, overridden by the summary's metrics where there is one
+    const metrics = Object.assign({}, info, info.metrics || {});
     const s = info.series || {};
     view.series = s;
     view.path = info.path_px || (info.trial && info.trial.path_px) || metrics.path_px || null;
