@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nao_lab.commands.calibrate_intrinsics",
     "nao_lab.commands.track",
     "nao_lab.commands.fake_naoqi",
+    "nao_lab.commands.dashboard",
 )
 
 
