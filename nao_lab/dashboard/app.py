@@ -160,7 +160,7 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         safety = tick.get("safety") if isinstance(tick.get("safety"), dict) else {}
         state = live.state
         requested = pressed.is_set()
-        robot_estop = bool(safety.get("estop")) or (state.get("state") == "aborted" and state.get("reason") == "e-stop")
+        robot_estop = bool(safety.get("estop")) or (state.get("state") in ("stopped", "aborted") and state.get("reason") == "e-stop")
         return {
             "estop": requested or robot_estop,
             "requested": requested,

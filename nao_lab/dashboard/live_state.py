@@ -133,7 +133,7 @@ class LiveState:
     def _fold_tick(self, message: Mapping[str, Any]) -> None:
         values = [float(message[name]) for name in SERIES_FIELDS]  # all or nothing: columns stay aligned
         self._cursor += 1
-        for name, value in zip(SERIES_FIELDS, values):
+        for name, value in zip(SERIES_FIELDS, values, strict=True):
             self._series[name].append(value)
         self._tick_cursors.append(self._cursor)
         self._tick = dict(message)
@@ -237,7 +237,7 @@ def _frame(image: tuple[bytes, int, int]) -> dict[str, Any]:
 def _ticks(columns: Mapping[str, array], last_tick: Mapping[str, Any] | None) -> list[dict[str, Any]]:
     """Rows of the tick columns (non-finite values as None); the last row is the complete tick."""
     lists = [[_finite_or_none(v) for v in columns[name]] for name in SERIES_FIELDS]
-    rows = [dict(zip(SERIES_FIELDS, values)) for values in zip(*lists)]
+    rows = [dict(zip(SERIES_FIELDS, values, strict=True)) for values in zip(*lists, strict=True)]
     if rows and last_tick is not None:
         rows[-1] = dict(last_tick)
     return rows

@@ -220,9 +220,12 @@ def trial_file(trials_dir: Path, name: str, suffix: str = ".mcap") -> Path:
         raise TrialNotFound(str(name), "a trial name is a log's file name: letters, digits, '_', '.', '-'")
     stem = name.removesuffix(".mcap")
     root = trials_dir.resolve()
-    path = (root / f"{stem}{suffix}").resolve()
-    if not path.is_relative_to(root):
-        raise TrialNotFound(name, "it lies outside the trials directory")
-    if not path.is_file():
-        raise TrialNotFound(name, f"no {stem}{suffix} in the trials directory")
+    try:
+        path = (root / f"{stem}{suffix}").resolve()
+        if not path.is_relative_to(root):
+            raise TrialNotFound(name, "it lies outside the trials directory")
+        if not path.is_file():
+            raise TrialNotFound(name, f"no {stem}{suffix} in the trials directory")
+    except (OSError, RuntimeError) as error:  # RuntimeError: a loop of symbolic links
+        raise TrialNotFound(name, f"it cannot be opened ({error})") from None
     return path

@@ -388,11 +388,13 @@ class TrialLibrary:
     # ------------------------------------------------------------------ listing
     def rows(self) -> list[dict[str, Any]]:
         """One row per log of the directory, newest first (see the module's docstring)."""
-        if not self.trials_dir.is_dir():
+        try:
+            entries = list(self.trials_dir.iterdir())
+        except OSError:  # missing or unreadable: nothing to list
             return []
         rows = []
         seen = set()
-        for entry in self.trials_dir.iterdir():
+        for entry in entries:
             if entry.suffix != ".mcap" or not TRIAL_NAME_PATTERN.fullmatch(entry.name):
                 continue
             try:

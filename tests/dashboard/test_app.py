@@ -194,6 +194,12 @@ def test_estop_reads_the_robots_stop_from_the_last_tick(client, live):
     assert answer["safety_state"] == "ok"
 
 
+def test_estop_reads_the_trials_stop_from_its_state(client, live):
+    live.fold(messages.state("stopped", reason="e-stop", message="the dashboard's e-stop"))
+    answer = client.get("/api/estop").json()
+    assert answer["estop"] is True and answer["robot_estop"] is True and answer["trial_state"] == "stopped"
+
+
 def test_websocket_snapshot_then_deltas_to_two_clients(client, live):
     live.fold(_trial())
     with client.websocket_connect(WS_URL) as first, client.websocket_connect(WS_URL) as second:

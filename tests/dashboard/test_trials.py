@@ -45,6 +45,7 @@ def trials(tmp_path_factory) -> dict:
     outside = root / "outside.mcap"
     shutil.copy(log, outside)
     (directory / "20200104T000000Z_link.mcap").symlink_to(outside)
+    (directory / "20200107T000000Z_loop.mcap").symlink_to(directory / "20200107T000000Z_loop.mcap")
     return {"dir": directory, "log": log, "name": log.stem, "metrics": metrics, "outside": outside}
 
 
@@ -72,6 +73,7 @@ def test_listing_has_one_row_per_log_newest_first(client, trials):
     junk = next(r for r in rows if r["name"] == "20200103T000000Z_junk")
     assert "not an MCAP file" in junk["error"]
     assert "20200104T000000Z_link" not in names  # it points out of the directory
+    assert "20200107T000000Z_loop" not in names  # a link to itself
 
 
 def test_a_summary_written_later_shows(trials):
@@ -146,7 +148,7 @@ def test_an_unreadable_log_is_a_422_not_a_500(client):
 
 TRAVERSALS = [
     "../x", "..%2Fx", "%2e%2e%2fx", "%2e%2e", "..", ".hidden", "%2Fetc%2Fpasswd", "/etc/passwd", "..%5Cx",
-    "%00", "a%00b", "20200104T000000Z_link", "20200104T000000Z_link.mcap", "x" * 300,
+    "%00", "a%00b", "20200104T000000Z_link", "20200104T000000Z_link.mcap", "20200107T000000Z_loop", "x" * 300,
 ]  # fmt: skip
 
 
