@@ -29,8 +29,6 @@ import re
 import socket
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,8 +40,8 @@ from nao_lab.model.params import robot_params
 from nao_lab.naoqi import names as names_
 from nao_lab.naoqi.calls import CallInFlight, CallLog, LatencySummary, NaoqiCallRecord
 from nao_lab.naoqi.qi_sdk import load_qi
+from nao_lab.naoqi.wire import WORLD_SERVICE, RemoteWorldState, world_state_from_wire, world_state_to_wire
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
-from nao_lab.world import WorldState
 
 _LOG = logging.getLogger(__name__)
 
@@ -71,8 +69,6 @@ _URL_PATTERN = re.compile(r"^(tcp|tcps)://([^:/\s]+):(\d+)$")
 # NAOqi peer that registers ALMotion with its documented methods can run a trial.
 _OPTIONAL_SERVICES = ("ALMemory", "ALBattery", "ALSystem", "ALRobotPosture", "ALAutonomousLife", "DCM")
 
-#: Name of the emulator's ground-truth service (see nao_lab.naoqi.emulator).
-WORLD_SERVICE = "NaoLabWorld"
 
 
 class _RateLimitedWarning:
@@ -107,43 +103,6 @@ def validate_naoqi_url(url: str) -> tuple[str, int]:
     if not 1 <= port <= 65535:
         raise ConfigError(f"port {port} in '{url}' is out of range 1..65535", field="naoqi_url")
     return match.group(2), port
-
-
-class RemoteWorldState:
-    """Ground truth published by a NAOqi emulator's ``NaoLabWorld`` service (a WorldStateProvider).
-
-    Only an emulated robot has it; the synthetic camera renders the emulated feet from it.
-    """
-
-    def __init__(self, call: Callable[[], dict[str, Any]]):
-        self._call = call
-
-    def world_state(self) -> WorldState:
-        """The emulated robot's true world state, stamped on the emulator's monotonic clock [ns]."""
-        reply = self._call()
-        return world_state_from_wire(reply)
-
-
-def world_state_to_wire(state: WorldState) -> dict[str, Any]:
-    """Encode a WorldState as plain qi-transportable values (row-major 4x4 poses)."""
-    return {
-        "stamp_ns": int(state.stamp_ns),
-        "torso": [float(v) for v in np.asarray(state.transform_torso_to_world, dtype=float).ravel()],
-        "left_sole": [float(v) for v in np.asarray(state.transform_left_sole_to_world, dtype=float).ravel()],
-        "right_sole": [float(v) for v in np.asarray(state.transform_right_sole_to_world, dtype=float).ravel()],
-        "stance": str(state.stance),
-    }
-
-
-def world_state_from_wire(reply: dict[str, Any]) -> WorldState:
-    """Decode :func:`world_state_to_wire`'s encoding."""
-    return WorldState(
-        stamp_ns=int(reply["stamp_ns"]),
-        transform_torso_to_world=np.array(reply["torso"], dtype=float).reshape(4, 4),
-        transform_left_sole_to_world=np.array(reply["left_sole"], dtype=float).reshape(4, 4),
-        transform_right_sole_to_world=np.array(reply["right_sole"], dtype=float).reshape(4, 4),
-        stance=str(reply["stance"]),
-    )
 
 
 class NaoqiRobot(Robot):
@@ -1013,7 +972,11 @@ class NaoqiRobot(Robot):
         """
         if WORLD_SERVICE not in self._services:
             return None
-        return RemoteWorldState(lambda: self._call(WORLD_SERVICE, "worldState", deadline_s=SLOW_CALL_DEADLINE_S))
+        return RemoteWorldState(
+            lambda: self._start_call(WORLD_SERVICE, "worldState"),
+            lambda: self._call(WORLD_SERVICE, "worldState", deadline_s=SLOW_CALL_DEADLINE_S),
+            self._record_in_flight,
+        )
 
 
 def make_naoqi_robot(url: str = names_.DEFAULT_URL, **options: Any) -> NaoqiRobot:

@@ -56,7 +56,7 @@ from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.params import robot_params
 from nao_lab.model.postures import stand_init_joints
 from nao_lab.naoqi import names as names_
-from nao_lab.naoqi.backend import WORLD_SERVICE
+from nao_lab.naoqi.wire import WORLD_SERVICE
 from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
 from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.naoqi.services import (

@@ -36,7 +36,7 @@ import numpy as np
 
 from nao_lab.model.joints import HIP_COUPLING
 from nao_lab.naoqi import names as names_
-from nao_lab.naoqi.backend import world_state_to_wire
+from nao_lab.naoqi.wire import world_state_to_wire
 
 if TYPE_CHECKING:
     from nao_lab.naoqi.emulator import FakeNaoqi

@@ -1,0 +1,79 @@
+"""The emulator's ground truth on the qi wire, and the client that reads it without waiting.
+
+Only an emulated robot publishes its world (the ``NaoLabWorld`` service); the synthetic camera
+on the trial's side renders the emulated feet from it, and the trial scores itself against it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from nao_lab.naoqi.calls import CallInFlight
+from nao_lab.world import WorldState
+
+#: Name of the emulator's ground-truth service.
+WORLD_SERVICE = "NaoLabWorld"
+
+#: Longest a control tick waits for the world's reply [s]: a late one is used next time.
+WORLD_WAIT_S = 0.005
+
+
+def world_state_to_wire(state: WorldState) -> dict[str, Any]:
+    """Encode a WorldState as plain qi-transportable values (row-major 4x4 poses)."""
+    return {
+        "stamp_ns": int(state.stamp_ns),
+        "torso": [float(v) for v in np.asarray(state.transform_torso_to_world, dtype=float).ravel()],
+        "left_sole": [float(v) for v in np.asarray(state.transform_left_sole_to_world, dtype=float).ravel()],
+        "right_sole": [float(v) for v in np.asarray(state.transform_right_sole_to_world, dtype=float).ravel()],
+        "stance": str(state.stance),
+    }
+
+
+def world_state_from_wire(reply: dict[str, Any]) -> WorldState:
+    """Decode :func:`world_state_to_wire`'s encoding."""
+    return WorldState(
+        stamp_ns=int(reply["stamp_ns"]),
+        transform_torso_to_world=np.array(reply["torso"], dtype=float).reshape(4, 4),
+        transform_left_sole_to_world=np.array(reply["left_sole"], dtype=float).reshape(4, 4),
+        transform_right_sole_to_world=np.array(reply["right_sole"], dtype=float).reshape(4, 4),
+        stance=str(reply["stance"]),
+    )
+
+
+class RemoteWorldState:
+    """The emulator's ground truth (a WorldStateProvider) that never holds up a tick.
+
+    Each call asks for the world anew and waits at most ``WORLD_WAIT_S`` for the reply; when
+    the emulator is slow (a stalled link, in a test) it returns the newest state it has and
+    collects the reply later. Only the very first call waits for one.
+
+    Args:
+        start_call: Issues ``NaoLabWorld.worldState`` without waiting.
+        call: The same call, blocking (for the first state).
+        record: Records a finished call (its latency) for the trial log.
+    """
+
+    def __init__(self, start_call: Callable[[], CallInFlight], call: Callable[[], dict[str, Any]], record: Callable[[CallInFlight, bool], None]):
+        self._start_call = start_call
+        self._call = call
+        self._record = record
+        self._in_flight: CallInFlight | None = None
+        self._latest: WorldState | None = None
+
+    def world_state(self) -> WorldState:
+        """The emulated robot's true world state, stamped on the emulator's monotonic clock [ns]."""
+        if self._latest is None:
+            self._latest = world_state_from_wire(self._call())
+            return self._latest
+        if self._in_flight is None:
+            self._in_flight = self._start_call()
+        call = self._in_flight
+        if call.wait(WORLD_WAIT_S):
+            self._in_flight = None
+            self._record(call, call.on_time())
+            if not call.future.hasError():
+                self._latest = world_state_from_wire(call.future.value())
+        return self._latest
