@@ -6,6 +6,8 @@ otherwise; the vision comparison runs both pipelines on the same frames in the s
 
 from __future__ import annotations
 
+import contextlib
+
 import math
 import tempfile
 import time
@@ -230,39 +232,47 @@ def measure_ik(duration_s: float = 20.0) -> dict:
     }
 
 
-def measure_trial_loop(duration_s: float = 10.0, segments: int = 4) -> dict:
-    """Live (real-time) default trials, logging off and on in turn: wake-up lateness, overruns,
-    frame-to-command latency [ms].
+def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
+    """Live (real-time) default trials with logging off, logging on, and logging on with the
+    dashboard serving three browsers, in turn: wake-up lateness, overruns, frame-to-command
+    latency [ms].
 
-    The time is split into ``segments`` trials that alternate between no log and a full log,
-    so that both figures see the same machine in the same run.
+    The time is split into ``segments`` trials that cycle through the three set-ups, so that
+    every figure sees the same machine in the same run.
     """
+    from nao_lab.dashboard.server import DashboardServer
     from nao_lab.log.recorder import Recorder
     from nao_lab.trial.factory import build_trial
 
-    lateness: dict[bool, list[np.ndarray]] = {False: [], True: []}
+    setups = ("off", "on", "dashboard")
+    lateness: dict[str, list[np.ndarray]] = {setup: [] for setup in setups}
     frame_to_command: list[np.ndarray] = []
     overruns = 0
     rms_x: list[float] = []
     share: list[tuple[int, int]] = []
     segment_s = max(2.0, duration_s / max(1, segments))
     with tempfile.TemporaryDirectory() as directory:
-        for k in range(max(2, segments)):
-            logging_on = k % 2 == 1
-            parts = build_trial(load_config(), duration_s=segment_s, realtime=True, seed=k)
-            with parts.robot, parts.vision:
-                if logging_on:
-                    with Recorder(Path(directory) / f"bench_{k}.mcap", metadata=parts.metadata, attachments=parts.attachments) as recorder:
+        for k in range(max(3, segments)):
+            setup = setups[k % 3]
+            with contextlib.ExitStack() as stack:
+                feed = None
+                if setup == "dashboard":
+                    server = stack.enter_context(DashboardServer(port=0, trials_dir=directory))
+                    stack.enter_context(_Browsers(server.url, 3))
+                    feed = server.feed
+                parts = build_trial(load_config(), duration_s=segment_s, realtime=True, seed=k, dashboard=feed,
+                                    stop_event=None if feed is None else feed.estop)  # fmt: skip
+                with parts.robot, parts.vision:
+                    if setup != "off":
+                        recorder = stack.enter_context(Recorder(Path(directory) / f"bench_{k}.mcap", metadata=parts.metadata, attachments=parts.attachments))
                         parts.runner.recorder = recorder
-                        result = parts.runner.run()
-                else:
                     result = parts.runner.run()
-            lateness[logging_on].append(result.lateness_ms)
+            lateness[setup].append(result.lateness_ms)
             frame_to_command.append(result.frame_to_command_ms)
             overruns += result.overruns
             rms_x.append(result.metrics["rms_x_error_m"])
             share.append((result.metrics["frames_processed"], result.metrics["frames_captured"]))
-    on, off = percentiles_ms(np.concatenate(lateness[True])), percentiles_ms(np.concatenate(lateness[False]))
+    on, off, dashboard = (percentiles_ms(np.concatenate(lateness[setup])) for setup in ("on", "off", "dashboard"))
     f2c = percentiles_ms(np.concatenate(frame_to_command))
     processed, captured = (sum(v) for v in zip(*share))
     return {
@@ -272,12 +282,67 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 4) -> dict:
         "loop_lateness_p50_ms_logging_off": off["p50"],
         "loop_lateness_p99_ms_logging_off": off["p99"],
         "loop_lateness_max_ms_logging_off": off["max"],
+        "loop_lateness_p50_ms_dashboard": dashboard["p50"],
+        "loop_lateness_p99_ms_dashboard": dashboard["p99"],
+        "loop_lateness_max_ms_dashboard": dashboard["max"],
         "loop_overruns": int(overruns),
         "frame_to_command_p50_ms": f2c["p50"],
         "frame_to_command_p99_ms": f2c["p99"],
         "trial_frames_processed_share": processed / captured if captured else None,
         "trial_rms_x_error_m": float(np.mean(rms_x)),
     }
+
+
+class _Browsers:
+    """``count`` dashboard clients in a process of their own, as browsers would be: each holds
+    the WebSocket open and fetches the camera image five times a second."""
+
+    def __init__(self, url: str, count: int):
+        import multiprocessing
+
+        context = multiprocessing.get_context("spawn")
+        self._stop = context.Event()
+        self._process = context.Process(target=_browse, args=(url, count, self._stop), daemon=True)
+
+    def __enter__(self) -> "_Browsers":
+        self._process.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self._stop.set()
+        self._process.join(5.0)
+        if self._process.is_alive():
+            self._process.kill()
+
+
+def _browse(url: str, count: int, stop) -> None:
+    import threading
+    import urllib.request
+
+    from websockets.sync.client import connect
+
+    ws_url = url.replace("http://", "ws://").rstrip("/") + "/ws"
+
+    def one_browser() -> None:
+        with connect(ws_url, origin=url.rstrip("/")) as socket:
+            next_image_s = 0.0
+            while not stop.is_set():
+                try:
+                    socket.recv(timeout=0.05)
+                except TimeoutError:
+                    pass
+                if time.monotonic() >= next_image_s:
+                    next_image_s = time.monotonic() + 0.2
+                    try:
+                        urllib.request.urlopen(url.rstrip("/") + "/api/camera.jpg", timeout=1.0).read()
+                    except OSError:
+                        pass  # no frame yet
+
+    threads = [threading.Thread(target=one_browser, daemon=True) for _ in range(count)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
 
 
 def measure_recorder(duration_s: float = 6.0) -> dict:
