@@ -51,22 +51,6 @@ const NaoLab = (() => {
     path: "#f8fafc",
   };
 
-  /** Fit the canvas to its box (device pixels) and return the image->canvas mapping. */
-  function fitCanvas(canvas, imageWidth, imageHeight) {
-    const ratio = window.devicePixelRatio || 1;
-    const box = canvas.getBoundingClientRect();
-    const w = Math.max(1, Math.round(box.width * ratio));
-    const h = Math.max(1, Math.round(box.height * ratio));
-    if (canvas.width !== w || canvas.height !== h) {
-      canvas.width = w;
-      canvas.height = h;
-    }
-    const iw = imageWidth || w;
-    const ih = imageHeight || h;
-    const scale = Math.min(w / iw, h / ih); // as object-fit: contain
-    return { scale, ox: (w - iw * scale) / 2, oy: (h - ih * scale) / 2, ratio };
-  }
-
   function polygon(ctx, m, corners) {
     ctx.beginPath();
     corners.forEach(([u, v], i) => {
@@ -85,7 +69,7 @@ const NaoLab = (() => {
   }
 
   function label(ctx, m, text, x, y, color) {
-    const size = Math.max(14, 18 * m.ratio);
+    const size = Math.max(10, 18 * m.ratio);
     ctx.font = `bold ${size}px "DejaVu Sans", Arial, sans-serif`;
     ctx.textAlign = "center";
     ctx.textBaseline = "middle";
@@ -97,15 +81,14 @@ const NaoLab = (() => {
   }
 
   /**
-   * Draw what vision saw onto `canvas` (over an image of imageWidth x imageHeight px):
-   * marker outlines with ids, foot tags (left / right colours) with ids, the estimated base
-   * (base_px) and the path (path_px).
+   * Draw what vision saw over the image on `ctx`: marker outlines with ids, foot tags (left /
+   * right colours) with ids, the estimated base (base_px) and the path (path_px).
+   * m: {scale, ox, oy} maps image pixels to the context's, ratio scales line widths and type.
+   * Returns how many items it drew.
    */
-  function drawOverlay(canvas, imageWidth, imageHeight, detections, pathPx) {
-    const ctx = canvas.getContext("2d");
-    const m = fitCanvas(canvas, imageWidth, imageHeight);
-    ctx.clearRect(0, 0, canvas.width, canvas.height);
-    const lw = Math.max(2, 3 * m.ratio);
+  function drawOverlay(ctx, m, detections, pathPx) {
+    let drawn = 0;
+    const lw = Math.max(1.5, 3 * m.ratio);
     if (Array.isArray(pathPx) && pathPx.length > 1) {
       ctx.save();
       ctx.strokeStyle = COLORS.path;
@@ -121,8 +104,9 @@ const NaoLab = (() => {
       });
       ctx.stroke();
       ctx.restore();
+      drawn++;
     }
-    if (!detections) return;
+    if (!detections) return drawn;
     for (const marker of detections.markers || []) {
       if (!marker.corners_px || marker.corners_px.length < 3) continue;
       ctx.strokeStyle = COLORS.marker;
@@ -131,6 +115,7 @@ const NaoLab = (() => {
       ctx.stroke();
       const [u, v] = centre(marker.corners_px);
       label(ctx, m, String(marker.id), m.ox + u * m.scale, m.oy + v * m.scale, COLORS.marker);
+      drawn++;
     }
     for (const foot of detections.feet || []) {
       if (!foot.corners_px || foot.corners_px.length < 3) continue;
@@ -148,6 +133,7 @@ const NaoLab = (() => {
       const [u, v] = centre(foot.corners_px);
       const side = foot.side === "left" ? "L" : foot.side === "right" ? "R" : "?";
       label(ctx, m, `${side} ${foot.id}`, m.ox + u * m.scale, m.oy + v * m.scale - 26 * m.ratio, color);
+      drawn++;
     }
     if (Array.isArray(detections.base_px)) {
       const x = m.ox + detections.base_px[0] * m.scale;
@@ -170,6 +156,81 @@ const NaoLab = (() => {
       ctx.stroke();
       ctx.restore();
       label(ctx, m, "p_b", x, y + 2.8 * r, COLORS.base);
+      drawn++;
+    }
+    return drawn;
+  }
+
+  /**
+   * A camera view: one canvas at the image's own resolution (CSS scales it to its box), the
+   * image drawn first, the overlay over it. One canvas, so one bitmap per frame for the
+   * browser to composite. `box` gets data-frame-index and data-overlay-items.
+   */
+  class CameraView {
+    constructor(canvas, box) {
+      this.canvas = canvas;
+      this.box = box;
+      this.image = null; // the last ImageBitmap (or decoded Image)
+      this.detections = null;
+      this.path = null;
+      this.size = null; // [w, h] of the camera's images: the overlay's pixel coordinates
+      this.index = null;
+    }
+
+    /** The width to decode a frame at: the canvas's on screen, never above the camera's. */
+    drawWidth() {
+      const shown = Math.round((this.canvas.clientWidth || 0) * (window.devicePixelRatio || 1));
+      if (!this.size || !this.size[0] || shown < 16) return null;
+      return Math.min(this.size[0], Math.max(320, shown));
+    }
+
+    setImage(image, index) {
+      if (this.image && this.image !== image && this.image.close) this.image.close();
+      this.image = image;
+      this.index = index;
+      const w = image.width;
+      const h = image.height;
+      if (this.canvas.width !== w || this.canvas.height !== h) {
+        this.canvas.width = w;
+        this.canvas.height = h;
+        const [aw, ah] = this.size && this.size[0] && this.size[1] ? this.size : [w, h];
+        this.box.style.aspectRatio = `${aw} / ${ah}`;
+      }
+      this.box.dataset.frameIndex = String(index);
+      this.box.classList.add("has-frame");
+    }
+
+    draw() {
+      if (!this.image) return;
+      const ctx = this.canvas.getContext("2d");
+      const w = this.canvas.width;
+      const h = this.canvas.height;
+      ctx.drawImage(this.image, 0, 0, w, h);
+      const [iw, ih] = this.size && this.size[0] && this.size[1] ? this.size : [w, h];
+      const shown = this.canvas.clientWidth || w;
+      const m = { scale: Math.min(w / iw, h / ih), ox: 0, oy: 0, ratio: Math.max(0.5, w / shown) };
+      this.box.dataset.overlayItems = String(drawOverlay(ctx, m, this.detections, this.path));
+    }
+  }
+
+  /**
+   * A JPEG's bytes decoded off the main thread where the browser can, scaled to `width`
+   * pixels (aspect kept) when given: a 1920 px frame shown 700 px wide costs the page the
+   * pixels it shows, not all of the camera's.
+   */
+  async function decodeImage(blob, width) {
+    if (window.createImageBitmap) {
+      if (width) return createImageBitmap(blob, { resizeWidth: width, resizeQuality: "medium" });
+      return createImageBitmap(blob);
+    }
+    const url = URL.createObjectURL(blob);
+    try {
+      const image = new Image();
+      image.src = url;
+      await image.decode();
+      return image;
+    } finally {
+      setTimeout(() => URL.revokeObjectURL(url), 1000);
     }
   }
 
@@ -307,6 +368,6 @@ const NaoLab = (() => {
 
   return {
     token, headers, withToken, getJSON, isNum, fmt, text, KIND_LABEL, COLORS,
-    drawOverlay, makePlot, pointSeries, cursorLinePlugin, footholdData, footholdSeries, throttled,
+    drawOverlay, CameraView, decodeImage, makePlot, pointSeries, cursorLinePlugin, footholdData, footholdSeries, throttled,
   };
 })();

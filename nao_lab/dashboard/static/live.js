@@ -66,7 +66,8 @@
     if (isNum(msg.frame_index)) newFrame({ index: msg.frame_index });
     if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
     if (typeof msg.live === "boolean") live.serving = msg.live;
-    renderAll();
+    camera.view.detections = live.detections;
+    markDirty("numbers", "plots", "camera");
   }
 
   function applyDelta(msg) {
@@ -80,16 +81,18 @@
     if (msg.ticks) addTicks(msg.ticks);
     if (msg.tick) addTicks([msg.tick]);
     if (msg.footholds) live.footholds.push(...msg.footholds);
+    if (msg.frame) newFrame(msg.frame);
     if (msg.detections) {
       live.detections = msg.detections;
-      overlayDirty();
+      camera.view.detections = msg.detections;
+      // drawn with the next frame when one is on its way, else over the shown one now
+      if (camera.loading === null && camera.wanted === camera.view.index) markDirty("camera");
     }
-    if (msg.frame) newFrame(msg.frame);
     if (isNum(msg.frame_index)) newFrame({ index: msg.frame_index });
     if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
-    renderNumbers();
-    renderEstop();
-    plotsDirty();
+    if (typeof msg.live === "boolean") live.serving = msg.live;
+    markDirty("numbers");
+    if (msg.ticks || msg.tick || msg.footholds) markDirty("plots");
   }
 
   /** A message of messages.py as it is (a server that forwards them one by one). */
@@ -182,12 +185,17 @@
   }
 
   // ------------------------------------------------------------------ camera
-  // Each new frame index is fetched once and drawn on a canvas when decoded: the shown frame
-  // never blanks while the next one loads, and a slow link skips frames instead of queueing.
-  const picture = document.getElementById("camera-picture");
-  const overlay = document.getElementById("camera-overlay");
+  // Each new frame index is fetched once and drawn, with its overlay, on one canvas when
+  // decoded: the shown frame never blanks while the next one loads, and a slow link skips
+  // frames instead of queueing them.
+  // At most 10 frames a second (the newest each time): live enough to watch a step, and
+  // light enough for a lab laptop that also runs the trial.
+  const MIN_FRAME_INTERVAL_MS = 100;
   const cameraBox = document.getElementById("camera");
-  const camera = { shown: null, loading: null, wanted: null, loads: [], width: 0, height: 0 };
+  const camera = {
+    view: new NaoLab.CameraView(document.getElementById("camera-picture"), cameraBox),
+    loading: null, wanted: null, loads: [], lastRequest: -Infinity, timer: null,
+  };
 
   function newFrame(frame) {
     if (!frame || !isNum(frame.index)) return;
@@ -196,46 +204,32 @@
     loadFrame();
   }
 
-  async function decode(blob) {
-    if (window.createImageBitmap) return createImageBitmap(blob);
-    const url = URL.createObjectURL(blob);
-    try {
-      const image = new Image();
-      image.src = url;
-      await image.decode();
-      return image;
-    } finally {
-      setTimeout(() => URL.revokeObjectURL(url), 1000);
-    }
-  }
-
   async function loadFrame() {
-    if (camera.loading !== null || camera.wanted === null || camera.wanted === camera.shown) return;
+    if (camera.loading !== null || camera.wanted === null || camera.wanted === camera.view.index) return;
+    const wait = camera.lastRequest + MIN_FRAME_INTERVAL_MS - performance.now();
+    if (wait > 0) {
+      if (camera.timer === null) {
+        camera.timer = setTimeout(() => {
+          camera.timer = null;
+          loadFrame();
+        }, wait);
+      }
+      return;
+    }
     const index = camera.wanted;
     camera.loading = index;
+    camera.lastRequest = performance.now();
     try {
       const response = await fetch(`/api/camera.jpg?i=${encodeURIComponent(index)}`, { headers: NaoLab.headers(), cache: "no-store" });
       if (!response.ok) throw new Error(`HTTP ${response.status}`);
-      const bitmap = await decode(await response.blob());
-      const w = bitmap.width;
-      const h = bitmap.height;
-      if (picture.width !== w || picture.height !== h) {
-        picture.width = w;
-        picture.height = h;
-        cameraBox.style.aspectRatio = `${w} / ${h}`;
-      }
-      picture.getContext("2d").drawImage(bitmap, 0, 0);
-      if (bitmap.close) bitmap.close();
-      camera.width = w;
-      camera.height = h;
-      camera.shown = index;
+      const cam = live.trial && live.trial.camera;
+      camera.view.size = cam ? [cam.width, cam.height] : null;
+      const image = await NaoLab.decodeImage(await response.blob(), camera.view.drawWidth());
+      camera.view.setImage(image, index);
       const now = performance.now();
       camera.loads.push(now);
       while (camera.loads.length > 2 && now - camera.loads[0] > 2000) camera.loads.shift();
-      picture.dataset.frameIndex = String(index);
-      cameraBox.dataset.frameIndex = String(index);
-      cameraBox.classList.add("has-frame");
-      overlayDirty();
+      markDirty("camera");
       camera.loading = null;
       loadFrame();
     } catch (error) {
@@ -244,17 +238,16 @@
     }
   }
 
-  const overlayDirty = NaoLab.throttled(() => {
+  function renderCamera() {
     const cam = live.trial && live.trial.camera;
-    const w = (cam && cam.width) || camera.width;
-    const h = (cam && cam.height) || camera.height;
-    NaoLab.drawOverlay(overlay, w, h, live.detections, live.trial && live.trial.path_px);
-    const fps = camera.loads.length > 1
-      ? (camera.loads.length - 1) / ((camera.loads[camera.loads.length - 1] - camera.loads[0]) / 1000) : null;
-    text("camera-info", camera.shown === null ? "no frame yet"
-      : `frame ${camera.shown} · ${fmt(fps, 1)} fps` + (cam && cam.source ? ` · ${cam.source}` : ""));
-  }, 0);
-  window.addEventListener("resize", overlayDirty);
+    camera.view.size = cam ? [cam.width, cam.height] : null;
+    camera.view.path = live.trial && live.trial.path_px;
+    camera.view.draw();
+    const loads = camera.loads;
+    const fps = loads.length > 1 ? (loads.length - 1) / ((loads[loads.length - 1] - loads[0]) / 1000) : null;
+    text("camera-info", camera.view.index === null ? "no frame yet"
+      : `frame ${camera.view.index} · ${fmt(fps, 1)} fps` + (cam && cam.source ? ` · ${cam.source}` : ""));
+  }
 
   // ------------------------------------------------------------------ plots
   const plotX = NaoLab.makePlot(document.getElementById("plot-x"), {
@@ -273,13 +266,54 @@
     xLabel: "x [m]", yLabel: "y [m]", series: NaoLab.footholdSeries(),
   });
 
-  const plotsDirty = NaoLab.throttled(() => {
+  function renderPlots() {
     const s = live.series;
     plotX.setData([s.t, s.xb, s.xd]);
     plotErr.setData([s.t, s.err]);
     plotY.setData([s.t, s.yb, s.yd]);
     plotFeet.setData(NaoLab.footholdData(s.xd, s.yd, live.footholds));
-  }, 100);
+  }
+
+  // ------------------------------------------------------------------ one render loop
+  // Messages only mark what changed; one animation frame every 100 ms redraws all of it (the
+  // plots every other time), so the browser composites at most 10 frames a second, and the
+  // page stays light on a machine that also runs the trial.
+  const RENDER_PERIOD_MS = 100;
+  const PLOT_PERIOD_MS = 200;
+  const dirty = { numbers: false, plots: false, camera: false };
+  let lastPlots = -Infinity;
+  let frameQueued = false;
+
+  function markDirty(...parts) {
+    for (const part of parts) dirty[part] = true;
+  }
+
+  function renderFrame() {
+    frameQueued = false;
+    const now = performance.now();
+    if (dirty.camera) {
+      dirty.camera = false;
+      renderCamera();
+    }
+    if (dirty.numbers) {
+      dirty.numbers = false;
+      renderNumbers();
+      renderEstop();
+    }
+    if (dirty.plots && now - lastPlots >= PLOT_PERIOD_MS - 20) {
+      dirty.plots = false;
+      lastPlots = now;
+      renderPlots();
+    }
+  }
+
+  setInterval(() => {
+    if (!frameQueued && (dirty.camera || dirty.numbers || dirty.plots)) {
+      frameQueued = true;
+      requestAnimationFrame(renderFrame);
+    }
+  }, RENDER_PERIOD_MS);
+  window.addEventListener("resize", () => markDirty("camera"));
 
   // ------------------------------------------------------------------ numbers
   function renderBanner() {
@@ -356,9 +390,16 @@
     text("link-latency", link && isNum(link.latency_ms) ? `latency ${fmt(link.latency_ms, 1)} ms` : "latency --");
 
     const safety = tk && tk.safety;
-    const safetyEl = text("safety-state", safety ? String(safety.state).toUpperCase() : "--");
-    safetyEl.dataset.ok = !safety ? "na" : safety.estop ? "no" : safety.state === "ok" ? "yes" : "warn";
-    text("estop-state", safety ? (safety.estop ? "E-STOP ENGAGED" : "e-stop released") : "e-stop --");
+    const stoppedByEstop = st.reason === "e-stop" || (safety && safety.estop);
+    let safetyText = safety ? String(safety.state).toUpperCase() : "--";
+    let safetyOk = !safety ? "na" : safety.state === "ok" ? "yes" : "warn";
+    if (st.state === "aborted" || st.state === "stopped") {
+      safetyText = "STOPPED";
+      safetyOk = "no";
+    }
+    if (stoppedByEstop) safetyOk = "no";
+    text("safety-state", safetyText).dataset.ok = safetyOk;
+    text("estop-state", stoppedByEstop ? "E-STOP ENGAGED" : live.estopLatched ? "e-stop pressed" : "e-stop not pressed");
 
     text("x-b", fmt(tk && tk.x_b_m, 3, true));
     text("x-d", fmt(tk && tk.x_d_m, 3, true));
@@ -390,11 +431,11 @@
   function robotStop() {
     const st = live.state || {};
     const safety = live.tick && live.tick.safety;
-    if (st.state === "aborted" && st.reason === "e-stop") return "ROBOT STOPPED · e-stop";
-    if (safety && safety.estop && ["stopped", "aborted", "done"].includes(st.state)) return "ROBOT STOPPED · e-stop";
+    const ended = ["stopped", "aborted", "done"].includes(st.state);
+    if (ended && st.reason === "e-stop") return "ROBOT STOPPED · e-stop";
+    if (safety && safety.estop && ended) return "ROBOT STOPPED · e-stop";
     if (safety && safety.estop) return "E-STOP ENGAGED · stopping";
-    if (st.state === "aborted") return `ROBOT STOPPED · ${st.reason || "aborted"}`;
-    if (st.state === "stopped" || st.state === "done") return `ROBOT STOPPED · ${st.state}`;
+    if (ended) return `ROBOT STOPPED · ${st.reason || st.state}`;
     return null;
   }
 
@@ -422,6 +463,7 @@
   }
 
   async function pressEstop() {
+    live.estopPressedMs = Date.now(); // when this page took the press (for latency reports)
     estop.phase = "sending";
     estop.sentAt = performance.now();
     renderEstop();
@@ -444,8 +486,17 @@
     renderEstop();
   }
 
+  // an e-stop acts when pressed, not when released: pointerdown; Enter and Space on the
+  // focused button arrive as a click, which a pointer's press has already handled
+  let pointerPressAt = -Infinity;
+  estopButton.addEventListener("pointerdown", (event) => {
+    if (event.button !== 0) return;
+    pointerPressAt = performance.now();
+    pressEstop();
+  });
   estopButton.addEventListener("click", (event) => {
     event.preventDefault();
+    if (performance.now() - pointerPressAt < 1500) return;
     pressEstop();
   });
   document.addEventListener("keydown", (event) => {
@@ -465,15 +516,8 @@
 
   document.getElementById("trials-link").href = NaoLab.withToken("/trials");
 
-  function renderAll() {
-    renderNumbers();
-    renderEstop();
-    plotsDirty();
-    overlayDirty();
-  }
-
   // for tests and for debugging from the console
   window.naoLabLive = live;
-  renderAll();
+  markDirty("numbers", "plots", "camera");
   connect();
 })();

@@ -11,7 +11,7 @@
   text("trial-name", name);
   document.title = `nao-lab · ${name}`;
 
-  const view = { series: null, frames: [], t0_ns: null, cursorT: null, path: null, size: null, index: null };
+  const view = { series: null, frames: [], t0_ns: null, cursorT: null, path: null };
 
   // ------------------------------------------------------------------ plots
   const cursor = () => NaoLab.cursorLinePlugin(() => view.cursorT);
@@ -70,13 +70,12 @@
   }
 
   // ------------------------------------------------------------------ frames
-  const img = document.getElementById("camera-img");
-  const overlay = document.getElementById("camera-overlay");
   const cameraBox = document.getElementById("camera");
+  const cameraView = new NaoLab.CameraView(document.getElementById("camera-picture"), cameraBox);
   const slider = document.getElementById("slider");
-  let detections = null;
   let loading = null;
   let wanted = null;
+  let shown = null;
 
   function frameTime(frame) {
     if (!frame) return null;
@@ -117,44 +116,33 @@
   }
 
   async function load() {
-    if (loading !== null || wanted === null || wanted === view.index) return;
+    if (loading !== null || wanted === null || wanted === shown) return;
     loading = wanted;
     const frame = view.frames[loading];
     const position = loading;
     try {
       const [image, dets] = await Promise.all([
-        new Promise((resolve, reject) => {
-          const next = new Image();
-          next.onload = () => resolve(next);
-          next.onerror = () => reject(new Error("frame image"));
-          next.src = `${base}/frames/${encodeURIComponent(frame.index)}.jpg`;
-        }),
+        fetch(`${base}/frames/${encodeURIComponent(frame.index)}.jpg`, { headers: NaoLab.headers() }).then((response) => {
+          if (!response.ok) throw new Error(`HTTP ${response.status}`);
+          return response.blob();
+        }).then(NaoLab.decodeImage),
         NaoLab.getJSON(`${base}/frames/${encodeURIComponent(frame.index)}/detections`).catch(() => null),
       ]);
-      img.src = image.src;
-      img.dataset.frameIndex = String(frame.index);
-      cameraBox.dataset.frameIndex = String(frame.index);
-      cameraBox.classList.add("has-frame");
-      if (image.naturalWidth && image.naturalHeight) {
-        cameraBox.style.aspectRatio = `${image.naturalWidth} / ${image.naturalHeight}`;
-        view.size = [image.naturalWidth, image.naturalHeight];
-      }
-      detections = dets && dets.detections !== undefined && !dets.markers ? dets.detections : dets;
-      view.index = position;
-      drawOverlay();
+      // the answer is {index, stamp_ns, offset_ms, detections}; a bare detections message is taken too
+      cameraView.detections = dets && !dets.markers ? dets.detections || null : dets;
+      cameraView.path = view.path;
+      cameraView.setImage(image, frame.index);
+      cameraView.draw();
+      shown = position;
     } catch (error) {
       text("camera-info", `frame ${frame.index}: could not load (${error.message})`);
     } finally {
       loading = null;
-      if (wanted !== view.index) load();
+      if (wanted !== shown) load();
     }
   }
 
-  function drawOverlay() {
-    const size = view.size || [img.naturalWidth, img.naturalHeight];
-    NaoLab.drawOverlay(overlay, size[0], size[1], detections, view.path);
-  }
-  window.addEventListener("resize", drawOverlay);
+  window.addEventListener("resize", () => cameraView.draw());
 
   slider.addEventListener("input", () => showFrame(Number(slider.value)));
 

@@ -1,0 +1,378 @@
+"""The dashboard in a real browser: Debian's chromium, driven by Playwright.
+
+Two tests:
+
+* a fast one against :class:`nao_lab.dashboard.server.DashboardServer` fed by a thread that
+  publishes a fake trial through the server's feed: three pages update, the camera changes,
+  the overlays are drawn, the e-stop (by the keyboard) reaches the trial, and every page shows
+  the robot's stop;
+* the end-to-end one: ``nao-lab run-trial --dashboard-port P`` in a subprocess, three pages
+  on its dashboard, a screenshot of the page mid-trial (``docs/dashboard.png``), a click on
+  the e-stop and the latency from the click to the abort stamped in the trial's log; then the
+  recorded trial in the trials pages.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from nao_lab.dashboard import messages
+
+CHROMIUM = Path("/usr/bin/chromium")
+# what chromium needs on a machine with no network beyond its package registries
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]  # fmt: skip
+ROOT = Path(__file__).resolve().parents[2]
+SCREENSHOT = ROOT / "docs" / "dashboard.png"
+VIEWPORT = {"width": 1600, "height": 1000}
+#: Longest time from the e-stop's click to the abort in the trial's log [ms].
+MAX_ESTOP_LATENCY_MS = 100.0
+
+pytestmark = pytest.mark.skipif(
+    not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium"
+)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    sync_api = pytest.importorskip("playwright.sync_api", reason="pip install -e '.[test]' installs playwright")
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_until(predicate, timeout_s: float, what: str, period_s: float = 0.05):
+    """The first truthy value of ``predicate()`` within ``timeout_s``; fails naming ``what``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"{what}: not within {timeout_s:.1f} s")
+        time.sleep(period_s)
+
+
+class LivePage:
+    """One browser page on the live dashboard, with what the tests read from it."""
+
+    def __init__(self, browser, url: str):
+        self.context = browser.new_context(viewport=VIEWPORT)
+        self.page = self.context.new_page()
+        self.errors: list[str] = []
+        self.page.on("pageerror", lambda error: self.errors.append(str(error)))
+        self.page.goto(url)
+
+    def text(self, selector: str) -> str:
+        return (self.page.text_content(selector) or "").strip()
+
+    def frame_index(self) -> str | None:
+        return self.page.get_attribute("#camera", "data-frame-index")
+
+    def ticks(self) -> int:
+        return self.page.evaluate("window.naoLabLive ? window.naoLabLive.series.t.length : 0")
+
+    def overlay_items(self) -> int:
+        """Items of the overlay drawn over the camera image (markers, feet, base, path)."""
+        return int(self.page.get_attribute("#camera", "data-overlay-items") or 0)
+
+    def camera_pixels(self) -> np.ndarray:
+        png = self.page.locator("#camera").screenshot()
+        return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
+
+    def estop_reachable(self) -> bool:
+        """The e-stop is on screen and nothing covers its centre, wherever the page is scrolled."""
+        return self.page.evaluate(
+            """() => {
+                const button = document.getElementById('estop');
+                const results = [];
+                for (const y of [0, document.body.scrollHeight]) {
+                    window.scrollTo(0, y);
+                    const r = button.getBoundingClientRect();
+                    const inside = r.width >= 150 && r.height >= 80 && r.left >= 0 && r.top >= 0
+                        && r.right <= window.innerWidth && r.bottom <= window.innerHeight;
+                    const hit = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
+                    results.push(inside && hit !== null && button.contains(hit));
+                }
+                window.scrollTo(0, 0);
+                return results.every(Boolean);
+            }"""
+        )
+
+    def estop_centre(self) -> tuple[float, float]:
+        """Where a finger presses the e-stop: its centre, checked to be the button itself."""
+        box = self.page.locator("#estop").bounding_box()
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        assert self.page.evaluate("([x, y]) => document.getElementById('estop').contains(document.elementFromPoint(x, y))", [x, y])
+        return x, y
+
+    def pressed_ms(self) -> float | None:
+        """When the page took the e-stop's press [ms since the epoch]."""
+        return self.page.evaluate("window.naoLabLive.estopPressedMs || null")
+
+    def close(self) -> None:
+        self.context.close()
+
+
+def assert_page_updates(page: LivePage) -> None:
+    """Elapsed time and x_b change within 2 s; the camera's frame changes, and its pixels."""
+    wait_until(lambda: page.text("#elapsed") not in ("", "0.0"), 10.0, "the elapsed time shows")
+    elapsed, x_b = page.text("#elapsed"), page.text("#x-b")
+    wait_until(lambda: page.text("#elapsed") != elapsed and page.text("#x-b") != x_b, 2.0,
+               f"the elapsed time ({elapsed}) and x_b ({x_b}) change")  # fmt: skip
+    first_index = wait_until(page.frame_index, 5.0, "a camera frame shows")
+    before = page.camera_pixels()
+    wait_until(lambda: page.frame_index() not in (None, first_index), 2.0, "the camera frame changes")
+    after = page.camera_pixels()
+    assert before.shape == after.shape and np.abs(before - after).max() > 0, "the camera's pixels did not change"
+    assert page.overlay_items() > 0, "no overlay was drawn over the camera image"
+
+
+# ---------------------------------------------------------------------------------------------
+# the fast test: a fake trial through the server's feed
+
+
+class FakeTrial(threading.Thread):
+    """Publishes a trial's messages and camera images at their real rates through a feed, and
+    stops with reason 'e-stop' at the first tick that sees the feed's e-stop set, as the
+    runner does."""
+
+    WIDTH, HEIGHT = 640, 480
+
+    def __init__(self, feed, duration_s: float = 30.0, rate_hz: float = 50.0, fps: float = 15.0):
+        super().__init__(name="fake-trial", daemon=True)
+        self.feed, self.duration_s, self.rate_hz, self.fps = feed, duration_s, rate_hz, fps
+        self.abort_ns: int | None = None
+        self.stop_requested = threading.Event()
+
+    @staticmethod
+    def pixel(x_m: float, y_m: float) -> tuple[float, float]:
+        return 80.0 + 500.0 * x_m, 240.0 - 500.0 * y_m
+
+    def image(self, index: int, x_m: float, y_m: float) -> bytes:
+        image = np.full((self.HEIGHT, self.WIDTH, 3), 70, np.uint8)
+        u, v = self.pixel(x_m, y_m)
+        cv2.circle(image, (int(u), int(v)), 28, (40, 160, 230), -1)
+        cv2.putText(image, f"frame {index}", (20, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2)
+        return cv2.imencode(".jpg", image)[1].tobytes()
+
+    def run(self) -> None:
+        publish = self.feed.publish
+        path = [self.pixel(x, 0.0) for x in np.linspace(0.0, 0.9, 10)]
+        publish(messages.trial("kinematic", "fake", "synthetic", (self.WIDTH, self.HEIGHT), self.duration_s, self.rate_hz, path, "fake"))
+        publish(messages.checklist([("calibration", True, "rms 0.3 px"), ("markers", True, "4 of 4"), ("foot tags", True, "2 of 2")]))
+        publish(messages.state("running"))
+        start = time.monotonic()
+        period = 1.0 / self.rate_hz
+        frame_every = max(1, round(self.rate_hz / self.fps))
+        tick = 0
+        while not self.stop_requested.is_set():
+            t_s = tick * period
+            delay = start + t_s - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if self.feed.estop.is_set():
+                self.abort_ns = time.time_ns()
+                publish(messages.state("stopped", "e-stop", "e-stop pressed"))
+                return
+            if t_s >= self.duration_s:
+                publish(messages.state("done"))
+                return
+            x_d = 0.03 * t_s
+            x_b = x_d + 0.004 * math.sin(t_s)
+            y_b = 0.02 * math.sin(math.pi * t_s)
+            step = int(2 * t_s)
+            status = _Status(t_s=t_s, duration_s=self.duration_s, x_base_m=x_b, x_desired_m=x_d, y_base_m=y_b,
+                             s=(2 * t_s) % 1.0, stance="left" if step % 2 else "right", step_index=step,
+                             theta_source="vision", estimate_mode="tracked", lost_ticks=0, overruns=0,
+                             lateness_ms=0.2, frame_share=1.0)  # fmt: skip
+            publish(messages.tick(status, 0.0, "n/a", None, "ok", False))
+            if tick and int(2 * (t_s - period)) != step:
+                side = "left" if step % 2 else "right"
+                y = 0.05 if side == "left" else -0.05
+                publish(messages.foothold(side, x_d + 0.02, y, y, t_s))
+            if tick % frame_every == 0:
+                stamp = time.time_ns()
+                self.feed.publish_image(stamp, self.image(tick // frame_every, x_b, y_b))
+                u, v = self.pixel(x_b, y_b)
+
+                def square(cu, cv, r):
+                    return [[cu - r, cv - r], [cu + r, cv - r], [cu + r, cv + r], [cu - r, cv + r]]
+
+                markers = [(i, square(40 + 560 * (i % 2), 40 + 400 * (i // 2), 15)) for i in range(4)]
+                publish(messages.detections(stamp, markers, [("left", 12, square(u, v - 30, 12)), ("right", 13, square(u, v + 30, 12))], (u, v)))
+            tick += 1
+
+
+class _Status:
+    def __init__(self, **fields):
+        self.__dict__.update(fields)
+
+
+def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(browser, tmp_path):
+    from nao_lab.dashboard.server import DashboardServer
+
+    with DashboardServer(port=0, trials_dir=tmp_path) as server:
+        trial = FakeTrial(server.feed)
+        trial.start()
+        pages = [LivePage(browser, server.url) for _ in range(3)]
+        try:
+            for page in pages:
+                wait_until(lambda: page.text("#trial-state") == "running", 10.0, "the trial state shows running")
+                assert page.text("#robot-kind") == "MOCK ROBOT"
+                assert page.page.get_attribute("#banner", "data-kind") == "mock"
+            for page in pages:
+                assert_page_updates(page)
+                assert page.ticks() > 10, "the plots have no history"
+                assert page.page.locator("#plot-x canvas").count() >= 1, "uPlot drew no plot"
+                assert page.estop_reachable(), "the e-stop is covered or off screen"
+                assert page.page.locator("#checklist li.ok").count() == 3
+            # the keyboard e-stop, from the second page: Escape anywhere
+            press_ns = time.time_ns()
+            pages[1].page.keyboard.press("Escape")
+            wait_until(lambda: trial.abort_ns is not None, 2.0, "the fake trial sees the e-stop")
+            print(f"keyboard e-stop: {(trial.abort_ns - press_ns) / 1e6:.1f} ms from the key press to the trial's abort")
+            assert (trial.abort_ns - press_ns) / 1e6 < MAX_ESTOP_LATENCY_MS
+            for page in pages:  # every page shows the robot's stop, not just the one pressed
+                wait_until(lambda: page.page.get_attribute("#estop", "data-robot-stopped") == "true", 3.0,
+                           "the page shows the robot stopped")  # fmt: skip
+                assert page.text("#trial-state") == "stopped"
+                assert "e-stop" in page.text("#trial-reason")
+                assert "ROBOT STOPPED" in page.text("#estop-status")
+                assert not page.errors, page.errors
+        finally:
+            trial.stop_requested.set()
+            for page in pages:
+                page.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# end to end: nao-lab run-trial and its dashboard
+
+
+def _run_trial_has_dashboard() -> bool:
+    result = subprocess.run([sys.executable, "-m", "nao_lab.cli", "run-trial", "--help"], capture_output=True, text=True, cwd=ROOT)
+    return "--dashboard-port" in result.stdout
+
+
+def _abort_events(log_path: Path) -> list:
+    from nao_lab.log.reader import read_log
+    from nao_lab.log.schemas import EVENTS_TOPIC
+
+    return [entry for entry in read_log(log_path).messages
+            if entry.topic == EVENTS_TOPIC and str(entry.message.get("message", "")).startswith("abort (e-stop)")]  # fmt: skip
+
+
+def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
+    if not _run_trial_has_dashboard():
+        pytest.skip("nao-lab run-trial has no --dashboard-port option")
+    port = free_port()
+    output = tmp_path / "trials"
+    stdout, stderr = (tmp_path / "stdout.txt").open("w"), (tmp_path / "stderr.txt").open("w")
+    command = [sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "30", "--dashboard-port", str(port), "--json", "--output", str(output)]
+    process = subprocess.Popen(command, stdout=stdout, stderr=stderr, cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    url = f"http://127.0.0.1:{port}/"
+    pages: list[LivePage] = []
+    try:
+        def answering() -> bool:
+            if process.poll() is not None:
+                pytest.fail(f"run-trial ended (exit {process.returncode}) before its dashboard answered: {(tmp_path / 'stderr.txt').read_text()[-2000:]}")
+            try:
+                with urllib.request.urlopen(url + "api/health", timeout=0.5) as answer:
+                    return answer.status == 200
+            except OSError:
+                return False
+
+        wait_until(answering, 30.0, "the trial's dashboard answers", period_s=0.1)
+        pages = [LivePage(browser, url) for _ in range(3)]
+        for page in pages:
+            wait_until(lambda: page.text("#trial-state") == "running", 30.0, "the trial runs")
+        for page in pages:
+            assert_page_updates(page)
+            assert page.estop_reachable(), "the e-stop is covered or off screen"
+        main = pages[0]
+        assert main.text("#robot-kind") == "MOCK ROBOT", "the kinematic mock is shown as a mock robot"
+        wait_until(lambda: main.ticks() > 100 and main.page.evaluate("window.naoLabLive.footholds.length") >= 2, 10.0,
+                   "the plots fill with ticks and footholds")  # fmt: skip
+        SCREENSHOT.parent.mkdir(exist_ok=True)
+        main.page.screenshot(path=str(SCREENSHOT), full_page=True)
+
+        # a press on the button where it is, as a finger does (the pointer's down is the press;
+        # Playwright's locator click would first spend its own round trips on actionability)
+        x, y = main.estop_centre()
+        click_ns = time.time_ns()
+        main.page.mouse.click(x, y)
+        wait_until(lambda: main.page.get_attribute("#estop", "data-robot-stopped") == "true", 5.0,
+                   "the page shows the robot stopped")  # fmt: skip
+        pressed_ms = main.pressed_ms()
+        for page in pages:
+            wait_until(lambda: "e-stop" in page.text("#estop-status"), 5.0,
+                       f"every page shows the e-stop stop ({[(p.text('#trial-state'), p.text('#estop-status'), p.text('#ws-state')) for p in pages]})")
+        assert process.wait(timeout=30) == 1, "an e-stopped trial exits 1 (aborted)"
+    finally:
+        if process.poll() is None:
+            process.terminate()
+            process.wait(timeout=10)
+        stdout.close()
+        stderr.close()
+    result = json.loads((tmp_path / "stdout.txt").read_text())
+    assert result["abort_reason"] == "e-stop"
+    aborts = _abort_events(Path(result["log_path"]))
+    assert len(aborts) == 1, f"one 'abort (e-stop)' event in the log, got {aborts}"
+    latency_ms = (aborts[0].stamp_ns - click_ns) / 1e6
+    page_ms = None if pressed_ms is None else pressed_ms - click_ns / 1e6
+    print(f"e-stop: {latency_ms:.1f} ms from the click to the abort in the trial's log "
+          f"(the page took the press after {page_ms:.1f} ms)")
+    assert -1.0 < latency_ms <= MAX_ESTOP_LATENCY_MS, f"e-stop latency {latency_ms:.1f} ms"
+    for page in pages:
+        assert not page.errors, page.errors
+        page.close()
+
+    # the recorded trial, in the trials pages of a dashboard that serves the directory
+    from nao_lab.dashboard.server import DashboardServer
+
+    name = Path(result["log_path"]).stem
+    with DashboardServer(port=0, trials_dir=output, live=False) as server:
+        context = browser.new_context(viewport=VIEWPORT)
+        page = context.new_page()
+        errors: list[str] = []
+        page.on("pageerror", lambda error: errors.append(str(error)))
+        page.goto(server.url + "trials")
+        row = page.locator(f'tr[data-name="{name}"]')
+        row.wait_for(timeout=10_000)
+        assert "e-stop" in row.text_content()
+        row.locator("a").click()
+        page.wait_for_url(f"**/trials/{name}")
+        page.wait_for_function("window.naoLabTrial && window.naoLabTrial.frames.length > 2", timeout=10_000)
+        page.wait_for_selector("#camera[data-frame-index]", timeout=10_000)
+        first = page.get_attribute("#camera", "data-frame-index")
+        cursor_first = page.evaluate("window.naoLabTrial.cursorT")
+        frames = page.evaluate("window.naoLabTrial.frames.length")
+        page.fill("#slider", str(frames - 1))
+        page.wait_for_function(f"document.getElementById('camera').dataset.frameIndex !== '{first}'", timeout=10_000)
+        assert page.evaluate("window.naoLabTrial.cursorT") > cursor_first, "the plots' cursor follows the frame's time"
+        assert page.evaluate("window.naoLabTrial.series.t_s.length") > 100
+        assert not errors, errors
+        context.close()
