@@ -293,7 +293,11 @@ class FakeNaoqi:
         self._stop = threading.Event()
         self._commands_lock = threading.Lock()
         self._commands: list[ReceivedCommand] = []
+        # commands that changed the world: whether any since the start or the last reset,
+        # and how many ever (a reset is skipped when one arrives while it is decided)
+        self._swap_lock = threading.Lock()
         self._world_used = False
+        self._commands_seen = 0
         # injected link faults (ALMotion, ALMemory and DCM replies)
         self._delay_lock = threading.Lock()
         self._reply_delay_s = 0.0
@@ -415,12 +419,20 @@ class FakeNaoqi:
         Raises:
             RuntimeError: The emulator is not started, or has no robot factory.
         """
+        self._reset_world(None)
+
+    def _reset_world(self, unless_used_after: int | None) -> bool:
+        """:meth:`reset_world`, skipped (False) when a command arrived after the command count
+        ``unless_used_after``: a client that connected meanwhile is using this world."""
         if self._robot_factory is None:
             raise RuntimeError("the emulator has no robot factory: its world cannot be reset")
         memory = self._require_memory()
         robot = self._robot_factory()
         body = self._boot(robot)
-        with self._world_lock, self._robot_lock:
+        with self._world_lock, self._robot_lock, self._swap_lock:
+            if unless_used_after is not None and self._commands_seen != unless_used_after:
+                robot.close()
+                return False
             old = self._robot
             self._robot, self._body = robot, body
             if self._world_is_robot:
@@ -433,6 +445,7 @@ class FakeNaoqi:
             self._cycle(body, memory, self._clock_ns(), 0.0)
         memory.set_value("ALMotion/RobotIsFalling", False)
         memory.set_value("robotHasFallen", 0.0)
+        return True
 
     @property
     def world_used(self) -> bool:
@@ -457,6 +470,9 @@ class FakeNaoqi:
             if now_sockets is not None and now_sockets == sockets and time.monotonic() - read_s < CONNECTION_TABLE_PERIOD_S:
                 continue
             sockets, read_s = now_sockets, time.monotonic()
+            # counted before the table is read: a client that commands the robot after this
+            # was connected when the table was read, or keeps the world from being reset
+            commands_seen = self._commands_seen
             clients = established_clients(port, ipv6=ipv6)
             if clients is None:
                 _LOG.warning("cannot see the clients' connections (no /proc/net/tcp): the world is never reset")
@@ -473,8 +489,7 @@ class FakeNaoqi:
                         kept = True
                     else:
                         try:
-                            self.reset_world()
-                            reset = True
+                            reset = self._reset_world(commands_seen)
                         except Exception:  # noqa: BLE001 - the emulator must keep serving; the cause is logged
                             _LOG.exception("world reset failed")
                 self._report(ConnectionEvent("disconnected", address, len(clients), world_reset=reset, world_kept=kept))
@@ -516,12 +531,12 @@ class FakeNaoqi:
         Raises:
             RuntimeError: The backing robot cannot topple.
         """
+        self._used()
         with self._robot_lock:
             tip = getattr(self._robot, "tip_over", None)
             if tip is None:
                 raise RuntimeError(f"the backing robot ({type(self._robot).__name__}) cannot tip over")
             tip(float(rate_rad_s), axis)
-        self._used()
 
     def set_reply_delay(self, delay_s: float) -> None:
         """Delay every ALMotion, ALMemory and DCM reply by ``delay_s`` [s] (a slow link; 0 ends it)."""
@@ -553,7 +568,10 @@ class FakeNaoqi:
         return self._memory
 
     def _used(self) -> None:
-        self._world_used = True
+        """A command changes the world: call it before the command touches the body state."""
+        with self._swap_lock:
+            self._world_used = True
+            self._commands_seen += 1
 
     def _take_reply_delay(self) -> float:
         """The delay of the reply now being made [s]; takes one of the next-reply delays."""

@@ -392,6 +392,7 @@ class AutonomousLifeService:
         return self._emulator.life_state
 
     def setState(self, state: str) -> None:  # noqa: N802
+        self._emulator._used()
         self._emulator.life_state = str(state)
 
 
