@@ -136,6 +136,17 @@ class LivePage:
         self.context.close()
 
 
+def camera_rates(pages: list[LivePage], window_s: float = 2.0) -> list[tuple[float, float]]:
+    """Per page, over the same ``window_s``: (frames it showed, frames the server had) per second."""
+
+    def counts():
+        return [page.page.evaluate("[window.naoLabLive.framesShown, window.naoLabLive.frame ? window.naoLabLive.frame.index : 0]") for page in pages]
+
+    first = counts()
+    time.sleep(window_s)
+    return [((b[0] - a[0]) / window_s, (b[1] - a[1]) / window_s) for a, b in zip(first, counts())]
+
+
 def assert_page_updates(page: LivePage) -> None:
     """Elapsed time and x_b change within 2 s; the camera's frame changes, and its pixels."""
     wait_until(lambda: page.text("#elapsed") not in ("", "0.0"), 10.0, "the elapsed time shows")
@@ -249,6 +260,9 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
                 assert page.page.locator("#plot-x canvas").count() >= 1, "uPlot drew no plot"
                 assert page.estop_reachable(), "the e-stop is covered or off screen"
                 assert page.page.locator("#checklist li.ok").count() == 3
+            rates = camera_rates(pages)
+            print("camera frames per second, shown / at the server, per page:", [f"{a:.1f} / {b:.1f}" for a, b in rates])
+            assert all(shown >= 5.0 for shown, _ in rates), f"a page shows fewer than 5 camera frames a second: {rates}"
             # the keyboard e-stop, from the second page: Escape anywhere
             press_ns = time.time_ns()
             pages[1].page.keyboard.press("Escape")
@@ -266,6 +280,32 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
             trial.stop_requested.set()
             for page in pages:
                 page.close()
+
+
+def test_live_page_reconnects_when_its_server_comes_back(browser, tmp_path):
+    from nao_lab.dashboard.server import DashboardServer
+
+    port = free_port()
+    with DashboardServer(port=port, trials_dir=tmp_path) as server:
+        trial = FakeTrial(server.feed)
+        trial.start()
+        page = LivePage(browser, server.url)
+        wait_until(lambda: page.text("#trial-state") == "running", 10.0, "the trial state shows running")
+        trial.stop_requested.set()
+    try:
+        wait_until(lambda: page.text("#ws-state") == "reconnecting", 5.0, "the page sees its server gone")
+        with DashboardServer(port=port, trials_dir=tmp_path) as server:
+            trial = FakeTrial(server.feed)
+            trial.start()
+            try:
+                wait_until(lambda: page.page.evaluate("window.naoLabLive.connections") >= 2, 10.0, "the page reconnects")
+                wait_until(lambda: page.text("#ws-state") == "live", 2.0, "the page shows its link live")
+                assert_page_updates(page)
+            finally:
+                trial.stop_requested.set()
+        assert not page.errors, page.errors
+    finally:
+        page.close()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -312,6 +352,12 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         for page in pages:
             assert_page_updates(page)
             assert page.estop_reachable(), "the e-stop is covered or off screen"
+        # the trial's camera reaches the server at the rate the runner sends it; each page shows
+        # as many of those frames as it can, up to its 10 a second
+        rates = camera_rates(pages)
+        print("camera frames per second, shown / at the server, per page:", [f"{a:.1f} / {b:.1f}" for a, b in rates])
+        for shown, served in rates:
+            assert shown >= 0.75 * min(served, 10.0), f"a page shows {shown:.1f} of the server's {served:.1f} camera frames a second"
         main = pages[0]
         assert main.text("#robot-kind") == "MOCK ROBOT", "the kinematic mock is shown as a mock robot"
         wait_until(lambda: main.ticks() > 100 and main.page.evaluate("window.naoLabLive.footholds.length") >= 2, 10.0,

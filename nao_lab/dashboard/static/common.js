@@ -164,7 +164,7 @@ const NaoLab = (() => {
   /**
    * A camera view: one canvas at the image's own resolution (CSS scales it to its box), the
    * image drawn first, the overlay over it. One canvas, so one bitmap per frame for the
-   * browser to composite. `box` gets data-frame-index and data-overlay-items.
+   * browser to composite. `box` gets data-frame-index (the frame drawn) and data-overlay-items.
    */
   class CameraView {
     constructor(canvas, box) {
@@ -196,8 +196,6 @@ const NaoLab = (() => {
         const [aw, ah] = this.size && this.size[0] && this.size[1] ? this.size : [w, h];
         this.box.style.aspectRatio = `${aw} / ${ah}`;
       }
-      this.box.dataset.frameIndex = String(index);
-      this.box.classList.add("has-frame");
     }
 
     draw() {
@@ -206,6 +204,9 @@ const NaoLab = (() => {
       const w = this.canvas.width;
       const h = this.canvas.height;
       ctx.drawImage(this.image, 0, 0, w, h);
+      // what is on the canvas now (a test, or a curious operator, reads it from the page)
+      this.box.dataset.frameIndex = String(this.index);
+      this.box.classList.add("has-frame");
       const [iw, ih] = this.size && this.size[0] && this.size[1] ? this.size : [w, h];
       const shown = this.canvas.clientWidth || w;
       const m = { scale: Math.min(w / iw, h / ih), ox: 0, oy: 0, ratio: Math.max(0.5, w / shown) };

@@ -17,6 +17,8 @@
     series: { t: [], xb: [], xd: [], err: [], yb: [], yd: [] },
     footholds: [],
     rateSamples: [], // [wall ms, t_s] for the measured loop rate
+    framesShown: 0, // camera frames shown since the page opened
+    connections: 0, // WebSocket connections opened (1 + reconnections)
   };
 
   function resetHistory() {
@@ -133,6 +135,7 @@
     }
     socket = ws;
     ws.onopen = () => {
+      live.connections += 1;
       retryMs = 250;
       wsConnectedAt = performance.now();
       lastMessageAt = performance.now();
@@ -226,6 +229,7 @@
       camera.view.size = cam ? [cam.width, cam.height] : null;
       const image = await NaoLab.decodeImage(await response.blob(), camera.view.drawWidth());
       camera.view.setImage(image, index);
+      live.framesShown += 1;
       const now = performance.now();
       camera.loads.push(now);
       while (camera.loads.length > 2 && now - camera.loads[0] > 2000) camera.loads.shift();
