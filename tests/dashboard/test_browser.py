@@ -282,6 +282,27 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
                 page.close()
 
 
+def test_the_e_stop_carries_the_pages_token_and_says_when_it_was_refused(browser, tmp_path):
+    from nao_lab.dashboard.server import DashboardServer
+
+    with DashboardServer(port=0, trials_dir=tmp_path, token="lab-token-1234") as server:
+        refused = LivePage(browser, server.url)  # opened without the token
+        refused.page.wait_for_function("window.naoLabLive && window.naoLabLive.connections >= 1")
+        refused.page.keyboard.press("Escape")
+        wait_until(lambda: "NOT SENT" in refused.text("#estop-status"), 3.0, "a refused e-stop says it was not sent")
+        assert "401" in refused.text("#estop-status")
+        assert not server.feed.estop.is_set()
+        page = LivePage(browser, server.url + "?token=lab-token-1234")
+        page.page.wait_for_function("window.naoLabLive && window.naoLabLive.connections >= 1")
+        x, y = page.estop_centre()
+        page.page.mouse.click(x, y)
+        wait_until(server.feed.estop.is_set, 3.0, "the e-stop with the token reaches the trial")
+        assert page.page.get_attribute("#trials-link", "href") == "/trials?token=lab-token-1234"
+        for each in (refused, page):
+            assert not each.errors, each.errors
+            each.close()
+
+
 def test_live_page_reconnects_when_its_server_comes_back(browser, tmp_path):
     from nao_lab.dashboard.server import DashboardServer
 

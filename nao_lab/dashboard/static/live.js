@@ -121,7 +121,7 @@
 
   function wsUrl() {
     const scheme = location.protocol === "https:" ? "wss:" : "ws:";
-    return `${scheme}//${location.host}/ws` + (NaoLab.token ? `?token=${encodeURIComponent(NaoLab.token)}` : "");
+    return `${scheme}//${location.host}/ws`; // reading needs no token: it stays out of this URL
   }
 
   function connect() {
