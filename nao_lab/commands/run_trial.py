@@ -151,7 +151,7 @@ def _run(args: argparse.Namespace, duration: float, loaded, output_dir: Path, da
             with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
                 parts.runner.recorder = recorder
                 if dashboard is not None:
-                    dashboard.feed.publish(_trial_message(args, loaded, parts, duration))
+                    dashboard.feed.publish(_trial_message(args, loaded, parts))
                 parts.runner.start_up()  # a hot joint, a low battery or the fall manager off refuse here
                 result = parts.runner.run()
             result.metrics["log_messages_dropped"] = recorder.messages_dropped
@@ -219,10 +219,11 @@ def _summary_rows(m: dict, args: argparse.Namespace) -> list[tuple[str, str]]:
     ]
 
 
-def _trial_message(args: argparse.Namespace, loaded, parts, duration_s: float) -> dict:
+def _trial_message(args: argparse.Namespace, loaded, parts) -> dict:
     """The dashboard's description of this trial: robot, camera, the path in the image."""
     import numpy as np
 
+    duration_s = parts.runner.settings.duration_s
     info = parts.robot.info()
     emulated = args.robot == "naoqi" and parts.ground_truth.provider() is not None
     runner = parts.runner
