@@ -273,3 +273,16 @@ def test_a_link_lost_before_the_first_tick_is_an_abort_too(tmp_path):
     assert validate_log(path).ok
     events = [m.message["message"] for m in read_log(path).messages if m.topic == "/trial/events"]
     assert any("abort (robot_link_lost)" in e for e in events)
+
+
+def test_a_run_without_flags_takes_its_duration_from_the_config_and_writes_a_summary(tmp_path, capsys):
+    config = tmp_path / "short.yaml"
+    config.write_text("name: short\ntrial:\n  duration_s: 2\n")
+    code = main(["run-trial", "--fast", "--config", str(config), "--output", str(tmp_path), "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    metrics = json.loads(captured.out)
+    assert metrics["duration_s"] == pytest.approx(2.0, abs=0.05)
+    assert "dashboard on http://127.0.0.1:" in captured.err
+    (summary,) = tmp_path.glob("*.json")
+    assert json.loads(summary.read_text())["rms_x_error_m"] == metrics["rms_x_error_m"]
