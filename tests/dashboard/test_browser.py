@@ -6,10 +6,13 @@ Two tests:
   publishes a fake trial through the server's feed: three pages update, the camera changes,
   the overlays are drawn, the e-stop (by the keyboard) reaches the trial, and every page shows
   the robot's stop;
-* the end-to-end one: ``nao-lab run-trial --dashboard-port P`` in a subprocess, three pages
-  on its dashboard, a screenshot of the page mid-trial (``docs/dashboard.png``), a click on
+* the end-to-end one: ``nao-lab run-trial --dashboard-port P`` in a subprocess, a screenshot
+  of its page mid-trial (``docs/dashboard.png``), three pages on its dashboard, a click on
   the e-stop and the latency from the click to the abort stamped in the trial's log; then the
   recorded trial in the trials pages.
+
+Two more: the e-stop carries the page's token (and says when it was refused), and a page
+reconnects to a restarted server.
 """
 
 from __future__ import annotations
@@ -98,9 +101,13 @@ class LivePage:
         """Items of the overlay drawn over the camera image (markers, feet, base, path)."""
         return int(self.page.get_attribute("#camera", "data-overlay-items") or 0)
 
-    def camera_pixels(self) -> np.ndarray:
-        png = self.page.locator("#camera").screenshot()
-        return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
+    def camera_shot(self) -> tuple[str | None, np.ndarray]:
+        """(frame index, pixels) of the camera element, the same frame before and after the shot."""
+        while True:
+            index = self.frame_index()
+            png = self.page.locator("#camera").screenshot()
+            if self.frame_index() == index:
+                return index, cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
 
     def estop_reachable(self) -> bool:
         """The e-stop is on screen and nothing covers its centre, wherever the page is scrolled."""
@@ -153,11 +160,12 @@ def assert_page_updates(page: LivePage) -> None:
     elapsed, x_b = page.text("#elapsed"), page.text("#x-b")
     wait_until(lambda: page.text("#elapsed") != elapsed and page.text("#x-b") != x_b, 2.0,
                f"the elapsed time ({elapsed}) and x_b ({x_b}) change")  # fmt: skip
-    first_index = wait_until(page.frame_index, 5.0, "a camera frame shows")
-    before = page.camera_pixels()
+    wait_until(page.frame_index, 5.0, "a camera frame shows")
+    first_index, before = page.camera_shot()
     wait_until(lambda: page.frame_index() not in (None, first_index), 2.0, "the camera frame changes")
-    after = page.camera_pixels()
-    assert before.shape == after.shape and np.abs(before - after).max() > 0, "the camera's pixels did not change"
+    index, after = page.camera_shot()
+    assert index != first_index
+    assert before.shape == after.shape and np.abs(before - after).max() > 0, f"the camera's pixels did not change from frame {first_index} to {index}"
     assert page.overlay_items() > 0, "no overlay was drawn over the camera image"
 
 
@@ -172,7 +180,7 @@ class FakeTrial(threading.Thread):
 
     WIDTH, HEIGHT = 640, 480
 
-    def __init__(self, feed, duration_s: float = 30.0, rate_hz: float = 50.0, fps: float = 15.0):
+    def __init__(self, feed, duration_s: float = 300.0, rate_hz: float = 50.0, fps: float = 15.0):
         super().__init__(name="fake-trial", daemon=True)
         self.feed, self.duration_s, self.rate_hz, self.fps = feed, duration_s, rate_hz, fps
         self.abort_ns: int | None = None
@@ -251,7 +259,7 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
         pages = [LivePage(browser, server.url) for _ in range(3)]
         try:
             for page in pages:
-                wait_until(lambda: page.text("#trial-state") == "running", 10.0, "the trial state shows running")
+                wait_until(lambda page=page: page.text("#trial-state") == "running", 10.0, "the trial state shows running")
                 assert page.text("#robot-kind") == "MOCK ROBOT"
                 assert page.page.get_attribute("#banner", "data-kind") == "mock"
             for page in pages:
@@ -270,7 +278,7 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
             print(f"keyboard e-stop: {(trial.abort_ns - press_ns) / 1e6:.1f} ms from the key press to the trial's abort")
             assert (trial.abort_ns - press_ns) / 1e6 < MAX_ESTOP_LATENCY_MS
             for page in pages:  # every page shows the robot's stop, not just the one pressed
-                wait_until(lambda: page.page.get_attribute("#estop", "data-robot-stopped") == "true", 3.0,
+                wait_until(lambda page=page: page.page.get_attribute("#estop", "data-robot-stopped") == "true", 3.0,
                            "the page shows the robot stopped")  # fmt: skip
                 assert page.text("#trial-state") == "stopped"
                 assert "e-stop" in page.text("#trial-reason")
@@ -333,11 +341,6 @@ def test_live_page_reconnects_when_its_server_comes_back(browser, tmp_path):
 # end to end: nao-lab run-trial and its dashboard
 
 
-def _run_trial_has_dashboard() -> bool:
-    result = subprocess.run([sys.executable, "-m", "nao_lab.cli", "run-trial", "--help"], capture_output=True, text=True, cwd=ROOT)
-    return "--dashboard-port" in result.stdout
-
-
 def _abort_events(log_path: Path) -> list:
     from nao_lab.log.reader import read_log
     from nao_lab.log.schemas import EVENTS_TOPIC
@@ -347,8 +350,6 @@ def _abort_events(log_path: Path) -> list:
 
 
 def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
-    if not _run_trial_has_dashboard():
-        pytest.skip("nao-lab run-trial has no --dashboard-port option")
     port = free_port()
     output = tmp_path / "trials"
     stdout, stderr = (tmp_path / "stdout.txt").open("w"), (tmp_path / "stderr.txt").open("w")
@@ -367,9 +368,20 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
                 return False
 
         wait_until(answering, 30.0, "the trial's dashboard answers", period_s=0.1)
-        pages = [LivePage(browser, url) for _ in range(3)]
+        # the screenshot first, with one page, as a lab runs it
+        main = LivePage(browser, url)
+        pages.append(main)
+        wait_until(lambda: main.text("#trial-state") == "running", 30.0, "the trial runs")
+        assert main.text("#robot-kind") == "MOCK ROBOT", "the kinematic mock is shown as a mock robot"
+        wait_until(lambda: main.ticks() > 250 and main.page.evaluate("window.naoLabLive.footholds.length") >= 3, 15.0,
+                   "the plots fill with ticks and footholds")  # fmt: skip
+        wait_until(lambda: main.page.get_attribute("#camera", "data-frame-index"), 5.0, "a camera frame shows")
+        SCREENSHOT.parent.mkdir(exist_ok=True)
+        main.page.screenshot(path=str(SCREENSHOT), full_page=True)
+        # then three pages at once
+        pages += [LivePage(browser, url) for _ in range(2)]
         for page in pages:
-            wait_until(lambda: page.text("#trial-state") == "running", 30.0, "the trial runs")
+            wait_until(lambda page=page: page.text("#trial-state") == "running", 10.0, "the trial runs")
         for page in pages:
             assert_page_updates(page)
             assert page.estop_reachable(), "the e-stop is covered or off screen"
@@ -379,12 +391,6 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         print("camera frames per second, shown / at the server, per page:", [f"{a:.1f} / {b:.1f}" for a, b in rates])
         for shown, served in rates:
             assert shown >= 0.75 * min(served, 10.0), f"a page shows {shown:.1f} of the server's {served:.1f} camera frames a second"
-        main = pages[0]
-        assert main.text("#robot-kind") == "MOCK ROBOT", "the kinematic mock is shown as a mock robot"
-        wait_until(lambda: main.ticks() > 100 and main.page.evaluate("window.naoLabLive.footholds.length") >= 2, 10.0,
-                   "the plots fill with ticks and footholds")  # fmt: skip
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        main.page.screenshot(path=str(SCREENSHOT), full_page=True)
 
         # a press on the button where it is, as a finger does (the pointer's down is the press;
         # Playwright's locator click would first spend its own round trips on actionability)
@@ -395,7 +401,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
                    "the page shows the robot stopped")  # fmt: skip
         pressed_ms = main.pressed_ms()
         for page in pages:
-            wait_until(lambda: "e-stop" in page.text("#estop-status"), 5.0,
+            wait_until(lambda page=page: "e-stop" in page.text("#estop-status"), 5.0,
                        f"every page shows the e-stop stop ({[(p.text('#trial-state'), p.text('#estop-status'), p.text('#ws-state')) for p in pages]})")
         assert process.wait(timeout=30) == 1, "an e-stopped trial exits 1 (aborted)"
     finally:
