@@ -375,7 +375,7 @@
     const st = live.state || { state: "idle" };
     const stateEl = text("trial-state", st.state || "idle");
     stateEl.dataset.state = st.state || "idle";
-    text("trial-reason", st.reason ? `reason: ${st.reason}` : (st.message || ""));
+    text("trial-reason", st.reason ? `reason: ${st.reason}` + (st.message ? ` · ${st.message}` : "") : (st.message || ""));
     text("trial-message", st.message || "");
 
     const duration = (tk && tk.duration_s) || (live.trial && live.trial.duration_s);
