@@ -91,9 +91,22 @@ def run(args: argparse.Namespace) -> int:
     duration = positive_duration(args.duration)
     loaded = load_config(args.config)
     output_dir = Path(args.output)
+    if args.dashboard_port is not None and not 0 <= args.dashboard_port <= 65535:
+        raise ConfigError(f"--dashboard-port {args.dashboard_port} is out of range 0..65535", field="--dashboard-port")
+    progress = _ProgressLine(enabled=True)
+    # built first: a bad input is refused, in one line, before anything starts
+    parts = build_trial(
+        loaded, robot_name=args.robot, camera_source=args.camera, calibration_path=args.calibration,
+        duration_s=duration, open_loop=args.open_loop, seed=args.seed, realtime=False if args.fast else None,
+        naoqi_url=args.naoqi_url, rate_hz=args.rate, on_tick=progress,
+    )  # fmt: skip
     with contextlib.ExitStack() as stack:
-        dashboard = stack.enter_context(_dashboard(args, output_dir)) if args.dashboard else None
-        return _run(args, duration, loaded, output_dir, dashboard)
+        dashboard = None
+        if args.dashboard:
+            dashboard = stack.enter_context(_dashboard(args, output_dir))
+            parts.runner.dashboard = dashboard.feed
+            parts.runner.stop_event = dashboard.feed.estop  # the page's e-stop
+        return _run(args, loaded, parts, progress, output_dir, dashboard)
 
 
 def _dashboard(args: argparse.Namespace, output_dir: Path):
@@ -105,8 +118,6 @@ def _dashboard(args: argparse.Namespace, output_dir: Path):
     from nao_lab.dashboard.server import DashboardServer
 
     output_dir.mkdir(parents=True, exist_ok=True)
-    if args.dashboard_port is not None and not 0 <= args.dashboard_port <= 65535:
-        raise ConfigError(f"--dashboard-port {args.dashboard_port} is out of range 0..65535", field="--dashboard-port")
     port = DEFAULT_DASHBOARD_PORT if args.dashboard_port is None else args.dashboard_port
     if args.dashboard_port is None and not _port_free(port):
         port = 0
@@ -127,14 +138,7 @@ def _port_free(port: int) -> bool:
     return True
 
 
-def _run(args: argparse.Namespace, duration: float, loaded, output_dir: Path, dashboard) -> int:
-    progress = _ProgressLine(enabled=True)
-    parts = build_trial(
-        loaded, robot_name=args.robot, camera_source=args.camera, calibration_path=args.calibration,
-        duration_s=duration, open_loop=args.open_loop, seed=args.seed, realtime=False if args.fast else None,
-        naoqi_url=args.naoqi_url, rate_hz=args.rate, on_tick=progress,
-        dashboard=None if dashboard is None else dashboard.feed, stop_event=None if dashboard is None else dashboard.feed.estop,
-    )  # fmt: skip
+def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, dashboard) -> int:
     output_dir.mkdir(parents=True, exist_ok=True)
     log_path = default_output_path(output_dir, loaded.config.name, ".mcap")
     # SIGTERM ends a trial like Ctrl-C: safe stop, valid log

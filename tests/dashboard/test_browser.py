@@ -353,7 +353,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
     port = free_port()
     output = tmp_path / "trials"
     stdout, stderr = (tmp_path / "stdout.txt").open("w"), (tmp_path / "stderr.txt").open("w")
-    command = [sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "30", "--dashboard-port", str(port), "--json", "--output", str(output)]
+    command = [sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "120", "--dashboard-port", str(port), "--json", "--output", str(output)]
     process = subprocess.Popen(command, stdout=stdout, stderr=stderr, cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     url = f"http://127.0.0.1:{port}/"
     pages: list[LivePage] = []
