@@ -528,9 +528,10 @@ class NaoqiRobot(Robot):
         """The newest sensor reading: joints, and the inertial unit and FSR when the peer has them.
 
         It collects the read started by :meth:`request_state` (or starts one), waiting at
-        most ``READ_WAIT_S`` for it. A read that misses it leaves the previous reading
-        in place, counts a missed deadline, and stays in flight; so does a command whose
-        reply is overdue. ``max_missed_deadlines`` ticks in a row with a miss lose the link.
+        most ``READ_WAIT_S`` for it; a reply not there yet leaves the previous reading in
+        place and is used by a later tick. A tick at which a read or a command has waited
+        past ``call_deadline_s`` counts a missed deadline; ``max_missed_deadlines`` ticks in
+        a row abort.
         The stamp is the midpoint between request and reply: the best estimate of when the
         robot read its sensors without a shared clock.
 
@@ -541,17 +542,18 @@ class NaoqiRobot(Robot):
         self._check_link("read_joint_state")
         if not self._reads or self._reads[-1][0].age_s() > self.call_deadline_s:
             self.request_state()  # nothing requested for this tick (or only long ago)
-        newest = self._reads[-1]
-        for call in newest:
+        # the first reading is waited for (a connect); later ones at most READ_WAIT_S: a reply
+        # that comes later is used by the next tick
+        wait_s = SLOW_CALL_DEADLINE_S if self._latest is None else READ_WAIT_S
+        for call in self._reads[-1]:
             if call is not None:
-                call.wait(min(READ_WAIT_S, call.deadline_s - call.age_s()))
-        fresh = False
+                call.wait(min(wait_s, max(call.deadline_s, wait_s) - call.age_s()))
         while self._reads and all(c is None or c.finished for c in self._reads[0]):
-            calls = self._reads.popleft()
-            self._latest = self._decode_read(*calls)
-            fresh = calls is newest and all(c is None or c.on_time() for c in calls)
+            self._latest = self._decode_read(*self._reads.popleft())
         self._collect_sends()
-        late = not fresh or any(call.overdue() for call in self._sends)
+        # a miss: a call still waiting past its deadline (a slow link's replies that come
+        # within it are no miss, even when a tick has moved on)
+        late = any(c is not None and c.overdue() for calls in self._reads for c in calls) or any(call.overdue() for call in self._sends)
         self._missed_in_a_row = self._missed_in_a_row + 1 if late else 0
         if self._missed_in_a_row >= self.max_missed_deadlines or self._latest is None:
             waited_s = max([c.age_s() for pair in self._reads for c in pair if c is not None] + [c.age_s() for c in self._sends] + [0.0])

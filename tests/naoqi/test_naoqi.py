@@ -511,3 +511,22 @@ def test_without_qi_everything_else_works_and_naoqi_names_the_install():
     assert "cli: 2" in result.stdout and "help: 0" in result.stdout
     assert "pip install 'nao-lab[naoqi]'" in result.stderr and "Traceback" not in result.stderr
     assert "fake-naoqi" in result.stdout  # listed by --help
+
+
+def test_a_slow_link_within_the_deadline_is_no_miss(emulator, control):
+    """Replies 10 ms late, as over a busy Wi-Fi: later than a tick waits, within the deadline."""
+    robot = NaoqiRobot(emulator.url, max_missed_deadlines=3)
+    robot.connect()
+    control.set_reply_delay(0.010)
+    try:
+        stamps = []
+        for _ in range(40):
+            robot.request_state()
+            state = robot.read_joint_state()
+            robot.send_joint_targets(JOINT_NAMES, state.positions_rad)
+            stamps.append(state.stamp_ns)
+            time.sleep(PERIOD_S)
+        assert len(set(stamps)) >= 30  # the readings move on, a tick behind at most
+    finally:
+        control.set_reply_delay(0.0)
+        robot.close()
