@@ -1,7 +1,8 @@
-"""Inter-process plumbing shared by the worker processes (recorder, vision)."""
+"""Inter-process plumbing shared by the helper processes (recorder, vision, dashboard)."""
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 
@@ -34,3 +35,16 @@ def stop_process(process: Any, wait_s: float = 5.0) -> None:
     if process.is_alive():
         process.kill()
         process.join(timeout=2.0)
+
+
+def yield_to_the_control_loop(niceness: int = 10) -> None:
+    """Put this helper process (vision worker, dashboard server) below the control loop: a
+    lower priority, and only the last core, so that the loop's core is its own when it
+    wakes. Where the system cannot do either, nothing changes."""
+    try:
+        os.nice(niceness)
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) >= 2:
+            os.sched_setaffinity(0, {cpus[-1]})
+    except (OSError, AttributeError):
+        pass

@@ -34,7 +34,7 @@ from typing import Any
 from nao_lab.dashboard.app import DashboardSettings
 from nao_lab.dashboard.feed import KIND_IMAGE, KIND_MESSAGE, DashboardFeed, decode_batch
 from nao_lab.errors import ConfigError
-from nao_lab.ipc import enlarge_pipe, stop_process
+from nao_lab.ipc import enlarge_pipe, stop_process, yield_to_the_control_loop
 
 logger = logging.getLogger(__name__)
 
@@ -317,6 +317,7 @@ def serve(settings: DashboardSettings, feed_reader: Any, lifeline: Any, status: 
         status: Where to report ("bound", port) or ("error", errno or "gaierror", detail).
         estop_event: The e-stop event the trial polls.
     """
+    yield_to_the_control_loop()  # a browser's request never takes the loop's core
     try:
         sock = _bind(settings.host, settings.port)
     except socket.gaierror as error:

@@ -31,7 +31,6 @@ import concurrent.futures
 import dataclasses
 import multiprocessing
 import multiprocessing.connection
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,7 +39,7 @@ import cv2
 
 from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
-from nao_lab.ipc import enlarge_pipe, send_quietly, stop_process
+from nao_lab.ipc import enlarge_pipe, send_quietly, stop_process, yield_to_the_control_loop
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 
@@ -294,14 +293,8 @@ class VisionSpec:
 
 def _lower_priority() -> None:
     # below the control loop: when both want the CPU, the loop's wake-up comes first
-    try:
-        cv2.setNumThreads(1)  # one core: more threads would only take turns on it
-        os.nice(WORKER_NICENESS)
-        cpus = sorted(os.sched_getaffinity(0))
-        if len(cpus) >= 2:  # keep the first core free for the control loop
-            os.sched_setaffinity(0, {cpus[-1]})
-    except (OSError, AttributeError):
-        pass
+    cv2.setNumThreads(1)  # one core: more threads would only take turns on it
+    yield_to_the_control_loop(WORKER_NICENESS)
 
 
 def _open_worker_camera(spec: VisionSpec) -> Camera:
