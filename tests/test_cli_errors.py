@@ -110,3 +110,25 @@ def test_unknown_subcommand_and_flag_exit_2():
     assert result.returncode == 2 and "Traceback" not in result.stderr
     result = subprocess.run([sys.executable, "-m", "nao_lab.cli", "check-gait", "nowhere.yaml"], capture_output=True, text=True)
     assert result.returncode == 2 and "not found" in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("naoqi", "field"),
+    [
+        ({"mode": "torque"}, "naoqi.mode"),
+        ({"fsr_release_kg": 1.0}, "fsr_release_kg"),
+        ({"call_deadline_s": 0.0}, "naoqi.call_deadline_s"),
+        ({"transition_speed_fraction": 1.5}, "naoqi.transition_speed_fraction"),
+    ],
+)
+def test_bad_naoqi_settings_are_refused(tmp_path, capsys, naoqi, field):
+    config = tmp_path / "lab.yaml"
+    config.write_text(yaml.safe_dump({"name": "lab", "naoqi": naoqi}))
+    code, err = _run(["run-trial", "--config", str(config), "--fast", "--duration", "1", "--output", str(tmp_path)], capsys)
+    assert code == 2 and field in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.glob("*.mcap"))
+
+
+def test_a_dashboard_port_out_of_range_is_refused(tmp_path, capsys):
+    code, err = _run(["run-trial", "--dashboard-port", "70000", "--fast", "--duration", "1", "--output", str(tmp_path)], capsys)
+    assert code == 2 and "--dashboard-port 70000" in err and len(err.strip().splitlines()) == 1, err

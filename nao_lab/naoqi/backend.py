@@ -735,6 +735,10 @@ class NaoqiRobot(Robot):
             RobotConnectionError: A call failed or missed its deadline.
         """
         self.check_temperatures()
+        self._wake()
+
+    def _wake(self) -> None:
+        """Autonomous Life off (when asked), then ``ALMotion.wakeUp``; no checks."""
         if self.disable_autonomous_life and "ALAutonomousLife" in self._services:
             if self._call("ALAutonomousLife", "getState", deadline_s=self.posture_timeout_s) != "disabled":
                 self._call("ALAutonomousLife", "setState", "disabled", deadline_s=self.posture_timeout_s)
@@ -749,8 +753,8 @@ class NaoqiRobot(Robot):
             HotJointError, RobotNotReadyError: A check failed; the message says what to do.
             RobotConnectionError: A call failed or missed its deadline.
         """
-        report = self.check_ready(self.min_battery_percent)
-        self.wake_up()
+        report = self.check_ready()
+        self._wake()  # the temperatures were just checked
         report.append("Autonomous Life off, woken up (stiffness on)" if self.disable_autonomous_life else "woken up (stiffness on)")
         family = self.posture_family()
         if family == "Standing":
@@ -885,7 +889,7 @@ class NaoqiRobot(Robot):
             _LOG.warning("cannot ask NAOqi whether the fall manager is on: %s", error)
             return None
 
-    def check_ready(self, min_battery_percent: float = 20.0) -> list[str]:
+    def check_ready(self) -> list[str]:
         """The start-up checks, before anything moves: joint temperatures, battery, fall manager.
 
         Returns:
@@ -893,15 +897,15 @@ class NaoqiRobot(Robot):
 
         Raises:
             HotJointError: A joint is 'hot' or worse.
-            RobotNotReadyError: The battery is below ``min_battery_percent`` or the fall
+            RobotNotReadyError: The battery is below :attr:`min_battery_percent` or the fall
                 manager is off; the message says what to do.
         """
         self.check_temperatures()
         report = ["joint temperatures: all regular" if "ALMemory" in self._services else "joint temperatures: not published by this peer"]
         battery_percent = self._read_battery_percent()
-        if battery_percent is not None and battery_percent < min_battery_percent:
+        if battery_percent is not None and battery_percent < self.min_battery_percent:
             raise RobotNotReadyError(
-                f"the battery is at {battery_percent:.0f} % (a trial needs {min_battery_percent:.0f} %): charge the robot first"
+                f"the battery is at {battery_percent:.0f} % (a trial needs {self.min_battery_percent:.0f} %): charge the robot first"
             )
         report.append("battery: not published by this peer" if battery_percent is None else f"battery: {battery_percent:.0f} %")
         enabled = self.fall_manager_enabled()

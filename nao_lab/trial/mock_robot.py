@@ -62,13 +62,9 @@ def kinematic_mock_at_start(loaded: LoadedConfig, clock: Clock, seed: int | None
         seed: Seed of the mock's body and disturbances; the config's trial seed when None.
     """
     cfg = loaded.config
-    params = robot_params(cfg.robot.version)
-    joints_rad, transform_stance_sole_to_world = start_posture(NaoModel(params), loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance)
-    return KinematicMockRobot(
-        params, clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
-        disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
-        stand_planner=double_support_stand,
-    )  # fmt: skip
+    joints_rad, transform_stance_sole_to_world = start_posture(NaoModel(robot_params(cfg.robot.version)), loaded.gait, loaded.xd,
+                                                               cfg.initial_error_m, loaded.gait.stance)  # fmt: skip
+    return _configured_mock(loaded, clock, seed, joints_rad, transform_stance_sole_to_world, double_support=False)
 
 
 def kinematic_mock_in_stand_init(loaded: LoadedConfig, clock: Clock, seed: int | None = None) -> KinematicMockRobot:
@@ -96,8 +92,15 @@ def kinematic_mock_in_stand_init(loaded: LoadedConfig, clock: Clock, seed: int |
     joints_rad = stand_init_joints()
     hip_y_m = float(model.transform_sole_to_torso(stance, joints_rad)[1, 3])
     transform_stance_sole_to_world = planar_transform(float(transform_start_sole_to_world[0, 3]), hip_y_m, 0.0)
+    return _configured_mock(loaded, clock, seed, joints_rad, transform_stance_sole_to_world, double_support=True)
+
+
+def _configured_mock(loaded: LoadedConfig, clock: Clock, seed: int | None, joints_rad: np.ndarray,
+                     transform_stance_sole_to_world: np.ndarray, double_support: bool) -> KinematicMockRobot:  # fmt: skip
+    """The mock of a config's ``mock`` section and robot version, with its stand planner."""
+    cfg = loaded.config
     return KinematicMockRobot(
-        params, clock, joints_rad, stance, transform_stance_sole_to_world,
+        robot_params(cfg.robot.version), clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
         disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
-        stand_planner=double_support_stand, double_support=True,
+        stand_planner=double_support_stand, double_support=double_support,
     )  # fmt: skip
