@@ -288,6 +288,8 @@ class TrialRunner:
         self._frames_base: tuple[int, int] = (0, 0)  # captured, processed before the start
         self._foot_contact = FootContact(settings.fsr_contact_kg, settings.fsr_release_kg)
         self._transition: StartTransition | None | object = _NOT_PLANNED
+        #: The robot's own start report (its checks: temperatures, battery, fall manager).
+        self.start_report: list[str] = []
 
     # ------------------------------------------------------------------ public
     def start_up(self) -> None:
@@ -302,6 +304,7 @@ class TrialRunner:
         self._start_event("INFO", "start: checks and wake-up")
         try:
             report = self.robot.start_up()
+            self.start_report = list(report)
             for line in report:
                 self._start_event("INFO", f"start: {line}")
             self._transition = self._plan_start()
