@@ -13,7 +13,7 @@ from __future__ import annotations
 import base64
 import json
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
@@ -194,11 +194,17 @@ def _decode(channel: Any, schema: Any, message: Any, path: Path) -> LogMessage:
     )
 
 
-def iter_log(path: str | Path) -> Iterator[LogMessage]:
+def iter_log(path: str | Path, topics: Collection[str] | None = None) -> Iterator[LogMessage]:
     """Stream the messages of a trial log, decoded.
 
     Complete files yield in log-time order; truncated files yield their intact prefix in file
     order, then stop without error (use :func:`is_truncated` to know which it was).
+
+    Args:
+        path: The log.
+        topics: Decode and yield only these topics' messages (None: all). The others are
+            skipped undecoded: a reader that needs a few small topics does not parse the
+            camera's base64 frames.
 
     Raises:
         LogReadError: When the file is missing or not an MCAP file, or a message is not JSON.
@@ -207,11 +213,12 @@ def iter_log(path: str | Path) -> Iterator[LogMessage]:
     with _open(path) as stream:
         summary = _summary_or_none(stream)
         stream.seek(0)
+        wanted = None if topics is None else list(topics)
         if summary is not None:
-            for schema, channel, message in SeekingReader(stream).iter_messages(log_time_order=True):
+            for schema, channel, message in SeekingReader(stream).iter_messages(topics=wanted, log_time_order=True):
                 yield _decode(channel, schema, message, path)
             return
-        iterator = NonSeekingReader(stream).iter_messages(log_time_order=False)
+        iterator = NonSeekingReader(stream).iter_messages(topics=wanted, log_time_order=False)
         while True:
             try:
                 schema, channel, message = next(iterator)
@@ -271,8 +278,13 @@ def _log_channel(channel: Any, schema: Any) -> LogChannel:
     )
 
 
-def read_log(path: str | Path) -> TrialLog:
+def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLog:
     """Read a whole trial log: messages, channels, metadata, attachments, statistics.
+
+    Args:
+        path: The log.
+        topics: Decode only these topics' messages (None: all); channels, metadata,
+            attachments and statistics are read whole either way.
 
     Raises:
         LogReadError: When the file is missing or not an MCAP file.
@@ -313,7 +325,7 @@ def read_log(path: str | Path) -> TrialLog:
             stream.seek(0)
             attachment_records = _stream_records_until_cut(stream, "attachments")
             statistics = None
-    messages = list(iter_log(path))
+    messages = list(iter_log(path, topics))
     return TrialLog(
         path=path,
         truncated=summary is None,

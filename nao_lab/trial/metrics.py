@@ -8,6 +8,7 @@ A run that stopped early is scored over the second half of what ran, and says so
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,3 +140,46 @@ def walk_metrics(
         "metrics_window_s": [window.start_s, window.end_s],
         "metrics_window": window.description,
     }
+
+
+def timing_metrics(lateness_ms: np.ndarray | list[float], frame_to_command_ms: np.ndarray | list[float]) -> dict[str, float | None]:
+    """The loop's timing keys of a trial's metrics (None where there are no samples).
+
+    Args:
+        lateness_ms: Wake-up lateness of every tick that ran, overruns included [ms].
+        frame_to_command_ms: From each used frame's capture to the command that used it [ms].
+
+    Keys: loop_lateness_p50_ms, loop_lateness_p99_ms, loop_lateness_max_ms,
+    frame_to_command_p50_ms, frame_to_command_p99_ms.
+    """
+    lateness = percentiles_ms(lateness_ms)
+    frame_to_command = percentiles_ms(frame_to_command_ms)
+    return {
+        "loop_lateness_p50_ms": lateness["p50"],
+        "loop_lateness_p99_ms": lateness["p99"],
+        "loop_lateness_max_ms": lateness["max"],
+        "frame_to_command_p50_ms": frame_to_command["p50"],
+        "frame_to_command_p99_ms": frame_to_command["p99"],
+    }
+
+
+def convergence_time_s(times_s: np.ndarray, error_m: np.ndarray, band_m: float = 0.002) -> float | None:
+    """The first sample time after which |error| stays within ``band_m`` to the end [s since
+    the start]; None when the last sample is outside the band (or there are none).
+
+    Args:
+        times_s: Sample times [s].
+        error_m: The error per sample, e.g. x_b - x_d [m].
+        band_m: Half-width of the band [m].
+    """
+    times_s = np.asarray(times_s, dtype=float)
+    outside = np.flatnonzero(np.abs(np.asarray(error_m, dtype=float)) > band_m)
+    if not times_s.size or (outside.size and outside[-1] == times_s.size - 1):
+        return None
+    first = 0 if not outside.size else int(outside[-1]) + 1
+    return float(times_s[first])
+
+
+def step_lengths_m(footholds: list[Foothold]) -> list[float]:
+    """Step lengths along X_W [m]: each landing's x less the previous landing's."""
+    return [float(later.x_m - earlier.x_m) for earlier, later in itertools.pairwise(footholds)]

@@ -1,12 +1,137 @@
-"""Paper-style figures (Fig. 2): x_b and x_d over time, and footprints against the path."""
+"""Paper-style figures (Fig. 2, Fig. 4): x_b and x_d over time, the tracking error, and the
+footholds against the path."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from nao_lab.trial.metrics import Foothold
+
+#: The file formats of :func:`plot_x_tracking` and :func:`plot_footholds`.
+FIGURE_FORMATS = ("png", "svg")
+_FOOT_MARKERS = {"left": "^", "right": "v"}
+
+
+@dataclass(frozen=True)
+class TrackedRun:
+    """One run to draw, on its own time axis.
+
+    Attributes:
+        label: Its legend label (a trial's name and mode).
+        times_s: Sample times [s since its start].
+        x_base_m: x_b(t) [m].
+        x_desired_m: x_d(t) [m].
+        footholds: Where its feet landed.
+        y_base_m: y_b(t) [m], to draw the base's path, or None.
+    """
+
+    label: str
+    times_s: np.ndarray
+    x_base_m: np.ndarray
+    x_desired_m: np.ndarray
+    footholds: list[Foothold] = field(default_factory=list)
+    y_base_m: np.ndarray | None = None
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: never needs a display
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(figure, plt, stem: str | Path, formats: Sequence[str]) -> list[Path]:
+    """Write ``figure`` as ``stem.<format>`` for each format, then close it."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for suffix in formats:
+        path = stem.with_name(f"{stem.name}.{suffix}")
+        figure.savefig(path, dpi=110)
+        paths.append(path)
+    plt.close(figure)
+    return paths
+
+
+def plot_x_tracking(stem: str | Path, runs: Sequence[TrackedRun], title: str = "", formats: Sequence[str] = FIGURE_FORMATS) -> list[Path]:
+    """Fig. 2a / Fig. 4: x_b and x_d(t) against t, and the error x_b - x_d [mm] below.
+
+    Args:
+        stem: Output path without its suffix; one file per format is written.
+        runs: The runs (one trial, or several overlaid).
+        title: Figure title.
+        formats: File formats, e.g. ("png", "svg").
+
+    Returns:
+        The written paths.
+    """
+    plt = _pyplot()
+    figure, (ax_x, ax_error) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True,
+                                            gridspec_kw={"height_ratios": [3, 2]})  # fmt: skip
+    one = len(runs) == 1
+    for i, run in enumerate(runs):
+        color = f"C{i}"
+        ax_x.plot(run.times_s, run.x_desired_m, "--", color="k" if one else color, linewidth=1.2, label="$x_d(t)$" + ("" if one else f" {run.label}"))
+        ax_x.plot(run.times_s, run.x_base_m, color=color, linewidth=1.2, label=f"$x_b(t)$ {run.label}")
+        ax_error.plot(run.times_s, 1e3 * (np.asarray(run.x_base_m) - np.asarray(run.x_desired_m)), color=color, linewidth=1.0, label=run.label)
+    ax_x.set_ylabel("position along $X_W$ [m]")
+    ax_x.set_title("(a) global-position tracking of $x_d(t)$")
+    ax_x.grid(alpha=0.3)
+    ax_x.legend(loc="upper left", fontsize=8)
+    ax_error.axhline(0.0, color="k", linewidth=0.8)
+    ax_error.set_xlabel("t [s]")
+    ax_error.set_ylabel("$x_b - x_d$ [mm]")
+    ax_error.grid(alpha=0.3)
+    if not one:
+        ax_error.legend(loc="best", fontsize=8)
+    if title:
+        figure.suptitle(title)
+    return _save(figure, plt, stem, formats)
+
+
+def plot_footholds(stem: str | Path, runs: Sequence[TrackedRun], nominal_foot_y_m: dict[str, float], title: str = "",
+                   formats: Sequence[str] = FIGURE_FORMATS) -> list[Path]:  # fmt: skip
+    """Fig. 2b: each landing's (x, y), left and right marked, against the planned path
+    (Y_W = 0 along X_W) and the nominal foot lines.
+
+    Args:
+        stem: Output path without its suffix; one file per format is written.
+        runs: The runs (one trial, or several overlaid).
+        nominal_foot_y_m: Nominal lateral foothold per side [m].
+        title: Figure title.
+        formats: File formats, e.g. ("png", "svg").
+
+    Returns:
+        The written paths.
+    """
+    plt = _pyplot()
+    figure, ax = plt.subplots(figsize=(8, 5.5), constrained_layout=True)
+    ax.axhline(0.0, color="k", linestyle="--", linewidth=1.2, label="path $G_d$ ($Y_W$ = 0)")
+    for side in ("left", "right"):
+        ax.axhline(nominal_foot_y_m[side], color="0.5", linestyle=":", linewidth=1.0, label=f"nominal {side} foot line")
+    for i, run in enumerate(runs):
+        color = f"C{i}"
+        if run.y_base_m is not None:
+            ax.plot(run.x_base_m, run.y_base_m, color=color, linewidth=0.8, alpha=0.5, label=f"base {run.label}")
+        for side in ("left", "right"):
+            feet = [f for f in run.footholds if f.side == side]
+            if feet:
+                ax.plot([f.x_m for f in feet], [f.y_m for f in feet], _FOOT_MARKERS[side], color=color, markersize=6,
+                        linestyle="none", label=f"{side} foot {run.label}")  # fmt: skip
+    ax.set_xlabel("$X_W$ [m]")
+    ax.set_ylabel("$Y_W$ [m]")
+    ax.set_title("(b) footholds against the path")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=8, ncol=3)  # below: the feet fill the axes
+    if title:
+        figure.suptitle(title)
+    return _save(figure, plt, stem, formats)
 
 
 def plot_tracking(
@@ -28,11 +153,7 @@ def plot_tracking(
     Returns:
         The written path.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")  # files only: never needs a display
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     path = Path(path)
     figure, (ax_time, ax_path) = plt.subplots(2, 1, figsize=(8, 7.5), constrained_layout=True)
     ax_time.plot(times_s, x_desired_m, "k--", linewidth=1.5, label="$x_d(t)$")
@@ -45,14 +166,13 @@ def plot_tracking(
     ax_time.legend(loc="upper left")
 
     ax_path.axhline(0.0, color="k", linestyle="--", linewidth=1.2, label="path $G_d$ ($Y_W$ = 0)")
-    markers = {"left": "^", "right": "v"}
     for i, (label, x_base, y_base, footholds) in enumerate(runs):
         color = f"C{i}"
         ax_path.plot(x_base, y_base, color=color, linewidth=0.8, alpha=0.6, label=f"base {label}")
         for side in ("left", "right"):
             feet = [f for f in footholds if f.side == side]
             if feet:
-                ax_path.plot([f.x_m for f in feet], [f.y_m for f in feet], markers[side], color=color,
+                ax_path.plot([f.x_m for f in feet], [f.y_m for f in feet], _FOOT_MARKERS[side], color=color,
                              markersize=5, linestyle="none", label=f"{side} foot {label}")  # fmt: skip
     ax_path.set_xlabel("$X_W$ [m]")
     ax_path.set_ylabel("$Y_W$ [m]")
