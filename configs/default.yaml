@@ -44,6 +44,7 @@ trial:                         # nao-lab run-trial
   camera_fps: 30               # synthetic camera frame rate (a recording plays at its own, a device at this)
   capture_lead_s: 0.011        # the synthetic camera captures this long before the tick that uses the frame
   image_log_rate_hz: 5         # camera frames logged per second (0: none); JPEGs are stored as encoded
+  live_view_fps: 10            # camera frames per second for the dashboard (a logged frame serves both)
   jpeg_quality: 80
   tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over
   tag_lost_timeout_s: 2.0      # ... and after this long the trial makes a safe stop

@@ -128,6 +128,8 @@ class TrialSection(_Strict):
     camera_fps: float = Field(30.0, gt=0.0, le=240.0)
     capture_lead_s: float = Field(0.011, gt=0.0, le=0.1)
     image_log_rate_hz: float = Field(5.0, ge=0.0)
+    # the dashboard's live camera: its own rate, above the log's (a logged frame serves both)
+    live_view_fps: float = Field(10.0, ge=0.0, le=30.0)
     jpeg_quality: int = Field(80, ge=10, le=100)
     tag_hold_s: float = Field(0.2, ge=0.0)
     tag_lost_timeout_s: float = Field(2.0, gt=0.0)

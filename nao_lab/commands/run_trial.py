@@ -14,6 +14,7 @@ from nao_lab.commands.common import default_output_path, positive_duration, prin
 from nao_lab.config import load_config
 from nao_lab.dashboard import messages
 from nao_lab.errors import ConfigError
+from nao_lab.trial.checklist import format_item
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.trial.plots import plot_tracking
 from nao_lab.log.recorder import Recorder
@@ -98,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     parts = build_trial(
         loaded, robot_name=args.robot, camera_source=args.camera, calibration_path=args.calibration,
         duration_s=duration, open_loop=args.open_loop, seed=args.seed, realtime=False if args.fast else None,
-        naoqi_url=args.naoqi_url, rate_hz=args.rate, on_tick=progress,
+        naoqi_url=args.naoqi_url, rate_hz=args.rate, on_tick=progress, live_view=args.dashboard,
     )  # fmt: skip
     with contextlib.ExitStack() as stack:
         dashboard = None
@@ -157,6 +158,7 @@ def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, da
                 if dashboard is not None:
                     dashboard.feed.publish(_trial_message(args, loaded, parts))
                 parts.runner.start_up()  # a hot joint, a low battery or the fall manager off refuse here
+                _print_checklist(parts.runner.checklist)
                 result = parts.runner.run()
             result.metrics["log_messages_dropped"] = recorder.messages_dropped
     finally:
@@ -236,6 +238,17 @@ def _trial_message(args: argparse.Namespace, loaded, parts) -> dict:
     calibration = parts.calibration
     return messages.trial(info.backend, info.body_id, args.camera, tuple(calibration.image_size), duration_s, runner.settings.rate_hz,
                           calibration.world_to_image(path_world), loaded.config.name, emulated)  # fmt: skip
+
+
+def _print_checklist(items) -> None:
+    """The pre-trial checklist on stderr, before the robot moves (a failed item warns)."""
+    if not items:
+        return
+    failed = sum(not item.ok for item in items)
+    print(f"nao-lab run-trial: pre-trial checklist ({'all ok' if not failed else f'{failed} to look at'}):", file=sys.stderr)
+    for item in items:
+        print(f"  {format_item(item)}", file=sys.stderr)
+    sys.stderr.flush()
 
 
 def _raise_keyboard_interrupt(signum, frame) -> None:

@@ -863,6 +863,7 @@ class NaoqiRobot(Robot):
             battery_percent=battery_percent,
             temperatures_c=temperatures_c,
             temperature_states=states,
+            fall_manager_on=self.fall_manager_enabled(),
         )
 
     def _read_battery_percent(self) -> float | None:

@@ -61,6 +61,7 @@ class RobotInfo:
         temperatures_c: Joint temperatures [deg C] by NAOqi name.
         temperature_states: Joint temperature states (0 regular, 1 hot, 2 very hot,
             3 critically hot) by NAOqi name.
+        fall_manager_on: Whether NAO's fall manager is on (None: not applicable, or unknown).
     """
 
     backend: str
@@ -69,6 +70,7 @@ class RobotInfo:
     battery_percent: float | None = None
     temperatures_c: dict[str, float] = field(default_factory=dict)
     temperature_states: dict[str, int] = field(default_factory=dict)
+    fall_manager_on: bool | None = None
 
 
 class Robot(abc.ABC):

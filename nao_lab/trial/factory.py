@@ -23,12 +23,13 @@ from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.errors import CalibrationError, CameraError
+from nao_lab.trial.checklist import ChecklistContext
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.world import GroundTruth
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
-from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, FloorCalibration, default_calibration, load_calibration
+from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, DEFAULT_MAX_RMS_MM, FloorCalibration, default_calibration, load_calibration
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.layout import default_layout, load_layout
@@ -108,8 +109,12 @@ def build_trial(
     stop_event=None,
     on_tick=None,
     dashboard=None,
+    live_view: bool = False,
 ) -> TrialParts:
-    """Build the parts of a trial (without the recorder, which the caller owns)."""
+    """Build the parts of a trial (without the recorder, which the caller owns).
+
+    ``live_view``: the camera's frames are also encoded for a dashboard at
+    ``trial.live_view_fps`` (as they are when ``dashboard`` is given)."""
     cfg = loaded.config
     trial = cfg.trial
     if robot_name not in ROBOTS:
@@ -151,7 +156,8 @@ def build_trial(
     feet = load_feet(feet_file) if feet_file else default_feet()
     layout_file = loaded.resolve(cfg.vision.layout)
     layout = load_layout(layout_file) if layout_file else None
-    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock)
+    preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
+    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz)
 
 
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
@@ -176,8 +182,11 @@ def build_trial(
     )  # fmt: skip
     overlay_layout = layout if layout is not None else default_layout()
     markers_px = [(m.tag_id, calibration.world_to_image(m.corners_in_world())) for m in overlay_layout.all_markers]
+    checklist = ChecklistContext(calibration, calibration_file or "shipped default", camera_source == SYNTHETIC,
+                                 [m.tag_id for m in overlay_layout.all_markers], {f.side: f.tag_id for f in feet.feet}, DEFAULT_MAX_RMS_MM)  # fmt: skip
     runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, ground_truth=world, stop_event=stop_event,
-                         on_tick=on_tick, dashboard=dashboard, project_px=calibration.world_to_image, marker_corners_px=markers_px)  # fmt: skip
+                         on_tick=on_tick, dashboard=dashboard, project_px=calibration.world_to_image, marker_corners_px=markers_px,
+                         checklist_context=checklist, min_battery_percent=cfg.naoqi.min_battery_percent)  # fmt: skip
 
     resolved = cfg.model_dump(mode="json")
     resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,
@@ -213,10 +222,11 @@ def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:
         raise CameraError(f"--camera {source}: {error}") from None
 
 
-def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock) -> VisionPipeline:
+def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock, preview_rate_hz: float) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
     if clock.realtime:
-        spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock)
+        spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock,
+                          preview_rate_hz)  # fmt: skip
         return ProcessVision(spec)
     if source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera
@@ -228,7 +238,7 @@ def _build_vision(source, calibration, feet, layout, method, seed, trial, world,
 
         camera = open_camera(source, fps=trial.camera_fps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
-    return InlineVision(camera, trial_tracker(calibration, feet, method), trial.jpeg_quality, trial.image_log_rate_hz, fps)
+    return InlineVision(camera, trial_tracker(calibration, feet, method), trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz)
 
 
 def _calibration_summary(calibration) -> dict:

@@ -44,6 +44,7 @@ from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 from nao_lab.log import schemas
+from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
 from nao_lab.trial.metrics import Foothold, percentiles_ms, walk_metrics
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.safety import Abort, SafetyEnvelope
@@ -240,6 +241,7 @@ class TrialRunner:
             :class:`nao_lab.dashboard.feed.DashboardFeed`: it never blocks), or None.
         project_px: World points (N, 3) [m] to image pixels (N, 2), for the overlays.
         marker_corners_px: (id, 4x2 corners [px]) of the floor markers, for the overlays.
+        checklist_context: What the pre-trial checklist compares with (None: no checklist).
     """
 
     def __init__(
@@ -258,6 +260,8 @@ class TrialRunner:
         dashboard: Any = None,
         project_px: Callable[[np.ndarray], np.ndarray] | None = None,
         marker_corners_px: Sequence[tuple[int, np.ndarray]] = (),
+        checklist_context: ChecklistContext | None = None,
+        min_battery_percent: float = 0.0,
     ):
         self.clock = clock
         self.vision = vision
@@ -290,6 +294,12 @@ class TrialRunner:
         self._transition: StartTransition | None | object = _NOT_PLANNED
         #: The robot's own start report (its checks: temperatures, battery, fall manager).
         self.start_report: list[str] = []
+        self.checklist_context = checklist_context
+        self.min_battery_percent = min_battery_percent
+        #: The pre-trial checklist, made by :meth:`start_up`.
+        self.checklist: list[CheckItem] = []
+        self._has_link = False  # a robot over a network link (its latency is shown)
+        self._link_latency_ms: float | None = None
 
     # ------------------------------------------------------------------ public
     def start_up(self) -> None:
@@ -307,10 +317,30 @@ class TrialRunner:
             self.start_report = list(report)
             for line in report:
                 self._start_event("INFO", f"start: {line}")
+            self.checklist = self._checklist()
             self._transition = self._plan_start()
         except NaoLabError as error:
             self._start_event("ERROR", f"start refused: {error}")
             raise
+
+    def _checklist(self) -> list[CheckItem]:
+        """The pre-trial checklist (see :mod:`nao_lab.trial.checklist`), logged and shown."""
+        info = self.robot.info()
+        self._has_link = info.backend == "naoqi"
+        if self.checklist_context is None:
+            return []
+        state = None
+        if self.vision.renders_world:
+            world = self.ground_truth.provider()
+            state = world.world_state() if world is not None else None
+        survey = self.vision.survey(state)
+        items = [calibration_item(self.checklist_context), *visibility_items(self.checklist_context, survey.tag_ids),
+                 *robot_items(info, self.min_battery_percent)]  # fmt: skip
+        for item in items:
+            self._start_event("INFO" if item.ok else "WARNING", f"checklist: {format_item(item)}")
+        if self.dashboard is not None:
+            self.dashboard.publish(messages.checklist([(item.name, item.ok, item.detail) for item in items]))
+        return items
 
     def _plan_start(self) -> StartTransition | None:
         """The move from the posture the robot stands in to the controller's start posture
@@ -554,6 +584,7 @@ class TrialRunner:
             calls = self.robot.drain_call_records()
             if calls:
                 recorder.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
+                self._link_latency_ms = 1e3 * max(call.latency_s for call in calls)
         if self.on_tick is not None or self.dashboard is not None:
             status = TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
                                 output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6,
@@ -567,12 +598,16 @@ class TrialRunner:
     def _publish_tick(self, status: TickStatus, batch: VisionBatch, estimate: BaseEstimate, output: ControlOutput, abort: Abort | None) -> None:
         """The tick, the frames and the footholds to the dashboard (never blocks: it drops)."""
         dashboard = self.dashboard
-        link = "ok" if abort is None or abort.reason != "robot_link_lost" else "lost"
-        dashboard.publish(messages.tick(status, status.y_desired_m, link, None, "ok" if abort is None else abort.reason, self.stop_event.is_set()))
+        if not self._has_link:
+            link, latency_ms = "n/a", None
+        else:
+            link = "ok" if abort is None or abort.reason != "robot_link_lost" else "lost"
+            latency_ms = self._link_latency_ms
+        dashboard.publish(messages.tick(status, status.y_desired_m, link, latency_ms, "ok" if abort is None else abort.reason, self.stop_event.is_set()))
         if output.switched:
             x, y, _ = planar_pose(output.transform_stance_sole_to_world)
             dashboard.publish(messages.foothold(output.stance, x, y, self.settings.nominal_foot_y_m[output.stance], status.t_s))
-        for stamp_ns, jpeg in batch.images:
+        for stamp_ns, jpeg in batch.previews if self.vision.preview_rate_hz > 0 else batch.images:
             dashboard.publish_image(stamp_ns, jpeg)
         if batch.results:
             result = batch.results[-1]

@@ -43,6 +43,8 @@ from nao_lab.ipc import enlarge_pipe, send_quietly, stop_process, yield_to_the_c
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 
+#: Width of the live view's frames [px] (the log keeps the camera's own).
+LIVE_VIEW_WIDTH_PX = 960
 #: Niceness of the worker process, relative to the trial's.
 WORKER_NICENESS = 10
 #: How long the worker may take to start and open its camera [s].
@@ -77,16 +79,37 @@ class VisionBatch:
     Attributes:
         results: Processed frames, oldest first.
         images: Logged frames as (capture stamp [ns], JPEG bytes).
+        previews: Frames for the live view only, not logged, as (capture stamp [ns], JPEG bytes).
         ended: A recorded source played its last frame.
     """
 
     results: list[VisionResult] = field(default_factory=list)
     images: list[tuple[int, bytes]] = field(default_factory=list)
+    previews: list[tuple[int, bytes]] = field(default_factory=list)
     ended: bool = False
 
 
-class _ImageLogSchedule:
-    """Which frames are encoded for the log: the first at or after each 1/rate instant."""
+@dataclass(frozen=True)
+class TagSurvey:
+    """Every tag a full-frame search found in one frame (the pre-trial checklist's view).
+
+    Attributes:
+        tag_ids: The ids found, sorted.
+        processing_ms: Detection time [ms].
+    """
+
+    tag_ids: tuple[int, ...]
+    processing_ms: float
+
+
+def _survey(tracker: FootTracker, image: Any) -> TagSurvey:
+    began = time.perf_counter()
+    found = sorted({d.tag_id for d in tracker.full_detector.detect(image)})
+    return TagSurvey(tuple(found), (time.perf_counter() - began) * 1e3)
+
+
+class _ImageSchedule:
+    """Which frames are encoded: the first at or after each 1/rate instant."""
 
     def __init__(self, rate_hz: float):
         self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
@@ -101,9 +124,30 @@ class _ImageLogSchedule:
         return False
 
 
-def _encode(image, quality: int) -> bytes | None:
+def _encode(image, quality: int, max_width_px: int | None = None) -> bytes | None:
+    if max_width_px is not None and image.shape[1] > max_width_px:
+        scale = max_width_px / image.shape[1]
+        image = cv2.resize(image, (max_width_px, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
     ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     return buffer.tobytes() if ok else None
+
+
+class _Encoding:
+    """Which frames are encoded, and for what: the log's at full size and its own rate; the
+    live view's smaller, at a higher rate (a browser decodes a 1080p JPEG slowly, and the
+    overlays scale with the camera's size, not the picture's)."""
+
+    def __init__(self, log_rate_hz: float, preview_rate_hz: float):
+        self._log = _ImageSchedule(log_rate_hz)
+        self._preview = _ImageSchedule(preview_rate_hz)
+
+    def due(self, stamp_ns: int) -> list[str]:
+        """What the frame is encoded for: "image" (the log), "preview" (the live view), both or none."""
+        return [kind for kind, schedule in (("image", self._log), ("preview", self._preview)) if schedule.due(stamp_ns)]
+
+    @staticmethod
+    def encode(kind: str, image, quality: int) -> bytes | None:
+        return _encode(image, quality, LIVE_VIEW_WIDTH_PX if kind == "preview" else None)
 
 
 class VisionPipeline(abc.ABC):
@@ -116,6 +160,8 @@ class VisionPipeline(abc.ABC):
         frames_captured: Frames the camera captured so far (processed or not).
         frames_processed: Frames processed and handed out so far.
         worker_core: Whether the work runs in a worker process on a core of its own.
+        preview_rate_hz: Frames encoded per second for the live view [Hz] (0: none; a live
+            view shows the logged frames).
     """
 
     driven: bool = True
@@ -124,6 +170,7 @@ class VisionPipeline(abc.ABC):
     fps: float = 30.0
     frames_captured: int = 0
     frames_processed: int = 0
+    preview_rate_hz: float = 0.0
 
     def start(self) -> None:
         """The trial starts: a free-running source starts capturing (playback starts now)."""
@@ -140,6 +187,18 @@ class VisionPipeline(abc.ABC):
             False when the previous frame is still being processed and this one is dropped.
         """
         raise NotImplementedError("this pipeline's source captures on its own")
+
+    def survey(self, state: Any = None) -> TagSurvey:
+        """A full-frame search for every tag in a frame of now, before the trial (the
+        pre-trial checklist's "markers and foot tags visible"). It waits for the frame.
+
+        A recording's frame is not lost: it is still the trial's first. ``state`` is the
+        world the synthetic camera shows.
+
+        Raises:
+            CameraError: The camera gave no frame (the message says why).
+        """
+        raise NotImplementedError
 
     @abc.abstractmethod
     def poll(self) -> VisionBatch:
@@ -187,20 +246,35 @@ class InlineVision(VisionPipeline):
         jpeg_quality: Quality of logged JPEGs.
         image_log_rate_hz: Frames logged per second [Hz] (0: none).
         fps: Frame rate of the capture schedule [Hz].
+        preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
     """
 
-    def __init__(self, camera: Camera, tracker: FootTracker, jpeg_quality: int = 80, image_log_rate_hz: float = 0.0, fps: float = 30.0):
+    def __init__(self, camera: Camera, tracker: FootTracker, jpeg_quality: int = 80, image_log_rate_hz: float = 0.0, fps: float = 30.0,
+                 preview_rate_hz: float = 0.0):  # fmt: skip
         self.camera = camera
         self.tracker = tracker
         self.jpeg_quality = jpeg_quality
         self.fps = float(fps)
         self.renders_world = callable(getattr(camera, "render", None))
-        self._images = _ImageLogSchedule(image_log_rate_hz)
+        self._images = _Encoding(image_log_rate_hz, preview_rate_hz)
+        self.preview_rate_hz = float(preview_rate_hz)
         self._batch = VisionBatch()
         self._index = 0
+        self._held: Frame | None = None  # a recording's frame the survey looked at: still the trial's
         self._helper = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="nao-lab-vision") if self.renders_world else None
         self._prepared: concurrent.futures.Future | None = None
-        self._encoding: list[tuple[int, concurrent.futures.Future]] = []
+        self._encoding: list[tuple[str, int, concurrent.futures.Future]] = []
+
+    def survey(self, state: Any = None) -> TagSurvey:  # noqa: D102
+        if self.renders_world:
+            image, _ = self.camera.render(state, self._index)
+            return _survey(self.tracker, image)
+        if self._held is None:
+            try:
+                self._held = self.camera.read()
+            except EndOfStream:
+                raise CameraError("the recording has no frame to look at") from None
+        return _survey(self.tracker, self._held.image)
 
     def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
         self.frames_captured += 1
@@ -215,7 +289,8 @@ class InlineVision(VisionPipeline):
                     self._prepared = self._helper.submit(prepare, self._index + 1)
                 frame = Frame(image=image, stamp_ns=int(stamp_ns), index=self._index, ground_truth=truth)
             else:
-                frame = dataclasses.replace(self.camera.read(), stamp_ns=int(stamp_ns))
+                frame, self._held = (self._held or self.camera.read()), None
+                frame = dataclasses.replace(frame, stamp_ns=int(stamp_ns))
         except EndOfStream:
             self.frames_captured -= 1
             self._batch.ended = True
@@ -223,21 +298,21 @@ class InlineVision(VisionPipeline):
         self._index += 1
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
-        if self._images.due(frame.stamp_ns):
+        for kind in self._images.due(frame.stamp_ns):
             if self._helper is not None:  # the frame is never drawn on again: encode it on the other core
-                self._encoding.append((frame.stamp_ns, self._helper.submit(_encode, frame.image, self.jpeg_quality)))
+                self._encoding.append((kind, frame.stamp_ns, self._helper.submit(_Encoding.encode, kind, frame.image, self.jpeg_quality)))
             else:
-                self._add_image(frame.stamp_ns, _encode(frame.image, self.jpeg_quality))
+                self._add_image(kind, frame.stamp_ns, _Encoding.encode(kind, frame.image, self.jpeg_quality))
         return True
 
-    def _add_image(self, stamp_ns: int, jpeg: bytes | None) -> None:
+    def _add_image(self, kind: str, stamp_ns: int, jpeg: bytes | None) -> None:
         if jpeg is not None:
-            self._batch.images.append((stamp_ns, jpeg))
+            (self._batch.images if kind == "image" else self._batch.previews).append((stamp_ns, jpeg))
 
     def _collect_images(self, wait: bool) -> None:
-        while self._encoding and (wait or self._encoding[0][1].done()):
-            stamp_ns, encoded = self._encoding.pop(0)
-            self._add_image(stamp_ns, encoded.result())
+        while self._encoding and (wait or self._encoding[0][2].done()):
+            kind, stamp_ns, encoded = self._encoding.pop(0)
+            self._add_image(kind, stamp_ns, encoded.result())
 
     def poll(self) -> VisionBatch:  # noqa: D102
         self._collect_images(wait=False)
@@ -277,6 +352,7 @@ class VisionSpec:
         image_log_rate_hz: Frames logged per second [Hz] (0: none).
         layout: Floor markers the synthetic camera shows (None: the shipped layout).
         clock: The run's clock (it pickles: a UTC origin on the system's monotonic clock).
+        preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
     """
 
     source: str
@@ -289,6 +365,7 @@ class VisionSpec:
     image_log_rate_hz: float = 0.0
     layout: Any = None
     clock: Clock | None = None
+    preview_rate_hz: float = 0.0
 
 
 def _lower_priority() -> None:
@@ -307,6 +384,20 @@ def _open_worker_camera(spec: VisionSpec) -> Camera:
     return open_camera(spec.source, fps=spec.fps, clock=spec.clock)
 
 
+def _first_frame(camera: Camera, spec: VisionSpec) -> Frame:
+    """A frame to survey before the trial: a device's current one; a recording's first, read
+    from a copy of the source, so that its playback still starts with the trial."""
+    from nao_lab.vision.sources import is_device, open_camera
+
+    if is_device(spec.source):
+        return camera.read()
+    copy = open_camera(spec.source, fps=spec.fps)
+    try:
+        return copy.read()
+    finally:
+        copy.close()
+
+
 def _worker(requests: multiprocessing.connection.Connection, connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:
     """Serve the trial's frames until told to stop (runs in the worker process)."""
     from nao_lab.vision.sources import quiet_opencv
@@ -315,14 +406,14 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
     _lower_priority()
     camera = None
     tracker = None
-    images = _ImageLogSchedule(spec.image_log_rate_hz)
+    images = _Encoding(spec.image_log_rate_hz, spec.preview_rate_hz)
 
     def finish(frame: Frame) -> None:
         connection.send(("result", _process(tracker, frame), frame.index + 1))
-        if images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
-            jpeg = _encode(frame.image, spec.jpeg_quality)
+        for kind in images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
+            jpeg = _Encoding.encode(kind, frame.image, spec.jpeg_quality)
             if jpeg is not None:
-                connection.send(("image", frame.stamp_ns, jpeg))
+                connection.send((kind, frame.stamp_ns, jpeg))
 
     try:
         camera = _open_worker_camera(spec)
@@ -333,13 +424,18 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
                 request = requests.recv()
                 if request is None:
                     break
+                if request[0] == "survey":
+                    connection.send(("survey", _survey(tracker, camera.render(request[1], 0)[0])))
+                    continue
                 index, stamp_ns, state = request
                 image, truth = camera.render(state, index)
                 finish(Frame(image=image, stamp_ns=int(stamp_ns), index=index, ground_truth=truth))
                 camera.prepare(index + 1)  # while the next capture is awaited
         else:
-            if requests.recv() is None:  # "start"
-                return
+            while (request := requests.recv()) != "start":
+                if request is None:
+                    return
+                connection.send(("survey", _survey(tracker, _first_frame(camera, spec).image)))
             while not requests.poll():
                 finish(camera.read())
     except EndOfStream:
@@ -370,6 +466,7 @@ class ProcessVision(VisionPipeline):
 
     def __init__(self, spec: VisionSpec):
         self.spec = spec
+        self.preview_rate_hz = float(spec.preview_rate_hz)
         self.driven = self.renders_world = spec.source == "synthetic"
         self.worker_core = True
         context = multiprocessing.get_context("spawn")
@@ -415,6 +512,15 @@ class ProcessVision(VisionPipeline):
         self._in_flight = True
         return True
 
+    def survey(self, state: Any = None, timeout_s: float = FIRST_RESULT_TIMEOUT_S) -> TagSurvey:  # noqa: D102
+        self._check_open()
+        self.wait_idle(timeout_s)
+        self._requests.send(("survey", state))
+        reply = self._receive(timeout_s)
+        if reply[0] != "survey":
+            self._raise(reply)
+        return reply[1]
+
     def wait_idle(self, timeout_s: float = FIRST_RESULT_TIMEOUT_S) -> VisionBatch:
         """Wait for the frame in flight (before a trial starts: the first frame is slow)."""
         batch = VisionBatch()
@@ -448,6 +554,8 @@ class ProcessVision(VisionPipeline):
                     self._in_flight = False
                 elif kind == "image":
                     batch.images.append((reply[1], reply[2]))
+                elif kind == "preview":
+                    batch.previews.append((reply[1], reply[2]))
                 elif kind == "end":
                     self._ended = batch.ended = True
                     self._in_flight = False

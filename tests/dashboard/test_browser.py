@@ -376,6 +376,9 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         wait_until(lambda: main.ticks() > 250 and main.page.evaluate("window.naoLabLive.footholds.length") >= 3, 15.0,
                    "the plots fill with ticks and footholds")  # fmt: skip
         wait_until(lambda: main.page.get_attribute("#camera", "data-frame-index"), 5.0, "a camera frame shows")
+        # the trial's own pre-trial checklist, every item ok on the embedded default
+        assert main.page.locator("#checklist li.ok").count() == 6, main.text("#checklist")
+        assert "8 of 8 visible" in main.text("#checklist")
         SCREENSHOT.parent.mkdir(exist_ok=True)
         main.page.screenshot(path=str(SCREENSHOT), full_page=True)
         # then three pages at once
@@ -391,6 +394,8 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         print("camera frames per second, shown / at the server, per page:", [f"{a:.1f} / {b:.1f}" for a, b in rates])
         for shown, served in rates:
             assert shown >= 0.75 * min(served, 10.0), f"a page shows {shown:.1f} of the server's {served:.1f} camera frames a second"
+            # the live view has its own rate (10 a second), above the log's 5
+            assert shown >= 5.0 and served >= 8.0, f"the live camera runs at {shown:.1f} shown / {served:.1f} served frames a second"
 
         # a press on the button where it is, as a finger does (the pointer's down is the press;
         # Playwright's locator click would first spend its own round trips on actionability)

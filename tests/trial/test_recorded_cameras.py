@@ -103,6 +103,9 @@ def test_a_live_trial_runs_on_a_recording_of_the_labs_own_set_up(lab, source, ca
     after_ns = time.time_ns()
     assert code == 0, err
     assert metrics["abort_reason"] is None and not metrics["camera_ended"]
+    # the checklist looked at the lab's first frame, with the lab's markers, tags and calibration
+    assert "[ok] markers: 6 of 6 visible" in err and "[ok] foot tags: left 31, right 32 visible" in err
+    assert any(line.strip().startswith("[ok] calibration:") and "cal.yaml" in line for line in err.splitlines())
     # the feedback is the recording's: the plant walked the same walk, so p_b stays close to it
     assert metrics["rms_estimate_error_m"] < 0.01
     # every frame whose instant came during the trial counts as captured (a busy machine
@@ -202,6 +205,8 @@ def test_a_peer_written_from_naoqis_documentation_that_tips_over_aborts_with_fel
         peer.wait(10)
     assert result.returncode == 1, result.stderr
     assert "Traceback" not in result.stderr
+    # the checklist is what the peer's documented services said
+    assert "[ok] fall manager: on" in result.stderr and "[ok] joint temperatures: all regular" in result.stderr
     metrics = json.loads(result.stdout)
     assert metrics["abort_reason"] == "fell" and "inertial unit" in metrics["abort_message"]
     log = read_log(metrics["log_path"])
