@@ -26,6 +26,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nao_lab.commands.track",
     "nao_lab.commands.fake_naoqi",
     "nao_lab.commands.dashboard",
+    "nao_lab.commands.replay",
+    "nao_lab.commands.report",
     "nao_lab.commands.recover",
 )
 
