@@ -4,8 +4,8 @@ and the foot tags' dropouts.
 
 A figure the log does not hold is None, never estimated: the frames the camera captured and
 vision processed, the real-time factor, the recorder's dropped messages, and the
-frame-to-command latency of a log whose detections are stamped at their capture only
-(:data:`NOT_IN_LOG` lists them, the summary says so).
+frame-to-command latency of a log whose /control/status does not carry it (:data:`NOT_IN_LOG`
+lists them, and each replay's ``not_in_log`` says which it lacked).
 """
 
 from __future__ import annotations

@@ -58,6 +58,8 @@ OPTIONAL_FIELDS: dict[str, tuple[str, ...]] = {
     FOOTPRINTS_TOPIC: ("poses",),
 }
 
+#: The /control/status field of the latencies of the frames a tick used [ms] (logs that have it).
+FRAME_TO_COMMAND_FIELD = "frame_to_command_ms"
 #: Name of the runner's own events on /trial/events (the start phase's differ).
 TRIAL_EVENT_NAME = "nao_lab.trial"
 _ABORT_EVENT = re.compile(r"abort \((?P<reason>[^)]*)\): (?P<message>.*)", re.DOTALL)
@@ -112,7 +114,7 @@ class TrialData:
         overruns: Overrun ticks (the last logged tick's count).
         lost_ticks: Ticks whose estimate was lost.
         frame_to_command_ms: From each used frame's capture to the command [ms]; None when the
-            log does not hold it.
+            log does not hold it (see :data:`FRAME_TO_COMMAND_FIELD`).
         abort_reason, abort_message: Why the trial stopped early, from its events (None: it did not).
         camera_ended: The camera's recording ended before the trial.
         tags: Sightings of each foot's tag.
@@ -208,14 +210,20 @@ def _check_compatible(log: TrialLog) -> None:
         if channel.schema_name != expected:
             raise LogReadError(f"written by an incompatible version ({_software(log)}): {topic} has schema "
                                f"'{channel.schema_name or 'none'}', replay reads '{expected}'", log.path)  # fmt: skip
-        try:
-            properties = json.loads(channel.schema_data).get("properties", {})
-        except (ValueError, AttributeError):
-            properties = {}
+        properties = _schema_properties(log, topic)
         absent = [name for name in fields if name not in properties]
         if absent:
             raise LogReadError(f"written by an incompatible version ({_software(log)}): the {expected} schema of {topic} "
                                f"has no field {', '.join(absent)}", log.path)  # fmt: skip
+
+
+def _schema_properties(log: TrialLog, topic: str) -> dict[str, Any]:
+    """The properties of the JSON Schema logged for ``topic`` (empty when it has none)."""
+    try:
+        properties = json.loads(log.channels[topic].schema_data).get("properties", {})
+    except (KeyError, ValueError, AttributeError):
+        return {}
+    return properties if isinstance(properties, dict) else {}
 
 
 def _run_settings(log: TrialLog) -> dict[str, Any]:
@@ -325,7 +333,7 @@ def _rebuild(log: TrialLog, run: dict[str, Any], by_topic: dict[str, list[LogMes
         lateness_ms=lateness_ms,
         overruns=overruns,
         lost_ticks=int(lost_ticks),
-        frame_to_command_ms=_frame_to_command_ms(detections),
+        frame_to_command_ms=_frame_to_command_ms(log, status[:ticks]),
         abort_reason=abort_reason,
         abort_message=abort_message,
         camera_ended=camera_ended,
@@ -354,16 +362,13 @@ def _controller_footholds(phase: list[LogMessage], footprints: list[LogMessage],
     return footholds
 
 
-def _frame_to_command_ms(detections: list[LogMessage]) -> np.ndarray | None:
-    """From each frame's capture to the command that used it [ms], when the log holds it: a
-    detection logged at the command's time (its log time) with its capture stamp inside. A
-    log whose detections are logged at their capture stamp does not hold it (None)."""
-    if not detections:
+def _frame_to_command_ms(log: TrialLog, status: list[LogMessage]) -> np.ndarray | None:
+    """From each used frame's capture to the command that used it [ms], when the log holds
+    it: the ``frame_to_command_ms`` of every tick's /control/status (the frames that tick
+    used). None for a log whose ControlStatus schema has no such field."""
+    if FRAME_TO_COMMAND_FIELD not in _schema_properties(log, STATUS_TOPIC):
         return None
-    latencies_ns = np.array([m.stamp_ns - _stamp(m) for m in detections], dtype=np.int64)
-    if not np.any(latencies_ns):
-        return None
-    return latencies_ns / 1e6
+    return np.array([float(latency) for m in status for latency in m.message.get(FRAME_TO_COMMAND_FIELD, [])])
 
 
 def _tag_sightings(detections: list[LogMessage], start_ns: int | None) -> dict[str, TagSightings]:
