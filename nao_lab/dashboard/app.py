@@ -41,11 +41,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, HTTPException, Query, WebSocket
+from fastapi import FastAPI, HTTPException, Query, Request, WebSocket
 from fastapi import Path as PathParameter
 from fastapi.responses import FileResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
+from starlette.routing import Match
 from starlette.websockets import WebSocketDisconnect, WebSocketState
 
 from nao_lab.dashboard.live_state import LiveState
@@ -116,6 +117,26 @@ def _plain(value: Any) -> Any:
     return number if math.isfinite(number) else None
 
 
+def _json(kind: str, *errors: int) -> dict[str, Any]:
+    """The documented answers of a JSON route: ``kind`` ("object" or "array") and its errors.
+
+    The answers are encoded by :class:`_JSON` without a response model (a long trial's state
+    is megabytes: validating it on every request would cost more than sending it).
+    """
+    answers: dict[int | str, Any] = {200: {"content": {"application/json": {"schema": {"type": kind}}}}}
+    for code in errors:
+        answers[code] = {"description": _ERRORS[code], "content": {"application/json": {"schema": {"type": "object"}}}}
+    return {"response_model": None, "responses": answers}
+
+
+_ERRORS = {
+    401: "a token is needed (the dashboard is served beyond this machine)",
+    403: "a cross-site request, or a wrong token",
+    404: "no such trial or frame",
+    422: "invalid parameters, or a log that cannot be read",
+}
+
+
 class _JSON(Response):
     media_type = "application/json"
 
@@ -148,6 +169,14 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
     app = FastAPI(title="nao-lab dashboard", default_response_class=_JSON, docs_url="/docs", redoc_url=None)
     app.add_middleware(RequestGuard, bind_host=settings.host, token=settings.token)
     app.mount("/static", StaticFiles(directory=STATIC_DIR, check_dir=False), name="static")
+
+    @app.exception_handler(405)
+    async def method_not_allowed(request: Request, error: HTTPException) -> Response:
+        # a path served by two routes (GET and POST /api/estop): Starlette's own answer names
+        # only the first route's methods
+        scope = {"type": "http", "path": request.url.path, "method": request.method}
+        allowed = sorted({method for route in app.routes if route.matches(scope)[0] != Match.NONE for method in getattr(route, "methods", ()) or ()})
+        return _JSON({"detail": "Method Not Allowed"}, status_code=405, headers={"Allow": ", ".join(allowed)})
 
     def page(file_name: str) -> FileResponse:
         path = STATIC_DIR / file_name
@@ -188,17 +217,17 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         return page("trial.html")
 
     # ------------------------------------------------------------------ live
-    @app.get("/api/health")
+    @app.get("/api/health", **_json("object"))
     async def health() -> dict[str, Any]:
         """The server answers."""
         return {"ok": True, "live": settings.live}
 
-    @app.get("/api/state")
+    @app.get("/api/state", **_json("object"))
     def state() -> dict[str, Any]:
         """Everything a page needs now: the live snapshot and the e-stop."""
         return dict(live.snapshot(), estop=estop_state()["estop"], live=settings.live)
 
-    @app.get("/api/camera.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {}})
+    @app.get("/api/camera.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {"description": "no camera frame yet"}})
     async def camera(i: str | None = Query(None, max_length=40, description="ignored: lets a page ask for each frame anew")) -> Response:
         """The newest camera frame."""
         image = live.latest_image()
@@ -208,7 +237,7 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         headers = {"Cache-Control": "no-store", "X-Frame-Index": str(index), "X-Stamp-Ns": str(stamp_ns)}
         return Response(jpeg, media_type="image/jpeg", headers=headers)
 
-    @app.post("/api/estop")
+    @app.post("/api/estop", **_json("object", 401, 403))
     async def press_estop() -> dict[str, bool]:
         """Stop the trial: the runner sees the event at its next tick and stops the robot safely."""
         if not pressed.is_set():
@@ -216,7 +245,7 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
             pressed.set()
         return {"estop": True}
 
-    @app.get("/api/estop")
+    @app.get("/api/estop", **_json("object"))
     async def read_estop() -> dict[str, Any]:
         """Whether the e-stop was pressed here, and what the trial's last messages say of it."""
         return estop_state()
@@ -273,28 +302,28 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         except TrialUnreadable as error:
             raise HTTPException(422, str(error)) from None
 
-    @app.get("/api/trials")
+    @app.get("/api/trials", **_json("array"))
     def trials() -> list[dict[str, Any]]:
         """The recorded trials, newest first."""
         return library.rows()
 
-    @app.get("/api/trials/{name}")
+    @app.get("/api/trials/{name}", **_json("object", 404, 422))
     def trial(name: str = PathParameter(max_length=200), max_points: int = Query(DEFAULT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT)) -> dict[str, Any]:
         """One trial: its row, metrics, series for the plots, footholds and events."""
         return trial_call(library.detail, name, max_points)
 
-    @app.get("/api/trials/{name}/frames")
+    @app.get("/api/trials/{name}/frames", **_json("array", 404, 422))
     def trial_frames(name: str = PathParameter(max_length=200)) -> list[dict[str, Any]]:
         """The camera frames of a trial."""
         return trial_call(library.frames, name)
 
-    @app.get("/api/trials/{name}/frames/{index}.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {}})
+    @app.get("/api/trials/{name}/frames/{index}.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {"description": _ERRORS[404]}, 422: {"description": _ERRORS[422]}})
     def trial_frame(name: str = PathParameter(max_length=200), index: int = PathParameter(ge=0, le=2**31)) -> Response:
         """One camera frame of a trial."""
         jpeg = trial_call(library.frame_jpeg, name, index)
         return Response(jpeg, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=3600"})
 
-    @app.get("/api/trials/{name}/frames/{index}/detections")
+    @app.get("/api/trials/{name}/frames/{index}/detections", **_json("object", 404, 422))
     def trial_frame_detections(name: str = PathParameter(max_length=200), index: int = PathParameter(ge=0, le=2**31)) -> dict[str, Any]:
         """The detections logged nearest to one camera frame of a trial."""
         return trial_call(library.frame_detections, name, index)

@@ -47,7 +47,7 @@ import numpy as np
 
 from nao_lab.dashboard.messages import ROBOT_KINDS
 from nao_lab.dashboard.security import TRIAL_NAME_PATTERN, TrialNotFound, trial_file
-from nao_lab.errors import LogReadError
+from nao_lab.errors import LogReadError, NaoLabError
 from nao_lab.log.reader import decode_image, iter_log
 from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, IMAGE_TOPIC
 
@@ -177,6 +177,7 @@ class _ParsedLog:
     frame_stamps: list[int]
     detection_stamps: np.ndarray
     frame_occurrence: list[int] = field(default_factory=list)
+    calibration: Any = None  # the trial's FloorCalibration (from its attachment), for the overlays
 
 
 def _nearest(source_ns: np.ndarray, target_ns: np.ndarray) -> np.ndarray:
@@ -279,7 +280,44 @@ def _parse_log(path: Path) -> _ParsedLog:
         frame_stamps=frame_stamps,
         detection_stamps=np.sort(np.asarray(detection_stamps, dtype=np.int64)),
         frame_occurrence=occurrence,
+        calibration=_logged_calibration(path),
     )
+
+
+def _logged_calibration(path: Path) -> Any:
+    """The calibration the trial used (its ``calibration.yaml`` attachment), or None."""
+    import yaml
+
+    from nao_lab.log.reader import read_attachment
+    from nao_lab.vision.calibration import calibration_from_dict
+
+    try:
+        data = read_attachment(path, "calibration.yaml")
+        return None if data is None else calibration_from_dict(yaml.safe_load(data), f"{path.name}: calibration.yaml")
+    except (NaoLabError, yaml.YAMLError, ValueError):
+        return None  # the overlays go without the base and the path
+
+
+def _path_px(parsed: _ParsedLog) -> list[list[float]] | None:
+    """x_d's line on the floor (along X_W, from its first to its last value), in the image."""
+    x_d = parsed.series.get("x_d_m")
+    if parsed.calibration is None or x_d is None or not len(x_d):
+        return None
+    xs = np.linspace(float(np.nanmin(x_d)), float(np.nanmax(x_d)), 31)
+    points = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
+    return [[float(u), float(v)] for u, v in parsed.calibration.world_to_image(points)]
+
+
+def _base_px(parsed: _ParsedLog, stamp_ns: int) -> list[float] | None:
+    """The estimated base p_b at the tick nearest ``stamp_ns``, on the floor, in the image (as live)."""
+    t_s, x, y = (parsed.series.get(key) for key in ("t_s", "x_estimate_m", "y_estimate_m"))
+    if parsed.calibration is None or t_s is None or not len(t_s) or parsed.start_ns is None:
+        return None
+    tick = int(_nearest(parsed.start_ns + np.round(t_s * 1e9).astype(np.int64), np.array([stamp_ns], dtype=np.int64))[0])
+    if not (np.isfinite(x[tick]) and np.isfinite(y[tick])):
+        return None
+    u, v = parsed.calibration.world_to_image(np.array([[x[tick], y[tick], 0.0]]))[0]
+    return [float(u), float(v)]
 
 
 def _aligned(stamps: list[int], values: list[float], at_ns: np.ndarray) -> np.ndarray:
@@ -325,7 +363,7 @@ def _read_at(path: Path, truncated: bool, topic: str, stamp_ns: int, occurrence:
         from mcap.reader import SeekingReader
 
         with open(path, "rb") as stream:
-            for _, _, message in SeekingReader(stream).iter_messages(topics=[topic], start_time=stamp_ns, end_time=stamp_ns + 1):
+            for _, _, message in SeekingReader(stream).iter_messages(topics=[topic], starting_at=stamp_ns, ending_before=stamp_ns + 1):
                 if seen == occurrence:
                     return json.loads(message.data)
                 seen += 1
@@ -514,7 +552,7 @@ class TrialLibrary:
             footholds=_finite(parsed.footholds),
             events=_finite(parsed.events),
             frames=len(parsed.frame_stamps),
-            path_px=None,
+            path_px=_path_px(parsed),
         )
 
     def frames(self, name: str) -> list[dict[str, Any]]:
@@ -573,6 +611,7 @@ class TrialLibrary:
             return answer
         try:
             overlay = overlay_of(raw)
+            overlay["base_px"] = _base_px(parsed, stamp)
         except (KeyError, TypeError, ValueError):
             overlay = None
         answer.update(offset_ms=(nearest - stamp) / 1e6, detections=overlay, raw=_finite(raw))

@@ -340,6 +340,25 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLo
     )
 
 
+def read_attachment(path: str | Path, name: str) -> bytes | None:
+    """The bytes of the log's attachment ``name`` (e.g. "calibration.yaml"), None if it has none.
+
+    A complete log finds it through its summary's attachment index; a truncated one is
+    streamed up to its cut.
+
+    Raises:
+        LogReadError: When the file is missing or not an MCAP file.
+    """
+    with _open(Path(path)) as stream:
+        summary = _summary_or_none(stream)
+        stream.seek(0)
+        records = SeekingReader(stream).iter_attachments() if summary is not None else _stream_records_until_cut(stream, "attachments")
+        for record in records:
+            if record.name == name:
+                return bytes(record.data)
+    return None
+
+
 def decode_image(message: dict[str, Any]) -> bytes:
     """The image bytes of a foxglove.CompressedImage message (base64 in JSON)."""
     return base64.b64decode(message["data"], validate=True)

@@ -128,6 +128,16 @@ def test_frames_their_jpegs_and_detections(client, trials):
     overlay = detections["detections"]
     assert overlay["type"] == "detections" and {f["side"] for f in overlay["feet"]} == {"left", "right"}
     assert all(len(f["corners_px"]) == 4 for f in overlay["feet"])
+    # the base and the path, drawn as live, with the trial's own calibration: the base lies
+    # between the feet's tags, on the path's line through the image
+    feet_px = np.array([c for f in overlay["feet"] for c in f["corners_px"]])
+    base_px = np.array(overlay["base_px"])
+    assert np.linalg.norm(base_px - feet_px.mean(axis=0)) < 0.5 * np.ptp(feet_px, axis=0).max() + 40
+    path_px = np.array(client.get(f"/api/trials/{trials['name']}").json()["path_px"])
+    assert path_px.shape == (31, 2) and np.all((path_px >= 0) & (path_px < [1920, 1080]))
+    along = path_px[-1] - path_px[0]
+    offset = base_px - path_px[0]
+    assert abs(along[0] * offset[1] - along[1] * offset[0]) / np.linalg.norm(along) < 60  # px from the path's line
     assert client.get(f"/api/trials/{trials['name']}/frames/{last + 1}.jpg").status_code == 404
 
 
