@@ -40,7 +40,7 @@ from typing import Any
 
 from nao_lab.errors import MessageSchemaError, RecorderError, UnknownTopicError
 from nao_lab.ipc import enlarge_pipe, stop_process
-from nao_lab.log.schemas import IMAGE_TOPIC, TOPICS, TopicSpec, schema_dict
+from nao_lab.log.schemas import IMAGE_TOPIC, LOG_FORMAT_VERSION, TOPICS, TopicSpec, schema_dict
 from nao_lab.log.writer import (
     CLOSE,
     KIND_IMAGE,
@@ -255,6 +255,7 @@ class Recorder:
                 "flush_message_count": str(flush_message_count),
                 "compression": compression,
                 "created_utc_ns": str(time.time_ns()),
+                "log_format": str(LOG_FORMAT_VERSION),
                 **_software_versions(),
             },
         )

@@ -23,7 +23,14 @@ topic                     schema                      content
 /robot/body_sensors       nao_lab.BodySensors         inertial unit angles, foot pressure [kg]
 /control/status           nao_lab.ControlStatus       IK iterations and residual, tick timing
 /sim/ground_truth         nao_lab.GroundTruth         true poses (simulated robots only)
+/trial/result             nao_lab.TrialResult         the run's counters, once at its end
 ========================  ==========================  =========================================
+
+A replay re-runs a trial from its log alone (``nao-lab replay --rerun``): every tick's joint
+reading (/robot/joint_states, stamped as the tick's estimate), its foot pressure
+(/robot/body_sensors), the frames it used (/vision/detections with its ``tick_index``) and its
+deadline (/control/status) are inputs enough. :data:`LOG_FORMAT_VERSION` counts changes of
+that contract; a log records it in its ``nao_lab.recorder`` metadata.
 
 :data:`TOPICS` is the one place where topics are declared. Times inside messages follow
 Foxglove's ``{sec, nsec}`` layout; joint names are NAOqi names and angles are radians.
@@ -246,7 +253,9 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "processing_ms": {"type": "number", "minimum": 0, "description": "Detection time [ms]"},
             "detections": {"type": "array", "items": detection},
             "feet": {"type": "array", "items": foot},
+            "tick_index": {"type": "integer", "minimum": 0, "description": "The control tick that used the frame"},
         },
+        optional=("tick_index",),
     )
     base_estimate = _object(
         "nao_lab.BaseEstimate",
@@ -333,6 +342,24 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "lateness_ms": {"type": "number", "description": "Wake-up lateness after the tick's deadline [ms]"},
             "tick_duration_ms": {"type": "number", "minimum": 0, "description": "Compute time of the tick [ms]"},
             "overruns": {"type": "integer", "minimum": 0, "description": "Overrun ticks so far"},
+            "frame_to_command_ms": _numbers("From each frame this tick used, its capture, to the command [ms]"),
+        },
+        optional=("frame_to_command_ms",),
+    )
+    trial_result = _object(
+        "nao_lab.TrialResult",
+        "The run's counters, recorded once when the trial ends (what no per-tick message holds)",
+        {
+            "timestamp": _time_schema("When the trial ended"),
+            "ticks": {"type": "integer", "minimum": 0, "description": "Control ticks run"},
+            "overruns": {"type": "integer", "minimum": 0},
+            "lost_ticks": {"type": "integer", "minimum": 0, "description": "Ticks without a usable estimate"},
+            "frames_captured": {"type": "integer", "minimum": 0},
+            "frames_processed": {"type": "integer", "minimum": 0},
+            "realtime_factor": {"type": ["number", "null"], "description": "Trial time over wall time (null: not measured)"},
+            "camera_ended": {"type": "boolean"},
+            "abort_reason": {"type": ["string", "null"]},
+            "abort_message": {"type": ["string", "null"]},
         },
     )
     ground_truth = _object(
@@ -384,7 +411,7 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
     schemas = [
         compressed_image, frame_transforms, poses_in_frame, log, tag_detections, base_estimate,
         control_outputs, control_error, phase, joint_targets, joint_states, control_status, ground_truth,
-        robot_calls, body_sensors,
+        robot_calls, body_sensors, trial_result,
     ]  # fmt: skip
     return {schema["title"]: schema for schema in schemas}
 
@@ -425,6 +452,10 @@ TF_TOPIC = "/tf"
 FOOTPRINTS_TOPIC = "/footprints"
 EVENTS_TOPIC = "/trial/events"
 BODY_SENSORS_TOPIC = "/robot/body_sensors"
+RESULT_TOPIC = "/trial/result"
+#: Version of what a trial log holds for a replay (see the module's docstring): 2 adds the
+#: ticks' frames (``tick_index``), their frame-to-command times and /trial/result.
+LOG_FORMAT_VERSION = 2
 
 #: Every topic a trial log may hold, declared once.
 TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
@@ -447,6 +478,7 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
             TopicSpec("/sim/ground_truth", "nao_lab.GroundTruth", "true poses, simulation only"),
             TopicSpec("/robot/calls", "nao_lab.RobotCalls", "robot SDK calls and their latency (NAOqi)"),
             TopicSpec(BODY_SENSORS_TOPIC, "nao_lab.BodySensors", "inertial unit angles and foot pressure totals"),
+            TopicSpec(RESULT_TOPIC, "nao_lab.TrialResult", "the run's counters, once at its end"),
         )
     }
 )
@@ -632,6 +664,7 @@ def tag_detections(
     mode: str,
     processing_ms: float,
     frame_id: str = "camera",
+    tick_index: int | None = None,
 ) -> dict[str, Any]:
     """nao_lab.TagDetections of one frame (entries from :func:`tag_detection`, :func:`foot_on_floor`).
 
@@ -642,14 +675,35 @@ def tag_detections(
         mode: "full_frame" or "tracked".
         processing_ms: Detection time [ms].
         frame_id: Camera frame name.
+        tick_index: The control tick that used the frame (None: offline tracking).
     """
-    return {
+    message = {
         "timestamp": timestamp(stamp_ns),
         "frame_id": frame_id,
         "mode": mode,
         "processing_ms": float(processing_ms),
         "detections": [dict(d) for d in detections],
         "feet": [dict(f) for f in feet],
+    }
+    if tick_index is not None:
+        message["tick_index"] = int(tick_index)
+    return message
+
+
+def trial_result(stamp_ns: int, ticks: int, overruns: int, lost_ticks: int, frames_captured: int, frames_processed: int,
+                 realtime_factor: float | None, camera_ended: bool, abort_reason: str | None, abort_message: str | None) -> dict[str, Any]:  # fmt: skip
+    """nao_lab.TrialResult: the run's counters at its end."""
+    return {
+        "timestamp": timestamp(stamp_ns),
+        "ticks": int(ticks),
+        "overruns": int(overruns),
+        "lost_ticks": int(lost_ticks),
+        "frames_captured": int(frames_captured),
+        "frames_processed": int(frames_processed),
+        "realtime_factor": None if realtime_factor is None else float(realtime_factor),
+        "camera_ended": bool(camera_ended),
+        "abort_reason": abort_reason,
+        "abort_message": abort_message,
     }
 
 
@@ -770,6 +824,7 @@ def control_status(
     lateness_ms: float,
     tick_duration_ms: float,
     overruns: int,
+    frame_to_command_ms: Sequence[float] = (),
 ) -> dict[str, Any]:
     """nao_lab.ControlStatus of one tick.
 
@@ -782,6 +837,7 @@ def control_status(
         lateness_ms: Wake-up lateness after the deadline [ms].
         tick_duration_ms: Compute time of the tick [ms].
         overruns: Overrun ticks so far.
+        frame_to_command_ms: From each frame the tick used, its capture, to the command [ms].
     """
     return {
         "timestamp": timestamp(stamp_ns),
@@ -792,6 +848,7 @@ def control_status(
         "lateness_ms": float(lateness_ms),
         "tick_duration_ms": float(tick_duration_ms),
         "overruns": int(overruns),
+        "frame_to_command_ms": _floats(frame_to_command_ms),
     }
 
 
@@ -891,4 +948,5 @@ def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
             "timestamp": timestamp(stamp_ns), "torso_roll_rad": 0.01, "torso_pitch_rad": -0.02, "tilt_rad": tilt_from_roll_pitch(0.01, -0.02),
             "left_foot_kg": 5.1, "right_foot_kg": 0.3,
         },  # fmt: skip
+        RESULT_TOPIC: trial_result(stamp_ns, 1500, 0, 0, 900, 898, 1.0, False, None, None),
     }

@@ -1,11 +1,11 @@
-"""A replayed trial's metrics: the trial's own (same names, same functions, same inputs as
-``nao-lab run-trial --json``), and what replay adds: the convergence time, the step lengths
-and the foot tags' dropouts.
+"""A replayed trial's metrics: the trial's own (same names, same function, same inputs as
+``nao-lab run-trial --json``: :func:`nao_lab.trial.metrics.trial_metrics`), and what replay
+adds: the convergence time, the step lengths and the foot tags' dropouts.
 
-A figure the log does not hold is None, never estimated: the frames the camera captured and
-vision processed, the real-time factor, the recorder's dropped messages, and the
-frame-to-command latency of a log whose /control/status does not carry it (:data:`NOT_IN_LOG`
-lists them, and each replay's ``not_in_log`` says which it lacked).
+A figure the log does not hold is None, never estimated: the recorder's dropped messages
+(counted by the trial's process, after its log), and in a log older than format 2 or cut
+before its end, the frames captured and processed and the real-time factor (/trial/result)
+and the frame-to-command latency (each replay's ``not_in_log`` says which it lacked).
 """
 
 from __future__ import annotations
@@ -16,44 +16,32 @@ from typing import Any
 import numpy as np
 
 from nao_lab.replay.trial_data import TagSightings, TrialData, load_trial
-from nao_lab.trial.metrics import convergence_time_s, step_lengths_m, timing_metrics, walk_metrics
+from nao_lab.trial.metrics import convergence_time_s, step_lengths_m, trial_metrics as scored_trial
 
 #: Half-width of the band of the convergence time [m].
 CONVERGENCE_BAND_M = 0.002
 #: Metrics of run-trial that no log holds: None in replay.
-NOT_IN_LOG = ("frames_captured", "frames_processed", "realtime_factor", "log_messages_dropped")
+NOT_IN_LOG = ("log_messages_dropped",)
+#: Metrics only the log's /trial/result holds (a log cut before its end has none).
+RESULT_KEYS = ("frames_captured", "frames_processed", "realtime_factor")
 
 
 def trial_metrics(data: TrialData) -> dict[str, Any]:
     """The trial's metric dictionary, key for key as the runner makes it
     (:meth:`nao_lab.trial.runner.TrialRunner._result`, plus run-trial's log_messages_dropped)."""
-    abort = data.abort_reason
-    if data.ticks:
-        metrics = walk_metrics(data.times_s, data.x_base_m, data.x_desired_m, data.y_base_m, data.y_desired_m, data.footholds,
-                               fell=abort == "fell", aborted=abort is not None, planned_duration_s=data.planned_duration_s,
-                               estimate_error_m=data.estimate_error_m)  # fmt: skip
-    else:
-        metrics = walk_metrics(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), [], aborted=True,
-                               planned_duration_s=data.planned_duration_s)  # fmt: skip
-    timing = timing_metrics(data.lateness_ms, [] if data.frame_to_command_ms is None else data.frame_to_command_ms)
-    metrics.update({
-        "ground_truth": data.ground_truth,
-        "ticks": data.ticks,
-        "overruns": data.overruns,
-        "loop_lateness_p50_ms": timing["loop_lateness_p50_ms"],
-        "loop_lateness_p99_ms": timing["loop_lateness_p99_ms"],
-        "loop_lateness_max_ms": timing["loop_lateness_max_ms"],
-        "frames_captured": None,
-        "frames_processed": None,
-        "lost_ticks": data.lost_ticks,
-        "realtime_factor": None,
-        "frame_to_command_p50_ms": timing["frame_to_command_p50_ms"],
-        "frame_to_command_p99_ms": timing["frame_to_command_p99_ms"],
-        "camera_ended": data.camera_ended,
-        "abort_reason": abort,
-        "abort_message": data.abort_message,
-        "log_messages_dropped": None,
-    })  # fmt: skip
+    result = data.result or {}
+    metrics = scored_trial(
+        data.times_s, data.x_base_m, data.x_desired_m, data.y_base_m, data.y_desired_m, data.footholds,
+        planned_duration_s=data.planned_duration_s, estimate_error_m=data.estimate_error_m, ground_truth=data.ground_truth,
+        # the run's own count when it got to record it: ticks it ran but could not log count too
+        ticks=int(result.get("ticks", data.ticks)), overruns=int(result.get("overruns", data.overruns)),
+        lost_ticks=int(result.get("lost_ticks", data.lost_ticks)), lateness_ms=data.lateness_ms,
+        frame_to_command_ms=[] if data.frame_to_command_ms is None else data.frame_to_command_ms,
+        frames_captured=result.get("frames_captured"), frames_processed=result.get("frames_processed"),
+        realtime_factor=result.get("realtime_factor"), camera_ended=bool(result.get("camera_ended", data.camera_ended)),
+        abort_reason=result.get("abort_reason", data.abort_reason), abort_message=result.get("abort_message", data.abort_message),
+    )  # fmt: skip
+    metrics["log_messages_dropped"] = None
     return metrics
 
 
@@ -99,7 +87,8 @@ def replay_metrics(data: TrialData) -> dict[str, Any]:
         "truncated": data.truncated,
         "log_end_s": data.log_end_s,
         "messages_per_topic": data.messages_per_topic,
-        "not_in_log": [*NOT_IN_LOG, *(() if data.frame_to_command_ms is not None else ("frame_to_command_p50_ms", "frame_to_command_p99_ms"))],
+        "not_in_log": [*NOT_IN_LOG, *(() if data.result is not None else RESULT_KEYS),
+                       *(() if data.frame_to_command_ms is not None else ("frame_to_command_p50_ms", "frame_to_command_p99_ms"))],
     })  # fmt: skip
     return metrics
 

@@ -32,7 +32,7 @@ import yaml
 from nao_lab.errors import LogReadError
 from nao_lab.gait.gait import gait_from_dict
 from nao_lab.log.reader import LogMessage, TrialLog, read_log
-from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, TOPICS, stamp_ns_from_timestamp, transform_from_pose
+from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, RESULT_TOPIC, TOPICS, stamp_ns_from_timestamp, transform_from_pose
 from nao_lab.math.rotations import planar_pose
 from nao_lab.trial.metrics import Foothold
 
@@ -56,6 +56,7 @@ OPTIONAL_FIELDS: dict[str, tuple[str, ...]] = {
     TRUTH_TOPIC: ("stance", "torso", "left_sole", "right_sole"),
     DETECTIONS_TOPIC: ("timestamp", "feet"),
     FOOTPRINTS_TOPIC: ("poses",),
+    RESULT_TOPIC: ("ticks", "frames_captured", "frames_processed", "realtime_factor"),
 }
 
 #: The /control/status field of the latencies of the frames a tick used [ms] (logs that have it).
@@ -108,8 +109,8 @@ class TrialData:
         estimate_error_m: |p_b - truth| in the plane per tick [m]; None without a truth.
         ground_truth: Whether the positions are the truth.
         footholds: Where the feet landed.
-        footholds_exact: Whether the footholds are the runner's own (from the truth); without a
-            truth they are the estimator's pose of the landed sole one tick later.
+        footholds_exact: Whether the footholds are the runner's own: from the truth, or (log
+            format 2 on) the landed sole the controller held; else the estimator's pose of it.
         lateness_ms: Wake-up lateness per logged tick [ms].
         overruns: Overrun ticks (the last logged tick's count).
         lost_ticks: Ticks whose estimate was lost.
@@ -119,6 +120,8 @@ class TrialData:
         camera_ended: The camera's recording ended before the trial.
         tags: Sightings of each foot's tag.
         log_end_s: The latest message of the log [s since the start] (None without ticks).
+        result: The run's counters (/trial/result), None when the log has none (an older
+            log, or one cut before the trial ended).
     """
 
     path: Path
@@ -150,6 +153,7 @@ class TrialData:
     camera_ended: bool
     tags: dict[str, TagSightings] = field(default_factory=dict)
     log_end_s: float | None = None
+    result: dict[str, Any] | None = None
 
     @property
     def ticks(self) -> int:
@@ -189,6 +193,14 @@ def load_trial(path: str | Path) -> TrialData:
         return _rebuild(log, run, by_topic)
     except (KeyError, IndexError, TypeError, ValueError) as error:
         raise LogReadError(f"a message does not have the layout of a nao-lab trial log ({type(error).__name__}: {error})", path) from None
+
+
+def log_format(log: TrialLog) -> int:
+    """The log's format version (:data:`nao_lab.log.schemas.LOG_FORMAT_VERSION`; 1 before it was recorded)."""
+    try:
+        return int(log.metadata.get("nao_lab.recorder", {}).get("log_format", 1))
+    except ValueError:
+        return 1
 
 
 def _software(log: TrialLog) -> str:
@@ -329,7 +341,7 @@ def _rebuild(log: TrialLog, run: dict[str, Any], by_topic: dict[str, list[LogMes
         estimate_error_m=estimate_error,
         ground_truth=bool(truth) or (not ticks and bool(by_topic[TRUTH_TOPIC])),
         footholds=footholds,
-        footholds_exact=bool(truth),
+        footholds_exact=bool(truth) or log_format(log) >= 2,
         lateness_ms=lateness_ms,
         overruns=overruns,
         lost_ticks=int(lost_ticks),
@@ -338,23 +350,23 @@ def _rebuild(log: TrialLog, run: dict[str, Any], by_topic: dict[str, list[LogMes
         abort_message=abort_message,
         camera_ended=camera_ended,
         tags=_tag_sightings(detections, start_ns),
+        result=by_topic[RESULT_TOPIC][-1].message if by_topic[RESULT_TOPIC] else None,
         log_end_s=None if start_ns is None or last_ns is None else (last_ns - start_ns) * 1e-9,
     )
 
 
 def _controller_footholds(phase: list[LogMessage], footprints: list[LogMessage], estimate: list[LogMessage],
                           times_s: np.ndarray, nominal: dict[str, float]) -> list[Foothold]:  # fmt: skip
-    """Without a truth the runner scores the controller's switches at the pose its IK held,
-    which the log does not hold: the landed sole is taken from the estimate's footprint of
-    the next tick (the estimator's pose of the new stance sole)."""
+    """Without a truth the runner scores the controller's switches at the landed sole's pose
+    the controller holds, which the tick's footprint records."""
     prints_by_ns = {m.stamp_ns: m for m in footprints}
     footholds = []
     previous_index = 0  # the controller starts at step 0
     for k, message in enumerate(phase):
         index = int(message.message["step_index"])
-        if index != previous_index and k + 1 < len(estimate):
+        if index != previous_index:
             stance = message.message["stance"]
-            footprint = prints_by_ns.get(estimate[k + 1].stamp_ns)
+            footprint = prints_by_ns.get(estimate[k].stamp_ns)
             if footprint is not None and footprint.message["poses"]:
                 x, y, yaw = planar_pose(transform_from_pose(footprint.message["poses"][0]))
                 footholds.append(Foothold(float(times_s[k]), stance, x, y, yaw, nominal[stance]))

@@ -183,3 +183,58 @@ def convergence_time_s(times_s: np.ndarray, error_m: np.ndarray, band_m: float =
 def step_lengths_m(footholds: list[Foothold]) -> list[float]:
     """Step lengths along X_W [m]: each landing's x less the previous landing's."""
     return [float(later.x_m - earlier.x_m) for earlier, later in itertools.pairwise(footholds)]
+
+
+def trial_metrics(
+    times_s: np.ndarray,
+    x_base_m: np.ndarray,
+    x_desired_m: np.ndarray,
+    y_base_m: np.ndarray,
+    y_desired_m: np.ndarray,
+    footholds: list[Foothold],
+    *,
+    planned_duration_s: float,
+    estimate_error_m: np.ndarray | None,
+    ground_truth: bool,
+    ticks: int,
+    overruns: int,
+    lost_ticks: int,
+    lateness_ms: np.ndarray | list[float],
+    frame_to_command_ms: np.ndarray | list[float],
+    frames_captured: int | None,
+    frames_processed: int | None,
+    realtime_factor: float | None,
+    camera_ended: bool,
+    abort_reason: str | None,
+    abort_message: str | None,
+) -> dict:
+    """The metric dictionary of a trial (`nao-lab run-trial --json`, and replay of its log):
+    :func:`walk_metrics` of the ticks that ran, with the run's counters and timing.
+
+    A run without a tick is scored as aborted, over nothing.
+    """
+    if len(times_s):
+        metrics = walk_metrics(times_s, x_base_m, x_desired_m, y_base_m, y_desired_m, footholds, fell=abort_reason == "fell",
+                               aborted=abort_reason is not None, planned_duration_s=planned_duration_s,
+                               estimate_error_m=estimate_error_m if estimate_error_m is not None and len(estimate_error_m) else None)  # fmt: skip
+    else:
+        metrics = walk_metrics(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), [], aborted=True, planned_duration_s=planned_duration_s)
+    timing = timing_metrics(lateness_ms, frame_to_command_ms)
+    metrics.update({
+        "ground_truth": bool(ground_truth),
+        "ticks": int(ticks),
+        "overruns": int(overruns),
+        "loop_lateness_p50_ms": timing["loop_lateness_p50_ms"],
+        "loop_lateness_p99_ms": timing["loop_lateness_p99_ms"],
+        "loop_lateness_max_ms": timing["loop_lateness_max_ms"],
+        "frames_captured": frames_captured,
+        "frames_processed": frames_processed,
+        "lost_ticks": int(lost_ticks),
+        "realtime_factor": realtime_factor,
+        "frame_to_command_p50_ms": timing["frame_to_command_p50_ms"],
+        "frame_to_command_p99_ms": timing["frame_to_command_p99_ms"],
+        "camera_ended": bool(camera_ended),
+        "abort_reason": abort_reason,
+        "abort_message": abort_message,
+    })  # fmt: skip
+    return metrics

@@ -45,7 +45,7 @@ from nao_lab.robot.robot import JointState, Robot
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 from nao_lab.log import schemas
 from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
-from nao_lab.trial.metrics import Foothold, percentiles_ms, walk_metrics
+from nao_lab.trial.metrics import Foothold, trial_metrics
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.safety import Abort, SafetyEnvelope
 from nao_lab.vision.pipeline import VisionBatch, VisionPipeline, VisionResult
@@ -566,9 +566,10 @@ class TrialRunner:
             self._event(joint_state.stamp_ns, "INFO", f"step {output.step_index}: {output.stance} foot down")
         self.robot.send_joint_targets(self._joint_names, output.joint_targets_rad)
         sent_ns = self.clock.now_ns()
+        frame_to_command_ms = [(sent_ns - result.stamp_ns) / 1e6 for result in batch.results]
+        self._frame_latency_ms += frame_to_command_ms
         for result in batch.results:
-            self._frame_latency_ms.append((sent_ns - result.stamp_ns) / 1e6)
-            self._log_frame(result)  # after the command: logging never delays the feedback
+            self._log_frame(result, tick)  # after the command: logging never delays the feedback
         if recorder is not None:
             for stamp_ns, jpeg in batch.images:
                 recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
@@ -580,7 +581,8 @@ class TrialRunner:
         )  # fmt: skip
         self._check_frame_share(sent_ns)
         if recorder is not None:
-            self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3)
+            self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3,
+                           frame_to_command_ms)  # fmt: skip
             calls = self.robot.drain_call_records()
             if calls:
                 recorder.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
@@ -695,7 +697,7 @@ class TrialRunner:
             r.record(schemas.FOOTPRINTS_TOPIC, truth.stamp_ns, schemas.poses_in_frame(
                 "world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]))  # fmt: skip
 
-    def _log_frame(self, frame: VisionResult) -> None:
+    def _log_frame(self, frame: VisionResult, tick: int) -> None:
         recorder = self.recorder
         if recorder is None:
             return
@@ -704,7 +706,8 @@ class TrialRunner:
                       for o in observations if o.corners_px is not None]  # fmt: skip
         feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations if o.detected]
         mode = "tracked" if any(o.search == "roi" for o in observations) else "full_frame"
-        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms))
+        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms,
+                                                                                      tick_index=tick))  # fmt: skip
 
     def _log_tick(
         self,
@@ -717,8 +720,10 @@ class TrialRunner:
         truth: WorldState | None,
         overruns: int,
         tick_ms: float,
+        frame_to_command_ms: list[float],
     ) -> None:
-        """Every message of one tick."""
+        """Every message of one tick: with the tick's inputs (joints, foot pressure, the frames
+        it used, its deadline), enough for a replay to re-run it."""
         r = self.recorder
         stamp = joint_state.stamp_ns
         yaw = float(rpy_from_matrix(estimate.transform_torso_to_world[:3, :3])[2])
@@ -733,13 +738,15 @@ class TrialRunner:
         clamped = [name in output.clamped for name in self._joint_names]
         r.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, output.joint_targets_rad, clamped))
         r.record("/control/status", deadline_ns, schemas.control_status(deadline_ns, tick, output.ik_iterations, output.ik_residual,
-                                                                          output.ik_converged, lateness_ns / 1e6, tick_ms, overruns))  # fmt: skip
+                                                                          output.ik_converged, lateness_ns / 1e6, tick_ms, overruns,
+                                                                          frame_to_command_ms))  # fmt: skip
         self._log_robot(joint_state, truth)
         if truth is None:
             torso = estimate.transform_torso_to_world
             r.record("/tf", stamp, schemas.frame_transforms([schemas.frame_transform("world", "torso", stamp, torso),
                                                               schemas.frame_transform("world", f"{estimate.stance}_sole", stamp, estimate.transform_stance_sole_to_world)]))  # fmt: skip
-            r.record(schemas.FOOTPRINTS_TOPIC, stamp, schemas.poses_in_frame("world", stamp, [estimate.transform_stance_sole_to_world]))
+            # the stance sole where the controller holds it (at a landing: the new one, as scored)
+            r.record(schemas.FOOTPRINTS_TOPIC, stamp, schemas.poses_in_frame("world", stamp, [output.transform_stance_sole_to_world]))
 
     # ------------------------------------------------------------------ end
     def _safe_stop(self, abort: Abort | None) -> None:
@@ -764,34 +771,21 @@ class TrialRunner:
     def _result(self, abort: Abort | None, ticks: int, overruns: int, camera_ended: bool, realtime_factor: float | None) -> TrialResult:
         series = self._series
         ground_truth = bool(series.estimate_error) or (not series.t and self.world is not None)
-        if series.t:
-            metrics = walk_metrics(np.array(series.t), np.array(series.x_base), np.array(series.x_desired),
-                                   np.array(series.y_base), np.array(series.y_desired), self._true_footholds,
-                                   fell=abort is not None and abort.reason == "fell", aborted=abort is not None,
-                                   planned_duration_s=self.settings.duration_s,
-                                   estimate_error_m=np.array(series.estimate_error) if series.estimate_error else None)  # fmt: skip
-        else:
-            metrics = walk_metrics(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), [], aborted=True,
-                                   planned_duration_s=self.settings.duration_s)  # fmt: skip
-        lateness = percentiles_ms(self._lateness_ms)
-        frame_to_command = percentiles_ms(self._frame_latency_ms)
-        metrics.update({
-            "ground_truth": ground_truth,
-            "ticks": ticks,
-            "overruns": overruns,
-            "loop_lateness_p50_ms": lateness["p50"],
-            "loop_lateness_p99_ms": lateness["p99"],
-            "loop_lateness_max_ms": lateness["max"],
-            "frames_captured": int(self.vision.frames_captured - self._frames_base[0]),
-            "frames_processed": int(self.vision.frames_processed - self._frames_base[1]),
-            "lost_ticks": self._lost_ticks,
-            "realtime_factor": realtime_factor,
-            "frame_to_command_p50_ms": frame_to_command["p50"],
-            "frame_to_command_p99_ms": frame_to_command["p99"],
-            "camera_ended": camera_ended,
-            "abort_reason": abort.reason if abort else None,
-            "abort_message": abort.message if abort else None,
-        })  # fmt: skip
+        metrics = trial_metrics(
+            np.array(series.t), np.array(series.x_base), np.array(series.x_desired), np.array(series.y_base), np.array(series.y_desired),
+            self._true_footholds, planned_duration_s=self.settings.duration_s,
+            estimate_error_m=np.array(series.estimate_error) if series.estimate_error else None, ground_truth=ground_truth,
+            ticks=ticks, overruns=overruns, lost_ticks=self._lost_ticks, lateness_ms=self._lateness_ms, frame_to_command_ms=self._frame_latency_ms,
+            frames_captured=int(self.vision.frames_captured - self._frames_base[0]),
+            frames_processed=int(self.vision.frames_processed - self._frames_base[1]), realtime_factor=realtime_factor,
+            camera_ended=camera_ended, abort_reason=abort.reason if abort else None, abort_message=abort.message if abort else None,
+        )  # fmt: skip
+        if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
+            m = metrics
+            stamp_ns = self.clock.now_ns()
+            self.recorder.record(schemas.RESULT_TOPIC, stamp_ns, schemas.trial_result(
+                stamp_ns, ticks, overruns, m["lost_ticks"], m["frames_captured"], m["frames_processed"], realtime_factor, camera_ended,
+                m["abort_reason"], m["abort_message"]))  # fmt: skip
         return TrialResult(metrics, abort, ticks, overruns, np.array(self._lateness_ms), np.array(self._frame_latency_ms),
                            np.array(series.t), np.array(series.x_base), np.array(series.y_base), np.array(series.x_desired),
                            list(self._true_footholds), ground_truth, camera_ended)  # fmt: skip

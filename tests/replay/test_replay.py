@@ -49,7 +49,7 @@ def test_replay_json_equals_the_trials_own_json_and_summary(closed_loop, cli):
     assert replayed["open_loop"] is False and replayed["robot"] == "kinematic" and replayed["camera"] == "synthetic"
     assert replayed["ticks"] == 151 and replayed["truncated"] is False
     assert replayed["messages_per_topic"]["/control/status"] == 151
-    assert replayed["not_in_log"] == [*NOT_IN_LOG, "frame_to_command_p50_ms", "frame_to_command_p99_ms"]
+    assert replayed["not_in_log"] == list(NOT_IN_LOG)  # the frame-to-command times and the counters are logged
 
 
 def test_open_loop_replay_equals_its_trial(open_loop):
