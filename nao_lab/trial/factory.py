@@ -10,8 +10,10 @@ import json
 import math
 import platform
 import subprocess
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+
+import yaml
 
 from nao_lab import __version__
 from nao_lab.clock import MonotonicClock, SimClock
@@ -125,18 +127,13 @@ def build_trial(
     rate_hz = cfg.controller.rate_hz if rate_hz is None else rate_hz
     params = robot_params(cfg.robot.version)
     gait, xd = loaded.gait, loaded.xd
-    controller_config = loaded.controller_config(open_loop)
-    if rate_hz != controller_config.rate_hz:
-        from dataclasses import replace
-
-        controller_config = replace(controller_config, rate_hz=rate_hz)
     clock = MonotonicClock() if realtime else SimClock()
     calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
     _check_camera(camera_source, realtime, trial.camera_fps, calibration)  # before anything moves
 
-    planner_model = NaoModel(params)
-    joints0, stance_pose0 = start_posture(planner_model, gait, xd, cfg.initial_error_m, gait.stance)
+    feedback = build_feedback(loaded, open_loop, rate_hz, clock.now_ns())
+    planner_model = feedback.controller.model
     if robot_name == "kinematic":
         robot: Robot = kinematic_mock_at_start(loaded, clock, seed)
     else:
@@ -160,8 +157,7 @@ def build_trial(
     vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz)
 
 
-    controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
-    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=trial.tag_hold_s, start_ns=clock.now_ns())
+    controller, estimator = feedback.controller, feedback.estimator
     limits = SafetyLimits(
         # the open-loop baseline is meant to fall behind x_d: its drift is the measurement
         max_abs_x_error_m=math.inf if open_loop else trial.max_abs_x_error_m,
@@ -206,7 +202,46 @@ def build_trial(
         attachments.append(("gait.yaml", "application/yaml", Path(gait.source).read_bytes()))
     calibration_bytes = Path(calibration_file).read_bytes() if calibration_file else read_config_text(DEFAULT_CALIBRATION_RESOURCE).encode()
     attachments.append(("calibration.yaml", "application/yaml", calibration_bytes))
+    # the foot tags and the floor markers as used: a replay recomputes the soles from the
+    # logged corners with them (under another calibration, say)
+    attachments.append(("feet.yaml", "application/yaml", yaml.safe_dump(feet.to_dict(), sort_keys=False).encode()))
+    attachments.append(("layout.yaml", "application/yaml", yaml.safe_dump(overlay_layout.to_dict(), sort_keys=False).encode()))
     return TrialParts(runner, robot, vision, world, metadata, attachments, calibration)
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """The closed loop's two parts, built from a config: the trial's, and a replay's re-run.
+
+    Attributes:
+        controller: The IK-adapted position controller, at the trial's start posture.
+        estimator: The base estimator, seeded with the start pose of the stance sole.
+    """
+
+    controller: PositionController
+    estimator: BaseEstimator
+
+
+def build_feedback(loaded: LoadedConfig, open_loop: bool, rate_hz: float, start_ns: int) -> Feedback:
+    """The controller and estimator of a trial from its config, at its start posture.
+
+    Args:
+        loaded: The config (its gait, x_d(t), gains, robot version, initial error).
+        open_loop: The open-loop baseline.
+        rate_hz: The control rate [Hz].
+        start_ns: When the estimator starts counting its vision age [ns].
+    """
+    cfg = loaded.config
+    params = robot_params(cfg.robot.version)
+    gait = loaded.gait
+    controller_config = loaded.controller_config(open_loop)
+    if rate_hz != controller_config.rate_hz:
+        controller_config = replace(controller_config, rate_hz=rate_hz)
+    planner_model = NaoModel(params)
+    joints0, stance_pose0 = start_posture(planner_model, gait, loaded.xd, cfg.initial_error_m, gait.stance)
+    controller = PositionController(planner_model, gait, loaded.xd, controller_config, gait.stance, stance_pose0, joints0)
+    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=cfg.trial.tag_hold_s, start_ns=start_ns)
+    return Feedback(controller, estimator)
 
 
 def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:

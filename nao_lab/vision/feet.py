@@ -99,6 +99,11 @@ class FeetConfig:
             raise ValueError(f"side must be 'left' or 'right', got {side!r}")
         return self.left if side == "left" else self.right
 
+    def to_dict(self) -> dict[str, Any]:
+        """The YAML mapping of the feet (what :func:`feet_from_dict` reads)."""
+        return {"feet": {foot.side: {"id": foot.tag_id, "size_m": foot.size_m, "offset_m": list(foot.offset_m), "height_m": foot.height_m,
+                                     "yaw_rad": foot.yaw_rad} for foot in self.feet}}  # fmt: skip
+
     @property
     def feet(self) -> tuple[FootTag, FootTag]:
         """(left, right)."""
