@@ -6,10 +6,21 @@ import argparse
 import math
 import sys
 
+from pathlib import Path
+
 from nao_lab.commands.common import print_json, print_table
+from nao_lab.errors import ConfigError
+from nao_lab.model.joints import JOINT_NAMES
+from nao_lab.replay.recalibrate import recalibrated_rerun
+from nao_lab.replay.rerun import DEFAULT_TOLERANCE, rerun_log
+from nao_lab.trial.plots import plot_rerun_targets
 from nao_lab.replay.figures import mode_label, write_trial_figures
 from nao_lab.replay.metrics import replay_log
 from nao_lab.replay.trial_data import TrialData
+
+
+#: The joints a re-run's figure draws: one leg's pitch chain and the other hip.
+RERUN_PLOTTED_JOINTS = ("LHipPitch", "LKneePitch", "LAnklePitch", "RHipPitch")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -23,11 +34,31 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("log", metavar="TRIAL.mcap", help="the trial's log")
     parser.add_argument("--json", action="store_true", help="print one JSON object (run-trial --json's names)")
     parser.add_argument("--plots", metavar="DIR", help="write Fig. 2a/4 and Fig. 2b as PNG and SVG into DIR")
+    rerun = parser.add_argument_group("re-run (a regression test of the code on a recorded trial)")
+    rerun.add_argument("--rerun", action="store_true",
+                       help="feed the logged inputs tick by tick through the current estimator and controller and diff every "
+                            "joint target, h_d, θ and p_b against the logged ones; exit 1 above --tolerance")  # fmt: skip
+    rerun.add_argument("--config", metavar="F", help="with --rerun: re-run under this (partial) config instead of the trial's: a counterfactual")
+    rerun.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE, help=f"largest difference that is no divergence [rad, m] (default {DEFAULT_TOLERANCE:g})")
+    rerun.add_argument("--calibration", metavar="NEW.yaml",
+                       help="recompute the soles from the logged tag corners through another floor calibration, re-run the "
+                            "estimator and report how p_b would have changed")  # fmt: skip
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Replay the log; exit 0 (a bad log raises LogReadError: exit 2)."""
+    """Replay the log; exit 0 (a bad log raises LogReadError: exit 2). A re-run exits 1 when
+    it diverges from the log (a counterfactual never does: it is meant to differ)."""
+    if args.config is not None and not args.rerun:
+        raise ConfigError("--config goes with --rerun (it names the settings of the re-run)", field="--config")
+    if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
+        raise ConfigError(f"--tolerance must be a non-negative number, got {args.tolerance}", field="--tolerance")
+    if args.rerun and args.calibration:
+        raise ConfigError("--rerun and --calibration are two replays: give one", field="--calibration")
+    if args.rerun:
+        return _rerun(args)
+    if args.calibration:
+        return _recalibrate(args)
     data, metrics = replay_log(args.log)
     if args.plots:
         metrics["plot_paths"] = [str(path) for path in write_trial_figures(data, args.plots)]
@@ -37,6 +68,54 @@ def run(args: argparse.Namespace) -> int:
         print_table(_summary_rows(data, metrics), "nao-lab replay: summary")
     if data.truncated:
         print(f"nao-lab replay: {_truncation(data)}", file=sys.stderr)
+    return 0
+
+
+def _rerun(args: argparse.Namespace) -> int:
+    result = rerun_log(args.log, args.config, args.tolerance)
+    summary = result.summary()
+    if args.config is not None or args.plots:
+        directory = Path(args.plots) if args.plots else Path(args.log).parent
+        label = f"counterfactual: {Path(args.config).name}" if args.config else "re-run (the trial's config)"
+        summary["plot_paths"] = [str(p) for p in plot_rerun_targets(
+            directory / f"{Path(args.log).stem}_{'counterfactual' if args.config else 'rerun'}", result.times_s, result.logged_targets_rad,
+            result.rerun_targets_rad, JOINT_NAMES, RERUN_PLOTTED_JOINTS, label,
+            f"{Path(args.log).stem}: targets from the logged inputs" + (" (counterfactual: the robot never got them)" if args.config else ""))]  # fmt: skip
+    if args.json:
+        print_json(summary)
+    else:
+        rows = [("log", str(args.log)), ("config", summary["config"] + (" (counterfactual)" if result.counterfactual else "")),
+                ("ticks", str(result.ticks)), ("tolerance", f"{result.tolerance:g}")]  # fmt: skip
+        for name, diff in summary["outputs"].items():
+            where = "" if diff["worst_tick"] is None else f" (tick {diff['worst_tick']}, {diff['worst_component']})"
+            rows.append((f"max |Δ {name}|", f"{diff['max_abs_diff']:.3g}{where}"))
+        first = summary["first_divergence"]
+        rows.append(("first divergence", "none" if first is None else f"tick {first['tick']}: {first['output']} {first['component']}"))
+        rows.append(("speed", "n/a" if summary["realtime_factor"] is None else f"{summary['realtime_factor']:.0f}x real time"))
+        rows += [("figure", path) for path in summary.get("plot_paths", [])]
+        print_table(rows, "nao-lab replay --rerun: " + ("counterfactual" if result.counterfactual else "the code against the log"))
+    if result.diverged and not result.counterfactual:
+        first = summary["first_divergence"]
+        print(f"nao-lab replay: the re-run diverges from the log at tick {first['tick']} ({first['output']} {first['component']}, "
+              f"max |Δ| {summary['outputs'][first['output']]['max_abs_diff']:.3g} > {result.tolerance:g})", file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
+
+
+def _recalibrate(args: argparse.Namespace) -> int:
+    _, report = recalibrated_rerun(args.log, args.calibration)
+    if args.json:
+        print_json(report)
+    else:
+        def mm(xy: dict) -> str:
+            return f"x {1000 * xy['x']:+.2f} mm, y {1000 * xy['y']:+.2f} mm"
+
+        print_table([
+            ("log", str(args.log)), ("calibration", f"{report['calibration']} (residual {report['calibration_rms_mm']:.2f} mm RMS)"),
+            ("ticks", str(report["ticks"])), ("p_b shift, max |.|", mm(report["p_b_shift_max_abs_m"])),
+            ("p_b shift, rms", mm(report["p_b_shift_rms_m"])), ("p_b shift at the end", mm(report["p_b_shift_final_m"])),
+            ("joint targets, max |Δ|", f"{report['joint_targets_max_abs_diff_rad']:.3g} rad (a counterfactual: from the logged joints)"),
+        ], "nao-lab replay --calibration: p_b through another calibration")  # fmt: skip
     return 0
 
 

@@ -185,3 +185,39 @@ def plot_tracking(
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return path
+
+
+def plot_rerun_targets(stem: str | Path, times_s: np.ndarray, logged_rad: np.ndarray, rerun_rad: np.ndarray, joint_names: Sequence[str],
+                       shown: Sequence[str], rerun_label: str, title: str = "", formats: Sequence[str] = FIGURE_FORMATS) -> list[Path]:  # fmt: skip
+    """A re-run's joint targets beside the logged ones, one panel per joint in ``shown``, and
+    their difference below each.
+
+    Args:
+        stem: Output path without its suffix.
+        times_s: Tick times [s].
+        logged_rad, rerun_rad: Targets per tick (ticks x joints) [rad], ``joint_names`` order.
+        joint_names: The columns' joints.
+        shown: The joints drawn.
+        rerun_label: The re-run's legend label (e.g. "counterfactual: gains.yaml").
+        title: Figure title.
+        formats: File formats.
+    """
+    plt = _pyplot()
+    figure, axes = plt.subplots(2, len(shown), figsize=(3.6 * len(shown), 5.5), sharex=True, constrained_layout=True,
+                                gridspec_kw={"height_ratios": [3, 2]}, squeeze=False)  # fmt: skip
+    for column, name in enumerate(shown):
+        j = list(joint_names).index(name)
+        ax, ax_diff = axes[0][column], axes[1][column]
+        ax.plot(times_s, np.degrees(logged_rad[:, j]), color="k", linewidth=1.2, label="logged (the trial)")
+        ax.plot(times_s, np.degrees(rerun_rad[:, j]), "--", color="C3", linewidth=1.2, label=rerun_label)
+        ax.set_title(name)
+        ax.grid(alpha=0.3)
+        ax_diff.plot(times_s, np.degrees(rerun_rad[:, j] - logged_rad[:, j]), color="C3", linewidth=1.0)
+        ax_diff.set_xlabel("t [s]")
+        ax_diff.grid(alpha=0.3)
+    axes[0][0].set_ylabel("target $q_d$ [deg]")
+    axes[1][0].set_ylabel("re-run - logged [deg]")
+    axes[0][0].legend(loc="best", fontsize=8)
+    if title:
+        figure.suptitle(title)
+    return _save(figure, plt, stem, formats)

@@ -1,0 +1,299 @@
+"""A tick-exact re-run of a logged trial through the current estimator and controller.
+
+Each tick of the log is fed again, in order, with exactly what the trial's loop gave them
+(:meth:`nao_lab.trial.runner.TrialRunner._tick`): the sightings of the stance sole in the
+frames that tick used (/vision/detections with its ``tick_index``), the joint reading
+(/robot/joint_states at the tick's stamp), the foot pressure totals (/robot/body_sensors)
+on a robot that lands on them, and the tick's time on the trial's clock (/control/status).
+Nothing is recomputed from ground truth. Every joint target, h_d and θ is then compared
+with the logged one.
+
+Under the trial's own config (rebuilt from the log: its resolved settings and its attached
+gait), the code that ran the trial reproduces every target bit for bit, so any difference
+is a change of the code: a lab's recorded trials become regression tests. Under another
+config (``--config``: gains, servo lead, blend...) the re-run is a counterfactual: what the
+controller would have commanded from the same inputs. The robot did not answer those
+commands, so the inputs stay the logged ones; it says nothing of how the walk would have gone.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from nao_lab.config import LoadedConfig, load_config
+from nao_lab.errors import ConfigError, LogReadError
+from nao_lab.estimation.base_estimator import PlanarPose
+from nao_lab.estimation.foot_contact import FootContact
+from nao_lab.log.reader import TrialLog, read_log
+from nao_lab.log.schemas import BODY_SENSORS_TOPIC, stamp_ns_from_timestamp
+from nao_lab.model.joints import JOINT_NAMES, OTHER_SIDE
+from nao_lab.replay.trial_data import log_format
+from nao_lab.trial.factory import build_feedback
+from nao_lab.trial.runner import RunnerSettings
+from nao_lab.yaml_io import read_yaml
+
+#: Default tolerance of the comparison [rad, m].
+DEFAULT_TOLERANCE = 1e-9
+#: The compared outputs and their topics: the joint targets q_d, h_d, θ and the estimate p_b.
+COMPARED = {
+    "joint_targets": "/robot/joint_targets",
+    "h_d": "/control/desired",
+    "theta": "/control/phase",
+    "p_b": "/estimate/base",
+}
+#: A frame's sightings of the soles: side -> planar pose in the world.
+Sightings = dict[str, PlanarPose]
+_TOPICS = ("/control/status", "/robot/joint_states", BODY_SENSORS_TOPIC, "/vision/detections", "/estimate/base", *COMPARED.values())
+
+
+@dataclass
+class OutputDiff:
+    """How far one output of the re-run is from the logged one.
+
+    Attributes:
+        max_abs: Largest absolute difference over all ticks and components [rad or m].
+        worst_tick, worst_component: Where it is.
+        first_tick, first_component: The first tick and component above the tolerance (None: none).
+    """
+
+    max_abs: float = 0.0
+    worst_tick: int | None = None
+    worst_component: str | None = None
+    first_tick: int | None = None
+    first_component: str | None = None
+
+    def add(self, tick: int, names: list[str], difference: np.ndarray, tolerance: float) -> None:
+        magnitude = np.abs(difference)
+        k = int(np.argmax(magnitude))
+        if magnitude[k] > self.max_abs or self.worst_tick is None:
+            self.max_abs, self.worst_tick, self.worst_component = float(magnitude[k]), tick, names[k]
+        if self.first_tick is None and np.any(magnitude > tolerance):
+            self.first_tick, self.first_component = tick, names[int(np.argmax(magnitude > tolerance))]
+
+
+@dataclass
+class RerunResult:
+    """The re-run of a trial log.
+
+    Attributes:
+        ticks: Ticks re-run.
+        tolerance: The comparison's tolerance [rad, m].
+        counterfactual: Whether it ran under another config than the trial's.
+        config_source: The config it ran under ("the log's" or a file).
+        diffs: Per output (joint_targets, h_d, theta): the comparison.
+        times_s: Tick times [s].
+        logged_targets_rad, rerun_targets_rad: Joint targets per tick (ticks x 24), JOINT_NAMES order.
+        logged_theta_m, rerun_theta_m: θ per tick [m].
+        logged_base_m, rerun_base_m: p_b per tick (ticks x 3) [m].
+        wall_s: Time the re-run took [s].
+    """
+
+    ticks: int
+    tolerance: float
+    counterfactual: bool
+    config_source: str
+    diffs: dict[str, OutputDiff] = field(default_factory=dict)
+    times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    logged_targets_rad: np.ndarray = field(default_factory=lambda: np.zeros((0, len(JOINT_NAMES))))
+    rerun_targets_rad: np.ndarray = field(default_factory=lambda: np.zeros((0, len(JOINT_NAMES))))
+    logged_theta_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rerun_theta_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    logged_base_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    rerun_base_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    wall_s: float = 0.0
+
+    @property
+    def diverged(self) -> bool:
+        """Whether any output differs by more than the tolerance."""
+        return any(d.first_tick is not None for d in self.diffs.values())
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON report: per output its max abs difference and the first divergence."""
+        first = min((d for d in self.diffs.values() if d.first_tick is not None), key=lambda d: d.first_tick, default=None)
+        first_output = None if first is None else next(name for name, d in self.diffs.items() if d is first)
+        return {
+            "ticks": self.ticks,
+            "tolerance": self.tolerance,
+            "counterfactual": self.counterfactual,
+            "config": self.config_source,
+            "diverged": self.diverged,
+            "first_divergence": None if first is None else {"tick": first.first_tick, "output": first_output, "component": first.first_component},
+            "outputs": {name: {"max_abs_diff": d.max_abs, "worst_tick": d.worst_tick, "worst_component": d.worst_component,
+                               "first_tick_above_tolerance": d.first_tick, "first_component_above_tolerance": d.first_component}
+                        for name, d in self.diffs.items()},  # fmt: skip
+            "wall_s": self.wall_s,
+            "realtime_factor": (self.times_s[-1] - self.times_s[0]) / self.wall_s if self.ticks > 1 and self.wall_s > 0 else None,
+        }
+
+
+def logged_config(log: TrialLog, directory: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The trial's resolved config (without its run settings) and its run settings, with the
+    attached gait written to ``directory`` and named by the config."""
+    try:
+        resolved = json.loads(log.metadata["config"]["resolved_json"])
+    except (KeyError, ValueError):
+        raise LogReadError("the log holds no resolved config (metadata 'config'): it cannot be re-run", log.path) from None
+    run = resolved.pop("_run", {})
+    gait = next((a for a in log.attachments if a.name == "gait.yaml"), None)
+    if gait is None:
+        raise LogReadError("the log has no attached gait.yaml: it cannot be re-run", log.path)
+    (directory / "gait.yaml").write_bytes(gait.data)
+    resolved["gait"] = "gait.yaml"
+    return resolved, run
+
+
+def _merged(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in override.items():
+        merged[key] = _merged(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return merged
+
+
+def rerun_config(log: TrialLog, directory: Path, config_path: str | None) -> tuple[LoadedConfig, dict[str, Any]]:
+    """The config to re-run under: the trial's own, or the trial's with what ``config_path``
+    names changed (a partial config, as a user writes it); and the trial's run settings."""
+    resolved, run = logged_config(log, directory)
+    if config_path is not None:
+        user = read_yaml(Path(config_path), "config file") or {}
+        if not isinstance(user, dict):
+            raise ConfigError("a config file must be a mapping", path=config_path)
+        if "gait" in user:  # the user's gait is relative to the user's file
+            user = dict(user, gait=str((Path(config_path).parent / str(user["gait"])).resolve()))
+        resolved = _merged(resolved, user)
+    path = directory / "config.yaml"
+    path.write_text(yaml.safe_dump(resolved, sort_keys=False))
+    try:
+        return load_config(path), run
+    except ConfigError as error:
+        raise ConfigError(f"{config_path or 'the logged config'}: {error}") from None
+
+
+def rerun_log(path: str | Path, config_path: str | None = None, tolerance: float = DEFAULT_TOLERANCE,
+              sightings_of: Callable[[dict[str, Any]], Sightings] | None = None, stance_from_log: bool = False) -> RerunResult:  # fmt: skip
+    """Re-run a trial log tick by tick and compare (see the module's docstring).
+
+    Args:
+        path: The trial log.
+        config_path: A (partial) config to re-run under instead of the trial's: a counterfactual.
+        tolerance: Largest difference that is no divergence [rad, m].
+        sightings_of: A frame's sole sightings from its logged /vision/detections message
+            (default: the logged sole poses; see :mod:`nao_lab.replay.recalibrate`).
+        stance_from_log: The estimator changes its stance foot where the trial's did (the
+            walk as it was), not where the re-run controller lands.
+
+    Raises:
+        LogReadError: Not a trial log, one written before re-runs were possible (log format
+            1), or one without a tick.
+        ConfigError: ``config_path`` is not a valid (partial) config.
+    """
+    import time
+
+    log = read_log(path, topics=_TOPICS)
+    if log_format(log) < 2:
+        raise LogReadError("the log was written before re-runs were possible (log format 1: the frames' ticks are not logged); "
+                           "record the trial again with this version", log.path)  # fmt: skip
+    by_topic: dict[str, list] = {topic: [] for topic in _TOPICS}
+    for message in log.messages:
+        by_topic[message.topic].append(message)
+    with tempfile.TemporaryDirectory(prefix="nao-lab-rerun-") as directory:
+        loaded, run = rerun_config(log, Path(directory), config_path)
+    began = time.perf_counter()
+    result = _rerun(log, by_topic, loaded, run, tolerance, sightings_of or logged_sightings, stance_from_log)
+    result.wall_s = time.perf_counter() - began
+    result.counterfactual = config_path is not None or sightings_of is not None
+    result.config_source = config_path or "the log's"
+    return result
+
+
+def logged_sightings(frame: dict[str, Any]) -> Sightings:
+    """The sole poses a frame's /vision/detections message logged, by side."""
+    return {f["side"]: PlanarPose(f["x_m"], f["y_m"], f["yaw_rad"]) for f in frame["feet"]}
+
+
+def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: dict[str, Any], tolerance: float,
+           sightings_of: Callable[[dict[str, Any]], Sightings], stance_from_log: bool) -> RerunResult:  # fmt: skip
+    status = by_topic["/control/status"]
+    estimates = by_topic["/estimate/base"]
+    ticks = min(len(status), *(len(by_topic[t]) for t in COMPARED.values() if t != "/robot/joint_targets"))
+    if not ticks:
+        raise LogReadError("the log holds no control tick to re-run", log.path)
+    rate_hz = float(run["rate_hz"])
+    period_ns = int(round(1e9 / rate_hz))  # the runner's grid
+    tick_indices = [int(m.message["tick_index"]) for m in status[:ticks]]
+    deadlines_ns = [stamp_ns_from_timestamp(m.message["timestamp"]) for m in status[:ticks]]
+    start_ns = deadlines_ns[0] - tick_indices[0] * period_ns
+    tick_stamps = [m.stamp_ns for m in estimates[:ticks]]  # each tick's joint reading
+    readings = {m.stamp_ns: m.message for m in by_topic["/robot/joint_states"]}
+    pressures = {m.stamp_ns: m.message for m in by_topic[BODY_SENSORS_TOPIC]}
+    targets = {m.stamp_ns: m.message for m in by_topic["/robot/joint_targets"]}
+    sightings: dict[int, list] = {}
+    for m in by_topic["/vision/detections"]:
+        if "tick_index" in m.message:
+            sightings.setdefault(int(m.message["tick_index"]), []).append(m)
+
+    feedback = build_feedback(loaded, bool(run.get("open_loop", False)), rate_hz, start_ns)
+    controller, estimator = feedback.controller, feedback.estimator
+    estimator.restart(start_ns)
+    fsr_landing = run.get("robot") == "naoqi"
+    naoqi = loaded.config.naoqi
+    contact = FootContact(naoqi.fsr_contact_kg, naoqi.fsr_release_kg)
+    fsr_min_total_kg = RunnerSettings.fsr_min_total_kg
+
+    result = RerunResult(ticks, tolerance, False, "", {name: OutputDiff() for name in COMPARED})
+    times_s = np.array([(deadline - start_ns) * 1e-9 for deadline in deadlines_ns])
+    logged_targets = np.full((ticks, len(JOINT_NAMES)), np.nan)
+    rerun_targets = np.full((ticks, len(JOINT_NAMES)), np.nan)
+    logged_theta, rerun_theta = np.zeros(ticks), np.zeros(ticks)
+    logged_base, rerun_base = np.zeros((ticks, 3)), np.zeros((ticks, 3))
+    for k in range(ticks):
+        stamp_ns = tick_stamps[k]
+        for frame in sightings.get(tick_indices[k], ()):
+            seen = sightings_of(frame.message).get(estimator.stance)
+            if seen is not None:
+                estimator.observe(seen, frame.stamp_ns)
+        reading = readings.get(stamp_ns)
+        if reading is None:
+            raise LogReadError(f"tick {tick_indices[k]} has no joint reading in the log (stamp {stamp_ns})", log.path)
+        positions_rad = _in_joint_order(reading["names"], reading["positions_rad"])
+        estimate = estimator.update(stamp_ns, positions_rad)
+        position = estimates[k].message["position_m"]
+        logged_base[k] = (position["x"], position["y"], position["z"])
+        rerun_base[k] = estimate.position_base_in_world
+        result.diffs["p_b"].add(tick_indices[k], ["x", "y", "z"], rerun_base[k] - logged_base[k], tolerance)
+        swing_loaded = None
+        pressure = pressures.get(stamp_ns)
+        if fsr_landing and pressure is not None and "left_foot_kg" in pressure:
+            weights = (float(pressure["left_foot_kg"]), float(pressure["right_foot_kg"]))
+            if sum(weights) >= fsr_min_total_kg:
+                swing_loaded = contact.update(weights)[OTHER_SIDE[controller.stance]]
+        x_base = float(estimate.position_base_in_world[0])
+        output = controller.step(times_s[k], positions_rad, estimate.transform_stance_sole_to_world, x_base if estimate.usable else None, swing_loaded)
+        landed = by_topic["/control/phase"][k].message["stance"] if stance_from_log else output.stance
+        if landed != estimator.stance:
+            estimator.switch_stance(landed, stamp_ns)
+        logged = targets.get(stamp_ns)
+        if logged is not None:
+            logged_targets[k] = _in_joint_order(logged["names"], logged["positions_rad"])
+            rerun_targets[k] = output.joint_targets_rad
+            result.diffs["joint_targets"].add(tick_indices[k], list(JOINT_NAMES), rerun_targets[k] - logged_targets[k], tolerance)
+        desired = by_topic["/control/desired"][k].message
+        result.diffs["h_d"].add(tick_indices[k], list(desired["names"]), output.h_desired - np.asarray(desired["values"], dtype=float), tolerance)
+        logged_theta[k], rerun_theta[k] = float(by_topic["/control/phase"][k].message["theta_m"]), float(output.theta_m)
+        result.diffs["theta"].add(tick_indices[k], ["theta"], np.array([rerun_theta[k] - logged_theta[k]]), tolerance)
+    result.times_s, result.logged_targets_rad, result.rerun_targets_rad = times_s, logged_targets, rerun_targets
+    result.logged_theta_m, result.rerun_theta_m = logged_theta, rerun_theta
+    result.logged_base_m, result.rerun_base_m = logged_base, rerun_base
+    return result
+
+
+def _in_joint_order(names: list[str], values: list[float]) -> np.ndarray:
+    by_name = dict(zip(names, values))
+    return np.array([float(by_name[name]) for name in JOINT_NAMES])
