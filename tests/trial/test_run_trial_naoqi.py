@@ -42,6 +42,11 @@ def test_trial_over_qi_tracks_and_logs_every_call(tmp_path):
     assert np.median([c["latency_ms"] for c in sets]) < 20.0
     assert log.metadata["robot"]["backend"] == "naoqi"
     assert log.metadata["robot"]["body_id"]
+    # the steps ended on the feet's pressure: a re-run from the log lands where the trial did
+    from nao_lab.replay.rerun import rerun_log
+
+    rerun = rerun_log(metrics["log_path"])
+    assert rerun.ticks == metrics["ticks"] and not rerun.diverged, rerun.summary()["first_divergence"]
 
 
 def test_killing_the_emulator_mid_trial_aborts_fast_with_a_valid_log(tmp_path):
