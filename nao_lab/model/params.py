@@ -234,6 +234,99 @@ def robot_params(version: str = "V6") -> RobotParams:
 
 
 
+@dataclass(frozen=True)
+class MotorParams:
+    """The gearmotor behind one joint (NAO6 datasheet, H25600 rev 10/2024).
+
+    A brushed DC motor driven by a voltage has a torque-speed line: its stall torque at rest,
+    none at its no-load speed. Seen at the joint, through the gear ratio N and without the
+    (unpublished) gearbox efficiency, torques scale by N, speeds by 1/N, and the rotor's
+    inertia and its back-EMF damping by N^2.
+
+    Attributes:
+        model: Motor part number.
+        gear_ratio: Reduction from motor to joint [-].
+        stall_torque_motor_nm: Stall torque at the motor shaft [N m].
+        continuous_torque_motor_nm: Largest continuous torque at the motor shaft [N m].
+        no_load_speed_motor_rpm: No-load speed of the motor shaft [rpm].
+        rotor_inertia_kgm2: Rotor inertia [kg m^2]. The datasheet gives none: these are
+            typical values of coreless motors of the same diameter (22 mm: 3e-7, 16-17 mm:
+            about 7e-8), an estimate good to a factor of two.
+    """
+
+    model: str
+    gear_ratio: float
+    stall_torque_motor_nm: float
+    continuous_torque_motor_nm: float
+    no_load_speed_motor_rpm: float
+    rotor_inertia_kgm2: float
+
+    @property
+    def stall_torque_nm(self) -> float:
+        """Stall torque at the joint [N m]."""
+        return self.stall_torque_motor_nm * self.gear_ratio
+
+    @property
+    def continuous_torque_nm(self) -> float:
+        """Largest continuous torque at the joint [N m]."""
+        return self.continuous_torque_motor_nm * self.gear_ratio
+
+    @property
+    def no_load_speed_rad_s(self) -> float:
+        """No-load speed at the joint [rad/s]."""
+        return self.no_load_speed_motor_rpm * 2.0 * np.pi / 60.0 / self.gear_ratio
+
+    @property
+    def reflected_inertia_kgm2(self) -> float:
+        """The rotor's inertia seen at the joint, rotor inertia x N^2 [kg m^2]."""
+        return self.rotor_inertia_kgm2 * self.gear_ratio**2
+
+    @property
+    def back_emf_damping_nm_s_rad(self) -> float:
+        """The slope of the torque-speed line at the joint, stall torque / no-load speed
+        [N m s/rad]: the damping a voltage-driven motor adds to its joint."""
+        return self.stall_torque_nm / self.no_load_speed_rad_s
+
+
+def _motor(model: str, ratio: float, stall_mnm: float, continuous_mnm: float, rpm: float, rotor_kgm2: float) -> MotorParams:
+    return MotorParams(model, ratio, stall_mnm * 1e-3, continuous_mnm * 1e-3, rpm, rotor_kgm2)
+
+
+# NAO6 datasheet motor types: 1 22NT82213P, 2 17N88208E, 3 16GT83210E, 4 DCX 16S, 5 22NT Z20
+_TYPE1_201 = _motor("22NT82213P", 201.3, 65.0, 17.8, 8700.0, 3.0e-7)
+_TYPE5_131 = _motor("22NT Z20", 130.85, 65.0, 17.8, 8700.0, 3.0e-7)
+_TYPE2_51 = _motor("17N88208E", 50.61, 9.4, 4.9, 8400.0, 8.0e-8)
+_TYPE3_150 = _motor("16GT83210E", 150.27, 14.3, 6.2, 10700.0, 7.0e-8)
+_TYPE3_173 = _motor("16GT83210E", 173.22, 14.3, 6.2, 10700.0, 7.0e-8)
+_TYPE4_150 = _motor("DCX 16S", 150.27, 22.4, 2.6, 11400.0, 7.0e-8)
+
+#: The motor of each joint (the same name without its side prefix).
+_MOTORS = {
+    "HeadYaw": _TYPE3_150, "HeadPitch": _TYPE3_173,
+    "ShoulderPitch": _TYPE4_150, "ShoulderRoll": _TYPE3_173, "ElbowYaw": _TYPE3_150, "ElbowRoll": _TYPE3_173,
+    "WristYaw": _TYPE2_51,
+    "HipYawPitch": _TYPE1_201, "HipRoll": _TYPE1_201, "HipPitch": _TYPE5_131, "KneePitch": _TYPE5_131,
+    "AnklePitch": _TYPE5_131, "AnkleRoll": _TYPE1_201,
+}  # fmt: skip
+
+
+def joint_motor(name: str) -> MotorParams:
+    """The gearmotor of joint ``name`` (NAOqi name).
+
+    The table is the V6 datasheet's; the V5 motors are not in our sources, and we use the V6
+    ones for both versions. The two HipYawPitch joints share one motor.
+
+    Raises:
+        UnknownJointError: ``name`` is not one of the 24 joints.
+    """
+    key = name[1:] if name[:1] in ("L", "R") and name[1:] in _MOTORS else name
+    if key not in _MOTORS:
+        from nao_lab.errors import UnknownJointError
+
+        raise UnknownJointError(name, tuple(j.name for j in _JOINTS))
+    return _MOTORS[key]
+
+
 def perturbed_params(params: RobotParams, rng: np.random.Generator, link_scale_range: float = 0.02) -> RobotParams:
     """A robot as built, not as drawn: every kinematic offset of ``params`` scaled by its own
     factor drawn uniformly from [1 - link_scale_range, 1 + link_scale_range].

@@ -1,0 +1,224 @@
+"""MJCF generation from the parameter table: the NAO as a MuJoCo physics model.
+
+The same table as the URDF of the pinocchio model (:mod:`nao_lab.model.urdf`), so the two
+agree on masses, centres of mass, inertias and every frame; what MuJoCo adds is physics:
+
+- **Base.** The torso carries a free joint; the 24 joints are hinges with the table's limits.
+- **Motors.** Each joint's armature is its motor's rotor inertia reflected through the gear
+  (rotor inertia x ratio^2) and its damping the motor's back-EMF damping (joint stall torque /
+  joint no-load speed): a voltage-driven DC motor's torque falls linearly with its speed, so
+  a servo that saturates reaches the motor's no-load speed and no more.
+- **Servos.** One MuJoCo ``position`` actuator per motor, torque saturated at the joint's
+  stall torque (``forcerange``; the robot side scales it by the stiffness). NAO's servo gains
+  are unpublished: the gain of each joint is chosen so that, unsaturated, the servo settles
+  as a first-order lag of :attr:`ServoSettings.time_constant_s` (kp = damping / time
+  constant; 25 ms by default, inside the 20-50 ms lag NAO's joints show, and the gains then
+  hold a standing NAO within about a degree of its targets).
+- **Hip coupling.** LHipYawPitch and RHipYawPitch are one motor on NAO: an equality
+  constraint makes RHipYawPitch equal LHipYawPitch, and one actuator, on LHipYawPitch,
+  drives both. The motor's armature and damping are split between the two joints, so the
+  coupled joint carries the motor's once.
+- **Contact.** Each sole is one box at the sole outline's bounding box (15.5 x 9.0 cm), its
+  bottom face on the sole plane. A box rather than four spheres at the FSRs: the FSRs sit
+  well inside the outline (10 of the 15.5 cm in x), and spheres there would shrink the
+  support polygon, and so the room the gait's ZMP has, by a third; the real sole is flat and
+  rigid, which a box is too. Elsewhere a few capsules, a torso box and a head sphere touch
+  the floor only, so that a fallen robot lies on it; **self-collision is off** (no pair of
+  robot geoms collides: the gait keeps the feet apart, and the arms hang clear of the body).
+- **World.** A floor plane with Coulomb friction :attr:`MjcfOptions.floor_friction`, a
+  1 ms step and MuJoCo's implicit-in-velocity integrator (the motor damping stays stable on
+  the light wrist and head links).
+
+Sites mark the frames of the pinocchio model: ``torso``, ``l_sole`` and ``r_sole``; the foot
+bodies are ``l_ankle`` and ``r_ankle`` (link frames as in the URDF).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nao_lab.errors import ConfigError
+from nao_lab.model.joints import HIP_COUPLING
+from nao_lab.model.params import RobotParams, joint_motor
+from nao_lab.model.urdf import SOLE_LINKS
+
+#: Name of the floor geom.
+FLOOR_GEOM = "floor"
+#: Collision geom of each sole.
+SOLE_GEOMS = {"left": "l_sole_box", "right": "r_sole_box"}
+#: Site of each sole frame (the URDF's sole link names).
+SOLE_SITES = {side: sole for side, (sole, _ankle) in SOLE_LINKS.items()}
+#: Body of each foot (the URDF's ankle links).
+FOOT_BODIES = {side: ankle for side, (_sole, ankle) in SOLE_LINKS.items()}
+TORSO_BODY = "torso"
+TORSO_SITE = "torso"
+#: Thickness of the sole boxes [m] (their bottom face is the sole plane).
+SOLE_BOX_THICKNESS_M = 0.01
+
+# collision bits: the floor collides with robot geoms, robot geoms with nothing of their own
+_FLOOR_BITS = 'contype="1" conaffinity="2"'
+_ROBOT_BITS = 'contype="2" conaffinity="0"'
+
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """NAO's joint position servo as emulated (its real gains are not published).
+
+    Attributes:
+        time_constant_s: Unsaturated response of every servo, a first-order lag [s]: each
+            joint's gain is its motor damping over it. 25 ms by default: NAO's joints follow
+            a step of their target with a lag of 20-50 ms.
+        torque_scale: Fraction of each joint's stall torque the servo may apply at stiffness
+            1 [-]; 1 is the datasheet's stall torque without gearbox losses (an upper bound).
+    """
+
+    time_constant_s: float = 0.025
+    torque_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.time_constant_s > 0.0:
+            raise ConfigError(f"servo time constant must be > 0 s, got {self.time_constant_s}", field="mujoco.servo.time_constant_s")
+        if not 0.0 < self.torque_scale <= 1.0:
+            raise ConfigError(f"servo torque scale must be in (0, 1], got {self.torque_scale}", field="mujoco.servo.torque_scale")
+
+    def gain_nm_rad(self, joint: str) -> float:
+        """Position gain kp of the servo of ``joint`` [N m/rad]."""
+        return joint_motor(joint).back_emf_damping_nm_s_rad / self.time_constant_s
+
+    def torque_limit_nm(self, joint: str) -> float:
+        """Largest torque of the servo of ``joint`` at stiffness 1 [N m]."""
+        return self.torque_scale * joint_motor(joint).stall_torque_nm
+
+
+@dataclass(frozen=True)
+class MjcfOptions:
+    """The physics of the generated model beyond the parameter table.
+
+    Attributes:
+        timestep_s: Physics step [s].
+        floor_friction: Coulomb friction coefficient of the soles on the floor [-].
+        servo: The joint servos.
+    """
+
+    timestep_s: float = 0.001
+    floor_friction: float = 0.8
+    servo: ServoSettings = field(default_factory=ServoSettings)
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.timestep_s <= 0.005:
+            raise ConfigError(f"physics timestep must be in (0, 5] ms, got {self.timestep_s} s", field="mujoco.timestep_s")
+        if not self.floor_friction > 0.0:
+            raise ConfigError(f"floor friction must be > 0, got {self.floor_friction}", field="mujoco.floor_friction")
+
+
+def _vec(values) -> str:
+    return " ".join(f"{float(v):.9g}" for v in values)
+
+
+def sole_box(params: RobotParams, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """(centre in the ankle frame, half sizes) of the ``side`` sole's collision box [m]."""
+    outline = np.array(params.left_sole_outline_m)
+    if side == "right":
+        outline = outline * (1.0, -1.0)  # the right sole is the left one's mirror
+    low, high = outline.min(axis=0), outline.max(axis=0)
+    half = np.array([*(0.5 * (high - low)), 0.5 * SOLE_BOX_THICKNESS_M])
+    centre = np.array([*(0.5 * (high + low)), -params.sole_below_ankle_m + half[2]])
+    return centre, half
+
+
+# simple floor-touching shapes of the other links: (link, geom attributes)
+_BODY_SHAPES = {
+    "torso": 'type="box" pos="-0.01 0 0.03" size="0.04 0.06 0.08"',
+    "Head": 'type="sphere" pos="0 0 0.055" size="0.065"',
+    "LThigh": 'type="capsule" fromto="0 0 -0.015 0 0 -0.085" size="0.03"',
+    "RThigh": 'type="capsule" fromto="0 0 -0.015 0 0 -0.085" size="0.03"',
+    "LTibia": 'type="capsule" fromto="0 0 -0.015 0 0 -0.085" size="0.028"',
+    "RTibia": 'type="capsule" fromto="0 0 -0.015 0 0 -0.085" size="0.028"',
+    "LBicep": 'type="capsule" fromto="0.01 0 0 0.09 0 0" size="0.022"',
+    "RBicep": 'type="capsule" fromto="0.01 0 0 0.09 0 0" size="0.022"',
+    "LForeArm": 'type="capsule" fromto="0 0 0 0.1 0 0" size="0.02"',
+    "RForeArm": 'type="capsule" fromto="0 0 0 0.1 0 0" size="0.02"',
+}
+
+
+def mjcf_from_params(params: RobotParams, options: MjcfOptions | None = None) -> str:
+    """The MJCF text of the robot described by ``params``, on a floor.
+
+    The torso starts at the world origin; the user places it (its free joint's qpos).
+    """
+    options = options or MjcfOptions()
+    servo = options.servo
+    children: dict[str, list] = {}
+    for joint in params.joints:
+        children.setdefault(joint.parent_link, []).append(joint)
+    links = {link.name: link for link in params.links}
+    coupled_left, coupled_right = HIP_COUPLING
+    # a stiff floor: 5 ms contact time constant (MuJoCo's 20 ms default sinks a standing NAO
+    # by millimetres, which the sole poses of the ground truth would show)
+    contact = f'friction="{options.floor_friction:.9g} 0.005 0.0001" solref="0.005 1"'
+
+    def inertial(name: str, indent: str) -> list[str]:
+        link = links[name]
+        ixx, ixy, ixz, iyy, iyz, izz = link.inertia_kgm2
+        return [f'{indent}<inertial pos="{_vec(link.com_m)}" mass="{link.mass_kg:.9g}" '
+                f'fullinertia="{_vec((ixx, iyy, izz, ixy, ixz, iyz))}"/>']  # fmt: skip
+
+    def geoms(name: str, indent: str) -> list[str]:
+        lines = []
+        if name in _BODY_SHAPES:
+            lines.append(f'{indent}<geom name="{name}_shape" {_BODY_SHAPES[name]} {_ROBOT_BITS} rgba="0.85 0.85 0.9 1"/>')
+        for side, (sole, ankle) in SOLE_LINKS.items():
+            if name == ankle:
+                centre, half = sole_box(params, side)
+                lines.append(f'{indent}<geom name="{SOLE_GEOMS[side]}" type="box" pos="{_vec(centre)}" size="{_vec(half)}" '
+                             f'{_ROBOT_BITS} {contact} condim="4" rgba="0.3 0.3 0.8 1"/>')  # fmt: skip
+                lines.append(f'{indent}<site name="{sole}" pos="0 0 {-params.sole_below_ankle_m:.9g}" size="0.005"/>')
+        return lines
+
+    def body(joint, depth: int) -> list[str]:
+        indent = "  " * depth
+        motor = joint_motor(joint.name)
+        share = 0.5 if joint.name in HIP_COUPLING else 1.0  # one motor for two joints
+        lines = [
+            f'{indent}<body name="{joint.child_link}" pos="{_vec(joint.origin_xyz_m)}">',
+            f'{indent}  <joint name="{joint.name}" type="hinge" axis="{_vec(joint.axis)}" '
+            f'range="{joint.lower_rad:.9g} {joint.upper_rad:.9g}" armature="{share * motor.reflected_inertia_kgm2:.9g}" '
+            f'damping="{share * motor.back_emf_damping_nm_s_rad:.9g}"/>',
+        ]
+        lines += inertial(joint.child_link, indent + "  ")
+        lines += geoms(joint.child_link, indent + "  ")
+        for child in children.get(joint.child_link, []):
+            lines += body(child, depth + 1)
+        lines.append(f"{indent}</body>")
+        return lines
+
+    root = params.links[0].name
+    lines = [
+        f'<mujoco model="nao_h25_{params.version.lower()}">',
+        '  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
+        f'  <option timestep="{options.timestep_s:.9g}" integrator="implicitfast" cone="elliptic"/>',
+        '  <visual><global offwidth="1280" offheight="720"/></visual>',
+        "  <worldbody>",
+        '    <light pos="0 0 3" dir="0 0 -1" directional="true"/>',
+        f'    <geom name="{FLOOR_GEOM}" type="plane" size="0 0 0.05" {_FLOOR_BITS} {contact} condim="4" rgba="0.6 0.6 0.55 1"/>',
+        f'    <body name="{root}">',
+        f'      <freejoint name="{root}_free"/>',
+    ]
+    lines += inertial(root, "      ")
+    lines += geoms(root, "      ")
+    lines.append(f'      <site name="{TORSO_SITE}" size="0.005"/>')
+    for joint in children.get(root, []):
+        lines += body(joint, 3)
+    lines += ["    </body>", "  </worldbody>", "  <equality>",
+              f'    <joint joint1="{coupled_right}" joint2="{coupled_left}" polycoef="0 1 0 0 0" solref="0.002 1"/>',
+              "  </equality>", "  <actuator>"]  # fmt: skip
+    for joint in params.joints:
+        if joint.name == coupled_right:
+            continue  # driven by the LHipYawPitch motor through the equality
+        limit = servo.torque_limit_nm(joint.name)
+        lines.append(f'    <position name="{joint.name}" joint="{joint.name}" kp="{servo.gain_nm_rad(joint.name):.9g}" '
+                     f'forcerange="{-limit:.9g} {limit:.9g}" ctrlrange="{joint.lower_rad:.9g} {joint.upper_rad:.9g}"/>')  # fmt: skip
+    lines += ["  </actuator>", "</mujoco>"]
+    return "\n".join(lines) + "\n"
