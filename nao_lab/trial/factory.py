@@ -1,6 +1,6 @@
 """Build a trial's parts from a config and the command-line choices.
 
-The one place that maps names ("kinematic", "naoqi", "synthetic", a device) to classes;
+The one place that maps names ("kinematic", "mujoco", "naoqi", "synthetic", a device) to classes;
 nothing else branches on them (STYLE: a small hardware seam, injected).
 """
 
@@ -26,7 +26,7 @@ from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.errors import CalibrationError, CameraError
 from nao_lab.trial.checklist import ChecklistContext
-from nao_lab.trial.mock_robot import kinematic_mock_at_start
+from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_at_start
 from nao_lab.world import GroundTruth
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
@@ -38,7 +38,7 @@ from nao_lab.vision.layout import default_layout, load_layout
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_tracker
 from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
 
-ROBOTS = ("kinematic", "naoqi")
+ROBOTS = ("kinematic", "mujoco", "naoqi")
 
 
 @dataclass
@@ -136,6 +136,12 @@ def build_trial(
     planner_model = feedback.controller.model
     if robot_name == "kinematic":
         robot: Robot = kinematic_mock_at_start(loaded, clock, seed)
+    elif robot_name == "mujoco":
+        from nao_lab.robot.mujoco_robot import MujocoRobot
+
+        # the physics NAO starts where a trial puts a real one: the start posture, by the nominal model
+        joints0, stance_pose0 = start_posture(planner_model, loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance)
+        robot = MujocoRobot(params, clock, joints0, loaded.gait.stance, stance_pose0, stand_planner=double_support_stand)
     else:
         from nao_lab.naoqi.backend import make_naoqi_robot
 
@@ -145,9 +151,9 @@ def build_trial(
             max_missed_deadlines=cfg.naoqi.max_missed_deadlines, posture_speed=cfg.naoqi.posture_speed,
             min_battery_percent=cfg.naoqi.min_battery_percent,
         )  # fmt: skip
-    # the optional ground truth: the mock is its own world; the emulator's is a service of the
-    # connected session; a real NAO has none
-    world = GroundTruth(lambda: robot) if robot_name == "kinematic" else GroundTruth(lambda: robot.emulator_world())
+    # the optional ground truth: the simulated robots are their own world; the emulator's is a
+    # service of the connected session; a real NAO has none
+    world = GroundTruth(lambda: robot) if robot_name in ("kinematic", "mujoco") else GroundTruth(lambda: robot.emulator_world())
 
     feet_file = loaded.resolve(cfg.vision.feet)
     feet = load_feet(feet_file) if feet_file else default_feet()

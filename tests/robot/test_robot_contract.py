@@ -1,4 +1,4 @@
-"""The Robot contract, run on every backend: the kinematic mock and NAOqi (against fake-naoqi).
+"""The Robot contract, run on every backend: the kinematic mock, MuJoCo physics and NAOqi (against fake-naoqi).
 
 Each backend runs in real time on a monotonic clock here, so that the same waits apply to all.
 Add a backend by adding a case to ``BACKENDS``.
@@ -17,11 +17,13 @@ from nao_lab.config import load_config
 from nao_lab.errors import UnknownJointError
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.params import robot_params
-from nao_lab.trial.mock_robot import kinematic_mock_at_start
+from nao_lab.control.position_controller import start_posture
+from nao_lab.model.nao_model import NaoModel
+from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_at_start
 from nao_lab.naoqi.names import BODY_NAMES
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 
-BACKENDS = ("kinematic", "naoqi")
+BACKENDS = ("kinematic", "mujoco", "naoqi")
 PARAMS = robot_params("V6")
 UPPER = {j.name: j.upper_rad for j in PARAMS.joints}
 #: Reading tolerance: the mock's encoder noise is 0.1 deg (sigma).
@@ -43,6 +45,13 @@ def make_robot(request):
     if request.param == "kinematic":
         loaded = load_config()
         yield lambda: kinematic_mock_at_start(loaded, MonotonicClock())
+    elif request.param == "mujoco":
+        pytest.importorskip("mujoco")
+        from nao_lab.robot.mujoco_robot import MujocoRobot
+
+        loaded = load_config()
+        joints, stance_pose = start_posture(NaoModel(PARAMS), loaded.gait, loaded.xd, loaded.config.initial_error_m, loaded.gait.stance)
+        yield lambda: MujocoRobot(PARAMS, MonotonicClock(), joints, loaded.gait.stance, stance_pose, stand_planner=double_support_stand)
     else:
         from nao_lab.naoqi.backend import NaoqiRobot
 

@@ -1,0 +1,405 @@
+"""A physics NAO: the MuJoCo model of :mod:`nao_lab.model.mjcf` behind the Robot interface.
+
+It stands, walks, slips and falls by rigid-body dynamics and contact, and it is not the
+controller's model: the controller plans with pinocchio kinematics and never sees torques,
+contact or the servos' lag. As on NAO, what it accepts is joint position targets at the
+control rate (over NAOqi, 50 Hz) and a stiffness; between two targets the physics runs at
+its own step (1 ms), the targets held. Each joint's servo is a MuJoCo position actuator
+with the motor's back-EMF damping and its torque saturated at the stall torque times the
+stiffness (see :mod:`nao_lab.model.mjcf` for the gains and their rationale); at stiffness 0
+the motor's driver is off and the joint swings free.
+
+The robot reads what NAO's sensors read: joint angles at the encoders' resolution (12 bits
+a turn), the torso's roll and pitch (the inertial unit's AngleX, AngleY) and the weight each
+foot's pressure sensors total (the sole's contact normal force over g). It publishes its
+true world state (torso and sole poses, the foot bearing more weight as the stance), and
+its contact forces and ZMP (:meth:`MujocoRobot.sole_contacts`), which the controller never
+reads. A fall is seen in the simulated state, a torso tilted past ``fall_tilt_rad`` or
+lower than ``fall_height_m``, and reported once through :meth:`poll_events` as "fallen",
+as NAOqi's fall manager reports it.
+
+Time: the physics integrates lazily up to its clock's ``now_ns()`` whenever the robot is
+read or commanded, so it runs with a simulated clock (``--fast``) and a monotonic one alike.
+``import mujoco`` happens in the constructor; without it, a MissingDependencyError names
+the extra to install.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from nao_lab.clock import Clock
+from nao_lab.errors import MissingDependencyError, UnknownJointError
+from nao_lab.math.rotations import planar_pose, planar_transform, rpy_from_matrix
+from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, joint_index
+from nao_lab.model.limits import TargetGuard
+from nao_lab.model.mjcf import FLOOR_GEOM, SOLE_GEOMS, SOLE_SITES, TORSO_BODY, MjcfOptions, mjcf_from_params
+from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.params import RobotParams
+from nao_lab.robot.kinematic_mock import StandPlanner, StandPosture
+from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.world import WorldState
+
+#: The command that installs MuJoCo for this backend.
+MUJOCO_INSTALL_HINT = "pip install 'nao-lab[mujoco]'"
+#: NAO's magnetic rotary encoders: 12 bits a turn [rad].
+ENCODER_RESOLUTION_RAD = 2.0 * math.pi / 4096
+GRAVITY_M_S2 = 9.81
+SIDES = ("left", "right")
+
+
+def import_mujoco():
+    """The ``mujoco`` module. Raises MissingDependencyError, with the install command."""
+    try:
+        import mujoco
+    except ImportError:
+        raise MissingDependencyError("mujoco", MUJOCO_INSTALL_HINT) from None
+    return mujoco
+
+
+@dataclass(frozen=True)
+class SoleContacts:
+    """The floor's push on the soles at one instant (simulation ground truth).
+
+    Attributes:
+        stamp_ns: Time of the state [ns].
+        force_left_n: Total contact force on the left sole, world axes [N].
+        force_right_n: Total contact force on the right sole, world axes [N].
+        zmp_in_world: The centre of pressure of all sole contacts on the floor (the ZMP on
+            flat ground), (x, y) [m]; None when no sole touches the floor.
+    """
+
+    stamp_ns: int
+    force_left_n: np.ndarray
+    force_right_n: np.ndarray
+    zmp_in_world: np.ndarray | None
+
+    def normal_force_n(self, side: str) -> float:
+        """The vertical push of the floor on the ``side`` sole [N]."""
+        return float((self.force_left_n if side == "left" else self.force_right_n)[2])
+
+
+class MujocoRobot(Robot):
+    """The MuJoCo NAO (also a WorldStateProvider).
+
+    Args:
+        params: The parameter table the model is generated from.
+        clock: The run's clock.
+        initial_joints_rad: The posture it starts in, JOINT_NAMES order [rad]: commanded,
+            and held while the robot settles.
+        stance: The side whose sole is placed at ``transform_stance_sole_to_world``.
+        transform_stance_sole_to_world: Where that sole starts; only its floor position and
+            yaw are used: the robot is lowered onto the floor.
+        options: Timestep, floor friction and servos of the model.
+        stand_planner: Makes the stand posture of this body (see
+            :data:`nao_lab.robot.kinematic_mock.StandPlanner`); without one, ``stand()``
+            holds the current posture.
+        settle_s: The robot stands this long, its posture held, before its clock starts [s].
+        fall_tilt_rad: A torso tilted more than this from vertical has fallen [rad].
+        fall_height_m: A torso origin lower than this above the floor has fallen [m].
+        stand_move_s: ``stand()`` moves the targets to the stand over this long [s].
+        stand_timeout_s: ``stand()`` then waits at most this long for the robot to rest [s].
+        rest_speed_rad_s: The robot rests when no joint nor the base moves faster [rad/s, m/s].
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        clock: Clock,
+        initial_joints_rad: np.ndarray,
+        stance: str,
+        transform_stance_sole_to_world: np.ndarray,
+        options: MjcfOptions | None = None,
+        stand_planner: StandPlanner | None = None,
+        settle_s: float = 1.0,
+        fall_tilt_rad: float = math.radians(45.0),
+        fall_height_m: float = 0.18,
+        stand_move_s: float = 0.5,
+        stand_timeout_s: float = 2.0,
+        rest_speed_rad_s: float = 0.01,
+    ):
+        mujoco = self._mujoco = import_mujoco()
+        self.params = params
+        self.clock = clock
+        self.options = options or MjcfOptions()
+        self.fall_tilt_rad = fall_tilt_rad
+        self.fall_height_m = fall_height_m
+        self.stand_move_s = stand_move_s
+        self.stand_timeout_s = stand_timeout_s
+        self.rest_speed_rad_s = rest_speed_rad_s
+        self.mj_model = mujoco.MjModel.from_xml_string(mjcf_from_params(params, self.options))
+        self.mj_data = mujoco.MjData(self.mj_model)
+        m = self.mj_model
+        self._qpos_index = np.array([m.joint(name).qposadr[0] for name in JOINT_NAMES])
+        self._dof_index = np.array([m.joint(name).dofadr[0] for name in JOINT_NAMES])
+        #: For each actuator, the index of its joint in JOINT_NAMES.
+        self._actuated = np.array([joint_index(m.actuator(i).name) for i in range(m.nu)])
+        self._torque_limit_nm = m.actuator_forcerange[:, 1].copy()
+        self._motor_damping = m.dof_damping.copy()
+        self._torso_body = m.body(TORSO_BODY).id
+        self._floor_geom = m.geom(FLOOR_GEOM).id
+        self._sole_geoms = {m.geom(SOLE_GEOMS[side]).id: side for side in SIDES}
+        self._sole_sites = {side: m.site(SOLE_SITES[side]).id for side in SIDES}
+        self.mass_kg = float(m.body_subtreemass[self._torso_body])
+        self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
+        model = NaoModel(params)
+        self._placement_model = model
+        self._guard = TargetGuard(model.joint_names, model.lower_rad, model.upper_rad)
+        self._stand_posture: StandPosture | None = stand_planner(model) if stand_planner is not None else None
+        self._initial = (np.array(initial_joints_rad, dtype=float), stance, planar_transform(*planar_pose(transform_stance_sole_to_world)))
+        self._stiffness_ramp = (1.0, 1.0, 0, 0)  # (from, to, start [ns], end [ns])
+        self._stiffness = 1.0
+        self._events: list[RobotEvent] = []
+        self._fallen = False
+        self._connected = False
+        self._wall_s = 0.0
+        self._steps = 0
+        self._place(*self._initial)
+        mujoco.mj_step(m, self.mj_data, nstep=max(int(round(settle_s / m.opt.timestep)), 0))
+        self._time_ns = clock.now_ns()
+
+    # ------------------------------------------------------------------ Robot
+    @property
+    def joint_names(self) -> tuple[str, ...]:  # noqa: D102
+        return JOINT_NAMES
+
+    def connect(self) -> None:  # noqa: D102
+        self._connected = True
+
+    def close(self) -> None:  # noqa: D102
+        # closing leaves the simulated robot as it is: stiffness on, standing or not
+        self._connected = False
+
+    def read_joint_state(self) -> JointState:
+        """The encoders' readings, with the inertial unit's torso angles and the FSR totals."""
+        self._advance()
+        encoders = np.round(self._joints() / ENCODER_RESOLUTION_RAD) * ENCODER_RESOLUTION_RAD
+        roll, pitch, _ = rpy_from_matrix(self._torso_rotation())
+        contacts = self.sole_contacts()
+        weights = tuple(max(contacts.normal_force_n(side), 0.0) / GRAVITY_M_S2 for side in SIDES)
+        return JointState(self._time_ns, JOINT_NAMES, encoders, torso_angles_rad=(float(roll), float(pitch)), foot_weight_kg=weights)
+
+    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:  # noqa: D102
+        self._advance()
+        targets = self._targets.copy()
+        for name, value in zip(names, np.asarray(positions_rad, dtype=float)):
+            if name not in JOINT_NAMES:
+                raise UnknownJointError(name, JOINT_NAMES)
+            targets[joint_index(name)] = value
+        self._set_targets(targets)
+
+    def set_stiffness(self, stiffness: float, duration_s: float) -> None:  # noqa: D102
+        self._advance()
+        now = self._time_ns
+        self._stiffness_ramp = (self._stiffness, float(np.clip(stiffness, 0.0, 1.0)), now, now + max(int(duration_s * 1e9), 0))
+        self._apply_stiffness(now)
+
+    def stand(self) -> None:
+        """A stable stand in double support, as NAO's posture manager brings it to.
+
+        Standing, the servos take it to the stand planner's posture of its own body, over
+        the foot bearing more weight where it is. Fallen, it is set back on its feet in the
+        posture it started in, where its stance sole lies (as an operator would), with
+        stiffness on.
+        """
+        self._advance()
+        if self._fallen:
+            joints, _, _ = self._initial
+            stance = self._loaded_side()
+            self._place(joints, stance, planar_transform(*planar_pose(self._sole_transform(stance))))
+            self._fallen = False
+        if self._stiffness_ramp[1] < 1.0:
+            self.set_stiffness(1.0, 0.0)
+        posture = None
+        if self._stand_posture is not None:
+            stance = self._loaded_side()
+            flat_sole = planar_transform(*planar_pose(self._sole_transform(stance)))
+            posture = self._stand_posture(stance, flat_sole, self._joints())
+        start = self._targets.copy()
+        goal = self._joints() if posture is None else self._guard(posture).positions_rad
+        # like ALRobotPosture.goToPosture, it blocks: the targets move smoothly to the stand,
+        # then the robot comes to rest on the run's clock
+        began_ns = self.clock.now_ns()
+        move_ns = int(self.stand_move_s * 1e9)
+        deadline_ns = began_ns + move_ns + int(self.stand_timeout_s * 1e9)
+        while True:
+            self.clock.sleep_until_ns(self.clock.now_ns() + 10_000_000)
+            self._advance()
+            share = min((self._time_ns - began_ns) / move_ns, 1.0) if move_ns > 0 else 1.0
+            self._set_targets(start + (goal - start) * (0.5 - 0.5 * math.cos(math.pi * share)))
+            resting = float(np.abs(self.mj_data.qvel).max()) < self.rest_speed_rad_s
+            if (share >= 1.0 and resting) or self._time_ns >= deadline_ns or self._fallen:
+                return
+
+    def info(self) -> RobotInfo:  # noqa: D102
+        version = self._mujoco.__version__
+        return RobotInfo(backend="mujoco", body_id="mujoco-nao", version=f"nao-lab MuJoCo NAO ({self.params.version}), MuJoCo {version}")
+
+    def poll_events(self) -> list[RobotEvent]:  # noqa: D102
+        self._advance()
+        events, self._events = self._events, []
+        return events
+
+    # ------------------------------------------------------------------ ground truth
+    def world_state(self) -> WorldState:
+        """The true world state now; the stance is the sole bearing more weight."""
+        self._advance()
+        torso = np.eye(4)
+        torso[:3, :3] = self._torso_rotation()
+        torso[:3, 3] = self.mj_data.xpos[self._torso_body]
+        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._loaded_side())
+
+    def sole_contacts(self) -> SoleContacts:
+        """The contact forces on the soles and the ZMP now (ground truth)."""
+        self._advance()
+        mujoco, m, d = self._mujoco, self.mj_model, self.mj_data
+        forces = {side: np.zeros(3) for side in SIDES}
+        moment = np.zeros(2)
+        total_normal_n = 0.0
+        wrench = np.zeros(6)
+        for i in range(d.ncon):
+            contact = d.contact[i]
+            pair = {int(contact.geom1), int(contact.geom2)}
+            if self._floor_geom not in pair:
+                continue
+            side = next((self._sole_geoms[g] for g in pair if g in self._sole_geoms), None)
+            if side is None:
+                continue
+            mujoco.mj_contactForce(m, d, i, wrench)
+            # the contact frame's rows are its axes in the world, the normal first (from geom1 to geom2)
+            force = contact.frame.reshape(3, 3).T @ wrench[:3]
+            if int(contact.geom1) != self._floor_geom:
+                force = -force  # the force on geom2; we want the floor's push on the sole
+            forces[side] += force
+            total_normal_n += force[2]
+            moment += force[2] * contact.pos[:2]
+        zmp = moment / total_normal_n if total_normal_n > 1e-6 else None
+        return SoleContacts(self._time_ns, forces["left"], forces["right"], zmp)
+
+    def true_joint_positions(self) -> np.ndarray:
+        """Joint angles without encoder quantisation [rad] (ground truth)."""
+        self._advance()
+        return self._joints()
+
+    def actuator_torques_nm(self) -> np.ndarray:
+        """The torque each servo applies now, JOINT_NAMES order [N m] (RHipYawPitch's is 0:
+        its motor is LHipYawPitch's)."""
+        self._advance()
+        torques = np.zeros(len(JOINT_NAMES))
+        torques[self._actuated] = self.mj_data.actuator_force
+        return torques
+
+    def torque_limits_nm(self) -> np.ndarray:
+        """Each servo's torque limit at the current stiffness, JOINT_NAMES order [N m]."""
+        self._advance()
+        limits = np.zeros(len(JOINT_NAMES))
+        limits[self._actuated] = self.mj_model.actuator_forcerange[:, 1]
+        return limits
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated time over the wall time the physics took, since construction [-]."""
+        return self._steps * self.mj_model.opt.timestep / self._wall_s if self._wall_s > 0.0 else math.inf
+
+    @property
+    def fallen(self) -> bool:
+        """Whether the robot lies fallen (until :meth:`stand` sets it up again)."""
+        self._advance()
+        return self._fallen
+
+    # ------------------------------------------------------------------ physics
+    def _advance(self) -> None:
+        now = self.clock.now_ns()
+        dt_ns = int(round(self.mj_model.opt.timestep * 1e9))
+        ramp_end_ns = self._stiffness_ramp[3]
+        # falls are looked for every 10 ms of simulated time
+        chunk_steps = max(int(0.01e9 // dt_ns), 1)
+        wall_began = time.perf_counter()
+        while self._time_ns + dt_ns <= now:
+            steps = min(chunk_steps, (now - self._time_ns) // dt_ns)
+            if self._time_ns < ramp_end_ns:
+                steps = 1  # a stiffness ramp moves every step
+                self._apply_stiffness(self._time_ns)
+            self._mujoco.mj_step(self.mj_model, self.mj_data, nstep=int(steps))
+            self._time_ns += int(steps) * dt_ns
+            self._steps += int(steps)
+            self._check_fall()
+        self._wall_s += time.perf_counter() - wall_began
+
+    def _apply_stiffness(self, now_ns: int) -> None:
+        start, end, start_ns, end_ns = self._stiffness_ramp
+        share = 1.0 if now_ns >= end_ns else (now_ns - start_ns) / (end_ns - start_ns)
+        self._stiffness = start + (end - start) * share
+        self.mj_model.actuator_forcerange[:, 0] = -self._stiffness * self._torque_limit_nm
+        self.mj_model.actuator_forcerange[:, 1] = self._stiffness * self._torque_limit_nm
+        # a driven motor brakes by its back-EMF; with its driver off (stiffness 0) it is free
+        self.mj_model.dof_damping[:] = self._motor_damping if self._stiffness > 0.0 else 0.0
+
+    def _check_fall(self) -> None:
+        if self._fallen:
+            return
+        tilt_rad = math.acos(float(np.clip(self._torso_rotation()[2, 2], -1.0, 1.0)))
+        height_m = float(self.mj_data.xpos[self._torso_body][2])
+        if tilt_rad > self.fall_tilt_rad or height_m < self.fall_height_m:
+            self._fallen = True
+            self._events.append(RobotEvent(self._time_ns, "fallen", f"fallen: torso tilted {math.degrees(tilt_rad):.0f} deg, "
+                                           f"{height_m * 100:.0f} cm above the floor (limits {math.degrees(self.fall_tilt_rad):.0f} deg, "
+                                           f"{self.fall_height_m * 100:.0f} cm)"))  # fmt: skip
+
+    def _place(self, joints_rad: np.ndarray, stance: str, transform_stance_sole_to_world: np.ndarray) -> None:
+        """Put the robot at rest in ``joints_rad`` with its ``stance`` sole at that floor pose,
+        lowered until its lowest sole corner touches the floor, and command that posture."""
+        mujoco, m, d = self._mujoco, self.mj_model, self.mj_data
+        joints_rad = self._guard(joints_rad).positions_rad
+        left, right = self._coupling
+        joints_rad[right] = joints_rad[left]
+        q = self._placement_model.configuration_from_stance(stance, transform_stance_sole_to_world, joints_rad)
+        mujoco.mj_resetData(m, d)
+        d.qpos[:3] = q[:3]
+        d.qpos[3:7] = (q[6], q[3], q[4], q[5])  # pinocchio (x, y, z, w) to MuJoCo (w, x, y, z)
+        d.qpos[self._qpos_index] = joints_rad
+        mujoco.mj_kinematics(m, d)
+        lowest_m = min(self._lowest_corner_m(geom) for geom in self._sole_geoms)
+        d.qpos[2] -= lowest_m
+        mujoco.mj_forward(m, d)
+        self._set_targets(joints_rad)
+
+    def _lowest_corner_m(self, geom: int) -> float:
+        """Height of the lowest corner of box ``geom`` [m], after kinematics."""
+        d = self.mj_data
+        half = self.mj_model.geom_size[geom]
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+        return float((d.geom_xpos[geom] + corners @ d.geom_xmat[geom].reshape(3, 3).T)[:, 2].min())
+
+    def _set_targets(self, targets_rad: np.ndarray) -> None:
+        targets = np.array(targets_rad, dtype=float)
+        # one motor drives both hip yaw-pitch joints; LHipYawPitch wins, as on NAO
+        left, right = self._coupling
+        targets[right] = targets[left]
+        self._targets = self._guard(targets).positions_rad
+        self.mj_data.ctrl[:] = self._targets[self._actuated]
+
+    def _joints(self) -> np.ndarray:
+        return self.mj_data.qpos[self._qpos_index].copy()
+
+    def _torso_rotation(self) -> np.ndarray:
+        return self.mj_data.xmat[self._torso_body].reshape(3, 3).copy()
+
+    def _sole_transform(self, side: str) -> np.ndarray:
+        site = self._sole_sites[side]
+        transform = np.eye(4)
+        transform[:3, :3] = self.mj_data.site_xmat[site].reshape(3, 3)
+        transform[:3, 3] = self.mj_data.site_xpos[site]
+        return transform
+
+    def _loaded_side(self) -> str:
+        """The side bearing more weight; the lower sole when neither touches the floor."""
+        contacts = self.sole_contacts()
+        left_n, right_n = contacts.normal_force_n("left"), contacts.normal_force_n("right")
+        if max(left_n, right_n) > 1e-6:
+            return "left" if left_n >= right_n else "right"
+        return "left" if self._sole_transform("left")[2, 3] <= self._sole_transform("right")[2, 3] else "right"

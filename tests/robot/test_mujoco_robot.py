@@ -1,0 +1,139 @@
+"""The MuJoCo NAO beyond the Robot contract: its servos, its ground truth, its falls."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from nao_lab.clock import SimClock
+from nao_lab.config import load_config
+from nao_lab.control.position_controller import start_posture
+from nao_lab.errors import MissingDependencyError
+from nao_lab.model.joints import JOINT_NAMES, joint_index
+from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.params import joint_motor, robot_params
+from nao_lab.trial.factory import build_trial
+from nao_lab.trial.mock_robot import double_support_stand
+
+pytest.importorskip("mujoco")
+
+from nao_lab.robot.mujoco_robot import MujocoRobot, import_mujoco  # noqa: E402
+
+PARAMS = robot_params("V6")
+
+
+@pytest.fixture(scope="module")
+def loaded():
+    return load_config()
+
+
+@pytest.fixture()
+def clock():
+    return SimClock()
+
+
+@pytest.fixture()
+def robot(loaded, clock):
+    joints, stance_pose = start_posture(NaoModel(PARAMS), loaded.gait, loaded.xd, loaded.config.initial_error_m, loaded.gait.stance)
+    return MujocoRobot(PARAMS, clock, joints, loaded.gait.stance, stance_pose, stand_planner=double_support_stand)
+
+
+def _run(clock: SimClock, robot: MujocoRobot, duration_s: float) -> None:
+    clock.advance_ns(int(duration_s * 1e9))
+    robot.read_joint_state()
+
+
+def test_standing_the_feet_bear_the_robots_weight_and_the_zmp_lies_between_them(robot, clock):
+    _run(clock, robot, 0.5)
+    state = robot.read_joint_state()
+    assert sum(state.foot_weight_kg) == pytest.approx(robot.mass_kg, rel=0.01)
+    assert min(state.foot_weight_kg) > 0.2 * robot.mass_kg  # standing on both feet
+    world = robot.world_state()
+    contacts = robot.sole_contacts()
+    for side in ("left", "right"):
+        sole = world.transform_sole_to_world(side)
+        assert abs(sole[2, 3]) < 0.002  # on the floor
+        assert abs(sole[2, 2]) > np.cos(np.radians(2.0))  # flat
+    left, right = world.transform_left_sole_to_world[:2, 3], world.transform_right_sole_to_world[:2, 3]
+    low, high = np.minimum(left, right) - (0.06, 0.05), np.maximum(left, right) + (0.1, 0.05)
+    assert (low <= contacts.zmp_in_world).all() and (contacts.zmp_in_world <= high).all()
+    heavier = "left" if state.foot_weight_kg[0] >= state.foot_weight_kg[1] else "right"
+    assert world.stance == heavier
+    assert abs(state.torso_angles_rad[0]) < 0.05 and abs(state.torso_angles_rad[1]) < 0.05
+    assert not robot.poll_events()
+
+
+def test_a_saturated_servo_gives_its_stall_torque_times_the_stiffness(robot, clock):
+    arm = joint_index("LShoulderPitch")
+    stall_nm = joint_motor("LShoulderPitch").stall_torque_nm
+    for stiffness in (1.0, 0.5):
+        robot.set_stiffness(stiffness, 0.0)
+        np.testing.assert_allclose(robot.torque_limits_nm()[arm], stiffness * stall_nm)
+        here = robot.true_joint_positions()[arm]
+        robot.send_joint_targets(("LShoulderPitch",), np.array([here - 1.5]))
+        _run(clock, robot, 0.005)  # far from its target: saturated
+        assert robot.actuator_torques_nm()[arm] == pytest.approx(-stiffness * stall_nm, rel=1e-6)
+        robot.send_joint_targets(("LShoulderPitch",), np.array([here]))
+        _run(clock, robot, 0.5)
+
+
+def test_a_saturated_joint_runs_at_most_at_its_motors_no_load_speed(robot, clock):
+    head = joint_index("HeadYaw")
+    dof = robot.mj_model.joint("HeadYaw").dofadr[0]
+    robot.send_joint_targets(("HeadYaw",), np.array([2.0]))
+    speeds = []
+    for _ in range(100):
+        _run(clock, robot, 0.002)
+        speeds.append(robot.mj_data.qvel[dof])
+    no_load = joint_motor("HeadYaw").no_load_speed_rad_s
+    assert max(speeds) == pytest.approx(no_load, rel=0.05)  # the motor's torque-speed line
+    _run(clock, robot, 0.5)
+    assert robot.true_joint_positions()[head] == pytest.approx(2.0, abs=0.01)
+
+
+def test_the_servo_lags_its_target_by_its_time_constant(robot, clock):
+    wrist = joint_index("LWristYaw")
+    start = robot.true_joint_positions()[wrist]
+    robot.send_joint_targets(("LWristYaw",), np.array([start + 0.05]))  # small: unsaturated
+    _run(clock, robot, 0.025)
+    moved = robot.true_joint_positions()[wrist] - start
+    assert 0.4 < moved / 0.05 < 0.8  # a first-order lag of 25 ms: 63 % after 25 ms
+
+
+def test_dropping_the_stiffness_makes_it_fall_and_it_reports_fallen_once(robot, clock):
+    robot.set_stiffness(0.0, 0.1)
+    _run(clock, robot, 2.0)
+    events = robot.poll_events()
+    assert [event.kind for event in events] == ["fallen"]
+    assert "tilted" in events[0].message
+    assert robot.fallen
+    _run(clock, robot, 0.5)
+    assert robot.poll_events() == []
+    robot.stand()
+    assert not robot.fallen and robot.poll_events() == []
+    state = robot.read_joint_state()
+    assert sum(state.foot_weight_kg) == pytest.approx(robot.mass_kg, rel=0.02)
+
+
+def test_a_short_closed_loop_trial_runs_with_ground_truth(loaded):
+    parts = build_trial(loaded, robot_name="mujoco", duration_s=1.0, realtime=False)
+    with parts.robot:
+        result = parts.runner.run()
+    assert result.metrics["abort_reason"] is None
+    assert result.metrics["ground_truth"] is True
+    assert parts.robot.info().backend == "mujoco"
+
+
+def test_without_mujoco_the_error_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # an import of it then fails
+    with pytest.raises(MissingDependencyError, match=r"nao-lab\[mujoco\]"):
+        import_mujoco()
+
+
+def test_joint_state_reads_the_encoders_resolution(robot):
+    state = robot.read_joint_state()
+    assert state.names == JOINT_NAMES
+    steps = state.positions_rad / (2 * np.pi / 4096)
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
