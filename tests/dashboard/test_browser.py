@@ -452,5 +452,13 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         page.wait_for_function(f"document.getElementById('camera').dataset.frameIndex !== '{first}'", timeout=10_000)
         assert page.evaluate("window.naoLabTrial.cursorT") > cursor_first, "the plots' cursor follows the frame's time"
         assert page.evaluate("window.naoLabTrial.series.t_s.length") > 100
+        # the overlays of a recorded frame carry the base and the path, as live
+        assert int(page.get_attribute("#camera", "data-overlay-items") or 0) >= 4
+        # a live page opened after the trial shows how it ended, and leads to its record
+        page.goto(server.url)
+        page.wait_for_function("document.getElementById('trial-state').textContent === 'aborted'", timeout=10_000)
+        assert name in page.text_content("#trial-reason") and "e-stop" in page.text_content("#trial-reason")
+        page.click("#last-trial")
+        page.wait_for_url(f"**/trials/{name}")
         assert not errors, errors
         context.close()

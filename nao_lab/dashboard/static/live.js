@@ -370,12 +370,48 @@
     return (rate * (t1 - t0)) / ((w1 - w0) / 1000);
   }
 
+  // A dashboard with no live trial (`nao-lab dashboard`, or one opened after run-trial has
+  // ended) shows how the newest recorded trial ended, from its summary, with a link to it.
+  const lastTrial = { row: null, asked: 0 };
+  async function loadLastTrial() {
+    lastTrial.asked = performance.now();
+    try {
+      const rows = await NaoLab.getJSON("/api/trials");
+      lastTrial.row = Array.isArray(rows) && rows.length ? rows[0] : null;
+    } catch (error) {
+      lastTrial.row = null;
+    }
+    markDirty("numbers");
+  }
+
+  function renderLastTrial() {
+    const link = document.getElementById("last-trial");
+    const idle = live.serving === false && !live.trial;
+    if (idle && !lastTrial.asked) {
+      loadLastTrial();
+      setInterval(() => { if (live.serving === false && !live.trial) loadLastTrial(); }, 15000);
+    }
+    const row = idle ? lastTrial.row : null;
+    link.hidden = !row;
+    if (!row) return false;
+    const ended = row.abort_reason ? "aborted" : row.summary === "ok" ? "done" : "recorded";
+    const stateEl = text("trial-state", ended);
+    stateEl.dataset.state = ended;
+    const rms = isNum(row.rms_x_error_m) ? ` · rms x ${fmt(1000 * row.rms_x_error_m, 2)} mm` : "";
+    text("trial-reason", `last trial ${row.name}: ${row.mode || ""}${rms}` + (row.abort_reason ? ` · reason: ${row.abort_reason}` : ""));
+    link.textContent = "open its record";
+    link.href = NaoLab.withToken(`/trials/${encodeURIComponent(row.name)}`);
+    return true;
+  }
+
   function renderNumbers() {
     const tk = live.tick;
     const st = live.state || { state: "idle" };
-    const stateEl = text("trial-state", st.state || "idle");
-    stateEl.dataset.state = st.state || "idle";
-    text("trial-reason", st.reason ? `reason: ${st.reason}` + (st.message ? ` · ${st.message}` : "") : (st.message || ""));
+    if (!renderLastTrial()) {
+      const stateEl = text("trial-state", st.state || "idle");
+      stateEl.dataset.state = st.state || "idle";
+      text("trial-reason", st.reason ? `reason: ${st.reason}` + (st.message ? ` · ${st.message}` : "") : (st.message || ""));
+    }
     text("trial-message", st.message || "");
 
     const duration = (tk && tk.duration_s) || (live.trial && live.trial.duration_s);
