@@ -242,7 +242,7 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
     feedback = build_feedback(loaded, bool(run.get("open_loop", False)), rate_hz, start_ns)
     controller, estimator = feedback.controller, feedback.estimator
     estimator.restart(start_ns)
-    fsr_landing = run.get("robot") == "naoqi"
+    fsr_landing = bool(run.get("fsr_landing", run.get("robot") == "naoqi"))  # as the trial's factory decided
     naoqi = loaded.config.naoqi
     contact = FootContact(naoqi.fsr_contact_kg, naoqi.fsr_release_kg)
     fsr_min_total_kg = RunnerSettings.fsr_min_total_kg

@@ -192,7 +192,7 @@ def build_trial(
 
     resolved = cfg.model_dump(mode="json")
     resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,
-                        "seed": seed, "realtime": realtime, "rate_hz": rate_hz,
+                        "seed": seed, "realtime": realtime, "rate_hz": rate_hz, "fsr_landing": settings.fsr_landing,
                         "naoqi_url": (naoqi_url or cfg.naoqi.url) if robot_name == "naoqi" else None}  # fmt: skip
     metadata = {
         "config": {"resolved_json": json.dumps(resolved, sort_keys=True), "path": str(loaded.path), "name": cfg.name},
