@@ -1,4 +1,9 @@
-"""`nao-lab simulate`: the IK-adapted controller on the kinematic mock robot."""
+"""`nao-lab simulate`: the IK-adapted controller on the kinematic mock robot, or (``--model
+full-order``) the paper's torque controller, Eq. (15), on the hybrid full-order model.
+
+Exit codes: 0; 1 when, with ``--model full-order``, a stability condition fails (each is
+named); 2 for bad input.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,8 @@ import argparse
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.commands.progress import ProgressBar
 from nao_lab.config import load_config
+from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
+from nao_lab.trial.full_order_simulation import run_full_order_simulation
 from nao_lab.trial.plots import plot_tracking
 from nao_lab.trial.simulate import run_simulation
 
@@ -26,12 +33,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--plot", metavar="PATH", help="Fig. 2-style PNG (default: trials/<UTC>_simulate.png)")
     parser.add_argument("--no-plot", action="store_true", help="write no figure")
     parser.add_argument("--compare", action="store_true", help="also run the other mode and draw both")
+    parser.add_argument("--model", choices=("ik-adapted", "full-order"), default="ik-adapted",
+                        help="ik-adapted: the position controller on the kinematic mock (default); "
+                             "full-order: the torque controller of Eq. (15) on the hybrid full-order model")  # fmt: skip
+    parser.add_argument("--kp", type=float, default=PAPER_KP, help=f"full-order: Kp (default {PAPER_KP:g})")
+    parser.add_argument("--kd", type=float, default=PAPER_KD, help=f"full-order: Kd (default {PAPER_KD:g})")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the simulation, print the summary, write the figure."""
     duration = positive_duration(args.duration)
+    if args.model == "full-order":
+        return run_full_order(args, duration)
     loaded = load_config(args.config)
     with ProgressBar("simulate", enabled=None if not args.json else False) as progress:
         result = run_simulation(loaded, duration, args.open_loop, args.seed, progress)
@@ -67,3 +81,50 @@ def run(args: argparse.Namespace) -> int:
         rows.append(("figure", m["plot_path"]))
     print_table(rows, "nao-lab simulate: summary")
     return 0
+
+
+def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
+    """`simulate --model full-order`: Eq. (15) on the hybrid model; 1 when a condition fails."""
+    gains = Gains(args.kp, args.kd)
+    loaded = load_config(args.config)
+    with ProgressBar("simulate", enabled=None if not args.json else False) as progress:
+        result = run_full_order_simulation(loaded, duration, gains, progress=progress)
+    summary = result.summary()
+    if not args.no_plot:
+        runs = [("full-order (Eq. 15)", result.x_base_m, result.y_base_m, result.footholds)]
+        if args.compare:
+            other = run_simulation(loaded, duration, False, args.seed)
+            runs.append(("IK-adapted, kinematic mock", other.x_base_m, other.y_base_m, other.footholds))
+        path = args.plot or default_output_path("trials", "simulate", ".png")
+        title = f"{loaded.config.name}: x_d(t) tracking, full-order model, Kp = {gains.kp:g}, Kd = {gains.kd:g}"
+        summary["plot_path"] = str(plot_tracking(path, result.times_s, result.x_desired_m, runs, title))
+    if args.json:
+        print_json(summary)
+        return 1 if result.failures else 0
+    m, st = summary, result.stability
+    c = st.continuous
+    eig = ", ".join(f"{e.real:+.3g}{e.imag:+.3g}j" for e in c.eigenvalues)
+    rows = [
+        ("model", "full-order hybrid (Section II), torque controller Eq. (15)"),
+        ("gains", f"Kp = {gains.kp:g}, Kd = {gains.kd:g}"),
+        ("duration / steps", f"{m['duration_s']:.2f} s / {m['steps']}"),
+        ("final x error", f"{m['final_x_error_m']:+.3e} m"),
+        ("rms x / y error (2nd half)", f"{m['rms_x_error_m']:.3e} / {m['rms_y_error_m']:.3e} m"),
+        ("|x(T_k+)|", " ".join(f"{n:.2e}" for n in result.post_impact_error_norms)),
+        ("ratios", " ".join(f"{r:.3g}" for r in result.post_impact_ratios)),
+        ("condition B (observed)", f"{'holds' if result.condition_b_observed else 'FAILS'} (floor {m['numerical_floor']:g})"),
+        ("A Hurwitz", f"{'yes' if c.hurwitz else 'NO'}: eig {eig}"),
+        ("convergence rate", "-" if c.rate_1_s is None else f"{c.rate_1_s:.3g} 1/s (sqrt(c2/c1) = {c.transient:.3g})"),
+        ("contraction bound ρ", "-" if st.contraction_bound is None else f"{st.contraction_bound:.3g} (L_Dx {st.lipschitz_state:.3g}, L_Dt {st.lipschitz_time:.3g}, L_Tx {st.lipschitz_landing_time:.3g})"),
+        ("impact invariance |D(t_K,0)|", f"{st.invariance_residual:.2e}"),
+        ("stance sole drift", f"{result.stance_drift_m:.2e} m"),
+        ("impact energy change (max)", f"{result.energy_gain_j:+.2e} J"),
+        ("landed sole twist after impact", f"{result.landing_sole_twist:.2e}"),
+        ("peak torque / limit (worst)", f"{m['worst_torque_motor']}: {m['worst_torque_ratio']:.2f}x its {m['torque_limits_nm'][m['worst_torque_motor']]:g} N m; after the first step {m['worst_torque_ratio_after_first_step']:.2f}x"),
+        ("real-time factor", f"{m['realtime_factor']:.2f}x"),
+    ]  # fmt: skip
+    if "plot_path" in m:
+        rows.append(("figure", m["plot_path"]))
+    rows += [("FAILED", failure) for failure in result.failures]
+    print_table(rows, "nao-lab simulate --model full-order: summary")
+    return 1 if result.failures else 0

@@ -1,0 +1,208 @@
+"""`nao-lab simulate --model full-order`: Eq. (15) on the paper's hybrid full-order model.
+
+The plant (:class:`nao_lab.sim.integrator.HybridIntegrator` on its own NaoModel) and the
+controller (:class:`nao_lab.control.torque_controller.TorqueController` on another) share
+the parameter table, as the paper's MATLAB simulation does. The walk starts from the
+gait's start-of-step posture with x_b(0) = x_d(0) + ``initial_error_m`` and the velocity
+that makes y'(0) = 0, so the initial error is the 1 cm of x_b alone.
+
+What it reports: the tracking metrics (:func:`nao_lab.trial.metrics.walk_metrics`); the
+post-impact error norms |x(T_k+)| and their step-to-step ratios (the paper's condition B,
+observed); the stance sole's drift from where it landed; the impacts' energy and landing
+sole velocity; the peak motor torques against NAO's limits; and the analytic conditions of
+:func:`nao_lab.control.stability.stability_report`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from nao_lab.config import LoadedConfig
+from nao_lab.control.position_controller import start_posture
+from nao_lab.control.stability import StabilityReport, stability_report
+from nao_lab.control.torque_controller import Gains, TorqueController
+from nao_lab.model.joints import joint_index
+from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
+from nao_lab.model.params import robot_params
+from nao_lab.sim.full_order import MOTOR_NAMES, FullOrderModel
+from nao_lab.sim.integrator import HybridIntegrator, HybridState
+from nao_lab.trial.metrics import Foothold, walk_metrics
+
+#: RK4 step of the full-order simulation [s]: 2 ms keeps |x| at a floor near 1e-8 and the
+#: run faster than real time (tools/bench_full_order.py measures both).
+DEFAULT_STEP_S = 2e-3
+#: |x(T_k+)| below which the integration's own error dominates: the sequence is then at its
+#: numerical floor and a rise there is noise, not a failure of condition B.
+NUMERICAL_FLOOR = 1e-7
+
+
+@dataclass
+class FullOrderResult:
+    """A full-order walk and its figures.
+
+    Attributes:
+        times_s, x_base_m, y_base_m, x_desired_m, y_desired_m: Per sample.
+        error_norms: |x(t)| per sample.
+        footholds: The landings.
+        post_impact_error_norms: |x(T_k+)| per landing.
+        post_impact_ratios: |x(T_k+)| / |x(T_(k-1)+)| (the first against |x(0)|).
+        condition_b_observed: The sequence decreased strictly until it reached NUMERICAL_FLOOR.
+        stance_drift_m: Largest distance of a stance sole from where it landed [m].
+        energy_gain_j: Largest kinetic-energy change at an impact (<= 0 expected) [J].
+        landing_sole_twist: Largest landed-sole twist norm after an impact.
+        peak_torques_nm: max |u| per motor [N m] (MOTOR_NAMES order).
+        walking_peak_torques_nm: The same after the first landing (the 1 cm transient over).
+        torque_limits_nm: NAO's limits per motor [N m].
+        metrics: walk_metrics of the run.
+        stability: The analytic conditions (None when not asked for).
+        wall_s: Wall time of the integration [s].
+        evaluations: Dynamics evaluations.
+        failures: Conditions that failed, each named.
+    """
+
+    times_s: np.ndarray
+    x_base_m: np.ndarray
+    y_base_m: np.ndarray
+    x_desired_m: np.ndarray
+    y_desired_m: np.ndarray
+    error_norms: np.ndarray
+    footholds: list[Foothold]
+    post_impact_error_norms: list[float]
+    post_impact_ratios: list[float]
+    condition_b_observed: bool
+    stance_drift_m: float
+    energy_gain_j: float
+    landing_sole_twist: float
+    peak_torques_nm: np.ndarray
+    walking_peak_torques_nm: np.ndarray
+    torque_limits_nm: np.ndarray
+    metrics: dict
+    stability: StabilityReport | None
+    wall_s: float
+    evaluations: int
+    failures: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """A JSON-ready mapping of every figure."""
+        worst = int(np.argmax(self.peak_torques_nm / self.torque_limits_nm))
+        return dict(
+            self.metrics,
+            model="full-order",
+            post_impact_error_norms=self.post_impact_error_norms,
+            post_impact_ratios=self.post_impact_ratios,
+            condition_b_observed=self.condition_b_observed,
+            numerical_floor=NUMERICAL_FLOOR,
+            stance_drift_m=self.stance_drift_m,
+            impact_energy_gain_j=self.energy_gain_j,
+            landing_sole_twist_after_impact=self.landing_sole_twist,
+            peak_torques_nm=dict(zip(MOTOR_NAMES, self.peak_torques_nm.round(4).tolist())),
+            torque_limits_nm=dict(zip(MOTOR_NAMES, self.torque_limits_nm.tolist())),
+            worst_torque_motor=MOTOR_NAMES[worst],
+            worst_torque_ratio=float(self.peak_torques_nm[worst] / self.torque_limits_nm[worst]),
+            worst_torque_ratio_after_first_step=float(np.max(self.walking_peak_torques_nm / self.torque_limits_nm)),
+            stability=None if self.stability is None else self.stability.to_dict(),
+            wall_s=self.wall_s,
+            realtime_factor=self.metrics["duration_s"] / self.wall_s if self.wall_s > 0 else None,
+            evaluations=self.evaluations,
+            failures=self.failures,
+        )
+
+
+def condition_b_holds(norms: list[float], initial_norm: float, floor: float = NUMERICAL_FLOOR) -> bool:
+    """Whether |x(T_k+)| decreases strictly step after step until it is below ``floor``."""
+    previous = initial_norm
+    for norm in norms:
+        if norm >= previous and not (norm < floor and previous < floor):
+            return False
+        previous = norm
+    return True
+
+
+def initial_state(controller: TorqueController, plant: FullOrderModel, loaded: LoadedConfig) -> HybridState:
+    """The start: x_b(0) = x_d(0) + initial_error_m on the gait's first posture, y'(0) = 0."""
+    gait, xd = loaded.gait, loaded.xd
+    model = plant.model
+    joints, stance_pose = start_posture(model, gait, xd, loaded.config.initial_error_m, gait.stance)
+    q = model.configuration_from_stance(gait.stance, stance_pose, joints)
+    v = controller.orbit_velocity(0.0, q, gait.stance, float(stance_pose[0, 3]))
+    model.forward_kinematics(q)
+    return HybridState(0.0, q, v, gait.stance, plant.sole_pose(gait.stance))
+
+
+def run_full_order_simulation(
+    loaded: LoadedConfig,
+    duration_s: float | None = None,
+    gains: Gains | None = None,
+    dt_s: float = DEFAULT_STEP_S,
+    progress: Callable[[float], None] | None = None,
+    analyse: bool = True,
+) -> FullOrderResult:
+    """Walk the full-order model under Eq. (15).
+
+    Args:
+        loaded: The experiment config (gait, x_d, initial error, robot version).
+        duration_s: Run length [s]; the config's simulate.duration_s when None.
+        gains: Kp, Kd; the paper's when None.
+        dt_s: RK4 step [s].
+        progress: Called with the fraction done, now and then.
+        analyse: Also compute the analytic conditions (stability_report).
+    """
+    gains = gains or Gains()
+    duration_s = loaded.config.simulate.duration_s if duration_s is None else duration_s
+    params = robot_params(loaded.config.robot.version)
+    gait, xd = loaded.gait, loaded.xd
+    controller = TorqueController(NaoModel(params), gait, xd, gains)
+    plant = FullOrderModel(NaoModel(params))
+    state = initial_state(controller, plant, loaded)
+    integrator = HybridIntegrator(plant, gait, controller, dt_s=dt_s)
+    record_every = max(1, int(round(0.01 / dt_s)))
+    started = time.perf_counter()
+    trace = integrator.run(state, duration_s, record_every=record_every, progress=progress)
+    wall = time.perf_counter() - started
+
+    times = np.array(trace.times_s)
+    errors = [controller.tracking_error(t, q, v, st, xs) for t, q, v, st, xs in zip(trace.times_s, trace.q, trace.v, trace.stance, trace.stance_x_m)]
+    x_base = np.array([q[0] for q in trace.q])
+    y_base = np.array([q[1] for q in trace.q])
+    x_desired = np.array([e.h_desired[0] for e in errors])
+    y_desired = np.array([e.h_desired[1] for e in errors])
+    norms = np.array([np.linalg.norm(e.state) for e in errors])
+
+    footholds, post_norms = [], []
+    model = plant.model
+    for landing in trace.landings:
+        model.forward_kinematics(landing.q)
+        sole = model.data.oMf[model.frame_id(SOLE_FRAMES[landing.side])]
+        yaw = float(np.arctan2(sole.rotation[1, 0], sole.rotation[0, 0]))
+        footholds.append(Foothold(landing.t_s, landing.side, float(sole.translation[0]), float(sole.translation[1]), yaw, gait.nominal_foot_y_m(landing.side)))
+        after = controller.tracking_error(landing.t_s, landing.q, landing.v_plus, landing.side, float(sole.translation[0]))
+        post_norms.append(float(np.linalg.norm(after.state)))
+    previous = [norms[0]] + post_norms[:-1]
+    ratios = [float(a / b) if b > 0 else float("inf") for a, b in zip(post_norms, previous)]
+    observed = condition_b_holds(post_norms, float(norms[0]))
+
+    torques = np.abs(np.array(trace.torques_nm))
+    limits = model.effort_limit_nm[[joint_index(n) for n in MOTOR_NAMES]]
+    metrics = walk_metrics(times, x_base, x_desired, y_base, y_desired, footholds)
+    report = stability_report(NaoModel(params), gait, xd, gains) if analyse else None
+    result = FullOrderResult(
+        times_s=times, x_base_m=x_base, y_base_m=y_base, x_desired_m=x_desired, y_desired_m=y_desired,
+        error_norms=norms, footholds=footholds, post_impact_error_norms=post_norms, post_impact_ratios=ratios,
+        condition_b_observed=observed, stance_drift_m=float(max(trace.anchor_drift_m)),
+        energy_gain_j=float(max((l.kinetic_energy_plus_j - l.kinetic_energy_minus_j for l in trace.landings), default=0.0)),
+        landing_sole_twist=float(max((l.landing_sole_twist for l in trace.landings), default=0.0)),
+        peak_torques_nm=torques.max(axis=0), torque_limits_nm=limits,
+        walking_peak_torques_nm=torques[times >= (trace.landings[0].t_s if trace.landings else times[-1])].max(axis=0), metrics=metrics, stability=report,
+        wall_s=wall, evaluations=trace.evaluations,
+    )  # fmt: skip
+    if report is not None:
+        result.failures.extend(report.failures)
+    if not observed:
+        result.failures.append("condition B (observed): |x(T_k+)| did not decrease strictly step after step")
+    if not np.all(np.isfinite(norms)):
+        result.failures.append("the simulation diverged (non-finite state)")
+    return result
