@@ -15,6 +15,28 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class SoleContacts:
+    """The floor's push on the soles at one instant (simulation ground truth).
+
+    Attributes:
+        stamp_ns: Time of the state [ns].
+        force_left_n: Total contact force on the left sole, world axes [N].
+        force_right_n: Total contact force on the right sole, world axes [N].
+        zmp_in_world: The centre of pressure of all sole contacts on the floor (the ZMP on
+            flat ground), (x, y) [m]; None when no sole touches the floor.
+    """
+
+    stamp_ns: int
+    force_left_n: np.ndarray
+    force_right_n: np.ndarray
+    zmp_in_world: np.ndarray | None
+
+    def normal_force_n(self, side: str) -> float:
+        """The vertical push of the floor on the ``side`` sole [N]."""
+        return float((self.force_left_n if side == "left" else self.force_right_n)[2])
+
+
+@dataclass(frozen=True)
 class WorldState:
     """True poses of the robot's bodies at one instant.
 
@@ -25,6 +47,7 @@ class WorldState:
             z up, origin on the sole plane under the ankle).
         transform_right_sole_to_world: 4x4 pose of the right sole frame.
         stance: "left" or "right": the foot pinned to the floor.
+        contacts: The floor's push on the soles, where the simulation computes it (physics).
     """
 
     stamp_ns: int
@@ -32,6 +55,7 @@ class WorldState:
     transform_left_sole_to_world: np.ndarray
     transform_right_sole_to_world: np.ndarray
     stance: str
+    contacts: SoleContacts | None = None
 
     def transform_sole_to_world(self, side: str) -> np.ndarray:
         """Pose of the sole of ``side`` ("left" or "right")."""

@@ -372,7 +372,19 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "torso": _pose_schema("Torso (floating base) pose in the world"),
             "left_sole": _pose_schema("Left sole pose in the world"),
             "right_sole": _pose_schema("Right sole pose in the world"),
+            "contacts": {
+                "type": "object",
+                "description": "The floor's push on the soles (physics simulations only)",
+                "additionalProperties": False,
+                "required": ["left_force_n", "right_force_n", "zmp_m"],
+                "properties": {
+                    "left_force_n": _vector3_schema("Contact force on the left sole, world axes [N]"),
+                    "right_force_n": _vector3_schema("Contact force on the right sole, world axes [N]"),
+                    "zmp_m": {"oneOf": [_vector3_schema("ZMP on the floor (z = 0) [m]"), {"type": "null"}]},
+                },
+            },
         },
+        optional=("contacts",),
     )
     robot_calls = _object(
         "nao_lab.RobotCalls",
@@ -872,7 +884,16 @@ def ground_truth(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
         "torso": pose(world_state.transform_torso_to_world),
         "left_sole": pose(world_state.transform_left_sole_to_world),
         "right_sole": pose(world_state.transform_right_sole_to_world),
+        **_contacts(getattr(world_state, "contacts", None)),
     }
+
+
+def _contacts(contacts: Any) -> dict[str, Any]:
+    if contacts is None:
+        return {}
+    zmp = contacts.zmp_in_world
+    return {"contacts": {"left_force_n": vector3(contacts.force_left_n), "right_force_n": vector3(contacts.force_right_n),
+                         "zmp_m": None if zmp is None else vector3([zmp[0], zmp[1], 0.0])}}  # fmt: skip
 
 
 def world_transforms(world_state: Any, frame_id: str = "world") -> dict[str, Any]:

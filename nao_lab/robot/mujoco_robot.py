@@ -42,7 +42,7 @@ from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import RobotParams
 from nao_lab.robot.kinematic_mock import StandPlanner, StandPosture
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
-from nao_lab.world import WorldState
+from nao_lab.world import SoleContacts, WorldState
 
 #: The command that installs MuJoCo for this backend.
 MUJOCO_INSTALL_HINT = "pip install 'nao-lab[mujoco]'"
@@ -59,28 +59,6 @@ def import_mujoco():
     except ImportError:
         raise MissingDependencyError("mujoco", MUJOCO_INSTALL_HINT) from None
     return mujoco
-
-
-@dataclass(frozen=True)
-class SoleContacts:
-    """The floor's push on the soles at one instant (simulation ground truth).
-
-    Attributes:
-        stamp_ns: Time of the state [ns].
-        force_left_n: Total contact force on the left sole, world axes [N].
-        force_right_n: Total contact force on the right sole, world axes [N].
-        zmp_in_world: The centre of pressure of all sole contacts on the floor (the ZMP on
-            flat ground), (x, y) [m]; None when no sole touches the floor.
-    """
-
-    stamp_ns: int
-    force_left_n: np.ndarray
-    force_right_n: np.ndarray
-    zmp_in_world: np.ndarray | None
-
-    def normal_force_n(self, side: str) -> float:
-        """The vertical push of the floor on the ``side`` sole [N]."""
-        return float((self.force_left_n if side == "left" else self.force_right_n)[2])
 
 
 class MujocoRobot(Robot):
@@ -251,7 +229,8 @@ class MujocoRobot(Robot):
         torso = np.eye(4)
         torso[:3, :3] = self._torso_rotation()
         torso[:3, 3] = self.mj_data.xpos[self._torso_body]
-        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._loaded_side())
+        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._loaded_side(),
+                          self.sole_contacts())  # fmt: skip
 
     def sole_contacts(self) -> SoleContacts:
         """The contact forces on the soles and the ZMP now (ground truth)."""

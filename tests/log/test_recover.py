@@ -153,7 +153,7 @@ def test_the_report_says_where_the_cut_was(trial_log: Path, tmp_path: Path) -> N
     assert 0 < report.cut.messages_salvaged <= report.message_count
     assert not report.data_section_complete and report.problems == []
     assert sum(report.messages_per_topic.values()) == report.message_count
-    assert report.attachments == ["config.yaml", "gait.yaml", "calibration.yaml"]
+    assert report.attachments == ["config.yaml", "gait.yaml", "calibration.yaml", "feet.yaml", "layout.yaml"]
     assert "inside the chunk record" in report.describe_input()
     assert json.loads(json.dumps(report.as_dict()))["message_count"] == report.message_count
 
@@ -236,7 +236,7 @@ def test_the_command_prints_counts_and_json(trial_log: Path, tmp_path: Path, cap
     code, out, _ = _run(["recover", str(cut), "--output", str(tmp_path / "fixed.mcap"), "--json"], capsys)
     counts = json.loads(out)
     assert code == 0 and counts["truncated"] and counts["message_count"] == sum(counts["messages_per_topic"].values()) > 0
-    assert counts["attachments"] == ["config.yaml", "gait.yaml", "calibration.yaml"]
+    assert counts["attachments"] == ["config.yaml", "gait.yaml", "calibration.yaml", "feet.yaml", "layout.yaml"]
     code, out, _ = _run(["recover", str(trial_log), "--output", str(tmp_path / "again.mcap")], capsys)
     assert code == 0 and "complete (it had its summary)" in out and "/camera/image" in out
     code, _, _ = _run(["recover", str(cut), "--output", str(tmp_path / "fixed.mcap"), "--force"], capsys)
