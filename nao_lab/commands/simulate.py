@@ -13,7 +13,7 @@ from nao_lab.commands.common import default_output_path, positive_duration, prin
 from nao_lab.commands.progress import ProgressBar
 from nao_lab.config import load_config
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
-from nao_lab.trial.full_order_simulation import run_full_order_simulation
+from nao_lab.trial.full_order_simulation import record_full_order_log, run_full_order_simulation
 from nao_lab.trial.plots import plot_tracking
 from nao_lab.trial.simulate import run_simulation
 
@@ -36,6 +36,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--model", choices=("ik-adapted", "full-order"), default="ik-adapted",
                         help="ik-adapted: the position controller on the kinematic mock (default); "
                              "full-order: the torque controller of Eq. (15) on the hybrid full-order model")  # fmt: skip
+    parser.add_argument("--log", metavar="PATH", help="full-order: the MCAP log, which nao-lab replay reads (default: trials/<UTC>_<name>_full_order.mcap)")
+    parser.add_argument("--no-log", action="store_true", help="full-order: write no log")
     parser.add_argument("--kp", type=float, default=PAPER_KP, help=f"full-order: Kp (default {PAPER_KP:g})")
     parser.add_argument("--kd", type=float, default=PAPER_KD, help=f"full-order: Kd (default {PAPER_KD:g})")
     parser.set_defaults(run=run)
@@ -90,6 +92,9 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
     with ProgressBar("simulate", enabled=None if not args.json else False) as progress:
         result = run_full_order_simulation(loaded, duration, gains, progress=progress)
     summary = result.summary()
+    if not args.no_log:
+        log_path = args.log or default_output_path("trials", f"{loaded.config.name}_full_order", ".mcap")
+        summary["log_path"] = str(record_full_order_log(log_path, loaded, result, gains))
     if not args.no_plot:
         runs = [("full-order (Eq. 15)", result.x_base_m, result.y_base_m, result.footholds)]
         if args.compare:

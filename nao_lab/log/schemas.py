@@ -267,8 +267,9 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "yaw_rad": {"type": "number", "description": "Torso yaw in the world [rad]"},
             "stance": _SIDE_SCHEMA,
             "mode": {
-                "enum": ["vision", "extrapolated", "lost"],
-                "description": "Fresh vision, held/extrapolated after a lost tag, or lost (time-phase fallback)",
+                "enum": ["vision", "extrapolated", "lost", "state"],
+                "description": "Fresh vision, held/extrapolated after a lost tag, lost (time-phase fallback), "
+                "or the full state (the full-order simulation's controller)",
             },
             "vision_age_ms": {"type": "number", "minimum": 0, "description": "Age of the last tag sighting [ms]"},
         },

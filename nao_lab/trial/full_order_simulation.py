@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -24,12 +25,12 @@ import numpy as np
 from nao_lab.config import LoadedConfig
 from nao_lab.control.position_controller import start_posture
 from nao_lab.control.stability import StabilityReport, stability_report
-from nao_lab.control.torque_controller import Gains, TorqueController
+from nao_lab.control.torque_controller import Gains, TorqueController, TrackingError
 from nao_lab.model.joints import joint_index
-from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
+from nao_lab.model.nao_model import SOLE_FRAMES, TORSO_FRAME, NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.sim.full_order import MOTOR_NAMES, FullOrderModel
-from nao_lab.sim.integrator import HybridIntegrator, HybridState
+from nao_lab.sim.integrator import HybridIntegrator, HybridState, Trace
 from nao_lab.trial.metrics import Foothold, walk_metrics
 
 #: RK4 step of the full-order simulation [s]: 2 ms keeps |x| at a floor near 1e-8 and the
@@ -38,6 +39,8 @@ DEFAULT_STEP_S = 2e-3
 #: |x(T_k+)| below which the integration's own error dominates: the sequence is then at its
 #: numerical floor and a rise there is noise, not a failure of condition B.
 NUMERICAL_FLOOR = 1e-7
+#: Time between the samples the run keeps, and logs [s].
+RECORD_PERIOD_S = 0.01
 
 
 @dataclass
@@ -58,6 +61,8 @@ class FullOrderResult:
         walking_peak_torques_nm: The same after the first landing (the 1 cm transient over).
         torque_limits_nm: NAO's limits per motor [N m].
         metrics: walk_metrics of the run.
+        trace: The integration's samples (for the log).
+        errors: The output error at each sample (for the log).
         stability: The analytic conditions (None when not asked for).
         wall_s: Wall time of the integration [s].
         evaluations: Dynamics evaluations.
@@ -85,6 +90,8 @@ class FullOrderResult:
     wall_s: float
     evaluations: int
     failures: list[str] = field(default_factory=list)
+    trace: Trace | None = field(default=None, repr=False)
+    errors: list[TrackingError] = field(default_factory=list, repr=False)
 
     def summary(self) -> dict:
         """A JSON-ready mapping of every figure."""
@@ -159,7 +166,7 @@ def run_full_order_simulation(
     plant = FullOrderModel(NaoModel(params))
     state = initial_state(controller, plant, loaded)
     integrator = HybridIntegrator(plant, gait, controller, dt_s=dt_s)
-    record_every = max(1, int(round(0.01 / dt_s)))
+    record_every = max(1, int(round(RECORD_PERIOD_S / dt_s)))
     started = time.perf_counter()
     trace = integrator.run(state, duration_s, record_every=record_every, progress=progress)
     wall = time.perf_counter() - started
@@ -197,7 +204,7 @@ def run_full_order_simulation(
         landing_sole_twist=float(max((l.landing_sole_twist for l in trace.landings), default=0.0)),
         peak_torques_nm=torques.max(axis=0), torque_limits_nm=limits,
         walking_peak_torques_nm=torques[times >= (trace.landings[0].t_s if trace.landings else times[-1])].max(axis=0), metrics=metrics, stability=report,
-        wall_s=wall, evaluations=trace.evaluations,
+        wall_s=wall, evaluations=trace.evaluations, trace=trace, errors=errors,
     )  # fmt: skip
     if report is not None:
         result.failures.extend(report.failures)
@@ -206,3 +213,72 @@ def run_full_order_simulation(
     if not np.all(np.isfinite(norms)):
         result.failures.append("the simulation diverged (non-finite state)")
     return result
+
+
+def record_full_order_log(path: str | Path, loaded: LoadedConfig, result: FullOrderResult, gains: Gains) -> Path:
+    """The walk as a trial log that ``nao-lab replay`` reads: per sample (the log's "tick", every
+    RECORD_PERIOD_S) h_d, h_c, the error, θ and s, the state the controller used as p_b, the
+    true poses and the joints; the steps as events; the config and gait attached.
+
+    The clock of the log is the simulation's, from the moment the log was made.
+    """
+    import json
+
+    from nao_lab.log import schemas
+    from nao_lab.log.recorder import Recorder
+    from nao_lab.model.joints import JOINT_NAMES
+    from nao_lab.model.output_names import OUTPUT_NAMES
+    from nao_lab.trial.factory import git_commit, software_versions
+    from nao_lab.world import WorldState
+
+    trace = result.trace
+    if trace is None:
+        raise ValueError("the result holds no trace to log")
+    path = Path(path)
+    start_ns = time.time_ns()
+    duration_s = float(result.times_s[-1]) if len(result.times_s) else 0.0
+    rate_hz = 1.0 / RECORD_PERIOD_S
+    resolved = loaded.config.model_dump(mode="json")
+    resolved["_run"] = {"robot": "full-order", "camera": None, "duration_s": duration_s, "open_loop": False, "seed": None,
+                        "realtime": False, "rate_hz": rate_hz, "kp": gains.kp, "kd": gains.kd}  # fmt: skip
+    metadata = {
+        "config": {"resolved_json": json.dumps(resolved, sort_keys=True), "path": str(loaded.path), "name": loaded.config.name},
+        "gains": {"torque_controller": json.dumps({"kp": gains.kp, "kd": gains.kd})},
+        "robot": {"backend": "full-order", "body_id": "full-order model", "version": "nao-lab hybrid model (Section II)"},
+        "software": dict(software_versions(), git_commit=git_commit()),
+    }
+    attachments = [("config.yaml", "application/yaml", Path(loaded.path).read_bytes())]
+    if loaded.gait.source is not None:
+        attachments.append(("gait.yaml", "application/yaml", Path(loaded.gait.source).read_bytes()))
+    model = NaoModel(robot_params(loaded.config.robot.version))
+    landings = iter(trace.landings)
+    landing = next(landings, None)
+    step = 0
+    with Recorder(path, metadata=metadata, attachments=attachments) as recorder:
+        recorder.wait_when_full = True  # simulated time: nothing is dropped
+        recorder.record(schemas.EVENTS_TOPIC, start_ns, schemas.log_event(start_ns, "INFO", f"trial started: {duration_s:.1f} s at {rate_hz:.0f} Hz"))
+        for k, (t_s, q, stance, error) in enumerate(zip(trace.times_s, trace.q, trace.stance, result.errors)):
+            stamp = start_ns + int(round(t_s * 1e9))
+            while landing is not None and landing.t_s <= t_s:
+                step += 1
+                recorder.record(schemas.EVENTS_TOPIC, stamp, schemas.log_event(stamp, "INFO", f"step {step}: {landing.side} foot down"))
+                landing = next(landings, None)
+            model.forward_kinematics(q)
+            torso, left, right = (model.frame_transform(name) for name in (TORSO_FRAME, SOLE_FRAMES["left"], SOLE_FRAMES["right"]))
+            truth = WorldState(stamp, torso, left, right, stance)
+            yaw = float(np.arctan2(torso[1, 0], torso[0, 0]))
+            recorder.record("/estimate/base", stamp, schemas.base_estimate(stamp, torso[:3, 3], yaw, stance, "state", 0.0))
+            recorder.record("/control/desired", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, error.h_desired))
+            recorder.record("/control/actual", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, error.h_actual))
+            recorder.record("/control/error", stamp, schemas.control_error(stamp, OUTPUT_NAMES, -error.y, float(q[0]), float(error.h_desired[0])))
+            recorder.record("/control/phase", stamp, schemas.phase(stamp, error.theta_m, error.s, stance, step, "state"))
+            recorder.record("/control/status", stamp, schemas.control_status(stamp, k, 0, 0.0, True, 0.0, 0.0, 0))
+            recorder.record("/robot/joint_states", stamp, {"timestamp": schemas.timestamp(stamp), "names": list(JOINT_NAMES),
+                                                            "positions_rad": [float(v) for v in model.joint_positions(q)]})  # fmt: skip
+            recorder.record("/sim/ground_truth", stamp, schemas.ground_truth(truth))
+            recorder.record(schemas.TF_TOPIC, stamp, schemas.world_transforms(truth))
+        end = start_ns + int(round(duration_s * 1e9))
+        recorder.record(schemas.RESULT_TOPIC, end, schemas.trial_result(end, len(trace.times_s), 0, 0, 0, 0, result.summary()["realtime_factor"],
+                                                                         False, None, None))  # fmt: skip
+        recorder.record(schemas.EVENTS_TOPIC, end, schemas.log_event(end, "INFO", "trial ended"))
+    return path
