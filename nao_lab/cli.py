@@ -20,6 +20,7 @@ from nao_lab.errors import NaoLabError
 COMMAND_MODULES: tuple[str, ...] = (
     "nao_lab.commands.simulate",
     "nao_lab.commands.check_gait",
+    "nao_lab.commands.plan_gait",
     "nao_lab.commands.analyze_gains",
     "nao_lab.commands.run_trial",
     "nao_lab.commands.bench",

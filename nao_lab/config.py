@@ -10,7 +10,9 @@ the file and the field, and an unknown field names the closest valid one.
 from __future__ import annotations
 
 import difflib
+import logging
 import math
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal, Union
@@ -284,6 +286,40 @@ def build_xd(trajectory: LinearTrajectory | PiecewiseLinearTrajectory | VaryingS
     return VaryingSpeedXd(trajectory.speed_m_s, trajectory.offset_m, trajectory.amplitude_m, trajectory.period_s)
 
 
+@dataclass(frozen=True)
+class LibraryGait:
+    """One gait of the shipped library (configs/gaits/library.yaml).
+
+    Attributes:
+        path: The gait file.
+        speed_m_s: The mean walking speed x_d' it was designed for [m/s].
+    """
+
+    path: Path
+    speed_m_s: float
+
+
+def gait_library() -> list[LibraryGait]:
+    """The shipped gait library, by increasing design speed."""
+    directory = default_config_path().parent / "gaits"
+    index = directory / "library.yaml"
+    raw = read_yaml(index, "gait library")
+    entries = raw.get("gaits") if isinstance(raw, dict) else None
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError("must list the gaits as [{file, speed_m_s}, ...]", path=index, field="gaits")
+    library = []
+    for i, entry in enumerate(entries):
+        if not (isinstance(entry, dict) and isinstance(entry.get("file"), str) and isinstance(entry.get("speed_m_s"), (int, float))):
+            raise ConfigError("each gait needs a file name and its speed_m_s", path=index, field=f"gaits[{i}]")
+        library.append(LibraryGait(directory / entry["file"], float(entry["speed_m_s"])))
+    return sorted(library, key=lambda g: g.speed_m_s)
+
+
+def nearest_library_gait(speed_m_s: float) -> LibraryGait:
+    """The library's gait designed for the speed closest to ``speed_m_s`` [m/s] (the slower on a tie)."""
+    return min(gait_library(), key=lambda g: abs(g.speed_m_s - speed_m_s))
+
+
 def load_config(path: str | Path | None = None, check_duration_s: float = 120.0) -> LoadedConfig:
     """Read, validate and build a config file (the embedded default when ``path`` is None).
 
@@ -308,15 +344,25 @@ def load_config(path: str | Path | None = None, check_duration_s: float = 120.0)
     except ValidationError as error:
         first = error.errors()[0]
         raise ConfigError(_validation_message(first), path=path, field=_field_path(first["loc"])) from None
-    # the gait the user wrote is relative to the user's file; the one left out is the shipped one
-    gait_base = path.parent if "gait" in raw else default_config_path().parent
-    gait_path = Path(config.gait).expanduser()
-    if not gait_path.is_absolute():
-        gait_path = gait_base / gait_path
-    gait = load_gait(gait_path)
     try:
         xd = build_xd(config.trajectory)
         check_c1(xd, check_duration_s)
     except ConfigError as error:
         raise ConfigError(str(error), path=path) from None
+    if "gait" in raw:
+        # the gait the user wrote is relative to the user's file, and always wins
+        gait_path = Path(config.gait).expanduser()
+        if not gait_path.is_absolute():
+            gait_path = path.parent / gait_path
+    else:
+        # none written: the shipped library's gait designed for the speed closest to x_d's mean
+        duration_s = config.trial.duration_s
+        mean_speed_m_s = (xd.position(duration_s) - xd.position(0.0)) / duration_s
+        entry = nearest_library_gait(mean_speed_m_s)
+        gait_path = entry.path
+        logging.getLogger(__name__).info(
+            "%s names no gait: %s, designed for %.3f m/s, the library's closest to x_d's mean speed %.4f m/s over %.0f s",
+            path, gait_path.name, entry.speed_m_s, mean_speed_m_s, duration_s,
+        )
+    gait = load_gait(gait_path)
     return LoadedConfig(path, config, gait, xd)
