@@ -24,6 +24,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "nao_lab.commands.analyze_gains",
     "nao_lab.commands.run_trial",
     "nao_lab.commands.bench",
+    "nao_lab.commands.sweep",
     "nao_lab.commands.calibrate",
     "nao_lab.commands.calibrate_intrinsics",
     "nao_lab.commands.track",

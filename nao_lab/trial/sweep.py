@@ -1,0 +1,325 @@
+"""Robustness sweeps: many simulated trials over a grid or a seeded sample of config values.
+
+A sweep parameter is a config field by its dotted path (``controller.servo_lead_s``,
+``trial.seed``, ``mock.step_shortfall``, ``gait``, ``trajectory.speed_m_s``) with a list of
+values. Each trial is the base config with one value of every parameter, run in simulated
+time without a dashboard or a log (:func:`nao_lab.trial.factory.build_trial` and the
+runner), on a local process pool or a Dask cluster; each gives one row: its parameters, the
+trial's metrics (:mod:`nao_lab.trial.metrics`) and how it ended.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import multiprocessing
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from nao_lab.config import default_config_path, load_config
+from nao_lab.errors import ConfigError, MissingDependencyError, NaoLabError
+from nao_lab.trial.factory import ROBOTS, build_trial
+from nao_lab.yaml_io import read_yaml
+
+#: Config fields that hold paths, relative to the config file that writes them.
+PATH_FIELDS = (("gait",), ("vision", "calibration"), ("vision", "feet"), ("vision", "layout"))
+#: The metric a sweep's summary and figure describe.
+ERROR_METRIC = "rms_x_error_m"
+
+
+@dataclass(frozen=True)
+class SweepParameter:
+    """One swept config field.
+
+    Attributes:
+        name: Dotted path of the field in the config (``controller.servo_lead_s``).
+        values: The values it takes.
+    """
+
+    name: str
+    values: tuple
+
+
+def _parse_value(text: str) -> object:
+    return yaml.safe_load(text) if text.strip() else text
+
+
+def parse_parameter(spec: str) -> SweepParameter:
+    """``name=v1,v2,...`` or ``name=A..B`` (the integers A to B, inclusive).
+
+    Raises:
+        ConfigError: The spec has no '=', no values, or a bad range.
+    """
+    name, sep, values_text = spec.partition("=")
+    name = name.strip()
+    if not sep or not name or not values_text.strip():
+        raise ConfigError(f"a sweep parameter is NAME=V1,V2 or NAME=A..B, got '{spec}'", field="--param")
+    if ".." in values_text:
+        low, _, high = values_text.partition("..")
+        try:
+            first, last = int(low), int(high)
+        except ValueError:
+            raise ConfigError(f"a range A..B needs integers, got '{values_text}'", field="--param") from None
+        if last < first:
+            raise ConfigError(f"the range {values_text} is empty", field="--param")
+        return SweepParameter(name, tuple(range(first, last + 1)))
+    return SweepParameter(name, tuple(_parse_value(v) for v in values_text.split(",")))
+
+
+def grid(parameters: Sequence[SweepParameter]) -> list[dict[str, object]]:
+    """Every combination of the parameters' values, the last parameter varying fastest."""
+    names = [p.name for p in parameters]
+    return [dict(zip(names, combination)) for combination in itertools.product(*(p.values for p in parameters))]
+
+
+def sample(parameters: Sequence[SweepParameter], count: int, seed: int) -> list[dict[str, object]]:
+    """``count`` combinations, each value drawn uniformly from its parameter's list, seeded."""
+    rng = np.random.default_rng(seed)
+    return [{p.name: p.values[int(rng.integers(len(p.values)))] for p in parameters} for _ in range(count)]
+
+
+def base_config(path: str | Path | None) -> dict:
+    """The config file as a mapping whose path fields are absolute (so it can be written elsewhere).
+
+    Raises:
+        ConfigError: The file is missing, not YAML or not a mapping.
+    """
+    path = default_config_path() if path is None else Path(path)
+    raw = read_yaml(path, "config file") or {}
+    if not isinstance(raw, dict):
+        raise ConfigError("a config file must be a mapping", path=path)
+    for field_path in PATH_FIELDS:
+        section = raw
+        for key in field_path[:-1]:
+            section = section.get(key) if isinstance(section, dict) else None
+        value = section.get(field_path[-1]) if isinstance(section, dict) else None
+        if isinstance(value, str) and not Path(value).expanduser().is_absolute():
+            section[field_path[-1]] = str((path.parent / Path(value).expanduser()).resolve())
+    return raw
+
+
+def with_values(raw: dict, values: dict[str, object]) -> dict:
+    """A copy of the config mapping with each dotted field set to its value.
+
+    A relative ``gait`` value is taken from the current directory (where the user typed it).
+    """
+    out = json.loads(json.dumps(raw))
+    for name, value in values.items():
+        keys = name.split(".")
+        if keys == ["gait"] and isinstance(value, str) and not Path(value).expanduser().is_absolute():
+            value = str(Path(value).expanduser().resolve())
+        section = out
+        for key in keys[:-1]:
+            section = section.setdefault(key, {})
+            if not isinstance(section, dict):
+                raise ConfigError(f"'{key}' is not a section", field=name)
+        section[keys[-1]] = value
+    return out
+
+
+@dataclass(frozen=True)
+class SweepTrial:
+    """One trial of a sweep, ready to send to a worker.
+
+    Attributes:
+        index: Its row number.
+        values: The swept fields' values.
+        config: The whole config mapping (absolute paths).
+        robot: The simulated robot ("kinematic" or "mujoco").
+        duration_s: Simulated trial length [s].
+    """
+
+    index: int
+    values: dict
+    config: dict
+    robot: str
+    duration_s: float
+
+
+def plan_trials(
+    config_path: str | Path | None,
+    combinations: Sequence[dict[str, object]],
+    robot: str = "kinematic",
+    duration_s: float = 10.0,
+) -> list[SweepTrial]:
+    """The sweep's trials, each value checked by loading its config once.
+
+    Raises:
+        ConfigError: The robot is not simulated, or a value is invalid (naming the field).
+    """
+    if robot not in ROBOTS or robot == "naoqi":
+        raise ConfigError(f"a sweep runs simulated robots: kinematic or mujoco, got '{robot}'", field="--robot")
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError(f"the trial duration must be positive, got {duration_s}", field="--duration")
+    raw = base_config(config_path)
+    checked: set[tuple[str, str]] = set()
+    with tempfile.TemporaryDirectory() as directory:
+        for values in combinations:
+            for name, value in values.items():
+                if (name, repr(value)) not in checked:
+                    _load(with_values(raw, {name: value}), Path(directory))
+                    checked.add((name, repr(value)))
+    return [SweepTrial(i, dict(values), with_values(raw, values), robot, duration_s) for i, values in enumerate(combinations)]
+
+
+def _load(raw: dict, directory: Path):
+    path = directory / "sweep_trial.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return load_config(path)
+
+
+def run_trial_row(trial: SweepTrial) -> dict:
+    """Run one trial in simulated time and return its row (parameters, metrics, how it ended).
+
+    An error a trial raises is its row's ``error``, so that one bad combination does not end
+    the sweep.
+    """
+    began = time.perf_counter()
+    row: dict = {"index": trial.index, **trial.values, "robot": trial.robot, "planned_duration_s": trial.duration_s}
+    try:
+        with tempfile.TemporaryDirectory() as directory:
+            loaded = _load(trial.config, Path(directory))
+            parts = build_trial(loaded, robot_name=trial.robot, duration_s=trial.duration_s, realtime=False)
+            with parts.robot, parts.vision:
+                result = parts.runner.run()
+        row["gait_name"] = loaded.gait.name
+        row.update({k: v for k, v in result.metrics.items() if v is None or isinstance(v, (bool, int, float, str))})
+        row["error"] = None
+    # the worker's boundary: whatever one trial raises is reported in its row
+    except Exception as error:  # noqa: BLE001
+        row.update(aborted=True, abort_reason="error", error=f"{type(error).__name__}: {error}")
+    row["success"] = not row.get("aborted", True) and row["error"] is None
+    row["wall_s"] = time.perf_counter() - began
+    return row
+
+
+def _run_on_pool(trials: Sequence[SweepTrial], workers: int, on_row: Callable[[dict], None]) -> list[dict]:
+    # spawn, not fork: a forked worker would inherit the parent's threads and MuJoCo state
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(run_trial_row, trial) for trial in trials]
+        rows = []
+        for future in as_completed(futures):
+            rows.append(future.result())
+            on_row(rows[-1])
+    return rows
+
+
+def _run_on_dask(trials: Sequence[SweepTrial], address: str, on_row: Callable[[dict], None]) -> list[dict]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise MissingDependencyError("distributed", "pip install 'nao-lab[dask]'") from None
+    try:
+        client = Client(address, timeout=10)
+    except OSError as error:
+        raise ConfigError(f"cannot reach the Dask scheduler at {address}: {error}; is it running?", field="--dask") from None
+    with client:
+        futures = client.map(run_trial_row, trials, pure=False)
+        rows = []
+        for future in dask_completed(futures):
+            rows.append(future.result())
+            on_row(rows[-1])
+    return rows
+
+
+def run_sweep(
+    trials: Sequence[SweepTrial],
+    workers: int | None = None,
+    dask_address: str | None = None,
+    on_row: Callable[[dict], None] | None = None,
+) -> list[dict]:
+    """Run every trial, on ``workers`` local processes (default: one per core) or a Dask cluster.
+
+    Returns:
+        One row per trial, ordered by index.
+    """
+    callback = on_row or (lambda row: None)
+    if dask_address:
+        rows = _run_on_dask(trials, dask_address, callback)
+    else:
+        count = workers or multiprocessing.cpu_count()
+        if count < 1:
+            raise ConfigError(f"--workers must be >= 1, got {count}", field="--workers")
+        rows = _run_on_pool(trials, min(count, max(len(trials), 1)), callback)
+    return sorted(rows, key=lambda row: row["index"])
+
+
+def _distribution(values: Iterable[float]) -> dict[str, float | None]:
+    array = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if array.size == 0:
+        return {"count": 0, "mean": None, "min": None, "median": None, "p90": None, "max": None}
+    return {"count": int(array.size), "mean": float(array.mean()), "min": float(array.min()), "median": float(np.median(array)),
+            "p90": float(np.percentile(array, 90)), "max": float(array.max())}  # fmt: skip
+
+
+def summarise(rows: Sequence[dict], parameter_names: Sequence[str]) -> dict:
+    """Success rate and the distribution of the x error, overall and for each value of each parameter."""
+    def block(subset: Sequence[dict]) -> dict:
+        successes = sum(1 for row in subset if row["success"])
+        reasons: dict[str, int] = {}
+        for row in subset:
+            if not row["success"]:
+                reason = str(row.get("abort_reason"))
+                reasons[reason] = reasons.get(reason, 0) + 1
+        return {"trials": len(subset), "succeeded": successes, "success_rate": successes / len(subset) if subset else None,
+                "failures": reasons, ERROR_METRIC: _distribution(row.get(ERROR_METRIC) for row in subset)}  # fmt: skip
+
+    by_parameter = {}
+    for name in parameter_names:
+        values = sorted({repr(row[name]) for row in rows})
+        by_parameter[name] = {value: block([row for row in rows if repr(row[name]) == value]) for value in values}
+    return {**block(rows), "by_parameter": by_parameter}
+
+
+def write_rows(rows: Sequence[dict], csv_path: Path, json_path: Path, summary: dict) -> None:
+    """One CSV row per trial, and a JSON file with the rows and the summary."""
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(key for key in row if key not in columns)
+    with open(csv_path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    json_path.write_text(json.dumps({"summary": summary, "rows": list(rows)}, indent=2, default=float))
+
+
+def plot_sweep(rows: Sequence[dict], parameter_names: Sequence[str], path: Path) -> Path:
+    """The x error of every trial against the first parameter (failed trials marked), and its histogram."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    name = parameter_names[0] if parameter_names else "index"
+    labels = sorted({repr(row[name]) for row in rows})
+    figure, (strip, histogram) = plt.subplots(1, 2, figsize=(10, 4))
+    for success, marker, label in ((True, "o", "completed"), (False, "x", "aborted / error")):
+        points = [(labels.index(repr(row[name])), row.get(ERROR_METRIC)) for row in rows if row["success"] == success]
+        points = [(x, y * 1000) for x, y in points if y is not None]
+        if points:
+            xs, ys = zip(*points)
+            strip.scatter(xs, ys, marker=marker, label=label)
+    strip.set_xticks(range(len(labels)), labels, rotation=30)
+    strip.set_xlabel(name)
+    strip.set_ylabel("rms x_b - x_d [mm]")
+    strip.legend()
+    errors = [row[ERROR_METRIC] * 1000 for row in rows if row.get(ERROR_METRIC) is not None]
+    histogram.hist(errors, bins=max(5, min(30, len(errors))))
+    histogram.set_xlabel("rms x_b - x_d [mm]")
+    histogram.set_ylabel("trials")
+    successes = sum(1 for row in rows if row["success"])
+    figure.suptitle(f"sweep: {successes}/{len(rows)} trials completed")
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+    return path
