@@ -17,8 +17,15 @@ def utc_stamp() -> str:
 
 
 def default_output_path(directory: str | Path, name: str, suffix: str) -> Path:
-    """``directory/<UTC time>_<name><suffix>``."""
-    return Path(directory) / f"{utc_stamp()}_{name}{suffix}"
+    """``directory/<UTC time>_<name><suffix>``, or ``..._<name>-2<suffix>`` (-3, ...) when a
+    run of the same second has taken it (two trials started at once, a sweep)."""
+    stem = f"{utc_stamp()}_{name}"
+    path = Path(directory) / f"{stem}{suffix}"
+    count = 1
+    while path.exists():
+        count += 1
+        path = Path(directory) / f"{stem}-{count}{suffix}"
+    return path
 
 
 def positive_duration(value: float | None, flag: str = "--duration") -> float | None:

@@ -99,3 +99,16 @@ def test_interrupt_exits_130_with_a_complete_log(tmp_path):
     from nao_lab.log.reader import validate_log
 
     assert validate_log(next((tmp_path / "out").glob("*.mcap"))).ok
+
+
+def test_two_runs_in_the_same_second_get_two_logs(tmp_path, monkeypatch):
+    """Two trials (or a sweep's) started within one second do not collide on one file name."""
+    from nao_lab.commands import common
+
+    monkeypatch.setattr(common, "utc_stamp", lambda: "20261216T120000Z")
+    first = common.default_output_path(tmp_path, "default", ".mcap")
+    first.write_bytes(b"")
+    second = common.default_output_path(tmp_path, "default", ".mcap")
+    second.write_bytes(b"")
+    assert (first.name, second.name) == ("20261216T120000Z_default.mcap", "20261216T120000Z_default-2.mcap")
+    assert common.default_output_path(tmp_path, "default", ".mcap").name == "20261216T120000Z_default-3.mcap"
