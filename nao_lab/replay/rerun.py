@@ -231,9 +231,8 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
     deadlines_ns = [stamp_ns_from_timestamp(m.message["timestamp"]) for m in status[:ticks]]
     start_ns = deadlines_ns[0] - tick_indices[0] * period_ns
     tick_stamps = [m.stamp_ns for m in estimates[:ticks]]  # each tick's joint reading
-    readings = {m.stamp_ns: m.message for m in by_topic["/robot/joint_states"]}
-    pressures = {m.stamp_ns: m.message for m in by_topic[BODY_SENSORS_TOPIC]}
-    targets = {m.stamp_ns: m.message for m in by_topic["/robot/joint_targets"]}
+    of_tick = _messages_of_ticks(log, ticks)
+    readings, pressures, targets = ([tick.get(topic) for tick in of_tick] for topic in ("/robot/joint_states", BODY_SENSORS_TOPIC, "/robot/joint_targets"))
     sightings: dict[int, list] = {}
     for m in by_topic["/vision/detections"]:
         if "tick_index" in m.message:
@@ -259,7 +258,7 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
             seen = sightings_of(frame.message).get(estimator.stance)
             if seen is not None:
                 estimator.observe(seen, frame.stamp_ns)
-        reading = readings.get(stamp_ns)
+        reading = readings[k]
         if reading is None:
             raise LogReadError(f"tick {tick_indices[k]} has no joint reading in the log (stamp {stamp_ns})", log.path)
         positions_rad = _in_joint_order(reading["names"], reading["positions_rad"])
@@ -269,7 +268,7 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
         rerun_base[k] = estimate.position_base_in_world
         result.diffs["p_b"].add(tick_indices[k], ["x", "y", "z"], rerun_base[k] - logged_base[k], tolerance)
         swing_loaded = None
-        pressure = pressures.get(stamp_ns)
+        pressure = pressures[k]
         if fsr_landing and pressure is not None and "left_foot_kg" in pressure:
             weights = (float(pressure["left_foot_kg"]), float(pressure["right_foot_kg"]))
             if sum(weights) >= fsr_min_total_kg:
@@ -279,7 +278,7 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
         landed = by_topic["/control/phase"][k].message["stance"] if stance_from_log else output.stance
         if landed != estimator.stance:
             estimator.switch_stance(landed, stamp_ns)
-        logged = targets.get(stamp_ns)
+        logged = targets[k]
         if logged is not None:
             logged_targets[k] = _in_joint_order(logged["names"], logged["positions_rad"])
             rerun_targets[k] = output.joint_targets_rad
@@ -292,6 +291,27 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
     result.logged_theta_m, result.rerun_theta_m = logged_theta, rerun_theta
     result.logged_base_m, result.rerun_base_m = logged_base, rerun_base
     return result
+
+
+def _messages_of_ticks(log: TrialLog, ticks: int) -> list[dict[str, dict[str, Any]]]:
+    """Each tick's joint reading, foot pressure and targets, by position in the log.
+
+    The runner logs a tick's /estimate/base first and its other messages after it, all at the
+    reading's stamp (:meth:`nao_lab.trial.runner.TrialRunner._log_tick`); the log is in log-time
+    order, stable in write order. A message belongs to the last tick whose estimate came before
+    it: two ticks that used one reading (a late reply: the same stamp twice) stay apart, and
+    the start's and the safe stop's readings belong to no tick.
+    """
+    wanted = ("/robot/joint_states", BODY_SENSORS_TOPIC, "/robot/joint_targets")
+    of_tick: list[dict[str, dict[str, Any]]] = []
+    for message in log.messages:
+        if message.topic == "/estimate/base":
+            if len(of_tick) == ticks:
+                break
+            of_tick.append({"stamp_ns": message.stamp_ns})
+        elif of_tick and message.topic in wanted and message.topic not in of_tick[-1] and message.stamp_ns == of_tick[-1]["stamp_ns"]:
+            of_tick[-1][message.topic] = message.message
+    return of_tick
 
 
 def _in_joint_order(names: list[str], values: list[float]) -> np.ndarray:

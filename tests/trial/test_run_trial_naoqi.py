@@ -125,3 +125,30 @@ def test_synthetic_camera_on_a_robot_without_a_world_is_refused(tmp_path, capsys
     err = capsys.readouterr().err
     assert code == 2 and "--camera synthetic" in err and "Traceback" not in err
     assert not list(tmp_path.glob("*.mcap"))
+
+
+def test_a_trial_through_a_stall_of_the_link_reruns_exactly(tmp_path):
+    """The link stops answering for 150 ms mid-trial: for those ticks the backend has no fresh
+    reading and uses the last one again, so several ticks share a stamp; the re-run still
+    gives each tick its own targets."""
+    from nao_lab.replay.rerun import rerun_log
+
+    with FakeNaoqiProcess() as emulator, FakeNaoqiControl(emulator.url) as control:
+        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--output", str(tmp_path), "--json", "--duration", "4", "--no-dashboard"]
+        trial = subprocess.Popen([sys.executable, "-m", "nao_lab.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(4.0)  # past the start, into the trial
+            control.stall(0.15)
+            stdout, stderr = trial.communicate(timeout=60)
+        finally:
+            if trial.poll() is None:
+                trial.kill()
+    assert trial.returncode == 0, stderr
+    metrics = json.loads(stdout)
+    stamps = [m.stamp_ns for m in read_log(metrics["log_path"], topics=["/estimate/base"]).messages]
+    assert len(set(stamps)) < len(stamps), "no tick reused a reading: the stall came after the trial"
+    rerun = rerun_log(metrics["log_path"])
+    assert rerun.ticks == metrics["ticks"] and not rerun.diverged, rerun.summary()["first_divergence"]
