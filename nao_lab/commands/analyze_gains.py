@@ -46,11 +46,23 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(dict(report.to_dict(), gait=gait.name))
         return 0 if report.holds else 1
+    rows = [
+        ("gait", f"{gait.name} (step {gait.step_length_m * 100:.1f} cm, {report.continuous.step_duration_s:.3f} s)"),
+        ("gains", f"Kp = {gains.kp:g}, Kd = {gains.kd:g}"),
+        *stability_rows(report),
+        ("verdict", "all conditions hold" if report.holds else "a condition FAILS"),
+    ]
+    rows += [("FAILED", failure) for failure in report.failures]
+    print_table(rows, "nao-lab analyze-gains")
+    return 0 if report.holds else 1
+
+
+def stability_rows(report) -> list[tuple[str, str]]:
+    """The closed-loop conditions of a :class:`nao_lab.control.stability.StabilityReport`, one
+    row each (analyze-gains, and simulate --model full-order)."""
     c = report.continuous
     eig = ", ".join(f"{e.real:+.4g}{e.imag:+.4g}j" for e in c.eigenvalues)
-    rows = [
-        ("gait", f"{gait.name} (step {gait.step_length_m * 100:.1f} cm, {c.step_duration_s:.3f} s)"),
-        ("gains", f"Kp = {gains.kp:g}, Kd = {gains.kd:g}"),
+    return [
         ("A Hurwitz (condition A)", f"{'yes' if c.hurwitz else 'NO'}: eig {eig} (each m = 23 times)"),
         ("convergence rate c3/2", "-" if c.rate_1_s is None else f"{c.rate_1_s:.4g} 1/s (spectral abscissa {c.spectral_abscissa_1_s:.4g})"),
         ("Lyapunov c1, c2, c3", "-" if c.c1 is None else f"{c.c1:.3g}, {c.c2:.3g}, {c.c3:.3g} (shift μ = {c.shift_1_s:.3g})"),
@@ -62,8 +74,4 @@ def run(args: argparse.Namespace) -> int:
         ("L_Tx (Eq. 20)", f"{report.lipschitz_landing_time:.4g} s"),
         ("L_d = L_Dt L_Tx + L_Dx", f"{report.lipschitz_reset:.4g}"),
         ("contraction ρ (condition B)", "-" if report.contraction_bound is None else f"{report.contraction_bound:.3g} (needs < 1)"),
-        ("verdict", "all conditions hold" if report.holds else "a condition FAILS"),
     ]  # fmt: skip
-    rows += [("FAILED", failure) for failure in report.failures]
-    print_table(rows, "nao-lab analyze-gains")
-    return 0 if report.holds else 1

@@ -13,6 +13,7 @@ from nao_lab.commands.common import default_output_path, positive_duration, prin
 from nao_lab.commands.progress import ProgressBar
 from nao_lab.config import load_config
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
+from nao_lab.commands.analyze_gains import stability_rows
 from nao_lab.trial.full_order_simulation import record_full_order_log, run_full_order_simulation
 from nao_lab.trial.plots import plot_tracking
 from nao_lab.trial.simulate import run_simulation
@@ -107,8 +108,6 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
         print_json(summary)
         return 1 if result.failures else 0
     m, st = summary, result.stability
-    c = st.continuous
-    eig = ", ".join(f"{e.real:+.3g}{e.imag:+.3g}j" for e in c.eigenvalues)
     rows = [
         ("model", "full-order hybrid (Section II), torque controller Eq. (15)"),
         ("gains", f"Kp = {gains.kp:g}, Kd = {gains.kd:g}"),
@@ -118,10 +117,7 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
         ("|x(T_k+)|", " ".join(f"{n:.2e}" for n in result.post_impact_error_norms)),
         ("ratios", " ".join(f"{r:.3g}" for r in result.post_impact_ratios)),
         ("condition B (observed)", f"{'holds' if result.condition_b_observed else 'FAILS'} (floor {m['numerical_floor']:g})"),
-        ("A Hurwitz", f"{'yes' if c.hurwitz else 'NO'}: eig {eig}"),
-        ("convergence rate", "-" if c.rate_1_s is None else f"{c.rate_1_s:.3g} 1/s (sqrt(c2/c1) = {c.transient:.3g})"),
-        ("contraction bound ρ", "-" if st.contraction_bound is None else f"{st.contraction_bound:.3g} (L_Dx {st.lipschitz_state:.3g}, L_Dt {st.lipschitz_time:.3g}, L_Tx {st.lipschitz_landing_time:.3g})"),
-        ("impact invariance |D(t_K,0)|", f"{st.invariance_residual:.2e}"),
+        *stability_rows(st),
         ("stance sole drift", f"{result.stance_drift_m:.2e} m"),
         ("impact energy change (max)", f"{result.energy_gain_j:+.2e} J"),
         ("landed sole twist after impact", f"{result.landing_sole_twist:.2e}"),

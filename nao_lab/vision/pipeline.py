@@ -118,10 +118,14 @@ class _ImageSchedule:
     def due(self, stamp_ns: int) -> bool:
         if self.period_ns <= 0:
             return False
-        if self._next_ns is None or stamp_ns >= self._next_ns:
-            self._next_ns = stamp_ns + self.period_ns
-            return True
-        return False
+        if self._next_ns is None:
+            self._next_ns = stamp_ns
+        if stamp_ns < self._next_ns:
+            return False
+        # the next instant of the grid, not one period after this frame: at 30 fps a 10 Hz
+        # rate takes every third frame (stamp + period would take every fourth, 7.5 Hz)
+        self._next_ns += self.period_ns * ((stamp_ns - self._next_ns) // self.period_ns + 1)
+        return True
 
 
 def _encode(image, quality: int, max_width_px: int | None = None) -> bytes | None:

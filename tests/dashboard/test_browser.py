@@ -102,12 +102,19 @@ class LivePage:
         return int(self.page.get_attribute("#camera", "data-overlay-items") or 0)
 
     def camera_shot(self) -> tuple[str | None, np.ndarray]:
-        """(frame index, pixels) of the camera element, the same frame before and after the shot."""
-        while True:
-            index = self.frame_index()
-            png = self.page.locator("#camera").screenshot()
-            if self.frame_index() == index:
-                return index, cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.int16)
+        """(frame index, pixels) of the camera's canvas, read together in one script: the
+        frame cannot change between the two (a screenshot takes longer than a frame lasts)."""
+        index, width, height, data = self.page.evaluate(
+            """() => {
+                const canvas = document.getElementById("camera-picture");
+                const small = document.createElement("canvas");
+                small.width = 160; small.height = 90;
+                small.getContext("2d").drawImage(canvas, 0, 0, 160, 90);
+                const pixels = small.getContext("2d").getImageData(0, 0, 160, 90).data;
+                return [document.getElementById("camera").dataset.frameIndex || null, 160, 90, Array.from(pixels)];
+            }"""
+        )  # fmt: skip
+        return index, np.array(data, dtype=np.int16).reshape(height, width, 4)[:, :, :3]
 
     def estop_reachable(self) -> bool:
         """The e-stop is on screen and nothing covers its centre, wherever the page is scrolled."""
@@ -400,6 +407,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         # a press on the button where it is, as a finger does (the pointer's down is the press;
         # Playwright's locator click would first spend its own round trips on actionability)
         x, y = main.estop_centre()
+        print(f"the e-stop is pressed at t = {main.text('#elapsed')} s of the trial")
         click_ns = time.time_ns()
         main.page.mouse.click(x, y)
         wait_until(lambda: main.page.get_attribute("#estop", "data-robot-stopped") == "true", 5.0,
