@@ -38,6 +38,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", help="experiment config whose start posture and mock settings the robot takes (default: the embedded one)")
     parser.add_argument("--seed", type=int, help="seed of the mock's disturbances (default: the config's)")
     parser.add_argument(
+        "--world", choices=("kinematic", "mujoco"), default="kinematic",
+        help="the robot behind the services: the kinematic mock (default), or the MuJoCo physics NAO, which waits awake "
+             "(stiffness on: at stiffness 0 it would slump to the floor)",
+    )  # fmt: skip
+    parser.add_argument(
         "--keep-world", action="store_true",
         help="keep the robot as the last client left it (default: back to StandInit when the last client disconnects)",
     )  # fmt: skip
@@ -52,18 +57,25 @@ def run(args: argparse.Namespace) -> int:
     from nao_lab.clock import MonotonicClock
     from nao_lab.config import load_config
     from nao_lab.naoqi.emulator import FakeNaoqi
-    from nao_lab.trial.mock_robot import kinematic_mock_in_stand_init
+    from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_in_stand_init, stand_init_placement
 
     loaded = load_config(args.config)
     clock = MonotonicClock()
 
     def make_robot():
+        if args.world == "mujoco":
+            from nao_lab.model.params import robot_params
+            from nao_lab.robot.mujoco_robot import MujocoRobot
+
+            joints_rad, transform_stance_sole_to_world = stand_init_placement(loaded)
+            return MujocoRobot(robot_params(loaded.config.robot.version), clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
+                               stand_planner=double_support_stand)  # fmt: skip
         return kinematic_mock_in_stand_init(loaded, clock, seed=args.seed)
 
     robot = make_robot()
     emulator = FakeNaoqi(
         robot, robot, robot_factory=make_robot, keep_world=args.keep_world, on_connection=_print_connection,
-        host=args.host, port=args.port, robot_version=loaded.config.robot.version, clock=clock,
+        host=args.host, port=args.port, robot_version=loaded.config.robot.version, clock=clock, boot_awake=args.world == "mujoco",
     )  # fmt: skip
     # The emulator's cycle is a pure-Python thread beside qi's handler threads: a shorter GIL
     # switch interval keeps replies from waiting the default 5 ms behind a cycle.
@@ -77,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         url = emulator.start()
         world = "; the world is kept between clients" if args.keep_world else ""
-        print(f"fake NAOqi listening on {url} (kinematic mock robot in StandInit{world}; Ctrl-C stops)", flush=True)
+        robot_name = "MuJoCo physics robot awake" if args.world == "mujoco" else "kinematic mock robot"
+        print(f"fake NAOqi listening on {url} ({robot_name} in StandInit{world}; Ctrl-C stops)", flush=True)
         stop.wait()
     finally:
         for signum, handler in previous.items():

@@ -227,6 +227,9 @@ class FakeNaoqi:
         clock: The emulator's clock; give the backing robot the same one. A MonotonicClock
             by default (UTC-based), so stamps compare across processes on one machine.
         client_poll_s: How often the connections of clients are looked at [s].
+        boot_awake: The robot waits awake, stiffness on (a physics robot at stiffness 0
+            would slump to the floor before the trial; a NAO that a lab has woken up and
+            left standing waits so). Otherwise it boots as NAO does, joints free.
 
     Raises:
         ConfigError: An argument is out of range.
@@ -250,6 +253,7 @@ class FakeNaoqi:
         wake_up_s: float = 0.5,
         clock: Clock | None = None,
         client_poll_s: float = CLIENT_POLL_S,
+        boot_awake: bool = False,
     ):
         if not 0 <= port <= 65535:
             raise ConfigError(f"port {port} is out of range 0..65535", field="port")
@@ -272,6 +276,7 @@ class FakeNaoqi:
         self.battery_percent = float(battery_percent)
         self.fall_tilt_rad = float(fall_tilt_rad)
         self.wake_up_s = float(wake_up_s)
+        self.boot_awake = bool(boot_awake)
         self._clock = clock if clock is not None else MonotonicClock()
         self._clock_ns = self._clock.now_ns
         #: Whether the emulated fall manager is on (ALMotion.setFallManagerEnabled).
@@ -403,11 +408,15 @@ class FakeNaoqi:
     def _boot(self, robot: Robot) -> _EmulatedBody:
         """Connect a backing robot and free its joints, as NAO boots; its body state."""
         robot.connect()
-        # The backing robot follows the boot's stiffness 0; the event a backend may raise for
+        # The backing robot follows the boot's stiffness; the event a backend may raise for
         # stiffness dropping to zero is the boot, not a fall.
-        robot.set_stiffness(0.0, 0.0)
+        robot.set_stiffness(1.0 if self.boot_awake else 0.0, 0.0)
         robot.poll_events()
-        return _EmulatedBody(robot, self._robot_version, self._clock_ns)
+        body = _EmulatedBody(robot, self._robot_version, self._clock_ns)
+        if self.boot_awake:
+            body.stiffness[:] = 1.0
+            body.awake = True
+        return body
 
     # ----------------------------------------------------------------- world
 

@@ -84,15 +84,20 @@ def kinematic_mock_in_stand_init(loaded: LoadedConfig, clock: Clock, seed: int |
         clock: The run's clock.
         seed: Seed of the mock's body and disturbances; the config's trial seed when None.
     """
-    cfg = loaded.config
-    params = robot_params(cfg.robot.version)
+    joints_rad, transform_stance_sole_to_world = stand_init_placement(loaded)
+    return _configured_mock(loaded, clock, seed, joints_rad, transform_stance_sole_to_world, double_support=True)
+
+
+def stand_init_placement(loaded: LoadedConfig) -> tuple[np.ndarray, np.ndarray]:
+    """StandInit's joints, and where its stance sole stands for a config's trial: at the
+    trial's start x, at StandInit's hip width in y (any simulated robot waiting for a trial)."""
+    params = robot_params(loaded.config.robot.version)
     model = NaoModel(params)
     stance = loaded.gait.stance
-    _, transform_start_sole_to_world = start_posture(model, loaded.gait, loaded.xd, cfg.initial_error_m, stance)
+    _, transform_start_sole_to_world = start_posture(model, loaded.gait, loaded.xd, loaded.config.initial_error_m, stance)
     joints_rad = stand_init_joints()
     hip_y_m = float(model.transform_sole_to_torso(stance, joints_rad)[1, 3])
-    transform_stance_sole_to_world = planar_transform(float(transform_start_sole_to_world[0, 3]), hip_y_m, 0.0)
-    return _configured_mock(loaded, clock, seed, joints_rad, transform_stance_sole_to_world, double_support=True)
+    return joints_rad, planar_transform(float(transform_start_sole_to_world[0, 3]), hip_y_m, 0.0)
 
 
 def _configured_mock(loaded: LoadedConfig, clock: Clock, seed: int | None, joints_rad: np.ndarray,

@@ -1,0 +1,36 @@
+"""A NAOqi rehearsal that meets physics: `nao-lab fake-naoqi --world mujoco` serves the MuJoCo
+NAO over qi, and `run-trial --robot naoqi` starts it from StandInit and walks it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("qi")
+pytest.importorskip("mujoco")
+
+from nao_lab.log.reader import read_log, validate_log  # noqa: E402
+from nao_lab.naoqi.emulator_process import FakeNaoqiProcess  # noqa: E402
+
+
+def test_the_physics_robot_over_qi_moves_from_stand_init_into_the_trial(tmp_path):
+    with FakeNaoqiProcess(extra_args=("--world", "mujoco")) as emulator:
+        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--duration", "1.5", "--json", "--no-dashboard", "--output", str(tmp_path)]
+        result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120)
+    assert result.returncode in (0, 1), result.stderr
+    assert "Traceback" not in result.stderr and "[ok] fall manager: on" in result.stderr
+    metrics = json.loads(result.stdout)
+    assert metrics["ground_truth"] and metrics["abort_reason"] != "fell"
+    log = read_log(metrics["log_path"], topics=["/trial/events", "/sim/ground_truth"])
+    assert validate_log(metrics["log_path"]).ok
+    events = [m.message["message"] for m in log.messages if m.topic == "/trial/events"]
+    # the physics robot stands awake in StandInit, and the planned move brings it into the trial
+    assert "start: standing already" in events and any(e.startswith("trial started") for e in events)
+    started = next(m.stamp_ns for m in log.messages if m.topic == "/trial/events" and m.message["message"].startswith("trial started"))
+    torso_z = [m.message["torso"]["position"]["z"] for m in log.messages if m.topic == "/sim/ground_truth" and m.stamp_ns <= started]
+    assert torso_z and min(torso_z) > 0.25, "the robot sagged or fell during the start"
+    assert metrics["duration_s"] > 1.0 and np.isfinite(metrics["rms_x_error_m"])
