@@ -43,6 +43,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
     parser.add_argument("--dashboard", action=argparse.BooleanOptionalAction, default=True,
                         help="serve the live status dashboard while the trial runs (default: on, on 127.0.0.1)")
+    parser.add_argument("--render", action="store_true",
+                        help="--robot mujoco: also render the trial offscreen, after it, to <log>.mp4 (where the machine can render)")
     parser.add_argument("--dashboard-port", type=int, metavar="PORT",
                         help=f"port of the dashboard (default {DEFAULT_DASHBOARD_PORT}, or a free one when that is taken)")
     parser.set_defaults(run=run)
@@ -94,6 +96,12 @@ def run(args: argparse.Namespace) -> int:
     output_dir = Path(args.output)
     if args.dashboard_port is not None and not 0 <= args.dashboard_port <= 65535:
         raise ConfigError(f"--dashboard-port {args.dashboard_port} is out of range 0..65535", field="--dashboard-port")
+    if args.render and args.robot != "mujoco":
+        raise ConfigError("--render draws the MuJoCo physics robot: give --robot mujoco", field="--render")
+    if args.render:
+        import os
+
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering: MuJoCo picks its GL when first imported
     progress = _ProgressLine(enabled=True)
     # built first: a bad input is refused, in one line, before anything starts
     parts = build_trial(
@@ -101,13 +109,24 @@ def run(args: argparse.Namespace) -> int:
         duration_s=duration, open_loop=args.open_loop, seed=args.seed, realtime=False if args.fast else None,
         naoqi_url=args.naoqi_url, rate_hz=args.rate, on_tick=progress, live_view=args.dashboard,
     )  # fmt: skip
+    video = None
+    if args.render:
+        from nao_lab.robot.mujoco_video import MujocoVideo
+
+        video = MujocoVideo(parts.robot)  # keeps a pose per frame during the trial; draws after it
+
+        def tick(status: TickStatus) -> None:
+            progress(status)
+            video.sample(status.t_s)
+
+        parts.runner.on_tick = tick
     with contextlib.ExitStack() as stack:
         dashboard = None
         if args.dashboard:
             dashboard = stack.enter_context(_dashboard(args, output_dir))
             parts.runner.dashboard = dashboard.feed
             parts.runner.stop_event = dashboard.feed.estop  # the page's e-stop
-        return _run(args, loaded, parts, progress, output_dir, dashboard)
+        return _run(args, loaded, parts, progress, output_dir, dashboard, video)
 
 
 def _dashboard(args: argparse.Namespace, output_dir: Path):
@@ -139,7 +158,7 @@ def _port_free(port: int) -> bool:
     return True
 
 
-def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, dashboard) -> int:
+def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, dashboard, video=None) -> int:
     output_dir.mkdir(parents=True, exist_ok=True)
     log_path = default_output_path(output_dir, loaded.config.name, ".mcap")
     # SIGTERM ends a trial like Ctrl-C: safe stop, valid log
@@ -173,6 +192,8 @@ def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, da
                                [(label, result.x_base_m, result.y_base_m, result.footholds)],
                                f"{loaded.config.name}: trial on {args.robot} / {args.camera}")  # fmt: skip
         metrics["plot_path"] = str(figure)
+    if video is not None:
+        metrics["video_path"] = _render(video, log_path.with_suffix(".mp4"))
     # the trial's summary beside its log, for the dashboard's list of trials and for reports
     summary_path = log_path.with_suffix(".json")
     summary_path.write_text(json.dumps(dict(metrics, open_loop=bool(args.open_loop), robot=args.robot, camera=args.camera), indent=2, default=float) + "\n")
@@ -222,6 +243,7 @@ def _summary_rows(m: dict, args: argparse.Namespace) -> list[tuple[str, str]]:
         ("abort", "none" if m["abort_reason"] is None else f"{m['abort_reason']}: {m['abort_message']}"),
         ("log", m["log_path"]),
         ("figure", m.get("plot_path", "none")),
+        *((("video", m["video_path"] or "none (this machine cannot render)"),) if "video_path" in m else ()),
     ]
 
 
@@ -238,6 +260,19 @@ def _trial_message(args: argparse.Namespace, loaded, parts) -> dict:
     calibration = parts.calibration
     return messages.trial(info.backend, info.body_id, args.camera, tuple(calibration.image_size), duration_s, runner.settings.rate_hz,
                           calibration.world_to_image(path_world), loaded.config.name, emulated)  # fmt: skip
+
+
+def _render(video, path: Path) -> str | None:
+    """The trial's video, drawn now that the trial is over; None (and one line why) where this
+    machine cannot render: the trial and its log are complete either way."""
+    from nao_lab.robot.mujoco_video import RenderError
+
+    print(f"nao-lab run-trial: rendering {video.frames} frames to {path}", file=sys.stderr, flush=True)
+    try:
+        return str(video.write(path))
+    except RenderError as error:
+        print(f"nao-lab run-trial: no video: {error}", file=sys.stderr)
+        return None
 
 
 def _print_checklist(items) -> None:
