@@ -8,6 +8,7 @@ named); 2 for bad input.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.commands.progress import ProgressBar
@@ -15,7 +16,7 @@ from nao_lab.config import load_config
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
 from nao_lab.commands.analyze_gains import stability_rows
 from nao_lab.trial.full_order_simulation import record_full_order_log, run_full_order_simulation
-from nao_lab.trial.plots import plot_tracking
+from nao_lab.trial.plots import TrackedRun, plot_footholds, plot_tracking, plot_x_tracking
 from nao_lab.trial.simulate import run_simulation
 
 
@@ -86,6 +87,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _physics_run(loaded, duration_s: float) -> TrackedRun:
+    """The IK-adapted controller on the MuJoCo physics NAO in simulated time (no log): the
+    paper's Webots curve. Its label says where it ended."""
+    from nao_lab.trial.factory import build_trial
+
+    parts = build_trial(loaded, robot_name="mujoco", duration_s=duration_s, realtime=False)
+    with parts.robot, parts.vision:
+        parts.runner.start_up()
+        trial = parts.runner.run()
+    ended = "" if trial.abort is None else f", ended at {trial.metrics['duration_s']:.1f} s: {trial.abort.reason}"
+    return TrackedRun(f"IK-adapted, physics NAO (MuJoCo{ended})", trial.times_s, trial.x_base_m, trial.x_desired_m, trial.footholds, trial.y_base_m)
+
+
 def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
     """`simulate --model full-order`: Eq. (15) on the hybrid model; 1 when a condition fails."""
     gains = Gains(args.kp, args.kd)
@@ -97,13 +111,17 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
         log_path = args.log or default_output_path("trials", f"{loaded.config.name}_full_order", ".mcap")
         summary["log_path"] = str(record_full_order_log(log_path, loaded, result, gains))
     if not args.no_plot:
-        runs = [("full-order (Eq. 15)", result.x_base_m, result.y_base_m, result.footholds)]
-        if args.compare:
+        runs = [TrackedRun("full-order (Eq. 15)", result.times_s, result.x_base_m, result.x_desired_m, result.footholds, result.y_base_m)]
+        if args.compare:  # as the paper's Fig. 2 draws MATLAB beside Webots
             other = run_simulation(loaded, duration, False, args.seed)
-            runs.append(("IK-adapted, kinematic mock", other.x_base_m, other.y_base_m, other.footholds))
-        path = args.plot or default_output_path("trials", "simulate", ".png")
+            runs.append(TrackedRun("IK-adapted, kinematic mock", other.times_s, other.x_base_m, other.x_desired_m, other.footholds, other.y_base_m))
+            runs.append(_physics_run(loaded, result.metrics["duration_s"]))
+        stem = Path(args.plot).with_suffix("") if args.plot else default_output_path("trials", "simulate", "")
         title = f"{loaded.config.name}: x_d(t) tracking, full-order model, Kp = {gains.kp:g}, Kd = {gains.kd:g}"
-        summary["plot_path"] = str(plot_tracking(path, result.times_s, result.x_desired_m, runs, title))
+        paths = plot_x_tracking(stem, runs, title) + plot_footholds(stem.with_name(stem.name + "_footholds"), runs,
+                                                                   {side: loaded.gait.nominal_foot_y_m(side) for side in ("left", "right")}, title)  # fmt: skip
+        summary["plot_path"] = str(paths[0])
+        summary["plot_paths"] = [str(p) for p in paths]
     if args.json:
         print_json(summary)
         return 1 if result.failures else 0

@@ -31,3 +31,12 @@ def test_replay_of_a_full_order_log_gives_the_simulations_own_metrics(tmp_path):
     assert replayed["steps"] == simulated["steps"] >= 2 and replayed["robot"] == "full-order"
     events = [m.message["message"] for m in read_log(log, topics=["/trial/events"]).messages]
     assert sum(e.endswith("foot down") for e in events) == simulated["steps"]
+
+
+def test_compare_draws_the_full_order_walk_beside_the_mock_and_the_physics_nao(tmp_path):
+    pytest.importorskip("mujoco")
+    code, summary = _json("simulate", "--model", "full-order", "--duration", "1.2", "--compare", "--json", "--no-log", "--plot", str(tmp_path / "fig2.png"))
+    assert code == 0
+    assert sorted(p.rsplit("/", 1)[-1] for p in summary["plot_paths"]) == ["fig2.png", "fig2.svg", "fig2_footholds.png", "fig2_footholds.svg"]
+    svg = (tmp_path / "fig2.svg").read_text()
+    assert "full-order (Eq. 15)" in svg and "kinematic mock" in svg and "physics NAO (MuJoCo" in svg
