@@ -12,11 +12,21 @@ the motor's driver is off and the joint swings free.
 The robot reads what NAO's sensors read: joint angles at the encoders' resolution (12 bits
 a turn), the torso's roll and pitch (the inertial unit's AngleX, AngleY) and the weight each
 foot's pressure sensors total (the sole's contact normal force over g). It publishes its
-true world state (torso and sole poses, the foot bearing more weight as the stance), and
-its contact forces and ZMP (:meth:`MujocoRobot.sole_contacts`), which the controller never
-reads. A fall is seen in the simulated state, a torso tilted past ``fall_tilt_rad`` or
-lower than ``fall_height_m``, and reported once through :meth:`poll_events` as "fallen",
-as NAOqi's fall manager reports it.
+true world state (torso and sole poses, the stance foot) and its contact forces and ZMP
+(:meth:`MujocoRobot.sole_contacts`), which the controller never reads.
+
+The true stance is the foot the robot stands on, and it changes once a step: the other foot
+becomes the stance when, after it has been clear of the floor (its lowest sole corner above
+``lift_off_height_m``), it comes to bear ``stance_load_share`` of the robot's weight (about
+0.1 s after it touches down). Not simply the foot bearing more weight: in double support, in
+a landing's bounce, when the robot rocks back onto the foot it was leaving and when a swing
+foot brushes the floor, the heavier foot changes back and forth within tens of milliseconds,
+and the trial counts each change of the true stance as a step (a walk of 14 steps counted
+43).
+
+A fall is seen in the simulated state, a torso tilted past ``fall_tilt_rad`` or lower than
+``fall_height_m``, and reported once through :meth:`poll_events` as "fallen", as NAOqi's
+fall manager reports it.
 
 Time: the physics integrates lazily up to its clock's ``now_ns()`` whenever the robot is
 read or commanded, so it runs with a simulated clock (``--fast``) and a monotonic one alike.
@@ -82,6 +92,12 @@ class MujocoRobot(Robot):
         stand_move_s: ``stand()`` moves the targets to the stand over this long [s].
         stand_timeout_s: ``stand()`` then waits at most this long for the robot to rest [s].
         rest_speed_rad_s: The robot rests when no joint nor the base moves faster [rad/s, m/s].
+        lift_off_height_m: A swing sole whose lowest corner has risen higher than this above
+            the floor has stepped: once it bears ``stance_load_share`` of the weight it is
+            the true stance [m]. Above a foot's rocking on an edge and its bounce at a
+            landing (a few mm), well under a step's clearance (2-2.5 cm).
+        stance_load_share: Share of the floor's normal push on the soles that makes a foot
+            which has stepped the true stance [-].
     """
 
     def __init__(
@@ -99,6 +115,8 @@ class MujocoRobot(Robot):
         stand_move_s: float = 0.5,
         stand_timeout_s: float = 2.0,
         rest_speed_rad_s: float = 0.01,
+        lift_off_height_m: float = 0.005,
+        stance_load_share: float = 0.9,
     ):
         mujoco = self._mujoco = import_mujoco()
         self.params = params
@@ -109,6 +127,8 @@ class MujocoRobot(Robot):
         self.stand_move_s = stand_move_s
         self.stand_timeout_s = stand_timeout_s
         self.rest_speed_rad_s = rest_speed_rad_s
+        self.lift_off_height_m = lift_off_height_m
+        self.stance_load_share = stance_load_share
         self.mj_model = mujoco.MjModel.from_xml_string(mjcf_from_params(params, self.options))
         self.mj_data = mujoco.MjData(self.mj_model)
         m = self.mj_model
@@ -121,6 +141,7 @@ class MujocoRobot(Robot):
         self._torso_body = m.body(TORSO_BODY).id
         self._floor_geom = m.geom(FLOOR_GEOM).id
         self._sole_geoms = {m.geom(SOLE_GEOMS[side]).id: side for side in SIDES}
+        self._sole_geom_of = {side: geom for geom, side in self._sole_geoms.items()}
         self._sole_sites = {side: m.site(SOLE_SITES[side]).id for side in SIDES}
         self.mass_kg = float(m.body_subtreemass[self._torso_body])
         self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
@@ -133,6 +154,8 @@ class MujocoRobot(Robot):
         self._stiffness = 1.0
         self._events: list[RobotEvent] = []
         self._fallen = False
+        self._stance = stance
+        self._swing_stepped = False  # the other foot has been clear of the floor since the stance changed
         self._connected = False
         self._wall_s = 0.0
         self._steps = 0
@@ -224,17 +247,21 @@ class MujocoRobot(Robot):
 
     # ------------------------------------------------------------------ ground truth
     def world_state(self) -> WorldState:
-        """The true world state now; the stance is the sole bearing more weight."""
+        """The true world state now; the stance is the foot stood on (see the module's notes)."""
         self._advance()
         torso = np.eye(4)
         torso[:3, :3] = self._torso_rotation()
         torso[:3, 3] = self.mj_data.xpos[self._torso_body]
-        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._loaded_side(),
+        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._stance,
                           self.sole_contacts())  # fmt: skip
 
     def sole_contacts(self) -> SoleContacts:
         """The contact forces on the soles and the ZMP now (ground truth)."""
         self._advance()
+        return self._contacts()
+
+    def _contacts(self) -> SoleContacts:
+        """The contact forces and the ZMP of the state the physics has reached."""
         mujoco, m, d = self._mujoco, self.mj_model, self.mj_data
         forces = {side: np.zeros(3) for side in SIDES}
         moment = np.zeros(2)
@@ -295,7 +322,7 @@ class MujocoRobot(Robot):
         now = self.clock.now_ns()
         dt_ns = int(round(self.mj_model.opt.timestep * 1e9))
         ramp_end_ns = self._stiffness_ramp[3]
-        # falls are looked for every 10 ms of simulated time
+        # falls and steps are looked for every 10 ms of simulated time
         chunk_steps = max(int(0.01e9 // dt_ns), 1)
         wall_began = time.perf_counter()
         while self._time_ns + dt_ns <= now:
@@ -307,6 +334,7 @@ class MujocoRobot(Robot):
             self._time_ns += int(steps) * dt_ns
             self._steps += int(steps)
             self._check_fall()
+            self._update_stance()
         self._wall_s += time.perf_counter() - wall_began
 
     def _apply_stiffness(self, now_ns: int) -> None:
@@ -329,6 +357,18 @@ class MujocoRobot(Robot):
                                            f"{height_m * 100:.0f} cm above the floor (limits {math.degrees(self.fall_tilt_rad):.0f} deg, "
                                            f"{self.fall_height_m * 100:.0f} cm)"))  # fmt: skip
 
+    def _update_stance(self) -> None:
+        """The swing foot becomes the stance once, having been clear of the floor, it bears
+        the robot."""
+        swing = "right" if self._stance == "left" else "left"
+        if not self._swing_stepped:
+            self._swing_stepped = self._lowest_corner_m(self._sole_geom_of[swing]) > self.lift_off_height_m
+            return
+        contacts = self._contacts()
+        total_n = contacts.normal_force_n("left") + contacts.normal_force_n("right")
+        if total_n > 0.0 and contacts.normal_force_n(swing) >= self.stance_load_share * total_n:
+            self._stance, self._swing_stepped = swing, False
+
     def _place(self, joints_rad: np.ndarray, stance: str, transform_stance_sole_to_world: np.ndarray) -> None:
         """Put the robot at rest in ``joints_rad`` with its ``stance`` sole at that floor pose,
         lowered until its lowest sole corner touches the floor, and command that posture."""
@@ -346,6 +386,7 @@ class MujocoRobot(Robot):
         d.qpos[2] -= lowest_m
         mujoco.mj_forward(m, d)
         self._set_targets(joints_rad)
+        self._stance, self._swing_stepped = stance, False
 
     def _lowest_corner_m(self, geom: int) -> float:
         """Height of the lowest corner of box ``geom`` [m], after kinematics."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import sys
 
 import numpy as np
@@ -45,7 +46,7 @@ def _run(clock: SimClock, robot: MujocoRobot, duration_s: float) -> None:
     robot.read_joint_state()
 
 
-def test_standing_the_feet_bear_the_robots_weight_and_the_zmp_lies_between_them(robot, clock):
+def test_standing_the_feet_bear_the_robots_weight_and_the_zmp_lies_between_them(robot, clock, loaded):
     _run(clock, robot, 0.5)
     state = robot.read_joint_state()
     assert sum(state.foot_weight_kg) == pytest.approx(robot.mass_kg, rel=0.01)
@@ -59,10 +60,42 @@ def test_standing_the_feet_bear_the_robots_weight_and_the_zmp_lies_between_them(
     left, right = world.transform_left_sole_to_world[:2, 3], world.transform_right_sole_to_world[:2, 3]
     low, high = np.minimum(left, right) - (0.06, 0.05), np.maximum(left, right) + (0.1, 0.05)
     assert (low <= contacts.zmp_in_world).all() and (contacts.zmp_in_world <= high).all()
-    heavier = "left" if state.foot_weight_kg[0] >= state.foot_weight_kg[1] else "right"
-    assert world.stance == heavier
+    assert world.stance == loaded.gait.stance  # on both feet, the stance stays the foot it was placed on
     assert abs(state.torso_angles_rad[0]) < 0.05 and abs(state.torso_angles_rad[1]) < 0.05
     assert not robot.poll_events()
+
+
+def test_the_true_stance_changes_once_a_step_where_the_heavier_foot_flickers(tmp_path):
+    # a walk of the gait designed for 0.05 m/s: in each double support, each landing's bounce
+    # and each brush of a swing foot the heavier foot changes back and forth; the true stance
+    # changes once a step, soon after the controller's switch (or just before, when the
+    # swing foot lands early), and the footholds alternate, a step length apart
+    config = tmp_path / "walk.yaml"
+    config.write_text("trajectory:\n  speed_m_s: 0.05\n")
+    loaded = load_config(config)
+    assert loaded.gait.name == "walk_0.05_m_s"
+    switches: list[float] = []  # the controller's, by tick time
+    heavier: list[str] = []  # the foot bearing more weight, each tick
+
+    def on_tick(status):
+        if status.step_index > len(switches):
+            switches.append(status.t_s)
+        contacts = parts.robot.sole_contacts()
+        heavier.append("left" if contacts.normal_force_n("left") >= contacts.normal_force_n("right") else "right")
+
+    parts = build_trial(loaded, robot_name="mujoco", duration_s=3.0, realtime=False, on_tick=on_tick)
+    with parts.robot:
+        result = parts.runner.run()
+    assert result.metrics["abort_reason"] is None
+    assert len(switches) == 4  # 0.7 s steps
+    assert sum(a != b for a, b in itertools.pairwise(heavier)) > 2 * len(switches)  # what counting the heavier foot counts
+    assert result.metrics["steps"] == len(switches)
+    footholds = result.footholds
+    assert [f.side for f in footholds] == ["right", "left", "right", "left"]
+    for foothold, t_s in zip(footholds, switches):
+        assert -0.05 <= foothold.t_s - t_s <= 0.2
+    steps_m = np.diff([f.x_m for f in footholds])
+    np.testing.assert_allclose(steps_m, loaded.gait.step_length_m, atol=0.005)
 
 
 def test_a_saturated_servo_gives_its_stall_torque_times_the_stiffness(robot, clock):
