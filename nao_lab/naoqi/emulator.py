@@ -135,6 +135,15 @@ class _Ramp:
         return self.start + alpha * (self.end - self.start)
 
 
+#: A posture is reached when every joint is this close to it [rad] ...
+POSTURE_REACHED_RAD = 0.01
+#: ... or within this of it and at rest (moving less than POSTURE_AT_REST_RAD a cycle for
+#: POSTURE_REST_CYCLES cycles): a servo under load settles a little off its target.
+POSTURE_NEAR_RAD = 0.05
+POSTURE_AT_REST_RAD = 2e-4
+POSTURE_REST_CYCLES = 5
+
+
 class _EmulatedBody:
     """The state ALMotion, DCM and ALMemory share for one backing robot; every access holds
     ``lock``. A world reset makes a new one."""
@@ -794,11 +803,20 @@ class FakeNaoqi:
                 body.fraction[:] = min(1.0, max(0.05, float(speed_fraction)))
                 body.dcm_segments = [None] * len(body.joint_names)
             deadline_s = time.monotonic() + 10.0
+            previous_rad, still_cycles = None, 0
             while time.monotonic() < deadline_s:
                 with body.lock:
-                    error_rad = float(np.abs(body.measured_rad - body.stand_rad).max())
-                if error_rad < 0.01:
+                    measured_rad = body.measured_rad.copy()
+                error_rad = float(np.abs(measured_rad - body.stand_rad).max())
+                if error_rad < POSTURE_REACHED_RAD:
                     break
+                # a physics robot's servos hold the posture a little off under gravity: it is
+                # reached when the joints have come to rest near it
+                moving = previous_rad is None or float(np.abs(measured_rad - previous_rad).max()) > POSTURE_AT_REST_RAD
+                still_cycles = 0 if moving else still_cycles + 1
+                if error_rad < POSTURE_NEAR_RAD and still_cycles >= POSTURE_REST_CYCLES:
+                    break
+                previous_rad = measured_rad
                 time.sleep(self._cycle_s)
             with body.lock:
                 body.awake = True
