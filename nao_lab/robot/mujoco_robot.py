@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nao_lab.clock import Clock
-from nao_lab.errors import MissingDependencyError, UnknownJointError
+from nao_lab.errors import ConfigError, MissingDependencyError, UnknownJointError
 from nao_lab.math.rotations import planar_pose, planar_transform, rpy_from_matrix
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, joint_index
 from nao_lab.model.limits import TargetGuard
@@ -68,6 +68,8 @@ def import_mujoco():
         import mujoco
     except ImportError:
         raise MissingDependencyError("mujoco", MUJOCO_INSTALL_HINT) from None
+    except RuntimeError as error:  # e.g. MUJOCO_GL names no OpenGL backend MuJoCo knows
+        raise ConfigError(f"MuJoCo cannot start: {error}", field="MUJOCO_GL" if "MUJOCO_GL" in str(error) else None) from None
     return mujoco
 
 
