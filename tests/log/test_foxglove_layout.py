@@ -4,8 +4,6 @@ leave it silently showing nothing."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import re
 from pathlib import Path
@@ -13,7 +11,6 @@ from pathlib import Path
 import pytest
 import tomllib
 
-from nao_lab.cli import main
 from nao_lab.log.foxglove import FOXGLOVE_LAYOUT_NAME, foxglove_layout_path
 from nao_lab.log.reader import TrialLog, read_log
 from nao_lab.log.schemas import TOPICS
@@ -29,14 +26,9 @@ def layout() -> dict:
 
 
 @pytest.fixture(scope="module")
-def trial_log(tmp_path_factory: pytest.TempPathFactory) -> TrialLog:
-    """The log of a 2 s simulated trial."""
-    directory = tmp_path_factory.mktemp("foxglove-trial")
-    stdout = io.StringIO()
-    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(io.StringIO()):
-        code = main(["run-trial", "--fast", "--duration", "2", "--output", str(directory), "--json", "--no-dashboard"])
-    assert code == 0
-    return read_log(json.loads(stdout.getvalue())["log_path"])
+def trial_log(trial_log_path: Path) -> TrialLog:
+    """The shared 2 s trial's log, read."""
+    return read_log(trial_log_path)
 
 
 def _panel_ids(node: dict | str) -> list[str]:

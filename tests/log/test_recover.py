@@ -7,7 +7,6 @@ records end before the cut, found by walking the complete file's chunks from its
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import struct
@@ -28,14 +27,9 @@ MESSAGE_OPCODE = 0x05
 
 
 @pytest.fixture(scope="module")
-def trial_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The log of a 2 s simulated trial (images, every topic, metadata and attachments)."""
-    directory = tmp_path_factory.mktemp("recover-trial")
-    stdout = io.StringIO()
-    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(io.StringIO()):
-        code = main(["run-trial", "--fast", "--duration", "2", "--output", str(directory), "--json", "--no-dashboard"])
-    assert code == 0
-    return Path(json.loads(stdout.getvalue())["log_path"])
+def trial_log(trial_log_path: Path) -> Path:
+    """The shared 2 s trial's log (read only: the tests cut and damage copies of it)."""
+    return trial_log_path
 
 
 def _messages_with_end_offsets(path: Path) -> list[tuple[int, str, int, int, int, bytes]]:
