@@ -71,3 +71,12 @@ vision:                        # null or left out: the shipped default (syntheti
   feet: null                   # the feet's tags: ids, sizes, poses on the soles
   layout: null                 # floor reference markers the synthetic camera shows
   method: plane                # plane: tags on their own plane (needs the camera pose); floor: homography only
+mujoco:                        # --robot mujoco: the physics NAO (nao_lab/model/mjcf.py); the controller keeps the nominal model
+  timestep_s: 0.001            # physics step
+  floor_friction: 0.8          # Coulomb friction of the soles on the floor
+  servo_time_constant_s: 0.075 # each joint servo follows its target as this first-order lag (unloaded); NAO's gains are unpublished
+  servo_velocity_gain_ratio: 2.0  # the servo's velocity gain, as a multiple of the motor's back-EMF damping
+  servo_torque_scale: 1.0      # share of each motor's stall torque at stiffness 1
+  link_mass_scale: 1.0         # the simulated robot's link masses (and inertias) times this ...
+  link_mass_error: 0.0         # ... and each link's own factor within +-this, drawn by the trial's seed
+  push: null                   # a shove on the torso: {at_s: (null: mid-trial), at_spread_s: 0 (+-, by the seed), impulse_n_s: 0.5, direction_deg: 90 (left; 0 forward), duration_s: 0.1}

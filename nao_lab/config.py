@@ -167,6 +167,30 @@ class NaoqiSection(_Strict):
         return self
 
 
+class PushSection(_Strict):
+    """A shove on the physics NAO's torso (see nao_lab.robot.mujoco_robot.Push)."""
+
+    at_s: float | None = Field(None, ge=0.0)  # None: the middle of the trial
+    at_spread_s: float = Field(0.0, ge=0.0, le=10.0)  # the time drawn within +-this of at_s, by the seed (pushes at every phase of a step)
+    impulse_n_s: float = Field(0.5, ge=0.0, le=20.0)
+    direction_deg: float = 90.0  # from X_W: 0 forward, 90 to the left
+    duration_s: float = Field(0.1, gt=0.0, le=2.0)
+
+
+class MujocoSection(_Strict):
+    """`--robot mujoco`: the physics of the simulated NAO (nao_lab.model.mjcf) and what it
+    meets; the controller always keeps the nominal model."""
+
+    timestep_s: float = Field(0.001, gt=0.0, le=0.005)
+    floor_friction: float = Field(0.8, gt=0.0, le=5.0)
+    servo_time_constant_s: float = Field(0.075, gt=0.0, le=0.5)
+    servo_velocity_gain_ratio: float = Field(2.0, ge=0.0, le=20.0)
+    servo_torque_scale: float = Field(1.0, gt=0.0, le=1.0)
+    link_mass_scale: float = Field(1.0, ge=0.5, le=1.5)  # every link's mass and inertia times this
+    link_mass_error: float = Field(0.0, ge=0.0, le=0.5)  # ... and each its own factor within +-this, by the seed
+    push: PushSection | None = None
+
+
 class VisionSection(_Strict):
     """Camera, calibration, floor markers and foot tags; null (or left out) means the shipped default."""
 
@@ -189,6 +213,7 @@ class NaoLabConfig(_Strict):
     simulate: SimulateSection = SimulateSection()
     trial: TrialSection = TrialSection()
     naoqi: NaoqiSection = NaoqiSection()
+    mujoco: MujocoSection = MujocoSection()
     vision: VisionSection = VisionSection()
 
 
@@ -259,6 +284,8 @@ def _section_model(location: tuple) -> type[BaseModel] | None:
             continue
         field = model.model_fields.get(str(part)) if model is not None else None
         annotation = field.annotation if field is not None else None
+        # an optional section (X | None) holds the fields of X
+        annotation = next((a for a in getattr(annotation, "__args__", ()) if isinstance(a, type) and issubclass(a, BaseModel)), annotation)
         model = annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else None
     return model
 

@@ -49,6 +49,10 @@ def _run(argv: list[str], capsys) -> tuple[int, str]:
         (lambda r: r["trajectory"].__setitem__("speed_m_s", -0.04), "trajectory.speed_m_s"),
         (lambda r: r.__setitem__("gait", "missing/gait.yaml"), "gait file not found"),
         (lambda r: r["robot"].__setitem__("version", "V7"), "robot.version"),
+        (lambda r: r["mujoco"].__setitem__("servo_time_constant_s", 0.0), "mujoco.servo_time_constant_s"),
+        (lambda r: r["mujoco"].__setitem__("link_mass_scale", 2.0), "mujoco.link_mass_scale"),
+        (lambda r: r["mujoco"].__setitem__("push", {"impuls_n_s": 0.5}), "did you mean 'impulse_n_s'"),
+        (lambda r: r["mujoco"].__setitem__("push", {"duration_s": 0.0}), "mujoco.push.duration_s"),
     ],
 )
 def test_bad_config_fields(tmp_path, capsys, edit, expected):

@@ -57,19 +57,17 @@ def run(args: argparse.Namespace) -> int:
     from nao_lab.clock import MonotonicClock
     from nao_lab.config import load_config
     from nao_lab.naoqi.emulator import FakeNaoqi
-    from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_in_stand_init, stand_init_placement
+    from nao_lab.trial.mock_robot import kinematic_mock_in_stand_init, stand_init_placement
 
     loaded = load_config(args.config)
     clock = MonotonicClock()
 
     def make_robot():
         if args.world == "mujoco":
-            from nao_lab.model.params import robot_params
-            from nao_lab.robot.mujoco_robot import MujocoRobot
+            from nao_lab.trial.physics_robot import physics_robot
 
             joints_rad, transform_stance_sole_to_world = stand_init_placement(loaded)
-            return MujocoRobot(robot_params(loaded.config.robot.version), clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
-                               stand_planner=double_support_stand)  # fmt: skip
+            return physics_robot(loaded, clock, loaded.config.trial.seed if args.seed is None else args.seed, joints_rad, loaded.gait.stance, transform_stance_sole_to_world)
         return kinematic_mock_in_stand_init(loaded, clock, seed=args.seed)
 
     robot = make_robot()

@@ -8,12 +8,19 @@ agree on masses, centres of mass, inertias and every frame; what MuJoCo adds is 
   (rotor inertia x ratio^2) and its damping the motor's back-EMF damping (joint stall torque /
   joint no-load speed): a voltage-driven DC motor's torque falls linearly with its speed, so
   a servo that saturates reaches the motor's no-load speed and no more.
-- **Servos.** One MuJoCo ``position`` actuator per motor, torque saturated at the joint's
-  stall torque (``forcerange``; the robot side scales it by the stiffness). NAO's servo gains
-  are unpublished: the gain of each joint is chosen so that, unsaturated, the servo settles
-  as a first-order lag of :attr:`ServoSettings.time_constant_s` (kp = damping / time
-  constant; 25 ms by default, inside the 20-50 ms lag NAO's joints show, and the gains then
-  hold a standing NAO within about a degree of its targets).
+- **Servos.** One MuJoCo ``position`` actuator per motor, a PD loop as on NAO's motor
+  boards, torque saturated at the joint's stall torque (``forcerange``; the robot side scales
+  it by the stiffness). NAO's servo gains are unpublished. The position gain of each joint is
+  chosen so that, unsaturated and unloaded, the servo follows its target as a first-order
+  lag of :attr:`ServoSettings.time_constant_s` (kp = (back-EMF damping + kv) / time
+  constant). 75 ms by default: with NAO's 20 ms command cycle its joints trail a moving
+  target by a few cycles, and stiffer servos (25-40 ms) make the walk's landings bounce (the
+  default walk then fails in half of the seeds). The velocity gain kv is
+  :attr:`ServoSettings.velocity_gain_ratio` times the motor's back-EMF damping: with the
+  back-EMF alone, a stance leg carrying the body is a spring of about 1.3 Hz with 15 % of
+  critical damping, and the robot rocks several degrees on its soles each step, which a real
+  NAO (geared 130:1 and 201:1, its gearbox friction and the board's loop damping it) does
+  not; with kv at twice the back-EMF the body's modes are damped to about half of critical.
 - **Hip coupling.** LHipYawPitch and RHipYawPitch are one motor on NAO: an equality
   constraint makes RHipYawPitch equal LHipYawPitch, and one actuator, on LHipYawPitch,
   drives both. The motor's armature and damping are split between the two joints, so the
@@ -67,25 +74,34 @@ class ServoSettings:
     """NAO's joint position servo as emulated (its real gains are not published).
 
     Attributes:
-        time_constant_s: Unsaturated response of every servo, a first-order lag [s]: each
-            joint's gain is its motor damping over it. 25 ms by default: NAO's joints follow
-            a step of their target with a lag of 20-50 ms.
+        time_constant_s: Unsaturated, unloaded response of every servo, a first-order lag
+            [s]: each joint's position gain is its whole damping (the motor's back-EMF and
+            the servo's kv) over it.
         torque_scale: Fraction of each joint's stall torque the servo may apply at stiffness
             1 [-]; 1 is the datasheet's stall torque without gearbox losses (an upper bound).
+        velocity_gain_ratio: The servo's velocity gain kv as a multiple of the joint's
+            back-EMF damping [-] (0: the motor's own damping alone).
     """
 
-    time_constant_s: float = 0.025
+    time_constant_s: float = 0.075
     torque_scale: float = 1.0
+    velocity_gain_ratio: float = 2.0
 
     def __post_init__(self) -> None:
         if not self.time_constant_s > 0.0:
             raise ConfigError(f"servo time constant must be > 0 s, got {self.time_constant_s}", field="mujoco.servo.time_constant_s")
         if not 0.0 < self.torque_scale <= 1.0:
             raise ConfigError(f"servo torque scale must be in (0, 1], got {self.torque_scale}", field="mujoco.servo.torque_scale")
+        if not 0.0 <= self.velocity_gain_ratio <= 20.0:
+            raise ConfigError(f"servo velocity gain ratio must be in [0, 20], got {self.velocity_gain_ratio}", field="mujoco.servo.velocity_gain_ratio")
 
     def gain_nm_rad(self, joint: str) -> float:
         """Position gain kp of the servo of ``joint`` [N m/rad]."""
-        return joint_motor(joint).back_emf_damping_nm_s_rad / self.time_constant_s
+        return (1.0 + self.velocity_gain_ratio) * joint_motor(joint).back_emf_damping_nm_s_rad / self.time_constant_s
+
+    def velocity_gain_nm_s_rad(self, joint: str) -> float:
+        """Velocity gain kv of the servo of ``joint`` [N m s/rad]."""
+        return self.velocity_gain_ratio * joint_motor(joint).back_emf_damping_nm_s_rad
 
     def torque_limit_nm(self, joint: str) -> float:
         """Largest torque of the servo of ``joint`` at stiffness 1 [N m]."""
@@ -219,6 +235,7 @@ def mjcf_from_params(params: RobotParams, options: MjcfOptions | None = None) ->
             continue  # driven by the LHipYawPitch motor through the equality
         limit = servo.torque_limit_nm(joint.name)
         lines.append(f'    <position name="{joint.name}" joint="{joint.name}" kp="{servo.gain_nm_rad(joint.name):.9g}" '
+                     f'kv="{servo.velocity_gain_nm_s_rad(joint.name):.9g}" '
                      f'forcerange="{-limit:.9g} {limit:.9g}" ctrlrange="{joint.lower_rad:.9g} {joint.upper_rad:.9g}"/>')  # fmt: skip
     lines += ["  </actuator>", "</mujoco>"]
     return "\n".join(lines) + "\n"

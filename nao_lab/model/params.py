@@ -352,3 +352,33 @@ def perturbed_params(params: RobotParams, rng: np.random.Generator, link_scale_r
         for joint, scale in zip(params.joints, scales)
     )
     return replace(params, joints=joints, sole_below_ankle_m=float(scales[-1] * params.sole_below_ankle_m))
+
+
+def mass_scaled_params(params: RobotParams, rng: np.random.Generator | None, mass_error: float = 0.0, mass_scale: float = 1.0) -> RobotParams:
+    """A robot heavier or lighter than its table: each link's mass and inertia scaled.
+
+    Every link gets the factor ``mass_scale`` times its own factor drawn uniformly from
+    [1 - mass_error, 1 + mass_error]; its inertia scales with its mass (the same shape, a
+    denser material), its centre of mass stays. The physics robot is built from the result
+    while the controller keeps the nominal table: the mismatch a lab has between a model
+    and its robot (batteries, wear, added markers and cables).
+
+    Args:
+        params: The nominal table.
+        rng: Source of the draws (one per link); may be None when ``mass_error`` is 0.
+        mass_error: Largest relative change of a link's own factor [-], in [0, 0.5].
+        mass_scale: Common factor of every link's mass [-], in [0.5, 1.5].
+
+    Raises:
+        ConfigError: A factor outside its range.
+    """
+    if not 0.0 <= mass_error <= 0.5:
+        raise ConfigError(f"link mass error must be in [0, 0.5], got {mass_error}", field="mujoco.link_mass_error")
+    if not 0.5 <= mass_scale <= 1.5:
+        raise ConfigError(f"link mass scale must be in [0.5, 1.5], got {mass_scale}", field="mujoco.link_mass_scale")
+    own = np.ones(len(params.links)) if mass_error == 0.0 else 1.0 + rng.uniform(-mass_error, mass_error, len(params.links))
+    links = tuple(
+        replace(link, mass_kg=float(link.mass_kg * factor), inertia_kgm2=tuple(float(v * factor) for v in link.inertia_kgm2))
+        for link, factor in zip(params.links, mass_scale * own)
+    )
+    return replace(params, links=links)

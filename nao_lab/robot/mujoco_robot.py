@@ -24,6 +24,10 @@ foot brushes the floor, the heavier foot changes back and forth within tens of m
 and the trial counts each change of the true stance as a step (a walk of 14 steps counted
 43).
 
+Pushes (:class:`Push`) are a constant force on the torso's centre of mass for a short
+while, at a time counted from the robot's placement (a trial starts then), each reported
+once through :meth:`poll_events` as "push" so that the log shows when it came.
+
 A fall is seen in the simulated state, a torso tilted past ``fall_tilt_rad`` or lower than
 ``fall_height_m``, and reported once through :meth:`poll_events` as "fallen", as NAOqi's
 fall manager reports it.
@@ -73,6 +77,33 @@ def import_mujoco():
     return mujoco
 
 
+@dataclass(frozen=True)
+class Push:
+    """A shove on the torso: ``impulse_n_s`` spread evenly over ``duration_s``.
+
+    Attributes:
+        at_s: When it begins, after the robot was placed [s].
+        impulse_n_s: Its impulse [N s] (0.5 N s changes a 5.4 kg NAO's speed by 9 cm/s).
+        direction_rad: Its direction in the floor plane from X_W (0: forward, pi/2: to the
+            robot's left at the start) [rad].
+        duration_s: How long the force lasts [s].
+    """
+
+    at_s: float
+    impulse_n_s: float
+    direction_rad: float = 0.0
+    duration_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not (self.at_s >= 0.0 and self.duration_s > 0.0 and self.impulse_n_s >= 0.0):
+            raise ConfigError(f"a push needs at_s >= 0, duration_s > 0 and impulse_n_s >= 0, got {self}", field="mujoco.push")
+
+    def force_n(self) -> np.ndarray:
+        """The force while it lasts, in the world frame [N]."""
+        magnitude = self.impulse_n_s / self.duration_s
+        return magnitude * np.array([math.cos(self.direction_rad), math.sin(self.direction_rad), 0.0])
+
+
 class MujocoRobot(Robot):
     """The MuJoCo NAO (also a WorldStateProvider).
 
@@ -100,6 +131,7 @@ class MujocoRobot(Robot):
             landing (a few mm), well under a step's clearance (2-2.5 cm).
         stance_load_share: Share of the floor's normal push on the soles that makes a foot
             which has stepped the true stance [-].
+        pushes: Shoves on the torso during the run.
     """
 
     def __init__(
@@ -119,6 +151,7 @@ class MujocoRobot(Robot):
         rest_speed_rad_s: float = 0.01,
         lift_off_height_m: float = 0.005,
         stance_load_share: float = 0.9,
+        pushes: tuple[Push, ...] = (),
     ):
         mujoco = self._mujoco = import_mujoco()
         self.params = params
@@ -164,6 +197,9 @@ class MujocoRobot(Robot):
         self._place(*self._initial)
         mujoco.mj_step(m, self.mj_data, nstep=max(int(round(settle_s / m.opt.timestep)), 0))
         self._time_ns = clock.now_ns()
+        # each push's (start, end) on the clock [ns], and whether it was reported
+        self._pushes = [(p, self._time_ns + int(p.at_s * 1e9), self._time_ns + int((p.at_s + p.duration_s) * 1e9)) for p in pushes]
+        self._pushes_reported: set[int] = set()
 
     # ------------------------------------------------------------------ Robot
     @property
@@ -332,6 +368,8 @@ class MujocoRobot(Robot):
             if self._time_ns < ramp_end_ns:
                 steps = 1  # a stiffness ramp moves every step
                 self._apply_stiffness(self._time_ns)
+            if self._pushes:
+                steps = self._apply_pushes(int(steps), dt_ns)
             self._mujoco.mj_step(self.mj_model, self.mj_data, nstep=int(steps))
             self._time_ns += int(steps) * dt_ns
             self._steps += int(steps)
@@ -347,6 +385,24 @@ class MujocoRobot(Robot):
         self.mj_model.actuator_forcerange[:, 1] = self._stiffness * self._torque_limit_nm
         # a driven motor brakes by its back-EMF; with its driver off (stiffness 0) it is free
         self.mj_model.dof_damping[:] = self._motor_damping if self._stiffness > 0.0 else 0.0
+
+    def _apply_pushes(self, steps: int, dt_ns: int) -> int:
+        """Set the torso's external force for the next steps, and how many steps that force
+        holds (a chunk ends where a push begins or ends)."""
+        now = self._time_ns
+        force = np.zeros(3)
+        for i, (push, start_ns, end_ns) in enumerate(self._pushes):
+            if start_ns <= now < end_ns:
+                force += push.force_n()
+                if i not in self._pushes_reported:
+                    self._pushes_reported.add(i)
+                    self._events.append(RobotEvent(now, "push", f"pushed: {push.impulse_n_s:g} N s at {math.degrees(push.direction_rad):.0f} deg "
+                                                   f"from X_W over {push.duration_s * 1e3:.0f} ms"))  # fmt: skip
+            for boundary_ns in (start_ns, end_ns):
+                if boundary_ns > now:
+                    steps = min(steps, max((boundary_ns - now) // dt_ns, 1))
+        self.mj_data.xfrc_applied[self._torso_body, :3] = force
+        return steps
 
     def _check_fall(self) -> None:
         if self._fallen:

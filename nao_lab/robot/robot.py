@@ -40,7 +40,7 @@ class RobotEvent:
 
     Attributes:
         stamp_ns: When it happened [ns].
-        kind: "falling", "fallen", "link_lost" or "hot_joint".
+        kind: "falling", "fallen", "link_lost", "hot_joint" or (a simulated robot) "push".
         message: Human-readable detail.
     """
 

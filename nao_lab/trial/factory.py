@@ -26,7 +26,7 @@ from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.errors import CalibrationError, CameraError
 from nao_lab.trial.checklist import ChecklistContext
-from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_at_start
+from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.world import GroundTruth
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
@@ -125,8 +125,7 @@ def build_trial(
     duration_s = trial.duration_s if duration_s is None else duration_s
     realtime = trial.realtime if realtime is None else realtime
     rate_hz = cfg.controller.rate_hz if rate_hz is None else rate_hz
-    params = robot_params(cfg.robot.version)
-    gait, xd = loaded.gait, loaded.xd
+    gait = loaded.gait
     clock = MonotonicClock() if realtime else SimClock()
     calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
@@ -137,11 +136,11 @@ def build_trial(
     if robot_name == "kinematic":
         robot: Robot = kinematic_mock_at_start(loaded, clock, seed)
     elif robot_name == "mujoco":
-        from nao_lab.robot.mujoco_robot import MujocoRobot
+        from nao_lab.trial.physics_robot import physics_robot
 
         # the physics NAO starts where a trial puts a real one: the start posture, by the nominal model
         joints0, stance_pose0 = start_posture(planner_model, loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance)
-        robot = MujocoRobot(params, clock, joints0, loaded.gait.stance, stance_pose0, stand_planner=double_support_stand)
+        robot = physics_robot(loaded, clock, seed, joints0, loaded.gait.stance, stance_pose0, duration_s=duration_s)
     else:
         from nao_lab.naoqi.backend import make_naoqi_robot
 

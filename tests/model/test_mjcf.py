@@ -109,8 +109,11 @@ def test_limits_armature_damping_and_servos_come_from_the_tables(models):
             continue
         actuator = mj_model.actuator(joint.name)
         np.testing.assert_allclose(actuator.forcerange, (-motor.stall_torque_nm, motor.stall_torque_nm))
-        # unsaturated, the servo is a first-order lag of the chosen time constant
-        assert actuator.gainprm[0] == pytest.approx(motor.back_emf_damping_nm_s_rad / servo.time_constant_s)
+        # a PD servo; unsaturated and unloaded, a first-order lag of the chosen time constant
+        kv = servo.velocity_gain_ratio * motor.back_emf_damping_nm_s_rad
+        assert actuator.biasprm[2] == pytest.approx(-kv)
+        assert actuator.gainprm[0] == pytest.approx((motor.back_emf_damping_nm_s_rad + kv) / servo.time_constant_s)
+        assert -actuator.biasprm[1] == pytest.approx(actuator.gainprm[0])
     assert mj_model.nu == 23  # one motor for the two hip yaw-pitch joints
     assert mj_model.opt.timestep == pytest.approx(0.001)
 
@@ -129,7 +132,7 @@ def test_the_hip_yaw_pitch_joints_are_held_equal():
     mj_data = mujoco.MjData(mj_model)
     mj_model.opt.gravity[:] = 0.0
     mj_data.ctrl[mj_model.actuator("LHipYawPitch").id] = -0.3
-    mujoco.mj_step(mj_model, mj_data, nstep=500)
+    mujoco.mj_step(mj_model, mj_data, nstep=1000)
     left, right = (mj_data.qpos[mj_model.joint(name).qposadr[0]] for name in HIP_COUPLING)
     assert left == pytest.approx(-0.3, abs=0.01)
     assert right == pytest.approx(left, abs=1e-3)
