@@ -6,7 +6,9 @@
   |x(t)| <= sqrt(c2/c1) e^(-c3 t / 2) |x(0)|: the continuous-phase convergence rate is
   c3 / 2 [1/s]. (The paper's c3 / (2 c2) is the same rate when V' <= -c3 |x|^2 is written
   instead.) μ is picked to make the one-step bound smallest; the rate can approach, never
-  pass, the spectral abscissa -max Re(eig A).
+  pass, the spectral abscissa -max Re(eig A). Its L1 gain ∫|e^(At) [0; I]| dt bounds the
+  |x| that a persistent disturbance of the output accelerations can hold the loop at (the
+  simulation's rounding floor is one).
 - Impact invariance (Eq. 13): D(t_K, 0) = 0, the post-impact error of the gait's own
   pre-impact state. Its norm is the gait's residual.
 - Lipschitz constants of the reset map (Eqs. 18-20), by finite differences around the
@@ -35,7 +37,6 @@ from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
 from nao_lab.model.output_names import N_OUTPUTS, OUTPUT_NAMES
 from nao_lab.sim.full_order import EARLY_LANDING_MIN_PHASE
-from nao_lab.sim.hybrid import reset_map
 
 #: Largest |D(t_K, 0)| that counts as impact invariant [m, rad, m/s, rad/s together].
 IMPACT_INVARIANCE_TOLERANCE = 1e-6
@@ -61,6 +62,8 @@ class ContinuousPhaseConditions:
         step_duration_s: T used for the one-step figures [s].
         one_step_bound: sqrt(c2/c1) e^(-rate T): certified |x(T)| / |x(0)|.
         one_step_exact: |e^(A T)|, the true worst-case |x(T)| / |x(0)|.
+        disturbance_gain_s: ∫_0^∞ |e^(A t) [0; I]| dt [s]: a disturbance d of y'' with
+            |d(t)| <= δ holds |x| <= disturbance_gain_s δ (None when A is not Hurwitz).
     """
 
     kp: float
@@ -77,6 +80,30 @@ class ContinuousPhaseConditions:
     step_duration_s: float
     one_step_bound: float | None
     one_step_exact: float
+    disturbance_gain_s: float | None = None
+
+
+def disturbance_gain_s(gains: Gains, samples_per_period: int = 64) -> float | None:
+    """∫_0^∞ |e^(A t) [0; 1]| dt [s] of one output's block (every output has the same one, so
+    it is also the gain of the whole [0; I]); None when A is not Hurwitz.
+
+    Trapezoids over 40 decay times, ``samples_per_period`` per e-fold or oscillation period,
+    whichever is shorter; the tail left out is below e^-40 of the whole.
+    """
+    block = np.array([[0.0, 1.0], [-gains.kp, -gains.kd]])
+    eigenvalues = np.linalg.eigvals(block)
+    decay = -float(np.max(eigenvalues.real))
+    if decay <= 0.0:
+        return None
+    step = min(1.0 / float(np.max(np.abs(eigenvalues))), 1.0 / decay) / samples_per_period
+    count = int(np.ceil(40.0 / decay / step))
+    transition = scipy.linalg.expm(block * step)
+    response = np.empty((count + 1, 2))
+    response[0] = (0.0, 1.0)
+    for k in range(count):
+        response[k + 1] = transition @ response[k]
+    norms = np.linalg.norm(response, axis=1)
+    return float(step * (norms.sum() - 0.5 * (norms[0] + norms[-1])))
 
 
 def continuous_phase_conditions(gains: Gains, step_duration_s: float, shifts: int = 200) -> ContinuousPhaseConditions:
@@ -101,7 +128,7 @@ def continuous_phase_conditions(gains: Gains, step_duration_s: float, shifts: in
     mu, c1, c2, c3, bound = best
     return ContinuousPhaseConditions(
         gains.kp, gains.kd, tuple(complex(e) for e in eigenvalues), True, abscissa, mu, c1, c2, c3, 0.5 * c3,
-        float(np.sqrt(c2 / c1)), step_duration_s, bound, exact,
+        float(np.sqrt(c2 / c1)), step_duration_s, bound, exact, disturbance_gain_s(gains),
     )  # fmt: skip
 
 
@@ -186,7 +213,7 @@ class ImpactAnalysis:
     def post_impact_error(self, t_s: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """D: x(T_K+) in R^46 after Eq. (9), with the landed foot as the stance foot."""
         new_stance = OTHER_SIDE[self.stance]
-        v_plus, _ = reset_map(self.model, q, v, new_stance)
+        v_plus, _ = self.controller.full.impact(q, v, new_stance)
         self.model.forward_kinematics(q)
         new_x = float(self.model.data.oMf[self.model.frame_id(SOLE_FRAMES[new_stance])].translation[0])
         return self.controller.tracking_error(t_s, q, v_plus, new_stance, new_x).state

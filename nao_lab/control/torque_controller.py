@@ -180,13 +180,17 @@ class TorqueController:
         """x = (y, y') at (t, q, q') for a step on ``stance`` from ``stance_x_m``."""
         return self._output_terms(t_s, q, v, stance, stance_x_m)[0]
 
+    def output_jacobian(self, t_s: float, q: np.ndarray, stance: str, stance_x_m: float) -> np.ndarray:
+        """∂h/∂q (23 x 30) at (t, q): h_c's Jacobian less h_d's dependence on q through θ."""
+        return self._output_terms(t_s, q, np.zeros(self.model.nv), stance, stance_x_m)[1]
+
     def orbit_velocity(self, t_s: float, q: np.ndarray, stance: str, stance_x_m: float) -> np.ndarray:
         """The velocity at ``q`` that keeps the constraints and makes y' = 0 at time t.
 
         Solves (∂h/∂q N) w = -∂h/∂t for the reduced velocities w, v = N w, with N the
         constrained basis of :meth:`OutputMap.constrained_basis`.
         """
-        _, dh_dq, _, _, _ = self._output_terms(t_s, q, np.zeros(self.model.nv), stance, stance_x_m)
+        dh_dq = self.output_jacobian(t_s, q, stance, stance_x_m)
         basis = self.outputs.constrained_basis(q, stance)
         rhs = np.zeros(N_OUTPUTS)
         rhs[0] = self.xd.velocity(t_s)

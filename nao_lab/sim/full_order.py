@@ -15,10 +15,16 @@ past ``EARLY_LANDING_MIN_PHASE`` (Eq. 8 proper: a gait or a state that strikes e
 (b) the phase reaching s = 1, θ(q) = θ_end, where a gait that lands tangentially has its
 swing sole on the floor (the simulation reports the sole's height there). A strike (a)
 counts once the sole is ``STRIKE_DEPTH_M`` below the floor: near a grazing touchdown the
-height's sign is decided by integration noise (~1e-11 m), and a strike that noise triggers
-just before s = 1 would apply a spurious impact.
+height's sign is decided by integration noise, and a strike that noise triggers just before
+s = 1 would apply a spurious impact.
 
-Reset map (Eq. 9): :func:`nao_lab.sim.hybrid.reset_map`.
+Reset map (Eq. 9): :meth:`FullOrderModel.impact`, the solution of
+:func:`nao_lab.sim.hybrid.reset_map`'s KKT system written as the velocity change.
+
+Rounding: the walk's output error decays to the float64 floor within two steps, so the
+computations here are arranged for their rounding to stay relative to small quantities: the
+constrained acceleration is refined once on its constraint residual, and the impact computes
+the (small) velocity change rather than the whole post-impact velocity.
 
 Velocities follow pinocchio's convention (the free-flyer's twist in the torso frame).
 """
@@ -45,6 +51,9 @@ N_MOTORS = len(MOTOR_NAMES)
 EARLY_LANDING_MIN_PHASE = 0.5
 #: Penetration of the swing sole that counts as a strike before s = 1 [m].
 STRIKE_DEPTH_M = 1e-9
+#: A length that bounds the terms the switching-surface functions are sums of: x_b, x_st,
+#: θ_end and the link offsets along NAO's 0.57 m chain down to a sole [m].
+_EVENT_LENGTH_SCALE_M = 1.0
 
 
 def actuation_matrix(model: NaoModel) -> np.ndarray:
@@ -116,9 +125,30 @@ class ConstrainedDynamics:
         return self._delassus_inverse @ (self._jm @ (self.bias - self.generalised_torque(torques_nm)) - self.constraint_drift)
 
     def acceleration(self, torques_nm: np.ndarray) -> np.ndarray:
-        """q'' = M^-1 (B u + J^T F - c), equal to M^-1 (B̄ u - c̄) of Eq. (4)."""
+        """q'' = M^-1 (B u + J^T F - c), equal to M^-1 (B̄ u - c̄) of Eq. (4).
+
+        The sum B u + J^T F - c cancels forces of tens of newtons (the torso's weight) down to
+        what accelerates light links (1/M up to 3e4), so J q'' + J' q' = 0 holds to ~1e-12
+        only, and the Baumgarte term turns that into a stance-sole twist of ~3e-13 that the
+        next impact hands to the new swing foot as output error. One refinement step, the
+        M-orthogonal projection of the residual, makes Eq. (3) hold to rounding of J q''.
+        """
         force = self.constraint_force(torques_nm)
-        return self.inertia_inverse @ (self.generalised_torque(torques_nm) + self.constraint_jacobian.T @ force - self.bias)
+        accel = self.inertia_inverse @ (self.generalised_torque(torques_nm) + self.constraint_jacobian.T @ force - self.bias)
+        residual = self.constraint_jacobian @ accel + self.constraint_drift
+        return accel - self._jm.T @ (self._delassus_inverse @ residual)
+
+    def impact(self, v_minus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (9) with these constraints as the new stance: (v+, dF).
+
+        [[M, -J^T], [J, 0]] [v+; dF] = [M v-; 0] gives dF = -(J M^-1 J^T)^-1 J v- and
+        v+ = v- + M^-1 J^T dF. Solved for the change, the rounding is relative to the
+        impulse; the KKT solve's is cond(KKT) eps |v-| (~5e-13 for NAO), which for a gait
+        whose swing sole lands at rest (dF ~ 1e-14) would be the largest part of the
+        post-impact error.
+        """
+        impulse = -self._delassus_inverse @ (self.constraint_jacobian @ v_minus)
+        return v_minus + self._jm.T @ impulse, impulse
 
 
 class FullOrderModel:
@@ -192,6 +222,15 @@ class FullOrderModel:
         return ConstrainedDynamics(inertia, inertia_inverse, bias, jacobian, drift, self.actuation, self._motor_v_index)
 
     # ------------------------------------------------------------------ switching surface
+    def impact(self, q: np.ndarray, v_minus: np.ndarray, new_stance: str) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (9) when the ``new_stance`` sole strikes the floor: (v+, dF), dF in R^7 (its
+        sole's impulse in its LOCAL frame [N s, N m s], then the coupling's [N m s]).
+
+        The same plastic impact as :func:`nao_lab.sim.hybrid.reset_map`, solved for the
+        velocity change (:meth:`ConstrainedDynamics.impact`). Leaves the kinematics at q.
+        """
+        return self.dynamics(q, v_minus, new_stance).impact(v_minus)
+
     def sole_pose(self, side: str) -> pin.SE3:
         """World pose of the ``side`` sole (after :meth:`compute_kinematics` or FK)."""
         return self.model.data.oMf[self._sole_ids[side]].copy()
@@ -218,10 +257,13 @@ class LandingEvent:
         phase_end: θ(q) - θ_end (positive once s > 1).
         early_contact: -z_sw(q) - STRIKE_DEPTH_M once s >= EARLY_LANDING_MIN_PHASE
             (positive when the swing sole has struck the floor), else -inf.
+        resolution: What float64 resolves of either [m]: a root finder that gets
+            ``value`` within it has the landing to rounding.
     """
 
     phase_end: float
     early_contact: float
+    resolution: float = 0.0
 
     @property
     def reached(self) -> bool:
@@ -239,4 +281,7 @@ def landing_event(full: FullOrderModel, gait: Gait, q: np.ndarray, stance: str, 
     theta = full.base_x_m(q) - stance_x_m
     s = (theta - gait.theta_start_m) / gait.step_length_m
     early = -full.swing_height_m(q, stance) - STRIKE_DEPTH_M if s >= EARLY_LANDING_MIN_PHASE else -np.inf
-    return LandingEvent(theta - gait.theta_end_m, early)
+    # a few roundings of the largest terms: the landing time is then known to ~1e-15 s, which
+    # matters because D(t, 0) moves by L_Dt ~ 5 (1/s) times the error in it
+    resolution = 8.0 * np.finfo(float).eps * (abs(full.base_x_m(q)) + abs(stance_x_m) + _EVENT_LENGTH_SCALE_M)
+    return LandingEvent(theta - gait.theta_end_m, early, resolution)

@@ -8,7 +8,7 @@ that makes y'(0) = 0, so the initial error is the 1 cm of x_b alone.
 
 What it reports: the tracking metrics (:func:`nao_lab.trial.metrics.walk_metrics`); the
 post-impact error norms |x(T_k+)| and their step-to-step ratios (the paper's condition B,
-observed); the stance sole's drift from where it landed; the impacts' energy and landing
+observed, against the run's float64 floor: :func:`numerical_floor`); the stance sole's drift from where it landed; the impacts' energy and landing
 sole velocity; the peak motor torques against NAO's limits; and the analytic conditions of
 :func:`nao_lab.control.stability.stability_report`.
 """
@@ -24,21 +24,19 @@ import numpy as np
 
 from nao_lab.config import LoadedConfig
 from nao_lab.control.position_controller import start_posture
-from nao_lab.control.stability import StabilityReport, stability_report
+from nao_lab.control.stability import StabilityReport, disturbance_gain_s, stability_report
 from nao_lab.control.torque_controller import Gains, TorqueController, TrackingError
-from nao_lab.model.joints import joint_index
+from nao_lab.model.joints import OTHER_SIDE, joint_index
 from nao_lab.model.nao_model import SOLE_FRAMES, TORSO_FRAME, NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.sim.full_order import MOTOR_NAMES, FullOrderModel
-from nao_lab.sim.integrator import HybridIntegrator, HybridState, Trace
+from nao_lab.sim.integrator import HybridIntegrator, HybridState, Landing, Trace
 from nao_lab.trial.metrics import Foothold, walk_metrics
 
-#: RK4 step of the full-order simulation [s]: 2 ms keeps |x| at a floor near 1e-8 and the
-#: run faster than real time (tools/bench_full_order.py measures both).
-DEFAULT_STEP_S = 2e-3
-#: |x(T_k+)| below which the integration's own error dominates: the sequence is then at its
-#: numerical floor and a rise there is noise, not a failure of condition B.
-NUMERICAL_FLOOR = 1e-7
+#: Runge-Kutta step of the full-order simulation [s]: at order 8, 8 ms keeps the truncation
+#: below the float64 floor of |x| and the run about as fast as real time
+#: (tools/bench_full_order.py measures both; 12 ms lets the truncation show, ~3e-13).
+DEFAULT_STEP_S = 8e-3
 #: Time between the samples the run keeps, and logs [s].
 RECORD_PERIOD_S = 0.01
 
@@ -53,7 +51,7 @@ class FullOrderResult:
         footholds: The landings.
         post_impact_error_norms: |x(T_k+)| per landing.
         post_impact_ratios: |x(T_k+)| / |x(T_(k-1)+)| (the first against |x(0)|).
-        condition_b_observed: The sequence decreased strictly until it reached NUMERICAL_FLOOR.
+        condition_b: The sequence against condition B and the run's numerical floor.
         stance_drift_m: Largest distance of a stance sole from where it landed [m].
         energy_gain_j: Largest kinetic-energy change at an impact (<= 0 expected) [J].
         landing_sole_twist: Largest landed-sole twist norm after an impact.
@@ -78,7 +76,7 @@ class FullOrderResult:
     footholds: list[Foothold]
     post_impact_error_norms: list[float]
     post_impact_ratios: list[float]
-    condition_b_observed: bool
+    condition_b: ConditionBObservation
     stance_drift_m: float
     energy_gain_j: float
     landing_sole_twist: float
@@ -93,6 +91,11 @@ class FullOrderResult:
     trace: Trace | None = field(default=None, repr=False)
     errors: list[TrackingError] = field(default_factory=list, repr=False)
 
+    @property
+    def condition_b_observed(self) -> bool:
+        """Whether the post-impact errors met condition B down to the numerical floor."""
+        return self.condition_b.holds
+
     def summary(self) -> dict:
         """A JSON-ready mapping of every figure."""
         worst = int(np.argmax(self.peak_torques_nm / self.torque_limits_nm))
@@ -102,7 +105,9 @@ class FullOrderResult:
             post_impact_error_norms=self.post_impact_error_norms,
             post_impact_ratios=self.post_impact_ratios,
             condition_b_observed=self.condition_b_observed,
-            numerical_floor=NUMERICAL_FLOOR,
+            condition_b_observation=self.condition_b.text,
+            numerical_floor=self.condition_b.floor,
+            numerical_floor_step=self.condition_b.floor_step,
             stance_drift_m=self.stance_drift_m,
             impact_energy_gain_j=self.energy_gain_j,
             landing_sole_twist_after_impact=self.landing_sole_twist,
@@ -119,14 +124,82 @@ class FullOrderResult:
         )
 
 
-def condition_b_holds(norms: list[float], initial_norm: float, floor: float = NUMERICAL_FLOOR) -> bool:
-    """Whether |x(T_k+)| decreases strictly step after step until it is below ``floor``."""
-    previous = initial_norm
-    for norm in norms:
-        if norm >= previous and not (norm < floor and previous < floor):
-            return False
-        previous = norm
-    return True
+@dataclass(frozen=True)
+class ConditionBObservation:
+    """The post-impact errors |x(T_k+)| against condition B (V+ strictly decreasing).
+
+    Attributes:
+        holds: They decreased strictly step after step until one was below ``floor``, and
+            every later one stayed below it.
+        floor: F, the float64 floor of |x| (:func:`numerical_floor`).
+        floor_step: K, the first step below F (None when none was).
+        failed_step: The step that broke it (None when it holds).
+        text: What happened, in one sentence.
+    """
+
+    holds: bool
+    floor: float
+    floor_step: int | None
+    failed_step: int | None
+    text: str
+
+
+def observe_condition_b(norms: list[float], initial_norm: float, floor: float) -> ConditionBObservation:
+    """Condition B on the measured |x(T_k+)| (steps counted from 1), |x(0)| before them.
+
+    Below the floor the values are rounding, whose step-to-step order means nothing; a value
+    back above it is a failure, as is any rise before it.
+    """
+    previous, previous_name = initial_norm, "|x(0)|"
+    floor_step = None
+    for step, norm in enumerate(norms, start=1):
+        if floor_step is not None:
+            if norm >= floor:
+                text = f"strictly decreasing until the numerical floor {floor:.1e} at step {floor_step}, then above it at step {step} ({norm:.2e})"
+                return ConditionBObservation(False, floor, floor_step, step, text)
+            continue
+        if norm >= previous:
+            text = f"not decreasing at step {step}: |x(T_{step}+)| = {norm:.2e} >= {previous_name} = {previous:.2e} (numerical floor {floor:.1e})"
+            return ConditionBObservation(False, floor, None, step, text)
+        if norm < floor:
+            floor_step = step
+        previous, previous_name = norm, f"|x(T_{step}+)|"
+    if not norms:
+        text = "no impact to observe"
+    elif floor_step is None:
+        text = f"strictly decreasing over all {len(norms)} steps, above the numerical floor {floor:.1e}"
+    elif floor_step == len(norms):
+        text = f"strictly decreasing until the numerical floor {floor:.1e} at step {floor_step}, the last"
+    else:
+        text = f"strictly decreasing until the numerical floor {floor:.1e} at step {floor_step}, then at the floor"
+    return ConditionBObservation(True, floor, floor_step, None, text)
+
+
+def numerical_floor(controller: TorqueController, plant: FullOrderModel, landing: Landing, stance_x_m: float, disturbance_gain: float) -> float:
+    """F: the |x| that float64 rounding alone can hold the closed loop at, before ``landing``.
+
+    Each evaluation of the output accelerations y'' = ∂h/∂q M^-1 (B u + J^T F - c) + ...
+    sums n_v = 30 products per row; its rounding is at most n_v eps |∂h/∂q M^-1| (|B u| +
+    |J^T F| + |c|) componentwise (Higham, Accuracy and Stability of Numerical Algorithms,
+    Section 3.5). The loop turns a persistent y'' disturbance δ into |x| <= G δ, G =
+    ∫|e^(At) [0; I]| dt (:func:`nao_lab.control.stability.disturbance_gain_s`). The 1/M of
+    NAO's light links (up to 3e4) makes this ~1e-12 at the paper's gains: the walk's own
+    floor, measured, sits 10-50 times lower; the impact adds nothing measurable.
+
+    Args:
+        controller, plant: The run's.
+        landing: The impact; the floor is taken at its pre-impact state.
+        stance_x_m: x_st of the step the landing ends [m].
+        disturbance_gain: G [s].
+    """
+    stance = OTHER_SIDE[landing.side]
+    torques = controller.torques(landing.t_s, landing.q, landing.v_minus, stance, stance_x_m)
+    dynamics = plant.dynamics(landing.q, landing.v_minus, stance)
+    forces = (np.abs(dynamics.generalised_torque(torques)) + np.abs(dynamics.constraint_jacobian.T @ dynamics.constraint_force(torques))
+              + np.abs(dynamics.bias))  # fmt: skip
+    output_inverse_inertia = controller.output_jacobian(landing.t_s, landing.q, stance, stance_x_m) @ dynamics.inertia_inverse
+    rounding = plant.model.nv * np.finfo(float).eps * float(np.linalg.norm(np.abs(output_inverse_inertia) @ forces))
+    return disturbance_gain * rounding
 
 
 def initial_state(controller: TorqueController, plant: FullOrderModel, loaded: LoadedConfig) -> HybridState:
@@ -179,18 +252,22 @@ def run_full_order_simulation(
     y_desired = np.array([e.h_desired[1] for e in errors])
     norms = np.array([np.linalg.norm(e.state) for e in errors])
 
-    footholds, post_norms = [], []
+    footholds, post_norms, floors = [], [], []
+    gain = disturbance_gain_s(gains)
     model = plant.model
     for landing in trace.landings:
         model.forward_kinematics(landing.q)
+        # the step that ends here stood where its sole still is (held to ~1e-12 m)
+        ending_stance_x = float(model.data.oMf[model.frame_id(SOLE_FRAMES[OTHER_SIDE[landing.side]])].translation[0])
         sole = model.data.oMf[model.frame_id(SOLE_FRAMES[landing.side])]
         yaw = float(np.arctan2(sole.rotation[1, 0], sole.rotation[0, 0]))
         footholds.append(Foothold(landing.t_s, landing.side, float(sole.translation[0]), float(sole.translation[1]), yaw, gait.nominal_foot_y_m(landing.side)))
         after = controller.tracking_error(landing.t_s, landing.q, landing.v_plus, landing.side, float(sole.translation[0]))
         post_norms.append(float(np.linalg.norm(after.state)))
+        floors.append(numerical_floor(controller, plant, landing, ending_stance_x, gain))
     previous = [norms[0]] + post_norms[:-1]
     ratios = [float(a / b) if b > 0 else float("inf") for a, b in zip(post_norms, previous)]
-    observed = condition_b_holds(post_norms, float(norms[0]))
+    observed = observe_condition_b(post_norms, float(norms[0]), max(floors, default=0.0))
 
     torques = np.abs(np.array(trace.torques_nm))
     limits = model.effort_limit_nm[[joint_index(n) for n in MOTOR_NAMES]]
@@ -199,7 +276,7 @@ def run_full_order_simulation(
     result = FullOrderResult(
         times_s=times, x_base_m=x_base, y_base_m=y_base, x_desired_m=x_desired, y_desired_m=y_desired,
         error_norms=norms, footholds=footholds, post_impact_error_norms=post_norms, post_impact_ratios=ratios,
-        condition_b_observed=observed, stance_drift_m=float(max(trace.anchor_drift_m)),
+        condition_b=observed, stance_drift_m=float(max(trace.anchor_drift_m)),
         energy_gain_j=float(max((l.kinetic_energy_plus_j - l.kinetic_energy_minus_j for l in trace.landings), default=0.0)),
         landing_sole_twist=float(max((l.landing_sole_twist for l in trace.landings), default=0.0)),
         peak_torques_nm=torques.max(axis=0), torque_limits_nm=limits,
@@ -208,8 +285,8 @@ def run_full_order_simulation(
     )  # fmt: skip
     if report is not None:
         result.failures.extend(report.failures)
-    if not observed:
-        result.failures.append("condition B (observed): |x(T_k+)| did not decrease strictly step after step")
+    if not observed.holds:
+        result.failures.append(f"condition B (observed): {observed.text}")
     if not np.all(np.isfinite(norms)):
         result.failures.append("the simulation diverged (non-finite state)")
     return result
