@@ -143,9 +143,9 @@ class ConstrainedDynamics:
 
         [[M, -J^T], [J, 0]] [v+; dF] = [M v-; 0] gives dF = -(J M^-1 J^T)^-1 J v- and
         v+ = v- + M^-1 J^T dF. Solved for the change, the rounding is relative to the
-        impulse; the KKT solve's is cond(KKT) eps |v-| (~5e-13 for NAO), which for a gait
-        whose swing sole lands at rest (dF ~ 1e-14) would be the largest part of the
-        post-impact error.
+        impulse; the KKT solve's is relative to M v- (~1e-13 in v+ for NAO, up to 5e-13 in
+        the output error), which for a gait whose swing sole lands at rest (dF ~ 1e-14)
+        would be the largest part of the post-impact error.
         """
         impulse = -self._delassus_inverse @ (self.constraint_jacobian @ v_minus)
         return v_minus + self._jm.T @ impulse, impulse

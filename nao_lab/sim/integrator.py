@@ -14,9 +14,10 @@ output error and holds at a level where its decay (22 1/s) balances it. Classica
 float64 floor (~1e-13) for fewer evaluations per second (12 per 8 ms against 4 per 2 ms).
 
 The free-flyer's configuration lives on SE(3), where adding stage velocities is not
-integrating them: the stages are taken in tangent coordinates θ at the step's start,
-q = q0 ⊕ θ, with θ' = J_r(θ)^-1 q' (pinocchio's ``dIntegrate``), an ODE in a vector space
-that the method integrates to its full order.
+integrating them (it makes any method second order on the torso's pose): the stages are
+taken in tangent coordinates θ at the step's start, q = q0 ⊕ θ, with θ' = J_r(θ)^-1 q'
+(pinocchio's ``dIntegrate``), an ODE in a vector space that the method integrates to its
+full order.
 
 A step that ends past the switching surface (:func:`nao_lab.sim.full_order.landing_event`)
 is redone with a shorter step found by the Illinois method (a safeguarded secant) until the

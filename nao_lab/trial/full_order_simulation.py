@@ -35,7 +35,7 @@ from nao_lab.trial.metrics import Foothold, walk_metrics
 
 #: Runge-Kutta step of the full-order simulation [s]: at order 8, 8 ms keeps the truncation
 #: below the float64 floor of |x| and the run about as fast as real time
-#: (tools/bench_full_order.py measures both; 12 ms lets the truncation show, ~3e-13).
+#: (tools/bench_full_order.py measures both; at 10 ms the truncation shows, ~3e-13).
 DEFAULT_STEP_S = 8e-3
 #: Time between the samples the run keeps, and logs [s].
 RECORD_PERIOD_S = 0.01
