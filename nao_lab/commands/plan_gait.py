@@ -20,8 +20,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="optimise a gait (M = 6 Bezier) under joint, ZMP, friction and impact-invariance constraints",
         description="Optimise the Bezier coefficients of a step (M = 6) for the largest ZMP margin under joint position "
         "and speed limits, a flat stance (normal force, friction) and impact invariance (Eq. 13, by construction), "
-        "verify it as check-gait does, and write it. Exits 1 when the optimisation does not converge (nothing is "
-        "written), 2 when the problem is infeasible.",
+        "verify it as check-gait does, and write it. Exits 2 when no design meets the constraints (the violated ones "
+        "are named; nothing is written), 1 when the optimisation stops short of converging on a feasible design.",
     )
     parser.add_argument("--step-length", type=float, default=0.03, metavar="M", help="foothold spacing and base travel per step [m] (default 0.03)")
     parser.add_argument("--step-time", type=float, default=0.75, metavar="S", help="duration of one step [s] (default 0.75)")
@@ -74,8 +74,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"plan-gait: iteration {iteration}: ZMP margin {zmp_margin_m * 1000:.1f} mm", file=sys.stderr)
 
     plan = plan_gait(NaoModel(robot_params(args.robot_version)), problem, name, on_iteration=progress)
-    if plan.converged and not plan.report.feasible:
-        raise InfeasibleGaitError("no feasible gait for this step: the optimum still fails " + "; ".join(plan.report.failures))
     if plan.feasible and output is not None:
         command = (f"nao-lab plan-gait --step-length {args.step_length} --step-time {args.step_time} "
                    f"--clearance {args.clearance} --zmp-target {args.zmp_target} --seed {args.seed}")
@@ -96,6 +94,11 @@ def run(args: argparse.Namespace) -> int:
             ("written", str(output) if plan.feasible and output else "nothing"),
         ]
         print_table(rows, "nao-lab plan-gait")
+    if not plan.report.feasible:
+        # converged or not, the best design the optimiser found breaks a constraint: name it
+        best = "the optimum" if plan.converged else f"the best design found ({plan.message})"
+        raise InfeasibleGaitError(f"no feasible gait for a {args.step_length} m step in {args.step_time} s: {best} still violates "
+                                  + "; ".join(plan.report.failures) + "; no gait written")  # fmt: skip
     if not plan.converged:
         print(f"nao-lab plan-gait: the optimisation did not converge ({plan.message}); no gait written", file=sys.stderr)
         return 1

@@ -25,7 +25,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "simulate",
         help="walk the kinematic mock robot under the IK-adapted controller",
-        description="Walk the kinematic mock robot under the IK-adapted controller (base estimate: truth plus noise).",
+        description="Walk the kinematic mock robot (or, --robot mujoco, the MuJoCo physics NAO) under the IK-adapted controller (base estimate: truth plus noise).",
     )
     parser.add_argument("--config", help="experiment config (default: the embedded configs/default.yaml)")
     parser.add_argument("--duration", type=float, help="seconds to simulate (default: the config's, 30)")
@@ -35,6 +35,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--plot", metavar="PATH", help="Fig. 2-style PNG (default: trials/<UTC>_simulate.png)")
     parser.add_argument("--no-plot", action="store_true", help="write no figure")
     parser.add_argument("--compare", action="store_true", help="also run the other mode and draw both")
+    parser.add_argument("--robot", choices=("kinematic", "mujoco"), default="kinematic",
+                        help="ik-adapted: the kinematic mock (default) or the MuJoCo physics NAO")
     parser.add_argument("--model", choices=("ik-adapted", "full-order"), default="ik-adapted",
                         help="ik-adapted: the position controller on the kinematic mock (default); "
                              "full-order: the torque controller of Eq. (15) on the hybrid full-order model")  # fmt: skip
@@ -52,15 +54,15 @@ def run(args: argparse.Namespace) -> int:
         return run_full_order(args, duration)
     loaded = load_config(args.config)
     with ProgressBar("simulate", enabled=None if not args.json else False) as progress:
-        result = run_simulation(loaded, duration, args.open_loop, args.seed, progress)
+        result = run_simulation(loaded, duration, args.open_loop, args.seed, progress, robot_name=args.robot)
     runs = [("open loop" if result.open_loop else "closed loop", result)]
     if args.compare:
-        other = run_simulation(loaded, duration, not args.open_loop, args.seed)
+        other = run_simulation(loaded, duration, not args.open_loop, args.seed, robot_name=args.robot)
         runs.append(("open loop" if other.open_loop else "closed loop", other))
     metrics = dict(result.metrics, open_loop=result.open_loop, seed=args.seed if args.seed is not None else loaded.config.simulate.seed)
     if not args.no_plot:
         path = args.plot or default_output_path("trials", "simulate", ".png")
-        title = f"{loaded.config.name}: x_d(t) tracking on the kinematic mock"
+        title = f"{loaded.config.name}: x_d(t) tracking on the {'MuJoCo physics NAO' if args.robot == 'mujoco' else 'kinematic mock'}"
         plot_path = plot_tracking(
             path, result.times_s, result.x_desired_m,
             [(label, r.x_base_m, r.y_base_m, r.footholds) for label, r in runs], title,

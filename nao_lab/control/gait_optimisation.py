@@ -50,7 +50,7 @@ from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.output_names import F_NAMES
 
 #: Step lengths the NAO's legs can take in this family [m].
-STEP_LENGTH_RANGE_M = (0.005, 0.08)
+STEP_LENGTH_RANGE_M = (0.005, 0.3)
 #: Step durations the planner accepts [s].
 STEP_TIME_RANGE_S = (0.3, 3.0)
 #: Mid-step swing sole heights the planner accepts [m] (above 6 cm the swing knee runs out).

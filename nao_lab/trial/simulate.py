@@ -1,4 +1,5 @@
-"""`nao-lab simulate`: the IK-adapted controller closed on the kinematic mock robot.
+"""`nao-lab simulate`: the IK-adapted controller closed on the kinematic mock robot, or on
+the MuJoCo physics NAO (``robot_name="mujoco"``).
 
 The camera is not in this loop: a stand-in for it captures frames at the trial's camera rate
 (``trial.camera_fps``), each showing both soles' true poses plus seeded noise, and hands each
@@ -141,8 +142,9 @@ def run_simulation(
     seed: int | None = None,
     progress: Callable[[float], None] | None = None,
     camera_delay_s: float = CAMERA_DELAY_S,
+    robot_name: str = "kinematic",
 ) -> SimulationResult:
-    """Walk the kinematic mock under the IK-adapted controller.
+    """Walk the kinematic mock (or the physics NAO) under the IK-adapted controller.
 
     Args:
         loaded: The experiment config.
@@ -151,6 +153,8 @@ def run_simulation(
         seed: Seed of the mock's body, every disturbance and noise; the config's when None.
         progress: Called with the fraction done, now and then.
         camera_delay_s: From a frame's capture to its use by the estimator [s].
+        robot_name: "kinematic" (the mock) or "mujoco" (the physics NAO, built from the
+            config's ``mujoco`` section; the walk ends early when it falls).
     """
     cfg = loaded.config
     duration_s = cfg.simulate.duration_s if duration_s is None else duration_s
@@ -163,7 +167,12 @@ def run_simulation(
     planner_model = NaoModel(params)
     joints0, stance_pose0 = start_posture(planner_model, gait, xd, cfg.initial_error_m, gait.stance)
     clock = SimClock()
-    robot = kinematic_mock_at_start(loaded, clock, seed)
+    if robot_name == "mujoco":
+        from nao_lab.trial.physics_robot import physics_robot
+
+        robot = physics_robot(loaded, clock, seed, joints0, gait.stance, stance_pose0, duration_s=duration_s)
+    else:
+        robot = kinematic_mock_at_start(loaded, clock, seed)
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
     estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns())
     observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)
@@ -173,12 +182,24 @@ def run_simulation(
     ticks = int(math.floor(duration_s * controller_config.rate_hz)) + 1
     series = {k: np.empty(ticks) for k in ("t", "xb", "yb", "xe", "ye", "xd", "yd")}
     outputs: list[ControlOutput] = []
+    # a robot without a landing record (the physics NAO): a landing is a change of its true stance
+    true_landings: list[Foothold] = []
+    true_stance = gait.stance
+    fell = False
     with robot:
         for k in range(ticks):
             t_s = k * period_ns * 1e-9
             frame = camera.newest_ready(clock.now_ns())
             joint_state = robot.read_joint_state()
             truth = robot.world_state()
+            if truth.stance != true_stance:
+                true_stance = truth.stance
+                x, y, yaw = planar_pose(truth.transform_sole_to_world(true_stance))
+                true_landings.append(Foothold(k * period_ns * 1e-9, true_stance, x, y, yaw, gait.nominal_foot_y_m(true_stance)))
+            if any(event.kind in ("falling", "fallen") for event in robot.poll_events()):
+                fell = True
+                ticks = k
+                break
             if frame is None:
                 estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, None)
             else:
@@ -204,8 +225,11 @@ def run_simulation(
     footholds = [
         Foothold((landing.stamp_ns - start_ns) * 1e-9, landing.side, landing.x_m, landing.y_m, landing.yaw_rad, gait.nominal_foot_y_m(landing.side))
         for landing in robot.landings
-    ]
-    metrics = walk_metrics(series["t"], series["xb"], series["xd"], series["yb"], series["yd"], footholds)
+    ] if isinstance(robot, KinematicMockRobot) else true_landings  # fmt: skip
+    series = {key: values[:ticks] for key, values in series.items()}
+    estimate_error_m = np.hypot(series["xe"] - series["xb"], series["ye"] - series["yb"])
+    metrics = walk_metrics(series["t"], series["xb"], series["xd"], series["yb"], series["yd"], footholds, fell=fell, aborted=fell,
+                           planned_duration_s=duration_s, estimate_error_m=estimate_error_m)  # fmt: skip
     return SimulationResult(
         times_s=series["t"],
         x_base_m=series["xb"],

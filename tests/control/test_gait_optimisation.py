@@ -81,6 +81,15 @@ def test_bad_inputs_exit_2_with_one_line(argv, message, tmp_path, capsys):
     assert not (tmp_path / "g.yaml").exists()
 
 
+def test_an_infeasible_step_exits_2_naming_the_violated_constraint(tmp_path, capsys):
+    # 15 cm in 0.75 s: the base must cover 20 cm/s, and no sway keeps the ZMP in the sole
+    path = tmp_path / "g.yaml"
+    assert main(["plan-gait", "--step-length", "0.15", "--max-iterations", "3", "--output", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "no feasible gait for a 0.15 m step" in err and "ZMP margin" in err and "the stance foot would tip" in err
+    assert "Traceback" not in err and not path.exists()
+
+
 def test_an_optimisation_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, capsys):
     path = tmp_path / "g.yaml"
     assert main(["plan-gait", "--max-iterations", "1", "--output", str(path)]) == 1
