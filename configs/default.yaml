@@ -14,6 +14,7 @@ controller:
   startup_band_m: 0.005        # use θ = x_b - x_st once |x_b - x_d| is inside this band
   switch_min_phase: 0.9        # a landing ends the step only when s >= this
   contact_height_m: 0.002      # swing sole height that counts as landed
+  lift_height_m: 0.005         # ... once it has risen above this in the step (no zero-length steps after a shove)
   swing_blend_phase: 0.4       # lift-off offset of the swing foot fades out by this s
   ik_tolerance: 1.0e-6
   ik_max_iterations: 30

@@ -16,7 +16,10 @@ The open-loop baseline always uses θ_d and the planned footholds: what a lab ha
 global feedback.
 
 A step ends when the swing sole lands: s near 1 and its height, by the kinematics from the
-stance sole, at the floor. The stance foot and x_st switch at that moment. The new swing
+stance sole, at the floor, after it has been lifted (above ``lift_height_m``) in this step.
+Without that last condition a shove that throws θ forward, or a stance foot that slides,
+ends a step whose swing foot never left the floor, and the next one at once: a cascade of
+steps a few ticks long, seen on the physics NAO after a 0.5 N s push. The stance foot and x_st switch at that moment. The new swing
 foot lifts off from wherever it actually is: its forward, lateral and yaw targets start
 from its real pose and blend into f(s) by ``swing_blend_phase``, instead of dragging the
 foot along the floor to f(0).
@@ -38,6 +41,8 @@ from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.output_names import OUTPUT_NAMES
 
+#: The phase's x_b may move at least this fast, whatever x_d(t)'s speed [m/s].
+_MIN_PHASE_SPEED_M_S = 0.01
 _SWING_BLEND_OUTPUTS = np.array([OUTPUT_NAMES.index(n) for n in ("x_sw", "y_sw", "yaw_sw")])
 
 
@@ -54,6 +59,12 @@ class ControllerConfig:
         loaded_contact_height_m: With foot pressure sensors, a swing foot they report loaded
             lands when its kinematic height is below this [m]: a bound against a false
             reading while the foot is plainly in the air.
+        lift_height_m: Swing sole height (by kinematics) it must have risen above in a step
+            before a landing can end it [m].
+        theta_rate_factor: The x_b that θ is made of moves at most this many times x_d(t)'s
+            speed per tick (None: as estimated). A shove throws the base forward faster than
+            a walk moves it, and θ with it: s jumped by 0.4 in one tick after a 0.5 N s push
+            on the physics NAO, and the swing foot and the lateral sway jumped to mid-step.
         swing_blend_phase: Phase by which the lift-off offset of the swing foot is gone.
         ik_tolerance: IK output tolerance [m or rad].
         ik_max_iterations: IK iterations per tick.
@@ -70,6 +81,8 @@ class ControllerConfig:
     switch_min_phase: float = 0.9
     contact_height_m: float = 0.002
     loaded_contact_height_m: float = 0.010
+    lift_height_m: float = 0.005
+    theta_rate_factor: float | None = 3.0
     swing_blend_phase: float = 0.4
     ik_tolerance: float = 1e-6
     ik_max_iterations: int = 30
@@ -85,6 +98,7 @@ class StepState:
     step_index: int
     planned_stance_pose: np.ndarray
     swing_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    swing_lifted: bool = False
 
 
 @dataclass(frozen=True)
@@ -166,6 +180,7 @@ class PositionController:
         self._guard = TargetGuard(model.joint_names, model.lower_rad, model.upper_rad, model.velocity_limit_rad_s)
         self._guard.reset(self._last_targets)
         self._dt_s = 1.0 / config.rate_hz
+        self._phase_x_m: float | None = None  # the x_b of the last tick's θ
 
     @property
     def stance(self) -> str:
@@ -196,6 +211,7 @@ class PositionController:
         x_d = self.xd.position(t_s)
         if self._startup and base_x_m is not None and abs(base_x_m - x_d) <= config.startup_band_m:
             self._startup = False
+        base_x_m = self._phase_base_x(t_s, base_x_m)
         theta, source = self._theta(t_s, stance_pose, base_x_m)
         s = gait.phase(theta)
 
@@ -210,7 +226,8 @@ class PositionController:
             landed = swing_pose[2, 3] <= config.contact_height_m
         else:
             landed = swing_loaded and swing_pose[2, 3] <= config.loaded_contact_height_m
-        if s >= config.switch_min_phase and landed:
+        state.swing_lifted = state.swing_lifted or swing_pose[2, 3] > config.lift_height_m
+        if s >= config.switch_min_phase and landed and state.swing_lifted:
             switched = True
             old_stance_pose = stance_pose
             self._switch(swing, swing_pose)
@@ -219,6 +236,7 @@ class PositionController:
             s = gait.phase(theta)
             self._capture_swing_offset(t_s, theta, stance_pose, old_stance_pose)
 
+        self._phase_x_m = theta + float(stance_pose[0, 3])
         h_desired, _ = desired_outputs(gait, self.xd, self.state.stance, t_s, theta)
         h_desired[_SWING_BLEND_OUTPUTS] += self._blend_weight(s) * self.state.swing_offset
 
@@ -257,6 +275,16 @@ class PositionController:
         )
 
     # ------------------------------------------------------------------ internals
+    def _phase_base_x(self, t_s: float, base_x_m: float | None) -> float | None:
+        """x_b as the phase sees it: the estimate, moving at most ``theta_rate_factor`` times
+        the speed of x_d(t) from the x_b of the last tick's θ (x_d(t) itself while θ_d is
+        used)."""
+        factor = self.config.theta_rate_factor
+        if base_x_m is None or factor is None or self._phase_x_m is None:
+            return base_x_m
+        step_m = factor * max(abs(self.xd.velocity(t_s)), _MIN_PHASE_SPEED_M_S) * self._dt_s
+        return min(max(base_x_m, self._phase_x_m - step_m), self._phase_x_m + step_m)
+
     def _theta(self, t_s: float, stance_pose: np.ndarray, base_x_m: float | None) -> tuple[float, str]:
         x_st = float(stance_pose[0, 3])
         theta_d = self.xd.position(t_s) - x_st

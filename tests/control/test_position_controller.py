@@ -58,20 +58,55 @@ def test_missing_estimate_falls_back_to_theta_d():
     assert out.theta_source == "fallback"
 
 
-def test_step_switches_only_when_the_swing_sole_is_down_near_s_1(model):
-    # a wide start-up band: feedback θ from the first tick
-    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0)
-    # the measured joints are the start posture, swing sole on the floor; θ says s ~ 1
+def _swing_lifted_joints(model, stance_pose) -> np.ndarray:
+    """Joint angles of mid-step (the swing sole 2.56 cm up), by the stance IK."""
+    from nao_lab.control.desired import desired_outputs
+    from nao_lab.control.ik import StanceIK, bent_knee_joints
+
+    theta_mid = 0.5 * (GAIT.theta_start_m + GAIT.theta_end_m)
+    h, _ = desired_outputs(GAIT, XD, "left", 0.0, theta_mid)
+    h[0] = stance_pose[0, 3] + theta_mid
+    return StanceIK(model, tolerance=1e-9, max_iterations=60).solve(h, "left", stance_pose, bent_knee_joints(model)).joint_positions_rad
+
+
+def test_step_switches_only_when_the_swing_sole_is_down_near_s_1_after_it_was_lifted(model):
+    # a wide start-up band: feedback θ from the first tick; no limit on θ's rate
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0, theta_rate_factor=None)
     late = GAIT.theta_end_m - 0.0005
+    # s ~ 1 and the swing sole on the floor, but it has not left it in this step: no landing
+    # (a shove that throws θ forward, or a sliding stance foot, looks so)
     out = controller.step(0.0, joints, stance_pose, stance_pose[0, 3] + late)
+    assert not out.switched and out.stance == "left"
+    # the swing foot rises (measured), then is down again at s ~ 1: the step ends
+    controller.step(0.02, _swing_lifted_joints(model, stance_pose), stance_pose, stance_pose[0, 3] + late)
+    out = controller.step(0.04, joints, stance_pose, stance_pose[0, 3] + late)
     assert out.switched and out.stance == "right" and out.step_index == 1
     # x_st and the held stance pose are now the landed foot's (one step behind, here)
     assert out.transform_stance_sole_to_world[0, 3] == pytest.approx(stance_pose[0, 3] - GAIT.step_length_m, abs=1e-6)
     assert out.transform_stance_sole_to_world[1, 3] == pytest.approx(-0.05, abs=1e-6)
-    # early in a step with the swing sole down: no switch
-    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0)
-    out = controller.step(0.0, joints, stance_pose, stance_pose[0, 3] + GAIT.theta_start_m + 0.003)
+    # early in a step with the swing sole down, lifted before: no switch
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0, theta_rate_factor=None)
+    controller.step(0.0, _swing_lifted_joints(model, stance_pose), stance_pose, stance_pose[0, 3] + GAIT.theta_start_m + 0.003)
+    out = controller.step(0.02, joints, stance_pose, stance_pose[0, 3] + GAIT.theta_start_m + 0.003)
     assert not out.switched and out.stance == "left"
+
+
+def test_the_phase_follows_a_jump_of_the_estimate_at_most_at_its_rate_limit():
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0)
+    x_st = stance_pose[0, 3]
+    first = controller.step(0.0, joints, stance_pose, XD.position(0.0))
+    assert first.theta_m == pytest.approx(XD.position(0.0) - x_st)
+    # a shove: the estimate jumps 2 cm forward; θ moves 3 x 0.04 m/s x 20 ms a tick
+    thetas = [controller.step(0.02 * k, joints, stance_pose, XD.position(0.0) + 0.02).theta_m for k in range(1, 12)]
+    np.testing.assert_allclose(np.diff([first.theta_m, *thetas])[:8], 3 * 0.04 * 0.02, rtol=1e-9)
+    assert thetas[-1] == pytest.approx(XD.position(0.0) + 0.02 - x_st)  # and then catches up
+    # and back: the same limit
+    back = controller.step(0.24, joints, stance_pose, XD.position(0.0))
+    assert thetas[-1] - back.theta_m == pytest.approx(3 * 0.04 * 0.02, rel=1e-9)
+    # without the limit the phase takes the estimate as it is
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0, theta_rate_factor=None)
+    controller.step(0.0, joints, stance_pose, XD.position(0.0))
+    assert controller.step(0.02, joints, stance_pose, XD.position(0.0) + 0.02).theta_m == pytest.approx(XD.position(0.0) + 0.02 - x_st)
 
 
 def test_failed_ik_holds_the_last_good_target_and_flags_it():
