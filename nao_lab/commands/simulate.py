@@ -136,7 +136,7 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
         ("rms x / y error (2nd half)", f"{m['rms_x_error_m']:.3e} / {m['rms_y_error_m']:.3e} m"),
         ("|x(T_k+)|", " ".join(f"{n:.2e}" for n in result.post_impact_error_norms)),
         ("ratios", " ".join(f"{r:.3g}" for r in result.post_impact_ratios)),
-        ("condition B (observed)", f"{'holds' if result.condition_b_observed else 'FAILS'} (floor {m['numerical_floor']:g})"),
+        ("condition B (observed)", f"{'holds' if result.condition_b_observed else 'FAILS'}: {m['condition_b_observation']}"),
         *stability_rows(st),
         ("stance sole drift", f"{result.stance_drift_m:.2e} m"),
         ("impact energy change (max)", f"{result.energy_gain_j:+.2e} J"),

@@ -1,0 +1,47 @@
+"""The physics NAO walks the default experiment under the IK-adapted controller: the
+acceptance of the MuJoCo step, shortened to 10 s (the ground-truth estimate, no camera)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nao_lab.config import load_config
+from nao_lab.trial.simulate import run_simulation
+
+pytest.importorskip("mujoco")
+
+
+@pytest.fixture(scope="module")
+def walks():
+    loaded = load_config()
+    return {open_loop: run_simulation(loaded, 10.0, open_loop=open_loop, robot_name="mujoco") for open_loop in (False, True)}
+
+
+def test_the_physics_nao_walks_ten_seconds_and_tracks_x_d(walks):
+    closed = walks[False]
+    m = closed.metrics
+    assert not m["fell"] and not m["aborted"]
+    assert m["duration_s"] == pytest.approx(10.0)
+    assert m["rms_x_error_m"] <= 0.010  # second half
+    assert 12 <= m["steps"] <= 16  # 0.75 s steps: 13 in 10 s, a few landings early
+    sides = [f.side for f in closed.footholds]
+    assert all(a != b for a, b in zip(sides, sides[1:]))  # the feet alternate
+    np.testing.assert_allclose(np.diff([f.x_m for f in closed.footholds])[2:], load_config().gait.step_length_m, atol=0.01)
+    assert m["rms_estimate_error_m"] < 0.006  # the estimator on a body that is not its model
+
+
+def test_without_feedback_the_physics_nao_falls_behind(walks):
+    closed, open_loop = walks[False].metrics, walks[True].metrics
+    assert not open_loop["fell"]
+    assert abs(open_loop["final_x_error_m"]) >= 3 * abs(closed["final_x_error_m"])
+
+
+def test_simulate_walks_the_physics_nao_from_the_command_line(capsys):
+    import json
+
+    from nao_lab.cli import main
+
+    assert main(["simulate", "--robot", "mujoco", "--duration", "2", "--json", "--no-plot"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["fell"] is False and out["steps"] >= 2 and out["rms_estimate_error_m"] is not None
