@@ -18,7 +18,8 @@ import multiprocessing
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +27,7 @@ import numpy as np
 import yaml
 
 from nao_lab.config import default_config_path, load_config
-from nao_lab.errors import ConfigError, MissingDependencyError, NaoLabError
+from nao_lab.errors import ConfigError, MissingDependencyError
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.yaml_io import read_yaml
 
@@ -202,15 +203,58 @@ def run_trial_row(trial: SweepTrial) -> dict:
     return row
 
 
-def _run_on_pool(trials: Sequence[SweepTrial], workers: int, on_row: Callable[[dict], None]) -> list[dict]:
+def _spawning_pool(workers: int) -> ProcessPoolExecutor:
     # spawn, not fork: a forked worker would inherit the parent's threads and MuJoCo state
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(run_trial_row, trial) for trial in trials]
-        rows = []
-        for future in as_completed(futures):
-            rows.append(future.result())
-            on_row(rows[-1])
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _run_on_pool(trials: Sequence[SweepTrial], workers: int, on_row: Callable[[dict], None],
+                 run: Callable[[SweepTrial], dict] = run_trial_row) -> list[dict]:  # fmt: skip
+    """Run the trials on local processes, at most ``workers`` in flight.
+
+    A worker that dies (a native crash in a simulator or a detector, the kernel's OOM killer)
+    breaks the pool and every trial in flight in it. The rows already done are kept; each
+    trial that was in flight runs again alone, so that the one that takes its worker down is
+    found and gets a row saying so, and a new pool takes the rest.
+    """
+    pending = list(trials)
+    rows: list[dict] = []
+
+    def add(row: dict) -> None:
+        rows.append(row)
+        on_row(row)
+
+    while pending:
+        in_flight: dict = {}
+        broken = False
+        with _spawning_pool(workers) as pool:
+            while (pending or in_flight) and not broken:
+                while pending and len(in_flight) < workers:
+                    trial = pending.pop(0)
+                    in_flight[pool.submit(run, trial)] = trial
+                done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                for future in done:
+                    try:
+                        row = future.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        continue
+                    add(row)
+                    del in_flight[future]
+        for trial in in_flight.values():
+            add(_run_alone(trial, run))
     return rows
+
+
+def _run_alone(trial: SweepTrial, run: Callable[[SweepTrial], dict]) -> dict:
+    """A trial that was in flight when its pool broke, run again in a pool of its own."""
+    with _spawning_pool(1) as pool:
+        try:
+            return pool.submit(run, trial).result()
+        except BrokenProcessPool:
+            message = "its worker process died twice, the second time running it alone (a crash outside Python)"
+            return {"index": trial.index, **trial.values, "robot": trial.robot, "planned_duration_s": trial.duration_s,
+                    "aborted": True, "abort_reason": "worker_crashed", "error": message, "success": False, "wall_s": 0.0}  # fmt: skip
 
 
 def _run_on_dask(trials: Sequence[SweepTrial], address: str, on_row: Callable[[dict], None]) -> list[dict]:

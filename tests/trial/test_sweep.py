@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 
 import pytest
 
 from nao_lab.cli import main
-from nao_lab.trial.sweep import grid, parse_parameter, plan_trials, run_sweep, sample, summarise
+from nao_lab.trial.sweep import SweepTrial, _run_on_pool, grid, parse_parameter, plan_trials, run_sweep, sample, summarise
 
 #: Short trials keep the suite quick; two seconds cover the start and a few steps.
 DURATION_S = 1.5
@@ -46,6 +47,23 @@ def test_a_sweep_on_the_process_pool_writes_one_row_per_trial(tmp_path, capsys):
     _check_rows(rows)
     assert [r["index"] for r in rows] == [0, 1, 2, 3]
     assert (tmp_path / summary["figure"]).stat().st_size > 0
+
+
+def _row_or_native_crash(trial: SweepTrial) -> dict:
+    if trial.index == 1:
+        os.abort()  # what a segfault in a simulator does to the worker: no exception, a dead process
+    return {"index": trial.index, "success": True}
+
+
+def test_a_worker_that_dies_loses_no_other_row_and_its_trial_says_so():
+    trials = [SweepTrial(i, {"trial.seed": i}, {}, "kinematic", 1.0) for i in range(5)]
+    seen: list[dict] = []
+    rows = _run_on_pool(trials, 2, seen.append, run=_row_or_native_crash)
+    assert sorted(r["index"] for r in rows) == [0, 1, 2, 3, 4] and len(seen) == 5
+    crashed = next(r for r in rows if r["index"] == 1)
+    assert crashed["abort_reason"] == "worker_crashed" and not crashed["success"]
+    assert "died twice" in crashed["error"] and crashed["trial.seed"] == 1
+    assert all(r["success"] for r in rows if r["index"] != 1)
 
 
 def test_a_sweep_on_a_dask_cluster_returns_the_same_rows():
