@@ -233,6 +233,12 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
     tick_stamps = [m.stamp_ns for m in estimates[:ticks]]  # each tick's joint reading
     of_tick = _messages_of_ticks(log, ticks)
     readings, pressures, targets = ([tick.get(topic) for tick in of_tick] for topic in ("/robot/joint_states", BODY_SENSORS_TOPIC, "/robot/joint_targets"))
+    if log.truncated and None in readings:
+        # a log cut short ends inside a tick's messages: re-run the ticks it holds whole
+        ticks = readings.index(None)
+        if not ticks:
+            raise LogReadError("the log holds no whole control tick to re-run", log.path)
+        tick_indices, deadlines_ns, tick_stamps = tick_indices[:ticks], deadlines_ns[:ticks], tick_stamps[:ticks]
     sightings: dict[int, list] = {}
     for m in by_topic["/vision/detections"]:
         if "tick_index" in m.message:

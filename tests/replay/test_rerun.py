@@ -80,11 +80,13 @@ def test_a_live_trial_reruns_exactly_too(tmp_path, cli):
 
 
 def test_a_log_cut_short_reruns_the_ticks_it_holds(closed_loop, tmp_path):
+    # wherever the cut falls (inside a tick's messages too), the ticks the log holds whole re-run exactly
     data = closed_loop["log"].read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: int(len(data) * 0.6)])
-    result = rerun_log(cut)
-    assert 0 < result.ticks < closed_loop["metrics"]["ticks"] and not result.diverged
+    for share in (0.35, 0.5, 0.6, 0.7, 0.85):
+        cut.write_bytes(data[: int(len(data) * share)])
+        result = rerun_log(cut)
+        assert 0 < result.ticks < closed_loop["metrics"]["ticks"] and not result.diverged, share
 
 
 def _shifted_calibration(calibration: dict, dx_m: float, dy_m: float) -> dict:
