@@ -15,6 +15,7 @@ controller:
   switch_min_phase: 0.9        # a landing ends the step only when s >= this
   contact_height_m: 0.002      # swing sole height that counts as landed
   lift_height_m: 0.005         # ... once it has risen above this in the step (no zero-length steps after a shove)
+  theta_rate_factor: 3.0       # θ's x_b moves at most this times x_d(t)'s speed a tick (null: no limit; a shove threw s by 0.4 in a tick)
   swing_blend_phase: 0.4       # lift-off offset of the swing foot fades out by this s
   ik_tolerance: 1.0e-6
   ik_max_iterations: 30

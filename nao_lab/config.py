@@ -80,6 +80,7 @@ class ControllerSection(_Strict):
     switch_min_phase: float = Field(_C.switch_min_phase, gt=0.0, le=1.0)
     contact_height_m: float = Field(_C.contact_height_m, gt=0.0)
     lift_height_m: float = Field(_C.lift_height_m, gt=0.0)
+    theta_rate_factor: float | None = Field(_C.theta_rate_factor, gt=0.0)
     swing_blend_phase: float = Field(_C.swing_blend_phase, ge=0.0, le=1.0)
     ik_tolerance: float = Field(_C.ik_tolerance, gt=0.0)
     ik_max_iterations: int = Field(_C.ik_max_iterations, ge=1)

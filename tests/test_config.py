@@ -54,3 +54,12 @@ def test_an_unknown_field_names_the_closest_valid_one(tmp_path, capsys, text, fi
     err = capsys.readouterr().err
     assert f"field '{field}'" in err and f"did you mean '{suggestion}'?" in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_the_controllers_shove_guards_are_config_fields(tmp_path):
+    path = tmp_path / "guards.yaml"
+    path.write_text("controller:\n  theta_rate_factor: null\n  lift_height_m: 0.008\n")
+    config = load_config(path).controller_config()
+    assert config.theta_rate_factor is None and config.lift_height_m == 0.008
+    default = load_config().controller_config()
+    assert default.theta_rate_factor == 3.0 and default.lift_height_m == 0.005
