@@ -23,6 +23,7 @@ from nao_lab.control.position_controller import ControllerConfig
 from nao_lab.errors import ConfigError
 from nao_lab.gait.gait import Gait, load_gait
 from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd, XdProfile, check_c1
+from nao_lab.model.mjcf import MjcfOptions, ServoSettings
 from nao_lab.robot.kinematic_mock import MockDisturbances
 from nao_lab.yaml_io import read_yaml
 
@@ -70,6 +71,8 @@ Trajectory = Annotated[Union[LinearTrajectory, PiecewiseLinearTrajectory, Varyin
 # sections below add only the bounds a file's values must respect.
 _C = ControllerConfig
 _D = MockDisturbances
+_M = MjcfOptions
+_S = ServoSettings
 
 
 class ControllerSection(_Strict):
@@ -183,11 +186,11 @@ class MujocoSection(_Strict):
     """`--robot mujoco`: the physics of the simulated NAO (nao_lab.model.mjcf) and what it
     meets; the controller always keeps the nominal model."""
 
-    timestep_s: float = Field(0.001, gt=0.0, le=0.005)
-    floor_friction: float = Field(0.8, gt=0.0, le=5.0)
-    servo_time_constant_s: float = Field(0.075, gt=0.0, le=0.5)
-    servo_velocity_gain_ratio: float = Field(2.0, ge=0.0, le=20.0)
-    servo_torque_scale: float = Field(1.0, gt=0.0, le=1.0)
+    timestep_s: float = Field(_M.timestep_s, gt=0.0, le=0.005)
+    floor_friction: float = Field(_M.floor_friction, gt=0.0, le=5.0)
+    servo_time_constant_s: float = Field(_S.time_constant_s, gt=0.0, le=0.5)
+    servo_velocity_gain_ratio: float = Field(_S.velocity_gain_ratio, ge=0.0, le=20.0)
+    servo_torque_scale: float = Field(_S.torque_scale, gt=0.0, le=1.0)
     link_mass_scale: float = Field(1.0, ge=0.5, le=1.5)  # every link's mass and inertia times this
     link_mass_error: float = Field(0.0, ge=0.0, le=0.5)  # ... and each its own factor within +-this, by the seed
     push: PushSection | None = None

@@ -49,7 +49,8 @@ from nao_lab.math.rotations import planar_transform
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.output_names import F_NAMES
 
-#: Step lengths the NAO's legs can take in this family [m].
+#: Step lengths the planner tries [m]: a sanity range only; whether the legs, the joints and
+#: the ZMP allow a step is the optimiser's to find and to report (15 cm fails on the ZMP).
 STEP_LENGTH_RANGE_M = (0.005, 0.3)
 #: Step durations the planner accepts [s].
 STEP_TIME_RANGE_S = (0.3, 3.0)

@@ -15,6 +15,7 @@ import numpy as np
 
 from nao_lab.clock import Clock
 from nao_lab.config import LoadedConfig
+from nao_lab.errors import ConfigError
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
 from nao_lab.model.params import mass_scaled_params, robot_params
 from nao_lab.trial.mock_robot import double_support_stand
@@ -44,8 +45,7 @@ def physics_robot(loaded: LoadedConfig, clock: Clock, seed: int, joints_rad: np.
         duration_s: The trial's length: a push without ``at_s`` comes at its middle (None:
             no trial, and such a push is refused).
     """
-    from nao_lab.errors import ConfigError
-    from nao_lab.robot.mujoco_robot import MujocoRobot, Push
+    from nao_lab.robot.mujoco_robot import MujocoRobot, Push  # imports mujoco
 
     m = loaded.config.mujoco
     params = robot_params(loaded.config.robot.version)

@@ -28,7 +28,7 @@ from nao_lab.model.params import robot_params
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.robot.kinematic_mock import KinematicMockRobot
 from nao_lab.trial.metrics import Foothold, walk_metrics
-from nao_lab.world import WorldState
+from nao_lab.world import WorldState, WorldStateProvider
 
 #: Capture to estimator: exposure, transfer and tag detection of a webcam frame [s].
 CAMERA_DELAY_S = 0.05
@@ -79,7 +79,7 @@ class DelayedFootCamera:
         start_ns: The first capture [ns].
     """
 
-    def __init__(self, robot: KinematicMockRobot, observer: NoisyTruthFootObserver, frame_period_ns: int, delay_ns: int, start_ns: int):
+    def __init__(self, robot: WorldStateProvider, observer: NoisyTruthFootObserver, frame_period_ns: int, delay_ns: int, start_ns: int):
         self.robot = robot
         self.observer = observer
         self.frame_period_ns = frame_period_ns

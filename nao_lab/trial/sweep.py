@@ -178,6 +178,11 @@ def _load(raw: dict, directory: Path):
     return load_config(path)
 
 
+def _row_head(trial: SweepTrial) -> dict:
+    """What every row of a trial starts with: its index, parameters, robot and length."""
+    return {"index": trial.index, **trial.values, "robot": trial.robot, "planned_duration_s": trial.duration_s}
+
+
 def run_trial_row(trial: SweepTrial) -> dict:
     """Run one trial in simulated time and return its row (parameters, metrics, how it ended).
 
@@ -185,7 +190,7 @@ def run_trial_row(trial: SweepTrial) -> dict:
     the sweep.
     """
     began = time.perf_counter()
-    row: dict = {"index": trial.index, **trial.values, "robot": trial.robot, "planned_duration_s": trial.duration_s}
+    row = _row_head(trial)
     try:
         with tempfile.TemporaryDirectory() as directory:
             loaded = _load(trial.config, Path(directory))
@@ -253,8 +258,7 @@ def _run_alone(trial: SweepTrial, run: Callable[[SweepTrial], dict]) -> dict:
             return pool.submit(run, trial).result()
         except BrokenProcessPool:
             message = "its worker process died twice, the second time running it alone (a crash outside Python)"
-            return {"index": trial.index, **trial.values, "robot": trial.robot, "planned_duration_s": trial.duration_s,
-                    "aborted": True, "abort_reason": "worker_crashed", "error": message, "success": False, "wall_s": 0.0}  # fmt: skip
+            return dict(_row_head(trial), aborted=True, abort_reason="worker_crashed", error=message, success=False, wall_s=0.0)
 
 
 def _run_on_dask(trials: Sequence[SweepTrial], address: str, on_row: Callable[[dict], None]) -> list[dict]:
