@@ -21,6 +21,7 @@ controller:
   ik_max_iterations: 30
   ik_failure_residual: 1.0e-3
   servo_lead_s: 0.03           # aim one joint-servo lag ahead (0: the paper's h_d(t, θ))
+  restart_phase: true          # a step's phase starts at 0 from θ at its landing (false: the paper's fixed θ_start)
 mock:                          # the kinematic mock robot: a NAO as built, not as drawn (all draws from the run's seed)
   ideal: false                 # true: the controller's own model (nominal links, one servo lag, exact encoders, shortfall as a jump at landing)
   link_scale_range: 0.02       # each link length within +-2 % of the table's
@@ -49,6 +50,7 @@ trial:                         # nao-lab run-trial
   live_view_fps: 10            # camera frames per second for the dashboard (a logged frame serves both)
   jpeg_quality: 80
   tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over
+  tip_deadband_deg: 2.0        # torso tilt (inertial unit) beyond the kinematics' that tips the stance sole in the estimate (null: flat)
   tag_lost_timeout_s: 2.0      # ... and after this long the trial makes a safe stop
   max_abs_x_error_m: 0.10      # safety envelope: abort when |x_b - x_d| exceeds this (closed loop only)
   max_consecutive_ik_failures: 5

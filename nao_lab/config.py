@@ -21,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from nao_lab.control.position_controller import ControllerConfig
 from nao_lab.errors import ConfigError
+from nao_lab.estimation.base_estimator import DEFAULT_TILT_DEADBAND_RAD
 from nao_lab.gait.gait import Gait, load_gait
 from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd, XdProfile, check_c1
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
@@ -89,6 +90,7 @@ class ControllerSection(_Strict):
     ik_max_iterations: int = Field(_C.ik_max_iterations, ge=1)
     ik_failure_residual: float = Field(_C.ik_failure_residual, gt=0.0)
     servo_lead_s: float = Field(_C.servo_lead_s, ge=0.0, le=0.2)
+    restart_phase: bool = _C.restart_phase
 
 
 class MockSection(_Strict):
@@ -139,6 +141,9 @@ class TrialSection(_Strict):
     live_view_fps: float = Field(10.0, ge=0.0, le=30.0)
     jpeg_quality: int = Field(80, ge=10, le=100)
     tag_hold_s: float = Field(0.2, ge=0.0)
+    # the inertial unit's torso tilt beyond the kinematics' that tips the stance sole in the
+    # base estimate (null: the sole is taken flat)
+    tip_deadband_deg: float | None = Field(math.degrees(DEFAULT_TILT_DEADBAND_RAD), ge=0.0, le=20.0)
     tag_lost_timeout_s: float = Field(2.0, gt=0.0)
     max_abs_x_error_m: float = Field(0.10, gt=0.0)
     max_consecutive_ik_failures: int = Field(5, ge=1)
@@ -241,6 +246,12 @@ class LoadedConfig:
     def controller_config(self, open_loop: bool = False) -> ControllerConfig:
         """The controller settings, with the open-loop switch."""
         return ControllerConfig(open_loop=open_loop, **self.config.controller.model_dump())
+
+    @property
+    def tip_deadband_rad(self) -> float | None:
+        """The base estimate's tilt dead band (None: the stance sole is taken flat) [rad]."""
+        degrees = self.config.trial.tip_deadband_deg
+        return None if degrees is None else math.radians(degrees)
 
     def resolve(self, relative: str | None) -> Path | None:
         """A path the config file gives, relative to that file (None stays None: the shipped default)."""

@@ -23,6 +23,18 @@ steps a few ticks long, seen on the physics NAO after a 0.5 N s push. The stance
 foot lifts off from wherever it actually is: its forward, lateral and yaw targets start
 from its real pose and blend into f(s) by ``swing_blend_phase``, instead of dragging the
 foot along the floor to f(0).
+
+The phase restarts at each landing. On the physics NAO the swing foot lands short of f(1)
+(it touches down early and stops on the floor), so θ = x_b - x_st of the new step starts
+past θ_start, at s = 0.15-0.3: every output of f(s) jumped at the switch, the lateral sway by
+1.5-3 cm toward the new stance foot, at the moment the weight moves onto it. A sideways shove
+at that moment tipped the robot over its stance sole, and the next short step jumped further
+(11 of 20 such pushes fell or stopped). With ``restart_phase`` the new step's phase runs from
+θ at the landing, θ_0, to the same θ_end: s = (θ - θ_0) / (θ_end - θ_0) starts at 0 and the
+step still ends with the base θ_end ahead of the stance foot. A step that lands long keeps
+θ_0 = θ_start (its s waits at 0 until θ reaches θ_start, as in the paper). The IK holds the
+stance sole flat, as the camera sees it; a landing is judged from the estimate's stance sole
+tipped by the tilt the inertial unit sees.
 """
 
 from __future__ import annotations
@@ -73,6 +85,9 @@ class ControllerConfig:
         servo_lead_s: Look-ahead of the command [s]. NAO's joint servos lag their targets;
             aiming at h_d(t + lead, θ + x_d'(t) lead) cancels a first-order lag of this time
             constant. 0 sends h_d(t, θ) as the paper does.
+        restart_phase: After a landing, the new step's phase starts at 0 from θ at the
+            landing, s = (θ - θ_0) / (θ_end - θ_0), where a step that landed short would
+            start it past 0 (False: the paper's s = (θ - θ_start) / (θ_end - θ_start)).
     """
 
     rate_hz: float = 50.0
@@ -88,6 +103,7 @@ class ControllerConfig:
     ik_max_iterations: int = 30
     ik_failure_residual: float = 1e-3
     servo_lead_s: float = 0.03
+    restart_phase: bool = True
 
 
 @dataclass
@@ -99,6 +115,7 @@ class StepState:
     planned_stance_pose: np.ndarray
     swing_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
     swing_lifted: bool = False
+    theta_origin_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -194,6 +211,7 @@ class PositionController:
         transform_stance_sole_to_world: np.ndarray,
         base_x_m: float | None,
         swing_loaded: bool | None = None,
+        tipped_stance_pose: np.ndarray | None = None,
     ) -> ControlOutput:
         """One control tick.
 
@@ -205,6 +223,10 @@ class PositionController:
             base_x_m: Estimated x_b [m]; None when no estimate is available (θ_d is used).
             swing_loaded: Whether the swing foot's pressure sensors report it bearing weight;
                 None without them: the kinematic height alone then decides the landing.
+            tipped_stance_pose: The estimated stance sole pose, tipped over its edge (4x4; the
+                estimate's ``transform_tipped_sole_to_world``); None: not known, the sole is
+                taken flat. The IK holds the flat sole; the landing is judged from the
+                tipped one.
         """
         config, gait, state = self.config, self.gait, self.state
         stance_pose = state.planned_stance_pose if config.open_loop else np.asarray(transform_stance_sole_to_world)
@@ -213,7 +235,7 @@ class PositionController:
             self._startup = False
         base_x_m = self._phase_base_x(t_s, base_x_m)
         theta, source = self._theta(t_s, stance_pose, base_x_m)
-        s = gait.phase(theta)
+        s = gait.phase(self._gait_theta(theta))
 
         # landing: s near 1 and the swing sole at the floor, by kinematics from the stance sole
         # (or, with foot pressure sensors, loaded and near the floor by kinematics)
@@ -221,7 +243,8 @@ class PositionController:
         swing = OTHER_SIDE[state.stance]
         sole_in_torso = self.model.transform_sole_to_torso(state.stance, joint_positions_rad)
         swing_in_torso = self.model.transform_sole_to_torso(swing, joint_positions_rad)
-        swing_pose = stance_pose @ np.linalg.inv(sole_in_torso) @ swing_in_torso
+        tipped = stance_pose if tipped_stance_pose is None or config.open_loop else np.asarray(tipped_stance_pose)
+        swing_pose = tipped @ np.linalg.inv(sole_in_torso) @ swing_in_torso
         if swing_loaded is None:
             landed = swing_pose[2, 3] <= config.contact_height_m
         else:
@@ -233,17 +256,19 @@ class PositionController:
             self._switch(swing, swing_pose)
             stance_pose = self.state.planned_stance_pose if config.open_loop else planar_transform(*planar_pose(swing_pose))
             theta, source = self._theta(t_s, stance_pose, base_x_m)
-            s = gait.phase(theta)
+            if config.restart_phase and not config.open_loop:
+                self.state.theta_origin_m = min(max(theta, gait.theta_start_m), gait.theta_start_m + 0.5 * gait.step_length_m)
+            s = gait.phase(self._gait_theta(theta))
             self._capture_swing_offset(t_s, theta, stance_pose, old_stance_pose)
 
         self._phase_x_m = theta + float(stance_pose[0, 3])
-        h_desired, _ = desired_outputs(gait, self.xd, self.state.stance, t_s, theta)
+        h_desired, _ = desired_outputs(gait, self.xd, self.state.stance, t_s, self._gait_theta(theta))
         h_desired[_SWING_BLEND_OUTPUTS] += self._blend_weight(s) * self.state.swing_offset
 
         # the command aims one servo lag ahead, along the nominal progress of θ
         lead = config.servo_lead_s
         t_command, theta_command = t_s + lead, theta + self.xd.velocity(t_s) * lead
-        h_command, s_command = desired_outputs(gait, self.xd, self.state.stance, t_command, theta_command)
+        h_command, s_command = desired_outputs(gait, self.xd, self.state.stance, t_command, self._gait_theta(theta_command))
         h_command[_SWING_BLEND_OUTPUTS] += self._blend_weight(s_command) * self.state.swing_offset
 
         result = self.ik.solve(h_command, self.state.stance, stance_pose, self._last_targets)
@@ -285,6 +310,13 @@ class PositionController:
         step_m = factor * max(abs(self.xd.velocity(t_s)), _MIN_PHASE_SPEED_M_S) * self._dt_s
         return min(max(base_x_m, self._phase_x_m - step_m), self._phase_x_m + step_m)
 
+    def _gait_theta(self, theta: float) -> float:
+        """θ as the gait sees it: the step's θ range from its origin onto [θ_start, θ_end]."""
+        gait, origin = self.gait, self.state.theta_origin_m
+        if origin is None:
+            return theta
+        return gait.theta_start_m + (theta - origin) * gait.step_length_m / (gait.theta_end_m - origin)
+
     def _theta(self, t_s: float, stance_pose: np.ndarray, base_x_m: float | None) -> tuple[float, str]:
         x_st = float(stance_pose[0, 3])
         theta_d = self.xd.position(t_s) - x_st
@@ -306,7 +338,7 @@ class PositionController:
 
     def _capture_swing_offset(self, t_s: float, theta: float, stance_pose: np.ndarray, old_stance_pose: np.ndarray) -> None:
         """Offset of the lifting foot's real pose from f at the new step's start."""
-        h_start, _ = desired_outputs(self.gait, self.xd, self.state.stance, t_s, theta)
+        h_start, _ = desired_outputs(self.gait, self.xd, self.state.stance, t_s, self._gait_theta(theta))
         x, y, yaw = planar_pose(old_stance_pose)
         actual = np.array([x - stance_pose[0, 3], y, yaw])
         offset = actual - h_start[_SWING_BLEND_OUTPUTS]

@@ -16,6 +16,14 @@ after that foot landed (a frame from before the landing shows the foot in the ai
 readings are the newest; since the stance sole is still, composing its pose with them
 extrapolates p_b to the joints' stamp.
 
+A stance sole tipping over its edge: the camera sees a tag's position and heading, not its
+tilt, and the kinematics from a flat sole put the torso upright over it. A sideways shove
+rolls the physics NAO's stance sole 5-7 degrees over its inner edge, and the flat-sole
+estimate of y_b was then 3 cm off. The inertial unit's torso angles (AngleX, AngleY) show the
+tilt: the estimate tips the sole about the edge it rests on by the tilt beyond the
+kinematics', less a dead band (a flat sole's compliance and the unit's bias lie inside it).
+The estimate carries both sole poses: the flat one the camera sees, and the tipped one.
+
 A lost tag: the last pose is held and p_b extrapolated by the kinematics ("extrapolated")
 for up to ``hold_s``; after that the estimate is "lost" and the controller falls back to
 the time phase θ_d.
@@ -29,8 +37,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nao_lab.math.rotations import planar_pose, planar_transform
+import pinocchio as pin
+
+from nao_lab.control.feasibility import sole_outline
+from nao_lab.math.rotations import matrix_from_rpy, planar_pose, planar_transform, rpy_from_matrix
 from nao_lab.model.nao_model import NaoModel
+
+#: The inertial unit's torso tilt beyond the kinematics' that is taken for the stance sole
+#: tipping [rad]. Below it lie a flat sole's compliance (the physics NAO's soles roll 1-2
+#: degrees in a normal step) and an inertial unit's bias.
+DEFAULT_TILT_DEADBAND_RAD = math.radians(2.0)
 
 
 @dataclass(frozen=True)
@@ -65,6 +81,9 @@ class BaseEstimate:
         vision_age_ns: Time since the stance foot was last seen (or landed) [ns].
         mode: "vision" (seen in this update), "extrapolated" (held, within the hold time)
             or "lost".
+        transform_tipped_sole_to_world: The stance sole's pose tipped over its edge by the
+            tilt the inertial unit sees (4x4); p_b is composed from it. The flat one when
+            there is no tip.
     """
 
     stamp_ns: int
@@ -74,6 +93,11 @@ class BaseEstimate:
     stance_samples: int
     vision_age_ns: int = 0
     mode: str = "vision"
+    transform_tipped_sole_to_world: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.transform_tipped_sole_to_world is None:
+            object.__setattr__(self, "transform_tipped_sole_to_world", self.transform_stance_sole_to_world)
 
     @property
     def usable(self) -> bool:
@@ -97,12 +121,18 @@ class BaseEstimator:
         start_ns: Time the initial pose is valid from [ns].
         averaging_s: Sightings this much older than the newest are left out of the mean [s]
             (None: every sighting since the landing, for a foot known not to slide).
+        tilt_deadband_rad: Torso tilt beyond the kinematics' that is no tipping of the sole
+            [rad] (None: the sole is always taken flat).
     """
 
     def __init__(
         self, model: NaoModel, stance: str, initial_stance_pose: PlanarPose, hold_s: float = 0.2, start_ns: int = 0, averaging_s: float | None = 0.1,
+        tilt_deadband_rad: float | None = DEFAULT_TILT_DEADBAND_RAD,
     ):  # fmt: skip
         self.model = model
+        self.tilt_deadband_rad = tilt_deadband_rad
+        self._outlines = {side: sole_outline(model, side) for side in ("left", "right")}
+        self._stance_transform: np.ndarray | None = None
         self.hold_ns = int(hold_s * 1e9)
         self.averaging_ns = None if averaging_s is None else int(averaging_s * 1e9)
         self._stance = stance
@@ -139,7 +169,7 @@ class BaseEstimator:
         # the kinematic seed is no sighting: the vision age runs on from the last real one
         self._landed_ns = self._last_stamp_ns if stamp_ns is None else int(stamp_ns)
         if self._last_joints is not None:
-            old = self.stance_pose().transform()
+            old = self.stance_pose().transform() if self._stance_transform is None else self._stance_transform
             landing = old @ np.linalg.inv(self.model.transform_sole_to_torso(self._stance, self._last_joints)) @ self.model.transform_sole_to_torso(new_stance, self._last_joints)
             self._seed = PlanarPose(*planar_pose(landing))
         self._stance = new_stance
@@ -176,6 +206,7 @@ class BaseEstimator:
         joint_positions_rad: np.ndarray,
         stance_observation: PlanarPose | None = None,
         observation_stamp_ns: int | None = None,
+        torso_angles_rad: tuple[float, float] | None = None,
     ) -> BaseEstimate:
         """Estimate p_b from the joints and the sightings so far (``stance_observation``, if
         given, is folded in first, see :meth:`observe`).
@@ -186,6 +217,8 @@ class BaseEstimator:
             stance_observation: The stance sole's observed pose, if any.
             observation_stamp_ns: Capture time of the observation's frame [ns]; the joint
                 stamp when omitted.
+            torso_angles_rad: The inertial unit's (AngleX, AngleY) at the joint reading
+                [rad]; None: the stance sole is taken flat.
         """
         self._last_stamp_ns = int(stamp_ns)
         self._last_joints = np.array(joint_positions_rad, dtype=float)
@@ -195,5 +228,32 @@ class BaseEstimator:
         age_ns = max(0, int(stamp_ns) - self._last_seen_ns)
         mode = "vision" if seen else ("extrapolated" if age_ns <= self.hold_ns else "lost")
         stance_transform = self.stance_pose().transform()
-        torso = self.model.transform_torso_to_world_from_stance(self._stance, stance_transform, self._last_joints)
-        return BaseEstimate(stamp_ns, self._stance, stance_transform, torso, self._count, age_ns, mode)
+        self._stance_transform = self._tipped(stance_transform, torso_angles_rad)
+        torso = self.model.transform_torso_to_world_from_stance(self._stance, self._stance_transform, self._last_joints)
+        return BaseEstimate(stamp_ns, self._stance, stance_transform, torso, self._count, age_ns, mode, self._stance_transform)
+
+    def _tipped(self, stance_transform: np.ndarray, torso_angles_rad: tuple[float, float] | None) -> np.ndarray:
+        """The stance sole tipped over its edge by the tilt the inertial unit sees beyond the kinematics."""
+        band = self.tilt_deadband_rad
+        if band is None or torso_angles_rad is None or self._last_joints is None:
+            return stance_transform
+        rotation_kinematic = self.model.transform_torso_to_world_from_stance(self._stance, stance_transform, self._last_joints)[:3, :3]
+        # the inertial unit gives the torso's up direction (its angles' yaw is arbitrary); the
+        # tilt is the rotation about a horizontal axis that turns the kinematic up into it
+        roll, pitch = float(torso_angles_rad[0]), float(torso_angles_rad[1])
+        up_measured_in_torso = matrix_from_rpy(roll, pitch, 0.0)[2]
+        up_kinematic_in_world = rotation_kinematic @ up_measured_in_torso  # what W's up would be
+        axis = np.cross(up_kinematic_in_world, (0.0, 0.0, 1.0))
+        tilt = axis / max(float(np.linalg.norm(axis)), 1e-300) * math.atan2(float(np.linalg.norm(axis)), float(up_kinematic_in_world[2]))
+        angle = float(np.linalg.norm(tilt))
+        if angle <= band:
+            return stance_transform
+        rotation = pin.exp3(tilt * (angle - band) / angle)
+        outline = self._outlines[self._stance]
+        corners = (stance_transform @ np.column_stack([outline, np.zeros(len(outline)), np.ones(len(outline))]).T)[:3].T
+        heights = (corners @ rotation.T)[:, 2]
+        pivot = corners[heights <= heights.min() + 1e-6].mean(axis=0)  # the edge it rests on
+        tipped = np.eye(4)
+        tipped[:3, :3] = rotation
+        tipped[:3, 3] = pivot - rotation @ pivot
+        return tipped @ stance_transform

@@ -268,19 +268,21 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
         if reading is None:
             raise LogReadError(f"tick {tick_indices[k]} has no joint reading in the log (stamp {stamp_ns})", log.path)
         positions_rad = _in_joint_order(reading["names"], reading["positions_rad"])
-        estimate = estimator.update(stamp_ns, positions_rad)
+        pressure = pressures[k]
+        torso_angles = None if pressure is None or "torso_roll_rad" not in pressure else (float(pressure["torso_roll_rad"]), float(pressure["torso_pitch_rad"]))
+        estimate = estimator.update(stamp_ns, positions_rad, torso_angles_rad=torso_angles)
         position = estimates[k].message["position_m"]
         logged_base[k] = (position["x"], position["y"], position["z"])
         rerun_base[k] = estimate.position_base_in_world
         result.diffs["p_b"].add(tick_indices[k], ["x", "y", "z"], rerun_base[k] - logged_base[k], tolerance)
         swing_loaded = None
-        pressure = pressures[k]
         if fsr_landing and pressure is not None and "left_foot_kg" in pressure:
             weights = (float(pressure["left_foot_kg"]), float(pressure["right_foot_kg"]))
             if sum(weights) >= fsr_min_total_kg:
                 swing_loaded = contact.update(weights)[OTHER_SIDE[controller.stance]]
         x_base = float(estimate.position_base_in_world[0])
-        output = controller.step(times_s[k], positions_rad, estimate.transform_stance_sole_to_world, x_base if estimate.usable else None, swing_loaded)
+        output = controller.step(times_s[k], positions_rad, estimate.transform_stance_sole_to_world, x_base if estimate.usable else None, swing_loaded,
+                                 estimate.transform_tipped_sole_to_world if estimate.usable else None)  # fmt: skip
         landed = by_topic["/control/phase"][k].message["stance"] if stance_from_log else output.stance
         if landed != estimator.stance:
             estimator.switch_stance(landed, stamp_ns)

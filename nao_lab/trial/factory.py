@@ -245,7 +245,8 @@ def build_feedback(loaded: LoadedConfig, open_loop: bool, rate_hz: float, start_
     planner_model = NaoModel(params)
     joints0, stance_pose0 = start_posture(planner_model, gait, loaded.xd, cfg.initial_error_m, gait.stance)
     controller = PositionController(planner_model, gait, loaded.xd, controller_config, gait.stance, stance_pose0, joints0)
-    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=cfg.trial.tag_hold_s, start_ns=start_ns)
+    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=cfg.trial.tag_hold_s, start_ns=start_ns,
+                              tilt_deadband_rad=loaded.tip_deadband_rad)  # fmt: skip
     return Feedback(controller, estimator)
 
 

@@ -548,7 +548,7 @@ class TrialRunner:
                 self.estimator.observe(PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), result.stamp_ns)
             self._last_frame_ns = result.stamp_ns
         joint_state = self.robot.read_joint_state()
-        estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad)
+        estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad, torso_angles_rad=joint_state.torso_angles_rad)
         if estimate.mode == "lost":
             self._lost_ticks += 1
         if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
@@ -560,7 +560,8 @@ class TrialRunner:
         if self.settings.fsr_landing and weights is not None and sum(weights) >= self.settings.fsr_min_total_kg:
             swing_loaded = self._foot_contact.update(weights)[OTHER_SIDE[self.controller.stance]]
         output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world,
-                                      x_base if estimate.usable else None, swing_loaded)  # fmt: skip
+                                      x_base if estimate.usable else None, swing_loaded,
+                                      estimate.transform_tipped_sole_to_world if estimate.usable else None)  # fmt: skip
         if output.switched:
             self.estimator.switch_stance(output.stance, joint_state.stamp_ns)
             self._event(joint_state.stamp_ns, "INFO", f"step {output.step_index}: {output.stance} foot down")

@@ -174,7 +174,7 @@ def run_simulation(
     else:
         robot = kinematic_mock_at_start(loaded, clock, seed)
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
-    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns())
+    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns(), tilt_deadband_rad=loaded.tip_deadband_rad)
     observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)
     camera = DelayedFootCamera(robot, observer, int(round(1e9 / cfg.trial.camera_fps)), int(round(camera_delay_s * 1e9)), clock.now_ns())
 
@@ -200,12 +200,10 @@ def run_simulation(
                 fell = True
                 ticks = k
                 break
-            if frame is None:
-                estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, None)
-            else:
-                estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, frame.feet[estimator.stance], frame.stamp_ns)
+            seen = None if frame is None else frame.feet[estimator.stance]
+            estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, seen, None if frame is None else frame.stamp_ns, joint_state.torso_angles_rad)
             output = controller.step(
-                t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world, float(estimate.position_base_in_world[0])
+                t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world, float(estimate.position_base_in_world[0]), tipped_stance_pose=estimate.transform_tipped_sole_to_world
             )
             if output.switched:
                 estimator.switch_stance(output.stance)

@@ -126,3 +126,32 @@ def test_targets_respect_speed_limits_per_tick():
     second = controller.step(0.02, joints, planar_transform(stance_pose[0, 3] + 0.04, 0.05, 0.0), None)
     step = np.abs(second.joint_targets_rad - first.joint_targets_rad)
     assert np.all(step <= controller.model.velocity_limit_rad_s * 0.02 + 1e-12)
+
+
+def _short_landing_joints(model, stance_pose, theta_m: float, x_sw_m: float) -> np.ndarray:
+    """Joint angles at the end of a step whose swing sole is down only ``x_sw_m`` ahead (a short step)."""
+    from nao_lab.control.desired import desired_outputs
+    from nao_lab.control.ik import StanceIK, bent_knee_joints
+
+    h, _ = desired_outputs(GAIT, XD, "left", 0.0, GAIT.theta_end_m)
+    h[0], h[5] = stance_pose[0, 3] + theta_m, x_sw_m
+    return StanceIK(model, tolerance=1e-9, max_iterations=60).solve(h, "left", stance_pose, bent_knee_joints(model)).joint_positions_rad
+
+
+@pytest.mark.parametrize("restart", [False, True])
+def test_after_a_short_step_the_next_phase_starts_at_zero_and_still_ends_at_theta_end(model, restart):
+    controller, joints, stance_pose = _controller(servo_lead_s=0.0, startup_band_m=1.0, theta_rate_factor=None, restart_phase=restart)
+    theta = GAIT.theta_end_m - 0.0005
+    controller.step(0.0, _swing_lifted_joints(model, stance_pose), stance_pose, stance_pose[0, 3] + theta)
+    landing = controller.step(0.02, _short_landing_joints(model, stance_pose, theta, 0.015), stance_pose, stance_pose[0, 3] + theta)
+    assert landing.switched and landing.stance == "right"
+    # the new stance foot is 1.5 cm ahead, half a step: θ is half-way through the new step's range
+    theta_new = theta - 0.015
+    assert landing.theta_m == pytest.approx(theta_new, abs=1e-6)
+    raw_s = (theta_new - GAIT.theta_start_m) / GAIT.step_length_m
+    assert landing.s == pytest.approx(0.0 if restart else raw_s, abs=1e-6)
+    x_st = landing.transform_stance_sole_to_world[0, 3]
+    for fraction in (0.5, 1.0):
+        theta_then = theta_new + fraction * (GAIT.theta_end_m - theta_new)
+        out = controller.step(0.04, joints, landing.transform_stance_sole_to_world, x_st + theta_then)
+        assert out.s == pytest.approx(fraction if restart else min(raw_s + fraction * (1 - raw_s), 1.0), abs=1e-6)

@@ -45,3 +45,18 @@ def test_simulate_walks_the_physics_nao_from_the_command_line(capsys):
     assert main(["simulate", "--robot", "mujoco", "--duration", "2", "--json", "--no-plot"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["fell"] is False and out["steps"] >= 2 and out["rms_estimate_error_m"] is not None
+
+
+@pytest.mark.parametrize("restart_phase", [True, False])
+def test_a_sideways_push_just_after_a_landing_is_recovered_once_the_phase_restarts_at_the_landing(tmp_path, restart_phase):
+    # 0.5 N s to the right just after the left foot lands: the weight stays on the foot about
+    # to lift. With the paper's fixed θ_start the short steps' phase jumps at each switch and
+    # the robot tips over (or staggers far off x_d); restarting the phase at the landing
+    # recovers it.
+    config = tmp_path / "push.yaml"
+    config.write_text(f"mujoco:\n  push: {{impulse_n_s: 0.5, direction_deg: 270, at_s: 5.72}}\ncontroller:\n  restart_phase: {str(restart_phase).lower()}\n")
+    m = run_simulation(load_config(config), 9.0, robot_name="mujoco").metrics
+    if restart_phase:
+        assert not m["fell"] and not m["aborted"] and m["rms_x_error_m"] <= 0.010
+    else:
+        assert m["fell"] or m["rms_x_error_m"] > 0.010
