@@ -151,12 +151,6 @@ def _polygon_margin(point: np.ndarray, polygon: np.ndarray) -> float:
     return distance if inside else -distance
 
 
-def sole_outline(model: NaoModel, side: str) -> np.ndarray:
-    """Sole outline polygon (x, y) in the ``side`` sole frame [m]."""
-    outline = np.array(model.params.left_sole_outline_m)
-    return outline if side == "left" else outline * [1.0, -1.0]
-
-
 def contact_wrench(model: NaoModel, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> pin.Force:
     """World-frame wrench (about the world origin) the floor must apply to realise (q, v, a).
 
@@ -193,7 +187,7 @@ def check_gait(
     joint_speeds = motion.v[:, model.v_index]
     speed_ratio = float(np.max(np.abs(joint_speeds) / model.velocity_limit_rad_s))
 
-    polygon = sole_outline(model, stance)
+    polygon = model.sole_outline(stance)
     sole = planar_transform(0.0, gait.nominal_foot_y_m(stance), 0.0)
     zmp_margins, normals, frictions = [], [], []
     for q, v, a in zip(motion.q, motion.v, motion.a):

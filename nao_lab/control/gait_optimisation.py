@@ -39,7 +39,6 @@ from nao_lab.control.feasibility import (
     check_gait,
     contact_wrench,
     sample_step,
-    sole_outline,
     zmp_in_world,
 )
 from nao_lab.control.gait_design import GaitDesign, gait_from_design, lipm_sway
@@ -218,7 +217,7 @@ def _step_constraints(model: NaoModel, gait: Gait, problem: GaitProblem) -> _Ste
     joints = motion.q[:, 7:][:, model.q_index - 7]
     gaps = np.minimum(joints - model.lower_rad, model.upper_rad - joints).min(axis=0)
     speed_ratios = np.abs(motion.v[:, model.v_index]) / model.velocity_limit_rad_s
-    polygon = sole_outline(model, gait.stance)
+    polygon = model.sole_outline(gait.stance)
     sole_xy = planar_transform(0.0, gait.nominal_foot_y_m(gait.stance), 0.0)[:2, 3]
     zmp, normal, friction = [], [], []
     for q, v, a in zip(motion.q, motion.v, motion.a):

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nao_lab.control.feasibility import sole_outline
 from nao_lab.control.ik import StanceIK
 from nao_lab.control.outputs import YAW_SW_INDEX
 from nao_lab.errors import ConfigError, NaoLabError
@@ -295,7 +294,7 @@ def _com_target_in_stance_sole(model: NaoModel, stance: str, com_target_posture_
     outline: as much margin as asked for, and no more torso travel than that needs (the
     hip roll limits how far the torso can lean over one foot).
     """
-    outline = sole_outline(model, stance)
+    outline = model.sole_outline(stance)
     middle = 0.5 * (outline.min(axis=0) + outline.max(axis=0))
     start = np.asarray(com_target_posture_m[:2], dtype=float)
     if _polygon_margin_m(start, outline) >= COM_TARGET_MARGIN_M:
@@ -352,7 +351,7 @@ def _outputs_with_com_over_stance_sole(
 
 def _check_com_over_stance_sole(model: NaoModel, stance: str, joints_rad: np.ndarray) -> None:
     """NaoLabError unless the CoM stays ``MIN_COM_MARGIN_M`` inside the stance sole at every sample."""
-    outline = sole_outline(model, stance)
+    outline = model.sole_outline(stance)
     for joints in joints_rad:
         q = model.configuration_from_stance(stance, _TRANSFORM_STANCE_SOLE_TO_WORLD, joints)
         margin_m = _polygon_margin_m(model.center_of_mass(q)[:2], outline)

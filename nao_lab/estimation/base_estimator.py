@@ -39,7 +39,6 @@ import numpy as np
 
 import pinocchio as pin
 
-from nao_lab.control.feasibility import sole_outline
 from nao_lab.math.rotations import matrix_from_rpy, planar_pose, planar_transform, rpy_from_matrix
 from nao_lab.model.nao_model import NaoModel
 
@@ -131,7 +130,7 @@ class BaseEstimator:
     ):  # fmt: skip
         self.model = model
         self.tilt_deadband_rad = tilt_deadband_rad
-        self._outlines = {side: sole_outline(model, side) for side in ("left", "right")}
+        self._outlines = {side: model.sole_outline(side) for side in ("left", "right")}
         self._stance_transform: np.ndarray | None = None
         self.hold_ns = int(hold_s * 1e9)
         self.averaging_ns = None if averaging_s is None else int(averaging_s * 1e9)

@@ -171,6 +171,11 @@ class NaoModel:
         """Whole-body centre of mass in the world [m]."""
         return pin.centerOfMass(self.model, self.data, q).copy()
 
+    def sole_outline(self, side: str) -> np.ndarray:
+        """Sole outline polygon (x, y) in the ``side`` sole frame [m] (the right sole mirrors the left)."""
+        outline = np.array(self.params.left_sole_outline_m)
+        return outline if side == "left" else outline * [1.0, -1.0]
+
     def leg_joint_indices(self, side: str) -> np.ndarray:
         """Indices of the ``side`` leg joints in JOINT_NAMES order, hip to ankle."""
         return np.array([joint_index(n) for n in LEG_JOINTS[side]])

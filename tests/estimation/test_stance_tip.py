@@ -10,7 +10,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from nao_lab.control.feasibility import sole_outline
 from nao_lab.control.ik import bent_knee_joints
 from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_transform, rpy_from_matrix
@@ -22,7 +21,7 @@ def _tipped_about_edge(model, side: str, roll_rad: float, pitch_rad: float = 0.0
     """The stance sole's true pose, tipped by (roll, pitch) in W about the lowest edge of its outline."""
     flat = STANCE_POSE.transform()
     rotation = pin.exp3(np.array([roll_rad, pitch_rad, 0.0]))
-    outline = sole_outline(model, side)
+    outline = model.sole_outline(side)
     corners = (flat @ np.column_stack([outline, np.zeros(len(outline)), np.ones(len(outline))]).T)[:3].T
     heights = (corners @ rotation.T)[:, 2]
     pivot = corners[heights <= heights.min() + 1e-6].mean(axis=0)
