@@ -53,6 +53,8 @@ def _run(argv: list[str], capsys) -> tuple[int, str]:
         (lambda r: r["mujoco"].__setitem__("link_mass_scale", 2.0), "mujoco.link_mass_scale"),
         (lambda r: r["mujoco"].__setitem__("push", {"impuls_n_s": 0.5}), "did you mean 'impulse_n_s'"),
         (lambda r: r["mujoco"].__setitem__("push", {"duration_s": 0.0}), "mujoco.push.duration_s"),
+        (lambda r: r["trial"].__setitem__("tip_deadband_deg", -1.0), "trial.tip_deadband_deg"),
+        (lambda r: r["controller"].__setitem__("restart_phase", "sometimes"), "controller.restart_phase"),
     ],
 )
 def test_bad_config_fields(tmp_path, capsys, edit, expected):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from nao_lab.cli import main
@@ -63,3 +65,13 @@ def test_the_controllers_shove_guards_are_config_fields(tmp_path):
     assert config.theta_rate_factor is None and config.lift_height_m == 0.008
     default = load_config().controller_config()
     assert default.theta_rate_factor == 3.0 and default.lift_height_m == 0.005
+
+
+def test_a_partial_config_turns_the_phase_restart_and_the_tipped_estimate_off(tmp_path):
+    path = tmp_path / "paper.yaml"
+    path.write_text("controller:\n  restart_phase: false\ntrial:\n  tip_deadband_deg: null\n")
+    loaded = load_config(path)
+    assert loaded.controller_config().restart_phase is False and loaded.tip_deadband_rad is None
+    assert loaded.config.controller.servo_lead_s == load_config().config.controller.servo_lead_s  # the rest stays default
+    default = load_config()
+    assert default.controller_config().restart_phase is True and default.tip_deadband_rad == pytest.approx(math.radians(2.0))
