@@ -55,6 +55,9 @@ from nao_lab.model.output_names import OUTPUT_NAMES
 
 #: The phase's x_b may move at least this fast, whatever x_d(t)'s speed [m/s].
 _MIN_PHASE_SPEED_M_S = 0.01
+#: A restarted phase starts at most this fraction of a step past θ_start: a step shorter than
+#: half a step is a stumble, whose next step must not be squeezed into what is left.
+_MAX_RESTART_FRACTION = 0.5
 _SWING_BLEND_OUTPUTS = np.array([OUTPUT_NAMES.index(n) for n in ("x_sw", "y_sw", "yaw_sw")])
 
 
@@ -257,7 +260,7 @@ class PositionController:
             stance_pose = self.state.planned_stance_pose if config.open_loop else planar_transform(*planar_pose(swing_pose))
             theta, source = self._theta(t_s, stance_pose, base_x_m)
             if config.restart_phase and not config.open_loop:
-                self.state.theta_origin_m = min(max(theta, gait.theta_start_m), gait.theta_start_m + 0.5 * gait.step_length_m)
+                self.state.theta_origin_m = min(max(theta, gait.theta_start_m), gait.theta_start_m + _MAX_RESTART_FRACTION * gait.step_length_m)
             s = gait.phase(self._gait_theta(theta))
             self._capture_swing_offset(t_s, theta, stance_pose, old_stance_pose)
 
