@@ -21,7 +21,8 @@ tilt, and the kinematics from a flat sole put the torso upright over it. A sidew
 rolls the physics NAO's stance sole 5-7 degrees over its inner edge, and the flat-sole
 estimate of y_b was then 3 cm off. The inertial unit's torso angles (AngleX, AngleY) show the
 tilt: the estimate tips the sole about the edge it rests on by the tilt beyond the
-kinematics', less a dead band (a flat sole's compliance and the unit's bias lie inside it).
+kinematics', less a dead band (a flat sole's compliance and the unit's bias lie inside it),
+up to ``MAX_TIP_RAD``.
 The estimate carries both sole poses: the flat one the camera sees, and the tipped one.
 
 A lost tag: the last pose is held and p_b extrapolated by the kinematics ("extrapolated")
@@ -46,6 +47,10 @@ from nao_lab.model.nao_model import NaoModel
 #: tipping [rad]. Below it lie a flat sole's compliance (the physics NAO's soles roll 1-2
 #: degrees in a normal step) and an inertial unit's bias.
 DEFAULT_TILT_DEADBAND_RAD = math.radians(2.0)
+#: The largest tip the estimate follows [rad]. A sole tipped further is a fall, which the
+#: safety envelope's tilt limit reports; an estimate that followed it would be thrown across
+#: the floor and abort the trial as a tracking error first, hiding the fall.
+MAX_TIP_RAD = math.radians(10.0)
 
 
 @dataclass(frozen=True)
@@ -247,7 +252,7 @@ class BaseEstimator:
         angle = float(np.linalg.norm(tilt))
         if angle <= band:
             return stance_transform
-        rotation = pin.exp3(tilt * (angle - band) / angle)
+        rotation = pin.exp3(tilt * min(angle - band, MAX_TIP_RAD) / angle)
         outline = self._outlines[self._stance]
         corners = (stance_transform @ np.column_stack([outline, np.zeros(len(outline)), np.ones(len(outline))]).T)[:3].T
         heights = (corners @ rotation.T)[:, 2]

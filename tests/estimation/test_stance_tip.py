@@ -88,3 +88,15 @@ def test_a_landing_is_predicted_from_the_tipped_stance(model):
     landing = truth_sole @ np.linalg.inv(model.transform_sole_to_torso("left", joints)) @ model.transform_sole_to_torso("right", joints)
     seed = estimator.stance_pose()
     assert (seed.x_m, seed.y_m) == pytest.approx((landing[0, 3], landing[1, 3]), abs=1e-9)
+
+
+def test_a_sole_tipped_past_the_largest_tip_is_followed_only_that_far(model):
+    # a robot falling over its toes: the estimate stays where a 10 degree tip puts it, and the
+    # safety envelope's tilt limit, not a tracking error, ends the trial
+    from nao_lab.estimation.base_estimator import MAX_TIP_RAD
+
+    joints = bent_knee_joints(model)
+    estimator = BaseEstimator(model, "left", STANCE_POSE, tilt_deadband_rad=math.radians(2.0))
+    imu = _imu(model, "left", _tipped_about_edge(model, "left", 0.0, math.radians(25.0)), joints)
+    expected = model.transform_torso_to_world_from_stance("left", _tipped_about_edge(model, "left", 0.0, MAX_TIP_RAD), joints)
+    np.testing.assert_allclose(estimator.update(0, joints, torso_angles_rad=imu).position_base_in_world, expected[:3, 3], atol=1e-6)
