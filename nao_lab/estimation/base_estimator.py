@@ -22,8 +22,9 @@ rolls the physics NAO's stance sole 5-7 degrees over its inner edge, and the fla
 estimate of y_b was then 3 cm off. The inertial unit's torso angles (AngleX, AngleY) show the
 tilt: the estimate tips the sole about the edge it rests on by the tilt beyond the
 kinematics', less a dead band (a flat sole's compliance and the unit's bias lie inside it),
-up to ``MAX_TIP_RAD``.
-The estimate carries both sole poses: the flat one the camera sees, and the tipped one.
+up to ``MAX_TIP_RAD``. The estimate carries both sole poses: the flat one the camera sees,
+which the controller's IK holds, and the tipped one, which p_b and a landing's foothold come
+from.
 
 A lost tag: the last pose is held and p_b extrapolated by the kinematics ("extrapolated")
 for up to ``hold_s``; after that the estimate is "lost" and the controller falls back to
@@ -37,7 +38,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
 import pinocchio as pin
 
 from nao_lab.math.rotations import matrix_from_rpy, planar_pose, planar_transform, rpy_from_matrix
@@ -136,7 +136,7 @@ class BaseEstimator:
         self.model = model
         self.tilt_deadband_rad = tilt_deadband_rad
         self._outlines = {side: model.sole_outline(side) for side in ("left", "right")}
-        self._stance_transform: np.ndarray | None = None
+        self._tipped_transform: np.ndarray | None = None  # the stance sole's, at the last update
         self.hold_ns = int(hold_s * 1e9)
         self.averaging_ns = None if averaging_s is None else int(averaging_s * 1e9)
         self._stance = stance
@@ -173,7 +173,7 @@ class BaseEstimator:
         # the kinematic seed is no sighting: the vision age runs on from the last real one
         self._landed_ns = self._last_stamp_ns if stamp_ns is None else int(stamp_ns)
         if self._last_joints is not None:
-            old = self.stance_pose().transform() if self._stance_transform is None else self._stance_transform
+            old = self._tipped_transform
             landing = old @ np.linalg.inv(self.model.transform_sole_to_torso(self._stance, self._last_joints)) @ self.model.transform_sole_to_torso(new_stance, self._last_joints)
             self._seed = PlanarPose(*planar_pose(landing))
         self._stance = new_stance
@@ -232,9 +232,9 @@ class BaseEstimator:
         age_ns = max(0, int(stamp_ns) - self._last_seen_ns)
         mode = "vision" if seen else ("extrapolated" if age_ns <= self.hold_ns else "lost")
         stance_transform = self.stance_pose().transform()
-        self._stance_transform = self._tipped(stance_transform, torso_angles_rad)
-        torso = self.model.transform_torso_to_world_from_stance(self._stance, self._stance_transform, self._last_joints)
-        return BaseEstimate(stamp_ns, self._stance, stance_transform, torso, self._count, age_ns, mode, self._stance_transform)
+        self._tipped_transform = self._tipped(stance_transform, torso_angles_rad)
+        torso = self.model.transform_torso_to_world_from_stance(self._stance, self._tipped_transform, self._last_joints)
+        return BaseEstimate(stamp_ns, self._stance, stance_transform, torso, self._count, age_ns, mode, self._tipped_transform)
 
     def _tipped(self, stance_transform: np.ndarray, torso_angles_rad: tuple[float, float] | None) -> np.ndarray:
         """The stance sole tipped over its edge by the tilt the inertial unit sees beyond the kinematics."""
