@@ -21,7 +21,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from nao_lab.control.position_controller import ControllerConfig
 from nao_lab.errors import ConfigError
-from nao_lab.estimation.base_estimator import DEFAULT_TILT_DEADBAND_RAD
 from nao_lab.gait.gait import Gait, load_gait
 from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd, XdProfile, check_c1
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
@@ -142,8 +141,9 @@ class TrialSection(_Strict):
     jpeg_quality: int = Field(80, ge=10, le=100)
     tag_hold_s: float = Field(0.2, ge=0.0)
     # the inertial unit's torso tilt beyond the kinematics' that tips the stance sole in the
-    # base estimate (null: the sole is taken flat)
-    tip_deadband_deg: float | None = Field(math.degrees(DEFAULT_TILT_DEADBAND_RAD), ge=0.0, le=20.0)
+    # base estimate (null, the default: the sole is taken flat; a bias of the unit's beyond
+    # the band is taken for a tip, so it is for a unit known to within it)
+    tip_deadband_deg: float | None = Field(None, ge=0.0, le=20.0)
     tag_lost_timeout_s: float = Field(2.0, gt=0.0)
     max_abs_x_error_m: float = Field(0.10, gt=0.0)
     max_consecutive_ik_failures: int = Field(5, ge=1)
@@ -198,6 +198,8 @@ class MujocoSection(_Strict):
     servo_torque_scale: float = Field(_S.torque_scale, gt=0.0, le=1.0)
     link_mass_scale: float = Field(1.0, ge=0.5, le=1.5)  # every link's mass and inertia times this
     link_mass_error: float = Field(0.0, ge=0.0, le=0.5)  # ... and each its own factor within +-this, by the seed
+    inertial_bias_sigma_deg: float = Field(0.0, ge=0.0, le=10.0)  # the inertial unit's fixed AngleX, AngleY offsets, drawn by the seed
+    inertial_noise_sigma_deg: float = Field(0.0, ge=0.0, le=5.0)  # ... and white noise on each reading
     push: PushSection | None = None
 
 

@@ -67,11 +67,11 @@ def test_the_controllers_shove_guards_are_config_fields(tmp_path):
     assert default.theta_rate_factor == 3.0 and default.lift_height_m == 0.005
 
 
-def test_a_partial_config_turns_the_phase_restart_and_the_tipped_estimate_off(tmp_path):
-    path = tmp_path / "paper.yaml"
-    path.write_text("controller:\n  restart_phase: false\ntrial:\n  tip_deadband_deg: null\n")
+def test_a_partial_config_turns_the_phase_restart_off_and_the_tipped_estimate_on(tmp_path):
+    path = tmp_path / "lab.yaml"
+    path.write_text("controller:\n  restart_phase: false\ntrial:\n  tip_deadband_deg: 2.0\n")
     loaded = load_config(path)
-    assert loaded.controller_config().restart_phase is False and loaded.tip_deadband_rad is None
+    assert loaded.controller_config().restart_phase is False and loaded.tip_deadband_rad == pytest.approx(math.radians(2.0))
     assert loaded.config.controller.servo_lead_s == load_config().config.controller.servo_lead_s  # the rest stays default
     default = load_config()
-    assert default.controller_config().restart_phase is True and default.tip_deadband_rad == pytest.approx(math.radians(2.0))
+    assert default.controller_config().restart_phase is True and default.tip_deadband_rad is None

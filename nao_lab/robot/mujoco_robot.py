@@ -104,6 +104,21 @@ class Push:
         return magnitude * np.array([math.cos(self.direction_rad), math.sin(self.direction_rad), 0.0])
 
 
+@dataclass(frozen=True)
+class InertialError:
+    """How the inertial unit's AngleX and AngleY depart from the true torso's roll and pitch.
+
+    Attributes:
+        bias_rad: Fixed offset of (AngleX, AngleY) [rad].
+        noise_sigma_rad: White noise on each reading [rad].
+        seed: Seed of the noise.
+    """
+
+    bias_rad: tuple[float, float] = (0.0, 0.0)
+    noise_sigma_rad: float = 0.0
+    seed: int = 0
+
+
 class MujocoRobot(Robot):
     """The MuJoCo NAO (also a WorldStateProvider).
 
@@ -132,6 +147,7 @@ class MujocoRobot(Robot):
         stance_load_share: Share of the floor's normal push on the soles that makes a foot
             which has stepped the true stance [-].
         pushes: Shoves on the torso during the run.
+        inertial_error: The inertial unit's bias and noise (None: it reads the truth).
     """
 
     def __init__(
@@ -152,6 +168,7 @@ class MujocoRobot(Robot):
         lift_off_height_m: float = 0.005,
         stance_load_share: float = 0.9,
         pushes: tuple[Push, ...] = (),
+        inertial_error: InertialError | None = None,
     ):
         mujoco = self._mujoco = import_mujoco()
         self.params = params
@@ -164,6 +181,8 @@ class MujocoRobot(Robot):
         self.rest_speed_rad_s = rest_speed_rad_s
         self.lift_off_height_m = lift_off_height_m
         self.stance_load_share = stance_load_share
+        self.inertial_error = inertial_error or InertialError()
+        self._inertial_rng = np.random.default_rng(self.inertial_error.seed)
         self.mj_model = mujoco.MjModel.from_xml_string(mjcf_from_params(params, self.options))
         self.mj_data = mujoco.MjData(self.mj_model)
         m = self.mj_model
@@ -218,6 +237,8 @@ class MujocoRobot(Robot):
         self._advance()
         encoders = np.round(self._joints() / ENCODER_RESOLUTION_RAD) * ENCODER_RESOLUTION_RAD
         roll, pitch, _ = rpy_from_matrix(self._torso_rotation())
+        error = self.inertial_error
+        roll, pitch = np.array([roll, pitch]) + error.bias_rad + (self._inertial_rng.normal(0.0, error.noise_sigma_rad, 2) if error.noise_sigma_rad > 0.0 else 0.0)
         contacts = self.sole_contacts()
         weights = tuple(max(contacts.normal_force_n(side), 0.0) / GRAVITY_M_S2 for side in SIDES)
         return JointState(self._time_ns, JOINT_NAMES, encoders, torso_angles_rad=(float(roll), float(pitch)), foot_weight_kg=weights)

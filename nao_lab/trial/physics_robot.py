@@ -1,5 +1,5 @@
-"""The MuJoCo NAO, wired to an experiment: its physics, its mass mismatch and its pushes
-from the config's ``mujoco`` section.
+"""The MuJoCo NAO, wired to an experiment: its physics, its mass mismatch, its pushes and its
+inertial unit's error from the config's ``mujoco`` section.
 
 The robot's body is built from the parameter table scaled by ``link_mass_scale`` and the
 seeded ``link_mass_error``; the controller and the estimator keep the nominal table, so a
@@ -23,6 +23,8 @@ from nao_lab.trial.mock_robot import double_support_stand
 #: Offset of the mass draws' stream from the trial seed: the synthetic camera and the
 #: physics draw from the same seed without sharing numbers.
 _MASS_SEED_OFFSET = 7919
+#: ... and the inertial unit's noise from a stream of its own.
+_INERTIAL_SEED_OFFSET = 104729
 
 
 def mjcf_options(loaded: LoadedConfig) -> MjcfOptions:
@@ -45,7 +47,7 @@ def physics_robot(loaded: LoadedConfig, clock: Clock, seed: int, joints_rad: np.
         duration_s: The trial's length: a push without ``at_s`` comes at its middle (None:
             no trial, and such a push is refused).
     """
-    from nao_lab.robot.mujoco_robot import MujocoRobot, Push  # imports mujoco
+    from nao_lab.robot.mujoco_robot import InertialError, MujocoRobot, Push  # imports mujoco
 
     m = loaded.config.mujoco
     params = robot_params(loaded.config.robot.version)
@@ -60,5 +62,8 @@ def physics_robot(loaded: LoadedConfig, clock: Clock, seed: int, joints_rad: np.
             at_s = 0.5 * duration_s
         at_s = max(at_s + rng.uniform(-m.push.at_spread_s, m.push.at_spread_s), 0.0) if m.push.at_spread_s > 0.0 else at_s
         pushes = (Push(at_s, m.push.impulse_n_s, math.radians(m.push.direction_deg), m.push.duration_s),)
+    # drawn after the masses and the push time, so that neither changes with these settings
+    bias_rad = tuple(rng.normal(0.0, math.radians(m.inertial_bias_sigma_deg), 2)) if m.inertial_bias_sigma_deg > 0.0 else (0.0, 0.0)
+    inertial = InertialError(bias_rad, math.radians(m.inertial_noise_sigma_deg), seed + _INERTIAL_SEED_OFFSET)
     return MujocoRobot(body, clock, joints_rad, stance, transform_stance_sole_to_world, options=mjcf_options(loaded),
-                       stand_planner=double_support_stand, pushes=pushes)  # fmt: skip
+                       stand_planner=double_support_stand, pushes=pushes, inertial_error=inertial)  # fmt: skip

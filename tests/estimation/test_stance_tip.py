@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 
 from nao_lab.control.ik import bent_knee_joints
-from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
+from nao_lab.estimation.base_estimator import TILT_DEADBAND_RAD, BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_transform, rpy_from_matrix
 
 STANCE_POSE = PlanarPose(0.30, 0.05, 0.1)
@@ -53,7 +53,7 @@ def test_with_no_dead_band_the_estimate_is_the_true_torso_of_a_sole_tipped_over_
 def test_a_tilt_inside_the_dead_band_leaves_the_estimate_on_the_flat_sole(model):
     joints = bent_knee_joints(model)
     truth_sole = _tipped_about_edge(model, "left", math.radians(1.5))
-    estimator = BaseEstimator(model, "left", STANCE_POSE, tilt_deadband_rad=math.radians(2.0))
+    estimator = BaseEstimator(model, "left", STANCE_POSE, tilt_deadband_rad=TILT_DEADBAND_RAD)
     estimate = estimator.update(0, joints, torso_angles_rad=_imu(model, "left", truth_sole, joints))
     flat = model.transform_torso_to_world_from_stance("left", STANCE_POSE.transform(), joints)
     np.testing.assert_allclose(estimate.position_base_in_world, flat[:3, 3])
@@ -96,7 +96,7 @@ def test_a_sole_tipped_past_the_largest_tip_is_followed_only_that_far(model):
     from nao_lab.estimation.base_estimator import MAX_TIP_RAD
 
     joints = bent_knee_joints(model)
-    estimator = BaseEstimator(model, "left", STANCE_POSE, tilt_deadband_rad=math.radians(2.0))
+    estimator = BaseEstimator(model, "left", STANCE_POSE, tilt_deadband_rad=TILT_DEADBAND_RAD)
     imu = _imu(model, "left", _tipped_about_edge(model, "left", 0.0, math.radians(25.0)), joints)
     expected = model.transform_torso_to_world_from_stance("left", _tipped_about_edge(model, "left", 0.0, MAX_TIP_RAD), joints)
     np.testing.assert_allclose(estimator.update(0, joints, torso_angles_rad=imu).position_base_in_world, expected[:3, 3], atol=1e-6)

@@ -92,3 +92,25 @@ def test_the_push_time_spread_is_drawn_by_the_seed(tmp_path):
     times = [push_time_s(seed) for seed in (0, 1, 2)]
     assert all(0.6 - 1e-3 <= t <= 1.4 + 1e-3 for t in times) and len({round(t, 3) for t in times}) == 3
     assert push_time_s(0) == times[0]
+
+
+def test_the_inertial_unit_reads_the_true_torso_plus_a_seeded_bias_and_noise(tmp_path):
+    from nao_lab.math.rotations import rpy_from_matrix
+
+    def readings(text: str, seed: int):
+        robot, _ = _robot(_config(tmp_path, text), seed=seed)
+        with robot:
+            true_rpy = rpy_from_matrix(robot.world_state().transform_torso_to_world[:3, :3])
+            return np.array(robot.read_joint_state().torso_angles_rad) - true_rpy[:2], robot
+
+    exact, robot = readings("mujoco: {}\n", 0)
+    np.testing.assert_allclose(exact, 0.0, atol=1e-12)  # the default: the truth
+    biased, robot = readings("mujoco:\n  inertial_bias_sigma_deg: 1.0\n", 0)
+    np.testing.assert_allclose(biased, robot.inertial_error.bias_rad, atol=1e-12)
+    assert 0.0 < np.abs(biased).max() < np.radians(4.0)  # drawn with a 1 degree sigma
+    again, _ = readings("mujoco:\n  inertial_bias_sigma_deg: 1.0\n", 0)
+    other, _ = readings("mujoco:\n  inertial_bias_sigma_deg: 1.0\n", 1)
+    np.testing.assert_array_equal(again, biased)  # seeded
+    assert not np.allclose(other, biased)
+    noisy, robot = readings("mujoco:\n  inertial_noise_sigma_deg: 0.5\n", 0)
+    assert robot.inertial_error.bias_rad == (0.0, 0.0) and 0.0 < np.abs(noisy).max() < np.radians(2.5)
