@@ -33,8 +33,8 @@ at that moment tipped the robot over its stance sole, and the next short step ju
 θ at the landing, θ_0, to the same θ_end: s = (θ - θ_0) / (θ_end - θ_0) starts at 0 and the
 step still ends with the base θ_end ahead of the stance foot. A step that lands long keeps
 θ_0 = θ_start (its s waits at 0 until θ reaches θ_start, as in the paper). The IK holds the
-stance sole flat, as the camera sees it; a landing is judged from the estimate's stance sole
-tipped by the tilt the inertial unit sees.
+stance sole flat, as the camera sees it; a landing is judged from the estimate's stance sole,
+tipped by the tilt the inertial unit sees when the estimator is given a dead band.
 """
 
 from __future__ import annotations

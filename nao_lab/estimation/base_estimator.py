@@ -20,9 +20,10 @@ A stance sole tipping over its edge: the camera sees a tag's position and headin
 tilt, and the kinematics from a flat sole put the torso upright over it. A sideways shove
 rolls the physics NAO's stance sole 5-7 degrees over its inner edge, and the flat-sole
 estimate of y_b was then 3 cm off. The inertial unit's torso angles (AngleX, AngleY) show the
-tilt: the estimate tips the sole about the edge it rests on by the tilt beyond the
-kinematics', less a dead band (a flat sole's compliance and the unit's bias lie inside it),
-up to ``MAX_TIP_RAD``. The estimate carries both sole poses: the flat one the camera sees,
+tilt: given a dead band, the estimate tips the sole about the edge it rests on by the tilt
+beyond the kinematics', less the band (a flat sole's compliance and the unit's bias must lie
+inside it), up to ``MAX_TIP_RAD``. It is off by default: a unit's bias beyond the band is
+taken for a tip. The estimate carries both sole poses: the flat one the camera sees,
 which the controller's IK holds, and the tipped one, which p_b and a landing's foothold come
 from.
 
