@@ -117,8 +117,12 @@ def test_two_rehearsals_in_a_row_against_one_emulator_both_complete(emulator, tm
 
 
 def test_the_robot_tipping_over_mid_trial_aborts_with_fell_within_0_2_s(tmp_path):
+    # with the tipped-sole estimate on: an estimate that followed the fall across the floor
+    # would abort the trial as a tracking error before the tilt limit said fell
+    config = tmp_path / "tipped.yaml"
+    config.write_text("trial:\n  tip_deadband_deg: 2.0\n")
     with FakeNaoqiProcess() as emulator, FakeNaoqiControl(emulator.url) as control:
-        trial = _trial(emulator.url, tmp_path, "--duration", "30")
+        trial = _trial(emulator.url, tmp_path, "--duration", "30", "--config", str(config))
         _wait_for_trial_start(tmp_path, 7.0)
         control.tip_over(math.radians(60.0))
         log, abort_ns = _aborted(*_finish(trial), "fell")
