@@ -58,12 +58,15 @@ trial:                         # nao-lab run-trial
   max_base_tilt_deg: 30
   joint_limit_margin_deg: 0.5  # a measured joint this close to its limit aborts
   settle_s: 1.0                # time given to the safe stop
+  max_step_gap_s: null         # no landing (or no advance of s) for this long aborts as stalled; null: 3 step durations
+  disk_reserve_s: 10.0         # seconds of log that must always fit on the disk; below that: a safe stop (disk_low)
 naoqi:                         # --robot naoqi: a NAO (or nao-lab fake-naoqi) over NAOqi
   url: tcp://127.0.0.1:9559    # a NAO listens on port 9559 (e.g. tcp://nao.local:9559); --naoqi-url overrides it
   mode: almotion               # almotion: ALMotion.setAngles each tick | dcm: DCM timed commands
   fraction_max_speed: 1.0      # setAngles speed bound, a fraction of each joint's limit (1: the gait's own speeds)
   call_deadline_s: 0.02        # a reply later than this (one control period) misses its deadline
   max_missed_deadlines: 25     # ... and this many missed ticks in a row abort with robot_link_lost
+  max_reading_age_s: null      # a joint reading older than this holds the previous target; null: 2 control periods
   read_lead_s: 0.004           # joints, inertial unit and foot pressure are requested this long before each tick
   transition_speed_fraction: 0.25  # joint speeds of the move from StandInit into the start posture, of NAO's limits
   posture_speed: 0.5           # speed of goToPosture (StandInit before the start, and the safe stop)

@@ -151,6 +151,10 @@ class TrialSection(_Strict):
     max_base_tilt_deg: float = Field(30.0, gt=0.0)
     joint_limit_margin_deg: float = Field(0.5, ge=0.0)
     settle_s: float = Field(1.0, ge=0.0)
+    # no landing, or no advance of the phase s, for this long is a stalled walk (null: 3 steps)
+    max_step_gap_s: float | None = Field(None, gt=0.0)
+    # seconds of log that must always fit on the disk; below that the trial stops (disk_low)
+    disk_reserve_s: float = Field(10.0, ge=0.0)
 
 
 class NaoqiSection(_Strict):
@@ -163,6 +167,8 @@ class NaoqiSection(_Strict):
     fraction_max_speed: float = Field(1.0, gt=0.0, le=1.0)
     call_deadline_s: float = Field(0.02, gt=0.0, le=1.0)
     max_missed_deadlines: int = Field(25, ge=1)
+    # a joint reading older than this is not used: the tick holds its target (null: 2 periods)
+    max_reading_age_s: float | None = Field(None, gt=0.0, le=1.0)
     read_lead_s: float = Field(0.004, ge=0.0, le=0.019)
     transition_speed_fraction: float = Field(0.25, gt=0.0, le=1.0)
     posture_speed: float = Field(0.5, gt=0.0, le=1.0)
@@ -254,6 +260,16 @@ class LoadedConfig:
         """The base estimate's tilt dead band (None: the stance sole is taken flat) [rad]."""
         degrees = self.config.trial.tip_deadband_deg
         return None if degrees is None else math.radians(degrees)
+
+    def max_step_gap_s(self, duration_s: float) -> float | None:
+        """The stall watchdog's gap [s]: the config's, else three step durations at x_d(t)'s
+        mean speed over ``duration_s`` (None: x_d(t) stands still, nothing to watch)."""
+        if self.config.trial.max_step_gap_s is not None:
+            return self.config.trial.max_step_gap_s
+        speed_m_s = abs(self.xd.position(duration_s) - self.xd.position(0.0)) / duration_s
+        if speed_m_s <= 1e-6:
+            return None
+        return 3.0 * self.gait.step_length_m / speed_m_s
 
     def resolve(self, relative: str | None) -> Path | None:
         """A path the config file gives, relative to that file (None stays None: the shipped default)."""

@@ -48,3 +48,17 @@ def yield_to_the_control_loop(niceness: int = 10) -> None:
             os.sched_setaffinity(0, {cpus[-1]})
     except (OSError, AttributeError):
         pass
+
+
+def name_this_process(name: str) -> None:
+    """Give this process a name that ``ps``, ``top`` and ``/proc/PID/comm`` show (Linux; at
+    most 15 bytes): a lab can tell the log writer, the vision worker and the dashboard apart
+    from the trial itself. Elsewhere, nothing."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_name = 15
+        libc.prctl(pr_set_name, name.encode()[:15], 0, 0, 0)
+    except (OSError, AttributeError):
+        pass

@@ -18,3 +18,21 @@ def model() -> NaoModel:
 def default_config():
     """The embedded default config, loaded."""
     return load_config()
+
+
+def stop_events(path) -> list[str]:
+    """The names of the events that say how a trial's safe stop ended (exact names)."""
+    from nao_lab.log.reader import read_log
+
+    return [m.message["name"] for m in read_log(path).messages if m.topic == "/trial/events" and m.message["name"].startswith("nao_lab.trial.stop.")]
+
+
+def assert_stands(world) -> None:
+    """The robot's own world (a simulated robot's or the emulator's truth): both soles on the
+    floor and flat."""
+    import math
+
+    for side in ("left", "right"):
+        sole = world.transform_sole_to_world(side)
+        assert abs(sole[2, 3]) < 0.003, f"the {side} sole is {1000 * sole[2, 3]:.1f} mm above the floor"
+        assert math.degrees(math.acos(min(1.0, sole[2, 2]))) < 2.0, f"the {side} sole is tilted"

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import signal
 import sys
 import time
 from pathlib import Path
@@ -14,11 +13,15 @@ from nao_lab.commands.common import default_output_path, positive_duration, prin
 from nao_lab.config import load_config
 from nao_lab.dashboard import messages
 from nao_lab.errors import ConfigError
+from nao_lab.errors import LogReadError, RecorderError
+from nao_lab.log.reader import is_truncated
+from nao_lab.log.recover import recover_in_place
 from nao_lab.trial.checklist import format_item
+from nao_lab.trial.disk import check_room
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.trial.plots import plot_tracking
 from nao_lab.log.recorder import Recorder
-from nao_lab.trial.runner import TickStatus
+from nao_lab.trial.runner import TickStatus, TrialResult
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -54,8 +57,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 DEFAULT_DASHBOARD_PORT = 8765
 
 #: Exit codes: the trial completed (a recording that ended early included), it was aborted by
-#: the safety envelope or a fault, bad input (from the CLI), interrupted by Ctrl-C or SIGTERM.
+#: the safety envelope or a fault, or its safe stop was not confirmed; bad input (from the
+#: CLI); interrupted by Ctrl-C or SIGTERM (and the robot's stand confirmed).
 EXIT_COMPLETED, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 130
+#: Room for the move into the start posture and the stop, beyond the planned duration [s].
+_LOG_MARGIN_S = 30.0
 #: The progress line flags a share of processed camera frames below this.
 LOW_FRAME_SHARE = 0.8
 
@@ -120,12 +126,17 @@ def run(args: argparse.Namespace) -> int:
             video.sample(status.t_s)
 
         parts.runner.on_tick = tick
-    with contextlib.ExitStack() as stack:
+    output_dir.mkdir(parents=True, exist_ok=True)
+    # room for the log at the rate trials here have logged (exit 2 before anything moves)
+    parts.runner.log_rate_bytes_s = check_room(output_dir, parts.runner.settings.duration_s + _LOG_MARGIN_S, loaded.config.trial.disk_reserve_s)
+    # Ctrl-C and SIGTERM ask for the safe stop from here to the end, never interrupt it
+    with parts.runner.signals, contextlib.ExitStack() as stack:
         dashboard = None
         if args.dashboard:
             dashboard = stack.enter_context(_dashboard(args, output_dir))
             parts.runner.dashboard = dashboard.feed
             parts.runner.stop_event = dashboard.feed.estop  # the page's e-stop
+            parts.runner.dashboard_alive = lambda: dashboard.running  # no server, no remote e-stop: a safe stop
         return _run(args, loaded, parts, progress, output_dir, dashboard, video)
 
 
@@ -159,10 +170,8 @@ def _port_free(port: int) -> bool:
 
 
 def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, dashboard, video=None) -> int:
-    output_dir.mkdir(parents=True, exist_ok=True)
     log_path = default_output_path(output_dir, loaded.config.name, ".mcap")
-    # SIGTERM ends a trial like Ctrl-C: safe stop, valid log
-    previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    recorder = None
     try:
         with parts.robot, parts.vision:
             if args.camera == "synthetic" and parts.ground_truth.provider() is None:
@@ -172,17 +181,48 @@ def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, da
                     field="--camera",
                 )
             # the log opens first: it records the start (checks, wake-up, the move into the start posture)
-            with Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments) as recorder:
+            recorder = Recorder(log_path, metadata=dict(parts.metadata, robot=_robot_metadata(parts.robot)), attachments=parts.attachments)
+            try:
                 parts.runner.recorder = recorder
                 if dashboard is not None:
                     dashboard.feed.publish(_trial_message(args, loaded, parts))
                 parts.runner.start_up()  # a hot joint, a low battery or the fall manager off refuse here
                 _print_checklist(parts.runner.checklist)
                 result = parts.runner.run()
-            result.metrics["log_messages_dropped"] = recorder.messages_dropped
+            finally:
+                log_problem = _close_log(recorder)
+            result.metrics["log_messages_dropped"] = recorder.messages_dropped + recorder.messages_lost_after_failure
+            result.metrics["log_problem"] = log_problem
     finally:
-        signal.signal(signal.SIGTERM, previous)
         progress.finish()
+    return _report(args, loaded, result, log_path, video)
+
+
+def _close_log(recorder: Recorder) -> str | None:
+    """Close the log; when its writer failed (killed, a full disk) the file is cut short:
+    recover it in place, keeping every complete message. What went wrong, or None."""
+    problem = None
+    try:
+        recorder.close()
+    except RecorderError as error:
+        problem = str(error)
+    if recorder.failure is not None:
+        problem = problem or str(recorder.failure)
+    try:
+        if problem is None and not is_truncated(recorder.path):
+            return None
+        report = recover_in_place(recorder.path)
+    except (OSError, LogReadError) as error:
+        print(f"nao-lab run-trial: the log {recorder.path} could not be closed ({error}); free some space and run "
+              f"nao-lab recover {recorder.path} --output FIXED.mcap", file=sys.stderr)  # fmt: skip
+        return f"{problem}; not recovered: {error}"
+    print(f"nao-lab run-trial: the log writer failed ({problem}); the log was recovered in place with "
+          f"{report.message_count} messages: {recorder.path}", file=sys.stderr)  # fmt: skip
+    return problem
+
+
+def _report(args: argparse.Namespace, loaded, result: TrialResult, log_path: Path, video) -> int:
+    """The summary (table or JSON), the figure, and the ending's line; the exit code."""
     metrics = dict(result.metrics, log_path=str(log_path))
     if result.times_s.size > 1:
         label = "open loop" if args.open_loop else "closed loop"
@@ -196,17 +236,28 @@ def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, da
         metrics["video_path"] = _render(video, log_path.with_suffix(".mp4"))
     # the trial's summary beside its log, for the dashboard's list of trials and for reports
     summary_path = log_path.with_suffix(".json")
-    summary_path.write_text(json.dumps(dict(metrics, open_loop=bool(args.open_loop), robot=args.robot, camera=args.camera), indent=2, default=float) + "\n")
+    try:
+        summary_path.write_text(json.dumps(dict(metrics, open_loop=bool(args.open_loop), robot=args.robot, camera=args.camera), indent=2, default=float) + "\n")
+    except OSError as error:  # a full disk: the summary is printed all the same
+        print(f"nao-lab run-trial: cannot write {summary_path}: {error}", file=sys.stderr)
     if args.json:
         print_json(metrics)
     else:
         print_table(_summary_rows(metrics, args), "nao-lab run-trial: summary")
     if result.camera_ended:
-        print(f"nao-lab run-trial: the camera's recording ended at t = {metrics['duration_s']:.1f} s; the trial stopped there. The log is complete: {log_path}", file=sys.stderr)
+        print(f"nao-lab run-trial: the camera's recording ended at t = {metrics['duration_s']:.1f} s; the trial stopped there.", file=sys.stderr)
+    stop = result.stop
+    confirmed = stop is not None and stop.standing is True
+    log_state = "the log is complete" if not metrics.get("log_problem") else "the log holds what was written before the failure"
+    if result.abort is None:
+        ending = "completed" if not result.camera_ended else "completed (the recording ended)"
+    else:
+        ending = f"{'interrupted' if result.abort.reason == 'interrupted' else 'aborted'} ({result.abort.reason}): {result.abort.message}"
+    print(f"nao-lab run-trial: {ending}; {stop.summary if stop else 'no stop was made'}; {log_state}: {log_path}", file=sys.stderr)
+    if not confirmed:
+        return EXIT_ABORTED
     if result.abort is None:
         return EXIT_COMPLETED
-    print(f"nao-lab run-trial: {'interrupted' if result.abort.reason == 'interrupted' else 'aborted'} ({result.abort.reason}): "
-          f"{result.abort.message}; the robot stopped safely and the log is complete: {log_path}", file=sys.stderr)  # fmt: skip
     return EXIT_INTERRUPTED if result.abort.reason == "interrupted" else EXIT_ABORTED
 
 
@@ -284,10 +335,6 @@ def _print_checklist(items) -> None:
     for item in items:
         print(f"  {format_item(item)}", file=sys.stderr)
     sys.stderr.flush()
-
-
-def _raise_keyboard_interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
 
 
 def _robot_metadata(robot) -> dict[str, str]:

@@ -68,9 +68,11 @@ def run(args: argparse.Namespace) -> int:
             [(label, r.x_base_m, r.y_base_m, r.footholds) for label, r in runs], title,
         )  # fmt: skip
         metrics["plot_path"] = str(plot_path)
+    # a walk that fell or stalled is a failed run
+    code = 1 if metrics["aborted"] else 0
     if args.json:
         print_json(metrics)
-        return 0
+        return code
     m = metrics
     rows = [
         ("mode", "open loop (θ_d, planned footholds)" if result.open_loop else "closed loop (θ = x_b - x_st)"),
@@ -81,12 +83,12 @@ def run(args: argparse.Namespace) -> int:
         ("final x error", f"{m['final_x_error_m'] * 1000:+.2f} mm"),
         ("rms y error (2nd half)", f"{m['rms_y_error_m'] * 1000:.2f} mm"),
         ("max |foothold y error|", f"{m['max_abs_foot_y_error_m'] * 1000:.2f} mm"),
-        ("fell / aborted", f"{m['fell']} / {m['aborted']}"),
+        ("fell / aborted", f"{m['fell']} / {m['aborted']}" + (f" ({m['abort_reason']}: {m['abort_message']})" if m.get('abort_message') else "")),
     ]
     if "plot_path" in m:
         rows.append(("figure", m["plot_path"]))
     print_table(rows, "nao-lab simulate: summary")
-    return 0
+    return code
 
 
 def _physics_run(loaded, duration_s: float) -> TrackedRun:

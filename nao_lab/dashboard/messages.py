@@ -14,8 +14,11 @@ trial          robot {backend, kind: mock|simulation|real, body_id}, camera {sou
                config (name)
 checklist      items [{name, ok, detail}] (calibration, markers, foot tags, temperatures, battery,
                fall manager)
-state          state: idle|preparing|running|stopped|aborted|done, reason (abort reason or null),
-               message (or null)
+state          state: one of TRIAL_STATES (the trial's phase), reason (abort reason or null),
+               message (or null), standing (true: the stop was confirmed, both soles down and flat,
+               stiffness on; false: it failed; null: not known or not ended), log (the log's file
+               name, set once the trial has ended; the page links to its record), exit_code (the
+               command's exit code once ended, else null)
 tick           t_s, duration_s, x_b_m, x_d_m, y_b_m, y_d_m, error_m (x_b - x_d), s, stance, step,
                theta_source, estimate_mode, lost_ticks, overruns, lateness_ms, frame_share (0..1
                or null), link {state: ok|lost|n/a, latency_ms or null}, safety {state, estop}
@@ -32,8 +35,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-#: The trial states, in the order a trial goes through them.
-TRIAL_STATES = ("idle", "preparing", "running", "stopped", "aborted", "done")
+#: The trial's phases, in the order a trial goes through them (see
+#: :mod:`nao_lab.trial.phases`): idle (no trial), preflight (checks, wake-up, the plan),
+#: move_to_start, walk, stop (the command that ends the walk), stand (waiting for and
+#: confirming the stand), and how it ended: done, refused (nothing moved), aborted.
+TRIAL_STATES = ("idle", "preflight", "move_to_start", "walk", "stop", "stand", "done", "refused", "aborted")
+#: The states a trial ends in.
+FINAL_STATES = ("done", "refused", "aborted")
 
 #: What kind of robot a backend is: the page makes it unmistakable.
 ROBOT_KINDS = {"kinematic": "mock", "mujoco": "simulation", "naoqi": "real"}
@@ -59,11 +67,13 @@ def checklist(items: Sequence[tuple[str, bool, str]]) -> dict[str, Any]:
     return {"type": "checklist", "items": [{"name": name, "ok": bool(ok), "detail": detail} for name, ok, detail in items]}
 
 
-def state(name: str, reason: str | None = None, message: str | None = None) -> dict[str, Any]:
-    """The trial's state changed."""
+def state(name: str, reason: str | None = None, message: str | None = None, standing: bool | None = None,
+          log: str | None = None, exit_code: int | None = None) -> dict[str, Any]:  # fmt: skip
+    """The trial's phase changed (``standing``, ``log`` and ``exit_code`` tell how it ended)."""
     if name not in TRIAL_STATES:
         raise ValueError(f"unknown trial state '{name}'; one of {', '.join(TRIAL_STATES)}")
-    return {"type": "state", "state": name, "reason": reason, "message": message}
+    return {"type": "state", "state": name, "reason": reason, "message": message, "standing": standing, "log": log,
+            "exit_code": exit_code}  # fmt: skip
 
 
 def tick(status: Any, y_desired_m: float, link_state: str, link_latency_ms: float | None, safety_state: str, estop: bool) -> dict[str, Any]:

@@ -168,8 +168,10 @@ class Recorder:
 
     The constructor returns once the writer process has created the file and written the
     schemas, channels, metadata and attachments; a writer that cannot (an unwritable directory,
-    say) raises :class:`RecorderError` here. A writer that fails later makes the next
-    ``record`` call raise it.
+    say) raises :class:`RecorderError` here. A writer that fails later (killed, a full disk)
+    makes the next ``record`` call raise it, once; later calls drop their messages and count
+    them (:attr:`messages_lost_after_failure`), so that logging never blocks what the caller
+    must still do.
 
     Args:
         path: The .mcap file to create. It must not exist yet.
@@ -214,6 +216,7 @@ class Recorder:
         self._failure: RecorderError | None = None
         self._failure_raised = False
         self._dropped = 0
+        self._lost_after_failure = 0
         #: Wait for the writer when the queue is full instead of dropping (for simulated time,
         #: where waiting costs nothing; a live loop must never wait, and drops and counts).
         self.wait_when_full = False
@@ -293,6 +296,18 @@ class Recorder:
     def messages_dropped(self) -> int:
         """Messages dropped so far because the writer fell behind."""
         return self._dropped
+
+    @property
+    def messages_lost_after_failure(self) -> int:
+        """Messages dropped because the writer had failed (after its failure was raised)."""
+        return self._lost_after_failure
+
+    @property
+    def failure(self) -> RecorderError | None:
+        """The writer's failure, once the recorder has seen it (None while it is healthy)."""
+        if self._failure is None and not self._closed:
+            self._check_writer()
+        return self._failure
 
     def record(self, topic: str, stamp_ns: int, message: Mapping[str, Any]) -> None:
         """Queue one message for the log. Never blocks.
@@ -422,23 +437,29 @@ class Recorder:
         if now_ns >= self._next_check_ns:
             self._next_check_ns = now_ns + _HEALTH_CHECK_PERIOD_NS
             self._check_writer()
-        if self._failure is not None:
-            self._failure_raised = True
-            raise self._failure
         if self.wait_when_full:
             # simulated time: the loop may wait for the writer, and nothing is dropped
             while self._pending.qsize() >= self._max_pending and self._failure is None:
                 time.sleep(0.001)
                 self._check_writer()
-            if self._failure is not None:
-                self._failure_raised = True
-                raise self._failure
-        elif self._pending.qsize() >= self._max_pending:
+        if self._failure is not None:
+            self._raise_failure_once()
+            return
+        if not self.wait_when_full and self._pending.qsize() >= self._max_pending:
             if self._dropped == 0:
                 logger.warning("trial log %s: the writer is behind; dropping messages", self.path)
             self._dropped += 1
             return
         self._pending.put(item)
+
+    def _raise_failure_once(self) -> None:
+        """A writer failure is raised to the caller once; every message after it is dropped
+        and counted, so that a caller that carries on (the safe stop) is never stopped by the
+        log again."""
+        if not self._failure_raised:
+            self._failure_raised = True
+            raise self._failure
+        self._lost_after_failure += 1
 
     def _feed(self) -> None:
         """Feeder thread: sends queued items to the writer process, in order, until CLOSE."""

@@ -26,6 +26,7 @@ before its blocks were written) ends the walk like a cut does.
 
 from __future__ import annotations
 
+import errno
 import io
 import mmap
 import os
@@ -541,3 +542,48 @@ def _write_record(writer: Any, record: Any, ids: _Ids, report: RecoveryReport, w
             media_type=record.media_type, data=record.data,
         )
         report.attachments.append(record.name)
+
+
+def recover_in_place(path: str | Path) -> RecoveryReport:
+    """Make the log at ``path`` a valid, indexed MCAP file again, keeping every complete
+    message: what a trial does when its writer died or its disk filled.
+
+    The new file is written beside the old one and moved over it. Where the disk has no room
+    for both (it filled), the new file is built in memory and written over the old one; if
+    even that does not fit, the old bytes are put back as they were, and the error is raised.
+
+    Raises:
+        LogReadError: ``path`` is missing or not an MCAP file.
+        OSError: The disk has no room even for the recovered file alone.
+    """
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.recovered-{os.getpid()}")
+    try:
+        report = recover_log(path, temporary, overwrite=True)
+        os.replace(temporary, path)
+        report.destination = path
+        return report
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        if error.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+    original = path.read_bytes()
+    report = RecoveryReport(
+        source=path, destination=path, truncated=is_truncated(path), data_section_complete=False,
+        input_bytes=len(original), kept_bytes=_MAGIC_BYTES, output_bytes=0,
+    )  # fmt: skip
+    recovered = io.BytesIO()
+    _recover_into(original, recovered, report)
+    try:
+        with open(path, "r+b") as stream:
+            stream.truncate(0)
+            stream.write(recovered.getbuffer())
+            stream.flush()
+            os.fsync(stream.fileno())
+    except OSError:
+        with open(path, "r+b") as stream:  # the old bytes fit where they were
+            stream.truncate(0)
+            stream.write(original)
+        raise
+    report.output_bytes = recovered.tell()
+    return report

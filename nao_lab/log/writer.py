@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from nao_lab.ipc import send_quietly
+from nao_lab.ipc import name_this_process, send_quietly
 from nao_lab.log.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, compressed_image
 
 #: Metadata record the writer writes itself at the start of every log.
@@ -67,6 +67,7 @@ def writer_main(
     options: WriterOptions,
 ) -> None:
     """Entry point of the writer process. Reports ("ready"|"error"|"closed", payload) on result_conn."""
+    name_this_process("nao-lab-writer")
     # Ctrl-C in a terminal goes to the whole process group; the trial handles it and closes us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     terminate_requested = []

@@ -35,7 +35,7 @@ import numpy as np
 
 from nao_lab.clock import Clock, MonotonicClock
 from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, RobotNotReadyError, UnknownJointError
-from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
+from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, LEG_JOINTS
 from nao_lab.model.params import robot_params
 from nao_lab.naoqi import names as names_
 from nao_lab.naoqi.calls import CallInFlight, CallLog, LatencySummary, NaoqiCallRecord
@@ -725,6 +725,16 @@ class NaoqiRobot(Robot):
             deadline_s=duration_s + max(1.0, self.call_deadline_s),
         )
 
+    def read_stiffness(self) -> float:
+        """The legs' lowest stiffness, from ``ALMotion.getStiffnesses``.
+
+        Raises:
+            RobotConnectionError: The call failed or missed its deadline.
+        """
+        names = list(LEG_JOINTS["left"] + LEG_JOINTS["right"])
+        values = self._call("ALMotion", "getStiffnesses", names, deadline_s=SLOW_CALL_DEADLINE_S)
+        return float(min(float(v) for v in values))
+
     def wake_up(self) -> None:
         """Prepare for a trial: check temperatures, turn Autonomous Life off, ``ALMotion.wakeUp``.
 
@@ -758,7 +768,8 @@ class NaoqiRobot(Robot):
         report.append("Autonomous Life off, woken up (stiffness on)" if self.disable_autonomous_life else "woken up (stiffness on)")
         family = self.posture_family()
         if family == "Standing":
-            report.append("standing already")
+            # whether both soles are down is the trial's to tell, from the sensors
+            report.append("ALRobotPosture's posture family: Standing")
         elif "ALRobotPosture" in self._services:
             self.go_to_stand_init()
             report.append(f"posture family was {family}: went to {names_.STAND_POSTURE}")

@@ -310,6 +310,9 @@ class KinematicMockRobot(Robot):
         if self._stiffness == 0.0:
             self._events.append(RobotEvent(self._time_ns, "fallen", "stiffness dropped to 0 while standing"))
 
+    def read_stiffness(self) -> float:  # noqa: D102
+        return self._stiffness
+
     def stand(self) -> None:
         """A stable stand in double support, like a safe stop on a real NAO.
 

@@ -258,6 +258,10 @@ class MujocoRobot(Robot):
         self._stiffness_ramp = (self._stiffness, float(np.clip(stiffness, 0.0, 1.0)), now, now + max(int(duration_s * 1e9), 0))
         self._apply_stiffness(now)
 
+    def read_stiffness(self) -> float:  # noqa: D102
+        self._advance()
+        return float(self._stiffness)
+
     def stand(self) -> None:
         """A stable stand in double support, as NAO's posture manager brings it to.
 

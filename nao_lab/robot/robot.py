@@ -105,6 +105,10 @@ class Robot(abc.ABC):
     def set_stiffness(self, stiffness: float, duration_s: float) -> None:
         """Ramp every joint's stiffness (torque limit, 0..1) to ``stiffness`` over ``duration_s``."""
 
+    def read_stiffness(self) -> float | None:
+        """The legs' lowest stiffness (0..1) as the robot reports it; None when it does not tell."""
+        return None
+
     @abc.abstractmethod
     def stand(self) -> None:
         """Bring the robot to a stable stand with stiffness on (the safe stop)."""

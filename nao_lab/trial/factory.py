@@ -180,6 +180,8 @@ def build_trial(
         # over NAOqi: the sensors are requested ahead of each tick, and a step ends on the feet's FSR
         robot_read_lead_s=cfg.naoqi.read_lead_s if robot_name == "naoqi" else 0.0,
         fsr_landing=robot_name == "naoqi", fsr_contact_kg=cfg.naoqi.fsr_contact_kg, fsr_release_kg=cfg.naoqi.fsr_release_kg,
+        max_reading_age_s=cfg.naoqi.max_reading_age_s, max_stale_ticks=cfg.naoqi.max_missed_deadlines,
+        max_step_gap_s=loaded.max_step_gap_s(duration_s), disk_reserve_s=trial.disk_reserve_s,
     )  # fmt: skip
     overlay_layout = layout if layout is not None else default_layout()
     markers_px = [(m.tag_id, calibration.world_to_image(m.corners_in_world())) for m in overlay_layout.all_markers]

@@ -10,10 +10,18 @@ One tick, on a fixed time grid (50 Hz by default, ALMotion's cycle):
    uses the frame, so that its feedback is fresh when the command leaves;
 3. the joint readings; the base estimate p_b (stance sole from vision, FK from the joints);
 4. the IK-adapted controller; q_d to the robot;
-5. the safety envelope; every message of the tick to the recorder; a status snapshot.
+5. every message of the tick to the recorder; a status snapshot.
 
-Whatever happens (an abort, Ctrl-C, a dead robot link, a lost tag, a crash) the runner
-makes a safe stop, writes the reason as an event, and the recorder closes a valid log.
+The safety envelope is checked before the command is computed (the tick's state: tilt,
+vision age, tracking error, joint limits, the age of the joint reading) and before it is
+sent (the IK's failures); a broken limit never gets one more command.
+
+The trial is a state machine (:mod:`nao_lab.trial.phases`): preflight, move to start, walk,
+stop, stand, and done, refused or aborted. Whatever happens in the walk (an abort, Ctrl-C, a
+dead robot link, a lost tag, a dead log writer or dashboard, a crash) the runner makes the
+safe stop, and the stop runs to its end: signals are acknowledged, not obeyed
+(:mod:`nao_lab.trial.stop_signals`), and logging never raises into it. The stop is reported
+safe only when the robot's own sensors confirm it stands (:mod:`nao_lab.robot.standing`).
 """
 
 from __future__ import annotations
@@ -36,18 +44,22 @@ from nao_lab.control.position_controller import ControlOutput, PositionControlle
 from nao_lab.dashboard import messages
 from nao_lab.control.start_transition import StartTransition, plan_start_transition
 from nao_lab.estimation.foot_contact import FootContact
-from nao_lab.errors import CameraError, NaoLabError, RobotConnectionError, RobotNotReadyError
+from nao_lab.errors import CameraError, NaoLabError, RecorderError, RobotConnectionError, RobotNotReadyError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
 from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.robot.robot import JointState, Robot
+from nao_lab.robot.standing import check_standing
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 from nao_lab.log import schemas
 from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
 from nao_lab.trial.metrics import Foothold, trial_metrics
 from nao_lab.log.recorder import Recorder
-from nao_lab.trial.safety import Abort, SafetyEnvelope
+from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
+from nao_lab.trial.phases import PHASE_EVENT_NAME, FINAL_STATES, PhaseChange, TrialPhases
+from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog
+from nao_lab.trial.stop_signals import StopSignals
 from nao_lab.vision.pipeline import VisionBatch, VisionPipeline, VisionResult
 
 LOGGER = logging.getLogger(__name__)
@@ -57,6 +69,14 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 
 #: Name of the start phase's events on /trial/events (the trial's own are "nao_lab.trial").
 START_EVENT_NAME = "nao_lab.trial.start"
+#: Names of the event that says how the safe stop ended: the robot's sensors confirm it
+#: stands; they show it does not (or it fell); or its state is not known (a lost link, a
+#: skipped wait).
+STOP_CONFIRMED_EVENT = "nao_lab.trial.stop.confirmed"
+STOP_FAILED_EVENT = "nao_lab.trial.stop.failed"
+STOP_UNKNOWN_EVENT = "nao_lab.trial.stop.unknown"
+#: How often the dashboard server's life is looked at [ticks].
+DASHBOARD_CHECK_TICKS = 5
 
 
 _NOT_PLANNED = object()  # start_up() was not called: run() plans the move itself
@@ -96,6 +116,13 @@ class RunnerSettings:
         fsr_contact_kg, fsr_release_kg: The FSR contact thresholds (with hysteresis) [kg].
         fsr_min_total_kg: FSR totals of both feet below this are implausible for a robot on
             its feet (a peer that does not simulate them): the landing then uses kinematics [kg].
+        max_reading_age_s: A joint reading older than this at its tick is not used: the tick
+            holds the previous target [s]; None: two control periods.
+        max_stale_ticks: Ticks in a row with an old reading before the link counts as lost.
+        max_step_gap_s: No landing, or no advance of s, for this long is a stalled walk [s];
+            None: not watched.
+        disk_reserve_s: Seconds of log that must always fit on the disk (a safe stop,
+            ``disk_low``, below that); None: not watched.
     """
 
     duration_s: float = 30.0
@@ -111,6 +138,25 @@ class RunnerSettings:
     fsr_contact_kg: float = 0.8
     fsr_release_kg: float = 0.4
     fsr_min_total_kg: float = 1.5
+    max_reading_age_s: float | None = None
+    max_stale_ticks: int = 25
+    max_step_gap_s: float | None = None
+    disk_reserve_s: float | None = 10.0
+
+
+@dataclass(frozen=True)
+class StopOutcome:
+    """How the safe stop ended.
+
+    Attributes:
+        standing: True: the robot's sensors confirm both soles down and flat, stiffness on;
+            False: they show it does not stand (or it fell); None: not known (the link is
+            gone, the wait was skipped).
+        summary: The ending's line for a person ("the robot stopped safely: ...").
+    """
+
+    standing: bool | None
+    summary: str
 
 
 @dataclass(frozen=True)
@@ -151,6 +197,7 @@ class TrialResult:
         footholds: Where the feet landed.
         ground_truth: Whether the positions are the truth (else the estimate p_b).
         camera_ended: The recording played its last frame before the trial's end.
+        stop: How the safe stop ended.
     """
 
     metrics: dict
@@ -166,6 +213,7 @@ class TrialResult:
     footholds: list[Foothold] = field(default_factory=list)
     ground_truth: bool = True
     camera_ended: bool = False
+    stop: StopOutcome | None = None
 
 
 def _pin_to_first_core() -> set[int] | None:
@@ -300,6 +348,20 @@ class TrialRunner:
         self.checklist: list[CheckItem] = []
         self._has_link = False  # a robot over a network link (its latency is shown)
         self._link_latency_ms: float | None = None
+        #: Ctrl-C and SIGTERM: they ask for the stop, and never interrupt it.
+        self.signals = StopSignals()
+        #: The trial's phase (see nao_lab.trial.phases).
+        self.phases = TrialPhases(self._phase_changed)
+        #: Whether the trial's dashboard server still runs (None: no dashboard to watch).
+        self.dashboard_alive: Callable[[], bool] | None = None
+        #: The log's growth rate the start was judged at [bytes/s] (None: the default).
+        self.log_rate_bytes_s: float | None = None
+        self._log_failure: RecorderError | None = None
+        self._disk: DiskWatch | None = None
+        self._watchdog: StallWatchdog | None = None
+        self._stale_in_a_row = 0
+        self._stale_ticks = 0
+        self._stop: StopOutcome | None = None
 
     # ------------------------------------------------------------------ public
     def start_up(self) -> None:
@@ -310,18 +372,38 @@ class TrialRunner:
         (a hot joint, a low battery, the fall manager off, a posture the move cannot start
         from): the error says what to do.
         """
-        self.publish_state("preparing")
+        self.phases.enter("preflight", self.clock.now_ns())
         self._start_event("INFO", "start: checks and wake-up")
         try:
             report = self.robot.start_up()
             self.start_report = list(report)
             for line in report:
                 self._start_event("INFO", f"start: {line}")
+            self._stand_on_both_feet()
             self.checklist = self._checklist()
             self._transition = self._plan_start()
+            if self.signals.requested.is_set():
+                raise RobotNotReadyError("interrupted before the trial started: nothing was commanded")
         except NaoLabError as error:
             self._start_event("ERROR", f"start refused: {error}")
+            self.phases.enter("refused", self.clock.now_ns(), "refused", str(error))
             raise
+
+    def _stand_on_both_feet(self) -> None:
+        """The robot's posture from its own sensors: one with a sole off the floor (left
+        mid-step, say) or in no known posture goes to StandInit first; refused when even
+        that does not put both soles down."""
+        found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
+        if found.standing:
+            self._start_event("INFO", f"start: standing already: {found.detail}")
+            return
+        self._start_event("WARNING", f"start: not standing on both feet ({found.detail}): going to StandInit first")
+        self.robot.stand()
+        found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
+        if not found.standing:
+            raise RobotNotReadyError(f"the robot does not stand on both feet even after StandInit ({found.detail}): "
+                                     "set it on its feet (ALRobotPosture.goToPosture('StandInit', 0.5)) and start again")  # fmt: skip
+        self._start_event("INFO", f"start: now standing: {found.detail}")
 
     def _checklist(self) -> list[CheckItem]:
         """The pre-trial checklist (see :mod:`nao_lab.trial.checklist`), logged and shown."""
@@ -386,8 +468,9 @@ class TrialRunner:
             if transition.phase_at(t_s) != phase:
                 phase = transition.phase_at(t_s)
                 self._start_event("INFO", f"start: {phase}")
-            if self.stop_event.is_set():
-                return Abort("e-stop", "e-stop pressed during the start", self.clock.now_ns())
+            abort = self._outside_abort(k, " during the move into the start posture")
+            if abort is not None:
+                return abort
             joint_state = self.robot.read_joint_state()
             abort = self._robot_abort() or self.safety.check_tilt(joint_state.stamp_ns, joint_state.torso_angles_rad)
             if abort is not None:
@@ -395,16 +478,29 @@ class TrialRunner:
             self.robot.send_joint_targets(self._joint_names, joints_rad)
             if self.recorder is not None:
                 stamp = joint_state.stamp_ns
-                self.recorder.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, joints_rad))
+                self._record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, joints_rad))
                 self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
         self._start_event("INFO", "start: in the start posture")
         return None
 
     def run(self) -> TrialResult:
-        """Run the trial to its end or to an abort; always ends with a safe stop and a log."""
+        """Run the trial to its end or to an abort; always ends with the safe stop and a log.
+
+        The stop runs to its end whatever fails; :attr:`TrialResult.stop` says whether the
+        robot's own sensors confirm it stands.
+        """
+        self.signals.install()
+        try:
+            return self._run()
+        finally:
+            self.signals.uninstall()
+
+    def _run(self) -> TrialResult:
         settings = self.settings
         period_ns = int(round(1e9 / settings.rate_hz))
         ticks_total = int(math.floor(settings.duration_s * settings.rate_hz)) + 1
+        if self.phases.current == "idle":  # run without start_up(): the checks are the caller's
+            self.phases.enter("preflight", self.clock.now_ns())
         # a full garbage collection mid-trial would stall a tick: freeze what exists, and
         # collect only after the trial (reference counting frees the per-tick garbage)
         gc.collect()
@@ -427,6 +523,7 @@ class TrialRunner:
         start_ns = self.clock.now_ns()
         try:
             # every fault from here on, even before the first tick, ends as an abort
+            self.phases.enter("move_to_start", self.clock.now_ns())
             self.world = self.ground_truth.provider()
             abort = self._move_to_start()
             if abort is not None:
@@ -439,8 +536,12 @@ class TrialRunner:
             self._frames_base = (self.vision.frames_captured, self.vision.frames_processed)
             self._frame_window = (start_ns, *self._frames_base)
             self.estimator.restart(start_ns)
+            if self.recorder is not None and settings.disk_reserve_s is not None:
+                self._disk = DiskWatch(self.recorder.path, self.log_rate_bytes_s or DEFAULT_LOG_BYTES_PER_S, settings.disk_reserve_s, start_ns)
+            if settings.max_step_gap_s is not None:
+                self._watchdog = StallWatchdog(settings.max_step_gap_s)
+            self.phases.enter("walk", start_ns)
             self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
-            self.publish_state("running")
             schedule = None
             if self.vision.driven:
                 schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, int(settings.capture_lead_s * 1e9))
@@ -469,8 +570,8 @@ class TrialRunner:
                     # overran: this tick runs now, late (and counts), and the grid rejoins at
                     # the next free slot: it never bursts to catch up
                     overruns += 1
-                if self.stop_event.is_set():
-                    abort = Abort("e-stop", "e-stop pressed", woke_ns)
+                abort = self._outside_abort(tick)
+                if abort is not None:
                     break
                 batch = self.vision.poll()
                 abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, batch, overruns)
@@ -484,12 +585,14 @@ class TrialRunner:
                 tick = max(tick + 1, int((self.clock.now_ns() - start_ns) // period_ns) + 1) if lateness_ns >= period_ns else tick + 1
         except _StartAborted as stopped:
             abort = stopped.abort
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # (only where the handlers could not be installed: not the main thread)
             abort = Abort("interrupted", "interrupted by the user (Ctrl-C or SIGTERM)", self.clock.now_ns())
         except RobotConnectionError as error:
             abort = Abort("robot_link_lost", f"robot link lost: {error}", self.clock.now_ns())
         except CameraError as error:
             abort = Abort("camera_failed", f"camera failed: {error}", self.clock.now_ns())
+        except RecorderError as error:
+            abort = Abort("log_failed", f"the trial log failed: {error}", self.clock.now_ns())
         except NaoLabError as error:
             abort = Abort("internal_error", str(error), self.clock.now_ns())
         except Exception as error:  # a crash still ends with a safe stop and a valid log
@@ -503,16 +606,31 @@ class TrialRunner:
             gc.unfreeze()
         run_ns = self.clock.now_ns() - start_ns
         wall_s = time.perf_counter() - wall_began
-        if abort is not None:
-            self._event(abort.stamp_ns, "ERROR", f"abort ({abort.reason}): {abort.message}")
-        self._safe_stop(abort)
-        if abort is None:
-            self.publish_state("done")
-        else:
-            self.publish_state("stopped" if abort.reason in ("e-stop", "interrupted") else "aborted", abort.reason, abort.message)
+        self._stop = self._safe_stop(abort)
         end_ns = self.clock.now_ns()
+        ended = "done" if abort is None and self._stop.standing else "aborted"
+        self.phases.enter(ended, end_ns, abort.reason if abort else None, abort.message if abort else self._stop.summary)
         self._event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else (" early: camera ended" if camera_ended else "")))
         return self._result(abort, ticks_run, overruns, camera_ended, run_ns * 1e-9 / wall_s if wall_s > 0 else None)
+
+    def _outside_abort(self, tick: int, where: str = "") -> Abort | None:
+        """What stops the trial from outside the control loop's own state: the e-stop, a
+        signal, a failed log, a disk filling up, the dashboard server gone."""
+        now_ns = self.clock.now_ns()
+        if self.stop_event.is_set():
+            return Abort("e-stop", "e-stop pressed" + where, now_ns)
+        if self.signals.requested.is_set():
+            return Abort("interrupted", f"interrupted by the user ({self.signals.received[0] if self.signals.received else 'a signal'})" + where, now_ns)
+        if self._log_failure is not None:
+            return Abort("log_failed", f"the trial log failed: {self._log_failure}" + where, now_ns)
+        if self._disk is not None:
+            abort = self._disk.check(now_ns)
+            if abort is not None:
+                return abort
+        if self.dashboard_alive is not None and tick % DASHBOARD_CHECK_TICKS == 0 and not self.dashboard_alive():
+            return Abort("dashboard_lost", "the dashboard server stopped: the remote e-stop is gone" + where +
+                         "; start again (or run with --no-dashboard to walk without it)", now_ns)  # fmt: skip
+        return None
 
     # ------------------------------------------------------------------ one tick
     def _prime_vision(self) -> None:
@@ -537,7 +655,6 @@ class TrialRunner:
         self.vision.capture(now_ns, state)
 
     def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, batch: VisionBatch, overruns: int) -> Abort | None:
-        recorder = self.recorder
         began = time.perf_counter()
         abort = self._robot_abort()
         if abort is not None:
@@ -548,12 +665,20 @@ class TrialRunner:
                 self.estimator.observe(PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), result.stamp_ns)
             self._last_frame_ns = result.stamp_ns
         joint_state = self.robot.read_joint_state()
+        abort, stale = self._reading_age(joint_state)
+        if abort is not None or stale:
+            return abort  # an old reading is no state to command from: the previous target holds
         estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad, torso_angles_rad=joint_state.torso_angles_rad)
         if estimate.mode == "lost":
             self._lost_ticks += 1
         if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
             return Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?", joint_state.stamp_ns)
         x_base = float(estimate.position_base_in_world[0])
+        # the state's limits, before a command is computed from it
+        abort = self.safety.check_state(joint_state.stamp_ns, x_base - self.controller.xd.position(t_s), estimate.vision_age_ns * 1e-9,
+                                        joint_state.positions_rad, estimate.transform_torso_to_world, joint_state.torso_angles_rad)  # fmt: skip
+        if abort is not None:
+            return abort
         swing_loaded = None
         weights = joint_state.foot_weight_kg
         # FSR totals that do not add up to a standing robot are no reading to land on
@@ -562,6 +687,9 @@ class TrialRunner:
         output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world,
                                       x_base if estimate.usable else None, swing_loaded,
                                       estimate.transform_tipped_sole_to_world if estimate.usable else None)  # fmt: skip
+        abort = self.safety.check_command(joint_state.stamp_ns, output.ik_failed)
+        if abort is not None:
+            return abort
         if output.switched:
             self.estimator.switch_stance(output.stance, joint_state.stamp_ns)
             self._event(joint_state.stamp_ns, "INFO", f"step {output.step_index}: {output.stance} foot down")
@@ -571,23 +699,21 @@ class TrialRunner:
         self._frame_latency_ms += frame_to_command_ms
         for result in batch.results:
             self._log_frame(result, tick)  # after the command: logging never delays the feedback
-        if recorder is not None:
+        if self.recorder is not None:
             for stamp_ns, jpeg in batch.images:
-                recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
+                self._record_image(stamp_ns, jpeg)
         truth = self.world.world_state() if self.world is not None else None
         self._collect(t_s, estimate, output, truth)
-        abort = self.safety.check(
-            joint_state.stamp_ns, x_base - output.h_desired[0], estimate.vision_age_ns * 1e-9,
-            output.ik_failed, joint_state.positions_rad, estimate.transform_torso_to_world, joint_state.torso_angles_rad,
-        )  # fmt: skip
         self._check_frame_share(sent_ns)
-        if recorder is not None:
+        if self.recorder is not None:
             self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3,
                            frame_to_command_ms)  # fmt: skip
             calls = self.robot.drain_call_records()
             if calls:
-                recorder.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
+                self._record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
                 self._link_latency_ms = 1e3 * max(call.latency_s for call in calls)
+        if self._watchdog is not None:
+            abort = self._watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)
         if self.on_tick is not None or self.dashboard is not None:
             status = TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
                                 output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6,
@@ -597,6 +723,24 @@ class TrialRunner:
             if self.dashboard is not None:
                 self._publish_tick(status, batch, estimate, output, abort)
         return abort
+
+    def _reading_age(self, joint_state: JointState) -> tuple[Abort | None, bool]:
+        """Whether the joint reading is too old to command from (a NAOqi reply that is late
+        leaves the previous one in place), and the abort once that has lasted too long."""
+        settings = self.settings
+        max_age_s = settings.max_reading_age_s if settings.max_reading_age_s is not None else 2.0 / settings.rate_hz
+        now_ns = self.clock.now_ns()
+        age_s = (now_ns - joint_state.stamp_ns) * 1e-9
+        if age_s <= max_age_s:
+            self._stale_in_a_row = 0
+            return None, False
+        self._stale_in_a_row += 1
+        self._stale_ticks += 1
+        if self._stale_in_a_row >= settings.max_stale_ticks:
+            return Abort("robot_link_lost", f"the joint readings have been older than {1e3 * max_age_s:.0f} ms for {self._stale_in_a_row} "
+                                            f"ticks in a row (the newest is {1e3 * age_s:.0f} ms old): the robot does not answer in time",
+                         now_ns), True  # fmt: skip
+        return None, True
 
     def _publish_tick(self, status: TickStatus, batch: VisionBatch, estimate: BaseEstimate, output: ControlOutput, abort: Abort | None) -> None:
         """The tick, the frames and the footholds to the dashboard (never blocks: it drops)."""
@@ -619,11 +763,6 @@ class TrialRunner:
             if self.project_px is not None:
                 base_px = self.project_px(np.asarray(estimate.position_base_in_world, dtype=float).reshape(1, 3) * [1.0, 1.0, 0.0])[0]
             dashboard.publish(messages.detections(result.stamp_ns, self._marker_corners_px, feet, base_px))
-
-    def publish_state(self, state: str, reason: str | None = None, message: str | None = None) -> None:
-        """The trial's state to the dashboard, if there is one."""
-        if self.dashboard is not None:
-            self.dashboard.publish(messages.state(state, reason, message))
 
     def _check_frame_share(self, now_ns: int) -> None:
         """Every few seconds: the share of the camera's frames processed; warn when it is low."""
@@ -676,10 +815,44 @@ class TrialRunner:
         return None
 
     # ------------------------------------------------------------------ logging
+    def _record(self, topic: str, stamp_ns: int, message: dict) -> None:
+        """One message to the log; a failed log never raises here: the failure is kept, and
+        the loop makes the safe stop (``log_failed``) at its next check."""
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.record(topic, stamp_ns, message)
+        except RecorderError as error:
+            self._log_failed(error)
+
+    def _record_image(self, stamp_ns: int, jpeg: bytes) -> None:
+        """A camera frame to the log (a failure as in :meth:`_record`)."""
+        try:
+            self.recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
+        except RecorderError as error:
+            self._log_failed(error)
+
+    def _log_failed(self, error: RecorderError) -> None:
+        if self._log_failure is None:
+            self._log_failure = error
+            LOGGER.error("the trial log failed: %s", error)
+
     def _event(self, stamp_ns: int, level: str, message: str, name: str = "nao_lab.trial") -> None:
         LOGGER.info(message)
-        if self.recorder is not None:
-            self.recorder.record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message, name=name))
+        self._record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message, name=name))
+
+    def _phase_changed(self, change: PhaseChange) -> None:
+        """A phase transition: an event on /trial/events, and the dashboard's state."""
+        detail = f" ({change.reason}: {change.message})" if change.reason else (f" ({change.message})" if change.message else "")
+        self._event(change.stamp_ns, "INFO", f"phase: {change.phase}{detail}", name=PHASE_EVENT_NAME)
+        if self.dashboard is None:
+            return
+        if change.phase in FINAL_STATES:
+            standing = None if self._stop is None else self._stop.standing
+            log = None if self.recorder is None else self.recorder.path.name
+            self.dashboard.publish(messages.state(change.phase, change.reason, change.message, standing, log))
+        else:
+            self.dashboard.publish(messages.state(change.phase, change.reason, change.message))
 
     def _start_event(self, level: str, message: str) -> None:
         """An event of the start phase (its own name on /trial/events)."""
@@ -687,15 +860,14 @@ class TrialRunner:
 
     def _log_robot(self, joint_state: JointState, truth: WorldState | None) -> None:
         """The robot's readings and the ground truth, when there is one."""
-        r = self.recorder
-        r.record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
+        self._record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
         sensors = schemas.body_sensors(joint_state)
         if sensors is not None:
-            r.record(schemas.BODY_SENSORS_TOPIC, joint_state.stamp_ns, sensors)
+            self._record(schemas.BODY_SENSORS_TOPIC, joint_state.stamp_ns, sensors)
         if truth is not None:
-            r.record("/tf", truth.stamp_ns, schemas.world_transforms(truth))
-            r.record("/sim/ground_truth", truth.stamp_ns, schemas.ground_truth(truth))
-            r.record(schemas.FOOTPRINTS_TOPIC, truth.stamp_ns, schemas.poses_in_frame(
+            self._record("/tf", truth.stamp_ns, schemas.world_transforms(truth))
+            self._record("/sim/ground_truth", truth.stamp_ns, schemas.ground_truth(truth))
+            self._record(schemas.FOOTPRINTS_TOPIC, truth.stamp_ns, schemas.poses_in_frame(
                 "world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]))  # fmt: skip
 
     def _log_frame(self, frame: VisionResult, tick: int) -> None:
@@ -707,7 +879,7 @@ class TrialRunner:
                       for o in observations if o.corners_px is not None]  # fmt: skip
         feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations if o.detected]
         mode = "tracked" if any(o.search == "roi" for o in observations) else "full_frame"
-        recorder.record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms,
+        self._record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms,
                                                                                       tick_index=tick))  # fmt: skip
 
     def _log_tick(
@@ -725,49 +897,88 @@ class TrialRunner:
     ) -> None:
         """Every message of one tick: with the tick's inputs (joints, foot pressure, the frames
         it used, its deadline), enough for a replay to re-run it."""
-        r = self.recorder
         stamp = joint_state.stamp_ns
         yaw = float(rpy_from_matrix(estimate.transform_torso_to_world[:3, :3])[2])
-        r.record("/estimate/base", stamp, schemas.base_estimate(stamp, estimate.position_base_in_world, yaw, estimate.stance,
+        self._record("/estimate/base", stamp, schemas.base_estimate(stamp, estimate.position_base_in_world, yaw, estimate.stance,
                                                                  estimate.mode, estimate.vision_age_ns / 1e6))  # fmt: skip
-        r.record("/control/desired", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_desired))
-        r.record("/control/actual", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_actual))
-        r.record("/control/error", stamp, schemas.control_error(stamp, OUTPUT_NAMES, output.h_desired - output.h_actual,
+        self._record("/control/desired", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_desired))
+        self._record("/control/actual", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_actual))
+        self._record("/control/error", stamp, schemas.control_error(stamp, OUTPUT_NAMES, output.h_desired - output.h_actual,
                                                                   float(estimate.position_base_in_world[0]), float(output.h_desired[0])))  # fmt: skip
-        r.record("/control/phase", stamp, schemas.phase(stamp, output.theta_m, output.s, output.stance, output.step_index,
+        self._record("/control/phase", stamp, schemas.phase(stamp, output.theta_m, output.s, output.stance, output.step_index,
                                                           "state" if output.theta_source == "feedback" else "time"))  # fmt: skip
         clamped = [name in output.clamped for name in self._joint_names]
-        r.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, output.joint_targets_rad, clamped))
-        r.record("/control/status", deadline_ns, schemas.control_status(deadline_ns, tick, output.ik_iterations, output.ik_residual,
+        self._record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, output.joint_targets_rad, clamped))
+        self._record("/control/status", deadline_ns, schemas.control_status(deadline_ns, tick, output.ik_iterations, output.ik_residual,
                                                                           output.ik_converged, lateness_ns / 1e6, tick_ms, overruns,
                                                                           frame_to_command_ms))  # fmt: skip
         self._log_robot(joint_state, truth)
         if truth is None:
             torso = estimate.transform_torso_to_world
-            r.record("/tf", stamp, schemas.frame_transforms([schemas.frame_transform("world", "torso", stamp, torso),
+            self._record("/tf", stamp, schemas.frame_transforms([schemas.frame_transform("world", "torso", stamp, torso),
                                                               schemas.frame_transform("world", f"{estimate.stance}_sole", stamp, estimate.transform_stance_sole_to_world)]))  # fmt: skip
             # the stance sole where the controller holds it (at a landing: the new one, as scored)
-            r.record(schemas.FOOTPRINTS_TOPIC, stamp, schemas.poses_in_frame("world", stamp, [output.transform_stance_sole_to_world]))
+            self._record(schemas.FOOTPRINTS_TOPIC, stamp, schemas.poses_in_frame("world", stamp, [output.transform_stance_sole_to_world]))
 
     # ------------------------------------------------------------------ end
-    def _safe_stop(self, abort: Abort | None) -> None:
-        """Bring the robot to a stable stand; stiffness stays on. Never raises."""
+    def _safe_stop(self, abort: Abort | None) -> StopOutcome:
+        """The one path out of the walk: the command that stops it (the robot's own stand),
+        the wait for the posture, and its confirmation from the robot's sensors. Never
+        raises, and runs to its end whatever fails (see :mod:`nao_lab.trial.phases`)."""
+        self.signals.stopping()
+        now_ns = self.clock.now_ns()
+        if abort is not None:
+            self._event(abort.stamp_ns, "ERROR", f"abort ({abort.reason}): {abort.message}")
+        self.phases.enter("stop", now_ns, abort.reason if abort else None, abort.message if abort else None)
         if abort is not None and abort.reason == "fell":
             # on the floor, a stand would be a get-up motion: leave it to the operator
-            self._event(self.clock.now_ns(), "WARNING", "the robot fell: no stand attempted; the fall manager has it")
-            return
+            return self._stop_outcome(False, "the robot fell: no stand was attempted (the fall manager has it); "
+                                             "it lies where it fell, check it before the next trial")  # fmt: skip
+        stand_error: Exception | None = None
         try:
-            self.robot.stand()
-            settle_until = self.clock.now_ns() + int(self.settings.settle_s * 1e9)
-            period_ns = int(round(1e9 / self.settings.rate_hz))
-            while self.clock.now_ns() < settle_until:
+            self.robot.stand()  # the command that ends the walk: it never is skipped
+        except Exception as error:  # the link may be gone: say so, and go on to close the log
+            stand_error = error
+        self.phases.enter("stand", self.clock.now_ns())
+        if stand_error is None:
+            stand_error = self._settle()
+        if self.signals.skip_wait.is_set():
+            return self._stop_outcome(None, "the wait for the final posture was skipped (Ctrl-C 3 times): the stand was commanded, "
+                                            "the robot's state is not confirmed")  # fmt: skip
+        found = None
+        if stand_error is None:
+            try:
+                found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
+            except Exception as error:  # noqa: BLE001 - any failure to read is an unknown state, said as such
+                stand_error = error
+        if isinstance(stand_error, RobotConnectionError) or (abort is not None and abort.reason == "robot_link_lost" and stand_error):
+            return self._stop_outcome(None, f"safe stop failed: robot link lost ({_first_line(stand_error)}); the robot's state is unknown")
+        if stand_error is not None:
+            return self._stop_outcome(None, f"safe stop failed: {type(stand_error).__name__}: {_first_line(stand_error)}; "
+                                            "the robot's state is unknown")  # fmt: skip
+        if found.standing:
+            return self._stop_outcome(True, f"the robot stopped safely: {found.detail}")
+        return self._stop_outcome(False, f"safe stop failed: the robot does not stand: {found.detail}")
+
+    def _settle(self) -> Exception | None:
+        """Wait ``settle_s`` for the stand to come to rest, logging the joints (three
+        SIGINTs skip it); the failure to read, if any."""
+        settle_until = self.clock.now_ns() + int(self.settings.settle_s * 1e9)
+        period_ns = int(round(1e9 / self.settings.rate_hz))
+        try:
+            while self.clock.now_ns() < settle_until and not self.signals.skip_wait.is_set():
                 self.clock.sleep_until_ns(self.clock.now_ns() + period_ns)
                 joint_state = self.robot.read_joint_state()
-                if self.recorder is not None:
-                    self.recorder.record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
-            self._event(self.clock.now_ns(), "INFO", "safe stop: the robot stands, stiffness on")
-        except Exception as error:  # the link may be gone: the log must still close
-            self._event(self.clock.now_ns(), "ERROR", f"safe stop failed: {error}")
+                self._record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
+        except Exception as error:  # noqa: BLE001 - reported by the caller as an unknown state
+            return error
+        return None
+
+    def _stop_outcome(self, standing: bool | None, summary: str) -> StopOutcome:
+        """The stop's ending, logged under the name that says it (confirmed, failed, unknown)."""
+        name = STOP_CONFIRMED_EVENT if standing else (STOP_FAILED_EVENT if standing is False else STOP_UNKNOWN_EVENT)
+        self._event(self.clock.now_ns(), "INFO" if standing else "ERROR", summary, name=name)
+        return StopOutcome(standing, summary)
 
     def _result(self, abort: Abort | None, ticks: int, overruns: int, camera_ended: bool, realtime_factor: float | None) -> TrialResult:
         series = self._series
@@ -781,12 +992,20 @@ class TrialRunner:
             frames_processed=int(self.vision.frames_processed - self._frames_base[1]), realtime_factor=realtime_factor,
             camera_ended=camera_ended, abort_reason=abort.reason if abort else None, abort_message=abort.message if abort else None,
         )  # fmt: skip
+        metrics["stop_confirmed"] = None if self._stop is None else self._stop.standing
+        metrics["stop_summary"] = None if self._stop is None else self._stop.summary
+        metrics["stale_readings"] = self._stale_ticks
         if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
             m = metrics
             stamp_ns = self.clock.now_ns()
-            self.recorder.record(schemas.RESULT_TOPIC, stamp_ns, schemas.trial_result(
+            self._record(schemas.RESULT_TOPIC, stamp_ns, schemas.trial_result(
                 stamp_ns, ticks, overruns, m["lost_ticks"], m["frames_captured"], m["frames_processed"], realtime_factor, camera_ended,
                 m["abort_reason"], m["abort_message"]))  # fmt: skip
         return TrialResult(metrics, abort, ticks, overruns, np.array(self._lateness_ms), np.array(self._frame_latency_ms),
                            np.array(series.t), np.array(series.x_base), np.array(series.y_base), np.array(series.x_desired),
-                           list(self._true_footholds), ground_truth, camera_ended)  # fmt: skip
+                           list(self._true_footholds), ground_truth, camera_ended, self._stop)  # fmt: skip
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__

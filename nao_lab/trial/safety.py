@@ -26,6 +26,10 @@ ABORT_REASONS = (
     "interrupted",
     "e-stop",
     "internal_error",
+    "log_failed",
+    "disk_low",
+    "stalled",
+    "dashboard_lost",
 )
 
 
@@ -98,29 +102,26 @@ class SafetyEnvelope:
             stamp_ns,
         )
 
-    def check(
+    def check_state(
         self,
         stamp_ns: int,
         x_error_m: float,
         vision_age_s: float,
-        ik_failed: bool,
         joint_positions_rad: np.ndarray,
         transform_torso_to_world: np.ndarray,
         torso_angles_rad: tuple[float, float] | None = None,
     ) -> Abort | None:
-        """The first limit broken this tick, or None.
+        """The first limit the tick's state breaks, or None: checked before the tick's
+        command is computed, so that a broken limit never gets one more command.
 
-        ``torso_angles_rad`` is the robot's own inertial unit (AngleX, AngleY), when it has
-        one: unlike the estimated torso, which stands on a stance sole assumed flat, it sees
-        the robot tip over its sole's edge.
+        ``x_error_m`` is x_b - x_d(t). ``torso_angles_rad`` is the robot's own inertial unit
+        (AngleX, AngleY), when it has one: unlike the estimated torso, which stands on a
+        stance sole assumed flat, it sees the robot tip over its sole's edge.
         """
         limits = self.limits
         tipped = self.check_tilt(stamp_ns, torso_angles_rad)
         if tipped is not None:
             return tipped
-        self._ik_failures = self._ik_failures + 1 if ik_failed else 0
-        if self._ik_failures >= limits.max_consecutive_ik_failures:
-            return Abort("ik_failures", f"the IK failed {self._ik_failures} ticks in a row: the desired outputs are out of reach", stamp_ns)
         if vision_age_s > limits.tag_lost_timeout_s:
             return Abort(
                 "tags_lost",
@@ -142,4 +143,49 @@ class SafetyEnvelope:
         worst = int(np.argmin(gap))
         if gap[worst] < limits.joint_limit_margin_rad:
             return Abort("joint_limit", f"{self.joint_names[worst]} is at its limit ({math.degrees(joint_positions_rad[worst]):.1f} deg)", stamp_ns)
+        return None
+
+    def check_command(self, stamp_ns: int, ik_failed: bool) -> Abort | None:
+        """The computed command, before it is sent: too many IK failures in a row abort."""
+        self._ik_failures = self._ik_failures + 1 if ik_failed else 0
+        if self._ik_failures >= self.limits.max_consecutive_ik_failures:
+            return Abort("ik_failures", f"the IK failed {self._ik_failures} ticks in a row: the desired outputs are out of reach", stamp_ns)
+        return None
+
+
+class StallWatchdog:
+    """A walk that stopped walking: no landing, or a phase s that has not advanced, for
+    ``max_gap_s``. On a robot whose servos cannot deliver what the gait asks for, the walk
+    stands still with every other limit kept; this makes that a failure.
+
+    Args:
+        max_gap_s: Longest time without a landing, or without s advancing [s].
+        start_s: The walk's start [s].
+    """
+
+    #: The least advance of s that counts as progress.
+    MIN_PHASE_ADVANCE = 1e-3
+
+    def __init__(self, max_gap_s: float, start_s: float = 0.0):
+        if not max_gap_s > 0:
+            raise ValueError(f"max_gap_s must be positive, got {max_gap_s}")
+        self.max_gap_s = float(max_gap_s)
+        self._last_landing_s = float(start_s)
+        self._last_advance_s = float(start_s)
+        self._s_at_advance: float | None = None
+        self._step: int | None = None
+
+    def check(self, t_s: float, step_index: int, s: float, stamp_ns: int) -> Abort | None:
+        """Abort("stalled") when the walk has not moved on for too long, else None."""
+        if self._step is None or step_index != self._step:
+            self._step, self._last_landing_s = step_index, t_s
+            self._s_at_advance, self._last_advance_s = s, t_s
+        elif s > self._s_at_advance + self.MIN_PHASE_ADVANCE:
+            self._s_at_advance, self._last_advance_s = s, t_s
+        if t_s - self._last_landing_s > self.max_gap_s:
+            return Abort("stalled", f"no landing for {t_s - self._last_landing_s:.1f} s (limit {self.max_gap_s:.1f} s): "
+                                    "the walk has stopped; the servos may not deliver what the gait asks for", stamp_ns)  # fmt: skip
+        if t_s - self._last_advance_s > self.max_gap_s:
+            return Abort("stalled", f"the phase s has stayed at {s:.2f} for {t_s - self._last_advance_s:.1f} s "
+                                    f"(limit {self.max_gap_s:.1f} s): the walk has stopped", stamp_ns)  # fmt: skip
         return None

@@ -28,6 +28,7 @@ from nao_lab.model.params import robot_params
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.robot.kinematic_mock import KinematicMockRobot
 from nao_lab.trial.metrics import Foothold, walk_metrics
+from nao_lab.trial.safety import StallWatchdog
 from nao_lab.world import WorldState, WorldStateProvider
 
 #: Capture to estimator: exposure, transfer and tag detection of a webcam frame [s].
@@ -186,6 +187,9 @@ def run_simulation(
     true_landings: list[Foothold] = []
     true_stance = gait.stance
     fell = False
+    stall = None  # the walk stopped walking (see StallWatchdog)
+    max_gap_s = loaded.max_step_gap_s(duration_s)
+    watchdog = StallWatchdog(max_gap_s) if max_gap_s is not None else None
     with robot:
         for k in range(ticks):
             t_s = k * period_ns * 1e-9
@@ -209,11 +213,15 @@ def run_simulation(
                 estimator.switch_stance(output.stance)
             robot.send_joint_targets(robot.joint_names, output.joint_targets_rad)
             outputs.append(output)
+            stall = None if watchdog is None else watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)
             series["t"][k] = t_s
             series["xb"][k], series["yb"][k] = truth.transform_torso_to_world[:2, 3]
             series["xe"][k], series["ye"][k] = estimate.position_base_in_world[:2]
             series["xd"][k], series["yd"][k] = output.h_desired[0], output.h_desired[1]
             camera.run_until(clock, clock.start_ns + (k + 1) * period_ns)
+            if stall is not None:
+                ticks = k + 1
+                break
             if progress is not None and k % 25 == 0:
                 progress(k / ticks)
     if progress is not None:
@@ -226,8 +234,10 @@ def run_simulation(
     ] if isinstance(robot, KinematicMockRobot) else true_landings  # fmt: skip
     series = {key: values[:ticks] for key, values in series.items()}
     estimate_error_m = np.hypot(series["xe"] - series["xb"], series["ye"] - series["yb"])
-    metrics = walk_metrics(series["t"], series["xb"], series["xd"], series["yb"], series["yd"], footholds, fell=fell, aborted=fell,
+    metrics = walk_metrics(series["t"], series["xb"], series["xd"], series["yb"], series["yd"], footholds, fell=fell, aborted=fell or stall is not None,
                            planned_duration_s=duration_s, estimate_error_m=estimate_error_m)  # fmt: skip
+    metrics["abort_reason"] = "fell" if fell else (None if stall is None else stall.reason)
+    metrics["abort_message"] = None if stall is None else stall.message
     return SimulationResult(
         times_s=series["t"],
         x_base_m=series["xb"],

@@ -39,7 +39,7 @@ import cv2
 
 from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
-from nao_lab.ipc import enlarge_pipe, send_quietly, stop_process, yield_to_the_control_loop
+from nao_lab.ipc import enlarge_pipe, name_this_process, send_quietly, stop_process, yield_to_the_control_loop
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 
@@ -406,6 +406,7 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
     """Serve the trial's frames until told to stop (runs in the worker process)."""
     from nao_lab.vision.sources import quiet_opencv
 
+    name_this_process("nao-lab-vision")
     quiet_opencv()
     _lower_priority()
     camera = None

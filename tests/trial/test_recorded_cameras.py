@@ -30,6 +30,8 @@ from nao_lab.vision.intrinsics import CameraIntrinsics, save_intrinsics
 from nao_lab.vision.layout import FloorMarker, MarkerLayout
 from nao_lab.vision.synthetic_camera import SyntheticCamera
 from nao_lab.world import WorldState
+from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from tests.conftest import stop_events
 
 FPS = 30.0
 RECORDING_S = 4.0
@@ -132,7 +134,7 @@ def test_a_recording_that_ends_before_the_trial_stops_it_safely(lab, capsys):
     assert metrics["duration_s"] == pytest.approx(RECORDING_S, abs=0.3)
     assert "stopped early" in metrics["metrics_window"]
     events = [m.message["message"] for m in read_log(metrics["log_path"]).messages if m.topic == "/trial/events"]
-    assert any("camera ended" in e for e in events) and any("safe stop" in e for e in events)
+    assert any("camera ended" in e for e in events) and stop_events(metrics["log_path"]) == [STOP_CONFIRMED_EVENT]
     assert "recording ended" in err
 
 

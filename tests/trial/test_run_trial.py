@@ -18,6 +18,8 @@ from nao_lab.trial.factory import build_trial
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.log.recorder import Recorder
 from nao_lab.vision.camera import Camera, Frame
+from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from tests.conftest import assert_stands, stop_events
 
 
 def _run(parts, tmp_path, name="trial.mcap"):
@@ -149,7 +151,8 @@ def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
     assert validate_log(path).ok
     events = [m.message["message"] for m in read_log(path).messages if m.topic == "/trial/events"]
     assert any("abort (tags_lost)" in e for e in events)
-    assert any("safe stop" in e for e in events)
+    assert stop_events(path) == [STOP_CONFIRMED_EVENT] and result.stop.standing
+    assert_stands(parts.robot.world_state())
 
 
 def test_camera_that_stops_delivering_aborts(tmp_path):
@@ -220,8 +223,8 @@ def test_ctrl_c_ends_with_a_safe_stop_and_a_valid_log(tmp_path):
     parts = build_trial(load_config(), duration_s=5.0, realtime=False, on_tick=interrupt)
     result, path = _run(parts, tmp_path)
     assert result.abort.reason == "interrupted"
-    events = [m.message["message"] for m in read_log(path).messages if m.topic == "/trial/events"]
-    assert any("safe stop" in e for e in events)
+    assert stop_events(path) == [STOP_CONFIRMED_EVENT] and result.stop.standing
+    assert_stands(parts.robot.world_state())
 
 
 def test_e_stop_event_stops_the_trial(tmp_path):

@@ -82,7 +82,7 @@ def test_every_tick_of_a_gait_step_passes(model, step):
     for joints in configurations:
         torso = _estimated_torso(model, stance, joints)
         assert 0.25 < torso[2, 3] < 0.35  # the gait's torso, over a sole on the floor
-        assert safety.check(1, 0.004, 0.04, False, joints, torso) is None
+        assert safety.check_state(1, 0.004, 0.04, joints, torso) is None
 
 
 @pytest.mark.parametrize("stance", ["left", "right"])
@@ -97,14 +97,14 @@ def test_a_torso_leaning_past_the_tilt_limit_is_a_fall(model, stance, axis):
     torso = _estimated_torso(model, stance, leaning)
     roll, pitch = _tilt_deg(torso)
     assert limit_deg - 10.0 < abs(pitch if axis == "pitch" else roll) < limit_deg
-    assert safety.check(1, 0.0, 0.0, False, leaning, torso) is None
+    assert safety.check_state(1, 0.0, 0.0, leaning, torso) is None
 
     falling = _leaning(model, stance, axis, math.radians(limit_deg + 6.0))
     torso = _estimated_torso(model, stance, falling)
     roll, pitch = _tilt_deg(torso)
     tilted = pitch if axis == "pitch" else roll
     assert abs(tilted) > limit_deg and abs(roll if axis == "pitch" else pitch) < 2.0
-    abort = safety.check(3, 0.0, 0.0, False, falling, torso)
+    abort = safety.check_state(3, 0.0, 0.0, falling, torso)
     assert abort is not None and abort.reason == "fell" and abort.stamp_ns == 3
     assert f"{axis} {tilted:.0f} deg" in abort.message
 
@@ -117,8 +117,8 @@ def test_a_deep_crouch_is_no_fall_unless_the_height_bound_says_so(model):
     torso = _estimated_torso(model, "left", joints)
     height = torso[2, 3]
     assert max(map(abs, _tilt_deg(torso))) < 1.0 and 0.20 < height < 0.26  # upright, 5+ cm lower
-    assert _envelope(model).check(1, 0.0, 0.0, False, joints, torso) is None
-    abort = _envelope(model, min_base_height_m=height + 0.01).check(1, 0.0, 0.0, False, joints, torso)
+    assert _envelope(model).check_state(1, 0.0, 0.0, joints, torso) is None
+    abort = _envelope(model, min_base_height_m=height + 0.01).check_state(1, 0.0, 0.0, joints, torso)
     assert abort is not None and abort.reason == "fell" and f"{height * 100:.1f} cm" in abort.message
 
 
@@ -131,7 +131,7 @@ def test_a_deep_crouch_is_no_fall_unless_the_height_bound_says_so(model):
 def test_tracking_and_vision_bounds_abort_mid_step(model, step, x_error_m, vision_age_s, reason):
     configurations, stance = step
     joints = configurations[len(configurations) // 2]
-    abort = _envelope(model).check(7, x_error_m, vision_age_s, False, joints, _estimated_torso(model, stance, joints))
+    abort = _envelope(model).check_state(7, x_error_m, vision_age_s, joints, _estimated_torso(model, stance, joints))
     assert abort is not None and abort.reason == reason and abort.stamp_ns == 7 and abort.message
 
 
@@ -147,7 +147,7 @@ def test_a_joint_read_at_its_stop_is_named(model, step, joint):
         measured = model.clamp_joints(pushed)  # ... and the encoder reads the limit
         torso = _estimated_torso(model, stance, measured)
         np.testing.assert_allclose(torso, _estimated_torso(model, stance, joints))  # no tilt from it
-        abort = safety.check(1, 0.0, 0.0, False, measured, torso)
+        abort = safety.check_state(1, 0.0, 0.0, measured, torso)
         assert abort is not None and abort.reason == "joint_limit" and name in abort.message
 
 
@@ -157,9 +157,9 @@ def test_repeated_ik_failures_abort_but_isolated_ones_do_not(model, step):
     ticks = iter(configurations)
     for ik_failed in (True, True, False, True, True):
         joints = next(ticks)
-        assert safety.check(1, 0.0, 0.0, ik_failed, joints, _estimated_torso(model, stance, joints)) is None
-    joints = next(ticks)
-    assert safety.check(1, 0.0, 0.0, True, joints, _estimated_torso(model, stance, joints)).reason == "ik_failures"
+        assert safety.check_state(1, 0.0, 0.0, joints, _estimated_torso(model, stance, joints)) is None
+        assert safety.check_command(1, ik_failed) is None
+    assert safety.check_command(1, True).reason == "ik_failures"
 
 
 def _config_with_tight_bound(tmp_path):
@@ -179,3 +179,19 @@ def test_the_tracking_bound_stops_a_closed_loop_but_not_the_open_loop_baseline(t
     baseline = build_trial(loaded, duration_s=3.0, realtime=False, open_loop=True)
     with baseline.robot, baseline.vision:
         assert baseline.runner.run().abort is None
+
+
+def test_the_stall_watchdog_aborts_a_walk_without_landings_or_phase_progress():
+    from nao_lab.trial.safety import StallWatchdog
+
+    walking = StallWatchdog(max_gap_s=1.5)
+    for k in range(300):  # 6 s at 50 Hz, a step every 0.5 s, s climbing in each
+        t_s = k * 0.02
+        assert walking.check(t_s, int(t_s / 0.5), (t_s % 0.5) / 0.5, k) is None
+    # a step that stops at s = 0.4 (the servos cannot lift the robot on)
+    stuck = StallWatchdog(max_gap_s=1.5)
+    first = next(k for k in range(200) if stuck.check(k * 0.02, 3, min(k * 0.02, 0.4), k) is not None)
+    assert 1.5 <= first * 0.02 <= 1.54  # the first tick past the gap
+    stuck = StallWatchdog(max_gap_s=1.5)
+    aborts = [stuck.check(k * 0.02, 3, min(k * 0.02, 0.4), k) for k in range(77)]
+    assert aborts[-1].reason == "stalled" and "no landing for 1.5 s" in aborts[-1].message

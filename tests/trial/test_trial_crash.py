@@ -10,6 +10,8 @@ import time
 from pathlib import Path
 
 from nao_lab.log.reader import read_log
+from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from tests.conftest import stop_events
 
 
 def _start_trial(tmp_path: Path, *extra: str) -> subprocess.Popen:
@@ -61,5 +63,4 @@ def test_sigterm_makes_a_safe_stop_and_a_complete_log(tmp_path):
     assert b"interrupted" in stderr and b"Traceback" not in stderr
     log = read_log(path)
     assert not log.truncated
-    events = [m.message["message"] for m in log.messages if m.topic == "/trial/events"]
-    assert any("safe stop" in e for e in events)
+    assert stop_events(path) == [STOP_CONFIRMED_EVENT]
