@@ -1,8 +1,8 @@
 """`nao-lab dashboard`: the browser dashboard on its own, to browse the recorded trials.
 
 A running trial serves its own live dashboard; this command serves the trials directory
-between trials (its live page shows an idle state). It prints its URL and runs until Ctrl-C
-or SIGTERM.
+between trials: no trial feeds it, so its E-STOP is shown disabled ("no trial running") and
+its e-stop route refuses a press. It prints its URL and runs until Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import threading
 import types
 from pathlib import Path
 
+from nao_lab.dashboard.security import is_loopback_host
 from nao_lab.errors import ConfigError
 
 #: Environment variable read when --token is not given (a token on the command line is
@@ -29,13 +30,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Serve the browser dashboard on its own to browse the recorded trials (their metrics, plots and "
             "camera frames with the detections). It prints its URL and runs until Ctrl-C or SIGTERM. "
-            "Any host but loopback needs a token: state-changing requests then carry it."
+            "No trial feeds it: its E-STOP is disabled. Any host but loopback needs a token, and every "
+            "request then carries it (open the printed URL with ?token=TOKEN)."
         ),
     )
     parser.add_argument("--trials", default="trials", metavar="DIR", help="directory of the trial logs (default: trials/)")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; others need --token)")
     parser.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0 picks a free one)")
-    parser.add_argument("--token", help=f"token for state-changing requests (default: ${TOKEN_ENVIRONMENT}); required off loopback")
+    parser.add_argument("--token", help=f"the dashboard's token (default: ${TOKEN_ENVIRONMENT}); required off loopback, where every request needs it")
     parser.set_defaults(run=run)
 
 
@@ -73,7 +75,12 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         with server:
-            guarded = "state-changing requests need the token" if token else "loopback only"
+            if token is None:
+                guarded = "loopback only"
+            elif is_loopback_host(args.host):
+                guarded = "state-changing requests need the token"
+            else:
+                guarded = "every request needs the token: add ?token=TOKEN to the URL"
             print(f"dashboard on {server.url} (trials from {trials_dir}; {guarded}; Ctrl-C stops)", flush=True)
             while not stop.wait(0.5):
                 if not server.running:

@@ -15,9 +15,14 @@ GET  /api/camera.jpg                            the newest camera frame (image/j
                                                 404 before the first; X-Frame-Index, X-Stamp-Ns
 WS   /ws                                        {"type": "snapshot", ...} at once, then a delta
                                                 every 50 ms when something changed (at least
-                                                every second), each with "estop"
-POST /api/estop                                 sets the e-stop: {"estop": true}
-GET  /api/estop                                 {"estop", "requested", "robot_estop",
+                                                every 250 ms: the heartbeat), each with
+                                                "estop" and "live"
+WS   /ws/status                                 {"type": "status", "state", "estop", "live"} at
+                                                once, on change and at least every 250 ms (the
+                                                pages without the live view)
+POST /api/estop                                 sets the e-stop: {"estop": true}; 409 when no
+                                                trial feeds the server or its trial has ended
+GET  /api/estop                                 {"estop", "requested", "robot_estop", "available",
                                                 "safety_state", "trial_state", "reason"}
 GET  /api/trials                                [row, ...] of the recorded trials (:mod:`.trials`)
 GET  /api/trials/{name}?max_points=N            one trial: metrics, series, footholds, events
@@ -28,7 +33,11 @@ GET  /api/trials/{name}/frames/{index}/detections  the detections nearest to tha
 
 Every request passes :class:`nao_lab.dashboard.security.RequestGuard` first (Host, Origin,
 token). The e-stop route is a plain POST on purpose: it works when the WebSocket does not,
-and it runs on the event loop itself, never waiting for a worker thread.
+and it runs on the event loop itself, never waiting for a worker thread. Both WebSockets
+send at least every :data:`HEARTBEAT_S`, so that a page that hears nothing for a second knows
+its server (and with it the e-stop) is gone. There is no ``/docs``: FastAPI's Swagger UI
+loads its scripts from a CDN, and the pages load nothing from elsewhere; ``/openapi.json``
+documents the API.
 """
 
 from __future__ import annotations
@@ -37,6 +46,8 @@ import asyncio
 import json
 import math
 import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,6 +61,7 @@ from starlette.routing import Match
 from starlette.websockets import WebSocketDisconnect, WebSocketState
 
 from nao_lab.dashboard.live_state import LiveState
+from nao_lab.dashboard.messages import FINAL_STATES
 from nao_lab.dashboard.security import RequestGuard, TrialNotFound, check_bind, trial_file
 from nao_lab.dashboard.trials import DEFAULT_MAX_POINTS, TrialLibrary, TrialUnreadable
 from nao_lab.errors import ConfigError
@@ -58,8 +70,9 @@ from nao_lab.errors import ConfigError
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 #: How often a WebSocket is offered a delta [s] (the pages want >= 10 Hz).
 PUSH_PERIOD_S = 0.05
-#: Longest silence on a WebSocket: an empty delta goes out at least this often [s].
-HEARTBEAT_S = 1.0
+#: Longest silence on a WebSocket: an empty delta goes out at least this often [s]. A page
+#: declares its server lost after 1 s of silence, four heartbeats.
+HEARTBEAT_S = 0.25
 #: A browser that takes longer than this to take one message is disconnected [s].
 SEND_TIMEOUT_S = 5.0
 #: Largest ``max_points`` a trial's series may be asked for.
@@ -133,6 +146,7 @@ _ERRORS = {
     401: "a token is needed (the dashboard is served beyond this machine)",
     403: "a cross-site request, or a wrong token",
     404: "no such trial or frame",
+    409: "no trial to stop: none feeds this dashboard, or it has ended",
     422: "invalid parameters, or a log that cannot be read",
 }
 
@@ -166,7 +180,7 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
     if estop.is_set():
         pressed.set()
     library = TrialLibrary(settings.trials_dir)
-    app = FastAPI(title="nao-lab dashboard", default_response_class=_JSON, docs_url="/docs", redoc_url=None)
+    app = FastAPI(title="nao-lab dashboard", default_response_class=_JSON, docs_url=None, redoc_url=None)
     app.add_middleware(RequestGuard, bind_host=settings.host, token=settings.token)
     app.mount("/static", StaticFiles(directory=STATIC_DIR, check_dir=False), name="static")
 
@@ -189,11 +203,12 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         safety = tick.get("safety") if isinstance(tick.get("safety"), dict) else {}
         state = live.state
         requested = pressed.is_set()
-        robot_estop = bool(safety.get("estop")) or (state.get("state") in ("stopped", "aborted") and state.get("reason") == "e-stop")
+        robot_estop = bool(safety.get("estop")) or state.get("reason") == "e-stop"
         return {
             "estop": requested or robot_estop,
             "requested": requested,
             "robot_estop": robot_estop,
+            "available": refusal_of_a_press() is None,
             "safety_state": safety.get("state"),
             "trial_state": state.get("state"),
             "reason": state.get("reason"),
@@ -237,9 +252,22 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         headers = {"Cache-Control": "no-store", "X-Frame-Index": str(index), "X-Stamp-Ns": str(stamp_ns)}
         return Response(jpeg, media_type="image/jpeg", headers=headers)
 
-    @app.post("/api/estop", **_json("object", 401, 403))
+    def refusal_of_a_press() -> str | None:
+        """Why a press would reach no trial, or None when one would take it."""
+        if not settings.live:
+            return "no trial running: this dashboard only shows recorded trials, stop the robot by other means"
+        ended = live.state.get("state")
+        if ended in FINAL_STATES:
+            return f"no trial running: the trial has ended ({ended})"
+        return None
+
+    @app.post("/api/estop", **_json("object", 401, 403, 409))
     async def press_estop() -> dict[str, bool]:
         """Stop the trial: the runner sees the event at its next tick and stops the robot safely."""
+        refusal = refusal_of_a_press()
+        if refusal is not None:
+            # a press that reaches nobody must not look taken: the page says so at once
+            raise HTTPException(409, refusal)
         if not pressed.is_set():
             estop.set()
             pressed.set()
@@ -252,46 +280,40 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
 
     @app.websocket("/ws")
     async def stream(websocket: WebSocket) -> None:
-        await websocket.accept()
-        # each connection is its own task: a slow browser delays only itself
-        closed = asyncio.Event()
-        watcher = asyncio.create_task(_watch_close(websocket, closed))
-        try:
-            def first() -> tuple[int, str]:
-                snapshot = dict(live.snapshot(), estop=estop_state()["estop"], live=settings.live)
-                return snapshot["cursor"], encode_json(snapshot).decode()
+        sent = {"cursor": 0, "estop": False}
 
-            cursor, text = await run_in_threadpool(first)  # a long trial's snapshot is megabytes
-            await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
-            sent_estop = estop_state()["estop"]
-            silent_s = 0.0
-            while not closed.is_set():
-                try:
-                    await asyncio.wait_for(closed.wait(), PUSH_PERIOD_S)
-                    break
-                except asyncio.TimeoutError:
-                    pass
-                silent_s += PUSH_PERIOD_S
-                delta = live.delta(cursor)  # a snapshot when a new trial began: short then
-                now_estop = estop_state()["estop"]
-                changed = delta["type"] == "snapshot" or not _DELTA_HEAD.issuperset(delta) or now_estop != sent_estop
-                if not changed and silent_s < HEARTBEAT_S:
-                    continue
-                delta["estop"] = sent_estop = now_estop
-                delta["live"] = settings.live
-                text = encode_json(delta).decode()
-                await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
-                cursor = delta["cursor"]
-                silent_s = 0.0
-        except (WebSocketDisconnect, asyncio.TimeoutError, RuntimeError, OSError):
-            pass  # gone, or too slow to keep up: the page reconnects and starts from a snapshot
-        finally:
-            watcher.cancel()
-            if websocket.client_state == WebSocketState.CONNECTED:
-                try:
-                    await websocket.close()
-                except (RuntimeError, OSError):
-                    pass
+        def first() -> str:
+            snapshot = dict(live.snapshot(), estop=estop_state()["estop"], live=settings.live)
+            sent.update(cursor=snapshot["cursor"], estop=snapshot["estop"])
+            return encode_json(snapshot).decode()
+
+        def following(heartbeat_due: bool) -> str | None:
+            delta = live.delta(sent["cursor"])  # a snapshot when a new trial began: short then
+            estop_now = estop_state()["estop"]
+            changed = delta["type"] == "snapshot" or not _DELTA_HEAD.issuperset(delta) or estop_now != sent["estop"]
+            if not (changed or heartbeat_due):
+                return None
+            delta["estop"] = estop_now
+            delta["live"] = settings.live
+            sent.update(cursor=delta["cursor"], estop=estop_now)
+            return encode_json(delta).decode()
+
+        await _push(websocket, first, following)
+
+    @app.websocket("/ws/status")
+    async def status_stream(websocket: WebSocket) -> None:
+        sent = {"text": ""}
+
+        def status() -> str:
+            sent["text"] = encode_json({"type": "status", "state": live.state, "estop": estop_state()["estop"], "live": settings.live}).decode()
+            return sent["text"]
+
+        def following(heartbeat_due: bool) -> str | None:
+            previous = sent["text"]
+            text = status()
+            return text if heartbeat_due or text != previous else None
+
+        await _push(websocket, status, following)
 
     # ------------------------------------------------------------------ recorded trials
     def trial_call(function, *args):
@@ -329,6 +351,44 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         return trial_call(library.frame_detections, name, index)
 
     return app
+
+
+async def _push(websocket: WebSocket, first: Callable[[], str], following: Callable[[bool], str | None]) -> None:
+    """Serve one WebSocket until the browser leaves or cannot keep up.
+
+    ``first()`` is sent at once (built in a worker thread: a long trial's snapshot is
+    megabytes); then every :data:`PUSH_PERIOD_S`, ``following(heartbeat_due)``'s text when it
+    has one. ``heartbeat_due`` is true when nothing went out for :data:`HEARTBEAT_S`: the answer
+    must then be a message, even one that carries no news.
+    """
+    await websocket.accept()
+    # each connection is its own task: a slow browser delays only itself
+    closed = asyncio.Event()
+    watcher = asyncio.create_task(_watch_close(websocket, closed))
+    try:
+        text = await run_in_threadpool(first)
+        await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+        last_sent_s = time.monotonic()
+        while not closed.is_set():
+            try:
+                await asyncio.wait_for(closed.wait(), PUSH_PERIOD_S)
+                break
+            except asyncio.TimeoutError:
+                pass
+            text = following(time.monotonic() - last_sent_s >= HEARTBEAT_S - PUSH_PERIOD_S / 2)
+            if text is None:
+                continue
+            await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+            last_sent_s = time.monotonic()
+    except (WebSocketDisconnect, asyncio.TimeoutError, RuntimeError, OSError):
+        pass  # gone, or too slow to keep up: the page reconnects and starts from a snapshot
+    finally:
+        watcher.cancel()
+        if websocket.client_state == WebSocketState.CONNECTED:
+            try:
+                await websocket.close()
+            except (RuntimeError, OSError):
+                pass
 
 
 async def _watch_close(websocket: WebSocket, closed: asyncio.Event) -> None:

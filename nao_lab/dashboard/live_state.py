@@ -40,12 +40,14 @@ from bisect import bisect_right
 from collections.abc import Mapping
 from typing import Any
 
+from nao_lab.dashboard import messages
+
 #: Tick fields kept as history, the columns of the plots.
 SERIES_FIELDS = ("t_s", "x_b_m", "x_d_m", "y_b_m", "y_d_m", "error_m")
 #: Message types whose last message is kept as it is.
 LAST_MESSAGE_TYPES = ("trial", "checklist", "state", "detections")
 #: The state before any trial.
-IDLE_STATE: dict[str, Any] = {"type": "state", "state": "idle", "reason": None, "message": None}
+IDLE_STATE: dict[str, Any] = messages.state("idle")
 #: Ticks kept at full rate: 30 min at 50 Hz.
 DEFAULT_MAX_TICKS = 90_000
 #: Footholds kept: a very long trial's steps.

@@ -1,22 +1,30 @@
 """Who may talk to the dashboard, and which files it may serve.
 
-The dashboard can stop a robot, so a request that changes state (the e-stop, any POST, PUT,
-PATCH or DELETE) must come from someone who may do it:
+The dashboard can stop a robot and shows the lab's camera, so every request passes
+:class:`RequestGuard`:
 
 * **Bind.** On a loopback address only this machine reaches the server. Any other address
   (``0.0.0.0``, a LAN address, a host name) needs a token; :func:`check_bind` refuses to build
   or start a server without one.
-* **Token.** When a token is set, a state-changing request carries it as
-  ``Authorization: Bearer <token>`` or ``X-Nao-Lab-Token: <token>``: 401 without it, 403 with a
-  wrong one, compared in constant time (:func:`hmac.compare_digest`). Reading (GET, the
-  WebSocket) needs no token.
+* **Token.** On a non-loopback bind *every* request (pages, static files, the API, the
+  WebSocket) carries the token: 401 without it, 403 with a wrong one, compared in constant
+  time (:func:`hmac.compare_digest`). It travels as ``Authorization: Bearer <token>``,
+  ``X-Nao-Lab-Token: <token>``, a ``?token=<token>`` query parameter (the URL an operator
+  opens) or the cookie the server sets on an answer to a request with the query parameter
+  (:func:`token_cookie_name`; HttpOnly, SameSite=Strict), so that the page's own scripts,
+  styles and WebSocket need nothing more. On a loopback bind a token, when set, guards the
+  state-changing requests only (the e-stop, any POST, PUT, PATCH or DELETE): reading needs
+  none there, this machine's users could read the trial's log anyway.
 * **Origin.** A browser tells where a request comes from. A state-changing request or a
   WebSocket whose ``Origin`` is another site than the ``Host`` it was sent to is refused with
   403 on every bind, loopback included: a page on the web must not press the e-stop or read
   the camera through a browser on the lab's machine.
-* **Host.** On a loopback bind the ``Host`` header must name a loopback host (``localhost``,
-  ``127.x.y.z``, ``::1``), else 400: this closes DNS rebinding, where a foreign name resolves to
-  127.0.0.1 and the browser takes the dashboard for that site's own.
+* **Host.** The ``Host`` header must name this server, else 400, on every bind: this closes
+  DNS rebinding, where a foreign name resolves to the dashboard's address and the browser
+  takes the dashboard for that site's own. Loopback names (``localhost``, ``127.x.y.z``,
+  ``::1``) are always accepted, and the bind address; off loopback also the machine's names
+  (:func:`socket.gethostname`, its fully qualified name and ``<name>.local``) and, on a
+  wildcard bind (``0.0.0.0``, ``::``), any address literal (a rebinding needs a name).
 
 Trial files are served from the trials directory only: :func:`trial_file` accepts plain names
 (:data:`TRIAL_NAME_PATTERN`) that, with symbolic links followed, stay inside it.
@@ -28,10 +36,12 @@ import hmac
 import ipaddress
 import json
 import re
+import socket
 from collections.abc import Awaitable, Callable, MutableMapping
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
+from http.cookies import CookieError, SimpleCookie
+from urllib.parse import parse_qs, urlsplit
 
 from nao_lab.errors import ConfigError
 
@@ -42,10 +52,13 @@ TRIAL_NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,199}")
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 #: Header that carries the token for clients that cannot set ``Authorization``.
 TOKEN_HEADER = "x-nao-lab-token"
+#: Query parameter that carries the token in a URL an operator opens.
+TOKEN_PARAMETER = "token"
 #: Shortest token accepted on a non-loopback bind [characters].
 MIN_TOKEN_LENGTH = 8
 
 _DEFAULT_PORTS = {"http": 80, "ws": 80, "https": 443, "wss": 443}
+_WILDCARD_HOSTS = frozenset({"0.0.0.0", "::", ""})
 
 
 class TrialNotFound(LookupError):
@@ -119,13 +132,41 @@ def _origin_host_port(origin: str) -> tuple[str, int] | None:
     return parts.hostname.lower(), _DEFAULT_PORTS[parts.scheme] if port is None else port
 
 
-def _request_token(headers: dict[str, str]) -> str | None:
+def token_cookie_name(port: int) -> str:
+    """The token cookie's name for the server on ``port``: cookies are shared by every port of a
+    host, and two dashboards on one machine must not overwrite each other's."""
+    return f"nao_lab_token_{int(port)}"
+
+
+def _bearer_or_header_token(headers: dict[str, str]) -> str | None:
     authorization = headers.get("authorization", "")
     scheme, _, value = authorization.partition(" ")
     if scheme.lower() == "bearer" and value.strip():
         return value.strip()
     token = headers.get(TOKEN_HEADER, "").strip()
     return token or None
+
+
+def _query_token(scope: MutableMapping[str, Any]) -> str | None:
+    values = parse_qs(scope.get("query_string", b"").decode("latin-1")).get(TOKEN_PARAMETER)
+    return values[0] if values else None
+
+
+def _cookie_token(headers: dict[str, str], name: str) -> str | None:
+    cookies: SimpleCookie = SimpleCookie()
+    try:
+        cookies.load(headers.get("cookie", ""))
+    except CookieError:
+        return None
+    morsel = cookies.get(name)
+    return morsel.value if morsel is not None else None
+
+
+def _machine_names() -> frozenset[str]:
+    """The names this machine answers to on the network (lower case)."""
+    names = {socket.gethostname(), socket.getfqdn()}
+    names |= {f"{name.split('.')[0]}.local" for name in set(names) if name}
+    return frozenset(name.lower() for name in names if name)
 
 
 class RequestGuard:
@@ -137,7 +178,7 @@ class RequestGuard:
     Args:
         app: The application it guards.
         bind_host: The address the server listens on.
-        token: The token state-changing requests must carry, or None (loopback only).
+        token: The token requests must carry (see the module's docstring), or None (loopback only).
     """
 
     def __init__(self, app: Callable[..., Awaitable[None]], bind_host: str, token: str | None):
@@ -146,13 +187,16 @@ class RequestGuard:
         self.loopback = is_loopback_host(bind_host)
         self.bind_host = bind_host.strip().strip("[]").lower()
         self._token = None if token is None else token.encode()
+        self._names = frozenset({"localhost", self.bind_host}) | (frozenset() if self.loopback else _machine_names())
 
     async def __call__(self, scope: MutableMapping[str, Any], receive: Callable[..., Any], send: Callable[..., Any]) -> None:
         if scope["type"] not in ("http", "websocket"):
             await self.app(scope, receive, send)
             return
-        refusal = self.refusal(scope)
+        refusal, set_cookie = self.check(scope)
         if refusal is None:
+            if set_cookie is not None and scope["type"] == "http":
+                send = _with_header(send, b"set-cookie", set_cookie)
             await self.app(scope, receive, send)
             return
         status, detail = refusal
@@ -167,28 +211,47 @@ class RequestGuard:
         await send({"type": "http.response.start", "status": status, "headers": headers})
         await send({"type": "http.response.body", "body": body})
 
-    def refusal(self, scope: MutableMapping[str, Any]) -> tuple[int, str] | None:
-        """(status, why) when the request must be refused, else None."""
+    def check(self, scope: MutableMapping[str, Any]) -> tuple[tuple[int, str] | None, bytes | None]:
+        """(the refusal or None, the Set-Cookie value that gives the browser the token, or None)."""
         headers: dict[str, str] = {}
         for key, value in scope.get("headers", ()):
             headers[key.decode("latin-1").lower()] = value.decode("latin-1")
         scheme = scope.get("scheme", "http")
         host = _split_host_port(headers.get("host", ""), _DEFAULT_PORTS.get(scheme, 80))
-        if self.loopback and (host is None or not (is_loopback_host(host[0]) or host[0] == self.bind_host)):
-            return 400, "the Host header must name this machine (localhost, 127.0.0.1 or ::1): the dashboard listens on loopback only"
+        if host is None or not self.names_this_server(host[0]):
+            where = "localhost, 127.0.0.1 or ::1" if self.loopback else f"its address or this machine's name ({', '.join(sorted(self._names))})"
+            return (400, f"the Host header must name this dashboard: {where}"), None
         changes_state = scope["type"] == "websocket" or scope.get("method", "GET").upper() not in SAFE_METHODS
-        if not changes_state:
-            return None
-        cross = self._cross_site(headers, host)
-        if cross is not None:
-            return 403, cross
-        if scope["type"] == "http" and self._token is not None:
-            given = _request_token(headers)
-            if given is None:
-                return 401, "this request needs the dashboard token: Authorization: Bearer <token> or X-Nao-Lab-Token: <token>"
-            if not hmac.compare_digest(given.encode(), self._token):
-                return 403, "wrong dashboard token"
-        return None
+        if changes_state:
+            cross = self._cross_site(headers, host)
+            if cross is not None:
+                return (403, cross), None
+        needs_token = self._token is not None and (not self.loopback or (changes_state and scope["type"] == "http"))
+        if not needs_token:
+            return None, None
+        cookie_name = token_cookie_name(host[1] if scope.get("server") is None else scope["server"][1])
+        in_url = _query_token(scope)
+        given = _bearer_or_header_token(headers) or in_url or _cookie_token(headers, cookie_name)
+        if given is None:
+            how = "Authorization: Bearer <token>, X-Nao-Lab-Token: <token> or ?token=<token> in the URL"
+            return (401, f"this request needs the dashboard token: {how}"), None
+        if not hmac.compare_digest(given.encode("utf-8", "surrogateescape"), self._token):
+            return (403, "wrong dashboard token"), None
+        if given != in_url:
+            return None, None
+        # a URL an operator opened: the page's own scripts, styles and WebSocket then carry
+        # the token without being told (scripts that send headers get no cookie)
+        return None, f"{cookie_name}={self._token.decode()}; Path=/; HttpOnly; SameSite=Strict".encode()
+
+    def names_this_server(self, host: str) -> bool:
+        """Whether a Host header's ``host`` (lower case, without port) names this server."""
+        if is_loopback_host(host) or host in self._names:
+            return True
+        try:
+            ipaddress.ip_address(host)
+        except ValueError:
+            return False
+        return self.bind_host in _WILDCARD_HOSTS
 
     @staticmethod
     def _cross_site(headers: dict[str, str], host: tuple[str, int] | None) -> str | None:
@@ -202,6 +265,17 @@ class RequestGuard:
         if _origin_host_port(origin) != host:
             return f"cross-site request refused: Origin {origin[:80]!r} is not this dashboard"
         return None
+
+
+def _with_header(send: Callable[..., Any], name: bytes, value: bytes) -> Callable[..., Awaitable[None]]:
+    """``send`` with one header added to the response's start."""
+
+    async def sending(message: MutableMapping[str, Any]) -> None:
+        if message["type"] == "http.response.start":
+            message = dict(message, headers=[*message.get("headers", ()), (name, value)])
+        await send(message)
+
+    return sending
 
 
 def trial_file(trials_dir: Path, name: str, suffix: str = ".mcap") -> Path:

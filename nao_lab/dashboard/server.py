@@ -33,8 +33,9 @@ from typing import Any
 
 from nao_lab.dashboard.app import DashboardSettings
 from nao_lab.dashboard.feed import KIND_IMAGE, KIND_MESSAGE, DashboardFeed, decode_batch
+from nao_lab.dashboard.security import TOKEN_HEADER
 from nao_lab.errors import ConfigError
-from nao_lab.ipc import enlarge_pipe, stop_process, yield_to_the_control_loop
+from nao_lab.ipc import enlarge_pipe, name_this_process, stop_process, yield_to_the_control_loop
 
 logger = logging.getLogger(__name__)
 
@@ -73,7 +74,8 @@ class DashboardServer:
     Args:
         host: Address to listen on; anything but loopback needs ``token``.
         port: TCP port (0: a free one; :attr:`port` then tells which).
-        token: Token that state-changing requests (the e-stop) must carry, or None.
+        token: The token requests must carry (off loopback every request, on loopback the
+            state-changing ones: :mod:`nao_lab.dashboard.security`), or None.
         trials_dir: The directory of the recorded trials it lists.
         live: Whether a trial feeds it (False: browsing recorded trials only).
         port_flag: The command-line flag that sets ``port``, named when the port is taken.
@@ -217,7 +219,9 @@ class DashboardServer:
                 raise ConfigError(f"the dashboard server process ended at start (exit code {self._process.exitcode})")
             connection = http.client.HTTPConnection(_connect_host(self.settings.host), port, timeout=1.0)
             try:
-                connection.request("GET", "/api/health")
+                # off loopback every request needs the token, this one too
+                token = self.settings.token
+                connection.request("GET", "/api/health", headers={} if token is None else {TOKEN_HEADER: token})
                 response = connection.getresponse()
                 response.read()
                 if response.status == 200:
@@ -317,6 +321,7 @@ def serve(settings: DashboardSettings, feed_reader: Any, lifeline: Any, status: 
         status: Where to report ("bound", port) or ("error", errno or "gaierror", detail).
         estop_event: The e-stop event the trial polls.
     """
+    name_this_process("nao-lab-dash")
     yield_to_the_control_loop()  # a browser's request never takes the loop's core
     try:
         sock = _bind(settings.host, settings.port)

@@ -3,6 +3,7 @@ routes, the WebSocket, the e-stop, and who may press it."""
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from pathlib import Path
@@ -67,17 +68,19 @@ def test_snapshot_before_any_trial_is_idle(live):
 def test_folding_keeps_last_messages_history_and_final_state(live):
     live.fold(_trial())
     live.fold(messages.checklist([("calibration", True, "0.15 mm"), ("battery", False, "12 %")]))
-    live.fold(messages.state("running"))
+    live.fold(messages.state("walk"))
     for k in range(5):
         live.fold(_tick(0.02 * k, x_b_m=0.001 * k))
     live.fold(messages.foothold("left", 0.03, 0.05, 0.05, 0.08))
     live.fold(messages.detections(123, [(3, [[0, 0], [1, 0], [1, 1], [0, 1]])], [], None))
-    live.fold(messages.state("aborted", reason="e-stop", message="stopped from the dashboard"))
+    live.fold(messages.state("aborted", reason="e-stop", message="stopped from the dashboard", standing=True,
+                             log="20261221T183000Z_default.mcap", exit_code=1))  # fmt: skip
     live.set_image(456, JPEG)
     snapshot = live.snapshot()
     assert snapshot["trial"]["robot"]["kind"] == "mock"
     assert [item["ok"] for item in snapshot["checklist"]["items"]] == [True, False]
-    assert snapshot["state"] == {"type": "state", "state": "aborted", "reason": "e-stop", "message": "stopped from the dashboard"}
+    assert snapshot["state"] == {"type": "state", "state": "aborted", "reason": "e-stop", "message": "stopped from the dashboard",
+                                 "standing": True, "log": "20261221T183000Z_default.mcap", "exit_code": 1}  # fmt: skip
     assert [tick["t_s"] for tick in snapshot["ticks"]] == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])
     assert snapshot["ticks"][-1] == snapshot["tick"] == _tick(0.08, x_b_m=0.004)  # the last one is complete
     assert set(snapshot["ticks"][0]) == {"t_s", "x_b_m", "x_d_m", "y_b_m", "y_d_m", "error_m"}
@@ -90,7 +93,7 @@ def test_folding_keeps_last_messages_history_and_final_state(live):
 
 def test_delta_carries_only_what_changed_since_the_cursor(live):
     live.fold(_trial())
-    live.fold(messages.state("running"))
+    live.fold(messages.state("walk"))
     live.fold(_tick(0.0))
     cursor = live.snapshot()["cursor"]
     assert set(live.delta(cursor)) == {"type", "cursor", "since", "generation"}  # nothing new
@@ -195,9 +198,59 @@ def test_estop_reads_the_robots_stop_from_the_last_tick(client, live):
 
 
 def test_estop_reads_the_trials_stop_from_its_state(client, live):
-    live.fold(messages.state("stopped", reason="e-stop", message="the dashboard's e-stop"))
+    live.fold(messages.state("stop", reason="e-stop", message="the dashboard's e-stop"))
     answer = client.get("/api/estop").json()
-    assert answer["estop"] is True and answer["robot_estop"] is True and answer["trial_state"] == "stopped"
+    assert answer["estop"] is True and answer["robot_estop"] is True and answer["trial_state"] == "stop"
+    live.fold(messages.state("aborted", reason="e-stop", standing=True, log="t.mcap", exit_code=1))
+    answer = client.get("/api/estop").json()
+    assert answer["robot_estop"] is True and answer["trial_state"] == "aborted" and answer["available"] is False
+
+
+def test_estop_is_refused_when_no_trial_feeds_the_server(tmp_path, estop):
+    app = create_app(DashboardSettings(trials_dir=tmp_path, live=False), LiveState(), estop)
+    with TestClient(app, base_url=LOOPBACK) as browsing:
+        refused = browsing.post("/api/estop")
+        assert refused.status_code == 409 and "no trial running" in refused.json()["detail"]
+        assert not estop.is_set()
+        answer = browsing.get("/api/estop").json()
+        assert answer["available"] is False and answer["estop"] is False and answer["requested"] is False
+
+
+@pytest.mark.parametrize("final", messages.FINAL_STATES)
+def test_estop_is_refused_once_the_trial_has_ended(client, live, estop, final):
+    live.fold(messages.state("walk"))
+    assert client.get("/api/estop").json()["available"] is True
+    live.fold(messages.state(final, standing=True, log="20261221T183000Z_default.mcap", exit_code=0))
+    refused = client.post("/api/estop")
+    assert refused.status_code == 409 and final in refused.json()["detail"]
+    assert not estop.is_set() and client.get("/api/estop").json()["available"] is False
+
+
+@pytest.mark.parametrize("path", ["/ws", "/ws/status"])
+def test_websockets_send_a_heartbeat_at_least_every_250_ms_when_the_trial_is_silent(client, path):
+    with client.websocket_connect(f"ws://127.0.0.1:8765{path}") as ws:
+        first = ws.receive_json()
+        assert first["type"] == ("snapshot" if path == "/ws" else "status") and first["live"] is True
+        arrivals = []
+        for _ in range(6):
+            message = ws.receive_json()
+            arrivals.append(time.monotonic())
+            assert message["estop"] is False and message["live"] is True
+        gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+        assert max(gaps) < 0.3, gaps  # the page calls 1 s of silence a lost server
+
+
+def test_the_status_websocket_tells_the_trials_end_at_once(client, live):
+    with client.websocket_connect("ws://127.0.0.1:8765/ws/status") as ws:
+        assert ws.receive_json()["state"]["state"] == "idle"
+        began = time.monotonic()
+        live.fold(messages.state("aborted", reason="e-stop", standing=False, log="20261221T183000Z_default.mcap", exit_code=1))
+        status = ws.receive_json()
+        while status["state"]["state"] == "idle":
+            status = ws.receive_json()
+        assert time.monotonic() - began < 0.2
+        assert status["state"] == messages.state("aborted", reason="e-stop", standing=False, log="20261221T183000Z_default.mcap", exit_code=1)
+        assert status["estop"] is True  # the trial reports the e-stop's stop
 
 
 def test_websocket_snapshot_then_deltas_to_two_clients(client, live):
@@ -206,13 +259,13 @@ def test_websocket_snapshot_then_deltas_to_two_clients(client, live):
         snapshots = [first.receive_json(), second.receive_json()]
         assert all(s["type"] == "snapshot" and s["trial"]["robot"]["backend"] == "kinematic" for s in snapshots)
         began = time.monotonic()
-        live.fold(messages.state("running"))
+        live.fold(messages.state("walk"))
         live.fold(_tick(0.02, x_b_m=0.001))
         for ws in (first, second):
             delta = ws.receive_json()
             while "tick" not in delta:  # a heartbeat may come first
                 delta = ws.receive_json()
-            assert delta["type"] == "delta" and delta["state"]["state"] == "running"
+            assert delta["type"] == "delta" and delta["state"]["state"] == "walk"
             assert delta["ticks"][-1]["x_b_m"] == 0.001 and delta["estop"] is False
         assert time.monotonic() - began < 1.0  # pushed within a few 50 ms periods
         live.fold(_tick(0.04))
@@ -263,8 +316,52 @@ def network_client(tmp_path, estop):
         yield test_client
 
 
+#: One of each kind of route: pages, static files, the API, its document.
+EVERY_KIND_OF_ROUTE = ("/", "/trials", "/trials/no-such-trial", "/static/style.css", "/static/safety.js",
+                       "/static/vendor/uplot/uPlot.iife.min.js", "/api/health", "/api/state", "/api/estop",
+                       "/api/camera.jpg", "/api/trials", "/api/trials/no-such-trial", "/openapi.json")  # fmt: skip
+
+
+def test_a_network_bind_refuses_every_route_and_websocket_without_the_token(network_client):
+    for path in EVERY_KIND_OF_ROUTE:
+        missing = network_client.get(path)
+        assert missing.status_code == 401 and "Bearer" in missing.headers["www-authenticate"], path
+        assert b"nao-lab" not in missing.content or b"token" in missing.content, path  # no page, only the refusal
+        assert network_client.get(path, headers={"Authorization": "Bearer wrong-token-here"}).status_code == 403, path
+    for path in ("/ws", "/ws/status"):
+        with pytest.raises(WebSocketDisconnect):
+            with network_client.websocket_connect(f"ws://192.168.1.20:8765{path}") as ws:
+                ws.receive_json()
+        with pytest.raises(WebSocketDisconnect):
+            with network_client.websocket_connect(f"ws://192.168.1.20:8765{path}?token=wrong-token-here") as ws:
+                ws.receive_json()
+
+
+def test_a_network_bind_accepts_the_token_as_header_query_or_cookie(network_client):
+    expected = {"/trials/no-such-trial": 404, "/api/camera.jpg": 404, "/api/trials/no-such-trial": 404}
+    for path in EVERY_KIND_OF_ROUTE:
+        want = expected.get(path, 200)
+        assert network_client.get(path, headers={"Authorization": f"Bearer {TOKEN}"}).status_code == want, path
+        assert network_client.get(path, headers={"X-Nao-Lab-Token": TOKEN}).status_code == want, path
+    network_client.cookies.clear()
+    page = network_client.get("/", params={"token": TOKEN})  # the URL an operator opens
+    assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+    cookie = page.headers["set-cookie"]
+    assert cookie.startswith(f"nao_lab_token_8765={TOKEN};") and "HttpOnly" in cookie and "SameSite=Strict" in cookie
+    # the page's scripts, styles, API calls and WebSocket then need nothing more: the cookie
+    assert network_client.get("/static/safety.js").status_code == 200
+    assert network_client.get("/api/state").json()["type"] == "snapshot"
+    with network_client.websocket_connect("ws://192.168.1.20:8765/ws/status") as ws:
+        assert ws.receive_json()["type"] == "status"
+    network_client.cookies.clear()
+    assert network_client.get("/static/safety.js").status_code == 401
+    with network_client.websocket_connect(f"ws://192.168.1.20:8765/ws?token={TOKEN}") as ws:
+        assert ws.receive_json()["type"] == "snapshot"
+    network_client.cookies.set("nao_lab_token_8765", "wrong-token-here")
+    assert network_client.get("/api/state").status_code == 403
+
+
 def test_with_a_token_posts_need_it(network_client, estop):
-    assert network_client.get("/api/state").status_code == 200  # reading needs none
     missing = network_client.post("/api/estop")
     assert missing.status_code == 401 and "Bearer" in missing.headers["www-authenticate"]
     assert network_client.post("/api/estop", headers={"Authorization": "Bearer wrong-token-here"}).status_code == 403
@@ -273,6 +370,14 @@ def test_with_a_token_posts_need_it(network_client, estop):
     assert network_client.post("/api/estop", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
     assert estop.is_set()
     assert network_client.post("/api/estop", headers={"X-Nao-Lab-Token": TOKEN}).status_code == 200
+
+
+def test_a_token_on_loopback_guards_the_estop_only(tmp_path, estop):
+    app = create_app(DashboardSettings(token=TOKEN, trials_dir=tmp_path), LiveState(), estop)
+    with TestClient(app, base_url=LOOPBACK) as local:
+        assert local.get("/").status_code == 200 and local.get("/api/state").status_code == 200
+        assert local.post("/api/estop").status_code == 401 and not estop.is_set()
+        assert local.post("/api/estop", params={"token": TOKEN}).status_code == 200 and estop.is_set()
 
 
 def test_every_state_changing_method_is_guarded(network_client):
@@ -304,14 +409,41 @@ def test_cross_site_websocket_is_refused(client):
         assert ws.receive_json()["type"] == "snapshot"
 
 
-def test_a_foreign_host_name_on_loopback_is_refused(tmp_path):
+@pytest.mark.parametrize("foreign", ["evil.example", "127.0.0.1.evil.example", "localhost.evil.example:8765"])
+def test_a_foreign_host_name_on_loopback_is_refused_on_every_route(tmp_path, foreign):
     # DNS rebinding: evil.example resolved to 127.0.0.1 would make the page same-origin
     app = create_app(DashboardSettings(trials_dir=tmp_path))
-    with TestClient(app, base_url="http://evil.example:8765") as foreign:
-        assert foreign.get("/api/state").status_code == 400
-        assert foreign.post("/api/estop", headers={"Origin": "http://evil.example:8765"}).status_code == 400
-    with TestClient(app, base_url="http://localhost:8765") as local:
-        assert local.get("/api/state").status_code == 200
+    with TestClient(app, base_url=f"http://{foreign}") as rebound:
+        for path in EVERY_KIND_OF_ROUTE:
+            answer = rebound.get(path)
+            assert answer.status_code == 400 and "Host" in answer.json()["detail"], path
+        assert rebound.post("/api/estop", headers={"Origin": f"http://{foreign}"}).status_code == 400
+        for path in ("/ws", "/ws/status"):
+            with pytest.raises(WebSocketDisconnect):
+                with rebound.websocket_connect(f"ws://{foreign}{path}", headers={"Origin": f"http://{foreign}"}) as ws:
+                    ws.receive_json()
+    for local_name in ("localhost:8765", "127.0.0.1:8765", "[::1]:8765"):
+        with TestClient(app, base_url=f"http://{local_name}") as local:
+            assert local.get("/api/state").status_code == 200, local_name
+
+
+def test_a_network_bind_accepts_only_hosts_that_name_this_machine(tmp_path):
+    wildcard = create_app(DashboardSettings(host="0.0.0.0", token=TOKEN, trials_dir=tmp_path))
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    for host, status in ((socket.gethostname(), 200), ("10.1.2.3", 200), ("localhost", 200), ("evil.example", 400)):
+        with TestClient(wildcard, base_url=f"http://{host}:8765") as client:
+            assert client.get("/api/health", headers=auth).status_code == status, host
+            if status == 400:  # the token does not make a foreign name this server
+                assert client.get("/", params={"token": TOKEN}).status_code == 400
+    one_address = create_app(DashboardSettings(host="192.168.1.20", token=TOKEN, trials_dir=tmp_path))
+    for host, status in (("192.168.1.20", 200), ("10.1.2.3", 400), ("evil.example", 400)):
+        with TestClient(one_address, base_url=f"http://{host}:8765") as client:
+            assert client.get("/api/health", headers=auth).status_code == status, host
+
+
+def test_there_is_no_swagger_ui_loading_from_a_cdn(client):
+    assert client.get("/docs").status_code == 404 and client.get("/redoc").status_code == 404
+    assert client.get("/openapi.json").status_code == 200
 
 
 def test_settings_validate_the_port(tmp_path):

@@ -91,7 +91,7 @@ def test_start_gives_the_url_and_the_server_answers(server):
 def test_what_the_trial_publishes_reaches_the_pages(server):
     feed = server.feed
     feed.publish(messages.trial("kinematic", "kinematic-mock", "synthetic", (640, 480), 10.0, 50.0, [], "default"))
-    feed.publish(messages.state("running"))
+    feed.publish(messages.state("walk"))
     for k in range(10):
         feed.publish(_tick(0.02 * k))
     feed.publish_image(1_700_000_000_000_000_000, JPEG)
@@ -102,7 +102,7 @@ def test_what_the_trial_publishes_reaches_the_pages(server):
 
     assert _until(arrived)
     state = json.loads(_get(server.url + "api/state")[1])
-    assert state["state"]["state"] == "running" and state["trial"]["robot"]["kind"] == "mock"
+    assert state["state"]["state"] == "walk" and state["trial"]["robot"]["kind"] == "mock"
     status, body, headers = _get(server.url + "api/camera.jpg")
     assert status == 200 and body == JPEG and headers["content-type"] == "image/jpeg"
     assert feed.dropped == 0
@@ -150,10 +150,14 @@ def test_a_network_bind_without_token_refuses_to_start(tmp_path):
         DashboardServer(host="0.0.0.0", trials_dir=tmp_path)
 
 
-def test_the_token_guards_the_estop_on_a_network_bind(tmp_path):
+def test_the_token_guards_every_route_on_a_network_bind(tmp_path):
     with DashboardServer(host="0.0.0.0", port=0, token="a-long-enough-token", trials_dir=tmp_path) as networked:
         url = f"http://127.0.0.1:{networked.port}/"
-        assert _get(url + "api/state")[0] == 200
+        for path in ("", "trials", "static/safety.js", "api/health", "api/state", "openapi.json"):
+            assert _get(url + path)[0] == 401, path
+            assert _get(url + path + "?token=a-long-enough-token")[0] == 200, path
+        status, _, headers = _get(url + "?token=a-long-enough-token")
+        assert status == 200 and f"nao_lab_token_{networked.port}=a-long-enough-token" in headers["set-cookie"]
         assert _post(url + "api/estop") == 401
         assert _post(url + "api/estop", {"Authorization": "Bearer wrong-token-value"}) == 403
         assert not networked.feed.estop.is_set()
