@@ -1,24 +1,24 @@
-/* nao-lab dashboard: the live page. A snapshot then deltas over WebSocket (/ws); the e-stop
- * is a plain POST /api/estop, never the WebSocket. */
+/* nao-lab dashboard: the live page. A snapshot then deltas over WebSocket (/ws, through
+ * NaoLab.Safety's link); the E-STOP is NaoLab.Safety's (static/safety.js). */
 "use strict";
 
 (() => {
   const { fmt, isNum, text } = NaoLab;
+  const Safety = NaoLab.Safety;
 
   // ------------------------------------------------------------------ state
   const live = {
     trial: null,
     checklist: null,
-    state: { state: "idle", reason: null, message: null },
+    state: { state: "idle", reason: null, message: null, standing: null, log: null, exit_code: null },
     tick: null,
     detections: null,
     frame: null,
-    estopLatched: false, // GET /api/estop, or the server's answer to our POST
+    estopLatched: false, // the server's e-stop latch, in its snapshot and deltas
     series: { t: [], xb: [], xd: [], err: [], yb: [], yd: [] },
     footholds: [],
     rateSamples: [], // [wall ms, t_s] for the measured loop rate
     framesShown: 0, // camera frames shown since the page opened
-    connections: 0, // WebSocket connections opened (1 + reconnections)
   };
 
   function resetHistory() {
@@ -113,78 +113,14 @@
     }
   }
 
-  // ------------------------------------------------------------------ WebSocket, reconnecting
-  let socket = null;
-  let retryMs = 250;
-  let lastMessageAt = 0;
-  let wsConnectedAt = 0;
-
-  function wsUrl() {
-    const scheme = location.protocol === "https:" ? "wss:" : "ws:";
-    return `${scheme}//${location.host}/ws`; // reading needs no token: it stays out of this URL
-  }
-
-  function connect() {
-    setWs("connecting", "no", "");
-    let ws;
-    try {
-      ws = new WebSocket(wsUrl());
-    } catch (error) {
-      scheduleReconnect();
-      return;
-    }
-    socket = ws;
-    ws.onopen = () => {
-      live.connections += 1;
-      retryMs = 250;
-      wsConnectedAt = performance.now();
-      lastMessageAt = performance.now();
-      setWs("live", "yes", "");
-    };
-    ws.onmessage = (event) => {
-      lastMessageAt = performance.now();
-      let msg;
-      try {
-        msg = JSON.parse(event.data);
-      } catch (error) {
-        return;
-      }
-      if (Array.isArray(msg)) msg.forEach(applyMessage);
-      else applyMessage(msg);
-    };
-    ws.onclose = () => {
-      if (socket === ws) {
-        socket = null;
-        scheduleReconnect();
-      }
-    };
-    ws.onerror = () => { /* onclose follows */ };
-  }
-
-  function scheduleReconnect() {
-    setWs("reconnecting", "no", `retry in ${(retryMs / 1000).toFixed(1)} s`);
-    setTimeout(connect, retryMs);
-    retryMs = Math.min(4000, retryMs * 2);
-  }
-
-  // a socket that went silent (deltas are >= 10 Hz) is dead even if it has not closed yet
-  setInterval(() => {
-    if (socket && socket.readyState === WebSocket.OPEN && performance.now() - lastMessageAt > 5000) {
-      const ws = socket;
-      socket = null;
-      try { ws.close(); } catch (error) { /* already closing */ }
-      scheduleReconnect();
-    }
-    if (socket && socket.readyState === WebSocket.OPEN) {
-      const age = (performance.now() - lastMessageAt) / 1000;
-      setWs("live", age > 1.5 ? "warn" : "yes", age > 1.5 ? `silent ${age.toFixed(1)} s` : "");
-    }
-  }, 500);
-
-  function setWs(label, ok, detail) {
-    const el = text("ws-state", label);
-    el.dataset.ok = ok;
-    text("ws-detail", detail);
+  /** One message of the server's stream, then the E-STOP told what it says of the trial. */
+  function onMessage(msg) {
+    if (Array.isArray(msg)) msg.forEach(applyMessage);
+    else applyMessage(msg);
+    const safety = live.tick && live.tick.safety;
+    Safety.update({
+      serving: live.serving, state: live.state, estopLatched: live.estopLatched, robotEstop: Boolean(safety && safety.estop),
+    });
   }
 
   // ------------------------------------------------------------------ camera
@@ -302,7 +238,6 @@
     if (dirty.numbers) {
       dirty.numbers = false;
       renderNumbers();
-      renderEstop();
     }
     if (dirty.plots && now - lastPlots >= PLOT_PERIOD_MS - 20) {
       dirty.plots = false;
@@ -384,34 +319,45 @@
     markDirty("numbers");
   }
 
-  function renderLastTrial() {
-    const link = document.getElementById("last-trial");
-    const idle = live.serving === false && !live.trial;
-    if (idle && !lastTrial.asked) {
+  /** The newest recorded trial, for a dashboard that no trial feeds: [state, detail, href]. */
+  function lastTrialPhase() {
+    if (!lastTrial.asked) {
       loadLastTrial();
       setInterval(() => { if (live.serving === false && !live.trial) loadLastTrial(); }, 15000);
     }
-    const row = idle ? lastTrial.row : null;
-    link.hidden = !row;
-    if (!row) return false;
+    const row = lastTrial.row;
+    if (!row) return ["idle", "no trial running: this dashboard shows the recorded trials", null];
     const ended = row.abort_reason ? "aborted" : row.summary === "ok" ? "done" : "recorded";
-    const stateEl = text("trial-state", ended);
-    stateEl.dataset.state = ended;
     const rms = isNum(row.rms_x_error_m) ? ` · rms x ${fmt(1000 * row.rms_x_error_m, 2)} mm` : "";
-    text("trial-reason", `last trial ${row.name}: ${row.mode || ""}${rms}` + (row.abort_reason ? ` · reason: ${row.abort_reason}` : ""));
-    link.textContent = "open its record";
-    link.href = NaoLab.withToken(`/trials/${encodeURIComponent(row.name)}`);
-    return true;
+    const detail = `no trial running · last trial ${row.name}: ${row.mode || ""}${rms}` + (row.abort_reason ? ` · reason: ${row.abort_reason}` : "");
+    return [ended, detail, NaoLab.withToken(`/trials/${encodeURIComponent(row.name)}`)];
+  }
+
+  /** The trial's phase, big, with how it ended and a link to its record once it has. */
+  function renderPhase() {
+    const st = live.state || { state: "idle" };
+    const message = st.message ? ` · ${st.message}` : "";
+    let [state, detail, href] = [st.state || "idle", st.reason ? `reason: ${st.reason}${message}` : st.message || "", null];
+    if (!Safety.status.connected) {
+      [state, detail] = ["unknown", "no connection: the phase is unknown until the dashboard server answers again"];
+    } else if (Safety.isFinal(st.state)) {
+      const exit = isNum(st.exit_code) ? ` · exit code ${st.exit_code}` : "";
+      [detail, href] = [`ended: ${Safety.outcome(st)}${exit}${message}`, Safety.recordHref(st)];
+    } else if (live.serving === false && !live.trial) {
+      [state, detail, href] = lastTrialPhase();
+    }
+    const stateEl = text("trial-state", state === "unknown" ? "no connection" : Safety.phaseLabel(state));
+    stateEl.dataset.state = state;
+    text("trial-reason", detail);
+    const link = document.getElementById("trial-record");
+    link.hidden = !href;
+    if (href) link.href = href;
   }
 
   function renderNumbers() {
     const tk = live.tick;
     const st = live.state || { state: "idle" };
-    if (!renderLastTrial()) {
-      const stateEl = text("trial-state", st.state || "idle");
-      stateEl.dataset.state = st.state || "idle";
-      text("trial-reason", st.reason ? `reason: ${st.reason}` + (st.message ? ` · ${st.message}` : "") : (st.message || ""));
-    }
+    renderPhase();
     text("trial-message", st.message || "");
 
     const duration = (tk && tk.duration_s) || (live.trial && live.trial.duration_s);
@@ -433,11 +379,13 @@
     const stoppedByEstop = st.reason === "e-stop" || (safety && safety.estop);
     let safetyText = safety ? String(safety.state).toUpperCase() : "--";
     let safetyOk = !safety ? "na" : safety.state === "ok" ? "yes" : "warn";
-    if (st.state === "aborted" || st.state === "stopped") {
-      safetyText = "STOPPED";
-      safetyOk = "no";
+    if (Safety.isFinal(st.state)) {
+      // an ended trial's safety is its stop: confirmed standing, or not
+      safetyText = st.standing === true ? "STANDING" : st.standing === false ? "STOP FAILED" : "ENDED";
+      safetyOk = st.standing === true && st.state === "done" ? "yes" : st.standing === true ? "warn" : "no";
     }
     if (stoppedByEstop) safetyOk = "no";
+    if (!Safety.status.connected) [safetyText, safetyOk] = ["UNKNOWN", "no"];
     text("safety-state", safetyText).dataset.ok = safetyOk;
     text("estop-state", stoppedByEstop ? "E-STOP ENGAGED" : live.estopLatched ? "e-stop pressed" : "e-stop not pressed");
 
@@ -463,101 +411,12 @@
     renderChecklist();
   }
 
-  // ------------------------------------------------------------------ e-stop
-  const estopButton = document.getElementById("estop");
-  const estop = { phase: "ready", sentAt: null, error: null };
-
-  /** The robot's real stop state, from the trial's own messages (not from our click). */
-  function robotStop() {
-    const st = live.state || {};
-    const safety = live.tick && live.tick.safety;
-    const ended = ["stopped", "aborted", "done"].includes(st.state);
-    if (ended && st.reason === "e-stop") return "ROBOT STOPPED · e-stop";
-    if (safety && safety.estop && ended) return "ROBOT STOPPED · e-stop";
-    if (safety && safety.estop) return "E-STOP ENGAGED · stopping";
-    if (ended) return `ROBOT STOPPED · ${st.reason || st.state}`;
-    return null;
-  }
-
-  function renderEstop() {
-    const stopped = robotStop();
-    let state = "ready";
-    let sub = "press to stop the robot (Esc)";
-    if (estop.phase === "sending") {
-      state = "sending";
-      sub = "sending…";
-    } else if (estop.phase === "error") {
-      state = "error";
-      sub = `NOT SENT (${estop.error}) · press again`;
-    } else if (estop.phase === "requested" || live.estopLatched) {
-      state = "requested";
-      sub = "stop requested · waiting for the robot";
-    }
-    if (stopped) {
-      state = stopped.startsWith("ROBOT STOPPED") ? "stopped" : "requested";
-      sub = stopped;
-    }
-    estopButton.dataset.state = state;
-    estopButton.dataset.robotStopped = stopped && stopped.startsWith("ROBOT STOPPED") ? "true" : "false";
-    text("estop-status", sub);
-  }
-
-  async function pressEstop() {
-    live.estopPressedMs = Date.now(); // when this page took the press (for latency reports)
-    estop.phase = "sending";
-    estop.sentAt = performance.now();
-    renderEstop();
-    try {
-      const response = await fetch("/api/estop", {
-        method: "POST",
-        headers: NaoLab.headers({ "Content-Type": "application/json" }),
-        body: "{}",
-        cache: "no-store",
-      });
-      if (!response.ok) throw new Error(`HTTP ${response.status}`);
-      let body = null;
-      try { body = await response.json(); } catch (error) { /* an empty answer is fine */ }
-      live.estopLatched = !body || body.estop !== false;
-      estop.phase = "requested";
-    } catch (error) {
-      estop.phase = "error";
-      estop.error = error.message || String(error);
-    }
-    renderEstop();
-  }
-
-  // an e-stop acts when pressed, not when released: pointerdown; Enter and Space on the
-  // focused button arrive as a click, which a pointer's press has already handled
-  let pointerPressAt = -Infinity;
-  estopButton.addEventListener("pointerdown", (event) => {
-    if (event.button !== 0) return;
-    pointerPressAt = performance.now();
-    pressEstop();
-  });
-  estopButton.addEventListener("click", (event) => {
-    event.preventDefault();
-    if (performance.now() - pointerPressAt < 1500) return;
-    pressEstop();
-  });
-  document.addEventListener("keydown", (event) => {
-    if (event.key === "Escape" && !event.repeat) {
-      event.preventDefault();
-      pressEstop();
-    }
-  });
-
-  // the server's e-stop latch when the page opens (a page opened after a stop shows it)
-  NaoLab.getJSON("/api/estop").then((body) => {
-    if (body && typeof body.estop === "boolean") {
-      live.estopLatched = body.estop;
-      renderEstop();
-    }
-  }).catch(() => {});
-
   document.getElementById("trials-link").href = NaoLab.withToken("/trials");
 
   // for tests and for debugging from the console
   window.naoLabLive = live;
+  // a lost link changes what the page may claim (phase, safety): redraw them at once
+  Safety.onLink(() => markDirty("numbers"));
   markDirty("numbers", "plots", "camera");
-  connect();
+  Safety.connect("/ws", onMessage);
 })();

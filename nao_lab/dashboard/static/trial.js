@@ -8,6 +8,7 @@
   const base = `/api/trials/${encodeURIComponent(name)}`;
   document.getElementById("trials-link").href = NaoLab.withToken("/trials");
   document.getElementById("live-link").href = NaoLab.withToken("/");
+  NaoLab.Safety.connectStatus(); // the E-STOP, on this page too
   text("trial-name", name);
   document.title = `nao-lab · ${name}`;
 

@@ -4,6 +4,7 @@
 (() => {
   const { fmt, isNum } = NaoLab;
   document.getElementById("live-link").href = NaoLab.withToken("/");
+  NaoLab.Safety.connectStatus(); // the E-STOP, on this page too
 
   const mm = (v, signed) => (isNum(v) ? `${fmt(v * 1000, 1, signed)} mm` : "--");
 
