@@ -75,6 +75,8 @@ START_EVENT_NAME = "nao_lab.trial.start"
 STOP_CONFIRMED_EVENT = "nao_lab.trial.stop.confirmed"
 STOP_FAILED_EVENT = "nao_lab.trial.stop.failed"
 STOP_UNKNOWN_EVENT = "nao_lab.trial.stop.unknown"
+#: A skipped stop still waits this long for the stand command to go out [s].
+STAND_COMMAND_GRACE_S = 0.5
 #: How often the dashboard server's life is looked at [ticks].
 DASHBOARD_CHECK_TICKS = 5
 
@@ -934,13 +936,9 @@ class TrialRunner:
             # on the floor, a stand would be a get-up motion: leave it to the operator
             return self._stop_outcome(False, "the robot fell: no stand was attempted (the fall manager has it); "
                                              "it lies where it fell, check it before the next trial")  # fmt: skip
-        stand_error: Exception | None = None
-        try:
-            self.robot.stand()  # the command that ends the walk: it never is skipped
-        except Exception as error:  # the link may be gone: say so, and go on to close the log
-            stand_error = error
+        stand_error = self._command_stand()  # the command that ends the walk: it never is skipped
         self.phases.enter("stand", self.clock.now_ns())
-        if stand_error is None:
+        if stand_error is None and not self.signals.skip_wait.is_set():
             stand_error = self._settle()
         if self.signals.skip_wait.is_set():
             return self._stop_outcome(None, "the wait for the final posture was skipped (Ctrl-C 3 times): the stand was commanded, "
@@ -959,6 +957,33 @@ class TrialRunner:
         if found.standing:
             return self._stop_outcome(True, f"the robot stopped safely: {found.detail}")
         return self._stop_outcome(False, f"safe stop failed: the robot does not stand: {found.detail}")
+
+    def _command_stand(self) -> Exception | None:
+        """``robot.stand()``: the robot's own stand (a NAO's goToPosture blocks for seconds).
+
+        In real time it runs in a thread of its own, so that the main thread stays free to
+        acknowledge signals: three SIGINTs then stop the waiting for it, never before
+        :data:`STAND_COMMAND_GRACE_S` (the command is on its way by then), and the robot
+        finishes its stand on its own. The failure, if any."""
+        failure: list[Exception] = []
+
+        def stand() -> None:
+            try:
+                self.robot.stand()
+            except Exception as error:  # noqa: BLE001 - the link may be gone: reported by the caller
+                failure.append(error)
+
+        if not self.clock.realtime:  # simulated time: nothing to wait for, no one to answer
+            stand()
+            return failure[0] if failure else None
+        thread = threading.Thread(target=stand, name="nao-lab-stand", daemon=True)
+        began = time.monotonic()
+        thread.start()
+        while thread.is_alive():
+            thread.join(0.05)
+            if self.signals.skip_wait.is_set() and time.monotonic() - began >= STAND_COMMAND_GRACE_S:
+                return None
+        return failure[0] if failure else None
 
     def _settle(self) -> Exception | None:
         """Wait ``settle_s`` for the stand to come to rest, logging the joints (three
