@@ -11,8 +11,11 @@ Two tests:
   the e-stop and the latency from the click to the abort stamped in the trial's log; then the
   recorded trial in the trials pages.
 
-Two more: the e-stop carries the page's token (and says when it was refused), and a page
-reconnects to a restarted server.
+More, each a few seconds on a shared browser: the e-stop carries the page's token (and says
+when it was refused); a page reconnects to a restarted server; the E-STOP is on screen at full
+size and no number is cut from 360 px to 1366 px wide; a page whose server is killed says NO
+CONNECTION: E-STOP UNAVAILABLE within 2 s; a dashboard with no trial shows its E-STOP
+disabled; an ended trial's pages say how it ended and link its record.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
+import signal
 import socket
 import subprocess
 import sys
@@ -81,8 +86,12 @@ def wait_until(predicate, timeout_s: float, what: str, period_s: float = 0.05):
 class LivePage:
     """One browser page on the live dashboard, with what the tests read from it."""
 
-    def __init__(self, browser, url: str):
-        self.context = browser.new_context(viewport=VIEWPORT)
+    def __init__(self, browser, url: str, viewport: dict | None = None):
+        viewport = viewport or VIEWPORT
+        # below desktop widths the browser behaves as a phone's or a tablet's does (the page's
+        # viewport meta tag applies; a page wider than the screen would be zoomed out)
+        small = viewport["width"] < 1000
+        self.context = browser.new_context(viewport=viewport, is_mobile=small, has_touch=small)
         self.page = self.context.new_page()
         self.errors: list[str] = []
         self.page.on("pageerror", lambda error: self.errors.append(str(error)))
@@ -90,6 +99,10 @@ class LivePage:
 
     def text(self, selector: str) -> str:
         return (self.page.text_content(selector) or "").strip()
+
+    def phase(self) -> str | None:
+        """The trial's phase as the page shows it (its state name)."""
+        return self.page.get_attribute("#trial-state", "data-state")
 
     def frame_index(self) -> str | None:
         return self.page.get_attribute("#camera", "data-frame-index")
@@ -144,7 +157,7 @@ class LivePage:
 
     def pressed_ms(self) -> float | None:
         """When the page took the e-stop's press [ms since the epoch]."""
-        return self.page.evaluate("window.naoLabLive.estopPressedMs || null")
+        return self.page.evaluate("window.naoLabSafety.pressedMs || null")
 
     def close(self) -> None:
         self.context.close()
@@ -209,7 +222,7 @@ class FakeTrial(threading.Thread):
         path = [self.pixel(x, 0.0) for x in np.linspace(0.0, 0.9, 10)]
         publish(messages.trial("kinematic", "fake", "synthetic", (self.WIDTH, self.HEIGHT), self.duration_s, self.rate_hz, path, "fake"))
         publish(messages.checklist([("calibration", True, "rms 0.3 px"), ("markers", True, "4 of 4"), ("foot tags", True, "2 of 2")]))
-        publish(messages.state("running"))
+        publish(messages.state("walk"))
         start = time.monotonic()
         period = 1.0 / self.rate_hz
         frame_every = max(1, round(self.rate_hz / self.fps))
@@ -221,10 +234,10 @@ class FakeTrial(threading.Thread):
                 time.sleep(delay)
             if self.feed.estop.is_set():
                 self.abort_ns = time.time_ns()
-                publish(messages.state("stopped", "e-stop", "e-stop pressed"))
+                publish(messages.state("aborted", "e-stop", "e-stop pressed", standing=True, log="fake.mcap", exit_code=1))
                 return
             if t_s >= self.duration_s:
-                publish(messages.state("done"))
+                publish(messages.state("done", standing=True, log="fake.mcap", exit_code=0))
                 return
             x_d = 0.03 * t_s
             x_b = x_d + 0.004 * math.sin(t_s)
@@ -266,7 +279,8 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
         pages = [LivePage(browser, server.url) for _ in range(3)]
         try:
             for page in pages:
-                wait_until(lambda page=page: page.text("#trial-state") == "running", 10.0, "the trial state shows running")
+                wait_until(lambda page=page: page.phase() == "walk", 10.0, "the trial's phase shows walk")
+                assert page.text("#trial-state") == "walking"
                 assert page.text("#robot-kind") == "MOCK ROBOT"
                 assert page.page.get_attribute("#banner", "data-kind") == "mock"
             for page in pages:
@@ -287,9 +301,11 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
             for page in pages:  # every page shows the robot's stop, not just the one pressed
                 wait_until(lambda page=page: page.page.get_attribute("#estop", "data-robot-stopped") == "true", 3.0,
                            "the page shows the robot stopped")  # fmt: skip
-                assert page.text("#trial-state") == "stopped"
-                assert "e-stop" in page.text("#trial-reason")
-                assert "ROBOT STOPPED" in page.text("#estop-status")
+                assert page.phase() == "aborted" and page.text("#trial-state") == "aborted"
+                assert "ended: aborted (e-stop) · robot standing (confirmed) · exit code 1" in page.text("#trial-reason")
+                assert "ended: aborted (e-stop)" in page.text("#estop-status")
+                assert page.page.is_disabled("#estop"), "the E-STOP of an ended trial is disabled"
+                assert page.page.get_attribute("#trial-record", "href") == "/trials/fake"
                 assert not page.errors, page.errors
         finally:
             trial.stop_requested.set()
@@ -302,13 +318,13 @@ def test_the_e_stop_carries_the_pages_token_and_says_when_it_was_refused(browser
 
     with DashboardServer(port=0, trials_dir=tmp_path, token="lab-token-1234") as server:
         refused = LivePage(browser, server.url)  # opened without the token
-        refused.page.wait_for_function("window.naoLabLive && window.naoLabLive.connections >= 1")
+        refused.page.wait_for_function("window.naoLabSafety && window.naoLabSafety.connected")
         refused.page.keyboard.press("Escape")
         wait_until(lambda: "NOT SENT" in refused.text("#estop-status"), 3.0, "a refused e-stop says it was not sent")
         assert "401" in refused.text("#estop-status")
         assert not server.feed.estop.is_set()
         page = LivePage(browser, server.url + "?token=lab-token-1234")
-        page.page.wait_for_function("window.naoLabLive && window.naoLabLive.connections >= 1")
+        page.page.wait_for_function("window.naoLabSafety && window.naoLabSafety.connected")
         x, y = page.estop_centre()
         page.page.mouse.click(x, y)
         wait_until(server.feed.estop.is_set, 3.0, "the e-stop with the token reaches the trial")
@@ -326,16 +342,19 @@ def test_live_page_reconnects_when_its_server_comes_back(browser, tmp_path):
         trial = FakeTrial(server.feed)
         trial.start()
         page = LivePage(browser, server.url)
-        wait_until(lambda: page.text("#trial-state") == "running", 10.0, "the trial state shows running")
+        wait_until(lambda: page.phase() == "walk", 10.0, "the trial's phase shows walk")
         trial.stop_requested.set()
     try:
         wait_until(lambda: page.text("#ws-state") == "reconnecting", 5.0, "the page sees its server gone")
+        assert page.page.is_visible("#no-connection")
         with DashboardServer(port=port, trials_dir=tmp_path) as server:
             trial = FakeTrial(server.feed)
             trial.start()
             try:
-                wait_until(lambda: page.page.evaluate("window.naoLabLive.connections") >= 2, 10.0, "the page reconnects")
+                wait_until(lambda: page.page.evaluate("window.naoLabSafety.connections") >= 2, 10.0, "the page reconnects")
                 wait_until(lambda: page.text("#ws-state") == "live", 2.0, "the page shows its link live")
+                assert not page.page.is_visible("#no-connection")
+                wait_until(lambda: page.phase() == "walk", 1.0, "the page shows the trial's phase again")
                 assert_page_updates(page)
             finally:
                 trial.stop_requested.set()
@@ -378,7 +397,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         # the screenshot first, with one page, as a lab runs it
         main = LivePage(browser, url)
         pages.append(main)
-        wait_until(lambda: main.text("#trial-state") == "running", 30.0, "the trial runs")
+        wait_until(lambda: main.phase() == "walk", 30.0, "the trial walks")
         assert main.text("#robot-kind") == "MOCK ROBOT", "the kinematic mock is shown as a mock robot"
         wait_until(lambda: main.ticks() > 250 and main.page.evaluate("window.naoLabLive.footholds.length") >= 3, 15.0,
                    "the plots fill with ticks and footholds")  # fmt: skip
@@ -391,7 +410,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         # then three pages at once
         pages += [LivePage(browser, url) for _ in range(2)]
         for page in pages:
-            wait_until(lambda page=page: page.text("#trial-state") == "running", 10.0, "the trial runs")
+            wait_until(lambda page=page: page.phase() == "walk", 10.0, "the trial walks")
         for page in pages:
             assert_page_updates(page)
             assert page.estop_reachable(), "the e-stop is covered or off screen"
@@ -466,7 +485,164 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         page.goto(server.url)
         page.wait_for_function("document.getElementById('trial-state').textContent === 'aborted'", timeout=10_000)
         assert name in page.text_content("#trial-reason") and "e-stop" in page.text_content("#trial-reason")
-        page.click("#last-trial")
+        page.click("#trial-record")
         page.wait_for_url(f"**/trials/{name}")
         assert not errors, errors
         context.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# the E-STOP on every screen, and when it cannot stop anything
+
+#: Phone, large phone, tablet, laptop.
+SCREENS = [{"width": 360, "height": 740}, {"width": 390, "height": 844}, {"width": 768, "height": 1024}, {"width": 1366, "height": 768}]
+#: The E-STOP at its full size: 240 x 168 px beside the page, 96 px high across a narrow screen.
+ESTOP_MIN_WIDTH_PX, ESTOP_MIN_HEIGHT_PX = 200, 90
+#: Formats of the big numbers: "+0.123" for metres, "-3.9" for millimetres, "16" for counts.
+NUMBER_FORMATS = {"x-b": r"[+-]\d+\.\d{3}", "x-d": r"[+-]\d+\.\d{3}", "y-b": r"[+-]\d+\.\d{3}", "x-err": r"[+-]\d+\.\d",
+                  "phase-s": r"\d\.\d{2}", "steps": r"\d+", "loop-rate": r"\d+", "lateness": r"\d+\.\d", "frame-share": r"\d+"}  # fmt: skip
+ENDED_LOG = "20261221T183000Z_default.mcap"
+
+
+@pytest.fixture(scope="module")
+def walking_server(tmp_path_factory):
+    """One server for the module's screens, fed by a walking fake trial."""
+    from nao_lab.dashboard.server import DashboardServer
+
+    with DashboardServer(port=0, trials_dir=tmp_path_factory.mktemp("trials")) as server:
+        trial = FakeTrial(server.feed)
+        trial.start()
+        yield server
+        trial.stop_requested.set()
+
+
+def estop_box(page: LivePage) -> dict:
+    return page.page.evaluate(
+        """() => {
+            const r = document.getElementById('estop').getBoundingClientRect();
+            return {left: r.left, top: r.top, right: r.right, bottom: r.bottom, width: r.width, height: r.height,
+                    innerWidth: window.innerWidth, innerHeight: window.innerHeight,
+                    pageWidth: document.documentElement.scrollWidth};
+        }"""
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("screen", SCREENS, ids=lambda s: f"{s['width']}x{s['height']}")
+def test_the_e_stop_is_on_screen_at_full_size_and_no_number_is_cut(browser, walking_server, screen):
+    page = LivePage(browser, walking_server.url, viewport=screen)
+    try:
+        wait_until(lambda: page.phase() == "walk" and page.text("#steps") not in ("--", "0"), 10.0, "the trial walks")
+        box = estop_box(page)
+        assert box["pageWidth"] <= box["innerWidth"], f"the page is {box['pageWidth']} px wide on a {screen['width']} px screen"
+        assert 0 <= box["left"] and box["right"] <= box["innerWidth"] and 0 <= box["top"] and box["bottom"] <= box["innerHeight"], box
+        assert box["width"] >= ESTOP_MIN_WIDTH_PX and box["height"] >= ESTOP_MIN_HEIGHT_PX, box
+        assert page.estop_reachable(), "the e-stop is covered or off screen when the page is scrolled"
+        # the phase, in words and big
+        assert page.text("#trial-state") == "walking"
+        assert page.page.evaluate("parseFloat(getComputedStyle(document.getElementById('trial-state')).fontSize)") >= 32
+        cut = page.page.evaluate(
+            "Array.from(document.querySelectorAll('.num .big, .num .mid')).filter((e) => e.scrollWidth > e.clientWidth)"
+            ".map((e) => `${e.id}: '${e.textContent}' needs ${e.scrollWidth} px of ${e.clientWidth}`)"
+        )  # fmt: skip
+        assert cut == [], cut
+        for element, pattern in NUMBER_FORMATS.items():
+            shown = page.text(f"#{element}")
+            assert re.fullmatch(pattern, shown), f"#{element} shows {shown!r}"
+        if screen["width"] == 390:
+            page.page.screenshot(path="/tmp/dashboard_live_390x844.png")
+        if screen["width"] == 1366:
+            page.page.screenshot(path="/tmp/dashboard_live_1366x768.png")
+        assert not page.errors, page.errors
+    finally:
+        page.close()
+
+
+def test_a_page_whose_server_is_killed_says_no_connection_within_2_s(browser, tmp_path):
+    from nao_lab.dashboard.server import DashboardServer
+
+    # no trial publishes: only the heartbeat keeps the pages connected
+    with DashboardServer(port=0, trials_dir=tmp_path) as server:
+        pages = [LivePage(browser, server.url), LivePage(browser, server.url + "trials")]
+        try:
+            for page in pages:
+                page.page.wait_for_function("window.naoLabSafety && window.naoLabSafety.connected")
+            time.sleep(1.5)  # longer than the page's 1 s of silence: the heartbeat holds it
+            for page in pages:
+                assert page.page.get_attribute("#estop", "data-state") == "ready" and not page.page.is_visible("#no-connection")
+            killed = time.monotonic()
+            os.kill(server.pid, signal.SIGKILL)
+            for page in pages:
+                wait_until(lambda page=page: page.page.is_visible("#no-connection"), 2.0 - (time.monotonic() - killed), "NO CONNECTION shows")
+            print(f"NO CONNECTION on both pages {time.monotonic() - killed:.2f} s after the server was killed")
+            for page in pages:
+                assert page.text("#no-connection .no-connection-title") == "NO CONNECTION: E-STOP UNAVAILABLE"
+                assert page.page.get_attribute("#estop", "data-state") == "unavailable"
+                assert "UNAVAILABLE" in page.text("#estop-status")
+            # the live page's claims are redrawn at its next frame (every 100 ms)
+            wait_until(lambda: pages[0].text("#safety-state") == "UNKNOWN" and pages[0].text("#trial-state") == "no connection", 0.5,
+                       "the live page claims neither a phase nor safety")  # fmt: skip
+            for page in pages:
+                assert not page.errors, page.errors
+        finally:
+            for page in pages:
+                page.close()
+
+
+def test_the_no_trial_dashboard_shows_its_e_stop_disabled_and_refuses_a_press(browser, tmp_path):
+    from nao_lab.dashboard.server import DashboardServer
+
+    with DashboardServer(port=0, trials_dir=tmp_path, live=False) as server:
+        pages = [LivePage(browser, server.url), LivePage(browser, server.url + "trials")]
+        try:
+            for page in pages:
+                wait_until(lambda page=page: page.page.get_attribute("#estop", "data-state") == "disabled", 5.0, "the E-STOP shows disabled")
+                assert page.text("#estop-status") == "no trial running"
+                assert page.page.is_disabled("#estop")
+                page.page.keyboard.press("Escape")  # nothing to stop: nothing is sent
+            time.sleep(0.3)
+            assert not server.feed.estop.is_set()
+            assert pages[0].text("#estop-status") == "no trial running" and pages[0].phase() == "idle"
+            answer = pages[0].page.evaluate(
+                "fetch('/api/estop', {method: 'POST', body: '{}'}).then(async (r) => [r.status, (await r.json()).detail])"
+            )  # fmt: skip
+            assert answer[0] == 409 and "no trial running" in answer[1]
+            assert not server.feed.estop.is_set()
+            for page in pages:
+                assert not page.errors, page.errors
+        finally:
+            for page in pages:
+                page.close()
+
+
+def test_an_ended_trials_pages_say_how_it_ended_and_link_its_record(browser, tmp_path):
+    from nao_lab.dashboard.server import DashboardServer
+
+    (tmp_path / ENDED_LOG).write_bytes(b"")  # the record's page exists for a log in the trials directory
+    with DashboardServer(port=0, trials_dir=tmp_path) as server:
+        feed = server.feed
+        feed.publish(messages.trial("naoqi", "nao-7", "0", (640, 480), 30.0, 50.0, [], "lab"))
+        feed.publish(messages.state("walk"))
+        pages = [LivePage(browser, server.url), LivePage(browser, server.url + "trials")]
+        try:
+            for page in pages:  # while the trial runs, every page carries the armed E-STOP
+                wait_until(lambda page=page: page.page.get_attribute("#estop", "data-state") == "ready", 5.0, "the E-STOP is armed")
+                assert not page.page.is_disabled("#estop")
+            feed.publish(messages.state("aborted", reason="tilt", message="torso tilt 31 deg", standing=False, log=ENDED_LOG, exit_code=1))
+            for page in pages:
+                wait_until(lambda page=page: page.page.get_attribute("#estop", "data-state") == "disabled", 3.0, "the E-STOP disables")
+                assert page.page.is_disabled("#estop")
+                assert page.text("#estop-status") == "no trial running · ended: aborted (tilt) · SAFE STOP FAILED: robot not confirmed standing"
+            live = pages[0]
+            ended = "ended: aborted (tilt) · SAFE STOP FAILED: robot not confirmed standing · exit code 1 · torso tilt 31 deg"
+            wait_until(lambda: live.text("#trial-reason") == ended, 1.0, "the live page says how the trial ended")  # drawn at its next frame
+            assert live.phase() == "aborted" and live.text("#trial-state") == "aborted"
+            assert live.text("#safety-state") == "STOP FAILED"
+            record = ENDED_LOG.removesuffix(".mcap")
+            assert live.page.get_attribute("#trial-record", "href") == f"/trials/{record}"
+            live.page.click("#trial-record")
+            live.page.wait_for_url(f"**/trials/{record}")
+            wait_until(lambda: live.page.get_attribute("#estop", "data-state") == "disabled", 3.0, "the record's page carries the E-STOP")
+            assert not pages[1].errors, pages[1].errors
+        finally:
+            for page in pages:
+                page.close()
