@@ -401,6 +401,9 @@ class TrialRunner:
             return
         self._start_event("WARNING", f"start: not standing on both feet ({found.detail}): going to StandInit first")
         self.robot.stand()
+        failure = self._settle()  # a robot whose stand only sets targets gets there meanwhile
+        if failure is not None:
+            raise failure
         found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
         if not found.standing:
             raise RobotNotReadyError(f"the robot does not stand on both feet even after StandInit ({found.detail}): "

@@ -303,3 +303,76 @@ def test_a_disk_without_room_for_the_trial_refuses_it_before_anything_moves(tmp_
     err = capsys.readouterr().err
     assert code == 2
     assert "MiB free" in err and "--output" in err and "Traceback" not in err
+
+
+def test_a_trial_killed_mid_step_leaves_the_next_start_standing(emulator, tmp_path):
+    process = subprocess.Popen(
+        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--output", str(tmp_path / "first"),
+         "--duration", "20", "--no-dashboard"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    peer = make_naoqi_robot(emulator.url, monitor_period_s=0.0)
+    peer.connect()
+    try:
+        world = peer.emulator_world()
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:  # until a foot is in the air, then the trial dies with everything it started
+            state = world.world_state()
+            if max(state.transform_sole_to_world(side)[2, 3] for side in ("left", "right")) > 0.012:
+                os.killpg(process.pid, signal.SIGKILL)
+                break
+            time.sleep(0.02)
+        process.wait(timeout=10)
+        time.sleep(0.5)
+        lifted_m = max(world.world_state().transform_sole_to_world(side)[2, 3] for side in ("left", "right"))
+    finally:
+        peer.close()
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert lifted_m > 0.005, "the robot was not left mid-step"
+    second = subprocess.run(
+        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--output", str(tmp_path / "second"),
+         "--duration", "3", "--no-dashboard", "--json"],
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert second.returncode == 0, second.stderr
+    metrics = json.loads(second.stdout)
+    from nao_lab.log.reader import read_log
+
+    starts = [m.message["message"] for m in read_log(metrics["log_path"]).messages
+              if m.topic == "/trial/events" and m.message["name"] == "nao_lab.trial.start"]  # fmt: skip
+    # the emulator's wakeUp stands the robot up itself; the check after it reads its sensors
+    assert any(e.startswith(("start: standing already: both soles down", "start: now standing")) for e in starts), starts
+    world, stiffness = _robot_over_qi(emulator.url)
+    assert_stands(world)
+
+
+def test_a_robot_with_a_foot_in_the_air_goes_to_its_stand_before_the_move(tmp_path):
+    """A robot whose wake-up leaves the posture as it is (the kinematic mock, as a NAO that is
+    awake already), left with a foot in the air: the start stands it up first."""
+    from nao_lab.model.joints import JOINT_NAMES
+
+    parts = build_trial(load_config(), duration_s=2.0, realtime=False)
+    robot, clock = parts.robot, parts.runner.clock
+    swing = "left" if parts.runner.controller.stance == "right" else "right"
+    prefix = "L" if swing == "left" else "R"
+    with robot, parts.vision:
+        q = robot.read_joint_state().positions_rad.copy()
+        for joint, delta in (("HipPitch", -0.35), ("KneePitch", 0.7), ("AnklePitch", -0.35)):
+            q[JOINT_NAMES.index(prefix + joint)] += delta
+        robot.send_joint_targets(robot.joint_names, q)
+        clock.sleep_until_ns(clock.now_ns() + 1_000_000_000)
+        assert robot.world_state().transform_sole_to_world(swing)[2, 3] > 0.01
+        path = tmp_path / "trial.mcap"
+        with Recorder(path, metadata=parts.metadata, attachments=parts.attachments) as recorder:
+            parts.runner.recorder = recorder
+            parts.runner.start_up()
+            result = parts.runner.run()
+    from nao_lab.log.reader import read_log
+
+    starts = [m.message["message"] for m in read_log(path).messages if m.topic == "/trial/events" and m.message["name"] == "nao_lab.trial.start"]
+    assert any(e.startswith(f"start: not standing on both feet (the {swing} sole is") for e in starts), starts
+    assert any(e.startswith("start: now standing: both soles down") for e in starts)
+    assert not any(e.startswith("start: standing already") for e in starts)
+    assert result.abort is None and result.stop.standing
+    assert_stands(robot.world_state())
