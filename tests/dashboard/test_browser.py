@@ -301,8 +301,9 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
             for page in pages:  # every page shows the robot's stop, not just the one pressed
                 wait_until(lambda page=page: page.page.get_attribute("#estop", "data-robot-stopped") == "true", 3.0,
                            "the page shows the robot stopped")  # fmt: skip
+                wait_until(lambda page=page: "ended: aborted (e-stop) · robot standing (confirmed) · exit code 1" in page.text("#trial-reason"),
+                           1.0, "the page says how the trial ended")  # drawn at its next frame  # fmt: skip
                 assert page.phase() == "aborted" and page.text("#trial-state") == "aborted"
-                assert "ended: aborted (e-stop) · robot standing (confirmed) · exit code 1" in page.text("#trial-reason")
                 assert "ended: aborted (e-stop)" in page.text("#estop-status")
                 assert page.page.is_disabled("#estop"), "the E-STOP of an ended trial is disabled"
                 assert page.page.get_attribute("#trial-record", "href") == "/trials/fake"

@@ -149,10 +149,12 @@ NaoLab.Safety = (() => {
     status.connected = connected;
     lost.hidden = connected;
     document.body.classList.toggle("disconnected", !connected);
-    const silence = Number.isFinite(silentMs) ? `nothing from the dashboard server for ${(silentMs / 1000).toFixed(1)} s` : "the dashboard server has not answered yet";
-    text("no-connection-detail", `${silence} · reconnecting… · stop the robot by other means`);
-    const wsState = document.getElementById("ws-state");
-    if (wsState) {
+    // the page is left alone while connected: this runs ten times a second beside the trial
+    if (!connected) {
+      const silence = Number.isFinite(silentMs) ? `nothing from the dashboard server for ${(silentMs / 1000).toFixed(1)} s` : "the dashboard server has not answered yet";
+      text("no-connection-detail", `${silence} · reconnecting… · stop the robot by other means`);
+    }
+    if (document.getElementById("ws-state")) {
       text("ws-state", connected ? "live" : "reconnecting").dataset.ok = connected ? "yes" : "no";
       text("ws-detail", connected ? "" : `silent ${Number.isFinite(silentMs) ? (silentMs / 1000).toFixed(1) : "--"} s`);
     }
