@@ -725,15 +725,23 @@ class NaoqiRobot(Robot):
             deadline_s=duration_s + max(1.0, self.call_deadline_s),
         )
 
-    def read_stiffness(self) -> float:
-        """The legs' lowest stiffness, from ``ALMotion.getStiffnesses``.
+    def read_stiffness(self) -> float | None:
+        """The legs' lowest stiffness, from ``ALMotion.getStiffnesses``; None when the peer
+        cannot tell (it has no such method, or answers no numbers).
 
         Raises:
-            RobotConnectionError: The call failed or missed its deadline.
+            RobotConnectionError: The link is lost.
         """
         names = list(LEG_JOINTS["left"] + LEG_JOINTS["right"])
-        values = self._call("ALMotion", "getStiffnesses", names, deadline_s=SLOW_CALL_DEADLINE_S)
-        return float(min(float(v) for v in values))
+        try:
+            values = self._call("ALMotion", "getStiffnesses", names, deadline_s=SLOW_CALL_DEADLINE_S)
+        except RobotConnectionError as error:
+            if self._lost_reason is not None:
+                raise
+            _LOG.warning("cannot read the stiffness from NAOqi: %s", error)
+            return None
+        numbers = [float(v) for v in values or () if _is_number(v)]
+        return min(numbers) if numbers else None
 
     def wake_up(self) -> None:
         """Prepare for a trial: check temperatures, turn Autonomous Life off, ``ALMotion.wakeUp``.

@@ -22,9 +22,12 @@ from nao_lab.robot.robot import JointState
 #: both feet [m]. A stand posture puts them level; NAO's link tolerances and encoder offsets
 #: make the nominal kinematics disagree by a few millimetres, a lifted swing foot by 1-2 cm.
 MAX_SOLE_HEIGHT_GAP_M = 0.008
-#: Largest angle between the two soles' planes, and of either sole from the horizontal when
-#: the inertial unit reads the torso's tilt [rad] (the unit's bias is about a degree).
+#: Largest angle between the two soles' planes [rad].
 MAX_SOLE_TILT_RAD = math.radians(4.0)
+#: Largest tilt of either sole from the horizontal by the inertial unit [rad]: it catches a
+#: robot lying or tipping on both feet; a unit's bias, and a peer that reports the torso's
+#: angles by its own convention (a StandInit read as 11.5 deg), stay within it.
+MAX_SOLE_TILT_BY_INERTIAL_RAD = math.radians(20.0)
 #: Stiffness below which the joints cannot hold the robot up.
 MIN_STIFFNESS = 0.5
 #: A foot bearing less than this is off the floor [kg]; FSR totals of both feet below
@@ -77,7 +80,7 @@ def check_standing(model: NaoModel, joint_state: JointState, stiffness: float | 
         torso_in_world = matrix_from_rpy(roll, pitch, 0.0)
         for side, sole in (("left", left), ("right", right)):
             tilt = _tilt_rad(torso_in_world @ sole[:3, 2])
-            if tilt > MAX_SOLE_TILT_RAD:
+            if tilt > MAX_SOLE_TILT_BY_INERTIAL_RAD:
                 problems.append(f"the {side} sole is tilted {math.degrees(tilt):.1f} deg")
     weights = joint_state.foot_weight_kg
     if weights is not None and sum(weights) >= MIN_FSR_TOTAL_KG:

@@ -363,6 +363,7 @@ class TrialRunner:
         self._watchdog: StallWatchdog | None = None
         self._stale_in_a_row = 0
         self._stale_ticks = 0
+        self._held_batch: VisionBatch | None = None  # the frames of ticks that held their target
         self._stop: StopOutcome | None = None
 
     # ------------------------------------------------------------------ public
@@ -579,8 +580,9 @@ class TrialRunner:
                 if abort is not None:
                     break
                 batch = self.vision.poll()
+                stale_before = self._stale_ticks
                 abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, batch, overruns)
-                ticks_run += 1
+                ticks_run += self._stale_ticks == stale_before  # a tick that held its target ran no controller
                 if abort is not None:
                     break
                 if batch.ended:
@@ -664,15 +666,20 @@ class TrialRunner:
         abort = self._robot_abort()
         if abort is not None:
             return abort
+        joint_state = self.robot.read_joint_state()
+        abort, stale = self._reading_age(joint_state)
+        if abort is not None or stale:
+            # an old reading is no state to command from: the previous target holds, and the
+            # frames wait for the next tick that runs (which logs them, for a re-run)
+            self._held_batch = batch if self._held_batch is None else self._held_batch.joined(batch)
+            return abort
+        if self._held_batch is not None:
+            batch, self._held_batch = self._held_batch.joined(batch), None
         for result in batch.results:
             stance_obs = result.observations.get(self.estimator.stance)
             if stance_obs is not None and stance_obs.detected:
                 self.estimator.observe(PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), result.stamp_ns)
             self._last_frame_ns = result.stamp_ns
-        joint_state = self.robot.read_joint_state()
-        abort, stale = self._reading_age(joint_state)
-        if abort is not None or stale:
-            return abort  # an old reading is no state to command from: the previous target holds
         estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad, torso_angles_rad=joint_state.torso_angles_rad)
         if estimate.mode == "lost":
             self._lost_ticks += 1
@@ -680,9 +687,12 @@ class TrialRunner:
             return Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?", joint_state.stamp_ns)
         x_base = float(estimate.position_base_in_world[0])
         # the state's limits, before a command is computed from it
-        abort = self.safety.check_state(joint_state.stamp_ns, x_base - self.controller.xd.position(t_s), estimate.vision_age_ns * 1e-9,
+        # (an abort is stamped when it is decided: a reading's stamp is earlier)
+        abort = self.safety.check_state(self.clock.now_ns(), x_base - self.controller.xd.position(t_s), estimate.vision_age_ns * 1e-9,
                                         joint_state.positions_rad, estimate.transform_torso_to_world, joint_state.torso_angles_rad)  # fmt: skip
         if abort is not None:
+            if self.recorder is not None:  # the reading that broke the limit is in the log
+                self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
             return abort
         swing_loaded = None
         weights = joint_state.foot_weight_kg
@@ -692,7 +702,7 @@ class TrialRunner:
         output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world,
                                       x_base if estimate.usable else None, swing_loaded,
                                       estimate.transform_tipped_sole_to_world if estimate.usable else None)  # fmt: skip
-        abort = self.safety.check_command(joint_state.stamp_ns, output.ik_failed)
+        abort = self.safety.check_command(self.clock.now_ns(), output.ik_failed)
         if abort is not None:
             return abort
         if output.switched:

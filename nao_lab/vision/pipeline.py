@@ -88,6 +88,10 @@ class VisionBatch:
     previews: list[tuple[int, bytes]] = field(default_factory=list)
     ended: bool = False
 
+    def joined(self, later: "VisionBatch") -> "VisionBatch":
+        """This batch followed by a later one (a tick that could not use its frames hands them on)."""
+        return VisionBatch(self.results + later.results, self.images + later.images, self.previews + later.previews, self.ended or later.ended)
+
 
 @dataclass(frozen=True)
 class TagSurvey:

@@ -29,7 +29,7 @@ def test_the_physics_robot_over_qi_moves_from_stand_init_into_the_trial(tmp_path
     assert validate_log(metrics["log_path"]).ok
     events = [m.message["message"] for m in log.messages if m.topic == "/trial/events"]
     # the physics robot stands awake in StandInit, and the planned move brings it into the trial
-    assert "start: standing already" in events and any(e.startswith("trial started") for e in events)
+    assert any(e.startswith("start: standing already: both soles down") for e in events) and any(e.startswith("trial started") for e in events)
     started = next(m.stamp_ns for m in log.messages if m.topic == "/trial/events" and m.message["message"].startswith("trial started"))
     torso_z = [m.message["torso"]["position"]["z"] for m in log.messages if m.topic == "/sim/ground_truth" and m.stamp_ns <= started]
     assert torso_z and min(torso_z) > 0.25, "the robot sagged or fell during the start"
