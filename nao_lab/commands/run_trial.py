@@ -137,7 +137,9 @@ def run(args: argparse.Namespace) -> int:
             parts.runner.dashboard = dashboard.feed
             parts.runner.stop_event = dashboard.feed.estop  # the page's e-stop
             parts.runner.dashboard_alive = lambda: dashboard.running  # no server, no remote e-stop: a safe stop
-        return _run(args, loaded, parts, progress, output_dir, dashboard, video)
+        code = _run(args, loaded, parts, progress, output_dir, dashboard, video)
+        parts.runner.publish_ending(code)
+        return code
 
 
 def _dashboard(args: argparse.Namespace, output_dir: Path):

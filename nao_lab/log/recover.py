@@ -456,12 +456,16 @@ def recover_log(source: str | Path, destination: str | Path, *, overwrite: bool 
     return report
 
 
-def _recover_into(mapped: mmap.mmap, output: BinaryIO, report: RecoveryReport) -> None:
+def _recover_into(mapped: mmap.mmap | bytes, output: BinaryIO, report: RecoveryReport, compress: bool = False) -> None:
+    """Every recoverable record of ``mapped`` into ``output``: chunks compressed as the
+    source's first chunk was, or with zstd when ``compress`` (to fit where the source was)."""
     from mcap.writer import CompressionType, Writer
 
     walk = _Walk()
     with memoryview(mapped) as data:
         compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}.get(_first_chunk_compression(data), CompressionType.NONE)
+        if compress:
+            compression = CompressionType.ZSTD
         records = _walk(data, walk)
         try:
             first = next(records, None)
@@ -549,8 +553,10 @@ def recover_in_place(path: str | Path) -> RecoveryReport:
     message: what a trial does when its writer died or its disk filled.
 
     The new file is written beside the old one and moved over it. Where the disk has no room
-    for both (it filled), the new file is built in memory and written over the old one; if
-    even that does not fit, the old bytes are put back as they were, and the error is raised.
+    for both (it filled), the new file is built in memory, its chunks compressed with zstd
+    (a trial's JSON and base64 images shrink by a quarter or more: it fits where the cut file
+    was, with its index), and written over the old one; if even that does not fit, the old
+    bytes are put back as they were, and the error is raised.
 
     Raises:
         LogReadError: ``path`` is missing or not an MCAP file.
@@ -573,7 +579,7 @@ def recover_in_place(path: str | Path) -> RecoveryReport:
         input_bytes=len(original), kept_bytes=_MAGIC_BYTES, output_bytes=0,
     )  # fmt: skip
     recovered = io.BytesIO()
-    _recover_into(original, recovered, report)
+    _recover_into(original, recovered, report, compress=True)
     try:
         with open(path, "r+b") as stream:
             stream.truncate(0)

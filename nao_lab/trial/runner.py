@@ -830,6 +830,15 @@ class TrialRunner:
         return None
 
     # ------------------------------------------------------------------ logging
+    def publish_ending(self, exit_code: int) -> None:
+        """The ended trial's state again, with the command's exit code, for the dashboard."""
+        last = self.phases.history[-1] if self.phases.history else None
+        if self.dashboard is None or last is None or last.phase not in FINAL_STATES:
+            return
+        standing = None if self._stop is None else self._stop.standing
+        log = None if self.recorder is None else self.recorder.path.name
+        self.dashboard.publish(messages.state(last.phase, last.reason, last.message, standing, log, exit_code))
+
     def _record(self, topic: str, stamp_ns: int, message: dict) -> None:
         """One message to the log; a failed log never raises here: the failure is kept, and
         the loop makes the safe stop (``log_failed``) at its next check."""

@@ -295,3 +295,48 @@ def test_bad_inputs_exit_2_with_one_line(trial_log: Path, tmp_path: Path, capsys
         assert output.read_bytes() == b"keep me"
     assert not list(tmp_path.glob(".*recovering*"))
 
+
+
+def _in_place_case(trial_log: Path, directory: Path) -> tuple[Path, list]:
+    """A copy of the trial log cut in the middle of its largest chunk, in ``directory``, and
+    what recovering it must keep."""
+    offset = _cut_offsets(trial_log)["in the middle of the largest chunk"]
+    cut = directory / "trial.mcap"
+    cut.write_bytes(trial_log.read_bytes()[:offset])
+    expected = [row[1:] for row in _messages_with_end_offsets(trial_log) if row[0] <= offset]
+    return cut, expected
+
+
+def test_a_cut_log_is_recovered_in_place_with_every_complete_message(trial_log: Path, tmp_path: Path) -> None:
+    from nao_lab.log.recover import recover_in_place
+
+    cut, expected = _in_place_case(trial_log, tmp_path)
+    report = recover_in_place(cut)
+    assert report.destination == cut and not is_truncated(cut)
+    assert _recovered(cut) == expected
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trial.mcap"]  # no temporary left beside it
+
+
+def test_a_log_on_a_full_disk_is_recovered_in_place_in_memory(trial_log: Path, tmp_path: Path) -> None:
+    import subprocess
+
+    from nao_lab.log.recover import recover_in_place
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    size_mib = trial_log.stat().st_size // (1024 * 1024) + 2
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mib}m", "tmpfs", str(disk)], capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (not root)")
+    try:
+        cut, expected = _in_place_case(trial_log, disk)
+        with open(disk / "filler", "wb") as filler:  # the disk is full: no room for a second copy
+            try:
+                while True:
+                    filler.write(b"\0" * 65536)
+                    filler.flush()
+            except OSError:
+                pass
+        report = recover_in_place(cut)
+        assert not is_truncated(cut) and _recovered(cut) == expected and report.message_count == len(expected)
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)

@@ -75,12 +75,26 @@ def _wait_walking(log_dir: Path, process: subprocess.Popen, timeout_s: float = 9
     raise AssertionError("the trial did not start walking")
 
 
-def _start(url: str, log_dir: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
+def _trial_with_fault(url: str, log_dir: Path, fault, *extra: str) -> tuple[int, dict, str]:
+    """A 20 s trial over the emulator; ``fault(process)`` once it walks. Its exit code,
+    its --json summary and its stderr."""
+    process = subprocess.Popen(
         [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", url, "--output", str(log_dir),
          "--duration", "20", "--json", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    try:
+        _wait_walking(log_dir, process)
+        fault(process)
+        stdout, stderr = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    return process.returncode, json.loads(stdout), stderr  # the summary is printed whatever happened
+
+
+def _kill_child(name: str):
+    return lambda process: os.kill(_process_named(process.pid, name), signal.SIGKILL)
 
 
 def _robot_over_qi(url: str):
@@ -93,6 +107,12 @@ def _robot_over_qi(url: str):
         robot.close()
 
 
+def _assert_emulated_robot_stands(url: str) -> None:
+    world, stiffness = _robot_over_qi(url)
+    assert_stands(world)
+    assert stiffness == pytest.approx(1.0)
+
+
 @pytest.fixture
 def emulator():
     with FakeNaoqiProcess(keep_world=True) as running:
@@ -100,76 +120,30 @@ def emulator():
 
 
 def test_a_killed_log_writer_ends_with_the_robot_standing_and_the_log_recovered(emulator, tmp_path):
-    process = _start(emulator.url, tmp_path, "--no-dashboard")
-    try:
-        _wait_walking(tmp_path, process)
-        os.kill(_process_named(process.pid, "nao-lab-writer"), signal.SIGKILL)
-        stdout, stderr = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 1, stderr
-    metrics = json.loads(stdout)  # the summary is printed all the same
+    code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _kill_child("nao-lab-writer"), "--no-dashboard")
+    assert code == 1, stderr
     assert metrics["abort_reason"] == "log_failed" and "writer" in metrics["abort_message"]
     assert metrics["stop_confirmed"] is True
     assert "Traceback" not in stderr and "recovered in place" in stderr
     assert _indexed_messages(Path(metrics["log_path"])) > 300
-    world, stiffness = _robot_over_qi(emulator.url)
-    assert_stands(world)
-    assert stiffness == pytest.approx(1.0)
+    _assert_emulated_robot_stands(emulator.url)
 
 
-def test_a_killed_dashboard_server_ends_the_trial_with_a_safe_stop(emulator, tmp_path):
-    process = _start(emulator.url, tmp_path, "--dashboard-port", "0")
-    try:
-        _wait_walking(tmp_path, process)
-        os.kill(_process_named(process.pid, "nao-lab-dash"), signal.SIGKILL)
-        stdout, stderr = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 1, stderr
-    metrics = json.loads(stdout)
-    assert metrics["abort_reason"] == "dashboard_lost" and metrics["stop_confirmed"] is True
+@pytest.mark.parametrize(("child", "reason", "extra"), [("nao-lab-dash", "dashboard_lost", ("--dashboard-port", "0")),
+                                                         ("nao-lab-vision", "camera_failed", ("--no-dashboard",))])  # fmt: skip
+def test_a_killed_helper_process_ends_the_trial_with_a_safe_stop(emulator, tmp_path, child, reason, extra):
+    code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _kill_child(child), *extra)
+    assert code == 1, stderr
+    assert metrics["abort_reason"] == reason and metrics["stop_confirmed"] is True
     assert stop_events(metrics["log_path"]) == [STOP_CONFIRMED_EVENT]
     assert _indexed_messages(Path(metrics["log_path"])) > 300
-    world, stiffness = _robot_over_qi(emulator.url)
-    assert_stands(world)
-    assert stiffness == pytest.approx(1.0)
-
-
-def test_a_killed_vision_worker_ends_the_trial_with_a_safe_stop(emulator, tmp_path):
-    process = _start(emulator.url, tmp_path, "--no-dashboard")
-    try:
-        _wait_walking(tmp_path, process)
-        os.kill(_process_named(process.pid, "nao-lab-vision"), signal.SIGKILL)
-        stdout, stderr = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 1, stderr
-    metrics = json.loads(stdout)
-    assert metrics["abort_reason"] == "camera_failed" and metrics["stop_confirmed"] is True
-    assert stop_events(metrics["log_path"]) == [STOP_CONFIRMED_EVENT]
-    world, stiffness = _robot_over_qi(emulator.url)
-    assert_stands(world)
-    assert stiffness == pytest.approx(1.0)
+    _assert_emulated_robot_stands(emulator.url)
 
 
 def test_a_lost_robot_link_says_the_robots_state_is_unknown(tmp_path):
-    emulator = FakeNaoqiProcess()
-    emulator.start()
-    process = _start(emulator.url, tmp_path, "--no-dashboard")
-    try:
-        _wait_walking(tmp_path, process)
-        emulator.kill()
-        stdout, stderr = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-        emulator.stop()
-    assert process.returncode == 1
-    metrics = json.loads(stdout)
+    with FakeNaoqiProcess() as emulator:
+        code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, lambda _process: emulator.kill(), "--no-dashboard")
+    assert code == 1
     assert metrics["abort_reason"] == "robot_link_lost" and metrics["stop_confirmed"] is None
     last_line = stderr.strip().splitlines()[-1]
     assert "safe stop failed: robot link lost" in last_line and "the robot's state is unknown" in last_line
@@ -178,41 +152,28 @@ def test_a_lost_robot_link_says_the_robots_state_is_unknown(tmp_path):
     assert _indexed_messages(Path(metrics["log_path"])) > 300
 
 
+def _signals(*numbers: int, gap_s: float):
+    def send(process: subprocess.Popen) -> None:
+        for number in numbers:
+            process.send_signal(number)
+            time.sleep(gap_s)
+
+    return send
+
+
 def test_more_signals_during_the_stop_do_not_interrupt_it(emulator, tmp_path):
-    process = _start(emulator.url, tmp_path, "--no-dashboard")
-    try:
-        _wait_walking(tmp_path, process)
-        process.send_signal(signal.SIGINT)
-        time.sleep(0.3)  # the stop has begun: ALRobotPosture is taking the robot to StandInit
-        process.send_signal(signal.SIGTERM)
-        process.send_signal(signal.SIGINT)
-        stdout, stderr = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 130, stderr
-    metrics = json.loads(stdout)
+    # the second and third arrive while ALRobotPosture takes the robot to StandInit
+    code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _signals(signal.SIGINT, signal.SIGTERM, gap_s=0.3), "--no-dashboard")
+    assert code == 130, stderr
     assert metrics["abort_reason"] == "interrupted" and metrics["stop_confirmed"] is True
     assert "will not be interrupted" in stderr and "Traceback" not in stderr
     assert stop_events(metrics["log_path"]) == [STOP_CONFIRMED_EVENT]
-    world, stiffness = _robot_over_qi(emulator.url)
-    assert_stands(world)
-    assert stiffness == pytest.approx(1.0)
+    _assert_emulated_robot_stands(emulator.url)
 
 
 def test_three_quick_sigints_skip_only_the_wait_for_the_final_posture(emulator, tmp_path):
-    process = _start(emulator.url, tmp_path, "--no-dashboard")
-    try:
-        _wait_walking(tmp_path, process)
-        for _ in range(3):
-            process.send_signal(signal.SIGINT)
-            time.sleep(0.2)
-        stdout, stderr = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    metrics = json.loads(stdout)
-    assert process.returncode == 1  # the stand was not confirmed: said, not hidden
+    code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _signals(signal.SIGINT, signal.SIGINT, signal.SIGINT, gap_s=0.2), "--no-dashboard")
+    assert code == 1  # the stand was not confirmed: said, not hidden
     assert metrics["abort_reason"] == "interrupted" and metrics["stop_confirmed"] is None
     assert "skipping the wait for the final posture" in stderr
     assert stop_events(metrics["log_path"]) == [STOP_UNKNOWN_EVENT]

@@ -151,8 +151,13 @@ NaoLab.Safety = (() => {
     document.body.classList.toggle("disconnected", !connected);
     // the page is left alone while connected: this runs ten times a second beside the trial
     if (!connected) {
+      // a trial that ended closes its server with it: that silence is no alarm, its ending is the news
+      const ended = isFinal(status.state.state);
+      lost.classList.toggle("ended", ended);
+      lost.querySelector(".no-connection-title").textContent = ended ? `TRIAL ENDED: ${outcome(status.state)}` : "NO CONNECTION: E-STOP UNAVAILABLE";
       const silence = Number.isFinite(silentMs) ? `nothing from the dashboard server for ${(silentMs / 1000).toFixed(1)} s` : "the dashboard server has not answered yet";
-      text("no-connection-detail", `${silence} · reconnecting… · stop the robot by other means`);
+      text("no-connection-detail", ended ? `the trial's server closed with it (${status.state.log || "no log"}) · nao-lab dashboard shows its record`
+                                         : `${silence} · reconnecting… · stop the robot by other means`);
     }
     if (document.getElementById("ws-state")) {
       text("ws-state", connected ? "live" : "reconnecting").dataset.ok = connected ? "yes" : "no";
