@@ -203,7 +203,8 @@ def run_trial_row(trial: SweepTrial) -> dict:
     # the worker's boundary: whatever one trial raises is reported in its row
     except Exception as error:  # noqa: BLE001
         row.update(aborted=True, abort_reason="error", error=f"{type(error).__name__}: {error}")
-    row["success"] = not row.get("aborted", True) and row["error"] is None
+    # a row succeeds when it walked to its end (no abort: a stall is one) and stood at the end
+    row["success"] = not row.get("aborted", True) and row["error"] is None and row.get("stop_confirmed") is not False
     row["wall_s"] = time.perf_counter() - began
     return row
 
