@@ -93,7 +93,10 @@ def lab(tmp_path_factory) -> dict[str, Path]:
 
 def _live_trial(lab, camera: Path, duration_s: float, capsys) -> tuple[int, dict, str]:
     output = lab["folder"] / f"trials_{camera.name}_{duration_s}"
-    code = main(["run-trial", "--camera", str(camera), "--config", str(lab["config"]), "--duration", str(duration_s), "--json", "--output", str(output)])
+    # (no dashboard: its live view is encoded by the vision worker, which here also decodes the
+    # recording's 1280x720 frames; what a page costs vision is the real-time benchmark's to measure)
+    code = main(["run-trial", "--no-dashboard", "--camera", str(camera), "--config", str(lab["config"]), "--duration", str(duration_s), "--json",
+                 "--output", str(output)])  # fmt: skip
     captured = capsys.readouterr()
     return code, json.loads(captured.out), captured.err
 
