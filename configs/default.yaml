@@ -58,7 +58,7 @@ trial:                         # nao-lab run-trial
   max_base_tilt_deg: 30
   joint_limit_margin_deg: 0.5  # a measured joint this close to its limit aborts
   settle_s: 1.0                # time given to the safe stop
-  max_step_gap_s: null         # no landing (or no advance of s) for this long aborts as stalled; null: 3 step durations
+  max_step_gap_s: null         # no landing (so no advance of s) for this long aborts as stalled; null: 3 step durations
   disk_reserve_s: 10.0         # seconds of log that must always fit on the disk; below that: a safe stop (disk_low)
 naoqi:                         # --robot naoqi: a NAO (or nao-lab fake-naoqi) over NAOqi
   url: tcp://127.0.0.1:9559    # a NAO listens on port 9559 (e.g. tcp://nao.local:9559); --naoqi-url overrides it

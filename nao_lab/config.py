@@ -151,7 +151,7 @@ class TrialSection(_Strict):
     max_base_tilt_deg: float = Field(30.0, gt=0.0)
     joint_limit_margin_deg: float = Field(0.5, ge=0.0)
     settle_s: float = Field(1.0, ge=0.0)
-    # no landing, or no advance of the phase s, for this long is a stalled walk (null: 3 steps)
+    # no landing (so no advance of the phase s) for this long is a stalled walk (null: 3 steps)
     max_step_gap_s: float | None = Field(None, gt=0.0)
     # seconds of log that must always fit on the disk; below that the trial stops (disk_low)
     disk_reserve_s: float = Field(10.0, ge=0.0)

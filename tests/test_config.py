@@ -75,3 +75,17 @@ def test_a_partial_config_turns_the_phase_restart_off_and_the_tipped_estimate_on
     assert loaded.config.controller.servo_lead_s == load_config().config.controller.servo_lead_s  # the rest stays default
     default = load_config()
     assert default.controller_config().restart_phase is True and default.tip_deadband_rad is None
+
+
+@pytest.mark.parametrize(("section", "line", "field"), [
+    ("trial", "max_step_gap_s: -1", "trial.max_step_gap_s"),
+    ("trial", "disk_reserve_s: -5", "trial.disk_reserve_s"),
+    ("naoqi", "max_reading_age_s: 0", "naoqi.max_reading_age_s"),
+])  # fmt: skip
+def test_the_stop_settings_refuse_bad_values_with_exit_2_naming_the_field(tmp_path, capsys, section, line, field):
+    path = tmp_path / "bad.yaml"
+    path.write_text(f"{section}:\n  {line}\n")
+    assert main(["run-trial", "--config", str(path), "--fast", "--duration", "1", "--output", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert field in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").glob("*.mcap"))

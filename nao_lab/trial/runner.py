@@ -121,7 +121,7 @@ class RunnerSettings:
         max_reading_age_s: A joint reading older than this at its tick is not used: the tick
             holds the previous target [s]; None: two control periods.
         max_stale_ticks: Ticks in a row with an old reading before the link counts as lost.
-        max_step_gap_s: No landing, or no advance of s, for this long is a stalled walk [s];
+        max_step_gap_s: No landing (so no advance of s) for this long is a stalled walk [s];
             None: not watched.
         disk_reserve_s: Seconds of log that must always fit on the disk (a safe stop,
             ``disk_low``, below that); None: not watched.
@@ -833,11 +833,17 @@ class TrialRunner:
     def publish_ending(self, exit_code: int) -> None:
         """The ended trial's state again, with the command's exit code, for the dashboard."""
         last = self.phases.history[-1] if self.phases.history else None
-        if self.dashboard is None or last is None or last.phase not in FINAL_STATES:
+        if last is not None and last.phase in FINAL_STATES:
+            self._publish_phase(last, exit_code)
+
+    def _publish_phase(self, change: PhaseChange, exit_code: int | None = None) -> None:
+        """A phase to the dashboard; a final one with how the stop ended and the log's name."""
+        if self.dashboard is None:
             return
-        standing = None if self._stop is None else self._stop.standing
-        log = None if self.recorder is None else self.recorder.path.name
-        self.dashboard.publish(messages.state(last.phase, last.reason, last.message, standing, log, exit_code))
+        ended = change.phase in FINAL_STATES
+        standing = self._stop.standing if ended and self._stop is not None else None
+        log = self.recorder.path.name if ended and self.recorder is not None else None
+        self.dashboard.publish(messages.state(change.phase, change.reason, change.message, standing, log, exit_code))
 
     def _record(self, topic: str, stamp_ns: int, message: dict) -> None:
         """One message to the log; a failed log never raises here: the failure is kept, and
@@ -869,14 +875,7 @@ class TrialRunner:
         """A phase transition: an event on /trial/events, and the dashboard's state."""
         detail = f" ({change.reason}: {change.message})" if change.reason else (f" ({change.message})" if change.message else "")
         self._event(change.stamp_ns, "INFO", f"phase: {change.phase}{detail}", name=PHASE_EVENT_NAME)
-        if self.dashboard is None:
-            return
-        if change.phase in FINAL_STATES:
-            standing = None if self._stop is None else self._stop.standing
-            log = None if self.recorder is None else self.recorder.path.name
-            self.dashboard.publish(messages.state(change.phase, change.reason, change.message, standing, log))
-        else:
-            self.dashboard.publish(messages.state(change.phase, change.reason, change.message))
+        self._publish_phase(change)
 
     def _start_event(self, level: str, message: str) -> None:
         """An event of the start phase (its own name on /trial/events)."""
@@ -971,7 +970,7 @@ class TrialRunner:
                 found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
             except Exception as error:  # noqa: BLE001 - any failure to read is an unknown state, said as such
                 stand_error = error
-        if isinstance(stand_error, RobotConnectionError) or (abort is not None and abort.reason == "robot_link_lost" and stand_error):
+        if isinstance(stand_error, RobotConnectionError):
             return self._stop_outcome(None, f"safe stop failed: robot link lost ({_first_line(stand_error)}); the robot's state is unknown")
         if stand_error is not None:
             return self._stop_outcome(None, f"safe stop failed: {type(stand_error).__name__}: {_first_line(stand_error)}; "

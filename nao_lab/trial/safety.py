@@ -154,38 +154,28 @@ class SafetyEnvelope:
 
 
 class StallWatchdog:
-    """A walk that stopped walking: no landing, or a phase s that has not advanced, for
-    ``max_gap_s``. On a robot whose servos cannot deliver what the gait asks for, the walk
-    stands still with every other limit kept; this makes that a failure.
+    """A walk that stopped walking: no landing for ``max_gap_s``. On a robot whose servos
+    cannot deliver what the gait asks for, the walk stands still with every other limit kept;
+    this makes that a failure. (A phase s that stops advancing is covered by the same gap: s
+    starts again at each landing, so an s stuck for the gap is a landing missing for it.)
 
     Args:
-        max_gap_s: Longest time without a landing, or without s advancing [s].
-        start_s: The walk's start [s].
+        max_gap_s: Longest time without a landing [s].
     """
 
-    #: The least advance of s that counts as progress.
-    MIN_PHASE_ADVANCE = 1e-3
-
-    def __init__(self, max_gap_s: float, start_s: float = 0.0):
+    def __init__(self, max_gap_s: float):
         if not max_gap_s > 0:
             raise ValueError(f"max_gap_s must be positive, got {max_gap_s}")
         self.max_gap_s = float(max_gap_s)
-        self._last_landing_s = float(start_s)
-        self._last_advance_s = float(start_s)
-        self._s_at_advance: float | None = None
         self._step: int | None = None
+        self._landed_s = 0.0
 
     def check(self, t_s: float, step_index: int, s: float, stamp_ns: int) -> Abort | None:
-        """Abort("stalled") when the walk has not moved on for too long, else None."""
-        if self._step is None or step_index != self._step:
-            self._step, self._last_landing_s = step_index, t_s
-            self._s_at_advance, self._last_advance_s = s, t_s
-        elif s > self._s_at_advance + self.MIN_PHASE_ADVANCE:
-            self._s_at_advance, self._last_advance_s = s, t_s
-        if t_s - self._last_landing_s > self.max_gap_s:
-            return Abort("stalled", f"no landing for {t_s - self._last_landing_s:.1f} s (limit {self.max_gap_s:.1f} s): "
-                                    "the walk has stopped; the servos may not deliver what the gait asks for", stamp_ns)  # fmt: skip
-        if t_s - self._last_advance_s > self.max_gap_s:
-            return Abort("stalled", f"the phase s has stayed at {s:.2f} for {t_s - self._last_advance_s:.1f} s "
-                                    f"(limit {self.max_gap_s:.1f} s): the walk has stopped", stamp_ns)  # fmt: skip
-        return None
+        """Abort("stalled") when no landing came for too long, else None."""
+        if step_index != self._step:
+            self._step, self._landed_s = step_index, t_s
+        gap_s = t_s - self._landed_s
+        if gap_s <= self.max_gap_s:
+            return None
+        return Abort("stalled", f"no landing for {gap_s:.1f} s (limit {self.max_gap_s:.1f} s), the phase s stays at {s:.2f}: "
+                                "the walk has stopped; the servos may not deliver what the gait asks for", stamp_ns)  # fmt: skip
