@@ -43,9 +43,12 @@ simulate:                      # nao-lab simulate: foot poses are the truth plus
 trial:                         # nao-lab run-trial
   duration_s: 30
   seed: 0
-  realtime: true               # pace the loop by the wall clock (false: simulated time, as fast as it goes)
+  realtime: auto               # auto: the loop and vision get real-time priority (or a negative nice) where allowed; off: nice 0
+  simulated_time: false        # true: simulated time, as fast as the machine goes (as --fast)
   camera_fps: 30               # synthetic camera frame rate (a recording plays at its own, a device at this)
-  capture_lead_s: 0.011        # the synthetic camera captures this long before the tick that uses the frame
+  capture_lead_s: 0.011        # the synthetic camera captures this long before the tick that uses the frame (live: its start; it then follows the measured render+detect time)
+  min_frame_share: 0.9         # below this share of camera frames processed the trial runs degraded, and says so
+  max_lost_tick_share: 0.01    # above this share of ticks with the estimate lost, likewise
   image_log_rate_hz: 5         # camera frames logged per second (0: none); JPEGs are stored as encoded
   live_view_fps: 10            # camera frames per second for the dashboard (a logged frame serves both)
   jpeg_quality: 80

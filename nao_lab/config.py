@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from nao_lab.control.position_controller import ControllerConfig
 from nao_lab.errors import ConfigError
@@ -132,9 +132,18 @@ class TrialSection(_Strict):
 
     duration_s: float = Field(30.0, gt=0.0)
     seed: int = 0
-    realtime: bool = True
+    # who gets the CPU in a live trial (nao_lab.priorities): auto, real-time scheduling or a
+    # negative nice where allowed; off, the ordinary priority (YAML's on/off are booleans)
+    realtime: Literal["auto", "off"] = "auto"
+    # pace by simulated time, as fast as the machine goes (run-trial --fast)
+    simulated_time: bool = False
     camera_fps: float = Field(30.0, gt=0.0, le=240.0)
+    # where a live trial's capture lead starts; it then follows the measured render+detect time
     capture_lead_s: float = Field(0.011, gt=0.0, le=0.1)
+    # a trial that processes less than this share of its frames, or loses its estimate on more
+    # than this share of its ticks, runs degraded and says so
+    min_frame_share: float = Field(0.9, ge=0.0, le=1.0)
+    max_lost_tick_share: float = Field(0.01, ge=0.0, le=1.0)
     image_log_rate_hz: float = Field(5.0, ge=0.0)
     # the dashboard's live camera: its own rate, above the log's (a logged frame serves both)
     live_view_fps: float = Field(10.0, ge=0.0, le=30.0)
@@ -155,6 +164,12 @@ class TrialSection(_Strict):
     max_step_gap_s: float | None = Field(None, gt=0.0)
     # seconds of log that must always fit on the disk; below that the trial stops (disk_low)
     disk_reserve_s: float = Field(10.0, ge=0.0)
+
+    @field_validator("realtime", mode="before")
+    @classmethod
+    def _yaml_on_off(cls, value: object) -> object:
+        # YAML reads an unquoted on/off (and true/false) as a boolean
+        return {True: "auto", False: "off"}.get(value, value) if isinstance(value, bool) else value
 
 
 class NaoqiSection(_Strict):

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
+from nao_lab.priorities import HELPER_NICE, yield_this_thread
+
 
 def enlarge_pipe(fd: int, size_bytes: int = 1 << 20) -> None:
     """Give a pipe room for a whole 1080p JPEG (Linux), so one write() sends a whole message.
@@ -37,12 +39,18 @@ def stop_process(process: Any, wait_s: float = 5.0) -> None:
         process.join(timeout=2.0)
 
 
-def yield_to_the_control_loop(niceness: int = 10) -> None:
-    """Put this helper process (vision worker, dashboard server) below the control loop: a
-    lower priority, and only the last core, so that the loop's core is its own when it
-    wakes. Where the system cannot do either, nothing changes."""
+def yield_to_the_control_loop(niceness: int = HELPER_NICE) -> None:
+    """Put this helper process (the dashboard server) after the trial and any ordinary
+    program (see :mod:`nao_lab.priorities`), and on the last core only, so that the loop's
+    core is its own when it wakes. Where the system cannot do either, nothing changes."""
+    yield_this_thread(niceness)
+    keep_to_the_last_core()
+
+
+def keep_to_the_last_core() -> None:
+    """Run this thread (and the threads it starts) on the last core only: the control loop
+    keeps to the first (:func:`nao_lab.trial.runner`), so neither preempts the other."""
     try:
-        os.nice(niceness)
         cpus = sorted(os.sched_getaffinity(0))
         if len(cpus) >= 2:
             os.sched_setaffinity(0, {cpus[-1]})

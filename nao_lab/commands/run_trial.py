@@ -62,8 +62,6 @@ DEFAULT_DASHBOARD_PORT = 8765
 EXIT_COMPLETED, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 130
 #: Room for the move into the start posture and the stop, beyond the planned duration [s].
 _LOG_MARGIN_S = 30.0
-#: The progress line flags a share of processed camera frames below this.
-LOW_FRAME_SHARE = 0.8
 
 
 class _ProgressLine:
@@ -82,11 +80,11 @@ class _ProgressLine:
             return
         self._next = now + (0.25 if self.tty else 5.0)
         frames = "frames  --" if status.frame_share is None else f"frames {100 * status.frame_share:3.0f}%"
-        if status.frame_share is not None and status.frame_share < LOW_FRAME_SHARE:
-            frames += " LOW"
         line = (f"t {status.t_s:5.1f}/{status.duration_s:.0f} s  x_b - x_d {1000 * (status.x_base_m - status.x_desired_m):+6.1f} mm  "
                 f"step {status.step_index:3d} ({status.stance:5s} s={status.s:.2f})  θ {status.theta_source:8s} "
                 f"estimate {status.estimate_mode:12s} lost {status.lost_ticks}  {frames}  overruns {status.overruns}")  # fmt: skip
+        if status.degraded:
+            line += "  DEGRADED: " + "; ".join(status.degraded)
         sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
         sys.stderr.flush()
 
@@ -253,6 +251,8 @@ def _report(args: argparse.Namespace, loaded, result: TrialResult, log_path: Pat
     log_state = "the log is complete" if not metrics.get("log_problem") else "the log holds what was written before the failure"
     if result.abort is None:
         ending = "completed" if not result.camera_ended else "completed (the recording ended)"
+        if metrics["degraded"]:
+            ending += " degraded (" + "; ".join(metrics["degraded_reasons"]) + ")"
     else:
         ending = f"{'interrupted' if result.abort.reason == 'interrupted' else 'aborted'} ({result.abort.reason}): {result.abort.message}"
     print(f"nao-lab run-trial: {ending}; {stop.summary if stop else 'no stop was made'}; {log_state}: {log_path}", file=sys.stderr)
@@ -292,6 +292,8 @@ def _summary_rows(m: dict, args: argparse.Namespace) -> list[tuple[str, str]]:
         ("frame to command p50 / p99", f"{ms(m['frame_to_command_p50_ms'])} / {ms(m['frame_to_command_p99_ms'])}"),
         ("loop lateness p99 / max", f"{ms(m['loop_lateness_p99_ms'])} / {ms(m['loop_lateness_max_ms'])}"),
         ("overruns", str(m["overruns"])),
+        ("degraded", "; ".join(m["degraded_reasons"]) if m["degraded"] else "no"),
+        ("priorities", f"loop {m['priorities']['loop']}, vision {m['priorities']['vision']}"),
         ("real-time factor", "n/a" if m["realtime_factor"] is None else f"{m['realtime_factor']:.2f}x"),
         ("abort", "none" if m["abort_reason"] is None else f"{m['abort_reason']}: {m['abort_message']}"),
         ("log", m["log_path"]),

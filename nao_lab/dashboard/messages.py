@@ -21,7 +21,9 @@ state          state: one of TRIAL_STATES (the trial's phase), reason (abort rea
                command's exit code once ended, else null)
 tick           t_s, duration_s, x_b_m, x_d_m, y_b_m, y_d_m, error_m (x_b - x_d), s, stance, step,
                theta_source, estimate_mode, lost_ticks, overruns, lateness_ms, frame_share (0..1
-               or null), link {state: ok|lost|n/a, latency_ms or null}, safety {state, estop}
+               or null), degraded (bool), degraded_reasons [text] (why the trial runs degraded:
+               too few frames processed, too many ticks lost), link {state: ok|lost|n/a,
+               latency_ms or null}, safety {state, estop}
 foothold       side, x_m, y_m, planned_y_m, t_s
 detections     stamp_ns, markers [{id, corners_px}], feet [{side, id, corners_px}], base_px [u, v]
                or null (the estimated base projected into the image)
@@ -96,6 +98,8 @@ def tick(status: Any, y_desired_m: float, link_state: str, link_latency_ms: floa
         "overruns": int(status.overruns),
         "lateness_ms": float(status.lateness_ms),
         "frame_share": None if status.frame_share is None else float(status.frame_share),
+        "degraded": bool(status.degraded),
+        "degraded_reasons": [str(reason) for reason in status.degraded],
         "link": {"state": link_state, "latency_ms": link_latency_ms},
         "safety": {"state": safety_state, "estop": bool(estop)},
     }

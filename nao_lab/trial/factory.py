@@ -22,6 +22,7 @@ from nao_lab.control.position_controller import PositionController, start_postur
 from nao_lab.errors import ConfigError
 from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose
+from nao_lab.priorities import PriorityPlan, plan_priorities
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.errors import CalibrationError, CameraError
@@ -123,7 +124,9 @@ def build_trial(
         raise ConfigError(f"unknown robot '{robot_name}'; choose one of {', '.join(ROBOTS)}", field="--robot")
     seed = trial.seed if seed is None else seed
     duration_s = trial.duration_s if duration_s is None else duration_s
-    realtime = trial.realtime if realtime is None else realtime
+    realtime = not trial.simulated_time if realtime is None else realtime
+    # who gets the CPU (probed once, here: the vision worker starts below with it)
+    priorities = plan_priorities(trial.realtime) if realtime else PriorityPlan()
     rate_hz = cfg.controller.rate_hz if rate_hz is None else rate_hz
     gait = loaded.gait
     clock = MonotonicClock() if realtime else SimClock()
@@ -159,7 +162,7 @@ def build_trial(
     layout_file = loaded.resolve(cfg.vision.layout)
     layout = load_layout(layout_file) if layout_file else None
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
-    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz)
+    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities)
 
 
     controller, estimator = feedback.controller, feedback.estimator
@@ -182,6 +185,7 @@ def build_trial(
         fsr_landing=robot_name == "naoqi", fsr_contact_kg=cfg.naoqi.fsr_contact_kg, fsr_release_kg=cfg.naoqi.fsr_release_kg,
         max_reading_age_s=cfg.naoqi.max_reading_age_s, max_stale_ticks=cfg.naoqi.max_missed_deadlines,
         max_step_gap_s=loaded.max_step_gap_s(duration_s), disk_reserve_s=trial.disk_reserve_s,
+        min_frame_share=trial.min_frame_share, max_lost_tick_share=trial.max_lost_tick_share, priorities=priorities,
     )  # fmt: skip
     overlay_layout = layout if layout is not None else default_layout()
     markers_px = [(m.tag_id, calibration.world_to_image(m.corners_in_world())) for m in overlay_layout.all_markers]
@@ -203,6 +207,7 @@ def build_trial(
                   "safety": json.dumps({k: v if math.isfinite(v) else None for k, v in limits.__dict__.items()}, sort_keys=True)},  # fmt: skip
         "calibration": {"source": calibration_file or "shipped default", "summary": json.dumps(_calibration_summary(calibration), default=str)},
         "software": dict(software_versions(), git_commit=git_commit()),
+        "priorities": dict(priorities.as_metadata(), vision_got=vision.priority),
     }
     attachments = [("config.yaml", "application/yaml", Path(loaded.path).read_bytes())]
     if gait.source is not None:
@@ -265,11 +270,11 @@ def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:
         raise CameraError(f"--camera {source}: {error}") from None
 
 
-def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock, preview_rate_hz: float) -> VisionPipeline:
+def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock, preview_rate_hz: float, priorities: PriorityPlan) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
     if clock.realtime:
         spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock,
-                          preview_rate_hz)  # fmt: skip
+                          preview_rate_hz, priorities)  # fmt: skip
         return ProcessVision(spec)
     if source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nao_lab.config import TrialSection
+
 
 @dataclass(frozen=True)
 class Foothold:
@@ -185,6 +187,25 @@ def step_lengths_m(footholds: list[Foothold]) -> list[float]:
     return [float(later.x_m - earlier.x_m) for earlier, later in itertools.pairwise(footholds)]
 
 
+#: A trial that processed less than this share of its camera's frames is degraded, or whose
+#: base estimate was lost on more than this share of its ticks (the config's defaults).
+DEFAULT_MIN_FRAME_SHARE = TrialSection.model_fields["min_frame_share"].default
+DEFAULT_MAX_LOST_TICK_SHARE = TrialSection.model_fields["max_lost_tick_share"].default
+
+
+def degraded_reasons(frames_captured: int | None, frames_processed: int | None, ticks: int, lost_ticks: int,
+                     min_frame_share: float = DEFAULT_MIN_FRAME_SHARE, max_lost_tick_share: float = DEFAULT_MAX_LOST_TICK_SHARE) -> list[str]:  # fmt: skip
+    """Why a trial (or a stretch of it) ran degraded: too few of the camera's frames
+    processed, too many ticks with the base estimate lost. Empty: not degraded."""
+    reasons = []
+    if frames_captured and frames_processed is not None and frames_processed < min_frame_share * frames_captured:
+        reasons.append(f"frames {100 * frames_processed / frames_captured:.0f} % processed ({frames_processed} of {frames_captured}; "
+                       f"min {100 * min_frame_share:.0f} %)")  # fmt: skip
+    if ticks > 0 and lost_ticks > max_lost_tick_share * ticks:
+        reasons.append(f"lost ticks {100 * lost_ticks / ticks:.1f} % ({lost_ticks} of {ticks}; max {100 * max_lost_tick_share:.0f} %)")
+    return reasons
+
+
 def trial_metrics(
     times_s: np.ndarray,
     x_base_m: np.ndarray,
@@ -207,11 +228,15 @@ def trial_metrics(
     camera_ended: bool,
     abort_reason: str | None,
     abort_message: str | None,
+    min_frame_share: float = DEFAULT_MIN_FRAME_SHARE,
+    max_lost_tick_share: float = DEFAULT_MAX_LOST_TICK_SHARE,
 ) -> dict:
     """The metric dictionary of a trial (`nao-lab run-trial --json`, and replay of its log):
     :func:`walk_metrics` of the ticks that ran, with the run's counters and timing.
 
-    A run without a tick is scored as aborted, over nothing.
+    A run without a tick is scored as aborted, over nothing. ``degraded`` (with
+    ``degraded_reasons``) says the run kept too few of its frames or lost too many ticks
+    (:func:`degraded_reasons`).
     """
     if len(times_s):
         metrics = walk_metrics(times_s, x_base_m, x_desired_m, y_base_m, y_desired_m, footholds, fell=abort_reason == "fell",
@@ -237,4 +262,6 @@ def trial_metrics(
         "abort_reason": abort_reason,
         "abort_message": abort_message,
     })  # fmt: skip
+    reasons = degraded_reasons(frames_captured, frames_processed, ticks, lost_ticks, min_frame_share, max_lost_tick_share)
+    metrics.update({"degraded": bool(reasons), "degraded_reasons": reasons})
     return metrics

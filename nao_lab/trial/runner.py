@@ -54,12 +54,15 @@ from nao_lab.robot.standing import check_standing
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 from nao_lab.log import schemas
 from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
-from nao_lab.trial.metrics import Foothold, trial_metrics
+from nao_lab.trial.metrics import DEFAULT_MAX_LOST_TICK_SHARE, DEFAULT_MIN_FRAME_SHARE, Foothold, trial_metrics
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
 from nao_lab.trial.phases import PHASE_EVENT_NAME, FINAL_STATES, PhaseChange, TrialPhases
 from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog
 from nao_lab.trial.stop_signals import StopSignals
+from nao_lab.trial.capture_lead import CaptureLead
+from nao_lab.trial.vision_health import VisionHealth
+from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_threads, ordinary_this_thread
 from nao_lab.vision.pipeline import VisionBatch, VisionPipeline, VisionResult
 
 LOGGER = logging.getLogger(__name__)
@@ -103,12 +106,16 @@ class RunnerSettings:
             control tick that uses the frame [s]: time to render and detect, so that the
             frame's feedback is this old when the command leaves, not a whole period more. The
             capture then falls mid-period, when the loop is idle and the vision worker has a
-            core to itself.
+            core to itself. Live, this is where the lead starts: it then follows the measured
+            render-plus-detect time (:mod:`nao_lab.trial.capture_lead`).
         settle_s: Time given to the safe stop [s].
         nominal_foot_y_m: Nominal lateral foothold per side [m], for the metrics.
         frame_check_s: Window of the share of camera frames processed [s].
-        min_frame_share: A live trial warns when it processes less than this share of the
-            camera's frames over a window.
+        min_frame_share: A trial that processes less than this share of the camera's frames
+            (over a window, or over the whole trial) runs degraded, and says so.
+        max_lost_tick_share: A trial whose base estimate is lost on more than this share of
+            its ticks runs degraded, and says so.
+        priorities: Who gets the CPU in a live trial (see :mod:`nao_lab.priorities`).
         robot_read_lead_s: The robot's sensors are requested this long before each tick
             (a backend behind a link collects the reply at the tick) [s].
         transition_speed_fraction: Joint speeds of the move into the start posture, as a
@@ -133,7 +140,9 @@ class RunnerSettings:
     settle_s: float = 1.0
     nominal_foot_y_m: dict[str, float] = field(default_factory=lambda: {"left": 0.05, "right": -0.05})
     frame_check_s: float = 5.0
-    min_frame_share: float = 0.8
+    min_frame_share: float = DEFAULT_MIN_FRAME_SHARE
+    max_lost_tick_share: float = DEFAULT_MAX_LOST_TICK_SHARE
+    priorities: PriorityPlan = field(default_factory=PriorityPlan)
     robot_read_lead_s: float = 0.0
     transition_speed_fraction: float = 0.25
     fsr_landing: bool = False
@@ -180,6 +189,7 @@ class TickStatus:
     frame_share: float | None = None
     lost_ticks: int = 0
     y_desired_m: float = 0.0
+    degraded: tuple[str, ...] = ()
 
 
 @dataclass
@@ -337,8 +347,12 @@ class TrialRunner:
         self._frame_latency_ms: list[float] = []
         self._lateness_ms: list[float] = []
         self._lost_ticks = 0
-        self._frame_window: tuple[int, int, int] = (0, 0, 0)  # start [ns], captured, processed
-        self._frame_share: float | None = None
+        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share)
+        self._lead = CaptureLead(settings.capture_lead_s, 1.0 / settings.rate_hz)
+        self._vision_lagging = False  # the worker's last result came while it was behind
+        self._camera_ended = False  # the recording played its last frame
+        #: What the loop's thread got of the trial's priorities, in words.
+        self.loop_priority = "unchanged (simulated time)"
         self._frames_base: tuple[int, int] = (0, 0)  # captured, processed before the start
         self._foot_contact = FootContact(settings.fsr_contact_kg, settings.fsr_release_kg)
         self._transition: StartTransition | None | object = _NOT_PLANNED
@@ -518,6 +532,9 @@ class TrialRunner:
         if self.clock.realtime:  # (simulated time has no wake-ups to hurry)
             sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         affinity = _pin_to_first_core() if self.vision.worker_core else None
+        if self.clock.realtime:  # the loop first on the machine (simulated time waits for no one)
+            self.loop_priority = favour_this_thread(settings.priorities, "loop")
+            companions = favour_companions(settings.priorities)  # the threads that share its GIL
         if self.recorder is not None and not self.clock.realtime:
             self.recorder.wait_when_full = True  # simulated time waits for the log, never drops
         abort: Abort | None = None
@@ -540,7 +557,7 @@ class TrialRunner:
             wall_began = time.perf_counter()
             # the primed frame is not the trial's: count from here
             self._frames_base = (self.vision.frames_captured, self.vision.frames_processed)
-            self._frame_window = (start_ns, *self._frames_base)
+            self._health.start(start_ns, *self._frames_base)
             self.estimator.restart(start_ns)
             if self.recorder is not None and settings.disk_reserve_s is not None:
                 self._disk = DiskWatch(self.recorder.path, self.log_rate_bytes_s or DEFAULT_LOG_BYTES_PER_S, settings.disk_reserve_s, start_ns)
@@ -548,14 +565,18 @@ class TrialRunner:
                 self._watchdog = StallWatchdog(settings.max_step_gap_s)
             self.phases.enter("walk", start_ns)
             self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
+            if self.clock.realtime:
+                self._event(start_ns, "INFO", f"priorities: loop {self.loop_priority}, vision {self.vision.priority} "
+                                              f"({settings.priorities.detail})")  # fmt: skip
             schedule = None
             if self.vision.driven:
-                schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, int(settings.capture_lead_s * 1e9))
+                schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, self._lead.lead_ns)
             read_lead_ns = int(settings.robot_read_lead_s * 1e9)
             requested_tick = -1
             while tick < ticks_total:
                 deadline_ns = start_ns + tick * period_ns
                 if schedule is not None:
+                    schedule.lead_ns = min(self._lead.lead_ns, period_ns - 1)  # as measured so far
                     capture_ns = schedule.next_capture_ns()
                     if capture_ns < deadline_ns:
                         self.clock.sleep_until_ns(capture_ns)
@@ -579,13 +600,12 @@ class TrialRunner:
                 abort = self._outside_abort(tick)
                 if abort is not None:
                     break
-                batch = self.vision.poll()
                 stale_before = self._stale_ticks
-                abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, batch, overruns)
+                abort = self._tick(tick, (deadline_ns - start_ns) * 1e-9, deadline_ns, lateness_ns, overruns)
                 ticks_run += self._stale_ticks == stale_before  # a tick that held its target ran no controller
                 if abort is not None:
                     break
-                if batch.ended:
+                if self._camera_ended:
                     camera_ended = True
                     self._event(self.clock.now_ns(), "WARNING", "camera ended: the recording has no more frames; the trial stops here")
                     break
@@ -614,6 +634,9 @@ class TrialRunner:
         run_ns = self.clock.now_ns() - start_ns
         wall_s = time.perf_counter() - wall_began
         self._stop = self._safe_stop(abort)
+        if self.clock.realtime:
+            ordinary_threads(companions)
+            ordinary_this_thread()
         end_ns = self.clock.now_ns()
         ended = "done" if abort is None and self._stop.standing else "aborted"
         self.phases.enter(ended, end_ns, abort.reason if abort else None, abort.message if abort else self._stop.summary)
@@ -661,12 +684,18 @@ class TrialRunner:
             state = self.world.world_state()
         self.vision.capture(now_ns, state)
 
-    def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, batch: VisionBatch, overruns: int) -> Abort | None:
+    def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, overruns: int) -> Abort | None:
         began = time.perf_counter()
         abort = self._robot_abort()
         if abort is not None:
             return abort
         joint_state = self.robot.read_joint_state()
+        # the frames after the joints: what only the robot's reading needs is done, and a
+        # frame that comes meanwhile is used now (the capture lead counts on it)
+        polled_ns = self.clock.now_ns()
+        batch = self.vision.poll()
+        self._lead.polled(polled_ns - deadline_ns)
+        self._camera_ended = batch.ended
         abort, stale = self._reading_age(joint_state)
         if abort is not None or stale:
             # an old reading is no state to command from: the previous target holds, and the
@@ -680,11 +709,14 @@ class TrialRunner:
             if stance_obs is not None and stance_obs.detected:
                 self.estimator.observe(PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), result.stamp_ns)
             self._last_frame_ns = result.stamp_ns
+            self._lead.observe(result.stamp_ns, result.ready_ns)
+            self._vision_lagging = result.roi_only
         estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad, torso_angles_rad=joint_state.torso_angles_rad)
         if estimate.mode == "lost":
             self._lost_ticks += 1
         if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
-            return Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?", joint_state.stamp_ns)
+            return self._unless_starved(Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: "
+                                                               "is the camera still connected?", joint_state.stamp_ns))  # fmt: skip
         x_base = float(estimate.position_base_in_world[0])
         # the state's limits, before a command is computed from it
         # (an abort is stamped when it is decided: a reading's stamp is earlier)
@@ -693,7 +725,7 @@ class TrialRunner:
         if abort is not None:
             if self.recorder is not None:  # the reading that broke the limit is in the log
                 self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
-            return abort
+            return self._unless_starved(abort) if abort.reason == "tags_lost" else abort
         swing_loaded = None
         weights = joint_state.foot_weight_kg
         # FSR totals that do not add up to a standing robot are no reading to land on
@@ -719,7 +751,7 @@ class TrialRunner:
                 self._record_image(stamp_ns, jpeg)
         truth = self.world.world_state() if self.world is not None else None
         self._collect(t_s, estimate, output, truth)
-        self._check_frame_share(sent_ns)
+        self._check_vision_health(sent_ns, tick + 1)
         if self.recorder is not None:
             self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3,
                            frame_to_command_ms)  # fmt: skip
@@ -732,7 +764,7 @@ class TrialRunner:
         if self.on_tick is not None or self.dashboard is not None:
             status = TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
                                 output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6,
-                                self._frame_share, self._lost_ticks, float(output.h_desired[1]))  # fmt: skip
+                                self._health.frame_share, self._lost_ticks, float(output.h_desired[1]), self._health.reasons)  # fmt: skip
             if self.on_tick is not None:
                 self.on_tick(status)
             if self.dashboard is not None:
@@ -779,21 +811,28 @@ class TrialRunner:
                 base_px = self.project_px(np.asarray(estimate.position_base_in_world, dtype=float).reshape(1, 3) * [1.0, 1.0, 0.0])[0]
             dashboard.publish(messages.detections(result.stamp_ns, self._marker_corners_px, feet, base_px))
 
-    def _check_frame_share(self, now_ns: int) -> None:
-        """Every few seconds: the share of the camera's frames processed; warn when it is low."""
-        window_start_ns, captured0, processed0 = self._frame_window
-        if now_ns - window_start_ns < self.settings.frame_check_s * 1e9:
+    def _check_vision_health(self, now_ns: int, ticks: int) -> None:
+        """At each window's end: the share of the camera's frames processed, and whether the
+        trial runs degraded (said as an event when it starts and when it ends)."""
+        was = self._health.reasons
+        window = self._health.update(now_ns, self.vision.frames_captured, self.vision.frames_processed, ticks, self._lost_ticks)
+        if window is None:
             return
-        captured = self.vision.frames_captured - captured0
-        processed = self.vision.frames_processed - processed0
-        self._frame_window = (now_ns, self.vision.frames_captured, self.vision.frames_processed)
-        if captured <= 0:
-            return
-        self._frame_share = processed / captured
-        if self._frame_share < self.settings.min_frame_share:
+        captured, processed = window
+        if captured > 0 and processed < self.settings.min_frame_share * captured:
             self._event(now_ns, "WARNING", f"vision processed only {processed} of {captured} camera frames "
-                                           f"({100 * self._frame_share:.0f} %) in the last {self.settings.frame_check_s:.0f} s: "
+                                           f"({100 * processed / captured:.0f} %) in the last {self.settings.frame_check_s:.0f} s: "
                                            "the feedback is old; close other programs or lower trial.camera_fps")  # fmt: skip
+        if self._health.reasons and not was:
+            self._event(now_ns, "WARNING", "degraded: " + "; ".join(self._health.reasons))
+        elif was and not self._health.reasons:
+            self._event(now_ns, "INFO", "no longer degraded")
+
+    def _unless_starved(self, abort: Abort) -> Abort:
+        """A lost tag or a missing frame is ``vision_starved`` when vision went without the CPU."""
+        why = self._health.starved(self.clock.now_ns(), self.vision.frames_captured, self.vision.frames_processed,
+                                   self._vision_lagging or self._lead.saturated)  # fmt: skip
+        return abort if why is None else Abort("vision_starved", why, abort.stamp_ns)
 
     def _collect(self, t_s: float, estimate: BaseEstimate, output: ControlOutput, truth: WorldState | None) -> None:
         series = self._series
@@ -1037,10 +1076,14 @@ class TrialRunner:
             frames_captured=int(self.vision.frames_captured - self._frames_base[0]),
             frames_processed=int(self.vision.frames_processed - self._frames_base[1]), realtime_factor=realtime_factor,
             camera_ended=camera_ended, abort_reason=abort.reason if abort else None, abort_message=abort.message if abort else None,
+            min_frame_share=self.settings.min_frame_share, max_lost_tick_share=self.settings.max_lost_tick_share,
         )  # fmt: skip
         metrics["stop_confirmed"] = None if self._stop is None else self._stop.standing
         metrics["stop_summary"] = None if self._stop is None else self._stop.summary
         metrics["stale_readings"] = self._stale_ticks
+        metrics["priorities"] = {"mode": self.settings.priorities.mode, "loop": self.loop_priority, "vision": self.vision.priority}
+        metrics["capture_lead_ms"] = 1e3 * self._lead.lead_s if self.vision.driven else None
+        metrics["images_dropped"] = dict(getattr(self.vision, "images_dropped", {}))
         if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
             m = metrics
             stamp_ns = self.clock.now_ns()

@@ -30,6 +30,7 @@ ABORT_REASONS = (
     "disk_low",
     "stalled",
     "dashboard_lost",
+    "vision_starved",
 )
 
 

@@ -103,6 +103,8 @@ class _Track:
     last_frame: int
 
 
+#: How much rarer the whole-frame retries for a lost foot are in ROI-only tracking.
+ROI_ONLY_RETRY_FACTOR = 4
 #: Frames after which a lost foot's last position is forgotten (then only full searches find it).
 FORGET_AFTER_FRAMES = 30
 #: Tags at least this big in the image [px] are searched in their crops at quad_decimate 2
@@ -163,6 +165,10 @@ class FootTracker:
         self.full_detector = full_detector
         self.roi_detector = roi_detector
         self._ids = {foot.tag_id: foot.side for foot in feet.feet}
+        #: Search the feet's crops only while a foot is tracked (a trial's vision that is behind):
+        #: a foot lost from its crop is looked for in its growing crop, and in the whole frame
+        #: only every :data:`ROI_ONLY_RETRY_FACTOR` retries.
+        self.roi_only = False
         self.reset()
 
     def reset(self) -> None:
@@ -239,8 +245,9 @@ class FootTracker:
             self.calibration.check_image_size(frame.image_size)
         self._frame += 1
         image = frame.image
-        periodic = self.roi.full_frame_interval > 0 and self._frame % self.roi.full_frame_interval == 0
-        retry_due = any((self._frame - since) % self.roi.lost_retry_interval == 0 for since in self._lost_since.values())
+        periodic = not self.roi_only and self.roi.full_frame_interval > 0 and self._frame % self.roi.full_frame_interval == 0
+        retry_interval = self.roi.lost_retry_interval * (ROI_ONLY_RETRY_FACTOR if self.roi_only else 1)
+        retry_due = any((self._frame - since) % retry_interval == 0 for since in self._lost_since.values())
         searched: dict[str, str]
         if not self.roi.enabled or periodic or retry_due or not self._tracks:
             found = {d.tag_id: d for d in self.full_detector.detect(image, tag_ids=self._ids)}
@@ -250,7 +257,7 @@ class FootTracker:
             found = self._search_rois(image, tracked)
             searched = {side: "roi" for side in tracked}
             just_lost = [side for side in tracked if side not in self._lost_since and self.feet.foot(side).tag_id not in found]
-            if just_lost:
+            if just_lost and not self.roi_only:
                 # Lost in its crop: search the whole frame now rather than a frame late.
                 for detection in self.full_detector.detect(image, tag_ids=self._ids):
                     found.setdefault(detection.tag_id, detection)

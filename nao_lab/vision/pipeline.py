@@ -31,7 +31,9 @@ import concurrent.futures
 import dataclasses
 import multiprocessing
 import multiprocessing.connection
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,14 +41,23 @@ import cv2
 
 from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
-from nao_lab.ipc import enlarge_pipe, name_this_process, send_quietly, stop_process, yield_to_the_control_loop
+from nao_lab.ipc import enlarge_pipe, keep_to_the_last_core, name_this_process, send_quietly, stop_process
+from nao_lab.priorities import HELPER_NICE, PriorityPlan, favour_companions, favour_this_thread, yield_this_thread
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 
 #: Width of the live view's frames [px] (the log keeps the camera's own).
 LIVE_VIEW_WIDTH_PX = 960
-#: Niceness of the worker process, relative to the trial's.
-WORKER_NICENESS = 10
+#: Logged frames that may wait for the encoder before the oldest is dropped (and counted);
+#: the live view keeps only its newest (a starved encoder lowers the view's rate).
+LOG_IMAGE_BACKLOG = 8
+#: The worker counts itself behind when a frame's capture-to-result time passes this share of
+#: the frame period (averaged over a few frames), or when captures were dropped meanwhile:
+#: then a foot lost from its crop is searched in a larger crop, not in the whole frame (a
+#: full frame costs 5-10 crops, and would make it later still).
+BEHIND_SHARE_OF_PERIOD = 0.8
+#: Weight of the newest frame in the worker's average latency.
+LATENCY_SMOOTHING = 0.2
 #: How long the worker may take to start and open its camera [s].
 FIRST_RESULT_TIMEOUT_S = 60.0
 #: Seconds between checks of the worker's health while no result comes.
@@ -63,6 +74,10 @@ class VisionResult:
         observations: Each foot's observation, by side.
         processing_ms: Detection and pose time [ms].
         ground_truth: Synthetic frames' ground truth, else None.
+        ready_ns: When the result was ready, on the run's clock [ns] (None: processed at
+            capture, in simulated time): ``ready_ns - stamp_ns`` is the capture-to-result time
+            a driven camera's lead must cover.
+        roi_only: The worker was behind, and searched the feet's crops only.
     """
 
     frame_index: int
@@ -70,6 +85,8 @@ class VisionResult:
     observations: dict[str, FootObservation]
     processing_ms: float = 0.0
     ground_truth: Any = field(default=None, repr=False)
+    ready_ns: int | None = None
+    roi_only: bool = False
 
 
 @dataclass
@@ -170,9 +187,11 @@ class VisionPipeline(abc.ABC):
         worker_core: Whether the work runs in a worker process on a core of its own.
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: none; a live
             view shows the logged frames).
+        priority: The detection's priority, in words (a worker's; inline: the caller's).
     """
 
     driven: bool = True
+    priority: str = "the trial's own thread"
     worker_core: bool = False
     renders_world: bool = False
     fps: float = 30.0
@@ -361,6 +380,8 @@ class VisionSpec:
         layout: Floor markers the synthetic camera shows (None: the shipped layout).
         clock: The run's clock (it pickles: a UTC origin on the system's monotonic clock).
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
+        priorities: The trial's priorities: the worker runs at the control loop's (see
+            :mod:`nao_lab.priorities`), its JPEG encoder after any ordinary program.
     """
 
     source: str
@@ -374,12 +395,91 @@ class VisionSpec:
     layout: Any = None
     clock: Clock | None = None
     preview_rate_hz: float = 0.0
+    priorities: PriorityPlan = field(default_factory=PriorityPlan)
 
 
-def _lower_priority() -> None:
-    # below the control loop: when both want the CPU, the loop's wake-up comes first
+def _favour_vision(plan: PriorityPlan) -> str:
+    """The worker's detection at the control loop's priority, on the last core (the loop
+    keeps to the first): a browser or an editor never takes its core. Under real time its
+    encoder follows it there, just below it (it shares the GIL). What it got, in words."""
     cv2.setNumThreads(1)  # one core: more threads would only take turns on it
-    yield_to_the_control_loop(WORKER_NICENESS)
+    keep_to_the_last_core()
+    got = favour_this_thread(plan, "vision")
+    favour_companions(plan)
+    return got
+
+
+class _ImageEncoder:
+    """The worker's JPEG encoding (the log's frames and the live view's), in a thread of its
+    own after any ordinary program, free to use either core (under real time: just below the
+    detection, on its core, see :mod:`nao_lab.priorities`): encoding never delays a frame's
+    feedback, and a starved encoder lowers the live view's rate (only the newest waiting
+    preview is kept) and drops the log's oldest waiting frames past :data:`LOG_IMAGE_BACKLOG`
+    (counted, and said in the log). It sends on a pipe of its own: a send of the results never
+    waits for it."""
+
+    def __init__(self, connection: multiprocessing.connection.Connection, quality: int):
+        self._connection = connection
+        self._quality = quality
+        self._waiting = {"image": deque(), "preview": deque()}
+        self._limits = {"image": LOG_IMAGE_BACKLOG, "preview": 1}
+        self._wake = threading.Condition()
+        self._stopping = False
+        self._started = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="nao-lab-encoder", daemon=True)
+        self._thread.start()
+        self._started.wait(5.0)  # its own priority set before the detection's sets it again
+
+    def submit(self, kind: str, stamp_ns: int, image: Any) -> None:
+        """Encode ``image`` for ``kind`` ("image": the log, "preview": the live view)."""
+        with self._wake:
+            waiting = self._waiting[kind]
+            if len(waiting) >= self._limits[kind]:
+                waiting.popleft()
+                send_quietly(self._connection, ("dropped", kind))
+            waiting.append((stamp_ns, image))
+            self._wake.notify()
+
+    def _next(self) -> tuple[str, int, Any] | None:
+        with self._wake:
+            while not self._stopping and not any(self._waiting.values()):
+                self._wake.wait()
+            for kind in ("image", "preview"):  # the log's first: what is lost there is lost for good
+                if self._waiting[kind]:
+                    return (kind, *self._waiting[kind].popleft())
+            return None  # stopping, and nothing left
+
+    def _run(self) -> None:
+        yield_this_thread(HELPER_NICE)
+        self._started.set()
+        while (item := self._next()) is not None:
+            kind, stamp_ns, image = item
+            jpeg = _Encoding.encode(kind, image, self._quality)
+            if jpeg is not None:
+                send_quietly(self._connection, (kind, stamp_ns, jpeg))
+
+    def close(self) -> None:
+        """Encode what waits, then stop."""
+        with self._wake:
+            self._stopping = True
+            self._wake.notify()
+        self._thread.join(timeout=5.0)
+
+
+class _Lag:
+    """Whether the worker is behind: its smoothed capture-to-result time against the frame
+    period, and the captures the loop dropped while a frame was in flight."""
+
+    def __init__(self, fps: float):
+        self.limit_ms = BEHIND_SHARE_OF_PERIOD * 1e3 / fps
+        self.latency_ms: float | None = None
+        self.behind = False
+
+    def update(self, latency_ms: float, dropped: int = 0) -> bool:
+        previous = self.latency_ms if self.latency_ms is not None else latency_ms
+        self.latency_ms = previous + LATENCY_SMOOTHING * (latency_ms - previous)
+        self.behind = dropped > 0 or self.latency_ms > self.limit_ms
+        return self.behind
 
 
 def _open_worker_camera(spec: VisionSpec) -> Camera:
@@ -406,28 +506,37 @@ def _first_frame(camera: Camera, spec: VisionSpec) -> Frame:
         copy.close()
 
 
-def _worker(requests: multiprocessing.connection.Connection, connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:
+def _worker(requests: multiprocessing.connection.Connection, connection: multiprocessing.connection.Connection,
+            image_connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:  # fmt: skip
     """Serve the trial's frames until told to stop (runs in the worker process)."""
     from nao_lab.vision.sources import quiet_opencv
 
     name_this_process("nao-lab-vision")
     quiet_opencv()
-    _lower_priority()
+    # the encoder first: its thread keeps the process's cores and ordinary policy (then lowers
+    # its own), while the detection's thread goes to the last core and the loop's priority
+    encoder = _ImageEncoder(image_connection, spec.jpeg_quality)
+    priority = _favour_vision(spec.priorities)
     camera = None
     tracker = None
     images = _Encoding(spec.image_log_rate_hz, spec.preview_rate_hz)
+    lag = _Lag(spec.fps)
+    now_ns = spec.clock.now_ns if spec.clock is not None else None
 
-    def finish(frame: Frame) -> None:
-        connection.send(("result", _process(tracker, frame), frame.index + 1))
+    def finish(frame: Frame, dropped: int = 0) -> None:
+        result = _process(tracker, frame)
+        ready_ns = now_ns() if now_ns is not None else None
+        result = dataclasses.replace(result, ready_ns=ready_ns, roi_only=tracker.roi_only)
+        connection.send(("result", result, frame.index + 1))
+        if ready_ns is not None:
+            tracker.roi_only = lag.update((ready_ns - frame.stamp_ns) / 1e6, dropped)
         for kind in images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
-            jpeg = _Encoding.encode(kind, frame.image, spec.jpeg_quality)
-            if jpeg is not None:
-                connection.send((kind, frame.stamp_ns, jpeg))
+            encoder.submit(kind, frame.stamp_ns, frame.image)
 
     try:
         camera = _open_worker_camera(spec)
         tracker = trial_tracker(spec.calibration, spec.feet, spec.method)
-        connection.send(("ready", float(getattr(camera, "fps", spec.fps) or spec.fps)))
+        connection.send(("ready", float(getattr(camera, "fps", spec.fps) or spec.fps), priority))
         if spec.source == "synthetic":
             while True:
                 request = requests.recv()
@@ -436,24 +545,29 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
                 if request[0] == "survey":
                     connection.send(("survey", _survey(tracker, camera.render(request[1], 0)[0])))
                     continue
-                index, stamp_ns, state = request
+                index, stamp_ns, state, dropped = request
                 image, truth = camera.render(state, index)
-                finish(Frame(image=image, stamp_ns=int(stamp_ns), index=index, ground_truth=truth))
+                finish(Frame(image=image, stamp_ns=int(stamp_ns), index=index, ground_truth=truth), dropped)
                 camera.prepare(index + 1)  # while the next capture is awaited
         else:
             while (request := requests.recv()) != "start":
                 if request is None:
                     return
                 connection.send(("survey", _survey(tracker, _first_frame(camera, spec).image)))
+            last_index = -1
             while not requests.poll():
-                finish(camera.read())
+                frame = camera.read()
+                finish(frame, max(0, frame.index - last_index - 1) if last_index >= 0 else 0)  # the frames skipped are the lag
+                last_index = frame.index
     except EndOfStream:
+        encoder.close()
         send_quietly(connection, ("end",))
     except (EOFError, BrokenPipeError, KeyboardInterrupt):
         pass
     except Exception as error:  # reported to the loop, which turns it into a camera fault
         send_quietly(connection, ("error", str(error) if isinstance(error, CameraError) else f"{type(error).__name__}: {error}"))
     finally:
+        encoder.close()
         for part in (tracker, camera):
             if part is not None:
                 part.close()
@@ -479,25 +593,32 @@ class ProcessVision(VisionPipeline):
         self.driven = self.renders_world = spec.source == "synthetic"
         self.worker_core = True
         context = multiprocessing.get_context("spawn")
-        # two one-way pipes (a duplex Pipe is a socket): the results pipe is enlarged so a
-        # JPEG arrives in one write, never half-sent while a tick reads
+        # one-way pipes (a duplex Pipe is a socket): requests; results; and the encoder's
+        # JPEGs on their own, enlarged so that a JPEG arrives in one write, never half-sent
+        # while a tick reads (and a result never waits behind one)
         request_receiver, self._requests = context.Pipe(duplex=False)
         self._connection, result_sender = context.Pipe(duplex=False)
-        enlarge_pipe(result_sender.fileno())
-        self._process = context.Process(target=_worker, args=(request_receiver, result_sender, spec), name="nao-lab-vision", daemon=True)
+        self._images, image_sender = context.Pipe(duplex=False)
+        enlarge_pipe(image_sender.fileno())
+        self._process = context.Process(target=_worker, args=(request_receiver, result_sender, image_sender, spec), name="nao-lab-vision", daemon=True)
         self._process.start()
-        request_receiver.close()
-        result_sender.close()
+        for end in (request_receiver, result_sender, image_sender):
+            end.close()
         self._closed = False
         self._in_flight = False
         self._next_index = 0
+        self._dropped = 0  # captures dropped since the last request: the worker's lag
         self._ended = False
         self._pending = VisionBatch()
+        #: Frames the encoder dropped for lack of time, by kind ("image": the log's, "preview").
+        self.images_dropped = {"image": 0, "preview": 0}
         reply = self._receive(FIRST_RESULT_TIMEOUT_S)
         if reply[0] != "ready":
             self.close()
             self._raise(reply)
         self.fps = float(reply[1])
+        #: The worker's priority, in words (see nao_lab.priorities).
+        self.priority = str(reply[2])
 
     @property
     def pid(self) -> int | None:
@@ -515,8 +636,10 @@ class ProcessVision(VisionPipeline):
         self.frames_captured += 1
         self._drain(self._pending)  # a result waiting in the pipe frees the worker: keep it for poll()
         if self._in_flight:
+            self._dropped += 1
             return False
-        self._requests.send((self._next_index, int(stamp_ns), state))
+        self._requests.send((self._next_index, int(stamp_ns), state, self._dropped))
+        self._dropped = 0
         self._next_index += 1
         self._in_flight = True
         return True
@@ -561,15 +684,20 @@ class ProcessVision(VisionPipeline):
                     if not self.driven:
                         self.frames_captured = max(self.frames_captured, int(reply[2]))
                     self._in_flight = False
-                elif kind == "image":
-                    batch.images.append((reply[1], reply[2]))
-                elif kind == "preview":
-                    batch.previews.append((reply[1], reply[2]))
                 elif kind == "end":
                     self._ended = batch.ended = True
                     self._in_flight = False
                 else:
                     self._raise(reply)
+            # after the results: a JPEG sent before the last result (or the end) is here by now
+            while self._images.poll():
+                reply = self._images.recv()
+                if reply[0] == "image":
+                    batch.images.append((reply[1], reply[2]))
+                elif reply[0] == "preview":
+                    batch.previews.append((reply[1], reply[2]))
+                elif reply[0] == "dropped":
+                    self.images_dropped[reply[1]] += 1
         except (EOFError, OSError):
             raise CameraError(self._death_message()) from None
 
@@ -594,8 +722,8 @@ class ProcessVision(VisionPipeline):
         self._closed = True
         send_quietly(self._requests, None)
         stop_process(self._process)
-        self._requests.close()
-        self._connection.close()
+        for end in (self._requests, self._connection, self._images):
+            end.close()
 
     def _receive(self, timeout_s: float) -> tuple:
         deadline = time.monotonic() + timeout_s

@@ -112,7 +112,7 @@ class _SlowVision:
         return self.vision.capture(stamp_ns, state) if self.frames_captured % 3 == 1 else False
 
 
-def test_a_trial_that_processes_too_few_frames_warns(tmp_path):
+def test_a_trial_that_processes_too_few_frames_warns_and_says_it_ran_degraded(tmp_path):
     from nao_lab.log.reader import read_log
     from nao_lab.log.recorder import Recorder
 
@@ -126,8 +126,16 @@ def test_a_trial_that_processes_too_few_frames_warns(tmp_path):
     assert m["frames_processed"] == pytest.approx(m["frames_captured"] / 3, abs=1)
     warnings = [e.message["message"] for e in read_log(tmp_path / "slow.mcap").messages
                 if e.topic == "/trial/events" and e.message["level"] == 3]  # fmt: skip
-    assert len(warnings) == 2 and all("processed only" in w and "(33 %)" in w for w in warnings)  # one per 5 s window
+    shares = [w for w in warnings if "processed only" in w]
+    assert len(shares) == 2 and all("(33 %)" in w for w in shares)  # one per 5 s window
+    # the trial runs degraded from the first window on, and says it once
+    assert [w for w in warnings if w not in shares] == ["degraded: frames 33 % processed (50 of 150; min 90 %)"]
     assert statuses[-1].frame_share == pytest.approx(1 / 3, abs=0.02)
+    assert statuses[-1].degraded == ("frames 33 % processed (50 of 150; min 90 %)",)
+    assert statuses[0].degraded == ()  # nothing to say before the first window
+    # ... and so does its summary: the whole trial's share, against trial.min_frame_share
+    assert m["degraded"] is True and m["abort_reason"] is None
+    assert m["degraded_reasons"] == [f"frames 33 % processed ({m['frames_processed']} of {m['frames_captured']}; min 90 %)"]
 
 
 def test_the_synthetic_camera_captures_at_its_rate_a_lead_before_the_tick_that_uses_it(tmp_path):

@@ -1,0 +1,245 @@
+"""Who gets the CPU during a live trial: the control loop and vision first, all else after.
+
+On a lab's laptop the trial shares two cores with a browser showing its own dashboard, an
+editor and Choregraphe. The order this module sets up:
+
+1. the control loop (the trial's main thread) and the vision worker: real-time scheduling
+   (SCHED_FIFO, the loop above vision) where the user allows it, else a negative nice where
+   allowed, else the ordinary priority (nice 0) of any program the user runs;
+2. the trial's helpers after any ordinary program: the dashboard server and the live view's
+   JPEG encoder at nice +:data:`HELPER_NICE`, the log writer at SCHED_IDLE (its compression
+   runs in what time is left; its queue is long, see :mod:`nao_lab.log.writer`).
+
+An unprivileged process may always lower its own priority, never raise it: so vision runs at
+the loop's priority, not below it (a browser at nice 0 would otherwise take its core), and the
+helpers give way. Real-time scheduling needs one of, run once by the lab::
+
+    sudo setcap cap_sys_nice+ep "$(readlink -f "$(which python3)")"    # this interpreter may
+    # or, in /etc/security/limits.d/nao-lab.conf: @nao-lab - rtprio 20  (then `ulimit -r` says 20)
+
+``trial.realtime: auto`` (the default) takes what is allowed and says which, ``off`` keeps the
+ordinary priority for loop and vision (the helpers still give way). The kernel keeps 5 % of
+each second for ordinary tasks whatever the real-time ones do (sched_rt_runtime_us), and the
+loop sleeps most of each tick, so a real-time loop cannot lock the machine up.
+
+Scheduling is per thread on Linux (``pid`` 0 below is the calling thread). The threads of one
+process share its GIL: a thread preempted by a browser while it holds the GIL would hold up
+the loop (or the detection) as surely as the browser itself. So under real time a favoured
+thread's companions (the log's and the dashboard's feeder threads beside the loop, the JPEG
+encoder beside the detection) run on its cores at the lowest real-time priority
+(:data:`COMPANION_RT_PRIORITY`): they run whenever the favoured thread waits, and give the GIL
+back at once when it wakes. Elsewhere than Linux nothing changes, and says so.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from dataclasses import dataclass
+from typing import Literal
+
+#: Real-time priorities (SCHED_FIFO, 1-99): the loop preempts vision, both preempt the rest,
+#: and their processes' other threads come just after them.
+LOOP_RT_PRIORITY = 20
+VISION_RT_PRIORITY = 10
+COMPANION_RT_PRIORITY = 1
+#: The nice of the loop and vision where a negative nice is allowed but real time is not.
+FAVOURED_NICE = -5
+#: The nice of the trial's helpers: the dashboard server, the live view's encoder.
+HELPER_NICE = 10
+#: What the lab runs once to allow real-time scheduling (said when it is not allowed).
+REALTIME_HINT = ("allow real-time scheduling once: sudo setcap cap_sys_nice+ep \"$(readlink -f \"$(which python3)\")\", "
+                 "or rtprio 20 in /etc/security/limits.d (ulimit -r)")  # fmt: skip
+
+Mode = Literal["realtime", "nice", "normal"]
+
+
+@dataclass(frozen=True)
+class PriorityPlan:
+    """The priorities a live trial runs with (decided once, before the trial, by probing).
+
+    Attributes:
+        requested: ``trial.realtime``: "auto" or "off".
+        mode: What loop and vision get: "realtime" (SCHED_FIFO), "nice" (a negative nice) or
+            "normal" (nice 0, as any program).
+        detail: Why, for a person (what was allowed, and how to allow more).
+    """
+
+    requested: str = "off"
+    mode: Mode = "normal"
+    detail: str = "ordinary priority"
+
+    def for_role(self, role: str) -> str:
+        """The priority of ``role`` ("loop", "vision", "companion", "helper", "writer") in words."""
+        if role == "writer":
+            return "SCHED_IDLE"
+        if role == "helper" or (role == "companion" and self.mode != "realtime"):
+            return f"nice +{HELPER_NICE}"
+        if role == "companion":
+            return f"SCHED_FIFO {COMPANION_RT_PRIORITY}"
+        if self.mode == "realtime":
+            return f"SCHED_FIFO {LOOP_RT_PRIORITY if role == 'loop' else VISION_RT_PRIORITY}"
+        return f"nice {FAVOURED_NICE}" if self.mode == "nice" else "nice 0"
+
+    def as_metadata(self) -> dict[str, str]:
+        """The plan for the log's metadata (strings)."""
+        return {"requested": self.requested, "mode": self.mode, "detail": self.detail, "loop": self.for_role("loop"),
+                "vision": self.for_role("vision"), "dashboard_server": self.for_role("helper"), "live_view_encoder": self.for_role("companion"),
+                "log_writer": self.for_role("writer"), "autogroup": _autogroup()}  # fmt: skip
+
+
+def plan_priorities(requested: str = "auto") -> PriorityPlan:
+    """What this process may have: probed in a throwaway thread, so nothing here changes.
+
+    Args:
+        requested: "auto" (the best allowed) or "off" (the ordinary priority).
+    """
+    if requested == "off":
+        return PriorityPlan("off", "normal", "trial.realtime is off: the loop and vision at nice 0, the helpers below")
+    if _probe(lambda: _set_fifo(LOOP_RT_PRIORITY)):
+        return PriorityPlan(requested, "realtime", f"real-time scheduling allowed: loop SCHED_FIFO {LOOP_RT_PRIORITY}, vision {VISION_RT_PRIORITY}")
+    if _probe(lambda: _set_nice(FAVOURED_NICE)):
+        return PriorityPlan(requested, "nice", f"real-time scheduling not allowed, a negative nice is: loop and vision at nice {FAVOURED_NICE}; "
+                                               + REALTIME_HINT)  # fmt: skip
+    return PriorityPlan(requested, "normal", "neither real-time scheduling nor a negative nice is allowed: the loop and vision at nice 0, "
+                                             "the helpers below; " + REALTIME_HINT)  # fmt: skip
+
+
+def favour_this_thread(plan: PriorityPlan, role: str) -> str:
+    """Give the calling thread the priority of ``role`` ("loop" or "vision") under ``plan``.
+
+    Returns:
+        What it got, in words (less than planned where the system refused).
+    """
+    try:
+        if plan.mode == "realtime":
+            _set_fifo(LOOP_RT_PRIORITY if role == "loop" else VISION_RT_PRIORITY)
+        elif plan.mode == "nice":
+            _set_nice(FAVOURED_NICE)
+        return plan.for_role(role)
+    except (OSError, AttributeError) as error:
+        return f"nice 0 ({plan.for_role(role)} refused: {error})"
+
+
+def favour_companions(plan: PriorityPlan) -> list[int]:
+    """Under real time, this process's other threads at :data:`COMPANION_RT_PRIORITY` on the
+    calling thread's cores (see the module's note on the GIL); otherwise nothing.
+
+    Returns:
+        The thread ids changed (for :func:`ordinary_threads`).
+    """
+    if plan.mode != "realtime":
+        return []
+    me = threading.get_native_id()
+    changed = []
+    try:
+        cpus = os.sched_getaffinity(0)
+        tids = [int(name) for name in os.listdir("/proc/self/task")]
+    except (OSError, AttributeError, ValueError):
+        return []
+    for tid in tids:
+        if tid == me:
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(COMPANION_RT_PRIORITY))
+            os.sched_setaffinity(tid, cpus)
+            changed.append(tid)
+        except (OSError, AttributeError):
+            pass  # a thread that ended meanwhile, or a system that refuses: it keeps its own
+    return changed
+
+
+def ordinary_threads(tids: list[int]) -> None:
+    """Threads :func:`favour_companions` changed back to the ordinary policy, on every core."""
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            os.sched_setaffinity(tid, range(os.cpu_count() or 1))
+        except (OSError, AttributeError):
+            pass
+
+
+def companion_this_thread(plan: PriorityPlan) -> str:
+    """The calling thread as a companion of a favoured one whose cores it keeps: under real
+    time the lowest real-time priority, else after any ordinary program (nice +10)."""
+    if plan.mode == "realtime":
+        try:
+            _set_fifo(COMPANION_RT_PRIORITY)
+            return f"SCHED_FIFO {COMPANION_RT_PRIORITY}"
+        except (OSError, AttributeError):
+            pass
+    return yield_this_thread(HELPER_NICE)
+
+
+def ordinary_this_thread() -> None:
+    """Back to the ordinary policy at nice 0 where allowed (after the walk), else as it is."""
+    try:
+        _set_other()
+        _set_nice(0)
+    except (OSError, AttributeError):
+        pass  # a nice can only be raised back with the privilege that lowered it
+
+
+def yield_this_thread(niceness: int = HELPER_NICE) -> str:
+    """The calling thread after any ordinary program: the ordinary policy (a thread made by a
+    real-time one inherits real time) at nice ``niceness``. What it got, in words."""
+    try:
+        _set_other()
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), niceness)
+        return f"nice +{niceness}"
+    except (OSError, AttributeError) as error:
+        return f"unchanged ({error})"
+
+
+def thread_priority(native_id: int | None = None) -> tuple[str, int]:
+    """(policy name, nice) of a thread of this process (default: the calling one), as the
+    kernel has them: for the log, and for the tests that check them."""
+    tid = threading.get_native_id() if native_id is None else native_id
+    try:
+        policy = os.sched_getscheduler(tid)
+        nice = os.getpriority(os.PRIO_PROCESS, tid)
+    except (OSError, AttributeError):
+        return "unknown", 0
+    names = {getattr(os, name, None): name for name in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")}
+    return names.get(policy, str(policy)), nice
+
+
+def _set_fifo(priority: int) -> None:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+
+def _set_other() -> None:
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def _set_nice(nice: int) -> None:
+    os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+
+
+def _probe(change) -> bool:
+    """Whether ``change`` is allowed, tried in a thread of its own that ends at once (a
+    thread's policy and nice are its own: the caller's stay as they are)."""
+    allowed: list[bool] = []
+
+    def attempt() -> None:
+        try:
+            change()
+            allowed.append(True)
+        except (OSError, AttributeError):
+            allowed.append(False)
+
+    thread = threading.Thread(target=attempt, name="nao-lab-priority-probe", daemon=True)
+    thread.start()
+    thread.join()
+    return bool(allowed and allowed[0])
+
+
+def _autogroup() -> str:
+    """The scheduler's autogroup of this process (Linux): where it is on, nice counts only
+    within one terminal session, and the sessions share the CPU evenly."""
+    try:
+        enabled = open("/proc/sys/kernel/sched_autogroup_enabled").read().strip() == "1"
+        group = open("/proc/self/autogroup").read().strip()
+    except OSError:
+        return "n/a"
+    return group if enabled else "off"

@@ -1,0 +1,84 @@
+"""How long before its tick a driven camera (the synthetic one) captures: the capture lead.
+
+A frame captured ``lead`` before a control tick is used by that tick if its render and
+detection are done by then; else it waits a whole period more (20 ms at 50 Hz). A fixed lead
+is right on one machine only: where render plus detection take longer than it (a slower
+laptop, a browser on the other core), every frame misses its tick, and the frame-to-command
+latency doubles; where they take much less, every frame is older than it needs to be.
+
+So the lead follows the measured capture-to-result time of the frames (the vision worker
+stamps when each result was ready, on the run's clock): a high percentile of the recent ones
+plus a margin, within bounds. A tick looks for its frames only after it has read the robot's
+joints: that time is the frame's too, and the lead is shorter by the least of it. A frame that
+still misses is the rare one the percentile lets through. In simulated time a frame is
+processed at its capture, and the lead stays as set.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+#: Recent frames the lead is taken from (5 s at 30 fps): long enough for its percentile to
+#: mean something, short enough to follow a browser opening on the other core.
+WINDOW_FRAMES = 150
+#: Frames measured before the lead moves from its initial value.
+MIN_FRAMES = 15
+#: The percentile of the capture-to-result times the lead covers: a frame that misses its tick
+#: is a frame-to-command time one period longer, and the target is on the 99th percentile.
+PERCENTILE = 99.0
+#: Margin above it [s]: the result's trip through the pipe, a wake-up a little early.
+MARGIN_S = 0.001
+#: The percentile of the ticks' poll offsets (from the deadline to the look for frames) the
+#: lead counts on: the tick that polls soonest must still find the frame.
+POLL_PERCENTILE = 1.0
+#: Shortest lead [s]: below it the capture and the tick would compete for the loop's core.
+MIN_LEAD_S = 0.003
+#: The lead leaves this much of the control period to the tick before the capture [s].
+TICK_RESERVE_S = 0.002
+
+
+class CaptureLead:
+    """The capture lead of a live trial's driven camera.
+
+    Args:
+        initial_s: The lead before enough frames are measured (and in simulated time) [s].
+        period_s: The control period [s]: the lead stays below it.
+    """
+
+    def __init__(self, initial_s: float, period_s: float):
+        self.max_s = max(MIN_LEAD_S, period_s - TICK_RESERVE_S)
+        self.initial_s = min(max(initial_s, MIN_LEAD_S), self.max_s)
+        self._latencies_s: deque[float] = deque(maxlen=WINDOW_FRAMES)
+        self._poll_offsets_s: deque[float] = deque(maxlen=WINDOW_FRAMES)
+        self._lead_s = self.initial_s
+
+    def observe(self, capture_ns: int, ready_ns: int | None) -> None:
+        """A frame captured at ``capture_ns`` was ready at ``ready_ns`` (None: simulated time)."""
+        if ready_ns is None:
+            return
+        self._latencies_s.append(max(0.0, (ready_ns - capture_ns) * 1e-9))
+        if len(self._latencies_s) >= MIN_FRAMES:
+            poll_s = float(np.percentile(self._poll_offsets_s, POLL_PERCENTILE)) if self._poll_offsets_s else 0.0
+            wanted = float(np.percentile(self._latencies_s, PERCENTILE)) + MARGIN_S - max(0.0, poll_s)
+            self._lead_s = min(max(wanted, MIN_LEAD_S), self.max_s)
+
+    def polled(self, offset_ns: int) -> None:
+        """A tick looked for its frames ``offset_ns`` after its deadline."""
+        self._poll_offsets_s.append(offset_ns * 1e-9)
+
+    @property
+    def lead_s(self) -> float:
+        """The lead now [s]."""
+        return self._lead_s
+
+    @property
+    def lead_ns(self) -> int:
+        """The lead now [ns]."""
+        return int(round(self._lead_s * 1e9))
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the frames take longer than the longest lead: vision cannot keep up with the tick."""
+        return len(self._latencies_s) >= MIN_FRAMES and float(np.percentile(self._latencies_s, 50)) > self.max_s
