@@ -109,16 +109,17 @@ def favour_this_thread(plan: PriorityPlan, role: str) -> str:
     """Give the calling thread the priority of ``role`` ("loop" or "vision") under ``plan``.
 
     Returns:
-        What it got, in words (less than planned where the system refused).
+        What it got, in words, as the kernel has it (less than planned where it refused).
     """
+    refused = ""
     try:
         if plan.mode == "realtime":
             _set_fifo(LOOP_RT_PRIORITY if role == "loop" else VISION_RT_PRIORITY)
         elif plan.mode == "nice":
             _set_nice(FAVOURED_NICE)
-        return plan.for_role(role)
     except (OSError, AttributeError) as error:
-        return f"nice 0 ({plan.for_role(role)} refused: {error})"
+        refused = f" ({plan.for_role(role)} refused: {error})"
+    return describe_thread() + refused
 
 
 def favour_companions(plan: PriorityPlan) -> list[int]:
@@ -191,17 +192,21 @@ def yield_this_thread(niceness: int = HELPER_NICE) -> str:
         return f"unchanged ({error})"
 
 
-def thread_priority(native_id: int | None = None) -> tuple[str, int]:
-    """(policy name, nice) of a thread of this process (default: the calling one), as the
-    kernel has them: for the log, and for the tests that check them."""
-    tid = threading.get_native_id() if native_id is None else native_id
+def describe_thread(tid: int = 0) -> str:
+    """A thread's priority as the kernel has it, in the words :meth:`PriorityPlan.for_role`
+    uses ("SCHED_FIFO 20", "nice 0", "nice +10", "SCHED_IDLE"); ``tid`` 0: the calling
+    thread (any thread or process id of the machine may be given)."""
     try:
         policy = os.sched_getscheduler(tid)
-        nice = os.getpriority(os.PRIO_PROCESS, tid)
+        if policy in (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None)):
+            name = "SCHED_FIFO" if policy == os.SCHED_FIFO else "SCHED_RR"
+            return f"{name} {os.sched_getparam(tid).sched_priority}"
+        if policy == getattr(os, "SCHED_IDLE", None):
+            return "SCHED_IDLE"
+        nice = os.getpriority(os.PRIO_PROCESS, tid or threading.get_native_id())
     except (OSError, AttributeError):
-        return "unknown", 0
-    names = {getattr(os, name, None): name for name in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")}
-    return names.get(policy, str(policy)), nice
+        return "unknown"
+    return f"nice {nice:+d}" if nice else "nice 0"
 
 
 def _set_fifo(priority: int) -> None:
