@@ -7,10 +7,12 @@ otherwise; the vision comparison runs both pipelines on the same frames in the s
 from __future__ import annotations
 
 import contextlib
-
 import math
+import os
+import platform
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +20,11 @@ import numpy as np
 from nao_lab.clock import SimClock
 from nao_lab.config import load_config
 from nao_lab.control.ik import StanceIK, bent_knee_joints
+from nao_lab.dashboard import messages
 from nao_lab.model.nao_model import NaoModel
+from nao_lab.trial.browser_load import BrowserLoadReport
 from nao_lab.trial.metrics import percentiles_ms
+from nao_lab.trial.runner import TrialResult
 from nao_lab.trial.simulate import run_simulation
 
 
@@ -59,7 +64,7 @@ def measure_render_ms(frames: int = 120, seed: int = 1, fps_hz: float = VISION_F
     the capture); ``total_median_ms`` with that preparation counted too.
 
     Returns:
-        {"median_ms", "p95_ms", "mean_ms", "total_median_ms", "frames"}.
+        {"median_ms", "p95_ms", "mean_ms", "total_median_ms", "total_p95_ms", "frames"}.
     """
     clock, camera = _filmed_walk(seed)
     times_ms, totals_ms = [], []
@@ -74,7 +79,8 @@ def measure_render_ms(frames: int = 120, seed: int = 1, fps_hz: float = VISION_F
             done = time.perf_counter()
             times_ms.append((done - prepared) * 1e3)
             totals_ms.append((done - began) * 1e3)
-    return {**_stats_ms(times_ms), "total_median_ms": float(np.median(totals_ms)), "frames": frames}
+    return {**_stats_ms(times_ms), "total_median_ms": float(np.median(totals_ms)), "total_p95_ms": float(np.percentile(totals_ms, 95)),
+            "frames": frames}  # fmt: skip
 
 
 class _TrackingScore:
@@ -364,14 +370,250 @@ def _render_keys() -> dict:
     return {"synthetic_render_ms": render["median_ms"], "synthetic_render_total_ms": render["total_median_ms"]}
 
 
+def machine_description() -> str:
+    """This machine's processor and core count, e.g. "Intel(R) Core(TM) i5-8250U, 8 cores"."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = " ".join(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores"
+
+
+# ---------------------------------------------------------------------- live trials
+#: How long a chromium page may take to load the dashboard and connect to it [s] (a cold start
+#: on a slow laptop).
+PAGE_CONNECT_TIMEOUT_S = 30.0
+#: Once a page holds its connection, time for its scripts to start (the snapshot, the
+#: WebSocket, the first draw) before the trial starts [s]: the page's start-up is not the load
+#: a lab's open page puts on a trial, so it is neither in the trial nor in chromium's CPU share.
+PAGE_SETTLE_S = 2.0
+#: The keys of the trial with browser pages (None where it was not measured).
+BROWSER_KEYS = (
+    "browser_cpu_share",
+    "frames_processed_share_browser",
+    "loop_lateness_p99_ms_browser",
+    "lost_ticks_browser",
+    "frame_to_command_p50_ms_browser",
+    "frame_to_command_p99_ms_browser",
+)
+
+
+@dataclass
+class LiveTrial:
+    """One live trial measured in-process: the runner's result, and chromium's CPU when pages
+    watched it (``browser``: None without pages)."""
+
+    result: TrialResult | None
+    browser: BrowserLoadReport | None = None
+
+    @property
+    def frames_processed_share(self) -> float | None:
+        captured = self.result.metrics["frames_captured"]
+        return self.result.metrics["frames_processed"] / captured if captured else None
+
+
+def _trial_description(loaded, parts, duration_s: float) -> dict:
+    """The dashboard's description of the trial (robot, camera, the path in the image), as
+    `nao-lab run-trial` sends it, so that the page draws what it draws in a lab."""
+    info = parts.robot.info()
+    times_s = np.linspace(0.0, duration_s, 31)
+    path_world = np.column_stack([[loaded.xd.position(t) for t in times_s], np.zeros_like(times_s), np.zeros_like(times_s)])
+    calibration = parts.calibration
+    return messages.trial(info.backend, info.body_id, "synthetic", tuple(calibration.image_size), duration_s,
+                          parts.runner.settings.rate_hz, calibration.world_to_image(path_world), loaded.config.name)  # fmt: skip
+
+
+def run_live_trial(duration_s: float, pages: int = 0, seed: int = 0) -> LiveTrial:
+    """A default live trial in this process, logged as `nao-lab run-trial` logs it; with
+    ``pages`` > 0 also served by the dashboard and watched by that many chromium pages
+    (1920x1080, :class:`BrowserPages`).
+
+    The pages open before the trial is built (their start-up overlaps it), and the trial
+    starts once they hold their connection and have settled (:data:`PAGE_SETTLE_S`);
+    chromium's CPU share is measured over the trial alone. Where the pages cannot be opened
+    (no chromium, or it does not connect) the trial is not run: ``result`` is None and
+    ``browser.not_measured`` says why.
+    """
+    from nao_lab.dashboard.server import DashboardServer
+    from nao_lab.log.recorder import Recorder
+    from nao_lab.trial.browser_load import BrowserPages, NO_CHROMIUM, find_chromium
+    from nao_lab.trial.factory import build_trial
+
+    if pages and find_chromium() is None:
+        return LiveTrial(None, BrowserLoadReport(pages, None, None, None, NO_CHROMIUM))
+    loaded = load_config()
+    with contextlib.ExitStack() as stack:
+        directory = stack.enter_context(tempfile.TemporaryDirectory())
+        feed = browser = None
+        if pages:
+            server = stack.enter_context(DashboardServer(port=0, trials_dir=directory))
+            browser = stack.enter_context(BrowserPages(server.url, pages))
+            feed = server.feed
+        parts = build_trial(loaded, duration_s=duration_s, realtime=True, seed=seed, dashboard=feed,
+                            stop_event=None if feed is None else feed.estop)  # fmt: skip
+        stack.enter_context(parts.robot)
+        stack.enter_context(parts.vision)
+        parts.runner.recorder = stack.enter_context(Recorder(Path(directory) / "bench.mcap", metadata=parts.metadata, attachments=parts.attachments))
+        if browser is not None:
+            if not browser.wait_connected(PAGE_CONNECT_TIMEOUT_S):
+                why = browser.report().not_measured or f"not measured: the page did not connect to the dashboard within {PAGE_CONNECT_TIMEOUT_S:.0f} s"
+                return LiveTrial(None, BrowserLoadReport(pages, None, None, None, why))
+            feed.publish(_trial_description(loaded, parts, duration_s))
+            time.sleep(PAGE_SETTLE_S)
+            browser.restart_measurement()
+        result = parts.runner.run()
+        return LiveTrial(result, None if browser is None else browser.report())
+
+
+def measure_browser_trial(duration_s: float = 10.0, pages: int = 1) -> dict:
+    """The default live trial with its dashboard served and ``pages`` chromium pages of its live
+    page open: chromium's CPU share (CPU-seconds per second, 1.0 = one core), the share of
+    frames processed, the loop's lateness p99, lost ticks, frame-to-command latency [ms].
+
+    Where chromium is missing (or would not show the page) every key is None and
+    ``browser_not_measured`` says why; else that key is None.
+    """
+    trial = run_live_trial(duration_s, pages=pages)
+    if trial.result is None or trial.browser.not_measured:
+        return {**dict.fromkeys(BROWSER_KEYS), "browser_not_measured": trial.browser.not_measured}
+    metrics = trial.result.metrics
+    return {
+        "browser_cpu_share": trial.browser.cpu_share,
+        "frames_processed_share_browser": trial.frames_processed_share,
+        "loop_lateness_p99_ms_browser": metrics["loop_lateness_p99_ms"],
+        "lost_ticks_browser": metrics["lost_ticks"],
+        "frame_to_command_p50_ms_browser": metrics["frame_to_command_p50_ms"],
+        "frame_to_command_p99_ms_browser": metrics["frame_to_command_p99_ms"],
+        "browser_not_measured": None,
+    }
+
+
 def run_bench(trial_s: float = 10.0, progress=None) -> dict:
     """Every measurement of `nao-lab bench`, one after the other (never two at once)."""
-    stats: dict = {}
+    stats: dict = {"machine": machine_description()}
     steps = (("vision", lambda: measure_vision()), ("synthetic render", _render_keys),
              ("ik", lambda: measure_ik()),
-             ("recorder", lambda: measure_recorder()), ("trial loop", lambda: measure_trial_loop(trial_s)))  # fmt: skip
+             ("recorder", lambda: measure_recorder()), ("trial loop", lambda: measure_trial_loop(trial_s)),
+             ("trial with a chromium page", lambda: measure_browser_trial(trial_s)))  # fmt: skip
     for i, (name, measure) in enumerate(steps):
         if progress is not None:
             progress(name, i, len(steps))
         stats.update(measure())
+    return stats
+
+
+# ---------------------------------------------------------------------- nao-lab bench --quick
+#: `--quick`: the short live trial [s] (default config, dashboard off, logged): long enough
+#: for ~200 frames and ~350 ticks, short enough for the whole quick bench to take ~15 s.
+QUICK_TRIAL_S = 7.0
+#: `--quick`: frames rendered, and tracked by both trackers (the full bench: 120 and 40).
+QUICK_RENDER_FRAMES = 60
+QUICK_VISION_FRAMES = 24
+#: `--quick`: length of the simulated walk whose ticks the IK is timed on [s].
+QUICK_IK_WALK_S = 8.0
+
+# Whether this machine keeps up with a live trial at the config's camera and control rates.
+# Each criterion is what a trial needs, not a nicety; `--quick` names the ones that fail.
+#: Render (its preparation included) + ROI-tracked detection, p95, at most this share of the
+#: camera's frame period: the vision worker keeps to one core, which it shares with the log
+#: writer, the dashboard server and a browser; half the period for vision leaves them the rest.
+KEEP_UP_VISION_SHARE_OF_FRAME_PERIOD = 0.5
+# Render (from the capture) + ROI-tracked detection, p95, at most the capture lead
+# (trial.capture_lead_s, the config's value): a frame done later misses the tick it was
+# captured for, and its feedback reaches the command one control period older.
+#: At least this share of the captured frames processed by the short trial: a frame skipped is
+#: a foothold estimate one frame older (run-trial flags a share below 80 % as LOW).
+KEEP_UP_MIN_FRAMES_PROCESSED_SHARE = 0.95
+#: The loop's wake-up lateness p99 at most this [ms]: a tenth of the 20 ms tick, so the
+#: commands leave on their grid (the servo lead assumes it) with the tick's own work to fit.
+KEEP_UP_MAX_LATENESS_P99_MS = 2.0
+#: Ticks without a base estimate allowed in the short trial: none (a lost tick holds the
+#: command on an old estimate; a lab's trial stops after tag_lost_timeout_s of them).
+KEEP_UP_MAX_LOST_TICKS = 0
+#: What to try when it does not keep up.
+KEEP_UP_ADVICE = "close other programs, lower trial.camera_fps"
+
+
+def keep_up_verdict(stats: dict, frame_period_ms: float, tick_ms: float, capture_lead_ms: float) -> tuple[bool, list[str], str]:
+    """Whether this machine keeps up (the KEEP_UP_* criteria): (keeps_up, reasons, line).
+
+    ``reasons``: when it keeps up, every criterion it meets; else the ones it fails. ``line``:
+    the verdict in one line.
+    """
+    vision_ms = stats["synthetic_render_total_p95_ms"] + stats["vision_tracked_p95_ms"]
+    vision_budget_ms = KEEP_UP_VISION_SHARE_OF_FRAME_PERIOD * frame_period_ms
+    latency_ms = stats["synthetic_render_p95_ms"] + stats["vision_tracked_p95_ms"]
+    share = stats["frames_processed_share"]
+    lateness_ms = stats["loop_lateness_p99_ms"]
+    lost = stats["lost_ticks"]
+    abort = stats["abort_reason"]
+    checks = [
+        (vision_ms <= vision_budget_ms,
+         f"render+detect p95 {vision_ms:.1f} ms {'<=' if vision_ms <= vision_budget_ms else '>'} {vision_budget_ms:.1f} ms "
+         f"({100 * KEEP_UP_VISION_SHARE_OF_FRAME_PERIOD:.0f} % of the {frame_period_ms:.1f} ms frame period)"),
+        (latency_ms <= capture_lead_ms,
+         f"capture to detection p95 {latency_ms:.1f} ms {'<=' if latency_ms <= capture_lead_ms else '>'} "
+         f"the {capture_lead_ms:.1f} ms capture lead"),
+        (share is not None and share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE,
+         "no frames captured" if share is None else
+         f"frames {100 * share:.0f} % processed {'>=' if share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE else '<'} "
+         f"{100 * KEEP_UP_MIN_FRAMES_PROCESSED_SHARE:.0f} %"),
+        (lateness_ms is not None and lateness_ms <= KEEP_UP_MAX_LATENESS_P99_MS,
+         "no ticks ran" if lateness_ms is None else
+         f"loop lateness p99 {lateness_ms:.2f} ms {'<=' if lateness_ms <= KEEP_UP_MAX_LATENESS_P99_MS else '>'} "
+         f"{KEEP_UP_MAX_LATENESS_P99_MS:.0f} ms of the {tick_ms:.0f} ms tick"),
+        (lost <= KEEP_UP_MAX_LOST_TICKS, f"{lost} lost ticks" + (" (none allowed)" if lost > KEEP_UP_MAX_LOST_TICKS else "")),
+        (abort is None, "the trial ran to its end" if abort is None else f"the trial aborted ({abort})"),
+    ]  # fmt: skip
+    failed = [text for ok, text in checks if not ok]
+    if failed:
+        return False, failed, f"this machine does NOT keep up: {'; '.join(failed)} ({KEEP_UP_ADVICE})"
+    line = (f"this machine keeps up: render+detect {vision_ms:.1f} ms of the {frame_period_ms:.0f} ms frame period, "
+            f"loop lateness p99 {lateness_ms:.1f} ms of the {tick_ms:.0f} ms tick; frames {100 * share:.0f} % processed")  # fmt: skip
+    return True, [text for _ok, text in checks], line
+
+
+def run_quick_bench(trial_s: float = QUICK_TRIAL_S, progress=None) -> dict:
+    """`nao-lab bench --quick`: render, ROI-tracked and full-frame detection, the IK's p99 and a
+    short live trial (default config, dashboard off), then whether this machine keeps up
+    (:func:`keep_up_verdict`): ``keeps_up``, ``keeps_up_reasons``, ``verdict``."""
+    from nao_lab.vision.calibration import default_calibration
+
+    stats: dict = {"machine": machine_description()}
+
+    def render() -> dict:
+        r = measure_render_ms(frames=QUICK_RENDER_FRAMES)
+        return {"synthetic_render_ms": r["median_ms"], "synthetic_render_p95_ms": r["p95_ms"],
+                "synthetic_render_total_ms": r["total_median_ms"], "synthetic_render_total_p95_ms": r["total_p95_ms"]}  # fmt: skip
+
+    def vision() -> dict:
+        c = compare_foot_tracking(QUICK_VISION_FRAMES, seed=1, calibration=default_calibration())
+        return {"vision_tracked_ms": c["roi"]["median_ms"], "vision_tracked_p95_ms": c["roi"]["p95_ms"],
+                "vision_full_frame_ms": c["full"]["median_ms"], "vision_full_frame_p95_ms": c["full"]["p95_ms"]}  # fmt: skip
+
+    def ik() -> dict:
+        r = measure_ik(QUICK_IK_WALK_S)
+        return {"ik_p50_ms": r["ik_p50_ms"], "ik_p99_ms": r["ik_p99_ms"]}
+
+    def trial() -> dict:
+        live = run_live_trial(trial_s)
+        m = live.result.metrics
+        return {"trial_duration_s": trial_s, "frames_processed_share": live.frames_processed_share, "lost_ticks": m["lost_ticks"],
+                "loop_lateness_p99_ms": m["loop_lateness_p99_ms"], "overruns": m["overruns"],
+                "frame_to_command_p50_ms": m["frame_to_command_p50_ms"], "frame_to_command_p99_ms": m["frame_to_command_p99_ms"],
+                "abort_reason": m["abort_reason"]}  # fmt: skip
+
+    steps = (("synthetic render", render), ("vision", vision), ("ik", ik), ("short live trial", trial))
+    for i, (name, measure) in enumerate(steps):
+        if progress is not None:
+            progress(name, i, len(steps))
+        stats.update(measure())
+    cfg = load_config().config
+    keeps_up, reasons, line = keep_up_verdict(stats, frame_period_ms=1e3 / cfg.trial.camera_fps, tick_ms=1e3 / cfg.controller.rate_hz,
+                                              capture_lead_ms=1e3 * cfg.trial.capture_lead_s)  # fmt: skip
+    stats.update(keeps_up=keeps_up, keeps_up_reasons=reasons, verdict=line)
     return stats
