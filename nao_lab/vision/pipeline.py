@@ -474,6 +474,7 @@ class _Lag:
         self.limit_ms = BEHIND_SHARE_OF_PERIOD * 1e3 / fps
         self.latency_ms: float | None = None
         self.behind = False
+        self.previews_skipped = 0
 
     def update(self, latency_ms: float, dropped: int = 0) -> bool:
         previous = self.latency_ms if self.latency_ms is not None else latency_ms
@@ -531,6 +532,10 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
         if ready_ns is not None:
             tracker.roi_only = lag.update((ready_ns - frame.stamp_ns) / 1e6, dropped)
         for kind in images.due(frame.stamp_ns):  # after the result: encoding never delays the feedback
+            if kind == "preview" and lag.behind:
+                lag.previews_skipped += 1
+                if lag.previews_skipped % 2:
+                    continue  # behind: the live view at half its rate, the CPU to the detection
             encoder.submit(kind, frame.stamp_ns, frame.image)
 
     try:
