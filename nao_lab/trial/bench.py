@@ -23,6 +23,7 @@ from nao_lab.control.ik import StanceIK, bent_knee_joints
 from nao_lab.dashboard import messages
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.trial.browser_load import BrowserLoadReport
+from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.metrics import percentiles_ms
 from nao_lab.trial.runner import TrialResult
 from nao_lab.trial.simulate import run_simulation
@@ -522,9 +523,13 @@ QUICK_IK_WALK_S = 8.0
 #: camera's frame period: the vision worker keeps to one core, which it shares with the log
 #: writer, the dashboard server and a browser; half the period for vision leaves them the rest.
 KEEP_UP_VISION_SHARE_OF_FRAME_PERIOD = 0.5
-# Render (from the capture) + ROI-tracked detection, p95, at most the capture lead
-# (trial.capture_lead_s, the config's value): a frame done later misses the tick it was
-# captured for, and its feedback reaches the command one control period older.
+# Render (from the capture) + ROI-tracked detection, p95, at most the longest capture lead
+# (the control period less the tick's reserve, nao_lab.trial.capture_lead): the lead follows
+# these times, and a frame that needs more misses the tick it was captured for, its feedback
+# reaching the command one control period older.
+#: The frame-to-command p99 of the short trial at most this many control periods: a frame
+#: that missed its tick is used one period later (1.5: the rare one only).
+KEEP_UP_MAX_FRAME_TO_COMMAND_P99_PERIODS = 1.5
 #: At least this share of the captured frames processed by the short trial: a frame skipped is
 #: a foothold estimate one frame older (run-trial flags a share below 80 % as LOW).
 KEEP_UP_MIN_FRAMES_PROCESSED_SHARE = 0.95
@@ -551,13 +556,15 @@ def keep_up_verdict(stats: dict, frame_period_ms: float, tick_ms: float, capture
     lateness_ms = stats["loop_lateness_p99_ms"]
     lost = stats["lost_ticks"]
     abort = stats["abort_reason"]
+    f2c_ms = stats.get("frame_to_command_p99_ms")
+    f2c_budget_ms = KEEP_UP_MAX_FRAME_TO_COMMAND_P99_PERIODS * tick_ms
     checks = [
         (vision_ms <= vision_budget_ms,
          f"render+detect p95 {vision_ms:.1f} ms {'<=' if vision_ms <= vision_budget_ms else '>'} {vision_budget_ms:.1f} ms "
          f"({100 * KEEP_UP_VISION_SHARE_OF_FRAME_PERIOD:.0f} % of the {frame_period_ms:.1f} ms frame period)"),
         (latency_ms <= capture_lead_ms,
          f"capture to detection p95 {latency_ms:.1f} ms {'<=' if latency_ms <= capture_lead_ms else '>'} "
-         f"the {capture_lead_ms:.1f} ms capture lead"),
+         f"the longest capture lead, {capture_lead_ms:.1f} ms"),
         (share is not None and share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE,
          "no frames captured" if share is None else
          f"frames {100 * share:.0f} % processed {'>=' if share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE else '<'} "
@@ -566,6 +573,9 @@ def keep_up_verdict(stats: dict, frame_period_ms: float, tick_ms: float, capture
          "no ticks ran" if lateness_ms is None else
          f"loop lateness p99 {lateness_ms:.2f} ms {'<=' if lateness_ms <= KEEP_UP_MAX_LATENESS_P99_MS else '>'} "
          f"{KEEP_UP_MAX_LATENESS_P99_MS:.0f} ms of the {tick_ms:.0f} ms tick"),
+        (f2c_ms is not None and f2c_ms <= f2c_budget_ms,
+         "no frame reached a command" if f2c_ms is None else
+         f"frame to command p99 {f2c_ms:.1f} ms {'<=' if f2c_ms <= f2c_budget_ms else '>'} {f2c_budget_ms:.0f} ms"),
         (lost <= KEEP_UP_MAX_LOST_TICKS, f"{lost} lost ticks" + (" (none allowed)" if lost > KEEP_UP_MAX_LOST_TICKS else "")),
         (abort is None, "the trial ran to its end" if abort is None else f"the trial aborted ({abort})"),
     ]  # fmt: skip
@@ -613,7 +623,8 @@ def run_quick_bench(trial_s: float = QUICK_TRIAL_S, progress=None) -> dict:
             progress(name, i, len(steps))
         stats.update(measure())
     cfg = load_config().config
+    longest_lead_ms = 1e3 * CaptureLead(cfg.trial.capture_lead_s, 1.0 / cfg.controller.rate_hz).max_s
     keeps_up, reasons, line = keep_up_verdict(stats, frame_period_ms=1e3 / cfg.trial.camera_fps, tick_ms=1e3 / cfg.controller.rate_hz,
-                                              capture_lead_ms=1e3 * cfg.trial.capture_lead_s)  # fmt: skip
+                                              capture_lead_ms=longest_lead_ms)  # fmt: skip
     stats.update(keeps_up=keeps_up, keeps_up_reasons=reasons, verdict=line)
     return stats

@@ -142,22 +142,24 @@ def test_without_chromium_it_says_not_measured_and_the_keys_are_none(monkeypatch
 
 def _quick_stats(**changes) -> dict:
     stats = {"synthetic_render_p95_ms": 4.0, "synthetic_render_total_p95_ms": 5.0, "vision_tracked_p95_ms": 5.0,
-             "frames_processed_share": 1.0, "loop_lateness_p99_ms": 0.4, "lost_ticks": 0, "abort_reason": None}  # fmt: skip
+             "frames_processed_share": 1.0, "loop_lateness_p99_ms": 0.4, "lost_ticks": 0, "abort_reason": None,
+             "frame_to_command_p99_ms": 16.0}  # fmt: skip
     return {**stats, **changes}
 
 
 def _verdict(stats: dict):
-    return bench.keep_up_verdict(stats, frame_period_ms=1e3 / 30, tick_ms=20.0, capture_lead_ms=11.0)
+    return bench.keep_up_verdict(stats, frame_period_ms=1e3 / 30, tick_ms=20.0, capture_lead_ms=18.0)
 
 
 def test_the_quick_verdict_names_each_failed_criterion():
     keeps_up, reasons, line = _verdict(_quick_stats())
     assert keeps_up and line.startswith("this machine keeps up: render+detect 10.0 ms of the 33 ms frame period")
     assert "loop lateness p99 0.4 ms of the 20 ms tick" in line and "frames 100 % processed" in line
-    assert len(reasons) == 6
+    assert len(reasons) == 7
     failures = {
         "render+detect p95 21.0 ms > 16.7 ms": _quick_stats(synthetic_render_total_p95_ms=16.0),
-        "capture to detection p95 12.0 ms > the 11.0 ms capture lead": _quick_stats(synthetic_render_p95_ms=7.0),
+        "capture to detection p95 19.0 ms > the longest capture lead, 18.0 ms": _quick_stats(synthetic_render_p95_ms=14.0, synthetic_render_total_p95_ms=6.0),
+        "frame to command p99 35.0 ms > 30 ms": _quick_stats(frame_to_command_p99_ms=35.0),
         "frames 90 % processed < 95 %": _quick_stats(frames_processed_share=0.90),
         "loop lateness p99 2.50 ms > 2 ms": _quick_stats(loop_lateness_p99_ms=2.5),
         "3 lost ticks (none allowed)": _quick_stats(lost_ticks=3),
