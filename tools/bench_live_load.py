@@ -174,13 +174,18 @@ def _finish(trial: subprocess.Popen, timeout_s: float) -> str:
         return trial.communicate()[0]
 
 
-def run_once(load: Load, duration_s: float | None, extra_args: list[str]) -> dict:
+#: `--unprivileged`: the trial as a lab's user runs it, without the capability to raise its
+#: priority (util-linux's setpriv drops CAP_SYS_NICE from a root shell).
+UNPRIVILEGED = ("setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice")
+
+
+def run_once(load: Load, duration_s: float | None, extra_args: list[str], prefix: tuple[str, ...] = ()) -> dict:
     """One trial under ``load``: its metrics (a run that printed none has ``error``)."""
     port = _free_port()
     url = f"http://127.0.0.1:{port}/"
     timeout_s = (duration_s or 30.0) + RUN_MARGIN_S
     with tempfile.TemporaryDirectory() as output, tempfile.TemporaryFile("w+") as stderr, busy_loops(load.busy_loops, load.busy_nice):
-        command = [*NAO_LAB, "run-trial", "--json", "--dashboard-port", str(port), "--output", output, *extra_args]
+        command = [*prefix, *NAO_LAB, "run-trial", "--json", "--dashboard-port", str(port), "--output", output, *extra_args]
         if duration_s is not None:
             command += ["--duration", f"{duration_s:g}"]
         # stderr (the progress lines) to a file: a pipe nobody reads would fill and stall the trial
@@ -212,6 +217,7 @@ def run_once(load: Load, duration_s: float | None, extra_args: list[str]) -> dic
         frame_to_command_p99_ms=metrics.get("frame_to_command_p99_ms"),
         rms_x_error_mm=None if rms_x is None or not math.isfinite(rms_x) else 1e3 * rms_x,
         abort_reason=metrics.get("abort_reason"),
+        priorities=(metrics.get("priorities") or {}).get("mode"),
         chromium_cpu_share=None if chromium is None else chromium.cpu_share,
         chromium_not_measured=None if chromium is None else chromium.not_measured,
         error=None,
@@ -264,7 +270,9 @@ def print_tables(report: dict) -> None:
         for index, run in enumerate(report["runs"][load], 1):
             abort = run.get("error") or run.get("abort_reason") or "none"
             rows.append([load, str(index), *(_cell(run, key, fmt) for key, _h, fmt in COLUMNS), abort])
-    print(f"live trials under load on {report['machine']} ({report['duration']} each)")
+    modes = sorted({run.get("priorities") or "n/a" for runs in report["runs"].values() for run in runs})
+    who = "without CAP_SYS_NICE" if report.get("unprivileged") else "as this user"
+    print(f"live trials under load on {report['machine']} ({report['duration']} each; {who}, priorities: {', '.join(modes)})")
     _print_grid(headings, rows)
     print()
     print("summary: min..max over the runs")
@@ -328,18 +336,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=_positive_seconds, help="trial length [s] (default: the config's, 30)")
     parser.add_argument("--extra-args", default="", help='more arguments of run-trial, e.g. "--seed 3"')
     parser.add_argument("--fast-ratio", action="store_true", help="also the real-time factor of run-trial --fast --no-dashboard")
+    parser.add_argument("--unprivileged", action="store_true",
+                        help="run the trials without CAP_SYS_NICE (as a lab's user: no real-time priority), by setpriv from root")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     extra_args = shlex.split(args.extra_args)
+    prefix: tuple[str, ...] = ()
+    if args.unprivileged:
+        import os
+        import shutil
+
+        if shutil.which("setpriv") is None or os.geteuid() != 0:
+            parser.error("--unprivileged drops CAP_SYS_NICE with util-linux's setpriv, from root")
+        prefix = UNPRIVILEGED
     if any(LOADS[name].pages for name in args.loads) and find_chromium() is None:
         print(f"bench_live_load: chromium: {NO_CHROMIUM}", file=sys.stderr)
     report: dict = {"machine": machine_description(), "duration": f"{args.duration:g} s" if args.duration else "30 s (default)",
+                    "unprivileged": bool(args.unprivileged),
                     "loads": args.loads, "runs": {}, "summary": {}}  # fmt: skip
     for name in args.loads:
         runs = []
         for index in range(args.runs):
             print(f"bench_live_load: {name} ({LOADS[name].description}), run {index + 1}/{args.runs} ...", file=sys.stderr, flush=True)
-            runs.append(run_once(LOADS[name], args.duration, extra_args))
+            runs.append(run_once(LOADS[name], args.duration, extra_args, prefix))
         report["runs"][name] = runs
         report["summary"][name] = summarise(name, runs)
     if args.fast_ratio:
