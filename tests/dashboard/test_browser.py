@@ -246,7 +246,7 @@ class FakeTrial(threading.Thread):
             status = _Status(t_s=t_s, duration_s=self.duration_s, x_base_m=x_b, x_desired_m=x_d, y_base_m=y_b,
                              s=(2 * t_s) % 1.0, stance="left" if step % 2 else "right", step_index=step,
                              theta_source="vision", estimate_mode="tracked", lost_ticks=0, overruns=0,
-                             lateness_ms=0.2, frame_share=1.0)  # fmt: skip
+                             lateness_ms=0.2, frame_share=1.0, degraded=())  # fmt: skip
             publish(messages.tick(status, 0.0, "n/a", None, "ok", False))
             if tick and int(2 * (t_s - period)) != step:
                 side = "left" if step % 2 else "right"
