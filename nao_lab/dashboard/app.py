@@ -10,12 +10,14 @@ GET  /                                          the live page (static/index.html
 GET  /trials, /trials/{name}                    the trials list and one trial's page
 GET  /static/...                                the pages' scripts, styles and vendored libraries
 GET  /api/health                                {"ok": true, "live": bool}
-GET  /api/state                                 the live snapshot (:mod:`.live_state`), with estop
+GET  /api/state?max_points=N                    the live snapshot (:mod:`.live_state`), with estop;
+                                                its ticks decimated to N when given
 GET  /api/camera.jpg                            the newest camera frame (image/jpeg, no-store);
                                                 404 before the first; X-Frame-Index, X-Stamp-Ns
-WS   /ws                                        {"type": "snapshot", ...} at once, then a delta
-                                                every 50 ms when something changed (at least
-                                                every 250 ms: the heartbeat), each with
+WS   /ws?max_points=N                           {"type": "snapshot", ...} at once (its ticks
+                                                decimated to N, 2000 unless given), then a
+                                                delta every 50 ms when something changed (at
+                                                least every 250 ms: the heartbeat), each with
                                                 "estop" and "live"
 WS   /ws/status                                 {"type": "status", "state", "estop", "live"} at
                                                 once, on change and at least every 250 ms (the
@@ -35,9 +37,18 @@ Every request passes :class:`nao_lab.dashboard.security.RequestGuard` first (Hos
 token). The e-stop route is a plain POST on purpose: it works when the WebSocket does not,
 and it runs on the event loop itself, never waiting for a worker thread. Both WebSockets
 send at least every :data:`HEARTBEAT_S`, so that a page that hears nothing for a second knows
-its server (and with it the e-stop) is gone. There is no ``/docs``: FastAPI's Swagger UI
-loads its scripts from a CDN, and the pages load nothing from elsewhere; ``/openapi.json``
-documents the API.
+its server (and with it the e-stop) is gone.
+
+Each WebSocket is served by its own task (:func:`_push`), which never queues: it sends the
+next message only once the previous one is written out (the transport takes it), and that
+message is the delta since the last one *sent*, so a slow browser gets fewer, larger
+messages carrying the newest state, holds at most one message and the transport's buffer
+on the server, and delays no other browser; one that takes no message for
+:data:`SEND_TIMEOUT_S` is dropped (it reconnects to a fresh snapshot). The camera route
+answers the newest frame, whatever frame a page asks for.
+
+There is no ``/docs``: FastAPI's Swagger UI loads its scripts from a CDN, and the pages load
+nothing from elsewhere; ``/openapi.json`` documents the API.
 """
 
 from __future__ import annotations
@@ -77,6 +88,13 @@ HEARTBEAT_S = 0.25
 SEND_TIMEOUT_S = 5.0
 #: Largest ``max_points`` a trial's series may be asked for.
 MAX_POINTS_LIMIT = 1_000_000
+#: Ticks in a WebSocket's snapshot unless the page asks otherwise: what the live page plots
+#: (static/live.js MAX_POINTS). A 30 min trial's full history is 90 000 ticks, 8 MB of JSON:
+#: a page opened late would parse it, and a slow link would time out on it, to thin it anyway.
+WS_SNAPSHOT_MAX_POINTS = 2000
+#: How long closing a WebSocket may wait for its browser [s]: a browser that reads nothing
+#: must not hold the connection's task (and its unsent buffer) until the TCP keepalive ends it.
+CLOSE_TIMEOUT_S = 1.0
 # The keys of a delta that carries no news.
 _DELTA_HEAD = frozenset({"type", "cursor", "since", "generation"})
 
@@ -237,10 +255,10 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         """The server answers."""
         return {"ok": True, "live": settings.live}
 
-    @app.get("/api/state", **_json("object"))
-    def state() -> dict[str, Any]:
+    @app.get("/api/state", **_json("object", 422))
+    def state(max_points: int | None = Query(None, ge=2, le=MAX_POINTS_LIMIT, description="at most this many ticks (default: all kept)")) -> dict[str, Any]:
         """Everything a page needs now: the live snapshot and the e-stop."""
-        return dict(live.snapshot(), estop=estop_state()["estop"], live=settings.live)
+        return dict(live.snapshot(max_points), estop=estop_state()["estop"], live=settings.live)
 
     @app.get("/api/camera.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {"description": "no camera frame yet"}})
     async def camera(i: str | None = Query(None, max_length=40, description="ignored: lets a page ask for each frame anew")) -> Response:
@@ -279,16 +297,17 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         return estop_state()
 
     @app.websocket("/ws")
-    async def stream(websocket: WebSocket) -> None:
+    async def stream(websocket: WebSocket, max_points: int = Query(WS_SNAPSHOT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT)) -> None:
         sent = {"cursor": 0, "estop": False}
 
         def first() -> str:
-            snapshot = dict(live.snapshot(), estop=estop_state()["estop"], live=settings.live)
+            snapshot = dict(live.snapshot(max_points), estop=estop_state()["estop"], live=settings.live)
             sent.update(cursor=snapshot["cursor"], estop=snapshot["estop"])
             return encode_json(snapshot).decode()
 
         def following(heartbeat_due: bool) -> str | None:
-            delta = live.delta(sent["cursor"])  # a snapshot when a new trial began: short then
+            # a snapshot when a new trial began (short then), or after the page fell behind one
+            delta = live.delta(sent["cursor"], max_points)
             estop_now = estop_state()["estop"]
             changed = delta["type"] == "snapshot" or not _DELTA_HEAD.issuperset(delta) or estop_now != sent["estop"]
             if not (changed or heartbeat_due):
@@ -360,6 +379,10 @@ async def _push(websocket: WebSocket, first: Callable[[], str], following: Calla
     megabytes); then every :data:`PUSH_PERIOD_S`, ``following(heartbeat_due)``'s text when it
     has one. ``heartbeat_due`` is true when nothing went out for :data:`HEARTBEAT_S`: the answer
     must then be a message, even one that carries no news.
+
+    Nothing queues: ``following`` is asked only after the previous message was taken by the
+    transport (whose ``send`` waits while its buffer is above its high-water mark), so what it
+    answers is everything new since then, in one message.
     """
     await websocket.accept()
     # each connection is its own task: a slow browser delays only itself
@@ -386,8 +409,9 @@ async def _push(websocket: WebSocket, first: Callable[[], str], following: Calla
         watcher.cancel()
         if websocket.client_state == WebSocketState.CONNECTED:
             try:
-                await websocket.close()
-            except (RuntimeError, OSError):
+                # the close frame waits for the buffer to drain, as a message does
+                await asyncio.wait_for(websocket.close(), CLOSE_TIMEOUT_S)
+            except (asyncio.TimeoutError, RuntimeError, OSError):
                 pass
 
 

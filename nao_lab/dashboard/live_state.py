@@ -8,6 +8,10 @@ The server process folds every message of :mod:`nao_lab.dashboard.messages` as i
   the newest camera frame's index; after the trial ended, its final state.
 * :meth:`LiveState.delta`: what changed since a cursor, for the WebSocket pushes.
 
+Both take ``max_points``: a snapshot's ticks are then decimated to at most that many rows
+(:func:`decimated_indices`), the newest half at full rate, so a page opened late into a long
+trial gets what it can plot, not megabytes it would thin itself.
+
 Every change bumps a cursor (an integer); a page keeps the cursor of the last snapshot or
 delta it applied and gets only what is newer. A ``trial`` message starts a new trial: the
 history is cleared (the newest camera frame stays) and a cursor from before it is answered
@@ -187,19 +191,26 @@ class LiveState:
         with self._lock:
             return self._tick
 
-    def snapshot(self) -> dict[str, Any]:
-        """Everything a page that opens now needs (see the module's docstring)."""
+    def snapshot(self, max_points: int | None = None) -> dict[str, Any]:
+        """Everything a page that opens now needs (see the module's docstring).
+
+        Args:
+            max_points: At most this many ticks (>= 2): the newest half at full rate, the
+                older ticks evenly thinned; None: all that are kept.
+        """
         with self._lock:
-            columns = {name: array("d", column) for name, column in self._series.items()}
+            old, stride = decimated_indices(len(self._tick_cursors), max_points)
+            # copied under the lock (a fold may thin the columns meanwhile), converted after it
+            columns = {name: column[0:old:stride] + column[old:] for name, column in self._series.items()}
             answer = self._common("snapshot")
             answer["footholds"] = list(self._footholds)
             tick = self._tick
         answer["ticks"] = _ticks(columns, tick)
         return answer
 
-    def delta(self, since: int) -> dict[str, Any]:
+    def delta(self, since: int, max_points: int | None = None) -> dict[str, Any]:
         """What changed after cursor ``since``; a full snapshot when ``since`` predates the
-        current trial (or is not a cursor of this state)."""
+        current trial (or is not a cursor of this state), of at most ``max_points`` ticks."""
         with self._lock:
             if not isinstance(since, int) or since < self._reset_cursor or since > self._cursor:
                 stale = True
@@ -219,7 +230,7 @@ class LiveState:
                     answer["footholds"] = self._footholds[first:]
                 if self._image_cursor > since and self._image is not None:
                     answer["frame"] = _frame(self._image)
-        return self.snapshot() if stale else answer
+        return self.snapshot(max_points) if stale else answer
 
     def _common(self, kind: str) -> dict[str, Any]:
         answer: dict[str, Any] = {"type": kind, "cursor": self._cursor, "generation": self._generation}
@@ -229,6 +240,23 @@ class LiveState:
         answer["frame"] = None if self._image is None else _frame(self._image)
         answer["received"] = dict(self._counts)
         return answer
+
+
+def decimated_indices(count: int, max_points: int | None) -> tuple[int, int]:
+    """Which of ``count`` rows a snapshot of at most ``max_points`` rows sends: (old, stride).
+
+    The rows ``[0:old:stride]`` (the older ones, evenly thinned, the first kept: the plots
+    still start at the trial's start) and then all of ``[old:]`` (the newest half of
+    ``max_points``, at full rate). ``max_points`` None, or not fewer rows than it: all rows.
+    """
+    if max_points is None or count <= max_points:
+        return 0, 1
+    if max_points < 2:
+        raise ValueError(f"max_points must be >= 2, got {max_points}")
+    recent = max_points // 2
+    old = count - recent
+    stride = -(-old // (max_points - recent))  # ceil: the older rows fit in what is left
+    return old, stride
 
 
 def _frame(image: tuple[bytes, int, int]) -> dict[str, Any]:

@@ -3,6 +3,8 @@ routes, the WebSocket, the e-stop, and who may press it."""
 
 from __future__ import annotations
 
+import asyncio
+import json
 import socket
 import threading
 import time
@@ -12,8 +14,9 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from nao_lab.dashboard import app as app_module
 from nao_lab.dashboard import messages
-from nao_lab.dashboard.app import STATIC_DIR, DashboardSettings, create_app, encode_json
+from nao_lab.dashboard.app import STATIC_DIR, WS_SNAPSHOT_MAX_POINTS, DashboardSettings, create_app, encode_json
 from nao_lab.dashboard.live_state import LiveState
 from nao_lab.dashboard.security import check_bind, is_loopback_host
 from nao_lab.errors import ConfigError
@@ -145,6 +148,21 @@ def test_long_trials_thin_old_ticks_and_keep_recent_ones():
     assert times[0] == pytest.approx(0.0)  # the start is still there, coarser
 
 
+def test_a_snapshot_is_decimated_to_max_points_with_its_newest_half_at_full_rate():
+    live = LiveState()
+    for k in range(90_000):  # 30 min at 50 Hz
+        live.fold(_tick(0.02 * k))
+    ticks = live.snapshot(max_points=2000)["ticks"]
+    times = [tick["t_s"] for tick in ticks]
+    assert len(times) == 2000 and times == sorted(times)
+    assert times[0] == 0.0 and times[-1] == pytest.approx(0.02 * 89_999)
+    assert times[-1000:] == pytest.approx([0.02 * k for k in range(89_000, 90_000)])  # the newest 1000, all of them
+    assert ticks[-1]["type"] == "tick" and ticks[-1]["safety"] == {"state": "ok", "estop": False}  # the complete last tick
+    assert len(live.snapshot()["ticks"]) == 90_000  # asked for nothing: all
+    assert len(live.snapshot(max_points=100_000)["ticks"]) == 90_000
+    assert len(live.delta(10**9, max_points=50)["ticks"]) == 50  # a page that fell behind gets a short snapshot too
+
+
 def test_non_finite_numbers_become_null_in_json(live):
     live.fold(_tick(0.0, x_b_m=float("nan")))
     live.fold(_tick(0.02, x_b_m=float("inf")))
@@ -179,6 +197,27 @@ def test_state_and_camera(client, live):
     assert response.status_code == 200 and response.content == JPEG
     assert response.headers["content-type"] == "image/jpeg" and response.headers["cache-control"] == "no-store"
     assert response.headers["x-frame-index"] == "0" and response.headers["x-stamp-ns"] == "123"
+
+
+def test_the_camera_serves_its_newest_frame_whatever_frame_is_asked_for(client, live):
+    live.set_image(1, JPEG)
+    live.set_image(2, JPEG + b"2")
+    response = client.get("/api/camera.jpg", params={"i": 0})
+    assert response.headers["x-frame-index"] == "1" and response.content == JPEG + b"2"
+
+
+def test_state_and_websocket_snapshots_are_decimated(client, live):
+    live.fold(_trial())
+    for k in range(5000):
+        live.fold(_tick(0.02 * k))
+    assert len(client.get("/api/state").json()["ticks"]) == 5000
+    assert len(client.get("/api/state", params={"max_points": 100}).json()["ticks"]) == 100
+    assert client.get("/api/state", params={"max_points": 1}).status_code == 422
+    with client.websocket_connect(WS_URL) as ws:  # a page opened late gets what it plots
+        assert len(ws.receive_json()["ticks"]) == WS_SNAPSHOT_MAX_POINTS
+    with client.websocket_connect(WS_URL + "?max_points=300") as ws:
+        times = [tick["t_s"] for tick in ws.receive_json()["ticks"]]
+        assert 250 <= len(times) <= 300 and times[-150:] == pytest.approx([0.02 * k for k in range(4850, 5000)])
 
 
 def test_estop_sets_the_event_and_reads_back(client, live, estop):
@@ -277,6 +316,92 @@ def test_websocket_tells_about_the_estop(client, live):
         assert ws.receive_json()["estop"] is False
         assert client.post("/api/estop").status_code == 200
         assert ws.receive_json()["estop"] is True
+
+
+class _ScriptedWebSocket:
+    """One browser on /ws, spoken to in ASGI: it connects, takes what it is sent (each message
+    waits while ``taking`` is clear, as a browser that reads nothing makes the transport
+    wait; ``reads_nothing``: from the first message on), and leaves when told."""
+
+    def __init__(self, app, reads_nothing: bool = False):
+        self.app, self.reads_nothing = app, reads_nothing
+        self.received: list[dict] = []
+        self.sends = 0  # messages the server began to send, taken or not
+        self.taking = asyncio.Event()
+        self.taking.set()
+        self.leave = asyncio.Event()
+
+    async def _receive(self):
+        if not hasattr(self, "_connected"):
+            self._connected = True
+            return {"type": "websocket.connect"}
+        await self.leave.wait()
+        return {"type": "websocket.disconnect", "code": 1000}
+
+    async def _send(self, message):
+        if message["type"] == "websocket.accept":
+            return
+        self.sends += message["type"] == "websocket.send"
+        if self.reads_nothing:
+            self.taking.clear()
+        await self.taking.wait()
+        if message["type"] == "websocket.send":
+            self.received.append(json.loads(message["text"]))
+
+    def run(self):
+        scope = {"type": "websocket", "asgi": {"version": "3.0"}, "scheme": "ws", "path": "/ws", "raw_path": b"/ws",
+                 "query_string": b"", "root_path": "", "headers": [(b"host", b"127.0.0.1:8765")], "subprotocols": [],
+                 "server": ("127.0.0.1", 8765), "client": ("127.0.0.1", 50000), "app": self.app}  # fmt: skip
+        return asyncio.create_task(self.app(scope, self._receive, self._send))
+
+    def tick_times(self) -> list[float]:
+        return [tick["t_s"] for message in self.received for tick in message.get("ticks", [])]
+
+
+def test_a_slow_browser_is_sent_one_coalesced_delta_and_delays_no_other(tmp_path, live, estop):
+    app = create_app(DashboardSettings(trials_dir=tmp_path), live, estop)
+    live.fold(_trial())
+
+    async def scenario():
+        fast, slow = _ScriptedWebSocket(app), _ScriptedWebSocket(app)
+        tasks = [fast.run(), slow.run()]
+        while len(fast.received) < 1 or len(slow.received) < 1:
+            await asyncio.sleep(0.01)
+        slow.taking.clear()  # the slow browser stops reading
+        for k in range(100):  # 2 s of a trial, in 0.5 s
+            live.fold(_tick(0.02 * k))
+            if k % 10 == 9:
+                await asyncio.sleep(0.05)
+        await asyncio.sleep(0.1)
+        stuck_sends, fast_deltas = slow.sends, len(fast.received) - 1
+        slow.taking.set()
+        while not slow.tick_times() or slow.tick_times()[-1] < 0.02 * 99:
+            await asyncio.sleep(0.01)
+        for browser in (fast, slow):
+            browser.leave.set()
+        await asyncio.wait_for(asyncio.gather(*tasks), 2.0)
+        return fast, slow, stuck_sends, fast_deltas
+
+    fast, slow, stuck_sends, fast_deltas = asyncio.run(scenario())
+    assert stuck_sends == 2, "the server queued messages for a browser that took none"  # the snapshot and the one waiting
+    assert fast_deltas >= 5, "a slow browser delayed another"
+    every_tick = pytest.approx([0.02 * k for k in range(100)])
+    assert fast.tick_times() == every_tick and slow.tick_times() == every_tick  # nothing lost, nothing twice
+    # the slow one got the waiting message, then everything since in one: not a backlog
+    assert len([m for m in slow.received[1:] if m.get("ticks")]) <= 2
+
+
+def test_a_browser_that_takes_nothing_is_dropped(tmp_path, live, estop, monkeypatch):
+    monkeypatch.setattr(app_module, "SEND_TIMEOUT_S", 0.3)
+    monkeypatch.setattr(app_module, "CLOSE_TIMEOUT_S", 0.2)
+    app = create_app(DashboardSettings(trials_dir=tmp_path), live, estop)
+
+    async def scenario():
+        stuck = _ScriptedWebSocket(app, reads_nothing=True)  # and never leaves: not even the close frame goes out
+        await asyncio.wait_for(stuck.run(), 2.0)  # its task ends: nothing is held for it
+        return stuck
+
+    assert asyncio.run(scenario()).received == []
 
 
 def test_openapi_lists_the_api_routes(client):
