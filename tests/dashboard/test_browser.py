@@ -580,7 +580,7 @@ def test_a_page_whose_server_is_killed_says_no_connection_within_2_s(browser, tm
                 assert page.text("#no-connection .no-connection-title") == "NO CONNECTION: E-STOP UNAVAILABLE"
                 assert page.page.get_attribute("#estop", "data-state") == "unavailable"
                 assert "UNAVAILABLE" in page.text("#estop-status")
-            # the live page's claims are redrawn at its next frame (every 100 ms)
+            # the live page's claims are redrawn at its next frame (within 200 ms)
             wait_until(lambda: pages[0].text("#safety-state") == "UNKNOWN" and pages[0].text("#trial-state") == "no connection", 0.5,
                        "the live page claims neither a phase nor safety")  # fmt: skip
             for page in pages:

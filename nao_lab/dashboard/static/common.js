@@ -198,6 +198,18 @@ const NaoLab = (() => {
       }
     }
 
+    /** Show no image (the camera turned off): the box's empty text shows instead. */
+    clear() {
+      if (this.image && this.image.close) this.image.close();
+      this.image = null;
+      this.index = null;
+      const ctx = this.canvas.getContext("2d");
+      ctx.clearRect(0, 0, this.canvas.width, this.canvas.height);
+      delete this.box.dataset.frameIndex;
+      delete this.box.dataset.overlayItems;
+      this.box.classList.remove("has-frame");
+    }
+
     draw() {
       if (!this.image) return;
       const ctx = this.canvas.getContext("2d");

@@ -1,10 +1,38 @@
 /* nao-lab dashboard: the live page. A snapshot then deltas over WebSocket (/ws, through
- * NaoLab.Safety's link); the E-STOP is NaoLab.Safety's (static/safety.js). */
+ * NaoLab.Safety's link); the E-STOP is NaoLab.Safety's (static/safety.js).
+ *
+ * The page shares a laptop with the trial it shows, so it costs what it must and no more:
+ * - its plot history is bounded (MAX_POINTS a series, older points thinned): a redraw costs
+ *   the same at 40 s and at 30 min;
+ * - it draws only what changed, once per batch of news, never on a free-running timer: no
+ *   new ticks, no plot redraw; no new camera frame, no camera redraw;
+ * - hidden (another tab, a minimised window) it fetches no camera image and draws nothing;
+ *   the WebSocket, the connection watch and the E-STOP (safety.js) carry on regardless;
+ * - its camera runs at 10 fps, 2 fps or not at all: the control beside the camera's title
+ *   (remembered in localStorage), or ?camera=off / ?camera=2 / ?camera=full in the URL.
+ *
+ * For a benchmark, or a curious operator at the console: window.naoLabLive is the page's
+ * state, and window.naoLabLive.cost() says what the page has cost so far: {draws (plot
+ * redraws), cameraDraws, cameraRequests, framesShown, messages, points (per series),
+ * footholds, cameraMode, hidden}. The page starts on its own (headless included:
+ * `chromium --headless=new --window-size=1920,1080 URL`), nothing needs a click.
+ */
 "use strict";
 
 (() => {
   const { fmt, isNum, text } = NaoLab;
   const Safety = NaoLab.Safety;
+
+  // ------------------------------------------------------------------ bounds
+  // Points a plot series holds. The plots are 700-900 px wide on a 1920x1080 screen: 2000
+  // points are two or more per pixel column, so thinning shows nothing an operator could see,
+  // and uPlot redraws 2000 points in a few ms on a laptop, whatever the trial's length (a
+  // 30 min trial at 50 Hz is 90 000 ticks). When full, every other point of the older half
+  // goes (as the server's live_state.py does): the newest 1000 ticks (20 s at 50 Hz) always
+  // stay at full rate, older ones get coarser the older they are.
+  const MAX_POINTS = 2000;
+  // Footholds the x-y plot holds (two a second: 1000 is 8 min of walking at full detail).
+  const MAX_FOOTHOLDS = 1000;
 
   // ------------------------------------------------------------------ state
   const live = {
@@ -19,6 +47,13 @@
     footholds: [],
     rateSamples: [], // [wall ms, t_s] for the measured loop rate
     framesShown: 0, // camera frames shown since the page opened
+    // what the page has cost since it opened (see cost())
+    draws: 0, // plot redraws
+    cameraDraws: 0, // camera canvas redraws
+    cameraRequests: 0, // GET /api/camera.jpg sent
+    messages: 0, // WebSocket messages applied
+    cameraMode: "full",
+    hidden: false,
   };
 
   function resetHistory() {
@@ -28,9 +63,54 @@
     live.tick = null;
   }
 
+  /** At most `max` of `rows`: the newest half all, the older ones evenly thinned (the first kept). */
+  function decimated(rows, max) {
+    if (rows.length <= max) return rows;
+    const recent = Math.floor(max / 2);
+    const old = rows.length - recent;
+    const stride = Math.ceil(old / (max - recent));
+    const kept = [];
+    for (let i = 0; i < old; i += stride) kept.push(rows[i]);
+    for (let i = old; i < rows.length; i++) kept.push(rows[i]);
+    return kept;
+  }
+
+  /** `values` with every other one of its first `half` gone. */
+  function thinned(values, half) {
+    const kept = [];
+    for (let i = 0; i < half; i += 2) kept.push(values[i]);
+    for (let i = half; i < values.length; i++) kept.push(values[i]);
+    return kept;
+  }
+
+  /** Keep the series within MAX_POINTS: thin their older half, as often as it takes. */
+  function boundSeries() {
+    const s = live.series;
+    while (s.t.length > MAX_POINTS) {
+      const half = Math.floor(s.t.length / 2);
+      for (const key of Object.keys(s)) s[key] = thinned(s[key], half);
+    }
+  }
+
+  /** Keep the footholds within MAX_FOOTHOLDS: thin their older half by pairs (a left and a
+   * right foot each), so both feet's marks stay along the whole path. */
+  function boundFootholds() {
+    while (live.footholds.length > MAX_FOOTHOLDS) {
+      const half = 4 * Math.floor(live.footholds.length / 8); // pairs of pairs
+      live.footholds = live.footholds.filter((_, i) => i >= half || Math.floor(i / 2) % 2 === 0);
+    }
+  }
+
+  function addFootholds(footholds) {
+    live.footholds = live.footholds.concat(footholds);
+    boundFootholds();
+  }
+
   function addTicks(ticks) {
     const s = live.series;
-    for (const tk of ticks) {
+    // a long batch (a snapshot from a server that sends all it has) is thinned evenly on
+    // arrival; the last row, the complete tick, is always kept
+    for (const tk of decimated(ticks, MAX_POINTS)) {
       if (!tk || !isNum(tk.t_s)) continue;
       const n = s.t.length;
       if (n && tk.t_s < s.t[n - 1] - 1e-9) {
@@ -47,6 +127,7 @@
       s.yd.push(tk.y_d_m);
       live.tick = tk;
     }
+    boundSeries();
     if (live.tick) {
       const now = performance.now();
       live.rateSamples.push([now, live.tick.t_s]);
@@ -63,16 +144,22 @@
     live.detections = msg.detections || null;
     addTicks(msg.ticks || []);
     if (!live.tick && msg.tick) addTicks([msg.tick]);
-    live.footholds = (msg.footholds || []).slice();
+    addFootholds(msg.footholds || []);
+    if (msg.detections) newDetections(msg.detections);
     if (msg.frame) newFrame(msg.frame);
     if (isNum(msg.frame_index)) newFrame({ index: msg.frame_index });
     if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
     if (typeof msg.live === "boolean") live.serving = msg.live;
-    camera.view.detections = live.detections;
     markDirty("numbers", "plots", "camera");
   }
 
+  // The keys of a delta that tell nothing new: a heartbeat has only these.
+  const QUIET_KEYS = new Set(["type", "cursor", "since", "generation", "estop", "live"]);
+
   function applyDelta(msg) {
+    const news = Object.keys(msg).some((key) => !QUIET_KEYS.has(key))
+      || (typeof msg.estop === "boolean" && msg.estop !== live.estopLatched)
+      || (typeof msg.live === "boolean" && msg.live !== live.serving);
     if (msg.trial) {
       const previous = live.trial;
       live.trial = msg.trial;
@@ -82,18 +169,13 @@
     if (msg.state) live.state = msg.state;
     if (msg.ticks) addTicks(msg.ticks);
     if (msg.tick) addTicks([msg.tick]);
-    if (msg.footholds) live.footholds.push(...msg.footholds);
+    if (msg.footholds) addFootholds(msg.footholds);
+    if (msg.detections) newDetections(msg.detections);
     if (msg.frame) newFrame(msg.frame);
-    if (msg.detections) {
-      live.detections = msg.detections;
-      camera.view.detections = msg.detections;
-      // drawn with the next frame when one is on its way, else over the shown one now
-      if (camera.loading === null && camera.wanted === camera.view.index) markDirty("camera");
-    }
     if (isNum(msg.frame_index)) newFrame({ index: msg.frame_index });
     if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
     if (typeof msg.live === "boolean") live.serving = msg.live;
-    markDirty("numbers");
+    if (news) markDirty("numbers"); // a heartbeat changes nothing on screen
     if (msg.ticks || msg.tick || msg.footholds) markDirty("plots");
   }
 
@@ -115,26 +197,100 @@
 
   /** One message of the server's stream, then the E-STOP told what it says of the trial. */
   function onMessage(msg) {
+    live.messages += 1;
     if (Array.isArray(msg)) msg.forEach(applyMessage);
     else applyMessage(msg);
+    if (isHidden()) renderTitle(); // the tab's title tells the phase, seen or not
     const safety = live.tick && live.tick.safety;
     Safety.update({
       serving: live.serving, state: live.state, estopLatched: live.estopLatched, robotEstop: Boolean(safety && safety.estop),
     });
   }
 
+  // ------------------------------------------------------------------ hidden pages
+  // A page nobody sees fetches no camera image and draws nothing; it still takes the
+  // server's messages (cheap: they only extend the bounded history), so when shown again it
+  // redraws once from what it kept and is current at once.
+  const isHidden = () => document.visibilityState === "hidden";
+
+  function onVisibility() {
+    live.hidden = isHidden();
+    if (live.hidden) {
+      cancelCameraWake();
+      return;
+    }
+    markDirty("numbers", "plots", "camera");
+    loadFrame();
+  }
+  document.addEventListener("visibilitychange", onVisibility);
+
+  // ------------------------------------------------------------------ camera mode
+  // full: 10 frames a second, live enough to watch a step; "2": two a second, the light mode
+  // for a laptop that also runs the trial; off: no camera image is ever fetched.
+  const CAMERA_MODES = {
+    full: { intervalMs: 100, label: "10 fps" },
+    2: { intervalMs: 500, label: "2 fps · light mode" },
+    off: { intervalMs: null, label: "off · light mode" },
+  };
+  const CAMERA_MODE_KEY = "naoLab.cameraMode";
+
+  /** The URL's ?camera=..., else the one chosen last on this browser, else full rate. */
+  function initialCameraMode() {
+    const asked = new URLSearchParams(location.search).get("camera");
+    if (asked !== null && Object.hasOwn(CAMERA_MODES, asked)) return asked;
+    try {
+      const stored = localStorage.getItem(CAMERA_MODE_KEY);
+      if (stored !== null && Object.hasOwn(CAMERA_MODES, stored)) return stored;
+    } catch (error) { /* no storage (a private window): the default */ }
+    return "full";
+  }
+
+  /** Remember a mode chosen on the page; a URL that names another is changed to match. */
+  function rememberCameraMode(mode) {
+    try {
+      localStorage.setItem(CAMERA_MODE_KEY, mode);
+    } catch (error) { /* not remembered: it still applies to this page */ }
+    const url = new URL(location.href);
+    if (url.searchParams.has("camera")) {
+      url.searchParams.set("camera", mode);
+      history.replaceState(history.state, "", url);
+    }
+  }
+
+  function setCameraMode(mode) {
+    live.cameraMode = mode;
+    document.body.dataset.camera = mode;
+    select.value = mode;
+    text("camera-empty", mode === "off" ? "camera off (light mode): no images are fetched" : "no camera frame yet");
+    camera.asked = null; // the newest frame is wanted anew
+    cancelCameraWake();
+    if (mode === "off") {
+      camera.view.clear();
+      camera.shownStamp = null;
+    }
+    markDirty("camera");
+    loadFrame();
+  }
+
+  const select = document.getElementById("camera-mode");
+  select.addEventListener("change", () => {
+    rememberCameraMode(select.value);
+    setCameraMode(select.value);
+  });
+
   // ------------------------------------------------------------------ camera
-  // Each new frame index is fetched once and drawn, with its overlay, on one canvas when
-  // decoded: the shown frame never blanks while the next one loads, and a slow link skips
-  // frames instead of queueing them.
-  // At most 10 frames a second (the newest each time): live enough to watch a step, and
-  // light enough for a lab laptop that also runs the trial.
-  const MIN_FRAME_INTERVAL_MS = 100;
+  // Each new frame index is fetched once (the server answers its newest frame) and drawn,
+  // with its overlay, on one canvas when decoded: the shown frame never blanks while the next
+  // one loads, and a slow link skips frames instead of queueing them. The canvas is drawn
+  // only when a frame arrived (or the overlay of the frame shown), never on a timer.
   const cameraBox = document.getElementById("camera");
   const camera = {
     view: new NaoLab.CameraView(document.getElementById("camera-picture"), cameraBox),
-    loading: null, wanted: null, loads: [], lastRequest: -Infinity, timer: null,
+    loading: false, wanted: null, asked: null, lastRequest: -Infinity, timer: null, loads: [],
+    shownStamp: null, // the stamp [ns] of the frame shown (X-Stamp-Ns)
+    recentDetections: [], // the last detections, to draw each frame with its own
   };
+  const RECENT_DETECTIONS = 32;
 
   function newFrame(frame) {
     if (!frame || !isNum(frame.index)) return;
@@ -143,50 +299,102 @@
     loadFrame();
   }
 
-  async function loadFrame() {
-    if (camera.loading !== null || camera.wanted === null || camera.wanted === camera.view.index) return;
-    const wait = camera.lastRequest + MIN_FRAME_INTERVAL_MS - performance.now();
+  function newDetections(detections) {
+    live.detections = detections;
+    camera.recentDetections.push(detections);
+    if (camera.recentDetections.length > RECENT_DETECTIONS) camera.recentDetections.shift();
+    // the overlay of the frame on screen came after it: drawn over it now, once
+    if (isNum(camera.shownStamp) && Number(detections.stamp_ns) === camera.shownStamp) {
+      camera.view.detections = detections;
+      markDirty("camera");
+    }
+  }
+
+  /** The detections of the frame taken at `stamp` [ns]: the newest not after it. */
+  function detectionsFor(stamp) {
+    const recent = camera.recentDetections;
+    if (!isNum(stamp)) return live.detections;
+    let best = null;
+    for (const detections of recent) {
+      if (Number(detections.stamp_ns) <= stamp) best = detections;
+    }
+    return best || recent[0] || live.detections;
+  }
+
+  function cancelCameraWake() {
+    if (camera.timer !== null) clearTimeout(camera.timer);
+    camera.timer = null;
+  }
+
+  function wakeCameraIn(ms) {
+    if (camera.timer === null) {
+      camera.timer = setTimeout(() => {
+        camera.timer = null;
+        loadFrame();
+      }, ms);
+    }
+  }
+
+  /** Fetch the newest frame if one is wanted, allowed (mode, visible) and due. */
+  function loadFrame() {
+    const interval = CAMERA_MODES[live.cameraMode].intervalMs;
+    if (interval === null || isHidden() || camera.loading) return;
+    if (camera.wanted === null || camera.wanted === camera.asked) return;
+    const wait = camera.lastRequest + interval - performance.now();
     if (wait > 0) {
-      if (camera.timer === null) {
-        camera.timer = setTimeout(() => {
-          camera.timer = null;
-          loadFrame();
-        }, wait);
-      }
+      wakeCameraIn(wait);
       return;
     }
-    const index = camera.wanted;
-    camera.loading = index;
+    fetchFrame(camera.wanted);
+  }
+
+  async function fetchFrame(index) {
+    camera.loading = true;
+    camera.asked = index;
     camera.lastRequest = performance.now();
+    live.cameraRequests += 1;
     try {
       const response = await fetch(`/api/camera.jpg?i=${encodeURIComponent(index)}`, { headers: NaoLab.headers(), cache: "no-store" });
       if (!response.ok) throw new Error(`HTTP ${response.status}`);
+      // the server answers its newest frame, which may be newer than the one asked for
+      const served = Number(response.headers.get("X-Frame-Index"));
+      const stamp = Number(response.headers.get("X-Stamp-Ns"));
       const cam = live.trial && live.trial.camera;
       camera.view.size = cam ? [cam.width, cam.height] : null;
       const image = await NaoLab.decodeImage(await response.blob(), camera.view.drawWidth());
-      camera.view.setImage(image, index);
-      live.framesShown += 1;
-      const now = performance.now();
-      camera.loads.push(now);
-      while (camera.loads.length > 2 && now - camera.loads[0] > 2000) camera.loads.shift();
-      markDirty("camera");
-      camera.loading = null;
+      if (live.cameraMode === "off") {
+        if (image.close) image.close(); // turned off while it loaded
+      } else {
+        camera.view.setImage(image, isNum(served) ? served : index);
+        camera.shownStamp = isNum(stamp) ? stamp : null;
+        camera.view.detections = detectionsFor(camera.shownStamp);
+        live.framesShown += 1;
+        const now = performance.now();
+        camera.loads.push(now);
+        while (camera.loads.length > 2 && now - camera.loads[0] > 2000) camera.loads.shift();
+        markDirty("camera");
+      }
+      camera.loading = false;
       loadFrame();
     } catch (error) {
-      camera.loading = null;
-      setTimeout(loadFrame, 250);
+      camera.loading = false;
+      camera.asked = null; // tried again shortly
+      wakeCameraIn(250);
     }
   }
 
   function renderCamera() {
+    live.cameraDraws += 1;
     const cam = live.trial && live.trial.camera;
     camera.view.size = cam ? [cam.width, cam.height] : null;
     camera.view.path = live.trial && live.trial.path_px;
     camera.view.draw();
     const loads = camera.loads;
     const fps = loads.length > 1 ? (loads.length - 1) / ((loads[loads.length - 1] - loads[0]) / 1000) : null;
-    text("camera-info", camera.view.index === null ? "no frame yet"
-      : `frame ${camera.view.index} · ${fmt(fps, 1)} fps` + (cam && cam.source ? ` · ${cam.source}` : ""));
+    const mode = CAMERA_MODES[live.cameraMode].label;
+    if (live.cameraMode === "off") text("camera-info", `camera ${mode}`);
+    else if (camera.view.index === null) text("camera-info", `no frame yet (${mode})`);
+    else text("camera-info", `frame ${camera.view.index} · ${fmt(fps, 1)} fps shown (${mode})` + (cam && cam.source ? ` · ${cam.source}` : ""));
   }
 
   // ------------------------------------------------------------------ plots
@@ -207,6 +415,7 @@
   });
 
   function renderPlots() {
+    live.draws += 1;
     const s = live.series;
     plotX.setData([s.t, s.xb, s.xd]);
     plotErr.setData([s.t, s.err]);
@@ -214,44 +423,59 @@
     plotFeet.setData(NaoLab.footholdData(s.xd, s.yd, live.footholds));
   }
 
-  // ------------------------------------------------------------------ one render loop
-  // Messages only mark what changed; one animation frame every 100 ms redraws all of it (the
-  // plots every other time), so the browser composites at most 10 frames a second, and the
-  // page stays light on a machine that also runs the trial.
-  const RENDER_PERIOD_MS = 100;
-  const PLOT_PERIOD_MS = 200;
+  // ------------------------------------------------------------------ drawing, on news only
+  // Messages only mark what changed and ask for one animation frame (at most one pending);
+  // it draws the marked parts, each no more often than its period: the camera as its frames
+  // come (10 a second at most), numbers and plots 5 times a second, in the same frame (one
+  // composite for both; a plot moves a few pixels in 200 ms, and numbers read from two
+  // metres need no more: measured, drawing them 10 times a second cost a headless 1080p page
+  // a quarter more CPU). Nothing marked, nothing runs: a silent trial costs the page nothing
+  // but its heartbeats.
+  const PERIOD_MS = { numbers: 200, camera: 100, plots: 200 };
+  const SLACK_MS = 20; // an animation frame comes up to a frame early or late
   const dirty = { numbers: false, plots: false, camera: false };
-  let lastPlots = -Infinity;
+  const lastDrawn = { numbers: -Infinity, plots: -Infinity, camera: -Infinity };
+  const RENDERERS = { numbers: renderNumbers, plots: renderPlots, camera: renderCamera };
   let frameQueued = false;
+  let wakeTimer = null;
 
   function markDirty(...parts) {
     for (const part of parts) dirty[part] = true;
+    scheduleFrame();
+  }
+
+  /** One animation frame for what is marked, when the soonest of it is due. */
+  function scheduleFrame() {
+    if (frameQueued || wakeTimer !== null || isHidden()) return;
+    const marked = Object.keys(dirty).filter((part) => dirty[part]);
+    if (!marked.length) return;
+    const now = performance.now();
+    const wait = Math.min(...marked.map((part) => lastDrawn[part] + PERIOD_MS[part] - SLACK_MS - now));
+    if (wait > 0) {
+      wakeTimer = setTimeout(() => {
+        wakeTimer = null;
+        scheduleFrame();
+      }, wait);
+      return;
+    }
+    frameQueued = true;
+    requestAnimationFrame(renderFrame);
   }
 
   function renderFrame() {
     frameQueued = false;
+    if (isHidden()) return; // drawn once when shown again
     const now = performance.now();
-    if (dirty.camera) {
-      dirty.camera = false;
-      renderCamera();
+    for (const part of Object.keys(RENDERERS)) {
+      if (dirty[part] && now - lastDrawn[part] >= PERIOD_MS[part] - SLACK_MS) {
+        dirty[part] = false;
+        lastDrawn[part] = now;
+        RENDERERS[part]();
+      }
     }
-    if (dirty.numbers) {
-      dirty.numbers = false;
-      renderNumbers();
-    }
-    if (dirty.plots && now - lastPlots >= PLOT_PERIOD_MS - 20) {
-      dirty.plots = false;
-      lastPlots = now;
-      renderPlots();
-    }
+    scheduleFrame(); // what is still marked and not yet due
   }
 
-  setInterval(() => {
-    if (!frameQueued && (dirty.camera || dirty.numbers || dirty.plots)) {
-      frameQueued = true;
-      requestAnimationFrame(renderFrame);
-    }
-  }, RENDER_PERIOD_MS);
   window.addEventListener("resize", () => markDirty("camera"));
 
   // ------------------------------------------------------------------ numbers
@@ -271,7 +495,14 @@
       if (kind === "real") parts.unshift("A REAL NAO MOVES");
       text("robot-detail", parts.join(" · "));
     }
-    document.title = `nao-lab · ${robot ? NaoLab.KIND_LABEL[kind] || kind : "live"} · ${live.state.state}`;
+    renderTitle();
+  }
+
+  function renderTitle() {
+    const robot = live.trial && live.trial.robot;
+    const kind = robot ? robot.kind || "real" : "none";
+    const title = `nao-lab · ${robot ? NaoLab.KIND_LABEL[kind] || kind : "live"} · ${live.state.state}`;
+    if (document.title !== title) document.title = title;
   }
 
   function renderChecklist() {
@@ -323,7 +554,7 @@
   function lastTrialPhase() {
     if (!lastTrial.asked) {
       loadLastTrial();
-      setInterval(() => { if (live.serving === false && !live.trial) loadLastTrial(); }, 15000);
+      setInterval(() => { if (live.serving === false && !live.trial && !isHidden()) loadLastTrial(); }, 15000);
     }
     const row = lastTrial.row;
     if (!row) return ["idle", "no trial running: this dashboard shows the recorded trials", null];
@@ -354,10 +585,21 @@
     if (href) link.href = href;
   }
 
+  /** DEGRADED, with why, while the last tick says the trial runs degraded (a tick without
+   * the field, from an older trial, says nothing: no badge). */
+  function renderDegraded(tk) {
+    const degraded = Boolean(tk && tk.degraded === true);
+    const badge = document.getElementById("degraded");
+    badge.hidden = !degraded;
+    const reasons = degraded && Array.isArray(tk.degraded_reasons) ? tk.degraded_reasons.map(String) : [];
+    text("degraded-reasons", reasons.join(" · "));
+  }
+
   function renderNumbers() {
     const tk = live.tick;
     const st = live.state || { state: "idle" };
     renderPhase();
+    renderDegraded(tk);
     text("trial-message", st.message || "");
 
     const duration = (tk && tk.duration_s) || (live.trial && live.trial.duration_s);
@@ -411,12 +653,29 @@
     renderChecklist();
   }
 
+  // ------------------------------------------------------------------ start
+  /** What the page has cost since it opened (for a benchmark: read it over CDP). */
+  live.cost = () => ({
+    draws: live.draws,
+    cameraDraws: live.cameraDraws,
+    cameraRequests: live.cameraRequests,
+    framesShown: live.framesShown,
+    messages: live.messages,
+    points: live.series.t.length,
+    footholds: live.footholds.length,
+    cameraMode: live.cameraMode,
+    hidden: live.hidden,
+  });
+
   document.getElementById("trials-link").href = NaoLab.withToken("/trials");
 
-  // for tests and for debugging from the console
+  // for tests, benchmarks and debugging from the console
   window.naoLabLive = live;
+  live.hidden = isHidden();
+  setCameraMode(initialCameraMode());
   // a lost link changes what the page may claim (phase, safety): redraw them at once
   Safety.onLink(() => markDirty("numbers"));
   markDirty("numbers", "plots", "camera");
-  Safety.connect("/ws", onMessage);
+  // the snapshot is decimated by the server to what the page plots
+  Safety.connect(`/ws?max_points=${MAX_POINTS}`, onMessage);
 })();

@@ -22,6 +22,10 @@ NaoLab.Safety = (() => {
   const RETRY_MS = 500;
   /** A connection attempt that has not opened by then is given up and tried again [ms]. */
   const CONNECT_TIMEOUT_MS = 2000;
+  /** How long an open socket may wait for its first message before it is tried again [ms]:
+   * the first is a snapshot, which a busy machine may take seconds to build and send (the
+   * page says NO CONNECTION meanwhile all the same: it has heard nothing). */
+  const FIRST_MESSAGE_TIMEOUT_MS = 5000;
   const WATCH_PERIOD_MS = 100;
   const FINAL_STATES = ["done", "refused", "aborted"];
   const PHASE_LABEL = {
@@ -97,7 +101,8 @@ NaoLab.Safety = (() => {
 
   // ------------------------------------------------------------------ the link
   let socket = null;
-  let openedAt = 0;
+  let openedAt = 0; // when the socket was created (connecting)
+  let openAt = 0; // when it opened
 
   function wsUrl(path) {
     const scheme = location.protocol === "https:" ? "wss:" : "ws:";
@@ -114,7 +119,10 @@ NaoLab.Safety = (() => {
     }
     socket = ws;
     openedAt = performance.now();
-    ws.onopen = () => { status.connections += 1; };
+    ws.onopen = () => {
+      status.connections += 1;
+      openAt = performance.now();
+    };
     ws.onmessage = (event) => {
       status.lastMessageAt = performance.now();
       let msg;
@@ -139,7 +147,10 @@ NaoLab.Safety = (() => {
   function watch() {
     const now = performance.now();
     const silentMs = now - status.lastMessageAt;
-    if (socket && socket.readyState === WebSocket.OPEN && silentMs > SILENCE_LIMIT_MS) {
+    // a new socket's silence counts from when it opened, not from the last socket's last message
+    const heard = status.lastMessageAt > openAt;
+    const socketSilentMs = now - (heard ? status.lastMessageAt : openAt);
+    if (socket && socket.readyState === WebSocket.OPEN && socketSilentMs > (heard ? SILENCE_LIMIT_MS : FIRST_MESSAGE_TIMEOUT_MS)) {
       socket.close(); // onclose reconnects
     } else if (socket && socket.readyState === WebSocket.CONNECTING && now - openedAt > CONNECT_TIMEOUT_MS) {
       socket.close();
@@ -169,6 +180,10 @@ NaoLab.Safety = (() => {
     }
   }
   setInterval(watch, WATCH_PERIOD_MS);
+  // The link and the E-STOP never pause, hidden or not (the live page stops drawing when
+  // hidden, not this). A browser slows a hidden page's timers to once a second: shown again,
+  // the page judges its link at once rather than at the next slowed tick.
+  document.addEventListener("visibilitychange", watch);
 
   /** For the pages without the live view: the server's status stream, into the E-STOP. */
   function connectStatus() {
