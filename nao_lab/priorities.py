@@ -15,7 +15,7 @@ the loop's priority, not below it (a browser at nice 0 would otherwise take its 
 helpers give way. Real-time scheduling needs one of, run once by the lab::
 
     sudo setcap cap_sys_nice+ep "$(readlink -f "$(which python3)")"    # this interpreter may
-    # or, in /etc/security/limits.d/nao-lab.conf: @nao-lab - rtprio 20  (then `ulimit -r` says 20)
+    # or, in /etc/security/limits.d/nao-lab.conf: "<user> - rtprio 20" (log in again: `ulimit -r` says 20)
 
 ``trial.realtime: auto`` (the default) takes what is allowed and says which, ``off`` keeps the
 ordinary priority for loop and vision (the helpers still give way). The kernel keeps 5 % of
