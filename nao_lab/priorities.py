@@ -7,8 +7,10 @@ editor and Choregraphe. The order this module sets up:
    (SCHED_FIFO, the loop above vision) where the user allows it, else a negative nice where
    allowed, else the ordinary priority (nice 0) of any program the user runs;
 2. the trial's helpers after any ordinary program: the dashboard server and the live view's
-   JPEG encoder at nice +:data:`HELPER_NICE`, the log writer at SCHED_IDLE (its compression
-   runs in what time is left; its queue is long, see :mod:`nao_lab.log.writer`).
+   JPEG encoder at nice +:data:`HELPER_NICE`, the log writer at nice +:data:`WRITER_NICE`
+   (its queue is long, see :mod:`nao_lab.log.writer`; not SCHED_IDLE: beside two busy
+   programs an idle-class writer got a few thousandths of a core, and a 30 s trial's log was
+   still not written two minutes after the trial).
 
 An unprivileged process may always lower its own priority, never raise it: so vision runs at
 the loop's priority, not below it (a browser at nice 0 would otherwise take its core), and the
@@ -47,6 +49,9 @@ COMPANION_RT_PRIORITY = 1
 FAVOURED_NICE = -5
 #: The nice of the trial's helpers: the dashboard server, the live view's encoder.
 HELPER_NICE = 10
+#: The nice of the log writer: after the loop and vision, yet a share of the CPU against a
+#: busy program (nice 0 weighs 3x nice +5): the log of a trial is written whatever else runs.
+WRITER_NICE = 5
 #: What the lab runs once to allow real-time scheduling (said when it is not allowed).
 REALTIME_HINT = ("allow real-time scheduling once: sudo setcap cap_sys_nice+ep \"$(readlink -f \"$(which python3)\")\", "
                  "or rtprio 20 in /etc/security/limits.d (ulimit -r)")  # fmt: skip
@@ -72,7 +77,7 @@ class PriorityPlan:
     def for_role(self, role: str) -> str:
         """The priority of ``role`` ("loop", "vision", "companion", "helper", "writer") in words."""
         if role == "writer":
-            return "SCHED_IDLE"
+            return f"nice +{WRITER_NICE}"
         if role == "helper" or (role == "companion" and self.mode != "realtime"):
             return f"nice +{HELPER_NICE}"
         if role == "companion":

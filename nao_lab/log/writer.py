@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from nao_lab.ipc import name_this_process, send_quietly
+from nao_lab.priorities import WRITER_NICE, yield_this_thread
 from nao_lab.log.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, compressed_image
 
 #: Metadata record the writer writes itself at the start of every log.
@@ -120,23 +121,15 @@ def writer_main(
 
 
 def _lower_priority() -> None:
-    """Make the writer yield the CPU to the control loop whenever both want it.
+    """Make the writer yield the CPU to the control loop and vision whenever they want it.
 
-    On Linux SCHED_IDLE: the scheduler preempts the writer as soon as the loop wakes up, which
-    a high nice value alone does not guarantee on a 2-core laptop. The writer needs ~10% of a
-    core for a 1080p image per tick, so it keeps up on any machine that is not saturated; if it
-    falls behind, messages are dropped and counted, never the loop delayed.
+    A higher nice (:data:`nao_lab.priorities.WRITER_NICE`): the loop and vision (real time, or
+    nice 0 and below) come first, and the writer still gets its share beside a busy program,
+    so that the log is written whatever else runs. It needs ~10 % of a core for a 1080p image
+    per tick; if it falls behind, its queue grows, then messages are dropped and counted,
+    never the loop delayed.
     """
-    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_IDLE"):
-        try:
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-            return
-        except OSError:
-            pass
-    try:
-        os.nice(10)
-    except OSError:
-        pass
+    yield_this_thread(WRITER_NICE)
 
 
 class _LogWriter:

@@ -43,7 +43,7 @@ def test_probing_what_is_allowed_changes_nothing_here():
     assert plan.mode in ("realtime", "nice", "normal") and plan.detail
     off = plan_priorities("off")
     assert off.mode == "normal" and off.for_role("loop") == off.for_role("vision") == "nice 0"
-    assert off.for_role("helper") == "nice +10" and off.for_role("writer") == "SCHED_IDLE"
+    assert off.for_role("helper") == "nice +10" and off.for_role("writer") == "nice +5"
 
 
 def test_a_live_trial_runs_its_loop_and_vision_first_and_its_helpers_after_any_program(tmp_path):
@@ -72,7 +72,7 @@ def test_a_live_trial_runs_its_loop_and_vision_first_and_its_helpers_after_any_p
             result = parts.runner.run()
     assert result.abort is None and result.stop.standing is True
     assert seen["loop"] == plan.for_role("loop") and seen["vision"] == plan.for_role("vision")
-    assert seen["dashboard"] == "nice +10" and seen["writer"] == "SCHED_IDLE"
+    assert seen["dashboard"] == "nice +10" and seen["writer"] == "nice +5"
     if os.cpu_count() >= 2:  # the loop and vision on cores of their own
         assert seen["loop_cpus"].isdisjoint(seen["vision_cpus"]), seen
     if plan.mode == "realtime":
@@ -105,7 +105,7 @@ def test_without_the_privilege_vision_runs_at_the_loops_priority_and_the_log_say
     assert metrics["priorities"] == {"mode": "normal", "loop": "nice 0", "vision": "nice 0"}  # vision is not below the loop
     metadata = read_log(metrics["log_path"]).metadata["priorities"]
     assert metadata["mode"] == "normal" and "setcap cap_sys_nice+ep" in metadata["detail"] and "ulimit -r" in metadata["detail"]
-    assert metadata["dashboard_server"] == "nice +10" and metadata["log_writer"] == "SCHED_IDLE"
+    assert metadata["dashboard_server"] == "nice +10" and metadata["log_writer"] == "nice +5"
 
 
 def test_trial_realtime_takes_auto_off_and_yamls_booleans(tmp_path):
