@@ -52,6 +52,10 @@ HELPER_NICE = 10
 #: The nice of the log writer: after the loop and vision, yet a share of the CPU against a
 #: busy program (nice 0 weighs 3x nice +5): the log of a trial is written whatever else runs.
 WRITER_NICE = 5
+#: Without real time the loop wakes this long before each tick and waits on the CPU [s]: a
+#: woken task waits for the running one's time slice (a browser's, 1-4 ms p99 here), one that
+#: is already running does not. It costs 7.5 % of a core at 50 Hz; real time needs none.
+WAKE_SPIN_S = 0.0015
 #: What the lab runs once to allow real-time scheduling (said when it is not allowed).
 REALTIME_HINT = ("allow real-time scheduling once: sudo setcap cap_sys_nice+ep \"$(readlink -f \"$(which python3)\")\", "
                  "or rtprio 20 in /etc/security/limits.d (ulimit -r)")  # fmt: skip
@@ -85,6 +89,11 @@ class PriorityPlan:
         if self.mode == "realtime":
             return f"SCHED_FIFO {LOOP_RT_PRIORITY if role == 'loop' else VISION_RT_PRIORITY}"
         return f"nice {FAVOURED_NICE}" if self.mode == "nice" else "nice 0"
+
+    @property
+    def wake_spin_s(self) -> float:
+        """How early the loop wakes before each tick to wait on the CPU [s] (:data:`WAKE_SPIN_S`)."""
+        return 0.0 if self.mode == "realtime" else WAKE_SPIN_S
 
     def as_metadata(self) -> dict[str, str]:
         """The plan for the log's metadata (strings)."""
@@ -128,14 +137,14 @@ def favour_this_thread(plan: PriorityPlan, role: str) -> str:
 
 
 def favour_companions(plan: PriorityPlan) -> list[int]:
-    """Under real time, this process's other threads at :data:`COMPANION_RT_PRIORITY` on the
-    calling thread's cores (see the module's note on the GIL); otherwise nothing.
+    """This process's other threads on the calling thread's cores, and under real time at
+    :data:`COMPANION_RT_PRIORITY` (see the module's note on the GIL): a companion that holds
+    the GIL when the favoured thread wakes is then on its core, and runs at once to give it
+    back, not after a browser's time slice on the other core.
 
     Returns:
         The thread ids changed (for :func:`ordinary_threads`).
     """
-    if plan.mode != "realtime":
-        return []
     me = threading.get_native_id()
     changed = []
     try:
@@ -147,7 +156,8 @@ def favour_companions(plan: PriorityPlan) -> list[int]:
         if tid == me:
             continue
         try:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(COMPANION_RT_PRIORITY))
+            if plan.mode == "realtime":
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(COMPANION_RT_PRIORITY))
             os.sched_setaffinity(tid, cpus)
             changed.append(tid)
         except (OSError, AttributeError):
@@ -156,7 +166,8 @@ def favour_companions(plan: PriorityPlan) -> list[int]:
 
 
 def ordinary_threads(tids: list[int]) -> None:
-    """Threads :func:`favour_companions` changed back to the ordinary policy, on every core."""
+    """Threads :func:`favour_companions` changed back to the ordinary policy (their nice as it
+    was), on every core."""
     for tid in tids:
         try:
             os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))

@@ -589,7 +589,7 @@ class TrialRunner:
                     self.robot.request_state()
                     requested_tick = tick
                     continue  # a frame may be due before the tick
-                self.clock.sleep_until_ns(deadline_ns)
+                self._wait_for_tick(deadline_ns)
                 woke_ns = self.clock.now_ns()
                 lateness_ns = woke_ns - deadline_ns
                 self._lateness_ms.append(lateness_ns / 1e6)
@@ -642,6 +642,14 @@ class TrialRunner:
         self.phases.enter(ended, end_ns, abort.reason if abort else None, abort.message if abort else self._stop.summary)
         self._event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else (" early: camera ended" if camera_ended else "")))
         return self._result(abort, ticks_run, overruns, camera_ended, run_ns * 1e-9 / wall_s if wall_s > 0 else None)
+
+    def _wait_for_tick(self, deadline_ns: int) -> None:
+        """Until the tick's deadline; live without real-time priority, the last
+        ``priorities.wake_spin_s`` on the CPU (see :data:`nao_lab.priorities.WAKE_SPIN_S`)."""
+        spin_ns = int(self.settings.priorities.wake_spin_s * 1e9) if self.clock.realtime else 0
+        self.clock.sleep_until_ns(deadline_ns - spin_ns)
+        while spin_ns and self.clock.now_ns() < deadline_ns:
+            pass  # the loop is running when the tick comes: no browser's time slice to wait out
 
     def _outside_abort(self, tick: int, where: str = "") -> Abort | None:
         """What stops the trial from outside the control loop's own state: the e-stop, a

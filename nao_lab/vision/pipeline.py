@@ -31,6 +31,7 @@ import concurrent.futures
 import dataclasses
 import multiprocessing
 import multiprocessing.connection
+import os
 import threading
 import time
 from collections import deque
@@ -398,6 +399,17 @@ class VisionSpec:
     priorities: PriorityPlan = field(default_factory=PriorityPlan)
 
 
+def _own_session() -> None:
+    """The worker in a session of its own: where the kernel groups tasks by session for the
+    CPU (autogroup, on by default in desktop Linux), its detection then gets a session's fair
+    share of its core, not one task's share among the many of a browser started from the
+    same terminal. No privilege is needed. (Ctrl-C no longer reaches it: the trial stops it.)"""
+    try:
+        os.setsid()
+    except (OSError, AttributeError):
+        pass  # a session leader already, or not a POSIX system
+
+
 def _favour_vision(plan: PriorityPlan) -> str:
     """The worker's detection at the control loop's priority, on the last core (the loop
     keeps to the first): a browser or an editor never takes its core. Under real time its
@@ -513,6 +525,7 @@ def _worker(requests: multiprocessing.connection.Connection, connection: multipr
     from nao_lab.vision.sources import quiet_opencv
 
     name_this_process("nao-lab-vision")
+    _own_session()
     quiet_opencv()
     # the encoder first: its thread keeps the process's cores and ordinary policy (then lowers
     # its own), while the detection's thread goes to the last core and the loop's priority
