@@ -99,7 +99,8 @@ class PriorityPlan:
         """The plan for the log's metadata (strings)."""
         return {"requested": self.requested, "mode": self.mode, "detail": self.detail, "loop": self.for_role("loop"),
                 "vision": self.for_role("vision"), "dashboard_server": self.for_role("helper"), "live_view_encoder": self.for_role("companion"),
-                "log_writer": self.for_role("writer"), "autogroup": _autogroup()}  # fmt: skip
+                "log_writer": self.for_role("writer"), "autogroup": _autogroup(),
+                "loop_wakes_early_ms": f"{1e3 * self.wake_spin_s:g}"}  # fmt: skip
 
 
 def plan_priorities(requested: str = "auto") -> PriorityPlan:
