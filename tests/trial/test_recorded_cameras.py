@@ -218,7 +218,10 @@ def test_a_peer_written_from_naoqis_documentation_that_tips_over_aborts_with_fel
     assert not log.truncated and validate_log(metrics["log_path"]).ok
     events = [m for m in log.messages if m.topic == "/trial/events"]
     abort = next(m for m in events if m.message["message"].startswith("abort (fell)"))
-    assert 0 < abort.stamp_ns - tipped_ns <= 200_000_000  # within 0.2 s of the tilt crossing 30 deg
+    # within 0.2 s of the tilt crossing 30 deg; the reading is stamped when it was asked for, and
+    # a peer on the same machine that answers late (behind the trial's real-time threads, on a
+    # busy machine) sampled the tilt up to a reply's time after that stamp
+    assert -50_000_000 < abort.stamp_ns - tipped_ns <= 200_000_000
     assert any(m.message["name"] == "nao_lab.trial.start" and "lift_step" in m.message["message"] for m in events)
     assert [m for m in log.messages if m.topic == schemas.BODY_SENSORS_TOPIC]
     # what the peer received: 50 Hz, NAOqi joint names within the limits, no NaN, one hip motor
