@@ -164,7 +164,9 @@ def test_a_300_ms_reply_keeps_the_grid_holds_the_targets_and_a_2_s_stall_aborts(
 def test_the_dcm_mode_runs_a_trial_from_the_config(emulator, tmp_path):
     config = tmp_path / "dcm.yaml"
     config.write_text("name: dcm\nnaoqi:\n  mode: dcm\n")
-    code, metrics, stderr = _finish(_trial(emulator.url, tmp_path, "--duration", "3", "--config", str(config)))
+    # 5 s: the metrics window (the second half) of a 3 s trial is the emulator's cold start,
+    # 8.1 mm on a first client against 2.7-3.7 mm on the next ones
+    code, metrics, stderr = _finish(_trial(emulator.url, tmp_path, "--duration", "5", "--config", str(config)))
     assert code == 0, stderr
     log = read_log(metrics["log_path"])
     methods = {c["method"] for m in log.messages if m.topic == "/robot/calls" for c in m.message["calls"]}
