@@ -347,7 +347,8 @@ class TrialRunner:
         self._frame_latency_ms: list[float] = []
         self._lateness_ms: list[float] = []
         self._lost_ticks = 0
-        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share)
+        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share,
+                                    lambda: getattr(self.vision, "pid", None))  # fmt: skip
         self._lead = CaptureLead(settings.capture_lead_s, 1.0 / settings.rate_hz)
         self._vision_lagging = False  # the worker's last result came while it was behind
         self._camera_ended = False  # the recording played its last frame
@@ -839,7 +840,7 @@ class TrialRunner:
     def _unless_starved(self, abort: Abort) -> Abort:
         """A lost tag or a missing frame is ``vision_starved`` when vision went without the CPU."""
         why = self._health.starved(self.clock.now_ns(), self.vision.frames_captured, self.vision.frames_processed,
-                                   self._vision_lagging or self._lead.saturated)  # fmt: skip
+                                   self._vision_lagging or self._lead.saturated, self.safety.limits.tag_lost_timeout_s)  # fmt: skip
         return abort if why is None else Abort("vision_starved", why, abort.stamp_ns)
 
     def _collect(self, t_s: float, estimate: BaseEstimate, output: ControlOutput, truth: WorldState | None) -> None:
