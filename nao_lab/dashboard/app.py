@@ -14,11 +14,14 @@ GET  /api/state?max_points=N                    the live snapshot (:mod:`.live_s
                                                 its ticks decimated to N when given
 GET  /api/camera.jpg                            the newest camera frame (image/jpeg, no-store);
                                                 404 before the first; X-Frame-Index, X-Stamp-Ns
-WS   /ws?max_points=N                           {"type": "snapshot", ...} at once (its ticks
+WS   /ws?max_points=N&camera=full|2|off          {"type": "snapshot", ...} at once (its ticks
                                                 decimated to N, 2000 unless given), then a
                                                 delta every 50 ms when something changed (at
                                                 least every 250 ms: the heartbeat), each with
-                                                "estop" and "live"
+                                                "estop" and "live"; and the camera's newest
+                                                frames as binary messages (:func:`camera_message`)
+                                                at the rate asked for (off unless asked; the page
+                                                changes it by sending {"camera": mode})
 WS   /ws/status                                 {"type": "status", "state", "estop", "live"} at
                                                 once, on change and at least every 250 ms (the
                                                 pages without the live view)
@@ -44,8 +47,11 @@ next message only once the previous one is written out (the transport takes it),
 message is the delta since the last one *sent*, so a slow browser gets fewer, larger
 messages carrying the newest state, holds at most one message and the transport's buffer
 on the server, and delays no other browser; one that takes no message for
-:data:`SEND_TIMEOUT_S` is dropped (it reconnects to a fresh snapshot). The camera route
-answers the newest frame, whatever frame a page asks for.
+:data:`SEND_TIMEOUT_S` is dropped (it reconnects to a fresh snapshot). The camera's frames
+go the same way, on the page's own socket: a frame is sent when the page's rate allows it
+and the previous message is out, and it is always the newest (a browser's HTTP request per
+frame cost a headless 1080p page more CPU than decoding the frame). The camera route
+answers the newest frame, whatever frame a client asks for.
 
 There is no ``/docs``: FastAPI's Swagger UI loads its scripts from a CDN, and the pages load
 nothing from elsewhere; ``/openapi.json`` documents the API.
@@ -54,6 +60,7 @@ nothing from elsewhere; ``/openapi.json`` documents the API.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import threading
@@ -61,7 +68,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import FastAPI, HTTPException, Query, Request, WebSocket
 from fastapi import Path as PathParameter
@@ -95,6 +102,10 @@ WS_SNAPSHOT_MAX_POINTS = 2000
 #: How long closing a WebSocket may wait for its browser [s]: a browser that reads nothing
 #: must not hold the connection's task (and its unsent buffer) until the TCP keepalive ends it.
 CLOSE_TIMEOUT_S = 1.0
+#: Longest text a page may send on its WebSocket (its camera mode); longer is ignored.
+MAX_HEARD_CHARS = 200
+#: The live page's camera modes: the shortest time between two frames sent [s] (None: none).
+CAMERA_MODES = {"full": 0.0, "2": 0.5, "off": None}
 # The keys of a delta that carries no news.
 _DELTA_HEAD = frozenset({"type", "cursor", "since", "generation"})
 
@@ -122,6 +133,13 @@ class DashboardSettings:
         if isinstance(self.port, bool) or not isinstance(self.port, int) or not 0 <= self.port <= 65535:
             raise ConfigError(f"the dashboard port must be an integer in 0..65535, got {self.port!r}", field="--dashboard-port")
         check_bind(self.host, self.token)
+
+
+def camera_message(jpeg: bytes, stamp_ns: int, index: int) -> bytes:
+    """A camera frame as a binary WebSocket message: the length of a JSON header (4 bytes,
+    little-endian), the header ``{"type": "camera", "index", "stamp_ns"}``, then the JPEG."""
+    header = encode_json({"type": "camera", "index": int(index), "stamp_ns": int(stamp_ns)})
+    return len(header).to_bytes(4, "little") + header + jpeg
 
 
 def encode_json(payload: Any) -> bytes:
@@ -297,8 +315,9 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         return estop_state()
 
     @app.websocket("/ws")
-    async def stream(websocket: WebSocket, max_points: int = Query(WS_SNAPSHOT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT)) -> None:
-        sent = {"cursor": 0, "estop": False}
+    async def stream(websocket: WebSocket, max_points: int = Query(WS_SNAPSHOT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT),
+                     camera: Literal["full", "2", "off"] = Query("off")) -> None:  # fmt: skip
+        sent = {"cursor": 0, "estop": False, "camera_mode": camera, "camera_index": -1, "camera_s": -math.inf}
 
         def first() -> str:
             snapshot = dict(live.snapshot(max_points), estop=estop_state()["estop"], live=settings.live)
@@ -317,7 +336,23 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
             sent.update(cursor=delta["cursor"], estop=estop_now)
             return encode_json(delta).decode()
 
-        await _push(websocket, first, following)
+        def frame() -> bytes | None:
+            """The newest camera frame, when the page's mode wants one now and it is new."""
+            interval_s, image = CAMERA_MODES[sent["camera_mode"]], live.latest_image()
+            now_s = time.monotonic()
+            if interval_s is None or image is None or image[2] == sent["camera_index"] or now_s - sent["camera_s"] < interval_s:
+                return None
+            sent.update(camera_index=image[2], camera_s=now_s)
+            return camera_message(*image)
+
+        def heard(text: str) -> None:
+            """The page changes its camera mode: {"camera": "full" | "2" | "off"}."""
+            with contextlib.suppress(ValueError, TypeError, AttributeError):
+                mode = json.loads(text).get("camera")
+                if mode in CAMERA_MODES:
+                    sent["camera_mode"] = mode
+
+        await _push(websocket, first, following, frame, heard)
 
     @app.websocket("/ws/status")
     async def status_stream(websocket: WebSocket) -> None:
@@ -372,22 +407,25 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
     return app
 
 
-async def _push(websocket: WebSocket, first: Callable[[], str], following: Callable[[bool], str | None]) -> None:
+async def _push(websocket: WebSocket, first: Callable[[], str], following: Callable[[bool], str | None],
+                frame: Callable[[], bytes | None] = lambda: None, heard: Callable[[str], None] = lambda text: None) -> None:  # fmt: skip
     """Serve one WebSocket until the browser leaves or cannot keep up.
 
     ``first()`` is sent at once (built in a worker thread: a long trial's snapshot is
     megabytes); then every :data:`PUSH_PERIOD_S`, ``following(heartbeat_due)``'s text when it
-    has one. ``heartbeat_due`` is true when nothing went out for :data:`HEARTBEAT_S`: the answer
-    must then be a message, even one that carries no news.
+    has one, and ``frame()``'s binary message when it has one. ``heartbeat_due`` is true when
+    nothing went out for :data:`HEARTBEAT_S`: the answer must then be a message, even one that
+    carries no news. What the browser sends is handed to ``heard``.
 
-    Nothing queues: ``following`` is asked only after the previous message was taken by the
-    transport (whose ``send`` waits while its buffer is above its high-water mark), so what it
-    answers is everything new since then, in one message.
+    Nothing queues: ``following`` and ``frame`` are asked only after the previous message was
+    taken by the transport (whose ``send`` waits while its buffer is above its high-water
+    mark), so what they answer is everything new since then, in one message, and the newest
+    frame.
     """
     await websocket.accept()
     # each connection is its own task: a slow browser delays only itself
     closed = asyncio.Event()
-    watcher = asyncio.create_task(_watch_close(websocket, closed))
+    watcher = asyncio.create_task(_watch_close(websocket, closed, heard))
     try:
         text = await run_in_threadpool(first)
         await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
@@ -399,10 +437,12 @@ async def _push(websocket: WebSocket, first: Callable[[], str], following: Calla
             except asyncio.TimeoutError:
                 pass
             text = following(time.monotonic() - last_sent_s >= HEARTBEAT_S - PUSH_PERIOD_S / 2)
-            if text is None:
-                continue
-            await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
-            last_sent_s = time.monotonic()
+            if text is not None:
+                await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+                last_sent_s = time.monotonic()
+            data = frame()
+            if data is not None:
+                await asyncio.wait_for(websocket.send_bytes(data), SEND_TIMEOUT_S)
     except (WebSocketDisconnect, asyncio.TimeoutError, RuntimeError, OSError):
         pass  # gone, or too slow to keep up: the page reconnects and starts from a snapshot
     finally:
@@ -415,13 +455,15 @@ async def _push(websocket: WebSocket, first: Callable[[], str], following: Calla
                 pass
 
 
-async def _watch_close(websocket: WebSocket, closed: asyncio.Event) -> None:
-    """Read (and ignore) what the browser sends, to notice when it leaves."""
+async def _watch_close(websocket: WebSocket, closed: asyncio.Event, heard: Callable[[str], None] = lambda text: None) -> None:
+    """Read what the browser sends (its text to ``heard``), to notice when it leaves."""
     try:
         while True:
             message = await websocket.receive()
             if message["type"] == "websocket.disconnect":
                 return
+            if isinstance(message.get("text"), str) and len(message["text"]) <= MAX_HEARD_CHARS:
+                heard(message["text"])
     except (WebSocketDisconnect, RuntimeError, OSError):
         return
     finally:

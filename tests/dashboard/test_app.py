@@ -206,6 +206,61 @@ def test_the_camera_serves_its_newest_frame_whatever_frame_is_asked_for(client, 
     assert response.headers["x-frame-index"] == "1" and response.content == JPEG + b"2"
 
 
+def _frames_within(ws, seconds: float) -> list[dict]:
+    """The camera frames a WebSocket receives within ``seconds`` (its text messages skipped):
+    each as its header, with its JPEG under "jpeg"."""
+    frames, deadline = [], time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        message = ws.receive()
+        if message.get("bytes") is not None:
+            data = message["bytes"]
+            length = int.from_bytes(data[:4], "little")
+            frames.append(dict(json.loads(data[4 : 4 + length]), jpeg=data[4 + length :]))
+    return frames
+
+
+def test_the_page_socket_pushes_the_newest_frames_at_the_rate_its_camera_mode_asks_for(client, live):
+    stop = threading.Event()
+
+    def camera():  # a live view at 20 fps, faster than any mode
+        k = 0
+        while not stop.is_set():
+            live.set_image(1000 + k, JPEG + bytes([k % 256]))
+            k += 1
+            time.sleep(0.05)
+
+    feeder = threading.Thread(target=camera, daemon=True)
+    feeder.start()
+    try:
+        with client.websocket_connect(WS_URL) as ws:  # a client that names no mode is sent none
+            assert ws.receive_json()["type"] == "snapshot"
+            assert _frames_within(ws, 0.6) == []
+        with client.websocket_connect(WS_URL + "?camera=full") as ws:
+            ws.receive_json()
+            full = _frames_within(ws, 1.0)
+            assert len(full) >= 8, len(full)  # every new frame the socket's 50 ms period allows
+            indices = [frame["index"] for frame in full]
+            assert indices == sorted(set(indices)), "each frame once, newest first"
+            newest = live.latest_image()
+            assert full[-1]["index"] <= newest[2] and full[-1]["jpeg"].startswith(JPEG)
+            assert all(frame["type"] == "camera" and frame["stamp_ns"] >= 1000 for frame in full)
+            ws.send_text(json.dumps({"camera": "2"}))  # the page changes its mode
+            _frames_within(ws, 0.2)
+            assert 1 <= len(_frames_within(ws, 1.6)) <= 4  # two a second
+            ws.send_text(json.dumps({"camera": "off"}))
+            _frames_within(ws, 0.2)
+            assert _frames_within(ws, 0.6) == []
+            ws.send_text("not json")  # ignored, as any other text
+            ws.send_text(json.dumps({"camera": "1000 fps"}))
+            assert _frames_within(ws, 0.4) == [] and ws.receive_json()["type"] == "delta"  # still served
+        with client.websocket_connect(WS_URL + "?camera=2") as ws:
+            ws.receive_json()
+            assert 1 <= len(_frames_within(ws, 1.1)) <= 3
+    finally:
+        stop.set()
+        feeder.join(2.0)
+
+
 def test_state_and_websocket_snapshots_are_decimated(client, live):
     live.fold(_trial())
     for k in range(5000):

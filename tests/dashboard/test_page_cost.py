@@ -2,8 +2,8 @@
 
 Counts and structure only, never milliseconds (the machine is shared): the page's plot series
 stay bounded through a 30 min trial and keep its newest ticks whole; it draws only when news
-came; with ``?camera=off`` it asks for no camera image, with ``?camera=2`` two a second;
-hidden, it asks for none and draws nothing while its link and E-STOP keep working; and it
+came; with ``?camera=off`` it is sent no camera frame, with ``?camera=2`` two a second;
+hidden, it is sent none and draws nothing while its link and E-STOP keep working; and it
 shows DEGRADED, with why, when the trial's ticks say so.
 
 Two servers: the application in a thread of this process, fed by folding messages into its
@@ -89,29 +89,33 @@ def assert_newest_whole(times: list[float], last_index: int) -> None:
     assert times[-RECENT:] == pytest.approx([PERIOD_S * k for k in range(last_index - RECENT + 1, last_index + 1)])
 
 
-class CameraRequests:
-    """The page's GET /api/camera.jpg, as the browser sends them (counted from before it loads)."""
+class CameraFrames:
+    """The camera frames the page's WebSocket received, as the browser saw them (binary
+    messages; counted from before the page loads, over every socket it opens)."""
 
     def __init__(self, page: LivePage):
         self.page = page.page
-        self.urls: list[str] = []
-        page.page.on("request", lambda request: "/api/camera.jpg" in request.url and self.urls.append(request.url))
+        self.frames: list[int] = []
+        page.page.on("websocket", self._watch)
+
+    def _watch(self, socket) -> None:
+        socket.on("framereceived", lambda payload: isinstance(payload, bytes) and self.frames.append(len(payload)))
 
     def count(self) -> int:
         """How many so far (Playwright hands Python a page's events while Python waits on it)."""
         self.page.wait_for_timeout(1)
-        return len(self.urls)
+        return len(self.frames)
 
 
 def pause(page: LivePage, seconds: float) -> None:
-    """Wait on the browser: Playwright hands the pages' events (their requests) to Python only
+    """Wait on the browser: Playwright hands the pages' events (their frames) to Python only
     while Python waits on it, a plain sleep would leave them uncounted."""
     page.page.wait_for_timeout(1000 * seconds)
 
 
-def open_counting(browser, url: str) -> tuple[LivePage, CameraRequests]:
+def open_counting(browser, url: str) -> tuple[LivePage, CameraFrames]:
     page = LivePage(browser, "about:blank")
-    requests = CameraRequests(page)
+    requests = CameraFrames(page)
     page.page.goto(url)
     return page, requests
 
@@ -211,7 +215,7 @@ def test_no_redraw_without_new_data(browser, tmp_path):
             wait_until(lambda: cost(page)["cameraDraws"] == before["cameraDraws"] + 1, 3.0, "the camera is drawn")
             pause(page, 0.5)
             final = cost(page)
-            assert (final["draws"], final["cameraDraws"], final["cameraRequests"]) == (before["draws"] + 1, before["cameraDraws"] + 1, 1)
+            assert (final["draws"], final["cameraDraws"], final["cameraReceived"]) == (before["draws"] + 1, before["cameraDraws"] + 1, 1)
             assert not page.errors, page.errors
         finally:
             page.close()
@@ -228,20 +232,20 @@ def _jpeg() -> bytes:
 # the light modes
 
 
-def test_camera_off_asks_for_no_image_and_camera_2_for_two_a_second(browser, walking_server):
+def test_camera_off_is_sent_no_frame_and_camera_2_two_a_second(browser, walking_server):
     off, off_requests = open_counting(browser, walking_server.url + "?camera=off")
     two, two_requests = open_counting(browser, walking_server.url + "?camera=2")
     try:
         for page in (off, two):
             wait_until(lambda page=page: page.phase() == "walk" and page.ticks() > 10, 10.0, "the page follows the trial")
-        wait_until(lambda: two_requests.count() >= 1, 5.0, "the 2 fps page asks for a frame")
+        wait_until(lambda: two_requests.count() >= 1, 5.0, "the 2 fps page gets a frame")
         frames_before = off.page.evaluate("window.naoLabLive.frame.index")
         start = two_requests.count()
         pause(two, 3.0)
         in_3_s = two_requests.count() - start
         assert off.page.evaluate("window.naoLabLive.frame.index") > frames_before, "the server has new frames"
-        assert off_requests.count() == 0, "camera off asked for camera images"
-        assert 1 <= in_3_s <= 8, f"camera 2 fps asked for {in_3_s} frames in 3 s"  # 7, and one the count may shift
+        assert off_requests.count() == 0, "camera off was sent camera frames"
+        assert 4 <= in_3_s <= 7, f"camera 2 fps was sent {in_3_s} frames in 3 s"  # 6, and one the count may shift
         # the modes, shown
         assert off.page.input_value("#camera-mode") == "off" and "off" in off.text("#camera-info")
         assert off.page.get_attribute("body", "data-camera") == "off" and off.frame_index() is None
@@ -257,18 +261,18 @@ def test_the_camera_mode_chosen_on_the_page_is_remembered_and_the_url_wins(brows
     page, requests = open_counting(browser, walking_server.url)
     try:
         assert page.page.input_value("#camera-mode") == "full"  # the default
-        wait_until(lambda: requests.count() >= 3, 5.0, "the page asks for camera frames")
+        wait_until(lambda: requests.count() >= 3, 5.0, "the page is sent camera frames")
         page.page.select_option("#camera-mode", "off")
-        pause(page, 0.3)  # one request may be under way
+        pause(page, 0.3)  # one frame may be on its way
         asked = requests.count()
         pause(page, 1.0)
-        assert requests.count() == asked, "camera images asked for after the camera was turned off"
+        assert requests.count() == asked, "camera frames sent after the camera was turned off"
         assert page.frame_index() is None and "off" in page.text("#camera-empty")
         page.page.reload()  # the same browser: its choice stays
         wait_until(lambda: page.ticks() > 10, 10.0, "the page follows the trial")
         assert page.page.input_value("#camera-mode") == "off" and requests.count() == asked
         page.page.goto(walking_server.url + "?camera=full")  # the URL names a mode: it wins
-        wait_until(lambda: requests.count() > asked, 5.0, "the page asks for camera frames again")
+        wait_until(lambda: requests.count() > asked, 5.0, "the page is sent camera frames again")
         page.page.select_option("#camera-mode", "2")  # chosen on a page whose URL names a mode: the URL follows
         assert page.page.evaluate("new URLSearchParams(location.search).get('camera')") == "2"
         assert not page.errors, page.errors
@@ -280,7 +284,7 @@ def test_the_camera_mode_chosen_on_the_page_is_remembered_and_the_url_wins(brows
 # hidden
 
 
-def test_a_hidden_page_fetches_and_draws_nothing_its_e_stop_works_and_it_resumes(browser, tmp_path):
+def test_a_hidden_page_is_sent_no_frame_and_draws_nothing_its_e_stop_works_and_it_resumes(browser, tmp_path):
     from nao_lab.dashboard.server import DashboardServer
 
     with DashboardServer(port=0, trials_dir=tmp_path) as server:
@@ -290,11 +294,11 @@ def test_a_hidden_page_fetches_and_draws_nothing_its_e_stop_works_and_it_resumes
         try:
             wait_until(lambda: page.phase() == "walk" and requests.count() >= 3 and cost(page)["draws"] >= 2, 10.0, "the page follows the trial")
             set_hidden(page, True)
-            pause(page, 0.3)  # a request under way finishes
+            pause(page, 0.3)  # a frame on its way arrives
             before, asked, ticks = cost(page), requests.count(), page.ticks()
             pause(page, 1.5)
             hidden = cost(page)
-            assert requests.count() == asked, "a hidden page asked for camera images"
+            assert requests.count() == asked, "a hidden page was sent camera frames"
             assert (hidden["draws"], hidden["cameraDraws"]) == (before["draws"], before["cameraDraws"]), "a hidden page drew"
             assert page.ticks() > ticks and hidden["messages"] > before["messages"], "the hidden page's link went quiet"
             assert page.page.evaluate("window.naoLabSafety.connected") and hidden["hidden"]

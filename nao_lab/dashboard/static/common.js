@@ -40,6 +40,19 @@ const NaoLab = (() => {
     return el;
   };
 
+  /** Set an element's attribute (or, for a boolean, add or remove it), only when it changes:
+   * a browser restyles, and so redraws, an element whose attribute is written, even with
+   * the value it had (the status runs ten times a second beside the trial). */
+  const attr = (el, name, value) => {
+    if (!el) return el;
+    if (typeof value === "boolean" && !name.startsWith("aria-") && !name.startsWith("data-")) {
+      if (el.hasAttribute(name) !== value) el.toggleAttribute(name, value);
+    } else if (el.getAttribute(name) !== String(value)) {
+      el.setAttribute(name, String(value));
+    }
+    return el;
+  };
+
   const KIND_LABEL = { mock: "MOCK ROBOT", simulation: "SIMULATION", real: "REAL ROBOT" };
 
   // ------------------------------------------------------------------ overlays
@@ -218,7 +231,7 @@ const NaoLab = (() => {
       ctx.drawImage(this.image, 0, 0, w, h);
       // what is on the canvas now (a test, or a curious operator, reads it from the page)
       this.box.dataset.frameIndex = String(this.index);
-      this.box.classList.add("has-frame");
+      if (!this.box.classList.contains("has-frame")) this.box.classList.add("has-frame"); // a write restyles
       const [iw, ih] = this.size && this.size[0] && this.size[1] ? this.size : [w, h];
       const shown = this.canvas.clientWidth || w;
       const m = { scale: Math.min(w / iw, h / ih), ox: 0, oy: 0, ratio: Math.max(0.5, w / shown) };
@@ -381,6 +394,6 @@ const NaoLab = (() => {
 
   return {
     token, headers, withToken, getJSON, isNum, fmt, text, KIND_LABEL, COLORS,
-    drawOverlay, CameraView, decodeImage, makePlot, pointSeries, cursorLinePlugin, footholdData, footholdSeries, throttled,
+    attr, drawOverlay, CameraView, decodeImage, makePlot, pointSeries, cursorLinePlugin, footholdData, footholdSeries, throttled,
   };
 })();

@@ -6,21 +6,22 @@
  *   the same at 40 s and at 30 min;
  * - it draws only what changed, once per batch of news, never on a free-running timer: no
  *   new ticks, no plot redraw; no new camera frame, no camera redraw;
- * - hidden (another tab, a minimised window) it fetches no camera image and draws nothing;
+ * - hidden (another tab, a minimised window) it is sent no camera frame and draws nothing;
  *   the WebSocket, the connection watch and the E-STOP (safety.js) carry on regardless;
  * - its camera runs at 10 fps, 2 fps or not at all: the control beside the camera's title
- *   (remembered in localStorage), or ?camera=off / ?camera=2 / ?camera=full in the URL.
+ *   (remembered in localStorage), or ?camera=off / ?camera=2 / ?camera=full in the URL; the
+ *   server pushes the frames on the page's socket at that rate, newest only.
  *
  * For a benchmark, or a curious operator at the console: window.naoLabLive is the page's
  * state, and window.naoLabLive.cost() says what the page has cost so far: {draws (plot
- * redraws), cameraDraws, cameraRequests, framesShown, messages, points (per series),
+ * redraws), cameraDraws, cameraReceived (frames the server sent), framesShown, messages, points (per series),
  * footholds, cameraMode, hidden}. The page starts on its own (headless included:
  * `chromium --headless=new --window-size=1920,1080 URL`), nothing needs a click.
  */
 "use strict";
 
 (() => {
-  const { fmt, isNum, text } = NaoLab;
+  const { attr, fmt, isNum, text } = NaoLab;
   const Safety = NaoLab.Safety;
 
   // ------------------------------------------------------------------ bounds
@@ -50,7 +51,7 @@
     // what the page has cost since it opened (see cost())
     draws: 0, // plot redraws
     cameraDraws: 0, // camera canvas redraws
-    cameraRequests: 0, // GET /api/camera.jpg sent
+    cameraReceived: 0, // camera frames the server sent
     messages: 0, // WebSocket messages applied
     cameraMode: "full",
     hidden: false,
@@ -215,24 +216,24 @@
 
   function onVisibility() {
     live.hidden = isHidden();
-    if (live.hidden) {
-      cancelCameraWake();
-      return;
-    }
-    markDirty("numbers", "plots", "camera");
-    loadFrame();
+    Safety.send({ camera: cameraModeNow() }); // hidden: no frames
+    if (!live.hidden) markDirty("numbers", "plots", "camera");
   }
   document.addEventListener("visibilitychange", onVisibility);
 
   // ------------------------------------------------------------------ camera mode
   // full: 10 frames a second, live enough to watch a step; "2": two a second, the light mode
-  // for a laptop that also runs the trial; off: no camera image is ever fetched.
+  // for a laptop that also runs the trial; off: no camera image is ever sent. The server
+  // paces the frames (app.py CAMERA_MODES); the page tells it its mode.
   const CAMERA_MODES = {
     full: { intervalMs: 100, label: "10 fps" },
     2: { intervalMs: 500, label: "2 fps · light mode" },
     off: { intervalMs: null, label: "off · light mode" },
   };
   const CAMERA_MODE_KEY = "naoLab.cameraMode";
+
+  /** The mode the server is to send frames at now: none while the page is hidden. */
+  const cameraModeNow = () => (isHidden() ? "off" : live.cameraMode);
 
   /** The URL's ?camera=..., else the one chosen last on this browser, else full rate. */
   function initialCameraMode() {
@@ -259,17 +260,16 @@
 
   function setCameraMode(mode) {
     live.cameraMode = mode;
-    document.body.dataset.camera = mode;
+    attr(document.body, "data-camera", mode);
     select.value = mode;
-    text("camera-empty", mode === "off" ? "camera off (light mode): no images are fetched" : "no camera frame yet");
-    camera.asked = null; // the newest frame is wanted anew
-    cancelCameraWake();
+    text("camera-empty", mode === "off" ? "camera off (light mode): no images are sent" : "no camera frame yet");
     if (mode === "off") {
       camera.view.clear();
       camera.shownStamp = null;
+      camera.waiting = null;
     }
+    Safety.send({ camera: cameraModeNow() }); // before the socket opens, its path says it
     markDirty("camera");
-    loadFrame();
   }
 
   const select = document.getElementById("camera-mode");
@@ -279,24 +279,27 @@
   });
 
   // ------------------------------------------------------------------ camera
-  // Each new frame index is fetched once (the server answers its newest frame) and drawn,
-  // with its overlay, on one canvas when decoded: the shown frame never blanks while the next
-  // one loads, and a slow link skips frames instead of queueing them. The canvas is drawn
-  // only when a frame arrived (or the overlay of the frame shown), never on a timer.
+  // The server pushes the camera's newest frames on the page's own socket, as binary
+  // messages, at the rate the page asked for (its camera mode; none while hidden): one HTTP
+  // request per frame cost a headless 1080p page more CPU than decoding the frame. A frame is
+  // decoded as it comes and drawn, with its overlay, on one canvas when decoded; one that
+  // comes while another decodes waits in a single slot (a newer one replaces it), so a slow
+  // page skips frames instead of queueing them and the shown frame never blanks. The canvas
+  // is drawn only when a frame arrived (or the overlay of the frame shown), never on a timer.
   const cameraBox = document.getElementById("camera");
   const camera = {
     view: new NaoLab.CameraView(document.getElementById("camera-picture"), cameraBox),
-    loading: false, wanted: null, asked: null, lastRequest: -Infinity, timer: null, loads: [],
-    shownStamp: null, // the stamp [ns] of the frame shown (X-Stamp-Ns)
+    decoding: false, waiting: null, loads: [],
+    shownStamp: null, // the stamp [ns] of the frame shown
     recentDetections: [], // the last detections, to draw each frame with its own
   };
   const RECENT_DETECTIONS = 32;
+  const headerText = new TextDecoder();
 
+  /** The server's newest frame index (from its messages): what the camera's title tells. */
   function newFrame(frame) {
     if (!frame || !isNum(frame.index)) return;
     live.frame = frame;
-    camera.wanted = frame.index;
-    loadFrame();
   }
 
   function newDetections(detections) {
@@ -321,52 +324,37 @@
     return best || recent[0] || live.detections;
   }
 
-  function cancelCameraWake() {
-    if (camera.timer !== null) clearTimeout(camera.timer);
-    camera.timer = null;
-  }
-
-  function wakeCameraIn(ms) {
-    if (camera.timer === null) {
-      camera.timer = setTimeout(() => {
-        camera.timer = null;
-        loadFrame();
-      }, ms);
+  /** A binary message of the server: a camera frame (app.py camera_message: the length of a
+   * JSON header, 4 bytes little-endian, the header, then the JPEG). */
+  function onBinary(buffer) {
+    live.cameraReceived += 1;
+    let header;
+    try {
+      const length = new DataView(buffer).getUint32(0, true);
+      header = JSON.parse(headerText.decode(new Uint8Array(buffer, 4, length)));
+      header.jpeg = new Blob([new Uint8Array(buffer, 4 + length)], { type: "image/jpeg" });
+    } catch (error) {
+      return; // not a frame of ours
     }
-  }
-
-  /** Fetch the newest frame if one is wanted, allowed (mode, visible) and due. */
-  function loadFrame() {
-    const interval = CAMERA_MODES[live.cameraMode].intervalMs;
-    if (interval === null || isHidden() || camera.loading) return;
-    if (camera.wanted === null || camera.wanted === camera.asked) return;
-    const wait = camera.lastRequest + interval - performance.now();
-    if (wait > 0) {
-      wakeCameraIn(wait);
+    if (header.type !== "camera" || cameraModeNow() === "off") return;
+    if (camera.decoding) {
+      camera.waiting = header; // the newest only
       return;
     }
-    fetchFrame(camera.wanted);
+    showFrame(header);
   }
 
-  async function fetchFrame(index) {
-    camera.loading = true;
-    camera.asked = index;
-    camera.lastRequest = performance.now();
-    live.cameraRequests += 1;
+  async function showFrame(frame) {
+    camera.decoding = true;
     try {
-      const response = await fetch(`/api/camera.jpg?i=${encodeURIComponent(index)}`, { headers: NaoLab.headers(), cache: "no-store" });
-      if (!response.ok) throw new Error(`HTTP ${response.status}`);
-      // the server answers its newest frame, which may be newer than the one asked for
-      const served = Number(response.headers.get("X-Frame-Index"));
-      const stamp = Number(response.headers.get("X-Stamp-Ns"));
       const cam = live.trial && live.trial.camera;
       camera.view.size = cam ? [cam.width, cam.height] : null;
-      const image = await NaoLab.decodeImage(await response.blob(), camera.view.drawWidth());
-      if (live.cameraMode === "off") {
-        if (image.close) image.close(); // turned off while it loaded
+      const image = await NaoLab.decodeImage(frame.jpeg, camera.view.drawWidth());
+      if (cameraModeNow() === "off") {
+        if (image.close) image.close(); // turned off, or hidden, while it decoded
       } else {
-        camera.view.setImage(image, isNum(served) ? served : index);
-        camera.shownStamp = isNum(stamp) ? stamp : null;
+        camera.view.setImage(image, frame.index);
+        camera.shownStamp = isNum(frame.stamp_ns) ? frame.stamp_ns : null;
         camera.view.detections = detectionsFor(camera.shownStamp);
         live.framesShown += 1;
         const now = performance.now();
@@ -374,13 +362,13 @@
         while (camera.loads.length > 2 && now - camera.loads[0] > 2000) camera.loads.shift();
         markDirty("camera");
       }
-      camera.loading = false;
-      loadFrame();
     } catch (error) {
-      camera.loading = false;
-      camera.asked = null; // tried again shortly
-      wakeCameraIn(250);
+      /* a frame that does not decode is skipped: the next one comes within 100 ms */
     }
+    camera.decoding = false;
+    const next = camera.waiting;
+    camera.waiting = null;
+    if (next) showFrame(next);
   }
 
   function renderCamera() {
@@ -426,12 +414,15 @@
   // ------------------------------------------------------------------ drawing, on news only
   // Messages only mark what changed and ask for one animation frame (at most one pending);
   // it draws the marked parts, each no more often than its period: the camera as its frames
-  // come (10 a second at most), numbers and plots 5 times a second, in the same frame (one
-  // composite for both; a plot moves a few pixels in 200 ms, and numbers read from two
-  // metres need no more: measured, drawing them 10 times a second cost a headless 1080p page
-  // a quarter more CPU). Nothing marked, nothing runs: a silent trial costs the page nothing
-  // but its heartbeats.
-  const PERIOD_MS = { numbers: 200, camera: 100, plots: 200 };
+  // come (10 a second at most), numbers 5 times a second and plots 2.5 times (numbers read
+  // from two metres need no more, and a plot of the whole trial moves a pixel or two in
+  // 400 ms; each redrawn plot canvas is copied whole to the compositor, 1-2 ms apiece on a
+  // laptop without GPU compositing). A part nearly due is drawn in the frame another part
+  // needs (one composite for all: every frame costs a headless 1080p page ~5 ms to
+  // composite). Nothing marked, nothing runs: a silent trial costs the page nothing but
+  // its heartbeats.
+  const PERIOD_MS = { numbers: 200, camera: 100, plots: 400 };
+  const EARLY_SHARE = 0.6; // a part this far into its period joins a frame drawn anyway
   const SLACK_MS = 20; // an animation frame comes up to a frame early or late
   const dirty = { numbers: false, plots: false, camera: false };
   const lastDrawn = { numbers: -Infinity, plots: -Infinity, camera: -Infinity };
@@ -466,8 +457,10 @@
     frameQueued = false;
     if (isHidden()) return; // drawn once when shown again
     const now = performance.now();
-    for (const part of Object.keys(RENDERERS)) {
-      if (dirty[part] && now - lastDrawn[part] >= PERIOD_MS[part] - SLACK_MS) {
+    const parts = Object.keys(RENDERERS).filter((part) => dirty[part]);
+    const due = (part, share) => now - lastDrawn[part] >= share * PERIOD_MS[part] - SLACK_MS;
+    if (parts.some((part) => due(part, 1))) {
+      for (const part of parts.filter((p) => due(p, EARLY_SHARE))) {
         dirty[part] = false;
         lastDrawn[part] = now;
         RENDERERS[part]();
@@ -483,7 +476,7 @@
     const banner = document.getElementById("banner");
     const robot = live.trial && live.trial.robot;
     const kind = robot ? robot.kind || "real" : "none";
-    banner.dataset.kind = kind;
+    attr(banner, "data-kind", kind);
     text("robot-kind", robot ? NaoLab.KIND_LABEL[kind] || kind.toUpperCase() : "NO TRIAL");
     if (!robot) {
       text("robot-detail", live.serving === false
@@ -578,10 +571,10 @@
       [state, detail, href] = lastTrialPhase();
     }
     const stateEl = text("trial-state", state === "unknown" ? "no connection" : Safety.phaseLabel(state));
-    stateEl.dataset.state = state;
+    attr(stateEl, "data-state", state);
     text("trial-reason", detail);
     const link = document.getElementById("trial-record");
-    link.hidden = !href;
+    attr(link, "hidden", !href);
     if (href) link.href = href;
   }
 
@@ -590,7 +583,7 @@
   function renderDegraded(tk) {
     const degraded = Boolean(tk && tk.degraded === true);
     const badge = document.getElementById("degraded");
-    badge.hidden = !degraded;
+    attr(badge, "hidden", !degraded);
     const reasons = degraded && Array.isArray(tk.degraded_reasons) ? tk.degraded_reasons.map(String) : [];
     text("degraded-reasons", reasons.join(" · "));
   }
@@ -608,13 +601,13 @@
     text("duration", fmt(duration, 0));
     const pct = isNum(duration) && duration > 0 ? Math.max(0, Math.min(100, (100 * elapsed) / duration)) : 0;
     const progress = document.getElementById("progress");
-    progress.setAttribute("aria-valuenow", pct.toFixed(0));
-    progress.dataset.state = st.state || "idle";
+    attr(progress, "aria-valuenow", pct.toFixed(0));
+    attr(progress, "data-state", st.state || "idle");
     document.getElementById("progress-fill").style.width = `${pct.toFixed(1)}%`;
 
     const link = tk && tk.link;
     const linkEl = text("link-state", link ? (link.state === "n/a" ? "n/a" : link.state.toUpperCase()) : "--");
-    linkEl.dataset.ok = !link || link.state === "n/a" ? "na" : link.state === "ok" ? "yes" : "no";
+    attr(linkEl, "data-ok", !link || link.state === "n/a" ? "na" : link.state === "ok" ? "yes" : "no");
     text("link-latency", link && isNum(link.latency_ms) ? `latency ${fmt(link.latency_ms, 1)} ms` : "latency --");
 
     const safety = tk && tk.safety;
@@ -628,7 +621,7 @@
     }
     if (stoppedByEstop) safetyOk = "no";
     if (!Safety.status.connected) [safetyText, safetyOk] = ["UNKNOWN", "no"];
-    text("safety-state", safetyText).dataset.ok = safetyOk;
+    attr(text("safety-state", safetyText), "data-ok", safetyOk);
     text("estop-state", stoppedByEstop ? "E-STOP ENGAGED" : live.estopLatched ? "e-stop pressed" : "e-stop not pressed");
 
     text("x-b", fmt(tk && tk.x_b_m, 3, true));
@@ -637,7 +630,7 @@
     text("y-b", fmt(tk && tk.y_b_m, 3, true));
     text("phase-s", fmt(tk && tk.s, 2));
     const stance = text("stance", tk && tk.stance ? tk.stance.toUpperCase() : "--");
-    stance.dataset.side = tk && tk.stance ? tk.stance : "";
+    attr(stance, "data-side", tk && tk.stance ? tk.stance : "");
     text("steps", tk && isNum(tk.step) ? String(tk.step) : "--");
     text("theta-source", tk && tk.theta_source ? tk.theta_source : "--");
     text("estimate-mode", tk && tk.estimate_mode ? `estimate ${tk.estimate_mode}` : "");
@@ -648,7 +641,7 @@
     text("lost-ticks", tk && isNum(tk.lost_ticks) ? `lost ticks ${tk.lost_ticks}` : "lost --");
     const share = tk && isNum(tk.frame_share) ? 100 * tk.frame_share : null;
     const shareEl = text("frame-share", fmt(share, 0));
-    shareEl.dataset.ok = share === null ? "na" : share >= 80 ? "yes" : "no";
+    attr(shareEl, "data-ok", share === null ? "na" : share >= 80 ? "yes" : "no");
     renderBanner();
     renderChecklist();
   }
@@ -658,7 +651,7 @@
   live.cost = () => ({
     draws: live.draws,
     cameraDraws: live.cameraDraws,
-    cameraRequests: live.cameraRequests,
+    cameraReceived: live.cameraReceived,
     framesShown: live.framesShown,
     messages: live.messages,
     points: live.series.t.length,
@@ -677,5 +670,5 @@
   Safety.onLink(() => markDirty("numbers"));
   markDirty("numbers", "plots", "camera");
   // the snapshot is decimated by the server to what the page plots
-  Safety.connect(`/ws?max_points=${MAX_POINTS}`, onMessage);
+  Safety.connect(() => `/ws?max_points=${MAX_POINTS}&camera=${encodeURIComponent(cameraModeNow())}`, onMessage, onBinary);
 })();

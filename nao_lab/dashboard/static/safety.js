@@ -8,9 +8,12 @@
  *   anywhere. It is enabled only while a trial feeds the server and has not ended, and it
  *   shows the stop the trial reports, not just the click.
  *
- * The live page calls NaoLab.Safety.connect("/ws", onMessage) and, from its messages,
- * NaoLab.Safety.update({serving, state, estopLatched, robotEstop}); the other pages call
- * NaoLab.Safety.connectStatus() (the small /ws/status stream).
+ * The live page calls NaoLab.Safety.connect(() => "/ws?...", onMessage, onBinary) (the path
+ * is asked anew at each reconnection; binary messages, its camera frames, go to onBinary and
+ * count as news of the server too), NaoLab.Safety.send(object) to tell the server something
+ * (its camera mode), and, from its messages, NaoLab.Safety.update({serving, state,
+ * estopLatched, robotEstop}); the other pages call NaoLab.Safety.connectStatus() (the small
+ * /ws/status stream).
  */
 "use strict";
 
@@ -109,14 +112,16 @@ NaoLab.Safety = (() => {
     return `${scheme}//${location.host}${NaoLab.withToken(path)}`;
   }
 
-  function connect(path, onMessage) {
+  function connect(path, onMessage, onBinary) {
+    const again = () => setTimeout(() => connect(path, onMessage, onBinary), RETRY_MS);
     let ws;
     try {
-      ws = new WebSocket(wsUrl(path));
+      ws = new WebSocket(wsUrl(typeof path === "function" ? path() : path));
     } catch (error) {
-      setTimeout(() => connect(path, onMessage), RETRY_MS);
+      again();
       return;
     }
+    ws.binaryType = "arraybuffer";
     socket = ws;
     openedAt = performance.now();
     ws.onopen = () => {
@@ -125,6 +130,11 @@ NaoLab.Safety = (() => {
     };
     ws.onmessage = (event) => {
       status.lastMessageAt = performance.now();
+      if (typeof event.data !== "string") {
+        if (onBinary) onBinary(event.data);
+        watch();
+        return;
+      }
       let msg;
       try {
         msg = JSON.parse(event.data);
@@ -138,9 +148,17 @@ NaoLab.Safety = (() => {
       if (socket !== ws) return;
       socket = null;
       watch();
-      setTimeout(() => connect(path, onMessage), RETRY_MS);
+      again();
     };
     ws.onerror = () => { /* onclose follows */ };
+  }
+
+  /** Send `message` (an object, as JSON) to the server on the open socket; false when there
+   * is none (the next connection's path says it instead). */
+  function send(message) {
+    if (!socket || socket.readyState !== WebSocket.OPEN) return false;
+    socket.send(JSON.stringify(message));
+    return true;
   }
 
   /** Whether the server was heard from lately; closes a socket that went silent or hangs. */
@@ -158,20 +176,20 @@ NaoLab.Safety = (() => {
     const connected = silentMs <= SILENCE_LIMIT_MS;
     const changed = connected !== status.connected;
     status.connected = connected;
-    lost.hidden = connected;
-    document.body.classList.toggle("disconnected", !connected);
+    NaoLab.attr(lost, "hidden", connected);
+    if (document.body.classList.contains("disconnected") === connected) document.body.classList.toggle("disconnected", !connected);
     // the page is left alone while connected: this runs ten times a second beside the trial
     if (!connected) {
       // a trial that ended closes its server with it: that silence is no alarm, its ending is the news
       const ended = isFinal(status.state.state);
-      lost.classList.toggle("ended", ended);
+      if (lost.classList.contains("ended") !== ended) lost.classList.toggle("ended", ended);
       lost.querySelector(".no-connection-title").textContent = ended ? `TRIAL ENDED: ${outcome(status.state)}` : "NO CONNECTION: E-STOP UNAVAILABLE";
       const silence = Number.isFinite(silentMs) ? `nothing from the dashboard server for ${(silentMs / 1000).toFixed(1)} s` : "the dashboard server has not answered yet";
       text("no-connection-detail", ended ? `the trial's server closed with it (${status.state.log || "no log"}) · nao-lab dashboard shows its record`
                                          : `${silence} · reconnecting… · stop the robot by other means`);
     }
     if (document.getElementById("ws-state")) {
-      text("ws-state", connected ? "live" : "reconnecting").dataset.ok = connected ? "yes" : "no";
+      NaoLab.attr(text("ws-state", connected ? "live" : "reconnecting"), "data-ok", connected ? "yes" : "no");
       text("ws-detail", connected ? "" : `silent ${Number.isFinite(silentMs) ? (silentMs / 1000).toFixed(1) : "--"} s`);
     }
     if (changed) {
@@ -236,10 +254,10 @@ NaoLab.Safety = (() => {
       state = "requested";
       sub = "stop requested · waiting for the robot";
     }
-    button.dataset.state = state;
-    button.disabled = state === "disabled";
-    button.setAttribute("aria-disabled", String(state === "disabled" || state === "unavailable"));
-    button.dataset.robotStopped = String(isFinal(st.state));
+    NaoLab.attr(button, "data-state", state);
+    NaoLab.attr(button, "disabled", state === "disabled");
+    NaoLab.attr(button, "aria-disabled", state === "disabled" || state === "unavailable");
+    NaoLab.attr(button, "data-robot-stopped", isFinal(st.state));
     text("estop-status", sub);
   }
 
@@ -292,5 +310,5 @@ NaoLab.Safety = (() => {
   render();
   // for tests and for debugging from the console
   window.naoLabSafety = status;
-  return { connect, connectStatus, update, onLink, outcome, recordHref, phaseLabel, isFinal, status };
+  return { connect, send, connectStatus, update, onLink, outcome, recordHref, phaseLabel, isFinal, status };
 })();
