@@ -24,7 +24,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `analyze-gains`."""
     parser = subparsers.add_parser(
         "analyze-gains",
-        help="check Kp, Kd against the paper's stability conditions (no simulation)",
         description="Check Kp, Kd and a gait against the closed-loop conditions of the paper's Section III.D: "
         "A Hurwitz, impact invariance, the reset map's Lipschitz constants and the contraction of condition B. "
         "Exit code 1 when a condition fails.",

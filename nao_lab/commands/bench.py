@@ -15,9 +15,9 @@ DEFAULT_TRIAL_S = 10.0
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `bench`."""
-    parser = subparsers.add_parser("bench", help="measure vision, IK, loop lateness and latency on this machine",
-                                   description="Measure the trial's hot paths on this machine (about two minutes; "
-                                               "--quick: whether it keeps up, in about 15 s).")  # fmt: skip
+    parser = subparsers.add_parser(
+        "bench", description="Measure the trial's hot paths on this machine (about two minutes; --quick: whether it keeps up, in about 15 s)."
+    )
     parser.add_argument("--quick", action="store_true",
                         help=f"a short bench ({QUICK_TRIAL_S:.0f} s live trial): does this machine keep up at the camera and control rates?")
     parser.add_argument("--trial-duration", type=float, metavar="S",

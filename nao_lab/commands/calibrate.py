@@ -21,7 +21,7 @@ DEFAULT_FRAMES = 5
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the subcommand."""
-    parser = subparsers.add_parser("calibrate", help="calibrate the camera to the floor from reference markers", description=__doc__)
+    parser = subparsers.add_parser("calibrate", description=__doc__)
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--camera", metavar="SOURCE", help="'synthetic', a device index or /dev/videoN, a video file or an image folder")
     source.add_argument("--image", metavar="FILE", help="one image of the floor markers")

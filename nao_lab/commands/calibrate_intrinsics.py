@@ -22,7 +22,7 @@ DEFAULT_MAX_RMS_PX = 1.0
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the subcommand."""
-    parser = subparsers.add_parser("calibrate-intrinsics", help="camera intrinsics from a chessboard or ChArUco image set", description=__doc__)
+    parser = subparsers.add_parser("calibrate-intrinsics", description=__doc__)
     parser.add_argument("folder", metavar="FOLDER", help="folder of target images")
     parser.add_argument("--pattern", choices=("chessboard", "charuco"), default="chessboard", help="target type (default chessboard)")
     parser.add_argument("--board", default="9x6", help="chessboard: inner corners COLSxROWS; charuco: squares COLSxROWS (default 9x6)")

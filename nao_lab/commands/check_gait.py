@@ -17,7 +17,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `check-gait`."""
     parser = subparsers.add_parser(
         "check-gait",
-        help="check a gait's joint limits, ZMP, flat stance and impact invariance",
         description="Check a gait on the full model: joint limits, ZMP (RNEA), flat stance, impact invariance (Eq. 13). "
         "Exits 1 when any check fails.",
     )

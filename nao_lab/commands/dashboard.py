@@ -26,7 +26,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `dashboard`."""
     parser = subparsers.add_parser(
         "dashboard",
-        help="serve the browser dashboard: the recorded trials, their plots and camera frames",
         description=(
             "Serve the browser dashboard on its own to browse the recorded trials (their metrics, plots and "
             "camera frames with the detections). It prints its URL and runs until Ctrl-C or SIGTERM. "

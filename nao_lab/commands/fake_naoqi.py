@@ -23,7 +23,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `fake-naoqi`."""
     parser = subparsers.add_parser(
         "fake-naoqi",
-        help="run a NAOqi emulator (ALMotion, ALMemory, ...) backed by the kinematic mock",
         description=(
             "Run a NAOqi emulator speaking the real qi protocol, backed by the kinematic mock robot, "
             "so that `--robot naoqi` can be rehearsed without a robot. The robot starts as a NAO that has "

@@ -17,7 +17,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `plan-gait`."""
     parser = subparsers.add_parser(
         "plan-gait",
-        help="optimise a gait (M = 6 Bezier) under joint, ZMP, friction and impact-invariance constraints",
         description="Optimise the Bezier coefficients of a step (M = 6) for the largest ZMP margin under joint position "
         "and speed limits, a flat stance (normal force, friction) and impact invariance (Eq. 13, by construction), "
         "verify it as check-gait does, and write it. Exits 2 when no design meets the constraints (the violated ones "

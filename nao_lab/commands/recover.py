@@ -16,7 +16,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `recover`."""
     parser = subparsers.add_parser(
         "recover",
-        help="re-write a trial log cut short by a crash as a valid, indexed MCAP file",
         description=(
             "Re-write a trial log that a crash or power loss cut short (no summary, maybe a partial last chunk) "
             "as a valid MCAP file with its summary and indexes, which any MCAP reader opens: every complete "

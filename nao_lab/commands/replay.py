@@ -27,7 +27,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `replay`."""
     parser = subparsers.add_parser(
         "replay",
-        help="a trial's metrics and figures from its MCAP log (also a log cut short by a crash)",
         description="Replay a trial log: the metrics of run-trial, by the same definitions, from the log's topics, "
         "plus the convergence time, the step lengths and the foot tags' dropouts; the paper's figures with --plots.",
     )

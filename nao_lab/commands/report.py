@@ -12,7 +12,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `report`."""
     parser = subparsers.add_parser(
         "report",
-        help="overlay several trials (x_b - x_d, footholds) and tabulate them, from their logs",
         description="Replay several trial logs and write report.md, report.csv and the overlaid figures "
         "(tracking and footholds, PNG and SVG). A directory stands for every *.mcap inside it.",
     )

@@ -28,7 +28,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `run-trial`."""
     parser = subparsers.add_parser(
         "run-trial",
-        help="run a trial: camera -> tags -> p_b -> controller -> robot, logged to MCAP",
         description="Run a global-position tracking trial and log every message to trials/<UTC>_<name>.mcap. "
         "With no arguments: the embedded default (kinematic mock robot seen by the synthetic camera).",
     )

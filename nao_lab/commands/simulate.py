@@ -24,7 +24,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `simulate`."""
     parser = subparsers.add_parser(
         "simulate",
-        help="walk the kinematic mock robot under the IK-adapted controller",
         description="Walk the kinematic mock robot (or, --robot mujoco, the MuJoCo physics NAO) under the IK-adapted controller (base estimate: truth plus noise).",
     )
     parser.add_argument("--config", help="experiment config (default: the embedded configs/default.yaml)")

@@ -16,7 +16,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `sweep`."""
     parser = subparsers.add_parser(
         "sweep",
-        help="run simulated trials over a grid or a seeded sample of config values",
         description="Run simulated trials (simulated time, no dashboard, no log) for every combination of the swept "
         "config fields, or a seeded sample of them, on a local process pool or a Dask cluster. Writes one row per "
         "trial (CSV and JSON: parameters, metrics, how it ended), a summary and a figure.",

@@ -33,7 +33,7 @@ CSV_COLUMNS = (
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register the subcommand."""
-    parser = subparsers.add_parser("track", help="track the foot tags in a video or image folder", description=__doc__)
+    parser = subparsers.add_parser("track", description=__doc__)
     parser.add_argument("source", metavar="VIDEO|FOLDER", help="video file or folder of images")
     parser.add_argument("--calibration", metavar="FILE", required=True, help="floor calibration YAML (from nao-lab calibrate)")
     parser.add_argument("--feet", metavar="FILE", help="feet YAML (default: the shipped configs/feet.yaml)")

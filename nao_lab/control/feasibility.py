@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.control.desired import desired_output_rate, desired_outputs
 from nao_lab.control.ik import StanceIK, bent_knee_joints

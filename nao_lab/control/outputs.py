@@ -26,7 +26,7 @@ without its hip yaw-pitch (5), then the upper body (12).
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.math.rotations import rpy_from_matrix, rpy_rate_from_angular_velocity
 from nao_lab.model.joints import LEG_JOINTS, OTHER_SIDE, UPPER_JOINTS, joint_index

@@ -24,7 +24,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 import scipy.linalg
 
 from nao_lab.control.ik import StanceIK, bent_knee_joints

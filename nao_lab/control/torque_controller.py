@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.control.outputs import YAW_SW_INDEX, OutputMap
 from nao_lab.errors import ConfigError

@@ -39,7 +39,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.math.rotations import matrix_from_rpy, planar_pose, planar_transform, rpy_from_matrix
 from nao_lab.model.nao_model import NaoModel

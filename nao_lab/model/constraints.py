@@ -9,7 +9,7 @@ both build on this Jacobian, so it lives with the model, below both.
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
 

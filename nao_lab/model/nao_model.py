@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.errors import FrameNotFoundError
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, LEG_JOINTS, joint_index

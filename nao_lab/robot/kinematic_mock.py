@@ -51,7 +51,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.clock import Clock
 from nao_lab.errors import NaoLabError, UnknownJointError

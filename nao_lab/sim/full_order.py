@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.gait.gait import Gait
 from nao_lab.model.constraints import N_CONSTRAINTS, constraint_jacobian

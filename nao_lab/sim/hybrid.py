@@ -8,7 +8,7 @@ other way round).
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.model.constraints import constraint_jacobian
 from nao_lab.model.nao_model import NaoModel

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 
 from nao_lab.gait.gait import Gait
 from nao_lab.model.joints import OTHER_SIDE

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.errors import ConfigError

@@ -4,7 +4,7 @@ and condition B observed on its post-impact errors."""
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.config import LoadedConfig

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pinocchio as pin
+from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.control.outputs import OutputMap
