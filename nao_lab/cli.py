@@ -42,7 +42,7 @@ COMMAND_MODULES: tuple[str, ...] = tuple(module for module, _ in COMMANDS.values
 
 
 def _closest_hint(parser: argparse.ArgumentParser, message: str) -> str:
-    """" (did you mean X?)" for a misspelt subcommand or option, else ""."""
+    """ " (did you mean X?)" for a misspelt subcommand or option, else ""."""
     import difflib
     import re
 
@@ -76,7 +76,7 @@ class _Subcommands:
 class _ArgumentParser(argparse.ArgumentParser):
     """argparse that exits with code 2 and a one-line hint (argparse's own convention)."""
 
-    def error(self, message: str) -> None:  # noqa: D102 - argparse API
+    def error(self, message: str) -> None:
         self.print_usage(sys.stderr)
         self.exit(2, f"{self.prog}: error: {message}{_closest_hint(self, message)}\n")
 

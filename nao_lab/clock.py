@@ -38,7 +38,7 @@ class MonotonicClock:
         self._utc0_ns = time.time_ns()
         self._mono0_ns = time.monotonic_ns()
 
-    def now_ns(self) -> int:  # noqa: D102
+    def now_ns(self) -> int:
         return self._utc0_ns + (time.monotonic_ns() - self._mono0_ns)
 
     def sleep_until_ns(self, deadline_ns: int) -> None:
@@ -62,7 +62,7 @@ class SimClock:
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
         self._now_ns = self.start_ns
 
-    def now_ns(self) -> int:  # noqa: D102
+    def now_ns(self) -> int:
         return self._now_ns
 
     def advance_ns(self, dt_ns: int) -> None:

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -64,7 +64,7 @@ class VaryingSpeedTrajectory(_Strict):
     period_s: float = Field(10.0, gt=0.0)
 
 
-Trajectory = Annotated[Union[LinearTrajectory, PiecewiseLinearTrajectory, VaryingSpeedTrajectory], Field(discriminator="kind")]
+Trajectory = Annotated[LinearTrajectory | PiecewiseLinearTrajectory | VaryingSpeedTrajectory, Field(discriminator="kind")]
 
 
 # The defaults live with the classes that use them (ControllerConfig, MockDisturbances); the
@@ -110,7 +110,7 @@ class MockSection(_Strict):
     encoder_noise_sigma_deg: float = Field(math.degrees(_D.encoder_noise_sigma_rad), ge=0.0)
 
     @model_validator(mode="after")
-    def _servo_range_is_ordered(self) -> "MockSection":
+    def _servo_range_is_ordered(self) -> MockSection:
         if self.servo_time_constant_min_s > self.servo_time_constant_max_s:
             raise ValueError(
                 f"servo_time_constant_min_s ({self.servo_time_constant_min_s}) exceeds servo_time_constant_max_s ({self.servo_time_constant_max_s})"
@@ -192,7 +192,7 @@ class NaoqiSection(_Strict):
     fsr_release_kg: float = Field(0.4, ge=0.0)
 
     @model_validator(mode="after")
-    def _hysteresis_is_ordered(self) -> "NaoqiSection":
+    def _hysteresis_is_ordered(self) -> NaoqiSection:
         if self.fsr_release_kg >= self.fsr_contact_kg:
             raise ValueError(f"fsr_release_kg ({self.fsr_release_kg}) must be below fsr_contact_kg ({self.fsr_contact_kg})")
         return self
@@ -438,7 +438,11 @@ def load_config(path: str | Path | None = None, check_duration_s: float = 120.0)
         gait_path = entry.path
         logging.getLogger(__name__).info(
             "%s names no gait: %s, designed for %.3f m/s, the library's closest to x_d's mean speed %.4f m/s over %.0f s",
-            path, gait_path.name, entry.speed_m_s, mean_speed_m_s, duration_s,
+            path,
+            gait_path.name,
+            entry.speed_m_s,
+            mean_speed_m_s,
+            duration_s,
         )
     gait = load_gait(gait_path)
     return LoadedConfig(path, config, gait, xd)

@@ -57,8 +57,9 @@ WRITER_NICE = 5
 #: is already running does not. It costs 7.5 % of a core at 50 Hz; real time needs none.
 WAKE_SPIN_S = 0.0015
 #: What the lab runs once to allow real-time scheduling (said when it is not allowed).
-REALTIME_HINT = ("allow real-time scheduling once: sudo setcap cap_sys_nice+ep \"$(readlink -f \"$(which python3)\")\", "
-                 "or rtprio 20 in /etc/security/limits.d (ulimit -r)")  # fmt: skip
+REALTIME_HINT = (
+    'allow real-time scheduling once: sudo setcap cap_sys_nice+ep "$(readlink -f "$(which python3)")", or rtprio 20 in /etc/security/limits.d (ulimit -r)'
+)
 
 Mode = Literal["realtime", "nice", "normal"]
 
@@ -97,10 +98,18 @@ class PriorityPlan:
 
     def as_metadata(self) -> dict[str, str]:
         """The plan for the log's metadata (strings)."""
-        return {"requested": self.requested, "mode": self.mode, "detail": self.detail, "loop": self.for_role("loop"),
-                "vision": self.for_role("vision"), "dashboard_server": self.for_role("helper"), "live_view_encoder": self.for_role("companion"),
-                "log_writer": self.for_role("writer"), "autogroup": _autogroup(),
-                "loop_wakes_early_ms": f"{1e3 * self.wake_spin_s:g}"}  # fmt: skip
+        return {
+            "requested": self.requested,
+            "mode": self.mode,
+            "detail": self.detail,
+            "loop": self.for_role("loop"),
+            "vision": self.for_role("vision"),
+            "dashboard_server": self.for_role("helper"),
+            "live_view_encoder": self.for_role("companion"),
+            "log_writer": self.for_role("writer"),
+            "autogroup": _autogroup(),
+            "loop_wakes_early_ms": f"{1e3 * self.wake_spin_s:g}",
+        }
 
 
 def plan_priorities(requested: str = "auto") -> PriorityPlan:
@@ -114,10 +123,12 @@ def plan_priorities(requested: str = "auto") -> PriorityPlan:
     if _probe(lambda: _set_fifo(LOOP_RT_PRIORITY)):
         return PriorityPlan(requested, "realtime", f"real-time scheduling allowed: loop SCHED_FIFO {LOOP_RT_PRIORITY}, vision {VISION_RT_PRIORITY}")
     if _probe(lambda: _set_nice(FAVOURED_NICE)):
-        return PriorityPlan(requested, "nice", f"real-time scheduling not allowed, a negative nice is: loop and vision at nice {FAVOURED_NICE}; "
-                                               + REALTIME_HINT)  # fmt: skip
-    return PriorityPlan(requested, "normal", "neither real-time scheduling nor a negative nice is allowed: the loop and vision at nice 0, "
-                                             "the helpers below; " + REALTIME_HINT)  # fmt: skip
+        return PriorityPlan(
+            requested, "nice", f"real-time scheduling not allowed, a negative nice is: loop and vision at nice {FAVOURED_NICE}; " + REALTIME_HINT
+        )
+    return PriorityPlan(
+        requested, "normal", "neither real-time scheduling nor a negative nice is allowed: the loop and vision at nice 0, the helpers below; " + REALTIME_HINT
+    )
 
 
 def favour_this_thread(plan: PriorityPlan, role: str) -> str:

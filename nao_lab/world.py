@@ -108,6 +108,6 @@ class GroundTruth:
         return provider.world_state()
 
     @classmethod
-    def none(cls) -> "GroundTruth":
+    def none(cls) -> GroundTruth:
         """No ground truth at all."""
         return cls(lambda: None)

@@ -32,10 +32,12 @@ def test_import_nao_lab_loads_no_optional_sdk():
 
 
 def test_help_imports_no_subcommand_and_lists_them_all():
-    code = ("from nao_lab.cli import main\n"
-            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
-            "    try:\n        main(['--help'])\n    except SystemExit:\n        pass\n"
-            "sys.stderr.write(out.getvalue())")  # fmt: skip
+    code = (
+        "from nao_lab.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        "    try:\n        main(['--help'])\n    except SystemExit:\n        pass\n"
+        "sys.stderr.write(out.getvalue())"
+    )
     loaded = _modules_after(code)
     assert not {name for name in loaded if name.startswith("nao_lab.commands.")}, "a subcommand was imported for --help"
     assert not loaded & set(HEAVY), loaded & set(HEAVY)

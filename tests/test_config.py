@@ -12,8 +12,9 @@ from nao_lab.errors import ConfigError
 
 
 def test_a_config_that_names_only_what_differs_takes_the_shipped_defaults(tmp_path, monkeypatch):
-    (tmp_path / "feet.yaml").write_text("feet:\n  left: {id: 3, size_m: 0.05, offset_m: [0.0, 0.0], height_m: 0.03}\n"
-                                        "  right: {id: 4, size_m: 0.05, offset_m: [0.0, 0.0], height_m: 0.03}\n")  # fmt: skip
+    (tmp_path / "feet.yaml").write_text(
+        "feet:\n  left: {id: 3, size_m: 0.05, offset_m: [0.0, 0.0], height_m: 0.03}\n  right: {id: 4, size_m: 0.05, offset_m: [0.0, 0.0], height_m: 0.03}\n"
+    )
     (tmp_path / "mine.yaml").write_text("name: lab\nvision: {feet: feet.yaml}\n")
     monkeypatch.chdir(tmp_path.parent)  # relative to the file, not to where the user stands
     loaded = load_config(tmp_path / "mine.yaml")
@@ -42,13 +43,16 @@ def test_a_trajectory_without_a_kind_is_the_straight_one(tmp_path):
     assert xd.position(10.0) == pytest.approx(0.03 * 10.0 - 0.01)
 
 
-@pytest.mark.parametrize("text, field, suggestion", [
-    ("trail: {duration_s: 3}\n", "trail", "trial"),
-    ("trajectory: {speed_ms: 0.03}\n", "trajectory.speed_ms", "speed_m_s"),
-    ("trial: {durration_s: 3}\n", "trial.durration_s", "duration_s"),
-    ("vision: {feets: a.yaml}\n", "vision.feets", "feet"),
-    ("controller: {servo_lead: 0.02}\n", "controller.servo_lead", "servo_lead_s"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "text, field, suggestion",
+    [
+        ("trail: {duration_s: 3}\n", "trail", "trial"),
+        ("trajectory: {speed_ms: 0.03}\n", "trajectory.speed_ms", "speed_m_s"),
+        ("trial: {durration_s: 3}\n", "trial.durration_s", "duration_s"),
+        ("vision: {feets: a.yaml}\n", "vision.feets", "feet"),
+        ("controller: {servo_lead: 0.02}\n", "controller.servo_lead", "servo_lead_s"),
+    ],
+)
 def test_an_unknown_field_names_the_closest_valid_one(tmp_path, capsys, text, field, suggestion):
     path = tmp_path / "typo.yaml"
     path.write_text(text)
@@ -77,11 +81,14 @@ def test_a_partial_config_turns_the_phase_restart_off_and_the_tipped_estimate_on
     assert default.controller_config().restart_phase is True and default.tip_deadband_rad is None
 
 
-@pytest.mark.parametrize(("section", "line", "field"), [
-    ("trial", "max_step_gap_s: -1", "trial.max_step_gap_s"),
-    ("trial", "disk_reserve_s: -5", "trial.disk_reserve_s"),
-    ("naoqi", "max_reading_age_s: 0", "naoqi.max_reading_age_s"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("section", "line", "field"),
+    [
+        ("trial", "max_step_gap_s: -1", "trial.max_step_gap_s"),
+        ("trial", "disk_reserve_s: -5", "trial.disk_reserve_s"),
+        ("naoqi", "max_reading_age_s: 0", "naoqi.max_reading_age_s"),
+    ],
+)
 def test_the_stop_settings_refuse_bad_values_with_exit_2_naming_the_field(tmp_path, capsys, section, line, field):
     path = tmp_path / "bad.yaml"
     path.write_text(f"{section}:\n  {line}\n")

@@ -30,8 +30,12 @@ def _lint_imports(root: Path, config: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(root)}  # the nao_lab under root, not the installed one
     return subprocess.run(
         [sys.executable, "-c", _LINT_IMPORTS, "--config", str(config), "--no-cache"],
-        cwd=root, env=env, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def _contracts() -> list[dict]:

@@ -27,8 +27,10 @@ def main() -> int:
     if args.json:
         print(json.dumps(stats, indent=2))
     else:
-        print(f"IK per tick: p50 {stats['ik_p50_ms']:.3f} ms, p99 {stats['ik_p99_ms']:.3f} ms, max {stats['ik_max_ms']:.3f} ms; "
-              f"iterations max {stats['ik_iterations_max']}; cold start from bent knees {stats['ik_cold_start_ms']:.3f} ms")  # fmt: skip
+        print(
+            f"IK per tick: p50 {stats['ik_p50_ms']:.3f} ms, p99 {stats['ik_p99_ms']:.3f} ms, max {stats['ik_max_ms']:.3f} ms; "
+            f"iterations max {stats['ik_iterations_max']}; cold start from bent knees {stats['ik_cold_start_ms']:.3f} ms"
+        )
     return 0 if stats["ik_p99_ms"] <= 1.0 else 1
 
 

@@ -42,11 +42,11 @@ import tempfile
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from nao_lab.trial.bench import PAGE_CONNECT_TIMEOUT_S, PAGE_SETTLE_S, machine_description
-from nao_lab.trial.browser_load import BrowserPages, NO_CHROMIUM, find_chromium
+from nao_lab.trial.browser_load import NO_CHROMIUM, BrowserPages, find_chromium
 
 #: `nao-lab` from this interpreter, whatever the PATH holds.
 NAO_LAB = (sys.executable, "-m", "nao_lab.cli")
@@ -336,8 +336,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=_positive_seconds, help="trial length [s] (default: the config's, 30)")
     parser.add_argument("--extra-args", default="", help='more arguments of run-trial, e.g. "--seed 3"')
     parser.add_argument("--fast-ratio", action="store_true", help="also the real-time factor of run-trial --fast --no-dashboard")
-    parser.add_argument("--unprivileged", action="store_true",
-                        help="run the trials without CAP_SYS_NICE (as a lab's user: no real-time priority), by setpriv from root")
+    parser.add_argument(
+        "--unprivileged", action="store_true", help="run the trials without CAP_SYS_NICE (as a lab's user: no real-time priority), by setpriv from root"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     extra_args = shlex.split(args.extra_args)
@@ -351,9 +352,14 @@ def main(argv: list[str] | None = None) -> int:
         prefix = UNPRIVILEGED
     if any(LOADS[name].pages for name in args.loads) and find_chromium() is None:
         print(f"bench_live_load: chromium: {NO_CHROMIUM}", file=sys.stderr)
-    report: dict = {"machine": machine_description(), "duration": f"{args.duration:g} s" if args.duration else "30 s (default)",
-                    "unprivileged": bool(args.unprivileged),
-                    "loads": args.loads, "runs": {}, "summary": {}}  # fmt: skip
+    report: dict = {
+        "machine": machine_description(),
+        "duration": f"{args.duration:g} s" if args.duration else "30 s (default)",
+        "unprivileged": bool(args.unprivileged),
+        "loads": args.loads,
+        "runs": {},
+        "summary": {},
+    }
     for name in args.loads:
         runs = []
         for index in range(args.runs):

@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from nao_lab.naoqi.emulator import FakeNaoqiProcess
 from nao_lab.naoqi.backend import NaoqiRobot
+from nao_lab.naoqi.emulator import FakeNaoqiProcess
 
 
 def bench(url: str, seconds: float, rate_hz: float, mode: str) -> None:
@@ -47,14 +47,8 @@ def bench(url: str, seconds: float, rate_hz: float, mode: str) -> None:
     print(f"{ticks} ticks at {rate_hz:g} Hz, command mode {mode}, {url}")
     print(f"{'method':34s} {'calls':>6s} {'median':>8s} {'p95':>8s} {'max':>8s} {'failed':>6s}  [ms]")
     for method, stats in sorted(summary.items()):
-        print(
-            f"{method:34s} {stats.count:6d} {stats.median_s * 1e3:8.3f} {stats.p95_s * 1e3:8.3f} "
-            f"{stats.max_s * 1e3:8.3f} {stats.failures:6d}"
-        )
-    print(
-        f"{'tick lateness':34s} {ticks:6d} {np.median(lateness_s) * 1e3:8.3f} "
-        f"{np.percentile(lateness_s, 95) * 1e3:8.3f} {lateness_s.max() * 1e3:8.3f}"
-    )
+        print(f"{method:34s} {stats.count:6d} {stats.median_s * 1e3:8.3f} {stats.p95_s * 1e3:8.3f} {stats.max_s * 1e3:8.3f} {stats.failures:6d}")
+    print(f"{'tick lateness':34s} {ticks:6d} {np.median(lateness_s) * 1e3:8.3f} {np.percentile(lateness_s, 95) * 1e3:8.3f} {lateness_s.max() * 1e3:8.3f}")
 
 
 def main() -> None:

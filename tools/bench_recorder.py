@@ -122,10 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     if transports:
         print("caller-side cost per call [ms]          small p50  small p99  image p50  image p99")
         for name, row in transports.items():
-            print(
-                f"  {name:<38}{row['small_p50_ms']:9.4f}  {row['small_p99_ms']:9.4f}  "
-                f"{row['image_p50_ms']:9.4f}  {row['image_p99_ms']:9.4f}"
-            )
+            print(f"  {name:<38}{row['small_p50_ms']:9.4f}  {row['small_p99_ms']:9.4f}  {row['image_p50_ms']:9.4f}  {row['image_p99_ms']:9.4f}")
         print()
     print(
         f"{args.rate:g} Hz loop, {report.messages_per_tick} records per tick incl. a {report.image_bytes / 1e3:.0f} KB "
@@ -138,10 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  record() p50 / p99 [ms]                 {report.record_p50_ms:.4f} / {report.record_p99_ms:.4f}")
     print(f"  record_image_jpeg() p50 / p99 [ms]      {report.image_record_p50_ms:.4f} / {report.image_record_p99_ms:.4f}")
     print(f"  all records of a tick p50 / p99 [ms]    {report.tick_record_p50_ms:.4f} / {report.tick_record_p99_ms:.4f}")
-    print(
-        f"  written {report.messages_written} messages, dropped {report.messages_dropped}, "
-        f"{report.write_rate_mb_s:.1f} MB/s, overruns {report.overruns}"
-    )
+    print(f"  written {report.messages_written} messages, dropped {report.messages_dropped}, {report.write_rate_mb_s:.1f} MB/s, overruns {report.overruns}")
     verdict = "PASS" if report.lateness_on_p99_ms <= 1.0 else "FAIL"
     print(f"  target lateness p99 <= 1 ms with logging on: {verdict}")
     return 0

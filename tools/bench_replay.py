@@ -65,9 +65,18 @@ def main() -> int:
         with_figures_s = best_of(args.repeat, lambda: write_trial_figures(replay_log(log)[0], Path(scratch) / "plots"))
         rerun_s = best_of(args.repeat, lambda: rerun_log(log))
         trial_s = float(data.times_s[-1]) if data.ticks else 0.0
-        result = {"log": str(log), "log_bytes": log.stat().st_size, "ticks": data.ticks, "trial_s": trial_s,
-                  "replay_metrics_s": metrics_s, "replay_with_figures_s": with_figures_s, "target_s": 3.0,
-                  "rerun_s": rerun_s, "rerun_realtime_factor": trial_s / rerun_s, "rerun_target_realtime_factor": 10.0}  # fmt: skip
+        result = {
+            "log": str(log),
+            "log_bytes": log.stat().st_size,
+            "ticks": data.ticks,
+            "trial_s": trial_s,
+            "replay_metrics_s": metrics_s,
+            "replay_with_figures_s": with_figures_s,
+            "target_s": 3.0,
+            "rerun_s": rerun_s,
+            "rerun_realtime_factor": trial_s / rerun_s,
+            "rerun_target_realtime_factor": 10.0,
+        }
     if args.json:
         json.dump(result, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -33,7 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nao_lab.trial.bench import compare_foot_tracking, measure_render_ms  # noqa: E402
+from nao_lab.trial.bench import compare_foot_tracking, measure_render_ms
 
 TARGET_ROI_MEDIAN_MS = 5.0
 TARGET_RATIO = 4.0
@@ -72,12 +72,20 @@ def main(argv: list[str] | None = None) -> int:
         width, height = results["image_size"]
         check_rms = results["check_markers_rms_mm"]
         print(f"vision benchmark: {args.frames} synthetic {width}x{height} frames, two foot tags, {os.cpu_count()} CPUs")
-        print(f"  calibration: {results['calibration_rms_mm']:.3f} mm RMS at the markers, check markers {'-' if check_rms is None else f'{check_rms:.3f}'} mm RMS")
+        print(
+            f"  calibration: {results['calibration_rms_mm']:.3f} mm RMS at the markers, check markers {'-' if check_rms is None else f'{check_rms:.3f}'} mm RMS"
+        )
         print(f"  {'pipeline':<34}{'median ms':>10}{'p95 ms':>9}{'pos RMS mm':>12}{'pos max mm':>12}{'yaw RMS deg':>13}{'missed':>8}")
-        for label, key in (("full frame (dec 2, 2 threads)", "full"), ("ROI-tracked (same detectors)", "roi"), ("ROI-tracked, floor homography only", "floor_homography")):
+        for label, key in (
+            ("full frame (dec 2, 2 threads)", "full"),
+            ("ROI-tracked (same detectors)", "roi"),
+            ("ROI-tracked, floor homography only", "floor_homography"),
+        ):
             row = results[key]
             times = f"{row['median_ms']:>10.2f}{row['p95_ms']:>9.2f}" if "median_ms" in row else f"{'':>19}"
-            print(f"  {label:<34}{times}{row['position_rms_mm']:>12.3f}{row['position_max_mm']:>12.3f}{row['yaw_rms_deg']:>13.3f}{row['stance_feet_missed']:>8}")
+            print(
+                f"  {label:<34}{times}{row['position_rms_mm']:>12.3f}{row['position_max_mm']:>12.3f}{row['yaw_rms_deg']:>13.3f}{row['stance_feet_missed']:>8}"
+            )
         print(f"  speed-up full / ROI (medians, same frames, alternating): {results['speedup_full_over_roi_median']:.1f}x")
         print(f"  ROI tracker searches per foot: {results['roi_searches']}")
         render = results["synthetic_render"]

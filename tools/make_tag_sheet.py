@@ -22,9 +22,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nao_lab.vision.feet import default_feet, load_feet  # noqa: E402
-from nao_lab.vision.layout import default_layout, load_layout  # noqa: E402
-from nao_lab.vision.tag36h11 import PRINTED_OVER_SIZE, tag_image  # noqa: E402
+from nao_lab.vision.feet import default_feet, load_feet
+from nao_lab.vision.layout import default_layout, load_layout
+from nao_lab.vision.tag36h11 import PRINTED_OVER_SIZE, tag_image
 
 #: A4 portrait [mm] and the margin kept free [mm].
 PAGE_MM = (210.0, 297.0)
@@ -91,7 +91,9 @@ def render_page(page: list[tuple[SheetTag, float, float]], dpi: float) -> np.nda
         y_arrow = top + edge_px + int(2.5 * px_per_mm)
         cv2.arrowedLine(canvas, (left + int(cell_px), y_arrow), (left + int(5 * cell_px), y_arrow), 0, max(1, int(0.4 * px_per_mm)), tipLength=0.25)
         text = f"id {tag.tag_id}, {tag.size_m * 1000:.0f} mm, {tag.label}; arrow: tag x axis"
-        cv2.putText(canvas, text, (left, y_arrow + int(5.5 * px_per_mm)), cv2.FONT_HERSHEY_SIMPLEX, 0.09 * px_per_mm, 0, max(1, int(0.15 * px_per_mm)), cv2.LINE_AA)
+        cv2.putText(
+            canvas, text, (left, y_arrow + int(5.5 * px_per_mm)), cv2.FONT_HERSHEY_SIMPLEX, 0.09 * px_per_mm, 0, max(1, int(0.15 * px_per_mm)), cv2.LINE_AA
+        )
     # 100 mm scale bar at the bottom.
     y = int((PAGE_MM[1] - MARGIN_MM) * px_per_mm)
     x0 = int(MARGIN_MM * px_per_mm)
@@ -99,7 +101,16 @@ def render_page(page: list[tuple[SheetTag, float, float]], dpi: float) -> np.nda
     for tick in (0, 50, 100):
         x = x0 + int(round(tick * px_per_mm))
         cv2.line(canvas, (x, y - int(2 * px_per_mm)), (x, y + int(2 * px_per_mm)), 0, max(1, int(0.3 * px_per_mm)))
-    cv2.putText(canvas, "100 mm: check this length after printing at 100 % scale", (x0 + int(105 * px_per_mm), y + int(1.2 * px_per_mm)), cv2.FONT_HERSHEY_SIMPLEX, 0.09 * px_per_mm, 0, max(1, int(0.15 * px_per_mm)), cv2.LINE_AA)
+    cv2.putText(
+        canvas,
+        "100 mm: check this length after printing at 100 % scale",
+        (x0 + int(105 * px_per_mm), y + int(1.2 * px_per_mm)),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.09 * px_per_mm,
+        0,
+        max(1, int(0.15 * px_per_mm)),
+        cv2.LINE_AA,
+    )
     return canvas
 
 

@@ -21,12 +21,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nao_lab.errors import CalibrationError  # noqa: E402
-from nao_lab.vision.calibration import calibrate_floor  # noqa: E402
-from nao_lab.vision.detector import TagDetector  # noqa: E402
-from nao_lab.vision.foot_tracker import FootTracker  # noqa: E402
-from nao_lab.vision.scenes import SETUP_RANGES, StaticWorld, random_setup  # noqa: E402
-from nao_lab.vision.synthetic_camera import SyntheticCamera  # noqa: E402
+from nao_lab.errors import CalibrationError
+from nao_lab.vision.calibration import calibrate_floor
+from nao_lab.vision.detector import TagDetector
+from nao_lab.vision.foot_tracker import FootTracker
+from nao_lab.vision.scenes import SETUP_RANGES, StaticWorld, random_setup
+from nao_lab.vision.synthetic_camera import SyntheticCamera
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,9 +62,13 @@ def main(argv: list[str] | None = None) -> int:
             rms_position = 1000 * float(np.sqrt(np.mean(np.square(position)))) if position else float("inf")
             rms_yaw = math.degrees(float(np.sqrt(np.mean(np.square(yaw))))) if yaw else float("inf")
             rows.append((scene, calibration.rms_mm, rms_position, rms_yaw, lost, edge_px, len(layout.markers)))
-            print(f"scene {scene:3d}: markers {len(layout.markers):2d}, foot tag >= {edge_px:5.1f} px, calibration {calibration.rms_mm:.3f} mm, position {rms_position:.3f} mm, yaw {rms_yaw:.3f} deg, lost {lost}")
+            print(
+                f"scene {scene:3d}: markers {len(layout.markers):2d}, foot tag >= {edge_px:5.1f} px, calibration {calibration.rms_mm:.3f} mm, position {rms_position:.3f} mm, yaw {rms_yaw:.3f} deg, lost {lost}"
+            )
     worst = np.array([r[1:5] for r in rows], dtype=float)
-    print(f"worst of {len(rows)}: calibration {worst[:, 0].max():.3f} mm RMS, position {worst[:, 1].max():.3f} mm RMS, yaw {worst[:, 2].max():.3f} deg RMS, lost {int(worst[:, 3].sum())}")
+    print(
+        f"worst of {len(rows)}: calibration {worst[:, 0].max():.3f} mm RMS, position {worst[:, 1].max():.3f} mm RMS, yaw {worst[:, 2].max():.3f} deg RMS, lost {int(worst[:, 3].sum())}"
+    )
     ok = worst[:, 0].max() <= 1.0 and worst[:, 1].max() <= 2.0 and worst[:, 2].max() <= 0.5 and worst[:, 3].sum() == 0
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1

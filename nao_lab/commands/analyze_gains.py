@@ -66,11 +66,14 @@ def stability_rows(report) -> list[tuple[str, str]]:
         ("convergence rate c3/2", "-" if c.rate_1_s is None else f"{c.rate_1_s:.4g} 1/s (spectral abscissa {c.spectral_abscissa_1_s:.4g})"),
         ("Lyapunov c1, c2, c3", "-" if c.c1 is None else f"{c.c1:.3g}, {c.c2:.3g}, {c.c3:.3g} (shift μ = {c.shift_1_s:.3g})"),
         ("one step: bound / exact", f"{'-' if c.one_step_bound is None else f'{c.one_step_bound:.3g}'} / {c.one_step_exact:.3g}"),
-        ("impact invariance |D(t_K,0)|", f"{report.invariance_residual:.2e} (tolerance {IMPACT_INVARIANCE_TOLERANCE:g}; worst {report.worst_invariance_output})"),
+        (
+            "impact invariance |D(t_K,0)|",
+            f"{report.invariance_residual:.2e} (tolerance {IMPACT_INVARIANCE_TOLERANCE:g}; worst {report.worst_invariance_output})",
+        ),
         ("landing phase s", f"{report.landing_phase:.4f}"),
         ("L_Dx (Eq. 19)", f"{report.lipschitz_state:.4g}"),
         ("L_Dt (Eq. 18)", f"{report.lipschitz_time:.4g} 1/s"),
         ("L_Tx (Eq. 20)", f"{report.lipschitz_landing_time:.4g} s"),
         ("L_d = L_Dt L_Tx + L_Dx", f"{report.lipschitz_reset:.4g}"),
         ("contraction ρ (condition B)", "-" if report.contraction_bound is None else f"{report.contraction_bound:.3g} (needs < 1)"),
-    ]  # fmt: skip
+    ]

@@ -18,10 +18,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "bench", description="Measure the trial's hot paths on this machine (about two minutes; --quick: whether it keeps up, in about 15 s)."
     )
-    parser.add_argument("--quick", action="store_true",
-                        help=f"a short bench ({QUICK_TRIAL_S:.0f} s live trial): does this machine keep up at the camera and control rates?")
-    parser.add_argument("--trial-duration", type=float, metavar="S",
-                        help=f"length of each live trial measured [s] (default {DEFAULT_TRIAL_S:.0f}, with --quick {QUICK_TRIAL_S:.0f})")
+    parser.add_argument(
+        "--quick", action="store_true", help=f"a short bench ({QUICK_TRIAL_S:.0f} s live trial): does this machine keep up at the camera and control rates?"
+    )
+    parser.add_argument(
+        "--trial-duration",
+        type=float,
+        metavar="S",
+        help=f"length of each live trial measured [s] (default {DEFAULT_TRIAL_S:.0f}, with --quick {QUICK_TRIAL_S:.0f})",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(run=run)
 
@@ -64,8 +69,7 @@ def _rows(s: dict) -> list[tuple[str, str]]:
         ("vision, full frame (quad_decimate 2)", f"{s['vision_full_frame_ms']:.2f} ms/frame, rms {s['vision_full_frame_rms_mm']:.2f} mm"),
         ("vision, ROI-tracked", f"{s['vision_tracked_ms']:.2f} ms/frame, rms {s['vision_tracked_rms_mm']:.2f} mm ({s['vision_speedup']:.1f}x faster)"),
         ("IK per tick", f"p50 {s['ik_p50_ms']:.3f} ms, p99 {s['ik_p99_ms']:.3f} ms"),
-        ("loop lateness, logging on", f"p50 {s['loop_lateness_p50_ms']:.3f} ms, p99 {s['loop_lateness_p99_ms']:.3f} ms, "
-                                      f"overruns {s['loop_overruns']}"),  # fmt: skip
+        ("loop lateness, logging on", f"p50 {s['loop_lateness_p50_ms']:.3f} ms, p99 {s['loop_lateness_p99_ms']:.3f} ms, overruns {s['loop_overruns']}"),
         ("loop lateness, logging off", f"p50 {s['loop_lateness_p50_ms_logging_off']:.3f} ms, p99 {s['loop_lateness_p99_ms_logging_off']:.3f} ms"),
         ("recorder cost on the loop", f"{s['recorder_cost_ms']:.3f} ms/tick (p99 {s['recorder_cost_p99_ms']:.3f})"),
         ("frame to command", f"p50 {s['frame_to_command_p50_ms']:.1f} ms, p99 {s['frame_to_command_p99_ms']:.1f} ms"),
@@ -79,11 +83,17 @@ def _browser_rows(s: dict) -> list[tuple[str, str]]:
     if s["browser_not_measured"]:
         return [(name, s["browser_not_measured"])]
     return [
-        (name, f"chromium {s['browser_cpu_share']:.2f} of a core; frames {100 * s['frames_processed_share_browser']:.0f} % processed, "
-               f"lost ticks {s['lost_ticks_browser']}"),
-        ("  its loop lateness, frame to command", f"p99 {s['loop_lateness_p99_ms_browser']:.3f} ms; "
-                                                  f"p50 {s['frame_to_command_p50_ms_browser']:.1f} ms, p99 {s['frame_to_command_p99_ms_browser']:.1f} ms"),
-    ]  # fmt: skip
+        (
+            name,
+            f"chromium {s['browser_cpu_share']:.2f} of a core; frames {100 * s['frames_processed_share_browser']:.0f} % processed, "
+            f"lost ticks {s['lost_ticks_browser']}",
+        ),
+        (
+            "  its loop lateness, frame to command",
+            f"p99 {s['loop_lateness_p99_ms_browser']:.3f} ms; "
+            f"p50 {s['frame_to_command_p50_ms_browser']:.1f} ms, p99 {s['frame_to_command_p99_ms_browser']:.1f} ms",
+        ),
+    ]
 
 
 def _ms(value: float | None, digits: int = 1) -> str:
@@ -94,13 +104,18 @@ def _quick_rows(s: dict) -> list[tuple[str, str]]:
     share = "n/a" if s["frames_processed_share"] is None else f"{100 * s['frames_processed_share']:.0f} %"
     return [
         *_machine_rows(s),
-        ("synthetic camera render", f"{s['synthetic_render_ms']:.2f} ms/frame (p95 {s['synthetic_render_p95_ms']:.2f}; "
-                                    f"with its preparation {s['synthetic_render_total_p95_ms']:.2f})"),
+        (
+            "synthetic camera render",
+            f"{s['synthetic_render_ms']:.2f} ms/frame (p95 {s['synthetic_render_p95_ms']:.2f}; with its preparation {s['synthetic_render_total_p95_ms']:.2f})",
+        ),
         ("vision, ROI-tracked", f"{s['vision_tracked_ms']:.2f} ms/frame (p95 {s['vision_tracked_p95_ms']:.2f})"),
         ("vision, full frame", f"{s['vision_full_frame_ms']:.2f} ms/frame (p95 {s['vision_full_frame_p95_ms']:.2f})"),
         ("IK per tick", f"p50 {s['ik_p50_ms']:.3f} ms, p99 {s['ik_p99_ms']:.3f} ms"),
-        (f"live trial, {s['trial_duration_s']:g} s", f"frames {share} processed, lost ticks {s['lost_ticks']}, "
-                                                     f"lateness p99 {_ms(s['loop_lateness_p99_ms'], 2)}, overruns {s['overruns']}, "
-                                                     f"abort {s['abort_reason'] or 'none'}"),
+        (
+            f"live trial, {s['trial_duration_s']:g} s",
+            f"frames {share} processed, lost ticks {s['lost_ticks']}, "
+            f"lateness p99 {_ms(s['loop_lateness_p99_ms'], 2)}, overruns {s['overruns']}, "
+            f"abort {s['abort_reason'] or 'none'}",
+        ),
         ("frame to command", f"p50 {_ms(s['frame_to_command_p50_ms'])}, p99 {_ms(s['frame_to_command_p99_ms'])}"),
-    ]  # fmt: skip
+    ]

@@ -30,7 +30,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--marker-mm", type=float, default=None, help="charuco: marker edge [mm] (default 0.7 x square)")
     parser.add_argument("--dictionary", default="DICT_5X5_100", help="charuco: OpenCV ArUco dictionary (default DICT_5X5_100)")
     parser.add_argument("--output", metavar="FILE", default="calibration/intrinsics.yaml", help="YAML to write (default calibration/intrinsics.yaml)")
-    parser.add_argument("--max-rms-px", type=float, default=DEFAULT_MAX_RMS_PX, help=f"refuse an RMS reprojection error above this [px] (default {DEFAULT_MAX_RMS_PX})")
+    parser.add_argument(
+        "--max-rms-px", type=float, default=DEFAULT_MAX_RMS_PX, help=f"refuse an RMS reprojection error above this [px] (default {DEFAULT_MAX_RMS_PX})"
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.set_defaults(run=run)
 
@@ -65,7 +67,9 @@ def chessboard_views(images: list[tuple[Path, np.ndarray]], board: tuple[int, in
     return object_points, image_points, used
 
 
-def charuco_views(images: list[tuple[Path, np.ndarray]], board: tuple[int, int], square_m: float, marker_m: float, dictionary: str) -> tuple[list[np.ndarray], list[np.ndarray], list[Path]]:
+def charuco_views(
+    images: list[tuple[Path, np.ndarray]], board: tuple[int, int], square_m: float, marker_m: float, dictionary: str
+) -> tuple[list[np.ndarray], list[np.ndarray], list[Path]]:
     """Object and image points of the ChArUco corners in each image with enough of them."""
     import cv2
 

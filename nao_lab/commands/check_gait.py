@@ -17,8 +17,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `check-gait`."""
     parser = subparsers.add_parser(
         "check-gait",
-        description="Check a gait on the full model: joint limits, ZMP (RNEA), flat stance, impact invariance (Eq. 13). "
-        "Exits 1 when any check fails.",
+        description="Check a gait on the full model: joint limits, ZMP (RNEA), flat stance, impact invariance (Eq. 13). Exits 1 when any check fails.",
     )
     parser.add_argument("file", help="gait YAML file")
     parser.add_argument("--speed", type=float, default=0.04, help="walking speed x_d' [m/s] (default 0.04)")

@@ -37,14 +37,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", help="experiment config whose start posture and mock settings the robot takes (default: the embedded one)")
     parser.add_argument("--seed", type=int, help="seed of the mock's disturbances (default: the config's)")
     parser.add_argument(
-        "--world", choices=("kinematic", "mujoco"), default="kinematic",
+        "--world",
+        choices=("kinematic", "mujoco"),
+        default="kinematic",
         help="the robot behind the services: the kinematic mock (default), or the MuJoCo physics NAO, which waits awake "
-             "(stiffness on: at stiffness 0 it would slump to the floor)",
-    )  # fmt: skip
+        "(stiffness on: at stiffness 0 it would slump to the floor)",
+    )
     parser.add_argument(
-        "--keep-world", action="store_true",
+        "--keep-world",
+        action="store_true",
         help="keep the robot as the last client left it (default: back to StandInit when the last client disconnects)",
-    )  # fmt: skip
+    )
     parser.set_defaults(run=run)
 
 
@@ -66,14 +69,24 @@ def run(args: argparse.Namespace) -> int:
             from nao_lab.trial.physics_robot import physics_robot
 
             joints_rad, transform_stance_sole_to_world = stand_init_placement(loaded)
-            return physics_robot(loaded, clock, loaded.config.trial.seed if args.seed is None else args.seed, joints_rad, loaded.gait.stance, transform_stance_sole_to_world)
+            return physics_robot(
+                loaded, clock, loaded.config.trial.seed if args.seed is None else args.seed, joints_rad, loaded.gait.stance, transform_stance_sole_to_world
+            )
         return kinematic_mock_in_stand_init(loaded, clock, seed=args.seed)
 
     robot = make_robot()
     emulator = FakeNaoqi(
-        robot, robot, robot_factory=make_robot, keep_world=args.keep_world, on_connection=_print_connection,
-        host=args.host, port=args.port, robot_version=loaded.config.robot.version, clock=clock, boot_awake=args.world == "mujoco",
-    )  # fmt: skip
+        robot,
+        robot,
+        robot_factory=make_robot,
+        keep_world=args.keep_world,
+        on_connection=_print_connection,
+        host=args.host,
+        port=args.port,
+        robot_version=loaded.config.robot.version,
+        clock=clock,
+        boot_awake=args.world == "mujoco",
+    )
     # The emulator's cycle is a pure-Python thread beside qi's handler threads: a shorter GIL
     # switch interval keeps replies from waiting the default 5 ms behind a cycle.
     sys.setswitchinterval(0.0005)

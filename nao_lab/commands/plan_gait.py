@@ -25,14 +25,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--step-length", type=float, default=0.03, metavar="M", help="foothold spacing and base travel per step [m] (default 0.03)")
     parser.add_argument("--step-time", type=float, default=0.75, metavar="S", help="duration of one step [s] (default 0.75)")
     parser.add_argument("--clearance", type=float, default=0.02, metavar="M", help="swing sole height at mid-step [m] (default 0.02)")
-    parser.add_argument("--zmp-target", type=float, default=0.025, metavar="M",
-                        help="ZMP margin sought before slower joints count more [m] (default 0.025)")
+    parser.add_argument("--zmp-target", type=float, default=0.025, metavar="M", help="ZMP margin sought before slower joints count more [m] (default 0.025)")
     parser.add_argument("--name", help="gait name (default: from the output file name)")
     parser.add_argument("--output", metavar="FILE", help="gait YAML to write (default: print the report only)")
     parser.add_argument("--robot-version", default="V6", choices=VERSIONS)
     parser.add_argument("--seed", type=int, default=0, help="0: start from the pendulum's sway; others jitter that start")
-    parser.add_argument("--max-iterations", type=int, default=GaitProblem.max_iterations, metavar="N",
-                        help=f"SLSQP iterations before giving up (default {GaitProblem.max_iterations})")
+    parser.add_argument(
+        "--max-iterations",
+        type=int,
+        default=GaitProblem.max_iterations,
+        metavar="N",
+        help=f"SLSQP iterations before giving up (default {GaitProblem.max_iterations})",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(run=run)
 
@@ -66,16 +70,17 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--clearance must be a positive height [m], got {args.clearance}")
     output = Path(args.output) if args.output else None
     name = args.name or (output.stem if output else "planned")
-    problem = GaitProblem(args.step_length, args.step_time, args.clearance, zmp_target_m=args.zmp_target,
-                          max_iterations=args.max_iterations, seed=args.seed)
+    problem = GaitProblem(args.step_length, args.step_time, args.clearance, zmp_target_m=args.zmp_target, max_iterations=args.max_iterations, seed=args.seed)
 
     def progress(iteration: int, zmp_margin_m: float) -> None:
         print(f"plan-gait: iteration {iteration}: ZMP margin {zmp_margin_m * 1000:.1f} mm", file=sys.stderr)
 
     plan = plan_gait(NaoModel(robot_params(args.robot_version)), problem, name, on_iteration=progress)
     if plan.feasible and output is not None:
-        command = (f"nao-lab plan-gait --step-length {args.step_length} --step-time {args.step_time} "
-                   f"--clearance {args.clearance} --zmp-target {args.zmp_target} --seed {args.seed}")
+        command = (
+            f"nao-lab plan-gait --step-length {args.step_length} --step-time {args.step_time} "
+            f"--clearance {args.clearance} --zmp-target {args.zmp_target} --seed {args.seed}"
+        )
         plan.gait.save(output, gait_header(plan, command))
     if args.json:
         print_json(dict(plan.to_dict(), output=str(output) if plan.feasible and output else None))
@@ -96,8 +101,11 @@ def run(args: argparse.Namespace) -> int:
     if not plan.report.feasible:
         # converged or not, the best design the optimiser found breaks a constraint: name it
         best = "the optimum" if plan.converged else f"the best design found ({plan.message})"
-        raise InfeasibleGaitError(f"no feasible gait for a {args.step_length} m step in {args.step_time} s: {best} still violates "
-                                  + "; ".join(plan.report.failures) + "; no gait written")  # fmt: skip
+        raise InfeasibleGaitError(
+            f"no feasible gait for a {args.step_length} m step in {args.step_time} s: {best} still violates "
+            + "; ".join(plan.report.failures)
+            + "; no gait written"
+        )
     if not plan.converged:
         print(f"nao-lab plan-gait: the optimisation did not converge ({plan.message}); no gait written", file=sys.stderr)
         return 1

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from typing import Callable
+from collections.abc import Callable
 
 from tqdm import tqdm
 
@@ -22,8 +22,14 @@ class ProgressBar:
         self._bar: tqdm | None = None
 
     def __enter__(self) -> Callable[[float], None]:
-        self._bar = tqdm(total=100, desc=self.description, unit="%", disable=not self.enabled, file=sys.stderr,
-                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")  # fmt: skip
+        self._bar = tqdm(
+            total=100,
+            desc=self.description,
+            unit="%",
+            disable=not self.enabled,
+            file=sys.stderr,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
+        )
 
         def update(fraction: float) -> None:
             target = int(round(100 * min(max(fraction, 0.0), 1.0)))

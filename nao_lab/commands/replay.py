@@ -5,19 +5,17 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-
 from pathlib import Path
 
 from nao_lab.commands.common import print_json, print_table
 from nao_lab.errors import ConfigError
 from nao_lab.model.joints import JOINT_NAMES
-from nao_lab.replay.recalibrate import recalibrated_rerun
-from nao_lab.replay.rerun import DEFAULT_TOLERANCE, rerun_log
-from nao_lab.trial.plots import plot_rerun_targets
 from nao_lab.replay.figures import mode_label, write_trial_figures
 from nao_lab.replay.metrics import replay_log
+from nao_lab.replay.recalibrate import recalibrated_rerun
+from nao_lab.replay.rerun import DEFAULT_TOLERANCE, rerun_log
 from nao_lab.replay.trial_data import TrialData
-
+from nao_lab.trial.plots import plot_rerun_targets
 
 #: The joints a re-run's figure draws: one leg's pitch chain and the other hip.
 RERUN_PLOTTED_JOINTS = ("LHipPitch", "LKneePitch", "LAnklePitch", "RHipPitch")
@@ -34,14 +32,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object (run-trial --json's names)")
     parser.add_argument("--plots", metavar="DIR", help="write Fig. 2a/4 and Fig. 2b as PNG and SVG into DIR")
     rerun = parser.add_argument_group("re-run (a regression test of the code on a recorded trial)")
-    rerun.add_argument("--rerun", action="store_true",
-                       help="feed the logged inputs tick by tick through the current estimator and controller and diff every "
-                            "joint target, h_d, θ and p_b against the logged ones; exit 1 above --tolerance")  # fmt: skip
+    rerun.add_argument(
+        "--rerun",
+        action="store_true",
+        help="feed the logged inputs tick by tick through the current estimator and controller and diff every "
+        "joint target, h_d, θ and p_b against the logged ones; exit 1 above --tolerance",
+    )
     rerun.add_argument("--config", metavar="F", help="with --rerun: re-run under this (partial) config instead of the trial's: a counterfactual")
-    rerun.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE, help=f"largest difference that is no divergence [rad, m] (default {DEFAULT_TOLERANCE:g})")
-    rerun.add_argument("--calibration", metavar="NEW.yaml",
-                       help="recompute the soles from the logged tag corners through another floor calibration, re-run the "
-                            "estimator and report how p_b would have changed")  # fmt: skip
+    rerun.add_argument(
+        "--tolerance", type=float, default=DEFAULT_TOLERANCE, help=f"largest difference that is no divergence [rad, m] (default {DEFAULT_TOLERANCE:g})"
+    )
+    rerun.add_argument(
+        "--calibration",
+        metavar="NEW.yaml",
+        help="recompute the soles from the logged tag corners through another floor calibration, re-run the estimator and report how p_b would have changed",
+    )
     parser.set_defaults(run=run)
 
 
@@ -76,15 +81,28 @@ def _rerun(args: argparse.Namespace) -> int:
     if args.config is not None or args.plots:
         directory = Path(args.plots) if args.plots else Path(args.log).parent
         label = f"counterfactual: {Path(args.config).name}" if args.config else "re-run (the trial's config)"
-        summary["plot_paths"] = [str(p) for p in plot_rerun_targets(
-            directory / f"{Path(args.log).stem}_{'counterfactual' if args.config else 'rerun'}", result.times_s, result.logged_targets_rad,
-            result.rerun_targets_rad, JOINT_NAMES, RERUN_PLOTTED_JOINTS, label,
-            f"{Path(args.log).stem}: targets from the logged inputs" + (" (counterfactual: the robot never got them)" if args.config else ""))]  # fmt: skip
+        summary["plot_paths"] = [
+            str(p)
+            for p in plot_rerun_targets(
+                directory / f"{Path(args.log).stem}_{'counterfactual' if args.config else 'rerun'}",
+                result.times_s,
+                result.logged_targets_rad,
+                result.rerun_targets_rad,
+                JOINT_NAMES,
+                RERUN_PLOTTED_JOINTS,
+                label,
+                f"{Path(args.log).stem}: targets from the logged inputs" + (" (counterfactual: the robot never got them)" if args.config else ""),
+            )
+        ]
     if args.json:
         print_json(summary)
     else:
-        rows = [("log", str(args.log)), ("config", summary["config"] + (" (counterfactual)" if result.counterfactual else "")),
-                ("ticks", str(result.ticks)), ("tolerance", f"{result.tolerance:g}")]  # fmt: skip
+        rows = [
+            ("log", str(args.log)),
+            ("config", summary["config"] + (" (counterfactual)" if result.counterfactual else "")),
+            ("ticks", str(result.ticks)),
+            ("tolerance", f"{result.tolerance:g}"),
+        ]
         for name, diff in summary["outputs"].items():
             where = "" if diff["worst_tick"] is None else f" (tick {diff['worst_tick']}, {diff['worst_component']})"
             rows.append((f"max |Δ {name}|", f"{diff['max_abs_diff']:.3g}{where}"))
@@ -95,8 +113,11 @@ def _rerun(args: argparse.Namespace) -> int:
         print_table(rows, "nao-lab replay --rerun: " + ("counterfactual" if result.counterfactual else "the code against the log"))
     if result.diverged and not result.counterfactual:
         first = summary["first_divergence"]
-        print(f"nao-lab replay: the re-run diverges from the log at tick {first['tick']} ({first['output']} {first['component']}, "
-              f"max |Δ| {summary['outputs'][first['output']]['max_abs_diff']:.3g} > {result.tolerance:g})", file=sys.stderr)  # fmt: skip
+        print(
+            f"nao-lab replay: the re-run diverges from the log at tick {first['tick']} ({first['output']} {first['component']}, "
+            f"max |Δ| {summary['outputs'][first['output']]['max_abs_diff']:.3g} > {result.tolerance:g})",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -106,15 +127,22 @@ def _recalibrate(args: argparse.Namespace) -> int:
     if args.json:
         print_json(report)
     else:
+
         def mm(xy: dict) -> str:
             return f"x {1000 * xy['x']:+.2f} mm, y {1000 * xy['y']:+.2f} mm"
 
-        print_table([
-            ("log", str(args.log)), ("calibration", f"{report['calibration']} (residual {report['calibration_rms_mm']:.2f} mm RMS)"),
-            ("ticks", str(report["ticks"])), ("p_b shift, max |.|", mm(report["p_b_shift_max_abs_m"])),
-            ("p_b shift, rms", mm(report["p_b_shift_rms_m"])), ("p_b shift at the end", mm(report["p_b_shift_final_m"])),
-            ("joint targets, max |Δ|", f"{report['joint_targets_max_abs_diff_rad']:.3g} rad (a counterfactual: from the logged joints)"),
-        ], "nao-lab replay --calibration: p_b through another calibration")  # fmt: skip
+        print_table(
+            [
+                ("log", str(args.log)),
+                ("calibration", f"{report['calibration']} (residual {report['calibration_rms_mm']:.2f} mm RMS)"),
+                ("ticks", str(report["ticks"])),
+                ("p_b shift, max |.|", mm(report["p_b_shift_max_abs_m"])),
+                ("p_b shift, rms", mm(report["p_b_shift_rms_m"])),
+                ("p_b shift at the end", mm(report["p_b_shift_final_m"])),
+                ("joint targets, max |Δ|", f"{report['joint_targets_max_abs_diff_rad']:.3g} rad (a counterfactual: from the logged joints)"),
+            ],
+            "nao-lab replay --calibration: p_b through another calibration",
+        )
     return 0
 
 
@@ -133,8 +161,9 @@ def _summary_rows(data: TrialData, m: dict) -> list[tuple[str, str]]:
     def ms(value: float | None) -> str:
         return "n/a" if value is None else f"{value:.1f} ms"
 
-    dropouts = "; ".join(f"{side} tag {d['tag_id']}: {d['dropouts']} dropouts, longest {1000 * d['longest_gap_s']:.0f} ms"
-                         for side, d in m["tag_dropouts"].items())  # fmt: skip
+    dropouts = "; ".join(
+        f"{side} tag {d['tag_id']}: {d['dropouts']} dropouts, longest {1000 * d['longest_gap_s']:.0f} ms" for side, d in m["tag_dropouts"].items()
+    )
     lengths = m["step_lengths_m"]
     return [
         ("log", m["log_path"]),

@@ -30,8 +30,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _row_line(row: dict) -> str:
-    return (f"{row['mode']}, rms x {_mm(row['rms_x_error_mm'])}, final x {_mm(row['final_x_error_mm'])}, "
-            f"{row['steps']} steps, abort {row['abort_reason'] or 'none'}")  # fmt: skip
+    return (
+        f"{row['mode']}, rms x {_mm(row['rms_x_error_mm'])}, final x {_mm(row['final_x_error_mm'])}, "
+        f"{row['steps']} steps, abort {row['abort_reason'] or 'none'}"
+    )
 
 
 def _mm(value: float | None) -> str:

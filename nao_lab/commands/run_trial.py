@@ -12,15 +12,14 @@ from pathlib import Path
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.config import load_config
 from nao_lab.dashboard import messages
-from nao_lab.errors import ConfigError
-from nao_lab.errors import LogReadError, RecorderError
+from nao_lab.errors import ConfigError, LogReadError, RecorderError
 from nao_lab.log.reader import is_truncated
+from nao_lab.log.recorder import Recorder
 from nao_lab.log.recover import recover_in_place
 from nao_lab.trial.checklist import format_item
 from nao_lab.trial.disk import check_room
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.trial.plots import plot_tracking
-from nao_lab.log.recorder import Recorder
 from nao_lab.trial.runner import TickStatus, TrialResult
 
 
@@ -43,12 +42,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, help="seed of the simulated disturbances and camera")
     parser.add_argument("--fast", action="store_true", help="simulated time, as fast as the machine goes (simulated robots)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
-    parser.add_argument("--dashboard", action=argparse.BooleanOptionalAction, default=True,
-                        help="serve the live status dashboard while the trial runs (default: on, on 127.0.0.1)")
-    parser.add_argument("--render", action="store_true",
-                        help="--robot mujoco: also render the trial offscreen, after it, to <log>.mp4 (where the machine can render)")
-    parser.add_argument("--dashboard-port", type=int, metavar="PORT",
-                        help=f"port of the dashboard (default {DEFAULT_DASHBOARD_PORT}, or a free one when that is taken)")
+    parser.add_argument(
+        "--dashboard",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="serve the live status dashboard while the trial runs (default: on, on 127.0.0.1)",
+    )
+    parser.add_argument(
+        "--render", action="store_true", help="--robot mujoco: also render the trial offscreen, after it, to <log>.mp4 (where the machine can render)"
+    )
+    parser.add_argument(
+        "--dashboard-port", type=int, metavar="PORT", help=f"port of the dashboard (default {DEFAULT_DASHBOARD_PORT}, or a free one when that is taken)"
+    )
     parser.set_defaults(run=run)
 
 
@@ -79,9 +84,11 @@ class _ProgressLine:
             return
         self._next = now + (0.25 if self.tty else 5.0)
         frames = "frames  --" if status.frame_share is None else f"frames {100 * status.frame_share:3.0f}%"
-        line = (f"t {status.t_s:5.1f}/{status.duration_s:.0f} s  x_b - x_d {1000 * (status.x_base_m - status.x_desired_m):+6.1f} mm  "
-                f"step {status.step_index:3d} ({status.stance:5s} s={status.s:.2f})  θ {status.theta_source:8s} "
-                f"estimate {status.estimate_mode:12s} lost {status.lost_ticks}  {frames}  overruns {status.overruns}")  # fmt: skip
+        line = (
+            f"t {status.t_s:5.1f}/{status.duration_s:.0f} s  x_b - x_d {1000 * (status.x_base_m - status.x_desired_m):+6.1f} mm  "
+            f"step {status.step_index:3d} ({status.stance:5s} s={status.s:.2f})  θ {status.theta_source:8s} "
+            f"estimate {status.estimate_mode:12s} lost {status.lost_ticks}  {frames}  overruns {status.overruns}"
+        )
         if status.degraded:
             line += "  DEGRADED: " + "; ".join(status.degraded)
         sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
@@ -108,10 +115,19 @@ def run(args: argparse.Namespace) -> int:
     progress = _ProgressLine(enabled=True)
     # built first: a bad input is refused, in one line, before anything starts
     parts = build_trial(
-        loaded, robot_name=args.robot, camera_source=args.camera, calibration_path=args.calibration,
-        duration_s=duration, open_loop=args.open_loop, seed=args.seed, realtime=False if args.fast else None,
-        naoqi_url=args.naoqi_url, rate_hz=args.rate, on_tick=progress, live_view=args.dashboard,
-    )  # fmt: skip
+        loaded,
+        robot_name=args.robot,
+        camera_source=args.camera,
+        calibration_path=args.calibration,
+        duration_s=duration,
+        open_loop=args.open_loop,
+        seed=args.seed,
+        realtime=False if args.fast else None,
+        naoqi_url=args.naoqi_url,
+        rate_hz=args.rate,
+        on_tick=progress,
+        live_view=args.dashboard,
+    )
     video = None
     if args.render:
         from nao_lab.robot.mujoco_video import MujocoVideo
@@ -212,11 +228,16 @@ def _close_log(recorder: Recorder) -> str | None:
             return None
         report = recover_in_place(recorder.path)
     except (OSError, LogReadError) as error:
-        print(f"nao-lab run-trial: the log {recorder.path} could not be closed ({error}); free some space and run "
-              f"nao-lab recover {recorder.path} --output FIXED.mcap", file=sys.stderr)  # fmt: skip
+        print(
+            f"nao-lab run-trial: the log {recorder.path} could not be closed ({error}); free some space and run "
+            f"nao-lab recover {recorder.path} --output FIXED.mcap",
+            file=sys.stderr,
+        )
         return f"{problem}; not recovered: {error}"
-    print(f"nao-lab run-trial: the log writer failed ({problem}); the log was recovered in place with "
-          f"{report.message_count} messages: {recorder.path}", file=sys.stderr)  # fmt: skip
+    print(
+        f"nao-lab run-trial: the log writer failed ({problem}); the log was recovered in place with {report.message_count} messages: {recorder.path}",
+        file=sys.stderr,
+    )
     return problem
 
 
@@ -227,9 +248,13 @@ def _report(args: argparse.Namespace, loaded, result: TrialResult, log_path: Pat
         label = "open loop" if args.open_loop else "closed loop"
         if not result.ground_truth:
             label += " (estimate p_b)"
-        figure = plot_tracking(log_path.with_suffix(".png"), result.times_s, result.x_desired_m,
-                               [(label, result.x_base_m, result.y_base_m, result.footholds)],
-                               f"{loaded.config.name}: trial on {args.robot} / {args.camera}")  # fmt: skip
+        figure = plot_tracking(
+            log_path.with_suffix(".png"),
+            result.times_s,
+            result.x_desired_m,
+            [(label, result.x_base_m, result.y_base_m, result.footholds)],
+            f"{loaded.config.name}: trial on {args.robot} / {args.camera}",
+        )
         metrics["plot_path"] = str(figure)
     if video is not None:
         metrics["video_path"] = _render(video, log_path.with_suffix(".mp4"))
@@ -312,8 +337,17 @@ def _trial_message(args: argparse.Namespace, loaded, parts) -> dict:
     times_s = np.linspace(0.0, duration_s, 31)
     path_world = np.column_stack([[loaded.xd.position(t) for t in times_s], np.zeros_like(times_s), np.zeros_like(times_s)])
     calibration = parts.calibration
-    return messages.trial(info.backend, info.body_id, args.camera, tuple(calibration.image_size), duration_s, runner.settings.rate_hz,
-                          calibration.world_to_image(path_world), loaded.config.name, emulated)  # fmt: skip
+    return messages.trial(
+        info.backend,
+        info.body_id,
+        args.camera,
+        tuple(calibration.image_size),
+        duration_s,
+        runner.settings.rate_hz,
+        calibration.world_to_image(path_world),
+        loaded.config.name,
+        emulated,
+    )
 
 
 def _render(video, path: Path) -> str | None:

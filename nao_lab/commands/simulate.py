@@ -10,11 +10,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from nao_lab.commands.analyze_gains import stability_rows
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.commands.progress import ProgressBar
 from nao_lab.config import load_config
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
-from nao_lab.commands.analyze_gains import stability_rows
 from nao_lab.trial.full_order_simulation import record_full_order_log, run_full_order_simulation
 from nao_lab.trial.plots import TrackedRun, plot_footholds, plot_tracking, plot_x_tracking
 from nao_lab.trial.simulate import run_simulation
@@ -34,11 +34,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--plot", metavar="PATH", help="Fig. 2-style PNG (default: trials/<UTC>_simulate.png)")
     parser.add_argument("--no-plot", action="store_true", help="write no figure")
     parser.add_argument("--compare", action="store_true", help="also run the other mode and draw both")
-    parser.add_argument("--robot", choices=("kinematic", "mujoco"), default="kinematic",
-                        help="ik-adapted: the kinematic mock (default) or the MuJoCo physics NAO")
-    parser.add_argument("--model", choices=("ik-adapted", "full-order"), default="ik-adapted",
-                        help="ik-adapted: the position controller on the kinematic mock (default); "
-                             "full-order: the torque controller of Eq. (15) on the hybrid full-order model")  # fmt: skip
+    parser.add_argument(
+        "--robot", choices=("kinematic", "mujoco"), default="kinematic", help="ik-adapted: the kinematic mock (default) or the MuJoCo physics NAO"
+    )
+    parser.add_argument(
+        "--model",
+        choices=("ik-adapted", "full-order"),
+        default="ik-adapted",
+        help="ik-adapted: the position controller on the kinematic mock (default); "
+        "full-order: the torque controller of Eq. (15) on the hybrid full-order model",
+    )
     parser.add_argument("--log", metavar="PATH", help="full-order: the MCAP log, which nao-lab replay reads (default: trials/<UTC>_<name>_full_order.mcap)")
     parser.add_argument("--no-log", action="store_true", help="full-order: write no log")
     parser.add_argument("--kp", type=float, default=PAPER_KP, help=f"full-order: Kp (default {PAPER_KP:g})")
@@ -63,9 +68,12 @@ def run(args: argparse.Namespace) -> int:
         path = args.plot or default_output_path("trials", "simulate", ".png")
         title = f"{loaded.config.name}: x_d(t) tracking on the {'MuJoCo physics NAO' if args.robot == 'mujoco' else 'kinematic mock'}"
         plot_path = plot_tracking(
-            path, result.times_s, result.x_desired_m,
-            [(label, r.x_base_m, r.y_base_m, r.footholds) for label, r in runs], title,
-        )  # fmt: skip
+            path,
+            result.times_s,
+            result.x_desired_m,
+            [(label, r.x_base_m, r.y_base_m, r.footholds) for label, r in runs],
+            title,
+        )
         metrics["plot_path"] = str(plot_path)
     # a walk that fell or stalled is a failed run
     code = 1 if metrics["aborted"] else 0
@@ -82,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         ("final x error", f"{m['final_x_error_m'] * 1000:+.2f} mm"),
         ("rms y error (2nd half)", f"{m['rms_y_error_m'] * 1000:.2f} mm"),
         ("max |foothold y error|", f"{m['max_abs_foot_y_error_m'] * 1000:.2f} mm"),
-        ("fell / aborted", f"{m['fell']} / {m['aborted']}" + (f" ({m['abort_reason']}: {m['abort_message']})" if m.get('abort_message') else "")),
+        ("fell / aborted", f"{m['fell']} / {m['aborted']}" + (f" ({m['abort_reason']}: {m['abort_message']})" if m.get("abort_message") else "")),
     ]
     if "plot_path" in m:
         rows.append(("figure", m["plot_path"]))
@@ -121,8 +129,9 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
             runs.append(_physics_run(loaded, result.metrics["duration_s"]))
         stem = Path(args.plot).with_suffix("") if args.plot else default_output_path("trials", "simulate", "")
         title = f"{loaded.config.name}: x_d(t) tracking, full-order model, Kp = {gains.kp:g}, Kd = {gains.kd:g}"
-        paths = plot_x_tracking(stem, runs, title) + plot_footholds(stem.with_name(stem.name + "_footholds"), runs,
-                                                                   {side: loaded.gait.nominal_foot_y_m(side) for side in ("left", "right")}, title)  # fmt: skip
+        paths = plot_x_tracking(stem, runs, title) + plot_footholds(
+            stem.with_name(stem.name + "_footholds"), runs, {side: loaded.gait.nominal_foot_y_m(side) for side in ("left", "right")}, title
+        )
         summary["plot_path"] = str(paths[0])
         summary["plot_paths"] = [str(p) for p in paths]
     if args.json:
@@ -142,9 +151,12 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
         ("stance sole drift", f"{result.stance_drift_m:.2e} m"),
         ("impact energy change (max)", f"{result.energy_gain_j:+.2e} J"),
         ("landed sole twist after impact", f"{result.landing_sole_twist:.2e}"),
-        ("peak torque / limit (worst)", f"{m['worst_torque_motor']}: {m['worst_torque_ratio']:.2f}x its {m['torque_limits_nm'][m['worst_torque_motor']]:g} N m; after the first step {m['worst_torque_ratio_after_first_step']:.2f}x"),
+        (
+            "peak torque / limit (worst)",
+            f"{m['worst_torque_motor']}: {m['worst_torque_ratio']:.2f}x its {m['torque_limits_nm'][m['worst_torque_motor']]:g} N m; after the first step {m['worst_torque_ratio_after_first_step']:.2f}x",
+        ),
         ("real-time factor", f"{m['realtime_factor']:.2f}x"),
-    ]  # fmt: skip
+    ]
     if "plot_path" in m:
         rows.append(("figure", m["plot_path"]))
     rows += [("FAILED", failure) for failure in result.failures]

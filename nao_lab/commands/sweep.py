@@ -21,8 +21,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "trial (CSV and JSON: parameters, metrics, how it ended), a summary and a figure.",
     )
     parser.add_argument("--config", help="base experiment config (default: the embedded configs/default.yaml)")
-    parser.add_argument("--param", action="append", default=[], metavar="FIELD=VALUES",
-                        help="a config field and its values: controller.servo_lead_s=0,0.03 or trial.seed=0..9 (repeatable)")
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUES",
+        help="a config field and its values: controller.servo_lead_s=0,0.03 or trial.seed=0..9 (repeatable)",
+    )
     parser.add_argument("--samples", type=int, metavar="N", help="draw N combinations at random instead of the whole grid")
     parser.add_argument("--seed", type=int, default=0, help="seed of the --samples draw (default 0)")
     parser.add_argument("--robot", default="kinematic", choices=("kinematic", "mujoco"), help="simulated robot (default: kinematic)")
@@ -59,8 +64,12 @@ def run(args: argparse.Namespace) -> int:
         values = ", ".join(f"{n}={row[n]}" for n in names)
         outcome = "ok" if row["success"] else f"FAILED ({row.get('abort_reason')})"
         error = row.get("rms_x_error_m")
-        print(f"  [{done}/{len(trials)}] {values or 'base config'}: {outcome}"
-              + (f", rms x error {error * 1000:.1f} mm" if error is not None else "") + f" ({row['wall_s']:.1f} s)", file=sys.stderr)  # fmt: skip
+        print(
+            f"  [{done}/{len(trials)}] {values or 'base config'}: {outcome}"
+            + (f", rms x error {error * 1000:.1f} mm" if error is not None else "")
+            + f" ({row['wall_s']:.1f} s)",
+            file=sys.stderr,
+        )
 
     rows = run_sweep(trials, args.workers, args.dask, progress)
     wall_s = time.perf_counter() - began
@@ -77,12 +86,15 @@ def run(args: argparse.Namespace) -> int:
     else:
         e = summary["rms_x_error_m"]
         fmt = lambda v: "-" if v is None else f"{v * 1000:.2f} mm"  # noqa: E731
-        print_table([
-            ("trials", f"{summary['succeeded']}/{summary['trials']} completed ({summary['success_rate']:.0%})"),
-            ("failures", ", ".join(f"{k}: {v}" for k, v in summary["failures"].items()) or "none"),
-            ("rms x error", f"median {fmt(e['median'])}, p90 {fmt(e['p90'])}, max {fmt(e['max'])}"),
-            ("wall time", f"{wall_s:.1f} s"),
-            ("rows", f"{csv_path}, {json_path}"),
-            ("figure", str(figure)),
-        ], "nao-lab sweep")  # fmt: skip
+        print_table(
+            [
+                ("trials", f"{summary['succeeded']}/{summary['trials']} completed ({summary['success_rate']:.0%})"),
+                ("failures", ", ".join(f"{k}: {v}" for k, v in summary["failures"].items()) or "none"),
+                ("rms x error", f"median {fmt(e['median'])}, p90 {fmt(e['p90'])}, max {fmt(e['max'])}"),
+                ("wall time", f"{wall_s:.1f} s"),
+                ("rows", f"{csv_path}, {json_path}"),
+                ("figure", str(figure)),
+            ],
+            "nao-lab sweep",
+        )
     return 0 if summary["succeeded"] == summary["trials"] else 1

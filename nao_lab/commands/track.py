@@ -39,7 +39,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--feet", metavar="FILE", help="feet YAML (default: the shipped configs/feet.yaml)")
     parser.add_argument("--output", metavar="OUT.csv", required=True, help="CSV file to write")
     parser.add_argument("--layout", metavar="FILE", help="refuse a calibration made with another marker layout")
-    parser.add_argument("--method", choices=("plane", "floor"), default=None, help="plane: tags on their own plane (needs a calibration with pose; default when available); floor: floor homography")
+    parser.add_argument(
+        "--method",
+        choices=("plane", "floor"),
+        default=None,
+        help="plane: tags on their own plane (needs a calibration with pose; default when available); floor: floor homography",
+    )
     parser.add_argument("--fps", type=float, default=30.0, help="stamp rate of image folders whose names are not stamps [Hz]")
     parser.add_argument("--no-roi", action="store_true", help="search every frame whole (slower; for comparison)")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")

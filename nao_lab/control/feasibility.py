@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.control.desired import desired_output_rate, desired_outputs
 from nao_lab.control.ik import StanceIK, bent_knee_joints
@@ -27,6 +26,7 @@ from nao_lab.gait.trajectory import LinearXd
 from nao_lab.math.rotations import planar_transform, wrap_angle
 from nao_lab.model.joints import JOINT_NAMES, OTHER_SIDE
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
+from nao_lab.model.pin import pin
 from nao_lab.sim.hybrid import reset_map
 
 GRAVITY_M_S2 = 9.81
@@ -126,10 +126,7 @@ def sample_step(model: NaoModel, gait: Gait, speed_m_s: float, samples: int = 80
         qs.append(result.q)
     q = np.array(qs)
     v = np.array([pin.difference(model.model, q[i - 1], q[i + 1]) / (2 * dt) for i in range(1, len(q) - 1)])
-    a = np.array([
-        (pin.difference(model.model, q[i], q[i + 1]) - pin.difference(model.model, q[i - 1], q[i])) / dt**2
-        for i in range(1, len(q) - 1)
-    ])
+    a = np.array([(pin.difference(model.model, q[i], q[i + 1]) - pin.difference(model.model, q[i - 1], q[i])) / dt**2 for i in range(1, len(q) - 1)])
     return StepMotion(times[1:-1], q[1:-1], v, a, worst)
 
 
@@ -216,21 +213,33 @@ def check_gait(
         thresholds=thresholds,
     )
     checks = [
-        (report.joint_limit_margin_rad >= thresholds.joint_limit_margin_rad,
-         f"joint-limit margin {report.joint_limit_margin_rad:.3f} rad at {report.joint_limit_worst_joint} < {thresholds.joint_limit_margin_rad} rad"),
-        (report.joint_speed_ratio <= thresholds.joint_speed_ratio,
-         f"joint speed reaches {report.joint_speed_ratio:.2f} of its limit > {thresholds.joint_speed_ratio}"),
+        (
+            report.joint_limit_margin_rad >= thresholds.joint_limit_margin_rad,
+            f"joint-limit margin {report.joint_limit_margin_rad:.3f} rad at {report.joint_limit_worst_joint} < {thresholds.joint_limit_margin_rad} rad",
+        ),
+        (
+            report.joint_speed_ratio <= thresholds.joint_speed_ratio,
+            f"joint speed reaches {report.joint_speed_ratio:.2f} of its limit > {thresholds.joint_speed_ratio}",
+        ),
         (report.min_normal_force_n > 0.0, f"stance foot lifts: normal force {report.min_normal_force_n:.2f} N"),
-        (report.max_friction_ratio <= thresholds.friction_coefficient,
-         f"stance foot slides: friction ratio {report.max_friction_ratio:.2f} > {thresholds.friction_coefficient}"),
-        (report.zmp_margin_m >= thresholds.zmp_margin_m,
-         f"ZMP margin {report.zmp_margin_m * 1000:.1f} mm < {thresholds.zmp_margin_m * 1000:.1f} mm: the stance foot would tip"),
+        (
+            report.max_friction_ratio <= thresholds.friction_coefficient,
+            f"stance foot slides: friction ratio {report.max_friction_ratio:.2f} > {thresholds.friction_coefficient}",
+        ),
+        (
+            report.zmp_margin_m >= thresholds.zmp_margin_m,
+            f"ZMP margin {report.zmp_margin_m * 1000:.1f} mm < {thresholds.zmp_margin_m * 1000:.1f} mm: the stance foot would tip",
+        ),
         (report.ik_residual <= thresholds.ik_residual, f"IK cannot reach the outputs: residual {report.ik_residual:.2e}"),
-        (report.impact_position_residual <= thresholds.impact_position_residual,
-         f"impact invariance (position) residual {report.impact_position_residual:.2e} > {thresholds.impact_position_residual}"),
-        (report.impact_velocity_residual <= thresholds.impact_velocity_residual,
-         f"impact invariance (velocity) residual {report.impact_velocity_residual:.2e} > {thresholds.impact_velocity_residual}"),
-    ]  # fmt: skip
+        (
+            report.impact_position_residual <= thresholds.impact_position_residual,
+            f"impact invariance (position) residual {report.impact_position_residual:.2e} > {thresholds.impact_position_residual}",
+        ),
+        (
+            report.impact_velocity_residual <= thresholds.impact_velocity_residual,
+            f"impact invariance (velocity) residual {report.impact_velocity_residual:.2e} > {thresholds.impact_velocity_residual}",
+        ),
+    ]
     report.failures = [message for ok, message in checks if not ok]
     return report
 
@@ -262,4 +271,3 @@ def impact_residuals(model: NaoModel, gait: Gait, speed_m_s: float, motion: Step
     rate_actual = jacobian @ v_plus
     rate_desired = desired_output_rate(gait, xd, new_stance, t_plus, theta_plus, rate_actual[0])
     return float(np.max(np.abs(position_error))), float(np.max(np.abs(rate_actual - rate_desired))), float(np.linalg.norm(impulse[:3]))
-

@@ -27,10 +27,19 @@ from nao_lab.model.output_names import F_NAMES
 
 #: Upper-body posture held during the walk: arms down and slightly out [rad].
 ARMS_DOWN_RAD = {
-    "HeadYaw": 0.0, "HeadPitch": 0.0,
-    "LShoulderPitch": 1.45, "LShoulderRoll": 0.15, "LElbowYaw": -1.2, "LElbowRoll": -0.45, "LWristYaw": 0.0,
-    "RShoulderPitch": 1.45, "RShoulderRoll": -0.15, "RElbowYaw": 1.2, "RElbowRoll": 0.45, "RWristYaw": 0.0,
-}  # fmt: skip
+    "HeadYaw": 0.0,
+    "HeadPitch": 0.0,
+    "LShoulderPitch": 1.45,
+    "LShoulderRoll": 0.15,
+    "LElbowYaw": -1.2,
+    "LElbowRoll": -0.45,
+    "LWristYaw": 0.0,
+    "RShoulderPitch": 1.45,
+    "RShoulderRoll": -0.15,
+    "RElbowYaw": 1.2,
+    "RElbowRoll": 0.45,
+    "RWristYaw": 0.0,
+}
 
 
 @dataclass(frozen=True)

@@ -26,8 +26,8 @@ The result is verified by :func:`nao_lab.control.feasibility.check_gait`, the ch
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Callable
 
 import numpy as np
 from scipy.optimize import minimize
@@ -114,9 +114,7 @@ class GaitProblem:
             if not (np.isfinite(value) and low <= value <= high):
                 raise InfeasibleGaitError(f"{name} must be in [{low}, {high}] {unit}, got {value}")
         if not (self.thresholds.zmp_margin_m <= self.zmp_target_m <= 0.04):
-            raise InfeasibleGaitError(
-                f"the ZMP target must be in [{self.thresholds.zmp_margin_m}, 0.04] m (the sole is ~9 cm wide), got {self.zmp_target_m}"
-            )
+            raise InfeasibleGaitError(f"the ZMP target must be in [{self.thresholds.zmp_margin_m}, 0.04] m (the sole is ~9 cm wide), got {self.zmp_target_m}")
         if self.samples < 10:
             raise InfeasibleGaitError(f"samples must be >= 10, got {self.samples}")
 

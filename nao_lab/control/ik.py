@@ -25,13 +25,21 @@ from nao_lab.model.output_names import N_LEG_OUTPUTS
 
 #: Bent-knee posture, the IK's cold start (NAOqi names, radians).
 BENT_KNEE_POSTURE_RAD: dict[str, float] = {
-    "LHipPitch": -0.45, "LKneePitch": 0.9, "LAnklePitch": -0.45,
-    "RHipPitch": -0.45, "RKneePitch": 0.9, "RAnklePitch": -0.45,
-    "LShoulderPitch": 1.4, "RShoulderPitch": 1.4,
-    "LShoulderRoll": 0.2, "RShoulderRoll": -0.2,
-    "LElbowYaw": -1.2, "RElbowYaw": 1.2,
-    "LElbowRoll": -0.4, "RElbowRoll": 0.4,
-}  # fmt: skip
+    "LHipPitch": -0.45,
+    "LKneePitch": 0.9,
+    "LAnklePitch": -0.45,
+    "RHipPitch": -0.45,
+    "RKneePitch": 0.9,
+    "RAnklePitch": -0.45,
+    "LShoulderPitch": 1.4,
+    "RShoulderPitch": 1.4,
+    "LShoulderRoll": 0.2,
+    "RShoulderRoll": -0.2,
+    "LElbowYaw": -1.2,
+    "RElbowYaw": 1.2,
+    "LElbowRoll": -0.4,
+    "RElbowRoll": 0.4,
+}
 
 
 def bent_knee_joints(model: NaoModel) -> np.ndarray:

@@ -26,12 +26,12 @@ without its hip yaw-pitch (5), then the upper body (12).
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.math.rotations import rpy_from_matrix, rpy_rate_from_angular_velocity
 from nao_lab.model.joints import LEG_JOINTS, OTHER_SIDE, UPPER_JOINTS, joint_index
 from nao_lab.model.nao_model import SOLE_FRAMES, TORSO_FRAME, NaoModel
 from nao_lab.model.output_names import N_OUTPUTS, OUTPUT_NAMES
+from nao_lab.model.pin import pin
 
 #: Index of the yaw output, which needs angle wrapping.
 YAW_SW_INDEX = OUTPUT_NAMES.index("yaw_sw")

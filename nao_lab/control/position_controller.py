@@ -45,11 +45,11 @@ import numpy as np
 
 from nao_lab.control.desired import desired_outputs
 from nao_lab.control.ik import StanceIK, bent_knee_joints
-from nao_lab.model.limits import TargetGuard
 from nao_lab.gait.gait import Gait
 from nao_lab.gait.trajectory import XdProfile
 from nao_lab.math.rotations import planar_pose, planar_transform, wrap_angle
 from nao_lab.model.joints import OTHER_SIDE
+from nao_lab.model.limits import TargetGuard
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.output_names import OUTPUT_NAMES
 
@@ -356,9 +356,7 @@ class PositionController:
         return 1.0 - r * r * (3.0 - 2.0 * r)
 
 
-def start_posture(
-    model: NaoModel, gait: Gait, xd: XdProfile, initial_error_m: float, stance: str = "left"
-) -> tuple[np.ndarray, np.ndarray]:
+def start_posture(model: NaoModel, gait: Gait, xd: XdProfile, initial_error_m: float, stance: str = "left") -> tuple[np.ndarray, np.ndarray]:
     """Where a trial starts: the gait's start-of-step posture with x_b(0) = x_d(0) + error.
 
     The stance sole sits at x_st = x_b(0) - θ_start on its nominal lateral line, the swing

@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from nao_lab.model.pin import pin
 import scipy.linalg
 
 from nao_lab.control.ik import StanceIK, bent_knee_joints
@@ -36,6 +35,7 @@ from nao_lab.math.rotations import planar_transform
 from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
 from nao_lab.model.output_names import N_OUTPUTS, OUTPUT_NAMES
+from nao_lab.model.pin import pin
 from nao_lab.sim.full_order import EARLY_LANDING_MIN_PHASE
 
 #: Largest |D(t_K, 0)| that counts as impact invariant [m, rad, m/s, rad/s together].
@@ -114,8 +114,9 @@ def continuous_phase_conditions(gains: Gains, step_duration_s: float, shifts: in
     exact = float(np.linalg.norm(scipy.linalg.expm(block * step_duration_s), 2))
     empty = dict(shift_1_s=None, c1=None, c2=None, c3=None, rate_1_s=None, transient=None, one_step_bound=None)
     if abscissa >= 0.0:
-        return ContinuousPhaseConditions(gains.kp, gains.kd, tuple(complex(e) for e in eigenvalues), False, abscissa,
-                                         step_duration_s=step_duration_s, one_step_exact=exact, **empty)  # fmt: skip
+        return ContinuousPhaseConditions(
+            gains.kp, gains.kd, tuple(complex(e) for e in eigenvalues), False, abscissa, step_duration_s=step_duration_s, one_step_exact=exact, **empty
+        )
     best = None
     for mu in np.linspace(0.0, -abscissa, shifts, endpoint=False):
         shifted = block + mu * np.eye(2)
@@ -127,9 +128,22 @@ def continuous_phase_conditions(gains: Gains, step_duration_s: float, shifts: in
             best = (float(mu), float(c1), float(c2), float(c3), float(bound))
     mu, c1, c2, c3, bound = best
     return ContinuousPhaseConditions(
-        gains.kp, gains.kd, tuple(complex(e) for e in eigenvalues), True, abscissa, mu, c1, c2, c3, 0.5 * c3,
-        float(np.sqrt(c2 / c1)), step_duration_s, bound, exact, disturbance_gain_s(gains),
-    )  # fmt: skip
+        gains.kp,
+        gains.kd,
+        tuple(complex(e) for e in eigenvalues),
+        True,
+        abscissa,
+        mu,
+        c1,
+        c2,
+        c3,
+        0.5 * c3,
+        float(np.sqrt(c2 / c1)),
+        step_duration_s,
+        bound,
+        exact,
+        disturbance_gain_s(gains),
+    )
 
 
 @dataclass(frozen=True)

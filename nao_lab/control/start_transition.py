@@ -167,18 +167,14 @@ def plan_start_transition(
         NaoLabError: A posture along the way is out of reach, or the CoM would leave the
             stance sole while the other foot is up.
     """
-    start_joints_rad, target_joints_rad = _checked_arguments(
-        start_joints_rad, target_joints_rad, stance, speed_fraction, rate_hz, lift_height_m
-    )
+    start_joints_rad, target_joints_rad = _checked_arguments(start_joints_rad, target_joints_rad, stance, speed_fraction, rate_hz, lift_height_m)
     ik = StanceIK(model, tolerance=1e-9, max_iterations=60)
     outputs_start = _outputs_of(ik, stance, start_joints_rad)
     outputs_target = _outputs_of(ik, stance, target_joints_rad)
     if _same_feet(model, stance, start_joints_rad, target_joints_rad):
         segments = [_Segment(SHIFT, "moving the torso in double support", outputs_start, outputs_target)]
     else:
-        outputs_over_stance = _outputs_with_com_over_stance_sole(
-            ik, stance, outputs_start, outputs_target, start_joints_rad, target_joints_rad
-        )
+        outputs_over_stance = _outputs_with_com_over_stance_sole(ik, stance, outputs_start, outputs_target, start_joints_rad, target_joints_rad)
         segments = _segments_with_step(stance, outputs_start, outputs_over_stance, outputs_target, lift_height_m)
 
     velocity_limit_rad_s = speed_fraction * model.velocity_limit_rad_s
@@ -187,9 +183,7 @@ def plan_start_transition(
     grid_u = [np.linspace(0.0, 1.0, PATH_GRID_POINTS)] * len(segments)
     grid_joints = _solve_segment_paths(ik, stance, segments, grid_u, start_joints_rad)
     grid_joints = _with_exact_ends(model, stance, grid_joints, grid_u, start_joints_rad, target_joints_rad)
-    sample_intervals = [
-        _segment_sample_intervals(joints, u, velocity_limit_rad_s, sample_period_s) for joints, u in zip(grid_joints, grid_u)
-    ]
+    sample_intervals = [_segment_sample_intervals(joints, u, velocity_limit_rad_s, sample_period_s) for joints, u in zip(grid_joints, grid_u)]
     # ... then at the control rate, on the minimum-jerk time law
     sample_u = [_minimum_jerk(np.linspace(0.0, 1.0, intervals + 1)) for intervals in sample_intervals]
     sample_joints = _solve_segment_paths(ik, stance, segments, sample_u, start_joints_rad)
@@ -461,9 +455,7 @@ def _minimum_jerk(tau: np.ndarray) -> np.ndarray:
     return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
 
 
-def _segment_sample_intervals(
-    joints_on_path: np.ndarray, path_u: np.ndarray, velocity_limit_rad_s: np.ndarray, sample_period_s: float
-) -> int:
+def _segment_sample_intervals(joints_on_path: np.ndarray, path_u: np.ndarray, velocity_limit_rad_s: np.ndarray, sample_period_s: float) -> int:
     """The segment's duration in sample periods: the shortest keeping every joint under its speed limit.
 
     Joint speed = dq/du du/dt, and the minimum-jerk law peaks at du/dt = 1.875 / T, so

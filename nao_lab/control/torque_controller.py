@@ -19,12 +19,10 @@ The Bezier polynomial is evaluated unclamped, so that h_d stays smooth when θ o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-import math
-
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.control.outputs import YAW_SW_INDEX, OutputMap
 from nao_lab.errors import ConfigError
@@ -35,6 +33,7 @@ from nao_lab.math.rotations import rpy_from_matrix, rpy_rate_from_angular_veloci
 from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.nao_model import SOLE_FRAMES, TORSO_FRAME, NaoModel
 from nao_lab.model.output_names import N_OUTPUTS
+from nao_lab.model.pin import pin
 from nao_lab.sim.full_order import FullOrderModel
 
 #: The paper's gains (Section IV.B): Kp = 484 I, Kd = 44 I (both poles at -22 1/s).
@@ -134,7 +133,9 @@ class TorqueController:
         self.last_error: TrackingError | None = None
 
     # ------------------------------------------------------------------ outputs
-    def _output_terms(self, t_s: float, q: np.ndarray, v: np.ndarray, stance: str, stance_x_m: float) -> tuple[TrackingError, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _output_terms(
+        self, t_s: float, q: np.ndarray, v: np.ndarray, stance: str, stance_x_m: float
+    ) -> tuple[TrackingError, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(error, ∂h/∂q, ∂²h/∂t², ∂/∂q(∂h/∂q q') q', h_c Jacobian).
 
         Leaves the model's data as FullOrderModel.compute_kinematics does at (q, v)."""

@@ -315,8 +315,9 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         return estop_state()
 
     @app.websocket("/ws")
-    async def stream(websocket: WebSocket, max_points: int = Query(WS_SNAPSHOT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT),
-                     camera: Literal["full", "2", "off"] = Query("off")) -> None:  # fmt: skip
+    async def stream(
+        websocket: WebSocket, max_points: int = Query(WS_SNAPSHOT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT), camera: Literal["full", "2", "off"] = Query("off")
+    ) -> None:
         sent = {"cursor": 0, "estop": False, "camera_mode": camera, "camera_index": -1, "camera_s": -math.inf}
 
         def first() -> str:
@@ -393,7 +394,11 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
         """The camera frames of a trial."""
         return trial_call(library.frames, name)
 
-    @app.get("/api/trials/{name}/frames/{index}.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}, 404: {"description": _ERRORS[404]}, 422: {"description": _ERRORS[422]}})
+    @app.get(
+        "/api/trials/{name}/frames/{index}.jpg",
+        response_class=Response,
+        responses={200: {"content": {"image/jpeg": {}}}, 404: {"description": _ERRORS[404]}, 422: {"description": _ERRORS[422]}},
+    )
     def trial_frame(name: str = PathParameter(max_length=200), index: int = PathParameter(ge=0, le=2**31)) -> Response:
         """One camera frame of a trial."""
         jpeg = trial_call(library.frame_jpeg, name, index)
@@ -407,8 +412,13 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
     return app
 
 
-async def _push(websocket: WebSocket, first: Callable[[], str], following: Callable[[bool], str | None],
-                frame: Callable[[], bytes | None] = lambda: None, heard: Callable[[str], None] = lambda text: None) -> None:  # fmt: skip
+async def _push(
+    websocket: WebSocket,
+    first: Callable[[], str],
+    following: Callable[[bool], str | None],
+    frame: Callable[[], bytes | None] = lambda: None,
+    heard: Callable[[str], None] = lambda text: None,
+) -> None:
     """Serve one WebSocket until the browser leaves or cannot keep up.
 
     ``first()`` is sent at once (built in a worker thread: a long trial's snapshot is

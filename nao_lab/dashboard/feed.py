@@ -139,7 +139,7 @@ class DashboardFeed:
         # else the feeder is stuck writing to a server that does not read: its write fails
         # when the server process ends, and the feeder then closes the connection itself
 
-    def __enter__(self) -> "DashboardFeed":
+    def __enter__(self) -> DashboardFeed:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -171,12 +171,12 @@ class DashboardFeed:
         """The batch pickled in one call; a message that cannot be pickled is left out."""
         try:
             return pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
-        except Exception:  # noqa: BLE001 - find the culprit, send the rest
+        except Exception:
             kept = []
             for item in batch:
                 try:
                     pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
-                except Exception as error:  # noqa: BLE001 - a bad message must not end the feed
+                except Exception as error:
                     self._dropped += 1
                     self._unpicklable += 1
                     if self._unpicklable == 1:

@@ -49,8 +49,17 @@ FINAL_STATES = ("done", "refused", "aborted")
 ROBOT_KINDS = {"kinematic": "mock", "mujoco": "simulation", "naoqi": "real"}
 
 
-def trial(robot_backend: str, body_id: str, camera_source: str, image_size: tuple[int, int], duration_s: float, rate_hz: float,
-          path_px: Sequence[Sequence[float]], config_name: str, emulated: bool = False) -> dict[str, Any]:  # fmt: skip
+def trial(
+    robot_backend: str,
+    body_id: str,
+    camera_source: str,
+    image_size: tuple[int, int],
+    duration_s: float,
+    rate_hz: float,
+    path_px: Sequence[Sequence[float]],
+    config_name: str,
+    emulated: bool = False,
+) -> dict[str, Any]:
     """The trial's description, sent once at its start. ``emulated``: a NAOqi emulator, not a NAO."""
     kind = "simulation" if emulated else ROBOT_KINDS.get(robot_backend, "real")
     return {
@@ -69,13 +78,13 @@ def checklist(items: Sequence[tuple[str, bool, str]]) -> dict[str, Any]:
     return {"type": "checklist", "items": [{"name": name, "ok": bool(ok), "detail": detail} for name, ok, detail in items]}
 
 
-def state(name: str, reason: str | None = None, message: str | None = None, standing: bool | None = None,
-          log: str | None = None, exit_code: int | None = None) -> dict[str, Any]:  # fmt: skip
+def state(
+    name: str, reason: str | None = None, message: str | None = None, standing: bool | None = None, log: str | None = None, exit_code: int | None = None
+) -> dict[str, Any]:
     """The trial's phase changed (``standing``, ``log`` and ``exit_code`` tell how it ended)."""
     if name not in TRIAL_STATES:
         raise ValueError(f"unknown trial state '{name}'; one of {', '.join(TRIAL_STATES)}")
-    return {"type": "state", "state": name, "reason": reason, "message": message, "standing": standing, "log": log,
-            "exit_code": exit_code}  # fmt: skip
+    return {"type": "state", "state": name, "reason": reason, "message": message, "standing": standing, "log": log, "exit_code": exit_code}
 
 
 def tick(status: Any, y_desired_m: float, link_state: str, link_latency_ms: float | None, safety_state: str, estop: bool) -> dict[str, Any]:

@@ -38,9 +38,9 @@ import json
 import re
 import socket
 from collections.abc import Awaitable, Callable, MutableMapping
+from http.cookies import CookieError, SimpleCookie
 from pathlib import Path
 from typing import Any
-from http.cookies import CookieError, SimpleCookie
 from urllib.parse import parse_qs, urlsplit
 
 from nao_lab.errors import ConfigError
@@ -98,11 +98,10 @@ def check_bind(host: str, token: str | None) -> None:
         raise ConfigError("the dashboard token must be a non-empty string without surrounding spaces", field="--token")
     if is_loopback_host(host):
         return
-    hint = "make one with: python -c \"import secrets; print(secrets.token_urlsafe())\""
+    hint = 'make one with: python -c "import secrets; print(secrets.token_urlsafe())"'
     if token is None:
         raise ConfigError(
-            f"the dashboard on {host} would be reachable from the network, and its e-stop with it: "
-            f"give a token (--token) or bind to 127.0.0.1; {hint}",
+            f"the dashboard on {host} would be reachable from the network, and its e-stop with it: give a token (--token) or bind to 127.0.0.1; {hint}",
             field="--token",
         )
     if len(token) < MIN_TOKEN_LENGTH:

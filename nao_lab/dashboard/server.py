@@ -161,9 +161,11 @@ class DashboardServer:
         enlarge_pipe(feed_writer.fileno())  # room for a camera frame in one write
         self._estop = context.Event()
         process = context.Process(
-            target=serve, args=(self.settings, feed_reader, lifeline_reader, status_writer, self._estop),
-            name="nao-lab-dashboard", daemon=True,
-        )  # fmt: skip
+            target=serve,
+            args=(self.settings, feed_reader, lifeline_reader, status_writer, self._estop),
+            name="nao-lab-dashboard",
+            daemon=True,
+        )
         process.start()
         self._process = process
         self._lifeline = lifeline_writer
@@ -201,11 +203,14 @@ class DashboardServer:
             return int(report[1])
         _, code, detail = report
         if code == errno.EADDRINUSE:
-            raise ConfigError(f"the dashboard port {port} on {host} is in use (another dashboard?): "
-                              f"choose another with {self.port_flag} (0 picks a free one)", field=self.port_flag)  # fmt: skip
+            raise ConfigError(
+                f"the dashboard port {port} on {host} is in use (another dashboard?): choose another with {self.port_flag} (0 picks a free one)",
+                field=self.port_flag,
+            )
         if code == errno.EACCES:
-            raise ConfigError(f"the dashboard may not listen on port {port} (ports below 1024 need privileges): "
-                              f"choose another with {self.port_flag}", field=self.port_flag)  # fmt: skip
+            raise ConfigError(
+                f"the dashboard may not listen on port {port} (ports below 1024 need privileges): choose another with {self.port_flag}", field=self.port_flag
+            )
         if code == errno.EADDRNOTAVAIL or code == "gaierror":
             raise ConfigError(f"the dashboard cannot listen on {host}: it is not an address of this machine ({detail})")
         raise ConfigError(f"the dashboard cannot listen on {host}:{port}: {detail}")
@@ -254,7 +259,7 @@ class DashboardServer:
             process.terminate()
             stop_process(process, wait_s=2.0)
 
-    def __enter__(self) -> "DashboardServer":
+    def __enter__(self) -> DashboardServer:
         self.start()
         return self
 
@@ -289,7 +294,7 @@ def _receive(feed_reader: Any, live: Any) -> None:
             return
         try:
             items = decode_batch(data)
-        except Exception:  # noqa: BLE001 - a damaged batch is skipped, the next one is whole
+        except Exception:
             logger.warning("dashboard: a damaged batch from the trial was skipped")
             continue
         for kind, payload in items:

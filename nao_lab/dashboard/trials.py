@@ -125,7 +125,7 @@ def read_head_metadata(path: Path) -> dict[str, dict[str, str]]:
                     metadata[record.name] = dict(record.metadata)
                 elif not isinstance(record, Header):
                     break
-        except Exception:  # noqa: BLE001 - a log cut inside its head: what was read is what there is
+        except Exception:
             pass
         if metadata:
             return metadata
@@ -134,7 +134,7 @@ def read_head_metadata(path: Path) -> dict[str, dict[str, str]]:
 
             stream.seek(0)
             return {record.name: dict(record.metadata) for record in SeekingReader(stream).iter_metadata()}
-        except Exception:  # noqa: BLE001 - no summary (a truncated log): no metadata known
+        except Exception:
             return {}
 
 
@@ -231,8 +231,9 @@ def _parse_log(path: Path) -> _ParsedLog:
                 truth_ns.append(stamp)
                 truth_x.append(float(message["torso"]["position"]["x"]))
                 truth_y.append(float(message["torso"]["position"]["y"]))
-                truth_soles.append({side: (float(message[f"{side}_sole"]["position"]["x"]), float(message[f"{side}_sole"]["position"]["y"]))
-                                    for side in ("left", "right")})  # fmt: skip
+                truth_soles.append(
+                    {side: (float(message[f"{side}_sole"]["position"]["x"]), float(message[f"{side}_sole"]["position"]["y"])) for side in ("left", "right")}
+                )
             elif topic == FOOTPRINTS_TOPIC:
                 prints_ns.append(stamp)
                 prints.append([(float(p["position"]["x"]), float(p["position"]["y"])) for p in message["poses"]])
@@ -275,8 +276,16 @@ def _parse_log(path: Path) -> _ParsedLog:
         series=series,
         source=source,
         footholds=footholds,
-        events=[{"t_s": None if start_ns is None else (stamp - start_ns) / 1e9, "stamp_ns": stamp, "level": m.get("level"),
-                 "name": m.get("name"), "message": m.get("message")} for stamp, m in events],  # fmt: skip
+        events=[
+            {
+                "t_s": None if start_ns is None else (stamp - start_ns) / 1e9,
+                "stamp_ns": stamp,
+                "level": m.get("level"),
+                "name": m.get("name"),
+                "message": m.get("message"),
+            }
+            for stamp, m in events
+        ],
         frame_stamps=frame_stamps,
         detection_stamps=np.sort(np.asarray(detection_stamps, dtype=np.int64)),
         frame_occurrence=occurrence,
@@ -350,8 +359,16 @@ def _footholds(events, start_ns, truth_ns, truth_soles, prints_ns, prints) -> li
                 position = poses[0]  # the stance sole, the foot that just landed
         if position is None:
             continue
-        found.append({"step": step, "side": side, "x_m": position[0], "y_m": position[1], "planned_y_m": None,
-                      "t_s": None if start_ns is None else (stamp - start_ns) / 1e9})  # fmt: skip
+        found.append(
+            {
+                "step": step,
+                "side": side,
+                "x_m": position[0],
+                "y_m": position[1],
+                "planned_y_m": None,
+                "t_s": None if start_ns is None else (stamp - start_ns) / 1e9,
+            }
+        )
     return found
 
 
@@ -492,25 +509,27 @@ class TrialLibrary:
             size, mtime_ns = stat.st_size, stat.st_mtime_ns
         except OSError:
             size, mtime_ns = None, 0
-        return _finite({
-            "name": stem,
-            "file": f"{stem}.mcap",
-            "date": _date(stem, metadata, mtime_ns),
-            "config": metadata.get("config", {}).get("name"),
-            "robot": backend,
-            "robot_kind": ROBOT_KINDS.get(backend) if backend else None,
-            "body_id": robot_meta.get("body_id"),
-            "mode": None if open_loop is None else ("open loop" if open_loop else "closed loop"),
-            "open_loop": open_loop,
-            "duration_s": metrics.get("duration_s", run.get("duration_s")),
-            "rms_x_error_m": metrics.get("rms_x_error_m"),
-            "final_x_error_m": metrics.get("final_x_error_m"),
-            "steps": metrics.get("steps"),
-            "abort_reason": metrics.get("abort_reason"),
-            "summary": summary,
-            "size_bytes": size,
-            "error": error,
-        })  # fmt: skip
+        return _finite(
+            {
+                "name": stem,
+                "file": f"{stem}.mcap",
+                "date": _date(stem, metadata, mtime_ns),
+                "config": metadata.get("config", {}).get("name"),
+                "robot": backend,
+                "robot_kind": ROBOT_KINDS.get(backend) if backend else None,
+                "body_id": robot_meta.get("body_id"),
+                "mode": None if open_loop is None else ("open loop" if open_loop else "closed loop"),
+                "open_loop": open_loop,
+                "duration_s": metrics.get("duration_s", run.get("duration_s")),
+                "rms_x_error_m": metrics.get("rms_x_error_m"),
+                "final_x_error_m": metrics.get("final_x_error_m"),
+                "steps": metrics.get("steps"),
+                "abort_reason": metrics.get("abort_reason"),
+                "summary": summary,
+                "size_bytes": size,
+                "error": error,
+            }
+        )
 
     # ------------------------------------------------------------------ one trial
     def row(self, name: str) -> dict[str, Any]:
@@ -628,7 +647,7 @@ class TrialLibrary:
             message = _read_at(path, parsed.truncated, topic, stamp, occurrence)
         except (LogReadError, OSError, ValueError) as error:
             raise TrialUnreadable(name, str(error)) from None
-        except Exception as error:  # noqa: BLE001 - mcap's errors of a damaged chunk
+        except Exception as error:
             raise TrialUnreadable(name, f"{type(error).__name__}: {error}") from None
         if message is None:
             raise TrialNotFound(name, f"no {topic} message at {stamp} ns (was the log rewritten?)")
@@ -653,7 +672,7 @@ class TrialLibrary:
                 parsed = _parse_log(path)
             except (LogReadError, OSError) as error:
                 raise TrialUnreadable(name, str(error)) from None
-            except Exception as error:  # noqa: BLE001 - mcap's errors of a damaged log
+            except Exception as error:
                 raise TrialUnreadable(name, f"{type(error).__name__}: {error}") from None
         with self._lock:
             self._parsed[path] = (key, parsed)

@@ -39,10 +39,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from nao_lab.model.pin import pin
 
-from nao_lab.math.rotations import matrix_from_rpy, planar_pose, planar_transform, rpy_from_matrix
+from nao_lab.math.rotations import matrix_from_rpy, planar_pose, planar_transform
 from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.pin import pin
 
 #: A dead band for the tilt [rad]: below it lie a flat sole's compliance (the physics NAO's
 #: soles roll 1-2 degrees in a normal step) and a calibrated inertial unit's bias.
@@ -133,9 +133,15 @@ class BaseEstimator:
     """
 
     def __init__(
-        self, model: NaoModel, stance: str, initial_stance_pose: PlanarPose, hold_s: float = 0.2, start_ns: int = 0, averaging_s: float | None = 0.1,
+        self,
+        model: NaoModel,
+        stance: str,
+        initial_stance_pose: PlanarPose,
+        hold_s: float = 0.2,
+        start_ns: int = 0,
+        averaging_s: float | None = 0.1,
         tilt_deadband_rad: float | None = None,
-    ):  # fmt: skip
+    ):
         self.model = model
         self.tilt_deadband_rad = tilt_deadband_rad
         self._outlines = {side: model.sole_outline(side) for side in ("left", "right")}
@@ -177,7 +183,11 @@ class BaseEstimator:
         self._landed_ns = self._last_stamp_ns if stamp_ns is None else int(stamp_ns)
         if self._last_joints is not None:
             old = self._tipped_transform
-            landing = old @ np.linalg.inv(self.model.transform_sole_to_torso(self._stance, self._last_joints)) @ self.model.transform_sole_to_torso(new_stance, self._last_joints)
+            landing = (
+                old
+                @ np.linalg.inv(self.model.transform_sole_to_torso(self._stance, self._last_joints))
+                @ self.model.transform_sole_to_torso(new_stance, self._last_joints)
+            )
             self._seed = PlanarPose(*planar_pose(landing))
         self._stance = new_stance
         self._sightings.clear()

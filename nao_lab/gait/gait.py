@@ -22,6 +22,7 @@ from nao_lab.model.joints import joint_index, mirror_joint_name, mirror_joint_si
 from nao_lab.model.output_names import F_NAMES
 from nao_lab.yaml_io import read_yaml
 
+
 def _mirror_permutation_and_signs() -> tuple[np.ndarray, np.ndarray]:
     """Row permutation and signs that mirror f: mirrored[i] = sign[i] * f[perm[i]]."""
     lateral = {"y_b", "roll_b", "y_sw", "roll_sw", "yaw_sw"}

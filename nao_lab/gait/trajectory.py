@@ -37,10 +37,10 @@ class LinearXd(XdProfile):
     speed_m_s: float = 0.04
     offset_m: float = -0.01
 
-    def position(self, t_s: float) -> float:  # noqa: D102
+    def position(self, t_s: float) -> float:
         return self.offset_m + self.speed_m_s * t_s
 
-    def velocity(self, t_s: float) -> float:  # noqa: D102
+    def velocity(self, t_s: float) -> float:
         return self.speed_m_s
 
 
@@ -85,7 +85,7 @@ class PiecewiseLinearXd(XdProfile):
                 return i
         return None
 
-    def position(self, t_s: float) -> float:  # noqa: D102
+    def position(self, t_s: float) -> float:
         i = self._corner(t_s)
         if i is None:
             return float(self._unblended(t_s)[0])
@@ -96,7 +96,7 @@ class PiecewiseLinearXd(XdProfile):
         tau = t_s - t0
         return float(x0 + slopes[i - 1] * tau + 0.5 * accel * tau**2)
 
-    def velocity(self, t_s: float) -> float:  # noqa: D102
+    def velocity(self, t_s: float) -> float:
         i = self._corner(t_s)
         if i is None:
             return float(self._unblended(t_s)[1])
@@ -118,10 +118,10 @@ class VaryingSpeedXd(XdProfile):
         if self.period_s <= 0.0:
             raise ConfigError("period_s must be > 0", field="trajectory.period_s")
 
-    def position(self, t_s: float) -> float:  # noqa: D102
+    def position(self, t_s: float) -> float:
         return self.offset_m + self.speed_m_s * t_s + self.amplitude_m * np.sin(2 * np.pi * t_s / self.period_s)
 
-    def velocity(self, t_s: float) -> float:  # noqa: D102
+    def velocity(self, t_s: float) -> float:
         w = 2 * np.pi / self.period_s
         return self.speed_m_s + self.amplitude_m * w * np.cos(w * t_s)
 

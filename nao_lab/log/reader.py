@@ -150,7 +150,7 @@ def _is_truncation_error(error: BaseException) -> bool:
 
 def _open(path: Path) -> BinaryIO:
     try:
-        stream = open(path, "rb")  # noqa: SIM115 - callers close it
+        stream = open(path, "rb")
     except OSError as error:
         raise LogReadError(f"cannot open the log: {error.strerror or error}", path) from None
     if stream.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
@@ -164,7 +164,7 @@ def _summary_or_none(stream: BinaryIO) -> Any:
     """The summary of a complete file, or None when the file has no intact footer and summary."""
     try:
         return SeekingReader(stream).get_summary()
-    except Exception as error:  # noqa: BLE001 - filtered just below
+    except Exception as error:
         if _is_truncation_error(error):
             return None
         raise
@@ -182,8 +182,7 @@ def _decode(channel: Any, schema: Any, message: Any, path: Path) -> LogMessage:
         decoded = json.loads(message.data)
     except ValueError as error:
         raise LogReadError(
-            f"message on {channel.topic} at {message.log_time} ns is not JSON ({error}); "
-            f"channel encoding is {channel.message_encoding!r}",
+            f"message on {channel.topic} at {message.log_time} ns is not JSON ({error}); channel encoding is {channel.message_encoding!r}",
             path,
         ) from None
     return LogMessage(
@@ -224,7 +223,7 @@ def iter_log(path: str | Path, topics: Collection[str] | None = None) -> Iterato
                 schema, channel, message = next(iterator)
             except StopIteration:
                 return
-            except Exception as error:  # noqa: BLE001 - filtered just below
+            except Exception as error:
                 if _is_truncation_error(error):
                     return
                 raise
@@ -240,7 +239,7 @@ def _stream_records_until_cut(stream: BinaryIO, what: str) -> list[Any]:
             records.append(next(iterator))
         except StopIteration:
             return records
-        except Exception as error:  # noqa: BLE001
+        except Exception as error:
             if _is_truncation_error(error):
                 return records
             raise
@@ -258,7 +257,7 @@ def _channels_of_truncated(stream: BinaryIO) -> dict[str, LogChannel]:
             record = next(records)
         except StopIteration:
             return channels
-        except Exception as error:  # noqa: BLE001
+        except Exception as error:
             if _is_truncation_error(error):
                 return channels
             raise
@@ -295,10 +294,7 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLo
         stream.seek(0)
         if summary is not None:
             reader = SeekingReader(stream)
-            channels = {
-                channel.topic: _log_channel(channel, summary.schemas.get(channel.schema_id))
-                for channel in summary.channels.values()
-            }
+            channels = {channel.topic: _log_channel(channel, summary.schemas.get(channel.schema_id)) for channel in summary.channels.values()}
             metadata_records = list(reader.iter_metadata())
             attachment_records = list(reader.iter_attachments())
             statistics = None
@@ -313,10 +309,7 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLo
                     chunk_count=stats.chunk_count,
                     message_start_ns=stats.message_start_time,
                     message_end_ns=stats.message_end_time,
-                    messages_per_topic={
-                        summary.channels[channel_id].topic: count
-                        for channel_id, count in stats.channel_message_counts.items()
-                    },
+                    messages_per_topic={summary.channels[channel_id].topic: count for channel_id, count in stats.channel_message_counts.items()},
                 )
         else:
             channels = _channels_of_truncated(stream)
@@ -332,10 +325,7 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLo
         messages=messages,
         channels=channels,
         metadata={record.name: dict(record.metadata) for record in metadata_records},
-        attachments=[
-            LogAttachment(name=a.name, media_type=a.media_type, data=bytes(a.data), log_time_ns=int(a.log_time))
-            for a in attachment_records
-        ],
+        attachments=[LogAttachment(name=a.name, media_type=a.media_type, data=bytes(a.data), log_time_ns=int(a.log_time)) for a in attachment_records],
         statistics=statistics,
     )
 

@@ -224,10 +224,7 @@ class Recorder:
         if compression not in _COMPRESSIONS:
             raise RecorderError(f"compression must be one of {', '.join(_COMPRESSIONS)}, got {compression!r}")
         if not flush_interval_s > 0 or flush_message_count < 1 or chunk_size_bytes < 1 or queue_max_messages < 1:
-            raise RecorderError(
-                "flush_interval_s must be > 0 and flush_message_count, chunk_size_bytes, "
-                "queue_max_messages must be >= 1"
-            )
+            raise RecorderError("flush_interval_s must be > 0 and flush_message_count, chunk_size_bytes, queue_max_messages must be >= 1")
         if self.path.exists():
             raise RecorderError("the log file already exists; trial logs are never overwritten", path=self.path)
         self._topics = dict(topics)
@@ -385,11 +382,14 @@ class Recorder:
         if self._stats.messages_dropped or self._stats.messages_rejected:
             logger.warning(
                 "trial log %s: %d messages dropped (writer behind), %d rejected (%s)",
-                self.path, self._stats.messages_dropped, self._stats.messages_rejected, self._stats.first_rejection,
+                self.path,
+                self._stats.messages_dropped,
+                self._stats.messages_rejected,
+                self._stats.first_rejection,
             )
         return self._stats
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, exc_type: object, exc: object, traceback: object) -> None:
@@ -504,17 +504,14 @@ class Recorder:
         if self._writer_stats is not None and not self._closed:
             self._fail(
                 RecorderError(
-                    f"the log writer finished the file on its own ({self._writer_stats['end_reason']}); "
-                    "later messages are not recorded",
+                    f"the log writer finished the file on its own ({self._writer_stats['end_reason']}); later messages are not recorded",
                     path=self.path,
                 )
             )
         elif self._feeder_error is not None:
             self._fail(RecorderError(f"the log writer does not take messages any more: {self._feeder_error}", path=self.path))
         elif not self._process.is_alive() and self._writer_stats is None:
-            self._fail(
-                RecorderError(f"the log writer process exited unexpectedly (exit code {self._process.exitcode})", path=self.path)
-            )
+            self._fail(RecorderError(f"the log writer process exited unexpectedly (exit code {self._process.exitcode})", path=self.path))
 
     def _fail(self, error: RecorderError) -> None:
         if self._failure is None:
@@ -535,9 +532,7 @@ class Recorder:
         elif not ready:
             error = RecorderError(f"the log writer did not start within {timeout_s:g} s", path=self.path)
         else:
-            error = RecorderError(
-                f"the log writer process exited at start (exit code {self._process.exitcode})", path=self.path
-            )
+            error = RecorderError(f"the log writer process exited at start (exit code {self._process.exitcode})", path=self.path)
         self._shutdown_process()
         raise error
 
@@ -548,9 +543,7 @@ class Recorder:
             if self._writer_stats is not None:
                 break
             if self._result_eof or not self._process.is_alive() and not self._result_conn.poll():
-                self._fail(
-                    RecorderError(f"the log writer exited (code {self._process.exitcode}) before finishing", path=self.path)
-                )
+                self._fail(RecorderError(f"the log writer exited (code {self._process.exitcode}) before finishing", path=self.path))
                 return None
             remaining = deadline - time.monotonic()
             if remaining <= 0:

@@ -347,8 +347,7 @@ def _whole_chunk(body: memoryview, position: int, walk: _Walk) -> Iterator[Any]:
         intact = False
     if not intact:
         walk.problems.append(
-            f"chunk at byte {position} fails its size or CRC check: its {len(records)} records up to the "
-            "first malformed one are kept and may be corrupt"
+            f"chunk at byte {position} fails its size or CRC check: its {len(records)} records up to the first malformed one are kept and may be corrupt"
         )
     yield from records
 
@@ -434,8 +433,13 @@ def recover_log(source: str | Path, destination: str | Path, *, overwrite: bool 
     with open(source, "rb") as input_stream:
         mapped = mmap.mmap(input_stream.fileno(), 0, access=mmap.ACCESS_READ)
     report = RecoveryReport(
-        source=source, destination=destination, truncated=truncated, data_section_complete=False,
-        input_bytes=len(mapped), kept_bytes=_MAGIC_BYTES, output_bytes=0,
+        source=source,
+        destination=destination,
+        truncated=truncated,
+        data_section_complete=False,
+        input_bytes=len(mapped),
+        kept_bytes=_MAGIC_BYTES,
+        output_bytes=0,
     )
     try:
         with open(temporary, "xb") as output:
@@ -518,8 +522,11 @@ def _write_record(writer: Any, record: Any, ids: _Ids, report: RecoveryReport, w
             return
         channel_id, topic = channel
         writer.add_message(
-            channel_id=channel_id, log_time=record.log_time, publish_time=record.publish_time,
-            data=record.data, sequence=record.sequence,
+            channel_id=channel_id,
+            log_time=record.log_time,
+            publish_time=record.publish_time,
+            data=record.data,
+            sequence=record.sequence,
         )
         report.messages_per_topic[topic] += 1
     elif isinstance(record, Schema):
@@ -532,8 +539,10 @@ def _write_record(writer: Any, record: Any, ids: _Ids, report: RecoveryReport, w
         if record.schema_id != 0 and record.schema_id not in ids.schemas:
             walk.problems.append(f"channel {record.topic} names schema {record.schema_id}, which the file lacks: written without one")
         channel_id = writer.register_channel(
-            topic=record.topic, message_encoding=record.message_encoding,
-            schema_id=ids.schemas.get(record.schema_id, 0), metadata=dict(record.metadata),
+            topic=record.topic,
+            message_encoding=record.message_encoding,
+            schema_id=ids.schemas.get(record.schema_id, 0),
+            metadata=dict(record.metadata),
         )
         ids.channels[record.id] = (channel_id, record.topic)
         report.ids_renumbered |= channel_id != record.id
@@ -542,8 +551,11 @@ def _write_record(writer: Any, record: Any, ids: _Ids, report: RecoveryReport, w
         report.metadata.append(record.name)
     elif isinstance(record, Attachment):
         writer.add_attachment(
-            create_time=record.create_time, log_time=record.log_time, name=record.name,
-            media_type=record.media_type, data=record.data,
+            create_time=record.create_time,
+            log_time=record.log_time,
+            name=record.name,
+            media_type=record.media_type,
+            data=record.data,
         )
         report.attachments.append(record.name)
 
@@ -575,9 +587,14 @@ def recover_in_place(path: str | Path) -> RecoveryReport:
             raise
     original = path.read_bytes()
     report = RecoveryReport(
-        source=path, destination=path, truncated=is_truncated(path), data_section_complete=False,
-        input_bytes=len(original), kept_bytes=_MAGIC_BYTES, output_bytes=0,
-    )  # fmt: skip
+        source=path,
+        destination=path,
+        truncated=is_truncated(path),
+        data_section_complete=False,
+        input_bytes=len(original),
+        kept_bytes=_MAGIC_BYTES,
+        output_bytes=0,
+    )
     recovered = io.BytesIO()
     _recover_into(original, recovered, report, compress=True)
     try:

@@ -64,9 +64,7 @@ SCHEMA_ENCODING = "jsonschema"
 NAOQI_JOINT_NAMES: tuple[str, ...] = BODY_NAMES
 
 #: foxglove.Log levels.
-LOG_LEVELS: Mapping[str, int] = MappingProxyType(
-    {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
-)
+LOG_LEVELS: Mapping[str, int] = MappingProxyType({"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5})
 
 SIDES = ("left", "right")
 
@@ -422,10 +420,23 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
         optional=("torso_roll_rad", "torso_pitch_rad", "tilt_rad", "left_foot_kg", "right_foot_kg"),
     )
     schemas = [
-        compressed_image, frame_transforms, poses_in_frame, log, tag_detections, base_estimate,
-        control_outputs, control_error, phase, joint_targets, joint_states, control_status, ground_truth,
-        robot_calls, body_sensors, trial_result,
-    ]  # fmt: skip
+        compressed_image,
+        frame_transforms,
+        poses_in_frame,
+        log,
+        tag_detections,
+        base_estimate,
+        control_outputs,
+        control_error,
+        phase,
+        joint_targets,
+        joint_states,
+        control_status,
+        ground_truth,
+        robot_calls,
+        body_sensors,
+        trial_result,
+    ]
     return {schema["title"]: schema for schema in schemas}
 
 
@@ -435,9 +446,7 @@ def _canonical_json(value: Any) -> str:
 
 #: Schema name -> JSON Schema text (canonical JSON). Text keeps the table immutable; parse it
 #: with :func:`schema_dict`.
-SCHEMA_TEXTS: Mapping[str, str] = MappingProxyType(
-    {name: _canonical_json(schema) for name, schema in _build_schemas().items()}
-)
+SCHEMA_TEXTS: Mapping[str, str] = MappingProxyType({name: _canonical_json(schema) for name, schema in _build_schemas().items()})
 
 
 @dataclass(frozen=True)
@@ -703,8 +712,18 @@ def tag_detections(
     return message
 
 
-def trial_result(stamp_ns: int, ticks: int, overruns: int, lost_ticks: int, frames_captured: int, frames_processed: int,
-                 realtime_factor: float | None, camera_ended: bool, abort_reason: str | None, abort_message: str | None) -> dict[str, Any]:  # fmt: skip
+def trial_result(
+    stamp_ns: int,
+    ticks: int,
+    overruns: int,
+    lost_ticks: int,
+    frames_captured: int,
+    frames_processed: int,
+    realtime_factor: float | None,
+    camera_ended: bool,
+    abort_reason: str | None,
+    abort_message: str | None,
+) -> dict[str, Any]:
     """nao_lab.TrialResult: the run's counters at its end."""
     return {
         "timestamp": timestamp(stamp_ns),
@@ -869,10 +888,7 @@ def robot_calls(stamp_ns: int, records: Iterable[Any]) -> dict[str, Any]:
     """nao_lab.RobotCalls from call records (stamp_ns, method, latency_s, ok)."""
     return {
         "timestamp": timestamp(stamp_ns),
-        "calls": [
-            {"method": str(r.method), "issued": timestamp(r.stamp_ns), "latency_ms": float(r.latency_s) * 1e3, "ok": bool(r.ok)}
-            for r in records
-        ],
+        "calls": [{"method": str(r.method), "issued": timestamp(r.stamp_ns), "latency_ms": float(r.latency_s) * 1e3, "ok": bool(r.ok)} for r in records],
     }
 
 
@@ -893,8 +909,13 @@ def _contacts(contacts: Any) -> dict[str, Any]:
     if contacts is None:
         return {}
     zmp = contacts.zmp_in_world
-    return {"contacts": {"left_force_n": vector3(contacts.force_left_n), "right_force_n": vector3(contacts.force_right_n),
-                         "zmp_m": None if zmp is None else vector3([zmp[0], zmp[1], 0.0])}}  # fmt: skip
+    return {
+        "contacts": {
+            "left_force_n": vector3(contacts.force_left_n),
+            "right_force_n": vector3(contacts.force_right_n),
+            "zmp_m": None if zmp is None else vector3([zmp[0], zmp[1], 0.0]),
+        }
+    }
 
 
 def world_transforms(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
@@ -967,8 +988,12 @@ def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
             "calls": [{"method": "ALMotion.setAngles", "issued": timestamp(stamp_ns), "latency_ms": 0.4, "ok": True}],
         },
         BODY_SENSORS_TOPIC: {
-            "timestamp": timestamp(stamp_ns), "torso_roll_rad": 0.01, "torso_pitch_rad": -0.02, "tilt_rad": tilt_from_roll_pitch(0.01, -0.02),
-            "left_foot_kg": 5.1, "right_foot_kg": 0.3,
-        },  # fmt: skip
+            "timestamp": timestamp(stamp_ns),
+            "torso_roll_rad": 0.01,
+            "torso_pitch_rad": -0.02,
+            "tilt_rad": tilt_from_roll_pitch(0.01, -0.02),
+            "left_foot_kg": 5.1,
+            "right_foot_kg": 0.3,
+        },
         RESULT_TOPIC: trial_result(stamp_ns, 1500, 0, 0, 900, 898, 1.0, False, None, None),
     }

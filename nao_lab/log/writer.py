@@ -21,7 +21,6 @@ ends the stream. They cross the pipe in batches: each write is a pickled list of
 from __future__ import annotations
 
 import multiprocessing
-import os
 import pickle
 import signal
 import time
@@ -29,8 +28,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from nao_lab.ipc import name_this_process, send_quietly
-from nao_lab.priorities import WRITER_NICE, yield_this_thread
 from nao_lab.log.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, compressed_image
+from nao_lab.priorities import WRITER_NICE, yield_this_thread
 
 #: Metadata record the writer writes itself at the start of every log.
 RECORDER_METADATA_NAME = "nao_lab.recorder"
@@ -76,7 +75,7 @@ def writer_main(
     _lower_priority()
     try:
         writer = _LogWriter(path, channels, metadata, attachments, options)
-    except Exception as error:  # noqa: BLE001 - every failure must reach the caller as a message
+    except Exception as error:
         result_conn.send(("error", f"cannot create the log file: {type(error).__name__}: {error}"))
         result_conn.close()
         raise SystemExit(1) from None
@@ -103,13 +102,13 @@ def writer_main(
                 writer.drain(message_conn)
                 break
             writer.maybe_flush()
-    except Exception as error:  # noqa: BLE001
+    except Exception as error:
         failed = True
         send_quietly(result_conn, ("error", f"{type(error).__name__}: {error}"))
     try:
         stats = writer.finish(end_reason)
         result_conn.send(("closed", stats))
-    except Exception as error:  # noqa: BLE001
+    except Exception as error:
         failed = True
         send_quietly(result_conn, ("error", f"cannot finish the log file: {type(error).__name__}: {error}"))
     try:
@@ -150,7 +149,7 @@ class _LogWriter:
         self._json = json
         self._options = options
         # "x": never overwrite an existing log, even if one appeared since the caller checked.
-        self._stream = open(path, "xb")  # noqa: SIM115 - closed in finish()
+        self._stream = open(path, "xb")
         self._writer = Writer(
             self._stream,
             chunk_size=options.chunk_size_bytes,
@@ -162,12 +161,8 @@ class _LogWriter:
         self._topics = [topic for topic, _, _ in channels]
         for topic, schema_name, schema_text in channels:
             if schema_name not in schema_ids:
-                schema_ids[schema_name] = self._writer.register_schema(
-                    name=schema_name, encoding=SCHEMA_ENCODING, data=schema_text.encode("utf-8")
-                )
-            self._channel_ids.append(
-                self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_ids[schema_name])
-            )
+                schema_ids[schema_name] = self._writer.register_schema(name=schema_name, encoding=SCHEMA_ENCODING, data=schema_text.encode("utf-8"))
+            self._channel_ids.append(self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_ids[schema_name]))
         now_ns = time.time_ns()
         self._writer.add_metadata(RECORDER_METADATA_NAME, dict(options.recorder_metadata))
         for name, record in metadata.items():
@@ -207,9 +202,7 @@ class _LogWriter:
             if self._first_rejection is None:
                 self._first_rejection = f"{self._topics[index]}: {type(error).__name__}: {error}"
             return
-        self._writer.add_message(
-            channel_id=self._channel_ids[index], log_time=stamp_ns, publish_time=stamp_ns, data=encoded, sequence=self._messages_written
-        )
+        self._writer.add_message(channel_id=self._channel_ids[index], log_time=stamp_ns, publish_time=stamp_ns, data=encoded, sequence=self._messages_written)
         self._messages_written += 1
         self._unflushed += 1
 

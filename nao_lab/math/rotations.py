@@ -10,11 +10,13 @@ import numpy as np
 def rpy_from_matrix(rotation: np.ndarray) -> np.ndarray:
     """(roll, pitch, yaw) [rad] of a rotation matrix, Z-Y-X convention."""
     r = rotation
-    return np.array([
-        math.atan2(r[2, 1], r[2, 2]),
-        math.atan2(-r[2, 0], math.hypot(r[2, 1], r[2, 2])),
-        math.atan2(r[1, 0], r[0, 0]),
-    ])
+    return np.array(
+        [
+            math.atan2(r[2, 1], r[2, 2]),
+            math.atan2(-r[2, 0], math.hypot(r[2, 1], r[2, 2])),
+            math.atan2(r[1, 0], r[0, 0]),
+        ]
+    )
 
 
 def matrix_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -22,11 +24,13 @@ def matrix_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def rpy_rate_from_angular_velocity(rpy: np.ndarray) -> np.ndarray:
@@ -39,11 +43,13 @@ def rpy_rate_from_angular_velocity(rpy: np.ndarray) -> np.ndarray:
     _, pitch, yaw = rpy
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy / cp, sy / cp, 0.0],
-        [-sy, cy, 0.0],
-        [cy * sp / cp, sy * sp / cp, 1.0],
-    ])
+    return np.array(
+        [
+            [cy / cp, sy / cp, 0.0],
+            [-sy, cy, 0.0],
+            [cy * sp / cp, sy * sp / cp, 1.0],
+        ]
+    )
 
 
 def tilt_from_roll_pitch(roll_rad: float, pitch_rad: float) -> float:

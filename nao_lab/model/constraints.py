@@ -9,9 +9,9 @@ both build on this Jacobian, so it lives with the model, below both.
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
+from nao_lab.model.pin import pin
 
 #: Rows of the constraint Jacobian: 6 for the stance sole, 1 for the hip coupling.
 N_CONSTRAINTS = 7

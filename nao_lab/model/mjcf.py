@@ -178,8 +178,7 @@ def mjcf_from_params(params: RobotParams, options: MjcfOptions | None = None) ->
     def inertial(name: str, indent: str) -> list[str]:
         link = links[name]
         ixx, ixy, ixz, iyy, iyz, izz = link.inertia_kgm2
-        return [f'{indent}<inertial pos="{_vec(link.com_m)}" mass="{link.mass_kg:.9g}" '
-                f'fullinertia="{_vec((ixx, iyy, izz, ixy, ixz, iyz))}"/>']  # fmt: skip
+        return [f'{indent}<inertial pos="{_vec(link.com_m)}" mass="{link.mass_kg:.9g}" fullinertia="{_vec((ixx, iyy, izz, ixy, ixz, iyz))}"/>']
 
     def geoms(name: str, indent: str) -> list[str]:
         lines = []
@@ -188,8 +187,10 @@ def mjcf_from_params(params: RobotParams, options: MjcfOptions | None = None) ->
         for side, (sole, ankle) in SOLE_LINKS.items():
             if name == ankle:
                 centre, half = sole_box(params, side)
-                lines.append(f'{indent}<geom name="{SOLE_GEOMS[side]}" type="box" pos="{_vec(centre)}" size="{_vec(half)}" '
-                             f'{_ROBOT_BITS} {contact} condim="4" rgba="0.3 0.3 0.8 1"/>')  # fmt: skip
+                lines.append(
+                    f'{indent}<geom name="{SOLE_GEOMS[side]}" type="box" pos="{_vec(centre)}" size="{_vec(half)}" '
+                    f'{_ROBOT_BITS} {contact} condim="4" rgba="0.3 0.3 0.8 1"/>'
+                )
                 lines.append(f'{indent}<site name="{sole}" pos="0 0 {-params.sole_below_ankle_m:.9g}" size="0.005"/>')
         return lines
 
@@ -227,15 +228,22 @@ def mjcf_from_params(params: RobotParams, options: MjcfOptions | None = None) ->
     lines.append(f'      <site name="{TORSO_SITE}" size="0.005"/>')
     for joint in children.get(root, []):
         lines += body(joint, 3)
-    lines += ["    </body>", "  </worldbody>", "  <equality>",
-              f'    <joint joint1="{coupled_right}" joint2="{coupled_left}" polycoef="0 1 0 0 0" solref="0.002 1"/>',
-              "  </equality>", "  <actuator>"]  # fmt: skip
+    lines += [
+        "    </body>",
+        "  </worldbody>",
+        "  <equality>",
+        f'    <joint joint1="{coupled_right}" joint2="{coupled_left}" polycoef="0 1 0 0 0" solref="0.002 1"/>',
+        "  </equality>",
+        "  <actuator>",
+    ]
     for joint in params.joints:
         if joint.name == coupled_right:
             continue  # driven by the LHipYawPitch motor through the equality
         limit = servo.torque_limit_nm(joint.name)
-        lines.append(f'    <position name="{joint.name}" joint="{joint.name}" kp="{servo.gain_nm_rad(joint.name):.9g}" '
-                     f'kv="{servo.velocity_gain_nm_s_rad(joint.name):.9g}" '
-                     f'forcerange="{-limit:.9g} {limit:.9g}" ctrlrange="{joint.lower_rad:.9g} {joint.upper_rad:.9g}"/>')  # fmt: skip
+        lines.append(
+            f'    <position name="{joint.name}" joint="{joint.name}" kp="{servo.gain_nm_rad(joint.name):.9g}" '
+            f'kv="{servo.velocity_gain_nm_s_rad(joint.name):.9g}" '
+            f'forcerange="{-limit:.9g} {limit:.9g}" ctrlrange="{joint.lower_rad:.9g} {joint.upper_rad:.9g}"/>'
+        )
     lines += ["  </actuator>", "</mujoco>"]
     return "\n".join(lines) + "\n"

@@ -11,11 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.errors import FrameNotFoundError
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, LEG_JOINTS, joint_index
 from nao_lab.model.params import RobotParams, robot_params
+from nao_lab.model.pin import pin
 from nao_lab.model.urdf import SOLE_LINKS, urdf_from_params
 
 #: Sole frame per side.
@@ -147,18 +147,14 @@ class NaoModel:
         """4x4 pose of the ``side`` sole in the torso frame, for joint angles in JOINT_NAMES order."""
         return self.transform_frame_to_world(self.configuration(np.eye(4), joint_positions_rad), SOLE_FRAMES[side])
 
-    def transform_torso_to_world_from_stance(
-        self, side: str, transform_sole_to_world: np.ndarray, joint_positions_rad: np.ndarray
-    ) -> np.ndarray:
+    def transform_torso_to_world_from_stance(self, side: str, transform_sole_to_world: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
         """Torso pose implied by the ``side`` sole's world pose and the joint angles.
 
         This is the paper's Section V base estimate when the sole pose comes from vision.
         """
         return transform_sole_to_world @ np.linalg.inv(self.transform_sole_to_torso(side, joint_positions_rad))
 
-    def configuration_from_stance(
-        self, side: str, transform_sole_to_world: np.ndarray, joint_positions_rad: np.ndarray
-    ) -> np.ndarray:
+    def configuration_from_stance(self, side: str, transform_sole_to_world: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
         """The full configuration with the ``side`` sole at ``transform_sole_to_world``."""
         torso = self.transform_torso_to_world_from_stance(side, transform_sole_to_world, joint_positions_rad)
         return self.configuration(torso, joint_positions_rad)

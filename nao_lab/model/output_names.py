@@ -10,9 +10,18 @@ from __future__ import annotations
 from nao_lab.model.joints import UPPER_JOINTS
 
 OUTPUT_NAMES: tuple[str, ...] = (
-    "x_b", "y_b", "z_b", "roll_b", "pitch_b",
-    "x_sw", "y_sw", "z_sw", "roll_sw", "pitch_sw", "yaw_sw",
-) + tuple(f"q_{name}" for name in UPPER_JOINTS)  # fmt: skip
+    "x_b",
+    "y_b",
+    "z_b",
+    "roll_b",
+    "pitch_b",
+    "x_sw",
+    "y_sw",
+    "z_sw",
+    "roll_sw",
+    "pitch_sw",
+    "yaw_sw",
+) + tuple(f"q_{name}" for name in UPPER_JOINTS)
 
 #: Number of outputs (the paper's m = 23).
 N_OUTPUTS = len(OUTPUT_NAMES)

@@ -16,6 +16,6 @@ import importlib.util
 if importlib.util.find_spec("qi") is not None:
     import qi  # noqa: F401 - loaded before coal, see above
 
-import pinocchio as pin  # noqa: E402 - after qi, on purpose
+import pinocchio as pin
 
 __all__ = ["pin"]

@@ -15,11 +15,21 @@ from nao_lab.model.joints import JOINT_NAMES
 
 #: StandInit [rad]; joints not listed are 0.
 STAND_INIT_RAD: dict[str, float] = {
-    "LShoulderPitch": 1.40, "LShoulderRoll": 0.30, "LElbowYaw": -1.39, "LElbowRoll": -1.00,
-    "RShoulderPitch": 1.40, "RShoulderRoll": -0.30, "RElbowYaw": 1.39, "RElbowRoll": 1.00,
-    "LHipPitch": -0.45, "LKneePitch": 0.70, "LAnklePitch": -0.35,
-    "RHipPitch": -0.45, "RKneePitch": 0.70, "RAnklePitch": -0.35,
-}  # fmt: skip
+    "LShoulderPitch": 1.40,
+    "LShoulderRoll": 0.30,
+    "LElbowYaw": -1.39,
+    "LElbowRoll": -1.00,
+    "RShoulderPitch": 1.40,
+    "RShoulderRoll": -0.30,
+    "RElbowYaw": 1.39,
+    "RElbowRoll": 1.00,
+    "LHipPitch": -0.45,
+    "LKneePitch": 0.70,
+    "LAnklePitch": -0.35,
+    "RHipPitch": -0.45,
+    "RKneePitch": 0.70,
+    "RAnklePitch": -0.35,
+}
 
 
 def stand_init_joints() -> np.ndarray:

@@ -40,7 +40,7 @@ def urdf_from_params(params: RobotParams) -> str:
         ]
     for joint in params.joints:
         lines += [
-            f"  <joint name={quoteattr(joint.name)} type=\"revolute\">",
+            f'  <joint name={quoteattr(joint.name)} type="revolute">',
             f"    <parent link={quoteattr(joint.parent_link)}/>",
             f"    <child link={quoteattr(joint.child_link)}/>",
             f'    <origin xyz="{_vec(joint.origin_xyz_m)}" rpy="0 0 0"/>',
@@ -52,7 +52,7 @@ def urdf_from_params(params: RobotParams) -> str:
     for sole, ankle in SOLE_LINKS.values():
         lines += [
             f"  <link name={quoteattr(sole)}/>",
-            f"  <joint name={quoteattr(sole + '_fixed')} type=\"fixed\">",
+            f'  <joint name={quoteattr(sole + "_fixed")} type="fixed">',
             f"    <parent link={quoteattr(ankle)}/>",
             f"    <child link={quoteattr(sole)}/>",
             f'    <origin xyz="0 0 {-params.sole_below_ankle_m:.9g}" rpy="0 0 0"/>',

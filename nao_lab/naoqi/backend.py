@@ -59,16 +59,23 @@ READ_WAIT_S = 0.005
 SLOW_CALL_DEADLINE_S = 1.0
 
 __all__ = [
-    "COMMAND_MODES", "WORLD_SERVICE", "LatencySummary", "NaoqiCallRecord", "NaoqiRobot", "RemoteWorldState",
-    "make_naoqi_robot", "validate_naoqi_url", "world_state_from_wire", "world_state_to_wire",
-]  # fmt: skip
+    "COMMAND_MODES",
+    "WORLD_SERVICE",
+    "LatencySummary",
+    "NaoqiCallRecord",
+    "NaoqiRobot",
+    "RemoteWorldState",
+    "make_naoqi_robot",
+    "validate_naoqi_url",
+    "world_state_from_wire",
+    "world_state_to_wire",
+]
 
 _URL_PATTERN = re.compile(r"^(tcp|tcps)://([^:/\s]+):(\d+)$")
 
 # Services the backend uses when the peer offers them; only ALMotion is required, so any
 # NAOqi peer that registers ALMotion with its documented methods can run a trial.
 _OPTIONAL_SERVICES = ("ALMemory", "ALBattery", "ALSystem", "ALRobotPosture", "ALAutonomousLife", "DCM")
-
 
 
 class _RateLimitedWarning:
@@ -254,8 +261,7 @@ class NaoqiRobot(Robot):
             session.close()
             reason = f"no answer within {self.connect_timeout_s:g} s" if timed_out else _first_line(error)
             raise RobotConnectionError(
-                f"cannot connect to NAOqi: {reason}; check that the robot (or `nao-lab fake-naoqi`) "
-                f"runs and that the address is right",
+                f"cannot connect to NAOqi: {reason}; check that the robot (or `nao-lab fake-naoqi`) runs and that the address is right",
                 self.url,
             ) from None
         self._session = session
@@ -291,8 +297,7 @@ class NaoqiRobot(Robot):
         else:
             return
         raise RobotConnectionError(
-            f"cannot connect to NAOqi: {reason}; check that the robot (or `nao-lab fake-naoqi`) runs "
-            f"and that the address is right",
+            f"cannot connect to NAOqi: {reason}; check that the robot (or `nao-lab fake-naoqi`) runs and that the address is right",
             self.url,
         )
 
@@ -302,9 +307,7 @@ class NaoqiRobot(Robot):
         except RuntimeError as error:
             raise RobotConnectionError(f"cannot list NAOqi services: {_first_line(error)}", self.url) from None
         if "ALMotion" not in available:
-            raise RobotConnectionError(
-                f"the NAOqi peer has no ALMotion service (it offers: {', '.join(sorted(available)) or 'nothing'})", self.url
-            )
+            raise RobotConnectionError(f"the NAOqi peer has no ALMotion service (it offers: {', '.join(sorted(available)) or 'nothing'})", self.url)
         if self.command_mode == "dcm" and "DCM" not in available:
             raise RobotConnectionError("command mode 'dcm' needs the DCM service, which the NAOqi peer does not offer", self.url)
         for name in ("ALMotion", *_OPTIONAL_SERVICES, WORLD_SERVICE):
@@ -586,9 +589,13 @@ class NaoqiRobot(Robot):
         foot_weight_kg = memory_values(memory, names_.FOOT_WEIGHT_KEYS)
         replies = [c.replied_ns for c in (first, second) if c is not None and c.replied_ns is not None]
         stamp_ns = (first.stamp_ns + max(replies)) // 2 if replies else first.stamp_ns
-        return JointState(stamp_ns, self._joint_names, positions_rad,
-                          None if torso_angles_rad is None else tuple(torso_angles_rad),
-                          None if foot_weight_kg is None else tuple(foot_weight_kg))  # fmt: skip
+        return JointState(
+            stamp_ns,
+            self._joint_names,
+            positions_rad,
+            None if torso_angles_rad is None else tuple(torso_angles_rad),
+            None if foot_weight_kg is None else tuple(foot_weight_kg),
+        )
 
     def _collect_sends(self) -> None:
         """Record the commands whose replies arrived; a command the peer rejected is a fault."""
@@ -642,8 +649,7 @@ class NaoqiRobot(Robot):
             self.clamped_count += int(outside.size)
             worst = outside[np.argmax(np.abs(clamped - values)[outside])]
             self._clamp_warning.warn(
-                f"{outside.size} targets clamped to joint limits, worst {out_names[worst]} "
-                f"{values[worst]:.4f} rad -> {clamped[worst]:.4f} rad"
+                f"{outside.size} targets clamped to joint limits, worst {out_names[worst]} {values[worst]:.4f} rad -> {clamped[worst]:.4f} rad"
             )
         return out_names, clamped
 
@@ -692,11 +698,13 @@ class NaoqiRobot(Robot):
         if np.isnan(full).any() and self._latest is not None:
             full = np.where(np.isnan(full), self._latest.positions_rad, full)
         command_ms = time.monotonic_ns() // 1_000_000 + self._dcm_offset_ms + int(round(self.dcm_delay_s * 1000))
-        self._sends.append(self._start_call(
-            "DCM",
-            "setAlias",
-            [names_.DCM_ALIAS, "ClearAll", "time-separate", 0, [int(command_ms)], [[float(v)] for v in full]],
-        ))  # fmt: skip
+        self._sends.append(
+            self._start_call(
+                "DCM",
+                "setAlias",
+                [names_.DCM_ALIAS, "ClearAll", "time-separate", 0, [int(command_ms)], [[float(v)] for v in full]],
+            )
+        )
 
     # ----------------------------------------------------------------- stiffness and posture
 
@@ -924,9 +932,7 @@ class NaoqiRobot(Robot):
         report = ["joint temperatures: all regular" if "ALMemory" in self._services else "joint temperatures: not published by this peer"]
         battery_percent = self._read_battery_percent()
         if battery_percent is not None and battery_percent < self.min_battery_percent:
-            raise RobotNotReadyError(
-                f"the battery is at {battery_percent:.0f} % (a trial needs {self.min_battery_percent:.0f} %): charge the robot first"
-            )
+            raise RobotNotReadyError(f"the battery is at {battery_percent:.0f} % (a trial needs {self.min_battery_percent:.0f} %): charge the robot first")
         report.append("battery: not published by this peer" if battery_percent is None else f"battery: {battery_percent:.0f} %")
         enabled = self.fall_manager_enabled()
         if enabled is False:

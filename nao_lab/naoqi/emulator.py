@@ -56,7 +56,6 @@ from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.params import robot_params
 from nao_lab.model.postures import stand_init_joints
 from nao_lab.naoqi import names as names_
-from nao_lab.naoqi.wire import WORLD_SERVICE
 from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
 from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.naoqi.services import (
@@ -77,13 +76,20 @@ from nao_lab.naoqi.services import (
     WorldService,
     broadcast,
 )
+from nao_lab.naoqi.wire import WORLD_SERVICE
 from nao_lab.robot.robot import Robot
 from nao_lab.world import WorldState, WorldStateProvider
 
 __all__ = [
-    "CONTROL_SERVICE", "EMULATOR_VERSION", "ConnectionEvent", "FakeNaoqi", "FakeNaoqiControl", "FakeNaoqiProcess",
-    "ReceivedCommand", "established_clients",
-]  # fmt: skip
+    "CONTROL_SERVICE",
+    "EMULATOR_VERSION",
+    "ConnectionEvent",
+    "FakeNaoqi",
+    "FakeNaoqiControl",
+    "FakeNaoqiProcess",
+    "ReceivedCommand",
+    "established_clients",
+]
 
 _LOG = logging.getLogger(__name__)
 
@@ -180,8 +186,7 @@ class _EmulatedBody:
         self.foot_weight_kg: tuple[float, float] | None = state.foot_weight_kg
         # ALMemory's keys of the joints (sensor, command, stiffness) and of the hands
         self.joint_keys = [
-            (names_.joint_position_sensor_key(n), names_.joint_position_actuator_key(n), names_.joint_stiffness_actuator_key(n))
-            for n in self.joint_names
+            (names_.joint_position_sensor_key(n), names_.joint_position_actuator_key(n), names_.joint_stiffness_actuator_key(n)) for n in self.joint_names
         ]
         self.hand_keys = {n: (names_.joint_position_sensor_key(n), names_.joint_position_actuator_key(n)) for n in HANDS}
         # ALRobotPosture's StandInit, in the backing robot's joint order.
@@ -407,7 +412,7 @@ class FakeNaoqi:
             self._robot.close()
             self._body = None
 
-    def __enter__(self) -> "FakeNaoqi":
+    def __enter__(self) -> FakeNaoqi:
         self.start()
         return self
 
@@ -508,7 +513,7 @@ class FakeNaoqi:
                     else:
                         try:
                             reset = self._reset_world(commands_seen)
-                        except Exception:  # noqa: BLE001 - the emulator must keep serving; the cause is logged
+                        except Exception:
                             _LOG.exception("world reset failed")
                 self._report(ConnectionEvent("disconnected", address, len(clients), world_reset=reset, world_kept=kept))
 
@@ -517,7 +522,7 @@ class FakeNaoqi:
         if self._on_connection is not None:
             try:
                 self._on_connection(event)
-            except Exception:  # noqa: BLE001 - a failing listener must not stop the monitor
+            except Exception:
                 _LOG.exception("connection listener failed")
 
     # ----------------------------------------------------------------- hooks
@@ -667,7 +672,7 @@ class FakeNaoqi:
             try:
                 with self._world_lock:
                     self._cycle(self._require_body(), self._require_memory(), now_ns, dt_s)
-            except Exception:  # noqa: BLE001 - the emulator must keep serving; the cause is logged
+            except Exception:
                 _LOG.exception("emulator cycle failed")
             next_ns += period_ns
             sleep_ns = next_ns - self._clock_ns()

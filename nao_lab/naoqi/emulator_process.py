@@ -74,9 +74,7 @@ class FakeNaoqiProcess:
         Raises:
             RobotConnectionError: The emulator exited or printed no URL in time.
         """
-        self._process = subprocess.Popen(
-            self._command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
-        )
+        self._process = subprocess.Popen(self._command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
         found = threading.Event()
         stream = self._process.stdout
         assert stream is not None  # stdout=PIPE
@@ -116,7 +114,7 @@ class FakeNaoqiProcess:
         self._process.kill()
         self._process.wait()
 
-    def __enter__(self) -> "FakeNaoqiProcess":
+    def __enter__(self) -> FakeNaoqiProcess:
         self.start()
         return self
 
@@ -193,7 +191,7 @@ class FakeNaoqiControl:
             self._session.close()
             self._session = None
 
-    def __enter__(self) -> "FakeNaoqiControl":
+    def __enter__(self) -> FakeNaoqiControl:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

@@ -115,7 +115,7 @@ def _over_the_link(method: Callable[..., Any]) -> Callable[..., Any]:
             return method(self, *args)
         try:
             value, error = method(self, *args), None
-        except Exception as caught:  # noqa: BLE001 - handed to the caller with the late reply
+        except Exception as caught:
             value, error = None, caught
         return emulator._late_reply(value, error, delay_s)
 
@@ -171,23 +171,23 @@ class MemoryService:
     # qi methods
 
     @_over_the_link
-    def getData(self, key: str) -> Any:  # noqa: N802 - NAOqi API name
+    def getData(self, key: str) -> Any:
         with self._lock:
             if key not in self._data:
                 raise RuntimeError(f"ALMemory.getData: no data for key '{key}'")
             return self._data[key]
 
     @_over_the_link
-    def getListData(self, keys: list[str]) -> list[Any]:  # noqa: N802
+    def getListData(self, keys: list[str]) -> list[Any]:
         with self._lock:
             return [self._data.get(key) for key in keys]
 
     @_over_the_link
-    def insertData(self, key: str, value: Any) -> None:  # noqa: N802
+    def insertData(self, key: str, value: Any) -> None:
         self.set_value(key, value)
 
     @_over_the_link
-    def raiseEvent(self, key: str, value: Any) -> None:  # noqa: N802
+    def raiseEvent(self, key: str, value: Any) -> None:
         self.raise_event(key, value)
 
     def subscriber(self, key: str) -> _Subscriber:
@@ -206,11 +206,11 @@ class MotionService:
         self._emulator = emulator
 
     @_over_the_link
-    def setAngles(self, names: Any, angles: Any, fractionMaxSpeed: float) -> None:  # noqa: N802,N803
+    def setAngles(self, names: Any, angles: Any, fractionMaxSpeed: float) -> None:
         self._emulator._set_targets(names, angles, float(fractionMaxSpeed))
 
     @_over_the_link
-    def getAngles(self, names: Any, useSensors: bool) -> list[float]:  # noqa: N802,N803
+    def getAngles(self, names: Any, useSensors: bool) -> list[float]:
         body_names = self._emulator._resolve(names)
         body = self._emulator._require_body()
         with body.lock:
@@ -218,7 +218,7 @@ class MotionService:
             return [float(body.hands[n]) if n in HANDS else float(source[body.index[n]]) for n in body_names if n in body.index or n in HANDS]
 
     @_over_the_link
-    def setStiffnesses(self, names: Any, stiffnesses: Any) -> None:  # noqa: N802
+    def setStiffnesses(self, names: Any, stiffnesses: Any) -> None:
         body_names = self._emulator._resolve(names)
         values = broadcast(stiffnesses, len(body_names), "stiffnesses")
         self._emulator._used()
@@ -233,14 +233,14 @@ class MotionService:
                     body.hand_stiffness[name] = min(1.0, max(0.0, value))
 
     @_over_the_link
-    def getStiffnesses(self, names: Any) -> list[float]:  # noqa: N802
+    def getStiffnesses(self, names: Any) -> list[float]:
         body_names = self._emulator._resolve(names)
         body = self._emulator._require_body()
         with body.lock:
             return [float(body.stiffness[body.index[n]]) if n in body.index else float(body.hand_stiffness.get(n, 0.0)) for n in body_names]
 
     @_over_the_link
-    def stiffnessInterpolation(self, names: Any, stiffnessLists: Any, timeLists: Any) -> None:  # noqa: N802,N803
+    def stiffnessInterpolation(self, names: Any, stiffnessLists: Any, timeLists: Any) -> None:
         body_names = self._emulator._resolve(names)
         stiffness = float(stiffnessLists if isinstance(stiffnessLists, (int, float)) else np.ravel(stiffnessLists)[-1])
         duration_s = float(timeLists if isinstance(timeLists, (int, float)) else np.ravel(timeLists)[-1])
@@ -248,7 +248,7 @@ class MotionService:
         self._emulator._ramp_stiffness_blocking(body_names, min(1.0, max(0.0, stiffness)), max(0.0, duration_s))
 
     @_over_the_link
-    def wakeUp(self) -> None:  # noqa: N802
+    def wakeUp(self) -> None:
         self._emulator._used()
         self._emulator._stand()
 
@@ -258,23 +258,23 @@ class MotionService:
         self._emulator._rest()
 
     @_over_the_link
-    def robotIsWakeUp(self) -> bool:  # noqa: N802
+    def robotIsWakeUp(self) -> bool:
         body = self._emulator._require_body()
         with body.lock:
             return bool(body.awake)
 
     @_over_the_link
-    def getBodyNames(self, name: str) -> list[str]:  # noqa: N802
+    def getBodyNames(self, name: str) -> list[str]:
         return list(self._emulator._resolve(name))
 
     @_over_the_link
-    def setFallManagerEnabled(self, enabled: bool) -> None:  # noqa: N802
+    def setFallManagerEnabled(self, enabled: bool) -> None:
         self._emulator._used()
         self._emulator.fall_manager_enabled = bool(enabled)
         _LOG.info("emulated fall manager %s", "enabled" if enabled else "disabled")
 
     @_over_the_link
-    def getFallManagerEnabled(self) -> bool:  # noqa: N802
+    def getFallManagerEnabled(self) -> bool:
         return bool(self._emulator.fall_manager_enabled)
 
 
@@ -288,12 +288,12 @@ class DcmService:
         self._aliases: dict[str, tuple[str, ...]] = {}
 
     @_over_the_link
-    def getTime(self, delay: int) -> int:  # noqa: N802
+    def getTime(self, delay: int) -> int:
         # DCM time is integer milliseconds; ours is the emulator's clock.
         return int(self._emulator._clock_ns() // 1_000_000 + int(delay))
 
     @_over_the_link
-    def createAlias(self, alias: list[Any]) -> list[Any]:  # noqa: N802
+    def createAlias(self, alias: list[Any]) -> list[Any]:
         name, keys = str(alias[0]), [str(k) for k in alias[1]]
         joints = []
         for key in keys:
@@ -305,7 +305,7 @@ class DcmService:
         return [name, keys]
 
     @_over_the_link
-    def setAlias(self, command: list[Any]) -> None:  # noqa: N802
+    def setAlias(self, command: list[Any]) -> None:
         name, update, kind = str(command[0]), str(command[1]), str(command[2])
         if name not in self._aliases:
             raise RuntimeError(f"DCM.setAlias: unknown alias '{name}'")
@@ -342,7 +342,7 @@ class BatteryService:
     def __init__(self, emulator: FakeNaoqi):
         self._emulator = emulator
 
-    def getBatteryCharge(self) -> int:  # noqa: N802
+    def getBatteryCharge(self) -> int:
         return int(round(self._emulator.battery_percent))
 
 
@@ -351,10 +351,10 @@ class SystemService:
 
     __qi_threading__ = "multi"
 
-    def systemVersion(self) -> str:  # noqa: N802
+    def systemVersion(self) -> str:
         return EMULATOR_VERSION
 
-    def robotName(self) -> str:  # noqa: N802
+    def robotName(self) -> str:
         return "nao-lab-emulator"
 
 
@@ -366,17 +366,17 @@ class PostureService:
     def __init__(self, emulator: FakeNaoqi):
         self._emulator = emulator
 
-    def goToPosture(self, postureName: str, maxSpeedFraction: float) -> bool:  # noqa: N802,N803
+    def goToPosture(self, postureName: str, maxSpeedFraction: float) -> bool:
         if postureName not in (names_.STAND_POSTURE, "Stand"):
             _LOG.warning("the emulator knows only the StandInit posture (Stand is the same), not %s", postureName)
             return False
         self._emulator._used()
         return self._emulator._stand(float(maxSpeedFraction))
 
-    def getPosture(self) -> str:  # noqa: N802
+    def getPosture(self) -> str:
         return self._emulator._posture()[0]
 
-    def getPostureFamily(self) -> str:  # noqa: N802
+    def getPostureFamily(self) -> str:
         return self._emulator._posture()[1]
 
 
@@ -388,10 +388,10 @@ class AutonomousLifeService:
     def __init__(self, emulator: FakeNaoqi):
         self._emulator = emulator
 
-    def getState(self) -> str:  # noqa: N802
+    def getState(self) -> str:
         return self._emulator.life_state
 
-    def setState(self, state: str) -> None:  # noqa: N802
+    def setState(self, state: str) -> None:
         self._emulator._used()
         self._emulator.life_state = str(state)
 
@@ -404,7 +404,7 @@ class WorldService:
     def __init__(self, emulator: FakeNaoqi):
         self._emulator = emulator
 
-    def worldState(self) -> dict[str, Any]:  # noqa: N802
+    def worldState(self) -> dict[str, Any]:
         state = self._emulator._world_state()
         if state is None:
             raise RuntimeError("NaoLabWorld: the backing robot publishes no world state")
@@ -419,32 +419,29 @@ class ControlService:
     def __init__(self, emulator: FakeNaoqi):
         self._emulator = emulator
 
-    def commandLog(self, clear: bool) -> list[list[Any]]:  # noqa: N802
+    def commandLog(self, clear: bool) -> list[list[Any]]:
         """Received joint commands as [stamp_ns, method, names, values, fraction] rows."""
-        return [
-            [c.stamp_ns, c.method, list(c.names), list(c.values), c.fraction]
-            for c in self._emulator.received_commands(clear=bool(clear))
-        ]
+        return [[c.stamp_ns, c.method, list(c.names), list(c.values), c.fraction] for c in self._emulator.received_commands(clear=bool(clear))]
 
-    def setJointTemperature(self, joint: str, temperatureC: float, state: int) -> None:  # noqa: N802,N803
+    def setJointTemperature(self, joint: str, temperatureC: float, state: int) -> None:
         self._emulator.set_joint_temperature(str(joint), float(temperatureC), int(state))
 
-    def simulateFall(self) -> None:  # noqa: N802
+    def simulateFall(self) -> None:
         self._emulator.simulate_fall()
 
-    def tipOver(self, rateRadS: float, axis: str) -> None:  # noqa: N802,N803
+    def tipOver(self, rateRadS: float, axis: str) -> None:
         self._emulator.tip_over(float(rateRadS), str(axis))
 
-    def setReplyDelay(self, delayS: float) -> None:  # noqa: N802,N803
+    def setReplyDelay(self, delayS: float) -> None:
         self._emulator.set_reply_delay(float(delayS))
 
-    def delayNextReplies(self, delayS: float, count: int) -> None:  # noqa: N802,N803
+    def delayNextReplies(self, delayS: float, count: int) -> None:
         self._emulator.delay_next_replies(float(delayS), int(count))
 
-    def stall(self, durationS: float) -> None:  # noqa: N803
+    def stall(self, durationS: float) -> None:
         self._emulator.stall(float(durationS))
 
-    def resetWorld(self) -> None:  # noqa: N802
+    def resetWorld(self) -> None:
         self._emulator.reset_world()
 
     def stiffnesses(self) -> list[float]:
@@ -452,5 +449,5 @@ class ControlService:
         with body.lock:
             return [float(s) for s in body.stiffness]
 
-    def cycleOverruns(self) -> int:  # noqa: N802
+    def cycleOverruns(self) -> int:
         return int(self._emulator.cycle_overruns)

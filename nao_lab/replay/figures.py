@@ -9,7 +9,7 @@ from nao_lab.trial.plots import TrackedRun, plot_footholds, plot_x_tracking
 
 
 def mode_label(data: TrialData) -> str:
-    """"closed loop" or "open loop", and "(estimate p_b)" when the series are not the truth."""
+    """ "closed loop" or "open loop", and "(estimate p_b)" when the series are not the truth."""
     return ("open loop" if data.open_loop else "closed loop") + ("" if data.ground_truth else " (estimate p_b)")
 
 

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from nao_lab.replay.trial_data import TagSightings, TrialData, load_trial
-from nao_lab.trial.metrics import convergence_time_s, step_lengths_m, trial_metrics as scored_trial
+from nao_lab.trial.metrics import convergence_time_s, step_lengths_m
+from nao_lab.trial.metrics import trial_metrics as scored_trial
 
 #: Half-width of the band of the convergence time [m].
 CONVERGENCE_BAND_M = 0.002
@@ -31,16 +32,28 @@ def trial_metrics(data: TrialData) -> dict[str, Any]:
     (:meth:`nao_lab.trial.runner.TrialRunner._result`, plus run-trial's log_messages_dropped)."""
     result = data.result or {}
     metrics = scored_trial(
-        data.times_s, data.x_base_m, data.x_desired_m, data.y_base_m, data.y_desired_m, data.footholds,
-        planned_duration_s=data.planned_duration_s, estimate_error_m=data.estimate_error_m, ground_truth=data.ground_truth,
+        data.times_s,
+        data.x_base_m,
+        data.x_desired_m,
+        data.y_base_m,
+        data.y_desired_m,
+        data.footholds,
+        planned_duration_s=data.planned_duration_s,
+        estimate_error_m=data.estimate_error_m,
+        ground_truth=data.ground_truth,
         # the run's own count when it got to record it: ticks it ran but could not log count too
-        ticks=int(result.get("ticks", data.ticks)), overruns=int(result.get("overruns", data.overruns)),
-        lost_ticks=int(result.get("lost_ticks", data.lost_ticks)), lateness_ms=data.lateness_ms,
+        ticks=int(result.get("ticks", data.ticks)),
+        overruns=int(result.get("overruns", data.overruns)),
+        lost_ticks=int(result.get("lost_ticks", data.lost_ticks)),
+        lateness_ms=data.lateness_ms,
         frame_to_command_ms=[] if data.frame_to_command_ms is None else data.frame_to_command_ms,
-        frames_captured=result.get("frames_captured"), frames_processed=result.get("frames_processed"),
-        realtime_factor=result.get("realtime_factor"), camera_ended=bool(result.get("camera_ended", data.camera_ended)),
-        abort_reason=result.get("abort_reason", data.abort_reason), abort_message=result.get("abort_message", data.abort_message),
-    )  # fmt: skip
+        frames_captured=result.get("frames_captured"),
+        frames_processed=result.get("frames_processed"),
+        realtime_factor=result.get("realtime_factor"),
+        camera_ended=bool(result.get("camera_ended", data.camera_ended)),
+        abort_reason=result.get("abort_reason", data.abort_reason),
+        abort_message=result.get("abort_message", data.abort_message),
+    )
     metrics["log_messages_dropped"] = None
     return metrics
 
@@ -73,23 +86,28 @@ def replay_metrics(data: TrialData) -> dict[str, Any]:
     and what the log held: log_path, truncated, log_end_s, messages_per_topic, not_in_log."""
     metrics = trial_metrics(data)
     lengths = step_lengths_m(data.footholds)
-    metrics.update({
-        "convergence_time_s": convergence_time_s(data.times_s, data.x_base_m - data.x_desired_m, CONVERGENCE_BAND_M),
-        "convergence_band_m": CONVERGENCE_BAND_M,
-        "step_lengths_m": lengths,
-        "mean_step_length_m": float(np.mean(lengths)) if lengths else None,
-        "footholds_exact": data.footholds_exact,
-        "tag_dropouts": {side: tag_dropouts(tag) for side, tag in data.tags.items()},
-        "open_loop": data.open_loop,
-        "robot": data.run.get("robot"),
-        "camera": data.run.get("camera"),
-        "log_path": str(data.path),
-        "truncated": data.truncated,
-        "log_end_s": data.log_end_s,
-        "messages_per_topic": data.messages_per_topic,
-        "not_in_log": [*NOT_IN_LOG, *(() if data.result is not None else RESULT_KEYS),
-                       *(() if data.frame_to_command_ms is not None else ("frame_to_command_p50_ms", "frame_to_command_p99_ms"))],
-    })  # fmt: skip
+    metrics.update(
+        {
+            "convergence_time_s": convergence_time_s(data.times_s, data.x_base_m - data.x_desired_m, CONVERGENCE_BAND_M),
+            "convergence_band_m": CONVERGENCE_BAND_M,
+            "step_lengths_m": lengths,
+            "mean_step_length_m": float(np.mean(lengths)) if lengths else None,
+            "footholds_exact": data.footholds_exact,
+            "tag_dropouts": {side: tag_dropouts(tag) for side, tag in data.tags.items()},
+            "open_loop": data.open_loop,
+            "robot": data.run.get("robot"),
+            "camera": data.run.get("camera"),
+            "log_path": str(data.path),
+            "truncated": data.truncated,
+            "log_end_s": data.log_end_s,
+            "messages_per_topic": data.messages_per_topic,
+            "not_in_log": [
+                *NOT_IN_LOG,
+                *(() if data.result is not None else RESULT_KEYS),
+                *(() if data.frame_to_command_ms is not None else ("frame_to_command_p50_ms", "frame_to_command_p99_ms")),
+            ],
+        }
+    )
     return metrics
 
 

@@ -126,9 +126,16 @@ class RerunResult:
             "config": self.config_source,
             "diverged": self.diverged,
             "first_divergence": None if first is None else {"tick": first.first_tick, "output": first_output, "component": first.first_component},
-            "outputs": {name: {"max_abs_diff": d.max_abs, "worst_tick": d.worst_tick, "worst_component": d.worst_component,
-                               "first_tick_above_tolerance": d.first_tick, "first_component_above_tolerance": d.first_component}
-                        for name, d in self.diffs.items()},  # fmt: skip
+            "outputs": {
+                name: {
+                    "max_abs_diff": d.max_abs,
+                    "worst_tick": d.worst_tick,
+                    "worst_component": d.worst_component,
+                    "first_tick_above_tolerance": d.first_tick,
+                    "first_component_above_tolerance": d.first_component,
+                }
+                for name, d in self.diffs.items()
+            },
             "wall_s": self.wall_s,
             "realtime_factor": (self.times_s[-1] - self.times_s[0]) / self.wall_s if self.ticks > 1 and self.wall_s > 0 else None,
         }
@@ -176,8 +183,13 @@ def rerun_config(log: TrialLog, directory: Path, config_path: str | None) -> tup
         raise ConfigError(f"{config_path or 'the logged config'}: {error}") from None
 
 
-def rerun_log(path: str | Path, config_path: str | None = None, tolerance: float = DEFAULT_TOLERANCE,
-              sightings_of: Callable[[dict[str, Any]], Sightings] | None = None, stance_from_log: bool = False) -> RerunResult:  # fmt: skip
+def rerun_log(
+    path: str | Path,
+    config_path: str | None = None,
+    tolerance: float = DEFAULT_TOLERANCE,
+    sightings_of: Callable[[dict[str, Any]], Sightings] | None = None,
+    stance_from_log: bool = False,
+) -> RerunResult:
     """Re-run a trial log tick by tick and compare (see the module's docstring).
 
     Args:
@@ -198,8 +210,10 @@ def rerun_log(path: str | Path, config_path: str | None = None, tolerance: float
 
     log = read_log(path, topics=_TOPICS)
     if log_format(log) < 2:
-        raise LogReadError("the log was written before re-runs were possible (log format 1: the frames' ticks are not logged); "
-                           "record the trial again with this version", log.path)  # fmt: skip
+        raise LogReadError(
+            "the log was written before re-runs were possible (log format 1: the frames' ticks are not logged); record the trial again with this version",
+            log.path,
+        )
     by_topic: dict[str, list] = {topic: [] for topic in _TOPICS}
     for message in log.messages:
         by_topic[message.topic].append(message)
@@ -218,8 +232,15 @@ def logged_sightings(frame: dict[str, Any]) -> Sightings:
     return {f["side"]: PlanarPose(f["x_m"], f["y_m"], f["yaw_rad"]) for f in frame["feet"]}
 
 
-def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: dict[str, Any], tolerance: float,
-           sightings_of: Callable[[dict[str, Any]], Sightings], stance_from_log: bool) -> RerunResult:  # fmt: skip
+def _rerun(
+    log: TrialLog,
+    by_topic: dict[str, list],
+    loaded: LoadedConfig,
+    run: dict[str, Any],
+    tolerance: float,
+    sightings_of: Callable[[dict[str, Any]], Sightings],
+    stance_from_log: bool,
+) -> RerunResult:
     status = by_topic["/control/status"]
     estimates = by_topic["/estimate/base"]
     ticks = min(len(status), *(len(by_topic[t]) for t in COMPARED.values() if t != "/robot/joint_targets"))
@@ -281,8 +302,14 @@ def _rerun(log: TrialLog, by_topic: dict[str, list], loaded: LoadedConfig, run: 
             if sum(weights) >= fsr_min_total_kg:
                 swing_loaded = contact.update(weights)[OTHER_SIDE[controller.stance]]
         x_base = float(estimate.position_base_in_world[0])
-        output = controller.step(times_s[k], positions_rad, estimate.transform_stance_sole_to_world, x_base if estimate.usable else None, swing_loaded,
-                                 estimate.transform_tipped_sole_to_world if estimate.usable else None)  # fmt: skip
+        output = controller.step(
+            times_s[k],
+            positions_rad,
+            estimate.transform_stance_sole_to_world,
+            x_base if estimate.usable else None,
+            swing_loaded,
+            estimate.transform_tipped_sole_to_world if estimate.usable else None,
+        )
         landed = by_topic["/control/phase"][k].message["stance"] if stance_from_log else output.stance
         if landed != estimator.stance:
             estimator.switch_stance(landed, stamp_ns)

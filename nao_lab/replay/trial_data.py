@@ -220,13 +220,16 @@ def _check_compatible(log: TrialLog) -> None:
             continue
         expected = TOPICS[topic].schema_name
         if channel.schema_name != expected:
-            raise LogReadError(f"written by an incompatible version ({_software(log)}): {topic} has schema "
-                               f"'{channel.schema_name or 'none'}', replay reads '{expected}'", log.path)  # fmt: skip
+            raise LogReadError(
+                f"written by an incompatible version ({_software(log)}): {topic} has schema '{channel.schema_name or 'none'}', replay reads '{expected}'",
+                log.path,
+            )
         properties = _schema_properties(log, topic)
         absent = [name for name in fields if name not in properties]
         if absent:
-            raise LogReadError(f"written by an incompatible version ({_software(log)}): the {expected} schema of {topic} "
-                               f"has no field {', '.join(absent)}", log.path)  # fmt: skip
+            raise LogReadError(
+                f"written by an incompatible version ({_software(log)}): the {expected} schema of {topic} has no field {', '.join(absent)}", log.path
+            )
 
 
 def _schema_properties(log: TrialLog, topic: str) -> dict[str, Any]:
@@ -355,8 +358,9 @@ def _rebuild(log: TrialLog, run: dict[str, Any], by_topic: dict[str, list[LogMes
     )
 
 
-def _controller_footholds(phase: list[LogMessage], footprints: list[LogMessage], estimate: list[LogMessage],
-                          times_s: np.ndarray, nominal: dict[str, float]) -> list[Foothold]:  # fmt: skip
+def _controller_footholds(
+    phase: list[LogMessage], footprints: list[LogMessage], estimate: list[LogMessage], times_s: np.ndarray, nominal: dict[str, float]
+) -> list[Foothold]:
     """Without a truth the runner scores the controller's switches at the landed sole's pose
     the controller holds, which the tick's footprint records."""
     prints_by_ns = {m.stamp_ns: m for m in footprints}
@@ -409,4 +413,3 @@ def _messages_per_topic(log: TrialLog, by_topic: dict[str, list[LogMessage]]) ->
 def _created_ns(log: TrialLog) -> int | None:
     created = log.metadata.get("nao_lab.recorder", {}).get("created_utc_ns", "")
     return int(created) if created.isdigit() else None
-

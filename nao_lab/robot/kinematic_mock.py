@@ -47,11 +47,10 @@ monotonic one (live rehearsal, the NAOqi emulator) alike.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.clock import Clock
 from nao_lab.errors import NaoLabError, UnknownJointError
@@ -60,6 +59,7 @@ from nao_lab.model.joints import HIP_COUPLING, OTHER_SIDE, joint_index
 from nao_lab.model.limits import TargetGuard
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel, se3_from_matrix
 from nao_lab.model.params import RobotParams, perturbed_params
+from nao_lab.model.pin import pin
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 from nao_lab.world import WorldState
 
@@ -111,20 +111,24 @@ class MockDisturbances:
     def __post_init__(self) -> None:
         low, high = self.servo_time_constant_range_s
         if self.servo_time_constant_s <= 0 or not 0 < low <= high:
-            raise NaoLabError(
-                f"servo time constants must be > 0 and ordered, got {self.servo_time_constant_s} and ({low}, {high})"
-            )
+            raise NaoLabError(f"servo time constants must be > 0 and ordered, got {self.servo_time_constant_s} and ({low}, {high})")
         if not 0.0 <= self.step_shortfall < 1.0:
             raise NaoLabError(f"step_shortfall must be in [0, 1), got {self.step_shortfall}")
 
     @classmethod
-    def none(cls, servo_time_constant_s: float = 0.03) -> "MockDisturbances":
+    def none(cls, servo_time_constant_s: float = 0.03) -> MockDisturbances:
         """No disturbance at all: the ideal robot, exact and without slip."""
         return cls(
-            ideal=True, link_scale_range=0.0, encoder_offset_sigma_rad=0.0, servo_time_constant_s=servo_time_constant_s,
-            step_shortfall=0.0, step_shortfall_sigma=0.0, landing_slip_sigma_m=0.0, landing_slip_yaw_sigma_rad=0.0,
+            ideal=True,
+            link_scale_range=0.0,
+            encoder_offset_sigma_rad=0.0,
+            servo_time_constant_s=servo_time_constant_s,
+            step_shortfall=0.0,
+            step_shortfall_sigma=0.0,
+            landing_slip_sigma_m=0.0,
+            landing_slip_yaw_sigma_rad=0.0,
             encoder_noise_sigma_rad=0.0,
-        )  # fmt: skip
+        )
 
 
 @dataclass(frozen=True)
@@ -272,13 +276,13 @@ class KinematicMockRobot(Robot):
 
     # ------------------------------------------------------------------ Robot
     @property
-    def joint_names(self) -> tuple[str, ...]:  # noqa: D102
+    def joint_names(self) -> tuple[str, ...]:
         return self.model.joint_names
 
-    def connect(self) -> None:  # noqa: D102
+    def connect(self) -> None:
         self._connected = True
 
-    def close(self) -> None:  # noqa: D102
+    def close(self) -> None:
         # a kinematic robot cannot fall; closing keeps its stiffness and posture as they are
         self._connected = False
 
@@ -288,11 +292,14 @@ class KinematicMockRobot(Robot):
         noise = self._rng.normal(0.0, self.disturbances.encoder_noise_sigma_rad, self._joints.shape)
         torso_angles, foot_weights = self._body_sensors()
         return JointState(
-            self._time_ns, self.joint_names, self._joints + self.encoder_offsets_rad + noise,
-            torso_angles_rad=torso_angles, foot_weight_kg=foot_weights,
-        )  # fmt: skip
+            self._time_ns,
+            self.joint_names,
+            self._joints + self.encoder_offsets_rad + noise,
+            torso_angles_rad=torso_angles,
+            foot_weight_kg=foot_weights,
+        )
 
-    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:  # noqa: D102
+    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
         self._advance()
         targets = self._targets.copy()
         for name, value in zip(names, np.asarray(positions_rad, dtype=float)):
@@ -304,13 +311,13 @@ class KinematicMockRobot(Robot):
         targets[right] = targets[left]
         self._targets = self._guard(targets).positions_rad
 
-    def set_stiffness(self, stiffness: float, duration_s: float) -> None:  # noqa: D102
+    def set_stiffness(self, stiffness: float, duration_s: float) -> None:
         self._advance()
         self._stiffness = float(np.clip(stiffness, 0.0, 1.0))
         if self._stiffness == 0.0:
             self._events.append(RobotEvent(self._time_ns, "fallen", "stiffness dropped to 0 while standing"))
 
-    def read_stiffness(self) -> float:  # noqa: D102
+    def read_stiffness(self) -> float:
         return self._stiffness
 
     def stand(self) -> None:
@@ -332,10 +339,10 @@ class KinematicMockRobot(Robot):
         # the servos close on the encoders: a true angle is reached by aiming at its reading
         self._targets = self._guard((self._joints if stand is None else stand) + self.encoder_offsets_rad).positions_rad
 
-    def info(self) -> RobotInfo:  # noqa: D102
+    def info(self) -> RobotInfo:
         return RobotInfo(backend="kinematic", body_id="kinematic-mock", version=f"nao-lab kinematic mock ({self.model.params.version})")
 
-    def poll_events(self) -> list[RobotEvent]:  # noqa: D102
+    def poll_events(self) -> list[RobotEvent]:
         events, self._events = self._events, []
         return events
 

@@ -222,13 +222,13 @@ class MujocoRobot(Robot):
 
     # ------------------------------------------------------------------ Robot
     @property
-    def joint_names(self) -> tuple[str, ...]:  # noqa: D102
+    def joint_names(self) -> tuple[str, ...]:
         return JOINT_NAMES
 
-    def connect(self) -> None:  # noqa: D102
+    def connect(self) -> None:
         self._connected = True
 
-    def close(self) -> None:  # noqa: D102
+    def close(self) -> None:
         # closing leaves the simulated robot as it is: stiffness on, standing or not
         self._connected = False
 
@@ -238,12 +238,14 @@ class MujocoRobot(Robot):
         encoders = np.round(self._joints() / ENCODER_RESOLUTION_RAD) * ENCODER_RESOLUTION_RAD
         roll, pitch, _ = rpy_from_matrix(self._torso_rotation())
         error = self.inertial_error
-        roll, pitch = np.array([roll, pitch]) + error.bias_rad + (self._inertial_rng.normal(0.0, error.noise_sigma_rad, 2) if error.noise_sigma_rad > 0.0 else 0.0)
+        roll, pitch = (
+            np.array([roll, pitch]) + error.bias_rad + (self._inertial_rng.normal(0.0, error.noise_sigma_rad, 2) if error.noise_sigma_rad > 0.0 else 0.0)
+        )
         contacts = self.sole_contacts()
         weights = tuple(max(contacts.normal_force_n(side), 0.0) / GRAVITY_M_S2 for side in SIDES)
         return JointState(self._time_ns, JOINT_NAMES, encoders, torso_angles_rad=(float(roll), float(pitch)), foot_weight_kg=weights)
 
-    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:  # noqa: D102
+    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
         self._advance()
         targets = self._targets.copy()
         for name, value in zip(names, np.asarray(positions_rad, dtype=float)):
@@ -252,13 +254,13 @@ class MujocoRobot(Robot):
             targets[joint_index(name)] = value
         self._set_targets(targets)
 
-    def set_stiffness(self, stiffness: float, duration_s: float) -> None:  # noqa: D102
+    def set_stiffness(self, stiffness: float, duration_s: float) -> None:
         self._advance()
         now = self._time_ns
         self._stiffness_ramp = (self._stiffness, float(np.clip(stiffness, 0.0, 1.0)), now, now + max(int(duration_s * 1e9), 0))
         self._apply_stiffness(now)
 
-    def read_stiffness(self) -> float:  # noqa: D102
+    def read_stiffness(self) -> float:
         self._advance()
         return float(self._stiffness)
 
@@ -299,11 +301,11 @@ class MujocoRobot(Robot):
             if (share >= 1.0 and resting) or self._time_ns >= deadline_ns or self._fallen:
                 return
 
-    def info(self) -> RobotInfo:  # noqa: D102
+    def info(self) -> RobotInfo:
         version = self._mujoco.__version__
         return RobotInfo(backend="mujoco", body_id="mujoco-nao", version=f"nao-lab MuJoCo NAO ({self.params.version}), MuJoCo {version}")
 
-    def poll_events(self) -> list[RobotEvent]:  # noqa: D102
+    def poll_events(self) -> list[RobotEvent]:
         self._advance()
         events, self._events = self._events, []
         return events
@@ -315,8 +317,7 @@ class MujocoRobot(Robot):
         torso = np.eye(4)
         torso[:3, :3] = self._torso_rotation()
         torso[:3, 3] = self.mj_data.xpos[self._torso_body]
-        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._stance,
-                          self.sole_contacts())  # fmt: skip
+        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._stance, self.sole_contacts())
 
     def sole_contacts(self) -> SoleContacts:
         """The contact forces on the soles and the ZMP now (ground truth)."""
@@ -421,8 +422,13 @@ class MujocoRobot(Robot):
                 force += push.force_n()
                 if i not in self._pushes_reported:
                     self._pushes_reported.add(i)
-                    self._events.append(RobotEvent(now, "push", f"pushed: {push.impulse_n_s:g} N s at {math.degrees(push.direction_rad):.0f} deg "
-                                                   f"from X_W over {push.duration_s * 1e3:.0f} ms"))  # fmt: skip
+                    self._events.append(
+                        RobotEvent(
+                            now,
+                            "push",
+                            f"pushed: {push.impulse_n_s:g} N s at {math.degrees(push.direction_rad):.0f} deg from X_W over {push.duration_s * 1e3:.0f} ms",
+                        )
+                    )
             for boundary_ns in (start_ns, end_ns):
                 if boundary_ns > now:
                     steps = min(steps, max((boundary_ns - now) // dt_ns, 1))
@@ -436,9 +442,15 @@ class MujocoRobot(Robot):
         height_m = float(self.mj_data.xpos[self._torso_body][2])
         if tilt_rad > self.fall_tilt_rad or height_m < self.fall_height_m:
             self._fallen = True
-            self._events.append(RobotEvent(self._time_ns, "fallen", f"fallen: torso tilted {math.degrees(tilt_rad):.0f} deg, "
-                                           f"{height_m * 100:.0f} cm above the floor (limits {math.degrees(self.fall_tilt_rad):.0f} deg, "
-                                           f"{self.fall_height_m * 100:.0f} cm)"))  # fmt: skip
+            self._events.append(
+                RobotEvent(
+                    self._time_ns,
+                    "fallen",
+                    f"fallen: torso tilted {math.degrees(tilt_rad):.0f} deg, "
+                    f"{height_m * 100:.0f} cm above the floor (limits {math.degrees(self.fall_tilt_rad):.0f} deg, "
+                    f"{self.fall_height_m * 100:.0f} cm)",
+                )
+            )
 
     def _update_stance(self) -> None:
         """The swing foot becomes the stance once, having been clear of the floor, it bears

@@ -70,7 +70,7 @@ class MujocoVideo:
         data = mujoco.MjData(model)
         try:
             renderer = mujoco.Renderer(model, height, width)
-        except Exception as error:  # noqa: BLE001 - any GL failure means the same: no rendering here
+        except Exception as error:
             raise RenderError(f"this machine cannot render offscreen ({type(error).__name__}: {error}); try MUJOCO_GL=egl or osmesa") from None
         camera = mujoco.MjvCamera()
         camera.distance, camera.azimuth, camera.elevation = 1.3, 135.0, -20.0

@@ -121,7 +121,7 @@ class Robot(abc.ABC):
         """Events (falls, lost link) since the last call. Backends without events return []."""
         return []
 
-    def request_state(self) -> None:
+    def request_state(self) -> None:  # noqa: B027 - an optional hook: backends that read synchronously do nothing
         """Start reading the sensors now, for the next :meth:`read_joint_state`.
 
         A backend behind a link (NAOqi) starts its read here, a few milliseconds before the
@@ -147,7 +147,7 @@ class Robot(abc.ABC):
         """
         return []
 
-    def __enter__(self) -> "Robot":
+    def __enter__(self) -> Robot:
         self.connect()
         return self
 

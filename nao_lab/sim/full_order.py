@@ -35,12 +35,12 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.gait.gait import Gait
 from nao_lab.model.constraints import N_CONSTRAINTS, constraint_jacobian
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, OTHER_SIDE, joint_index
 from nao_lab.model.nao_model import SOLE_FRAMES, TORSO_FRAME, NaoModel
+from nao_lab.model.pin import pin
 
 #: The m = 23 motors, in JOINT_NAMES order: one motor drives both hip yaw-pitch joints.
 MOTOR_NAMES: tuple[str, ...] = tuple(name for name in JOINT_NAMES if name != HIP_COUPLING[1])
@@ -91,7 +91,16 @@ class ConstrainedDynamics:
         actuation: B, 30 x 23.
     """
 
-    def __init__(self, inertia: np.ndarray, inertia_inverse: np.ndarray, bias: np.ndarray, jacobian: np.ndarray, drift: np.ndarray, actuation: np.ndarray, motor_v_index: np.ndarray):
+    def __init__(
+        self,
+        inertia: np.ndarray,
+        inertia_inverse: np.ndarray,
+        bias: np.ndarray,
+        jacobian: np.ndarray,
+        drift: np.ndarray,
+        actuation: np.ndarray,
+        motor_v_index: np.ndarray,
+    ):
         self.inertia = inertia
         self.inertia_inverse = inertia_inverse
         self.bias = bias

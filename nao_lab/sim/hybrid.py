@@ -8,10 +8,10 @@ other way round).
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 
 from nao_lab.model.constraints import constraint_jacobian
 from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.pin import pin
 
 
 def reset_map(model: NaoModel, q: np.ndarray, v_minus: np.ndarray, new_stance: str) -> tuple[np.ndarray, np.ndarray]:

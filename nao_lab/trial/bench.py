@@ -28,7 +28,6 @@ from nao_lab.trial.metrics import percentiles_ms
 from nao_lab.trial.runner import TrialResult
 from nao_lab.trial.simulate import run_simulation
 
-
 #: The walk the vision measurements film: brisk (0.2 m/s), so that the frames cover the path
 #: from x = -0.1 m to ~1 m (ScriptedWalk arguments).
 VISION_WALK = {"start_x_m": -0.1, "step_length_m": 0.06, "step_duration_s": 0.3}
@@ -80,8 +79,7 @@ def measure_render_ms(frames: int = 120, seed: int = 1, fps_hz: float = VISION_F
             done = time.perf_counter()
             times_ms.append((done - prepared) * 1e3)
             totals_ms.append((done - began) * 1e3)
-    return {**_stats_ms(times_ms), "total_median_ms": float(np.median(totals_ms)), "total_p95_ms": float(np.percentile(totals_ms, 95)),
-            "frames": frames}  # fmt: skip
+    return {**_stats_ms(times_ms), "total_median_ms": float(np.median(totals_ms)), "total_p95_ms": float(np.percentile(totals_ms, 95)), "frames": frames}
 
 
 class _TrackingScore:
@@ -267,8 +265,7 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
                     server = stack.enter_context(DashboardServer(port=0, trials_dir=directory))
                     stack.enter_context(_Browsers(server.url, 3))
                     feed = server.feed
-                parts = build_trial(load_config(), duration_s=segment_s, realtime=True, seed=k, dashboard=feed,
-                                    stop_event=None if feed is None else feed.estop)  # fmt: skip
+                parts = build_trial(load_config(), duration_s=segment_s, realtime=True, seed=k, dashboard=feed, stop_event=None if feed is None else feed.estop)
                 with parts.robot, parts.vision:
                     if setup != "off":
                         recorder = stack.enter_context(Recorder(Path(directory) / f"bench_{k}.mcap", metadata=parts.metadata, attachments=parts.attachments))
@@ -311,7 +308,7 @@ class _Browsers:
         self._stop = context.Event()
         self._process = context.Process(target=_browse, args=(url, count, self._stop), daemon=True)
 
-    def __enter__(self) -> "_Browsers":
+    def __enter__(self) -> _Browsers:
         self._process.start()
         return self
 
@@ -424,8 +421,16 @@ def _trial_description(loaded, parts, duration_s: float) -> dict:
     times_s = np.linspace(0.0, duration_s, 31)
     path_world = np.column_stack([[loaded.xd.position(t) for t in times_s], np.zeros_like(times_s), np.zeros_like(times_s)])
     calibration = parts.calibration
-    return messages.trial(info.backend, info.body_id, "synthetic", tuple(calibration.image_size), duration_s,
-                          parts.runner.settings.rate_hz, calibration.world_to_image(path_world), loaded.config.name)  # fmt: skip
+    return messages.trial(
+        info.backend,
+        info.body_id,
+        "synthetic",
+        tuple(calibration.image_size),
+        duration_s,
+        parts.runner.settings.rate_hz,
+        calibration.world_to_image(path_world),
+        loaded.config.name,
+    )
 
 
 def run_live_trial(duration_s: float, pages: int = 0, seed: int = 0) -> LiveTrial:
@@ -441,7 +446,7 @@ def run_live_trial(duration_s: float, pages: int = 0, seed: int = 0) -> LiveTria
     """
     from nao_lab.dashboard.server import DashboardServer
     from nao_lab.log.recorder import Recorder
-    from nao_lab.trial.browser_load import BrowserPages, NO_CHROMIUM, find_chromium
+    from nao_lab.trial.browser_load import NO_CHROMIUM, BrowserPages, find_chromium
     from nao_lab.trial.factory import build_trial
 
     if pages and find_chromium() is None:
@@ -454,8 +459,7 @@ def run_live_trial(duration_s: float, pages: int = 0, seed: int = 0) -> LiveTria
             server = stack.enter_context(DashboardServer(port=0, trials_dir=directory))
             browser = stack.enter_context(BrowserPages(server.url, pages))
             feed = server.feed
-        parts = build_trial(loaded, duration_s=duration_s, realtime=True, seed=seed, dashboard=feed,
-                            stop_event=None if feed is None else feed.estop)  # fmt: skip
+        parts = build_trial(loaded, duration_s=duration_s, realtime=True, seed=seed, dashboard=feed, stop_event=None if feed is None else feed.estop)
         stack.enter_context(parts.robot)
         stack.enter_context(parts.vision)
         parts.runner.recorder = stack.enter_context(Recorder(Path(directory) / "bench.mcap", metadata=parts.metadata, attachments=parts.attachments))
@@ -496,10 +500,14 @@ def measure_browser_trial(duration_s: float = 10.0, pages: int = 1) -> dict:
 def run_bench(trial_s: float = 10.0, progress=None) -> dict:
     """Every measurement of `nao-lab bench`, one after the other (never two at once)."""
     stats: dict = {"machine": machine_description()}
-    steps = (("vision", lambda: measure_vision()), ("synthetic render", _render_keys),
-             ("ik", lambda: measure_ik()),
-             ("recorder", lambda: measure_recorder()), ("trial loop", lambda: measure_trial_loop(trial_s)),
-             ("trial with a chromium page", lambda: measure_browser_trial(trial_s)))  # fmt: skip
+    steps = (
+        ("vision", lambda: measure_vision()),
+        ("synthetic render", _render_keys),
+        ("ik", lambda: measure_ik()),
+        ("recorder", lambda: measure_recorder()),
+        ("trial loop", lambda: measure_trial_loop(trial_s)),
+        ("trial with a chromium page", lambda: measure_browser_trial(trial_s)),
+    )
     for i, (name, measure) in enumerate(steps):
         if progress is not None:
             progress(name, i, len(steps))
@@ -559,31 +567,45 @@ def keep_up_verdict(stats: dict, frame_period_ms: float, tick_ms: float, capture
     f2c_ms = stats.get("frame_to_command_p99_ms")
     f2c_budget_ms = KEEP_UP_MAX_FRAME_TO_COMMAND_P99_PERIODS * tick_ms
     checks = [
-        (vision_ms <= vision_budget_ms,
-         f"render+detect p95 {vision_ms:.1f} ms {'<=' if vision_ms <= vision_budget_ms else '>'} {vision_budget_ms:.1f} ms "
-         f"({100 * KEEP_UP_VISION_SHARE_OF_FRAME_PERIOD:.0f} % of the {frame_period_ms:.1f} ms frame period)"),
-        (latency_ms <= capture_lead_ms,
-         f"capture to detection p95 {latency_ms:.1f} ms {'<=' if latency_ms <= capture_lead_ms else '>'} "
-         f"the longest capture lead, {capture_lead_ms:.1f} ms"),
-        (share is not None and share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE,
-         "no frames captured" if share is None else
-         f"frames {100 * share:.0f} % processed {'>=' if share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE else '<'} "
-         f"{100 * KEEP_UP_MIN_FRAMES_PROCESSED_SHARE:.0f} %"),
-        (lateness_ms is not None and lateness_ms <= KEEP_UP_MAX_LATENESS_P99_MS,
-         "no ticks ran" if lateness_ms is None else
-         f"loop lateness p99 {lateness_ms:.2f} ms {'<=' if lateness_ms <= KEEP_UP_MAX_LATENESS_P99_MS else '>'} "
-         f"{KEEP_UP_MAX_LATENESS_P99_MS:.0f} ms of the {tick_ms:.0f} ms tick"),
-        (f2c_ms is not None and f2c_ms <= f2c_budget_ms,
-         "no frame reached a command" if f2c_ms is None else
-         f"frame to command p99 {f2c_ms:.1f} ms {'<=' if f2c_ms <= f2c_budget_ms else '>'} {f2c_budget_ms:.0f} ms"),
+        (
+            vision_ms <= vision_budget_ms,
+            f"render+detect p95 {vision_ms:.1f} ms {'<=' if vision_ms <= vision_budget_ms else '>'} {vision_budget_ms:.1f} ms "
+            f"({100 * KEEP_UP_VISION_SHARE_OF_FRAME_PERIOD:.0f} % of the {frame_period_ms:.1f} ms frame period)",
+        ),
+        (
+            latency_ms <= capture_lead_ms,
+            f"capture to detection p95 {latency_ms:.1f} ms {'<=' if latency_ms <= capture_lead_ms else '>'} the longest capture lead, {capture_lead_ms:.1f} ms",
+        ),
+        (
+            share is not None and share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE,
+            "no frames captured"
+            if share is None
+            else f"frames {100 * share:.0f} % processed {'>=' if share >= KEEP_UP_MIN_FRAMES_PROCESSED_SHARE else '<'} "
+            f"{100 * KEEP_UP_MIN_FRAMES_PROCESSED_SHARE:.0f} %",
+        ),
+        (
+            lateness_ms is not None and lateness_ms <= KEEP_UP_MAX_LATENESS_P99_MS,
+            "no ticks ran"
+            if lateness_ms is None
+            else f"loop lateness p99 {lateness_ms:.2f} ms {'<=' if lateness_ms <= KEEP_UP_MAX_LATENESS_P99_MS else '>'} "
+            f"{KEEP_UP_MAX_LATENESS_P99_MS:.0f} ms of the {tick_ms:.0f} ms tick",
+        ),
+        (
+            f2c_ms is not None and f2c_ms <= f2c_budget_ms,
+            "no frame reached a command"
+            if f2c_ms is None
+            else f"frame to command p99 {f2c_ms:.1f} ms {'<=' if f2c_ms <= f2c_budget_ms else '>'} {f2c_budget_ms:.0f} ms",
+        ),
         (lost <= KEEP_UP_MAX_LOST_TICKS, f"{lost} lost ticks" + (" (none allowed)" if lost > KEEP_UP_MAX_LOST_TICKS else "")),
         (abort is None, "the trial ran to its end" if abort is None else f"the trial aborted ({abort})"),
-    ]  # fmt: skip
+    ]
     failed = [text for ok, text in checks if not ok]
     if failed:
         return False, failed, f"this machine does NOT keep up: {'; '.join(failed)} ({KEEP_UP_ADVICE})"
-    line = (f"this machine keeps up: render+detect {vision_ms:.1f} ms of the {frame_period_ms:.0f} ms frame period, "
-            f"loop lateness p99 {lateness_ms:.1f} ms of the {tick_ms:.0f} ms tick; frames {100 * share:.0f} % processed")  # fmt: skip
+    line = (
+        f"this machine keeps up: render+detect {vision_ms:.1f} ms of the {frame_period_ms:.0f} ms frame period, "
+        f"loop lateness p99 {lateness_ms:.1f} ms of the {tick_ms:.0f} ms tick; frames {100 * share:.0f} % processed"
+    )
     return True, [text for _ok, text in checks], line
 
 
@@ -597,13 +619,21 @@ def run_quick_bench(trial_s: float = QUICK_TRIAL_S, progress=None) -> dict:
 
     def render() -> dict:
         r = measure_render_ms(frames=QUICK_RENDER_FRAMES)
-        return {"synthetic_render_ms": r["median_ms"], "synthetic_render_p95_ms": r["p95_ms"],
-                "synthetic_render_total_ms": r["total_median_ms"], "synthetic_render_total_p95_ms": r["total_p95_ms"]}  # fmt: skip
+        return {
+            "synthetic_render_ms": r["median_ms"],
+            "synthetic_render_p95_ms": r["p95_ms"],
+            "synthetic_render_total_ms": r["total_median_ms"],
+            "synthetic_render_total_p95_ms": r["total_p95_ms"],
+        }
 
     def vision() -> dict:
         c = compare_foot_tracking(QUICK_VISION_FRAMES, seed=1, calibration=default_calibration())
-        return {"vision_tracked_ms": c["roi"]["median_ms"], "vision_tracked_p95_ms": c["roi"]["p95_ms"],
-                "vision_full_frame_ms": c["full"]["median_ms"], "vision_full_frame_p95_ms": c["full"]["p95_ms"]}  # fmt: skip
+        return {
+            "vision_tracked_ms": c["roi"]["median_ms"],
+            "vision_tracked_p95_ms": c["roi"]["p95_ms"],
+            "vision_full_frame_ms": c["full"]["median_ms"],
+            "vision_full_frame_p95_ms": c["full"]["p95_ms"],
+        }
 
     def ik() -> dict:
         r = measure_ik(QUICK_IK_WALK_S)
@@ -612,10 +642,16 @@ def run_quick_bench(trial_s: float = QUICK_TRIAL_S, progress=None) -> dict:
     def trial() -> dict:
         live = run_live_trial(trial_s)
         m = live.result.metrics
-        return {"trial_duration_s": trial_s, "frames_processed_share": live.frames_processed_share, "lost_ticks": m["lost_ticks"],
-                "loop_lateness_p99_ms": m["loop_lateness_p99_ms"], "overruns": m["overruns"],
-                "frame_to_command_p50_ms": m["frame_to_command_p50_ms"], "frame_to_command_p99_ms": m["frame_to_command_p99_ms"],
-                "abort_reason": m["abort_reason"]}  # fmt: skip
+        return {
+            "trial_duration_s": trial_s,
+            "frames_processed_share": live.frames_processed_share,
+            "lost_ticks": m["lost_ticks"],
+            "loop_lateness_p99_ms": m["loop_lateness_p99_ms"],
+            "overruns": m["overruns"],
+            "frame_to_command_p50_ms": m["frame_to_command_p50_ms"],
+            "frame_to_command_p99_ms": m["frame_to_command_p99_ms"],
+            "abort_reason": m["abort_reason"],
+        }
 
     steps = (("synthetic render", render), ("vision", vision), ("ik", ik), ("short live trial", trial))
     for i, (name, measure) in enumerate(steps):
@@ -624,7 +660,8 @@ def run_quick_bench(trial_s: float = QUICK_TRIAL_S, progress=None) -> dict:
         stats.update(measure())
     cfg = load_config().config
     longest_lead_ms = 1e3 * CaptureLead(cfg.trial.capture_lead_s, 1.0 / cfg.controller.rate_hz).max_s
-    keeps_up, reasons, line = keep_up_verdict(stats, frame_period_ms=1e3 / cfg.trial.camera_fps, tick_ms=1e3 / cfg.controller.rate_hz,
-                                              capture_lead_ms=longest_lead_ms)  # fmt: skip
+    keeps_up, reasons, line = keep_up_verdict(
+        stats, frame_period_ms=1e3 / cfg.trial.camera_fps, tick_ms=1e3 / cfg.controller.rate_hz, capture_lead_ms=longest_lead_ms
+    )
     stats.update(keeps_up=keeps_up, keeps_up_reasons=reasons, verdict=line)
     return stats

@@ -167,8 +167,11 @@ class _Instance:
             # a session of its own: the tree is one process group, killed as one
             self.process = subprocess.Popen(
                 [executable, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile}", url],
-                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-            )  # fmt: skip
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
         self.tree = _ProcessTree(self.process.pid)
 
     def exit_reason(self) -> str | None:
@@ -321,7 +324,7 @@ class BrowserPages:
         return [instance.profile for instance in self._instances]
 
     # ------------------------------------------------------------------ life
-    def __enter__(self) -> "BrowserPages":
+    def __enter__(self) -> BrowserPages:
         if not self.available:
             return self
         try:

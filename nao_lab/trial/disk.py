@@ -113,6 +113,10 @@ class DiskWatch:
         need = self.rate_bytes_s * self.reserve_s + RESERVE_BYTES
         if free >= need:
             return None
-        return Abort("disk_low", f"the disk holding the log has {free / _MIB:.1f} MiB free, less than {need / _MIB:.1f} MiB "
-                                 f"({self.reserve_s:.0f} s of log at {self.rate_bytes_s / 1e6:.1f} MB/s and a reserve): "
-                                 "stopping before it fills", now_ns)  # fmt: skip
+        return Abort(
+            "disk_low",
+            f"the disk holding the log has {free / _MIB:.1f} MiB free, less than {need / _MIB:.1f} MiB "
+            f"({self.reserve_s:.0f} s of log at {self.rate_bytes_s / 1e6:.1f} MB/s and a reserve): "
+            "stopping before it fills",
+            now_ns,
+        )

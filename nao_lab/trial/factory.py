@@ -19,25 +19,24 @@ from nao_lab import __version__
 from nao_lab.clock import MonotonicClock, SimClock
 from nao_lab.config import LoadedConfig
 from nao_lab.control.position_controller import PositionController, start_posture
-from nao_lab.errors import ConfigError
+from nao_lab.errors import CalibrationError, CameraError, ConfigError
 from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose
-from nao_lab.priorities import PriorityPlan, plan_priorities
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
-from nao_lab.errors import CalibrationError, CameraError
+from nao_lab.priorities import PriorityPlan, plan_priorities
+from nao_lab.robot.robot import Robot
 from nao_lab.trial.checklist import ChecklistContext
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
-from nao_lab.world import GroundTruth
-from nao_lab.robot.robot import Robot
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
 from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, DEFAULT_MAX_RMS_MM, FloorCalibration, default_calibration, load_calibration
-from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.layout import default_layout, load_layout
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_tracker
+from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
+from nao_lab.world import GroundTruth
 
 ROBOTS = ("kinematic", "mujoco", "naoqi")
 
@@ -148,11 +147,16 @@ def build_trial(
         from nao_lab.naoqi.backend import make_naoqi_robot
 
         robot = make_naoqi_robot(
-            naoqi_url or cfg.naoqi.url, clock=clock, robot_version=cfg.robot.version, command_mode=cfg.naoqi.mode,
-            fraction_max_speed=cfg.naoqi.fraction_max_speed, call_deadline_s=cfg.naoqi.call_deadline_s,
-            max_missed_deadlines=cfg.naoqi.max_missed_deadlines, posture_speed=cfg.naoqi.posture_speed,
+            naoqi_url or cfg.naoqi.url,
+            clock=clock,
+            robot_version=cfg.robot.version,
+            command_mode=cfg.naoqi.mode,
+            fraction_max_speed=cfg.naoqi.fraction_max_speed,
+            call_deadline_s=cfg.naoqi.call_deadline_s,
+            max_missed_deadlines=cfg.naoqi.max_missed_deadlines,
+            posture_speed=cfg.naoqi.posture_speed,
             min_battery_percent=cfg.naoqi.min_battery_percent,
-        )  # fmt: skip
+        )
     # the optional ground truth: the simulated robots are their own world; the emulator's is a
     # service of the connected session; a real NAO has none
     world = GroundTruth(lambda: robot) if robot_name in ("kinematic", "mujoco") else GroundTruth(lambda: robot.emulator_world())
@@ -163,7 +167,6 @@ def build_trial(
     layout = load_layout(layout_file) if layout_file else None
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
     vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities)
-
 
     controller, estimator = feedback.controller, feedback.estimator
     limits = SafetyLimits(
@@ -177,34 +180,73 @@ def build_trial(
     )
     safety = SafetyEnvelope(limits, planner_model.joint_names, planner_model.lower_rad, planner_model.upper_rad)
     settings = RunnerSettings(
-        duration_s=duration_s, rate_hz=rate_hz, capture_lead_s=trial.capture_lead_s, settle_s=trial.settle_s,
+        duration_s=duration_s,
+        rate_hz=rate_hz,
+        capture_lead_s=trial.capture_lead_s,
+        settle_s=trial.settle_s,
         nominal_foot_y_m={side: gait.nominal_foot_y_m(side) for side in ("left", "right")},
         transition_speed_fraction=cfg.naoqi.transition_speed_fraction,
         # over NAOqi: the sensors are requested ahead of each tick, and a step ends on the feet's FSR
         robot_read_lead_s=cfg.naoqi.read_lead_s if robot_name == "naoqi" else 0.0,
-        fsr_landing=robot_name == "naoqi", fsr_contact_kg=cfg.naoqi.fsr_contact_kg, fsr_release_kg=cfg.naoqi.fsr_release_kg,
-        max_reading_age_s=cfg.naoqi.max_reading_age_s, max_stale_ticks=cfg.naoqi.max_missed_deadlines,
-        max_step_gap_s=loaded.max_step_gap_s(duration_s), disk_reserve_s=trial.disk_reserve_s,
-        min_frame_share=trial.min_frame_share, max_lost_tick_share=trial.max_lost_tick_share, priorities=priorities,
-    )  # fmt: skip
+        fsr_landing=robot_name == "naoqi",
+        fsr_contact_kg=cfg.naoqi.fsr_contact_kg,
+        fsr_release_kg=cfg.naoqi.fsr_release_kg,
+        max_reading_age_s=cfg.naoqi.max_reading_age_s,
+        max_stale_ticks=cfg.naoqi.max_missed_deadlines,
+        max_step_gap_s=loaded.max_step_gap_s(duration_s),
+        disk_reserve_s=trial.disk_reserve_s,
+        min_frame_share=trial.min_frame_share,
+        max_lost_tick_share=trial.max_lost_tick_share,
+        priorities=priorities,
+    )
     overlay_layout = layout if layout is not None else default_layout()
     markers_px = [(m.tag_id, calibration.world_to_image(m.corners_in_world())) for m in overlay_layout.all_markers]
-    checklist = ChecklistContext(calibration, calibration_file or "shipped default", camera_source == SYNTHETIC,
-                                 [m.tag_id for m in overlay_layout.all_markers], {f.side: f.tag_id for f in feet.feet}, DEFAULT_MAX_RMS_MM)  # fmt: skip
-    runner = TrialRunner(clock, vision, robot, estimator, controller, safety, settings, ground_truth=world, stop_event=stop_event,
-                         on_tick=on_tick, dashboard=dashboard, project_px=calibration.world_to_image, marker_corners_px=markers_px,
-                         checklist_context=checklist, min_battery_percent=cfg.naoqi.min_battery_percent)  # fmt: skip
+    checklist = ChecklistContext(
+        calibration,
+        calibration_file or "shipped default",
+        camera_source == SYNTHETIC,
+        [m.tag_id for m in overlay_layout.all_markers],
+        {f.side: f.tag_id for f in feet.feet},
+        DEFAULT_MAX_RMS_MM,
+    )
+    runner = TrialRunner(
+        clock,
+        vision,
+        robot,
+        estimator,
+        controller,
+        safety,
+        settings,
+        ground_truth=world,
+        stop_event=stop_event,
+        on_tick=on_tick,
+        dashboard=dashboard,
+        project_px=calibration.world_to_image,
+        marker_corners_px=markers_px,
+        checklist_context=checklist,
+        min_battery_percent=cfg.naoqi.min_battery_percent,
+    )
 
     resolved = cfg.model_dump(mode="json")
-    resolved["_run"] = {"robot": robot_name, "camera": camera_source, "duration_s": duration_s, "open_loop": open_loop,
-                        "seed": seed, "realtime": realtime, "rate_hz": rate_hz, "fsr_landing": settings.fsr_landing,
-                        "naoqi_url": (naoqi_url or cfg.naoqi.url) if robot_name == "naoqi" else None}  # fmt: skip
+    resolved["_run"] = {
+        "robot": robot_name,
+        "camera": camera_source,
+        "duration_s": duration_s,
+        "open_loop": open_loop,
+        "seed": seed,
+        "realtime": realtime,
+        "rate_hz": rate_hz,
+        "fsr_landing": settings.fsr_landing,
+        "naoqi_url": (naoqi_url or cfg.naoqi.url) if robot_name == "naoqi" else None,
+    }
     metadata = {
         "config": {"resolved_json": json.dumps(resolved, sort_keys=True), "path": str(loaded.path), "name": cfg.name},
-        "gait": {"name": gait.name, "sha256": gait.digest(), "path": str(gait.source), "order": str(gait.order),
-                 "step_length_m": repr(gait.step_length_m)},  # fmt: skip
-        "gains": {"controller": json.dumps(cfg.controller.model_dump(), sort_keys=True), "open_loop": str(open_loop),
-                  "safety": json.dumps({k: v if math.isfinite(v) else None for k, v in limits.__dict__.items()}, sort_keys=True)},  # fmt: skip
+        "gait": {"name": gait.name, "sha256": gait.digest(), "path": str(gait.source), "order": str(gait.order), "step_length_m": repr(gait.step_length_m)},
+        "gains": {
+            "controller": json.dumps(cfg.controller.model_dump(), sort_keys=True),
+            "open_loop": str(open_loop),
+            "safety": json.dumps({k: v if math.isfinite(v) else None for k, v in limits.__dict__.items()}, sort_keys=True),
+        },
         "calibration": {"source": calibration_file or "shipped default", "summary": json.dumps(_calibration_summary(calibration), default=str)},
         "software": dict(software_versions(), git_commit=git_commit()),
         "priorities": dict(priorities.as_metadata(), vision_got=vision.priority),
@@ -252,8 +294,14 @@ def build_feedback(loaded: LoadedConfig, open_loop: bool, rate_hz: float, start_
     planner_model = NaoModel(params)
     joints0, stance_pose0 = start_posture(planner_model, gait, loaded.xd, cfg.initial_error_m, gait.stance)
     controller = PositionController(planner_model, gait, loaded.xd, controller_config, gait.stance, stance_pose0, joints0)
-    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), hold_s=cfg.trial.tag_hold_s, start_ns=start_ns,
-                              tilt_deadband_rad=loaded.tip_deadband_rad)  # fmt: skip
+    estimator = BaseEstimator(
+        NaoModel(params),
+        gait.stance,
+        PlanarPose(*planar_pose(stance_pose0)),
+        hold_s=cfg.trial.tag_hold_s,
+        start_ns=start_ns,
+        tilt_deadband_rad=loaded.tip_deadband_rad,
+    )
     return Feedback(controller, estimator)
 
 
@@ -273,8 +321,9 @@ def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:
 def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock, preview_rate_hz: float, priorities: PriorityPlan) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
     if clock.realtime:
-        spec = VisionSpec(source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock,
-                          preview_rate_hz, priorities)  # fmt: skip
+        spec = VisionSpec(
+            source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock, preview_rate_hz, priorities
+        )
         return ProcessVision(spec)
     if source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera

@@ -16,9 +16,9 @@ sole velocity; the peak motor torques against NAO's limits; and the analytic con
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -195,8 +195,7 @@ def numerical_floor(controller: TorqueController, plant: FullOrderModel, landing
     stance = OTHER_SIDE[landing.side]
     torques = controller.torques(landing.t_s, landing.q, landing.v_minus, stance, stance_x_m)
     dynamics = plant.dynamics(landing.q, landing.v_minus, stance)
-    forces = (np.abs(dynamics.generalised_torque(torques)) + np.abs(dynamics.constraint_jacobian.T @ dynamics.constraint_force(torques))
-              + np.abs(dynamics.bias))  # fmt: skip
+    forces = np.abs(dynamics.generalised_torque(torques)) + np.abs(dynamics.constraint_jacobian.T @ dynamics.constraint_force(torques)) + np.abs(dynamics.bias)
     output_inverse_inertia = controller.output_jacobian(landing.t_s, landing.q, stance, stance_x_m) @ dynamics.inertia_inverse
     rounding = plant.model.nv * np.finfo(float).eps * float(np.linalg.norm(np.abs(output_inverse_inertia) @ forces))
     return disturbance_gain * rounding
@@ -274,15 +273,29 @@ def run_full_order_simulation(
     metrics = walk_metrics(times, x_base, x_desired, y_base, y_desired, footholds)
     report = stability_report(NaoModel(params), gait, xd, gains) if analyse else None
     result = FullOrderResult(
-        times_s=times, x_base_m=x_base, y_base_m=y_base, x_desired_m=x_desired, y_desired_m=y_desired,
-        error_norms=norms, footholds=footholds, post_impact_error_norms=post_norms, post_impact_ratios=ratios,
-        condition_b=observed, stance_drift_m=float(max(trace.anchor_drift_m)),
-        energy_gain_j=float(max((l.kinetic_energy_plus_j - l.kinetic_energy_minus_j for l in trace.landings), default=0.0)),
-        landing_sole_twist=float(max((l.landing_sole_twist for l in trace.landings), default=0.0)),
-        peak_torques_nm=torques.max(axis=0), torque_limits_nm=limits,
-        walking_peak_torques_nm=torques[times >= (trace.landings[0].t_s if trace.landings else times[-1])].max(axis=0), metrics=metrics, stability=report,
-        wall_s=wall, evaluations=trace.evaluations, trace=trace, errors=errors,
-    )  # fmt: skip
+        times_s=times,
+        x_base_m=x_base,
+        y_base_m=y_base,
+        x_desired_m=x_desired,
+        y_desired_m=y_desired,
+        error_norms=norms,
+        footholds=footholds,
+        post_impact_error_norms=post_norms,
+        post_impact_ratios=ratios,
+        condition_b=observed,
+        stance_drift_m=float(max(trace.anchor_drift_m)),
+        energy_gain_j=float(max((landing.kinetic_energy_plus_j - landing.kinetic_energy_minus_j for landing in trace.landings), default=0.0)),
+        landing_sole_twist=float(max((landing.landing_sole_twist for landing in trace.landings), default=0.0)),
+        peak_torques_nm=torques.max(axis=0),
+        torque_limits_nm=limits,
+        walking_peak_torques_nm=torques[times >= (trace.landings[0].t_s if trace.landings else times[-1])].max(axis=0),
+        metrics=metrics,
+        stability=report,
+        wall_s=wall,
+        evaluations=trace.evaluations,
+        trace=trace,
+        errors=errors,
+    )
     if report is not None:
         result.failures.extend(report.failures)
     if not observed.holds:
@@ -316,8 +329,17 @@ def record_full_order_log(path: str | Path, loaded: LoadedConfig, result: FullOr
     duration_s = float(result.times_s[-1]) if len(result.times_s) else 0.0
     rate_hz = 1.0 / RECORD_PERIOD_S
     resolved = loaded.config.model_dump(mode="json")
-    resolved["_run"] = {"robot": "full-order", "camera": None, "duration_s": duration_s, "open_loop": False, "seed": None,
-                        "realtime": False, "rate_hz": rate_hz, "kp": gains.kp, "kd": gains.kd}  # fmt: skip
+    resolved["_run"] = {
+        "robot": "full-order",
+        "camera": None,
+        "duration_s": duration_s,
+        "open_loop": False,
+        "seed": None,
+        "realtime": False,
+        "rate_hz": rate_hz,
+        "kp": gains.kp,
+        "kd": gains.kd,
+    }
     metadata = {
         "config": {"resolved_json": json.dumps(resolved, sort_keys=True), "path": str(loaded.path), "name": loaded.config.name},
         "gains": {"torque_controller": json.dumps({"kp": gains.kp, "kd": gains.kd})},
@@ -350,12 +372,16 @@ def record_full_order_log(path: str | Path, loaded: LoadedConfig, result: FullOr
             recorder.record("/control/error", stamp, schemas.control_error(stamp, OUTPUT_NAMES, -error.y, float(q[0]), float(error.h_desired[0])))
             recorder.record("/control/phase", stamp, schemas.phase(stamp, error.theta_m, error.s, stance, step, "state"))
             recorder.record("/control/status", stamp, schemas.control_status(stamp, k, 0, 0.0, True, 0.0, 0.0, 0))
-            recorder.record("/robot/joint_states", stamp, {"timestamp": schemas.timestamp(stamp), "names": list(JOINT_NAMES),
-                                                            "positions_rad": [float(v) for v in model.joint_positions(q)]})  # fmt: skip
+            recorder.record(
+                "/robot/joint_states",
+                stamp,
+                {"timestamp": schemas.timestamp(stamp), "names": list(JOINT_NAMES), "positions_rad": [float(v) for v in model.joint_positions(q)]},
+            )
             recorder.record("/sim/ground_truth", stamp, schemas.ground_truth(truth))
             recorder.record(schemas.TF_TOPIC, stamp, schemas.world_transforms(truth))
         end = start_ns + int(round(duration_s * 1e9))
-        recorder.record(schemas.RESULT_TOPIC, end, schemas.trial_result(end, len(trace.times_s), 0, 0, 0, 0, result.summary()["realtime_factor"],
-                                                                         False, None, None))  # fmt: skip
+        recorder.record(
+            schemas.RESULT_TOPIC, end, schemas.trial_result(end, len(trace.times_s), 0, 0, 0, 0, result.summary()["realtime_factor"], False, None, None)
+        )
         recorder.record(schemas.EVENTS_TOPIC, end, schemas.log_event(end, "INFO", "trial ended"))
     return path

@@ -193,14 +193,21 @@ DEFAULT_MIN_FRAME_SHARE = TrialSection.model_fields["min_frame_share"].default
 DEFAULT_MAX_LOST_TICK_SHARE = TrialSection.model_fields["max_lost_tick_share"].default
 
 
-def degraded_reasons(frames_captured: int | None, frames_processed: int | None, ticks: int, lost_ticks: int,
-                     min_frame_share: float = DEFAULT_MIN_FRAME_SHARE, max_lost_tick_share: float = DEFAULT_MAX_LOST_TICK_SHARE) -> list[str]:  # fmt: skip
+def degraded_reasons(
+    frames_captured: int | None,
+    frames_processed: int | None,
+    ticks: int,
+    lost_ticks: int,
+    min_frame_share: float = DEFAULT_MIN_FRAME_SHARE,
+    max_lost_tick_share: float = DEFAULT_MAX_LOST_TICK_SHARE,
+) -> list[str]:
     """Why a trial (or a stretch of it) ran degraded: too few of the camera's frames
     processed, too many ticks with the base estimate lost. Empty: not degraded."""
     reasons = []
     if frames_captured and frames_processed is not None and frames_processed < min_frame_share * frames_captured:
-        reasons.append(f"frames {100 * frames_processed / frames_captured:.0f} % processed ({frames_processed} of {frames_captured}; "
-                       f"min {100 * min_frame_share:.0f} %)")  # fmt: skip
+        reasons.append(
+            f"frames {100 * frames_processed / frames_captured:.0f} % processed ({frames_processed} of {frames_captured}; min {100 * min_frame_share:.0f} %)"
+        )
     if ticks > 0 and lost_ticks > max_lost_tick_share * ticks:
         reasons.append(f"lost ticks {100 * lost_ticks / ticks:.1f} % ({lost_ticks} of {ticks}; max {100 * max_lost_tick_share:.0f} %)")
     return reasons
@@ -239,29 +246,40 @@ def trial_metrics(
     (:func:`degraded_reasons`).
     """
     if len(times_s):
-        metrics = walk_metrics(times_s, x_base_m, x_desired_m, y_base_m, y_desired_m, footholds, fell=abort_reason == "fell",
-                               aborted=abort_reason is not None, planned_duration_s=planned_duration_s,
-                               estimate_error_m=estimate_error_m if estimate_error_m is not None and len(estimate_error_m) else None)  # fmt: skip
+        metrics = walk_metrics(
+            times_s,
+            x_base_m,
+            x_desired_m,
+            y_base_m,
+            y_desired_m,
+            footholds,
+            fell=abort_reason == "fell",
+            aborted=abort_reason is not None,
+            planned_duration_s=planned_duration_s,
+            estimate_error_m=estimate_error_m if estimate_error_m is not None and len(estimate_error_m) else None,
+        )
     else:
         metrics = walk_metrics(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), [], aborted=True, planned_duration_s=planned_duration_s)
     timing = timing_metrics(lateness_ms, frame_to_command_ms)
-    metrics.update({
-        "ground_truth": bool(ground_truth),
-        "ticks": int(ticks),
-        "overruns": int(overruns),
-        "loop_lateness_p50_ms": timing["loop_lateness_p50_ms"],
-        "loop_lateness_p99_ms": timing["loop_lateness_p99_ms"],
-        "loop_lateness_max_ms": timing["loop_lateness_max_ms"],
-        "frames_captured": frames_captured,
-        "frames_processed": frames_processed,
-        "lost_ticks": int(lost_ticks),
-        "realtime_factor": realtime_factor,
-        "frame_to_command_p50_ms": timing["frame_to_command_p50_ms"],
-        "frame_to_command_p99_ms": timing["frame_to_command_p99_ms"],
-        "camera_ended": bool(camera_ended),
-        "abort_reason": abort_reason,
-        "abort_message": abort_message,
-    })  # fmt: skip
+    metrics.update(
+        {
+            "ground_truth": bool(ground_truth),
+            "ticks": int(ticks),
+            "overruns": int(overruns),
+            "loop_lateness_p50_ms": timing["loop_lateness_p50_ms"],
+            "loop_lateness_p99_ms": timing["loop_lateness_p99_ms"],
+            "loop_lateness_max_ms": timing["loop_lateness_max_ms"],
+            "frames_captured": frames_captured,
+            "frames_processed": frames_processed,
+            "lost_ticks": int(lost_ticks),
+            "realtime_factor": realtime_factor,
+            "frame_to_command_p50_ms": timing["frame_to_command_p50_ms"],
+            "frame_to_command_p99_ms": timing["frame_to_command_p99_ms"],
+            "camera_ended": bool(camera_ended),
+            "abort_reason": abort_reason,
+            "abort_message": abort_message,
+        }
+    )
     reasons = degraded_reasons(frames_captured, frames_processed, ticks, lost_ticks, min_frame_share, max_lost_tick_share)
     metrics.update({"degraded": bool(reasons), "degraded_reasons": reasons})
     return metrics

@@ -62,8 +62,9 @@ def kinematic_mock_at_start(loaded: LoadedConfig, clock: Clock, seed: int | None
         seed: Seed of the mock's body and disturbances; the config's trial seed when None.
     """
     cfg = loaded.config
-    joints_rad, transform_stance_sole_to_world = start_posture(NaoModel(robot_params(cfg.robot.version)), loaded.gait, loaded.xd,
-                                                               cfg.initial_error_m, loaded.gait.stance)  # fmt: skip
+    joints_rad, transform_stance_sole_to_world = start_posture(
+        NaoModel(robot_params(cfg.robot.version)), loaded.gait, loaded.xd, cfg.initial_error_m, loaded.gait.stance
+    )
     return _configured_mock(loaded, clock, seed, joints_rad, transform_stance_sole_to_world, double_support=False)
 
 
@@ -100,12 +101,18 @@ def stand_init_placement(loaded: LoadedConfig) -> tuple[np.ndarray, np.ndarray]:
     return joints_rad, planar_transform(float(transform_start_sole_to_world[0, 3]), hip_y_m, 0.0)
 
 
-def _configured_mock(loaded: LoadedConfig, clock: Clock, seed: int | None, joints_rad: np.ndarray,
-                     transform_stance_sole_to_world: np.ndarray, double_support: bool) -> KinematicMockRobot:  # fmt: skip
+def _configured_mock(
+    loaded: LoadedConfig, clock: Clock, seed: int | None, joints_rad: np.ndarray, transform_stance_sole_to_world: np.ndarray, double_support: bool
+) -> KinematicMockRobot:
     """The mock of a config's ``mock`` section and robot version, with its stand planner."""
     cfg = loaded.config
     return KinematicMockRobot(
-        robot_params(cfg.robot.version), clock, joints_rad, loaded.gait.stance, transform_stance_sole_to_world,
+        robot_params(cfg.robot.version),
+        clock,
+        joints_rad,
+        loaded.gait.stance,
+        transform_stance_sole_to_world,
         disturbances=loaded.mock_disturbances(cfg.trial.seed if seed is None else seed),
-        stand_planner=double_support_stand, double_support=double_support,
-    )  # fmt: skip
+        stand_planner=double_support_stand,
+        double_support=double_support,
+    )

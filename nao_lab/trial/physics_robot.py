@@ -34,8 +34,15 @@ def mjcf_options(loaded: LoadedConfig) -> MjcfOptions:
     return MjcfOptions(timestep_s=m.timestep_s, floor_friction=m.floor_friction, servo=servo)
 
 
-def physics_robot(loaded: LoadedConfig, clock: Clock, seed: int, joints_rad: np.ndarray, stance: str,
-                  transform_stance_sole_to_world: np.ndarray, duration_s: float | None = None):  # fmt: skip
+def physics_robot(
+    loaded: LoadedConfig,
+    clock: Clock,
+    seed: int,
+    joints_rad: np.ndarray,
+    stance: str,
+    transform_stance_sole_to_world: np.ndarray,
+    duration_s: float | None = None,
+):
     """A :class:`~nao_lab.robot.mujoco_robot.MujocoRobot` standing in ``joints_rad`` with its
     ``stance`` sole at that floor pose.
 
@@ -65,5 +72,14 @@ def physics_robot(loaded: LoadedConfig, clock: Clock, seed: int, joints_rad: np.
     # drawn after the masses and the push time, so that neither changes with these settings
     bias_rad = tuple(rng.normal(0.0, math.radians(m.inertial_bias_sigma_deg), 2)) if m.inertial_bias_sigma_deg > 0.0 else (0.0, 0.0)
     inertial = InertialError(bias_rad, math.radians(m.inertial_noise_sigma_deg), seed + _INERTIAL_SEED_OFFSET)
-    return MujocoRobot(body, clock, joints_rad, stance, transform_stance_sole_to_world, options=mjcf_options(loaded),
-                       stand_planner=double_support_stand, pushes=pushes, inertial_error=inertial)  # fmt: skip
+    return MujocoRobot(
+        body,
+        clock,
+        joints_rad,
+        stance,
+        transform_stance_sole_to_world,
+        options=mjcf_options(loaded),
+        stand_planner=double_support_stand,
+        pushes=pushes,
+        inertial_error=inertial,
+    )

@@ -72,8 +72,7 @@ def plot_x_tracking(stem: str | Path, runs: Sequence[TrackedRun], title: str = "
         The written paths.
     """
     plt = _pyplot()
-    figure, (ax_x, ax_error) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True,
-                                            gridspec_kw={"height_ratios": [3, 2]})  # fmt: skip
+    figure, (ax_x, ax_error) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True, gridspec_kw={"height_ratios": [3, 2]})
     one = len(runs) == 1
     for i, run in enumerate(runs):
         color = f"C{i}"
@@ -95,8 +94,9 @@ def plot_x_tracking(stem: str | Path, runs: Sequence[TrackedRun], title: str = "
     return _save(figure, plt, stem, formats)
 
 
-def plot_footholds(stem: str | Path, runs: Sequence[TrackedRun], nominal_foot_y_m: dict[str, float], title: str = "",
-                   formats: Sequence[str] = FIGURE_FORMATS) -> list[Path]:  # fmt: skip
+def plot_footholds(
+    stem: str | Path, runs: Sequence[TrackedRun], nominal_foot_y_m: dict[str, float], title: str = "", formats: Sequence[str] = FIGURE_FORMATS
+) -> list[Path]:
     """Fig. 2b: each landing's (x, y), left and right marked, against the planned path
     (Y_W = 0 along X_W) and the nominal foot lines.
 
@@ -122,8 +122,15 @@ def plot_footholds(stem: str | Path, runs: Sequence[TrackedRun], nominal_foot_y_
         for side in ("left", "right"):
             feet = [f for f in run.footholds if f.side == side]
             if feet:
-                ax.plot([f.x_m for f in feet], [f.y_m for f in feet], _FOOT_MARKERS[side], color=color, markersize=6,
-                        linestyle="none", label=f"{side} foot {run.label}")  # fmt: skip
+                ax.plot(
+                    [f.x_m for f in feet],
+                    [f.y_m for f in feet],
+                    _FOOT_MARKERS[side],
+                    color=color,
+                    markersize=6,
+                    linestyle="none",
+                    label=f"{side} foot {run.label}",
+                )
     ax.set_xlabel("$X_W$ [m]")
     ax.set_ylabel("$Y_W$ [m]")
     ax.set_title("(b) footholds against the path")
@@ -172,8 +179,9 @@ def plot_tracking(
         for side in ("left", "right"):
             feet = [f for f in footholds if f.side == side]
             if feet:
-                ax_path.plot([f.x_m for f in feet], [f.y_m for f in feet], _FOOT_MARKERS[side], color=color,
-                             markersize=5, linestyle="none", label=f"{side} foot {label}")  # fmt: skip
+                ax_path.plot(
+                    [f.x_m for f in feet], [f.y_m for f in feet], _FOOT_MARKERS[side], color=color, markersize=5, linestyle="none", label=f"{side} foot {label}"
+                )
     ax_path.set_xlabel("$X_W$ [m]")
     ax_path.set_ylabel("$Y_W$ [m]")
     ax_path.set_title("(b) support-foot placements against the path")
@@ -187,8 +195,17 @@ def plot_tracking(
     return path
 
 
-def plot_rerun_targets(stem: str | Path, times_s: np.ndarray, logged_rad: np.ndarray, rerun_rad: np.ndarray, joint_names: Sequence[str],
-                       shown: Sequence[str], rerun_label: str, title: str = "", formats: Sequence[str] = FIGURE_FORMATS) -> list[Path]:  # fmt: skip
+def plot_rerun_targets(
+    stem: str | Path,
+    times_s: np.ndarray,
+    logged_rad: np.ndarray,
+    rerun_rad: np.ndarray,
+    joint_names: Sequence[str],
+    shown: Sequence[str],
+    rerun_label: str,
+    title: str = "",
+    formats: Sequence[str] = FIGURE_FORMATS,
+) -> list[Path]:
     """A re-run's joint targets beside the logged ones, one panel per joint in ``shown``, and
     their difference below each.
 
@@ -203,8 +220,9 @@ def plot_rerun_targets(stem: str | Path, times_s: np.ndarray, logged_rad: np.nda
         formats: File formats.
     """
     plt = _pyplot()
-    figure, axes = plt.subplots(2, len(shown), figsize=(3.6 * len(shown), 5.5), sharex=True, constrained_layout=True,
-                                gridspec_kw={"height_ratios": [3, 2]}, squeeze=False)  # fmt: skip
+    figure, axes = plt.subplots(
+        2, len(shown), figsize=(3.6 * len(shown), 5.5), sharex=True, constrained_layout=True, gridspec_kw={"height_ratios": [3, 2]}, squeeze=False
+    )
     for column, name in enumerate(shown):
         j = list(joint_names).index(name)
         ax, ax_diff = axes[0][column], axes[1][column]

@@ -33,37 +33,37 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from collections.abc import Sequence
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from nao_lab.clock import Clock
 from nao_lab.control.position_controller import ControlOutput, PositionController
-from nao_lab.dashboard import messages
 from nao_lab.control.start_transition import StartTransition, plan_start_transition
-from nao_lab.estimation.foot_contact import FootContact
+from nao_lab.dashboard import messages
 from nao_lab.errors import CameraError, NaoLabError, RecorderError, RobotConnectionError, RobotNotReadyError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
+from nao_lab.estimation.foot_contact import FootContact
+from nao_lab.log import schemas
+from nao_lab.log.recorder import Recorder
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
 from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.output_names import OUTPUT_NAMES
+from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot
 from nao_lab.robot.standing import check_standing
-from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
-from nao_lab.log import schemas
+from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
-from nao_lab.trial.metrics import DEFAULT_MAX_LOST_TICK_SHARE, DEFAULT_MIN_FRAME_SHARE, Foothold, trial_metrics
-from nao_lab.log.recorder import Recorder
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
-from nao_lab.trial.phases import PHASE_EVENT_NAME, FINAL_STATES, PhaseChange, TrialPhases
+from nao_lab.trial.metrics import DEFAULT_MAX_LOST_TICK_SHARE, DEFAULT_MIN_FRAME_SHARE, Foothold, trial_metrics
+from nao_lab.trial.phases import FINAL_STATES, PHASE_EVENT_NAME, PhaseChange, TrialPhases
 from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog
 from nao_lab.trial.stop_signals import StopSignals
-from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.vision_health import VisionHealth
-from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_threads, ordinary_this_thread
 from nao_lab.vision.pipeline import VisionBatch, VisionPipeline, VisionResult
+from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 
 LOGGER = logging.getLogger(__name__)
 
@@ -347,8 +347,7 @@ class TrialRunner:
         self._frame_latency_ms: list[float] = []
         self._lateness_ms: list[float] = []
         self._lost_ticks = 0
-        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share,
-                                    lambda: getattr(self.vision, "pid", None))  # fmt: skip
+        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share, lambda: getattr(self.vision, "pid", None))
         self._lead = CaptureLead(settings.capture_lead_s, 1.0 / settings.rate_hz)
         self._vision_lagging = False  # the worker's last result came while it was behind
         self._camera_ended = False  # the recording played its last frame
@@ -422,8 +421,10 @@ class TrialRunner:
             raise failure
         found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
         if not found.standing:
-            raise RobotNotReadyError(f"the robot does not stand on both feet even after StandInit ({found.detail}): "
-                                     "set it on its feet (ALRobotPosture.goToPosture('StandInit', 0.5)) and start again")  # fmt: skip
+            raise RobotNotReadyError(
+                f"the robot does not stand on both feet even after StandInit ({found.detail}): "
+                "set it on its feet (ALRobotPosture.goToPosture('StandInit', 0.5)) and start again"
+            )
         self._start_event("INFO", f"start: now standing: {found.detail}")
 
     def _checklist(self) -> list[CheckItem]:
@@ -437,8 +438,11 @@ class TrialRunner:
             world = self.ground_truth.provider()
             state = world.world_state() if world is not None else None
         survey = self.vision.survey(state)
-        items = [calibration_item(self.checklist_context), *visibility_items(self.checklist_context, survey.tag_ids),
-                 *robot_items(info, self.min_battery_percent)]  # fmt: skip
+        items = [
+            calibration_item(self.checklist_context),
+            *visibility_items(self.checklist_context, survey.tag_ids),
+            *robot_items(info, self.min_battery_percent),
+        ]
         for item in items:
             self._start_event("INFO" if item.ok else "WARNING", f"checklist: {format_item(item)}")
         if self.dashboard is not None:
@@ -454,16 +458,20 @@ class TrialRunner:
             self._start_event("INFO", "start: the robot stands in the start posture already")
             return None
         try:
-            transition = plan_start_transition(self.controller.model, measured.positions_rad, target, self.controller.stance,
-                                               self.settings.transition_speed_fraction, self.settings.rate_hz)  # fmt: skip
+            transition = plan_start_transition(
+                self.controller.model, measured.positions_rad, target, self.controller.stance, self.settings.transition_speed_fraction, self.settings.rate_hz
+            )
         except NaoLabError as error:
             raise RobotNotReadyError(
                 f"cannot plan the move from the robot's posture into the start posture ({error}); bring the robot to "
                 "StandInit (ALRobotPosture.goToPosture('StandInit', 0.5)) and start again"
             ) from None
         phases = ", ".join(f"{name} {end - begin:.1f} s" for name, begin, end in transition.phases)
-        self._start_event("INFO", f"start: planned the move into the start posture, {transition.duration_s:.1f} s ({phases}), joints "
-                                  f"at most {100 * self.settings.transition_speed_fraction:.0f} % of their speed limits")  # fmt: skip
+        self._start_event(
+            "INFO",
+            f"start: planned the move into the start posture, {transition.duration_s:.1f} s ({phases}), joints "
+            f"at most {100 * self.settings.transition_speed_fraction:.0f} % of their speed limits",
+        )
         return transition
 
     def _move_to_start(self) -> Abort | None:
@@ -567,8 +575,7 @@ class TrialRunner:
             self.phases.enter("walk", start_ns)
             self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
             if self.clock.realtime:
-                self._event(start_ns, "INFO", f"priorities: loop {self.loop_priority}, vision {self.vision.priority} "
-                                              f"({settings.priorities.detail})")  # fmt: skip
+                self._event(start_ns, "INFO", f"priorities: loop {self.loop_priority}, vision {self.vision.priority} ({settings.priorities.detail})")
             schedule = None
             if self.vision.driven:
                 schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, self._lead.lead_ns)
@@ -667,8 +674,11 @@ class TrialRunner:
             if abort is not None:
                 return abort
         if self.dashboard_alive is not None and tick % DASHBOARD_CHECK_TICKS == 0 and not self.dashboard_alive():
-            return Abort("dashboard_lost", "the dashboard server stopped: the remote e-stop is gone" + where +
-                         "; start again (or run with --no-dashboard to walk without it)", now_ns)  # fmt: skip
+            return Abort(
+                "dashboard_lost",
+                "the dashboard server stopped: the remote e-stop is gone" + where + "; start again (or run with --no-dashboard to walk without it)",
+                now_ns,
+            )
         return None
 
     # ------------------------------------------------------------------ one tick
@@ -724,13 +734,24 @@ class TrialRunner:
         if estimate.mode == "lost":
             self._lost_ticks += 1
         if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
-            return self._unless_starved(Abort("camera_failed", f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: "
-                                                               "is the camera still connected?", joint_state.stamp_ns))  # fmt: skip
+            return self._unless_starved(
+                Abort(
+                    "camera_failed",
+                    f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?",
+                    joint_state.stamp_ns,
+                )
+            )
         x_base = float(estimate.position_base_in_world[0])
         # the state's limits, before a command is computed from it
         # (an abort is stamped when it is decided: a reading's stamp is earlier)
-        abort = self.safety.check_state(self.clock.now_ns(), x_base - self.controller.xd.position(t_s), estimate.vision_age_ns * 1e-9,
-                                        joint_state.positions_rad, estimate.transform_torso_to_world, joint_state.torso_angles_rad)  # fmt: skip
+        abort = self.safety.check_state(
+            self.clock.now_ns(),
+            x_base - self.controller.xd.position(t_s),
+            estimate.vision_age_ns * 1e-9,
+            joint_state.positions_rad,
+            estimate.transform_torso_to_world,
+            joint_state.torso_angles_rad,
+        )
         if abort is not None:
             if self.recorder is not None:  # the reading that broke the limit is in the log
                 self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
@@ -740,9 +761,14 @@ class TrialRunner:
         # FSR totals that do not add up to a standing robot are no reading to land on
         if self.settings.fsr_landing and weights is not None and sum(weights) >= self.settings.fsr_min_total_kg:
             swing_loaded = self._foot_contact.update(weights)[OTHER_SIDE[self.controller.stance]]
-        output = self.controller.step(t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world,
-                                      x_base if estimate.usable else None, swing_loaded,
-                                      estimate.transform_tipped_sole_to_world if estimate.usable else None)  # fmt: skip
+        output = self.controller.step(
+            t_s,
+            joint_state.positions_rad,
+            estimate.transform_stance_sole_to_world,
+            x_base if estimate.usable else None,
+            swing_loaded,
+            estimate.transform_tipped_sole_to_world if estimate.usable else None,
+        )
         abort = self.safety.check_command(self.clock.now_ns(), output.ik_failed)
         if abort is not None:
             return abort
@@ -762,8 +788,9 @@ class TrialRunner:
         self._collect(t_s, estimate, output, truth)
         self._check_vision_health(sent_ns, tick + 1)
         if self.recorder is not None:
-            self._log_tick(tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3,
-                           frame_to_command_ms)  # fmt: skip
+            self._log_tick(
+                tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3, frame_to_command_ms
+            )
             calls = self.robot.drain_call_records()
             if calls:
                 self._record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
@@ -771,9 +798,24 @@ class TrialRunner:
         if self._watchdog is not None:
             abort = self._watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)
         if self.on_tick is not None or self.dashboard is not None:
-            status = TickStatus(t_s, self.settings.duration_s, x_base, output.h_desired[0], float(estimate.position_base_in_world[1]),
-                                output.stance, output.step_index, output.s, output.theta_source, estimate.mode, overruns, lateness_ns / 1e6,
-                                self._health.frame_share, self._lost_ticks, float(output.h_desired[1]), self._health.reasons)  # fmt: skip
+            status = TickStatus(
+                t_s,
+                self.settings.duration_s,
+                x_base,
+                output.h_desired[0],
+                float(estimate.position_base_in_world[1]),
+                output.stance,
+                output.step_index,
+                output.s,
+                output.theta_source,
+                estimate.mode,
+                overruns,
+                lateness_ns / 1e6,
+                self._health.frame_share,
+                self._lost_ticks,
+                float(output.h_desired[1]),
+                self._health.reasons,
+            )
             if self.on_tick is not None:
                 self.on_tick(status)
             if self.dashboard is not None:
@@ -793,9 +835,12 @@ class TrialRunner:
         self._stale_in_a_row += 1
         self._stale_ticks += 1
         if self._stale_in_a_row >= settings.max_stale_ticks:
-            return Abort("robot_link_lost", f"the joint readings have been older than {1e3 * max_age_s:.0f} ms for {self._stale_in_a_row} "
-                                            f"ticks in a row (the newest is {1e3 * age_s:.0f} ms old): the robot does not answer in time",
-                         now_ns), True  # fmt: skip
+            return Abort(
+                "robot_link_lost",
+                f"the joint readings have been older than {1e3 * max_age_s:.0f} ms for {self._stale_in_a_row} "
+                f"ticks in a row (the newest is {1e3 * age_s:.0f} ms old): the robot does not answer in time",
+                now_ns,
+            ), True
         return None, True
 
     def _publish_tick(self, status: TickStatus, batch: VisionBatch, estimate: BaseEstimate, output: ControlOutput, abort: Abort | None) -> None:
@@ -829,9 +874,13 @@ class TrialRunner:
             return
         captured, processed = window
         if captured > 0 and processed < self.settings.min_frame_share * captured:
-            self._event(now_ns, "WARNING", f"vision processed only {processed} of {captured} camera frames "
-                                           f"({100 * processed / captured:.0f} %) in the last {self.settings.frame_check_s:.0f} s: "
-                                           "the feedback is old; close other programs or lower trial.camera_fps")  # fmt: skip
+            self._event(
+                now_ns,
+                "WARNING",
+                f"vision processed only {processed} of {captured} camera frames "
+                f"({100 * processed / captured:.0f} %) in the last {self.settings.frame_check_s:.0f} s: "
+                "the feedback is old; close other programs or lower trial.camera_fps",
+            )
         if self._health.reasons and not was:
             self._event(now_ns, "WARNING", "degraded: " + "; ".join(self._health.reasons))
         elif was and not self._health.reasons:
@@ -839,8 +888,13 @@ class TrialRunner:
 
     def _unless_starved(self, abort: Abort) -> Abort:
         """A lost tag or a missing frame is ``vision_starved`` when vision went without the CPU."""
-        why = self._health.starved(self.clock.now_ns(), self.vision.frames_captured, self.vision.frames_processed,
-                                   self._vision_lagging or self._lead.saturated, self.safety.limits.tag_lost_timeout_s)  # fmt: skip
+        why = self._health.starved(
+            self.clock.now_ns(),
+            self.vision.frames_captured,
+            self.vision.frames_processed,
+            self._vision_lagging or self._lead.saturated,
+            self.safety.limits.tag_lost_timeout_s,
+        )
         return abort if why is None else Abort("vision_starved", why, abort.stamp_ns)
 
     def _collect(self, t_s: float, estimate: BaseEstimate, output: ControlOutput, truth: WorldState | None) -> None:
@@ -938,20 +992,25 @@ class TrialRunner:
         if truth is not None:
             self._record("/tf", truth.stamp_ns, schemas.world_transforms(truth))
             self._record("/sim/ground_truth", truth.stamp_ns, schemas.ground_truth(truth))
-            self._record(schemas.FOOTPRINTS_TOPIC, truth.stamp_ns, schemas.poses_in_frame(
-                "world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]))  # fmt: skip
+            self._record(
+                schemas.FOOTPRINTS_TOPIC,
+                truth.stamp_ns,
+                schemas.poses_in_frame("world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]),
+            )
 
     def _log_frame(self, frame: VisionResult, tick: int) -> None:
         recorder = self.recorder
         if recorder is None:
             return
         observations = frame.observations.values()
-        detections = [schemas.tag_detection(o.tag_id, "tag36h11", o.corners_px.mean(axis=0), o.corners_px, o.decision_margin, o.hamming)
-                      for o in observations if o.corners_px is not None]  # fmt: skip
+        detections = [
+            schemas.tag_detection(o.tag_id, "tag36h11", o.corners_px.mean(axis=0), o.corners_px, o.decision_margin, o.hamming)
+            for o in observations
+            if o.corners_px is not None
+        ]
         feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations if o.detected]
         mode = "tracked" if any(o.search == "roi" for o in observations) else "full_frame"
-        self._record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms,
-                                                                                      tick_index=tick))  # fmt: skip
+        self._record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms, tick_index=tick))
 
     def _log_tick(
         self,
@@ -970,24 +1029,47 @@ class TrialRunner:
         it used, its deadline), enough for a replay to re-run it."""
         stamp = joint_state.stamp_ns
         yaw = float(rpy_from_matrix(estimate.transform_torso_to_world[:3, :3])[2])
-        self._record("/estimate/base", stamp, schemas.base_estimate(stamp, estimate.position_base_in_world, yaw, estimate.stance,
-                                                                 estimate.mode, estimate.vision_age_ns / 1e6))  # fmt: skip
+        self._record(
+            "/estimate/base",
+            stamp,
+            schemas.base_estimate(stamp, estimate.position_base_in_world, yaw, estimate.stance, estimate.mode, estimate.vision_age_ns / 1e6),
+        )
         self._record("/control/desired", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_desired))
         self._record("/control/actual", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_actual))
-        self._record("/control/error", stamp, schemas.control_error(stamp, OUTPUT_NAMES, output.h_desired - output.h_actual,
-                                                                  float(estimate.position_base_in_world[0]), float(output.h_desired[0])))  # fmt: skip
-        self._record("/control/phase", stamp, schemas.phase(stamp, output.theta_m, output.s, output.stance, output.step_index,
-                                                          "state" if output.theta_source == "feedback" else "time"))  # fmt: skip
+        self._record(
+            "/control/error",
+            stamp,
+            schemas.control_error(
+                stamp, OUTPUT_NAMES, output.h_desired - output.h_actual, float(estimate.position_base_in_world[0]), float(output.h_desired[0])
+            ),
+        )
+        self._record(
+            "/control/phase",
+            stamp,
+            schemas.phase(stamp, output.theta_m, output.s, output.stance, output.step_index, "state" if output.theta_source == "feedback" else "time"),
+        )
         clamped = [name in output.clamped for name in self._joint_names]
         self._record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, output.joint_targets_rad, clamped))
-        self._record("/control/status", deadline_ns, schemas.control_status(deadline_ns, tick, output.ik_iterations, output.ik_residual,
-                                                                          output.ik_converged, lateness_ns / 1e6, tick_ms, overruns,
-                                                                          frame_to_command_ms))  # fmt: skip
+        self._record(
+            "/control/status",
+            deadline_ns,
+            schemas.control_status(
+                deadline_ns, tick, output.ik_iterations, output.ik_residual, output.ik_converged, lateness_ns / 1e6, tick_ms, overruns, frame_to_command_ms
+            ),
+        )
         self._log_robot(joint_state, truth)
         if truth is None:
             torso = estimate.transform_torso_to_world
-            self._record("/tf", stamp, schemas.frame_transforms([schemas.frame_transform("world", "torso", stamp, torso),
-                                                              schemas.frame_transform("world", f"{estimate.stance}_sole", stamp, estimate.transform_stance_sole_to_world)]))  # fmt: skip
+            self._record(
+                "/tf",
+                stamp,
+                schemas.frame_transforms(
+                    [
+                        schemas.frame_transform("world", "torso", stamp, torso),
+                        schemas.frame_transform("world", f"{estimate.stance}_sole", stamp, estimate.transform_stance_sole_to_world),
+                    ]
+                ),
+            )
             # the stance sole where the controller holds it (at a landing: the new one, as scored)
             self._record(schemas.FOOTPRINTS_TOPIC, stamp, schemas.poses_in_frame("world", stamp, [output.transform_stance_sole_to_world]))
 
@@ -1003,26 +1085,27 @@ class TrialRunner:
         self.phases.enter("stop", now_ns, abort.reason if abort else None, abort.message if abort else None)
         if abort is not None and abort.reason == "fell":
             # on the floor, a stand would be a get-up motion: leave it to the operator
-            return self._stop_outcome(False, "the robot fell: no stand was attempted (the fall manager has it); "
-                                             "it lies where it fell, check it before the next trial")  # fmt: skip
+            return self._stop_outcome(
+                False, "the robot fell: no stand was attempted (the fall manager has it); it lies where it fell, check it before the next trial"
+            )
         stand_error = self._command_stand()  # the command that ends the walk: it never is skipped
         self.phases.enter("stand", self.clock.now_ns())
         if stand_error is None and not self.signals.skip_wait.is_set():
             stand_error = self._settle()
         if self.signals.skip_wait.is_set():
-            return self._stop_outcome(None, "the wait for the final posture was skipped (Ctrl-C 3 times): the stand was commanded, "
-                                            "the robot's state is not confirmed")  # fmt: skip
+            return self._stop_outcome(
+                None, "the wait for the final posture was skipped (Ctrl-C 3 times): the stand was commanded, the robot's state is not confirmed"
+            )
         found = None
         if stand_error is None:
             try:
                 found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
-            except Exception as error:  # noqa: BLE001 - any failure to read is an unknown state, said as such
+            except Exception as error:
                 stand_error = error
         if isinstance(stand_error, RobotConnectionError):
             return self._stop_outcome(None, f"safe stop failed: robot link lost ({_first_line(stand_error)}); the robot's state is unknown")
         if stand_error is not None:
-            return self._stop_outcome(None, f"safe stop failed: {type(stand_error).__name__}: {_first_line(stand_error)}; "
-                                            "the robot's state is unknown")  # fmt: skip
+            return self._stop_outcome(None, f"safe stop failed: {type(stand_error).__name__}: {_first_line(stand_error)}; the robot's state is unknown")
         if found.standing:
             return self._stop_outcome(True, f"the robot stopped safely: {found.detail}")
         return self._stop_outcome(False, f"safe stop failed: the robot does not stand: {found.detail}")
@@ -1039,7 +1122,7 @@ class TrialRunner:
         def stand() -> None:
             try:
                 self.robot.stand()
-            except Exception as error:  # noqa: BLE001 - the link may be gone: reported by the caller
+            except Exception as error:
                 failure.append(error)
 
         if not self.clock.realtime:  # simulated time: nothing to wait for, no one to answer
@@ -1064,7 +1147,7 @@ class TrialRunner:
                 self.clock.sleep_until_ns(self.clock.now_ns() + period_ns)
                 joint_state = self.robot.read_joint_state()
                 self._record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
-        except Exception as error:  # noqa: BLE001 - reported by the caller as an unknown state
+        except Exception as error:
             return error
         return None
 
@@ -1078,15 +1161,29 @@ class TrialRunner:
         series = self._series
         ground_truth = bool(series.estimate_error) or (not series.t and self.world is not None)
         metrics = trial_metrics(
-            np.array(series.t), np.array(series.x_base), np.array(series.x_desired), np.array(series.y_base), np.array(series.y_desired),
-            self._true_footholds, planned_duration_s=self.settings.duration_s,
-            estimate_error_m=np.array(series.estimate_error) if series.estimate_error else None, ground_truth=ground_truth,
-            ticks=ticks, overruns=overruns, lost_ticks=self._lost_ticks, lateness_ms=self._lateness_ms, frame_to_command_ms=self._frame_latency_ms,
+            np.array(series.t),
+            np.array(series.x_base),
+            np.array(series.x_desired),
+            np.array(series.y_base),
+            np.array(series.y_desired),
+            self._true_footholds,
+            planned_duration_s=self.settings.duration_s,
+            estimate_error_m=np.array(series.estimate_error) if series.estimate_error else None,
+            ground_truth=ground_truth,
+            ticks=ticks,
+            overruns=overruns,
+            lost_ticks=self._lost_ticks,
+            lateness_ms=self._lateness_ms,
+            frame_to_command_ms=self._frame_latency_ms,
             frames_captured=int(self.vision.frames_captured - self._frames_base[0]),
-            frames_processed=int(self.vision.frames_processed - self._frames_base[1]), realtime_factor=realtime_factor,
-            camera_ended=camera_ended, abort_reason=abort.reason if abort else None, abort_message=abort.message if abort else None,
-            min_frame_share=self.settings.min_frame_share, max_lost_tick_share=self.settings.max_lost_tick_share,
-        )  # fmt: skip
+            frames_processed=int(self.vision.frames_processed - self._frames_base[1]),
+            realtime_factor=realtime_factor,
+            camera_ended=camera_ended,
+            abort_reason=abort.reason if abort else None,
+            abort_message=abort.message if abort else None,
+            min_frame_share=self.settings.min_frame_share,
+            max_lost_tick_share=self.settings.max_lost_tick_share,
+        )
         metrics["stop_confirmed"] = None if self._stop is None else self._stop.standing
         metrics["stop_summary"] = None if self._stop is None else self._stop.summary
         metrics["stale_readings"] = self._stale_ticks
@@ -1096,12 +1193,38 @@ class TrialRunner:
         if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
             m = metrics
             stamp_ns = self.clock.now_ns()
-            self._record(schemas.RESULT_TOPIC, stamp_ns, schemas.trial_result(
-                stamp_ns, ticks, overruns, m["lost_ticks"], m["frames_captured"], m["frames_processed"], realtime_factor, camera_ended,
-                m["abort_reason"], m["abort_message"]))  # fmt: skip
-        return TrialResult(metrics, abort, ticks, overruns, np.array(self._lateness_ms), np.array(self._frame_latency_ms),
-                           np.array(series.t), np.array(series.x_base), np.array(series.y_base), np.array(series.x_desired),
-                           list(self._true_footholds), ground_truth, camera_ended, self._stop)  # fmt: skip
+            self._record(
+                schemas.RESULT_TOPIC,
+                stamp_ns,
+                schemas.trial_result(
+                    stamp_ns,
+                    ticks,
+                    overruns,
+                    m["lost_ticks"],
+                    m["frames_captured"],
+                    m["frames_processed"],
+                    realtime_factor,
+                    camera_ended,
+                    m["abort_reason"],
+                    m["abort_message"],
+                ),
+            )
+        return TrialResult(
+            metrics,
+            abort,
+            ticks,
+            overruns,
+            np.array(self._lateness_ms),
+            np.array(self._frame_latency_ms),
+            np.array(series.t),
+            np.array(series.x_base),
+            np.array(series.y_base),
+            np.array(series.x_desired),
+            list(self._true_footholds),
+            ground_truth,
+            camera_ended,
+            self._stop,
+        )
 
 
 def _first_line(error: BaseException) -> str:

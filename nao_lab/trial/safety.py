@@ -178,5 +178,9 @@ class StallWatchdog:
         gap_s = t_s - self._landed_s
         if gap_s <= self.max_gap_s:
             return None
-        return Abort("stalled", f"no landing for {gap_s:.1f} s (limit {self.max_gap_s:.1f} s), the phase s stays at {s:.2f}: "
-                                "the walk has stopped; the servos may not deliver what the gait asks for", stamp_ns)  # fmt: skip
+        return Abort(
+            "stalled",
+            f"no landing for {gap_s:.1f} s (limit {self.max_gap_s:.1f} s), the phase s stays at {s:.2f}: "
+            "the walk has stopped; the servos may not deliver what the gait asks for",
+            stamp_ns,
+        )

@@ -13,8 +13,8 @@ trial's own code.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -25,9 +25,9 @@ from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
 from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
-from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.robot.kinematic_mock import KinematicMockRobot
 from nao_lab.trial.metrics import Foothold, walk_metrics
+from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.trial.safety import StallWatchdog
 from nao_lab.world import WorldState, WorldStateProvider
 
@@ -175,7 +175,9 @@ def run_simulation(
     else:
         robot = kinematic_mock_at_start(loaded, clock, seed)
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
-    estimator = BaseEstimator(NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns(), tilt_deadband_rad=loaded.tip_deadband_rad)
+    estimator = BaseEstimator(
+        NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns(), tilt_deadband_rad=loaded.tip_deadband_rad
+    )
     observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)
     camera = DelayedFootCamera(robot, observer, int(round(1e9 / cfg.trial.camera_fps)), int(round(camera_delay_s * 1e9)), clock.now_ns())
 
@@ -205,9 +207,15 @@ def run_simulation(
                 ticks = k
                 break
             seen = None if frame is None else frame.feet[estimator.stance]
-            estimate = estimator.update(joint_state.stamp_ns, joint_state.positions_rad, seen, None if frame is None else frame.stamp_ns, joint_state.torso_angles_rad)
+            estimate = estimator.update(
+                joint_state.stamp_ns, joint_state.positions_rad, seen, None if frame is None else frame.stamp_ns, joint_state.torso_angles_rad
+            )
             output = controller.step(
-                t_s, joint_state.positions_rad, estimate.transform_stance_sole_to_world, float(estimate.position_base_in_world[0]), tipped_stance_pose=estimate.transform_tipped_sole_to_world
+                t_s,
+                joint_state.positions_rad,
+                estimate.transform_stance_sole_to_world,
+                float(estimate.position_base_in_world[0]),
+                tipped_stance_pose=estimate.transform_tipped_sole_to_world,
             )
             if output.switched:
                 estimator.switch_stance(output.stance)
@@ -228,14 +236,28 @@ def run_simulation(
         progress(1.0)
 
     start_ns = clock.start_ns
-    footholds = [
-        Foothold((landing.stamp_ns - start_ns) * 1e-9, landing.side, landing.x_m, landing.y_m, landing.yaw_rad, gait.nominal_foot_y_m(landing.side))
-        for landing in robot.landings
-    ] if isinstance(robot, KinematicMockRobot) else true_landings  # fmt: skip
+    footholds = (
+        [
+            Foothold((landing.stamp_ns - start_ns) * 1e-9, landing.side, landing.x_m, landing.y_m, landing.yaw_rad, gait.nominal_foot_y_m(landing.side))
+            for landing in robot.landings
+        ]
+        if isinstance(robot, KinematicMockRobot)
+        else true_landings
+    )
     series = {key: values[:ticks] for key, values in series.items()}
     estimate_error_m = np.hypot(series["xe"] - series["xb"], series["ye"] - series["yb"])
-    metrics = walk_metrics(series["t"], series["xb"], series["xd"], series["yb"], series["yd"], footholds, fell=fell, aborted=fell or stall is not None,
-                           planned_duration_s=duration_s, estimate_error_m=estimate_error_m)  # fmt: skip
+    metrics = walk_metrics(
+        series["t"],
+        series["xb"],
+        series["xd"],
+        series["yb"],
+        series["yd"],
+        footholds,
+        fell=fell,
+        aborted=fell or stall is not None,
+        planned_duration_s=duration_s,
+        estimate_error_m=estimate_error_m,
+    )
     metrics["abort_reason"] = "fell" if fell else (None if stall is None else stall.reason)
     metrics["abort_message"] = None if stall is None else stall.message
     return SimulationResult(

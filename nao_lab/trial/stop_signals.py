@@ -45,7 +45,7 @@ class StopSignals:
         self._depth = 0
         self.received: list[str] = []
 
-    def __enter__(self) -> "StopSignals":
+    def __enter__(self) -> StopSignals:
         self.install()
         return self
 
@@ -100,5 +100,7 @@ class StopSignals:
                 self.skip_wait.set()
                 self._say("skipping the wait for the final posture: the stop was commanded, its end is not confirmed")
             return
-        self._say(f"{name}: the safe stop is under way and will not be interrupted; "
-                  f"press Ctrl-C {SKIP_COUNT} times within {SKIP_WINDOW_S:.0f} s to skip only the wait for the final posture")  # fmt: skip
+        self._say(
+            f"{name}: the safe stop is under way and will not be interrupted; "
+            f"press Ctrl-C {SKIP_COUNT} times within {SKIP_WINDOW_S:.0f} s to skip only the wait for the final posture"
+        )

@@ -201,7 +201,7 @@ def run_trial_row(trial: SweepTrial) -> dict:
         row.update({k: v for k, v in result.metrics.items() if v is None or isinstance(v, (bool, int, float, str))})
         row["error"] = None
     # the worker's boundary: whatever one trial raises is reported in its row
-    except Exception as error:  # noqa: BLE001
+    except Exception as error:
         row.update(aborted=True, abort_reason="error", error=f"{type(error).__name__}: {error}")
     # a row succeeds when it walked to its end (no abort: a stall is one) and stood at the end
     row["success"] = not row.get("aborted", True) and row["error"] is None and row.get("stop_confirmed") is not False
@@ -214,8 +214,7 @@ def _spawning_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
 
-def _run_on_pool(trials: Sequence[SweepTrial], workers: int, on_row: Callable[[dict], None],
-                 run: Callable[[SweepTrial], dict] = run_trial_row) -> list[dict]:  # fmt: skip
+def _run_on_pool(trials: Sequence[SweepTrial], workers: int, on_row: Callable[[dict], None], run: Callable[[SweepTrial], dict] = run_trial_row) -> list[dict]:
     """Run the trials on local processes, at most ``workers`` in flight.
 
     A worker that dies (a native crash in a simulator or a detector, the kernel's OOM killer)
@@ -307,12 +306,19 @@ def _distribution(values: Iterable[float]) -> dict[str, float | None]:
     array = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
     if array.size == 0:
         return {"count": 0, "mean": None, "min": None, "median": None, "p90": None, "max": None}
-    return {"count": int(array.size), "mean": float(array.mean()), "min": float(array.min()), "median": float(np.median(array)),
-            "p90": float(np.percentile(array, 90)), "max": float(array.max())}  # fmt: skip
+    return {
+        "count": int(array.size),
+        "mean": float(array.mean()),
+        "min": float(array.min()),
+        "median": float(np.median(array)),
+        "p90": float(np.percentile(array, 90)),
+        "max": float(array.max()),
+    }
 
 
 def summarise(rows: Sequence[dict], parameter_names: Sequence[str]) -> dict:
     """Success rate and the distribution of the x error, overall and for each value of each parameter."""
+
     def block(subset: Sequence[dict]) -> dict:
         successes = sum(1 for row in subset if row["success"])
         reasons: dict[str, int] = {}
@@ -320,8 +326,13 @@ def summarise(rows: Sequence[dict], parameter_names: Sequence[str]) -> dict:
             if not row["success"]:
                 reason = str(row.get("abort_reason"))
                 reasons[reason] = reasons.get(reason, 0) + 1
-        return {"trials": len(subset), "succeeded": successes, "success_rate": successes / len(subset) if subset else None,
-                "failures": reasons, ERROR_METRIC: _distribution(row.get(ERROR_METRIC) for row in subset)}  # fmt: skip
+        return {
+            "trials": len(subset),
+            "succeeded": successes,
+            "success_rate": successes / len(subset) if subset else None,
+            "failures": reasons,
+            ERROR_METRIC: _distribution(row.get(ERROR_METRIC) for row in subset),
+        }
 
     by_parameter = {}
     for name in parameter_names:

@@ -132,8 +132,7 @@ class VisionHealth:
             trial's own process (then its CPU time is not its own).
     """
 
-    def __init__(self, window_s: float, min_frame_share: float, max_lost_tick_share: float,
-                 vision_pid: Callable[[], int | None] = lambda: None):  # fmt: skip
+    def __init__(self, window_s: float, min_frame_share: float, max_lost_tick_share: float, vision_pid: Callable[[], int | None] = lambda: None):
         self.window_ns = int(window_s * 1e9)
         self.min_frame_share = min_frame_share
         self.max_lost_tick_share = max_lost_tick_share
@@ -208,11 +207,16 @@ class VisionHealth:
         if not (behind and kept_from_cpu):
             return None
         seconds = max(now_ns - start.now_ns, 1) * 1e-9
-        frames = (f"it processed {window_processed} of {window_captured} camera frames ({100 * share:.0f} %)" if share is not None
-                  else f"it processed {window_processed} frames")  # fmt: skip
+        frames = (
+            f"it processed {window_processed} of {window_captured} camera frames ({100 * share:.0f} %)"
+            if share is not None
+            else f"it processed {window_processed} frames"
+        )
         had = f"with {100 * core:.0f} % of a core, " if core is not None else ""
-        return (f"vision starved of the CPU: {frames} in the last {seconds:.1f} s, {had}{_load_words(busy)}; close other programs "
-                f"(a browser on this machine costs the most: open the dashboard's light mode, or on another computer), or {REALTIME_HINT}")  # fmt: skip
+        return (
+            f"vision starved of the CPU: {frames} in the last {seconds:.1f} s, {had}{_load_words(busy)}; close other programs "
+            f"(a browser on this machine costs the most: open the dashboard's light mode, or on another computer), or {REALTIME_HINT}"
+        )
 
     def _reading_before(self, then_ns: int) -> _Reading:
         """The newest reading at or before ``then_ns`` (the oldest one kept, if none is)."""

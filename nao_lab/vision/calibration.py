@@ -251,8 +251,7 @@ def calibration_from_dict(data: Any, path: str = "<memory>") -> FloorCalibration
     version = data.get("format_version")
     if version != CALIBRATION_FORMAT_VERSION:
         raise CalibrationError(
-            f"stale calibration file {path}: format version {version!r}, this nao-lab reads version "
-            f"{CALIBRATION_FORMAT_VERSION}; re-run nao-lab calibrate"
+            f"stale calibration file {path}: format version {version!r}, this nao-lab reads version {CALIBRATION_FORMAT_VERSION}; re-run nao-lab calibrate"
         )
     size = data.get("image_size")
     if not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):

@@ -76,7 +76,7 @@ class Camera(abc.ABC):
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
 
-    def __iter__(self):  # noqa: ANN204 - generator of Frame
+    def __iter__(self):
         """Frames until the source ends."""
         while True:
             try:

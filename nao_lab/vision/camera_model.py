@@ -14,16 +14,20 @@ from typing import Any
 import numpy as np
 import yaml
 
-from nao_lab.yaml_io import read_yaml
 from nao_lab.errors import ConfigError
 from nao_lab.vision.intrinsics import CameraIntrinsics
 from nao_lab.vision.resources import read_config_text
+from nao_lab.yaml_io import read_yaml
 
 #: Shipped description of the default camera (a Logitech 4K PRO in its 1920x1080 mode).
 DEFAULT_CAMERA_RESOURCE = "camera/logitech_4k_pro_1080p.yaml"
 
 
-def look_at(position_m: np.ndarray, target_m: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+#: The world's up direction, Z_W (the default "up" of :func:`look_at`).
+Z_UP = (0.0, 0.0, 1.0)
+
+
+def look_at(position_m: np.ndarray, target_m: np.ndarray, up: np.ndarray | tuple[float, float, float] = Z_UP) -> np.ndarray:
     """Pose of a camera at ``position_m`` whose optical axis points at ``target_m`` (no roll).
 
     Args:
@@ -42,7 +46,7 @@ def look_at(position_m: np.ndarray, target_m: np.ndarray, up: np.ndarray = np.ar
     if np.linalg.norm(forward) < 1e-9:
         raise ValueError("look_at target coincides with the camera position")
     z_axis = forward / np.linalg.norm(forward)
-    x_axis = np.cross(z_axis, up)
+    x_axis = np.cross(z_axis, np.asarray(up, dtype=float))
     if np.linalg.norm(x_axis) < 1e-9:
         raise ValueError("look_at: the optical axis is parallel to the up direction; give another up vector")
     x_axis /= np.linalg.norm(x_axis)

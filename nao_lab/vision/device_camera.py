@@ -66,7 +66,11 @@ class DeviceCamera(Camera):
         if isinstance(source, str) and not source.isdigit() and "://" not in source and not Path(source).exists():
             raise CameraError(f"camera {source} not found (no such device or file)")
         index_or_path: int | str = int(source) if isinstance(source, str) and source.isdigit() else source
-        backend = cv2.CAP_V4L2 if sys.platform.startswith("linux") and (isinstance(index_or_path, int) or str(index_or_path).startswith("/dev/video")) else cv2.CAP_ANY
+        backend = (
+            cv2.CAP_V4L2
+            if sys.platform.startswith("linux") and (isinstance(index_or_path, int) or str(index_or_path).startswith("/dev/video"))
+            else cv2.CAP_ANY
+        )
         self._capture = cv2.VideoCapture(index_or_path, backend)
         if not self._capture.isOpened():
             self._capture.release()

@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from nao_lab.yaml_io import read_yaml
 from nao_lab.errors import ConfigError
 from nao_lab.vision.layout import _finite, parse_tag_id_and_size
 from nao_lab.vision.resources import read_config_text
+from nao_lab.yaml_io import read_yaml
 
 #: Shipped default foot-tag mounting.
 DEFAULT_FEET_RESOURCE = "feet.yaml"
@@ -101,8 +101,12 @@ class FeetConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """The YAML mapping of the feet (what :func:`feet_from_dict` reads)."""
-        return {"feet": {foot.side: {"id": foot.tag_id, "size_m": foot.size_m, "offset_m": list(foot.offset_m), "height_m": foot.height_m,
-                                     "yaw_rad": foot.yaw_rad} for foot in self.feet}}  # fmt: skip
+        return {
+            "feet": {
+                foot.side: {"id": foot.tag_id, "size_m": foot.size_m, "offset_m": list(foot.offset_m), "height_m": foot.height_m, "yaw_rad": foot.yaw_rad}
+                for foot in self.feet
+            }
+        }
 
     @property
     def feet(self) -> tuple[FootTag, FootTag]:

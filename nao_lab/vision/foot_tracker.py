@@ -273,7 +273,9 @@ class FootTracker:
             if track is not None and self._frame - track.last_frame > FORGET_AFTER_FRAMES:
                 del self._tracks[side]
             last = self._last_seen.get(side)
-            return FootObservation(side, int(stamp_ns), False, nan, nan, nan, foot.tag_id, frames_since_seen=-1 if last is None else self._frame - last, search="none")
+            return FootObservation(
+                side, int(stamp_ns), False, nan, nan, nan, foot.tag_id, frames_since_seen=-1 if last is None else self._frame - last, search="none"
+            )
         previous = self._tracks.get(side)
         velocity = np.zeros(2)
         if previous is not None and self._frame - previous.last_frame == 1:

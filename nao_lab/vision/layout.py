@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from nao_lab.yaml_io import read_yaml
 from nao_lab.errors import ConfigError
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.tag36h11 import TAG36H11_CODE_COUNT, corners_in_tag_frame
+from nao_lab.yaml_io import read_yaml
 
 #: Shipped default layout for the walking area.
 DEFAULT_LAYOUT_RESOURCE = "markers/default.yaml"
@@ -196,8 +196,7 @@ def layout_from_dict(data: Any, path: str | Path | None = None) -> MarkerLayout:
     ratio = spread_ratio(np.array([m.center_m for m in markers]))
     if ratio < MIN_SPREAD_RATIO:
         raise ConfigError(
-            f"the fit markers are (nearly) collinear (spread ratio {ratio:.3f} < {MIN_SPREAD_RATIO}); "
-            "place them around the walking area, not on one line",
+            f"the fit markers are (nearly) collinear (spread ratio {ratio:.3f} < {MIN_SPREAD_RATIO}); place them around the walking area, not on one line",
             path,
             "markers",
         )

@@ -106,7 +106,7 @@ class VisionBatch:
     previews: list[tuple[int, bytes]] = field(default_factory=list)
     ended: bool = False
 
-    def joined(self, later: "VisionBatch") -> "VisionBatch":
+    def joined(self, later: VisionBatch) -> VisionBatch:
         """This batch followed by a later one (a tick that could not use its frames hands them on)."""
         return VisionBatch(self.results + later.results, self.images + later.images, self.previews + later.previews, self.ended or later.ended)
 
@@ -200,7 +200,7 @@ class VisionPipeline(abc.ABC):
     frames_processed: int = 0
     preview_rate_hz: float = 0.0
 
-    def start(self) -> None:
+    def start(self) -> None:  # noqa: B027 - an optional hook: a driven source has nothing to start
         """The trial starts: a free-running source starts capturing (playback starts now)."""
 
     def wait_idle(self) -> VisionBatch:
@@ -240,7 +240,7 @@ class VisionPipeline(abc.ABC):
     def close(self) -> None:
         """Release the camera and the detectors."""
 
-    def __enter__(self) -> "VisionPipeline":
+    def __enter__(self) -> VisionPipeline:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
@@ -277,8 +277,9 @@ class InlineVision(VisionPipeline):
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
     """
 
-    def __init__(self, camera: Camera, tracker: FootTracker, jpeg_quality: int = 80, image_log_rate_hz: float = 0.0, fps: float = 30.0,
-                 preview_rate_hz: float = 0.0):  # fmt: skip
+    def __init__(
+        self, camera: Camera, tracker: FootTracker, jpeg_quality: int = 80, image_log_rate_hz: float = 0.0, fps: float = 30.0, preview_rate_hz: float = 0.0
+    ):
         self.camera = camera
         self.tracker = tracker
         self.jpeg_quality = jpeg_quality
@@ -293,7 +294,7 @@ class InlineVision(VisionPipeline):
         self._prepared: concurrent.futures.Future | None = None
         self._encoding: list[tuple[str, int, concurrent.futures.Future]] = []
 
-    def survey(self, state: Any = None) -> TagSurvey:  # noqa: D102
+    def survey(self, state: Any = None) -> TagSurvey:
         if self.renders_world:
             image, _ = self.camera.render(state, self._index)
             return _survey(self.tracker, image)
@@ -304,7 +305,7 @@ class InlineVision(VisionPipeline):
                 raise CameraError("the recording has no frame to look at") from None
         return _survey(self.tracker, self._held.image)
 
-    def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
+    def capture(self, stamp_ns: int, state: Any = None) -> bool:
         self.frames_captured += 1
         try:
             if self.renders_world:
@@ -342,16 +343,16 @@ class InlineVision(VisionPipeline):
             kind, stamp_ns, encoded = self._encoding.pop(0)
             self._add_image(kind, stamp_ns, encoded.result())
 
-    def poll(self) -> VisionBatch:  # noqa: D102
+    def poll(self) -> VisionBatch:
         self._collect_images(wait=False)
         batch, self._batch = self._batch, VisionBatch()
         return batch
 
-    def wait_idle(self) -> VisionBatch:  # noqa: D102
+    def wait_idle(self) -> VisionBatch:
         self._collect_images(wait=True)
         return self.poll()
 
-    def close(self) -> None:  # noqa: D102
+    def close(self) -> None:
         if self._helper is not None:
             self._helper.shutdown(wait=True)
         self.camera.close()
@@ -519,8 +520,12 @@ def _first_frame(camera: Camera, spec: VisionSpec) -> Frame:
         copy.close()
 
 
-def _worker(requests: multiprocessing.connection.Connection, connection: multiprocessing.connection.Connection,
-            image_connection: multiprocessing.connection.Connection, spec: VisionSpec) -> None:  # fmt: skip
+def _worker(
+    requests: multiprocessing.connection.Connection,
+    connection: multiprocessing.connection.Connection,
+    image_connection: multiprocessing.connection.Connection,
+    spec: VisionSpec,
+) -> None:
     """Serve the trial's frames until told to stop (runs in the worker process)."""
     from nao_lab.vision.sources import quiet_opencv
 
@@ -643,11 +648,11 @@ class ProcessVision(VisionPipeline):
         """The worker process's id."""
         return self._process.pid
 
-    def start(self) -> None:  # noqa: D102
+    def start(self) -> None:
         if not self.driven:
             self._requests.send("start")
 
-    def capture(self, stamp_ns: int, state: Any = None) -> bool:  # noqa: D102
+    def capture(self, stamp_ns: int, state: Any = None) -> bool:
         if not self.driven:
             raise NotImplementedError("this pipeline's source captures on its own")
         self._check_open()
@@ -662,7 +667,7 @@ class ProcessVision(VisionPipeline):
         self._in_flight = True
         return True
 
-    def survey(self, state: Any = None, timeout_s: float = FIRST_RESULT_TIMEOUT_S) -> TagSurvey:  # noqa: D102
+    def survey(self, state: Any = None, timeout_s: float = FIRST_RESULT_TIMEOUT_S) -> TagSurvey:
         self._check_open()
         self.wait_idle(timeout_s)
         self._requests.send(("survey", state))
@@ -682,7 +687,7 @@ class ProcessVision(VisionPipeline):
                 raise CameraError(self._death_message())
         return batch
 
-    def poll(self) -> VisionBatch:  # noqa: D102
+    def poll(self) -> VisionBatch:
         self._check_open()
         batch, self._pending = self._pending, VisionBatch()
         batch.ended = batch.ended or self._ended
@@ -734,7 +739,7 @@ class ProcessVision(VisionPipeline):
         if self._closed:
             raise CameraError("the vision pipeline is closed")
 
-    def close(self) -> None:  # noqa: D102
+    def close(self) -> None:
         if self._closed:
             return
         self._closed = True

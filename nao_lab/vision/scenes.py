@@ -34,9 +34,7 @@ def sole_transform(x_m: float, y_m: float, yaw_rad: float = 0.0, z_m: float = 0.
     return transform
 
 
-def world_state_from_soles(
-    left: tuple[float, ...], right: tuple[float, ...], stamp_ns: int = 0, stance: str = "left"
-) -> WorldState:
+def world_state_from_soles(left: tuple[float, ...], right: tuple[float, ...], stamp_ns: int = 0, stance: str = "left") -> WorldState:
     """A world state from sole poses (x, y, yaw[, z]); the torso sits above their midpoint.
 
     Args:
@@ -170,7 +168,5 @@ def random_setup(rng: np.random.Generator) -> tuple[PinholeCamera, MarkerLayout,
     )
     # Soles 0.11 m apart with headings within 0.1 rad: the 0.155 x 0.09 m feet never overlap.
     x = float(rng.uniform(-0.1, 1.3))
-    state = world_state_from_soles(
-        (x, 0.055, float(rng.uniform(-0.1, 0.1))), (x + float(rng.uniform(-0.1, 0.1)), -0.055, float(rng.uniform(-0.1, 0.1)))
-    )
+    state = world_state_from_soles((x, 0.055, float(rng.uniform(-0.1, 0.1))), (x + float(rng.uniform(-0.1, 0.1)), -0.055, float(rng.uniform(-0.1, 0.1))))
     return camera, MarkerLayout("tag36h11", tuple(markers), source="random set-up"), feet, state

@@ -33,8 +33,14 @@ def is_device(source: str) -> bool:
 
 
 def open_camera(
-    source: str, width: int = 1920, height: int = 1080, fps: float = 30.0, exposure: float | None = None, seed: int = 0, clock: Clock | None = None,
-) -> Camera:  # fmt: skip
+    source: str,
+    width: int = 1920,
+    height: int = 1080,
+    fps: float = 30.0,
+    exposure: float | None = None,
+    seed: int = 0,
+    clock: Clock | None = None,
+) -> Camera:
     """Open ``source``.
 
     Args:

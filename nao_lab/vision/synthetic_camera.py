@@ -22,13 +22,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nao_lab.world import WorldState, WorldStateProvider
 from nao_lab.vision.camera import Camera, Frame
 from nao_lab.vision.camera_model import PinholeCamera, default_camera
 from nao_lab.vision.feet import SIDES, FeetConfig, FootTag, default_feet
 from nao_lab.vision.layout import MarkerLayout, default_layout
 from nao_lab.vision.render import PatchRenderer, PlanarPatch, RayTable, floor_texture, render_floor, tag_patch
 from nao_lab.vision.tag36h11 import corners_in_tag_frame
+from nao_lab.world import WorldState, WorldStateProvider
 
 #: Top of NAO's foot seen from above, in the left sole frame: centre (x, y) and size [m]
 #: (bounding box of the V6 sole outline: x -0.0547..0.1001, y -0.0388..0.0517; right = mirror).
@@ -173,8 +173,14 @@ def _merge_boxes(boxes: list[Box], margin_px: int) -> list[Box]:
     merged: list[Box] = []
     for box in boxes:
         while True:
-            near = [other for other in merged if box[0] - margin_px < other[2] + margin_px and other[0] - margin_px < box[2] + margin_px
-                    and box[1] - margin_px < other[3] + margin_px and other[1] - margin_px < box[3] + margin_px]  # fmt: skip
+            near = [
+                other
+                for other in merged
+                if box[0] - margin_px < other[2] + margin_px
+                and other[0] - margin_px < box[2] + margin_px
+                and box[1] - margin_px < other[3] + margin_px
+                and other[1] - margin_px < box[3] + margin_px
+            ]
             if not near:
                 break
             for other in near:

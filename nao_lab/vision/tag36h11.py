@@ -18,7 +18,7 @@ cell and 6 x 6 data cells. ``size_m`` everywhere in nao-lab is the edge of the b
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -43,7 +43,7 @@ def check_tag_id(tag_id: int) -> int:
     return int(tag_id)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _cells_cached(tag_id: int) -> bytes:
     import cv2  # imported here so that `import nao_lab.vision.tag36h11` stays light
 

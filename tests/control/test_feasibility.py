@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.control.feasibility import check_gait, contact_wrench, sample_step, zmp_in_world
@@ -11,6 +10,7 @@ from nao_lab.control.gait_design import GaitDesign, gait_from_design
 from nao_lab.control.outputs import OutputMap
 from nao_lab.gait.gait import load_gait
 from nao_lab.model.constraints import constraint_jacobian
+from nao_lab.model.pin import pin
 from nao_lab.sim.hybrid import reset_map
 
 

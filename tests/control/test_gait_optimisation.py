@@ -60,8 +60,7 @@ def test_the_step_has_the_asked_length_duration_and_clearance(plan):
 
 def test_plan_gait_writes_a_file_with_its_margins_that_check_gait_accepts(tmp_path, capsys):
     path = tmp_path / "walk.yaml"
-    assert main(["plan-gait", "--step-length", "0.025", "--step-time", "0.8", "--clearance", "0.03",
-                 "--output", str(path), "--json"]) == 0  # fmt: skip
+    assert main(["plan-gait", "--step-length", "0.025", "--step-time", "0.8", "--clearance", "0.03", "--output", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["feasible"] and out["output"] == str(path)
     assert f"ZMP margin {out['check']['zmp_margin_m'] * 1000:.1f} mm" in path.read_text()
@@ -69,11 +68,14 @@ def test_plan_gait_writes_a_file_with_its_margins_that_check_gait_accepts(tmp_pa
     assert main(["check-gait", str(path), "--speed", str(0.025 / 0.8)]) == 0
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--step-length", "-0.01"], "--step-length"),
-    (["--clearance", "0.2"], "clearance must be in"),
-    (["--step-time", "0.1"], "step time must be in"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--step-length", "-0.01"], "--step-length"),
+        (["--clearance", "0.2"], "clearance must be in"),
+        (["--step-time", "0.1"], "step time must be in"),
+    ],
+)
 def test_bad_inputs_exit_2_with_one_line(argv, message, tmp_path, capsys):
     assert main(["plan-gait", *argv, "--output", str(tmp_path / "g.yaml")]) == 2
     err = capsys.readouterr().err.strip()

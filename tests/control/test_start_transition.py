@@ -31,8 +31,7 @@ UPPER_INDEX = np.array([joint_index(n) for n in UPPER_JOINTS])
 def targets(model, default_config) -> dict[str, np.ndarray]:
     """The default gait's start posture per stance side."""
     return {
-        stance: start_posture(model, default_config.gait, default_config.xd, default_config.config.initial_error_m, stance)[0]
-        for stance in ("left", "right")
+        stance: start_posture(model, default_config.gait, default_config.xd, default_config.config.initial_error_m, stance)[0] for stance in ("left", "right")
     }
 
 
@@ -206,9 +205,7 @@ def test_a_step_out_of_reach_raises_a_clear_error(model):
         plan_start_transition(model, stand_init_joints(), _long_step_posture(model, 0.14), "left")
 
 
-@pytest.mark.parametrize(
-    ("argument", "value"), [("speed_fraction", 0.0), ("speed_fraction", 1.5), ("lift_height_m", 0.005), ("rate_hz", 0.0)]
-)
+@pytest.mark.parametrize(("argument", "value"), [("speed_fraction", 0.0), ("speed_fraction", 1.5), ("lift_height_m", 0.005), ("rate_hz", 0.0)])
 def test_arguments_out_of_range_are_refused(model, argument, value):
     with pytest.raises(ConfigError, match=argument):
         plan_start_transition(model, stand_init_joints(), stand_init_joints(), "left", **{argument: value})

@@ -30,11 +30,26 @@ JPEG = b"\xff\xd8\xff\xe0 not really a picture \xff\xd9"
 
 def _tick(t_s: float, x_b_m: float = 0.0, x_d_m: float = 0.0, estop: bool = False) -> dict:
     return {
-        "type": "tick", "t_s": t_s, "duration_s": 10.0, "x_b_m": x_b_m, "x_d_m": x_d_m, "y_b_m": 0.001, "y_d_m": 0.0,
-        "error_m": x_b_m - x_d_m, "s": 0.5, "stance": "left", "step": 1, "theta_source": "feedback",
-        "estimate_mode": "vision", "lost_ticks": 0, "overruns": 0, "lateness_ms": 0.1, "frame_share": 1.0,
-        "link": {"state": "n/a", "latency_ms": None}, "safety": {"state": "ok", "estop": estop},
-    }  # fmt: skip
+        "type": "tick",
+        "t_s": t_s,
+        "duration_s": 10.0,
+        "x_b_m": x_b_m,
+        "x_d_m": x_d_m,
+        "y_b_m": 0.001,
+        "y_d_m": 0.0,
+        "error_m": x_b_m - x_d_m,
+        "s": 0.5,
+        "stance": "left",
+        "step": 1,
+        "theta_source": "feedback",
+        "estimate_mode": "vision",
+        "lost_ticks": 0,
+        "overruns": 0,
+        "lateness_ms": 0.1,
+        "frame_share": 1.0,
+        "link": {"state": "n/a", "latency_ms": None},
+        "safety": {"state": "ok", "estop": estop},
+    }
 
 
 def _trial() -> dict:
@@ -76,14 +91,20 @@ def test_folding_keeps_last_messages_history_and_final_state(live):
         live.fold(_tick(0.02 * k, x_b_m=0.001 * k))
     live.fold(messages.foothold("left", 0.03, 0.05, 0.05, 0.08))
     live.fold(messages.detections(123, [(3, [[0, 0], [1, 0], [1, 1], [0, 1]])], [], None))
-    live.fold(messages.state("aborted", reason="e-stop", message="stopped from the dashboard", standing=True,
-                             log="20261221T183000Z_default.mcap", exit_code=1))  # fmt: skip
+    live.fold(messages.state("aborted", reason="e-stop", message="stopped from the dashboard", standing=True, log="20261221T183000Z_default.mcap", exit_code=1))
     live.set_image(456, JPEG)
     snapshot = live.snapshot()
     assert snapshot["trial"]["robot"]["kind"] == "mock"
     assert [item["ok"] for item in snapshot["checklist"]["items"]] == [True, False]
-    assert snapshot["state"] == {"type": "state", "state": "aborted", "reason": "e-stop", "message": "stopped from the dashboard",
-                                 "standing": True, "log": "20261221T183000Z_default.mcap", "exit_code": 1}  # fmt: skip
+    assert snapshot["state"] == {
+        "type": "state",
+        "state": "aborted",
+        "reason": "e-stop",
+        "message": "stopped from the dashboard",
+        "standing": True,
+        "log": "20261221T183000Z_default.mcap",
+        "exit_code": 1,
+    }
     assert [tick["t_s"] for tick in snapshot["ticks"]] == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])
     assert snapshot["ticks"][-1] == snapshot["tick"] == _tick(0.08, x_b_m=0.004)  # the last one is complete
     assert set(snapshot["ticks"][0]) == {"t_s", "x_b_m", "x_d_m", "y_b_m", "y_d_m", "error_m"}
@@ -404,9 +425,20 @@ class _ScriptedWebSocket:
             self.received.append(json.loads(message["text"]))
 
     def run(self):
-        scope = {"type": "websocket", "asgi": {"version": "3.0"}, "scheme": "ws", "path": "/ws", "raw_path": b"/ws",
-                 "query_string": b"", "root_path": "", "headers": [(b"host", b"127.0.0.1:8765")], "subprotocols": [],
-                 "server": ("127.0.0.1", 8765), "client": ("127.0.0.1", 50000), "app": self.app}  # fmt: skip
+        scope = {
+            "type": "websocket",
+            "asgi": {"version": "3.0"},
+            "scheme": "ws",
+            "path": "/ws",
+            "raw_path": b"/ws",
+            "query_string": b"",
+            "root_path": "",
+            "headers": [(b"host", b"127.0.0.1:8765")],
+            "subprotocols": [],
+            "server": ("127.0.0.1", 8765),
+            "client": ("127.0.0.1", 50000),
+            "app": self.app,
+        }
         return asyncio.create_task(self.app(scope, self._receive, self._send))
 
     def tick_times(self) -> list[float]:
@@ -461,8 +493,16 @@ def test_a_browser_that_takes_nothing_is_dropped(tmp_path, live, estop, monkeypa
 
 def test_openapi_lists_the_api_routes(client):
     paths = set(client.get("/openapi.json").json()["paths"])
-    assert {"/api/state", "/api/camera.jpg", "/api/estop", "/api/trials", "/api/trials/{name}", "/api/trials/{name}/frames",
-            "/api/trials/{name}/frames/{index}.jpg", "/api/trials/{name}/frames/{index}/detections"} <= paths  # fmt: skip
+    assert {
+        "/api/state",
+        "/api/camera.jpg",
+        "/api/estop",
+        "/api/trials",
+        "/api/trials/{name}",
+        "/api/trials/{name}/frames",
+        "/api/trials/{name}/frames/{index}.jpg",
+        "/api/trials/{name}/frames/{index}/detections",
+    } <= paths
 
 
 # ---------------------------------------------------------------------------------------------
@@ -497,9 +537,21 @@ def network_client(tmp_path, estop):
 
 
 #: One of each kind of route: pages, static files, the API, its document.
-EVERY_KIND_OF_ROUTE = ("/", "/trials", "/trials/no-such-trial", "/static/style.css", "/static/safety.js",
-                       "/static/vendor/uplot/uPlot.iife.min.js", "/api/health", "/api/state", "/api/estop",
-                       "/api/camera.jpg", "/api/trials", "/api/trials/no-such-trial", "/openapi.json")  # fmt: skip
+EVERY_KIND_OF_ROUTE = (
+    "/",
+    "/trials",
+    "/trials/no-such-trial",
+    "/static/style.css",
+    "/static/safety.js",
+    "/static/vendor/uplot/uPlot.iife.min.js",
+    "/api/health",
+    "/api/state",
+    "/api/estop",
+    "/api/camera.jpg",
+    "/api/trials",
+    "/api/trials/no-such-trial",
+    "/openapi.json",
+)
 
 
 def test_a_network_bind_refuses_every_route_and_websocket_without_the_token(network_client):

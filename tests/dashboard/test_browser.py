@@ -41,17 +41,22 @@ from nao_lab.dashboard import messages
 
 CHROMIUM = Path("/usr/bin/chromium")
 # what chromium needs on a machine with no network beyond its package registries
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]  # fmt: skip
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOT = ROOT / "docs" / "dashboard.png"
 VIEWPORT = {"width": 1600, "height": 1000}
 #: Longest time from the e-stop's click to the abort in the trial's log [ms].
 MAX_ESTOP_LATENCY_MS = 100.0
 
-pytestmark = pytest.mark.skipif(
-    not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium"
-)
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium")
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +131,7 @@ class LivePage:
                 const pixels = small.getContext("2d").getImageData(0, 0, 160, 90).data;
                 return [document.getElementById("camera").dataset.frameIndex || null, 160, 90, Array.from(pixels)];
             }"""
-        )  # fmt: skip
+        )
         return index, np.array(data, dtype=np.int16).reshape(height, width, 4)[:, :, :3]
 
     def estop_reachable(self) -> bool:
@@ -178,8 +183,7 @@ def assert_page_updates(page: LivePage) -> None:
     """Elapsed time and x_b change within 2 s; the camera's frame changes, and its pixels."""
     wait_until(lambda: page.text("#elapsed") not in ("", "0.0"), 10.0, "the elapsed time shows")
     elapsed, x_b = page.text("#elapsed"), page.text("#x-b")
-    wait_until(lambda: page.text("#elapsed") != elapsed and page.text("#x-b") != x_b, 2.0,
-               f"the elapsed time ({elapsed}) and x_b ({x_b}) change")  # fmt: skip
+    wait_until(lambda: page.text("#elapsed") != elapsed and page.text("#x-b") != x_b, 2.0, f"the elapsed time ({elapsed}) and x_b ({x_b}) change")
     wait_until(page.frame_index, 5.0, "a camera frame shows")
     first_index, before = page.camera_shot()
     wait_until(lambda: page.frame_index() not in (None, first_index), 2.0, "the camera frame changes")
@@ -243,10 +247,23 @@ class FakeTrial(threading.Thread):
             x_b = x_d + 0.004 * math.sin(t_s)
             y_b = 0.02 * math.sin(math.pi * t_s)
             step = int(2 * t_s)
-            status = _Status(t_s=t_s, duration_s=self.duration_s, x_base_m=x_b, x_desired_m=x_d, y_base_m=y_b,
-                             s=(2 * t_s) % 1.0, stance="left" if step % 2 else "right", step_index=step,
-                             theta_source="vision", estimate_mode="tracked", lost_ticks=0, overruns=0,
-                             lateness_ms=0.2, frame_share=1.0, degraded=())  # fmt: skip
+            status = _Status(
+                t_s=t_s,
+                duration_s=self.duration_s,
+                x_base_m=x_b,
+                x_desired_m=x_d,
+                y_base_m=y_b,
+                s=(2 * t_s) % 1.0,
+                stance="left" if step % 2 else "right",
+                step_index=step,
+                theta_source="vision",
+                estimate_mode="tracked",
+                lost_ticks=0,
+                overruns=0,
+                lateness_ms=0.2,
+                frame_share=1.0,
+                degraded=(),
+            )
             publish(messages.tick(status, 0.0, "n/a", None, "ok", False))
             if tick and int(2 * (t_s - period)) != step:
                 side = "left" if step % 2 else "right"
@@ -299,10 +316,12 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
             print(f"keyboard e-stop: {(trial.abort_ns - press_ns) / 1e6:.1f} ms from the key press to the trial's abort")
             assert (trial.abort_ns - press_ns) / 1e6 < MAX_ESTOP_LATENCY_MS
             for page in pages:  # every page shows the robot's stop, not just the one pressed
-                wait_until(lambda page=page: page.page.get_attribute("#estop", "data-robot-stopped") == "true", 3.0,
-                           "the page shows the robot stopped")  # fmt: skip
-                wait_until(lambda page=page: "ended: aborted (e-stop) · robot standing (confirmed) · exit code 1" in page.text("#trial-reason"),
-                           1.0, "the page says how the trial ended")  # drawn at its next frame  # fmt: skip
+                wait_until(lambda page=page: page.page.get_attribute("#estop", "data-robot-stopped") == "true", 3.0, "the page shows the robot stopped")
+                wait_until(
+                    lambda page=page: "ended: aborted (e-stop) · robot standing (confirmed) · exit code 1" in page.text("#trial-reason"),
+                    1.0,
+                    "the page says how the trial ended",
+                )  # drawn at its next frame
                 assert page.phase() == "aborted" and page.text("#trial-state") == "aborted"
                 assert "ended: aborted (e-stop)" in page.text("#estop-status")
                 assert page.page.is_disabled("#estop"), "the E-STOP of an ended trial is disabled"
@@ -372,8 +391,9 @@ def _abort_events(log_path: Path) -> list:
     from nao_lab.log.reader import read_log
     from nao_lab.log.schemas import EVENTS_TOPIC
 
-    return [entry for entry in read_log(log_path).messages
-            if entry.topic == EVENTS_TOPIC and str(entry.message.get("message", "")).startswith("abort (e-stop)")]  # fmt: skip
+    return [
+        entry for entry in read_log(log_path).messages if entry.topic == EVENTS_TOPIC and str(entry.message.get("message", "")).startswith("abort (e-stop)")
+    ]
 
 
 def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
@@ -385,6 +405,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
     url = f"http://127.0.0.1:{port}/"
     pages: list[LivePage] = []
     try:
+
         def answering() -> bool:
             if process.poll() is not None:
                 pytest.fail(f"run-trial ended (exit {process.returncode}) before its dashboard answered: {(tmp_path / 'stderr.txt').read_text()[-2000:]}")
@@ -400,8 +421,9 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         pages.append(main)
         wait_until(lambda: main.phase() == "walk", 30.0, "the trial walks")
         assert main.text("#robot-kind") == "MOCK ROBOT", "the kinematic mock is shown as a mock robot"
-        wait_until(lambda: main.ticks() > 250 and main.page.evaluate("window.naoLabLive.footholds.length") >= 3, 15.0,
-                   "the plots fill with ticks and footholds")  # fmt: skip
+        wait_until(
+            lambda: main.ticks() > 250 and main.page.evaluate("window.naoLabLive.footholds.length") >= 3, 15.0, "the plots fill with ticks and footholds"
+        )
         wait_until(lambda: main.page.get_attribute("#camera", "data-frame-index"), 5.0, "a camera frame shows")
         # the trial's own pre-trial checklist, every item ok on the embedded default
         assert main.page.locator("#checklist li.ok").count() == 6, main.text("#checklist")
@@ -431,12 +453,14 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         print(f"the e-stop is pressed at t = {main.text('#elapsed')} s of the trial")
         click_ns = time.time_ns()
         main.page.mouse.click(x, y)
-        wait_until(lambda: main.page.get_attribute("#estop", "data-robot-stopped") == "true", 5.0,
-                   "the page shows the robot stopped")  # fmt: skip
+        wait_until(lambda: main.page.get_attribute("#estop", "data-robot-stopped") == "true", 5.0, "the page shows the robot stopped")
         pressed_ms = main.pressed_ms()
         for page in pages:
-            wait_until(lambda page=page: "e-stop" in page.text("#estop-status"), 5.0,
-                       f"every page shows the e-stop stop ({[(p.text('#trial-state'), p.text('#estop-status'), p.text('#ws-state')) for p in pages]})")
+            wait_until(
+                lambda page=page: "e-stop" in page.text("#estop-status"),
+                5.0,
+                f"every page shows the e-stop stop ({[(p.text('#trial-state'), p.text('#estop-status'), p.text('#ws-state')) for p in pages]})",
+            )
         assert process.wait(timeout=30) == 1, "an e-stopped trial exits 1 (aborted)"
     finally:
         if process.poll() is None:
@@ -450,8 +474,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
     assert len(aborts) == 1, f"one 'abort (e-stop)' event in the log, got {aborts}"
     latency_ms = (aborts[0].stamp_ns - click_ns) / 1e6
     page_ms = None if pressed_ms is None else pressed_ms - click_ns / 1e6
-    print(f"e-stop: {latency_ms:.1f} ms from the click to the abort in the trial's log "
-          f"(the page took the press after {page_ms:.1f} ms)")
+    print(f"e-stop: {latency_ms:.1f} ms from the click to the abort in the trial's log (the page took the press after {page_ms:.1f} ms)")
     assert -1.0 < latency_ms <= MAX_ESTOP_LATENCY_MS, f"e-stop latency {latency_ms:.1f} ms"
     for page in pages:
         assert not page.errors, page.errors
@@ -501,8 +524,17 @@ SCREENS = [{"width": 360, "height": 740}, {"width": 390, "height": 844}, {"width
 #: The E-STOP at its full size: 240 x 168 px beside the page, 96 px high across a narrow screen.
 ESTOP_MIN_WIDTH_PX, ESTOP_MIN_HEIGHT_PX = 200, 90
 #: Formats of the big numbers: "+0.123" for metres, "-3.9" for millimetres, "16" for counts.
-NUMBER_FORMATS = {"x-b": r"[+-]\d+\.\d{3}", "x-d": r"[+-]\d+\.\d{3}", "y-b": r"[+-]\d+\.\d{3}", "x-err": r"[+-]\d+\.\d",
-                  "phase-s": r"\d\.\d{2}", "steps": r"\d+", "loop-rate": r"\d+", "lateness": r"\d+\.\d", "frame-share": r"\d+"}  # fmt: skip
+NUMBER_FORMATS = {
+    "x-b": r"[+-]\d+\.\d{3}",
+    "x-d": r"[+-]\d+\.\d{3}",
+    "y-b": r"[+-]\d+\.\d{3}",
+    "x-err": r"[+-]\d+\.\d",
+    "phase-s": r"\d\.\d{2}",
+    "steps": r"\d+",
+    "loop-rate": r"\d+",
+    "lateness": r"\d+\.\d",
+    "frame-share": r"\d+",
+}
 ENDED_LOG = "20261221T183000Z_default.mcap"
 
 
@@ -526,7 +558,7 @@ def estop_box(page: LivePage) -> dict:
                     innerWidth: window.innerWidth, innerHeight: window.innerHeight,
                     pageWidth: document.documentElement.scrollWidth};
         }"""
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize("screen", SCREENS, ids=lambda s: f"{s['width']}x{s['height']}")
@@ -545,7 +577,7 @@ def test_the_e_stop_is_on_screen_at_full_size_and_no_number_is_cut(browser, walk
         cut = page.page.evaluate(
             "Array.from(document.querySelectorAll('.num .big, .num .mid')).filter((e) => e.scrollWidth > e.clientWidth)"
             ".map((e) => `${e.id}: '${e.textContent}' needs ${e.scrollWidth} px of ${e.clientWidth}`)"
-        )  # fmt: skip
+        )
         assert cut == [], cut
         for element, pattern in NUMBER_FORMATS.items():
             shown = page.text(f"#{element}")
@@ -581,8 +613,11 @@ def test_a_page_whose_server_is_killed_says_no_connection_within_2_s(browser, tm
                 assert page.page.get_attribute("#estop", "data-state") == "unavailable"
                 assert "UNAVAILABLE" in page.text("#estop-status")
             # the live page's claims are redrawn at its next frame (within 200 ms)
-            wait_until(lambda: pages[0].text("#safety-state") == "UNKNOWN" and pages[0].text("#trial-state") == "no connection", 0.5,
-                       "the live page claims neither a phase nor safety")  # fmt: skip
+            wait_until(
+                lambda: pages[0].text("#safety-state") == "UNKNOWN" and pages[0].text("#trial-state") == "no connection",
+                0.5,
+                "the live page claims neither a phase nor safety",
+            )
             for page in pages:
                 assert not page.errors, page.errors
         finally:
@@ -604,9 +639,7 @@ def test_the_no_trial_dashboard_shows_its_e_stop_disabled_and_refuses_a_press(br
             time.sleep(0.3)
             assert not server.feed.estop.is_set()
             assert pages[0].text("#estop-status") == "no trial running" and pages[0].phase() == "idle"
-            answer = pages[0].page.evaluate(
-                "fetch('/api/estop', {method: 'POST', body: '{}'}).then(async (r) => [r.status, (await r.json()).detail])"
-            )  # fmt: skip
+            answer = pages[0].page.evaluate("fetch('/api/estop', {method: 'POST', body: '{}'}).then(async (r) => [r.status, (await r.json()).detail])")
             assert answer[0] == 409 and "no trial running" in answer[1]
             assert not server.feed.estop.is_set()
             for page in pages:

@@ -23,11 +23,9 @@ import pytest
 from nao_lab.dashboard import messages
 from nao_lab.dashboard.app import DashboardSettings, create_app
 from nao_lab.dashboard.live_state import LiveState
-from tests.dashboard.test_browser import CHROMIUM, FakeTrial, LivePage, browser, free_port, wait_until, walking_server  # noqa: F401
+from tests.dashboard.test_browser import CHROMIUM, FakeTrial, LivePage, free_port, wait_until
 
-pytestmark = pytest.mark.skipif(
-    not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium"
-)
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium")
 
 #: The page's bound on a plot series (static/live.js MAX_POINTS), and its newest half.
 MAX_POINTS = 2000
@@ -41,11 +39,27 @@ def tick(t_s: float, **extra) -> dict:
     """A complete tick message at ``t_s`` (the fields of messages.tick, written out: ``extra``
     adds the ones a newer trial sends)."""
     return {
-        "type": "tick", "t_s": t_s, "duration_s": 1800.0, "x_b_m": 0.03 * t_s, "x_d_m": 0.03 * t_s, "y_b_m": 0.0, "y_d_m": 0.0,
-        "error_m": 0.0, "s": 0.5, "stance": "left", "step": int(2 * t_s), "theta_source": "vision", "estimate_mode": "tracked",
-        "lost_ticks": 0, "overruns": 0, "lateness_ms": 0.2, "frame_share": 1.0, "link": {"state": "n/a", "latency_ms": None},
-        "safety": {"state": "ok", "estop": False}, **extra,
-    }  # fmt: skip
+        "type": "tick",
+        "t_s": t_s,
+        "duration_s": 1800.0,
+        "x_b_m": 0.03 * t_s,
+        "x_d_m": 0.03 * t_s,
+        "y_b_m": 0.0,
+        "y_d_m": 0.0,
+        "error_m": 0.0,
+        "s": 0.5,
+        "stance": "left",
+        "step": int(2 * t_s),
+        "theta_source": "vision",
+        "estimate_mode": "tracked",
+        "lost_ticks": 0,
+        "overruns": 0,
+        "lateness_ms": 0.2,
+        "frame_share": 1.0,
+        "link": {"state": "n/a", "latency_ms": None},
+        "safety": {"state": "ok", "estop": False},
+        **extra,
+    }
 
 
 def walking(live: LiveState, ticks: int = 0) -> None:

@@ -30,11 +30,26 @@ JPEG = b"\xff\xd8\xff\xe0" + bytes(50_000) + b"\xff\xd9"
 
 def _tick(t_s: float) -> dict:
     return {
-        "type": "tick", "t_s": t_s, "duration_s": 10.0, "x_b_m": 0.001, "x_d_m": 0.0, "y_b_m": 0.0, "y_d_m": 0.0,
-        "error_m": 0.001, "s": 0.5, "stance": "left", "step": 1, "theta_source": "feedback", "estimate_mode": "vision",
-        "lost_ticks": 0, "overruns": 0, "lateness_ms": 0.1, "frame_share": 1.0,
-        "link": {"state": "n/a", "latency_ms": None}, "safety": {"state": "ok", "estop": False},
-    }  # fmt: skip
+        "type": "tick",
+        "t_s": t_s,
+        "duration_s": 10.0,
+        "x_b_m": 0.001,
+        "x_d_m": 0.0,
+        "y_b_m": 0.0,
+        "y_d_m": 0.0,
+        "error_m": 0.001,
+        "s": 0.5,
+        "stance": "left",
+        "step": 1,
+        "theta_source": "feedback",
+        "estimate_mode": "vision",
+        "lost_ticks": 0,
+        "overruns": 0,
+        "lateness_ms": 0.1,
+        "frame_share": 1.0,
+        "link": {"state": "n/a", "latency_ms": None},
+        "safety": {"state": "ok", "estop": False},
+    }
 
 
 def _get(url: str) -> tuple[int, bytes, dict]:
@@ -121,8 +136,17 @@ def test_the_estop_pressed_in_the_browser_reaches_the_trial(server):
 
 def test_raw_traversal_paths_are_refused_by_the_real_server(server):
     # http.client sends the path as it is (no ".." resolution, unlike browsers and httpx)
-    for path in ("/api/trials/../../etc/passwd", "/api/trials/..%2F..%2Fetc%2Fpasswd", "/api/trials/%2e%2e%2f%2e%2e%2fetc%2fpasswd",
-                 "/api/trials/%2e%2e", "/static/../app.py", "/static/%2e%2e/app.py", "/static/..%2fapp.py", "/trials/..", "//etc/passwd"):  # fmt: skip
+    for path in (
+        "/api/trials/../../etc/passwd",
+        "/api/trials/..%2F..%2Fetc%2Fpasswd",
+        "/api/trials/%2e%2e%2f%2e%2e%2fetc%2fpasswd",
+        "/api/trials/%2e%2e",
+        "/static/../app.py",
+        "/static/%2e%2e/app.py",
+        "/static/..%2fapp.py",
+        "/trials/..",
+        "//etc/passwd",
+    ):
         connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=5)
         try:
             connection.request("GET", path)
@@ -254,8 +278,10 @@ def test_the_command_prints_its_url_and_serves_until_sigterm(tmp_path):
     trials = tmp_path / "trials"  # missing: created
     process = subprocess.Popen(
         [sys.executable, "-m", "nao_lab.cli", "dashboard", "--trials", str(trials), "--port", "0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = process.stdout.readline()
         assert "dashboard on http://127.0.0.1:" in line, line + process.stderr.read()

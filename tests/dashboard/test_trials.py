@@ -157,9 +157,22 @@ def test_an_unreadable_log_is_a_422_not_a_500(client):
 
 
 TRAVERSALS = [
-    "../x", "..%2Fx", "%2e%2e%2fx", "%2e%2e", "..", ".hidden", "%2Fetc%2Fpasswd", "/etc/passwd", "..%5Cx",
-    "%00", "a%00b", "20200104T000000Z_link", "20200104T000000Z_link.mcap", "20200107T000000Z_loop", "x" * 300,
-]  # fmt: skip
+    "../x",
+    "..%2Fx",
+    "%2e%2e%2fx",
+    "%2e%2e",
+    "..",
+    ".hidden",
+    "%2Fetc%2Fpasswd",
+    "/etc/passwd",
+    "..%5Cx",
+    "%00",
+    "a%00b",
+    "20200104T000000Z_link",
+    "20200104T000000Z_link.mcap",
+    "20200107T000000Z_loop",
+    "x" * 300,
+]
 
 
 @pytest.mark.parametrize("name", TRAVERSALS)

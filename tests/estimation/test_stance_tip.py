@@ -7,12 +7,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.control.ik import bent_knee_joints
 from nao_lab.estimation.base_estimator import TILT_DEADBAND_RAD, BaseEstimator, PlanarPose
-from nao_lab.math.rotations import planar_transform, rpy_from_matrix
+from nao_lab.math.rotations import rpy_from_matrix
+from nao_lab.model.pin import pin
 
 STANCE_POSE = PlanarPose(0.30, 0.05, 0.1)
 
@@ -35,7 +35,9 @@ def _imu(model, side: str, sole_to_world: np.ndarray, joints: np.ndarray) -> tup
     return float(roll), float(pitch)
 
 
-@pytest.mark.parametrize(("side", "roll_deg", "pitch_deg"), [("left", 7.0, 0.0), ("left", -6.0, 0.0), ("right", -7.0, 0.0), ("left", 0.0, 8.0), ("right", 4.0, -5.0)])
+@pytest.mark.parametrize(
+    ("side", "roll_deg", "pitch_deg"), [("left", 7.0, 0.0), ("left", -6.0, 0.0), ("right", -7.0, 0.0), ("left", 0.0, 8.0), ("right", 4.0, -5.0)]
+)
 def test_with_no_dead_band_the_estimate_is_the_true_torso_of_a_sole_tipped_over_its_edge(model, side, roll_deg, pitch_deg):
     joints = bent_knee_joints(model)
     truth_sole = _tipped_about_edge(model, side, math.radians(roll_deg), math.radians(pitch_deg))

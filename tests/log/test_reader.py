@@ -14,7 +14,7 @@ from mcap.writer import Writer
 
 from nao_lab.errors import LogReadError
 from nao_lab.log import schemas
-from nao_lab.log.reader import decode_image, is_truncated, iter_log, read_log, validate_log
+from nao_lab.log.reader import _is_truncation_error, decode_image, is_truncated, iter_log, read_log, validate_log
 from nao_lab.log.recorder import Recorder
 
 JPEG = b"\xff\xd8\xff\xe0" + bytes(range(256)) * 40 + b"\xff\xd9"
@@ -72,8 +72,9 @@ def test_log_cut_at_any_offset_reads_its_intact_prefix(complete_log: Path, tmp_p
     for fraction in (0.02, 0.1, 0.25, 0.5, 0.75, 0.9, 0.999):
         cut = tmp_path / f"cut_{fraction}.mcap"
         cut.write_bytes(data[: int(len(data) * fraction)])
-        with open(cut, "rb") as stream, pytest.raises(Exception):
+        with open(cut, "rb") as stream, pytest.raises(Exception) as raised:  # which one depends on where the cut falls
             make_reader(stream).get_summary()  # what mcap alone does with a cut file
+        assert _is_truncation_error(raised.value), raised.value
         log = read_log(cut)
         assert log.truncated and log.statistics is None
         assert log.messages == full[: len(log.messages)], f"cut at {fraction}: not a prefix"

@@ -86,7 +86,7 @@ def test_round_trip_through_the_mcap_reader(tmp_path: Path, jpeg_bytes: bytes) -
         assert [(a.name, a.media_type, a.data) for a in reader.iter_attachments()] == attachments
         # Every message validates against the schema stored in the file, Foxglove's included.
         checked = set()
-        for schema, channel, message in reader.iter_messages():
+        for schema, _channel, message in reader.iter_messages():
             Draft202012Validator(json.loads(schema.data)).validate(json.loads(message.data))
             checked.add(schema.name)
         assert checked == set(schemas.SCHEMA_TEXTS)
@@ -383,9 +383,7 @@ def _start_trial(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
     script.write_text(_TRIAL_SCRIPT)
     path = tmp_path / "crash.mcap"
     env = {**os.environ, "PYTHONPATH": f"{REPO_ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    process = subprocess.Popen(
-        [sys.executable, str(script), str(path)], stdout=subprocess.PIPE, env=env, start_new_session=True, text=True
-    )
+    process = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE, env=env, start_new_session=True, text=True)
     writer_pid = process.stdout.readline().strip()  # the recorder is up
     assert writer_pid.isdigit(), "the trial script did not start"
     return process, path

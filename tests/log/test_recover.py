@@ -296,7 +296,6 @@ def test_bad_inputs_exit_2_with_one_line(trial_log: Path, tmp_path: Path, capsys
     assert not list(tmp_path.glob(".*recovering*"))
 
 
-
 def _in_place_case(trial_log: Path, directory: Path) -> tuple[Path, list]:
     """A copy of the trial log cut in the middle of its largest chunk, in ``directory``, and
     what recovering it must keep."""

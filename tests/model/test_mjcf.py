@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.errors import ConfigError
@@ -12,6 +11,7 @@ from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.mjcf import FOOT_BODIES, SOLE_SITES, TORSO_SITE, MjcfOptions, ServoSettings, mjcf_from_params, sole_box
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import joint_motor, robot_params
+from nao_lab.model.pin import pin
 
 mujoco = pytest.importorskip("mujoco")
 

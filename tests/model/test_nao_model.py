@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.control.outputs import OutputMap
@@ -12,6 +11,7 @@ from nao_lab.model.constraints import constraint_jacobian
 from nao_lab.model.joints import JOINT_NAMES, LEG_JOINTS, UPPER_JOINTS, mirror_joint_vector
 from nao_lab.model.nao_model import FootTagMounting, NaoModel
 from nao_lab.model.params import robot_params
+from nao_lab.model.pin import pin
 from nao_lab.model.urdf import urdf_from_params
 
 

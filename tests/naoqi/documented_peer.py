@@ -26,18 +26,50 @@ import time
 import qi
 
 BODY = (
-    "HeadYaw", "HeadPitch", "LShoulderPitch", "LShoulderRoll", "LElbowYaw", "LElbowRoll", "LWristYaw", "LHand",
-    "LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll",
-    "RHipYawPitch", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll",
-    "RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw", "RHand",
-)  # fmt: skip
+    "HeadYaw",
+    "HeadPitch",
+    "LShoulderPitch",
+    "LShoulderRoll",
+    "LElbowYaw",
+    "LElbowRoll",
+    "LWristYaw",
+    "LHand",
+    "LHipYawPitch",
+    "LHipRoll",
+    "LHipPitch",
+    "LKneePitch",
+    "LAnklePitch",
+    "LAnkleRoll",
+    "RHipYawPitch",
+    "RHipRoll",
+    "RHipPitch",
+    "RKneePitch",
+    "RAnklePitch",
+    "RAnkleRoll",
+    "RShoulderPitch",
+    "RShoulderRoll",
+    "RElbowYaw",
+    "RElbowRoll",
+    "RWristYaw",
+    "RHand",
+)
 CHAINS = {"Body": BODY, "LLeg": BODY[8:14], "RLeg": BODY[14:20], "Head": BODY[0:2], "LArm": BODY[2:8], "RArm": BODY[20:26]}
 STAND_INIT = {
-    "LShoulderPitch": 1.40, "LShoulderRoll": 0.30, "LElbowYaw": -1.39, "LElbowRoll": -1.00,
-    "RShoulderPitch": 1.40, "RShoulderRoll": -0.30, "RElbowYaw": 1.39, "RElbowRoll": 1.00,
-    "LHipPitch": -0.45, "LKneePitch": 0.70, "LAnklePitch": -0.35,
-    "RHipPitch": -0.45, "RKneePitch": 0.70, "RAnklePitch": -0.35,
-}  # fmt: skip
+    "LShoulderPitch": 1.40,
+    "LShoulderRoll": 0.30,
+    "LElbowYaw": -1.39,
+    "LElbowRoll": -1.00,
+    "RShoulderPitch": 1.40,
+    "RShoulderRoll": -0.30,
+    "RElbowYaw": 1.39,
+    "RElbowRoll": 1.00,
+    "LHipPitch": -0.45,
+    "LKneePitch": 0.70,
+    "LAnklePitch": -0.35,
+    "RHipPitch": -0.45,
+    "RKneePitch": 0.70,
+    "RAnklePitch": -0.35,
+}
 TIP_RATE_RAD_S = math.radians(40.0)
 TIP_NOTED_RAD = math.radians(30.0)
 
@@ -76,7 +108,7 @@ class ALMotion:
         self.body = body
 
     @qi.bind(qi.Void, [qi.Dynamic, qi.Dynamic, qi.Float])
-    def setAngles(self, names, angles, fractionMaxSpeed):  # noqa: N802,N803
+    def setAngles(self, names, angles, fractionMaxSpeed):
         body = self.body
         names = body.names(names)
         angles = [float(angles)] * len(names) if isinstance(angles, (int, float)) else [float(a) for a in angles]
@@ -90,28 +122,28 @@ class ALMotion:
                 body.tip_noted_ns = time.time_ns() + int(TIP_NOTED_RAD / TIP_RATE_RAD_S * 1e9)
 
     @qi.bind(qi.List(qi.Float), [qi.Dynamic, qi.Bool])
-    def getAngles(self, names, useSensors):  # noqa: N802,N803
+    def getAngles(self, names, useSensors):
         with self.body.lock:
             return [self.body.angles[name] for name in self.body.names(names)]
 
     @qi.bind(qi.Void, [qi.Dynamic, qi.Dynamic])
-    def setStiffnesses(self, names, stiffnesses):  # noqa: N802
+    def setStiffnesses(self, names, stiffnesses):
         with self.body.lock:
             self.body.set_stiffness(names, float(stiffnesses) if isinstance(stiffnesses, (int, float)) else float(stiffnesses[0]), "setStiffnesses")
 
     @qi.bind(qi.List(qi.Float), [qi.Dynamic])
-    def getStiffnesses(self, names):  # noqa: N802
+    def getStiffnesses(self, names):
         with self.body.lock:
             return [self.body.stiffness[name] for name in self.body.names(names)]
 
     @qi.bind(qi.Void, [qi.Dynamic, qi.Dynamic, qi.Dynamic])
-    def stiffnessInterpolation(self, names, stiffnessLists, timeLists):  # noqa: N802,N803
+    def stiffnessInterpolation(self, names, stiffnessLists, timeLists):
         value = float(stiffnessLists) if isinstance(stiffnessLists, (int, float)) else float(stiffnessLists[-1])
         with self.body.lock:
             self.body.set_stiffness(names, value, "stiffnessInterpolation")
 
     @qi.bind(qi.Void, [])
-    def wakeUp(self):  # noqa: N802
+    def wakeUp(self):
         with self.body.lock:
             self.body.set_stiffness("Body", 1.0, "wakeUp")
 
@@ -121,17 +153,17 @@ class ALMotion:
             self.body.set_stiffness("Body", 0.0, "rest")
 
     @qi.bind(qi.Bool, [])
-    def robotIsWakeUp(self):  # noqa: N802
+    def robotIsWakeUp(self):
         with self.body.lock:
             return self.body.stiffness["LKneePitch"] > 0.0
 
     @qi.bind(qi.Void, [qi.Bool])
-    def setFallManagerEnabled(self, enable):  # noqa: N802
+    def setFallManagerEnabled(self, enable):
         with self.body.lock:
             self.body.fall_manager = bool(enable)
 
     @qi.bind(qi.Bool, [])
-    def getFallManagerEnabled(self):  # noqa: N802
+    def getFallManagerEnabled(self):
         with self.body.lock:
             return self.body.fall_manager
 
@@ -160,12 +192,12 @@ class ALMemory:
         raise RuntimeError(f"ALMemory::getData: the key '{key}' does not exist")
 
     @qi.bind(qi.Dynamic, [qi.String])
-    def getData(self, key):  # noqa: N802
+    def getData(self, key):
         with self.body.lock:
             return self._value(key)
 
     @qi.bind(qi.List(qi.Dynamic), [qi.List(qi.String)])
-    def getListData(self, keys):  # noqa: N802
+    def getListData(self, keys):
         with self.body.lock:
             return [self._value(key) for key in keys]
 
@@ -175,36 +207,36 @@ class ALRobotPosture:
         self.body = body
 
     @qi.bind(qi.Bool, [qi.String, qi.Float])
-    def goToPosture(self, postureName, maxSpeedFraction):  # noqa: N802,N803
+    def goToPosture(self, postureName, maxSpeedFraction):
         with self.body.lock:
             self.body.angles.update({name: STAND_INIT.get(name, 0.0) for name in BODY if name not in ("LHand", "RHand")})
             self.body.set_stiffness("Body", 1.0, "goToPosture")
         return True
 
     @qi.bind(qi.String, [])
-    def getPosture(self):  # noqa: N802
+    def getPosture(self):
         with self.body.lock:
             standing = all(abs(self.body.angles[n] - v) < 0.05 for n, v in STAND_INIT.items())
         return "StandInit" if standing else "Unknown"
 
     @qi.bind(qi.String, [])
-    def getPostureFamily(self):  # noqa: N802
+    def getPostureFamily(self):
         return "Standing" if self.getPosture() == "StandInit" else "Unknown"
 
 
 class ALBattery:
     @qi.bind(qi.Int32, [])
-    def getBatteryCharge(self):  # noqa: N802
+    def getBatteryCharge(self):
         return 80
 
 
 class ALSystem:
     @qi.bind(qi.String, [])
-    def systemVersion(self):  # noqa: N802
+    def systemVersion(self):
         return "2.8.6.23"
 
     @qi.bind(qi.String, [])
-    def robotName(self):  # noqa: N802
+    def robotName(self):
         return "documented-peer"
 
 
@@ -218,12 +250,12 @@ class PeerLog:
             return list(self.body.commands)
 
     @qi.bind(qi.List(qi.Dynamic), [])
-    def stiffnessCalls(self):  # noqa: N802
+    def stiffnessCalls(self):
         with self.body.lock:
             return list(self.body.stiffness_calls)
 
     @qi.bind(qi.Int64, [])
-    def tipNotedNs(self):  # noqa: N802
+    def tipNotedNs(self):
         with self.body.lock:
             return self.body.tip_noted_ns
 
@@ -250,8 +282,16 @@ def main() -> None:
     parser.add_argument("--tip-after", type=int, help="tip over after this many setAngles commands")
     args = parser.parse_args()
     body = Body(args.tip_after)
-    serve({"ALMotion": ALMotion(body), "ALMemory": ALMemory(body), "ALRobotPosture": ALRobotPosture(body),
-           "ALBattery": ALBattery(), "ALSystem": ALSystem(), "PeerLog": PeerLog(body)})  # fmt: skip
+    serve(
+        {
+            "ALMotion": ALMotion(body),
+            "ALMemory": ALMemory(body),
+            "ALRobotPosture": ALRobotPosture(body),
+            "ALBattery": ALBattery(),
+            "ALSystem": ALSystem(),
+            "PeerLog": PeerLog(body),
+        }
+    )
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ class ALMotion:
         return list(BODY) if items == ["Body"] else items
 
     @qi.bind(qi.Void, [qi.Dynamic, qi.Dynamic, qi.Float])
-    def setAngles(self, names, angles, fractionMaxSpeed):  # noqa: N802,N803
+    def setAngles(self, names, angles, fractionMaxSpeed):
         names = self._names(names)
         angles = [float(angles)] * len(names) if isinstance(angles, (int, float)) else [float(a) for a in angles]
         with self.lock:
@@ -42,16 +42,16 @@ class ALMotion:
                 self.angles[name] = angle
 
     @qi.bind(qi.List(qi.Float), [qi.Dynamic, qi.Bool])
-    def getAngles(self, names, useSensors):  # noqa: N802,N803
+    def getAngles(self, names, useSensors):
         with self.lock:
             return [self.angles[name] for name in self._names(names)]
 
     @qi.bind(qi.Void, [qi.Dynamic, qi.Dynamic, qi.Dynamic])
-    def stiffnessInterpolation(self, names, stiffnessLists, timeLists):  # noqa: N802,N803
+    def stiffnessInterpolation(self, names, stiffnessLists, timeLists):
         time.sleep(float(timeLists) if isinstance(timeLists, (int, float)) else 0.0)
 
     @qi.bind(qi.Void, [])
-    def wakeUp(self):  # noqa: N802
+    def wakeUp(self):
         pass
 
     @qi.bind(qi.Void, [])

@@ -18,20 +18,21 @@ import pytest
 
 pytest.importorskip("qi")
 
-import qi  # noqa: E402
+import qi
 
-from nao_lab.config import load_config  # noqa: E402
-from nao_lab.model.joints import JOINT_NAMES  # noqa: E402
-from nao_lab.model.params import robot_params  # noqa: E402
-from nao_lab.model.postures import stand_init_joints  # noqa: E402
-from nao_lab.naoqi import names  # noqa: E402
-from nao_lab.naoqi.emulator import CONTROL_SERVICE, FakeNaoqiControl, FakeNaoqiProcess, established_clients  # noqa: E402
+from nao_lab.config import load_config
+from nao_lab.model.joints import JOINT_NAMES
+from nao_lab.model.params import robot_params
+from nao_lab.model.postures import stand_init_joints
+from nao_lab.naoqi import names
+from nao_lab.naoqi.emulator import CONTROL_SERVICE, FakeNaoqiControl, FakeNaoqiProcess, established_clients
 
 MASS_KG = robot_params("V6").total_mass_kg
 STAND_INIT = stand_init_joints()
 #: StandInit leans the torso forward by the sum of the leg pitch joints.
-STAND_INIT_PITCH_RAD = -(STAND_INIT[JOINT_NAMES.index("LHipPitch")] + STAND_INIT[JOINT_NAMES.index("LKneePitch")]
-                         + STAND_INIT[JOINT_NAMES.index("LAnklePitch")])  # fmt: skip
+STAND_INIT_PITCH_RAD = -(
+    STAND_INIT[JOINT_NAMES.index("LHipPitch")] + STAND_INIT[JOINT_NAMES.index("LKneePitch")] + STAND_INIT[JOINT_NAMES.index("LAnklePitch")]
+)
 BODY_KEYS = [*names.TORSO_ANGLE_KEYS, *names.FOOT_WEIGHT_KEYS, names.BATTERY_CHARGE_KEY]
 JOINT_KEYS = [names.joint_position_sensor_key(n) for n in JOINT_NAMES]
 
@@ -216,8 +217,7 @@ def test_a_stalled_link_answers_nothing_until_the_stall_ends(clients):
     control = clients.control()
     control.stall(0.5)
     began_s = time.perf_counter()
-    calls = [memory.getListData(BODY_KEYS, _async=True), motion.setAngles("HeadYaw", 0.0, 0.1, _async=True),
-             motion.getAngles("HeadYaw", True, _async=True)]  # fmt: skip
+    calls = [memory.getListData(BODY_KEYS, _async=True), motion.setAngles("HeadYaw", 0.0, 0.1, _async=True), motion.getAngles("HeadYaw", True, _async=True)]
     time.sleep(0.3)
     assert not any(call.isFinished() for call in calls)
     assert control.stiffnesses()  # the control service is not part of the link

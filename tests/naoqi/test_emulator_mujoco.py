@@ -13,8 +13,8 @@ import pytest
 pytest.importorskip("qi")
 pytest.importorskip("mujoco")
 
-from nao_lab.log.reader import read_log, validate_log  # noqa: E402
-from nao_lab.naoqi.emulator_process import FakeNaoqiProcess  # noqa: E402
+from nao_lab.log.reader import read_log, validate_log
+from nao_lab.naoqi.emulator_process import FakeNaoqiProcess
 
 
 def test_the_physics_robot_over_qi_moves_from_stand_init_into_the_trial(tmp_path):

@@ -16,12 +16,12 @@ import pytest
 
 pytest.importorskip("qi")
 
-from nao_lab.cli import main  # noqa: E402
-from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, UnknownJointError  # noqa: E402
-from nao_lab.model.joints import JOINT_NAMES  # noqa: E402
-from nao_lab.model.params import robot_params  # noqa: E402
-from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess, ReceivedCommand  # noqa: E402
-from nao_lab.naoqi.backend import NaoqiRobot, make_naoqi_robot  # noqa: E402
+from nao_lab.cli import main
+from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, UnknownJointError
+from nao_lab.model.joints import JOINT_NAMES
+from nao_lab.model.params import robot_params
+from nao_lab.naoqi.backend import NaoqiRobot, make_naoqi_robot
+from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess, ReceivedCommand
 
 RATE_HZ = 50.0
 PERIOD_S = 1.0 / RATE_HZ
@@ -428,9 +428,7 @@ def test_world_state_of_the_emulated_robot(robot):
 
 def test_targets_are_sanitized_before_sending():
     robot = NaoqiRobot()
-    names, values = robot.sanitize_targets(
-        ("RHipYawPitch", "LHipYawPitch", "LKneePitch", "HeadYaw"), np.array([-0.4, 0.2, 9.0, np.nan])
-    )
+    names, values = robot.sanitize_targets(("RHipYawPitch", "LHipYawPitch", "LKneePitch", "HeadYaw"), np.array([-0.4, 0.2, 9.0, np.nan]))
     assert dict(zip(names, values)) == {"LHipYawPitch": 0.2, "LKneePitch": UPPER["LKneePitch"], "RHipYawPitch": 0.2}
     names, values = robot.sanitize_targets(("RHipYawPitch",), np.array([-2.0]))
     assert dict(zip(names, values)) == {"LHipYawPitch": LOWER["LHipYawPitch"], "RHipYawPitch": LOWER["RHipYawPitch"]}

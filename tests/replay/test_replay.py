@@ -22,9 +22,24 @@ def _assert_same_metrics(replayed: dict, trial: dict) -> float:
     """Every key both hold is equal (numbers to 1e-9), except those no log holds; the largest difference."""
     worst = 0.0
     shared = set(replayed) & set(trial) - {"plot_path"}
-    assert {"rms_x_error_m", "max_abs_x_error_m", "final_x_error_m", "rms_y_error_m", "max_abs_foot_y_error_m", "steps",
-            "overruns", "lost_ticks", "abort_reason", "abort_message", "loop_lateness_p50_ms", "loop_lateness_p99_ms",
-            "rms_estimate_error_m", "duration_s", "ticks", "metrics_window_s"} <= shared  # fmt: skip
+    assert {
+        "rms_x_error_m",
+        "max_abs_x_error_m",
+        "final_x_error_m",
+        "rms_y_error_m",
+        "max_abs_foot_y_error_m",
+        "steps",
+        "overruns",
+        "lost_ticks",
+        "abort_reason",
+        "abort_message",
+        "loop_lateness_p50_ms",
+        "loop_lateness_p99_ms",
+        "rms_estimate_error_m",
+        "duration_s",
+        "ticks",
+        "metrics_window_s",
+    } <= shared
     for key in sorted(shared):
         ours, theirs = replayed[key], trial[key]
         if key in NOT_IN_LOG or (key.startswith("frame_to_command") and key in replayed["not_in_log"]):
@@ -103,8 +118,9 @@ def test_convergence_time_is_the_first_time_after_which_the_error_stays_in_the_b
     assert convergence_time_s(t_s, np.array([9, 1, 3, 1, -1.5, 0.5]) * 1e-3) == 1.5
     assert convergence_time_s(t_s, np.array([1, 1, 1, 1, 1, 1]) * 1e-3) == 0.0
     assert convergence_time_s(t_s, np.array([1, 1, 1, 1, 1, 3]) * 1e-3) is None
-    assert step_lengths_m([Foothold(0, "left", 0.01, 0.05, 0, 0.05), Foothold(1, "right", 0.035, -0.05, 0, -0.05),
-                           Foothold(2, "left", 0.055, 0.05, 0, 0.05)]) == pytest.approx([0.025, 0.02])  # fmt: skip
+    assert step_lengths_m(
+        [Foothold(0, "left", 0.01, 0.05, 0, 0.05), Foothold(1, "right", 0.035, -0.05, 0, -0.05), Foothold(2, "left", 0.055, 0.05, 0, 0.05)]
+    ) == pytest.approx([0.025, 0.02])
 
 
 def test_tag_dropouts_count_runs_and_their_longest_gap():
@@ -166,18 +182,31 @@ def _raw_log(path: Path, channels: dict[str, str], metadata: dict[str, dict[str,
     [
         (lambda tmp: tmp / "absent.mcap", "cannot open the log"),
         (lambda tmp: (tmp / "text.mcap").write_text("not a log") and tmp / "text.mcap", "not an MCAP file"),
-        (lambda tmp: _raw_log(tmp / "events.mcap", {"/trial/events": "foxglove.Log"}),
-         "not a nao-lab trial log: it has no /control/status, /control/desired, /estimate/base, /control/phase topics"),
-        (lambda tmp: _raw_log(tmp / "old.mcap", {t: schemas.TOPICS[t].schema_name.replace("nao_lab.", "nao_lab_v0.")
-                                                 for t in ("/trial/events", "/control/status", "/control/desired", "/estimate/base", "/control/phase")},
-                              {"software": {"nao-lab": "0.0.1"}}),
-         "written by an incompatible version (nao-lab 0.0.1): /control/status has schema 'nao_lab_v0.ControlStatus', replay reads 'nao_lab.ControlStatus'"),
-        (lambda tmp: _raw_log(tmp / "noconfig.mcap", {t: schemas.TOPICS[t].schema_name
-                                                      for t in ("/trial/events", "/control/status", "/control/desired", "/estimate/base", "/control/phase")}),
-         "its metadata has no config record"),
+        (
+            lambda tmp: _raw_log(tmp / "events.mcap", {"/trial/events": "foxglove.Log"}),
+            "not a nao-lab trial log: it has no /control/status, /control/desired, /estimate/base, /control/phase topics",
+        ),
+        (
+            lambda tmp: _raw_log(
+                tmp / "old.mcap",
+                {
+                    t: schemas.TOPICS[t].schema_name.replace("nao_lab.", "nao_lab_v0.")
+                    for t in ("/trial/events", "/control/status", "/control/desired", "/estimate/base", "/control/phase")
+                },
+                {"software": {"nao-lab": "0.0.1"}},
+            ),
+            "written by an incompatible version (nao-lab 0.0.1): /control/status has schema 'nao_lab_v0.ControlStatus', replay reads 'nao_lab.ControlStatus'",
+        ),
+        (
+            lambda tmp: _raw_log(
+                tmp / "noconfig.mcap",
+                {t: schemas.TOPICS[t].schema_name for t in ("/trial/events", "/control/status", "/control/desired", "/estimate/base", "/control/phase")},
+            ),
+            "its metadata has no config record",
+        ),
     ],
     ids=["missing", "not-mcap", "missing-topics", "incompatible-version", "no-config"],
-)  # fmt: skip
+)
 def test_bad_logs_exit_2_with_one_line(make, message, cli, tmp_path):
     path = make(tmp_path)
     code, stdout, stderr = cli("replay", str(path))

@@ -26,8 +26,12 @@ def test_report_of_a_directory_tabulates_and_overlays_every_trial(two_trials, cl
     assert set(rows) == {"closed loop", "open loop"}
     for mode, trial in (("closed loop", closed_loop), ("open loop", open_loop)):
         row, metrics = rows[mode], trial["metrics"]
-        for column, key in (("rms_x_error_mm", "rms_x_error_m"), ("max_abs_x_error_mm", "max_abs_x_error_m"),
-                            ("final_x_error_mm", "final_x_error_m"), ("rms_y_error_mm", "rms_y_error_m")):  # fmt: skip
+        for column, key in (
+            ("rms_x_error_mm", "rms_x_error_m"),
+            ("max_abs_x_error_mm", "max_abs_x_error_m"),
+            ("final_x_error_mm", "final_x_error_m"),
+            ("rms_y_error_mm", "rms_y_error_m"),
+        ):
             assert float(row[column]) == pytest.approx(1e3 * metrics[key], abs=1e-9)
         assert int(row["steps"]) == metrics["steps"] and float(row["duration_s"]) == pytest.approx(metrics["duration_s"])
         assert row["robot"] == "kinematic" and row["abort_reason"] == "" and row["date"].endswith("Z")

@@ -28,8 +28,9 @@ START_NS = 1_700_000_000_000_000_000
 def _robot(disturbances=None, tau=0.03, stand_planner=None):
     clock = SimClock(start_ns=START_NS)
     joints = bent_knee_joints(NaoModel(PARAMS))
-    robot = KinematicMockRobot(PARAMS, clock, joints, "left", planar_transform(0.0, 0.05, 0.0),
-                               disturbances=disturbances or MockDisturbances.none(tau), stand_planner=stand_planner)  # fmt: skip
+    robot = KinematicMockRobot(
+        PARAMS, clock, joints, "left", planar_transform(0.0, 0.05, 0.0), disturbances=disturbances or MockDisturbances.none(tau), stand_planner=stand_planner
+    )
     return robot, clock
 
 
@@ -138,8 +139,9 @@ def test_stand_from_mid_swing_sets_the_foot_down_and_centres_the_torso():
     mid_swing = StanceIK(model).solve(h, "left", sole, bent_knee_joints(model))
     assert mid_swing.converged
     clock = SimClock(start_ns=START_NS)
-    robot = KinematicMockRobot(PARAMS, clock, mid_swing.joint_positions_rad, "left", sole, disturbances=MockDisturbances.none(),
-                               stand_planner=double_support_stand)  # fmt: skip
+    robot = KinematicMockRobot(
+        PARAMS, clock, mid_swing.joint_positions_rad, "left", sole, disturbances=MockDisturbances.none(), stand_planner=double_support_stand
+    )
     before = robot.world_state()
     assert before.transform_right_sole_to_world[2, 3] > 0.015  # the swing foot is up
     robot.stand()
@@ -346,8 +348,9 @@ def _stand_init_robot(disturbances=None):
     from nao_lab.model.postures import stand_init_joints
 
     clock = SimClock(start_ns=START_NS)
-    robot = KinematicMockRobot(PARAMS, clock, stand_init_joints(), "left", planar_transform(0.1, 0.05, 0.0),
-                               disturbances=disturbances or MockDisturbances.none(), double_support=True)  # fmt: skip
+    robot = KinematicMockRobot(
+        PARAMS, clock, stand_init_joints(), "left", planar_transform(0.1, 0.05, 0.0), disturbances=disturbances or MockDisturbances.none(), double_support=True
+    )
     return robot, clock
 
 

@@ -20,7 +20,7 @@ from nao_lab.trial.mock_robot import double_support_stand
 
 pytest.importorskip("mujoco")
 
-from nao_lab.robot.mujoco_robot import MujocoRobot, Push, import_mujoco  # noqa: E402
+from nao_lab.robot.mujoco_robot import MujocoRobot, Push, import_mujoco
 
 PARAMS = robot_params("V6")
 

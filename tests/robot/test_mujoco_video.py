@@ -48,7 +48,9 @@ def test_a_machine_that_cannot_render_says_so_and_the_trial_completes(tmp_path):
 
 
 def test_render_needs_the_mujoco_robot(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "nao_lab.cli", "run-trial", "--render", "--output", str(tmp_path)], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--render", "--output", str(tmp_path)], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 2 and result.stderr.count("\n") == 1 and "--robot mujoco" in result.stderr
 
 

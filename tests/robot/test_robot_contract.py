@@ -14,14 +14,14 @@ import pytest
 
 from nao_lab.clock import MonotonicClock
 from nao_lab.config import load_config
+from nao_lab.control.position_controller import start_posture
 from nao_lab.errors import UnknownJointError
 from nao_lab.model.joints import JOINT_NAMES
-from nao_lab.model.params import robot_params
-from nao_lab.control.position_controller import start_posture
 from nao_lab.model.nao_model import NaoModel
-from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_at_start
+from nao_lab.model.params import robot_params
 from nao_lab.naoqi.names import BODY_NAMES
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_at_start
 
 BACKENDS = ("kinematic", "mujoco", "naoqi")
 PARAMS = robot_params("V6")

@@ -41,11 +41,14 @@ def test_a_foot_lifted_by_the_knee_is_not_standing_and_its_height_is_said(model,
     assert f"the right sole is {height_mm:.1f} mm above the left one" in found.detail
 
 
-@pytest.mark.parametrize(("torso", "weights", "stiffness", "expected"), [
-    ((math.radians(25.0), 0.0), (2.7, 2.7), 1.0, "the left sole is tilted 25."),  # (StandInit leans 0.6 deg)
-    ((0.0, 0.0), (5.3, 0.1), 1.0, "the right foot bears 0.1 kg (off the floor)"),
-    ((0.0, 0.0), (2.7, 2.7), 0.0, "the leg stiffness is 0.00"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("torso", "weights", "stiffness", "expected"),
+    [
+        ((math.radians(25.0), 0.0), (2.7, 2.7), 1.0, "the left sole is tilted 25."),  # (StandInit leans 0.6 deg)
+        ((0.0, 0.0), (5.3, 0.1), 1.0, "the right foot bears 0.1 kg (off the floor)"),
+        ((0.0, 0.0), (2.7, 2.7), 0.0, "the leg stiffness is 0.00"),
+    ],
+)
 def test_what_the_sensors_say_against_a_stand(model, standing_joints, torso, weights, stiffness, expected):
     found = check_standing(model, _state(standing_joints, torso, weights), stiffness)
     assert found.standing is False and expected in found.detail

@@ -4,7 +4,6 @@ and condition B observed on its post-impact errors."""
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.config import LoadedConfig
@@ -12,6 +11,7 @@ from nao_lab.control.outputs import OutputMap
 from nao_lab.control.position_controller import start_posture
 from nao_lab.gait.gait import gait_from_dict
 from nao_lab.model.nao_model import SOLE_FRAMES
+from nao_lab.model.pin import pin
 from nao_lab.sim.full_order import N_MOTORS, FullOrderModel
 from nao_lab.sim.hybrid import reset_map
 from nao_lab.trial.full_order_simulation import observe_condition_b, run_full_order_simulation
@@ -45,11 +45,13 @@ def test_constrained_dynamics_keep_the_constraints_and_match_eq_4(model, standin
     assert np.abs(residual).max() < 1e-9
     # the drift J' q' against a finite difference of J q' along the motion
     h = 1e-6
+
     def twist(sign):
         q_h = pin.integrate(model.model, q, sign * h * v)
         pin.computeJointJacobians(model.model, model.data, q_h)
         pin.updateFramePlacements(model.model, model.data)
         return pin.getFrameJacobian(model.model, model.data, model.frame_id(SOLE_FRAMES[stance]), pin.LOCAL) @ v
+
     finite = (twist(1.0) - twist(-1.0)) / (2 * h)
     assert np.allclose(finite, dynamics.constraint_drift[:6], atol=1e-6)
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.control.outputs import OutputMap
 from nao_lab.control.position_controller import start_posture
+from nao_lab.model.pin import pin
 from nao_lab.sim.full_order import N_MOTORS, FullOrderModel
 from nao_lab.sim.integrator import RK_MATRIX, RK_NODES, RK_ORDER, RK_WEIGHTS, HybridIntegrator, HybridState
 

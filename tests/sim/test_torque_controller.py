@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from nao_lab.model.pin import pin
 import pytest
 
 from nao_lab.control.outputs import OutputMap
@@ -11,6 +10,7 @@ from nao_lab.control.position_controller import start_posture
 from nao_lab.control.torque_controller import Gains, TorqueController
 from nao_lab.errors import ConfigError
 from nao_lab.model.nao_model import NaoModel
+from nao_lab.model.pin import pin
 from nao_lab.sim.full_order import FullOrderModel
 
 

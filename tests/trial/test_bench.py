@@ -141,9 +141,16 @@ def test_without_chromium_it_says_not_measured_and_the_keys_are_none(monkeypatch
 
 
 def _quick_stats(**changes) -> dict:
-    stats = {"synthetic_render_p95_ms": 4.0, "synthetic_render_total_p95_ms": 5.0, "vision_tracked_p95_ms": 5.0,
-             "frames_processed_share": 1.0, "loop_lateness_p99_ms": 0.4, "lost_ticks": 0, "abort_reason": None,
-             "frame_to_command_p99_ms": 16.0}  # fmt: skip
+    stats = {
+        "synthetic_render_p95_ms": 4.0,
+        "synthetic_render_total_p95_ms": 5.0,
+        "vision_tracked_p95_ms": 5.0,
+        "frames_processed_share": 1.0,
+        "loop_lateness_p99_ms": 0.4,
+        "lost_ticks": 0,
+        "abort_reason": None,
+        "frame_to_command_p99_ms": 16.0,
+    }
     return {**stats, **changes}
 
 
@@ -173,11 +180,29 @@ def test_the_quick_verdict_names_each_failed_criterion():
 
 
 QUICK_KEYS = {
-    "machine", "synthetic_render_ms", "synthetic_render_p95_ms", "synthetic_render_total_ms", "synthetic_render_total_p95_ms",
-    "vision_tracked_ms", "vision_tracked_p95_ms", "vision_full_frame_ms", "vision_full_frame_p95_ms", "ik_p50_ms", "ik_p99_ms",
-    "trial_duration_s", "frames_processed_share", "lost_ticks", "loop_lateness_p99_ms", "overruns", "frame_to_command_p50_ms",
-    "frame_to_command_p99_ms", "abort_reason", "keeps_up", "keeps_up_reasons", "verdict",
-}  # fmt: skip
+    "machine",
+    "synthetic_render_ms",
+    "synthetic_render_p95_ms",
+    "synthetic_render_total_ms",
+    "synthetic_render_total_p95_ms",
+    "vision_tracked_ms",
+    "vision_tracked_p95_ms",
+    "vision_full_frame_ms",
+    "vision_full_frame_p95_ms",
+    "ik_p50_ms",
+    "ik_p99_ms",
+    "trial_duration_s",
+    "frames_processed_share",
+    "lost_ticks",
+    "loop_lateness_p99_ms",
+    "overruns",
+    "frame_to_command_p50_ms",
+    "frame_to_command_p99_ms",
+    "abort_reason",
+    "keeps_up",
+    "keeps_up_reasons",
+    "verdict",
+}
 
 
 @pytest.mark.timeout(180)
@@ -194,8 +219,7 @@ def test_quick_bench_json_as_a_command():
     assert stats["vision_full_frame_ms"] > 0 and stats["vision_tracked_ms"] > 0 and stats["ik_p99_ms"] > 0
 
 
-@pytest.mark.parametrize("argv", [["--trial-duration", "-1"], ["--trial-duration", "abc"], ["--trial-duration", "0"],
-                                  ["--quick", "--trial-duration", "nan"]])  # fmt: skip
+@pytest.mark.parametrize("argv", [["--trial-duration", "-1"], ["--trial-duration", "abc"], ["--trial-duration", "0"], ["--quick", "--trial-duration", "nan"]])
 def test_bad_arguments_exit_2_in_one_line(capsys, argv):
     try:
         code = main(["bench", *argv])

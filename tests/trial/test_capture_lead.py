@@ -80,7 +80,7 @@ def test_the_loop_captures_by_the_measured_lead(tmp_path):
     # before the window fills, the configured 11 ms; then 15 ms plus the margin, each capture
     # that long before a tick (simulated time: the tick looks for frames at its deadline)
     lead_ns = int(round((0.015 + MARGIN_S) * 1e9))
-    later = captures[MIN_FRAMES + 1:]
+    later = captures[MIN_FRAMES + 1 :]
     assert np.all(np.isin(captures[:MIN_FRAMES] + 11_000_000, ticks))
     assert np.all(np.isin(later + lead_ns, ticks)), (ticks[np.searchsorted(ticks, later)] - later)[:10]
     assert result.metrics["capture_lead_ms"] == pytest.approx(1e3 * (0.015 + MARGIN_S))

@@ -26,8 +26,9 @@ NOW = dt.datetime(2026, 12, 16, 12, 0, tzinfo=dt.timezone.utc)
 
 def _context(**changes) -> ChecklistContext:
     layout, feet = default_layout(), default_feet()
-    context = ChecklistContext(default_calibration(), "cal.yaml", False, [m.tag_id for m in layout.all_markers],
-                               {f.side: f.tag_id for f in feet.feet}, DEFAULT_MAX_RMS_MM)  # fmt: skip
+    context = ChecklistContext(
+        default_calibration(), "cal.yaml", False, [m.tag_id for m in layout.all_markers], {f.side: f.tag_id for f in feet.feet}, DEFAULT_MAX_RMS_MM
+    )
     return dataclasses.replace(context, **changes)
 
 
@@ -72,8 +73,15 @@ def test_missing_markers_and_foot_tags_are_named():
 
 
 def test_the_robot_items_report_what_the_robot_says():
-    hot = RobotInfo("naoqi", "NAO1", "2.8", battery_percent=15.0, temperatures_c={"LKneePitch": 71.0, "HeadYaw": 40.0},
-                    temperature_states={"LKneePitch": 1, "HeadYaw": 0}, fall_manager_on=False)  # fmt: skip
+    hot = RobotInfo(
+        "naoqi",
+        "NAO1",
+        "2.8",
+        battery_percent=15.0,
+        temperatures_c={"LKneePitch": 71.0, "HeadYaw": 40.0},
+        temperature_states={"LKneePitch": 1, "HeadYaw": 0},
+        fall_manager_on=False,
+    )
     temperatures, battery, fall = robot_items(hot, 20.0)
     assert not temperatures.ok and "LKneePitch hot" in temperatures.detail and "71 °C" in temperatures.detail
     assert not battery.ok and "15 %" in battery.detail and "below 20 %" in battery.detail
@@ -81,7 +89,10 @@ def test_the_robot_items_report_what_the_robot_says():
     fine = dataclasses.replace(hot, battery_percent=80.0, temperature_states={"LKneePitch": 0, "HeadYaw": 0}, fall_manager_on=True)
     assert all(item.ok for item in robot_items(fine, 20.0))
     assert [format_item(item) for item in robot_items(RobotInfo("kinematic", "mock", "1"), 20.0)] == [
-        "[ok] joint temperatures: n/a (simulated robot)", "[ok] battery: n/a (simulated robot)", "[ok] fall manager: n/a (simulated robot)"]  # fmt: skip
+        "[ok] joint temperatures: n/a (simulated robot)",
+        "[ok] battery: n/a (simulated robot)",
+        "[ok] fall manager: n/a (simulated robot)",
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +137,13 @@ def test_run_trial_prints_the_checklist_before_it_starts_and_logs_it(tmp_path, c
     lines = captured.err.splitlines()
     first = lines.index("nao-lab run-trial: pre-trial checklist (all ok):")
     assert [line.split(":")[0].strip() for line in lines[first + 1 : first + 7]] == [
-        "[ok] calibration", "[ok] markers", "[ok] foot tags", "[ok] joint temperatures", "[ok] battery", "[ok] fall manager"]  # fmt: skip
+        "[ok] calibration",
+        "[ok] markers",
+        "[ok] foot tags",
+        "[ok] joint temperatures",
+        "[ok] battery",
+        "[ok] fall manager",
+    ]
     assert "8 of 8 visible" in lines[first + 2]
     log = read_log(json.loads(captured.out)["log_path"])
     events = [m.message for m in log.messages if m.topic == "/trial/events"]

@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from mcap.reader import make_reader
 
 from nao_lab.config import load_config
@@ -30,8 +29,8 @@ from tests.conftest import assert_stands, stop_events
 
 pytest.importorskip("qi")
 
-from nao_lab.naoqi.backend import make_naoqi_robot  # noqa: E402
-from nao_lab.naoqi.emulator import FakeNaoqiProcess  # noqa: E402
+from nao_lab.naoqi.backend import make_naoqi_robot
+from nao_lab.naoqi.emulator import FakeNaoqiProcess
 
 
 def _children(pid: int) -> list[int]:
@@ -79,10 +78,26 @@ def _trial_with_fault(url: str, log_dir: Path, fault, *extra: str) -> tuple[int,
     """A 20 s trial over the emulator; ``fault(process)`` once it walks. Its exit code,
     its --json summary and its stderr."""
     process = subprocess.Popen(
-        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", url, "--output", str(log_dir),
-         "--duration", "20", "--json", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "nao_lab.cli",
+            "run-trial",
+            "--robot",
+            "naoqi",
+            "--naoqi-url",
+            url,
+            "--output",
+            str(log_dir),
+            "--duration",
+            "20",
+            "--json",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         _wait_walking(log_dir, process)
         fault(process)
@@ -129,8 +144,9 @@ def test_a_killed_log_writer_ends_with_the_robot_standing_and_the_log_recovered(
     _assert_emulated_robot_stands(emulator.url)
 
 
-@pytest.mark.parametrize(("child", "reason", "extra"), [("nao-lab-dash", "dashboard_lost", ("--dashboard-port", "0")),
-                                                         ("nao-lab-vision", "camera_failed", ("--no-dashboard",))])  # fmt: skip
+@pytest.mark.parametrize(
+    ("child", "reason", "extra"), [("nao-lab-dash", "dashboard_lost", ("--dashboard-port", "0")), ("nao-lab-vision", "camera_failed", ("--no-dashboard",))]
+)
 def test_a_killed_helper_process_ends_the_trial_with_a_safe_stop(emulator, tmp_path, child, reason, extra):
     code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _kill_child(child), *extra)
     assert code == 1, stderr
@@ -198,7 +214,7 @@ def _run_mock(tmp_path: Path, parts, during=None) -> tuple:
         finally:
             try:
                 recorder.close()
-            except Exception:  # noqa: BLE001 - the failure was the runner's to report
+            except Exception:
                 pass
     return result, path
 
@@ -268,10 +284,25 @@ def test_a_disk_without_room_for_the_trial_refuses_it_before_anything_moves(tmp_
 
 def test_a_trial_killed_mid_step_leaves_the_next_start_standing(emulator, tmp_path):
     process = subprocess.Popen(
-        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--output", str(tmp_path / "first"),
-         "--duration", "20", "--no-dashboard"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "nao_lab.cli",
+            "run-trial",
+            "--robot",
+            "naoqi",
+            "--naoqi-url",
+            emulator.url,
+            "--output",
+            str(tmp_path / "first"),
+            "--duration",
+            "20",
+            "--no-dashboard",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     peer = make_naoqi_robot(emulator.url, monitor_period_s=0.0)
     peer.connect()
     try:
@@ -292,16 +323,31 @@ def test_a_trial_killed_mid_step_leaves_the_next_start_standing(emulator, tmp_pa
             os.killpg(process.pid, signal.SIGKILL)
     assert lifted_m > 0.005, "the robot was not left mid-step"
     second = subprocess.run(
-        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--output", str(tmp_path / "second"),
-         "--duration", "3", "--no-dashboard", "--json"],
-        capture_output=True, text=True, timeout=180,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "nao_lab.cli",
+            "run-trial",
+            "--robot",
+            "naoqi",
+            "--naoqi-url",
+            emulator.url,
+            "--output",
+            str(tmp_path / "second"),
+            "--duration",
+            "3",
+            "--no-dashboard",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert second.returncode == 0, second.stderr
     metrics = json.loads(second.stdout)
     from nao_lab.log.reader import read_log
 
-    starts = [m.message["message"] for m in read_log(metrics["log_path"]).messages
-              if m.topic == "/trial/events" and m.message["name"] == "nao_lab.trial.start"]  # fmt: skip
+    starts = [m.message["message"] for m in read_log(metrics["log_path"]).messages if m.topic == "/trial/events" and m.message["name"] == "nao_lab.trial.start"]
     # the emulator's wakeUp stands the robot up itself; the check after it reads its sensors
     assert any(e.startswith(("start: standing already: both soles down", "start: now standing")) for e in starts), starts
     world, stiffness = _robot_over_qi(emulator.url)

@@ -14,7 +14,7 @@ from nao_lab.trial.factory import build_trial
 
 pytest.importorskip("mujoco")
 
-from nao_lab.trial.physics_robot import physics_robot  # noqa: E402
+from nao_lab.trial.physics_robot import physics_robot
 
 NOMINAL = robot_params("V6")
 

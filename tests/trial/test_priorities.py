@@ -97,8 +97,23 @@ def test_without_the_privilege_vision_runs_at_the_loops_priority_and_the_log_say
 
     if resource.getrlimit(resource.RLIMIT_RTPRIO)[0] > 0 or resource.getrlimit(resource.RLIMIT_NICE)[0] > 20:
         pytest.skip("this shell's limits allow real time (or a negative nice) without the capability")
-    command = ["setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice", sys.executable, "-m", "nao_lab.cli", "run-trial",
-               "--duration", "1.5", "--json", "--no-dashboard", "--output", str(tmp_path)]  # fmt: skip
+    command = [
+        "setpriv",
+        "--bounding-set",
+        "-sys_nice",
+        "--inh-caps",
+        "-sys_nice",
+        sys.executable,
+        "-m",
+        "nao_lab.cli",
+        "run-trial",
+        "--duration",
+        "1.5",
+        "--json",
+        "--no-dashboard",
+        "--output",
+        str(tmp_path),
+    ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
     metrics = json.loads(done.stdout)
@@ -115,7 +130,8 @@ def test_trial_realtime_takes_auto_off_and_yamls_booleans(tmp_path):
         assert load_config(path).config.trial.realtime == expected
     path = tmp_path / "bad.yaml"
     path.write_text("trial:\n  realtime: always\n")
-    done = subprocess.run([sys.executable, "-m", "nao_lab.cli", "run-trial", "--config", str(path), "--duration", "1"],
-                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--config", str(path), "--duration", "1"], capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 2 and "trial.realtime" in done.stderr and "Traceback" not in done.stderr
     assert PriorityPlan().mode == "normal"

@@ -24,13 +24,13 @@ from nao_lab.log import schemas
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.factory import build_trial
+from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
 from nao_lab.vision.camera_model import PinholeCamera, look_at
 from nao_lab.vision.feet import FeetConfig, FootTag
 from nao_lab.vision.intrinsics import CameraIntrinsics, save_intrinsics
 from nao_lab.vision.layout import FloorMarker, MarkerLayout
 from nao_lab.vision.synthetic_camera import SyntheticCamera
 from nao_lab.world import WorldState
-from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
 from tests.conftest import stop_events
 
 FPS = 30.0
@@ -42,8 +42,15 @@ def _world_states(path: Path) -> list[WorldState]:
     for message in read_log(path).messages:
         if message.topic == "/sim/ground_truth":
             m = message.message
-            states.append(WorldState(schemas.stamp_ns_from_timestamp(m["timestamp"]), schemas.transform_from_pose(m["torso"]),
-                                     schemas.transform_from_pose(m["left_sole"]), schemas.transform_from_pose(m["right_sole"]), m["stance"]))  # fmt: skip
+            states.append(
+                WorldState(
+                    schemas.stamp_ns_from_timestamp(m["timestamp"]),
+                    schemas.transform_from_pose(m["torso"]),
+                    schemas.transform_from_pose(m["left_sole"]),
+                    schemas.transform_from_pose(m["right_sole"]),
+                    m["stance"],
+                )
+            )
     return states
 
 
@@ -62,13 +69,23 @@ def lab(tmp_path_factory) -> dict[str, Path]:
     # the lab's own set-up
     intrinsics = CameraIntrinsics.from_hfov((1280, 720), 80.0, [0.06, -0.03, 0.0, 0.0, 0.0])
     camera = PinholeCamera(intrinsics, look_at(np.array([0.15, 0.7, 1.45]), np.array([0.15, 0.0, 0.0])), name="lab camera")
-    markers = [FloorMarker(20 + i, 0.12, (x, y), yaw) for i, (x, y, yaw) in enumerate(
-        [(-0.35, -0.35, 0.3), (0.15, -0.42, -0.2), (0.6, -0.33, 0.1), (-0.3, 0.38, 0.0), (0.2, 0.45, 0.5), (0.62, 0.36, -0.4)])]  # fmt: skip
+    markers = [
+        FloorMarker(20 + i, 0.12, (x, y), yaw)
+        for i, (x, y, yaw) in enumerate([(-0.35, -0.35, 0.3), (0.15, -0.42, -0.2), (0.6, -0.33, 0.1), (-0.3, 0.38, 0.0), (0.2, 0.45, 0.5), (0.62, 0.36, -0.4)])
+    ]
     layout = MarkerLayout("tag36h11", tuple(markers), source="lab layout")
     feet = FeetConfig(FootTag("left", 31, 0.055, (0.025, 0.005), 0.04, 0.1), FootTag("right", 32, 0.055, (0.025, -0.005), 0.04, -0.1))
     (folder / "layout.yaml").write_text(yaml.safe_dump(layout.to_dict()))
-    (folder / "feet.yaml").write_text(yaml.safe_dump({"feet": {foot.side: {"id": foot.tag_id, "size_m": foot.size_m, "offset_m": list(foot.offset_m),
-                                                                           "height_m": foot.height_m, "yaw_rad": foot.yaw_rad} for foot in (feet.left, feet.right)}}))  # fmt: skip
+    (folder / "feet.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "feet": {
+                    foot.side: {"id": foot.tag_id, "size_m": foot.size_m, "offset_m": list(foot.offset_m), "height_m": foot.height_m, "yaw_rad": foot.yaw_rad}
+                    for foot in (feet.left, feet.right)
+                }
+            }
+        )
+    )
     save_intrinsics(intrinsics, folder / "intrinsics.yaml")
     renderer = SyntheticCamera(world=None, camera=camera, layout=layout, feet=feet, seed=11)
     images = folder / "frames"
@@ -83,8 +100,19 @@ def lab(tmp_path_factory) -> dict[str, Path]:
     video.release()
     still = folder / "still.png"
     cv2.imwrite(str(still), renderer.render(states[0], 0)[0])
-    code = main(["calibrate", "--image", str(still), "--layout", str(folder / "layout.yaml"), "--intrinsics", str(folder / "intrinsics.yaml"),
-                 "--output", str(folder / "cal.yaml")])  # fmt: skip
+    code = main(
+        [
+            "calibrate",
+            "--image",
+            str(still),
+            "--layout",
+            str(folder / "layout.yaml"),
+            "--intrinsics",
+            str(folder / "intrinsics.yaml"),
+            "--output",
+            str(folder / "cal.yaml"),
+        ]
+    )
     assert code == 0
     # the lab's config names only what differs; its paths are relative to it
     (folder / "lab.yaml").write_text("name: lab\nvision:\n  feet: feet.yaml\n  calibration: cal.yaml\n  layout: layout.yaml\n")
@@ -95,8 +123,21 @@ def _live_trial(lab, camera: Path, duration_s: float, capsys) -> tuple[int, dict
     output = lab["folder"] / f"trials_{camera.name}_{duration_s}"
     # (no dashboard: its live view is encoded by the vision worker, which here also decodes the
     # recording's 1280x720 frames; what a page costs vision is the real-time benchmark's to measure)
-    code = main(["run-trial", "--no-dashboard", "--camera", str(camera), "--config", str(lab["config"]), "--duration", str(duration_s), "--json",
-                 "--output", str(output)])  # fmt: skip
+    code = main(
+        [
+            "run-trial",
+            "--no-dashboard",
+            "--camera",
+            str(camera),
+            "--config",
+            str(lab["config"]),
+            "--duration",
+            str(duration_s),
+            "--json",
+            "--output",
+            str(output),
+        ]
+    )
     captured = capsys.readouterr()
     return code, json.loads(captured.out), captured.err
 
@@ -161,8 +202,21 @@ def test_on_a_robot_without_ground_truth_the_summary_marks_the_estimate(lab):
     peer = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         url = re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)
-        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--camera", str(lab["video"]), "--config", str(lab["config"]),
-                "--duration", "2", "--output", str(lab["folder"] / "peer")]  # fmt: skip
+        argv = [
+            "run-trial",
+            "--robot",
+            "naoqi",
+            "--naoqi-url",
+            url,
+            "--camera",
+            str(lab["video"]),
+            "--config",
+            str(lab["config"]),
+            "--duration",
+            "2",
+            "--output",
+            str(lab["folder"] / "peer"),
+        ]
         table = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120)
     finally:
         peer.terminate()
@@ -197,8 +251,22 @@ def test_a_peer_written_from_naoqis_documentation_that_tips_over_aborts_with_fel
     peer, url = _documented_peer("--tip-after", "250")
     output = lab["folder"] / "documented_peer"
     try:
-        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--camera", str(lab["video"]), "--config", str(lab["config"]),
-                "--duration", "3.5", "--json", "--output", str(output)]  # fmt: skip
+        argv = [
+            "run-trial",
+            "--robot",
+            "naoqi",
+            "--naoqi-url",
+            url,
+            "--camera",
+            str(lab["video"]),
+            "--config",
+            str(lab["config"]),
+            "--duration",
+            "3.5",
+            "--json",
+            "--output",
+            str(output),
+        ]
         result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120)
         session = qi.Session()
         session.connect(url)
@@ -244,8 +312,22 @@ def test_the_death_of_a_peer_written_from_naoqis_documentation_aborts_with_a_com
 
     peer, url = _documented_peer()
     output = lab["folder"] / "documented_peer_dies"
-    argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--camera", str(lab["video"]), "--config", str(lab["config"]),
-            "--duration", "3.5", "--json", "--output", str(output)]  # fmt: skip
+    argv = [
+        "run-trial",
+        "--robot",
+        "naoqi",
+        "--naoqi-url",
+        url,
+        "--camera",
+        str(lab["video"]),
+        "--config",
+        str(lab["config"]),
+        "--duration",
+        "3.5",
+        "--json",
+        "--output",
+        str(output),
+    ]
     trial = subprocess.Popen([sys.executable, "-m", "nao_lab.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60

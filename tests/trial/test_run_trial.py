@@ -14,11 +14,11 @@ import pytest
 from nao_lab.cli import main
 from nao_lab.config import load_config
 from nao_lab.errors import CameraError, RobotConnectionError
-from nao_lab.trial.factory import build_trial
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.log.recorder import Recorder
-from nao_lab.vision.camera import Camera, Frame
+from nao_lab.trial.factory import build_trial
 from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from nao_lab.vision.camera import Camera, Frame
 from tests.conftest import assert_stands, stop_events
 
 
@@ -56,9 +56,22 @@ def test_log_has_every_topic_with_a_schema_and_valid_messages(default_trial):
     log = read_log(path)
     assert not log.truncated
     topics = {m.topic for m in log.messages}
-    for topic in ("/camera/image", "/tf", "/footprints", "/trial/events", "/vision/detections", "/estimate/base",
-                  "/control/desired", "/control/actual", "/control/error", "/control/phase", "/robot/joint_targets",
-                  "/robot/joint_states", "/control/status", "/sim/ground_truth"):  # fmt: skip
+    for topic in (
+        "/camera/image",
+        "/tf",
+        "/footprints",
+        "/trial/events",
+        "/vision/detections",
+        "/estimate/base",
+        "/control/desired",
+        "/control/actual",
+        "/control/error",
+        "/control/phase",
+        "/robot/joint_targets",
+        "/robot/joint_states",
+        "/control/status",
+        "/sim/ground_truth",
+    ):
         assert topic in topics, topic
         assert log.channels[topic].schema_name
     assert log.channels["/camera/image"].schema_name == "foxglove.CompressedImage"
@@ -106,7 +119,6 @@ class _BlindfoldCamera(Camera):
     def __init__(self, camera: Camera, start_frame: int, stop_frame: int):
         self.camera = camera
         self.start_frame, self.stop_frame = start_frame, stop_frame
-
 
     @property
     def image_size(self):
@@ -245,18 +257,34 @@ def test_cli_json_keys_and_log_path(tmp_path, capsys):
     code = main(["run-trial", "--fast", "--duration", "2", "--json", "--output", str(tmp_path)])
     payload = json.loads(capsys.readouterr().out)
     assert code == 0
-    for key in ("duration_s", "steps", "rms_x_error_m", "max_abs_x_error_m", "final_x_error_m", "rms_y_error_m",
-                "max_abs_foot_y_error_m", "fell", "aborted", "log_path", "rms_estimate_error_m", "overruns", "abort_reason"):  # fmt: skip
+    for key in (
+        "duration_s",
+        "steps",
+        "rms_x_error_m",
+        "max_abs_x_error_m",
+        "final_x_error_m",
+        "rms_y_error_m",
+        "max_abs_foot_y_error_m",
+        "fell",
+        "aborted",
+        "log_path",
+        "rms_estimate_error_m",
+        "overruns",
+        "abort_reason",
+    ):
         assert key in payload
     assert payload["abort_reason"] is None
     assert payload["log_path"].startswith(str(tmp_path)) and payload["log_path"].endswith("_default.mcap")
 
 
-@pytest.mark.parametrize("argv, expected", [
-    (["run-trial", "--camera", "/nonexistent/video.mp4", "--duration", "1"], "not found"),
-    (["run-trial", "--calibration", "/nonexistent/cal.yaml", "--duration", "1"], "cal.yaml"),
-    (["run-trial", "--duration", "-1"], "--duration"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["run-trial", "--camera", "/nonexistent/video.mp4", "--duration", "1"], "not found"),
+        (["run-trial", "--calibration", "/nonexistent/cal.yaml", "--duration", "1"], "cal.yaml"),
+        (["run-trial", "--duration", "-1"], "--duration"),
+    ],
+)
 def test_cli_bad_inputs_exit_2(tmp_path, capsys, argv, expected):
     code = main(argv + ["--output", str(tmp_path), "--fast"])
     err = capsys.readouterr().err

@@ -80,8 +80,13 @@ def test_the_vision_process_dying_mid_trial_ends_it_with_the_cause(tmp_path):
 
 
 def test_interrupt_exits_130_with_a_complete_log(tmp_path):
-    process = subprocess.Popen([sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "20", "--output", "out"], cwd=tmp_path,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    process = subprocess.Popen(
+        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "20", "--output", "out"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         import time
 

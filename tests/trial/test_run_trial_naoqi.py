@@ -12,16 +12,18 @@ import pytest
 
 pytest.importorskip("qi")
 
-from nao_lab.cli import main  # noqa: E402
-from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess  # noqa: E402
-from nao_lab.log.reader import read_log, validate_log  # noqa: E402
+from nao_lab.cli import main
+from nao_lab.log.reader import read_log, validate_log
+from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess
 
 
 def _run_trial(url: str, tmp_path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", url, "--output", str(tmp_path), "--json", *extra],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_trial_over_qi_tracks_and_logs_every_call(tmp_path):
@@ -53,10 +55,25 @@ def test_killing_the_emulator_mid_trial_aborts_fast_with_a_valid_log(tmp_path):
     emulator = FakeNaoqiProcess()
     emulator.start()
     process = subprocess.Popen(
-        [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url,
-         "--output", str(tmp_path), "--duration", "30", "--json"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "nao_lab.cli",
+            "run-trial",
+            "--robot",
+            "naoqi",
+            "--naoqi-url",
+            emulator.url,
+            "--output",
+            str(tmp_path),
+            "--duration",
+            "30",
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 60
         while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:

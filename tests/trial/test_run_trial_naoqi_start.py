@@ -18,10 +18,10 @@ import pytest
 
 pytest.importorskip("qi")
 
-from nao_lab.log import schemas  # noqa: E402
-from nao_lab.log.reader import read_log, validate_log  # noqa: E402
-from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess  # noqa: E402
-from nao_lab.trial.runner import START_EVENT_NAME  # noqa: E402
+from nao_lab.log import schemas
+from nao_lab.log.reader import read_log, validate_log
+from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess
+from nao_lab.trial.runner import START_EVENT_NAME
 
 ON_FLOOR_M = 0.002  # a sole this close to the floor bears weight
 

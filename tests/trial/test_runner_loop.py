@@ -43,8 +43,10 @@ class _BiasedVision:
 
     def poll(self):
         batch = self.vision.poll()
-        batch.results = [dataclasses.replace(r, observations={side: dataclasses.replace(o, x_m=o.x_m + self.bias_m) for side, o in r.observations.items()})
-                         for r in batch.results]  # fmt: skip
+        batch.results = [
+            dataclasses.replace(r, observations={side: dataclasses.replace(o, x_m=o.x_m + self.bias_m) for side, o in r.observations.items()})
+            for r in batch.results
+        ]
         return batch
 
 
@@ -124,8 +126,7 @@ def test_a_trial_that_processes_too_few_frames_warns_and_says_it_ran_degraded(tm
         result = parts.runner.run()
     m = result.metrics
     assert m["frames_processed"] == pytest.approx(m["frames_captured"] / 3, abs=1)
-    warnings = [e.message["message"] for e in read_log(tmp_path / "slow.mcap").messages
-                if e.topic == "/trial/events" and e.message["level"] == 3]  # fmt: skip
+    warnings = [e.message["message"] for e in read_log(tmp_path / "slow.mcap").messages if e.topic == "/trial/events" and e.message["level"] == 3]
     shares = [w for w in warnings if "processed only" in w]
     assert len(shares) == 2 and all("(33 %)" in w for w in shares)  # one per 5 s window
     # the trial runs degraded from the first window on, and says it once

@@ -122,12 +122,15 @@ def test_a_deep_crouch_is_no_fall_unless_the_height_bound_says_so(model):
     assert abort is not None and abort.reason == "fell" and f"{height * 100:.1f} cm" in abort.message
 
 
-@pytest.mark.parametrize("x_error_m, vision_age_s, reason", [
-    (0.15, 0.04, "tracking_error"),
-    (-0.15, 0.04, "tracking_error"),
-    (math.nan, 0.04, "tracking_error"),
-    (0.004, 2.5, "tags_lost"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "x_error_m, vision_age_s, reason",
+    [
+        (0.15, 0.04, "tracking_error"),
+        (-0.15, 0.04, "tracking_error"),
+        (math.nan, 0.04, "tracking_error"),
+        (0.004, 2.5, "tags_lost"),
+    ],
+)
 def test_tracking_and_vision_bounds_abort_mid_step(model, step, x_error_m, vision_age_s, reason):
     configurations, stance = step
     joints = configurations[len(configurations) // 2]

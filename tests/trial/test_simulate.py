@@ -99,8 +99,7 @@ def test_cli_json_has_the_metric_names(capsys, tmp_path):
     code = main(["simulate", "--duration", "3", "--json", "--plot", str(tmp_path / "fig.png")])
     assert code == 0
     payload = json.loads(capsys.readouterr().out)
-    for key in ("duration_s", "steps", "rms_x_error_m", "max_abs_x_error_m", "final_x_error_m",
-                "rms_y_error_m", "max_abs_foot_y_error_m", "fell", "aborted"):  # fmt: skip
+    for key in ("duration_s", "steps", "rms_x_error_m", "max_abs_x_error_m", "final_x_error_m", "rms_y_error_m", "max_abs_foot_y_error_m", "fell", "aborted"):
         assert key in payload
     assert (tmp_path / "fig.png").stat().st_size > 10_000
     assert payload["plot_path"] == str(tmp_path / "fig.png")

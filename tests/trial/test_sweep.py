@@ -76,11 +76,14 @@ def test_a_sweep_on_a_dask_cluster_returns_the_same_rows():
     assert summarise(rows, ["trial.seed"])["trials"] == 4
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--param", "controller.servo_lead_s"], "NAME=V1,V2"),
-    (["--param", "controller.servo_lead_s=0,5"], "servo_lead_s"),
-    (["--param", "trial.seed=3..1"], "empty"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--param", "controller.servo_lead_s"], "NAME=V1,V2"),
+        (["--param", "controller.servo_lead_s=0,5"], "servo_lead_s"),
+        (["--param", "trial.seed=3..1"], "empty"),
+    ],
+)
 def test_a_bad_parameter_exits_2_before_any_trial(argv, message, tmp_path, capsys):
     assert main(["sweep", *argv, "--output", str(tmp_path)]) == 2
     assert message in capsys.readouterr().err

@@ -17,8 +17,10 @@ from tests.conftest import stop_events
 def _start_trial(tmp_path: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "60", "--output", str(tmp_path), *extra],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
-    )  # fmt: skip
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
 
 
 def _wait_for_log(tmp_path: Path, process: subprocess.Popen, timeout_s: float = 60.0) -> Path:

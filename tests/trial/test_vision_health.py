@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 
 from nao_lab.config import load_config
-from nao_lab.trial.factory import build_trial
 from nao_lab.trial import vision_health
+from nao_lab.trial.factory import build_trial
 from nao_lab.trial.vision_health import CpuSample, VisionHealth, process_cores, process_cpu_s, read_cpu
 from tests.conftest import assert_stands
 
@@ -56,8 +56,9 @@ def test_few_frames_while_kept_from_the_cpu_is_starvation(monkeypatch):
     health = _health(machine)
     machine.vision_cpu_s, machine.busy_share = 0.6, 0.97  # 20 % of a core over 3 s, its cores taken by others
     starved = health.starved(3_000_000_000, 90, 30, lagging=False)
-    assert starved.startswith("vision starved of the CPU: it processed 30 of 90 camera frames (33 %) in the last 3.0 s, "
-                              "with 20 % of a core, its cores 97 % busy")  # fmt: skip
+    assert starved.startswith(
+        "vision starved of the CPU: it processed 30 of 90 camera frames (33 %) in the last 3.0 s, with 20 % of a core, its cores 97 % busy"
+    )
     assert "load average" in starved and "setcap" in starved and "light mode" in starved
     assert health.starved(3_000_000_000, 90, 89, lagging=False) is None  # frames processed: the view is to blame
 
@@ -154,7 +155,7 @@ class _Starver:
             except ProcessLookupError:
                 pass
 
-    def __enter__(self) -> "_Starver":
+    def __enter__(self) -> _Starver:
         self._thread.start()
         return self
 

@@ -93,7 +93,9 @@ def test_calibrate_refusals(scene: dict[str, Path], tmp_path: Path, capsys: pyte
     _refused(["calibrate", "--image", image, "--layout", _layout_file(tmp_path, {"markers": markers[:3]}), *out], capsys, "at least 4 markers")
     _refused(["calibrate", "--image", image, "--layout", _layout_file(tmp_path, {"markers": markers + [markers[0]]}), *out], capsys, "duplicate marker ID 0")
     far = [dict(m, id=100 + i) for i, m in enumerate(markers)]
-    _refused(["calibrate", "--image", image, "--layout", _layout_file(tmp_path, {"markers": far}), *out], capsys, "only 0 of the layout's 6 fit markers are visible")
+    _refused(
+        ["calibrate", "--image", image, "--layout", _layout_file(tmp_path, {"markers": far}), *out], capsys, "only 0 of the layout's 6 fit markers are visible"
+    )
     _refused(["calibrate", "--image", image, "--intrinsics", str(INTRINSICS), "--max-rms-mm", "0.001", *out], capsys, "exceeds the threshold")
     other = tmp_path / "other.yaml"
     save_intrinsics(CameraIntrinsics.from_hfov((1280, 720), 78.0), other)
@@ -145,7 +147,16 @@ def test_track_refusals(scene: dict[str, Path], tmp_path: Path, capsys: pytest.C
     moved["markers"][0]["center_m"] = [-0.3, -0.4]
     _refused(["track", frames, "--calibration", calibration, "--layout", _layout_file(tmp_path, moved), *out], capsys, "another marker layout")
     feet = tmp_path / "feet.yaml"
-    feet.write_text(yaml.safe_dump({"feet": {"left": {"id": 1, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}, "right": {"id": 11, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}}}))
+    feet.write_text(
+        yaml.safe_dump(
+            {
+                "feet": {
+                    "left": {"id": 1, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04},
+                    "right": {"id": 11, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04},
+                }
+            }
+        )
+    )
     _refused(["track", frames, "--calibration", calibration, "--feet", str(feet), *out], capsys, "also floor markers")
     homography = tmp_path / "homography.yaml"
     data = yaml.safe_load(scene["calibration"].read_text())

@@ -76,7 +76,14 @@ def test_layout_files(tmp_path: Path) -> None:
 def test_feet_default_and_mounting_inverse() -> None:
     feet = default_feet()
     assert feet.left.tag_id != feet.right.tag_id
-    foot = feet_from_dict({"feet": {"left": {"id": 10, "size_m": 0.06, "offset_m": [0.03, 0.01], "height_m": 0.045, "yaw_rad": 0.3}, "right": {"id": 11, "size_m": 0.06, "offset_m": [0.02, 0.0], "height_m": 0.045}}}).left
+    foot = feet_from_dict(
+        {
+            "feet": {
+                "left": {"id": 10, "size_m": 0.06, "offset_m": [0.03, 0.01], "height_m": 0.045, "yaw_rad": 0.3},
+                "right": {"id": 11, "size_m": 0.06, "offset_m": [0.02, 0.0], "height_m": 0.045},
+            }
+        }
+    ).left
     # Place a sole, compute where its tag is, and recover the sole from the tag.
     sole = np.eye(4)
     yaw = 0.7
@@ -91,9 +98,28 @@ def test_feet_default_and_mounting_inverse() -> None:
     ("feet", "message"),
     [
         ({"left": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}}, "missing foot"),
-        ({"left": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}, "right": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}}, "both feet carry tag ID 10"),
-        ({"left": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 2.0}, "right": {"id": 11, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}}, "height above the sole"),
-        ({"left": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}, "right": {"id": 11, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04}, "middle": {}}, "unknown feet"),
+        (
+            {
+                "left": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04},
+                "right": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04},
+            },
+            "both feet carry tag ID 10",
+        ),
+        (
+            {
+                "left": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 2.0},
+                "right": {"id": 11, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04},
+            },
+            "height above the sole",
+        ),
+        (
+            {
+                "left": {"id": 10, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04},
+                "right": {"id": 11, "size_m": 0.06, "offset_m": [0, 0], "height_m": 0.04},
+                "middle": {},
+            },
+            "unknown feet",
+        ),
     ],
 )
 def test_bad_feet_are_refused(feet: dict, message: str, tmp_path: Path) -> None:

@@ -119,7 +119,9 @@ def test_only_the_feet_change_between_frames() -> None:
     first = world_state_from_soles((0.10, 0.05, 0.0), (0.12, -0.05, 0.0))
     second = world_state_from_soles((0.45, 0.06, 0.3), (0.30, -0.04, -0.2))
     camera = SyntheticCamera(StaticWorld(first), effects=IDEAL_EFFECTS, seed=2)
-    bare, _ = SyntheticCamera(StaticWorld(first), effects=SyntheticEffects(noise_sigma=0.0, blur_sigma_px=0.0, exposure_jitter=0.0, dropout_probability=1.0), seed=2).render(first, 0)
+    bare, _ = SyntheticCamera(
+        StaticWorld(first), effects=SyntheticEffects(noise_sigma=0.0, blur_sigma_px=0.0, exposure_jitter=0.0, dropout_probability=1.0), seed=2
+    ).render(first, 0)
     image_first, truth_first = camera.render(first, 0)
     image_second, truth_second = camera.render(second, 1)
     np.testing.assert_array_equal(image_second, SyntheticCamera(StaticWorld(second), effects=IDEAL_EFFECTS, seed=2).render(second, 1)[0])

@@ -13,7 +13,7 @@ from nao_lab.vision.detector import TagDetector
 SCRIPT = Path(__file__).resolve().parents[2] / "tools" / "make_tag_sheet.py"
 
 
-def _module():  # noqa: ANN202 - the tools script as a module
+def _module():
     spec = importlib.util.spec_from_file_location("make_tag_sheet", SCRIPT)
     module = importlib.util.module_from_spec(spec)
     assert spec.loader is not None
