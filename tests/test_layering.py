@@ -80,3 +80,13 @@ def test_each_contract_catches_an_upward_import(tmp_path):
         importer = "nao_lab." + path.removesuffix(".py").replace("/", ".")
         imported = statement.split()[-1]
         assert f"{importer} -> {imported}" in result.stdout, (contract["name"], result.stdout)
+
+
+def test_every_module_of_the_package_belongs_to_a_layer():
+    layers = next(c for c in _contracts() if c["id"] == "layers")["layers"]
+    named = {name.strip() for layer in layers for name in layer.split("|")}
+    package = REPO_ROOT / "nao_lab"
+    top = {f"nao_lab.{path.stem}" for path in package.glob("*.py") if path.stem != "__init__"}
+    top |= {f"nao_lab.{path.name}" for path in package.iterdir() if (path / "__init__.py").exists()}
+    assert top - named == set(), f"in no layer: {sorted(top - named)}"
+    assert named - top == set(), f"layers name what is not there: {sorted(named - top)}"

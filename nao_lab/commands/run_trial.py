@@ -9,9 +9,9 @@ import sys
 import time
 from pathlib import Path
 
+from nao_lab import status as messages
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
 from nao_lab.config import load_config
-from nao_lab.dashboard import messages
 from nao_lab.errors import ConfigError, LogReadError, RecorderError
 from nao_lab.log.reader import is_truncated
 from nao_lab.log.recorder import Recorder

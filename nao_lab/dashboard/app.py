@@ -79,10 +79,10 @@ from starlette.routing import Match
 from starlette.websockets import WebSocketDisconnect, WebSocketState
 
 from nao_lab.dashboard.live_state import LiveState
-from nao_lab.dashboard.messages import FINAL_STATES
 from nao_lab.dashboard.security import RequestGuard, TrialNotFound, check_bind, trial_file
 from nao_lab.dashboard.trials import DEFAULT_MAX_POINTS, TrialLibrary, TrialUnreadable
 from nao_lab.errors import ConfigError
+from nao_lab.status import FINAL_STATES
 
 #: The pages, scripts and styles (written for this API, shipped as package data).
 STATIC_DIR = Path(__file__).resolve().parent / "static"

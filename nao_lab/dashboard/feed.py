@@ -106,11 +106,11 @@ class DashboardFeed:
         return self._open
 
     def publish(self, message: Mapping[str, Any]) -> None:
-        """Send one message of :mod:`nao_lab.dashboard.messages`; never blocks, never raises.
+        """Send one message of :mod:`nao_lab.status`; never blocks, never raises.
 
         The dict is queued as it is and pickled by the feeder thread within ``period_s``, with
         the others of its batch: do not change it after publishing (the builders of
-        :mod:`nao_lab.dashboard.messages` make a fresh one each time).
+        :mod:`nao_lab.status` make a fresh one each time).
         """
         if not self._open or len(self._pending) >= self._max_pending:
             self._dropped += 1

@@ -1,6 +1,6 @@
 """The running trial as the dashboard server knows it: its messages folded into one state.
 
-The server process folds every message of :mod:`nao_lab.dashboard.messages` as it arrives
+The server process folds every message of :mod:`nao_lab.status` as it arrives
 (:meth:`LiveState.fold`, :meth:`LiveState.set_image`) and answers two questions from it:
 
 * :meth:`LiveState.snapshot`: everything a page needs when it opens, late included: the last
@@ -44,7 +44,7 @@ from bisect import bisect_right
 from collections.abc import Mapping
 from typing import Any
 
-from nao_lab.dashboard import messages
+from nao_lab import status as messages
 
 #: Tick fields kept as history, the columns of the plots.
 SERIES_FIELDS = ("t_s", "x_b_m", "x_d_m", "y_b_m", "y_d_m", "error_m")
@@ -102,7 +102,7 @@ class LiveState:
             return self._cursor
 
     def fold(self, message: Mapping[str, Any]) -> None:
-        """Take one message of :mod:`nao_lab.dashboard.messages` into the state.
+        """Take one message of :mod:`nao_lab.status` into the state.
 
         A message of an unknown type is counted as ignored, a malformed one as rejected;
         neither raises: a trial's bug must not take the dashboard down.

@@ -45,11 +45,11 @@ from typing import Any
 
 import numpy as np
 
-from nao_lab.dashboard.messages import ROBOT_KINDS
 from nao_lab.dashboard.security import TRIAL_NAME_PATTERN, TrialNotFound, trial_file
 from nao_lab.errors import LogReadError, NaoLabError
 from nao_lab.log.reader import decode_image, iter_log
 from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, IMAGE_TOPIC
+from nao_lab.status import ROBOT_KINDS
 
 DETECTIONS_TOPIC = "/vision/detections"
 #: Points of a trial's series answered by default; longer trials are decimated.

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from nao_lab import status as messages
 from nao_lab.clock import SimClock
 from nao_lab.config import load_config
 from nao_lab.control.ik import StanceIK, bent_knee_joints
-from nao_lab.dashboard import messages
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.trial.browser_load import BrowserLoadReport
 from nao_lab.trial.capture_lead import CaptureLead

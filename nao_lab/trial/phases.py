@@ -25,7 +25,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from nao_lab.dashboard.messages import FINAL_STATES, TRIAL_STATES
+from nao_lab.status import FINAL_STATES, TRIAL_STATES
 
 #: Name of the phase events on /trial/events.
 PHASE_EVENT_NAME = "nao_lab.trial.phase"

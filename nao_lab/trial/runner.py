@@ -39,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
+from nao_lab import status as messages
 from nao_lab.clock import Clock
 from nao_lab.control.position_controller import ControlOutput, PositionController
 from nao_lab.control.start_transition import StartTransition, plan_start_transition
-from nao_lab.dashboard import messages
 from nao_lab.errors import CameraError, NaoLabError, RecorderError, RobotConnectionError, RobotNotReadyError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
 from nao_lab.estimation.foot_contact import FootContact

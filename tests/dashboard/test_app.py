@@ -14,8 +14,8 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from nao_lab import status as messages
 from nao_lab.dashboard import app as app_module
-from nao_lab.dashboard import messages
 from nao_lab.dashboard.app import STATIC_DIR, WS_SNAPSHOT_MAX_POINTS, DashboardSettings, create_app, encode_json
 from nao_lab.dashboard.live_state import LiveState
 from nao_lab.dashboard.security import check_bind, is_loopback_host

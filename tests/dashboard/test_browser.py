@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 import pytest
 
-from nao_lab.dashboard import messages
+from nao_lab import status as messages
 
 CHROMIUM = Path("/usr/bin/chromium")
 # what chromium needs on a machine with no network beyond its package registries

@@ -20,7 +20,7 @@ import time
 
 import pytest
 
-from nao_lab.dashboard import messages
+from nao_lab import status as messages
 from nao_lab.dashboard.app import DashboardSettings, create_app
 from nao_lab.dashboard.live_state import LiveState
 from tests.dashboard.test_browser import CHROMIUM, FakeTrial, LivePage, free_port, wait_until

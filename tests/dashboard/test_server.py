@@ -19,8 +19,8 @@ import urllib.request
 
 import pytest
 
+from nao_lab import status as messages
 from nao_lab.cli import main
-from nao_lab.dashboard import messages
 from nao_lab.dashboard.feed import DashboardFeed
 from nao_lab.dashboard.server import DashboardServer
 from nao_lab.errors import ConfigError

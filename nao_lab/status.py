@@ -1,6 +1,9 @@
-"""What a trial tells the dashboard: the message types and their fields, declared once.
+"""What a running trial tells its live views: the message types and their fields, declared once.
 
-The trial (in its own process) publishes plain JSON-able dicts through a
+This module sits below both the trial and the dashboard, so that the trial builds these
+messages and the dashboard reads them without either importing the other's code (the
+dashboard imports nothing of the trial). The trial (in its own process) publishes plain
+JSON-able dicts through a
 :class:`nao_lab.dashboard.feed.DashboardFeed`; the dashboard server keeps the latest state
 and the history of a trial from them and forwards them to the browsers over WebSocket. Every
 message has a ``type``; the builders below are the only place their layout is written.
