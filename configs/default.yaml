@@ -14,6 +14,7 @@ controller:
   startup_band_m: 0.005        # use θ = x_b - x_st once |x_b - x_d| is inside this band
   switch_min_phase: 0.9        # a landing ends the step only when s >= this
   contact_height_m: 0.002      # swing sole height that counts as landed
+  loaded_contact_height_m: 0.010  # with foot pressure sensors: a swing foot they report loaded lands below this height
   lift_height_m: 0.005         # ... once it has risen above this in the step (no zero-length steps after a shove)
   theta_rate_factor: 3.0       # θ's x_b moves at most this times x_d(t)'s speed a tick (null: no limit; a shove threw s by 0.4 in a tick)
   swing_blend_phase: 0.4       # lift-off offset of the swing foot fades out by this s
@@ -49,6 +50,7 @@ trial:                         # nao-lab run-trial
   capture_lead_s: 0.011        # the synthetic camera captures this long before the tick that uses the frame (live: its start; it then follows the measured render+detect time)
   min_frame_share: 0.9         # below this share of camera frames processed the trial runs degraded, and says so
   max_lost_tick_share: 0.01    # above this share of ticks with the estimate lost, likewise
+  frame_check_s: 5.0           # the window over which the share of frames processed is judged [s]
   image_log_rate_hz: 5         # camera frames logged per second (0: none); JPEGs are stored as encoded
   live_view_fps: 10            # camera frames per second for the dashboard (a logged frame serves both)
   jpeg_quality: 80
@@ -76,6 +78,7 @@ naoqi:                         # --robot naoqi: a NAO (or nao-lab fake-naoqi) ov
   min_battery_percent: 20      # refuse to start below this charge
   fsr_contact_kg: 0.8          # a swing foot whose FSR total rises past this has landed ...
   fsr_release_kg: 0.4          # ... and is lifted again once it falls below this
+  fsr_min_total_kg: 1.5        # both feet's FSR totals below this are no robot on its feet: land by kinematics alone
 vision:                        # null or left out: the shipped default (synthetic webcam); paths relative to this file
   calibration: null            # floor calibration (nao-lab calibrate)
   feet: null                   # the feet's tags: ids, sizes, poses on the soles

@@ -82,6 +82,7 @@ class ControllerSection(_Strict):
     startup_band_m: float = Field(_C.startup_band_m, ge=0.0)
     switch_min_phase: float = Field(_C.switch_min_phase, gt=0.0, le=1.0)
     contact_height_m: float = Field(_C.contact_height_m, gt=0.0)
+    loaded_contact_height_m: float = Field(_C.loaded_contact_height_m, gt=0.0, le=0.05)
     lift_height_m: float = Field(_C.lift_height_m, gt=0.0)
     theta_rate_factor: float | None = Field(_C.theta_rate_factor, gt=0.0)
     swing_blend_phase: float = Field(_C.swing_blend_phase, ge=0.0, le=1.0)
@@ -144,6 +145,8 @@ class TrialSection(_Strict):
     # than this share of its ticks, runs degraded and says so
     min_frame_share: float = Field(0.9, ge=0.0, le=1.0)
     max_lost_tick_share: float = Field(0.01, ge=0.0, le=1.0)
+    # the window over which the share of frames processed is judged [s]
+    frame_check_s: float = Field(5.0, gt=0.0, le=60.0)
     image_log_rate_hz: float = Field(5.0, ge=0.0)
     # the dashboard's live camera: its own rate, above the log's (a logged frame serves both)
     live_view_fps: float = Field(10.0, ge=0.0, le=30.0)
@@ -190,6 +193,9 @@ class NaoqiSection(_Strict):
     min_battery_percent: float = Field(20.0, ge=0.0, le=100.0)
     fsr_contact_kg: float = Field(0.8, gt=0.0)
     fsr_release_kg: float = Field(0.4, ge=0.0)
+    # FSR totals of both feet below this are implausible for a robot on its feet (a peer that
+    # does not simulate them): the landing then uses the kinematics alone [kg]
+    fsr_min_total_kg: float = Field(1.5, ge=0.0)
 
     @model_validator(mode="after")
     def _hysteresis_is_ordered(self) -> NaoqiSection:

@@ -96,3 +96,69 @@ def test_the_stop_settings_refuse_bad_values_with_exit_2_naming_the_field(tmp_pa
     err = capsys.readouterr().err
     assert field in err and "Traceback" not in err
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").glob("*.mcap"))
+
+
+def test_every_controller_setting_can_be_set_from_a_config_and_reaches_the_controller(tmp_path):
+    """Each ControllerConfig field but the open-loop switch (a command-line flag) is in the
+    config's controller section, with the same default, and a value set there is the one the
+    controller gets."""
+    import dataclasses
+
+    from nao_lab.config import ControllerSection
+    from nao_lab.control.position_controller import ControllerConfig
+
+    runtime = {f.name: f for f in dataclasses.fields(ControllerConfig)}
+    section = ControllerSection.model_fields
+    assert set(runtime) - {"open_loop"} == set(section), "a controller setting no config can set, or a config field the controller lacks"
+    for name, field in section.items():
+        assert field.default == runtime[name].default, name
+    changed = {}
+    for name, value in ControllerSection().model_dump().items():
+        if isinstance(value, bool):
+            changed[name] = not value
+        elif isinstance(value, int):
+            changed[name] = value + 1
+        elif isinstance(value, float):
+            changed[name] = round(value * 0.9, 12) if name != "rate_hz" else 100.0
+    text = "controller:\n" + "".join(f"  {name}: {value}\n" for name, value in changed.items())
+    (tmp_path / "mine.yaml").write_text(text.replace("True", "true").replace("False", "false"))
+    controller = load_config(tmp_path / "mine.yaml").controller_config()
+    for name, value in changed.items():
+        assert getattr(controller, name) == pytest.approx(value), name
+
+
+def test_every_runner_setting_comes_from_the_config(tmp_path):
+    """A trial's runner settings are built from its config: each one that a config declares
+    (trial.* and naoqi.*), set to another value, reaches the runner; the rest are derived
+    (the run's duration and rate, the gait's footholds, the machine's priorities, whether
+    the robot has foot pressure sensors, the stall watchdog from x_d(t))."""
+    import dataclasses
+
+    from nao_lab.trial.factory import build_trial
+    from nao_lab.trial.runner import RunnerSettings
+
+    from_config = {  # RunnerSettings field: (section, field, new value)
+        "capture_lead_s": ("trial", "capture_lead_s", 0.013),
+        "settle_s": ("trial", "settle_s", 0.7),
+        "frame_check_s": ("trial", "frame_check_s", 3.0),
+        "min_frame_share": ("trial", "min_frame_share", 0.8),
+        "max_lost_tick_share": ("trial", "max_lost_tick_share", 0.02),
+        "disk_reserve_s": ("trial", "disk_reserve_s", 12.0),
+        "transition_speed_fraction": ("naoqi", "transition_speed_fraction", 0.3),
+        "fsr_contact_kg": ("naoqi", "fsr_contact_kg", 0.9),
+        "fsr_release_kg": ("naoqi", "fsr_release_kg", 0.3),
+        "fsr_min_total_kg": ("naoqi", "fsr_min_total_kg", 2.0),
+        "max_reading_age_s": ("naoqi", "max_reading_age_s", 0.05),
+        "max_stale_ticks": ("naoqi", "max_missed_deadlines", 30),
+    }
+    derived = {"duration_s", "rate_hz", "nominal_foot_y_m", "priorities", "fsr_landing", "max_step_gap_s", "robot_read_lead_s"}
+    assert {f.name for f in dataclasses.fields(RunnerSettings)} == set(from_config) | derived, "a runner setting neither a config sets nor derived"
+    sections: dict[str, dict] = {}
+    for section, name, value in from_config.values():
+        sections.setdefault(section, {})[name] = value
+    (tmp_path / "mine.yaml").write_text("".join(f"{s}:\n" + "".join(f"  {k}: {v}\n" for k, v in fields.items()) for s, fields in sections.items()))
+    parts = build_trial(load_config(tmp_path / "mine.yaml"), duration_s=1.0, realtime=False)
+    with parts.robot, parts.vision:
+        settings = parts.runner.settings
+        for runtime_name, (_, _, value) in from_config.items():
+            assert getattr(settings, runtime_name) == pytest.approx(value), runtime_name

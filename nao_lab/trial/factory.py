@@ -191,11 +191,13 @@ def build_trial(
         fsr_landing=robot_name == "naoqi",
         fsr_contact_kg=cfg.naoqi.fsr_contact_kg,
         fsr_release_kg=cfg.naoqi.fsr_release_kg,
+        fsr_min_total_kg=cfg.naoqi.fsr_min_total_kg,
         max_reading_age_s=cfg.naoqi.max_reading_age_s,
         max_stale_ticks=cfg.naoqi.max_missed_deadlines,
         max_step_gap_s=loaded.max_step_gap_s(duration_s),
         disk_reserve_s=trial.disk_reserve_s,
         min_frame_share=trial.min_frame_share,
+        frame_check_s=trial.frame_check_s,
         max_lost_tick_share=trial.max_lost_tick_share,
         priorities=priorities,
     )
