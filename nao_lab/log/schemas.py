@@ -473,6 +473,39 @@ IMAGE_TOPIC = "/camera/image"
 TF_TOPIC = "/tf"
 FOOTPRINTS_TOPIC = "/footprints"
 EVENTS_TOPIC = "/trial/events"
+#: The name (foxglove.Log ``name``) of the runner's own events on /trial/events.
+TRIAL_EVENT_NAME = "nao_lab.trial"
+#: An abort's event is named this prefix plus its reason ("nao_lab.trial.abort.tags_lost"),
+#: so that a reader takes the reason from the name, never from the text. Older logs name it
+#: TRIAL_EVENT_NAME; their text, "abort (reason): message", is all they say.
+ABORT_EVENT_PREFIX = "nao_lab.trial.abort."
+#: The runner's event when a recorded camera ran out of frames (older logs: TRIAL_EVENT_NAME
+#: and a text that begins "camera ended:").
+CAMERA_ENDED_EVENT = "nao_lab.trial.camera_ended"
+
+
+def abort_event_text(reason: str, message: str) -> str:
+    """The text of an abort's event: what Foxglove shows, and older logs' only record."""
+    return f"abort ({reason}): {message}"
+
+
+def abort_of_event(name: str, text: str) -> tuple[str, str] | None:
+    """(reason, message) of an abort's event, from its name (an older log's: from its text,
+    which :func:`abort_event_text` wrote); None for any other event."""
+    if name.startswith(ABORT_EVENT_PREFIX):
+        reason = name[len(ABORT_EVENT_PREFIX) :]
+        return reason, text.removeprefix(abort_event_text(reason, ""))
+    if name == TRIAL_EVENT_NAME and text.startswith("abort (") and "): " in text:
+        reason, _, message = text[len("abort (") :].partition("): ")
+        return reason, message
+    return None
+
+
+def is_camera_ended_event(name: str, text: str) -> bool:
+    """Whether an event says the recorded camera ran out of frames (an older log's: by its text)."""
+    return name == CAMERA_ENDED_EVENT or (name == TRIAL_EVENT_NAME and text.startswith("camera ended:"))
+
+
 BODY_SENSORS_TOPIC = "/robot/body_sensors"
 RESULT_TOPIC = "/trial/result"
 #: Version of what a trial log holds for a replay (see the module's docstring): 2 adds the

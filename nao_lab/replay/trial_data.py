@@ -20,7 +20,6 @@ planned duration and rate. Anything else is refused with :class:`LogReadError`.
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -32,7 +31,16 @@ import yaml
 from nao_lab.errors import LogReadError
 from nao_lab.gait.gait import gait_from_dict
 from nao_lab.log.reader import LogMessage, TrialLog, read_log
-from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, RESULT_TOPIC, TOPICS, stamp_ns_from_timestamp, transform_from_pose
+from nao_lab.log.schemas import (
+    EVENTS_TOPIC,
+    FOOTPRINTS_TOPIC,
+    RESULT_TOPIC,
+    TOPICS,
+    abort_of_event,
+    is_camera_ended_event,
+    stamp_ns_from_timestamp,
+    transform_from_pose,
+)
 from nao_lab.math.rotations import planar_pose
 from nao_lab.trial.metrics import Foothold
 
@@ -61,10 +69,6 @@ OPTIONAL_FIELDS: dict[str, tuple[str, ...]] = {
 
 #: The /control/status field of the latencies of the frames a tick used [ms] (logs that have it).
 FRAME_TO_COMMAND_FIELD = "frame_to_command_ms"
-#: Name of the runner's own events on /trial/events (the start phase's differ).
-TRIAL_EVENT_NAME = "nao_lab.trial"
-_ABORT_EVENT = re.compile(r"abort \((?P<reason>[^)]*)\): (?P<message>.*)", re.DOTALL)
-_CAMERA_ENDED_PREFIX = "camera ended:"
 #: The runner's nominal footholds when the log carries no gait (RunnerSettings' default) [m].
 _DEFAULT_NOMINAL_FOOT_Y_M = {"left": 0.05, "right": -0.05}
 
@@ -311,13 +315,11 @@ def _rebuild(log: TrialLog, run: dict[str, Any], by_topic: dict[str, list[LogMes
     abort_reason = abort_message = None
     camera_ended = False
     for event in by_topic[EVENTS_TOPIC]:
-        if event.message["name"] != TRIAL_EVENT_NAME:
-            continue
-        text = str(event.message["message"])
-        match = _ABORT_EVENT.fullmatch(text)
-        if match is not None and abort_reason is None:
-            abort_reason, abort_message = match.group("reason"), match.group("message")
-        elif text.startswith(_CAMERA_ENDED_PREFIX):
+        name, text = str(event.message["name"]), str(event.message["message"])
+        abort = abort_of_event(name, text)
+        if abort is not None and abort_reason is None:
+            abort_reason, abort_message = abort
+        elif is_camera_ended_event(name, text):
             camera_ended = True
 
     lateness_ms = np.array([float(m.message["lateness_ms"]) for m in status[:ticks]])

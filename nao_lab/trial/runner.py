@@ -70,7 +70,7 @@ LOGGER = logging.getLogger(__name__)
 #: GIL switch interval during a trial [s].
 GIL_SWITCH_INTERVAL_S = 0.0005
 
-#: Name of the start phase's events on /trial/events (the trial's own are "nao_lab.trial").
+#: Name of the start phase's events on /trial/events (the trial's own are schemas.TRIAL_EVENT_NAME).
 START_EVENT_NAME = "nao_lab.trial.start"
 #: Names of the event that says how the safe stop ended: the robot's sensors confirm it
 #: stands; they show it does not (or it fell); or its state is not known (a lost link, a
@@ -615,7 +615,9 @@ class TrialRunner:
                     break
                 if self._camera_ended:
                     camera_ended = True
-                    self._event(self.clock.now_ns(), "WARNING", "camera ended: the recording has no more frames; the trial stops here")
+                    self._event(
+                        self.clock.now_ns(), "WARNING", "camera ended: the recording has no more frames; the trial stops here", name=schemas.CAMERA_ENDED_EVENT
+                    )
                     break
                 tick = max(tick + 1, int((self.clock.now_ns() - start_ns) // period_ns) + 1) if lateness_ns >= period_ns else tick + 1
         except _StartAborted as stopped:
@@ -969,7 +971,7 @@ class TrialRunner:
             self._log_failure = error
             LOGGER.error("the trial log failed: %s", error)
 
-    def _event(self, stamp_ns: int, level: str, message: str, name: str = "nao_lab.trial") -> None:
+    def _event(self, stamp_ns: int, level: str, message: str, name: str = schemas.TRIAL_EVENT_NAME) -> None:
         LOGGER.info(message)
         self._record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message, name=name))
 
@@ -1081,7 +1083,7 @@ class TrialRunner:
         self.signals.stopping()
         now_ns = self.clock.now_ns()
         if abort is not None:
-            self._event(abort.stamp_ns, "ERROR", f"abort ({abort.reason}): {abort.message}")
+            self._event(abort.stamp_ns, "ERROR", schemas.abort_event_text(abort.reason, abort.message), name=schemas.ABORT_EVENT_PREFIX + abort.reason)
         self.phases.enter("stop", now_ns, abort.reason if abort else None, abort.message if abort else None)
         if abort is not None and abort.reason == "fell":
             # on the floor, a stand would be a get-up motion: leave it to the operator
