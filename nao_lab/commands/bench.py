@@ -72,6 +72,7 @@ def _rows(s: dict) -> list[tuple[str, str]]:
         ("loop lateness, logging on", f"p50 {s['loop_lateness_p50_ms']:.3f} ms, p99 {s['loop_lateness_p99_ms']:.3f} ms, overruns {s['loop_overruns']}"),
         ("loop lateness, logging off", f"p50 {s['loop_lateness_p50_ms_logging_off']:.3f} ms, p99 {s['loop_lateness_p99_ms_logging_off']:.3f} ms"),
         ("recorder cost on the loop", f"{s['recorder_cost_ms']:.3f} ms/tick (p99 {s['recorder_cost_p99_ms']:.3f})"),
+        ("log size", f"{s['log_bytes_per_s'] / 1e6:.2f} MB per second of trial (attachments aside)" if s.get("log_bytes_per_s") else "not measured"),
         ("frame to command", f"p50 {s['frame_to_command_p50_ms']:.1f} ms, p99 {s['frame_to_command_p99_ms']:.1f} ms"),
         *_browser_rows(s),
     ]

@@ -255,6 +255,7 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
     overruns = 0
     rms_x: list[float] = []
     share: list[tuple[int, int]] = []
+    log_rates: list[float] = []
     segment_s = max(2.0, duration_s / max(1, segments))
     with tempfile.TemporaryDirectory() as directory:
         for k in range(max(3, segments)):
@@ -271,6 +272,8 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
                         recorder = stack.enter_context(Recorder(Path(directory) / f"bench_{k}.mcap", metadata=parts.metadata, attachments=parts.attachments))
                         parts.runner.recorder = recorder
                     result = parts.runner.run()
+            if setup != "off":
+                log_rates.append(log_bytes_per_s(Path(directory) / f"bench_{k}.mcap"))
             lateness[setup].append(result.lateness_ms)
             frame_to_command.append(result.frame_to_command_ms)
             overruns += result.overruns
@@ -294,7 +297,21 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
         "frame_to_command_p99_ms": f2c["p99"],
         "trial_frames_processed_share": processed / captured if captured else None,
         "trial_rms_x_error_m": float(np.mean(rms_x)),
+        "log_bytes_per_s": float(np.median(log_rates)) if log_rates else None,
     }
+
+
+def log_bytes_per_s(path: Path) -> float:
+    """What a trial's log grows by per second of trial [bytes/s]: the file's bytes but its
+    attachments (a fixed part: config, calibration, layout), over the time its messages span."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    statistics = summary.statistics
+    attached = sum(index.data_size for index in summary.attachment_indexes)
+    span_s = max((statistics.message_end_time - statistics.message_start_time) * 1e-9, 1e-3)
+    return (path.stat().st_size - attached) / span_s
 
 
 class _Browsers:
