@@ -232,7 +232,9 @@ def test_a_full_disk_mid_trial_stops_before_it_is_full(tmp_path):
                 time.sleep(3.0)
                 with open(disk / "filler", "wb") as stream:
                     # all but 12 MiB: the log's own next seconds would fill it
-                    free = os.statvfs(disk).f_bavail * os.statvfs(disk).f_frsize
+                    # (at most the tmpfs's 48 MiB: a thread that outlives the test must not
+                    # fill the disk under it once it is unmounted)
+                    free = min(os.statvfs(disk).f_bavail * os.statvfs(disk).f_frsize, 48 * 1024 * 1024)
                     stream.write(b"\0" * max(free - 12 * 1024 * 1024, 0))
 
             threading.Thread(target=fill, daemon=True).start()
