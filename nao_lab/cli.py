@@ -107,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `nao-lab` console script. Returns the process exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
     command = _command_in(argv)
-    parser = build_parser(only=command) if command is not None else build_parser(only="")
+    # only="" names no subcommand: all of them by name and help line alone (--help, an error)
+    parser = build_parser(only=command if command is not None else "")
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.WARNING,

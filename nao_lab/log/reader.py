@@ -469,3 +469,19 @@ def validate_log(path: str | Path, max_problems: int = 50) -> LogValidationRepor
             except ValueError as decode_error:
                 problem(message, "$.data", f"not valid base64: {decode_error}")
     return report
+
+
+def message_bytes_per_s(path: str | Path) -> float:
+    """What a complete log grows by per second of trial [bytes/s]: the file's bytes but its
+    attachments (a fixed part: config, calibration, layout), over the time its messages span.
+    Not the disk watch's rate (:mod:`nao_lab.trial.disk`), which counts the whole file to be
+    on the safe side; this one is the format's cost, compared across formats by the bench."""
+    path = Path(path)
+    with _open(path) as stream:
+        summary = _summary_or_none(stream)
+    if summary is None or summary.statistics is None:
+        raise LogReadError("no summary (a log cut short: run nao-lab recover on it first)", path)
+    statistics = summary.statistics
+    attached = sum(index.data_size for index in summary.attachment_indexes)
+    span_s = max((statistics.message_end_time - statistics.message_start_time) * 1e-9, 1e-3)
+    return (path.stat().st_size - attached) / span_s

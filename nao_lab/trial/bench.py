@@ -246,6 +246,7 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
     every figure sees the same machine in the same run.
     """
     from nao_lab.dashboard.server import DashboardServer
+    from nao_lab.log.reader import message_bytes_per_s
     from nao_lab.log.recorder import Recorder
     from nao_lab.trial.factory import build_trial
 
@@ -273,7 +274,7 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
                         parts.runner.recorder = recorder
                     result = parts.runner.run()
             if setup != "off":
-                log_rates.append(log_bytes_per_s(Path(directory) / f"bench_{k}.mcap"))
+                log_rates.append(message_bytes_per_s(Path(directory) / f"bench_{k}.mcap"))
             lateness[setup].append(result.lateness_ms)
             frame_to_command.append(result.frame_to_command_ms)
             overruns += result.overruns
@@ -299,19 +300,6 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
         "trial_rms_x_error_m": float(np.mean(rms_x)),
         "log_bytes_per_s": float(np.median(log_rates)) if log_rates else None,
     }
-
-
-def log_bytes_per_s(path: Path) -> float:
-    """What a trial's log grows by per second of trial [bytes/s]: the file's bytes but its
-    attachments (a fixed part: config, calibration, layout), over the time its messages span."""
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as stream:
-        summary = make_reader(stream).get_summary()
-    statistics = summary.statistics
-    attached = sum(index.data_size for index in summary.attachment_indexes)
-    span_s = max((statistics.message_end_time - statistics.message_start_time) * 1e-9, 1e-3)
-    return (path.stat().st_size - attached) / span_s
 
 
 class _Browsers:

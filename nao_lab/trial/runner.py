@@ -347,7 +347,7 @@ class TrialRunner:
         self._frame_latency_ms: list[float] = []
         self._lateness_ms: list[float] = []
         self._lost_ticks = 0
-        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share, lambda: getattr(self.vision, "pid", None))
+        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share, lambda: self.vision.pid)
         self._lead = CaptureLead(settings.capture_lead_s, 1.0 / settings.rate_hz)
         self._vision_lagging = False  # the worker's last result came while it was behind
         self._camera_ended = False  # the recording played its last frame

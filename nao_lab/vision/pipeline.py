@@ -189,6 +189,7 @@ class VisionPipeline(abc.ABC):
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: none; a live
             view shows the logged frames).
         priority: The detection's priority, in words (a worker's; inline: the caller's).
+        pid: The worker process's id (None: vision runs in the caller's process).
     """
 
     driven: bool = True
@@ -199,6 +200,7 @@ class VisionPipeline(abc.ABC):
     frames_captured: int = 0
     frames_processed: int = 0
     preview_rate_hz: float = 0.0
+    pid: int | None = None
 
     def start(self) -> None:  # noqa: B027 - an optional hook: a driven source has nothing to start
         """The trial starts: a free-running source starts capturing (playback starts now)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -183,3 +184,24 @@ def test_a_message_that_is_not_json_raises_log_read_error(tmp_path: Path) -> Non
     _write_raw_log(path, [("/control/phase", "cbor", "nao_lab.Phase", "jsonschema", phase_schema)], [(0, b"\xa1\x61s\x01")])
     with pytest.raises(LogReadError, match="message on /control/phase at .* is not JSON.*'cbor'"):
         read_log(path)
+
+
+def test_the_logs_rate_is_its_bytes_but_the_attachments_over_the_span_of_its_messages(tmp_path):
+    from nao_lab.log import schemas
+    from nao_lab.log.reader import message_bytes_per_s
+    from nao_lab.log.recorder import Recorder
+
+    path = tmp_path / "trial.mcap"
+    attachment = os.urandom(200_000)  # a fixed part (incompressible): not a rate
+    start_ns = time.time_ns()
+    with Recorder(path, attachments=[("calibration.png", "image/png", attachment)]) as recorder:
+        for tick in range(101):  # 2 s at 50 Hz
+            recorder.record(schemas.EVENTS_TOPIC, start_ns + tick * 20_000_000, schemas.log_event(start_ns, "INFO", os.urandom(300).hex()))
+    size = path.stat().st_size
+    rate = message_bytes_per_s(path)
+    assert rate == pytest.approx((size - len(attachment)) / 2.0, rel=1e-6)
+    assert rate < size / 2.0 and rate > 50 * 600  # the messages' bytes (600 hex characters each), a second of them
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: size // 2])
+    with pytest.raises(LogReadError, match="no summary"):
+        message_bytes_per_s(cut)

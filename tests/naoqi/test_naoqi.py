@@ -286,9 +286,8 @@ def test_replies_slower_than_the_deadline_never_block_a_tick_and_abort_after_n(e
                 robot.send_joint_targets(JOINT_NAMES, before.positions_rad)
                 tick_s.append(time.monotonic() - began)
                 time.sleep(PERIOD_S)
-        # no tick waited for a late reply: each took far less than the reply's 300 ms (a
-        # busy machine's scheduling may hold one for 10-20 ms)
-        assert 9 <= len(tick_s) <= 11 and max(tick_s) < 0.3 / 3, tick_s
+        # no tick waited for a late reply (300 ms): each fits its control period
+        assert 9 <= len(tick_s) <= 11 and max(tick_s) < PERIOD_S, tick_s
     finally:
         control.set_reply_delay(0.0)
     time.sleep(0.7)

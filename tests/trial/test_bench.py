@@ -232,19 +232,3 @@ def test_bad_arguments_exit_2_in_one_line(capsys, argv):
     assert len(errors) == 1, err
     assert errors[0].startswith("nao-lab bench: error:")
     assert "--trial-duration" in errors[0] and argv[-1] in errors[0]
-
-
-def test_the_logs_rate_is_its_bytes_but_the_attachments_over_the_span_of_its_messages(tmp_path):
-    from nao_lab.log import schemas
-    from nao_lab.log.recorder import Recorder
-
-    path = tmp_path / "trial.mcap"
-    attachment = os.urandom(200_000)  # a fixed part (incompressible): not a rate
-    start_ns = time.time_ns()
-    with Recorder(path, attachments=[("calibration.png", "image/png", attachment)]) as recorder:
-        for tick in range(101):  # 2 s at 50 Hz
-            recorder.record(schemas.EVENTS_TOPIC, start_ns + tick * 20_000_000, schemas.log_event(start_ns, "INFO", os.urandom(300).hex()))
-    size = path.stat().st_size
-    rate = bench.log_bytes_per_s(path)
-    assert rate == pytest.approx((size - len(attachment)) / 2.0, rel=1e-6)
-    assert rate < size / 2.0 and rate > 50 * 600  # the messages' bytes (600 hex characters each), a second of them
