@@ -380,6 +380,11 @@ class LibraryGait:
     path: Path
     speed_m_s: float
 
+    @property
+    def name(self) -> str:
+        """What a user calls it: its file's name without the suffix (``default``, ``walk_0.03_m_s``)."""
+        return self.path.stem
+
 
 def gait_library() -> list[LibraryGait]:
     """The shipped gait library, by increasing design speed."""
@@ -400,6 +405,29 @@ def gait_library() -> list[LibraryGait]:
 def nearest_library_gait(speed_m_s: float) -> LibraryGait:
     """The library's gait designed for the speed closest to ``speed_m_s`` [m/s] (the slower on a tie)."""
     return min(gait_library(), key=lambda g: abs(g.speed_m_s - speed_m_s))
+
+
+def resolve_gait(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
+    """The gait file a user names: a file of theirs, else a library gait, from any directory.
+
+    A file wins (a relative path is taken from ``relative_to``, else the current directory);
+    otherwise the library's gait whose name it is (``default``), or whose shipped path it ends
+    (``default.yaml``, ``gaits/default.yaml``, ``configs/gaits/default.yaml``, as the shipped
+    config and the source tree write it).
+
+    Raises:
+        ConfigError: Neither; the message lists the library's names.
+    """
+    written = Path(name_or_path).expanduser()
+    path = written if written.is_absolute() or relative_to is None else relative_to / written
+    if path.is_file():
+        return path
+    library = gait_library()
+    if not written.is_absolute():
+        for entry in library:
+            if str(name_or_path) == entry.name or entry.path.parts[-len(written.parts) :] == written.parts:
+                return entry.path
+    raise ConfigError(f"gait file not found, nor a gait of the library ({', '.join(g.name for g in library)})", path=path)
 
 
 def load_config(path: str | Path | None = None, check_duration_s: float = 120.0) -> LoadedConfig:
@@ -432,10 +460,8 @@ def load_config(path: str | Path | None = None, check_duration_s: float = 120.0)
     except ConfigError as error:
         raise ConfigError(str(error), path=path) from None
     if "gait" in raw:
-        # the gait the user wrote is relative to the user's file, and always wins
-        gait_path = Path(config.gait).expanduser()
-        if not gait_path.is_absolute():
-            gait_path = path.parent / gait_path
+        # the gait the user wrote (a file relative to the user's file, or a library gait's name) always wins
+        gait_path = resolve_gait(config.gait, relative_to=path.parent)
     else:
         # none written: the shipped library's gait designed for the speed closest to x_d's mean
         duration_s = config.trial.duration_s

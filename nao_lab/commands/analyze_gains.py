@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from nao_lab.commands.common import print_json, print_table
-from nao_lab.config import load_config
+from nao_lab.config import load_config, resolve_gait
 from nao_lab.control.stability import IMPACT_INVARIANCE_TOLERANCE, stability_report
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
 from nao_lab.gait.gait import load_gait
@@ -30,7 +30,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--kp", type=float, default=PAPER_KP, help=f"Kp (default {PAPER_KP:g})")
     parser.add_argument("--kd", type=float, default=PAPER_KD, help=f"Kd (default {PAPER_KD:g})")
-    parser.add_argument("--gait", metavar="FILE", help="gait file (default: the config's)")
+    parser.add_argument("--gait", metavar="GAIT", help="a gait file, or a library gait's name such as walk_0.03_m_s (default: the config's)")
     parser.add_argument("--config", help="experiment config (default: the embedded configs/default.yaml)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(run=run)
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     """Compute and print the conditions; 1 when one fails."""
     gains = Gains(args.kp, args.kd)
     loaded = load_config(args.config)
-    gait = load_gait(args.gait) if args.gait else loaded.gait
+    gait = load_gait(resolve_gait(args.gait)) if args.gait else loaded.gait
     report = stability_report(NaoModel(robot_params(loaded.config.robot.version)), gait, loaded.xd, gains)
     if args.json:
         print_json(dict(report.to_dict(), gait=gait.name))

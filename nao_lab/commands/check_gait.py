@@ -6,6 +6,7 @@ import argparse
 import math
 
 from nao_lab.commands.common import print_json, print_table
+from nao_lab.config import resolve_gait
 from nao_lab.control.feasibility import check_gait
 from nao_lab.errors import ConfigError
 from nao_lab.gait.gait import load_gait
@@ -19,7 +20,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "check-gait",
         description="Check a gait on the full model: joint limits, ZMP (RNEA), flat stance, impact invariance (Eq. 13). Exits 1 when any check fails.",
     )
-    parser.add_argument("file", help="gait YAML file")
+    parser.add_argument("file", metavar="GAIT", help="a gait YAML file, or a library gait's name (default, walk_0.02_m_s, ...; see configs/gaits/library.yaml)")
     parser.add_argument("--speed", type=float, default=0.04, help="walking speed x_d' [m/s] (default 0.04)")
     parser.add_argument("--robot-version", default="V6", choices=VERSIONS)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -30,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     """Check the gait; exit 0 when feasible, 1 when not."""
     if not (math.isfinite(args.speed) and 0 < args.speed <= 0.2):
         raise ConfigError(f"--speed must be in (0, 0.2] m/s, got {args.speed}")
-    gait = load_gait(args.file)
+    gait = load_gait(resolve_gait(args.file))
     report = check_gait(NaoModel(robot_params(args.robot_version)), gait, args.speed)
     if args.json:
         print_json(report.to_dict())

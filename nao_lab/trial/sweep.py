@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from nao_lab.config import default_config_path, load_config
+from nao_lab.config import default_config_path, load_config, resolve_gait
 from nao_lab.errors import ConfigError, MissingDependencyError
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.yaml_io import read_yaml
@@ -103,7 +103,9 @@ def base_config(path: str | Path | None) -> dict:
         for key in field_path[:-1]:
             section = section.get(key) if isinstance(section, dict) else None
         value = section.get(field_path[-1]) if isinstance(section, dict) else None
-        if isinstance(value, str) and not Path(value).expanduser().is_absolute():
+        if isinstance(value, str) and field_path == ("gait",):
+            section["gait"] = str(resolve_gait(value, relative_to=path.parent).resolve())  # a file beside the config, or a library gait's name
+        elif isinstance(value, str) and not Path(value).expanduser().is_absolute():
             section[field_path[-1]] = str((path.parent / Path(value).expanduser()).resolve())
     return raw
 
@@ -116,8 +118,8 @@ def with_values(raw: dict, values: dict[str, object]) -> dict:
     out = json.loads(json.dumps(raw))
     for name, value in values.items():
         keys = name.split(".")
-        if keys == ["gait"] and isinstance(value, str) and not Path(value).expanduser().is_absolute():
-            value = str(Path(value).expanduser().resolve())
+        if keys == ["gait"] and isinstance(value, str):
+            value = str(resolve_gait(value).resolve())  # a file from here, or a library gait's name
         section = out
         for key in keys[:-1]:
             section = section.setdefault(key, {})
