@@ -14,8 +14,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from nao_lab.commands.common import writable_file
 from nao_lab.control.feasibility import check_gait
 from nao_lab.control.gait_design import GaitDesign, gait_from_design, lipm_sway, optimise_design
+from nao_lab.errors import ConfigError
 from nao_lab.model.nao_model import NaoModel
 
 
@@ -31,6 +33,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--zmp-inset", type=float, default=0.015, help="ZMP inside the foot centre line [m]")
     parser.add_argument("--optimise", action="store_true")
     args = parser.parse_args(argv)
+    try:
+        output = writable_file(args.output, "--output")  # refused before the design is optimised
+    except ConfigError as error:
+        raise SystemExit(f"design_gait: {error}") from None
 
     model = NaoModel()
     com_height_m = args.base_height - 0.047  # CoM sits ~47 mm below the torso origin
@@ -50,8 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{report.impact_position_residual:.1e} / {report.impact_velocity_residual:.1e}.\n"
         f"Rows: outputs f(s) (see nao_lab/control/outputs.py for frames); columns a_0 .. a_6."
     )
-    gait.save(args.output, header)
-    print(f"wrote {args.output}: feasible={report.feasible}, ZMP margin {report.zmp_margin_m * 1000:.1f} mm")
+    gait.save(output, header)
+    print(f"wrote {output}: feasible={report.feasible}, ZMP margin {report.zmp_margin_m * 1000:.1f} mm")
     for failure in report.failures:
         print(f"  fails: {failure}")
     return 0 if report.feasible else 1

@@ -22,6 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from nao_lab.commands.common import writable_file
+from nao_lab.errors import ConfigError
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.layout import default_layout, load_layout
 from nao_lab.vision.tag36h11 import PRINTED_OVER_SIZE, tag_image
@@ -138,7 +140,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", required=True, help="output .pdf, or .png (one file per page: name_1.png, ...)")
     parser.add_argument("--dpi", type=float, default=600.0, help="resolution (default 600)")
     args = parser.parse_args(argv)
-    output = Path(args.output)
+    try:
+        output = writable_file(args.output, "--output")  # refused before the pages are rendered
+    except ConfigError as error:
+        raise SystemExit(f"make_tag_sheet: {error}") from None
     pages = [render_page(page, args.dpi) for page in layout_pages(tags_to_print(args.layout, args.feet))]
     if output.suffix.lower() == ".pdf":
         write_pdf(pages, output, args.dpi)

@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the calibration; 0 on success."""
     import cv2
 
-    from nao_lab.commands.common import default_output_path, print_json, print_table
+    from nao_lab.commands.common import default_output_path, print_json, print_table, writable_file
     from nao_lab.vision.annotate import annotate_calibration
     from nao_lab.vision.calibration import DEFAULT_MAX_RMS_MM, calibrate_floor, save_calibration
     from nao_lab.vision.camera import EndOfStream
@@ -97,6 +97,9 @@ def run(args: argparse.Namespace) -> int:
     max_rms_mm = DEFAULT_MAX_RMS_MM if args.max_rms_mm is None else args.max_rms_mm
     if not max_rms_mm > 0:
         raise ConfigError(f"--max-rms-mm must be positive, got {args.max_rms_mm}")
+    # checked before the camera is read: a calibration that cannot be written is refused at once
+    output = writable_file(args.output or default_output_path("calibration", "floor", ".yaml"), "--output")
+    annotated = writable_file(args.annotated or output.with_suffix(".png"), "--annotated")
     layout = load_layout(args.layout) if args.layout else default_layout()
     intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
     with TagDetector(quad_decimate=2.0, nthreads=2) as detector:
@@ -123,11 +126,7 @@ def run(args: argparse.Namespace) -> int:
     if args.estimate_focal and intrinsics is not None:
         raise ConfigError("--estimate-focal and --intrinsics exclude each other: the intrinsics give the focal length")
     calibration = calibrate_floor(detections, layout, image_size, intrinsics, max_rms_mm=max_rms_mm, source=source, estimate_focal=args.estimate_focal)
-    output = Path(args.output) if args.output else default_output_path("calibration", "floor", ".yaml")
-    output.parent.mkdir(parents=True, exist_ok=True)
     save_calibration(calibration, output)
-    annotated = Path(args.annotated) if args.annotated else output.with_suffix(".png")
-    annotated.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(annotated), annotate_calibration(image, calibration, detections, layout), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise ConfigError("cannot write the annotated image", annotated)
     summary = {**calibration.summary(), "output": str(output), "annotated": str(annotated)}

@@ -94,13 +94,14 @@ def run(args: argparse.Namespace) -> int:
     """Calibrate and write the YAML; 0 on success."""
     import cv2
 
-    from nao_lab.commands.common import print_json, print_table
+    from nao_lab.commands.common import print_json, print_table, writable_file
     from nao_lab.vision.file_camera import IMAGE_SUFFIXES
     from nao_lab.vision.intrinsics import CameraIntrinsics, save_intrinsics
 
     board = _parse_board(args.board)
     if not args.square_mm > 0:
         raise ConfigError(f"--square-mm must be positive, got {args.square_mm}")
+    output = writable_file(args.output, "--output")  # refused before the images are read, not after the fit
     folder = Path(args.folder)
     if not folder.is_dir():
         raise CameraError(f"image folder {folder} not found")
@@ -137,8 +138,6 @@ def run(args: argparse.Namespace) -> int:
             residual_mm=None,
         )
     intrinsics = CameraIntrinsics(camera_matrix, dist_coeffs.reshape(-1), size)
-    output = Path(args.output)
-    output.parent.mkdir(parents=True, exist_ok=True)
     save_intrinsics(intrinsics, output, extra={"rms_reprojection_px": round(float(rms_px), 4), "views": len(used), "pattern": args.pattern})
     summary = {
         "views": len(used),

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
 import sys
+import tempfile
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -26,6 +29,74 @@ def default_output_path(directory: str | Path, name: str, suffix: str) -> Path:
         count += 1
         path = Path(directory) / f"{stem}-{count}{suffix}"
     return path
+
+
+def writable_dir(path: str | Path, flag: str) -> Path:
+    """``path`` as a directory the command can write into: created (parents included) and
+    proven writable by a probe file, created and removed. Called before any work, so that a
+    bad output is refused in one line before a robot moves, a sweep runs or a figure is drawn.
+
+    Raises:
+        ConfigError: ``path`` or a parent is a file, or the directory cannot be created or
+            written in (permission, a read-only file system); the message names ``flag``,
+            ``path`` and why.
+    """
+    directory = Path(path).expanduser()
+    reason = _unwritable(directory, directory)
+    if reason is not None:
+        raise ConfigError(f"cannot write {flag} {path}: {reason}")
+    return directory
+
+
+def writable_file(path: str | Path, flag: str) -> Path:
+    """``path`` as a file the command can write: its directory made and proven writable by
+    :func:`writable_dir`'s probe, and the path not a directory nor a read-only file.
+
+    Raises:
+        ConfigError: As :func:`writable_dir`, or ``path`` is a directory or a file that cannot
+            be written.
+    """
+    file = Path(path).expanduser()
+    if file.is_dir():
+        reason = "it is a directory; name a file"
+    else:
+        reason = _unwritable(file.parent, file)
+        if reason is None and file.exists() and not os.access(file, os.W_OK):
+            reason = "it exists and is read-only (permission denied)"
+    if reason is not None:
+        raise ConfigError(f"cannot write {flag} {path}: {reason}")
+    return file
+
+
+def _unwritable(directory: Path, named: Path) -> str | None:
+    """Why no file can be created in ``directory`` (made first), or None when one can; the
+    culprit is called "it" when it is ``named``, the path the user gave."""
+
+    def call(culprit: Path) -> str:
+        return "it" if culprit == named else str(culprit)
+
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # something that is not a directory has its name
+        return f"{call(directory)} {'is a file' if directory.is_file() else 'exists'}, not a directory"
+    except NotADirectoryError:
+        parent = next((p for p in directory.parents if p.exists() and not p.is_dir()), directory.parent)
+        return f"{call(parent)} is a file, not a directory"
+    except OSError as error:
+        return f"cannot create {call(directory)} ({_why(error)})"
+    try:
+        descriptor, probe = tempfile.mkstemp(prefix=".nao-lab-probe-", dir=directory)
+        os.close(descriptor)
+        os.unlink(probe)
+    except OSError as error:
+        return f"cannot create files in {call(directory)} ({_why(error)})"
+    return None
+
+
+def _why(error: OSError) -> str:
+    """The cause of an OS error in the words a user looks for."""
+    words = {errno.EACCES: "permission denied", errno.EPERM: "permission denied", errno.EROFS: "read-only file system", errno.ENOSPC: "no space left"}
+    return words.get(error.errno, (error.strerror or str(error)).lower())
 
 
 def positive_duration(value: float | None, flag: str = "--duration") -> float | None:

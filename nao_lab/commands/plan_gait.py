@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from nao_lab.commands.common import print_json, print_table
+from nao_lab.commands.common import print_json, print_table, writable_file
 from nao_lab.control.gait_optimisation import GaitPlan, GaitProblem, plan_gait
 from nao_lab.errors import ConfigError, InfeasibleGaitError
 from nao_lab.model.nao_model import NaoModel
@@ -68,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     if args.clearance <= 0:
         raise ConfigError(f"--clearance must be a positive height [m], got {args.clearance}")
-    output = Path(args.output) if args.output else None
+    # checked before the optimisation: a gait file that cannot be written is refused at once
+    output = writable_file(args.output, "--output") if args.output else None
     name = args.name or (output.stem if output else "planned")
     problem = GaitProblem(args.step_length, args.step_time, args.clearance, zmp_target_m=args.zmp_target, max_iterations=args.max_iterations, seed=args.seed)
 

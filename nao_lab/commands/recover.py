@@ -32,10 +32,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Recover and print the counts; 0 on success."""
-    from nao_lab.commands.common import print_json, print_table
+    from nao_lab.commands.common import print_json, print_table, writable_file
     from nao_lab.log.recover import DestinationExistsError, recover_log
 
-    output = Path(args.output).expanduser()
+    output = writable_file(args.output, "--output")
     try:
         report = recover_log(Path(args.source).expanduser(), output, overwrite=args.force)
     except DestinationExistsError:

@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from nao_lab.commands.common import print_json, print_table
+from nao_lab.commands.common import print_json, print_table, writable_dir
 from nao_lab.errors import ConfigError
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.replay.figures import mode_label, write_trial_figures
@@ -59,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--tolerance must be a non-negative number, got {args.tolerance}", field="--tolerance")
     if args.rerun and args.calibration:
         raise ConfigError("--rerun and --calibration are two replays: give one", field="--calibration")
+    if args.plots:  # checked before the log is read: figures that cannot be written are refused at once
+        writable_dir(args.plots, "--plots")
     if args.rerun:
         return _rerun(args)
     if args.calibration:
@@ -76,6 +78,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _rerun(args: argparse.Namespace) -> int:
+    if args.config is not None and not args.plots and Path(args.log).parent.is_dir():
+        # the counterfactual's figure goes beside the log: checked before the re-run, not after it
+        writable_dir(Path(args.log).parent, "--plots")
     result = rerun_log(args.log, args.config, args.tolerance)
     summary = result.summary()
     if args.config is not None or args.plots:

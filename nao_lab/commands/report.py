@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from nao_lab.commands.common import print_table
+from nao_lab.commands.common import print_table, writable_dir
 from nao_lab.replay.report import write_report
 
 
@@ -22,7 +22,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the report; exit 0 (no logs, or a log that cannot be read: exit 2)."""
-    report = write_report(args.logs, args.output)
+    # checked before the logs are replayed: a directory that cannot be written is refused at once
+    report = write_report(args.logs, writable_dir(args.output, "--output"))
     rows = [(row["trial"], _row_line(row)) for row in report.rows]
     rows += [("table", f"{report.markdown_path}, {report.csv_path}"), ("figures", ", ".join(str(p) for p in report.figure_paths) or "none")]
     print_table(rows, f"nao-lab report: {len(report.rows)} trial{'s' if len(report.rows) != 1 else ''}")

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from nao_lab import status as messages
-from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
+from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table, writable_dir
 from nao_lab.config import load_config
 from nao_lab.errors import ConfigError, LogReadError, RecorderError
 from nao_lab.log.reader import is_truncated
@@ -103,7 +103,6 @@ def run(args: argparse.Namespace) -> int:
     """Run the trial; exit 0 when it completed, 1 when it aborted, 130 when interrupted."""
     duration = positive_duration(args.duration)
     loaded = load_config(args.config)
-    output_dir = Path(args.output)
     if args.dashboard_port is not None and not 0 <= args.dashboard_port <= 65535:
         raise ConfigError(f"--dashboard-port {args.dashboard_port} is out of range 0..65535", field="--dashboard-port")
     if args.render and args.robot != "mujoco":
@@ -112,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         import os
 
         os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering: MuJoCo picks its GL when first imported
+    output_dir = writable_dir(args.output, "--output")  # a log that cannot be written is refused before the robot is reached
     progress = _ProgressLine(enabled=True)
     # built first: a bad input is refused, in one line, before anything starts
     parts = build_trial(
@@ -139,7 +139,6 @@ def run(args: argparse.Namespace) -> int:
             video.sample(status.t_s)
 
         parts.runner.on_tick = tick
-    output_dir.mkdir(parents=True, exist_ok=True)
     # room for the log at the rate trials here have logged (exit 2 before anything moves)
     parts.runner.log_rate_bytes_s = check_room(output_dir, parts.runner.settings.duration_s + _LOG_MARGIN_S, loaded.config.trial.disk_reserve_s)
     # Ctrl-C and SIGTERM ask for the safe stop from here to the end, never interrupt it
@@ -163,7 +162,6 @@ def _dashboard(args: argparse.Namespace, output_dir: Path):
     """
     from nao_lab.dashboard.server import DashboardServer
 
-    output_dir.mkdir(parents=True, exist_ok=True)
     port = DEFAULT_DASHBOARD_PORT if args.dashboard_port is None else args.dashboard_port
     if args.dashboard_port is None and not _port_free(port):
         port = 0

@@ -8,10 +8,9 @@ named); 2 for bad input.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from nao_lab.commands.analyze_gains import stability_rows
-from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table
+from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table, writable_file
 from nao_lab.commands.progress import ProgressBar
 from nao_lab.config import load_config
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
@@ -57,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     if args.model == "full-order":
         return run_full_order(args, duration)
     loaded = load_config(args.config)
+    # checked before the walk: a figure that cannot be written is refused at once, not after it
+    figure_path = None if args.no_plot else writable_file(args.plot or default_output_path("trials", "simulate", ".png"), "--plot")
     with ProgressBar("simulate", enabled=None if not args.json else False) as progress:
         result = run_simulation(loaded, duration, args.open_loop, args.seed, progress, robot_name=args.robot)
     runs = [("open loop" if result.open_loop else "closed loop", result)]
@@ -64,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
         other = run_simulation(loaded, duration, not args.open_loop, args.seed, robot_name=args.robot)
         runs.append(("open loop" if other.open_loop else "closed loop", other))
     metrics = dict(result.metrics, open_loop=result.open_loop, seed=args.seed if args.seed is not None else loaded.config.simulate.seed)
-    if not args.no_plot:
-        path = args.plot or default_output_path("trials", "simulate", ".png")
+    if figure_path is not None:
+        path = figure_path
         title = f"{loaded.config.name}: x_d(t) tracking on the {'MuJoCo physics NAO' if args.robot == 'mujoco' else 'kinematic mock'}"
         plot_path = plot_tracking(
             path,
@@ -115,19 +116,21 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
     """`simulate --model full-order`: Eq. (15) on the hybrid model; 1 when a condition fails."""
     gains = Gains(args.kp, args.kd)
     loaded = load_config(args.config)
+    # checked before the simulation: a log or figure that cannot be written is refused at once
+    log_path = None if args.no_log else writable_file(args.log or default_output_path("trials", f"{loaded.config.name}_full_order", ".mcap"), "--log")
+    plot_stem = None if args.no_plot else writable_file(args.plot or default_output_path("trials", "simulate", ".png"), "--plot").with_suffix("")
     with ProgressBar("simulate", enabled=None if not args.json else False) as progress:
         result = run_full_order_simulation(loaded, duration, gains, progress=progress)
     summary = result.summary()
-    if not args.no_log:
-        log_path = args.log or default_output_path("trials", f"{loaded.config.name}_full_order", ".mcap")
+    if log_path is not None:
         summary["log_path"] = str(record_full_order_log(log_path, loaded, result, gains))
-    if not args.no_plot:
+    if plot_stem is not None:
         runs = [TrackedRun("full-order (Eq. 15)", result.times_s, result.x_base_m, result.x_desired_m, result.footholds, result.y_base_m)]
         if args.compare:  # as the paper's Fig. 2 draws MATLAB beside Webots
             other = run_simulation(loaded, duration, False, args.seed)
             runs.append(TrackedRun("IK-adapted, kinematic mock", other.times_s, other.x_base_m, other.x_desired_m, other.footholds, other.y_base_m))
             runs.append(_physics_run(loaded, result.metrics["duration_s"]))
-        stem = Path(args.plot).with_suffix("") if args.plot else default_output_path("trials", "simulate", "")
+        stem = plot_stem
         title = f"{loaded.config.name}: x_d(t) tracking, full-order model, Kp = {gains.kp:g}, Kd = {gains.kd:g}"
         paths = plot_x_tracking(stem, runs, title) + plot_footholds(
             stem.with_name(stem.name + "_footholds"), runs, {side: loaded.gait.nominal_foot_y_m(side) for side in ("left", "right")}, title

@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
-from nao_lab.commands.common import positive_duration, print_json, print_table, utc_stamp
+from nao_lab.commands.common import positive_duration, print_json, print_table, utc_stamp, writable_dir
 from nao_lab.errors import ConfigError
 from nao_lab.trial.sweep import grid, parse_parameter, plan_trials, plot_sweep, run_sweep, sample, summarise, write_rows
 
@@ -52,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         combinations = grid(parameters) if parameters else [{}]
     trials = plan_trials(args.config, combinations, args.robot, args.duration)
+    directory = writable_dir(args.output, "--output")  # before the sweep runs: its results must have somewhere to go
     names = [p.name for p in parameters]
     where = f"Dask at {args.dask}" if args.dask else f"{args.workers or 'all'} local worker(s)"
     print(f"nao-lab sweep: {len(trials)} trials of {args.duration:g} s on the {args.robot} robot, {where}", file=sys.stderr)
@@ -74,8 +74,6 @@ def run(args: argparse.Namespace) -> int:
     rows = run_sweep(trials, args.workers, args.dask, progress)
     wall_s = time.perf_counter() - began
     summary = dict(summarise(rows, names), wall_s=wall_s, robot=args.robot, duration_s=args.duration)
-    directory = Path(args.output)
-    directory.mkdir(parents=True, exist_ok=True)
     stem = directory / f"{utc_stamp()}_sweep"
     csv_path, json_path = stem.with_suffix(".csv"), stem.with_suffix(".json")
     write_rows(rows, csv_path, json_path, summary)

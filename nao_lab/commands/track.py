@@ -59,7 +59,7 @@ def _number(value: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Track and write the CSV; 0 on success."""
-    from nao_lab.commands.common import print_json, print_table
+    from nao_lab.commands.common import print_json, print_table, writable_file
     from nao_lab.commands.progress import ProgressBar
     from nao_lab.vision.calibration import load_calibration
     from nao_lab.vision.camera import EndOfStream
@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--max-frames must be >= 1, got {args.max_frames}")
     if not args.fps > 0:
         raise ConfigError(f"--fps must be positive, got {args.fps}")
+    output = writable_file(args.output, "--output")  # refused before the video is decoded, not after it
     calibration = load_calibration(args.calibration)
     feet = load_feet(args.feet) if args.feet else default_feet()
     if args.layout:
@@ -88,8 +89,6 @@ def run(args: argparse.Namespace) -> int:
         raise CameraError(f"{source} is neither a video file nor an image folder")
     method = args.method or ("plane" if calibration.has_pose else "floor")
     total = camera.frame_count if args.max_frames is None else min(args.max_frames, camera.frame_count or args.max_frames)
-    output = Path(args.output)
-    output.parent.mkdir(parents=True, exist_ok=True)
     counts = {side: 0 for side in SIDES}
     frames = 0
     started = time.perf_counter()

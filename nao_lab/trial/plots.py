@@ -3,6 +3,7 @@ footholds against the path."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +15,10 @@ from nao_lab.trial.metrics import Foothold
 #: The file formats of :func:`plot_x_tracking` and :func:`plot_footholds`.
 FIGURE_FORMATS = ("png", "svg")
 _FOOT_MARKERS = {"left": "^", "right": "v"}
+#: Columns of a legend below the axes: two of a trial's name and mode fit 8 in at 8 pt.
+_LEGEND_COLUMNS = 2
+#: Height of one row of such a legend [in].
+_LEGEND_ROW_IN = 0.2
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,18 @@ def _save(figure, plt, stem: str | Path, formats: Sequence[str]) -> list[Path]:
     return paths
 
 
+def _legend_height_in(entries: int) -> float:
+    """What a legend of ``entries`` below the axes adds to a figure's height [in]: the figure
+    grows with the trials instead of the axes shrinking into a strip."""
+    return _LEGEND_ROW_IN * math.ceil(entries / _LEGEND_COLUMNS)
+
+
+def _legend_below(figure, handles: list) -> None:
+    """The figure's one legend, outside the axes and below them, where it covers no curve and
+    constrained layout makes room for it."""
+    figure.legend(handles=handles, loc="outside lower center", ncol=_LEGEND_COLUMNS, fontsize=8, frameon=False)
+
+
 def plot_x_tracking(stem: str | Path, runs: Sequence[TrackedRun], title: str = "", formats: Sequence[str] = FIGURE_FORMATS) -> list[Path]:
     """Fig. 2a / Fig. 4: x_b and x_d(t) against t, and the error x_b - x_d [mm] below.
 
@@ -72,23 +89,28 @@ def plot_x_tracking(stem: str | Path, runs: Sequence[TrackedRun], title: str = "
         The written paths.
     """
     plt = _pyplot()
-    figure, (ax_x, ax_error) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True, gridspec_kw={"height_ratios": [3, 2]})
+    from matplotlib.lines import Line2D
+
+    figure, (ax_x, ax_error) = plt.subplots(
+        2, 1, figsize=(8, 6.5 + _legend_height_in(len(runs) + 2)), sharex=True, layout="constrained", gridspec_kw={"height_ratios": [3, 2]}
+    )
     one = len(runs) == 1
     for i, run in enumerate(runs):
         color = f"C{i}"
-        ax_x.plot(run.times_s, run.x_desired_m, "--", color="k" if one else color, linewidth=1.2, label="$x_d(t)$" + ("" if one else f" {run.label}"))
-        ax_x.plot(run.times_s, run.x_base_m, color=color, linewidth=1.2, label=f"$x_b(t)$ {run.label}")
-        ax_error.plot(run.times_s, 1e3 * (np.asarray(run.x_base_m) - np.asarray(run.x_desired_m)), color=color, linewidth=1.0, label=run.label)
+        ax_x.plot(run.times_s, run.x_desired_m, "--", color="k" if one else color, linewidth=1.2)
+        ax_x.plot(run.times_s, run.x_base_m, color=color, linewidth=1.2)
+        ax_error.plot(run.times_s, 1e3 * (np.asarray(run.x_base_m) - np.asarray(run.x_desired_m)), color=color, linewidth=1.0)
     ax_x.set_ylabel("position along $X_W$ [m]")
     ax_x.set_title("(a) global-position tracking of $x_d(t)$")
     ax_x.grid(alpha=0.3)
-    ax_x.legend(loc="upper left", fontsize=8)
     ax_error.axhline(0.0, color="k", linewidth=0.8)
     ax_error.set_xlabel("t [s]")
     ax_error.set_ylabel("$x_b - x_d$ [mm]")
     ax_error.grid(alpha=0.3)
-    if not one:
-        ax_error.legend(loc="best", fontsize=8)
+    # line styles once, then one colour per run: 2 + N entries, not 3N over the curves
+    handles = [Line2D([], [], color="k", linestyle="--", label="$x_d(t)$"), Line2D([], [], color="k", label="$x_b(t)$")]
+    handles += [Line2D([], [], color=f"C{i}", label=run.label) for i, run in enumerate(runs)]
+    _legend_below(figure, handles)
     if title:
         figure.suptitle(title)
     return _save(figure, plt, stem, formats)
@@ -111,31 +133,33 @@ def plot_footholds(
         The written paths.
     """
     plt = _pyplot()
-    figure, ax = plt.subplots(figsize=(8, 5.5), constrained_layout=True)
-    ax.axhline(0.0, color="k", linestyle="--", linewidth=1.2, label="path $G_d$ ($Y_W$ = 0)")
+    from matplotlib.lines import Line2D
+
+    figure, ax = plt.subplots(figsize=(8, 5.5 + _legend_height_in(len(runs) + 4)), layout="constrained")
+    ax.axhline(0.0, color="k", linestyle="--", linewidth=1.2)
     for side in ("left", "right"):
-        ax.axhline(nominal_foot_y_m[side], color="0.5", linestyle=":", linewidth=1.0, label=f"nominal {side} foot line")
+        ax.axhline(nominal_foot_y_m[side], color="0.5", linestyle=":", linewidth=1.0)
     for i, run in enumerate(runs):
         color = f"C{i}"
         if run.y_base_m is not None:
-            ax.plot(run.x_base_m, run.y_base_m, color=color, linewidth=0.8, alpha=0.5, label=f"base {run.label}")
+            ax.plot(run.x_base_m, run.y_base_m, color=color, linewidth=0.8, alpha=0.5)
         for side in ("left", "right"):
             feet = [f for f in run.footholds if f.side == side]
             if feet:
-                ax.plot(
-                    [f.x_m for f in feet],
-                    [f.y_m for f in feet],
-                    _FOOT_MARKERS[side],
-                    color=color,
-                    markersize=6,
-                    linestyle="none",
-                    label=f"{side} foot {run.label}",
-                )
+                ax.plot([f.x_m for f in feet], [f.y_m for f in feet], _FOOT_MARKERS[side], color=color, markersize=6, linestyle="none")
     ax.set_xlabel("$X_W$ [m]")
     ax.set_ylabel("$Y_W$ [m]")
     ax.set_title("(b) footholds against the path")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=8, ncol=3)  # below: the feet fill the axes
+    # the lines and markers once, then one colour per run (its base path and its feet): 4 + N
+    # entries, not 2 + 3N
+    handles = [
+        Line2D([], [], color="k", linestyle="--", linewidth=1.2, label="path $G_d$ ($Y_W$ = 0)"),
+        Line2D([], [], color="0.5", linestyle=":", linewidth=1.0, label="nominal foot lines"),
+        *(Line2D([], [], color="0.3", marker=_FOOT_MARKERS[side], markersize=6, linestyle="none", label=f"{side} foot") for side in ("left", "right")),
+        *(Line2D([], [], color=f"C{i}", linewidth=1.5, label=run.label) for i, run in enumerate(runs)),
+    ]
+    _legend_below(figure, handles)
     if title:
         figure.suptitle(title)
     return _save(figure, plt, stem, formats)

@@ -259,8 +259,7 @@ def _header_then_no_header(path: Path) -> None:
         ("no header", "its first record is not a header"),
         ("output is input", "the output is the input"),
         ("output exists", "exists; pass --force"),
-        ("output is a directory", "the output is a directory"),
-        ("output in a missing directory", "directory does not exist"),
+        ("output is a directory", "is a directory; name a file"),
     ],
 )
 def test_bad_inputs_exit_2_with_one_line(trial_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str, expected: str) -> None:
@@ -283,8 +282,6 @@ def test_bad_inputs_exit_2_with_one_line(trial_log: Path, tmp_path: Path, capsys
         output.write_bytes(b"keep me")
     elif case == "output is a directory":
         output = tmp_path
-    elif case == "output in a missing directory":
-        output = tmp_path / "nope" / "out.mcap"
     before = source.read_bytes() if source.is_file() else None
     code, out, err = _run(["recover", str(source), "--output", str(output)], capsys)
     assert code == 2 and out == ""

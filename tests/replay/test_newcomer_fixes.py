@@ -1,0 +1,44 @@
+"""The offline tools as a lab's newcomer meets them: report's figures readable with 2 and 5
+trials."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from nao_lab.trial import plots
+
+
+@pytest.mark.parametrize("count", [2, 5])
+def test_report_figures_keep_their_axes_and_legend_inside_with_no_warning(count, closed_loop, open_loop, cli, tmp_path, recwarn, monkeypatch):
+    saved = {}  # each figure's width and its axes' (width, height) as drawn [px], by file stem
+
+    def save(figure, plt, stem, formats):
+        paths = original_save(figure, plt, stem, formats)
+        saved[Path(stem).name] = (figure.bbox.width, [tuple(ax.get_window_extent().size) for ax in figure.axes])
+        return paths
+
+    original_save = plots._save
+    monkeypatch.setattr(plots, "_save", save)
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for i in range(count):  # named as run-trial names them: the legend's labels are that long
+        shutil.copy((closed_loop, open_loop)[i % 2]["log"], logs / f"20261224T11194{i}Z_default.mcap")
+    code, _, stderr = cli("report", str(logs), "--output", str(tmp_path / "out"))
+    assert code == 0 and stderr == ""
+    assert [str(w.message) for w in recwarn] == []  # e.g. constrained_layout's "axes sizes collapsed to zero"
+    for name in ("tracking.png", "footholds.png"):
+        image = imread(tmp_path / "out" / name)
+        height, width = image.shape[:2]
+        assert height >= 0.35 * width, (name, image.shape)
+        # nothing drawn is cut off: the image's outermost pixels are all background
+        border = np.concatenate([image[0], image[-1], image[:, 0], image[:, -1]])
+        assert np.all(border[:, :3] == 1.0), name
+        # and the axes are not squashed into a strip by what surrounds them
+        figure_width, axes = saved[name.removesuffix(".png")]
+        for ax_width, ax_height in axes:
+            assert ax_width >= 0.7 * figure_width and ax_height >= 0.25 * ax_width, (name, ax_width, ax_height)
