@@ -47,6 +47,7 @@ trial:                         # nao-lab run-trial
   realtime: auto               # auto: the loop and vision get real-time priority (or a negative nice) where allowed; off: nice 0
   simulated_time: false        # true: simulated time, as fast as the machine goes (as --fast)
   camera_fps: 30               # synthetic camera frame rate (a recording plays at its own, a device at this)
+  camera_latency_s: null       # a device's exposure-to-host latency, subtracted from its grab stamps [s]; null: one frame period (33 ms at 30 fps), the order published for USB cameras
   capture_lead_s: 0.011        # the synthetic camera captures this long before the tick that uses the frame (live: its start; it then follows the measured render+detect time)
   min_frame_share: 0.9         # below this share of camera frames processed the trial runs degraded, and says so
   max_lost_tick_share: 0.01    # above this share of ticks with the estimate lost, likewise

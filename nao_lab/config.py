@@ -139,6 +139,9 @@ class TrialSection(_Strict):
     # pace by simulated time, as fast as the machine goes (run-trial --fast)
     simulated_time: bool = False
     camera_fps: float = Field(30.0, gt=0.0, le=240.0)
+    # a device's exposure-to-host latency, subtracted from each frame's grab stamp [s] (null:
+    # one frame period, see nao_lab.vision.device_camera.default_latency_s)
+    camera_latency_s: float | None = Field(None, ge=0.0, le=0.5)
     # where a live trial's capture lead starts; it then follows the measured render+detect time
     capture_lead_s: float = Field(0.011, gt=0.0, le=0.1)
     # a trial that processes less than this share of its frames, or loses its estimate on more

@@ -326,7 +326,8 @@ def _build_vision(source, calibration, feet, layout, method, seed, trial, world,
         spec = VisionSpec(
             source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock, preview_rate_hz, priorities
         )
-        return ProcessVision(spec)
+        # a device's frames are stamped when they were exposed, not when grabbed
+        return ProcessVision(replace(spec, device_latency_s=trial.camera_latency_s))
     if source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 

@@ -2,8 +2,9 @@
 
 OpenCV buffers several frames by default (4 with V4L2), so a loop that reads at its own pace
 gets old frames. This source asks for a 1-frame buffer and runs a thread that grabs frames as
-the camera delivers them and keeps only the newest, stamped when the grab returned (minus an
-optional known exposure-to-host latency). ``read()`` returns the newest frame not yet returned.
+the camera delivers them and keeps only the newest, stamped when the grab returned minus the
+camera's exposure-to-host latency (see :func:`default_latency_s`), so that a frame's stamp is
+the instant it shows. ``read()`` returns the newest frame not yet returned.
 The thread spends its time in OpenCV, which releases the GIL.
 """
 
@@ -26,6 +27,20 @@ LOGGER = logging.getLogger(__name__)
 MAX_FAILED_GRABS = 30
 
 
+def default_latency_s(fps: float) -> float:
+    """A USB camera's exposure-to-host latency when the lab has not measured its own: one
+    frame period at ``fps`` [s] (33 ms at 30 fps).
+
+    Why one period: a UVC camera sends a frame once its sensor has read it out, and a rolling
+    shutter reads the rows over about a frame period, so the middle of the image was exposed
+    about half a period (and half an exposure, at most 5 ms when locked for walking) before
+    the frame is complete; its transfer (a compressed 1080p frame over USB 2) and the driver
+    add a few ms to ten more. That is the order of the ~36 ms published for USB cameras at
+    30 fps. A measured value (``trial.camera_latency_s``) replaces it.
+    """
+    return 1.0 / fps
+
+
 class DeviceCamera(Camera):
     """A USB/V4L2 camera (or any OpenCV capture source) with a newest-frame grab thread.
 
@@ -37,8 +52,9 @@ class DeviceCamera(Camera):
         exposure: Fixed exposure in the driver's units (V4L2: 100 us steps), or None to keep
             auto exposure. Lock it (<= 10 ms) for walking: motion blur of ~15 px breaks detection.
         fourcc: Pixel format to ask for ("MJPG" lets USB 2 cameras deliver 1080p at 30 fps).
-        latency_ns: Exposure-to-host latency subtracted from the stamps [ns] (~36 ms is a
-            published figure for USB cameras at 30 fps; 0 stamps at the grab).
+        latency_ns: Exposure-to-host latency subtracted from the stamps [ns] (0 stamps at the
+            grab; :func:`~nao_lab.vision.sources.open_camera` gives a trial's, by default
+            :func:`default_latency_s`).
         clock_ns: Clock of the stamps [ns]; monotonic by default.
         open_timeout_s: How long to wait for the first frame [s].
 

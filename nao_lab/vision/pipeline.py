@@ -386,6 +386,8 @@ class VisionSpec:
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
         priorities: The trial's priorities: the worker runs at the control loop's (see
             :mod:`nao_lab.priorities`), its JPEG encoder after any ordinary program.
+        device_latency_s: A device's exposure-to-host latency, subtracted from its stamps [s]
+            (None: one frame period, see :func:`~nao_lab.vision.sources.open_camera`).
     """
 
     source: str
@@ -400,6 +402,7 @@ class VisionSpec:
     clock: Clock | None = None
     preview_rate_hz: float = 0.0
     priorities: PriorityPlan = field(default_factory=PriorityPlan)
+    device_latency_s: float | None = None
 
 
 def _own_session() -> None:
@@ -505,7 +508,7 @@ def _open_worker_camera(spec: VisionSpec) -> Camera:
         return SyntheticCamera(world=None, feet=spec.feet, layout=spec.layout, seed=spec.seed)  # states come with requests
     from nao_lab.vision.sources import open_camera
 
-    return open_camera(spec.source, fps=spec.fps, clock=spec.clock)
+    return open_camera(spec.source, fps=spec.fps, latency_s=spec.device_latency_s, clock=spec.clock)
 
 
 def _first_frame(camera: Camera, spec: VisionSpec) -> Frame:

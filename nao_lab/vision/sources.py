@@ -38,6 +38,7 @@ def open_camera(
     height: int = 1080,
     fps: float = 30.0,
     exposure: float | None = None,
+    latency_s: float | None = None,
     seed: int = 0,
     clock: Clock | None = None,
 ) -> Camera:
@@ -49,6 +50,9 @@ def open_camera(
         height: Device frame height [px].
         fps: Device frame rate, or folder stamp rate [Hz].
         exposure: Device fixed exposure (driver units), None for auto.
+        latency_s: Device exposure-to-host latency subtracted from its frames' grab stamps [s]
+            (None: one frame period at ``fps``, see
+            :func:`~nao_lab.vision.device_camera.default_latency_s`).
         seed: Seed of the synthetic camera.
         clock: The run's clock: a device stamps its frames on it, a recording plays in real
             time on it. None: a device stamps on the monotonic clock, a recording by position.
@@ -64,11 +68,12 @@ def open_camera(
         world = StaticWorld(world_state_from_soles((-0.05, 0.05, 0.0), (-0.05, -0.05, 0.0)))
         return SyntheticCamera(world, seed=seed)
     if is_device(source):
-        from nao_lab.vision.device_camera import DeviceCamera
+        from nao_lab.vision.device_camera import DeviceCamera, default_latency_s
 
+        latency_ns = round(1e9 * (default_latency_s(fps) if latency_s is None else latency_s))
         if clock is None:
-            return DeviceCamera(source, width=width, height=height, fps=fps, exposure=exposure)
-        return DeviceCamera(source, width=width, height=height, fps=fps, exposure=exposure, clock_ns=clock.now_ns)
+            return DeviceCamera(source, width=width, height=height, fps=fps, exposure=exposure, latency_ns=latency_ns)
+        return DeviceCamera(source, width=width, height=height, fps=fps, exposure=exposure, latency_ns=latency_ns, clock_ns=clock.now_ns)
     path = Path(source)
     if path.is_dir():
         from nao_lab.vision.file_camera import ImageFolderCamera
