@@ -148,8 +148,10 @@ class TorqueController:
         torso_acc = pin.getFrameClassicalAcceleration(model, data, self._torso_id, lwa)
         swing_acc = pin.getFrameClassicalAcceleration(model, data, self._sole_ids[swing], lwa)
         stance_acc = pin.getFrameClassicalAcceleration(model, data, self._sole_ids[stance], lwa)
-        torso_omega = pin.getFrameVelocity(model, data, self._torso_id, lwa).angular
-        swing_omega = pin.getFrameVelocity(model, data, self._sole_ids[swing], lwa).angular
+        # pinocchio's .angular is a view without an owner: the Motion it reads must outlive it
+        torso_velocity = pin.getFrameVelocity(model, data, self._torso_id, lwa)
+        swing_velocity = pin.getFrameVelocity(model, data, self._sole_ids[swing], lwa)
+        torso_omega, swing_omega = torso_velocity.angular.copy(), swing_velocity.angular.copy()
         h_c, jacobian = self.outputs.values_and_jacobian(q, stance)
 
         bias = np.zeros(N_OUTPUTS)  # J_c' q'

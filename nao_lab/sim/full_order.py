@@ -214,7 +214,8 @@ class FullOrderModel:
         # constraint (twist zero) it equals the classical one. Read before rnea overwrites
         # the data's accelerations.
         drift = np.zeros(N_CONSTRAINTS)
-        drift[:6] = pin.getFrameAcceleration(model, data, sole_id, pin.LOCAL).vector
+        sole_acceleration = pin.getFrameAcceleration(model, data, sole_id, pin.LOCAL)  # .vector views it: keep it alive
+        drift[:6] = sole_acceleration.vector
         inertia = pin.crba(model, data, q).copy()
         inertia_inverse = pin.computeMinverse(model, data, q).copy()
         if not self._full_matrices:
@@ -224,7 +225,8 @@ class FullOrderModel:
         if baumgarte_rate_hz > 0.0:
             error = np.zeros(N_CONSTRAINTS)
             if anchor is not None:
-                error[:6] = pin.log6(anchor.actInv(data.oMf[sole_id])).vector
+                anchor_error = pin.log6(anchor.actInv(data.oMf[sole_id]))  # .vector views it: keep it alive
+                error[:6] = anchor_error.vector
             error[6] = q[self._hip_q[0]] - q[self._hip_q[1]]
             alpha = baumgarte_rate_hz
             drift = drift + 2.0 * alpha * (jacobian @ v) + alpha * alpha * error

@@ -368,7 +368,8 @@ class HybridIntegrator:
 
     def _record(self, trace: Trace, state: HybridState, torques: np.ndarray) -> None:
         self.full.model.forward_kinematics(state.q)
-        drift = float(np.linalg.norm(self.full.sole_pose(state.stance).translation - state.anchor.translation))
+        sole = self.full.sole_pose(state.stance)  # .translation views it: keep it alive
+        drift = float(np.linalg.norm(sole.translation - state.anchor.translation))
         trace.times_s.append(state.t_s)
         trace.q.append(state.q.copy())
         trace.v.append(state.v.copy())

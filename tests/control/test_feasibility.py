@@ -28,7 +28,8 @@ def test_static_zmp_is_the_centre_of_mass_projection(model):
     q = motion.q[5]
     zmp = zmp_in_world(contact_wrench(model, q, np.zeros(30), np.zeros(30)))
     np.testing.assert_allclose(zmp, model.center_of_mass(q)[:2], atol=1e-9)
-    assert contact_wrench(model, q, np.zeros(30), np.zeros(30)).linear[2] == pytest.approx(model.mass_kg * 9.81, rel=1e-6)
+    wrench = contact_wrench(model, q, np.zeros(30), np.zeros(30))  # .linear views it: keep it alive
+    assert wrench.linear[2] == pytest.approx(model.mass_kg * 9.81, rel=1e-6)
 
 
 def test_a_gait_without_sway_tips_over_the_inner_edge(model):

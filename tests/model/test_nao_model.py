@@ -133,7 +133,8 @@ def test_frame_jacobians_match_finite_differences(model, frame):
             dv[i] = eps
             plus = pin.SE3(model.transform_frame_to_world(pin.integrate(model.model, q, dv), frame))
             minus = pin.SE3(model.transform_frame_to_world(pin.integrate(model.model, q, -dv), frame))
-            numeric[:, i] = (pin.log6(placement.inverse() * plus).vector - pin.log6(placement.inverse() * minus).vector) / (2 * eps)
+            twist_plus, twist_minus = pin.log6(placement.inverse() * plus), pin.log6(placement.inverse() * minus)  # .vector views them
+            numeric[:, i] = (twist_plus.vector - twist_minus.vector) / (2 * eps)
         np.testing.assert_allclose(jacobian, numeric, atol=1e-6)
 
 
