@@ -112,10 +112,11 @@ def print_json(payload: dict) -> None:
     sys.stdout.write("\n")
 
 
-def print_table(rows: list[tuple[str, str]], title: str = "") -> None:
-    """A two-column summary table on stdout."""
-    width = max(len(name) for name, _ in rows)
+def print_table(rows: list[tuple[str, ...]], title: str = "") -> None:
+    """A summary table on stdout: each row a name and its value, or its values side by side
+    (one column per run compared); every cell but a row's last padded to its column's widest."""
+    widths = [max(len(row[i]) for row in rows if len(row) > i + 1) for i in range(max(len(row) for row in rows) - 1)]
     if title:
         print(title)
-    for name, value in rows:
-        print(f"  {name:<{width}}  {value}")
+    for row in rows:
+        print("  " + "".join(f"{cell:<{width}}  " for cell, width in zip(row[:-1], widths)) + row[-1])

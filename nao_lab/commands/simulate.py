@@ -8,6 +8,7 @@ named); 2 for bad input.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from nao_lab.commands.analyze_gains import stability_rows
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table, writable_file
@@ -16,7 +17,7 @@ from nao_lab.config import load_config
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
 from nao_lab.trial.full_order_simulation import record_full_order_log, run_full_order_simulation
 from nao_lab.trial.plots import TrackedRun, plot_footholds, plot_tracking, plot_x_tracking
-from nao_lab.trial.simulate import run_simulation
+from nao_lab.trial.simulate import SimulationResult, run_simulation
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -32,7 +33,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
     parser.add_argument("--plot", metavar="PATH", help="Fig. 2-style PNG (default: trials/<UTC>_simulate.png)")
     parser.add_argument("--no-plot", action="store_true", help="write no figure")
-    parser.add_argument("--compare", action="store_true", help="also run the other mode and draw both")
+    parser.add_argument(
+        "--compare",
+        action="store_true",
+        help="also run the other mode: both drawn, side by side in the summary and under 'modes' in --json "
+        "(full-order: the IK-adapted controller's walks drawn beside it)",
+    )
     parser.add_argument(
         "--robot", choices=("kinematic", "mujoco"), default="kinematic", help="ik-adapted: the kinematic mock (default) or the MuJoCo physics NAO"
     )
@@ -65,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         other = run_simulation(loaded, duration, not args.open_loop, args.seed, robot_name=args.robot)
         runs.append(("open loop" if other.open_loop else "closed loop", other))
     metrics = dict(result.metrics, open_loop=result.open_loop, seed=args.seed if args.seed is not None else loaded.config.simulate.seed)
+    if args.compare:  # both modes' metrics, the asked-for one first (its keys stay at the top level too)
+        metrics["modes"] = {label.replace(" ", "_"): dict(r.metrics, open_loop=r.open_loop) for label, r in runs}
     if figure_path is not None:
         path = figure_path
         title = f"{loaded.config.name}: x_d(t) tracking on the {'MuJoCo physics NAO' if args.robot == 'mujoco' else 'kinematic mock'}"
@@ -81,22 +89,33 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(metrics)
         return code
-    m = metrics
-    rows = [
-        ("mode", "open loop (θ_d, planned footholds)" if result.open_loop else "closed loop (θ = x_b - x_st)"),
-        ("duration", f"{m['duration_s']:.1f} s"),
-        ("steps", str(m["steps"])),
-        ("rms x error (2nd half)", f"{m['rms_x_error_m'] * 1000:.2f} mm"),
-        ("max |x error| (2nd half)", f"{m['max_abs_x_error_m'] * 1000:.2f} mm"),
-        ("final x error", f"{m['final_x_error_m'] * 1000:+.2f} mm"),
-        ("rms y error (2nd half)", f"{m['rms_y_error_m'] * 1000:.2f} mm"),
-        ("max |foothold y error|", f"{m['max_abs_foot_y_error_m'] * 1000:.2f} mm"),
-        ("fell / aborted", f"{m['fell']} / {m['aborted']}" + (f" ({m['abort_reason']}: {m['abort_message']})" if m.get("abort_message") else "")),
-    ]
-    if "plot_path" in m:
-        rows.append(("figure", m["plot_path"]))
-    print_table(rows, "nao-lab simulate: summary")
+    rows = _summary_rows([r for _, r in runs])
+    if "plot_path" in metrics:
+        rows.append(("figure", metrics["plot_path"]))
+    print_table(rows, "nao-lab simulate: summary" + (" of both modes" if args.compare else ""))
     return code
+
+
+def _summary_rows(results: list[SimulationResult]) -> list[tuple[str, ...]]:
+    """The summary's rows, one column of values per run: with --compare, both modes side by side."""
+
+    def row(name: str, value: Callable[[dict], str]) -> tuple[str, ...]:
+        return (name, *(value(r.metrics) for r in results))
+
+    def ended(m: dict) -> str:
+        return f"{m['fell']} / {m['aborted']}" + (f" ({m['abort_reason']}: {m['abort_message']})" if m.get("abort_message") else "")
+
+    return [
+        ("mode", *("open loop (θ_d, planned footholds)" if r.open_loop else "closed loop (θ = x_b - x_st)" for r in results)),
+        row("duration", lambda m: f"{m['duration_s']:.1f} s"),
+        row("steps", lambda m: str(m["steps"])),
+        row("rms x error (2nd half)", lambda m: f"{m['rms_x_error_m'] * 1000:.2f} mm"),
+        row("max |x error| (2nd half)", lambda m: f"{m['max_abs_x_error_m'] * 1000:.2f} mm"),
+        row("final x error", lambda m: f"{m['final_x_error_m'] * 1000:+.2f} mm"),
+        row("rms y error (2nd half)", lambda m: f"{m['rms_y_error_m'] * 1000:.2f} mm"),
+        row("max |foothold y error|", lambda m: f"{m['max_abs_foot_y_error_m'] * 1000:.2f} mm"),
+        row("fell / aborted", ended),
+    ]
 
 
 def _physics_run(loaded, duration_s: float) -> TrackedRun:

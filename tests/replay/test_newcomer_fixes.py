@@ -1,8 +1,10 @@
 """The offline tools as a lab's newcomer meets them: report's figures readable with 2 and 5
-trials."""
+trials, and simulate --compare's numbers of both modes."""
 
 from __future__ import annotations
 
+import json
+import re
 import shutil
 from pathlib import Path
 
@@ -42,3 +44,22 @@ def test_report_figures_keep_their_axes_and_legend_inside_with_no_warning(count,
         figure_width, axes = saved[name.removesuffix(".png")]
         for ax_width, ax_height in axes:
             assert ax_width >= 0.7 * figure_width and ax_height >= 0.25 * ax_width, (name, ax_width, ax_height)
+
+
+def test_simulate_compare_prints_and_reports_both_modes(cli):
+    code, stdout, _ = cli("simulate", "--duration", "1.5", "--compare", "--no-plot", "--json")
+    assert code == 0
+    payload = json.loads(stdout)
+    modes = payload["modes"]
+    assert list(modes) == ["closed_loop", "open_loop"]  # the asked-for mode first
+    assert modes["closed_loop"]["open_loop"] is False and modes["open_loop"]["open_loop"] is True
+    assert payload["rms_x_error_m"] == modes["closed_loop"]["rms_x_error_m"]  # the top level stays the asked-for mode's
+    assert modes["open_loop"]["rms_x_error_m"] != modes["closed_loop"]["rms_x_error_m"]
+
+    code, stdout, _ = cli("simulate", "--duration", "1.5", "--compare", "--no-plot")
+    assert code == 0
+    assert stdout.splitlines()[0] == "nao-lab simulate: summary of both modes"
+    cells = {name: values for name, *values in (re.split(r"\s{2,}", line.strip()) for line in stdout.splitlines()[1:])}  # name, closed, open
+    for name, key, sign in (("rms x error (2nd half)", "rms_x_error_m", ""), ("final x error", "final_x_error_m", "+")):
+        assert cells[name] == [f"{1000 * modes[mode][key]:{sign}.2f} mm" for mode in ("closed_loop", "open_loop")], name
+    assert cells["mode"] == ["closed loop (θ = x_b - x_st)", "open loop (θ_d, planned footholds)"]
