@@ -179,6 +179,8 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
         ),
         ("real-time factor", f"{m['realtime_factor']:.2f}x"),
     ]
+    if "log_path" in m:
+        rows.append(("log", m["log_path"]))
     if "plot_path" in m:
         rows.append(("figure", m["plot_path"]))
     rows += [("FAILED", failure) for failure in result.failures]

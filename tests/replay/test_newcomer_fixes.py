@@ -1,8 +1,10 @@
 """The offline tools as a lab's newcomer meets them: report's figures readable with 2 and 5
-trials, and simulate --compare's numbers of both modes."""
+trials, simulate --compare's numbers of both modes, and the full-order summary's log."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 import shutil
@@ -12,6 +14,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from nao_lab.cli import main
 from nao_lab.trial import plots
 
 
@@ -63,3 +66,20 @@ def test_simulate_compare_prints_and_reports_both_modes(cli):
     for name, key, sign in (("rms x error (2nd half)", "rms_x_error_m", ""), ("final x error", "final_x_error_m", "+")):
         assert cells[name] == [f"{1000 * modes[mode][key]:{sign}.2f} mm" for mode in ("closed_loop", "open_loop")], name
     assert cells["mode"] == ["closed loop (θ = x_b - x_st)", "open loop (θ_d, planned footholds)"]
+
+
+@pytest.fixture(scope="module")
+def full_order(tmp_path_factory):
+    """A short full-order walk's log, and the summary simulate printed for it."""
+    log = tmp_path_factory.mktemp("full-order") / "walk.mcap"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(io.StringIO()):
+        code = main(["simulate", "--model", "full-order", "--duration", "0.3", "--log", str(log), "--no-plot"])
+    assert code == 0
+    return log, stdout.getvalue()
+
+
+def test_the_full_order_summary_names_its_log(full_order):
+    log, summary = full_order
+    assert log.stat().st_size > 10_000
+    assert [line.split()[1:] for line in summary.splitlines() if line.split()[:1] == ["log"]] == [[str(log)]]
