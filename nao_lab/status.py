@@ -12,7 +12,7 @@ Lengths are metres, angles radians, times seconds unless a name says otherwise.
 =============  =====================================================================================
 type           fields
 =============  =====================================================================================
-trial          robot {backend, kind: mock|simulation|real, body_id}, camera {source, width, height},
+trial          robot {backend, kind: mock|simulation|emulator|real, body_id}, camera {source, width, height},
                duration_s, rate_hz, path_px [[u, v], ...] (x_d's line on the floor, in the image),
                config (name)
 checklist      items [{name, ok, detail}] (calibration, markers, foot tags, temperatures, battery,
@@ -50,6 +50,15 @@ FINAL_STATES = ("done", "refused", "aborted")
 
 #: What kind of robot a backend is: the page makes it unmistakable.
 ROBOT_KINDS = {"kinematic": "mock", "mujoco": "simulation", "naoqi": "real"}
+#: The kind of a NAOqi peer that reports itself emulated (``nao-lab fake-naoqi``): no NAO moves.
+EMULATOR_KIND = "emulator"
+
+
+def robot_kind(robot_backend: str, emulated: bool = False) -> str:
+    """What kind of robot the page names: ``emulated`` (what the robot reports, see
+    :attr:`nao_lab.robot.robot.RobotInfo.emulated`) makes a NAOqi peer an emulator; an unknown
+    backend counts as real, the kind that warns most."""
+    return EMULATOR_KIND if emulated else ROBOT_KINDS.get(robot_backend, "real")
 
 
 def trial(
@@ -64,7 +73,7 @@ def trial(
     emulated: bool = False,
 ) -> dict[str, Any]:
     """The trial's description, sent once at its start. ``emulated``: a NAOqi emulator, not a NAO."""
-    kind = "simulation" if emulated else ROBOT_KINDS.get(robot_backend, "real")
+    kind = robot_kind(robot_backend, emulated)
     return {
         "type": "trial",
         "robot": {"backend": robot_backend, "kind": kind, "body_id": body_id},

@@ -330,7 +330,7 @@ def _trial_message(args: argparse.Namespace, loaded, parts) -> dict:
 
     duration_s = parts.runner.settings.duration_s
     info = parts.robot.info()
-    emulated = args.robot == "naoqi" and parts.ground_truth.provider() is not None
+    emulated = info.emulated  # what the robot reports (nao-lab fake-naoqi says it is an emulator)
     runner = parts.runner
     times_s = np.linspace(0.0, duration_s, 31)
     path_world = np.column_stack([[loaded.xd.position(t) for t in times_s], np.zeros_like(times_s), np.zeros_like(times_s)])
@@ -377,6 +377,7 @@ def _robot_metadata(robot) -> dict[str, str]:
     return {
         "backend": info.backend,
         "body_id": info.body_id,
+        "emulated": "true" if info.emulated else "false",
         "version": info.version,
         "battery_percent": "n/a" if info.battery_percent is None else f"{info.battery_percent:.0f}",
         "temperatures_c": str(info.temperatures_c),

@@ -16,7 +16,7 @@ Answers (plain JSON-able dicts; non-finite numbers are None):
 
 * :meth:`TrialLibrary.rows`: one row per log, newest first: ``name`` (the log's file name
   without ``.mcap``), ``file``, ``date`` (UTC, ISO 8601), ``config``, ``robot`` (backend),
-  ``robot_kind`` (mock, simulation, real), ``body_id``, ``mode`` ("closed loop" or
+  ``robot_kind`` (mock, simulation, emulator, real), ``body_id``, ``mode`` ("closed loop" or
   "open loop"), ``open_loop``, ``duration_s``, ``rms_x_error_m``, ``final_x_error_m``,
   ``steps``, ``abort_reason``, ``summary`` ("ok", "no summary" or "unreadable summary: ..."),
   ``size_bytes``, ``error`` (why the log cannot be read, or None).
@@ -49,7 +49,7 @@ from nao_lab.dashboard.security import TRIAL_NAME_PATTERN, TrialNotFound, trial_
 from nao_lab.errors import LogReadError, NaoLabError
 from nao_lab.log.reader import decode_image, iter_log
 from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, IMAGE_TOPIC
-from nao_lab.status import ROBOT_KINDS
+from nao_lab.status import robot_kind
 
 DETECTIONS_TOPIC = "/vision/detections"
 #: Points of a trial's series answered by default; longer trials are decimated.
@@ -516,7 +516,7 @@ class TrialLibrary:
                 "date": _date(stem, metadata, mtime_ns),
                 "config": metadata.get("config", {}).get("name"),
                 "robot": backend,
-                "robot_kind": ROBOT_KINDS.get(backend) if backend else None,
+                "robot_kind": robot_kind(backend, robot_meta.get("emulated") == "true") if backend else None,
                 "body_id": robot_meta.get("body_id"),
                 "mode": None if open_loop is None else ("open loop" if open_loop else "closed loop"),
                 "open_loop": open_loop,

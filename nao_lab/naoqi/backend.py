@@ -40,6 +40,7 @@ from nao_lab.model.params import robot_params
 from nao_lab.naoqi import names as names_
 from nao_lab.naoqi.calls import CallInFlight, CallLog, LatencySummary, NaoqiCallRecord
 from nao_lab.naoqi.qi_sdk import load_qi
+from nao_lab.naoqi.services import CONTROL_SERVICE
 from nao_lab.naoqi.wire import WORLD_SERVICE, RemoteWorldState, world_state_from_wire, world_state_to_wire
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 
@@ -200,6 +201,8 @@ class NaoqiRobot(Robot):
         self._upper_rad = np.array([params.joint(n).upper_rad for n in self._joint_names])
         self._session: Any = None
         self._services: dict[str, Any] = {}
+        # the peer is the emulator: it registers its control service, which no NAO has
+        self._emulated = False
         self._signal_links: list[tuple[Any, Any, int]] = []
         self._events: collections.deque[RobotEvent] = collections.deque()
         self._events_lock = threading.Lock()
@@ -306,6 +309,7 @@ class NaoqiRobot(Robot):
             available = {info[0] if not isinstance(info, dict) else info["name"] for info in self._session.services()}
         except RuntimeError as error:
             raise RobotConnectionError(f"cannot list NAOqi services: {_first_line(error)}", self.url) from None
+        self._emulated = CONTROL_SERVICE in available
         if "ALMotion" not in available:
             raise RobotConnectionError(f"the NAOqi peer has no ALMotion service (it offers: {', '.join(sorted(available)) or 'nothing'})", self.url)
         if self.command_mode == "dcm" and "DCM" not in available:
@@ -891,6 +895,7 @@ class NaoqiRobot(Robot):
             temperatures_c=temperatures_c,
             temperature_states=states,
             fall_manager_on=self.fall_manager_enabled(),
+            emulated=self._emulated,
         )
 
     def _read_battery_percent(self) -> float | None:

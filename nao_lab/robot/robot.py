@@ -62,6 +62,8 @@ class RobotInfo:
         temperature_states: Joint temperature states (0 regular, 1 hot, 2 very hot,
             3 critically hot) by NAOqi name.
         fall_manager_on: Whether NAO's fall manager is on (None: not applicable, or unknown).
+        emulated: Whether the robot is an emulated NAO that says so (``nao-lab fake-naoqi``),
+            not a real one.
     """
 
     backend: str
@@ -71,6 +73,7 @@ class RobotInfo:
     temperatures_c: dict[str, float] = field(default_factory=dict)
     temperature_states: dict[str, int] = field(default_factory=dict)
     fall_manager_on: bool | None = None
+    emulated: bool = False
 
 
 class Robot(abc.ABC):

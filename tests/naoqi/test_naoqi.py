@@ -202,6 +202,7 @@ def test_other_peer_with_documented_almotion_signatures():
         with NaoqiRobot(url) as robot, PeerLogClient(url) as log:
             info = robot.info()
             assert (info.backend, info.body_id, info.battery_percent, info.temperatures_c) == ("naoqi", "unknown", None, {})
+            assert not info.emulated, "a NAOqi peer that does not say it is an emulator counts as a NAO"
             robot.set_stiffness(1.0, 0.01)
             stream_on_time(robot, 40, log.received_commands)
             assert robot.poll_events() == []
@@ -406,6 +407,7 @@ def test_info_for_the_trial_metadata(robot):
     info = robot.info()
     assert info.backend == "naoqi"
     assert info.body_id == "NAOLAB-EMULATOR-0001"
+    assert info.emulated, "the emulator says it is one (the dashboard shows EMULATOR, not REAL ROBOT)"
     assert "fake-naoqi" in info.version
     assert info.battery_percent == 100.0
     assert set(info.temperatures_c) == set(JOINT_NAMES) == set(info.temperature_states)

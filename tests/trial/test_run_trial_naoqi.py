@@ -44,6 +44,7 @@ def test_trial_over_qi_tracks_and_logs_every_call(tmp_path):
     assert np.median([c["latency_ms"] for c in sets]) < 20.0
     assert log.metadata["robot"]["backend"] == "naoqi"
     assert log.metadata["robot"]["body_id"]
+    assert log.metadata["robot"]["emulated"] == "true"
     # the steps ended on the feet's pressure: a re-run from the log lands where the trial did
     from nao_lab.replay.rerun import rerun_log
 

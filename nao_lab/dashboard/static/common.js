@@ -53,7 +53,7 @@ const NaoLab = (() => {
     return el;
   };
 
-  const KIND_LABEL = { mock: "MOCK ROBOT", simulation: "SIMULATION", real: "REAL ROBOT" };
+  const KIND_LABEL = { mock: "MOCK ROBOT", simulation: "SIMULATION", emulator: "EMULATOR", real: "REAL ROBOT" };
 
   // ------------------------------------------------------------------ overlays
   const COLORS = {
