@@ -37,6 +37,7 @@ from nao_lab.log.schemas import BODY_SENSORS_TOPIC, stamp_ns_from_timestamp
 from nao_lab.model.joints import JOINT_NAMES, OTHER_SIDE
 from nao_lab.replay.trial_data import log_format
 from nao_lab.trial.factory import build_feedback
+from nao_lab.trial.full_order_simulation import FULL_ORDER_BACKEND
 from nao_lab.trial.runner import RunnerSettings
 from nao_lab.yaml_io import read_yaml
 
@@ -202,13 +203,21 @@ def rerun_log(
             walk as it was), not where the re-run controller lands.
 
     Raises:
-        LogReadError: Not a trial log, one written before re-runs were possible (log format
-            1), or one without a tick.
+        LogReadError: Not a trial log, one of the full-order model (no closed loop made it),
+            one written before re-runs were possible (log format 1), or one without a tick.
         ConfigError: ``config_path`` is not a valid (partial) config.
     """
     import time
 
     log = read_log(path, topics=_TOPICS)
+    if log.metadata.get("robot", {}).get("backend") == FULL_ORDER_BACKEND:
+        # its ticks are samples of the hybrid model under Eq. 15: no camera, no joint reading,
+        # no position controller: a re-run of them would only "diverge" at tick 0
+        raise LogReadError(
+            "the log is of the full-order model (nao-lab simulate --model full-order), not of the IK-adapted closed loop: "
+            "it holds no controller inputs to re-run (nao-lab replay without --rerun scores it)",
+            log.path,
+        )
     if log_format(log) < 2:
         raise LogReadError(
             "the log was written before re-runs were possible (log format 1: the frames' ticks are not logged); record the trial again with this version",

@@ -39,6 +39,8 @@ from nao_lab.trial.metrics import Foothold, walk_metrics
 DEFAULT_STEP_S = 8e-3
 #: Time between the samples the run keeps, and logs [s].
 RECORD_PERIOD_S = 0.01
+#: The robot backend its log names (metadata 'robot' and the run's settings): no closed loop made it.
+FULL_ORDER_BACKEND = "full-order"
 
 
 @dataclass
@@ -330,7 +332,7 @@ def record_full_order_log(path: str | Path, loaded: LoadedConfig, result: FullOr
     rate_hz = 1.0 / RECORD_PERIOD_S
     resolved = loaded.config.model_dump(mode="json")
     resolved["_run"] = {
-        "robot": "full-order",
+        "robot": FULL_ORDER_BACKEND,
         "camera": None,
         "duration_s": duration_s,
         "open_loop": False,
@@ -343,7 +345,7 @@ def record_full_order_log(path: str | Path, loaded: LoadedConfig, result: FullOr
     metadata = {
         "config": {"resolved_json": json.dumps(resolved, sort_keys=True), "path": str(loaded.path), "name": loaded.config.name},
         "gains": {"torque_controller": json.dumps({"kp": gains.kp, "kd": gains.kd})},
-        "robot": {"backend": "full-order", "body_id": "full-order model", "version": "nao-lab hybrid model (Section II)"},
+        "robot": {"backend": FULL_ORDER_BACKEND, "body_id": "full-order model", "version": "nao-lab hybrid model (Section II)"},
         "software": dict(software_versions(), git_commit=git_commit()),
     }
     attachments = [("config.yaml", "application/yaml", Path(loaded.path).read_bytes())]

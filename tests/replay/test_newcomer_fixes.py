@@ -1,5 +1,6 @@
 """The offline tools as a lab's newcomer meets them: report's figures readable with 2 and 5
-trials, simulate --compare's numbers of both modes, and the full-order summary's log."""
+trials, simulate --compare's numbers of both modes, the full-order summary's log, and a re-run
+refused for a log the closed loop did not make."""
 
 from __future__ import annotations
 
@@ -83,3 +84,12 @@ def test_the_full_order_summary_names_its_log(full_order):
     log, summary = full_order
     assert log.stat().st_size > 10_000
     assert [line.split()[1:] for line in summary.splitlines() if line.split()[:1] == ["log"]] == [[str(log)]]
+
+
+def test_a_full_order_log_is_not_rerun_but_says_why(full_order, cli):
+    log, _ = full_order
+    code, stdout, stderr = cli("replay", str(log), "--rerun")
+    assert code == 2 and stdout == ""
+    assert stderr.count("\n") == 1 and "Traceback" not in stderr and "diverges" not in stderr
+    assert stderr.startswith(f"nao-lab replay: error: {log}: the log is of the full-order model") and "no controller inputs to re-run" in stderr
+    assert cli("replay", str(log))[0] == 0  # its metrics replay as ever
