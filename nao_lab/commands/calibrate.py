@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nao_lab.errors import CameraError, ConfigError
+from nao_lab.errors import CalibrationError, CameraError, ConfigError
 
 DEFAULT_FRAMES = 5
 
@@ -57,11 +57,23 @@ def _read_image(path: str) -> np.ndarray:
 
 
 def average_detections(per_frame: list[list], marker_ids: set[int]) -> list:
-    """Per marker ID, the mean corners over the frames it was seen in (less noise)."""
+    """Per marker ID, the mean corners over the frames it was seen in (less noise).
+
+    Raises:
+        CalibrationError: A marker's ID is seen twice in one frame (another tag in view, a
+            foot's say, carries it): which one is the marker cannot be told.
+    """
     from nao_lab.vision.detector import TagDetection
 
     collected: dict[int, list] = {}
     for detections in per_frame:
+        ids = [d.tag_id for d in detections if d.tag_id in marker_ids]
+        twice = sorted({tag_id for tag_id in ids if ids.count(tag_id) > 1})
+        if twice:
+            raise CalibrationError(
+                f"marker ID {', '.join(str(i) for i in twice)} is seen twice in one frame: another tag in view (a foot's?) carries a floor marker's ID; "
+                "take it out of view or give it an ID of its own"
+            )
         for detection in detections:
             if detection.tag_id in marker_ids:
                 collected.setdefault(detection.tag_id, []).append(detection)

@@ -47,6 +47,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         metavar="NEW.yaml",
         help="recompute the soles from the logged tag corners through another floor calibration, re-run the estimator and report how p_b would have changed",
     )
+    rerun.add_argument(
+        "--layout",
+        metavar="FILE",
+        help="with --calibration: the marker layout NEW.yaml was made from (default: the one it carries, else the trial's or the shipped one when it was made from it)",
+    )
     parser.set_defaults(run=run)
 
 
@@ -59,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--tolerance must be a non-negative number, got {args.tolerance}", field="--tolerance")
     if args.rerun and args.calibration:
         raise ConfigError("--rerun and --calibration are two replays: give one", field="--calibration")
+    if args.layout is not None and not args.calibration:
+        raise ConfigError("--layout goes with --calibration (it names the layout that calibration was made from)", field="--layout")
     if args.plots:  # checked before the log is read: figures that cannot be written are refused at once
         writable_dir(args.plots, "--plots")
     if args.rerun:
@@ -128,7 +135,7 @@ def _rerun(args: argparse.Namespace) -> int:
 
 
 def _recalibrate(args: argparse.Namespace) -> int:
-    _, report = recalibrated_rerun(args.log, args.calibration)
+    _, report = recalibrated_rerun(args.log, args.calibration, args.layout)
     if args.json:
         print_json(report)
     else:
@@ -140,6 +147,7 @@ def _recalibrate(args: argparse.Namespace) -> int:
             [
                 ("log", str(args.log)),
                 ("calibration", f"{report['calibration']} (residual {report['calibration_rms_mm']:.2f} mm RMS)"),
+                ("markers", f"{report['layout']} ({_layout_note(report['same_layout_as_trial'])})"),
                 ("ticks", str(report["ticks"])),
                 ("p_b shift, max |.|", mm(report["p_b_shift_max_abs_m"])),
                 ("p_b shift, rms", mm(report["p_b_shift_rms_m"])),
@@ -149,6 +157,12 @@ def _recalibrate(args: argparse.Namespace) -> int:
             "nao-lab replay --calibration: p_b through another calibration",
         )
     return 0
+
+
+def _layout_note(same_layout_as_trial: bool | None) -> str:
+    if same_layout_as_trial is None:
+        return "the log holds no layout to compare with"
+    return "the trial's layout" if same_layout_as_trial else "not the trial's layout: its world frame may differ"
 
 
 def _truncation(data: TrialData) -> str:

@@ -35,6 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--naoqi-url", help="NAOqi address tcp://HOST:PORT for --robot naoqi")
     parser.add_argument("--camera", default="synthetic", help="synthetic, a device index or /dev/videoN, a video file or an image folder")
     parser.add_argument("--calibration", help="floor calibration YAML (default: the config's, else the shipped one)")
+    parser.add_argument(
+        "--layout", metavar="FILE", help="marker layout YAML the calibration was made from (default: the config's, else the one the calibration carries)"
+    )
     parser.add_argument("--duration", type=float, help="seconds (default: the config's, 30)")
     parser.add_argument("--rate", type=float, choices=(50.0, 100.0), help="control rate [Hz] (default: the config's, 50)")
     parser.add_argument("--output", default="trials", metavar="DIR", help="directory of the log (default: trials/)")
@@ -119,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
         robot_name=args.robot,
         camera_source=args.camera,
         calibration_path=args.calibration,
+        layout_path=args.layout,
         duration_s=duration,
         open_loop=args.open_loop,
         seed=args.seed,

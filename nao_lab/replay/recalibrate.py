@@ -9,6 +9,10 @@ estimator re-runs on them with the logged joint readings and the logged steps
 (:mod:`nao_lab.replay.rerun`): the walk as it was, seen otherwise. The controller's targets
 from that estimate are a counterfactual (the robot never got them).
 Under the trial's own calibration this reproduces the logged poses and p_b exactly.
+
+The new calibration's marker layout is the one it was made from (given, carried, or the
+trial's logged one or the shipped one when its hash is the calibration's): the report names it
+and says whether it is the trial's (another layout may define another world frame).
 """
 
 from __future__ import annotations
@@ -25,9 +29,10 @@ from nao_lab.errors import LogReadError
 from nao_lab.estimation.base_estimator import PlanarPose
 from nao_lab.log.reader import read_attachment, read_log
 from nao_lab.replay.rerun import RerunResult, Sightings, rerun_log
-from nao_lab.vision.calibration import FloorCalibration, load_calibration
+from nao_lab.vision.calibration import FloorCalibration, calibration_layout, load_calibration
 from nao_lab.vision.feet import FeetConfig, feet_from_dict
 from nao_lab.vision.foot_pose import foot_pose_from_corners
+from nao_lab.vision.layout import MarkerLayout, layout_from_dict, load_layout
 
 
 def logged_feet(path: str | Path) -> FeetConfig:
@@ -40,6 +45,12 @@ def logged_feet(path: str | Path) -> FeetConfig:
     if data is None:
         raise LogReadError("the log has no attached feet.yaml (it predates log format 2): the soles cannot be recomputed", Path(path))
     return feet_from_dict(yaml.safe_load(data), f"{Path(path).name}: feet.yaml")
+
+
+def logged_layout(path: str | Path) -> MarkerLayout | None:
+    """The floor markers as the trial used them (the log's layout.yaml), or None in a log without one."""
+    data = read_attachment(path, "layout.yaml")
+    return None if data is None else layout_from_dict(yaml.safe_load(data), f"{Path(path).name}: layout.yaml")
 
 
 def sightings_through(calibration: FloorCalibration, feet: FeetConfig, method: str) -> Callable[[dict[str, Any]], Sightings]:
@@ -61,29 +72,46 @@ def sightings_through(calibration: FloorCalibration, feet: FeetConfig, method: s
     return sightings
 
 
-def recalibrated_rerun(path: str | Path, calibration_path: str | Path) -> tuple[RerunResult, dict[str, Any]]:
+def recalibrated_rerun(path: str | Path, calibration_path: str | Path, layout_path: str | Path | None = None) -> tuple[RerunResult, dict[str, Any]]:
     """Re-run the trial's estimator (and controller) on its soles seen through another calibration.
+
+    Args:
+        layout_path: The marker layout the new calibration was made from (default: see
+            :func:`nao_lab.vision.calibration.calibration_layout`, the trial's layout known).
 
     Returns:
         The re-run, and a report: how p_b would have changed (max and RMS of its x and y
-        shifts, and at the end), next to the calibrations' residuals.
+        shifts, and at the end), next to the calibrations' residuals, and the new
+        calibration's marker layout.
 
     Raises:
-        CalibrationError: The new calibration cannot be read, or is for another image size.
+        CalibrationError: The new calibration cannot be read, is for another image size, or
+            its layout is not found or not the given one.
+        ConfigError: A foot tag of the trial carries a marker's ID of that layout.
         LogReadError: The log cannot be re-run (see :func:`nao_lab.replay.rerun.rerun_log`).
     """
     log = read_log(path, topics=())
     new = load_calibration(calibration_path)
+    trial_layout = logged_layout(path)
+    layout = calibration_layout(
+        new, str(calibration_path), load_layout(layout_path) if layout_path else None, known=() if trial_layout is None else (trial_layout,)
+    )
+    feet = logged_feet(path)
+    feet.check_apart_from_markers(layout)
     old_size = json.loads(log.metadata.get("calibration", {}).get("summary", "{}")).get("image_size")
     if old_size is not None:
         new.check_image_size(tuple(old_size))
     method = json.loads(log.metadata["config"]["resolved_json"]).get("vision", {}).get("method", "plane")
     # the walk as it was: the estimator's stance changes where the trial's did
-    result = rerun_log(path, sightings_of=sightings_through(new, logged_feet(path), method), stance_from_log=True)
+    result = rerun_log(path, sightings_of=sightings_through(new, feet, method), stance_from_log=True)
     shift_m = result.rerun_base_m[:, :2] - result.logged_base_m[:, :2]
     report = {
         "calibration": str(calibration_path),
         "calibration_rms_mm": new.rms_mm,
+        "layout": layout.source,
+        "layout_sha256": layout.sha256(),
+        # None: the log holds no layout to compare with
+        "same_layout_as_trial": None if trial_layout is None else trial_layout.sha256() == layout.sha256(),
         "ticks": result.ticks,
         "p_b_shift_max_abs_m": {"x": float(np.max(np.abs(shift_m[:, 0]))), "y": float(np.max(np.abs(shift_m[:, 1])))},
         "p_b_shift_rms_m": {"x": float(np.sqrt(np.mean(shift_m[:, 0] ** 2))), "y": float(np.sqrt(np.mean(shift_m[:, 1] ** 2)))},

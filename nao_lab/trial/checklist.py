@@ -2,9 +2,10 @@
 
 It is made once, after the robot's own start (its checks, stiffness on, standing) and before
 the move into the start posture: the calibration (present, its age and residual), what the
-camera sees now (every floor marker and both foot tags, from a full-frame search of a frame
-of now) and the robot (joint temperatures, battery, fall manager). ``run-trial`` prints it,
-the log records it as start events, and the dashboard shows it.
+camera sees now (the floor markers the calibration was fitted to and both foot tags, from a
+full-frame search of a frame of now) and the robot (joint temperatures, battery, fall
+manager). ``run-trial`` prints it, the log records it as start events, and the dashboard
+shows it.
 
 An item that fails warns; it does not refuse the start. The refusals (a hot joint, a low
 battery, the fall manager off) are the robot's own start checks, made before this list.
@@ -49,7 +50,8 @@ class ChecklistContext:
         calibration: The floor calibration the trial uses.
         calibration_source: Its file, or "shipped default".
         synthetic_camera: Whether the camera is the synthetic one (the shipped calibration is its own).
-        marker_ids: Every floor marker of the layout (fit and check markers).
+        marker_ids: The floor markers to look for: those the calibration was fitted to (its
+            ``markers_used``), of the layout it was made from.
         foot_tag_ids: The foot tags' ids by side.
         max_residual_mm: The calibration's acceptable RMS residual [mm].
     """
@@ -85,7 +87,10 @@ def calibration_item(context: ChecklistContext, now: _dt.datetime | None = None)
 
 
 def visibility_items(context: ChecklistContext, seen_ids: Sequence[int]) -> list[CheckItem]:
-    """Every floor marker and both foot tags in the frame of now."""
+    """The calibration's floor markers and both foot tags in the frame of now.
+
+    A foot tag with a marker's ID fails: a sighting of that ID may be the marker (``run-trial``
+    refuses such feet before the checklist)."""
     seen = {int(i) for i in seen_ids}
     markers = sorted(int(i) for i in context.marker_ids)
     missing = [i for i in markers if i not in seen]
@@ -96,7 +101,10 @@ def visibility_items(context: ChecklistContext, seen_ids: Sequence[int]) -> list
     feet_detail = ", ".join(f"{side} {tag_id}" for side, tag_id in sorted(context.foot_tag_ids.items())) + " visible"
     if feet_missing:
         feet_detail = f"not seen: {', '.join(feet_missing)}; the estimate starts from the start pose and waits for them"
-    return [CheckItem("markers", not missing, marker_detail), CheckItem("foot tags", not feet_missing, feet_detail)]
+    feet_as_markers = [f"{side} (tag {tag_id})" for side, tag_id in sorted(context.foot_tag_ids.items()) if tag_id in markers]
+    if feet_as_markers:
+        feet_detail = f"{', '.join(feet_as_markers)}: a floor marker's ID, the marker may be seen as the foot; give each foot its own ID"
+    return [CheckItem("markers", not missing, marker_detail), CheckItem("foot tags", not feet_missing and not feet_as_markers, feet_detail)]
 
 
 def robot_items(info: RobotInfo, min_battery_percent: float) -> list[CheckItem]:

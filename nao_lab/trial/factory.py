@@ -30,9 +30,16 @@ from nao_lab.trial.checklist import ChecklistContext
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
-from nao_lab.vision.calibration import DEFAULT_CALIBRATION_RESOURCE, DEFAULT_MAX_RMS_MM, FloorCalibration, default_calibration, load_calibration
+from nao_lab.vision.calibration import (
+    DEFAULT_CALIBRATION_RESOURCE,
+    DEFAULT_MAX_RMS_MM,
+    FloorCalibration,
+    calibration_layout,
+    default_calibration,
+    load_calibration,
+)
 from nao_lab.vision.feet import default_feet, load_feet
-from nao_lab.vision.layout import default_layout, load_layout
+from nao_lab.vision.layout import load_layout
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_tracker
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
@@ -102,6 +109,7 @@ def build_trial(
     robot_name: str = "kinematic",
     camera_source: str = "synthetic",
     calibration_path: str | None = None,
+    layout_path: str | None = None,
     duration_s: float | None = None,
     open_loop: bool = False,
     seed: int | None = None,
@@ -115,6 +123,8 @@ def build_trial(
 ) -> TrialParts:
     """Build the parts of a trial (without the recorder, which the caller owns).
 
+    ``layout_path``: the marker layout the calibration was made from (default: the config's,
+    else the one the calibration carries, else the shipped one when it was made from it).
     ``live_view``: the camera's frames are also encoded for a dashboard at
     ``trial.live_view_fps`` (as they are when ``dashboard`` is given)."""
     cfg = loaded.config
@@ -132,6 +142,14 @@ def build_trial(
     calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
     _check_camera(camera_source, realtime, trial.camera_fps, calibration)  # before anything moves
+    # the markers the calibration was made from: the checklist looks for them, the overlays
+    # draw them, the log attaches them (and the synthetic camera shows them)
+    layout_file = layout_path or loaded.resolve(cfg.vision.layout)
+    given_layout = load_layout(layout_file) if layout_file else None
+    layout = calibration_layout(calibration, calibration_file or DEFAULT_CALIBRATION_RESOURCE, given_layout)
+    feet_file = loaded.resolve(cfg.vision.feet)
+    feet = load_feet(feet_file) if feet_file else default_feet()
+    feet.check_apart_from_markers(layout)
 
     feedback = build_feedback(loaded, open_loop, rate_hz, clock.now_ns())
     planner_model = feedback.controller.model
@@ -161,10 +179,6 @@ def build_trial(
     # service of the connected session; a real NAO has none
     world = GroundTruth(lambda: robot) if robot_name in ("kinematic", "mujoco") else GroundTruth(lambda: robot.emulator_world())
 
-    feet_file = loaded.resolve(cfg.vision.feet)
-    feet = load_feet(feet_file) if feet_file else default_feet()
-    layout_file = loaded.resolve(cfg.vision.layout)
-    layout = load_layout(layout_file) if layout_file else None
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
     vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities)
 
@@ -201,13 +215,13 @@ def build_trial(
         max_lost_tick_share=trial.max_lost_tick_share,
         priorities=priorities,
     )
-    overlay_layout = layout if layout is not None else default_layout()
-    markers_px = [(m.tag_id, calibration.world_to_image(m.corners_in_world())) for m in overlay_layout.all_markers]
+    markers_px = [(m.tag_id, calibration.world_to_image(m.corners_in_world())) for m in layout.all_markers]
     checklist = ChecklistContext(
         calibration,
         calibration_file or "shipped default",
         camera_source == SYNTHETIC,
-        [m.tag_id for m in overlay_layout.all_markers],
+        # the markers it was fitted to (a calibration that records none: the layout's fit markers)
+        list(calibration.markers_used) or [m.tag_id for m in layout.markers],
         {f.side: f.tag_id for f in feet.feet},
         DEFAULT_MAX_RMS_MM,
     )
@@ -249,7 +263,11 @@ def build_trial(
             "open_loop": str(open_loop),
             "safety": json.dumps({k: v if math.isfinite(v) else None for k, v in limits.__dict__.items()}, sort_keys=True),
         },
-        "calibration": {"source": calibration_file or "shipped default", "summary": json.dumps(_calibration_summary(calibration), default=str)},
+        "calibration": {
+            "source": calibration_file or "shipped default",
+            "summary": json.dumps(_calibration_summary(calibration), default=str),
+            "layout": layout.source,
+        },
         "software": dict(software_versions(), git_commit=git_commit()),
         "priorities": dict(priorities.as_metadata(), vision_got=vision.priority),
     }
@@ -261,7 +279,7 @@ def build_trial(
     # the foot tags and the floor markers as used: a replay recomputes the soles from the
     # logged corners with them (under another calibration, say)
     attachments.append(("feet.yaml", "application/yaml", yaml.safe_dump(feet.to_dict(), sort_keys=False).encode()))
-    attachments.append(("layout.yaml", "application/yaml", yaml.safe_dump(overlay_layout.to_dict(), sort_keys=False).encode()))
+    attachments.append(("layout.yaml", "application/yaml", yaml.safe_dump(layout.to_dict(), sort_keys=False).encode()))
     return TrialParts(runner, robot, vision, world, metadata, attachments, calibration)
 
 

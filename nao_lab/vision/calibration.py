@@ -15,6 +15,12 @@ The homography is stored in the same form for both: it maps floor points (x, y, 
 *undistorted* pixels (pixels of an ideal camera with the same camera matrix); without
 intrinsics the camera matrix is the identity and undistorted pixels are the raw ones.
 
+A calibration carries the marker layout it was fitted to (``layout``, hashed in
+``layout_sha256``): a trial's checklist, overlays and log, and a replay through it, take their
+markers from it (:func:`calibration_layout`).
+
+All pixel coordinates follow OpenCV's convention (see :mod:`nao_lab.vision.detector`).
+
 All pixel coordinates follow OpenCV's convention (see :mod:`nao_lab.vision.detector`).
 """
 
@@ -22,7 +28,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -30,11 +36,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from nao_lab.errors import CalibrationError
+from nao_lab.errors import CalibrationError, ConfigError
 from nao_lab.vision.camera_model import invert_transform, rays_to_plane
 from nao_lab.vision.detector import TagDetection
 from nao_lab.vision.intrinsics import UNDISTORT_CRITERIA, CameraIntrinsics
-from nao_lab.vision.layout import MIN_FIT_MARKERS, MIN_SPREAD_RATIO, MarkerLayout, spread_ratio
+from nao_lab.vision.layout import MIN_FIT_MARKERS, MIN_SPREAD_RATIO, MarkerLayout, default_layout, layout_from_dict, spread_ratio
 from nao_lab.vision.resources import read_config_text
 
 #: Version of the calibration file format written by this nao-lab.
@@ -57,6 +63,8 @@ class FloorCalibration:
         transform_world_to_camera: 4x4 camera pose (world to OpenCV camera frame), or None.
         layout_sha256: Hash of the marker layout it was fitted to.
         markers_used: IDs of the fit markers seen.
+        layout: The marker layout it was fitted to, or None (a file from before calibrations
+            carried their layout: see :func:`calibration_layout`).
         rms_mm: RMS residual at the fit markers' corners, on the floor [mm].
         max_mm: Largest residual at the fit markers' corners [mm].
         check_rms_mm: RMS error at the check markers' corners [mm], None without check markers.
@@ -74,6 +82,7 @@ class FloorCalibration:
     transform_world_to_camera: np.ndarray | None = None
     layout_sha256: str = ""
     markers_used: tuple[int, ...] = ()
+    layout: MarkerLayout | None = None
     rms_mm: float = float("nan")
     max_mm: float = float("nan")
     check_rms_mm: float | None = None
@@ -166,16 +175,20 @@ class FloorCalibration:
         homogeneous = np.column_stack([points[:, :2], np.ones(len(points))]) @ self.homography_floor_to_image.T
         return homogeneous[:, :2] / homogeneous[:, 2:3]
 
-    def check_layout(self, layout: MarkerLayout) -> None:
+    def check_layout(self, layout: MarkerLayout, calibration_file: str = "") -> None:
         """Refuse a calibration made with another marker layout.
+
+        Args:
+            calibration_file: The calibration's file, named in the message.
 
         Raises:
             CalibrationError: The layout hashes differ.
         """
         if self.layout_sha256 and self.layout_sha256 != layout.sha256():
+            calibration = f"the calibration {calibration_file}" if calibration_file else "the calibration"
             raise CalibrationError(
-                f"the calibration was made with another marker layout than {layout.source} (layout hash differs): "
-                "it is stale; re-run nao-lab calibrate with this layout"
+                f"{calibration} was made with another marker layout than {layout.source}: layout sha256 {layout.sha256()}, "
+                f"the calibration's layout_sha256 {self.layout_sha256}; give the layout it was made from, or re-run nao-lab calibrate with this one"
             )
 
     def to_dict(self) -> dict[str, Any]:
@@ -200,6 +213,8 @@ class FloorCalibration:
             "residual_max_mm": _round(self.max_mm),
             "check_rms_mm": None if self.check_rms_mm is None else _round(self.check_rms_mm),
             "check_max_mm": None if self.check_max_mm is None else _round(self.check_max_mm),
+            # the markers themselves: the file alone tells a trial (and a replay) where they are
+            "layout": None if self.layout is None else self.layout.to_dict(),
         }
 
     def summary(self) -> dict[str, Any]:
@@ -273,6 +288,7 @@ def calibration_from_dict(data: Any, path: str = "<memory>") -> FloorCalibration
         expected = camera_matrix @ pose[:3, [0, 1, 3]]
         if np.abs(expected / expected[2, 2] - homography / homography[2, 2]).max() > 1e-6 * np.abs(expected / expected[2, 2]).max():
             raise CalibrationError(f"corrupt calibration file {path}: the homography does not match the camera pose (edited by hand?)")
+    layout = _carried_layout(data, path)
     try:
         return FloorCalibration(
             image_size=(int(size[0]), int(size[1])),
@@ -282,6 +298,7 @@ def calibration_from_dict(data: Any, path: str = "<memory>") -> FloorCalibration
             transform_world_to_camera=pose,
             layout_sha256=str(data.get("layout_sha256", "")),
             markers_used=tuple(int(v) for v in data.get("markers_used", []) or []),
+            layout=layout,
             rms_mm=float(data.get("residual_rms_mm", float("nan"))),
             max_mm=float(data.get("residual_max_mm", float("nan"))),
             check_rms_mm=None if data.get("check_rms_mm") is None else float(data["check_rms_mm"]),
@@ -292,6 +309,54 @@ def calibration_from_dict(data: Any, path: str = "<memory>") -> FloorCalibration
         )
     except (TypeError, ValueError) as error:
         raise CalibrationError(f"corrupt calibration file {path}: {error}") from error
+
+
+def _carried_layout(data: dict[str, Any], path: str) -> MarkerLayout | None:
+    """The marker layout a calibration file carries (None in files from before they did)."""
+    if data.get("layout") is None:
+        return None
+    try:
+        layout = layout_from_dict(data["layout"])
+    except ConfigError as error:
+        raise CalibrationError(f"corrupt calibration file {path}: its layout: {error}; re-run nao-lab calibrate") from None
+    if str(data.get("layout_sha256", "")) != layout.sha256():
+        raise CalibrationError(f"corrupt calibration file {path}: its layout does not match its layout_sha256 (edited by hand?); re-run nao-lab calibrate")
+    return replace(layout, source=f"the layout in {path}")
+
+
+def calibration_layout(
+    calibration: FloorCalibration, calibration_file: str, given: MarkerLayout | None = None, known: Sequence[MarkerLayout] = ()
+) -> MarkerLayout:
+    """The marker layout ``calibration`` was made from: the one a trial's checklist, overlays and
+    log use, and a replay through it.
+
+    ``given`` (a lab's ``--layout`` or ``vision.layout``) must be that layout. Else the layout the
+    calibration carries; else the first of ``known`` (a trial's logged layout, say) and the
+    shipped layout whose hash is the calibration's. A calibration without a layout hash (made by
+    hand) takes the shipped layout.
+
+    Args:
+        calibration_file: The calibration's file, named in the messages.
+
+    Raises:
+        CalibrationError: ``given`` is another layout (its hash is not the calibration's), or
+            the calibration does not carry its layout and none known has its hash.
+    """
+    if given is not None:
+        calibration.check_layout(given, calibration_file)
+        return given
+    if calibration.layout is not None:
+        return calibration.layout
+    shipped = default_layout()
+    if not calibration.layout_sha256:
+        return shipped
+    for layout in (*known, shipped):
+        if layout.sha256() == calibration.layout_sha256:
+            return layout
+    raise CalibrationError(
+        f"the calibration {calibration_file} was made from a marker layout (layout_sha256 {calibration.layout_sha256}) that it does not carry "
+        f"and that is not the shipped one ({shipped.sha256()}): give that layout with --layout FILE (or vision.layout in the config), or re-run nao-lab calibrate"
+    )
 
 
 def load_calibration(path: str | Path) -> FloorCalibration:
@@ -488,6 +553,7 @@ def calibrate_floor(
         transform_world_to_camera=pose,
         layout_sha256=layout.sha256(),
         markers_used=tuple(seen),
+        layout=layout,
         created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         source=source,
         intrinsics_estimated=estimated,

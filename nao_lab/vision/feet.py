@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 
 from nao_lab.errors import ConfigError
-from nao_lab.vision.layout import _finite, parse_tag_id_and_size
+from nao_lab.vision.layout import MarkerLayout, _finite, parse_tag_id_and_size
 from nao_lab.vision.resources import read_config_text
 from nao_lab.yaml_io import read_yaml
 
@@ -112,6 +112,21 @@ class FeetConfig:
     def feet(self) -> tuple[FootTag, FootTag]:
         """(left, right)."""
         return (self.left, self.right)
+
+    def check_apart_from_markers(self, layout: MarkerLayout) -> None:
+        """Refuse a foot tag that carries a floor marker's ID: the marker would be seen as that foot.
+
+        Raises:
+            ConfigError: A foot's tag ID is also a marker of ``layout`` (fit or check marker).
+        """
+        for foot in self.feet:
+            if foot.tag_id in layout.tag_ids:
+                raise ConfigError(
+                    f"the {foot.side} foot's tag ID {foot.tag_id} is also a floor marker of {layout.source}: "
+                    "the marker would be taken for the foot; give each foot a tag ID that no marker has",
+                    None if self.source == "<memory>" else self.source,
+                    f"feet.{foot.side}.id",
+                )
 
 
 def wrap_angle(angle_rad: float) -> float:

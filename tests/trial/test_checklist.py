@@ -144,7 +144,7 @@ def test_run_trial_prints_the_checklist_before_it_starts_and_logs_it(tmp_path, c
         "[ok] battery",
         "[ok] fall manager",
     ]
-    assert "8 of 8 visible" in lines[first + 2]
+    assert "6 of 6 visible" in lines[first + 2]  # the markers the shipped calibration was fitted to
     log = read_log(json.loads(captured.out)["log_path"])
     events = [m.message for m in log.messages if m.topic == "/trial/events"]
     checklist = [e["message"] for e in events if e["message"].startswith("checklist: ")]
