@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nao_lab.commands.camera_stamps import add_camera_stamps
 from nao_lab.errors import CalibrationError, CameraError, ConfigError
 
 DEFAULT_FRAMES = 5
@@ -40,6 +41,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--width", type=int, default=1920, help="device frame width [px]")
     parser.add_argument("--height", type=int, default=1080, help="device frame height [px]")
     parser.add_argument("--fps", type=float, default=30.0, help="device frame rate [Hz]")
+    add_camera_stamps(parser)
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.set_defaults(run=run)
 
@@ -121,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
             source = str(args.image)
         else:
             per_frame = []
-            with open_camera(args.camera, width=args.width, height=args.height, fps=args.fps) as camera:
+            with open_camera(args.camera, width=args.width, height=args.height, fps=args.fps, folder_stamps=args.camera_stamps) as camera:
                 image = None
                 for _ in range(args.frames):
                     try:

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from nao_lab import status as messages
+from nao_lab.commands.camera_stamps import add_camera_stamps
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table, writable_dir
 from nao_lab.config import load_config
 from nao_lab.errors import ConfigError, LogReadError, RecorderError
@@ -34,6 +35,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--robot", default="kinematic", choices=ROBOTS, help="robot backend (default: kinematic)")
     parser.add_argument("--naoqi-url", help="NAOqi address tcp://HOST:PORT for --robot naoqi")
     parser.add_argument("--camera", default="synthetic", help="synthetic, a device index or /dev/videoN, a video file or an image folder")
+    parser.add_argument(
+        "--fps",
+        type=float,
+        help="the camera's frame rate [Hz]: a device's, the synthetic camera's, an image folder's played in name order "
+        "(default: the config's trial.camera_fps, 30; a video file keeps its own)",
+    )
+    add_camera_stamps(parser)
     parser.add_argument("--calibration", help="floor calibration YAML (default: the config's, else the shipped one)")
     parser.add_argument(
         "--layout", metavar="FILE", help="marker layout YAML the calibration was made from (default: the config's, else the one the calibration carries)"
@@ -131,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         on_tick=progress,
         live_view=args.dashboard,
+        camera_fps=args.fps,
+        camera_stamps=args.camera_stamps,
     )
     video = None
     if args.render:

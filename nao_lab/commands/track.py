@@ -12,6 +12,7 @@ import math
 import time
 from pathlib import Path
 
+from nao_lab.commands.camera_stamps import add_camera_stamps
 from nao_lab.errors import CameraError, ConfigError
 
 #: CSV columns, in order.
@@ -45,7 +46,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="plane: tags on their own plane (needs a calibration with pose; default when available); floor: floor homography",
     )
-    parser.add_argument("--fps", type=float, default=30.0, help="stamp rate of image folders whose names are not stamps [Hz]")
+    parser.add_argument("--fps", type=float, default=30.0, help="frame rate of an image folder played in name order [Hz] (default 30)")
+    add_camera_stamps(parser)
     parser.add_argument("--no-roi", action="store_true", help="search every frame whole (slower; for comparison)")
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="show a progress bar (default: on a terminal)")
@@ -82,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"foot tag IDs {sorted(overlap)} are also floor markers of the calibration; give the feet their own IDs", args.feet)
     source = Path(args.source)
     if source.is_dir():
-        camera = ImageFolderCamera(source, fps=args.fps)
+        camera = ImageFolderCamera(source, fps=args.fps, stamps=args.camera_stamps)
     elif source.is_file():
         camera = VideoFileCamera(source)
     else:

@@ -120,17 +120,26 @@ def build_trial(
     on_tick=None,
     dashboard=None,
     live_view: bool = False,
+    camera_fps: float | None = None,
+    camera_stamps: str = "auto",
 ) -> TrialParts:
     """Build the parts of a trial (without the recorder, which the caller owns).
 
     ``layout_path``: the marker layout the calibration was made from (default: the config's,
     else the one the calibration carries, else the shipped one when it was made from it).
     ``live_view``: the camera's frames are also encoded for a dashboard at
-    ``trial.live_view_fps`` (as they are when ``dashboard`` is given)."""
+    ``trial.live_view_fps`` (as they are when ``dashboard`` is given). ``camera_fps``: the
+    camera's frame rate [Hz] in place of ``trial.camera_fps``. ``camera_stamps``: how an image
+    folder's frames are stamped ("auto", "names" or "fps", see
+    :class:`~nao_lab.vision.file_camera.ImageFolderCamera`)."""
     cfg = loaded.config
     trial = cfg.trial
     if robot_name not in ROBOTS:
         raise ConfigError(f"unknown robot '{robot_name}'; choose one of {', '.join(ROBOTS)}", field="--robot")
+    if camera_fps is not None:
+        if not (math.isfinite(camera_fps) and camera_fps > 0):
+            raise ConfigError(f"--fps must be a positive frame rate [Hz], got {camera_fps}")
+        trial = trial.model_copy(update={"camera_fps": float(camera_fps)})
     seed = trial.seed if seed is None else seed
     duration_s = trial.duration_s if duration_s is None else duration_s
     realtime = not trial.simulated_time if realtime is None else realtime
@@ -141,7 +150,7 @@ def build_trial(
     clock = MonotonicClock() if realtime else SimClock()
     calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
-    _check_camera(camera_source, realtime, trial.camera_fps, calibration)  # before anything moves
+    _check_camera(camera_source, realtime, trial.camera_fps, calibration, camera_stamps)  # before anything moves
     # the markers the calibration was made from: the checklist looks for them, the overlays
     # draw them, the log attaches them (and the synthetic camera shows them)
     layout_file = layout_path or loaded.resolve(cfg.vision.layout)
@@ -180,7 +189,7 @@ def build_trial(
     world = GroundTruth(lambda: robot) if robot_name in ("kinematic", "mujoco") else GroundTruth(lambda: robot.emulator_world())
 
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
-    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities)
+    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities, camera_stamps)
 
     controller, estimator = feedback.controller, feedback.estimator
     limits = SafetyLimits(
@@ -252,6 +261,8 @@ def build_trial(
         "seed": seed,
         "realtime": realtime,
         "rate_hz": rate_hz,
+        "camera_fps": trial.camera_fps,
+        "camera_stamps": camera_stamps,
         "fsr_landing": settings.fsr_landing,
         "naoqi_url": (naoqi_url or cfg.naoqi.url) if robot_name == "naoqi" else None,
     }
@@ -325,24 +336,38 @@ def build_feedback(loaded: LoadedConfig, open_loop: bool, rate_hz: float, start_
     return Feedback(controller, estimator)
 
 
-def _check_camera(source: str, realtime: bool, fps: float, calibration) -> None:
+def _check_camera(source: str, realtime: bool, fps: float, calibration, folder_stamps: str = "auto") -> None:
     """Refuse a bad ``--camera`` up front, with one line that names it."""
     if source == SYNTHETIC:
         return
     if not realtime and is_device(source):
         raise ConfigError("a live camera cannot run in simulated time: drop --fast, or give a recording (a video file or an image folder)", field="--camera")
     try:
-        size = check_camera_source(source, fps=fps)
+        size = check_camera_source(source, fps=fps, folder_stamps=folder_stamps)
         calibration.check_image_size(size)
     except (CameraError, CalibrationError) as error:
         raise CameraError(f"--camera {source}: {error}") from None
 
 
-def _build_vision(source, calibration, feet, layout, method, seed, trial, world, clock, preview_rate_hz: float, priorities: PriorityPlan) -> VisionPipeline:
+def _build_vision(
+    source, calibration, feet, layout, method, seed, trial, world, clock, preview_rate_hz: float, priorities: PriorityPlan, folder_stamps: str = "auto"
+) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
     if clock.realtime:
         spec = VisionSpec(
-            source, calibration, feet, method, seed, trial.camera_fps, trial.jpeg_quality, trial.image_log_rate_hz, layout, clock, preview_rate_hz, priorities
+            source,
+            calibration,
+            feet,
+            method,
+            seed,
+            trial.camera_fps,
+            trial.jpeg_quality,
+            trial.image_log_rate_hz,
+            layout,
+            clock,
+            preview_rate_hz,
+            priorities,
+            folder_stamps=folder_stamps,
         )
         # a device's frames are stamped when they were exposed, not when grabbed
         return ProcessVision(replace(spec, device_latency_s=trial.camera_latency_s))
@@ -354,7 +379,7 @@ def _build_vision(source, calibration, feet, layout, method, seed, trial, world,
     else:
         from nao_lab.vision.sources import open_camera
 
-        camera = open_camera(source, fps=trial.camera_fps)  # stamped by the loop's capture instants
+        camera = open_camera(source, fps=trial.camera_fps, folder_stamps=folder_stamps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
     return InlineVision(camera, trial_tracker(calibration, feet, method), trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz)
 

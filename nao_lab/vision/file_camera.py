@@ -2,8 +2,8 @@
 
 Both are finite: ``read()`` raises :class:`~nao_lab.vision.camera.EndOfStream` after the last
 frame. Offline (no clock), capture stamps come from the frame rate (frame ``n`` at
-``start_ns + n / fps``), or for a folder whose file names are all integers, from the names
-themselves (nanoseconds).
+``start_ns + n / fps``), or for a folder named by its stamps, from the names themselves
+(nanoseconds; see :class:`ImageFolderCamera`).
 
 Given the run's clock, a recording plays in real time as a camera would: playback starts at
 the first ``read()``, frame ``n`` shows at ``t0 + n / fps`` on that clock and is stamped then,
@@ -24,6 +24,40 @@ from nao_lab.vision.camera import Camera, EndOfStream, Frame
 
 #: File name suffixes read from image folders.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+#: How an image folder's frames are stamped: ``auto``, ``names`` or ``fps`` (see
+#: :class:`ImageFolderCamera`).
+FOLDER_STAMPS = ("auto", "names", "fps")
+#: The smallest file name ``auto`` takes for an epoch stamp [ns]: 1e15 ns is 11.6 days after
+#: 1970, far above any frame number (``0000.png``) and far below the date of any recording.
+EPOCH_STAMP_MIN_NS = 10**15
+
+
+def _is_number(stem: str) -> bool:
+    return stem.isascii() and stem.isdigit()  # isdigit alone takes "²", which int() refuses
+
+
+def _name_order(path: Path) -> tuple[int, int, str]:
+    """Numbered names in numeric order (``2.png`` before ``10.png``), the others lexically."""
+    return (0, int(path.stem), "") if _is_number(path.stem) else (1, 0, path.name)
+
+
+def _name_stamps_ns(files: list[Path], folder: Path) -> list[int]:
+    """The stamps the file names are [ns], in file order.
+
+    Raises:
+        CameraError: A name is not an integer, or two names are the same stamp.
+    """
+    for path in files:
+        if not _is_number(path.stem):
+            raise CameraError(
+                f"image {path.name} in {folder} is not named by a stamp: stamps from the names need integer names [ns] "
+                "(to play the folder at its frame rate: --camera-stamps fps)"
+            )
+    stamps_ns = [int(path.stem) for path in files]
+    for earlier, later, before_ns, stamp_ns in zip(files, files[1:], stamps_ns, stamps_ns[1:]):
+        if stamp_ns <= before_ns:  # in numeric order, only equal stamps (0001.png, 1.jpg) are left
+            raise CameraError(f"images {earlier.name} and {later.name} in {folder} have the same stamp: stamps from the names must increase strictly")
+    return stamps_ns
 
 
 class _Playback:
@@ -130,31 +164,43 @@ class VideoFileCamera(Camera):
 
 
 class ImageFolderCamera(Camera):
-    """Frames from the images of a folder, in file-name order.
+    """Frames from the images of a folder, in file-name order (numbered names numerically).
+
+    A folder's names are most often frame numbers (``0000.png``, ffmpeg's ``%04d``) and play
+    at ``fps``; a recorder that names its images by their capture instants (nanoseconds since
+    the epoch) gives them their own stamps.
 
     Args:
         folder: The folder.
         fps: Frame rate for the stamps [Hz] when the names are not stamps.
         start_ns: Stamp of the first frame [ns] when the names are not stamps (offline).
         clock: The run's clock: play in real time on it (see the module's docstring).
+        stamps: ``auto``: the names are stamps when every one is an integer of at least
+            :data:`EPOCH_STAMP_MIN_NS`, else the frames play at ``fps``; ``names``: the names
+            are stamps [ns]; ``fps``: the frames play at ``fps`` whatever their names.
 
     Raises:
-        CameraError: The folder is missing or holds no images.
+        CameraError: The folder is missing or holds no images, or its names are to be stamps
+            and are not integers that increase strictly.
     """
 
-    def __init__(self, folder: str | Path, fps: float = 30.0, start_ns: int = 0, clock: Clock | None = None):
+    def __init__(self, folder: str | Path, fps: float = 30.0, start_ns: int = 0, clock: Clock | None = None, stamps: str = "auto"):
         self.folder = Path(folder)
+        if stamps not in FOLDER_STAMPS:
+            raise CameraError(f"unknown stamps {stamps!r} for an image folder; choose one of {', '.join(FOLDER_STAMPS)}")
         if not self.folder.is_dir():
             raise CameraError(f"image folder {self.folder} not found")
-        self.files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+        self.files = sorted((p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()), key=_name_order)
         if not self.files:
             raise CameraError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {self.folder}")
         if not fps > 0:
             raise CameraError(f"frame rate must be positive, got {fps}")
-        stems = [p.stem for p in self.files]
-        self._stamps_from_names = all(stem.isdigit() for stem in stems)
-        if self._stamps_from_names:
-            self.files.sort(key=lambda p: int(p.stem))
+        if stamps == "auto":
+            # in numeric order the first name is the smallest
+            self._stamps_from_names = all(_is_number(p.stem) for p in self.files) and int(self.files[0].stem) >= EPOCH_STAMP_MIN_NS
+        else:
+            self._stamps_from_names = stamps == "names"
+        self._stamps_ns = _name_stamps_ns(self.files, self.folder) if self._stamps_from_names else []
         self.fps = float(fps)
         self.start_ns = int(start_ns)
         self.frame_count = len(self.files)
@@ -163,13 +209,11 @@ class ImageFolderCamera(Camera):
         self._playback = None if clock is None else _Playback(clock, self._offset_ns, self.frame_count)
         if self._stamps_from_names and len(self.files) > 1:
             # the rate the names imply (a live trial schedules its frames by it)
-            span_s = (int(self.files[-1].stem) - int(self.files[0].stem)) * 1e-9
-            if span_s > 0:
-                self.fps = (len(self.files) - 1) / span_s
+            self.fps = (len(self.files) - 1) / ((self._stamps_ns[-1] - self._stamps_ns[0]) * 1e-9)
 
     def _offset_ns(self, index: int) -> int:
         if self._stamps_from_names:
-            return int(self.files[index].stem) - int(self.files[0].stem)
+            return self._stamps_ns[index] - self._stamps_ns[0]
         return int(round(index * 1e9 / self.fps))
 
     def _load(self, path: Path) -> np.ndarray:
@@ -197,7 +241,7 @@ class ImageFolderCamera(Camera):
         image = self._load(path)
         if self._playback is not None:
             return Frame(image=image, stamp_ns=self._playback.wait(index), index=index)
-        stamp_ns = int(path.stem) if self._stamps_from_names else self.start_ns + int(round(index * 1e9 / self.fps))
+        stamp_ns = self._stamps_ns[index] if self._stamps_from_names else self.start_ns + int(round(index * 1e9 / self.fps))
         return Frame(image=image, stamp_ns=stamp_ns, index=index)
 
     def _close(self) -> None:

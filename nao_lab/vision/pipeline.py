@@ -386,6 +386,7 @@ class VisionSpec:
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
         priorities: The trial's priorities: the worker runs at the control loop's (see
             :mod:`nao_lab.priorities`), its JPEG encoder after any ordinary program.
+        folder_stamps: How an image folder's frames are stamped ("auto", "names" or "fps").
         device_latency_s: A device's exposure-to-host latency, subtracted from its stamps [s]
             (None: one frame period, see :func:`~nao_lab.vision.sources.open_camera`).
     """
@@ -402,6 +403,7 @@ class VisionSpec:
     clock: Clock | None = None
     preview_rate_hz: float = 0.0
     priorities: PriorityPlan = field(default_factory=PriorityPlan)
+    folder_stamps: str = "auto"
     device_latency_s: float | None = None
 
 
@@ -508,7 +510,7 @@ def _open_worker_camera(spec: VisionSpec) -> Camera:
         return SyntheticCamera(world=None, feet=spec.feet, layout=spec.layout, seed=spec.seed)  # states come with requests
     from nao_lab.vision.sources import open_camera
 
-    return open_camera(spec.source, fps=spec.fps, latency_s=spec.device_latency_s, clock=spec.clock)
+    return open_camera(spec.source, fps=spec.fps, latency_s=spec.device_latency_s, clock=spec.clock, folder_stamps=spec.folder_stamps)
 
 
 def _first_frame(camera: Camera, spec: VisionSpec) -> Frame:
@@ -518,7 +520,7 @@ def _first_frame(camera: Camera, spec: VisionSpec) -> Frame:
 
     if is_device(spec.source):
         return camera.read()
-    copy = open_camera(spec.source, fps=spec.fps)
+    copy = open_camera(spec.source, fps=spec.fps, folder_stamps=spec.folder_stamps)
     try:
         return copy.read()
     finally:

@@ -41,6 +41,7 @@ def open_camera(
     latency_s: float | None = None,
     seed: int = 0,
     clock: Clock | None = None,
+    folder_stamps: str = "auto",
 ) -> Camera:
     """Open ``source``.
 
@@ -56,6 +57,9 @@ def open_camera(
         seed: Seed of the synthetic camera.
         clock: The run's clock: a device stamps its frames on it, a recording plays in real
             time on it. None: a device stamps on the monotonic clock, a recording by position.
+        folder_stamps: How an image folder's frames are stamped: "auto", "names" or "fps"
+            (see :class:`~nao_lab.vision.file_camera.ImageFolderCamera`); other sources
+            ignore it.
 
     Raises:
         CameraError: The source does not exist or cannot be opened.
@@ -78,7 +82,7 @@ def open_camera(
     if path.is_dir():
         from nao_lab.vision.file_camera import ImageFolderCamera
 
-        return ImageFolderCamera(path, fps=fps, clock=clock)
+        return ImageFolderCamera(path, fps=fps, clock=clock, stamps=folder_stamps)
     if path.is_file():
         from nao_lab.vision.file_camera import VideoFileCamera
 
@@ -86,8 +90,13 @@ def open_camera(
     raise CameraError(f"camera source {source!r} not found: give 'synthetic', a device index, /dev/videoN, a video file or an image folder")
 
 
-def check_camera_source(source: str, fps: float = 30.0) -> tuple[int, int]:
+def check_camera_source(source: str, fps: float = 30.0, folder_stamps: str = "auto") -> tuple[int, int]:
     """Open ``source`` once and close it: a bad camera is refused before anything moves.
+
+    Args:
+        source: As for :func:`open_camera`.
+        fps: Device frame rate, or folder stamp rate [Hz].
+        folder_stamps: How an image folder's frames are stamped (see :func:`open_camera`).
 
     Returns:
         The (width, height) of its frames [px].
@@ -99,7 +108,7 @@ def check_camera_source(source: str, fps: float = 30.0) -> tuple[int, int]:
         from nao_lab.vision.camera_model import default_camera
 
         return default_camera().image_size
-    with open_camera(source, fps=fps) as camera:
+    with open_camera(source, fps=fps, folder_stamps=folder_stamps) as camera:
         if not is_device(source):
             camera.read()  # a folder of broken images opens but has nothing to show
         return camera.image_size

@@ -93,7 +93,7 @@ def test_video_stamps_follow_the_frame_rate_and_end(media: dict[str, Path]) -> N
 
 
 def test_folder_stamps_from_names(media: dict[str, Path]) -> None:
-    with ImageFolderCamera(media["stamped"]) as camera:
+    with ImageFolderCamera(media["stamped"], stamps="names") as camera:  # names below 1e15 ns are stamps only when said
         assert [frame.stamp_ns for frame in camera] == [1_000, 34_000_000, 67_000_000]
         with pytest.raises(EndOfStream):
             camera.read()

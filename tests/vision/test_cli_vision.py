@@ -108,7 +108,9 @@ def test_calibrate_refusals(scene: dict[str, Path], tmp_path: Path, capsys: pyte
 
 def test_track_writes_one_row_per_frame_and_foot(scene: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
     output = scene["root"] / "track.csv"
-    code, out, err = _run(["track", str(scene["frames"]), "--calibration", str(scene["calibration"]), "--output", str(output), "--json", "--progress"], capsys)
+    flags = ["--camera-stamps", "names", "--json", "--progress"]  # the names are stamps [ns], below auto's 1e15
+    argv = ["track", str(scene["frames"]), "--calibration", str(scene["calibration"]), "--output", str(output), *flags]
+    code, out, err = _run(argv, capsys)
     assert code == 0, err
     summary = json.loads(out)
     assert summary["frames"] == 4 and summary["method"] == "plane"
