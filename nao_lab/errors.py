@@ -19,11 +19,13 @@ class ConfigError(NaoLabError):
     Attributes:
         path: The file at fault, if any.
         field: Dotted path of the field at fault, if any.
+        reason: What is wrong, without the file and field.
     """
 
     def __init__(self, message: str, path: str | Path | None = None, field: str | None = None):
         self.path = None if path is None else Path(path)
         self.field = field
+        self.reason = message
         where = ""
         if self.path is not None:
             where = f"{self.path}"

@@ -11,13 +11,14 @@ trial's metrics (:mod:`nao_lab.trial.metrics`) and how it ended.
 from __future__ import annotations
 
 import csv
+import difflib
 import itertools
 import json
 import math
 import multiprocessing
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -35,6 +36,10 @@ from nao_lab.yaml_io import read_yaml
 PATH_FIELDS = (("gait",), ("vision", "calibration"), ("vision", "feet"), ("vision", "layout"))
 #: The metric a sweep's summary and figure describe.
 ERROR_METRIC = "rms_x_error_m"
+#: The file a trial's config is written to, in a directory of the sweep's own, to be loaded.
+_TRIAL_CONFIG = "sweep_trial.yaml"
+#: What a config dump holds at a field it does not have.
+_MISSING = object()
 
 
 @dataclass(frozen=True)
@@ -157,27 +162,71 @@ def plan_trials(
     """The sweep's trials, each value checked by loading its config once.
 
     Raises:
-        ConfigError: The robot is not simulated, or a value is invalid (naming the field).
+        ConfigError: The robot is not simulated, the base config is invalid, or a value is
+            (naming the --param as the user wrote it, and a misspelt field's closest).
     """
     if robot not in ROBOTS or robot == "naoqi":
         raise ConfigError(f"a sweep runs simulated robots: kinematic or mujoco, got '{robot}'", field="--robot")
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError(f"the trial duration must be positive, got {duration_s}", field="--duration")
     raw = base_config(config_path)
+    base = load_config(config_path)  # a bad base config is named as the user's own file
     checked: set[tuple[str, str]] = set()
     with tempfile.TemporaryDirectory() as directory:
         for values in combinations:
             for name, value in values.items():
                 if (name, repr(value)) not in checked:
-                    _load(with_values(raw, {name: value}), Path(directory))
+                    try:
+                        _load(with_values(raw, {name: value}), Path(directory))
+                    except ConfigError as error:
+                        raise _parameter_error(name, value, error, Path(directory), base.config.model_dump()) from None
                     checked.add((name, repr(value)))
     return [SweepTrial(i, dict(values), with_values(raw, values), robot, duration_s) for i, values in enumerate(combinations)]
 
 
 def _load(raw: dict, directory: Path):
-    path = directory / "sweep_trial.yaml"
+    path = directory / _TRIAL_CONFIG
     path.write_text(yaml.safe_dump(raw, sort_keys=False))
     return load_config(path)
+
+
+def _parameter_error(name: str, value: object, error: ConfigError, directory: Path, base: dict) -> ConfigError:
+    """``error`` of the config with ``name`` set to ``value``, told in the words of the user's
+    ``--param``: its field and value, not the file the sweep wrote to check them; a field the
+    ``base`` config (its dump) does not have gets the closest one that it has."""
+    where = f"--param {name}={value}"
+    parent, _, key = name.rpartition(".")
+    section = _dump_value(base, parent)
+    if isinstance(section, dict):  # a misspelt field of a section (trial.sed): its section's closest, as the config's check finds it
+        close = [] if key in section else [(f"{parent}." if parent else "") + c for c in difflib.get_close_matches(key, list(section), n=1, cutoff=0.6)]
+    elif section is None:  # below a section the base leaves unset (mujoco.push: null) the config's check decides
+        close = []
+    else:  # a misspelt section (trail.seed) or a field taken for one (trial.seed.x): the whole name's closest
+        close = difflib.get_close_matches(name, list(_field_names(base)), n=1, cutoff=0.8)
+    if close:
+        return ConfigError(f"{where}: unknown field '{name}'; did you mean '{close[0]}'?")
+    if error.path not in (None, directory / _TRIAL_CONFIG):
+        return ConfigError(f"{where}: {error}")  # a file of the user's (a gait): named as it is
+    at = "" if error.field in (None, name) else f"field '{error.field}': "
+    return ConfigError(f"{where}: {at}{error.reason}")
+
+
+def _dump_value(dump: dict, dotted: str) -> object:
+    """The value of the dotted field (the whole dump for "") in a config dump, or :data:`_MISSING`."""
+    value: object = dump
+    for key in filter(None, dotted.split(".")):
+        if not isinstance(value, dict) or key not in value:
+            return _MISSING
+        value = value[key]
+    return value
+
+
+def _field_names(section: dict, prefix: str = "") -> Iterator[str]:
+    """The dotted name of every field and section of a config dump."""
+    for key, value in section.items():
+        yield prefix + key
+        if isinstance(value, dict):
+            yield from _field_names(value, f"{prefix}{key}.")
 
 
 def _row_head(trial: SweepTrial) -> dict:

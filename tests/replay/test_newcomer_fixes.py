@@ -1,6 +1,6 @@
 """The offline tools as a lab's newcomer meets them: report's figures readable with 2 and 5
-trials, simulate --compare's numbers of both modes, the full-order summary's log, and a re-run
-refused for a log the closed loop did not make."""
+trials, simulate --compare's numbers of both modes, the full-order summary's log, a re-run
+refused for a log the closed loop did not make, and sweep's --param errors in the user's words."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import io
 import json
 import re
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -93,3 +94,22 @@ def test_a_full_order_log_is_not_rerun_but_says_why(full_order, cli):
     assert stderr.count("\n") == 1 and "Traceback" not in stderr and "diverges" not in stderr
     assert stderr.startswith(f"nao-lab replay: error: {log}: the log is of the full-order model") and "no controller inputs to re-run" in stderr
     assert cli("replay", str(log))[0] == 0  # its metrics replay as ever
+
+
+@pytest.mark.parametrize(
+    ("param", "message"),
+    [
+        ("trial.sed=1,2", "--param trial.sed=1: unknown field 'trial.sed'; did you mean 'trial.seed'?"),
+        ("trail.seed=1", "--param trail.seed=1: unknown field 'trail.seed'; did you mean 'trial.seed'?"),
+        ("trial.seed=abc", "--param trial.seed=abc: Input should be a valid integer"),
+        ("controller.servo_lead_s=-5", "--param controller.servo_lead_s=-5: Input should be greater than or equal to 0"),
+    ],
+    ids=["misspelt-field", "misspelt-section", "bad-value", "out-of-range"],
+)
+def test_sweep_param_errors_name_the_users_field_and_value(param, message, cli, tmp_path):
+    code, stdout, stderr = cli("sweep", "--param", param, "--duration", "1", "--output", str(tmp_path / "out"))
+    assert code == 2 and stdout == ""
+    assert stderr.count("\n") == 1 and "Traceback" not in stderr
+    assert stderr.startswith(f"nao-lab sweep: error: {message}"), stderr
+    assert "sweep_trial.yaml" not in stderr and tempfile.gettempdir() not in stderr  # no file the user never wrote
+    assert not (tmp_path / "out").exists()  # refused before any trial ran
