@@ -41,7 +41,7 @@ from nao_lab.naoqi import names as names_
 from nao_lab.naoqi.calls import CallInFlight, CallLog, LatencySummary, NaoqiCallRecord
 from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.naoqi.services import CONTROL_SERVICE
-from nao_lab.naoqi.wire import WORLD_SERVICE, RemoteWorldState, world_state_from_wire, world_state_to_wire
+from nao_lab.naoqi.wire import WORLD_SERVICE, RemoteWorldState, clock_offset_ns, world_state_from_wire, world_state_to_wire
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
 
 _LOG = logging.getLogger(__name__)
@@ -1009,10 +1009,13 @@ class NaoqiRobot(Robot):
         """
         if WORLD_SERVICE not in self._services:
             return None
+        # the emulator's clock against the trial's, once: its states come restamped on the trial's
+        offset_ns = clock_offset_ns(lambda: self._call(WORLD_SERVICE, "clockNs", deadline_s=SLOW_CALL_DEADLINE_S), self._clock_ns)
         return RemoteWorldState(
             lambda: self._start_call(WORLD_SERVICE, "worldState"),
             lambda: self._call(WORLD_SERVICE, "worldState", deadline_s=SLOW_CALL_DEADLINE_S),
             self._record_in_flight,
+            offset_ns,
         )
 
 

@@ -410,6 +410,11 @@ class WorldService:
             raise RuntimeError("NaoLabWorld: the backing robot publishes no world state")
         return world_state_to_wire(state)
 
+    def clockNs(self) -> int:
+        """The emulator's clock now [ns], which its world states are stamped on: a client
+        measures its offset (nao_lab.naoqi.wire.clock_offset_ns)."""
+        return int(self._emulator._clock_ns())
+
 
 class ControlService:
     """NaoLabEmulator: received commands, fault injection, the world's reset."""
