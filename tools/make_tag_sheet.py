@@ -6,8 +6,11 @@ Each tag is drawn with its white quiet zone at the size given in the layout / fe
 along the tag's x axis (from corner 0 to corner 1 as pupil-apriltags reports them) and a
 100 mm scale bar per page to check the printer's scaling (print at 100 %, "actual size").
 
+The pages are rasters at ``--dpi`` whose pixels print at exactly 1/dpi inch, so a tag's printed
+edge is true to a pixel (0.04 mm at 600 dpi).
+
 Usage:
-    python tools/make_tag_sheet.py --output tags.pdf
+    python tools/make_tag_sheet.py                      # writes tags/tag_sheet.pdf
     python tools/make_tag_sheet.py --layout configs/markers/default.yaml --feet configs/feet.yaml --output tags.png --dpi 300
 """
 
@@ -33,6 +36,8 @@ PAGE_MM = (210.0, 297.0)
 MARGIN_MM = 6.0
 GAP_MM = 4.0
 LABEL_MM = 10.0
+#: Where the sheet goes without ``--output``.
+DEFAULT_OUTPUT = Path("tags") / "tag_sheet.pdf"
 
 
 @dataclass(frozen=True)
@@ -116,28 +121,72 @@ def render_page(page: list[tuple[SheetTag, float, float]], dpi: float) -> np.nda
     return canvas
 
 
-def write_pdf(pages: list[np.ndarray], path: Path, dpi: float) -> None:
-    """Write page images to a PDF at their true physical size."""
-    import matplotlib
+def write_pdf(pages: list[np.ndarray], path: Path, dpi: float) -> list[Path]:
+    """Write page images to one A4 PDF, each pixel 1/dpi inch, the image's top-left corner at
+    the page's.
 
-    matplotlib.use("Agg")
-    from matplotlib.backends.backend_pdf import PdfPages
-    from matplotlib.figure import Figure
+    Each page is one 8-bit gray image, deflated, that the viewer shows without smoothing. (A
+    matplotlib figure took a minute at 600 dpi: it resamples and colour-maps every page.)
+    """
+    import zlib
 
-    with PdfPages(path) as pdf:
-        for page in pages:
-            figure = Figure(figsize=(PAGE_MM[0] / 25.4, PAGE_MM[1] / 25.4), dpi=dpi)
-            axes = figure.add_axes((0.0, 0.0, 1.0, 1.0))
-            axes.imshow(page, cmap="gray", vmin=0, vmax=255, interpolation="nearest", extent=(0, PAGE_MM[0], PAGE_MM[1], 0))
-            axes.set_axis_off()
-            pdf.savefig(figure, dpi=dpi)
+    page_pt = (PAGE_MM[0] / 25.4 * 72.0, PAGE_MM[1] / 25.4 * 72.0)
+    objects: list[bytes] = [b"<< /Type /Catalog /Pages 2 0 R >>", b""]  # the page tree, filled in below
+    kids = []
+    for page in pages:
+        height_px, width_px = page.shape
+        width_pt, height_pt = width_px / dpi * 72.0, height_px / dpi * 72.0
+        pixels = zlib.compress(np.ascontiguousarray(page, dtype=np.uint8).tobytes(), 6)
+        image = _pdf_stream(
+            f"/Type /XObject /Subtype /Image /Width {width_px} /Height {height_px} /ColorSpace /DeviceGray "
+            "/BitsPerComponent 8 /Interpolate false /Filter /FlateDecode",
+            pixels,
+        )
+        contents = _pdf_stream("", f"q {width_pt:.4f} 0 0 {height_pt:.4f} 0 {page_pt[1] - height_pt:.4f} cm /Im0 Do Q".encode())
+        number = len(objects) + 1
+        kids.append(f"{number} 0 R")
+        objects.append(
+            f"<< /Type /Page /Parent 2 0 R /MediaBox [0 0 {page_pt[0]:.4f} {page_pt[1]:.4f}] "
+            f"/Resources << /XObject << /Im0 {number + 2} 0 R >> >> /Contents {number + 1} 0 R >>".encode()
+        )
+        objects += [contents, image]
+    objects[1] = f"<< /Type /Pages /Kids [{' '.join(kids)}] /Count {len(kids)} >>".encode()
+    out = bytearray(b"%PDF-1.4\n")
+    offsets = []
+    for number, body in enumerate(objects, start=1):
+        offsets.append(len(out))
+        out += f"{number} 0 obj\n".encode() + body + b"\nendobj\n"
+    xref = len(out)
+    out += f"xref\n0 {len(objects) + 1}\n0000000000 65535 f \n".encode()
+    out += b"".join(f"{offset:010d} 00000 n \n".encode() for offset in offsets)
+    out += f"trailer\n<< /Size {len(objects) + 1} /Root 1 0 R >>\nstartxref\n{xref}\n%%EOF\n".encode()
+    path.write_bytes(bytes(out))
+    return [path]
+
+
+def _pdf_stream(entries: str, data: bytes) -> bytes:
+    """A PDF stream object: its dictionary (``entries`` and the data's /Length) and its data."""
+    return f"<< {entries} /Length {len(data)} >>\nstream\n".encode() + data + b"\nendstream"
+
+
+def write_png(pages: list[np.ndarray], path: Path, dpi: float) -> list[Path]:
+    """Write page images as 8-bit gray PNGs that carry their resolution (name_1.png, ... for
+    more than one page)."""
+    from PIL import Image  # matplotlib's own image library
+
+    written = []
+    for number, page in enumerate(pages, start=1):
+        file = path if len(pages) == 1 else path.with_name(f"{path.stem}_{number}.png")
+        Image.fromarray(page).save(file, dpi=(dpi, dpi))
+        written.append(file)
+    return written
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--layout", help="marker layout YAML (default: the shipped layout)")
     parser.add_argument("--feet", help="feet YAML (default: the shipped feet)")
-    parser.add_argument("--output", required=True, help="output .pdf, or .png (one file per page: name_1.png, ...)")
+    parser.add_argument("--output", default=str(DEFAULT_OUTPUT), help=f"output .pdf, or .png (one file per page: name_1.png, ...; default {DEFAULT_OUTPUT})")
     parser.add_argument("--dpi", type=float, default=600.0, help="resolution (default 600)")
     args = parser.parse_args(argv)
     try:
@@ -146,19 +195,13 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"make_tag_sheet: {error}") from None
     pages = [render_page(page, args.dpi) for page in layout_pages(tags_to_print(args.layout, args.feet))]
     if output.suffix.lower() == ".pdf":
-        write_pdf(pages, output, args.dpi)
-        written = [output]
+        written = write_pdf(pages, output, args.dpi)
     elif output.suffix.lower() == ".png":
-        import matplotlib.image
-
-        written = []
-        for number, page in enumerate(pages, start=1):
-            path = output if len(pages) == 1 else output.with_name(f"{output.stem}_{number}.png")
-            matplotlib.image.imsave(path, page, cmap="gray", vmin=0, vmax=255, dpi=args.dpi)  # dpi goes into the PNG
-            written.append(path)
+        written = write_png(pages, output, args.dpi)
     else:
         raise SystemExit("--output must end in .pdf or .png")
-    print(f"wrote {len(pages)} page(s): {', '.join(str(p) for p in written)}")
+    print(f"wrote {len(pages)} page(s) at {args.dpi:g} dpi: {', '.join(str(p) for p in written)}")
+    print("print at 100 % (actual size), then check the 100 mm scale bar on each page with a ruler")
     return 0
 
 

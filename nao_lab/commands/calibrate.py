@@ -1,10 +1,12 @@
 """`nao-lab calibrate`: fit the image-to-floor mapping to floor reference markers.
 
 Reads one image (``--image``) or a few frames of a camera (``--camera``), detects the layout's
-tag36h11 markers, fits the mapping (the full camera pose with ``--intrinsics``, else a floor
-homography), and writes the calibration YAML and an annotated PNG beside it. It refuses (exit
-code 2) when too few markers are visible, when they are collinear, when the residual is above
-``--max-rms-mm`` or when the intrinsics are for another image size.
+tag36h11 markers, fits the mapping (the full camera pose: with ``--intrinsics``, else with a
+focal length estimated from the markers; ``--homography-only``: a floor homography alone), and
+writes the calibration YAML and an annotated PNG beside it. It refuses (exit code 2) when too
+few markers are visible, when they are collinear, when the residual is above ``--max-rms-mm``,
+when the intrinsics are for another image size, when no focal length can be estimated, or when
+``--image`` is an annotated PNG it wrote.
 """
 
 from __future__ import annotations
@@ -27,12 +29,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     source.add_argument("--camera", metavar="SOURCE", help="'synthetic', a device index or /dev/videoN, a video file or an image folder")
     source.add_argument("--image", metavar="FILE", help="one image of the floor markers")
     parser.add_argument("--layout", metavar="FILE", help="marker layout YAML (default: the shipped configs/markers/default.yaml)")
-    parser.add_argument("--intrinsics", metavar="FILE", help="camera intrinsics YAML (from nao-lab calibrate-intrinsics): solves the full camera pose")
+    parser.add_argument(
+        "--intrinsics",
+        metavar="FILE",
+        help="camera intrinsics YAML (the shipped configs/camera/logitech_4k_pro_1080p_intrinsics.yaml, or from nao-lab calibrate-intrinsics): "
+        "solves the full camera pose",
+    )
     parser.add_argument(
         "--estimate-focal",
         action="store_true",
-        help="without --intrinsics: estimate a distortion-free camera matrix from the markers and solve the pose "
+        help="the default without --intrinsics: estimate a distortion-free camera matrix from the markers and solve the pose "
         "(approximate tag-height correction; only for lenses with little distortion)",
+    )
+    parser.add_argument(
+        "--homography-only",
+        action="store_true",
+        help="without --intrinsics: fit the floor homography alone, no camera pose (for vision.method: floor; parallax of tens of mm)",
     )
     parser.add_argument("--output", metavar="FILE", help="calibration YAML to write (default: calibration/<UTC time>_floor.yaml)")
     parser.add_argument("--annotated", metavar="FILE", help="annotated PNG to write (default: the output with .png)")
@@ -49,13 +61,36 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def _read_image(path: str) -> np.ndarray:
     import cv2
 
+    from nao_lab.vision.annotate import annotated_from
+
     file = Path(path)
     if not file.is_file():
         raise CameraError(f"image {file} not found")
+    made_from = annotated_from(file)
+    if made_from is not None:
+        raise CameraError(
+            f"image {file} is the annotated image nao-lab calibrate writes (the calibration drawn over the camera's image), not a camera's: "
+            f"give the image of the floor markers itself (this one was made with {made_from}), or --camera SOURCE"
+        )
     image = cv2.imread(str(file), cv2.IMREAD_COLOR)
     if image is None:
         raise CameraError(f"cannot read image {file} (corrupt or not an image)")
     return image
+
+
+def _intrinsics_rows(intrinsics_from: str | None, calibration) -> list[tuple[str, str]]:
+    """Where the calibration's camera matrix came from, as rows of the report."""
+    if intrinsics_from is None:
+        return [("intrinsics", "none (--homography-only): no camera pose, for vision.method: floor")]
+    if intrinsics_from != "estimated":
+        return [("intrinsics", intrinsics_from)]
+    from nao_lab.vision.calibration import INTRINSICS_SOURCES
+
+    hfov_deg = np.degrees(2 * np.arctan(0.5 * calibration.image_size[0] / calibration.camera_matrix[0, 0]))
+    return [
+        ("intrinsics", f"none given: estimated from the markers ({hfov_deg:.1f} deg horizontal field of view, no lens distortion)"),
+        ("for a lens", f"with distortion give --intrinsics FILE: {INTRINSICS_SOURCES}"),
+    ]
 
 
 def average_detections(per_frame: list[list], marker_ids: set[int]) -> list:
@@ -95,10 +130,8 @@ def average_detections(per_frame: list[list], marker_ids: set[int]) -> list:
 
 def run(args: argparse.Namespace) -> int:
     """Run the calibration; 0 on success."""
-    import cv2
-
     from nao_lab.commands.common import default_output_path, print_json, print_table, writable_file
-    from nao_lab.vision.annotate import annotate_calibration
+    from nao_lab.vision.annotate import annotate_calibration, annotated_png
     from nao_lab.vision.calibration import DEFAULT_MAX_RMS_MM, calibrate_floor, save_calibration
     from nao_lab.vision.camera import EndOfStream
     from nao_lab.vision.detector import TagDetector
@@ -139,16 +172,27 @@ def run(args: argparse.Namespace) -> int:
     image_size = (int(image.shape[1]), int(image.shape[0]))
     if args.estimate_focal and intrinsics is not None:
         raise ConfigError("--estimate-focal and --intrinsics exclude each other: the intrinsics give the focal length")
-    calibration = calibrate_floor(detections, layout, image_size, intrinsics, max_rms_mm=max_rms_mm, source=source, estimate_focal=args.estimate_focal)
+    if args.homography_only and (intrinsics is not None or args.estimate_focal):
+        other = "--intrinsics" if intrinsics is not None else "--estimate-focal"
+        raise ConfigError(f"--homography-only and {other} exclude each other: they solve the camera pose")
+    # Without intrinsics the focal length is estimated: a run-trial (vision.method: plane, the
+    # default) needs the camera pose, and a floor homography alone has none.
+    estimate_focal = intrinsics is None and not args.homography_only
+    calibration = calibrate_floor(detections, layout, image_size, intrinsics, max_rms_mm=max_rms_mm, source=source, estimate_focal=estimate_focal)
     save_calibration(calibration, output)
-    if not cv2.imwrite(str(annotated), annotate_calibration(image, calibration, detections, layout), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
-        raise ConfigError("cannot write the annotated image", annotated)
-    summary = {**calibration.summary(), "output": str(output), "annotated": str(annotated)}
+    made_from = f"--image {args.image}" if args.image else f"--camera {args.camera}"
+    try:
+        annotated.write_bytes(annotated_png(annotate_calibration(image, calibration, detections, layout), made_from))
+    except OSError as error:
+        raise ConfigError(f"cannot write the annotated image ({error.strerror or error})", annotated) from None
+    intrinsics_from = args.intrinsics or ("estimated" if calibration.intrinsics_estimated else None)
+    summary = {**calibration.summary(), "intrinsics": intrinsics_from, "output": str(output), "annotated": str(annotated)}
     if args.json:
         print_json(summary)
     else:
         rows = [
             ("method", summary["method"]),
+            *_intrinsics_rows(intrinsics_from, calibration),
             ("markers used", ", ".join(str(i) for i in summary["markers_used"])),
             ("residual", f"{calibration.rms_mm:.3f} mm RMS, {calibration.max_mm:.3f} mm max"),
         ]

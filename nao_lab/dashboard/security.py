@@ -93,7 +93,7 @@ def check_bind(host: str, token: str | None) -> None:
         ConfigError: A non-loopback ``host`` without a token, or with a short one.
     """
     if not isinstance(host, str) or not host.strip():
-        raise ConfigError("the dashboard host must be an address such as 127.0.0.1", field="--dashboard-host")
+        raise ConfigError("the dashboard host must be an address such as 127.0.0.1", field="--host")
     if token is not None and (not isinstance(token, str) or not token or token != token.strip()):
         raise ConfigError("the dashboard token must be a non-empty string without surrounding spaces", field="--token")
     if is_loopback_host(host):

@@ -28,8 +28,9 @@ high and 0.4-0.9 m beside the path, 65-90 deg horizontal field of view, |k1| <= 
 0.05-0.08 m at 0.02-0.06 m above the sole. A foot tag should span at least ~30 px in the image
 (the full-frame search runs at quad_decimate 2).
 
-Without intrinsics, ``nao-lab calibrate --estimate-focal`` estimates a distortion-free camera
-matrix from the markers (square pixels, centred principal point) and solves the pose with it:
+Without intrinsics, ``nao-lab calibrate`` estimates a distortion-free camera matrix from the
+markers (square pixels, centred principal point) and solves the pose with it (``--homography-only``
+keeps the floor homography alone):
 on the default camera the sole error drops from ~21 mm (floor homography) to ~1.7 mm RMS, but
 only lenses with little distortion get there; the calibration residual shows whether yours does.
 """

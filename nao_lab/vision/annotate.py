@@ -1,19 +1,27 @@
-"""The annotated calibration image: markers found, a reprojected world grid, residual arrows."""
+"""The annotated calibration image: markers found, a reprojected world grid, residual arrows, and the
+mark in its PNG that says it is one."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 
+from nao_lab.errors import ImageFormatError
 from nao_lab.vision.calibration import FloorCalibration, residual_vectors_mm
 from nao_lab.vision.detector import TagDetection
 from nao_lab.vision.layout import MarkerLayout
+from nao_lab.vision.png_text import read_text, with_text
 
 #: Length of a residual arrow per millimetre of floor error [px/mm].
 ARROW_PX_PER_MM = 40.0
 #: Spacing of the reprojected world grid [m].
 GRID_STEP_M = 0.1
+#: PNG text keyword that marks an annotated calibration image. Its text is the source the
+#: calibration was made from (``--camera 0``, ``--image floor.png``): the annotated image looks
+#: like a camera's, and a calibration fitted to its drawn-over markers would be wrong.
+ANNOTATED_PNG_KEYWORD = "nao-lab annotated calibration"
 
 
 def annotate_calibration(image: np.ndarray, calibration: FloorCalibration, detections: Iterable[TagDetection], layout: MarkerLayout) -> np.ndarray:
@@ -64,6 +72,22 @@ def annotate_calibration(image: np.ndarray, calibration: FloorCalibration, detec
         cv2.putText(canvas, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.9, (0, 0, 0), 5, cv2.LINE_AA)
         cv2.putText(canvas, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 255), 2, cv2.LINE_AA)
     return canvas
+
+
+def annotated_png(canvas: np.ndarray, made_from: str) -> bytes:
+    """The PNG file of an annotated calibration image, marked as one (made from ``made_from``)."""
+    import cv2
+
+    ok, encoded = cv2.imencode(".png", canvas, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:
+        raise ImageFormatError("cannot encode the annotated image as PNG", shape=canvas.shape, dtype=str(canvas.dtype))
+    return with_text(encoded.tobytes(), ANNOTATED_PNG_KEYWORD, made_from)
+
+
+def annotated_from(path: str | Path) -> str | None:
+    """The source an annotated calibration image at ``path`` was made from, or None when the
+    file is not one."""
+    return read_text(path).get(ANNOTATED_PNG_KEYWORD)
 
 
 def _mm_per_px(calibration: FloorCalibration, pixel: np.ndarray) -> float:

@@ -49,6 +49,11 @@ CALIBRATION_FORMAT_VERSION = 1
 DEFAULT_MAX_RMS_MM = 2.0
 #: Shipped calibration of the default synthetic camera.
 DEFAULT_CALIBRATION_RESOURCE = "calibration/default_synthetic.yaml"
+#: Where a camera's intrinsics come from, for the messages that ask for them.
+INTRINSICS_SOURCES = (
+    "the shipped configs/camera/logitech_4k_pro_1080p_intrinsics.yaml (the synthetic camera's: a Logitech 4K PRO at 1920x1080, 78 deg), "
+    "or your camera's from nao-lab calibrate-intrinsics FOLDER (chessboard images)"
+)
 
 
 @dataclass(frozen=True)
@@ -152,7 +157,10 @@ class FloorCalibration:
         if height_m == 0.0 and not self.has_pose:
             return self.image_to_floor(points_px)
         if not self.has_pose:
-            raise CalibrationError("this calibration has no camera pose (it was made without --intrinsics); it maps pixels to the floor only")
+            raise CalibrationError(
+                "this calibration has no camera pose (a floor homography alone); it maps pixels to the floor only: "
+                "re-run nao-lab calibrate without --homography-only, and it solves the pose"
+            )
         assert self.camera_matrix is not None  # for type checkers; has_pose checked it
         undistorted = self.undistort_px(points_px)
         normalized = (undistorted - self.camera_matrix[:2, 2]) / np.diag(self.camera_matrix)[:2]
@@ -452,14 +460,14 @@ def estimate_intrinsics_from_homography(homography_floor_to_image: np.ndarray, i
     coefficients = np.array([h1[0] * h2[0] + h1[1] * h2[1], h1[0] ** 2 + h1[1] ** 2 - h2[0] ** 2 - h2[1] ** 2])
     targets = np.array([-h1[2] * h2[2], h2[2] ** 2 - h1[2] ** 2])
     if float(coefficients @ coefficients) < 1e-10:
-        raise CalibrationError("the focal length cannot be estimated from this view of the markers; give --intrinsics")
+        raise CalibrationError(f"the focal length cannot be estimated from this view of the markers; give --intrinsics FILE: {INTRINSICS_SOURCES}")
     inverse_focal_sq = float(coefficients @ targets / (coefficients @ coefficients))
     # For a camera square to the floor the constraints carry no focal length (w -> 0).
     hfov_deg = math.degrees(2 * math.atan(0.5 * width * math.sqrt(inverse_focal_sq))) if inverse_focal_sq > 0 else float("nan")
     if not 20.0 <= hfov_deg <= 150.0:
         raise CalibrationError(
             "the focal length cannot be estimated from the markers (the camera looks nearly straight down, "
-            f"or the layout does not fit the image: field of view {hfov_deg:.0f} deg); give --intrinsics"
+            f"or the layout does not fit the image: field of view {hfov_deg:.0f} deg); give --intrinsics FILE: {INTRINSICS_SOURCES}"
         )
     focal_px = 1.0 / math.sqrt(inverse_focal_sq)
     return CameraIntrinsics.from_hfov(image_size, math.degrees(2 * math.atan(0.5 * width / focal_px)))
@@ -568,7 +576,7 @@ def calibrate_floor(
         check_max_mm=float(check_errors.max()) if len(check_errors) else None,
     )
     if calibration.rms_mm > max_rms_mm:
-        hint = "" if intrinsics is not None and not estimated else "; without --intrinsics lens distortion is not modelled"
+        hint = "" if intrinsics is not None and not estimated else f"; without --intrinsics lens distortion is not modelled: {INTRINSICS_SOURCES}"
         raise CalibrationError(
             f"calibration residual {calibration.rms_mm:.2f} mm RMS at the markers exceeds the threshold {max_rms_mm:.2f} mm: "
             f"check the marker positions in the layout and that the markers lie flat{hint}",

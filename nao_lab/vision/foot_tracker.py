@@ -146,8 +146,9 @@ class FootTracker:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if method == "plane" and not calibration.has_pose:
             raise CalibrationError(
-                "the calibration has no camera pose, so foot tags cannot be put on their own plane: "
-                "calibrate with --intrinsics, or track with --method floor (parallax error of tens of mm)"
+                "the calibration has no camera pose (a floor homography alone), so foot tags cannot be put on their own plane: "
+                "re-run nao-lab calibrate without --homography-only, and it solves the pose; "
+                "or use the floor method (vision.method: floor in a trial's config; parallax error of tens of mm)"
             )
         self.calibration = calibration
         self.feet = feet

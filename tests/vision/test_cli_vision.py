@@ -70,7 +70,11 @@ def test_calibrate_from_image_with_intrinsics(scene: dict[str, Path], capsys: py
 
 
 def test_calibrate_synthetic_camera_without_intrinsics(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = _run(["calibrate", "--camera", "synthetic", "--frames", "1", "--max-rms-mm", "10", "--output", str(tmp_path / "h.yaml")], capsys)
+    argv = ["calibrate", "--camera", "synthetic", "--frames", "1", "--max-rms-mm", "10", "--output", str(tmp_path / "h.yaml")]
+    code, out, err = _run(argv, capsys)
+    assert code == 0, err
+    assert "pose (estimated focal length)" in out and "residual" in out  # estimated by default
+    code, out, err = _run([*argv, "--homography-only"], capsys)
     assert code == 0, err
     assert "homography" in out and "residual" in out
 
