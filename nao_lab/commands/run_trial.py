@@ -11,7 +11,7 @@ from pathlib import Path
 
 from nao_lab import status as messages
 from nao_lab.commands.camera_stamps import add_camera_stamps
-from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table, writable_dir
+from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table, writable_dir, writable_file
 from nao_lab.config import load_config
 from nao_lab.errors import ConfigError, LogReadError, RecorderError
 from nao_lab.log.reader import is_truncated
@@ -64,6 +64,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--dashboard-port", type=int, metavar="PORT", help=f"port of the dashboard (default {DEFAULT_DASHBOARD_PORT}, or a free one when that is taken)"
+    )
+    parser.add_argument(
+        "--save-video",
+        metavar="OUT.mp4",
+        help="also record the camera's frames as the tracker saw them, at the camera's rate (mp4v), for nao-lab track and --camera",
     )
     parser.set_defaults(run=run)
 
@@ -123,6 +128,9 @@ def run(args: argparse.Namespace) -> int:
 
         os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering: MuJoCo picks its GL when first imported
     output_dir = writable_dir(args.output, "--output")  # a log that cannot be written is refused before the robot is reached
+    if args.save_video and Path(args.save_video).suffix.lower() != ".mp4":
+        raise ConfigError(f"--save-video {args.save_video}: name an .mp4 file (the camera is recorded as MPEG-4, mp4v)", field="--save-video")
+    save_video = str(writable_file(args.save_video, "--save-video")) if args.save_video else None
     progress = _ProgressLine(enabled=True)
     # built first: a bad input is refused, in one line, before anything starts
     parts = build_trial(
@@ -141,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
         live_view=args.dashboard,
         camera_fps=args.fps,
         camera_stamps=args.camera_stamps,
+        video_path=save_video,
     )
     video = None
     if args.render:
@@ -270,6 +279,8 @@ def _report(args: argparse.Namespace, loaded, result: TrialResult, log_path: Pat
         metrics["plot_path"] = str(figure)
     if video is not None:
         metrics["video_path"] = _render(video, log_path.with_suffix(".mp4"))
+    if args.save_video:
+        metrics["camera_video_path"] = args.save_video
     # the trial's summary beside its log, for the dashboard's list of trials and for reports
     summary_path = log_path.with_suffix(".json")
     try:
@@ -335,6 +346,7 @@ def _summary_rows(m: dict, args: argparse.Namespace) -> list[tuple[str, str]]:
         ("log", m["log_path"]),
         ("figure", m.get("plot_path", "none")),
         *((("video", m["video_path"] or "none (this machine cannot render)"),) if "video_path" in m else ()),
+        *((("camera video", m["camera_video_path"]),) if "camera_video_path" in m else ()),
     ]
 
 

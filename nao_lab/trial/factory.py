@@ -122,6 +122,7 @@ def build_trial(
     live_view: bool = False,
     camera_fps: float | None = None,
     camera_stamps: str = "auto",
+    video_path: str | None = None,
 ) -> TrialParts:
     """Build the parts of a trial (without the recorder, which the caller owns).
 
@@ -131,7 +132,9 @@ def build_trial(
     ``trial.live_view_fps`` (as they are when ``dashboard`` is given). ``camera_fps``: the
     camera's frame rate [Hz] in place of ``trial.camera_fps``. ``camera_stamps``: how an image
     folder's frames are stamped ("auto", "names" or "fps", see
-    :class:`~nao_lab.vision.file_camera.ImageFolderCamera`)."""
+    :class:`~nao_lab.vision.file_camera.ImageFolderCamera`). ``video_path``: every camera frame
+    is also written to this video, as the tracker saw it (see
+    :mod:`nao_lab.vision.video_recorder`)."""
     cfg = loaded.config
     trial = cfg.trial
     if robot_name not in ROBOTS:
@@ -189,7 +192,9 @@ def build_trial(
     world = GroundTruth(lambda: robot) if robot_name in ("kinematic", "mujoco") else GroundTruth(lambda: robot.emulator_world())
 
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
-    vision = _build_vision(camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities, camera_stamps)
+    vision = _build_vision(
+        camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities, camera_stamps, video_path
+    )
 
     controller, estimator = feedback.controller, feedback.estimator
     limits = SafetyLimits(
@@ -350,7 +355,19 @@ def _check_camera(source: str, realtime: bool, fps: float, calibration, folder_s
 
 
 def _build_vision(
-    source, calibration, feet, layout, method, seed, trial, world, clock, preview_rate_hz: float, priorities: PriorityPlan, folder_stamps: str = "auto"
+    source,
+    calibration,
+    feet,
+    layout,
+    method,
+    seed,
+    trial,
+    world,
+    clock,
+    preview_rate_hz: float,
+    priorities: PriorityPlan,
+    folder_stamps: str = "auto",
+    video_path: str | None = None,
 ) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
     if clock.realtime:
@@ -368,9 +385,10 @@ def _build_vision(
             preview_rate_hz,
             priorities,
             folder_stamps=folder_stamps,
+            device_latency_s=trial.camera_latency_s,  # a device's frames are stamped when they were exposed, not grabbed
+            video_path=video_path,
         )
-        # a device's frames are stamped when they were exposed, not when grabbed
-        return ProcessVision(replace(spec, device_latency_s=trial.camera_latency_s))
+        return ProcessVision(spec)
     if source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 
@@ -381,7 +399,7 @@ def _build_vision(
 
         camera = open_camera(source, fps=trial.camera_fps, folder_stamps=folder_stamps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
-    return InlineVision(camera, trial_tracker(calibration, feet, method), trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz)
+    return InlineVision(camera, trial_tracker(calibration, feet, method), trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz, video_path)
 
 
 def _calibration_summary(calibration) -> dict:

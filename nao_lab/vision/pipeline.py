@@ -46,6 +46,7 @@ from nao_lab.ipc import enlarge_pipe, keep_to_the_last_core, name_this_process, 
 from nao_lab.priorities import HELPER_NICE, PriorityPlan, favour_companions, favour_this_thread, yield_this_thread
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
+from nao_lab.vision.video_recorder import VideoRecorder
 
 #: Width of the live view's frames [px] (the log keeps the camera's own).
 LIVE_VIEW_WIDTH_PX = 960
@@ -277,10 +278,21 @@ class InlineVision(VisionPipeline):
         image_log_rate_hz: Frames logged per second [Hz] (0: none).
         fps: Frame rate of the capture schedule [Hz].
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
+        video_path: Write every frame to this video file too (None: none).
+
+    Raises:
+        CameraError: The video cannot be written.
     """
 
     def __init__(
-        self, camera: Camera, tracker: FootTracker, jpeg_quality: int = 80, image_log_rate_hz: float = 0.0, fps: float = 30.0, preview_rate_hz: float = 0.0
+        self,
+        camera: Camera,
+        tracker: FootTracker,
+        jpeg_quality: int = 80,
+        image_log_rate_hz: float = 0.0,
+        fps: float = 30.0,
+        preview_rate_hz: float = 0.0,
+        video_path: str | None = None,
     ):
         self.camera = camera
         self.tracker = tracker
@@ -295,6 +307,7 @@ class InlineVision(VisionPipeline):
         self._helper = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="nao-lab-vision") if self.renders_world else None
         self._prepared: concurrent.futures.Future | None = None
         self._encoding: list[tuple[str, int, concurrent.futures.Future]] = []
+        self._video = VideoRecorder(video_path, self.fps, camera.image_size) if video_path else None
 
     def survey(self, state: Any = None) -> TagSurvey:
         if self.renders_world:
@@ -334,6 +347,11 @@ class InlineVision(VisionPipeline):
                 self._encoding.append((kind, frame.stamp_ns, self._helper.submit(_Encoding.encode, kind, frame.image, self.jpeg_quality)))
             else:
                 self._add_image(kind, frame.stamp_ns, _Encoding.encode(kind, frame.image, self.jpeg_quality))
+        if self._video is not None:  # in order on the helper, as the JPEGs are
+            if self._helper is not None:
+                self._helper.submit(self._video.write, frame.stamp_ns, frame.image)
+            else:
+                self._video.write(frame.stamp_ns, frame.image)
         return True
 
     def _add_image(self, kind: str, stamp_ns: int, jpeg: bytes | None) -> None:
@@ -357,6 +375,8 @@ class InlineVision(VisionPipeline):
     def close(self) -> None:
         if self._helper is not None:
             self._helper.shutdown(wait=True)
+        if self._video is not None:
+            self._video.close()
         self.camera.close()
         self.tracker.close()
 
@@ -389,6 +409,7 @@ class VisionSpec:
         folder_stamps: How an image folder's frames are stamped ("auto", "names" or "fps").
         device_latency_s: A device's exposure-to-host latency, subtracted from its stamps [s]
             (None: one frame period, see :func:`~nao_lab.vision.sources.open_camera`).
+        video_path: Write every frame to this video file too, in the encoder's thread (None: none).
     """
 
     source: str
@@ -405,6 +426,7 @@ class VisionSpec:
     priorities: PriorityPlan = field(default_factory=PriorityPlan)
     folder_stamps: str = "auto"
     device_latency_s: float | None = None
+    video_path: str | None = None
 
 
 def _own_session() -> None:
@@ -430,7 +452,8 @@ def _favour_vision(plan: PriorityPlan) -> str:
 
 
 class _ImageEncoder:
-    """The worker's JPEG encoding (the log's frames and the live view's), in a thread of its
+    """The worker's JPEG encoding (the log's frames and the live view's, and the video's
+    frames when one is recorded, after the log's and before the view's), in a thread of its
     own after any ordinary program, free to use either core (under real time: just below the
     detection, on its core, see :mod:`nao_lab.priorities`): encoding never delays a frame's
     feedback, and a starved encoder lowers the live view's rate (only the newest waiting
@@ -441,8 +464,10 @@ class _ImageEncoder:
     def __init__(self, connection: multiprocessing.connection.Connection, quality: int):
         self._connection = connection
         self._quality = quality
-        self._waiting = {"image": deque(), "preview": deque()}
-        self._limits = {"image": LOG_IMAGE_BACKLOG, "preview": 1}
+        self._waiting = {"image": deque(), "video": deque(), "preview": deque()}
+        self._limits = {"image": LOG_IMAGE_BACKLOG, "video": LOG_IMAGE_BACKLOG, "preview": 1}
+        #: The video every frame goes to (set before the first frame), or None.
+        self.video: VideoRecorder | None = None
         self._wake = threading.Condition()
         self._stopping = False
         self._started = threading.Event()
@@ -451,7 +476,7 @@ class _ImageEncoder:
         self._started.wait(5.0)  # its own priority set before the detection's sets it again
 
     def submit(self, kind: str, stamp_ns: int, image: Any) -> None:
-        """Encode ``image`` for ``kind`` ("image": the log, "preview": the live view)."""
+        """Encode ``image`` for ``kind`` ("image": the log, "video": the video, "preview": the live view)."""
         with self._wake:
             waiting = self._waiting[kind]
             if len(waiting) >= self._limits[kind]:
@@ -464,7 +489,7 @@ class _ImageEncoder:
         with self._wake:
             while not self._stopping and not any(self._waiting.values()):
                 self._wake.wait()
-            for kind in ("image", "preview"):  # the log's first: what is lost there is lost for good
+            for kind in ("image", "video", "preview"):  # the log's first: what is lost there is lost for good
                 if self._waiting[kind]:
                     return (kind, *self._waiting[kind].popleft())
             return None  # stopping, and nothing left
@@ -474,9 +499,14 @@ class _ImageEncoder:
         self._started.set()
         while (item := self._next()) is not None:
             kind, stamp_ns, image = item
+            if kind == "video":
+                self.video.write(stamp_ns, image)
+                continue
             jpeg = _Encoding.encode(kind, image, self._quality)
             if jpeg is not None:
                 send_quietly(self._connection, (kind, stamp_ns, jpeg))
+        if self.video is not None:
+            self.video.close()  # here, after its last frame (an MP4 is readable once closed)
 
     def close(self) -> None:
         """Encode what waits, then stop."""
@@ -562,11 +592,16 @@ def _worker(
                 if lag.previews_skipped % 2:
                     continue  # behind: the live view at half its rate, the CPU to the detection
             encoder.submit(kind, frame.stamp_ns, frame.image)
+        if encoder.video is not None:  # every frame, after its result, written in the encoder's thread
+            encoder.submit("video", frame.stamp_ns, frame.image)
 
     try:
         camera = _open_worker_camera(spec)
         tracker = trial_tracker(spec.calibration, spec.feet, spec.method)
-        connection.send(("ready", float(getattr(camera, "fps", spec.fps) or spec.fps), priority))
+        fps = float(getattr(camera, "fps", spec.fps) or spec.fps)
+        if spec.video_path:
+            encoder.video = VideoRecorder(spec.video_path, fps, camera.image_size)
+        connection.send(("ready", fps, priority))
         if spec.source == "synthetic":
             while True:
                 request = requests.recv()
@@ -641,7 +676,7 @@ class ProcessVision(VisionPipeline):
         self._ended = False
         self._pending = VisionBatch()
         #: Frames the encoder dropped for lack of time, by kind ("image": the log's, "preview").
-        self.images_dropped = {"image": 0, "preview": 0}
+        self.images_dropped = {"image": 0, "video": 0, "preview": 0}
         reply = self._receive(FIRST_RESULT_TIMEOUT_S)
         if reply[0] != "ready":
             self.close()
