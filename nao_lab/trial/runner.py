@@ -696,7 +696,8 @@ class TrialRunner:
         """A driven camera captures now: the synthetic camera shows the world as it is.
 
         The frame is stamped on the run's clock when the state was asked for (a remote
-        world's own stamp is on another process's clock), never later than the instant shown.
+        world's own stamp is that of the emulator's last cycle, up to a cycle older), never
+        later than the instant shown.
         """
         state = None
         if self.vision.renders_world:
