@@ -3,15 +3,18 @@
 A complete log (written to the end by :class:`nao_lab.log.recorder.Recorder`) has a summary
 section: it is read with mcap's seeking reader, messages in log-time order, with its
 statistics. A log cut short (SIGKILL, power loss) has no summary and its last chunk may be
-partial: mcap's ``make_reader`` cannot open it, and a ``NonSeekingReader`` in log-time order
-yields nothing, so it is streamed with ``NonSeekingReader(log_time_order=False)`` up to the last
-intact record, in file order, and the result says that the file was truncated.
+partial: mcap's ``make_reader`` cannot open it, and its stream reader drops the partial chunk
+whole (up to a chunk of messages, most of a second of a trial), so it is walked record by
+record as recovery walks it (:func:`nao_lab.log.recover.intact_records`): every complete
+message, those inside the cut chunk too, in file order, and the result says that the file
+was truncated.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import mmap
 from collections import Counter
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
@@ -19,7 +22,8 @@ from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
 
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, SeekingReader
+from mcap.reader import SeekingReader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
 from nao_lab.errors import LogReadError
 
@@ -217,54 +221,49 @@ def iter_log(path: str | Path, topics: Collection[str] | None = None) -> Iterato
             for schema, channel, message in SeekingReader(stream).iter_messages(topics=wanted, log_time_order=True):
                 yield _decode(channel, schema, message, path)
             return
-        iterator = NonSeekingReader(stream).iter_messages(topics=wanted, log_time_order=False)
-        while True:
-            try:
-                schema, channel, message = next(iterator)
-            except StopIteration:
-                return
-            except Exception as error:
-                if _is_truncation_error(error):
-                    return
-                raise
-            yield _decode(channel, schema, message, path)
+    yield from _cut_messages(path, None if topics is None else set(topics))
 
 
-def _stream_records_until_cut(stream: BinaryIO, what: str) -> list[Any]:
-    reader = NonSeekingReader(stream)
-    iterator = reader.iter_metadata() if what == "metadata" else reader.iter_attachments()
-    records = []
-    while True:
-        try:
-            records.append(next(iterator))
-        except StopIteration:
-            return records
-        except Exception as error:
-            if _is_truncation_error(error):
-                return records
-            raise
+def _cut_records(path: Path) -> Iterator[Any]:
+    """The complete records of the cut log at ``path``, in file order: what recovery keeps."""
+    from nao_lab.log.recover import intact_records  # recovery reads through this module: imported when used
+
+    with open(path, "rb") as stream, mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
+        yield from intact_records(mapped)
 
 
-def _channels_of_truncated(stream: BinaryIO) -> dict[str, LogChannel]:
-    from mcap.records import Channel, Schema
-    from mcap.stream_reader import StreamReader
+def _cut_messages(path: Path, topics: Collection[str] | None) -> Iterator[LogMessage]:
+    """The complete messages of the cut log at ``path`` on ``topics`` (None: all), in file
+    order, decoded; a message on a channel the file never declared is skipped, as recovery skips it."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    for record in _cut_records(path):
+        if isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is not None and (topics is None or channel.topic in topics):
+                yield _decode(channel, schemas.get(channel.schema_id), record, path)
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
 
-    schemas: dict[int, Any] = {}
+
+def _cut_summary(path: Path) -> tuple[dict[str, LogChannel], list[Metadata], list[Attachment]]:
+    """The channels (by topic), metadata and attachments of the cut log at ``path``."""
+    schemas: dict[int, Schema] = {}
     channels: dict[str, LogChannel] = {}
-    records = StreamReader(stream).records
-    while True:
-        try:
-            record = next(records)
-        except StopIteration:
-            return channels
-        except Exception as error:
-            if _is_truncation_error(error):
-                return channels
-            raise
+    metadata: list[Metadata] = []
+    attachments: list[Attachment] = []
+    for record in _cut_records(path):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
             channels[record.topic] = _log_channel(record, schemas.get(record.schema_id))
+        elif isinstance(record, Metadata):
+            metadata.append(record)
+        elif isinstance(record, Attachment):
+            attachments.append(record)
+    return channels, metadata, attachments
 
 
 def _log_channel(channel: Any, schema: Any) -> LogChannel:
@@ -312,11 +311,7 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLo
                     messages_per_topic={summary.channels[channel_id].topic: count for channel_id, count in stats.channel_message_counts.items()},
                 )
         else:
-            channels = _channels_of_truncated(stream)
-            stream.seek(0)
-            metadata_records = _stream_records_until_cut(stream, "metadata")
-            stream.seek(0)
-            attachment_records = _stream_records_until_cut(stream, "attachments")
+            channels, metadata_records, attachment_records = _cut_summary(path)
             statistics = None
     messages = list(iter_log(path, topics))
     return TrialLog(
@@ -334,7 +329,7 @@ def read_attachment(path: str | Path, name: str) -> bytes | None:
     """The bytes of the log's attachment ``name`` (e.g. "calibration.yaml"), None if it has none.
 
     A complete log finds it through its summary's attachment index; a truncated one is
-    streamed up to its cut.
+    walked up to its cut.
 
     Raises:
         LogReadError: When the file is missing or not an MCAP file.
@@ -342,7 +337,7 @@ def read_attachment(path: str | Path, name: str) -> bytes | None:
     with _open(Path(path)) as stream:
         summary = _summary_or_none(stream)
         stream.seek(0)
-        records = SeekingReader(stream).iter_attachments() if summary is not None else _stream_records_until_cut(stream, "attachments")
+        records = SeekingReader(stream).iter_attachments() if summary is not None else _cut_summary(Path(path))[2]
         for record in records:
             if record.name == name:
                 return bytes(record.data)

@@ -1,11 +1,11 @@
 """Recovering a trial log cut short by a crash: every complete record, re-written as a valid MCAP.
 
 A trial killed by SIGKILL or a power loss leaves an MCAP file with no summary section and maybe
-a partial last chunk. :mod:`nao_lab.log.reader` reads such a file through mcap's stream reader,
-which drops the whole partial chunk (its record is short, so mcap never opens it), and no
-seeking reader (``make_reader``, Foxglove's indexed loading) opens it at all. Recovery walks
-the file record by record and writes a new file with a summary, chunk and message indexes and
-statistics, holding:
+a partial last chunk. mcap's stream reader drops the whole partial chunk (its record is short,
+so mcap never opens it), and no seeking reader (``make_reader``, Foxglove's indexed loading)
+opens it at all. Recovery walks the file record by record (:func:`intact_records`, through
+which :mod:`nao_lab.log.reader` reads a cut file too) and writes a new file with a summary,
+chunk and message indexes and statistics, holding:
 
 - every complete top-level record of the data section: schemas, channels, messages, metadata
   records and attachments (with their CRC checked where they carry one);
@@ -374,6 +374,19 @@ def _salvage_cut_chunk(body: memoryview, position: int, walk: _Walk) -> Iterator
         else:
             walk.kept_bytes = position + walk.cut.present_bytes
     yield from records
+
+
+def intact_records(data: bytes | mmap.mmap) -> Iterator[Any]:
+    """The complete records of the MCAP file ``data``, in file order, up to where it stops
+    being intact: Header, Schema, Channel, Message, Metadata and Attachment records, those
+    inside the chunk a cut file ends in too. What recovery writes, for a reader of the cut file
+    itself (:mod:`nao_lab.log.reader`)."""
+    with memoryview(data) as view:
+        records = _walk(view, _Walk())
+        try:
+            yield from records
+        finally:
+            records.close()  # a suspended walk holds views of ``data``
 
 
 # ---------------------------------------------------------------------------------------------

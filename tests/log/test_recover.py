@@ -112,8 +112,8 @@ def test_every_complete_message_of_a_cut_log_is_recovered(trial_log: Path, tmp_p
         assert report.truncated and is_truncated(cut), where
         assert report.message_count == len(expected)
         assert report.kept_bytes + report.dropped_bytes == offset
-        # nothing the stream reader can read is lost, and the cut chunk's messages come on top
-        assert len(recovered) >= len(read_log(cut).messages), where
+        # the reader of a cut log reads what recovery keeps, the cut chunk's messages too
+        assert [(m.topic, m.stamp_ns) for m in read_log(cut).messages] == [row[:2] for row in expected], where
         with open(fixed, "rb") as stream:
             fixed_summary = make_reader(stream).get_summary()
         assert fixed_summary.statistics.message_count == len(expected)
@@ -129,7 +129,6 @@ def test_every_complete_message_of_a_cut_log_is_recovered(trial_log: Path, tmp_p
         counts[where] = (len(expected), len(log.metadata) - 1, len(log.attachments))
         if where == "in the middle of the largest chunk":
             assert report.cut.kind == "chunk" and report.cut.messages_salvaged > 0
-            assert len(recovered) == len(read_log(cut).messages) + report.cut.messages_salvaged
     assert counts["in the metadata records"] == (0, 2, 0)
     assert counts["in an attachment"] == (0, len(complete.metadata) - 1, 0)  # all but the stats at the end
     assert counts["in the first chunk's header"][0] == counts["in the first chunk's schemas"][0] == 0
@@ -207,11 +206,11 @@ def test_a_cut_zstd_chunk_keeps_its_decodable_blocks(tmp_path: Path) -> None:
     assert first.compression == "zstd" and first.uncompressed_size > 3 * 128 * 1024
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(path.read_bytes()[: first.chunk_start_offset + first.chunk_length * 3 // 4])
-    assert read_log(cut).messages == []  # the stream reader loses the whole cut chunk
     fixed = tmp_path / "fixed.mcap"
     report = recover_log(cut, fixed)
     recovered = _recovered(fixed)
     assert report.cut.compression == "zstd" and report.cut.messages_salvaged == len(recovered) > 0
+    assert [(m.topic, m.stamp_ns) for m in read_log(cut).messages] == [row[:2] for row in recovered]  # the reader's too
     assert recovered == complete[: len(recovered)]
     with open(fixed, "rb") as stream:
         assert {index.compression for index in make_reader(stream).get_summary().chunk_indexes} == {"zstd"}

@@ -1,6 +1,7 @@
 """The offline tools as a lab's newcomer meets them: report's figures readable with 2 and 5
 trials, simulate --compare's numbers of both modes, the full-order summary's log, a re-run
-refused for a log the closed loop did not make, and sweep's --param errors in the user's words."""
+refused for a log the closed loop did not make, sweep's --param errors in the user's words, and
+the replay of a cut log up to its last complete message, as far as recovery keeps."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import json
 import re
 import shutil
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +19,9 @@ import pytest
 from matplotlib.image import imread
 
 from nao_lab.cli import main
+from nao_lab.log.reader import read_log
+from nao_lab.log.recover import recover_log
+from nao_lab.replay.trial_data import load_trial
 from nao_lab.trial import plots
 
 
@@ -113,3 +118,18 @@ def test_sweep_param_errors_name_the_users_field_and_value(param, message, cli, 
     assert stderr.startswith(f"nao-lab sweep: error: {message}"), stderr
     assert "sweep_trial.yaml" not in stderr and tempfile.gettempdir() not in stderr  # no file the user never wrote
     assert not (tmp_path / "out").exists()  # refused before any trial ran
+
+
+def test_replay_of_a_cut_log_reaches_what_recover_keeps(closed_loop, cli, tmp_path):
+    data = closed_loop["log"].read_bytes()
+    for share in (0.35, 0.6, 0.85):  # inside a chunk each time: the stream reader dropped it whole
+        cut, fixed = tmp_path / f"cut_{share}.mcap", tmp_path / f"fixed_{share}.mcap"
+        cut.write_bytes(data[: int(len(data) * share)])
+        kept = recover_log(cut, fixed).messages_per_topic  # the ground truth: every complete message
+        read = Counter(message.topic for message in read_log(cut).messages)
+        assert abs(sum(read.values()) - sum(kept.values())) <= 1 and all(abs(read[t] - kept[t]) <= 1 for t in kept), share
+        code, stdout, _ = cli("replay", str(cut), "--json")
+        assert code == 0
+        replayed, recovered = json.loads(stdout), load_trial(fixed)
+        assert replayed["truncated"] is True
+        assert replayed["ticks"] == recovered.ticks and replayed["log_end_s"] == pytest.approx(recovered.log_end_s, abs=0.02), share
