@@ -18,11 +18,12 @@ def _deliver(number: int) -> None:
 
 def test_the_first_signal_asks_for_the_stop_and_raises_nothing():
     said = io.StringIO()
+    before = signal.getsignal(signal.SIGINT)  # a job started in the background ignores SIGINT
     with StopSignals(said) as signals:
         _deliver(signal.SIGTERM)
         assert signals.requested.is_set() and not signals.skip_wait.is_set()
     assert "SIGTERM: stopping the trial safely" in said.getvalue()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
 
 
 def test_during_the_stop_more_signals_are_acknowledged_and_three_sigints_skip_the_wait():
@@ -52,8 +53,9 @@ def test_sigints_spread_over_more_than_two_seconds_do_not_skip():
 
 def test_guards_nest_and_the_outermost_restores_the_handlers():
     outer = StopSignals(io.StringIO())
+    before = signal.getsignal(signal.SIGINT)
     with outer:
         with outer:
             pass
         assert signal.getsignal(signal.SIGINT) == outer._handle
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
