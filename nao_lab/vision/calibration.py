@@ -20,8 +20,6 @@ A calibration carries the marker layout it was fitted to (``layout``, hashed in
 markers from it (:func:`calibration_layout`).
 
 All pixel coordinates follow OpenCV's convention (see :mod:`nao_lab.vision.detector`).
-
-All pixel coordinates follow OpenCV's convention (see :mod:`nao_lab.vision.detector`).
 """
 
 from __future__ import annotations
