@@ -335,7 +335,9 @@ class KinematicMockRobot(Robot):
             self._tip_pivot = np.eye(4)
         if self._stand_posture is None and self._stand_planner is not None:
             self._stand_posture = self._stand_planner(self.model)
-        stand = self._stand_posture(self._stance, self._stance_pose, self._joints) if self._stand_posture else None
+        # planned on the stance sole as it will rest: a foot still settling from its touchdown
+        # rolls flat under the stand, and a posture planned on its tilt lifts the other foot
+        stand = self._stand_posture(self._stance, self._settled_stance_pose(), self._joints) if self._stand_posture else None
         # the servos close on the encoders: a true angle is reached by aiming at its reading
         self._targets = self._guard((self._joints if stand is None else stand) + self.encoder_offsets_rad).positions_rad
 
@@ -534,6 +536,15 @@ class KinematicMockRobot(Robot):
         self._stance_tilt = np.eye(4)
         self._touchdown_slip = np.zeros(3)
         self._touchdown_left_s = 0.0
+
+    def _settled_stance_pose(self) -> np.ndarray:
+        """4x4 pose of the stance sole in the world once its touchdown has settled (its slip
+        done, rolled flat); the pose now when it is not settling."""
+        if self._touchdown_left_s == 0.0 or self.tipping:
+            return self._stance_pose
+        x, y, yaw = planar_pose(self._stance_floor_pose)
+        dx, dy, dyaw = self._touchdown_slip
+        return planar_transform(x + dx, y + dy, yaw + dyaw)
 
     def _switch_stance(self, hold: np.ndarray | None) -> None:
         """The held sole becomes the stance where it is held; the old stance sole is held at

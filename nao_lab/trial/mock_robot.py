@@ -29,7 +29,8 @@ def double_support_stand(model: NaoModel) -> StandPosture:
 
     The returned function puts the swing sole straight down onto the floor, flat, where it
     is, and the torso, upright and at its height, over the middle of the two feet, by the
-    stance IK on ``model``. It returns None when that posture is out of reach.
+    stance IK on ``model``. Where that posture is out of reach it returns StandInit, as
+    NAO's own posture manager would go to it: the feet then come together, both on the floor.
     """
     ik = StanceIK(model, tolerance=1e-6, max_iterations=50)
 
@@ -42,7 +43,7 @@ def double_support_stand(model: NaoModel) -> StandPosture:
         h[_OUTPUT["x_b"]], h[_OUTPUT["y_b"]] = 0.5 * (stance_x + swing_x), 0.5 * (stance_y + swing_y)
         h[_OUTPUT["roll_b"]] = h[_OUTPUT["pitch_b"]] = 0.0
         result = ik.solve(h, stance, transform_stance_sole_to_world, joints_rad)
-        return result.joint_positions_rad if result.converged else None
+        return result.joint_positions_rad if result.converged else stand_init_joints()
 
     return stand
 

@@ -15,10 +15,12 @@ from nao_lab.control.ik import bent_knee_joints
 from nao_lab.control.position_controller import PositionController, start_posture
 from nao_lab.errors import ConfigError, NaoLabError, UnknownJointError
 from nao_lab.math.rotations import planar_pose, planar_transform
-from nao_lab.model.joints import HIP_COUPLING, LEG_JOINTS, joint_index
+from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, LEG_JOINTS, joint_index
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
+from nao_lab.model.postures import stand_init_joints
 from nao_lab.robot.kinematic_mock import KinematicMockRobot, MockDisturbances
+from nao_lab.robot.standing import check_standing
 from nao_lab.trial.mock_robot import double_support_stand
 
 PARAMS = robot_params("V6")
@@ -531,3 +533,17 @@ def test_walking_switches_support_only_at_landings(default_loaded):
     for world in worlds:
         before = [landing.side for landing in robot.landings if landing.stamp_ns <= world.stamp_ns]
         assert world.stance == (before[-1] if before else worlds[0].stance)
+
+
+def test_a_stand_out_of_reach_goes_to_stand_init_and_ends_on_both_feet():
+    model = NaoModel()
+    wide = stand_init_joints()
+    wide[JOINT_NAMES.index("RHipRoll")] = -0.7  # the right foot far out to the side: no stand where it is
+    sole = planar_transform(0.3, 0.05, 0.0)
+    assert np.array_equal(double_support_stand(model)("left", sole, wide), stand_init_joints())
+    clock = SimClock(start_ns=START_NS)
+    robot = KinematicMockRobot(PARAMS, clock, wide, "left", sole, disturbances=MockDisturbances.none(), stand_planner=double_support_stand)
+    robot.stand()
+    clock.advance_ns(2_000_000_000)
+    found = check_standing(model, robot.read_joint_state(), robot.read_stiffness())
+    assert found.standing, found.detail

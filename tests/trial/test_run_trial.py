@@ -253,6 +253,14 @@ def test_e_stop_event_stops_the_trial(tmp_path):
     assert result.abort.reason == "e-stop"
 
 
+def test_a_trial_that_ends_while_a_landed_foot_settles_stops_on_both_feet(tmp_path, capsys):
+    # 4 s ends the default walk just after a touchdown, its sole still rolling flat: a stand
+    # planned on that tilt lifted the other foot as the sole settled
+    assert main(["run-trial", "--fast", "--duration", "4", "--json", "--output", str(tmp_path)]) == 0
+    path = json.loads(capsys.readouterr().out)["log_path"]
+    assert stop_events(path) == [STOP_CONFIRMED_EVENT]
+
+
 def test_cli_json_keys_and_log_path(tmp_path, capsys):
     code = main(["run-trial", "--fast", "--duration", "2", "--json", "--output", str(tmp_path)])
     payload = json.loads(capsys.readouterr().out)
