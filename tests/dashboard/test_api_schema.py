@@ -22,6 +22,10 @@ from nao_lab.dashboard.server import DashboardServer  # noqa: E402
 EXAMPLES_PER_ROUTE = 25
 
 
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = pytest.mark.slow
+
+
 @pytest.fixture(scope="module")
 def api_schema(tmp_path_factory):
     trials = tmp_path_factory.mktemp("trials")

@@ -56,7 +56,8 @@ VIEWPORT = {"width": 1600, "height": 1000}
 #: Longest time from the e-stop's click to the abort in the trial's log [ms].
 MAX_ESTOP_LATENCY_MS = 100.0
 
-pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium")
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium")]
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,8 @@ from nao_lab.dashboard.app import DashboardSettings, create_app
 from nao_lab.dashboard.live_state import LiveState
 from tests.dashboard.test_browser import CHROMIUM, FakeTrial, LivePage, free_port, wait_until
 
-pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium")
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(not CHROMIUM.exists(), reason="the browser tests drive Debian's chromium: apt-get install -y chromium")]
 
 #: The page's bound on a plot series (static/live.js MAX_POINTS), and its newest half.
 MAX_POINTS = 2000

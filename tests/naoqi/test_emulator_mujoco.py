@@ -16,6 +16,9 @@ pytest.importorskip("mujoco")
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.naoqi.emulator_process import FakeNaoqiProcess
 
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = pytest.mark.slow
+
 
 def test_the_physics_robot_over_qi_moves_from_stand_init_into_the_trial(tmp_path):
     with FakeNaoqiProcess(extra_args=("--world", "mujoco")) as emulator:

@@ -14,6 +14,10 @@ import pytest
 pytest.importorskip("mujoco")
 
 
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = pytest.mark.slow
+
+
 def _trial(tmp_path, *extra: str, env: dict | None = None) -> subprocess.CompletedProcess:
     argv = ["run-trial", "--robot", "mujoco", "--fast", "--duration", "1", "--json", "--no-dashboard", "--output", str(tmp_path), *extra]
     return subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120, env=env)

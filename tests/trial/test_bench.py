@@ -205,6 +205,7 @@ QUICK_KEYS = {
 }
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 @pytest.mark.timeout(180)
 def test_quick_bench_json_as_a_command():
     """The whole `nao-lab bench --quick --json` (~15 s; on its own: it runs a live trial)."""

@@ -147,6 +147,7 @@ def test_a_killed_log_writer_ends_with_the_robot_standing_and_the_log_recovered(
 @pytest.mark.parametrize(
     ("child", "reason", "extra"), [("nao-lab-dash", "dashboard_lost", ("--dashboard-port", "0")), ("nao-lab-vision", "camera_failed", ("--no-dashboard",))]
 )
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_a_killed_helper_process_ends_the_trial_with_a_safe_stop(emulator, tmp_path, child, reason, extra):
     code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _kill_child(child), *extra)
     assert code == 1, stderr
@@ -156,6 +157,7 @@ def test_a_killed_helper_process_ends_the_trial_with_a_safe_stop(emulator, tmp_p
     _assert_emulated_robot_stands(emulator.url)
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_a_lost_robot_link_says_the_robots_state_is_unknown(tmp_path):
     with FakeNaoqiProcess() as emulator:
         code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, lambda _process: emulator.kill(), "--no-dashboard")
@@ -177,6 +179,7 @@ def _signals(*numbers: int, gap_s: float):
     return send
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_more_signals_during_the_stop_do_not_interrupt_it(emulator, tmp_path):
     # the second and third arrive while ALRobotPosture takes the robot to StandInit
     code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _signals(signal.SIGINT, signal.SIGTERM, gap_s=0.3), "--no-dashboard")
@@ -187,6 +190,7 @@ def test_more_signals_during_the_stop_do_not_interrupt_it(emulator, tmp_path):
     _assert_emulated_robot_stands(emulator.url)
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_three_quick_sigints_skip_only_the_wait_for_the_final_posture(emulator, tmp_path):
     code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _signals(signal.SIGINT, signal.SIGINT, signal.SIGINT, gap_s=0.2), "--no-dashboard")
     assert code == 1  # the stand was not confirmed: said, not hidden
@@ -284,6 +288,7 @@ def test_a_disk_without_room_for_the_trial_refuses_it_before_anything_moves(tmp_
     assert "MiB free" in err and "--output" in err and "Traceback" not in err
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_a_trial_killed_mid_step_leaves_the_next_start_standing(emulator, tmp_path):
     process = subprocess.Popen(
         [

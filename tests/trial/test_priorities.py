@@ -89,6 +89,7 @@ def test_a_live_trial_runs_its_loop_and_vision_first_and_its_helpers_after_any_p
     assert describe_thread() == "nice 0" and os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 @pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0, reason="drops CAP_SYS_NICE with util-linux's setpriv, as root")
 def test_without_the_privilege_vision_runs_at_the_loops_priority_and_the_log_says_how_to_allow_more(tmp_path):
     if os.getpriority(os.PRIO_PROCESS, 0) != 0 or os.sched_getscheduler(0) != os.SCHED_OTHER:

@@ -37,6 +37,10 @@ FPS = 30.0
 RECORDING_S = 4.0
 
 
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = pytest.mark.slow
+
+
 def _world_states(path: Path) -> list[WorldState]:
     states = []
     for message in read_log(path).messages:

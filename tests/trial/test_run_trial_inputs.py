@@ -79,6 +79,7 @@ def test_the_vision_process_dying_mid_trial_ends_it_with_the_cause(tmp_path):
     assert result.metrics["duration_s"] < 2.0  # seen at once, not after a timeout
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_interrupt_exits_130_with_a_complete_log(tmp_path):
     process = subprocess.Popen(
         [sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "20", "--output", "out"],

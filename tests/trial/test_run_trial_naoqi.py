@@ -16,6 +16,9 @@ from nao_lab.cli import main
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess
 
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = pytest.mark.slow
+
 
 def _run_trial(url: str, tmp_path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(

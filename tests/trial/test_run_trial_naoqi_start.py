@@ -26,6 +26,10 @@ from nao_lab.trial.runner import START_EVENT_NAME
 ON_FLOOR_M = 0.002  # a sole this close to the floor bears weight
 
 
+#: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
+pytestmark = pytest.mark.slow
+
+
 def _trial(url: str, output: Path, *extra: str) -> subprocess.Popen:
     argv = [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", url, "--output", str(output), "--json", *extra]
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

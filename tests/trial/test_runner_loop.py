@@ -60,6 +60,7 @@ def _mean_true_lag_m(bias_m: float) -> float:
     return float(np.mean(result.x_base_m[late] - result.x_desired_m[late]))
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_the_loop_runs_on_vision_a_vision_bias_moves_the_robot_by_as_much():
     shift_m = _mean_true_lag_m(0.020) - _mean_true_lag_m(0.0)
     # vision says +20 mm: the controller holds the estimate on x_d, so the true base sits 20 mm behind

@@ -164,6 +164,7 @@ class _Starver:
         self._thread.join(5.0)
 
 
+@pytest.mark.slow  # a trial of many seconds: .ci/run runs it after the default suite
 def test_a_trial_whose_vision_gets_half_the_cpu_completes_degraded_and_says_so(tmp_path):
     command = [sys.executable, "-m", "nao_lab.cli", "run-trial", "--duration", "8", "--json", "--no-dashboard", "--output", str(tmp_path)]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
