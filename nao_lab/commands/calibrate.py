@@ -147,6 +147,9 @@ def run(args: argparse.Namespace) -> int:
     # checked before the camera is read: a calibration that cannot be written is refused at once
     output = writable_file(args.output or default_output_path("calibration", "floor", ".yaml"), "--output")
     annotated = writable_file(args.annotated or output.with_suffix(".png"), "--annotated")
+    if args.image and annotated.resolve() == Path(args.image).resolve():
+        # floor.png calibrated into floor.yaml: the default annotated name is the camera's image
+        raise ConfigError(f"the annotated image would overwrite the camera's image {args.image}: name another with --annotated FILE")
     layout = load_layout(args.layout) if args.layout else default_layout()
     intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
     with TagDetector(quad_decimate=2.0, nthreads=2) as detector:

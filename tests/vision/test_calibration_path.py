@@ -241,3 +241,14 @@ def test_the_sheets_tags_decode_at_true_size(detector: TagDetector, tmp_path: Pa
 
     with Image.open(tmp_path / "png" / "sheet_1.png") as page:
         assert page.mode == "L" and page.info["dpi"] == pytest.approx((100, 100), abs=0.01)
+
+
+def test_the_annotated_image_never_overwrites_the_cameras_image(floor_image: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    image = tmp_path / "floor.png"
+    image.write_bytes(floor_image.read_bytes())
+    before = image.read_bytes()
+    _refused(["calibrate", "--image", str(image), "--output", str(tmp_path / "floor.yaml")], capsys, "would overwrite the camera's image")
+    assert image.read_bytes() == before and not (tmp_path / "floor.yaml").exists()
+    code, _, err = _run(["calibrate", "--image", str(image), "--output", str(tmp_path / "floor.yaml"), "--annotated", str(tmp_path / "seen.png")], capsys)
+    assert code == 0, err
+    assert image.read_bytes() == before
