@@ -20,6 +20,7 @@ from nao_lab.log.recover import recover_in_place
 from nao_lab.trial.checklist import format_item
 from nao_lab.trial.disk import check_room
 from nao_lab.trial.factory import ROBOTS, build_trial
+from nao_lab.trial.foxglove_live import DEFAULT_FOXGLOVE_PORT, load_foxglove
 from nao_lab.trial.plots import plot_tracking
 from nao_lab.trial.runner import TickStatus, TrialResult
 
@@ -64,6 +65,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--dashboard-port", type=int, metavar="PORT", help=f"port of the dashboard (default {DEFAULT_DASHBOARD_PORT}, or a free one when that is taken)"
+    )
+    parser.add_argument(
+        "--foxglove",
+        nargs="?",
+        type=int,
+        const=DEFAULT_FOXGLOVE_PORT,
+        metavar="PORT",
+        help=f"also serve the trial live to Foxglove or Lichtblick on ws://127.0.0.1:PORT (default {DEFAULT_FOXGLOVE_PORT}; 0: a free one): "
+        "the log's topics, for the shipped layout (needs nao-lab[foxglove])",
     )
     parser.add_argument(
         "--save-video",
@@ -131,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
     if args.save_video and Path(args.save_video).suffix.lower() != ".mp4":
         raise ConfigError(f"--save-video {args.save_video}: name an .mp4 file (the camera is recorded as MPEG-4, mp4v)", field="--save-video")
     save_video = str(writable_file(args.save_video, "--save-video")) if args.save_video else None
+    if args.foxglove is not None:
+        load_foxglove()  # without the SDK: exit 2 with the install command, before anything starts
     progress = _ProgressLine(enabled=True)
     # built first: a bad input is refused, in one line, before anything starts
     parts = build_trial(
@@ -166,6 +178,8 @@ def run(args: argparse.Namespace) -> int:
     parts.runner.log_rate_bytes_s = check_room(output_dir, parts.runner.settings.duration_s + _LOG_MARGIN_S, loaded.config.trial.disk_reserve_s)
     # Ctrl-C and SIGTERM ask for the safe stop from here to the end, never interrupt it
     with parts.runner.signals, contextlib.ExitStack() as stack:
+        if args.foxglove is not None:  # first: the port Foxglove proposes is the dashboard's default, which gives way
+            parts.runner.foxglove = stack.enter_context(_foxglove(args.foxglove))
         dashboard = None
         if args.dashboard:
             dashboard = stack.enter_context(_dashboard(args, output_dir))
@@ -192,6 +206,16 @@ def _dashboard(args: argparse.Namespace, output_dir: Path):
     server.start()
     print(f"nao-lab run-trial: dashboard on {server.url}", file=sys.stderr, flush=True)
     return server
+
+
+def _foxglove(port: int):
+    """The Foxglove server for this trial, started and its URL printed."""
+    from nao_lab.log.foxglove import foxglove_layout_path
+    from nao_lab.trial.foxglove_live import FoxgloveLive
+
+    live = FoxgloveLive(port=port)
+    print(f"nao-lab run-trial: Foxglove live on {live.url} (layout: {foxglove_layout_path()})", file=sys.stderr, flush=True)
+    return live
 
 
 def _port_free(port: int) -> bool:

@@ -370,6 +370,9 @@ class TrialRunner:
         self.phases = TrialPhases(self._phase_changed)
         #: Whether the trial's dashboard server still runs (None: no dashboard to watch).
         self.dashboard_alive: Callable[[], bool] | None = None
+        #: Where every logged message also goes live (a :class:`nao_lab.trial.foxglove_live.FoxgloveLive`:
+        #: it never blocks), or None.
+        self.foxglove: Any = None
         #: The log's growth rate the start was judged at [bytes/s] (None: the default).
         self.log_rate_bytes_s: float | None = None
         self._log_failure: RecorderError | None = None
@@ -953,6 +956,8 @@ class TrialRunner:
     def _record(self, topic: str, stamp_ns: int, message: dict) -> None:
         """One message to the log; a failed log never raises here: the failure is kept, and
         the loop makes the safe stop (``log_failed``) at its next check."""
+        if self.foxglove is not None:
+            self.foxglove.record(topic, stamp_ns, message)
         if self.recorder is None:
             return
         try:
@@ -962,6 +967,8 @@ class TrialRunner:
 
     def _record_image(self, stamp_ns: int, jpeg: bytes) -> None:
         """A camera frame to the log (a failure as in :meth:`_record`)."""
+        if self.foxglove is not None:
+            self.foxglove.record_image_jpeg(stamp_ns, jpeg, "camera")
         try:
             self.recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
         except RecorderError as error:
