@@ -501,7 +501,9 @@ class Recorder:
         self._receive_results()
         if self._failure is not None:
             return
-        if self._writer_stats is not None and not self._closed:
+        # a writer that ended for any reason but our close (a SIGTERM, its parent gone) finished
+        # on its own, whether its stats came before our close or with it
+        if self._writer_stats is not None and self._writer_stats["end_reason"] != "closed":
             self._fail(
                 RecorderError(
                     f"the log writer finished the file on its own ({self._writer_stats['end_reason']}); later messages are not recorded",
