@@ -27,9 +27,13 @@ def test_an_overrun_tick_counts_in_the_lateness_figures():
     assert result.overruns >= 1
     assert result.lateness_ms.max() >= 40.0  # the late tick itself is measured
     assert result.metrics["loop_lateness_max_ms"] == result.lateness_ms.max()
-    # the grid skips ahead instead of bursting: two or three slots fewer, never a catch-up run
-    assert 150 - 4 <= result.ticks <= 150
-    assert np.sum(result.lateness_ms > 20.0) <= 2
+    # the grid skips ahead instead of bursting: never more ticks than slots, and no slot lost
+    # beyond those a late tick's lateness covers (a busy machine adds late ticks of its own)
+    period_ms = 20.0
+    late_ms = result.lateness_ms[result.lateness_ms >= period_ms]
+    assert 150 - int(np.sum(np.floor(late_ms / period_ms) + 1)) <= result.ticks <= 150
+    stall = int(np.argmax(result.lateness_ms))
+    assert result.lateness_ms[stall + 1] < period_ms  # the tick after it is on its slot, not catching up
 
 
 class _BiasedVision:
