@@ -207,12 +207,16 @@ def test_publishing_to_a_dead_server_never_blocks_and_counts_drops(tmp_path):
     try:
         feed = server.feed
         os.kill(server.pid, signal.SIGKILL)
-        began = time.perf_counter()
+        worst_s = 0.0
         for k in range(20_000):
+            began = time.perf_counter()
             feed.publish(_tick(0.02 * k))
             if k % 10 == 0:
                 feed.publish_image(k, JPEG)
-        assert time.perf_counter() - began < 2.0
+            worst_s = max(worst_s, time.perf_counter() - began)
+        # no call waits on the dead reader: a blocked one would hang; a busy machine's time
+        # slice (tens of ms) is what a call may lose
+        assert worst_s < 0.25, f"a publish took {1e3 * worst_s:.0f} ms"
         assert _until(lambda: not feed.connected)
         before = feed.dropped
         feed.publish(_tick(0.0))

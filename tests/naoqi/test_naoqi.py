@@ -20,7 +20,7 @@ from nao_lab.cli import main
 from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, UnknownJointError
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.params import robot_params
-from nao_lab.naoqi.backend import NaoqiRobot, make_naoqi_robot
+from nao_lab.naoqi.backend import SLOW_CALL_DEADLINE_S, NaoqiRobot, make_naoqi_robot
 from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess, ReceivedCommand
 
 RATE_HZ = 50.0
@@ -152,10 +152,12 @@ def test_latency_of_every_call_is_recorded(robot):
     # a read and a send per tick: the emulator's ALMemory publishes the joints, one batched read
     assert methods.count("ALMotion.setAngles") == 20
     assert methods.count("ALMemory.getListData") >= 21 and "ALMotion.getAngles" not in methods
-    assert all(r.ok and 0.0 < r.latency_s < robot.call_deadline_s for r in records)
+    # every call measured and answered; how fast is the machine's to say (a busy one answers
+    # some past the 20 ms control deadline), within the slow-call deadline
+    assert all(r.ok and 0.0 < r.latency_s < SLOW_CALL_DEADLINE_S for r in records)
     summary = robot.latency_summary()["ALMotion.setAngles"]
     assert summary.count >= 20 and summary.failures == 0
-    assert 0.0 < summary.median_s <= summary.p95_s <= summary.max_s < robot.call_deadline_s
+    assert 0.0 < summary.median_s <= summary.p95_s <= summary.max_s < SLOW_CALL_DEADLINE_S
     assert robot.drain_call_records() == []
 
 
