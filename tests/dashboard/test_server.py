@@ -217,7 +217,9 @@ def test_publishing_to_a_dead_server_never_blocks_and_counts_drops(tmp_path):
         # no call waits on the dead reader: a blocked one would hang; a busy machine's time
         # slice (tens of ms) is what a call may lose
         assert worst_s < 0.25, f"a publish took {1e3 * worst_s:.0f} ms"
-        assert _until(lambda: not feed.connected)
+        # the feed finds the server gone at its next write after the death (the trial's loop
+        # writes every tick); the loop above may have ended before the kill took effect
+        assert _until(lambda: feed.publish(_tick(0.0)) or not feed.connected)
         before = feed.dropped
         feed.publish(_tick(0.0))
         assert feed.dropped == before + 1 and feed.dropped > 0
