@@ -71,6 +71,11 @@ def _rows(s: dict) -> list[tuple[str, str]]:
         ("IK per tick", f"p50 {s['ik_p50_ms']:.3f} ms, p99 {s['ik_p99_ms']:.3f} ms"),
         ("loop lateness, logging on", f"p50 {s['loop_lateness_p50_ms']:.3f} ms, p99 {s['loop_lateness_p99_ms']:.3f} ms, overruns {s['loop_overruns']}"),
         ("loop lateness, logging off", f"p50 {s['loop_lateness_p50_ms_logging_off']:.3f} ms, p99 {s['loop_lateness_p99_ms_logging_off']:.3f} ms"),
+        (
+            "loop lateness, dashboard / Foxglove",
+            f"p99 {s['loop_lateness_p99_ms_dashboard']:.3f} ms (three clients) / "
+            + ("not measured (no foxglove-sdk)" if s["loop_lateness_p99_ms_foxglove"] is None else f"{s['loop_lateness_p99_ms_foxglove']:.3f} ms (one client)"),
+        ),
         ("recorder cost on the loop", f"{s['recorder_cost_ms']:.3f} ms/tick (p99 {s['recorder_cost_p99_ms']:.3f})"),
         ("log size", f"{s['log_bytes_per_s'] / 1e6:.2f} MB per second of trial (attachments aside)" if s.get("log_bytes_per_s") else "not measured"),
         ("frame to command", f"p50 {s['frame_to_command_p50_ms']:.1f} ms, p99 {s['frame_to_command_p99_ms']:.1f} ms"),

@@ -237,20 +237,22 @@ def measure_ik(duration_s: float = 20.0) -> dict:
     }
 
 
-def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
-    """Live (real-time) default trials with logging off, logging on, and logging on with the
-    dashboard serving three browsers, in turn: wake-up lateness, overruns, frame-to-command
+def measure_trial_loop(duration_s: float = 10.0, segments: int = 8) -> dict:
+    """Live (real-time) default trials with logging off, logging on, logging on with the
+    dashboard serving three browsers, and logging on with the Foxglove server serving one
+    client subscribed to every channel, in turn: wake-up lateness, overruns, frame-to-command
     latency [ms].
 
-    The time is split into ``segments`` trials that cycle through the three set-ups, so that
-    every figure sees the same machine in the same run.
+    The time is split into ``segments`` trials that cycle through the four set-ups, so that
+    every figure sees the same machine in the same run. Without ``foxglove-sdk`` the Foxglove
+    set-up is left out and its keys are None.
     """
     from nao_lab.dashboard.server import DashboardServer
     from nao_lab.log.reader import message_bytes_per_s
     from nao_lab.log.recorder import Recorder
     from nao_lab.trial.factory import build_trial
 
-    setups = ("off", "on", "dashboard")
+    setups = ("off", "on", "dashboard", "foxglove") if _foxglove_installed() else ("off", "on", "dashboard")
     lateness: dict[str, list[np.ndarray]] = {setup: [] for setup in setups}
     frame_to_command: list[np.ndarray] = []
     overruns = 0
@@ -259,8 +261,8 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
     log_rates: list[float] = []
     segment_s = max(2.0, duration_s / max(1, segments))
     with tempfile.TemporaryDirectory() as directory:
-        for k in range(max(3, segments)):
-            setup = setups[k % 3]
+        for k in range(max(len(setups), segments)):
+            setup = setups[k % len(setups)]
             with contextlib.ExitStack() as stack:
                 feed = None
                 if setup == "dashboard":
@@ -268,6 +270,11 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
                     stack.enter_context(_Browsers(server.url, 3))
                     feed = server.feed
                 parts = build_trial(load_config(), duration_s=segment_s, realtime=True, seed=k, dashboard=feed, stop_event=None if feed is None else feed.estop)
+                if setup == "foxglove":
+                    from nao_lab.trial.foxglove_live import FoxgloveLive
+
+                    parts.runner.foxglove = stack.enter_context(FoxgloveLive(port=0))
+                    stack.enter_context(_FoxgloveClient(parts.runner.foxglove.url))
                 with parts.robot, parts.vision:
                     if setup != "off":
                         recorder = stack.enter_context(Recorder(Path(directory) / f"bench_{k}.mcap", metadata=parts.metadata, attachments=parts.attachments))
@@ -281,6 +288,7 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
             rms_x.append(result.metrics["rms_x_error_m"])
             share.append((result.metrics["frames_processed"], result.metrics["frames_captured"]))
     on, off, dashboard = (percentiles_ms(np.concatenate(lateness[setup])) for setup in ("on", "off", "dashboard"))
+    foxglove = percentiles_ms(np.concatenate(lateness["foxglove"])) if "foxglove" in lateness else {"p50": None, "p99": None, "max": None}
     f2c = percentiles_ms(np.concatenate(frame_to_command))
     processed, captured = (sum(v) for v in zip(*share))
     return {
@@ -293,6 +301,9 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 6) -> dict:
         "loop_lateness_p50_ms_dashboard": dashboard["p50"],
         "loop_lateness_p99_ms_dashboard": dashboard["p99"],
         "loop_lateness_max_ms_dashboard": dashboard["max"],
+        "loop_lateness_p50_ms_foxglove": foxglove["p50"],
+        "loop_lateness_p99_ms_foxglove": foxglove["p99"],
+        "loop_lateness_max_ms_foxglove": foxglove["max"],
         "loop_overruns": int(overruns),
         "frame_to_command_p50_ms": f2c["p50"],
         "frame_to_command_p99_ms": f2c["p99"],
@@ -352,6 +363,58 @@ def _browse(url: str, count: int, stop) -> None:
         thread.start()
     for thread in threads:
         thread.join()
+
+
+def _foxglove_installed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("foxglove") is not None
+
+
+class _FoxgloveClient:
+    """One Foxglove client in a process of its own, as Foxglove would be: it subscribes to every
+    channel the server advertises and reads all that comes, until stopped."""
+
+    def __init__(self, url: str):
+        import multiprocessing
+
+        context = multiprocessing.get_context("spawn")
+        self._stop = context.Event()
+        self._subscribed = context.Event()
+        self._process = context.Process(target=_watch_foxglove, args=(url, self._stop, self._subscribed), daemon=True)
+
+    def __enter__(self) -> _FoxgloveClient:
+        self._process.start()
+        self._subscribed.wait(30.0)  # the trial starts with its client watching, as the dashboard's do
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self._stop.set()
+        self._process.join(5.0)
+        if self._process.is_alive():
+            self._process.kill()
+
+
+def _watch_foxglove(url: str, stop, subscribed) -> None:
+    import json
+
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    from nao_lab.trial.foxglove_live import FOXGLOVE_SUBPROTOCOL
+
+    with connect(url, subprotocols=[FOXGLOVE_SUBPROTOCOL], compression=None, max_size=None) as socket:
+        while not stop.is_set():
+            try:
+                frame = socket.recv(timeout=0.05)
+            except TimeoutError:
+                continue
+            except ConnectionClosed:
+                return
+            if isinstance(frame, str) and json.loads(frame).get("op") == "advertise":
+                channels = json.loads(frame)["channels"]
+                socket.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": c["id"], "channelId": c["id"]} for c in channels]}))
+                subscribed.set()
 
 
 def measure_recorder(duration_s: float = 6.0) -> dict:
