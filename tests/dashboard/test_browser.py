@@ -428,7 +428,7 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         wait_until(lambda: main.page.get_attribute("#camera", "data-frame-index"), 5.0, "a camera frame shows")
         # the trial's own pre-trial checklist, every item ok on the embedded default
         assert main.page.locator("#checklist li.ok").count() == 6, main.text("#checklist")
-        assert "8 of 8 visible" in main.text("#checklist")
+        assert "6 of 6 visible" in main.text("#checklist")
         SCREENSHOT.parent.mkdir(exist_ok=True)
         main.page.screenshot(path=str(SCREENSHOT), full_page=True)
         # then three pages at once
