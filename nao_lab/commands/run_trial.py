@@ -13,7 +13,7 @@ from nao_lab import status as messages
 from nao_lab.commands.camera_stamps import add_camera_stamps
 from nao_lab.commands.common import default_output_path, positive_duration, print_json, print_table, writable_dir, writable_file
 from nao_lab.config import load_config
-from nao_lab.errors import ConfigError, LogReadError, RecorderError
+from nao_lab.errors import ConfigError, LogReadError, NaoLabError, RecorderError
 from nao_lab.log.reader import is_truncated
 from nao_lab.log.recorder import Recorder
 from nao_lab.log.recover import recover_in_place
@@ -246,7 +246,12 @@ def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, da
                 parts.runner.recorder = recorder
                 if dashboard is not None:
                     dashboard.feed.publish(_trial_message(args, loaded, parts))
-                parts.runner.start_up()  # a hot joint, a low battery or the fall manager off refuse here
+                try:
+                    parts.runner.start_up()  # a hot joint, a low battery or the fall manager off refuse here
+                except NaoLabError as error:
+                    # refused (or Ctrl-C in the checklist) with the start logged: say where
+                    error.args = (f"{error}; the start is logged in {log_path}",)
+                    raise
                 _print_checklist(parts.runner.checklist)
                 result = parts.runner.run()
             finally:

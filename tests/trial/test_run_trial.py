@@ -325,3 +325,21 @@ def test_a_run_without_flags_takes_its_duration_from_the_config_and_writes_a_sum
     assert "dashboard on http://127.0.0.1:" in captured.err
     (summary,) = tmp_path.glob("*.json")
     assert json.loads(summary.read_text())["rms_x_error_m"] == metrics["rms_x_error_m"]
+
+
+def test_a_start_interrupted_in_the_checklist_names_the_log_it_wrote(tmp_path, capsys, monkeypatch):
+    from nao_lab.trial.runner import TrialRunner
+
+    checklist = TrialRunner._checklist
+
+    def interrupted_in_the_checklist(self):
+        found = checklist(self)
+        self.signals.requested.set()  # Ctrl-C while the checklist was read
+        return found
+
+    monkeypatch.setattr(TrialRunner, "_checklist", interrupted_in_the_checklist)
+    assert main(["run-trial", "--fast", "--duration", "2", "--no-dashboard", "--output", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    logs = list(tmp_path.glob("*.mcap"))
+    assert len(logs) == 1 and "interrupted before the trial started" in err and f"the start is logged in {logs[0]}" in err
+    assert validate_log(logs[0]).ok and "Traceback" not in err
