@@ -8,6 +8,9 @@ velocities and accelerations. On that motion we check:
 - the stance foot stays flat: the contact wrench from full-model inverse dynamics
   (pinocchio RNEA; the free-flyer's wrench is what the floor must supply) pushes down
   (normal force > 0), within friction, and its ZMP stays inside the stance sole;
+- the leg motors' torques from the same inverse dynamics stay under their ratings: the peak
+  under the rated effort, the RMS over a stride under the continuous rating
+  (:mod:`nao_lab.control.joint_torques`);
 - the impact invariance condition of Eq. (13): the post-impact state from the reset map of
   Eq. (9) lies on the next step's desired trajectory, in position and velocity.
 """
@@ -20,6 +23,7 @@ import numpy as np
 
 from nao_lab.control.desired import desired_output_rate, desired_outputs
 from nao_lab.control.ik import StanceIK, bent_knee_joints
+from nao_lab.control.joint_torques import JointTorque, stance_motor_torques, step_torques
 from nao_lab.control.outputs import YAW_SW_INDEX, OutputMap
 from nao_lab.gait.gait import Gait
 from nao_lab.gait.trajectory import LinearXd
@@ -44,6 +48,8 @@ class GaitThresholds:
         ik_residual: Largest IK output error along the step [m or rad].
         impact_position_residual: Largest |h_c(q+) - h_d(t+, q+)| after impact [m or rad].
         impact_velocity_residual: Largest |h_c'(q+, v+) - h_d'(t+, q+, v+)| [m/s or rad/s].
+        torque_peak_ratio: Largest peak leg motor torque / rated effort.
+        torque_rms_ratio: Largest RMS leg motor torque over a stride / continuous rating.
     """
 
     joint_limit_margin_rad: float = 0.05
@@ -53,6 +59,8 @@ class GaitThresholds:
     ik_residual: float = 1e-5
     impact_position_residual: float = 1e-3
     impact_velocity_residual: float = 5e-3
+    torque_peak_ratio: float = 1.0
+    torque_rms_ratio: float = 1.0
 
 
 @dataclass
@@ -73,6 +81,11 @@ class GaitCheckReport:
     impact_position_residual: float
     impact_velocity_residual: float
     impact_impulse_n_s: float
+    torque_peak_ratio: float = 0.0
+    torque_peak_worst_joint: str = ""
+    torque_rms_ratio: float = 0.0
+    torque_rms_worst_joint: str = ""
+    joint_torques: list[JointTorque] = field(default_factory=list)
     thresholds: GaitThresholds = field(default_factory=GaitThresholds)
     failures: list[str] = field(default_factory=list)
 
@@ -84,6 +97,7 @@ class GaitCheckReport:
     def to_dict(self) -> dict:
         """A JSON-ready mapping, with ``feasible``."""
         out = asdict(self)
+        out["joint_torques"] = [torque.to_dict() for torque in self.joint_torques]
         out["feasible"] = self.feasible
         return out
 
@@ -154,9 +168,13 @@ def contact_wrench(model: NaoModel, q: np.ndarray, v: np.ndarray, a: np.ndarray)
     With a free-flyer base, RNEA's first six entries are the wrench the base would need
     from outside; during single support the stance foot is the only outside contact.
     """
-    tau = pin.rnea(model.model, model.data, q, v, a)
+    return base_wrench(q, pin.rnea(model.model, model.data, q, v, a))
+
+
+def base_wrench(q: np.ndarray, rnea_tau: np.ndarray) -> pin.Force:
+    """The world-frame wrench of :func:`contact_wrench` from an RNEA result already at hand."""
     # RNEA does not refresh data.oMi of the free-flyer here: take the base pose from q
-    return pin.XYZQUATToSE3(q[:7]).act(pin.Force(tau[:6]))
+    return pin.XYZQUATToSE3(q[:7]).act(pin.Force(rnea_tau[:6]))
 
 
 def zmp_in_world(wrench: pin.Force) -> np.ndarray:
@@ -186,15 +204,21 @@ def check_gait(
 
     polygon = model.sole_outline(stance)
     sole = planar_transform(0.0, gait.nominal_foot_y_m(stance), 0.0)
-    zmp_margins, normals, frictions = [], [], []
+    zmp_margins, normals, frictions, torques = [], [], [], []
     for q, v, a in zip(motion.q, motion.v, motion.a):
-        wrench = contact_wrench(model, q, v, a)
+        # one inverse dynamics pass gives the floor's wrench and the motors' torques
+        tau = pin.rnea(model.model, model.data, q, v, a).copy()
+        wrench = base_wrench(q, tau)
+        torques.append(stance_motor_torques(model, q, tau, stance))
         normals.append(wrench.linear[2])
         frictions.append(np.hypot(*wrench.linear[:2]) / max(wrench.linear[2], 1e-9))
         zmp = zmp_in_world(wrench) - sole[:2, 3]
         zmp_margins.append(_polygon_margin(zmp, polygon))
 
     position_residual, velocity_residual, impulse = impact_residuals(model, gait, speed_m_s, motion)
+    joint_torques = step_torques(model, np.array(torques))
+    peak_worst = max(joint_torques, key=lambda torque: torque.peak_ratio)
+    rms_worst = max(joint_torques, key=lambda torque: torque.rms_ratio)
     report = GaitCheckReport(
         gait=gait.name,
         speed_m_s=speed_m_s,
@@ -210,6 +234,11 @@ def check_gait(
         impact_position_residual=position_residual,
         impact_velocity_residual=velocity_residual,
         impact_impulse_n_s=impulse,
+        torque_peak_ratio=peak_worst.peak_ratio,
+        torque_peak_worst_joint=peak_worst.joint,
+        torque_rms_ratio=rms_worst.rms_ratio,
+        torque_rms_worst_joint=rms_worst.joint,
+        joint_torques=joint_torques,
         thresholds=thresholds,
     )
     checks = [
@@ -229,6 +258,16 @@ def check_gait(
         (
             report.zmp_margin_m >= thresholds.zmp_margin_m,
             f"ZMP margin {report.zmp_margin_m * 1000:.1f} mm < {thresholds.zmp_margin_m * 1000:.1f} mm: the stance foot would tip",
+        ),
+        (
+            report.torque_peak_ratio <= thresholds.torque_peak_ratio,
+            f"{peak_worst.joint} torque peaks at {peak_worst.peak_nm:.2f} N m, {report.torque_peak_ratio:.2f} of its rated "
+            f"{peak_worst.rated_nm:.3f} N m > {thresholds.torque_peak_ratio:.2f}",
+        ),
+        (
+            report.torque_rms_ratio <= thresholds.torque_rms_ratio,
+            f"{rms_worst.joint} torque RMS {rms_worst.stride_rms_nm:.2f} N m over a stride, {report.torque_rms_ratio:.2f} of its "
+            f"continuous {rms_worst.continuous_nm:.3f} N m > {thresholds.torque_rms_ratio:.2f}",
         ),
         (report.ik_residual <= thresholds.ik_residual, f"IK cannot reach the outputs: residual {report.ik_residual:.2e}"),
         (
