@@ -6,7 +6,8 @@ import argparse
 import sys
 
 from nao_lab.commands.common import print_json, print_table, writable_file
-from nao_lab.control.gait_optimisation import GaitPlan, GaitProblem, plan_gait
+from nao_lab.control.feasibility import GaitCheckReport
+from nao_lab.control.gait_optimisation import TORQUE_MARGIN, GaitPlan, GaitProblem, plan_gait
 from nao_lab.errors import ConfigError, InfeasibleGaitError
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import VERSIONS, robot_params
@@ -17,7 +18,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "plan-gait",
         description="Optimise the Bezier coefficients of a step (M = 6) for the largest ZMP margin under joint position "
-        "and speed limits, a flat stance (normal force, friction) and impact invariance (Eq. 13, by construction), "
+        "and speed limits, a flat stance (normal force, friction), leg motor torques (peak and RMS, with a margin) and "
+        "impact invariance (Eq. 13, by construction), "
         "verify it as check-gait does, and write it. Exits 2 when no design meets the constraints (the violated ones "
         "are named; nothing is written), 1 when the optimisation stops short of converging on a feasible design.",
     )
@@ -25,6 +27,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--step-time", type=float, default=0.75, metavar="S", help="duration of one step [s] (default 0.75)")
     parser.add_argument("--clearance", type=float, default=0.02, metavar="M", help="swing sole height at mid-step [m] (default 0.02)")
     parser.add_argument("--zmp-target", type=float, default=0.025, metavar="M", help="ZMP margin sought before slower joints count more [m] (default 0.025)")
+    parser.add_argument(
+        "--torque-margin",
+        type=float,
+        default=TORQUE_MARGIN,
+        metavar="F",
+        help=f"fraction of each leg motor's rated effort (peak) and continuous rating (RMS) left free (default {TORQUE_MARGIN})",
+    )
     parser.add_argument("--name", help="gait name (default: from the output file name)")
     parser.add_argument("--output", metavar="FILE", help="gait YAML to write (default: print the report only)")
     parser.add_argument("--robot-version", default="V6", choices=VERSIONS)
@@ -52,8 +61,17 @@ def gait_header(plan: GaitPlan, command: str) -> str:
         f"{r.joint_limit_margin_rad:.3f} rad ({r.joint_limit_worst_joint}), joint speed {r.joint_speed_ratio:.2f} of the limit,\n"
         f"normal force >= {r.min_normal_force_n:.1f} N, friction ratio <= {r.max_friction_ratio:.3f}, "
         f"impact residuals {r.impact_position_residual:.1e} / {r.impact_velocity_residual:.1e}.\n"
+        f"Leg motor torque: {torque_text(r)}.\n"
         f"SLSQP: {plan.iterations} iterations, {plan.evaluations} step evaluations, {plan.elapsed_s:.1f} s.\n"
         f"Rows: outputs f(s) (see nao_lab/control/outputs.py for frames); columns a_0 .. a_6."
+    )
+
+
+def torque_text(report: GaitCheckReport) -> str:
+    """The worst leg motor torques of a checked gait, against their ratings."""
+    return (
+        f"peak {report.torque_peak_ratio:.2f} of the rated effort ({report.torque_peak_worst_joint}), "
+        f"stride RMS {report.torque_rms_ratio:.2f} of the continuous rating ({report.torque_rms_worst_joint})"
     )
 
 
@@ -70,7 +88,15 @@ def run(args: argparse.Namespace) -> int:
     # checked before the optimisation: a gait file that cannot be written is refused at once
     output = writable_file(args.output, "--output") if args.output else None
     name = args.name or (output.stem if output else "planned")
-    problem = GaitProblem(args.step_length, args.step_time, args.clearance, zmp_target_m=args.zmp_target, max_iterations=args.max_iterations, seed=args.seed)
+    problem = GaitProblem(
+        args.step_length,
+        args.step_time,
+        args.clearance,
+        zmp_target_m=args.zmp_target,
+        torque_margin=args.torque_margin,
+        max_iterations=args.max_iterations,
+        seed=args.seed,
+    )
 
     def progress(iteration: int, zmp_margin_m: float) -> None:
         print(f"plan-gait: iteration {iteration}: ZMP margin {zmp_margin_m * 1000:.1f} mm", file=sys.stderr)
@@ -79,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     if plan.feasible and output is not None:
         command = (
             f"nao-lab plan-gait --step-length {args.step_length} --step-time {args.step_time} "
-            f"--clearance {args.clearance} --zmp-target {args.zmp_target} --seed {args.seed}"
+            f"--clearance {args.clearance} --zmp-target {args.zmp_target} --torque-margin {args.torque_margin} --seed {args.seed}"
         )
         plan.gait.save(output, gait_header(plan, command))
     if args.json:
@@ -92,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
             ("joint-limit margin", f"{r.joint_limit_margin_rad:.3f} rad at {r.joint_limit_worst_joint}"),
             ("joint speed", f"{r.joint_speed_ratio:.2f} of the limit"),
             ("normal force, friction", f"{r.min_normal_force_n:.1f} N min, ratio {r.max_friction_ratio:.3f} max"),
+            ("torque", f"{torque_text(r)} (need <= {r.thresholds.torque_peak_ratio:.2f} / {r.thresholds.torque_rms_ratio:.2f})"),
             ("swing clearance", f"{plan.clearance_m * 1000:.1f} mm"),
             ("impact residuals", f"{r.impact_position_residual:.1e} / {r.impact_velocity_residual:.1e}"),
             ("optimiser", f"{plan.message}: {plan.iterations} iterations, {plan.elapsed_s:.1f} s"),

@@ -17,7 +17,10 @@ along the step at the nominal speed, with full-model inverse dynamics (the compu
 
 - every joint at least the threshold's margin inside its position limits;
 - every joint speed under the threshold's fraction of its limit;
-- the stance foot's normal force positive and the contact force inside the friction cone.
+- the stance foot's normal force positive and the contact force inside the friction cone;
+- every leg motor's peak torque under its rated effort and its RMS torque over a stride under
+  its continuous rating (:mod:`nao_lab.control.joint_torques`), both by the problem's torque
+  margin, from the same inverse dynamics.
 
 The result is verified by :func:`nao_lab.control.feasibility.check_gait`, the check of
 `nao-lab check-gait`, on a finer sampling.
@@ -36,17 +39,19 @@ from nao_lab.control.feasibility import (
     GaitCheckReport,
     GaitThresholds,
     _polygon_margin,
+    base_wrench,
     check_gait,
-    contact_wrench,
     sample_step,
     zmp_in_world,
 )
 from nao_lab.control.gait_design import GaitDesign, gait_from_design, lipm_sway
+from nao_lab.control.joint_torques import CONTINUOUS_TORQUE_FRACTION, peak_and_rms_nm, rated_efforts_nm, stance_motor_torques
 from nao_lab.errors import InfeasibleGaitError
 from nao_lab.gait.gait import Gait
 from nao_lab.math.rotations import planar_transform
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.output_names import F_NAMES
+from nao_lab.model.pin import pin
 
 #: Step lengths the planner tries [m]: a sanity range only; whether the legs, the joints and
 #: the ZMP allow a step is the optimiser's to find and to report (15 cm fails on the ZMP).
@@ -62,7 +67,9 @@ VARIABLE_BOUNDS = ((-0.02, 0.02), (-0.01, 0.07), (-0.01, 0.07), (-0.01, 0.07), (
 #: Weight of the mean squared joint speed ratio against the ZMP margin [m].
 SPEED_WEIGHT_M = 0.005
 #: The optimiser keeps this much more than check-gait's joint margins, for its coarser sampling.
-SAMPLING_ALLOWANCE = {"joint_limit_margin_rad": 0.01, "joint_speed_ratio": 0.05}
+SAMPLING_ALLOWANCE = {"joint_limit_margin_rad": 0.01, "joint_speed_ratio": 0.05, "torque_ratio": 0.01}
+#: Default torque margin: peaks and RMS at most this fraction below their ratings [-].
+TORQUE_MARGIN = 0.1
 #: Smallest stance normal force the optimiser keeps [N] (check-gait asks for > 0).
 MIN_NORMAL_FORCE_N = 1.0
 #: Finite-difference step of the constraint Jacobians [m]; well above the IK's 1e-9 tolerance.
@@ -80,6 +87,8 @@ class GaitProblem:
         step_time_s: Duration of one step [s]; the gait's nominal speed is their ratio.
         clearance_m: Swing sole height at mid-step [m].
         zmp_target_m: ZMP margin beyond which slower joints count more than a larger margin [m].
+        torque_margin: Fraction of each rating the leg motors keep free: peak <= (1 - margin)
+            rated effort, RMS <= (1 - margin) continuous rating [-].
         thresholds: The margins the gait must meet (check-gait's by default).
         samples: Samples along the step during the optimisation (check-gait verifies with 80).
         max_iterations: SLSQP iterations before giving up.
@@ -90,6 +99,7 @@ class GaitProblem:
     step_time_s: float = 0.75
     clearance_m: float = 0.02
     zmp_target_m: float = 0.025
+    torque_margin: float = TORQUE_MARGIN
     thresholds: GaitThresholds = field(default_factory=GaitThresholds)
     samples: int = 30
     max_iterations: int = 60
@@ -99,6 +109,14 @@ class GaitProblem:
     def speed_m_s(self) -> float:
         """Nominal walking speed x_d' [m/s]."""
         return self.step_length_m / self.step_time_s
+
+    @property
+    def verified_thresholds(self) -> GaitThresholds:
+        """check-gait's thresholds with the torque margin: what the planned gait is verified against."""
+        ratio = 1.0 - self.torque_margin
+        return replace(
+            self.thresholds, torque_peak_ratio=min(self.thresholds.torque_peak_ratio, ratio), torque_rms_ratio=min(self.thresholds.torque_rms_ratio, ratio)
+        )
 
     def validate(self) -> None:
         """Refuse data no step of the family can meet.
@@ -115,6 +133,8 @@ class GaitProblem:
                 raise InfeasibleGaitError(f"{name} must be in [{low}, {high}] {unit}, got {value}")
         if not (self.thresholds.zmp_margin_m <= self.zmp_target_m <= 0.04):
             raise InfeasibleGaitError(f"the ZMP target must be in [{self.thresholds.zmp_margin_m}, 0.04] m (the sole is ~9 cm wide), got {self.zmp_target_m}")
+        if not (np.isfinite(self.torque_margin) and 0.0 <= self.torque_margin < 0.5):
+            raise InfeasibleGaitError(f"the torque margin must be in [0, 0.5), got {self.torque_margin}")
         if self.samples < 10:
             raise InfeasibleGaitError(f"samples must be >= 10, got {self.samples}")
 
@@ -200,12 +220,13 @@ class _StepConstraints:
     speed_margin: np.ndarray
     normal_margin: np.ndarray
     friction_margin: np.ndarray
+    torque_margin: np.ndarray
     mean_square_speed_ratio: float
     ik_residual: float
 
     def inequalities(self) -> np.ndarray:
         """Every constraint but the ZMP's, stacked."""
-        return np.concatenate([self.joint_margin, self.speed_margin, self.normal_margin, self.friction_margin])
+        return np.concatenate([self.joint_margin, self.speed_margin, self.normal_margin, self.friction_margin, self.torque_margin])
 
 
 def _step_constraints(model: NaoModel, gait: Gait, problem: GaitProblem) -> _StepConstraints:
@@ -217,20 +238,30 @@ def _step_constraints(model: NaoModel, gait: Gait, problem: GaitProblem) -> _Ste
     speed_ratios = np.abs(motion.v[:, model.v_index]) / model.velocity_limit_rad_s
     polygon = model.sole_outline(gait.stance)
     sole_xy = planar_transform(0.0, gait.nominal_foot_y_m(gait.stance), 0.0)[:2, 3]
-    zmp, normal, friction = [], [], []
+    zmp, normal, friction, torques = [], [], [], []
     for q, v, a in zip(motion.q, motion.v, motion.a):
-        wrench = contact_wrench(model, q, v, a)
+        # one inverse dynamics pass gives the floor's wrench and the motors' torques
+        tau = pin.rnea(model.model, model.data, q, v, a).copy()
+        wrench = base_wrench(q, tau)
+        torques.append(stance_motor_torques(model, q, tau, gait.stance))
         force = wrench.linear
         normal.append(force[2])
         # the cone as mu f_z - |f_t| >= 0: smooth, unlike the ratio when f_z is small
         friction.append(limits.friction_coefficient * force[2] - np.hypot(force[0], force[1]))
         zmp.append(_polygon_margin(zmp_in_world(wrench) - sole_xy, polygon))
+    torques = np.array(torques)
+    rated = rated_efforts_nm(model)
+    allowed = 1.0 - problem.torque_margin - SAMPLING_ALLOWANCE["torque_ratio"]
+    peaks, _, stride_rms = peak_and_rms_nm(torques)
+    peak_ratios = peaks / rated
+    rms_ratios = stride_rms / (CONTINUOUS_TORQUE_FRACTION * rated)
     return _StepConstraints(
         zmp_margin_m=np.array(zmp),
         joint_margin=gaps - limits.joint_limit_margin_rad - SAMPLING_ALLOWANCE["joint_limit_margin_rad"],
         speed_margin=limits.joint_speed_ratio - SAMPLING_ALLOWANCE["joint_speed_ratio"] - speed_ratios.max(axis=0),
         normal_margin=np.array(normal) - MIN_NORMAL_FORCE_N,
         friction_margin=np.array(friction),
+        torque_margin=np.concatenate([allowed - peak_ratios, allowed - rms_ratios]),
         mean_square_speed_ratio=float(np.mean(speed_ratios**2)),
         ik_residual=motion.ik_residual,
     )
@@ -249,7 +280,8 @@ def plan_gait(
     name: str = "planned",
     on_iteration: Callable[[int, float], None] | None = None,
 ) -> GaitPlan:
-    """Optimise one step for the largest ZMP margin under the feasibility constraints.
+    """Optimise one step for the largest ZMP margin under the feasibility constraints and
+    the torque margin; the result is verified by check-gait with that margin.
 
     Args:
         model: The robot model (its joint limits and speed limits come from params.py).
@@ -337,7 +369,7 @@ def plan_gait(
     )
     design = _design(problem, result.x[:n])
     gait = gait_from_design(design, name)
-    report = check_gait(model, gait, problem.speed_m_s, problem.thresholds)
+    report = check_gait(model, gait, problem.speed_m_s, problem.verified_thresholds)
     return GaitPlan(
         gait=gait,
         design=design,

@@ -10,6 +10,7 @@ import pytest
 from nao_lab.cli import main
 from nao_lab.commands import check_gait as check_gait_command
 from nao_lab.control.feasibility import check_gait, contact_wrench, sample_step
+from nao_lab.control.gait_optimisation import GaitProblem, plan_gait
 from nao_lab.control.joint_torques import CONTINUOUS_TORQUE_FRACTION, LEG_MOTOR_NAMES, stance_motor_torques
 from nao_lab.gait.gait import load_gait
 from nao_lab.model.joints import joint_index
@@ -103,3 +104,19 @@ def test_check_gait_json_carries_every_leg_motors_torques(capsys):
     assert hip["peak_ratio"] == pytest.approx(hip["peak_nm"] / hip["rated_nm"])
     assert hip["continuous_nm"] == pytest.approx(CONTINUOUS_TORQUE_FRACTION * hip["rated_nm"])
     assert out["torque_peak_worst_joint"] == "LHipRoll" and out["feasible"]
+
+
+def test_plan_gaits_result_keeps_the_torque_margin():
+    # 15 % heavier, the default step asks 0.92 of LHipRoll's rated effort: the margin binds
+    heavy = _heavier(1.15)
+    assert check_gait(heavy, load_gait(DEFAULT_GAIT), 0.04, samples=30).torque_peak_ratio > 0.9
+    plan = plan_gait(heavy, GaitProblem(step_length_m=0.025, step_time_s=0.8, clearance_m=0.03, samples=20), "heavy")
+    assert plan.feasible, plan.report.failures
+    assert plan.report.thresholds.torque_peak_ratio == plan.report.thresholds.torque_rms_ratio == pytest.approx(0.9)
+    for torque in plan.report.joint_torques:
+        assert torque.peak_nm <= 0.9 * torque.rated_nm and torque.stride_rms_nm <= 0.9 * torque.continuous_nm
+
+
+def test_plan_gait_refuses_a_torque_margin_out_of_range(capsys):
+    assert main(["plan-gait", "--torque-margin", "0.6"]) == 2
+    assert "torque margin must be in [0, 0.5)" in capsys.readouterr().err
