@@ -73,6 +73,7 @@ def _stamps_as_recorded(path: Path, topics: tuple[str, ...]) -> list[tuple[str, 
     return [(topic, stamp_ns) for _, topic, stamp_ns in sorted(rows)]
 
 
+@pytest.mark.slow  # a trial against an emulator: .ci/run runs it after the default suite
 def test_the_logged_truth_agrees_with_the_joint_readings_within_a_tick(skewed_emulator, tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "nao_lab.cli", "run-trial", "--robot", "naoqi", "--naoqi-url", skewed_emulator, "--duration", "2"]
