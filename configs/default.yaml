@@ -90,7 +90,11 @@ mujoco:                        # --robot mujoco: the physics NAO (nao_lab/model/
   floor_friction: 0.8          # Coulomb friction of the soles on the floor
   servo_time_constant_s: 0.075 # each joint servo follows its target as this first-order lag (unloaded); NAO's gains are unpublished
   servo_velocity_gain_ratio: 2.0  # the servo's velocity gain, as a multiple of the motor's back-EMF damping
-  servo_torque_scale: 1.0      # share of each motor's stall torque at stiffness 1
+  servo_torque_scale: 1.0      # share of each motor's current limit at stiffness 1
+  servo_torque_limit: rated    # the current limit: rated (the URDF's efforts, 3.0-3.3 N m at the legs) or stall (the motors' stall torques through the gearbox)
+  gearbox_efficiency: 0.7      # a joint's torque over its motor's times the ratio (unpublished; 3-4 spur stages)
+  motor_ambient_c: 30.0        # the room the motors cool to (their temperatures heat with the current, I^2 R)
+  motor_initial_c: null        # the motors' temperature at the start (null: the room's)
   link_mass_scale: 1.0         # the simulated robot's link masses (and inertias) times this ...
   link_mass_error: 0.0         # ... and each link's own factor within +-this, drawn by the trial's seed
   push: null                   # a shove on the torso: {at_s: (null: mid-trial), at_spread_s: 0 (+-, by the seed), impulse_n_s: 0.5, direction_deg: 90 (left; 0 forward), duration_s: 0.1}

@@ -24,6 +24,7 @@ from nao_lab.errors import ConfigError
 from nao_lab.gait.gait import Gait, load_gait
 from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd, XdProfile, check_c1
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
+from nao_lab.model.params import AMBIENT_TEMPERATURE_C
 from nao_lab.robot.kinematic_mock import MockDisturbances
 from nao_lab.yaml_io import read_yaml
 
@@ -226,6 +227,12 @@ class MujocoSection(_Strict):
     servo_time_constant_s: float = Field(_S.time_constant_s, gt=0.0, le=0.5)
     servo_velocity_gain_ratio: float = Field(_S.velocity_gain_ratio, ge=0.0, le=20.0)
     servo_torque_scale: float = Field(_S.torque_scale, gt=0.0, le=1.0)
+    # the current limit at stiffness 1: "rated", the URDF's effort limits (3.0-3.3 N m at the
+    # legs); "stall", the motors' stall torques through the gearbox (2-3x those)
+    servo_torque_limit: Literal["stall", "rated"] = _S.torque_limit
+    gearbox_efficiency: float = Field(_S.gearbox_efficiency, gt=0.0, le=1.0)  # see nao_lab.model.params.GEARBOX_EFFICIENCY
+    motor_ambient_c: float = Field(AMBIENT_TEMPERATURE_C, ge=-20.0, le=60.0)  # the room the motors cool to
+    motor_initial_c: float | None = Field(None, ge=-20.0, le=120.0)  # the motors at the start (None: the room's)
     link_mass_scale: float = Field(1.0, ge=0.5, le=1.5)  # every link's mass and inertia times this
     link_mass_error: float = Field(0.0, ge=0.0, le=0.5)  # ... and each its own factor within +-this, by the seed
     inertial_bias_sigma_deg: float = Field(0.0, ge=0.0, le=10.0)  # the inertial unit's fixed AngleX, AngleY offsets, drawn by the seed

@@ -19,7 +19,7 @@ topic                     schema                      content
 /control/error            nao_lab.ControlError        h_d - h_c, and x_b - x_d
 /control/phase            nao_lab.Phase               theta, s, stance, step index
 /robot/joint_targets      nao_lab.JointTargets        q_d sent to the robot [rad]
-/robot/joint_states       nao_lab.JointStates         measured joint angles [rad]
+/robot/joint_states       nao_lab.JointStates         measured joint angles [rad], motor temps
 /robot/body_sensors       nao_lab.BodySensors         inertial unit angles, foot pressure [kg]
 /control/status           nao_lab.ControlStatus       IK iterations and residual, tick timing
 /sim/ground_truth         nao_lab.GroundTruth         true poses (simulated robots only)
@@ -327,7 +327,9 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "timestamp": _time_schema("Time the angles were measured"),
             "names": _JOINT_NAMES_SCHEMA,
             "positions_rad": _numbers("Measured angles [rad], in the order of names"),
+            "temperatures_c": _numbers("Joint motor temperatures [deg C], in the order of names (robots that report them)"),
         },
+        optional=("temperatures_c",),
     )
     control_status = _object(
         "nao_lab.ControlStatus",
@@ -862,9 +864,14 @@ def joint_targets(stamp_ns: int, names: Sequence[str], positions_rad: np.ndarray
 
 
 def joint_states(joint_state: Any) -> dict[str, Any]:
-    """nao_lab.JointStates of a :class:`nao_lab.robot.robot.JointState` (stamp_ns, names, positions_rad)."""
+    """nao_lab.JointStates of a :class:`nao_lab.robot.robot.JointState` (stamp_ns, names,
+    positions_rad, and its motors' temperatures_c when it carries them)."""
     names_list, values_list = _names_and_values(joint_state.names, joint_state.positions_rad, "joint states")
-    return {"timestamp": timestamp(joint_state.stamp_ns), "names": names_list, "positions_rad": values_list}
+    message = {"timestamp": timestamp(joint_state.stamp_ns), "names": names_list, "positions_rad": values_list}
+    temperatures_c = getattr(joint_state, "temperatures_c", None)
+    if temperatures_c is not None:
+        message["temperatures_c"] = _names_and_values(joint_state.names, temperatures_c, "joint temperatures")[1]
+    return message
 
 
 def body_sensors(joint_state: Any) -> dict[str, Any] | None:

@@ -5,16 +5,23 @@ agree on masses, centres of mass, inertias and every frame; what MuJoCo adds is 
 
 - **Base.** The torso carries a free joint; the 24 joints are hinges with the table's limits.
 - **Motors.** Each joint's armature is its motor's rotor inertia reflected through the gear
-  (rotor inertia x ratio^2) and its damping the motor's back-EMF damping (joint stall torque /
-  joint no-load speed): a voltage-driven DC motor's torque falls linearly with its speed, so
-  a servo that saturates reaches the motor's no-load speed and no more.
-- **Servos.** One MuJoCo ``position`` actuator per motor, a PD loop as on NAO's motor
-  boards, torque saturated at the joint's stall torque (``forcerange``; the robot side scales
-  it by the stiffness). NAO's servo gains are unpublished. The position gain of each joint is
-  chosen so that, unsaturated and unloaded, the servo follows its target as a first-order
-  lag of :attr:`ServoSettings.time_constant_s` (kp = (back-EMF damping + kv) / time
-  constant). 75 ms by default: with NAO's 20 ms command cycle its joints trail a moving
-  target by a few cycles, and stiffer servos (25-40 ms) make the walk's landings bounce (the
+  (rotor inertia x ratio^2). A voltage-driven DC motor's torque falls linearly with its
+  speed (:mod:`nao_lab.model.motor_model`): the joint's stall torque through the gearbox's
+  efficiency at rest, none at the no-load speed, so a servo that saturates reaches the
+  motor's no-load speed and no more.
+- **Servos.** Two MuJoCo actuators per motor: a ``position`` actuator, a PD loop as on
+  NAO's motor boards, saturated at the joint's stall torque through the gearbox (the full
+  voltage), and a ``damper`` of the motor's back-EMF damping (stall torque / no-load speed;
+  its control is 1 with the driver on, 0 off); together they are the torque-speed line. The
+  joint's ``actuatorfrcrange`` then limits their sum to the current limit
+  (:attr:`ServoSettings.torque_limit`: the stall current, or the current of the URDF's
+  rated effort), which the robot side scales by the stiffness and a hot motor's share.
+  NAO's servo gains are unpublished. The position gain of each joint is chosen so that,
+  unsaturated and unloaded, the servo follows its target as a first-order lag of
+  :attr:`ServoSettings.time_constant_s` (kp = (back-EMF damping + kv) / time constant, with
+  a lossless gearbox's back-EMF: the tuning the walk was made with; through the gearbox the
+  back-EMF damps less and the lag is 68 ms, not 75). 75 ms by default: with NAO's 20 ms
+  command cycle its joints trail a moving target by a few cycles, and stiffer servos (25-40 ms) make the walk's landings bounce (the
   default walk then fails in half of the seeds). The velocity gain kv is
   :attr:`ServoSettings.velocity_gain_ratio` times the motor's back-EMF damping: with the
   back-EMF alone, a stance leg carrying the body is a spring of about 1.3 Hz with 15 % of
@@ -23,8 +30,8 @@ agree on masses, centres of mass, inertias and every frame; what MuJoCo adds is 
   not; with kv at twice the back-EMF the body's modes are damped to about half of critical.
 - **Hip coupling.** LHipYawPitch and RHipYawPitch are one motor on NAO: an equality
   constraint makes RHipYawPitch equal LHipYawPitch, and one actuator, on LHipYawPitch,
-  drives both. The motor's armature and damping are split between the two joints, so the
-  coupled joint carries the motor's once.
+  drives both. The motor's armature is split between the two joints, so the coupled joint
+  carries the motor's once; its back-EMF damper acts on LHipYawPitch alone, as its servo.
 - **Contact.** Each sole is one box at the sole outline's bounding box (15.5 x 9.0 cm), its
   bottom face on the sole plane. A box rather than four spheres at the FSRs: the FSRs sit
   well inside the outline (10 of the 15.5 cm in x), and spheres there would shrink the
@@ -48,7 +55,8 @@ import numpy as np
 
 from nao_lab.errors import ConfigError
 from nao_lab.model.joints import HIP_COUPLING
-from nao_lab.model.params import RobotParams, joint_motor
+from nao_lab.model.motor_model import back_emf_damping_nm_s_rad, line_stall_torque_nm
+from nao_lab.model.params import GEARBOX_EFFICIENCY, JointParams, RobotParams, joint_motor
 from nao_lab.model.urdf import SOLE_LINKS
 
 #: Name of the floor geom.
@@ -61,6 +69,11 @@ SOLE_SITES = {side: sole for side, (sole, _ankle) in SOLE_LINKS.items()}
 FOOT_BODIES = {side: ankle for side, (_sole, ankle) in SOLE_LINKS.items()}
 TORSO_BODY = "torso"
 TORSO_SITE = "torso"
+#: The servos' torque limits at stiffness 1 (see :attr:`ServoSettings.torque_limit`).
+TORQUE_LIMITS = ("stall", "rated")
+#: Name of the back-EMF damper actuator of a joint's motor.
+DAMPER_SUFFIX = "_back_emf"
+
 #: Thickness of the sole boxes [m] (their bottom face is the sole plane).
 SOLE_BOX_THICKNESS_M = 0.01
 
@@ -76,16 +89,26 @@ class ServoSettings:
     Attributes:
         time_constant_s: Unsaturated, unloaded response of every servo, a first-order lag
             [s]: each joint's position gain is its whole damping (the motor's back-EMF and
-            the servo's kv) over it.
-        torque_scale: Fraction of each joint's stall torque the servo may apply at stiffness
-            1 [-]; 1 is the datasheet's stall torque without gearbox losses (an upper bound).
+            the servo's kv) over it. The gains are those of a lossless gearbox (the tuning
+            the walk was made with, in N m/rad at the joint): through the gearbox's
+            efficiency the back-EMF damps less, and the lag is (efficiency + ratio) / (1 +
+            ratio) of this (68 ms at the defaults).
+        torque_scale: Fraction of the current limit the servo may use at stiffness 1 [-].
         velocity_gain_ratio: The servo's velocity gain kv as a multiple of the joint's
-            back-EMF damping [-] (0: the motor's own damping alone).
+            back-EMF damping with a lossless gearbox [-] (0: the motor's own damping alone).
+        torque_limit: The current limit at stiffness 1. "stall": the stall current, the
+            joint's stall torque through the gearbox (8.5-13.1 N m x the efficiency at the
+            legs, several times what the motors stand for seconds); "rated": the current
+            of the effort limit of Aldebaran's URDF (the joint table's effort_limit_nm,
+            3.0-3.3 N m at the legs), or the stall current where that is smaller.
+        gearbox_efficiency: A joint's torque over its motor's times the ratio [-].
     """
 
     time_constant_s: float = 0.075
     torque_scale: float = 1.0
     velocity_gain_ratio: float = 2.0
+    torque_limit: str = "rated"
+    gearbox_efficiency: float = GEARBOX_EFFICIENCY
 
     def __post_init__(self) -> None:
         if not self.time_constant_s > 0.0:
@@ -94,6 +117,14 @@ class ServoSettings:
             raise ConfigError(f"servo torque scale must be in (0, 1], got {self.torque_scale}", field="mujoco.servo.torque_scale")
         if not 0.0 <= self.velocity_gain_ratio <= 20.0:
             raise ConfigError(f"servo velocity gain ratio must be in [0, 20], got {self.velocity_gain_ratio}", field="mujoco.servo.velocity_gain_ratio")
+        if self.torque_limit not in TORQUE_LIMITS:
+            raise ConfigError(f"servo torque limit must be one of {', '.join(TORQUE_LIMITS)}, got {self.torque_limit!r}", field="mujoco.servo_torque_limit")
+        if not 0.0 < self.gearbox_efficiency <= 1.0:
+            raise ConfigError(f"gearbox efficiency must be in (0, 1], got {self.gearbox_efficiency}", field="mujoco.gearbox_efficiency")
+
+    def damping_nm_s_rad(self, joint: str) -> float:
+        """Back-EMF damping of the motor of ``joint`` at the joint [N m s/rad]."""
+        return back_emf_damping_nm_s_rad(joint_motor(joint), self.gearbox_efficiency)
 
     def gain_nm_rad(self, joint: str) -> float:
         """Position gain kp of the servo of ``joint`` [N m/rad]."""
@@ -103,9 +134,15 @@ class ServoSettings:
         """Velocity gain kv of the servo of ``joint`` [N m s/rad]."""
         return self.velocity_gain_ratio * joint_motor(joint).back_emf_damping_nm_s_rad
 
-    def torque_limit_nm(self, joint: str) -> float:
-        """Largest torque of the servo of ``joint`` at stiffness 1 [N m]."""
-        return self.torque_scale * joint_motor(joint).stall_torque_nm
+    def stall_torque_nm(self, joint: str) -> float:
+        """Stall torque of the motor of ``joint`` through its gearbox, the full voltage's [N m]."""
+        return line_stall_torque_nm(joint_motor(joint), self.gearbox_efficiency)
+
+    def torque_limit_nm(self, joint: JointParams) -> float:
+        """Largest torque of the servo of ``joint`` at stiffness 1, its current limit's [N m]."""
+        stall_nm = self.stall_torque_nm(joint.name)
+        limit_nm = stall_nm if self.torque_limit == "stall" else min(joint.effort_limit_nm, stall_nm)
+        return self.torque_scale * limit_nm
 
 
 @dataclass(frozen=True)
@@ -198,11 +235,13 @@ def mjcf_from_params(params: RobotParams, options: MjcfOptions | None = None) ->
         indent = "  " * depth
         motor = joint_motor(joint.name)
         share = 0.5 if joint.name in HIP_COUPLING else 1.0  # one motor for two joints
+        # the current limit bounds the sum of the servo and the back-EMF damper
+        limit = servo.torque_limit_nm(joint)
         lines = [
             f'{indent}<body name="{joint.child_link}" pos="{_vec(joint.origin_xyz_m)}">',
             f'{indent}  <joint name="{joint.name}" type="hinge" axis="{_vec(joint.axis)}" '
             f'range="{joint.lower_rad:.9g} {joint.upper_rad:.9g}" armature="{share * motor.reflected_inertia_kgm2:.9g}" '
-            f'damping="{share * motor.back_emf_damping_nm_s_rad:.9g}"/>',
+            f'actuatorfrcrange="{-limit:.9g} {limit:.9g}"/>',
         ]
         lines += inertial(joint.child_link, indent + "  ")
         lines += geoms(joint.child_link, indent + "  ")
@@ -236,14 +275,16 @@ def mjcf_from_params(params: RobotParams, options: MjcfOptions | None = None) ->
         "  </equality>",
         "  <actuator>",
     ]
-    for joint in params.joints:
-        if joint.name == coupled_right:
-            continue  # driven by the LHipYawPitch motor through the equality
-        limit = servo.torque_limit_nm(joint.name)
+    driven = [joint for joint in params.joints if joint.name != coupled_right]  # RHipYawPitch: LHipYawPitch's motor
+    for joint in driven:
+        stall = servo.stall_torque_nm(joint.name)
         lines.append(
             f'    <position name="{joint.name}" joint="{joint.name}" kp="{servo.gain_nm_rad(joint.name):.9g}" '
             f'kv="{servo.velocity_gain_nm_s_rad(joint.name):.9g}" '
-            f'forcerange="{-limit:.9g} {limit:.9g}" ctrlrange="{joint.lower_rad:.9g} {joint.upper_rad:.9g}"/>'
+            f'forcerange="{-stall:.9g} {stall:.9g}" ctrlrange="{joint.lower_rad:.9g} {joint.upper_rad:.9g}"/>'
         )
+    # after the servos, in the same order: the back-EMF of each motor, on while its driver is
+    for joint in driven:
+        lines.append(f'    <damper name="{joint.name}{DAMPER_SUFFIX}" joint="{joint.name}" kv="{servo.damping_nm_s_rad(joint.name):.9g}" ctrlrange="0 1"/>')
     lines += ["  </actuator>", "</mujoco>"]
     return "\n".join(lines) + "\n"

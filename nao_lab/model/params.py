@@ -334,6 +334,40 @@ def joint_motor(name: str) -> MotorParams:
     return _MOTORS[key]
 
 
+#: Efficiency of NAO's gear trains [-]. Aldebaran gives the joints' stall torques "without
+#: the ratio efficiency" (the motor's times the ratio). NAO's reductions are spur trains of
+#: three to four stages (the leg ones ending in a planetary stage); at 0.90-0.92 a stage
+#: that is 0.65-0.75, and we take the middle. A joint's torque, and its back-EMF damping,
+#: are the motor's times ratio times this.
+GEARBOX_EFFICIENCY = 0.7
+
+#: Steady winding temperature rise of a motor held at its continuous torque [K]: a motor's
+#: continuous torque is the one that brings its winding to its rated temperature, 100 deg C
+#: for these coreless motors at a 25 deg C ambient (Portescap's and Maxon's ratings). The
+#: heating is the copper loss I^2 R, and the current is proportional to the motor's torque,
+#: so a torque T held rises (T / continuous torque)^2 times this.
+WINDING_RISE_AT_CONTINUOUS_TORQUE_K = 75.0
+
+#: Thermal time constant of a motor and its housing [s]. One pole between the winding's own
+#: (10-20 s for 16-22 mm coreless motors) and the motor with its housing's (10-15 min):
+#: NAO's reported temperatures climb over minutes of standing, and a leg motor held at its
+#: stall current (13 times the continuous heating) turns hot within some 15 s.
+MOTOR_THERMAL_TIME_CONSTANT_S = 300.0
+
+#: Room temperature a motor cools to, and starts at [deg C].
+AMBIENT_TEMPERATURE_C = 30.0
+
+#: Temperatures at which a motor turns 'hot', 'very hot' and 'critically hot' (NAOqi's
+#: temperature states 1, 2, 3) [deg C]. Aldebaran documents what the states do (hot: the
+#: stiffness starts to be reduced; very hot: reduced by over 30 %; critically hot: set to
+#: 0), not where they begin; these are our estimate, below the windings' 100 deg C rating.
+HOT_TEMPERATURES_C = (70.0, 80.0, 90.0)
+
+#: Share of a motor's current limit left at each hot temperature above (the limit falls
+#: linearly between them, from 1 below the first) [-].
+HOT_CURRENT_SHARES = (1.0, 0.7, 0.0)
+
+
 def perturbed_params(params: RobotParams, rng: np.random.Generator, link_scale_range: float = 0.02) -> RobotParams:
     """A robot as built, not as drawn: every kinematic offset of ``params`` scaled by its own
     factor drawn uniformly from [1 - link_scale_range, 1 + link_scale_range].

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from nao_lab.clock import Clock, MonotonicClock
-from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, RobotNotReadyError, UnknownJointError
+from nao_lab.errors import ConfigError, RobotConnectionError, RobotNotReadyError, UnknownJointError
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, LEG_JOINTS
 from nao_lab.model.params import robot_params
 from nao_lab.naoqi import names as names_
@@ -43,6 +43,7 @@ from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.naoqi.services import CONTROL_SERVICE
 from nao_lab.naoqi.wire import WORLD_SERVICE, RemoteWorldState, clock_offset_ns, world_state_from_wire, world_state_to_wire
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.robot.temperatures import refuse_hot_joints
 
 _LOG = logging.getLogger(__name__)
 
@@ -851,21 +852,7 @@ class NaoqiRobot(Robot):
         if not states and "ALMemory" not in self._services:
             _LOG.warning("NAOqi peer has no ALMemory: joint temperatures are not checked")
             return
-        hot = sorted(
-            ((s, temperatures_c.get(n, math.nan), n) for n, s in states.items() if s >= names_.HOT_TEMPERATURE_STATE),
-            reverse=True,
-        )
-        if not hot:
-            return
-        state, temperature_c, joint = hot[0]
-        others = [n for _s, _t, n in hot[1:]]
-        message = (
-            f"joint {joint} is {names_.temperature_state_name(state)} ({temperature_c:.0f} deg C, state {state}); "
-            f"let the robot rest with stiffness off until it cools down before starting a trial"
-        )
-        if others:
-            message += f" (also hot: {', '.join(others)})"
-        raise HotJointError(message, joint=joint, state=state, temperature_c=None if math.isnan(temperature_c) else temperature_c)
+        refuse_hot_joints(temperatures_c, states)
 
     def info(self) -> RobotInfo:
         """Body ID, NAOqi version, battery and joint temperatures, for the trial metadata.

@@ -12,7 +12,10 @@ thread, and it starts and behaves like a NAO that has just booted:
 - ``ALMotion.getAngles(names, True)`` returns the backing robot's measured angles, ``False``
   the last command;
 - ALMemory publishes, every cycle, each joint's sensor, command and stiffness, the inertial
-  unit's AngleX/AngleY, the feet's FSR totals and the battery charge;
+  unit's AngleX/AngleY, the feet's FSR totals and the battery charge; over a backing robot
+  that reads its motors' temperatures (the physics NAO), each joint's
+  ``Temperature/Sensor/Value`` and its ``Status`` too (a joint whose temperature
+  ``NaoLabEmulator.setJointTemperature`` injected keeps the injected one);
 - stiffness gates motion: a joint at stiffness 0 does not move;
 - LHipYawPitch and RHipYawPitch are one motor; LHipYawPitch wins a conflict;
 - a fall (the inertial unit's tilt beyond a threshold, the backing robot's report, or
@@ -53,6 +56,7 @@ from nao_lab.clock import Clock, MonotonicClock
 from nao_lab.errors import ConfigError, RobotConnectionError
 from nao_lab.math.rotations import rpy_from_matrix
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
+from nao_lab.model.motor_model import temperature_state
 from nao_lab.model.params import robot_params
 from nao_lab.model.postures import stand_init_joints
 from nao_lab.naoqi import names as names_
@@ -322,6 +326,8 @@ class FakeNaoqi:
         self._reply_delay_s = 0.0
         self._next_reply_delays: list[float] = []
         self._stall_until_s = -math.inf
+        # joints whose temperature was injected: the backing robot's no longer overwrites it
+        self._injected_temperatures: set[str] = set()
         self.cycle_overruns = 0
         self.world_resets = 0
 
@@ -536,9 +542,11 @@ class FakeNaoqi:
         return commands
 
     def set_joint_temperature(self, joint: str, temperature_c: float, state: int) -> None:
-        """Set what ALMemory reports for a joint motor's temperature [deg C] and state (0..3)."""
+        """Set what ALMemory reports for a joint motor's temperature [deg C] and state (0..3),
+        from now on in place of the backing robot's."""
         if joint not in names_.BODY_NAMES:
             raise ConfigError(f"unknown joint '{joint}'", field="joint")
+        self._injected_temperatures.add(joint)
         self._require_memory().set_value(names_.joint_temperature_key(joint), float(temperature_c))
         self._require_memory().set_value(names_.joint_temperature_state_key(joint), int(state))
 
@@ -744,6 +752,11 @@ class FakeNaoqi:
             values.update(zip(names_.TORSO_ANGLE_KEYS, (float(a) for a in torso_angles)))
         if state.foot_weight_kg is not None:
             values.update(zip(names_.FOOT_WEIGHT_KEYS, (float(w) for w in state.foot_weight_kg)))
+        if state.temperatures_c is not None:
+            for name, temperature_c in zip(state.names, state.temperatures_c):
+                if name not in self._injected_temperatures:
+                    values[names_.joint_temperature_key(name)] = float(temperature_c)
+                    values[names_.joint_temperature_state_key(name)] = temperature_state(temperature_c)
         memory.publish(values)
         if tilt_rad is not None and tilt_rad > self.fall_tilt_rad and not body.fallen and not body.standing_up:
             self._fall(f"torso tilted {math.degrees(tilt_rad):.0f} deg")

@@ -6,6 +6,10 @@ joint names themselves are :data:`nao_lab.model.joints.JOINT_NAMES`.
 
 from __future__ import annotations
 
+# The joint temperature states ALMemory reports (``.../Temperature/Sensor/Status``) are those
+# of every robot that reports temperatures, the physics NAO too: they live with the robots.
+from nao_lab.robot.temperatures import HOT_TEMPERATURE_STATE, TEMPERATURE_STATE_NAMES, temperature_state_name  # noqa: F401
+
 #: NAOqi's default port.
 DEFAULT_PORT = 9559
 
@@ -54,12 +58,6 @@ FALL_EVENTS: dict[str, str] = {
     "robotHasFallen": "fallen",
 }
 
-#: Joint temperature states as ALMemory reports them (``.../Temperature/Sensor/Status``).
-TEMPERATURE_STATE_NAMES: tuple[str, ...] = ("regular", "hot", "very hot", "critically hot")
-
-#: The first temperature state that blocks a trial's start ("hot").
-HOT_TEMPERATURE_STATE = 1
-
 #: ALMemory key of the robot's body identifier (the chest board's serial).
 BODY_ID_KEY = "Device/DeviceList/ChestBoard/BodyId"
 
@@ -99,13 +97,6 @@ def joint_temperature_key(joint: str) -> str:
 def joint_temperature_state_key(joint: str) -> str:
     """ALMemory key of a joint motor's temperature state (0 regular .. 3 critically hot)."""
     return f"Device/SubDeviceList/{joint}/Temperature/Sensor/Status"
-
-
-def temperature_state_name(state: int) -> str:
-    """Human name of a temperature state ("regular", "hot", ...); out-of-range states say so."""
-    if 0 <= state < len(TEMPERATURE_STATE_NAMES):
-        return TEMPERATURE_STATE_NAMES[state]
-    return f"unknown state {state}"
 
 
 #: ALMemory keys of the inertial unit's torso angles [rad]: AngleX (roll) and AngleY (pitch).

@@ -5,9 +5,16 @@ controller's model: the controller plans with pinocchio kinematics and never see
 contact or the servos' lag. As on NAO, what it accepts is joint position targets at the
 control rate (over NAOqi, 50 Hz) and a stiffness; between two targets the physics runs at
 its own step (1 ms), the targets held. Each joint's servo is a MuJoCo position actuator
-with the motor's back-EMF damping and its torque saturated at the stall torque times the
+on the motor's torque-speed line, its torque limited by the motor's current limit times the
 stiffness (see :mod:`nao_lab.model.mjcf` for the gains and their rationale); at stiffness 0
 the motor's driver is off and the joint swings free.
+
+Each motor heats with its current and cools to the room
+(:class:`nao_lab.model.motor_model.MotorThermals`); the robot reads the temperatures as
+NAO's motor boards report them. A motor past its 'hot' temperature keeps a falling share of
+its current limit, as NAOqi lowers a hot joint's stiffness, and each joint turning hot is
+reported once through :meth:`poll_events` as "hot_joint"; :meth:`start_up` refuses a trial
+while a joint is hot, as over NAOqi.
 
 The robot reads what NAO's sensors read: joint angles at the encoders' resolution (12 bits
 a turn), the torso's roll and pitch (the inertial unit's AngleX, AngleY) and the weight each
@@ -51,11 +58,13 @@ from nao_lab.errors import ConfigError, MissingDependencyError, UnknownJointErro
 from nao_lab.math.rotations import planar_pose, planar_transform, rpy_from_matrix
 from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, joint_index
 from nao_lab.model.limits import TargetGuard
-from nao_lab.model.mjcf import FLOOR_GEOM, SOLE_GEOMS, SOLE_SITES, TORSO_BODY, MjcfOptions, mjcf_from_params
+from nao_lab.model.mjcf import DAMPER_SUFFIX, FLOOR_GEOM, SOLE_GEOMS, SOLE_SITES, TORSO_BODY, MjcfOptions, mjcf_from_params
+from nao_lab.model.motor_model import MotorThermals
 from nao_lab.model.nao_model import NaoModel
-from nao_lab.model.params import RobotParams
+from nao_lab.model.params import AMBIENT_TEMPERATURE_C, RobotParams, joint_motor
 from nao_lab.robot.kinematic_mock import StandPlanner, StandPosture
 from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.robot.temperatures import HOT_TEMPERATURE_STATE, refuse_hot_joints, temperature_state_name
 from nao_lab.world import SoleContacts, WorldState
 
 #: The command that installs MuJoCo for this backend.
@@ -148,6 +157,9 @@ class MujocoRobot(Robot):
             which has stepped the true stance [-].
         pushes: Shoves on the torso during the run.
         inertial_error: The inertial unit's bias and noise (None: it reads the truth).
+        ambient_temperature_c: The room the motors cool to [deg C].
+        initial_temperature_c: The motors' temperature at the start [deg C] (None: the
+            room's; a robot that has just walked is warmer).
     """
 
     def __init__(
@@ -169,6 +181,8 @@ class MujocoRobot(Robot):
         stance_load_share: float = 0.9,
         pushes: tuple[Push, ...] = (),
         inertial_error: InertialError | None = None,
+        ambient_temperature_c: float = AMBIENT_TEMPERATURE_C,
+        initial_temperature_c: float | None = None,
     ):
         mujoco = self._mujoco = import_mujoco()
         self.params = params
@@ -188,10 +202,23 @@ class MujocoRobot(Robot):
         m = self.mj_model
         self._qpos_index = np.array([m.joint(name).qposadr[0] for name in JOINT_NAMES])
         self._dof_index = np.array([m.joint(name).dofadr[0] for name in JOINT_NAMES])
-        #: For each actuator, the index of its joint in JOINT_NAMES.
-        self._actuated = np.array([joint_index(m.actuator(i).name) for i in range(m.nu)])
-        self._torque_limit_nm = m.actuator_forcerange[:, 1].copy()
-        self._motor_damping = m.dof_damping.copy()
+        # the actuators: a position servo per motor, then each motor's back-EMF damper
+        self._servos = np.array([i for i in range(m.nu) if not m.actuator(i).name.endswith(DAMPER_SUFFIX)])
+        self._dampers = np.array([i for i in range(m.nu) if m.actuator(i).name.endswith(DAMPER_SUFFIX)])
+        #: For each servo (one a motor), the index of its joint in JOINT_NAMES.
+        self._actuated = np.array([joint_index(m.actuator(i).name) for i in self._servos])
+        self._actuated_joint_ids = np.array([m.joint(JOINT_NAMES[j]).id for j in self._actuated])
+        self._actuated_dofs = self._dof_index[self._actuated]
+        #: Each motor's current limit at stiffness 1, as a joint torque [N m].
+        self._torque_limit_nm = m.jnt_actfrcrange[self._actuated_joint_ids, 1].copy()
+        self.thermals = MotorThermals(
+            [joint_motor(JOINT_NAMES[j]) for j in self._actuated],
+            efficiency=self.options.servo.gearbox_efficiency,
+            ambient_c=ambient_temperature_c,
+            initial_c=initial_temperature_c,
+        )
+        self._current_shares = self.thermals.current_shares()
+        self._hot_reported: set[int] = set()
         self._torso_body = m.body(TORSO_BODY).id
         self._floor_geom = m.geom(FLOOR_GEOM).id
         self._sole_geoms = {m.geom(SOLE_GEOMS[side]).id: side for side in SIDES}
@@ -214,8 +241,10 @@ class MujocoRobot(Robot):
         self._wall_s = 0.0
         self._steps = 0
         self._place(*self._initial)
+        self._apply_stiffness(0)
         mujoco.mj_step(m, self.mj_data, nstep=max(int(round(settle_s / m.opt.timestep)), 0))
         self._time_ns = clock.now_ns()
+        self._update_thermals(0.0)  # a robot placed hot is weaker, and says so
         # each push's (start, end) on the clock [ns], and whether it was reported
         self._pushes = [(p, self._time_ns + int(p.at_s * 1e9), self._time_ns + int((p.at_s + p.duration_s) * 1e9)) for p in pushes]
         self._pushes_reported: set[int] = set()
@@ -243,7 +272,14 @@ class MujocoRobot(Robot):
         )
         contacts = self.sole_contacts()
         weights = tuple(max(contacts.normal_force_n(side), 0.0) / GRAVITY_M_S2 for side in SIDES)
-        return JointState(self._time_ns, JOINT_NAMES, encoders, torso_angles_rad=(float(roll), float(pitch)), foot_weight_kg=weights)
+        return JointState(
+            self._time_ns,
+            JOINT_NAMES,
+            encoders,
+            torso_angles_rad=(float(roll), float(pitch)),
+            foot_weight_kg=weights,
+            temperatures_c=tuple(self._temperatures_c().tolist()),
+        )
 
     def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
         self._advance()
@@ -301,9 +337,46 @@ class MujocoRobot(Robot):
             if (share >= 1.0 and resting) or self._time_ns >= deadline_ns or self._fallen:
                 return
 
+    def start_up(self) -> list[str]:
+        """As a NAO's start: refused while a joint is hot, then stiffness on over a second.
+
+        Raises:
+            HotJointError: A joint is 'hot' or worse.
+        """
+        self._advance()
+        temperatures_c, states = self.joint_temperatures()
+        refuse_hot_joints(temperatures_c, states)
+        hottest = max(temperatures_c, key=temperatures_c.get)
+        return [f"joint temperatures: all regular (hottest {hottest} {temperatures_c[hottest]:.0f} deg C)", *super().start_up()]
+
     def info(self) -> RobotInfo:
         version = self._mujoco.__version__
-        return RobotInfo(backend="mujoco", body_id="mujoco-nao", version=f"nao-lab MuJoCo NAO ({self.params.version}), MuJoCo {version}")
+        self._advance()
+        temperatures_c, states = self.joint_temperatures()
+        return RobotInfo(
+            backend="mujoco",
+            body_id="mujoco-nao",
+            version=f"nao-lab MuJoCo NAO ({self.params.version}), MuJoCo {version}",
+            temperatures_c=temperatures_c,
+            temperature_states=states,
+        )
+
+    def joint_temperatures(self) -> tuple[dict[str, float], dict[str, int]]:
+        """Joint motor temperatures [deg C] and temperature states (0 regular .. 3 critically
+        hot) by NAOqi name, as :meth:`nao_lab.naoqi.backend.NaoqiRobot.read_temperatures`
+        gives a NAO's (the two HipYawPitch joints share their motor's)."""
+        temperatures = self._temperatures_c()
+        states = np.zeros(len(JOINT_NAMES), dtype=int)
+        states[self._actuated] = self.thermals.states()
+        left, right = self._coupling
+        states[right] = states[left]
+        return dict(zip(JOINT_NAMES, temperatures.tolist())), dict(zip(JOINT_NAMES, states.tolist()))
+
+    def set_motor_temperatures(self, temperature_c: float) -> None:
+        """Put every motor at ``temperature_c`` now [deg C] (a robot that has just worked)."""
+        self._advance()
+        self.thermals.temperatures_c[:] = temperature_c
+        self._update_thermals(0.0)
 
     def poll_events(self) -> list[RobotEvent]:
         self._advance()
@@ -356,18 +429,20 @@ class MujocoRobot(Robot):
         return self._joints()
 
     def actuator_torques_nm(self) -> np.ndarray:
-        """The torque each servo applies now, JOINT_NAMES order [N m] (RHipYawPitch's is 0:
-        its motor is LHipYawPitch's)."""
+        """The torque each motor applies now (its servo's and its back-EMF's, within its
+        current limit), JOINT_NAMES order [N m] (RHipYawPitch's is 0: its motor is
+        LHipYawPitch's)."""
         self._advance()
         torques = np.zeros(len(JOINT_NAMES))
-        torques[self._actuated] = self.mj_data.actuator_force
+        torques[self._actuated] = self.mj_data.qfrc_actuator[self._actuated_dofs]
         return torques
 
     def torque_limits_nm(self) -> np.ndarray:
-        """Each servo's torque limit at the current stiffness, JOINT_NAMES order [N m]."""
+        """Each motor's current limit as a joint torque, at the current stiffness and its
+        temperature, JOINT_NAMES order [N m]."""
         self._advance()
         limits = np.zeros(len(JOINT_NAMES))
-        limits[self._actuated] = self.mj_model.actuator_forcerange[:, 1]
+        limits[self._actuated] = self.mj_model.jnt_actfrcrange[self._actuated_joint_ids, 1]
         return limits
 
     @property
@@ -399,6 +474,7 @@ class MujocoRobot(Robot):
             self._mujoco.mj_step(self.mj_model, self.mj_data, nstep=int(steps))
             self._time_ns += int(steps) * dt_ns
             self._steps += int(steps)
+            self._update_thermals(int(steps) * dt_ns * 1e-9)
             self._check_fall()
             self._update_stance()
         self._wall_s += time.perf_counter() - wall_began
@@ -407,10 +483,37 @@ class MujocoRobot(Robot):
         start, end, start_ns, end_ns = self._stiffness_ramp
         share = 1.0 if now_ns >= end_ns else (now_ns - start_ns) / (end_ns - start_ns)
         self._stiffness = start + (end - start) * share
-        self.mj_model.actuator_forcerange[:, 0] = -self._stiffness * self._torque_limit_nm
-        self.mj_model.actuator_forcerange[:, 1] = self._stiffness * self._torque_limit_nm
+        # stiffness is the share of the current limit a joint may use, and a hot motor keeps less
+        limit_nm = self._stiffness * self._current_shares * self._torque_limit_nm
+        self.mj_model.jnt_actfrcrange[self._actuated_joint_ids, 0] = -limit_nm
+        self.mj_model.jnt_actfrcrange[self._actuated_joint_ids, 1] = limit_nm
         # a driven motor brakes by its back-EMF; with its driver off (stiffness 0) it is free
-        self.mj_model.dof_damping[:] = self._motor_damping if self._stiffness > 0.0 else 0.0
+        self.mj_data.ctrl[self._dampers] = 1.0 if self._stiffness > 0.0 else 0.0
+
+    def _update_thermals(self, dt_s: float) -> None:
+        """Heat the motors by the torques they apply over ``dt_s``, lower a hot motor's
+        current limit and report a joint turning hot."""
+        self.thermals.step(self.mj_data.qfrc_actuator[self._actuated_dofs], dt_s)
+        shares = self.thermals.current_shares()
+        if not np.array_equal(shares, self._current_shares):
+            self._current_shares = shares
+            self._apply_stiffness(self._time_ns)
+        for motor, state in enumerate(self.thermals.states().tolist()):
+            if state >= HOT_TEMPERATURE_STATE and motor not in self._hot_reported:
+                self._hot_reported.add(motor)
+                name = JOINT_NAMES[self._actuated[motor]]
+                temperature_c = self.thermals.temperatures_c[motor]
+                self._events.append(RobotEvent(self._time_ns, "hot_joint", f"joint {name} is {temperature_state_name(state)} ({temperature_c:.0f} deg C)"))
+            elif state < HOT_TEMPERATURE_STATE:
+                self._hot_reported.discard(motor)
+
+    def _temperatures_c(self) -> np.ndarray:
+        """Each joint's motor temperature, JOINT_NAMES order [deg C]."""
+        temperatures = np.full(len(JOINT_NAMES), self.thermals.ambient_c)
+        temperatures[self._actuated] = self.thermals.temperatures_c
+        left, right = self._coupling
+        temperatures[right] = temperatures[left]
+        return temperatures
 
     def _apply_pushes(self, steps: int, dt_ns: int) -> int:
         """Set the torso's external force for the next steps, and how many steps that force
@@ -481,6 +584,7 @@ class MujocoRobot(Robot):
         d.qpos[2] -= lowest_m
         mujoco.mj_forward(m, d)
         self._set_targets(joints_rad)
+        self.mj_data.ctrl[self._dampers] = 1.0 if self._stiffness > 0.0 else 0.0  # the reset zeroed them
         self._stance, self._swing_stepped = stance, False
 
     def _lowest_corner_m(self, geom: int) -> float:
@@ -496,7 +600,7 @@ class MujocoRobot(Robot):
         left, right = self._coupling
         targets[right] = targets[left]
         self._targets = self._guard(targets).positions_rad
-        self.mj_data.ctrl[:] = self._targets[self._actuated]
+        self.mj_data.ctrl[self._servos] = self._targets[self._actuated]
 
     def _joints(self) -> np.ndarray:
         return self.mj_data.qpos[self._qpos_index].copy()

@@ -25,6 +25,8 @@ class JointState:
             pitch from vertical (NAOqi's InertialSensor keys); None when not read.
         foot_weight_kg: The foot pressure sensors' (left, right) total weight [kg]
             (NAOqi's FSR TotalWeight keys); None when not read.
+        temperatures_c: Each joint motor's temperature [deg C], in the order of ``names``
+            (NAOqi's Temperature/Sensor keys); None when not read.
     """
 
     stamp_ns: int
@@ -32,6 +34,7 @@ class JointState:
     positions_rad: np.ndarray
     torso_angles_rad: tuple[float, float] | None = None
     foot_weight_kg: tuple[float, float] | None = None
+    temperatures_c: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,13 @@ _INERTIAL_SEED_OFFSET = 104729
 def mjcf_options(loaded: LoadedConfig) -> MjcfOptions:
     """The physics options the config's ``mujoco`` section gives."""
     m = loaded.config.mujoco
-    servo = ServoSettings(time_constant_s=m.servo_time_constant_s, torque_scale=m.servo_torque_scale, velocity_gain_ratio=m.servo_velocity_gain_ratio)
+    servo = ServoSettings(
+        time_constant_s=m.servo_time_constant_s,
+        torque_scale=m.servo_torque_scale,
+        velocity_gain_ratio=m.servo_velocity_gain_ratio,
+        torque_limit=m.servo_torque_limit,
+        gearbox_efficiency=m.gearbox_efficiency,
+    )
     return MjcfOptions(timestep_s=m.timestep_s, floor_friction=m.floor_friction, servo=servo)
 
 
@@ -82,4 +88,6 @@ def physics_robot(
         stand_planner=double_support_stand,
         pushes=pushes,
         inertial_error=inertial,
+        ambient_temperature_c=m.motor_ambient_c,
+        initial_temperature_c=m.motor_initial_c,
     )

@@ -104,17 +104,25 @@ def test_limits_armature_damping_and_servos_come_from_the_tables(models):
         motor = joint_motor(joint.name)
         share = 0.5 if joint.name in HIP_COUPLING else 1.0
         assert mj_model.dof_armature[mj_joint.dofadr[0]] == pytest.approx(share * motor.rotor_inertia_kgm2 * motor.gear_ratio**2)
-        assert mj_model.dof_damping[mj_joint.dofadr[0]] == pytest.approx(share * motor.stall_torque_nm / motor.no_load_speed_rad_s)
+        assert mj_model.dof_damping[mj_joint.dofadr[0]] == 0.0  # the back-EMF is an actuator, within the current limit
         if joint.name == HIP_COUPLING[1]:
             continue
+        # the torque-speed line through the gearbox: a saturated servo and the back-EMF damper
+        stall_nm = servo.gearbox_efficiency * motor.stall_torque_nm
+        damping = stall_nm / motor.no_load_speed_rad_s
         actuator = mj_model.actuator(joint.name)
-        np.testing.assert_allclose(actuator.forcerange, (-motor.stall_torque_nm, motor.stall_torque_nm))
-        # a PD servo; unsaturated and unloaded, a first-order lag of the chosen time constant
+        np.testing.assert_allclose(actuator.forcerange, (-stall_nm, stall_nm))
+        assert mj_model.actuator(joint.name + "_back_emf").gainprm[2] == pytest.approx(-damping)
+        # the current limit (default: the URDF's effort) bounds their sum
+        limit_nm = min(joint.effort_limit_nm, stall_nm)
+        np.testing.assert_allclose(mj_model.jnt_actfrcrange[mj_joint.id], (-limit_nm, limit_nm))
+        # a PD servo tuned on the lossless back-EMF: unsaturated and unloaded, a first-order lag
+        # of the chosen time constant with a lossless gearbox
         kv = servo.velocity_gain_ratio * motor.back_emf_damping_nm_s_rad
         assert actuator.biasprm[2] == pytest.approx(-kv)
         assert actuator.gainprm[0] == pytest.approx((motor.back_emf_damping_nm_s_rad + kv) / servo.time_constant_s)
         assert -actuator.biasprm[1] == pytest.approx(actuator.gainprm[0])
-    assert mj_model.nu == 23  # one motor for the two hip yaw-pitch joints
+    assert mj_model.nu == 2 * 23  # one motor for the two hip yaw-pitch joints, a servo and a damper each
     assert mj_model.opt.timestep == pytest.approx(0.001)
 
 
@@ -132,9 +140,12 @@ def test_the_hip_yaw_pitch_joints_are_held_equal():
     mj_data = mujoco.MjData(mj_model)
     mj_model.opt.gravity[:] = 0.0
     mj_data.ctrl[mj_model.actuator("LHipYawPitch").id] = -0.3
+    mj_data.ctrl[[i for i in range(mj_model.nu) if mj_model.actuator(i).name.endswith("_back_emf")]] = 1.0  # drivers on
     mujoco.mj_step(mj_model, mj_data, nstep=1000)
     left, right = (mj_data.qpos[mj_model.joint(name).qposadr[0]] for name in HIP_COUPLING)
-    assert left == pytest.approx(-0.3, abs=0.01)
+    # within a servo of finite gain (81 N m/rad through the gearbox) against the about 0.85 N m
+    # the coupling's constraint carries at rest
+    assert left == pytest.approx(-0.3, abs=0.015)
     assert right == pytest.approx(left, abs=1e-3)
 
 

@@ -98,9 +98,9 @@ def test_the_true_stance_changes_once_a_step_where_the_heavier_foot_flickers(tmp
     np.testing.assert_allclose(steps_m, loaded.gait.step_length_m, atol=0.005)
 
 
-def test_a_saturated_servo_gives_its_stall_torque_times_the_stiffness(robot, clock):
+def test_a_saturated_servo_gives_its_current_limit_times_the_stiffness(robot, clock):
     arm = joint_index("LShoulderPitch")
-    stall_nm = joint_motor("LShoulderPitch").stall_torque_nm
+    stall_nm = robot.options.servo.torque_limit_nm(robot.params.joint("LShoulderPitch"))
     for stiffness in (1.0, 0.5):
         robot.set_stiffness(stiffness, 0.0)
         np.testing.assert_allclose(robot.torque_limits_nm()[arm], stiffness * stall_nm)

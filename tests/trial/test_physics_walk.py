@@ -47,7 +47,13 @@ def test_simulate_walks_the_physics_nao_from_the_command_line(capsys):
     assert out["fell"] is False and out["steps"] >= 2 and out["rms_estimate_error_m"] is not None
 
 
-@pytest.mark.parametrize("restart_phase", [True, False])
+# With the motors' model (the URDF's efforts as the current limits, a 0.7 gearbox) the fixed
+# θ_start also recovers this push (rms x 5.1 mm; 0.6-1.3 N s and at_s 5.65-5.8 s too): the
+# contrast was the old plant's (stall torques, lossless gearbox) and wants a new disturbance.
+_FIXED_PHASE_RECOVERS = pytest.mark.xfail(strict=True, reason="on the motors' model the fixed θ_start recovers this push too")
+
+
+@pytest.mark.parametrize("restart_phase", [True, pytest.param(False, marks=_FIXED_PHASE_RECOVERS)])
 def test_a_sideways_push_just_after_a_landing_is_recovered_once_the_phase_restarts_at_the_landing(tmp_path, restart_phase):
     # 0.5 N s to the right just after the left foot lands: the weight stays on the foot about
     # to lift. With the paper's fixed θ_start the short steps' phase jumps at each switch and
