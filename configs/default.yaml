@@ -85,6 +85,15 @@ vision:                        # null or left out: the shipped default (syntheti
   feet: null                   # the feet's tags: ids, sizes, poses on the soles
   layout: null                 # floor reference markers the synthetic camera shows
   method: plane                # plane: tags on their own plane (needs the camera pose); floor: homography only
+camera:                        # the synthetic camera's webcam faults (nao_lab/vision/webcam_effects.py), seeded by the trial's seed
+  effects:                     # each off (false); true: a typical webcam's setting; or a mapping of the effect's parameters
+    motion_blur: false         # moving feet smeared over the exposure: {exposure_s: 0.0167 (1/60 s), samples: 5}
+    noise: false               # sensor noise at a webcam's sigma: {sigma_dn: 4}; off: the camera's own 2 DN
+    auto_exposure: false       # gain steps as the auto-exposure hunts: {period_s: 3, step_fraction: 0.03, max_steps: 2}
+    mjpeg: false               # the USB link's JPEG, encoded and decoded: {quality: 75}
+    rolling_shutter: false     # rows read out one after the other: {readout_s: 0.030}
+    frame_faults: false        # frames lost or repeated: {drop_probability: 0.01, duplicate_probability: 0.005}
+    pose: false                # the camera moved: {kind: knock, at_s: 10, translation_mm: [5, 0, 0], rotation_mrad: [0, 0, 2]} or {kind: drift, at_s: 0, rate_mm_s: 0.1, direction: [0, 1, 0], rate_mrad_s: 0, axis: [1, 0, 0]}
 mujoco:                        # --robot mujoco: the physics NAO (nao_lab/model/mjcf.py); the controller keeps the nominal model
   timestep_s: 0.001            # physics step
   floor_friction: 0.8          # Coulomb friction of the soles on the floor

@@ -26,6 +26,18 @@ from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd,
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
 from nao_lab.model.params import AMBIENT_TEMPERATURE_C
 from nao_lab.robot.kinematic_mock import MockDisturbances
+from nao_lab.vision.synthetic_camera import SyntheticEffects
+from nao_lab.vision.webcam_effects import (
+    MAX_SUBFRAME_SAMPLES,
+    AutoExposure,
+    FrameFaults,
+    Mjpeg,
+    MotionBlur,
+    PoseChange,
+    RollingShutter,
+    SensorNoise,
+    WebcamEffects,
+)
 from nao_lab.yaml_io import read_yaml
 
 
@@ -249,6 +261,85 @@ class VisionSection(_Strict):
     method: Literal["plane", "floor"] = "plane"
 
 
+# The webcam's faults: defaults and meanings live with the effects (nao_lab.vision.webcam_effects).
+class MotionBlurEffect(_Strict):
+    """camera.effects.motion_blur: the moving feet smeared over the exposure (see MotionBlur)."""
+
+    exposure_s: float = Field(MotionBlur.exposure_s, gt=0.0, le=0.5)
+    samples: int = Field(MotionBlur.samples, ge=2, le=MAX_SUBFRAME_SAMPLES)
+
+
+class NoiseEffect(_Strict):
+    """camera.effects.noise: the sensor noise at a webcam's sigma (see SensorNoise)."""
+
+    sigma_dn: float = Field(SensorNoise.sigma_dn, ge=0.0, le=40.0)
+
+
+class AutoExposureEffect(_Strict):
+    """camera.effects.auto_exposure: gain steps as the auto-exposure hunts (see AutoExposure)."""
+
+    period_s: float = Field(AutoExposure.period_s, gt=0.0)
+    step_fraction: float = Field(AutoExposure.step_fraction, ge=0.0, le=0.2)
+    max_steps: int = Field(AutoExposure.max_steps, ge=0, le=4)
+
+
+class MjpegEffect(_Strict):
+    """camera.effects.mjpeg: the JPEG the webcam sends (see Mjpeg)."""
+
+    quality: int = Field(Mjpeg.quality, ge=10, le=100)
+
+
+class RollingShutterEffect(_Strict):
+    """camera.effects.rolling_shutter: rows read out one after the other (see RollingShutter)."""
+
+    readout_s: float = Field(RollingShutter.readout_s, gt=0.0, le=0.2)
+
+
+class FrameFaultsEffect(_Strict):
+    """camera.effects.frame_faults: frames dropped or duplicated (see FrameFaults)."""
+
+    drop_probability: float = Field(FrameFaults.drop_probability, ge=0.0, lt=1.0)
+    duplicate_probability: float = Field(FrameFaults.duplicate_probability, ge=0.0, le=1.0)
+
+
+class PoseEffect(_Strict):
+    """camera.effects.pose: the camera knocked at at_s, or drifting from it (see PoseChange)."""
+
+    kind: Literal["knock", "drift"] = PoseChange.kind
+    at_s: float = Field(PoseChange.at_s, ge=0.0)
+    translation_mm: tuple[float, float, float] = PoseChange.translation_mm
+    rotation_mrad: tuple[float, float, float] = PoseChange.rotation_mrad
+    rate_mm_s: float = PoseChange.rate_mm_s
+    direction: tuple[float, float, float] = PoseChange.direction
+    rate_mrad_s: float = PoseChange.rate_mrad_s
+    axis: tuple[float, float, float] = PoseChange.axis
+
+
+class CameraEffectsSection(_Strict):
+    """The synthetic camera's webcam faults, each off by default (false or null); true is a
+    typical webcam's setting, a mapping sets the effect's parameters. Seeded by the trial's seed."""
+
+    motion_blur: MotionBlurEffect | None = None
+    noise: NoiseEffect | None = None
+    auto_exposure: AutoExposureEffect | None = None
+    mjpeg: MjpegEffect | None = None
+    rolling_shutter: RollingShutterEffect | None = None
+    frame_faults: FrameFaultsEffect | None = None
+    pose: PoseEffect | None = None
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _on_off(cls, value: object) -> object:
+        # true: the effect at its typical setting; false: off
+        return {True: {}, False: None}.get(value, value) if isinstance(value, bool) else value
+
+
+class CameraSection(_Strict):
+    """The synthetic camera (a device or a recording has its own faults)."""
+
+    effects: CameraEffectsSection = CameraEffectsSection()
+
+
 class NaoLabConfig(_Strict):
     """A whole experiment configuration (configs/default.yaml)."""
 
@@ -264,6 +355,7 @@ class NaoLabConfig(_Strict):
     naoqi: NaoqiSection = NaoqiSection()
     mujoco: MujocoSection = MujocoSection()
     vision: VisionSection = VisionSection()
+    camera: CameraSection = CameraSection()
 
 
 class LoadedConfig:
@@ -308,6 +400,31 @@ class LoadedConfig:
             return None
         path = Path(relative).expanduser()
         return path if path.is_absolute() else self.path.parent / path
+
+    def synthetic_effects(self) -> SyntheticEffects:
+        """The synthetic camera's effects: its own, with the webcam faults of camera.effects.
+
+        camera.effects.noise is the one source of the noise's sigma when it is on (it sets
+        SyntheticEffects.noise_sigma, the same noise bank); off, the camera's own sigma stays.
+        The effects' clock is the camera's frame counter at trial.camera_fps.
+        """
+        e = self.config.camera.effects
+
+        def built(kind, section):
+            return None if section is None else kind(**section.model_dump())
+
+        webcam = WebcamEffects(
+            motion_blur=built(MotionBlur, e.motion_blur),
+            auto_exposure=built(AutoExposure, e.auto_exposure),
+            mjpeg=built(Mjpeg, e.mjpeg),
+            rolling_shutter=built(RollingShutter, e.rolling_shutter),
+            frame_faults=built(FrameFaults, e.frame_faults),
+            pose=built(PoseChange, e.pose),
+            frame_period_s=1.0 / self.config.trial.camera_fps,
+        )
+        if e.noise is None:
+            return SyntheticEffects(webcam=webcam)
+        return SyntheticEffects(noise_sigma=SensorNoise(**e.noise.model_dump()).sigma_dn, webcam=webcam)
 
     def mock_disturbances(self, seed: int) -> MockDisturbances:
         """The mock's departures from the nominal NAO and its disturbances, seeded."""

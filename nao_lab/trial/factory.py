@@ -193,7 +193,20 @@ def build_trial(
 
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
     vision = _build_vision(
-        camera_source, calibration, feet, layout, cfg.vision.method, seed, trial, world, clock, preview_rate_hz, priorities, camera_stamps, video_path
+        camera_source,
+        calibration,
+        feet,
+        layout,
+        cfg.vision.method,
+        seed,
+        trial,
+        world,
+        clock,
+        preview_rate_hz,
+        priorities,
+        camera_stamps,
+        video_path,
+        effects=loaded.synthetic_effects(),  # the webcam's faults (camera.effects), seeded by the trial's seed
     )
 
     controller, estimator = feedback.controller, feedback.estimator
@@ -368,6 +381,7 @@ def _build_vision(
     priorities: PriorityPlan,
     folder_stamps: str = "auto",
     video_path: str | None = None,
+    effects=None,
 ) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically."""
     if clock.realtime:
@@ -387,12 +401,13 @@ def _build_vision(
             folder_stamps=folder_stamps,
             device_latency_s=trial.camera_latency_s,  # a device's frames are stamped when they were exposed, not grabbed
             video_path=video_path,
+            synthetic_effects=effects,
         )
         return ProcessVision(spec)
     if source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 
-        camera = SyntheticCamera(world, feet=feet, layout=layout, seed=seed)
+        camera = SyntheticCamera(world, feet=feet, layout=layout, seed=seed, effects=effects)
         fps = trial.camera_fps
     else:
         from nao_lab.vision.sources import open_camera

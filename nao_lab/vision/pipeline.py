@@ -410,6 +410,7 @@ class VisionSpec:
         device_latency_s: A device's exposure-to-host latency, subtracted from its stamps [s]
             (None: one frame period, see :func:`~nao_lab.vision.sources.open_camera`).
         video_path: Write every frame to this video file too, in the encoder's thread (None: none).
+        synthetic_effects: The synthetic camera's effects (None: its defaults).
     """
 
     source: str
@@ -427,6 +428,7 @@ class VisionSpec:
     folder_stamps: str = "auto"
     device_latency_s: float | None = None
     video_path: str | None = None
+    synthetic_effects: Any = None
 
 
 def _own_session() -> None:
@@ -537,7 +539,8 @@ def _open_worker_camera(spec: VisionSpec) -> Camera:
     if spec.source == "synthetic":
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 
-        return SyntheticCamera(world=None, feet=spec.feet, layout=spec.layout, seed=spec.seed)  # states come with requests
+        # states come with requests
+        return SyntheticCamera(world=None, feet=spec.feet, layout=spec.layout, seed=spec.seed, effects=spec.synthetic_effects)
     from nao_lab.vision.sources import open_camera
 
     return open_camera(spec.source, fps=spec.fps, latency_s=spec.device_latency_s, clock=spec.clock, folder_stamps=spec.folder_stamps)

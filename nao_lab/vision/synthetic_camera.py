@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,6 +28,16 @@ from nao_lab.vision.feet import SIDES, FeetConfig, FootTag, default_feet
 from nao_lab.vision.layout import MarkerLayout, default_layout
 from nao_lab.vision.render import PatchRenderer, PlanarPatch, RayTable, floor_texture, render_floor, tag_patch
 from nao_lab.vision.tag36h11 import corners_in_tag_frame
+from nao_lab.vision.webcam_effects import (
+    MAX_SUBFRAME_SAMPLES,
+    NO_WEBCAM_EFFECTS,
+    SUBFRAME_STEP_PX,
+    WebcamEffects,
+    extrapolated_transform,
+    moved_transform,
+    quantized_offset,
+    subframe_weights,
+)
 from nao_lab.world import WorldState, WorldStateProvider
 
 #: Top of NAO's foot seen from above, in the left sole frame: centre (x, y) and size [m]
@@ -60,6 +70,7 @@ class SyntheticEffects:
         exposure_jitter: Relative amplitude of exposure (gain) changes from frame to frame.
         occlusion_probability: Chance per frame and foot that a dark blob covers part of the tag.
         dropout_probability: Chance per frame and foot that the tag is hidden entirely.
+        webcam: A webcam's faults on top (:mod:`nao_lab.vision.webcam_effects`); all off by default.
     """
 
     noise_sigma: float = 2.0
@@ -68,6 +79,7 @@ class SyntheticEffects:
     exposure_jitter: float = 0.05
     occlusion_probability: float = 0.0
     dropout_probability: float = 0.0
+    webcam: WebcamEffects = NO_WEBCAM_EFFECTS
 
     def __post_init__(self) -> None:
         for name in ("noise_sigma", "blur_sigma_px", "motion_blur_px", "exposure_jitter"):
@@ -127,12 +139,15 @@ class SyntheticGroundTruth:
         feet: Truth per side ("left", "right").
         marker_corners_px: Detector-order corners (4, 2) of every floor marker in view, by ID.
         exposure_gain: Gain applied to the image.
+        frame_fault: "dropped" or "duplicated" when the image is the frame before's (the
+            truth is then that frame's too), else None.
     """
 
     world_state: WorldState
     feet: dict[str, FootTruth]
     marker_corners_px: dict[int, np.ndarray] = field(default_factory=dict)
     exposure_gain: float = 1.0
+    frame_fault: str | None = None
 
 
 def _yaw_of(transform: np.ndarray) -> float:
@@ -233,9 +248,21 @@ class SyntheticCamera(Camera):
         self.grayscale = grayscale
         self._index = 0
         self._prepared: tuple[int, np.ndarray] | None = None  # (frame index, exposed background)
+        self._nominal_camera = self.camera  # where the stand holds it; a pose effect moves it
+        self._pose_offset: tuple[tuple[float, ...], tuple[float, ...]] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self._floor_texture = floor_texture(self.seed)
+        self._extra_patches = tuple(extra_patches)
+        # the latest world state given (the feet's motion) and the latest frame delivered (a fault repeats it)
+        self._motion_from: WorldState | None = None
+        self._delivered: tuple[np.ndarray, SyntheticGroundTruth] | None = None
+        self._build_background()
+        self._noise_bank = self._make_noise_bank()
+
+    def _build_background(self) -> None:
+        """Draw (and blur) the floor, its markers and the extra patches as ``self.camera`` sees them."""
         rays = RayTable(self.camera)
         self.renderer = PatchRenderer(self.camera, rays)
-        base = render_floor(self.camera, rays, floor_texture(self.seed))
+        base = render_floor(self.camera, rays, self._floor_texture)
         self._marker_corners_px: dict[int, np.ndarray] = {}
         width, height = self.camera.image_size
         for marker in self.layout.all_markers:
@@ -245,7 +272,7 @@ class SyntheticCamera(Camera):
             corners = self.camera.project(marker.corners_in_world())
             if np.all((corners >= 0) & (corners <= [width - 1, height - 1])):
                 self._marker_corners_px[marker.tag_id] = corners
-        for patch in extra_patches:
+        for patch in self._extra_patches:
             self.renderer.composite(base, patch)
         self._base = base
         self._blur_reach_px = self._blur_reach()
@@ -253,7 +280,21 @@ class SyntheticCamera(Camera):
         if self._blur_reach_px > 0:
             self._blurred_base = base.copy()
             self._blur(self._blurred_base)
-        self._noise_bank = self._make_noise_bank()
+
+    def _place_camera(self, index: int) -> None:
+        """Move the camera where the pose effect has it at frame ``index`` (redrawing the background
+        when it moved): the tracker keeps the calibration of the camera where it was."""
+        pose = self.effects.webcam.pose
+        if pose is None:
+            return
+        offset = quantized_offset(pose, self.effects.webcam.time_s(index))
+        if offset == self._pose_offset:
+            return
+        self._pose_offset = offset
+        nominal = self._nominal_camera
+        self.camera = PinholeCamera(nominal.intrinsics, moved_transform(nominal.transform_camera_to_world, *offset), name=nominal.name)
+        self._build_background()
+        self._prepared = None
 
     def _make_noise_bank(self) -> list[np.ndarray]:
         if self.effects.noise_sigma <= 0:
@@ -296,9 +337,19 @@ class SyntheticCamera(Camera):
             full_frame: Draw and blur the whole frame instead of the feet's crops over the cached
                 background (slower, same pixels; the reference the fast path is tested against).
         """
-        rng = np.random.default_rng([self.seed, index])
         effects = self.effects
+        webcam = effects.webcam
+        self._place_camera(index)
+        before, interval_s = self._motion_since(state)
+        fault = webcam.frame_faults.fault(self.seed, index) if webcam.frame_faults is not None else None
+        if fault is not None and self._delivered is not None:
+            # the host still holds the frame before: that image (and what it showed) again
+            self._prepared = None
+            image, truth = self._delivered
+            return image.copy(), replace(truth, frame_fault=fault)
+        rng = np.random.default_rng([self.seed, index])
         drawings: list[_FootDrawing] = []
+        moving: list[tuple[FootTag, np.ndarray, np.ndarray, _FootDrawing]] = []  # (foot, sole now, sole before, drawing)
         feet_truth: dict[str, FootTruth] = {}
         width, height = self.camera.image_size
         camera_position = self.camera.position_in_world_m
@@ -316,6 +367,8 @@ class SyntheticCamera(Camera):
                 drawing = self._foot_drawing(foot, transform_sole, transform_tag, corners_px if occluded else None, rng)
                 if drawing is not None:
                     drawings.append(drawing)
+                    if before is not None:
+                        moving.append((foot, transform_sole, np.asarray(before.transform_sole_to_world(side), dtype=np.float64), drawing))
             feet_truth[side] = FootTruth(
                 side=side,
                 tag_id=foot.tag_id,
@@ -329,14 +382,75 @@ class SyntheticCamera(Camera):
                 dropped=dropped,
                 occluded=occluded and not dropped and faces_camera,
             )
+        timed = self._subframe_drawings(moving, interval_s) if moving else None
         gain, noise = self._exposure(index)
-        image = self._draw_whole_frame(drawings, gain, noise) if full_frame else self._draw_over_background(drawings, gain, noise, index)
+        if full_frame:
+            image = self._draw_whole_frame(drawings, gain, noise, timed)
+        else:
+            image = self._draw_over_background(drawings, gain, noise, index, timed)
+        if webcam.mjpeg is not None:  # the webcam sends colour JPEGs; a gray frame is the host's conversion
+            image = webcam.mjpeg.round_trip(image)
         if self.grayscale:
             import cv2
 
             image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         truth = SyntheticGroundTruth(state, feet_truth, dict(self._marker_corners_px), gain)
+        if webcam.frame_faults is not None:
+            self._delivered = (image.copy(), truth)
         return image, truth
+
+    def _motion_since(self, state: WorldState) -> tuple[WorldState | None, float]:
+        """The world state before ``state`` and the time between them [s], when the effects need the
+        feet's motion and the two are 0.1 ms to 0.25 s apart (else None: the feet are taken still)."""
+        if not self.effects.webcam.needs_motion:
+            return None, 0.0
+        before, self._motion_from = self._motion_from, state
+        if before is None:
+            return None, 0.0
+        interval_s = (int(state.stamp_ns) - int(before.stamp_ns)) * 1e-9
+        return (before, interval_s) if 1e-4 <= interval_s <= 0.25 else (None, 0.0)
+
+    def _subframe_drawings(
+        self, moving: list[tuple[FootTag, np.ndarray, np.ndarray, _FootDrawing]], interval_s: float
+    ) -> tuple[np.ndarray, list[list[_FootDrawing]], float] | None:
+        """The moving feet drawn at the sub-frame instants their pixels integrate over.
+
+        Returns:
+            (instants relative to the frame's [s], the drawings at each, exposure time [s]),
+            or None when the feet move less than 0.01 px over those instants.
+        """
+        webcam = self.effects.webcam
+        exposure_s = webcam.motion_blur.exposure_s if webcam.motion_blur is not None else 0.0
+        height = self.camera.image_size[1]
+        rows = (min(d.box_px[1] for *_, d in moving) - 16, max(d.box_px[3] for *_, d in moving) + 16)
+        row_times_s = webcam.rolling_shutter.row_time_s(np.asarray(rows), height) if webcam.rolling_shutter is not None else np.zeros(2)
+        first_s, last_s = float(row_times_s[0]) - exposure_s / 2, float(row_times_s[1]) + exposure_s / 2
+        if last_s - first_s <= 0:
+            return None
+
+        def tag_transform(foot: FootTag, now: np.ndarray, previous: np.ndarray, dt_s: float) -> np.ndarray:
+            return extrapolated_transform(now, previous, interval_s, dt_s) @ foot.transform_tag_to_sole
+
+        travel_px = 0.0
+        for foot, now, previous, _ in moving:
+            centres = [self.camera.project(tag_transform(foot, now, previous, dt_s)[:3, 3][None, :])[0] for dt_s in (first_s, last_s)]
+            travel_px = max(travel_px, float(np.linalg.norm(centres[1] - centres[0])))
+        if travel_px < 0.01:
+            return None
+        least = webcam.motion_blur.samples if webcam.motion_blur is not None else 2
+        count = int(min(max(math.ceil(travel_px / SUBFRAME_STEP_PX) + 1, least), MAX_SUBFRAME_SAMPLES))
+        instants_s = np.linspace(first_s, last_s, count)
+        drawings_at: list[list[_FootDrawing]] = []
+        for dt_s in instants_s:
+            at_instant = []
+            for foot, now, previous, drawing in moving:
+                sole = extrapolated_transform(now, previous, interval_s, float(dt_s))
+                moved = self._foot_drawing(foot, sole, sole @ foot.transform_tag_to_sole, None, np.random.default_rng(0))
+                if moved is not None:
+                    # the occluder is in the scene, not on the foot: it stays where the frame has it
+                    at_instant.append(replace(moved, occluder=drawing.occluder, box_px=_union(moved.box_px, drawing.box_px)))
+            drawings_at.append(at_instant)
+        return instants_s, drawings_at, exposure_s
 
     def render_frame(self, index: int) -> Frame:
         """Frame ``index`` of the world as it is now, without advancing the frame counter."""
@@ -352,7 +466,10 @@ class SyntheticCamera(Camera):
 
             raise CameraError("the synthetic camera is closed")
         index = self._index
-        self._index += 1
+        faults = self.effects.webcam.frame_faults
+        while faults is not None and faults.fault(self.seed, index) == "dropped":
+            index += 1  # never arrives: the frame read next is the one after (its index tells)
+        self._index = index + 1
         return self.render_frame(index)
 
     def _close(self) -> None:
@@ -423,16 +540,21 @@ class SyntheticCamera(Camera):
         """Expose the background of frame ``index`` now, ahead of :meth:`render` (a live
         pipeline does it while it waits for the frame's capture: the capture then costs only
         the feet). The frame's pixels are the same either way."""
+        self._place_camera(index)
         gain, noise = self._exposure(index)
         self._prepared = (index, self._expose(self._blurred_base, gain, noise))
 
     def _exposure_gain(self, index: int, rng: np.random.Generator) -> float:
         """Gain of frame ``index``: a slow auto-exposure drift plus a small frame-to-frame flicker."""
         effects = self.effects
-        if effects.exposure_jitter <= 0:
-            return 1.0
-        phase = 2 * math.pi * index / 90.0 + (self.seed % 97)
-        return float(1.0 + effects.exposure_jitter * (0.8 * math.sin(phase) + 0.2 * rng.uniform(-1, 1)))
+        gain = 1.0
+        if effects.exposure_jitter > 0:
+            phase = 2 * math.pi * index / 90.0 + (self.seed % 97)
+            gain = float(1.0 + effects.exposure_jitter * (0.8 * math.sin(phase) + 0.2 * rng.uniform(-1, 1)))
+        auto_exposure = effects.webcam.auto_exposure
+        if auto_exposure is not None:  # the auto-exposure's steps on top of the drift and flicker
+            gain *= auto_exposure.gain(self.seed, effects.webcam.time_s(index))
+        return gain
 
     def _noise_window(self, rng: np.random.Generator) -> np.ndarray | None:
         """This frame's (H, W, 3) uint8 noise, zero at NOISE_ZERO_DN: a window of a pre-drawn field
@@ -455,15 +577,14 @@ class SyntheticCamera(Camera):
             return cv2.convertScaleAbs(image, alpha=gain)
         return image.copy()
 
-    def _draw_whole_frame(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None) -> np.ndarray:
+    def _draw_whole_frame(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None, timed=None) -> np.ndarray:
         """The frame made the direct way: draw on the sharp background, blur all of it, expose."""
         image = self._base.copy()
-        for drawing in drawings:
-            drawing.draw(self.renderer, image, (0, 0))
+        self._draw_feet(image, (0, 0), drawings, timed)
         self._blur(image)
         return self._expose(image, gain, noise)
 
-    def _draw_over_background(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None, index: int = -1) -> np.ndarray:
+    def _draw_over_background(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None, index: int = -1, timed=None) -> np.ndarray:
         """The same frame from the cached blurred background, redrawing only around the feet.
 
         A pixel within ``reach`` of a foot's drawing differs from the blurred background; it is
@@ -476,14 +597,41 @@ class SyntheticCamera(Camera):
         image = prepared[1] if prepared is not None and prepared[0] == index else self._expose(self._blurred_base, gain, noise)
         size = self.camera.image_size
         reach = self._blur_reach_px
-        for box in _merge_boxes([drawing.box_px for drawing in drawings], 2 * reach):
+        boxes = [drawing.box_px for drawing in drawings]
+        if timed is not None:  # the feet's pixels over the whole exposure (and readout)
+            boxes += [drawing.box_px for at_instant in timed[1] for drawing in at_instant]
+        for box in _merge_boxes(boxes, 2 * reach):
             x0, y0, x1, y1 = _grow(box, reach, size)
             crop_x0, crop_y0, crop_x1, crop_y1 = _grow(box, 2 * reach, size)
             # A copy, not a view: OpenCV's filters would read the parent's pixels past a view's edge.
             crop = self._base[crop_y0:crop_y1, crop_x0:crop_x1].copy()
-            for other in drawings:
-                other.draw(self.renderer, crop, (crop_x0, crop_y0))
+            self._draw_feet(crop, (crop_x0, crop_y0), drawings, timed)
             self._blur(crop)
             redrawn = crop[y0 - crop_y0 : y1 - crop_y0, x0 - crop_x0 : x1 - crop_x0]
             image[y0:y1, x0:x1] = self._expose(redrawn, gain, None if noise is None else noise[y0:y1, x0:x1])
         return image
+
+    def _draw_feet(self, image: np.ndarray, origin_px: tuple[int, int], drawings: list[_FootDrawing], timed) -> None:
+        """Draw the feet into ``image`` (a crop at ``origin_px``): as they are at the frame's instant,
+        or, given sub-frame drawings, each row the mean of the drawings over its own exposure."""
+        if timed is None:
+            for drawing in drawings:
+                drawing.draw(self.renderer, image, origin_px)
+            return
+        instants_s, drawings_at, exposure_s = timed
+        rows_px = origin_px[1] + np.arange(image.shape[0])
+        shutter = self.effects.webcam.rolling_shutter
+        row_times_s = shutter.row_time_s(rows_px, self.camera.image_size[1]) if shutter is not None else np.zeros(len(rows_px))
+        weights = subframe_weights(instants_s, row_times_s, exposure_s).astype(np.float32)
+        shape = (-1,) + (1,) * (image.ndim - 1)
+        total = np.zeros(image.shape, dtype=np.float32)
+        for k, at_instant in enumerate(drawings_at):
+            layer = image.copy()
+            for drawing in at_instant:
+                drawing.draw(self.renderer, layer, origin_px)
+            total += layer.astype(np.float32) * weights[:, k].reshape(shape)
+        np.copyto(image, np.clip(np.rint(total), 0, 255).astype(image.dtype))
+
+
+def _union(first: Box, second: Box) -> Box:
+    return min(first[0], second[0]), min(first[1], second[1]), max(first[2], second[2]), max(first[3], second[3])
