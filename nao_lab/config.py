@@ -259,6 +259,14 @@ class VisionSection(_Strict):
     feet: str | None = None
     layout: str | None = None
     method: Literal["plane", "floor"] = "plane"
+    # the camera check (nao_lab.vision.camera_check): the calibration's floor markers re-detected
+    # in a whole frame this often during a trial [Hz] (0: never), and their drift against the
+    # calibration [px] that warns (a static synthetic camera: 0.1 px; a calibration's own residual,
+    # refused above 2 mm RMS, up to about 1.5 px) and that stops the trial [mm on the floor, what
+    # the foot estimate is off by] (camera_moved; a 5 mm knock reads 5.0 mm)
+    camera_check_hz: float = Field(1.0, ge=0.0, le=30.0)
+    camera_moved_warn_px: float = Field(2.0, gt=0.0)
+    camera_moved_abort_mm: float = Field(4.0, gt=0.0)
 
 
 # The webcam's faults: defaults and meanings live with the effects (nao_lab.vision.webcam_effects).

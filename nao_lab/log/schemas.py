@@ -484,6 +484,10 @@ ABORT_EVENT_PREFIX = "nao_lab.trial.abort."
 #: The runner's event when a recorded camera ran out of frames (older logs: TRIAL_EVENT_NAME
 #: and a text that begins "camera ended:").
 CAMERA_ENDED_EVENT = "nao_lab.trial.camera_ended"
+#: The runner's events of the camera check (nao_lab.vision.camera_check): the markers' drift
+#: passed the warning (WARNING, once per episode), or came back under it (INFO); the first
+#: check of a trial (INFO) says what a static camera reads. Its stop is an abort (camera_moved).
+CAMERA_CHECK_EVENT = "nao_lab.trial.camera_check"
 
 
 def abort_event_text(reason: str, message: str) -> str:

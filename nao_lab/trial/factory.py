@@ -38,9 +38,10 @@ from nao_lab.vision.calibration import (
     default_calibration,
     load_calibration,
 )
+from nao_lab.vision.camera_check import CameraMovedWatch
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.layout import load_layout
-from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_tracker
+from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_camera_check, trial_tracker
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
 from nao_lab.world import GroundTruth
@@ -206,6 +207,7 @@ def build_trial(
         priorities,
         camera_stamps,
         video_path,
+        checks=cfg.vision,
         effects=loaded.synthetic_effects(),  # the webcam's faults (camera.effects), seeded by the trial's seed
     )
 
@@ -268,6 +270,7 @@ def build_trial(
         marker_corners_px=markers_px,
         checklist_context=checklist,
         min_battery_percent=cfg.naoqi.min_battery_percent,
+        camera_watch=CameraMovedWatch(cfg.vision.camera_moved_warn_px, cfg.vision.camera_moved_abort_mm) if cfg.vision.camera_check_hz > 0 else None,
     )
 
     resolved = cfg.model_dump(mode="json")
@@ -382,8 +385,12 @@ def _build_vision(
     folder_stamps: str = "auto",
     video_path: str | None = None,
     effects=None,
+    checks=None,
 ) -> VisionPipeline:
-    """Live trials see through a worker process; simulated time sees inline, deterministically."""
+    """Live trials see through a worker process; simulated time sees inline, deterministically.
+    ``checks``: the config's vision section (its camera check; None: no check)."""
+    check_hz = checks.camera_check_hz if checks is not None else 0.0
+    warn_px = checks.camera_moved_warn_px if checks is not None else math.inf
     if clock.realtime:
         spec = VisionSpec(
             source,
@@ -402,6 +409,8 @@ def _build_vision(
             device_latency_s=trial.camera_latency_s,  # a device's frames are stamped when they were exposed, not grabbed
             video_path=video_path,
             synthetic_effects=effects,
+            camera_check_hz=check_hz,
+            camera_moved_warn_px=warn_px,
         )
         return ProcessVision(spec)
     if source == SYNTHETIC:
@@ -414,7 +423,9 @@ def _build_vision(
 
         camera = open_camera(source, fps=trial.camera_fps, folder_stamps=folder_stamps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
-    return InlineVision(camera, trial_tracker(calibration, feet, method), trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz, video_path)
+    tracker = trial_tracker(calibration, feet, method)
+    check = trial_camera_check(calibration, layout, tracker, check_hz, warn_px) if check_hz > 0 else None
+    return InlineVision(camera, tracker, trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz, video_path, check)
 
 
 def _calibration_summary(calibration) -> dict:

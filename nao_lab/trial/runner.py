@@ -62,6 +62,7 @@ from nao_lab.trial.phases import FINAL_STATES, PHASE_EVENT_NAME, PhaseChange, Tr
 from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog
 from nao_lab.trial.stop_signals import StopSignals
 from nao_lab.trial.vision_health import VisionHealth
+from nao_lab.vision.camera_check import CameraDrift, CameraMovedWatch
 from nao_lab.vision.pipeline import VisionBatch, VisionPipeline, VisionResult
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 
@@ -302,6 +303,8 @@ class TrialRunner:
         project_px: World points (N, 3) [m] to image pixels (N, 2), for the overlays.
         marker_corners_px: (id, 4x2 corners [px]) of the floor markers, for the overlays.
         checklist_context: What the pre-trial checklist compares with (None: no checklist).
+        camera_watch: Judges the vision's camera checks (a warning, or the safe stop
+            ``camera_moved``; see :mod:`nao_lab.vision.camera_check`), or None.
     """
 
     def __init__(
@@ -322,6 +325,7 @@ class TrialRunner:
         marker_corners_px: Sequence[tuple[int, np.ndarray]] = (),
         checklist_context: ChecklistContext | None = None,
         min_battery_percent: float = 0.0,
+        camera_watch: CameraMovedWatch | None = None,
     ):
         self.clock = clock
         self.vision = vision
@@ -382,6 +386,7 @@ class TrialRunner:
         self._stale_ticks = 0
         self._held_batch: VisionBatch | None = None  # the frames of ticks that held their target
         self._stop: StopOutcome | None = None
+        self.camera_watch = camera_watch
 
     # ------------------------------------------------------------------ public
     def start_up(self) -> None:
@@ -736,6 +741,9 @@ class TrialRunner:
             self._last_frame_ns = result.stamp_ns
             self._lead.observe(result.stamp_ns, result.ready_ns)
             self._vision_lagging = result.roi_only
+        abort = self._camera_checks(batch.drifts)
+        if abort is not None:  # a moved camera's feet are off by the move: no command from them
+            return abort
         estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad, torso_angles_rad=joint_state.torso_angles_rad)
         if estimate.mode == "lost":
             self._lost_ticks += 1
@@ -820,7 +828,7 @@ class TrialRunner:
                 self._health.frame_share,
                 self._lost_ticks,
                 float(output.h_desired[1]),
-                self._health.reasons,
+                self._health.reasons + self._camera_reasons(),
             )
             if self.on_tick is not None:
                 self.on_tick(status)
@@ -891,6 +899,30 @@ class TrialRunner:
             self._event(now_ns, "WARNING", "degraded: " + "; ".join(self._health.reasons))
         elif was and not self._health.reasons:
             self._event(now_ns, "INFO", "no longer degraded")
+
+    def _camera_checks(self, drifts: list[CameraDrift]) -> Abort | None:
+        """The camera checks of this tick's frames: a warning event (once per episode of
+        drift), its end, and the safe stop ``camera_moved`` when the watch confirms the move."""
+        if self.camera_watch is None:
+            return None
+        for drift in drifts:
+            first = not self.camera_watch.checks
+            verdict = self.camera_watch.judge(drift)
+            now_ns = self.clock.now_ns()
+            if first:  # what this camera reads at rest, in the log: the margin to the warning
+                self._event(now_ns, "INFO", f"camera check: {drift.describe()}", name=schemas.CAMERA_CHECK_EVENT)
+            if verdict is None:
+                continue
+            if verdict.kind == "abort":
+                return Abort("camera_moved", verdict.message, now_ns)
+            self._event(now_ns, "WARNING" if verdict.kind == "warn" else "INFO", f"camera check: {verdict.message}", name=schemas.CAMERA_CHECK_EVENT)
+        return None
+
+    def _camera_reasons(self) -> tuple[str, ...]:
+        """While the camera check warns: its drift, beside the degraded reasons (the progress
+        line and the dashboard's DEGRADED badge show them)."""
+        reason = self.camera_watch.reason if self.camera_watch is not None else None
+        return () if reason is None else (reason,)
 
     def _unless_starved(self, abort: Abort) -> Abort:
         """A lost tag or a missing frame is ``vision_starved`` when vision went without the CPU."""
@@ -1200,6 +1232,7 @@ class TrialRunner:
         metrics["priorities"] = {"mode": self.settings.priorities.mode, "loop": self.loop_priority, "vision": self.vision.priority}
         metrics["capture_lead_ms"] = 1e3 * self._lead.lead_s if self.vision.driven else None
         metrics["images_dropped"] = dict(getattr(self.vision, "images_dropped", {}))
+        metrics["camera_check"] = self.camera_watch.summary() if self.camera_watch is not None else None
         if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
             m = metrics
             stamp_ns = self.clock.now_ns()

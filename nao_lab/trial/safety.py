@@ -31,6 +31,7 @@ ABORT_REASONS = (
     "stalled",
     "dashboard_lost",
     "vision_starved",
+    "camera_moved",
 )
 
 

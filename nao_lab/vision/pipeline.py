@@ -45,6 +45,7 @@ from nao_lab.errors import CameraError
 from nao_lab.ipc import enlarge_pipe, keep_to_the_last_core, name_this_process, send_quietly, stop_process
 from nao_lab.priorities import HELPER_NICE, PriorityPlan, favour_companions, favour_this_thread, yield_this_thread
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
+from nao_lab.vision.camera_check import CameraCheck, CameraDrift
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 from nao_lab.vision.video_recorder import VideoRecorder
 
@@ -100,16 +101,20 @@ class VisionBatch:
         images: Logged frames as (capture stamp [ns], JPEG bytes).
         previews: Frames for the live view only, not logged, as (capture stamp [ns], JPEG bytes).
         ended: A recorded source played its last frame.
+        drifts: The camera checks made (see :mod:`nao_lab.vision.camera_check`), oldest first.
     """
 
     results: list[VisionResult] = field(default_factory=list)
     images: list[tuple[int, bytes]] = field(default_factory=list)
     previews: list[tuple[int, bytes]] = field(default_factory=list)
     ended: bool = False
+    drifts: list[CameraDrift] = field(default_factory=list)
 
     def joined(self, later: VisionBatch) -> VisionBatch:
         """This batch followed by a later one (a tick that could not use its frames hands them on)."""
-        return VisionBatch(self.results + later.results, self.images + later.images, self.previews + later.previews, self.ended or later.ended)
+        return VisionBatch(
+            self.results + later.results, self.images + later.images, self.previews + later.previews, self.ended or later.ended, self.drifts + later.drifts
+        )
 
 
 @dataclass(frozen=True)
@@ -262,6 +267,16 @@ def trial_tracker(calibration: Any, feet: Any, method: str = "plane") -> FootTra
     return FootTracker(calibration, feet, method=method, roi=TRIAL_ROI_TRACKING)
 
 
+def trial_camera_check(calibration: Any, layout: Any, tracker: FootTracker, rate_hz: float, warn_px: float) -> CameraCheck:
+    """The camera check of a trial's pipeline (inline or in the worker): the calibration's
+    markers in the tracker's full-frame detector, in the tracker's thread after each frame's feet."""
+    if layout is None:
+        from nao_lab.vision.calibration import calibration_layout
+
+        layout = calibration_layout(calibration, "")
+    return CameraCheck(calibration, layout, rate_hz, tracker.full_detector, suspect_px=warn_px)
+
+
 class InlineVision(VisionPipeline):
     """Camera and tracker in the caller's thread; always driven.
 
@@ -279,6 +294,7 @@ class InlineVision(VisionPipeline):
         fps: Frame rate of the capture schedule [Hz].
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
         video_path: Write every frame to this video file too (None: none).
+        camera_check: Re-detects the floor markers now and then, after a frame's feet (None: never).
 
     Raises:
         CameraError: The video cannot be written.
@@ -293,9 +309,11 @@ class InlineVision(VisionPipeline):
         fps: float = 30.0,
         preview_rate_hz: float = 0.0,
         video_path: str | None = None,
+        camera_check: CameraCheck | None = None,
     ):
         self.camera = camera
         self.tracker = tracker
+        self.camera_check = camera_check
         self.jpeg_quality = jpeg_quality
         self.fps = float(fps)
         self.renders_world = callable(getattr(camera, "render", None))
@@ -342,6 +360,8 @@ class InlineVision(VisionPipeline):
         self._index += 1
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
+        if self.camera_check is not None and self.camera_check.due(frame.stamp_ns):
+            self._batch.drifts.append(self.camera_check.measure(frame.image, frame.stamp_ns))
         for kind in self._images.due(frame.stamp_ns):
             if self._helper is not None:  # the frame is never drawn on again: encode it on the other core
                 self._encoding.append((kind, frame.stamp_ns, self._helper.submit(_Encoding.encode, kind, frame.image, self.jpeg_quality)))
@@ -410,6 +430,9 @@ class VisionSpec:
         device_latency_s: A device's exposure-to-host latency, subtracted from its stamps [s]
             (None: one frame period, see :func:`~nao_lab.vision.sources.open_camera`).
         video_path: Write every frame to this video file too, in the encoder's thread (None: none).
+        camera_check_hz: Camera checks per second, after a frame's result is sent [Hz] (0: none;
+            see :mod:`nao_lab.vision.camera_check`).
+        camera_moved_warn_px: A check past this drift is confirmed on the next frame [px].
         synthetic_effects: The synthetic camera's effects (None: its defaults).
     """
 
@@ -428,6 +451,8 @@ class VisionSpec:
     folder_stamps: str = "auto"
     device_latency_s: float | None = None
     video_path: str | None = None
+    camera_check_hz: float = 0.0
+    camera_moved_warn_px: float = float("inf")
     synthetic_effects: Any = None
 
 
@@ -578,6 +603,7 @@ def _worker(
     priority = _favour_vision(spec.priorities)
     camera = None
     tracker = None
+    check: CameraCheck | None = None
     images = _Encoding(spec.image_log_rate_hz, spec.preview_rate_hz)
     lag = _Lag(spec.fps)
     now_ns = spec.clock.now_ns if spec.clock is not None else None
@@ -597,10 +623,14 @@ def _worker(
             encoder.submit(kind, frame.stamp_ns, frame.image)
         if encoder.video is not None:  # every frame, after its result, written in the encoder's thread
             encoder.submit("video", frame.stamp_ns, frame.image)
+        if check is not None and check.due(frame.stamp_ns):  # after the result too: a check never delays the feet
+            send_quietly(connection, ("drift", check.measure(frame.image, frame.stamp_ns)))
 
     try:
         camera = _open_worker_camera(spec)
         tracker = trial_tracker(spec.calibration, spec.feet, spec.method)
+        if spec.camera_check_hz > 0:
+            check = trial_camera_check(spec.calibration, spec.layout, tracker, spec.camera_check_hz, spec.camera_moved_warn_px)
         fps = float(getattr(camera, "fps", spec.fps) or spec.fps)
         if spec.video_path:
             encoder.video = VideoRecorder(spec.video_path, fps, camera.image_size)
@@ -752,6 +782,8 @@ class ProcessVision(VisionPipeline):
                     if not self.driven:
                         self.frames_captured = max(self.frames_captured, int(reply[2]))
                     self._in_flight = False
+                elif kind == "drift":
+                    batch.drifts.append(reply[1])
                 elif kind == "end":
                     self._ended = batch.ended = True
                     self._in_flight = False

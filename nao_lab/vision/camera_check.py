@@ -1,0 +1,255 @@
+"""The camera check: whether the camera moved since its calibration, during a trial.
+
+The pre-trial checklist looks for the floor markers once, before the robot walks. A camera
+knocked mid-trial (a cable pulled, a tripod leg kicked) goes on delivering sharp frames, and
+every foot pose is then off by the knock: the estimate drifts, and nothing else says why. So
+the vision side re-detects the calibration's floor markers in a whole frame at a low rate
+(``vision.camera_check_hz``, about 1 Hz: a full-frame search costs 5-10 feet's crops) and
+measures their drift against the calibration:
+
+* **in pixels**: each marker's detected corners against the calibration's projection of the
+  marker's corners (:meth:`~nao_lab.vision.calibration.FloorCalibration.world_to_image`),
+  the mean over its 4 corners, the median over the markers seen (a marker half hidden by the
+  robot is not found at all; the median keeps one odd marker from deciding);
+* **on the floor** [mm]: the detected corners back-projected through the calibration to the
+  floor (:meth:`~nao_lab.vision.calibration.FloorCalibration.image_to_floor`) against the
+  marker's place. That is the shift on the floor that the pixel drift means, and so what a
+  foot's pose is off by: a camera moved sideways by d moves every floor point's image as a
+  floor shift of d would, and a foot tag's by nearly as much.
+
+A check that passes the warning threshold is checked again on the next frame (one extra
+full-frame search, not one per frame while it stays there), so that one odd detection never
+stops a trial: :class:`CameraMovedWatch` stops it only when two checks in a row agree.
+
+The measuring half (:class:`CameraCheck`) runs where the frames are: in the vision worker
+after a frame's foot result is sent, or inline in simulated time. The judging half
+(:class:`CameraMovedWatch`) runs in the control loop, which turns its verdict into a warning
+or a safe stop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nao_lab.vision.calibration import FloorCalibration
+from nao_lab.vision.detector import TagDetector
+from nao_lab.vision.layout import MarkerLayout
+
+#: Fewer markers than this seen in a check give no verdict: one marker's drift alone cannot be
+#: told from a marker that was moved (or a misdetection).
+MIN_CHECK_MARKERS = 2
+
+
+@dataclass(frozen=True)
+class CameraDrift:
+    """How far the floor markers of one frame are from where the calibration puts them.
+
+    Attributes:
+        stamp_ns: Capture time of the frame checked [ns].
+        markers_seen: IDs of the calibration's markers found in the frame, sorted.
+        markers_expected: How many markers the calibration was fitted to.
+        drift_px: Median over the markers seen of their corners' mean pixel error [px] (NaN:
+            fewer than :data:`MIN_CHECK_MARKERS` seen).
+        drift_mm: Median over the markers seen of their corners' mean floor error, the detected
+            corners back-projected through the calibration against the markers' places [mm].
+        shift_in_world_mm: Median floor shift (x, y) of the markers seen [mm]: which way the
+            view moved, as a shift of the floor.
+        processing_ms: Detection and measurement time [ms].
+        confirming: This check was made to confirm the previous one (it passed the warning).
+    """
+
+    stamp_ns: int
+    markers_seen: tuple[int, ...]
+    markers_expected: int
+    drift_px: float
+    drift_mm: float
+    shift_in_world_mm: tuple[float, float]
+    processing_ms: float
+    confirming: bool = False
+
+    @property
+    def conclusive(self) -> bool:
+        """Enough markers were seen to tell whether the camera moved."""
+        return math.isfinite(self.drift_px) and math.isfinite(self.drift_mm)
+
+    def describe(self) -> str:
+        """The drift in words: "markers 2.1 px (2.6 mm) off the calibration, ..."."""
+        if not self.conclusive:
+            return f"{len(self.markers_seen)} of {self.markers_expected} markers seen: too few to check the camera"
+        dx, dy = self.shift_in_world_mm
+        return (
+            f"markers {self.drift_px:.1f} px ({self.drift_mm:.1f} mm on the floor) off the calibration, "
+            f"the view shifted by ({dx:+.1f}, {dy:+.1f}) mm; {len(self.markers_seen)} of {self.markers_expected} markers seen"
+        )
+
+
+class CameraCheck:
+    """Re-detects the calibration's floor markers now and then, and measures their drift.
+
+    Args:
+        calibration: The trial's floor calibration.
+        layout: The marker layout it was made from.
+        rate_hz: Checks per second [Hz] (0: never).
+        detector: A full-frame detector (the foot tracker's: a check runs in the same thread,
+            after the frame's feet).
+        suspect_px: A check whose drift passes this is confirmed on the next frame [px] (the
+            warning threshold; inf: never).
+        marker_ids: The markers to check (default: those the calibration was fitted to, else
+            the layout's fit markers, as the checklist looks for).
+    """
+
+    def __init__(
+        self,
+        calibration: FloorCalibration,
+        layout: MarkerLayout,
+        rate_hz: float,
+        detector: TagDetector,
+        suspect_px: float = math.inf,
+        marker_ids: Any = None,
+    ):
+        ids = marker_ids if marker_ids is not None else (calibration.markers_used or [m.tag_id for m in layout.markers])
+        self.calibration = calibration
+        self.detector = detector
+        self.suspect_px = float(suspect_px)
+        self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
+        known = layout.tag_ids
+        self._ids = tuple(sorted(int(i) for i in ids if int(i) in known))
+        # where the calibration puts each marker: its corners' floor points and pixels, once
+        self._corners_in_world_m = {i: layout.marker(i).corners_in_world()[:, :2] for i in self._ids}
+        self._corners_px = {i: calibration.world_to_image(layout.marker(i).corners_in_world()) for i in self._ids}
+        self._next_ns: int | None = None
+        self._confirm_next = False
+
+    @property
+    def enabled(self) -> bool:
+        """Whether checks are made at all."""
+        return self.period_ns > 0 and bool(self._ids)
+
+    def due(self, stamp_ns: int) -> bool:
+        """Whether the frame of ``stamp_ns`` is checked: the first at or after each 1/rate
+        instant, and the one after a suspect check."""
+        if not self.enabled:
+            return False
+        if self._confirm_next:
+            return True
+        if self._next_ns is None:
+            self._next_ns = stamp_ns
+        if stamp_ns < self._next_ns:
+            return False
+        self._next_ns += self.period_ns * ((stamp_ns - self._next_ns) // self.period_ns + 1)
+        return True
+
+    def measure(self, image: np.ndarray, stamp_ns: int) -> CameraDrift:
+        """Detect the markers in ``image`` (a whole frame) and measure their drift."""
+        began = time.perf_counter()
+        confirming, self._confirm_next = self._confirm_next, False
+        detections = self.detector.detect(image, tag_ids=self._ids)
+        seen, errors_px, errors_mm, shifts_mm = [], [], [], []
+        for detection in detections:
+            if detection.tag_id not in self._corners_px:
+                continue
+            corners_px = np.asarray(detection.corners_px, dtype=float)
+            floor_m = self.calibration.image_to_floor(corners_px)
+            shift_m = floor_m - self._corners_in_world_m[detection.tag_id]
+            seen.append(int(detection.tag_id))
+            errors_px.append(float(np.mean(np.linalg.norm(corners_px - self._corners_px[detection.tag_id], axis=1))))
+            errors_mm.append(1e3 * float(np.mean(np.linalg.norm(shift_m, axis=1))))
+            shifts_mm.append(1e3 * shift_m.mean(axis=0))
+        if len(seen) >= MIN_CHECK_MARKERS:
+            drift_px, drift_mm = float(np.median(errors_px)), float(np.median(errors_mm))
+            shift = np.median(np.array(shifts_mm), axis=0)
+            shift_mm = (float(shift[0]), float(shift[1]))
+        else:
+            drift_px = drift_mm = math.nan
+            shift_mm = (math.nan, math.nan)
+        # one extra check to confirm a suspect one, never a chain of them
+        self._confirm_next = not confirming and drift_px > self.suspect_px
+        return CameraDrift(int(stamp_ns), tuple(sorted(seen)), len(self._ids), drift_px, drift_mm, shift_mm, (time.perf_counter() - began) * 1e3, confirming)
+
+
+@dataclass(frozen=True)
+class CameraVerdict:
+    """What the control loop makes of a check.
+
+    Attributes:
+        kind: "warn" (the drift passed the warning: once per episode), "clear" (back under
+            it), or "abort" (two checks in a row beyond the floor limit).
+        message: What was measured and what to do.
+    """
+
+    kind: str
+    message: str
+
+
+class CameraMovedWatch:
+    """Judges the camera checks of a trial: a warning once per episode of drift, a stop when
+    the floor drift passes the limit in two checks in a row.
+
+    Args:
+        warn_px: Drift that warns [px] (a static camera stays well below it).
+        abort_mm: Floor drift that stops the trial [mm]: the foot estimate is off by about that.
+    """
+
+    def __init__(self, warn_px: float, abort_mm: float):
+        self.warn_px = float(warn_px)
+        self.abort_mm = float(abort_mm)
+        self.warned = False
+        self.warnings = 0
+        self.checks: list[CameraDrift] = []
+        self._beyond_abort = False
+
+    def judge(self, drift: CameraDrift) -> CameraVerdict | None:
+        """The verdict on one check (None: nothing to say)."""
+        self.checks.append(drift)
+        if not drift.conclusive:
+            return None  # too few markers: neither a move nor its end
+        beyond_abort = drift.drift_mm > self.abort_mm
+        confirmed, self._beyond_abort = beyond_abort and self._beyond_abort, beyond_abort
+        if confirmed:
+            return CameraVerdict(
+                "abort",
+                f"the camera moved: {drift.describe()} (limit {self.abort_mm:.1f} mm: the foot estimate is off by as much); "
+                "fix the camera and re-run nao-lab calibrate",
+            )
+        if drift.drift_px > self.warn_px and not self.warned:
+            self.warned = True
+            self.warnings += 1
+            return CameraVerdict("warn", f"the camera may have moved: {drift.describe()} (warning at {self.warn_px:.1f} px)")
+        if drift.drift_px <= self.warn_px and self.warned:
+            self.warned = False
+            return CameraVerdict("clear", f"the camera check is back within {self.warn_px:.1f} px: {drift.describe()}")
+        return None
+
+    @property
+    def reason(self) -> str | None:
+        """While warned: the drift in a few words, for the progress line and the dashboard."""
+        if not self.warned:
+            return None
+        last = next(d for d in reversed(self.checks) if d.conclusive)
+        return f"camera moved? {last.drift_px:.1f} px ({last.drift_mm:.1f} mm)"
+
+    def summary(self) -> dict[str, Any]:
+        """The checks of the trial in numbers (for the summary and --json)."""
+        conclusive = [d for d in self.checks if d.conclusive]
+        px = np.array([d.drift_px for d in conclusive])
+        mm = np.array([d.drift_mm for d in conclusive])
+
+        def rounded(values: np.ndarray, reduce: Any) -> float | None:
+            return round(float(reduce(values)), 3) if len(values) else None
+
+        return {
+            "checks": len(self.checks),
+            "conclusive": len(conclusive),
+            "drift_px_median": rounded(px, np.median),
+            "drift_px_max": rounded(px, np.max),
+            "drift_mm_median": rounded(mm, np.median),
+            "drift_mm_max": rounded(mm, np.max),
+            "warnings": self.warnings,
+            "warn_px": self.warn_px,
+            "abort_mm": self.abort_mm,
+        }
