@@ -11,8 +11,22 @@ whole stance would lag that slide by half a step. A short window trades a lag of
 has seen the new stance foot, the pose predicted by the kinematics (old stance pose plus the
 legs' FK) stands in.
 
-Time alignment: an observation counts for the stance foot only if its frame was captured
-after that foot landed (a frame from before the landing shows the foot in the air). Joint
+A landing foot does not end where the kinematics put it: a step falls short (compliance,
+slip), and the camera shows where it did end only a frame period and a delay (50-83 ms with
+a 30 fps webcam) after the touchdown. Until then the kinematic prediction is off by the
+whole shortfall, and the controller walks the robot by that error for 3-4 ticks of every
+step. So the prediction adds the mean, over the side's last ``landing_offset_steps``
+landings, of the first sighting less the kinematic prediction (along and across the
+predicted sole, so that it turns with the walk; the heading is left to the camera). On the
+idealised mock, whose steps fall 15 % short at the touchdown, a 30 s `nao-lab simulate`
+tracked 2.0-2.4 mm rms (seeds 0-4) on the kinematic prediction alone, 1.5-1.7 mm with the
+learned offset and the settle time below.
+
+Time alignment: an observation counts for the stance foot only if its frame was captured at
+least ``landing_settle_s`` after the controller judged that foot landed (a frame from before
+shows the foot in the air: the landing is judged a couple of millimetres above the floor, and
+the foot touches down within about a control period after; such a frame also spoiled the
+learned offset). Joint
 readings are the newest; since the stance sole is still, composing its pose with them
 extrapolates p_b to the joints' stamp.
 
@@ -130,6 +144,11 @@ class BaseEstimator:
             it is taken for a tip: with a 3 degree bias (sigma) on the physics NAO the
             estimate erred by 1-2.6 cm and 6 of 10 pushed walks stopped, against none with
             the sole taken flat. :data:`TILT_DEADBAND_RAD` suits a unit known to 1 degree.
+        landing_offset_steps: Landings per side whose offset from the kinematic prediction
+            (first sighting less prediction) is averaged into the next prediction (0: the
+            kinematic prediction as it is).
+        landing_settle_s: Frames captured this soon after a switch are not the new stance
+            sole's [s].
     """
 
     def __init__(
@@ -141,6 +160,8 @@ class BaseEstimator:
         start_ns: int = 0,
         averaging_s: float | None = 0.1,
         tilt_deadband_rad: float | None = None,
+        landing_offset_steps: int = 16,
+        landing_settle_s: float = 0.02,
     ):
         self.model = model
         self.tilt_deadband_rad = tilt_deadband_rad
@@ -157,6 +178,11 @@ class BaseEstimator:
         self._last_seen_ns = int(start_ns)
         self._last_stamp_ns = int(start_ns)
         self._seen_since_update = False
+        self.landing_settle_ns = int(landing_settle_s * 1e9)
+        # per side: (along, across) the predicted sole of each recent landing's first sighting
+        # less its kinematic prediction [m]
+        self._landing_offsets_m = {side: collections.deque(maxlen=landing_offset_steps) for side in ("left", "right")}
+        self._kinematic_seed: PlanarPose | None = None  # the current stance's, until its first sighting
 
     @property
     def stance(self) -> str:
@@ -180,7 +206,8 @@ class BaseEstimator:
         if new_stance == self._stance:
             return
         # the kinematic seed is no sighting: the vision age runs on from the last real one
-        self._landed_ns = self._last_stamp_ns if stamp_ns is None else int(stamp_ns)
+        self._landed_ns = (self._last_stamp_ns if stamp_ns is None else int(stamp_ns)) + self.landing_settle_ns
+        self._kinematic_seed = None
         if self._last_joints is not None:
             old = self._tipped_transform
             landing = (
@@ -188,10 +215,20 @@ class BaseEstimator:
                 @ np.linalg.inv(self.model.transform_sole_to_torso(self._stance, self._last_joints))
                 @ self.model.transform_sole_to_torso(new_stance, self._last_joints)
             )
-            self._seed = PlanarPose(*planar_pose(landing))
+            self._kinematic_seed = PlanarPose(*planar_pose(landing))
+            self._seed = self._predicted_landing(new_stance, self._kinematic_seed)
         self._stance = new_stance
         self._sightings.clear()
         self._count = 0
+
+    def _predicted_landing(self, side: str, kinematic: PlanarPose) -> PlanarPose:
+        """The kinematic landing pose of ``side`` plus its recent landings' mean offset."""
+        offsets = self._landing_offsets_m[side]
+        if not offsets:
+            return kinematic
+        along_m, across_m = np.mean(np.array(offsets), axis=0)
+        c, s = math.cos(kinematic.yaw_rad), math.sin(kinematic.yaw_rad)
+        return PlanarPose(kinematic.x_m + c * along_m - s * across_m, kinematic.y_m + s * along_m + c * across_m, kinematic.yaw_rad)
 
     def observe(self, stance_observation: PlanarPose, observation_stamp_ns: int) -> bool:
         """Fold in one sighting of the stance sole (a frame's), unless it predates the landing.
@@ -213,6 +250,13 @@ class BaseEstimator:
         while self.averaging_ns is not None and self._sightings and self._sightings[0][0] < newest_ns - self.averaging_ns:
             self._sightings.popleft()
         self._count += 1
+        if self._kinematic_seed is not None:
+            # the first sighting since the landing: how far off the kinematics put this foot
+            k = self._kinematic_seed
+            dx, dy = o.x_m - k.x_m, o.y_m - k.y_m
+            c, s = math.cos(k.yaw_rad), math.sin(k.yaw_rad)
+            self._landing_offsets_m[self._stance].append((c * dx + s * dy, c * dy - s * dx))
+            self._kinematic_seed = None
         self._last_seen_ns = max(self._last_seen_ns, captured_ns)
         self._seen_since_update = True
         return True
