@@ -100,6 +100,10 @@ def test_a_hot_robot_has_weaker_joints_reports_them_and_refuses_to_start(tmp_pat
     with pytest.raises(HotJointError, match=r"is hot \(75 deg C, state 1\); let the robot rest"):
         robot.start_up()
     assert robot.info().temperature_states["LKneePitch"] == 1
+    # cooled down, it starts with its full current limits
+    robot.set_motor_temperatures(40.0)
+    assert robot.start_up()[0] == "joint temperatures: all regular (hottest HeadYaw 40 deg C)"
+    assert robot.torque_limits_nm()[joint_index("LHipRoll")] == pytest.approx(3.348)
 
 
 def test_run_trial_refuses_a_hot_physics_robot(tmp_path):
