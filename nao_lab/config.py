@@ -314,7 +314,7 @@ class PoseEffect(_Strict):
     """camera.effects.pose: the camera knocked at at_s, or drifting from it (see PoseChange)."""
 
     kind: Literal["knock", "drift"] = PoseChange.kind
-    at_s: float = Field(PoseChange.at_s, ge=0.0)
+    at_s: float | None = Field(PoseChange.at_s, ge=0.0)  # None: a knock at 10 s, a drift from the start
     translation_mm: tuple[float, float, float] = PoseChange.translation_mm
     rotation_mrad: tuple[float, float, float] = PoseChange.rotation_mrad
     rate_mm_s: float = PoseChange.rate_mm_s

@@ -179,6 +179,10 @@ class FrameFaults:
         return None
 
 
+#: When a knock comes unless told [s]: in a trial's walk, after its start-up.
+KNOCK_AT_S = 10.0
+
+
 @dataclass(frozen=True)
 class PoseChange:
     """The camera moved on its stand: a sudden knock, or a slow drift (the head creeping).
@@ -187,7 +191,7 @@ class PoseChange:
 
     Attributes:
         kind: "knock" (the offset from ``at_s`` on) or "drift" (growing from ``at_s`` at the rates).
-        at_s: When, on the camera's clock [s].
+        at_s: When, on the camera's clock [s] (None: a knock at 10 s, a drift from the start).
         translation_mm: A knock's shift of the camera [mm].
         rotation_mrad: A knock's rotation of the camera, as a rotation vector [mrad].
         rate_mm_s: A drift's speed along ``direction`` [mm/s].
@@ -197,7 +201,7 @@ class PoseChange:
     """
 
     kind: Literal["knock", "drift"] = "knock"
-    at_s: float = 10.0
+    at_s: float | None = None
     translation_mm: tuple[float, float, float] = (5.0, 0.0, 0.0)
     rotation_mrad: tuple[float, float, float] = (0.0, 0.0, 2.0)
     rate_mm_s: float = 0.1
@@ -206,19 +210,28 @@ class PoseChange:
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        if self.at_s is not None and not self.at_s >= 0:
+            raise ValueError(f"at_s must be >= 0, got {self.at_s}")
         if self.kind not in ("knock", "drift"):
             raise ValueError(f"kind must be knock or drift, got {self.kind}")
         for name in ("direction", "axis"):
             if not np.linalg.norm(getattr(self, name)) > 0:
                 raise ValueError(f"{name} must not be zero")
 
+    @property
+    def start_s(self) -> float:
+        """When the camera starts to move, on its clock [s]."""
+        if self.at_s is not None:
+            return self.at_s
+        return KNOCK_AT_S if self.kind == "knock" else 0.0
+
     def offset(self, time_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(translation [mm], rotation vector [mrad]) of the camera at ``time_s``, in its own frame."""
-        if time_s < self.at_s:
+        if time_s < self.start_s:
             return np.zeros(3), np.zeros(3)
         if self.kind == "knock":
             return np.asarray(self.translation_mm, dtype=np.float64), np.asarray(self.rotation_mrad, dtype=np.float64)
-        elapsed_s = time_s - self.at_s
+        elapsed_s = time_s - self.start_s
         direction = np.asarray(self.direction, dtype=np.float64)
         axis = np.asarray(self.axis, dtype=np.float64)
         return self.rate_mm_s * elapsed_s * direction / np.linalg.norm(direction), self.rate_mrad_s * elapsed_s * axis / np.linalg.norm(axis)

@@ -270,7 +270,8 @@ def test_a_knock_moves_the_markers_projections_at_its_time(detector: TagDetector
 
 
 def test_a_drift_grows_with_time() -> None:
-    drift = PoseChange(kind="drift", at_s=0.0, rate_mm_s=1.0, direction=(1.0, 0.0, 0.0))
+    assert PoseChange(kind="drift").start_s == 0.0 and PoseChange().start_s == 10.0  # unless told: a drift from the start
+    drift = PoseChange(kind="drift", rate_mm_s=1.0, direction=(1.0, 0.0, 0.0))
     np.testing.assert_allclose(drift.offset(2.5)[0], (2.5, 0.0, 0.0))
     camera = _camera(WebcamEffects(pose=drift))
     state = world_state_from_soles((0.3, 0.06, 0.0), (0.3, -0.06, 0.0))
