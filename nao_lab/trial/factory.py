@@ -424,7 +424,7 @@ def _build_vision(
         camera = open_camera(source, fps=trial.camera_fps, folder_stamps=folder_stamps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
     tracker = trial_tracker(calibration, feet, method)
-    check = trial_camera_check(calibration, layout, tracker, check_hz, warn_px) if check_hz > 0 else None
+    check = trial_camera_check(calibration, layout, tracker.full_detector, check_hz, warn_px) if check_hz > 0 else None
     return InlineVision(camera, tracker, trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz, video_path, check)
 
 

@@ -46,6 +46,7 @@ from nao_lab.ipc import enlarge_pipe, keep_to_the_last_core, name_this_process, 
 from nao_lab.priorities import HELPER_NICE, PriorityPlan, favour_companions, favour_this_thread, yield_this_thread
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.camera_check import CameraCheck, CameraDrift
+from nao_lab.vision.detector import TagDetector
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
 from nao_lab.vision.video_recorder import VideoRecorder
 
@@ -267,14 +268,15 @@ def trial_tracker(calibration: Any, feet: Any, method: str = "plane") -> FootTra
     return FootTracker(calibration, feet, method=method, roi=TRIAL_ROI_TRACKING)
 
 
-def trial_camera_check(calibration: Any, layout: Any, tracker: FootTracker, rate_hz: float, warn_px: float) -> CameraCheck:
-    """The camera check of a trial's pipeline (inline or in the worker): the calibration's
-    markers in the tracker's full-frame detector, in the tracker's thread after each frame's feet."""
+def trial_camera_check(calibration: Any, layout: Any, detector: TagDetector, rate_hz: float, warn_px: float) -> CameraCheck:
+    """The camera check of a trial's pipeline: the calibration's markers in a whole frame, with
+    ``detector`` (inline: the tracker's full-frame one, after each frame's feet; in the worker:
+    the encoder thread's own)."""
     if layout is None:
         from nao_lab.vision.calibration import calibration_layout
 
         layout = calibration_layout(calibration, "")
-    return CameraCheck(calibration, layout, rate_hz, tracker.full_detector, suspect_px=warn_px)
+    return CameraCheck(calibration, layout, rate_hz, detector, suspect_px=warn_px)
 
 
 class InlineVision(VisionPipeline):
@@ -486,15 +488,19 @@ class _ImageEncoder:
     feedback, and a starved encoder lowers the live view's rate (only the newest waiting
     preview is kept) and drops the log's oldest waiting frames past :data:`LOG_IMAGE_BACKLOG`
     (counted, and said in the log). It sends on a pipe of its own: a send of the results never
-    waits for it."""
+    waits for it. The camera checks run here too, with their own detector (a whole frame costs
+    5-10 feet's crops: in the detection's thread it would hold up the next frame and raise the
+    capture lead of every frame); a starved encoder keeps only the newest waiting check."""
 
     def __init__(self, connection: multiprocessing.connection.Connection, quality: int):
         self._connection = connection
         self._quality = quality
-        self._waiting = {"image": deque(), "video": deque(), "preview": deque()}
-        self._limits = {"image": LOG_IMAGE_BACKLOG, "video": LOG_IMAGE_BACKLOG, "preview": 1}
+        self._waiting = {"image": deque(), "video": deque(), "check": deque(), "preview": deque()}
+        self._limits = {"image": LOG_IMAGE_BACKLOG, "video": LOG_IMAGE_BACKLOG, "check": 1, "preview": 1}
         #: The video every frame goes to (set before the first frame), or None.
         self.video: VideoRecorder | None = None
+        #: The camera check its "check" frames go to (set before the first frame), or None.
+        self.check: CameraCheck | None = None
         self._wake = threading.Condition()
         self._stopping = False
         self._started = threading.Event()
@@ -503,7 +509,8 @@ class _ImageEncoder:
         self._started.wait(5.0)  # its own priority set before the detection's sets it again
 
     def submit(self, kind: str, stamp_ns: int, image: Any) -> None:
-        """Encode ``image`` for ``kind`` ("image": the log, "video": the video, "preview": the live view)."""
+        """Encode ``image`` for ``kind`` ("image": the log, "video": the video, "check": the
+        camera check, "preview": the live view)."""
         with self._wake:
             waiting = self._waiting[kind]
             if len(waiting) >= self._limits[kind]:
@@ -516,7 +523,7 @@ class _ImageEncoder:
         with self._wake:
             while not self._stopping and not any(self._waiting.values()):
                 self._wake.wait()
-            for kind in ("image", "video", "preview"):  # the log's first: what is lost there is lost for good
+            for kind in ("image", "video", "check", "preview"):  # the log's first: what is lost there is lost for good
                 if self._waiting[kind]:
                     return (kind, *self._waiting[kind].popleft())
             return None  # stopping, and nothing left
@@ -528,6 +535,9 @@ class _ImageEncoder:
             kind, stamp_ns, image = item
             if kind == "video":
                 self.video.write(stamp_ns, image)
+                continue
+            if kind == "check":
+                send_quietly(self._connection, ("drift", self.check.measure(image, stamp_ns)))
                 continue
             jpeg = _Encoding.encode(kind, image, self._quality)
             if jpeg is not None:
@@ -603,7 +613,7 @@ def _worker(
     priority = _favour_vision(spec.priorities)
     camera = None
     tracker = None
-    check: CameraCheck | None = None
+    check_detector: TagDetector | None = None
     images = _Encoding(spec.image_log_rate_hz, spec.preview_rate_hz)
     lag = _Lag(spec.fps)
     now_ns = spec.clock.now_ns if spec.clock is not None else None
@@ -623,14 +633,15 @@ def _worker(
             encoder.submit(kind, frame.stamp_ns, frame.image)
         if encoder.video is not None:  # every frame, after its result, written in the encoder's thread
             encoder.submit("video", frame.stamp_ns, frame.image)
-        if check is not None and check.due(frame.stamp_ns):  # after the result too: a check never delays the feet
-            send_quietly(connection, ("drift", check.measure(frame.image, frame.stamp_ns)))
+        if encoder.check is not None and encoder.check.due(frame.stamp_ns):  # in the encoder's thread: a check never delays the feet
+            encoder.submit("check", frame.stamp_ns, frame.image)
 
     try:
         camera = _open_worker_camera(spec)
         tracker = trial_tracker(spec.calibration, spec.feet, spec.method)
         if spec.camera_check_hz > 0:
-            check = trial_camera_check(spec.calibration, spec.layout, tracker, spec.camera_check_hz, spec.camera_moved_warn_px)
+            check_detector = TagDetector(quad_decimate=2.0, nthreads=1)  # the encoder's own: detectors are not shared between threads
+            encoder.check = trial_camera_check(spec.calibration, spec.layout, check_detector, spec.camera_check_hz, spec.camera_moved_warn_px)
         fps = float(getattr(camera, "fps", spec.fps) or spec.fps)
         if spec.video_path:
             encoder.video = VideoRecorder(spec.video_path, fps, camera.image_size)
@@ -666,7 +677,7 @@ def _worker(
         send_quietly(connection, ("error", str(error) if isinstance(error, CameraError) else f"{type(error).__name__}: {error}"))
     finally:
         encoder.close()
-        for part in (tracker, camera):
+        for part in (tracker, camera, check_detector):
             if part is not None:
                 part.close()
 
@@ -782,8 +793,6 @@ class ProcessVision(VisionPipeline):
                     if not self.driven:
                         self.frames_captured = max(self.frames_captured, int(reply[2]))
                     self._in_flight = False
-                elif kind == "drift":
-                    batch.drifts.append(reply[1])
                 elif kind == "end":
                     self._ended = batch.ended = True
                     self._in_flight = False
@@ -796,7 +805,9 @@ class ProcessVision(VisionPipeline):
                     batch.images.append((reply[1], reply[2]))
                 elif reply[0] == "preview":
                     batch.previews.append((reply[1], reply[2]))
-                elif reply[0] == "dropped":
+                elif reply[0] == "drift":
+                    batch.drifts.append(reply[1])
+                elif reply[0] == "dropped" and reply[1] in self.images_dropped:
                     self.images_dropped[reply[1]] += 1
         except (EOFError, OSError):
             raise CameraError(self._death_message()) from None

@@ -44,9 +44,11 @@ def _run(tmp_path, duration_s: float, knock_m: float | None = None, knock_at_s: 
     The result, the log's path, the parts and the clock's instant of the knock [ns]."""
     parts = build_trial(load_config(), duration_s=duration_s, realtime=False)
     knocked_ns: list[int] = []
+    parts.degraded = []  # what the progress line and the dashboard said, tick by tick
     moved = _moved(parts.vision.camera, (knock_m, 0.0, 0.0)) if knock_m is not None else None  # drawn before the trial
 
     def knock(status) -> None:
+        parts.degraded.append(status.degraded)
         if moved is not None and not knocked_ns and status.t_s >= knock_at_s:
             parts.vision.camera = moved
             knocked_ns.append(parts.runner.clock.now_ns())
@@ -107,7 +109,7 @@ def test_a_camera_knocked_by_5_mm_stops_the_trial_within_2_s_standing(tmp_path, 
 
 
 def test_a_smaller_drift_warns_once_and_the_trial_completes(tmp_path):
-    result, path, _, knocked_ns = _run(tmp_path, 5.0, knock_m=0.003)
+    result, path, parts, knocked_ns = _run(tmp_path, 5.0, knock_m=0.003)
     assert result.abort is None and result.stop.standing
     check = result.metrics["camera_check"]
     assert check["warnings"] == 1
@@ -115,6 +117,9 @@ def test_a_smaller_drift_warns_once_and_the_trial_completes(tmp_path):
     assert len(warnings) == 1 and (warnings[0][0] - knocked_ns) * 1e-9 <= 2.0
     assert "3.0 mm" in warnings[0][1] or "2.9 mm" in warnings[0][1] or "3.1 mm" in warnings[0][1]
     assert check["drift_mm_max"] < load_config().config.vision.camera_moved_abort_mm
+    # the progress line and the dashboard's DEGRADED badge say it from the warning on
+    said = [reasons for reasons in parts.degraded if any(r.startswith("camera moved?") for r in reasons)]
+    assert said and "2.3 px (3.0 mm)" in said[-1][-1] and not any(parts.degraded[:50])
 
 
 @pytest.mark.slow
@@ -195,3 +200,17 @@ def test_a_live_trials_worker_checks_the_camera_after_the_feet(tmp_path):
     assert result.abort is None and check["checks"] >= 3 and check["warnings"] == 0
     assert check["drift_px_max"] < 0.25 * load_config().config.vision.camera_moved_warn_px
     assert result.metrics["frames_processed"] >= 0.9 * result.metrics["frames_captured"]
+
+
+@pytest.mark.slow
+def test_a_live_trials_camera_knocked_by_its_pose_effect_stops_it_standing(tmp_path):
+    """The synthetic camera's own knock (camera.effects.pose) in the vision worker: the worker's
+    check sees it and the loop stops the trial within 2 s, standing."""
+    (tmp_path / "knock.yaml").write_text("camera:\n  effects:\n    pose: {kind: knock, at_s: 2.0, translation_mm: [5, 0, 0], rotation_mrad: [0, 0, 0]}\n")
+    parts = build_trial(load_config(tmp_path / "knock.yaml"), duration_s=6.0, realtime=True)
+    with parts.robot, parts.vision:
+        result = parts.runner.run()
+    assert result.abort is not None and result.abort.reason == "camera_moved", result.abort
+    assert result.times_s[-1] <= 2.0 + 2.0  # the knock on the camera's clock is ~2 frames behind the trial's
+    assert result.stop.standing
+    assert_stands(parts.robot.world_state())
