@@ -12,6 +12,10 @@ Only the feet move, so the floor and its markers are rendered (and blurred) once
 cached background with each foot's plate and tag drawn into a small crop around the foot, the
 crop blurred, and exposure gain plus sensor noise applied in one OpenCV pass. That is the same
 image, pixel for pixel, as drawing and blurring the whole frame (``render(..., full_frame=True)``).
+
+A webcam's faults (motion blur, rolling shutter, MJPEG, auto-exposure steps, dropped or repeated
+frames, a knocked or drifting camera) are options on top, all off by default
+(:mod:`nao_lab.vision.webcam_effects`, config ``camera.effects``).
 """
 
 from __future__ import annotations
@@ -445,6 +449,7 @@ class SyntheticCamera(Camera):
             at_instant = []
             for foot, now, previous, drawing in moving:
                 sole = extrapolated_transform(now, previous, interval_s, float(dt_s))
+                # no occluder drawn here (so no random draw): the frame's own is reused below
                 moved = self._foot_drawing(foot, sole, sole @ foot.transform_tag_to_sole, None, np.random.default_rng(0))
                 if moved is not None:
                     # the occluder is in the scene, not on the foot: it stays where the frame has it
