@@ -88,6 +88,7 @@ vision:                        # null or left out: the shipped default (syntheti
   camera_check_hz: 1.0         # the calibration's floor markers re-detected in a whole frame this often mid-trial (0: never)
   camera_moved_warn_px: 2.0    # their drift from the calibration's projection that warns (a static camera: ~0.1 px)
   camera_moved_abort_mm: 4.0   # ... and its floor equivalent that stops the trial (camera_moved): what the feet are off by
+  recalibrate_live: false      # true: past that, re-solve the camera pose from the markers and go on (logged) instead
 camera:                        # the synthetic camera's webcam faults (nao_lab/vision/webcam_effects.py), seeded by the trial's seed
   effects:                     # each off (false); true: a typical webcam's setting; or a mapping of the effect's parameters
     motion_blur: false         # moving feet smeared over the exposure: {exposure_s: 0.0167 (1/60 s), samples: 5}

@@ -267,6 +267,9 @@ class VisionSection(_Strict):
     camera_check_hz: float = Field(1.0, ge=0.0, le=30.0)
     camera_moved_warn_px: float = Field(2.0, gt=0.0)
     camera_moved_abort_mm: float = Field(4.0, gt=0.0)
+    # past camera_moved_abort_mm, re-solve the camera pose from the markers and go on (logged)
+    # instead of stopping the trial
+    recalibrate_live: bool = False
 
 
 # The webcam's faults: defaults and meanings live with the effects (nao_lab.vision.webcam_effects).

@@ -485,8 +485,9 @@ ABORT_EVENT_PREFIX = "nao_lab.trial.abort."
 #: and a text that begins "camera ended:").
 CAMERA_ENDED_EVENT = "nao_lab.trial.camera_ended"
 #: The runner's events of the camera check (nao_lab.vision.camera_check): the markers' drift
-#: passed the warning (WARNING, once per episode), or came back under it (INFO); the first
-#: check of a trial (INFO) says what a static camera reads. Its stop is an abort (camera_moved).
+#: passed the warning (WARNING, once per episode), came back under it (INFO), or the pose was
+#: re-solved live (WARNING, vision.recalibrate_live); the first check of a trial (INFO) says
+#: what a static camera reads. Its stop is an abort (camera_moved).
 CAMERA_CHECK_EVENT = "nao_lab.trial.camera_check"
 
 

@@ -391,6 +391,7 @@ def _build_vision(
     ``checks``: the config's vision section (its camera check; None: no check)."""
     check_hz = checks.camera_check_hz if checks is not None else 0.0
     warn_px = checks.camera_moved_warn_px if checks is not None else math.inf
+    recalibrate_mm = checks.camera_moved_abort_mm if checks is not None and checks.recalibrate_live else None
     if clock.realtime:
         spec = VisionSpec(
             source,
@@ -411,6 +412,7 @@ def _build_vision(
             synthetic_effects=effects,
             camera_check_hz=check_hz,
             camera_moved_warn_px=warn_px,
+            camera_recalibrate_mm=recalibrate_mm,
         )
         return ProcessVision(spec)
     if source == SYNTHETIC:
@@ -424,7 +426,7 @@ def _build_vision(
         camera = open_camera(source, fps=trial.camera_fps, folder_stamps=folder_stamps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
     tracker = trial_tracker(calibration, feet, method)
-    check = trial_camera_check(calibration, layout, tracker.full_detector, check_hz, warn_px) if check_hz > 0 else None
+    check = trial_camera_check(calibration, layout, tracker.full_detector, check_hz, warn_px, recalibrate_mm) if check_hz > 0 else None
     return InlineVision(camera, tracker, trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz, video_path, check)
 
 

@@ -915,7 +915,8 @@ class TrialRunner:
                 continue
             if verdict.kind == "abort":
                 return Abort("camera_moved", verdict.message, now_ns)
-            self._event(now_ns, "WARNING" if verdict.kind == "warn" else "INFO", f"camera check: {verdict.message}", name=schemas.CAMERA_CHECK_EVENT)
+            level = "INFO" if verdict.kind == "clear" else "WARNING"  # a warning, or a calibration re-solved live
+            self._event(now_ns, level, f"camera check: {verdict.message}", name=schemas.CAMERA_CHECK_EVENT)
         return None
 
     def _camera_reasons(self) -> tuple[str, ...]:

@@ -21,8 +21,13 @@ A check that passes the warning threshold is checked again on the next frame (on
 full-frame search, not one per frame while it stays there), so that one odd detection never
 stops a trial: :class:`CameraMovedWatch` stops it only when two checks in a row agree.
 
-The measuring half (:class:`CameraCheck`) runs where the frames are: in the vision worker
-after a frame's foot result is sent, or inline in simulated time. The judging half
+With ``vision.recalibrate_live`` the check re-solves the camera's pose from the markers it
+found when two checks in a row pass the floor limit (the calibration's own intrinsics, the
+same fit as ``nao-lab calibrate``), and the feet are tracked through the new calibration from
+the next frame on: the trial goes on, and says so.
+
+The measuring half (:class:`CameraCheck`) runs where the frames are: in the vision worker's
+encoder thread (with a detector of its own), or inline in simulated time. The judging half
 (:class:`CameraMovedWatch`) runs in the control loop, which turns its verdict into a warning
 or a safe stop.
 """
@@ -32,12 +37,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from dataclasses import replace as dataclass_replace
 from typing import Any
 
 import numpy as np
 
-from nao_lab.vision.calibration import FloorCalibration
-from nao_lab.vision.detector import TagDetector
+from nao_lab.errors import CalibrationError
+from nao_lab.vision.calibration import DEFAULT_MAX_RMS_MM, FloorCalibration, calibrate_floor
+from nao_lab.vision.detector import TagDetection, TagDetector
+from nao_lab.vision.intrinsics import CameraIntrinsics
 from nao_lab.vision.layout import MarkerLayout
 
 #: Fewer markers than this seen in a check give no verdict: one marker's drift alone cannot be
@@ -61,6 +69,10 @@ class CameraDrift:
             view moved, as a shift of the floor.
         processing_ms: Detection and measurement time [ms].
         confirming: This check was made to confirm the previous one (it passed the warning).
+        recalibration: The calibration re-solved from this frame's markers (``recalibrate_live``
+            and a confirmed move), or None; the drift is the one measured before it.
+        camera_shift_in_world_mm: How far the re-solved camera is from the old one (x, y, z)
+            [mm] (None: not re-solved, or a calibration without a pose).
     """
 
     stamp_ns: int
@@ -71,6 +83,8 @@ class CameraDrift:
     shift_in_world_mm: tuple[float, float]
     processing_ms: float
     confirming: bool = False
+    recalibration: FloorCalibration | None = None
+    camera_shift_in_world_mm: tuple[float, float, float] | None = None
 
     @property
     def conclusive(self) -> bool:
@@ -101,6 +115,8 @@ class CameraCheck:
             warning threshold; inf: never).
         marker_ids: The markers to check (default: those the calibration was fitted to, else
             the layout's fit markers, as the checklist looks for).
+        recalibrate_mm: Re-solve the calibration when two checks in a row pass this floor drift
+            [mm] (None: never; ``vision.recalibrate_live`` sets the abort limit).
     """
 
     def __init__(
@@ -111,19 +127,26 @@ class CameraCheck:
         detector: TagDetector,
         suspect_px: float = math.inf,
         marker_ids: Any = None,
+        recalibrate_mm: float | None = None,
     ):
         ids = marker_ids if marker_ids is not None else (calibration.markers_used or [m.tag_id for m in layout.markers])
-        self.calibration = calibration
+        self.layout = layout
         self.detector = detector
         self.suspect_px = float(suspect_px)
+        self.recalibrate_mm = recalibrate_mm
         self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
         known = layout.tag_ids
         self._ids = tuple(sorted(int(i) for i in ids if int(i) in known))
-        # where the calibration puts each marker: its corners' floor points and pixels, once
         self._corners_in_world_m = {i: layout.marker(i).corners_in_world()[:, :2] for i in self._ids}
-        self._corners_px = {i: calibration.world_to_image(layout.marker(i).corners_in_world()) for i in self._ids}
+        self._adopt(calibration)
         self._next_ns: int | None = None
         self._confirm_next = False
+        self._previous_beyond = False  # the last conclusive check passed recalibrate_mm
+
+    def _adopt(self, calibration: FloorCalibration) -> None:
+        """Measure against ``calibration`` from now on (where it puts each marker's corners, once)."""
+        self.calibration = calibration
+        self._corners_px = {i: calibration.world_to_image(self.layout.marker(i).corners_in_world()) for i in self._ids}
 
     @property
     def enabled(self) -> bool:
@@ -169,7 +192,47 @@ class CameraCheck:
             shift_mm = (math.nan, math.nan)
         # one extra check to confirm a suspect one, never a chain of them
         self._confirm_next = not confirming and drift_px > self.suspect_px
-        return CameraDrift(int(stamp_ns), tuple(sorted(seen)), len(self._ids), drift_px, drift_mm, shift_mm, (time.perf_counter() - began) * 1e3, confirming)
+        recalibration, camera_shift_mm = None, None
+        if self.recalibrate_mm is not None and math.isfinite(drift_mm):
+            beyond = drift_mm > self.recalibrate_mm
+            if beyond and self._previous_beyond:  # confirmed, as the watch would stop the trial
+                recalibration, camera_shift_mm = self._resolve(detections, stamp_ns)
+            self._previous_beyond = beyond and recalibration is None
+        return CameraDrift(
+            int(stamp_ns),
+            tuple(sorted(seen)),
+            len(self._ids),
+            drift_px,
+            drift_mm,
+            shift_mm,
+            (time.perf_counter() - began) * 1e3,
+            confirming,
+            recalibration,
+            camera_shift_mm,
+        )
+
+    def _resolve(self, detections: list[TagDetection], stamp_ns: int) -> tuple[FloorCalibration | None, tuple[float, float, float] | None]:
+        """The calibration re-solved from ``detections`` with the old one's intrinsics (None
+        when the markers do not fit: then the trial stops), adopted for the next checks; and
+        how far the camera moved [mm]."""
+        old = self.calibration
+        intrinsics = None
+        if old.has_pose:
+            assert old.camera_matrix is not None and old.dist_coeffs is not None
+            intrinsics = CameraIntrinsics(old.camera_matrix, old.dist_coeffs, tuple(old.image_size))
+        try:
+            new = calibrate_floor(
+                detections, self.layout, tuple(old.image_size), intrinsics, DEFAULT_MAX_RMS_MM, source=f"re-calibrated live from the frame of {stamp_ns} ns"
+            )
+        except CalibrationError:
+            return None, None
+        new = dataclass_replace(new, intrinsics_estimated=old.intrinsics_estimated)
+        self._adopt(new)
+        before, after = old.camera_position_in_world_m, new.camera_position_in_world_m
+        if before is None or after is None:
+            return new, None
+        shift = 1e3 * (after - before)
+        return new, (float(shift[0]), float(shift[1]), float(shift[2]))
 
 
 @dataclass(frozen=True)
@@ -178,7 +241,8 @@ class CameraVerdict:
 
     Attributes:
         kind: "warn" (the drift passed the warning: once per episode), "clear" (back under
-            it), or "abort" (two checks in a row beyond the floor limit).
+            it), "abort" (two checks in a row beyond the floor limit), or "recalibrated" (the
+            same, with ``recalibrate_live``: the pose was re-solved and the trial goes on).
         message: What was measured and what to do.
     """
 
@@ -200,6 +264,7 @@ class CameraMovedWatch:
         self.abort_mm = float(abort_mm)
         self.warned = False
         self.warnings = 0
+        self.recalibrations = 0
         self.checks: list[CameraDrift] = []
         self._beyond_abort = False
 
@@ -208,6 +273,16 @@ class CameraMovedWatch:
         self.checks.append(drift)
         if not drift.conclusive:
             return None  # too few markers: neither a move nor its end
+        if drift.recalibration is not None:
+            self.warned = self._beyond_abort = False  # measured against the new calibration from here
+            self.recalibrations += 1
+            moved = drift.camera_shift_in_world_mm
+            where = "" if moved is None else f"; the camera moved by ({moved[0]:+.1f}, {moved[1]:+.1f}, {moved[2]:+.1f}) mm"
+            return CameraVerdict(
+                "recalibrated",
+                f"the camera moved: {drift.describe()}; re-calibrated live from {len(drift.recalibration.markers_used)} markers, "
+                f"residual {drift.recalibration.rms_mm:.2f} mm RMS{where}; the trial goes on (recalibrate_live)",
+            )
         beyond_abort = drift.drift_mm > self.abort_mm
         confirmed, self._beyond_abort = beyond_abort and self._beyond_abort, beyond_abort
         if confirmed:
@@ -250,6 +325,7 @@ class CameraMovedWatch:
             "drift_mm_median": rounded(mm, np.median),
             "drift_mm_max": rounded(mm, np.max),
             "warnings": self.warnings,
+            "recalibrations": self.recalibrations,
             "warn_px": self.warn_px,
             "abort_mm": self.abort_mm,
         }

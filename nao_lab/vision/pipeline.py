@@ -268,7 +268,9 @@ def trial_tracker(calibration: Any, feet: Any, method: str = "plane") -> FootTra
     return FootTracker(calibration, feet, method=method, roi=TRIAL_ROI_TRACKING)
 
 
-def trial_camera_check(calibration: Any, layout: Any, detector: TagDetector, rate_hz: float, warn_px: float) -> CameraCheck:
+def trial_camera_check(
+    calibration: Any, layout: Any, detector: TagDetector, rate_hz: float, warn_px: float, recalibrate_mm: float | None = None
+) -> CameraCheck:
     """The camera check of a trial's pipeline: the calibration's markers in a whole frame, with
     ``detector`` (inline: the tracker's full-frame one, after each frame's feet; in the worker:
     the encoder thread's own)."""
@@ -276,7 +278,7 @@ def trial_camera_check(calibration: Any, layout: Any, detector: TagDetector, rat
         from nao_lab.vision.calibration import calibration_layout
 
         layout = calibration_layout(calibration, "")
-    return CameraCheck(calibration, layout, rate_hz, detector, suspect_px=warn_px)
+    return CameraCheck(calibration, layout, rate_hz, detector, suspect_px=warn_px, recalibrate_mm=recalibrate_mm)
 
 
 class InlineVision(VisionPipeline):
@@ -363,7 +365,10 @@ class InlineVision(VisionPipeline):
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
         if self.camera_check is not None and self.camera_check.due(frame.stamp_ns):
-            self._batch.drifts.append(self.camera_check.measure(frame.image, frame.stamp_ns))
+            drift = self.camera_check.measure(frame.image, frame.stamp_ns)
+            self._batch.drifts.append(drift)
+            if drift.recalibration is not None:  # recalibrate_live: the next frame's feet through the new pose
+                self.tracker.calibration = drift.recalibration
         for kind in self._images.due(frame.stamp_ns):
             if self._helper is not None:  # the frame is never drawn on again: encode it on the other core
                 self._encoding.append((kind, frame.stamp_ns, self._helper.submit(_Encoding.encode, kind, frame.image, self.jpeg_quality)))
@@ -435,6 +440,8 @@ class VisionSpec:
         camera_check_hz: Camera checks per second, after a frame's result is sent [Hz] (0: none;
             see :mod:`nao_lab.vision.camera_check`).
         camera_moved_warn_px: A check past this drift is confirmed on the next frame [px].
+        camera_recalibrate_mm: Re-solve the calibration past this confirmed floor drift [mm]
+            (``vision.recalibrate_live``; None: never).
         synthetic_effects: The synthetic camera's effects (None: its defaults).
     """
 
@@ -455,6 +462,7 @@ class VisionSpec:
     video_path: str | None = None
     camera_check_hz: float = 0.0
     camera_moved_warn_px: float = float("inf")
+    camera_recalibrate_mm: float | None = None
     synthetic_effects: Any = None
 
 
@@ -501,6 +509,8 @@ class _ImageEncoder:
         self.video: VideoRecorder | None = None
         #: The camera check its "check" frames go to (set before the first frame), or None.
         self.check: CameraCheck | None = None
+        #: A calibration the check re-solved, for the detection's thread to take up, or None.
+        self.recalibration: Any = None
         self._wake = threading.Condition()
         self._stopping = False
         self._started = threading.Event()
@@ -537,7 +547,10 @@ class _ImageEncoder:
                 self.video.write(stamp_ns, image)
                 continue
             if kind == "check":
-                send_quietly(self._connection, ("drift", self.check.measure(image, stamp_ns)))
+                drift = self.check.measure(image, stamp_ns)
+                if drift.recalibration is not None:
+                    self.recalibration = drift.recalibration  # taken up by the next frame (one assignment: no lock)
+                send_quietly(self._connection, ("drift", drift))
                 continue
             jpeg = _Encoding.encode(kind, image, self._quality)
             if jpeg is not None:
@@ -619,6 +632,8 @@ def _worker(
     now_ns = spec.clock.now_ns if spec.clock is not None else None
 
     def finish(frame: Frame, dropped: int = 0) -> None:
+        if encoder.recalibration is not None:  # recalibrate_live: this frame's feet through the re-solved pose
+            tracker.calibration, encoder.recalibration = encoder.recalibration, None
         result = _process(tracker, frame)
         ready_ns = now_ns() if now_ns is not None else None
         result = dataclasses.replace(result, ready_ns=ready_ns, roi_only=tracker.roi_only)
@@ -641,7 +656,9 @@ def _worker(
         tracker = trial_tracker(spec.calibration, spec.feet, spec.method)
         if spec.camera_check_hz > 0:
             check_detector = TagDetector(quad_decimate=2.0, nthreads=1)  # the encoder's own: detectors are not shared between threads
-            encoder.check = trial_camera_check(spec.calibration, spec.layout, check_detector, spec.camera_check_hz, spec.camera_moved_warn_px)
+            encoder.check = trial_camera_check(
+                spec.calibration, spec.layout, check_detector, spec.camera_check_hz, spec.camera_moved_warn_px, spec.camera_recalibrate_mm
+            )
         fps = float(getattr(camera, "fps", spec.fps) or spec.fps)
         if spec.video_path:
             encoder.video = VideoRecorder(spec.video_path, fps, camera.image_size)

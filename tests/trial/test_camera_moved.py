@@ -39,10 +39,13 @@ def _moved(camera: SyntheticCamera, offset_in_world_m: tuple[float, float, float
     return SyntheticCamera(camera.world, camera=pose, layout=camera.layout, feet=camera.feet, effects=camera.effects, seed=camera.seed)
 
 
-def _run(tmp_path, duration_s: float, knock_m: float | None = None, knock_at_s: float = KNOCK_AT_S):
+def _run(tmp_path, duration_s: float, knock_m: float | None = None, knock_at_s: float = KNOCK_AT_S, config: str | None = None):
     """A trial, its camera knocked sideways by ``knock_m`` at ``knock_at_s`` (None: never).
-    The result, the log's path, the parts and the clock's instant of the knock [ns]."""
-    parts = build_trial(load_config(), duration_s=duration_s, realtime=False)
+    The result, the log's path, the parts and the clock's instant of the knock [ns]. ``config``:
+    the text of a config file (None: the shipped one)."""
+    if config is not None:
+        (tmp_path / "config.yaml").write_text(config)
+    parts = build_trial(load_config(tmp_path / "config.yaml" if config is not None else None), duration_s=duration_s, realtime=False)
     knocked_ns: list[int] = []
     parts.degraded = []  # what the progress line and the dashboard said, tick by tick
     moved = _moved(parts.vision.camera, (knock_m, 0.0, 0.0)) if knock_m is not None else None  # drawn before the trial
@@ -120,6 +123,24 @@ def test_a_smaller_drift_warns_once_and_the_trial_completes(tmp_path):
     # the progress line and the dashboard's DEGRADED badge say it from the warning on
     said = [reasons for reasons in parts.degraded if any(r.startswith("camera moved?") for r in reasons)]
     assert said and "2.3 px (3.0 mm)" in said[-1][-1] and not any(parts.degraded[:50])
+
+
+def test_with_recalibrate_live_a_knocked_camera_is_re_solved_and_the_trial_goes_on(tmp_path):
+    result, path, parts, knocked_ns = _run(tmp_path, 5.0, knock_m=0.005, config="vision: {recalibrate_live: true}\n")
+    assert result.abort is None and result.stop.standing
+    check = result.metrics["camera_check"]
+    assert check["recalibrations"] == 1
+    warnings = [(stamp, text) for stamp, level, text in _check_events(path) if level == _level("WARNING")]
+    stamp_ns, text = warnings[-1]
+    assert "re-calibrated live" in text and (stamp_ns - knocked_ns) * 1e-9 <= 2.0
+    resolved = next(d for d in parts.runner.camera_watch.checks if d.recalibration is not None)
+    assert np.allclose(resolved.camera_shift_in_world_mm, (5.0, 0.0, 0.0), atol=0.5), resolved.camera_shift_in_world_mm
+    # the feet through the new pose: the checks after it read a static camera again, and the
+    # estimate stays as good as a static camera's (3.5 mm RMS)
+    after = [d for d in parts.runner.camera_watch.checks if d.stamp_ns > stamp_ns]
+    assert after and max(d.drift_px for d in after) < 0.25
+    assert parts.vision.tracker.calibration is not parts.calibration
+    assert result.metrics["rms_estimate_error_m"] < 0.005
 
 
 @pytest.mark.slow
