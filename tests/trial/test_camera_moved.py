@@ -224,14 +224,24 @@ def test_a_live_trials_worker_checks_the_camera_after_the_feet(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_live_trials_camera_knocked_by_its_pose_effect_stops_it_standing(tmp_path):
-    """The synthetic camera's own knock (camera.effects.pose) in the vision worker: the worker's
-    check sees it and the loop stops the trial within 2 s, standing."""
-    (tmp_path / "knock.yaml").write_text("camera:\n  effects:\n    pose: {kind: knock, at_s: 2.0, translation_mm: [5, 0, 0], rotation_mrad: [0, 0, 0]}\n")
-    parts = build_trial(load_config(tmp_path / "knock.yaml"), duration_s=6.0, realtime=True)
+@pytest.mark.parametrize("recalibrate_live", [False, True])
+def test_a_live_trials_camera_knocked_by_its_pose_effect_stops_it_standing(tmp_path, recalibrate_live):
+    """The synthetic camera's own knock (camera.effects.pose) in the vision worker: the check in
+    its encoder thread sees it, and the loop stops the trial within 2 s, standing; with
+    recalibrate_live the worker's tracker takes up the re-solved pose and the trial goes on."""
+    (tmp_path / "knock.yaml").write_text(
+        f"vision: {{recalibrate_live: {str(recalibrate_live).lower()}}}\n"
+        "camera:\n  effects:\n    pose: {kind: knock, at_s: 2.0, translation_mm: [5, 0, 0], rotation_mrad: [0, 0, 0]}\n"
+    )
+    parts = build_trial(load_config(tmp_path / "knock.yaml"), duration_s=5.0, realtime=True)
     with parts.robot, parts.vision:
         result = parts.runner.run()
-    assert result.abort is not None and result.abort.reason == "camera_moved", result.abort
-    assert result.times_s[-1] <= 2.0 + 2.0  # the knock on the camera's clock is ~2 frames behind the trial's
     assert result.stop.standing
     assert_stands(parts.robot.world_state())
+    if recalibrate_live:
+        assert result.abort is None and result.metrics["camera_check"]["recalibrations"] == 1
+        after = parts.runner.camera_watch.checks[-1]
+        assert after.drift_px < 0.25 and result.metrics["rms_estimate_error_m"] < 0.005
+        return
+    assert result.abort is not None and result.abort.reason == "camera_moved", result.abort
+    assert result.times_s[-1] <= 2.0 + 2.0  # the knock on the camera's clock is ~2 frames behind the trial's
