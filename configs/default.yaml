@@ -56,6 +56,8 @@ trial:                         # nao-lab run-trial
   live_view_fps: 10            # camera frames per second for the dashboard (a logged frame serves both)
   jpeg_quality: 80
   tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over
+  landing_offset_steps: 16     # a landing's pose until seen: kinematics plus the side's mean offset over 16 landings
+  landing_settle_s: 0.02       # frames this soon after a judged landing show the foot still in the air
   tip_deadband_deg: null       # torso tilt (inertial unit) beyond the kinematics' that tips the stance sole in the estimate (null: the sole is flat; 2 suits a unit known to 1 deg)
   tag_lost_timeout_s: 2.0      # ... and after this long the trial makes a safe stop
   max_abs_x_error_m: 0.10      # safety envelope: abort when |x_b - x_d| exceeds this (closed loop only)

@@ -168,6 +168,11 @@ class TrialSection(_Strict):
     live_view_fps: float = Field(10.0, ge=0.0, le=30.0)
     jpeg_quality: int = Field(80, ge=10, le=100)
     tag_hold_s: float = Field(0.2, ge=0.0)
+    # a landing foot's pose until the camera sees it: the kinematics plus the side's mean
+    # offset (first sighting less kinematics) over this many landings (0: the kinematics alone)
+    landing_offset_steps: int = Field(16, ge=0, le=1000)
+    # frames captured this soon after a judged landing show the foot still in the air [s]
+    landing_settle_s: float = Field(0.02, ge=0.0, le=0.5)
     # the inertial unit's torso tilt beyond the kinematics' that tips the stance sole in the
     # base estimate (null, the default: the sole is taken flat; a bias of the unit's beyond
     # the band is taken for a tip, so it is for a unit known to within it)

@@ -353,6 +353,8 @@ def build_feedback(loaded: LoadedConfig, open_loop: bool, rate_hz: float, start_
         hold_s=cfg.trial.tag_hold_s,
         start_ns=start_ns,
         tilt_deadband_rad=loaded.tip_deadband_rad,
+        landing_offset_steps=cfg.trial.landing_offset_steps,
+        landing_settle_s=cfg.trial.landing_settle_s,
     )
     return Feedback(controller, estimator)
 

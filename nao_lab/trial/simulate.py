@@ -176,7 +176,13 @@ def run_simulation(
         robot = kinematic_mock_at_start(loaded, clock, seed)
     controller = PositionController(planner_model, gait, xd, controller_config, gait.stance, stance_pose0, joints0)
     estimator = BaseEstimator(
-        NaoModel(params), gait.stance, PlanarPose(*planar_pose(stance_pose0)), start_ns=clock.now_ns(), tilt_deadband_rad=loaded.tip_deadband_rad
+        NaoModel(params),
+        gait.stance,
+        PlanarPose(*planar_pose(stance_pose0)),
+        start_ns=clock.now_ns(),
+        tilt_deadband_rad=loaded.tip_deadband_rad,
+        landing_offset_steps=cfg.trial.landing_offset_steps,
+        landing_settle_s=cfg.trial.landing_settle_s,
     )
     observer = NoisyTruthFootObserver(cfg.simulate.foot_estimate_sigma_m, math.radians(cfg.simulate.foot_estimate_yaw_sigma_deg), seed + 1)
     camera = DelayedFootCamera(robot, observer, int(round(1e9 / cfg.trial.camera_fps)), int(round(camera_delay_s * 1e9)), clock.now_ns())

@@ -9,8 +9,6 @@ first and well below the second.
 
 from __future__ import annotations
 
-import functools
-
 import pytest
 
 from nao_lab.config import LoadedConfig
@@ -32,10 +30,10 @@ def test_the_ideal_mock_tracks_x_d_within_the_bound(ideal_config):
     assert m["rms_x_error_m"] <= RMS_X_BOUND_M
 
 
-def test_without_the_landing_prediction_the_delayed_camera_costs_the_bound(ideal_config, monkeypatch):
+def test_without_the_landing_prediction_the_delayed_camera_costs_the_bound(ideal_config):
     # the camera shows where a step really ended 50-80 ms after its landing: without the
     # learned landing offset the robot walks by the kinematics' error for 3-4 ticks a step
-    plain = functools.partial(simulate.BaseEstimator, landing_offset_steps=0, landing_settle_s=0.0)
-    monkeypatch.setattr(simulate, "BaseEstimator", plain)
-    m = simulate.run_simulation(ideal_config, DURATION_S, seed=0).metrics
+    trial = ideal_config.config.trial.model_copy(update={"landing_offset_steps": 0, "landing_settle_s": 0.0})
+    plain = LoadedConfig(ideal_config.path, ideal_config.config.model_copy(update={"trial": trial}), ideal_config.gait, ideal_config.xd)
+    m = simulate.run_simulation(plain, DURATION_S, seed=0).metrics
     assert m["rms_x_error_m"] > RMS_X_BOUND_M
