@@ -47,6 +47,7 @@ from nao_lab.vision.calibration import DEFAULT_MAX_RMS_MM, FloorCalibration, cal
 from nao_lab.vision.detector import TagDetection, TagDetector
 from nao_lab.vision.intrinsics import CameraIntrinsics
 from nao_lab.vision.layout import MarkerLayout
+from nao_lab.vision.rate_schedule import RateSchedule
 
 #: Fewer markers than this seen in a check give no verdict: one marker's drift alone cannot be
 #: told from a marker that was moved (or a misdetection).
@@ -134,12 +135,11 @@ class CameraCheck:
         self.detector = detector
         self.suspect_px = float(suspect_px)
         self.recalibrate_mm = recalibrate_mm
-        self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
+        self._schedule = RateSchedule(rate_hz)
         known = layout.tag_ids
         self._ids = tuple(sorted(int(i) for i in ids if int(i) in known))
         self._corners_in_world_m = {i: layout.marker(i).corners_in_world()[:, :2] for i in self._ids}
         self._adopt(calibration)
-        self._next_ns: int | None = None
         self._confirm_next = False
         self._previous_beyond = False  # the last conclusive check passed recalibrate_mm
 
@@ -147,6 +147,11 @@ class CameraCheck:
         """Measure against ``calibration`` from now on (where it puts each marker's corners, once)."""
         self.calibration = calibration
         self._corners_px = {i: calibration.world_to_image(self.layout.marker(i).corners_in_world()) for i in self._ids}
+
+    @property
+    def period_ns(self) -> int:
+        """Time between checks [ns] (0: none)."""
+        return self._schedule.period_ns
 
     @property
     def enabled(self) -> bool:
@@ -160,12 +165,7 @@ class CameraCheck:
             return False
         if self._confirm_next:
             return True
-        if self._next_ns is None:
-            self._next_ns = stamp_ns
-        if stamp_ns < self._next_ns:
-            return False
-        self._next_ns += self.period_ns * ((stamp_ns - self._next_ns) // self.period_ns + 1)
-        return True
+        return self._schedule.due(stamp_ns)
 
     def measure(self, image: np.ndarray, stamp_ns: int) -> CameraDrift:
         """Detect the markers in ``image`` (a whole frame) and measure their drift."""

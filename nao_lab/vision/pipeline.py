@@ -48,6 +48,7 @@ from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.camera_check import CameraCheck, CameraDrift
 from nao_lab.vision.detector import TagDetector
 from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTracking
+from nao_lab.vision.rate_schedule import RateSchedule
 from nao_lab.vision.video_recorder import VideoRecorder
 
 #: Width of the live view's frames [px] (the log keeps the camera's own).
@@ -137,26 +138,6 @@ def _survey(tracker: FootTracker, image: Any) -> TagSurvey:
     return TagSurvey(tuple(found), (time.perf_counter() - began) * 1e3)
 
 
-class _ImageSchedule:
-    """Which frames are encoded: the first at or after each 1/rate instant."""
-
-    def __init__(self, rate_hz: float):
-        self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
-        self._next_ns: int | None = None
-
-    def due(self, stamp_ns: int) -> bool:
-        if self.period_ns <= 0:
-            return False
-        if self._next_ns is None:
-            self._next_ns = stamp_ns
-        if stamp_ns < self._next_ns:
-            return False
-        # the next instant of the grid, not one period after this frame: at 30 fps a 10 Hz
-        # rate takes every third frame (stamp + period would take every fourth, 7.5 Hz)
-        self._next_ns += self.period_ns * ((stamp_ns - self._next_ns) // self.period_ns + 1)
-        return True
-
-
 def _encode(image, quality: int, max_width_px: int | None = None) -> bytes | None:
     if max_width_px is not None and image.shape[1] > max_width_px:
         scale = max_width_px / image.shape[1]
@@ -171,8 +152,8 @@ class _Encoding:
     overlays scale with the camera's size, not the picture's)."""
 
     def __init__(self, log_rate_hz: float, preview_rate_hz: float):
-        self._log = _ImageSchedule(log_rate_hz)
-        self._preview = _ImageSchedule(preview_rate_hz)
+        self._log = RateSchedule(log_rate_hz)
+        self._preview = RateSchedule(preview_rate_hz)
 
     def due(self, stamp_ns: int) -> list[str]:
         """What the frame is encoded for: "image" (the log), "preview" (the live view), both or none."""

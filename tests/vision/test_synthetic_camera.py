@@ -164,3 +164,12 @@ def test_a_prepared_background_gives_the_same_frame() -> None:
     np.testing.assert_array_equal(prepared, direct)
     np.testing.assert_array_equal(again, direct)
     assert not np.array_equal(camera.render(state, 8)[0], direct)  # each frame its own exposure
+
+
+def test_a_rate_schedule_takes_the_first_frame_at_or_after_each_instant_of_its_grid():
+    from nao_lab.vision.rate_schedule import RateSchedule
+
+    period_ns = 33_333_333  # 30 fps
+    schedule = RateSchedule(10.0)
+    assert [k for k in range(30) if schedule.due(k * period_ns)] == list(range(0, 30, 3))  # 10 Hz, not 7.5
+    assert not any(RateSchedule(0.0).due(k * period_ns) for k in range(30))
