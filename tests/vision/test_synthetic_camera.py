@@ -169,7 +169,7 @@ def test_a_prepared_background_gives_the_same_frame() -> None:
 def test_a_rate_schedule_takes_the_first_frame_at_or_after_each_instant_of_its_grid():
     from nao_lab.vision.rate_schedule import RateSchedule
 
-    period_ns = 33_333_333  # 30 fps
+    stamps_ns = [round(k * 1e9 / 30) for k in range(30)]  # 30 fps
     schedule = RateSchedule(10.0)
-    assert [k for k in range(30) if schedule.due(k * period_ns)] == list(range(0, 30, 3))  # 10 Hz, not 7.5
-    assert not any(RateSchedule(0.0).due(k * period_ns) for k in range(30))
+    assert [k for k, stamp in enumerate(stamps_ns) if schedule.due(stamp)] == list(range(0, 30, 3))  # 10 Hz, not 7.5
+    assert not any(RateSchedule(0.0).due(stamp) for stamp in stamps_ns)
