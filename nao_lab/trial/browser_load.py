@@ -36,13 +36,11 @@ import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
 
-#: Every instance: headless (the new mode renders as a visible window does), one 1080p window,
-#: and no network of its own (no updates, sync, QUIC probes: a lab's network may be closed,
-#: and their traffic is no part of the page's load). No sandbox: it needs user namespaces,
-#: which containers and some lab machines do not give.
-CHROMIUM_FLAGS = (
-    "--headless=new",
-    "--window-size=1920,1080",
+#: No network of its own (no updates, sync, QUIC probes: a lab's network may be closed, and
+#: their traffic is no part of the page's load), no GPU. No sandbox: it needs user
+#: namespaces, which containers and some lab machines do not give. (The browser tests drive
+#: chromium with these too.)
+CHROMIUM_QUIET_FLAGS = (
     "--no-sandbox",
     "--disable-gpu",
     "--disable-quic",
@@ -51,6 +49,8 @@ CHROMIUM_FLAGS = (
     "--disable-component-update",
     "--disable-sync",
 )
+#: Every instance: headless (the new mode renders as a visible window does), one 1080p window.
+CHROMIUM_FLAGS = ("--headless=new", "--window-size=1920,1080", *CHROMIUM_QUIET_FLAGS)
 #: Where chromium is looked for: on the PATH, Debian's launcher, then the other names.
 CHROMIUM_NAMES = ("chromium", "/usr/bin/chromium", "chromium-browser", "google-chrome")
 #: What is said where there is no chromium.

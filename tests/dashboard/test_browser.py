@@ -38,18 +38,10 @@ import numpy as np
 import pytest
 
 from nao_lab import status as messages
+from nao_lab.trial.browser_load import CHROMIUM_QUIET_FLAGS
 
 CHROMIUM = Path("/usr/bin/chromium")
-# what chromium needs on a machine with no network beyond its package registries
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+CHROMIUM_ARGS = list(CHROMIUM_QUIET_FLAGS)  # what the live-load bench launches it with
 ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOT = ROOT / "docs" / "dashboard.png"
 VIEWPORT = {"width": 1600, "height": 1000}
