@@ -313,18 +313,17 @@ def measure_trial_loop(duration_s: float = 10.0, segments: int = 8) -> dict:
     }
 
 
-class _Browsers:
-    """``count`` dashboard clients in a process of their own, as browsers would be: each holds
-    the WebSocket open and fetches the camera image five times a second."""
+class _ClientProcess:
+    """A bench client in a process of its own, started on entry and stopped on exit."""
 
-    def __init__(self, url: str, count: int):
+    def __init__(self, target, *args):
         import multiprocessing
 
         context = multiprocessing.get_context("spawn")
         self._stop = context.Event()
-        self._process = context.Process(target=_browse, args=(url, count, self._stop), daemon=True)
+        self._process = context.Process(target=target, args=(*args, self._stop), daemon=True)
 
-    def __enter__(self) -> _Browsers:
+    def __enter__(self):
         self._process.start()
         return self
 
@@ -333,6 +332,14 @@ class _Browsers:
         self._process.join(5.0)
         if self._process.is_alive():
             self._process.kill()
+
+
+class _Browsers(_ClientProcess):
+    """``count`` dashboard clients in a process of their own, as browsers would be: each holds
+    the WebSocket open and fetches the camera image five times a second."""
+
+    def __init__(self, url: str, count: int):
+        super().__init__(_browse, url, count)
 
 
 def _browse(url: str, count: int, stop) -> None:
@@ -371,31 +378,23 @@ def _foxglove_installed() -> bool:
     return importlib.util.find_spec("foxglove") is not None
 
 
-class _FoxgloveClient:
+class _FoxgloveClient(_ClientProcess):
     """One Foxglove client in a process of its own, as Foxglove would be: it subscribes to every
     channel the server advertises and reads all that comes, until stopped."""
 
     def __init__(self, url: str):
         import multiprocessing
 
-        context = multiprocessing.get_context("spawn")
-        self._stop = context.Event()
-        self._subscribed = context.Event()
-        self._process = context.Process(target=_watch_foxglove, args=(url, self._stop, self._subscribed), daemon=True)
+        self._subscribed = multiprocessing.get_context("spawn").Event()
+        super().__init__(_watch_foxglove, url, self._subscribed)
 
     def __enter__(self) -> _FoxgloveClient:
-        self._process.start()
+        super().__enter__()
         self._subscribed.wait(30.0)  # the trial starts with its client watching, as the dashboard's do
         return self
 
-    def __exit__(self, *exc_info: object) -> None:
-        self._stop.set()
-        self._process.join(5.0)
-        if self._process.is_alive():
-            self._process.kill()
 
-
-def _watch_foxglove(url: str, stop, subscribed) -> None:
+def _watch_foxglove(url: str, subscribed, stop) -> None:
     import json
 
     from websockets.exceptions import ConnectionClosed
