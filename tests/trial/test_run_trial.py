@@ -253,12 +253,43 @@ def test_e_stop_event_stops_the_trial(tmp_path):
     assert result.abort.reason == "e-stop"
 
 
+def _run_from_the_start(parts, tmp_path):
+    """As run-trial runs it: the start (checks, the move into the start posture), then the walk."""
+    path = tmp_path / "trial.mcap"
+    with parts.robot, parts.vision:
+        with Recorder(path, metadata=parts.metadata, attachments=parts.attachments) as recorder:
+            parts.runner.recorder = recorder
+            parts.runner.start_up()
+            result = parts.runner.run()
+    return result, path
+
+
 def test_a_trial_that_ends_while_a_landed_foot_settles_stops_on_both_feet(tmp_path, capsys):
-    # 4 s ends the default walk just after a touchdown, its sole still rolling flat: a stand
-    # planned on that tilt lifted the other foot as the sole settled
+    # run-trial --fast --duration 4 ends the default walk just after a touchdown, its sole
+    # still rolling flat: a stand planned on that tilt lifted the other foot 1.6 mm as the sole
+    # settled, and the robot's own foot pressure said so (the log holds no truth past the walk;
+    # the truth is asserted by the in-process trials below)
     assert main(["run-trial", "--fast", "--duration", "4", "--json", "--output", str(tmp_path)]) == 0
     path = json.loads(capsys.readouterr().out)["log_path"]
     assert stop_events(path) == [STOP_CONFIRMED_EVENT]
+
+
+@pytest.mark.parametrize("duration_s", [4.0, 4.3])
+def test_a_trial_that_ends_mid_step_stands_on_both_feet_by_the_truth(tmp_path, duration_s):
+    parts = build_trial(load_config(), duration_s=duration_s, realtime=False)
+    result, path = _run_from_the_start(parts, tmp_path)
+    assert result.abort is None and result.stop.standing, result.stop.summary
+    assert stop_events(path) == [STOP_CONFIRMED_EVENT]
+    assert_stands(parts.robot.world_state())  # the truth, not only the robot's sensors
+
+
+@pytest.mark.slow  # twelve trials: .ci/run runs it after the default suite
+@pytest.mark.parametrize("duration_s", [3.4 + 0.1 * k for k in range(12)])
+def test_a_trial_that_ends_anywhere_in_a_step_stops_on_both_feet(tmp_path, duration_s):
+    parts = build_trial(load_config(), duration_s=duration_s, realtime=False)
+    result, _ = _run_from_the_start(parts, tmp_path)
+    assert result.stop.standing, f"ended at {duration_s:.1f} s: {result.stop.summary}"
+    assert_stands(parts.robot.world_state())
 
 
 def test_cli_json_keys_and_log_path(tmp_path, capsys):
