@@ -10,7 +10,7 @@ import json
 import math
 import platform
 import subprocess
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import yaml
@@ -41,6 +41,7 @@ from nao_lab.vision.calibration import (
 from nao_lab.vision.camera_check import CameraMovedWatch
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.layout import load_layout
+from nao_lab.vision.mujoco_camera import RENDERED
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_camera_check, trial_tracker
 from nao_lab.vision.resources import read_config_text
 from nao_lab.vision.sources import SYNTHETIC, check_camera_source, is_device
@@ -154,7 +155,11 @@ def build_trial(
     clock = MonotonicClock() if realtime else SimClock()
     calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
-    _check_camera(camera_source, realtime, trial.camera_fps, calibration, camera_stamps)  # before anything moves
+    rendered = camera_source == RENDERED
+    if rendered:  # before the robot is made: MuJoCo picks its OpenGL backend when first imported
+        gl_backend = _check_rendered_camera(robot_name, realtime, calibration)
+    else:
+        _check_camera(camera_source, realtime, trial.camera_fps, calibration, camera_stamps)  # before anything moves
     # the markers the calibration was made from: the checklist looks for them, the overlays
     # draw them, the log attaches them (and the synthetic camera shows them)
     layout_file = layout_path or loaded.resolve(cfg.vision.layout)
@@ -192,6 +197,12 @@ def build_trial(
     # service of the connected session; a real NAO has none
     world = GroundTruth(lambda: robot) if robot_name in ("kinematic", "mujoco") else GroundTruth(lambda: robot.emulator_world())
 
+    effects = loaded.synthetic_effects()  # the webcam's faults (camera.effects), seeded by the trial's seed
+    camera_metadata = {"source": camera_source, "effects": json.dumps(asdict(effects), default=str, sort_keys=True)}
+    rendered_camera = None
+    if rendered:
+        rendered_camera = _rendered_camera(robot, calibration, layout, feet, effects, seed, gl_backend)
+        camera_metadata.update(rendered_camera.settings.to_metadata())
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
     vision = _build_vision(
         camera_source,
@@ -208,7 +219,8 @@ def build_trial(
         camera_stamps,
         video_path,
         checks=cfg.vision,
-        effects=loaded.synthetic_effects(),  # the webcam's faults (camera.effects), seeded by the trial's seed
+        effects=effects,
+        rendered_camera=rendered_camera,
     )
 
     controller, estimator = feedback.controller, feedback.estimator
@@ -248,7 +260,7 @@ def build_trial(
     checklist = ChecklistContext(
         calibration,
         calibration_file or "shipped default",
-        camera_source == SYNTHETIC,
+        camera_source in (SYNTHETIC, RENDERED),  # both show the shipped calibration's own camera
         # the markers it was fitted to (a calibration that records none: the layout's fit markers)
         list(calibration.markers_used) or [m.tag_id for m in layout.markers],
         {f.side: f.tag_id for f in feet.feet},
@@ -302,6 +314,7 @@ def build_trial(
         },
         "software": dict(software_versions(), git_commit=git_commit()),
         "priorities": dict(priorities.as_metadata(), vision_got=vision.priority),
+        "camera": camera_metadata,
     }
     attachments = [("config.yaml", "application/yaml", Path(loaded.path).read_bytes())]
     if gait.source is not None:
@@ -359,6 +372,45 @@ def build_feedback(loaded: LoadedConfig, open_loop: bool, rate_hz: float, start_
     return Feedback(controller, estimator)
 
 
+def _check_rendered_camera(robot_name: str, realtime: bool, calibration: FloorCalibration) -> str:
+    """Refuse ``--camera mujoco`` where it cannot run, in one line; the GL backend it renders with."""
+    if robot_name != "mujoco":
+        raise ConfigError("--camera mujoco renders the physics NAO's scene: give --robot mujoco", field="--camera")
+    if realtime:
+        # Mesa's llvmpipe renders a 1080p frame in ~150 ms on two cores: 5x a 30 fps frame period
+        raise ConfigError("--camera mujoco renders slower than real time on a CPU: run it in simulated time, with --fast", field="--camera")
+    if not calibration.has_pose:
+        raise CalibrationError(
+            "--camera mujoco renders at the calibration's camera pose: this calibration is a homography only; give one with intrinsics and a pose"
+        )
+    from nao_lab.vision.mujoco_camera import choose_gl_backend
+
+    return choose_gl_backend()
+
+
+def _rendered_camera(robot, calibration: FloorCalibration, layout, feet, effects, seed: int, gl_backend: str):
+    """The webcam rendered by MuJoCo from ``robot``'s physics, at the calibration's intrinsics and pose."""
+    from nao_lab.model.mjcf import mjcf_from_params
+    from nao_lab.vision.camera_model import PinholeCamera
+    from nao_lab.vision.intrinsics import CameraIntrinsics
+    from nao_lab.vision.mujoco_camera import MujocoCamera
+
+    intrinsics = CameraIntrinsics(calibration.camera_matrix, calibration.dist_coeffs, calibration.image_size)
+    camera = PinholeCamera(intrinsics, calibration.transform_camera_to_world, name="rendered (MuJoCo)")
+    data = robot.mj_data
+    return MujocoCamera(
+        mjcf_from_params(robot.params, robot.options),
+        robot.params,
+        lambda: (data.qpos, data.qvel),
+        camera,
+        layout,
+        feet,
+        effects=effects,
+        seed=seed,
+        gl_backend=gl_backend,
+    )
+
+
 def _check_camera(source: str, realtime: bool, fps: float, calibration, folder_stamps: str = "auto") -> None:
     """Refuse a bad ``--camera`` up front, with one line that names it."""
     if source == SYNTHETIC:
@@ -388,6 +440,7 @@ def _build_vision(
     video_path: str | None = None,
     effects=None,
     checks=None,
+    rendered_camera=None,
 ) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically.
     ``checks``: the config's vision section (its camera check; None: no check)."""
@@ -417,7 +470,10 @@ def _build_vision(
             camera_recalibrate_mm=recalibrate_mm,
         )
         return ProcessVision(spec)
-    if source == SYNTHETIC:
+    if rendered_camera is not None:
+        camera = rendered_camera
+        fps = trial.camera_fps
+    elif source == SYNTHETIC:
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 
         camera = SyntheticCamera(world, feet=feet, layout=layout, seed=seed, effects=effects)

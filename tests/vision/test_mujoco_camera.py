@@ -1,0 +1,147 @@
+"""--camera mujoco: the overhead webcam rendered by MuJoCo from the physics scene.
+
+The rendering tests run in a fresh interpreter: MuJoCo fixes its OpenGL backend when first
+imported, and the suite's other modules import it without one for rendering.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+pytest.importorskip("mujoco")
+
+# the physics NAO at the trial's start, rendered with and without its body; every tag found by
+# pupil-apriltags in the rendered frames, against the corners the truth projects
+_MEASURE = textwrap.dedent(
+    """
+    import json
+    import cv2
+    import numpy as np
+    from nao_lab.vision.mujoco_camera import choose_gl_backend
+    backend = choose_gl_backend()
+    from nao_lab.clock import SimClock
+    from nao_lab.config import load_config
+    from nao_lab.control.position_controller import start_posture
+    from nao_lab.model.mjcf import mjcf_from_params
+    from nao_lab.model.nao_model import NaoModel
+    from nao_lab.model.params import robot_params
+    from nao_lab.trial.physics_robot import physics_robot
+    from nao_lab.vision.calibration import default_calibration
+    from nao_lab.vision.camera_model import PinholeCamera
+    from nao_lab.vision.detector import TagDetector
+    from nao_lab.vision.feet import default_feet
+    from nao_lab.vision.intrinsics import CameraIntrinsics
+    from nao_lab.vision.layout import default_layout
+    from nao_lab.vision.mujoco_camera import MujocoCamera
+    from nao_lab.vision.synthetic_camera import IDEAL_EFFECTS
+
+    loaded = load_config(None)
+    joints, pose = start_posture(NaoModel(robot_params("V6")), loaded.gait, loaded.xd, loaded.config.initial_error_m, loaded.gait.stance)
+    robot = physics_robot(loaded, SimClock(), 0, joints, loaded.gait.stance, pose)
+    calibration = default_calibration()
+    camera = PinholeCamera(CameraIntrinsics(calibration.camera_matrix, calibration.dist_coeffs, calibration.image_size), calibration.transform_camera_to_world)
+    out = {"backend": backend}
+    for body in (False, True):
+        rendered = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, lambda: (robot.mj_data.qpos, robot.mj_data.qvel),
+                                camera, default_layout(), default_feet(), effects=IDEAL_EFFECTS, show_body=body)
+        image, truth = rendered.render(robot.world_state(), 0)
+        errors = {}
+        for detection in TagDetector().detect(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)):
+            feet = {f.tag_id: f.tag_corners_px for f in truth.feet.values()}
+            expected = truth.marker_corners_px.get(detection.tag_id, feet.get(detection.tag_id))
+            errors[detection.tag_id] = float(np.abs(np.asarray(detection.corners_px) - expected).max())
+        out["body" if body else "no_body"] = {
+            "errors_px": errors,
+            "hidden": {side: rendered.tag_hidden_share(side) for side in ("left", "right")},
+            "occluded": {side: truth.feet[side].occluded for side in ("left", "right")},
+            "markers": sorted(truth.marker_corners_px),
+            "shape": list(image.shape),
+        }
+        rendered.close()
+    print(json.dumps(out))
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    env = dict(os.environ)
+    env.pop("MUJOCO_GL", None)
+    result = subprocess.run([sys.executable, "-c", _MEASURE], capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_every_tag_is_found_at_the_corners_the_truth_projects(rendered):
+    """The render's pose, intrinsics and distortion are the calibration's, the tags the physics'."""
+    frame = rendered["no_body"]
+    assert frame["shape"] == [1080, 1920, 3]
+    assert set(frame["errors_px"]) == {str(i) for i in frame["markers"]} | {"10", "11"}
+    assert max(frame["errors_px"].values()) < 1.0, frame["errors_px"]
+    assert frame["hidden"] == {"left": 0.0, "right": 0.0} and not any(frame["occluded"].values())
+
+
+@pytest.mark.slow
+def test_the_robots_legs_hide_a_foot_tag_at_the_start(rendered):
+    """At the path's start the camera looks at the feet past the knees: the same pose with the
+    body drawn hides the right foot's tag, and pupil-apriltags no longer finds it."""
+    frame = rendered["body"]
+    assert frame["hidden"]["right"] > 0.5 and frame["occluded"]["right"]
+    assert "11" not in frame["errors_px"] and "11" in rendered["no_body"]["errors_px"]
+    # the floor markers clear of the robot are still found where they were
+    assert {"0", "1", "2"} <= set(frame["errors_px"]) and max(frame["errors_px"].values()) < 1.0
+
+
+def _run_trial(tmp_path, *extra: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    argv = ["run-trial", "--robot", "mujoco", "--camera", "mujoco", "--json", "--no-dashboard", "--output", str(tmp_path), *extra]
+    return subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=600, env=env)
+
+
+def test_a_machine_without_headless_opengl_is_told_in_one_line(tmp_path):
+    """OSMesa is a backend MuJoCo knows that this machine lacks (where it has it, this renders)."""
+    result = _run_trial(tmp_path, "--fast", "--duration", "0.1", env=dict(os.environ, MUJOCO_GL="osmesa"))
+    if result.returncode == 0:
+        pytest.skip("this machine has OSMesa")
+    assert result.returncode == 2 and result.stdout == "", result.stderr
+    assert result.stderr.count("\n") == 1 and "cannot render headless" in result.stderr and "MUJOCO_GL=osmesa" in result.stderr
+    assert not list(tmp_path.glob("*.mcap"))  # refused before anything started
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [(("--fast",), "--robot mujoco"), (("--robot", "mujoco"), "--fast")],
+    ids=["kinematic robot", "real time"],
+)
+def test_the_rendered_camera_refuses_what_it_cannot_do_in_one_line(tmp_path, extra, says):
+    argv = ["run-trial", "--camera", "mujoco", "--json", "--no-dashboard", "--output", str(tmp_path), *extra]
+    result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1 and says in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
+@pytest.mark.slow
+def test_a_short_closed_loop_trial_on_the_rendered_camera(tmp_path):
+    """1.5 s (within the tag-lost timeout): every rendered frame processed, the log says what the
+    camera was, and replay --calibration reads it."""
+    result = _run_trial(tmp_path, "--fast", "--duration", "1.5")
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(result.stdout)
+    assert metrics["abort_reason"] is None and metrics["frames_processed"] == metrics["frames_captured"] >= 40
+    from nao_lab.log.reader import read_head_metadata
+
+    camera = read_head_metadata(metrics["log_path"])["camera"]
+    assert camera["source"] == "mujoco" and camera["gl_backend"] in ("egl", "osmesa") and camera["resolution"] == "1920x1080"
+    assert camera["mujoco"].startswith(("3.", "4.")) and "castshadow" in camera["lights"] and "noise_sigma" in camera["effects"]
+    replay = subprocess.run(
+        [sys.executable, "-m", "nao_lab.cli", "replay", metrics["log_path"], "--calibration", "configs/calibration/default_synthetic.yaml", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert replay.returncode in (0, 1) and "Traceback" not in replay.stderr, replay.stderr
