@@ -7,10 +7,12 @@ beside it (``<log>.mcap.json`` is accepted too): the metrics dict of
 listed, from its metadata, and says "no summary".
 
 Listing reads only the metadata at the head of each log (the recorder writes it first), so a
-directory of 100 MB logs lists quickly. A trial's plots need one pass over its log; the
-result is cached (a small LRU, keyed by the file's size and modification time, so a log
-still being written is read again when it grew). Camera frames and their detections are read
-on demand, by their stamp, with the log's chunk index; they are never all held in memory.
+directory of 100 MB logs lists quickly. A trial's plots are its log's read model
+(:func:`nao_lab.log.trial_log.read_trial_log`: one pass, the series, footholds and events
+every reader of a log shares); it is cached (a small LRU, keyed by the file's size and
+modification time, so a log still being written is read again when it grew). Camera frames
+are read on demand, by their stamp, with the log's chunk index; they are never all held in
+memory.
 
 Answers (plain JSON-able dicts; non-finite numbers are None):
 
@@ -38,7 +40,7 @@ import math
 import re
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -47,11 +49,9 @@ import numpy as np
 
 from nao_lab.dashboard.security import TRIAL_NAME_PATTERN, TrialNotFound, trial_file
 from nao_lab.errors import LogReadError, NaoLabError
-from nao_lab.log.reader import decode_image, iter_log
-from nao_lab.log.schemas import EVENTS_TOPIC, FOOTPRINTS_TOPIC, IMAGE_TOPIC
+from nao_lab.log.trial_log import Detection, Frame, TrialLog, read_head_metadata, read_trial_log
 from nao_lab.status import robot_kind
 
-DETECTIONS_TOPIC = "/vision/detections"
 #: Points of a trial's series answered by default; longer trials are decimated.
 DEFAULT_MAX_POINTS = 20_000
 #: Parsed logs kept.
@@ -59,9 +59,7 @@ DEFAULT_CACHE_SIZE = 4
 #: Camera frames kept (their JPEG bytes), across logs.
 FRAME_CACHE_SIZE = 64
 
-_STEP_EVENT = re.compile(r"step (\d+): (left|right) foot down")
 _NAME_STAMP = re.compile(r"(\d{8}T\d{6}Z)_")
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 class TrialUnreadable(Exception):
@@ -98,46 +96,6 @@ def _file_key(path: Path) -> tuple[int, int]:
     return stat.st_mtime_ns, stat.st_size
 
 
-# ---------------------------------------------------------------------------------------------
-# The head of a log: its metadata.
-
-
-def read_head_metadata(path: Path) -> dict[str, dict[str, str]]:
-    """The metadata records at the start of a log, without reading its messages.
-
-    The recorder writes them right after the header, so the records are streamed up to the
-    first one that is neither; a log written otherwise falls back to the summary's index.
-
-    Raises:
-        LogReadError: When the file is not an MCAP file.
-    """
-    from mcap.records import Header, Metadata
-    from mcap.stream_reader import StreamReader
-
-    metadata: dict[str, dict[str, str]] = {}
-    with open(path, "rb") as stream:
-        if stream.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
-            raise LogReadError("not an MCAP file (or cut before its first bytes)", path)
-        stream.seek(0)
-        try:
-            for record in StreamReader(stream).records:
-                if isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif not isinstance(record, Header):
-                    break
-        except Exception:
-            pass
-        if metadata:
-            return metadata
-        try:
-            from mcap.reader import SeekingReader
-
-            stream.seek(0)
-            return {record.name: dict(record.metadata) for record in SeekingReader(stream).iter_metadata()}
-        except Exception:
-            return {}
-
-
 def _run_settings(metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
     try:
         resolved = json.loads(metadata.get("config", {}).get("resolved_json", "{}"))
@@ -166,18 +124,28 @@ def _date(stem: str, metadata: dict[str, dict[str, str]], mtime_ns: int) -> str:
 
 @dataclass
 class _ParsedLog:
-    """The parts of a log the trial page needs, from one pass; frames are found by stamp."""
+    """What the trial page shows of a log, from its read model; frames are read by stamp."""
 
-    truncated: bool
+    log: TrialLog
     start_ns: int | None
     series: dict[str, np.ndarray]
     source: str
     footholds: list[dict[str, Any]]
     events: list[dict[str, Any]]
-    frame_stamps: list[int]
-    detection_stamps: np.ndarray
-    frame_occurrence: list[int] = field(default_factory=list)
+    detections: list[Detection]  # by log stamp
     calibration: Any = None  # the trial's FloorCalibration (from its attachment), for the overlays
+
+    @property
+    def truncated(self) -> bool:
+        return self.log.truncated
+
+    @property
+    def frames(self) -> list[Frame]:
+        return self.log.frames
+
+    @property
+    def detection_stamps(self) -> np.ndarray:
+        return np.array([detection.stamp_ns for detection in self.detections], dtype=np.int64)
 
 
 def _nearest(source_ns: np.ndarray, target_ns: np.ndarray) -> np.ndarray:
@@ -189,121 +157,54 @@ def _nearest(source_ns: np.ndarray, target_ns: np.ndarray) -> np.ndarray:
     return np.where(np.abs(source_ns[left] - target_ns) <= np.abs(source_ns[right] - target_ns), left, right)
 
 
-def _sorted(stamps: list[int], *columns: list[float]) -> tuple[np.ndarray, ...]:
-    order = np.argsort(np.asarray(stamps, dtype=np.int64), kind="stable")
-    return (np.asarray(stamps, dtype=np.int64)[order], *(np.asarray(c, dtype=float)[order] for c in columns))
-
-
 def _parse_log(path: Path) -> _ParsedLog:
-    """Read the plotted topics of a log in one pass (the images are skipped, not kept)."""
-    from nao_lab.log.reader import is_truncated
-
-    error_ns, x_estimate_ctl, x_desired = [], [], []
-    desired_ns, y_desired = [], []
-    estimate_ns, estimate_x, estimate_y = [], [], []
-    truth_ns, truth_x, truth_y, truth_soles = [], [], [], []
-    prints_ns, prints = [], []
-    events: list[tuple[int, dict[str, Any]]] = []
-    frame_stamps: list[int] = []
-    detection_stamps: list[int] = []
-    y_index: int | None = None
-    first_ns: int | None = None
-    for entry in iter_log(path):
-        topic, stamp, message = entry.topic, entry.stamp_ns, entry.message
-        first_ns = stamp if first_ns is None else min(first_ns, stamp)
-        try:
-            if topic == IMAGE_TOPIC:
-                frame_stamps.append(stamp)
-            elif topic == "/control/error":
-                error_ns.append(stamp)
-                x_estimate_ctl.append(float(message["x_b_m"]))
-                x_desired.append(float(message["x_d_m"]))
-            elif topic == "/control/desired":
-                if y_index is None:
-                    y_index = list(message["names"]).index("y_b")
-                desired_ns.append(stamp)
-                y_desired.append(float(message["values"][y_index]))
-            elif topic == "/estimate/base":
-                estimate_ns.append(stamp)
-                estimate_x.append(float(message["position_m"]["x"]))
-                estimate_y.append(float(message["position_m"]["y"]))
-            elif topic == "/sim/ground_truth":
-                truth_ns.append(stamp)
-                truth_x.append(float(message["torso"]["position"]["x"]))
-                truth_y.append(float(message["torso"]["position"]["y"]))
-                truth_soles.append(
-                    {side: (float(message[f"{side}_sole"]["position"]["x"]), float(message[f"{side}_sole"]["position"]["y"])) for side in ("left", "right")}
-                )
-            elif topic == FOOTPRINTS_TOPIC:
-                prints_ns.append(stamp)
-                prints.append([(float(p["position"]["x"]), float(p["position"]["y"])) for p in message["poses"]])
-            elif topic == EVENTS_TOPIC:
-                events.append((stamp, message))
-            elif topic == DETECTIONS_TOPIC:
-                detection_stamps.append(stamp)
-        except (KeyError, TypeError, ValueError, IndexError):
-            continue  # a message of another layout: the plots go without it
-    start_ns = error_ns[0] if error_ns else first_ns
-    truncated = is_truncated(path)
-
+    """The plotted series of a log (through its read model: the images are not decoded)."""
+    log = read_trial_log(path)
+    ticks, truth = log.ticks, log.truth
+    start_ns = log.start_ns if log.start_ns is not None else log.first_stamp_ns
     series: dict[str, np.ndarray] = {}
     source = "estimate"
-    if error_ns:
-        stamps, x_ctl, x_d = _sorted(error_ns, x_estimate_ctl, x_desired)
-        series["t_s"] = (stamps - start_ns) / 1e9
-        series["x_d_m"] = x_d
-        series["y_d_m"] = _aligned(desired_ns, y_desired, stamps)
-        series["x_estimate_m"] = _aligned(estimate_ns, estimate_x, stamps) if estimate_ns else x_ctl
-        series["y_estimate_m"] = _aligned(estimate_ns, estimate_y, stamps)
-        if truth_ns:
+    if len(ticks) and start_ns is not None:
+        series["t_s"] = (ticks.deadline_ns - start_ns) / 1e9
+        series["x_d_m"] = ticks.desired_component("x_b")
+        series["y_d_m"] = ticks.desired_component("y_b")
+        series["x_estimate_m"] = ticks.base_estimate_m[:, 0]
+        series["y_estimate_m"] = ticks.base_estimate_m[:, 1]
+        if truth is not None:
             source = "ground_truth"
-            series["x_b_m"] = _aligned(truth_ns, truth_x, stamps)
-            series["y_b_m"] = _aligned(truth_ns, truth_y, stamps)
+            series["x_b_m"], series["y_b_m"] = truth.torso_xy_m[:, 0], truth.torso_xy_m[:, 1]
         else:
-            series["x_b_m"] = series["x_estimate_m"]
-            series["y_b_m"] = series["y_estimate_m"]
+            series["x_b_m"], series["y_b_m"] = series["x_estimate_m"], series["y_estimate_m"]
         series["error_m"] = series["x_b_m"] - series["x_d_m"]
 
-    footholds = _footholds(events, start_ns, truth_ns, truth_soles, prints_ns, prints)
-    occurrence, previous, count = [], None, 0
-    for stamp in frame_stamps:
-        count = count + 1 if stamp == previous else 0
-        occurrence.append(count)
-        previous = stamp
+    def since_start(stamp_ns: int) -> float | None:
+        return None if start_ns is None else (stamp_ns - start_ns) / 1e9
+
     return _ParsedLog(
-        truncated=truncated,
+        log=log,
         start_ns=start_ns,
         series=series,
         source=source,
-        footholds=footholds,
-        events=[
-            {
-                "t_s": None if start_ns is None else (stamp - start_ns) / 1e9,
-                "stamp_ns": stamp,
-                "level": m.get("level"),
-                "name": m.get("name"),
-                "message": m.get("message"),
-            }
-            for stamp, m in events
+        footholds=[
+            {"step": step, "side": f.side, "x_m": f.x_m, "y_m": f.y_m, "planned_y_m": None, "t_s": f.t_s} for step, f in enumerate(log.footholds, start=1)
         ],
-        frame_stamps=frame_stamps,
-        detection_stamps=np.sort(np.asarray(detection_stamps, dtype=np.int64)),
-        frame_occurrence=occurrence,
-        calibration=_logged_calibration(path),
+        events=[
+            {"t_s": since_start(event.stamp_ns), "stamp_ns": event.stamp_ns, "level": event.level, "name": event.name, "message": event.text}
+            for event in log.events
+        ],
+        detections=sorted(log.detections, key=lambda detection: detection.stamp_ns),
+        calibration=_logged_calibration(log),
     )
 
 
-def _logged_calibration(path: Path) -> Any:
+def _logged_calibration(log: TrialLog) -> Any:
     """The calibration the trial used (its ``calibration.yaml`` attachment), or None."""
-    import yaml
-
-    from nao_lab.log.reader import read_attachment
     from nao_lab.vision.calibration import calibration_from_dict
 
     try:
-        data = read_attachment(path, "calibration.yaml")
-        return None if data is None else calibration_from_dict(yaml.safe_load(data), f"{path.name}: calibration.yaml")
-    except (NaoLabError, yaml.YAMLError, ValueError):
+        raw = log.yaml_attachment("calibration.yaml")
+        return None if raw is None else calibration_from_dict(raw, f"{log.path.name}: calibration.yaml")
+    except (NaoLabError, ValueError):
         return None  # the overlays go without the base and the path
 
 
@@ -327,70 +228,6 @@ def _base_px(parsed: _ParsedLog, stamp_ns: int) -> list[float] | None:
         return None
     u, v = parsed.calibration.world_to_image(np.array([[x[tick], y[tick], 0.0]]))[0]
     return [float(u), float(v)]
-
-
-def _aligned(stamps: list[int], values: list[float], at_ns: np.ndarray) -> np.ndarray:
-    """``values`` (stamped ``stamps``) at the stamps ``at_ns``, nearest neighbour; NaN if none."""
-    if not stamps:
-        return np.full(len(at_ns), np.nan)
-    sorted_ns, sorted_values = _sorted(stamps, values)
-    return sorted_values[_nearest(sorted_ns, at_ns)]
-
-
-def _footholds(events, start_ns, truth_ns, truth_soles, prints_ns, prints) -> list[dict[str, Any]]:
-    """Where each foot landed: the runner's "step N: side foot down" events, placed with the
-    ground truth's sole (simulated robots) or the footprint logged at that tick."""
-    found = []
-    truth_sorted = np.asarray(truth_ns, dtype=np.int64)
-    prints_sorted = np.asarray(prints_ns, dtype=np.int64)
-    for stamp, message in events:
-        match = _STEP_EVENT.fullmatch(str(message.get("message", "")))
-        if match is None:
-            continue
-        step, side = int(match.group(1)), match.group(2)
-        position = None
-        if len(truth_sorted):
-            position = truth_soles[int(_nearest(truth_sorted, np.array([stamp]))[0])][side]
-        elif len(prints_sorted):
-            poses = prints[int(_nearest(prints_sorted, np.array([stamp]))[0])]
-            if len(poses) == 2:
-                position = poses[0 if side == "left" else 1]  # both soles: left, right
-            elif len(poses) == 1:
-                position = poses[0]  # the stance sole, the foot that just landed
-        if position is None:
-            continue
-        found.append(
-            {
-                "step": step,
-                "side": side,
-                "x_m": position[0],
-                "y_m": position[1],
-                "planned_y_m": None,
-                "t_s": None if start_ns is None else (stamp - start_ns) / 1e9,
-            }
-        )
-    return found
-
-
-def _read_at(path: Path, truncated: bool, topic: str, stamp_ns: int, occurrence: int = 0) -> dict[str, Any] | None:
-    """The ``occurrence``-th message of ``topic`` stamped ``stamp_ns``: a complete log seeks to
-    it with its chunk index, a truncated one is streamed."""
-    seen = 0
-    if not truncated:
-        from mcap.reader import SeekingReader
-
-        with open(path, "rb") as stream:
-            for _, _, message in SeekingReader(stream).iter_messages(topics=[topic], starting_at=stamp_ns, ending_before=stamp_ns + 1):
-                if seen == occurrence:
-                    return json.loads(message.data)
-                seen += 1
-        return None
-    for entry in iter_log(path):
-        if entry.topic == topic and entry.stamp_ns == stamp_ns:
-            if seen == occurrence:
-                return entry.message
-            seen += 1
-    return None
 
 
 def overlay_of(detections: dict[str, Any]) -> dict[str, Any]:
@@ -570,7 +407,7 @@ class TrialLibrary:
             series=series,
             footholds=_finite(parsed.footholds),
             events=_finite(parsed.events),
-            frames=len(parsed.frame_stamps),
+            frames=len(parsed.frames),
             path_px=_path_px(parsed),
         )
 
@@ -582,7 +419,7 @@ class TrialLibrary:
         """
         parsed = self._parse(name, trial_file(self.trials_dir, name))
         start = parsed.start_ns
-        return [{"index": i, "stamp_ns": s, "t_s": None if start is None else (s - start) / 1e9} for i, s in enumerate(parsed.frame_stamps)]
+        return [{"index": i, "stamp_ns": f.stamp_ns, "t_s": None if start is None else (f.stamp_ns - start) / 1e9} for i, f in enumerate(parsed.frames)]
 
     def frame_jpeg(self, name: str, index: int) -> bytes:
         """The JPEG bytes of camera frame ``index`` of trial ``name``.
@@ -592,17 +429,20 @@ class TrialLibrary:
         """
         path = trial_file(self.trials_dir, name)
         parsed = self._parse(name, path)
-        stamp, occurrence = self._frame_stamp(name, parsed, index)
+        frame = self._frame(name, parsed, index)
         key = (path, _file_key(path), index)
         with self._lock:
             if key in self._frames:
                 self._frames.move_to_end(key)
                 return self._frames[key]
-        message = self._read(name, path, parsed, IMAGE_TOPIC, stamp, occurrence)
         try:
-            jpeg = decode_image(message)
-        except (KeyError, TypeError, ValueError) as error:
-            raise TrialUnreadable(name, f"camera frame {index} is damaged ({error})") from None
+            jpeg = parsed.log.frame_jpeg(frame)
+        except (LogReadError, OSError) as error:
+            raise TrialUnreadable(name, str(error)) from None
+        except Exception as error:
+            raise TrialUnreadable(name, f"{type(error).__name__}: {error}") from None
+        if jpeg is None:
+            raise TrialNotFound(name, f"no camera frame at {frame.stamp_ns} ns (was the log rewritten?)")
         with self._lock:
             self._frames[key] = jpeg
             while len(self._frames) > FRAME_CACHE_SIZE:
@@ -619,15 +459,13 @@ class TrialLibrary:
         """
         path = trial_file(self.trials_dir, name)
         parsed = self._parse(name, path)
-        stamp, _ = self._frame_stamp(name, parsed, index)
+        stamp = self._frame(name, parsed, index).stamp_ns
         answer: dict[str, Any] = {"index": index, "stamp_ns": stamp, "offset_ms": None, "detections": None, "raw": None}
         stamps = parsed.detection_stamps
         if not len(stamps):
             return answer
-        nearest = int(stamps[_nearest(stamps, np.array([stamp], dtype=np.int64))[0]])
-        raw = self._read(name, path, parsed, DETECTIONS_TOPIC, nearest, 0)  # the first one at that stamp
-        if raw is None:
-            return answer
+        detection = parsed.detections[int(_nearest(stamps, np.array([stamp], dtype=np.int64))[0])]
+        nearest, raw = detection.stamp_ns, detection.message
         try:
             overlay = overlay_of(raw)
             overlay["base_px"] = _base_px(parsed, stamp)
@@ -637,21 +475,10 @@ class TrialLibrary:
         return answer
 
     @staticmethod
-    def _frame_stamp(name: str, parsed: _ParsedLog, index: int) -> tuple[int, int]:
-        if not isinstance(index, int) or not 0 <= index < len(parsed.frame_stamps):
-            raise TrialNotFound(name, f"no camera frame {index} (the log has {len(parsed.frame_stamps)})")
-        return parsed.frame_stamps[index], parsed.frame_occurrence[index]
-
-    def _read(self, name: str, path: Path, parsed: _ParsedLog, topic: str, stamp: int, occurrence: int) -> dict[str, Any]:
-        try:
-            message = _read_at(path, parsed.truncated, topic, stamp, occurrence)
-        except (LogReadError, OSError, ValueError) as error:
-            raise TrialUnreadable(name, str(error)) from None
-        except Exception as error:
-            raise TrialUnreadable(name, f"{type(error).__name__}: {error}") from None
-        if message is None:
-            raise TrialNotFound(name, f"no {topic} message at {stamp} ns (was the log rewritten?)")
-        return message
+    def _frame(name: str, parsed: _ParsedLog, index: int) -> Frame:
+        if not isinstance(index, int) or not 0 <= index < len(parsed.frames):
+            raise TrialNotFound(name, f"no camera frame {index} (the log has {len(parsed.frames)})")
+        return parsed.frames[index]
 
     def _parse(self, name: str, path: Path) -> _ParsedLog:
         try:

@@ -17,6 +17,7 @@ import json
 import mmap
 from collections import Counter
 from collections.abc import Collection, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
@@ -110,8 +111,9 @@ class LogStatistics:
 
 
 @dataclass
-class TrialLog:
-    """A trial log read into memory.
+class LogFile:
+    """A log file's records read into memory, as the container holds them (a trial's typed
+    series are :mod:`nao_lab.log.trial_log`'s).
 
     Attributes:
         path: The file.
@@ -174,6 +176,15 @@ def _summary_or_none(stream: BinaryIO) -> Any:
         raise
 
 
+@contextmanager
+def _opened(path: Path) -> Iterator[tuple[BinaryIO, Any]]:
+    """The log open at its start, and its summary (None when it was cut short)."""
+    with _open(path) as stream:
+        summary = _summary_or_none(stream)
+        stream.seek(0)
+        yield stream, summary
+
+
 def is_truncated(path: str | Path) -> bool:
     """Whether the log at ``path`` lacks its summary (it was cut short)."""
     path = Path(path)
@@ -181,20 +192,74 @@ def is_truncated(path: str | Path) -> bool:
         return _summary_or_none(stream) is None
 
 
-def _decode(channel: Any, schema: Any, message: Any, path: Path) -> LogMessage:
+class RawMessage(NamedTuple):
+    """One message of a log, its bytes not decoded.
+
+    Attributes:
+        topic: Its topic.
+        stamp_ns: Its log time [ns since the UTC epoch].
+        schema_name: Name of its channel's schema ("" when the channel has none).
+        message_encoding: Its channel's message encoding (a key of :data:`DECODERS`).
+        data: Its bytes.
+    """
+
+    topic: str
+    stamp_ns: int
+    schema_name: str
+    message_encoding: str
+    data: bytes
+
+
+def _decode_json(data: bytes) -> dict[str, Any]:
+    return json.loads(data)
+
+
+#: Message encoding -> decoder of a message's bytes into the dict of its schema's fields. Log
+#: format 2 writes JSON; another encoding (protobuf) plugs in here, and every reader above
+#: (:mod:`nao_lab.log.trial_log`) reads it unchanged.
+DECODERS: dict[str, Any] = {"json": _decode_json}
+
+
+def decode(raw: RawMessage, path: Path) -> LogMessage:
+    """A raw message decoded by its channel's encoding.
+
+    Raises:
+        LogReadError: Its encoding is unknown, or its bytes do not decode.
+    """
+    decoder = DECODERS.get(raw.message_encoding)
+    if decoder is None:
+        readable = ", ".join(DECODERS)
+        raise LogReadError(
+            f"message on {raw.topic} at {raw.stamp_ns} ns is not JSON (this version reads {readable}); channel encoding is {raw.message_encoding!r}", path
+        )
     try:
-        decoded = json.loads(message.data)
+        decoded = decoder(raw.data)
     except ValueError as error:
         raise LogReadError(
-            f"message on {channel.topic} at {message.log_time} ns is not JSON ({error}); channel encoding is {channel.message_encoding!r}",
+            f"message on {raw.topic} at {raw.stamp_ns} ns is not {raw.message_encoding.upper()} ({error}); channel encoding is {raw.message_encoding!r}",
             path,
         ) from None
-    return LogMessage(
-        topic=channel.topic,
-        stamp_ns=int(message.log_time),
-        message=decoded,
-        schema_name="" if schema is None else schema.name,
-    )
+    return LogMessage(topic=raw.topic, stamp_ns=raw.stamp_ns, message=decoded, schema_name=raw.schema_name)
+
+
+def _raw(channel: Any, schema: Any, message: Any) -> RawMessage:
+    return RawMessage(channel.topic, int(message.log_time), "" if schema is None else schema.name, channel.message_encoding, message.data)
+
+
+def iter_raw(path: str | Path, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+    """Stream the messages of a log undecoded, in the order :func:`iter_log` yields them.
+
+    Raises:
+        LogReadError: When the file is missing or not an MCAP file.
+    """
+    path = Path(path)
+    with _opened(path) as (stream, summary):
+        wanted = None if topics is None else list(topics)
+        if summary is not None:
+            for schema, channel, message in SeekingReader(stream).iter_messages(topics=wanted, log_time_order=True):
+                yield _raw(channel, schema, message)
+            return
+    yield from _cut_messages(path, None if topics is None else set(topics))
 
 
 def iter_log(path: str | Path, topics: Collection[str] | None = None) -> Iterator[LogMessage]:
@@ -210,18 +275,67 @@ def iter_log(path: str | Path, topics: Collection[str] | None = None) -> Iterato
             camera's base64 frames.
 
     Raises:
-        LogReadError: When the file is missing or not an MCAP file, or a message is not JSON.
+        LogReadError: When the file is missing or not an MCAP file, or a message does not decode.
     """
     path = Path(path)
-    with _open(path) as stream:
-        summary = _summary_or_none(stream)
-        stream.seek(0)
-        wanted = None if topics is None else list(topics)
+    for raw in iter_raw(path, topics):
+        yield decode(raw, path)
+
+
+def message_at(path: str | Path, topic: str, stamp_ns: int, occurrence: int = 0) -> LogMessage | None:
+    """The ``occurrence``-th message of ``topic`` logged at ``stamp_ns``, decoded (None: none):
+    a complete log seeks to it with its chunk index, a cut one is streamed up to it.
+
+    Raises:
+        LogReadError: When the file is missing or not an MCAP file, or the message does not decode.
+    """
+    path = Path(path)
+    seen = 0
+    with _opened(path) as (stream, summary):
         if summary is not None:
-            for schema, channel, message in SeekingReader(stream).iter_messages(topics=wanted, log_time_order=True):
-                yield _decode(channel, schema, message, path)
-            return
-    yield from _cut_messages(path, None if topics is None else set(topics))
+            for schema, channel, message in SeekingReader(stream).iter_messages(topics=[topic], starting_at=stamp_ns, ending_before=stamp_ns + 1):
+                if seen == occurrence:
+                    return decode(_raw(channel, schema, message), path)
+                seen += 1
+            return None
+    for raw in _cut_messages(path, {topic}):
+        if raw.stamp_ns == stamp_ns:
+            if seen == occurrence:
+                return decode(raw, path)
+            seen += 1
+    return None
+
+
+def read_head_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """The metadata records at the start of a log, without reading its messages.
+
+    The recorder writes them right after the header, so the records are streamed up to the
+    first one that is neither; a log written otherwise falls back to the summary's index.
+
+    Raises:
+        LogReadError: When the file is missing or not an MCAP file.
+    """
+    from mcap.records import Header
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    metadata: dict[str, dict[str, str]] = {}
+    with _open(path) as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif not isinstance(record, Header):
+                    break
+        except Exception:
+            pass  # a cut or damaged head: what was read is the answer
+        if metadata:
+            return metadata
+        try:
+            stream.seek(0)
+            return {record.name: dict(record.metadata) for record in SeekingReader(stream).iter_metadata()}
+        except Exception:
+            return {}
 
 
 def _cut_records(path: Path) -> Iterator[Any]:
@@ -232,16 +346,16 @@ def _cut_records(path: Path) -> Iterator[Any]:
         yield from intact_records(mapped)
 
 
-def _cut_messages(path: Path, topics: Collection[str] | None) -> Iterator[LogMessage]:
+def _cut_messages(path: Path, topics: Collection[str] | None) -> Iterator[RawMessage]:
     """The complete messages of the cut log at ``path`` on ``topics`` (None: all), in file
-    order, decoded; a message on a channel the file never declared is skipped, as recovery skips it."""
+    order, undecoded; a message on a channel the file never declared is skipped, as recovery skips it."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     for record in _cut_records(path):
         if isinstance(record, Message):
             channel = channels.get(record.channel_id)
             if channel is not None and (topics is None or channel.topic in topics):
-                yield _decode(channel, schemas.get(channel.schema_id), record, path)
+                yield _raw(channel, schemas.get(channel.schema_id), record)
         elif isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
@@ -276,7 +390,7 @@ def _log_channel(channel: Any, schema: Any) -> LogChannel:
     )
 
 
-def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLog:
+def read_log(path: str | Path, topics: Collection[str] | None = None) -> LogFile:
     """Read a whole trial log: messages, channels, metadata, attachments, statistics.
 
     Args:
@@ -288,9 +402,7 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLo
         LogReadError: When the file is missing or not an MCAP file.
     """
     path = Path(path)
-    with _open(path) as stream:
-        summary = _summary_or_none(stream)
-        stream.seek(0)
+    with _opened(path) as (stream, summary):
         if summary is not None:
             reader = SeekingReader(stream)
             channels = {channel.topic: _log_channel(channel, summary.schemas.get(channel.schema_id)) for channel in summary.channels.values()}
@@ -314,7 +426,7 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> TrialLo
             channels, metadata_records, attachment_records = _cut_summary(path)
             statistics = None
     messages = list(iter_log(path, topics))
-    return TrialLog(
+    return LogFile(
         path=path,
         truncated=summary is None,
         messages=messages,
@@ -334,9 +446,7 @@ def read_attachment(path: str | Path, name: str) -> bytes | None:
     Raises:
         LogReadError: When the file is missing or not an MCAP file.
     """
-    with _open(Path(path)) as stream:
-        summary = _summary_or_none(stream)
-        stream.seek(0)
+    with _opened(Path(path)) as (stream, summary):
         records = SeekingReader(stream).iter_attachments() if summary is not None else _cut_summary(Path(path))[2]
         for record in records:
             if record.name == name:

@@ -496,21 +496,22 @@ def abort_event_text(reason: str, message: str) -> str:
     return f"abort ({reason}): {message}"
 
 
-def abort_of_event(name: str, text: str) -> tuple[str, str] | None:
-    """(reason, message) of an abort's event, from its name (an older log's: from its text,
-    which :func:`abort_event_text` wrote); None for any other event."""
-    if name.startswith(ABORT_EVENT_PREFIX):
-        reason = name[len(ABORT_EVENT_PREFIX) :]
-        return reason, text.removeprefix(abort_event_text(reason, ""))
-    if name == TRIAL_EVENT_NAME and text.startswith("abort (") and "): " in text:
-        reason, _, message = text[len("abort (") :].partition("): ")
-        return reason, message
-    return None
+#: A step's event is named this prefix, the step's index and the foot that landed
+#: ("nao_lab.trial.step.3.left"), so that a reader takes them from the name, never from the
+#: text. Older logs name it TRIAL_EVENT_NAME; their text, "step 3: left foot down", is all they say.
+STEP_EVENT_PREFIX = "nao_lab.trial.step."
+#: A safe stop's event is named this prefix and how it ended: "confirmed", "failed" or "unknown".
+STOP_EVENT_PREFIX = "nao_lab.trial.stop."
 
 
-def is_camera_ended_event(name: str, text: str) -> bool:
-    """Whether an event says the recorded camera ran out of frames (an older log's: by its text)."""
-    return name == CAMERA_ENDED_EVENT or (name == TRIAL_EVENT_NAME and text.startswith("camera ended:"))
+def step_event_name(step_index: int, side: str) -> str:
+    """The name of the event of step ``step_index``, ``side``'s foot down."""
+    return f"{STEP_EVENT_PREFIX}{int(step_index)}.{side}"
+
+
+def step_event_text(step_index: int, side: str) -> str:
+    """The text of a step's event: what Foxglove shows, and older logs' only record."""
+    return f"step {int(step_index)}: {side} foot down"
 
 
 BODY_SENSORS_TOPIC = "/robot/body_sensors"

@@ -23,11 +23,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from nao_lab.errors import LogReadError
 from nao_lab.estimation.base_estimator import PlanarPose
-from nao_lab.log.reader import read_attachment, read_log
+from nao_lab.log.trial_log import TrialLog, read_trial_log
 from nao_lab.replay.rerun import RerunResult, Sightings, rerun_log
 from nao_lab.vision.calibration import FloorCalibration, calibration_layout, load_calibration
 from nao_lab.vision.feet import FeetConfig, feet_from_dict
@@ -35,22 +34,22 @@ from nao_lab.vision.foot_pose import foot_pose_from_corners
 from nao_lab.vision.layout import MarkerLayout, layout_from_dict, load_layout
 
 
-def logged_feet(path: str | Path) -> FeetConfig:
+def logged_feet(log: TrialLog) -> FeetConfig:
     """The foot tags as the trial used them (the log's feet.yaml).
 
     Raises:
         LogReadError: The log has none (written before log format 2).
     """
-    data = read_attachment(path, "feet.yaml")
-    if data is None:
-        raise LogReadError("the log has no attached feet.yaml (it predates log format 2): the soles cannot be recomputed", Path(path))
-    return feet_from_dict(yaml.safe_load(data), f"{Path(path).name}: feet.yaml")
+    raw = log.yaml_attachment("feet.yaml")
+    if raw is None:
+        raise LogReadError("the log has no attached feet.yaml (it predates log format 2): the soles cannot be recomputed", log.path)
+    return feet_from_dict(raw, f"{log.path.name}: feet.yaml")
 
 
-def logged_layout(path: str | Path) -> MarkerLayout | None:
+def logged_layout(log: TrialLog) -> MarkerLayout | None:
     """The floor markers as the trial used them (the log's layout.yaml), or None in a log without one."""
-    data = read_attachment(path, "layout.yaml")
-    return None if data is None else layout_from_dict(yaml.safe_load(data), f"{Path(path).name}: layout.yaml")
+    raw = log.yaml_attachment("layout.yaml")
+    return None if raw is None else layout_from_dict(raw, f"{log.path.name}: layout.yaml")
 
 
 def sightings_through(calibration: FloorCalibration, feet: FeetConfig, method: str) -> Callable[[dict[str, Any]], Sightings]:
@@ -90,20 +89,20 @@ def recalibrated_rerun(path: str | Path, calibration_path: str | Path, layout_pa
         ConfigError: A foot tag of the trial carries a marker's ID of that layout.
         LogReadError: The log cannot be re-run (see :func:`nao_lab.replay.rerun.rerun_log`).
     """
-    log = read_log(path, topics=())
+    log = read_trial_log(path, joints=True)
     new = load_calibration(calibration_path)
-    trial_layout = logged_layout(path)
+    trial_layout = logged_layout(log)
     layout = calibration_layout(
         new, str(calibration_path), load_layout(layout_path) if layout_path else None, known=() if trial_layout is None else (trial_layout,)
     )
-    feet = logged_feet(path)
+    feet = logged_feet(log)
     feet.check_apart_from_markers(layout)
     old_size = json.loads(log.metadata.get("calibration", {}).get("summary", "{}")).get("image_size")
     if old_size is not None:
         new.check_image_size(tuple(old_size))
-    method = json.loads(log.metadata["config"]["resolved_json"]).get("vision", {}).get("method", "plane")
+    method = (log.resolved_config or {}).get("vision", {}).get("method", "plane")
     # the walk as it was: the estimator's stance changes where the trial's did
-    result = rerun_log(path, sightings_of=sightings_through(new, feet, method), stance_from_log=True)
+    result = rerun_log(log, sightings_of=sightings_through(new, feet, method), stance_from_log=True)
     shift_m = result.rerun_base_m[:, :2] - result.logged_base_m[:, :2]
     report = {
         "calibration": str(calibration_path),

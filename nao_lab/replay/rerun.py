@@ -18,7 +18,6 @@ commands, so the inputs stay the logged ones; it says nothing of how the walk wo
 
 from __future__ import annotations
 
-import json
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,10 +31,9 @@ from nao_lab.config import LoadedConfig, load_config
 from nao_lab.errors import ConfigError, LogReadError
 from nao_lab.estimation.base_estimator import PlanarPose
 from nao_lab.estimation.foot_contact import FootContact
-from nao_lab.log.reader import TrialLog, read_log
-from nao_lab.log.schemas import BODY_SENSORS_TOPIC, stamp_ns_from_timestamp
+from nao_lab.log.schemas import BODY_SENSORS_TOPIC
+from nao_lab.log.trial_log import JOINT_STATES_TOPIC, JOINT_TARGETS_TOPIC, TrialLog, read_trial_log
 from nao_lab.model.joints import JOINT_NAMES, OTHER_SIDE
-from nao_lab.replay.trial_data import log_format
 from nao_lab.trial.factory import build_feedback
 from nao_lab.trial.full_order_simulation import FULL_ORDER_BACKEND
 from nao_lab.trial.runner import RunnerSettings
@@ -52,7 +50,6 @@ COMPARED = {
 }
 #: A frame's sightings of the soles: side -> planar pose in the world.
 Sightings = dict[str, PlanarPose]
-_TOPICS = ("/control/status", "/robot/joint_states", BODY_SENSORS_TOPIC, "/vision/detections", "/estimate/base", *COMPARED.values())
 
 
 @dataclass
@@ -145,15 +142,15 @@ class RerunResult:
 def logged_config(log: TrialLog, directory: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """The trial's resolved config (without its run settings) and its run settings, with the
     attached gait written to ``directory`` and named by the config."""
-    try:
-        resolved = json.loads(log.metadata["config"]["resolved_json"])
-    except (KeyError, ValueError):
-        raise LogReadError("the log holds no resolved config (metadata 'config'): it cannot be re-run", log.path) from None
+    resolved = log.resolved_config
+    if resolved is None:
+        raise LogReadError("the log holds no resolved config (metadata 'config'): it cannot be re-run", log.path)
+    resolved = dict(resolved)
     run = resolved.pop("_run", {})
-    gait = next((a for a in log.attachments if a.name == "gait.yaml"), None)
+    gait = log.attachment("gait.yaml")
     if gait is None:
         raise LogReadError("the log has no attached gait.yaml: it cannot be re-run", log.path)
-    (directory / "gait.yaml").write_bytes(gait.data)
+    (directory / "gait.yaml").write_bytes(gait)
     resolved["gait"] = "gait.yaml"
     return resolved, run
 
@@ -185,7 +182,7 @@ def rerun_config(log: TrialLog, directory: Path, config_path: str | None) -> tup
 
 
 def rerun_log(
-    path: str | Path,
+    path: str | Path | TrialLog,
     config_path: str | None = None,
     tolerance: float = DEFAULT_TOLERANCE,
     sightings_of: Callable[[dict[str, Any]], Sightings] | None = None,
@@ -194,7 +191,7 @@ def rerun_log(
     """Re-run a trial log tick by tick and compare (see the module's docstring).
 
     Args:
-        path: The trial log.
+        path: The trial log, or its read model (read with ``joints=True``).
         config_path: A (partial) config to re-run under instead of the trial's: a counterfactual.
         tolerance: Largest difference that is no divergence [rad, m].
         sightings_of: A frame's sole sightings from its logged /vision/detections message
@@ -209,7 +206,7 @@ def rerun_log(
     """
     import time
 
-    log = read_log(path, topics=_TOPICS)
+    log = path if isinstance(path, TrialLog) else read_trial_log(path, joints=True)
     if log.metadata.get("robot", {}).get("backend") == FULL_ORDER_BACKEND:
         # its ticks are samples of the hybrid model under Eq. 15: no camera, no joint reading,
         # no position controller: a re-run of them would only "diverge" at tick 0
@@ -218,18 +215,15 @@ def rerun_log(
             "it holds no controller inputs to re-run (nao-lab replay without --rerun scores it)",
             log.path,
         )
-    if log_format(log) < 2:
+    if log.format_version < 2:
         raise LogReadError(
             "the log was written before re-runs were possible (log format 1: the frames' ticks are not logged); record the trial again with this version",
             log.path,
         )
-    by_topic: dict[str, list] = {topic: [] for topic in _TOPICS}
-    for message in log.messages:
-        by_topic[message.topic].append(message)
     with tempfile.TemporaryDirectory(prefix="nao-lab-rerun-") as directory:
         loaded, run = rerun_config(log, Path(directory), config_path)
     began = time.perf_counter()
-    result = _rerun(log, by_topic, loaded, run, tolerance, sightings_of or logged_sightings, stance_from_log)
+    result = _rerun(log, loaded, run, tolerance, sightings_of or logged_sightings, stance_from_log)
     result.wall_s = time.perf_counter() - began
     result.counterfactual = config_path is not None or sightings_of is not None
     result.config_source = config_path or "the log's"
@@ -243,37 +237,31 @@ def logged_sightings(frame: dict[str, Any]) -> Sightings:
 
 def _rerun(
     log: TrialLog,
-    by_topic: dict[str, list],
     loaded: LoadedConfig,
     run: dict[str, Any],
     tolerance: float,
     sightings_of: Callable[[dict[str, Any]], Sightings],
     stance_from_log: bool,
 ) -> RerunResult:
-    status = by_topic["/control/status"]
-    estimates = by_topic["/estimate/base"]
-    ticks = min(len(status), *(len(by_topic[t]) for t in COMPARED.values() if t != "/robot/joint_targets"))
+    series = log.ticks
+    ticks = len(series)
     if not ticks:
         raise LogReadError("the log holds no control tick to re-run", log.path)
-    rate_hz = float(run["rate_hz"])
-    period_ns = int(round(1e9 / rate_hz))  # the runner's grid
-    tick_indices = [int(m.message["tick_index"]) for m in status[:ticks]]
-    deadlines_ns = [stamp_ns_from_timestamp(m.message["timestamp"]) for m in status[:ticks]]
-    start_ns = deadlines_ns[0] - tick_indices[0] * period_ns
-    tick_stamps = [m.stamp_ns for m in estimates[:ticks]]  # each tick's joint reading
-    of_tick = _messages_of_ticks(log, ticks)
-    readings, pressures, targets = ([tick.get(topic) for tick in of_tick] for topic in ("/robot/joint_states", BODY_SENSORS_TOPIC, "/robot/joint_targets"))
+    start_ns = log.start_ns
+    tick_indices = [int(i) for i in series.tick_index]
+    tick_stamps = [int(stamp) for stamp in series.reading_ns]  # each tick's joint reading
+    readings, pressures, targets = ([tick.get(topic) for tick in series.joints] for topic in (JOINT_STATES_TOPIC, BODY_SENSORS_TOPIC, JOINT_TARGETS_TOPIC))
     if log.truncated and None in readings:
         # a log cut short ends inside a tick's messages: re-run the ticks it holds whole
         ticks = readings.index(None)
         if not ticks:
             raise LogReadError("the log holds no whole control tick to re-run", log.path)
-        tick_indices, deadlines_ns, tick_stamps = tick_indices[:ticks], deadlines_ns[:ticks], tick_stamps[:ticks]
     sightings: dict[int, list] = {}
-    for m in by_topic["/vision/detections"]:
-        if "tick_index" in m.message:
-            sightings.setdefault(int(m.message["tick_index"]), []).append(m)
+    for detection in log.detections:
+        if detection.tick_index is not None:
+            sightings.setdefault(detection.tick_index, []).append(detection)
 
+    rate_hz = float(run["rate_hz"])
     feedback = build_feedback(loaded, bool(run.get("open_loop", False)), rate_hz, start_ns)
     controller, estimator = feedback.controller, feedback.estimator
     estimator.restart(start_ns)
@@ -283,7 +271,7 @@ def _rerun(
     fsr_min_total_kg = RunnerSettings.fsr_min_total_kg
 
     result = RerunResult(ticks, tolerance, False, "", {name: OutputDiff() for name in COMPARED})
-    times_s = np.array([(deadline - start_ns) * 1e-9 for deadline in deadlines_ns])
+    times_s = log.times_s[:ticks]
     logged_targets = np.full((ticks, len(JOINT_NAMES)), np.nan)
     rerun_targets = np.full((ticks, len(JOINT_NAMES)), np.nan)
     logged_theta, rerun_theta = np.zeros(ticks), np.zeros(ticks)
@@ -301,8 +289,7 @@ def _rerun(
         pressure = pressures[k]
         torso_angles = None if pressure is None or "torso_roll_rad" not in pressure else (float(pressure["torso_roll_rad"]), float(pressure["torso_pitch_rad"]))
         estimate = estimator.update(stamp_ns, positions_rad, torso_angles_rad=torso_angles)
-        position = estimates[k].message["position_m"]
-        logged_base[k] = (position["x"], position["y"], position["z"])
+        logged_base[k] = series.base_estimate_m[k]
         rerun_base[k] = estimate.position_base_in_world
         result.diffs["p_b"].add(tick_indices[k], ["x", "y", "z"], rerun_base[k] - logged_base[k], tolerance)
         swing_loaded = None
@@ -319,7 +306,7 @@ def _rerun(
             swing_loaded,
             estimate.transform_tipped_sole_to_world if estimate.usable else None,
         )
-        landed = by_topic["/control/phase"][k].message["stance"] if stance_from_log else output.stance
+        landed = series.stance[k] if stance_from_log else output.stance
         if landed != estimator.stance:
             estimator.switch_stance(landed, stamp_ns)
         logged = targets[k]
@@ -327,35 +314,13 @@ def _rerun(
             logged_targets[k] = _in_joint_order(logged["names"], logged["positions_rad"])
             rerun_targets[k] = output.joint_targets_rad
             result.diffs["joint_targets"].add(tick_indices[k], list(JOINT_NAMES), rerun_targets[k] - logged_targets[k], tolerance)
-        desired = by_topic["/control/desired"][k].message
-        result.diffs["h_d"].add(tick_indices[k], list(desired["names"]), output.h_desired - np.asarray(desired["values"], dtype=float), tolerance)
-        logged_theta[k], rerun_theta[k] = float(by_topic["/control/phase"][k].message["theta_m"]), float(output.theta_m)
+        result.diffs["h_d"].add(tick_indices[k], list(series.desired_names), output.h_desired - series.desired[k], tolerance)
+        logged_theta[k], rerun_theta[k] = float(series.theta_m[k]), float(output.theta_m)
         result.diffs["theta"].add(tick_indices[k], ["theta"], np.array([rerun_theta[k] - logged_theta[k]]), tolerance)
     result.times_s, result.logged_targets_rad, result.rerun_targets_rad = times_s, logged_targets, rerun_targets
     result.logged_theta_m, result.rerun_theta_m = logged_theta, rerun_theta
     result.logged_base_m, result.rerun_base_m = logged_base, rerun_base
     return result
-
-
-def _messages_of_ticks(log: TrialLog, ticks: int) -> list[dict[str, dict[str, Any]]]:
-    """Each tick's joint reading, foot pressure and targets, by position in the log.
-
-    The runner logs a tick's /estimate/base first and its other messages after it, all at the
-    reading's stamp (:meth:`nao_lab.trial.runner.TrialRunner._log_tick`); the log is in log-time
-    order, stable in write order. A message belongs to the last tick whose estimate came before
-    it: two ticks that used one reading (a late reply: the same stamp twice) stay apart, and
-    the start's and the safe stop's readings belong to no tick.
-    """
-    wanted = ("/robot/joint_states", BODY_SENSORS_TOPIC, "/robot/joint_targets")
-    of_tick: list[dict[str, dict[str, Any]]] = []
-    for message in log.messages:
-        if message.topic == "/estimate/base":
-            if len(of_tick) == ticks:
-                break
-            of_tick.append({"stamp_ns": message.stamp_ns})
-        elif of_tick and message.topic in wanted and message.topic not in of_tick[-1] and message.stamp_ns == of_tick[-1]["stamp_ns"]:
-            of_tick[-1][message.topic] = message.message
-    return of_tick
 
 
 def _in_joint_order(names: list[str], values: list[float]) -> np.ndarray:

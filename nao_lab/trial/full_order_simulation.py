@@ -362,7 +362,11 @@ def record_full_order_log(path: str | Path, loaded: LoadedConfig, result: FullOr
             stamp = start_ns + int(round(t_s * 1e9))
             while landing is not None and landing.t_s <= t_s:
                 step += 1
-                recorder.record(schemas.EVENTS_TOPIC, stamp, schemas.log_event(stamp, "INFO", f"step {step}: {landing.side} foot down"))
+                recorder.record(
+                    schemas.EVENTS_TOPIC,
+                    stamp,
+                    schemas.log_event(stamp, "INFO", schemas.step_event_text(step, landing.side), name=schemas.step_event_name(step, landing.side)),
+                )
                 landing = next(landings, None)
             model.forward_kinematics(q)
             torso, left, right = (model.frame_transform(name) for name in (TORSO_FRAME, SOLE_FRAMES["left"], SOLE_FRAMES["right"]))

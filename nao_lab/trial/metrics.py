@@ -14,25 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nao_lab.config import TrialSection
-
-
-@dataclass(frozen=True)
-class Foothold:
-    """Where a foot landed.
-
-    Attributes:
-        t_s: Landing time since the trial start [s].
-        side: "left" or "right".
-        x_m, y_m, yaw_rad: Its pose on the floor in the world.
-        nominal_y_m: Its nominal lateral position [m].
-    """
-
-    t_s: float
-    side: str
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    nominal_y_m: float
+from nao_lab.log.trial_log import Foothold  # where a foot landed: defined once, with the log's read model
 
 
 @dataclass(frozen=True)

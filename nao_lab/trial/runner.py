@@ -76,9 +76,9 @@ START_EVENT_NAME = "nao_lab.trial.start"
 #: Names of the event that says how the safe stop ended: the robot's sensors confirm it
 #: stands; they show it does not (or it fell); or its state is not known (a lost link, a
 #: skipped wait).
-STOP_CONFIRMED_EVENT = "nao_lab.trial.stop.confirmed"
-STOP_FAILED_EVENT = "nao_lab.trial.stop.failed"
-STOP_UNKNOWN_EVENT = "nao_lab.trial.stop.unknown"
+STOP_CONFIRMED_EVENT = schemas.STOP_EVENT_PREFIX + "confirmed"
+STOP_FAILED_EVENT = schemas.STOP_EVENT_PREFIX + "failed"
+STOP_UNKNOWN_EVENT = schemas.STOP_EVENT_PREFIX + "unknown"
 #: A skipped stop still waits this long for the stand command to go out [s].
 STAND_COMMAND_GRACE_S = 0.5
 #: How often the dashboard server's life is looked at [ticks].
@@ -788,7 +788,12 @@ class TrialRunner:
             return abort
         if output.switched:
             self.estimator.switch_stance(output.stance, joint_state.stamp_ns)
-            self._event(joint_state.stamp_ns, "INFO", f"step {output.step_index}: {output.stance} foot down")
+            self._event(
+                joint_state.stamp_ns,
+                "INFO",
+                schemas.step_event_text(output.step_index, output.stance),
+                name=schemas.step_event_name(output.step_index, output.stance),
+            )
         self.robot.send_joint_targets(self._joint_names, output.joint_targets_rad)
         sent_ns = self.clock.now_ns()
         frame_to_command_ms = [(sent_ns - result.stamp_ns) / 1e6 for result in batch.results]

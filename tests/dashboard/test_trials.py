@@ -110,6 +110,18 @@ def test_one_trial_has_its_metrics_series_and_footholds(client, trials):
     assert len(decimated["t_s"]) <= 10 and decimated["stride"] > 1
 
 
+def test_the_footholds_and_events_are_the_logs_read_model(client, trials):
+    """One definition of a foothold: the page's are replay's, where the runner scored them."""
+    from nao_lab.log.trial_log import read_trial_log
+    from nao_lab.replay.trial_data import load_trial
+
+    answer = client.get(f"/api/trials/{trials['name']}").json()
+    replayed = load_trial(trials["log"]).footholds
+    assert [(f["side"], f["x_m"], f["y_m"], f["t_s"]) for f in answer["footholds"]] == [(f.side, f.x_m, f.y_m, f.t_s) for f in replayed]
+    assert [f["step"] for f in answer["footholds"]] == list(range(1, len(replayed) + 1))
+    assert [(e["name"], e["message"]) for e in answer["events"]] == [(e.name, e.text) for e in read_trial_log(trials["log"]).events]
+
+
 def test_frames_their_jpegs_and_detections(client, trials):
     frames = client.get(f"/api/trials/{trials['name']}/frames").json()
     log = read_log(trials["log"])

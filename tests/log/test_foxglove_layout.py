@@ -12,7 +12,7 @@ import pytest
 import tomllib
 
 from nao_lab.log.foxglove import FOXGLOVE_LAYOUT_NAME, foxglove_layout_path
-from nao_lab.log.reader import TrialLog, read_log
+from nao_lab.log.reader import LogFile, read_log
 from nao_lab.log.schemas import TOPICS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -26,7 +26,7 @@ def layout() -> dict:
 
 
 @pytest.fixture(scope="module")
-def trial_log(trial_log_path: Path) -> TrialLog:
+def trial_log(trial_log_path: Path) -> LogFile:
     """The shared 2 s trial's log, read."""
     return read_log(trial_log_path)
 
@@ -95,7 +95,7 @@ def test_every_topic_is_a_trial_topic_with_its_expected_schema(layout: dict) -> 
     assert TOPICS["/trial/events"].schema_name == "foxglove.Log"
 
 
-def test_every_message_path_is_a_field_of_a_real_message(layout: dict, trial_log: TrialLog) -> None:
+def test_every_message_path_is_a_field_of_a_real_message(layout: dict, trial_log: LogFile) -> None:
     for value in _message_paths(layout):
         topic, fields = _PATH.match(value).groups()
         messages = trial_log.topic(topic)
@@ -107,7 +107,7 @@ def test_every_message_path_is_a_field_of_a_real_message(layout: dict, trial_log
         assert isinstance(node, (int, float)) and not isinstance(node, bool), f"{value} is not a number to plot"
 
 
-def test_the_3d_panel_follows_a_frame_of_the_transforms(layout: dict, trial_log: TrialLog) -> None:
+def test_the_3d_panel_follows_a_frame_of_the_transforms(layout: dict, trial_log: LogFile) -> None:
     frames = {
         frame
         for message in trial_log.topic("/tf")
