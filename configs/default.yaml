@@ -100,6 +100,7 @@ camera:                        # the synthetic camera's webcam faults (nao_lab/v
     rolling_shutter: false     # rows read out one after the other: {readout_s: 0.030}
     frame_faults: false        # frames lost or repeated: {drop_probability: 0.01, duplicate_probability: 0.005}
     pose: false                # the camera moved: {kind: knock, at_s: 10, translation_mm: [5, 0, 0], rotation_mrad: [0, 0, 2]} or {kind: drift, rate_mm_s: 0.1, direction: [0, 1, 0], rate_mrad_s: 0, axis: [1, 0, 0]} (at_s null: a knock at 10 s, a drift from 0)
+  rendered_body: true          # --camera mujoco draws the robot's body (its legs and arms hide the foot tags where they would); false: the feet and tags alone
 mujoco:                        # --robot mujoco: the physics NAO (nao_lab/model/mjcf.py); the controller keeps the nominal model
   timestep_s: 0.001            # physics step
   floor_friction: 0.8          # Coulomb friction of the soles on the floor

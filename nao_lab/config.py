@@ -351,9 +351,12 @@ class CameraEffectsSection(_Strict):
 
 
 class CameraSection(_Strict):
-    """The synthetic camera (a device or a recording has its own faults)."""
+    """The synthetic and the rendered camera (a device or a recording has its own faults)."""
 
     effects: CameraEffectsSection = CameraEffectsSection()
+    # --camera mujoco draws the robot's body, which hides the foot tags where it would on a lab
+    # floor; false draws the feet and their tags alone (the rendering without the occlusions)
+    rendered_body: bool = True
 
 
 class NaoLabConfig(_Strict):

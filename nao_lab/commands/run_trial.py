@@ -35,7 +35,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", help="experiment config (default: the embedded configs/default.yaml)")
     parser.add_argument("--robot", default="kinematic", choices=ROBOTS, help="robot backend (default: kinematic)")
     parser.add_argument("--naoqi-url", help="NAOqi address tcp://HOST:PORT for --robot naoqi")
-    parser.add_argument("--camera", default="synthetic", help="synthetic, a device index or /dev/videoN, a video file or an image folder")
+    parser.add_argument(
+        "--camera",
+        default="synthetic",
+        help="synthetic, mujoco (the webcam rendered by MuJoCo from --robot mujoco's scene; with --fast), a device index or /dev/videoN, a video file or an image folder",
+    )
     parser.add_argument(
         "--fps",
         type=float,

@@ -201,7 +201,7 @@ def build_trial(
     camera_metadata = {"source": camera_source, "effects": json.dumps(asdict(effects), default=str, sort_keys=True)}
     rendered_camera = None
     if rendered:
-        rendered_camera = _rendered_camera(robot, calibration, layout, feet, effects, seed, gl_backend)
+        rendered_camera = _rendered_camera(robot, calibration, layout, feet, effects, seed, gl_backend, cfg.camera.rendered_body)
         camera_metadata.update(rendered_camera.settings.to_metadata())
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
     vision = _build_vision(
@@ -388,7 +388,7 @@ def _check_rendered_camera(robot_name: str, realtime: bool, calibration: FloorCa
     return choose_gl_backend()
 
 
-def _rendered_camera(robot, calibration: FloorCalibration, layout, feet, effects, seed: int, gl_backend: str):
+def _rendered_camera(robot, calibration: FloorCalibration, layout, feet, effects, seed: int, gl_backend: str, show_body: bool = True):
     """The webcam rendered by MuJoCo from ``robot``'s physics, at the calibration's intrinsics and pose."""
     from nao_lab.model.mjcf import mjcf_from_params
     from nao_lab.vision.camera_model import PinholeCamera
@@ -408,6 +408,7 @@ def _rendered_camera(robot, calibration: FloorCalibration, layout, feet, effects
         effects=effects,
         seed=seed,
         gl_backend=gl_backend,
+        show_body=show_body,
     )
 
 

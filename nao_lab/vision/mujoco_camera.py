@@ -22,8 +22,9 @@ pose, as the calibration's camera sees it:
   joints' velocities) and weigh them per row (:func:`~nao_lab.vision.webcam_effects.subframe_weights`):
   each instant is a whole render, so they multiply the frame's cost.
 
-Rendering is slow on a machine without a GPU (Mesa's llvmpipe: a few hundred ms a 1080p
-frame on two cores): the rendered camera runs in simulated time (``--fast``) only.
+Rendering is slow on a machine without a GPU: Mesa's llvmpipe (EGL) renders a 1080p frame
+with its shadows in about 140 ms on two cores (400 ms with the cores shared), several times a
+30 fps frame period: the rendered camera runs in simulated time (``--fast``) only.
 """
 
 from __future__ import annotations
@@ -110,6 +111,7 @@ class RenderSettings:
     render_size: tuple[int, int]
     focal_px: float
     mujoco_version: str
+    body: bool = True
 
     def to_metadata(self) -> dict[str, str]:
         import json
@@ -124,6 +126,7 @@ class RenderSettings:
             "distortion": "cv2.remap to the calibration's camera matrix and distortion",
             "lights": json.dumps([lamp.to_dict() for lamp in LAMPS]),
             "shadows": f"on (shadow map {SHADOW_MAP_SIZE} texels, lamp 0)",
+            "body": "drawn (its legs and arms hide the foot tags)" if self.body else "hidden (the feet and tags alone)",
         }
 
 
@@ -199,7 +202,9 @@ class MujocoCamera(Camera):
         self._shown_groups = np.array(self._option.geomgroup, dtype=np.uint8)
         self._tag_geoms = {side: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, foot_tag_geom(side)) for side in SIDES}
         self._noise_bank = self._make_noise_bank()
-        self.settings = RenderSettings(gl_backend or os.environ.get("MUJOCO_GL", ""), camera.image_size, self._render_size, self._focal_px, mujoco.__version__)
+        self.settings = RenderSettings(
+            gl_backend or os.environ.get("MUJOCO_GL", ""), camera.image_size, self._render_size, self._focal_px, mujoco.__version__, show_body
+        )
 
     # ------------------------------------------------------------------ Camera
     @property

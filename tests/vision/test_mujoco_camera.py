@@ -138,10 +138,20 @@ def test_a_short_closed_loop_trial_on_the_rendered_camera(tmp_path):
     camera = read_head_metadata(metrics["log_path"])["camera"]
     assert camera["source"] == "mujoco" and camera["gl_backend"] in ("egl", "osmesa") and camera["resolution"] == "1920x1080"
     assert camera["mujoco"].startswith(("3.", "4.")) and "castshadow" in camera["lights"] and "noise_sigma" in camera["effects"]
+    assert camera["body"].startswith("drawn")
     replay = subprocess.run(
         [sys.executable, "-m", "nao_lab.cli", "replay", metrics["log_path"], "--calibration", "configs/calibration/default_synthetic.yaml", "--json"],
         capture_output=True,
         text=True,
         timeout=300,
     )
-    assert replay.returncode in (0, 1) and "Traceback" not in replay.stderr, replay.stderr
+    assert replay.returncode == 0, replay.stderr
+    recalibrated = json.loads(replay.stdout)
+    # the same calibration the trial ran with: the soles recomputed from the logged corners move nothing
+    assert recalibrated["same_layout_as_trial"] and recalibrated["ticks"] >= 70 and recalibrated["p_b_shift_max_abs_m"] == {"x": 0.0, "y": 0.0}
+    rerun = subprocess.run(
+        [sys.executable, "-m", "nao_lab.cli", "replay", metrics["log_path"], "--rerun", "--json"], capture_output=True, text=True, timeout=300
+    )
+    assert rerun.returncode == 0, rerun.stderr
+    report = json.loads(rerun.stdout)
+    assert report["ticks"] >= 70 and not report["diverged"] and report["first_divergence"] is None
