@@ -1,4 +1,9 @@
-"""Reading and validating trial logs, complete or cut short by a crash.
+"""Reading and validating trial logs, complete or cut short by a crash: the container.
+
+This module reads a log's records: its channels, messages (decoded by their channel's
+encoding, :data:`DECODERS`), metadata, attachments and statistics. A trial's typed series
+(ticks, frames, detections, events, footholds) are :mod:`nao_lab.log.trial_log`'s, which
+every reader of a recorded trial goes through.
 
 A complete log (written to the end by :class:`nao_lab.log.recorder.Recorder`) has a summary
 section: it is read with mcap's seeking reader, messages in log-time order, with its
@@ -435,23 +440,6 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> LogFile
         attachments=[LogAttachment(name=a.name, media_type=a.media_type, data=bytes(a.data), log_time_ns=int(a.log_time)) for a in attachment_records],
         statistics=statistics,
     )
-
-
-def read_attachment(path: str | Path, name: str) -> bytes | None:
-    """The bytes of the log's attachment ``name`` (e.g. "calibration.yaml"), None if it has none.
-
-    A complete log finds it through its summary's attachment index; a truncated one is
-    walked up to its cut.
-
-    Raises:
-        LogReadError: When the file is missing or not an MCAP file.
-    """
-    with _opened(Path(path)) as (stream, summary):
-        records = SeekingReader(stream).iter_attachments() if summary is not None else _cut_summary(Path(path))[2]
-        for record in records:
-            if record.name == name:
-                return bytes(record.data)
-    return None
 
 
 def decode_image(message: dict[str, Any]) -> bytes:

@@ -13,7 +13,8 @@ import yaml
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from nao_lab.log.reader import read_attachment, read_log
+from nao_lab.log.reader import read_log
+from nao_lab.log.trial_log import read_trial_log
 from nao_lab.replay.recalibrate import recalibrated_rerun
 from nao_lab.replay.rerun import COMPARED, rerun_log
 
@@ -103,7 +104,7 @@ def _shifted_calibration(calibration: dict, dx_m: float, dy_m: float) -> dict:
 
 
 def test_the_trials_own_calibration_reproduces_p_b_and_a_shifted_one_moves_it(closed_loop, tmp_path, cli):
-    own = yaml.safe_load(read_attachment(closed_loop["log"], "calibration.yaml"))
+    own = read_trial_log(closed_loop["log"]).yaml_attachment("calibration.yaml")
     (tmp_path / "own.yaml").write_text(yaml.safe_dump(own))
     _, report = recalibrated_rerun(closed_loop["log"], tmp_path / "own.yaml")
     assert max(report["p_b_shift_max_abs_m"].values()) <= 1e-9 and report["joint_targets_max_abs_diff_rad"] <= 1e-9
