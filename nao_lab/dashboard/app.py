@@ -86,8 +86,13 @@ from nao_lab.status import FINAL_STATES
 
 #: The pages, scripts and styles (written for this API, shipped as package data).
 STATIC_DIR = Path(__file__).resolve().parent / "static"
-#: How often a WebSocket is offered a delta [s] (the pages want >= 10 Hz).
+#: How often a WebSocket's news is looked at [s]: the newest camera frame goes out within
+#: this of the encoder's (10 Hz) frame.
 PUSH_PERIOD_S = 0.05
+#: How often a WebSocket is sent a delta at most [s] (the pages want >= 10 Hz), except with a
+#: camera frame, which always takes the delta with it: each message wakes the page, and a
+#: delta on its own between two frames cost a 1080p page more than a percent of a core.
+DELTA_PERIOD_S = 0.1
 #: Longest silence on a WebSocket: an empty delta goes out at least this often [s]. A page
 #: declares its server lost after 1 s of silence, four heartbeats.
 HEARTBEAT_S = 0.25
@@ -422,8 +427,9 @@ async def _push(
     """Serve one WebSocket until the browser leaves or cannot keep up.
 
     ``first()`` is sent at once (built in a worker thread: a long trial's snapshot is
-    megabytes); then every :data:`PUSH_PERIOD_S`, ``following(heartbeat_due)``'s text when it
-    has one, and ``frame()``'s binary message when it has one. ``heartbeat_due`` is true when
+    megabytes); then every :data:`PUSH_PERIOD_S` ``frame()``'s binary message when it has one,
+    and, with a frame or :data:`DELTA_PERIOD_S` after the last, ``following(heartbeat_due)``'s
+    text when it has one (sent before the frame). ``heartbeat_due`` is true when
     nothing went out for :data:`HEARTBEAT_S`: the answer must then be a message, even one that
     carries no news. What the browser sends is handed to ``heard``.
 
@@ -439,20 +445,26 @@ async def _push(
     try:
         text = await run_in_threadpool(first)
         await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
-        last_sent_s = time.monotonic()
+        last_sent_s = last_text_s = time.monotonic()
         while not closed.is_set():
             try:
                 await asyncio.wait_for(closed.wait(), PUSH_PERIOD_S)
                 break
             except asyncio.TimeoutError:
                 pass
-            text = following(time.monotonic() - last_sent_s >= HEARTBEAT_S - PUSH_PERIOD_S / 2)
-            if text is not None:
-                await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
-                last_sent_s = time.monotonic()
+            # the delta before the frame: the frame's detections are on the page when it comes
             data = frame()
+            now_s = time.monotonic()
+            heartbeat_due = now_s - last_sent_s >= HEARTBEAT_S - PUSH_PERIOD_S / 2
+            if data is not None or heartbeat_due or now_s - last_text_s >= DELTA_PERIOD_S - PUSH_PERIOD_S / 2:
+                text = following(heartbeat_due)
+                last_text_s = now_s
+                if text is not None:
+                    await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+                    last_sent_s = time.monotonic()
             if data is not None:
                 await asyncio.wait_for(websocket.send_bytes(data), SEND_TIMEOUT_S)
+                last_sent_s = time.monotonic()
     except (WebSocketDisconnect, asyncio.TimeoutError, RuntimeError, OSError):
         pass  # gone, or too slow to keep up: the page reconnects and starts from a snapshot
     finally:

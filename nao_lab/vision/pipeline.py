@@ -51,8 +51,11 @@ from nao_lab.vision.foot_tracker import FootObservation, FootTracker, RoiTrackin
 from nao_lab.vision.rate_schedule import RateSchedule
 from nao_lab.vision.video_recorder import VideoRecorder
 
-#: Width of the live view's frames [px] (the log keeps the camera's own).
-LIVE_VIEW_WIDTH_PX = 960
+#: Width of the live view's frames [px] (the log keeps the camera's own). A 1920x1080 page
+#: shows the camera ~870 px wide; 640 px scaled up to it costs the browser on the trial's
+#: laptop ~3 % of a core less than 960 px at 10 frames a second (decoding and compositing
+#: scale with the pixels), and the encoder beside the trial less too.
+LIVE_VIEW_WIDTH_PX = 640
 #: Logged frames that may wait for the encoder before the oldest is dropped (and counted);
 #: the live view keeps only its newest (a starved encoder lowers the view's rate).
 LOG_IMAGE_BACKLOG = 8

@@ -272,6 +272,44 @@ def test_camera_off_is_sent_no_frame_and_camera_2_two_a_second(browser, walking_
         two.close()
 
 
+def test_at_10_fps_every_frame_shown_is_drawn_once(browser, walking_server):
+    """The camera is sent 15 frames a second: the page shows 10 of them, decodes only those it
+    draws, and draws each it decodes (the plots' turn once held every other frame back)."""
+    page = LivePage(browser, walking_server.url + "?camera=full")
+    try:
+        wait_until(lambda: page.phase() == "walk" and cost(page)["framesShown"] > 5, 10.0, "the page shows the camera")
+        before = cost(page)
+        pause(page, 3.0)
+        after = cost(page)
+        shown = after["framesShown"] - before["framesShown"]
+        drawn = after["cameraDraws"] - before["cameraDraws"]
+        assert 24 <= shown <= 33, f"{shown} frames decoded in 3 s at 10 fps"
+        assert shown <= drawn <= shown + 3, f"{shown} frames decoded, {drawn} camera draws"
+        assert after["cameraReceived"] - before["cameraReceived"] >= shown
+        assert not page.errors, page.errors
+    finally:
+        page.close()
+
+
+def test_plots_out_of_the_window_are_not_redrawn_until_they_show(browser, walking_server):
+    """At 1920x1080 the y plot and the footholds are below the fold: not redrawn while the trial
+    walks, redrawn as soon as they are scrolled into view."""
+    page = LivePage(browser, walking_server.url + "?camera=off", viewport={"width": 1920, "height": 1080})
+    try:
+        wait_until(lambda: page.phase() == "walk" and cost(page)["plotDraws"][0] > 2, 10.0, "the page plots the trial")
+        before = cost(page)["plotDraws"]
+        pause(page, 2.0)
+        after = cost(page)["plotDraws"]
+        x, _, y, feet = (a - b for a, b in zip(after, before))
+        assert x >= 3, f"the x plot, on screen, redrawn {x} times in 2 s"
+        assert (y, feet) == (0, 0), f"plots off screen redrawn: y {y}, footholds {feet}"
+        page.page.evaluate("document.getElementById('plot-feet').scrollIntoView()")
+        wait_until(lambda: cost(page)["plotDraws"][3] > after[3], 2.0, "the footholds are drawn once shown")
+        assert not page.errors, page.errors
+    finally:
+        page.close()
+
+
 def test_the_camera_mode_chosen_on_the_page_is_remembered_and_the_url_wins(browser, walking_server):
     page, requests = open_counting(browser, walking_server.url)
     try:

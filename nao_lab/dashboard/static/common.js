@@ -201,8 +201,8 @@ const NaoLab = (() => {
       if (this.image && this.image !== image && this.image.close) this.image.close();
       this.image = image;
       this.index = index;
-      const w = image.width;
-      const h = image.height;
+      const w = image.displayWidth || image.width; // a VideoFrame (ImageDecoder) or an ImageBitmap
+      const h = image.displayHeight || image.height;
       if (this.canvas.width !== w || this.canvas.height !== h) {
         this.canvas.width = w;
         this.canvas.height = h;
@@ -240,11 +240,22 @@ const NaoLab = (() => {
   }
 
   /**
-   * A JPEG's bytes decoded off the main thread where the browser can, scaled to `width`
-   * pixels (aspect kept) when given: a 1920 px frame shown 700 px wide costs the page the
-   * pixels it shows, not all of the camera's.
+   * A JPEG decoded off the main thread where the browser can. `data`: the JPEG's bytes (a
+   * Uint8Array) or a Blob. Bytes go to WebCodecs' ImageDecoder as they are: a Blob is
+   * registered with the browser process and streamed back to the renderer to be decoded,
+   * which cost a 1080p page more than the decoding (about 2 % of a core at 10 frames a
+   * second). Elsewhere createImageBitmap, scaled to `width` pixels (aspect kept) when given.
    */
-  async function decodeImage(blob, width) {
+  async function decodeImage(data, width) {
+    if (data instanceof Uint8Array && window.ImageDecoder) {
+      const decoder = new ImageDecoder({ data, type: "image/jpeg" });
+      try {
+        return (await decoder.decode()).image; // a VideoFrame: the caller closes it
+      } finally {
+        decoder.close();
+      }
+    }
+    const blob = data instanceof Uint8Array ? new Blob([data], { type: "image/jpeg" }) : data;
     if (window.createImageBitmap) {
       if (width) return createImageBitmap(blob, { resizeWidth: width, resizeQuality: "medium" });
       return createImageBitmap(blob);
@@ -335,6 +346,26 @@ const NaoLab = (() => {
     return plot;
   }
 
+  /**
+   * Whether each of `elements` is in the window now: a function of an element, true while any
+   * of it shows (and always where the browser has no IntersectionObserver). `onShown` is
+   * called when one comes into view, so that what was not drawn off screen is drawn then.
+   */
+  function watchOnScreen(elements, onShown) {
+    if (!window.IntersectionObserver) return () => true;
+    const shown = new Map(elements.map((el) => [el, true])); // until the first report
+    const observer = new IntersectionObserver((entries) => {
+      let appeared = false;
+      for (const entry of entries) {
+        appeared = appeared || (entry.isIntersecting && !shown.get(entry.target));
+        shown.set(entry.target, entry.isIntersecting);
+      }
+      if (appeared) onShown();
+    });
+    for (const el of elements) observer.observe(el);
+    return (el) => shown.get(el) !== false;
+  }
+
   /** Point-only series (footholds). */
   function pointSeries(label, stroke, size) {
     return {
@@ -394,6 +425,6 @@ const NaoLab = (() => {
 
   return {
     token, headers, withToken, getJSON, isNum, fmt, text, KIND_LABEL, COLORS,
-    attr, drawOverlay, CameraView, decodeImage, makePlot, pointSeries, cursorLinePlugin, footholdData, footholdSeries, throttled,
+    attr, drawOverlay, CameraView, decodeImage, makePlot, pointSeries, watchOnScreen, cursorLinePlugin, footholdData, footholdSeries, throttled,
   };
 })();

@@ -14,7 +14,7 @@
  *
  * For a benchmark, or a curious operator at the console: window.naoLabLive is the page's
  * state, and window.naoLabLive.cost() says what the page has cost so far: {draws (plot
- * redraws), cameraDraws, cameraReceived (frames the server sent), framesShown, messages, points (per series),
+ * redraws), plotDraws (each plot's), cameraDraws, cameraReceived (frames the server sent), framesShown, messages, points (per series),
  * footholds, cameraMode, hidden}. The page starts on its own (headless included:
  * `chromium --headless=new --window-size=1920,1080 URL`), nothing needs a click.
  */
@@ -50,6 +50,7 @@
     framesShown: 0, // camera frames shown since the page opened
     // what the page has cost since it opened (see cost())
     draws: 0, // plot redraws
+    plotDraws: [0, 0, 0, 0], // redraws of each plot (x, error, y, footholds): those off screen are not redrawn
     cameraDraws: 0, // camera canvas redraws
     cameraReceived: 0, // camera frames the server sent
     messages: 0, // WebSocket messages applied
@@ -281,15 +282,19 @@
   // ------------------------------------------------------------------ camera
   // The server pushes the camera's newest frames on the page's own socket, as binary
   // messages, at the rate the page asked for (its camera mode; none while hidden): one HTTP
-  // request per frame cost a headless 1080p page more CPU than decoding the frame. A frame is
-  // decoded as it comes and drawn, with its overlay, on one canvas when decoded; one that
-  // comes while another decodes waits in a single slot (a newer one replaces it), so a slow
-  // page skips frames instead of queueing them and the shown frame never blanks. The canvas
-  // is drawn only when a frame arrived (or the overlay of the frame shown), never on a timer.
+  // request per frame cost a headless 1080p page more CPU than decoding the frame. A frame
+  // waits in a single slot (a newer one replaces it) until the camera is due to be drawn
+  // again (PERIOD_MS.camera after the last shown), and only then is it decoded and drawn, with
+  // its overlay, on one canvas: frames that come in bursts (the server's pushes and the
+  // encoder's frames beat against each other) are skipped undecoded, not decoded to be
+  // replaced before they are drawn, which had doubled the page's decoding. A slow page skips
+  // frames instead of queueing them and the shown frame never blanks. The canvas is drawn
+  // only when a frame arrived (or the overlay of the frame shown), never on a timer.
   const cameraBox = document.getElementById("camera");
   const camera = {
     view: new NaoLab.CameraView(document.getElementById("camera-picture"), cameraBox),
-    decoding: false, waiting: null, loads: [],
+    decoding: false, waiting: null, loads: [], dueTimer: null,
+    decodedAt: -Infinity, // when the last frame began to decode [performance.now() ms]
     shownStamp: null, // the stamp [ns] of the frame shown
     recentDetections: [], // the last detections, to draw each frame with its own
   };
@@ -332,20 +337,35 @@
     try {
       const length = new DataView(buffer).getUint32(0, true);
       header = JSON.parse(headerText.decode(new Uint8Array(buffer, 4, length)));
-      header.jpeg = new Blob([new Uint8Array(buffer, 4 + length)], { type: "image/jpeg" });
+      header.jpeg = new Uint8Array(buffer, 4 + length);
     } catch (error) {
       return; // not a frame of ours
     }
     if (header.type !== "camera" || cameraModeNow() === "off") return;
-    if (camera.decoding) {
-      camera.waiting = header; // the newest only
+    camera.waiting = header; // the newest only
+    nextFrame();
+  }
+
+  /** Decode the waiting frame if the camera is due, else once it is. */
+  function nextFrame() {
+    if (camera.decoding || camera.dueTimer !== null || !camera.waiting) return;
+    // the whole period (no animation frame's slack): a frame that comes early waits a few ms
+    const wait = camera.decodedAt + PERIOD_MS.camera - performance.now();
+    if (wait > 0) {
+      camera.dueTimer = setTimeout(() => {
+        camera.dueTimer = null;
+        nextFrame();
+      }, wait);
       return;
     }
-    showFrame(header);
+    const frame = camera.waiting;
+    camera.waiting = null;
+    showFrame(frame);
   }
 
   async function showFrame(frame) {
     camera.decoding = true;
+    camera.decodedAt = performance.now();
     try {
       const cam = live.trial && live.trial.camera;
       camera.view.size = cam ? [cam.width, cam.height] : null;
@@ -366,9 +386,7 @@
       /* a frame that does not decode is skipped: the next one comes within 100 ms */
     }
     camera.decoding = false;
-    const next = camera.waiting;
-    camera.waiting = null;
-    if (next) showFrame(next);
+    nextFrame();
   }
 
   function renderCamera() {
@@ -377,9 +395,35 @@
     camera.view.size = cam ? [cam.width, cam.height] : null;
     camera.view.path = live.trial && live.trial.path_px;
     camera.view.draw();
+    renderCameraInfo(false);
+  }
+
+  // The camera's caption (frame number, fps shown) changes with every frame; re-laid out and
+  // re-rastered ten times a second it cost the page more than the numbers' panel. It follows
+  // at INFO_PERIOD_MS, and at once when the mode or the source changes.
+  const INFO_PERIOD_MS = 500;
+  const cameraInfo = { at: -Infinity, key: null, timer: null };
+  function renderCameraInfo(force) {
+    const cam = live.trial && live.trial.camera;
+    const mode = CAMERA_MODES[live.cameraMode].label;
+    const key = `${live.cameraMode} ${camera.view.index === null} ${cam && cam.source}`;
+    const now = performance.now();
+    if (!force && key === cameraInfo.key && now - cameraInfo.at < INFO_PERIOD_MS) {
+      // the last frame's caption comes too, once its period is over
+      if (cameraInfo.timer === null) {
+        cameraInfo.timer = setTimeout(() => {
+          cameraInfo.timer = null;
+          renderCameraInfo(true);
+        }, cameraInfo.at + INFO_PERIOD_MS - now);
+      }
+      return;
+    }
+    clearTimeout(cameraInfo.timer);
+    cameraInfo.timer = null;
+    cameraInfo.at = now;
+    cameraInfo.key = key;
     const loads = camera.loads;
     const fps = loads.length > 1 ? (loads.length - 1) / ((loads[loads.length - 1] - loads[0]) / 1000) : null;
-    const mode = CAMERA_MODES[live.cameraMode].label;
     if (live.cameraMode === "off") text("camera-info", `camera ${mode}`);
     else if (camera.view.index === null) text("camera-info", `no frame yet (${mode})`);
     else text("camera-info", `frame ${camera.view.index} · ${fmt(fps, 1)} fps shown (${mode})` + (cam && cam.source ? ` · ${cam.source}` : ""));
@@ -402,13 +446,24 @@
     xLabel: "x [m]", yLabel: "y [m]", series: NaoLab.footholdSeries(),
   });
 
+  // A plot scrolled out of the window is not redrawn (at 1920x1080 two of the four are below
+  // the fold): each redraw is uPlot's work and a canvas copied to the compositor for nothing
+  // seen. It is drawn as it comes into view. Without IntersectionObserver every plot draws.
+  const PLOTS = [
+    { plot: plotX, data: (s) => [s.t, s.xb, s.xd] },
+    { plot: plotErr, data: (s) => [s.t, s.err] },
+    { plot: plotY, data: (s) => [s.t, s.yb, s.yd] },
+    { plot: plotFeet, data: (s) => NaoLab.footholdData(s.xd, s.yd, live.footholds) },
+  ];
+  const onScreen = NaoLab.watchOnScreen(PLOTS.map(({ plot }) => plot.root), () => markDirty("plots"));
+
   function renderPlots() {
     live.draws += 1;
-    const s = live.series;
-    plotX.setData([s.t, s.xb, s.xd]);
-    plotErr.setData([s.t, s.err]);
-    plotY.setData([s.t, s.yb, s.yd]);
-    plotFeet.setData(NaoLab.footholdData(s.xd, s.yd, live.footholds));
+    PLOTS.forEach(({ plot, data }, i) => {
+      if (!onScreen(plot.root)) return;
+      plot.setData(data(live.series));
+      live.plotDraws[i] += 1;
+    });
   }
 
   // ------------------------------------------------------------------ drawing, on news only
@@ -429,26 +484,36 @@
   const RENDERERS = { numbers: renderNumbers, plots: renderPlots, camera: renderCamera };
   let frameQueued = false;
   let wakeTimer = null;
+  let wakeAt = Infinity; // when wakeTimer fires [performance.now() ms]
 
   function markDirty(...parts) {
     for (const part of parts) dirty[part] = true;
     scheduleFrame();
   }
 
-  /** One animation frame for what is marked, when the soonest of it is due. */
+  /** One animation frame for what is marked, when the soonest of it is due. A part marked
+   * while the page waits for a later one moves the wake-up earlier: waiting for the plots'
+   * turn had held back every other camera frame (5-6 of the 10 a second drawn). */
   function scheduleFrame() {
-    if (frameQueued || wakeTimer !== null || isHidden()) return;
+    if (frameQueued || isHidden()) return;
     const marked = Object.keys(dirty).filter((part) => dirty[part]);
     if (!marked.length) return;
     const now = performance.now();
     const wait = Math.min(...marked.map((part) => lastDrawn[part] + PERIOD_MS[part] - SLACK_MS - now));
     if (wait > 0) {
+      if (wakeTimer !== null && wakeAt <= now + wait) return;
+      clearTimeout(wakeTimer);
+      wakeAt = now + wait;
       wakeTimer = setTimeout(() => {
         wakeTimer = null;
+        wakeAt = Infinity;
         scheduleFrame();
       }, wait);
       return;
     }
+    clearTimeout(wakeTimer);
+    wakeTimer = null;
+    wakeAt = Infinity;
     frameQueued = true;
     requestAnimationFrame(renderFrame);
   }
@@ -650,6 +715,7 @@
   /** What the page has cost since it opened (for a benchmark: read it over CDP). */
   live.cost = () => ({
     draws: live.draws,
+    plotDraws: live.plotDraws.slice(),
     cameraDraws: live.cameraDraws,
     cameraReceived: live.cameraReceived,
     framesShown: live.framesShown,
