@@ -67,6 +67,8 @@ trial:                         # nao-lab run-trial
   joint_limit_margin_deg: 0.5  # a measured joint this close to its limit aborts
   settle_s: 1.0                # time given to the safe stop
   max_step_gap_s: null         # no landing (so no advance of s) for this long aborts as stalled; null: 3 step durations
+  landing_needs_weight_shift: true  # a kinematic landing counts only once the FSR saw the swing foot bear no weight in the step (robots that read them)
+  max_unmoved_landing_s: 1.0   # landings refused for this long (the weight does not move) stop the trial standing (weight_not_moved)
   disk_reserve_s: 10.0         # seconds of log that must always fit on the disk; below that: a safe stop (disk_low)
 naoqi:                         # --robot naoqi: a NAO (or nao-lab fake-naoqi) over NAOqi
   url: tcp://127.0.0.1:9559    # a NAO listens on port 9559 (e.g. tcp://nao.local:9559); --naoqi-url overrides it
@@ -107,6 +109,7 @@ mujoco:                        # --robot mujoco: the physics NAO (nao_lab/model/
   servo_time_constant_s: 0.075 # each joint servo follows its target as this first-order lag (unloaded); NAO's gains are unpublished
   servo_velocity_gain_ratio: 2.0  # the servo's velocity gain, as a multiple of the motor's back-EMF damping
   servo_torque_scale: 1.0      # share of each motor's current limit at stiffness 1
+  servo_joint_torque_scales: {}  # joint -> a further share of its servo's limit, (0, 1] (a weak motor; {LHipRoll: 0.5, RHipRoll: 0.5} stalls the weight shift)
   servo_torque_limit: rated    # the current limit: rated (the URDF's efforts, 3.0-3.3 N m at the legs) or stall (the motors' stall torques through the gearbox)
   gearbox_efficiency: 0.7      # a joint's torque over its motor's times the ratio (unpublished; 3-4 spur stages)
   motor_ambient_c: 30.0        # the room the motors cool to (their temperatures heat with the current, I^2 R)

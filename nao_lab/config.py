@@ -23,6 +23,7 @@ from nao_lab.control.position_controller import ControllerConfig
 from nao_lab.errors import ConfigError
 from nao_lab.gait.gait import Gait, load_gait
 from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd, XdProfile, check_c1
+from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
 from nao_lab.model.params import AMBIENT_TEMPERATURE_C
 from nao_lab.robot.kinematic_mock import MockDisturbances
@@ -186,6 +187,13 @@ class TrialSection(_Strict):
     settle_s: float = Field(1.0, ge=0.0)
     # no landing (so no advance of the phase s) for this long is a stalled walk (null: 3 steps)
     max_step_gap_s: float | None = Field(None, gt=0.0)
+    # a landing the kinematics see counts only once the feet's pressure sensors saw the swing
+    # foot bear no weight in the step (a foot that never gave up its weight did not step; see
+    # nao_lab.estimation.weight_shift); robots without the sensors land by the kinematics
+    landing_needs_weight_shift: bool = True
+    # the kinematics' landings refused for this long (the weight does not move) stop the
+    # trial standing (weight_not_moved), before the stall watchdog's gap [s]
+    max_unmoved_landing_s: float = Field(1.0, gt=0.0)
     # seconds of log that must always fit on the disk; below that the trial stops (disk_low)
     disk_reserve_s: float = Field(10.0, ge=0.0)
 
@@ -244,6 +252,9 @@ class MujocoSection(_Strict):
     servo_time_constant_s: float = Field(_S.time_constant_s, gt=0.0, le=0.5)
     servo_velocity_gain_ratio: float = Field(_S.velocity_gain_ratio, ge=0.0, le=20.0)
     servo_torque_scale: float = Field(_S.torque_scale, gt=0.0, le=1.0)
+    # NAOqi joint name -> a further share of that servo's limit, in (0, 1] (a weak or worn
+    # motor; e.g. {LHipRoll: 0.5, RHipRoll: 0.5} stalls the weight shift)
+    servo_joint_torque_scales: dict[str, float] = Field(default_factory=dict)
     # the current limit at stiffness 1: "rated", the URDF's effort limits (3.0-3.3 N m at the
     # legs); "stall", the motors' stall torques through the gearbox (2-3x those)
     servo_torque_limit: Literal["stall", "rated"] = _S.torque_limit
@@ -255,6 +266,16 @@ class MujocoSection(_Strict):
     inertial_bias_sigma_deg: float = Field(0.0, ge=0.0, le=10.0)  # the inertial unit's fixed AngleX, AngleY offsets, drawn by the seed
     inertial_noise_sigma_deg: float = Field(0.0, ge=0.0, le=5.0)  # ... and white noise on each reading
     push: PushSection | None = None
+
+    @field_validator("servo_joint_torque_scales")
+    @classmethod
+    def _known_joints_within_their_limit(cls, scales: dict[str, float]) -> dict[str, float]:
+        for joint, scale in scales.items():
+            if joint not in JOINT_NAMES:
+                raise ValueError(f"{joint!r} is no joint (NAOqi names, e.g. LHipRoll)")
+            if not 0.0 < scale <= 1.0:
+                raise ValueError(f"{joint}: {scale} is outside (0, 1]")
+        return scales
 
 
 class VisionSection(_Strict):

@@ -150,8 +150,10 @@ def test_every_runner_setting_comes_from_the_config(tmp_path):
         "fsr_min_total_kg": ("naoqi", "fsr_min_total_kg", 2.0),
         "max_reading_age_s": ("naoqi", "max_reading_age_s", 0.05),
         "max_stale_ticks": ("naoqi", "max_missed_deadlines", 30),
+        "max_unmoved_landing_s": ("trial", "max_unmoved_landing_s", 0.7),
     }
-    derived = {"duration_s", "rate_hz", "nominal_foot_y_m", "priorities", "fsr_landing", "max_step_gap_s", "robot_read_lead_s"}
+    # landing_needs_weight_shift: trial.landing_needs_weight_shift for a robot whose FSR sense contact
+    derived = {"duration_s", "rate_hz", "nominal_foot_y_m", "priorities", "fsr_landing", "landing_needs_weight_shift", "max_step_gap_s", "robot_read_lead_s"}
     assert {f.name for f in dataclasses.fields(RunnerSettings)} == set(from_config) | derived, "a runner setting neither a config sets nor derived"
     sections: dict[str, dict] = {}
     for section, name, value in from_config.values():

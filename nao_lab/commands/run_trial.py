@@ -119,6 +119,8 @@ class _ProgressLine:
             f"step {status.step_index:3d} ({status.stance:5s} s={status.s:.2f})  θ {status.theta_source:8s} "
             f"estimate {status.estimate_mode:12s} lost {status.lost_ticks}  {frames}  overruns {status.overruns}"
         )
+        if status.refused_landings:
+            line += f"  LANDINGS REFUSED (weight not moved): {status.refused_landings}"
         if status.degraded:
             line += "  DEGRADED: " + "; ".join(status.degraded)
         sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
@@ -440,4 +442,5 @@ def _robot_metadata(robot) -> dict[str, str]:
         "version": info.version,
         "battery_percent": "n/a" if info.battery_percent is None else f"{info.battery_percent:.0f}",
         "temperatures_c": str(info.temperatures_c),
+        "landing": info.landing,
     }

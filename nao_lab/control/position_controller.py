@@ -143,6 +143,8 @@ class ControlOutput:
         ik_failed: The IK failed and the last good target was held.
         clamped: Joints whose target hit a limit.
         transform_stance_sole_to_world: Stance sole pose the IK held (4x4).
+        landing_refused: The kinematics put the swing foot down at the step's end, but the
+            weight never left it (the pressure sensors' ``weight_moved``): no landing.
     """
 
     t_s: float
@@ -162,6 +164,7 @@ class ControlOutput:
     ik_failed: bool
     clamped: tuple[str, ...]
     transform_stance_sole_to_world: np.ndarray
+    landing_refused: bool = False
 
 
 class PositionController:
@@ -215,6 +218,7 @@ class PositionController:
         base_x_m: float | None,
         swing_loaded: bool | None = None,
         tipped_stance_pose: np.ndarray | None = None,
+        weight_moved: bool | None = None,
     ) -> ControlOutput:
         """One control tick.
 
@@ -230,6 +234,10 @@ class PositionController:
                 estimate's ``transform_tipped_sole_to_world``); None: not known, the sole is
                 taken flat. The IK holds the flat sole; the landing is judged from the
                 tipped one.
+            weight_moved: Whether the pressure sensors saw the swing foot bear no weight since
+                the step began (:mod:`nao_lab.estimation.weight_shift`); False refuses the
+                kinematics' landing (the weight never moved); None, without sensors: the
+                landing as the kinematics judge it.
         """
         config, gait, state = self.config, self.gait, self.state
         stance_pose = state.planned_stance_pose if config.open_loop else np.asarray(transform_stance_sole_to_world)
@@ -253,7 +261,10 @@ class PositionController:
         else:
             landed = swing_loaded and swing_pose[2, 3] <= config.loaded_contact_height_m
         state.swing_lifted = state.swing_lifted or swing_pose[2, 3] > config.lift_height_m
-        if s >= config.switch_min_phase and landed and state.swing_lifted:
+        kinematic_landing = s >= config.switch_min_phase and landed and state.swing_lifted
+        # a foot that never gave up its weight did not step, wherever the kinematics put it
+        landing_refused = kinematic_landing and weight_moved is False
+        if kinematic_landing and not landing_refused:
             switched = True
             old_stance_pose = stance_pose
             self._switch(swing, swing_pose)
@@ -300,6 +311,7 @@ class PositionController:
             ik_failed=ik_failed,
             clamped=safe.clamped,
             transform_stance_sole_to_world=stance_pose,
+            landing_refused=landing_refused,
         )
 
     # ------------------------------------------------------------------ internals

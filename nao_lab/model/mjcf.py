@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nao_lab.errors import ConfigError
-from nao_lab.model.joints import HIP_COUPLING
+from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.motor_model import back_emf_damping_nm_s_rad, line_stall_torque_nm
 from nao_lab.model.params import GEARBOX_EFFICIENCY, JointParams, RobotParams, joint_motor
 from nao_lab.model.urdf import SOLE_LINKS
@@ -94,6 +94,8 @@ class ServoSettings:
             efficiency the back-EMF damps less, and the lag is (efficiency + ratio) / (1 +
             ratio) of this (68 ms at the defaults).
         torque_scale: Fraction of the current limit the servo may use at stiffness 1 [-].
+        joint_torque_scales: (joint, fraction) pairs: those joints' servos get that fraction
+            of their limit on top (a weak or worn motor; a weight shift that stalls) [-].
         velocity_gain_ratio: The servo's velocity gain kv as a multiple of the joint's
             back-EMF damping with a lossless gearbox [-] (0: the motor's own damping alone).
         torque_limit: The current limit at stiffness 1. "stall": the stall current, the
@@ -109,6 +111,7 @@ class ServoSettings:
     velocity_gain_ratio: float = 2.0
     torque_limit: str = "rated"
     gearbox_efficiency: float = GEARBOX_EFFICIENCY
+    joint_torque_scales: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.time_constant_s > 0.0:
@@ -121,6 +124,11 @@ class ServoSettings:
             raise ConfigError(f"servo torque limit must be one of {', '.join(TORQUE_LIMITS)}, got {self.torque_limit!r}", field="mujoco.servo_torque_limit")
         if not 0.0 < self.gearbox_efficiency <= 1.0:
             raise ConfigError(f"gearbox efficiency must be in (0, 1], got {self.gearbox_efficiency}", field="mujoco.gearbox_efficiency")
+        for joint, scale in self.joint_torque_scales:
+            if joint not in JOINT_NAMES:
+                raise ConfigError(f"servo_joint_torque_scales names no joint: {joint!r} (NAOqi names, e.g. LHipRoll)", field="mujoco.servo_joint_torque_scales")
+            if not 0.0 < scale <= 1.0:
+                raise ConfigError(f"servo_joint_torque_scales.{joint} must be in (0, 1], got {scale}", field="mujoco.servo_joint_torque_scales")
 
     def damping_nm_s_rad(self, joint: str) -> float:
         """Back-EMF damping of the motor of ``joint`` at the joint [N m s/rad]."""
@@ -142,7 +150,7 @@ class ServoSettings:
         """Largest torque of the servo of ``joint`` at stiffness 1, its current limit's [N m]."""
         stall_nm = self.stall_torque_nm(joint.name)
         limit_nm = stall_nm if self.torque_limit == "stall" else min(joint.effort_limit_nm, stall_nm)
-        return self.torque_scale * limit_nm
+        return self.torque_scale * dict(self.joint_torque_scales).get(joint.name, 1.0) * limit_nm
 
 
 @dataclass(frozen=True)

@@ -145,6 +145,10 @@ class NaoqiRobot(Robot):
         ConfigError: An argument is out of range.
     """
 
+    #: NAO's FSR (a peer that does not simulate them gives totals too small to count, see
+    #: nao_lab.estimation.weight_shift)
+    reads_foot_contact = True
+
     def __init__(
         self,
         url: str = names_.DEFAULT_URL,
@@ -883,6 +887,7 @@ class NaoqiRobot(Robot):
             temperature_states=states,
             fall_manager_on=self.fall_manager_enabled(),
             emulated=self._emulated,
+            landing=self.landing,
         )
 
     def _read_battery_percent(self) -> float | None:

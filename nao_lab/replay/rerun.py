@@ -30,13 +30,12 @@ import yaml
 from nao_lab.config import LoadedConfig, load_config
 from nao_lab.errors import ConfigError, LogReadError
 from nao_lab.estimation.base_estimator import PlanarPose
-from nao_lab.estimation.foot_contact import FootContact
+from nao_lab.estimation.weight_shift import WeightShift
 from nao_lab.log.schemas import BODY_SENSORS_TOPIC
 from nao_lab.log.trial_log import JOINT_STATES_TOPIC, JOINT_TARGETS_TOPIC, TrialLog, read_trial_log
-from nao_lab.model.joints import JOINT_NAMES, OTHER_SIDE
+from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.trial.factory import build_feedback
 from nao_lab.trial.full_order_simulation import FULL_ORDER_BACKEND
-from nao_lab.trial.runner import RunnerSettings
 from nao_lab.yaml_io import read_yaml
 
 #: Default tolerance of the comparison [rad, m].
@@ -267,8 +266,9 @@ def _rerun(
     estimator.restart(start_ns)
     fsr_landing = bool(run.get("fsr_landing", run.get("robot") == "naoqi"))  # as the trial's factory decided
     naoqi = loaded.config.naoqi
-    contact = FootContact(naoqi.fsr_contact_kg, naoqi.fsr_release_kg)
-    fsr_min_total_kg = RunnerSettings.fsr_min_total_kg
+    # the trial's own reading of the feet's pressure (as the trial's factory sets it)
+    weight_shift = WeightShift(naoqi.fsr_contact_kg, naoqi.fsr_release_kg, naoqi.fsr_min_total_kg)
+    needs_weight_shift = bool(run.get("landing_needs_weight_shift", False))  # as the trial's factory decided (older logs: never)
 
     result = RerunResult(ticks, tolerance, False, "", {name: OutputDiff() for name in COMPARED})
     times_s = log.times_s[:ticks]
@@ -292,20 +292,20 @@ def _rerun(
         logged_base[k] = series.base_estimate_m[k]
         rerun_base[k] = estimate.position_base_in_world
         result.diffs["p_b"].add(tick_indices[k], ["x", "y", "z"], rerun_base[k] - logged_base[k], tolerance)
-        swing_loaded = None
-        if fsr_landing and pressure is not None and "left_foot_kg" in pressure:
-            weights = (float(pressure["left_foot_kg"]), float(pressure["right_foot_kg"]))
-            if sum(weights) >= fsr_min_total_kg:
-                swing_loaded = contact.update(weights)[OTHER_SIDE[controller.stance]]
+        weights = None if pressure is None or "left_foot_kg" not in pressure else (float(pressure["left_foot_kg"]), float(pressure["right_foot_kg"]))
+        step_pressure = weight_shift.update(controller.stance, weights)
         x_base = float(estimate.position_base_in_world[0])
         output = controller.step(
             times_s[k],
             positions_rad,
             estimate.transform_stance_sole_to_world,
             x_base if estimate.usable else None,
-            swing_loaded,
+            step_pressure.swing_loaded if fsr_landing else None,
             estimate.transform_tipped_sole_to_world if estimate.usable else None,
+            step_pressure.weight_moved if needs_weight_shift else None,
         )
+        if output.switched:
+            weight_shift.landed()
         landed = series.stance[k] if stance_from_log else output.stance
         if landed != estimator.stance:
             estimator.switch_stance(landed, stamp_ns)

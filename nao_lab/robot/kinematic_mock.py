@@ -342,7 +342,8 @@ class KinematicMockRobot(Robot):
         self._targets = self._guard((self._joints if stand is None else stand) + self.encoder_offsets_rad).positions_rad
 
     def info(self) -> RobotInfo:
-        return RobotInfo(backend="kinematic", body_id="kinematic-mock", version=f"nao-lab kinematic mock ({self.model.params.version})")
+        # its FSR totals are a model of the weight's share, no contact: landings by the kinematics
+        return RobotInfo(backend="kinematic", body_id="kinematic-mock", version=f"nao-lab kinematic mock ({self.model.params.version})", landing=self.landing)
 
     def poll_events(self) -> list[RobotEvent]:
         events, self._events = self._events, []

@@ -162,6 +162,9 @@ class MujocoRobot(Robot):
             room's; a robot that has just walked is warmer).
     """
 
+    #: the FSR totals are the soles' contact normal forces over g
+    reads_foot_contact = True
+
     def __init__(
         self,
         params: RobotParams,
@@ -359,6 +362,7 @@ class MujocoRobot(Robot):
             version=f"nao-lab MuJoCo NAO ({self.params.version}), MuJoCo {version}",
             temperatures_c=temperatures_c,
             temperature_states=states,
+            landing=self.landing,
         )
 
     def joint_temperatures(self) -> tuple[dict[str, float], dict[str, int]]:

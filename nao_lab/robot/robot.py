@@ -52,6 +52,12 @@ class RobotEvent:
     message: str
 
 
+#: :attr:`RobotInfo.landing` of a robot without foot pressure sensors: today's kinematic test.
+LANDING_BY_KINEMATICS = "kinematics alone (no foot contact sensed)"
+#: ... and of one that reads them (its own FSR, or a simulator's contact forces).
+LANDING_BY_FSR = "kinematics, and the FSR totals: a landing counts once the weight has moved"
+
+
 @dataclass(frozen=True)
 class RobotInfo:
     """What a trial log records about the robot.
@@ -67,6 +73,9 @@ class RobotInfo:
         fall_manager_on: Whether NAO's fall manager is on (None: not applicable, or unknown).
         emulated: Whether the robot is an emulated NAO that says so (``nao-lab fake-naoqi``),
             not a real one.
+        landing: How a trial judges this robot's landings: by the kinematics alone (no foot
+            pressure sensors), or also by the feet's FSR totals (a landing counts once the
+            weight has moved; see :mod:`nao_lab.estimation.weight_shift`).
     """
 
     backend: str
@@ -77,6 +86,7 @@ class RobotInfo:
     temperature_states: dict[str, int] = field(default_factory=dict)
     fall_manager_on: bool | None = None
     emulated: bool = False
+    landing: str = LANDING_BY_KINEMATICS
 
 
 class Robot(abc.ABC):
@@ -85,6 +95,17 @@ class Robot(abc.ABC):
     Use it as a context manager: ``with robot: ...`` connects and always closes. ``close``
     is idempotent and never drops stiffness while the robot stands.
     """
+
+    #: Whether the FSR totals it reads measure its soles' contact with the floor (NAO's
+    #: sensors, a simulator's contact forces): a trial then counts a landing only once the
+    #: weight has moved (:mod:`nao_lab.estimation.weight_shift`). Without (a model of the
+    #: weight's share, no sensors), the kinematics alone judge a landing.
+    reads_foot_contact: bool = False
+
+    @property
+    def landing(self) -> str:
+        """How a trial judges this robot's landings, in words (its info's ``landing``)."""
+        return LANDING_BY_FSR if self.reads_foot_contact else LANDING_BY_KINEMATICS
 
     @property
     @abc.abstractmethod

@@ -247,6 +247,9 @@ def build_trial(
         fsr_contact_kg=cfg.naoqi.fsr_contact_kg,
         fsr_release_kg=cfg.naoqi.fsr_release_kg,
         fsr_min_total_kg=cfg.naoqi.fsr_min_total_kg,
+        # a robot whose FSR measure the soles' contact: a landing counts once the weight moved
+        landing_needs_weight_shift=trial.landing_needs_weight_shift and robot.reads_foot_contact,
+        max_unmoved_landing_s=trial.max_unmoved_landing_s,
         max_reading_age_s=cfg.naoqi.max_reading_age_s,
         max_stale_ticks=cfg.naoqi.max_missed_deadlines,
         max_step_gap_s=loaded.max_step_gap_s(duration_s),
@@ -297,6 +300,7 @@ def build_trial(
         "camera_fps": trial.camera_fps,
         "camera_stamps": camera_stamps,
         "fsr_landing": settings.fsr_landing,
+        "landing_needs_weight_shift": settings.landing_needs_weight_shift,
         "naoqi_url": (naoqi_url or cfg.naoqi.url) if robot_name == "naoqi" else None,
     }
     metadata = {

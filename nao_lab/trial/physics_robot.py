@@ -36,6 +36,7 @@ def mjcf_options(loaded: LoadedConfig) -> MjcfOptions:
         velocity_gain_ratio=m.servo_velocity_gain_ratio,
         torque_limit=m.servo_torque_limit,
         gearbox_efficiency=m.gearbox_efficiency,
+        joint_torque_scales=tuple(sorted(m.servo_joint_torque_scales.items())),
     )
     return MjcfOptions(timestep_s=m.timestep_s, floor_friction=m.floor_friction, servo=servo)
 

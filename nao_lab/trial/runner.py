@@ -45,11 +45,10 @@ from nao_lab.control.position_controller import ControlOutput, PositionControlle
 from nao_lab.control.start_transition import StartTransition, plan_start_transition
 from nao_lab.errors import CameraError, NaoLabError, RecorderError, RobotConnectionError, RobotNotReadyError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
-from nao_lab.estimation.foot_contact import FootContact
+from nao_lab.estimation.weight_shift import WeightShift
 from nao_lab.log import schemas
 from nao_lab.log.recorder import Recorder
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
-from nao_lab.model.joints import OTHER_SIDE
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot
@@ -59,7 +58,7 @@ from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_ite
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
 from nao_lab.trial.metrics import DEFAULT_MAX_LOST_TICK_SHARE, DEFAULT_MIN_FRAME_SHARE, Foothold, trial_metrics
 from nao_lab.trial.phases import FINAL_STATES, PHASE_EVENT_NAME, PhaseChange, TrialPhases
-from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog
+from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog, UnmovedLandingWatch
 from nao_lab.trial.stop_signals import StopSignals
 from nao_lab.trial.vision_health import VisionHealth
 from nao_lab.vision.camera_check import CameraDrift, CameraMovedWatch
@@ -79,6 +78,8 @@ START_EVENT_NAME = "nao_lab.trial.start"
 STOP_CONFIRMED_EVENT = schemas.STOP_EVENT_PREFIX + "confirmed"
 STOP_FAILED_EVENT = schemas.STOP_EVENT_PREFIX + "failed"
 STOP_UNKNOWN_EVENT = schemas.STOP_EVENT_PREFIX + "unknown"
+#: Name of the event of a landing the kinematics saw that moved no weight (the FSR disagree).
+LANDING_REFUSED_EVENT = "nao_lab.trial.landing_refused"
 #: A skipped stop still waits this long for the stand command to go out [s].
 STAND_COMMAND_GRACE_S = 0.5
 #: How often the dashboard server's life is looked at [ticks].
@@ -126,6 +127,11 @@ class RunnerSettings:
         fsr_contact_kg, fsr_release_kg: The FSR contact thresholds (with hysteresis) [kg].
         fsr_min_total_kg: FSR totals of both feet below this are implausible for a robot on
             its feet (a peer that does not simulate them): the landing then uses kinematics [kg].
+        landing_needs_weight_shift: A landing the kinematics see counts only once the FSR
+            totals showed the swing foot bearing no weight in the step (a robot that reads
+            them; see :mod:`nao_lab.estimation.weight_shift`).
+        max_unmoved_landing_s: Landings refused for this long stop the trial
+            (``weight_not_moved``) [s].
         max_reading_age_s: A joint reading older than this at its tick is not used: the tick
             holds the previous target [s]; None: two control periods.
         max_stale_ticks: Ticks in a row with an old reading before the link counts as lost.
@@ -150,6 +156,8 @@ class RunnerSettings:
     fsr_contact_kg: float = 0.8
     fsr_release_kg: float = 0.4
     fsr_min_total_kg: float = 1.5
+    landing_needs_weight_shift: bool = False
+    max_unmoved_landing_s: float = 1.0
     max_reading_age_s: float | None = None
     max_stale_ticks: int = 25
     max_step_gap_s: float | None = None
@@ -191,6 +199,7 @@ class TickStatus:
     lost_ticks: int = 0
     y_desired_m: float = 0.0
     degraded: tuple[str, ...] = ()
+    refused_landings: int = 0
 
 
 @dataclass
@@ -358,7 +367,8 @@ class TrialRunner:
         #: What the loop's thread got of the trial's priorities, in words.
         self.loop_priority = "unchanged (simulated time)"
         self._frames_base: tuple[int, int] = (0, 0)  # captured, processed before the start
-        self._foot_contact = FootContact(settings.fsr_contact_kg, settings.fsr_release_kg)
+        self._weight_shift = WeightShift(settings.fsr_contact_kg, settings.fsr_release_kg, settings.fsr_min_total_kg)
+        self._unmoved = UnmovedLandingWatch(settings.max_unmoved_landing_s)
         self._transition: StartTransition | None | object = _NOT_PLANNED
         #: The robot's own start report (its checks: temperatures, battery, fall manager).
         self.start_report: list[str] = []
@@ -770,23 +780,25 @@ class TrialRunner:
             if self.recorder is not None:  # the reading that broke the limit is in the log
                 self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
             return self._unless_starved(abort) if abort.reason == "tags_lost" else abort
-        swing_loaded = None
-        weights = joint_state.foot_weight_kg
         # FSR totals that do not add up to a standing robot are no reading to land on
-        if self.settings.fsr_landing and weights is not None and sum(weights) >= self.settings.fsr_min_total_kg:
-            swing_loaded = self._foot_contact.update(weights)[OTHER_SIDE[self.controller.stance]]
+        pressure = self._weight_shift.update(self.controller.stance, joint_state.foot_weight_kg)
         output = self.controller.step(
             t_s,
             joint_state.positions_rad,
             estimate.transform_stance_sole_to_world,
             x_base if estimate.usable else None,
-            swing_loaded,
+            pressure.swing_loaded if self.settings.fsr_landing else None,
             estimate.transform_tipped_sole_to_world if estimate.usable else None,
+            pressure.weight_moved if self.settings.landing_needs_weight_shift else None,
         )
-        abort = self.safety.check_command(self.clock.now_ns(), output.ik_failed)
-        if abort is not None:
-            return abort
+        refused, abort = self._unmoved.check(t_s, output.step_index, output.stance, output.landing_refused, pressure.foot_weight_kg, joint_state.stamp_ns)
+        if refused is not None:
+            self._event(joint_state.stamp_ns, "WARNING", refused, name=LANDING_REFUSED_EVENT)
+        failed = self.safety.check_command(self.clock.now_ns(), output.ik_failed)
+        if failed is not None:
+            return self._unmoved.explain(failed)  # a stalled weight shift is why the IK failed
         if output.switched:
+            self._weight_shift.landed()
             self.estimator.switch_stance(output.stance, joint_state.stamp_ns)
             self._event(
                 joint_state.stamp_ns,
@@ -814,7 +826,7 @@ class TrialRunner:
             if calls:
                 self._record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
                 self._link_latency_ms = 1e3 * max(call.latency_s for call in calls)
-        if self._watchdog is not None:
+        if self._watchdog is not None and abort is None:
             abort = self._watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)
         if self.on_tick is not None or self.dashboard is not None:
             status = TickStatus(
@@ -834,6 +846,7 @@ class TrialRunner:
                 self._lost_ticks,
                 float(output.h_desired[1]),
                 self._health.reasons + self._camera_reasons(),
+                self._unmoved.refused_steps,
             )
             if self.on_tick is not None:
                 self.on_tick(status)

@@ -32,6 +32,7 @@ ABORT_REASONS = (
     "dashboard_lost",
     "vision_starved",
     "camera_moved",
+    "weight_not_moved",
 )
 
 
@@ -155,6 +156,11 @@ class SafetyEnvelope:
         return None
 
 
+#: A kinematic landing the foot pressure has not confirmed for this long is reported [s]
+#: (the physics NAO's confirm it one control period later in a normal walk).
+LANDING_DISAGREEMENT_S = 0.06
+
+
 class StallWatchdog:
     """A walk that stopped walking: no landing for ``max_gap_s``. On a robot whose servos
     cannot deliver what the gait asks for, the walk stands still with every other limit kept;
@@ -183,5 +189,78 @@ class StallWatchdog:
             "stalled",
             f"no landing for {gap_s:.1f} s (limit {self.max_gap_s:.1f} s), the phase s stays at {s:.2f}: "
             "the walk has stopped; the servos may not deliver what the gait asks for",
+            stamp_ns,
+        )
+
+
+class UnmovedLandingWatch:
+    """Landings the kinematics saw that moved no weight (see
+    :mod:`nao_lab.estimation.weight_shift`). A swing foot comes within the kinematics'
+    contact height a control period before its sole touches (the physics NAO's FSR confirm it
+    one tick later, every step), so a refusal is reported once it has lasted
+    :data:`LANDING_DISAGREEMENT_S`, at most once a step; one that lasts ``max_unmoved_s``
+    stops the trial. A robot whose roll servos cannot shift its weight (a NAO held to its
+    rated torques, a weak motor) otherwise stands at the end of a step with its phase stuck
+    until the stall watchdog's longer gap, and the reason named here says what is wrong.
+
+    Args:
+        max_unmoved_s: Longest refusal [s].
+    """
+
+    def __init__(self, max_unmoved_s: float):
+        if not max_unmoved_s > 0:
+            raise ValueError(f"max_unmoved_s must be positive, got {max_unmoved_s}")
+        self.max_unmoved_s = float(max_unmoved_s)
+        #: Steps whose landing was refused for longer than :data:`LANDING_DISAGREEMENT_S`.
+        self.refused_steps = 0
+        self._since_s: float | None = None  # the current refusal's start
+        self._unmoved_s = 0.0  # ... and how long it has lasted
+        self._reported_step: int | None = None
+        self._swing, self._weights = "", ""  # the refused foot, its readings in words
+
+    def check(
+        self, t_s: float, step_index: int, stance: str, refused: bool, foot_weight_kg: tuple[float, float] | None, stamp_ns: int
+    ) -> tuple[str | None, Abort | None]:
+        """(a report of the step's refusal or None, Abort("weight_not_moved") or None) for one tick.
+
+        Args:
+            t_s: Time since the start [s].
+            step_index, stance: The controller's step and stance after the tick.
+            refused: Whether the tick's landing was refused.
+            foot_weight_kg: The (left, right) FSR totals of the tick [kg], for the report.
+            stamp_ns: The reading's stamp [ns].
+        """
+        if not refused:
+            self._since_s = None
+            return None, None
+        if self._since_s is None:
+            self._since_s = t_s
+        self._swing = "right" if stance == "left" else "left"
+        self._weights = "" if foot_weight_kg is None else f" (FSR: left {foot_weight_kg[0]:.2f} kg, right {foot_weight_kg[1]:.2f} kg)"
+        self._unmoved_s = t_s - self._since_s
+        report = None
+        if self._unmoved_s >= LANDING_DISAGREEMENT_S - 1e-9 and self._reported_step != step_index:
+            self._reported_step = step_index
+            self.refused_steps += 1
+            report = (
+                f"landing refused: step {step_index + 1}: the kinematics have put the {self._swing} foot down for "
+                f"{1e3 * self._unmoved_s:.0f} ms, but the foot pressure disagrees{self._weights}: the weight has not moved onto it"
+            )
+        if self._unmoved_s < self.max_unmoved_s:
+            return report, None
+        return report, self._abort(f"for {self._unmoved_s:.1f} s (limit {self.max_unmoved_s:.1f} s)", stamp_ns)
+
+    def explain(self, abort: Abort) -> Abort:
+        """``abort`` as the stall it comes from, when it comes while a landing is refused: with
+        its phase stuck at the step's end, the walk's outputs run out of the IK's reach."""
+        if self._since_s is None or self._unmoved_s < LANDING_DISAGREEMENT_S - 1e-9:
+            return abort
+        return self._abort(f"for {self._unmoved_s:.1f} s, and then {abort.reason}: {abort.message}", abort.stamp_ns)
+
+    def _abort(self, how_long: str, stamp_ns: int) -> Abort:
+        return Abort(
+            "weight_not_moved",
+            f"the weight has not moved onto the {self._swing} foot {how_long}; the kinematics put it down{self._weights}: "
+            "the hip and ankle roll servos may not deliver the weight shift (their torque limit, a hot joint)",
             stamp_ns,
         )

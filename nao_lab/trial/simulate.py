@@ -22,13 +22,14 @@ from nao_lab.clock import SimClock
 from nao_lab.config import LoadedConfig
 from nao_lab.control.position_controller import ControlOutput, PositionController, start_posture
 from nao_lab.estimation.base_estimator import BaseEstimator, PlanarPose
+from nao_lab.estimation.weight_shift import WeightShift
 from nao_lab.math.rotations import planar_pose
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.robot.kinematic_mock import KinematicMockRobot
 from nao_lab.trial.metrics import Foothold, walk_metrics
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
-from nao_lab.trial.safety import StallWatchdog
+from nao_lab.trial.safety import StallWatchdog, UnmovedLandingWatch
 from nao_lab.world import WorldState, WorldStateProvider
 
 #: Capture to estimator: exposure, transfer and tag detection of a webcam frame [s].
@@ -198,6 +199,10 @@ def run_simulation(
     stall = None  # the walk stopped walking (see StallWatchdog)
     max_gap_s = loaded.max_step_gap_s(duration_s)
     watchdog = StallWatchdog(max_gap_s) if max_gap_s is not None else None
+    # a landing counts once the feet's pressure showed the weight moved, as in run-trial
+    weight_shift = WeightShift(cfg.naoqi.fsr_contact_kg, cfg.naoqi.fsr_release_kg, cfg.naoqi.fsr_min_total_kg)
+    unmoved = UnmovedLandingWatch(cfg.trial.max_unmoved_landing_s)
+    needs_weight_shift = cfg.trial.landing_needs_weight_shift and robot.reads_foot_contact
     with robot:
         for k in range(ticks):
             t_s = k * period_ns * 1e-9
@@ -216,18 +221,23 @@ def run_simulation(
             estimate = estimator.update(
                 joint_state.stamp_ns, joint_state.positions_rad, seen, None if frame is None else frame.stamp_ns, joint_state.torso_angles_rad
             )
+            pressure = weight_shift.update(controller.stance, joint_state.foot_weight_kg)
             output = controller.step(
                 t_s,
                 joint_state.positions_rad,
                 estimate.transform_stance_sole_to_world,
                 float(estimate.position_base_in_world[0]),
                 tipped_stance_pose=estimate.transform_tipped_sole_to_world,
+                weight_moved=pressure.weight_moved if needs_weight_shift else None,
             )
+            _, stall = unmoved.check(t_s, output.step_index, output.stance, output.landing_refused, pressure.foot_weight_kg, joint_state.stamp_ns)
             if output.switched:
+                weight_shift.landed()
                 estimator.switch_stance(output.stance)
             robot.send_joint_targets(robot.joint_names, output.joint_targets_rad)
             outputs.append(output)
-            stall = None if watchdog is None else watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)
+            if stall is None and watchdog is not None:
+                stall = watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)
             series["t"][k] = t_s
             series["xb"][k], series["yb"][k] = truth.transform_torso_to_world[:2, 3]
             series["xe"][k], series["ye"][k] = estimate.position_base_in_world[:2]
@@ -266,6 +276,7 @@ def run_simulation(
     )
     metrics["abort_reason"] = "fell" if fell else (None if stall is None else stall.reason)
     metrics["abort_message"] = None if stall is None else stall.message
+    metrics["refused_landings"] = unmoved.refused_steps
     return SimulationResult(
         times_s=series["t"],
         x_base_m=series["xb"],
