@@ -15,7 +15,9 @@ from nao_lab.commands.common import default_output_path, positive_duration, prin
 from nao_lab.commands.progress import ProgressBar
 from nao_lab.config import load_config
 from nao_lab.control.torque_controller import PAPER_KD, PAPER_KP, Gains
-from nao_lab.trial.full_order_simulation import record_full_order_log, run_full_order_simulation
+from nao_lab.errors import ConfigError
+from nao_lab.sim.full_order import MOTOR_NAMES
+from nao_lab.trial.full_order_simulation import TORQUE_LIMIT_CHOICES, record_full_order_log, run_full_order_simulation
 from nao_lab.trial.plots import TrackedRun, plot_footholds, plot_tracking, plot_x_tracking
 from nao_lab.trial.simulate import SimulationResult, run_simulation
 
@@ -53,6 +55,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-log", action="store_true", help="full-order: write no log")
     parser.add_argument("--kp", type=float, default=PAPER_KP, help=f"full-order: Kp (default {PAPER_KP:g})")
     parser.add_argument("--kd", type=float, default=PAPER_KD, help=f"full-order: Kd (default {PAPER_KD:g})")
+    parser.add_argument(
+        "--torque-limit",
+        metavar="|".join(TORQUE_LIMIT_CHOICES),
+        help="full-order: saturate the torques at the physics NAO's current limits: rated (the URDF's efforts) or stall "
+        "(the stall torques through the gearbox); none (default): Eq. (15) unsaturated, its peaks reported against rated",
+    )
     parser.set_defaults(run=run)
 
 
@@ -61,6 +69,11 @@ def run(args: argparse.Namespace) -> int:
     duration = positive_duration(args.duration)
     if args.model == "full-order":
         return run_full_order(args, duration)
+    if args.torque_limit is not None:
+        raise ConfigError(
+            "--torque-limit saturates the full-order model's torques (--model full-order); the physics NAO's is mujoco.servo_torque_limit",
+            field="--torque-limit",
+        )
     loaded = load_config(args.config)
     # checked before the walk: a figure that cannot be written is refused at once, not after it
     figure_path = None if args.no_plot else writable_file(args.plot or default_output_path("trials", "simulate", ".png"), "--plot")
@@ -131,15 +144,36 @@ def _physics_run(loaded, duration_s: float) -> TrackedRun:
     return TrackedRun(f"IK-adapted, physics NAO (MuJoCo{ended})", trial.times_s, trial.x_base_m, trial.x_desired_m, trial.footholds, trial.y_base_m)
 
 
+def _torque_limit_rows(result) -> list[tuple[str, str]]:
+    """What the saturation did, and what the analytic conditions still say."""
+    if result.torque_limit == "none":
+        return [("torque limit", "none (Eq. 15 unsaturated); peaks above against the rated efforts")]
+    if result.last_saturated_s is None:
+        return [("torque limit", f"{result.torque_limit}: never reached; Eq. (15) ran as the paper's")]
+    shares = sorted(zip(result.saturated_share, MOTOR_NAMES), reverse=True)
+    worst = ", ".join(f"{name} {100 * share:.1f} %" for share, name in shares[:3] if share > 0)
+    return [
+        ("torque limit", f"{result.torque_limit}: saturated until {result.last_saturated_s:.3f} s (samples at the limit: {worst})"),
+        (
+            "conditions",
+            "A, impact invariance and B are of the unsaturated law: they hold for the run only once no motor saturates; "
+            + ("the run meets B as observed" if result.condition_b_observed and result.trace.broke_off_s is None else "the run does NOT meet them"),
+        ),
+    ]
+
+
 def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
     """`simulate --model full-order`: Eq. (15) on the hybrid model; 1 when a condition fails."""
     gains = Gains(args.kp, args.kd)
+    torque_limit = "none" if args.torque_limit is None else args.torque_limit
+    if torque_limit not in TORQUE_LIMIT_CHOICES:
+        raise ConfigError(f"{torque_limit!r} is no torque limit: choose one of {', '.join(TORQUE_LIMIT_CHOICES)}", field="--torque-limit")
     loaded = load_config(args.config)
     # checked before the simulation: a log or figure that cannot be written is refused at once
     log_path = None if args.no_log else writable_file(args.log or default_output_path("trials", f"{loaded.config.name}_full_order", ".mcap"), "--log")
     plot_stem = None if args.no_plot else writable_file(args.plot or default_output_path("trials", "simulate", ".png"), "--plot").with_suffix("")
     with ProgressBar("simulate", enabled=None if not args.json else False) as progress:
-        result = run_full_order_simulation(loaded, duration, gains, progress=progress)
+        result = run_full_order_simulation(loaded, duration, gains, progress=progress, torque_limit=torque_limit)
     summary = result.summary()
     if log_path is not None:
         summary["log_path"] = str(record_full_order_log(log_path, loaded, result, gains))
@@ -177,6 +211,8 @@ def run_full_order(args: argparse.Namespace, duration: float | None) -> int:
             "peak torque / limit (worst)",
             f"{m['worst_torque_motor']}: {m['worst_torque_ratio']:.2f}x its {m['torque_limits_nm'][m['worst_torque_motor']]:g} N m; after the first step {m['worst_torque_ratio_after_first_step']:.2f}x",
         ),
+        *_torque_limit_rows(result),
+        ("tracked", f"{'yes' if result.tracked else 'NO'}: final x error {m['final_x_error_m']:+.3e} m"),
         ("real-time factor", f"{m['realtime_factor']:.2f}x"),
     ]
     if "log_path" in m:

@@ -198,6 +198,9 @@ class Trace:
         anchor_drift_m: Distance of the stance sole from its anchor per sample [m].
         landings: Every impact.
         evaluations: Dynamics (and torque law) evaluations spent.
+        broke_off_s: When the run stopped early because its dynamics could not be evaluated
+            (a singular constraint or inertia: the model left the domain it is valid in, as a
+            walk whose torques are saturated may) [s]; None: it ran to its end.
     """
 
     times_s: list[float] = field(default_factory=list)
@@ -209,6 +212,7 @@ class Trace:
     anchor_drift_m: list[float] = field(default_factory=list)
     landings: list[Landing] = field(default_factory=list)
     evaluations: int = 0
+    broke_off_s: float | None = None
 
 
 def _phase_end(event: LandingEvent) -> float:
@@ -378,6 +382,24 @@ class HybridIntegrator:
         trace.stance_x_m.append(state.stance_x_m)
         trace.anchor_drift_m.append(drift)
 
+    def _advance(self, state: HybridState, h: float, trace: Trace, record: bool) -> None:
+        """One step of ``h`` [s] in place, a landing within it located and applied."""
+        q, v, torques = self.step(state, h)
+        if record:
+            self._record(trace, state, torques)
+        event = self._event(q, state)
+        if event.reached and h == self.dt_s:
+            h_land, q, v, event = self._locate(state, event)
+            state.t_s, state.q, state.v = state.t_s + h_land, q, v
+            trace.landings.append(self._impact(state, event))
+            # finish the step's remainder on the new stance foot
+            rest = h - h_land
+            if rest > self.event_tolerance_s:
+                state.q, state.v, _ = self.step(state, rest)
+                state.t_s += rest
+        else:
+            state.t_s, state.q, state.v = state.t_s + h, q, v
+
     def run(
         self,
         state: HybridState,
@@ -394,23 +416,14 @@ class HybridIntegrator:
             h = min(self.dt_s, end_s - state.t_s)
             if h <= 0.0:
                 break
-            q, v, torques = self.step(state, h)
-            if k % record_every == 0:
-                self._record(trace, state, torques)
-            event = self._event(q, state)
-            if event.reached and h == self.dt_s:
-                h_land, q, v, event = self._locate(state, event)
-                state.t_s, state.q, state.v = state.t_s + h_land, q, v
-                trace.landings.append(self._impact(state, event))
-                # finish the step's remainder on the new stance foot
-                rest = h - h_land
-                if rest > self.event_tolerance_s:
-                    state.q, state.v, _ = self.step(state, rest)
-                    state.t_s += rest
-            else:
-                state.t_s, state.q, state.v = state.t_s + h, q, v
+            try:
+                self._advance(state, h, trace, record=k % record_every == 0)
+            except np.linalg.LinAlgError:
+                trace.broke_off_s = state.t_s
+                break
             if progress is not None and k % 200 == 0:
                 progress(k / steps)
-        self._record(trace, state, self.law(state.t_s, state.q, state.v, state.stance, state.stance_x_m))
+        if trace.broke_off_s is None:
+            self._record(trace, state, self.law(state.t_s, state.q, state.v, state.stance, state.stance_x_m))
         trace.evaluations = self.evaluations - start_evaluations
         return trace

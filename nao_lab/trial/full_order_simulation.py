@@ -11,6 +11,12 @@ post-impact error norms |x(T_k+)| and their step-to-step ratios (the paper's con
 observed, against the run's float64 floor: :func:`numerical_floor`); the stance sole's drift from where it landed; the impacts' energy and landing
 sole velocity; the peak motor torques against NAO's limits; and the analytic conditions of
 :func:`nao_lab.control.stability.stability_report`.
+
+With a torque limit (``rated``: the URDF's efforts; ``stall``: the motors' stall torques
+through the gearbox; the physics NAO's current limits, :meth:`ServoSettings.torque_limit_nm`)
+the controller's torques are saturated at it. Eq. (15) then no longer linearises the outputs
+while a motor saturates: the analytic conditions are about the unsaturated law, and whether
+the walk still meets condition B, and still tracks, is what the run shows.
 """
 
 from __future__ import annotations
@@ -26,9 +32,11 @@ from nao_lab.config import LoadedConfig
 from nao_lab.control.position_controller import start_posture
 from nao_lab.control.stability import StabilityReport, disturbance_gain_s, stability_report
 from nao_lab.control.torque_controller import Gains, TorqueController, TrackingError
-from nao_lab.model.joints import OTHER_SIDE, joint_index
+from nao_lab.errors import ConfigError
+from nao_lab.model.joints import OTHER_SIDE
+from nao_lab.model.mjcf import ServoSettings
 from nao_lab.model.nao_model import SOLE_FRAMES, TORSO_FRAME, NaoModel
-from nao_lab.model.params import robot_params
+from nao_lab.model.params import RobotParams, robot_params
 from nao_lab.sim.full_order import MOTOR_NAMES, FullOrderModel
 from nao_lab.sim.integrator import HybridIntegrator, HybridState, Landing, Trace
 from nao_lab.trial.metrics import Foothold, walk_metrics
@@ -41,6 +49,38 @@ DEFAULT_STEP_S = 8e-3
 RECORD_PERIOD_S = 0.01
 #: The robot backend its log names (metadata 'robot' and the run's settings): no closed loop made it.
 FULL_ORDER_BACKEND = "full-order"
+#: ``simulate --model full-order --torque-limit``: no saturation (the paper's Eq. 15), or the
+#: torques saturated at the physics NAO's current limits of that name.
+TORQUE_LIMIT_CHOICES = ("none", "rated", "stall")
+#: A walk "tracks" when its final |x_b - x_d| is within this [m] (the 1 cm start error halved).
+TRACKED_FINAL_ERROR_M = 0.005
+
+
+def motor_torque_limits_nm(params: RobotParams, limit: str, gearbox_efficiency: float) -> np.ndarray:
+    """The motors' torque limits [N m], MOTOR_NAMES order: those of the physics NAO's servos
+    at stiffness 1 (``limit`` "rated" or "stall"; "none" reports against "rated")."""
+    servo = ServoSettings(torque_limit="rated" if limit == "none" else limit, gearbox_efficiency=gearbox_efficiency)
+    return np.array([servo.torque_limit_nm(params.joint(name)) for name in MOTOR_NAMES])
+
+
+class SaturatedLaw:
+    """A torque law whose torques are clamped at ``limits_nm``; it keeps the largest share of
+    its limit each motor was asked for (the unsaturated demand).
+
+    Args:
+        law: The torque law (Eq. 15).
+        limits_nm: Per motor [N m], MOTOR_NAMES order.
+    """
+
+    def __init__(self, law, limits_nm: np.ndarray):
+        self.law = law
+        self.limits_nm = np.asarray(limits_nm, dtype=float)
+        self.peak_demand_ratio = np.zeros(len(self.limits_nm))
+
+    def __call__(self, t_s: float, q: np.ndarray, v: np.ndarray, stance: str, stance_x_m: float) -> np.ndarray:
+        demanded = self.law(t_s, q, v, stance, stance_x_m)
+        self.peak_demand_ratio = np.maximum(self.peak_demand_ratio, np.abs(demanded) / self.limits_nm)
+        return np.clip(demanded, -self.limits_nm, self.limits_nm)
 
 
 @dataclass
@@ -59,7 +99,15 @@ class FullOrderResult:
         landing_sole_twist: Largest landed-sole twist norm after an impact.
         peak_torques_nm: max |u| per motor [N m] (MOTOR_NAMES order).
         walking_peak_torques_nm: The same after the first landing (the 1 cm transient over).
-        torque_limits_nm: NAO's limits per motor [N m].
+        torque_limits_nm: NAO's limits per motor [N m] (the ``torque_limit``'s; "none": rated).
+        torque_limit: "none" (Eq. 15 unsaturated), "rated" or "stall": the limit the torques
+            were saturated at.
+        saturated_share: Share of the samples each motor spent at its limit (MOTOR_NAMES
+            order; zeros without a limit).
+        last_saturated_s: The last sample at which a motor was at its limit [s] (None: never).
+        peak_demand_ratio: The largest |u| Eq. (15) asked of each motor over its limit (with
+            a limit: before the clamp; None when the walk broke off, its end asking the divergence's).
+        tracked: Whether the walk ended within TRACKED_FINAL_ERROR_M of x_d(t), finite.
         metrics: walk_metrics of the run.
         trace: The integration's samples (for the log).
         errors: The output error at each sample (for the log).
@@ -90,6 +138,11 @@ class FullOrderResult:
     wall_s: float
     evaluations: int
     failures: list[str] = field(default_factory=list)
+    torque_limit: str = "none"
+    saturated_share: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    last_saturated_s: float | None = None
+    peak_demand_ratio: np.ndarray | None = None
+    tracked: bool = True
     trace: Trace | None = field(default=None, repr=False)
     errors: list[TrackingError] = field(default_factory=list, repr=False)
 
@@ -118,6 +171,14 @@ class FullOrderResult:
             worst_torque_motor=MOTOR_NAMES[worst],
             worst_torque_ratio=float(self.peak_torques_nm[worst] / self.torque_limits_nm[worst]),
             worst_torque_ratio_after_first_step=float(np.max(self.walking_peak_torques_nm / self.torque_limits_nm)),
+            torque_limit=self.torque_limit,
+            peak_demand_ratios=None if self.peak_demand_ratio is None else dict(zip(MOTOR_NAMES, self.peak_demand_ratio.round(3).tolist())),
+            saturated_share=dict(zip(MOTOR_NAMES, self.saturated_share.round(4).tolist())),
+            saturated=bool(self.last_saturated_s is not None),
+            last_saturated_s=self.last_saturated_s,
+            conditions_hold=not self.failures,
+            tracked=self.tracked,
+            broke_off_s=None if self.trace is None else self.trace.broke_off_s,
             stability=None if self.stability is None else self.stability.to_dict(),
             wall_s=self.wall_s,
             realtime_factor=self.metrics["duration_s"] / self.wall_s if self.wall_s > 0 else None,
@@ -221,6 +282,7 @@ def run_full_order_simulation(
     dt_s: float = DEFAULT_STEP_S,
     progress: Callable[[float], None] | None = None,
     analyse: bool = True,
+    torque_limit: str = "none",
 ) -> FullOrderResult:
     """Walk the full-order model under Eq. (15).
 
@@ -231,7 +293,14 @@ def run_full_order_simulation(
         dt_s: RK4 step [s].
         progress: Called with the fraction done, now and then.
         analyse: Also compute the analytic conditions (stability_report).
+        torque_limit: One of TORQUE_LIMIT_CHOICES: the torques saturated at the physics
+            NAO's limits of that name ("none": not saturated).
+
+    Raises:
+        ConfigError: ``torque_limit`` is not one of TORQUE_LIMIT_CHOICES.
     """
+    if torque_limit not in TORQUE_LIMIT_CHOICES:
+        raise ConfigError(f"torque limit must be one of {', '.join(TORQUE_LIMIT_CHOICES)}, got {torque_limit!r}", field="--torque-limit")
     gains = gains or Gains()
     duration_s = loaded.config.simulate.duration_s if duration_s is None else duration_s
     params = robot_params(loaded.config.robot.version)
@@ -239,7 +308,9 @@ def run_full_order_simulation(
     controller = TorqueController(NaoModel(params), gait, xd, gains)
     plant = FullOrderModel(NaoModel(params))
     state = initial_state(controller, plant, loaded)
-    integrator = HybridIntegrator(plant, gait, controller, dt_s=dt_s)
+    limits = motor_torque_limits_nm(params, torque_limit, loaded.config.mujoco.gearbox_efficiency)
+    law = controller if torque_limit == "none" else SaturatedLaw(controller, limits)
+    integrator = HybridIntegrator(plant, gait, law, dt_s=dt_s)
     record_every = max(1, int(round(RECORD_PERIOD_S / dt_s)))
     started = time.perf_counter()
     trace = integrator.run(state, duration_s, record_every=record_every, progress=progress)
@@ -271,9 +342,20 @@ def run_full_order_simulation(
     observed = observe_condition_b(post_norms, float(norms[0]), max(floors, default=0.0))
 
     torques = np.abs(np.array(trace.torques_nm))
-    limits = model.effort_limit_nm[[joint_index(n) for n in MOTOR_NAMES]]
-    metrics = walk_metrics(times, x_base, x_desired, y_base, y_desired, footholds)
+    # a sample at its limit (the clamp returns the limit itself)
+    at_limit = torques >= limits * (1.0 - 1e-12) if torque_limit != "none" else np.zeros_like(torques, dtype=bool)
+    saturated_samples = np.flatnonzero(at_limit.any(axis=1))
+    broke_off = trace.broke_off_s is not None
+    metrics = walk_metrics(times, x_base, x_desired, y_base, y_desired, footholds, aborted=broke_off, planned_duration_s=duration_s)
+    final_error_m = float(metrics["final_x_error_m"])
+    tracked = not broke_off and bool(np.all(np.isfinite(norms)) and np.isfinite(final_error_m) and abs(final_error_m) <= TRACKED_FINAL_ERROR_M)
     report = stability_report(NaoModel(params), gait, xd, gains) if analyse else None
+    if broke_off:  # its end asked for the divergence's torques: nothing to report
+        demand = None
+    elif isinstance(law, SaturatedLaw):
+        demand = law.peak_demand_ratio
+    else:
+        demand = torques.max(axis=0) / limits
     result = FullOrderResult(
         times_s=times,
         x_base_m=x_base,
@@ -297,13 +379,22 @@ def run_full_order_simulation(
         evaluations=trace.evaluations,
         trace=trace,
         errors=errors,
+        torque_limit=torque_limit,
+        saturated_share=at_limit.mean(axis=0),
+        last_saturated_s=float(times[saturated_samples[-1]]) if len(saturated_samples) else None,
+        peak_demand_ratio=demand,
+        tracked=tracked,
     )
     if report is not None:
         result.failures.extend(report.failures)
     if not observed.holds:
         result.failures.append(f"condition B (observed): {observed.text}")
-    if not np.all(np.isfinite(norms)):
+    if broke_off:
+        result.failures.append(f"the walk broke off at {trace.broke_off_s:.2f} s: the model's dynamics turned singular (it left the domain it holds in)")
+    elif not np.all(np.isfinite(norms)):
         result.failures.append("the simulation diverged (non-finite state)")
+    elif not tracked:
+        result.failures.append(f"did not track: the walk ended {1e3 * final_error_m:+.1f} mm from x_d(t) (limit {1e3 * TRACKED_FINAL_ERROR_M:.0f} mm)")
     return result
 
 
