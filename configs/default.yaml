@@ -67,7 +67,7 @@ trial:                         # nao-lab run-trial
   joint_limit_margin_deg: 0.5  # a measured joint this close to its limit aborts
   settle_s: 1.0                # time given to the safe stop
   max_step_gap_s: null         # no landing (so no advance of s) for this long aborts as stalled; null: 3 step durations
-  landing_needs_weight_shift: true  # a kinematic landing counts only once the FSR saw the swing foot bear no weight in the step (robots that read them)
+  landing_needs_weight_shift: true  # a kinematic landing counts only once the FSR saw the swing foot bear no weight in the step and bear weight now (robots that sense contact)
   max_unmoved_landing_s: 1.0   # landings refused for this long (the weight does not move) stop the trial standing (weight_not_moved)
   disk_reserve_s: 10.0         # seconds of log that must always fit on the disk; below that: a safe stop (disk_low)
 naoqi:                         # --robot naoqi: a NAO (or nao-lab fake-naoqi) over NAOqi

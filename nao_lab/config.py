@@ -188,8 +188,9 @@ class TrialSection(_Strict):
     # no landing (so no advance of the phase s) for this long is a stalled walk (null: 3 steps)
     max_step_gap_s: float | None = Field(None, gt=0.0)
     # a landing the kinematics see counts only once the feet's pressure sensors saw the swing
-    # foot bear no weight in the step (a foot that never gave up its weight did not step; see
-    # nao_lab.estimation.weight_shift); robots without the sensors land by the kinematics
+    # foot bear no weight in the step and bear weight now (a foot that never gave up its weight
+    # did not step, one that bears none is not down; see nao_lab.estimation.weight_shift);
+    # robots without contact sensing land by the kinematics
     landing_needs_weight_shift: bool = True
     # the kinematics' landings refused for this long (the weight does not move) stop the
     # trial standing (weight_not_moved), before the stall watchdog's gap [s]

@@ -144,7 +144,8 @@ class ControlOutput:
         clamped: Joints whose target hit a limit.
         transform_stance_sole_to_world: Stance sole pose the IK held (4x4).
         landing_refused: The kinematics put the swing foot down at the step's end, but the
-            weight never left it (the pressure sensors' ``weight_moved``): no landing.
+            pressure sensors say the step moved no weight (``weight_moved``: the foot never
+            gave up its weight, or bears none now): no landing.
     """
 
     t_s: float
@@ -234,10 +235,10 @@ class PositionController:
                 estimate's ``transform_tipped_sole_to_world``); None: not known, the sole is
                 taken flat. The IK holds the flat sole; the landing is judged from the
                 tipped one.
-            weight_moved: Whether the pressure sensors saw the swing foot bear no weight since
-                the step began (:mod:`nao_lab.estimation.weight_shift`); False refuses the
-                kinematics' landing (the weight never moved); None, without sensors: the
-                landing as the kinematics judge it.
+            weight_moved: Whether the pressure sensors saw the swing foot bear no weight in
+                the step and bearing weight now (:mod:`nao_lab.estimation.weight_shift`);
+                False refuses the kinematics' landing; None, without sensors: the landing as
+                the kinematics judge it.
         """
         config, gait, state = self.config, self.gait, self.state
         stance_pose = state.planned_stance_pose if config.open_loop else np.asarray(transform_stance_sole_to_world)

@@ -1,13 +1,15 @@
 """Whether a step moved the weight, from the feet's pressure sensors.
 
-The kinematic landing test puts the swing sole at the floor from the stance sole and the
-joint angles. A robot whose hip and ankle roll servos saturate in the weight shift (a NAO
-held to its rated torques) never takes its weight off the swing foot: the joints still move
-the foot about, the kinematics see it lift and come down, and the test reports a landing
-that moved nothing. The controller's stance then ends opposite the true one. A step that
-really happened left its swing foot bearing no weight for a while: the FSR total of that foot
-fell below the release threshold (``FootContact``'s hysteresis) between the step's start and
-its landing. Until it has, the kinematics' landing is no landing.
+The kinematic landing test puts the swing sole at the floor from the stance sole (taken
+flat) and the joint angles. A robot whose hip and ankle roll servos saturate in the weight
+shift (a NAO held to its rated torques) leans where the kinematics do not see it: they put a
+foot still in the air on the floor, or see a foot that never gave up its weight lift and come
+down, and the test reports a landing that moved nothing. The controller's stance then ends
+opposite the true one. A step that really happened left its swing foot bearing no weight for
+a while (its FSR total below the release threshold of ``FootContact``'s hysteresis) and ends
+with that foot bearing weight (above the contact threshold). Until both are seen, the
+kinematics' landing is no landing. On the physics NAO a normal landing's FSR confirm it one
+control period after the kinematics (the kinematics' contact height is 2 mm).
 
 The readings must add up to a robot on its feet (``min_total_kg``): a peer that does not
 simulate the sensors gives none, and the landing is then judged by the kinematics alone, as
@@ -28,9 +30,11 @@ class StepPressure:
 
     Attributes:
         swing_loaded: Whether the swing foot bears weight (hysteresis); None: no usable reading.
-        weight_moved: Whether the swing foot has borne no weight at some reading since the
-            step began (the stance foot carried the robot); None: no usable reading yet.
+        weight_moved: Whether the step moved the weight: the swing foot bore no weight at
+            some reading since the step began (the stance foot carried the robot) and bears
+            weight now; None: no usable reading.
         foot_weight_kg: The (left, right) totals [kg]; None: no usable reading.
+        swing_freed: Whether the swing foot bore no weight at some reading of the step.
     """
 
     swing_loaded: bool | None

@@ -128,8 +128,8 @@ class RunnerSettings:
         fsr_min_total_kg: FSR totals of both feet below this are implausible for a robot on
             its feet (a peer that does not simulate them): the landing then uses kinematics [kg].
         landing_needs_weight_shift: A landing the kinematics see counts only once the FSR
-            totals showed the swing foot bearing no weight in the step (a robot that reads
-            them; see :mod:`nao_lab.estimation.weight_shift`).
+            totals showed the swing foot bearing no weight in the step and bearing weight now
+            (a robot whose FSR sense contact; see :mod:`nao_lab.estimation.weight_shift`).
         max_unmoved_landing_s: Landings refused for this long stop the trial
             (``weight_not_moved``) [s].
         max_reading_age_s: A joint reading older than this at its tick is not used: the tick
