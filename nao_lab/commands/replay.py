@@ -185,7 +185,7 @@ def _summary_rows(data: TrialData, m: dict) -> list[tuple[str, str]]:
     )
     lengths = m["step_lengths_m"]
     return [
-        ("log", m["log_path"]),
+        ("log", f"{m['log_path']} (format {m['log_format']})"),
         ("recovered", _truncation(data) if data.truncated else f"complete, {data.ticks} ticks"),
         ("messages", ", ".join(f"{topic} {count}" for topic, count in m["messages_per_topic"].items())),
         ("mode", mode_label(data)),

@@ -21,7 +21,8 @@ Answers (plain JSON-able dicts; non-finite numbers are None):
   ``robot_kind`` (mock, simulation, emulator, real), ``body_id``, ``mode`` ("closed loop" or
   "open loop"), ``open_loop``, ``duration_s``, ``rms_x_error_m``, ``final_x_error_m``,
   ``steps``, ``abort_reason``, ``summary`` ("ok", "no summary" or "unreadable summary: ..."),
-  ``size_bytes``, ``error`` (why the log cannot be read, or None).
+  ``size_bytes``, ``log_format`` (the log's format version; None when its head cannot be
+  read), ``error`` (why the log cannot be read, or None).
 * :meth:`TrialLibrary.detail`: the row, plus ``metrics`` (the summary dict, or None),
   ``start_ns`` (t = 0 of every ``t_s``), ``truncated``, ``series`` (columns ``t_s``,
   ``x_b_m``, ``x_d_m``, ``error_m`` = x_b - x_d, ``y_b_m``, ``y_d_m``, ``x_estimate_m``,
@@ -49,7 +50,7 @@ import numpy as np
 
 from nao_lab.dashboard.security import TRIAL_NAME_PATTERN, TrialNotFound, trial_file
 from nao_lab.errors import LogReadError, NaoLabError
-from nao_lab.log.trial_log import Detection, Frame, TrialLog, read_head_metadata, read_trial_log
+from nao_lab.log.trial_log import Detection, Frame, TrialLog, format_version_of, read_head_metadata, read_trial_log
 from nao_lab.status import robot_kind
 
 #: Points of a trial's series answered by default; longer trials are decimated.
@@ -364,6 +365,7 @@ class TrialLibrary:
                 "abort_reason": metrics.get("abort_reason"),
                 "summary": summary,
                 "size_bytes": size,
+                "log_format": format_version_of(metadata) if error is None else None,
                 "error": error,
             }
         )

@@ -61,6 +61,7 @@ __all__ = [
     "TickSeries",
     "TrialLog",
     "TruthSeries",
+    "format_version_of",
     "parse_event",
     "read_head_metadata",
     "read_trial_log",
@@ -304,11 +305,8 @@ class TrialLog:
     # ------------------------------------------------------------------ metadata
     @property
     def format_version(self) -> int:
-        """The log's format (:data:`nao_lab.log.schemas.LOG_FORMAT_VERSION`; 1 before it was recorded)."""
-        try:
-            return int(self.metadata.get("nao_lab.recorder", {}).get("log_format", 1))
-        except ValueError:
-            return 1
+        """The log's format (:func:`format_version_of` its metadata)."""
+        return format_version_of(self.metadata)
 
     @property
     def software(self) -> str:
@@ -449,6 +447,15 @@ class TrialLog:
     def schema_properties(self, topic: str) -> dict[str, Any]:
         """The properties of the JSON Schema logged for ``topic`` (empty when it has none)."""
         return _schema_properties(self.channels, topic)
+
+
+def format_version_of(metadata: dict[str, dict[str, str]]) -> int:
+    """The format of a log with these metadata records (:data:`nao_lab.log.schemas.LOG_FORMAT_VERSION`
+    when it was written; 1 for a log from before the format was recorded)."""
+    try:
+        return int(metadata.get("nao_lab.recorder", {}).get("log_format", 1))
+    except ValueError:
+        return 1
 
 
 def _software(metadata: dict[str, dict[str, str]]) -> str:

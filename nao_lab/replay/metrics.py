@@ -83,7 +83,7 @@ def tag_dropouts(tag: TagSightings) -> dict[str, Any]:
 def replay_metrics(data: TrialData) -> dict[str, Any]:
     """The trial's metrics and replay's own: convergence_time_s (into +-2 mm, None when the
     trial ended outside it), step_lengths_m and mean_step_length_m, tag_dropouts per side;
-    and what the log held: log_path, truncated, log_end_s, messages_per_topic, not_in_log."""
+    and what the log held: log_path, log_format, truncated, log_end_s, messages_per_topic, not_in_log."""
     metrics = trial_metrics(data)
     lengths = step_lengths_m(data.footholds)
     metrics.update(
@@ -98,6 +98,7 @@ def replay_metrics(data: TrialData) -> dict[str, Any]:
             "robot": data.run.get("robot"),
             "camera": data.run.get("camera"),
             "log_path": str(data.path),
+            "log_format": data.log_format,
             "truncated": data.truncated,
             "log_end_s": data.log_end_s,
             "messages_per_topic": data.messages_per_topic,

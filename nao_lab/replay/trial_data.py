@@ -54,6 +54,7 @@ class TrialData:
         config_name: The config's name.
         robot: The robot metadata record (backend, body_id, ...).
         created_utc_ns: When the log was created [ns since the UTC epoch], if recorded.
+        log_format: The log's format (:attr:`nao_lab.log.trial_log.TrialLog.format_version`).
         nominal_foot_y_m: Nominal lateral foothold per side [m], from the gait attached to the log.
         times_s: Tick times [s since the start].
         x_base_m, y_base_m: Base position per tick (the truth when there is one, else p_b) [m].
@@ -86,6 +87,7 @@ class TrialData:
     config_name: str
     robot: dict[str, str]
     created_utc_ns: int | None
+    log_format: int
     nominal_foot_y_m: dict[str, float]
     times_s: np.ndarray
     x_base_m: np.ndarray
@@ -163,6 +165,7 @@ def _trial_data(log: TrialLog) -> TrialData:
         config_name=log.config_name,
         robot=log.robot,
         created_utc_ns=log.created_utc_ns,
+        log_format=log.format_version,
         nominal_foot_y_m=log.nominal_foot_y_m,
         times_s=log.times_s,
         x_base_m=np.asarray(x_base, dtype=float),
