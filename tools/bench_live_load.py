@@ -45,6 +45,8 @@ import urllib.request
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from cpu_capacity import CpuCapacityError, cpu_capacity  # tools/, beside this script
+
 from nao_lab.trial.bench import PAGE_CONNECT_TIMEOUT_S, PAGE_SETTLE_S, machine_description
 from nao_lab.trial.browser_load import NO_CHROMIUM, BrowserPages, find_chromium
 
@@ -315,6 +317,13 @@ def _parse_loads(text: str) -> list[str]:
     return names
 
 
+def _share(text: str) -> float:
+    value = float(text)
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a share of this machine's CPU in (0, 1], got {text}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -339,6 +348,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--unprivileged", action="store_true", help="run the trials without CAP_SYS_NICE (as a lab's user: no real-time priority), by setpriv from root"
     )
+    parser.add_argument(
+        "--cpu-capacity",
+        type=_share,
+        help="run everything (trials, chromium, busy loops) with this share of the machine's CPU, e.g. 0.5 for a laptop half as fast (root; tools/cpu_capacity.py)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     extra_args = shlex.split(args.extra_args)
@@ -356,10 +370,27 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine_description(),
         "duration": f"{args.duration:g} s" if args.duration else "30 s (default)",
         "unprivileged": bool(args.unprivileged),
+        "cpu_capacity": args.cpu_capacity,
         "loads": args.loads,
         "runs": {},
         "summary": {},
     }
+    with contextlib.ExitStack() as stack:
+        if args.cpu_capacity is not None:
+            try:
+                stack.enter_context(cpu_capacity(args.cpu_capacity))
+            except (CpuCapacityError, OSError) as error:
+                parser.error(f"--cpu-capacity: {error}")
+        _run_loads(args, extra_args, prefix, report)
+    if args.json:
+        json.dump(report, sys.stdout, indent=2, default=float)
+        sys.stdout.write("\n")
+    else:
+        print_tables(report)
+    return 0
+
+
+def _run_loads(args, extra_args: list[str], prefix: tuple[str, ...], report: dict) -> None:
     for name in args.loads:
         runs = []
         for index in range(args.runs):
@@ -370,12 +401,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.fast_ratio:
         print("bench_live_load: run-trial --fast ...", file=sys.stderr, flush=True)
         report["fast_ratio"] = fast_ratio(args.runs, args.duration, extra_args)
-    if args.json:
-        json.dump(report, sys.stdout, indent=2, default=float)
-        sys.stdout.write("\n")
-    else:
-        print_tables(report)
-    return 0
 
 
 if __name__ == "__main__":

@@ -188,11 +188,24 @@ const NaoLab = (() => {
       this.path = null;
       this.size = null; // [w, h] of the camera's images: the overlay's pixel coordinates
       this.index = null;
+      // the canvas's width on screen [CSS px], kept by a ResizeObserver: read from the layout
+      // at each frame it forced the page's layout in the middle of drawing
+      this.shownWidth = canvas.clientWidth || 0;
+      if (window.ResizeObserver) {
+        new ResizeObserver((entries) => {
+          this.shownWidth = entries[entries.length - 1].contentRect.width;
+        }).observe(canvas);
+      }
+    }
+
+    /** The canvas's width on screen [CSS px]. */
+    shown() {
+      return window.ResizeObserver ? this.shownWidth : this.canvas.clientWidth || 0;
     }
 
     /** The width to decode a frame at: the canvas's on screen, never above the camera's. */
     drawWidth() {
-      const shown = Math.round((this.canvas.clientWidth || 0) * (window.devicePixelRatio || 1));
+      const shown = Math.round(this.shown() * (window.devicePixelRatio || 1));
       if (!this.size || !this.size[0] || shown < 16) return null;
       return Math.min(this.size[0], Math.max(320, shown));
     }
@@ -233,7 +246,7 @@ const NaoLab = (() => {
       this.box.dataset.frameIndex = String(this.index);
       if (!this.box.classList.contains("has-frame")) this.box.classList.add("has-frame"); // a write restyles
       const [iw, ih] = this.size && this.size[0] && this.size[1] ? this.size : [w, h];
-      const shown = this.canvas.clientWidth || w;
+      const shown = this.shown() || w;
       const m = { scale: Math.min(w / iw, h / ih), ox: 0, oy: 0, ratio: Math.max(0.5, w / shown) };
       this.box.dataset.overlayItems = String(drawOverlay(ctx, m, this.detections, this.path));
     }
