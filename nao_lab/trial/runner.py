@@ -49,6 +49,7 @@ from nao_lab.estimation.weight_shift import WeightShift
 from nao_lab.log import schemas
 from nao_lab.log.recorder import Recorder
 from nao_lab.math.rotations import planar_pose, rpy_from_matrix
+from nao_lab.model.motor_model import temperature_state
 from nao_lab.model.output_names import OUTPUT_NAMES
 from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot
@@ -200,6 +201,24 @@ class TickStatus:
     y_desired_m: float = 0.0
     degraded: tuple[str, ...] = ()
     refused_landings: int = 0
+    #: The hottest joint motors, hottest first: (NAOqi name, temperature [deg C], NAOqi's
+    #: temperature state); empty for a robot that reports no temperatures.
+    hottest_joints: tuple[tuple[str, float, int], ...] = ()
+
+
+#: How many of the hottest joints the dashboard shows.
+HOTTEST_JOINTS_SHOWN = 3
+
+
+def hottest_joints(joint_state) -> tuple[tuple[str, float, int], ...]:
+    """The reading's :data:`HOTTEST_JOINTS_SHOWN` hottest joint motors, hottest first, each with
+    NAOqi's temperature state; empty when the robot reports no temperatures."""
+    temperatures_c = getattr(joint_state, "temperatures_c", None)
+    if temperatures_c is None:
+        return ()
+    known = [(float(t), name) for name, t in zip(joint_state.names, temperatures_c) if t is not None and math.isfinite(t)]
+    known.sort(reverse=True)
+    return tuple((name, t, temperature_state(t)) for t, name in known[:HOTTEST_JOINTS_SHOWN])
 
 
 @dataclass
@@ -847,6 +866,7 @@ class TrialRunner:
                 float(output.h_desired[1]),
                 self._health.reasons + self._camera_reasons(),
                 self._unmoved.refused_steps,
+                hottest_joints(joint_state),
             )
             if self.on_tick is not None:
                 self.on_tick(status)

@@ -537,6 +537,23 @@
   window.addEventListener("resize", () => markDirty("camera"));
 
   // ------------------------------------------------------------------ numbers
+  // The hottest joint motors (NAOqi's states: 0 regular, 1 hot, 2 very hot, 3 critically
+  // hot): a hot joint has its torque limited, as NAOqi does, and may end the walk.
+  const TEMPERATURE_OK = ["yes", "warn", "no", "no"];
+  const TEMPERATURE_STATE = ["", " HOT", " VERY HOT", " CRITICAL"];
+  function renderHottest(tk) {
+    const hottest = tk && Array.isArray(tk.hottest) ? tk.hottest : null;
+    if (!hottest || !hottest.length) {
+      attr(text("hot-joint", tk ? "n/a" : "--"), "data-ok", "na");
+      text("hot-joints-detail", tk ? "no temperatures from this robot" : "temperatures --");
+      return;
+    }
+    const [first, ...rest] = hottest;
+    const state = Math.max(0, Math.min(3, Number(first.state) || 0));
+    attr(text("hot-joint", `${first.joint} ${fmt(first.temperature_c, 0)} °C${TEMPERATURE_STATE[state]}`), "data-ok", TEMPERATURE_OK[state]);
+    text("hot-joints-detail", rest.length ? rest.map((j) => `${j.joint} ${fmt(j.temperature_c, 0)} °C`).join(" · ") : "");
+  }
+
   function renderBanner() {
     const banner = document.getElementById("banner");
     const robot = live.trial && live.trial.robot;
@@ -688,6 +705,8 @@
     if (!Safety.status.connected) [safetyText, safetyOk] = ["UNKNOWN", "no"];
     attr(text("safety-state", safetyText), "data-ok", safetyOk);
     text("estop-state", stoppedByEstop ? "E-STOP ENGAGED" : live.estopLatched ? "e-stop pressed" : "e-stop not pressed");
+
+    renderHottest(tk);
 
     text("x-b", fmt(tk && tk.x_b_m, 3, true));
     text("x-d", fmt(tk && tk.x_d_m, 3, true));
