@@ -155,3 +155,68 @@ def test_a_short_closed_loop_trial_on_the_rendered_camera(tmp_path):
     assert rerun.returncode == 0, rerun.stderr
     report = json.loads(rerun.stdout)
     assert report["ticks"] >= 70 and not report["diverged"] and report["first_divergence"] is None
+
+
+@pytest.mark.slow
+def test_the_closed_loop_sees_the_rendered_feet_without_the_body(tmp_path):
+    """camera.rendered_body: false, blur and noise on: the trial's tracker finds the rendered foot
+    tags in every frame, and p_b follows the physics' truth (with the body the tags are hidden)."""
+    config = tmp_path / "rendered_feet.yaml"
+    config.write_text("camera:\n  rendered_body: false\n  effects: {noise: true, mjpeg: true}\n")
+    result = _run_trial(tmp_path, "--fast", "--duration", "2.5", "--config", str(config))
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(result.stdout)
+    assert metrics["abort_reason"] is None and metrics["frames_processed"] == metrics["frames_captured"] >= 70
+    assert metrics["lost_ticks"] <= 0.01 * metrics["ticks"] and metrics["rms_estimate_error_m"] < 0.002
+    from nao_lab.log.reader import read_head_metadata
+
+    assert read_head_metadata(metrics["log_path"])["camera"]["body"].startswith("hidden")
+
+
+def _stamp_ns(message: dict) -> int:
+    return message["timestamp"]["sec"] * 1_000_000_000 + message["timestamp"]["nsec"]
+
+
+@pytest.mark.slow
+def test_track_on_a_rendered_recording_recovers_the_true_stance_soles(tmp_path):
+    """`track` reads the rendered frames back from `--save-video`; its soles on the floor against
+    the physics' (the log's /sim/ground_truth at each frame's capture instant)."""
+    import csv
+    import math
+
+    import numpy as np
+
+    from nao_lab.log.reader import iter_log
+    from nao_lab.log.schemas import transform_from_pose
+
+    config = tmp_path / "rendered_feet.yaml"
+    config.write_text("camera:\n  rendered_body: false\n  effects: {noise: true}\n")
+    video, tracks = tmp_path / "rendered.mp4", tmp_path / "tracks.csv"
+    result = _run_trial(tmp_path, "--fast", "--duration", "2.5", "--config", str(config), "--save-video", str(video))
+    assert result.returncode == 0, result.stderr
+    log_path = json.loads(result.stdout)["log_path"]
+    argv = ["track", str(video), "--calibration", "configs/calibration/default_synthetic.yaml", "--output", str(tracks), "--json"]
+    tracked = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=300)
+    assert tracked.returncode == 0, tracked.stderr
+    captures, truth_ns, truth = [], [], {"left": [], "right": []}
+    for entry in iter_log(log_path, topics=["/vision/detections", "/sim/ground_truth"]):
+        if entry.topic == "/vision/detections":
+            captures.append(_stamp_ns(entry.message))
+            continue
+        truth_ns.append(_stamp_ns(entry.message))
+        for side in truth:
+            sole = transform_from_pose(entry.message[f"{side}_sole"])
+            truth[side].append((sole[0, 3], sole[1, 3], math.atan2(sole[1, 0], sole[0, 0]), sole[2, 3]))
+    truth_ns, truth = np.array(truth_ns, dtype=np.float64), {side: np.array(rows) for side, rows in truth.items()}
+    errors = []
+    with tracks.open() as stream:
+        for row in csv.DictReader(stream):
+            capture = int(row["frame"]) - 1  # the video's first frame is the one taken before the first tick
+            if row["detected"] != "1" or not 0 <= capture < len(captures) or not truth_ns[0] <= captures[capture] <= truth_ns[-1]:
+                continue
+            x, y, yaw, z = (np.interp(captures[capture], truth_ns, truth[row["foot"]][:, k]) for k in range(4))
+            if z < 0.0005:  # a sole on the floor: the planar tracker's case
+                errors.append((float(row["x_m"]) - x, float(row["y_m"]) - y, math.remainder(float(row["yaw_rad"]) - yaw, math.tau)))
+    errors = np.array(errors)
+    assert len(errors) >= 80  # both feet on the floor at the start, one through each stance after
+    assert np.sqrt(np.mean(errors[:, 0] ** 2 + errors[:, 1] ** 2)) < 0.001 and np.degrees(np.sqrt(np.mean(errors[:, 2] ** 2))) < 0.5
