@@ -26,7 +26,8 @@ tick           t_s, duration_s, x_b_m, x_d_m, y_b_m, y_d_m, error_m (x_b - x_d),
                theta_source, estimate_mode, lost_ticks, overruns, lateness_ms, frame_share (0..1
                or null), degraded (bool), degraded_reasons [text] (why the trial runs degraded:
                too few frames processed, too many ticks lost), link {state: ok|lost|n/a,
-               latency_ms or null}, safety {state, estop}, hottest [{joint, temperature_c, state}]
+               latency_ms or null}, safety {state, estop}, refused_landings (steps whose landing the
+               kinematics saw but the foot sensors did not: the weight did not move), hottest [{joint, temperature_c, state}]
                (the hottest joint motors, hottest first, with NAOqi's temperature state 0 regular ..
                3 critically hot; empty for a robot that reports no temperatures)
 foothold       side, x_m, y_m, planned_y_m, t_s
@@ -125,6 +126,7 @@ def tick(status: Any, y_desired_m: float, link_state: str, link_latency_ms: floa
         "degraded_reasons": [str(reason) for reason in status.degraded],
         "link": {"state": link_state, "latency_ms": link_latency_ms},
         "safety": {"state": safety_state, "estop": bool(estop)},
+        "refused_landings": int(status.refused_landings),
         "hottest": [{"joint": str(joint), "temperature_c": float(temperature_c), "state": int(state)} for joint, temperature_c, state in status.hottest_joints],
     }
 

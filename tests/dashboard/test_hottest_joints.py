@@ -1,6 +1,8 @@
-"""The hottest joint motors, from the robot's readings to the live page: the trial's tick
-names the three hottest with NAOqi's temperature states, and the page shows the hottest in
-its status bar, coloured by its state; a robot with no temperatures says so."""
+"""The hottest joint motors and the refused landings, from the trial to the live page.
+
+The trial's tick names the three hottest joints with NAOqi's temperature states, and the
+page shows the hottest in its status bar, coloured by its state (a robot with no
+temperatures says so), and the landings refused beside the step count."""
 
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ def test_the_tick_message_carries_them():
     status = TickStatus(1.0, 30.0, 0.1, 0.1, 0.0, "left", 2, 0.5, "feedback", "vision", 0, 0.1, hottest_joints=(("LHipRoll", 81.0, 2),))
     message = messages.tick(status, 0.0, "n/a", None, "ok", False)
     assert message["hottest"] == [{"joint": "LHipRoll", "temperature_c": 81.0, "state": 2}]
+    assert message["refused_landings"] == 0
     assert messages.tick(TickStatus(1.0, 30.0, 0.1, 0.1, 0.0, "left", 2, 0.5, "feedback", "vision", 0, 0.1), 0.0, "n/a", None, "ok", False)["hottest"] == []
 
 
@@ -53,9 +56,11 @@ def test_the_page_shows_the_hottest_joint_coloured_by_its_state(browser, tmp_pat
             assert page.text("#hot-joint") == "LHipRoll 82 °C HOT"
             assert page.page.get_attribute("#hot-joint", "data-ok") == "warn"
             assert page.text("#hot-joints-detail") == "RHipRoll 61 °C"
-            live.fold(tick(0.14, hottest=[{"joint": "LHipRoll", "temperature_c": 91.0, "state": 3}]))
+            assert page.text("#refused-landings") == ""
+            live.fold(tick(0.14, hottest=[{"joint": "LHipRoll", "temperature_c": 91.0, "state": 3}], refused_landings=2))
             wait_until(lambda: page.page.get_attribute("#hot-joint", "data-ok") == "no", 5.0, "a critically hot joint in red")
             assert page.text("#hot-joint") == "LHipRoll 91 °C CRITICAL"
+            assert page.text("#refused-landings") == "2 landings refused"
             assert not page.errors, page.errors
         finally:
             page.close()

@@ -716,6 +716,9 @@
     const stance = text("stance", tk && tk.stance ? tk.stance.toUpperCase() : "--");
     attr(stance, "data-side", tk && tk.stance ? tk.stance : "");
     text("steps", tk && isNum(tk.step) ? String(tk.step) : "--");
+    // landings the kinematics saw and the foot sensors did not (the weight did not move)
+    const refused = tk && isNum(tk.refused_landings) ? tk.refused_landings : 0;
+    attr(text("refused-landings", refused ? `${refused} landing${refused === 1 ? "" : "s"} refused` : ""), "data-ok", refused ? "warn" : "na");
     text("theta-source", tk && tk.theta_source ? tk.theta_source : "--");
     text("estimate-mode", tk && tk.estimate_mode ? `estimate ${tk.estimate_mode}` : "");
     const rate = measuredRate();
