@@ -285,7 +285,8 @@ class MujocoCamera(Camera):
         image = SyntheticCamera._expose(image, gain, noise)
         if webcam.mjpeg is not None:
             image = webcam.mjpeg.round_trip(image)
-        self._configuration()  # the frame's own instant, for the truth's occlusion rays
+        if webcam.needs_motion:
+            self._configuration()  # back to the frame's own instant, for the truth's occlusion rays
         truth = SyntheticGroundTruth(state, self._feet_truth(state), self._marker_corners(), gain)
         if webcam.frame_faults is not None:
             self._delivered = (image.copy(), truth)

@@ -64,6 +64,41 @@ _MEASURE = textwrap.dedent(
             "shape": list(image.shape),
         }
         rendered.close()
+
+    # a knock of the camera (at 0 s): the markers are found where the moved camera projects them
+    import dataclasses
+    from nao_lab.vision import webcam_effects
+    from nao_lab.vision.synthetic_camera import SyntheticEffects
+    knock = webcam_effects.PoseChange(at_s=0.0, translation_mm=(5.0, 0.0, 0.0), rotation_mrad=(0.0, 0.0, 2.0))
+    knocked = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, lambda: (robot.mj_data.qpos, robot.mj_data.qvel),
+                           camera, default_layout(), default_feet(), effects=dataclasses.replace(IDEAL_EFFECTS, webcam=webcam_effects.WebcamEffects(pose=knock)), show_body=False)
+    image, _ = knocked.render(robot.world_state(), 1)
+    moved, nominal = [], []
+    for detection in TagDetector().detect(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)):
+        if detection.tag_id in knocked.layout.tag_ids:
+            corners = knocked.layout.marker(detection.tag_id).corners_in_world()
+            moved.append(float(np.abs(np.asarray(detection.corners_px) - knocked.camera.project(corners)).max()))
+            nominal.append(float(np.abs(np.asarray(detection.corners_px) - camera.project(corners)).max()))
+    out["knock"] = {"moved_px": max(moved), "nominal_px": min(nominal), "markers": len(moved)}
+    knocked.close()
+
+    # motion blur with the robot moving at 0.3 m/s: the feet smear, the still floor does not
+    qvel = np.zeros(robot.mj_model.nv)
+    qvel[0] = 0.3
+    frames = {}
+    for name, webcam in (("sharp", webcam_effects.NO_WEBCAM_EFFECTS), ("blurred", webcam_effects.WebcamEffects(motion_blur=webcam_effects.MotionBlur(exposure_s=1 / 30)))):
+        moving = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, lambda: (robot.mj_data.qpos, qvel),
+                              camera, default_layout(), default_feet(), effects=dataclasses.replace(IDEAL_EFFECTS, webcam=webcam), show_body=False)
+        frames[name], truth = moving.render(robot.world_state(), 0)
+        moving.close()
+    difference = np.abs(frames["sharp"].astype(np.int16) - frames["blurred"].astype(np.int16)).max(axis=2)
+    feet = np.vstack([f.tag_corners_px for f in truth.feet.values()])
+    x0, y0 = feet.min(axis=0).astype(int) - 20
+    x1, y1 = feet.max(axis=0).astype(int) + 20
+    marker = truth.marker_corners_px[1]
+    mx0, my0 = marker.min(axis=0).astype(int) - 5
+    mx1, my1 = marker.max(axis=0).astype(int) + 5
+    out["motion_blur"] = {"feet_max_dn": int(difference[y0:y1, x0:x1].max()), "marker_max_dn": int(difference[my0:my1, mx0:mx1].max())}
     print(json.dumps(out))
     """
 )
@@ -97,6 +132,21 @@ def test_the_robots_legs_hide_a_foot_tag_at_the_start(rendered):
     assert "11" not in frame["errors_px"] and "11" in rendered["no_body"]["errors_px"]
     # the floor markers clear of the robot are still found where they were
     assert {"0", "1", "2"} <= set(frame["errors_px"]) and max(frame["errors_px"].values()) < 1.0
+
+
+@pytest.mark.slow
+def test_a_knocked_camera_shows_the_markers_where_the_moved_camera_projects_them(rendered):
+    """camera.effects.pose moves MuJoCo's camera, not the calibration: the 5 mm / 2 mrad knock
+    moves the markers in the image by pixels, and they sit where the moved camera puts them."""
+    knock = rendered["knock"]
+    assert knock["markers"] >= 6 and knock["moved_px"] < 1.0 and knock["nominal_px"] > 2.0, knock
+
+
+@pytest.mark.slow
+def test_motion_blur_smears_the_moving_feet_and_leaves_the_floor(rendered):
+    """Renders over a 1/30 s exposure with the robot moving at 0.3 m/s (9 mm, ~9 px)."""
+    blur = rendered["motion_blur"]
+    assert blur["feet_max_dn"] > 60 and blur["marker_max_dn"] <= 2, blur
 
 
 def _run_trial(tmp_path, *extra: str, env: dict | None = None) -> subprocess.CompletedProcess:
