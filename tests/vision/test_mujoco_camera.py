@@ -175,6 +175,20 @@ def test_the_rendered_camera_refuses_what_it_cannot_do_in_one_line(tmp_path, ext
     assert result.returncode == 2 and result.stderr.count("\n") == 1 and says in result.stderr and "Traceback" not in result.stderr, result.stderr
 
 
+def test_a_calibration_without_a_pose_is_refused_in_one_line(tmp_path):
+    """A homography maps the floor only: there is no camera pose to render from."""
+    homography = tmp_path / "homography.yaml"
+    made = subprocess.run(
+        [sys.executable, "-m", "nao_lab.cli", "calibrate", "--camera", "synthetic", "--homography-only", "--output", str(homography)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert made.returncode == 0, made.stderr
+    result = _run_trial(tmp_path, "--fast", "--calibration", str(homography))
+    assert result.returncode == 2 and result.stderr.count("\n") == 1 and "homography only" in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
 @pytest.mark.slow
 def test_a_short_closed_loop_trial_on_the_rendered_camera(tmp_path):
     """1.5 s (within the tag-lost timeout): every rendered frame processed, the log says what the
