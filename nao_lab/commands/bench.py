@@ -77,7 +77,7 @@ def _rows(s: dict) -> list[tuple[str, str]]:
             + ("not measured (no foxglove-sdk)" if s["loop_lateness_p99_ms_foxglove"] is None else f"{s['loop_lateness_p99_ms_foxglove']:.3f} ms (one client)"),
         ),
         ("recorder cost on the loop", f"{s['recorder_cost_ms']:.3f} ms/tick (p99 {s['recorder_cost_p99_ms']:.3f})"),
-        ("log size", f"{s['log_bytes_per_s'] / 1e6:.2f} MB per second of trial (attachments aside)" if s.get("log_bytes_per_s") else "not measured"),
+        _log_size_row(s),
         ("frame to command", f"p50 {s['frame_to_command_p50_ms']:.1f} ms, p99 {s['frame_to_command_p99_ms']:.1f} ms"),
         *_browser_rows(s),
     ]
@@ -102,6 +102,10 @@ def _browser_rows(s: dict) -> list[tuple[str, str]]:
     ]
 
 
+def _log_size_row(s: dict) -> tuple[str, str]:
+    return ("log size", f"{s['log_bytes_per_s'] / 1e6:.2f} MB per second of trial (attachments aside)" if s.get("log_bytes_per_s") else "not measured")
+
+
 def _ms(value: float | None, digits: int = 1) -> str:
     return "n/a" if value is None else f"{value:.{digits}f} ms"
 
@@ -124,4 +128,5 @@ def _quick_rows(s: dict) -> list[tuple[str, str]]:
             f"abort {s['abort_reason'] or 'none'}",
         ),
         ("frame to command", f"p50 {_ms(s['frame_to_command_p50_ms'])}, p99 {_ms(s['frame_to_command_p99_ms'])}"),
+        _log_size_row(s),
     ]

@@ -32,6 +32,7 @@ from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
 from nao_lab.errors import LogReadError
+from nao_lab.log import foxglove_protobuf
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -42,7 +43,7 @@ class LogMessage(NamedTuple):
     Attributes:
         topic: Its topic.
         stamp_ns: Its log time [ns since the UTC epoch].
-        message: The decoded JSON message.
+        message: The decoded message: the dict of its schema's fields.
         schema_name: Name of its channel's schema ("" when the channel has none).
     """
 
@@ -75,9 +76,10 @@ class LogChannel:
 
     Attributes:
         topic: Its topic.
-        message_encoding: Its message encoding ("json" in our logs).
+        message_encoding: Its message encoding ("json", or "protobuf" for Foxglove's types
+            from log format 3).
         schema_name: Its schema's name ("" if it has none).
-        schema_encoding: Its schema's encoding ("jsonschema" in our logs; "" if none).
+        schema_encoding: Its schema's encoding ("jsonschema" or "protobuf"; "" if none).
         schema_data: The schema document's bytes (empty if none).
     """
 
@@ -215,14 +217,15 @@ class RawMessage(NamedTuple):
     data: bytes
 
 
-def _decode_json(data: bytes) -> dict[str, Any]:
+def _decode_json(schema_name: str, data: bytes) -> dict[str, Any]:
     return json.loads(data)
 
 
-#: Message encoding -> decoder of a message's bytes into the dict of its schema's fields. Log
-#: format 2 writes JSON; another encoding (protobuf) plugs in here, and every reader above
-#: (:mod:`nao_lab.log.trial_log`) reads it unchanged.
-DECODERS: dict[str, Any] = {"json": _decode_json}
+#: Message encoding -> decoder ``(schema name, bytes) -> dict`` of a message into the fields of
+#: its schema. Log format 2 writes every channel as JSON; format 3 writes Foxglove's types as
+#: protobuf (:mod:`nao_lab.log.foxglove_protobuf`), decoded into the same fields, so every
+#: reader above (:mod:`nao_lab.log.trial_log`) reads both alike.
+DECODERS: dict[str, Any] = {"json": _decode_json, foxglove_protobuf.MESSAGE_ENCODING: foxglove_protobuf.decode}
 
 
 def decode(raw: RawMessage, path: Path) -> LogMessage:
@@ -235,10 +238,11 @@ def decode(raw: RawMessage, path: Path) -> LogMessage:
     if decoder is None:
         readable = ", ".join(DECODERS)
         raise LogReadError(
-            f"message on {raw.topic} at {raw.stamp_ns} ns is not JSON (this version reads {readable}); channel encoding is {raw.message_encoding!r}", path
+            f"message on {raw.topic} at {raw.stamp_ns} ns is not JSON or protobuf (this version reads {readable}); channel encoding is {raw.message_encoding!r}",
+            path,
         )
     try:
-        decoded = decoder(raw.data)
+        decoded = decoder(raw.schema_name, raw.data)
     except ValueError as error:
         raise LogReadError(
             f"message on {raw.topic} at {raw.stamp_ns} ns is not {raw.message_encoding.upper()} ({error}); channel encoding is {raw.message_encoding!r}",
@@ -277,7 +281,7 @@ def iter_log(path: str | Path, topics: Collection[str] | None = None) -> Iterato
         path: The log.
         topics: Decode and yield only these topics' messages (None: all). The others are
             skipped undecoded: a reader that needs a few small topics does not parse the
-            camera's base64 frames.
+            camera's frames.
 
     Raises:
         LogReadError: When the file is missing or not an MCAP file, or a message does not decode.
@@ -443,8 +447,14 @@ def read_log(path: str | Path, topics: Collection[str] | None = None) -> LogFile
 
 
 def decode_image(message: dict[str, Any]) -> bytes:
-    """The image bytes of a foxglove.CompressedImage message (base64 in JSON)."""
-    return base64.b64decode(message["data"], validate=True)
+    """The image bytes of a decoded foxglove.CompressedImage message: its bytes as they are
+    (protobuf, log format 3), or base64 text (JSON, format 2 and the live view).
+
+    Raises:
+        ValueError: Text that is not base64.
+    """
+    data = message["data"]
+    return bytes(data) if isinstance(data, bytes | bytearray) else base64.b64decode(data, validate=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -476,8 +486,9 @@ class LogValidationReport:
         path: The file.
         truncated: Whether the file was cut short (only its intact prefix was checked).
         messages_checked: Messages checked, by topic.
-        channel_problems: Channels without a schema, with a non-JSON encoding, or whose schema is
-            not a valid JSON Schema: topic -> reason.
+        channel_problems: Channels without a schema, with an encoding this version does not
+            read, whose schema is not a valid JSON Schema, or (protobuf) whose type is not
+            Foxglove's: topic -> reason.
         message_problems: The first ``max_problems`` messages that do not validate.
         message_problem_count: All messages that do not validate.
     """
@@ -491,7 +502,7 @@ class LogValidationReport:
 
     @property
     def ok(self) -> bool:
-        """True when every channel has a valid JSON Schema and every message matches it."""
+        """True when every channel has a valid schema and every message matches it."""
         return not self.channel_problems and self.message_problem_count == 0
 
     def summary(self) -> str:
@@ -509,10 +520,13 @@ class LogValidationReport:
 
 
 def validate_log(path: str | Path, max_problems: int = 50) -> LogValidationReport:
-    """Check that every channel has a JSON Schema and every message validates against it.
+    """Check that every channel has a schema and every message validates against it.
 
-    Foxglove's schemas are checked like ours; foxglove.CompressedImage data must also be valid
-    base64 (the schema's ``contentEncoding`` is an annotation that jsonschema does not enforce).
+    A JSON channel's message is checked against its JSON Schema; a JSON foxglove.CompressedImage's
+    data must also be valid base64 (the schema's ``contentEncoding`` is an annotation that
+    jsonschema does not enforce). A protobuf channel (Foxglove's types, log format 3) must carry
+    the FileDescriptorSet of the official type (``foxglove-schemas-protobuf``: the same type,
+    the same fields), and its messages decode as that type (:func:`read_log` decodes them).
 
     Args:
         path: The log.
@@ -528,8 +542,12 @@ def validate_log(path: str | Path, max_problems: int = 50) -> LogValidationRepor
     report = LogValidationReport(path=log.path, truncated=log.truncated)
     validators: dict[str, Any] = {}
     for topic, channel in log.channels.items():
-        if channel.message_encoding != "json":
-            report.channel_problems[topic] = f"message encoding is {channel.message_encoding!r}, not 'json'"
+        if channel.message_encoding == foxglove_protobuf.MESSAGE_ENCODING:
+            problem_of_channel = _protobuf_channel_problem(channel)
+            if problem_of_channel:
+                report.channel_problems[topic] = problem_of_channel
+        elif channel.message_encoding != "json":
+            report.channel_problems[topic] = f"message encoding is {channel.message_encoding!r}, not 'json' or 'protobuf'"
         elif not channel.schema_name:
             report.channel_problems[topic] = "channel has no schema"
         elif channel.schema_encoding != "jsonschema":
@@ -562,6 +580,20 @@ def validate_log(path: str | Path, max_problems: int = 50) -> LogValidationRepor
             except ValueError as decode_error:
                 problem(message, "$.data", f"not valid base64: {decode_error}")
     return report
+
+
+def _protobuf_channel_problem(channel: LogChannel) -> str | None:
+    """Why a protobuf channel is not one of Foxglove's types as the official package declares
+    it, or None when it is."""
+    if channel.schema_encoding != foxglove_protobuf.SCHEMA_ENCODING:
+        return f"schema encoding is {channel.schema_encoding!r}, not 'protobuf'"
+    if channel.schema_name not in foxglove_protobuf.PROTOBUF_TYPES:
+        return f"protobuf type {channel.schema_name or 'none'!r} is not one of Foxglove's types a trial log holds"
+    logged = foxglove_protobuf.message_fields(channel.schema_data, channel.schema_name)
+    official = foxglove_protobuf.message_fields(foxglove_protobuf.schema_data(channel.schema_name), channel.schema_name)
+    if logged != official:
+        return f"schema {channel.schema_name} declares the fields {', '.join(logged) or 'none'}, the official type {', '.join(official)}"
+    return None
 
 
 def message_bytes_per_s(path: str | Path) -> float:

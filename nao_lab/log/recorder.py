@@ -19,8 +19,8 @@ The writer process is :mod:`nao_lab.log.writer` (crash safety: a chunk is flushe
 :mod:`nao_lab.log.reader` reads such truncated files). What recording costs a control loop
 is measured by :mod:`nao_lab.log.bench`.
 
-Images: ``record_image_jpeg`` stores the camera's JPEG bytes as they are (base64 inside the
-foxglove.CompressedImage JSON); nothing is decoded or re-encoded. By default chunks are not
+Images: ``record_image_jpeg`` stores the camera's JPEG bytes as they are (the data of a
+protobuf foxglove.CompressedImage); nothing is decoded or re-encoded. By default chunks are not
 compressed either: zstd gains nothing on JPEG data and images dominate a trial's bytes.
 """
 
@@ -40,6 +40,7 @@ from typing import Any
 
 from nao_lab.errors import MessageSchemaError, RecorderError, UnknownTopicError
 from nao_lab.ipc import enlarge_pipe, stop_process
+from nao_lab.log import foxglove_protobuf
 from nao_lab.log.schemas import IMAGE_TOPIC, LOG_FORMAT_VERSION, TOPICS, TopicSpec, schema_dict
 from nao_lab.log.writer import (
     CLOSE,
@@ -47,6 +48,7 @@ from nao_lab.log.writer import (
     KIND_MESSAGE,
     RECORDER_METADATA_NAME,
     RECORDER_STATS_METADATA_NAME,
+    ChannelSpec,
     WriterOptions,
     writer_main,
 )
@@ -244,7 +246,7 @@ class Recorder:
         self._feeder_error: BaseException | None = None
         self._writer_stats: dict[str, Any] | None = None
         self._result_eof = False
-        channels = [(spec.topic, spec.schema_name, spec.schema_text) for spec in self._topics.values()]
+        channels = [ChannelSpec(spec.topic, spec.schema_name, spec.schema_encoding, spec.schema_data, spec.message_encoding) for spec in self._topics.values()]
         options = WriterOptions(
             flush_interval_s=float(flush_interval_s),
             flush_message_count=int(flush_message_count),
@@ -425,6 +427,12 @@ class Recorder:
         error = best_match(self._validators[topic].iter_errors(message))
         if error is not None:
             raise MessageSchemaError(topic, spec.schema_name, error.json_path, error.message)
+        if spec.is_protobuf:
+            try:
+                foxglove_protobuf.encode(spec.schema_name, message)
+            except ValueError as exc:
+                raise MessageSchemaError(topic, spec.schema_name, "$", f"not encodable as protobuf: {exc}") from None
+            return
         try:
             json.dumps(message, allow_nan=False)
         except (TypeError, ValueError) as exc:

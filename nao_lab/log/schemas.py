@@ -1,14 +1,18 @@
 """Topics of a trial log, their JSON Schemas, and builders of their messages.
 
-Every channel of a trial log is JSON-encoded (MCAP message encoding ``json``) and carries a
-JSON Schema (schema encoding ``jsonschema``). Where Foxglove has a well-known schema for the
-data, the log uses it under its exact name and field layout, so Foxglove and Lichtblick show
-images, transforms, footprints and events without configuration:
+Where Foxglove has a well-known type for the data, the log uses it: the official protobuf
+type (``foxglove-schemas-protobuf``, MCAP message and schema encoding ``protobuf``, see
+:mod:`nao_lab.log.foxglove_protobuf`), so Foxglove and Lichtblick show images, transforms,
+footprints and events without configuration, and a camera frame is its JPEG bytes. nao-lab's
+own messages are JSON (message encoding ``json``) with a JSON Schema (``jsonschema``). Log
+format 2 wrote every channel as JSON, Foxglove's types under their JSON Schemas (which stay
+here: the live view over Foxglove's WebSocket protocol still sends JSON, and format 2's logs
+validate against them):
 
 ========================  ==========================  =========================================
 topic                     schema                      content
 ========================  ==========================  =========================================
-/camera/image             foxglove.CompressedImage    JPEG frames as captured (base64 in JSON)
+/camera/image             foxglove.CompressedImage    JPEG frames as captured (raw bytes)
 /tf                       foxglove.FrameTransforms    world -> torso, world -> soles
 /footprints               foxglove.PosesInFrame       sole poses on the floor
 /trial/events             foxglove.Log                starts, aborts, faults, safe stops
@@ -51,12 +55,13 @@ from typing import Any
 
 import numpy as np
 
+from nao_lab.log import foxglove_protobuf
 from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion, tilt_from_roll_pitch
 from nao_lab.naoqi.names import BODY_NAMES
 
-#: Message encoding of every channel.
+#: Message encoding of the channels of nao-lab's own messages (and of format 2's every channel).
 MESSAGE_ENCODING = "json"
-#: Schema encoding of every schema.
+#: Schema encoding of their schemas.
 SCHEMA_ENCODING = "jsonschema"
 
 #: NAOqi body joint names (``ALMotion.getBodyNames("Body")``): the only names a joint message
@@ -467,8 +472,29 @@ class TopicSpec:
 
     @property
     def schema_text(self) -> str:
-        """The JSON Schema of the topic, as canonical JSON text."""
+        """The JSON Schema of the topic, as canonical JSON text (of a Foxglove type: its JSON
+        layout, which the live view sends and format 2 logged)."""
         return SCHEMA_TEXTS[self.schema_name]
+
+    @property
+    def is_protobuf(self) -> bool:
+        """Whether the log writes the topic as protobuf: Foxglove's types, from log format 3."""
+        return self.schema_name in foxglove_protobuf.PROTOBUF_TYPES
+
+    @property
+    def message_encoding(self) -> str:
+        """The MCAP message encoding of its channel."""
+        return foxglove_protobuf.MESSAGE_ENCODING if self.is_protobuf else MESSAGE_ENCODING
+
+    @property
+    def schema_encoding(self) -> str:
+        """The MCAP schema encoding of its schema."""
+        return foxglove_protobuf.SCHEMA_ENCODING if self.is_protobuf else SCHEMA_ENCODING
+
+    @property
+    def schema_data(self) -> bytes:
+        """Its schema record's data: the type's FileDescriptorSet, or the JSON Schema's text."""
+        return foxglove_protobuf.schema_data(self.schema_name) if self.is_protobuf else self.schema_text.encode("utf-8")
 
 
 IMAGE_TOPIC = "/camera/image"
@@ -517,8 +543,9 @@ def step_event_text(step_index: int, side: str) -> str:
 BODY_SENSORS_TOPIC = "/robot/body_sensors"
 RESULT_TOPIC = "/trial/result"
 #: Version of what a trial log holds for a replay (see the module's docstring): 2 adds the
-#: ticks' frames (``tick_index``), their frame-to-command times and /trial/result.
-LOG_FORMAT_VERSION = 2
+#: ticks' frames (``tick_index``), their frame-to-command times and /trial/result; 3 writes
+#: Foxglove's types as protobuf (the camera's JPEG as raw bytes), the same fields as before.
+LOG_FORMAT_VERSION = 3
 
 #: Every topic a trial log may hold, declared once.
 TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
@@ -666,7 +693,8 @@ def log_event(stamp_ns: int, level: str, message: str, name: str = "nao_lab.tria
 
 
 def compressed_image(stamp_ns: int, image_bytes: bytes, frame_id: str, image_format: str = "jpeg") -> dict[str, Any]:
-    """foxglove.CompressedImage with ``image_bytes`` as they are, base64-encoded for JSON."""
+    """foxglove.CompressedImage in its JSON layout, ``image_bytes`` base64-encoded (the live
+    view's, and format 2's; the log writes :func:`nao_lab.log.foxglove_protobuf.compressed_image`)."""
     return {
         "timestamp": timestamp(stamp_ns),
         "frame_id": frame_id,

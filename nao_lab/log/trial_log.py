@@ -9,10 +9,10 @@ footholds (defined here once), its metadata and its attachments.
 
 How a log's bytes become messages is the container's (:mod:`nao_lab.log.reader`): the MCAP
 records, complete or cut short by a crash (every intact record is read), and a decoder per
-message encoding (:data:`nao_lab.log.reader.DECODERS`; log format 2 writes JSON). A format
-whose messages decode to the fields of the same schemas plugs in there; one whose fields
-differ gets its own builder of these series beside :func:`_build`, chosen by
-:attr:`TrialLog.format_version`. Nothing here reads a message's text, but for the one
+message encoding (:data:`nao_lab.log.reader.DECODERS`). Log format 2 writes JSON; format 3
+writes Foxglove's types as protobuf, which decode to the same fields, so both read through
+:func:`_build`, and :attr:`TrialLog.format_version` says which was read. A format whose
+fields differ would get its own builder of these series beside it. Nothing here reads a message's text, but for the one
 documented fallback of older logs (:func:`_legacy_event_fields`).
 
 Ticks: every logged tick writes one message on each of /estimate/base, /control/desired,
@@ -34,7 +34,7 @@ import yaml
 
 from nao_lab.errors import LogReadError
 from nao_lab.gait.gait import gait_from_dict
-from nao_lab.log import schemas
+from nao_lab.log import foxglove_protobuf, schemas
 from nao_lab.log.reader import (
     LogAttachment,
     LogChannel,
@@ -615,6 +615,11 @@ def _build(
 
 
 def _schema_properties(channels: dict[str, LogChannel], topic: str) -> dict[str, Any]:
+    """The fields the schema logged for ``topic`` declares: its JSON Schema's properties, or
+    (a protobuf channel) its type's fields, each with no schema of its own."""
+    channel = channels.get(topic)
+    if channel is not None and channel.schema_encoding == foxglove_protobuf.SCHEMA_ENCODING:
+        return {name: {} for name in foxglove_protobuf.message_fields(channel.schema_data, channel.schema_name)}
     try:
         properties = json.loads(channels[topic].schema_data).get("properties", {})
     except (KeyError, ValueError, AttributeError):

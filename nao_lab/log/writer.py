@@ -1,8 +1,10 @@
 """The MCAP writer process of a :class:`~nao_lab.log.recorder.Recorder`.
 
 The writer runs in a fresh interpreter (multiprocessing ``spawn``): it takes pickled queue
-items from a one-way pipe, serialises them to JSON, writes MCAP chunks and flushes them. The
-recorder on the trial's side only checks, pickles and queues; everything slow happens here.
+items from a one-way pipe, serialises them (Foxglove's types as protobuf, nao-lab's own
+messages as JSON: each channel as its topic declares, :class:`nao_lab.log.schemas.TopicSpec`),
+writes MCAP chunks and flushes them. The recorder on the trial's side only checks, pickles and
+queues; everything slow happens here.
 
 Crash safety: the writer closes the current chunk and flushes it to the OS every
 ``flush_interval_s`` and every ``flush_message_count`` messages, so after a SIGKILL of the
@@ -14,7 +16,8 @@ SIGTERM makes it finish the file and exit. It runs at idle priority so that it y
 CPU to the control loop.
 
 Queue items are ``(kind, channel index, stamp_ns, payload)``: :data:`KIND_MESSAGE` with a
-pickled message dict, :data:`KIND_IMAGE` with ``(jpeg bytes, frame_id)``; :data:`CLOSE`
+pickled message dict, :data:`KIND_IMAGE` with ``(jpeg bytes, frame_id)`` (a
+foxglove.CompressedImage holding the bytes as they are); :data:`CLOSE`
 ends the stream. They cross the pipe in batches: each write is a pickled list of items.
 """
 
@@ -28,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from nao_lab.ipc import name_this_process, send_quietly
-from nao_lab.log.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, compressed_image
+from nao_lab.log import foxglove_protobuf
 from nao_lab.priorities import WRITER_NICE, yield_this_thread
 
 #: Metadata record the writer writes itself at the start of every log.
@@ -42,6 +45,20 @@ KIND_MESSAGE = 0
 KIND_IMAGE = 1
 #: The item that ends the stream.
 CLOSE = None
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """A channel as the writer registers it (what :class:`nao_lab.log.schemas.TopicSpec` says
+    of its topic, in plain values for the writer process)."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
+
+
 # How long the writer waits on an empty queue before checking its clocks and its parent [s].
 _WRITER_POLL_S = 0.05
 
@@ -59,7 +76,7 @@ class WriterOptions:
 
 def writer_main(
     path: str,
-    channels: list[tuple[str, str, str]],
+    channels: list[ChannelSpec],
     metadata: dict[str, dict[str, str]],
     attachments: list[tuple[str, str, bytes]],
     message_conn: Any,
@@ -137,7 +154,7 @@ class _LogWriter:
     def __init__(
         self,
         path: str,
-        channels: list[tuple[str, str, str]],
+        channels: list[ChannelSpec],
         metadata: dict[str, dict[str, str]],
         attachments: list[tuple[str, str, bytes]],
         options: WriterOptions,
@@ -158,11 +175,17 @@ class _LogWriter:
         self._writer.start(profile="", library="nao_lab")
         schema_ids: dict[str, int] = {}
         self._channel_ids: list[int] = []
-        self._topics = [topic for topic, _, _ in channels]
-        for topic, schema_name, schema_text in channels:
-            if schema_name not in schema_ids:
-                schema_ids[schema_name] = self._writer.register_schema(name=schema_name, encoding=SCHEMA_ENCODING, data=schema_text.encode("utf-8"))
-            self._channel_ids.append(self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_ids[schema_name]))
+        self._topics = [channel.topic for channel in channels]
+        # per channel, message dict -> bytes
+        self._encoders = [self._encoder(channel) for channel in channels]
+        for channel in channels:
+            if channel.schema_name not in schema_ids:
+                schema_ids[channel.schema_name] = self._writer.register_schema(
+                    name=channel.schema_name, encoding=channel.schema_encoding, data=channel.schema_data
+                )
+            self._channel_ids.append(
+                self._writer.register_channel(topic=channel.topic, message_encoding=channel.message_encoding, schema_id=schema_ids[channel.schema_name])
+            )
         now_ns = time.time_ns()
         self._writer.add_metadata(RECORDER_METADATA_NAME, dict(options.recorder_metadata))
         for name, record in metadata.items():
@@ -178,6 +201,12 @@ class _LogWriter:
         self._last_flush = time.monotonic()
         self._finished = False
 
+    def _encoder(self, channel: ChannelSpec) -> Any:
+        if channel.message_encoding == foxglove_protobuf.MESSAGE_ENCODING:
+            return lambda message: foxglove_protobuf.encode(channel.schema_name, message)
+        # allow_nan=False: NaN and Infinity are not JSON; Foxglove and jsonschema refuse them.
+        return lambda message: self._json.dumps(message, allow_nan=False, separators=(",", ":")).encode("utf-8")
+
     def write_batch(self, batch: list) -> bool:
         """Write one write's worth of queue items; True when it ends with :data:`CLOSE`."""
         for item in batch:
@@ -192,11 +221,9 @@ class _LogWriter:
         try:
             if kind == KIND_IMAGE:
                 data, frame_id = payload
-                message = compressed_image(stamp_ns, data, frame_id)
+                encoded = foxglove_protobuf.compressed_image(stamp_ns, data, frame_id)
             else:
-                message = pickle.loads(payload)
-            # allow_nan=False: NaN and Infinity are not JSON; Foxglove and jsonschema refuse them.
-            encoded = self._json.dumps(message, allow_nan=False, separators=(",", ":")).encode("utf-8")
+                encoded = self._encoders[index](pickle.loads(payload))
         except (TypeError, ValueError, pickle.UnpicklingError) as error:
             self._messages_rejected += 1
             if self._first_rejection is None:

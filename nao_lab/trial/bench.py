@@ -469,11 +469,13 @@ BROWSER_KEYS = (
 
 @dataclass
 class LiveTrial:
-    """One live trial measured in-process: the runner's result, and chromium's CPU when pages
-    watched it (``browser``: None without pages)."""
+    """One live trial measured in-process: the runner's result, chromium's CPU when pages
+    watched it (``browser``: None without pages), and what its log grew by per second of
+    trial (:func:`nao_lab.log.reader.message_bytes_per_s`; None when it was not run)."""
 
     result: TrialResult | None
     browser: BrowserLoadReport | None = None
+    log_bytes_per_s: float | None = None
 
     @property
     def frames_processed_share(self) -> float | None:
@@ -512,6 +514,7 @@ def run_live_trial(duration_s: float, pages: int = 0, seed: int = 0) -> LiveTria
     ``browser.not_measured`` says why.
     """
     from nao_lab.dashboard.server import DashboardServer
+    from nao_lab.log.reader import message_bytes_per_s
     from nao_lab.log.recorder import Recorder
     from nao_lab.trial.browser_load import NO_CHROMIUM, BrowserPages, find_chromium
     from nao_lab.trial.factory import build_trial
@@ -529,7 +532,8 @@ def run_live_trial(duration_s: float, pages: int = 0, seed: int = 0) -> LiveTria
         parts = build_trial(loaded, duration_s=duration_s, realtime=True, seed=seed, dashboard=feed, stop_event=None if feed is None else feed.estop)
         stack.enter_context(parts.robot)
         stack.enter_context(parts.vision)
-        parts.runner.recorder = stack.enter_context(Recorder(Path(directory) / "bench.mcap", metadata=parts.metadata, attachments=parts.attachments))
+        log_path = Path(directory) / "bench.mcap"
+        recorder = parts.runner.recorder = stack.enter_context(Recorder(log_path, metadata=parts.metadata, attachments=parts.attachments))
         if browser is not None:
             if not browser.wait_connected(PAGE_CONNECT_TIMEOUT_S):
                 why = browser.report().not_measured or f"not measured: the page did not connect to the dashboard within {PAGE_CONNECT_TIMEOUT_S:.0f} s"
@@ -538,7 +542,8 @@ def run_live_trial(duration_s: float, pages: int = 0, seed: int = 0) -> LiveTria
             time.sleep(PAGE_SETTLE_S)
             browser.restart_measurement()
         result = parts.runner.run()
-        return LiveTrial(result, None if browser is None else browser.report())
+        recorder.close()  # the file whole, before its rate is read (a second close does nothing)
+        return LiveTrial(result, None if browser is None else browser.report(), message_bytes_per_s(log_path))
 
 
 def measure_browser_trial(duration_s: float = 10.0, pages: int = 1) -> dict:
@@ -718,6 +723,10 @@ def run_quick_bench(trial_s: float = QUICK_TRIAL_S, progress=None) -> dict:
             "frame_to_command_p50_ms": m["frame_to_command_p50_ms"],
             "frame_to_command_p99_ms": m["frame_to_command_p99_ms"],
             "abort_reason": m["abort_reason"],
+            # the short trial's log per second of trial: a default 30 s trial's is about 10 %
+            # more (1.32 against 1.19 MB/s, simulated time), as the start and the safe stop,
+            # which log less, weigh less in its longer span
+            "log_bytes_per_s": live.log_bytes_per_s,
         }
 
     steps = (("synthetic render", render), ("vision", vision), ("ik", ik), ("short live trial", trial))

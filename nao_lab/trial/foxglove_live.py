@@ -2,8 +2,9 @@
 
 ``nao-lab run-trial --foxglove [PORT]`` opens the server of the ``foxglove-sdk`` package
 (``nao-lab[foxglove]``, imported only then) on 127.0.0.1, with one channel per topic of the
-log (:data:`nao_lab.log.schemas.TOPICS`: the same names, the same JSON Schemas, JSON
-messages), and forwards every message the runner records. Foxglove or Lichtblick opened on
+log (:data:`nao_lab.log.schemas.TOPICS`: the same names and fields, as JSON under their JSON
+Schemas: Foxglove's types in their JSON layout, which the log writes as protobuf), and
+forwards every message the runner records. Foxglove or Lichtblick opened on
 ``ws://127.0.0.1:PORT`` with the shipped layout (:mod:`nao_lab.log.foxglove`) then shows the
 trial as it runs, as it would show its log afterwards.
 

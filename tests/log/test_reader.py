@@ -50,7 +50,10 @@ def test_complete_log_reads_with_statistics(complete_log: Path) -> None:
     assert log.metadata["config"] == {"rate_hz": "50"}
     assert [(a.name, a.data) for a in log.attachments] == [("config.yaml", b"rate_hz: 50\n")]
     assert set(log.channels) == set(schemas.TOPICS)
-    assert all(c.message_encoding == "json" and c.schema_encoding == "jsonschema" for c in log.channels.values())
+    # Foxglove's types as protobuf, nao-lab's own messages as JSON (log format 3)
+    encodings = {topic: (c.message_encoding, c.schema_encoding) for topic, c in log.channels.items()}
+    protobuf = {"/camera/image", "/tf", "/footprints", "/trial/events"}
+    assert encodings == {topic: ("protobuf", "protobuf") if topic in protobuf else ("json", "jsonschema") for topic in schemas.TOPICS}
     assert {m.schema_name for m in log.messages} == {schemas.TOPICS[t].schema_name for t in (*TOPICS_PER_TICK, "/camera/image")}
     assert all(decode_image(m.message) == JPEG for m in log.topic("/camera/image"))
     assert list(iter_log(complete_log)) == log.messages

@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 from scipy.spatial.transform import Rotation
 
 import nao_lab
 from nao_lab.errors import MessageSchemaError, NaoLabError, RecorderError, UnknownTopicError
-from nao_lab.log import schemas
+from nao_lab.log import foxglove_protobuf, schemas
 from nao_lab.log.reader import decode_image, is_truncated, read_log, validate_log
 from nao_lab.log.recorder import RECORDER_STATS_METADATA_NAME, Recorder
 from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion
@@ -51,10 +52,11 @@ def test_round_trip_through_the_mcap_reader(tmp_path: Path, jpeg_bytes: bytes) -
     attachments = [("config.yaml", "application/yaml", b"a: 1\n"), ("gait.yaml", "application/yaml", b"steps: 3\n")]
     start_ns = _now_ns()
     ticks = 20
+    examples = schemas.example_messages(start_ns)  # every tick's, at the first tick's stamp
     with Recorder(path, metadata=metadata, attachments=attachments, validate=True) as recorder:
         for tick in range(ticks):
             stamp_ns = start_ns + tick * 20_000_000
-            for topic, message in schemas.example_messages(stamp_ns).items():
+            for topic, message in examples.items():
                 recorder.record(topic, stamp_ns, message)
             recorder.record_image_jpeg(stamp_ns - 5_000_000, jpeg_bytes, "camera")
     stats = recorder.close()
@@ -75,19 +77,30 @@ def test_round_trip_through_the_mcap_reader(tmp_path: Path, jpeg_bytes: bytes) -
         assert summary.statistics.message_start_time == start_ns - 5_000_000
         assert summary.statistics.message_end_time == start_ns + (ticks - 1) * 20_000_000
         for channel in summary.channels.values():
-            assert channel.message_encoding == "json"
+            spec = schemas.TOPICS[channel.topic]
             schema = summary.schemas[channel.schema_id]
-            assert schema.encoding == "jsonschema"
-            assert schema.name == schemas.TOPICS[channel.topic].schema_name
+            # Foxglove's types as protobuf (log format 3), nao-lab's own as JSON
+            expected = ("protobuf", "protobuf") if spec.schema_name.startswith("foxglove.") else ("json", "jsonschema")
+            assert (channel.message_encoding, schema.encoding) == expected
+            assert schema.name == spec.schema_name
         counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
         assert counts == {topic: ticks for topic in schemas.TOPICS}
         records = {m.name: m.metadata for m in reader.iter_metadata()}
         assert records["config"] == metadata["config"] and records["robot"] == metadata["robot"]
         assert [(a.name, a.media_type, a.data) for a in reader.iter_attachments()] == attachments
-        # Every message validates against the schema stored in the file, Foxglove's included.
+        # Every message validates against the schema stored in the file: a JSON one against
+        # its JSON Schema, a protobuf one decodes through the FileDescriptorSet in the file
+        # (mcap-protobuf-support's decoder) into the dict the builders made.
+        protobuf_decoders = DecoderFactory()
         checked = set()
-        for schema, _channel, message in reader.iter_messages():
-            Draft202012Validator(json.loads(schema.data)).validate(json.loads(message.data))
+        for schema, channel, message in reader.iter_messages():
+            if schema.encoding == "protobuf":
+                decoded = protobuf_decoders.decoder_for(channel.message_encoding, schema)(message.data)
+                assert decoded.DESCRIPTOR.full_name == schema.name
+                if channel.topic in examples:
+                    assert foxglove_protobuf.decode(schema.name, decoded.SerializeToString()) == examples[channel.topic]
+            else:
+                Draft202012Validator(json.loads(schema.data)).validate(json.loads(message.data))
             checked.add(schema.name)
         assert checked == set(schemas.SCHEMA_TEXTS)
 

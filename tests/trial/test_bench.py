@@ -199,6 +199,7 @@ QUICK_KEYS = {
     "frame_to_command_p50_ms",
     "frame_to_command_p99_ms",
     "abort_reason",
+    "log_bytes_per_s",
     "keeps_up",
     "keeps_up_reasons",
     "verdict",
@@ -218,6 +219,9 @@ def test_quick_bench_json_as_a_command():
     assert stats["keeps_up_reasons"] and all(isinstance(reason, str) for reason in stats["keeps_up_reasons"])
     assert stats["verdict"].startswith("this machine keeps up" if stats["keeps_up"] else "this machine does NOT keep up")
     assert stats["vision_full_frame_ms"] > 0 and stats["vision_tracked_ms"] > 0 and stats["ik_p99_ms"] > 0
+    # log format 3 at 5 Hz of 1080p JPEG (about 0.2 MB each) and 50 Hz state: the images' 1 MB/s
+    # and no base64 (format 2 logged about 1.7 MB/s)
+    assert 0.9e6 < stats["log_bytes_per_s"] < 1.5e6
 
 
 @pytest.mark.parametrize("argv", [["--trial-duration", "-1"], ["--trial-duration", "abc"], ["--trial-duration", "0"], ["--quick", "--trial-duration", "nan"]])
