@@ -36,7 +36,8 @@ reading (/robot/joint_states, stamped as the tick's estimate), its foot pressure
 deadline (/control/status) are inputs enough. :data:`LOG_FORMAT_VERSION` counts changes of
 that contract; a log records it in its ``nao_lab.recorder`` metadata.
 
-:data:`TOPICS` is the one place where topics are declared. Times inside messages follow
+:data:`TOPICS` is the one place where topics are declared, each under a constant
+(``STATUS_TOPIC``, ...) that the writers and the readers name. Times inside messages follow
 Foxglove's ``{sec, nsec}`` layout; joint names are NAOqi names and angles are radians.
 
 The builders turn arrays and dataclasses into message dicts, so the trial runner never writes
@@ -540,6 +541,17 @@ def step_event_text(step_index: int, side: str) -> str:
     return f"step {int(step_index)}: {side} foot down"
 
 
+DETECTIONS_TOPIC = "/vision/detections"
+ESTIMATE_TOPIC = "/estimate/base"
+DESIRED_TOPIC = "/control/desired"
+ACTUAL_TOPIC = "/control/actual"
+ERROR_TOPIC = "/control/error"
+PHASE_TOPIC = "/control/phase"
+JOINT_TARGETS_TOPIC = "/robot/joint_targets"
+JOINT_STATES_TOPIC = "/robot/joint_states"
+STATUS_TOPIC = "/control/status"
+TRUTH_TOPIC = "/sim/ground_truth"
+CALLS_TOPIC = "/robot/calls"
 BODY_SENSORS_TOPIC = "/robot/body_sensors"
 RESULT_TOPIC = "/trial/result"
 #: Version of what a trial log holds for a replay (see the module's docstring): 2 adds the
@@ -556,17 +568,17 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType(
             TopicSpec(TF_TOPIC, "foxglove.FrameTransforms", "world -> torso and world -> soles"),
             TopicSpec(FOOTPRINTS_TOPIC, "foxglove.PosesInFrame", "sole poses on the floor"),
             TopicSpec(EVENTS_TOPIC, "foxglove.Log", "trial events: start, aborts, faults, safe stop"),
-            TopicSpec("/vision/detections", "nao_lab.TagDetections", "tag detections and sole poses"),
-            TopicSpec("/estimate/base", "nao_lab.BaseEstimate", "base position estimate p_b"),
-            TopicSpec("/control/desired", "nao_lab.ControlOutputs", "desired outputs h_d"),
-            TopicSpec("/control/actual", "nao_lab.ControlOutputs", "actual outputs h_c"),
-            TopicSpec("/control/error", "nao_lab.ControlError", "output error and x_b - x_d"),
-            TopicSpec("/control/phase", "nao_lab.Phase", "theta, s, stance, step index"),
-            TopicSpec("/robot/joint_targets", "nao_lab.JointTargets", "joint targets q_d [rad]"),
-            TopicSpec("/robot/joint_states", "nao_lab.JointStates", "measured joint angles [rad]"),
-            TopicSpec("/control/status", "nao_lab.ControlStatus", "IK effort and tick timing"),
-            TopicSpec("/sim/ground_truth", "nao_lab.GroundTruth", "true poses, simulation only"),
-            TopicSpec("/robot/calls", "nao_lab.RobotCalls", "robot SDK calls and their latency (NAOqi)"),
+            TopicSpec(DETECTIONS_TOPIC, "nao_lab.TagDetections", "tag detections and sole poses"),
+            TopicSpec(ESTIMATE_TOPIC, "nao_lab.BaseEstimate", "base position estimate p_b"),
+            TopicSpec(DESIRED_TOPIC, "nao_lab.ControlOutputs", "desired outputs h_d"),
+            TopicSpec(ACTUAL_TOPIC, "nao_lab.ControlOutputs", "actual outputs h_c"),
+            TopicSpec(ERROR_TOPIC, "nao_lab.ControlError", "output error and x_b - x_d"),
+            TopicSpec(PHASE_TOPIC, "nao_lab.Phase", "theta, s, stance, step index"),
+            TopicSpec(JOINT_TARGETS_TOPIC, "nao_lab.JointTargets", "joint targets q_d [rad]"),
+            TopicSpec(JOINT_STATES_TOPIC, "nao_lab.JointStates", "measured joint angles [rad]"),
+            TopicSpec(STATUS_TOPIC, "nao_lab.ControlStatus", "IK effort and tick timing"),
+            TopicSpec(TRUTH_TOPIC, "nao_lab.GroundTruth", "true poses, simulation only"),
+            TopicSpec(CALLS_TOPIC, "nao_lab.RobotCalls", "robot SDK calls and their latency (NAOqi)"),
             TopicSpec(BODY_SENSORS_TOPIC, "nao_lab.BodySensors", "inertial unit angles and foot pressure totals"),
             TopicSpec(RESULT_TOPIC, "nao_lab.TrialResult", "the run's counters, once at its end"),
         )
@@ -1034,22 +1046,22 @@ def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
         ),
         FOOTPRINTS_TOPIC: poses_in_frame("world", stamp_ns, [left, right]),
         EVENTS_TOPIC: log_event(stamp_ns, "INFO", "tick"),
-        "/vision/detections": tag_detections(
+        DETECTIONS_TOPIC: tag_detections(
             stamp_ns,
             [tag_detection(tag_id, "tag36h11", corners.mean(axis=0), corners + 200 * tag_id, 80.0, 0) for tag_id in (0, 1)],
             [foot_on_floor("left", 0, 0.0, 0.05, 0.0), foot_on_floor("right", 1, 0.03, -0.05, 0.0)],
             mode="tracked",
             processing_ms=1.0,
         ),
-        "/estimate/base": base_estimate(stamp_ns, torso[:3, 3], 0.0, "left", "vision", 12.0),
-        "/control/desired": control_outputs(stamp_ns, output_names, outputs, rates=outputs * 0.1),
-        "/control/actual": control_outputs(stamp_ns, output_names, outputs + 1e-3),
-        "/control/error": control_error(stamp_ns, output_names, np.full(len(output_names), -1e-3), 0.010, 0.012),
-        "/control/phase": phase(stamp_ns, 0.01, 0.4, "left", 3),
-        "/robot/joint_targets": joint_targets(stamp_ns, joints, angles),
-        "/robot/joint_states": {"timestamp": timestamp(stamp_ns), "names": list(joints), "positions_rad": _floats(angles)},
-        "/control/status": control_status(stamp_ns, 7, 4, 3e-5, True, 0.1, 0.9, 0),
-        "/sim/ground_truth": {
+        ESTIMATE_TOPIC: base_estimate(stamp_ns, torso[:3, 3], 0.0, "left", "vision", 12.0),
+        DESIRED_TOPIC: control_outputs(stamp_ns, output_names, outputs, rates=outputs * 0.1),
+        ACTUAL_TOPIC: control_outputs(stamp_ns, output_names, outputs + 1e-3),
+        ERROR_TOPIC: control_error(stamp_ns, output_names, np.full(len(output_names), -1e-3), 0.010, 0.012),
+        PHASE_TOPIC: phase(stamp_ns, 0.01, 0.4, "left", 3),
+        JOINT_TARGETS_TOPIC: joint_targets(stamp_ns, joints, angles),
+        JOINT_STATES_TOPIC: {"timestamp": timestamp(stamp_ns), "names": list(joints), "positions_rad": _floats(angles)},
+        STATUS_TOPIC: control_status(stamp_ns, 7, 4, 3e-5, True, 0.1, 0.9, 0),
+        TRUTH_TOPIC: {
             "timestamp": timestamp(stamp_ns),
             "frame_id": "world",
             "stance": "left",
@@ -1057,7 +1069,7 @@ def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
             "left_sole": pose(left),
             "right_sole": pose(right),
         },
-        "/robot/calls": {
+        CALLS_TOPIC: {
             "timestamp": timestamp(stamp_ns),
             "calls": [{"method": "ALMotion.setAngles", "issued": timestamp(stamp_ns), "latency_ms": 0.4, "ok": True}],
         },

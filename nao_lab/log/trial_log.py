@@ -48,6 +48,16 @@ from nao_lab.log.reader import (
     read_head_metadata,
     read_log,
 )
+from nao_lab.log.schemas import (
+    DESIRED_TOPIC,
+    DETECTIONS_TOPIC,
+    ESTIMATE_TOPIC,
+    JOINT_STATES_TOPIC,
+    JOINT_TARGETS_TOPIC,
+    PHASE_TOPIC,
+    STATUS_TOPIC,
+    TRUTH_TOPIC,
+)
 from nao_lab.math.rotations import planar_pose
 
 __all__ = [
@@ -67,14 +77,6 @@ __all__ = [
     "read_trial_log",
 ]
 
-STATUS_TOPIC = "/control/status"
-DESIRED_TOPIC = "/control/desired"
-ESTIMATE_TOPIC = "/estimate/base"
-PHASE_TOPIC = "/control/phase"
-TRUTH_TOPIC = "/sim/ground_truth"
-DETECTIONS_TOPIC = "/vision/detections"
-JOINT_STATES_TOPIC = "/robot/joint_states"
-JOINT_TARGETS_TOPIC = "/robot/joint_targets"
 #: The topics of a tick, without which there is no trial to replay, and the fields read from each.
 TICK_FIELDS: dict[str, tuple[str, ...]] = {
     STATUS_TOPIC: ("timestamp", "tick_index", "lateness_ms", "overruns"),

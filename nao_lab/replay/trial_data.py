@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from nao_lab.errors import LogReadError
+from nao_lab.log.schemas import TRUTH_TOPIC
 from nao_lab.log.trial_log import Detection, Foothold, TrialLog, read_trial_log
 
 
@@ -173,7 +174,7 @@ def _trial_data(log: TrialLog) -> TrialData:
         x_desired_m=ticks.desired_component("x_b"),
         y_desired_m=ticks.desired_component("y_b"),
         estimate_error_m=estimate_error,
-        ground_truth=truth is not None or (not len(ticks) and log.messages_per_topic.get("/sim/ground_truth", 0) > 0),
+        ground_truth=truth is not None or (not len(ticks) and log.messages_per_topic.get(TRUTH_TOPIC, 0) > 0),
         footholds=log.footholds,
         footholds_exact=truth is not None or log.format_version >= 2,
         lateness_ms=ticks.lateness_ms,

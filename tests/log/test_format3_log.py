@@ -124,3 +124,45 @@ def test_a_cut_format_3_trial_log_recovers_and_reads(trial_log_path: Path, tmp_p
     assert [e.name for e in recovered.events] == [e.name for e in complete.events[: len(recovered.events)]]
     # the cut file itself reads too, as the same intact records
     assert len(read_trial_log(cut).frames) == len(recovered.frames)
+
+
+def test_foxglove_sdks_own_messages_read_as_the_logs() -> None:
+    """What Foxglove's own SDK (foxglove-sdk) encodes for the same message, the log's reader
+    decodes into the dict the builders made, under the same schema name, encoding and fields."""
+    fm = pytest.importorskip("foxglove.messages")
+    stamp_ns = 1_766_000_000_250_000_000
+    examples = schemas.example_messages(stamp_ns)
+
+    def stamp(time_dict: dict) -> object:
+        return fm.Timestamp(sec=time_dict["sec"], nsec=time_dict["nsec"])
+
+    def pose(pose_dict: dict) -> object:
+        return fm.Pose(position=fm.Vector3(**pose_dict["position"]), orientation=fm.Quaternion(**pose_dict["orientation"]))
+
+    tf, footprints, event = examples["/tf"], examples["/footprints"], examples["/trial/events"]
+    sdk = {
+        "/tf": fm.FrameTransforms(
+            transforms=[
+                fm.FrameTransform(
+                    timestamp=stamp(t["timestamp"]),
+                    parent_frame_id=t["parent_frame_id"],
+                    child_frame_id=t["child_frame_id"],
+                    translation=fm.Vector3(**t["translation"]),
+                    rotation=fm.Quaternion(**t["rotation"]),
+                )
+                for t in tf["transforms"]
+            ]
+        ),
+        "/footprints": fm.PosesInFrame(timestamp=stamp(footprints["timestamp"]), frame_id=footprints["frame_id"], poses=[pose(p) for p in footprints["poses"]]),
+        "/trial/events": fm.Log(timestamp=stamp(event["timestamp"]), level=fm.LogLevel.Info, message=event["message"], name=event["name"], file="", line=0),
+    }
+    for topic, message in sdk.items():
+        spec = schemas.TOPICS[topic]
+        schema = message.get_schema()
+        assert (schema.name, schema.encoding) == (spec.schema_name, spec.schema_encoding)
+        assert foxglove_protobuf.message_fields(schema.data, schema.name) == foxglove_protobuf.message_fields(spec.schema_data, spec.schema_name)
+        assert foxglove_protobuf.decode(spec.schema_name, message.encode()) == examples[topic], topic
+    image = fm.CompressedImage(timestamp=fm.Timestamp(sec=1_766_000_000, nsec=250_000_000), frame_id="camera", data=b"\xff\xd8jpeg", format="jpeg")
+    assert foxglove_protobuf.decode("foxglove.CompressedImage", image.encode()) == foxglove_protobuf.decode(
+        "foxglove.CompressedImage", foxglove_protobuf.compressed_image(stamp_ns, b"\xff\xd8jpeg", "camera")
+    )
