@@ -4,6 +4,10 @@ encoder made it, and a cut format-3 trial log recovered and read."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+import shutil
 import time
 from pathlib import Path
 
@@ -15,6 +19,8 @@ from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
+from nao_lab.cli import main
+from nao_lab.dashboard.trials import TrialLibrary
 from nao_lab.log import foxglove_protobuf, schemas
 from nao_lab.log.reader import decode_image, read_log, validate_log
 from nao_lab.log.recorder import Recorder
@@ -166,3 +172,15 @@ def test_foxglove_sdks_own_messages_read_as_the_logs() -> None:
     assert foxglove_protobuf.decode("foxglove.CompressedImage", image.encode()) == foxglove_protobuf.decode(
         "foxglove.CompressedImage", foxglove_protobuf.compressed_image(stamp_ns, b"\xff\xd8jpeg", "camera")
     )
+
+
+def test_replay_and_the_dashboard_say_they_read_format_3(trial_log_path: Path, tmp_path: Path) -> None:
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["replay", str(trial_log_path), "--json"]) == 0
+    assert json.loads(stdout.getvalue())["log_format"] == 3
+    shutil.copy(trial_log_path, tmp_path / trial_log_path.name)
+    library = TrialLibrary(tmp_path)
+    (row,) = library.rows()
+    assert row["log_format"] == 3 and library.detail(row["name"])["log_format"] == 3
+    assert library.frame_jpeg(row["name"], 0)[:2] == b"\xff\xd8"
