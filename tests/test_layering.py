@@ -60,6 +60,7 @@ VIOLATIONS = {
     "perception": ("vision/camera.py", "import nao_lab.robot.robot"),  # vision beside robot
     "robot": ("robot/robot.py", "import nao_lab.trial.metrics"),  # robot below trial
     "sim": ("sim/hybrid.py", "import nao_lab.control.outputs"),  # the old cycle
+    "emulator": ("naoqi/services.py", "import nao_lab.naoqi.emulator"),  # the emulator's old cycle
 }
 
 

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from nao_lab.naoqi.backend import NaoqiRobot
-from nao_lab.naoqi.emulator import FakeNaoqiProcess
+from nao_lab.naoqi.emulator_process import FakeNaoqiProcess
 
 
 def bench(url: str, seconds: float, rate_hz: float, mode: str) -> None:

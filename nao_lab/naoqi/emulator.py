@@ -31,23 +31,25 @@ thread, and it starts and behaves like a NAO that has just booted:
   world. Clients are seen by polling the established TCP connections to the emulator's port
   (``/proc/net/tcp`` and ``/proc/net/tcp6``: Linux; elsewhere the world is never reset).
 
-The services are :mod:`nao_lab.naoqi.services`; the emulator in a child process and the
-client of its control service are :mod:`nao_lab.naoqi.emulator_process` (both re-exported
-here). qi is imported when the emulator starts, never at import.
+
+The emulator is in parts, one concept each: the body state and its cycle
+(:mod:`~nao_lab.naoqi.emulator_body`), the postures (:mod:`~nao_lab.naoqi.emulator_postures`),
+the injected link faults (:mod:`~nao_lab.naoqi.emulator_faults`), the clients' connections
+(:mod:`~nao_lab.naoqi.emulator_clients`), the qi services (:mod:`nao_lab.naoqi.services`, which
+use only the public members of :class:`FakeNaoqi`); this module is the server that holds them.
+The emulator in a child process and the client of its control service are
+:mod:`nao_lab.naoqi.emulator_process`. qi is imported when the emulator starts, never at import.
 """
 
 from __future__ import annotations
 
 import errno
-import ipaddress
 import logging
 import math
-import os
 import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -55,18 +57,15 @@ import numpy as np
 from nao_lab.clock import Clock, MonotonicClock
 from nao_lab.errors import ConfigError, RobotConnectionError
 from nao_lab.math.rotations import rpy_from_matrix
-from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES
 from nao_lab.model.motor_model import temperature_state
-from nao_lab.model.params import robot_params
-from nao_lab.model.postures import stand_init_joints
 from nao_lab.naoqi import names as names_
-from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
+from nao_lab.naoqi.emulator_body import EmulatedBody
+from nao_lab.naoqi.emulator_clients import CLIENT_POLL_S, ConnectionEvent, watch_clients
+from nao_lab.naoqi.emulator_faults import LinkFaults, late_reply
+from nao_lab.naoqi.emulator_postures import command_stand_init, is_down, posture_of, wait_for_stand_init
 from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.naoqi.services import (
-    CHAINS,
     CONTROL_SERVICE,
-    EMULATOR_VERSION,
-    HANDS,
     LIFE_AT_BOOT,
     AutonomousLifeService,
     BatteryService,
@@ -78,143 +77,12 @@ from nao_lab.naoqi.services import (
     ReceivedCommand,
     SystemService,
     WorldService,
-    broadcast,
 )
 from nao_lab.naoqi.wire import WORLD_SERVICE
 from nao_lab.robot.robot import Robot
 from nao_lab.world import WorldState, WorldStateProvider
 
-__all__ = [
-    "CONTROL_SERVICE",
-    "EMULATOR_VERSION",
-    "ConnectionEvent",
-    "FakeNaoqi",
-    "FakeNaoqiControl",
-    "FakeNaoqiProcess",
-    "ReceivedCommand",
-    "established_clients",
-]
-
 _LOG = logging.getLogger(__name__)
-
-#: A robot tilted more than this from vertical does not stand (ALRobotPosture) [rad].
-STANDING_TILT_RAD = math.radians(25.0)
-
-#: ALRobotPosture recognises StandInit while every joint is this close to it [rad].
-POSTURE_TOLERANCE_RAD = math.radians(8.0)
-
-#: How often the emulator looks at its clients' connections [s] (20 Hz).
-CLIENT_POLL_S = 0.05
-
-#: The connection table is read at least this often, even when no socket of the emulator
-#: opened or closed [s].
-CONNECTION_TABLE_PERIOD_S = 1.0
-
-
-@dataclass(frozen=True)
-class ConnectionEvent:
-    """A client connected to or disconnected from the emulator.
-
-    Attributes:
-        kind: "connected" or "disconnected".
-        address: The client's address, ``HOST:PORT`` (``[HOST]:PORT`` for IPv6).
-        clients: Clients connected after the event.
-        world_reset: The last client left after the world was used, and the world was reset
-            to its start.
-        world_kept: The last client left after the world was used, and the world was kept
-            (``keep_world``).
-    """
-
-    kind: str
-    address: str
-    clients: int
-    world_reset: bool = False
-    world_kept: bool = False
-
-
-class _Ramp:
-    """A linear ramp of one value from ``start`` at ``start_s`` to ``end`` at ``end_s``."""
-
-    def __init__(self, start: float, end: float, start_s: float, end_s: float):
-        self.start, self.end, self.start_s, self.end_s = start, end, start_s, end_s
-
-    def at(self, now_s: float) -> float:
-        if now_s >= self.end_s or self.end_s <= self.start_s:
-            return self.end
-        alpha = max(0.0, (now_s - self.start_s) / (self.end_s - self.start_s))
-        return self.start + alpha * (self.end - self.start)
-
-
-#: A posture is reached when every joint is this close to it [rad] ...
-POSTURE_REACHED_RAD = 0.01
-#: ... or within this of it and at rest (moving less than POSTURE_AT_REST_RAD a cycle for
-#: POSTURE_REST_CYCLES cycles): a servo under load settles a little off its target.
-POSTURE_NEAR_RAD = 0.05
-POSTURE_AT_REST_RAD = 2e-4
-POSTURE_REST_CYCLES = 5
-
-
-class _EmulatedBody:
-    """The state ALMotion, DCM and ALMemory share for one backing robot; every access holds
-    ``lock``. A world reset makes a new one."""
-
-    def __init__(self, robot: Robot, robot_version: str, clock_ns: Callable[[], int]):
-        params = robot_params(robot_version)
-        self.lock = threading.RLock()
-        self.clock_ns = clock_ns
-        self.joint_names = tuple(robot.joint_names)
-        self.index = {n: i for i, n in enumerate(self.joint_names)}
-        self.lower_rad = np.array([params.joint(n).lower_rad for n in self.joint_names])
-        self.upper_rad = np.array([params.joint(n).upper_rad for n in self.joint_names])
-        self.max_speed_rad_s = np.array([params.joint(n).velocity_limit_rad_s for n in self.joint_names])
-        state = robot.read_joint_state()
-        self.measured_rad = self._to_own_order(state.names, state.positions_rad)
-        self.commanded_rad = self.measured_rad.copy()
-        self.target_rad = self.measured_rad.copy()
-        self.fraction = np.full(len(self.joint_names), 0.1)
-        # DCM timed commands: per joint (start_ms, start_rad, end_ms, end_rad), or None.
-        self.dcm_segments: list[tuple[float, float, float, float] | None] = [None] * len(self.joint_names)
-        # NAO boots with stiffness 0 (the joints are free).
-        self.stiffness = np.zeros(len(self.joint_names))
-        self.stiffness_ramps: list[_Ramp | None] = [None] * len(self.joint_names)
-        # the hands are not emulated: their opening and stiffness are what was last set
-        self.hands = {name: 0.0 for name in HANDS}
-        self.hand_stiffness = {name: 0.0 for name in HANDS}
-        self.fallen = False
-        self.standing_up = False
-        self.awake = False
-        # The body sensors as last read: (AngleX, AngleY) [rad], its tilt from vertical [rad],
-        # the FSR totals (left, right) [kg]; None when the backing robot cannot tell.
-        self.torso_angles_rad: tuple[float, float] | None = state.torso_angles_rad
-        self.tilt_rad: float | None = None
-        self.foot_weight_kg: tuple[float, float] | None = state.foot_weight_kg
-        # ALMemory's keys of the joints (sensor, command, stiffness) and of the hands
-        self.joint_keys = [
-            (names_.joint_position_sensor_key(n), names_.joint_position_actuator_key(n), names_.joint_stiffness_actuator_key(n)) for n in self.joint_names
-        ]
-        self.hand_keys = {n: (names_.joint_position_sensor_key(n), names_.joint_position_actuator_key(n)) for n in HANDS}
-        # ALRobotPosture's StandInit, in the backing robot's joint order.
-        stand_init = dict(zip(JOINT_NAMES, stand_init_joints()))
-        self.stand_rad = np.array([stand_init.get(n, q) for n, q in zip(self.joint_names, self.measured_rad)])
-
-    def _to_own_order(self, names: tuple[str, ...], values: np.ndarray) -> np.ndarray:
-        lookup = dict(zip(names, np.asarray(values, dtype=float)))
-        return np.array([lookup[n] for n in self.joint_names], dtype=float)
-
-    def set_stiffness_ramp(self, body_names: tuple[str, ...], stiffness: float, duration_s: float) -> None:
-        now_s = self.clock_ns() * 1e-9
-        for name in body_names:
-            i = self.index.get(name)
-            if i is not None:
-                self.stiffness_ramps[i] = _Ramp(float(self.stiffness[i]), stiffness, now_s, now_s + duration_s)
-            elif name in self.hand_stiffness:
-                self.hand_stiffness[name] = stiffness
-
-    def hold_measured(self) -> None:
-        """Make the measured pose the command and the target (after postures and falls)."""
-        self.commanded_rad = self.measured_rad.copy()
-        self.target_rad = self.measured_rad.copy()
-        self.dcm_segments = [None] * len(self.joint_names)
 
 
 class FakeNaoqi:
@@ -309,7 +177,7 @@ class FakeNaoqi:
         self._qi: Any = None
         self._session: Any = None
         self._url: str | None = None
-        self._body: _EmulatedBody | None = None
+        self._body: EmulatedBody | None = None
         self._memory: MemoryService | None = None
         self._thread: threading.Thread | None = None
         self._monitor: threading.Thread | None = None
@@ -321,11 +189,8 @@ class FakeNaoqi:
         self._swap_lock = threading.Lock()
         self._world_used = False
         self._commands_seen = 0
-        # injected link faults (ALMotion, ALMemory and DCM replies)
-        self._delay_lock = threading.Lock()
-        self._reply_delay_s = 0.0
-        self._next_reply_delays: list[float] = []
-        self._stall_until_s = -math.inf
+        #: The injected link faults (ALMotion, ALMemory and DCM replies).
+        self.link_faults = LinkFaults()
         # joints whose temperature was injected: the backing robot's no longer overwrites it
         self._injected_temperatures: set[str] = set()
         self.cycle_overruns = 0
@@ -393,7 +258,13 @@ class FakeNaoqi:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="fake-naoqi-cycle", daemon=True)
         self._thread.start()
-        self._monitor = threading.Thread(target=self._watch_clients, name="fake-naoqi-clients", daemon=True)
+        port = int(self.url.rsplit(":", 1)[1])
+        self._monitor = threading.Thread(
+            target=watch_clients,
+            args=(self._host, port, self._client_poll_s, self._stop, lambda: self._commands_seen, self._last_client_left, self._report),
+            name="fake-naoqi-clients",
+            daemon=True,
+        )
         self._monitor.start()
         return self._url
 
@@ -425,14 +296,14 @@ class FakeNaoqi:
     def __exit__(self, *exc_info: object) -> None:
         self.stop()
 
-    def _boot(self, robot: Robot) -> _EmulatedBody:
+    def _boot(self, robot: Robot) -> EmulatedBody:
         """Connect a backing robot and free its joints, as NAO boots; its body state."""
         robot.connect()
         # The backing robot follows the boot's stiffness; the event a backend may raise for
         # stiffness dropping to zero is the boot, not a fall.
         robot.set_stiffness(1.0 if self.boot_awake else 0.0, 0.0)
         robot.poll_events()
-        body = _EmulatedBody(robot, self._robot_version, self._clock_ns)
+        body = EmulatedBody(robot, self._robot_version, self._clock_ns)
         if self.boot_awake:
             body.stiffness[:] = 1.0
             body.awake = True
@@ -481,47 +352,17 @@ class FakeNaoqi:
         """Whether the robot was commanded since the start or the last world reset."""
         return self._world_used
 
-    def _watch_clients(self) -> None:
-        """The monitor thread: clients' connections, and a world reset when the last leaves.
-
-        Reading the kernel's connection table costs milliseconds of kernel time (it walks
-        every hash bucket), which delays loopback replies on a small machine; so it is read
-        when a socket of this process opened or closed (cheap to see in ``/proc/self/fd``),
-        and at least every ``CONNECTION_TABLE_PERIOD_S``.
-        """
-        port = int(self.url.rsplit(":", 1)[1])
-        ipv6 = not _is_ipv4(self._host)
-        known: set[str] = set()
-        sockets: frozenset[str] | None = None
-        read_s = -math.inf
-        while not self._stop.wait(self._client_poll_s):
-            now_sockets = _own_sockets()
-            if now_sockets is not None and now_sockets == sockets and time.monotonic() - read_s < CONNECTION_TABLE_PERIOD_S:
-                continue
-            sockets, read_s = now_sockets, time.monotonic()
-            # counted before the table is read: a client that commands the robot after this
-            # was connected when the table was read, or keeps the world from being reset
-            commands_seen = self._commands_seen
-            clients = established_clients(port, ipv6=ipv6)
-            if clients is None:
-                _LOG.warning("cannot see the clients' connections (no /proc/net/tcp): the world is never reset")
-                return
-            for address in sorted(clients - known):
-                self._report(ConnectionEvent("connected", address, len(clients)))
-            gone = sorted(known - clients)
-            known = clients
-            for k, address in enumerate(gone):
-                last = not clients and k == len(gone) - 1
-                reset = kept = False
-                if last and self._world_used:
-                    if self.keep_world or self._robot_factory is None:
-                        kept = True
-                    else:
-                        try:
-                            reset = self._reset_world(commands_seen)
-                        except Exception:
-                            _LOG.exception("world reset failed")
-                self._report(ConnectionEvent("disconnected", address, len(clients), world_reset=reset, world_kept=kept))
+    def _last_client_left(self, commands_seen: int) -> tuple[bool, bool]:
+        """The last client left: reset the world if it was used (and may be); (reset, kept)."""
+        if not self._world_used:
+            return False, False
+        if self.keep_world or self._robot_factory is None:
+            return False, True
+        try:
+            return self._reset_world(commands_seen), False
+        except Exception:
+            _LOG.exception("world reset failed")
+            return False, False
 
     def _report(self, event: ConnectionEvent) -> None:
         _LOG.info("client %s %s", event.kind, event.address)
@@ -552,7 +393,7 @@ class FakeNaoqi:
 
     def simulate_fall(self) -> None:
         """Trigger the fall manager as if the robot fell (nothing happens while it is off)."""
-        self._used()
+        self.mark_used()
         self._fall("simulated fall")
 
     def tip_over(self, rate_rad_s: float, axis: str = "pitch") -> None:
@@ -562,7 +403,7 @@ class FakeNaoqi:
         Raises:
             RuntimeError: The backing robot cannot topple.
         """
-        self._used()
+        self.mark_used()
         with self._robot_lock:
             tip = getattr(self._robot, "tip_over", None)
             if tip is None:
@@ -571,96 +412,128 @@ class FakeNaoqi:
 
     def set_reply_delay(self, delay_s: float) -> None:
         """Delay every ALMotion, ALMemory and DCM reply by ``delay_s`` [s] (a slow link; 0 ends it)."""
-        with self._delay_lock:
-            self._reply_delay_s = max(0.0, float(delay_s))
+        self.link_faults.set_reply_delay(delay_s)
 
     def delay_next_replies(self, delay_s: float, count: int = 1) -> None:
         """Delay only the next ``count`` ALMotion, ALMemory and DCM replies by ``delay_s`` [s]."""
-        with self._delay_lock:
-            self._next_reply_delays.extend([max(0.0, float(delay_s))] * max(0, int(count)))
+        self.link_faults.delay_next_replies(delay_s, count)
 
     def stall(self, duration_s: float) -> None:
         """The link stops answering for ``duration_s`` [s]: every ALMotion, ALMemory and DCM
         reply until then waits until then (the calls themselves take effect on arrival)."""
-        with self._delay_lock:
-            self._stall_until_s = max(self._stall_until_s, time.monotonic() + max(0.0, float(duration_s)))
+        self.link_faults.stall(duration_s)
 
-    # ----------------------------------------------------------------- internals (services)
+    # ----------------------------------------------------------------- what the services use
 
-    def _require_body(self) -> _EmulatedBody:
+    @property
+    def body(self) -> EmulatedBody:
+        """The body state of the backing robot now (a world reset replaces it).
+
+        Raises:
+            RuntimeError: The emulator is not started.
+        """
         body = self._body
         if body is None:
             raise RuntimeError("the emulator is not started")
         return body
+
+    def now_ns(self) -> int:
+        """The emulator's clock [ns] (DCM time, the command and world stamps)."""
+        return self._clock_ns()
+
+    def late_reply(self, value: Any, error: BaseException | None, delay_s: float) -> Any:
+        """A qi future that completes with ``value`` (or fails with ``error``) in ``delay_s``."""
+        return late_reply(self._qi, value, error, delay_s)
+
+    def mark_used(self) -> None:
+        """A command changes the world: call it before the command touches the body state."""
+        with self._swap_lock:
+            self._world_used = True
+            self._commands_seen += 1
+
+    def record_command(self, method: str, names: tuple[str, ...], values: tuple[float, ...], fraction: float) -> None:
+        """Record a joint command as received (it changes the world)."""
+        self.mark_used()
+        with self._commands_lock:
+            self._commands.append(ReceivedCommand(self._clock_ns(), method, names, values, fraction))
+            if len(self._commands) > 200_000:
+                del self._commands[:100_000]
+
+    def world_state(self) -> WorldState | None:
+        """The backing robot's ground truth now; None without a world."""
+        with self._robot_lock:
+            return self._world.world_state() if self._world is not None else None
+
+    def posture(self) -> tuple[str, str]:
+        """What ALRobotPosture reports: (posture, family)."""
+        return posture_of(self.body)
+
+    def stand(self, speed_fraction: float = 0.5) -> bool:
+        """Go to StandInit and hold it, stiff (wakeUp, goToPosture). Blocking."""
+        body = self.body
+        with body.lock:
+            down = is_down(body)
+            # Getting up passes through tilted poses that are no fall (NAO's goToPosture can
+            # get up from the floor, too).
+            body.fallen = False
+            body.standing_up = True
+        try:
+            self.ramp_stiffness(names_.BODY_NAMES, 1.0, self.wake_up_s)
+            if down:
+                # the backing robot gets up by its own stand; StandInit follows from there
+                with self._robot_lock:
+                    self._robot.stand()
+            command_stand_init(body, speed_fraction)
+            wait_for_stand_init(body, self._cycle_s)
+            with body.lock:
+                body.awake = True
+        finally:
+            with body.lock:
+                body.standing_up = False
+        memory = self._require_memory()
+        memory.raise_event("ALMotion/RobotIsFalling", False)
+        memory.raise_event("robotHasFallen", 0.0)
+        return True
+
+    def rest(self) -> None:
+        """ALMotion.rest: free the joints. Blocking."""
+        # NAO crouches before it frees its joints, so it does not fall; the emulator has no
+        # crouch posture, and ignores the fall the backing robot may report for stiffness 0.
+        self._suppress_backing_falls = True
+        try:
+            self.ramp_stiffness(names_.BODY_NAMES, 0.0, self.wake_up_s)
+            with self._robot_lock:
+                self._robot.poll_events()
+        finally:
+            self._suppress_backing_falls = False
+        body = self.body
+        with body.lock:
+            body.awake = False
+
+    def ramp_stiffness(self, body_names: tuple[str, ...], stiffness: float, duration_s: float) -> None:
+        """Ramp the stiffness of ``body_names`` to ``stiffness`` over ``duration_s`` [s]. Blocking."""
+        body = self.body
+        with body.lock:
+            body.set_stiffness_ramp(body_names, stiffness, duration_s)
+        with self._robot_lock:
+            self._robot.set_stiffness(stiffness, duration_s)
+        # The real call blocks for the ramp's duration; the cycle thread applies the ramp.
+        time.sleep(duration_s + self._cycle_s)
+
+    # ----------------------------------------------------------------- internals
 
     def _require_memory(self) -> MemoryService:
         if self._memory is None:
             raise RuntimeError("the emulator is not started")
         return self._memory
 
-    def _used(self) -> None:
-        """A command changes the world: call it before the command touches the body state."""
-        with self._swap_lock:
-            self._world_used = True
-            self._commands_seen += 1
-
-    def _take_reply_delay(self) -> float:
-        """The delay of the reply now being made [s]; takes one of the next-reply delays."""
-        with self._delay_lock:
-            delay_s = self._reply_delay_s
-            if self._next_reply_delays:
-                delay_s = max(delay_s, self._next_reply_delays.pop(0))
-            return max(delay_s, self._stall_until_s - time.monotonic())
-
-    def _late_reply(self, value: Any, error: BaseException | None, delay_s: float) -> Any:
-        """A qi future that completes with ``value`` (or fails with ``error``) in ``delay_s``."""
-
-        def reply() -> Any:
-            if error is not None:
-                raise error
-            return value
-
-        return self._qi.runAsync(reply, delay=max(1, int(delay_s * 1e6)))
-
-    def _record(self, method: str, names: tuple[str, ...], values: tuple[float, ...], fraction: float) -> None:
-        self._used()
-        with self._commands_lock:
-            self._commands.append(ReceivedCommand(self._clock_ns(), method, names, values, fraction))
-            if len(self._commands) > 200_000:
-                del self._commands[:100_000]
-
-    def _world_state(self) -> WorldState | None:
-        with self._robot_lock:
-            return self._world.world_state() if self._world is not None else None
-
-    def _posture(self) -> tuple[str, str]:
-        """What ALRobotPosture reports: (posture, family)."""
-        body = self._require_body()
-        with body.lock:
-            upright = not body.fallen and (body.tilt_rad is None or body.tilt_rad <= STANDING_TILT_RAD)
-            if body.foot_weight_kg is not None and sum(body.foot_weight_kg) <= 0.0:
-                upright = False  # nothing on the feet: the robot lies, or is held up
-            if not upright:
-                return "Unknown", "Unknown"
-            error_rad = float(np.abs(body.measured_rad - body.stand_rad).max())
-        posture = names_.STAND_POSTURE if error_rad <= POSTURE_TOLERANCE_RAD else "Unknown"
-        return posture, names_.STANDING_FAMILY
-
     def _fall(self, reason: str) -> None:
         if not self.fall_manager_enabled:
             _LOG.info("no fall manager reaction (it is off): %s", reason)
             return
-        body = self._require_body()
-        with body.lock:
-            if body.fallen:
-                return
-            body.fallen = True
-            # Like NAO's fall manager: kill the motion tasks, then free the joints.
-            body.hold_measured()
-            body.stiffness[:] = 0.0
-            body.stiffness_ramps = [None] * len(body.joint_names)
-            body.hand_stiffness = {name: 0.0 for name in HANDS}
-            body.awake = False
+        # Like NAO's fall manager: kill the motion tasks, then free the joints.
+        if not self.body.free():
+            return
         with self._robot_lock:
             self._robot.set_stiffness(0.0, 0.0)
         _LOG.warning("emulated fall manager triggered: %s", reason)
@@ -679,7 +552,7 @@ class FakeNaoqi:
             last_ns = now_ns
             try:
                 with self._world_lock:
-                    self._cycle(self._require_body(), self._require_memory(), now_ns, dt_s)
+                    self._cycle(self.body, self._require_memory(), now_ns, dt_s)
             except Exception:
                 _LOG.exception("emulator cycle failed")
             next_ns += period_ns
@@ -691,35 +564,8 @@ class FakeNaoqi:
                 continue
             self._stop.wait(sleep_ns * 1e-9)
 
-    def _cycle(self, body: _EmulatedBody, memory: MemoryService, now_ns: int, dt_s: float) -> None:
-        now_s = now_ns * 1e-9
-        now_ms = now_ns / 1e6
-        with body.lock:
-            for i, ramp in enumerate(body.stiffness_ramps):
-                if ramp is not None:
-                    body.stiffness[i] = ramp.at(now_s)
-                    if now_s >= ramp.end_s:
-                        body.stiffness_ramps[i] = None
-            active = body.stiffness > 0.0
-            step_rad = body.fraction * body.max_speed_rad_s * dt_s
-            for i, segment in enumerate(body.dcm_segments):
-                if segment is None:
-                    continue
-                start_ms, start_rad, end_ms, end_rad = segment
-                if now_ms >= end_ms or end_ms <= start_ms:
-                    body.target_rad[i] = end_rad
-                else:
-                    alpha = max(0.0, (now_ms - start_ms) / (end_ms - start_ms))
-                    body.target_rad[i] = start_rad + alpha * (end_rad - start_rad)
-                # The DCM follows its interpolated command at motor speed.
-                step_rad[i] = body.max_speed_rad_s[i] * dt_s
-            delta = np.clip(body.target_rad - body.commanded_rad, -step_rad, step_rad)
-            body.commanded_rad = np.where(active, body.commanded_rad + delta, body.commanded_rad)
-            # One motor drives both HipYawPitch joints.
-            left, right = (body.index[n] for n in HIP_COUPLING)
-            body.commanded_rad[right] = body.commanded_rad[left]
-            commanded = body.commanded_rad.copy()
-            moving = bool(active.any())
+    def _cycle(self, body: EmulatedBody, memory: MemoryService, now_ns: int, dt_s: float) -> None:
+        commanded, moving = body.advance(now_ns, dt_s)
         with self._robot_lock:
             robot, world = self._robot, self._world
             if moving:
@@ -736,7 +582,7 @@ class FakeNaoqi:
             roll, pitch, _ = rpy_from_matrix(np.asarray(world_state.transform_torso_to_world, dtype=float)[:3, :3])
             torso_angles = (float(roll), float(pitch))
         tilt_rad = None if torso_angles is None else math.acos(max(-1.0, min(1.0, math.cos(torso_angles[0]) * math.cos(torso_angles[1]))))
-        measured = body._to_own_order(state.names, state.positions_rad)
+        measured = body.to_own_order(state.names, state.positions_rad)
         with body.lock:
             body.measured_rad = measured
             body.torso_angles_rad, body.tilt_rad, body.foot_weight_kg = torso_angles, tilt_rad, state.foot_weight_kg
@@ -760,180 +606,6 @@ class FakeNaoqi:
         memory.publish(values)
         if tilt_rad is not None and tilt_rad > self.fall_tilt_rad and not body.fallen and not body.standing_up:
             self._fall(f"torso tilted {math.degrees(tilt_rad):.0f} deg")
-
-    def _resolve(self, names: Any) -> tuple[str, ...]:
-        """ALMotion's name argument (a joint, a chain, or a list of them) as body names."""
-        items = [names] if isinstance(names, str) else list(names)
-        resolved: list[str] = []
-        for item in items:
-            if item in CHAINS:
-                resolved.extend(CHAINS[item])
-            elif item in names_.BODY_NAMES:
-                resolved.append(item)
-            else:
-                raise RuntimeError(f"ALMotion: unknown joint or chain name '{item}'")
-        return tuple(resolved)
-
-    def _set_targets(self, names: Any, angles: Any, fraction: float) -> None:
-        body_names = self._resolve(names)
-        values = broadcast(angles, len(body_names), "angles")
-        if not 0.0 < fraction <= 1.0:
-            raise RuntimeError(f"ALMotion.setAngles: fractionMaxSpeed must be in (0, 1], got {fraction}")
-        self._record("ALMotion.setAngles", body_names, tuple(values), float(fraction))
-        body = self._require_body()
-        with body.lock:
-            if body.fallen:
-                return
-            targets = dict(zip(body_names, values))
-            left, right = HIP_COUPLING
-            if left in targets:
-                targets[right] = targets[left]
-            for name, value in targets.items():
-                if name in HANDS:
-                    body.hands[name] = min(1.0, max(0.0, value))
-                    continue
-                i = body.index.get(name)
-                if i is None:
-                    continue
-                if not math.isfinite(value):
-                    raise RuntimeError(f"ALMotion.setAngles: non-finite angle for {name}")
-                body.target_rad[i] = min(body.upper_rad[i], max(body.lower_rad[i], value))
-                body.fraction[i] = fraction
-                body.dcm_segments[i] = None
-
-    def _stand(self, speed_fraction: float = 0.5) -> bool:
-        """Go to StandInit and hold it, stiff (wakeUp, goToPosture). Blocking."""
-        body = self._require_body()
-        with body.lock:
-            down = body.fallen or (body.tilt_rad is not None and body.tilt_rad > STANDING_TILT_RAD)
-            # Getting up passes through tilted poses that are no fall (NAO's goToPosture can
-            # get up from the floor, too).
-            body.fallen = False
-            body.standing_up = True
-        try:
-            self._ramp_stiffness_blocking(names_.BODY_NAMES, 1.0, self.wake_up_s)
-            if down:
-                # the backing robot gets up by its own stand; StandInit follows from there
-                with self._robot_lock:
-                    self._robot.stand()
-            with body.lock:
-                body.target_rad = body.stand_rad.copy()
-                body.fraction[:] = min(1.0, max(0.05, float(speed_fraction)))
-                body.dcm_segments = [None] * len(body.joint_names)
-            deadline_s = time.monotonic() + 10.0
-            previous_rad, still_cycles = None, 0
-            while time.monotonic() < deadline_s:
-                with body.lock:
-                    measured_rad = body.measured_rad.copy()
-                error_rad = float(np.abs(measured_rad - body.stand_rad).max())
-                if error_rad < POSTURE_REACHED_RAD:
-                    break
-                # a physics robot's servos hold the posture a little off under gravity: it is
-                # reached when the joints have come to rest near it
-                moving = previous_rad is None or float(np.abs(measured_rad - previous_rad).max()) > POSTURE_AT_REST_RAD
-                still_cycles = 0 if moving else still_cycles + 1
-                if error_rad < POSTURE_NEAR_RAD and still_cycles >= POSTURE_REST_CYCLES:
-                    break
-                previous_rad = measured_rad
-                time.sleep(self._cycle_s)
-            with body.lock:
-                body.awake = True
-        finally:
-            with body.lock:
-                body.standing_up = False
-        memory = self._require_memory()
-        memory.raise_event("ALMotion/RobotIsFalling", False)
-        memory.raise_event("robotHasFallen", 0.0)
-        return True
-
-    def _rest(self) -> None:
-        """ALMotion.rest: free the joints. Blocking."""
-        # NAO crouches before it frees its joints, so it does not fall; the emulator has no
-        # crouch posture, and ignores the fall the backing robot may report for stiffness 0.
-        self._suppress_backing_falls = True
-        try:
-            self._ramp_stiffness_blocking(names_.BODY_NAMES, 0.0, self.wake_up_s)
-            with self._robot_lock:
-                self._robot.poll_events()
-        finally:
-            self._suppress_backing_falls = False
-        body = self._require_body()
-        with body.lock:
-            body.awake = False
-
-    def _ramp_stiffness_blocking(self, body_names: tuple[str, ...], stiffness: float, duration_s: float) -> None:
-        body = self._require_body()
-        with body.lock:
-            body.set_stiffness_ramp(body_names, stiffness, duration_s)
-        with self._robot_lock:
-            self._robot.set_stiffness(stiffness, duration_s)
-        # The real call blocks for the ramp's duration; the cycle thread applies the ramp.
-        time.sleep(duration_s + self._cycle_s)
-
-
-def established_clients(port: int, ipv6: bool = True) -> set[str] | None:
-    """The remote addresses (``HOST:PORT``) of the established TCP connections to local
-    ``port``, from ``/proc/net/tcp`` (and ``/proc/net/tcp6`` with ``ipv6``); None where those
-    cannot be read (not Linux)."""
-    found: set[str] = set()
-    readable = False
-    for path in ("/proc/net/tcp", "/proc/net/tcp6") if ipv6 else ("/proc/net/tcp",):
-        try:
-            with open(path, encoding="ascii") as table:
-                rows = table.read().splitlines()[1:]
-        except OSError:
-            continue
-        readable = True
-        for row in rows:
-            fields = row.split()
-            # sl, local address, remote address, state (01: ESTABLISHED), ...
-            if len(fields) < 4 or fields[3] != "01":
-                continue
-            try:
-                local_port = int(fields[1].rsplit(":", 1)[1], 16)
-                if local_port != port:
-                    continue
-                remote_host, remote_port = fields[2].rsplit(":", 1)
-                found.add(_address(remote_host, int(remote_port, 16)))
-            except ValueError:
-                continue
-    return found if readable else None
-
-
-def _own_sockets() -> frozenset[str] | None:
-    """This process's open sockets (``socket:[inode]``), or None where /proc cannot tell."""
-    try:
-        entries = os.listdir("/proc/self/fd")
-    except OSError:
-        return None
-    found = set()
-    for entry in entries:
-        try:
-            target = os.readlink(f"/proc/self/fd/{entry}")
-        except OSError:
-            continue  # closed meanwhile
-        if target.startswith("socket:"):
-            found.add(target)
-    return frozenset(found)
-
-
-def _is_ipv4(host: str) -> bool:
-    """Whether ``host`` is an IPv4 address (a server there has no IPv6 connections)."""
-    try:
-        return isinstance(ipaddress.ip_address(host), ipaddress.IPv4Address)
-    except ValueError:
-        return False
-
-
-def _address(host_hex: str, port: int) -> str:
-    """``HOST:PORT`` of a /proc/net/tcp address: IPv4 as one little-endian word, IPv6 as four."""
-    raw = bytes.fromhex(host_hex)
-    if len(raw) == 4:
-        return f"{ipaddress.IPv4Address(raw[::-1])}:{port}"
-    address = ipaddress.IPv6Address(b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4)))
-    if address.ipv4_mapped is not None:
-        return f"{address.ipv4_mapped}:{port}"
-    return f"[{address}]:{port}"
 
 
 def _probe_listen(host: str, port: int) -> None:

@@ -1,7 +1,8 @@
 """The NAOqi emulator's services: ALMotion, ALMemory, DCM, ALRobotPosture, ... as qi objects.
 
 Each class is one service the emulator (:class:`nao_lab.naoqi.emulator.FakeNaoqi`) registers;
-they share the emulator's body state and call back into it. Method names and argument orders
+they share the emulator's body state and call back into it through its public members only
+(:class:`Emulator`: this module imports nothing of the emulator's server, which imports it). Method names and argument orders
 follow the NAOqi API documentation; arguments NAOqi types as ALValue (a joint, a chain or a
 list) arrive here as Python values of any of those forms.
 
@@ -30,16 +31,15 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from nao_lab.model.joints import HIP_COUPLING
 from nao_lab.naoqi import names as names_
+from nao_lab.naoqi.emulator_body import EmulatedBody, broadcast, resolve_body_names
+from nao_lab.naoqi.emulator_faults import LinkFaults
 from nao_lab.naoqi.wire import world_state_to_wire
-
-if TYPE_CHECKING:
-    from nao_lab.naoqi.emulator import FakeNaoqi
+from nao_lab.world import WorldState
 
 _LOG = logging.getLogger(__name__)
 
@@ -51,21 +51,6 @@ EMULATOR_VERSION = "nao-lab fake-naoqi (NAOqi 2.8 API subset)"
 
 #: What ALAutonomousLife reports after boot (NAO starts its autonomous behaviours).
 LIFE_AT_BOOT = "solitary"
-
-#: Chain names ALMotion accepts, expanded to body names.
-CHAINS: dict[str, tuple[str, ...]] = {
-    "Body": names_.BODY_NAMES,
-    "JointActuators": names_.BODY_NAMES,
-    "Joints": names_.BODY_NAMES,
-    "Head": names_.BODY_NAMES[0:2],
-    "LArm": names_.BODY_NAMES[2:8],
-    "LLeg": names_.BODY_NAMES[8:14],
-    "RLeg": names_.BODY_NAMES[14:20],
-    "RArm": names_.BODY_NAMES[20:26],
-}
-
-#: The hands: body names ALMotion accepts that the backing robot does not have.
-HANDS = ("LHand", "RHand")
 
 
 @dataclass(frozen=True)
@@ -88,16 +73,52 @@ class ReceivedCommand:
     fraction: float
 
 
-def broadcast(values: Any, count: int, what: str) -> list[float]:
-    """ALMotion's value argument: one number for all names, or one per name."""
-    if isinstance(values, (int, float)):
-        return [float(values)] * count
-    values = [float(v) for v in values]
-    if len(values) == 1 and count > 1:
-        return values * count
-    if len(values) != count:
-        raise RuntimeError(f"ALMotion: {len(values)} {what} for {count} joint names")
-    return values
+class Emulator(Protocol):
+    """What the services use of the emulator (:class:`nao_lab.naoqi.emulator.FakeNaoqi`)."""
+
+    body_id: str
+    battery_percent: float
+    fall_manager_enabled: bool
+    life_state: str
+    cycle_overruns: int
+    link_faults: LinkFaults
+
+    @property
+    def body(self) -> EmulatedBody: ...
+
+    def now_ns(self) -> int: ...
+
+    def late_reply(self, value: Any, error: BaseException | None, delay_s: float) -> Any: ...
+
+    def mark_used(self) -> None: ...
+
+    def record_command(self, method: str, names: tuple[str, ...], values: tuple[float, ...], fraction: float) -> None: ...
+
+    def world_state(self) -> WorldState | None: ...
+
+    def posture(self) -> tuple[str, str]: ...
+
+    def stand(self, speed_fraction: float = 0.5) -> bool: ...
+
+    def rest(self) -> None: ...
+
+    def ramp_stiffness(self, body_names: tuple[str, ...], stiffness: float, duration_s: float) -> None: ...
+
+    def received_commands(self, clear: bool = False) -> list[ReceivedCommand]: ...
+
+    def set_joint_temperature(self, joint: str, temperature_c: float, state: int) -> None: ...
+
+    def simulate_fall(self) -> None: ...
+
+    def tip_over(self, rate_rad_s: float, axis: str = "pitch") -> None: ...
+
+    def set_reply_delay(self, delay_s: float) -> None: ...
+
+    def delay_next_replies(self, delay_s: float, count: int = 1) -> None: ...
+
+    def stall(self, duration_s: float) -> None: ...
+
+    def reset_world(self) -> None: ...
 
 
 def _over_the_link(method: Callable[..., Any]) -> Callable[..., Any]:
@@ -109,15 +130,15 @@ def _over_the_link(method: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(method)
     def replied(self: Any, *args: Any) -> Any:
-        emulator: FakeNaoqi = self._emulator
-        delay_s = emulator._take_reply_delay()
+        emulator: Emulator = self._emulator
+        delay_s = emulator.link_faults.take_reply_delay()
         if delay_s <= 0.0:
             return method(self, *args)
         try:
             value, error = method(self, *args), None
         except Exception as caught:
             value, error = None, caught
-        return emulator._late_reply(value, error, delay_s)
+        return emulator.late_reply(value, error, delay_s)
 
     return replied
 
@@ -134,7 +155,7 @@ class MemoryService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, qi: Any, emulator: FakeNaoqi):
+    def __init__(self, qi: Any, emulator: Emulator):
         self._qi = qi
         self._emulator = emulator
         self._lock = threading.Lock()
@@ -202,74 +223,65 @@ class MotionService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, emulator: FakeNaoqi):
+    def __init__(self, emulator: Emulator):
         self._emulator = emulator
 
     @_over_the_link
     def setAngles(self, names: Any, angles: Any, fractionMaxSpeed: float) -> None:
-        self._emulator._set_targets(names, angles, float(fractionMaxSpeed))
+        fraction = float(fractionMaxSpeed)
+        body_names = resolve_body_names(names)
+        values = broadcast(angles, len(body_names), "angles")
+        if not 0.0 < fraction <= 1.0:
+            raise RuntimeError(f"ALMotion.setAngles: fractionMaxSpeed must be in (0, 1], got {fraction}")
+        self._emulator.record_command("ALMotion.setAngles", body_names, tuple(values), fraction)
+        self._emulator.body.set_targets(body_names, values, fraction)
 
     @_over_the_link
     def getAngles(self, names: Any, useSensors: bool) -> list[float]:
-        body_names = self._emulator._resolve(names)
-        body = self._emulator._require_body()
-        with body.lock:
-            source = body.measured_rad if useSensors else body.commanded_rad
-            return [float(body.hands[n]) if n in HANDS else float(source[body.index[n]]) for n in body_names if n in body.index or n in HANDS]
+        return self._emulator.body.angles(resolve_body_names(names), bool(useSensors))
 
     @_over_the_link
     def setStiffnesses(self, names: Any, stiffnesses: Any) -> None:
-        body_names = self._emulator._resolve(names)
+        body_names = resolve_body_names(names)
         values = broadcast(stiffnesses, len(body_names), "stiffnesses")
-        self._emulator._used()
-        body = self._emulator._require_body()
-        with body.lock:
-            for name, value in zip(body_names, values):
-                i = body.index.get(name)
-                if i is not None:
-                    body.stiffness[i] = min(1.0, max(0.0, value))
-                    body.stiffness_ramps[i] = None
-                elif name in body.hand_stiffness:
-                    body.hand_stiffness[name] = min(1.0, max(0.0, value))
+        self._emulator.mark_used()
+        self._emulator.body.set_stiffnesses(body_names, values)
 
     @_over_the_link
     def getStiffnesses(self, names: Any) -> list[float]:
-        body_names = self._emulator._resolve(names)
-        body = self._emulator._require_body()
-        with body.lock:
-            return [float(body.stiffness[body.index[n]]) if n in body.index else float(body.hand_stiffness.get(n, 0.0)) for n in body_names]
+        return self._emulator.body.stiffnesses(resolve_body_names(names))
 
     @_over_the_link
     def stiffnessInterpolation(self, names: Any, stiffnessLists: Any, timeLists: Any) -> None:
-        body_names = self._emulator._resolve(names)
+        body_names = resolve_body_names(names)
         stiffness = float(stiffnessLists if isinstance(stiffnessLists, (int, float)) else np.ravel(stiffnessLists)[-1])
         duration_s = float(timeLists if isinstance(timeLists, (int, float)) else np.ravel(timeLists)[-1])
-        self._emulator._used()
-        self._emulator._ramp_stiffness_blocking(body_names, min(1.0, max(0.0, stiffness)), max(0.0, duration_s))
+        self._emulator.mark_used()
+        self._emulator.ramp_stiffness(body_names, min(1.0, max(0.0, stiffness)), max(0.0, duration_s))
 
     @_over_the_link
     def wakeUp(self) -> None:
-        self._emulator._used()
-        self._emulator._stand()
+        self._emulator.mark_used()
+        self._emulator.stand()
 
     @_over_the_link
     def rest(self) -> None:
-        self._emulator._used()
-        self._emulator._rest()
+        self._emulator.mark_used()
+        self._emulator.rest()
 
     @_over_the_link
     def robotIsWakeUp(self) -> bool:
-        body = self._emulator._require_body()
+        body = self._emulator.body
         with body.lock:
             return bool(body.awake)
 
     @_over_the_link
     def getBodyNames(self, name: str) -> list[str]:
-        return list(self._emulator._resolve(name))
+        return list(resolve_body_names(name))
 
     @_over_the_link
     def setFallManagerEnabled(self, enabled: bool) -> None:
-        self._emulator._used()
+        self._emulator.mark_used()
         self._emulator.fall_manager_enabled = bool(enabled)
         _LOG.info("emulated fall manager %s", "enabled" if enabled else "disabled")
 
@@ -283,14 +295,14 @@ class DcmService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, emulator: FakeNaoqi):
+    def __init__(self, emulator: Emulator):
         self._emulator = emulator
         self._aliases: dict[str, tuple[str, ...]] = {}
 
     @_over_the_link
     def getTime(self, delay: int) -> int:
         # DCM time is integer milliseconds; ours is the emulator's clock.
-        return int(self._emulator._clock_ns() // 1_000_000 + int(delay))
+        return int(self._emulator.now_ns() // 1_000_000 + int(delay))
 
     @_over_the_link
     def createAlias(self, alias: list[Any]) -> list[Any]:
@@ -316,22 +328,10 @@ class DcmService:
         joints = self._aliases[name]
         if len(values) != len(joints) or any(len(row) != len(times_ms) for row in values):
             raise RuntimeError("DCM.setAlias: the value table does not match the alias and the times")
-        self._emulator._record("DCM.setAlias", joints, tuple(row[-1] for row in values), math.nan)
-        body = self._emulator._require_body()
-        now_ms = self._emulator._clock_ns() / 1e6
-        with body.lock:
-            if body.fallen:
-                return
-            last = {j: row[-1] for j, row in zip(joints, values)}
-            left, right = HIP_COUPLING
-            if left in last:
-                last[right] = last[left]
-            for joint, value in last.items():
-                i = body.index.get(joint)
-                if i is None:
-                    continue
-                value = min(body.upper_rad[i], max(body.lower_rad[i], value))
-                body.dcm_segments[i] = (now_ms, float(body.commanded_rad[i]), times_ms[-1], value)
+        self._emulator.record_command("DCM.setAlias", joints, tuple(row[-1] for row in values), math.nan)
+        body = self._emulator.body
+        now_ms = self._emulator.now_ns() / 1e6
+        body.set_dcm_targets(joints, [row[-1] for row in values], now_ms, times_ms[-1])
 
 
 class BatteryService:
@@ -339,7 +339,7 @@ class BatteryService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, emulator: FakeNaoqi):
+    def __init__(self, emulator: Emulator):
         self._emulator = emulator
 
     def getBatteryCharge(self) -> int:
@@ -363,21 +363,21 @@ class PostureService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, emulator: FakeNaoqi):
+    def __init__(self, emulator: Emulator):
         self._emulator = emulator
 
     def goToPosture(self, postureName: str, maxSpeedFraction: float) -> bool:
         if postureName not in (names_.STAND_POSTURE, "Stand"):
             _LOG.warning("the emulator knows only the StandInit posture (Stand is the same), not %s", postureName)
             return False
-        self._emulator._used()
-        return self._emulator._stand(float(maxSpeedFraction))
+        self._emulator.mark_used()
+        return self._emulator.stand(float(maxSpeedFraction))
 
     def getPosture(self) -> str:
-        return self._emulator._posture()[0]
+        return self._emulator.posture()[0]
 
     def getPostureFamily(self) -> str:
-        return self._emulator._posture()[1]
+        return self._emulator.posture()[1]
 
 
 class AutonomousLifeService:
@@ -385,14 +385,14 @@ class AutonomousLifeService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, emulator: FakeNaoqi):
+    def __init__(self, emulator: Emulator):
         self._emulator = emulator
 
     def getState(self) -> str:
         return self._emulator.life_state
 
     def setState(self, state: str) -> None:
-        self._emulator._used()
+        self._emulator.mark_used()
         self._emulator.life_state = str(state)
 
 
@@ -401,11 +401,11 @@ class WorldService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, emulator: FakeNaoqi):
+    def __init__(self, emulator: Emulator):
         self._emulator = emulator
 
     def worldState(self) -> dict[str, Any]:
-        state = self._emulator._world_state()
+        state = self._emulator.world_state()
         if state is None:
             raise RuntimeError("NaoLabWorld: the backing robot publishes no world state")
         return world_state_to_wire(state)
@@ -413,7 +413,7 @@ class WorldService:
     def clockNs(self) -> int:
         """The emulator's clock now [ns], which its world states are stamped on: a client
         measures its offset (nao_lab.naoqi.wire.clock_offset_ns)."""
-        return int(self._emulator._clock_ns())
+        return int(self._emulator.now_ns())
 
 
 class ControlService:
@@ -421,7 +421,7 @@ class ControlService:
 
     __qi_threading__ = "multi"
 
-    def __init__(self, emulator: FakeNaoqi):
+    def __init__(self, emulator: Emulator):
         self._emulator = emulator
 
     def commandLog(self, clear: bool) -> list[list[Any]]:
@@ -450,7 +450,7 @@ class ControlService:
         self._emulator.reset_world()
 
     def stiffnesses(self) -> list[float]:
-        body = self._emulator._require_body()
+        body = self._emulator.body
         with body.lock:
             return [float(s) for s in body.stiffness]
 

@@ -25,7 +25,9 @@ from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.params import robot_params
 from nao_lab.model.postures import stand_init_joints
 from nao_lab.naoqi import names
-from nao_lab.naoqi.emulator import CONTROL_SERVICE, FakeNaoqiControl, FakeNaoqiProcess, established_clients
+from nao_lab.naoqi.emulator_clients import established_clients
+from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
+from nao_lab.naoqi.services import CONTROL_SERVICE
 
 MASS_KG = robot_params("V6").total_mass_kg
 STAND_INIT = stand_init_joints()

@@ -21,7 +21,8 @@ from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, Unk
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.params import robot_params
 from nao_lab.naoqi.backend import SLOW_CALL_DEADLINE_S, NaoqiRobot, make_naoqi_robot
-from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess, ReceivedCommand
+from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
+from nao_lab.naoqi.services import ReceivedCommand
 
 RATE_HZ = 50.0
 PERIOD_S = 1.0 / RATE_HZ

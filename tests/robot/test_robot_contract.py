@@ -33,7 +33,7 @@ READ_TOL_RAD = 0.01
 @pytest.fixture(scope="module")
 def naoqi_url():
     pytest.importorskip("qi")
-    from nao_lab.naoqi.emulator import FakeNaoqiProcess
+    from nao_lab.naoqi.emulator_process import FakeNaoqiProcess
 
     with FakeNaoqiProcess() as process:
         yield process.url

@@ -30,7 +30,7 @@ from tests.conftest import assert_stands, stop_events
 pytest.importorskip("qi")
 
 from nao_lab.naoqi.backend import make_naoqi_robot
-from nao_lab.naoqi.emulator import FakeNaoqiProcess
+from nao_lab.naoqi.emulator_process import FakeNaoqiProcess
 
 
 def _children(pid: int) -> list[int]:

@@ -14,7 +14,7 @@ pytest.importorskip("qi")
 
 from nao_lab.cli import main
 from nao_lab.log.reader import read_log, validate_log
-from nao_lab.naoqi.emulator import FakeNaoqiControl, FakeNaoqiProcess
+from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
 
 #: slow (a trial through a browser, an emulator, a physics robot or a recording): .ci/run runs it after the default suite
 pytestmark = pytest.mark.slow
