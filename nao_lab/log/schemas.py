@@ -56,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from nao_lab.log import foxglove_protobuf
+from nao_lab.log import foxglove_protobuf, messages
 from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion, tilt_from_roll_pitch
 from nao_lab.naoqi.names import BODY_NAMES
 
@@ -72,7 +72,7 @@ NAOQI_JOINT_NAMES: tuple[str, ...] = BODY_NAMES
 #: foxglove.Log levels.
 LOG_LEVELS: Mapping[str, int] = MappingProxyType({"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5})
 
-SIDES = ("left", "right")
+SIDES = messages.SIDES
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,23 +261,6 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
         },
         optional=("tick_index",),
     )
-    base_estimate = _object(
-        "nao_lab.BaseEstimate",
-        "Base (torso) position p_b: stance sole pose from vision composed with FK(stance sole -> torso)",
-        {
-            "timestamp": _time_schema("Capture time of the frame the estimate derives from"),
-            "frame_id": {"type": "string", "description": "World frame"},
-            "position_m": _vector3_schema("Torso position in the world [m]"),
-            "yaw_rad": {"type": "number", "description": "Torso yaw in the world [rad]"},
-            "stance": _SIDE_SCHEMA,
-            "mode": {
-                "enum": ["vision", "extrapolated", "lost", "state"],
-                "description": "Fresh vision, held/extrapolated after a lost tag, lost (time-phase fallback), "
-                "or the full state (the full-order simulation's controller)",
-            },
-            "vision_age_ms": {"type": "number", "minimum": 0, "description": "Age of the last tag sighting [ms]"},
-        },
-    )
     control_outputs = _object(
         "nao_lab.ControlOutputs",
         "A vector of controlled outputs: h_d (desired) or h_c (actual), named component by component",
@@ -301,21 +284,6 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "x_error_m": {"type": "number", "description": "x_b - x_d [m]"},
         },
     )
-    phase = _object(
-        "nao_lab.Phase",
-        "Gait phase: theta = x_b - x_st, its normalised s, the stance foot and the step index",
-        {
-            "timestamp": _time_schema("Time of the phase"),
-            "theta_m": {"type": "number", "description": "theta = x_b - x_st [m]"},
-            "s": {"type": "number", "description": "Normalised phase, 0 at step start, 1 at impact"},
-            "stance": _SIDE_SCHEMA,
-            "step_index": {"type": "integer", "minimum": 0},
-            "source": {
-                "enum": ["state", "time"],
-                "description": "state: theta from the base estimate; time: theta_d fallback",
-            },
-        },
-    )
     joint_targets = _object(
         "nao_lab.JointTargets",
         "Joint targets q_d sent to the robot",
@@ -336,22 +304,6 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "temperatures_c": _numbers("Joint motor temperatures [deg C], in the order of names (robots that report them)"),
         },
         optional=("temperatures_c",),
-    )
-    control_status = _object(
-        "nao_lab.ControlStatus",
-        "Status of one control tick: IK effort and tick timing",
-        {
-            "timestamp": _time_schema("Deadline of the tick"),
-            "tick_index": {"type": "integer", "minimum": 0},
-            "ik_iterations": {"type": "integer", "minimum": 0},
-            "ik_residual": {"type": "number", "minimum": 0, "description": "Output residual norm at the IK solution"},
-            "ik_converged": {"type": "boolean"},
-            "lateness_ms": {"type": "number", "description": "Wake-up lateness after the tick's deadline [ms]"},
-            "tick_duration_ms": {"type": "number", "minimum": 0, "description": "Compute time of the tick [ms]"},
-            "overruns": {"type": "integer", "minimum": 0, "description": "Overrun ticks so far"},
-            "frame_to_command_ms": _numbers("From each frame this tick used, its capture, to the command [ms]"),
-        },
-        optional=("frame_to_command_ms",),
     )
     trial_result = _object(
         "nao_lab.TrialResult",
@@ -433,18 +385,16 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
         poses_in_frame,
         log,
         tag_detections,
-        base_estimate,
         control_outputs,
         control_error,
-        phase,
         joint_targets,
         joint_states,
-        control_status,
         ground_truth,
         robot_calls,
         body_sensors,
         trial_result,
     ]
+    schemas += [message.json_schema() for message in messages.MESSAGES.values()]
     return {schema["title"]: schema for schema in schemas}
 
 
@@ -596,18 +546,13 @@ def schema_dict(schema_name: str) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------------
-# Builders (pure).
+# Builders (pure). Those of nao-lab's messages declared in nao_lab.log.messages are theirs.
 
-
-def timestamp(stamp_ns: int) -> dict[str, int]:
-    """Foxglove time ``{sec, nsec}`` of ``stamp_ns`` [ns since the UTC epoch]."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return {"sec": sec, "nsec": nsec}
-
-
-def stamp_ns_from_timestamp(time: Mapping[str, int]) -> int:
-    """Inverse of :func:`timestamp`: nanoseconds from ``{sec, nsec}``."""
-    return int(time["sec"]) * 1_000_000_000 + int(time["nsec"])
+timestamp = messages.timestamp
+stamp_ns_from_timestamp = messages.stamp_ns_from_timestamp
+base_estimate = messages.BaseEstimate.build
+phase = messages.Phase.build
+control_status = messages.ControlStatus.build
 
 
 def vector3(values: Sequence[float] | np.ndarray) -> dict[str, float]:
@@ -820,37 +765,6 @@ def trial_result(
     }
 
 
-def base_estimate(
-    stamp_ns: int,
-    position_base_in_world_m: np.ndarray,
-    yaw_rad: float,
-    stance: str,
-    mode: str,
-    vision_age_ms: float,
-    frame_id: str = "world",
-) -> dict[str, Any]:
-    """nao_lab.BaseEstimate.
-
-    Args:
-        stamp_ns: Capture time of the frame the estimate derives from [ns].
-        position_base_in_world_m: p_b (x, y, z) [m].
-        yaw_rad: Torso yaw in the world [rad].
-        stance: "left" or "right".
-        mode: "vision", "extrapolated" or "lost".
-        vision_age_ms: Age of the last tag sighting [ms].
-        frame_id: World frame name.
-    """
-    return {
-        "timestamp": timestamp(stamp_ns),
-        "frame_id": frame_id,
-        "position_m": vector3(position_base_in_world_m),
-        "yaw_rad": float(yaw_rad),
-        "stance": stance,
-        "mode": mode,
-        "vision_age_ms": float(vision_age_ms),
-    }
-
-
 def control_outputs(stamp_ns: int, names: Sequence[str], values: np.ndarray, rates: np.ndarray | None = None) -> dict[str, Any]:
     """nao_lab.ControlOutputs for /control/desired (h_d) or /control/actual (h_c).
 
@@ -876,27 +790,6 @@ def control_error(stamp_ns: int, names: Sequence[str], error: np.ndarray, x_b_m:
         "x_b_m": float(x_b_m),
         "x_d_m": float(x_d_m),
         "x_error_m": float(x_b_m) - float(x_d_m),
-    }
-
-
-def phase(stamp_ns: int, theta_m: float, s: float, stance: str, step_index: int, source: str = "state") -> dict[str, Any]:
-    """nao_lab.Phase.
-
-    Args:
-        stamp_ns: Time of the phase [ns].
-        theta_m: theta = x_b - x_st [m].
-        s: Normalised phase (0 at step start, 1 at impact).
-        stance: "left" or "right".
-        step_index: Steps completed since the trial started.
-        source: "state" (theta from the estimate) or "time" (theta_d fallback).
-    """
-    return {
-        "timestamp": timestamp(stamp_ns),
-        "theta_m": float(theta_m),
-        "s": float(s),
-        "stance": stance,
-        "step_index": int(step_index),
-        "source": source,
     }
 
 
@@ -931,43 +824,6 @@ def body_sensors(joint_state: Any) -> dict[str, Any] | None:
         left, right = (float(v) for v in joint_state.foot_weight_kg)
         message.update(left_foot_kg=left, right_foot_kg=right)
     return message if len(message) > 1 else None
-
-
-def control_status(
-    stamp_ns: int,
-    tick_index: int,
-    ik_iterations: int,
-    ik_residual: float,
-    ik_converged: bool,
-    lateness_ms: float,
-    tick_duration_ms: float,
-    overruns: int,
-    frame_to_command_ms: Sequence[float] = (),
-) -> dict[str, Any]:
-    """nao_lab.ControlStatus of one tick.
-
-    Args:
-        stamp_ns: Deadline of the tick [ns].
-        tick_index: Tick number since the trial started.
-        ik_iterations: IK iterations spent.
-        ik_residual: Output residual norm at the IK solution.
-        ik_converged: Whether the IK met its tolerance.
-        lateness_ms: Wake-up lateness after the deadline [ms].
-        tick_duration_ms: Compute time of the tick [ms].
-        overruns: Overrun ticks so far.
-        frame_to_command_ms: From each frame the tick used, its capture, to the command [ms].
-    """
-    return {
-        "timestamp": timestamp(stamp_ns),
-        "tick_index": int(tick_index),
-        "ik_iterations": int(ik_iterations),
-        "ik_residual": float(ik_residual),
-        "ik_converged": bool(ik_converged),
-        "lateness_ms": float(lateness_ms),
-        "tick_duration_ms": float(tick_duration_ms),
-        "overruns": int(overruns),
-        "frame_to_command_ms": _floats(frame_to_command_ms),
-    }
 
 
 def robot_calls(stamp_ns: int, records: Iterable[Any]) -> dict[str, Any]:

@@ -35,6 +35,7 @@ import yaml
 from nao_lab.errors import LogReadError
 from nao_lab.gait.gait import gait_from_dict
 from nao_lab.log import foxglove_protobuf, schemas
+from nao_lab.log.messages import BaseEstimate, ControlStatus, Phase
 from nao_lab.log.reader import (
     LogAttachment,
     LogChannel,
@@ -560,22 +561,26 @@ def _build(
         first_tick_ns = estimate[0].stamp_ns
         truth_messages = [m for m in truth_messages if m.stamp_ns >= first_tick_ns]  # not the start phase's
         count = min(count, len(truth_messages))
-    status, desired, estimate, phase = status[:count], desired[:count], estimate[:count], phase[:count]
+    desired = desired[:count]
+    estimate_messages = estimate[:count]
+    status = [ControlStatus.from_message(m.message) for m in status[:count]]
+    estimate = [BaseEstimate.from_message(m.message) for m in estimate_messages]
+    phase = [Phase.from_message(m.message) for m in phase[:count]]
     has_latencies = FRAME_TO_COMMAND_FIELD in _schema_properties(container.channels, STATUS_TOPIC)
     ticks = TickSeries(
-        tick_index=np.array([int(m.message["tick_index"]) for m in status], dtype=np.int64),
-        deadline_ns=np.array([_stamp(m) for m in status], dtype=np.int64),
-        reading_ns=np.array([m.stamp_ns for m in estimate], dtype=np.int64),
-        lateness_ms=np.array([float(m.message["lateness_ms"]) for m in status]),
-        overruns=np.array([int(m.message["overruns"]) for m in status], dtype=np.int64),
+        tick_index=np.array([m.tick_index for m in status], dtype=np.int64),
+        deadline_ns=np.array([m.stamp_ns for m in status], dtype=np.int64),
+        reading_ns=np.array([m.stamp_ns for m in estimate_messages], dtype=np.int64),
+        lateness_ms=np.array([m.lateness_ms for m in status]),
+        overruns=np.array([m.overruns for m in status], dtype=np.int64),
         desired_names=tuple(desired[0].message.get("names", ())) if desired else (),
         desired=np.array([[float(v) for v in m.message["values"]] for m in desired]) if desired else np.zeros((0, 0)),
-        base_estimate_m=np.array([[float(m.message["position_m"][axis]) for axis in "xyz"] for m in estimate]).reshape(count, 3),
-        estimate_mode=tuple(str(m.message["mode"]) for m in estimate),
-        stance=tuple(str(m.message["stance"]) for m in phase),
-        step_index=np.array([int(m.message["step_index"]) for m in phase], dtype=np.int64),
-        theta_m=np.array([float(m.message.get("theta_m", np.nan)) for m in phase]),
-        frame_to_command_ms=tuple(tuple(float(v) for v in m.message.get(FRAME_TO_COMMAND_FIELD, [])) for m in status) if has_latencies else None,
+        base_estimate_m=np.array([m.position_m.array() for m in estimate]).reshape(count, 3),
+        estimate_mode=tuple(m.mode for m in estimate),
+        stance=tuple(m.stance for m in phase),
+        step_index=np.array([m.step_index for m in phase], dtype=np.int64),
+        theta_m=np.array([m.theta_m for m in phase]),
+        frame_to_command_ms=tuple(m.frame_to_command_ms or () for m in status) if has_latencies else None,
         joints=None if joint_messages is None else _joints_of_ticks(joint_messages, count),
     )
     truth = None

@@ -1,0 +1,377 @@
+"""nao-lab's own log messages, each declared once: a frozen dataclass per message.
+
+From one declaration come the message's JSON Schema (:meth:`Message.json_schema`, registered
+with its MCAP channel), its writer (:meth:`Message.to_message`, the dict the recorder encodes
+as JSON) and its reader (:meth:`Message.from_message`, what :mod:`nao_lab.log.trial_log`
+parses a logged dict with). A field's Python type says its JSON type; ``Annotated`` metadata
+adds its JSON Schema keywords (a description, a minimum, ...):
+
+=======================  ==========================================  ======================
+field type               JSON Schema                                 in the message
+=======================  ==========================================  ======================
+``Stamp``                Foxglove's ``time`` ``{sec, nsec}``         key ``timestamp``
+``int`` ``float``        integer, number                             int(), float()
+``bool`` ``str``         boolean, string
+``Literal[...]``         ``enum``
+``tuple[T, ...]``        array of T                                  a list
+a :class:`Part`          an object of its fields                     a dict
+``T | None``             T or null (required)                        None is null
+=======================  ==========================================  ======================
+
+A field typed ``T | None`` with a default is optional: the schema has T and does not require
+it, and None leaves it out of the message (``T | None`` without a default is required, and
+null when None). Other defaults serve the writers only: those fields are required. Every object forbids unknown fields, so validation catches a typo. The writer
+does no validation (it is on the trial's 50 Hz path); the recorder's ``validate`` option and
+the tests check messages against the schemas.
+
+Older logs may lack a field a message now requires: :class:`ReadDefault` in its metadata is
+what the reader takes for it then.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, Literal, Union
+
+import numpy as np
+
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+SIDES = ("left", "right")
+Side = Annotated[Literal["left", "right"], {"description": "left or right"}]
+
+
+class Stamp(int):
+    """Marker type of a message's ``timestamp`` field: a time [ns since the UTC epoch],
+    logged as Foxglove's ``{sec, nsec}``. Annotate it with its description."""
+
+
+def timestamp(stamp_ns: int) -> dict[str, int]:
+    """Foxglove time ``{sec, nsec}`` of ``stamp_ns`` [ns since the UTC epoch]."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def stamp_ns_from_timestamp(time: Mapping[str, int]) -> int:
+    """Inverse of :func:`timestamp`: nanoseconds from ``{sec, nsec}``."""
+    return int(time["sec"]) * 1_000_000_000 + int(time["nsec"])
+
+
+@dataclass(frozen=True)
+class ReadDefault:
+    """Field metadata: the value the reader takes when a logged message lacks the field
+    (logs written before the field existed)."""
+
+    value: Any
+
+
+_MISSING = object()
+
+
+@dataclass(frozen=True)
+class _Codec:
+    """How one field goes into a message and comes out of one."""
+
+    key: str
+    attribute: str
+    encode: Callable[[Any], Any]
+    decode: Callable[[Any], Any]
+    omit_none: bool
+    read_default: Any
+
+
+def _identity(value: Any) -> Any:
+    return value
+
+
+def _floats(values: Any) -> list[float]:
+    return np.asarray(values, dtype=float).ravel().tolist()
+
+
+def _time_schema(description: str | None) -> dict[str, Any]:
+    schema: dict[str, Any] = {"type": "object", "title": "time"}
+    if description is not None:
+        schema["description"] = description
+    schema.update(
+        properties={"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
+        required=["sec", "nsec"],
+        additionalProperties=False,
+    )
+    return schema
+
+
+_PRIMITIVES: dict[type, tuple[str, Callable[[Any], Any]]] = {bool: ("boolean", bool), int: ("integer", int), float: ("number", float), str: ("string", str)}
+
+
+def _split_annotated(annotation: Any) -> tuple[Any, dict[str, Any], Any]:
+    """(type, JSON Schema keywords, read default) of a field's annotation."""
+    keywords: dict[str, Any] = {}
+    read_default = _MISSING
+    if typing.get_origin(annotation) is Annotated:
+        annotation, *metadata = typing.get_args(annotation)
+        for item in metadata:
+            if isinstance(item, ReadDefault):
+                read_default = item.value
+            else:
+                keywords.update(item)
+    return annotation, keywords, read_default
+
+
+def _type_codec(annotation: Any) -> tuple[dict[str, Any], Callable[[Any], Any], Callable[[Any], Any]]:
+    """(JSON Schema, encoder, decoder) of a type (its ``Annotated`` keywords merged)."""
+    annotation, keywords, _ = _split_annotated(annotation)
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if annotation is Stamp:
+        return _time_schema(keywords.get("description")), timestamp, stamp_ns_from_timestamp
+    if annotation in _PRIMITIVES:
+        name, convert = _PRIMITIVES[annotation]
+        return {"type": name, **keywords}, convert, convert
+    if origin is Literal:
+        return {"enum": list(args), **keywords}, _identity, _identity
+    if origin is tuple:
+        if len(args) != 2 or args[1] is not Ellipsis:
+            raise TypeError(f"a message's tuple is tuple[T, ...], not {annotation}")
+        items, encode_item, decode_item = _type_codec(args[0])
+        if encode_item is float:  # the hot path's arrays: numpy's tolist() is the fast way to floats
+            return {"type": "array", "items": items, **keywords}, _floats, lambda values: tuple(float(v) for v in values)
+        if encode_item in (int, bool, str):
+            convert = encode_item
+            return {"type": "array", "items": items, **keywords}, lambda values: [convert(v) for v in values], lambda values: tuple(convert(v) for v in values)
+        encode = (lambda values: list(values)) if encode_item is _identity else (lambda values: [encode_item(v) for v in values])
+        return {"type": "array", "items": items, **keywords}, encode, lambda values: tuple(decode_item(v) for v in values)
+    if origin in (Union, types.UnionType) and type(None) in args:
+        (inner,) = (arg for arg in args if arg is not type(None))
+        schema, encode, decode = _type_codec(inner)
+        if set(schema) - {"description"} == {"type"}:
+            nullable = {**schema, "type": [schema["type"], "null"], **keywords}
+        else:
+            nullable = {"oneOf": [{**schema, **keywords}, {"type": "null"}]}
+        return nullable, (lambda value: None if value is None else encode(value)), (lambda value: None if value is None else decode(value))
+    if isinstance(annotation, type) and issubclass(annotation, Part):
+        return {**annotation.object_schema(), **keywords}, annotation.to_message, annotation.from_message
+    raise TypeError(f"no JSON type for a message field of type {annotation!r}")
+
+
+class Part:
+    """A dataclass that is an object of a message (a tag's detection, a pose, ...).
+
+    Class attributes:
+        TITLE: Its schema's title (Foxglove's type name for Foxglove's shapes), or None.
+        DESCRIPTION: Its schema's description, or None.
+    """
+
+    TITLE: ClassVar[str | None] = None
+    DESCRIPTION: ClassVar[str | None] = None
+    _codecs: ClassVar[tuple[_Codec, ...]]
+    _schema: ClassVar[dict[str, Any]]
+
+    __slots__ = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._codecs = ()  # built on first use, once the dataclass decorator has run
+
+    @classmethod
+    def _prepare(cls) -> None:
+        hints = typing.get_type_hints(cls, include_extras=True)
+        codecs, properties, required = [], {}, []
+        for field in dataclasses.fields(cls):  # type: ignore[arg-type]
+            annotation = hints[field.name]
+            bare, _, read_default = _split_annotated(annotation)
+            key = "timestamp" if bare is Stamp else field.name
+            optional = field.default is not dataclasses.MISSING and _is_optional(bare)
+            schema, encode, decode = _type_codec(_without_none(annotation) if optional else annotation)
+            if optional and read_default is _MISSING:
+                read_default = field.default
+            properties[key] = schema
+            if not optional:
+                required.append(key)
+            codecs.append(_Codec(key, field.name, encode, decode, optional, read_default))
+        schema: dict[str, Any] = {}
+        if cls.TITLE is not None:
+            schema["title"] = cls.TITLE
+        if cls.DESCRIPTION is not None:
+            schema["description"] = cls.DESCRIPTION
+        schema.update(type="object", properties=properties, required=required, additionalProperties=False)
+        cls._schema, cls._codecs = schema, tuple(codecs)
+
+    @classmethod
+    def object_schema(cls) -> dict[str, Any]:
+        """Its JSON Schema as an object inside a message (a fresh copy)."""
+        if not cls._codecs:
+            cls._prepare()
+        return _copy(cls._schema)
+
+    def to_message(self) -> dict[str, Any]:
+        """The JSON-ready dict of it (numpy values become Python ints and floats)."""
+        codecs = self._codecs or (type(self)._prepare() or type(self)._codecs)
+        message = {}
+        for codec in codecs:
+            value = getattr(self, codec.attribute)
+            if value is None and codec.omit_none:
+                continue
+            message[codec.key] = codec.encode(value)
+        return message
+
+    @classmethod
+    def from_message(cls, message: Mapping[str, Any]) -> Any:
+        """It, read from a logged dict (unknown keys ignored).
+
+        Raises:
+            KeyError: The message lacks a required field that older logs did not lack.
+            TypeError, ValueError: A field does not have its type.
+        """
+        codecs = cls._codecs or (cls._prepare() or cls._codecs)
+        values = {}
+        for codec in codecs:
+            raw = message.get(codec.key, _MISSING)
+            if raw is _MISSING:
+                if codec.read_default is _MISSING:
+                    raise KeyError(codec.key)
+                values[codec.attribute] = codec.read_default
+            else:
+                values[codec.attribute] = codec.decode(raw)
+        return cls(**values)
+
+
+def _is_optional(annotation: Any) -> bool:
+    return typing.get_origin(annotation) in (Union, types.UnionType) and type(None) in typing.get_args(annotation)
+
+
+def _without_none(annotation: Any) -> Any:
+    """``T`` of ``Annotated[T | None, ...]``, its metadata kept."""
+    bare, keywords, read_default = _split_annotated(annotation)
+    (inner,) = (arg for arg in typing.get_args(bare) if arg is not type(None))
+    metadata = [keywords] if keywords else []
+    if read_default is not _MISSING:
+        metadata.append(ReadDefault(read_default))
+    return Annotated[(inner, *metadata)] if metadata else inner
+
+
+class Message(Part):
+    """A message of its own MCAP channel: a part whose schema is a whole JSON Schema document.
+
+    Class attributes:
+        TITLE: Its schema's name ("nao_lab.Phase"), the MCAP schema record's name.
+    """
+
+    __slots__ = ()
+    TITLE: ClassVar[str]
+
+    @classmethod
+    def json_schema(cls) -> dict[str, Any]:
+        """Its JSON Schema (draft 2020-12), as the log registers it with the channel."""
+        return {"$schema": JSON_SCHEMA_DIALECT, **cls.object_schema()}
+
+    @classmethod
+    def build(cls, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        """The message dict of ``cls(*args, **kwargs)``: the builder the writers call."""
+        return cls(*args, **kwargs).to_message()
+
+
+def _copy(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _copy(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# Parts.
+
+
+@dataclass(frozen=True, slots=True)
+class Vector3(Part):
+    """foxglove.Vector3's shape (a position [m], a force [N], ...)."""
+
+    TITLE = "foxglove.Vector3"
+
+    x: float
+    y: float
+    z: float
+
+    @classmethod
+    def of(cls, values: Any) -> Vector3:
+        """Of a 3-vector."""
+        x, y, z = np.asarray(values, dtype=float).reshape(3).tolist()
+        return cls(x, y, z)
+
+    def array(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.z])
+
+
+# ---------------------------------------------------------------------------------------------
+# The messages.
+
+
+@dataclass(frozen=True, slots=True)
+class Phase(Message):
+    """/control/phase: the gait's phase at a tick."""
+
+    TITLE = "nao_lab.Phase"
+    DESCRIPTION = "Gait phase: theta = x_b - x_st, its normalised s, the stance foot and the step index"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time of the phase"}]
+    theta_m: Annotated[float, {"description": "theta = x_b - x_st [m]"}, ReadDefault(float("nan"))]
+    s: Annotated[float, {"description": "Normalised phase, 0 at step start, 1 at impact"}]
+    stance: Side
+    step_index: Annotated[int, {"minimum": 0}]
+    source: Annotated[Literal["state", "time"], {"description": "state: theta from the base estimate; time: theta_d fallback"}] = "state"
+
+
+@dataclass(frozen=True, slots=True)
+class BaseEstimate(Message):
+    """/estimate/base: the base (torso) position p_b at a tick's joint reading."""
+
+    TITLE = "nao_lab.BaseEstimate"
+    DESCRIPTION = "Base (torso) position p_b: stance sole pose from vision composed with FK(stance sole -> torso)"
+
+    stamp_ns: Annotated[Stamp, {"description": "Capture time of the frame the estimate derives from"}]
+    frame_id: Annotated[str, {"description": "World frame"}] = dataclasses.field(default="world", kw_only=True)
+    position_m: Annotated[Vector3, {"description": "Torso position in the world [m]"}]
+    yaw_rad: Annotated[float, {"description": "Torso yaw in the world [rad]"}]
+    stance: Side
+    mode: Annotated[
+        Literal["vision", "extrapolated", "lost", "state"],
+        {
+            "description": "Fresh vision, held/extrapolated after a lost tag, lost (time-phase fallback), "
+            "or the full state (the full-order simulation's controller)"
+        },
+    ]
+    vision_age_ms: Annotated[float, {"minimum": 0, "description": "Age of the last tag sighting [ms]"}]
+
+    @classmethod
+    def build(
+        cls, stamp_ns: int, position_base_in_world_m: Any, yaw_rad: float, stance: str, mode: str, vision_age_ms: float, frame_id: str = "world"
+    ) -> dict[str, Any]:
+        """The message of p_b (x, y, z) [m] and the estimator's yaw [rad], stance, mode and
+        sighting age [ms], stamped at the frame it derives from [ns]."""
+        return cls(stamp_ns, Vector3.of(position_base_in_world_m), yaw_rad, stance, mode, vision_age_ms, frame_id=frame_id).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class ControlStatus(Message):
+    """/control/status: one control tick's IK effort and timing."""
+
+    TITLE = "nao_lab.ControlStatus"
+    DESCRIPTION = "Status of one control tick: IK effort and tick timing"
+
+    stamp_ns: Annotated[Stamp, {"description": "Deadline of the tick"}]
+    tick_index: Annotated[int, {"minimum": 0}]
+    ik_iterations: Annotated[int, {"minimum": 0}]
+    ik_residual: Annotated[float, {"minimum": 0, "description": "Output residual norm at the IK solution"}]
+    ik_converged: bool
+    lateness_ms: Annotated[float, {"description": "Wake-up lateness after the tick's deadline [ms]"}]
+    tick_duration_ms: Annotated[float, {"minimum": 0, "description": "Compute time of the tick [ms]"}]
+    overruns: Annotated[int, {"minimum": 0, "description": "Overrun ticks so far"}]
+    #: Optional in the schema: logs from before format 2 have none (read as ()); the writer always writes it.
+    frame_to_command_ms: Annotated[tuple[float, ...] | None, {"description": "From each frame this tick used, its capture, to the command [ms]"}] = ()
+
+
+#: Every message declared here by its schema's name.
+MESSAGES: Mapping[str, type[Message]] = {cls.TITLE: cls for cls in (BaseEstimate, Phase, ControlStatus)}

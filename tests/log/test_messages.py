@@ -1,0 +1,114 @@
+"""nao-lab's own messages, each declared once (nao_lab/log/messages.py): the schema, the
+writer and the reader of a message come from its dataclass and agree with one another and
+with what earlier versions logged."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import pytest
+from jsonschema import Draft202012Validator, ValidationError
+
+from nao_lab.log import messages, schemas
+from nao_lab.log.reader import read_log
+
+FORMAT2_LOG = Path(__file__).parent / "data" / "format2_trial.mcap"
+STAMP_NS = 1_700_000_000_123_456_789
+
+#: One message of each declared type, as the writers build them (numpy values, as the runner's).
+BUILT = {
+    "nao_lab.BaseEstimate": messages.BaseEstimate.build(STAMP_NS, np.array([0.01, -0.002, 0.31]), np.float64(0.05), "left", "vision", 12.5),
+    "nao_lab.Phase": messages.Phase.build(STAMP_NS, np.float64(0.012), 0.4, "right", np.int64(3), "time"),
+    "nao_lab.ControlStatus": messages.ControlStatus.build(STAMP_NS, np.int64(7), 4, 3e-5, np.bool_(True), -0.1, 0.9, 0, np.array([41.0, 21.5])),
+}
+
+
+def test_every_declared_message_is_a_topic_schema_and_its_schema_is_valid_json_schema() -> None:
+    assert set(BUILT) == set(messages.MESSAGES)
+    topic_schemas = {spec.schema_name for spec in schemas.TOPICS.values()}
+    for name, message_type in messages.MESSAGES.items():
+        assert name in topic_schemas
+        schema = message_type.json_schema()
+        Draft202012Validator.check_schema(schema)
+        assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+        assert schemas.schema_dict(name) == schema  # what the recorder registers with the channel
+
+
+def test_the_declarations_yield_the_schemas_format_2_logged() -> None:
+    """The bytes of a channel's schema change only where the old one was wrong."""
+    logged = {channel.schema_name: json.loads(channel.schema_data) for channel in read_log(FORMAT2_LOG, topics=()).channels.values()}
+    for name, message_type in messages.MESSAGES.items():
+        assert message_type.json_schema() == logged[name], name
+
+
+@pytest.mark.parametrize("name", sorted(BUILT))
+def test_a_built_message_validates_serialises_and_reads_back(name: str) -> None:
+    message_type, built = messages.MESSAGES[name], BUILT[name]
+    Draft202012Validator(message_type.json_schema()).validate(built)
+    assert json.loads(json.dumps(built, allow_nan=False)) == built  # plain JSON types only, no numpy
+    read = message_type.from_message(built)
+    assert read.to_message() == built
+    assert read.stamp_ns == STAMP_NS
+    assert built["timestamp"] == {"sec": 1_700_000_000, "nsec": 123_456_789}
+
+
+def test_the_reader_takes_the_fields_it_declares() -> None:
+    estimate = messages.BaseEstimate.from_message(BUILT["nao_lab.BaseEstimate"])
+    np.testing.assert_array_equal(estimate.position_m.array(), [0.01, -0.002, 0.31])
+    assert (estimate.stance, estimate.mode, estimate.vision_age_ms, estimate.frame_id) == ("left", "vision", 12.5, "world")
+    status = messages.ControlStatus.from_message(BUILT["nao_lab.ControlStatus"])
+    assert (status.tick_index, status.ik_converged, status.frame_to_command_ms) == (7, True, (41.0, 21.5))
+    assert type(status.tick_index) is int and type(status.ik_converged) is bool
+
+
+def test_a_missing_field_reads_as_older_logs_lacked_it_or_is_refused() -> None:
+    phase = dict(BUILT["nao_lab.Phase"])
+    del phase["theta_m"]  # logs before theta was logged
+    assert math.isnan(messages.Phase.from_message(phase).theta_m)
+    status = dict(BUILT["nao_lab.ControlStatus"])
+    del status["frame_to_command_ms"]  # logs before format 2
+    assert messages.ControlStatus.from_message(status).frame_to_command_ms == ()
+    del phase["stance"]
+    with pytest.raises(KeyError, match="stance"):
+        messages.Phase.from_message(phase)
+
+
+def test_the_schema_refuses_what_the_declaration_does_not_allow() -> None:
+    validator = Draft202012Validator(messages.Phase.json_schema())
+    for bad in ({"stance": "middle"}, {"step_index": -1}, {"typo_m": 0.0}, {"timestamp": {"sec": 0, "nsec": 10**9}}):
+        with pytest.raises(ValidationError):
+            validator.validate({**BUILT["nao_lab.Phase"], **bad})
+
+
+def test_optional_and_nullable_fields() -> None:
+    @dataclass(frozen=True)
+    class Sample(messages.Message):
+        TITLE = "test.Sample"
+
+        stamp_ns: messages.Stamp
+        nullable: int | None
+        maybe: Annotated[float | None, {"description": "absent when None"}] = None
+
+    schema = Sample.json_schema()
+    assert schema["required"] == ["timestamp", "nullable"]
+    assert schema["properties"]["maybe"] == {"type": "number", "description": "absent when None"}
+    assert schema["properties"]["nullable"] == {"type": ["integer", "null"]}
+    assert Sample(5, None).to_message() == {"timestamp": {"sec": 0, "nsec": 5}, "nullable": None}
+    assert Sample.from_message({"timestamp": {"sec": 0, "nsec": 5}, "maybe": 2, "nullable": None}) == Sample(5, None, 2.0)
+
+
+def test_a_field_without_a_json_type_is_refused_when_declared() -> None:
+    @dataclass(frozen=True)
+    class Bad(messages.Message):
+        TITLE = "test.Bad"
+
+        stamp_ns: messages.Stamp
+        values: list[float]
+
+    with pytest.raises(TypeError, match="no JSON type"):
+        Bad.json_schema()
