@@ -61,6 +61,7 @@ VIOLATIONS = {
     "robot": ("robot/robot.py", "import nao_lab.trial.metrics"),  # robot below trial
     "sim": ("sim/hybrid.py", "import nao_lab.control.outputs"),  # the old cycle
     "emulator": ("naoqi/services.py", "import nao_lab.naoqi.emulator"),  # the emulator's old cycle
+    "naoqi-backend": ("naoqi/session.py", "import nao_lab.naoqi.backend"),  # the session below the backend
 }
 
 

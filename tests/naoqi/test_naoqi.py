@@ -20,9 +20,10 @@ from nao_lab.cli import main
 from nao_lab.errors import ConfigError, HotJointError, RobotConnectionError, UnknownJointError
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.params import robot_params
-from nao_lab.naoqi.backend import SLOW_CALL_DEADLINE_S, NaoqiRobot, make_naoqi_robot
+from nao_lab.naoqi.backend import NaoqiRobot, make_naoqi_robot
 from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
 from nao_lab.naoqi.services import ReceivedCommand
+from nao_lab.naoqi.session import SLOW_CALL_DEADLINE_S
 
 RATE_HZ = 50.0
 PERIOD_S = 1.0 / RATE_HZ
