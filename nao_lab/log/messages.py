@@ -31,6 +31,7 @@ what the reader takes for it then.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -39,10 +40,16 @@ from typing import Annotated, Any, ClassVar, Literal, Union
 
 import numpy as np
 
+from nao_lab.math.rotations import tilt_from_roll_pitch
+from nao_lab.naoqi.names import BODY_NAMES
+
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
 SIDES = ("left", "right")
 Side = Annotated[Literal["left", "right"], {"description": "left or right"}]
+#: NAOqi body joint names (``ALMotion.getBodyNames("Body")``): the only names a joint message
+#: may carry, so that a log cannot hold a misspelt joint.
+JointNames = Annotated[tuple[Literal[BODY_NAMES], ...], {"uniqueItems": True, "description": "NAOqi joint names"}]
 
 
 class Stamp(int):
@@ -131,7 +138,8 @@ def _type_codec(annotation: Any) -> tuple[dict[str, Any], Callable[[Any], Any], 
         name, convert = _PRIMITIVES[annotation]
         return {"type": name, **keywords}, convert, convert
     if origin is Literal:
-        return {"enum": list(args), **keywords}, _identity, _identity
+        convert = str if all(isinstance(arg, str) for arg in args) else _identity
+        return {"enum": list(args), **keywords}, convert, convert
     if origin is tuple:
         if len(args) != 2 or args[1] is not Ellipsis:
             raise TypeError(f"a message's tuple is tuple[T, ...], not {annotation}")
@@ -373,5 +381,156 @@ class ControlStatus(Message):
     frame_to_command_ms: Annotated[tuple[float, ...] | None, {"description": "From each frame this tick used, its capture, to the command [ms]"}] = ()
 
 
+def _same_length(names: tuple[str, ...], values: list[float], what: str, of: str = "values") -> None:
+    if len(names) != len(values):
+        raise ValueError(f"{what}: {len(names)} names but {len(values)} {of}")
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutputs(Message):
+    """/control/desired (h_d and its rate) and /control/actual (h_c)."""
+
+    TITLE = "nao_lab.ControlOutputs"
+    DESCRIPTION = "A vector of controlled outputs: h_d (desired) or h_c (actual), named component by component"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time of the outputs"}]
+    #: Logs from before the names were logged read as () (h_d's first two are x_b, y_b).
+    names: Annotated[tuple[str, ...], {"description": "Output names (x_b, y_b, z_b, roll_b, ...)"}, ReadDefault(())]
+    values: Annotated[tuple[float, ...], {"description": "Output values [m] or [rad], in the order of names"}]
+    rates: Annotated[tuple[float, ...], {"description": "Output rates [m/s] or [rad/s], in the order of names; may be empty"}] = ()
+
+    @classmethod
+    def build(cls, stamp_ns: int, names: Any, values: Any, rates: Any = None) -> dict[str, Any]:
+        """The message of outputs [m] or [rad] (and their rates, or None) by name.
+
+        Raises:
+            ValueError: The names and the values (or the rates) differ in number.
+        """
+        names, values = tuple(str(n) for n in names), _floats(values)
+        _same_length(names, values, "control outputs")
+        rates_list: list[float] = []
+        if rates is not None:
+            rates_list = _floats(rates)
+            _same_length(names, rates_list, "control output rates")
+        return cls(stamp_ns, names, values, rates_list).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class ControlError(Message):
+    """/control/error: h_d - h_c and the global position error along the path."""
+
+    TITLE = "nao_lab.ControlError"
+    DESCRIPTION = "Output error h_d - h_c and the global position error along the path"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time of the error"}]
+    names: Annotated[tuple[str, ...], {"description": "Output names"}]
+    values: Annotated[tuple[float, ...], {"description": "h_d - h_c [m] or [rad], in the order of names"}]
+    norm: Annotated[float, {"minimum": 0, "description": "Euclidean norm of values"}]
+    x_b_m: Annotated[float, {"description": "Base x along the path X_W [m]"}]
+    x_d_m: Annotated[float, {"description": "Desired x_d(t) [m]"}]
+    x_error_m: Annotated[float, {"description": "x_b - x_d [m]"}]
+
+    @classmethod
+    def build(cls, stamp_ns: int, names: Any, error: Any, x_b_m: float, x_d_m: float) -> dict[str, Any]:
+        """The message of h_d - h_c by name and of x_b, x_d [m] (the norm and x_b - x_d computed).
+
+        Raises:
+            ValueError: The names and the values differ in number.
+        """
+        names, values = tuple(str(n) for n in names), _floats(error)
+        _same_length(names, values, "control error")
+        x_b_m, x_d_m = float(x_b_m), float(x_d_m)
+        return cls(stamp_ns, names, values, math.hypot(*values), x_b_m, x_d_m, x_b_m - x_d_m).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class JointTargets(Message):
+    """/robot/joint_targets: q_d as sent to the robot."""
+
+    TITLE = "nao_lab.JointTargets"
+    DESCRIPTION = "Joint targets q_d sent to the robot"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time the targets were computed"}]
+    names: JointNames
+    positions_rad: Annotated[tuple[float, ...], {"description": "Target angles [rad], in the order of names"}]
+    clamped: Annotated[tuple[bool, ...], {"description": "Clamped to a limit"}]
+
+    @classmethod
+    def build(cls, stamp_ns: int, names: Any, positions_rad: Any, clamped: Any = None) -> dict[str, Any]:
+        """The message of q_d [rad] by NAOqi name; ``clamped`` flags targets cut at a limit (None: none).
+
+        Raises:
+            ValueError: The names, the angles and the flags differ in number.
+        """
+        names, values = tuple(str(n) for n in names), _floats(positions_rad)
+        _same_length(names, values, "joint targets")
+        flags = [False] * len(names) if clamped is None else np.asarray(clamped, dtype=bool).ravel().tolist()
+        _same_length(names, flags, "joint targets", "clamp flags")
+        return cls(stamp_ns, names, values, flags).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class JointStates(Message):
+    """/robot/joint_states: a joint reading (and its motors' temperatures, where the robot reports them)."""
+
+    TITLE = "nao_lab.JointStates"
+    DESCRIPTION = "Measured joint angles"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time the angles were measured"}]
+    names: JointNames
+    positions_rad: Annotated[tuple[float, ...], {"description": "Measured angles [rad], in the order of names"}]
+    temperatures_c: Annotated[
+        tuple[float, ...] | None, {"description": "Joint motor temperatures [deg C], in the order of names (robots that report them)"}
+    ] = None
+
+    @classmethod
+    def build(cls, joint_state: Any) -> dict[str, Any]:
+        """The message of a :class:`nao_lab.robot.robot.JointState` (stamp_ns, names,
+        positions_rad, and its motors' temperatures_c when it carries them).
+
+        Raises:
+            ValueError: The names and the angles (or the temperatures) differ in number.
+        """
+        names, values = tuple(str(n) for n in joint_state.names), _floats(joint_state.positions_rad)
+        _same_length(names, values, "joint states")
+        temperatures_c = getattr(joint_state, "temperatures_c", None)
+        if temperatures_c is not None:
+            temperatures_c = _floats(temperatures_c)
+            _same_length(names, temperatures_c, "joint temperatures")
+        return cls(joint_state.stamp_ns, names, values, temperatures_c).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class BodySensors(Message):
+    """/robot/body_sensors: the inertial unit's torso angles and the feet's pressure, read with the joints."""
+
+    TITLE = "nao_lab.BodySensors"
+    DESCRIPTION = "The robot's inertial unit and foot pressure sensors, read with the joints"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time of the reading"}]
+    torso_roll_rad: Annotated[float | None, {"description": "Inertial unit AngleX: torso roll from vertical [rad]"}] = None
+    torso_pitch_rad: Annotated[float | None, {"description": "Inertial unit AngleY: torso pitch from vertical [rad]"}] = None
+    tilt_rad: Annotated[float | None, {"minimum": 0, "description": "Torso tilt from vertical of those two angles [rad]"}] = None
+    left_foot_kg: Annotated[float | None, {"description": "Left foot FSR total weight [kg]"}] = None
+    right_foot_kg: Annotated[float | None, {"description": "Right foot FSR total weight [kg]"}] = None
+
+    @classmethod
+    def build(cls, joint_state: Any) -> dict[str, Any] | None:
+        """The message of a JointState's inertial unit and foot pressure readings; None when
+        it carries neither."""
+        angles, weights = joint_state.torso_angles_rad, joint_state.foot_weight_kg
+        if angles is None and weights is None:
+            return None
+        roll = pitch = tilt = left = right = None
+        if angles is not None:
+            roll, pitch = (float(v) for v in angles)
+            tilt = tilt_from_roll_pitch(roll, pitch)
+        if weights is not None:
+            left, right = (float(v) for v in weights)
+        return cls(joint_state.stamp_ns, roll, pitch, tilt, left, right).to_message()
+
+
 #: Every message declared here by its schema's name.
-MESSAGES: Mapping[str, type[Message]] = {cls.TITLE: cls for cls in (BaseEstimate, Phase, ControlStatus)}
+MESSAGES: Mapping[str, type[Message]] = {
+    cls.TITLE: cls for cls in (BaseEstimate, ControlOutputs, ControlError, Phase, JointTargets, JointStates, ControlStatus, BodySensors)
+}

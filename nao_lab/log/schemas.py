@@ -140,20 +140,6 @@ def _object(title: str, description: str, properties: dict[str, Any], optional: 
     }
 
 
-def _numbers(description: str) -> dict[str, Any]:
-    return {"type": "array", "items": {"type": "number"}, "description": description}
-
-
-def _strings(description: str) -> dict[str, Any]:
-    return {"type": "array", "items": {"type": "string"}, "description": description}
-
-
-_JOINT_NAMES_SCHEMA = {
-    "type": "array",
-    "items": {"enum": list(NAOQI_JOINT_NAMES)},
-    "uniqueItems": True,
-    "description": "NAOqi joint names",
-}
 _SIDE_SCHEMA = {"enum": list(SIDES), "description": "left or right"}
 _POINT2_SCHEMA = {
     "type": "object",
@@ -261,50 +247,6 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
         },
         optional=("tick_index",),
     )
-    control_outputs = _object(
-        "nao_lab.ControlOutputs",
-        "A vector of controlled outputs: h_d (desired) or h_c (actual), named component by component",
-        {
-            "timestamp": _time_schema("Time of the outputs"),
-            "names": _strings("Output names (x_b, y_b, z_b, roll_b, ...)"),
-            "values": _numbers("Output values [m] or [rad], in the order of names"),
-            "rates": _numbers("Output rates [m/s] or [rad/s], in the order of names; may be empty"),
-        },
-    )
-    control_error = _object(
-        "nao_lab.ControlError",
-        "Output error h_d - h_c and the global position error along the path",
-        {
-            "timestamp": _time_schema("Time of the error"),
-            "names": _strings("Output names"),
-            "values": _numbers("h_d - h_c [m] or [rad], in the order of names"),
-            "norm": {"type": "number", "minimum": 0, "description": "Euclidean norm of values"},
-            "x_b_m": {"type": "number", "description": "Base x along the path X_W [m]"},
-            "x_d_m": {"type": "number", "description": "Desired x_d(t) [m]"},
-            "x_error_m": {"type": "number", "description": "x_b - x_d [m]"},
-        },
-    )
-    joint_targets = _object(
-        "nao_lab.JointTargets",
-        "Joint targets q_d sent to the robot",
-        {
-            "timestamp": _time_schema("Time the targets were computed"),
-            "names": _JOINT_NAMES_SCHEMA,
-            "positions_rad": _numbers("Target angles [rad], in the order of names"),
-            "clamped": {"type": "array", "items": {"type": "boolean"}, "description": "Clamped to a limit"},
-        },
-    )
-    joint_states = _object(
-        "nao_lab.JointStates",
-        "Measured joint angles",
-        {
-            "timestamp": _time_schema("Time the angles were measured"),
-            "names": _JOINT_NAMES_SCHEMA,
-            "positions_rad": _numbers("Measured angles [rad], in the order of names"),
-            "temperatures_c": _numbers("Joint motor temperatures [deg C], in the order of names (robots that report them)"),
-        },
-        optional=("temperatures_c",),
-    )
     trial_result = _object(
         "nao_lab.TrialResult",
         "The run's counters, recorded once when the trial ends (what no per-tick message holds)",
@@ -366,32 +308,14 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             },
         },
     )
-    body_sensors = _object(
-        "nao_lab.BodySensors",
-        "The robot's inertial unit and foot pressure sensors, read with the joints",
-        {
-            "timestamp": _time_schema("Time of the reading"),
-            "torso_roll_rad": {"type": "number", "description": "Inertial unit AngleX: torso roll from vertical [rad]"},
-            "torso_pitch_rad": {"type": "number", "description": "Inertial unit AngleY: torso pitch from vertical [rad]"},
-            "tilt_rad": {"type": "number", "minimum": 0, "description": "Torso tilt from vertical of those two angles [rad]"},
-            "left_foot_kg": {"type": "number", "description": "Left foot FSR total weight [kg]"},
-            "right_foot_kg": {"type": "number", "description": "Right foot FSR total weight [kg]"},
-        },
-        optional=("torso_roll_rad", "torso_pitch_rad", "tilt_rad", "left_foot_kg", "right_foot_kg"),
-    )
     schemas = [
         compressed_image,
         frame_transforms,
         poses_in_frame,
         log,
         tag_detections,
-        control_outputs,
-        control_error,
-        joint_targets,
-        joint_states,
         ground_truth,
         robot_calls,
-        body_sensors,
         trial_result,
     ]
     schemas += [message.json_schema() for message in messages.MESSAGES.values()]
@@ -553,6 +477,11 @@ stamp_ns_from_timestamp = messages.stamp_ns_from_timestamp
 base_estimate = messages.BaseEstimate.build
 phase = messages.Phase.build
 control_status = messages.ControlStatus.build
+control_outputs = messages.ControlOutputs.build
+control_error = messages.ControlError.build
+joint_targets = messages.JointTargets.build
+joint_states = messages.JointStates.build
+body_sensors = messages.BodySensors.build
 
 
 def vector3(values: Sequence[float] | np.ndarray) -> dict[str, float]:
@@ -664,14 +593,6 @@ def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
     return [float(v) for v in np.asarray(values, dtype=float).ravel()]
 
 
-def _names_and_values(names: Sequence[str], values: Sequence[float] | np.ndarray, what: str) -> tuple[list[str], list[float]]:
-    names_list = [str(n) for n in names]
-    values_list = _floats(values)
-    if len(names_list) != len(values_list):
-        raise ValueError(f"{what}: {len(names_list)} names but {len(values_list)} values")
-    return names_list, values_list
-
-
 def point2(xy: Sequence[float] | np.ndarray) -> dict[str, float]:
     """``{x, y}`` of a 2-vector (pixel coordinates)."""
     x, y = (float(v) for v in np.asarray(xy, dtype=float).reshape(2))
@@ -763,67 +684,6 @@ def trial_result(
         "abort_reason": abort_reason,
         "abort_message": abort_message,
     }
-
-
-def control_outputs(stamp_ns: int, names: Sequence[str], values: np.ndarray, rates: np.ndarray | None = None) -> dict[str, Any]:
-    """nao_lab.ControlOutputs for /control/desired (h_d) or /control/actual (h_c).
-
-    Args:
-        stamp_ns: Time of the outputs [ns].
-        names: Output names, e.g. ``nao_lab.control.outputs.OUTPUT_NAMES``.
-        values: Output values [m] or [rad].
-        rates: Output rates [m/s] or [rad/s], or None.
-    """
-    names_list, values_list = _names_and_values(names, values, "control outputs")
-    rates_list = [] if rates is None else _names_and_values(names, rates, "control output rates")[1]
-    return {"timestamp": timestamp(stamp_ns), "names": names_list, "values": values_list, "rates": rates_list}
-
-
-def control_error(stamp_ns: int, names: Sequence[str], error: np.ndarray, x_b_m: float, x_d_m: float) -> dict[str, Any]:
-    """nao_lab.ControlError: h_d - h_c and the global position error x_b - x_d [m]."""
-    names_list, values_list = _names_and_values(names, error, "control error")
-    return {
-        "timestamp": timestamp(stamp_ns),
-        "names": names_list,
-        "values": values_list,
-        "norm": float(np.linalg.norm(values_list)) if values_list else 0.0,
-        "x_b_m": float(x_b_m),
-        "x_d_m": float(x_d_m),
-        "x_error_m": float(x_b_m) - float(x_d_m),
-    }
-
-
-def joint_targets(stamp_ns: int, names: Sequence[str], positions_rad: np.ndarray, clamped: Sequence[bool] | np.ndarray | None = None) -> dict[str, Any]:
-    """nao_lab.JointTargets: q_d [rad] by NAOqi name; ``clamped`` flags targets cut at a limit."""
-    names_list, values_list = _names_and_values(names, positions_rad, "joint targets")
-    clamped_list = [False] * len(names_list) if clamped is None else [bool(c) for c in np.asarray(clamped).ravel()]
-    if len(clamped_list) != len(names_list):
-        raise ValueError(f"joint targets: {len(names_list)} names but {len(clamped_list)} clamp flags")
-    return {"timestamp": timestamp(stamp_ns), "names": names_list, "positions_rad": values_list, "clamped": clamped_list}
-
-
-def joint_states(joint_state: Any) -> dict[str, Any]:
-    """nao_lab.JointStates of a :class:`nao_lab.robot.robot.JointState` (stamp_ns, names,
-    positions_rad, and its motors' temperatures_c when it carries them)."""
-    names_list, values_list = _names_and_values(joint_state.names, joint_state.positions_rad, "joint states")
-    message = {"timestamp": timestamp(joint_state.stamp_ns), "names": names_list, "positions_rad": values_list}
-    temperatures_c = getattr(joint_state, "temperatures_c", None)
-    if temperatures_c is not None:
-        message["temperatures_c"] = _names_and_values(joint_state.names, temperatures_c, "joint temperatures")[1]
-    return message
-
-
-def body_sensors(joint_state: Any) -> dict[str, Any] | None:
-    """nao_lab.BodySensors of a JointState's inertial unit and foot pressure readings; None
-    when it carries neither."""
-    message: dict[str, Any] = {"timestamp": timestamp(joint_state.stamp_ns)}
-    if joint_state.torso_angles_rad is not None:
-        roll, pitch = (float(v) for v in joint_state.torso_angles_rad)
-        message.update(torso_roll_rad=roll, torso_pitch_rad=pitch, tilt_rad=tilt_from_roll_pitch(roll, pitch))
-    if joint_state.foot_weight_kg is not None:
-        left, right = (float(v) for v in joint_state.foot_weight_kg)
-        message.update(left_foot_kg=left, right_foot_kg=right)
-    return message if len(message) > 1 else None
 
 
 def robot_calls(stamp_ns: int, records: Iterable[Any]) -> dict[str, Any]:

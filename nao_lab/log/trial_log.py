@@ -35,7 +35,7 @@ import yaml
 from nao_lab.errors import LogReadError
 from nao_lab.gait.gait import gait_from_dict
 from nao_lab.log import foxglove_protobuf, schemas
-from nao_lab.log.messages import BaseEstimate, ControlStatus, Phase
+from nao_lab.log.messages import BaseEstimate, ControlOutputs, ControlStatus, Phase
 from nao_lab.log.reader import (
     LogAttachment,
     LogChannel,
@@ -561,7 +561,7 @@ def _build(
         first_tick_ns = estimate[0].stamp_ns
         truth_messages = [m for m in truth_messages if m.stamp_ns >= first_tick_ns]  # not the start phase's
         count = min(count, len(truth_messages))
-    desired = desired[:count]
+    desired = [ControlOutputs.from_message(m.message) for m in desired[:count]]
     estimate_messages = estimate[:count]
     status = [ControlStatus.from_message(m.message) for m in status[:count]]
     estimate = [BaseEstimate.from_message(m.message) for m in estimate_messages]
@@ -573,8 +573,8 @@ def _build(
         reading_ns=np.array([m.stamp_ns for m in estimate_messages], dtype=np.int64),
         lateness_ms=np.array([m.lateness_ms for m in status]),
         overruns=np.array([m.overruns for m in status], dtype=np.int64),
-        desired_names=tuple(desired[0].message.get("names", ())) if desired else (),
-        desired=np.array([[float(v) for v in m.message["values"]] for m in desired]) if desired else np.zeros((0, 0)),
+        desired_names=desired[0].names if desired else (),
+        desired=np.array([m.values for m in desired]) if desired else np.zeros((0, 0)),
         base_estimate_m=np.array([m.position_m.array() for m in estimate]).reshape(count, 3),
         estimate_mode=tuple(m.mode for m in estimate),
         stance=tuple(m.stance for m in phase),

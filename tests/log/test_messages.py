@@ -8,6 +8,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Annotated
 
 import numpy as np
@@ -25,6 +26,15 @@ BUILT = {
     "nao_lab.BaseEstimate": messages.BaseEstimate.build(STAMP_NS, np.array([0.01, -0.002, 0.31]), np.float64(0.05), "left", "vision", 12.5),
     "nao_lab.Phase": messages.Phase.build(STAMP_NS, np.float64(0.012), 0.4, "right", np.int64(3), "time"),
     "nao_lab.ControlStatus": messages.ControlStatus.build(STAMP_NS, np.int64(7), 4, 3e-5, np.bool_(True), -0.1, 0.9, 0, np.array([41.0, 21.5])),
+    "nao_lab.ControlOutputs": messages.ControlOutputs.build(STAMP_NS, ("x_b", "y_b"), np.array([0.1, -0.02]), rates=np.array([0.2, 0.0])),
+    "nao_lab.ControlError": messages.ControlError.build(STAMP_NS, ("x_b", "y_b"), np.array([3e-3, -4e-3]), 0.103, 0.1),
+    "nao_lab.JointTargets": messages.JointTargets.build(STAMP_NS, ("HeadYaw", "LKneePitch"), np.array([0.0, 0.7]), np.array([False, True])),
+    "nao_lab.JointStates": messages.JointStates.build(
+        SimpleNamespace(stamp_ns=STAMP_NS, names=("HeadYaw", "LKneePitch"), positions_rad=np.array([0.01, 0.69]), temperatures_c=np.array([35.0, 41.0]))
+    ),
+    "nao_lab.BodySensors": messages.BodySensors.build(
+        SimpleNamespace(stamp_ns=STAMP_NS, torso_angles_rad=np.array([0.03, -0.04]), foot_weight_kg=np.array([2.5, 2.75]))
+    ),
 }
 
 
@@ -66,6 +76,33 @@ def test_the_reader_takes_the_fields_it_declares() -> None:
     assert type(status.tick_index) is int and type(status.ik_converged) is bool
 
 
+def test_the_builders_compute_and_check_what_they_derive() -> None:
+    error = BUILT["nao_lab.ControlError"]
+    assert error["norm"] == pytest.approx(5e-3, rel=1e-12) and error["x_error_m"] == pytest.approx(3e-3, rel=1e-12)
+    sensors = BUILT["nao_lab.BodySensors"]
+    assert sensors["tilt_rad"] == pytest.approx(0.05, abs=1e-5)  # small angles: the tilt is their hypotenuse
+    no_sensors = SimpleNamespace(stamp_ns=STAMP_NS, torso_angles_rad=None, foot_weight_kg=None)
+    assert messages.BodySensors.build(no_sensors) is None
+    only_feet = messages.BodySensors.build(SimpleNamespace(stamp_ns=STAMP_NS, torso_angles_rad=None, foot_weight_kg=(1.0, 2.0)))
+    assert set(only_feet) == {"timestamp", "left_foot_kg", "right_foot_kg"}  # absent, not null
+    no_temperatures = SimpleNamespace(stamp_ns=STAMP_NS, names=("HeadYaw",), positions_rad=[0.0], temperatures_c=None)
+    assert "temperatures_c" not in messages.JointStates.build(no_temperatures)
+    assert messages.JointTargets.build(STAMP_NS, ("HeadYaw",), [0.1])["clamped"] == [False]
+    with pytest.raises(ValueError, match="control outputs: 2 names but 1 values"):
+        messages.ControlOutputs.build(STAMP_NS, ("x_b", "y_b"), [0.1])
+    with pytest.raises(ValueError, match="control output rates: 1 names but 0 values"):
+        messages.ControlOutputs.build(STAMP_NS, ("x_b",), [0.1], rates=[])
+    with pytest.raises(ValueError, match="joint targets: 1 names but 2 clamp flags"):
+        messages.JointTargets.build(STAMP_NS, ("HeadYaw",), [0.1], [True, False])
+    with pytest.raises(ValueError, match="joint temperatures: 1 names but 2 values"):
+        messages.JointStates.build(SimpleNamespace(stamp_ns=STAMP_NS, names=("HeadYaw",), positions_rad=[0.0], temperatures_c=[30.0, 31.0]))
+
+
+def test_a_misspelt_joint_is_refused_by_the_schema() -> None:
+    with pytest.raises(ValidationError):
+        Draft202012Validator(messages.JointTargets.json_schema()).validate({**BUILT["nao_lab.JointTargets"], "names": ["HeadYaw", "LKneePitc"]})
+
+
 def test_a_missing_field_reads_as_older_logs_lacked_it_or_is_refused() -> None:
     phase = dict(BUILT["nao_lab.Phase"])
     del phase["theta_m"]  # logs before theta was logged
@@ -73,6 +110,9 @@ def test_a_missing_field_reads_as_older_logs_lacked_it_or_is_refused() -> None:
     status = dict(BUILT["nao_lab.ControlStatus"])
     del status["frame_to_command_ms"]  # logs before format 2
     assert messages.ControlStatus.from_message(status).frame_to_command_ms == ()
+    outputs = dict(BUILT["nao_lab.ControlOutputs"])
+    del outputs["names"]  # logs before the names were logged
+    assert messages.ControlOutputs.from_message(outputs).names == ()
     del phase["stance"]
     with pytest.raises(KeyError, match="stance"):
         messages.Phase.from_message(phase)
