@@ -64,6 +64,15 @@ def broadcast(values: Any, count: int, what: str) -> list[float]:
     return values
 
 
+def _hips_coupled(targets: dict[str, float]) -> dict[str, float]:
+    """``targets`` with LHipYawPitch's also RHipYawPitch's: one motor drives both, and
+    LHipYawPitch wins a conflict."""
+    left, right = HIP_COUPLING
+    if left in targets:
+        targets[right] = targets[left]
+    return targets
+
+
 class Ramp:
     """A linear ramp of one value from ``start`` at ``start_s`` to ``end`` at ``end_s``."""
 
@@ -145,11 +154,7 @@ class EmulatedBody:
         with self.lock:
             if self.fallen:
                 return
-            targets = dict(zip(body_names, values))
-            left, right = HIP_COUPLING
-            if left in targets:
-                targets[right] = targets[left]
-            for name, value in targets.items():
+            for name, value in _hips_coupled(dict(zip(body_names, values))).items():
                 if name in HANDS:
                     self.hands[name] = min(1.0, max(0.0, value))
                     continue
@@ -167,11 +172,7 @@ class EmulatedBody:
         with self.lock:
             if self.fallen:
                 return
-            last = dict(zip(joints, end_values))
-            left, right = HIP_COUPLING
-            if left in last:
-                last[right] = last[left]
-            for joint, value in last.items():
+            for joint, value in _hips_coupled(dict(zip(joints, end_values))).items():
                 i = self.index.get(joint)
                 if i is None:
                     continue
