@@ -9,7 +9,7 @@ adds its JSON Schema keywords (a description, a minimum, ...):
 =======================  ==========================================  ======================
 field type               JSON Schema                                 in the message
 =======================  ==========================================  ======================
-``Stamp``                Foxglove's ``time`` ``{sec, nsec}``         key ``timestamp``
+``Stamp``                Foxglove's ``time`` ``{sec, nsec}``         ``stamp_ns``: ``timestamp``
 ``int`` ``float``        integer, number                             int(), float()
 ``bool`` ``str``         boolean, string
 ``Literal[...]``         ``enum``
@@ -40,7 +40,7 @@ from typing import Annotated, Any, ClassVar, Literal, Union
 
 import numpy as np
 
-from nao_lab.math.rotations import tilt_from_roll_pitch
+from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion, tilt_from_roll_pitch
 from nao_lab.naoqi.names import BODY_NAMES
 
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
@@ -190,7 +190,7 @@ class Part:
         for field in dataclasses.fields(cls):  # type: ignore[arg-type]
             annotation = hints[field.name]
             bare, _, read_default = _split_annotated(annotation)
-            key = "timestamp" if bare is Stamp else field.name
+            key = "timestamp" if field.name == "stamp_ns" else field.name
             optional = field.default is not dataclasses.MISSING and _is_optional(bare)
             schema, encode, decode = _type_codec(_without_none(annotation) if optional else annotation)
             if optional and read_default is _MISSING:
@@ -311,6 +311,116 @@ class Vector3(Part):
 
     def array(self) -> np.ndarray:
         return np.array([self.x, self.y, self.z])
+
+
+@dataclass(frozen=True, slots=True)
+class Quaternion(Part):
+    """foxglove.Quaternion's shape: a rotation, unit and with w >= 0 as written."""
+
+    TITLE = "foxglove.Quaternion"
+
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+@dataclass(frozen=True, slots=True)
+class Pose(Part):
+    """foxglove.Pose's shape: a frame's position [m] and orientation in another."""
+
+    TITLE = "foxglove.Pose"
+
+    position: Annotated[Vector3, {"description": "Point denoting position in 3D space [m]"}]
+    orientation: Annotated[Quaternion, {"description": "Quaternion denoting orientation in 3D space"}]
+
+    @classmethod
+    def of(cls, transform_4x4: Any) -> Pose:
+        """Of a 4x4 homogeneous transform.
+
+        Raises:
+            ValueError: It is not 4x4.
+        """
+        transform = np.asarray(transform_4x4, dtype=float)
+        if transform.shape != (4, 4):
+            raise ValueError(f"expected a 4x4 homogeneous transform, got shape {transform.shape}")
+        x, y, z = transform[:3, 3].tolist()
+        qx, qy, qz, qw = quaternion_from_rotation(transform[:3, :3]).tolist()
+        return cls(Vector3(x, y, z), Quaternion(qx, qy, qz, qw))
+
+    def transform(self) -> np.ndarray:
+        """Its 4x4 homogeneous transform (the quaternion normalised first)."""
+        transform = np.eye(4)
+        q = self.orientation
+        transform[:3, :3] = rotation_from_quaternion([q.x, q.y, q.z, q.w])
+        transform[:3, 3] = self.position.array()
+        return transform
+
+
+@dataclass(frozen=True, slots=True)
+class Point2(Part):
+    """A point in the image (u, v) [px]."""
+
+    x: float
+    y: float
+
+    @classmethod
+    def of(cls, xy: Any) -> Point2:
+        x, y = np.asarray(xy, dtype=float).reshape(2).tolist()
+        return cls(x, y)
+
+
+@dataclass(frozen=True, slots=True)
+class TagDetection(Part):
+    """One AprilTag in a frame."""
+
+    tag_id: Annotated[int, {"minimum": 0}]
+    family: str
+    center_px: Point2
+    corners_px: Annotated[tuple[Point2, ...], {"minItems": 4, "maxItems": 4}]
+    decision_margin: float
+    hamming: Annotated[int, {"minimum": 0}]
+
+    @classmethod
+    def of(cls, tag_id: int, family: str, center_px: Any, corners_px: Any, decision_margin: float, hamming: int) -> TagDetection:
+        """Of a detection: its centre (u, v) and 4x2 corners [px], the detector's decision
+        margin and its corrected bit errors."""
+        corners = tuple(Point2(u, v) for u, v in np.asarray(corners_px, dtype=float).reshape(4, 2).tolist())
+        return cls(tag_id, family, Point2.of(center_px), corners, decision_margin, hamming)
+
+
+@dataclass(frozen=True, slots=True)
+class FootOnFloor(Part):
+    """A sole's planar pose in the world [m, rad], from its tag."""
+
+    DESCRIPTION = "A sole's planar pose on the floor, from its tag through the calibration"
+
+    side: Side
+    tag_id: Annotated[int, {"minimum": 0}]
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Contacts(Part):
+    """The floor's push on the soles in a physics simulation."""
+
+    DESCRIPTION = "The floor's push on the soles (physics simulations only)"
+
+    left_force_n: Annotated[Vector3, {"description": "Contact force on the left sole, world axes [N]"}]
+    right_force_n: Annotated[Vector3, {"description": "Contact force on the right sole, world axes [N]"}]
+    zmp_m: Annotated[Vector3 | None, {"description": "ZMP on the floor (z = 0) [m]"}]
+
+
+@dataclass(frozen=True, slots=True)
+class RobotCall(Part):
+    """One call to the robot's SDK."""
+
+    method: Annotated[str, {"description": "Service.method, e.g. ALMotion.setAngles"}]
+    issued: Annotated[Stamp, {"description": "When the call was issued"}]
+    latency_ms: Annotated[float, {"minimum": 0, "description": "Time until the reply [ms]"}]
+    ok: Annotated[bool, {"description": "False when the call failed or missed its deadline"}]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -530,7 +640,125 @@ class BodySensors(Message):
         return cls(joint_state.stamp_ns, roll, pitch, tilt, left, right).to_message()
 
 
+@dataclass(frozen=True, slots=True)
+class TagDetections(Message):
+    """/vision/detections: the tags of one camera frame and the soles they place."""
+
+    TITLE = "nao_lab.TagDetections"
+    DESCRIPTION = "AprilTag detections in one camera frame and the sole poses derived from them"
+
+    stamp_ns: Annotated[Stamp, {"description": "Capture time of the frame"}]
+    frame_id: Annotated[str, {"description": "Camera frame"}] = dataclasses.field(default="camera", kw_only=True)
+    mode: Annotated[Literal["full_frame", "tracked"], {"description": "Full-frame search or ROI tracking"}]
+    processing_ms: Annotated[float, {"minimum": 0, "description": "Detection time [ms]"}]
+    detections: tuple[TagDetection, ...]
+    feet: tuple[FootOnFloor, ...]
+    #: None: offline tracking, and logs before format 2.
+    tick_index: Annotated[int | None, {"minimum": 0, "description": "The control tick that used the frame"}] = None
+
+    @classmethod
+    def build(
+        cls,
+        stamp_ns: int,
+        detections: Any,
+        feet: Any,
+        mode: str,
+        processing_ms: float,
+        frame_id: str = "camera",
+        tick_index: int | None = None,
+    ) -> dict[str, Any]:
+        """The message of a frame captured at ``stamp_ns`` [ns]: its tags (:meth:`TagDetection.of`)
+        and the soles they place (:class:`FootOnFloor`), the detector's mode ("full_frame" or
+        "tracked") and time [ms], and the control tick that used it (None: offline tracking)."""
+        return cls(stamp_ns, mode, processing_ms, tuple(detections), tuple(feet), tick_index, frame_id=frame_id).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class GroundTruth(Message):
+    """/sim/ground_truth: a simulated robot's true poses, which the controller never sees."""
+
+    TITLE = "nao_lab.GroundTruth"
+    DESCRIPTION = "True poses of a simulated robot in the world (never seen by the controller)"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time of the state"}]
+    frame_id: Annotated[str, {"description": "World frame"}] = dataclasses.field(default="world", kw_only=True)
+    stance: Side
+    torso: Annotated[Pose, {"description": "Torso (floating base) pose in the world"}]
+    left_sole: Annotated[Pose, {"description": "Left sole pose in the world"}]
+    right_sole: Annotated[Pose, {"description": "Right sole pose in the world"}]
+    contacts: Contacts | None = None
+
+    @classmethod
+    def build(cls, world_state: Any, frame_id: str = "world") -> dict[str, Any]:
+        """The message of a :class:`nao_lab.world.WorldState` (its contacts, when a physics
+        simulation gives them)."""
+        contacts = getattr(world_state, "contacts", None)
+        if contacts is not None:
+            zmp = contacts.zmp_in_world
+            contacts = Contacts(
+                Vector3.of(contacts.force_left_n), Vector3.of(contacts.force_right_n), None if zmp is None else Vector3.of([zmp[0], zmp[1], 0.0])
+            )
+        return cls(
+            world_state.stamp_ns,
+            world_state.stance,
+            Pose.of(world_state.transform_torso_to_world),
+            Pose.of(world_state.transform_left_sole_to_world),
+            Pose.of(world_state.transform_right_sole_to_world),
+            contacts,
+            frame_id=frame_id,
+        ).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class RobotCalls(Message):
+    """/robot/calls: the robot SDK's calls of one tick (NAOqi) and their latency."""
+
+    TITLE = "nao_lab.RobotCalls"
+    DESCRIPTION = "Calls made to the robot's SDK during one tick (NAOqi), with their measured latency"
+
+    stamp_ns: Annotated[Stamp, {"description": "Time of the tick"}]
+    calls: tuple[RobotCall, ...]
+
+    @classmethod
+    def build(cls, stamp_ns: int, records: Any) -> dict[str, Any]:
+        """The message of call records (stamp_ns, method, latency_s, ok)."""
+        return cls(stamp_ns, tuple(RobotCall(r.method, r.stamp_ns, r.latency_s * 1e3, r.ok) for r in records)).to_message()
+
+
+@dataclass(frozen=True, slots=True)
+class TrialResult(Message):
+    """/trial/result: the run's counters, once at its end (what no per-tick message holds)."""
+
+    TITLE = "nao_lab.TrialResult"
+    DESCRIPTION = "The run's counters, recorded once when the trial ends (what no per-tick message holds)"
+
+    stamp_ns: Annotated[Stamp, {"description": "When the trial ended"}]
+    ticks: Annotated[int, {"minimum": 0, "description": "Control ticks run"}]
+    overruns: Annotated[int, {"minimum": 0}]
+    lost_ticks: Annotated[int, {"minimum": 0, "description": "Ticks without a usable estimate"}]
+    frames_captured: Annotated[int, {"minimum": 0}]
+    frames_processed: Annotated[int, {"minimum": 0}]
+    realtime_factor: Annotated[float | None, {"description": "Trial time over wall time (null: not measured)"}]
+    camera_ended: bool
+    abort_reason: str | None
+    abort_message: str | None
+
+
 #: Every message declared here by its schema's name.
 MESSAGES: Mapping[str, type[Message]] = {
-    cls.TITLE: cls for cls in (BaseEstimate, ControlOutputs, ControlError, Phase, JointTargets, JointStates, ControlStatus, BodySensors)
+    cls.TITLE: cls
+    for cls in (
+        TagDetections,
+        BaseEstimate,
+        ControlOutputs,
+        ControlError,
+        Phase,
+        JointTargets,
+        JointStates,
+        ControlStatus,
+        GroundTruth,
+        RobotCalls,
+        BodySensors,
+        TrialResult,
+    )
 }

@@ -1,4 +1,4 @@
-"""Topics of a trial log, their JSON Schemas, and builders of their messages.
+"""Topics of a trial log, their schemas, and the builders of their messages.
 
 Where Foxglove has a well-known type for the data, the log uses it: the official protobuf
 type (``foxglove-schemas-protobuf``, MCAP message and schema encoding ``protobuf``, see
@@ -39,6 +39,11 @@ that contract; a log records it in its ``nao_lab.recorder`` metadata.
 :data:`TOPICS` is the one place where topics are declared, each under a constant
 (``STATUS_TOPIC``, ...) that the writers and the readers name. Times inside messages follow
 Foxglove's ``{sec, nsec}`` layout; joint names are NAOqi names and angles are radians.
+
+nao-lab's own messages (``nao_lab.*``) are each declared once, as a dataclass in
+:mod:`nao_lab.log.messages`, from which their JSON Schema here, their builders here
+(``schemas.phase`` is ``messages.Phase.build``, ...) and the read model's parsing come.
+Foxglove's types keep their JSON Schemas and JSON builders below (the live view's layout).
 
 The builders turn arrays and dataclasses into message dicts, so the trial runner never writes
 a dict layout by hand. They do no I/O; numpy values become plain floats and ints so that the
@@ -140,15 +145,6 @@ def _object(title: str, description: str, properties: dict[str, Any], optional: 
     }
 
 
-_SIDE_SCHEMA = {"enum": list(SIDES), "description": "left or right"}
-_POINT2_SCHEMA = {
-    "type": "object",
-    "properties": {"x": {"type": "number"}, "y": {"type": "number"}},
-    "required": ["x", "y"],
-    "additionalProperties": False,
-}
-
-
 def _frame_transform_schema() -> dict[str, Any]:
     return {
         "title": "foxglove.FrameTransform",
@@ -207,116 +203,11 @@ def _build_schemas() -> dict[str, dict[str, Any]]:
             "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
         },
     )
-    detection = {
-        "type": "object",
-        "properties": {
-            "tag_id": {"type": "integer", "minimum": 0},
-            "family": {"type": "string"},
-            "center_px": _POINT2_SCHEMA,
-            "corners_px": {"type": "array", "items": _POINT2_SCHEMA, "minItems": 4, "maxItems": 4},
-            "decision_margin": {"type": "number"},
-            "hamming": {"type": "integer", "minimum": 0},
-        },
-        "required": ["tag_id", "family", "center_px", "corners_px", "decision_margin", "hamming"],
-        "additionalProperties": False,
-    }
-    foot = {
-        "type": "object",
-        "description": "A sole's planar pose on the floor, from its tag through the calibration",
-        "properties": {
-            "side": _SIDE_SCHEMA,
-            "tag_id": {"type": "integer", "minimum": 0},
-            "x_m": {"type": "number"},
-            "y_m": {"type": "number"},
-            "yaw_rad": {"type": "number"},
-        },
-        "required": ["side", "tag_id", "x_m", "y_m", "yaw_rad"],
-        "additionalProperties": False,
-    }
-    tag_detections = _object(
-        "nao_lab.TagDetections",
-        "AprilTag detections in one camera frame and the sole poses derived from them",
-        {
-            "timestamp": _time_schema("Capture time of the frame"),
-            "frame_id": {"type": "string", "description": "Camera frame"},
-            "mode": {"enum": ["full_frame", "tracked"], "description": "Full-frame search or ROI tracking"},
-            "processing_ms": {"type": "number", "minimum": 0, "description": "Detection time [ms]"},
-            "detections": {"type": "array", "items": detection},
-            "feet": {"type": "array", "items": foot},
-            "tick_index": {"type": "integer", "minimum": 0, "description": "The control tick that used the frame"},
-        },
-        optional=("tick_index",),
-    )
-    trial_result = _object(
-        "nao_lab.TrialResult",
-        "The run's counters, recorded once when the trial ends (what no per-tick message holds)",
-        {
-            "timestamp": _time_schema("When the trial ended"),
-            "ticks": {"type": "integer", "minimum": 0, "description": "Control ticks run"},
-            "overruns": {"type": "integer", "minimum": 0},
-            "lost_ticks": {"type": "integer", "minimum": 0, "description": "Ticks without a usable estimate"},
-            "frames_captured": {"type": "integer", "minimum": 0},
-            "frames_processed": {"type": "integer", "minimum": 0},
-            "realtime_factor": {"type": ["number", "null"], "description": "Trial time over wall time (null: not measured)"},
-            "camera_ended": {"type": "boolean"},
-            "abort_reason": {"type": ["string", "null"]},
-            "abort_message": {"type": ["string", "null"]},
-        },
-    )
-    ground_truth = _object(
-        "nao_lab.GroundTruth",
-        "True poses of a simulated robot in the world (never seen by the controller)",
-        {
-            "timestamp": _time_schema("Time of the state"),
-            "frame_id": {"type": "string", "description": "World frame"},
-            "stance": _SIDE_SCHEMA,
-            "torso": _pose_schema("Torso (floating base) pose in the world"),
-            "left_sole": _pose_schema("Left sole pose in the world"),
-            "right_sole": _pose_schema("Right sole pose in the world"),
-            "contacts": {
-                "type": "object",
-                "description": "The floor's push on the soles (physics simulations only)",
-                "additionalProperties": False,
-                "required": ["left_force_n", "right_force_n", "zmp_m"],
-                "properties": {
-                    "left_force_n": _vector3_schema("Contact force on the left sole, world axes [N]"),
-                    "right_force_n": _vector3_schema("Contact force on the right sole, world axes [N]"),
-                    "zmp_m": {"oneOf": [_vector3_schema("ZMP on the floor (z = 0) [m]"), {"type": "null"}]},
-                },
-            },
-        },
-        optional=("contacts",),
-    )
-    robot_calls = _object(
-        "nao_lab.RobotCalls",
-        "Calls made to the robot's SDK during one tick (NAOqi), with their measured latency",
-        {
-            "timestamp": _time_schema("Time of the tick"),
-            "calls": {
-                "type": "array",
-                "items": {
-                    "type": "object",
-                    "additionalProperties": False,
-                    "required": ["method", "issued", "latency_ms", "ok"],
-                    "properties": {
-                        "method": {"type": "string", "description": "Service.method, e.g. ALMotion.setAngles"},
-                        "issued": _time_schema("When the call was issued"),
-                        "latency_ms": {"type": "number", "minimum": 0, "description": "Time until the reply [ms]"},
-                        "ok": {"type": "boolean", "description": "False when the call failed or missed its deadline"},
-                    },
-                },
-            },
-        },
-    )
     schemas = [
         compressed_image,
         frame_transforms,
         poses_in_frame,
         log,
-        tag_detections,
-        ground_truth,
-        robot_calls,
-        trial_result,
     ]
     schemas += [message.json_schema() for message in messages.MESSAGES.values()]
     return {schema["title"]: schema for schema in schemas}
@@ -482,6 +373,12 @@ control_error = messages.ControlError.build
 joint_targets = messages.JointTargets.build
 joint_states = messages.JointStates.build
 body_sensors = messages.BodySensors.build
+tag_detection = messages.TagDetection.of
+foot_on_floor = messages.FootOnFloor
+tag_detections = messages.TagDetections.build
+ground_truth = messages.GroundTruth.build
+robot_calls = messages.RobotCalls.build
+trial_result = messages.TrialResult.build
 
 
 def vector3(values: Sequence[float] | np.ndarray) -> dict[str, float]:
@@ -589,137 +486,6 @@ def compressed_image(stamp_ns: int, image_bytes: bytes, frame_id: str, image_for
     }
 
 
-def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
-    return [float(v) for v in np.asarray(values, dtype=float).ravel()]
-
-
-def point2(xy: Sequence[float] | np.ndarray) -> dict[str, float]:
-    """``{x, y}`` of a 2-vector (pixel coordinates)."""
-    x, y = (float(v) for v in np.asarray(xy, dtype=float).reshape(2))
-    return {"x": x, "y": y}
-
-
-def tag_detection(tag_id: int, family: str, center_px: np.ndarray, corners_px: np.ndarray, decision_margin: float, hamming: int) -> dict[str, Any]:
-    """One detection entry of nao_lab.TagDetections.
-
-    Args:
-        tag_id: Tag id.
-        family: Tag family, e.g. "tag36h11".
-        center_px: Tag centre (u, v) [px].
-        corners_px: 4x2 corners (u, v) [px].
-        decision_margin: Detector's decision margin.
-        hamming: Corrected bit errors.
-    """
-    corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
-    return {
-        "tag_id": int(tag_id),
-        "family": str(family),
-        "center_px": point2(center_px),
-        "corners_px": [point2(c) for c in corners],
-        "decision_margin": float(decision_margin),
-        "hamming": int(hamming),
-    }
-
-
-def foot_on_floor(side: str, tag_id: int, x_m: float, y_m: float, yaw_rad: float) -> dict[str, Any]:
-    """One foot entry of nao_lab.TagDetections: a sole's planar pose in the world [m, rad]."""
-    return {"side": side, "tag_id": int(tag_id), "x_m": float(x_m), "y_m": float(y_m), "yaw_rad": float(yaw_rad)}
-
-
-def tag_detections(
-    stamp_ns: int,
-    detections: Iterable[Mapping[str, Any]],
-    feet: Iterable[Mapping[str, Any]],
-    mode: str,
-    processing_ms: float,
-    frame_id: str = "camera",
-    tick_index: int | None = None,
-) -> dict[str, Any]:
-    """nao_lab.TagDetections of one frame (entries from :func:`tag_detection`, :func:`foot_on_floor`).
-
-    Args:
-        stamp_ns: Capture time of the frame [ns].
-        detections: Detection entries.
-        feet: Foot entries.
-        mode: "full_frame" or "tracked".
-        processing_ms: Detection time [ms].
-        frame_id: Camera frame name.
-        tick_index: The control tick that used the frame (None: offline tracking).
-    """
-    message = {
-        "timestamp": timestamp(stamp_ns),
-        "frame_id": frame_id,
-        "mode": mode,
-        "processing_ms": float(processing_ms),
-        "detections": [dict(d) for d in detections],
-        "feet": [dict(f) for f in feet],
-    }
-    if tick_index is not None:
-        message["tick_index"] = int(tick_index)
-    return message
-
-
-def trial_result(
-    stamp_ns: int,
-    ticks: int,
-    overruns: int,
-    lost_ticks: int,
-    frames_captured: int,
-    frames_processed: int,
-    realtime_factor: float | None,
-    camera_ended: bool,
-    abort_reason: str | None,
-    abort_message: str | None,
-) -> dict[str, Any]:
-    """nao_lab.TrialResult: the run's counters at its end."""
-    return {
-        "timestamp": timestamp(stamp_ns),
-        "ticks": int(ticks),
-        "overruns": int(overruns),
-        "lost_ticks": int(lost_ticks),
-        "frames_captured": int(frames_captured),
-        "frames_processed": int(frames_processed),
-        "realtime_factor": None if realtime_factor is None else float(realtime_factor),
-        "camera_ended": bool(camera_ended),
-        "abort_reason": abort_reason,
-        "abort_message": abort_message,
-    }
-
-
-def robot_calls(stamp_ns: int, records: Iterable[Any]) -> dict[str, Any]:
-    """nao_lab.RobotCalls from call records (stamp_ns, method, latency_s, ok)."""
-    return {
-        "timestamp": timestamp(stamp_ns),
-        "calls": [{"method": str(r.method), "issued": timestamp(r.stamp_ns), "latency_ms": float(r.latency_s) * 1e3, "ok": bool(r.ok)} for r in records],
-    }
-
-
-def ground_truth(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
-    """nao_lab.GroundTruth of a :class:`nao_lab.world.WorldState`."""
-    return {
-        "timestamp": timestamp(world_state.stamp_ns),
-        "frame_id": frame_id,
-        "stance": world_state.stance,
-        "torso": pose(world_state.transform_torso_to_world),
-        "left_sole": pose(world_state.transform_left_sole_to_world),
-        "right_sole": pose(world_state.transform_right_sole_to_world),
-        **_contacts(getattr(world_state, "contacts", None)),
-    }
-
-
-def _contacts(contacts: Any) -> dict[str, Any]:
-    if contacts is None:
-        return {}
-    zmp = contacts.zmp_in_world
-    return {
-        "contacts": {
-            "left_force_n": vector3(contacts.force_left_n),
-            "right_force_n": vector3(contacts.force_right_n),
-            "zmp_m": None if zmp is None else vector3([zmp[0], zmp[1], 0.0]),
-        }
-    }
-
-
 def world_transforms(world_state: Any, frame_id: str = "world") -> dict[str, Any]:
     """foxglove.FrameTransforms world -> torso, world -> left_sole, world -> right_sole of a WorldState."""
     stamp_ns = world_state.stamp_ns
@@ -775,27 +541,10 @@ def example_messages(stamp_ns: int) -> dict[str, dict[str, Any]]:
         ERROR_TOPIC: control_error(stamp_ns, output_names, np.full(len(output_names), -1e-3), 0.010, 0.012),
         PHASE_TOPIC: phase(stamp_ns, 0.01, 0.4, "left", 3),
         JOINT_TARGETS_TOPIC: joint_targets(stamp_ns, joints, angles),
-        JOINT_STATES_TOPIC: {"timestamp": timestamp(stamp_ns), "names": list(joints), "positions_rad": _floats(angles)},
+        JOINT_STATES_TOPIC: messages.JointStates(stamp_ns, joints, angles).to_message(),
         STATUS_TOPIC: control_status(stamp_ns, 7, 4, 3e-5, True, 0.1, 0.9, 0),
-        TRUTH_TOPIC: {
-            "timestamp": timestamp(stamp_ns),
-            "frame_id": "world",
-            "stance": "left",
-            "torso": pose(torso),
-            "left_sole": pose(left),
-            "right_sole": pose(right),
-        },
-        CALLS_TOPIC: {
-            "timestamp": timestamp(stamp_ns),
-            "calls": [{"method": "ALMotion.setAngles", "issued": timestamp(stamp_ns), "latency_ms": 0.4, "ok": True}],
-        },
-        BODY_SENSORS_TOPIC: {
-            "timestamp": timestamp(stamp_ns),
-            "torso_roll_rad": 0.01,
-            "torso_pitch_rad": -0.02,
-            "tilt_rad": tilt_from_roll_pitch(0.01, -0.02),
-            "left_foot_kg": 5.1,
-            "right_foot_kg": 0.3,
-        },
+        TRUTH_TOPIC: messages.GroundTruth(stamp_ns, "left", messages.Pose.of(torso), messages.Pose.of(left), messages.Pose.of(right)).to_message(),
+        CALLS_TOPIC: messages.RobotCalls(stamp_ns, (messages.RobotCall("ALMotion.setAngles", stamp_ns, 0.4, True),)).to_message(),
+        BODY_SENSORS_TOPIC: messages.BodySensors(stamp_ns, 0.01, -0.02, tilt_from_roll_pitch(0.01, -0.02), 5.1, 0.3).to_message(),
         RESULT_TOPIC: trial_result(stamp_ns, 1500, 0, 0, 900, 898, 1.0, False, None, None),
     }

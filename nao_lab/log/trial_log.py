@@ -35,7 +35,7 @@ import yaml
 from nao_lab.errors import LogReadError
 from nao_lab.gait.gait import gait_from_dict
 from nao_lab.log import foxglove_protobuf, schemas
-from nao_lab.log.messages import BaseEstimate, ControlOutputs, ControlStatus, Phase
+from nao_lab.log.messages import BaseEstimate, ControlOutputs, ControlStatus, FootOnFloor, GroundTruth, Phase, TagDetections
 from nao_lab.log.reader import (
     LogAttachment,
     LogChannel,
@@ -228,23 +228,6 @@ class Frame:
 
 
 @dataclass(frozen=True)
-class FootSighting:
-    """A foot's sole pose in one frame, as the trial's vision computed it.
-
-    Attributes:
-        side: "left" or "right".
-        tag_id: Its tag.
-        x_m, y_m, yaw_rad: The sole's planar pose in the world.
-    """
-
-    side: str
-    tag_id: int
-    x_m: float
-    y_m: float
-    yaw_rad: float
-
-
-@dataclass(frozen=True)
 class Detection:
     """One frame's tag detections (/vision/detections).
 
@@ -260,7 +243,7 @@ class Detection:
     stamp_ns: int
     capture_ns: int
     tick_index: int | None
-    feet: tuple[FootSighting, ...]
+    feet: tuple[FootOnFloor, ...]
     message: dict[str, Any]
 
 
@@ -538,10 +521,6 @@ def read_trial_log(path: str | Path, *, joints: bool = False) -> TrialLog:
         raise LogReadError(f"a message does not have the layout of a nao-lab trial log ({type(error).__name__}: {error})", path) from None
 
 
-def _stamp(message: LogMessage) -> int:
-    return schemas.stamp_ns_from_timestamp(message.message["timestamp"])
-
-
 def _planar(pose: dict[str, Any]) -> tuple[float, float, float]:
     x, y, yaw = planar_pose(schemas.transform_from_pose(pose))
     return float(x), float(y), float(yaw)
@@ -585,11 +564,11 @@ def _build(
     )
     truth = None
     if truth_messages and count:
-        truth_messages = truth_messages[:count]
+        states = [GroundTruth.from_message(m.message) for m in truth_messages[:count]]
         truth = TruthSeries(
-            torso_xy_m=np.array([(float(m.message["torso"]["position"]["x"]), float(m.message["torso"]["position"]["y"])) for m in truth_messages]),
-            stance=tuple(str(m.message["stance"]) for m in truth_messages),
-            sole_xy_yaw={side: np.array([_planar(m.message[f"{side}_sole"]) for m in truth_messages]) for side in schemas.SIDES},
+            torso_xy_m=np.array([(m.torso.position.x, m.torso.position.y) for m in states]),
+            stance=tuple(m.stance for m in states),
+            sole_xy_yaw={side: np.array([planar_pose(getattr(m, f"{side}_sole").transform()) for m in states]) for side in schemas.SIDES},
             samples=len(by_topic[TRUTH_TOPIC]),
         )
     footprints: dict[int, list[tuple[float, float, float]]] = {}
@@ -657,9 +636,8 @@ def _joints_of_ticks(messages: list[LogMessage], ticks: int) -> tuple[dict[str, 
 
 
 def _detection(message: LogMessage) -> Detection:
-    feet = tuple(FootSighting(str(f["side"]), int(f["tag_id"]), float(f["x_m"]), float(f["y_m"]), float(f["yaw_rad"])) for f in message.message["feet"])
-    tick = message.message.get("tick_index")
-    return Detection(message.stamp_ns, _stamp(message), None if tick is None else int(tick), feet, message.message)
+    detections = TagDetections.from_message(message.message)
+    return Detection(message.stamp_ns, detections.stamp_ns, detections.tick_index, detections.feet, message.message)
 
 
 def parse_event(stamp_ns: int, body: dict[str, Any]) -> Event:

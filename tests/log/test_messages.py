@@ -14,12 +14,30 @@ from typing import Annotated
 import numpy as np
 import pytest
 from jsonschema import Draft202012Validator, ValidationError
+from scipy.spatial.transform import Rotation
 
 from nao_lab.log import messages, schemas
 from nao_lab.log.reader import read_log
 
 FORMAT2_LOG = Path(__file__).parent / "data" / "format2_trial.mcap"
 STAMP_NS = 1_700_000_000_123_456_789
+CORNERS_PX = np.array([[900.0, 500.0], [960.0, 500.0], [960.0, 560.0], [900.0, 560.0]])
+#: A torso yawed 0.7 rad, rolled 0.1 and pitched -0.2, at (1, 2, 0.3) m.
+TORSO = np.eye(4)
+TORSO[:3, :3] = Rotation.from_euler("ZYX", [0.7, -0.2, 0.1]).as_matrix()
+TORSO[:3, 3] = [1.0, 2.0, 0.3]
+SOLE = np.eye(4)
+SOLE[:3, :3] = Rotation.from_euler("z", 0.4).as_matrix()
+SOLE[:3, 3] = [0.5, 0.05, 0.0]
+CONTACTS = SimpleNamespace(force_left_n=np.array([1.0, -2.0, 40.0]), force_right_n=np.zeros(3), zmp_in_world=np.array([0.02, 0.05]))
+WORLD = SimpleNamespace(
+    stamp_ns=STAMP_NS,
+    stance="left",
+    transform_torso_to_world=TORSO,
+    transform_left_sole_to_world=SOLE,
+    transform_right_sole_to_world=np.eye(4),
+    contacts=CONTACTS,
+)
 
 #: One message of each declared type, as the writers build them (numpy values, as the runner's).
 BUILT = {
@@ -35,6 +53,19 @@ BUILT = {
     "nao_lab.BodySensors": messages.BodySensors.build(
         SimpleNamespace(stamp_ns=STAMP_NS, torso_angles_rad=np.array([0.03, -0.04]), foot_weight_kg=np.array([2.5, 2.75]))
     ),
+    "nao_lab.TagDetections": messages.TagDetections.build(
+        STAMP_NS,
+        [messages.TagDetection.of(np.int64(3), "tag36h11", CORNERS_PX.mean(axis=0), CORNERS_PX, np.float64(80.5), 0)],
+        [messages.FootOnFloor("left", 3, np.float64(0.1), 0.05, -0.01)],
+        "tracked",
+        1.25,
+        tick_index=np.int64(40),
+    ),
+    "nao_lab.GroundTruth": messages.GroundTruth.build(WORLD),
+    "nao_lab.RobotCalls": messages.RobotCalls.build(
+        STAMP_NS, [SimpleNamespace(stamp_ns=STAMP_NS - 1000, method="ALMotion.setAngles", latency_s=4e-4, ok=True)]
+    ),
+    "nao_lab.TrialResult": messages.TrialResult.build(STAMP_NS, 1500, 2, 0, 150, 149, None, False, "tags_lost", "no tag for 1.2 s"),
 }
 
 
@@ -96,6 +127,25 @@ def test_the_builders_compute_and_check_what_they_derive() -> None:
         messages.JointTargets.build(STAMP_NS, ("HeadYaw",), [0.1], [True, False])
     with pytest.raises(ValueError, match="joint temperatures: 1 names but 2 values"):
         messages.JointStates.build(SimpleNamespace(stamp_ns=STAMP_NS, names=("HeadYaw",), positions_rad=[0.0], temperatures_c=[30.0, 31.0]))
+
+
+def test_poses_and_detections_read_back_as_the_world_they_were_built_of() -> None:
+    truth = messages.GroundTruth.from_message(BUILT["nao_lab.GroundTruth"])
+    np.testing.assert_allclose(truth.torso.transform(), TORSO, atol=1e-12)
+    np.testing.assert_allclose(truth.left_sole.transform(), SOLE, atol=1e-12)
+    assert truth.contacts.zmp_m == messages.Vector3(0.02, 0.05, 0.0) and truth.contacts.left_force_n.z == 40.0
+    without_zmp = SimpleNamespace(**{**vars(WORLD), "contacts": SimpleNamespace(**{**vars(CONTACTS), "zmp_in_world": None})})
+    assert messages.GroundTruth.build(without_zmp)["contacts"]["zmp_m"] is None  # null: no ZMP without a contact
+    assert "contacts" not in messages.GroundTruth.build(SimpleNamespace(**{**vars(WORLD), "contacts": None}))
+    with pytest.raises(ValueError, match="4x4"):
+        messages.Pose.of(np.eye(3))
+    detections = messages.TagDetections.from_message(BUILT["nao_lab.TagDetections"])
+    assert (detections.tick_index, detections.frame_id, detections.feet) == (40, "camera", (messages.FootOnFloor("left", 3, 0.1, 0.05, -0.01),))
+    (tag,) = detections.detections
+    assert (tag.center_px, tag.corners_px[2]) == (messages.Point2(930.0, 530.0), messages.Point2(960.0, 560.0))
+    assert BUILT["nao_lab.RobotCalls"]["calls"][0]["latency_ms"] == pytest.approx(0.4, rel=1e-12)
+    result = BUILT["nao_lab.TrialResult"]
+    assert (result["realtime_factor"], result["abort_reason"]) == (None, "tags_lost")  # null, not absent
 
 
 def test_a_misspelt_joint_is_refused_by_the_schema() -> None:
