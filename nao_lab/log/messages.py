@@ -226,6 +226,13 @@ class Part:
         return message
 
     @classmethod
+    def read_keys(cls) -> tuple[str, ...]:
+        """The keys :meth:`from_message` cannot do without (those older logs did not lack)."""
+        if not cls._codecs:
+            cls._prepare()
+        return tuple(codec.key for codec in cls._codecs if codec.read_default is _MISSING)
+
+    @classmethod
     def from_message(cls, message: Mapping[str, Any]) -> Any:
         """It, read from a logged dict (unknown keys ignored).
 

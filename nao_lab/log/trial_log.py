@@ -78,18 +78,19 @@ __all__ = [
     "read_trial_log",
 ]
 
-#: The topics of a tick, without which there is no trial to replay, and the fields read from each.
+#: The topics of a tick, without which there is no trial to replay, and the fields read from
+#: each (of nao-lab's messages: those their declarations cannot do without).
 TICK_FIELDS: dict[str, tuple[str, ...]] = {
-    STATUS_TOPIC: ("timestamp", "tick_index", "lateness_ms", "overruns"),
-    DESIRED_TOPIC: ("values",),
-    ESTIMATE_TOPIC: ("position_m", "mode"),
-    PHASE_TOPIC: ("stance", "step_index"),
+    STATUS_TOPIC: ControlStatus.read_keys(),
+    DESIRED_TOPIC: ControlOutputs.read_keys(),
+    ESTIMATE_TOPIC: BaseEstimate.read_keys(),
+    PHASE_TOPIC: Phase.read_keys(),
     schemas.EVENTS_TOPIC: ("message", "name"),
 }
 #: Topics read when the log has them, and the fields read from each.
 OPTIONAL_FIELDS: dict[str, tuple[str, ...]] = {
-    TRUTH_TOPIC: ("stance", "torso", "left_sole", "right_sole"),
-    DETECTIONS_TOPIC: ("timestamp", "feet"),
+    TRUTH_TOPIC: GroundTruth.read_keys(),
+    DETECTIONS_TOPIC: TagDetections.read_keys(),
     schemas.FOOTPRINTS_TOPIC: ("poses",),
     schemas.RESULT_TOPIC: ("ticks", "frames_captured", "frames_processed", "realtime_factor"),
 }

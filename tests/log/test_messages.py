@@ -14,10 +14,13 @@ from typing import Annotated
 import numpy as np
 import pytest
 from jsonschema import Draft202012Validator, ValidationError
+from mcap.writer import Writer
 from scipy.spatial.transform import Rotation
 
+from nao_lab.errors import LogReadError
 from nao_lab.log import messages, schemas
 from nao_lab.log.reader import read_log
+from nao_lab.log.trial_log import read_trial_log
 
 FORMAT2_LOG = Path(__file__).parent / "data" / "format2_trial.mcap"
 STAMP_NS = 1_700_000_000_123_456_789
@@ -202,3 +205,20 @@ def test_a_field_without_a_json_type_is_refused_when_declared() -> None:
 
     with pytest.raises(TypeError, match="no JSON type"):
         Bad.json_schema()
+
+
+def test_a_log_whose_schema_lacks_a_field_the_reader_needs_is_refused_as_another_version(tmp_path: Path) -> None:
+    old_status = messages.ControlStatus.json_schema()
+    del old_status["properties"]["ik_residual"]  # as a version before the field would have written it
+    path = tmp_path / "older.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        for topic in (schemas.STATUS_TOPIC, schemas.DESIRED_TOPIC, schemas.ESTIMATE_TOPIC, schemas.PHASE_TOPIC, schemas.EVENTS_TOPIC):
+            name = schemas.TOPICS[topic].schema_name
+            schema = old_status if topic == schemas.STATUS_TOPIC else json.loads(schemas.SCHEMA_TEXTS[name])
+            schema_id = writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
+            writer.register_channel(topic, "json", schema_id)
+        writer.finish()
+    with pytest.raises(LogReadError, match="the nao_lab.ControlStatus schema of /control/status has no field ik_residual"):
+        read_trial_log(path).require_trial()
