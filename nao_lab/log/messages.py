@@ -331,6 +331,12 @@ class Quaternion(Part):
     z: float
     w: float
 
+    @classmethod
+    def of(cls, rotation: Any) -> Quaternion:
+        """Of a 3x3 rotation matrix."""
+        x, y, z, w = quaternion_from_rotation(np.asarray(rotation, dtype=float)).tolist()
+        return cls(x, y, z, w)
+
 
 @dataclass(frozen=True, slots=True)
 class Pose(Part):
@@ -352,8 +358,7 @@ class Pose(Part):
         if transform.shape != (4, 4):
             raise ValueError(f"expected a 4x4 homogeneous transform, got shape {transform.shape}")
         x, y, z = transform[:3, 3].tolist()
-        qx, qy, qz, qw = quaternion_from_rotation(transform[:3, :3]).tolist()
-        return cls(Vector3(x, y, z), Quaternion(qx, qy, qz, qw))
+        return cls(Vector3(x, y, z), Quaternion.of(transform[:3, :3]))
 
     def transform(self) -> np.ndarray:
         """Its 4x4 homogeneous transform (the quaternion normalised first)."""

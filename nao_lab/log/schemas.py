@@ -62,7 +62,7 @@ from typing import Any
 import numpy as np
 
 from nao_lab.log import foxglove_protobuf, messages
-from nao_lab.math.rotations import quaternion_from_rotation, rotation_from_quaternion, tilt_from_roll_pitch
+from nao_lab.math.rotations import tilt_from_roll_pitch
 from nao_lab.naoqi.names import BODY_NAMES
 
 #: Message encoding of the channels of nao-lab's own messages (and of format 2's every channel).
@@ -99,37 +99,16 @@ def _time_schema(description: str) -> dict[str, Any]:
     }
 
 
-def _xyz_schema(title: str, description: str, names: str = "xyz") -> dict[str, Any]:
-    return {
-        "title": title,
-        "description": description,
-        "type": "object",
-        "properties": {name: {"type": "number"} for name in names},
-        "required": list(names),
-        "additionalProperties": False,
-    }
-
-
 def _vector3_schema(description: str) -> dict[str, Any]:
-    return _xyz_schema("foxglove.Vector3", description)
+    return {**messages.Vector3.object_schema(), "description": description}
 
 
 def _quaternion_schema(description: str) -> dict[str, Any]:
-    return _xyz_schema("foxglove.Quaternion", description, names="xyzw")
+    return {**messages.Quaternion.object_schema(), "description": description}
 
 
 def _pose_schema(description: str) -> dict[str, Any]:
-    return {
-        "title": "foxglove.Pose",
-        "description": description,
-        "type": "object",
-        "properties": {
-            "position": _vector3_schema("Point denoting position in 3D space [m]"),
-            "orientation": _quaternion_schema("Quaternion denoting orientation in 3D space"),
-        },
-        "required": ["position", "orientation"],
-        "additionalProperties": False,
-    }
+    return {**messages.Pose.object_schema(), "description": description}
 
 
 def _object(title: str, description: str, properties: dict[str, Any], optional: Iterable[str] = ()) -> dict[str, Any]:
@@ -383,41 +362,22 @@ trial_result = messages.TrialResult.build
 
 def vector3(values: Sequence[float] | np.ndarray) -> dict[str, float]:
     """foxglove.Vector3 of a 3-vector."""
-    x, y, z = (float(v) for v in np.asarray(values, dtype=float).reshape(3))
-    return {"x": x, "y": y, "z": z}
+    return messages.Vector3.of(values).to_message()
 
 
 def quaternion(rotation: np.ndarray) -> dict[str, float]:
     """foxglove.Quaternion ``{x, y, z, w}`` (unit, w >= 0) of a 3x3 rotation matrix."""
-    x, y, z, w = quaternion_from_rotation(rotation)
-    return {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}
-
-
-def _rotation_of_quaternion(quaternion_dict: Mapping[str, float]) -> np.ndarray:
-    """3x3 rotation matrix of a foxglove.Quaternion (normalised first)."""
-    return rotation_from_quaternion([quaternion_dict[k] for k in ("x", "y", "z", "w")])
-
-
-def _checked_transform(transform_4x4: np.ndarray) -> np.ndarray:
-    transform = np.asarray(transform_4x4, dtype=float)
-    if transform.shape != (4, 4):
-        raise ValueError(f"expected a 4x4 homogeneous transform, got shape {transform.shape}")
-    return transform
+    return messages.Quaternion.of(rotation).to_message()
 
 
 def pose(transform_4x4: np.ndarray) -> dict[str, dict[str, float]]:
     """foxglove.Pose of a 4x4 homogeneous transform (translation [m], rotation)."""
-    transform = _checked_transform(transform_4x4)
-    return {"position": vector3(transform[:3, 3]), "orientation": quaternion(transform[:3, :3])}
+    return messages.Pose.of(transform_4x4).to_message()
 
 
 def transform_from_pose(pose_dict: Mapping[str, Mapping[str, float]]) -> np.ndarray:
-    """4x4 homogeneous transform of a foxglove.Pose."""
-    transform = np.eye(4)
-    transform[:3, :3] = _rotation_of_quaternion(pose_dict["orientation"])
-    position = pose_dict["position"]
-    transform[:3, 3] = [position["x"], position["y"], position["z"]]
-    return transform
+    """4x4 homogeneous transform of a foxglove.Pose (its quaternion normalised first)."""
+    return messages.Pose.from_message(pose_dict).transform()
 
 
 def frame_transform(parent: str, child: str, stamp_ns: int, transform_4x4: np.ndarray) -> dict[str, Any]:
@@ -429,13 +389,13 @@ def frame_transform(parent: str, child: str, stamp_ns: int, transform_4x4: np.nd
         stamp_ns: Time of the transform [ns].
         transform_4x4: Homogeneous transform child -> parent (``transform_child_to_parent``).
     """
-    transform = _checked_transform(transform_4x4)
+    child_pose = messages.Pose.of(transform_4x4)
     return {
         "timestamp": timestamp(stamp_ns),
         "parent_frame_id": parent,
         "child_frame_id": child,
-        "translation": vector3(transform[:3, 3]),
-        "rotation": quaternion(transform[:3, :3]),
+        "translation": child_pose.position.to_message(),
+        "rotation": child_pose.orientation.to_message(),
     }
 
 
