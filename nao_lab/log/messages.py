@@ -208,15 +208,20 @@ class Part:
         cls._schema, cls._codecs = schema, tuple(codecs)
 
     @classmethod
-    def object_schema(cls) -> dict[str, Any]:
-        """Its JSON Schema as an object inside a message (a fresh copy)."""
+    def _prepared(cls) -> tuple[_Codec, ...]:
         if not cls._codecs:
             cls._prepare()
+        return cls._codecs
+
+    @classmethod
+    def object_schema(cls) -> dict[str, Any]:
+        """Its JSON Schema as an object inside a message (a fresh copy)."""
+        cls._prepared()
         return _copy(cls._schema)
 
     def to_message(self) -> dict[str, Any]:
         """The JSON-ready dict of it (numpy values become Python ints and floats)."""
-        codecs = self._codecs or (type(self)._prepare() or type(self)._codecs)
+        codecs = self._codecs or type(self)._prepared()
         message = {}
         for codec in codecs:
             value = getattr(self, codec.attribute)
@@ -228,9 +233,7 @@ class Part:
     @classmethod
     def read_keys(cls) -> tuple[str, ...]:
         """The keys :meth:`from_message` cannot do without (those older logs did not lack)."""
-        if not cls._codecs:
-            cls._prepare()
-        return tuple(codec.key for codec in cls._codecs if codec.read_default is _MISSING)
+        return tuple(codec.key for codec in cls._prepared() if codec.read_default is _MISSING)
 
     @classmethod
     def from_message(cls, message: Mapping[str, Any]) -> Any:
@@ -240,7 +243,7 @@ class Part:
             KeyError: The message lacks a required field that older logs did not lack.
             TypeError, ValueError: A field does not have its type.
         """
-        codecs = cls._codecs or (cls._prepare() or cls._codecs)
+        codecs = cls._codecs or cls._prepared()
         values = {}
         for codec in codecs:
             raw = message.get(codec.key, _MISSING)
@@ -774,3 +777,5 @@ MESSAGES: Mapping[str, type[Message]] = {
         TrialResult,
     )
 }
+for _message in MESSAGES.values():
+    _message.object_schema()  # each declaration (and its parts) read at import, not on a trial's first tick
