@@ -35,7 +35,7 @@ import yaml
 from nao_lab.errors import LogReadError
 from nao_lab.gait.gait import gait_from_dict
 from nao_lab.log import foxglove_protobuf, schemas
-from nao_lab.log.messages import BaseEstimate, ControlOutputs, ControlStatus, FootOnFloor, GroundTruth, Phase, TagDetections
+from nao_lab.log.messages import BaseEstimate, ControlOutputs, ControlStatus, FootOnFloor, GroundTruth, Phase, TagDetections, TrialResult
 from nao_lab.log.reader import (
     LogAttachment,
     LogChannel,
@@ -92,7 +92,7 @@ OPTIONAL_FIELDS: dict[str, tuple[str, ...]] = {
     TRUTH_TOPIC: GroundTruth.read_keys(),
     DETECTIONS_TOPIC: TagDetections.read_keys(),
     schemas.FOOTPRINTS_TOPIC: ("poses",),
-    schemas.RESULT_TOPIC: ("ticks", "frames_captured", "frames_processed", "realtime_factor"),
+    schemas.RESULT_TOPIC: TrialResult.read_keys(),
 }
 #: Each tick's robot messages, read with ``joints=True`` (the re-runs' inputs and outputs).
 JOINT_TOPICS = (JOINT_STATES_TOPIC, schemas.BODY_SENSORS_TOPIC, JOINT_TARGETS_TOPIC)
@@ -285,7 +285,7 @@ class TrialLog:
     frames: list[Frame]
     detections: list[Detection]
     footprints: dict[int, list[tuple[float, float, float]]]
-    result: dict[str, Any] | None
+    result: TrialResult | None
     first_stamp_ns: int | None
     last_stamp_ns: int | None
 
@@ -595,7 +595,7 @@ def _build(
         frames=frames,
         detections=[_detection(m) for m in by_topic[DETECTIONS_TOPIC]],
         footprints=footprints,
-        result=by_topic[schemas.RESULT_TOPIC][-1].message if by_topic[schemas.RESULT_TOPIC] else None,
+        result=TrialResult.from_message(by_topic[schemas.RESULT_TOPIC][-1].message) if by_topic[schemas.RESULT_TOPIC] else None,
         first_stamp_ns=span_ns[0],
         last_stamp_ns=span_ns[1],
     )

@@ -30,7 +30,7 @@ RESULT_KEYS = ("frames_captured", "frames_processed", "realtime_factor")
 def trial_metrics(data: TrialData) -> dict[str, Any]:
     """The trial's metric dictionary, key for key as the runner makes it
     (:meth:`nao_lab.trial.runner.TrialRunner._result`, plus run-trial's log_messages_dropped)."""
-    result = data.result or {}
+    result = data.result  # the run's own counts when it got to record them: ticks it ran but could not log count too
     metrics = scored_trial(
         data.times_s,
         data.x_base_m,
@@ -41,18 +41,17 @@ def trial_metrics(data: TrialData) -> dict[str, Any]:
         planned_duration_s=data.planned_duration_s,
         estimate_error_m=data.estimate_error_m,
         ground_truth=data.ground_truth,
-        # the run's own count when it got to record it: ticks it ran but could not log count too
-        ticks=int(result.get("ticks", data.ticks)),
-        overruns=int(result.get("overruns", data.overruns)),
-        lost_ticks=int(result.get("lost_ticks", data.lost_ticks)),
+        ticks=data.ticks if result is None else result.ticks,
+        overruns=data.overruns if result is None else result.overruns,
+        lost_ticks=data.lost_ticks if result is None else result.lost_ticks,
         lateness_ms=data.lateness_ms,
         frame_to_command_ms=[] if data.frame_to_command_ms is None else data.frame_to_command_ms,
-        frames_captured=result.get("frames_captured"),
-        frames_processed=result.get("frames_processed"),
-        realtime_factor=result.get("realtime_factor"),
-        camera_ended=bool(result.get("camera_ended", data.camera_ended)),
-        abort_reason=result.get("abort_reason", data.abort_reason),
-        abort_message=result.get("abort_message", data.abort_message),
+        frames_captured=None if result is None else result.frames_captured,
+        frames_processed=None if result is None else result.frames_processed,
+        realtime_factor=None if result is None else result.realtime_factor,
+        camera_ended=data.camera_ended if result is None else result.camera_ended,
+        abort_reason=data.abort_reason if result is None else result.abort_reason,
+        abort_message=data.abort_message if result is None else result.abort_message,
     )
     metrics["log_messages_dropped"] = None
     return metrics

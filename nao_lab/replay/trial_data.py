@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from nao_lab.errors import LogReadError
+from nao_lab.log.messages import TrialResult
 from nao_lab.log.schemas import TRUTH_TOPIC
 from nao_lab.log.trial_log import Detection, Foothold, TrialLog, read_trial_log
 
@@ -108,7 +109,7 @@ class TrialData:
     camera_ended: bool
     tags: dict[str, TagSightings] = field(default_factory=dict)
     log_end_s: float | None = None
-    result: dict[str, Any] | None = None
+    result: TrialResult | None = None
 
     @property
     def ticks(self) -> int:

@@ -194,7 +194,7 @@ def test_a_run_trial_log_reads_as_its_run_scored_it(trial_log_path: Path) -> Non
     log = read_trial_log(trial_log_path)
     log.require_trial()
     assert log.format_version == schemas.LOG_FORMAT_VERSION and log.result is not None
-    assert len(log.ticks) == log.result["ticks"] and log.truth is not None
+    assert len(log.ticks) == log.result.ticks and log.truth is not None
     assert len(log.frames) == log.messages_per_topic["/camera/image"]
     # the runner's step events are the controller's step changes, by name
     steps = [(e.step_index, e.side) for e in log.events if e.step_index is not None]
