@@ -39,6 +39,7 @@ import pytest
 
 from nao_lab import status as messages
 from nao_lab.trial.browser_load import CHROMIUM_QUIET_FLAGS
+from nao_lab.trial.runner import TickStatus
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = list(CHROMIUM_QUIET_FLAGS)  # what the live-load bench launches it with
@@ -240,7 +241,7 @@ class FakeTrial(threading.Thread):
             x_b = x_d + 0.004 * math.sin(t_s)
             y_b = 0.02 * math.sin(math.pi * t_s)
             step = int(2 * t_s)
-            status = _Status(
+            status = TickStatus(
                 t_s=t_s,
                 duration_s=self.duration_s,
                 x_base_m=x_b,
@@ -273,11 +274,6 @@ class FakeTrial(threading.Thread):
                 markers = [(i, square(40 + 560 * (i % 2), 40 + 400 * (i // 2), 15)) for i in range(4)]
                 publish(messages.detections(stamp, markers, [("left", 12, square(u, v - 30, 12)), ("right", 13, square(u, v + 30, 12))], (u, v)))
             tick += 1
-
-
-class _Status:
-    def __init__(self, **fields):
-        self.__dict__.update(fields)
 
 
 def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(browser, tmp_path):
