@@ -21,7 +21,7 @@ controller:
   ik_tolerance: 1.0e-6
   ik_max_iterations: 30
   ik_failure_residual: 1.0e-3
-  servo_lead_s: 0.04           # aim one joint-servo lag (30 ms) and half a held control period (10 ms) ahead (0: the paper's h_d(t, θ))
+  servo_lead_s: 0.03           # aim one joint-servo lag ahead (0: the paper's h_d(t, θ))
   restart_phase: true          # a step's phase starts at 0 from θ at its landing (false: the paper's fixed θ_start)
 mock:                          # the kinematic mock robot: a NAO as built, not as drawn (all draws from the run's seed)
   ideal: false                 # true: the controller's own model (nominal links, one servo lag, exact encoders, shortfall as a jump at landing)

@@ -87,9 +87,7 @@ class ControllerConfig:
             is held [m or rad].
         servo_lead_s: Look-ahead of the command [s]. NAO's joint servos lag their targets;
             aiming at h_d(t + lead, θ + x_d'(t) lead) cancels a first-order lag of this time
-            constant. A target is also held for a whole control period, which delays it by
-            half a period on average: the default is the servos' 30 ms plus half of the
-            20 ms period. 0 sends h_d(t, θ) as the paper does.
+            constant. 0 sends h_d(t, θ) as the paper does.
         restart_phase: After a landing, the new step's phase starts at 0 from θ at the
             landing, s = (θ - θ_0) / (θ_end - θ_0), where a step that landed short would
             start it past 0 (False: the paper's s = (θ - θ_start) / (θ_end - θ_start)).
@@ -107,7 +105,7 @@ class ControllerConfig:
     ik_tolerance: float = 1e-6
     ik_max_iterations: int = 30
     ik_failure_residual: float = 1e-3
-    servo_lead_s: float = 0.04
+    servo_lead_s: float = 0.03
     restart_phase: bool = True
 
 

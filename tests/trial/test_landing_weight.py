@@ -22,17 +22,8 @@ pytest.importorskip("mujoco")
 ROLLS = ("LHipRoll", "RHipRoll", "LAnkleRoll", "RAnkleRoll")
 
 
-#: The stall scenarios below were drawn with a 30 ms servo look-ahead. With the default 40 ms
-#: the weak rolls' kinematic landing comes and goes (1-2 refusals, none lasting 1 s) and the
-#: phase's stall watchdog stops the walk instead, standing; these tests pin the scenario in
-#: which the kinematics keep reporting the landing.
-STALL_SCENARIO_LEAD_S = 0.03
-
-
-def _config(tmp_path, scale: float | None, joints=ROLLS, check: bool = True, name: str = "config.yaml", servo_lead_s: float | None = None):
+def _config(tmp_path, scale: float | None, joints=ROLLS, check: bool = True, name: str = "config.yaml"):
     raw = {"trial": {"landing_needs_weight_shift": check}}
-    if servo_lead_s is not None:
-        raw["controller"] = {"servo_lead_s": servo_lead_s}
     if scale is not None:
         raw["mujoco"] = {"servo_joint_torque_scales": {joint: scale for joint in joints}}
     path = tmp_path / name
@@ -51,12 +42,12 @@ def test_the_default_walk_refuses_no_landing(tmp_path):
 def test_a_stalled_weight_shift_stops_as_such_not_as_a_stalled_phase(tmp_path):
     # roll servos at 0.7 of their rated limit: the weight stays on one foot while the
     # kinematics land the other (ground-truth estimate, no camera)
-    checked = run_simulation(_config(tmp_path, 0.7, name="checked.yaml", servo_lead_s=STALL_SCENARIO_LEAD_S), 8.0, robot_name="mujoco").metrics
+    checked = run_simulation(_config(tmp_path, 0.7, name="checked.yaml"), 8.0, robot_name="mujoco").metrics
     assert checked["abort_reason"] == "weight_not_moved" and checked["refused_landings"] >= 1
     assert "has not moved onto" in checked["abort_message"]
     # without the check the same robot's controller lands by the kinematics alone, and only
     # the phase's stall watchdog stops it, later
-    unchecked = run_simulation(_config(tmp_path, 0.7, check=False, name="unchecked.yaml", servo_lead_s=STALL_SCENARIO_LEAD_S), 8.0, robot_name="mujoco").metrics
+    unchecked = run_simulation(_config(tmp_path, 0.7, check=False, name="unchecked.yaml"), 8.0, robot_name="mujoco").metrics
     assert unchecked["abort_reason"] == "stalled" and unchecked["refused_landings"] == 0
     assert unchecked["duration_s"] > checked["duration_s"] - 1.0
 
@@ -122,7 +113,7 @@ def test_a_weak_weight_shift_on_vision_shows_the_event_and_no_false_stance_switc
 def test_a_persistent_stall_ends_standing_with_its_reason(tmp_path):
     # hip rolls at half their rated limit: the weight shift stalls, the phase sticks at the
     # step's end and the walk's outputs run out of the IK's reach
-    parts, result, path = _trial(tmp_path, _config(tmp_path, 0.5, joints=("LHipRoll", "RHipRoll"), servo_lead_s=STALL_SCENARIO_LEAD_S), 8.0)
+    parts, result, path = _trial(tmp_path, _config(tmp_path, 0.5, joints=("LHipRoll", "RHipRoll")), 8.0)
     assert result.abort is not None and result.abort.reason == "weight_not_moved"
     assert "hip and ankle roll servos" in result.abort.message
     assert _events(path, LANDING_REFUSED_EVENT)

@@ -1,11 +1,10 @@
 """The idealised mock's tracking accuracy under `nao-lab simulate`'s delayed camera.
 
 Simulate runs in simulated time, so these figures are exact and a busy machine does not move
-them. Measured (seed 0, 12 s, rms x error over the second half): 1.12 mm with the
-estimator's landing prediction, 1.44 mm without it (the kinematic landing pose alone, every
+them. Measured (seed 0, 12 s, rms x error over the second half): 1.34 mm with the
+estimator's landing prediction, 2.11 mm without it (the kinematic landing pose alone, every
 frame after the judged landing taken as the new stance sole). The bound sits 20 % above the
-first and below the second. (With a 30 ms servo look-ahead, which left half a held control
-period uncovered, they were 1.34 and 2.11 mm.)
+first and well below the second.
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ from nao_lab.config import LoadedConfig
 from nao_lab.trial import simulate
 
 DURATION_S = 12.0
-RMS_X_BOUND_M = 0.00135
+RMS_X_BOUND_M = 0.0016
 
 
 @pytest.fixture(scope="module")

@@ -54,13 +54,8 @@ def test_closed_loop_tracks_x_d(closed):
 
 def test_open_loop_drifts_by_the_shortfall_on_the_ideal_robot(ideal_open_loop):
     m = ideal_open_loop.metrics
-    x = np.array([f.x_m for f in ideal_open_loop.footholds])
-    # x_d(t) plans 3 cm a step; the robot advances by its footholds, each 15 % short (the
-    # test below) and set down a little before f(1): the open loop's gap is their shortfall,
-    # give or take where the last step and the start posture leave the base
-    shortfall_m = 0.03 * (len(x) - 1) - (x[-1] - x[0])
-    assert shortfall_m >= 0.15 * 0.03 * (len(x) - 1)
-    assert m["final_x_error_m"] == pytest.approx(-shortfall_m, abs=0.01)
+    # each planned 3 cm step loses exactly 15 %, plus zero-mean landing slip: steps x 4.5 mm
+    assert m["final_x_error_m"] == pytest.approx(-0.15 * 0.03 * m["steps"], rel=0.06)
 
 
 def test_open_loop_drifts_at_least_by_the_shortfall_on_the_robot_as_built(open_loop):
