@@ -45,7 +45,7 @@ from nao_lab.vision.camera_model import PinholeCamera
 from nao_lab.vision.feet import SIDES, FeetConfig
 from nao_lab.vision.layout import MarkerLayout
 from nao_lab.vision.mujoco_scene import HIDDEN_GROUP, LAMPS, SHADOW_MAP_SIZE, SHELL_GROUP, foot_tag_geom, render_model_xml
-from nao_lab.vision.synthetic_camera import NOISE_FIELDS, NOISE_MARGIN_PX, NOISE_ZERO_DN, FootTruth, SyntheticCamera, SyntheticEffects, SyntheticGroundTruth
+from nao_lab.vision.synthetic_camera import FootTruth, SyntheticCamera, SyntheticEffects, SyntheticGroundTruth
 from nao_lab.vision.tag36h11 import corners_in_tag_frame
 from nao_lab.vision.webcam_effects import moved_transform, quantized_offset, subframe_weights
 from nao_lab.world import WorldState
@@ -320,17 +320,7 @@ class MujocoCamera(Camera):
 
     _exposure_gain = SyntheticCamera._exposure_gain
     _noise_window = SyntheticCamera._noise_window
-
-    def _make_noise_bank(self) -> list[np.ndarray]:
-        if self.effects.noise_sigma <= 0:
-            return []
-        width, height = self.camera.image_size
-        rng = np.random.default_rng([self.seed, 0x6E6F697365])
-        shape = (height + NOISE_MARGIN_PX, width + NOISE_MARGIN_PX, 3)
-        return [
-            np.clip(np.round(rng.standard_normal(shape, dtype=np.float32) * self.effects.noise_sigma) + NOISE_ZERO_DN, 0, 255).astype(np.uint8)
-            for _ in range(NOISE_FIELDS)
-        ]
+    _make_noise_bank = SyntheticCamera._make_noise_bank
 
     # ------------------------------------------------------------------ truth
     def _marker_corners(self) -> dict[int, np.ndarray]:
