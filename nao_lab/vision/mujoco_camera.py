@@ -45,8 +45,7 @@ from nao_lab.vision.camera_model import PinholeCamera
 from nao_lab.vision.feet import SIDES, FeetConfig
 from nao_lab.vision.layout import MarkerLayout
 from nao_lab.vision.mujoco_scene import HIDDEN_GROUP, LAMPS, SHADOW_MAP_SIZE, SHELL_GROUP, foot_tag_geom, render_model_xml
-from nao_lab.vision.synthetic_camera import FootTruth, SyntheticCamera, SyntheticEffects, SyntheticGroundTruth
-from nao_lab.vision.tag36h11 import corners_in_tag_frame
+from nao_lab.vision.synthetic_camera import FootTagView, FootTruth, SyntheticCamera, SyntheticEffects, SyntheticGroundTruth
 from nao_lab.vision.webcam_effects import moved_transform, quantized_offset, subframe_weights
 from nao_lab.world import WorldState
 
@@ -356,28 +355,9 @@ class MujocoCamera(Camera):
         return hidden / OCCLUSION_GRID**2
 
     def _feet_truth(self, state: WorldState) -> dict[str, FootTruth]:
-        width, height = self.camera.image_size
-        position = self.camera.position_in_world_m
         feet_truth = {}
         for side in SIDES:
             foot = self.feet.foot(side)
-            transform_sole = np.asarray(state.transform_sole_to_world(side), dtype=np.float64)
-            transform_tag = transform_sole @ foot.transform_tag_to_sole
-            corners_world = corners_in_tag_frame(foot.size_m) @ transform_tag[:3, :3].T + transform_tag[:3, 3]
-            corners_px = self.camera.project(corners_world)
-            faces_camera = float(np.dot(transform_tag[:3, 2], position - transform_tag[:3, 3])) > 0
-            in_view = faces_camera and bool(np.all((corners_px >= 0) & (corners_px <= [width - 1, height - 1])))
-            feet_truth[side] = FootTruth(
-                side=side,
-                tag_id=foot.tag_id,
-                transform_sole_to_world=transform_sole,
-                x_m=float(transform_sole[0, 3]),
-                y_m=float(transform_sole[1, 3]),
-                yaw_rad=math.atan2(transform_sole[1, 0], transform_sole[0, 0]),
-                z_m=float(transform_sole[2, 3]),
-                tag_corners_px=corners_px,
-                in_view=in_view,
-                dropped=False,
-                occluded=in_view and self.tag_hidden_share(side) > 0.0,
-            )
+            view = FootTagView.of(self.camera, foot, state, side)
+            feet_truth[side] = view.truth(side, foot.tag_id, dropped=False, occluded=view.in_view and self.tag_hidden_share(side) > 0.0)
         return feet_truth

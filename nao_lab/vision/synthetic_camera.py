@@ -158,6 +158,48 @@ def _yaw_of(transform: np.ndarray) -> float:
     return math.atan2(transform[1, 0], transform[0, 0])
 
 
+@dataclass(frozen=True)
+class FootTagView:
+    """Where a foot's tag is, seen by a camera: the sole and tag poses in the world, the tag's
+    corners in the image, whether it faces the camera, and whether all of it is in the image."""
+
+    transform_sole_to_world: np.ndarray
+    transform_tag_to_world: np.ndarray
+    corners_px: np.ndarray
+    faces_camera: bool
+    in_view: bool
+
+    @classmethod
+    def of(cls, camera: PinholeCamera, foot: FootTag, state: WorldState, side: str) -> FootTagView:
+        """The view of ``side``'s tag in ``state`` (one definition for every camera that draws
+        the feet: the synthetic one and the rendered one)."""
+        width, height = camera.image_size
+        transform_sole = np.asarray(state.transform_sole_to_world(side), dtype=np.float64)
+        transform_tag = transform_sole @ foot.transform_tag_to_sole
+        corners_world = corners_in_tag_frame(foot.size_m) @ transform_tag[:3, :3].T + transform_tag[:3, 3]
+        corners_px = camera.project(corners_world)
+        faces_camera = float(np.dot(transform_tag[:3, 2], camera.position_in_world_m - transform_tag[:3, 3])) > 0
+        in_view = faces_camera and bool(np.all((corners_px >= 0) & (corners_px <= [width - 1, height - 1])))
+        return cls(transform_sole, transform_tag, corners_px, faces_camera, in_view)
+
+    def truth(self, side: str, tag_id: int, dropped: bool, occluded: bool) -> FootTruth:
+        """The frame's truth of this foot."""
+        transform_sole = self.transform_sole_to_world
+        return FootTruth(
+            side=side,
+            tag_id=tag_id,
+            transform_sole_to_world=transform_sole,
+            x_m=float(transform_sole[0, 3]),
+            y_m=float(transform_sole[1, 3]),
+            yaw_rad=_yaw_of(transform_sole),
+            z_m=float(transform_sole[2, 3]),
+            tag_corners_px=self.corners_px,
+            in_view=self.in_view,
+            dropped=dropped,
+            occluded=occluded,
+        )
+
+
 Box = tuple[int, int, int, int]
 
 
@@ -355,16 +397,15 @@ class SyntheticCamera(Camera):
         drawings: list[_FootDrawing] = []
         moving: list[tuple[FootTag, np.ndarray, np.ndarray, _FootDrawing]] = []  # (foot, sole now, sole before, drawing)
         feet_truth: dict[str, FootTruth] = {}
-        width, height = self.camera.image_size
-        camera_position = self.camera.position_in_world_m
         for side in SIDES:
             foot = self.feet.foot(side)
-            transform_sole = np.asarray(state.transform_sole_to_world(side), dtype=np.float64)
-            transform_tag = transform_sole @ foot.transform_tag_to_sole
-            corners_world = corners_in_tag_frame(foot.size_m) @ transform_tag[:3, :3].T + transform_tag[:3, 3]
-            corners_px = self.camera.project(corners_world)
-            faces_camera = float(np.dot(transform_tag[:3, 2], camera_position - transform_tag[:3, 3])) > 0
-            in_view = faces_camera and bool(np.all((corners_px >= 0) & (corners_px <= [width - 1, height - 1])))
+            view = FootTagView.of(self.camera, foot, state, side)
+            transform_sole, transform_tag, corners_px, faces_camera = (
+                view.transform_sole_to_world,
+                view.transform_tag_to_world,
+                view.corners_px,
+                view.faces_camera,
+            )
             dropped = bool(rng.random() < effects.dropout_probability)
             occluded = bool(rng.random() < effects.occlusion_probability)
             if not dropped and faces_camera:
@@ -373,19 +414,7 @@ class SyntheticCamera(Camera):
                     drawings.append(drawing)
                     if before is not None:
                         moving.append((foot, transform_sole, np.asarray(before.transform_sole_to_world(side), dtype=np.float64), drawing))
-            feet_truth[side] = FootTruth(
-                side=side,
-                tag_id=foot.tag_id,
-                transform_sole_to_world=transform_sole,
-                x_m=float(transform_sole[0, 3]),
-                y_m=float(transform_sole[1, 3]),
-                yaw_rad=_yaw_of(transform_sole),
-                z_m=float(transform_sole[2, 3]),
-                tag_corners_px=corners_px,
-                in_view=in_view,
-                dropped=dropped,
-                occluded=occluded and not dropped and faces_camera,
-            )
+            feet_truth[side] = view.truth(side, foot.tag_id, dropped, occluded and not dropped and faces_camera)
         timed = self._subframe_drawings(moving, interval_s) if moving else None
         gain, noise = self._exposure(index)
         if full_frame:
