@@ -6,7 +6,7 @@ Renders a brisk scripted walk along the whole path with the default synthetic ca
 that differ only in ROI tracking, in alternating order and sharing the same detectors
 (:func:`nao_lab.trial.bench.compare_foot_tracking`, also behind `nao-lab bench`):
 
-* full: pupil-apriltags on the whole frame (quad_decimate 2, 2 threads) + pose, every frame;
+* full: pupil-apriltags on the whole frame (quad_decimate 2, one thread) + pose, every frame;
 * roi:  the ROI-tracked pipeline (crops around the predicted feet at quad_decimate 1, full-frame
   fallback with the same full-frame detector).
 
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"  {'pipeline':<34}{'median ms':>10}{'p95 ms':>9}{'pos RMS mm':>12}{'pos max mm':>12}{'yaw RMS deg':>13}{'missed':>8}")
         for label, key in (
-            ("full frame (dec 2, 2 threads)", "full"),
+            ("full frame (dec 2)", "full"),
             ("ROI-tracked (same detectors)", "roi"),
             ("ROI-tracked, floor homography only", "floor_homography"),
         ):

@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     print("ranges: " + ", ".join(f"{k} {a:g}..{b:g}" for k, (a, b) in SETUP_RANGES.items()))
     rows = []
-    with TagDetector(quad_decimate=2.0, nthreads=2) as detector:
+    with TagDetector(quad_decimate=2.0) as detector:
         for scene in range(args.scenes):
             camera, layout, feet, state = random_setup(np.random.default_rng([args.seed, scene]))
             synthetic = SyntheticCamera(StaticWorld(state), camera=camera, layout=layout, feet=feet, seed=scene)

@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"the annotated image would overwrite the camera's image {args.image}: name another with --annotated FILE")
     layout = load_layout(args.layout) if args.layout else default_layout()
     intrinsics = load_intrinsics(args.intrinsics) if args.intrinsics else None
-    with TagDetector(quad_decimate=2.0, nthreads=2) as detector:
+    with TagDetector(quad_decimate=2.0) as detector:
         if args.image:
             image = _read_image(args.image)
             per_frame = [detector.detect(image)]

@@ -125,7 +125,7 @@ def compare_foot_tracking(frames: int = 40, seed: int = 1, calibration=None, fps
 
     The default synthetic camera films :data:`VISION_WALK`. Each frame goes to both trackers, in
     alternating order (so that cache and clock-frequency effects hit both alike); they share the
-    same two detectors (quad_decimate 2 with 2 threads for full frames, 1 with 1 thread for
+    same two detectors (quad_decimate 2 for full frames, 1 for
     crops, the trial's settings), so they differ only in ROI tracking. Each is timed per frame
     (detect + pose, BGR frame in; rendering is not timed) and scored against the ground truth on
     flat, visible (stance) feet. A third, untimed tracker with the floor homography only (no
@@ -152,7 +152,7 @@ def compare_foot_tracking(frames: int = 40, seed: int = 1, calibration=None, fps
     clock, camera = _filmed_walk(seed)
     scores = {"full": _TrackingScore(), "roi": _TrackingScore(), "floor": _TrackingScore()}
     searches = {"roi": 0, "full": 0, "none": 0}
-    with camera, TagDetector(quad_decimate=2.0, nthreads=2) as full_detector, TagDetector(quad_decimate=1.0, nthreads=1) as roi_detector:
+    with camera, TagDetector(quad_decimate=2.0) as full_detector, TagDetector(quad_decimate=1.0) as roi_detector:
         frame = camera.read()
         if calibration is None:
             calibration = calibrate_floor(full_detector.detect(frame.image), camera.layout, frame.image_size, camera.camera.intrinsics)

@@ -16,7 +16,15 @@ corners in its own pixel convention. This wrapper
   a flat border adds area without adding clusters;
 * tears the C detector down in the right order: pupil-apriltags' own ``__del__`` frees the tag
   family before the detector, whose destructor then writes into the freed family (a
-  use-after-free that valgrind shows and that corrupts the heap, crashing Python at exit).
+  use-after-free that valgrind shows and that corrupts the heap, crashing Python at exit);
+* runs libapriltag on the calling thread alone. Its worker pool (``nthreads`` > 1) is created
+  inside the first ``detect`` and handed tasks at once; a worker thread that starts late can
+  take a task while the caller is still adding them (the task array is reallocated under it)
+  or be counted as finished in the first run, and then calls a freed task: a segmentation
+  fault in ``worker_thread``, about once in 10 000 pool starts when idle and more often on a
+  busy machine, so once in a few hundred trials. A full 1080p frame takes 33 ms on one thread
+  against 19 ms on two, but a trial searches the whole frame only once a second (the feet are
+  searched in their crops), and a default trial's frame-to-command times are unchanged.
 """
 
 from __future__ import annotations
@@ -124,14 +132,7 @@ def _destroy_pupil_detector(raw: Any) -> None:
     raw.tag_families = {}
 
 
-def _libapriltag_tasks(height_decimated: int, nthreads: int) -> int:
-    """Number of cluster tasks libapriltag splits an image of that height into."""
-    size = height_decimated - 1
-    chunk = 1 + size // max(nthreads, 1)
-    return size // chunk + 1
-
-
-def pad_for_libapriltag(gray: np.ndarray, quad_decimate: float, nthreads: int) -> np.ndarray:
+def pad_for_libapriltag(gray: np.ndarray, quad_decimate: float) -> np.ndarray:
     """``gray``, padded at the bottom and right with its mean if libapriltag would overrun its heap.
 
     Coordinates of the original pixels are unchanged.
@@ -139,7 +140,7 @@ def pad_for_libapriltag(gray: np.ndarray, quad_decimate: float, nthreads: int) -
     height, width = gray.shape
     for _ in range(8):
         height_d, width_d = int(height / quad_decimate), int(width / quad_decimate)
-        table = 0.2 * width_d * height_d / _libapriltag_tasks(max(height_d, 2), nthreads)
+        table = 0.2 * width_d * height_d  # one cluster task on one thread
         if table >= MIN_CLUSTER_TABLE:
             break
         # Grow both sides by the factor still missing (at least 16 px).
@@ -159,7 +160,6 @@ class TagDetector:
     Args:
         quad_decimate: Decimation of the quad search (2 halves the resolution; corners are
             still refined at full resolution).
-        nthreads: Worker threads of libapriltag.
         refine_edges: Refine the edges on the full-resolution image (3-5x more accurate, no
             slower).
         decode_sharpening: libapriltag's sharpening of the decoded image.
@@ -170,7 +170,6 @@ class TagDetector:
     def __init__(
         self,
         quad_decimate: float = 2.0,
-        nthreads: int = 1,
         refine_edges: bool = True,
         decode_sharpening: float = 0.25,
         max_hamming: int = 0,
@@ -178,19 +177,16 @@ class TagDetector:
     ):
         if quad_decimate < 1.0:
             raise ValueError(f"quad_decimate must be >= 1, got {quad_decimate}")
-        if nthreads < 1:
-            raise ValueError(f"nthreads must be >= 1, got {nthreads}")
         try:
             import pupil_apriltags
         except ImportError as error:  # pragma: no cover - a required dependency
             raise MissingDependencyError("pupil_apriltags", "pip install pupil-apriltags") from error
         self.quad_decimate = float(quad_decimate)
-        self.nthreads = int(nthreads)
         self.max_hamming = int(max_hamming)
         self.min_decision_margin = float(min_decision_margin)
         self._detector = pupil_apriltags.Detector(
             families="tag36h11",
-            nthreads=int(nthreads),
+            nthreads=1,  # never more: libapriltag's worker pool can crash as it starts (module docstring)
             quad_decimate=float(quad_decimate),
             refine_edges=int(bool(refine_edges)),
             decode_sharpening=float(decode_sharpening),
@@ -238,7 +234,7 @@ class TagDetector:
             x0, y0, x1, y1 = check_roi(roi, (int(image.shape[1]), int(image.shape[0])))
             image = image[y0:y1, x0:x1]
             offset = np.array([x0, y0], dtype=np.float64)
-        gray = pad_for_libapriltag(as_gray_image(image), self.quad_decimate, self.nthreads)
+        gray = pad_for_libapriltag(as_gray_image(image), self.quad_decimate)
         wanted = None if tag_ids is None else set(int(i) for i in tag_ids)
         detections = []
         for raw in self._detector.detect(gray):

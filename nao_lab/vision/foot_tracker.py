@@ -124,7 +124,7 @@ class FootTracker:
         method: "plane" (tag corners on the tag's own plane; needs a calibration with pose)
             or "floor" (floor homography, no height correction).
         roi: ROI tracking settings.
-        full_detector: Detector for full frames (default: quad_decimate 2, 2 threads).
+        full_detector: Detector for full frames (default: quad_decimate 2).
         roi_detector: Detector for crops (default: quad_decimate 1, 1 thread; crops are
             small, and full resolution keeps small tags detectable; with the default, tags of
             at least COARSE_ROI_MIN_EDGE_PX are searched at quad_decimate 2).
@@ -156,12 +156,12 @@ class FootTracker:
         self.roi = roi if roi is not None else RoiTracking()
         self._owned: list[TagDetector] = []
         if full_detector is None:
-            full_detector = TagDetector(quad_decimate=2.0, nthreads=2)
+            full_detector = TagDetector(quad_decimate=2.0)
             self._owned.append(full_detector)
         self.coarse_roi_detector: TagDetector | None = None
         if roi_detector is None:
-            roi_detector = TagDetector(quad_decimate=1.0, nthreads=1)
-            self.coarse_roi_detector = TagDetector(quad_decimate=2.0, nthreads=1)
+            roi_detector = TagDetector(quad_decimate=1.0)
+            self.coarse_roi_detector = TagDetector(quad_decimate=2.0)
             self._owned += [roi_detector, self.coarse_roi_detector]
         self.full_detector = full_detector
         self.roi_detector = roi_detector

@@ -639,7 +639,7 @@ def _worker(
         camera = _open_worker_camera(spec)
         tracker = trial_tracker(spec.calibration, spec.feet, spec.method)
         if spec.camera_check_hz > 0:
-            check_detector = TagDetector(quad_decimate=2.0, nthreads=1)  # the encoder's own: detectors are not shared between threads
+            check_detector = TagDetector(quad_decimate=2.0)  # the encoder's own: detectors are not shared between threads
             encoder.check = trial_camera_check(
                 spec.calibration, spec.layout, check_detector, spec.camera_check_hz, spec.camera_moved_warn_px, spec.camera_recalibrate_mm
             )

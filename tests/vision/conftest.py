@@ -19,7 +19,7 @@ RIGHT_SOLE = (0.36, -0.05, -0.05)
 @pytest.fixture(scope="session")
 def detector() -> TagDetector:
     """A full-frame detector shared by the tests."""
-    with TagDetector(quad_decimate=2.0, nthreads=2) as shared:
+    with TagDetector(quad_decimate=2.0) as shared:
         yield shared
 
 

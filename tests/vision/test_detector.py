@@ -97,7 +97,7 @@ def test_many_detectors_tear_down_cleanly() -> None:
         "from nao_lab.vision.tag36h11 import tag_image\n"
         "image = np.pad(tag_image(3, 6), 30, constant_values=255)\n"
         "for i in range(40):\n"
-        "    d = TagDetector(nthreads=1 + i % 2)\n"
+        "    d = TagDetector(quad_decimate=1.0 + i % 2)\n"
         "    assert [t.tag_id for t in d.detect(image)] == [3]\n"
         "    if i % 2: d.close()\n"
         "kept = [TagDetector() for _ in range(5)]\n"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -154,3 +155,19 @@ def test_estimated_focal_length_corrects_most_of_the_parallax(walk_frames: list[
         floor_errors, _, _ = _errors(tracker, walk_frames[:8])
     # Lens distortion is ignored, so a few mm remain, against tens of mm of parallax.
     assert rms(estimated_errors) < 0.004 and rms(floor_errors) > 0.010
+
+
+def _native_threads() -> set[str]:
+    return set(os.listdir("/proc/self/task"))
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux's /proc")
+def test_tracking_starts_no_native_worker_threads(walk_frames: list[Frame]) -> None:
+    # libapriltag's worker pool can call a freed task while its threads start (a segfault once
+    # in a few hundred trials): every detector runs on the calling thread alone.
+    before = _native_threads()
+    with FootTracker(default_calibration(), default_feet(), roi=RoiTracking(enabled=False)) as tracker:
+        observations = [tracker.update(frame) for frame in walk_frames[:3]]
+        during = _native_threads()
+    assert all(observation[side].detected for observation in observations for side in ("left", "right"))
+    assert during - before == set()
