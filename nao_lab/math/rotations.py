@@ -82,32 +82,32 @@ def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
 
     Shepperd's method: it picks the largest of the four squared components first, so the result
     stays accurate near 180 degree rotations where the trace-only formula loses precision.
+    In plain floats: the log converts a dozen rotations each tick, and numpy's per-element
+    indexing costs more than the arithmetic.
     """
-    r = np.asarray(rotation, dtype=float).reshape(3, 3)
-    trace = r[0, 0] + r[1, 1] + r[2, 2]
-    candidates = (trace, r[0, 0], r[1, 1], r[2, 2])
-    largest = int(np.argmax(candidates))
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation, dtype=float).reshape(3, 3).tolist()
+    trace = r00 + r11 + r22
+    candidates = (trace, r00, r11, r22)
+    largest = candidates.index(max(candidates))
     if largest == 0:
         w = 0.5 * math.sqrt(max(0.0, 1.0 + trace))
         f = 0.25 / w
-        x, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 2] - r[2, 0]) * f, (r[1, 0] - r[0, 1]) * f
+        x, y, z = (r21 - r12) * f, (r02 - r20) * f, (r10 - r01) * f
     elif largest == 1:
-        x = 0.5 * math.sqrt(max(0.0, 1.0 + r[0, 0] - r[1, 1] - r[2, 2]))
+        x = 0.5 * math.sqrt(max(0.0, 1.0 + r00 - r11 - r22))
         f = 0.25 / x
-        w, y, z = (r[2, 1] - r[1, 2]) * f, (r[0, 1] + r[1, 0]) * f, (r[0, 2] + r[2, 0]) * f
+        w, y, z = (r21 - r12) * f, (r01 + r10) * f, (r02 + r20) * f
     elif largest == 2:
-        y = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] + r[1, 1] - r[2, 2]))
+        y = 0.5 * math.sqrt(max(0.0, 1.0 - r00 + r11 - r22))
         f = 0.25 / y
-        w, x, z = (r[0, 2] - r[2, 0]) * f, (r[0, 1] + r[1, 0]) * f, (r[1, 2] + r[2, 1]) * f
+        w, x, z = (r02 - r20) * f, (r01 + r10) * f, (r12 + r21) * f
     else:
-        z = 0.5 * math.sqrt(max(0.0, 1.0 - r[0, 0] - r[1, 1] + r[2, 2]))
+        z = 0.5 * math.sqrt(max(0.0, 1.0 - r00 - r11 + r22))
         f = 0.25 / z
-        w, x, y = (r[1, 0] - r[0, 1]) * f, (r[0, 2] + r[2, 0]) * f, (r[1, 2] + r[2, 1]) * f
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
-    if q[3] < 0.0:
-        q = -q  # q and -q are the same rotation; w >= 0 makes the output unique
-    return q
+        w, x, y = (r10 - r01) * f, (r02 + r20) * f, (r12 + r21) * f
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    sign = -1.0 if w < 0.0 else 1.0  # q and -q are the same rotation; w >= 0 makes the output unique
+    return np.array([x, y, z, w]) * (sign / norm)
 
 
 def rotation_from_quaternion(quaternion: np.ndarray) -> np.ndarray:

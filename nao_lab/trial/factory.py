@@ -39,6 +39,7 @@ from nao_lab.vision.calibration import (
     load_calibration,
 )
 from nao_lab.vision.camera_check import CameraMovedWatch
+from nao_lab.vision.detector import TagDetector
 from nao_lab.vision.feet import default_feet, load_feet
 from nao_lab.vision.layout import load_layout
 from nao_lab.vision.mujoco_camera import RENDERED
@@ -489,7 +490,9 @@ def _build_vision(
         camera = open_camera(source, fps=trial.camera_fps, folder_stamps=folder_stamps)  # stamped by the loop's capture instants
         fps = float(getattr(camera, "fps", trial.camera_fps))
     tracker = trial_tracker(calibration, feet, method)
-    check = trial_camera_check(calibration, layout, tracker.full_detector, check_hz, warn_px, recalibrate_mm) if check_hz > 0 else None
+    check = None
+    if check_hz > 0:  # a detector of its own: the check runs beside the next frames where it can
+        check = trial_camera_check(calibration, layout, TagDetector(quad_decimate=2.0), check_hz, warn_px, recalibrate_mm)
     return InlineVision(camera, tracker, trial.jpeg_quality, trial.image_log_rate_hz, fps, preview_rate_hz, video_path, check)
 
 

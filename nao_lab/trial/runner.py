@@ -1071,11 +1071,15 @@ class TrialRunner:
         if sensors is not None:
             self._record(schemas.BODY_SENSORS_TOPIC, joint_state.stamp_ns, sensors)
         if truth is not None:
-            self._record("/tf", truth.stamp_ns, schemas.world_transforms(truth))
-            self._record("/sim/ground_truth", truth.stamp_ns, schemas.ground_truth(truth))
+            # At the reading's instant, with the truth's own stamp inside: a world on another
+            # clock (the emulator's) can stamp a tick's truth before the tick's reading, and in
+            # log-time order it would then fall among the start's truths, a tick short.
+            log_ns = joint_state.stamp_ns
+            self._record("/tf", log_ns, schemas.world_transforms(truth))
+            self._record("/sim/ground_truth", log_ns, schemas.ground_truth(truth))
             self._record(
                 schemas.FOOTPRINTS_TOPIC,
-                truth.stamp_ns,
+                log_ns,
                 schemas.poses_in_frame("world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]),
             )
 

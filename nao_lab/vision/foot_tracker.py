@@ -180,6 +180,11 @@ class FootTracker:
         self._lost_since: dict[str, int] = {side: 0 for side in SIDES}
         self._frame = -1
 
+    @property
+    def detectors(self) -> tuple[TagDetector, ...]:
+        """The detectors this tracker searches with (none may be used by another thread meanwhile)."""
+        return tuple(d for d in (self.full_detector, self.roi_detector, self.coarse_roi_detector) if d is not None)
+
     def close(self) -> None:
         """Free the detectors this tracker created."""
         for detector in self._owned:

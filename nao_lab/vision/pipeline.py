@@ -265,6 +265,11 @@ def trial_camera_check(
     return CameraCheck(calibration, layout, rate_hz, detector, suspect_px=warn_px, recalibrate_mm=recalibrate_mm)
 
 
+#: A camera check made aside (in simulated time) joins the batch of the frame this many frames
+#: after the one it measured: ~0.17 s at 30 fps, well inside the 2 s a knock must be caught in.
+CHECK_FRAMES_LATER = 5
+
+
 class InlineVision(VisionPipeline):
     """Camera and tracker in the caller's thread; always driven.
 
@@ -283,6 +288,12 @@ class InlineVision(VisionPipeline):
         preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
         video_path: Write every frame to this video file too (None: none).
         camera_check: Re-detects the floor markers now and then, after a frame's feet (None: never).
+            With a detector of its own (not the tracker's) and a rendering camera, a check runs
+            in a thread of its own beside the next frames (a whole-frame search takes ~45 ms,
+            three frames' work of the loop in simulated time), and its result joins the batch
+            of the frame :data:`CHECK_FRAMES_LATER` frames on, whatever the machine's speed:
+            a simulated trial stays reproducible. A detector of its own is closed with the
+            pipeline.
 
     Raises:
         CameraError: The video cannot be written.
@@ -314,6 +325,9 @@ class InlineVision(VisionPipeline):
         self._prepared: concurrent.futures.Future | None = None
         self._encoding: list[tuple[str, int, concurrent.futures.Future]] = []
         self._video = VideoRecorder(video_path, self.fps, camera.image_size) if video_path else None
+        checks_aside = self._helper is not None and camera_check is not None and camera_check.detector not in tracker.detectors
+        self._checker = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="nao-lab-check") if checks_aside else None
+        self._check: tuple[int, concurrent.futures.Future] | None = None  # (the frame it joins, the check)
 
     def survey(self, state: Any = None) -> TagSurvey:
         if self.renders_world:
@@ -348,11 +362,7 @@ class InlineVision(VisionPipeline):
         self._index += 1
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
-        if self.camera_check is not None and self.camera_check.due(frame.stamp_ns):
-            drift = self.camera_check.measure(frame.image, frame.stamp_ns)
-            self._batch.drifts.append(drift)
-            if drift.recalibration is not None:  # recalibrate_live: the next frame's feet through the new pose
-                self.tracker.calibration = drift.recalibration
+        self._camera_check(frame)
         for kind in self._images.due(frame.stamp_ns):
             if self._helper is not None:  # the frame is never drawn on again: encode it on the other core
                 self._encoding.append((kind, frame.stamp_ns, self._helper.submit(_Encoding.encode, kind, frame.image, self.jpeg_quality)))
@@ -364,6 +374,25 @@ class InlineVision(VisionPipeline):
             else:
                 self._video.write(frame.stamp_ns, frame.image)
         return True
+
+    def _camera_check(self, frame: Frame) -> None:
+        """Check the camera on ``frame`` if due; a check aside joins the batch its frames later."""
+        if self._check is not None:
+            if frame.index < self._check[0]:
+                return  # one check at a time, and none is due while one is out
+            self._add_drift(self._check[1].result())
+            self._check = None
+        if self.camera_check is None or not self.camera_check.due(frame.stamp_ns):
+            return
+        if self._checker is None:
+            self._add_drift(self.camera_check.measure(frame.image, frame.stamp_ns))
+        else:  # the frame is never drawn on again
+            self._check = (frame.index + CHECK_FRAMES_LATER, self._checker.submit(self.camera_check.measure, frame.image, frame.stamp_ns))
+
+    def _add_drift(self, drift: CameraDrift) -> None:
+        self._batch.drifts.append(drift)
+        if drift.recalibration is not None:  # recalibrate_live: the next frame's feet through the new pose
+            self.tracker.calibration = drift.recalibration
 
     def _add_image(self, kind: str, stamp_ns: int, jpeg: bytes | None) -> None:
         if jpeg is not None:
@@ -381,11 +410,18 @@ class InlineVision(VisionPipeline):
 
     def wait_idle(self) -> VisionBatch:
         self._collect_images(wait=True)
+        if self._check is not None:
+            self._add_drift(self._check[1].result())
+            self._check = None
         return self.poll()
 
     def close(self) -> None:
         if self._helper is not None:
             self._helper.shutdown(wait=True)
+        if self._checker is not None:
+            self._checker.shutdown(wait=True)
+        if self.camera_check is not None and self.camera_check.detector not in self.tracker.detectors:
+            self.camera_check.detector.close()  # the check's own
         if self._video is not None:
             self._video.close()
         self.camera.close()

@@ -111,6 +111,23 @@ def test_a_camera_knocked_by_5_mm_stops_the_trial_within_2_s_standing(tmp_path, 
     assert [level for _, level, _ in _check_events(path)] == [_level("INFO"), _level("WARNING")]  # the first check; the warning before the stop
 
 
+def test_in_simulated_time_checks_run_aside_and_land_at_a_fixed_frame_whatever_the_machine(tmp_path):
+    # A check runs in a thread of its own beside the next frames; its result joins the batch a
+    # fixed number of frames later, so a simulated trial gives the same checks, at the same
+    # instants, each time.
+    for i in range(2):
+        (tmp_path / str(i)).mkdir()
+    runs = [_run(tmp_path / str(i), 4.0, knock_m=0.003) for i in range(2)]
+    for _, _, parts, _ in runs:
+        assert parts.vision._checker is not None
+        assert parts.vision.camera_check.detector not in parts.vision.tracker.detectors
+    # each run's clock starts at its own instant: the checks' times from the knock on
+    first, second = ([(stamp - knocked_ns, level, text) for stamp, level, text in _check_events(path)] for _, path, _, knocked_ns in runs)
+    assert len(first) >= 2 and first == second  # the first check and the warning
+    drifts = [result.metrics["camera_check"] for result, _, _, _ in runs]
+    assert drifts[0] == drifts[1] and drifts[0]["warnings"] == 1
+
+
 def test_a_smaller_drift_warns_once_and_the_trial_completes(tmp_path):
     result, path, parts, knocked_ns = _run(tmp_path, 5.0, knock_m=0.003)
     assert result.abort is None and result.stop.standing
