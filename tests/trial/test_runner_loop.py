@@ -12,6 +12,7 @@ from nao_lab.config import load_config
 from nao_lab.trial.factory import build_trial
 
 
+@pytest.mark.slow
 def test_an_overrun_tick_counts_in_the_lateness_figures():
     stalled: list[float] = []
 
@@ -119,6 +120,7 @@ class _SlowVision:
         return self.vision.capture(stamp_ns, state) if self.frames_captured % 3 == 1 else False
 
 
+@pytest.mark.slow
 def test_a_trial_that_processes_too_few_frames_warns_and_says_it_ran_degraded(tmp_path):
     from nao_lab.log.reader import read_log
     from nao_lab.log.recorder import Recorder

@@ -35,6 +35,7 @@ def _check_rows(rows):
         assert row["success"] == (not row["aborted"])
 
 
+@pytest.mark.slow
 def test_a_sweep_on_the_process_pool_writes_one_row_per_trial(tmp_path, capsys):
     assert main(["sweep", *PARAMS, "--duration", str(DURATION_S), "--workers", "2", "--output", str(tmp_path), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -66,6 +67,7 @@ def test_a_worker_that_dies_loses_no_other_row_and_its_trial_says_so():
     assert all(r["success"] for r in rows if r["index"] != 1)
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_dask_cluster_returns_the_same_rows():
     distributed = pytest.importorskip("distributed")
     combos = grid([parse_parameter("controller.servo_lead_s=0,0.03"), parse_parameter("trial.seed=0..1")])

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from nao_lab.log.reader import read_log
 from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
 from tests.conftest import stop_events
@@ -34,6 +36,7 @@ def _wait_for_log(tmp_path: Path, process: subprocess.Popen, timeout_s: float = 
     raise AssertionError("the trial did not start logging")
 
 
+@pytest.mark.slow
 def test_sigkill_mid_trial_keeps_all_but_the_last_second(tmp_path):
     process = _start_trial(tmp_path)
     try:
@@ -51,6 +54,7 @@ def test_sigkill_mid_trial_keeps_all_but_the_last_second(tmp_path):
     assert killed_ns - max(stamps) <= 1_000_000_000, f"lost {(killed_ns - max(stamps)) / 1e9:.2f} s"
 
 
+@pytest.mark.slow
 def test_sigterm_makes_a_safe_stop_and_a_complete_log(tmp_path):
     process = _start_trial(tmp_path)
     try:

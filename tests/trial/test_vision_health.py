@@ -179,6 +179,7 @@ def test_a_trial_whose_vision_gets_half_the_cpu_completes_degraded_and_says_so(t
     assert "completed degraded (frames" in err.strip().splitlines()[-1]  # and the ending
 
 
+@pytest.mark.slow
 def test_a_trial_whose_vision_is_starved_stops_with_vision_starved_and_the_robot_stands():
     parts = build_trial(load_config(), duration_s=10.0)
     with parts.robot, parts.vision:

@@ -126,6 +126,7 @@ def test_run_trial_refuses_a_frame_rate_that_is_not_positive(tmp_path, capsys):
     assert code == 2 and "--fps must be a positive frame rate" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_track_stamps_frame_numbers_at_its_fps(lab, tmp_path, capsys):
     numbered = _linked(tmp_path / "numbered", [f"{k:04d}.png" for k in range(3)], sorted(lab["images"].iterdir())[:3])
     output = tmp_path / "track.csv"
@@ -143,6 +144,7 @@ def _linked(folder: Path, names: list[str], frames: list[Path]) -> Path:
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("naming", ["frame numbers at 30 fps", "epoch stamps at 15 fps"])
 def test_a_trial_on_a_folder_plays_it_over_its_duration(lab, tmp_path, capsys, naming):
     """3 s of the lab's walk: every frame is processed, and the recording ends the trial at 3 s
