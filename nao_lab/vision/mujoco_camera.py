@@ -45,7 +45,8 @@ from nao_lab.vision.camera_model import PinholeCamera
 from nao_lab.vision.feet import SIDES, FeetConfig
 from nao_lab.vision.layout import MarkerLayout
 from nao_lab.vision.mujoco_scene import HIDDEN_GROUP, LAMPS, SHADOW_MAP_SIZE, SHELL_GROUP, foot_tag_geom, render_model_xml
-from nao_lab.vision.synthetic_camera import FootTagView, FootTruth, SyntheticCamera, SyntheticEffects, SyntheticGroundTruth
+from nao_lab.vision.sensor_exposure import SensorExposure, expose
+from nao_lab.vision.synthetic_camera import FootTagView, FootTruth, SyntheticEffects, SyntheticGroundTruth
 from nao_lab.vision.webcam_effects import moved_transform, quantized_offset, subframe_weights
 from nao_lab.world import WorldState
 
@@ -200,7 +201,7 @@ class MujocoCamera(Camera):
         self._option.geomgroup[SHELL_GROUP] = int(show_body)
         self._shown_groups = np.array(self._option.geomgroup, dtype=np.uint8)
         self._tag_geoms = {side: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, foot_tag_geom(side)) for side in SIDES}
-        self._noise_bank = self._make_noise_bank()
+        self._exposure = SensorExposure(self.effects, self.seed, camera.image_size)  # the synthetic camera's model and streams
         self.settings = RenderSettings(
             gl_backend or os.environ.get("MUJOCO_GL", ""), camera.image_size, self._render_size, self._focal_px, mujoco.__version__, show_body
         )
@@ -280,8 +281,8 @@ class MujocoCamera(Camera):
         image = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
         if effects.blur_sigma_px > 0:
             cv2.GaussianBlur(image, (0, 0), effects.blur_sigma_px, dst=image)
-        gain, noise = self._exposure(index)
-        image = SyntheticCamera._expose(image, gain, noise)
+        gain, noise = self._exposure.of_frame(index)
+        image = expose(image, gain, noise)
         if webcam.mjpeg is not None:
             image = webcam.mjpeg.round_trip(image)
         if webcam.needs_motion:
@@ -312,14 +313,6 @@ class MujocoCamera(Camera):
             self._configuration(float(dt_s))
             total += self._draw().astype(np.float32) * weights[:, k, None, None]
         return np.clip(np.rint(total), 0, 255).astype(np.uint8)
-
-    def _exposure(self, index: int) -> tuple[float, np.ndarray | None]:
-        """Gain and noise of frame ``index`` (the synthetic camera's model and streams)."""
-        return SyntheticCamera._exposure(self, index)  # type: ignore[arg-type]
-
-    _exposure_gain = SyntheticCamera._exposure_gain
-    _noise_window = SyntheticCamera._noise_window
-    _make_noise_bank = SyntheticCamera._make_noise_bank
 
     # ------------------------------------------------------------------ truth
     def _marker_corners(self) -> dict[int, np.ndarray]:

@@ -31,6 +31,7 @@ from nao_lab.vision.camera_model import PinholeCamera, default_camera
 from nao_lab.vision.feet import SIDES, FeetConfig, FootTag, default_feet
 from nao_lab.vision.layout import MarkerLayout, default_layout
 from nao_lab.vision.render import PatchRenderer, PlanarPatch, RayTable, floor_texture, render_floor, tag_patch
+from nao_lab.vision.sensor_exposure import SensorExposure, expose
 from nao_lab.vision.tag36h11 import corners_in_tag_frame
 from nao_lab.vision.webcam_effects import (
     MAX_SUBFRAME_SAMPLES,
@@ -48,14 +49,6 @@ from nao_lab.world import WorldState, WorldStateProvider
 #: (bounding box of the V6 sole outline: x -0.0547..0.1001, y -0.0388..0.0517; right = mirror).
 FOOT_PLATE_CENTER_LEFT_M = (0.0227, 0.0065)
 FOOT_PLATE_SIZE_M = (0.155, 0.090)
-#: Pre-drawn sensor-noise fields and the margin by which their windows shift from frame to frame.
-NOISE_FIELDS = 2
-NOISE_MARGIN_PX = 64
-#: Zero of the stored noise fields [DN]: they are uint8 so that gain and noise take one
-#: ``cv2.addWeighted`` pass; noise beyond +/-127 DN (sigma above ~40 DN) is clipped.
-NOISE_ZERO_DN = 128
-#: Random stream of the exposure (gain and noise), apart from the scene's effects.
-EXPOSURE_STREAM = 1
 #: Samples per pixel along each axis of a foot tag, drawn every frame (the still floor
 #: markers keep the default 4): 3 anti-aliases the edges as well for the detector's corner fit.
 FOOT_TAG_SUPERSAMPLING = 3
@@ -302,7 +295,7 @@ class SyntheticCamera(Camera):
         self._motion_from: WorldState | None = None
         self._delivered: tuple[np.ndarray, SyntheticGroundTruth] | None = None
         self._build_background()
-        self._noise_bank = self._make_noise_bank()
+        self._exposure = SensorExposure(self.effects, self.seed, self.camera.image_size)
 
     def _build_background(self) -> None:
         """Draw (and blur) the floor, its markers and the extra patches as ``self.camera`` sees them."""
@@ -341,17 +334,6 @@ class SyntheticCamera(Camera):
         self.camera = PinholeCamera(nominal.intrinsics, moved_transform(nominal.transform_camera_to_world, *offset), name=nominal.name)
         self._build_background()
         self._prepared = None
-
-    def _make_noise_bank(self) -> list[np.ndarray]:
-        if self.effects.noise_sigma <= 0:
-            return []
-        width, height = self.camera.image_size
-        rng = np.random.default_rng([self.seed, 0x6E6F697365])
-        shape = (height + NOISE_MARGIN_PX, width + NOISE_MARGIN_PX, 3)
-        return [
-            np.clip(np.round(rng.standard_normal(shape, dtype=np.float32) * self.effects.noise_sigma) + NOISE_ZERO_DN, 0, 255).astype(np.uint8)
-            for _ in range(NOISE_FIELDS)
-        ]
 
     def _blur_reach(self) -> int:
         """How far the blur effects carry a pixel's value [px] (0: no blur)."""
@@ -416,7 +398,7 @@ class SyntheticCamera(Camera):
                         moving.append((foot, transform_sole, np.asarray(before.transform_sole_to_world(side), dtype=np.float64), drawing))
             feet_truth[side] = view.truth(side, foot.tag_id, dropped, occluded and not dropped and faces_camera)
         timed = self._subframe_drawings(moving, interval_s) if moving else None
-        gain, noise = self._exposure(index)
+        gain, noise = self._exposure.of_frame(index)
         if full_frame:
             image = self._draw_whole_frame(drawings, gain, noise, timed)
         else:
@@ -564,59 +546,20 @@ class SyntheticCamera(Camera):
             kernel = np.full((1, length), 1.0 / length, dtype=np.float32)
             cv2.filter2D(image, -1, kernel, dst=image)
 
-    def _exposure(self, index: int) -> tuple[float, np.ndarray | None]:
-        """Gain and noise of frame ``index``, from a random stream of their own: they do not
-        depend on the scene, so the exposed background of a frame can be made ahead of it."""
-        rng = np.random.default_rng([self.seed, index, EXPOSURE_STREAM])
-        return self._exposure_gain(index, rng), self._noise_window(rng)
-
     def prepare(self, index: int) -> None:
         """Expose the background of frame ``index`` now, ahead of :meth:`render` (a live
         pipeline does it while it waits for the frame's capture: the capture then costs only
         the feet). The frame's pixels are the same either way."""
         self._place_camera(index)
-        gain, noise = self._exposure(index)
-        self._prepared = (index, self._expose(self._blurred_base, gain, noise))
-
-    def _exposure_gain(self, index: int, rng: np.random.Generator) -> float:
-        """Gain of frame ``index``: a slow auto-exposure drift plus a small frame-to-frame flicker."""
-        effects = self.effects
-        gain = 1.0
-        if effects.exposure_jitter > 0:
-            phase = 2 * math.pi * index / 90.0 + (self.seed % 97)
-            gain = float(1.0 + effects.exposure_jitter * (0.8 * math.sin(phase) + 0.2 * rng.uniform(-1, 1)))
-        auto_exposure = effects.webcam.auto_exposure
-        if auto_exposure is not None:  # the auto-exposure's steps on top of the drift and flicker
-            gain *= auto_exposure.gain(self.seed, effects.webcam.time_s(index))
-        return gain
-
-    def _noise_window(self, rng: np.random.Generator) -> np.ndarray | None:
-        """This frame's (H, W, 3) uint8 noise, zero at NOISE_ZERO_DN: a window of a pre-drawn field
-        at a random offset (drawing 6 M fresh normals per frame would cost more than the rendering)."""
-        if self.effects.noise_sigma <= 0:
-            return None
-        width, height = self.camera.image_size
-        field = self._noise_bank[int(rng.integers(len(self._noise_bank)))]
-        dy, dx = (int(v) for v in rng.integers(0, NOISE_MARGIN_PX, size=2))
-        return field[dy : dy + height, dx : dx + width]
-
-    @staticmethod
-    def _expose(image: np.ndarray, gain: float, noise: np.ndarray | None) -> np.ndarray:
-        """A new image: ``image`` times ``gain`` plus ``noise`` (same shape), rounded and saturated."""
-        import cv2
-
-        if noise is not None:
-            return cv2.addWeighted(image, gain, noise, 1.0, -float(NOISE_ZERO_DN))
-        if gain != 1.0:
-            return cv2.convertScaleAbs(image, alpha=gain)
-        return image.copy()
+        gain, noise = self._exposure.of_frame(index)
+        self._prepared = (index, expose(self._blurred_base, gain, noise))
 
     def _draw_whole_frame(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None, timed=None) -> np.ndarray:
         """The frame made the direct way: draw on the sharp background, blur all of it, expose."""
         image = self._base.copy()
         self._draw_feet(image, (0, 0), drawings, timed)
         self._blur(image)
-        return self._expose(image, gain, noise)
+        return expose(image, gain, noise)
 
     def _draw_over_background(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None, index: int = -1, timed=None) -> np.ndarray:
         """The same frame from the cached blurred background, redrawing only around the feet.
@@ -628,7 +571,7 @@ class SyntheticCamera(Camera):
         meeting a crop is drawn into it in frame order, so each pixel is what the whole frame has.
         """
         prepared, self._prepared = self._prepared, None
-        image = prepared[1] if prepared is not None and prepared[0] == index else self._expose(self._blurred_base, gain, noise)
+        image = prepared[1] if prepared is not None and prepared[0] == index else expose(self._blurred_base, gain, noise)
         size = self.camera.image_size
         reach = self._blur_reach_px
         boxes = [drawing.box_px for drawing in drawings]
@@ -642,7 +585,7 @@ class SyntheticCamera(Camera):
             self._draw_feet(crop, (crop_x0, crop_y0), drawings, timed)
             self._blur(crop)
             redrawn = crop[y0 - crop_y0 : y1 - crop_y0, x0 - crop_x0 : x1 - crop_x0]
-            image[y0:y1, x0:x1] = self._expose(redrawn, gain, None if noise is None else noise[y0:y1, x0:x1])
+            image[y0:y1, x0:x1] = expose(redrawn, gain, None if noise is None else noise[y0:y1, x0:x1])
         return image
 
     def _draw_feet(self, image: np.ndarray, origin_px: tuple[int, int], drawings: list[_FootDrawing], timed) -> None:
