@@ -364,6 +364,7 @@ def test_a_trial_killed_mid_step_leaves_the_next_start_standing(emulator, tmp_pa
     assert_stands(world)
 
 
+@pytest.mark.slow
 def test_a_robot_with_a_foot_in_the_air_goes_to_its_stand_before_the_move(tmp_path):
     """A robot whose wake-up leaves the posture as it is (the kinematic mock, as a NAO that is
     awake already), left with a foot in the air: the start stands it up first."""

@@ -156,6 +156,7 @@ def test_tag_occluded_half_a_second_falls_back_then_recovers(tmp_path):
     assert result.metrics["rms_estimate_error_m"] <= 0.005
 
 
+@pytest.mark.slow
 def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
     parts = build_trial(load_config(), duration_s=9.0, realtime=False)
     _with_camera(parts, lambda camera: _BlindfoldCamera(camera, 60, 210))
@@ -169,6 +170,7 @@ def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
     assert_stands(parts.robot.world_state())
 
 
+@pytest.mark.slow
 def test_camera_that_stops_delivering_aborts(tmp_path):
     parts = build_trial(load_config(), duration_s=8.0, realtime=False)
     parts.runner.vision = _StalledVision(parts.vision, after_frames=60)

@@ -174,6 +174,7 @@ def _config_with_tight_bound(tmp_path):
     return load_config(path)
 
 
+@pytest.mark.slow
 def test_the_tracking_bound_stops_a_closed_loop_but_not_the_open_loop_baseline(tmp_path):
     loaded = _config_with_tight_bound(tmp_path)
     closed = build_trial(loaded, duration_s=3.0, realtime=False)  # the 1 cm initial error exceeds 4 mm
