@@ -21,10 +21,10 @@ corners in its own pixel convention. This wrapper
   inside the first ``detect`` and handed tasks at once; a worker thread that starts late can
   take a task while the caller is still adding them (the task array is reallocated under it)
   or be counted as finished in the first run, and then calls a freed task: a segmentation
-  fault in ``worker_thread``, about once in 10 000 pool starts when idle and more often on a
-  busy machine, so once in a few hundred trials. A full 1080p frame takes 33 ms on one thread
-  against 19 ms on two, but a trial searches the whole frame only once a second (the feet are
-  searched in their crops), and a default trial's frame-to-command times are unchanged.
+  fault in ``worker_thread``, about once in 10 000 pool starts on an idle machine, and every
+  trial started a pool. A full 1080p frame takes 33 ms on one thread against 19 ms on two,
+  but a trial searches the whole frame only when a foot is lost (the feet are searched in
+  their crops), and a default trial's frame-to-command times are unchanged.
 """
 
 from __future__ import annotations
