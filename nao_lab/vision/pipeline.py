@@ -380,14 +380,19 @@ class InlineVision(VisionPipeline):
         if self._check is not None:
             if frame.index < self._check[0]:
                 return  # one check at a time, and none is due while one is out
-            self._add_drift(self._check[1].result())
-            self._check = None
+            self._collect_check()
         if self.camera_check is None or not self.camera_check.due(frame.stamp_ns):
             return
         if self._checker is None:
             self._add_drift(self.camera_check.measure(frame.image, frame.stamp_ns))
         else:  # the frame is never drawn on again
             self._check = (frame.index + CHECK_FRAMES_LATER, self._checker.submit(self.camera_check.measure, frame.image, frame.stamp_ns))
+
+    def _collect_check(self) -> None:
+        """The check made aside, waited for, into the batch."""
+        _, check = self._check
+        self._check = None
+        self._add_drift(check.result())
 
     def _add_drift(self, drift: CameraDrift) -> None:
         self._batch.drifts.append(drift)
@@ -411,8 +416,7 @@ class InlineVision(VisionPipeline):
     def wait_idle(self) -> VisionBatch:
         self._collect_images(wait=True)
         if self._check is not None:
-            self._add_drift(self._check[1].result())
-            self._check = None
+            self._collect_check()
         return self.poll()
 
     def close(self) -> None:
