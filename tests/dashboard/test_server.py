@@ -17,6 +17,7 @@ import time
 import urllib.error
 import urllib.request
 
+import numpy as np
 import pytest
 
 from nao_lab import status as messages
@@ -207,16 +208,20 @@ def test_publishing_to_a_dead_server_never_blocks_and_counts_drops(tmp_path):
     try:
         feed = server.feed
         os.kill(server.pid, signal.SIGKILL)
-        worst_s = 0.0
+        calls_s = []
         for k in range(20_000):
             began = time.perf_counter()
             feed.publish(_tick(0.02 * k))
             if k % 10 == 0:
                 feed.publish_image(k, JPEG)
-            worst_s = max(worst_s, time.perf_counter() - began)
-        # no call waits on the dead reader: a blocked one would hang; a busy machine's time
-        # slice (tens of ms) is what a call may lose
-        assert worst_s < 0.25, f"a publish took {1e3 * worst_s:.0f} ms"
+            calls_s.append(time.perf_counter() - began)
+        # no call waits on the dead reader: a blocked one would hang, and a wait with a timeout
+        # would hold up every call after the death. A busy machine may take one call's core
+        # for a time slice or a steal of the host (274 ms seen once on an idle test machine):
+        # that is the worst a single call may lose, not what calls take
+        slowest = np.sort(calls_s)[::-1]
+        assert slowest[20] < 0.02, f"the 20th slowest publish took {1e3 * slowest[20]:.1f} ms"
+        assert slowest[0] < 1.0, f"a publish took {1e3 * slowest[0]:.0f} ms"
         # the feed finds the server gone at its next write after the death (the trial's loop
         # writes every tick); the loop above may have ended before the kill took effect
         assert _until(lambda: feed.publish(_tick(0.0)) or not feed.connected)

@@ -70,6 +70,7 @@ async def _watch_live_trial(output_dir) -> tuple[list[dict], dict[str, list[tupl
     return advertise["channels"], received, code
 
 
+@pytest.mark.slow
 def test_a_client_sees_the_trial_live_on_the_logs_channels(tmp_path):
     from jsonschema import Draft202012Validator
 

@@ -176,4 +176,6 @@ def test_the_dcm_mode_runs_a_trial_from_the_config(emulator, tmp_path):
     methods = {c["method"] for m in log.messages if m.topic == "/robot/calls" for c in m.message["calls"]}
     assert "DCM.setAlias" in methods and "ALMotion.setAngles" not in methods
     # DCM commands are timed 20 ms ahead (naoqi's dcm_delay_s): one more period of lag than setAngles
-    assert metrics["rms_x_error_m"] <= 0.008
+    # (2.4-3.2 mm here, either mode; the figures of the trial's timing say why, if it is not)
+    timing = {key: value for key, value in metrics.items() if any(word in key for word in ("lost", "lateness", "overrun", "frame", "rms"))}
+    assert metrics["rms_x_error_m"] <= 0.008, timing

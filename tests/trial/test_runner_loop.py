@@ -146,6 +146,7 @@ def test_a_trial_that_processes_too_few_frames_warns_and_says_it_ran_degraded(tm
     assert m["degraded_reasons"] == [f"frames 33 % processed ({m['frames_processed']} of {m['frames_captured']}; min 90 %)"]
 
 
+@pytest.mark.slow
 def test_the_synthetic_camera_captures_at_its_rate_a_lead_before_the_tick_that_uses_it(tmp_path):
     from nao_lab.log import schemas
     from nao_lab.log.reader import read_log

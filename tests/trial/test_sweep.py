@@ -56,6 +56,7 @@ def _row_or_native_crash(trial: SweepTrial) -> dict:
     return {"index": trial.index, "success": True}
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_loses_no_other_row_and_its_trial_says_so():
     trials = [SweepTrial(i, {"trial.seed": i}, {}, "kinematic", 1.0) for i in range(5)]
     seen: list[dict] = []

@@ -92,6 +92,7 @@ def trial_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return next(directory.glob("*.mcap"))
 
 
+@pytest.mark.slow
 def test_calibrate_without_intrinsics_estimates_them_and_run_trial_and_replay_accept_it(
     floor_image: Path, trial_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -121,6 +122,7 @@ def test_calibrate_without_intrinsics_estimates_them_and_run_trial_and_replay_ac
     assert report["p_b_shift_max_abs_m"]["x"] < 0.01  # the estimated focal length moves p_b by mm, not cm
 
 
+@pytest.mark.slow
 def test_a_floor_homography_alone_is_refused_where_the_pose_is_needed_with_hints_of_each_command(
     floor_image: Path, trial_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
