@@ -2,9 +2,9 @@
 
 ``nao-lab run-trial --foxglove [PORT]`` opens the server of the ``foxglove-sdk`` package
 (``nao-lab[foxglove]``, imported only then) on 127.0.0.1, with one channel per topic of the
-log (:data:`nao_lab.log.schemas.TOPICS`: the same names and fields, as JSON under their JSON
-Schemas: Foxglove's types in their JSON layout, which the log writes as protobuf), and
-forwards every message the runner records. Foxglove or Lichtblick opened on
+log (:data:`nao_lab.log.schemas.TOPICS`: the same names, schemas and encodings: Foxglove's
+types as protobuf, the camera's JPEG as its own bytes, nao-lab's messages as JSON under their
+JSON Schemas), and forwards every message the runner records. Foxglove or Lichtblick opened on
 ``ws://127.0.0.1:PORT`` with the shipped layout (:mod:`nao_lab.log.foxglove`) then shows the
 trial as it runs, as it would show its log afterwards.
 
@@ -12,8 +12,8 @@ The control loop must not notice it. :meth:`FoxgloveLive.record` runs inside the
 does what :class:`nao_lab.dashboard.feed.DashboardFeed` does: a length check and an append to
 a bounded :class:`collections.deque` (atomic in CPython, no lock, no system call); a full
 queue drops its oldest message and counts it. A sender thread wakes every ``period_s``,
-serialises what has queued up as the log's writer does (strict JSON, the camera's JPEG as a
-base64 foxglove.CompressedImage) and hands it to the SDK, whose own threads (Rust, without
+serialises what has queued up as the log's writer does (:meth:`TopicSpec.encode`; the
+camera's JPEG in a protobuf foxglove.CompressedImage) and hands it to the SDK, whose own threads (Rust, without
 the GIL) send it. The sender shares the loop's GIL, so it is one of the loop's companions
 (:func:`nao_lab.priorities.favour_companions` takes every thread that exists when the walk
 starts); it serialises only the channels a client subscribed to, so with no client connected
@@ -35,18 +35,18 @@ The SDK 0.30 speaks the protocol under the name ``foxglove.sdk.v1`` (the framing
 from __future__ import annotations
 
 import importlib
-import json
 import logging
 import os
 import threading
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from types import ModuleType
 from typing import Any
 
 from nao_lab.dashboard.security import is_loopback_host
 from nao_lab.errors import ConfigError, MissingDependencyError
-from nao_lab.log.schemas import IMAGE_TOPIC, MESSAGE_ENCODING, SCHEMA_ENCODING, TOPICS, TopicSpec, compressed_image
+from nao_lab.log import foxglove_protobuf
+from nao_lab.log.schemas import IMAGE_TOPIC, TOPICS, TopicSpec, compressed_image
 from nao_lab.priorities import HELPER_NICE
 
 logger = logging.getLogger(__name__)
@@ -134,14 +134,15 @@ class FoxgloveLive:
         foxglove = load_foxglove()
         # a context of its own: the channels go to this server only, never to the SDK's global sinks
         self._context = foxglove.Context()
+        self._specs = dict(topics)
         self._channels = {
             topic: foxglove.Channel(
                 topic,
-                schema=foxglove.Schema(name=spec.schema_name, encoding=SCHEMA_ENCODING, data=spec.schema_text.encode()),
-                message_encoding=MESSAGE_ENCODING,
+                schema=foxglove.Schema(name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data),
+                message_encoding=spec.message_encoding,
                 context=self._context,
             )
-            for topic, spec in topics.items()
+            for topic, spec in self._specs.items()
         }
         threads_before = _thread_ids()
         try:
@@ -242,7 +243,7 @@ class FoxgloveLive:
             topic, stamp_ns, message = pending.popleft()
             channel = channels.get(topic)
             if channel is not None and channel.has_sinks():  # no subscriber: nothing to serialise
-                self._log(channel, stamp_ns, message)
+                self._log(channel, stamp_ns, self._specs[topic].encode, message)
 
     def _send_images(self) -> None:
         images = self._images
@@ -250,16 +251,23 @@ class FoxgloveLive:
         while images:
             stamp_ns, jpeg, frame_id = images.popleft()
             if channel is not None and channel.has_sinks():
-                self._log(channel, stamp_ns, compressed_image(stamp_ns, jpeg, frame_id))
+                self._log(channel, stamp_ns, self._encode_image, (stamp_ns, jpeg, frame_id))
 
-    def _log(self, channel: Any, stamp_ns: int, message: Mapping[str, Any]) -> None:
-        # as the log's writer encodes: strict JSON (NaN is not JSON, and Foxglove refuses it)
+    def _encode_image(self, image: tuple[int, bytes, str]) -> bytes:
+        """A frame as the log writes it: the JPEG's own bytes in a protobuf CompressedImage (a
+        JSON image topic given instead: base64 in Foxglove's JSON layout)."""
+        spec = self._specs[IMAGE_TOPIC]
+        if spec.is_protobuf:
+            return foxglove_protobuf.compressed_image(*image)
+        return spec.encode(compressed_image(*image))
+
+    def _log(self, channel: Any, stamp_ns: int, encode: Callable[[Any], bytes], message: Any) -> None:
         try:
-            data = json.dumps(message, allow_nan=False, separators=(",", ":")).encode("utf-8")
-        except (TypeError, ValueError) as error:
+            data = encode(message)
+        except (TypeError, ValueError) as error:  # as the log's writer: not of its type, or NaN
             self._rejected += 1
             if self._rejected == 1:
-                logger.warning("Foxglove live: a message on %s is not JSON (%s); such messages are dropped", channel.topic(), error)
+                logger.warning("Foxglove live: a message on %s cannot be encoded (%s); such messages are dropped", channel.topic(), error)
             return
         channel.log(data, log_time=int(stamp_ns))
         self._sent += 1

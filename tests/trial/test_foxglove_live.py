@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import re
 import struct
@@ -13,7 +14,7 @@ import pytest
 
 from nao_lab.cli import main
 from nao_lab.errors import ConfigError
-from nao_lab.log import schemas
+from nao_lab.log import foxglove_protobuf, schemas
 from nao_lab.log.reader import decode_image
 from nao_lab.trial.foxglove_live import FOXGLOVE_INSTALL_HINT, FOXGLOVE_SUBPROTOCOL, FoxgloveLive, check_foxglove_host
 
@@ -22,7 +23,7 @@ websockets_client = pytest.importorskip("websockets.asyncio.client")
 
 #: foxglove.websocket.v1's binary opcode of a message on a subscription.
 MESSAGE_DATA_OPCODE = 0x01
-WANTED = (schemas.IMAGE_TOPIC, schemas.TF_TOPIC)
+WANTED = (schemas.IMAGE_TOPIC, schemas.TF_TOPIC, "/control/status")
 
 
 async def _watch_live_trial(output_dir) -> tuple[list[dict], dict[str, list[tuple[int, dict]]], int]:
@@ -64,10 +65,17 @@ async def _watch_live_trial(output_dir) -> tuple[list[dict], dict[str, list[tupl
         async for frame in socket:
             if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA_OPCODE:
                 subscription, log_time_ns = struct.unpack_from("<IQ", frame, 1)
-                received[subscriptions[subscription]].append((log_time_ns, json.loads(frame[13:])))
+                topic = subscriptions[subscription]
+                received[topic].append((log_time_ns, _decode(topic, frame[13:])))
     code = await asyncio.wait_for(process.wait(), 60)
     await process.stderr.read()
     return advertise["channels"], received, code
+
+
+def _decode(topic: str, data: bytes) -> dict:
+    """A message as a client decodes it from its channel's encoding."""
+    spec = schemas.TOPICS[topic]
+    return foxglove_protobuf.decode(spec.schema_name, data) if spec.is_protobuf else json.loads(data)
 
 
 @pytest.mark.slow
@@ -76,21 +84,28 @@ def test_a_client_sees_the_trial_live_on_the_logs_channels(tmp_path):
 
     channels, received, code = asyncio.run(_watch_live_trial(tmp_path))
     assert code == 0
-    # the same channels as the log: names, encodings and schemas
+    # the same channels as the log: names, encodings and schemas (Foxglove's types as protobuf,
+    # whose schema the protocol sends base64-encoded; nao-lab's own as JSON Schemas)
     assert {channel["topic"] for channel in channels} == set(schemas.TOPICS)
     for channel in channels:
         spec = schemas.TOPICS[channel["topic"]]
-        assert (channel["encoding"], channel["schemaEncoding"]) == (schemas.MESSAGE_ENCODING, schemas.SCHEMA_ENCODING)
-        assert (channel["schemaName"], channel["schema"]) == (spec.schema_name, spec.schema_text)
-    for topic in WANTED:
+        assert (channel["encoding"], channel["schemaEncoding"], channel["schemaName"]) == (spec.message_encoding, spec.schema_encoding, spec.schema_name)
+        schema = base64.b64decode(channel["schema"]) if spec.is_protobuf else channel["schema"].encode()
+        assert schema == spec.schema_data
+    assert schemas.TOPICS[schemas.IMAGE_TOPIC].is_protobuf and schemas.TOPICS[schemas.TF_TOPIC].is_protobuf
+    for topic in schemas.IMAGE_TOPIC, schemas.TF_TOPIC:
         assert received[topic], f"no message on {topic}"
-        validator = Draft202012Validator(schemas.schema_dict(schemas.TOPICS[topic].schema_name))
         for log_time_ns, message in received[topic]:
-            assert not list(validator.iter_errors(message)), topic
             stamped = message if topic == schemas.IMAGE_TOPIC else message["transforms"][0]
             assert schemas.stamp_ns_from_timestamp(stamped["timestamp"]) == log_time_ns  # stamped as the log stamps it
-    # decoded as the log's reader decodes them
-    assert decode_image(received[schemas.IMAGE_TOPIC][0][1])[:2] == b"\xff\xd8"
+    # nao-lab's own messages: JSON, valid under the channel's schema
+    status = schemas.TOPICS["/control/status"]
+    assert received["/control/status"] and not status.is_protobuf
+    validator = Draft202012Validator(schemas.schema_dict(status.schema_name))
+    assert all(not list(validator.iter_errors(message)) for _, message in received["/control/status"])
+    # the camera's JPEG as its own bytes, not base64 text
+    image = received[schemas.IMAGE_TOPIC][0][1]
+    assert isinstance(image["data"], bytes) and decode_image(image)[:2] == b"\xff\xd8" and image["format"] == "jpeg"
     transforms = received[schemas.TF_TOPIC][0][1]["transforms"]
     assert {(t["parent_frame_id"], t["child_frame_id"]) for t in transforms} >= {("world", "torso")}
 
