@@ -16,6 +16,7 @@ CompressedImage's ``data`` differs: bytes here, base64 text in format 2.
 from __future__ import annotations
 
 import functools
+import json
 import math
 from collections.abc import Mapping
 from types import MappingProxyType
@@ -112,6 +113,20 @@ def encode(schema_name: str, message: Mapping[str, Any]) -> bytes:
         return proto.SerializeToString()
     except (TypeError, KeyError, EncodeError) as error:
         raise ValueError(f"not a {schema_name}: {type(error).__name__}: {error}") from None
+
+
+def encode_for_channel(message_encoding: str, schema_name: str, message: Mapping[str, Any]) -> bytes:
+    """A message's bytes on a channel of ``message_encoding``, as the log writes them and the live
+    Foxglove view sends them: protobuf for Foxglove's types, else strict JSON (NaN and Infinity
+    are not JSON, and Foxglove and jsonschema refuse them).
+
+    Raises:
+        ValueError: Not of the type, or not strict JSON.
+        TypeError: A value JSON cannot hold.
+    """
+    if message_encoding == MESSAGE_ENCODING:
+        return encode(schema_name, message)
+    return json.dumps(message, allow_nan=False, separators=(",", ":")).encode("utf-8")
 
 
 def compressed_image(stamp_ns: int, image_bytes: bytes, frame_id: str, image_format: str = "jpeg") -> bytes:

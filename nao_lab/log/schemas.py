@@ -242,17 +242,14 @@ class TopicSpec:
         return foxglove_protobuf.schema_data(self.schema_name) if self.is_protobuf else self.schema_text.encode("utf-8")
 
     def encode(self, message: Mapping[str, Any]) -> bytes:
-        """A message's bytes as the log writes them and the live Foxglove view sends them:
-        protobuf for Foxglove's types, else strict JSON (NaN and Infinity are not JSON, and
-        Foxglove and jsonschema refuse them).
+        """A message's bytes as the log writes them and the live Foxglove view sends them
+        (:func:`nao_lab.log.foxglove_protobuf.encode_for_channel`).
 
         Raises:
             ValueError: The message is not of the topic's type, or not strict JSON.
             TypeError: A value JSON cannot hold.
         """
-        if self.is_protobuf:
-            return foxglove_protobuf.encode(self.schema_name, message)
-        return json.dumps(message, allow_nan=False, separators=(",", ":")).encode("utf-8")
+        return foxglove_protobuf.encode_for_channel(self.message_encoding, self.schema_name, message)
 
 
 IMAGE_TOPIC = "/camera/image"

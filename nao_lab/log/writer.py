@@ -23,6 +23,7 @@ ends the stream. They cross the pipe in batches: each write is a pickled list of
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import pickle
 import signal
@@ -159,11 +160,8 @@ class _LogWriter:
         attachments: list[tuple[str, str, bytes]],
         options: WriterOptions,
     ):
-        import json
-
         from mcap.writer import CompressionType, Writer
 
-        self._json = json
         self._options = options
         # "x": never overwrite an existing log, even if one appeared since the caller checked.
         self._stream = open(path, "xb")
@@ -202,10 +200,7 @@ class _LogWriter:
         self._finished = False
 
     def _encoder(self, channel: ChannelSpec) -> Any:
-        if channel.message_encoding == foxglove_protobuf.MESSAGE_ENCODING:
-            return lambda message: foxglove_protobuf.encode(channel.schema_name, message)
-        # allow_nan=False: NaN and Infinity are not JSON; Foxglove and jsonschema refuse them.
-        return lambda message: self._json.dumps(message, allow_nan=False, separators=(",", ":")).encode("utf-8")
+        return functools.partial(foxglove_protobuf.encode_for_channel, channel.message_encoding, channel.schema_name)
 
     def write_batch(self, batch: list) -> bool:
         """Write one write's worth of queue items; True when it ends with :data:`CLOSE`."""
