@@ -42,28 +42,20 @@ class TagSightings:
 
 @dataclass
 class TrialData:
-    """A trial's series and facts, as far as its log holds them.
+    """A trial's series as the runner scored them, over its log's read model.
+
+    What the log holds as it is (its path, metadata, ticks' times, footholds, result) is read
+    from :attr:`log`, through the properties below; the fields are what the runner's scoring
+    derives from it.
 
     Attributes:
-        path: The log.
-        truncated: The log was cut short (no summary): only its intact prefix was read.
-        messages_per_topic: Messages recovered per topic read (of every topic when the log is
-            complete: its statistics).
-        start_ns: The trial's t = 0 [ns] (None when no tick was logged).
+        log: The log's read model.
         planned_duration_s: The planned duration [s].
         rate_hz: The control rate [Hz].
-        run: The run's settings from the config metadata (robot, camera, open_loop, seed, ...).
-        config_name: The config's name.
-        robot: The robot metadata record (backend, body_id, ...).
-        created_utc_ns: When the log was created [ns since the UTC epoch], if recorded.
-        log_format: The log's format (:attr:`nao_lab.log.trial_log.TrialLog.format_version`).
-        nominal_foot_y_m: Nominal lateral foothold per side [m], from the gait attached to the log.
-        times_s: Tick times [s since the start].
         x_base_m, y_base_m: Base position per tick (the truth when there is one, else p_b) [m].
         x_desired_m, y_desired_m: h_d's x and y per tick [m].
         estimate_error_m: |p_b - truth| in the plane per tick [m]; None without a truth.
         ground_truth: Whether the positions are the truth.
-        footholds: Where the feet landed.
         footholds_exact: Whether the footholds are the runner's own: from the truth, or (log
             format 2 on) the landed sole the controller held; else the estimator's pose of it.
         lateness_ms: Wake-up lateness per logged tick [ms].
@@ -72,33 +64,19 @@ class TrialData:
         frame_to_command_ms: From each used frame's capture to the command [ms]; None when the
             log does not hold it (see :data:`nao_lab.log.trial_log.FRAME_TO_COMMAND_FIELD`).
         abort_reason, abort_message: Why the trial stopped early, from its events (None: it did not).
-        camera_ended: The camera's recording ended before the trial.
         tags: Sightings of each foot's tag.
         log_end_s: The latest message of the log [s since the start] (None without ticks).
-        result: The run's counters (/trial/result), None when the log has none (an older
-            log, or one cut before the trial ended).
     """
 
-    path: Path
-    truncated: bool
-    messages_per_topic: dict[str, int]
-    start_ns: int | None
+    log: TrialLog
     planned_duration_s: float
     rate_hz: float
-    run: dict[str, Any]
-    config_name: str
-    robot: dict[str, str]
-    created_utc_ns: int | None
-    log_format: int
-    nominal_foot_y_m: dict[str, float]
-    times_s: np.ndarray
     x_base_m: np.ndarray
     y_base_m: np.ndarray
     x_desired_m: np.ndarray
     y_desired_m: np.ndarray
     estimate_error_m: np.ndarray | None
     ground_truth: bool
-    footholds: list[Foothold]
     footholds_exact: bool
     lateness_ms: np.ndarray
     overruns: int
@@ -106,11 +84,82 @@ class TrialData:
     frame_to_command_ms: np.ndarray | None
     abort_reason: str | None
     abort_message: str | None
-    camera_ended: bool
     tags: dict[str, TagSightings] = field(default_factory=dict)
     log_end_s: float | None = None
-    result: TrialResult | None = None
 
+    # ------------------------------------------------------------------ the log's own facts
+    @property
+    def path(self) -> Path:
+        """The log."""
+        return self.log.path
+
+    @property
+    def truncated(self) -> bool:
+        """The log was cut short (no summary): only its intact prefix was read."""
+        return self.log.truncated
+
+    @property
+    def messages_per_topic(self) -> dict[str, int]:
+        """Messages recovered per topic read (of every topic for a complete log: its statistics)."""
+        return self.log.messages_per_topic
+
+    @property
+    def start_ns(self) -> int | None:
+        """The trial's t = 0 [ns] (None when no tick was logged)."""
+        return self.log.start_ns
+
+    @property
+    def run(self) -> dict[str, Any]:
+        """The run's settings from the config metadata (robot, camera, open_loop, seed, ...)."""
+        return self.log.run
+
+    @property
+    def config_name(self) -> str:
+        """The config's name."""
+        return self.log.config_name
+
+    @property
+    def robot(self) -> dict[str, str]:
+        """The robot metadata record (backend, body_id, ...)."""
+        return self.log.robot
+
+    @property
+    def created_utc_ns(self) -> int | None:
+        """When the log was created [ns since the UTC epoch], if recorded."""
+        return self.log.created_utc_ns
+
+    @property
+    def log_format(self) -> int:
+        """The log's format (:attr:`nao_lab.log.trial_log.TrialLog.format_version`)."""
+        return self.log.format_version
+
+    @property
+    def nominal_foot_y_m(self) -> dict[str, float]:
+        """Nominal lateral foothold per side [m], from the gait attached to the log."""
+        return self.log.nominal_foot_y_m
+
+    @property
+    def times_s(self) -> np.ndarray:
+        """Tick times [s since the start]."""
+        return self.log.times_s
+
+    @property
+    def footholds(self) -> list[Foothold]:
+        """Where the feet landed (:attr:`nao_lab.log.trial_log.TrialLog.footholds`)."""
+        return self.log.footholds
+
+    @property
+    def camera_ended(self) -> bool:
+        """The camera's recording ended before the trial."""
+        return self.log.camera_ended
+
+    @property
+    def result(self) -> TrialResult | None:
+        """The run's counters (/trial/result), None when the log has none (an older log, or one
+        cut before the trial ended)."""
+        return self.log.result
+
+    # ------------------------------------------------------------------ derived
     @property
     def ticks(self) -> int:
         """Ticks logged."""
@@ -157,26 +206,15 @@ def _trial_data(log: TrialLog) -> TrialData:
     abort = log.abort
     latencies = ticks.frame_to_command_ms
     return TrialData(
-        path=log.path,
-        truncated=log.truncated,
-        messages_per_topic=log.messages_per_topic,
-        start_ns=start_ns,
+        log=log,
         planned_duration_s=float(log.run["duration_s"]),
         rate_hz=float(log.run["rate_hz"]),
-        run=log.run,
-        config_name=log.config_name,
-        robot=log.robot,
-        created_utc_ns=log.created_utc_ns,
-        log_format=log.format_version,
-        nominal_foot_y_m=log.nominal_foot_y_m,
-        times_s=log.times_s,
         x_base_m=np.asarray(x_base, dtype=float),
         y_base_m=np.asarray(y_base, dtype=float),
         x_desired_m=ticks.desired_component("x_b"),
         y_desired_m=ticks.desired_component("y_b"),
         estimate_error_m=estimate_error,
         ground_truth=truth is not None or (not len(ticks) and log.messages_per_topic.get(TRUTH_TOPIC, 0) > 0),
-        footholds=log.footholds,
         footholds_exact=truth is not None or log.format_version >= 2,
         lateness_ms=ticks.lateness_ms,
         overruns=int(ticks.overruns[-1]) if len(ticks) else 0,
@@ -184,9 +222,7 @@ def _trial_data(log: TrialLog) -> TrialData:
         frame_to_command_ms=None if latencies is None else np.array([latency for tick in latencies for latency in tick]),
         abort_reason=None if abort is None else abort.abort_reason,
         abort_message=None if abort is None else abort.abort_message,
-        camera_ended=log.camera_ended,
         tags=_tag_sightings(log.detections, start_ns),
-        result=log.result,
         log_end_s=None if start_ns is None or log.last_stamp_ns is None else (log.last_stamp_ns - start_ns) * 1e-9,
     )
 
