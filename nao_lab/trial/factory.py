@@ -29,7 +29,7 @@ from nao_lab.robot.robot import Robot
 from nao_lab.trial.checklist import ChecklistContext
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
 from nao_lab.trial.runner import RunnerSettings, TrialRunner
-from nao_lab.trial.safety import SafetyEnvelope, SafetyLimits
+from nao_lab.trial.safety import RENDERED_BODY_VIEW_HINT, VIEW_HINT, SafetyEnvelope, SafetyLimits
 from nao_lab.vision.calibration import (
     DEFAULT_CALIBRATION_RESOURCE,
     DEFAULT_MAX_RMS_MM,
@@ -234,7 +234,10 @@ def build_trial(
         max_base_tilt_rad=math.radians(trial.max_base_tilt_deg),
         joint_limit_margin_rad=math.radians(trial.joint_limit_margin_deg),
     )
-    safety = SafetyEnvelope(limits, planner_model.joint_names, planner_model.lower_rad, planner_model.upper_rad)
+    body_in_view = rendered_camera is not None and cfg.camera.rendered_body
+    safety = SafetyEnvelope(
+        limits, planner_model.joint_names, planner_model.lower_rad, planner_model.upper_rad, RENDERED_BODY_VIEW_HINT if body_in_view else VIEW_HINT
+    )
     settings = RunnerSettings(
         duration_s=duration_s,
         rate_hz=rate_hz,

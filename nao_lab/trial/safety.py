@@ -72,6 +72,18 @@ class SafetyLimits:
     joint_limit_margin_rad: float = math.radians(0.5)
 
 
+#: What a lost tag asks the lab to look at, by default.
+VIEW_HINT = "check the camera's view of the feet and the lighting"
+#: ... and where the camera renders the physics NAO's own body: from an oblique camera the
+#: crouched walk's knees and thighs lie over the tags on top of the feet (measured: the shipped
+#: camera and feet lose the stance tag within 2 s; without the body drawn, none in 10 s).
+RENDERED_BODY_VIEW_HINT = (
+    "the rendered robot's own legs hide the foot tags from this camera's pose: put the tags where the camera sees them "
+    "(vision.feet, e.g. on plates ahead of the toes) or the camera more overhead (vision.calibration), "
+    "or draw the feet alone (camera.rendered_body: false)"
+)
+
+
 class SafetyEnvelope:
     """Checks one tick's state against :class:`SafetyLimits`.
 
@@ -80,10 +92,12 @@ class SafetyEnvelope:
         joint_names: Names of the measured joints, for messages.
         lower_rad: Lower joint limits [rad].
         upper_rad: Upper joint limits [rad].
+        view_hint: What the abort for lost tags asks the lab to look at.
     """
 
-    def __init__(self, limits: SafetyLimits, joint_names: tuple[str, ...], lower_rad: np.ndarray, upper_rad: np.ndarray):
+    def __init__(self, limits: SafetyLimits, joint_names: tuple[str, ...], lower_rad: np.ndarray, upper_rad: np.ndarray, view_hint: str = VIEW_HINT):
         self.limits = limits
+        self.view_hint = view_hint
         self.joint_names = joint_names
         self.lower_rad = np.asarray(lower_rad)
         self.upper_rad = np.asarray(upper_rad)
@@ -128,8 +142,7 @@ class SafetyEnvelope:
         if vision_age_s > limits.tag_lost_timeout_s:
             return Abort(
                 "tags_lost",
-                f"the stance foot's tag has not been seen for {vision_age_s:.2f} s (timeout {limits.tag_lost_timeout_s} s): "
-                "check the camera's view of the feet and the lighting",
+                f"the stance foot's tag has not been seen for {vision_age_s:.2f} s (timeout {limits.tag_lost_timeout_s} s): {self.view_hint}",
                 stamp_ns,
             )
         if math.isnan(x_error_m) or abs(x_error_m) > limits.max_abs_x_error_m:

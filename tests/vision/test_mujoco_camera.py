@@ -7,6 +7,7 @@ imported, and the suite's other modules import it without one for rendering.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -221,6 +222,53 @@ def test_a_short_closed_loop_trial_on_the_rendered_camera(tmp_path):
     assert report["ticks"] >= 70 and not report["diverged"] and report["first_divergence"] is None
 
 
+#: A trial on the shipped camera and feet with the body drawn, run as run-trial runs it (in a
+#: process of its own: MuJoCo takes its OpenGL backend at its first import), then the physics'
+#: truth of the soles after the stop.
+_HIDDEN_TAGS_TRIAL = textwrap.dedent(
+    """
+    import json, math, os, sys
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from nao_lab.config import load_config
+    from nao_lab.log.recorder import Recorder
+    from nao_lab.trial.factory import build_trial
+
+    parts = build_trial(load_config(), robot_name="mujoco", camera_source="mujoco", duration_s=6.0, realtime=False)
+    with parts.robot, parts.vision:
+        with Recorder(sys.argv[1], metadata=parts.metadata, attachments=parts.attachments) as recorder:
+            parts.runner.recorder = recorder
+            parts.runner.start_up()
+            result = parts.runner.run()
+    world = parts.robot.world_state()
+    soles = {side: world.transform_sole_to_world(side) for side in ("left", "right")}
+    print(json.dumps({
+        "abort": None if result.abort is None else [result.abort.reason, result.abort.message],
+        "standing": result.stop.standing,
+        "sole_height_mm": {side: 1e3 * float(sole[2, 3]) for side, sole in soles.items()},
+        "sole_tilt_deg": {side: math.degrees(math.acos(min(1.0, float(sole[2, 2])))) for side, sole in soles.items()},
+    }))
+    """
+)
+
+
+@pytest.mark.slow
+def test_where_the_rendered_legs_hide_the_tags_the_trial_stops_standing_and_says_why(tmp_path):
+    """The shipped camera and feet with the body drawn: the crouched walk's knees and thighs lie
+    over the tags on top of the feet, the stance tag goes unseen past the timeout, and the trial
+    stops on both feet (by the physics' truth) with a message that names the body, not the
+    lighting."""
+    from nao_lab.trial.safety import RENDERED_BODY_VIEW_HINT
+
+    result = subprocess.run([sys.executable, "-c", _HIDDEN_TAGS_TRIAL, str(tmp_path / "trial.mcap")], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    outcome = json.loads(result.stdout.strip().splitlines()[-1])
+    reason, message = outcome["abort"]
+    assert reason == "tags_lost" and message.endswith(RENDERED_BODY_VIEW_HINT), message
+    assert outcome["standing"]
+    for side in ("left", "right"):
+        assert abs(outcome["sole_height_mm"][side]) < 3.0 and outcome["sole_tilt_deg"][side] < 2.0, outcome
+
+
 @pytest.mark.slow
 def test_the_closed_loop_sees_the_rendered_feet_without_the_body(tmp_path):
     """camera.rendered_body: false, blur and noise on: the trial's tracker finds the rendered foot
@@ -246,7 +294,6 @@ def test_track_on_a_rendered_recording_recovers_the_true_stance_soles(tmp_path):
     """`track` reads the rendered frames back from `--save-video`; its soles on the floor against
     the physics' (the log's /sim/ground_truth at each frame's capture instant)."""
     import csv
-    import math
 
     import numpy as np
 
