@@ -103,7 +103,7 @@ def state(
 
 
 def tick(status: Any, y_desired_m: float, link_state: str, link_latency_ms: float | None, safety_state: str, estop: bool) -> dict[str, Any]:
-    """One control tick, from the runner's :class:`nao_lab.trial.runner.TickStatus`."""
+    """One control tick, from the runner's :class:`nao_lab.trial.outcome.TickStatus`."""
     return {
         "type": "tick",
         "t_s": float(status.t_s),

@@ -21,8 +21,8 @@ from nao_lab.trial.checklist import format_item
 from nao_lab.trial.disk import check_room
 from nao_lab.trial.factory import ROBOTS, build_trial
 from nao_lab.trial.foxglove_live import DEFAULT_FOXGLOVE_PORT, load_foxglove
+from nao_lab.trial.outcome import TickStatus, TrialResult
 from nao_lab.trial.plots import plot_tracking
-from nao_lab.trial.runner import TickStatus, TrialResult
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

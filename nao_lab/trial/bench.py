@@ -25,7 +25,7 @@ from nao_lab.model.nao_model import NaoModel
 from nao_lab.trial.browser_load import BrowserLoadReport
 from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.metrics import percentiles_ms
-from nao_lab.trial.runner import TrialResult
+from nao_lab.trial.outcome import TrialResult
 from nao_lab.trial.simulate import run_simulation
 
 #: The walk the vision measurements film: brisk (0.2 m/s), so that the frames cover the path

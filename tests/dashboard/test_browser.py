@@ -39,7 +39,7 @@ import pytest
 
 from nao_lab import status as messages
 from nao_lab.trial.browser_load import CHROMIUM_QUIET_FLAGS
-from nao_lab.trial.runner import TickStatus
+from nao_lab.trial.outcome import TickStatus
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = list(CHROMIUM_QUIET_FLAGS)  # what the live-load bench launches it with

@@ -13,7 +13,7 @@ from nao_lab import status as messages
 from nao_lab.dashboard.live_state import LiveState
 from nao_lab.model.motor_model import HOT_TEMPERATURES_C
 from nao_lab.robot.robot import JointState
-from nao_lab.trial.runner import TickStatus, hottest_joints
+from nao_lab.trial.outcome import TickStatus, hottest_joints
 from tests.dashboard.test_browser import CHROMIUM, LivePage, browser, wait_until  # noqa: F401 - browser: a fixture, found by name
 from tests.dashboard.test_page_cost import app_in_a_thread, tick, walking
 

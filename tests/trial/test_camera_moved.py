@@ -17,7 +17,7 @@ from nao_lab.log import schemas
 from nao_lab.log.reader import read_log
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.factory import build_trial
-from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from nao_lab.trial.outcome import STOP_CONFIRMED_EVENT
 from nao_lab.trial.safety import ABORT_REASONS
 from nao_lab.vision.camera_check import CameraCheck, CameraDrift, CameraMovedWatch
 from nao_lab.vision.camera_model import PinholeCamera

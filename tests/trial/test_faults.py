@@ -24,7 +24,7 @@ from mcap.reader import make_reader
 from nao_lab.config import load_config
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.factory import build_trial
-from nao_lab.trial.runner import STOP_CONFIRMED_EVENT, STOP_UNKNOWN_EVENT
+from nao_lab.trial.outcome import STOP_CONFIRMED_EVENT, STOP_UNKNOWN_EVENT
 from tests.conftest import assert_stands, stop_events
 
 pytest.importorskip("qi")

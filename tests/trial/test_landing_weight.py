@@ -13,7 +13,7 @@ from nao_lab.config import load_config
 from nao_lab.log.reader import read_log
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.factory import build_trial
-from nao_lab.trial.runner import LANDING_REFUSED_EVENT, STOP_CONFIRMED_EVENT
+from nao_lab.trial.outcome import LANDING_REFUSED_EVENT, STOP_CONFIRMED_EVENT
 from nao_lab.trial.simulate import run_simulation
 from tests.conftest import assert_stands, stop_events
 

@@ -24,7 +24,7 @@ from nao_lab.log import schemas
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.factory import build_trial
-from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from nao_lab.trial.outcome import STOP_CONFIRMED_EVENT
 from nao_lab.vision.camera_model import PinholeCamera, look_at
 from nao_lab.vision.feet import FeetConfig, FootTag
 from nao_lab.vision.intrinsics import CameraIntrinsics, save_intrinsics

@@ -17,7 +17,7 @@ from nao_lab.errors import CameraError, RobotConnectionError
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.log.recorder import Recorder
 from nao_lab.trial.factory import build_trial
-from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from nao_lab.trial.outcome import STOP_CONFIRMED_EVENT
 from nao_lab.vision.camera import Camera, Frame
 from tests.conftest import assert_stands, stop_events
 

@@ -21,7 +21,7 @@ pytest.importorskip("qi")
 from nao_lab.log import schemas
 from nao_lab.log.reader import read_log, validate_log
 from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
-from nao_lab.trial.runner import START_EVENT_NAME
+from nao_lab.trial.outcome import START_EVENT_NAME
 
 ON_FLOOR_M = 0.002  # a sole this close to the floor bears weight
 

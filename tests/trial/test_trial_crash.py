@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from nao_lab.log.reader import read_log
-from nao_lab.trial.runner import STOP_CONFIRMED_EVENT
+from nao_lab.trial.outcome import STOP_CONFIRMED_EVENT
 from tests.conftest import stop_events
 
 

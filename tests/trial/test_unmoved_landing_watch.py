@@ -61,7 +61,7 @@ def test_the_limit_must_be_positive():
 
 def test_the_progress_line_shows_the_refused_landings(capsys):
     from nao_lab.commands.run_trial import _ProgressLine
-    from nao_lab.trial.runner import TickStatus
+    from nao_lab.trial.outcome import TickStatus
 
     def line(refused: int) -> str:
         progress = _ProgressLine(enabled=True)
