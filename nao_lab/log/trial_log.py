@@ -618,7 +618,7 @@ def _joints_of_ticks(messages: list[LogMessage], ticks: int) -> tuple[dict[str, 
     """Each tick's joint reading, foot pressure and targets, by position in the log.
 
     The runner logs a tick's /estimate/base first and its other messages after it, all at the
-    reading's stamp (:meth:`nao_lab.trial.runner.TrialRunner._log_tick`); the log is in log-time
+    reading's stamp (:meth:`nao_lab.trial.tick_log.TickLog.tick`); the log is in log-time
     order, stable in write order. A message belongs to the last tick whose estimate came before
     it: two ticks that used one reading (a late reply: the same stamp twice) stay apart, and
     the start's and the safe stop's readings belong to no tick.

@@ -48,8 +48,7 @@ from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, Plana
 from nao_lab.estimation.weight_shift import WeightShift
 from nao_lab.log import schemas
 from nao_lab.log.recorder import Recorder
-from nao_lab.math.rotations import planar_pose, rpy_from_matrix
-from nao_lab.model.output_names import OUTPUT_NAMES
+from nao_lab.math.rotations import planar_pose
 from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot
 from nao_lab.robot.standing import check_standing
@@ -71,9 +70,10 @@ from nao_lab.trial.outcome import (
 from nao_lab.trial.phases import FINAL_STATES, PHASE_EVENT_NAME, PhaseChange, TrialPhases
 from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog, UnmovedLandingWatch
 from nao_lab.trial.stop_signals import StopSignals
+from nao_lab.trial.tick_log import TickLog
 from nao_lab.trial.vision_health import VisionHealth
 from nao_lab.vision.camera_check import CameraDrift, CameraMovedWatch
-from nao_lab.vision.pipeline import VisionBatch, VisionPipeline, VisionResult
+from nao_lab.vision.pipeline import VisionBatch, VisionPipeline
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 
 LOGGER = logging.getLogger(__name__)
@@ -270,7 +270,9 @@ class TrialRunner:
         self.controller = controller
         self.safety = safety
         self.settings = settings
-        self.recorder = recorder
+        #: What the trial writes, tick by tick (its recorder and live view: :attr:`recorder`, :attr:`foxglove`).
+        self.log = TickLog(robot.joint_names)
+        self.log.recorder = recorder
         self.ground_truth = ground_truth or GroundTruth.none()
         # the truth's provider, looked up when the trial starts (an emulator's needs the link)
         self.world: WorldStateProvider | None = None
@@ -311,12 +313,8 @@ class TrialRunner:
         self.phases = TrialPhases(self._phase_changed)
         #: Whether the trial's dashboard server still runs (None: no dashboard to watch).
         self.dashboard_alive: Callable[[], bool] | None = None
-        #: Where every logged message also goes live (a :class:`nao_lab.trial.foxglove_live.FoxgloveLive`:
-        #: it never blocks), or None.
-        self.foxglove: Any = None
         #: The log's growth rate the start was judged at [bytes/s] (None: the default).
         self.log_rate_bytes_s: float | None = None
-        self._log_failure: RecorderError | None = None
         self._disk: DiskWatch | None = None
         self._watchdog: StallWatchdog | None = None
         self._stale_in_a_row = 0
@@ -326,6 +324,25 @@ class TrialRunner:
         self.camera_watch = camera_watch
 
     # ------------------------------------------------------------------ public
+    @property
+    def recorder(self) -> Recorder | None:
+        """The trial's log (set by the caller, who owns it; None: nothing is written)."""
+        return self.log.recorder
+
+    @recorder.setter
+    def recorder(self, recorder: Recorder | None) -> None:
+        self.log.recorder = recorder
+
+    @property
+    def foxglove(self) -> Any:
+        """Where every logged message also goes live (a :class:`nao_lab.trial.foxglove_live.FoxgloveLive`:
+        it never blocks), or None."""
+        return self.log.foxglove
+
+    @foxglove.setter
+    def foxglove(self, foxglove: Any) -> None:
+        self.log.foxglove = foxglove
+
     def start_up(self) -> None:
         """The robot's own start (its checks, stiffness on, standing), then the plan of the
         move into the controller's start posture, all logged as the start.
@@ -452,8 +469,8 @@ class TrialRunner:
             self.robot.send_joint_targets(self._joint_names, joints_rad)
             if self.recorder is not None:
                 stamp = joint_state.stamp_ns
-                self._record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, joints_rad))
-                self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
+                self.log.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, joints_rad))
+                self.log.robot(joint_state, self.world.world_state() if self.world is not None else None)
         self._start_event("INFO", "start: in the start posture")
         return None
 
@@ -518,9 +535,9 @@ class TrialRunner:
             if settings.max_step_gap_s is not None:
                 self._watchdog = StallWatchdog(settings.max_step_gap_s)
             self.phases.enter("walk", start_ns)
-            self._event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
+            self.log.event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
             if self.clock.realtime:
-                self._event(start_ns, "INFO", f"priorities: loop {self.loop_priority}, vision {self.vision.priority} ({settings.priorities.detail})")
+                self.log.event(start_ns, "INFO", f"priorities: loop {self.loop_priority}, vision {self.vision.priority} ({settings.priorities.detail})")
             schedule = None
             if self.vision.driven:
                 schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, self._lead.lead_ns)
@@ -560,7 +577,7 @@ class TrialRunner:
                     break
                 if self._camera_ended:
                     camera_ended = True
-                    self._event(
+                    self.log.event(
                         self.clock.now_ns(), "WARNING", "camera ended: the recording has no more frames; the trial stops here", name=schemas.CAMERA_ENDED_EVENT
                     )
                     break
@@ -595,7 +612,7 @@ class TrialRunner:
         end_ns = self.clock.now_ns()
         ended = "done" if abort is None and self._stop.standing else "aborted"
         self.phases.enter(ended, end_ns, abort.reason if abort else None, abort.message if abort else self._stop.summary)
-        self._event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else (" early: camera ended" if camera_ended else "")))
+        self.log.event(end_ns, "INFO", "trial ended" + (f" early: {abort.reason}" if abort else (" early: camera ended" if camera_ended else "")))
         return self._result(abort, ticks_run, overruns, camera_ended, run_ns * 1e-9 / wall_s if wall_s > 0 else None)
 
     def _wait_for_tick(self, deadline_ns: int) -> None:
@@ -614,8 +631,8 @@ class TrialRunner:
             return Abort("e-stop", "e-stop pressed" + where, now_ns)
         if self.signals.requested.is_set():
             return Abort("interrupted", f"interrupted by the user ({self.signals.received[0] if self.signals.received else 'a signal'})" + where, now_ns)
-        if self._log_failure is not None:
-            return Abort("log_failed", f"the trial log failed: {self._log_failure}" + where, now_ns)
+        if self.log.failure is not None:
+            return Abort("log_failed", f"the trial log failed: {self.log.failure}" + where, now_ns)
         if self._disk is not None:
             abort = self._disk.check(now_ns)
             if abort is not None:
@@ -705,7 +722,7 @@ class TrialRunner:
         )
         if abort is not None:
             if self.recorder is not None:  # the reading that broke the limit is in the log
-                self._log_robot(joint_state, self.world.world_state() if self.world is not None else None)
+                self.log.robot(joint_state, self.world.world_state() if self.world is not None else None)
             return self._unless_starved(abort) if abort.reason == "tags_lost" else abort
         # FSR totals that do not add up to a standing robot are no reading to land on
         pressure = self._weight_shift.update(self.controller.stance, joint_state.foot_weight_kg)
@@ -720,14 +737,14 @@ class TrialRunner:
         )
         refused, abort = self._unmoved.check(t_s, output.step_index, output.stance, output.landing_refused, pressure.foot_weight_kg, joint_state.stamp_ns)
         if refused is not None:
-            self._event(joint_state.stamp_ns, "WARNING", refused, name=LANDING_REFUSED_EVENT)
+            self.log.event(joint_state.stamp_ns, "WARNING", refused, name=LANDING_REFUSED_EVENT)
         failed = self.safety.check_command(self.clock.now_ns(), output.ik_failed)
         if failed is not None:
             return self._unmoved.explain(failed)  # a stalled weight shift is why the IK failed
         if output.switched:
             self._weight_shift.landed()
             self.estimator.switch_stance(output.stance, joint_state.stamp_ns)
-            self._event(
+            self.log.event(
                 joint_state.stamp_ns,
                 "INFO",
                 schemas.step_event_text(output.step_index, output.stance),
@@ -738,20 +755,20 @@ class TrialRunner:
         frame_to_command_ms = [(sent_ns - result.stamp_ns) / 1e6 for result in batch.results]
         self._frame_latency_ms += frame_to_command_ms
         for result in batch.results:
-            self._log_frame(result, tick)  # after the command: logging never delays the feedback
+            self.log.frame(result, tick)  # after the command: logging never delays the feedback
         if self.recorder is not None:
             for stamp_ns, jpeg in batch.images:
-                self._record_image(stamp_ns, jpeg)
+                self.log.record_image(stamp_ns, jpeg)
         truth = self.world.world_state() if self.world is not None else None
         self._collect(t_s, estimate, output, truth)
         self._check_vision_health(sent_ns, tick + 1)
         if self.recorder is not None:
-            self._log_tick(
+            self.log.tick(
                 tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3, frame_to_command_ms
             )
             calls = self.robot.drain_call_records()
             if calls:
-                self._record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
+                self.log.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
                 self._link_latency_ms = 1e3 * max(call.latency_s for call in calls)
         if self._watchdog is not None and abort is None:
             abort = self._watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)
@@ -834,7 +851,7 @@ class TrialRunner:
             return
         captured, processed = window
         if captured > 0 and processed < self.settings.min_frame_share * captured:
-            self._event(
+            self.log.event(
                 now_ns,
                 "WARNING",
                 f"vision processed only {processed} of {captured} camera frames "
@@ -842,9 +859,9 @@ class TrialRunner:
                 "the feedback is old; close other programs or lower trial.camera_fps",
             )
         if self._health.reasons and not was:
-            self._event(now_ns, "WARNING", "degraded: " + "; ".join(self._health.reasons))
+            self.log.event(now_ns, "WARNING", "degraded: " + "; ".join(self._health.reasons))
         elif was and not self._health.reasons:
-            self._event(now_ns, "INFO", "no longer degraded")
+            self.log.event(now_ns, "INFO", "no longer degraded")
 
     def _camera_checks(self, drifts: list[CameraDrift]) -> Abort | None:
         """The camera checks of this tick's frames: a warning event (once per episode of
@@ -856,13 +873,13 @@ class TrialRunner:
             verdict = self.camera_watch.judge(drift)
             now_ns = self.clock.now_ns()
             if first:  # what this camera reads at rest, in the log: the margin to the warning
-                self._event(now_ns, "INFO", f"camera check: {drift.describe()}", name=schemas.CAMERA_CHECK_EVENT)
+                self.log.event(now_ns, "INFO", f"camera check: {drift.describe()}", name=schemas.CAMERA_CHECK_EVENT)
             if verdict is None:
                 continue
             if verdict.kind == "abort":
                 return Abort("camera_moved", verdict.message, now_ns)
             level = "INFO" if verdict.kind == "clear" else "WARNING"  # a warning, or a calibration re-solved live
-            self._event(now_ns, level, f"camera check: {verdict.message}", name=schemas.CAMERA_CHECK_EVENT)
+            self.log.event(now_ns, level, f"camera check: {verdict.message}", name=schemas.CAMERA_CHECK_EVENT)
         return None
 
     def _camera_reasons(self) -> tuple[str, ...]:
@@ -913,7 +930,7 @@ class TrialRunner:
             if event.kind == "link_lost":
                 return Abort("robot_link_lost", event.message, event.stamp_ns)
             # NAO lowers a hot joint's stiffness itself; the log says so, the trial goes on
-            self._event(event.stamp_ns, "WARNING", f"robot: {event.kind}: {event.message}")
+            self.log.event(event.stamp_ns, "WARNING", f"robot: {event.kind}: {event.message}")
         return None
 
     # ------------------------------------------------------------------ logging
@@ -932,139 +949,15 @@ class TrialRunner:
         log = self.recorder.path.name if ended and self.recorder is not None else None
         self.dashboard.publish(messages.state(change.phase, change.reason, change.message, standing, log, exit_code))
 
-    def _record(self, topic: str, stamp_ns: int, message: dict) -> None:
-        """One message to the log; a failed log never raises here: the failure is kept, and
-        the loop makes the safe stop (``log_failed``) at its next check."""
-        if self.foxglove is not None:
-            self.foxglove.record(topic, stamp_ns, message)
-        if self.recorder is None:
-            return
-        try:
-            self.recorder.record(topic, stamp_ns, message)
-        except RecorderError as error:
-            self._log_failed(error)
-
-    def _record_image(self, stamp_ns: int, jpeg: bytes) -> None:
-        """A camera frame to the log (a failure as in :meth:`_record`)."""
-        if self.foxglove is not None:
-            self.foxglove.record_image_jpeg(stamp_ns, jpeg, "camera")
-        try:
-            self.recorder.record_image_jpeg(stamp_ns, jpeg, "camera")
-        except RecorderError as error:
-            self._log_failed(error)
-
-    def _log_failed(self, error: RecorderError) -> None:
-        if self._log_failure is None:
-            self._log_failure = error
-            LOGGER.error("the trial log failed: %s", error)
-
-    def _event(self, stamp_ns: int, level: str, message: str, name: str = schemas.TRIAL_EVENT_NAME) -> None:
-        LOGGER.info(message)
-        self._record(schemas.EVENTS_TOPIC, stamp_ns, schemas.log_event(stamp_ns, level, message, name=name))
-
     def _phase_changed(self, change: PhaseChange) -> None:
         """A phase transition: an event on /trial/events, and the dashboard's state."""
         detail = f" ({change.reason}: {change.message})" if change.reason else (f" ({change.message})" if change.message else "")
-        self._event(change.stamp_ns, "INFO", f"phase: {change.phase}{detail}", name=PHASE_EVENT_NAME)
+        self.log.event(change.stamp_ns, "INFO", f"phase: {change.phase}{detail}", name=PHASE_EVENT_NAME)
         self._publish_phase(change)
 
     def _start_event(self, level: str, message: str) -> None:
         """An event of the start phase (its own name on /trial/events)."""
-        self._event(self.clock.now_ns(), level, message, name=START_EVENT_NAME)
-
-    def _log_robot(self, joint_state: JointState, truth: WorldState | None) -> None:
-        """The robot's readings and the ground truth, when there is one."""
-        self._record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
-        sensors = schemas.body_sensors(joint_state)
-        if sensors is not None:
-            self._record(schemas.BODY_SENSORS_TOPIC, joint_state.stamp_ns, sensors)
-        if truth is not None:
-            # At the reading's instant, with the truth's own stamp inside: a world on another
-            # clock (the emulator's) can stamp a tick's truth before the tick's reading, and in
-            # log-time order it would then fall among the start's truths, a tick short.
-            log_ns = joint_state.stamp_ns
-            self._record("/tf", log_ns, schemas.world_transforms(truth))
-            self._record("/sim/ground_truth", log_ns, schemas.ground_truth(truth))
-            self._record(
-                schemas.FOOTPRINTS_TOPIC,
-                log_ns,
-                schemas.poses_in_frame("world", truth.stamp_ns, [truth.transform_left_sole_to_world, truth.transform_right_sole_to_world]),
-            )
-
-    def _log_frame(self, frame: VisionResult, tick: int) -> None:
-        recorder = self.recorder
-        if recorder is None:
-            return
-        observations = frame.observations.values()
-        detections = [
-            schemas.tag_detection(o.tag_id, "tag36h11", o.corners_px.mean(axis=0), o.corners_px, o.decision_margin, o.hamming)
-            for o in observations
-            if o.corners_px is not None
-        ]
-        feet = [schemas.foot_on_floor(o.side, o.tag_id, o.x_m, o.y_m, o.yaw_rad) for o in observations if o.detected]
-        mode = "tracked" if any(o.search == "roi" for o in observations) else "full_frame"
-        self._record("/vision/detections", frame.stamp_ns, schemas.tag_detections(frame.stamp_ns, detections, feet, mode, frame.processing_ms, tick_index=tick))
-
-    def _log_tick(
-        self,
-        tick: int,
-        deadline_ns: int,
-        lateness_ns: int,
-        joint_state: JointState,
-        estimate: BaseEstimate,
-        output: ControlOutput,
-        truth: WorldState | None,
-        overruns: int,
-        tick_ms: float,
-        frame_to_command_ms: list[float],
-    ) -> None:
-        """Every message of one tick: with the tick's inputs (joints, foot pressure, the frames
-        it used, its deadline), enough for a replay to re-run it."""
-        stamp = joint_state.stamp_ns
-        yaw = float(rpy_from_matrix(estimate.transform_torso_to_world[:3, :3])[2])
-        self._record(
-            "/estimate/base",
-            stamp,
-            schemas.base_estimate(stamp, estimate.position_base_in_world, yaw, estimate.stance, estimate.mode, estimate.vision_age_ns / 1e6),
-        )
-        self._record("/control/desired", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_desired))
-        self._record("/control/actual", stamp, schemas.control_outputs(stamp, OUTPUT_NAMES, output.h_actual))
-        self._record(
-            "/control/error",
-            stamp,
-            schemas.control_error(
-                stamp, OUTPUT_NAMES, output.h_desired - output.h_actual, float(estimate.position_base_in_world[0]), float(output.h_desired[0])
-            ),
-        )
-        self._record(
-            "/control/phase",
-            stamp,
-            schemas.phase(stamp, output.theta_m, output.s, output.stance, output.step_index, "state" if output.theta_source == "feedback" else "time"),
-        )
-        clamped = [name in output.clamped for name in self._joint_names]
-        self._record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, output.joint_targets_rad, clamped))
-        self._record(
-            "/control/status",
-            deadline_ns,
-            schemas.control_status(
-                deadline_ns, tick, output.ik_iterations, output.ik_residual, output.ik_converged, lateness_ns / 1e6, tick_ms, overruns, frame_to_command_ms
-            ),
-        )
-        self._log_robot(joint_state, truth)
-        if truth is None:
-            torso = estimate.transform_torso_to_world
-            self._record(
-                "/tf",
-                stamp,
-                schemas.frame_transforms(
-                    [
-                        schemas.frame_transform("world", "torso", stamp, torso),
-                        schemas.frame_transform("world", f"{estimate.stance}_sole", stamp, estimate.transform_stance_sole_to_world),
-                    ]
-                ),
-            )
-            # the stance sole where the controller holds it (at a landing: the new one, as scored)
-            self._record(schemas.FOOTPRINTS_TOPIC, stamp, schemas.poses_in_frame("world", stamp, [output.transform_stance_sole_to_world]))
+        self.log.event(self.clock.now_ns(), level, message, name=START_EVENT_NAME)
 
     # ------------------------------------------------------------------ end
     def _safe_stop(self, abort: Abort | None) -> StopOutcome:
@@ -1074,7 +967,7 @@ class TrialRunner:
         self.signals.stopping()
         now_ns = self.clock.now_ns()
         if abort is not None:
-            self._event(abort.stamp_ns, "ERROR", schemas.abort_event_text(abort.reason, abort.message), name=schemas.ABORT_EVENT_PREFIX + abort.reason)
+            self.log.event(abort.stamp_ns, "ERROR", schemas.abort_event_text(abort.reason, abort.message), name=schemas.ABORT_EVENT_PREFIX + abort.reason)
         self.phases.enter("stop", now_ns, abort.reason if abort else None, abort.message if abort else None)
         if abort is not None and abort.reason == "fell":
             # on the floor, a stand would be a get-up motion: leave it to the operator
@@ -1139,7 +1032,7 @@ class TrialRunner:
             while self.clock.now_ns() < settle_until and not self.signals.skip_wait.is_set():
                 self.clock.sleep_until_ns(self.clock.now_ns() + period_ns)
                 joint_state = self.robot.read_joint_state()
-                self._record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
+                self.log.record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
         except Exception as error:
             return error
         return None
@@ -1147,7 +1040,7 @@ class TrialRunner:
     def _stop_outcome(self, standing: bool | None, summary: str) -> StopOutcome:
         """The stop's ending, logged under the name that says it (confirmed, failed, unknown)."""
         name = STOP_CONFIRMED_EVENT if standing else (STOP_FAILED_EVENT if standing is False else STOP_UNKNOWN_EVENT)
-        self._event(self.clock.now_ns(), "INFO" if standing else "ERROR", summary, name=name)
+        self.log.event(self.clock.now_ns(), "INFO" if standing else "ERROR", summary, name=name)
         return StopOutcome(standing, summary)
 
     def _result(self, abort: Abort | None, ticks: int, overruns: int, camera_ended: bool, realtime_factor: float | None) -> TrialResult:
@@ -1187,7 +1080,7 @@ class TrialRunner:
         if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
             m = metrics
             stamp_ns = self.clock.now_ns()
-            self._record(
+            self.log.record(
                 schemas.RESULT_TOPIC,
                 stamp_ns,
                 schemas.trial_result(
