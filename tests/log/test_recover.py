@@ -324,11 +324,13 @@ def test_a_log_on_a_full_disk_is_recovered_in_place_in_memory(trial_log: Path, t
         pytest.skip("cannot mount a tmpfs here (not root)")
     try:
         cut, expected = _in_place_case(trial_log, disk)
-        with open(disk / "filler", "wb") as filler:  # the disk is full: no room for a second copy
+        # the disk is full: no room for a second copy. Unbuffered: a buffered file would keep the
+        # bytes the full disk refused and raise ENOSPC again when it closes (as it did once, when
+        # the free space was not a multiple of the writes)
+        with open(disk / "filler", "wb", buffering=0) as filler:
             try:
-                while True:
-                    filler.write(b"\0" * 65536)
-                    filler.flush()
+                while filler.write(b"\0" * 65536):
+                    pass
             except OSError:
                 pass
         report = recover_in_place(cut)
