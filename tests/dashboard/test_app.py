@@ -240,7 +240,6 @@ def _frames_within(ws, seconds: float) -> list[dict]:
     return frames
 
 
-@pytest.mark.slow
 def test_the_page_socket_pushes_the_newest_frames_at_the_rate_its_camera_mode_asks_for(client, live):
     stop = threading.Event()
 

@@ -402,7 +402,6 @@ def _start_trial(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
     return process, path
 
 
-@pytest.mark.slow
 def test_sigkill_of_the_whole_trial_keeps_all_but_the_last_second(tmp_path: Path) -> None:
     process, path = _start_trial(tmp_path)
     try:
@@ -422,7 +421,6 @@ def test_sigkill_of_the_whole_trial_keeps_all_but_the_last_second(tmp_path: Path
     assert report.ok and report.truncated, report.summary()
 
 
-@pytest.mark.slow
 def test_writer_finishes_the_file_when_only_the_trial_process_dies(tmp_path: Path) -> None:
     process, path = _start_trial(tmp_path)
     try:

@@ -134,7 +134,6 @@ def emulator():
         yield running
 
 
-@pytest.mark.slow
 def test_a_killed_log_writer_ends_with_the_robot_standing_and_the_log_recovered(emulator, tmp_path):
     code, metrics, stderr = _trial_with_fault(emulator.url, tmp_path, _kill_child("nao-lab-writer"), "--no-dashboard")
     assert code == 1, stderr
@@ -224,7 +223,6 @@ def _run_mock(tmp_path: Path, parts, during=None) -> tuple:
     return result, path
 
 
-@pytest.mark.slow
 def test_a_full_disk_mid_trial_stops_before_it_is_full(tmp_path):
     disk = tmp_path / "disk"
     disk.mkdir()
@@ -255,7 +253,6 @@ def test_a_full_disk_mid_trial_stops_before_it_is_full(tmp_path):
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
 
 
-@pytest.mark.slow
 def test_a_stalled_walk_is_a_failure(tmp_path):
     parts = build_trial(load_config(), duration_s=20.0, realtime=False)
     robot = parts.robot
@@ -364,7 +361,6 @@ def test_a_trial_killed_mid_step_leaves_the_next_start_standing(emulator, tmp_pa
     assert_stands(world)
 
 
-@pytest.mark.slow
 def test_a_robot_with_a_foot_in_the_air_goes_to_its_stand_before_the_move(tmp_path):
     """A robot whose wake-up leaves the posture as it is (the kinematic mock, as a NAO that is
     awake already), left with a foot in the air: the start stands it up first."""

@@ -78,7 +78,6 @@ def _decode(topic: str, data: bytes) -> dict:
     return foxglove_protobuf.decode(spec.schema_name, data) if spec.is_protobuf else json.loads(data)
 
 
-@pytest.mark.slow
 def test_a_client_sees_the_trial_live_on_the_logs_channels(tmp_path):
     from jsonschema import Draft202012Validator
 

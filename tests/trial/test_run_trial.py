@@ -104,7 +104,6 @@ def test_stamps_are_real_utc_and_joint_names_are_naoqi(default_trial):
         assert values[index["LHipYawPitch"]] == values[index["RHipYawPitch"]]
 
 
-@pytest.mark.slow
 def test_open_loop_drifts(tmp_path):
     parts = build_trial(load_config(), duration_s=8.0, realtime=False, open_loop=True)
     result, _ = _run(parts, tmp_path)
@@ -143,7 +142,6 @@ def _with_camera(parts, wrap):
     return parts
 
 
-@pytest.mark.slow
 def test_tag_occluded_half_a_second_falls_back_then_recovers(tmp_path):
     parts = build_trial(load_config(), duration_s=6.0, realtime=False)
     _with_camera(parts, lambda camera: _BlindfoldCamera(camera, 60, 75))  # 0.5 s at 30 fps
@@ -156,7 +154,6 @@ def test_tag_occluded_half_a_second_falls_back_then_recovers(tmp_path):
     assert result.metrics["rms_estimate_error_m"] <= 0.005
 
 
-@pytest.mark.slow
 def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
     parts = build_trial(load_config(), duration_s=9.0, realtime=False)
     _with_camera(parts, lambda camera: _BlindfoldCamera(camera, 60, 210))
@@ -170,7 +167,6 @@ def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
     assert_stands(parts.robot.world_state())
 
 
-@pytest.mark.slow
 def test_camera_that_stops_delivering_aborts(tmp_path):
     parts = build_trial(load_config(), duration_s=8.0, realtime=False)
     parts.runner.vision = _StalledVision(parts.vision, after_frames=60)
@@ -268,7 +264,6 @@ def _run_from_the_start(parts, tmp_path):
     return result, path
 
 
-@pytest.mark.slow
 def test_a_trial_that_ends_while_a_landed_foot_settles_stops_on_both_feet(tmp_path, capsys):
     # run-trial --fast --duration 4 ends the default walk just after a touchdown, its sole
     # still rolling flat: a stand planned on that tilt lifted the other foot 1.6 mm as the sole

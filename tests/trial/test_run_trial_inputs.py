@@ -64,7 +64,6 @@ def test_a_live_camera_in_simulated_time_is_refused(tmp_path):
     assert "--camera" in result.stderr and "simulated time" in result.stderr and "Traceback" not in result.stderr
 
 
-@pytest.mark.slow
 def test_the_vision_process_dying_mid_trial_ends_it_with_the_cause(tmp_path):
     def kill_vision(status):
         if status.t_s >= 1.0 and not killed:
