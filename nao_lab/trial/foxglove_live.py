@@ -46,7 +46,7 @@ from typing import Any
 from nao_lab.dashboard.security import is_loopback_host
 from nao_lab.errors import ConfigError, MissingDependencyError
 from nao_lab.log import foxglove_protobuf
-from nao_lab.log.schemas import IMAGE_TOPIC, TOPICS, TopicSpec, compressed_image
+from nao_lab.log.schemas import IMAGE_TOPIC, TOPICS, TopicSpec
 from nao_lab.priorities import HELPER_NICE
 
 logger = logging.getLogger(__name__)
@@ -251,15 +251,7 @@ class FoxgloveLive:
         while images:
             stamp_ns, jpeg, frame_id = images.popleft()
             if channel is not None and channel.has_sinks():
-                self._log(channel, stamp_ns, self._encode_image, (stamp_ns, jpeg, frame_id))
-
-    def _encode_image(self, image: tuple[int, bytes, str]) -> bytes:
-        """A frame as the log writes it: the JPEG's own bytes in a protobuf CompressedImage (a
-        JSON image topic given instead: base64 in Foxglove's JSON layout)."""
-        spec = self._specs[IMAGE_TOPIC]
-        if spec.is_protobuf:
-            return foxglove_protobuf.compressed_image(*image)
-        return spec.encode(compressed_image(*image))
+                self._log(channel, stamp_ns, lambda image: foxglove_protobuf.compressed_image(*image), (stamp_ns, jpeg, frame_id))
 
     def _log(self, channel: Any, stamp_ns: int, encode: Callable[[Any], bytes], message: Any) -> None:
         try:
