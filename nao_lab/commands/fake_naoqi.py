@@ -9,6 +9,7 @@ that every trial starts alike, unless ``--keep-world``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import sys
@@ -48,7 +49,27 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="keep the robot as the last client left it (default: back to StandInit when the last client disconnects)",
     )
+    parser.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop when the process that started this one ends (for programs and tests that start the emulator: "
+        "one that dies without stopping it leaves no emulator behind)",
+    )
     parser.set_defaults(run=run)
+
+
+#: How often ``--exit-with-parent`` looks whether the parent is still there [s].
+PARENT_POLL_S = 0.5
+
+
+def _stop_when_parent_ends(stop: threading.Event) -> None:
+    """Set ``stop`` when this process's parent ends (the process is then re-parented)."""
+    parent_pid = os.getppid()
+    while not stop.wait(PARENT_POLL_S):
+        if os.getppid() != parent_pid:
+            stop.set()
+            with contextlib.suppress(OSError):  # the parent's end of a pipe is gone with it
+                print("the process that started the emulator has ended; stopping", flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -96,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
 
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    if args.exit_with_parent:
+        threading.Thread(target=_stop_when_parent_ends, args=(stop,), name="fake-naoqi-lifeline", daemon=True).start()
     try:
         url = emulator.start()
         world = "; the world is kept between clients" if args.keep_world else ""
@@ -106,8 +129,9 @@ def run(args: argparse.Namespace) -> int:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
         emulator.stop()
-    print("fake NAOqi stopped", flush=True)
-    sys.stderr.flush()
+    with contextlib.suppress(OSError):  # stdout may be a pipe whose reader has ended
+        print("fake NAOqi stopped", flush=True)
+        sys.stderr.flush()
     # libqi 3.1 can abort the process while the interpreter tears down after a server has had
     # clients ("terminate called without an active exception"). Everything is closed by now,
     # so leave without the teardown.

@@ -21,7 +21,8 @@ class FakeNaoqiProcess:
     """``nao-lab fake-naoqi`` in a child process: start it, learn its URL, stop or kill it.
 
     A separate process is how the emulator is meant to run (a robot is another machine) and
-    what a test of a dying link needs.
+    what a test of a dying link needs. It ends with the process that started it
+    (``--exit-with-parent``), so that a killed test run leaves no emulator using the CPU.
 
     Args:
         port: TCP port; 0 picks a free one.
@@ -39,7 +40,7 @@ class FakeNaoqiProcess:
         startup_timeout_s: float = 30.0,
         keep_world: bool = False,
     ):
-        self._command = [sys.executable, "-m", "nao_lab.cli", "fake-naoqi", "--port", str(port), "--host", host, *extra_args]
+        self._command = [sys.executable, "-m", "nao_lab.cli", "fake-naoqi", "--port", str(port), "--host", host, "--exit-with-parent", *extra_args]
         if keep_world:
             self._command.append("--keep-world")
         self._startup_timeout_s = startup_timeout_s

@@ -10,7 +10,12 @@ noise-free encoders, so that a reading is the commanded angle exactly.
 from __future__ import annotations
 
 import math
+import os
+import signal
 import socket
+import subprocess
+import sys
+import textwrap
 import time
 
 import numpy as np
@@ -267,6 +272,39 @@ def test_keep_world_keeps_the_robot_as_the_last_client_left_it(config_args):
         motion = clients.session().service("ALMotion")
         assert motion.getAngles("HeadYaw", True)[0] > 0.49 and min(motion.getStiffnesses(list(JOINT_NAMES))) == 1.0
         clients.close()
+
+
+def test_an_emulator_whose_starter_is_killed_ends_with_it():
+    # A test run killed at once (SIGKILL: no finalizer runs) must leave no emulator behind
+    # using the CPU of the runs after it.
+    starter = textwrap.dedent(
+        """
+        import time
+        from nao_lab.naoqi.emulator_process import FakeNaoqiProcess
+        process = FakeNaoqiProcess(keep_world=True)
+        process.start()
+        print(process.pid, flush=True)
+        time.sleep(600)
+        """
+    )
+    parent = subprocess.Popen([sys.executable, "-c", starter], stdout=subprocess.PIPE, text=True)
+    try:
+        emulator_pid = int(parent.stdout.readline())
+        assert _alive(emulator_pid)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(10)
+        assert wait_until(lambda: not _alive(emulator_pid), timeout_s=10.0), "the emulator outlived its starter"
+    finally:
+        parent.kill()
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, ended but not yet reaped by init, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
 
 
 def test_fake_naoqi_prints_its_start_and_every_client(emulator, clients):
