@@ -203,13 +203,19 @@ def _dashboard(args: argparse.Namespace, output_dir: Path):
     The default port, when taken (another trial, `nao-lab dashboard`), gives way to a free
     one; a port the user asked for must be free.
     """
-    from nao_lab.dashboard.server import DashboardServer
+    from nao_lab.dashboard.server import DashboardPortInUse, DashboardServer
 
-    port = DEFAULT_DASHBOARD_PORT if args.dashboard_port is None else args.dashboard_port
-    if args.dashboard_port is None and not _port_free(port):
-        port = 0
-    server = DashboardServer(port=port, trials_dir=output_dir)
-    server.start()
+    if args.dashboard_port is not None:
+        server = DashboardServer(port=args.dashboard_port, trials_dir=output_dir)
+        server.start()
+    else:
+        # tried, not probed first: two trials started together would both find it free
+        try:
+            server = DashboardServer(port=DEFAULT_DASHBOARD_PORT, trials_dir=output_dir)
+            server.start()
+        except DashboardPortInUse:
+            server = DashboardServer(port=0, trials_dir=output_dir)
+            server.start()
     print(f"nao-lab run-trial: dashboard on {server.url}", file=sys.stderr, flush=True)
     return server
 
@@ -222,17 +228,6 @@ def _foxglove(port: int):
     live = FoxgloveLive(port=port)
     print(f"nao-lab run-trial: Foxglove live on {live.url} (layout: {foxglove_layout_path()})", file=sys.stderr, flush=True)
     return live
-
-
-def _port_free(port: int) -> bool:
-    import socket
-
-    with socket.socket() as probe:
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
 
 
 def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, dashboard, video=None) -> int:

@@ -61,6 +61,10 @@ def _connect_host(host: str) -> str:
     return host
 
 
+class DashboardPortInUse(ConfigError):
+    """The dashboard's port is taken by another program."""
+
+
 class DashboardServer:
     """The dashboard, served from its own process; a context manager.
 
@@ -203,7 +207,7 @@ class DashboardServer:
             return int(report[1])
         _, code, detail = report
         if code == errno.EADDRINUSE:
-            raise ConfigError(
+            raise DashboardPortInUse(
                 f"the dashboard port {port} on {host} is in use (another dashboard?): choose another with {self.port_flag} (0 picks a free one)",
                 field=self.port_flag,
             )

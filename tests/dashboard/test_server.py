@@ -170,6 +170,25 @@ def test_a_taken_port_names_itself_and_the_flag(tmp_path):
         assert time.monotonic() - began < 10
 
 
+def test_run_trial_gives_way_to_a_free_port_when_the_default_is_taken(tmp_path):
+    import argparse
+
+    from nao_lab.commands import run_trial
+
+    with socket.socket() as taken:
+        # the default port is taken (by this socket, or by whatever holds it already)
+        with contextlib.suppress(OSError):
+            taken.bind(("127.0.0.1", run_trial.DEFAULT_DASHBOARD_PORT))
+            taken.listen(1)
+        server = run_trial._dashboard(argparse.Namespace(dashboard_port=None), tmp_path)
+        try:
+            assert server.port not in (None, run_trial.DEFAULT_DASHBOARD_PORT)
+            with urllib.request.urlopen(f"{server.url}api/health", timeout=5) as response:
+                assert response.status == 200
+        finally:
+            server.close()
+
+
 def test_a_network_bind_without_token_refuses_to_start(tmp_path):
     with pytest.raises(ConfigError, match="token"):
         DashboardServer(host="0.0.0.0", trials_dir=tmp_path)

@@ -10,7 +10,6 @@ noise-free encoders, so that a reading is the commanded angle exactly.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import socket
 import subprocess
