@@ -32,6 +32,7 @@ from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import RENDERED_BODY_VIEW_HINT, VIEW_HINT, SafetyEnvelope, SafetyLimits
 from nao_lab.vision.calibration import (
     DEFAULT_CALIBRATION_RESOURCE,
+    RENDERED_BODY_CALIBRATION_RESOURCE,
     DEFAULT_MAX_RMS_MM,
     FloorCalibration,
     calibration_layout,
@@ -40,7 +41,7 @@ from nao_lab.vision.calibration import (
 )
 from nao_lab.vision.camera_check import CameraMovedWatch
 from nao_lab.vision.detector import TagDetector
-from nao_lab.vision.feet import default_feet, load_feet
+from nao_lab.vision.feet import DEFAULT_FEET_RESOURCE, TOE_PLATE_FEET_RESOURCE, default_feet, load_feet
 from nao_lab.vision.layout import load_layout
 from nao_lab.vision.mujoco_camera import RENDERED
 from nao_lab.vision.pipeline import InlineVision, ProcessVision, VisionPipeline, VisionSpec, trial_camera_check, trial_tracker
@@ -155,8 +156,11 @@ def build_trial(
     gait = loaded.gait
     clock = MonotonicClock() if realtime else SimClock()
     calibration_file = calibration_path or (str(loaded.resolve(cfg.vision.calibration)) if cfg.vision.calibration else None)
-    calibration = load_calibration(calibration_file) if calibration_file else default_calibration()
     rendered = camera_source == RENDERED
+    # where the rendered body is drawn, the shipped lab is one whose camera sees the feet past it
+    body_in_view = rendered and cfg.camera.rendered_body
+    shipped_calibration = RENDERED_BODY_CALIBRATION_RESOURCE if body_in_view else DEFAULT_CALIBRATION_RESOURCE
+    calibration = load_calibration(calibration_file) if calibration_file else default_calibration(shipped_calibration)
     if rendered:  # before the robot is made: MuJoCo picks its OpenGL backend when first imported
         gl_backend = _check_rendered_camera(robot_name, realtime, calibration)
     else:
@@ -165,9 +169,9 @@ def build_trial(
     # draw them, the log attaches them (and the synthetic camera shows them)
     layout_file = layout_path or loaded.resolve(cfg.vision.layout)
     given_layout = load_layout(layout_file) if layout_file else None
-    layout = calibration_layout(calibration, calibration_file or DEFAULT_CALIBRATION_RESOURCE, given_layout)
+    layout = calibration_layout(calibration, calibration_file or shipped_calibration, given_layout)
     feet_file = loaded.resolve(cfg.vision.feet)
-    feet = load_feet(feet_file) if feet_file else default_feet()
+    feet = load_feet(feet_file) if feet_file else default_feet(TOE_PLATE_FEET_RESOURCE if body_in_view else DEFAULT_FEET_RESOURCE)
     feet.check_apart_from_markers(layout)
 
     feedback = build_feedback(loaded, open_loop, rate_hz, clock.now_ns())
@@ -234,7 +238,6 @@ def build_trial(
         max_base_tilt_rad=math.radians(trial.max_base_tilt_deg),
         joint_limit_margin_rad=math.radians(trial.joint_limit_margin_deg),
     )
-    body_in_view = rendered_camera is not None and cfg.camera.rendered_body
     safety = SafetyEnvelope(
         limits, planner_model.joint_names, planner_model.lower_rad, planner_model.upper_rad, RENDERED_BODY_VIEW_HINT if body_in_view else VIEW_HINT
     )
@@ -317,6 +320,7 @@ def build_trial(
         },
         "calibration": {
             "source": calibration_file or "shipped default",
+            "resource": calibration_file or shipped_calibration,
             "summary": json.dumps(_calibration_summary(calibration), default=str),
             "layout": layout.source,
         },
@@ -327,7 +331,7 @@ def build_trial(
     attachments = [("config.yaml", "application/yaml", Path(loaded.path).read_bytes())]
     if gait.source is not None:
         attachments.append(("gait.yaml", "application/yaml", Path(gait.source).read_bytes()))
-    calibration_bytes = Path(calibration_file).read_bytes() if calibration_file else read_config_text(DEFAULT_CALIBRATION_RESOURCE).encode()
+    calibration_bytes = Path(calibration_file).read_bytes() if calibration_file else read_config_text(shipped_calibration).encode()
     attachments.append(("calibration.yaml", "application/yaml", calibration_bytes))
     # the foot tags and the floor markers as used: a replay recomputes the soles from the
     # logged corners with them (under another calibration, say)

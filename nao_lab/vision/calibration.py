@@ -47,6 +47,10 @@ CALIBRATION_FORMAT_VERSION = 1
 DEFAULT_MAX_RMS_MM = 2.0
 #: Shipped calibration of the default synthetic camera.
 DEFAULT_CALIBRATION_RESOURCE = "calibration/default_synthetic.yaml"
+#: The shipped calibration of a camera that sees the rendered robot's feet: straight above the
+#: walking path's middle, 2 m up. From the synthetic camera's oblique pose the rendered NAO's
+#: near hand lies over its tags once it has walked past the camera.
+RENDERED_BODY_CALIBRATION_RESOURCE = "calibration/rendered_overhead.yaml"
 #: Where a camera's intrinsics come from, for the messages that ask for them.
 INTRINSICS_SOURCES = (
     "the shipped configs/camera/logitech_4k_pro_1080p_intrinsics.yaml (the synthetic camera's: a Logitech 4K PRO at 1920x1080, 78 deg), "
@@ -387,9 +391,9 @@ def save_calibration(calibration: FloorCalibration, path: str | Path) -> None:
     Path(path).write_text(header + yaml.safe_dump(calibration.to_dict(), sort_keys=False, default_flow_style=None))
 
 
-def default_calibration() -> FloorCalibration:
-    """The shipped calibration of the default synthetic camera (with the default layout)."""
-    return calibration_from_dict(yaml.safe_load(read_config_text(DEFAULT_CALIBRATION_RESOURCE)), DEFAULT_CALIBRATION_RESOURCE)
+def default_calibration(resource: str = DEFAULT_CALIBRATION_RESOURCE) -> FloorCalibration:
+    """A shipped calibration (with the default layout): by default the synthetic camera's."""
+    return calibration_from_dict(yaml.safe_load(read_config_text(resource)), resource)
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,9 @@ from nao_lab.yaml_io import read_yaml
 
 #: Shipped default foot-tag mounting.
 DEFAULT_FEET_RESOURCE = "feet.yaml"
+#: The shipped foot tags where a camera sees them past a crouched NAO's legs and hands: on
+#: plates ahead of the toes (what a rendered robot body is drawn with; see the file).
+TOE_PLATE_FEET_RESOURCE = "feet_toe_plates.yaml"
 #: The two feet, in this order everywhere.
 SIDES: tuple[str, str] = ("left", "right")
 
@@ -187,6 +190,6 @@ def load_feet(path: str | Path) -> FeetConfig:
     return feet_from_dict(read_yaml(path, "feet file"), path)
 
 
-def default_feet() -> FeetConfig:
-    """The shipped default foot tags (configs/feet.yaml)."""
-    return feet_from_dict(yaml.safe_load(read_config_text(DEFAULT_FEET_RESOURCE)), DEFAULT_FEET_RESOURCE)
+def default_feet(resource: str = DEFAULT_FEET_RESOURCE) -> FeetConfig:
+    """Shipped foot tags: by default configs/feet.yaml."""
+    return feet_from_dict(yaml.safe_load(read_config_text(resource)), resource)

@@ -9,7 +9,8 @@ what only a camera needs; no body or joint is added, so its ``qpos`` is the phys
 - **Markers and foot tags.** Real tag36h11 bitmaps (:func:`~nao_lab.vision.tag36h11.tag_image`,
   quiet zone included) on thin boxes: the floor markers at the layout's poses, their paper
   0.5 mm thick; each foot tag at the feet file's pose on its foot (the ankle body), on top of
-  a foot shell of the sole's outline that reaches up to the tag. A box's top face shows its
+  a foot shell of the sole's outline that reaches up to the tag (a tag ahead of the toes on
+  a plate from the sole's middle). A box's top face shows its
   2-D texture once, upright as seen from above (the image's top row toward +y of the box):
   the tag frame's convention (x right, y up on the print).
 - **Body.** The physics geoms are crude floor-touching shapes (a tibia capsule that pierces
@@ -43,6 +44,8 @@ TAG_TEXELS_PER_CELL = 16
 MARKER_HALF_THICKNESS_M = 0.00025
 #: Half thickness of a foot tag's plate [m].
 FOOT_TAG_HALF_THICKNESS_M = 0.0005
+#: Half thickness of the plate that carries a foot tag ahead of the toes [m] (3 mm aluminium).
+MOUNT_PLATE_HALF_THICKNESS_M = 0.0015
 #: The synthetic camera's floor: texel size [m] and tint (red, green, blue).
 FLOOR_TEXEL_M = 0.004
 FLOOR_TINT_RGB = (1.10, 0.95, 0.80)
@@ -103,10 +106,12 @@ class Lamp:
         }
 
 
-#: The lab's lamps: a ceiling spot above the path's middle on the camera's side (the robot's
-#: shadow falls across the path, away from the camera), and a fill light from the far side.
+#: The lab's lamps: a ceiling spot beyond the path's end, to its side, and a fill light from the
+#: far side. The robot walks toward the spot, so its shadow falls behind and beside it and never
+#: over the tags ahead of its toes; a spot above the path's middle laid the torso's and head's
+#: shadow over them once the robot had passed under it (the tags lost at 20 s of 30).
 LAMPS = (
-    Lamp(pos_m=(0.6, -0.4, 2.6), dir=(0.0, 0.15, -1.0), diffuse=0.62, ambient=0.28, cutoff_deg=60.0, castshadow=True),
+    Lamp(pos_m=(1.6, -0.4, 2.6), dir=(-0.4, 0.15, -1.0), diffuse=0.62, ambient=0.28, cutoff_deg=60.0, castshadow=True),
     Lamp(pos_m=(0.6, 1.5, 2.0), dir=(0.0, -0.6, -1.0), diffuse=0.12, ambient=0.0, cutoff_deg=80.0, castshadow=False),
 )
 
@@ -275,6 +280,22 @@ def render_model_xml(
                 **no_contact,
             )
         half_tag = 0.5 * foot.size_m * PRINTED_OVER_SIZE
+        front_m = centre[0] + half[0]
+        if tag_in_ankle[0, 3] - half_tag > front_m:
+            # a tag ahead of the toes (where the crouched legs do not hide it) rides on a plate
+            # screwed to the top of the foot: from the sole's middle to the tag's far edge
+            plate_top_m = tag_in_ankle[2, 3] - 2 * FOOT_TAG_HALF_THICKNESS_M
+            back_m, ahead_m = centre[0], tag_in_ankle[0, 3] + half_tag
+            _sub(
+                ankle,
+                "geom",
+                name=f"{foot.side}_tag_plate",
+                type="box",
+                size=_vec((0.5 * (ahead_m - back_m), half_tag, MOUNT_PLATE_HALF_THICKNESS_M)),
+                pos=_vec((0.5 * (ahead_m + back_m), tag_in_ankle[1, 3], plate_top_m - MOUNT_PLATE_HALF_THICKNESS_M)),
+                material="foot",
+                **no_contact,
+            )
         _sub(
             ankle,
             "geom",

@@ -12,10 +12,13 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
 pytest.importorskip("mujoco")
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 # the physics NAO at the trial's start, rendered with and without its body; every tag found by
 # pupil-apriltags in the rendered frames, against the corners the truth projects
@@ -191,21 +194,27 @@ def test_a_calibration_without_a_pose_is_refused_in_one_line(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_short_closed_loop_trial_on_the_rendered_camera(tmp_path):
-    """1.5 s (within the tag-lost timeout): every rendered frame processed, the log says what the
-    camera was, and replay --calibration reads it."""
-    result = _run_trial(tmp_path, "--fast", "--duration", "1.5")
+def test_a_closed_loop_trial_on_the_rendered_camera_and_body(tmp_path):
+    """The shipped rendered lab (the overhead camera, the tags on plates ahead of the toes), 6 s
+    with noise on: the body hides no stance tag for long, every rendered frame is processed, the
+    log says what the camera was, and replay --calibration and --rerun read it."""
+    config = tmp_path / "noisy.yaml"
+    config.write_text("camera:\n  effects: {noise: true}\n")
+    result = _run_trial(tmp_path, "--fast", "--duration", "6", "--config", str(config))
     assert result.returncode == 0, result.stderr
     metrics = json.loads(result.stdout)
-    assert metrics["abort_reason"] is None and metrics["frames_processed"] == metrics["frames_captured"] >= 40
+    assert metrics["abort_reason"] is None and metrics["frames_processed"] == metrics["frames_captured"] >= 170
+    assert metrics["lost_ticks"] <= 0.01 * metrics["ticks"] and metrics["rms_estimate_error_m"] < 0.002, metrics
     from nao_lab.log.reader import read_head_metadata
 
-    camera = read_head_metadata(metrics["log_path"])["camera"]
+    metadata = read_head_metadata(metrics["log_path"])
+    assert metadata["calibration"]["resource"] == "calibration/rendered_overhead.yaml"
+    camera = metadata["camera"]
     assert camera["source"] == "mujoco" and camera["gl_backend"] in ("egl", "osmesa") and camera["resolution"] == "1920x1080"
     assert camera["mujoco"].startswith(("3.", "4.")) and "castshadow" in camera["lights"] and "noise_sigma" in camera["effects"]
     assert camera["body"].startswith("drawn")
     replay = subprocess.run(
-        [sys.executable, "-m", "nao_lab.cli", "replay", metrics["log_path"], "--calibration", "configs/calibration/default_synthetic.yaml", "--json"],
+        [sys.executable, "-m", "nao_lab.cli", "replay", metrics["log_path"], "--calibration", str(CONFIGS / "calibration" / "rendered_overhead.yaml"), "--json"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -213,16 +222,16 @@ def test_a_short_closed_loop_trial_on_the_rendered_camera(tmp_path):
     assert replay.returncode == 0, replay.stderr
     recalibrated = json.loads(replay.stdout)
     # the same calibration the trial ran with: the soles recomputed from the logged corners move nothing
-    assert recalibrated["same_layout_as_trial"] and recalibrated["ticks"] >= 70 and recalibrated["p_b_shift_max_abs_m"] == {"x": 0.0, "y": 0.0}
+    assert recalibrated["same_layout_as_trial"] and recalibrated["ticks"] >= 290 and recalibrated["p_b_shift_max_abs_m"] == {"x": 0.0, "y": 0.0}
     rerun = subprocess.run(
         [sys.executable, "-m", "nao_lab.cli", "replay", metrics["log_path"], "--rerun", "--json"], capture_output=True, text=True, timeout=300
     )
     assert rerun.returncode == 0, rerun.stderr
     report = json.loads(rerun.stdout)
-    assert report["ticks"] >= 70 and not report["diverged"] and report["first_divergence"] is None
+    assert report["ticks"] >= 290 and not report["diverged"] and report["first_divergence"] is None
 
 
-#: A trial on the shipped camera and feet with the body drawn, run as run-trial runs it (in a
+#: A trial on the synthetic camera's calibration and feet with the body drawn, run as run-trial runs it (in a
 #: process of its own: MuJoCo takes its OpenGL backend at its first import), then the physics'
 #: truth of the soles after the stop.
 _HIDDEN_TAGS_TRIAL = textwrap.dedent(
@@ -233,7 +242,7 @@ _HIDDEN_TAGS_TRIAL = textwrap.dedent(
     from nao_lab.log.recorder import Recorder
     from nao_lab.trial.factory import build_trial
 
-    parts = build_trial(load_config(), robot_name="mujoco", camera_source="mujoco", duration_s=6.0, realtime=False)
+    parts = build_trial(load_config(sys.argv[2]), robot_name="mujoco", camera_source="mujoco", duration_s=6.0, realtime=False)
     with parts.robot, parts.vision:
         with Recorder(sys.argv[1], metadata=parts.metadata, attachments=parts.attachments) as recorder:
             parts.runner.recorder = recorder
@@ -253,13 +262,16 @@ _HIDDEN_TAGS_TRIAL = textwrap.dedent(
 
 @pytest.mark.slow
 def test_where_the_rendered_legs_hide_the_tags_the_trial_stops_standing_and_says_why(tmp_path):
-    """The shipped camera and feet with the body drawn: the crouched walk's knees and thighs lie
-    over the tags on top of the feet, the stance tag goes unseen past the timeout, and the trial
-    stops on both feet (by the physics' truth) with a message that names the body, not the
-    lighting."""
+    """The synthetic camera's oblique pose and tags on top of the feet, with the body drawn: the
+    crouched walk's knees and thighs lie over the tags, the stance tag goes unseen past the
+    timeout, and the trial stops on both feet (by the physics' truth) with a message that names
+    the body, not the lighting."""
     from nao_lab.trial.safety import RENDERED_BODY_VIEW_HINT
 
-    result = subprocess.run([sys.executable, "-c", _HIDDEN_TAGS_TRIAL, str(tmp_path / "trial.mcap")], capture_output=True, text=True, timeout=600)
+    config = tmp_path / "top_of_the_feet.yaml"
+    config.write_text(f"vision:\n  feet: {CONFIGS / 'feet.yaml'}\n  calibration: {CONFIGS / 'calibration' / 'default_synthetic.yaml'}\n")
+    argv = [sys.executable, "-c", _HIDDEN_TAGS_TRIAL, str(tmp_path / "trial.mcap"), str(config)]
+    result = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     outcome = json.loads(result.stdout.strip().splitlines()[-1])
     reason, message = outcome["abort"]
