@@ -32,8 +32,8 @@ from nao_lab.trial.runner import RunnerSettings, TrialRunner
 from nao_lab.trial.safety import RENDERED_BODY_VIEW_HINT, VIEW_HINT, SafetyEnvelope, SafetyLimits
 from nao_lab.vision.calibration import (
     DEFAULT_CALIBRATION_RESOURCE,
-    RENDERED_BODY_CALIBRATION_RESOURCE,
     DEFAULT_MAX_RMS_MM,
+    RENDERED_BODY_CALIBRATION_RESOURCE,
     FloorCalibration,
     calibration_layout,
     default_calibration,

@@ -214,7 +214,16 @@ def test_a_closed_loop_trial_on_the_rendered_camera_and_body(tmp_path):
     assert camera["mujoco"].startswith(("3.", "4.")) and "castshadow" in camera["lights"] and "noise_sigma" in camera["effects"]
     assert camera["body"].startswith("drawn")
     replay = subprocess.run(
-        [sys.executable, "-m", "nao_lab.cli", "replay", metrics["log_path"], "--calibration", str(CONFIGS / "calibration" / "rendered_overhead.yaml"), "--json"],
+        [
+            sys.executable,
+            "-m",
+            "nao_lab.cli",
+            "replay",
+            metrics["log_path"],
+            "--calibration",
+            str(CONFIGS / "calibration" / "rendered_overhead.yaml"),
+            "--json",
+        ],
         capture_output=True,
         text=True,
         timeout=300,
