@@ -74,13 +74,14 @@ class SafetyLimits:
 
 #: What a lost tag asks the lab to look at, by default.
 VIEW_HINT = "check the camera's view of the feet and the lighting"
-#: ... and where the camera renders the physics NAO's own body: from an oblique camera the
-#: crouched walk's knees and thighs lie over the tags on top of the feet (measured: the shipped
-#: camera and feet lose the stance tag within 2 s; without the body drawn, none in 10 s).
+#: ... and where the camera renders the physics NAO's own body: the crouched walk's knees and
+#: shins lie over tags on top of the feet, and from a camera behind or beside the robot its
+#: head, torso and hands lie over the toes (measured: the synthetic camera's pose and feet lose
+#: the stance tag within 2 s; the shipped rendered lab, none in 30 s).
 RENDERED_BODY_VIEW_HINT = (
-    "the rendered robot's own legs hide the foot tags from this camera's pose: put the tags where the camera sees them "
-    "(vision.feet, e.g. on plates ahead of the toes) or the camera more overhead (vision.calibration), "
-    "or draw the feet alone (camera.rendered_body: false)"
+    "the rendered robot's own body hides the foot tags from this camera's pose: put the tags where the camera sees them "
+    "and the camera ahead of the robot (as the shipped rendered lab does: configs/feet_toe_plates.yaml, "
+    "configs/calibration/rendered_overhead.yaml), or draw the feet alone (camera.rendered_body: false)"
 )
 
 
