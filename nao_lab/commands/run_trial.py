@@ -209,9 +209,10 @@ def _dashboard(args: argparse.Namespace, output_dir: Path):
         server = DashboardServer(port=args.dashboard_port, trials_dir=output_dir)
         server.start()
     else:
-        # tried, not probed first: two trials started together would both find it free
+        # a look first (a server process costs seconds to start), and a free port also when
+        # the server finds it taken after all: two trials started together both see it free
         try:
-            server = DashboardServer(port=DEFAULT_DASHBOARD_PORT, trials_dir=output_dir)
+            server = DashboardServer(port=DEFAULT_DASHBOARD_PORT if _port_free(DEFAULT_DASHBOARD_PORT) else 0, trials_dir=output_dir)
             server.start()
         except DashboardPortInUse:
             server = DashboardServer(port=0, trials_dir=output_dir)
@@ -228,6 +229,17 @@ def _foxglove(port: int):
     live = FoxgloveLive(port=port)
     print(f"nao-lab run-trial: Foxglove live on {live.url} (layout: {foxglove_layout_path()})", file=sys.stderr, flush=True)
     return live
+
+
+def _port_free(port: int) -> bool:
+    import socket
+
+    with socket.socket() as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
 
 
 def _run(args: argparse.Namespace, loaded, parts, progress, output_dir: Path, dashboard, video=None) -> int:

@@ -170,11 +170,14 @@ def test_a_taken_port_names_itself_and_the_flag(tmp_path):
         assert time.monotonic() - began < 10
 
 
-def test_run_trial_gives_way_to_a_free_port_when_the_default_is_taken(tmp_path):
+@pytest.mark.parametrize("seen_free", [pytest.param(True, id="taken-after-the-look", marks=pytest.mark.slow), pytest.param(False, id="taken")])
+def test_run_trial_gives_way_to_a_free_port_when_the_default_is_taken(tmp_path, monkeypatch, seen_free):
     import argparse
 
     from nao_lab.commands import run_trial
 
+    if seen_free:  # another trial takes the port between run-trial's look and its server's bind
+        monkeypatch.setattr(run_trial, "_port_free", lambda port: True)
     with socket.socket() as taken:
         # the default port is taken (by this socket, or by whatever holds it already)
         with contextlib.suppress(OSError):
