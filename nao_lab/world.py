@@ -48,6 +48,8 @@ class WorldState:
         transform_right_sole_to_world: 4x4 pose of the right sole frame.
         stance: "left" or "right": the foot pinned to the floor.
         contacts: The floor's push on the soles, where the simulation computes it (physics).
+        physics: The MuJoCo world's (qpos, qvel) of this instant, where the world is MuJoCo's:
+            what a rendered camera draws the whole robot from.
     """
 
     stamp_ns: int
@@ -56,6 +58,7 @@ class WorldState:
     transform_right_sole_to_world: np.ndarray
     stance: str
     contacts: SoleContacts | None = None
+    physics: tuple[np.ndarray, np.ndarray] | None = None
 
     def transform_sole_to_world(self, side: str) -> np.ndarray:
         """Pose of the sole of ``side`` ("left" or "right")."""

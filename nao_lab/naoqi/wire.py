@@ -46,14 +46,18 @@ def clock_offset_ns(peer_now_ns: Callable[[], int], now_ns: Callable[[], int], s
 
 
 def world_state_to_wire(state: WorldState) -> dict[str, Any]:
-    """Encode a WorldState as plain qi-transportable values (row-major 4x4 poses)."""
-    return {
+    """Encode a WorldState as plain qi-transportable values (row-major 4x4 poses; a MuJoCo
+    world's qpos and qvel too, for a client's rendered camera)."""
+    wire: dict[str, Any] = {
         "stamp_ns": int(state.stamp_ns),
         "torso": [float(v) for v in np.asarray(state.transform_torso_to_world, dtype=float).ravel()],
         "left_sole": [float(v) for v in np.asarray(state.transform_left_sole_to_world, dtype=float).ravel()],
         "right_sole": [float(v) for v in np.asarray(state.transform_right_sole_to_world, dtype=float).ravel()],
         "stance": str(state.stance),
     }
+    if state.physics is not None:
+        wire["qpos"], wire["qvel"] = ([float(v) for v in np.asarray(values, dtype=float)] for values in state.physics)
+    return wire
 
 
 def world_state_from_wire(reply: dict[str, Any]) -> WorldState:
@@ -64,6 +68,7 @@ def world_state_from_wire(reply: dict[str, Any]) -> WorldState:
         transform_left_sole_to_world=np.array(reply["left_sole"], dtype=float).reshape(4, 4),
         transform_right_sole_to_world=np.array(reply["right_sole"], dtype=float).reshape(4, 4),
         stance=str(reply["stance"]),
+        physics=(np.array(reply["qpos"], dtype=float), np.array(reply["qvel"], dtype=float)) if "qpos" in reply else None,
     )
 
 

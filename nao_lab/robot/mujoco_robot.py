@@ -394,7 +394,8 @@ class MujocoRobot(Robot):
         torso = np.eye(4)
         torso[:3, :3] = self._torso_rotation()
         torso[:3, 3] = self.mj_data.xpos[self._torso_body]
-        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._stance, self.sole_contacts())
+        physics = (self.mj_data.qpos.copy(), self.mj_data.qvel.copy())
+        return WorldState(self._time_ns, torso, self._sole_transform("left"), self._sole_transform("right"), self._stance, self.sole_contacts(), physics)
 
     def sole_contacts(self) -> SoleContacts:
         """The contact forces on the soles and the ZMP now (ground truth)."""

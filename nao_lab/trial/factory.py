@@ -162,7 +162,7 @@ def build_trial(
     shipped_calibration = RENDERED_BODY_CALIBRATION_RESOURCE if body_in_view else DEFAULT_CALIBRATION_RESOURCE
     calibration = load_calibration(calibration_file) if calibration_file else default_calibration(shipped_calibration)
     if rendered:  # before the robot is made: MuJoCo picks its OpenGL backend when first imported
-        gl_backend = _check_rendered_camera(robot_name, realtime, calibration)
+        gl_backend = _check_rendered_camera(robot_name, calibration)
     else:
         _check_camera(camera_source, realtime, trial.camera_fps, calibration, camera_stamps)  # before anything moves
     # the markers the calibration was made from: the checklist looks for them, the overlays
@@ -204,10 +204,17 @@ def build_trial(
 
     effects = loaded.synthetic_effects()  # the webcam's faults (camera.effects), seeded by the trial's seed
     camera_metadata = {"source": camera_source, "effects": json.dumps(asdict(effects), default=str, sort_keys=True)}
-    rendered_camera = None
+    rendered_camera = rendered_spec = None
     if rendered:
-        rendered_camera = _rendered_camera(robot, calibration, layout, feet, effects, seed, gl_backend, cfg.camera.rendered_body)
+        rendered_spec = _rendered_camera_spec(loaded, robot, calibration, gl_backend, cfg.camera.rendered_body)
+        rendered_camera = rendered_spec.build(layout, feet, effects, seed, _physics_of(robot))
         camera_metadata.update(rendered_camera.settings.to_metadata())
+        if realtime:  # the vision process renders its own; this one says whether the machine keeps up
+            try:
+                _check_rendered_rate(rendered_camera, trial.camera_fps)
+            finally:
+                rendered_camera.close()
+            rendered_camera = None
     preview_rate_hz = trial.live_view_fps if live_view or dashboard is not None else 0.0
     vision = _build_vision(
         camera_source,
@@ -226,6 +233,7 @@ def build_trial(
         checks=cfg.vision,
         effects=effects,
         rendered_camera=rendered_camera,
+        rendered_spec=rendered_spec,
     )
 
     controller, estimator = feedback.controller, feedback.estimator
@@ -384,13 +392,12 @@ def build_feedback(loaded: LoadedConfig, open_loop: bool, rate_hz: float, start_
     return Feedback(controller, estimator)
 
 
-def _check_rendered_camera(robot_name: str, realtime: bool, calibration: FloorCalibration) -> str:
+def _check_rendered_camera(robot_name: str, calibration: FloorCalibration) -> str:
     """Refuse ``--camera mujoco`` where it cannot run, in one line; the GL backend it renders with."""
-    if robot_name != "mujoco":
-        raise ConfigError("--camera mujoco renders the physics NAO's scene: give --robot mujoco", field="--camera")
-    if realtime:
-        # Mesa's llvmpipe renders a 1080p frame in ~150 ms on two cores: 5x a 30 fps frame period
-        raise ConfigError("--camera mujoco renders slower than real time on a CPU: run it in simulated time, with --fast", field="--camera")
+    if robot_name not in ("mujoco", "naoqi"):
+        raise ConfigError(
+            "--camera mujoco renders the physics NAO's scene: give --robot mujoco (or --robot naoqi with fake-naoqi --world mujoco)", field="--camera"
+        )
     if not calibration.has_pose:
         raise CalibrationError(
             "--camera mujoco renders at the calibration's camera pose: this calibration is a homography only; give one with intrinsics and a pose"
@@ -400,28 +407,44 @@ def _check_rendered_camera(robot_name: str, realtime: bool, calibration: FloorCa
     return choose_gl_backend()
 
 
-def _rendered_camera(robot, calibration: FloorCalibration, layout, feet, effects, seed: int, gl_backend: str, show_body: bool = True):
-    """The webcam rendered by MuJoCo from ``robot``'s physics, at the calibration's intrinsics and pose."""
-    from nao_lab.model.mjcf import mjcf_from_params
-    from nao_lab.vision.camera_model import PinholeCamera
-    from nao_lab.vision.intrinsics import CameraIntrinsics
-    from nao_lab.vision.mujoco_camera import MujocoCamera
+#: The share of a live trial's frame period the rendered camera may take: the rest is the
+#: frame's detection and the machine's other work.
+RENDER_SHARE_OF_FRAME = 0.6
 
-    intrinsics = CameraIntrinsics(calibration.camera_matrix, calibration.dist_coeffs, calibration.image_size)
-    camera = PinholeCamera(intrinsics, calibration.transform_camera_to_world, name="rendered (MuJoCo)")
-    data = robot.mj_data
-    return MujocoCamera(
-        mjcf_from_params(robot.params, robot.options),
-        robot.params,
-        lambda: (data.qpos, data.qvel),
-        camera,
-        layout,
-        feet,
-        effects=effects,
-        seed=seed,
-        gl_backend=gl_backend,
-        show_body=show_body,
-    )
+
+def _check_rendered_rate(camera, fps: float) -> None:
+    """Refuse a live rendered camera this machine cannot render at ``fps``, saying what it can."""
+    from nao_lab.vision.mujoco_camera import frame_render_s
+
+    render_s = frame_render_s(camera)
+    max_fps = RENDER_SHARE_OF_FRAME / render_s
+    if fps > max_fps:
+        raise ConfigError(
+            f"--camera mujoco renders a 1080p frame in {render_s * 1e3:.0f} ms on this machine, too slow for {fps:g} fps in real time: "
+            f"run it in simulated time (--fast, with --robot mujoco), or give --fps {math.floor(max_fps * 10) / 10:g} or lower",
+            field="--camera",
+        )
+
+
+def _rendered_camera_spec(loaded: LoadedConfig, robot, calibration: FloorCalibration, gl_backend: str, show_body: bool):
+    """How the webcam rendered by MuJoCo is built: the physics robot's model (over NAOqi, the
+    emulator's, from the same config), at the calibration's intrinsics and pose."""
+    from nao_lab.model.mjcf import mjcf_from_params
+    from nao_lab.vision.mujoco_camera import RenderedCameraSpec
+
+    if hasattr(robot, "mj_data"):
+        params, options = robot.params, robot.options
+    else:
+        from nao_lab.trial.physics_robot import mjcf_options
+
+        params, options = robot_params(loaded.config.robot.version), mjcf_options(loaded)
+    return RenderedCameraSpec(mjcf_from_params(params, options), params, calibration, gl_backend, show_body)
+
+
+def _physics_of(robot):
+    """The simulated robot's (qpos, qvel) now, or None where the states carry them (NAOqi)."""
+    data = getattr(robot, "mj_data", None)
+    return None if data is None else (lambda: (data.qpos, data.qvel))
 
 
 def _check_camera(source: str, realtime: bool, fps: float, calibration, folder_stamps: str = "auto") -> None:
@@ -454,6 +477,7 @@ def _build_vision(
     effects=None,
     checks=None,
     rendered_camera=None,
+    rendered_spec=None,
 ) -> VisionPipeline:
     """Live trials see through a worker process; simulated time sees inline, deterministically.
     ``checks``: the config's vision section (its camera check; None: no check)."""
@@ -481,6 +505,7 @@ def _build_vision(
             camera_check_hz=check_hz,
             camera_moved_warn_px=warn_px,
             camera_recalibrate_mm=recalibrate_mm,
+            rendered=rendered_spec,
         )
         return ProcessVision(spec)
     if rendered_camera is not None:

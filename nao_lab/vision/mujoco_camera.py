@@ -136,7 +136,8 @@ class MujocoCamera(Camera):
     Args:
         robot_mjcf: The physics robot's MJCF (the render model keeps its qpos layout).
         params: The robot's parameter table.
-        physics: The robot's (qpos, qvel) now.
+        physics: The robot's (qpos, qvel) now, for a world state that does not carry them
+            (None: every state rendered carries its own, as a MuJoCo world's do).
         camera: The posed camera (the calibration's intrinsics and pose).
         layout: The floor markers drawn.
         feet: The foot tags drawn.
@@ -150,7 +151,7 @@ class MujocoCamera(Camera):
         self,
         robot_mjcf: str,
         params: RobotParams,
-        physics: PhysicsState,
+        physics: PhysicsState | None,
         camera: PinholeCamera,
         layout: MarkerLayout,
         feet: FeetConfig,
@@ -162,6 +163,7 @@ class MujocoCamera(Camera):
         import cv2
 
         self.physics = physics
+        self._frame_physics: tuple[np.ndarray, np.ndarray] | None = None  # the frame's (qpos, qvel)
         self.camera = self._nominal_camera = camera
         self.layout = layout
         self.feet = feet
@@ -234,7 +236,7 @@ class MujocoCamera(Camera):
     def _configuration(self, dt_s: float = 0.0) -> None:
         """Pose the render model at the physics' instant, ``dt_s`` after it (its velocities held)."""
         mujoco = self._mujoco
-        qpos, qvel = self.physics()
+        qpos, qvel = self._frame_physics
         data = self.data
         data.qpos[:] = qpos
         # one step back: the instant the world state's poses are of
@@ -272,6 +274,15 @@ class MujocoCamera(Camera):
         if fault is not None and self._delivered is not None:
             image, truth = self._delivered
             return image.copy(), SyntheticGroundTruth(truth.world_state, truth.feet, truth.marker_corners_px, truth.exposure_gain, fault)
+        if state.physics is not None:
+            self._frame_physics = state.physics
+        elif self.physics is not None:
+            self._frame_physics = self.physics()
+        else:
+            raise CameraError(
+                "--camera mujoco draws a MuJoCo world, and this world state carries none: use --robot mujoco, "
+                "or a NAOqi emulator started with fake-naoqi --world mujoco"
+            )
         if webcam.needs_motion:
             undistorted = self._draw_over_exposure()
         else:
@@ -354,3 +365,51 @@ class MujocoCamera(Camera):
             view = FootTagView.of(self.camera, foot, state, side)
             feet_truth[side] = view.truth(side, foot.tag_id, dropped=False, occluded=view.in_view and self.tag_hidden_share(side) > 0.0)
         return feet_truth
+
+
+@dataclass(frozen=True)
+class RenderedCameraSpec:
+    """What builds a :class:`MujocoCamera` anywhere (picklable: a live trial's vision process
+    renders its own), with the states it is given carrying the physics.
+
+    Attributes:
+        robot_mjcf: The physics robot's MJCF.
+        params: The robot's parameter table.
+        calibration: The floor calibration whose intrinsics and pose the camera takes.
+        gl_backend: The headless OpenGL backend (``MUJOCO_GL``).
+        show_body: Draw the robot's shells.
+    """
+
+    robot_mjcf: str
+    params: RobotParams
+    calibration: object
+    gl_backend: str
+    show_body: bool = True
+
+    def build(self, layout: MarkerLayout, feet: FeetConfig, effects: SyntheticEffects | None, seed: int, physics: PhysicsState | None = None) -> MujocoCamera:
+        """The camera: drawing ``layout`` and ``feet``, with ``effects``, seeded by ``seed``."""
+        from nao_lab.vision.intrinsics import CameraIntrinsics
+
+        calibration = self.calibration
+        intrinsics = CameraIntrinsics(calibration.camera_matrix, calibration.dist_coeffs, calibration.image_size)
+        camera = PinholeCamera(intrinsics, calibration.transform_camera_to_world, name="rendered (MuJoCo)")
+        return MujocoCamera(
+            self.robot_mjcf, self.params, physics, camera, layout, feet, effects=effects, seed=seed, gl_backend=self.gl_backend, show_body=self.show_body
+        )
+
+
+def frame_render_s(camera: MujocoCamera, renders: int = 2) -> float:
+    """How long ``camera`` takes to render a frame here [s]: the fastest of ``renders`` after a
+    first (which builds the GL state), of the render model at rest."""
+    import time
+
+    rest = (camera.model.qpos0.copy(), np.zeros(camera.model.nv))
+    sole = np.eye(4)
+    state = WorldState(0, np.eye(4), sole, sole, "left", physics=rest)
+    camera.render(state, 0)
+    best_s = math.inf
+    for index in range(1, renders + 1):
+        began = time.perf_counter()
+        camera.render(state, index)
+        best_s = min(best_s, time.perf_counter() - began)
+    return best_s

@@ -467,6 +467,9 @@ class VisionSpec:
         camera_recalibrate_mm: Re-solve the calibration past this confirmed floor drift [mm]
             (``vision.recalibrate_live``; None: never).
         synthetic_effects: The synthetic camera's effects (None: its defaults).
+        rendered: How the worker builds its rendered camera (``--camera mujoco``; a
+            :class:`~nao_lab.vision.mujoco_camera.RenderedCameraSpec`), which draws the states
+            it is given, as the synthetic camera does (None: another source).
     """
 
     source: str
@@ -488,6 +491,12 @@ class VisionSpec:
     camera_moved_warn_px: float = float("inf")
     camera_recalibrate_mm: float | None = None
     synthetic_effects: Any = None
+    rendered: Any = None
+
+    @property
+    def driven(self) -> bool:
+        """Whether the camera renders the states the trial sends (synthetic or rendered)."""
+        return self.source == "synthetic" or self.rendered is not None
 
 
 def _own_session() -> None:
@@ -608,6 +617,8 @@ class _Lag:
 
 
 def _open_worker_camera(spec: VisionSpec) -> Camera:
+    if spec.rendered is not None:  # states, with their physics, come with requests
+        return spec.rendered.build(spec.layout, spec.feet, spec.synthetic_effects, spec.seed)
     if spec.source == "synthetic":
         from nao_lab.vision.synthetic_camera import SyntheticCamera
 
@@ -687,7 +698,8 @@ def _worker(
         if spec.video_path:
             encoder.video = VideoRecorder(spec.video_path, fps, camera.image_size)
         connection.send(("ready", fps, priority))
-        if spec.source == "synthetic":
+        if spec.driven:
+            prepare = getattr(camera, "prepare", None)  # the synthetic camera's next background
             while True:
                 request = requests.recv()
                 if request is None:
@@ -698,7 +710,8 @@ def _worker(
                 index, stamp_ns, state, dropped = request
                 image, truth = camera.render(state, index)
                 finish(Frame(image=image, stamp_ns=int(stamp_ns), index=index, ground_truth=truth), dropped)
-                camera.prepare(index + 1)  # while the next capture is awaited
+                if prepare is not None:
+                    prepare(index + 1)  # while the next capture is awaited
         else:
             while (request := requests.recv()) != "start":
                 if request is None:
@@ -740,7 +753,7 @@ class ProcessVision(VisionPipeline):
     def __init__(self, spec: VisionSpec):
         self.spec = spec
         self.preview_rate_hz = float(spec.preview_rate_hz)
-        self.driven = self.renders_world = spec.source == "synthetic"
+        self.driven = self.renders_world = spec.driven
         self.worker_core = True
         context = multiprocessing.get_context("spawn")
         # one-way pipes (a duplex Pipe is a socket): requests; results; and the encoder's

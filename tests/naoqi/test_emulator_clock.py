@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nao_lab.naoqi.wire import RemoteWorldState, clock_offset_ns, world_state_to_wire
+from nao_lab.naoqi.wire import RemoteWorldState, clock_offset_ns, world_state_from_wire, world_state_to_wire
 from nao_lab.world import WorldState
 
 SKEWED_EMULATOR = Path(__file__).with_name("skewed_clock_emulator.py")
@@ -42,6 +42,14 @@ def test_each_state_is_restamped_on_the_trial_clock():
     reply = world_state_to_wire(WorldState(SKEW_NS + 123, eye, eye, eye, "left"))
     world = RemoteWorldState(lambda: None, lambda: reply, lambda call, ok: None, offset_ns=SKEW_NS)
     assert world.world_state().stamp_ns == 123
+
+
+def test_a_mujoco_worlds_physics_crosses_the_wire_and_a_kinematic_worlds_has_none():
+    eye = np.eye(4)
+    qpos, qvel = np.linspace(-1.0, 1.0, 33), np.linspace(0.5, -0.5, 32)
+    physical = world_state_from_wire(world_state_to_wire(WorldState(5, eye, eye, eye, "right", physics=(qpos, qvel))))
+    assert np.array_equal(physical.physics[0], qpos) and np.array_equal(physical.physics[1], qvel)
+    assert world_state_from_wire(world_state_to_wire(WorldState(5, eye, eye, eye, "right"))).physics is None
 
 
 @pytest.fixture()

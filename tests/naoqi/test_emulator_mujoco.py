@@ -37,3 +37,30 @@ def test_the_physics_robot_over_qi_moves_from_stand_init_into_the_trial(tmp_path
     torso_z = [m.message["torso"]["position"]["z"] for m in log.messages if m.topic == "/sim/ground_truth" and m.stamp_ns <= started]
     assert torso_z and min(torso_z) > 0.25, "the robot sagged or fell during the start"
     assert metrics["duration_s"] > 1.0 and np.isfinite(metrics["rms_x_error_m"])
+
+
+def test_a_live_trial_sees_the_emulators_physics_through_the_rendered_camera(tmp_path):
+    """--robot naoqi --camera mujoco against fake-naoqi --world mujoco: the world states the
+    emulator serves carry its physics, and the trial's vision process renders them live, at a
+    frame rate this machine can render (a CPU renders a 1080p frame in 0.1-0.4 s)."""
+    config = tmp_path / "one_fps.yaml"
+    # a frame a second: each holds the feet until the next, and a busy machine may drop some
+    config.write_text("trial:\n  tag_hold_s: 1.5\n  tag_lost_timeout_s: 5.0\n  min_frame_share: 0.3\n")
+    with FakeNaoqiProcess(extra_args=("--world", "mujoco", "--config", str(config))) as emulator:
+        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", emulator.url, "--camera", "mujoco", "--fps", "1", "--duration", "4"]
+        argv += ["--config", str(config), "--json", "--no-dashboard", "--output", str(tmp_path)]
+        result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=300)
+    assert result.returncode in (0, 1) and "Traceback" not in result.stderr, result.stderr
+    metrics = json.loads(result.stdout)
+    assert metrics["frames_processed"] >= 2 and metrics["abort_reason"] in (None, "vision_starved"), metrics
+    log = read_log(metrics["log_path"], topics=["/vision/detections"])
+    seen = {d["tag_id"] for m in log.messages for d in m.message["detections"]}
+    assert {10, 11} & seen, "the rendered frames showed no foot tag"
+    assert log.metadata["camera"]["source"] == "mujoco" and log.metadata["camera"]["body"].startswith("drawn")
+
+
+def test_a_live_rendered_camera_faster_than_this_machine_renders_is_refused_with_what_it_can(tmp_path):
+    argv = ["run-trial", "--robot", "mujoco", "--camera", "mujoco", "--fps", "1000", "--json", "--no-dashboard", "--output", str(tmp_path)]
+    result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "renders a 1080p frame in" in result.stderr and "--fast" in result.stderr and "--fps" in result.stderr
