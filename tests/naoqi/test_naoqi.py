@@ -181,8 +181,14 @@ def test_measured_angles_follow_targets_at_the_speed_fraction(robot):
     partway = robot.read_joint_state().positions_rad[head] - q0[head]
     # HeadYaw at fraction 0.4 of 8.27 rad/s covers at most ~0.27 rad in 80 ms
     assert 0.02 < partway < 0.4 * 8.27 * 0.1
-    time.sleep(0.5)
-    assert robot.read_joint_state().positions_rad[head] == pytest.approx(target[head], abs=0.01)
+    # there by 0.2 s; read until then, as a tick does (a reply later than the tick's wait is the
+    # next read's: one busy run's single read after 0.5 s idle got the reading from before it)
+    deadline_s = time.monotonic() + 1.0
+    reached = robot.read_joint_state().positions_rad[head]
+    while abs(reached - target[head]) > 0.01 and time.monotonic() < deadline_s:
+        time.sleep(0.02)
+        reached = robot.read_joint_state().positions_rad[head]
+    assert reached == pytest.approx(target[head], abs=0.01)
     robot.send_joint_targets(JOINT_NAMES, q0)
 
 
