@@ -136,8 +136,8 @@ class MujocoCamera(Camera):
     Args:
         robot_mjcf: The physics robot's MJCF (the render model keeps its qpos layout).
         params: The robot's parameter table.
-        physics: The robot's (qpos, qvel) now, for a world state that does not carry them
-            (None: every state rendered carries its own, as a MuJoCo world's do).
+        physics: The robot's (qpos, qvel) now, where the camera is beside the physics (None:
+            each state rendered carries its own, as a MuJoCo world's states do).
         camera: The posed camera (the calibration's intrinsics and pose).
         layout: The floor markers drawn.
         feet: The foot tags drawn.
@@ -274,10 +274,10 @@ class MujocoCamera(Camera):
         if fault is not None and self._delivered is not None:
             image, truth = self._delivered
             return image.copy(), SyntheticGroundTruth(truth.world_state, truth.feet, truth.marker_corners_px, truth.exposure_gain, fault)
-        if state.physics is not None:
-            self._frame_physics = state.physics
-        elif self.physics is not None:
+        if self.physics is not None:
             self._frame_physics = self.physics()
+        elif state.physics is not None:
+            self._frame_physics = state.physics
         else:
             raise CameraError(
                 "--camera mujoco draws a MuJoCo world, and this world state carries none: use --robot mujoco, "
