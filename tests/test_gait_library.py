@@ -22,6 +22,7 @@ def test_a_config_without_a_gait_gets_the_nearest_speed(tmp_path, speed_m_s):
     assert loaded.gait.source == nearest_library_gait(speed_m_s).path
 
 
+@pytest.mark.slow  # one of many seconds: .ci/run runs it after the default suite
 def test_the_mean_speed_is_that_of_x_d_over_the_trial(tmp_path):
     # 0.02 m/s for 10 s, then 0.06 m/s for 10 s: the mean over the 20 s trial is 0.04
     (tmp_path / "c.yaml").write_text("trial: {duration_s: 20}\ntrajectory: {kind: piecewise_linear, waypoints: [[0, 0], [10, 0.2], [20, 0.8]]}\n")

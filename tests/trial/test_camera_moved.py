@@ -111,6 +111,7 @@ def test_a_camera_knocked_by_5_mm_stops_the_trial_within_2_s_standing(tmp_path, 
     assert [level for _, level, _ in _check_events(path)] == [_level("INFO"), _level("WARNING")]  # the first check; the warning before the stop
 
 
+@pytest.mark.slow  # one of many seconds: .ci/run runs it after the default suite
 def test_in_simulated_time_checks_run_aside_and_land_at_a_fixed_frame_whatever_the_machine(tmp_path):
     # A check runs in a thread of its own beside the next frames; its result joins the batch a
     # fixed number of frames later, so a simulated trial gives the same checks, at the same
