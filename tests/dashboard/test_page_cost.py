@@ -284,7 +284,8 @@ def test_at_10_fps_every_frame_shown_is_drawn_once(browser, walking_server):
         shown = after["framesShown"] - before["framesShown"]
         drawn = after["cameraDraws"] - before["cameraDraws"]
         assert 24 <= shown <= 33, f"{shown} frames decoded in 3 s at 10 fps"
-        assert shown <= drawn <= shown + 3, f"{shown} frames decoded, {drawn} camera draws"
+        # a frame decoded just before a count may await its draw (the next animation frame)
+        assert shown - 1 <= drawn <= shown + 3, f"{shown} frames decoded, {drawn} camera draws"
         assert after["cameraReceived"] - before["cameraReceived"] >= shown
         assert not page.errors, page.errors
     finally:
