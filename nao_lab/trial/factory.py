@@ -206,8 +206,8 @@ def build_trial(
     camera_metadata = {"source": camera_source, "effects": json.dumps(asdict(effects), default=str, sort_keys=True)}
     rendered_camera = rendered_spec = None
     if rendered:
-        rendered_spec = _rendered_camera_spec(loaded, robot, calibration, gl_backend, cfg.camera.rendered_body)
-        rendered_camera = rendered_spec.build(layout, feet, effects, seed, _physics_of(robot))
+        rendered_spec = _rendered_camera_spec(loaded, calibration, gl_backend, cfg.camera.rendered_body)
+        rendered_camera = rendered_spec.build(layout, feet, effects, seed)
         camera_metadata.update(rendered_camera.settings.to_metadata())
         if realtime:  # the vision process renders its own; this one says whether the machine keeps up
             try:
@@ -426,25 +426,17 @@ def _check_rendered_rate(camera, fps: float) -> None:
         )
 
 
-def _rendered_camera_spec(loaded: LoadedConfig, robot, calibration: FloorCalibration, gl_backend: str, show_body: bool):
-    """How the webcam rendered by MuJoCo is built: the physics robot's model (over NAOqi, the
-    emulator's, from the same config), at the calibration's intrinsics and pose."""
+def _rendered_camera_spec(loaded: LoadedConfig, calibration: FloorCalibration, gl_backend: str, show_body: bool):
+    """How the webcam rendered by MuJoCo is built: the physics robot's model from the config
+    (the one the physics robot, or the emulator, is made from: the render needs its shapes and
+    its qpos layout, which the seeded mass draws leave alone), at the calibration's intrinsics
+    and pose."""
     from nao_lab.model.mjcf import mjcf_from_params
+    from nao_lab.trial.physics_robot import mjcf_options
     from nao_lab.vision.mujoco_camera import RenderedCameraSpec
 
-    if hasattr(robot, "mj_data"):
-        params, options = robot.params, robot.options
-    else:
-        from nao_lab.trial.physics_robot import mjcf_options
-
-        params, options = robot_params(loaded.config.robot.version), mjcf_options(loaded)
-    return RenderedCameraSpec(mjcf_from_params(params, options), params, calibration, gl_backend, show_body)
-
-
-def _physics_of(robot):
-    """The simulated robot's (qpos, qvel) now, or None where the states carry them (NAOqi)."""
-    data = getattr(robot, "mj_data", None)
-    return None if data is None else (lambda: (data.qpos, data.qvel))
+    params = robot_params(loaded.config.robot.version)
+    return RenderedCameraSpec(mjcf_from_params(params, mjcf_options(loaded)), params, calibration, gl_backend, show_body)
 
 
 def _check_camera(source: str, realtime: bool, fps: float, calibration, folder_stamps: str = "auto") -> None:

@@ -47,9 +47,10 @@ CALIBRATION_FORMAT_VERSION = 1
 DEFAULT_MAX_RMS_MM = 2.0
 #: Shipped calibration of the default synthetic camera.
 DEFAULT_CALIBRATION_RESOURCE = "calibration/default_synthetic.yaml"
-#: The shipped calibration of a camera that sees the rendered robot's feet: straight above the
-#: walking path's middle, 2 m up. From the synthetic camera's oblique pose the rendered NAO's
-#: near hand lies over its tags once it has walked past the camera.
+#: The shipped calibration of a camera that sees the rendered robot's feet: 2 m above the
+#: walking path's end, looking straight down, the robot walking toward it. From behind or beside
+#: the robot (the synthetic camera's oblique pose, or above the path's middle) its near hand or
+#: its head lies over the tags once it has walked past the camera.
 RENDERED_BODY_CALIBRATION_RESOURCE = "calibration/rendered_overhead.yaml"
 #: Where a camera's intrinsics come from, for the messages that ask for them.
 INTRINSICS_SOURCES = (

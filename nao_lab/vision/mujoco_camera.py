@@ -33,13 +33,13 @@ import math
 import os
 import subprocess
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from nao_lab.errors import CameraError
 from nao_lab.model.params import RobotParams
+from nao_lab.vision.calibration import FloorCalibration
 from nao_lab.vision.camera import Camera, Frame
 from nao_lab.vision.camera_model import PinholeCamera
 from nao_lab.vision.feet import SIDES, FeetConfig
@@ -58,9 +58,6 @@ GL_BACKENDS = ("egl", "osmesa")
 RENDER_MARGIN_PX = 4
 #: Points on a foot tag's black square (per side) whose rays are cast for its occlusion.
 OCCLUSION_GRID = 5
-
-#: Physics state of the robot: (qpos, qvel) after its latest step.
-PhysicsState = Callable[[], tuple[np.ndarray, np.ndarray]]
 
 
 class RenderError(CameraError):
@@ -131,13 +128,12 @@ class RenderSettings:
 
 
 class MujocoCamera(Camera):
-    """The webcam's frames of the physics scene, rendered by MuJoCo.
+    """The webcam's frames of the physics scene, rendered by MuJoCo from the world states it is
+    given (a MuJoCo world's carry its physics: in the trial's process or another).
 
     Args:
         robot_mjcf: The physics robot's MJCF (the render model keeps its qpos layout).
         params: The robot's parameter table.
-        physics: The robot's (qpos, qvel) now, where the camera is beside the physics (None:
-            each state rendered carries its own, as a MuJoCo world's states do).
         camera: The posed camera (the calibration's intrinsics and pose).
         layout: The floor markers drawn.
         feet: The foot tags drawn.
@@ -151,7 +147,6 @@ class MujocoCamera(Camera):
         self,
         robot_mjcf: str,
         params: RobotParams,
-        physics: PhysicsState | None,
         camera: PinholeCamera,
         layout: MarkerLayout,
         feet: FeetConfig,
@@ -162,7 +157,6 @@ class MujocoCamera(Camera):
     ):
         import cv2
 
-        self.physics = physics
         self._frame_physics: tuple[np.ndarray, np.ndarray] | None = None  # the frame's (qpos, qvel)
         self.camera = self._nominal_camera = camera
         self.layout = layout
@@ -263,8 +257,13 @@ class MujocoCamera(Camera):
         return renderer.render()
 
     def render(self, state: WorldState, index: int) -> tuple[np.ndarray, SyntheticGroundTruth]:
-        """Image (BGR) and ground truth of frame ``index``: the physics as it is now (``state``
-        is the world state of this instant, the truth the frame is scored against)."""
+        """Image (BGR) and ground truth of frame ``index``: ``state``, the world state of this
+        instant, drawn from its physics (its ``qpos`` and ``qvel``) and the truth the frame is
+        scored against.
+
+        Raises:
+            CameraError: The state carries no physics (it is not a MuJoCo world's).
+        """
         import cv2
 
         effects = self.effects
@@ -274,15 +273,12 @@ class MujocoCamera(Camera):
         if fault is not None and self._delivered is not None:
             image, truth = self._delivered
             return image.copy(), SyntheticGroundTruth(truth.world_state, truth.feet, truth.marker_corners_px, truth.exposure_gain, fault)
-        if self.physics is not None:
-            self._frame_physics = self.physics()
-        elif state.physics is not None:
-            self._frame_physics = state.physics
-        else:
+        if state.physics is None:
             raise CameraError(
                 "--camera mujoco draws a MuJoCo world, and this world state carries none: use --robot mujoco, "
                 "or a NAOqi emulator started with fake-naoqi --world mujoco"
             )
+        self._frame_physics = state.physics
         if webcam.needs_motion:
             undistorted = self._draw_over_exposure()
         else:
@@ -382,11 +378,11 @@ class RenderedCameraSpec:
 
     robot_mjcf: str
     params: RobotParams
-    calibration: object
+    calibration: FloorCalibration
     gl_backend: str
     show_body: bool = True
 
-    def build(self, layout: MarkerLayout, feet: FeetConfig, effects: SyntheticEffects | None, seed: int, physics: PhysicsState | None = None) -> MujocoCamera:
+    def build(self, layout: MarkerLayout, feet: FeetConfig, effects: SyntheticEffects | None, seed: int) -> MujocoCamera:
         """The camera: drawing ``layout`` and ``feet``, with ``effects``, seeded by ``seed``."""
         from nao_lab.vision.intrinsics import CameraIntrinsics
 
@@ -394,13 +390,14 @@ class RenderedCameraSpec:
         intrinsics = CameraIntrinsics(calibration.camera_matrix, calibration.dist_coeffs, calibration.image_size)
         camera = PinholeCamera(intrinsics, calibration.transform_camera_to_world, name="rendered (MuJoCo)")
         return MujocoCamera(
-            self.robot_mjcf, self.params, physics, camera, layout, feet, effects=effects, seed=seed, gl_backend=self.gl_backend, show_body=self.show_body
+            self.robot_mjcf, self.params, camera, layout, feet, effects=effects, seed=seed, gl_backend=self.gl_backend, show_body=self.show_body
         )
 
 
 def frame_render_s(camera: MujocoCamera, renders: int = 2) -> float:
     """How long ``camera`` takes to render a frame here [s]: the fastest of ``renders`` after a
-    first (which builds the GL state), of the render model at rest."""
+    first (which builds the GL state), of the render model at rest. The fastest is the machine's
+    own speed; a busier moment of a trial shows as frames skipped, which the trial reports."""
     import time
 
     rest = (camera.model.qpos0.copy(), np.zeros(camera.model.nv))

@@ -52,8 +52,7 @@ _MEASURE = textwrap.dedent(
     camera = PinholeCamera(CameraIntrinsics(calibration.camera_matrix, calibration.dist_coeffs, calibration.image_size), calibration.transform_camera_to_world)
     out = {"backend": backend}
     for body in (False, True):
-        rendered = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, lambda: (robot.mj_data.qpos, robot.mj_data.qvel),
-                                camera, default_layout(), default_feet(), effects=IDEAL_EFFECTS, show_body=body)
+        rendered = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, camera, default_layout(), default_feet(), effects=IDEAL_EFFECTS, show_body=body)
         image, truth = rendered.render(robot.world_state(), 0)
         errors = {}
         for detection in TagDetector().detect(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)):
@@ -74,8 +73,7 @@ _MEASURE = textwrap.dedent(
     from nao_lab.vision import webcam_effects
     from nao_lab.vision.synthetic_camera import SyntheticEffects
     knock = webcam_effects.PoseChange(at_s=0.0, translation_mm=(5.0, 0.0, 0.0), rotation_mrad=(0.0, 0.0, 2.0))
-    knocked = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, lambda: (robot.mj_data.qpos, robot.mj_data.qvel),
-                           camera, default_layout(), default_feet(), effects=dataclasses.replace(IDEAL_EFFECTS, webcam=webcam_effects.WebcamEffects(pose=knock)), show_body=False)
+    knocked = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, camera, default_layout(), default_feet(), effects=dataclasses.replace(IDEAL_EFFECTS, webcam=webcam_effects.WebcamEffects(pose=knock)), show_body=False)
     image, _ = knocked.render(robot.world_state(), 1)
     moved, nominal = [], []
     for detection in TagDetector().detect(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)):
@@ -91,9 +89,9 @@ _MEASURE = textwrap.dedent(
     qvel[0] = 0.3
     frames = {}
     for name, webcam in (("sharp", webcam_effects.NO_WEBCAM_EFFECTS), ("blurred", webcam_effects.WebcamEffects(motion_blur=webcam_effects.MotionBlur(exposure_s=1 / 30)))):
-        moving = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, lambda: (robot.mj_data.qpos, qvel),
-                              camera, default_layout(), default_feet(), effects=dataclasses.replace(IDEAL_EFFECTS, webcam=webcam), show_body=False)
-        frames[name], truth = moving.render(robot.world_state(), 0)
+        moving = MujocoCamera(mjcf_from_params(robot.params, robot.options), robot.params, camera, default_layout(), default_feet(), effects=dataclasses.replace(IDEAL_EFFECTS, webcam=webcam), show_body=False)
+        still = robot.world_state()
+        frames[name], truth = moving.render(dataclasses.replace(still, physics=(still.physics[0], qvel)), 0)
         moving.close()
     difference = np.abs(frames["sharp"].astype(np.int16) - frames["blurred"].astype(np.int16)).max(axis=2)
     feet = np.vstack([f.tag_corners_px for f in truth.feet.values()])
@@ -205,6 +203,7 @@ def test_a_closed_loop_trial_on_the_rendered_camera_and_body(tmp_path):
     metrics = json.loads(result.stdout)
     assert metrics["abort_reason"] is None and metrics["frames_processed"] == metrics["frames_captured"] >= 170
     assert metrics["lost_ticks"] <= 0.01 * metrics["ticks"] and metrics["rms_estimate_error_m"] < 0.002, metrics
+    assert metrics["stop_confirmed"] and "both soles down" in metrics["stop_summary"], metrics["stop_summary"]
     from nao_lab.log.reader import read_head_metadata
 
     metadata = read_head_metadata(metrics["log_path"])
