@@ -205,18 +205,18 @@ def _dashboard(args: argparse.Namespace, output_dir: Path):
     """
     from nao_lab.dashboard.server import DashboardPortInUse, DashboardServer
 
-    if args.dashboard_port is not None:
-        server = DashboardServer(port=args.dashboard_port, trials_dir=output_dir)
+    chosen = args.dashboard_port is not None
+    # the default port: a look first (a server process costs seconds to start)
+    port = args.dashboard_port if chosen else DEFAULT_DASHBOARD_PORT if _port_free(DEFAULT_DASHBOARD_PORT) else 0
+    server = DashboardServer(port=port, trials_dir=output_dir)
+    try:
         server.start()
-    else:
-        # a look first (a server process costs seconds to start), and a free port also when
-        # the server finds it taken after all: two trials started together both see it free
-        try:
-            server = DashboardServer(port=DEFAULT_DASHBOARD_PORT if _port_free(DEFAULT_DASHBOARD_PORT) else 0, trials_dir=output_dir)
-            server.start()
-        except DashboardPortInUse:
-            server = DashboardServer(port=0, trials_dir=output_dir)
-            server.start()
+    except DashboardPortInUse:
+        if chosen:
+            raise
+        # taken after the look (two trials started together both saw it free)
+        server = DashboardServer(port=0, trials_dir=output_dir)
+        server.start()
     print(f"nao-lab run-trial: dashboard on {server.url}", file=sys.stderr, flush=True)
     return server
 
