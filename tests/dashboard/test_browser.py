@@ -44,7 +44,9 @@ from nao_lab.trial.outcome import TickStatus
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = list(CHROMIUM_QUIET_FLAGS)  # what the live-load bench launches it with
 ROOT = Path(__file__).resolve().parents[2]
-SCREENSHOT = ROOT / "docs" / "dashboard.png"
+#: The README's picture of the page, taken by the end-to-end test when NAO_LAB_DOCS_SCREENSHOT=1
+#: (otherwise into the test's own folder: a test run leaves the source tree as it was).
+DOCS_SCREENSHOT = ROOT / "docs" / "dashboard.png"
 VIEWPORT = {"width": 1600, "height": 1000}
 #: Longest time from the e-stop's click to the abort in the trial's log [ms]: 10-45 ms idle,
 #: 130 and 162 ms seen in suite runs of a busy 2-core machine (the dashboard server runs at
@@ -419,8 +421,9 @@ def test_run_trial_dashboard_end_to_end_with_e_stop_latency(browser, tmp_path):
         # the trial's own pre-trial checklist, every item ok on the embedded default
         assert main.page.locator("#checklist li.ok").count() == 6, main.text("#checklist")
         assert "6 of 6 visible" in main.text("#checklist")
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        main.page.screenshot(path=str(SCREENSHOT), full_page=True)
+        screenshot = DOCS_SCREENSHOT if os.environ.get("NAO_LAB_DOCS_SCREENSHOT") == "1" else tmp_path / "dashboard.png"
+        main.page.screenshot(path=str(screenshot), full_page=True)
+        assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         # then three pages at once
         pages += [LivePage(browser, url) for _ in range(2)]
         for page in pages:

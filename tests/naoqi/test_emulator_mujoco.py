@@ -53,6 +53,8 @@ def test_a_live_trial_sees_the_emulators_physics_through_the_rendered_camera(tmp
     assert result.returncode in (0, 1) and "Traceback" not in result.stderr, result.stderr
     metrics = json.loads(result.stdout)
     assert metrics["frames_processed"] >= 2 and metrics["abort_reason"] in (None, "vision_starved"), metrics
+    # completed or starved, the physics NAO ends standing
+    assert metrics["stop_confirmed"] and "both soles down" in metrics["stop_summary"], metrics["stop_summary"]
     log = read_log(metrics["log_path"], topics=["/vision/detections"])
     seen = {d["tag_id"] for m in log.messages for d in m.message["detections"]}
     assert {10, 11} & seen, "the rendered frames showed no foot tag"
@@ -64,3 +66,4 @@ def test_a_live_rendered_camera_faster_than_this_machine_renders_is_refused_with
     result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=300)
     assert result.returncode == 2 and result.stderr.count("\n") == 1 and "Traceback" not in result.stderr, result.stderr
     assert "renders a 1080p frame in" in result.stderr and "--fast" in result.stderr and "--fps" in result.stderr
+    assert not list(tmp_path.glob("*.mcap"))  # refused before anything moved
