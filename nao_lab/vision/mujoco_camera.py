@@ -273,10 +273,10 @@ class MujocoCamera(Camera):
         if fault is not None and self._delivered is not None:
             image, truth = self._delivered
             return image.copy(), SyntheticGroundTruth(truth.world_state, truth.feet, truth.marker_corners_px, truth.exposure_gain, fault)
-        if state.physics is None:
+        if state is None or state.physics is None:
             raise CameraError(
-                "--camera mujoco draws a MuJoCo world, and this world state carries none: use --robot mujoco, "
-                "or a NAOqi emulator started with fake-naoqi --world mujoco"
+                "--camera mujoco draws a MuJoCo world, and this robot publishes none (a real NAO, or an emulator "
+                "without the physics): use --robot mujoco, or a NAOqi emulator started with fake-naoqi --world mujoco"
             )
         self._frame_physics = state.physics
         if webcam.needs_motion:

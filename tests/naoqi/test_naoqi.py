@@ -228,6 +228,39 @@ def test_other_peer_with_documented_almotion_signatures():
         process.wait(10)
 
 
+@pytest.mark.slow
+def test_the_rendered_camera_against_a_peer_without_a_physics_world_is_refused_in_one_line(tmp_path):
+    # a NAOqi peer that is not the emulator publishes no world: nothing to render, and nothing moved
+    process = subprocess.Popen([sys.executable, str(PEER_SCRIPT)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        url = re.search(r"listening on (tcp://\S+)", process.stdout.readline()).group(1)
+        argv = [
+            "run-trial",
+            "--robot",
+            "naoqi",
+            "--naoqi-url",
+            url,
+            "--camera",
+            "mujoco",
+            "--fps",
+            "1",
+            "--duration",
+            "3",
+            "--no-dashboard",
+            "--output",
+            str(tmp_path),
+        ]
+        result = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=300)
+        assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+        error = result.stderr.strip().splitlines()[-1]
+        assert "--camera mujoco draws a MuJoCo world, and this robot publishes none" in error and "fake-naoqi --world mujoco" in error
+        with PeerLogClient(url) as log:
+            assert log.received_commands() == [], "the robot was moved before the refusal"
+    finally:
+        process.terminate()
+        process.wait(10)
+
+
 class PeerLogClient:
     """Reads the minimal peer's PeerLog service as ReceivedCommands."""
 
