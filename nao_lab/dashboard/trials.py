@@ -1,4 +1,6 @@
-"""The recorded trials of a directory, as the dashboard's trial pages show them.
+"""The library of recorded trials in a directory, as the dashboard's API serves them: which
+trials there are, their cached logs, and the answers. What one log looks like on its page (its
+series, overlays, path in pixels) is :mod:`.trial_view`.
 
 Each trial is one MCAP log, ``<UTC>_<name>.mcap``, and its summary ``<UTC>_<name>.json``
 beside it (``<log>.mcap.json`` is accepted too): the metrics dict of
@@ -41,7 +43,6 @@ import math
 import re
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -49,8 +50,9 @@ from typing import Any
 import numpy as np
 
 from nao_lab.dashboard.security import TRIAL_NAME_PATTERN, TrialNotFound, trial_file
-from nao_lab.errors import LogReadError, NaoLabError
-from nao_lab.log.trial_log import Detection, Frame, TrialLog, format_version_of, read_head_metadata, read_trial_log
+from nao_lab.dashboard.trial_view import ParsedLog, base_px, nearest_index, overlay_of, parse_log, path_px
+from nao_lab.errors import LogReadError
+from nao_lab.log.trial_log import Frame, format_version_of, read_head_metadata
 from nao_lab.status import robot_kind
 
 #: Points of a trial's series answered by default; longer trials are decimated.
@@ -119,146 +121,6 @@ def _date(stem: str, metadata: dict[str, dict[str, str]], mtime_ns: int) -> str:
     return datetime.fromtimestamp(stamp_ns / 1e9, timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
-# ---------------------------------------------------------------------------------------------
-# One pass over a log: what the trial page plots.
-
-
-@dataclass
-class _ParsedLog:
-    """What the trial page shows of a log, from its read model; frames are read by stamp."""
-
-    log: TrialLog
-    start_ns: int | None
-    series: dict[str, np.ndarray]
-    source: str
-    footholds: list[dict[str, Any]]
-    events: list[dict[str, Any]]
-    detections: list[Detection]  # by log stamp
-    calibration: Any = None  # the trial's FloorCalibration (from its attachment), for the overlays
-
-    @property
-    def truncated(self) -> bool:
-        return self.log.truncated
-
-    @property
-    def frames(self) -> list[Frame]:
-        return self.log.frames
-
-    @property
-    def detection_stamps(self) -> np.ndarray:
-        return np.array([detection.stamp_ns for detection in self.detections], dtype=np.int64)
-
-
-def _nearest(source_ns: np.ndarray, target_ns: np.ndarray) -> np.ndarray:
-    """Index into sorted, non-empty ``source_ns`` of the stamp nearest to each of ``target_ns``."""
-    if len(source_ns) == 1:
-        return np.zeros(len(target_ns), dtype=int)
-    right = np.clip(np.searchsorted(source_ns, target_ns), 1, len(source_ns) - 1)
-    left = right - 1
-    return np.where(np.abs(source_ns[left] - target_ns) <= np.abs(source_ns[right] - target_ns), left, right)
-
-
-def _parse_log(path: Path) -> _ParsedLog:
-    """The plotted series of a log (through its read model: the images are not decoded)."""
-    log = read_trial_log(path)
-    ticks, truth = log.ticks, log.truth
-    start_ns = log.start_ns if log.start_ns is not None else log.first_stamp_ns
-    series: dict[str, np.ndarray] = {}
-    source = "estimate"
-    if len(ticks) and start_ns is not None:
-        series["t_s"] = (ticks.deadline_ns - start_ns) / 1e9
-        series["x_d_m"] = ticks.desired_component("x_b")
-        series["y_d_m"] = ticks.desired_component("y_b")
-        series["x_estimate_m"] = ticks.base_estimate_m[:, 0]
-        series["y_estimate_m"] = ticks.base_estimate_m[:, 1]
-        if truth is not None:
-            source = "ground_truth"
-            series["x_b_m"], series["y_b_m"] = truth.torso_xy_m[:, 0], truth.torso_xy_m[:, 1]
-        else:
-            series["x_b_m"], series["y_b_m"] = series["x_estimate_m"], series["y_estimate_m"]
-        series["error_m"] = series["x_b_m"] - series["x_d_m"]
-
-    def since_start(stamp_ns: int) -> float | None:
-        return None if start_ns is None else (stamp_ns - start_ns) / 1e9
-
-    return _ParsedLog(
-        log=log,
-        start_ns=start_ns,
-        series=series,
-        source=source,
-        footholds=[
-            {"step": step, "side": f.side, "x_m": f.x_m, "y_m": f.y_m, "planned_y_m": None, "t_s": f.t_s} for step, f in enumerate(log.footholds, start=1)
-        ],
-        events=[
-            {"t_s": since_start(event.stamp_ns), "stamp_ns": event.stamp_ns, "level": event.level, "name": event.name, "message": event.text}
-            for event in log.events
-        ],
-        detections=sorted(log.detections, key=lambda detection: detection.stamp_ns),
-        calibration=_logged_calibration(log),
-    )
-
-
-def _logged_calibration(log: TrialLog) -> Any:
-    """The calibration the trial used (its ``calibration.yaml`` attachment), or None."""
-    from nao_lab.vision.calibration import calibration_from_dict
-
-    try:
-        raw = log.yaml_attachment("calibration.yaml")
-        return None if raw is None else calibration_from_dict(raw, f"{log.path.name}: calibration.yaml")
-    except (NaoLabError, ValueError):
-        return None  # the overlays go without the base and the path
-
-
-def _path_px(parsed: _ParsedLog) -> list[list[float]] | None:
-    """x_d's line on the floor (along X_W, from its first to its last value), in the image."""
-    x_d = parsed.series.get("x_d_m")
-    if parsed.calibration is None or x_d is None or not len(x_d):
-        return None
-    xs = np.linspace(float(np.nanmin(x_d)), float(np.nanmax(x_d)), 31)
-    points = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
-    return [[float(u), float(v)] for u, v in parsed.calibration.world_to_image(points)]
-
-
-def _base_px(parsed: _ParsedLog, stamp_ns: int) -> list[float] | None:
-    """The estimated base p_b at the tick nearest ``stamp_ns``, on the floor, in the image (as live)."""
-    t_s, x, y = (parsed.series.get(key) for key in ("t_s", "x_estimate_m", "y_estimate_m"))
-    if parsed.calibration is None or t_s is None or not len(t_s) or parsed.start_ns is None:
-        return None
-    tick = int(_nearest(parsed.start_ns + np.round(t_s * 1e9).astype(np.int64), np.array([stamp_ns], dtype=np.int64))[0])
-    if not (np.isfinite(x[tick]) and np.isfinite(y[tick])):
-        return None
-    u, v = parsed.calibration.world_to_image(np.array([[x[tick], y[tick], 0.0]]))[0]
-    return [float(u), float(v)]
-
-
-def overlay_of(detections: dict[str, Any]) -> dict[str, Any]:
-    """A logged nao_lab.TagDetections in the layout of the live ``detections`` message, so a
-    page draws recorded and live overlays alike: foot tags apart from the floor's markers."""
-    foot_sides = {int(f["tag_id"]): f["side"] for f in detections.get("feet", []) if "tag_id" in f}
-
-    def corners(entry: dict[str, Any]) -> list[list[float]]:
-        return [[float(c["x"]), float(c["y"])] for c in entry.get("corners_px", [])]
-
-    markers, feet = [], []
-    for entry in detections.get("detections", []):
-        tag_id = int(entry["tag_id"])
-        if tag_id in foot_sides:
-            feet.append({"side": foot_sides[tag_id], "id": tag_id, "corners_px": corners(entry)})
-        else:
-            markers.append({"id": tag_id, "corners_px": corners(entry)})
-    stamp = detections.get("timestamp", {})
-    return {
-        "type": "detections",
-        "stamp_ns": int(stamp.get("sec", 0)) * 1_000_000_000 + int(stamp.get("nsec", 0)),
-        "markers": markers,
-        "feet": feet,
-        "base_px": None,
-    }
-
-
-# ---------------------------------------------------------------------------------------------
-
-
 class TrialLibrary:
     """The trials of one directory: list them, plot one, step through its camera frames.
 
@@ -274,7 +136,7 @@ class TrialLibrary:
         self.cache_size = max(1, int(cache_size))
         self._lock = threading.Lock()
         self._parse_lock = threading.Lock()  # one log parsed at a time: memory stays bounded
-        self._parsed: OrderedDict[Path, tuple[tuple[int, int], _ParsedLog]] = OrderedDict()
+        self._parsed: OrderedDict[Path, tuple[tuple[int, int], ParsedLog]] = OrderedDict()
         self._rows: dict[Path, tuple[tuple, dict[str, Any]]] = {}
         self._frames: OrderedDict[tuple, bytes] = OrderedDict()
 
@@ -410,7 +272,7 @@ class TrialLibrary:
             footholds=_finite(parsed.footholds),
             events=_finite(parsed.events),
             frames=len(parsed.frames),
-            path_px=_path_px(parsed),
+            path_px=path_px(parsed),
         )
 
     def frames(self, name: str) -> list[dict[str, Any]]:
@@ -454,7 +316,7 @@ class TrialLibrary:
     def frame_detections(self, name: str, index: int) -> dict[str, Any]:
         """The detections logged nearest to camera frame ``index`` of trial ``name``:
         {index, stamp_ns, offset_ms (detections minus frame), detections (the live layout,
-        see :func:`overlay_of`, or None when the log has none), raw (the logged message)}.
+        see :func:`.trial_view.overlay_of`, or None when the log has none), raw (the logged message)}.
 
         Raises:
             TrialNotFound: No such log, or no such frame. TrialUnreadable: The log cannot be read.
@@ -463,26 +325,26 @@ class TrialLibrary:
         parsed = self._parse(name, path)
         stamp = self._frame(name, parsed, index).stamp_ns
         answer: dict[str, Any] = {"index": index, "stamp_ns": stamp, "offset_ms": None, "detections": None, "raw": None}
-        stamps = parsed.detection_stamps
+        stamps = parsed.detection_stamps_ns
         if not len(stamps):
             return answer
-        detection = parsed.detections[int(_nearest(stamps, np.array([stamp], dtype=np.int64))[0])]
+        detection = parsed.detections[int(nearest_index(stamps, np.array([stamp], dtype=np.int64))[0])]
         nearest, raw = detection.stamp_ns, detection.message
         try:
             overlay = overlay_of(raw)
-            overlay["base_px"] = _base_px(parsed, stamp)
+            overlay["base_px"] = base_px(parsed, stamp)
         except (KeyError, TypeError, ValueError):
             overlay = None
         answer.update(offset_ms=(nearest - stamp) / 1e6, detections=overlay, raw=_finite(raw))
         return answer
 
     @staticmethod
-    def _frame(name: str, parsed: _ParsedLog, index: int) -> Frame:
+    def _frame(name: str, parsed: ParsedLog, index: int) -> Frame:
         if not isinstance(index, int) or not 0 <= index < len(parsed.frames):
             raise TrialNotFound(name, f"no camera frame {index} (the log has {len(parsed.frames)})")
         return parsed.frames[index]
 
-    def _parse(self, name: str, path: Path) -> _ParsedLog:
+    def _parse(self, name: str, path: Path) -> ParsedLog:
         try:
             key = _file_key(path)
         except OSError as error:
@@ -498,7 +360,7 @@ class TrialLibrary:
                 if cached is not None and cached[0] == key:
                     return cached[1]
             try:
-                parsed = _parse_log(path)
+                parsed = parse_log(path)
             except (LogReadError, OSError) as error:
                 raise TrialUnreadable(name, str(error)) from None
             except Exception as error:
