@@ -26,7 +26,7 @@ from nao_lab.gait.trajectory import LinearXd, PiecewiseLinearXd, VaryingSpeedXd,
 from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
 from nao_lab.model.params import AMBIENT_TEMPERATURE_C
-from nao_lab.robot.kinematic_mock import MockDisturbances
+from nao_lab.robot.mock_disturbances import MockDisturbances
 from nao_lab.vision.synthetic_camera import SyntheticEffects
 from nao_lab.vision.webcam_effects import (
     MAX_SUBFRAME_SAMPLES,

@@ -45,7 +45,7 @@ def physics_alone(loaded, duration_s: float) -> float:
     began = time.perf_counter()
     for _ in range(int(duration_s * 50)):
         clock.advance_ns(20_000_000)
-        robot.send_joint_targets(robot.joint_names, joints)
+        robot.command(robot.joint_names, joints)
     return duration_s / (time.perf_counter() - began)
 
 

@@ -23,10 +23,10 @@ from nao_lab.naoqi.emulator_process import FakeNaoqiProcess
 def bench(url: str, seconds: float, rate_hz: float, mode: str) -> None:
     """Stream for ``seconds`` at ``rate_hz`` and print the latency table [ms]."""
     with NaoqiRobot(url, command_mode=mode) as robot:
-        robot.set_stiffness(1.0, 0.5)
+        robot.command(stiffness=1.0, ramp_s=0.5)
         robot.stand()
         robot.drain_call_records()
-        q0 = robot.read_joint_state().positions_rad
+        q0 = robot.read().positions_rad
         head = robot.joint_names.index("HeadYaw")
         period_s = 1.0 / rate_hz
         ticks = int(seconds * rate_hz)
@@ -38,11 +38,11 @@ def bench(url: str, seconds: float, rate_hz: float, mode: str) -> None:
             if delay_s > 0:
                 time.sleep(delay_s)
             lateness_s[k] = time.monotonic() - deadline_s
-            robot.read_joint_state()
+            robot.read()
             targets = q0.copy()
             targets[head] += 0.1 * math.sin(2.0 * math.pi * 0.5 * k * period_s)
-            robot.send_joint_targets(robot.joint_names, targets)
-        robot.send_joint_targets(robot.joint_names, q0)
+            robot.command(robot.joint_names, targets)
+        robot.command(robot.joint_names, q0)
         summary = robot.latency_summary()
     print(f"{ticks} ticks at {rate_hz:g} Hz, command mode {mode}, {url}")
     print(f"{'method':34s} {'calls':>6s} {'median':>8s} {'p95':>8s} {'max':>8s} {'failed':>6s}  [ms]")

@@ -72,6 +72,16 @@ def planar_transform(x_m: float, y_m: float, yaw_rad: float, z_m: float = 0.0) -
     return transform
 
 
+def rigid_inverse(transform: np.ndarray) -> np.ndarray:
+    """The inverse of a 4x4 rigid transform: (R, p) -> (R^T, -R^T p), exact where a general
+    inverse would round."""
+    inverse = np.eye(4)
+    rotation = transform[:3, :3]
+    inverse[:3, :3] = rotation.T
+    inverse[:3, 3] = -rotation.T @ transform[:3, 3]
+    return inverse
+
+
 def planar_pose(transform: np.ndarray) -> tuple[float, float, float]:
     """(x, y, yaw) of a 4x4 transform projected on the floor [m, m, rad]."""
     return float(transform[0, 3]), float(transform[1, 3]), float(math.atan2(transform[1, 0], transform[0, 0]))

@@ -27,6 +27,7 @@ qi is imported when the backend connects, never at import.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from typing import Any
 
@@ -44,12 +45,12 @@ from nao_lab.naoqi.qi_sdk import load_qi
 from nao_lab.naoqi.sensors import SensorReads
 from nao_lab.naoqi.session import SLOW_CALL_DEADLINE_S, NaoqiSession, is_number, validate_naoqi_url
 from nao_lab.naoqi.wire import WORLD_SERVICE, RemoteWorldState, clock_offset_ns
-from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.robot.robot import Capabilities, JointState, Robot, RobotEvent, RobotInfo, RobotLink
 
 _LOG = logging.getLogger(__name__)
 
 
-class NaoqiRobot(Robot):
+class NaoqiRobot(Robot, RobotLink):
     """A NAO driven over NAOqi with the qi SDK.
 
     Args:
@@ -74,15 +75,15 @@ class NaoqiRobot(Robot):
             the battery [s]; 0 disables it.
         disable_autonomous_life: Whether :meth:`wake_up` turns Autonomous Life off, which
             would otherwise move joints on its own.
-        min_battery_percent: :meth:`start_up` refuses to start below this charge [%].
+        min_battery_percent: ``stand(start=True)`` refuses to start below this charge [%].
 
     Raises:
         ConfigError: An argument is out of range.
     """
 
-    #: NAO's FSR (a peer that does not simulate them gives totals too small to count, see
-    #: nao_lab.estimation.weight_shift)
-    reads_foot_contact = True
+    #: a NAO's sensors (a peer that does not simulate the FSR gives totals too small to
+    #: count, see nao_lab.estimation.weight_shift; one without the sensors' keys reads None)
+    capabilities = Capabilities(foot_contact=True, inertial_unit=True, temperatures=True)
 
     def __init__(
         self,
@@ -226,14 +227,14 @@ class NaoqiRobot(Robot):
         return self._sensors.reads_body_sensors
 
     def request_state(self) -> None:
-        """Start reading the sensors now, for the next :meth:`read_joint_state`.
+        """Start reading the sensors now, for the next :meth:`read`.
 
         The trial calls it a few milliseconds before each tick, so that the tick collects a
         reply that has already arrived. Never waits.
         """
         self._sensors.request()
 
-    def read_joint_state(self) -> JointState:
+    def read(self, stiffness: bool = False) -> JointState:
         """The newest sensor reading: joints, and the inertial unit and FSR when the peer has them.
 
         It collects the read started by :meth:`request_state` (or starts one), waiting at
@@ -244,11 +245,15 @@ class NaoqiRobot(Robot):
         The stamp is the midpoint between request and reply: the best estimate of when the
         robot read its sensors without a shared clock.
 
+        With ``stiffness``, the legs' lowest stiffness too, from a further (blocking) call
+        (:meth:`read_stiffness`).
+
         Raises:
             RobotConnectionError: The link is lost, a reply is an error, or too many
                 deadlines were missed in a row.
         """
-        return self._sensors.read()
+        reading = self._sensors.read()
+        return dataclasses.replace(reading, stiffness=self.read_stiffness()) if stiffness else reading
 
     def _latest_positions_rad(self) -> np.ndarray | None:
         latest = self._sensors.latest
@@ -271,16 +276,21 @@ class NaoqiRobot(Robot):
         """
         return self._policy.sanitize(names, positions_rad)
 
-    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
+    def command(self, names: tuple[str, ...] = (), positions_rad: np.ndarray | tuple = (), *, stiffness: float | None = None, ramp_s: float = 0.0) -> None:
         """Send joint targets [rad]: clamped, NaN-free, hips equal (see :meth:`sanitize_targets`).
 
         The command is sent without waiting for its reply; the reply is collected on a later
-        tick (see :meth:`read_joint_state`).
+        tick (see :meth:`read`). A ``stiffness`` ramp comes first, and blocks (see
+        :meth:`set_stiffness`).
 
         Raises:
             RobotConnectionError: The link is lost, or an earlier command was rejected.
             UnknownJointError: A name is not a NAOqi joint name this backend commands.
         """
+        if stiffness is not None:
+            self.set_stiffness(stiffness, ramp_s)
+        if not names:
+            return
         out_names, values = self.sanitize_targets(tuple(names), positions_rad)
         if not out_names:
             return
@@ -354,15 +364,8 @@ class NaoqiRobot(Robot):
                 self._session.call("ALAutonomousLife", "setState", "disabled", deadline_s=self.posture_timeout_s)
         self._session.call("ALMotion", "wakeUp", deadline_s=self.posture_timeout_s)
 
-    def start_up(self) -> list[str]:
-        """A real NAO's start: the checks, Autonomous Life off, wake up, StandInit if not standing.
-
-        Nothing moves before the checks pass (:meth:`check_ready`).
-
-        Raises:
-            HotJointError, RobotNotReadyError: A check failed; the message says what to do.
-            RobotConnectionError: A call failed or missed its deadline.
-        """
+    def _start(self) -> list[str]:
+        """:meth:`stand`'s ``start``: the checks, then wake-up and StandInit."""
         report = self.check_ready()
         self._wake()  # the temperatures were just checked
         report.append("Autonomous Life off, woken up (stiffness on)" if self.disable_autonomous_life else "woken up (stiffness on)")
@@ -387,18 +390,24 @@ class NaoqiRobot(Robot):
         if reached is False:
             raise RobotConnectionError(f"ALRobotPosture could not reach {names_.STAND_POSTURE}", self.url)
 
-    def stand(self) -> None:
+    def stand(self, start: bool = False) -> list[str]:
         """Go to the StandInit posture with stiffness on (the safe stop).
 
         Uses ``ALRobotPosture.goToPosture`` when the peer has it, ``ALMotion.wakeUp`` otherwise.
+        With ``start``, a real NAO's start instead: its checks, Autonomous Life off, wake up,
+        StandInit if not standing; nothing moves before the checks pass (:meth:`check_ready`).
 
         Raises:
+            HotJointError, RobotNotReadyError: (``start``) A check failed; the message says what to do.
             RobotConnectionError: The call failed, missed its deadline, or the posture was not reached.
         """
+        if start:
+            return self._start()
         if self._session.has("ALRobotPosture"):
             self.go_to_stand_init()
-        else:
-            self._session.call("ALMotion", "wakeUp", deadline_s=self.posture_timeout_s)
+            return [f"went to {names_.STAND_POSTURE}"]
+        self._session.call("ALMotion", "wakeUp", deadline_s=self.posture_timeout_s)
+        return ["no ALRobotPosture: woken up (stiffness on)"]
 
     def rest(self) -> None:
         """Crouch and turn stiffness off (``ALMotion.rest``). Only on explicit request."""
@@ -475,12 +484,12 @@ class NaoqiRobot(Robot):
         """``ALRobotPosture.getPostureFamily()`` ("Standing", "Sitting", ...), "Unknown" without it."""
         return readiness.posture_family(self._session)
 
-    def poll_events(self) -> list[RobotEvent]:
+    def events(self) -> list[RobotEvent]:
         """Fall-manager events, a lost link, and joints turning hot, since the last call.
 
         Never calls the robot: the temperatures are read by a background monitor.
         """
-        return self._session.poll_events()
+        return self._session.events()
 
     def emulator_world(self) -> RemoteWorldState | None:
         """The emulator's ground truth (its ``NaoLabWorld`` service), or None on a real robot.

@@ -301,8 +301,8 @@ class FakeNaoqi:
         robot.connect()
         # The backing robot follows the boot's stiffness; the event a backend may raise for
         # stiffness dropping to zero is the boot, not a fall.
-        robot.set_stiffness(1.0 if self.boot_awake else 0.0, 0.0)
-        robot.poll_events()
+        robot.command(stiffness=1.0 if self.boot_awake else 0.0, ramp_s=0.0)
+        robot.events()
         body = EmulatedBody(robot, self._robot_version, self._clock_ns)
         if self.boot_awake:
             body.stiffness[:] = 1.0
@@ -503,7 +503,7 @@ class FakeNaoqi:
         try:
             self.ramp_stiffness(names_.BODY_NAMES, 0.0, self.wake_up_s)
             with self._robot_lock:
-                self._robot.poll_events()
+                self._robot.events()
         finally:
             self._suppress_backing_falls = False
         body = self.body
@@ -516,7 +516,7 @@ class FakeNaoqi:
         with body.lock:
             body.set_stiffness_ramp(body_names, stiffness, duration_s)
         with self._robot_lock:
-            self._robot.set_stiffness(stiffness, duration_s)
+            self._robot.command(stiffness=stiffness, ramp_s=duration_s)
         # The real call blocks for the ramp's duration; the cycle thread applies the ramp.
         time.sleep(duration_s + self._cycle_s)
 
@@ -535,7 +535,7 @@ class FakeNaoqi:
         if not self.body.free():
             return
         with self._robot_lock:
-            self._robot.set_stiffness(0.0, 0.0)
+            self._robot.command(stiffness=0.0, ramp_s=0.0)
         _LOG.warning("emulated fall manager triggered: %s", reason)
         memory = self._require_memory()
         memory.raise_event("ALMotion/RobotIsFalling", True)
@@ -569,9 +569,9 @@ class FakeNaoqi:
         with self._robot_lock:
             robot, world = self._robot, self._world
             if moving:
-                robot.send_joint_targets(body.joint_names, commanded)
-            state = robot.read_joint_state()
-            backing_events = robot.poll_events()
+                robot.command(body.joint_names, commanded)
+            state = robot.read()
+            backing_events = robot.events()
             # without an inertial unit, the torso's tilt comes from the ground truth
             world_state = world.world_state() if state.torso_angles_rad is None and world is not None else None
         for event in backing_events:

@@ -99,7 +99,7 @@ class EmulatedBody:
         self.lower_rad = np.array([params.joint(n).lower_rad for n in self.joint_names])
         self.upper_rad = np.array([params.joint(n).upper_rad for n in self.joint_names])
         self.max_speed_rad_s = np.array([params.joint(n).velocity_limit_rad_s for n in self.joint_names])
-        state = robot.read_joint_state()
+        state = robot.read()
         self.measured_rad = self.to_own_order(state.names, state.positions_rad)
         self.commanded_rad = self.measured_rad.copy()
         self.target_rad = self.measured_rad.copy()

@@ -103,8 +103,8 @@ class SensorReads:
         self.reads.append((first, memory_read if motion_read is not None else None))
 
     def read(self) -> JointState:
-        """See :meth:`nao_lab.naoqi.backend.NaoqiRobot.read_joint_state`."""
-        self._session.check_link("read_joint_state")
+        """See :meth:`nao_lab.naoqi.backend.NaoqiRobot.read`."""
+        self._session.check_link("read")
         call_deadline_s = self._session.call_deadline_s
         if not self.reads or self.reads[-1][0].age_s() > call_deadline_s:
             self.request()  # nothing requested for this tick (or only long ago)

@@ -229,7 +229,7 @@ class NaoqiSession:
         with self._events_lock:
             self._events.append(RobotEvent(stamp_ns=self.clock_ns(), kind=kind, message=message))
 
-    def poll_events(self) -> list[RobotEvent]:
+    def events(self) -> list[RobotEvent]:
         """The events since the last call."""
         with self._events_lock:
             events = list(self._events)

@@ -54,13 +54,15 @@ import numpy as np
 
 from nao_lab.clock import Clock
 from nao_lab.errors import NaoLabError, UnknownJointError
-from nao_lab.math.rotations import planar_pose, planar_transform, rpy_from_matrix
+from nao_lab.math.rotations import planar_pose, planar_transform, rigid_inverse, rpy_from_matrix
 from nao_lab.model.joints import HIP_COUPLING, OTHER_SIDE, joint_index
 from nao_lab.model.limits import TargetGuard
 from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel, se3_from_matrix
 from nao_lab.model.params import RobotParams, perturbed_params
 from nao_lab.model.pin import pin
-from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.robot.mock_disturbances import MockDisturbances
+from nao_lab.robot.robot import Capabilities, JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.robot.topple import Topple
 from nao_lab.world import WorldState
 
 #: A stand posture of a given body: (stance side, 4x4 stance sole pose in the world, true
@@ -69,66 +71,6 @@ from nao_lab.world import WorldState
 StandPosture = Callable[[str, np.ndarray, np.ndarray], np.ndarray | None]
 #: Makes the stand posture function of a body from that body's model.
 StandPlanner = Callable[[NaoModel], StandPosture]
-
-
-@dataclass(frozen=True)
-class MockDisturbances:
-    """How the mock departs from the nominal NAO, and its seeded disturbances.
-
-    Attributes:
-        ideal: The idealised robot: nominal model, ``servo_time_constant_s`` on every joint,
-            no encoder offset, the shortfall as one deterministic jump at each landing.
-        link_scale_range: Largest relative error of each link length [-] (not ideal).
-        encoder_offset_sigma_rad: Sigma of each joint's fixed encoder offset [rad] (not ideal).
-        servo_time_constant_s: The ideal robot's servo time constant, every joint [s].
-        servo_time_constant_range_s: (min, max) of the uniform draw of each joint's servo
-            time constant [s] (not ideal).
-        step_shortfall: Mean fraction of each step's forward length lost (compliance and
-            slip) [-]. Not ideal: the stance foot slides back by this fraction of the torso's
-            forward motion over it; ideal: the landing foot lands short by it.
-        step_shortfall_sigma: Sigma of the per-step draw of the shortfall [-] (not ideal).
-        landing_slip_sigma_m: Random slip of the landing foot, per axis x and y [m].
-        landing_slip_yaw_sigma_rad: Random yaw slip of the landing foot [rad].
-        touchdown_s: A landing foot settles flat and slips over this long after touchdown
-            [s] (not ideal; the ideal robot's foot is flattened and slipped at once).
-        encoder_noise_sigma_rad: White noise on every joint reading [rad].
-        seed: Seed of the random generator: every draw above comes from it.
-    """
-
-    ideal: bool = False
-    link_scale_range: float = 0.02
-    encoder_offset_sigma_rad: float = math.radians(0.1)
-    servo_time_constant_s: float = 0.03
-    servo_time_constant_range_s: tuple[float, float] = (0.02, 0.05)
-    step_shortfall: float = 0.15
-    step_shortfall_sigma: float = 0.05
-    landing_slip_sigma_m: float = 0.002
-    landing_slip_yaw_sigma_rad: float = math.radians(0.5)
-    touchdown_s: float = 0.1
-    encoder_noise_sigma_rad: float = math.radians(0.1)
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        low, high = self.servo_time_constant_range_s
-        if self.servo_time_constant_s <= 0 or not 0 < low <= high:
-            raise NaoLabError(f"servo time constants must be > 0 and ordered, got {self.servo_time_constant_s} and ({low}, {high})")
-        if not 0.0 <= self.step_shortfall < 1.0:
-            raise NaoLabError(f"step_shortfall must be in [0, 1), got {self.step_shortfall}")
-
-    @classmethod
-    def none(cls, servo_time_constant_s: float = 0.03) -> MockDisturbances:
-        """No disturbance at all: the ideal robot, exact and without slip."""
-        return cls(
-            ideal=True,
-            link_scale_range=0.0,
-            encoder_offset_sigma_rad=0.0,
-            servo_time_constant_s=servo_time_constant_s,
-            step_shortfall=0.0,
-            step_shortfall_sigma=0.0,
-            landing_slip_sigma_m=0.0,
-            landing_slip_yaw_sigma_rad=0.0,
-            encoder_noise_sigma_rad=0.0,
-        )
 
 
 @dataclass(frozen=True)
@@ -192,6 +134,9 @@ class KinematicMockRobot(Robot):
         mass_kg: The robot's mass [kg] (the sum of its links'), what the soles bear.
     """
 
+    # its FSR totals are a model of the weight's share, no contact: landings by the kinematics
+    capabilities = Capabilities(foot_contact=False, inertial_unit=True)
+
     def __init__(
         self,
         params: RobotParams,
@@ -247,9 +192,7 @@ class KinematicMockRobot(Robot):
         self._touchdown_left_s = 0.0
         self._touchdown_s = max(d.touchdown_s, substep_s)  # 0: all in the first substep
         # toppling (tip_over): a rotation of the whole robot about an edge of the stance sole
-        self._tip_rate_rad_s = 0.0
-        self._tip_angle_rad = 0.0
-        self._tip_pivot = np.eye(4)  # the edge's frame in the stance sole frame; it turns about its y axis
+        self._topple = Topple()
         # standing on both feet: the other sole's pose, held on the floor (None: it swings, or
         # merely touches the floor while walking)
         self._held_pose: np.ndarray | None = None
@@ -286,8 +229,9 @@ class KinematicMockRobot(Robot):
         # a kinematic robot cannot fall; closing keeps its stiffness and posture as they are
         self._connected = False
 
-    def read_joint_state(self) -> JointState:
-        """The encoders' readings, with the inertial unit's torso angles and the FSR totals."""
+    def read(self, stiffness: bool = False) -> JointState:
+        """The encoders' readings, with the inertial unit's torso angles, the FSR totals and
+        the stiffness (it costs nothing here, so it is always read)."""
         self._advance()
         noise = self._rng.normal(0.0, self.disturbances.encoder_noise_sigma_rad, self._joints.shape)
         torso_angles, foot_weights = self._body_sensors()
@@ -297,10 +241,15 @@ class KinematicMockRobot(Robot):
             self._joints + self.encoder_offsets_rad + noise,
             torso_angles_rad=torso_angles,
             foot_weight_kg=foot_weights,
+            stiffness=self._stiffness,
         )
 
-    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
+    def command(self, names: tuple[str, ...] = (), positions_rad: np.ndarray | tuple = (), *, stiffness: float | None = None, ramp_s: float = 0.0) -> None:
         self._advance()
+        if stiffness is not None:
+            self._set_stiffness(stiffness)
+        if not names:
+            return
         targets = self._targets.copy()
         for name, value in zip(names, np.asarray(positions_rad, dtype=float)):
             if name not in self.model.joint_names:
@@ -311,28 +260,27 @@ class KinematicMockRobot(Robot):
         targets[right] = targets[left]
         self._targets = self._guard(targets).positions_rad
 
-    def set_stiffness(self, stiffness: float, duration_s: float) -> None:
-        self._advance()
+    def _set_stiffness(self, stiffness: float) -> None:
+        # a kinematic robot's stiffness is on or off at once: no ramp
         self._stiffness = float(np.clip(stiffness, 0.0, 1.0))
         if self._stiffness == 0.0:
             self._events.append(RobotEvent(self._time_ns, "fallen", "stiffness dropped to 0 while standing"))
 
-    def read_stiffness(self) -> float:
-        return self._stiffness
-
-    def stand(self) -> None:
+    def stand(self, start: bool = False) -> list[str]:
         """A stable stand in double support, like a safe stop on a real NAO.
 
         The posture comes from the stand planner, on the mock's own body (NAO's own posture
         controller puts it down stably, whatever the experiment's model believes); the
         servos then take the robot there. Without a planner, or if that posture is out of
-        reach, the robot holds still.
+        reach, the robot holds still. Its start is stiffness on: it stands where it was made.
         """
         self._advance()
+        if start:
+            self._set_stiffness(1.0)
+            return ["stiffness on"]
         if self.tipping:
             # a toppled robot gets up first, onto its stance sole where it was
-            self._tip_rate_rad_s = self._tip_angle_rad = 0.0
-            self._tip_pivot = np.eye(4)
+            self._topple.reset()
         if self._stand_posture is None and self._stand_planner is not None:
             self._stand_posture = self._stand_planner(self.model)
         # planned on the stance sole as it will rest: a foot still settling from its touchdown
@@ -340,12 +288,12 @@ class KinematicMockRobot(Robot):
         stand = self._stand_posture(self._stance, self._settled_stance_pose(), self._joints) if self._stand_posture else None
         # the servos close on the encoders: a true angle is reached by aiming at its reading
         self._targets = self._guard((self._joints if stand is None else stand) + self.encoder_offsets_rad).positions_rad
+        return ["servos to the stand posture" if stand is not None else "held still (no stand posture in reach)"]
 
     def info(self) -> RobotInfo:
-        # its FSR totals are a model of the weight's share, no contact: landings by the kinematics
         return RobotInfo(backend="kinematic", body_id="kinematic-mock", version=f"nao-lab kinematic mock ({self.model.params.version})", landing=self.landing)
 
-    def poll_events(self) -> list[RobotEvent]:
+    def events(self) -> list[RobotEvent]:
         events, self._events = self._events, []
         return events
 
@@ -360,53 +308,24 @@ class KinematicMockRobot(Robot):
         Raises:
             NaoLabError: ``axis`` is neither "pitch" nor "roll".
         """
-        if axis not in ("pitch", "roll"):
-            raise NaoLabError(f"tip_over axis must be 'pitch' or 'roll', got {axis!r}")
         self._advance()
-        self._held_pose = None  # the other foot goes with the body
         # the toppling so far becomes part of the stance sole's pose; the new edge is its own
-        self._stance_tilt = self._stance_tilt @ self._tip_transform()
-        self._tip_angle_rad = 0.0
-        outline = np.array(self.model.params.left_sole_outline_m)
-        if self._stance == "right":
-            outline = outline * (1.0, -1.0)  # the right sole is the left one's mirror
-        pivot = np.eye(4)
-        if axis == "pitch":
-            # forward is a positive turn about the sole's y axis, through the toe (the heel
-            # backward)
-            pivot[0, 3] = outline[:, 0].max() if rate_rad_s >= 0.0 else outline[:, 0].min()
-            self._tip_rate_rad_s = float(rate_rad_s)
-        else:
-            # the left foot's outer edge is its +y side, and a fall to the left a negative
-            # turn about its x axis; the right foot mirrors both
-            outward = 1.0 if self._stance == "left" else -1.0
-            edge = outward if rate_rad_s >= 0.0 else -outward
-            pivot[1, 3] = outline[:, 1].max() if edge > 0 else outline[:, 1].min()
-            # the pivot's y axis is the sole's x axis (z stays up)
-            pivot[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-            # a turn about the pivot's y axis is one about the sole's -x: it lowers the +y side
-            self._tip_rate_rad_s = abs(float(rate_rad_s)) * edge
-        self._tip_pivot = pivot
+        tilt = self._stance_tilt @ self._topple.transform()
+        self._topple.start(rate_rad_s, axis, self.model.sole_outline(self._stance), self._stance)  # (refuses a bad axis first)
+        self._stance_tilt = tilt
+        self._held_pose = None  # the other foot goes with the body
 
     @property
     def tipping(self) -> bool:
         """Whether the robot is toppling or lies toppled (see :meth:`tip_over`)."""
-        return self._tip_rate_rad_s != 0.0 or self._tip_angle_rad != 0.0
-
-    def _tip_transform(self) -> np.ndarray:
-        """The toppling so far, in the stance sole frame: a turn about the pivot's y axis."""
-        if self._tip_angle_rad == 0.0:
-            return np.eye(4)
-        turn = np.eye(4)
-        turn[:3, :3] = pin.utils.rotate("y", self._tip_angle_rad)
-        return self._tip_pivot @ turn @ np.linalg.inv(self._tip_pivot)
+        return self._topple.active
 
     # ------------------------------------------------------------------ world
     @property
     def _stance_pose(self) -> np.ndarray:
         """4x4 true pose of the stance sole in the world."""
         pose = self._stance_floor_pose @ self._stance_tilt
-        return pose if self._tip_angle_rad == 0.0 else pose @ self._tip_transform()
+        return pose if self._topple.angle_rad == 0.0 else pose @ self._topple.transform()
 
     @property
     def stance(self) -> str:
@@ -477,8 +396,7 @@ class KinematicMockRobot(Robot):
             self._joints += np.clip(gain * error, -max_step, max_step)
         if self.tipping:
             # toppling about the stance sole's edge, or lying: nothing lands, switches or slips
-            limit = 0.5 * math.pi
-            self._tip_angle_rad = float(np.clip(self._tip_angle_rad + self._tip_rate_rad_s * dt_s, -limit, limit))
+            self._topple.advance(dt_s)
             return
         transform_stance_sole_to_torso, transform_swing_sole_to_world = self._sole_transforms()
         if self._held_pose is not None:
@@ -553,7 +471,7 @@ class KinematicMockRobot(Robot):
         held = self._held_pose
         self._stance = OTHER_SIDE[self._stance]
         self._stance_floor_pose = planar_transform(*planar_pose(held))
-        self._stance_tilt = _rigid_inverse(self._stance_floor_pose) @ held
+        self._stance_tilt = rigid_inverse(self._stance_floor_pose) @ held
         self._touchdown_slip = np.zeros(3)
         self._touchdown_left_s = 0.0
         self._held_pose = None if hold is None else hold.copy()
@@ -566,7 +484,7 @@ class KinematicMockRobot(Robot):
         (the torso at the origin) it reuses."""
         com_in_torso = pin.centerOfMass(self.model.model, self.model.data, pin.KinematicLevel.POSITION, False)
         stance_pose = self._stance_pose
-        transform_torso_to_world = stance_pose @ _rigid_inverse(transform_stance_sole_to_torso)
+        transform_torso_to_world = stance_pose @ rigid_inverse(transform_stance_sole_to_torso)
         com = transform_torso_to_world[:3, :3] @ com_in_torso + transform_torso_to_world[:3, 3]
         stance_xy, other_xy = stance_pose[:2, 3], transform_other_sole_to_world[:2, 3]
         between = other_xy - stance_xy
@@ -603,7 +521,7 @@ class KinematicMockRobot(Robot):
         """
         transform_stance_sole_to_torso, other_pose = self._sole_transforms()
         stance_pose = self._stance_pose
-        torso = stance_pose @ _rigid_inverse(transform_stance_sole_to_torso)
+        torso = stance_pose @ rigid_inverse(transform_stance_sole_to_torso)
         if self.tipping:
             return torso, stance_pose, other_pose, 0.0
         if self._held_pose is None:
@@ -612,9 +530,9 @@ class KinematicMockRobot(Robot):
             return torso, stance_pose, other_pose, share
         held = self._held_pose
         share = self._other_share(transform_stance_sole_to_torso, held)
-        transform_other_sole_to_torso = _rigid_inverse(torso) @ other_pose
-        torso_from_other = held @ _rigid_inverse(transform_other_sole_to_torso)
-        between = pin.log6(se3_from_matrix(_rigid_inverse(torso) @ torso_from_other))
+        transform_other_sole_to_torso = rigid_inverse(torso) @ other_pose
+        torso_from_other = held @ rigid_inverse(transform_other_sole_to_torso)
+        between = pin.log6(se3_from_matrix(rigid_inverse(torso) @ torso_from_other))
         return torso @ pin.exp6(between * share).homogeneous, stance_pose, held.copy(), share
 
     def _body_sensors(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -623,7 +541,7 @@ class KinematicMockRobot(Robot):
         roll, pitch, _ = rpy_from_matrix(torso[:3, :3])
         if self.tipping:
             # toppling on the stance sole's edge; lying on the floor, the feet bear nothing
-            stance_kg = 0.0 if abs(self._tip_angle_rad) >= 0.5 * math.pi else self.mass_kg
+            stance_kg = 0.0 if self._topple.lying else self.mass_kg
             other_kg = 0.0
         else:
             stance_kg, other_kg = (1.0 - share) * self.mass_kg, share * self.mass_kg
@@ -635,7 +553,7 @@ class KinematicMockRobot(Robot):
         true joints."""
         swing_sole = self.model.transform_sole_to_torso(OTHER_SIDE[self._stance], self._joints)
         stance_sole = self.model.frame_transform(SOLE_FRAMES[self._stance])  # same FK pass
-        return stance_sole, self._stance_pose @ _rigid_inverse(stance_sole) @ swing_sole
+        return stance_sole, self._stance_pose @ rigid_inverse(stance_sole) @ swing_sole
 
     def _slip(self, dt_s: float, transform_stance_sole_to_torso: np.ndarray) -> None:
         """Move the stance sole: back by its shortfall of the torso's forward motion over it,
@@ -692,14 +610,6 @@ class KinematicMockRobot(Robot):
         self._touchdown_left_s = self._touchdown_s
         self._torso_x_over_stance_m = self._torso_x_over_stance()
         self.landings.append(Landing(self._time_ns, side, x, y, yaw, self._stance_shortfall))
-
-
-def _rigid_inverse(transform: np.ndarray) -> np.ndarray:
-    """The inverse of a 4x4 rigid transform."""
-    inverse = np.eye(4)
-    inverse[:3, :3] = transform[:3, :3].T
-    inverse[:3, 3] = -transform[:3, :3].T @ transform[:3, 3]
-    return inverse
 
 
 def _is_identity(transform: np.ndarray) -> bool:

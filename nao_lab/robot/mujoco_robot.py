@@ -13,7 +13,7 @@ Each motor heats with its current and cools to the room
 (:class:`nao_lab.model.motor_model.MotorThermals`); the robot reads the temperatures as
 NAO's motor boards report them. A motor past its 'hot' temperature keeps a falling share of
 its current limit, as NAOqi lowers a hot joint's stiffness, and each joint turning hot is
-reported once through :meth:`poll_events` as "hot_joint"; :meth:`start_up` refuses a trial
+reported once through :meth:`events` as "hot_joint"; ``stand(start=True)`` refuses a trial
 while a joint is hot, as over NAOqi.
 
 The robot reads what NAO's sensors read: joint angles at the encoders' resolution (12 bits
@@ -33,10 +33,10 @@ and the trial counts each change of the true stance as a step (a walk of 14 step
 
 Pushes (:class:`Push`) are a constant force on the torso's centre of mass for a short
 while, at a time counted from the robot's placement (a trial starts then), each reported
-once through :meth:`poll_events` as "push" so that the log shows when it came.
+once through :meth:`events` as "push" so that the log shows when it came.
 
 A fall is seen in the simulated state, a torso tilted past ``fall_tilt_rad`` or lower than
-``fall_height_m``, and reported once through :meth:`poll_events` as "fallen", as NAOqi's
+``fall_height_m``, and reported once through :meth:`events` as "fallen", as NAOqi's
 fall manager reports it.
 
 Time: the physics integrates lazily up to its clock's ``now_ns()`` whenever the robot is
@@ -63,7 +63,7 @@ from nao_lab.model.motor_model import MotorThermals
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import AMBIENT_TEMPERATURE_C, RobotParams, joint_motor
 from nao_lab.robot.kinematic_mock import StandPlanner, StandPosture
-from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.robot.robot import Capabilities, JointState, Robot, RobotEvent, RobotInfo
 from nao_lab.robot.temperatures import HOT_TEMPERATURE_STATE, refuse_hot_joints, temperature_state_name
 from nao_lab.world import SoleContacts, WorldState
 
@@ -163,7 +163,7 @@ class MujocoRobot(Robot):
     """
 
     #: the FSR totals are the soles' contact normal forces over g
-    reads_foot_contact = True
+    capabilities = Capabilities(foot_contact=True, inertial_unit=True, temperatures=True)
 
     def __init__(
         self,
@@ -264,8 +264,9 @@ class MujocoRobot(Robot):
         # closing leaves the simulated robot as it is: stiffness on, standing or not
         self._connected = False
 
-    def read_joint_state(self) -> JointState:
-        """The encoders' readings, with the inertial unit's torso angles and the FSR totals."""
+    def read(self, stiffness: bool = False) -> JointState:
+        """The encoders' readings, with the inertial unit's torso angles, the FSR totals, the
+        motors' temperatures and the stiffness (it costs nothing here, so it is always read)."""
         self._advance()
         encoders = np.round(self._joints() / ENCODER_RESOLUTION_RAD) * ENCODER_RESOLUTION_RAD
         roll, pitch, _ = rpy_from_matrix(self._torso_rotation())
@@ -282,10 +283,15 @@ class MujocoRobot(Robot):
             torso_angles_rad=(float(roll), float(pitch)),
             foot_weight_kg=weights,
             temperatures_c=tuple(self._temperatures_c().tolist()),
+            stiffness=float(self._stiffness),
         )
 
-    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
+    def command(self, names: tuple[str, ...] = (), positions_rad: np.ndarray | tuple = (), *, stiffness: float | None = None, ramp_s: float = 0.0) -> None:
         self._advance()
+        if stiffness is not None:
+            self._ramp_stiffness(stiffness, ramp_s)
+        if not names:
+            return
         targets = self._targets.copy()
         for name, value in zip(names, np.asarray(positions_rad, dtype=float)):
             if name not in JOINT_NAMES:
@@ -293,24 +299,26 @@ class MujocoRobot(Robot):
             targets[joint_index(name)] = value
         self._set_targets(targets)
 
-    def set_stiffness(self, stiffness: float, duration_s: float) -> None:
-        self._advance()
+    def _ramp_stiffness(self, stiffness: float, duration_s: float) -> None:
         now = self._time_ns
         self._stiffness_ramp = (self._stiffness, float(np.clip(stiffness, 0.0, 1.0)), now, now + max(int(duration_s * 1e9), 0))
         self._apply_stiffness(now)
 
-    def read_stiffness(self) -> float:
-        self._advance()
-        return float(self._stiffness)
-
-    def stand(self) -> None:
+    def stand(self, start: bool = False) -> list[str]:
         """A stable stand in double support, as NAO's posture manager brings it to.
 
         Standing, the servos take it to the stand planner's posture of its own body, over
         the foot bearing more weight where it is. Fallen, it is set back on its feet in the
         posture it started in, where its stance sole lies (as an operator would), with
         stiffness on.
+
+        Its start is a NAO's: refused while a joint is hot, then stiffness on over a second.
+
+        Raises:
+            HotJointError: (``start``) A joint is 'hot' or worse.
         """
+        if start:
+            return self._start()
         self._advance()
         if self._fallen:
             joints, _, _ = self._initial
@@ -318,13 +326,13 @@ class MujocoRobot(Robot):
             self._place(joints, stance, planar_transform(*planar_pose(self._sole_transform(stance))))
             self._fallen = False
         if self._stiffness_ramp[1] < 1.0:
-            self.set_stiffness(1.0, 0.0)
+            self._ramp_stiffness(1.0, 0.0)
         posture = None
         if self._stand_posture is not None:
             stance = self._loaded_side()
             flat_sole = planar_transform(*planar_pose(self._sole_transform(stance)))
             posture = self._stand_posture(stance, flat_sole, self._joints())
-        start = self._targets.copy()
+        targets_before = self._targets.copy()
         goal = self._joints() if posture is None else self._guard(posture).positions_rad
         # like ALRobotPosture.goToPosture, it blocks: the targets move smoothly to the stand,
         # then the robot comes to rest on the run's clock
@@ -335,22 +343,19 @@ class MujocoRobot(Robot):
             self.clock.sleep_until_ns(self.clock.now_ns() + 10_000_000)
             self._advance()
             share = min((self._time_ns - began_ns) / move_ns, 1.0) if move_ns > 0 else 1.0
-            self._set_targets(start + (goal - start) * (0.5 - 0.5 * math.cos(math.pi * share)))
+            self._set_targets(targets_before + (goal - targets_before) * (0.5 - 0.5 * math.cos(math.pi * share)))
             resting = float(np.abs(self.mj_data.qvel).max()) < self.rest_speed_rad_s
             if (share >= 1.0 and resting) or self._time_ns >= deadline_ns or self._fallen:
-                return
+                took_s = (self._time_ns - began_ns) * 1e-9
+                return [f"fell {took_s:.1f} s into the stand" if self._fallen else f"stood in {took_s:.1f} s" + ("" if resting else ", not yet at rest")]
 
-    def start_up(self) -> list[str]:
-        """As a NAO's start: refused while a joint is hot, then stiffness on over a second.
-
-        Raises:
-            HotJointError: A joint is 'hot' or worse.
-        """
+    def _start(self) -> list[str]:
         self._advance()
         temperatures_c, states = self.joint_temperatures()
         refuse_hot_joints(temperatures_c, states)
         hottest = max(temperatures_c, key=temperatures_c.get)
-        return [f"joint temperatures: all regular (hottest {hottest} {temperatures_c[hottest]:.0f} deg C)", *super().start_up()]
+        self._ramp_stiffness(1.0, 1.0)
+        return [f"joint temperatures: all regular (hottest {hottest} {temperatures_c[hottest]:.0f} deg C)", "stiffness on"]
 
     def info(self) -> RobotInfo:
         version = self._mujoco.__version__
@@ -382,7 +387,7 @@ class MujocoRobot(Robot):
         self.thermals.temperatures_c[:] = temperature_c
         self._update_thermals(0.0)
 
-    def poll_events(self) -> list[RobotEvent]:
+    def events(self) -> list[RobotEvent]:
         self._advance()
         events, self._events = self._events, []
         return events

@@ -1,8 +1,11 @@
 """The Robot interface that every backend implements (kinematic mock, MuJoCo, NAOqi).
 
-A backend is a small hardware seam: it reads joint angles, takes joint targets, manages
-stiffness, and can bring the robot to a stable stand. It knows nothing of vision or control.
-Joint names are NAOqi names; angles are radians.
+A backend is a small hardware seam of seven methods: connect and close, read the sensors,
+command joint targets (and stiffness), stand, tell what it is, and report its own events. What
+it reads besides the joints is declared once, in its :class:`Capabilities`; the ground truth
+of a simulated world comes through a separate provider (:mod:`nao_lab.world`), never through
+this seam. A robot behind a link (NAOqi) also offers :class:`RobotLink`. A backend knows
+nothing of vision or control. Joint names are NAOqi names; angles are radians.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ class JointState:
             (NAOqi's FSR TotalWeight keys); None when not read.
         temperatures_c: Each joint motor's temperature [deg C], in the order of ``names``
             (NAOqi's Temperature/Sensor keys); None when not read.
+        stiffness: The legs' lowest stiffness (0..1); None when not read (see
+            :meth:`Robot.read`), or when the robot does not tell.
     """
 
     stamp_ns: int
@@ -35,6 +40,7 @@ class JointState:
     torso_angles_rad: tuple[float, float] | None = None
     foot_weight_kg: tuple[float, float] | None = None
     temperatures_c: tuple[float, ...] | None = None
+    stiffness: float | None = None
 
 
 @dataclass(frozen=True)
@@ -89,28 +95,43 @@ class RobotInfo:
     landing: str = LANDING_BY_KINEMATICS
 
 
-class Robot(abc.ABC):
-    """A NAO, real or simulated.
+@dataclass(frozen=True)
+class Capabilities:
+    """What a robot reads besides its joint angles, declared once by each backend.
 
-    Use it as a context manager: ``with robot: ...`` connects and always closes. ``close``
-    is idempotent and never drops stiffness while the robot stands.
+    Attributes:
+        foot_contact: Its FSR totals measure its soles' contact with the floor (NAO's sensors,
+            a simulator's contact forces): a trial then counts a landing only once the weight
+            has moved (:mod:`nao_lab.estimation.weight_shift`). Without (a model of the
+            weight's share, no sensors), the kinematics alone judge a landing.
+        inertial_unit: Its readings carry the torso's roll and pitch.
+        temperatures: It reports its joint motors' temperatures (in its readings, or in its
+            info and its hot-joint events).
     """
 
-    #: Whether the FSR totals it reads measure its soles' contact with the floor (NAO's
-    #: sensors, a simulator's contact forces): a trial then counts a landing only once the
-    #: weight has moved (:mod:`nao_lab.estimation.weight_shift`). Without (a model of the
-    #: weight's share, no sensors), the kinematics alone judge a landing.
-    reads_foot_contact: bool = False
+    foot_contact: bool = False
+    inertial_unit: bool = False
+    temperatures: bool = False
 
     @property
     def landing(self) -> str:
         """How a trial judges this robot's landings, in words (its info's ``landing``)."""
-        return LANDING_BY_FSR if self.reads_foot_contact else LANDING_BY_KINEMATICS
+        return LANDING_BY_FSR if self.foot_contact else LANDING_BY_KINEMATICS
 
-    @property
-    @abc.abstractmethod
-    def joint_names(self) -> tuple[str, ...]:
-        """NAOqi names of the joints this backend reads and commands."""
+
+class Robot(abc.ABC):
+    """A NAO, real or simulated: seven methods, and what it reads declared in :attr:`capabilities`.
+
+    Use it as a context manager: ``with robot: ...`` connects and always closes. ``close``
+    is idempotent and never drops stiffness while the robot stands.
+
+    Attributes:
+        joint_names: NAOqi names of the joints this backend reads and commands.
+        capabilities: What it reads besides the joints.
+    """
+
+    joint_names: tuple[str, ...]
+    capabilities: Capabilities = Capabilities()
 
     @abc.abstractmethod
     def connect(self) -> None:
@@ -121,58 +142,56 @@ class Robot(abc.ABC):
         """Release the link. Idempotent; never drops stiffness while standing."""
 
     @abc.abstractmethod
-    def read_joint_state(self) -> JointState:
-        """The measured joint angles, stamped with their measurement time."""
+    def read(self, stiffness: bool = False) -> JointState:
+        """The measured joint angles, stamped with their measurement time, and the body
+        sensors of its :attr:`capabilities`.
+
+        Args:
+            stiffness: Read the legs' stiffness too (:attr:`JointState.stiffness`): a further
+                call over a link, so only where it is needed (the standing checks).
+        """
 
     @abc.abstractmethod
-    def send_joint_targets(self, names: tuple[str, ...], positions_rad: np.ndarray) -> None:
-        """Command joint targets [rad] for the named joints. Non-blocking."""
+    def command(self, names: tuple[str, ...] = (), positions_rad: np.ndarray | tuple = (), *, stiffness: float | None = None, ramp_s: float = 0.0) -> None:
+        """Command joint targets [rad] for the named joints (non-blocking).
+
+        Args:
+            names: NAOqi joint names (none: no targets).
+            positions_rad: Their targets [rad].
+            stiffness: First ramp every joint's stiffness (torque limit, 0..1) to this, over
+                ``ramp_s`` [s]; a NAO's ramp blocks until it is done.
+            ramp_s: The stiffness ramp's duration [s].
+        """
 
     @abc.abstractmethod
-    def set_stiffness(self, stiffness: float, duration_s: float) -> None:
-        """Ramp every joint's stiffness (torque limit, 0..1) to ``stiffness`` over ``duration_s``."""
+    def stand(self, start: bool = False) -> list[str]:
+        """Bring the robot to a stable stand with stiffness on (the safe stop).
 
-    def read_stiffness(self) -> float | None:
-        """The legs' lowest stiffness (0..1) as the robot reports it; None when it does not tell."""
-        return None
+        Args:
+            start: The robot's own start before a trial instead: the checks it can make,
+                stiffness on, and standing where its start stands it (a NAO's wake-up);
+                nothing moves before the checks pass.
 
-    @abc.abstractmethod
-    def stand(self) -> None:
-        """Bring the robot to a stable stand with stiffness on (the safe stop)."""
+        Returns:
+            What was done, one line each, for the trial's log.
+
+        Raises:
+            NaoLabError: (``start``) The robot may not start as it is (the message says why
+                and what to do).
+        """
 
     @abc.abstractmethod
     def info(self) -> RobotInfo:
         """Robot information for the trial metadata."""
 
-    def poll_events(self) -> list[RobotEvent]:
-        """Events (falls, lost link) since the last call. Backends without events return []."""
-        return []
+    @abc.abstractmethod
+    def events(self) -> list[RobotEvent]:
+        """Events (falls, a lost link, a hot joint) since the last call; [] when there were none."""
 
-    def request_state(self) -> None:  # noqa: B027 - an optional hook: backends that read synchronously do nothing
-        """Start reading the sensors now, for the next :meth:`read_joint_state`.
-
-        A backend behind a link (NAOqi) starts its read here, a few milliseconds before the
-        tick, so that the tick collects a reply that has arrived; the others read at once.
-        """
-
-    def start_up(self) -> list[str]:
-        """Make the robot ready to move before a trial: the checks the backend can make,
-        stiffness on, standing. Returns what was done, one line each, for the trial's log.
-
-        The default ramps stiffness on over a second.
-
-        Raises:
-            NaoLabError: The robot may not start as it is (the message says why and what to do).
-        """
-        self.set_stiffness(1.0, 1.0)
-        return ["stiffness on"]
-
-    def drain_call_records(self) -> list:
-        """SDK calls made since the last call, with their latency (NAOqi); [] for simulators.
-
-        Each record has ``stamp_ns``, ``method``, ``latency_s`` and ``ok``.
-        """
-        return []
+    @property
+    def landing(self) -> str:
+        """How a trial judges this robot's landings, in words (its info's ``landing``)."""
+        return self.capabilities.landing
 
     def __enter__(self) -> Robot:
         self.connect()
@@ -180,3 +199,19 @@ class Robot(abc.ABC):
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+
+class RobotLink(abc.ABC):
+    """What a robot behind a link (NAOqi) offers besides the :class:`Robot` seam."""
+
+    @abc.abstractmethod
+    def request_state(self) -> None:
+        """Start reading the sensors now, for the next :meth:`Robot.read`: the loop asks a few
+        milliseconds before its tick, so that the tick collects a reply that has arrived."""
+
+    @abc.abstractmethod
+    def drain_call_records(self) -> list:
+        """SDK calls made since the last call, with their latency.
+
+        Each record has ``stamp_ns``, ``method``, ``latency_s`` and ``ok``.
+        """

@@ -54,14 +54,15 @@ def _tilt_rad(z_axis: np.ndarray) -> float:
     return float(math.acos(float(np.clip(z_axis[2], -1.0, 1.0))))
 
 
-def check_standing(model: NaoModel, joint_state: JointState, stiffness: float | None) -> StandCheck:
+def check_standing(model: NaoModel, joint_state: JointState) -> StandCheck:
     """Both soles down and flat, and stiffness on, by the robot's own readings.
 
     Args:
         model: The robot's kinematics (nominal: the check's bounds allow for its errors).
-        joint_state: A fresh reading, with the inertial unit and the FSR where the robot has them.
-        stiffness: The legs' lowest stiffness (0..1), or None when the robot does not tell.
+        joint_state: A fresh reading (``robot.read(stiffness=True)``), with the inertial unit,
+            the FSR and the legs' stiffness where the robot has them.
     """
+    stiffness = joint_state.stiffness
     q = joint_state.positions_rad
     left = model.transform_sole_to_torso("left", q)
     right = model.transform_sole_to_torso("right", q)

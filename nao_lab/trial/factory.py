@@ -263,7 +263,7 @@ def build_trial(
         fsr_release_kg=cfg.naoqi.fsr_release_kg,
         fsr_min_total_kg=cfg.naoqi.fsr_min_total_kg,
         # a robot whose FSR measure the soles' contact: a landing counts once the weight moved
-        landing_needs_weight_shift=trial.landing_needs_weight_shift and robot.reads_foot_contact,
+        landing_needs_weight_shift=trial.landing_needs_weight_shift and robot.capabilities.foot_contact,
         max_unmoved_landing_s=trial.max_unmoved_landing_s,
         max_reading_age_s=cfg.naoqi.max_reading_age_s,
         max_stale_ticks=cfg.naoqi.max_missed_deadlines,

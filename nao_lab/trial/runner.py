@@ -50,7 +50,7 @@ from nao_lab.log import schemas
 from nao_lab.log.recorder import Recorder
 from nao_lab.math.rotations import planar_pose
 from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
-from nao_lab.robot.robot import JointState, Robot
+from nao_lab.robot.robot import JointState, Robot, RobotLink
 from nao_lab.robot.standing import check_standing
 from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
@@ -305,7 +305,8 @@ class TrialRunner:
         self.min_battery_percent = min_battery_percent
         #: The pre-trial checklist, made by :meth:`start_up`.
         self.checklist: list[CheckItem] = []
-        self._has_link = False  # a robot over a network link (its latency is shown)
+        #: the robot's link (NAOqi), whose reads are started early and whose calls are logged
+        self._link = robot if isinstance(robot, RobotLink) else None
         self._link_latency_ms: float | None = None
         #: Ctrl-C and SIGTERM: they ask for the stop, and never interrupt it.
         self.signals = StopSignals()
@@ -354,7 +355,7 @@ class TrialRunner:
         self.phases.enter("preflight", self.clock.now_ns())
         self._start_event("INFO", "start: checks and wake-up")
         try:
-            report = self.robot.start_up()
+            report = self.robot.stand(start=True)
             self.start_report = list(report)
             for line in report:
                 self._start_event("INFO", f"start: {line}")
@@ -372,7 +373,7 @@ class TrialRunner:
         """The robot's posture from its own sensors: one with a sole off the floor (left
         mid-step, say) or in no known posture goes to StandInit first; refused when even
         that does not put both soles down."""
-        found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
+        found = check_standing(self.controller.model, self.robot.read(stiffness=True))
         if found.standing:
             self._start_event("INFO", f"start: standing already: {found.detail}")
             return
@@ -381,7 +382,7 @@ class TrialRunner:
         failure = self._settle()  # a robot whose stand only sets targets gets there meanwhile
         if failure is not None:
             raise failure
-        found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
+        found = check_standing(self.controller.model, self.robot.read(stiffness=True))
         if not found.standing:
             raise RobotNotReadyError(
                 f"the robot does not stand on both feet even after StandInit ({found.detail}): "
@@ -392,7 +393,6 @@ class TrialRunner:
     def _checklist(self) -> list[CheckItem]:
         """The pre-trial checklist (see :mod:`nao_lab.trial.checklist`), logged and shown."""
         info = self.robot.info()
-        self._has_link = info.backend == "naoqi"
         if self.checklist_context is None:
             return []
         state = None
@@ -414,7 +414,7 @@ class TrialRunner:
     def _plan_start(self) -> StartTransition | None:
         """The move from the posture the robot stands in to the controller's start posture
         (None: it stands there already)."""
-        measured = self.robot.read_joint_state()
+        measured = self.robot.read()
         target = self.controller.initial_joints_rad
         if np.max(np.abs(target - measured.positions_rad)) < math.radians(1.0):
             self._start_event("INFO", "start: the robot stands in the start posture already")
@@ -452,9 +452,9 @@ class TrialRunner:
         t0_ns = self.clock.now_ns() + period_ns
         for k, (t_s, joints_rad) in enumerate(zip(transition.times_s, transition.joints_rad)):
             deadline_ns = t0_ns + k * period_ns
-            if lead_ns:
+            if lead_ns and self._link is not None:
                 self.clock.sleep_until_ns(deadline_ns - lead_ns)
-                self.robot.request_state()
+                self._link.request_state()
             self.clock.sleep_until_ns(deadline_ns)
             if transition.phase_at(t_s) != phase:
                 phase = transition.phase_at(t_s)
@@ -462,11 +462,11 @@ class TrialRunner:
             abort = self._outside_abort(k, " during the move into the start posture")
             if abort is not None:
                 return abort
-            joint_state = self.robot.read_joint_state()
+            joint_state = self.robot.read()
             abort = self._robot_abort() or self.safety.check_tilt(joint_state.stamp_ns, joint_state.torso_angles_rad)
             if abort is not None:
                 return abort
-            self.robot.send_joint_targets(self._joint_names, joints_rad)
+            self.robot.command(self._joint_names, joints_rad)
             if self.recorder is not None:
                 stamp = joint_state.stamp_ns
                 self.log.record("/robot/joint_targets", stamp, schemas.joint_targets(stamp, self._joint_names, joints_rad))
@@ -553,10 +553,10 @@ class TrialRunner:
                         self._capture(self.clock.now_ns())
                         schedule.taken(capture_ns)
                         continue
-                if read_lead_ns and requested_tick != tick:
+                if read_lead_ns and self._link is not None and requested_tick != tick:
                     # the sensors' reply arrives while the loop waits for the tick
                     self.clock.sleep_until_ns(deadline_ns - read_lead_ns)
-                    self.robot.request_state()
+                    self._link.request_state()
                     requested_tick = tick
                     continue  # a frame may be due before the tick
                 self._wait_for_tick(deadline_ns)
@@ -673,7 +673,7 @@ class TrialRunner:
         abort = self._robot_abort()
         if abort is not None:
             return abort
-        joint_state = self.robot.read_joint_state()
+        joint_state = self.robot.read()
         # the frames after the joints: what only the robot's reading needs is done, and a
         # frame that comes meanwhile is used now (the capture lead counts on it)
         polled_ns = self.clock.now_ns()
@@ -750,7 +750,7 @@ class TrialRunner:
                 schemas.step_event_text(output.step_index, output.stance),
                 name=schemas.step_event_name(output.step_index, output.stance),
             )
-        self.robot.send_joint_targets(self._joint_names, output.joint_targets_rad)
+        self.robot.command(self._joint_names, output.joint_targets_rad)
         sent_ns = self.clock.now_ns()
         frame_to_command_ms = [(sent_ns - result.stamp_ns) / 1e6 for result in batch.results]
         self._frame_latency_ms += frame_to_command_ms
@@ -766,7 +766,7 @@ class TrialRunner:
             self.log.tick(
                 tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3, frame_to_command_ms
             )
-            calls = self.robot.drain_call_records()
+            calls = self._link.drain_call_records() if self._link is not None else None
             if calls:
                 self.log.record("/robot/calls", deadline_ns, schemas.robot_calls(deadline_ns, calls))
                 self._link_latency_ms = 1e3 * max(call.latency_s for call in calls)
@@ -823,7 +823,7 @@ class TrialRunner:
     def _publish_tick(self, status: TickStatus, batch: VisionBatch, estimate: BaseEstimate, output: ControlOutput, abort: Abort | None) -> None:
         """The tick, the frames and the footholds to the dashboard (never blocks: it drops)."""
         dashboard = self.dashboard
-        if not self._has_link:
+        if self._link is None:
             link, latency_ms = "n/a", None
         else:
             link = "ok" if abort is None or abort.reason != "robot_link_lost" else "lost"
@@ -924,7 +924,7 @@ class TrialRunner:
 
     def _robot_abort(self) -> Abort | None:
         """The robot's own events: a fall or a lost link abort; the others are logged."""
-        for event in self.robot.poll_events():
+        for event in self.robot.events():
             if event.kind in ("falling", "fallen"):
                 return Abort("fell", f"the robot reports: {event.message}", event.stamp_ns)
             if event.kind == "link_lost":
@@ -985,7 +985,7 @@ class TrialRunner:
         found = None
         if stand_error is None:
             try:
-                found = check_standing(self.controller.model, self.robot.read_joint_state(), self.robot.read_stiffness())
+                found = check_standing(self.controller.model, self.robot.read(stiffness=True))
             except Exception as error:
                 stand_error = error
         if isinstance(stand_error, RobotConnectionError):
@@ -1031,7 +1031,7 @@ class TrialRunner:
         try:
             while self.clock.now_ns() < settle_until and not self.signals.skip_wait.is_set():
                 self.clock.sleep_until_ns(self.clock.now_ns() + period_ns)
-                joint_state = self.robot.read_joint_state()
+                joint_state = self.robot.read()
                 self.log.record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
         except Exception as error:
             return error

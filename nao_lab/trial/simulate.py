@@ -202,18 +202,18 @@ def run_simulation(
     # a landing counts once the feet's pressure showed the weight moved, as in run-trial
     weight_shift = WeightShift(cfg.naoqi.fsr_contact_kg, cfg.naoqi.fsr_release_kg, cfg.naoqi.fsr_min_total_kg)
     unmoved = UnmovedLandingWatch(cfg.trial.max_unmoved_landing_s)
-    needs_weight_shift = cfg.trial.landing_needs_weight_shift and robot.reads_foot_contact
+    needs_weight_shift = cfg.trial.landing_needs_weight_shift and robot.capabilities.foot_contact
     with robot:
         for k in range(ticks):
             t_s = k * period_ns * 1e-9
             frame = camera.newest_ready(clock.now_ns())
-            joint_state = robot.read_joint_state()
+            joint_state = robot.read()
             truth = robot.world_state()
             if truth.stance != true_stance:
                 true_stance = truth.stance
                 x, y, yaw = planar_pose(truth.transform_sole_to_world(true_stance))
                 true_landings.append(Foothold(k * period_ns * 1e-9, true_stance, x, y, yaw, gait.nominal_foot_y_m(true_stance)))
-            if any(event.kind in ("falling", "fallen") for event in robot.poll_events()):
+            if any(event.kind in ("falling", "fallen") for event in robot.events()):
                 fell = True
                 ticks = k
                 break
@@ -234,7 +234,7 @@ def run_simulation(
             if output.switched:
                 weight_shift.landed()
                 estimator.switch_stance(output.stance)
-            robot.send_joint_targets(robot.joint_names, output.joint_targets_rad)
+            robot.command(robot.joint_names, output.joint_targets_rad)
             outputs.append(output)
             if stall is None and watchdog is not None:
                 stall = watchdog.check(t_s, output.step_index, output.s, joint_state.stamp_ns)

@@ -68,3 +68,16 @@ def test_planar_poses_round_trip_and_wrap():
         assert rotations.planar_pose(transform) == pytest.approx((x, y, yaw))
     assert rotations.wrap_angle(math.pi) == pytest.approx(-math.pi)
     np.testing.assert_allclose(rotations.wrap_angle(np.array([3 * math.pi / 2, -3 * math.pi / 2, 0.1])), [-math.pi / 2, math.pi / 2, 0.1])
+
+
+def test_a_rigid_inverse_is_pinocchios_and_undoes_the_transform():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        placement = pin.SE3.Random()
+        transform = placement.homogeneous
+        inverse = rotations.rigid_inverse(transform)
+        np.testing.assert_allclose(inverse, placement.inverse().homogeneous, atol=1e-12)
+        np.testing.assert_allclose(inverse @ transform, np.eye(4), atol=1e-12)
+        points = rng.normal(size=(5, 3))
+        moved = points @ transform[:3, :3].T + transform[:3, 3]
+        np.testing.assert_allclose(moved @ inverse[:3, :3].T + inverse[:3, 3], points, atol=1e-12)

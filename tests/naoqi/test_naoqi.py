@@ -62,7 +62,7 @@ def stream(robot: NaoqiRobot, ticks: int, on_tick=None) -> np.ndarray:
     The targets wave every joint around the first reading, and every fifth tick carry a
     knee target beyond its limit, a NaN head pitch and unequal HipYawPitch targets.
     """
-    q0 = robot.read_joint_state().positions_rad
+    q0 = robot.read().positions_rad
     names = robot.joint_names
     knee, head, left_hip, right_hip = (names.index(n) for n in ("LKneePitch", "HeadPitch", "LHipYawPitch", "RHipYawPitch"))
     start_s = time.monotonic()
@@ -70,13 +70,13 @@ def stream(robot: NaoqiRobot, ticks: int, on_tick=None) -> np.ndarray:
     for k in range(ticks):
         if on_tick is not None:
             on_tick(k)
-        robot.read_joint_state()
+        robot.read()
         targets = q0 + 0.05 * math.sin(2.0 * math.pi * k / 25.0)
         targets[right_hip] = targets[left_hip] - 0.1
         if k % 5 == 0:
             targets[knee] = 3.0
             targets[head] = math.nan
-        robot.send_joint_targets(names, targets)
+        robot.command(names, targets)
         delay_s = start_s + (k + 1) * PERIOD_S - time.monotonic()
         if delay_s > 0:
             time.sleep(delay_s)
@@ -133,7 +133,7 @@ def free_port() -> int:
 def test_stream_at_50hz_arrives_on_time_clamped_nan_free_hips_equal(emulator, control):
     robot = NaoqiRobot(emulator.url)  # the product defaults, 100 ms deadline included
     robot.connect()
-    robot.set_stiffness(1.0, 0.05)
+    robot.command(stiffness=1.0, ramp_s=0.05)
     commands = stream_on_time(robot, 60, control.received_commands)
     robot.close()
     assert all(c.method == "ALMotion.setAngles" and c.fraction == robot.fraction_max_speed for c in commands)
@@ -148,7 +148,7 @@ def test_latency_of_every_call_is_recorded(robot):
     robot.drain_call_records()
     stream(robot, 20)
     time.sleep(0.05)
-    robot.read_joint_state()  # collects the replies still in flight
+    robot.read()  # collects the replies still in flight
     records = robot.drain_call_records()
     methods = [r.method for r in records]
     # a send per tick, and the joints read by one batched ALMemory read (the emulator publishes
@@ -167,44 +167,44 @@ def test_latency_of_every_call_is_recorded(robot):
 
 
 def test_measured_angles_follow_targets_at_the_speed_fraction(robot):
-    robot.set_stiffness(1.0, 0.05)
+    robot.command(stiffness=1.0, ramp_s=0.05)
     robot.stand()
-    q0 = robot.read_joint_state().positions_rad
+    q0 = robot.read().positions_rad
     head = JOINT_NAMES.index("HeadYaw")
     target = q0.copy()
     target[head] = q0[head] + 0.4
     start_s = time.monotonic()
-    robot.send_joint_targets(JOINT_NAMES, target)
+    robot.command(JOINT_NAMES, target)
     # non-blocking: the call returns long before the joint can get there
     assert time.monotonic() - start_s < 0.05
     time.sleep(0.06)
-    partway = robot.read_joint_state().positions_rad[head] - q0[head]
+    partway = robot.read().positions_rad[head] - q0[head]
     # HeadYaw at fraction 0.4 of 8.27 rad/s covers at most ~0.27 rad in 80 ms
     assert 0.02 < partway < 0.4 * 8.27 * 0.1
     # there by 0.2 s; read until then, as a tick does (a reply later than the tick's wait is the
     # next read's: one busy run's single read after 0.5 s idle got the reading from before it)
     deadline_s = time.monotonic() + 1.0
-    reached = robot.read_joint_state().positions_rad[head]
+    reached = robot.read().positions_rad[head]
     while abs(reached - target[head]) > 0.01 and time.monotonic() < deadline_s:
         time.sleep(0.02)
-        reached = robot.read_joint_state().positions_rad[head]
+        reached = robot.read().positions_rad[head]
     assert reached == pytest.approx(target[head], abs=0.01)
-    robot.send_joint_targets(JOINT_NAMES, q0)
+    robot.command(JOINT_NAMES, q0)
 
 
 def test_dcm_timed_commands(emulator, control):
     with NaoqiRobot(emulator.url, command_mode="dcm") as robot:
-        robot.set_stiffness(1.0, 0.05)
+        robot.command(stiffness=1.0, ramp_s=0.05)
         commands = stream_on_time(robot, 30, control.received_commands)
         assert all(c.method == "DCM.setAlias" and c.names == JOINT_NAMES for c in commands)
         head = JOINT_NAMES.index("HeadYaw")
-        q0 = robot.read_joint_state().positions_rad
+        q0 = robot.read().positions_rad
         target = q0.copy()
         target[head] += 0.3
-        robot.send_joint_targets(("HeadYaw",), target[[head]])
+        robot.command(("HeadYaw",), target[[head]])
         time.sleep(0.4)
-        assert robot.read_joint_state().positions_rad[head] == pytest.approx(target[head], abs=0.01)
-        robot.send_joint_targets(("HeadYaw",), q0[[head]])
+        assert robot.read().positions_rad[head] == pytest.approx(target[head], abs=0.01)
+        robot.command(("HeadYaw",), q0[[head]])
 
 
 def test_other_peer_with_documented_almotion_signatures():
@@ -216,12 +216,12 @@ def test_other_peer_with_documented_almotion_signatures():
             info = robot.info()
             assert (info.backend, info.body_id, info.battery_percent, info.temperatures_c) == ("naoqi", "unknown", None, {})
             assert not info.emulated, "a NAOqi peer that does not say it is an emulator counts as a NAO"
-            robot.set_stiffness(1.0, 0.01)
+            robot.command(stiffness=1.0, ramp_s=0.01)
             stream_on_time(robot, 40, log.received_commands)
-            assert robot.poll_events() == []
+            assert robot.events() == []
             # that peer's joints jump to their targets: the reading is the last clamped command
             sent = robot.last_sent_targets_rad()
-            np.testing.assert_allclose(robot.read_joint_state().positions_rad, sent, atol=1e-6)
+            np.testing.assert_allclose(robot.read().positions_rad, sent, atol=1e-6)
             assert sent[JOINT_NAMES.index("RHipYawPitch")] == sent[JOINT_NAMES.index("LHipYawPitch")]
     finally:
         process.terminate()
@@ -294,7 +294,7 @@ def test_killing_the_emulator_mid_loop_raises_within_half_a_second():
     process.start()
     robot = NaoqiRobot(process.url)
     robot.connect()
-    robot.set_stiffness(1.0, 0.01)
+    robot.command(stiffness=1.0, ramp_s=0.01)
     killed_at: list[float] = []
 
     def kill_at_tick_20(k: int) -> None:
@@ -309,10 +309,10 @@ def test_killing_the_emulator_mid_loop_raises_within_half_a_second():
         assert elapsed_s < 0.5
         message = str(caught.value)
         assert process.url in message and "lost" in message
-        assert any(e.kind == "link_lost" for e in robot.poll_events())
+        assert any(e.kind == "link_lost" for e in robot.events())
         # later calls fail at once, with the same reason
         with pytest.raises(RobotConnectionError, match="link to NAOqi is lost"):
-            robot.read_joint_state()
+            robot.read()
     finally:
         robot.close()
         process.kill()
@@ -321,7 +321,7 @@ def test_killing_the_emulator_mid_loop_raises_within_half_a_second():
 def test_replies_slower_than_the_deadline_never_block_a_tick_and_abort_after_n(emulator, control):
     robot = NaoqiRobot(emulator.url, max_missed_deadlines=10)  # the default 20 ms deadline
     robot.connect()
-    before = robot.read_joint_state()
+    before = robot.read()
     control.set_reply_delay(0.3)  # every reply 300 ms late: a robot that stopped answering
     tick_s = []
     try:
@@ -329,8 +329,8 @@ def test_replies_slower_than_the_deadline_never_block_a_tick_and_abort_after_n(e
             for _ in range(20):
                 began = time.monotonic()
                 robot.request_state()
-                robot.read_joint_state()  # the previous reading when the new one is late
-                robot.send_joint_targets(JOINT_NAMES, before.positions_rad)
+                robot.read()  # the previous reading when the new one is late
+                robot.command(JOINT_NAMES, before.positions_rad)
                 tick_s.append(time.monotonic() - began)
                 time.sleep(PERIOD_S)
         # no tick waited for a late reply (300 ms): each fits its control period
@@ -341,7 +341,7 @@ def test_replies_slower_than_the_deadline_never_block_a_tick_and_abort_after_n(e
     # a slow robot is an abort, not a lost link: the safe stop can still be sent
     assert robot.connected
     robot.stand()
-    assert robot.read_joint_state().stamp_ns > before.stamp_ns
+    assert robot.read().stamp_ns > before.stamp_ns
     robot.close()
 
 
@@ -368,7 +368,7 @@ def test_unroutable_address_fails_within_the_connect_timeout():
 
 def test_calls_before_connect_say_so():
     with pytest.raises(RobotConnectionError, match=r"connect\(\) first"):
-        NaoqiRobot().read_joint_state()
+        NaoqiRobot().read()
 
 
 def test_hot_joint_refuses_the_start(robot, control):
@@ -376,7 +376,7 @@ def test_hot_joint_refuses_the_start(robot, control):
     try:
         robot.drain_call_records()
         with pytest.raises(HotJointError, match=r"joint LKneePitch is hot \(68 deg C") as caught:
-            robot.set_stiffness(1.0, 0.05)
+            robot.command(stiffness=1.0, ramp_s=0.05)
         assert caught.value.joint == "LKneePitch" and caught.value.state == 1
         with pytest.raises(HotJointError, match="LKneePitch"):
             robot.wake_up()
@@ -384,29 +384,29 @@ def test_hot_joint_refuses_the_start(robot, control):
         assert not any(r.method in ("ALMotion.stiffnessInterpolation", "ALMotion.wakeUp") for r in robot.drain_call_records())
         control.set_joint_temperature("RAnklePitch", 75.0, 3)
         with pytest.raises(HotJointError, match=r"joint RAnklePitch is critically hot .* \(also hot: LKneePitch\)"):
-            robot.set_stiffness(1.0, 0.05)
+            robot.command(stiffness=1.0, ramp_s=0.05)
         assert robot.info().temperature_states["RAnklePitch"] == 3
         # the background monitor (about 1 Hz, never in a tick) reports each joint turning hot once
         events, waited_until = [], time.monotonic() + 3.0
         while len(events) < 2 and time.monotonic() < waited_until:
             time.sleep(0.1)
-            events += robot.poll_events()
+            events += robot.events()
         time.sleep(1.2)
-        events += robot.poll_events()
+        events += robot.events()
         assert {e.kind for e in events} == {"hot_joint"} and len(events) == 2
     finally:
         control.set_joint_temperature("LKneePitch", 35.0, 0)
         control.set_joint_temperature("RAnklePitch", 35.0, 0)
-    robot.set_stiffness(1.0, 0.05)
+    robot.command(stiffness=1.0, ramp_s=0.05)
 
 
 def test_fall_manager_events_become_robot_events(robot, control):
-    robot.poll_events()
+    robot.events()
     control.simulate_fall()
     deadline_s = time.monotonic() + 2.0
     kinds: list[str] = []
     while time.monotonic() < deadline_s and not {"falling", "fallen"} <= set(kinds):
-        kinds += [e.kind for e in robot.poll_events()]
+        kinds += [e.kind for e in robot.events()]
         time.sleep(0.01)
     # each event arrives once; their order depends on qi's delivery threads
     assert sorted(kinds) == ["fallen", "falling"]
@@ -414,31 +414,31 @@ def test_fall_manager_events_become_robot_events(robot, control):
     assert max(control.stiffnesses()) == 0.0
     robot.stand()
     assert min(control.stiffnesses()) == 1.0
-    assert robot.poll_events() == []  # standing up is no new fall
+    assert robot.events() == []  # standing up is no new fall
 
 
 def test_tilting_the_emulated_robot_over_raises_the_fall_events(robot, control):
-    robot.set_stiffness(1.0, 0.05)
+    robot.command(stiffness=1.0, ramp_s=0.05)
     robot.stand()
-    robot.poll_events()
+    robot.events()
     stance = robot.emulator_world().world_state().stance
     knee = "LAnklePitch" if stance == "left" else "RAnklePitch"  # a bent knee would put the robot on its other foot
-    robot.send_joint_targets((knee,), np.array([UPPER[knee]]))
+    robot.command((knee,), np.array([UPPER[knee]]))
     kinds: list[str] = []
     assert_until = time.monotonic() + 2.0
     while time.monotonic() < assert_until and "fallen" not in kinds:
-        kinds += [e.kind for e in robot.poll_events()]
+        kinds += [e.kind for e in robot.events()]
         time.sleep(0.02)
     assert sorted(set(kinds)) == ["fallen", "falling"]
     # the fall stopped the knee before the limit, and the joints are free
-    assert robot.read_joint_state().positions_rad[JOINT_NAMES.index(knee)] < UPPER[knee] - 0.1
+    assert robot.read().positions_rad[JOINT_NAMES.index(knee)] < UPPER[knee] - 0.1
     assert max(control.stiffnesses()) == 0.0
     robot.stand()
 
 
 def test_close_keeps_a_standing_robot_stiff(emulator, control):
     with NaoqiRobot(emulator.url) as robot:
-        robot.set_stiffness(1.0, 0.05)
+        robot.command(stiffness=1.0, ramp_s=0.05)
         robot.stand()
     assert min(control.stiffnesses()) == 1.0
     robot.close()  # idempotent
@@ -569,8 +569,8 @@ def test_a_slow_link_within_the_deadline_is_no_miss(emulator, control):
         stamps = []
         for _ in range(40):
             robot.request_state()
-            state = robot.read_joint_state()
-            robot.send_joint_targets(JOINT_NAMES, state.positions_rad)
+            state = robot.read()
+            robot.command(JOINT_NAMES, state.positions_rad)
             stamps.append(state.stamp_ns)
             time.sleep(PERIOD_S)
         assert len(set(stamps)) >= 30  # the readings move on, a tick behind at most

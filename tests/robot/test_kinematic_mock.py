@@ -19,7 +19,8 @@ from nao_lab.model.joints import HIP_COUPLING, JOINT_NAMES, LEG_JOINTS, joint_in
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.model.postures import stand_init_joints
-from nao_lab.robot.kinematic_mock import KinematicMockRobot, MockDisturbances
+from nao_lab.robot.kinematic_mock import KinematicMockRobot
+from nao_lab.robot.mock_disturbances import MockDisturbances
 from nao_lab.robot.standing import check_standing
 from nao_lab.trial.mock_robot import double_support_stand
 
@@ -40,7 +41,7 @@ def _measured_time_constants(robot, clock, step_rad=0.01, resolution_ns=500_000,
     """Each joint's time to 63.2 % of a small step of its target [s] (speeds stay far below the limits)."""
     start = robot.true_joint_positions()
     command = start + robot.encoder_offsets_rad + step_rad  # the servos close on the encoders
-    robot.send_joint_targets(robot.joint_names, command)
+    robot.command(robot.joint_names, command)
     t0 = clock.now_ns()
     reached = np.full(len(start), np.nan)
     while clock.now_ns() - t0 < horizon_s * 1e9 and np.isnan(reached).any():
@@ -58,7 +59,7 @@ def test_joint_follows_a_first_order_servo():
     target = start.copy()
     i = joint_index("HeadPitch")
     target[i] += 0.05
-    robot.send_joint_targets(robot.joint_names, target)
+    robot.command(robot.joint_names, target)
     clock.advance_ns(30_000_000)  # one time constant
     moved = robot.true_joint_positions()[i] - start[i]
     assert moved == pytest.approx(0.05 * (1 - math.exp(-1)), rel=0.02)
@@ -70,7 +71,7 @@ def test_large_steps_are_speed_limited():
     target = start.copy()
     i = joint_index("HeadYaw")
     target[i] += 2.0
-    robot.send_joint_targets(robot.joint_names, target)
+    robot.command(robot.joint_names, target)
     clock.advance_ns(50_000_000)
     moved = robot.true_joint_positions()[i] - start[i]
     assert moved == pytest.approx(robot.model.velocity_limit_rad_s[i] * 0.05, rel=0.01)
@@ -82,14 +83,14 @@ def test_targets_are_clamped_nan_safe_and_coupled():
     target[joint_index("LKneePitch")] = 10.0
     target[joint_index("HeadYaw")] = np.nan
     target[joint_index("RHipYawPitch")] = -0.3
-    robot.send_joint_targets(robot.joint_names, target)
+    robot.command(robot.joint_names, target)
     clock.advance_ns(2_000_000_000)
     q = robot.true_joint_positions()
     assert q[joint_index("LKneePitch")] <= robot.model.upper_rad[joint_index("LKneePitch")] + 1e-12
     assert np.all(np.isfinite(q))
     assert q[joint_index("RHipYawPitch")] == pytest.approx(q[joint_index("LHipYawPitch")])
     with pytest.raises(UnknownJointError):
-        robot.send_joint_targets(("Knee",), np.zeros(1))
+        robot.command(("Knee",), np.zeros(1))
 
 
 def test_stance_sole_stays_pinned_while_the_body_moves():
@@ -97,7 +98,7 @@ def test_stance_sole_stays_pinned_while_the_body_moves():
     before = robot.world_state()
     target = robot.true_joint_positions()
     target[joint_index("LHipRoll")] += 0.1
-    robot.send_joint_targets(robot.joint_names, target)
+    robot.command(robot.joint_names, target)
     clock.advance_ns(200_000_000)
     after = robot.world_state()
     np.testing.assert_allclose(after.transform_left_sole_to_world, before.transform_left_sole_to_world, atol=1e-12)
@@ -107,8 +108,8 @@ def test_stance_sole_stays_pinned_while_the_body_moves():
 def test_encoder_noise_is_seeded():
     a, _ = _robot(replace(MockDisturbances.none(), encoder_noise_sigma_rad=0.01, seed=3))
     b, _ = _robot(replace(MockDisturbances.none(), encoder_noise_sigma_rad=0.01, seed=3))
-    np.testing.assert_array_equal(a.read_joint_state().positions_rad, b.read_joint_state().positions_rad)
-    noise = a.read_joint_state().positions_rad - a.true_joint_positions()
+    np.testing.assert_array_equal(a.read().positions_rad, b.read().positions_rad)
+    noise = a.read().positions_rad - a.true_joint_positions()
     assert 0.003 < np.std(noise) < 0.03
 
 
@@ -116,7 +117,7 @@ def test_world_state_stamps_follow_the_clock():
     robot, clock = _robot()
     clock.advance_ns(123_000_000)
     assert robot.world_state().stamp_ns == clock.now_ns()
-    assert robot.read_joint_state().stamp_ns == clock.now_ns()
+    assert robot.read().stamp_ns == clock.now_ns()
 
 
 def test_the_ideal_robot_is_the_nominal_model():
@@ -185,14 +186,14 @@ def test_encoder_offsets_are_fixed_and_the_servos_close_on_the_encoders():
     offsets = robot.encoder_offsets_rad
     assert 0.02 < math.degrees(np.std(offsets)) < 0.3  # sigma 0.1 deg
     truth = robot.true_joint_positions()
-    reads = np.array([robot.read_joint_state().positions_rad for _ in range(400)])
+    reads = np.array([robot.read().positions_rad for _ in range(400)])
     noise_sigma = robot.disturbances.encoder_noise_sigma_rad
     np.testing.assert_allclose(reads.mean(axis=0) - truth, offsets, atol=5 * noise_sigma / math.sqrt(400))
     assert np.std(reads[:, 0]) > 0.5 * noise_sigma  # and white noise on top
     # a joint settles where its encoder reads the target, off by the offset from the truth
     target = truth + 0.02
     target[joint_index(HIP_COUPLING[1])] = target[joint_index(HIP_COUPLING[0])]
-    robot.send_joint_targets(robot.joint_names, target)
+    robot.command(robot.joint_names, target)
     clock.advance_ns(1_000_000_000)
     np.testing.assert_allclose(robot.true_joint_positions(), target - offsets, atol=1e-9)
 
@@ -223,7 +224,7 @@ def test_same_seed_same_robot_other_seed_other_robot():
     np.testing.assert_array_equal(a.servo_time_constants_s, b.servo_time_constants_s)
     assert not np.array_equal(a.encoder_offsets_rad, c.encoder_offsets_rad)
     assert not np.array_equal(a.servo_time_constants_s, c.servo_time_constants_s)
-    np.testing.assert_array_equal(a.read_joint_state().positions_rad, b.read_joint_state().positions_rad)
+    np.testing.assert_array_equal(a.read().positions_rad, b.read().positions_rad)
 
 
 # ---------------------------------------------------------------------- walking: slip and landings
@@ -244,12 +245,12 @@ def _walk(loaded, disturbances: MockDisturbances, duration_s: float = 8.0):
     period_ns = 20_000_000
     worlds = []
     for k in range(int(duration_s / 0.02)):
-        joint_state = robot.read_joint_state()
+        joint_state = robot.read()
         world = robot.world_state()
         worlds.append(world)
         sole = planar_transform(*planar_pose(world.transform_sole_to_world(controller.stance)))
         output = controller.step(k * 0.02, joint_state.positions_rad, sole, float(world.transform_torso_to_world[0, 3]))
-        robot.send_joint_targets(robot.joint_names, output.joint_targets_rad)
+        robot.command(robot.joint_names, output.joint_targets_rad)
         clock.advance_ns(period_ns)
     return robot, worlds
 
@@ -360,7 +361,7 @@ def _shift_targets(robot, lateral_rad: float = 0.0, lift_left_rad: float = 0.0) 
     """Targets that sway the body sideways with both soles kept parallel to the floor (hip and
     ankle rolls, a parallelogram: positive sways it to the right, over the right foot), and
     lift the left foot by bending its knee."""
-    target = robot.read_joint_state().positions_rad.copy()
+    target = robot.read().positions_rad.copy()
     for side in ("L", "R"):
         target[joint_index(f"{side}HipRoll")] += lateral_rad
         target[joint_index(f"{side}AnkleRoll")] -= lateral_rad
@@ -373,11 +374,11 @@ def _shift_targets(robot, lateral_rad: float = 0.0, lift_left_rad: float = 0.0) 
 def test_the_feet_bear_the_whole_mass_split_between_them_in_double_support():
     robot, clock = _stand_init_robot()
     assert robot.mass_kg == pytest.approx(PARAMS.total_mass_kg) and 5.0 < robot.mass_kg < 5.6
-    left, right = robot.read_joint_state().foot_weight_kg
+    left, right = robot.read().foot_weight_kg
     assert left + right == pytest.approx(robot.mass_kg, rel=1e-12)
     assert left == pytest.approx(right, rel=0.1)  # StandInit: the CoM is about midway
     # sway toward the left foot: it bears more, the sum stays
-    robot.send_joint_targets(robot.joint_names, _shift_targets(robot, lateral_rad=-0.06))
+    robot.command(robot.joint_names, _shift_targets(robot, lateral_rad=-0.06))
     clock.advance_ns(500_000_000)
     left, right = robot.foot_weights_kg()
     assert left > right + 0.5 and right > 1.0
@@ -386,16 +387,16 @@ def test_the_feet_bear_the_whole_mass_split_between_them_in_double_support():
 
 def test_in_single_support_the_stance_foot_bears_everything():
     robot, clock = _robot()  # bent knees, both soles on the floor, the left pinned
-    robot.send_joint_targets(robot.joint_names, _shift_targets(robot, lateral_rad=-0.08))
+    robot.command(robot.joint_names, _shift_targets(robot, lateral_rad=-0.08))
     clock.advance_ns(500_000_000)
-    target = robot.read_joint_state().positions_rad
+    target = robot.read().positions_rad
     target[joint_index("RKneePitch")] += 0.3  # lift the right foot
     target[joint_index("RHipPitch")] -= 0.15
     target[joint_index("RAnklePitch")] -= 0.15
-    robot.send_joint_targets(robot.joint_names, target)
+    robot.command(robot.joint_names, target)
     clock.advance_ns(500_000_000)
     assert robot.world_state().transform_right_sole_to_world[2, 3] > 0.005
-    assert robot.read_joint_state().foot_weight_kg == (pytest.approx(robot.mass_kg), 0.0)
+    assert robot.read().foot_weight_kg == (pytest.approx(robot.mass_kg), 0.0)
 
 
 def test_torso_angles_are_the_true_torso_roll_and_pitch():
@@ -403,10 +404,10 @@ def test_torso_angles_are_the_true_torso_roll_and_pitch():
 
     for disturbances in (MockDisturbances.none(), MockDisturbances(seed=2, encoder_noise_sigma_rad=0.0)):
         robot, clock = _stand_init_robot(disturbances)
-        robot.send_joint_targets(robot.joint_names, _shift_targets(robot, lateral_rad=0.05))
+        robot.command(robot.joint_names, _shift_targets(robot, lateral_rad=0.05))
         for _ in range(5):
             clock.advance_ns(100_000_000)
-            angles = robot.read_joint_state().torso_angles_rad
+            angles = robot.read().torso_angles_rad
             truth = rpy_from_matrix(robot.world_state().transform_torso_to_world[:3, :3])
             np.testing.assert_allclose(angles, truth[:2], atol=1e-12)
     # StandInit leans the torso forward by the sum of the leg pitch joints (0.1 rad)
@@ -429,10 +430,10 @@ def test_stand_init_as_built_leans_on_its_shorter_leg_until_both_soles_touch():
 def _move_slowly(robot, clock, target: np.ndarray, duration_s: float = 1.5) -> None:
     """Ramp the targets to ``target`` at 50 Hz, as a posture move would (not a step: the
     servos' unequal lags would break a sway that keeps both soles down)."""
-    start = robot.read_joint_state().positions_rad
+    start = robot.read().positions_rad
     ticks = int(duration_s / 0.02)
     for k in range(1, ticks + 1):
-        robot.send_joint_targets(robot.joint_names, start + (target - start) * k / ticks)
+        robot.command(robot.joint_names, start + (target - start) * k / ticks)
         clock.advance_ns(20_000_000)
     clock.advance_ns(300_000_000)
 
@@ -444,11 +445,11 @@ def test_standing_on_both_feet_neither_slides_and_the_loaded_one_is_the_stance()
         # sway over the right foot (as built, the sway is not quite a parallelogram for its
         # legs, yet the floor holds both soles); once the right bears clearly more, it is the
         # stance, and the torso moves on smoothly
-        start = robot.read_joint_state().positions_rad
+        start = robot.read().positions_rad
         target = _shift_targets(robot, lateral_rad=0.3)
         torso = before.transform_torso_to_world
         for k in range(1, 76):
-            robot.send_joint_targets(robot.joint_names, start + (target - start) * k / 75)
+            robot.command(robot.joint_names, start + (target - start) * k / 75)
             clock.advance_ns(20_000_000)
             world = robot.world_state()
             assert np.abs(world.transform_torso_to_world[:3, 3] - torso[:3, 3]).max() < 1e-3  # no jump
@@ -494,7 +495,7 @@ def test_tip_over_topples_the_robot_about_the_front_edge_of_its_stance_sole():
     pitches = []
     for _ in range(10):
         clock.advance_ns(100_000_000)
-        pitches.append(robot.read_joint_state().torso_angles_rad[1])
+        pitches.append(robot.read().torso_angles_rad[1])
     assert np.all(np.diff(pitches) > 0.09) and pitches[-1] > math.radians(40.0)
     world = robot.world_state()
     tilt = math.degrees(math.acos(world.transform_torso_to_world[2, 2]))
@@ -503,9 +504,9 @@ def test_tip_over_topples_the_robot_about_the_front_edge_of_its_stance_sole():
     np.testing.assert_allclose(edge, edge_before, atol=1e-9)  # it turns about the toe
     # the joints keep following their targets
     head = joint_index("HeadYaw")
-    target = robot.read_joint_state().positions_rad
+    target = robot.read().positions_rad
     target[head] += 0.3
-    robot.send_joint_targets(robot.joint_names, target)
+    robot.command(robot.joint_names, target)
     clock.advance_ns(300_000_000)
     assert robot.true_joint_positions()[head] == pytest.approx(target[head], abs=1e-3)
     # it ends lying on the floor, the feet bearing nothing; stand() gets it up where it was
@@ -545,5 +546,5 @@ def test_a_stand_out_of_reach_goes_to_stand_init_and_ends_on_both_feet():
     robot = KinematicMockRobot(PARAMS, clock, wide, "left", sole, disturbances=MockDisturbances.none(), stand_planner=double_support_stand)
     robot.stand()
     clock.advance_ns(2_000_000_000)
-    found = check_standing(model, robot.read_joint_state(), robot.read_stiffness())
+    found = check_standing(model, robot.read(stiffness=True))
     assert found.standing, found.detail

@@ -38,7 +38,7 @@ def _robot(loaded):
 
 def _run(clock, robot, seconds: float) -> None:
     clock.sleep_until_ns(clock.now_ns() + int(seconds * 1e9))
-    robot.read_joint_state()
+    robot.read()
 
 
 def test_the_default_current_limits_are_the_urdf_efforts(tmp_path):
@@ -66,25 +66,25 @@ def test_stall_limits_are_the_stall_torques_through_the_gearbox(tmp_path, effici
 def test_a_saturated_motor_heats_and_cools_when_its_driver_is_off(tmp_path):
     robot, clock = _robot(_loaded(tmp_path, "{}\n"))
     arm, head = joint_index("LShoulderPitch"), joint_index("HeadYaw")
-    state = robot.read_joint_state()
+    state = robot.read()
     np.testing.assert_allclose(state.temperatures_c, AMBIENT_TEMPERATURE_C, atol=0.5)
     here = robot.true_joint_positions()[arm]
     # a stop just below the arm, and a target beyond it: the motor pushes at its current limit
     robot.mj_model.jnt_range[robot.mj_model.joint("LShoulderPitch").id] = (here - 0.05, here + 0.05)
-    robot.send_joint_targets(("LShoulderPitch",), np.array([here - 1.0]))
+    robot.command(("LShoulderPitch",), np.array([here - 1.0]))
     _run(clock, robot, 2.0)
     limit_nm = robot.torque_limits_nm()[arm]
     assert abs(robot.actuator_torques_nm()[arm]) == pytest.approx(limit_nm, rel=1e-3)
-    heated = np.array(robot.read_joint_state().temperatures_c)
+    heated = np.array(robot.read().temperatures_c)
     assert heated[arm] > AMBIENT_TEMPERATURE_C + 5.0 and heated[head] < AMBIENT_TEMPERATURE_C + 0.5
     temperatures_c, states = robot.joint_temperatures()
     assert temperatures_c["LShoulderPitch"] == pytest.approx(heated[arm]) and states["LShoulderPitch"] == 0
     assert temperatures_c["RHipYawPitch"] == temperatures_c["LHipYawPitch"]  # one motor
-    robot.set_stiffness(0.0, 0.0)
+    robot.command(stiffness=0.0, ramp_s=0.0)
     _run(clock, robot, 2.0)
-    assert AMBIENT_TEMPERATURE_C < robot.read_joint_state().temperatures_c[arm] < heated[arm]
+    assert AMBIENT_TEMPERATURE_C < robot.read().temperatures_c[arm] < heated[arm]
     # the log carries them
-    message = schemas.joint_states(robot.read_joint_state())
+    message = schemas.joint_states(robot.read())
     assert len(message["temperatures_c"]) == len(JOINT_NAMES)
 
 
@@ -93,16 +93,16 @@ def test_a_hot_robot_has_weaker_joints_reports_them_and_refuses_to_start(tmp_pat
     robot, _ = _robot(loaded)
     # 'hot': the current limit falls from 1 at 70 deg C to 0.7 at 80
     assert robot.torque_limits_nm()[joint_index("LHipRoll")] == pytest.approx(0.85 * 3.348, rel=1e-3)
-    events = [e for e in robot.poll_events() if e.kind == "hot_joint"]
+    events = [e for e in robot.events() if e.kind == "hot_joint"]
     assert any(e.message.startswith("joint LHipRoll is hot (75 deg C") for e in events)
     _temperatures, states = robot.joint_temperatures()
     assert set(states.values()) == {1}
     with pytest.raises(HotJointError, match=r"is hot \(75 deg C, state 1\); let the robot rest"):
-        robot.start_up()
+        robot.stand(start=True)
     assert robot.info().temperature_states["LKneePitch"] == 1
     # cooled down, it starts with its full current limits
     robot.set_motor_temperatures(40.0)
-    assert robot.start_up()[0] == "joint temperatures: all regular (hottest HeadYaw 40 deg C)"
+    assert robot.stand(start=True)[0] == "joint temperatures: all regular (hottest HeadYaw 40 deg C)"
     assert robot.torque_limits_nm()[joint_index("LHipRoll")] == pytest.approx(3.348)
 
 

@@ -43,12 +43,12 @@ def robot(loaded, clock):
 
 def _run(clock: SimClock, robot: MujocoRobot, duration_s: float) -> None:
     clock.advance_ns(int(duration_s * 1e9))
-    robot.read_joint_state()
+    robot.read()
 
 
 def test_standing_the_feet_bear_the_robots_weight_and_the_zmp_lies_between_them(robot, clock, loaded):
     _run(clock, robot, 0.5)
-    state = robot.read_joint_state()
+    state = robot.read()
     assert sum(state.foot_weight_kg) == pytest.approx(robot.mass_kg, rel=0.01)
     assert min(state.foot_weight_kg) > 0.2 * robot.mass_kg  # standing on both feet
     world = robot.world_state()
@@ -62,7 +62,7 @@ def test_standing_the_feet_bear_the_robots_weight_and_the_zmp_lies_between_them(
     assert (low <= contacts.zmp_in_world).all() and (contacts.zmp_in_world <= high).all()
     assert world.stance == loaded.gait.stance  # on both feet, the stance stays the foot it was placed on
     assert abs(state.torso_angles_rad[0]) < 0.05 and abs(state.torso_angles_rad[1]) < 0.05
-    assert not robot.poll_events()
+    assert not robot.events()
 
 
 def test_the_true_stance_changes_once_a_step_where_the_heavier_foot_flickers(tmp_path):
@@ -102,20 +102,20 @@ def test_a_saturated_servo_gives_its_current_limit_times_the_stiffness(robot, cl
     arm = joint_index("LShoulderPitch")
     stall_nm = robot.options.servo.torque_limit_nm(robot.params.joint("LShoulderPitch"))
     for stiffness in (1.0, 0.5):
-        robot.set_stiffness(stiffness, 0.0)
+        robot.command(stiffness=stiffness, ramp_s=0.0)
         np.testing.assert_allclose(robot.torque_limits_nm()[arm], stiffness * stall_nm)
         here = robot.true_joint_positions()[arm]
-        robot.send_joint_targets(("LShoulderPitch",), np.array([here - 1.5]))
+        robot.command(("LShoulderPitch",), np.array([here - 1.5]))
         _run(clock, robot, 0.005)  # far from its target: saturated
         assert robot.actuator_torques_nm()[arm] == pytest.approx(-stiffness * stall_nm, rel=1e-6)
-        robot.send_joint_targets(("LShoulderPitch",), np.array([here]))
+        robot.command(("LShoulderPitch",), np.array([here]))
         _run(clock, robot, 0.5)
 
 
 def test_a_saturated_joint_runs_at_most_at_its_motors_no_load_speed(robot, clock):
     head = joint_index("HeadYaw")
     dof = robot.mj_model.joint("HeadYaw").dofadr[0]
-    robot.send_joint_targets(("HeadYaw",), np.array([2.0]))
+    robot.command(("HeadYaw",), np.array([2.0]))
     speeds = []
     for _ in range(100):
         _run(clock, robot, 0.002)
@@ -129,24 +129,24 @@ def test_a_saturated_joint_runs_at_most_at_its_motors_no_load_speed(robot, clock
 def test_the_servo_lags_its_target_by_its_time_constant(robot, clock):
     wrist = joint_index("LWristYaw")
     start = robot.true_joint_positions()[wrist]
-    robot.send_joint_targets(("LWristYaw",), np.array([start + 0.05]))  # small: unsaturated
+    robot.command(("LWristYaw",), np.array([start + 0.05]))  # small: unsaturated
     _run(clock, robot, robot.options.servo.time_constant_s)
     moved = robot.true_joint_positions()[wrist] - start
     assert 0.4 < moved / 0.05 < 0.8  # a first-order lag: 63 % after its time constant
 
 
 def test_dropping_the_stiffness_makes_it_fall_and_it_reports_fallen_once(robot, clock):
-    robot.set_stiffness(0.0, 0.1)
+    robot.command(stiffness=0.0, ramp_s=0.1)
     _run(clock, robot, 2.0)
-    events = robot.poll_events()
+    events = robot.events()
     assert [event.kind for event in events] == ["fallen"]
     assert "tilted" in events[0].message
     assert robot.fallen
     _run(clock, robot, 0.5)
-    assert robot.poll_events() == []
+    assert robot.events() == []
     robot.stand()
-    assert not robot.fallen and robot.poll_events() == []
-    state = robot.read_joint_state()
+    assert not robot.fallen and robot.events() == []
+    state = robot.read()
     assert sum(state.foot_weight_kg) == pytest.approx(robot.mass_kg, rel=0.02)
 
 
@@ -166,7 +166,7 @@ def test_without_mujoco_the_error_names_the_extra(monkeypatch):
 
 
 def test_joint_state_reads_the_encoders_resolution(robot):
-    state = robot.read_joint_state()
+    state = robot.read()
     assert state.names == JOINT_NAMES
     steps = state.positions_rad / (2 * np.pi / 4096)
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
@@ -183,15 +183,15 @@ def test_a_push_is_a_force_on_the_torso_for_its_duration_reported_once(loaded, c
     placed_ns = clock.now_ns()
     torso = robot.mj_model.body("torso").id
     _run(clock, robot, 0.19)
-    assert not robot.mj_data.xfrc_applied[torso].any() and robot.poll_events() == []
+    assert not robot.mj_data.xfrc_applied[torso].any() and robot.events() == []
     y_before = robot.world_state().transform_torso_to_world[1, 3]
     _run(clock, robot, 0.05)  # inside the push
     np.testing.assert_allclose(robot.mj_data.xfrc_applied[torso, :3], (0.0, 5.0, 0.0), atol=1e-12)  # 0.5 N s over 0.1 s
-    events = robot.poll_events()
+    events = robot.events()
     assert [e.kind for e in events] == ["push"] and "0.5 N s at 90 deg" in events[0].message
     assert events[0].stamp_ns - placed_ns == pytest.approx(0.2e9, abs=1.1e6)  # on the physics step it begins
     _run(clock, robot, 0.1)
-    assert not robot.mj_data.xfrc_applied[torso].any() and robot.poll_events() == []
+    assert not robot.mj_data.xfrc_applied[torso].any() and robot.events() == []
     sway_m = []
     for _ in range(50):
         _run(clock, robot, 0.01)
@@ -204,7 +204,7 @@ def test_a_push_is_a_force_on_the_torso_for_its_duration_reported_once(loaded, c
 def test_a_hard_push_topples_the_robot(loaded, clock):
     robot = _pushed_robot(loaded, clock, Push(at_s=0.1, impulse_n_s=6.0, direction_rad=0.0, duration_s=0.1))
     _run(clock, robot, 2.0)
-    assert [e.kind for e in robot.poll_events()] == ["push", "fallen"]
+    assert [e.kind for e in robot.events()] == ["push", "fallen"]
 
 
 def test_bad_pushes_are_refused():

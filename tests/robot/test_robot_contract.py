@@ -20,7 +20,8 @@ from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.nao_model import NaoModel
 from nao_lab.model.params import robot_params
 from nao_lab.naoqi.names import BODY_NAMES
-from nao_lab.robot.robot import JointState, Robot, RobotEvent, RobotInfo
+from nao_lab.robot.robot import Capabilities, JointState, Robot, RobotEvent, RobotInfo, RobotLink
+from nao_lab.robot.standing import check_standing
 from nao_lab.trial.mock_robot import double_support_stand, kinematic_mock_at_start
 
 BACKENDS = ("kinematic", "mujoco", "naoqi")
@@ -63,7 +64,7 @@ def make_robot(request):
 @pytest.fixture()
 def robot(make_robot):
     with make_robot() as backend:
-        backend.set_stiffness(1.0, 0.05)
+        backend.command(stiffness=1.0, ramp_s=0.05)
         backend.stand()
         yield backend
 
@@ -83,9 +84,9 @@ def test_joint_names_are_naoqi_names(robot: Robot):
 
 
 def test_joint_state_is_complete_finite_and_stamped(robot: Robot):
-    first = robot.read_joint_state()
+    first = robot.read()
     time.sleep(0.03)
-    second = robot.read_joint_state()
+    second = robot.read()
     for state in (first, second):
         assert isinstance(state, JointState)
         assert state.names == robot.joint_names
@@ -97,47 +98,47 @@ def test_joint_state_is_complete_finite_and_stamped(robot: Robot):
 
 
 def test_a_target_is_reached(robot: Robot):
-    q0 = robot.read_joint_state().positions_rad
+    q0 = robot.read().positions_rad
     head = robot.joint_names.index("HeadYaw")
     target = q0[head] + 0.3
-    robot.send_joint_targets(("HeadYaw",), np.array([target]))
-    assert wait_until(lambda: abs(robot.read_joint_state().positions_rad[head] - target) < READ_TOL_RAD)
+    robot.command(("HeadYaw",), np.array([target]))
+    assert wait_until(lambda: abs(robot.read().positions_rad[head] - target) < READ_TOL_RAD)
     # the other joints held still
     others = np.arange(len(q0)) != head
-    np.testing.assert_allclose(robot.read_joint_state().positions_rad[others], q0[others], atol=READ_TOL_RAD)
-    robot.send_joint_targets(("HeadYaw",), np.array([q0[head]]))
+    np.testing.assert_allclose(robot.read().positions_rad[others], q0[others], atol=READ_TOL_RAD)
+    robot.command(("HeadYaw",), np.array([q0[head]]))
 
 
 def test_hip_yaw_pitch_joints_move_as_one_left_wins(robot: Robot):
     names = robot.joint_names
     left, right = names.index("LHipYawPitch"), names.index("RHipYawPitch")
-    q0 = robot.read_joint_state().positions_rad
-    robot.send_joint_targets(("LHipYawPitch", "RHipYawPitch"), np.array([q0[left] - 0.05, q0[right] + 0.1]))
-    assert wait_until(lambda: abs(robot.read_joint_state().positions_rad[left] - (q0[left] - 0.05)) < READ_TOL_RAD)
-    state = robot.read_joint_state().positions_rad
+    q0 = robot.read().positions_rad
+    robot.command(("LHipYawPitch", "RHipYawPitch"), np.array([q0[left] - 0.05, q0[right] + 0.1]))
+    assert wait_until(lambda: abs(robot.read().positions_rad[left] - (q0[left] - 0.05)) < READ_TOL_RAD)
+    state = robot.read().positions_rad
     assert state[right] == pytest.approx(state[left], abs=3 * READ_TOL_RAD)
-    robot.send_joint_targets(("LHipYawPitch",), np.array([q0[left]]))
+    robot.command(("LHipYawPitch",), np.array([q0[left]]))
 
 
 def test_targets_beyond_limits_and_nan_targets_are_harmless(robot: Robot):
     names = robot.joint_names
     # an arm joint: bending a stance leg that far would tilt the torso into a fall
     arm, head = names.index("LShoulderRoll"), names.index("HeadPitch")
-    q0 = robot.read_joint_state().positions_rad
-    robot.send_joint_targets(("LShoulderRoll", "HeadPitch"), np.array([5.0, math.nan]))
-    assert wait_until(lambda: robot.read_joint_state().positions_rad[arm] > UPPER["LShoulderRoll"] - 0.05)
+    q0 = robot.read().positions_rad
+    robot.command(("LShoulderRoll", "HeadPitch"), np.array([5.0, math.nan]))
+    assert wait_until(lambda: robot.read().positions_rad[arm] > UPPER["LShoulderRoll"] - 0.05)
     time.sleep(0.2)
-    state = robot.read_joint_state().positions_rad
+    state = robot.read().positions_rad
     assert np.isfinite(state).all()
     assert state[arm] <= UPPER["LShoulderRoll"] + READ_TOL_RAD
     assert state[head] == pytest.approx(q0[head], abs=READ_TOL_RAD)
-    robot.send_joint_targets(("LShoulderRoll",), np.array([q0[arm]]))
-    assert wait_until(lambda: abs(robot.read_joint_state().positions_rad[arm] - q0[arm]) < READ_TOL_RAD)
+    robot.command(("LShoulderRoll",), np.array([q0[arm]]))
+    assert wait_until(lambda: abs(robot.read().positions_rad[arm] - q0[arm]) < READ_TOL_RAD)
 
 
 def test_unknown_joint_names_are_refused(robot: Robot):
     with pytest.raises(UnknownJointError, match="NoSuchJoint"):
-        robot.send_joint_targets(("HeadYaw", "NoSuchJoint"), np.zeros(2))
+        robot.command(("HeadYaw", "NoSuchJoint"), np.zeros(2))
 
 
 def test_info_and_events(robot: Robot):
@@ -145,16 +146,53 @@ def test_info_and_events(robot: Robot):
     assert isinstance(info, RobotInfo)
     assert info.backend in BACKENDS
     assert info.body_id and info.version
-    events = robot.poll_events()
+    events = robot.events()
     assert isinstance(events, list) and all(isinstance(e, RobotEvent) for e in events)
 
 
 def test_close_is_idempotent_and_reconnect_works(make_robot):
     robot = make_robot()
     with robot:
-        robot.set_stiffness(1.0, 0.05)
+        robot.command(stiffness=1.0, ramp_s=0.05)
         robot.stand()
-        robot.read_joint_state()
+        robot.read()
     robot.close()
     with robot:
-        assert np.isfinite(robot.read_joint_state().positions_rad).all()
+        assert np.isfinite(robot.read().positions_rad).all()
+
+
+def test_the_seam_is_seven_methods_and_the_link_two_more():
+    assert Robot.__abstractmethods__ == {"connect", "close", "read", "command", "stand", "info", "events"}
+    assert RobotLink.__abstractmethods__ == {"request_state", "drain_call_records"}
+
+
+def test_readings_carry_the_declared_sensors(robot: Robot):
+    capabilities = robot.capabilities
+    assert isinstance(capabilities, Capabilities)
+    state = robot.read()
+    if capabilities.inertial_unit:
+        assert state.torso_angles_rad is not None and np.isfinite(state.torso_angles_rad).all()
+    assert state.foot_weight_kg is not None and min(state.foot_weight_kg) >= 0.0
+    assert robot.info().landing == capabilities.landing
+    # a robot over a link, and only such a robot, offers the link's calls
+    assert isinstance(robot, RobotLink) == (robot.info().backend == "naoqi")
+
+
+def test_the_stiffness_reads_back_as_commanded(robot: Robot):
+    assert robot.read().stiffness is None or robot.read().stiffness == pytest.approx(1.0, abs=0.01)
+    stiffness = robot.read(stiffness=True).stiffness
+    assert stiffness == pytest.approx(1.0, abs=0.01)
+
+
+def test_the_start_says_what_it_did_and_leaves_the_robot_standing(robot: Robot):
+    report = robot.stand(start=True)
+    assert report and all(isinstance(line, str) and line for line in report)
+    model = NaoModel(PARAMS)
+    assert wait_until(lambda: check_standing(model, robot.read(stiffness=True)).standing is True, timeout_s=3.0)
+
+
+def test_the_safe_stand_says_what_it_did_and_ends_standing(robot: Robot):
+    report = robot.stand()
+    assert report and all(isinstance(line, str) and line for line in report)
+    found = check_standing(NaoModel(PARAMS), robot.read(stiffness=True))
+    assert found.standing is True, found.detail

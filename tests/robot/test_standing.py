@@ -20,12 +20,12 @@ def standing_joints() -> np.ndarray:
     return stand_init_joints()
 
 
-def _state(joints, torso=(0.0, 0.0), weights=(2.7, 2.7)) -> JointState:
-    return JointState(0, JOINT_NAMES, np.asarray(joints, dtype=float), torso, weights)
+def _state(joints, torso=(0.0, 0.0), weights=(2.7, 2.7), stiffness=1.0) -> JointState:
+    return JointState(0, JOINT_NAMES, np.asarray(joints, dtype=float), torso, weights, stiffness=stiffness)
 
 
 def test_a_stand_posture_is_standing(model, standing_joints):
-    found = check_standing(model, _state(standing_joints), 1.0)
+    found = check_standing(model, _state(standing_joints))
     assert found.standing is True and "both soles down and flat" in found.detail and "foot pressure" in found.detail
 
 
@@ -33,7 +33,7 @@ def test_a_foot_lifted_by_the_knee_is_not_standing_and_its_height_is_said(model,
     lifted = standing_joints.copy()
     for joint, delta in (("RHipPitch", -0.2), ("RKneePitch", 0.4), ("RAnklePitch", -0.2)):
         lifted[JOINT_NAMES.index(joint)] += delta
-    found = check_standing(model, _state(lifted), 1.0)
+    found = check_standing(model, _state(lifted))
     right = model.transform_sole_to_torso("right", lifted)
     left = model.transform_sole_to_torso("left", lifted)
     height_mm = 1000 * (np.linalg.inv(left) @ right)[2, 3]
@@ -50,10 +50,10 @@ def test_a_foot_lifted_by_the_knee_is_not_standing_and_its_height_is_said(model,
     ],
 )
 def test_what_the_sensors_say_against_a_stand(model, standing_joints, torso, weights, stiffness, expected):
-    found = check_standing(model, _state(standing_joints, torso, weights), stiffness)
+    found = check_standing(model, _state(standing_joints, torso, weights, stiffness))
     assert found.standing is False and expected in found.detail
 
 
 def test_fsr_totals_no_robot_could_stand_on_are_no_reading(model, standing_joints):
     # a peer that does not simulate the foot pressure answers zeros: the kinematics decide
-    assert check_standing(model, _state(standing_joints, weights=(0.0, 0.0)), None).standing is True
+    assert check_standing(model, _state(standing_joints, weights=(0.0, 0.0), stiffness=None)).standing is True

@@ -256,15 +256,15 @@ def test_a_full_disk_mid_trial_stops_before_it_is_full(tmp_path):
 def test_a_stalled_walk_is_a_failure(tmp_path):
     parts = build_trial(load_config(), duration_s=20.0, realtime=False)
     robot = parts.robot
-    original = robot.send_joint_targets
+    original = robot.command
     frozen = {}
 
-    def stuck_servos(names, positions):  # after 3 s the legs stop following: the walk stands still
+    def stuck_servos(names=(), positions=(), **stiffness):  # after 3 s the legs stop following: the walk stands still
         if robot.world_state().stamp_ns - parts.runner.clock.start_ns > 3e9:
             positions = frozen.setdefault("q", positions)
-        original(names, positions)
+        original(names, positions, **stiffness)
 
-    robot.send_joint_targets = stuck_servos
+    robot.command = stuck_servos
     result, path = _run_mock(tmp_path, parts)
     assert result.abort is not None and result.abort.reason == "stalled"
     assert result.metrics["duration_s"] < 3.0 + parts.runner.settings.max_step_gap_s + 0.5
@@ -371,10 +371,10 @@ def test_a_robot_with_a_foot_in_the_air_goes_to_its_stand_before_the_move(tmp_pa
     swing = "left" if parts.runner.controller.stance == "right" else "right"
     prefix = "L" if swing == "left" else "R"
     with robot, parts.vision:
-        q = robot.read_joint_state().positions_rad.copy()
+        q = robot.read().positions_rad.copy()
         for joint, delta in (("HipPitch", -0.35), ("KneePitch", 0.7), ("AnklePitch", -0.35)):
             q[JOINT_NAMES.index(prefix + joint)] += delta
-        robot.send_joint_targets(robot.joint_names, q)
+        robot.command(robot.joint_names, q)
         clock.sleep_until_ns(clock.now_ns() + 1_000_000_000)
         assert robot.world_state().transform_sole_to_world(swing)[2, 3] > 0.01
         path = tmp_path / "trial.mcap"

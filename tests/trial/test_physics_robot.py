@@ -44,7 +44,7 @@ def test_the_simulated_body_is_heavier_and_the_controller_keeps_the_nominal_mode
     parts = build_trial(loaded, robot_name="mujoco", duration_s=0.1, realtime=False)
     with parts.robot:
         assert parts.robot.mass_kg == pytest.approx(1.1 * NOMINAL.total_mass_kg, rel=1e-9)
-        standing_kg = sum(parts.robot.read_joint_state().foot_weight_kg)
+        standing_kg = sum(parts.robot.read().foot_weight_kg)
         assert standing_kg == pytest.approx(1.1 * NOMINAL.total_mass_kg, rel=0.02)  # the FSRs weigh the real body
     assert parts.runner.controller.model.params.total_mass_kg == pytest.approx(NOMINAL.total_mass_kg, rel=1e-12)
 
@@ -69,9 +69,9 @@ def test_a_push_without_a_time_comes_at_mid_trial(tmp_path):
     robot, clock = _robot(loaded, duration_s=4.0)
     placed_ns = clock.now_ns()
     clock.advance_ns(int(1.99e9))
-    assert robot.poll_events() == []
+    assert robot.events() == []
     clock.advance_ns(int(0.02e9))
-    events = robot.poll_events()
+    events = robot.events()
     assert [e.kind for e in events] == ["push"] and events[0].stamp_ns - placed_ns == pytest.approx(2.0e9, abs=1.1e6)
     assert "0.5 N s at 0 deg" in events[0].message
 
@@ -84,7 +84,7 @@ def test_the_push_time_spread_is_drawn_by_the_seed(tmp_path):
         placed_ns = clock.now_ns()
         for _ in range(160):
             clock.advance_ns(10_000_000)
-            events = robot.poll_events()
+            events = robot.events()
             if events:
                 return (events[0].stamp_ns - placed_ns) / 1e9
         raise AssertionError("no push")
@@ -101,7 +101,7 @@ def test_the_inertial_unit_reads_the_true_torso_plus_a_seeded_bias_and_noise(tmp
         robot, _ = _robot(_config(tmp_path, text), seed=seed)
         with robot:
             true_rpy = rpy_from_matrix(robot.world_state().transform_torso_to_world[:3, :3])
-            return np.array(robot.read_joint_state().torso_angles_rad) - true_rpy[:2], robot
+            return np.array(robot.read().torso_angles_rad) - true_rpy[:2], robot
 
     exact, robot = readings("mujoco: {}\n", 0)
     np.testing.assert_allclose(exact, 0.0, atol=1e-12)  # the default: the truth

@@ -212,16 +212,16 @@ def test_camera_that_raises_aborts_with_its_message(tmp_path):
 def test_robot_backend_that_raises_aborts_and_the_log_stays_valid(tmp_path):
     parts = build_trial(load_config(), duration_s=5.0, realtime=False)
     robot = parts.robot
-    original = robot.send_joint_targets
+    original = robot.command
     calls = {"n": 0}
 
-    def flaky_send(names, positions):
+    def flaky_send(names=(), positions=(), **stiffness):
         calls["n"] += 1
         if calls["n"] > 100:
             raise RobotConnectionError("connection reset by peer", url="tcp://nao.local:9559")
-        original(names, positions)
+        original(names, positions, **stiffness)
 
-    robot.send_joint_targets = flaky_send
+    robot.command = flaky_send
     result, path = _run(parts, tmp_path)
     assert result.abort.reason == "robot_link_lost" and "nao.local" in result.abort.message
     assert validate_log(path).ok

@@ -82,13 +82,13 @@ def test_the_run_moves_the_robot_from_another_posture_into_the_start_posture_slo
         for side in "LR":
             for joint, delta in (("HipPitch", -0.12), ("KneePitch", 0.24), ("AnklePitch", -0.12)):
                 crouch[robot.joint_names.index(side + joint)] += delta
-        robot.send_joint_targets(robot.joint_names, crouch)
+        robot.command(robot.joint_names, crouch)
         clock.sleep_until_ns(clock.now_ns() + 2_000_000_000)
-        before = robot.read_joint_state().positions_rad
+        before = robot.read().positions_rad
         assert np.max(np.abs(before - target)) > np.radians(3.0)
         sent = []
-        send = robot.send_joint_targets
-        robot.send_joint_targets = lambda names, q: (sent.append(np.array(q)), send(names, q))
+        send = robot.command
+        robot.command = lambda names=(), q=(), **stiffness: (len(names) and sent.append(np.array(q)), send(names, q, **stiffness))
         runner.start_up()
         result = runner.run()
     assert result.abort is None, result.abort
