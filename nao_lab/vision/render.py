@@ -132,18 +132,20 @@ class RayTable:
             col0, row0 = int(cols.min()), int(rows.min())
             block = self._table[row0 : int(rows.max()) + 2, col0 : int(cols.max()) + 2]
             map_x, map_y = np.meshgrid((cols - col0).astype(np.float32), (rows - row0).astype(np.float32))
-            # One single-channel remap per coordinate: cheaper than a 3-channel remap plus a split.
-            u, v, w = (
-                cv2.remap(np.ascontiguousarray(block @ row[:2] + row[2], dtype=np.float32), map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                for row in homography
-            )
+            # u, v, w at the nodes as channels 0-2 of one 4-channel image (channel 3 unused): one
+            # 4-channel remap costs about a third of three single-channel ones (or of one
+            # 3-channel one), and interpolates each channel to the same bits as a remap of its own.
+            nodes = np.zeros(block.shape[:2] + (4,), dtype=np.float32)
+            for channel, row in enumerate(homography):
+                nodes[..., channel] = block @ row[:2] + row[2]
+            uvw = cv2.remap(nodes, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            u, v, w = uvw[..., 0], uvw[..., 1], uvw[..., 2]
         else:
             grid_x, grid_y = np.meshgrid(np.asarray(x_px, dtype=np.float64), np.asarray(y_px, dtype=np.float64))
             normalized_x, normalized_y = self.lookup_xy(grid_x.ravel(), grid_y.ravel())
             u, v, w = ((row[0] * normalized_x + row[1] * normalized_y + row[2]).reshape(grid_x.shape).astype(np.float32) for row in homography)
         with np.errstate(divide="ignore", invalid="ignore"):
-            np.divide(u, w, out=u)
-            np.divide(v, w, out=v)
+            u, v = u / w, v / w  # new, contiguous arrays: cv2.remap takes them as maps
         behind = w <= 0
         if behind.any():
             u[behind] = -1.0
@@ -161,6 +163,46 @@ class RayTable:
         ys = ((np.arange(height, dtype=np.float32) - self._origin[1]) / self.step_px).astype(np.float32)
         map_x, map_y = np.meshgrid(xs, ys)
         return cv2.remap(self._table.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
+
+
+@functools.cache
+def _sample_offsets(samples: int) -> np.ndarray:
+    """Offsets of a pixel's ``samples`` samples along one axis from its centre [px]."""
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    offsets.flags.writeable = False
+    return offsets
+
+
+def _coverage_texture(cells: np.ndarray) -> np.ndarray:
+    """(rows, cols, 4) float32 texture for ``cv2.remap``: channel 0 the cells' intensity, channel 1
+    ones (sampled together they give weighted and coverage), 2 and 3 zeros.
+
+    Four channels, not two: OpenCV samples a 4-channel float image about three times faster, and
+    a nearest-neighbour sample is a copy, so the two channels used hold the same values.
+    """
+    texture = np.zeros(cells.shape + (4,), dtype=np.float32)
+    texture[..., 0] = cells
+    texture[..., 1] = 1.0
+    return texture
+
+
+def _sample_single_cell(intensity: float, cell_x: np.ndarray, cell_y: np.ndarray) -> np.ndarray:
+    """What ``cv2.remap`` samples of a 1x1-cell texture (nearest, constant zero border), directly.
+
+    Nearest-neighbour sampling rounds a coordinate to the nearest integer (a half to even), and
+    only (0, 0) is inside: so a sample is in the cell where both coordinates lie in [-0.5, 0.5]
+    (NaN is outside, as are the -1 of rays behind the camera).
+
+    Returns:
+        (..., 2) float32 samples: channel 0 the intensity, channel 1 the coverage (as the first
+        two channels of :func:`_coverage_texture`).
+    """
+    inside = np.abs(cell_x) <= 0.5
+    inside &= np.abs(cell_y) <= 0.5
+    sampled = np.empty(cell_x.shape + (2,), dtype=np.float32)
+    sampled[..., 0] = np.where(inside, np.float32(intensity), np.float32(0.0))
+    sampled[..., 1] = inside
+    return sampled
 
 
 @functools.cache
@@ -227,24 +269,35 @@ class PatchRenderer:
         import cv2
 
         x0, y0, x1, y1 = bbox
-        samples = patch.supersampling
-        offsets = (np.arange(samples) + 0.5) / samples - 0.5
+        cell_x, cell_y = self.cell_coordinates(patch, bbox)
+        if patch.cells.shape == (1, 1):
+            sampled = _sample_single_cell(float(patch.cells[0, 0]), cell_x, cell_y)
+        else:
+            sampled = cv2.remap(_coverage_texture(patch.cells), cell_x, cell_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        if patch.supersampling > 1:
+            # An integer-factor INTER_AREA resize is the mean over each pixel's samples.
+            sampled = cv2.resize(sampled, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+        return sampled[..., 1], sampled[..., 0]
+
+    def cell_coordinates(self, patch: PlanarPatch, bbox: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Cell (column, row) of every sample of ``bbox`` on ``patch``, offset for nearest sampling.
+
+        Returns:
+            (cell_x, cell_y): two float32 arrays of ``supersampling`` samples per pixel along each
+            axis; a sample lies in cell (c, r) where they round to (c, r) (minus half a cell:
+            ``cv2.remap``'s nearest-neighbour sampling rounds, and cell floor(c) is wanted);
+            -1 for rays that meet the patch's plane behind the camera.
+        """
+        x0, y0, x1, y1 = bbox
+        offsets = _sample_offsets(patch.supersampling)
         xs = (np.arange(x0, x1)[:, None] + offsets[None, :]).ravel()
         ys = (np.arange(y0, y1)[:, None] + offsets[None, :]).ravel()
         transform_patch_to_camera = self._transform_world_to_camera @ patch.transform_patch_to_world
         # Normalized image point (x_n, y_n, 1) -> patch plane (a, b, 1) -> cell (column, row).
         plane_from_normalized = np.linalg.inv(transform_patch_to_camera[:3, [0, 1, 3]])
         rows, cols = patch.cells.shape
-        # Minus half a cell: remap's nearest-neighbour sampling rounds, and cell floor(c) is wanted.
         cell_from_plane = np.array([[cols / patch.width_m, 0.0, 0.5 * cols - 0.5], [0.0, -rows / patch.height_m, 0.5 * rows - 0.5], [0.0, 0.0, 1.0]])
-        cell_x, cell_y = self.rays.map_grid(xs, ys, cell_from_plane @ plane_from_normalized)
-        # Channel 0 the intensity, channel 1 ones: sampled together they give weighted and coverage.
-        texture = np.dstack([patch.cells, np.ones_like(patch.cells)]).astype(np.float32)
-        sampled = cv2.remap(texture, cell_x, cell_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        if samples > 1:
-            # An integer-factor INTER_AREA resize is the mean over each pixel's samples.
-            sampled = cv2.resize(sampled, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-        return sampled[..., 1], sampled[..., 0]
+        return self.rays.map_grid(xs, ys, cell_from_plane @ plane_from_normalized)
 
     def composite(
         self,
@@ -278,15 +331,41 @@ class PatchRenderer:
             return None
         coverage, weighted = self.coverage(patch, (x0, y0, x1, y1))
         target = image[y0 - origin_y : y1 - origin_y, x0 - origin_x : x1 - origin_x]
-        region = target.astype(np.float32)
-        keep, add = 1.0 - coverage, weighted * np.float32(scale) + np.float32(0.5)
-        if region.ndim == 3:
-            keep, add = keep[..., None], add[..., None]
-        # In place, and rounded by the +0.5 and the truncating cast.
-        region *= keep
-        region += add
-        target[...] = np.clip(region, 0, 255, out=region)
+        if patch.supersampling == 1:
+            _paint_covered(target, coverage, weighted, scale)
+        else:
+            _blend(target, coverage, weighted, scale)
         return bbox
+
+
+def _blend(target: np.ndarray, coverage: np.ndarray, weighted: np.ndarray, scale: float) -> None:
+    """``target = target * (1 - coverage) + weighted * scale``, rounded, in place (uint8 gray or BGR)."""
+    region = target.astype(np.float32)
+    keep, add = 1.0 - coverage, weighted * np.float32(scale) + np.float32(0.5)
+    if region.ndim == 3:
+        keep, add = keep[..., None], add[..., None]
+    # In place, and rounded by the +0.5 and the truncating cast.
+    region *= keep
+    region += add
+    target[...] = np.clip(region, 0, 255, out=region)
+
+
+def _paint_covered(target: np.ndarray, coverage: np.ndarray, weighted: np.ndarray, scale: float) -> None:
+    """:func:`_blend` where every pixel is covered entirely or not at all (one sample per pixel).
+
+    The blend then keeps an uncovered pixel (``p * 1 + 0.5`` truncates to ``p``) and gives a
+    covered one ``weighted * scale + 0.5`` truncated (``p * 0`` is 0): the same bits, written
+    by one masked ``cv2.copyTo`` instead of a float pass over every channel of the box (numpy's
+    masked copies broadcast over the channels cost more than that pass).
+    """
+    import cv2
+
+    covered = (coverage > 0).view(np.uint8)
+    value = np.clip(weighted * np.float32(scale) + np.float32(0.5), 0, 255).astype(np.uint8)
+    if target.ndim == 3:
+        value = cv2.merge([value] * target.shape[2])
+    # target may be a view into a larger image: paint a contiguous copy, then write it back.
+    target[...] = cv2.copyTo(value, covered, np.ascontiguousarray(target))
 
 
 def floor_texture(seed: int, texels: int = 512) -> np.ndarray:

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from nao_lab.vision.camera_model import default_camera
-from nao_lab.vision.render import PatchRenderer, RayTable, tag_patch
+from nao_lab.vision.render import PatchRenderer, PlanarPatch, RayTable, tag_patch
 from nao_lab.vision.scenes import sole_transform
 
 
@@ -56,3 +57,189 @@ def test_tag_coverage_matches_per_sample_evaluation() -> None:
     assert np.abs(coverage - expected_coverage).max() <= 1 / 9 + 1e-6
     assert np.mean(np.abs(coverage - expected_coverage) > 1e-6) < 0.002
     assert np.mean(np.abs(weighted - expected_weighted) > 1e-6) < 0.002
+
+
+def _tilted(transform: np.ndarray, roll_rad: float) -> np.ndarray:
+    """``transform`` rolled about its own x axis by ``roll_rad``."""
+    roll = np.eye(4)
+    roll[1:3, 1:3] = [[np.cos(roll_rad), -np.sin(roll_rad)], [np.sin(roll_rad), np.cos(roll_rad)]]
+    return transform @ roll
+
+
+def _pose_on_floor_at_pixel(camera, x_px: float, y_px: float, yaw_rad: float, z_m: float = 0.02) -> np.ndarray:
+    """A flat pose whose origin the camera sees at pixel (x_px, y_px)."""
+    point = camera.pixels_to_plane(np.array([[x_px, y_px]]), z_m)[0]
+    return sole_transform(point[0], point[1], yaw_rad, z_m)
+
+
+def _fast_path_poses(camera) -> list[tuple[str, np.ndarray]]:
+    """Poses of a patch for the fast-path tests: in the middle of the image, partly out of it at
+    each edge and corner, tilted, and grazing (nearly edge-on to the camera)."""
+    width, height = camera.image_size
+    poses = [
+        ("middle", _pose_on_floor_at_pixel(camera, 960.3, 540.7, 0.3)),
+        ("left edge", _pose_on_floor_at_pixel(camera, 5.0, 500.0, 1.1)),
+        ("right edge", _pose_on_floor_at_pixel(camera, width - 8.0, 300.0, -0.4)),
+        ("top edge", _pose_on_floor_at_pixel(camera, 800.0, 3.0, 0.0)),
+        ("bottom corner", _pose_on_floor_at_pixel(camera, width - 2.0, height - 4.0, 2.0)),
+        ("tilted", _tilted(_pose_on_floor_at_pixel(camera, 600.0, 700.0, -1.3), 0.7)),
+    ]
+    # Grazing: the patch's plane nearly holds the ray to its centre (seen almost edge-on).
+    middle = _pose_on_floor_at_pixel(camera, 1200.0, 450.0, 0.0, 0.05)
+    to_camera = camera.position_in_world_m - middle[:3, 3]
+    for name, sign in (("grazing", 1.0), ("grazing, other side", -1.0)):
+        pose = middle.copy()
+        normal = np.cross(to_camera, [0.0, 0.0, 1.0])
+        normal /= np.linalg.norm(normal)
+        x_axis = to_camera / np.linalg.norm(to_camera)
+        normal = np.cos(np.radians(88.0)) * x_axis * sign + np.sin(np.radians(88.0)) * normal
+        y_axis = np.cross(normal, x_axis)
+        y_axis /= np.linalg.norm(y_axis)
+        x_axis = np.cross(y_axis, normal)
+        pose[:3, :3] = np.column_stack([x_axis, y_axis, normal])
+        poses.append((name, pose))
+    return poses
+
+
+def _general_coverage(renderer: PatchRenderer, patch, bbox) -> tuple[np.ndarray, np.ndarray]:
+    """Coverage and weighted intensity by the general path: a 2-channel texture (intensity, ones)
+    sampled by ``cv2.remap``."""
+    import cv2
+
+    cell_x, cell_y = renderer.cell_coordinates(patch, bbox)
+    texture = np.dstack([patch.cells, np.ones_like(patch.cells)]).astype(np.float32)
+    sampled = cv2.remap(texture, cell_x, cell_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    if patch.supersampling > 1:
+        sampled = cv2.resize(sampled, (bbox[2] - bbox[0], bbox[3] - bbox[1]), interpolation=cv2.INTER_AREA)
+    return sampled[..., 1], sampled[..., 0]
+
+
+def test_map_grid_interpolates_each_coordinate_as_a_remap_of_its_own() -> None:
+    """The one 4-channel remap of u, v, w gives the bits of three single-channel remaps."""
+    import cv2
+
+    rays = RayTable(default_camera())
+    homography = np.array([[1.0, 0.2, 0.1], [-0.3, 0.9, 0.05], [0.4, -0.2, 1.0]])
+    for x0, y0, step in ((700.0, 400.0, 1 / 3), (-3.0, -2.0, 0.25), (1880.0, 1050.0, 1.0)):
+        x_px, y_px = x0 + np.arange(70) * step, y0 + np.arange(50) * step
+        u, v = rays.map_grid(x_px, y_px, homography)
+        node_rows, node_cols = rays._table.shape[:2]
+        cols = np.clip((x_px - rays._origin[0]) / rays.step_px, 0.0, node_cols - 1.0)
+        rows = np.clip((y_px - rays._origin[1]) / rays.step_px, 0.0, node_rows - 1.0)
+        col0, row0 = int(cols.min()), int(rows.min())
+        block = rays._table[row0 : int(rows.max()) + 2, col0 : int(cols.max()) + 2]
+        map_x, map_y = np.meshgrid((cols - col0).astype(np.float32), (rows - row0).astype(np.float32))
+        expected_u, expected_v, expected_w = (
+            cv2.remap(np.ascontiguousarray(block @ row[:2] + row[2], dtype=np.float32), map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            for row in homography
+        )
+        assert np.array_equal(u, expected_u / expected_w) and np.array_equal(v, expected_v / expected_w)
+
+
+def test_single_cell_sampling_is_what_remap_samples() -> None:
+    """A 1x1-cell texture sampled directly: the same as remap's nearest, constant-border sample,
+    at the half-cell ties, just past them, far out, at NaN and at the -1 of rays behind."""
+    import cv2
+
+    from nao_lab.vision.render import _coverage_texture, _sample_single_cell
+
+    half = np.float32(0.5)
+    values = np.array(
+        [
+            0.0,
+            half,
+            -half,
+            np.nextafter(half, 1),
+            np.nextafter(half, 0),
+            np.nextafter(-half, -1),
+            np.nextafter(-half, 0),
+            -1.0,
+            1.0,
+            3e4,
+            -4e4,
+            1e10,
+            np.inf,
+            -np.inf,
+            np.nan,
+        ],
+        dtype=np.float32,
+    )
+    cell_x, cell_y = (grid.astype(np.float32) for grid in np.meshgrid(values, values))
+    cells = np.full((1, 1), 0.72, dtype=np.float32)
+    expected = cv2.remap(_coverage_texture(cells), cell_x, cell_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    assert np.array_equal(_sample_single_cell(0.72, cell_x, cell_y), expected[..., :2])
+
+
+def test_single_cell_patches_cover_as_the_general_path() -> None:
+    """Uniform 1x1-cell patches (the foot plates), at 1 and 3 samples per pixel, in the image,
+    partly out of it, tilted and grazing: the same coverage and intensity bits as the texture remap."""
+    camera = default_camera()
+    renderer = PatchRenderer(camera)
+    drawn = 0
+    for name, pose in _fast_path_poses(camera):
+        for supersampling in (1, 3):
+            patch = PlanarPatch(pose, 0.155, 0.090, np.full((1, 1), 0.72, dtype=np.float32), supersampling)
+            bbox = renderer.patch_bbox(patch)
+            assert bbox is not None, name
+            coverage, weighted = renderer.coverage(patch, bbox)
+            expected_coverage, expected_weighted = _general_coverage(renderer, patch, bbox)
+            assert np.array_equal(coverage, expected_coverage) and np.array_equal(weighted, expected_weighted), name
+            drawn += int(coverage.any())
+    assert drawn == 2 * len(_fast_path_poses(camera))
+
+
+def test_tag_coverage_is_the_two_channel_texture_sampling() -> None:
+    """The 4-channel texture gives the bits of the 2-channel one, for tags anywhere in the image."""
+    camera = default_camera()
+    renderer = PatchRenderer(camera)
+    for name, pose in _fast_path_poses(camera):
+        for supersampling in (1, 3):
+            patch = tag_patch(10, 0.05, pose, supersampling=supersampling)
+            bbox = renderer.patch_bbox(patch)
+            coverage, weighted = renderer.coverage(patch, bbox)
+            expected_coverage, expected_weighted = _general_coverage(renderer, patch, bbox)
+            assert np.array_equal(coverage, expected_coverage) and np.array_equal(weighted, expected_weighted), name
+
+
+def test_single_cell_patch_behind_the_camera_covers_nothing() -> None:
+    """Where a plate's plane is met behind the camera (the -1 of map_grid), nothing is covered."""
+    camera = default_camera()
+    renderer = PatchRenderer(camera)
+    # The plane x = 0.5 m of the camera frame: the image's right half sees it in front of the
+    # camera, the left half behind.
+    pose = np.eye(4)
+    pose[:3, :3] = camera.transform_camera_to_world[:3, [1, 2, 0]]
+    pose[:3, 3] = camera.position_in_world_m + 0.5 * camera.transform_camera_to_world[:3, 0]
+    patch = PlanarPatch(pose, 100.0, 100.0, np.full((1, 1), 0.72, dtype=np.float32), supersampling=1)
+    bbox = (900, 500, 1020, 580)
+    coverage, weighted = renderer.coverage(patch, bbox)
+    expected_coverage, expected_weighted = _general_coverage(renderer, patch, bbox)
+    assert np.array_equal(coverage, expected_coverage) and np.array_equal(weighted, expected_weighted)
+    assert 0.3 < coverage.mean() < 0.7  # the right half (in front of the camera) only
+
+
+@pytest.mark.parametrize("channels", [0, 3])
+def test_one_sample_patches_are_painted_as_blended(channels: int) -> None:
+    """At one sample per pixel (every pixel covered or not) composite paints the blend's bits:
+    a plate and a tag, on gray and BGR images, into the whole image and into a crop of it."""
+    from nao_lab.vision.render import _blend
+
+    camera = default_camera()
+    renderer = PatchRenderer(camera)
+    width, height = camera.image_size
+    background = np.random.default_rng(3).integers(0, 256, (height, width, channels) if channels else (height, width), dtype=np.uint8)
+    for name, pose in _fast_path_poses(camera):
+        for patch in (PlanarPatch(pose, 0.155, 0.090, np.full((1, 1), 0.72, dtype=np.float32), 1), tag_patch(11, 0.05, pose, supersampling=1)):
+            bbox = renderer.patch_bbox(patch)
+            x0, y0, x1, y1 = bbox
+            expected = background.copy()
+            coverage, weighted = renderer.coverage(patch, bbox)
+            _blend(expected[y0:y1, x0:x1], coverage, weighted, 255.0)
+            image = background.copy()
+            assert renderer.composite(image, patch, bbox=bbox) == bbox
+            assert np.array_equal(image, expected), name
+            # A crop whose corner is inside the patch's box: only its part is drawn.
+            origin = ((x0 + x1) // 2, (y0 + y1) // 2)
+            crop = background[origin[1] : origin[1] + 80, origin[0] : origin[0] + 90].copy()
+            renderer.composite(crop, patch, origin_px=origin, bbox=bbox)
+            assert np.array_equal(crop, expected[origin[1] : origin[1] + 80, origin[0] : origin[0] + 90]), name
