@@ -51,7 +51,6 @@ from nao_lab.log.recorder import Recorder
 from nao_lab.math.rotations import planar_pose
 from nao_lab.priorities import PriorityPlan, favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot, RobotLink
-from nao_lab.robot.standing import check_standing
 from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
@@ -59,15 +58,13 @@ from nao_lab.trial.metrics import DEFAULT_MAX_LOST_TICK_SHARE, DEFAULT_MIN_FRAME
 from nao_lab.trial.outcome import (
     LANDING_REFUSED_EVENT,
     START_EVENT_NAME,
-    STOP_CONFIRMED_EVENT,
-    STOP_FAILED_EVENT,
-    STOP_UNKNOWN_EVENT,
     StopOutcome,
     TickStatus,
     TrialResult,
     hottest_joints,
 )
 from nao_lab.trial.phases import FINAL_STATES, PHASE_EVENT_NAME, PhaseChange, TrialPhases
+from nao_lab.trial.safe_stop import SafeStop
 from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog, UnmovedLandingWatch
 from nao_lab.trial.stop_signals import StopSignals
 from nao_lab.trial.tick_log import TickLog
@@ -81,8 +78,6 @@ LOGGER = logging.getLogger(__name__)
 #: GIL switch interval during a trial [s].
 GIL_SWITCH_INTERVAL_S = 0.0005
 
-#: A skipped stop still waits this long for the stand command to go out [s].
-STAND_COMMAND_GRACE_S = 0.5
 #: How often the dashboard server's life is looked at [ticks].
 DASHBOARD_CHECK_TICKS = 5
 
@@ -310,6 +305,8 @@ class TrialRunner:
         self._link_latency_ms: float | None = None
         #: Ctrl-C and SIGTERM: they ask for the stop, and never interrupt it.
         self.signals = StopSignals()
+        #: The stand at either end of the walk, confirmed by the robot's sensors.
+        self._stand = SafeStop(robot, self.controller.model, self.clock, self.log, self.signals, self.settings.settle_s, self.settings.rate_hz)
         #: The trial's phase (see nao_lab.trial.phases).
         self.phases = TrialPhases(self._phase_changed)
         #: Whether the trial's dashboard server still runs (None: no dashboard to watch).
@@ -373,16 +370,15 @@ class TrialRunner:
         """The robot's posture from its own sensors: one with a sole off the floor (left
         mid-step, say) or in no known posture goes to StandInit first; refused when even
         that does not put both soles down."""
-        found = check_standing(self.controller.model, self.robot.read(stiffness=True))
+        found = self._stand.check()
         if found.standing:
             self._start_event("INFO", f"start: standing already: {found.detail}")
             return
         self._start_event("WARNING", f"start: not standing on both feet ({found.detail}): going to StandInit first")
-        self.robot.stand()
-        failure = self._settle()  # a robot whose stand only sets targets gets there meanwhile
+        failure = self._stand.stand_up()  # (a robot whose stand only sets targets gets there in its settling)
         if failure is not None:
             raise failure
-        found = check_standing(self.controller.model, self.robot.read(stiffness=True))
+        found = self._stand.check()
         if not found.standing:
             raise RobotNotReadyError(
                 f"the robot does not stand on both feet even after StandInit ({found.detail}): "
@@ -605,7 +601,7 @@ class TrialRunner:
             gc.unfreeze()
         run_ns = self.clock.now_ns() - start_ns
         wall_s = time.perf_counter() - wall_began
-        self._stop = self._safe_stop(abort)
+        self._stop = self._stand.stop(abort, self.phases)
         if self.clock.realtime:
             ordinary_threads(companions)
             ordinary_this_thread()
@@ -960,89 +956,6 @@ class TrialRunner:
         self.log.event(self.clock.now_ns(), level, message, name=START_EVENT_NAME)
 
     # ------------------------------------------------------------------ end
-    def _safe_stop(self, abort: Abort | None) -> StopOutcome:
-        """The one path out of the walk: the command that stops it (the robot's own stand),
-        the wait for the posture, and its confirmation from the robot's sensors. Never
-        raises, and runs to its end whatever fails (see :mod:`nao_lab.trial.phases`)."""
-        self.signals.stopping()
-        now_ns = self.clock.now_ns()
-        if abort is not None:
-            self.log.event(abort.stamp_ns, "ERROR", schemas.abort_event_text(abort.reason, abort.message), name=schemas.ABORT_EVENT_PREFIX + abort.reason)
-        self.phases.enter("stop", now_ns, abort.reason if abort else None, abort.message if abort else None)
-        if abort is not None and abort.reason == "fell":
-            # on the floor, a stand would be a get-up motion: leave it to the operator
-            return self._stop_outcome(
-                False, "the robot fell: no stand was attempted (the fall manager has it); it lies where it fell, check it before the next trial"
-            )
-        stand_error = self._command_stand()  # the command that ends the walk: it never is skipped
-        self.phases.enter("stand", self.clock.now_ns())
-        if stand_error is None and not self.signals.skip_wait.is_set():
-            stand_error = self._settle()
-        if self.signals.skip_wait.is_set():
-            return self._stop_outcome(
-                None, "the wait for the final posture was skipped (Ctrl-C 3 times): the stand was commanded, the robot's state is not confirmed"
-            )
-        found = None
-        if stand_error is None:
-            try:
-                found = check_standing(self.controller.model, self.robot.read(stiffness=True))
-            except Exception as error:
-                stand_error = error
-        if isinstance(stand_error, RobotConnectionError):
-            return self._stop_outcome(None, f"safe stop failed: robot link lost ({_first_line(stand_error)}); the robot's state is unknown")
-        if stand_error is not None:
-            return self._stop_outcome(None, f"safe stop failed: {type(stand_error).__name__}: {_first_line(stand_error)}; the robot's state is unknown")
-        if found.standing:
-            return self._stop_outcome(True, f"the robot stopped safely: {found.detail}")
-        return self._stop_outcome(False, f"safe stop failed: the robot does not stand: {found.detail}")
-
-    def _command_stand(self) -> Exception | None:
-        """``robot.stand()``: the robot's own stand (a NAO's goToPosture blocks for seconds).
-
-        In real time it runs in a thread of its own, so that the main thread stays free to
-        acknowledge signals: three SIGINTs then stop the waiting for it, never before
-        :data:`STAND_COMMAND_GRACE_S` (the command is on its way by then), and the robot
-        finishes its stand on its own. The failure, if any."""
-        failure: list[Exception] = []
-
-        def stand() -> None:
-            try:
-                self.robot.stand()
-            except Exception as error:
-                failure.append(error)
-
-        if not self.clock.realtime:  # simulated time: nothing to wait for, no one to answer
-            stand()
-            return failure[0] if failure else None
-        thread = threading.Thread(target=stand, name="nao-lab-stand", daemon=True)
-        began = time.monotonic()
-        thread.start()
-        while thread.is_alive():
-            thread.join(0.05)
-            if self.signals.skip_wait.is_set() and time.monotonic() - began >= STAND_COMMAND_GRACE_S:
-                return None
-        return failure[0] if failure else None
-
-    def _settle(self) -> Exception | None:
-        """Wait ``settle_s`` for the stand to come to rest, logging the joints (three
-        SIGINTs skip it); the failure to read, if any."""
-        settle_until = self.clock.now_ns() + int(self.settings.settle_s * 1e9)
-        period_ns = int(round(1e9 / self.settings.rate_hz))
-        try:
-            while self.clock.now_ns() < settle_until and not self.signals.skip_wait.is_set():
-                self.clock.sleep_until_ns(self.clock.now_ns() + period_ns)
-                joint_state = self.robot.read()
-                self.log.record("/robot/joint_states", joint_state.stamp_ns, schemas.joint_states(joint_state))
-        except Exception as error:
-            return error
-        return None
-
-    def _stop_outcome(self, standing: bool | None, summary: str) -> StopOutcome:
-        """The stop's ending, logged under the name that says it (confirmed, failed, unknown)."""
-        name = STOP_CONFIRMED_EVENT if standing else (STOP_FAILED_EVENT if standing is False else STOP_UNKNOWN_EVENT)
-        self.log.event(self.clock.now_ns(), "INFO" if standing else "ERROR", summary, name=name)
-        return StopOutcome(standing, summary)
-
     def _result(self, abort: Abort | None, ticks: int, overruns: int, camera_ended: bool, realtime_factor: float | None) -> TrialResult:
         series = self._series
         ground_truth = bool(series.estimate_error) or (not series.t and self.world is not None)
@@ -1112,8 +1025,3 @@ class TrialRunner:
             camera_ended,
             self._stop,
         )
-
-
-def _first_line(error: BaseException) -> str:
-    text = str(error).strip()
-    return text.splitlines()[0] if text else type(error).__name__
