@@ -135,7 +135,7 @@ def test_every_runner_setting_comes_from_the_config(tmp_path):
     import dataclasses
 
     from nao_lab.trial.factory import build_trial
-    from nao_lab.trial.runner import RunnerSettings
+    from nao_lab.trial.runner_settings import RunnerSettings
 
     from_config = {  # RunnerSettings field: (section, field, new value)
         "capture_lead_s": ("trial", "capture_lead_s", 0.013),

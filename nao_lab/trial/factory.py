@@ -28,7 +28,8 @@ from nao_lab.priorities import PriorityPlan, plan_priorities
 from nao_lab.robot.robot import Robot
 from nao_lab.trial.checklist import ChecklistContext
 from nao_lab.trial.mock_robot import kinematic_mock_at_start
-from nao_lab.trial.runner import RunnerSettings, TrialRunner
+from nao_lab.trial.runner import TrialRunner
+from nao_lab.trial.runner_settings import RunnerSettings
 from nao_lab.trial.safety import RENDERED_BODY_VIEW_HINT, VIEW_HINT, SafetyEnvelope, SafetyLimits
 from nao_lab.vision.calibration import (
     DEFAULT_CALIBRATION_RESOURCE,
