@@ -193,6 +193,7 @@ class KinematicMockRobot(Robot):
         self._touchdown_s = max(d.touchdown_s, substep_s)  # 0: all in the first substep
         # toppling (tip_over): a rotation of the whole robot about an edge of the stance sole
         self._topple = Topple()
+        self._servo_step_cache: tuple[float, np.ndarray, np.ndarray] | None = None
         # standing on both feet: the other sole's pose, held on the floor (None: it swings, or
         # merely touches the floor while walking)
         self._held_pose: np.ndarray | None = None
@@ -389,8 +390,7 @@ class KinematicMockRobot(Robot):
 
     def _step(self, dt_s: float) -> None:
         if self._stiffness > 0.0:
-            gain = 1.0 - np.exp(-dt_s / self.servo_time_constants_s)
-            max_step = self.model.velocity_limit_rad_s * dt_s
+            gain, max_step = self._servo_step(dt_s)
             # each servo drives its encoder's reading, not the true angle, to the target
             error = self._targets - self.encoder_offsets_rad - self._joints
             self._joints += np.clip(gain * error, -max_step, max_step)
@@ -427,6 +427,14 @@ class KinematicMockRobot(Robot):
             self._settle_stance_tilt()
         if not self.disturbances.ideal:
             self._slip(dt_s, transform_stance_sole_to_torso)
+
+    def _servo_step(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(each servo's first-order gain, each joint's largest move [rad]) over ``dt_s``:
+        kept for the last step length, since nearly every substep has the same one."""
+        if self._servo_step_cache is None or self._servo_step_cache[0] != dt_s:
+            gain = 1.0 - np.exp(-dt_s / self.servo_time_constants_s)
+            self._servo_step_cache = (dt_s, gain, self.model.velocity_limit_rad_s * dt_s)
+        return self._servo_step_cache[1], self._servo_step_cache[2]
 
     def _stand_on_both(self, transform_other_sole_to_world: np.ndarray) -> None:
         """A substep standing on both feet: both soles held (nothing slips), until one lifts.
@@ -612,9 +620,13 @@ class KinematicMockRobot(Robot):
         self.landings.append(Landing(self._time_ns, side, x, y, yaw, self._stance_shortfall))
 
 
+_IDENTITY = np.eye(4)
+_IDENTITY.flags.writeable = False
+
+
 def _is_identity(transform: np.ndarray) -> bool:
     """Whether a 4x4 transform is the identity (to rounding)."""
-    return bool(np.abs(transform - np.eye(4)).max() < 1e-12)
+    return bool(np.abs(transform - _IDENTITY).max() < 1e-12)
 
 
 def _torso_x_in_sole(transform_sole_to_torso: np.ndarray) -> float:
