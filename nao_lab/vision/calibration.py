@@ -25,6 +25,7 @@ All pixel coordinates follow OpenCV's convention (see :mod:`nao_lab.vision.detec
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -110,10 +111,24 @@ class FloorCalibration:
         """Whether the camera pose (and intrinsics) are known: tags can be put on their own plane."""
         return self.transform_world_to_camera is not None and self.camera_matrix is not None
 
-    @property
+    @functools.cached_property
     def transform_camera_to_world(self) -> np.ndarray | None:
-        """4x4 camera pose in the world, or None."""
-        return None if self.transform_world_to_camera is None else invert_transform(self.transform_world_to_camera)
+        """4x4 camera pose in the world, or None (computed once: every foot's pose uses it; read-only)."""
+        if self.transform_world_to_camera is None:
+            return None
+        transform = invert_transform(self.transform_world_to_camera)
+        transform.flags.writeable = False
+        return transform
+
+    @functools.cached_property
+    def _rotation_vector_world_to_camera(self) -> np.ndarray:
+        """Rodrigues vector of the world-to-camera rotation, for ``cv2.projectPoints`` (needs the pose)."""
+        import cv2
+
+        assert self.transform_world_to_camera is not None
+        rvec, _ = cv2.Rodrigues(self.transform_world_to_camera[:3, :3])
+        rvec.flags.writeable = False
+        return rvec
 
     @property
     def camera_position_in_world_m(self) -> np.ndarray | None:
@@ -179,9 +194,10 @@ class FloorCalibration:
             import cv2
 
             assert self.transform_world_to_camera is not None and self.camera_matrix is not None
-            rotation, translation = self.transform_world_to_camera[:3, :3], self.transform_world_to_camera[:3, 3]
-            rvec, _ = cv2.Rodrigues(rotation)
-            pixels, _ = cv2.projectPoints(np.ascontiguousarray(points), rvec, translation, self.camera_matrix, self.dist_coeffs)
+            translation = self.transform_world_to_camera[:3, 3]
+            pixels, _ = cv2.projectPoints(
+                np.ascontiguousarray(points), self._rotation_vector_world_to_camera, translation, self.camera_matrix, self.dist_coeffs
+            )
             return pixels.reshape(-1, 2)
         homogeneous = np.column_stack([points[:, :2], np.ones(len(points))]) @ self.homography_floor_to_image.T
         return homogeneous[:, :2] / homogeneous[:, 2:3]

@@ -7,6 +7,7 @@ coordinates to world coordinates.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -81,10 +82,12 @@ class PinholeCamera:
         """(width, height) [px]."""
         return self.intrinsics.image_size
 
-    @property
+    @functools.cached_property
     def transform_world_to_camera(self) -> np.ndarray:
-        """4x4 inverse of ``transform_camera_to_world``."""
-        return invert_transform(self.transform_camera_to_world)
+        """4x4 inverse of ``transform_camera_to_world`` (computed once: every projection uses it; read-only)."""
+        inverse = invert_transform(self.transform_camera_to_world)
+        inverse.flags.writeable = False
+        return inverse
 
     @property
     def position_in_world_m(self) -> np.ndarray:

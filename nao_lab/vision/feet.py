@@ -13,6 +13,7 @@ when the foot is flat. The tag lies flat (its normal along the sole's z).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,13 +56,14 @@ class FootTag:
     height_m: float
     yaw_rad: float = 0.0
 
-    @property
+    @functools.cached_property
     def transform_tag_to_sole(self) -> np.ndarray:
-        """4x4 pose of the tag frame in the sole frame."""
+        """4x4 pose of the tag frame in the sole frame (computed once: every frame uses it; read-only)."""
         cos_yaw, sin_yaw = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         transform = np.eye(4)
         transform[:2, :2] = [[cos_yaw, -sin_yaw], [sin_yaw, cos_yaw]]
         transform[:3, 3] = (self.offset_m[0], self.offset_m[1], self.height_m)
+        transform.flags.writeable = False
         return transform
 
     def sole_pose_from_tag(self, tag_xy_m: np.ndarray, tag_yaw_rad: float) -> tuple[float, float, float]:

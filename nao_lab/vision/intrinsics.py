@@ -20,6 +20,9 @@ from nao_lab.errors import ConfigError
 #: Iteration criteria for cv2.undistortPoints. OpenCV's default runs 5 fixed iterations without
 #: checking convergence, which leaves an error toward the image corners; iterate to 1e-10.
 UNDISTORT_CRITERIA: tuple[int, int, float] = (3, 50, 1e-10)  # COUNT | EPS
+#: rvec and tvec of points given in the camera frame (read-only: shared by every projection).
+_NO_ROTATION_OR_TRANSLATION = np.zeros(3)
+_NO_ROTATION_OR_TRANSLATION.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -110,7 +113,7 @@ class CameraIntrinsics:
         points = np.ascontiguousarray(np.asarray(points_camera, dtype=np.float64).reshape(-1, 3))
         if points.shape[0] == 0:
             return np.zeros((0, 2))
-        pixels, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), self.camera_matrix, self.dist_coeffs)
+        pixels, _ = cv2.projectPoints(points, _NO_ROTATION_OR_TRANSLATION, _NO_ROTATION_OR_TRANSLATION, self.camera_matrix, self.dist_coeffs)
         return pixels.reshape(-1, 2)
 
     def to_dict(self) -> dict[str, Any]:

@@ -12,6 +12,7 @@ Pixel convention: OpenCV's (the centre of the top-left pixel is (0, 0)).
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,9 @@ from nao_lab.vision.tag36h11 import PRINTED_OVER_SIZE, tag_cells
 
 #: Grid step of the pixel-to-ray table [px]; bilinear interpolation on it errs < 0.001 px.
 RAY_TABLE_STEP_PX = 4
+#: Where along each edge of a patch's outline its box is sampled (fractions of the edge).
+_EDGE_FRACTIONS = np.linspace(0.0, 1.0, 9)
+_EDGE_FRACTIONS.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -67,9 +71,16 @@ def tag_patch(
         white: Intensity of the paper.
         supersampling: Samples per pixel along each axis.
     """
-    cells = np.where(tag_cells(tag_id) > 0, white, black).astype(np.float32)
     printed_m = size_m * PRINTED_OVER_SIZE
-    return PlanarPatch(np.asarray(transform_tag_to_world, float), printed_m, printed_m, cells, supersampling)
+    return PlanarPatch(np.asarray(transform_tag_to_world, float), printed_m, printed_m, _printed_tag_cells(tag_id, black, white), supersampling)
+
+
+@functools.cache
+def _printed_tag_cells(tag_id: int, black: float, white: float) -> np.ndarray:
+    """(10, 10) float32 intensities of a printed tag (read-only: the feet's tags are drawn every frame)."""
+    cells = np.where(tag_cells(tag_id) > 0, white, black).astype(np.float32)
+    cells.flags.writeable = False
+    return cells
 
 
 class RayTable:
@@ -131,7 +142,7 @@ class RayTable:
         if _remap_interpolates_exactly() or _on_fixed_point_grid(cols) and _on_fixed_point_grid(rows):
             col0, row0 = int(cols.min()), int(rows.min())
             block = self._table[row0 : int(rows.max()) + 2, col0 : int(cols.max()) + 2]
-            map_x, map_y = np.meshgrid((cols - col0).astype(np.float32), (rows - row0).astype(np.float32))
+            map_x, map_y = _grid_maps((cols - col0).astype(np.float32), (rows - row0).astype(np.float32))
             # u, v, w at the nodes as channels 0-2 of one 4-channel image (channel 3 unused): one
             # 4-channel remap costs about a third of three single-channel ones (or of one
             # 3-channel one), and interpolates each channel to the same bits as a remap of its own.
@@ -146,8 +157,8 @@ class RayTable:
             u, v, w = ((row[0] * normalized_x + row[1] * normalized_y + row[2]).reshape(grid_x.shape).astype(np.float32) for row in homography)
         with np.errstate(divide="ignore", invalid="ignore"):
             u, v = u / w, v / w  # new, contiguous arrays: cv2.remap takes them as maps
-        behind = w <= 0
-        if behind.any():
+        if not w.min() > 0:  # rarely: a min is cheaper than the mask (NaN, too, takes the mask's path)
+            behind = w <= 0
             u[behind] = -1.0
             v[behind] = -1.0
         return u, v
@@ -163,6 +174,15 @@ class RayTable:
         ys = ((np.arange(height, dtype=np.float32) - self._origin[1]) / self.step_px).astype(np.float32)
         map_x, map_y = np.meshgrid(xs, ys)
         return cv2.remap(self._table.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
+
+
+def _grid_maps(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.meshgrid(x, y)`` of two float32 vectors, filled by broadcasting (about 3x faster)."""
+    map_x = np.empty((len(y), len(x)), dtype=np.float32)
+    map_x[...] = x
+    map_y = np.empty((len(y), len(x)), dtype=np.float32)
+    map_y[...] = y[:, None]
+    return map_x, map_y
 
 
 @functools.cache
@@ -243,14 +263,16 @@ class PatchRenderer:
         if np.any(outline_camera[:, 2] <= 1e-3):
             return None
         # Project a densified outline: with distortion the edges bow between the corners.
-        t = np.linspace(0.0, 1.0, 9)[:, None]
-        edges = [outline_camera[i] + t * (outline_camera[(i + 1) % 4] - outline_camera[i]) for i in range(4)]
-        pixels = self.camera.intrinsics.project_camera_points(np.vstack(edges))
+        starts = outline_camera[:, None, :]
+        ends = outline_camera[[1, 2, 3, 0], None, :]
+        edges = starts + _EDGE_FRACTIONS[None, :, None] * (ends - starts)  # (edge, point, xyz)
+        pixels = self.camera.intrinsics.project_camera_points(edges.reshape(-1, 3))
+        (min_x, min_y), (max_x, max_y) = pixels.min(axis=0), pixels.max(axis=0)
         width, height = self.camera.image_size
-        x0 = max(int(np.floor(pixels[:, 0].min())) - margin_px, 0)
-        y0 = max(int(np.floor(pixels[:, 1].min())) - margin_px, 0)
-        x1 = min(int(np.ceil(pixels[:, 0].max())) + margin_px + 1, width)
-        y1 = min(int(np.ceil(pixels[:, 1].max())) + margin_px + 1, height)
+        x0 = max(math.floor(min_x) - margin_px, 0)
+        y0 = max(math.floor(min_y) - margin_px, 0)
+        x1 = min(math.ceil(max_x) + margin_px + 1, width)
+        y1 = min(math.ceil(max_y) + margin_px + 1, height)
         if x1 <= x0 or y1 <= y0:
             return None
         return x0, y0, x1, y1

@@ -20,6 +20,7 @@ frames, a knocked or drifting camera) are options on top, all off by default
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -492,14 +493,7 @@ class SyntheticCamera(Camera):
         self._base = self._blurred_base = np.zeros((0, 0, 3), dtype=np.uint8)
 
     def _foot_plate(self, foot: FootTag, transform_sole: np.ndarray) -> PlanarPatch:
-        center_x, center_y = FOOT_PLATE_CENTER_LEFT_M
-        if foot.side == "right":
-            center_y = -center_y
-        plate = np.eye(4)
-        # Just below the tag so that the tag is drawn on top of it.
-        plate[:3, 3] = (center_x, center_y, max(foot.height_m - 1e-4, 0.0))
-        cells = np.full((1, 1), FOOT_PLATE_INTENSITY, dtype=np.float32)
-        return PlanarPatch(transform_sole @ plate, FOOT_PLATE_SIZE_M[0], FOOT_PLATE_SIZE_M[1], cells, supersampling=1)
+        return PlanarPatch(transform_sole @ _transform_plate_to_sole(foot), FOOT_PLATE_SIZE_M[0], FOOT_PLATE_SIZE_M[1], _FOOT_PLATE_CELLS, supersampling=1)
 
     def _foot_drawing(
         self,
@@ -608,6 +602,24 @@ class SyntheticCamera(Camera):
                 drawing.draw(self.renderer, layer, origin_px)
             total += layer.astype(np.float32) * weights[:, k].reshape(shape)
         np.copyto(image, np.clip(np.rint(total), 0, 255).astype(image.dtype))
+
+
+#: The foot plate's one cell (read-only: shared by every frame's plates).
+_FOOT_PLATE_CELLS = np.full((1, 1), FOOT_PLATE_INTENSITY, dtype=np.float32)
+_FOOT_PLATE_CELLS.flags.writeable = False
+
+
+@functools.cache
+def _transform_plate_to_sole(foot: FootTag) -> np.ndarray:
+    """4x4 pose of ``foot``'s plate in its sole frame (read-only: shared by every frame)."""
+    center_x, center_y = FOOT_PLATE_CENTER_LEFT_M
+    if foot.side == "right":
+        center_y = -center_y
+    plate = np.eye(4)
+    # Just below the tag so that the tag is drawn on top of it.
+    plate[:3, 3] = (center_x, center_y, max(foot.height_m - 1e-4, 0.0))
+    plate.flags.writeable = False
+    return plate
 
 
 def _union(first: Box, second: Box) -> Box:
