@@ -23,6 +23,9 @@ SOLE_FRAMES = {side: sole for side, (sole, _ankle) in SOLE_LINKS.items()}
 #: Foot-tag frame per side.
 TAG_FRAMES = {"left": "l_foot_tag", "right": "r_foot_tag"}
 TORSO_FRAME = "torso"
+#: pinocchio's (x, y, z, qx, qy, qz, qw) of the identity pose: SE3ToXYZQUAT(SE3.Identity()), exactly.
+IDENTITY_BASE_XYZQUAT = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+IDENTITY_BASE_XYZQUAT.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -105,8 +108,12 @@ class NaoModel:
 
     def configuration(self, transform_torso_to_world: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
         """The pinocchio configuration for a torso pose and joint angles (JOINT_NAMES order)."""
+        return self._configuration_from_base(pin.SE3ToXYZQUAT(se3_from_matrix(transform_torso_to_world)), joint_positions_rad)
+
+    def _configuration_from_base(self, base_xyzquat: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
+        """The configuration for a base given as pinocchio's (x, y, z, qx, qy, qz, qw) and joint angles."""
         q = np.empty(self.model.nq)
-        q[:7] = pin.SE3ToXYZQUAT(se3_from_matrix(transform_torso_to_world))
+        q[:7] = base_xyzquat
         q[self.q_index] = joint_positions_rad
         return q
 
@@ -145,7 +152,9 @@ class NaoModel:
 
     def transform_sole_to_torso(self, side: str, joint_positions_rad: np.ndarray) -> np.ndarray:
         """4x4 pose of the ``side`` sole in the torso frame, for joint angles in JOINT_NAMES order."""
-        return self.transform_frame_to_world(self.configuration(np.eye(4), joint_positions_rad), SOLE_FRAMES[side])
+        # The torso at the world's origin: a constant base, not converted from a 4x4 on every call
+        # (the controller and the simulated robot ask for this many times per tick).
+        return self.transform_frame_to_world(self._configuration_from_base(IDENTITY_BASE_XYZQUAT, joint_positions_rad), SOLE_FRAMES[side])
 
     def transform_torso_to_world_from_stance(self, side: str, transform_sole_to_world: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
         """Torso pose implied by the ``side`` sole's world pose and the joint angles.

@@ -170,3 +170,17 @@ def test_constrained_basis_keeps_the_stance_sole_still_and_the_hips_coupled(mode
     after = model.transform_frame_to_world(pin.integrate(model.model, q, basis @ u), sole)
     assert np.abs(after - before).max() < 1e-8
     assert LEG_JOINTS[stance][0] == outputs.reduced_joint_names(stance)[0]
+
+
+def test_sole_to_torso_with_the_constant_base_is_the_general_configurations(model):
+    """The identity base is pinocchio's own conversion of the identity, so the fast path gives the
+    same bits as building the configuration from np.eye(4)."""
+    from nao_lab.model.nao_model import IDENTITY_BASE_XYZQUAT, SOLE_FRAMES, se3_from_matrix
+
+    assert np.array_equal(IDENTITY_BASE_XYZQUAT, pin.SE3ToXYZQUAT(se3_from_matrix(np.eye(4))))
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        joints = model.clamp_joints(rng.uniform(-1.0, 1.0, len(JOINT_NAMES)))
+        for side in ("left", "right"):
+            general = model.transform_frame_to_world(model.configuration(np.eye(4), joints), SOLE_FRAMES[side])
+            assert np.array_equal(model.transform_sole_to_torso(side, joints), general)
