@@ -70,7 +70,7 @@ class TagDetection:
     @property
     def edge_px(self) -> float:
         """Mean edge length of the detected square [px]."""
-        return float(np.mean(np.linalg.norm(self.corners_px - np.roll(self.corners_px, -1, axis=0), axis=1)))
+        return float(np.mean(np.linalg.norm(self.corners_px - self.corners_px[[1, 2, 3, 0]], axis=1)))
 
 
 def as_gray_image(image: object) -> np.ndarray:

@@ -287,7 +287,7 @@ class SyntheticCamera(Camera):
         self.seed = int(seed)
         self.grayscale = grayscale
         self._index = 0
-        self._prepared: tuple[int, np.ndarray] | None = None  # (frame index, exposed background)
+        self._prepared: tuple[int, np.ndarray, float, np.ndarray | None] | None = None  # (frame index, exposed background, gain, noise)
         self._nominal_camera = self.camera  # where the stand holds it; a pose effect moves it
         self._pose_offset: tuple[tuple[float, ...], tuple[float, ...]] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self._floor_texture = floor_texture(self.seed)
@@ -399,7 +399,7 @@ class SyntheticCamera(Camera):
                         moving.append((foot, transform_sole, np.asarray(before.transform_sole_to_world(side), dtype=np.float64), drawing))
             feet_truth[side] = view.truth(side, foot.tag_id, dropped, occluded and not dropped and faces_camera)
         timed = self._subframe_drawings(moving, interval_s) if moving else None
-        gain, noise = self._exposure.of_frame(index)
+        gain, noise = self._exposure_of(index)
         if full_frame:
             image = self._draw_whole_frame(drawings, gain, noise, timed)
         else:
@@ -546,7 +546,15 @@ class SyntheticCamera(Camera):
         the feet). The frame's pixels are the same either way."""
         self._place_camera(index)
         gain, noise = self._exposure.of_frame(index)
-        self._prepared = (index, expose(self._blurred_base, gain, noise))
+        self._prepared = (index, expose(self._blurred_base, gain, noise), gain, noise)
+
+    def _exposure_of(self, index: int) -> tuple[float, np.ndarray | None]:
+        """Gain and noise of frame ``index``: the prepared frame's when it is that one (the same
+        values, from the same seeded streams, not drawn twice)."""
+        prepared = self._prepared
+        if prepared is not None and prepared[0] == index:
+            return prepared[2], prepared[3]
+        return self._exposure.of_frame(index)
 
     def _draw_whole_frame(self, drawings: list[_FootDrawing], gain: float, noise: np.ndarray | None, timed=None) -> np.ndarray:
         """The frame made the direct way: draw on the sharp background, blur all of it, expose."""
