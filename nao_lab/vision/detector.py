@@ -92,7 +92,7 @@ def as_gray_image(image: object) -> np.ndarray:
         import cv2
 
         code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
-        image = cv2.cvtColor(np.ascontiguousarray(image), code)
+        image = cv2.cvtColor(image, code)  # a crop's rows need not be contiguous for OpenCV
     if image.ndim != 2:
         raise ImageFormatError(f"expected an (H, W) gray or (H, W, 3) BGR image, got shape {shape}", shape, dtype)
     if image.shape[0] < 8 or image.shape[1] < 8:
