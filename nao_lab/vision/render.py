@@ -362,10 +362,14 @@ class PatchRenderer:
 
 def _blend(target: np.ndarray, coverage: np.ndarray, weighted: np.ndarray, scale: float) -> None:
     """``target = target * (1 - coverage) + weighted * scale``, rounded, in place (uint8 gray or BGR)."""
+    import cv2
+
     region = target.astype(np.float32)
     keep, add = 1.0 - coverage, weighted * np.float32(scale) + np.float32(0.5)
     if region.ndim == 3:
-        keep, add = keep[..., None], add[..., None]
+        # Repeated per channel by cv2.merge: numpy's broadcasting over a last axis of 3 takes twice
+        # as long as the arithmetic on contiguous arrays (the same products and sums).
+        keep, add = (cv2.merge([plane] * region.shape[2]).reshape(region.shape) for plane in (keep, add))
     # In place, and rounded by the +0.5 and the truncating cast.
     region *= keep
     region += add
@@ -385,7 +389,7 @@ def _paint_covered(target: np.ndarray, coverage: np.ndarray, weighted: np.ndarra
     covered = (coverage > 0).view(np.uint8)
     value = np.clip(weighted * np.float32(scale) + np.float32(0.5), 0, 255).astype(np.uint8)
     if target.ndim == 3:
-        value = cv2.merge([value] * target.shape[2])
+        value = cv2.merge([value] * target.shape[2]).reshape(target.shape)
     # target may be a view into a larger image: paint a contiguous copy, then write it back.
     target[...] = cv2.copyTo(value, covered, np.ascontiguousarray(target))
 

@@ -243,3 +243,30 @@ def test_one_sample_patches_are_painted_as_blended(channels: int) -> None:
             crop = background[origin[1] : origin[1] + 80, origin[0] : origin[0] + 90].copy()
             renderer.composite(crop, patch, origin_px=origin, bbox=bbox)
             assert np.array_equal(crop, expected[origin[1] : origin[1] + 80, origin[0] : origin[0] + 90]), name
+
+
+@pytest.mark.parametrize("shape", [(60, 65), (60, 65, 1), (60, 65, 3)])
+def test_blend_is_the_broadcast_formula(shape: tuple[int, ...]) -> None:
+    """The blend's per-channel planes give the bits of numpy broadcasting the coverage over the
+    channels, into a view of a larger image; so does painting where coverage is 0 or 1."""
+    from nao_lab.vision.render import _blend, _paint_covered
+
+    rng = np.random.default_rng(11)
+    background = rng.integers(0, 256, (100, 120) + shape[2:], dtype=np.uint8)
+    partial = np.clip(rng.uniform(-0.5, 1.5, shape[:2]), 0.0, 1.0).astype(np.float32)
+    binary = (rng.uniform(size=shape[:2]) > 0.5).astype(np.float32)
+    for coverage in (partial, binary):
+        weighted = (coverage * rng.uniform(0.0, 1.0, shape[:2])).astype(np.float32)
+        keep, add = 1.0 - coverage, weighted * np.float32(255.0) + np.float32(0.5)
+        if len(shape) == 3:
+            keep, add = keep[..., None], add[..., None]
+        expected = background.copy()
+        region = expected[20:80, 30:95].astype(np.float32)
+        expected[20:80, 30:95] = np.clip(region * keep + add, 0, 255)
+        image = background.copy()
+        _blend(image[20:80, 30:95], coverage, weighted, 255.0)
+        assert np.array_equal(image, expected)
+        if coverage is binary:
+            image = background.copy()
+            _paint_covered(image[20:80, 30:95], coverage, weighted, 255.0)
+            assert np.array_equal(image, expected)
