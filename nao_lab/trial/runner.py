@@ -41,7 +41,7 @@ import numpy as np
 from nao_lab import status as messages
 from nao_lab.clock import Clock
 from nao_lab.control.position_controller import ControlOutput, PositionController
-from nao_lab.control.start_transition import StartTransition, plan_start_transition
+from nao_lab.control.start_transition import StartTransition
 from nao_lab.errors import CameraError, NaoLabError, RecorderError, RobotConnectionError, RobotNotReadyError
 from nao_lab.estimation.base_estimator import BaseEstimate, BaseEstimator, PlanarPose
 from nao_lab.estimation.weight_shift import WeightShift
@@ -51,7 +51,7 @@ from nao_lab.math.rotations import planar_pose
 from nao_lab.priorities import favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot, RobotLink
 from nao_lab.trial.capture_lead import CaptureLead
-from nao_lab.trial.checklist import CheckItem, ChecklistContext, calibration_item, format_item, robot_items, visibility_items
+from nao_lab.trial.checklist import CheckItem, ChecklistContext
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
 from nao_lab.trial.metrics import Foothold, trial_metrics
 from nao_lab.trial.outcome import (
@@ -63,6 +63,7 @@ from nao_lab.trial.outcome import (
     hottest_joints,
 )
 from nao_lab.trial.phases import FINAL_STATES, PHASE_EVENT_NAME, PhaseChange, TrialPhases
+from nao_lab.trial.preflight import Preflight
 from nao_lab.trial.runner_settings import RunnerSettings
 from nao_lab.trial.safe_stop import SafeStop
 from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog, UnmovedLandingWatch
@@ -70,7 +71,7 @@ from nao_lab.trial.stop_signals import StopSignals
 from nao_lab.trial.tick_log import TickLog
 from nao_lab.trial.vision_health import VisionHealth
 from nao_lab.vision.camera_check import CameraDrift, CameraMovedWatch
-from nao_lab.vision.pipeline import VisionBatch, VisionPipeline
+from nao_lab.vision.pipeline import TagSurvey, VisionBatch, VisionPipeline
 from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
 
 LOGGER = logging.getLogger(__name__)
@@ -229,8 +230,6 @@ class TrialRunner:
         self._transition: StartTransition | None | object = _NOT_PLANNED
         #: The robot's own start report (its checks: temperatures, battery, fall manager).
         self.start_report: list[str] = []
-        self.checklist_context = checklist_context
-        self.min_battery_percent = min_battery_percent
         #: The pre-trial checklist, made by :meth:`start_up`.
         self.checklist: list[CheckItem] = []
         #: the robot's link (NAOqi), whose reads are started early and whose calls are logged
@@ -240,6 +239,7 @@ class TrialRunner:
         self.signals = StopSignals()
         #: The stand at either end of the walk, confirmed by the robot's sensors.
         self._stand = SafeStop(robot, self.controller.model, self.clock, self.log, self.signals, self.settings.settle_s, self.settings.rate_hz)
+        self._preflight = Preflight(robot, self._stand, controller, settings, self._start_event, checklist_context, min_battery_percent)
         #: The trial's phase (see nao_lab.trial.phases).
         self.phases = TrialPhases(self._phase_changed)
         #: Whether the trial's dashboard server still runs (None: no dashboard to watch).
@@ -285,13 +285,12 @@ class TrialRunner:
         self.phases.enter("preflight", self.clock.now_ns())
         self._start_event("INFO", "start: checks and wake-up")
         try:
-            report = self.robot.stand(start=True)
-            self.start_report = list(report)
-            for line in report:
-                self._start_event("INFO", f"start: {line}")
-            self._stand_on_both_feet()
-            self.checklist = self._checklist()
-            self._transition = self._plan_start()
+            self.start_report = self._preflight.robot_start()
+            self._preflight.stand_on_both_feet()
+            self.checklist = self._preflight.checklist(self._survey)
+            if self.checklist and self.dashboard is not None:
+                self.dashboard.publish(messages.checklist([(item.name, item.ok, item.detail) for item in self.checklist]))
+            self._transition = self._preflight.plan_start()
             if self.signals.requested.is_set():
                 raise RobotNotReadyError("interrupted before the trial started: nothing was commanded")
         except NaoLabError as error:
@@ -299,71 +298,13 @@ class TrialRunner:
             self.phases.enter("refused", self.clock.now_ns(), "refused", str(error))
             raise
 
-    def _stand_on_both_feet(self) -> None:
-        """The robot's posture from its own sensors: one with a sole off the floor (left
-        mid-step, say) or in no known posture goes to StandInit first; refused when even
-        that does not put both soles down."""
-        found = self._stand.check()
-        if found.standing:
-            self._start_event("INFO", f"start: standing already: {found.detail}")
-            return
-        self._start_event("WARNING", f"start: not standing on both feet ({found.detail}): going to StandInit first")
-        failure = self._stand.stand_up()  # (a robot whose stand only sets targets gets there in its settling)
-        if failure is not None:
-            raise failure
-        found = self._stand.check()
-        if not found.standing:
-            raise RobotNotReadyError(
-                f"the robot does not stand on both feet even after StandInit ({found.detail}): "
-                "set it on its feet (ALRobotPosture.goToPosture('StandInit', 0.5)) and start again"
-            )
-        self._start_event("INFO", f"start: now standing: {found.detail}")
-
-    def _checklist(self) -> list[CheckItem]:
-        """The pre-trial checklist (see :mod:`nao_lab.trial.checklist`), logged and shown."""
-        info = self.robot.info()
-        if self.checklist_context is None:
-            return []
+    def _survey(self) -> TagSurvey:
+        """The tags the camera sees now (of the world as it is, for a camera that renders it)."""
         state = None
         if self.vision.renders_world:
             world = self.ground_truth.provider()
             state = world.world_state() if world is not None else None
-        survey = self.vision.survey(state)
-        items = [
-            calibration_item(self.checklist_context),
-            *visibility_items(self.checklist_context, survey.tag_ids),
-            *robot_items(info, self.min_battery_percent),
-        ]
-        for item in items:
-            self._start_event("INFO" if item.ok else "WARNING", f"checklist: {format_item(item)}")
-        if self.dashboard is not None:
-            self.dashboard.publish(messages.checklist([(item.name, item.ok, item.detail) for item in items]))
-        return items
-
-    def _plan_start(self) -> StartTransition | None:
-        """The move from the posture the robot stands in to the controller's start posture
-        (None: it stands there already)."""
-        measured = self.robot.read()
-        target = self.controller.initial_joints_rad
-        if np.max(np.abs(target - measured.positions_rad)) < math.radians(1.0):
-            self._start_event("INFO", "start: the robot stands in the start posture already")
-            return None
-        try:
-            transition = plan_start_transition(
-                self.controller.model, measured.positions_rad, target, self.controller.stance, self.settings.transition_speed_fraction, self.settings.rate_hz
-            )
-        except NaoLabError as error:
-            raise RobotNotReadyError(
-                f"cannot plan the move from the robot's posture into the start posture ({error}); bring the robot to "
-                "StandInit (ALRobotPosture.goToPosture('StandInit', 0.5)) and start again"
-            ) from None
-        phases = ", ".join(f"{name} {end - begin:.1f} s" for name, begin, end in transition.phases)
-        self._start_event(
-            "INFO",
-            f"start: planned the move into the start posture, {transition.duration_s:.1f} s ({phases}), joints "
-            f"at most {100 * self.settings.transition_speed_fraction:.0f} % of their speed limits",
-        )
-        return transition
+        return self.vision.survey(state)
 
     def _move_to_start(self) -> Abort | None:
         """The planned move into the start posture, at the control rate, every message
@@ -371,7 +312,7 @@ class TrialRunner:
         :func:`nao_lab.control.start_transition.plan_start_transition`). An Abort when the
         robot falls or the user stops it on the way."""
         if self._transition is _NOT_PLANNED:
-            self._transition = self._plan_start()
+            self._transition = self._preflight.plan_start()
         transition, self._transition = self._transition, None
         if transition is None:
             return None

@@ -361,14 +361,14 @@ def test_a_run_without_flags_takes_its_duration_from_the_config_and_writes_a_sum
 def test_a_start_interrupted_in_the_checklist_names_the_log_it_wrote(tmp_path, capsys, monkeypatch):
     from nao_lab.trial.runner import TrialRunner
 
-    checklist = TrialRunner._checklist
+    survey = TrialRunner._survey
 
     def interrupted_in_the_checklist(self):
-        found = checklist(self)
-        self.signals.requested.set()  # Ctrl-C while the checklist was read
+        found = survey(self)
+        self.signals.requested.set()  # Ctrl-C while the checklist looked at the tags
         return found
 
-    monkeypatch.setattr(TrialRunner, "_checklist", interrupted_in_the_checklist)
+    monkeypatch.setattr(TrialRunner, "_survey", interrupted_in_the_checklist)
     assert main(["run-trial", "--fast", "--duration", "2", "--no-dashboard", "--output", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     logs = list(tmp_path.glob("*.mcap"))
