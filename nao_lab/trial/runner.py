@@ -53,7 +53,7 @@ from nao_lab.robot.robot import JointState, Robot, RobotLink
 from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.checklist import CheckItem, ChecklistContext
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
-from nao_lab.trial.metrics import Foothold, trial_metrics
+from nao_lab.trial.metrics import trial_metrics
 from nao_lab.trial.outcome import (
     LANDING_REFUSED_EVENT,
     START_EVENT_NAME,
@@ -69,10 +69,11 @@ from nao_lab.trial.safe_stop import SafeStop
 from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog, UnmovedLandingWatch
 from nao_lab.trial.stop_signals import StopSignals
 from nao_lab.trial.tick_log import TickLog
+from nao_lab.trial.tracking_record import TrackingRecord
 from nao_lab.trial.vision_health import VisionHealth
 from nao_lab.vision.camera_check import CameraDrift, CameraMovedWatch
 from nao_lab.vision.pipeline import TagSurvey, VisionBatch, VisionPipeline
-from nao_lab.world import GroundTruth, WorldState, WorldStateProvider
+from nao_lab.world import GroundTruth, WorldStateProvider
 
 LOGGER = logging.getLogger(__name__)
 
@@ -107,18 +108,6 @@ def _pin_to_first_core() -> set[int] | None:
     except (AttributeError, OSError):
         pass
     return None
-
-
-class _Series:
-    """Per-tick values for the metrics, grown in place."""
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.x_base: list[float] = []
-        self.y_base: list[float] = []
-        self.x_desired: list[float] = []
-        self.y_desired: list[float] = []
-        self.estimate_error: list[float] = []
 
 
 class _CaptureSchedule:
@@ -212,9 +201,7 @@ class TrialRunner:
         self._marker_corners_px = list(marker_corners_px)
         self._joint_names = robot.joint_names
         self._last_frame_ns: int | None = None
-        self._series = _Series()
-        self._true_footholds: list[Foothold] = []
-        self._truth_stance: str | None = None
+        self._record = TrackingRecord(settings.nominal_foot_y_m)
         self._frame_latency_ms: list[float] = []
         self._lateness_ms: list[float] = []
         self._lost_ticks = 0
@@ -630,7 +617,7 @@ class TrialRunner:
             for stamp_ns, jpeg in batch.images:
                 self.log.record_image(stamp_ns, jpeg)
         truth = self.world.world_state() if self.world is not None else None
-        self._collect(t_s, estimate, output, truth)
+        self._record.add(t_s, estimate, output, truth)
         self._check_vision_health(sent_ns, tick + 1)
         if self.recorder is not None:
             self.log.tick(
@@ -769,29 +756,6 @@ class TrialRunner:
         )
         return abort if why is None else Abort("vision_starved", why, abort.stamp_ns)
 
-    def _collect(self, t_s: float, estimate: BaseEstimate, output: ControlOutput, truth: WorldState | None) -> None:
-        series = self._series
-        series.t.append(t_s)
-        series.x_desired.append(float(output.h_desired[0]))
-        series.y_desired.append(float(output.h_desired[1]))
-        estimated = estimate.position_base_in_world
-        if truth is not None:
-            true_xy = truth.transform_torso_to_world[:2, 3]
-            series.x_base.append(float(true_xy[0]))
-            series.y_base.append(float(true_xy[1]))
-            series.estimate_error.append(float(np.hypot(*(estimated[:2] - true_xy))))
-            if truth.stance != self._truth_stance:
-                if self._truth_stance is not None:
-                    x, y, yaw = planar_pose(truth.transform_sole_to_world(truth.stance))
-                    self._true_footholds.append(Foothold(t_s, truth.stance, x, y, yaw, self.settings.nominal_foot_y_m[truth.stance]))
-                self._truth_stance = truth.stance
-        else:
-            series.x_base.append(float(estimated[0]))
-            series.y_base.append(float(estimated[1]))
-            if output.switched:
-                x, y, yaw = planar_pose(output.transform_stance_sole_to_world)
-                self._true_footholds.append(Foothold(t_s, output.stance, x, y, yaw, self.settings.nominal_foot_y_m[output.stance]))
-
     def _robot_abort(self) -> Abort | None:
         """The robot's own events: a fall or a lost link abort; the others are logged."""
         for event in self.robot.events():
@@ -831,17 +795,17 @@ class TrialRunner:
 
     # ------------------------------------------------------------------ end
     def _result(self, abort: Abort | None, ticks: int, overruns: int, camera_ended: bool, realtime_factor: float | None) -> TrialResult:
-        series = self._series
-        ground_truth = bool(series.estimate_error) or (not series.t and self.world is not None)
+        record = self._record
+        ground_truth = bool(record.estimate_error_m) or (not record.t_s and self.world is not None)
         metrics = trial_metrics(
-            np.array(series.t),
-            np.array(series.x_base),
-            np.array(series.x_desired),
-            np.array(series.y_base),
-            np.array(series.y_desired),
-            self._true_footholds,
+            np.array(record.t_s),
+            np.array(record.x_base_m),
+            np.array(record.x_desired_m),
+            np.array(record.y_base_m),
+            np.array(record.y_desired_m),
+            record.footholds,
             planned_duration_s=self.settings.duration_s,
-            estimate_error_m=np.array(series.estimate_error) if series.estimate_error else None,
+            estimate_error_m=np.array(record.estimate_error_m) if record.estimate_error_m else None,
             ground_truth=ground_truth,
             ticks=ticks,
             overruns=overruns,
@@ -890,11 +854,11 @@ class TrialRunner:
             overruns,
             np.array(self._lateness_ms),
             np.array(self._frame_latency_ms),
-            np.array(series.t),
-            np.array(series.x_base),
-            np.array(series.y_base),
-            np.array(series.x_desired),
-            list(self._true_footholds),
+            np.array(record.t_s),
+            np.array(record.x_base_m),
+            np.array(record.y_base_m),
+            np.array(record.x_desired_m),
+            list(record.footholds),
             ground_truth,
             camera_ended,
             self._stop,
