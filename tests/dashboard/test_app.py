@@ -240,6 +240,7 @@ def _frames_within(ws, seconds: float) -> list[dict]:
     return frames
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_the_page_socket_pushes_the_newest_frames_at_the_rate_its_camera_mode_asks_for(client, live):
     stop = threading.Event()
 

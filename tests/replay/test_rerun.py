@@ -71,6 +71,7 @@ def test_a_rerun_of_a_trial_run_with_another_code_exits_1_naming_the_tick(closed
     assert "first divergence       tick 0" in stdout
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_a_live_trial_reruns_exactly_too(tmp_path, cli):
     """Real time: the frames come from the vision process, whenever they are ready; each
     tick's frames are logged with the tick that used them."""

@@ -33,6 +33,7 @@ def test_replay_of_a_full_order_log_gives_the_simulations_own_metrics(tmp_path):
     assert sum(e.endswith("foot down") for e in events) == simulated["steps"]
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_compare_draws_the_full_order_walk_beside_the_mock_and_the_physics_nao(tmp_path):
     pytest.importorskip("mujoco")
     code, summary = _json("simulate", "--model", "full-order", "--duration", "1.2", "--compare", "--json", "--no-log", "--plot", str(tmp_path / "fig2.png"))

@@ -129,6 +129,7 @@ def test_in_simulated_time_checks_run_aside_and_land_at_a_fixed_frame_whatever_t
     assert drifts[0] == drifts[1] and drifts[0]["warnings"] == 1
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_a_smaller_drift_warns_once_and_the_trial_completes(tmp_path):
     result, path, parts, knocked_ns = _run(tmp_path, 5.0, knock_m=0.003)
     assert result.abort is None and result.stop.standing
@@ -143,6 +144,7 @@ def test_a_smaller_drift_warns_once_and_the_trial_completes(tmp_path):
     assert said and "2.3 px (3.0 mm)" in said[-1][-1] and not any(parts.degraded[:50])
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_with_recalibrate_live_a_knocked_camera_is_re_solved_and_the_trial_goes_on(tmp_path):
     result, path, parts, knocked_ns = _run(tmp_path, 5.0, knock_m=0.005, config="vision: {recalibrate_live: true}\n")
     assert result.abort is None and result.stop.standing

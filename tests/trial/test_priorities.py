@@ -46,6 +46,7 @@ def test_probing_what_is_allowed_changes_nothing_here():
     assert off.for_role("helper") == "nice +10" and off.for_role("writer") == "nice +5"
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_a_live_trial_runs_its_loop_and_vision_first_and_its_helpers_after_any_program(tmp_path):
     seen: dict[str, object] = {}
     loaded = load_config()

@@ -104,6 +104,7 @@ def test_stamps_are_real_utc_and_joint_names_are_naoqi(default_trial):
         assert values[index["LHipYawPitch"]] == values[index["RHipYawPitch"]]
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_open_loop_drifts(tmp_path):
     parts = build_trial(load_config(), duration_s=8.0, realtime=False, open_loop=True)
     result, _ = _run(parts, tmp_path)
@@ -167,6 +168,7 @@ def test_tag_occluded_five_seconds_aborts_with_a_safe_stop(tmp_path):
     assert_stands(parts.robot.world_state())
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_camera_that_stops_delivering_aborts(tmp_path):
     parts = build_trial(load_config(), duration_s=8.0, realtime=False)
     parts.runner.vision = _StalledVision(parts.vision, after_frames=60)
@@ -264,6 +266,7 @@ def _run_from_the_start(parts, tmp_path):
     return result, path
 
 
+@pytest.mark.slow  # a trial of several seconds
 def test_a_trial_that_ends_while_a_landed_foot_settles_stops_on_both_feet(tmp_path, capsys):
     # run-trial --fast --duration 4 ends the default walk just after a touchdown, its sole
     # still rolling flat: a stand planned on that tilt lifted the other foot 1.6 mm as the sole
