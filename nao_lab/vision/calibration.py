@@ -36,7 +36,8 @@ import numpy as np
 import yaml
 
 from nao_lab.errors import CalibrationError, ConfigError
-from nao_lab.vision.camera_model import invert_transform, rays_to_plane
+from nao_lab.math.rotations import rigid_inverse
+from nao_lab.vision.camera_model import rays_to_plane
 from nao_lab.vision.detector import TagDetection
 from nao_lab.vision.intrinsics import UNDISTORT_CRITERIA, CameraIntrinsics
 from nao_lab.vision.layout import MIN_FIT_MARKERS, MIN_SPREAD_RATIO, MarkerLayout, default_layout, layout_from_dict, spread_ratio
@@ -116,7 +117,7 @@ class FloorCalibration:
         """4x4 camera pose in the world, or None (computed once: every foot's pose uses it; read-only)."""
         if self.transform_world_to_camera is None:
             return None
-        transform = invert_transform(self.transform_world_to_camera)
+        transform = rigid_inverse(self.transform_world_to_camera)
         transform.flags.writeable = False
         return transform
 
@@ -564,7 +565,7 @@ def calibrate_floor(
         rotation, _ = cv2.Rodrigues(rvec)
         pose = np.eye(4)
         pose[:3, :3], pose[:3, 3] = rotation, tvec.reshape(3)
-        if pose[2, 3] <= 0 or (invert_transform(pose)[2, 3] <= 0):
+        if pose[2, 3] <= 0 or (rigid_inverse(pose)[2, 3] <= 0):
             raise CalibrationError("the solved camera pose is below the floor or behind the markers: check the layout's marker positions")
         homography = camera_matrix @ pose[:3, [0, 1, 3]]
     else:

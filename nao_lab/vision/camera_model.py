@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 
 from nao_lab.errors import ConfigError
+from nao_lab.math.rotations import rigid_inverse
 from nao_lab.vision.intrinsics import CameraIntrinsics
 from nao_lab.vision.resources import read_config_text
 from nao_lab.yaml_io import read_yaml
@@ -85,7 +86,7 @@ class PinholeCamera:
     @functools.cached_property
     def transform_world_to_camera(self) -> np.ndarray:
         """4x4 inverse of ``transform_camera_to_world`` (computed once: every projection uses it; read-only)."""
-        inverse = invert_transform(self.transform_camera_to_world)
+        inverse = rigid_inverse(self.transform_camera_to_world)
         inverse.flags.writeable = False
         return inverse
 
@@ -138,15 +139,6 @@ def rays_to_plane(normalized: np.ndarray, transform_camera_to_world: np.ndarray,
         scale = (height_m - origin[2]) / rays_world[:, 2]
     scale[~(scale > 0)] = np.nan
     return origin + rays_world * scale[:, None]
-
-
-def invert_transform(transform: np.ndarray) -> np.ndarray:
-    """Inverse of a 4x4 rigid transform."""
-    inverse = np.eye(4)
-    rotation = transform[:3, :3]
-    inverse[:3, :3] = rotation.T
-    inverse[:3, 3] = -rotation.T @ transform[:3, 3]
-    return inverse
 
 
 def camera_from_dict(data: Any, path: str | Path | None = None) -> PinholeCamera:
