@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import re
 import socket
 import subprocess
 import sys
@@ -24,6 +23,7 @@ from nao_lab.naoqi.backend import NaoqiRobot, make_naoqi_robot
 from nao_lab.naoqi.emulator_process import FakeNaoqiControl, FakeNaoqiProcess
 from nao_lab.naoqi.services import ReceivedCommand
 from nao_lab.naoqi.session import SLOW_CALL_DEADLINE_S
+from tests.conftest import naoqi_peer
 
 RATE_HZ = 50.0
 PERIOD_S = 1.0 / RATE_HZ
@@ -208,32 +208,23 @@ def test_dcm_timed_commands(emulator, control):
 
 
 def test_other_peer_with_documented_almotion_signatures():
-    process = subprocess.Popen([sys.executable, str(PEER_SCRIPT)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        line = process.stdout.readline()
-        url = re.search(r"listening on (tcp://\S+)", line).group(1)
-        with NaoqiRobot(url) as robot, PeerLogClient(url) as log:
-            info = robot.info()
-            assert (info.backend, info.body_id, info.battery_percent, info.temperatures_c) == ("naoqi", "unknown", None, {})
-            assert not info.emulated, "a NAOqi peer that does not say it is an emulator counts as a NAO"
-            robot.command(stiffness=1.0, ramp_s=0.01)
-            stream_on_time(robot, 40, log.received_commands)
-            assert robot.events() == []
-            # that peer's joints jump to their targets: the reading is the last clamped command
-            sent = robot.last_sent_targets_rad()
-            np.testing.assert_allclose(robot.read().positions_rad, sent, atol=1e-6)
-            assert sent[JOINT_NAMES.index("RHipYawPitch")] == sent[JOINT_NAMES.index("LHipYawPitch")]
-    finally:
-        process.terminate()
-        process.wait(10)
+    with naoqi_peer(PEER_SCRIPT.name) as url, NaoqiRobot(url) as robot, PeerLogClient(url) as log:
+        info = robot.info()
+        assert (info.backend, info.body_id, info.battery_percent, info.temperatures_c) == ("naoqi", "unknown", None, {})
+        assert not info.emulated, "a NAOqi peer that does not say it is an emulator counts as a NAO"
+        robot.command(stiffness=1.0, ramp_s=0.01)
+        stream_on_time(robot, 40, log.received_commands)
+        assert robot.events() == []
+        # that peer's joints jump to their targets: the reading is the last clamped command
+        sent = robot.last_sent_targets_rad()
+        np.testing.assert_allclose(robot.read().positions_rad, sent, atol=1e-6)
+        assert sent[JOINT_NAMES.index("RHipYawPitch")] == sent[JOINT_NAMES.index("LHipYawPitch")]
 
 
 @pytest.mark.slow
 def test_the_rendered_camera_against_a_peer_without_a_physics_world_is_refused_in_one_line(tmp_path):
     # a NAOqi peer that is not the emulator publishes no world: nothing to render, and nothing moved
-    process = subprocess.Popen([sys.executable, str(PEER_SCRIPT)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        url = re.search(r"listening on (tcp://\S+)", process.stdout.readline()).group(1)
+    with naoqi_peer(PEER_SCRIPT.name) as url:
         argv = [
             "run-trial",
             "--robot",
@@ -256,9 +247,6 @@ def test_the_rendered_camera_against_a_peer_without_a_physics_world_is_refused_i
         assert "--camera mujoco draws a MuJoCo world, and this robot publishes none" in error and "fake-naoqi --world mujoco" in error
         with PeerLogClient(url) as log:
             assert log.received_commands() == [], "the robot was moved before the refusal"
-    finally:
-        process.terminate()
-        process.wait(10)
 
 
 class PeerLogClient:

@@ -31,7 +31,7 @@ from nao_lab.vision.intrinsics import CameraIntrinsics, save_intrinsics
 from nao_lab.vision.layout import FloorMarker, MarkerLayout
 from nao_lab.vision.synthetic_camera import SyntheticCamera
 from nao_lab.world import WorldState
-from tests.conftest import stop_events
+from tests.conftest import naoqi_peer, start_naoqi_peer, stop_events
 
 FPS = 30.0
 RECORDING_S = 4.0
@@ -198,33 +198,13 @@ def test_a_recording_plays_as_fast_as_the_loop_consumes_it_in_simulated_time(lab
 def test_on_a_robot_without_ground_truth_the_summary_marks_the_estimate(lab):
     """A NAOqi peer that is not our emulator publishes no world: every figure is of p_b."""
     pytest.importorskip("qi")
-    import re
     import subprocess
     import sys
 
-    script = Path(__file__).resolve().parents[1] / "naoqi" / "minimal_almotion_peer.py"
-    peer = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        url = re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)
-        argv = [
-            "run-trial",
-            "--robot",
-            "naoqi",
-            "--naoqi-url",
-            url,
-            "--camera",
-            str(lab["video"]),
-            "--config",
-            str(lab["config"]),
-            "--duration",
-            "2",
-            "--output",
-            str(lab["folder"] / "peer"),
-        ]
+    with naoqi_peer("minimal_almotion_peer.py") as url:
+        argv = ["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--camera", str(lab["video"]), "--config", str(lab["config"]), "--duration", "2"]
+        argv += ["--output", str(lab["folder"] / "peer")]
         table = subprocess.run([sys.executable, "-m", "nao_lab.cli", *argv], capture_output=True, text=True, timeout=120)
-    finally:
-        peer.terminate()
-        peer.wait(10)
     assert table.returncode == 0, table.stderr
     marked = [line for line in table.stdout.splitlines() if "(estimate)" in line]
     assert {line.split("(estimate)")[0].strip() for line in marked} >= {"rms x error", "max |x error|", "final x error", "rms y error"}
@@ -233,13 +213,7 @@ def test_on_a_robot_without_ground_truth_the_summary_marks_the_estimate(lab):
 
 def _documented_peer(*args: str):
     """Start tests/naoqi/documented_peer.py; (process, url)."""
-    import re
-    import subprocess
-    import sys
-
-    script = Path(__file__).resolve().parents[1] / "naoqi" / "documented_peer.py"
-    peer = subprocess.Popen([sys.executable, str(script), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    return peer, re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)
+    return start_naoqi_peer("documented_peer.py", *args)
 
 
 def test_a_peer_written_from_naoqis_documentation_that_tips_over_aborts_with_fell_and_a_complete_log(lab):

@@ -134,17 +134,10 @@ def test_a_bad_naoqi_url_is_refused(tmp_path, capsys):
 
 def test_synthetic_camera_on_a_robot_without_a_world_is_refused(tmp_path, capsys):
     # the minimal ALMotion peer is NAOqi without the emulator's world service, like a real NAO
-    import re
-    from pathlib import Path
+    from tests.conftest import naoqi_peer
 
-    script = Path(__file__).resolve().parents[1] / "naoqi" / "minimal_almotion_peer.py"
-    peer = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        url = re.search(r"listening on (tcp://\S+)", peer.stdout.readline()).group(1)
+    with naoqi_peer("minimal_almotion_peer.py") as url:
         code = main(["run-trial", "--robot", "naoqi", "--naoqi-url", url, "--output", str(tmp_path), "--duration", "2"])
-    finally:
-        peer.terminate()
-        peer.wait(10)
     err = capsys.readouterr().err
     assert code == 2 and "--camera synthetic" in err and "Traceback" not in err
     assert not list(tmp_path.glob("*.mcap"))
