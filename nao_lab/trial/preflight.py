@@ -94,13 +94,12 @@ class Preflight:
 
     def checklist(self, survey: Callable[[], TagSurvey]) -> list[CheckItem]:
         """The pre-trial checklist, logged ([] without a context); ``survey`` looks at the tags."""
-        info = self.robot.info()
         if self.checklist_context is None:
-            return []
+            return []  # (and no robot info asked for: over a link it is several calls)
         items = [
             calibration_item(self.checklist_context),
             *visibility_items(self.checklist_context, survey().tag_ids),
-            *robot_items(info, self.min_battery_percent),
+            *robot_items(self.robot.info(), self.min_battery_percent),
         ]
         for item in items:
             self.event("INFO" if item.ok else "WARNING", f"checklist: {format_item(item)}")
