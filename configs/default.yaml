@@ -54,7 +54,7 @@ trial:                         # nao-lab run-trial
   frame_check_s: 5.0           # the window over which the share of frames processed is judged [s]
   image_log_rate_hz: 5         # camera frames logged per second (0: none); JPEGs are stored as encoded
   live_view_fps: 10            # camera frames per second for the dashboard (a logged frame serves both)
-  jpeg_quality: 80
+  jpeg_quality: 55             # logged and live-view JPEGs (IJG scale): 118 KB a 1080p frame; the tags decode from it as from the raw frame
   tag_hold_s: 0.2              # a lost stance tag is held and extrapolated this long, then θ_d takes over
   landing_offset_steps: 16     # a landing's pose until seen: kinematics plus the side's mean offset over 16 landings
   landing_settle_s: 0.02       # frames this soon after a judged landing show the foot still in the air

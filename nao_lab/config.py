@@ -27,6 +27,7 @@ from nao_lab.model.joints import JOINT_NAMES
 from nao_lab.model.mjcf import MjcfOptions, ServoSettings
 from nao_lab.model.params import AMBIENT_TEMPERATURE_C
 from nao_lab.robot.mock_disturbances import MockDisturbances
+from nao_lab.vision.pipeline import LOG_JPEG_QUALITY
 from nao_lab.vision.synthetic_camera import SyntheticEffects
 from nao_lab.vision.webcam_effects import (
     MAX_SUBFRAME_SAMPLES,
@@ -167,7 +168,7 @@ class TrialSection(_Strict):
     image_log_rate_hz: float = Field(5.0, ge=0.0)
     # the dashboard's live camera: its own rate, above the log's (a logged frame serves both)
     live_view_fps: float = Field(10.0, ge=0.0, le=30.0)
-    jpeg_quality: int = Field(80, ge=10, le=100)
+    jpeg_quality: int = Field(LOG_JPEG_QUALITY, ge=10, le=100)
     tag_hold_s: float = Field(0.2, ge=0.0)
     # a landing foot's pose until the camera sees it: the kinematics plus the side's mean
     # offset (first sighting less kinematics) over this many landings (0: the kinematics alone)

@@ -20,8 +20,10 @@ The writer process is :mod:`nao_lab.log.writer` (crash safety: a chunk is flushe
 is measured by :mod:`nao_lab.log.bench`.
 
 Images: ``record_image_jpeg`` stores the camera's JPEG bytes as they are (the data of a
-protobuf foxglove.CompressedImage); nothing is decoded or re-encoded. By default chunks are not
-compressed either: zstd gains nothing on JPEG data and images dominate a trial's bytes.
+protobuf foxglove.CompressedImage); nothing is decoded or re-encoded. Chunks are zstd-compressed
+by default: the 50 Hz JSON shrinks to about 0.42 of its size, JPEG data stays as it is (zstd
+costs about 0.2 ms a 1080p frame, in the writer process), and a chunk a crash cuts is still
+read up to its last whole zstd block (:mod:`nao_lab.log.recover`).
 """
 
 from __future__ import annotations
@@ -186,8 +188,7 @@ class Recorder:
         flush_interval_s: Longest time between chunk flushes [s]; bounds the loss on a crash.
         flush_message_count: Messages after which a chunk is flushed regardless of time.
         chunk_size_bytes: Chunk size that closes a chunk early [bytes].
-        compression: Chunk compression, "none" (default) or "zstd". zstd shrinks JSON to about
-            0.42 of its size but would compress images again; use it for image-free logs.
+        compression: Chunk compression, "zstd" (default) or "none".
         queue_max_messages: Messages the queue holds before record() starts dropping.
         start_timeout_s: How long to wait for the writer process to start [s].
         close_timeout_s: How long close() waits for the writer to finish the file [s].
@@ -207,7 +208,7 @@ class Recorder:
         flush_interval_s: float = 0.5,
         flush_message_count: int = 500,
         chunk_size_bytes: int = 4 * 1024 * 1024,
-        compression: str = "none",
+        compression: str = "zstd",
         queue_max_messages: int = 4000,
         start_timeout_s: float = 60.0,
         close_timeout_s: float = 60.0,

@@ -56,6 +56,15 @@ from nao_lab.vision.video_recorder import VideoRecorder
 #: laptop ~3 % of a core less than 960 px at 10 frames a second (decoding and compositing
 #: scale with the pixels), and the encoder beside the trial less too.
 LIVE_VIEW_WIDTH_PX = 640
+
+#: Quality of the frames the vision encodes for the log and the live view (IJG scale). A
+#: synthetic 1080p frame of the default trial is 118 KB at 55 against 199 KB at 80, and the
+#: tags found in the decoded frame are those of the frame itself nearly as closely at either
+#: (tools/bench_log_quality.py, the default trial's 151 logged frames, 1510 tags): none lost,
+#: corners within 0.14 / 0.25 / 0.36 px (mean / p95 / max) of the raw frame's at 55 and
+#: 0.09 / 0.24 / 0.35 px at 80, decision margins 0.3 lower. At 5 Hz that is 0.59 MB per second
+#: of trial in place of 0.99 (``trial.jpeg_quality`` sets it).
+LOG_JPEG_QUALITY = 55
 #: Logged frames that may wait for the encoder before the oldest is dropped (and counted);
 #: the live view keeps only its newest (a starved encoder lowers the view's rate).
 LOG_IMAGE_BACKLOG = 8
@@ -303,7 +312,7 @@ class InlineVision(VisionPipeline):
         self,
         camera: Camera,
         tracker: FootTracker,
-        jpeg_quality: int = 80,
+        jpeg_quality: int = LOG_JPEG_QUALITY,
         image_log_rate_hz: float = 0.0,
         fps: float = 30.0,
         preview_rate_hz: float = 0.0,
@@ -478,7 +487,7 @@ class VisionSpec:
     method: str = "plane"
     seed: int = 0
     fps: float = 30.0
-    jpeg_quality: int = 80
+    jpeg_quality: int = LOG_JPEG_QUALITY
     image_log_rate_hz: float = 0.0
     layout: Any = None
     clock: Clock | None = None

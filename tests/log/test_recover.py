@@ -1,8 +1,10 @@
-"""Recovering trial logs cut short: a real simulated trial's log cut at many offsets, an
-image-free zstd log cut inside a chunk, a zero-filled tail, a complete log, and bad inputs.
+"""Recovering trial logs cut short: a real simulated trial's log cut at many offsets (its
+records rewritten with uncompressed chunks, and as the trial wrote it, zstd), an image-free zstd
+log cut inside a chunk, a zero-filled tail, a complete log, and bad inputs.
 
 What recovery must keep is computed independently of it: the complete file's messages whose
-records end before the cut, found by walking the complete file's chunks from its chunk indexes.
+records end before the cut, found by walking the complete file's chunks from its chunk indexes
+(uncompressed), or the messages of the chunks before the cut and a prefix of the cut one's (zstd).
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import CompressionType, Writer
 
 from nao_lab.cli import main
 from nao_lab.log import schemas
@@ -26,10 +30,46 @@ from nao_lab.log.recover import RECOVER_METADATA_NAME, recover_log
 MESSAGE_OPCODE = 0x05
 
 
+def _uncompressed_copy(source: Path, destination: Path) -> Path:
+    """``source``'s records in their order and chunks, with mcap's own reader and writer, the
+    chunks uncompressed: where each message ends in the file is then known."""
+    with open(source, "rb") as stream, open(destination, "wb") as output:
+        writer = Writer(output, chunk_size=1 << 30, compression=CompressionType.NONE)
+        writer.start(profile="", library="nao_lab")
+        schemas_, channels = {}, {}
+
+        def add(record) -> None:
+            if isinstance(record, Schema):
+                schemas_[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+            elif isinstance(record, Channel):
+                channels[record.id] = writer.register_channel(record.topic, record.message_encoding, schemas_[record.schema_id], record.metadata)
+            elif isinstance(record, Message):
+                writer.add_message(channels[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence)
+
+        for record in StreamReader(stream, emit_chunks=True).records:
+            if isinstance(record, DataEnd):
+                break  # the summary the writer writes again
+            if isinstance(record, Chunk):
+                for inner in breakup_chunk(record, validate_crc=True):
+                    add(inner)
+                writer.flush()  # the chunk ends where the trial's did
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, record.metadata)
+            elif isinstance(record, Attachment):
+                writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type, record.data)
+            else:
+                add(record)
+        writer.finish()
+    return destination
+
+
 @pytest.fixture(scope="module")
-def trial_log(trial_log_path: Path) -> Path:
-    """The shared 2 s trial's log (read only: the tests cut and damage copies of it)."""
-    return trial_log_path
+def trial_log(trial_log_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shared 2 s trial's log with its chunks uncompressed (read only: the tests cut and
+    damage copies of it)."""
+    with open(trial_log_path, "rb") as stream:
+        assert {index.compression for index in make_reader(stream).get_summary().chunk_indexes} == {"zstd"}  # as a trial writes it
+    return _uncompressed_copy(trial_log_path, tmp_path_factory.mktemp("uncompressed") / "trial.mcap")
 
 
 def _messages_with_end_offsets(path: Path) -> list[tuple[int, str, int, int, int, bytes]]:
@@ -214,6 +254,53 @@ def test_a_cut_zstd_chunk_keeps_its_decodable_blocks(tmp_path: Path) -> None:
     assert recovered == complete[: len(recovered)]
     with open(fixed, "rb") as stream:
         assert {index.compression for index in make_reader(stream).get_summary().chunk_indexes} == {"zstd"}
+
+
+def _chunk_messages(path: Path) -> list[tuple[int, int, list[tuple[str, int, int, int, bytes]]]]:
+    """(start, end offset, messages) of each chunk of ``path``, in file order, by mcap's reader."""
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+        topics = {channel.id: channel.topic for channel in summary.channels.values()}
+        rows = []
+        for index in sorted(summary.chunk_indexes, key=lambda index: index.chunk_start_offset):
+            stream.seek(index.chunk_start_offset)
+            chunk = next(record for record in StreamReader(stream, skip_magic=True, emit_chunks=True).records if isinstance(record, Chunk))
+            messages = [(topics[m.channel_id], m.log_time, m.publish_time, m.sequence, bytes(m.data)) for m in breakup_chunk(chunk) if isinstance(m, Message)]
+            rows.append((index.chunk_start_offset, index.chunk_start_offset + index.chunk_length, messages))
+            stream.seek(0)
+    return rows
+
+
+#: A zstd block holds at most 128 KiB: a cut this far into a chunk (its header aside) leaves at
+#: least one whole block.
+ZSTD_BLOCKS_BYTES = 2 * 128 * 1024 + 1024
+
+
+def test_a_trial_log_as_written_zstd_keeps_its_whole_chunks_and_a_prefix_of_the_cut_one(trial_log_path: Path, tmp_path: Path) -> None:
+    chunks = _chunk_messages(trial_log_path)
+    assert len(chunks) >= 3
+    largest = max(chunks, key=lambda chunk: chunk[1] - chunk[0])
+    assert largest[1] - largest[0] > ZSTD_BLOCKS_BYTES
+    data = trial_log_path.read_bytes()
+    for where, offset in {
+        "in the middle of the largest chunk": (largest[0] + largest[1]) // 2,
+        "past two zstd blocks of the largest chunk": largest[0] + ZSTD_BLOCKS_BYTES,
+        "in the first chunk": (chunks[0][0] + chunks[0][1]) // 2,
+        "in the last chunk": chunks[-1][0] + (chunks[-1][1] - chunks[-1][0]) * 3 // 4,
+        "between chunks": chunks[1][0],
+    }.items():
+        cut = tmp_path / f"cut_{offset}.mcap"
+        cut.write_bytes(data[:offset])
+        report = recover_log(cut, tmp_path / f"fixed_{offset}.mcap")
+        whole = [message for start, end, messages in chunks if end <= offset for message in messages]
+        recovered = _recovered(report.destination)
+        assert recovered[: len(whole)] == whole, where
+        cut_chunk = next((messages for start, end, messages in chunks if start < offset < end), [])
+        salvaged = recovered[len(whole) :]
+        assert salvaged == cut_chunk[: len(salvaged)], where  # what the cut chunk gives is its beginning
+        assert report.message_count == len(recovered) and report.truncated
+        if where == "past two zstd blocks of the largest chunk":
+            assert report.cut.compression == "zstd" and report.cut.messages_salvaged == len(salvaged) > 0, where
 
 
 def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:

@@ -219,9 +219,10 @@ def test_quick_bench_json_as_a_command():
     assert stats["keeps_up_reasons"] and all(isinstance(reason, str) for reason in stats["keeps_up_reasons"])
     assert stats["verdict"].startswith("this machine keeps up" if stats["keeps_up"] else "this machine does NOT keep up")
     assert stats["vision_full_frame_ms"] > 0 and stats["vision_tracked_ms"] > 0 and stats["ik_p99_ms"] > 0
-    # log format 3 at 5 Hz of 1080p JPEG (about 0.2 MB each) and 50 Hz state: the images' 1 MB/s
-    # and no base64 (format 2 logged about 1.7 MB/s)
-    assert 0.9e6 < stats["log_bytes_per_s"] < 1.5e6
+    # log format 3 at 5 Hz of 1080p JPEG (about 0.12 MB each at quality 55) and 50 Hz state in
+    # zstd chunks: the issue's 0.8 MB/s at most (format 2 logged about 1.7 MB/s); the images'
+    # 0.55 MB/s at least
+    assert 0.5e6 < stats["log_bytes_per_s"] <= 0.8e6
 
 
 @pytest.mark.parametrize("argv", [["--trial-duration", "-1"], ["--trial-duration", "abc"], ["--trial-duration", "0"], ["--quick", "--trial-duration", "nan"]])
