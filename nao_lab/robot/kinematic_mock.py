@@ -35,6 +35,12 @@ The mock reads its body sensors with its joints: the torso's roll and pitch in t
 inertial unit's AngleX, AngleY) and the weight on each foot (the FSR totals).
 :meth:`KinematicMockRobot.tip_over` makes it topple, for tests of what watches for falls.
 
+This module is the Robot seam (connect, read, command, stand, info, events), the servos and
+the stiffness; each of the other concepts has its own module: the support (stance, landings,
+both feet held, slip) :mod:`nao_lab.robot.mock_support`, the body sensors
+:mod:`nao_lab.robot.mock_sensors`, the fall :mod:`nao_lab.robot.topple` and the departures
+from the nominal NAO :mod:`nao_lab.robot.mock_disturbances`.
+
 The mock publishes its true world state, which the controller never reads. It imports
 nothing from the controller: the posture its ``stand()`` goes to comes from a stand planner
 injected by whoever builds it (see :mod:`nao_lab.trial.mock_robot`).
@@ -46,23 +52,20 @@ monotonic one (live rehearsal, the NAOqi emulator) alike.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
 from nao_lab.clock import Clock
-from nao_lab.errors import NaoLabError, UnknownJointError
-from nao_lab.math.rotations import planar_pose, planar_transform, rigid_inverse, rpy_from_matrix
-from nao_lab.model.joints import HIP_COUPLING, OTHER_SIDE, joint_index
+from nao_lab.errors import UnknownJointError
+from nao_lab.model.joints import HIP_COUPLING, joint_index
 from nao_lab.model.limits import TargetGuard
-from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel, se3_from_matrix
+from nao_lab.model.nao_model import SOLE_FRAMES, NaoModel
 from nao_lab.model.params import RobotParams, perturbed_params
-from nao_lab.model.pin import pin
 from nao_lab.robot.mock_disturbances import MockDisturbances
+from nao_lab.robot.mock_sensors import fsr_foot_weights_kg, inertial_torso_angles_rad
+from nao_lab.robot.mock_support import Landing, MockSupport
 from nao_lab.robot.robot import Capabilities, JointState, Robot, RobotEvent, RobotInfo
-from nao_lab.robot.topple import Topple
 from nao_lab.world import WorldState
 
 #: A stand posture of a given body: (stance side, 4x4 stance sole pose in the world, true
@@ -71,28 +74,6 @@ from nao_lab.world import WorldState
 StandPosture = Callable[[str, np.ndarray, np.ndarray], np.ndarray | None]
 #: Makes the stand posture function of a body from that body's model.
 StandPlanner = Callable[[NaoModel], StandPosture]
-
-
-@dataclass(frozen=True)
-class Landing:
-    """A support switch: the ``side`` sole landed and now bears the robot.
-
-    Attributes:
-        stamp_ns: When it landed [ns].
-        side: The foot that landed.
-        x_m, y_m, yaw_rad: Its true pose on the floor at touchdown (the ideal robot's:
-            after its shortfall and slip; otherwise those come during the stance).
-        shortfall: Fraction of the torso's forward motion over this foot that the foot
-            slides back during this stance [-] (0 for the ideal robot, whose shortfall is
-            in the landing pose).
-    """
-
-    stamp_ns: int
-    side: str
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    shortfall: float = 0.0
 
 
 class KinematicMockRobot(Robot):
@@ -153,17 +134,9 @@ class KinematicMockRobot(Robot):
         support_switch_share: float = 0.6,
         set_down_share: float = 0.25,
     ):
-        if not 0.5 <= support_switch_share < 1.0:
-            raise NaoLabError(f"support_switch_share must be in [0.5, 1), got {support_switch_share}")
-        if not 0.0 <= set_down_share < 0.5:
-            raise NaoLabError(f"set_down_share must be in [0, 0.5), got {set_down_share}")
         self.clock = clock
         self.disturbances = d = disturbances or MockDisturbances()
         self.substep_s = substep_s
-        self.contact_height_m = contact_height_m
-        self.lift_height_m = lift_height_m
-        self.support_switch_share = support_switch_share
-        self.set_down_share = set_down_share
         self._rng = np.random.default_rng(d.seed)
         left, right = self._coupling = tuple(joint_index(n) for n in HIP_COUPLING)
         n_joints = len(initial_joints_rad)
@@ -182,39 +155,28 @@ class KinematicMockRobot(Robot):
         self._guard = TargetGuard(self.model.joint_names, self.model.lower_rad, self.model.upper_rad)
         self._targets = self._guard(np.array(initial_joints_rad, dtype=float)).positions_rad
         self._joints = self._targets - self.encoder_offsets_rad  # the servos had settled
-        self._stance = stance
-        # the stance sole's pose is where it rests flat on the floor composed with what is
-        # left of its tilt at touchdown (identity once settled)
-        self._stance_floor_pose = planar_transform(*planar_pose(transform_stance_sole_to_world))
-        self._stance_tilt = np.eye(4)
-        self._touchdown_tilt = pin.Motion.Zero()  # the tilt at touchdown, as a twist
-        self._touchdown_slip = np.zeros(3)  # x, y, yaw still to slip [m, m, rad]
-        self._touchdown_left_s = 0.0
-        self._touchdown_s = max(d.touchdown_s, substep_s)  # 0: all in the first substep
-        # toppling (tip_over): a rotation of the whole robot about an edge of the stance sole
-        self._topple = Topple()
         self._servo_step_cache: tuple[float, np.ndarray, np.ndarray] | None = None
-        # standing on both feet: the other sole's pose, held on the floor (None: it swings, or
-        # merely touches the floor while walking)
-        self._held_pose: np.ndarray | None = None
-        self._stance_shortfall = self._draw_shortfall()
-        _, transform_swing_sole_to_world = self._sole_transforms()
-        if double_support:
-            self._stance_tilt = self._lean_onto_other_sole(transform_swing_sole_to_world)
-            self._held_pose = self._sole_transforms()[1]
-        elif transform_swing_sole_to_world[2, 3] < 0.0 and not d.ideal:
-            # legs not quite as long as the table says: the robot stands on the longer one
-            self._stance = OTHER_SIDE[stance]
-            self._stance_floor_pose = planar_transform(*planar_pose(transform_swing_sole_to_world))
-        self._torso_x_over_stance_m = self._torso_x_over_stance()
+        # which sole bears the robot and where the soles rest: it draws from the same
+        # generator, after the body
+        self._support = MockSupport(
+            self.model,
+            d,
+            self._rng,
+            self._joints,
+            stance,
+            transform_stance_sole_to_world,
+            substep_s=substep_s,
+            contact_height_m=contact_height_m,
+            lift_height_m=lift_height_m,
+            double_support=double_support,
+            support_switch_share=support_switch_share,
+            set_down_share=set_down_share,
+        )
         self.mass_kg = float(self.model.mass_kg)
-        self._landed_ns: int | None = None
-        self._lifted = False
         self._time_ns = clock.now_ns()
         self._stiffness = 1.0
         self._connected = False
         self._events: list[RobotEvent] = []
-        self.landings: list[Landing] = []
         self._stand_planner = stand_planner
         self._stand_posture: StandPosture | None = None
 
@@ -281,12 +243,12 @@ class KinematicMockRobot(Robot):
             return ["stiffness on"]
         if self.tipping:
             # a toppled robot gets up first, onto its stance sole where it was
-            self._topple.reset()
+            self._support.get_up()
         if self._stand_posture is None and self._stand_planner is not None:
             self._stand_posture = self._stand_planner(self.model)
         # planned on the stance sole as it will rest: a foot still settling from its touchdown
         # rolls flat under the stand, and a posture planned on its tilt lifts the other foot
-        stand = self._stand_posture(self._stance, self._settled_stance_pose(), self._joints) if self._stand_posture else None
+        stand = self._stand_posture(self._support.stance, self._support.settled_stance_pose(), self._joints) if self._stand_posture else None
         # the servos close on the encoders: a true angle is reached by aiming at its reading
         self._targets = self._guard((self._joints if stand is None else stand) + self.encoder_offsets_rad).positions_rad
         return ["servos to the stand posture" if stand is not None else "held still (no stand posture in reach)"]
@@ -310,51 +272,47 @@ class KinematicMockRobot(Robot):
             NaoLabError: ``axis`` is neither "pitch" nor "roll".
         """
         self._advance()
-        # the toppling so far becomes part of the stance sole's pose; the new edge is its own
-        tilt = self._stance_tilt @ self._topple.transform()
-        self._topple.start(rate_rad_s, axis, self.model.sole_outline(self._stance), self._stance)  # (refuses a bad axis first)
-        self._stance_tilt = tilt
-        self._held_pose = None  # the other foot goes with the body
+        self._support.tip_over(rate_rad_s, axis)
 
     @property
     def tipping(self) -> bool:
         """Whether the robot is toppling or lies toppled (see :meth:`tip_over`)."""
-        return self._topple.active
+        return self._support.tipping
 
     # ------------------------------------------------------------------ world
-    @property
-    def _stance_pose(self) -> np.ndarray:
-        """4x4 true pose of the stance sole in the world."""
-        pose = self._stance_floor_pose @ self._stance_tilt
-        return pose if self._topple.angle_rad == 0.0 else pose @ self._topple.transform()
-
     @property
     def stance(self) -> str:
         """The foot bearing the robot (the pinned one) now."""
         self._advance()
-        return self._stance
+        return self._support.stance
 
     @property
     def stance_shortfall(self) -> float:
         """Fraction of the torso's forward motion over the stance foot that it slides back
         during this stance [-] (0 for the ideal robot)."""
-        return self._stance_shortfall
+        return self._support.stance_shortfall
+
+    @property
+    def landings(self) -> list[Landing]:
+        """Every landing so far (a support switch by a landing foot; a foot set down is none)."""
+        return self._support.landings
 
     def world_state(self) -> WorldState:
         """The true world state now."""
         self._advance()
-        if self._held_pose is not None:
-            torso, stance_sole, other_sole, _ = self._bodies()
-            left, right = (stance_sole, other_sole) if self._stance == "left" else (other_sole, stance_sole)
-            return WorldState(self._time_ns, torso, left, right, self._stance)
-        q = self.model.configuration_from_stance(self._stance, self._stance_pose, self._joints)
+        support = self._support
+        if support.on_both_feet:
+            torso, stance_sole, other_sole, _ = support.bodies(self._joints)
+            left, right = (stance_sole, other_sole) if support.stance == "left" else (other_sole, stance_sole)
+            return WorldState(self._time_ns, torso, left, right, support.stance)
+        q = self.model.configuration_from_stance(support.stance, support.stance_pose, self._joints)
         self.model.forward_kinematics(q)
         return WorldState(
             stamp_ns=self._time_ns,
             transform_torso_to_world=self.model.frame_transform("torso").copy(),
             transform_left_sole_to_world=self.model.frame_transform(SOLE_FRAMES["left"]).copy(),
             transform_right_sole_to_world=self.model.frame_transform(SOLE_FRAMES["right"]).copy(),
-            stance=self._stance,
+            stance=support.stance,
         )
 
     def torso_angles_rad(self) -> tuple[float, float]:
@@ -373,6 +331,14 @@ class KinematicMockRobot(Robot):
         self._advance()
         return self._joints.copy()
 
+    def _body_sensors(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((roll, pitch) of the torso [rad], (left, right) weight on the soles [kg]) now."""
+        torso, _, _, share = self._support.bodies(self._joints)
+        # toppling, the stance sole's edge bears the robot (the share is 0); lying on the
+        # floor, the feet bear nothing
+        borne_kg = 0.0 if self._support.topple.lying else self.mass_kg
+        return inertial_torso_angles_rad(torso), fsr_foot_weights_kg(self._support.stance, share, borne_kg)
+
     # ------------------------------------------------------------------ integration
     def _advance(self) -> None:
         now = self.clock.now_ns()
@@ -381,12 +347,8 @@ class KinematicMockRobot(Robot):
             dt_ns = min(int(self.substep_s * 1e9), now - self._time_ns)
             self._step(dt_ns * 1e-9)
             self._time_ns += dt_ns
-        if advanced and self._held_pose is not None and not self.tipping:
-            # standing on both feet, the stance is the foot bearing clearly more (which one
-            # it is moves nothing, so it is looked at once per advance, not every substep)
-            transform_stance_sole_to_torso, _ = self._sole_transforms()
-            if self._other_share(transform_stance_sole_to_torso, self._held_pose) > self.support_switch_share:
-                self._switch_stance(self._stance_pose)
+        if advanced:
+            self._support.choose_stance(self._joints)
 
     def _step(self, dt_s: float) -> None:
         if self._stiffness > 0.0:
@@ -394,39 +356,7 @@ class KinematicMockRobot(Robot):
             # each servo drives its encoder's reading, not the true angle, to the target
             error = self._targets - self.encoder_offsets_rad - self._joints
             self._joints += np.clip(gain * error, -max_step, max_step)
-        if self.tipping:
-            # toppling about the stance sole's edge, or lying: nothing lands, switches or slips
-            self._topple.advance(dt_s)
-            return
-        transform_stance_sole_to_torso, transform_swing_sole_to_world = self._sole_transforms()
-        if self._held_pose is not None:
-            self._stand_on_both(transform_swing_sole_to_world)
-            return
-        height = transform_swing_sole_to_world[2, 3]
-        if height > self.lift_height_m:
-            self._lifted = True
-        elif (self._lifted and height <= self.contact_height_m) or (height < -self.contact_height_m and not self.disturbances.ideal):
-            # a swing foot lands when it reaches the floor; legs not as long as the model says
-            # can push one through it unlifted, and then it bears the robot at once; a foot
-            # put down with the weight kept over the other is only set down
-            if self._lifted and self._other_share(transform_stance_sole_to_torso, transform_swing_sole_to_world) < self.set_down_share:
-                self._finish_touchdown()
-                self._held_pose = planar_transform(*planar_pose(transform_swing_sole_to_world))
-                self._lifted = False
-            else:
-                self._land(OTHER_SIDE[self._stance], transform_swing_sole_to_world)
-            return
-        if abs(height) <= self.contact_height_m:
-            if self._landed_ns is not None and self._touchdown_left_s == 0.0 and self._time_ns - self._landed_ns >= self._touchdown_s * 1e9:
-                # both feet on the floor past a landing's touchdown: the robot stands on both,
-                # the other sole flat on the floor where it rests
-                self._held_pose = planar_transform(*planar_pose(transform_swing_sole_to_world))
-                return
-        elif self._touchdown_left_s == 0.0 and not _is_identity(self._stance_tilt):
-            # the other foot is off the floor: the stance sole the robot leaned on rolls flat
-            self._settle_stance_tilt()
-        if not self.disturbances.ideal:
-            self._slip(dt_s, transform_stance_sole_to_torso)
+        self._support.step(dt_s, self._joints, self._time_ns)
 
     def _servo_step(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(each servo's first-order gain, each joint's largest move [rad]) over ``dt_s``:
@@ -435,202 +365,3 @@ class KinematicMockRobot(Robot):
             gain = 1.0 - np.exp(-dt_s / self.servo_time_constants_s)
             self._servo_step_cache = (dt_s, gain, self.model.velocity_limit_rad_s * dt_s)
         return self._servo_step_cache[1], self._servo_step_cache[2]
-
-    def _stand_on_both(self, transform_other_sole_to_world: np.ndarray) -> None:
-        """A substep standing on both feet: both soles held (nothing slips), until one lifts.
-
-        ``transform_other_sole_to_world`` is where the joints put the other sole, seen from
-        the stance sole; its height tells which foot lifts.
-        """
-        height = transform_other_sole_to_world[2, 3] - self._held_pose[2, 3]
-        if height > self.lift_height_m:
-            # the other foot lifts off and swings; the stance foot bears the robot
-            self._held_pose = None
-            self._lifted = True
-        elif height < -self.lift_height_m:
-            # seen from the stance foot the other sinks: the stance foot lifts off
-            self._switch_stance(None)
-            self._lifted = True
-
-    def _finish_touchdown(self) -> None:
-        """Settle what is left of the stance sole's touchdown (or lean) at once: standing on
-        both feet, the soles stay as they are."""
-        if self._touchdown_left_s == 0.0:
-            return
-        x, y, yaw = planar_pose(self._stance_floor_pose)
-        dx, dy, dyaw = self._touchdown_slip
-        self._stance_floor_pose = planar_transform(x + dx, y + dy, yaw + dyaw)
-        self._stance_tilt = np.eye(4)
-        self._touchdown_slip = np.zeros(3)
-        self._touchdown_left_s = 0.0
-
-    def _settled_stance_pose(self) -> np.ndarray:
-        """4x4 pose of the stance sole in the world once its touchdown has settled (its slip
-        done, rolled flat); the pose now when it is not settling."""
-        if self._touchdown_left_s == 0.0 or self.tipping:
-            return self._stance_pose
-        x, y, yaw = planar_pose(self._stance_floor_pose)
-        dx, dy, dyaw = self._touchdown_slip
-        return planar_transform(x + dx, y + dy, yaw + dyaw)
-
-    def _switch_stance(self, hold: np.ndarray | None) -> None:
-        """The held sole becomes the stance where it is held; the old stance sole is held at
-        ``hold``, or swings (None)."""
-        held = self._held_pose
-        self._stance = OTHER_SIDE[self._stance]
-        self._stance_floor_pose = planar_transform(*planar_pose(held))
-        self._stance_tilt = rigid_inverse(self._stance_floor_pose) @ held
-        self._touchdown_slip = np.zeros(3)
-        self._touchdown_left_s = 0.0
-        self._held_pose = None if hold is None else hold.copy()
-        self._torso_x_over_stance_m = self._torso_x_over_stance()
-
-    def _other_share(self, transform_stance_sole_to_torso: np.ndarray, transform_other_sole_to_world: np.ndarray) -> float:
-        """The share of the weight the other sole bears in double support [-]: where the
-        centre of mass projects on the floor between the two soles, 0 over the stance sole,
-        1 over the other. Call it right after :meth:`_sole_transforms`, whose kinematics
-        (the torso at the origin) it reuses."""
-        com_in_torso = pin.centerOfMass(self.model.model, self.model.data, pin.KinematicLevel.POSITION, False)
-        stance_pose = self._stance_pose
-        transform_torso_to_world = stance_pose @ rigid_inverse(transform_stance_sole_to_torso)
-        com = transform_torso_to_world[:3, :3] @ com_in_torso + transform_torso_to_world[:3, 3]
-        stance_xy, other_xy = stance_pose[:2, 3], transform_other_sole_to_world[:2, 3]
-        between = other_xy - stance_xy
-        length2 = float(between @ between)
-        if length2 < 1e-12:
-            return 0.5
-        return float(np.clip((com[:2] - stance_xy) @ between / length2, 0.0, 1.0))
-
-    def _settle_stance_tilt(self) -> None:
-        """Roll the stance sole flat over the touchdown time, as a landing foot settles."""
-        if self.disturbances.ideal:
-            self._stance_tilt = np.eye(4)
-            return
-        self._touchdown_tilt = pin.log6(se3_from_matrix(self._stance_tilt))
-        self._touchdown_slip = np.zeros(3)
-        self._touchdown_left_s = self._touchdown_s
-
-    def _lean_onto_other_sole(self, transform_other_sole_to_world: np.ndarray) -> np.ndarray:
-        """The stance sole's tilt that brings the other sole's origin onto the floor: a roll
-        about the stance sole's x axis, the body leaning toward its shorter leg."""
-        other = np.linalg.inv(self._stance_floor_pose) @ transform_other_sole_to_world
-        lateral_m, height_m = other[1, 3], other[2, 3]
-        tilt = np.eye(4)
-        if abs(lateral_m) > 1e-6:
-            tilt[:3, :3] = pin.utils.rotate("x", math.atan(-height_m / lateral_m))
-        return tilt
-
-    def _bodies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """(torso, stance sole, other sole) world poses at the true joints, and the share of
-        the weight the other sole bears [-].
-
-        Standing on both feet, the torso stands between the poses each held sole implies,
-        weighted by the weight each bears.
-        """
-        transform_stance_sole_to_torso, other_pose = self._sole_transforms()
-        stance_pose = self._stance_pose
-        torso = stance_pose @ rigid_inverse(transform_stance_sole_to_torso)
-        if self.tipping:
-            return torso, stance_pose, other_pose, 0.0
-        if self._held_pose is None:
-            on_floor = abs(other_pose[2, 3]) <= self.contact_height_m
-            share = self._other_share(transform_stance_sole_to_torso, other_pose) if on_floor else 0.0
-            return torso, stance_pose, other_pose, share
-        held = self._held_pose
-        share = self._other_share(transform_stance_sole_to_torso, held)
-        transform_other_sole_to_torso = rigid_inverse(torso) @ other_pose
-        torso_from_other = held @ rigid_inverse(transform_other_sole_to_torso)
-        between = pin.log6(se3_from_matrix(rigid_inverse(torso) @ torso_from_other))
-        return torso @ pin.exp6(between * share).homogeneous, stance_pose, held.copy(), share
-
-    def _body_sensors(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        """((roll, pitch) of the torso [rad], (left, right) weight on the soles [kg]) now."""
-        torso, _, _, share = self._bodies()
-        roll, pitch, _ = rpy_from_matrix(torso[:3, :3])
-        if self.tipping:
-            # toppling on the stance sole's edge; lying on the floor, the feet bear nothing
-            stance_kg = 0.0 if self._topple.lying else self.mass_kg
-            other_kg = 0.0
-        else:
-            stance_kg, other_kg = (1.0 - share) * self.mass_kg, share * self.mass_kg
-        left_kg, right_kg = (stance_kg, other_kg) if self._stance == "left" else (other_kg, stance_kg)
-        return (float(roll), float(pitch)), (float(left_kg), float(right_kg))
-
-    def _sole_transforms(self) -> tuple[np.ndarray, np.ndarray]:
-        """(4x4 stance sole pose in the torso frame, 4x4 swing sole pose in the world) at the
-        true joints."""
-        swing_sole = self.model.transform_sole_to_torso(OTHER_SIDE[self._stance], self._joints)
-        stance_sole = self.model.frame_transform(SOLE_FRAMES[self._stance])  # same FK pass
-        return stance_sole, self._stance_pose @ rigid_inverse(stance_sole) @ swing_sole
-
-    def _slip(self, dt_s: float, transform_stance_sole_to_torso: np.ndarray) -> None:
-        """Move the stance sole: back by its shortfall of the torso's forward motion over it,
-        and, just after touchdown, by its share of the landing slip and of settling flat."""
-        torso_x_m = _torso_x_in_sole(transform_stance_sole_to_torso)
-        # friction gives way as the torso pushes forward over the foot; moving back does not pull it
-        forward_m = max(torso_x_m - self._torso_x_over_stance_m, 0.0)
-        self._torso_x_over_stance_m = torso_x_m
-        self._stance_floor_pose = self._stance_floor_pose @ planar_transform(-self._stance_shortfall * forward_m, 0.0, 0.0)
-        if self._touchdown_left_s > 0.0:
-            share = min(dt_s / self._touchdown_left_s, 1.0)
-            dx, dy, dyaw = share * self._touchdown_slip
-            self._touchdown_slip -= (dx, dy, dyaw)
-            self._touchdown_left_s = max(self._touchdown_left_s - dt_s, 0.0)
-            x, y, yaw = planar_pose(self._stance_floor_pose)
-            self._stance_floor_pose = planar_transform(x + dx, y + dy, yaw + dyaw)
-            # the foot rolls flat at a steady rate, turning the body with it about the sole
-            self._stance_tilt = pin.exp6(self._touchdown_tilt * (self._touchdown_left_s / self._touchdown_s)).homogeneous
-
-    def _torso_x_over_stance(self) -> float:
-        """Forward position of the torso in the stance sole frame [m], at the true joints."""
-        return _torso_x_in_sole(self.model.transform_sole_to_torso(self._stance, self._joints))
-
-    def _draw_shortfall(self) -> float:
-        d = self.disturbances
-        if d.ideal:
-            return 0.0
-        return float(np.clip(self._rng.normal(d.step_shortfall, d.step_shortfall_sigma), 0.0, 0.95))
-
-    def _land(self, side: str, transform_swing_sole_to_world: np.ndarray) -> None:
-        x, y, yaw = planar_pose(transform_swing_sole_to_world)
-        d = self.disturbances
-        self._stance = side
-        self._lifted = False
-        self._landed_ns = self._time_ns
-        if d.ideal:
-            # the whole shortfall and slip at once: the robot jumps back with the landing foot
-            x -= d.step_shortfall * (x - self._stance_pose[0, 3])
-            x += self._rng.normal(0.0, d.landing_slip_sigma_m)
-            y += self._rng.normal(0.0, d.landing_slip_sigma_m)
-            yaw += self._rng.normal(0.0, d.landing_slip_yaw_sigma_rad)
-            self._stance_floor_pose = planar_transform(x, y, yaw)
-            self.landings.append(Landing(self._time_ns, side, x, y, yaw))
-            return
-        # the foot touches down as it is, tilted and just above the floor; it settles and
-        # slips during the touchdown, and its shortfall accrues during the stance
-        self._stance_floor_pose = planar_transform(x, y, yaw)
-        tilt = np.linalg.inv(self._stance_floor_pose) @ transform_swing_sole_to_world
-        self._touchdown_tilt = pin.log6(se3_from_matrix(tilt))
-        self._stance_tilt = tilt
-        self._stance_shortfall = self._draw_shortfall()
-        sigma = (d.landing_slip_sigma_m, d.landing_slip_sigma_m, d.landing_slip_yaw_sigma_rad)
-        self._touchdown_slip = self._rng.normal(0.0, sigma)
-        self._touchdown_left_s = self._touchdown_s
-        self._torso_x_over_stance_m = self._torso_x_over_stance()
-        self.landings.append(Landing(self._time_ns, side, x, y, yaw, self._stance_shortfall))
-
-
-_IDENTITY = np.eye(4)
-_IDENTITY.flags.writeable = False
-
-
-def _is_identity(transform: np.ndarray) -> bool:
-    """Whether a 4x4 transform is the identity (to rounding)."""
-    return bool(np.abs(transform - _IDENTITY).max() < 1e-12)
-
-
-def _torso_x_in_sole(transform_sole_to_torso: np.ndarray) -> float:
-    """Forward (x) position of the torso origin in a sole frame [m], from that sole's pose
-    in the torso frame."""
-    rotation, translation = transform_sole_to_torso[:3, :3], transform_sole_to_torso[:3, 3]
-    return float(-(rotation.T @ translation)[0])
