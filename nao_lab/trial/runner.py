@@ -6,11 +6,14 @@ One tick, on a fixed time grid (50 Hz by default, ALMotion's cycle):
    its period runs late, is counted, and the grid skips ahead: it never bursts to catch up);
 2. the vision results finished since the last tick: both feet's sole poses (the pipeline
    runs in its own process in live trials, see :mod:`nao_lab.vision.pipeline`). A driven
-   camera (the synthetic one) captures between ticks, ``capture_lead_s`` before the tick that
-   uses the frame, so that its feedback is fresh when the command leaves;
+   camera (the synthetic one) captures between ticks, a measured lead before the tick that
+   uses the frame, so that its feedback is fresh when the command leaves (what the loop asks
+   of the vision is :mod:`nao_lab.trial.vision_feed`);
 3. the joint readings; the base estimate p_b (stance sole from vision, FK from the joints);
 4. the IK-adapted controller; q_d to the robot;
 5. every message of the tick to the recorder; a status snapshot.
+
+At the end, the run's counts become the trial's result (:mod:`nao_lab.trial.trial_result`).
 
 The safety envelope is checked before the command is computed (the tick's state: tilt,
 vision age, tracking error, joint limits, the age of the joint reading) and before it is
@@ -50,10 +53,8 @@ from nao_lab.log.recorder import Recorder
 from nao_lab.math.rotations import planar_pose
 from nao_lab.priorities import favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot, RobotLink
-from nao_lab.trial.capture_lead import CaptureLead
 from nao_lab.trial.checklist import CheckItem, ChecklistContext
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
-from nao_lab.trial.metrics import trial_metrics
 from nao_lab.trial.outcome import (
     LANDING_REFUSED_EVENT,
     START_EVENT_NAME,
@@ -70,8 +71,9 @@ from nao_lab.trial.safety import Abort, SafetyEnvelope, StallWatchdog, UnmovedLa
 from nao_lab.trial.stop_signals import StopSignals
 from nao_lab.trial.tick_log import TickLog
 from nao_lab.trial.tracking_record import TrackingRecord
-from nao_lab.trial.vision_health import VisionHealth
-from nao_lab.vision.camera_check import CameraDrift, CameraMovedWatch
+from nao_lab.trial.trial_result import RunCounts, build_result, result_message
+from nao_lab.trial.vision_feed import VisionFeed
+from nao_lab.vision.camera_check import CameraMovedWatch
 from nao_lab.vision.pipeline import TagSurvey, VisionBatch, VisionPipeline
 from nao_lab.world import GroundTruth, WorldStateProvider
 
@@ -108,32 +110,6 @@ def _pin_to_first_core() -> set[int] | None:
     except (AttributeError, OSError):
         pass
     return None
-
-
-class _CaptureSchedule:
-    """When a driven camera captures: frame n is due at n / fps, and is captured ``lead``
-    before the first control tick at or after that instant plus the lead, so that it is
-    processed in time for that tick. At most one frame per tick."""
-
-    def __init__(self, start_ns: int, period_ns: int, fps: float, lead_ns: int):
-        self.start_ns = start_ns
-        self.period_ns = period_ns
-        self.frame_period_ns = 1e9 / fps
-        self.lead_ns = min(lead_ns, period_ns - 1)
-        self._frame = 0
-        self._last_tick = -1
-
-    def next_capture_ns(self) -> int:
-        """The next capture instant (the frame counter moves on in :meth:`taken`)."""
-        due_ns = self._frame * self.frame_period_ns
-        tick = max(self._last_tick + 1, math.ceil((due_ns + self.lead_ns) / self.period_ns))
-        return self.start_ns + tick * self.period_ns - self.lead_ns
-
-    def taken(self, capture_ns: int) -> None:
-        """The frame of ``capture_ns`` was captured; skip frames whose turn passed with it."""
-        self._last_tick = (capture_ns + self.lead_ns - self.start_ns) // self.period_ns
-        elapsed_ns = capture_ns - self.start_ns
-        self._frame = max(self._frame + 1, int(elapsed_ns // self.frame_period_ns) + 1 if elapsed_ns >= 0 else 1)
 
 
 class TrialRunner:
@@ -182,7 +158,6 @@ class TrialRunner:
         camera_watch: CameraMovedWatch | None = None,
     ):
         self.clock = clock
-        self.vision = vision
         self.robot = robot
         self.estimator = estimator
         self.controller = controller
@@ -200,18 +175,14 @@ class TrialRunner:
         self.project_px = project_px
         self._marker_corners_px = list(marker_corners_px)
         self._joint_names = robot.joint_names
-        self._last_frame_ns: int | None = None
+        #: The camera side of the loop: captures, the results of each tick, the vision's health.
+        self.feed = VisionFeed(vision, clock, self.log, settings, safety.limits.tag_lost_timeout_s, camera_watch)
         self._record = TrackingRecord(settings.nominal_foot_y_m)
-        self._frame_latency_ms: list[float] = []
+        self._frame_to_command_ms: list[float] = []
         self._lateness_ms: list[float] = []
         self._lost_ticks = 0
-        self._health = VisionHealth(settings.frame_check_s, settings.min_frame_share, settings.max_lost_tick_share, lambda: self.vision.pid)
-        self._lead = CaptureLead(settings.capture_lead_s, 1.0 / settings.rate_hz)
-        self._vision_lagging = False  # the worker's last result came while it was behind
-        self._camera_ended = False  # the recording played its last frame
         #: What the loop's thread got of the trial's priorities, in words.
         self.loop_priority = "unchanged (simulated time)"
-        self._frames_base: tuple[int, int] = (0, 0)  # captured, processed before the start
         self._weight_shift = WeightShift(settings.fsr_contact_kg, settings.fsr_release_kg, settings.fsr_min_total_kg)
         self._unmoved = UnmovedLandingWatch(settings.max_unmoved_landing_s)
         self._transition: StartTransition | None | object = _NOT_PLANNED
@@ -239,9 +210,26 @@ class TrialRunner:
         self._stale_ticks = 0
         self._held_batch: VisionBatch | None = None  # the frames of ticks that held their target
         self._stop: StopOutcome | None = None
-        self.camera_watch = camera_watch
 
     # ------------------------------------------------------------------ public
+    @property
+    def vision(self) -> VisionPipeline:
+        """The vision pipeline (the feed's: a pipeline put in its place is the one each tick polls)."""
+        return self.feed.vision
+
+    @vision.setter
+    def vision(self, vision: VisionPipeline) -> None:
+        self.feed.vision = vision
+
+    @property
+    def camera_watch(self) -> CameraMovedWatch | None:
+        """What judges the vision's camera checks (the feed's), or None."""
+        return self.feed.camera_watch
+
+    @camera_watch.setter
+    def camera_watch(self, camera_watch: CameraMovedWatch | None) -> None:
+        self.feed.camera_watch = camera_watch
+
     @property
     def recorder(self) -> Recorder | None:
         """The trial's log (set by the caller, who owns it; None: nothing is written)."""
@@ -379,13 +367,11 @@ class TrialRunner:
             abort = self._move_to_start()
             if abort is not None:
                 raise _StartAborted(abort)
-            self._prime_vision()
+            self.feed.prime(self.world)
             self.vision.start()
             start_ns = self.clock.now_ns()
             wall_began = time.perf_counter()
-            # the primed frame is not the trial's: count from here
-            self._frames_base = (self.vision.frames_captured, self.vision.frames_processed)
-            self._health.start(start_ns, *self._frames_base)
+            self.feed.start(start_ns, period_ns)  # the primed frame is not the trial's: count from here
             self.estimator.restart(start_ns)
             if self.recorder is not None and settings.disk_reserve_s is not None:
                 self._disk = DiskWatch(self.recorder.path, self.log_rate_bytes_s or DEFAULT_LOG_BYTES_PER_S, settings.disk_reserve_s, start_ns)
@@ -395,21 +381,15 @@ class TrialRunner:
             self.log.event(start_ns, "INFO", f"trial started: {settings.duration_s:.1f} s at {settings.rate_hz:.0f} Hz")
             if self.clock.realtime:
                 self.log.event(start_ns, "INFO", f"priorities: loop {self.loop_priority}, vision {self.vision.priority} ({settings.priorities.detail})")
-            schedule = None
-            if self.vision.driven:
-                schedule = _CaptureSchedule(start_ns, period_ns, self.vision.fps, self._lead.lead_ns)
             read_lead_ns = int(settings.robot_read_lead_s * 1e9)
             requested_tick = -1
             while tick < ticks_total:
                 deadline_ns = start_ns + tick * period_ns
-                if schedule is not None:
-                    schedule.lead_ns = min(self._lead.lead_ns, period_ns - 1)  # as measured so far
-                    capture_ns = schedule.next_capture_ns()
-                    if capture_ns < deadline_ns:
-                        self.clock.sleep_until_ns(capture_ns)
-                        self._capture(self.clock.now_ns())
-                        schedule.taken(capture_ns)
-                        continue
+                capture_ns = self.feed.next_capture_ns()  # (a driven camera's, by the lead measured so far)
+                if capture_ns is not None and capture_ns < deadline_ns:
+                    self.clock.sleep_until_ns(capture_ns)
+                    self.feed.take(capture_ns, self.world)
+                    continue
                 if read_lead_ns and self._link is not None and requested_tick != tick:
                     # the sensors' reply arrives while the loop waits for the tick
                     self.clock.sleep_until_ns(deadline_ns - read_lead_ns)
@@ -432,7 +412,7 @@ class TrialRunner:
                 ticks_run += self._stale_ticks == stale_before  # a tick that held its target ran no controller
                 if abort is not None:
                     break
-                if self._camera_ended:
+                if self.feed.ended:
                     camera_ended = True
                     self.log.event(
                         self.clock.now_ns(), "WARNING", "camera ended: the recording has no more frames; the trial stops here", name=schemas.CAMERA_ENDED_EVENT
@@ -503,28 +483,6 @@ class TrialRunner:
         return None
 
     # ------------------------------------------------------------------ one tick
-    def _prime_vision(self) -> None:
-        """A first frame before the clock starts: it takes long (a worker starting up, a
-        scene being set up), and the first tick would overrun. It is not used."""
-        if not self.vision.renders_world:
-            return  # a recording's first frame is part of the trial
-        self._capture(self.clock.now_ns())
-        self.vision.wait_idle()
-
-    def _capture(self, now_ns: int) -> None:
-        """A driven camera captures now: the synthetic camera shows the world as it is.
-
-        The frame is stamped on the run's clock when the state was asked for (a remote
-        world's own stamp is that of the emulator's last cycle, up to a cycle older), never
-        later than the instant shown.
-        """
-        state = None
-        if self.vision.renders_world:
-            if self.world is None:
-                raise CameraError("the synthetic camera needs a world to show, and this robot publishes none")
-            state = self.world.world_state()
-        self.vision.capture(now_ns, state)
-
     def _tick(self, tick: int, t_s: float, deadline_ns: int, lateness_ns: int, overruns: int) -> Abort | None:
         began = time.perf_counter()
         abort = self._robot_abort()
@@ -533,10 +491,7 @@ class TrialRunner:
         joint_state = self.robot.read()
         # the frames after the joints: what only the robot's reading needs is done, and a
         # frame that comes meanwhile is used now (the capture lead counts on it)
-        polled_ns = self.clock.now_ns()
-        batch = self.vision.poll()
-        self._lead.polled(polled_ns - deadline_ns)
-        self._camera_ended = batch.ended
+        batch = self.feed.poll(deadline_ns)
         abort, stale = self._reading_age(joint_state)
         if abort is not None or stale:
             # an old reading is no state to command from: the previous target holds, and the
@@ -549,23 +504,16 @@ class TrialRunner:
             stance_obs = result.observations.get(self.estimator.stance)
             if stance_obs is not None and stance_obs.detected:
                 self.estimator.observe(PlanarPose(stance_obs.x_m, stance_obs.y_m, stance_obs.yaw_rad), result.stamp_ns)
-            self._last_frame_ns = result.stamp_ns
-            self._lead.observe(result.stamp_ns, result.ready_ns)
-            self._vision_lagging = result.roi_only
-        abort = self._camera_checks(batch.drifts)
+            self.feed.arrived(result)
+        abort = self.feed.camera_checks(batch.drifts)
         if abort is not None:  # a moved camera's feet are off by the move: no command from them
             return abort
         estimate = self.estimator.update(joint_state.stamp_ns, joint_state.positions_rad, torso_angles_rad=joint_state.torso_angles_rad)
         if estimate.mode == "lost":
             self._lost_ticks += 1
-        if self._last_frame_ns is not None and self.clock.now_ns() - self._last_frame_ns > self.safety.limits.tag_lost_timeout_s * 1e9:
-            return self._unless_starved(
-                Abort(
-                    "camera_failed",
-                    f"no camera frame for more than {self.safety.limits.tag_lost_timeout_s} s: is the camera still connected?",
-                    joint_state.stamp_ns,
-                )
-            )
+        abort = self.feed.frame_overdue(joint_state.stamp_ns)
+        if abort is not None:
+            return abort
         x_base = float(estimate.position_base_in_world[0])
         # the state's limits, before a command is computed from it
         # (an abort is stamped when it is decided: a reading's stamp is earlier)
@@ -580,7 +528,7 @@ class TrialRunner:
         if abort is not None:
             if self.recorder is not None:  # the reading that broke the limit is in the log
                 self.log.robot(joint_state, self.world.world_state() if self.world is not None else None)
-            return self._unless_starved(abort) if abort.reason == "tags_lost" else abort
+            return self.feed.unless_starved(abort) if abort.reason == "tags_lost" else abort
         # FSR totals that do not add up to a standing robot are no reading to land on
         pressure = self._weight_shift.update(self.controller.stance, joint_state.foot_weight_kg)
         output = self.controller.step(
@@ -610,7 +558,7 @@ class TrialRunner:
         self.robot.command(self._joint_names, output.joint_targets_rad)
         sent_ns = self.clock.now_ns()
         frame_to_command_ms = [(sent_ns - result.stamp_ns) / 1e6 for result in batch.results]
-        self._frame_latency_ms += frame_to_command_ms
+        self._frame_to_command_ms += frame_to_command_ms
         for result in batch.results:
             self.log.frame(result, tick)  # after the command: logging never delays the feedback
         if self.recorder is not None:
@@ -618,7 +566,7 @@ class TrialRunner:
                 self.log.record_image(stamp_ns, jpeg)
         truth = self.world.world_state() if self.world is not None else None
         self._record.add(t_s, estimate, output, truth)
-        self._check_vision_health(sent_ns, tick + 1)
+        self.feed.check_health(sent_ns, tick + 1, self._lost_ticks)
         if self.recorder is not None:
             self.log.tick(
                 tick, deadline_ns, lateness_ns, joint_state, estimate, output, truth, overruns, (time.perf_counter() - began) * 1e3, frame_to_command_ms
@@ -643,10 +591,10 @@ class TrialRunner:
                 estimate.mode,
                 overruns,
                 lateness_ns / 1e6,
-                self._health.frame_share,
+                self.feed.frame_share,
                 self._lost_ticks,
                 float(output.h_desired[1]),
-                self._health.reasons + self._camera_reasons(),
+                self.feed.degraded_reasons,
                 self._unmoved.refused_steps,
                 hottest_joints(joint_state),
             )
@@ -699,63 +647,6 @@ class TrialRunner:
                 base_px = self.project_px(np.asarray(estimate.position_base_in_world, dtype=float).reshape(1, 3) * [1.0, 1.0, 0.0])[0]
             dashboard.publish(messages.detections(result.stamp_ns, self._marker_corners_px, feet, base_px))
 
-    def _check_vision_health(self, now_ns: int, ticks: int) -> None:
-        """At each window's end: the share of the camera's frames processed, and whether the
-        trial runs degraded (said as an event when it starts and when it ends)."""
-        was = self._health.reasons
-        window = self._health.update(now_ns, self.vision.frames_captured, self.vision.frames_processed, ticks, self._lost_ticks)
-        if window is None:
-            return
-        captured, processed = window
-        if captured > 0 and processed < self.settings.min_frame_share * captured:
-            self.log.event(
-                now_ns,
-                "WARNING",
-                f"vision processed only {processed} of {captured} camera frames "
-                f"({100 * processed / captured:.0f} %) in the last {self.settings.frame_check_s:.0f} s: "
-                "the feedback is old; close other programs or lower trial.camera_fps",
-            )
-        if self._health.reasons and not was:
-            self.log.event(now_ns, "WARNING", "degraded: " + "; ".join(self._health.reasons))
-        elif was and not self._health.reasons:
-            self.log.event(now_ns, "INFO", "no longer degraded")
-
-    def _camera_checks(self, drifts: list[CameraDrift]) -> Abort | None:
-        """The camera checks of this tick's frames: a warning event (once per episode of
-        drift), its end, and the safe stop ``camera_moved`` when the watch confirms the move."""
-        if self.camera_watch is None:
-            return None
-        for drift in drifts:
-            first = not self.camera_watch.checks
-            verdict = self.camera_watch.judge(drift)
-            now_ns = self.clock.now_ns()
-            if first:  # what this camera reads at rest, in the log: the margin to the warning
-                self.log.event(now_ns, "INFO", f"camera check: {drift.describe()}", name=schemas.CAMERA_CHECK_EVENT)
-            if verdict is None:
-                continue
-            if verdict.kind == "abort":
-                return Abort("camera_moved", verdict.message, now_ns)
-            level = "INFO" if verdict.kind == "clear" else "WARNING"  # a warning, or a calibration re-solved live
-            self.log.event(now_ns, level, f"camera check: {verdict.message}", name=schemas.CAMERA_CHECK_EVENT)
-        return None
-
-    def _camera_reasons(self) -> tuple[str, ...]:
-        """While the camera check warns: its drift, beside the degraded reasons (the progress
-        line and the dashboard's DEGRADED badge show them)."""
-        reason = self.camera_watch.reason if self.camera_watch is not None else None
-        return () if reason is None else (reason,)
-
-    def _unless_starved(self, abort: Abort) -> Abort:
-        """A lost tag or a missing frame is ``vision_starved`` when vision went without the CPU."""
-        why = self._health.starved(
-            self.clock.now_ns(),
-            self.vision.frames_captured,
-            self.vision.frames_processed,
-            self._vision_lagging or self._lead.saturated,
-            self.safety.limits.tag_lost_timeout_s,
-        )
-        return abort if why is None else Abort("vision_starved", why, abort.stamp_ns)
-
     def _robot_abort(self) -> Abort | None:
         """The robot's own events: a fall or a lost link abort; the others are logged."""
         for event in self.robot.events():
@@ -795,71 +686,22 @@ class TrialRunner:
 
     # ------------------------------------------------------------------ end
     def _result(self, abort: Abort | None, ticks: int, overruns: int, camera_ended: bool, realtime_factor: float | None) -> TrialResult:
-        record = self._record
-        ground_truth = bool(record.estimate_error_m) or (not record.t_s and self.world is not None)
-        metrics = trial_metrics(
-            np.array(record.t_s),
-            np.array(record.x_base_m),
-            np.array(record.x_desired_m),
-            np.array(record.y_base_m),
-            np.array(record.y_desired_m),
-            record.footholds,
-            planned_duration_s=self.settings.duration_s,
-            estimate_error_m=np.array(record.estimate_error_m) if record.estimate_error_m else None,
-            ground_truth=ground_truth,
-            ticks=ticks,
-            overruns=overruns,
-            lost_ticks=self._lost_ticks,
-            lateness_ms=self._lateness_ms,
-            frame_to_command_ms=self._frame_latency_ms,
-            frames_captured=int(self.vision.frames_captured - self._frames_base[0]),
-            frames_processed=int(self.vision.frames_processed - self._frames_base[1]),
-            realtime_factor=realtime_factor,
-            camera_ended=camera_ended,
-            abort_reason=abort.reason if abort else None,
-            abort_message=abort.message if abort else None,
-            min_frame_share=self.settings.min_frame_share,
-            max_lost_tick_share=self.settings.max_lost_tick_share,
-        )
-        metrics["stop_confirmed"] = None if self._stop is None else self._stop.standing
-        metrics["stop_summary"] = None if self._stop is None else self._stop.summary
-        metrics["stale_readings"] = self._stale_ticks
-        metrics["priorities"] = {"mode": self.settings.priorities.mode, "loop": self.loop_priority, "vision": self.vision.priority}
-        metrics["capture_lead_ms"] = 1e3 * self._lead.lead_s if self.vision.driven else None
-        metrics["images_dropped"] = dict(getattr(self.vision, "images_dropped", {}))
-        metrics["camera_check"] = self.camera_watch.summary() if self.camera_watch is not None else None
-        if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
-            m = metrics
-            stamp_ns = self.clock.now_ns()
-            self.log.record(
-                schemas.RESULT_TOPIC,
-                stamp_ns,
-                schemas.trial_result(
-                    stamp_ns,
-                    ticks,
-                    overruns,
-                    m["lost_ticks"],
-                    m["frames_captured"],
-                    m["frames_processed"],
-                    realtime_factor,
-                    camera_ended,
-                    m["abort_reason"],
-                    m["abort_message"],
-                ),
-            )
-        return TrialResult(
-            metrics,
-            abort,
+        """The trial's result from the run's counts (and, with a log, its /trial/result)."""
+        counts = RunCounts(
             ticks,
             overruns,
-            np.array(self._lateness_ms),
-            np.array(self._frame_latency_ms),
-            np.array(record.t_s),
-            np.array(record.x_base_m),
-            np.array(record.y_base_m),
-            np.array(record.x_desired_m),
-            list(record.footholds),
-            ground_truth,
+            self._lost_ticks,
+            self._stale_ticks,
+            self._lateness_ms,
+            self._frame_to_command_ms,
+            self.feed.frames_captured,
+            self.feed.frames_processed,
             camera_ended,
-            self._stop,
+            realtime_factor,
         )
+        priorities = {"mode": self.settings.priorities.mode, "loop": self.loop_priority, "vision": self.vision.priority}
+        result = build_result(abort, counts, self._record, self.settings, self._stop, self.world is not None, priorities, self.feed.figures())
+        if self.recorder is not None:  # what no tick's message holds, for a replay's metrics
+            stamp_ns = self.clock.now_ns()
+            self.log.record(schemas.RESULT_TOPIC, stamp_ns, result_message(stamp_ns, counts, abort))
+        return result
