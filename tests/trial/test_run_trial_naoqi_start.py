@@ -165,12 +165,16 @@ def test_a_300_ms_reply_keeps_the_grid_holds_the_targets_and_a_2_s_stall_aborts(
     assert readings
 
 
-def test_the_dcm_mode_runs_a_trial_from_the_config(emulator, tmp_path):
+def test_the_dcm_mode_runs_a_trial_from_the_config(tmp_path):
     config = tmp_path / "dcm.yaml"
     config.write_text("name: dcm\nnaoqi:\n  mode: dcm\n")
-    # 5 s: the metrics window (the second half) of a 3 s trial is the emulator's cold start,
-    # 8.1 mm on a first client against 2.7-3.7 mm on the next ones
-    code, metrics, stderr = _finish(_trial(emulator.url, tmp_path, "--duration", "5", "--config", str(config)))
+    # an emulator of its own, so that no earlier test's trial (a stalled reply, a lost link)
+    # leaves it a robot in another state: in one whole slow pass it failed its IK from the first
+    # tick, where it passes alone and after this module's other tests (the cause is not known);
+    # 5 s: the metrics window (the second half) of a 3 s trial is the emulator's cold
+    # start, 8.1 mm on a first client against 2.7-3.7 mm on the next ones
+    with FakeNaoqiProcess() as emulator:
+        code, metrics, stderr = _finish(_trial(emulator.url, tmp_path, "--duration", "5", "--config", str(config)))
     assert code == 0, stderr
     log = read_log(metrics["log_path"])
     methods = {c["method"] for m in log.messages if m.topic == "/robot/calls" for c in m.message["calls"]}
