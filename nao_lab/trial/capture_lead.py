@@ -10,8 +10,9 @@ So the lead follows the measured capture-to-result time of the frames (the visio
 stamps when each result was ready, on the run's clock): a high percentile of the recent ones
 plus a margin, within bounds. A tick looks for its frames only after it has read the robot's
 joints: that time is the frame's too, and the lead is shorter by the least of it. A frame that
-still misses is the rare one the percentile lets through. In simulated time a frame is
-processed at its capture, and the lead stays as set.
+is not ready then is waited for, briefly (:data:`FRAME_WAIT_SHARE`): the tick's command goes
+out when it is. In simulated time a frame is processed at its capture, and the lead stays as
+set.
 """
 
 from __future__ import annotations
@@ -25,9 +26,16 @@ import numpy as np
 WINDOW_FRAMES = 150
 #: Frames measured before the lead moves from its initial value.
 MIN_FRAMES = 15
-#: The percentile of the capture-to-result times the lead covers: a frame that misses its tick
-#: is a frame-to-command time one period longer, and the target is on the 99th percentile.
-PERCENTILE = 99.0
+#: The percentile of the capture-to-result times the lead covers. A frame not ready when its
+#: tick looks is waited for, up to :data:`FRAME_WAIT_SHARE` of the period: it costs the tick's
+#: command its own lateness, not a whole period more. So the lead need not cover the slow tail
+#: (where it would make every frame as old as the slowest): it covers most frames, and the rare
+#: slow one delays its tick's command by a few ms.
+PERCENTILE = 80.0
+#: Longest a tick waits for the frame captured for it, as a share of the control period (6 ms
+#: at 50 Hz): the tick's own work (a few ms) still fits in the period after it, and a frame
+#: slower than that is left to the next tick, as before.
+FRAME_WAIT_SHARE = 0.4
 #: Margin above it [s]: the result's trip through the pipe, a wake-up a little early.
 MARGIN_S = 0.001
 #: The percentile of the ticks' poll offsets (from the deadline to the look for frames) the

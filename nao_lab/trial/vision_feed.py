@@ -30,7 +30,7 @@ from typing import Any
 from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
 from nao_lab.log import schemas
-from nao_lab.trial.capture_lead import CaptureLead
+from nao_lab.trial.capture_lead import FRAME_WAIT_SHARE, CaptureLead
 from nao_lab.trial.runner_settings import RunnerSettings
 from nao_lab.trial.safety import Abort
 from nao_lab.trial.tick_log import TickLog
@@ -108,6 +108,8 @@ class VisionFeed:
         self.lead = CaptureLead(settings.capture_lead_s, 1.0 / settings.rate_hz)
         #: When a driven camera captures (None: before the walk, or a camera that runs itself).
         self.schedule: CaptureSchedule | None = None
+        self._captured_ns: int | None = None  # the last scheduled capture's instant
+        self._period_ns = int(round(1e9 / settings.rate_hz))
         #: The recording played its last frame (set by :meth:`poll`).
         self.ended = False
         self._last_frame_ns: int | None = None  # the newest result's capture stamp [ns]
@@ -129,6 +131,7 @@ class VisionFeed:
         are scheduled on the tick grid."""
         self._frames_base = (self.vision.frames_captured, self.vision.frames_processed)
         self.health.start(start_ns, *self._frames_base)
+        self._period_ns = period_ns
         if self.vision.driven:
             self.schedule = CaptureSchedule(start_ns, period_ns, self.vision.fps, self.lead.lead_ns)
 
@@ -146,6 +149,7 @@ class VisionFeed:
         """The frame scheduled at ``capture_ns``, captured now (the loop slept until then)."""
         self.capture(self.clock.now_ns(), world)
         self.schedule.taken(capture_ns)
+        self._captured_ns = capture_ns
 
     def capture(self, now_ns: int, world: WorldStateProvider | None) -> None:
         """A driven camera captures now: the synthetic camera shows the world as it is.
@@ -167,6 +171,10 @@ class VisionFeed:
         tick's deadline ``deadline_ns`` [ns] that is shortens the lead (a frame that comes
         meanwhile is still this tick's)."""
         polled_ns = self.clock.now_ns()
+        if self._captured_ns is not None and self._captured_ns > deadline_ns - self._period_ns and self.vision.in_flight:
+            # the frame captured for this tick is late: waited for, briefly (its lateness is
+            # this command's, not a whole period more)
+            self.vision.wait_result(FRAME_WAIT_SHARE * self._period_ns * 1e-9 - (polled_ns - deadline_ns) * 1e-9)
         batch = self.vision.poll()
         self.lead.polled(polled_ns - deadline_ns)
         self.ended = batch.ended

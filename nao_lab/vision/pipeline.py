@@ -205,6 +205,17 @@ class VisionPipeline(abc.ABC):
     def start(self) -> None:  # noqa: B027 - an optional hook: a driven source has nothing to start
         """The trial starts: a free-running source starts capturing (playback starts now)."""
 
+    @property
+    def in_flight(self) -> bool:
+        """Whether a driven capture's frame is still being processed (never, inline: a
+        capture processes its frame before it returns)."""
+        return False
+
+    def wait_result(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for the frame in flight; whether a result (or news of the
+        worker) is there to :meth:`poll`."""
+        return False
+
     def wait_idle(self) -> VisionBatch:
         """Wait until no frame is being processed; what finished meanwhile (an inline
         pipeline processes at capture, so it has nothing in flight)."""
@@ -835,6 +846,19 @@ class ProcessVision(VisionPipeline):
             if not self._process.is_alive() and not self._connection.poll():
                 raise CameraError(self._death_message())
         return batch
+
+    @property
+    def in_flight(self) -> bool:
+        return self._in_flight
+
+    def wait_result(self, timeout_s: float) -> bool:
+        self._check_open()
+        if not self._in_flight:
+            return False
+        try:
+            return self._connection.poll(max(0.0, timeout_s))
+        except (EOFError, OSError):
+            return True  # poll() says what became of the worker
 
     def poll(self) -> VisionBatch:
         self._check_open()

@@ -11,7 +11,7 @@ from nao_lab.config import load_config
 from nao_lab.log import schemas
 from nao_lab.log.reader import read_log
 from nao_lab.log.recorder import Recorder
-from nao_lab.trial.capture_lead import MARGIN_S, MIN_FRAMES, MIN_LEAD_S, TICK_RESERVE_S, CaptureLead
+from nao_lab.trial.capture_lead import MARGIN_S, MIN_FRAMES, MIN_LEAD_S, PERCENTILE, TICK_RESERVE_S, CaptureLead
 from nao_lab.trial.factory import build_trial
 
 PERIOD_S = 0.02
@@ -30,7 +30,8 @@ def test_the_lead_covers_the_slow_frames_plus_a_margin():
     rng = np.random.default_rng(0)
     latencies = rng.uniform(5.0, 9.0, 150)
     lead = _fed(latencies)
-    assert lead.lead_s == pytest.approx(np.percentile(latencies, 99) * 1e-3 + MARGIN_S, abs=1e-6)
+    assert lead.lead_s == pytest.approx(np.percentile(latencies, PERCENTILE) * 1e-3 + MARGIN_S, abs=1e-6)
+    assert np.percentile(latencies, 50) < (lead.lead_s - MARGIN_S) * 1e3 < latencies.max()  # most frames, not the slowest
     # a faster machine: the lead shrinks, so its frames are no older than they need be
     assert _fed(np.full(150, 3.0)).lead_s == pytest.approx(0.003 + MARGIN_S)
 

@@ -12,7 +12,7 @@ from nao_lab.clock import SimClock
 from nao_lab.config import load_config
 from nao_lab.errors import CameraError
 from nao_lab.trial import vision_health
-from nao_lab.trial.capture_lead import MARGIN_S, MIN_FRAMES, TICK_RESERVE_S
+from nao_lab.trial.capture_lead import FRAME_WAIT_SHARE, MARGIN_S, MIN_FRAMES, TICK_RESERVE_S
 from nao_lab.trial.factory import build_trial
 from nao_lab.trial.metrics import Foothold
 from nao_lab.trial.outcome import StopOutcome
@@ -42,6 +42,12 @@ class _Vision:
         self.captures: list[tuple[int, object]] = []
         self.idle_waits = 0
         self.pending = VisionBatch()
+        self.in_flight = False
+        self.result_waits: list[float] = []
+
+    def wait_result(self, timeout_s):
+        self.result_waits.append(timeout_s)
+        return False
 
     def capture(self, now_ns, state):
         self.captures.append((now_ns, state))
@@ -74,6 +80,28 @@ def _feed(vision=None, camera_watch=None, **settings) -> tuple[VisionFeed, SimCl
 def _result(stamp_ns: int, ready_after_ms: float | None = None, roi_only: bool = False):
     ready_ns = None if ready_after_ms is None else stamp_ns + int(ready_after_ms * 1e6)
     return SimpleNamespace(stamp_ns=stamp_ns, ready_ns=ready_ns, roi_only=roi_only)
+
+
+# ---------------------------------------------------------------------- a late frame
+def test_a_tick_waits_briefly_for_the_frame_captured_for_it_and_only_for_that():
+    vision = _Vision()
+    feed, clock, _ = _feed(vision)
+    feed.start(0, PERIOD_NS)
+    capture_ns = feed.next_capture_ns()
+    clock.sleep_until_ns(capture_ns)
+    feed.take(capture_ns, SimpleNamespace(world_state=lambda: "world"))
+    deadline_ns = (capture_ns // PERIOD_NS + 1) * PERIOD_NS  # the tick the frame was captured for
+    clock.sleep_until_ns(deadline_ns + 1_500_000)  # the tick looks 1.5 ms after its deadline
+    feed.poll(deadline_ns)
+    assert vision.result_waits == []  # the frame is in: no wait
+    vision.in_flight = True
+    feed.poll(deadline_ns)
+    # late: waited for, up to the share of the period less what the tick spent before it looked
+    assert vision.result_waits == [pytest.approx(FRAME_WAIT_SHARE * PERIOD_NS * 1e-9 - 0.0015)]
+    # a frame still in flight from an earlier tick (the vision is behind): the next tick does not wait
+    clock.sleep_until_ns(deadline_ns + PERIOD_NS + 1_000_000)
+    feed.poll(deadline_ns + PERIOD_NS)
+    assert len(vision.result_waits) == 1
 
 
 # ---------------------------------------------------------------------- the capture schedule
