@@ -61,16 +61,19 @@ class CaptureLead:
         self._latencies_s: deque[float] = deque(maxlen=WINDOW_FRAMES)
         self._poll_offsets_s: deque[float] = deque(maxlen=WINDOW_FRAMES)
         self._lead_s = self.initial_s
+        self._stale = False  # frames observed since the lead was last worked out
 
     def observe(self, capture_ns: int, ready_ns: int | None) -> None:
-        """A frame captured at ``capture_ns`` was ready at ``ready_ns`` (None: simulated time)."""
+        """A frame captured at ``capture_ns`` was ready at ``ready_ns`` (None: simulated time).
+
+        Only kept here: the lead is worked out when it is next asked for (:attr:`lead_s`, by
+        the next capture's schedule, after the tick's command), not between the frame's
+        arrival and the command that uses it, where its percentiles would add to every
+        frame's latency."""
         if ready_ns is None:
             return
         self._latencies_s.append(max(0.0, (ready_ns - capture_ns) * 1e-9))
-        if len(self._latencies_s) >= MIN_FRAMES:
-            poll_s = float(np.percentile(self._poll_offsets_s, POLL_PERCENTILE)) if self._poll_offsets_s else 0.0
-            wanted = float(np.percentile(self._latencies_s, PERCENTILE)) + MARGIN_S - max(0.0, poll_s)
-            self._lead_s = min(max(wanted, MIN_LEAD_S), self.max_s)
+        self._stale = True
 
     def polled(self, offset_ns: int) -> None:
         """A tick looked for its frames ``offset_ns`` after its deadline."""
@@ -79,12 +82,17 @@ class CaptureLead:
     @property
     def lead_s(self) -> float:
         """The lead now [s]."""
+        if self._stale and len(self._latencies_s) >= MIN_FRAMES:
+            poll_s = float(np.percentile(self._poll_offsets_s, POLL_PERCENTILE)) if self._poll_offsets_s else 0.0
+            wanted = float(np.percentile(self._latencies_s, PERCENTILE)) + MARGIN_S - max(0.0, poll_s)
+            self._lead_s = min(max(wanted, MIN_LEAD_S), self.max_s)
+        self._stale = False
         return self._lead_s
 
     @property
     def lead_ns(self) -> int:
         """The lead now [ns]."""
-        return int(round(self._lead_s * 1e9))
+        return int(round(self.lead_s * 1e9))
 
     @property
     def saturated(self) -> bool:
