@@ -30,7 +30,7 @@ from typing import Any
 from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
 from nao_lab.log import schemas
-from nao_lab.trial.capture_lead import FRAME_WAIT_SHARE, CaptureLead
+from nao_lab.trial.capture_lead import CaptureLead, frame_wait_s
 from nao_lab.trial.runner_settings import RunnerSettings
 from nao_lab.trial.safety import Abort
 from nao_lab.trial.tick_log import TickLog
@@ -174,7 +174,8 @@ class VisionFeed:
         if self._captured_ns is not None and self._captured_ns > deadline_ns - self._period_ns and self.vision.in_flight:
             # the frame captured for this tick is late: waited for, briefly (its lateness is
             # this command's, not a whole period more)
-            self.vision.wait_result(FRAME_WAIT_SHARE * self._period_ns * 1e-9 - (polled_ns - deadline_ns) * 1e-9)
+            # (the lead it was captured with is the schedule's)
+            self.vision.wait_result(frame_wait_s(self._period_ns * 1e-9, self.schedule.lead_ns * 1e-9) - (polled_ns - deadline_ns) * 1e-9)
         batch = self.vision.poll()
         self.lead.polled(polled_ns - deadline_ns)
         self.ended = batch.ended

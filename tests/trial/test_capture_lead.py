@@ -26,12 +26,12 @@ def _fed(latencies_ms, poll_offset_ms: float = 0.0) -> CaptureLead:
     return lead
 
 
-def test_the_lead_covers_the_slow_frames_plus_a_margin():
+def test_the_lead_covers_the_typical_frame_plus_a_margin_not_the_slowest():
     rng = np.random.default_rng(0)
-    latencies = rng.uniform(5.0, 9.0, 150)
+    latencies = np.concatenate([rng.uniform(5.0, 7.0, 140), np.full(10, 17.0)])  # a slow tail (a busy core)
     lead = _fed(latencies)
     assert lead.lead_s == pytest.approx(np.percentile(latencies, PERCENTILE) * 1e-3 + MARGIN_S, abs=1e-6)
-    assert np.percentile(latencies, 50) < (lead.lead_s - MARGIN_S) * 1e3 < latencies.max()  # most frames, not the slowest
+    assert (lead.lead_s - MARGIN_S) * 1e3 < 7.0  # the slow tail is waited for by its ticks, not covered by every frame's lead
     # a faster machine: the lead shrinks, so its frames are no older than they need be
     assert _fed(np.full(150, 3.0)).lead_s == pytest.approx(0.003 + MARGIN_S)
 

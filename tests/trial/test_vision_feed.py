@@ -12,7 +12,7 @@ from nao_lab.clock import SimClock
 from nao_lab.config import load_config
 from nao_lab.errors import CameraError
 from nao_lab.trial import vision_health
-from nao_lab.trial.capture_lead import FRAME_WAIT_SHARE, MARGIN_S, MIN_FRAMES, TICK_RESERVE_S
+from nao_lab.trial.capture_lead import FRAME_WAIT_SHARE, MARGIN_S, MIN_FRAMES, TICK_RESERVE_S, frame_wait_s
 from nao_lab.trial.factory import build_trial
 from nao_lab.trial.metrics import Foothold
 from nao_lab.trial.outcome import StopOutcome
@@ -102,6 +102,29 @@ def test_a_tick_waits_briefly_for_the_frame_captured_for_it_and_only_for_that():
     clock.sleep_until_ns(deadline_ns + PERIOD_NS + 1_000_000)
     feed.poll(deadline_ns + PERIOD_NS)
     assert len(vision.result_waits) == 1
+
+
+@pytest.mark.parametrize(
+    ("lead_s", "wait_s"),
+    [
+        (0.011, FRAME_WAIT_SHARE * PERIOD_NS * 1e-9),  # a long lead: the share of the period
+        (0.005, PERIOD_NS * 1e-9 - 0.005 - TICK_RESERVE_S),  # a short one: up to the reserve before the next capture
+    ],
+)
+def test_the_wait_for_a_late_frame_ends_before_the_next_capture_and_is_never_shorter_than_its_share(lead_s, wait_s):
+    assert frame_wait_s(PERIOD_NS * 1e-9, lead_s) == pytest.approx(wait_s)
+    vision = _Vision()
+    feed, clock, _ = _feed(vision, capture_lead_s=lead_s)
+    feed.start(0, PERIOD_NS)
+    capture_ns = feed.next_capture_ns()
+    clock.sleep_until_ns(capture_ns)
+    feed.take(capture_ns, SimpleNamespace(world_state=lambda: "world"))
+    deadline_ns = capture_ns + int(round(lead_s * 1e9))  # the tick the frame was captured for
+    assert deadline_ns % PERIOD_NS == 0
+    clock.sleep_until_ns(deadline_ns + 1_000_000)
+    vision.in_flight = True
+    feed.poll(deadline_ns)
+    assert vision.result_waits == [pytest.approx(wait_s - 0.001)]  # less what the tick spent before it looked
 
 
 # ---------------------------------------------------------------------- the capture schedule
