@@ -67,6 +67,10 @@ class CaptureSchedule:
         tick = max(self._last_tick + 1, math.ceil((due_ns + self.lead_ns) / self.period_ns))
         return self.start_ns + tick * self.period_ns - self.lead_ns
 
+    def captured_for(self, deadline_ns: int) -> bool:
+        """Whether the last frame captured was for the tick at ``deadline_ns``."""
+        return self._last_tick == (deadline_ns - self.start_ns) // self.period_ns
+
     def taken(self, capture_ns: int) -> None:
         """The frame of ``capture_ns`` was captured; skip frames whose turn passed with it."""
         self._last_tick = (capture_ns + self.lead_ns - self.start_ns) // self.period_ns
@@ -108,8 +112,6 @@ class VisionFeed:
         self.lead = CaptureLead(settings.capture_lead_s, 1.0 / settings.rate_hz)
         #: When a driven camera captures (None: before the walk, or a camera that runs itself).
         self.schedule: CaptureSchedule | None = None
-        self._captured_ns: int | None = None  # the last scheduled capture's instant
-        self._period_ns = int(round(1e9 / settings.rate_hz))
         #: The recording played its last frame (set by :meth:`poll`).
         self.ended = False
         self._last_frame_ns: int | None = None  # the newest result's capture stamp [ns]
@@ -131,7 +133,6 @@ class VisionFeed:
         are scheduled on the tick grid."""
         self._frames_base = (self.vision.frames_captured, self.vision.frames_processed)
         self.health.start(start_ns, *self._frames_base)
-        self._period_ns = period_ns
         if self.vision.driven:
             self.schedule = CaptureSchedule(start_ns, period_ns, self.vision.fps, self.lead.lead_ns)
 
@@ -149,7 +150,6 @@ class VisionFeed:
         """The frame scheduled at ``capture_ns``, captured now (the loop slept until then)."""
         self.capture(self.clock.now_ns(), world)
         self.schedule.taken(capture_ns)
-        self._captured_ns = capture_ns
 
     def capture(self, now_ns: int, world: WorldStateProvider | None) -> None:
         """A driven camera captures now: the synthetic camera shows the world as it is.
@@ -171,11 +171,13 @@ class VisionFeed:
         tick's deadline ``deadline_ns`` [ns] that is shortens the lead (a frame that comes
         meanwhile is still this tick's)."""
         polled_ns = self.clock.now_ns()
-        if self._captured_ns is not None and self._captured_ns > deadline_ns - self._period_ns and self.vision.in_flight:
-            # the frame captured for this tick is late: waited for, briefly (its lateness is
-            # this command's, not a whole period more)
-            # (the lead it was captured with is the schedule's)
-            self.vision.wait_result(frame_wait_s(self._period_ns * 1e-9, self.schedule.lead_ns * 1e-9) - (polled_ns - deadline_ns) * 1e-9)
+        schedule = self.schedule
+        if schedule is not None and schedule.captured_for(deadline_ns) and self.vision.in_flight:
+            # the frame captured for this tick (or the one the worker was still on, which held
+            # it back) is late: waited for, briefly, with the lead it was captured by; its
+            # lateness is this command's, not a whole period more
+            wait_s = frame_wait_s(schedule.period_ns * 1e-9, schedule.lead_ns * 1e-9) - (polled_ns - deadline_ns) * 1e-9
+            self.vision.wait_result(wait_s)
         batch = self.vision.poll()
         self.lead.polled(polled_ns - deadline_ns)
         self.ended = batch.ended

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -402,3 +403,24 @@ def test_a_run_without_a_tick_is_the_truths_only_with_a_world():
     assert build_result(None, _counts(ticks=0), empty, settings, None, True, {}, {}).ground_truth
     without = build_result(None, _counts(ticks=0), empty, settings, None, False, {}, {})
     assert not without.ground_truth and without.metrics["aborted"] and np.array_equal(without.times_s, np.zeros(0))
+
+
+# ---------------------------------------------------------------------- the worker's side of the wait
+def test_the_vision_worker_s_wait_returns_with_the_frame_and_never_waits_for_nothing():
+    """The real worker process: a wait with no frame in flight returns at once, a wait for a
+    frame in flight returns once its result is there (well before a long timeout), and the
+    result is the next poll's."""
+    parts = build_trial(load_config(), duration_s=1.0, realtime=True)
+    with parts.robot, parts.vision:
+        vision = parts.vision
+        assert vision.driven and not vision.in_flight
+        began = time.monotonic()
+        assert vision.wait_result(2.0) is False
+        assert time.monotonic() - began < 0.5  # nothing in flight: no wait
+        vision.capture(parts.runner.clock.now_ns(), parts.robot.world_state())
+        assert vision.in_flight
+        began = time.monotonic()
+        assert vision.wait_result(30.0) is True  # (a first frame sets up the scene: it is slow)
+        assert time.monotonic() - began < 25.0  # back with the frame, not at the timeout
+        batch = vision.poll()
+        assert len(batch.results) == 1 and not vision.in_flight
