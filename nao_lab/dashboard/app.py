@@ -14,7 +14,7 @@ GET  /api/state?max_points=N                    the live snapshot (:mod:`.live_s
                                                 its ticks decimated to N when given
 GET  /api/camera.jpg                            the newest camera frame (image/jpeg, no-store);
                                                 404 before the first; X-Frame-Index, X-Stamp-Ns
-WS   /ws?max_points=N&camera=full|2|off          {"type": "snapshot", ...} at once (its ticks
+WS   /ws?max_points=N&camera=full|5|2|off        {"type": "snapshot", ...} at once (its ticks
                                                 decimated to N, 2000 unless given), then a
                                                 delta every 50 ms when something changed (at
                                                 least every 250 ms: the heartbeat), each with
@@ -110,7 +110,9 @@ CLOSE_TIMEOUT_S = 1.0
 #: Longest text a page may send on its WebSocket (its camera mode); longer is ignored.
 MAX_HEARD_CHARS = 200
 #: The live page's camera modes: the shortest time between two frames sent [s] (None: none).
-CAMERA_MODES = {"full": 0.0, "2": 0.5, "off": None}
+#: "5" is the page's default (static/live.js DEFAULT_CAMERA_MODE); a frame is sent up to half
+#: a push period early, so that the wake-ups' drift of a ms does not skip a frame.
+CAMERA_MODES = {"full": 0.0, "5": 0.2, "2": 0.5, "off": None}
 # The keys of a delta that carries no news.
 _DELTA_HEAD = frozenset({"type", "cursor", "since", "generation"})
 
@@ -321,7 +323,7 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
 
     @app.websocket("/ws")
     async def stream(
-        websocket: WebSocket, max_points: int = Query(WS_SNAPSHOT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT), camera: Literal["full", "2", "off"] = Query("off")
+        websocket: WebSocket, max_points: int = Query(WS_SNAPSHOT_MAX_POINTS, ge=2, le=MAX_POINTS_LIMIT), camera: Literal[tuple(CAMERA_MODES)] = Query("off")
     ) -> None:
         sent = {"cursor": 0, "estop": False, "camera_mode": camera, "camera_index": -1, "camera_s": -math.inf}
 
@@ -346,13 +348,13 @@ def create_app(settings: DashboardSettings, live: LiveState | None = None, estop
             """The newest camera frame, when the page's mode wants one now and it is new."""
             interval_s, image = CAMERA_MODES[sent["camera_mode"]], live.latest_image()
             now_s = time.monotonic()
-            if interval_s is None or image is None or image[2] == sent["camera_index"] or now_s - sent["camera_s"] < interval_s:
+            if interval_s is None or image is None or image[2] == sent["camera_index"] or now_s - sent["camera_s"] < interval_s - PUSH_PERIOD_S / 2:
                 return None
             sent.update(camera_index=image[2], camera_s=now_s)
             return camera_message(*image)
 
         def heard(text: str) -> None:
-            """The page changes its camera mode: {"camera": "full" | "2" | "off"}."""
+            """The page changes its camera mode: {"camera": "full" | "5" | "2" | "off"}."""
             with contextlib.suppress(ValueError, TypeError, AttributeError):
                 mode = json.loads(text).get("camera")
                 if mode in CAMERA_MODES:

@@ -301,7 +301,8 @@ def test_live_pages_follow_a_fake_trial_and_the_keyboard_e_stop_reaches_it(brows
                 assert page.page.locator("#checklist li.ok").count() == 3
             rates = camera_rates(pages)
             print("camera frames per second, shown / at the server, per page:", [f"{a:.1f} / {b:.1f}" for a, b in rates])
-            assert all(shown >= 5.0 for shown, _ in rates), f"a page shows fewer than 5 camera frames a second: {rates}"
+            # the default, 5 fps: 9-10 frames in the 2 s counted
+            assert all(shown >= 4.0 for shown, _ in rates), f"a page shows fewer than 4 of its 5 camera frames a second: {rates}"
             # the keyboard e-stop, from the second page: Escape anywhere
             press_ns = time.time_ns()
             pages[1].page.keyboard.press("Escape")

@@ -2,7 +2,8 @@
 
 Counts and structure only, never milliseconds (the machine is shared): the page's plot series
 stay bounded through a 30 min trial and keep its newest ticks whole; it draws only when news
-came; with ``?camera=off`` it is sent no camera frame, with ``?camera=2`` two a second;
+came; with ``?camera=off`` it is sent no camera frame, with ``?camera=2`` two a second, by
+default five;
 hidden, it is sent none and draws nothing while its link and E-STOP keep working; and it
 shows DEGRADED, with why, when the trial's ticks say so.
 
@@ -247,29 +248,36 @@ def _jpeg() -> bytes:
 # the light modes
 
 
-def test_camera_off_is_sent_no_frame_and_camera_2_two_a_second(browser, walking_server):
+def test_camera_off_is_sent_no_frame_camera_2_two_a_second_and_the_default_five(browser, walking_server):
+    """The camera is sent 15 frames a second (the fake trial's): each mode gets its rate."""
     off, off_requests = open_counting(browser, walking_server.url + "?camera=off")
     two, two_requests = open_counting(browser, walking_server.url + "?camera=2")
+    five, five_requests = open_counting(browser, walking_server.url)  # the default
     try:
-        for page in (off, two):
+        for page in (off, two, five):
             wait_until(lambda page=page: page.phase() == "walk" and page.ticks() > 10, 10.0, "the page follows the trial")
-        wait_until(lambda: two_requests.count() >= 1, 5.0, "the 2 fps page gets a frame")
+        wait_until(lambda: two_requests.count() >= 1 and five_requests.count() >= 1, 5.0, "the 2 and 5 fps pages get a frame")
         frames_before = off.page.evaluate("window.naoLabLive.frame.index")
-        start = two_requests.count()
+        start_two, start_five = two_requests.count(), five_requests.count()
         pause(two, 3.0)
-        in_3_s = two_requests.count() - start
+        in_3_s = two_requests.count() - start_two
+        five_in_3_s = five_requests.count() - start_five
         assert off.page.evaluate("window.naoLabLive.frame.index") > frames_before, "the server has new frames"
         assert off_requests.count() == 0, "camera off was sent camera frames"
         assert 4 <= in_3_s <= 7, f"camera 2 fps was sent {in_3_s} frames in 3 s"  # 6, and one the count may shift
+        # 15 at 200 ms apart; a frame may go up to 25 ms early (half the server's push period)
+        assert 13 <= five_in_3_s <= 18, f"the default camera (5 fps) was sent {five_in_3_s} frames in 3 s"
         # the modes, shown
         assert off.page.input_value("#camera-mode") == "off" and "off" in off.text("#camera-info")
         assert off.page.get_attribute("body", "data-camera") == "off" and off.frame_index() is None
         assert two.page.input_value("#camera-mode") == "2" and "2 fps" in two.text("#camera-info")
-        for page in (off, two):
+        assert five.page.input_value("#camera-mode") == "5" and "5 fps" in five.text("#camera-info")
+        for page in (off, two, five):
             assert not page.errors, page.errors
     finally:
         off.close()
         two.close()
+        five.close()
 
 
 def test_at_10_fps_every_frame_shown_is_drawn_once(browser, walking_server):
@@ -314,7 +322,7 @@ def test_plots_out_of_the_window_are_not_redrawn_until_they_show(browser, walkin
 def test_the_camera_mode_chosen_on_the_page_is_remembered_and_the_url_wins(browser, walking_server):
     page, requests = open_counting(browser, walking_server.url)
     try:
-        assert page.page.input_value("#camera-mode") == "full"  # the default
+        assert page.page.input_value("#camera-mode") == "5"  # the default
         wait_until(lambda: requests.count() >= 3, 5.0, "the page is sent camera frames")
         page.page.select_option("#camera-mode", "off")
         pause(page, 0.3)  # one frame may be on its way
@@ -372,6 +380,41 @@ def test_a_hidden_page_is_sent_no_frame_and_draws_nothing_its_e_stop_works_and_i
 
 # ---------------------------------------------------------------------------------------------
 # degraded
+
+
+#: Counts, in the page, the animation frames from the one in which the page first has a tick
+#: whose safety state is ``stop`` to the one in which #safety-state shows it.
+FRAMES_TO_STOP_SHOWN = """() => {
+    window.framesToStop = null;
+    const has = () => window.naoLabLive.tick && window.naoLabLive.tick.safety.state === "stop";
+    const shown = () => document.getElementById("safety-state").textContent === "STOP";
+    const count = (n) => (shown() ? (window.framesToStop = n) : requestAnimationFrame(() => count(n + 1)));
+    const watch = () => (has() ? count(1) : requestAnimationFrame(watch));
+    requestAnimationFrame(watch);
+}"""
+
+
+def test_a_safety_stop_is_drawn_at_the_next_frame_not_at_the_numbers_turn(browser, tmp_path):
+    """The numbers are drawn 2.5 times a second; a change of safety (or phase, e-stop, link)
+    is drawn in the next animation frame. Counted in frames, not milliseconds: the numbers'
+    next turn is 380 ms (some 20 frames) after the tick before."""
+    live = LiveState()
+    walking(live)
+    with app_in_a_thread(tmp_path, live) as (url, _):
+        page = LivePage(browser, url + "?camera=off")
+        try:
+            wait_until(lambda: page.ticks() == 0 and page.text("#trial-state") != "", 5.0, "the page follows the trial")
+            live.fold(tick(0.0))
+            wait_until(lambda: page.text("#elapsed") == "0.0", 5.0, "the numbers are drawn")
+            page.page.evaluate(FRAMES_TO_STOP_SHOWN)
+            live.fold(tick(0.02, safety={"state": "stop", "estop": False}))  # within the numbers' 400 ms
+            wait_until(lambda: page.page.evaluate("window.framesToStop") is not None, 3.0, "the stop is shown")
+            frames = page.page.evaluate("window.framesToStop")
+            assert frames <= 3, f"the safety stop was drawn {frames} frames after the page had it"
+            assert page.text("#safety-state") == "STOP"
+            assert not page.errors, page.errors
+        finally:
+            page.close()
 
 
 def test_the_degraded_badge_shows_its_reasons_only_while_a_tick_says_degraded(browser, tmp_path):

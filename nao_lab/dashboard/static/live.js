@@ -8,8 +8,8 @@
  *   new ticks, no plot redraw; no new camera frame, no camera redraw;
  * - hidden (another tab, a minimised window) it is sent no camera frame and draws nothing;
  *   the WebSocket, the connection watch and the E-STOP (safety.js) carry on regardless;
- * - its camera runs at 10 fps, 2 fps or not at all: the control beside the camera's title
- *   (remembered in localStorage), or ?camera=off / ?camera=2 / ?camera=full in the URL; the
+ * - its camera runs at 5 fps (the default), 10, 2 or not at all: the control beside the
+ *   camera's title (remembered in localStorage), or ?camera=5 / full / 2 / off in the URL; the
  *   server pushes the frames on the page's socket at that rate, newest only.
  *
  * For a benchmark, or a curious operator at the console: window.naoLabLive is the page's
@@ -38,6 +38,7 @@
   // ------------------------------------------------------------------ state
   const live = {
     trial: null,
+    alarm: null, // alarmKey() of the last news
     checklist: null,
     state: { state: "idle", reason: null, message: null, standing: null, log: null, exit_code: null },
     tick: null,
@@ -54,7 +55,7 @@
     cameraDraws: 0, // camera canvas redraws
     cameraReceived: 0, // camera frames the server sent
     messages: 0, // WebSocket messages applied
-    cameraMode: "full",
+    cameraMode: null, // setCameraMode's, from the start
     hidden: false,
   };
 
@@ -178,7 +179,20 @@
     if (typeof msg.estop === "boolean") live.estopLatched = msg.estop;
     if (typeof msg.live === "boolean") live.serving = msg.live;
     if (news) markDirty("numbers"); // a heartbeat changes nothing on screen
+    const alarm = alarmKey();
+    if (alarm !== live.alarm) {
+      live.alarm = alarm;
+      drawSoon("numbers"); // the phase, the safety, the link: shown at once, not in the numbers' turn
+    }
     if (msg.ticks || msg.tick || msg.footholds) markDirty("plots");
+  }
+
+  /** What an operator must see change at once: the phase, the safety and the e-stop, the
+   * robot link, degraded or not, a live trial or none. */
+  function alarmKey() {
+    const tk = live.tick;
+    return [live.state && live.state.state, tk && tk.safety && tk.safety.state, tk && tk.safety && tk.safety.estop,
+      tk && tk.link && tk.link.state, tk && tk.degraded, live.estopLatched, live.serving].join("|");
   }
 
   /** A message of messages.py as it is (a server that forwards them one by one). */
@@ -223,20 +237,26 @@
   document.addEventListener("visibilitychange", onVisibility);
 
   // ------------------------------------------------------------------ camera mode
-  // full: 10 frames a second, live enough to watch a step; "2": two a second, the light mode
-  // for a laptop that also runs the trial; off: no camera image is ever sent. The server
-  // paces the frames (app.py CAMERA_MODES); the page tells it its mode.
+  // full: 10 frames a second; "5", the default: five a second, enough to watch a step (a
+  // step takes 0.5 s or more) at half the camera's cost: each frame costs a headless
+  // 1920x1080 page 10-12 ms of decoding, drawing and software compositing, on the laptop that
+  // also runs the trial (the page at 10 fps, numbers 5 times a second: 0.17-0.20 of a core;
+  // at these defaults: 0.10-0.11, side by side); "2": two a second, the light mode; off: no
+  // camera image is ever sent. The server paces the frames (app.py CAMERA_MODES); the page
+  // tells it its mode.
   const CAMERA_MODES = {
     full: { intervalMs: 100, label: "10 fps" },
+    5: { intervalMs: 200, label: "5 fps" },
     2: { intervalMs: 500, label: "2 fps · light mode" },
     off: { intervalMs: null, label: "off · light mode" },
   };
+  const DEFAULT_CAMERA_MODE = "5";
   const CAMERA_MODE_KEY = "naoLab.cameraMode";
 
   /** The mode the server is to send frames at now: none while the page is hidden. */
   const cameraModeNow = () => (isHidden() ? "off" : live.cameraMode);
 
-  /** The URL's ?camera=..., else the one chosen last on this browser, else full rate. */
+  /** The URL's ?camera=..., else the one chosen last on this browser, else 5 fps. */
   function initialCameraMode() {
     const asked = new URLSearchParams(location.search).get("camera");
     if (asked !== null && Object.hasOwn(CAMERA_MODES, asked)) return asked;
@@ -244,7 +264,7 @@
       const stored = localStorage.getItem(CAMERA_MODE_KEY);
       if (stored !== null && Object.hasOwn(CAMERA_MODES, stored)) return stored;
     } catch (error) { /* no storage (a private window): the default */ }
-    return "full";
+    return DEFAULT_CAMERA_MODE;
   }
 
   /** Remember a mode chosen on the page; a URL that names another is changed to match. */
@@ -469,14 +489,16 @@
   // ------------------------------------------------------------------ drawing, on news only
   // Messages only mark what changed and ask for one animation frame (at most one pending);
   // it draws the marked parts, each no more often than its period: the camera as its frames
-  // come (10 a second at most), numbers 5 times a second and plots 2.5 times (numbers read
-  // from two metres need no more, and a plot of the whole trial moves a pixel or two in
-  // 400 ms; each redrawn plot canvas is copied whole to the compositor, 1-2 ms apiece on a
-  // laptop without GPU compositing). A part nearly due is drawn in the frame another part
-  // needs (one composite for all: every frame costs a headless 1080p page ~5 ms to
-  // composite). Nothing marked, nothing runs: a silent trial costs the page nothing but
-  // its heartbeats.
-  const PERIOD_MS = { numbers: 200, camera: 100, plots: 400 };
+  // come (10 a second at most), numbers and plots 2.5 times a second (a plot of the whole
+  // trial moves a pixel or two in 400 ms; each redrawn plot canvas is copied whole to the
+  // compositor, 1-2 ms apiece on a laptop without GPU compositing). The numbers' panels are
+  // re-laid out, re-rastered and composited at each turn: at 5 a second they cost a headless
+  // 1080p page 0.02-0.03 of a core more than at 2.5, side by side, and a number read from two
+  // metres needs no more; a change of phase, safety, e-stop or link is drawn at once
+  // (drawSoon). A part nearly due is drawn in the frame another part needs (one composite
+  // for all: every frame costs a headless 1080p page ~5 ms to composite). Nothing marked,
+  // nothing runs: a silent trial costs the page nothing but its heartbeats.
+  const PERIOD_MS = { numbers: 400, camera: 100, plots: 400 };
   const EARLY_SHARE = 0.6; // a part this far into its period joins a frame drawn anyway
   const SLACK_MS = 20; // an animation frame comes up to a frame early or late
   const dirty = { numbers: false, plots: false, camera: false };
@@ -489,6 +511,12 @@
   function markDirty(...parts) {
     for (const part of parts) dirty[part] = true;
     scheduleFrame();
+  }
+
+  /** Draw a part in the next animation frame, whatever its turn. */
+  function drawSoon(part) {
+    lastDrawn[part] = -Infinity; // due now: scheduleFrame asks for a frame, whatever it waited for
+    markDirty(part);
   }
 
   /** One animation frame for what is marked, when the soonest of it is due. A part marked
@@ -755,7 +783,7 @@
   live.hidden = isHidden();
   setCameraMode(initialCameraMode());
   // a lost link changes what the page may claim (phase, safety): redraw them at once
-  Safety.onLink(() => markDirty("numbers"));
+  Safety.onLink(() => drawSoon("numbers"));
   markDirty("numbers", "plots", "camera");
   // the snapshot is decimated by the server to what the page plots
   Safety.connect(() => `/ws?max_points=${MAX_POINTS}&camera=${encodeURIComponent(cameraModeNow())}`, onMessage, onBinary);
