@@ -92,6 +92,16 @@ class PriorityPlan:
         return f"nice {FAVOURED_NICE}" if self.mode == "nice" else "nice 0"
 
     @property
+    def loop_on_first_core(self) -> bool:
+        """Whether the loop keeps to the first core (vision and the dashboard server keep to
+        the last): under real time, where nothing ordinary can hold the loop's core. Without
+        it a browser may be running on that core when the loop wakes, and a loop free to take
+        the other core when that one is idle waited less: unprivileged beside one page, six
+        rounds side by side, loop lateness p99 0.53-2.53 ms (median 1.0) against 1.43-2.65
+        (median 1.8) on the first core only, lower in each round."""
+        return self.mode == "realtime"
+
+    @property
     def wake_spin_s(self) -> float:
         """How early the loop wakes before each tick to wait on the CPU [s] (:data:`WAKE_SPIN_S`)."""
         return 0.0 if self.mode == "realtime" else WAKE_SPIN_S
@@ -109,6 +119,7 @@ class PriorityPlan:
             "log_writer": self.for_role("writer"),
             "autogroup": _autogroup(),
             "loop_wakes_early_ms": f"{1e3 * self.wake_spin_s:g}",
+            "loop_cores": "the first" if self.loop_on_first_core else "any",
         }
 
 

@@ -100,8 +100,9 @@ class _StartAborted(Exception):
 def _pin_to_first_core() -> set[int] | None:
     """Keep the control loop on the first core while the vision worker keeps to the last one,
     so that neither preempts the other; the previous affinity, to restore, or None. (Only
-    then: in simulated time the loop never sleeps, and the recorder's feeder thread needs the
-    core it would share with it.)"""
+    then, and only under real time (:attr:`PriorityPlan.loop_on_first_core`): in simulated
+    time the loop never sleeps, and the recorder's feeder thread needs the core it would
+    share with it.)"""
     try:
         cpus = os.sched_getaffinity(0)
         if len(cpus) >= 2:
@@ -347,7 +348,7 @@ class TrialRunner:
         switch_interval = sys.getswitchinterval()
         if self.clock.realtime:  # (simulated time has no wake-ups to hurry)
             sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-        affinity = _pin_to_first_core() if self.vision.worker_core else None
+        affinity = _pin_to_first_core() if self.vision.worker_core and settings.priorities.loop_on_first_core else None
         if self.clock.realtime:  # the loop first on the machine (simulated time waits for no one)
             self.loop_priority = favour_this_thread(settings.priorities, "loop")
             companions = favour_companions(settings.priorities)  # the threads that share its GIL

@@ -47,9 +47,12 @@ def test_probing_what_is_allowed_changes_nothing_here():
 
 
 @pytest.mark.slow  # a trial of several seconds
-def test_a_live_trial_runs_its_loop_and_vision_first_and_its_helpers_after_any_program(tmp_path):
+@pytest.mark.parametrize("realtime", ["auto", "off"])
+def test_a_live_trial_runs_its_loop_and_vision_first_and_its_helpers_after_any_program(tmp_path, realtime):
     seen: dict[str, object] = {}
-    loaded = load_config()
+    config = tmp_path / "priorities.yaml"
+    config.write_text(f"trial:\n  realtime: {realtime}\n")
+    loaded = load_config(config)
     plan = plan_priorities(loaded.config.trial.realtime)
     with DashboardServer(port=0, trials_dir=tmp_path) as server:
         parts = build_trial(loaded, duration_s=1.5, dashboard=server.feed)
@@ -74,8 +77,10 @@ def test_a_live_trial_runs_its_loop_and_vision_first_and_its_helpers_after_any_p
     assert result.abort is None and result.stop.standing is True
     assert seen["loop"] == plan.for_role("loop") and seen["vision"] == plan.for_role("vision")
     assert seen["dashboard"] == "nice +10" and seen["writer"] == "nice +5"
-    if os.cpu_count() >= 2:  # the loop and vision on cores of their own
+    if os.cpu_count() >= 2 and plan.mode == "realtime":  # the loop and vision on cores of their own
         assert seen["loop_cpus"].isdisjoint(seen["vision_cpus"]), seen
+    elif os.cpu_count() >= 2:  # nothing holds an ordinary program off the loop's core: it may take any
+        assert seen["loop_cpus"] == set(os.sched_getaffinity(0)) and len(seen["vision_cpus"]) == 1, seen
     if plan.mode == "realtime":
         # the threads that share a favoured thread's GIL run just below it, on its cores
         assert set(seen["companions"].values()) == {f"SCHED_FIFO {COMPANION_RT_PRIORITY}"}, seen["companions"]
@@ -123,6 +128,7 @@ def test_without_the_privilege_vision_runs_at_the_loops_priority_and_the_log_say
     metadata = read_log(metrics["log_path"]).metadata["priorities"]
     assert metadata["mode"] == "normal" and "setcap cap_sys_nice+ep" in metadata["detail"] and "ulimit -r" in metadata["detail"]
     assert metadata["dashboard_server"] == "nice +10" and metadata["log_writer"] == "nice +5"
+    assert metadata["loop_cores"] == "any"  # no real time: the loop is not held to one core
 
 
 def test_trial_realtime_takes_auto_off_and_yamls_booleans(tmp_path):
