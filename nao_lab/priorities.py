@@ -98,7 +98,9 @@ class PriorityPlan:
         it a browser may be running on that core when the loop wakes, and a loop free to take
         the other core when that one is idle waited less: unprivileged beside one page, six
         rounds side by side, loop lateness p99 0.53-2.53 ms (median 1.0) against 1.43-2.65
-        (median 1.8) on the first core only, lower in each round."""
+        (median 1.8) on the first core only, lower in each round. Beside two busy programs at
+        nice 0, which leave no core idle, it waits more (6.9-10.2 ms against 3.8-5.4, three
+        rounds; no tick lost either way): a lab's laptop runs a browser more often."""
         return self.mode == "realtime"
 
     @property
