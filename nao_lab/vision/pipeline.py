@@ -167,9 +167,13 @@ class _Encoding:
         self._log = RateSchedule(log_rate_hz)
         self._preview = RateSchedule(preview_rate_hz)
 
-    def due(self, stamp_ns: int) -> list[str]:
-        """What the frame is encoded for: "image" (the log), "preview" (the live view), both or none."""
-        return [kind for kind, schedule in (("image", self._log), ("preview", self._preview)) if schedule.due(stamp_ns)]
+    def due(self, stamp_ns: int, watched_ns: int | None = None) -> list[str]:
+        """What the frame is encoded for: "image" (the log), "preview" (the live view), both or none.
+
+        ``watched_ns``: the instant the live view is watched at, when that is not the frame's
+        stamp (simulated time: the wall clock's) [ns]."""
+        preview = self._preview.due(stamp_ns if watched_ns is None else watched_ns)
+        return [kind for kind, due in (("image", self._log.due(stamp_ns)), ("preview", preview)) if due]
 
     @staticmethod
     def encode(kind: str, image, quality: int) -> bytes | None:
@@ -305,12 +309,13 @@ class InlineVision(VisionPipeline):
         jpeg_quality: Quality of logged JPEGs.
         image_log_rate_hz: Frames logged per second [Hz] (0: none).
         fps: Frame rate of the capture schedule [Hz].
-        preview_rate_hz: Frames encoded per second for the live view [Hz] (0: only the logged ones).
+        preview_rate_hz: Frames encoded per second of the wall clock for the live view [Hz]
+            (0: only the logged ones).
         video_path: Write every frame to this video file too (None: none).
         camera_check: Re-detects the floor markers now and then, after a frame's feet (None: never).
             With a detector of its own (not the tracker's) and a rendering camera, a check runs
-            in a thread of its own beside the next frames (a whole-frame search takes ~45 ms,
-            three frames' work of the loop in simulated time), and its result joins the batch
+            in a thread of its own beside the next frames (a check that misses a marker's crop
+            searches the whole frame, ~45 ms, three frames' work of the loop in simulated time), and its result joins the batch
             of the frame :data:`CHECK_FRAMES_LATER` frames on, whatever the machine's speed:
             a simulated trial stays reproducible. A detector of its own is closed with the
             pipeline.
@@ -383,7 +388,9 @@ class InlineVision(VisionPipeline):
         self._batch.results.append(_process(self.tracker, frame))
         self.frames_processed += 1
         self._camera_check(frame)
-        for kind in self._images.due(frame.stamp_ns):
+        # a person watches the live view on the wall clock: in simulated time, faster than it,
+        # previews at the frames' rate would be encoded for a page that shows a few of them
+        for kind in self._images.due(frame.stamp_ns, time.monotonic_ns()):
             if self._helper is not None:  # the frame is never drawn on again: encode it on the other core
                 self._encoding.append((kind, frame.stamp_ns, self._helper.submit(_Encoding.encode, kind, frame.image, self.jpeg_quality)))
             else:

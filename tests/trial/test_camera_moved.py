@@ -230,6 +230,51 @@ def test_a_suspect_check_is_confirmed_on_the_next_frame_only():
         assert np.isfinite(drift.processing_ms)
 
 
+class _Searches:
+    """A real detector that remembers where it was asked to look (None: the whole frame)."""
+
+    def __init__(self, detector):
+        self.detector = detector
+        self.rois: list = []
+
+    def detect(self, image, roi=None, tag_ids=None):
+        self.rois.append(roi)
+        return self.detector.detect(image, roi=roi, tag_ids=tag_ids)
+
+
+def test_a_check_searches_the_markers_crops_and_the_whole_frame_only_when_a_crop_misses():
+    parts = build_trial(load_config(), duration_s=1.0, realtime=False)
+    with parts.robot, parts.vision:
+        camera = parts.vision.camera
+        searches = _Searches(parts.vision.tracker.full_detector)
+        check = CameraCheck(parts.calibration, camera.layout, 1.0, searches, suspect_px=2.0)
+        state = parts.robot.world_state()
+        image, _ = camera.render(state, 0)
+        width, height = parts.calibration.image_size
+        rest = check.measure(image, 0)
+        assert len(rest.markers_seen) == rest.markers_expected == len(searches.rois)
+        assert None not in searches.rois  # one crop per marker, no whole frame
+        assert sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in searches.rois) < 0.1 * width * height
+        # a marker covered (the robot on it): the whole frame once, then the other markers' crops
+        x0, y0, x1, y1 = searches.rois[0]
+        covered = image.copy()
+        covered[y0:y1, x0:x1] = 128
+        for whole_frame in (True, False):
+            searches.rois.clear()
+            drift = check.measure(covered, 0)
+            assert drift.conclusive and len(drift.markers_seen) == rest.markers_expected - 1
+            assert (None in searches.rois) == whole_frame
+        # a knock within the crops' margin is measured in them; one beyond it in the whole frame
+        for knock_m, whole_frame in ((0.05, False), (0.2, True)):
+            moved = _moved(camera, (knock_m, 0.0, 0.0))
+            knocked, _ = moved.render(state, 1)
+            moved.close()
+            searches.rois.clear()
+            drift = check.measure(knocked, 0)
+            assert (None in searches.rois) == whole_frame, knock_m
+            assert drift.conclusive and drift.drift_mm == pytest.approx(1e3 * knock_m, rel=0.02)
+
+
 @pytest.mark.slow
 def test_a_live_trials_worker_checks_the_camera_after_the_feet(tmp_path):
     """In real time the checks run in the vision worker, after each frame's result is sent: they

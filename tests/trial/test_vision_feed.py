@@ -424,3 +424,22 @@ def test_the_vision_worker_s_wait_returns_with_the_frame_and_never_waits_for_not
         assert time.monotonic() - began < 25.0  # back with the frame, not at the timeout
         batch = vision.poll()
         assert len(batch.results) == 1 and not vision.in_flight
+
+
+def test_in_simulated_time_the_live_view_is_encoded_at_its_rate_of_the_wall_clock_and_the_log_at_the_trials():
+    # a simulated trial runs faster than the wall clock: previews at the frames' rate would be
+    # encoded for a page that shows a few of them; the logged frames keep the trial's time
+    trial = load_config().config.trial
+    parts = build_trial(load_config(), duration_s=1.0, realtime=False, live_view=True)
+    with parts.robot, parts.vision:
+        state = parts.robot.world_state()
+        frames = 20  # one a second of the trial's time: each is due for the log
+        began = time.monotonic()
+        for index in range(frames):
+            parts.vision.capture(index * 1_000_000_000, state)
+        batch = parts.vision.wait_idle()
+        wall_s = time.monotonic() - began
+    assert wall_s < 0.1 * frames  # (a 20 s trial in well under 2 s: else the test proves nothing)
+    logged, previews = len(batch.images), len(batch.previews)
+    assert logged == frames
+    assert 1 <= previews <= math.floor(wall_s * trial.live_view_fps) + 1
