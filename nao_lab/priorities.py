@@ -56,6 +56,11 @@ WRITER_NICE = 5
 #: woken task waits for the running one's time slice (a browser's, 1-4 ms p99 here), one that
 #: is already running does not. It costs 7.5 % of a core at 50 Hz; real time needs none.
 WAKE_SPIN_S = 0.0015
+#: The GIL's switch interval in a trial's loop and vision processes [s] (CPython's default is
+#: 5 ms, a quarter of a tick): a thread woken for its work (the loop for its tick, the detection
+#: for a frame) gets the GIL from a helper thread of its process (the log's feeder, the
+#: encoder and its camera checks) within this.
+GIL_SWITCH_INTERVAL_S = 0.0005
 #: What the lab runs once to allow real-time scheduling (said when it is not allowed).
 REALTIME_HINT = (
     'allow real-time scheduling once: sudo setcap cap_sys_nice+ep "$(readlink -f "$(which python3)")", or rtprio 20 in /etc/security/limits.d (ulimit -r)'

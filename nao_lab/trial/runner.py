@@ -51,7 +51,7 @@ from nao_lab.estimation.weight_shift import WeightShift
 from nao_lab.log import schemas
 from nao_lab.log.recorder import Recorder
 from nao_lab.math.rotations import planar_pose
-from nao_lab.priorities import favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
+from nao_lab.priorities import GIL_SWITCH_INTERVAL_S, favour_companions, favour_this_thread, ordinary_this_thread, ordinary_threads
 from nao_lab.robot.robot import JointState, Robot, RobotLink
 from nao_lab.trial.checklist import CheckItem, ChecklistContext
 from nao_lab.trial.disk import DEFAULT_LOG_BYTES_PER_S, DiskWatch
@@ -78,9 +78,6 @@ from nao_lab.vision.pipeline import TagSurvey, VisionBatch, VisionPipeline
 from nao_lab.world import GroundTruth, WorldStateProvider
 
 LOGGER = logging.getLogger(__name__)
-
-#: GIL switch interval during a trial [s].
-GIL_SWITCH_INTERVAL_S = 0.0005
 
 #: How often the dashboard server's life is looked at [ticks].
 DASHBOARD_CHECK_TICKS = 5

@@ -32,6 +32,7 @@ import dataclasses
 import multiprocessing
 import multiprocessing.connection
 import os
+import sys
 import threading
 import time
 from collections import deque
@@ -43,7 +44,7 @@ import cv2
 from nao_lab.clock import Clock
 from nao_lab.errors import CameraError
 from nao_lab.ipc import enlarge_pipe, keep_to_the_last_core, name_this_process, send_quietly, stop_process
-from nao_lab.priorities import HELPER_NICE, PriorityPlan, favour_companions, favour_this_thread, yield_this_thread
+from nao_lab.priorities import GIL_SWITCH_INTERVAL_S, HELPER_NICE, PriorityPlan, favour_companions, favour_this_thread, yield_this_thread
 from nao_lab.vision.camera import Camera, EndOfStream, Frame
 from nao_lab.vision.camera_check import CameraCheck, CameraDrift
 from nao_lab.vision.detector import TagDetector
@@ -543,6 +544,7 @@ def _favour_vision(plan: PriorityPlan) -> str:
     encoder follows it there, just below it (it shares the GIL). What it got, in words."""
     cv2.setNumThreads(1)  # one core: more threads would only take turns on it
     keep_to_the_last_core()
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # a frame's request is never held up by the encoder's Python
     got = favour_this_thread(plan, "vision")
     favour_companions(plan)
     return got
@@ -556,9 +558,10 @@ class _ImageEncoder:
     feedback, and a starved encoder lowers the live view's rate (only the newest waiting
     preview is kept) and drops the log's oldest waiting frames past :data:`LOG_IMAGE_BACKLOG`
     (counted, and said in the log). It sends on a pipe of its own: a send of the results never
-    waits for it. The camera checks run here too, with their own detector (a whole frame costs
-    5-10 feet's crops: in the detection's thread it would hold up the next frame and raise the
-    capture lead of every frame); a starved encoder keeps only the newest waiting check."""
+    waits for it. The camera checks run here too, with their own detector (six markers' crops cost
+    about as much as a frame's feet, and a whole frame, when a crop misses, ten times that: in
+    the detection's thread it would hold up the next frame and raise the capture lead of every
+    frame); a starved encoder keeps only the newest waiting check."""
 
     def __init__(self, connection: multiprocessing.connection.Connection, quality: int):
         self._connection = connection
