@@ -9,6 +9,7 @@ depend on the scene, and a frame's exposed background can be made ahead of it.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -24,6 +25,22 @@ NOISE_ZERO_DN = 128
 EXPOSURE_STREAM = 1
 #: Random stream of the pre-drawn noise fields.
 NOISE_FIELD_STREAM = 0x6E6F697365
+
+
+@functools.lru_cache(maxsize=4)
+def _noise_fields(seed: int, image_size: tuple[int, int], sigma: float) -> tuple[np.ndarray, ...]:
+    """The pre-drawn noise fields of a seed (read-only): drawing them costs ~0.2 s at 1080p, and
+    a process that builds several cameras of one seed (a checklist, a sweep, a re-run) draws
+    them once (~14 MB each entry)."""
+    width, height = image_size
+    rng = np.random.default_rng([seed, NOISE_FIELD_STREAM])
+    shape = (height + NOISE_MARGIN_PX, width + NOISE_MARGIN_PX, 3)
+    fields = []
+    for _ in range(NOISE_FIELDS):
+        field = np.clip(np.round(rng.standard_normal(shape, dtype=np.float32) * sigma) + NOISE_ZERO_DN, 0, 255).astype(np.uint8)
+        field.flags.writeable = False
+        fields.append(field)
+    return tuple(fields)
 
 
 class SensorExposure:
@@ -42,16 +59,10 @@ class SensorExposure:
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self._noise_bank = self._make_noise_bank()
 
-    def _make_noise_bank(self) -> list[np.ndarray]:
+    def _make_noise_bank(self) -> tuple[np.ndarray, ...]:
         if self.effects.noise_sigma <= 0:
-            return []
-        width, height = self.image_size
-        rng = np.random.default_rng([self.seed, NOISE_FIELD_STREAM])
-        shape = (height + NOISE_MARGIN_PX, width + NOISE_MARGIN_PX, 3)
-        return [
-            np.clip(np.round(rng.standard_normal(shape, dtype=np.float32) * self.effects.noise_sigma) + NOISE_ZERO_DN, 0, 255).astype(np.uint8)
-            for _ in range(NOISE_FIELDS)
-        ]
+            return ()
+        return _noise_fields(self.seed, self.image_size, float(self.effects.noise_sigma))
 
     def of_frame(self, index: int) -> tuple[float, np.ndarray | None]:
         """Gain and (H, W, 3) uint8 noise (zero at NOISE_ZERO_DN; None: no noise) of frame ``index``."""

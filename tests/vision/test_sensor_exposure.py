@@ -28,6 +28,17 @@ def test_a_frames_gain_and_noise_depend_on_its_seed_and_index_alone() -> None:
     assert SensorExposure(effects, 4, SIZE).of_frame(7)[0] != gain
 
 
+def test_cameras_of_one_seed_share_their_noise_fields_which_no_frame_can_change() -> None:
+    effects = SyntheticEffects(noise_sigma=6.0)
+    first, again, other = SensorExposure(effects, 3, SIZE), SensorExposure(effects, 3, SIZE), SensorExposure(effects, 4, SIZE)
+    assert all(a is b for a, b in zip(first._noise_bank, again._noise_bank, strict=True))  # drawn once
+    assert not np.array_equal(first._noise_bank[0], other._noise_bank[0])
+    noise = first.of_frame(0)[1]
+    assert not noise.flags.writeable
+    louder = SensorExposure(SyntheticEffects(noise_sigma=12.0), 3, SIZE)
+    assert float(np.std(louder.of_frame(0)[1].astype(float) - NOISE_ZERO_DN)) > 10.0  # the spread is part of the key
+
+
 def test_without_noise_or_jitter_a_frame_is_exposed_as_it_was_drawn() -> None:
     exposure = SensorExposure(IDEAL_EFFECTS, 0, SIZE)
     gain, noise = exposure.of_frame(5)
