@@ -94,7 +94,8 @@ def _level(name: str):
     return schemas.log_event(0, name, "")["level"]
 
 
-@pytest.mark.parametrize("knock_at_s", [KNOCK_AT_S, KNOCK_AT_S + 0.1])
+# (the knock just after a check, the latest caught, is a trial more: .ci/run runs it after the default suite)
+@pytest.mark.parametrize("knock_at_s", [KNOCK_AT_S, pytest.param(KNOCK_AT_S + 0.1, marks=pytest.mark.slow)])
 def test_a_camera_knocked_by_5_mm_stops_the_trial_within_2_s_standing(tmp_path, knock_at_s):
     result, path, parts, knocked_ns = _run(tmp_path, 6.0, knock_m=0.005, knock_at_s=knock_at_s)
     assert knocked_ns is not None

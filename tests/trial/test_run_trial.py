@@ -277,7 +277,8 @@ def test_a_trial_that_ends_while_a_landed_foot_settles_stops_on_both_feet(tmp_pa
     assert stop_events(path) == [STOP_CONFIRMED_EVENT]
 
 
-@pytest.mark.parametrize("duration_s", [4.0, 4.3])
+# (the second end, at another phase of the step, is a trial more: .ci/run runs it after the default suite)
+@pytest.mark.parametrize("duration_s", [4.0, pytest.param(4.3, marks=pytest.mark.slow)])
 def test_a_trial_that_ends_mid_step_stands_on_both_feet_by_the_truth(tmp_path, duration_s):
     parts = build_trial(load_config(), duration_s=duration_s, realtime=False)
     result, path = _run_from_the_start(parts, tmp_path)

@@ -168,7 +168,8 @@ def test_a_machine_without_headless_opengl_is_told_in_one_line(tmp_path):
 
 @pytest.mark.parametrize(
     ("extra", "says"),
-    [(("--fast",), "--robot mujoco"), (("--robot", "mujoco"), "--fast")],
+    # (refusing real time measures the machine's render rate first, seconds: .ci/run runs it after the default suite)
+    [(("--fast",), "--robot mujoco"), pytest.param(("--robot", "mujoco"), "--fast", marks=pytest.mark.slow)],
     ids=["kinematic robot", "real time"],
 )
 def test_the_rendered_camera_refuses_what_it_cannot_do_in_one_line(tmp_path, extra, says):
