@@ -23,7 +23,7 @@ still measured, and a 1080p check costs ~4 ms instead of ~42 ms (the vision work
 simulated time's second core, is shared with the feet's detection).
 
 A check that passes the warning threshold is checked again on the next frame (one extra
-full-frame search, not one per frame while it stays there), so that one odd detection never
+check, not one per frame while it stays there), so that one odd detection never
 stops a trial: :class:`CameraMovedWatch` stops it only when two checks in a row agree.
 
 With ``vision.recalibrate_live`` the check re-solves the camera's pose from the markers it

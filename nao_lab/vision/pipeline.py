@@ -316,8 +316,9 @@ class InlineVision(VisionPipeline):
         camera_check: Re-detects the floor markers now and then, after a frame's feet (None: never).
             With a detector of its own (not the tracker's) and a rendering camera, a check runs
             in a thread of its own beside the next frames (a check that misses a marker's crop
-            searches the whole frame, ~45 ms, three frames' work of the loop in simulated time), and its result joins the batch
-            of the frame :data:`CHECK_FRAMES_LATER` frames on, whatever the machine's speed:
+            searches the whole frame, ~45 ms, three frames' work of the loop in simulated
+            time), and its result joins the batch of the frame :data:`CHECK_FRAMES_LATER`
+            frames on, whatever the machine's speed:
             a simulated trial stays reproducible. A detector of its own is closed with the
             pipeline.
 
