@@ -49,7 +49,7 @@ import numpy as np
 
 from nao_lab.errors import CalibrationError
 from nao_lab.vision.calibration import DEFAULT_MAX_RMS_MM, FloorCalibration, calibrate_floor
-from nao_lab.vision.detector import TagDetection, TagDetector
+from nao_lab.vision.detector import TagDetection, TagDetector, check_roi
 from nao_lab.vision.intrinsics import CameraIntrinsics
 from nao_lab.vision.layout import MarkerLayout
 from nao_lab.vision.rate_schedule import RateSchedule
@@ -266,15 +266,14 @@ class CameraCheck:
 
 
 def _crop(corners_px: np.ndarray, image_size: tuple[int, int]) -> tuple[int, int, int, int] | None:
-    """The crop a marker is searched for in (x0, y0, x1, y1) [px], or None where it misses the image."""
+    """The crop a marker is searched for in (x0, y0, x1, y1) [px], clipped to the image; None
+    where too little of it is in the image (or the calibration puts the marker nowhere)."""
     (min_x, min_y), (max_x, max_y) = corners_px.min(axis=0), corners_px.max(axis=0)
-    if not np.all(np.isfinite([min_x, min_y, max_x, max_y])):
-        return None
     margin = max(MIN_CROP_MARGIN_PX, CROP_MARGIN_SHARE * max(max_x - min_x, max_y - min_y))
-    width, height = image_size
-    x0, y0 = max(0, math.floor(min_x - margin)), max(0, math.floor(min_y - margin))
-    x1, y1 = min(int(width), math.ceil(max_x + margin)), min(int(height), math.ceil(max_y + margin))
-    return (x0, y0, x1, y1) if x1 - x0 >= 16 and y1 - y0 >= 16 else None
+    try:
+        return check_roi((math.floor(min_x - margin), math.floor(min_y - margin), math.ceil(max_x + margin), math.ceil(max_y + margin)), image_size)
+    except (ValueError, OverflowError):  # outside the image, or not finite
+        return None
 
 
 @dataclass(frozen=True)

@@ -57,12 +57,8 @@ class SensorExposure:
         self.effects = effects
         self.seed = int(seed)
         self.image_size = (int(image_size[0]), int(image_size[1]))
-        self._noise_bank = self._make_noise_bank()
-
-    def _make_noise_bank(self) -> tuple[np.ndarray, ...]:
-        if self.effects.noise_sigma <= 0:
-            return ()
-        return _noise_fields(self.seed, self.image_size, float(self.effects.noise_sigma))
+        sigma = float(effects.noise_sigma)
+        self._noise_bank = _noise_fields(self.seed, self.image_size, sigma) if sigma > 0 else ()
 
     def of_frame(self, index: int) -> tuple[float, np.ndarray | None]:
         """Gain and (H, W, 3) uint8 noise (zero at NOISE_ZERO_DN; None: no noise) of frame ``index``."""

@@ -429,8 +429,9 @@ def test_the_vision_worker_s_wait_returns_with_the_frame_and_never_waits_for_not
 def test_in_simulated_time_the_live_view_is_encoded_at_its_rate_of_the_wall_clock_and_the_log_at_the_trials():
     # a simulated trial runs faster than the wall clock: previews at the frames' rate would be
     # encoded for a page that shows a few of them; the logged frames keep the trial's time
-    trial = load_config().config.trial
-    parts = build_trial(load_config(), duration_s=1.0, realtime=False, live_view=True)
+    loaded = load_config()
+    trial = loaded.config.trial
+    parts = build_trial(loaded, duration_s=1.0, realtime=False, live_view=True)
     with parts.robot, parts.vision:
         state = parts.robot.world_state()
         frames = 20  # one a second of the trial's time: each is due for the log

@@ -173,9 +173,8 @@ def test_a_trial_whose_vision_gets_half_the_cpu_completes_degraded_and_says_so(t
     assert process.returncode == 0, err  # completed within the envelope: a result, said to be degraded
     metrics = json.loads(out)
     assert metrics["abort_reason"] is None and metrics["degraded"] is True, metrics
-    share = metrics["frames_processed"] / metrics["frames_captured"]
     percent = 100 * metrics["frames_processed"] / metrics["frames_captured"]  # as the reason computes it: 100 * (230 / 400) rounds to 57, 100 * 230 / 400 to 58
-    assert share < 0.9 and any(reason.startswith(f"frames {percent:.0f} % processed") for reason in metrics["degraded_reasons"]), metrics["degraded_reasons"]
+    assert percent < 90 and any(reason.startswith(f"frames {percent:.0f} % processed") for reason in metrics["degraded_reasons"]), metrics["degraded_reasons"]
     assert "DEGRADED: frames" in err  # the progress line
     assert "completed degraded (frames" in err.strip().splitlines()[-1]  # and the ending
 
